@@ -1,0 +1,49 @@
+"""`dlord` entry point. Subcommands are imported only when run, so `dlord --help` starts fast."""
+from __future__ import annotations
+
+import importlib
+
+import click
+
+from . import __version__
+
+# name -> (module, one-line help). The help is here so listing commands imports nothing.
+COMMANDS = {
+    "preprocess": ("dlord_cli.preprocess", "Read clips, normalize them, write the shared HDF5 cache."),
+    "info": ("dlord_cli.info", "Summarise a cache (or a motion file)."),
+    "convert": ("dlord_cli.convert", "Convert motion files between formats (batch, pipe-friendly)."),
+    "train": ("dlord_cli.train", "Train D-LORD (stages 1, 2a, 2b) or the LORD baseline on a cache."),
+    "encode": ("dlord_cli.encode", "Class, content and AU codes of clips, with the nearest labels."),
+    "stylize": ("dlord_cli.stylize", "Class (style/identity) from one clip, content (action) from another."),
+    "sample": ("dlord_cli.sample", "Diverse clips from class and content labels."),
+    "evaluate": ("dlord_cli.evaluate", "The paper's measurements on a cache, with baselines."),
+}
+
+
+class LazyGroup(click.Group):
+    def list_commands(self, ctx):
+        return list(COMMANDS)
+
+    def get_command(self, ctx, name):
+        if name not in COMMANDS:
+            return None
+        return importlib.import_module(COMMANDS[name][0]).command
+
+    def format_commands(self, ctx, formatter):
+        rows = [(name, help_) for name, (_, help_) in COMMANDS.items()]
+        with formatter.section("Commands"):
+            formatter.write_dl(rows)
+
+
+@click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="dlord")
+def cli():
+    """dlord: motion stylization with D-LORD (class / content / aleatoric-uncertainty disentanglement)."""
+
+
+def main():
+    cli(prog_name="dlord")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,11 @@
+"""`dlord train` (not available yet)."""
+import click
+
+from .ui import UserError
+
+
+@click.command(context_settings={"ignore_unknown_options": True})
+@click.argument("args", nargs=-1, type=click.UNPROCESSED)
+def command(args):
+    """Not available yet in this version of dlord."""
+    raise UserError("'dlord train' is not available yet in this version")

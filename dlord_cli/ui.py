@@ -1,0 +1,51 @@
+"""What users see: one-line errors, progress on stderr, data on stdout."""
+from __future__ import annotations
+
+import functools
+import sys
+
+import click
+
+from formats.errors import FormatError
+
+
+class UserError(click.ClickException):
+    """A mistake the user can fix; printed as one line, exit 1, never a traceback."""
+
+    def show(self, file=None):
+        click.echo(f"dlord: error: {self.format_message()}", err=True)
+
+
+def user_errors(func):
+    """Turn FormatError / FileNotFoundError raised by the library into one-line UserErrors."""
+
+    @functools.wraps(func)
+    def wrapper(*args, **kwargs):
+        try:
+            return func(*args, **kwargs)
+        except FormatError as exc:
+            raise UserError(str(exc)) from None
+        except FileNotFoundError as exc:
+            raise UserError(f"{exc.filename}: no such file") from None
+        except KeyboardInterrupt:
+            click.echo("dlord: interrupted", err=True)
+            sys.exit(130)
+
+    return wrapper
+
+
+def progress(quiet: bool = False, transient: bool = False):
+    """A rich progress bar on stderr (disabled with --quiet)."""
+    from rich.console import Console
+    from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn,
+                               TimeRemainingColumn)
+
+    return Progress(
+        TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[info]}"),
+        TimeElapsedColumn(), TimeRemainingColumn(),
+        console=Console(stderr=True), disable=quiet, transient=transient,
+    )
+
+
+def warn(message: str) -> None:
+    click.echo(f"dlord: {message}", err=True)

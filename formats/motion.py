@@ -1,0 +1,122 @@
+"""The one record that flows formats -> cache -> models -> formats."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+# Metres per unit for the unit names readers may report.
+UNIT_TO_METRES = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}
+
+
+@dataclass
+class BvhSkeleton:
+    """A BVH hierarchy, kept so that a motion can be written back on the same skeleton.
+
+    Joints are in file order (a parent always precedes its children). `channels[j]` lists the
+    channel names of joint j exactly as in the file (e.g. ["Xposition", "Yposition", "Zposition",
+    "Zrotation", "Xrotation", "Yrotation"]); `rotation_orders[j]` is the order of its rotation
+    channels ("ZXY"), the intrinsic order in which the rotations are composed.
+    `end_sites[j]` is the End Site offset of joint j, or None.
+    """
+
+    names: list[str]
+    parents: np.ndarray  # int [J], -1 for the root
+    offsets: np.ndarray  # float64 [J, 3]
+    channels: list[list[str]]
+    end_sites: list[np.ndarray | None]
+
+    @property
+    def rotation_orders(self) -> list[str]:
+        return ["".join(c[0] for c in ch if c.endswith("rotation")) or "ZYX" for ch in self.channels]
+
+    @property
+    def n_channels(self) -> int:
+        return sum(len(c) for c in self.channels)
+
+
+@dataclass
+class Motion:
+    """Joint or marker positions over time plus what is known about where they came from.
+
+    positions: float32 [T, J, 3], NaN where a marker is missing.
+    parents:   int [J], -1 for roots; empty array for unconnected markers.
+    units:     "m", "cm", "mm", "in" or another name a reader documents ("unknown" when not known).
+    up_axis:   "x", "y" or "z".
+    For BVH sources, `skeleton` holds the hierarchy and `rotations` [T, J, 3] the local Euler
+    angles in degrees (in each joint's rotation channel order), `translations` [T, J, 3] the local
+    translations (the offset, or the position channels where a joint has them).
+    """
+
+    positions: np.ndarray
+    joint_names: list[str]
+    parents: np.ndarray
+    fps: float
+    units: str = "unknown"
+    up_axis: str = "y"
+    source: str = ""
+    skeleton: BvhSkeleton | None = None
+    rotations: np.ndarray | None = None
+    translations: np.ndarray | None = None
+    meta: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.positions = np.asarray(self.positions, dtype=np.float32)
+        self.parents = np.asarray(self.parents, dtype=np.int64).reshape(-1)
+        self.joint_names = list(self.joint_names)
+        if self.positions.ndim != 3 or self.positions.shape[2] != 3:
+            raise ValueError(f"positions must be [T, J, 3], got {self.positions.shape}")
+        if self.positions.shape[1] != len(self.joint_names):
+            raise ValueError(
+                f"{len(self.joint_names)} joint names for {self.positions.shape[1]} joints"
+            )
+        if len(self.parents) not in (0, len(self.joint_names)):
+            raise ValueError(f"{len(self.parents)} parents for {len(self.joint_names)} joints")
+
+    @property
+    def n_frames(self) -> int:
+        return self.positions.shape[0]
+
+    @property
+    def n_joints(self) -> int:
+        return self.positions.shape[1]
+
+    @property
+    def duration(self) -> float:
+        """Seconds from the first to the last frame."""
+        return (self.n_frames - 1) / self.fps if self.n_frames > 1 else 0.0
+
+    @property
+    def bones(self) -> np.ndarray:
+        """[B, 2] (parent, child) index pairs from `parents`."""
+        child = np.nonzero(self.parents >= 0)[0]
+        return np.stack([self.parents[child], child], axis=1) if len(child) else np.zeros((0, 2), np.int64)
+
+    def metres_per_unit(self) -> float | None:
+        return UNIT_TO_METRES.get(self.units)
+
+    def joint_index(self, name: str) -> int:
+        return self.joint_names.index(name)
+
+    def subset(self, names: list[str]) -> "Motion":
+        """Keep only `names` (in that order); parents are re-linked to the nearest kept ancestor."""
+        missing = [n for n in names if n not in self.joint_names]
+        if missing:
+            raise KeyError(f"joints not in motion: {', '.join(missing)}")
+        index = [self.joint_names.index(n) for n in names]
+        keep = {old: new for new, old in enumerate(index)}
+        parents = []
+        for old in index:
+            p = int(self.parents[old]) if len(self.parents) else -1
+            while p >= 0 and p not in keep:
+                p = int(self.parents[p])
+            parents.append(keep.get(p, -1))
+        return replace(
+            self,
+            positions=self.positions[:, index],
+            joint_names=list(names),
+            parents=np.array(parents if len(self.parents) else [], dtype=np.int64),
+            skeleton=None,
+            rotations=None,
+            translations=None,
+        )

@@ -1,0 +1,102 @@
+"""Readers and writers by format name and extension; third parties add theirs via entry points.
+
+A plugin package declares, in its pyproject.toml,
+
+    [project.entry-points."dlord.formats"]
+    myformat = "my_package.dlord_plugin:FORMAT"
+
+where FORMAT is a `FormatSpec` (or a list of them, or a callable returning either).
+"""
+from __future__ import annotations
+
+import importlib
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+from .errors import FormatError
+from .motion import Motion
+
+ENTRY_POINT_GROUP = "dlord.formats"
+
+# Built-in format modules; each defines FORMATS, a list of FormatSpec. Imported on first use.
+_BUILTIN_MODULES = ["formats.bvh", "formats.c3d", "formats.csv_markers", "formats.trc", "formats.mhad_txt",
+                    "formats.npz"]
+
+
+@dataclass(frozen=True)
+class FormatSpec:
+    """One file format. `sniff(path) -> bool` settles extensions that several formats share (.txt, .csv)."""
+
+    name: str
+    extensions: tuple[str, ...]
+    reader: Callable[..., Motion] | None = None
+    writer: Callable[..., None] | None = None
+    sniff: Callable[[Path], bool] | None = None
+    description: str = ""
+
+
+_formats: dict[str, FormatSpec] = {}
+_loaded = False
+
+
+def register(spec: FormatSpec) -> FormatSpec:
+    """Add or replace a format (later registrations win, so plugins may override built-ins)."""
+    _formats[spec.name] = spec
+    return spec
+
+
+def _load() -> None:
+    global _loaded
+    if _loaded:
+        return
+    _loaded = True
+    for module in _BUILTIN_MODULES:
+        for spec in importlib.import_module(module).FORMATS:
+            register(spec)
+    from importlib.metadata import entry_points
+
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        obj = ep.load()
+        obj = obj() if callable(obj) and not isinstance(obj, FormatSpec) else obj
+        for spec in obj if isinstance(obj, (list, tuple)) else [obj]:
+            register(spec)
+
+
+def formats() -> dict[str, FormatSpec]:
+    _load()
+    return dict(_formats)
+
+
+def get(name: str) -> FormatSpec:
+    _load()
+    try:
+        return _formats[name.lower()]
+    except KeyError:
+        raise FormatError(None, f"unknown format '{name}' (known: {', '.join(sorted(_formats))})") from None
+
+
+def _suffix(path: Path) -> str:
+    return path.suffix.lower().lstrip(".")
+
+
+def for_path(path: str | os.PathLike, *, want: str, format: str | None = None) -> FormatSpec:
+    """The format that reads (want='reader') or writes (want='writer') `path`."""
+    _load()
+    path = Path(path)
+    if format:
+        spec = get(format)
+        if getattr(spec, want) is None:
+            raise FormatError(path, f"format '{spec.name}' has no {want}")
+        return spec
+    ext = _suffix(path)
+    candidates = [s for s in _formats.values() if ext in s.extensions and getattr(s, want) is not None]
+    if not candidates:
+        known = sorted({e for s in _formats.values() if getattr(s, want) for e in s.extensions})
+        raise FormatError(path, f"no {want} for extension '.{ext}' (known: {', '.join(known)})")
+    if len(candidates) > 1 and want == "reader":
+        for spec in candidates:
+            if spec.sniff is not None and spec.sniff(path):
+                return spec
+    return candidates[0]
