@@ -1,2 +1,370 @@
-"""(being written)"""
-FORMATS = []
+"""C3D marker files: ezc3d (py-c3d for SGI/MIPS files) in a child process, with truncation checks.
+
+Why a child process: ezc3d can crash with SIGSEGV on a corrupt parameter section (measured: one flipped byte in a
+valid file is enough), which would kill the whole batch. Each file is parsed in a forked child (os.fork where it
+exists, which also works inside daemonic pool workers; a spawned multiprocessing child elsewhere) that sends the
+arrays back through a pipe; a crash or a hang fails only that file with a FormatError.
+
+What the reader returns:
+- points whose residual is negative are missing (NaN). No sample file writes 0,0,0 for missing samples with a
+  valid residual, so exact zeros are kept unless `zero_is_missing=True`.
+- labels from POINT:LABELS, LABELS2, ... (the first POINT:USED of them); blank labels become "point<N>" and
+  repeated labels get "_2", "_3" so names stay unique.
+- by default only markers: points named in the model-output groups that POINT:TYPE_GROUPS lists (Plug-in-Gait
+  ANGLES, FORCES, MOMENTS, POWERS, ...; the standard group names when TYPE_GROUPS is absent) are dropped and
+  listed in meta["excluded_points"]. `markers="all"` keeps every point, a list of labels keeps those, in order.
+- fps from POINT:RATE, units from POINT:UNITS, up axis "z" (the C3D lab convention; the file does not say) unless
+  `up_axis=` is given.
+- a file holding fewer frames than its header promises raises FormatError ("truncated: ..."), or with
+  `allow_truncated=True` returns the frames present and meta["truncated"] = (promised, found).
+"""
+from __future__ import annotations
+
+import faulthandler
+import os
+import pickle
+import select
+import signal
+import struct
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from .atomic import atomic_path
+from .errors import FormatError
+from .motion import Motion
+from .registry import FormatSpec
+
+DEFAULT_TIMEOUT_S = 120.0
+_PROCESSORS = {84: "Intel", 85: "DEC", 86: "MIPS"}
+# Parameter names under POINT that list model outputs stored as points (used when TYPE_GROUPS is absent).
+_STANDARD_TYPE_GROUPS = ("ANGLES", "FORCES", "MOMENTS", "POWERS", "SCALARS", "REACTIONS")
+
+
+# ---------------------------------------------------------------------------------------------- the child's work
+def _processor(path: Path) -> str:
+    """Processor type from the parameter section header; also the cheap 'is this a C3D at all' check."""
+    with open(path, "rb") as handle:
+        header = handle.read(512)
+        if len(header) < 512:
+            raise FormatError(path, f"not a C3D file: {len(header)} bytes, shorter than the 512-byte header")
+        if header[1] != 0x50:
+            raise FormatError(path, "not a C3D file: header byte 2 is not 0x50")
+        handle.seek(512 * (max(header[0], 1) - 1))
+        parameter_header = handle.read(4)
+    if len(parameter_header) < 4:
+        raise FormatError(path, f"truncated: parameter section (block {header[0]}) lies past the end of the file")
+    code = parameter_header[3]
+    if code not in _PROCESSORS:
+        raise FormatError(path, f"not a C3D file: unknown processor type {code} in the parameter section")
+    return _PROCESSORS[code]
+
+
+def _label_list(values_by_name: dict[str, list[str]], used: int) -> list[str]:
+    """LABELS, LABELS2, LABELS3, ... joined and cut to `used` entries."""
+    labels = list(values_by_name.get("LABELS", []))
+    k = 2
+    while f"LABELS{k}" in values_by_name:
+        labels += values_by_name[f"LABELS{k}"]
+        k += 1
+    return [str(s).strip() for s in labels[:used]]
+
+
+def _type_groups(values_by_name: dict[str, list[str]]) -> dict[str, list[str]]:
+    """{group parameter name: labels} for the model-output groups (TYPE_GROUPS pairs are (parameter, type))."""
+    listed = [str(v).strip().upper() for v in values_by_name.get("TYPE_GROUPS", [])]
+    names = listed[0::2] if listed else [g for g in _STANDARD_TYPE_GROUPS if g in values_by_name]
+    return {g: [str(s).strip() for s in values_by_name.get(g, [])] for g in names}
+
+
+def _parse_ezc3d(path: Path) -> dict:
+    import ezc3d
+
+    c3d = ezc3d.c3d(str(path))
+    point = c3d["parameters"]["POINT"]
+    used = int(np.asarray(point["USED"]["value"]).reshape(-1)[0])
+    strings = {k: list(v["value"]) for k, v in point.items() if k != "__METADATA__" and isinstance(v, dict)
+               and len(v.get("value", [])) and isinstance(v["value"][0], str)}
+    xyz = np.asarray(c3d["data"]["points"][:3], dtype=np.float64).transpose(2, 1, 0)
+    residuals = np.asarray(c3d["data"]["meta_points"]["residuals"][0], dtype=np.float64).T
+    analog = c3d["parameters"].get("ANALOG", {})
+    analog_used = int(np.asarray(analog.get("USED", {}).get("value", [0])).reshape(-1)[0]) if analog else 0
+    rate = float(np.asarray(point["RATE"]["value"]).reshape(-1)[0])
+    analog_rate = float(np.asarray(analog.get("RATE", {}).get("value", [0])).reshape(-1)[0]) if analog_used else 0
+    return dict(
+        xyz=xyz, residuals=residuals, used=used, strings=strings, rate=rate,
+        scale=float(np.asarray(point["SCALE"]["value"]).reshape(-1)[0]),
+        data_start=int(np.asarray(point["DATA_START"]["value"]).reshape(-1)[0]),
+        analog_per_frame=analog_used * (int(round(analog_rate / rate)) if rate else 0),
+        trial_fields=_trial_fields(c3d["parameters"].get("TRIAL", {})), parser="ezc3d",
+    )
+
+
+def _parse_pyc3d(path: Path) -> dict:
+    import c3d as pyc3d
+
+    with open(path, "rb") as handle, warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # py-c3d warns (instead of failing) at an early end of file; checked below
+        reader = pyc3d.Reader(handle)
+        frames = [points[:, :4].astype(np.float64) for _, points, _ in reader.read_frames(copy=True)]
+        group = reader.get("POINT")
+        strings = {}
+        for name, param in group.param_items() if group is not None else []:
+            if param.bytes_per_element == -1:  # character parameters: one string, or a column of them
+                values = [param.string_value] if len(param.dimensions) <= 1 else param.string_array
+                strings[name.upper()] = [str(v) for v in np.asarray(values).reshape(-1)]
+        data = np.stack(frames) if frames else np.zeros((0, reader.point_used, 4))
+        return dict(
+            xyz=data[:, :, :3], residuals=data[:, :, 3], used=int(reader.point_used), strings=strings,
+            rate=float(reader.point_rate), scale=float(reader.point_scale), data_start=int(reader.header.data_block),
+            analog_per_frame=int(reader.analog_used) * int(reader.analog_per_frame),
+            trial_fields=_trial_fields({name: {"value": reader.get(f"TRIAL:{name}").uint16_array}
+                                        for name in ("ACTUAL_START_FIELD", "ACTUAL_END_FIELD")
+                                        if reader.get(f"TRIAL:{name}") is not None}),
+            parser="py-c3d",
+        )
+
+
+def _trial_fields(trial: dict) -> tuple[int, int] | None:
+    """TRIAL:ACTUAL_START_FIELD / END_FIELD (two 16-bit words each): the frame range past 65535 frames."""
+    try:
+        start, end = (np.asarray(trial[name]["value"]).astype(np.int64) & 0xFFFF
+                      for name in ("ACTUAL_START_FIELD", "ACTUAL_END_FIELD"))
+        return int(start[0] + 65536 * start[1]), int(end[0] + 65536 * end[1])
+    except (KeyError, IndexError, TypeError):
+        return None
+
+
+def _header_frames(path: Path, processor: str, trial_fields: tuple[int, int] | None) -> tuple[int, int]:
+    """(first frame, frames promised) from the file's own header: ezc3d rewrites its copy to what it read."""
+    with open(path, "rb") as handle:
+        header = handle.read(512)
+    first, last = struct.unpack((">" if processor == "MIPS" else "<") + "HH", header[6:10])
+    if trial_fields is not None and trial_fields[1] > last:  # the header's 16-bit words overflowed
+        first, last = trial_fields
+    return first, last - first + 1
+
+
+def _parse(path: Path) -> dict:
+    """Everything the reader needs, as plain picklable data (runs in the child)."""
+    processor = _processor(path)
+    parsed = _parse_pyc3d(path) if processor == "MIPS" else _parse_ezc3d(path)  # ezc3d refuses MIPS files
+    parsed["first_frame"], parsed["promised"] = _header_frames(path, processor, parsed.pop("trial_fields"))
+    parsed["processor"] = processor
+    parsed["file_size"] = os.path.getsize(path)
+    parsed["xyz"] = parsed["xyz"].astype(np.float32)  # half the bytes through the pipe; Motion is float32 anyway
+    parsed["invalid"] = parsed.pop("residuals") < 0
+    return parsed
+
+
+# ------------------------------------------------------------------------------------------------ the isolation
+def _child_payload(func, path: Path) -> bytes:
+    """The child's answer, pickled: ("ok", result), ("format", reason) or ("error", text)."""
+    try:
+        return pickle.dumps(("ok", func(path)), protocol=pickle.HIGHEST_PROTOCOL)
+    except FormatError as exc:
+        return pickle.dumps(("format", exc.reason))
+    except BaseException as exc:  # noqa: BLE001 - every failure goes back as text
+        return pickle.dumps(("error", f"{type(exc).__name__}: {exc}"))
+
+
+def _run_forked(func, path: Path, timeout: float) -> bytes:
+    read_fd, write_fd = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # child: never return into the caller's stack, never run its atexit handlers
+        try:
+            os.close(read_fd)
+            faulthandler.disable()  # a crash is reported by the parent in one line, not as a C-level traceback
+            with os.fdopen(write_fd, "wb") as pipe:
+                pipe.write(_child_payload(func, path))
+        finally:
+            os._exit(0)
+    os.close(write_fd)
+    chunks, deadline = [], time.monotonic() + timeout
+    try:
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0 or not select.select([read_fd], [], [], remaining)[0]:
+                raise FormatError(path, f"C3D parser timed out after {timeout:g} s")
+            chunk = os.read(read_fd, 1 << 20)
+            if not chunk:
+                break
+            chunks.append(chunk)
+    except BaseException:  # timeout, or the caller interrupted: leave no child behind
+        os.kill(pid, signal.SIGKILL)
+        os.waitpid(pid, 0)
+        raise
+    finally:
+        os.close(read_fd)
+    _, status = os.waitpid(pid, 0)
+    if os.WIFSIGNALED(status):
+        description = _exit_description(-os.WTERMSIG(status))
+        raise FormatError(path, f"C3D parser crashed ({description}): the file is corrupt")
+    return b"".join(chunks)
+
+
+def _spawned_child(func, path, connection) -> None:
+    connection.send_bytes(_child_payload(func, path))
+    connection.close()
+
+
+def _run_spawned(func, path: Path, timeout: float) -> bytes:
+    """For platforms without fork (Windows): a fresh interpreter per file, slower but just as safe."""
+    import multiprocessing
+
+    context = multiprocessing.get_context("spawn")
+    receiver, sender = context.Pipe(duplex=False)
+    child = context.Process(target=_spawned_child, args=(func, path, sender), daemon=True)
+    child.start()
+    sender.close()
+    data, closed = None, False
+    if receiver.poll(timeout):
+        try:
+            data = receiver.recv_bytes()
+        except EOFError:  # the child died before sending anything
+            closed = True
+    if data is None and not closed:
+        child.kill()
+        child.join()
+        raise FormatError(path, f"C3D parser timed out after {timeout:g} s")
+    child.join(5)
+    if data is None:
+        raise FormatError(path, f"C3D parser crashed ({_exit_description(child.exitcode)}): the file is corrupt")
+    return data
+
+
+def _exit_description(exitcode: int | None) -> str:
+    if exitcode is not None and exitcode < 0:
+        number = -exitcode
+        name = signal.Signals(number).name if number in signal.Signals._value2member_map_ else "?"
+        return f"signal {number}, {name}"
+    return f"exit code {exitcode}"
+
+
+def _isolated(func, path: Path, timeout: float):
+    data = _run_forked(func, path, timeout) if hasattr(os, "fork") else _run_spawned(func, path, timeout)
+    if not data:
+        raise FormatError(path, "C3D parser exited without a result")
+    kind, value = pickle.loads(data)
+    if kind == "ok":
+        return value
+    if kind == "format":
+        raise FormatError(path, value)
+    raise FormatError(path, f"not a valid C3D file ({value})")
+
+
+# --------------------------------------------------------------------------------------------------- the reader
+def _unique_labels(labels: list[str]) -> list[str]:
+    seen: dict[str, int] = {}
+    out = []
+    for i, label in enumerate(labels):
+        label = label or f"point{i + 1}"
+        seen[label] = seen.get(label, 0) + 1
+        out.append(label if seen[label] == 1 else f"{label}_{seen[label]}")
+    return out
+
+
+def _units(strings: dict) -> str:
+    raw = (strings.get("UNITS") or ["unknown"])[0].strip().lower()
+    return {"millimeters": "mm", "millimetres": "mm", "meters": "m", "metres": "m", "centimeters": "cm"}.get(
+        raw, raw or "unknown")
+
+
+def read_c3d(path: Path, *, markers: str | list[str] | None = None, up_axis: str = "z",
+             allow_truncated: bool = False, zero_is_missing: bool = False, isolate: bool = True,
+             timeout: float = DEFAULT_TIMEOUT_S) -> Motion:
+    """Read marker trajectories; see the module docstring for the rules. `isolate=False` parses in-process."""
+    path = Path(path)
+    if up_axis not in ("x", "y", "z"):
+        raise FormatError(path, f"up_axis must be x, y or z, got {up_axis!r}")
+    if isolate:
+        _processor(path)  # reject non-C3D files without starting a child
+        parsed = _isolated(_parse, path, timeout)
+    else:
+        try:
+            parsed = _parse(path)
+        except FormatError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - ezc3d raises RuntimeError / IOError of its own
+            raise FormatError(path, f"not a valid C3D file ({type(exc).__name__}: {exc})") from None
+
+    used = parsed["used"]
+    if used == 0:
+        raise FormatError(path, "no 3D points in this C3D file (POINT:USED is 0)")
+    xyz, missing = parsed["xyz"], parsed["invalid"]
+    if xyz.shape[1] != used:
+        raise FormatError(path, f"POINT:USED is {used} but {xyz.shape[1]} points were read")
+    if zero_is_missing:
+        missing |= np.all(xyz == 0, axis=2)
+    xyz[missing] = np.nan
+
+    meta = {"parser": parsed["parser"], "processor": parsed["processor"],
+            "storage": "float" if parsed["scale"] < 0 else "int", "first_frame": parsed["first_frame"]}
+    found = _frames_held(path, parsed, len(xyz))
+    if found < parsed["promised"]:
+        if not allow_truncated:
+            raise FormatError(path, f"truncated: header promises {parsed['promised']} frames, file holds {found} "
+                                    "(allow_truncated=True reads what is there)")
+        meta["truncated"] = (parsed["promised"], found)
+        xyz = xyz[:found]
+
+    labels = _unique_labels(_label_list(parsed["strings"], used))
+    labels += [f"point{i + 1}" for i in range(len(labels), used)]
+    groups = _type_groups(parsed["strings"])
+    model_outputs = {label for names in groups.values() for label in names}
+    if markers is None:
+        keep = [i for i, label in enumerate(labels) if label not in model_outputs]
+        meta["excluded_points"] = [labels[i] for i in range(used) if labels[i] in model_outputs]
+    elif markers == "all":
+        keep = list(range(used))
+    else:
+        wanted = [markers] if isinstance(markers, str) else list(markers)
+        absent = [m for m in wanted if m not in labels]
+        if absent:
+            raise FormatError(path, f"markers not in file: {', '.join(absent)}")
+        keep = [labels.index(m) for m in wanted]
+    if not keep:
+        raise FormatError(path, "no marker points left after excluding model outputs (use markers='all')")
+    return Motion(
+        positions=xyz[:, keep], joint_names=[labels[i] for i in keep], parents=np.zeros(0, np.int64),
+        fps=parsed["rate"], units=_units(parsed["strings"]), up_axis=up_axis, source=str(path), meta=meta,
+    )
+
+
+def _frames_held(path: Path, parsed: dict, frames_read: int) -> int:
+    """Frames really present: the fewer of those parsed and those the file size has room for."""
+    word = 4 if parsed["scale"] < 0 else 2
+    bytes_per_frame = (4 * parsed["used"] + parsed["analog_per_frame"]) * word
+    data_offset = 512 * (parsed["data_start"] - 1)
+    by_size = max(parsed["file_size"] - data_offset, 0) // bytes_per_frame if bytes_per_frame else frames_read
+    return int(min(frames_read, by_size))
+
+
+# --------------------------------------------------------------------------------------------------- the writer
+def write_c3d(motion: Motion, path) -> None:
+    """Float storage; NaN samples become residual -1 with zero coordinates (the C3D way to say 'missing')."""
+    import ezc3d
+
+    if str(path) == "-":
+        raise FormatError(path, "C3D cannot be written to stdout (binary); give a file name")
+    positions = np.asarray(motion.positions, np.float64)
+    n_frames, n_points, _ = positions.shape
+    missing = np.isnan(positions).any(axis=2).T  # [J, T]
+    points = np.ones((4, n_points, n_frames))
+    points[:3] = np.nan_to_num(positions, nan=0.0).transpose(2, 1, 0)
+    points[:3, missing] = 0.0
+    residuals = np.where(missing, -1.0, 0.0)[None]
+    c3d = ezc3d.c3d()
+    c3d["parameters"]["POINT"]["RATE"]["value"] = [float(motion.fps)]
+    c3d["parameters"]["POINT"]["LABELS"]["value"] = list(motion.joint_names)  # ezc3d adds LABELS2... past 255
+    c3d["parameters"]["POINT"]["UNITS"]["value"] = [motion.units if motion.units != "unknown" else ""]
+    c3d["data"]["points"] = points
+    c3d["data"]["meta_points"] = {"residuals": residuals, "camera_masks": np.zeros((7, n_points, n_frames), bool)}
+    with atomic_path(path, suffix=".c3d") as tmp:
+        c3d.write(str(tmp))
+
+
+FORMATS = [FormatSpec("c3d", ("c3d",), reader=read_c3d, writer=write_c3d,
+                      description="C3D marker trajectories (ezc3d; py-c3d for SGI/MIPS files), segfault-isolated")]

@@ -1,12 +1,21 @@
 """The versioned HDF5 cache that every command after `preprocess` shares.
 
-(Contract fixed; `write_cache` / `load_cache` are being written.)
+Layout (docs/ARCHITECTURE.md, "The cache"): root attrs schema_version, layout, frames, created_by; datasets
+positions, labels/{class,content,take}, vocab/{class,content}, split, skeleton/{joint_names,parents,bones,
+bvh_template}, norm (attrs), inverse/{root_offset,yaw,n_frames,fps} (+ attrs units, up_axis),
+clips/{source,size,sha256}, skipped/{path,reason}. Strings use h5py's UTF-8 string dtype.
+Writes are atomic (temp file beside the target, fsync, rename): a crash mid-write leaves the old cache intact.
 """
 from __future__ import annotations
 
+import json
+import os
 from dataclasses import dataclass, field
 
 import numpy as np
+
+from .atomic import atomic_path
+from .errors import FormatError
 
 SCHEMA_VERSION = 1
 
@@ -60,3 +69,116 @@ class Cache:
 
     def indices(self, split: str) -> np.ndarray:
         return np.array([i for i, s in enumerate(self.split) if s == split], dtype=np.int64)
+
+
+def _strings(values) -> np.ndarray:
+    import h5py
+
+    return np.array([str(v) for v in values], dtype=h5py.string_dtype())
+
+
+def _plain(value):
+    """numpy scalars / arrays from h5py attrs -> JSON-able Python values."""
+    if isinstance(value, bytes):
+        return value.decode("utf-8")
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def write_cache(path: str | os.PathLike, cache: Cache, created_by: str = "dlord") -> None:
+    """Write `cache` to `path` atomically."""
+    import h5py
+
+    with atomic_path(path) as tmp:
+        with h5py.File(tmp, "w") as f:
+            f.attrs["schema_version"] = SCHEMA_VERSION
+            f.attrs["layout"] = cache.layout
+            f.attrs["frames"] = int(cache.positions.shape[1]) if cache.positions.ndim == 4 else 0
+            f.attrs["created_by"] = created_by
+            f.create_dataset("positions", data=np.asarray(cache.positions, np.float32))
+            f["labels/class"] = np.asarray(cache.class_labels, np.int64)
+            f["labels/content"] = np.asarray(cache.content_labels, np.int64)
+            f["labels/take"] = _strings(cache.takes)
+            f["vocab/class"] = _strings(cache.class_names)
+            f["vocab/content"] = _strings(cache.content_names)
+            f["split"] = _strings(cache.split)
+            f["skeleton/joint_names"] = _strings(cache.joint_names)
+            f["skeleton/parents"] = np.asarray(cache.parents, np.int64).reshape(-1)
+            f["skeleton/bones"] = np.asarray(cache.bones, np.int64).reshape(-1, 2)
+            if cache.bvh_template is not None:
+                f["skeleton/bvh_template"] = json.dumps(cache.bvh_template)
+            norm = f.create_group("norm")
+            for key, value in cache.norm.items():
+                if value is not None:
+                    norm.attrs[key] = value
+            inverse = f.create_group("inverse")
+            inverse["root_offset"] = np.asarray(cache.root_offset, np.float64).reshape(-1, 3)
+            inverse["yaw"] = np.asarray(cache.yaw, np.float64)
+            inverse["n_frames"] = np.asarray(cache.n_frames, np.int64)
+            inverse["fps"] = np.asarray(cache.fps, np.float64)
+            inverse.attrs["units"] = cache.units
+            inverse.attrs["up_axis"] = cache.up_axis
+            f["clips/source"] = _strings(cache.sources)
+            f["clips/size"] = np.asarray(cache.sizes, np.int64)
+            f["clips/sha256"] = _strings(cache.sha256)
+            f["skipped/path"] = _strings([p for p, _ in cache.skipped])
+            f["skipped/reason"] = _strings([r for _, r in cache.skipped])
+            f.flush()
+
+
+def _text(dataset) -> list[str]:
+    return [v.decode("utf-8") if isinstance(v, bytes) else str(v) for v in dataset[()]]
+
+
+def load_cache(path: str | os.PathLike) -> Cache:
+    """Read a cache; a missing, non-HDF5, truncated or other-version file is a FormatError naming it."""
+    import h5py
+
+    if not os.path.exists(path):
+        raise FormatError(path, "no such cache file")
+    try:
+        f = h5py.File(path, "r")
+    except OSError as exc:
+        raise FormatError(path, f"not a dlord cache (not a readable HDF5 file: {exc})") from None
+    with f:
+        version = f.attrs.get("schema_version")
+        if version is None:
+            raise FormatError(path, "not a dlord cache (HDF5 file without a schema_version attribute)")
+        if int(version) != SCHEMA_VERSION:
+            newer = " (written by a newer dlord)" if int(version) > SCHEMA_VERSION else ""
+            raise FormatError(path, f"cache schema version {int(version)}{newer}; this dlord reads version "
+                                    f"{SCHEMA_VERSION} - rerun `dlord preprocess`")
+        try:
+            template = f["skeleton/bvh_template"][()] if "skeleton/bvh_template" in f else None
+            inverse = f["inverse"]
+            return Cache(
+                positions=f["positions"][()],
+                class_labels=f["labels/class"][()],
+                content_labels=f["labels/content"][()],
+                class_names=_text(f["vocab/class"]),
+                content_names=_text(f["vocab/content"]),
+                takes=_text(f["labels/take"]),
+                split=_text(f["split"]),
+                joint_names=_text(f["skeleton/joint_names"]),
+                parents=f["skeleton/parents"][()],
+                bones=f["skeleton/bones"][()],
+                norm={k: _plain(v) for k, v in f["norm"].attrs.items()},
+                root_offset=inverse["root_offset"][()],
+                yaw=inverse["yaw"][()],
+                n_frames=inverse["n_frames"][()],
+                fps=inverse["fps"][()],
+                units=_plain(inverse.attrs["units"]),
+                up_axis=_plain(inverse.attrs["up_axis"]),
+                sources=_text(f["clips/source"]),
+                sizes=f["clips/size"][()],
+                sha256=_text(f["clips/sha256"]),
+                skipped=list(zip(_text(f["skipped/path"]), _text(f["skipped/reason"]))),
+                layout=_plain(f.attrs.get("layout", "folder")),
+                bvh_template=json.loads(_plain(template)) if template is not None else None,
+                schema_version=int(version),
+            )
+        except (KeyError, OSError, ValueError) as exc:
+            raise FormatError(path, f"damaged or incomplete dlord cache ({exc})") from None

@@ -1,2 +1,130 @@
-"""(being written)"""
-FORMATS = []
+"""TRC marker files (Motion Analysis / OpenSim): tab- or comma-separated, LF or CRLF.
+
+Layout: "PathFileType ...", a key row (DataRate, CameraRate, NumFrames, NumMarkers, Units, ...), its value row,
+the names row ("Frame#, Time, name, , , name, ...") and the axis row ("X1, Y1, Z1, ..."), then data rows (blank
+rows skipped). Empty cells, and cells a short row leaves out, are missing samples (NaN).
+
+Rules, because real files disagree with their own headers:
+- NumFrames is not trusted: the rows present are read, and fewer rows than promised is "truncated" - a
+  FormatError unless `allow_truncated=True`, which returns the rows and sets meta["truncated"] = (promised,
+  found) (the same rule as C3D).
+- NumMarkers (or the names row, where that is longer) sets the column layout; markers without a name in the
+  names row are called "Marker<k>" (1-based). Cells past the layout (trajectories some writers append unlabelled) are dropped and the number of rows that
+  had any is kept in meta["undeclared_rows"].
+- fps from DataRate; up axis "z" (lab frame of the C3D the TRC came from) unless `up_axis=` is given -
+  OpenSim-prepared TRCs are Y-up: pass up_axis="y".
+"""
+from __future__ import annotations
+
+import io
+import os
+from pathlib import Path
+
+import numpy as np
+
+from .atomic import atomic_path
+from .errors import FormatError
+from .marker_text import numeric_block, read_text
+from .motion import Motion
+from .registry import FormatSpec
+
+
+MAX_MARKERS = 10_000  # a sanity bound: a corrupt NumMarkers must not allocate gigabytes
+
+
+def _cells(line: str, delimiter: str) -> list[str]:
+    return [cell.strip() for cell in line.split(delimiter)]
+
+
+def read_trc(path: Path, *, allow_truncated: bool = False, up_axis: str = "z") -> Motion:
+    path = Path(path)
+    lines = read_text(path).splitlines()
+    if not lines[0].startswith("PathFileType"):
+        raise FormatError(path, "not a TRC file: line 1 does not start with 'PathFileType'")
+    if len(lines) < 5:
+        raise FormatError(path, f"TRC header needs 5 lines, the file has {len(lines)}")
+    delimiter = "\t" if "\t" in lines[0] else ","
+    keys, values = _cells(lines[1], delimiter), _cells(lines[2], delimiter)
+    header = {k: v for k, v in zip(keys, values) if k}
+
+    def number(key: str, kind=float):
+        try:
+            return kind(float(header[key]))
+        except KeyError:
+            raise FormatError(path, f"line 2: TRC header has no {key}") from None
+        except (ValueError, OverflowError):
+            raise FormatError(path, f"line 3: {key} {header[key]!r} is not a number") from None
+
+    fps, promised, n_markers = number("DataRate"), number("NumFrames", int), number("NumMarkers", int)
+    named = _cells(lines[3], delimiter)[2::3]
+    while named and not named[-1]:
+        named.pop()
+    n_markers = max(n_markers, len(named))  # a names row longer than NumMarkers wins
+    if not 0 < fps < 1e6 or not 0 < n_markers <= MAX_MARKERS:
+        raise FormatError(path, f"line 3: DataRate {fps:g} or NumMarkers {n_markers} out of range")
+    names = [(named[k] if k < len(named) else "") or f"Marker{k + 1}" for k in range(n_markers)]
+    duplicates = sorted({n for n in names if names.count(n) > 1})
+    if duplicates:
+        raise FormatError(path, f"line 4: duplicate marker names {', '.join(duplicates)}")
+
+    width = 2 + 3 * n_markers
+    body, first = lines[5:], 6
+    while body and not body[0].strip(delimiter + " "):  # the blank separator row(s) after the header
+        body, first = body[1:], first + 1
+    while body and not body[-1].strip(delimiter + " "):
+        body = body[:-1]
+    undeclared = sum(1 for line in body if any(c.strip() for c in line.split(delimiter)[width:]))
+    data = numeric_block(path, body, first, width, delimiter, pad_short=True, drop_long=True)
+    meta = {"undeclared_rows": undeclared} if undeclared else {}
+    if len(data) < promised:
+        if not allow_truncated:
+            raise FormatError(path, f"truncated: header promises {promised} frames, file holds {len(data)} "
+                                    "(allow_truncated=True reads what is there)")
+        meta["truncated"] = (promised, len(data))
+    if not len(data):
+        raise FormatError(path, "no data rows")
+    if up_axis not in ("x", "y", "z"):
+        raise FormatError(path, f"up_axis must be x, y or z, got {up_axis!r}")
+    return Motion(positions=data[:, 2:].reshape(len(data), n_markers, 3), joint_names=names,
+                  parents=np.zeros(0, np.int64), fps=fps, units=header.get("Units", "unknown") or "unknown",
+                  up_axis=up_axis, source=str(path), meta=meta)
+
+
+def write_trc(motion: Motion, path) -> None:
+    """Tab-separated TRC, missing samples as empty cells; positions as '%.6f'."""
+    if str(path) == "-":
+        raise FormatError(path, "TRC is written to files only; use csv for stdout")
+    for name in motion.joint_names:
+        if any(ch in name for ch in "\t\r\n"):
+            raise FormatError(path, f"marker name {name!r} cannot be a TRC column name")
+    n_frames, n_markers = motion.n_frames, motion.n_joints
+    head = [
+        "\t".join(["PathFileType", "4", "(X/Y/Z)", os.path.basename(str(path))]),
+        "\t".join(["DataRate", "CameraRate", "NumFrames", "NumMarkers", "Units", "OrigDataRate",
+                   "OrigDataStartFrame", "OrigNumFrames"]),
+        "\t".join([f"{motion.fps:g}", f"{motion.fps:g}", str(n_frames), str(n_markers), motion.units,
+                   f"{motion.fps:g}", "1", str(n_frames)]),
+        "\t".join(["Frame#", "Time"] + [cell for name in motion.joint_names for cell in (name, "", "")]),
+        "\t".join(["", ""] + [f"{axis}{k + 1}" for k in range(n_markers) for axis in "XYZ"]),
+        "",
+    ]
+    frames = np.arange(n_frames)
+    with atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8", newline="\n") as handle:
+        handle.write("\n".join(head) + "\n")
+        flat = np.asarray(motion.positions, np.float64).reshape(n_frames, -1)
+        table = np.hstack([frames[:, None] + 1, frames[:, None] / motion.fps, flat])
+        buffer = io.StringIO()
+        np.savetxt(buffer, table, fmt=["%d", "%.6f"] + ["%.6f"] * flat.shape[1], delimiter="\t")
+        handle.write(buffer.getvalue().replace("nan", ""))
+
+
+def sniff_trc(path: Path) -> bool:
+    try:
+        with open(path, "rb") as handle:
+            return handle.read(12) == b"PathFileType"
+    except OSError:
+        return False
+
+
+FORMATS = [FormatSpec("trc", ("trc",), reader=read_trc, writer=write_trc, sniff=sniff_trc,
+                      description="TRC marker trajectories (Motion Analysis / OpenSim)")]

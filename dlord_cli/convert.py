@@ -1,0 +1,73 @@
+"""`dlord convert IN... (-o OUT | --to FORMAT [--out-dir DIR])`: batch conversion via formats.read / formats.write.
+
+One line per file written on stdout (pipe-friendly); bad files are named on stderr and make the exit status 1.
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import click
+
+from .ui import UserError, user_errors, warn
+
+
+def _output_for(path: Path, fmt: str, out_dir: Path | None) -> Path:
+    from formats.registry import get
+
+    ext = get(fmt).extensions[0]
+    return (out_dir or path.parent) / f"{path.stem}.{ext}"
+
+
+def _convert_one(src: Path, dst: str | Path, fmt: str | None) -> None:
+    import formats
+    from formats.registry import for_path
+
+    motion = formats.read(src)
+    spec = for_path(dst if str(dst) != "-" else "stdout.csv", want="writer", format=fmt)
+    if spec.name == "bvh" and motion.skeleton is None:
+        raise formats.FormatError(src, "cannot write BVH from a marker / joint-position file (it has no skeleton; "
+                                       "fitting one needs inverse kinematics, not available yet)")
+    if Path(dst).resolve() == src.resolve():
+        raise formats.FormatError(src, "output would overwrite the input")
+    formats.write(motion, dst, format=fmt if str(dst) != "-" else (fmt or "csv"))
+
+
+@click.command()
+@click.argument("inputs", nargs=-1, required=True)
+@click.option("-o", "--output", help="Output file (one input only); '-' streams CSV to stdout.")
+@click.option("--to", "fmt", help="Output format name (bvh, csv, c3d, npz, trc ...), for batches.")
+@click.option("--out-dir", type=click.Path(file_okay=False), help="Folder for --to outputs (default: beside each input).")
+@user_errors
+def command(inputs, output, fmt, out_dir):
+    """Convert motion files; IN may be '-' (one path per line on stdin)."""
+    paths: list[Path] = []
+    for item in inputs:
+        if item == "-":
+            paths += [Path(line.strip()) for line in sys.stdin.read().splitlines() if line.strip()]
+        else:
+            paths.append(Path(item))
+    if output is None and fmt is None:
+        raise UserError("give -o OUT (one input) or --to FORMAT (any number of inputs)")
+    if output is not None and len(paths) != 1:
+        raise UserError(f"-o takes exactly one input, got {len(paths)}; use --to FORMAT [--out-dir DIR]")
+    if out_dir and output:
+        raise UserError("--out-dir goes with --to, not with -o")
+    if not paths:
+        raise UserError("no input files")
+    failed = 0
+    for src in paths:
+        dst = output if output is not None else _output_for(src, fmt, Path(out_dir) if out_dir else None)
+        try:
+            _convert_one(src, dst, fmt)
+        except Exception as exc:  # one bad file never stops the batch; FormatError is the usual one
+            from formats.errors import FormatError
+
+            failed += 1
+            text = str(exc) if isinstance(exc, FormatError) else f"{src}: {type(exc).__name__}: {exc}"
+            warn(" ".join(text.split()))
+            continue
+        if str(dst) != "-":
+            click.echo(str(dst))
+    if failed:
+        raise UserError(f"{failed} of {len(paths)} file(s) failed")

@@ -1,0 +1,92 @@
+"""`dlord info CACHE|MOTION_FILE [--json]`: what a cache (or a single motion file) holds."""
+from __future__ import annotations
+
+import json
+from collections import Counter
+from pathlib import Path
+
+import click
+
+from .ui import user_errors
+
+
+def cache_summary(cache) -> dict:
+    train = cache.indices("train")
+    values = cache.positions[train] if len(train) else cache.positions
+    return {
+        "kind": "cache", "schema_version": cache.schema_version, "layout": cache.layout, "clips": cache.n_clips,
+        "frames": int(cache.positions.shape[1]), "joints": list(cache.joint_names), "bones": len(cache.bones),
+        "classes": dict(Counter(cache.class_names[i] for i in cache.class_labels)),
+        "contents": dict(Counter(cache.content_names[i] for i in cache.content_labels)),
+        "splits": dict(Counter(cache.split)),
+        "value_range": [float(values.min()), float(values.max())] if values.size else None,
+        "norm": cache.norm, "units": cache.units, "up_axis": cache.up_axis,
+        "source_frames": [int(cache.n_frames.min()), int(cache.n_frames.max())] if cache.n_clips else None,
+        "source_fps": sorted({round(float(f), 3) for f in cache.fps}),
+        "bvh_template": cache.bvh_template is not None,
+        "skipped": [{"path": p, "reason": r} for p, r in cache.skipped],
+    }
+
+
+def motion_summary(motion) -> dict:
+    import numpy as np
+
+    return {
+        "kind": "motion", "source": motion.source, "frames": motion.n_frames, "fps": motion.fps,
+        "duration": motion.duration, "joints": list(motion.joint_names), "units": motion.units,
+        "up_axis": motion.up_axis, "hierarchy": bool(len(motion.parents)), "skeleton": motion.skeleton is not None,
+        "missing_samples": int(np.isnan(motion.positions).any(axis=2).sum()),
+    }
+
+
+def _is_hdf5(path: Path) -> bool:
+    with open(path, "rb") as f:
+        return f.read(8) == b"\x89HDF\r\n\x1a\n"
+
+
+def _print_cache(s: dict) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    console = Console()
+    table = Table(title=f"dlord cache (schema {s['schema_version']}, layout {s['layout']})", show_header=False)
+    table.add_row("clips", f"{s['clips']}  ({', '.join(f'{k} {v}' for k, v in s['splits'].items())})")
+    table.add_row("clip shape", f"{s['frames']} frames x {len(s['joints'])} joints x 3, {s['bones']} bones")
+    table.add_row("joints", ", ".join(s["joints"]))
+    table.add_row("classes", ", ".join(f"{k} ({v})" for k, v in sorted(s["classes"].items())))
+    table.add_row("contents", ", ".join(f"{k} ({v})" for k, v in sorted(s["contents"].items())))
+    if s["value_range"]:
+        table.add_row("train values", f"{s['value_range'][0]:.4f} .. {s['value_range'][1]:.4f}")
+    table.add_row("normalization", ", ".join(f"{k}={v}" for k, v in s["norm"].items()))
+    table.add_row("sources", f"units {s['units']}, up {s['up_axis']}, frames {s['source_frames']}, "
+                             f"fps {s['source_fps']}, BVH template {'yes' if s['bvh_template'] else 'no'}")
+    table.add_row("skipped", str(len(s["skipped"])))
+    console.print(table)
+    for item in s["skipped"]:
+        console.print(f"  skipped {item['path']}: {item['reason']}", markup=False, highlight=False)
+
+
+@click.command()
+@click.argument("path", type=click.Path(exists=True, dir_okay=False))
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@user_errors
+def command(path, as_json):
+    """Summarise a cache written by `dlord preprocess`, or a motion file (frames, fps, joints, units)."""
+    path = Path(path)
+    if _is_hdf5(path) or path.suffix.lower() in (".h5", ".hdf5"):
+        from formats.cache import load_cache
+
+        summary = cache_summary(load_cache(path))
+    else:
+        import formats
+
+        summary = motion_summary(formats.read(path))
+    if as_json:
+        click.echo(json.dumps(summary))
+    elif summary["kind"] == "cache":
+        _print_cache(summary)
+    else:
+        click.echo(f"{summary['source']}: {summary['frames']} frames at {summary['fps']:g} fps "
+                   f"({summary['duration']:.2f} s), {len(summary['joints'])} joints, units {summary['units']}, "
+                   f"up {summary['up_axis']}, {summary['missing_samples']} missing samples")
+        click.echo("joints: " + ", ".join(summary["joints"]))

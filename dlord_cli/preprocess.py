@@ -1,0 +1,97 @@
+"""`dlord preprocess SRC... -o CACHE`: read clips, normalize them (paper §III-A), write the shared HDF5 cache."""
+from __future__ import annotations
+
+import json
+import sys
+from collections import Counter
+
+import click
+
+from .ui import UserError, progress, user_errors, warn
+
+
+def _names(text: str | None) -> list[str] | None:
+    return [n.strip() for n in text.split(",") if n.strip()] if text else None
+
+
+@click.command()
+@click.argument("sources", nargs=-1, required=True)
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False), help="Cache file to write (.h5).")
+@click.option("--layout", default="auto", show_default=True,
+              type=click.Choice(["auto", "xia", "mhad", "rris", "bandai", "folder"]),
+              help="Where labels come from; auto detects it from the file names.")
+@click.option("--frames", default=256, show_default=True, type=click.IntRange(2), help="Frames per clip (T).")
+@click.option("--joints", help="Comma-separated joint / marker subset, or 'all' (default: the layout's, e.g. Xia's 21).")
+@click.option("--hips", help="LEFT,RIGHT hip joint / marker names for the facing direction.")
+@click.option("--root", help="Joint whose frame-0 position becomes the origin (default Hips / skeleton root).")
+@click.option("--source", default="skeletal", show_default=True, type=click.Choice(["skeletal", "optical"]),
+              help="MHAD: SkeletalData or OpticalData files (never mixed in one cache).")
+@click.option("--max-gap", default=30, show_default=True, type=click.IntRange(0),
+              help="Longest marker gap (frames) that is filled by interpolation; longer gaps skip the clip.")
+@click.option("--workers", type=click.IntRange(1), help="Reader processes (default: all cores).")
+@click.option("--seed", default=0, show_default=True, type=int, help="Seed of the train / test split.")
+@click.option("--test-subjects", help="MHAD: comma-separated test subjects (default s11,s12).")
+@click.option("--test-takes", help="Bandai-Namco: comma-separated test takes, e.g. 003,004 (default: 80/20 per cell).")
+@click.option("--pattern", help="folder layout: file-name regex with (?P<class>..)(?P<content>..)[(?P<take>..)].")
+@click.option("--manifest", type=click.Path(exists=True, dir_okay=False),
+              help="folder layout: CSV path,class,content[,take,split].")
+@click.option("--class-level", default=0, show_default=True, type=click.IntRange(0),
+              help="folder layout: folder level (below SRC) naming the class.")
+@click.option("--content-level", default=1, show_default=True, type=click.IntRange(0),
+              help="folder layout: folder level (below SRC) naming the content.")
+@click.option("--strict", is_flag=True, help="Any bad file is fatal: exit non-zero and write nothing.")
+@click.option("--quiet", "-q", is_flag=True, help="No progress bar.")
+@click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout.")
+@user_errors
+def command(sources, output, layout, frames, joints, hips, root, source, max_gap, workers, seed, test_subjects,
+            test_takes, pattern, manifest, class_level, content_level, strict, quiet, as_json):
+    """Read SRC (folders, files, or '-' for a list of paths on stdin) and write the normalized cache.
+
+    Bad files are skipped and named on stderr with a reason; they are also recorded in the cache.
+    """
+    from formats.cache import write_cache
+    from formats.preprocess import PreprocessOptions, collect_paths, preprocess
+
+    hip_pair = _names(hips)
+    if hip_pair is not None and len(hip_pair) != 2:
+        raise UserError("--hips needs exactly two names: LEFT,RIGHT")
+    layout_options = {"test_subjects": _names(test_subjects), "test_takes": _names(test_takes), "pattern": pattern,
+                      "manifest": manifest, "class_level": class_level, "content_level": content_level}
+    options = PreprocessOptions(layout=layout, frames=frames, joints=[] if joints == "all" else _names(joints),
+                                hips=tuple(hip_pair) if hip_pair else None, root=root, source=source,
+                                max_gap=max_gap, workers=workers, seed=seed,
+                                layout_options={k: v for k, v in layout_options.items() if v is not None})
+    stdin_lines = sys.stdin.read().splitlines() if "-" in sources else None
+    files = collect_paths(sources, stdin_lines)
+    with progress(quiet=quiet, transient=True) as bar:
+        task = bar.add_task("reading", total=None, info="")
+
+        def started(total):
+            bar.update(task, total=total)
+
+        def advanced(result):
+            bar.update(task, advance=1, info=result.path.rsplit("/", 1)[-1])
+
+        result = preprocess(files, options, on_progress=advanced, on_start=started)
+    cache = result.cache
+    for path, reason in cache.skipped:
+        warn(f"skipped {path}: {reason}")
+    if strict and cache.skipped:
+        raise UserError(f"{len(cache.skipped)} bad file(s) and --strict: no cache written")
+    write_cache(output, cache)
+    summary = {
+        "output": output, "layout": cache.layout, "layout_reason": result.layout_reason, "clips": cache.n_clips,
+        "frames": int(cache.positions.shape[1]), "joints": len(cache.joint_names),
+        "classes": dict(Counter(cache.class_names[i] for i in cache.class_labels)),
+        "contents": dict(Counter(cache.content_names[i] for i in cache.content_labels)),
+        "splits": dict(Counter(cache.split)), "units": cache.units,
+        "skipped": [{"path": p, "reason": r} for p, r in cache.skipped],
+        "ignored": len(result.ignored), "gaps_filled": result.gaps_filled,
+    }
+    if as_json:
+        click.echo(json.dumps(summary))
+    else:
+        splits = ", ".join(f"{n} {k}" for k, n in summary["splits"].items())
+        click.echo(f"{output}: {cache.n_clips} clips ({splits}), {summary['joints']} joints x {summary['frames']} "
+                   f"frames, {len(cache.class_names)} classes x {len(cache.content_names)} contents; "
+                   f"layout {result.layout_reason}; {len(cache.skipped)} skipped, {len(result.ignored)} ignored")

@@ -1,0 +1,234 @@
+"""Foot contacts: find them, measure how much the feet slide during them, and lock the feet (foot-skate cleanup).
+
+Works on joint positions [T, J, 3] in any unit: thresholds are given in metres and metres per second and
+converted with `metres_per_unit` (BVH files in centimetres: 0.01; the CMU / Xia skeleton: about 0.056).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+_AXES = {"x": 0, "y": 1, "z": 2}
+# The floor under each foot joint is its lowest level in the clip, read as a low percentile so that a
+# single glitched frame does not set it.
+FLOOR_PERCENTILE = 2.0
+_TINY = 1e-9
+# A locked ankle is kept this fraction of the leg's length inside its reach, so the knee never snaps straight.
+_SLACK = 1e-3
+
+
+def _up(up_axis: str) -> tuple[int, list[int]]:
+    try:
+        up = _AXES[up_axis.lower()]
+    except KeyError:
+        raise ValueError(f"unknown up axis '{up_axis}' (x, y or z)") from None
+    return up, [a for a in range(3) if a != up]
+
+
+def _check(positions: np.ndarray, foot_indices) -> tuple[np.ndarray, list[int]]:
+    positions = np.asarray(positions, dtype=np.float64)
+    if positions.ndim != 3 or positions.shape[2] != 3:
+        raise ValueError(f"positions must be [T, J, 3], got {list(positions.shape)}")
+    feet = [int(f) for f in foot_indices]
+    if not feet or not all(0 <= f < positions.shape[1] for f in feet):
+        raise ValueError(f"foot indices {feet} must be joints of the {positions.shape[1]}-joint positions")
+    return positions, feet
+
+
+def runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """(start, stop) of every run of True in a 1-D bool array (stop exclusive)."""
+    padded = np.concatenate([[False], np.asarray(mask, dtype=bool), [False]])
+    edges = np.flatnonzero(np.diff(padded.astype(np.int8)))
+    return list(zip(edges[::2].tolist(), edges[1::2].tolist()))
+
+
+def _drop_short(mask: np.ndarray, value: bool, shortest: int) -> np.ndarray:
+    """Flip runs of `value` shorter than `shortest` frames (those touching neither end of the clip)."""
+    mask = mask.copy()
+    for start, stop in runs(mask == value):
+        if stop - start < shortest and start > 0 and stop < len(mask):
+            mask[start:stop] = not value
+    return mask
+
+
+def detect_contacts(positions: np.ndarray, foot_indices, fps: float, up_axis: str = "z",
+                    height_thresh: float = 0.05, velocity_thresh: float = 0.5, metres_per_unit: float = 1.0,
+                    min_duration: float = 0.05) -> np.ndarray:
+    """bool [T, F]: foot joint f is on the ground at frame t.
+
+    A joint is in contact where it is less than `height_thresh` metres above its floor level (its lowest
+    level in the clip: an ankle stands above the floor by its own height) and moves slower than
+    `velocity_thresh` metres per second (central differences). Gaps and contacts shorter than `min_duration`
+    seconds are removed (gaps first, so that one noisy frame does not split a stance).
+    """
+    positions, feet = _check(positions, foot_indices)
+    if fps <= 0 or metres_per_unit <= 0:
+        raise ValueError(f"fps and metres_per_unit must be positive, got {fps} and {metres_per_unit}")
+    up, _ = _up(up_axis)
+    foot = positions[:, feet] * metres_per_unit
+    height = foot[..., up] - np.percentile(foot[..., up], FLOOR_PERCENTILE, axis=0)
+    speed = (np.linalg.norm(np.gradient(foot, axis=0), axis=-1) * fps if len(foot) > 1
+             else np.zeros(height.shape))
+    contacts = (height < height_thresh) & (speed < velocity_thresh)
+    shortest = max(1, int(round(min_duration * fps)))
+    for f in range(len(feet)):
+        contacts[:, f] = _drop_short(_drop_short(contacts[:, f], False, shortest), True, shortest)
+    return contacts
+
+
+def skate_per_contact_frame(positions: np.ndarray, contacts: np.ndarray, foot_indices,
+                            up_axis: str = "z") -> float:
+    """Mean horizontal displacement of a foot joint between two consecutive contact frames (position units).
+
+    Multiply by the frame rate for a sliding speed. 0 when no two consecutive frames are in contact.
+    """
+    positions, feet = _check(positions, foot_indices)
+    _, horizontal = _up(up_axis)
+    contacts = np.asarray(contacts, dtype=bool)
+    both = contacts[1:] & contacts[:-1]
+    if not both.any():
+        return 0.0
+    step = np.diff(positions[:, feet][..., horizontal], axis=0)
+    return float(np.linalg.norm(step, axis=-1)[both].mean())
+
+
+def contact_locks(foot: np.ndarray, contact: np.ndarray, blend_frames: int, centre: np.ndarray | None = None,
+                  reach: np.ndarray | None = None,
+                  anchored: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Where one foot joint should be ([T, 3]: one point per contact run) and how strongly ([T]: 1 during a
+    run, falling linearly to 0 over `blend_frames` frames on each side).
+
+    The point is the run's mean position, or its mean over the run's `anchored` frames [T] where it has some
+    (a toe while its ankle is locked); given `centre` [T, 3] (the hip, for an ankle) and `reach` [T] (the leg's
+    length), it is then moved to the nearest point that every frame of the run can reach (so the leg never has
+    to stretch to it).
+    """
+    n_frames = len(foot)
+    lock = foot.copy()
+    weight = np.zeros(n_frames)
+    frames = np.arange(n_frames)
+    for start, stop in runs(contact):
+        held = anchored[start:stop] if anchored is not None else np.zeros(stop - start, bool)
+        point = foot[start:stop][held].mean(axis=0) if held.any() else foot[start:stop].mean(axis=0)
+        if centre is not None:
+            point = _reachable(point, centre[start:stop], reach[start:stop])
+        outside = np.maximum(start - frames, frames - (stop - 1)).clip(min=0)
+        run_weight = np.clip(1.0 - outside / (blend_frames + 1.0), 0.0, 1.0)
+        stronger = run_weight > weight
+        lock[stronger] = point
+        weight[stronger] = run_weight[stronger]
+    return lock, weight
+
+
+def _reachable(point: np.ndarray, centres: np.ndarray, radii: np.ndarray, iterations: int = 50) -> np.ndarray:
+    """A point near `point` inside every ball (centres [N, 3], radii [N]), by averaged projections."""
+    for _ in range(iterations):
+        offset = point - centres
+        distance = np.linalg.norm(offset, axis=-1)
+        over = distance > radii
+        if not over.any():
+            break
+        pull = (distance[over] - radii[over])[:, None] * offset[over] / distance[over, None]
+        point = point - pull.mean(axis=0)
+    return point
+
+
+def two_bone_ik(hip: np.ndarray, knee: np.ndarray, ankle_target: np.ndarray, thigh: np.ndarray,
+                shin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """New knee and ankle [T, 3] with |hip-knee| = thigh, |knee-ankle| = shin and the ankle as close to the
+    target as the leg reaches; the knee stays in the plane of hip, target and the old knee (same bend)."""
+    reach = ankle_target - hip
+    distance = np.linalg.norm(reach, axis=-1)
+    direction = reach / np.maximum(distance, _TINY)[:, None]
+    distance = np.clip(distance, np.abs(thigh - shin) + 1e-6 * (thigh + shin), (1.0 - 1e-6) * (thigh + shin))
+    along = (thigh ** 2 - shin ** 2 + distance ** 2) / (2.0 * distance)
+    out = np.sqrt(np.maximum(thigh ** 2 - along ** 2, 0.0))
+    bend = knee - hip
+    bend = bend - np.sum(bend * direction, axis=-1, keepdims=True) * direction
+    bend_length = np.linalg.norm(bend, axis=-1)
+    straight = bend_length < _TINY  # a straight leg gives no bend plane: bend along any perpendicular
+    if np.any(straight):
+        helper = np.where(np.abs(direction[:, :1]) < 0.9, [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
+        bend = np.where(straight[:, None], np.cross(direction, helper), bend)
+        bend_length = np.linalg.norm(bend, axis=-1)
+    bend = bend / bend_length[:, None]
+    return hip + along[:, None] * direction + out[:, None] * bend, hip + distance[:, None] * direction
+
+
+def _subtree(parents: np.ndarray, joint: int) -> list[int]:
+    inside = {joint}
+    for j, p in enumerate(parents):
+        if p in inside:
+            inside.add(j)
+    return sorted(inside)
+
+
+def fix_foot_skate(positions: np.ndarray, contacts: np.ndarray, foot_indices, parents,
+                   blend_frames: int = 4) -> np.ndarray:
+    """Positions [T, J, 3] with each foot joint held still during its contacts; only the legs move.
+
+    foot_indices: ankle joints (their parent is the knee, its parent the hip) and optionally toe joints below
+    them, with `contacts` [T, F] from `detect_contacts`. During a contact run a joint is pulled to the run's
+    mean position (a toe: where it is while the ankle is locked, if the two overlap), blended in and out over
+    `blend_frames`; the leg follows by two-bone IK (hip fixed, thigh and
+    shin keep their per-frame lengths, the knee bends in its old plane); a toe keeps its distance to the ankle;
+    everything below the ankle moves with it. The rest of the body is untouched.
+    """
+    positions, feet = _check(positions, foot_indices)
+    contacts = np.asarray(contacts, dtype=bool)
+    parents = np.asarray(parents, dtype=np.int64).reshape(-1)
+    if contacts.shape != (len(positions), len(feet)):
+        raise ValueError(f"contacts must be [{len(positions)}, {len(feet)}], got {list(contacts.shape)}")
+    if len(parents) != positions.shape[1]:
+        raise ValueError(f"{len(parents)} parents for {positions.shape[1]} joints")
+    out = positions.copy()
+    column = {joint: f for f, joint in enumerate(feet)}
+    for ankle in feet:
+        if any(a in column for a in _ancestors(parents, ankle)):
+            continue  # a toe: handled with its ankle
+        knee = parents[ankle]
+        hip = parents[knee] if knee >= 0 else -1
+        if hip < 0:
+            raise ValueError(f"foot joint {ankle} needs a knee (parent) and a hip (grandparent)")
+        toes = [t for t in feet if t != ankle and ankle in _ancestors(parents, t)]
+        thigh = np.linalg.norm(out[:, knee] - out[:, hip], axis=-1)
+        shin = np.linalg.norm(out[:, ankle] - out[:, knee], axis=-1)
+        reach = (1.0 - _SLACK) * (thigh + shin)
+        lock, weight = contact_locks(positions[:, ankle], contacts[:, column[ankle]], blend_frames,
+                                     centre=positions[:, hip], reach=reach)
+        shift = weight[:, None] * (lock - positions[:, ankle])
+        # A toe's lock is where it is while the foot is held by the ankle's lock, so that both agree when the
+        # heel lifts and the foot rolls over the toe; the leg must reach it with the foot translated.
+        toe_locks = {t: contact_locks(positions[:, t] + shift, contacts[:, column[t]], blend_frames,
+                                      centre=positions[:, hip] + positions[:, t] - positions[:, ankle],
+                                      reach=reach, anchored=weight >= 1.0) for t in toes}
+        for t, (toe_lock, toe_weight) in toe_locks.items():  # a toe on the ground carries the foot with it
+            shift += (1.0 - weight)[:, None] * toe_weight[:, None] * (toe_lock - positions[:, t])
+        moving = np.linalg.norm(shift, axis=-1) > 0
+        if not moving.any():
+            continue
+        frames = np.flatnonzero(moving)
+        old = out[frames]  # earlier legs already fixed: this one changes only its own joints
+        new_knee, new_ankle = two_bone_ik(old[:, hip], old[:, knee], old[:, ankle] + shift[frames],
+                                          thigh[frames], shin[frames])
+        moved = old.copy()
+        moved[:, knee] = new_knee
+        foot_joints = _subtree(parents, ankle)
+        moved[:, foot_joints] += (new_ankle - old[:, ankle])[:, None]
+        for t, (toe_lock, toe_weight) in toe_locks.items():
+            length = np.linalg.norm(old[:, t] - old[:, parents[t]], axis=-1)
+            base = moved[:, parents[t]]
+            aim = moved[:, t] + toe_weight[frames, None] * (toe_lock[frames] - moved[:, t])
+            reach = aim - base
+            toe = base + length[:, None] * reach / np.maximum(np.linalg.norm(reach, axis=-1), _TINY)[:, None]
+            moved[:, _subtree(parents, t)] += (toe - moved[:, t])[:, None]
+        out[frames] = moved
+    return out
+
+
+def _ancestors(parents: np.ndarray, joint: int) -> list[int]:
+    chain = []
+    p = parents[joint]
+    while p >= 0:
+        chain.append(int(p))
+        p = parents[p]
+    return chain

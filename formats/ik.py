@@ -1,0 +1,326 @@
+"""Inverse kinematics: joint positions (e.g. what the generator emits) -> local rotations on a real BVH skeleton.
+
+`solve_ik` walks the skeleton once, parents before children, every step vectorized over frames. At each joint it
+knows the joint's world position (from its parent) and chooses the world rotation that points its bones at the
+targets:
+
+* the "aims" of a joint are its nearest targeted descendants, reached through untargeted joints (CMU's
+  LHipJoint, LowerBack, Neck, LeftShoulder, LeftFingerBase ... sit between two targeted joints, at zero offset);
+  the vector to an aim, in the joint's frame, goes through those intermediate joints at their current (prior or
+  identity) rotation;
+* one aim: swing alignment, the smallest rotation taking the current bone direction onto the target direction,
+  applied on top of the prior rotation (so the prior's twist is kept) or, without a prior, on top of a per-clip
+  reference (the smallest rotation from the rest direction to the clip's mean direction: minimal twist, and no
+  180-degree flip where a rig's rest pose points a bone away from where it goes, e.g. Bandai-Namco's legs);
+* several aims (hips: both legs + spine; chest: neck + both shoulders): the best-fit rotation of the unit
+  directions (Kabsch / Wahba, SVD per frame), falling back to swing alignment where they are collinear;
+* untargeted intermediate joints are solved by the same rule after their parent, so their swing corrects what
+  the parent's best fit could not (with the clip's own prior that correction is the identity: they keep the
+  prior's rotation); joints with no targeted descendant (fingers, thumbs, leaves) keep the prior rotation.
+
+Local translations are the skeleton's offsets (fixed bone lengths) except where a joint moves freely: the
+skeleton root, a child of the root that has position channels (Bandai-Namco's Hips below its ground joint
+`joint_Root`), and the topmost targeted joint if it has position channels; a targeted free joint is placed
+exactly on its target. Every other position channel (Bandai-Namco puts six on every joint) is written as the
+offset. So the remaining error is the difference between the targets' and the skeleton's bone lengths, which
+`bone_lengths="targets"` removes by rescaling the offsets to the targets' time-median bone lengths.
+"""
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+
+from .bvh import POSITION_CHANNELS, ROTATION_CHANNELS, full_rotation_order, local_rotation_matrices
+from .motion import BvhSkeleton, Motion
+from .skeleton import forward_kinematics, matrix_to_euler
+
+BONE_LENGTH_MODES = ("skeleton", "targets")
+# Below this second singular value (relative to the first) the aims of a joint are collinear: the best fit
+# leaves the roll about their common line free, so swing alignment (which keeps the prior's roll) is used.
+_COLLINEAR = 1e-3
+_TINY = 1e-9
+
+
+def solve_ik(target_positions: np.ndarray, target_names: list[str], skeleton: BvhSkeleton,
+             prior_rotations: np.ndarray | None = None, bone_lengths: str = "skeleton", *,
+             prior_translations: np.ndarray | None = None, fps: float = 30.0, units: str = "unknown",
+             up_axis: str = "y") -> Motion:
+    """Fit local rotations of `skeleton` so that its forward kinematics lands on `target_positions`.
+
+    target_positions: [T, K, 3] world positions of the joints `target_names` (a subset of skeleton.names), in the
+    skeleton's units and axes. prior_rotations: [T, J, 3] Euler degrees (each joint's channel order) whose twist
+    is kept and which untargeted joints keep; prior_translations: [T, J, 3], used only for untargeted free joints.
+    bone_lengths: "skeleton" keeps the offsets; "targets" rescales each bone along its rest direction to the
+    time-median target bone length (the returned motion's skeleton then has the new offsets).
+    Returns a Motion on the (possibly rescaled) skeleton with rotations, translations and the FK positions of all
+    J joints; meta["ik_error"] = {"mean", "max", "per_joint"} (FK vs targets, skeleton units) and
+    meta["bone_length_mismatch"] = {"mean", "max", "per_bone"} (skeleton minus target median bone length,
+    before any rescaling).
+    """
+    targets = np.asarray(target_positions, dtype=np.float64)
+    n_frames, n_joints = _check_inputs(targets, target_names, skeleton, prior_rotations, prior_translations)
+    if bone_lengths not in BONE_LENGTH_MODES:
+        raise ValueError(f"bone_lengths must be one of {', '.join(BONE_LENGTH_MODES)}, got '{bone_lengths}'")
+    parents = skeleton.parents
+    target_of = {skeleton.names.index(n): k for k, n in enumerate(target_names)}
+    free = _free_joints(skeleton, target_of)
+    unplaced = [skeleton.names[j] for j in target_of
+                if j not in free and not _has_targeted_ancestor(parents, j, target_of)]
+    if unplaced and prior_translations is None:
+        raise ValueError(f"nothing places the topmost targeted joint(s) {', '.join(unplaced)}: they have no "
+                         "position channels and no targeted ancestor (target the root or give prior_translations)")
+    aims = _aims(parents, target_of, free)
+    bones = [(a, path) for a in target_of for path in aims[a]]  # (targeted joint, path to a targeted child)
+    mismatch = _bone_mismatch(skeleton, targets, target_of, bones)
+    if bone_lengths == "targets":
+        skeleton = _rescaled(skeleton, targets, target_of, bones, free)
+
+    prior = (np.asarray(prior_rotations, dtype=np.float64) if prior_rotations is not None
+             else np.zeros((n_frames, n_joints, 3)))
+    local = (local_rotation_matrices(skeleton, prior) if prior_rotations is not None
+             else np.broadcast_to(np.eye(3), (n_frames, n_joints, 3, 3)).copy())
+    translations = np.repeat(skeleton.offsets[None], n_frames, axis=0)
+    if prior_translations is not None:
+        untargeted_free = [j for j in free if j not in target_of]
+        translations[:, untargeted_free] = np.asarray(prior_translations, dtype=np.float64)[:, untargeted_free]
+    rotatable = [sum(c in ROTATION_CHANNELS for c in ch) == 3 for ch in skeleton.channels]
+
+    world_pos = np.empty((n_frames, n_joints, 3))
+    world_rot = np.empty((n_frames, n_joints, 3, 3))
+    for j, p in enumerate(parents):
+        parent_rot = world_rot[:, p] if p >= 0 else np.broadcast_to(np.eye(3), (n_frames, 3, 3))
+        parent_pos = world_pos[:, p] if p >= 0 else np.zeros((n_frames, 3))
+        if j in free and j in target_of:
+            translations[:, j] = np.einsum("tba,tb->ta", parent_rot, targets[:, target_of[j]] - parent_pos)
+        world_pos[:, j] = parent_pos + np.einsum("tab,tb->ta", parent_rot, translations[:, j])
+        if aims[j] and rotatable[j]:
+            rest = np.stack([_chain_vector(path, local, translations) for path in aims[j]], axis=1)
+            goal = np.stack([targets[:, target_of[path[-1]]] for path in aims[j]], axis=1) - world_pos[:, j, None]
+            world = _aim(parent_rot, local[:, j], rest, goal, use_prior=prior_rotations is not None)
+            local[:, j] = np.swapaxes(parent_rot, 1, 2) @ world
+        world_rot[:, j] = parent_rot @ local[:, j]
+
+    rotations = _continuous_euler(local, skeleton, prior if prior_rotations is not None else None)
+    positions, _ = forward_kinematics(parents, translations, local_rotation_matrices(skeleton, rotations))
+    meta = {"ik_error": _fit_error(positions, targets, target_of, skeleton.names),
+            "bone_length_mismatch": mismatch, "bone_lengths": bone_lengths}
+    return Motion(positions=positions, joint_names=list(skeleton.names), parents=parents, fps=fps, units=units,
+                  up_axis=up_axis, skeleton=skeleton, rotations=rotations, translations=translations, meta=meta)
+
+
+# ------------------------------------------------------------------------------------------ structure
+
+def _check_inputs(targets, target_names, skeleton, prior_rotations, prior_translations) -> tuple[int, int]:
+    if targets.ndim != 3 or targets.shape[2] != 3 or targets.shape[0] == 0:
+        raise ValueError(f"target positions must be [T, K, 3] with T > 0, got {list(targets.shape)}")
+    if targets.shape[1] != len(target_names):
+        raise ValueError(f"{len(target_names)} target names for {targets.shape[1]} target joints")
+    unknown = [n for n in target_names if n not in skeleton.names]
+    if unknown:
+        raise ValueError(f"target joints not in the skeleton: {', '.join(unknown)}")
+    if len(set(target_names)) != len(target_names):
+        raise ValueError("target joint names repeat")
+    if not np.isfinite(targets).all():
+        raise ValueError("target positions contain NaN or inf (fill gaps first)")
+    n_frames, n_joints = targets.shape[0], len(skeleton.names)
+    for name, array in (("prior rotations", prior_rotations), ("prior translations", prior_translations)):
+        if array is not None and np.shape(array) != (n_frames, n_joints, 3):
+            raise ValueError(f"{name} must be [{n_frames}, {n_joints}, 3], got {list(np.shape(array))}")
+    return n_frames, n_joints
+
+
+def _has_position_channels(channels: list[str]) -> bool:
+    return any(c in POSITION_CHANNELS for c in channels)
+
+
+def _free_joints(skeleton: BvhSkeleton, target_of: dict[int, int]) -> set[int]:
+    """Joints whose translation follows the motion rather than a fixed offset (see the module docstring)."""
+    parents = skeleton.parents
+    free = {j for j, p in enumerate(parents) if p < 0}
+    free |= {j for j, p in enumerate(parents)
+             if p >= 0 and parents[p] < 0 and _has_position_channels(skeleton.channels[j])}
+    for j in target_of:
+        if not _has_targeted_ancestor(parents, j, target_of) and _has_position_channels(skeleton.channels[j]):
+            free.add(j)
+    return free
+
+
+def _has_targeted_ancestor(parents: np.ndarray, j: int, target_of: dict[int, int]) -> bool:
+    p = parents[j]
+    while p >= 0:
+        if p in target_of:
+            return True
+        p = parents[p]
+    return False
+
+
+def _aims(parents: np.ndarray, target_of: dict[int, int], free: set[int]) -> list[list[list[int]]]:
+    """For every joint, the paths (child ... targeted joint) to its nearest targeted descendants.
+
+    Paths stop at a targeted joint and never enter a free joint (it is placed by its own translation).
+    """
+    children: list[list[int]] = [[] for _ in parents]
+    for j, p in enumerate(parents):
+        if p >= 0:
+            children[p].append(j)
+
+    def paths_from(c: int) -> list[list[int]]:
+        if c in free:
+            return []
+        if c in target_of:
+            return [[c]]
+        return [[c] + rest for g in children[c] for rest in paths_from(g)]
+
+    return [[path for c in children[j] for path in paths_from(c)] for j in range(len(parents))]
+
+
+def _rest_vector(skeleton: BvhSkeleton, path: list[int]) -> np.ndarray:
+    """The vector spanned by a path's offsets with its intermediate joints at rest (identity rotation)."""
+    return skeleton.offsets[path].sum(axis=0)
+
+
+def _median_length(targets, target_of, a: int, e: int) -> float:
+    return float(np.median(np.linalg.norm(targets[:, target_of[e]] - targets[:, target_of[a]], axis=-1)))
+
+
+def _bone_name(skeleton: BvhSkeleton, a: int, e: int) -> str:
+    return f"{skeleton.names[a]}->{skeleton.names[e]}"
+
+
+def _bone_mismatch(skeleton, targets, target_of, bones) -> dict:
+    per_bone = {_bone_name(skeleton, a, path[-1]):
+                float(np.linalg.norm(_rest_vector(skeleton, path)) - _median_length(targets, target_of, a, path[-1]))
+                for a, path in bones}
+    values = np.abs(list(per_bone.values())) if per_bone else np.zeros(1)
+    return {"mean": float(values.mean()), "max": float(values.max()), "per_bone": per_bone}
+
+
+def _rescaled(skeleton: BvhSkeleton, targets, target_of, bones, free) -> BvhSkeleton:
+    """A copy of `skeleton` whose bones between targeted joints have the targets' median lengths.
+
+    Every offset on a bone's path is scaled by the same factor (along its rest direction); joints on no such
+    path (fingers, thumbs) and End Sites take the median factor, free joints keep theirs.
+    """
+    scale = np.full(len(skeleton.names), np.nan)
+    for a, path in bones:
+        rest = np.linalg.norm(_rest_vector(skeleton, path))
+        if rest > _TINY:
+            factor = _median_length(targets, target_of, a, path[-1]) / rest
+            for j in path:
+                if np.isnan(scale[j]):
+                    scale[j] = factor
+    body = float(np.nanmedian(scale)) if np.isfinite(scale).any() else 1.0
+    scale = np.where(np.isnan(scale), body, scale)
+    scale[sorted(free)] = 1.0
+    offsets = skeleton.offsets * scale[:, None]
+    end_sites = [None if site is None else np.asarray(site) * body for site in skeleton.end_sites]
+    return replace(skeleton, offsets=offsets, end_sites=end_sites)
+
+
+# ------------------------------------------------------------------------------------------ rotations
+
+def _chain_vector(path: list[int], local: np.ndarray, translations: np.ndarray) -> np.ndarray:
+    """[T, 3]: from the joint above `path` to its last joint, in that joint's frame (intermediates as they are)."""
+    vector = translations[:, path[-1]]
+    for m in reversed(path[:-1]):
+        vector = translations[:, m] + np.einsum("tab,tb->ta", local[:, m], vector)
+    return vector
+
+
+def _unit(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    norm = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v / np.maximum(norm, _TINY), norm[..., 0]
+
+
+def swing(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """[..., 3, 3]: the smallest rotation taking direction a onto direction b (both [..., 3])."""
+    a, _ = _unit(a)
+    b, _ = _unit(b)
+    axis = np.cross(a, b)
+    cos = np.sum(a * b, axis=-1)
+    skew = np.zeros(a.shape + (3,))
+    skew[..., 0, 1], skew[..., 0, 2], skew[..., 1, 2] = -axis[..., 2], axis[..., 1], -axis[..., 0]
+    skew -= np.swapaxes(skew, -1, -2)
+    factor = 1.0 / np.maximum(1.0 + cos, _TINY)
+    rot = np.eye(3) + skew + (skew @ skew) * factor[..., None, None]
+    opposite = cos < -1.0 + 1e-9
+    if np.any(opposite):  # half turn about any axis perpendicular to a
+        helper = np.where(np.abs(a[..., :1]) < 0.9, [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
+        n, _ = _unit(np.cross(a, helper))
+        half = 2.0 * n[..., :, None] * n[..., None, :] - np.eye(3)
+        rot = np.where(opposite[..., None, None], half, rot)
+    return rot
+
+
+def best_fit_rotation(local_dirs: np.ndarray, world_dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Kabsch / Wahba: rotations [T, 3, 3] taking local_dirs [T, N, 3] closest onto world_dirs, and a [T] mask
+    of the frames where the directions are collinear (the roll about them is then undetermined)."""
+    covariance = np.einsum("tni,tnj->tij", world_dirs, local_dirs)
+    u, s, vt = np.linalg.svd(covariance)
+    flip = np.sign(np.linalg.det(u @ vt))
+    u[..., :, 2] *= flip[..., None]
+    collinear = s[:, 1] < _COLLINEAR * np.maximum(s[:, 0], _TINY)
+    return u @ vt, collinear
+
+
+def _aim(parent_rot, prior_local, rest, goal, use_prior: bool) -> np.ndarray:
+    """World rotation [T, 3, 3] pointing the rest vectors [T, N, 3] (joint frame) along goal [T, N, 3] (world)."""
+    rest_dir, rest_len = _unit(rest)
+    goal_dir, goal_len = _unit(goal)
+    valid = (rest_len > _TINY) & (goal_len > _TINY)
+    if use_prior:
+        start = parent_rot @ prior_local
+    else:  # per-clip reference: from the rest direction to the mean direction of the first aim, in the parent
+        mean_local = np.einsum("tba,tb->a", parent_rot, goal_dir[:, 0])
+        reference = swing(rest_dir[:, 0].mean(axis=0), mean_local) if np.linalg.norm(mean_local) > _TINY else np.eye(3)
+        start = parent_rot @ reference
+    first = np.einsum("tab,tb->ta", start, rest_dir[:, 0])
+    world = swing(first, goal_dir[:, 0]) @ start
+    world = np.where(valid[:, :1, None], world, start)
+    if rest.shape[1] > 1:
+        weights = valid[..., None].astype(np.float64)
+        fitted, collinear = best_fit_rotation(rest_dir * weights, goal_dir * weights)
+        world = np.where(collinear[:, None, None], world, fitted)
+    return world
+
+
+def _continuous_euler(local: np.ndarray, skeleton: BvhSkeleton, prior: np.ndarray | None) -> np.ndarray:
+    """Euler degrees [T, J, 3] in each joint's channel order, continuous over time.
+
+    Each rotation has two Euler triples (a, b, c) and (a + 180, 180 - b, c + 180), each up to turns of 360;
+    frame by frame the one nearest the previous frame is kept (the first frame: nearest the prior, else 0).
+    """
+    n_frames, n_joints = local.shape[:2]
+    principal = np.empty((n_frames, n_joints, 3))
+    orders = [full_rotation_order(c) for c in skeleton.channels]
+    for order in set(orders):
+        joints = [j for j, o in enumerate(orders) if o == order]
+        principal[:, joints] = matrix_to_euler(local[:, joints], order)
+    dual = principal + np.array([180.0, 0.0, 180.0])
+    dual[..., 1] = 180.0 - principal[..., 1]
+    out = np.empty_like(principal)
+    previous = prior[0] if prior is not None else np.zeros((n_joints, 3))
+    for t in range(n_frames):
+        near_principal = previous + _wrap(principal[t] - previous)
+        near_dual = previous + _wrap(dual[t] - previous)
+        use_dual = np.abs(near_dual - previous).sum(-1) < np.abs(near_principal - previous).sum(-1)
+        previous = out[t] = np.where(use_dual[:, None], near_dual, near_principal)
+    # Joints with fewer than three rotation channels are never solved: they keep the prior's angles exactly.
+    unsolved = [j for j, ch in enumerate(skeleton.channels) if sum(c in ROTATION_CHANNELS for c in ch) < 3]
+    out[:, unsolved] = prior[:, unsolved] if prior is not None else 0.0
+    return out
+
+
+def _wrap(degrees: np.ndarray) -> np.ndarray:
+    return (degrees + 180.0) % 360.0 - 180.0
+
+
+def _fit_error(positions, targets, target_of, names) -> dict:
+    joints = sorted(target_of)
+    distance = np.linalg.norm(positions[:, joints] - targets[:, [target_of[j] for j in joints]], axis=-1)
+    return {"mean": float(distance.mean()), "max": float(distance.max()),
+            "per_joint": {names[j]: float(distance[:, i].mean()) for i, j in enumerate(joints)}}
+
+
+__all__ = ["BONE_LENGTH_MODES", "best_fit_rotation", "solve_ik", "swing"]

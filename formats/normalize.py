@@ -1,0 +1,255 @@
+"""The paper's normalization (§III-A, DESIGN.md §2) as one reversible transform.
+
+Per clip (`Normalizer.canonicalize`): joint subset -> Z-up -> resample to T frames -> subtract the root of frame 0
+-> yaw about z so that at frame 0 the left->right hip line is parallel to y and the subject faces +x.
+`ClipTransform` keeps what undoes that. Over the training split (`Normalizer.fit`): a scaling method (`NormStats`);
+"paper" = per-axis offset and ONE common scale so training values fill [0, 1]. Methods are looked up in
+`SCALINGS`, so another representation is one more entry.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+import numpy as np
+
+from .errors import FormatError
+from .motion import Motion
+
+# (left, right) hip names tried in order when a skeleton's are not given: Xia / CMU / MHAD, Bandai-Namco,
+# Plug-in-Gait / Helen Hayes markers, common lower-case variants.
+HIP_CANDIDATES = (
+    ("LeftUpLeg", "RightUpLeg"), ("UpperLeg_L", "UpperLeg_R"), ("LASI", "RASI"), ("LHip", "RHip"),
+    ("LeftHip", "RightHip"), ("L_Hip", "R_Hip"), ("hip_l", "hip_r"), ("LFWT", "RFWT"),
+)
+ROOT_CANDIDATES = ("Hips", "Pelvis", "pelvis", "hips", "Root")
+
+# Proper rotations (det +1) taking a source's up axis to +z.
+_TO_Z_UP = {
+    "z": np.eye(3),
+    "y": np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]]),  # +90 deg about x: (x, y, z) -> (x, -z, y)
+    "x": np.array([[0.0, 0, -1], [0, 1, 0], [1, 0, 0]]),  # -90 deg about y: (x, y, z) -> (-z, y, x)
+}
+
+
+def up_rotation(up_axis: str) -> np.ndarray:
+    try:
+        return _TO_Z_UP[up_axis.lower()]
+    except KeyError:
+        raise ValueError(f"unknown up axis '{up_axis}' (x, y or z)") from None
+
+
+def yaw_matrix(angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def resample(positions: np.ndarray, frames: int) -> np.ndarray:
+    """Linear interpolation in time from positions.shape[0] to `frames` frames over the same duration."""
+    n = positions.shape[0]
+    if n == frames:
+        return positions.copy()
+    if n == 1:
+        return np.repeat(positions, frames, axis=0)
+    t = np.linspace(0.0, n - 1, frames)
+    lo = np.minimum(np.floor(t).astype(np.int64), n - 2)
+    w = (t - lo).reshape(-1, *([1] * (positions.ndim - 1)))
+    return (1.0 - w) * positions[lo] + w * positions[lo + 1]
+
+
+def _strip_prefix(name: str) -> str:
+    """'Subject:LASI' -> 'LASI' (Vicon marker names carry the subject)."""
+    return name.rsplit(":", 1)[-1]
+
+
+@dataclass
+class ClipTransform:
+    """What undoes `canonicalize` for one clip: positions_source = R_up^T (R_yaw^T p + root_offset), then
+    resampled back to n_frames at fps. root_offset is in the Z-up frame, in the source's units; yaw (radians)
+    is the rotation about z that was applied."""
+
+    root_offset: np.ndarray
+    yaw: float
+    n_frames: int
+    fps: float
+    units: str
+    up_axis: str
+
+    def timing(self, frames: int | None = None, fps: float | None = None) -> tuple[int, float]:
+        """(frames, fps) of an output: the original by default; given fps keeps the duration, given frames too."""
+        duration = (self.n_frames - 1) / self.fps if self.n_frames > 1 else 0.0
+        if frames is None and fps is None:
+            return self.n_frames, self.fps
+        if frames is None:
+            return max(1, int(round(duration * fps)) + 1), float(fps)
+        if fps is None:
+            fps = (frames - 1) / duration if frames > 1 and duration > 0 else self.fps
+        return int(frames), float(fps)
+
+
+@dataclass
+class NormStats:
+    """Scaling fitted on the training split. For "paper": x_norm = (x - offset) / scale."""
+
+    method: str
+    offset: np.ndarray
+    scale: float
+    frames: int
+    extra: dict = field(default_factory=dict)
+
+    def to_dict(self) -> dict:
+        return {"method": self.method, "offset": [float(v) for v in self.offset], "scale": float(self.scale),
+                "frames": int(self.frames), **self.extra}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "NormStats":
+        known = {"method", "offset", "scale", "frames"}
+        return cls(method=str(d["method"]), offset=np.asarray(d["offset"], dtype=np.float64),
+                   scale=float(d["scale"]), frames=int(d["frames"]),
+                   extra={k: v for k, v in d.items() if k not in known})
+
+
+@dataclass(frozen=True)
+class Scaling:
+    """A normalization method over canonical clips: fit(stacked [N,T,J,3], frames) -> NormStats, apply, invert."""
+
+    fit: Callable[[np.ndarray, int], NormStats]
+    apply: Callable[[np.ndarray, NormStats], np.ndarray]
+    invert: Callable[[np.ndarray, NormStats], np.ndarray]
+
+
+def _paper_fit(stacked: np.ndarray, frames: int) -> NormStats:
+    low = stacked.reshape(-1, 3).min(axis=0).astype(np.float64)
+    high = stacked.reshape(-1, 3).max(axis=0).astype(np.float64)
+    scale = float((high - low).max())
+    return NormStats("paper", low, scale if scale > 0 else 1.0, frames)
+
+
+SCALINGS: dict[str, Scaling] = {
+    "paper": Scaling(
+        fit=_paper_fit,
+        apply=lambda x, st: ((x - st.offset) / st.scale).astype(np.float32),
+        invert=lambda x, st: np.asarray(x, np.float64) * st.scale + st.offset,
+    ),
+}
+
+
+def _scaling(method: str) -> Scaling:
+    try:
+        return SCALINGS[method]
+    except KeyError:
+        raise ValueError(f"unknown normalization '{method}' (known: {', '.join(SCALINGS)})") from None
+
+
+class Normalizer:
+    """The paper's normalization. `joints`: subset by name (None = all); `hips`: (left, right) names (None =
+    search HIP_CANDIDATES); `root`: joint whose frame-0 position becomes the origin (None = Hips/Pelvis if
+    present, else the skeleton root, else the hip midpoint); `method`: a key of SCALINGS."""
+
+    def __init__(self, frames: int = 256, joints: Sequence[str] | None = None,
+                 hips: tuple[str, str] | None = None, root: str | None = None, method: str = "paper"):
+        if frames < 2:
+            raise ValueError(f"frames must be at least 2, got {frames}")
+        self.frames = int(frames)
+        self.joints = list(joints) if joints else None
+        self.hips = tuple(hips) if hips else None
+        self.root = root
+        self.method = method
+        _scaling(method)
+
+    # ---------------------------------------------------------------- per clip
+    def select(self, motion: Motion) -> Motion:
+        """The joint subset, matched by exact name, then ignoring a 'Subject:' prefix."""
+        if self.joints is None:
+            return motion
+        names = []
+        for want in self.joints:
+            i = _index(motion.joint_names, want)
+            if i is None:
+                missing = [j for j in self.joints if _index(motion.joint_names, j) is None]
+                raise FormatError(motion.source or None,
+                                  f"joints not in this file: {', '.join(missing[:8])}"
+                                  + (f" (+{len(missing) - 8} more)" if len(missing) > 8 else ""))
+            names.append(motion.joint_names[i])
+        return motion.subset(names)
+
+    def _hip_indices(self, motion: Motion) -> tuple[int, int]:
+        pairs = [self.hips] if self.hips else list(HIP_CANDIDATES)
+        for left, right in pairs:
+            li, ri = _index(motion.joint_names, left), _index(motion.joint_names, right)
+            if li is not None and ri is not None:
+                return li, ri
+        tried = ", ".join(f"{l}/{r}" for l, r in pairs)
+        raise FormatError(motion.source or None,
+                          f"no hip joints found to set the facing direction (tried {tried}); give --hips LEFT,RIGHT")
+
+    def _root_position(self, motion: Motion, positions: np.ndarray, hips: tuple[int, int]) -> np.ndarray:
+        if self.root is not None:
+            i = _index(motion.joint_names, self.root)
+            if i is None:
+                raise FormatError(motion.source or None, f"root joint '{self.root}' is not in this file")
+            return positions[0, i]
+        for name in ROOT_CANDIDATES:
+            if (i := _index(motion.joint_names, name)) is not None:
+                return positions[0, i]
+        if len(motion.parents) and (motion.parents < 0).sum() == 1:
+            return positions[0, int(np.nonzero(motion.parents < 0)[0][0])]
+        return 0.5 * (positions[0, hips[0]] + positions[0, hips[1]])
+
+    def canonicalize(self, motion: Motion) -> tuple[np.ndarray, ClipTransform]:
+        """[T, J, 3] float32 in the canonical frame (not yet scaled) and the transform that undoes it."""
+        motion = self.select(motion)
+        if motion.n_frames < 1:
+            raise FormatError(motion.source or None, "no frames")
+        if not np.isfinite(motion.positions).all():
+            raise FormatError(motion.source or None, "positions contain NaN or infinite values (fill gaps first)")
+        if not motion.fps or not np.isfinite(motion.fps) or motion.fps <= 0:
+            raise FormatError(motion.source or None, f"frame rate {motion.fps} is not positive")
+        hips = self._hip_indices(motion)
+        p = motion.positions.astype(np.float64) @ up_rotation(motion.up_axis).T
+        p = resample(p, self.frames)
+        root = self._root_position(motion, p, hips).copy()
+        p -= root
+        across = p[0, hips[0]] - p[0, hips[1]]  # left hip - right hip; becomes +y, so the facing is +x
+        if np.hypot(across[0], across[1]) < 1e-9:
+            raise FormatError(motion.source or None, "the hips coincide in the ground plane at frame 0")
+        yaw = float(np.pi / 2 - np.arctan2(across[1], across[0]))
+        yaw = float(np.arctan2(np.sin(yaw), np.cos(yaw)))
+        p = p @ yaw_matrix(yaw).T
+        return p.astype(np.float32), ClipTransform(root, yaw, motion.n_frames, float(motion.fps), motion.units,
+                                                   motion.up_axis.lower())
+
+    # ------------------------------------------------------------ over a split
+    def fit(self, arrays: Sequence[np.ndarray] | np.ndarray) -> NormStats:
+        """Statistics of the TRAINING clips (canonical arrays) for `self.method`."""
+        stacked = np.stack(list(arrays)) if not isinstance(arrays, np.ndarray) else arrays
+        if stacked.size == 0:
+            raise ValueError("no training clips to fit the normalization on")
+        return _scaling(self.method).fit(stacked, self.frames)
+
+    @staticmethod
+    def apply(array: np.ndarray, stats: NormStats) -> np.ndarray:
+        return _scaling(stats.method).apply(array, stats)
+
+    @staticmethod
+    def invert(array: np.ndarray, stats: NormStats, transform: ClipTransform, frames: int | None = None,
+               fps: float | None = None) -> np.ndarray:
+        """Normalized [T, J, 3] -> positions in the source's units, up axis, place and heading, at the original
+        length and frame rate (or the `frames` / `fps` given; see ClipTransform.timing)."""
+        p = _scaling(stats.method).invert(array, stats)
+        p = p @ yaw_matrix(transform.yaw)  # row vectors: p R^T undone by p R
+        p = p + transform.root_offset
+        out_frames, _ = transform.timing(frames, fps)
+        p = resample(p, out_frames)
+        return (p @ up_rotation(transform.up_axis)).astype(np.float32)
+
+
+def _index(names: Sequence[str], wanted: str) -> int | None:
+    """Index of `wanted` in `names`: exact, then without a 'Subject:' prefix, then case-insensitive."""
+    if wanted in names:
+        return list(names).index(wanted)
+    bare = [_strip_prefix(n) for n in names]
+    if wanted in bare:
+        return bare.index(wanted)
+    lower = [b.lower() for b in bare]
+    return lower.index(wanted.lower()) if wanted.lower() in lower else None

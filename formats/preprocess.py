@@ -1,0 +1,343 @@
+"""Files -> Motion -> normalized clips -> Cache, reading in worker processes.
+
+Each file is read, labelled by the layout, gap-filled and canonicalized in a worker (one bad file is a skip
+reason, never the end of the batch; a worker that dies is retried alone to find the culprit). The main process
+then keeps one skeleton (the most common joint set, units and up axis), splits, fits the scaling on the train
+clips, applies it and assembles the `Cache`.
+"""
+from __future__ import annotations
+
+import functools
+import hashlib
+import multiprocessing
+import os
+from collections import Counter
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Iterable, Sequence
+
+import numpy as np
+
+from .cache import Cache
+from .errors import FormatError
+from .layouts import ClipLabels, Layout, detect_layout, make_layout
+from .normalize import ClipTransform, Normalizer, NormStats
+
+
+@dataclass
+class PreprocessOptions:
+    layout: str = "auto"
+    frames: int = 256
+    joints: Sequence[str] | None = None  # None = the layout's default subset (all for most); [] = all joints
+    hips: tuple[str, str] | None = None
+    root: str | None = None
+    source: str = "skeletal"  # MHAD: skeletal or optical
+    max_gap: int = 30  # frames; longer marker gaps make a clip a skip
+    workers: int | None = None  # None = all cores
+    seed: int = 0
+    method: str = "paper"
+    layout_options: dict = field(default_factory=dict)  # e.g. test_subjects, test_takes, pattern, manifest
+
+
+@dataclass
+class ClipResult:
+    """What a worker sends back for one file."""
+
+    path: str
+    ok: bool
+    reason: str = ""
+    array: np.ndarray | None = None
+    transform: ClipTransform | None = None
+    joint_names: list[str] | None = None
+    parents: np.ndarray | None = None
+    bvh_template: dict | None = None
+    size: int = 0
+    sha256: str = ""
+    gaps_filled: int = 0
+
+
+@dataclass
+class PreprocessResult:
+    cache: Cache
+    layout_reason: str
+    ignored: list[tuple[str, str]]  # files found in folders whose names are not part of the layout
+    gaps_filled: dict[str, int]  # source -> filled gap count, for clips that had gaps
+
+
+def motion_extensions() -> set[str]:
+    from .registry import formats
+
+    return {ext for spec in formats().values() if spec.reader is not None for ext in spec.extensions}
+
+
+def collect_paths(sources: Iterable[str | os.PathLike], stdin_lines: Iterable[str] | None = None
+                  ) -> list[tuple[Path, Path | None, bool]]:
+    """(file, root it was found under, explicitly named) for each SRC: folders recursively (motion-file
+    extensions only, hidden files skipped), files as given, '-' = one path per line from `stdin_lines`."""
+    extensions = motion_extensions()
+    found: list[tuple[Path, Path | None, bool]] = []
+    for src in sources:
+        if str(src) == "-":
+            for line in stdin_lines or []:
+                if line.strip():
+                    p = Path(line.strip())
+                    found.append((p, p.parent, True))
+            continue
+        src = Path(src)
+        if src.is_dir():
+            for p in sorted(src.rglob("*")):
+                rel = p.relative_to(src).parts
+                if p.is_file() and not any(part.startswith(".") for part in rel) \
+                        and p.suffix.lower().lstrip(".") in extensions:
+                    found.append((p, src, False))
+        elif src.exists():
+            found.append((src, src.parent, True))
+        else:
+            raise FormatError(src, "no such file or folder")
+    unique, seen = [], set()
+    for item in found:
+        key = item[0].resolve()
+        if key not in seen:
+            seen.add(key)
+            unique.append(item)
+    return unique
+
+
+def bvh_template(skeleton) -> dict:
+    """A BvhSkeleton as a JSON-able dict (names, parents, offsets, channels, end_sites)."""
+    return {"names": list(skeleton.names), "parents": [int(p) for p in skeleton.parents],
+            "offsets": np.asarray(skeleton.offsets, float).tolist(), "channels": [list(c) for c in skeleton.channels],
+            "end_sites": [None if e is None else np.asarray(e, float).tolist() for e in skeleton.end_sites]}
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def process_file(path: str, normalizer: Normalizer, max_gap: int, units: str | None) -> ClipResult:
+    """Read, gap-fill and canonicalize one file; every failure becomes a one-line reason."""
+    from . import read
+    from .gaps import GapError, fill_gaps
+
+    try:
+        motion = read(path)
+        template = bvh_template(motion.skeleton) if motion.skeleton is not None else None  # before the subset
+        motion = normalizer.select(motion)
+        gaps = 0
+        if np.isnan(motion.positions).any():
+            filled, report = fill_gaps(motion.positions, max_gap, motion.joint_names)
+            motion.positions, gaps = filled.astype(np.float32), report.total_gaps
+        if units is not None:
+            motion.units = units
+        array, transform = normalizer.canonicalize(motion)
+        return ClipResult(path, True, array=array, transform=transform, joint_names=motion.joint_names,
+                          parents=motion.parents, bvh_template=template, size=os.path.getsize(path),
+                          sha256=_sha256(Path(path)), gaps_filled=gaps)
+    except FormatError as exc:
+        return ClipResult(path, False, reason=exc.reason)
+    except GapError as exc:
+        return ClipResult(path, False, reason=f"gap too long to fill: {exc}")
+    except MemoryError:
+        return ClipResult(path, False, reason="out of memory while reading")
+    except Exception as exc:  # a reader bug on odd input must not end the batch
+        return ClipResult(path, False, reason=" ".join(f"{type(exc).__name__}: {exc}".split()))
+
+
+def process_chunk(paths: list[str], func: Callable[[str], ClipResult]) -> list[ClipResult]:
+    """Several files per task, so that small files do not pay one round trip each."""
+    return [func(p) for p in paths]
+
+
+def _run_pool(paths: list[str], workers: int, chunk: int, task: Callable,
+              on_done: Callable[[ClipResult], None]) -> list[str]:
+    """Run `task` over `paths` in chunks; returns the paths left unfinished (in order) when a worker died."""
+    if "forkserver" in multiprocessing.get_all_start_methods():
+        context = multiprocessing.get_context("forkserver")  # no fork of a threaded parent (rich's refresh thread)
+        context.set_forkserver_preload(["formats.preprocess", "formats.normalize"])
+    else:
+        context = multiprocessing.get_context("spawn")
+    unfinished = set(paths)
+    try:
+        with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+            futures = [pool.submit(task, paths[i:i + chunk]) for i in range(0, len(paths), chunk)]
+            for future in as_completed(futures):
+                for result in future.result():
+                    unfinished.discard(result.path)
+                    on_done(result)
+    except BrokenProcessPool:
+        return [p for p in paths if p in unfinished]
+    return []
+
+
+def run_isolated(paths: list[str], func: Callable[[str], ClipResult], workers: int,
+                 on_done: Callable[[ClipResult], None]) -> None:
+    """Run `func` (picklable) over every path in worker processes, calling `on_done` once per path, also for a
+    file that kills its worker process.
+
+    After a worker dies, the first unfinished chunks (the ones that were in flight: the pool hands out work in
+    order) are retried one file per process, so only the culprit fails; the rest go back to a fresh pool.
+    """
+    task = functools.partial(process_chunk, func=func)
+    workers = max(1, min(workers, len(paths)))
+    chunk = max(1, min(8, len(paths) // (4 * workers)))
+    left = list(paths)
+    while left:
+        left = _run_pool(left, workers, chunk, task, on_done)
+        suspects, left = left[: workers * chunk + 1], left[workers * chunk + 1:]
+        for p in suspects:
+            if _run_pool([p], 1, 1, task, on_done):
+                on_done(ClipResult(p, False, reason="the reader crashed (its worker process died)"))
+
+
+def derive_bones(arrays: Sequence[np.ndarray]) -> np.ndarray:
+    """Bones for markers without a hierarchy: the minimum spanning tree of the markers, weighted by how much each
+    pair's distance varies over time (markers on one rigid segment keep their distance). [B, 2] pairs."""
+    n_joints = arrays[0].shape[1]
+    if n_joints < 2:
+        return np.zeros((0, 2), np.int64)
+    spread = np.zeros((n_joints, n_joints))
+    mean = np.zeros((n_joints, n_joints))
+    for clip in arrays:  # one clip at a time: [T, J, J] distances
+        clip = np.asarray(clip, np.float64)
+        dist = np.linalg.norm(clip[:, :, None] - clip[:, None, :], axis=-1)
+        spread += dist.std(axis=0) / len(arrays)
+        mean += dist.mean(axis=0) / len(arrays)
+    weight = spread + 1e-6 * mean  # ties (perfectly rigid pairs) -> the nearer marker
+    in_tree, edges = [0], []
+    best = weight[0].copy()
+    parent = np.zeros(n_joints, np.int64)
+    best[0] = np.inf
+    for _ in range(n_joints - 1):
+        j = int(np.argmin(np.where(np.isin(np.arange(n_joints), in_tree), np.inf, best)))
+        edges.append((int(parent[j]), j))
+        in_tree.append(j)
+        closer = weight[j] < best
+        best = np.where(closer, weight[j], best)
+        parent = np.where(closer, j, parent)
+    return np.array(edges, dtype=np.int64)
+
+
+def _label_files(layout: Layout, files: list[tuple[Path, Path | None, bool]]):
+    labelled, skipped, ignored = [], [], []
+    for path, root, explicit in files:
+        labels = layout.labels(path, root)
+        if isinstance(labels, ClipLabels):
+            labelled.append((str(path), labels))
+        elif explicit:
+            skipped.append((str(path), labels))
+        else:
+            ignored.append((str(path), labels))
+    return labelled, skipped, ignored
+
+
+def _keep_one_skeleton(results: list[ClipResult]) -> tuple[list[ClipResult], list[tuple[str, str]]]:
+    """One cache = one skeleton: keep the most common (joint names, units, up axis); skip the others."""
+    def key(r):
+        return tuple(r.joint_names), r.transform.units, r.transform.up_axis
+
+    common = Counter(key(r) for r in results).most_common(1)[0][0]
+    kept, skipped = [], []
+    for r in results:
+        k = key(r)
+        if k == common:
+            kept.append(r)
+        elif k[0] != common[0]:
+            skipped.append((r.path, f"joint set differs from the other clips ({len(k[0])} joints vs "
+                                    f"{len(common[0])}; one cache holds one skeleton)"))
+        else:
+            skipped.append((r.path, f"units/up axis {k[1]}/{k[2]} differ from the other clips' {common[1]}/"
+                                    f"{common[2]} (one cache never mixes them)"))
+    return kept, skipped
+
+
+def preprocess(files: list[tuple[Path, Path | None, bool]], options: PreprocessOptions,
+               on_progress: Callable[[ClipResult], None] | None = None,
+               on_start: Callable[[int], None] | None = None) -> PreprocessResult:
+    """Build a Cache from `files` (as from `collect_paths`). Raises FormatError when no clip could be read."""
+    if not files:
+        raise FormatError(None, "no motion files found")
+    layout_opts = {"source": options.source, **options.layout_options}
+    if options.layout == "auto":
+        layout, reason = detect_layout([(p, r) for p, r, _ in files], **layout_opts)
+        reason = f"auto: {layout.name} ({reason})"
+    else:
+        layout, reason = make_layout(options.layout, **layout_opts), f"{options.layout} (given)"
+    labelled, skipped, ignored = _label_files(layout, files)
+    if not labelled:
+        why = (skipped or ignored)[0][1] if (skipped or ignored) else "no files"
+        raise FormatError(None, f"no file fits the {layout.name} layout (e.g. {why})")
+    normalizer = Normalizer(options.frames, joints=layout.joints if options.joints is None else options.joints,
+                            hips=options.hips or layout.hips, root=options.root, method=options.method)
+    workers = options.workers or os.cpu_count() or 1
+    results: dict[str, ClipResult] = {}
+
+    def done(result: ClipResult) -> None:
+        results[result.path] = result
+        if on_progress:
+            on_progress(result)
+
+    if on_start:
+        on_start(len(labelled))
+    reader = functools.partial(process_file, normalizer=normalizer, max_gap=options.max_gap, units=layout.units)
+    run_isolated([p for p, _ in labelled], reader, workers, done)
+    label_of = dict(labelled)
+    good = [results[p] for p, _ in labelled if results[p].ok]
+    skipped += [(p, results[p].reason) for p, _ in labelled if not results[p].ok]
+    if not good:
+        raise FormatError(None, f"none of the {len(labelled)} files could be read (e.g. {skipped[0][0]}: "
+                                f"{skipped[0][1]})")
+    good, mismatched = _keep_one_skeleton(good)
+    skipped += mismatched
+    labels = [label_of[r.path] for r in good]
+    split = layout.split(labels, options.seed)
+    train = [r.array for r, s in zip(good, split) if s == "train"]
+    if not train:
+        raise FormatError(None, "no clip landed in the train split (check the split options)")
+    stats: NormStats = normalizer.fit(train)
+    if layout.metres_per_unit is not None:
+        stats.extra["metres_per_unit"] = layout.metres_per_unit
+    # Inference must normalize user clips exactly like these: keep the facing / origin joints that were given.
+    if normalizer.hips:
+        stats.extra["hips"] = list(normalizer.hips)
+    if normalizer.root:
+        stats.extra["root"] = normalizer.root
+    first_train = next(r for r, s in zip(good, split) if s == "train")
+    parents = np.asarray(first_train.parents, np.int64)
+    if len(parents):
+        child = np.nonzero(parents >= 0)[0]
+        bones = np.stack([parents[child], child], axis=1) if len(child) else np.zeros((0, 2), np.int64)
+    else:
+        bones = derive_bones(train[:64])
+    class_names = sorted({lab.cls for lab in labels})
+    content_names = sorted({lab.content for lab in labels})
+    cache = Cache(
+        positions=np.stack([normalizer.apply(r.array, stats) for r in good]),
+        class_labels=np.array([class_names.index(lab.cls) for lab in labels], np.int64),
+        content_labels=np.array([content_names.index(lab.content) for lab in labels], np.int64),
+        class_names=class_names, content_names=content_names,
+        takes=[lab.take for lab in labels], split=list(split),
+        joint_names=list(first_train.joint_names), parents=parents, bones=bones,
+        norm=stats.to_dict(),
+        root_offset=np.stack([r.transform.root_offset for r in good]),
+        yaw=np.array([r.transform.yaw for r in good]),
+        n_frames=np.array([r.transform.n_frames for r in good], np.int64),
+        fps=np.array([r.transform.fps for r in good]),
+        units=first_train.transform.units, up_axis=first_train.transform.up_axis,
+        sources=[r.path for r in good], sizes=np.array([r.size for r in good], np.int64),
+        sha256=[r.sha256 for r in good], skipped=skipped, layout=layout.name,
+        bvh_template=first_train.bvh_template,
+    )
+    gaps = {r.path: r.gaps_filled for r in good if r.gaps_filled}
+    return PreprocessResult(cache, reason, ignored, gaps)
+
+
+def transforms(cache: Cache) -> list[ClipTransform]:
+    """The per-clip ClipTransforms stored in a cache (for `Normalizer.invert`)."""
+    return [ClipTransform(cache.root_offset[i], float(cache.yaw[i]), int(cache.n_frames[i]), float(cache.fps[i]),
+                          cache.units, cache.up_axis) for i in range(cache.n_clips)]

@@ -1,0 +1,249 @@
+"""`dlord preprocess`, `dlord info`, `dlord convert` on real data and on broken copies of it."""
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+import formats
+from dlord_cli.main import cli
+from formats.cache import load_cache
+
+BANDAI2 = Path("bandai_namco") / "Bandai-Namco-Research-Motiondataset-2"
+
+
+def run(*args, input=None):
+    return CliRunner().invoke(cli, [str(a) for a in args], input=input, catch_exceptions=False)
+
+
+def preprocess_json(*args, input=None):
+    result = run("preprocess", *args, "--workers", 2, "--quiet", "--json", input=input)
+    assert result.exit_code == 0, result.output
+    return json.loads(result.stdout), result
+
+
+def info_json(path):
+    result = run("info", path, "--json")
+    assert result.exit_code == 0, result.output
+    return json.loads(result.stdout)
+
+
+def test_xia_subset_gives_41_clips_of_21_joints(shared_data, tmp_path):
+    summary, _ = preprocess_json(shared_data / "xia_subset", "-o", tmp_path / "xia.h5")
+    assert summary["layout"] == "xia" and "auto" in summary["layout_reason"]
+    info = info_json(tmp_path / "xia.h5")
+    assert info["clips"] == 41 and len(info["joints"]) == 21 and info["joints"][0] == "Hips"
+    assert len(info["classes"]) == 8 and set(info["contents"]) == {"walk", "run", "jump", "punch", "kick"}
+    assert info["value_range"][0] >= 0 and info["value_range"][1] <= 1 + 1e-6
+    assert info["splits"] == {"train": 33, "test": 8} and info["schema_version"] == 1 and info["skipped"] == []
+    cache = load_cache(tmp_path / "xia.h5")
+    assert cache.bvh_template is not None and len(cache.bvh_template["names"]) == 31
+    assert cache.bones.shape == (20, 2) and cache.norm["metres_per_unit"] == pytest.approx(0.06894)
+    assert len(cache.sha256[0]) == 64 and cache.sizes.min() > 0
+    walks = [i for i in range(cache.n_clips) if cache.content_names[cache.content_labels[i]] == "walk"]
+    assert all(cache.positions[i, -1, 0, 0] > cache.positions[i, 0, 0, 0] + 0.2 for i in walks)  # walks go +x
+
+
+def test_bandai_dataset2_gives_280_clips_7_styles_10_actions(shared_data, tmp_path):
+    summary, _ = preprocess_json(shared_data / BANDAI2, "-o", tmp_path / "b.h5", "--frames", 64)
+    assert summary["layout"] == "bandai" and summary["clips"] == 280 and summary["ignored"] >= 2  # cfg/*.txt
+    info = info_json(tmp_path / "b.h5")
+    assert len(info["classes"]) == 7 and len(info["contents"]) == 10 and set(info["classes"].values()) == {40}
+    assert info["frames"] == 64 and len(info["joints"]) == 22 and 0 <= info["value_range"][0] <= info["value_range"][1] <= 1
+
+
+def test_mhad_sample_is_four_clips_of_s01_jumping(shared_data, tmp_path):
+    summary, _ = preprocess_json(shared_data / "berkeley_mhad_sample", "-o", tmp_path / "m.h5", "--layout", "mhad")
+    assert summary["clips"] == 4 and summary["classes"] == {"s01": 4}
+    assert summary["contents"] == {"jumping in place": 4} and summary["joints"] == 30
+    cache = load_cache(tmp_path / "m.h5")
+    assert cache.positions[cache.indices("train")].min() >= 0 and cache.positions.max() <= 1 + 1e-6
+    auto, _ = preprocess_json(shared_data / "berkeley_mhad_sample", "-o", tmp_path / "a.h5")
+    assert auto["layout"] == "mhad"
+
+
+def test_mhad_optical_never_mixes_with_skeletal(shared_data, tmp_path):
+    folder = shared_data / "berkeley_mhad_sample"
+    no_hips = run("preprocess", folder, "-o", tmp_path / "o.h5", "--source", "optical", "--max-gap", 3000,
+                  "--workers", 2, "--quiet")
+    assert no_hips.exit_code == 1 and "--hips" in no_hips.stderr and not (tmp_path / "o.h5").exists()
+    summary, _ = preprocess_json(folder, "-o", tmp_path / "o.h5", "--source", "optical", "--max-gap", 3000,
+                                 "--hips", "M01,M02")
+    assert summary["clips"] == 1 and summary["joints"] == 43 and summary["ignored"] >= 4  # the skeletal CSVs
+    assert sum(summary["gaps_filled"].values()) > 0  # occluded (0, 0, 0) samples were filled
+
+
+def _bvh_corpus(fixtures: Path, folder: Path) -> list[str]:
+    """Two good Xia BVH fixtures plus broken copies, all with Xia names; returns the bad names."""
+    folder.mkdir()
+    good = (fixtures / "bvh" / "angry_18_000.bvh").read_bytes()
+    shutil.copy(fixtures / "bvh" / "angry_18_000.bvh", folder / "angry_18_000.bvh")
+    shutil.copy(fixtures / "bvh" / "neutral_18_000.bvh", folder / "neutral_18_000.bvh")
+    lines = good.split(b"\n")
+    first = next(k for k, line in enumerate(lines) if line.startswith(b"Frame Time")) + 1
+    nan, narrow = list(lines), list(lines)
+    nan[first + 2] = b" ".join([b"nan"] + nan[first + 2].split()[1:])
+    narrow[first + 1] = b" ".join(narrow[first + 1].split()[:-1])
+    bad = {"old_18_000.bvh": good[: len(good) // 2], "proud_18_000.bvh": b"",
+           "sexy_18_000.bvh": bytes(np.random.default_rng(0).integers(0, 256, 4000, dtype=np.uint8)),
+           "angry_22_000.bvh": b"\n".join(nan), "proud_22_000.bvh": b"\n".join(narrow),
+           "sexy_22_000.bvh": good.replace(b"LeftLeg", b"Left\xffLeg", 1)}
+    for name, data in bad.items():
+        (folder / name).write_bytes(data)
+    return list(bad)
+
+
+def test_bad_bvh_corpus_is_skipped_with_a_reason_each(fixtures, tmp_path):
+    bad = _bvh_corpus(fixtures, tmp_path / "in")
+    summary, result = preprocess_json(tmp_path / "in", "-o", tmp_path / "c.h5")
+    assert summary["clips"] == 2 and len(summary["skipped"]) == len(bad)
+    lines = [line for line in result.stderr.splitlines() if line.startswith("dlord: skipped")]
+    assert sorted(Path(line.split()[2].rstrip(":")).name for line in lines) == sorted(bad)
+    assert all(len(line.split(": ", 2)[-1]) > 5 for line in lines) and "Traceback" not in result.stderr
+    assert {Path(p).name for p, _ in load_cache(tmp_path / "c.h5").skipped} == set(bad)
+    strict = run("preprocess", tmp_path / "in", "-o", tmp_path / "s.h5", "--workers", 2, "--quiet", "--strict")
+    assert strict.exit_code != 0 and not (tmp_path / "s.h5").exists() and "--strict" in strict.stderr
+
+
+def test_bad_marker_corpus_in_the_rris_layout(shared_data, tmp_path):
+    root = tmp_path / "rris"
+    for subject in ("S01", "S02"):
+        (root / subject).mkdir(parents=True)
+        for task in ("walk_01", "jump_01"):
+            shutil.copy(shared_data / "synthetic_rris" / subject / f"{task}.c3d", root / subject / f"{task}.c3d")
+    c3d = (shared_data / "synthetic_rris" / "S01" / "run_01.c3d").read_bytes()
+    csv_text = (shared_data / "berkeley_mhad_sample" / "skl_s01_a01_r01_pos.csv").read_bytes()
+    csv_lines = csv_text.split(b"\n")[:200]
+    bad = {"S01/run_02.c3d": c3d[: len(c3d) // 3], "S01/run_03.c3d": b"",
+           "S02/run_02.c3d": bytes(np.random.default_rng(1).integers(0, 256, 3000, dtype=np.uint8)),
+           "S02/kick_01.csv": b"\n".join(csv_lines[:50] + [b"1.0, 2.0"] + csv_lines[51:]),
+           "S02/kick_02.csv": b"\n".join(csv_lines).replace(b"Hips", b"Hi\xffps", 1),
+           "S02/kick_03.csv": b"\n".join([csv_lines[0]] + [b", ".join([b"nan"] * (len(csv_lines[0].split(b",")))) ]
+                                         * 100)}
+    for name, data in bad.items():
+        (root / name).write_bytes(data)
+    holes = formats.read(shared_data / "synthetic_rris" / "S02" / "run_01.c3d")
+    holes.positions[10:13, 5] = np.nan  # a 3-frame gap: filled
+    formats.write(holes, root / "S02" / "run_01.c3d")
+    holes.positions[20:80, 7] = np.nan  # a 60-frame gap: longer than --max-gap 30
+    formats.write(holes, root / "S02" / "run_04.c3d")
+    bad["S02/run_04.c3d"] = b""
+    result = run("preprocess", root, "-o", tmp_path / "r.h5", "--layout", "rris", "--workers", 2, "--quiet", "--json")
+    assert result.exit_code == 0, result.output
+    summary = json.loads(result.stdout)
+    assert summary["clips"] == 5 and summary["classes"] == {"S01": 2, "S02": 3}
+    assert summary["gaps_filled"] == {str(root / "S02" / "run_01.c3d"): 1}
+    skipped = {Path(item["path"]).relative_to(root).as_posix(): item["reason"] for item in summary["skipped"]}
+    assert set(skipped) == set(bad) and all(skipped.values()) and "gap" in skipped["S02/run_04.c3d"]
+    cache = load_cache(tmp_path / "r.h5")
+    assert cache.units == "mm" and len(cache.joint_names) == 31 and set(cache.split) <= {"train", "val", "test"}
+    assert len({cache.split[i] for i in range(5) if cache.class_names[cache.class_labels[i]] == "S01"}) == 1
+    names = cache.joint_names
+    bones = {(names[a], names[b]) for a, b in cache.bones}  # derived from rigid marker pairs
+    assert len(cache.bones) == 30 and (("LeftUpLeg", "LeftLeg") in bones or ("LeftLeg", "LeftUpLeg") in bones)
+
+
+def test_folder_layouts_and_stdin_lists(fixtures, tmp_path):
+    tree = tmp_path / "tree"
+    for who, name in (("ann", "angry_18_000.bvh"), ("bob", "neutral_18_000.bvh")):
+        (tree / who / "punch").mkdir(parents=True)
+        shutil.copy(fixtures / "bvh" / name, tree / who / "punch" / f"{who}-punch-1.bvh")
+    summary, _ = preprocess_json(tree, "-o", tmp_path / "d.h5", "--layout", "folder")
+    assert summary["classes"] == {"ann": 1, "bob": 1} and summary["contents"] == {"punch": 2}
+    summary, _ = preprocess_json(tree, "-o", tmp_path / "r.h5", "--layout", "folder",
+                                 "--pattern", r"(?P<content>[a-z]+)-(?P<take>\d)\.bvh$(?P<class>)")
+    assert summary["contents"] == {"punch": 2}
+    manifest = tmp_path / "labels.csv"
+    manifest.write_text("path,class,content,take,split\ntree/ann/punch/ann-punch-1.bvh,angry,punch,1,train\n"
+                        "tree/bob/punch/bob-punch-1.bvh,neutral,punch,1,test\n")
+    summary, _ = preprocess_json(tree, "-o", tmp_path / "m.h5", "--layout", "folder", "--manifest", manifest)
+    assert summary["classes"] == {"angry": 1, "neutral": 1} and summary["splits"] == {"train": 1, "test": 1}
+    listing = "\n".join(str(p) for p in sorted(tree.rglob("*.bvh"))) + "\n"
+    unfit = run("preprocess", "-", "-o", tmp_path / "u.h5", "--layout", "xia", "--quiet", input=listing)
+    assert unfit.exit_code == 1 and "no file fits the xia layout" in unfit.stderr
+    xia_names = tmp_path / "xia"
+    xia_names.mkdir()
+    for src in sorted(tree.rglob("*.bvh")):
+        shutil.copy(src, xia_names / ("angry_18_000.bvh" if "ann" in src.name else "neutral_18_000.bvh"))
+    summary, _ = preprocess_json("-", "-o", tmp_path / "s.h5", "--frames", 32,
+                                 input="\n".join(str(p) for p in sorted(xia_names.iterdir())))
+    assert summary["layout"] == "xia" and summary["clips"] == 2 and summary["frames"] == 32
+
+
+def test_skeleton_mismatch_is_skipped(fixtures, tmp_path):
+    tree = tmp_path / "mixed"
+    for who, name in (("ann", "angry_18_000.bvh"), ("bob", "neutral_18_000.bvh"),
+                      ("cat", "dataset-2_raise-up-both-hands_active_001.bvh")):
+        (tree / who / "act").mkdir(parents=True)
+        shutil.copy(fixtures / "bvh" / name, tree / who / "act" / name)
+    summary, _ = preprocess_json(tree, "-o", tmp_path / "x.h5", "--layout", "folder")
+    assert summary["clips"] == 2 and len(summary["skipped"]) == 1
+    assert "joint set differs" in summary["skipped"][0]["reason"] and "dataset-2" in summary["skipped"][0]["path"]
+
+
+def test_user_mistakes_are_one_line_errors(tmp_path):
+    missing = run("preprocess", tmp_path / "nowhere", "-o", tmp_path / "x.h5")
+    assert missing.exit_code == 1 and missing.stderr.startswith("dlord: error:") and "Traceback" not in missing.output
+    (tmp_path / "empty").mkdir()
+    none = run("preprocess", tmp_path / "empty", "-o", tmp_path / "x.h5", "--quiet")
+    assert none.exit_code == 1 and "no motion files" in none.stderr and not (tmp_path / "x.h5").exists()
+    junk = tmp_path / "junk.h5"
+    junk.write_text("not hdf5")
+    bad = run("info", junk)
+    assert bad.exit_code == 1 and "junk.h5" in bad.stderr
+
+
+def test_convert_bvh_to_csv_and_back_and_refusals(fixtures, tmp_path):
+    src = fixtures / "bvh" / "angry_18_000.bvh"
+    out = run("convert", src, "-o", tmp_path / "a.csv")
+    assert out.exit_code == 0 and out.stdout.strip() == str(tmp_path / "a.csv")
+    original, again = formats.read(src), formats.read(tmp_path / "a.csv")
+    assert again.joint_names == original.joint_names
+    assert np.allclose(again.positions, original.positions, atol=1e-3 * np.ptp(original.positions))
+    assert again.fps == pytest.approx(original.fps, rel=1e-3)
+    refused = run("convert", tmp_path / "a.csv", "-o", tmp_path / "a.bvh")
+    assert refused.exit_code == 1 and "inverse kinematics" in refused.stderr and not (tmp_path / "a.bvh").exists()
+    streamed = run("convert", src, "-o", "-")
+    assert streamed.exit_code == 0 and streamed.stdout.count("\n") > original.n_frames
+    (tmp_path / "bad.bvh").write_text("HIERARCHY\nROOT")
+    batch = run("convert", "-", "--to", "npz", "--out-dir", tmp_path / "npz",
+                input=f"{src}\n{fixtures / 'bvh' / 'neutral_18_000.bvh'}\n{tmp_path / 'bad.bvh'}\n")
+    assert batch.exit_code == 1 and "bad.bvh" in batch.stderr
+    assert batch.stdout.split() == [str(tmp_path / "npz" / "angry_18_000.npz"),
+                                    str(tmp_path / "npz" / "neutral_18_000.npz")]
+    assert np.allclose(formats.read(tmp_path / "npz" / "angry_18_000.npz").positions, original.positions)
+
+
+def test_info_on_a_motion_file(fixtures):
+    info = info_json(fixtures / "bvh" / "angry_18_000.bvh")
+    motion = formats.read(fixtures / "bvh" / "angry_18_000.bvh")
+    assert info["kind"] == "motion" and info["frames"] == motion.n_frames and len(info["joints"]) == 31
+    assert info["duration"] == pytest.approx(motion.duration) and info["fps"] == pytest.approx(120, rel=1e-3)
+
+
+def die_on_poison(path: str):
+    """A reader stand-in that kills its own process for one file (as a segfaulting C extension would)."""
+    import os
+    import signal
+
+    from formats.preprocess import ClipResult
+
+    if "poison" in path:
+        os.kill(os.getpid(), signal.SIGKILL)
+    return ClipResult(path, True)
+
+
+def test_a_file_that_kills_its_worker_fails_alone():
+    from formats.preprocess import run_isolated
+
+    paths = [f"clip{i:02d}.bvh" for i in range(20)]
+    paths[7] = "poison.bvh"
+    results = {}
+    run_isolated(paths, die_on_poison, 2, lambda r: results.setdefault(r.path, r))
+    assert set(results) == set(paths)
+    assert not results["poison.bvh"].ok and "crashed" in results["poison.bvh"].reason
+    assert all(results[p].ok for p in paths if p != "poison.bvh")

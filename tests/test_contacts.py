@@ -1,0 +1,170 @@
+"""formats.contacts: foot contacts on real walks, skate measurement and foot locking."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import formats
+from formats.contacts import (contact_locks, detect_contacts, fix_foot_skate, runs, skate_per_contact_frame,
+                              two_bone_ik)
+
+XIA_FEET = ["LeftFoot", "LeftToeBase", "RightFoot", "RightToeBase"]
+BANDAI_FEET = ["Foot_L", "Toes_L", "Foot_R", "Toes_R"]
+XIA_METRES_PER_UNIT = 0.056  # the CMU skeleton's unit (1/0.45 inch), what Aberman's Xia retarget uses
+WALKS = [("xia_subset/neutral_01_000.bvh", XIA_FEET, XIA_METRES_PER_UNIT),
+         ("xia_subset/old_01_000.bvh", XIA_FEET, XIA_METRES_PER_UNIT),
+         ("bandai_namco/Bandai-Namco-Research-Motiondataset-2/data/dataset-2_walk_normal_001.bvh", BANDAI_FEET, 0.01),
+         ("bandai_namco/Bandai-Namco-Research-Motiondataset-2/data/dataset-2_walk_active_002.bvh", BANDAI_FEET, 0.01)]
+
+
+def load_walk(shared_data, relative, feet):
+    motion = formats.read(shared_data / relative)
+    return motion, [motion.joint_names.index(n) for n in feet]
+
+
+def slide_feet(positions, parents, feet, contacts, speed_per_frame):
+    """The clip with each ankle sliding along +x while on the ground (legs keep their lengths)."""
+    out = positions.copy()
+    for k in (0, 2):
+        ankle, toe = feet[k], feet[k + 1]
+        knee, hip = parents[ankle], parents[parents[ankle]]
+        down = contacts[:, k] | contacts[:, k + 1]
+        drift = np.zeros(len(positions))
+        for t in range(1, len(positions)):  # grows during a contact, relaxes after it
+            drift[t] = drift[t - 1] + speed_per_frame if down[t] else 0.8 * drift[t - 1]
+        target = positions[:, ankle] + drift[:, None] * np.array([1.0, 0.0, 0.0])
+        thigh = np.linalg.norm(positions[:, knee] - positions[:, hip], axis=-1)
+        shin = np.linalg.norm(positions[:, ankle] - positions[:, knee], axis=-1)
+        knee_new, ankle_new = two_bone_ik(positions[:, hip], positions[:, knee], target, thigh, shin)
+        out[:, knee] = knee_new
+        out[:, [ankle, toe]] += (ankle_new - positions[:, ankle])[:, None]
+    return out
+
+
+@pytest.mark.parametrize("walk", WALKS, ids=["xia_neutral", "xia_old", "bandai_normal", "bandai_active"])
+def test_walks_have_alternating_contacts_with_a_walking_duty_factor(shared_data, walk):
+    relative, feet, metres = walk
+    motion, index = load_walk(shared_data, relative, feet)
+    contacts = detect_contacts(motion.positions, index, motion.fps, up_axis="y", metres_per_unit=metres)
+    left, right = contacts[:, 0] | contacts[:, 1], contacts[:, 2] | contacts[:, 3]
+    for foot in (left, right):
+        assert 0.35 < foot.mean() < 0.8  # walking: each foot on the ground a bit over half the time
+    assert (~left & ~right).mean() < 0.05  # walking has (almost) no flight phase
+    assert (left & right).mean() < 0.35  # ... and only short double support
+    # Steps alternate: between two left foot-strikes there is a right one (stances open at frame 0 are no strike).
+    starts = sorted([(s, "L") for s, _ in runs(left) if s > 0] + [(s, "R") for s, _ in runs(right) if s > 0])
+    sides = [side for _, side in starts]
+    assert len(sides) >= 3
+    assert all(a != b for a, b in zip(sides, sides[1:]))
+
+
+@pytest.mark.parametrize("walk", WALKS[::2], ids=["xia_neutral", "bandai_normal"])
+def test_fixing_synthetic_sliding_removes_it_and_keeps_the_legs(shared_data, walk):
+    relative, feet, metres = walk
+    motion, index = load_walk(shared_data, relative, feet)
+    positions = motion.positions.astype(np.float64)
+    truth = detect_contacts(positions, index, motion.fps, up_axis="y", metres_per_unit=metres)
+    sliding = slide_feet(positions, motion.parents, index, truth, 0.3 / metres / motion.fps)  # 0.3 m/s
+    contacts = detect_contacts(sliding, index, motion.fps, up_axis="y", metres_per_unit=metres)
+    fixed = fix_foot_skate(sliding, contacts, index, motion.parents)
+    before = skate_per_contact_frame(sliding, contacts, index, up_axis="y")
+    after = skate_per_contact_frame(fixed, contacts, index, up_axis="y")
+    assert before * metres * motion.fps > 0.2  # the slide is there ...
+    assert after < before / 20  # ... and mostly gone
+    legs = set()
+    for k in (0, 2):
+        ankle, toe = index[k], index[k + 1]
+        knee, hip = motion.parents[ankle], motion.parents[motion.parents[ankle]]
+        legs |= {knee, ankle, toe}
+        for a, b in ((hip, knee), (knee, ankle), (ankle, toe)):
+            original = np.linalg.norm(positions[:, a] - positions[:, b], axis=-1)
+            now = np.linalg.norm(fixed[:, a] - fixed[:, b], axis=-1)
+            assert np.abs(now / original - 1).max() < 0.01
+    body = [j for j in range(motion.n_joints) if j not in legs]
+    np.testing.assert_array_equal(fixed[:, body], sliding[:, body])  # the rest of the body is unchanged
+    # Locking does not make the feet jump: the fastest foot frame is not much faster than before.
+    speed = lambda p: np.linalg.norm(np.diff(p[:, index], axis=0), axis=-1).max()  # noqa: E731
+    assert speed(fixed) < 1.5 * speed(sliding)
+
+
+def test_units_scale_the_thresholds():
+    rng = np.random.default_rng(0)
+    fps = 30.0
+    t = np.arange(90)
+    foot = np.zeros((90, 1, 3))
+    foot[:, 0, 0] = np.where(t < 30, 0.0, np.where(t < 60, (t - 30) * 0.05, 1.5))  # stand, swing 1.5 m/s, stand
+    foot[:, 0, 2] = np.where((t >= 30) & (t < 60), 0.2, 0.0) + rng.normal(0, 0.002, 90)  # lifted while moving
+    in_metres = detect_contacts(foot, [0], fps)
+    in_cm = detect_contacts(foot * 100, [0], fps, metres_per_unit=0.01)
+    np.testing.assert_array_equal(in_metres, in_cm)
+    assert in_metres[:29].all() and in_metres[61:].all() and not in_metres[31:59].any()
+    # Lifted but still (a held knee raise) is not a contact; on the floor and moving fast is not either.
+    assert not detect_contacts(foot, [0], fps, height_thresh=0.01)[31:59].any()
+    y_up = foot[..., [0, 2, 1]]
+    np.testing.assert_array_equal(detect_contacts(y_up, [0], fps, up_axis="y"), in_metres)
+
+
+def test_short_gaps_and_blips_are_removed():
+    foot = np.zeros((60, 1, 3))
+    foot[:, 0, 2] = 1.0
+    foot[10:30, 0, 2] = 0.0
+    foot[20, 0, 2] = 1.0  # one-frame glitch inside a stance
+    foot[45, 0, 2] = 0.0  # one-frame dip during a swing
+    foot[0, 0, 2] = 0.0
+    contacts = detect_contacts(foot, [0], fps=60.0, velocity_thresh=1e9)[:, 0]
+    assert contacts[10:30].all()
+    assert not contacts[40:50].any()
+    assert contacts[0]  # a run at the clip's edge is kept, however short
+
+
+def test_skate_per_contact_frame_measures_horizontal_slide_only():
+    t = np.arange(20.0)
+    foot = np.zeros((20, 2, 3))
+    foot[:, 0, 0] = 0.03 * t  # slides 0.03 per frame in x
+    foot[:, 0, 2] = 0.5 * np.sin(t)  # vertical motion is not skate
+    foot[:, 1, 1] = 5.0 * t  # the other joint moves fast but is never in contact
+    contacts = np.zeros((20, 2), bool)
+    contacts[5:15, 0] = True
+    assert skate_per_contact_frame(foot, contacts, [0, 1]) == pytest.approx(0.03)
+    assert skate_per_contact_frame(foot, np.zeros((20, 2), bool), [0, 1]) == 0.0
+
+
+def test_two_bone_ik_keeps_lengths_reaches_and_keeps_the_bend_plane():
+    rng = np.random.default_rng(2)
+    hip = rng.normal(size=(100, 3))
+    knee = hip + rng.normal(size=(100, 3))
+    thigh = np.linalg.norm(knee - hip, axis=-1)
+    shin = thigh * rng.uniform(0.8, 1.2, 100)
+    target = hip + rng.normal(size=(100, 3)) * 0.5
+    new_knee, new_ankle = two_bone_ik(hip, knee, target, thigh, shin)
+    np.testing.assert_allclose(np.linalg.norm(new_knee - hip, axis=-1), thigh, rtol=1e-9)
+    np.testing.assert_allclose(np.linalg.norm(new_ankle - new_knee, axis=-1), shin, rtol=1e-9)
+    reachable = (np.linalg.norm(target - hip, axis=-1) < 0.999 * (thigh + shin)) & (
+        np.linalg.norm(target - hip, axis=-1) > 1.001 * np.abs(thigh - shin))
+    np.testing.assert_allclose(new_ankle[reachable], target[reachable], atol=1e-9)
+    plane_normal = np.cross(target - hip, knee - hip)
+    np.testing.assert_allclose(np.sum(plane_normal * (new_knee - hip), axis=-1), 0.0, atol=1e-9)
+    assert (np.sum(np.cross(target - hip, new_knee - hip) * plane_normal, axis=-1) > 0).all()  # same side
+
+
+def test_locks_blend_in_and_out():
+    foot = np.zeros((30, 3))
+    foot[:, 0] = np.arange(30.0)
+    contact = np.zeros(30, bool)
+    contact[10:20] = True
+    lock, weight = contact_locks(foot, contact, blend_frames=3)
+    np.testing.assert_allclose(lock[10:20, 0], 14.5)
+    np.testing.assert_allclose(weight[6:24], [0, .25, .5, .75, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, .75, .5, .25, 0])
+    assert (weight[:6] == 0).all() and (weight[24:] == 0).all()
+
+
+def test_bad_arguments_are_refused():
+    positions = np.zeros((10, 3, 3))
+    with pytest.raises(ValueError, match="foot indices"):
+        detect_contacts(positions, [5], 30.0)
+    with pytest.raises(ValueError, match="up axis"):
+        detect_contacts(positions, [0], 30.0, up_axis="w")
+    with pytest.raises(ValueError, match="contacts must be"):
+        fix_foot_skate(positions, np.zeros((9, 1), bool), [2], [-1, 0, 1])
+    with pytest.raises(ValueError, match="knee"):
+        fix_foot_skate(positions, np.zeros((10, 1), bool), [1], [-1, 0, 1])

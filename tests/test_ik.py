@@ -1,0 +1,188 @@
+"""formats.ik: fitting real BVH skeletons to joint positions (Xia / CMU ZYX, Bandai-Namco ZXY with 6 channels)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import formats
+from formats.bvh import local_rotation_matrices
+from formats.ik import best_fit_rotation, solve_ik, swing
+from formats.skeleton import euler_to_matrix, matrix_to_euler
+
+BVH_FIXTURES = Path(__file__).resolve().parent / "fixtures" / "bvh"
+XIA_CLIP = BVH_FIXTURES / "neutral_18_000.bvh"  # CMU 31 joints, ZYX, 120 fps
+BANDAI_CLIP = BVH_FIXTURES / "dataset-2_raise-up-both-hands_active_001.bvh"  # 22 joints, 6 channels each, ZXY
+XIA_21 = ["Hips", "LeftUpLeg", "LeftLeg", "LeftFoot", "LeftToeBase", "RightUpLeg", "RightLeg", "RightFoot",
+          "RightToeBase", "Spine", "Spine1", "Neck1", "Head", "LeftArm", "LeftForeArm", "LeftHand", "LeftHandIndex1",
+          "RightArm", "RightForeArm", "RightHand", "RightHandIndex1"]
+
+
+def clip_and_targets(path: Path):
+    motion = formats.read(path)
+    names = XIA_21 if "LThumb" in motion.joint_names else motion.joint_names[1:]  # Bandai: all but joint_Root
+    return motion, names, motion.subset(names).positions.astype(np.float64)
+
+
+def relative_error(result, motion) -> float:
+    return result.meta["ik_error"]["max"] / motion.meta["height"]
+
+
+def geodesic_steps(skeleton, rotations) -> np.ndarray:
+    """Degrees each joint's local rotation turns from one frame to the next, [T-1, J]."""
+    mats = local_rotation_matrices(skeleton, rotations)
+    cos = (np.einsum("tjab,tjab->tj", mats[1:], mats[:-1]) - 1.0) / 2.0
+    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
+def test_swing_and_best_fit_rotation_recover_known_rotations():
+    rng = np.random.default_rng(0)
+    truth = euler_to_matrix(rng.uniform(-180, 180, (50, 3)), "ZXY")
+    local = rng.normal(size=(50, 3, 3))
+    world = np.einsum("tab,tnb->tna", truth, local)
+    fitted, collinear = best_fit_rotation(local, world)
+    np.testing.assert_allclose(fitted, truth, atol=1e-9)
+    assert not collinear.any()
+    a, b = rng.normal(size=(50, 3)), rng.normal(size=(50, 3))
+    b[0] = -a[0]  # the half-turn case
+    rot = swing(a, b)
+    turned = np.einsum("tab,tb->ta", rot, a / np.linalg.norm(a, axis=1, keepdims=True))
+    np.testing.assert_allclose(turned, b / np.linalg.norm(b, axis=1, keepdims=True), atol=1e-9)
+    np.testing.assert_allclose(np.linalg.det(rot), 1.0, atol=1e-9)
+    # Minimal (no twist about a): the rotation turns about a x b, which it leaves in place.
+    normal = np.cross(a[1:], b[1:])
+    np.testing.assert_allclose(np.einsum("tab,tb->ta", rot[1:], normal), normal, atol=1e-9)
+
+
+@pytest.mark.parametrize("path", [XIA_CLIP, BANDAI_CLIP], ids=["xia_zyx", "bandai_zxy"])
+def test_own_rotations_as_prior_reproduce_the_clip(path):
+    motion, names, targets = clip_and_targets(path)
+    result = solve_ik(targets, names, motion.skeleton, motion.rotations, fps=motion.fps)
+    assert relative_error(result, motion) < 1e-6  # float32 targets: float error only
+    np.testing.assert_allclose(result.positions, motion.positions, atol=1e-6 * motion.meta["height"])
+    # The prior's twist is kept: every local rotation (targeted, intermediate and untouched joints) is the clip's.
+    np.testing.assert_allclose(local_rotation_matrices(result.skeleton, result.rotations),
+                               local_rotation_matrices(motion.skeleton, motion.rotations), atol=1e-4)
+    assert set(result.meta["ik_error"]["per_joint"]) == set(names)
+    assert result.meta["bone_length_mismatch"]["max"] < 1e-5 * motion.meta["height"]
+
+
+@pytest.mark.parametrize("path", [XIA_CLIP, BANDAI_CLIP], ids=["xia_zyx", "bandai_zxy"])
+def test_without_prior_targets_are_still_reached(path):
+    motion, names, targets = clip_and_targets(path)
+    result = solve_ik(targets, names, motion.skeleton, fps=motion.fps)
+    assert relative_error(result, motion) < 1e-4  # the brief asks < 1 % of height; intermediates make it exact
+    assert result.positions.shape == motion.positions.shape  # FK of all J joints, untargeted ones included
+    assert result.joint_names == motion.skeleton.names
+    # Joints with no targeted descendant keep the identity (CMU thumbs and finger tips; Bandai leaves).
+    xia = "LThumb" in motion.joint_names
+    leaves = ["LThumb", "RThumb", "LeftHandIndex1", "Head"] if xia else ["Head", "Hand_L", "Toes_R"]
+    for name in leaves:
+        np.testing.assert_allclose(result.rotations[:, motion.skeleton.names.index(name)], 0.0, atol=1e-9)
+
+
+def test_untargeted_intermediate_joints_keep_the_prior_and_correct_the_rest():
+    """CMU: LHipJoint, LowerBack, Neck, LeftShoulder sit at zero offset between targeted joints. With a prior
+    that is wrong for them, the targeted descendants must still land, and thumbs keep the prior exactly."""
+    motion, names, targets = clip_and_targets(XIA_CLIP)
+    prior = motion.rotations.copy()
+    names_all = motion.skeleton.names
+    for name in ("LHipJoint", "LowerBack", "Neck", "LeftShoulder", "LThumb"):
+        prior[:, names_all.index(name)] += np.array([25.0, -15.0, 10.0])
+    result = solve_ik(targets, names, motion.skeleton, prior)
+    assert relative_error(result, motion) < 1e-5
+    thumb = names_all.index("LThumb")
+    np.testing.assert_allclose(result.rotations[:, thumb], prior[:, thumb], atol=1e-9)
+
+
+@pytest.mark.parametrize("path", [XIA_CLIP, BANDAI_CLIP], ids=["xia_zyx", "bandai_zxy"])
+def test_written_bvh_reads_back_to_the_same_positions(path, tmp_path):
+    motion, names, targets = clip_and_targets(path)
+    result = solve_ik(targets, names, motion.skeleton, fps=motion.fps, units=motion.units)
+    out = tmp_path / "fitted.bvh"
+    formats.write(result, out)
+    back = formats.read(out)
+    assert back.skeleton.channels == motion.skeleton.channels  # each joint keeps its own channel order
+    np.testing.assert_allclose(back.positions, result.positions, atol=1e-4 * motion.meta["height"])
+    np.testing.assert_allclose(back.subset(names).positions, targets, atol=1e-4 * motion.meta["height"])
+
+
+def test_euler_angles_are_continuous_through_full_turns():
+    """The Xia root spun twice about the vertical: principal Euler angles wrap, the solved ones must not."""
+    motion, names, targets = clip_and_targets(XIA_CLIP)
+    angle = np.linspace(0.0, 4.0 * np.pi, len(targets))
+    spin = euler_to_matrix(np.stack([np.zeros_like(angle), np.degrees(angle), np.zeros_like(angle)], 1), "XYZ")
+    root = targets[:, :1]
+    spun = root + np.einsum("tab,tjb->tja", spin, targets - root)
+    result = solve_ik(spun, names, motion.skeleton)
+    assert relative_error(result, motion) < 1e-5
+    principal = matrix_to_euler(local_rotation_matrices(result.skeleton, result.rotations)[:, 0], "ZYX")
+    assert np.abs(np.diff(principal, axis=0)).max() > 300  # the raw conversion does wrap here ...
+    assert np.abs(np.diff(result.rotations, axis=0)).max() < 120  # ... the written angles do not
+
+
+@pytest.mark.parametrize("path", [XIA_CLIP, BANDAI_CLIP], ids=["xia_zyx", "bandai_zxy"])
+def test_noisy_targets_with_wrong_bone_lengths_give_smooth_finite_angles(path):
+    motion, names, targets = clip_and_targets(path)
+    rng = np.random.default_rng(1)
+    parents = motion.subset(names).parents
+    stretched = targets.copy()
+    scale = 1.0 + rng.uniform(-0.03, 0.03, len(names))  # every bone up to 3 % too long or short
+    for j, p in enumerate(parents):
+        if p >= 0:
+            stretched[:, j] = stretched[:, p] + scale[j] * (targets[:, j] - targets[:, p])
+    kernel = np.ones(9) / 9.0  # slow wobble (what a generator's error looks like) plus a little jitter
+    wobble = np.apply_along_axis(np.convolve, 0, rng.normal(size=stretched.shape), kernel, mode="same")
+    height = motion.meta["height"]
+    noisy = stretched + 0.01 * height * wobble + 0.0005 * height * rng.normal(size=stretched.shape)
+    clean = solve_ik(targets, names, motion.skeleton)
+    result = solve_ik(noisy, names, motion.skeleton)
+    assert np.isfinite(result.rotations).all() and np.isfinite(result.positions).all()
+    assert result.meta["ik_error"]["mean"] < 0.01 * height
+    assert result.meta["bone_length_mismatch"]["max"] > 0.0
+    assert np.abs(np.diff(result.rotations, axis=0)).max() < 180  # no wrap-around jumps
+    extra = geodesic_steps(result.skeleton, result.rotations) - geodesic_steps(clean.skeleton, clean.rotations)
+    assert np.percentile(extra, 99) < 20.0  # degrees per frame beyond the clean motion's own
+
+
+@pytest.mark.parametrize("path", [XIA_CLIP, BANDAI_CLIP], ids=["xia_zyx", "bandai_zxy"])
+def test_bone_lengths_from_the_targets_rebuild_a_scaled_body(path):
+    motion, names, targets = clip_and_targets(path)
+    offsets = motion.skeleton.offsets.copy()
+    root = targets[:, :1]
+    bigger = root + 1.1 * (targets - root)
+    as_skeleton = solve_ik(bigger, names, motion.skeleton)
+    as_targets = solve_ik(bigger, names, motion.skeleton, bone_lengths="targets")
+    height = motion.meta["height"]
+    assert as_skeleton.meta["ik_error"]["mean"] > 0.005 * height  # the file's body cannot reach 1.1x targets
+    assert as_targets.meta["ik_error"]["max"] < 1e-5 * height
+    mismatch = as_skeleton.meta["bone_length_mismatch"]["per_bone"]
+    assert len(mismatch) == len(names) - 1
+    # Each bone between targeted joints is 1.1x the file's (free joints such as Bandai's Hips keep theirs).
+    sub_parents = motion.subset(names).parents
+    index = [motion.skeleton.names.index(n) for n in names]
+    for j, p in enumerate(sub_parents):
+        if p < 0:
+            continue
+        old = np.linalg.norm(motion.positions[0, index[j]] - motion.positions[0, index[p]])
+        new = np.linalg.norm(as_targets.positions[0, index[j]] - as_targets.positions[0, index[p]])
+        assert new == pytest.approx(1.1 * old, rel=1e-4)
+        assert mismatch[f"{names[p]}->{names[j]}"] == pytest.approx(-0.1 * old, abs=1e-4 * height)
+    np.testing.assert_array_equal(motion.skeleton.offsets, offsets)  # the input skeleton is not touched
+
+
+def test_bad_arguments_are_refused_with_a_reason():
+    motion, names, targets = clip_and_targets(XIA_CLIP)
+    with pytest.raises(ValueError, match="not in the skeleton"):
+        solve_ik(targets, names[:-1] + ["Tail"], motion.skeleton)
+    with pytest.raises(ValueError, match=r"\[T, K, 3\]"):
+        solve_ik(targets[..., :2], names, motion.skeleton)
+    with pytest.raises(ValueError, match="NaN"):
+        solve_ik(np.where(np.arange(3) == 0, np.nan, targets), names, motion.skeleton)
+    with pytest.raises(ValueError, match="bone_lengths"):
+        solve_ik(targets, names, motion.skeleton, bone_lengths="median")
+    with pytest.raises(ValueError, match="prior rotations"):
+        solve_ik(targets, names, motion.skeleton, motion.rotations[:-1])
+    with pytest.raises(ValueError, match="places the topmost"):
+        solve_ik(targets[:, 1:], names[1:], motion.skeleton)  # no root target and no position channels on legs
