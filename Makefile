@@ -5,15 +5,17 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
+# A folder of local wheels (this workplace keeps the torch CPU wheel in /opt/wheels), used when present.
+WHEELS := $(wildcard /opt/wheels)
+PIP    := $(BIN)/pip install --quiet $(if $(WHEELS),--find-links $(WHEELS))
 
 .PHONY: install demo test bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/pip install --quiet --upgrade pip
 	# torch first, pinned to the 2.13.0 CPU build, so nothing pulls a multi-GB CUDA build.
-	$(BIN)/pip install --quiet torch==2.13.0
-	$(BIN)/pip install --quiet -e '.[test]'
+	$(PIP) torch==2.13.0
+	$(PIP) -e '.[test]'
 	touch $(STAMP)
 
 install: $(STAMP)

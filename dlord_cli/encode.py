@@ -1,11 +1,93 @@
-"""`dlord encode` (not available yet)."""
+"""`dlord encode`: class, content and AU codes of clips, with the nearest labels ("which style is this clip?")."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
 import click
 
-from .ui import UserError
+from .stylize import _device
+from .ui import UserError, progress, user_errors, warn
 
 
-@click.command(context_settings={"ignore_unknown_options": True})
-@click.argument("args", nargs=-1, type=click.UNPROCESSED)
-def command(args):
-    """Not available yet in this version of dlord."""
-    raise UserError("'dlord encode' is not available yet in this version")
+@click.command()
+@click.argument("files", nargs=-1, required=True)
+@click.option("--model", metavar="FILE", help="Model bundle (.dlord). Default: $DLORD_MODEL or the built-in model.")
+@click.option("-o", "--output", metavar="CODES", help="Write the codes to CODES.h5 or CODES.npz.")
+@click.option("--json", "as_json", is_flag=True, help="Print one JSON object per clip list on stdout.")
+@click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True)
+@click.option("-q", "--quiet", is_flag=True, help="No progress bar.")
+@user_errors
+def command(files, model, output, as_json, device, quiet):
+    """Encode FILES ('-' reads paths from stdin) and name the nearest class and content label of each.
+
+    \b
+      dlord encode examples/data/*.bvh
+      dlord encode clip.bvh --json
+      dlord encode clips/*.c3d -o codes.h5
+    """
+    import sys
+
+    import formats
+    from formats.errors import FormatError
+    from models.inference import Engine
+
+    paths = [line.strip() for f in files for line in (sys.stdin if f == "-" else [f]) if line.strip()]
+    if output and Path(output).suffix.lower() not in (".h5", ".hdf5", ".npz"):
+        raise UserError(f"{output}: codes are written as .h5 or .npz")
+    engine = Engine.load(model, _device(device))
+    clips, failed = [], 0
+    with progress(quiet or len(paths) < 8) as bar:
+        task = bar.add_task("read", total=len(paths), info="")
+        for path in paths:
+            try:
+                clips.append(engine.prepare(formats.read(path)))
+            except FormatError as exc:
+                warn(f"skipped {exc}")
+                failed += 1
+            bar.update(task, advance=1, info=Path(path).name)
+    if not clips:
+        raise UserError("no clip could be encoded")
+    codes = engine.encode(clips)
+    classes = engine.nearest(codes["class"], "class")
+    contents = engine.nearest(codes["content"], "content")
+    rows = [{"file": c.motion.source, "class": cl[0], "class_confidence": round(cl[1], 4), "content": co[0],
+             "content_confidence": round(co[1], 4)} for c, cl, co in zip(clips, classes, contents)]
+    if output:
+        _write_codes(output, [c.motion.source for c in clips], codes, rows)
+    if as_json:
+        click.echo(json.dumps({"model": str(engine.bundle_path), "clips": [
+            {**r, "class_code": codes["class"][i].tolist(), "content_code": codes["content"][i].tolist(),
+             "au_code": codes["au"][i].tolist()} for i, r in enumerate(rows)]}))
+    else:
+        width = max(len(Path(r["file"]).name) for r in rows)
+        for r in rows:
+            click.echo(f"{Path(r['file']).name:<{width}}  class {r['class']} ({r['class_confidence']:.2f})  "
+                       f"content {r['content']} ({r['content_confidence']:.2f})")
+    if failed:
+        raise SystemExit(1)
+
+
+def _write_codes(path: str, sources: list[str], codes: dict, rows: list[dict]) -> None:
+    import numpy as np
+
+    from formats.atomic import atomic_path
+
+    labels = {"nearest_class": np.array([r["class"] for r in rows]),
+              "nearest_content": np.array([r["content"] for r in rows]),
+              "class_confidence": np.array([r["class_confidence"] for r in rows]),
+              "content_confidence": np.array([r["content_confidence"] for r in rows])}
+    with atomic_path(path) as tmp:
+        if Path(path).suffix.lower() == ".npz":
+            with open(tmp, "wb") as f:
+                np.savez(f, source=np.array(sources), **codes, **labels)
+        else:
+            import h5py
+
+            with h5py.File(tmp, "w") as f:
+                f.create_dataset("source", data=np.array(sources, dtype=object), dtype=h5py.string_dtype())
+                for key, value in codes.items():
+                    f.create_dataset(key, data=value)
+                for key, value in labels.items():
+                    f.create_dataset(key, data=value.astype(object) if value.dtype.kind == "U" else value,
+                                     dtype=h5py.string_dtype() if value.dtype.kind == "U" else None)

@@ -17,6 +17,8 @@ COMMANDS = {
     "stylize": ("dlord_cli.stylize", "Class (style/identity) from one clip, content (action) from another."),
     "sample": ("dlord_cli.sample", "Diverse clips from class and content labels."),
     "evaluate": ("dlord_cli.evaluate", "The paper's measurements on a cache, with baselines."),
+    "render": ("dlord_cli.render", "Stick-figure video (GIF/MP4) or key-frame sheet (PNG) of motion files."),
+    "export": ("dlord_cli.export", "Animated glTF binary (.glb) of a motion file, for viewers and Blender."),
 }
 
 

@@ -1,11 +1,87 @@
-"""`dlord sample` (not available yet)."""
+"""`dlord sample`: diverse clips from class and content labels (or from the codes of example files)."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
 import click
 
-from .ui import UserError
+from .stylize import _device
+from .ui import UserError, user_errors
 
 
-@click.command(context_settings={"ignore_unknown_options": True})
-@click.argument("args", nargs=-1, type=click.UNPROCESSED)
-def command(args):
-    """Not available yet in this version of dlord."""
-    raise UserError("'dlord sample' is not available yet in this version")
+@click.command()
+@click.option("--class", "class_", metavar="LABEL|FILE", help="Class label of the model, or a clip to encode.")
+@click.option("--content", metavar="LABEL|FILE", help="Content label of the model, or a clip to encode.")
+@click.option("-n", "count", type=click.IntRange(1), default=4, show_default=True, help="Clips (AU samples).")
+@click.option("-o", "--out-dir", type=click.Path(file_okay=False), default="samples", show_default=True)
+@click.option("--format", "ext", type=click.Choice(["bvh", "csv", "c3d", "npz", "trc"]), default=None,
+              help="Output format (default: bvh when the model has a BVH template, else csv).")
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--model", metavar="FILE", help="Model bundle (.dlord). Default: $DLORD_MODEL or the built-in model.")
+@click.option("--list-labels", is_flag=True, help="Print the model's class and content vocabularies and exit.")
+@click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True)
+@click.option("--json", "as_json", is_flag=True, help="Print what was written (or the labels) as JSON.")
+@user_errors
+def command(class_, content, count, out_dir, ext, seed, model, list_labels, device, as_json):
+    """Generate N clips of one class and one content with distinct AU samples.
+
+    \b
+      dlord sample --list-labels
+      dlord sample --class old --content walk -n 4 -o samples/
+      dlord sample --class examples/data/old_kick.bvh --content walk -n 2
+    """
+    from models.inference import Engine, write_output
+
+    engine = Engine.load(model, _device(device))
+    bundle = engine.bundle
+    if list_labels:
+        if as_json:
+            click.echo(json.dumps({"classes": bundle.class_names, "contents": bundle.content_names}))
+        else:
+            click.echo("classes:  " + ", ".join(bundle.class_names))
+            click.echo("contents: " + ", ".join(bundle.content_names))
+        return
+    if not class_ or not content:
+        raise UserError("give --class and --content (labels from --list-labels, or clip files)")
+    class_code, class_name, _ = _code(engine, class_, "class")
+    content_code, content_name, content_clip = _code(engine, content, "content")
+    au = engine.au_codes("sample", count, seed)
+    clips = engine.decode(class_code[None].repeat(count, 0), content_code[None].repeat(count, 0), au)
+    if content_clip is not None:  # place and time it like the example clip
+        transform, scale, motion = content_clip.transform, content_clip.unit_scale, content_clip.motion
+        units, up = motion.units, motion.up_axis
+    else:
+        transform, scale, motion = engine.default_transform(content_name), 1.0, None
+        units, up = bundle.units, bundle.up_axis
+    ext = ext or ("bvh" if bundle.bvh_template or (motion is not None and motion.skeleton) else "csv")
+    written = []
+    for k, normalized in enumerate(clips):
+        positions = engine.to_source(normalized, transform, scale)
+        path = str(Path(out_dir) / f"{_slug(class_name)}_{_slug(content_name)}_{k:03d}.{ext}")
+        info = write_output(engine, positions, path, transform.fps, units, up, content=motion,
+                            source=f"dlord sample: class {class_name}, content {content_name}, sample {k}")
+        written.append({**info, "class": class_name, "content": content_name, "sample": k, "seed": seed})
+    if as_json:
+        click.echo(json.dumps(written, indent=1))
+    else:
+        for info in written:
+            click.echo(f"wrote {info['path']}: {info['frames']} frames at {info['fps']:g} fps")
+
+
+def _code(engine, value: str, kind: str):
+    """(code, display name, prepared clip or None) for a label or a clip file."""
+    names = engine.bundle.class_names if kind == "class" else engine.bundle.content_names
+    if value in names:
+        return engine.label_code(value, kind), value, None
+    if Path(value).exists():
+        import formats
+
+        clip = engine.prepare(formats.read(value))
+        codes = engine.encode([clip])
+        return codes[kind][0], Path(value).stem, clip
+    raise UserError(f"--{kind}: '{value}' is neither a {kind} label of the model ({', '.join(names)}) nor a file")
+
+
+def _slug(text: str) -> str:
+    return "".join(ch if ch.isalnum() or ch in "-." else "-" for ch in text)

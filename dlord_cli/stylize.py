@@ -1,11 +1,174 @@
-"""`dlord stylize` (not available yet)."""
+"""`dlord stylize`: class (style / identity) from one clip, content (action) from another."""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
 import click
 
-from .ui import UserError
+from .ui import UserError, progress, user_errors
+
+AU_CHOICES = ("sample", "content", "zero")
 
 
-@click.command(context_settings={"ignore_unknown_options": True})
-@click.argument("args", nargs=-1, type=click.UNPROCESSED)
-def command(args):
-    """Not available yet in this version of dlord."""
-    raise UserError("'dlord stylize' is not available yet in this version")
+def default_output(style: str, content: str, ext: str | None) -> str:
+    """'<content>_as_<style>.<ext>': B's action performed in A's class; the extension follows B's format."""
+    content_ext = Path(content).suffix.lower().lstrip(".")
+    ext = ext or (content_ext if content_ext in ("bvh", "c3d", "csv", "npz", "trc") else "csv")
+    return f"{Path(content).stem}_as_{Path(style).stem}.{ext}"
+
+
+def sample_path(path: str, k: int, samples: int) -> str:
+    if samples == 1 or path == "-":
+        return path
+    p = Path(path)
+    return str(p.with_name(f"{p.stem}_s{k}{p.suffix}"))
+
+
+def read_pairs(source: str) -> list[tuple[str, str, str | None]]:
+    """Lines 'style,content[,out]' from a file or '-' (stdin); blank lines and '#' comments are skipped."""
+    text = sys.stdin.read() if source == "-" else _read_text(source)
+    pairs = []
+    for number, line in enumerate(text.splitlines(), 1):
+        line = line.strip()
+        if not line or line.startswith("#"):
+            continue
+        cells = [c.strip() for c in line.split(",")]
+        if len(cells) not in (2, 3) or not all(cells):
+            raise UserError(f"{source}: line {number}: expected 'style,content[,out]', got '{line}'")
+        pairs.append((cells[0], cells[1], cells[2] if len(cells) == 3 else None))
+    if not pairs:
+        raise UserError(f"{source}: no pairs")
+    return pairs
+
+
+def _read_text(path: str) -> str:
+    try:
+        return Path(path).read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UserError(f"{path}: cannot read pairs file ({exc.__class__.__name__})") from None
+
+
+@click.command()
+@click.option("--style", "styles", multiple=True, metavar="FILE",
+              help="Clip giving the class (style / identity). Repeat with --weights to mix styles.")
+@click.option("--content", metavar="FILE", help="Clip giving the content (action), place, heading and timing.")
+@click.option("-o", "--output", metavar="OUT",
+              help="Output file (.bvh .c3d .csv .npz .trc); '-' streams CSV to stdout. "
+                   "Default: <content>_as_<style>.<content's extension>.")
+@click.option("--model", metavar="FILE", help="Model bundle (.dlord). Default: $DLORD_MODEL or the built-in model.")
+@click.option("--samples", type=click.IntRange(1), default=1, show_default=True,
+              help="Write K diverse outputs (distinct AU samples), named OUT_s0, OUT_s1, ...")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the AU samples.")
+@click.option("--au", type=click.Choice(AU_CHOICES), default="sample", show_default=True,
+              help="AU code: sampled from the VAE, the content clip's own (AU encoder), or zero.")
+@click.option("--weights", metavar="W1,W2,..", help="Weights of the --style clips' class codes (mixing).")
+@click.option("--frames", type=click.IntRange(2), help="Output frame count (default: the content clip's).")
+@click.option("--fps", type=click.FloatRange(0, min_open=True), help="Output frame rate (default: the content's).")
+@click.option("--fix-feet", is_flag=True, help="Detect foot contacts and lock the feet so they do not skate.")
+@click.option("--pairs", metavar="FILE", help="Batch: lines 'style,content[,out]' from FILE or '-' (stdin).")
+@click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True)
+@click.option("--json", "as_json", is_flag=True, help="Print what was written as JSON on stdout.")
+@click.option("-q", "--quiet", is_flag=True, help="No progress bar.")
+@user_errors
+def command(styles, content, output, model, samples, seed, au, weights, frames, fps, fix_feet, pairs, device,
+            as_json, quiet):
+    """Take the class from --style and the content from --content and write the result.
+
+    \b
+      dlord stylize --style neutral_jump.bvh --content proud_walk.bvh -o out.bvh
+      dlord stylize --style old_kick.bvh --style angry_punch.bvh --weights 0.7,0.3 --content proud_walk.bvh
+      printf 'a.bvh,b.bvh,out1.csv\\n' | dlord stylize --pairs -
+    """
+    if pairs:
+        if styles or content or output:
+            raise UserError("--pairs replaces --style / --content / -o; give one or the other")
+        jobs = [([s], c, o) for s, c, o in read_pairs(pairs)]
+    else:
+        if not styles or not content:
+            raise UserError("give --style FILE and --content FILE (or --pairs FILE)")
+        jobs = [(list(styles), content, output)]
+    weight_list = _weights(weights, len(styles)) if weights else None
+    if weight_list is None and not pairs and len(styles) > 1:
+        weight_list = [1.0 / len(styles)] * len(styles)
+    for _, _, out in jobs:
+        if out == "-" and (samples > 1 or len(jobs) > 1):
+            raise UserError("'-o -' streams one clip; use files for --samples > 1 or --pairs")
+
+    import formats
+    from models.inference import Engine, fix_feet as lock_feet, stylize, write_output
+
+    engine = Engine.load(model, _device(device))
+    written = []
+    cache: dict[str, object] = {}
+
+    def clip(path: str):
+        if path not in cache:
+            cache[path] = engine.prepare(formats.read(path))
+        return cache[path]
+
+    with progress(quiet or len(jobs) == 1) as bar:
+        task = bar.add_task("stylize", total=len(jobs), info="")
+        for style_paths, content_path, out in jobs:
+            out = out or default_output(style_paths[0], content_path, None)
+            content_clip = clip(content_path)
+            outputs = stylize(engine, [clip(s) for s in style_paths], content_clip, weights=weight_list, au=au,
+                              samples=samples, seed=seed)
+            out_frames, out_fps = content_clip.transform.timing(frames, fps)
+            for k, normalized in enumerate(outputs):
+                positions = engine.to_source(normalized, content_clip.transform, content_clip.unit_scale,
+                                             frames, fps)
+                motion = content_clip.motion
+                feet = None
+                if fix_feet:
+                    positions, feet = lock_feet(engine, positions, out_fps, motion.units, motion.up_axis)
+                path = sample_path(out, k, samples)
+                info = write_output(engine, positions, path, out_fps, motion.units, motion.up_axis, content=motion,
+                                    source=f"dlord stylize: style {', '.join(style_paths)}; content {content_path}")
+                info.update(style=style_paths, content=content_path, sample=k, au=au, seed=seed)
+                if feet:
+                    info.update(feet)
+                written.append(info)
+            bar.update(task, advance=1, info=Path(out).name)
+    _report(written, as_json)
+
+
+def _weights(text: str, n: int) -> list[float]:
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        raise UserError(f"--weights: expected numbers like 0.7,0.3, got '{text}'") from None
+    if len(values) != n:
+        raise UserError(f"--weights: {len(values)} weights for {n} --style clips")
+    if any(v < 0 for v in values) or sum(values) <= 0:
+        raise UserError("--weights: weights must be non-negative with a positive sum")
+    return values
+
+
+def _device(choice: str) -> str:
+    if choice == "auto":
+        import torch
+
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    if choice == "cuda":
+        import torch
+
+        if not torch.cuda.is_available():
+            raise UserError("--device cuda: no CUDA device is available")
+    return choice
+
+
+def _report(written: list[dict], as_json: bool) -> None:
+    if as_json:
+        click.echo(json.dumps(written, indent=1))
+        return
+    for info in written:
+        if info["path"] == "-":
+            continue
+        line = f"wrote {info['path']}: {info['frames']} frames at {info['fps']:g} fps, {info['joints']} joints"
+        if "ik_error_mean" in info:
+            line += f", IK error mean {info['ik_error_mean']:.3g} max {info['ik_error_max']:.3g}"
+        if "skate_before" in info:
+            line += f", foot skate {info['skate_before']:.3g} -> {info['skate_after']:.3g} per contact frame"
+        click.echo(line)

@@ -1,11 +1,119 @@
-"""`dlord train` (not available yet)."""
+"""`dlord train CACHE -o RUN_DIR`: stages 1, 2a, 2b (or the LORD baseline); one model bundle at the end.
+
+torch and models/ are imported inside the command, so `dlord --help` stays light.
+"""
+from __future__ import annotations
+
+import time
+
 import click
 
-from .ui import UserError
+from .ui import UserError, user_errors, warn
 
 
-@click.command(context_settings={"ignore_unknown_options": True})
-@click.argument("args", nargs=-1, type=click.UNPROCESSED)
-def command(args):
-    """Not available yet in this version of dlord."""
-    raise UserError("'dlord train' is not available yet in this version")
+def _parse_stages(text: str) -> list[str]:
+    stages = [s.strip() for s in text.split(",") if s.strip()]
+    bad = [s for s in stages if s not in ("1", "2a", "2b")]
+    if bad or not stages:
+        raise UserError(f"--stages {text!r}: give a comma list of 1, 2a, 2b")
+    return stages
+
+
+def _parse_epochs(text: str | None, stages: list[str]) -> dict:
+    """'300' (every selected stage) or '1=300,2a=100'."""
+    if not text:
+        return {}
+    try:
+        if "=" not in text:
+            return {s: int(text) for s in stages}
+        pairs = (item.split("=") for item in text.split(","))
+        out = {k.strip(): int(v) for k, v in pairs}
+    except ValueError:
+        raise UserError(f"--epochs {text!r}: give N or STAGE=N,... (e.g. 1=500,2a=300)") from None
+    if set(out) - {"1", "2a", "2b"} or any(v < 0 for v in out.values()):
+        raise UserError(f"--epochs {text!r}: stages are 1, 2a, 2b and epochs are >= 0")
+    return out
+
+
+class RichReporter:
+    """Progress on stderr: one bar per stage with every loss term and samples/s (duck-types models.train.Reporter)."""
+
+    _SKIP = {"stage", "epoch", "lr", "latent_lr", "seconds", "samples_per_s"}
+
+    def __init__(self, quiet: bool):
+        from .ui import progress
+
+        self.quiet = quiet
+        self.bar = progress(quiet=quiet)
+        self.task = None
+
+    def __enter__(self):
+        self.bar.__enter__()
+        return self
+
+    def __exit__(self, *exc):
+        return self.bar.__exit__(*exc)
+
+    def stage_start(self, stage, epochs, first_epoch):
+        self.task = self.bar.add_task(f"stage {stage}", total=epochs, completed=first_epoch, info="")
+
+    def epoch_end(self, record):
+        terms = " ".join(f"{k} {v:.4g}" for k, v in record.items() if k not in self._SKIP)
+        self.bar.update(self.task, completed=record["epoch"],
+                        info=f"{terms}  {record['samples_per_s']:.0f} clips/s")
+
+    def stage_end(self, stage):
+        pass
+
+    def message(self, text):
+        if not self.quiet:
+            self.bar.console.print(f"dlord: {text}")
+
+
+@click.command()
+@click.argument("cache", type=click.Path(dir_okay=False))
+@click.option("-o", "--output", "run_dir", required=True, type=click.Path(file_okay=False),
+              help="Run folder: checkpoint.pt, log.jsonl, loss.png and the bundle model.dlord.")
+@click.option("--stages", default="1,2a,2b", show_default=True, help="Stages to run, in order.")
+@click.option("--epochs", default=None,
+              help="Epochs: N for every selected stage, or 1=N,2a=N,2b=N. Defaults from the preset "
+                   "(paper: 500, 300, 1000; quick: 800, 300, 500).")
+@click.option("--preset", type=click.Choice(["paper", "quick"]), default="paper", show_default=True,
+              help="paper = the appendix widths and schedule; quick = narrow model, minutes on 2 CPU cores.")
+@click.option("--mode", type=click.Choice(["dlord", "lord"]), default="dlord", show_default=True,
+              help="lord = the LORD baseline: class code + per-clip content code, no content labels.")
+@click.option("--batch-size", type=click.IntRange(1), default=None, help="Clips per step (preset: 64 / 8).")
+@click.option("--lr", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="Adam learning rate of the networks (preset: 1e-4 / 1e-3).")
+@click.option("--latent-lr-mult", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="Latent tables learn at lr x this (preset: 1 / 10).")
+@click.option("--checkpoint-every", type=click.IntRange(1), default=None, help="Epochs between checkpoints (25).")
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True)
+@click.option("--resume", is_flag=True, help="Continue the run in RUN_DIR from its last checkpoint.")
+@click.option("--half", is_flag=True, help="Store the bundle's weights as float16 (half the size).")
+@click.option("-q", "--quiet", is_flag=True, help="No progress display.")
+@user_errors
+def command(cache, run_dir, stages, epochs, preset, mode, batch_size, lr, latent_lr_mult, checkpoint_every, seed,
+            device, resume, half, quiet):
+    """Train D-LORD on CACHE (from `dlord preprocess`), writing RUN_DIR/model.dlord.
+
+    Under torchrun (e.g. `torchrun --nproc-per-node 2 -m dlord_cli.main train CACHE -o RUN`) the stages run with
+    DistributedDataParallel.
+    """
+    from formats.cache import load_cache
+    from models.train import train
+
+    stage_list = _parse_stages(stages)
+    epoch_map = _parse_epochs(epochs, stage_list)
+    data = load_cache(cache)
+    started = time.perf_counter()
+    with RichReporter(quiet=quiet) as reporter:
+        bundle = train(
+            data, run_dir, preset=preset, stages=stage_list, mode=mode, epochs=epoch_map,
+            train_overrides={"batch_size": batch_size, "lr": lr, "latent_lr_mult": latent_lr_mult,
+                             "checkpoint_every": checkpoint_every},
+            seed=seed, device=device, resume=resume, reporter=reporter, cache_path=cache, half=half,
+        )
+    if bundle is not None and not quiet:
+        warn(f"wrote {bundle} in {time.perf_counter() - started:.0f} s")

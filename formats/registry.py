@@ -22,7 +22,7 @@ ENTRY_POINT_GROUP = "dlord.formats"
 
 # Built-in format modules; each defines FORMATS, a list of FormatSpec. Imported on first use.
 _BUILTIN_MODULES = ["formats.bvh", "formats.c3d", "formats.csv_markers", "formats.trc", "formats.mhad_txt",
-                    "formats.npz"]
+                    "formats.npz", "formats.gltf"]
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,61 @@
+"""`dlord render FILE... -o OUT.(gif|mp4|png)`: stick figures side by side, or a contact sheet of key frames."""
+from __future__ import annotations
+
+import click
+
+from .ui import UserError, progress, user_errors
+
+
+def _size(text: str | None) -> tuple[int, int] | None:
+    if text is None:
+        return None
+    try:
+        width, height = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise UserError(f"--size takes WIDTHxHEIGHT in pixels (e.g. 720x360), got '{text}'") from None
+    return width, height
+
+
+@click.command()
+@click.argument("inputs", nargs=-1, required=True)
+@click.option("-o", "--output", required=True, metavar="OUT",
+              help="OUT.gif or OUT.mp4 (video, panels side by side) or OUT.png (key-frame sheet).")
+@click.option("--labels", metavar="'A | B | ...'",
+              help="One caption per input, separated by '|' (default: file names).")
+@click.option("--fps", type=float, help="Output frame rate (default: the fastest input's, at most 30).")
+@click.option("--size", metavar="WxH", help="Picture size in pixels (default: 360x360 per panel).")
+@click.option("--trail", metavar="JOINT", help="Draw this joint's path, e.g. LeftFoot (the gait figure).")
+@click.option("--keyframes", type=int, metavar="N", help="PNG only: poses per input (default 6).")
+@click.option("-q", "--quiet", is_flag=True, help="No progress bar.")
+@user_errors
+def command(inputs, output, labels, fps, size, trail, keyframes, quiet):
+    """Render motion files (any format dlord reads, model outputs included) to a video or a PNG sheet.
+
+    \b
+      dlord render neutral_jump.bvh proud_walk.bvh out.bvh -o out.gif \\
+          --labels "style: neutral jump | content: proud walk | output" --trail LeftFoot
+    """
+    import formats
+    from formats.render import render
+
+    captions = [part.strip() for part in labels.split("|")] if labels is not None else None
+    if captions is not None and len(captions) != len(inputs):
+        raise UserError(f"--labels has {len(captions)} captions for {len(inputs)} inputs (separate them with '|')")
+    motions = [formats.read(path) for path in inputs]
+    bar = progress(quiet, transient=True)
+    task = None
+
+    def on_frame(done: int, total: int) -> None:
+        nonlocal task
+        if task is None:  # started on the first frame: inputs and options are checked by then
+            bar.start()
+            task = bar.add_task("render", total=total, info=output)
+        bar.update(task, completed=done)
+
+    try:
+        render(motions, output, labels=captions, fps=fps, size=_size(size), trail=trail, keyframes=keyframes,
+               on_frame=on_frame)
+    finally:
+        if task is not None:
+            bar.stop()
+    click.echo(output)

@@ -1,0 +1,366 @@
+"""Animated glTF 2.0 binary (.glb): a motion that plays in any glTF viewer and imports into Blender.
+
+One node per joint (named like the joint, parented like the skeleton) with translation / rotation animation
+channels, and capsule bone geometry (trimesh) riding on each parent joint, coloured by body side. glTF is Y-up and
+in metres: axes go through the cache's Z-up (`normalize.up_rotation`) and then to Y-up; units are converted where
+known (else 1 unit is written as 1 m, or give `units=`).
+
+Rotations come from the BVH channels when the motion has them. For joint positions with bones (CSV, NPZ, model
+outputs) each joint's rotation is the one aligning its bones with their first-frame directions (swing for one
+child, a best fit for several); the per-frame local translations then reproduce the positions exactly, stretch
+included. Markers without bones are animated by translation only, each drawn as a small sphere.
+The GLB container (12-byte header, JSON chunk, BIN chunk) is written here: it is small and needs no dependency.
+"""
+from __future__ import annotations
+
+import json
+import struct
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import plotstyle
+from .atomic import atomic_path
+from .errors import FormatError
+from .ik import best_fit_rotation, swing
+from .motion import UNIT_TO_METRES, Motion
+from .normalize import up_rotation
+from .registry import FormatSpec
+from .skeleton import longest_chain
+
+GLB_MAGIC, GLB_VERSION = b"glTF", 2
+CHUNK_JSON, CHUNK_BIN = 0x4E4F534A, 0x004E4942
+FLOAT, UINT32 = 5126, 5125
+ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER = 34962, 34963
+Y_UP_FROM_Z_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])  # (x, y, z) -> (x, z, -y)
+BONE_RADIUS = 0.012  # of the skeleton's longest bone chain
+MARKER_RADIUS = 0.01  # of the marker cloud's height
+_STILL = 1e-6  # a channel that moves less than this (metres, or quaternion units) is written as a static value
+_TINY = 1e-9
+
+
+@dataclass
+class Rig:
+    """What the file animates: local TRS per joint per frame, Y-up metres. rotations [T, J, 3, 3] (None for
+    markers), translations [T, J, 3]; tips[j]: extra bone ends in joint j's frame (BVH End Sites)."""
+
+    names: list[str]
+    parents: np.ndarray
+    translations: np.ndarray
+    rotations: np.ndarray | None
+    tips: list[list[np.ndarray]]
+    fps: float
+    mode: str
+
+
+def matrix_to_quaternion(matrices: np.ndarray) -> np.ndarray:
+    """[..., 3, 3] rotations to unit quaternions [..., 4] in glTF order (x, y, z, w), w >= 0 (Shepperd's method)."""
+    m = np.asarray(matrices, dtype=np.float64)
+    trace = m[..., 0, 0] + m[..., 1, 1] + m[..., 2, 2]
+    candidates = np.stack([  # each row is 4 * q * (the component it is built around), all exact
+        np.stack([m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0], m[..., 1, 0] - m[..., 0, 1],
+                  1 + trace], -1),
+        np.stack([1 + m[..., 0, 0] - m[..., 1, 1] - m[..., 2, 2], m[..., 0, 1] + m[..., 1, 0],
+                  m[..., 0, 2] + m[..., 2, 0], m[..., 2, 1] - m[..., 1, 2]], -1),
+        np.stack([m[..., 0, 1] + m[..., 1, 0], 1 - m[..., 0, 0] + m[..., 1, 1] - m[..., 2, 2],
+                  m[..., 1, 2] + m[..., 2, 1], m[..., 0, 2] - m[..., 2, 0]], -1),
+        np.stack([m[..., 0, 2] + m[..., 2, 0], m[..., 1, 2] + m[..., 2, 1],
+                  1 - m[..., 0, 0] - m[..., 1, 1] + m[..., 2, 2], m[..., 1, 0] - m[..., 0, 1]], -1),
+    ], axis=-2)
+    pivot = np.argmax(np.stack([trace, m[..., 0, 0], m[..., 1, 1], m[..., 2, 2]], -1), axis=-1)
+    q = np.take_along_axis(candidates, pivot[..., None, None], axis=-2)[..., 0, :]
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    return np.where(q[..., 3:] < 0, -q, q)
+
+
+def continuous(quaternions: np.ndarray) -> np.ndarray:
+    """Flip signs along axis 0 so neighbours are on the same side (q and -q are one rotation): glTF interpolates
+    the stored components linearly, and a sign jump would spin the joint the long way round."""
+    q = quaternions.copy()
+    dots = np.sum(q[1:] * q[:-1], axis=-1)
+    q[1:] *= np.cumprod(np.where(dots < 0, -1.0, 1.0), axis=0)[..., None]
+    return q
+
+
+def _bvh_rig(motion: Motion, basis: np.ndarray, scale: float) -> Rig:
+    from .bvh import local_rotation_matrices
+
+    skeleton = motion.skeleton
+    rotations = basis @ local_rotation_matrices(skeleton, motion.rotations) @ basis.T
+    translations = scale * np.asarray(motion.translations, np.float64) @ basis.T
+    tips = [[] if site is None else [scale * basis @ np.asarray(site, np.float64)] for site in skeleton.end_sites]
+    return Rig(list(motion.joint_names), motion.parents, translations, rotations, tips, float(motion.fps),
+               "rotations from the BVH channels")
+
+
+def _filled(motion: Motion) -> np.ndarray:
+    from .gaps import GapError, fill_gaps
+
+    try:
+        return fill_gaps(motion.positions, max_gap=motion.n_frames, names=motion.joint_names)[0]
+    except GapError as exc:
+        raise FormatError(motion.source or None, f"cannot animate missing markers ({exc})") from None
+
+
+def _world_rotations(positions: np.ndarray, parents: np.ndarray) -> np.ndarray:
+    """[T, J, 3, 3]: each joint turned so its bones point as they do in that frame, starting from the first frame
+    (rest pose = frame 0, every rotation the identity there). A joint without bones follows its parent."""
+    n_frames, n_joints = positions.shape[:2]
+    world = np.empty((n_frames, n_joints, 3, 3))
+    for j in range(n_joints):
+        p = parents[j]
+        children = [c for c in np.flatnonzero(parents == j)
+                    if np.linalg.norm(positions[0, c] - positions[0, j]) > _TINY]
+        if not children:
+            world[:, j] = world[:, p] if p >= 0 else np.eye(3)
+            continue
+        rest = positions[0, children] - positions[0, j]  # [C, 3]
+        now = positions[:, children] - positions[:, j:j + 1]  # [T, C, 3]
+        turned = swing(np.broadcast_to(rest[0], now[:, 0].shape), now[:, 0])
+        if len(children) > 1:
+            unit = lambda v: v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), _TINY)  # noqa: E731
+            fitted, collinear = best_fit_rotation(np.broadcast_to(unit(rest), now.shape), unit(now))
+            turned = np.where(collinear[:, None, None], turned, fitted)
+        world[:, j] = turned
+    return world
+
+
+def _position_rig(motion: Motion, basis: np.ndarray, scale: float) -> Rig:
+    positions = scale * _filled(motion).astype(np.float64) @ basis.T
+    parents = motion.parents
+    if len(parents) == 0:
+        return Rig(list(motion.joint_names), np.full(motion.n_joints, -1), positions, None,
+                   [[] for _ in motion.joint_names], float(motion.fps), "translations only (markers without bones)")
+    world = _world_rotations(positions, parents)
+    rotations = np.empty_like(world)
+    translations = np.empty_like(positions)
+    for j, p in enumerate(parents):
+        if p < 0:
+            rotations[:, j], translations[:, j] = world[:, j], positions[:, j]
+        else:
+            parent_t = np.swapaxes(world[:, p], -1, -2)
+            rotations[:, j] = parent_t @ world[:, j]
+            translations[:, j] = np.einsum("tab,tb->ta", parent_t, positions[:, j] - positions[:, p])
+    return Rig(list(motion.joint_names), parents, translations, rotations, [[] for _ in motion.joint_names],
+               float(motion.fps), "rotations from bone directions (first frame = rest pose)")
+
+
+def rig(motion: Motion, units: str | None = None) -> Rig:
+    """The motion as local TRS in glTF's frame (Y up, metres)."""
+    if motion.n_frames < 1:
+        raise FormatError(motion.source or None, "no frames to export")
+    if not motion.fps or not np.isfinite(motion.fps) or motion.fps <= 0:
+        raise FormatError(motion.source or None, f"frame rate {motion.fps} is not positive")
+    if units is not None and units not in UNIT_TO_METRES:
+        raise FormatError(motion.source or None, f"unknown units '{units}' (known: {', '.join(UNIT_TO_METRES)})")
+    scale = UNIT_TO_METRES[units] if units else (motion.metres_per_unit() or 1.0)
+    basis = Y_UP_FROM_Z_UP @ up_rotation(motion.up_axis)
+    skeleton = motion.skeleton
+    if (skeleton is not None and motion.rotations is not None and motion.translations is not None
+            and list(skeleton.names) == list(motion.joint_names)):
+        return _bvh_rig(motion, basis, scale)
+    return _position_rig(motion, basis, scale)
+
+
+# ------------------------------------------------------------------------------------------------- geometry
+def _side_of(names: list[str]) -> list[str]:
+    from .render import body_side
+
+    return [body_side(n) for n in names]
+
+
+@dataclass
+class _Geometry:
+    """Triangles with their normals (computed here, exactly, rather than by trimesh, which wants scipy)."""
+
+    vertices: np.ndarray  # [V, 3]
+    normals: np.ndarray  # [V, 3]
+    faces: np.ndarray  # [F, 3]
+
+    @staticmethod
+    def join(parts: list["_Geometry"]) -> "_Geometry":
+        offsets = np.cumsum([0] + [len(p.vertices) for p in parts[:-1]])
+        return _Geometry(np.concatenate([p.vertices for p in parts]), np.concatenate([p.normals for p in parts]),
+                         np.concatenate([p.faces + o for p, o in zip(parts, offsets)]))
+
+
+def _unit_rows(v: np.ndarray) -> np.ndarray:
+    return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), _TINY)
+
+
+def _capsule(end: np.ndarray, radius: float) -> _Geometry:
+    """A capsule from the origin to `end` (a bone, in its parent joint's frame), round ends past both joints."""
+    import trimesh
+
+    length = float(np.linalg.norm(end))
+    mesh = trimesh.creation.capsule(height=length, radius=radius, count=[8, 8])  # along z, centred
+    vertices = np.asarray(mesh.vertices, np.float64)
+    axis_point = np.zeros_like(vertices)
+    axis_point[:, 2] = np.clip(vertices[:, 2], -length / 2, length / 2)
+    turn = swing(np.array([0.0, 0.0, 1.0]), end)
+    return _Geometry(vertices @ turn.T + end / 2, _unit_rows(vertices - axis_point) @ turn.T,
+                     np.asarray(mesh.faces, np.int64))
+
+
+def _sphere(radius: float) -> _Geometry:
+    import trimesh
+
+    mesh = trimesh.creation.icosphere(subdivisions=1, radius=radius)
+    vertices = np.asarray(mesh.vertices, np.float64)
+    return _Geometry(vertices, _unit_rows(vertices), np.asarray(mesh.faces, np.int64))
+
+
+def _bone_meshes(r: Rig) -> dict[int, dict[str, _Geometry]]:
+    """joint -> {side: geometry} of the bones hanging from it, in its own frame at the first frame."""
+    lengths = np.linalg.norm(r.translations[0], axis=-1) * (r.parents >= 0)
+    tip_lengths = [max((float(np.linalg.norm(t)) for t in tips), default=0.0) for tips in r.tips]
+    chain = longest_chain(r.parents, lengths) + max(tip_lengths, default=0.0)
+    radius = BONE_RADIUS * max(chain, _TINY)
+    sides = _side_of(r.names)
+    parts: dict[int, dict[str, list]] = {}
+    for child, parent in enumerate(r.parents):
+        if parent >= 0 and lengths[child] > _TINY:
+            bone = _capsule(r.translations[0, child], radius)
+            parts.setdefault(int(parent), {}).setdefault(sides[child], []).append(bone)
+    for joint, tips in enumerate(r.tips):
+        for tip in tips:
+            if np.linalg.norm(tip) > _TINY:
+                parts.setdefault(joint, {}).setdefault(sides[joint], []).append(_capsule(tip, radius))
+    return {j: {side: _Geometry.join(meshes) for side, meshes in by_side.items()} for j, by_side in parts.items()}
+
+
+class _Buffer:
+    """The BIN chunk under construction: every view 4-byte aligned, accessors listed as they are added."""
+
+    def __init__(self):
+        self.data = bytearray()
+        self.views: list[dict] = []
+        self.accessors: list[dict] = []
+
+    def add(self, array: np.ndarray, kind: str, target: int | None = None, bounds: bool = False) -> int:
+        component = UINT32 if array.dtype.kind in "ui" else FLOAT
+        array = np.ascontiguousarray(array, dtype=np.uint32 if component == UINT32 else np.float32)
+        self.data += b"\0" * (-len(self.data) % 4)
+        view = {"buffer": 0, "byteOffset": len(self.data), "byteLength": array.nbytes}
+        if target is not None:
+            view["target"] = target
+        self.data += array.tobytes()
+        self.views.append(view)
+        width = {"SCALAR": 1, "VEC3": 3, "VEC4": 4}[kind]
+        accessor = {"bufferView": len(self.views) - 1, "componentType": component,
+                    "count": int(array.size // width), "type": kind}
+        if bounds:
+            flat = array.reshape(-1, width)
+            accessor["min"], accessor["max"] = flat.min(0).tolist(), flat.max(0).tolist()
+        self.accessors.append(accessor)
+        return len(self.accessors) - 1
+
+
+def _mesh(buffer: _Buffer, by_side: dict, materials: dict[str, int]) -> dict:
+    primitives = []
+    for side, mesh in sorted(by_side.items()):
+        primitives.append({
+            "attributes": {"POSITION": buffer.add(mesh.vertices, "VEC3", ARRAY_BUFFER, bounds=True),
+                           "NORMAL": buffer.add(mesh.normals, "VEC3", ARRAY_BUFFER)},
+            "indices": buffer.add(mesh.faces.astype(np.uint32).reshape(-1), "SCALAR", ELEMENT_ARRAY_BUFFER),
+            "material": materials[side],
+        })
+    return {"primitives": primitives}
+
+
+def _moves(values: np.ndarray) -> bool:
+    return len(values) > 1 and float(np.max(np.abs(values - values[:1]))) > _STILL
+
+
+def gltf_document(r: Rig, name: str) -> tuple[dict, bytes]:
+    """The glTF JSON and its binary buffer."""
+    buffer = _Buffer()
+    sides = ("centre", "left", "right")
+    materials = [{"name": side, "pbrMetallicRoughness": {
+        "baseColorFactor": plotstyle.hex_to_rgba(plotstyle.SIDE_COLOURS[side]), "metallicFactor": 0.0,
+        "roughnessFactor": 0.8}} for side in sides]
+    material_of = {side: i for i, side in enumerate(sides)}
+    n_frames = r.translations.shape[0]
+    quaternions = continuous(matrix_to_quaternion(r.rotations)) if r.rotations is not None else None
+
+    meshes, mesh_of = [], {}
+    if r.rotations is not None:
+        for joint, by_side in sorted(_bone_meshes(r).items()):
+            mesh_of[joint] = len(meshes)
+            meshes.append(_mesh(buffer, by_side, material_of))
+    else:  # markers: one sphere per side, shared by the nodes
+        height = float(np.ptp(r.translations[0, :, 1])) or 1.0
+        sphere = _sphere(MARKER_RADIUS * height)
+        marker_sides = _side_of(r.names)
+        for side in sorted(set(marker_sides)):
+            meshes.append(_mesh(buffer, {side: sphere}, material_of))
+            for j, s in enumerate(marker_sides):
+                if s == side:
+                    mesh_of[j] = len(meshes) - 1
+
+    nodes = []
+    for j, joint_name in enumerate(r.names):
+        node = {"name": joint_name, "translation": r.translations[0, j].tolist()}
+        if quaternions is not None:
+            node["rotation"] = quaternions[0, j].tolist()
+        children = np.flatnonzero(r.parents == j).tolist()
+        if children:
+            node["children"] = children
+        if j in mesh_of:
+            node["mesh"] = mesh_of[j]
+        nodes.append(node)
+
+    document = {
+        "asset": {"version": "2.0", "generator": "dlord"},
+        "scene": 0,
+        "scenes": [{"name": name, "nodes": np.flatnonzero(r.parents < 0).tolist()}],
+        "nodes": nodes,
+        "materials": materials,
+        "extras": {"fps": r.fps, "frames": n_frames, "mode": r.mode},
+    }
+    if meshes:
+        document["meshes"] = meshes
+    if n_frames > 1:
+        times = buffer.add(np.arange(n_frames) / r.fps, "SCALAR", bounds=True)
+        samplers, channels = [], []
+        for j in range(len(r.names)):
+            tracks = [("translation", r.translations[:, j], "VEC3")]
+            if quaternions is not None:
+                tracks.append(("rotation", quaternions[:, j], "VEC4"))
+            for path, values, kind in tracks:
+                if _moves(values):
+                    channels.append({"sampler": len(samplers), "target": {"node": j, "path": path}})
+                    samplers.append({"input": times, "output": buffer.add(values, kind), "interpolation": "LINEAR"})
+        if channels:
+            document["animations"] = [{"name": name, "samplers": samplers, "channels": channels}]
+    document["accessors"], document["bufferViews"] = buffer.accessors, buffer.views
+    document["buffers"] = [{"byteLength": len(buffer.data)}]
+    return document, bytes(buffer.data)
+
+
+def glb_bytes(document: dict, binary: bytes) -> bytes:
+    """The GLB container: header, JSON chunk padded with spaces, BIN chunk padded with zeros."""
+    text = json.dumps(document, separators=(",", ":")).encode("utf-8")
+    text += b" " * (-len(text) % 4)
+    binary += b"\0" * (-len(binary) % 4)
+    total = 12 + 8 + len(text) + 8 + len(binary)
+    return (struct.pack("<4sII", GLB_MAGIC, GLB_VERSION, total) + struct.pack("<II", len(text), CHUNK_JSON) + text
+            + struct.pack("<II", len(binary), CHUNK_BIN) + binary)
+
+
+def write_glb(motion: Motion, path, units: str | None = None) -> dict:
+    """Write `motion` as an animated GLB; returns {"joints", "frames", "seconds", "mode"} for the caller to report."""
+    if str(path) == "-":
+        raise FormatError(path, "glb cannot be written to stdout (binary file); give a file name")
+    r = rig(motion, units)
+    name = Path(motion.source).stem if motion.source else "motion"
+    document, binary = gltf_document(r, name)
+    with atomic_path(path) as tmp:
+        Path(tmp).write_bytes(glb_bytes(document, binary))
+    return {"joints": len(r.names), "frames": int(r.translations.shape[0]), "seconds": motion.duration,
+            "mode": r.mode}
+
+
+FORMATS = [FormatSpec("glb", ("glb",), writer=write_glb,
+                      description="animated glTF 2.0 binary (one node per joint, capsule bones); write only")]

@@ -1,0 +1,233 @@
+"""One `.dlord` file holds everything inference needs, without the cache.
+
+Layout: a torch zip archive holding a dict of plain data only,
+    {"format": "dlord-bundle", "version": 1, "meta_json": str, "tensors": {name: tensor}}
+`tensors` is the DLordModel state dict (generator = class MLP + decoder, latent tables, encoders, AU-VAE) plus the
+training clips' labels; `meta_json` holds the configs, label names, normalization statistics, skeleton, BVH template
+skeleton, mode and training summary. It is read with `torch.load(weights_only=True)`, which refuses anything that
+would run code while unpickling; such a file is reported as a FormatError and nothing from it is used.
+
+`save_bundle(..., half=True)` stores floating-point weights as float16 (half the size; they are converted back to
+float32 on load, a relative rounding of ~5e-4 that does not change generated motion visibly).
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from formats.atomic import atomic_path
+from formats.cache import Cache
+from formats.errors import FormatError
+
+from .config import ModelConfig, TrainConfig, from_dict, to_dict
+from .data import TrainingData
+from .networks import DLordModel, from_channels, to_channels
+
+FORMAT = "dlord-bundle"
+VERSION = 1
+
+
+def _jsonable(value):
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    raise TypeError(f"cannot store {type(value).__name__} in a bundle")
+
+
+def save_bundle(path, model: DLordModel, model_cfg: ModelConfig, cache: Cache, data: TrainingData, *,
+                mode: str, train_cfg: TrainConfig, summary: dict, half: bool = False) -> Path:
+    """Write the bundle atomically; returns its path."""
+    path = Path(path)
+    train_sources = [cache.sources[i] for i in data.clip_index] if cache.sources else []
+    if mode == "lord":  # the content table has one row per training clip
+        content_names = [Path(s).stem if s else f"clip{k}" for k, s in enumerate(train_sources)] or \
+            [f"clip{k}" for k in range(data.n_clips)]
+    else:
+        content_names = list(cache.content_names)
+    meta = {
+        "mode": mode, "model_cfg": to_dict(model_cfg), "train_cfg": to_dict(train_cfg),
+        "n_joints": data.n_joints, "n_clips": data.n_clips, "class_names": list(cache.class_names),
+        "content_names": content_names, "norm": cache.norm, "joint_names": list(cache.joint_names),
+        "parents": np.asarray(cache.parents).tolist(), "bones": np.asarray(cache.bones).reshape(-1, 2).tolist(),
+        "bvh_template": cache.bvh_template, "units": cache.units, "up_axis": cache.up_axis, "layout": cache.layout,
+        "train_sources": train_sources,
+        "train_n_frames": np.asarray(cache.n_frames)[data.clip_index].tolist(),
+        "train_fps": np.asarray(cache.fps)[data.clip_index].tolist(),
+        "summary": summary, "dtype": "float16" if half else "float32",
+    }
+    tensors = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
+    if half:
+        tensors = {k: v.half() if v.is_floating_point() else v for k, v in tensors.items()}
+    tensors["train/class_labels"] = data.class_labels.cpu().clone()
+    tensors["train/content_labels"] = data.content_labels.cpu().clone()
+    payload = {"format": FORMAT, "version": VERSION, "meta_json": json.dumps(meta, default=_jsonable),
+               "tensors": tensors}
+    with atomic_path(path) as tmp:
+        torch.save(payload, tmp)
+    return path
+
+
+@dataclass
+class Bundle:
+    """A loaded model. Tensors are float32 on CPU (until `model.to(device)`); modules are in eval mode.
+    `encode` / `decode` / `sample_au` take arrays or tensors and return tensors on the modules' device.
+
+    class_table [N_c, class_dim], content_table [N_e, content_dim] (one row per training clip in LORD mode),
+    au_table [n, au_dim] (the training clips' stage-1 AU codes; [n, 0] in LORD mode), rows in label-name order.
+    """
+
+    config: ModelConfig
+    train_config: dict
+    mode: str
+    model: DLordModel
+    class_names: list[str]
+    content_names: list[str]
+    norm: dict
+    joint_names: list[str]
+    parents: np.ndarray
+    bones: np.ndarray
+    bvh_template: dict | None
+    units: str
+    up_axis: str
+    layout: str
+    train_sources: list[str]
+    train_n_frames: np.ndarray  # original length of each training clip (frames), for label-only sampling
+    train_fps: np.ndarray
+    train_class_labels: np.ndarray
+    train_content_labels: np.ndarray
+    summary: dict
+
+    def train_timing(self, content: str | None = None) -> tuple[int, float]:
+        """(frames, fps): the median original length and rate of the training clips with this content label
+        (all training clips when it is None or unknown)."""
+        if len(self.train_n_frames) == 0:
+            return self.config.frames, 30.0
+        keep = np.ones(len(self.train_n_frames), bool)
+        if content in self.content_names and self.mode != "lord":
+            keep = self.train_content_labels == self.content_names.index(content)
+        return int(np.median(self.train_n_frames[keep])), float(np.median(self.train_fps[keep]))
+
+    @property
+    def generator(self):
+        return self.model.generator
+
+    @property
+    def encoders(self):
+        return self.model.encoders
+
+    @property
+    def vae(self):
+        return self.model.vae
+
+    @property
+    def class_table(self) -> torch.Tensor:
+        return self.model.tables.class_codes.detach()
+
+    @property
+    def content_table(self) -> torch.Tensor:
+        return self.model.tables.content_codes.detach()
+
+    @property
+    def au_table(self) -> torch.Tensor:
+        codes = self.model.tables.au_codes
+        return codes.detach() if codes is not None else torch.zeros(len(self.train_sources), 0)
+
+    @property
+    def has_encoders(self) -> bool:
+        return "2a" in self.summary.get("completed", [])
+
+    @property
+    def has_vae(self) -> bool:
+        return self.vae is not None and "2b" in self.summary.get("completed", [])
+
+    @property
+    def device(self) -> torch.device:
+        """Where the modules are (CPU after loading; `bundle.model.to(...)` moves them)."""
+        return self.model.tables.class_codes.device
+
+    def _tensor(self, values) -> torch.Tensor:
+        """Arrays or tensors -> float32 tensors on the modules' device."""
+        return torch.as_tensor(np.asarray(values, np.float32) if not torch.is_tensor(values) else values,
+                               dtype=torch.float32, device=self.device)
+
+    @torch.no_grad()
+    def encode(self, positions) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Normalized clips [N, T, J, 3] -> (class [N, class_dim], content [N, content_dim], AU [N, au_dim])."""
+        if not self.has_encoders:
+            raise ValueError("this bundle was trained without stage 2a, so it has no trained encoders")
+        x = self._tensor(positions)
+        if x.ndim != 4 or x.shape[1:] != (self.config.frames, len(self.joint_names), 3):
+            raise ValueError(f"expected clips [N, {self.config.frames}, {len(self.joint_names)}, 3], "
+                             f"got {list(x.shape)}")
+        return self.encoders(to_channels(x))
+
+    @torch.no_grad()
+    def decode(self, class_codes, content_codes, au_codes=None) -> torch.Tensor:
+        """Codes -> normalized clips [N, T, J, 3]. `au_codes` None means zeros (the AU prior's centre)."""
+        c, e = self._tensor(class_codes), self._tensor(content_codes)
+        a = torch.zeros(len(e), self.config.au_dim, device=e.device) if au_codes is None else self._tensor(au_codes)
+        return from_channels(self.generator(c, e, a), len(self.joint_names))
+
+    @torch.no_grad()
+    def sample_au(self, n: int, generator: torch.Generator | None = None, decoder_noise: bool = True) -> torch.Tensor:
+        """n AU codes [n, au_dim]: z ~ N(0, I) through the VAE decoder (Eq. 8's D(z)).
+
+        With `decoder_noise` (default) each code is drawn from p(a | z), the decoder's Gaussian with its learned
+        variance, so samples have the spread of the training AU codes even where the 2-D latent explains little
+        of it (a collapsed posterior would otherwise decode every z to the mean code, DESIGN.md §10).
+        Without it, the decoder mean D(z) alone.
+        """
+        if not self.has_vae:
+            raise ValueError("this bundle has no trained AU-VAE (stage 2b; LORD mode has none)")
+        device = self.device
+        z = torch.randn(n, self.config.vae_latent, generator=generator).to(device)
+        if not decoder_noise:
+            return self.vae.decode(z)
+        return self.vae.decode(z, noise=torch.randn(n, self.config.au_dim, generator=generator).to(device))
+
+
+def load_bundle(path) -> Bundle:
+    """Read a bundle without executing anything from the file (weights_only unpickling)."""
+    path = Path(path)
+    if not path.exists():
+        raise FormatError(path, "no such file")
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:
+        if "weights only" in str(exc).lower() or "weights_only" in str(exc).lower():
+            raise FormatError(path, "refused: the file holds Python objects other than tensors and plain data "
+                                    "(loading it could run code); it is not a dlord bundle") from None
+        raise FormatError(path, f"not a dlord model bundle ({type(exc).__name__})") from None
+    if not isinstance(payload, dict) or payload.get("format") != FORMAT:
+        raise FormatError(path, "not a dlord model bundle")
+    if payload.get("version") != VERSION:
+        raise FormatError(path, f"bundle version {payload.get('version')} is not supported (this dlord reads "
+                                f"{VERSION})")
+    try:
+        meta = json.loads(payload["meta_json"])
+        tensors = dict(payload["tensors"])
+        cfg = from_dict(ModelConfig, meta["model_cfg"])
+        class_labels = tensors.pop("train/class_labels")
+        content_labels = tensors.pop("train/content_labels")
+        model = DLordModel(cfg, meta["n_joints"], len(meta["class_names"]), len(meta["content_names"]),
+                           meta["n_clips"])
+        model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in tensors.items()})
+    except (KeyError, TypeError, ValueError, RuntimeError) as exc:
+        raise FormatError(path, f"damaged dlord model bundle ({type(exc).__name__}: {exc})") from None
+    model.eval()
+    return Bundle(
+        config=cfg, train_config=meta["train_cfg"], mode=meta["mode"], model=model,
+        class_names=meta["class_names"], content_names=meta["content_names"], norm=meta["norm"],
+        joint_names=meta["joint_names"], parents=np.asarray(meta["parents"], dtype=np.int64),
+        bones=np.asarray(meta["bones"], dtype=np.int64).reshape(-1, 2), bvh_template=meta["bvh_template"],
+        units=meta["units"], up_axis=meta["up_axis"], layout=meta["layout"], train_sources=meta["train_sources"],
+        train_n_frames=np.asarray(meta.get("train_n_frames", []), np.int64),
+        train_fps=np.asarray(meta.get("train_fps", []), np.float64),
+        train_class_labels=class_labels.numpy(), train_content_labels=content_labels.numpy(),
+        summary=meta["summary"],
+    )

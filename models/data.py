@@ -1,0 +1,83 @@
+"""Cache -> the tensors training needs (train split only)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from formats.cache import Cache
+from formats.errors import FormatError
+from formats.motion import UNIT_TO_METRES
+
+from .networks import to_channels
+
+
+@dataclass
+class TrainingData:
+    """The training split of a cache as tensors.
+
+    positions       float32 [n, J*3, T] channels-first, normalized
+    class_labels, content_labels  int64 [n] into the cache's full vocabularies (tables have one row per name)
+    clip_index      int64 [n]: rows of the cache these clips came from
+    bones           int64 [B, 2]
+    metres_per_unit normalized unit -> metres (cache scale x source unit), so the skeleton loss is in m^2
+    partners        per clip, the clips with the same class and a different content (cross-construction, Eq. 5)
+    """
+
+    positions: torch.Tensor
+    class_labels: torch.Tensor
+    content_labels: torch.Tensor
+    clip_index: np.ndarray
+    bones: torch.Tensor
+    metres_per_unit: float
+    partners: list[np.ndarray]
+    n_classes: int
+    n_contents: int
+    n_joints: int
+    frames: int
+
+    @property
+    def n_clips(self) -> int:
+        return self.positions.shape[0]
+
+    @property
+    def has_pairs(self) -> bool:
+        return any(len(p) for p in self.partners)
+
+    def to(self, device) -> "TrainingData":
+        self.positions = self.positions.to(device)
+        self.class_labels = self.class_labels.to(device)
+        self.content_labels = self.content_labels.to(device)
+        self.bones = self.bones.to(device)
+        return self
+
+
+def metres_per_unit(cache: Cache) -> float:
+    """Metres per normalized unit: normalized = (x - offset) / scale in source units; metres per source unit from
+    the cache's norm (a layout may give it, e.g. Xia's CMU units) or its unit name; unknown units count as metres."""
+    source = cache.norm.get("metres_per_unit") or UNIT_TO_METRES.get(cache.units, 1.0)
+    return float(cache.norm.get("scale", 1.0)) * float(source)
+
+
+def training_data(cache: Cache, path=None) -> TrainingData:
+    index = cache.indices("train")
+    if len(index) == 0:
+        raise FormatError(path, "the cache has no clips in the train split")
+    positions = np.asarray(cache.positions[index], dtype=np.float32)
+    n, frames, joints, _ = positions.shape
+    if frames % 32:
+        raise FormatError(path, f"clips have {frames} frames; the networks need a multiple of 32 (the paper uses 256)")
+    if not np.isfinite(positions).all():
+        raise FormatError(path, "positions contain NaN or inf; fill gaps before training")
+    classes = np.asarray(cache.class_labels[index], dtype=np.int64)
+    contents = np.asarray(cache.content_labels[index], dtype=np.int64)
+    partners = [np.nonzero((classes == classes[k]) & (contents != contents[k]))[0] for k in range(n)]
+    bones = np.asarray(cache.bones, dtype=np.int64).reshape(-1, 2)
+    return TrainingData(
+        positions=to_channels(torch.from_numpy(positions)),
+        class_labels=torch.from_numpy(classes), content_labels=torch.from_numpy(contents),
+        clip_index=index, bones=torch.from_numpy(bones), metres_per_unit=metres_per_unit(cache),
+        partners=partners, n_classes=len(cache.class_names), n_contents=len(cache.content_names),
+        n_joints=joints, frames=frames,
+    )

@@ -1,0 +1,278 @@
+"""Inference on user clips (Eq. 8): encode, stylize, sample, and turning outputs back into files.
+
+Every input clip goes through the same normalization as training (the statistics stored in the bundle), mapped
+onto the model's joints by name. Outputs are undone into the content clip's place, heading, duration and frame
+rate; `.bvh` outputs are solved onto a real skeleton by inverse kinematics (formats.ik).
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from formats.errors import FormatError
+from formats.ik import solve_ik
+from formats.motion import UNIT_TO_METRES, BvhSkeleton, Motion
+from formats.normalize import ClipTransform, Normalizer, NormStats, resample
+
+from .bundle import Bundle, load_bundle
+
+DEFAULT_MODEL = Path(__file__).resolve().parent / "default" / "xia_quick.dlord"
+AU_MODES = ("sample", "content", "zero")
+# (ankle, toe) names per known skeleton, for foot-contact cleanup.
+FOOT_JOINTS = (("LeftFoot", "LeftToeBase"), ("RightFoot", "RightToeBase"), ("Foot_L", "Toes_L"),
+               ("Foot_R", "Toes_R"))
+
+
+def resolve_model(path: str | os.PathLike | None = None) -> Path:
+    """--model, else $DLORD_MODEL, else the default model shipped in the package."""
+    chosen = path or os.environ.get("DLORD_MODEL") or DEFAULT_MODEL
+    chosen = Path(chosen)
+    if not chosen.exists():
+        where = "--model" if path else ("DLORD_MODEL" if os.environ.get("DLORD_MODEL") else "the default model")
+        raise FormatError(chosen, f"model file not found (from {where})")
+    return chosen
+
+
+def metres_per_unit(units: str, norm: dict | None = None) -> float | None:
+    if norm and norm.get("metres_per_unit") and units not in UNIT_TO_METRES:
+        return float(norm["metres_per_unit"])
+    return UNIT_TO_METRES.get(units)
+
+
+@dataclass
+class Clip:
+    """A user clip prepared for the model: the motion as read, its normalized [T, J, 3] and the inverse."""
+
+    motion: Motion
+    normalized: np.ndarray
+    transform: ClipTransform
+    unit_scale: float  # model units per clip unit (1 when they agree)
+
+    @property
+    def name(self) -> str:
+        return Path(self.motion.source).stem if self.motion.source else "clip"
+
+
+class Engine:
+    """A loaded model plus the normalization it was trained with."""
+
+    def __init__(self, bundle: Bundle, device: str = "cpu", path: Path | None = None):
+        self.bundle = bundle
+        self.bundle_path = path
+        self.device = torch.device(device)
+        bundle.model.to(self.device)
+        self.stats = NormStats.from_dict(bundle.norm)
+        self.normalizer = Normalizer(self.stats.frames, joints=bundle.joint_names,
+                                     hips=tuple(bundle.norm["hips"]) if bundle.norm.get("hips") else None,
+                                     root=bundle.norm.get("root"), method=self.stats.method)
+
+    @classmethod
+    def load(cls, path: str | os.PathLike | None = None, device: str = "cpu") -> "Engine":
+        path = resolve_model(path)
+        return cls(load_bundle(path), device, path)
+
+    # ------------------------------------------------------------------ input
+    def prepare(self, motion: Motion) -> Clip:
+        """Map `motion` onto the model's joints, convert units, normalize as in training."""
+        missing = [n for n in self.bundle.joint_names if _find(motion.joint_names, n) is None]
+        if missing:
+            raise FormatError(motion.source or None,
+                              f"skeleton does not map onto the model: missing {', '.join(missing)} "
+                              f"(the model expects {len(self.bundle.joint_names)} joints: "
+                              f"{', '.join(self.bundle.joint_names)})")
+        scale = 1.0
+        clip_m = metres_per_unit(motion.units)
+        model_m = metres_per_unit(self.bundle.units, self.bundle.norm)
+        if motion.units != self.bundle.units and clip_m and model_m:
+            scale = clip_m / model_m
+            motion_model = replace(motion, positions=motion.positions * scale, units=self.bundle.units)
+        else:  # same or unknown units: take the clip as being in the model's units
+            motion_model = replace(motion, units=self.bundle.units)
+        canonical, transform = self.normalizer.canonicalize(motion_model)
+        return Clip(motion, Normalizer.apply(canonical, self.stats), transform, scale)
+
+    # ---------------------------------------------------------------- codes
+    def encode(self, clips: list[Clip]) -> dict[str, np.ndarray]:
+        """Class, content and AU codes of each clip: {"class": [N, Dc], "content": [N, De], "au": [N, Da]}."""
+        x = np.stack([c.normalized for c in clips])
+        with torch.no_grad():
+            c, e, a = self.bundle.encode(torch.from_numpy(x).to(self.device))
+        return {"class": c.cpu().numpy(), "content": e.cpu().numpy(), "au": a.cpu().numpy()}
+
+    def nearest(self, codes: np.ndarray, kind: str) -> list[tuple[str, float, np.ndarray]]:
+        """For each code, (nearest label, confidence, distances to every label's table code).
+
+        Confidence is a softmax over negative squared distances, with the temperature set by the typical squared
+        distance between the table's own codes, so it reads as "how much closer than the other labels"."""
+        table = (self.bundle.class_table if kind == "class" else self.bundle.content_table).cpu().numpy()
+        names = self.bundle.class_names if kind == "class" else self.bundle.content_names
+        d2 = ((codes[:, None, :] - table[None]) ** 2).sum(-1)
+        spread = ((table[:, None] - table[None]) ** 2).sum(-1)
+        temperature = float(np.median(spread[np.triu_indices(len(table), 1)])) if len(table) > 1 else 1.0
+        logits = -d2 / max(temperature, 1e-12) * 4.0
+        prob = np.exp(logits - logits.max(1, keepdims=True))
+        prob /= prob.sum(1, keepdims=True)
+        best = d2.argmin(1)
+        return [(names[b], float(prob[i, b]), np.sqrt(d2[i])) for i, b in enumerate(best)]
+
+    def label_code(self, label: str, kind: str) -> np.ndarray:
+        names = self.bundle.class_names if kind == "class" else self.bundle.content_names
+        if label not in names:
+            raise FormatError(None, f"unknown {kind} label '{label}' (the model knows: {', '.join(names)})")
+        table = self.bundle.class_table if kind == "class" else self.bundle.content_table
+        return table[names.index(label)].cpu().numpy()
+
+    def au_codes(self, mode: str, samples: int, seed: int, content_au: np.ndarray | None = None) -> np.ndarray:
+        """[samples, au_dim] AU codes: VAE samples (seeded), the content clip's own, or zeros."""
+        dim = self.bundle.config.au_dim
+        if dim == 0 or mode == "zero":
+            return np.zeros((samples, dim), np.float32)
+        if mode == "content":
+            if content_au is None:
+                raise ValueError("AU mode 'content' needs a content clip")
+            return np.repeat(content_au[None], samples, axis=0)
+        if mode != "sample":
+            raise ValueError(f"unknown AU mode '{mode}' (choose from {', '.join(AU_MODES)})")
+        if not self.bundle.has_vae:  # no stage 2b: fall back to the spread of the stage-1 AU table
+            table = self.bundle.au_table.cpu().numpy()
+            rng = np.random.default_rng(seed)
+            return table[rng.integers(0, len(table), samples)].astype(np.float32)
+        gen = torch.Generator().manual_seed(int(seed))
+        return self.bundle.sample_au(samples, generator=gen).cpu().numpy()
+
+    def decode(self, class_codes: np.ndarray, content_codes: np.ndarray, au_codes: np.ndarray) -> np.ndarray:
+        """Codes [N, D] -> normalized clips [N, T, J, 3]."""
+        with torch.no_grad():
+            out = self.bundle.decode(torch.as_tensor(class_codes, device=self.device),
+                                     torch.as_tensor(content_codes, device=self.device),
+                                     torch.as_tensor(au_codes, device=self.device))
+        return out.cpu().numpy()
+
+    # --------------------------------------------------------------- output
+    def to_source(self, normalized: np.ndarray, transform: ClipTransform, unit_scale: float = 1.0,
+                  frames: int | None = None, fps: float | None = None) -> np.ndarray:
+        """Undo the normalization: into `transform`'s place, heading, length and rate, in the clip's units."""
+        return Normalizer.invert(normalized, self.stats, transform, frames, fps) / unit_scale
+
+    def default_transform(self, content: str | None = None) -> ClipTransform:
+        """Where label-only samples go: origin, no yaw, the median length and rate of matching training clips."""
+        frames, fps = self.bundle.train_timing(content)
+        return ClipTransform(np.zeros(3), 0.0, frames, fps, self.bundle.units, self.bundle.up_axis)
+
+
+def stylize(engine: Engine, styles: list[Clip], content: Clip, *, weights: list[float] | None = None,
+            au: str = "sample", samples: int = 1, seed: int = 0) -> np.ndarray:
+    """Class from the style clip(s) (weighted mix of class codes), content from `content`: [K, T, J, 3] normalized."""
+    codes = engine.encode(styles + [content])
+    w = np.full(len(styles), 1.0 / len(styles)) if weights is None else np.asarray(weights, np.float64)
+    if len(w) != len(styles):
+        raise ValueError(f"{len(w)} weights for {len(styles)} style clips")
+    if not np.isclose(w.sum(), 1.0):
+        w = w / w.sum()
+    class_code = (w[:, None] * codes["class"][: len(styles)]).sum(0).astype(np.float32)
+    content_code = codes["content"][-1]
+    au_codes = engine.au_codes(au, samples, seed, content_au=codes["au"][-1])
+    return engine.decode(np.repeat(class_code[None], samples, 0), np.repeat(content_code[None], samples, 0), au_codes)
+
+
+def positions_motion(engine: Engine, positions: np.ndarray, fps: float, units: str, up_axis: str,
+                     source: str = "") -> Motion:
+    """Model-joint positions [T, J, 3] as a Motion on the model's skeleton (for C3D / CSV / NPZ outputs)."""
+    b = engine.bundle
+    return Motion(positions, list(b.joint_names), np.asarray(b.parents), fps, units, up_axis, source)
+
+
+def bvh_motion(engine: Engine, positions: np.ndarray, fps: float, content: Motion | None,
+               bone_lengths: str = "skeleton") -> Motion:
+    """Solve model-joint positions onto a BVH skeleton: the content clip's own (its rotations as prior, so joints
+    outside the model keep them) when it is a BVH, else the model's template skeleton."""
+    if content is not None and content.skeleton is not None:
+        skeleton, units, up = content.skeleton, content.units, content.up_axis
+        prior = _resample_angles(content.rotations, len(positions))
+        prior_t = resample(content.translations, len(positions))
+    elif engine.bundle.bvh_template:
+        skeleton, units, up = skeleton_from_dict(engine.bundle.bvh_template), engine.bundle.units, "y"
+        prior = prior_t = None
+        if content is not None:  # positions are in the content clip's units and axes
+            clip_m, model_m = metres_per_unit(content.units), metres_per_unit(units, engine.bundle.norm)
+            if clip_m and model_m and content.units != units:
+                positions = positions * (clip_m / model_m)
+            if content.up_axis != up:
+                from formats.normalize import up_rotation
+                positions = positions @ up_rotation(content.up_axis).T @ up_rotation(up)
+    else:
+        raise FormatError(None, "cannot write BVH: the content clip is not a BVH and the model has no BVH "
+                                "template skeleton; write .csv, .c3d or .npz instead")
+    names = [skeleton.names[_find(skeleton.names, n)] for n in engine.bundle.joint_names]
+    return solve_ik(positions, names, skeleton, prior, bone_lengths, prior_translations=prior_t, fps=fps,
+                    units=units, up_axis=up)
+
+
+def fix_feet(engine: Engine, positions: np.ndarray, fps: float, units: str, up_axis: str) -> tuple[np.ndarray, dict]:
+    """Lock feet during detected contacts (formats.contacts); returns positions and skate before / after
+    (position units per contact frame)."""
+    from formats.contacts import detect_contacts, fix_foot_skate, skate_per_contact_frame
+
+    feet = foot_indices(engine.bundle.joint_names)
+    if not feet:
+        raise FormatError(None, "--fix-feet: the model's skeleton has no known foot joints "
+                                f"(looked for {', '.join(n for pair in FOOT_JOINTS for n in pair)})")
+    mpu = metres_per_unit(units, engine.bundle.norm) or 1.0
+    contacts = detect_contacts(positions, feet, fps, up_axis, metres_per_unit=mpu)
+    fixed = fix_foot_skate(positions, contacts, feet, engine.bundle.parents)
+    report = {"skate_before": skate_per_contact_frame(positions, contacts, feet, up_axis),
+              "skate_after": skate_per_contact_frame(fixed, contacts, feet, up_axis),
+              "contact_frames": int(contacts.sum())}
+    return fixed, report
+
+
+def skeleton_from_dict(d: dict) -> BvhSkeleton:
+    return BvhSkeleton(names=list(d["names"]), parents=np.asarray(d["parents"], np.int64),
+                       offsets=np.asarray(d["offsets"], np.float64), channels=[list(c) for c in d["channels"]],
+                       end_sites=[None if e is None else np.asarray(e, np.float64) for e in d["end_sites"]])
+
+
+def foot_indices(joint_names: list[str]) -> list[int]:
+    return [i for pair in FOOT_JOINTS for n in pair if (i := _find(joint_names, n)) is not None]
+
+
+def _resample_angles(angles: np.ndarray, frames: int) -> np.ndarray:
+    """Euler angles [T, J, 3] resampled in time after unwrapping, so no interpolation crosses a 360 jump."""
+    return resample(np.rad2deg(np.unwrap(np.deg2rad(angles), axis=0)), frames)
+
+
+def _find(names: list[str], wanted: str) -> int | None:
+    if wanted in names:
+        return names.index(wanted)
+    bare = [n.rsplit(":", 1)[-1] for n in names]
+    return bare.index(wanted) if wanted in bare else None
+
+
+WRITABLE = ("bvh", "c3d", "csv", "npz", "trc")
+
+
+def write_output(engine: Engine, positions: np.ndarray, path: str, fps: float, units: str, up_axis: str,
+                 content: Motion | None = None, source: str = "") -> dict:
+    """Write generated positions (source units and axes) to `path` by extension; '-' streams CSV to stdout.
+    Returns what was written: path, frames, fps, and for BVH the IK fit error."""
+    import formats
+
+    ext = "csv" if path == "-" else Path(path).suffix.lower().lstrip(".")
+    if ext not in WRITABLE:
+        raise FormatError(path, f"cannot write '.{ext}' (choose from {', '.join('.' + e for e in WRITABLE)})")
+    info = {"path": path, "frames": int(len(positions)), "fps": float(fps)}
+    if ext == "bvh":
+        motion = bvh_motion(engine, positions, fps, content)
+        motion.source = source
+        info["ik_error_mean"] = float(motion.meta["ik_error"]["mean"])
+        info["ik_error_max"] = float(motion.meta["ik_error"]["max"])
+        info["joints"] = motion.n_joints
+    else:
+        motion = positions_motion(engine, positions, fps, units, up_axis, source)
+        info["joints"] = motion.n_joints
+    formats.write(motion, path if path != "-" else "-", format="csv" if path == "-" else None)
+    return info

@@ -1,0 +1,487 @@
+"""Training: stage 1 (latent optimization), 2a (amortized encoders), 2b (AU-VAE); the LORD baseline; checkpoints; DDP.
+
+    bundle_path = train(cache, "runs/xia", preset="quick")   # fit(...) + save_bundle
+
+Randomness (batch order, AU noise, cross-construction partners) comes from a generator seeded by
+(seed, stage, epoch, rank), so a resumed run draws exactly what the uninterrupted run would have: on CPU the same
+seed gives the same losses, with or without a kill and `resume=True` in between.
+
+Run state lives in RUN_DIR: `checkpoint.pt` (atomic, every `checkpoint_every` epochs and at the end of each
+stage), `log.jsonl` (one record per epoch), `loss.png`, and at the end the bundle `model.dlord`.
+
+Under `torchrun` (WORLD_SIZE > 1) every stage runs with DistributedDataParallel: gloo on CPU, nccl on CUDA; each rank
+takes its share of every epoch's permutation; rank 0 alone writes files.
+"""
+from __future__ import annotations
+
+import ctypes
+import json
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import torch
+from torch import distributed as dist
+from torch.nn.parallel import DistributedDataParallel
+
+from formats.atomic import atomic_path
+from formats.cache import Cache
+from formats.errors import FormatError
+
+from . import losses
+from .config import STAGES, ModelConfig, TrainConfig, from_dict, preset as get_preset, to_dict, with_overrides
+from .data import TrainingData, training_data
+from .networks import DLordModel
+
+CHECKPOINT = "checkpoint.pt"
+LOG = "log.jsonl"
+PLOT = "loss.png"
+BUNDLE = "model.dlord"
+MODES = ("dlord", "lord")
+
+
+class Reporter:
+    """What the trainer tells the outside world; the CLI subclasses it with a rich progress bar."""
+
+    def stage_start(self, stage: str, epochs: int, first_epoch: int) -> None: ...
+
+    def epoch_end(self, record: dict) -> None: ...
+
+    def stage_end(self, stage: str) -> None: ...
+
+    def message(self, text: str) -> None: ...
+
+
+@dataclass
+class RunState:
+    """What a checkpoint restores besides weights: where the run stands and what it logged."""
+
+    model_cfg: ModelConfig
+    train_cfg: TrainConfig
+    mode: str
+    seed: int
+    preset: str
+    completed: list = field(default_factory=list)   # stages finished
+    stage: str | None = None                         # stage in progress
+    epoch: int = 0                                   # epochs of `stage` done
+    log: list = field(default_factory=list)
+    seconds: float = 0.0
+
+    def meta(self) -> dict:
+        return {"model_cfg": to_dict(self.model_cfg), "train_cfg": to_dict(self.train_cfg), "mode": self.mode,
+                "seed": self.seed, "preset": self.preset, "completed": self.completed, "stage": self.stage,
+                "epoch": self.epoch, "log": self.log, "seconds": self.seconds}
+
+    @classmethod
+    def from_meta(cls, meta: dict) -> "RunState":
+        return cls(model_cfg=from_dict(ModelConfig, meta["model_cfg"]),
+                   train_cfg=from_dict(TrainConfig, meta["train_cfg"]), mode=meta["mode"], seed=meta["seed"],
+                   preset=meta["preset"], completed=meta["completed"], stage=meta["stage"], epoch=meta["epoch"],
+                   log=meta["log"], seconds=meta["seconds"])
+
+
+# ---------------------------------------------------------------------------------------------------------- stages
+class Stage1(torch.nn.Module):
+    """Eq. 3 forward: codes looked up by label (content per clip in LORD mode), noise on the regularized code."""
+
+    def __init__(self, model: DLordModel, lord: bool):
+        super().__init__()
+        self.generator, self.tables, self.lord = model.generator, model.tables, lord
+
+    def forward(self, clip, class_label, content_label, noise):
+        t = self.tables
+        c = t.class_codes[class_label]
+        if self.lord:
+            reg = t.content_codes[clip]
+            return self.generator(c, reg + noise, reg.new_zeros(len(clip), 0)), reg
+        reg = t.au_codes[clip]
+        return self.generator(c, t.content_codes[content_label], reg + noise), reg
+
+
+class Stage2a(torch.nn.Module):
+    """Eq. 5 forward: class code from M_i, content and AU codes from M_j, generate M_j."""
+
+    def __init__(self, model: DLordModel):
+        super().__init__()
+        self.generator, self.encoders = model.generator, model.encoders
+
+    def forward(self, x_i, x_j):
+        enc = self.encoders
+        c = enc.class_enc(enc.standardize(x_i))
+        x_j_in = enc.standardize(x_j)
+        e = enc.content_enc(x_j_in)
+        a = enc.au_enc(x_j_in) if enc.au_enc is not None else x_j.new_zeros(len(x_j), 0)
+        return self.generator(c, e, a), c, e, a
+
+
+class Stage2b(torch.nn.Module):
+    def __init__(self, model: DLordModel):
+        super().__init__()
+        self.vae = model.vae
+
+    def forward(self, codes, noise):
+        return self.vae.loss_terms(codes, noise)
+
+
+# ---------------------------------------------------------------------------------------------------------- helpers
+def _rng(seed: int, stage: str, epoch: int, rank: int) -> torch.Generator:
+    return torch.Generator().manual_seed(((seed * 1_000_003 + STAGES.index(stage)) * 100_003 + epoch) * 101 + rank)
+
+
+def _lr_factor(cfg: TrainConfig, epoch: int, epochs: int) -> float:
+    """Cosine decay from 1 to cosine_floor over the stage (epoch is 0-based), or 1."""
+    if not cfg.cosine or epochs <= 1:
+        return 1.0
+    return cfg.cosine_floor + (1 - cfg.cosine_floor) * 0.5 * (1 + math.cos(math.pi * epoch / (epochs - 1)))
+
+
+def _optimizer(stage: str, model: DLordModel, cfg: TrainConfig) -> torch.optim.Optimizer:
+    if stage == "1":
+        groups = [{"params": list(model.generator.parameters()), "lr": cfg.lr},
+                  {"params": [p for p in model.tables.parameters()], "lr": cfg.lr * cfg.latent_lr_mult}]
+    elif stage == "2a":
+        groups = [{"params": list(model.generator.parameters()) + list(model.encoders.parameters()), "lr": cfg.lr}]
+    else:
+        groups = [{"params": list(model.vae.parameters()), "lr": cfg.vae_lr}]
+    for g in groups:
+        g["base_lr"] = g["lr"]
+    return torch.optim.Adam(groups, betas=tuple(cfg.betas), fused=True)
+
+
+def resolve_device(name: str) -> torch.device:
+    if name == "auto":
+        name = "cuda" if torch.cuda.is_available() else "cpu"
+    if name == "cuda":
+        if not torch.cuda.is_available():
+            raise FormatError(None, "--device cuda: no CUDA device is available")
+        return torch.device("cuda", int(os.environ.get("LOCAL_RANK", 0)))
+    if name != "cpu":
+        raise FormatError(None, f"unknown device {name!r} (auto, cpu or cuda)")
+    return torch.device("cpu")
+
+
+def tune_cpu() -> None:
+    """Process-wide CPU settings that training needs to run at speed (both measured, benchmarks/bench_train.py).
+
+    - Flush denormals: codes converging onto their targets drive gradients into the denormal range, where CPU
+      arithmetic is ~10x slower (a tiny run's stage 2a: 9.3 s -> 1.3 s); flushing them to zero changes nothing else.
+    - glibc malloc: keep freed blocks up to 1 GiB in the heap instead of returning every large gradient buffer
+      to the OS (mmap/munmap), which costs page faults on each of the paper decoder's 85 MB FC gradients per step
+      (~20 % of a stage-1 step).
+    """
+    torch.set_flush_denormal(True)
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        libc.mallopt(-3, 1 << 30)   # M_MMAP_THRESHOLD
+        libc.mallopt(-1, 1 << 30)   # M_TRIM_THRESHOLD
+    except (OSError, AttributeError):  # not glibc: nothing to tune
+        pass
+
+
+def _init_distributed(device: torch.device) -> tuple[int, int]:
+    """(rank, world size); initialises the process group when started by torchrun with WORLD_SIZE > 1."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world <= 1:
+        return 0, 1
+    if not dist.is_initialized():
+        dist.init_process_group("nccl" if device.type == "cuda" else "gloo")
+    return dist.get_rank(), dist.get_world_size()
+
+
+def save_checkpoint(run_dir: Path, model: DLordModel, optimizer, state: RunState) -> None:
+    payload = {"format": "dlord-checkpoint", "meta_json": json.dumps(state.meta()), "model": model.state_dict(),
+               "optimizer": optimizer.state_dict() if optimizer is not None else {}}
+    with atomic_path(run_dir / CHECKPOINT) as tmp:
+        torch.save(payload, tmp)
+
+
+def load_checkpoint(path: Path) -> dict:
+    try:
+        payload = torch.load(path, map_location="cpu", weights_only=True)
+    except FileNotFoundError:
+        raise
+    except Exception as exc:  # pickle errors, truncated files, foreign objects
+        raise FormatError(path, f"not a readable dlord checkpoint ({type(exc).__name__})") from None
+    if not isinstance(payload, dict) or payload.get("format") != "dlord-checkpoint":
+        raise FormatError(path, "not a dlord checkpoint")
+    return payload
+
+
+# ---------------------------------------------------------------------------------------------------------- trainer
+class Trainer:
+    def __init__(self, cache: Cache, run_dir: Path, state: RunState, device: torch.device,
+                 reporter: Reporter, cache_path=None):
+        self.cache, self.run_dir, self.state, self.device = cache, run_dir, state, device
+        self.reporter = reporter
+        tune_cpu()
+        self._plotted = time.monotonic()
+        self.rank, self.world = _init_distributed(device)
+        if self.world > 1:  # rank 0's seed wins, so every rank shuffles the same permutation
+            seed = torch.tensor([state.seed], dtype=torch.int64, device=device)
+            dist.broadcast(seed, 0)
+            state.seed = int(seed.item())
+        self.data: TrainingData = training_data(cache, cache_path).to(device)
+        self.lord = state.mode == "lord"
+        cfg = state.model_cfg
+        n_contents = self.data.n_clips if self.lord else self.data.n_contents
+        torch.manual_seed(state.seed)
+        self.model = DLordModel(cfg, self.data.n_joints, self.data.n_classes, n_contents, self.data.n_clips).to(device)
+
+    # -- bookkeeping
+    @property
+    def main(self) -> bool:
+        return self.rank == 0
+
+    def _wrap(self, module):
+        if self.world == 1:
+            return module
+        ids = [self.device.index] if self.device.type == "cuda" else None
+        return DistributedDataParallel(module, device_ids=ids)
+
+    def _reduce(self, sums: dict, count: float) -> dict:
+        """Per-epoch means of the loss terms over all ranks."""
+        keys = sorted(sums)
+        vec = torch.tensor([sums[k] for k in keys] + [count], dtype=torch.float64)
+        if self.world > 1:
+            vec = vec.to(self.device)
+            dist.all_reduce(vec)
+            vec = vec.cpu()
+        return {k: float(vec[i] / max(vec[-1], 1e-12)) for i, k in enumerate(keys)}
+
+    def _shard(self, rng: torch.Generator, n: int) -> torch.Tensor:
+        """This rank's share of a random permutation; every rank gets the same count (wrapping around)."""
+        perm = torch.randperm(n, generator=rng)
+        if self.world > 1:
+            total = math.ceil(n / self.world) * self.world
+            perm = torch.cat([perm, perm[: total - n]])[self.rank::self.world]
+        return perm
+
+    def _batches(self, perm: torch.Tensor):
+        per_rank = max(1, math.ceil(self.state.train_cfg.batch_size / self.world))
+        return [perm[k:k + per_rank] for k in range(0, len(perm), per_rank)]
+
+    # -- one epoch of each stage; each returns (sums of loss terms weighted by batch size, samples)
+    def _epoch_1(self, net, opt, rng) -> tuple[dict, int]:
+        cfg, d = self.state.train_cfg, self.data
+        sums, count = {}, 0
+        for idx in self._batches(self._shard(rng, d.n_clips)):
+            width = self.state.model_cfg.content_dim if self.lord else self.state.model_cfg.au_dim
+            noise = (torch.randn(len(idx), width, generator=rng) * cfg.au_noise_std).to(self.device)
+            idx = idx.to(self.device)
+            target = d.positions[idx]
+            out, reg = net(idx, d.class_labels[idx], d.content_labels[idx], noise)
+            terms = {"reconstruction": losses.reconstruction(out, target),
+                     "skeleton": losses.skeleton_consistency(out, d.bones, d.metres_per_unit),
+                     ("content_l2" if self.lord else "au_l2"): losses.code_l2(reg)}
+            loss = terms["reconstruction"] + cfg.skeleton_weight * terms["skeleton"] + cfg.au_l2 * \
+                terms["content_l2" if self.lord else "au_l2"]
+            self._step(opt, loss)
+            count = self._accumulate(sums, count, loss, terms, len(idx))
+        return sums, count
+
+    def _epoch_2a(self, net, opt, rng) -> tuple[dict, int]:
+        cfg, d, t = self.state.train_cfg, self.data, self.model.tables
+        sums, count = {}, 0
+        cross_possible = d.has_pairs and not self.lord
+        for step, idx in enumerate(self._batches(self._shard(rng, d.n_clips))):
+            partner = idx
+            cross = cross_possible and step % 2 == 1
+            if cross:  # alternate: odd steps take the class code from a same-class, other-content clip
+                picks = torch.randint(0, 1 << 30, (len(idx),), generator=rng)
+                partner = torch.tensor([int(d.partners[j][int(p) % len(d.partners[j])]) if len(d.partners[j])
+                                        else int(j) for j, p in zip(idx, picks)], dtype=torch.long)
+            idx, partner = idx.to(self.device), partner.to(self.device)
+            target = d.positions[idx]
+            out, c, e, a = net(d.positions[partner], target)
+            content_target = t.content_codes[idx] if self.lord else t.content_codes[d.content_labels[idx]]
+            terms = {"cross_construction" if cross else "reconstruction": losses.reconstruction(out, target),
+                     "class_code": losses.code_distance(c, t.class_codes[d.class_labels[idx]].detach()),
+                     "content_code": losses.code_distance(e, content_target.detach()),
+                     "skeleton": losses.skeleton_consistency(out, d.bones, d.metres_per_unit)}
+            loss = (terms.get("reconstruction", 0) + terms.get("cross_construction", 0)
+                    + cfg.alpha_class * terms["class_code"] + cfg.alpha_content * terms["content_code"]
+                    + cfg.skeleton_weight * terms["skeleton"])
+            if not self.lord:
+                terms["au_code"] = losses.code_distance(a, t.au_codes[idx].detach())
+                loss = loss + cfg.alpha_au * terms["au_code"]
+            self._step(opt, loss)
+            count = self._accumulate(sums, count, loss, terms, len(idx))
+        return sums, count
+
+    def _epoch_2b(self, net, opt, rng) -> tuple[dict, int]:
+        cfg, codes = self.state.train_cfg, self.model.tables.au_codes.detach()
+        sums, count = {}, 0
+        for idx in self._batches(self._shard(rng, len(codes))):
+            noise = torch.randn(len(idx), self.state.model_cfg.vae_latent, generator=rng).to(self.device)
+            nll, kl = net(codes[idx.to(self.device)], noise)
+            loss = nll + cfg.kl_weight * kl
+            self._step(opt, loss)
+            count = self._accumulate(sums, count, loss, {"nll": nll, "kl": kl}, len(idx))
+        return sums, count
+
+    @staticmethod
+    def _step(opt, loss):
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+
+    @staticmethod
+    def _accumulate(sums, count, loss, terms, n) -> int:
+        sums["loss"] = sums.get("loss", 0.0) + float(loss.detach()) * n
+        for k, v in terms.items():
+            sums[k] = sums.get(k, 0.0) + float(v.detach()) * n
+            sums[f"_n_{k}"] = sums.get(f"_n_{k}", 0) + n
+        return count + n
+
+    # -- a stage
+    def run_stage(self, stage: str, optimizer_state: dict | None) -> None:
+        state, cfg = self.state, self.state.train_cfg
+        epochs = int(cfg.epochs[stage])
+        first_time = state.stage != stage  # not resuming this stage: statistics are set once, then checkpointed
+        if stage == "2a" and first_time:
+            self.model.encoders.set_input_stats(self.data.positions)
+        if stage == "2b":
+            self.model.vae.set_code_stats(self.model.tables.au_codes.detach())
+        module = {"1": lambda: Stage1(self.model, self.lord), "2a": lambda: Stage2a(self.model),
+                  "2b": lambda: Stage2b(self.model)}[stage]()
+        net = self._wrap(module)
+        opt = _optimizer(stage, self.model, cfg)
+        if optimizer_state:
+            opt.load_state_dict(optimizer_state)
+        epoch_fn = {"1": self._epoch_1, "2a": self._epoch_2a, "2b": self._epoch_2b}[stage]
+        first = state.epoch if state.stage == stage else 0
+        state.stage, state.epoch = stage, first
+        self.reporter.stage_start(stage, epochs, first)
+        for epoch in range(first, epochs):
+            factor = _lr_factor(cfg, epoch, epochs)
+            for g in opt.param_groups:
+                g["lr"] = g["base_lr"] * factor
+            started = time.perf_counter()
+            sums, count = epoch_fn(net, opt, _rng(state.seed, stage, epoch, self.rank))
+            seconds = time.perf_counter() - started
+            record = self._record(stage, epoch + 1, sums, count, opt, seconds)
+            state.log.append(record)
+            state.epoch, state.seconds = epoch + 1, state.seconds + seconds
+            if self.main:
+                with open(self.run_dir / LOG, "a") as f:
+                    f.write(json.dumps(record) + "\n")
+            self.reporter.epoch_end(record)
+            # Stage 2b costs seconds: it is checkpointed only at its end.
+            if (stage != "2b" and (epoch + 1) % cfg.checkpoint_every == 0) or epoch + 1 == epochs:
+                if epoch + 1 == epochs:
+                    state.completed.append(stage)
+                    state.stage, state.epoch = None, 0
+                self._checkpoint(opt if state.stage else None, plot=state.stage is None)
+        if epochs == 0:
+            state.completed.append(stage)
+            state.stage, state.epoch = None, 0
+            self._checkpoint(None, plot=True)
+        self.reporter.stage_end(stage)
+
+    def _record(self, stage, epoch, sums, count, opt, seconds) -> dict:
+        reduced = self._reduce(sums, count)
+        # Terms seen on only some steps (reconstruction vs cross-construction) are averaged over their own steps.
+        means = {k: v / reduced.get(f"_n_{k}", 1.0) for k, v in reduced.items() if not k.startswith("_n_")}
+        record = {"stage": stage, "epoch": epoch, **means, "lr": opt.param_groups[0]["lr"]}
+        if len(opt.param_groups) > 1:
+            record["latent_lr"] = opt.param_groups[1]["lr"]
+        record["seconds"] = seconds
+        record["samples_per_s"] = count * self.world / seconds if seconds > 0 else 0.0
+        return record
+
+    def _checkpoint(self, optimizer, plot: bool) -> None:
+        """Checkpoint; redraw the loss curve at stage ends and at most once a minute in between (~1 s a plot)."""
+        if self.main:
+            save_checkpoint(self.run_dir, self.model, optimizer, self.state)
+            if plot or time.monotonic() - self._plotted > 60:
+                from .plotting import plot_losses
+                plot_losses(self.state.log, self.run_dir / PLOT)
+                self._plotted = time.monotonic()
+        if self.world > 1:
+            dist.barrier()
+
+
+def _write_log(run_dir: Path, log: list) -> None:
+    """Rewrite log.jsonl from the checkpoint's records, dropping epochs logged after it (a killed run)."""
+    with atomic_path(run_dir / LOG) as tmp:
+        tmp.write_text("".join(json.dumps(r) + "\n" for r in log))
+
+
+def fit(cache: Cache, run_dir, *, preset: str = "paper", stages=STAGES, mode: str = "dlord",
+        epochs: dict | None = None, model_overrides: dict | None = None, train_overrides: dict | None = None,
+        seed: int = 0, device: str = "auto", resume: bool = False, reporter: Reporter | None = None,
+        cache_path=None) -> Trainer:
+    """Run the stages on the cache's train split; returns the Trainer (its `model`, `state`, `data`).
+
+    `epochs` overrides stage epochs ({"1": 50}); `*_overrides` override preset fields (None values ignored).
+    With `resume`, configuration comes from RUN_DIR/checkpoint.pt and the run continues where it stopped;
+    stages already completed are skipped.
+    """
+    reporter = reporter or Reporter()
+    run_dir = Path(run_dir)
+    stages = [s for s in STAGES if s in set(stages)]
+    if mode not in MODES:
+        raise FormatError(None, f"unknown mode {mode!r} (dlord or lord)")
+    torch_device = resolve_device(device)
+    ckpt_path = run_dir / CHECKPOINT
+    payload = None
+    if resume and ckpt_path.exists():
+        payload = load_checkpoint(ckpt_path)
+        state = RunState.from_meta(json.loads(payload["meta_json"]))
+        reporter.message(f"resuming: stages done {state.completed or 'none'}, "
+                         f"stage {state.stage or '-'} at epoch {state.epoch}")
+    else:
+        if ckpt_path.exists():
+            raise FormatError(run_dir, "already holds a training run; pass --resume to continue it or choose "
+                                       "another folder")
+        model_cfg, train_cfg = get_preset(preset)
+        model_cfg = with_overrides(model_cfg, **(model_overrides or {}))
+        train_cfg = with_overrides(train_cfg, **(train_overrides or {}))
+        if epochs:
+            train_cfg = with_overrides(train_cfg, epochs={**train_cfg.epochs, **epochs})
+        frames = cache.positions.shape[1]
+        model_cfg = with_overrides(model_cfg, frames=frames, base_frames=frames // 4,
+                                   au_dim=0 if mode == "lord" else None)
+        state = RunState(model_cfg, train_cfg, mode, seed, preset)
+    if stages and stages[0] != "1" and "1" not in state.completed:
+        raise FormatError(run_dir, f"stage {stages[0]} needs a finished stage 1: run it first (or --resume a run "
+                                   "that has one)")
+    trainer = Trainer(cache, run_dir, state, torch_device, reporter, cache_path)
+    if trainer.main:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        _write_log(run_dir, state.log)
+    optimizer_state = None
+    if payload is not None:
+        trainer.model.load_state_dict(payload["model"])
+        optimizer_state = payload["optimizer"] or None
+    for stage in stages:
+        if stage in state.completed:
+            continue
+        if stage == "2b" and trainer.lord:
+            reporter.message("LORD mode has no AU codes: stage 2b skipped")
+            continue
+        trainer.run_stage(stage, optimizer_state if state.stage == stage else None)
+        optimizer_state = None
+    return trainer
+
+
+def train(cache: Cache, run_dir, *, half: bool = False, **options) -> Path | None:
+    """`fit`, then write RUN_DIR/model.dlord (rank 0); returns its path (None on other ranks).
+
+    `half` stores the bundle's weights as float16; `options` are those of `fit`.
+    """
+    from .bundle import save_bundle
+
+    trainer = fit(cache, run_dir, **options)
+    if not trainer.main:
+        return None
+    state = trainer.state
+    summary = {"completed": state.completed, "epochs": {s: int(state.train_cfg.epochs[s]) for s in state.completed},
+               "seconds": state.seconds, "final": {r["stage"]: r for r in state.log}, "preset": state.preset,
+               "seed": state.seed, "world_size": trainer.world}
+    bundle = Path(run_dir) / BUNDLE
+    save_bundle(bundle, trainer.model, state.model_cfg, cache, trainer.data, mode=state.mode,
+                train_cfg=state.train_cfg, summary=summary, half=half)
+    return bundle

@@ -1,0 +1,244 @@
+"""`formats.gltf` and `dlord export`: the GLB is re-read by a small parser here and its node TRS hierarchy, played
+at given frames, must give back the source joint positions (BVH rotations, derived rotations, markers)."""
+from __future__ import annotations
+
+import json
+import logging
+import struct
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+import formats
+from dlord_cli.main import cli
+from formats.errors import FormatError
+from formats.gltf import Y_UP_FROM_Z_UP, continuous, matrix_to_quaternion
+from formats.normalize import up_rotation
+from formats.skeleton import euler_to_matrix
+
+ROOT = Path(__file__).resolve().parents[1]
+XIA = ROOT / "tests" / "fixtures" / "bvh" / "neutral_18_000.bvh"  # ZYX, unknown units, Y up
+BANDAI = ROOT / "tests" / "fixtures" / "bvh" / "dataset-2_raise-up-left-hand_active_003.bvh"  # ZXY, cm, 6 channels
+MHAD_SKELETON = ROOT / "tests" / "fixtures" / "markers" / "skl_s01_a01_r01_pos_head150.csv"  # positions + parents
+MARKERS = ROOT / "tests" / "fixtures" / "markers" / "pc_real.c3d"  # markers, no bones, gaps
+
+COMPONENTS = {5126: np.float32, 5125: np.uint32, 5123: np.uint16}
+WIDTH = {"SCALAR": 1, "VEC3": 3, "VEC4": 4}
+
+
+# ------------------------------------------------------------------------------ a small independent GLB reader
+class Glb:
+    def __init__(self, path: Path):
+        data = Path(path).read_bytes()
+        magic, version, length = struct.unpack_from("<4sII", data, 0)
+        assert magic == b"glTF" and version == 2 and length == len(data)
+        json_length, json_type = struct.unpack_from("<II", data, 12)
+        assert json_type == 0x4E4F534A and json_length % 4 == 0
+        self.doc = json.loads(data[20:20 + json_length])
+        bin_length, bin_type = struct.unpack_from("<II", data, 20 + json_length)
+        assert bin_type == 0x004E4942 and bin_length % 4 == 0
+        self.bin = data[28 + json_length:28 + json_length + bin_length]
+        assert len(self.bin) >= self.doc["buffers"][0]["byteLength"]
+
+    def accessor(self, index: int) -> np.ndarray:
+        acc = self.doc["accessors"][index]
+        view = self.doc["bufferViews"][acc["bufferView"]]
+        dtype = COMPONENTS[acc["componentType"]]
+        width = WIDTH[acc["type"]]
+        start = view.get("byteOffset", 0) + acc.get("byteOffset", 0)
+        assert start % 4 == 0
+        values = np.frombuffer(self.bin, dtype=dtype, count=acc["count"] * width, offset=start)
+        return values.reshape(acc["count"], width) if width > 1 else values
+
+    def channels(self) -> dict[tuple[int, str], tuple[np.ndarray, np.ndarray]]:
+        out = {}
+        for animation in self.doc.get("animations", []):
+            for channel in animation["channels"]:
+                sampler = animation["samplers"][channel["sampler"]]
+                key = (channel["target"]["node"], channel["target"]["path"])
+                out[key] = (self.accessor(sampler["input"]), self.accessor(sampler["output"]))
+        return out
+
+    def world(self, frame: int) -> tuple[np.ndarray, np.ndarray]:
+        """Node world positions [N, 3] and rotations [N, 3, 3] at key `frame`, from the TRS hierarchy."""
+        nodes, channels = self.doc["nodes"], self.channels()
+        positions, rotations = np.zeros((len(nodes), 3)), np.zeros((len(nodes), 3, 3))
+
+        def visit(i: int, parent_pos: np.ndarray, parent_rot: np.ndarray) -> None:
+            node = nodes[i]
+            t = np.array(node.get("translation", [0.0, 0.0, 0.0]), dtype=np.float64)
+            q = np.array(node.get("rotation", [0.0, 0.0, 0.0, 1.0]), dtype=np.float64)
+            if (i, "translation") in channels:
+                t = channels[i, "translation"][1][frame].astype(np.float64)
+            if (i, "rotation") in channels:
+                q = channels[i, "rotation"][1][frame].astype(np.float64)
+            positions[i] = parent_pos + parent_rot @ t
+            rotations[i] = parent_rot @ quaternion_matrix(q)
+            for child in node.get("children", []):
+                visit(child, positions[i], rotations[i])
+
+        for root in self.doc["scenes"][self.doc.get("scene", 0)]["nodes"]:
+            visit(root, np.zeros(3), np.eye(3))
+        return positions, rotations
+
+
+def quaternion_matrix(q: np.ndarray) -> np.ndarray:
+    x, y, z, w = q / np.linalg.norm(q)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def expected_positions(motion, scale: float) -> np.ndarray:
+    """The source positions in glTF's frame: Z up as the cache does it, then Y up; metres."""
+    return scale * motion.positions.astype(np.float64) @ (Y_UP_FROM_Z_UP @ up_rotation(motion.up_axis)).T
+
+
+def export(motion, tmp_path: Path, **opts) -> Glb:
+    out = tmp_path / "out.glb"
+    formats.write(motion, out, **opts)  # through the registry: the "glb" writer format
+    return Glb(out)
+
+
+# ------------------------------------------------------------------------------------------------- the tests
+@pytest.mark.parametrize("path, scale", [(XIA, 1.0), (BANDAI, 0.01)])
+def test_bvh_export_plays_back_the_source_positions(tmp_path, path, scale):
+    motion = formats.read(path)
+    glb = export(motion, tmp_path)
+    doc = glb.doc
+    assert [n["name"] for n in doc["nodes"]] == motion.joint_names  # one node per joint, in order
+    assert doc["scenes"][0]["nodes"] == [0]
+    times = {tuple(t) for t, _ in glb.channels().values()}
+    assert len(times) == 1
+    (time_axis,) = times
+    assert len(time_axis) == motion.n_frames
+    assert time_axis[-1] == pytest.approx(motion.duration, rel=1e-6)
+    acc = doc["accessors"][doc["animations"][0]["samplers"][0]["input"]]
+    assert acc["max"][0] == pytest.approx(motion.duration, rel=1e-6)
+    rotation_channels = [node for node, kind in glb.channels() if kind == "rotation"]
+    assert len(rotation_channels) >= motion.n_joints - 8  # BVH rotations animate (nearly) every joint
+    expected = expected_positions(motion, scale)
+    height = np.ptp(expected[..., 1])
+    for frame in (0, motion.n_frames // 2, motion.n_frames - 1):
+        positions, _ = glb.world(frame)
+        np.testing.assert_allclose(positions, expected[frame], atol=1e-5 * height + 1e-6)
+
+
+def test_bvh_rotations_are_the_channels(tmp_path):
+    """Not only positions: the rotation channel of a joint is its BVH local rotation (up to the axis change)."""
+    motion = formats.read(XIA)
+    glb = export(motion, tmp_path)
+    j = motion.joint_index("LeftForeArm")
+    order = motion.skeleton.rotation_orders[j]
+    frame = 40
+    stored = quaternion_matrix(glb.channels()[j, "rotation"][1][frame].astype(np.float64))
+    np.testing.assert_allclose(stored, euler_to_matrix(motion.rotations[frame, j], order), atol=1e-6)
+
+
+def test_positions_with_bones_get_rotations_that_follow_the_bones(tmp_path):
+    motion = formats.read(MHAD_SKELETON)
+    assert motion.skeleton is None and len(motion.parents) == motion.n_joints
+    glb = export(motion, tmp_path)
+    assert [n["name"] for n in glb.doc["nodes"]] == motion.joint_names
+    assert motion.units == "cm"
+    expected = expected_positions(motion, 0.01)
+    first, _ = glb.world(0)
+    for frame in (0, 75, motion.n_frames - 1):
+        positions, rotations = glb.world(frame)
+        np.testing.assert_allclose(positions, expected[frame], atol=1e-6)  # float32 in the file: ~1e-7 of 1 m
+        for j in range(motion.n_joints):  # a joint with one bone turns that bone from rest onto its direction now
+            children = np.flatnonzero(motion.parents == j)
+            if len(children) == 1:
+                c = children[0]
+                rest, now = first[c] - first[j], positions[c] - positions[j]
+                if np.linalg.norm(rest) > 1e-6:
+                    turned = rotations[j] @ rest
+                    cosine = turned @ now / (np.linalg.norm(turned) * np.linalg.norm(now))
+                    assert cosine > 1 - 1e-6
+    assert any(kind == "rotation" for _, kind in glb.channels())
+    assert "meshes" in glb.doc and all("mesh" in glb.doc["nodes"][int(p)] for p in set(motion.parents[1:]))
+
+
+def test_markers_without_bones_animate_translations_only(tmp_path):
+    motion = formats.read(MARKERS)
+    assert len(motion.parents) == 0 and np.isnan(motion.positions).any()
+    glb = export(motion, tmp_path)
+    assert len(glb.doc["nodes"]) == motion.n_joints
+    assert sorted(glb.doc["scenes"][0]["nodes"]) == list(range(motion.n_joints))
+    assert {kind for _, kind in glb.channels()} == {"translation"}
+    scale = motion.metres_per_unit()
+    expected = expected_positions(motion, scale)
+    for frame in (0, motion.n_frames - 1):
+        positions, _ = glb.world(frame)
+        seen = np.isfinite(expected[frame]).all(axis=1)
+        np.testing.assert_allclose(positions[seen], expected[frame][seen], atol=1e-5)
+        assert np.isfinite(positions).all()  # gaps are filled, never NaN in the file
+    assert glb.doc["extras"]["mode"].startswith("translations only")
+
+
+def test_mesh_geometry_is_valid_and_trimesh_reads_it(tmp_path):
+    motion = formats.read(XIA)
+    glb = export(motion, tmp_path)
+    materials = {m["name"] for m in glb.doc["materials"]}
+    assert materials == {"left", "right", "centre"}
+    for mesh in glb.doc["meshes"]:
+        for primitive in mesh["primitives"]:
+            vertices = glb.accessor(primitive["attributes"]["POSITION"])
+            normals = glb.accessor(primitive["attributes"]["NORMAL"])
+            indices = glb.accessor(primitive["indices"])
+            assert len(vertices) == len(normals) and indices.max() < len(vertices) and len(indices) % 3 == 0
+            np.testing.assert_allclose(np.linalg.norm(normals, axis=1), 1.0, atol=1e-5)
+            acc = glb.doc["accessors"][primitive["attributes"]["POSITION"]]
+            np.testing.assert_allclose(acc["min"], vertices.min(0), rtol=1e-6)
+    import trimesh
+
+    logging.getLogger("trimesh").setLevel(logging.CRITICAL)  # it logs about missing scipy while loading
+    scene = trimesh.load(tmp_path / "out.glb", force="scene")
+    assert len(scene.geometry) == sum(len(m["primitives"]) for m in glb.doc["meshes"])
+    # trimesh places the geometry at frame 0: it must lie around the skeleton's joints.
+    expected = expected_positions(motion, 1.0)[0]
+    bounds = scene.bounds
+    assert np.all(bounds[0] <= expected.min(0) + 1e-3) and np.all(bounds[1] >= expected.max(0) - 1e-3)
+    assert np.all(bounds[1] - bounds[0] < 1.2 * np.ptp(expected, axis=0) + 0.2 * np.ptp(expected))
+
+
+def test_quaternions_round_trip_and_stay_continuous():
+    rng = np.random.default_rng(3)
+    matrices = euler_to_matrix(rng.uniform(-180, 180, (500, 3)), "ZXY")
+    q = matrix_to_quaternion(matrices)
+    np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-12)
+    np.testing.assert_allclose(np.array([quaternion_matrix(v) for v in q]), matrices, atol=1e-9)
+    spin = euler_to_matrix(np.stack([np.linspace(0, 720, 200), np.zeros(200), np.zeros(200)], 1), "ZXY")
+    smooth = continuous(matrix_to_quaternion(spin))
+    assert np.all(np.sum(smooth[1:] * smooth[:-1], axis=1) > 0.99)
+
+
+def test_bad_exports(tmp_path):
+    motion = formats.read(XIA)
+    with pytest.raises(FormatError, match="stdout"):
+        formats.write(motion, "-", format="glb")
+    with pytest.raises(FormatError, match="unknown units 'furlong'"):
+        formats.write(motion, tmp_path / "x.glb", units="furlong")
+    assert not list(tmp_path.iterdir())  # nothing half-written
+    export(motion, tmp_path)
+    with pytest.raises(FormatError, match="no reader"):  # a write-only format
+        formats.read(tmp_path / "out.glb")
+
+
+def test_cli_export(tmp_path):
+    runner = CliRunner()
+    out = tmp_path / "walk.glb"
+    result = runner.invoke(cli, ["export", str(BANDAI), "-o", str(out)])
+    assert result.exit_code == 0, result.output
+    assert result.stdout.strip() == str(out)
+    assert "22 joints, 37 frames" in result.stderr and "rotations from the BVH" in result.stderr
+    assert len(Glb(out).doc["nodes"]) == 22
+    wrong = runner.invoke(cli, ["export", str(BANDAI), "-o", str(tmp_path / "walk.gltf")])
+    assert wrong.exit_code == 1 and ".glb" in wrong.output
+    bad = tmp_path / "broken.bvh"
+    bad.write_text("HIERARCHY\nROOT Hips\n{\n")
+    broken = runner.invoke(cli, ["export", str(bad), "-o", str(tmp_path / "b.glb")])
+    assert broken.exit_code == 1 and "broken.bvh" in broken.output and "Traceback" not in broken.output
+    assert not (tmp_path / "b.glb").exists()

@@ -1,0 +1,243 @@
+"""`formats.render` and `dlord render`: GIF / PNG / MP4 from real clips, frame counts, sizes, motion over time."""
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+from PIL import Image
+
+import formats
+from dlord_cli.main import cli
+from formats import plotstyle
+from formats.errors import FormatError
+from formats.render import Camera, body_side, camera_azimuth, find_ffmpeg, render
+
+ROOT = Path(__file__).resolve().parents[1]
+XIA_SHORT = ROOT / "tests" / "fixtures" / "bvh" / "neutral_18_000.bvh"  # 79 frames @ 120 fps: 0.65 s
+JUMP = ROOT / "examples" / "data" / "neutral_jump.bvh"  # 150 frames @ 120 fps: 1.24 s
+WALK = ROOT / "examples" / "data" / "proud_walk.bvh"  # 326 frames: 2.7 s, travels
+BANDAI = ROOT / "tests" / "fixtures" / "bvh" / "dataset-2_raise-up-left-hand_active_003.bvh"  # cm
+MARKERS = ROOT / "tests" / "fixtures" / "markers" / "pc_real.c3d"  # no bones
+
+
+def gif_frames(path: Path) -> list[np.ndarray]:
+    image = Image.open(path)
+    frames = []
+    for k in range(image.n_frames):
+        image.seek(k)
+        frames.append(np.asarray(image.convert("RGB")).astype(np.int16))
+    return frames
+
+
+def pixels_near(rgb: np.ndarray, colour: str, tolerance: int = 12) -> int:
+    target = np.array(plotstyle.hex_to_rgba(colour)[:3]) * 255
+    return int(np.sum(np.all(np.abs(rgb - target) <= tolerance, axis=-1)))
+
+
+def expected_frames(motions, fps: float) -> int:
+    return int(round(max(m.duration for m in motions) * fps)) + 1
+
+
+def test_two_input_gif_counts_sizes_and_holds_the_shorter_clip(tmp_path):
+    short, jump = formats.read(XIA_SHORT), formats.read(JUMP)
+    out = tmp_path / "pair.gif"
+    seen = []
+    info = render([short, jump], out, labels=["short", "jump"], fps=10, size=(240, 120),
+                  on_frame=lambda done, total: seen.append((done, total)))
+    frames = gif_frames(out)
+    n = expected_frames([short, jump], 10)
+    assert n == 13 and info["frames"] == n and len(frames) == n
+    assert Image.open(out).size == (240, 120) and frames[0].shape == (120, 240, 3)
+    assert seen[-1] == (n, n) and len(seen) == n
+    left, right = (slice(None), slice(0, 120)), (slice(None), slice(120, 240))
+    # The jump (right panel) moves in every step; the 0.65 s clip (left) moves, then holds its last frame.
+    assert all(np.any(frames[k][right] != frames[k + 1][right]) for k in range(n - 1))
+    assert np.any(frames[0][left] != frames[6][left])
+    assert all(np.array_equal(frames[8][left], frames[k][left]) for k in range(9, n))
+    # Left and right limbs in their two colours, in both panels.
+    for panel in (left, right):
+        assert pixels_near(frames[3][panel], plotstyle.LEFT) > 5
+        assert pixels_near(frames[3][panel], plotstyle.RIGHT) > 5
+
+
+def test_png_sheet_has_one_row_per_input_and_distinct_key_frames(tmp_path):
+    out = tmp_path / "sheet.png"
+    info = render([formats.read(JUMP), formats.read(WALK)], out, keyframes=3, size=(300, 220))
+    image = np.asarray(Image.open(out).convert("RGB")).astype(np.int16)
+    assert image.shape == (220, 300, 3) and info["frames"] == 6
+    background = np.array(plotstyle.hex_to_rgba(plotstyle.BACKGROUND)[:3]) * 255
+    cells = [image[r * 110 + 20:(r + 1) * 110, c * 100:(c + 1) * 100] for r in range(2) for c in range(3)]
+    for cell in cells:  # every cell holds a figure ...
+        assert np.sum(np.any(np.abs(cell - background) > 40, axis=-1)) > 50
+    for a in range(6):  # ... and no two poses are the same picture
+        for b in range(a + 1, 6):
+            assert np.mean(np.any(cells[a] != cells[b], axis=-1)) > 0.005
+
+
+def test_trail_grows_over_time(tmp_path):
+    out = tmp_path / "trail.gif"
+    render([formats.read(WALK)], out, fps=5, size=(200, 160), trail="LeftFoot")
+    frames = gif_frames(out)
+    assert pixels_near(frames[0], plotstyle.TRAIL) < 3
+    counts = [pixels_near(f, plotstyle.TRAIL) for f in frames]
+    assert counts[-1] > 20 and counts[-1] > counts[len(counts) // 2] > counts[1]
+
+
+def test_markers_without_bones_render_as_points(tmp_path):
+    motion = formats.read(MARKERS)
+    assert len(motion.parents) == 0
+    out = tmp_path / "markers.gif"
+    render([motion], out, fps=5, size=(160, 160))
+    frames = gif_frames(out)
+    assert len(frames) == expected_frames([motion], 5)
+    assert np.any(frames[0] != frames[-1])
+    assert pixels_near(frames[0], plotstyle.LEFT) + pixels_near(frames[0], plotstyle.RIGHT) > 10
+
+
+def test_mp4_through_ffmpeg(tmp_path):
+    ffmpeg = find_ffmpeg()
+    if ffmpeg is None:
+        pytest.skip("no ffmpeg (install dlord[video], i.e. imageio-ffmpeg): MP4 output not testable here")
+    out = tmp_path / "pair.mp4"
+    motions = [formats.read(XIA_SHORT), formats.read(JUMP)]
+    render(motions, out, fps=10, size=(241, 121))  # odd sizes are rounded down to even for H.264
+    probe = subprocess.run([ffmpeg, "-i", str(out), "-map", "0:v", "-f", "null", "-"], capture_output=True, text=True)
+    assert probe.returncode == 0 and "240x120" in probe.stderr and "h264" in probe.stderr
+    assert int(re.findall(r"frame=\s*(\d+)", probe.stderr)[-1]) == expected_frames(motions, 10)
+
+
+def test_mp4_without_ffmpeg_is_one_line_and_writes_nothing(tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "imageio_ffmpeg", None)  # import fails, as when the extra is not installed
+    monkeypatch.setattr(shutil, "which", lambda name: None)
+    out = tmp_path / "x.mp4"
+    with pytest.raises(FormatError, match=r"dlord\[video\].*\.gif"):
+        render([formats.read(XIA_SHORT)], out)
+    assert not out.exists() and not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"labels": ["one"]}, "1 labels for 2 inputs"),
+    ({"keyframes": 3}, "key frames"),
+    ({"trail": "NoSuchJoint"}, "no joint 'NoSuchJoint'"),
+    ({"fps": -1}, "fps must be positive"),
+    ({"size": (4, 4)}, "too small"),
+])
+def test_bad_options_fail_cleanly(tmp_path, kwargs, message):
+    out = tmp_path / "bad.gif"
+    with pytest.raises(FormatError, match=message):
+        render([formats.read(XIA_SHORT), formats.read(JUMP)], out, **kwargs)
+    assert not list(tmp_path.iterdir())
+
+
+def test_unsupported_output_extension(tmp_path):
+    with pytest.raises(FormatError, match=r"\.avi"):
+        render([formats.read(XIA_SHORT)], tmp_path / "x.avi")
+
+
+@pytest.mark.parametrize("name, side", [
+    ("LeftFoot", "left"), ("LHipJoint", "left"), ("LThumb", "left"), ("lShoulder", "left"), ("Hand_L", "left"),
+    ("hip_l", "left"), ("LASI", "left"), ("Subject:LFHD", "left"), ("RightArm", "right"), ("RHipJoint", "right"),
+    ("UpperLeg_R", "right"), ("rKnee", "right"), ("RASI", "right"), ("LowerBack", "centre"), ("Root", "centre"),
+    ("Hips", "centre"), ("Neck1", "centre"), ("joint_Root", "centre"), ("Spine", "centre"),
+])
+def test_body_side_from_names(name, side):
+    assert body_side(name) == side
+
+
+def test_camera_sees_a_walk_from_the_side_moving_right():
+    motion = formats.read(WALK)
+    from formats.render import _clips
+
+    clips, _ = _clips([motion], None, 10.0, None)
+    camera = Camera(camera_azimuth(clips, [motion]))
+    path = clips[0].source_positions[:, 0]
+    screen, _ = camera.project(path[-1] - path[0])
+    assert screen[0] > 0.8 * np.linalg.norm((path[-1] - path[0])[:2])  # mostly across the screen, to the right
+    up, _ = camera.project(np.array([0.0, 0.0, 1.0]))
+    assert up[1] > 0.9 and abs(up[0]) < 1e-9  # Z up stays vertical
+
+
+def test_unknown_units_beside_metres_are_scaled_to_a_body():
+    from formats.render import ASSUMED_CHAIN_M, _unit_scales
+    from formats.skeleton import bone_lengths, longest_chain
+
+    xia, bandai = formats.read(XIA_SHORT), formats.read(BANDAI)
+    assert xia.metres_per_unit() is None and bandai.units == "cm"
+    assert _unit_scales([xia, xia]) == [1.0, 1.0]  # nothing known: drawn as they are, sizes comparable
+    xia_scale, bandai_scale = _unit_scales([xia, bandai])
+    assert bandai_scale == 0.01
+    chain = longest_chain(xia.parents, np.median(bone_lengths(xia.positions, xia.parents), axis=0))
+    assert chain * xia_scale == pytest.approx(ASSUMED_CHAIN_M)
+
+
+def test_cli_render_gif_and_errors(tmp_path):
+    runner = CliRunner()
+    out = tmp_path / "cli.gif"
+    result = runner.invoke(cli, ["render", str(XIA_SHORT), str(JUMP), "-o", str(out), "--fps", "5", "--size",
+                                 "200x100", "--labels", "style: neutral | content: jump", "-q"])
+    assert result.exit_code == 0, result.output
+    assert result.stdout.strip() == str(out)
+    frames = expected_frames([formats.read(XIA_SHORT), formats.read(JUMP)], 5)
+    assert Image.open(out).size == (200, 100) and Image.open(out).n_frames == frames
+    bad = runner.invoke(cli, ["render", str(XIA_SHORT), "-o", str(tmp_path / "y.gif"), "--size", "big"])
+    assert bad.exit_code == 1 and "WIDTHxHEIGHT" in bad.output and "Traceback" not in bad.output
+    missing = runner.invoke(cli, ["render", str(tmp_path / "nope.bvh"), "-o", str(tmp_path / "z.gif")])
+    assert missing.exit_code == 1 and "no such file" in missing.output
+
+
+def test_plotstyle_figure_is_exact_and_style_does_not_leak():
+    import matplotlib
+
+    before = matplotlib.rcParams["font.size"]
+
+    @plotstyle.styled
+    def draw():
+        fig = plotstyle.figure(321, 123)
+        fig.canvas.draw()
+        return fig.canvas.get_width_height(), matplotlib.rcParams["font.size"]
+
+    size, inside = draw()
+    assert size == (321, 123) and inside == plotstyle.FONT_SIZE
+    assert matplotlib.rcParams["font.size"] == before
+
+
+def test_importing_formats_stays_light():
+    code = ("import sys, formats, formats.render, formats.gltf, formats.plotstyle, dlord_cli.main; "
+            "formats.registry.formats(); "
+            "print(sorted(m for m in ('matplotlib', 'PIL', 'trimesh', 'torch') if m in sys.modules))")
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert result.stdout.strip() == "[]"
+
+
+def test_frames_with_every_marker_missing_render_without_warnings(tmp_path):
+    import warnings
+    from dataclasses import replace
+
+    motion = formats.read(MARKERS)
+    positions = motion.positions.copy()
+    positions[10:14] = np.nan  # a dropout: no marker seen for four frames
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        render([replace(motion, positions=positions)], tmp_path / "gap.gif", fps=10, size=(120, 120))
+        render([replace(motion, positions=positions)], tmp_path / "gap.png", keyframes=2, size=(160, 100))
+    assert Image.open(tmp_path / "gap.gif").n_frames == expected_frames([motion], 10)
+
+
+def test_inputs_of_different_rates_share_one_time_axis():
+    from formats.render import _clips
+
+    bandai, xia = formats.read(BANDAI), formats.read(XIA_SHORT)  # 37 @ 30 fps (1.2 s), 79 @ 120 fps (0.65 s)
+    clips, times = _clips([bandai, xia], None, 10.0, None)
+    assert len(times) == expected_frames([bandai, xia], 10) == 13
+    for clip, motion, moving in ((clips[0], bandai, range(13)), (clips[1], xia, range(7))):
+        for k in moving:  # output frame k is the source frame at k / 10 s (the files' rates are 30.00003, 120.0048)
+            source = clip.source_positions[min(round(k / 10.0 * motion.fps), motion.n_frames - 1)]
+            np.testing.assert_allclose(clip.positions[k], source, atol=0.002 * np.ptp(source[:, 2]))
+    for k in range(8, 13):  # past its end the shorter clip holds its last frame
+        np.testing.assert_array_equal(clips[1].positions[k], clips[1].source_positions[-1])

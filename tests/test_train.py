@@ -1,0 +1,252 @@
+"""`dlord train` on tiny real caches (fixture BVH): it learns, it resumes, it is deterministic, DDP keeps ranks equal."""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+import torch
+from click.testing import CliRunner
+
+from conftest import FIXTURES, ROOT
+from dlord_cli.main import cli
+from formats.cache import load_cache
+from models import losses
+from models.bundle import load_bundle
+from models.data import metres_per_unit
+from models.networks import to_channels
+from models.train import fit, train
+
+# Narrow widths so every run here takes seconds on 2 cores; the schedule is the quick preset's at lr 3e-3.
+SMALL = {"class_dim": 16, "content_dim": 16, "au_dim": 4, "mlp_hidden": 32, "fc_mult": 4,
+         "encoder_channels": (16, 16, 32, 32, 32, 32), "encoder_fc": 32}
+FAST = {"lr": 3e-3, "batch_size": 1, "checkpoint_every": 1000}
+XIA = ("angry_18_000.bvh", "neutral_18_000.bvh")                       # 2 classes, 1 content
+BANDAI = ("dataset-2_raise-up-both-hands_active_001.bvh",              # 1 class, 2 contents: cross pairs
+          "dataset-2_raise-up-left-hand_active_003.bvh")
+
+
+def run_cli(*args):
+    return CliRunner().invoke(cli, [str(a) for a in args], catch_exceptions=False)
+
+
+def make_cache(root, names) -> str:
+    (root / "bvh").mkdir(parents=True)
+    for name in names:
+        shutil.copy(FIXTURES / "bvh" / name, root / "bvh" / name)
+    result = run_cli("preprocess", root / "bvh", "-o", root / "c.h5", "--frames", 64, "--workers", 1, "--quiet")
+    assert result.exit_code == 0, result.output
+    return str(root / "c.h5")
+
+
+@pytest.fixture(scope="module")
+def xia_cache(tmp_path_factory):
+    return make_cache(tmp_path_factory.mktemp("xia"), XIA)
+
+
+@pytest.fixture(scope="module")
+def bandai_cache(tmp_path_factory):
+    return make_cache(tmp_path_factory.mktemp("bandai"), BANDAI)
+
+
+def full_run(cache_path, run_dir):
+    cache = load_cache(cache_path)
+    bundle = train(cache, run_dir, preset="quick", epochs={"1": 400, "2a": 100, "2b": 200}, model_overrides=SMALL,
+                   train_overrides=FAST, device="cpu")
+    log = [json.loads(line) for line in open(run_dir / "log.jsonl")]
+    return cache, load_bundle(bundle), log
+
+
+@pytest.fixture(scope="module")
+def xia_run(xia_cache, tmp_path_factory):
+    return full_run(xia_cache, tmp_path_factory.mktemp("xia_run"))
+
+
+@pytest.fixture(scope="module")
+def bandai_run(bandai_cache, tmp_path_factory):
+    return full_run(bandai_cache, tmp_path_factory.mktemp("bandai_run"))
+
+
+def bone_std_cm(cache, clips) -> float:
+    """RMS over bones of each bone length's temporal std, in cm."""
+    x = to_channels(torch.as_tensor(np.asarray(clips, np.float32)))
+    var = losses.skeleton_consistency(x, torch.as_tensor(cache.bones), metres_per_unit(cache)).item()
+    return (var / len(cache.bones)) ** 0.5 * 100
+
+
+def label_distance_ratio(codes, table, labels) -> float:
+    """Mean distance of encoded codes to their own label's table code / mean distance to the other labels' codes."""
+    d = torch.cdist(codes, table)
+    own = torch.zeros_like(d, dtype=torch.bool)
+    own[torch.arange(len(labels)), torch.as_tensor(labels)] = True
+    return (d[own].mean() / d[~own].mean()).item()
+
+
+def test_stage1_learns_real_clips(xia_run):
+    cache, b, log = xia_run
+    stage1 = [r for r in log if r["stage"] == "1"]
+    assert [r["epoch"] for r in stage1] == list(range(1, 401))
+    assert stage1[0]["reconstruction"] / stage1[-1]["reconstruction"] > 100        # falls by a large factor
+    labels = (cache.class_labels, cache.content_labels)
+    out = b.decode(b.class_table[labels[0]], b.content_table[labels[1]], b.au_table).numpy()
+    first_error = stage1[0]["reconstruction"]
+    final_error = float(((out - cache.positions) ** 2).reshape(len(out), -1).sum(1).mean())
+    assert final_error < first_error / 100
+    # bone lengths: the outputs' wobble is near the real clips' (rigid BVH, ~0) and far below the untrained model's
+    real, generated = bone_std_cm(cache, cache.positions), bone_std_cm(cache, out)
+    untrained = (stage1[0]["skeleton"] / len(cache.bones)) ** 0.5 * 100
+    assert real < 0.1 and generated < 3.0 and generated < untrained / 5
+    # AU codes stay small next to the sigma = 1 noise they are trained under
+    assert b.au_table.pow(2).mean().sqrt().item() < 0.5
+
+
+def test_au_l2_shrinks_codes(bandai_cache, tmp_path):
+    cache = load_cache(bandai_cache)
+    rms = {}
+    for lam in (0.0, 1.0):
+        trainer = fit(cache, tmp_path / str(lam), preset="quick", stages=["1"], epochs={"1": 80},
+                      model_overrides=SMALL, train_overrides={**FAST, "au_l2": lam}, device="cpu")
+        rms[lam] = trainer.model.tables.au_codes.detach().pow(2).mean().sqrt().item()
+    assert rms[1.0] < 0.7 * rms[0.0]
+
+
+def test_stage2a_encoders_find_their_labels(xia_run, bandai_run):
+    cache, b, _ = xia_run
+    c, e, a = b.encode(cache.positions)
+    class_ratio = label_distance_ratio(c, b.class_table, cache.class_labels)
+    au_ratio = label_distance_ratio(a, b.au_table, np.arange(len(a)))
+    cache2, b2, log2 = bandai_run
+    c2, e2, _ = b2.encode(cache2.positions)
+    content_ratio = label_distance_ratio(e2, b2.content_table, cache2.content_labels)
+    print(f"distance ratio own/other label: class {class_ratio:.3g} (Xia), content {content_ratio:.3g} (Bandai), "
+          f"AU {au_ratio:.3g}")
+    assert class_ratio < 0.2 and content_ratio < 0.2 and au_ratio < 0.2
+    # Bandai has same-class / different-content pairs, so stage 2a alternated with cross-construction
+    stage2a = [r for r in log2 if r["stage"] == "2a"]
+    assert all("cross_construction" in r and "reconstruction" in r for r in stage2a)
+    assert stage2a[-1]["cross_construction"] < stage2a[0]["cross_construction"] / 10
+
+
+def test_stage2b_samples_have_the_spread_of_the_au_codes(xia_run):
+    _, b, log = xia_run
+    samples = b.sample_au(4000, torch.Generator().manual_seed(0))
+    ratio = samples.std(0) / b.au_table.std(0)
+    assert ((ratio > 0.6) & (ratio < 1.5)).all(), ratio
+    assert torch.allclose(samples.mean(0), b.au_table.mean(0), atol=0.5 * b.au_table.std(0).max().item())
+    stage2b = [r for r in log if r["stage"] == "2b"]
+    assert stage2b[-1]["loss"] < stage2b[0]["loss"]
+
+
+def test_lord_baseline_mode(bandai_cache, tmp_path):
+    cache = load_cache(bandai_cache)
+    bundle = train(cache, tmp_path / "lord", preset="quick", mode="lord", epochs={"1": 150, "2a": 20, "2b": 20},
+                   model_overrides=SMALL, train_overrides=FAST, device="cpu")
+    b = load_bundle(bundle)
+    assert b.mode == "lord" and b.config.au_dim == 0 and b.summary["completed"] == ["1", "2a"]
+    assert b.content_table.shape == (2, 16)                       # one content code per clip, no content labels
+    assert b.content_names == [os.path.splitext(os.path.basename(s))[0] for s in cache.sources]
+    _, e, a = b.encode(cache.positions)
+    assert a.shape == (2, 0) and e.shape == (2, 16)
+    log = [json.loads(line) for line in open(tmp_path / "lord" / "log.jsonl")]
+    stage1 = [r for r in log if r["stage"] == "1"]
+    assert "content_l2" in stage1[0] and stage1[0]["reconstruction"] / stage1[-1]["reconstruction"] > 20
+
+
+def test_same_seed_same_losses(bandai_cache, tmp_path):
+    cache = load_cache(bandai_cache)
+    runs = [fit(cache, tmp_path / name, preset="quick", epochs={"1": 10, "2a": 4, "2b": 4}, model_overrides=SMALL,
+                train_overrides=FAST, device="cpu", seed=seed).state.log for name, seed in (("a", 3), ("b", 3), ("c", 4))]
+    strip = [[{k: v for k, v in r.items() if k not in ("seconds", "samples_per_s")} for r in log] for log in runs]
+    assert strip[0] == strip[1] and strip[0] != strip[2]
+
+
+def test_kill_during_stage1_then_resume(bandai_cache, tmp_path):
+    run = tmp_path / "run"
+    args = [sys.executable, "-m", "dlord_cli.main", "train", bandai_cache, "-o", str(run), "--preset", "quick",
+            "--epochs", "1=200,2a=4,2b=4", "--checkpoint-every", "10", "--device", "cpu", "--quiet"]
+    proc = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 120
+    try:
+        while time.monotonic() < deadline:
+            lines = (run / "log.jsonl").read_text().splitlines() if (run / "log.jsonl").exists() else []
+            if (run / "checkpoint.pt").exists() and len(lines) >= 13:
+                break
+            assert proc.poll() is None, proc.communicate()[1].decode()
+            time.sleep(0.02)
+        proc.send_signal(signal.SIGKILL)
+    finally:
+        proc.wait()
+    assert proc.returncode == -signal.SIGKILL and not (run / "model.dlord").exists()
+    killed_at = len((run / "log.jsonl").read_text().splitlines())
+    assert 13 <= killed_at < 200
+    # the same command again without --resume refuses to clobber the run
+    again = run_cli(*args[3:])
+    assert again.exit_code == 1 and "--resume" in again.output
+    resumed = subprocess.run(args + ["--resume"], cwd=ROOT, capture_output=True, timeout=300)
+    assert resumed.returncode == 0, resumed.stderr.decode()
+    log = [json.loads(line) for line in open(run / "log.jsonl")]
+    stage1 = [r for r in log if r["stage"] == "1"]
+    assert [r["epoch"] for r in stage1] == list(range(1, 201))       # continues, no restart, no duplicates
+    for record in log:
+        assert {"stage", "epoch", "loss", "lr", "seconds"} <= set(record)
+    assert (run / "loss.png").read_bytes()[:4] == b"\x89PNG" and (run / "model.dlord").exists()
+    # ... and it is the run an uninterrupted process would have made (seeded per epoch; Adam state checkpointed)
+    straight = fit(load_cache(bandai_cache), tmp_path / "straight", preset="quick",
+                   epochs={"1": 200, "2a": 4, "2b": 4}, device="cpu").state.log
+    assert [r["loss"] for r in log] == [r["loss"] for r in straight]
+
+
+def _ddp_worker(rank, world, port, cache_path, out_dir):
+    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank), WORLD_SIZE=str(world),
+                      LOCAL_RANK=str(rank))
+    torch.set_num_threads(1)
+    trainer = fit(load_cache(cache_path), os.path.join(out_dir, "run"), preset="quick",
+                  epochs={"1": 6, "2a": 3, "2b": 3}, model_overrides=SMALL, train_overrides={"batch_size": 2},
+                  device="cpu", seed=rank)  # different seeds: DDP's initial broadcast must make them agree
+    torch.save(trainer.model.state_dict(), os.path.join(out_dir, f"rank{rank}.pt"))
+    torch.distributed.destroy_process_group()
+
+
+def test_ddp_two_cpu_processes_stay_in_sync(bandai_cache, tmp_path):
+    import torch.distributed as dist
+    import torch.multiprocessing as mp
+
+    if not dist.is_available() or not dist.is_gloo_available():
+        pytest.skip("torch.distributed with gloo is not available in this torch build")
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    mp.spawn(_ddp_worker, args=(2, port, bandai_cache, str(tmp_path)), nprocs=2, join=True)
+    states = [torch.load(tmp_path / f"rank{r}.pt", weights_only=True) for r in range(2)]
+    assert states[0].keys() == states[1].keys()
+    for name in states[0]:
+        assert torch.equal(states[0][name], states[1][name]), name
+    log = [json.loads(line) for line in open(tmp_path / "run" / "log.jsonl")]
+    assert [r["stage"] for r in log] == ["1"] * 6 + ["2a"] * 3 + ["2b"] * 3
+    assert not (tmp_path / "run" / "model.dlord").exists()          # fit() alone writes no bundle
+
+
+def test_cli_errors_are_one_line(bandai_cache, tmp_path):
+    bad = run_cli("train", bandai_cache, "-o", tmp_path / "r", "--stages", "1,3")
+    assert bad.exit_code == 1 and "--stages" in bad.output and "Traceback" not in bad.output
+    missing = run_cli("train", tmp_path / "none.h5", "-o", tmp_path / "r")
+    assert missing.exit_code == 1 and "none.h5" in missing.output
+    alone = run_cli("train", bandai_cache, "-o", tmp_path / "r", "--stages", "2a", "--quiet")
+    assert alone.exit_code == 1 and "stage 1" in alone.output
+    epochs = run_cli("train", bandai_cache, "-o", tmp_path / "r", "--epochs", "1=x")
+    assert epochs.exit_code == 1 and "--epochs" in epochs.output
+
+
+def test_help_does_not_import_torch():
+    code = "import sys; from dlord_cli.main import cli; cli(['train', '--help'], standalone_mode=False); " \
+           "assert 'torch' not in sys.modules"
+    result = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
+    assert result.returncode == 0, result.stderr
+    assert "--resume" in result.stdout and "--preset" in result.stdout
