@@ -18,12 +18,14 @@ from .ui import UserError, user_errors
 @click.option("--format", "ext", type=click.Choice(["bvh", "csv", "c3d", "npz", "trc"]), default=None,
               help="Output format (default: bvh when the model has a BVH template, else csv).")
 @click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--smooth", type=click.FloatRange(0), default=4.0, show_default=True,
+              help="Gaussian smoothing over time, sigma in generator frames (of 256); 0 = raw network output.")
 @click.option("--model", metavar="FILE", help="Model bundle (.dlord). Default: $DLORD_MODEL or the built-in model.")
 @click.option("--list-labels", is_flag=True, help="Print the model's class and content vocabularies and exit.")
 @click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True)
 @click.option("--json", "as_json", is_flag=True, help="Print what was written (or the labels) as JSON.")
 @user_errors
-def command(class_, content, count, out_dir, ext, seed, model, list_labels, device, as_json):
+def command(class_, content, count, out_dir, ext, seed, smooth, model, list_labels, device, as_json):
     """Generate N clips of one class and one content with distinct AU samples.
 
     \b
@@ -31,7 +33,7 @@ def command(class_, content, count, out_dir, ext, seed, model, list_labels, devi
       dlord sample --class old --content walk -n 4 -o samples/
       dlord sample --class examples/data/old_kick.bvh --content walk -n 2
     """
-    from models.inference import Engine, write_output
+    from models.inference import Engine, smooth as smoothed, write_output
 
     engine = Engine.load(model, _device(device))
     bundle = engine.bundle
@@ -57,9 +59,9 @@ def command(class_, content, count, out_dir, ext, seed, model, list_labels, devi
     ext = ext or ("bvh" if bundle.bvh_template or (motion is not None and motion.skeleton) else "csv")
     written = []
     for k, normalized in enumerate(clips):
-        positions = engine.to_source(normalized, transform, scale)
+        positions = engine.to_source(smoothed(normalized, smooth), transform, scale)
         path = str(Path(out_dir) / f"{_slug(class_name)}_{_slug(content_name)}_{k:03d}.{ext}")
-        info = write_output(engine, positions, path, transform.fps, units, up, content=motion,
+        info, _ = write_output(engine, positions, path, transform.fps, units, up, content=motion,
                             source=f"dlord sample: class {class_name}, content {content_name}, sample {k}")
         written.append({**info, "class": class_name, "content": content_name, "sample": k, "seed": seed})
     if as_json:

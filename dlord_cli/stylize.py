@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from .ui import UserError, progress, user_errors
+from .ui import UserError, progress, user_errors, warn
 
 AU_CHOICES = ("sample", "content", "zero")
 
@@ -66,14 +66,19 @@ def _read_text(path: str) -> str:
 @click.option("--weights", metavar="W1,W2,..", help="Weights of the --style clips' class codes (mixing).")
 @click.option("--frames", type=click.IntRange(2), help="Output frame count (default: the content clip's).")
 @click.option("--fps", type=click.FloatRange(0, min_open=True), help="Output frame rate (default: the content's).")
+@click.option("--smooth", type=click.FloatRange(0), default=4.0, show_default=True,
+              help="Gaussian smoothing of the generated motion over time, sigma in generator frames (of 256); "
+                   "0 = raw network output.")
 @click.option("--fix-feet", is_flag=True, help="Detect foot contacts and lock the feet so they do not skate.")
+@click.option("--render", "render_path", metavar="OUT.(gif|mp4|png)",
+              help="Also render style | content | output side by side (one pair only).")
 @click.option("--pairs", metavar="FILE", help="Batch: lines 'style,content[,out]' from FILE or '-' (stdin).")
 @click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True)
 @click.option("--json", "as_json", is_flag=True, help="Print what was written as JSON on stdout.")
 @click.option("-q", "--quiet", is_flag=True, help="No progress bar.")
 @user_errors
-def command(styles, content, output, model, samples, seed, au, weights, frames, fps, fix_feet, pairs, device,
-            as_json, quiet):
+def command(styles, content, output, model, samples, seed, au, weights, frames, fps, smooth, fix_feet, render_path,
+            pairs, device, as_json, quiet):
     """Take the class from --style and the content from --content and write the result.
 
     \b
@@ -84,6 +89,8 @@ def command(styles, content, output, model, samples, seed, au, weights, frames, 
     if pairs:
         if styles or content or output:
             raise UserError("--pairs replaces --style / --content / -o; give one or the other")
+        if render_path:
+            raise UserError("--render draws one pair; it cannot be combined with --pairs")
         jobs = [([s], c, o) for s, c, o in read_pairs(pairs)]
     else:
         if not styles or not content:
@@ -97,10 +104,11 @@ def command(styles, content, output, model, samples, seed, au, weights, frames, 
             raise UserError("'-o -' streams one clip; use files for --samples > 1 or --pairs")
 
     import formats
-    from models.inference import Engine, fix_feet as lock_feet, stylize, write_output
+    from formats.errors import FormatError
+    from models.inference import Engine, fix_feet as lock_feet, smooth as smoothed, stylize_batch, write_output
 
     engine = Engine.load(model, _device(device))
-    written = []
+    written, rendered, failed = [], [], 0
     cache: dict[str, object] = {}
 
     def clip(path: str):
@@ -108,30 +116,64 @@ def command(styles, content, output, model, samples, seed, au, weights, frames, 
             cache[path] = engine.prepare(formats.read(path))
         return cache[path]
 
+    ready = []  # (style paths, content path, out, style clips, content clip)
+    for number, (style_paths, content_path, out) in enumerate(jobs, 1):
+        try:
+            ready.append((style_paths, content_path, out or default_output(style_paths[0], content_path, None),
+                          [clip(s) for s in style_paths], clip(content_path)))
+        except FormatError as exc:
+            if len(jobs) == 1:
+                raise
+            warn(f"pair {number} skipped: {exc}")
+            failed += 1
+    generated = stylize_batch(engine, [(styles, weight_list, content) for _, _, _, styles, content in ready],
+                              au=au, samples=samples, seed=seed) if ready else []
     with progress(quiet or len(jobs) == 1) as bar:
-        task = bar.add_task("stylize", total=len(jobs), info="")
-        for style_paths, content_path, out in jobs:
-            out = out or default_output(style_paths[0], content_path, None)
-            content_clip = clip(content_path)
-            outputs = stylize(engine, [clip(s) for s in style_paths], content_clip, weights=weight_list, au=au,
-                              samples=samples, seed=seed)
-            out_frames, out_fps = content_clip.transform.timing(frames, fps)
+        task = bar.add_task("stylize", total=len(ready), info="")
+        for (style_paths, content_path, out, _, content_clip), outputs in zip(ready, generated):
+            _, out_fps = content_clip.transform.timing(frames, fps)
+            motion = content_clip.motion
             for k, normalized in enumerate(outputs):
-                positions = engine.to_source(normalized, content_clip.transform, content_clip.unit_scale,
-                                             frames, fps)
-                motion = content_clip.motion
-                feet = None
-                if fix_feet:
-                    positions, feet = lock_feet(engine, positions, out_fps, motion.units, motion.up_axis)
+                positions = engine.to_source(smoothed(normalized, smooth), content_clip.transform,
+                                             content_clip.unit_scale, frames, fps)
                 path = sample_path(out, k, samples)
-                info = write_output(engine, positions, path, out_fps, motion.units, motion.up_axis, content=motion,
-                                    source=f"dlord stylize: style {', '.join(style_paths)}; content {content_path}")
+                try:
+                    feet = None
+                    if fix_feet:
+                        positions, feet = lock_feet(engine, positions, out_fps, motion.units, motion.up_axis)
+                    info, out_motion = write_output(
+                        engine, positions, path, out_fps, motion.units, motion.up_axis, content=motion,
+                        source=f"dlord stylize: style {', '.join(style_paths)}; content {content_path}")
+                except FormatError as exc:
+                    if len(jobs) == 1:
+                        raise
+                    warn(f"not written: {exc}")
+                    failed += 1
+                    continue
+                rendered.append(out_motion)
                 info.update(style=style_paths, content=content_path, sample=k, au=au, seed=seed)
                 if feet:
                     info.update(feet)
                 written.append(info)
             bar.update(task, advance=1, info=Path(out).name)
+    if render_path:
+        _render(render_path, [cache[s].motion for s in jobs[0][0]], cache[jobs[0][1]].motion, rendered, quiet,
+                streaming=jobs[0][2] == "-")
     _report(written, as_json)
+    if failed:
+        raise UserError(f"{failed} of {len(jobs)} pairs failed (named above)")
+
+
+def _render(path: str, styles, content, outputs, quiet: bool, streaming: bool) -> None:
+    from formats.render import render
+
+    labels = ([f"style: {Path(m.source).stem}" for m in styles] + [f"content: {Path(content.source).stem}"]
+              + [f"output {k}" if len(outputs) > 1 else "output" for k in range(len(outputs))])
+    with progress(quiet) as bar:
+        task = bar.add_task("render", total=None, info=Path(path).name)
+        render([*styles, content, *outputs], path, labels=labels, trail=None,
+               on_frame=lambda done, total: bar.update(task, completed=done, total=total))
+    click.echo(f"rendered {path}", err=streaming)  # keep a CSV stream on stdout clean
 
 
 def _weights(text: str, n: int) -> list[float]:

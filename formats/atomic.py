@@ -12,7 +12,7 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None):
     """Yield a temporary path beside `path`; on success it is fsynced and renamed over `path`.
 
     On any exception the temporary file is removed and an existing `path` stays untouched.
-    `suffix` defaults to the target's own suffix, for writers that look at extensions.
+    `suffix` defaults to the target's suffix plus ".part" (writers that look at extensions may pass their own).
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -27,12 +27,6 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None):
         with open(tmp, "rb+") as f:
             os.fsync(f.fileno())
         os.replace(tmp, path)
-        with contextlib.suppress(OSError):  # make the rename itself durable
-            dfd = os.open(path.parent, os.O_RDONLY)
-            try:
-                os.fsync(dfd)
-            finally:
-                os.close(dfd)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)

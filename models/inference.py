@@ -167,16 +167,71 @@ class Engine:
 def stylize(engine: Engine, styles: list[Clip], content: Clip, *, weights: list[float] | None = None,
             au: str = "sample", samples: int = 1, seed: int = 0) -> np.ndarray:
     """Class from the style clip(s) (weighted mix of class codes), content from `content`: [K, T, J, 3] normalized."""
-    codes = engine.encode(styles + [content])
-    w = np.full(len(styles), 1.0 / len(styles)) if weights is None else np.asarray(weights, np.float64)
-    if len(w) != len(styles):
-        raise ValueError(f"{len(w)} weights for {len(styles)} style clips")
-    if not np.isclose(w.sum(), 1.0):
+    return stylize_batch(engine, [(styles, weights, content)], au=au, samples=samples, seed=seed)[0]
+
+
+def stylize_batch(engine: Engine, jobs: list[tuple[list[Clip], list[float] | None, Clip]], *, au: str = "sample",
+                  samples: int = 1, seed: int = 0, chunk: int = 256) -> list[np.ndarray]:
+    """Many (styles, weights, content) jobs with one encoder pass over the distinct clips and batched decoding.
+
+    Every job gets the same K AU draws for a seed, so a pair gives the same output alone or in a batch."""
+    distinct: dict[int, int] = {}
+    clips: list[Clip] = []
+    for styles, _, content in jobs:
+        for clip in [*styles, content]:
+            if id(clip) not in distinct:
+                distinct[id(clip)] = len(clips)
+                clips.append(clip)
+    codes = {k: [] for k in ("class", "content", "au")}
+    for start in range(0, len(clips), chunk):
+        for k, v in engine.encode(clips[start:start + chunk]).items():
+            codes[k].append(v)
+    codes = {k: np.concatenate(v) for k, v in codes.items()}
+    shared_au = engine.au_codes(au, samples, seed) if au != "content" else None
+    class_rows, content_rows, au_rows = [], [], []
+    for styles, weights, content in jobs:
+        w = np.full(len(styles), 1.0 / len(styles)) if weights is None else np.asarray(weights, np.float64)
+        if len(w) != len(styles):
+            raise ValueError(f"{len(w)} weights for {len(styles)} style clips")
         w = w / w.sum()
-    class_code = (w[:, None] * codes["class"][: len(styles)]).sum(0).astype(np.float32)
-    content_code = codes["content"][-1]
-    au_codes = engine.au_codes(au, samples, seed, content_au=codes["au"][-1])
-    return engine.decode(np.repeat(class_code[None], samples, 0), np.repeat(content_code[None], samples, 0), au_codes)
+        style_codes = codes["class"][[distinct[id(c)] for c in styles]]
+        class_rows.append(np.repeat((w[:, None] * style_codes).sum(0, keepdims=True), samples, 0))
+        row = distinct[id(content)]
+        content_rows.append(np.repeat(codes["content"][row][None], samples, 0))
+        au_rows.append(shared_au if shared_au is not None else
+                       engine.au_codes("content", samples, seed, content_au=codes["au"][row]))
+    class_codes = np.concatenate(class_rows).astype(np.float32)
+    content_codes = np.concatenate(content_rows).astype(np.float32)
+    au_codes = np.concatenate(au_rows).astype(np.float32)
+    out = np.concatenate([engine.decode(class_codes[i:i + chunk], content_codes[i:i + chunk], au_codes[i:i + chunk])
+                          for i in range(0, len(class_codes), chunk)])
+    return [out[j * samples:(j + 1) * samples] for j in range(len(jobs))]
+
+
+DEFAULT_SMOOTH = 4.0  # generator frames (of T = 256); see `smooth`
+
+
+def smooth(normalized: np.ndarray, sigma: float = DEFAULT_SMOOTH) -> np.ndarray:
+    """Gaussian filter along time (axis -3 of [..., T, J, 3]), sigma in generator frames; 0 leaves it as is.
+
+    The generator's outputs carry frame-to-frame jitter (DESIGN.md §10: acceleration 30-90x real clips; measured
+    ~60x on the default model). sigma = 4 of 256 frames brings walks to ~1.5x real acceleration without moving
+    the pose (reconstruction error unchanged to 1 %), measured on the example clips."""
+    if sigma <= 0:
+        return normalized
+    radius = int(np.ceil(3 * sigma))
+    kernel = np.exp(-0.5 * (np.arange(-radius, radius + 1) / sigma) ** 2)
+    kernel /= kernel.sum()
+    x = np.asarray(normalized)
+    axis = x.ndim - 3
+    pad = [(0, 0)] * x.ndim
+    pad[axis] = (radius, radius)
+    padded = np.pad(x, pad, mode="edge")
+    out = np.zeros_like(x, dtype=np.float64)
+    length = x.shape[axis]
+    for k, w in enumerate(kernel):
+        out += w * np.take(padded, np.arange(k, k + length), axis=axis)
+    return out.astype(np.float32)
 
 
 def positions_motion(engine: Engine, positions: np.ndarray, fps: float, units: str, up_axis: str,
@@ -256,9 +311,9 @@ WRITABLE = ("bvh", "c3d", "csv", "npz", "trc")
 
 
 def write_output(engine: Engine, positions: np.ndarray, path: str, fps: float, units: str, up_axis: str,
-                 content: Motion | None = None, source: str = "") -> dict:
+                 content: Motion | None = None, source: str = "") -> tuple[dict, Motion]:
     """Write generated positions (source units and axes) to `path` by extension; '-' streams CSV to stdout.
-    Returns what was written: path, frames, fps, and for BVH the IK fit error."""
+    Returns what was written (path, frames, fps, and for BVH the IK fit error) and the written Motion."""
     import formats
 
     ext = "csv" if path == "-" else Path(path).suffix.lower().lstrip(".")
@@ -274,5 +329,5 @@ def write_output(engine: Engine, positions: np.ndarray, path: str, fps: float, u
     else:
         motion = positions_motion(engine, positions, fps, units, up_axis, source)
         info["joints"] = motion.n_joints
-    formats.write(motion, path if path != "-" else "-", format="csv" if path == "-" else None)
-    return info
+    formats.write(motion, path, format="csv" if path == "-" else None)
+    return info, motion

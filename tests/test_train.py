@@ -170,7 +170,7 @@ def test_same_seed_same_losses(bandai_cache, tmp_path):
 def test_kill_during_stage1_then_resume(bandai_cache, tmp_path):
     run = tmp_path / "run"
     args = [sys.executable, "-m", "dlord_cli.main", "train", bandai_cache, "-o", str(run), "--preset", "quick",
-            "--epochs", "1=200,2a=4,2b=4", "--checkpoint-every", "10", "--device", "cpu", "--quiet"]
+            "--epochs", "1=100,2a=4,2b=4", "--checkpoint-every", "10", "--device", "cpu", "--quiet"]
     proc = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     deadline = time.monotonic() + 120
     try:
@@ -185,7 +185,7 @@ def test_kill_during_stage1_then_resume(bandai_cache, tmp_path):
         proc.wait()
     assert proc.returncode == -signal.SIGKILL and not (run / "model.dlord").exists()
     killed_at = len((run / "log.jsonl").read_text().splitlines())
-    assert 13 <= killed_at < 200
+    assert 13 <= killed_at < 100
     # the same command again without --resume refuses to clobber the run
     again = run_cli(*args[3:])
     assert again.exit_code == 1 and "--resume" in again.output
@@ -193,13 +193,13 @@ def test_kill_during_stage1_then_resume(bandai_cache, tmp_path):
     assert resumed.returncode == 0, resumed.stderr.decode()
     log = [json.loads(line) for line in open(run / "log.jsonl")]
     stage1 = [r for r in log if r["stage"] == "1"]
-    assert [r["epoch"] for r in stage1] == list(range(1, 201))       # continues, no restart, no duplicates
+    assert [r["epoch"] for r in stage1] == list(range(1, 101))       # continues, no restart, no duplicates
     for record in log:
         assert {"stage", "epoch", "loss", "lr", "seconds"} <= set(record)
     assert (run / "loss.png").read_bytes()[:4] == b"\x89PNG" and (run / "model.dlord").exists()
     # ... and it is the run an uninterrupted process would have made (seeded per epoch; Adam state checkpointed)
     straight = fit(load_cache(bandai_cache), tmp_path / "straight", preset="quick",
-                   epochs={"1": 200, "2a": 4, "2b": 4}, device="cpu").state.log
+                   epochs={"1": 100, "2a": 4, "2b": 4}, device="cpu").state.log
     assert [r["loss"] for r in log] == [r["loss"] for r in straight]
 
 

@@ -1,0 +1,96 @@
+"""Inference wall time on CPU: one pair end to end (after imports), pairs/s in batch mode, foot skate.
+
+    python benchmarks/bench_inference.py [--model M] [--pairs 400] [--threads N]
+
+Prints, in one run: seconds for one `stylize` pair (model load + read A and B + generate + IK + write BVH, and the
+same without the model load), batch pairs/s for NPZ and for BVH output through the same code the CLI uses, the IK
+error of the BVH outputs, and foot skate (cm per contact frame) before / after --fix-feet on the example walk.
+"""
+from __future__ import annotations
+
+import argparse
+import itertools
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+import formats
+from models.inference import Engine, fix_feet, metres_per_unit, smooth, stylize_batch, write_output
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLES = ROOT / "examples" / "data"
+
+
+def one_pair(model, out: Path, style: Path, content: Path) -> dict:
+    engine = Engine.load(model)
+    s, c = engine.prepare(formats.read(style)), engine.prepare(formats.read(content))
+    normalized = stylize_batch(engine, [([s], None, c)])[0][0]
+    positions = engine.to_source(smooth(normalized), c.transform, c.unit_scale)
+    info, _ = write_output(engine, positions, str(out), c.transform.fps, c.motion.units, c.motion.up_axis,
+                           content=c.motion)
+    return info
+
+
+def batch(engine: Engine, clips: list, pairs: int, out_dir: Path, ext: str) -> tuple[float, list[dict]]:
+    jobs = list(itertools.islice(itertools.cycle(itertools.permutations(clips, 2)), pairs))
+    start = time.perf_counter()
+    generated = stylize_batch(engine, [([a], None, b) for a, b in jobs])
+    infos = []
+    for k, ((_, b), outputs) in enumerate(zip(jobs, generated)):
+        positions = engine.to_source(smooth(outputs[0]), b.transform, b.unit_scale)
+        info, _ = write_output(engine, positions, str(out_dir / f"p{k}.{ext}"), b.transform.fps, b.motion.units,
+                               b.motion.up_axis, content=b.motion)
+        infos.append(info)
+    return time.perf_counter() - start, infos
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--model", default=None)
+    parser.add_argument("--pairs", type=int, default=400)
+    parser.add_argument("--threads", type=int, default=None)
+    args = parser.parse_args()
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    style, content = EXAMPLES / "neutral_jump.bvh", EXAMPLES / "proud_walk.bvh"
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        one_pair(args.model, tmp / "warm.bvh", style, content)  # warm caches, lazy imports
+        t0 = time.perf_counter()
+        info = one_pair(args.model, tmp / "one.bvh", style, content)
+        single = time.perf_counter() - t0
+        engine = Engine.load(args.model)
+        t0 = time.perf_counter()
+        s, c = engine.prepare(formats.read(style)), engine.prepare(formats.read(content))
+        normalized = stylize_batch(engine, [([s], None, c)])[0][0]
+        positions = engine.to_source(smooth(normalized), c.transform, c.unit_scale)
+        write_output(engine, positions, str(tmp / "two.bvh"), c.transform.fps, c.motion.units, c.motion.up_axis,
+                     content=c.motion)
+        loaded = time.perf_counter() - t0
+        clips = [engine.prepare(formats.read(p)) for p in sorted(EXAMPLES.glob("*.bvh"))]
+        npz_s, _ = batch(engine, clips, args.pairs, tmp, "npz")
+        bvh_pairs = max(20, args.pairs // 4)
+        bvh_s, bvh_infos = batch(engine, clips, bvh_pairs, tmp, "bvh")
+
+        mpu = metres_per_unit(c.motion.units, engine.bundle.norm) or metres_per_unit(engine.bundle.units,
+                                                                                      engine.bundle.norm)
+        fixed, report = fix_feet(engine, positions, c.transform.fps, c.motion.units, c.motion.up_axis)
+    ik = np.array([i["ik_error_mean"] for i in bvh_infos])
+    print(f"device: cpu, torch threads {torch.get_num_threads()}, model {engine.bundle_path}")
+    print(f"one pair end to end (load model + read 2 BVH + generate + IK + write BVH): {single:.3f} s")
+    print(f"one pair with the model already loaded:                                  {loaded:.3f} s")
+    print(f"batch, NPZ output: {args.pairs} pairs in {npz_s:.2f} s = {args.pairs / npz_s:.0f} pairs/s")
+    print(f"batch, BVH output (IK): {bvh_pairs} pairs in {bvh_s:.2f} s = {bvh_pairs / bvh_s:.0f} pairs/s")
+    print(f"IK error of BVH outputs (model units): mean {ik.mean():.3f}, worst clip mean {ik.max():.3f}; "
+          f"single pair mean {info['ik_error_mean']:.3f} max {info['ik_error_max']:.3f}")
+    cm = 100 * (mpu or 0.01)
+    print(f"foot skate on '{content.name}' output: {report['skate_before'] * cm:.2f} -> "
+          f"{report['skate_after'] * cm:.2f} cm per contact frame ({report['contact_frames']} contact frames), "
+          f"ratio {report['skate_before'] / max(report['skate_after'], 1e-12):.1f}x")
+
+
+if __name__ == "__main__":
+    main()

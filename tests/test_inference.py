@@ -1,0 +1,247 @@
+"""encode / stylize / sample on real clips with the built-in default model (issue: inference)."""
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+import formats
+from dlord_cli.main import cli
+from formats.skeleton import bone_lengths
+from tests.conftest import FIXTURES, ROOT
+
+pytest.importorskip("torch")
+from models.inference import DEFAULT_MODEL, Engine  # noqa: E402
+
+EXAMPLES = ROOT / "examples" / "data"
+STYLE = EXAMPLES / "neutral_jump.bvh"
+CONTENT = EXAMPLES / "proud_walk.bvh"
+
+pytestmark = pytest.mark.skipif(not DEFAULT_MODEL.exists(), reason="the default model file is not built "
+                                "(examples/train_default_model.sh)")
+
+
+def run(*args, input=None):
+    result = CliRunner().invoke(cli, [str(a) for a in args], input=input, catch_exceptions=False)
+    return result
+
+
+@pytest.fixture(scope="module")
+def engine():
+    return Engine.load()
+
+
+@pytest.fixture(scope="module")
+def stylized(tmp_path_factory):
+    out = tmp_path_factory.mktemp("stylize") / "out.bvh"
+    result = run("stylize", "--style", STYLE, "--content", CONTENT, "-o", out, "--json", "--seed", "3")
+    assert result.exit_code == 0, result.output
+    return out, json.loads(result.stdout)[0]
+
+
+def test_bvh_output_rereads_on_the_content_skeleton(stylized):
+    out, info = stylized
+    content, motion = formats.read(CONTENT), formats.read(out)
+    assert motion.joint_names == content.joint_names  # all 31 joints of B, not just the model's 21
+    assert motion.meta["frame_time"] == pytest.approx(content.meta["frame_time"], rel=1e-6)
+    assert abs(motion.n_frames - content.n_frames) <= 1
+    assert abs(motion.duration - content.duration) <= 1.0 / content.fps + 1e-9
+    lengths = bone_lengths(motion.positions, motion.parents)
+    moving = lengths.mean(0) > 1e-6
+    assert (lengths[:, moving].std(0) / lengths[:, moving].mean(0)).max() < 0.01
+
+
+def test_ik_error_is_reported_and_small(stylized, engine):
+    """The BVH carries B's bone lengths, so it re-reads to the generated positions up to that difference."""
+    out, info = stylized
+    height = formats.read(CONTENT).meta["height"]
+    assert 0 <= info["ik_error_mean"] < 0.05 * height
+    assert info["ik_error_max"] >= info["ik_error_mean"]
+
+
+def test_output_starts_where_the_content_clip_starts(stylized):
+    out, _ = stylized
+    content, motion = formats.read(CONTENT), formats.read(out)
+    root = content.joint_names.index("Hips")
+    start_gap = np.linalg.norm(motion.positions[0, root] - content.positions[0, root])
+    assert start_gap < 0.1 * content.meta["height"]
+    # the root trajectory is the generated one, not a copy of B's
+    assert not np.allclose(motion.positions[:, root], content.positions[:, root], atol=1e-3)
+
+
+def test_samples_are_diverse_and_seeded(tmp_path):
+    def three(folder):
+        result = run("stylize", "--style", STYLE, "--content", CONTENT, "-o", folder / "o.npz", "--samples", "3",
+                     "--seed", "1")
+        assert result.exit_code == 0, result.output
+        return [formats.read(folder / f"o_s{k}.npz").positions for k in range(3)]
+
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    first, again = three(tmp_path / "a"), three(tmp_path / "b")
+    for k in range(3):
+        np.testing.assert_array_equal(first[k], again[k])
+    assert not np.allclose(first[0], first[1]) and not np.allclose(first[1], first[2])
+
+
+def test_au_zero_is_deterministic_and_au_content_differs(tmp_path):
+    outs = {}
+    for mode, seed in (("zero", 1), ("zero", 2), ("content", 1)):
+        path = tmp_path / f"{mode}{seed}.npz"
+        assert run("stylize", "--style", STYLE, "--content", CONTENT, "-o", path, "--au", mode,
+                   "--seed", seed).exit_code == 0
+        outs[mode + str(seed)] = formats.read(path).positions
+    np.testing.assert_array_equal(outs["zero1"], outs["zero2"])
+    assert not np.allclose(outs["zero1"], outs["content1"])
+
+
+def test_style_mixing_interpolates_class_codes(engine):
+    from models.inference import stylize
+
+    a, c = engine.prepare(formats.read(STYLE)), engine.prepare(formats.read(EXAMPLES / "old_kick.bvh"))
+    b = engine.prepare(formats.read(CONTENT))
+    only_a = stylize(engine, [a, c], b, weights=[1.0, 0.0], au="zero")
+    plain_a = stylize(engine, [a], b, au="zero")
+    mixed = stylize(engine, [a, c], b, weights=[0.5, 0.5], au="zero")
+    np.testing.assert_allclose(only_a, plain_a, atol=1e-5)
+    assert np.abs(mixed - plain_a).max() > 1e-3
+
+
+def test_mixing_from_the_cli(tmp_path):
+    result = run("stylize", "--style", STYLE, "--style", EXAMPLES / "old_kick.bvh", "--weights", "0.7,0.3",
+                 "--content", CONTENT, "-o", tmp_path / "mix.csv")
+    assert result.exit_code == 0, result.output
+    assert formats.read(tmp_path / "mix.csv").n_joints == 21
+    bad = run("stylize", "--style", STYLE, "--weights", "0.7,0.3", "--content", CONTENT, "-o", tmp_path / "x.csv")
+    assert bad.exit_code != 0 and "2 weights for 1" in bad.output
+
+
+@pytest.mark.parametrize("ext", ["csv", "c3d", "npz"])
+def test_position_outputs_keep_the_content_timing(tmp_path, ext):
+    out = tmp_path / f"o.{ext}"
+    assert run("stylize", "--style", STYLE, "--content", CONTENT, "-o", out).exit_code == 0
+    content, motion = formats.read(CONTENT), formats.read(out)
+    assert motion.n_frames == content.n_frames
+    assert motion.fps == pytest.approx(content.fps, rel=1e-3)
+    assert motion.n_joints == 21
+
+
+def test_frames_and_fps_options(tmp_path):
+    out = tmp_path / "o.npz"
+    assert run("stylize", "--style", STYLE, "--content", CONTENT, "-o", out, "--fps", "30").exit_code == 0
+    content, motion = formats.read(CONTENT), formats.read(out)
+    assert motion.fps == 30
+    assert abs(motion.duration - content.duration) <= 1 / 30 + 1e-6
+
+
+def test_stdout_streams_csv():
+    result = CliRunner().invoke(cli, ["stylize", "--style", str(STYLE), "--content", str(CONTENT), "-o", "-"])
+    assert result.exit_code == 0
+    lines = [l for l in result.output.splitlines() if l and not l.startswith("#")]
+    assert lines[0].startswith("frame,") and len(lines) == formats.read(CONTENT).n_frames + 1
+
+
+def test_default_output_name(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert run("stylize", "--style", STYLE, "--content", CONTENT).exit_code == 0
+    assert (tmp_path / "proud_walk_as_neutral_jump.bvh").exists()
+
+
+def test_pairs_batch_from_stdin(tmp_path):
+    lines = "\n".join([f"{STYLE},{CONTENT},{tmp_path / 'p1.csv'}",
+                       f"{EXAMPLES / 'old_kick.bvh'},{EXAMPLES / 'angry_punch.bvh'},{tmp_path / 'p2.bvh'}"])
+    result = run("stylize", "--pairs", "-", "--json", input=lines + "\n")
+    assert result.exit_code == 0, result.output
+    written = json.loads(result.stdout)
+    assert [Path(w["path"]).name for w in written] == ["p1.csv", "p2.bvh"]
+    assert formats.read(tmp_path / "p2.bvh").n_frames == formats.read(EXAMPLES / "angry_punch.bvh").n_frames
+
+
+def test_unmappable_skeleton_names_the_missing_joints(tmp_path):
+    bandai = FIXTURES / "bvh" / "dataset-2_raise-up-both-hands_active_001.bvh"
+    result = run("stylize", "--style", STYLE, "--content", bandai, "-o", tmp_path / "x.bvh")
+    assert result.exit_code == 1
+    assert "missing" in result.output and "LeftUpLeg" in result.output and "Traceback" not in result.output
+    assert not (tmp_path / "x.bvh").exists()
+
+
+def test_model_selection_and_bad_models(tmp_path, monkeypatch):
+    fake = tmp_path / "evil.dlord"
+    import pickle
+
+    class Payload:
+        def __reduce__(self):
+            return (print, ("pwned",))
+
+    fake.write_bytes(pickle.dumps(Payload()))
+    result = run("stylize", "--style", STYLE, "--content", CONTENT, "--model", fake, "-o", tmp_path / "x.csv")
+    assert result.exit_code == 1 and "evil.dlord" in result.output
+    monkeypatch.setenv("DLORD_MODEL", str(tmp_path / "missing.dlord"))
+    result = run("encode", STYLE)
+    assert result.exit_code == 1 and "missing.dlord" in result.output and "DLORD_MODEL" in result.output
+    monkeypatch.setenv("DLORD_MODEL", str(DEFAULT_MODEL))
+    shutil.copy(DEFAULT_MODEL, tmp_path / "copy.dlord")
+    assert run("encode", STYLE, "--model", tmp_path / "copy.dlord").exit_code == 0
+
+
+def test_encode_names_labels_and_writes_codes(tmp_path):
+    result = run("encode", *sorted(EXAMPLES.glob("*.bvh")), "--json", "-o", tmp_path / "codes.h5")
+    assert result.exit_code == 0, result.output
+    clips = json.loads(result.stdout)["clips"]
+    assert len(clips) == 5
+    for clip in clips:
+        assert 0 < clip["class_confidence"] <= 1 and 0 < clip["content_confidence"] <= 1
+        assert len(clip["class_code"]) > 0
+    # content (the action) is what this small model recovers most reliably on its training data
+    actions = [Path(c["file"]).stem.split("_")[1] for c in clips]
+    assert sum(c["content"] == a for c, a in zip(clips, actions)) >= 4
+    import h5py
+
+    with h5py.File(tmp_path / "codes.h5") as f:
+        assert f["class"].shape[0] == 5 and f["nearest_class"].shape == (5,)
+
+
+def test_sample_from_labels_and_files(tmp_path):
+    listing = run("sample", "--list-labels", "--json")
+    labels = json.loads(listing.stdout)
+    assert "old" in labels["classes"] and "walk" in labels["contents"]
+    result = run("sample", "--class", "old", "--content", "walk", "-n", "2", "-o", tmp_path, "--seed", "4")
+    assert result.exit_code == 0, result.output
+    a, b = (formats.read(tmp_path / f"old_walk_00{k}.bvh") for k in range(2))
+    assert a.n_joints == 31 and not np.allclose(a.positions, b.positions)
+    result = run("sample", "--class", EXAMPLES / "old_kick.bvh", "--content", "walk", "-n", "1", "-o", tmp_path,
+                 "--format", "csv")
+    assert result.exit_code == 0 and (tmp_path / "old-kick_walk_000.csv").exists()
+    bad = run("sample", "--class", "elvish", "--content", "walk")
+    assert bad.exit_code == 1 and "elvish" in bad.output and "old" in bad.output
+
+
+def test_stylize_runs_from_a_fresh_process(tmp_path):
+    """The console script end to end, as the README's main job runs it."""
+    out = tmp_path / "o.bvh"
+    proc = subprocess.run([sys.executable, "-m", "dlord_cli.main", "stylize", "--style", str(STYLE), "--content",
+                           str(CONTENT), "-o", str(out)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert "wrote" in proc.stdout and out.exists()
+
+
+def test_default_smoothing_removes_the_generator_jitter(tmp_path):
+    """Raw generator output jitters (DESIGN.md §10); the default --smooth brings a walk near real acceleration."""
+    real = formats.read(CONTENT)
+
+    def acceleration(motion):
+        return np.linalg.norm(np.diff(motion.positions, 2, axis=0), axis=-1).mean()
+
+    ratios = {}
+    for sigma in ("0", "4"):
+        out = tmp_path / f"s{sigma}.npz"
+        assert run("stylize", "--style", STYLE, "--content", CONTENT, "-o", out, "--smooth", sigma,
+                   "--au", "zero").exit_code == 0
+        ratios[sigma] = acceleration(formats.read(out)) / acceleration(real.subset(formats.read(out).joint_names))
+    assert ratios["4"] < 3.0 < ratios["0"]
