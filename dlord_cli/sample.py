@@ -20,12 +20,15 @@ from .ui import UserError, user_errors
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--smooth", type=click.FloatRange(0), default=4.0, show_default=True,
               help="Gaussian smoothing over time, sigma in generator frames (of 256); 0 = raw network output.")
+@click.option("--skeleton", type=click.Choice(["generated", "style", "content"]), default="generated",
+              show_default=True, help="Bone lengths written: the generated ones, or those of the --class / "
+                                      "--content example file (style = the --class file).")
 @click.option("--model", metavar="FILE", help="Model bundle (.dlord). Default: $DLORD_MODEL or the built-in model.")
 @click.option("--list-labels", is_flag=True, help="Print the model's class and content vocabularies and exit.")
 @click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True)
 @click.option("--json", "as_json", is_flag=True, help="Print what was written (or the labels) as JSON.")
 @user_errors
-def command(class_, content, count, out_dir, ext, seed, smooth, model, list_labels, device, as_json):
+def command(class_, content, count, out_dir, ext, seed, smooth, skeleton, model, list_labels, device, as_json):
     """Generate N clips of one class and one content with distinct AU samples.
 
     \b
@@ -33,7 +36,7 @@ def command(class_, content, count, out_dir, ext, seed, smooth, model, list_labe
       dlord sample --class old --content walk -n 4 -o samples/
       dlord sample --class examples/data/old_kick.bvh --content walk -n 2
     """
-    from models.inference import Engine, smooth as smoothed, write_output
+    from models.inference import Engine, body_of, smooth as smoothed, write_output
 
     engine = Engine.load(model, _device(device))
     bundle = engine.bundle
@@ -46,7 +49,7 @@ def command(class_, content, count, out_dir, ext, seed, smooth, model, list_labe
         return
     if not class_ or not content:
         raise UserError("give --class and --content (labels from --list-labels, or clip files)")
-    class_code, class_name, _ = _code(engine, class_, "class")
+    class_code, class_name, class_clip = _code(engine, class_, "class")
     content_code, content_name, content_clip = _code(engine, content, "content")
     au = engine.au_codes("sample", count, seed)
     clips = engine.decode(class_code[None].repeat(count, 0), content_code[None].repeat(count, 0), au)
@@ -56,13 +59,19 @@ def command(class_, content, count, out_dir, ext, seed, smooth, model, list_labe
     else:
         transform, scale, motion = engine.default_transform(content_name), 1.0, None
         units, up = bundle.units, bundle.up_axis
+    chosen = {"style": class_clip, "content": content_clip}.get(skeleton)
+    if skeleton != "generated" and chosen is None:
+        raise UserError(f"--skeleton {skeleton}: give the --{'class' if skeleton == 'style' else 'content'} "
+                        "as an example file to take its body")
+    body = body_of(engine, chosen, units) if chosen is not None else None
     ext = ext or ("bvh" if bundle.bvh_template or (motion is not None and motion.skeleton) else "csv")
     written = []
     for k, normalized in enumerate(clips):
         positions = engine.to_source(smoothed(normalized, smooth), transform, scale)
         path = str(Path(out_dir) / f"{_slug(class_name)}_{_slug(content_name)}_{k:03d}.{ext}")
         info, _ = write_output(engine, positions, path, transform.fps, units, up, content=motion,
-                            source=f"dlord sample: class {class_name}, content {content_name}, sample {k}")
+                               source=f"dlord sample: class {class_name}, content {content_name}, sample {k}",
+                               skeleton=skeleton, style=class_clip.motion if class_clip else None, body=body)
         written.append({**info, "class": class_name, "content": content_name, "sample": k, "seed": seed})
     if as_json:
         click.echo(json.dumps(written, indent=1))

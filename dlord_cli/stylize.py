@@ -69,6 +69,10 @@ def _read_text(path: str) -> str:
 @click.option("--smooth", type=click.FloatRange(0), default=4.0, show_default=True,
               help="Gaussian smoothing of the generated motion over time, sigma in generator frames (of 256); "
                    "0 = raw network output.")
+@click.option("--skeleton", type=click.Choice(["generated", "style", "content"]), default="generated",
+              show_default=True,
+              help="Bone lengths the output carries: the generated motion's own (a retargeted body), the style "
+                   "clip's (its file skeleton for BVH), or the content clip's exactly.")
 @click.option("--fix-feet", is_flag=True, help="Detect foot contacts and lock the feet so they do not skate.")
 @click.option("--render", "render_path", metavar="OUT.(gif|mp4|png)",
               help="Also render style | content | output side by side (one pair only).")
@@ -77,8 +81,8 @@ def _read_text(path: str) -> str:
 @click.option("--json", "as_json", is_flag=True, help="Print what was written as JSON on stdout.")
 @click.option("-q", "--quiet", is_flag=True, help="No progress bar.")
 @user_errors
-def command(styles, content, output, model, samples, seed, au, weights, frames, fps, smooth, fix_feet, render_path,
-            pairs, device, as_json, quiet):
+def command(styles, content, output, model, samples, seed, au, weights, frames, fps, smooth, skeleton, fix_feet,
+            render_path, pairs, device, as_json, quiet):
     """Take the class from --style and the content from --content and write the result.
 
     \b
@@ -105,7 +109,8 @@ def command(styles, content, output, model, samples, seed, au, weights, frames, 
 
     import formats
     from formats.errors import FormatError
-    from models.inference import Engine, fix_feet as lock_feet, smooth as smoothed, stylize_batch, write_output
+    from models.inference import (Engine, body_of, fix_feet as lock_feet, smooth as smoothed, stylize_batch,
+                                  write_output)
 
     engine = Engine.load(model, _device(device))
     written, rendered, failed = [], [], 0
@@ -130,9 +135,10 @@ def command(styles, content, output, model, samples, seed, au, weights, frames, 
                               au=au, samples=samples, seed=seed) if ready else []
     with progress(quiet or len(jobs) == 1) as bar:
         task = bar.add_task("stylize", total=len(ready), info="")
-        for (style_paths, content_path, out, _, content_clip), outputs in zip(ready, generated):
+        for (style_paths, content_path, out, style_clips, content_clip), outputs in zip(ready, generated):
             _, out_fps = content_clip.transform.timing(frames, fps)
             motion = content_clip.motion
+            body = _body(engine, body_of, skeleton, style_clips, content_clip, weight_list)
             for k, normalized in enumerate(outputs):
                 positions = engine.to_source(smoothed(normalized, smooth), content_clip.transform,
                                              content_clip.unit_scale, frames, fps)
@@ -143,7 +149,8 @@ def command(styles, content, output, model, samples, seed, au, weights, frames, 
                         positions, feet = lock_feet(engine, positions, out_fps, motion.units, motion.up_axis)
                     info, out_motion = write_output(
                         engine, positions, path, out_fps, motion.units, motion.up_axis, content=motion,
-                        source=f"dlord stylize: style {', '.join(style_paths)}; content {content_path}")
+                        source=f"dlord stylize: style {', '.join(style_paths)}; content {content_path}",
+                        skeleton=skeleton, style=style_clips[0].motion, body=body)
                 except FormatError as exc:
                     if len(jobs) == 1:
                         raise
@@ -174,6 +181,21 @@ def _render(path: str, styles, content, outputs, quiet: bool, streaming: bool) -
         render([*styles, content, *outputs], path, labels=labels, trail=None,
                on_frame=lambda done, total: bar.update(task, completed=done, total=total))
     click.echo(f"rendered {path}", err=streaming)  # keep a CSV stream on stdout clean
+
+
+def _body(engine, body_of, skeleton, style_clips, content_clip, weights):
+    """Bone lengths [J] for position outputs (in the content clip's units): the content's, or the style clips'
+    (weighted like their class codes), or None for the generated ones."""
+    import numpy as np
+
+    units = content_clip.motion.units
+    if skeleton == "content":
+        return body_of(engine, content_clip, units)
+    if skeleton == "style":
+        w = np.asarray(weights if weights else [1.0] * len(style_clips), float)
+        bodies = np.stack([body_of(engine, c, units) for c in style_clips])
+        return (w[:, None] * bodies).sum(0) / w.sum()
+    return None
 
 
 def _weights(text: str, n: int) -> list[float]:

@@ -241,30 +241,87 @@ def positions_motion(engine: Engine, positions: np.ndarray, fps: float, units: s
     return Motion(positions, list(b.joint_names), np.asarray(b.parents), fps, units, up_axis, source)
 
 
+SKELETONS = ("generated", "style", "content")
+
+
+def convert_space(positions: np.ndarray, units: str, up_axis: str, to_units: str, to_up: str,
+                  norm: dict | None = None) -> np.ndarray:
+    """Positions from (units, up axis) to (to_units, to_up); unknown units are taken as equal."""
+    from formats.normalize import up_rotation
+
+    src, dst = metres_per_unit(units, norm), metres_per_unit(to_units, norm)
+    if src and dst and units != to_units:
+        positions = positions * (src / dst)
+    if up_axis != to_up:
+        positions = positions @ up_rotation(up_axis).T @ up_rotation(to_up)
+    return positions
+
+
 def bvh_motion(engine: Engine, positions: np.ndarray, fps: float, content: Motion | None,
-               bone_lengths: str = "skeleton") -> Motion:
-    """Solve model-joint positions onto a BVH skeleton: the content clip's own (its rotations as prior, so joints
-    outside the model keep them) when it is a BVH, else the model's template skeleton."""
-    if content is not None and content.skeleton is not None:
-        skeleton, units, up = content.skeleton, content.units, content.up_axis
+               skeleton: str = "generated", style: Motion | None = None) -> Motion:
+    """Solve model-joint positions (in `content`'s units and axes) onto a BVH skeleton.
+
+    Topology: the style clip's file skeleton for skeleton="style" (A must be a BVH); otherwise the content clip's
+    own when it is a BVH (its rotations as prior, so joints outside the model keep them), else the model's
+    template. Bone lengths: "generated" rescales that skeleton's offsets to the generated motion's time-median
+    bone lengths (a retargeted clip carries the generated body); "style" / "content" keep the file's offsets."""
+    if skeleton not in SKELETONS:
+        raise ValueError(f"unknown skeleton choice '{skeleton}' (choose from {', '.join(SKELETONS)})")
+    units, up = (content.units, content.up_axis) if content is not None else (engine.bundle.units,
+                                                                              engine.bundle.up_axis)
+    prior = prior_t = None
+    if skeleton == "style":
+        if style is None or style.skeleton is None:
+            raise FormatError(style.source if style is not None else None,
+                              "--skeleton style needs a BVH style clip (its file skeleton is written)")
+        target, to_units, to_up = style.skeleton, style.units, style.up_axis
+        if content is not None and content.skeleton is not None and content.skeleton.names == target.names:
+            prior = _resample_angles(content.rotations, len(positions))  # same topology: B's rotations as prior
+    elif content is not None and content.skeleton is not None:
+        target, to_units, to_up = content.skeleton, content.units, content.up_axis
         prior = _resample_angles(content.rotations, len(positions))
         prior_t = resample(content.translations, len(positions))
     elif engine.bundle.bvh_template:
-        skeleton, units, up = skeleton_from_dict(engine.bundle.bvh_template), engine.bundle.units, "y"
-        prior = prior_t = None
-        if content is not None:  # positions are in the content clip's units and axes
-            clip_m, model_m = metres_per_unit(content.units), metres_per_unit(units, engine.bundle.norm)
-            if clip_m and model_m and content.units != units:
-                positions = positions * (clip_m / model_m)
-            if content.up_axis != up:
-                from formats.normalize import up_rotation
-                positions = positions @ up_rotation(content.up_axis).T @ up_rotation(up)
+        target, to_units, to_up = skeleton_from_dict(engine.bundle.bvh_template), engine.bundle.units, "y"
     else:
         raise FormatError(None, "cannot write BVH: the content clip is not a BVH and the model has no BVH "
                                 "template skeleton; write .csv, .c3d or .npz instead")
-    names = [skeleton.names[_find(skeleton.names, n)] for n in engine.bundle.joint_names]
-    return solve_ik(positions, names, skeleton, prior, bone_lengths, prior_translations=prior_t, fps=fps,
-                    units=units, up_axis=up)
+    positions = convert_space(positions, units, up, to_units, to_up, engine.bundle.norm)
+    names = [target.names[_find(target.names, n)] for n in engine.bundle.joint_names]
+    return solve_ik(positions, names, target, prior, "targets" if skeleton == "generated" else "skeleton",
+                    prior_translations=prior_t, fps=fps, units=to_units, up_axis=to_up)
+
+
+def body_lengths(positions: np.ndarray, parents: np.ndarray) -> np.ndarray:
+    """Time-median length of each joint's bone to its parent, [J] (0 for roots)."""
+    parents = np.asarray(parents)
+    lengths = np.zeros(positions.shape[1])
+    child = np.nonzero(parents >= 0)[0]
+    lengths[child] = np.median(np.linalg.norm(positions[:, child] - positions[:, parents[child]], axis=-1), axis=0)
+    return lengths
+
+
+def with_bone_lengths(positions: np.ndarray, parents: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """Positions whose bones have `lengths` [J], keeping every bone's direction per frame and the root's path."""
+    parents = np.asarray(parents)
+    out = positions.astype(np.float64).copy()
+    for j in range(len(parents)):  # parents precede children in a model's joint order
+        p = parents[j]
+        if p < 0:
+            continue
+        bone = positions[:, j] - positions[:, p]
+        norm = np.linalg.norm(bone, axis=-1, keepdims=True)
+        out[:, j] = out[:, p] + bone / np.maximum(norm, 1e-12) * lengths[j]
+    return out.astype(np.float32)
+
+
+def body_of(engine: Engine, clip: Clip, units: str) -> np.ndarray:
+    """A prepared clip's model-joint bone lengths in `units` (the output's)."""
+    motion = clip.motion.subset([clip.motion.joint_names[_find(clip.motion.joint_names, n)]
+                                 for n in engine.bundle.joint_names])
+    lengths = body_lengths(motion.positions, engine.bundle.parents)
+    src, dst = metres_per_unit(clip.motion.units, engine.bundle.norm), metres_per_unit(units, engine.bundle.norm)
+    return lengths * (src / dst) if src and dst and clip.motion.units != units else lengths
 
 
 def fix_feet(engine: Engine, positions: np.ndarray, fps: float, units: str, up_axis: str) -> tuple[np.ndarray, dict]:
@@ -311,23 +368,29 @@ WRITABLE = ("bvh", "c3d", "csv", "npz", "trc")
 
 
 def write_output(engine: Engine, positions: np.ndarray, path: str, fps: float, units: str, up_axis: str,
-                 content: Motion | None = None, source: str = "") -> tuple[dict, Motion]:
-    """Write generated positions (source units and axes) to `path` by extension; '-' streams CSV to stdout.
+                 content: Motion | None = None, source: str = "", skeleton: str = "generated",
+                 style: Motion | None = None, body: np.ndarray | None = None) -> tuple[dict, Motion]:
+    """Write generated positions (in `units` / `up_axis`) to `path` by extension; '-' streams CSV to stdout.
+
+    skeleton: which bone lengths the file carries: "generated" (the generated motion's own), "style" (the style
+    clip's body) or "content" (the content clip's); for BVH see `bvh_motion`, for position formats `body` gives
+    the chosen body's bone lengths [J] (None = keep the generated positions).
     Returns what was written (path, frames, fps, and for BVH the IK fit error) and the written Motion."""
     import formats
 
     ext = "csv" if path == "-" else Path(path).suffix.lower().lstrip(".")
     if ext not in WRITABLE:
         raise FormatError(path, f"cannot write '.{ext}' (choose from {', '.join('.' + e for e in WRITABLE)})")
-    info = {"path": path, "frames": int(len(positions)), "fps": float(fps)}
+    info = {"path": path, "frames": int(len(positions)), "fps": float(fps), "skeleton": skeleton}
     if ext == "bvh":
-        motion = bvh_motion(engine, positions, fps, content)
+        motion = bvh_motion(engine, positions, fps, content, skeleton, style)
         motion.source = source
         info["ik_error_mean"] = float(motion.meta["ik_error"]["mean"])
         info["ik_error_max"] = float(motion.meta["ik_error"]["max"])
-        info["joints"] = motion.n_joints
     else:
+        if body is not None and skeleton != "generated":
+            positions = with_bone_lengths(positions, engine.bundle.parents, body)
         motion = positions_motion(engine, positions, fps, units, up_axis, source)
-        info["joints"] = motion.n_joints
+    info["joints"] = motion.n_joints
     formats.write(motion, path, format="csv" if path == "-" else None)
     return info, motion

@@ -245,3 +245,50 @@ def test_default_smoothing_removes_the_generator_jitter(tmp_path):
                    "--au", "zero").exit_code == 0
         ratios[sigma] = acceleration(formats.read(out)) / acceleration(real.subset(formats.read(out).joint_names))
     assert ratios["4"] < 3.0 < ratios["0"]
+
+
+@pytest.fixture
+def tall_style(tmp_path):
+    """The neutral jump on a body 1.2x as large (every offset and the root path scaled)."""
+    motion = formats.read(STYLE)
+    motion.skeleton.offsets = motion.skeleton.offsets * 1.2
+    motion.translations = motion.translations * 1.2
+    path = tmp_path / "tall_jump.bvh"
+    formats.write(motion, path)
+    return path
+
+
+def test_skeleton_choice_sets_the_written_body(tmp_path, tall_style):
+    from models.inference import body_lengths
+
+    content = formats.read(CONTENT)
+    tall = formats.read(tall_style)
+    written = {}
+    for choice in ("generated", "style", "content"):
+        out = tmp_path / f"{choice}.bvh"
+        result = run("stylize", "--style", tall_style, "--content", CONTENT, "-o", out, "--skeleton", choice)
+        assert result.exit_code == 0, result.output
+        written[choice] = formats.read(out)
+    np.testing.assert_allclose(written["content"].skeleton.offsets, content.skeleton.offsets, atol=1e-5)
+    np.testing.assert_allclose(written["style"].skeleton.offsets, tall.skeleton.offsets, atol=1e-5)
+    assert not np.allclose(written["generated"].skeleton.offsets, content.skeleton.offsets, atol=1e-3)
+    for choice, motion in written.items():  # every choice keeps B's topology and timing
+        assert motion.joint_names == content.joint_names and motion.n_frames == content.n_frames
+    # position outputs: the chosen body's bone lengths
+    names = Engine.load().bundle.joint_names
+    parents = Engine.load().bundle.parents
+    for choice, source in (("style", tall), ("content", content)):
+        out = tmp_path / f"{choice}.npz"
+        assert run("stylize", "--style", tall_style, "--content", CONTENT, "-o", out, "--skeleton",
+                   choice).exit_code == 0
+        got = body_lengths(formats.read(out).positions, parents)
+        want = body_lengths(source.subset(names).positions, parents)
+        np.testing.assert_allclose(got, want, rtol=1e-3, atol=1e-4)
+
+
+def test_skeleton_style_needs_a_bvh_style_clip(tmp_path):
+    csv_style = tmp_path / "jump.csv"
+    formats.write(formats.read(STYLE), csv_style)
+    result = run("stylize", "--style", csv_style, "--content", CONTENT, "-o", tmp_path / "o.bvh",
+                 "--skeleton", "style")
+    assert result.exit_code == 1 and "needs a BVH style clip" in result.output
