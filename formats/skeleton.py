@@ -125,3 +125,20 @@ def longest_chain(parents: np.ndarray, lengths: np.ndarray) -> float:
             longest = max(longest, down[p] + through_parent)  # joins the best branch found so far at p
             down[p] = max(down[p], through_parent)
     return float(longest)
+
+
+def skeleton_from_pose(names: list[str], parents: np.ndarray, pose: np.ndarray, order: str = "ZXY"):
+    """A BVH skeleton whose rest pose is `pose` [J, 3] (world positions of joints with a known hierarchy).
+
+    For marker / joint-position data that has bones but no BVH (MHAD skeletal CSV, C3D of joint centres): offsets
+    are the pose's bone vectors, the root gets 6 channels and every other joint 3 rotations in `order`, so inverse
+    kinematics can solve a clip onto it and any BVH tool can open the result."""
+    from .motion import BvhSkeleton
+
+    parents = check_parents(parents)
+    pose = np.asarray(pose, dtype=np.float64)
+    offsets = np.where((parents >= 0)[:, None], pose - pose[np.maximum(parents, 0)], 0.0)
+    rotations = [f"{axis}rotation" for axis in order]
+    channels = [(["Xposition", "Yposition", "Zposition"] if p < 0 else []) + rotations for p in parents]
+    return BvhSkeleton(names=list(names), parents=parents.copy(), offsets=offsets, channels=channels,
+                       end_sites=[None] * len(names))

@@ -17,6 +17,7 @@ from formats.errors import FormatError
 from formats.ik import solve_ik
 from formats.motion import UNIT_TO_METRES, BvhSkeleton, Motion
 from formats.normalize import ClipTransform, Normalizer, NormStats, resample
+from formats.skeleton import skeleton_from_pose
 
 from .bundle import Bundle, load_bundle
 
@@ -270,6 +271,10 @@ def bvh_motion(engine: Engine, positions: np.ndarray, fps: float, content: Motio
     units, up = (content.units, content.up_axis) if content is not None else (engine.bundle.units,
                                                                               engine.bundle.up_axis)
     prior = prior_t = None
+    if engine.bundle.bvh_template is None and (content is None or content.skeleton is None) and \
+            (np.asarray(engine.bundle.parents) >= 0).any() and (skeleton != "style" or style is None
+                                                                 or style.skeleton is None):
+        return _bvh_from_pose(engine, positions, fps, content, skeleton, style, units, up)
     if skeleton == "style":
         if style is None or style.skeleton is None:
             raise FormatError(style.source if style is not None else None,
@@ -284,12 +289,27 @@ def bvh_motion(engine: Engine, positions: np.ndarray, fps: float, content: Motio
     elif engine.bundle.bvh_template:
         target, to_units, to_up = skeleton_from_dict(engine.bundle.bvh_template), engine.bundle.units, "y"
     else:
-        raise FormatError(None, "cannot write BVH: the content clip is not a BVH and the model has no BVH "
-                                "template skeleton; write .csv, .c3d or .npz instead")
+        raise FormatError(None, "cannot write BVH: the model's joints are unconnected markers (no bones); "
+                                "write .csv, .c3d or .npz instead")
     positions = convert_space(positions, units, up, to_units, to_up, engine.bundle.norm)
     names = [target.names[_find(target.names, n)] for n in engine.bundle.joint_names]
     return solve_ik(positions, names, target, prior, "targets" if skeleton == "generated" else "skeleton",
                     prior_translations=prior_t, fps=fps, units=to_units, up_axis=to_up)
+
+
+def _bvh_from_pose(engine: Engine, positions, fps, content, skeleton, style, units, up) -> Motion:
+    """BVH output for models trained on joint positions with a hierarchy but no BVH (e.g. MHAD skeletal CSV):
+    the rest pose is frame 0 of the body the choice names (generated output, content clip or style clip)."""
+    names = list(engine.bundle.joint_names)
+    source = {"content": content, "style": style}.get(skeleton)
+    if source is not None:
+        pose = source.positions[0, [_find(source.joint_names, n) for n in names]]
+        pose = convert_space(pose, source.units, source.up_axis, units, up, engine.bundle.norm)
+    else:
+        pose = positions[0]
+    target = skeleton_from_pose(names, engine.bundle.parents, pose)
+    return solve_ik(positions, names, target, None, "targets" if skeleton == "generated" else "skeleton", fps=fps,
+                    units=units, up_axis=up)
 
 
 def body_lengths(positions: np.ndarray, parents: np.ndarray) -> np.ndarray:

@@ -292,3 +292,36 @@ def test_skeleton_style_needs_a_bvh_style_clip(tmp_path):
     result = run("stylize", "--style", csv_style, "--content", CONTENT, "-o", tmp_path / "o.bvh",
                  "--skeleton", "style")
     assert result.exit_code == 1 and "needs a BVH style clip" in result.output
+
+
+def test_marker_model_writes_bvh_on_a_skeleton_built_from_the_pose(tmp_path):
+    """A model trained on joint positions with bones but no BVH (MHAD skeletal CSV) still writes BVH: the rest
+    pose comes from the body --skeleton names, and the file re-reads with the model's joints and timing."""
+    from formats.cache import load_cache
+    from models.train import train
+
+    clip = FIXTURES / "markers" / "skl_s01_a01_r01_pos_head150.csv"
+    (tmp_path / "mhad").mkdir()
+    for k in (1, 2):  # two MHAD-named copies: the mhad layout labels them s01 / a01
+        shutil.copy(clip, tmp_path / "mhad" / f"skl_s01_a01_r0{k}_pos.csv")
+    assert run("preprocess", tmp_path / "mhad", "-o", tmp_path / "m.h5", "--frames", 64, "--workers", 1,
+               "--quiet").exit_code == 0
+    small = {"class_dim": 8, "content_dim": 8, "au_dim": 4, "mlp_hidden": 16, "fc_mult": 2,
+             "encoder_channels": (8, 8, 16, 16, 16, 16), "encoder_fc": 16}
+    bundle = train(load_cache(tmp_path / "m.h5"), tmp_path / "run", preset="quick", epochs={"1": 3, "2a": 2, "2b": 2},
+                   model_overrides=small, device="cpu")
+    source = formats.read(clip)
+    for choice in ("generated", "content"):
+        out = tmp_path / f"{choice}.bvh"
+        result = run("stylize", "--model", bundle, "--style", clip, "--content", clip, "-o", out,
+                     "--skeleton", choice, "--json")
+        assert result.exit_code == 0, result.output
+        motion = formats.read(out)
+        assert motion.joint_names == source.joint_names and motion.n_frames == source.n_frames
+        assert motion.skeleton.channels[0][:3] == ["Xposition", "Yposition", "Zposition"]
+    # --skeleton content: the rest pose is the content clip's first frame, so the offsets are its bone vectors
+    written = formats.read(tmp_path / "content.bvh").skeleton.offsets
+    first = source.positions[0].astype(np.float64)
+    has_parent = source.parents >= 0
+    expected = np.where(has_parent[:, None], first - first[np.maximum(source.parents, 0)], 0.0)
+    np.testing.assert_allclose(written[has_parent], expected[has_parent], atol=1e-3)
