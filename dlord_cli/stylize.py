@@ -163,10 +163,10 @@ def command(styles, content, output, model, samples, seed, au, weights, frames, 
                     info.update(feet)
                 written.append(info)
             bar.update(task, advance=1, info=Path(out).name)
+    _report(written, as_json)
     if render_path:
         _render(render_path, [cache[s].motion for s in jobs[0][0]], cache[jobs[0][1]].motion, rendered, quiet,
                 streaming=jobs[0][2] == "-")
-    _report(written, as_json)
     if failed:
         raise UserError(f"{failed} of {len(jobs)} pairs failed (named above)")
 
@@ -231,8 +231,10 @@ def _report(written: list[dict], as_json: bool) -> None:
         if info["path"] == "-":
             continue
         line = f"wrote {info['path']}: {info['frames']} frames at {info['fps']:g} fps, {info['joints']} joints"
-        if "ik_error_mean" in info:
-            line += f", IK error mean {info['ik_error_mean']:.3g} max {info['ik_error_max']:.3g}"
+        if "ik_error_mean_cm" in info:
+            line += f", IK fit error mean {info['ik_error_mean_cm']:.2g} cm, max {info['ik_error_max_cm']:.2g} cm"
+        elif "ik_error_mean" in info:
+            line += f", IK fit error mean {info['ik_error_mean']:.3g}, max {info['ik_error_max']:.3g} (file units)"
         if "skate_before" in info:
             line += f", foot skate {info['skate_before']:.3g} -> {info['skate_after']:.3g} per contact frame"
         click.echo(line)

@@ -407,6 +407,12 @@ def write_output(engine: Engine, positions: np.ndarray, path: str, fps: float, u
         motion.source = source
         info["ik_error_mean"] = float(motion.meta["ik_error"]["mean"])
         info["ik_error_max"] = float(motion.meta["ik_error"]["max"])
+        # clips of unknown units were taken as the model's (Engine.prepare), so the model's unit applies
+        mpu = metres_per_unit(motion.units, engine.bundle.norm) or (
+            metres_per_unit(engine.bundle.units, engine.bundle.norm) if motion.units == "unknown" else None)
+        if mpu:
+            info["ik_error_mean_cm"] = info["ik_error_mean"] * mpu * 100
+            info["ik_error_max_cm"] = info["ik_error_max"] * mpu * 100
     else:
         if body is not None and skeleton != "generated":
             positions = with_bone_lengths(positions, engine.bundle.parents, body)

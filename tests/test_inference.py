@@ -325,3 +325,17 @@ def test_marker_model_writes_bvh_on_a_skeleton_built_from_the_pose(tmp_path):
     has_parent = source.parents >= 0
     expected = np.where(has_parent[:, None], first - first[np.maximum(source.parents, 0)], 0.0)
     np.testing.assert_allclose(written[has_parent], expected[has_parent], atol=1e-3)
+
+
+def test_render_draws_style_content_and_output(tmp_path):
+    from PIL import Image
+
+    gif = tmp_path / "cmp.gif"
+    result = run("stylize", "--style", STYLE, "--content", CONTENT, "-o", tmp_path / "o.bvh", "--render", gif)
+    assert result.exit_code == 0, result.output
+    with Image.open(gif) as im:
+        width, height = im.size
+        assert width == 3 * height  # three panels side by side: style | content | output
+        assert im.n_frames >= 30
+    bad = run("stylize", "--pairs", "-", "--render", gif, input=f"{STYLE},{CONTENT}\n")
+    assert bad.exit_code != 0 and "--render" in bad.output
