@@ -1,11 +1,58 @@
-"""`dlord evaluate` (not available yet)."""
+"""`dlord evaluate`: the paper's measurements on a cache, with the copy baselines in the same report."""
+from __future__ import annotations
+
+import json
+
 import click
 
-from .ui import UserError
+from .ui import UserError, user_errors, warn
 
 
-@click.command(context_settings={"ignore_unknown_options": True})
-@click.argument("args", nargs=-1, type=click.UNPROCESSED)
-def command(args):
-    """Not available yet in this version of dlord."""
-    raise UserError("'dlord evaluate' is not available yet in this version")
+def parse_pairs(value: str) -> int | None:
+    """'all' -> None (every pair), else a positive count."""
+    if value.lower() == "all":
+        return None
+    try:
+        count = int(value)
+    except ValueError:
+        raise UserError(f"--pairs: expected 'all' or a positive number, got '{value}'") from None
+    if count < 1:
+        raise UserError(f"--pairs: expected 'all' or a positive number, got '{value}'")
+    return count
+
+
+@click.command()
+@click.argument("cache", type=click.Path(dir_okay=False))
+@click.option("--model", metavar="FILE", help="Model bundle (.dlord). Default: $DLORD_MODEL or the built-in model.")
+@click.option("--split", default="test", show_default=True, help="Split whose clips are reconstructed and paired.")
+@click.option("--report", "report_dir", metavar="DIR", default="report", show_default=True,
+              help="Folder for report.json, report.md, the PNGs and the cached classifiers.")
+@click.option("--pairs", default="all", show_default=True, metavar="all|N",
+              help="Transfer pairs (style A, content B, different classes): all, or N drawn with --seed.")
+@click.option("--samples", type=click.IntRange(1), default=4, show_default=True,
+              help="AU samples per pair for the diversity measure.")
+@click.option("--compare", "compare", metavar="FILE", help="A second model (e.g. --mode lord) scored on the same pairs.")
+@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--json", "as_json", is_flag=True, help="Print report.json on stdout instead of the headline table.")
+@click.option("-q", "--quiet", is_flag=True, help="No progress messages.")
+@user_errors
+def command(cache, model, split, report_dir, pairs, samples, compare, seed, as_json, quiet):
+    """Reconstruction, disentanglement and transfer quality of MODEL on CACHE.
+
+    \b
+      dlord evaluate xia.h5 --model run/model.dlord --report eval/ --pairs 200
+    """
+    from models.evaluate import evaluate, headline
+    from models.inference import resolve_model
+
+    report = evaluate(cache, resolve_model(model), report_dir, split=split, pairs=parse_pairs(pairs), seed=seed,
+                      compare_path=resolve_model(compare) if compare else None, samples=samples,
+                      log=(lambda text: None) if quiet else (lambda text: warn(text)))
+    if as_json:
+        click.echo(json.dumps(report, indent=2))
+        return
+    click.echo("\n".join(headline(report)))
+    r = report["reconstruction"]
+    click.echo(f"\nreconstruction MPJPE {r['mpjpe']:.4g} {r['units']}, bone variance ratio "
+               f"{r['bone_var_ratio'] if r['bone_var_ratio'] is None else round(r['bone_var_ratio'], 3)}; "
+               f"report: {report_dir}/report.md")

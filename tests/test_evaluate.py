@@ -1,0 +1,319 @@
+"""`dlord evaluate`: the metrics on synthetic data with known answers, the classifier cache, and the command end to end
+(on a tiny model trained here, and on the built-in default model with the Xia clips bundled in the repo)."""
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+import torch
+from click.testing import CliRunner
+
+from dlord_cli.main import cli
+from formats.cache import Cache, load_cache, write_cache
+from models import evaluate as ev
+from models.classifiers import ClassifierConfig, get_judges, load_judges, training_key
+
+FAST_JUDGE = ClassifierConfig(channels=(16, 32, 64), epochs=40, batch_size=16)
+TINY = {"class_dim": 8, "content_dim": 8, "au_dim": 4, "mlp_hidden": 16, "fc_mult": 2,
+        "encoder_channels": (8, 8, 8, 8, 8, 8), "encoder_fc": 16}
+N_CLASS, N_CONTENT, TAKES, FRAMES, JOINTS = 3, 3, 3, 64, 4
+
+
+def synthetic_clip(cls: int, content: int, rng: np.random.Generator) -> np.ndarray:
+    """A 4-joint chain. Content = which joint swings (and at what rate); class = the body's height and a lean."""
+    t = np.linspace(0, 2 * np.pi, FRAMES)
+    clip = np.zeros((FRAMES, JOINTS, 3))
+    clip[:, :, 2] = np.arange(JOINTS) * (0.5 + 0.25 * cls)
+    clip[:, :, 0] = 0.15 * cls * np.arange(JOINTS) / JOINTS
+    clip[:, content + 1, 1] += 0.4 * np.sin((content + 1) * t + rng.uniform(0, 0.3))
+    return clip + rng.normal(0, 0.01, clip.shape)
+
+
+def synthetic_cache(seed: int = 0, layout: str = "folder") -> Cache:
+    """3 classes x 3 contents x 3 takes; takes 0-1 train, take 2 test. Normalized = canonical (offset 0, scale 1)."""
+    rng = np.random.default_rng(seed)
+    cells = [(c, e, k) for c in range(N_CLASS) for e in range(N_CONTENT) for k in range(TAKES)]
+    positions = np.stack([synthetic_clip(c, e, rng) for c, e, _ in cells]).astype(np.float32)
+    n = len(cells)
+    return Cache(
+        positions=positions, class_labels=np.array([c for c, _, _ in cells]),
+        content_labels=np.array([e for _, e, _ in cells]), class_names=["tall", "mid", "short"][:N_CLASS],
+        content_names=["swing1", "swing2", "swing3"][:N_CONTENT], takes=[f"{k:03d}" for *_, k in cells],
+        split=["test" if k == TAKES - 1 else "train" for *_, k in cells],
+        joint_names=["Hips", "LeftFoot", "Spine", "Head"], parents=np.array([-1, 0, 1, 2]),
+        bones=np.array([[0, 1], [1, 2], [2, 3]]),
+        norm={"method": "paper", "offset": [0.0, 0.0, 0.0], "scale": 1.0, "frames": FRAMES},
+        root_offset=np.zeros((n, 3)), yaw=np.zeros(n), n_frames=np.full(n, FRAMES), fps=np.full(n, 30.0),
+        units="m", up_axis="z", sources=[f"clip{i}.bvh" for i in range(n)], sizes=np.zeros(n, np.int64),
+        sha256=["0" * 64] * n, layout=layout)
+
+
+# ------------------------------------------------------------------------------------------ pure metrics
+def test_frechet_distance_and_cosine_have_their_closed_forms():
+    rng = np.random.default_rng(0)
+    a = rng.normal(size=(400, 6))
+    assert ev.frechet_distance(a, a) == pytest.approx(0.0, abs=1e-6)
+    shift = np.array([3.0, 0, 0, 0, 0, 0])
+    assert ev.frechet_distance(a, a + shift) == pytest.approx(9.0, rel=1e-6)
+    few = rng.normal(size=(5, 256))  # fewer points than dimensions: singular covariances stay finite
+    assert np.isfinite(ev.frechet_distance(few, few + 1.0))
+    assert ev.frechet_distance(a[:1], a) is None
+    assert np.allclose(np.diag(ev.cosine_rows(a, a)), 1.0)
+    assert ev.cosine_rows(np.array([[1.0, 0]]), np.array([[0.0, 2]]))[0, 0] == pytest.approx(0.0)
+
+
+def test_probe_finds_real_structure_and_sits_at_chance_on_shuffled_labels():
+    rng = np.random.default_rng(1)
+    labels = np.repeat(np.arange(4), 60)
+    codes = rng.normal(size=(240, 16)) + 5.0 * np.eye(16)[labels]
+    acc, chance, how = ev.probe_accuracy(codes, labels)
+    assert acc > 0.95 and chance == pytest.approx(0.25) and "5-fold" in how
+    shuffled = rng.permutation(labels)
+    leak, chance, _ = ev.probe_accuracy(codes, shuffled)
+    assert abs(leak - chance) < 0.12
+    single = ev.probe_accuracy(codes[:3], np.array([0, 1, 2]))
+    assert single[0] is None and "undefined" in single[2]
+
+
+def test_centroid_table_ratio_separates_clustered_from_mixed_codes():
+    rng = np.random.default_rng(2)
+    labels = np.repeat(np.arange(3), 20)
+    clustered = rng.normal(0, 0.1, (60, 4)) + 5.0 * np.eye(4)[labels]
+    table, ratio = ev.centroid_table(clustered, labels, clustered, labels, 3)
+    assert table.shape == (3, 3) and ratio < 0.1
+    assert all(table[i, i] < table[i, j] for i in range(3) for j in range(3) if i != j)
+    _, mixed = ev.centroid_table(clustered, rng.permutation(labels), clustered, rng.permutation(labels), 3)
+    assert mixed > 0.8
+
+
+def test_clip_measures():
+    rng = np.random.default_rng(3)
+    rigid = np.zeros((50, 3, 3))
+    rigid[:, 1, 0], rigid[:, 2, 0] = 1.0, 2.0
+    rigid += rng.normal(size=(50, 1, 3))  # translating a rigid body keeps every bone length
+    bones = np.array([[0, 1], [1, 2]])
+    assert ev.bone_variance(rigid, bones) == pytest.approx(0.0, abs=1e-18)
+    wobbly = rigid.copy()
+    wobbly[:, 2, 0] += rng.normal(0, 0.1, 50)
+    assert ev.bone_variance(wobbly, bones) == pytest.approx(np.var(wobbly[:, 2, 0] - wobbly[:, 1, 0], ddof=1) / 2,
+                                                            rel=0.05)
+    assert ev.mpjpe(rigid, rigid + np.array([0.0, 3.0, 4.0])) == pytest.approx(5.0)
+    assert ev.mean_pairwise_distance(np.stack([rigid, rigid + [0, 0, 1.0], rigid + [0, 0, 2.0]])) == \
+        pytest.approx(4.0 / 3.0)
+
+
+def test_pairs_have_different_classes_and_sampling_is_seeded():
+    cache = synthetic_cache()
+    idx = cache.indices("test")
+    every = ev.make_pairs(cache, idx, None, 0)
+    assert len(every) == sum(1 for a in idx for b in idx if cache.class_labels[a] != cache.class_labels[b])
+    assert (cache.class_labels[every[:, 0]] != cache.class_labels[every[:, 1]]).all()
+    some = ev.make_pairs(cache, idx, 10, 7)
+    assert len(some) == 10 and np.array_equal(some, ev.make_pairs(cache, idx, 10, 7))
+    assert {tuple(p) for p in some} <= {tuple(p) for p in every}
+
+
+# ----------------------------------------------------------------------------------- judges and transfer
+@pytest.fixture(scope="module")
+def judged(tmp_path_factory):
+    cache = synthetic_cache()
+    canon = ev.canonical(cache.positions, cache.norm)
+    train = cache.indices("train")
+    folder = tmp_path_factory.mktemp("judges")
+    judges, reused = get_judges(folder, canon[train], cache.content_labels[train], cache.class_labels[train],
+                                cache.content_names, cache.class_names, FAST_JUDGE)
+    assert not reused
+    idx = cache.indices("test")
+    return cache, canon, judges, ev.real_reference(cache, idx, canon, judges), folder
+
+
+def test_judges_recognise_real_test_clips(judged):
+    cache, _, _, real, _ = judged
+    idx = cache.indices("test")
+    assert (real["content_pred"] == cache.content_labels[idx]).mean() == 1.0
+    assert (real["class_pred"] == cache.class_labels[idx]).mean() == 1.0
+    assert real["content_feat"].shape == (len(idx), 256)
+
+
+def test_copy_baselines_score_the_judges_real_accuracy(judged):
+    cache, canon, judges, real, _ = judged
+    idx = cache.indices("test")
+    pairs = ev.make_pairs(cache, idx, None, 0)
+    copy_content = ev.transfer_scores(canon[pairs[:, 1]], pairs, cache, judges, real, 0.0)
+    copy_style = ev.transfer_scores(canon[pairs[:, 0]], pairs, cache, judges, real, 0.0)
+    position = {int(i): k for k, i in enumerate(idx)}
+    b_correct = [real["content_pred"][position[b]] == cache.content_labels[b] for b in pairs[:, 1]]
+    a_correct = [real["class_pred"][position[a]] == cache.class_labels[a] for a in pairs[:, 0]]
+    assert copy_content["content_acc"] == pytest.approx(np.mean(b_correct))
+    assert copy_style["class_acc"] == pytest.approx(np.mean(a_correct))
+    # a copy of B has B's class, never A's; a copy of A has B's content only where the contents agree
+    assert copy_content["class_acc"] == 0.0 and copy_content["joint_acc"] == 0.0
+    same_content = np.mean(cache.content_labels[pairs[:, 0]] == cache.content_labels[pairs[:, 1]])
+    assert copy_style["content_acc"] == pytest.approx(same_content)
+    # a copy of B does not move with A at all, a copy of A not with B
+    assert copy_content["class_effect"] == 0.0 and copy_content["content_effect"] > 0
+    assert copy_style["content_effect"] == 0.0 and copy_style["class_effect"] > 0
+
+
+def test_an_ideal_transfer_beats_both_copies_and_identical_clips_have_csdf_one(judged):
+    cache, canon, judges, real, _ = judged
+    idx = cache.indices("test")
+    pairs = ev.make_pairs(cache, idx, None, 0)
+    # every target cell has exactly one real test clip: outputting it is a perfect transfer
+    target = {(int(cache.class_labels[i]), int(cache.content_labels[i])): i for i in idx}
+    ideal = canon[[target[(int(cache.class_labels[a]), int(cache.content_labels[b]))] for a, b in pairs]]
+    scores = ev.transfer_scores(ideal, pairs, cache, judges, real, None)
+    assert scores["content_csdf"] == pytest.approx(1.0, abs=1e-6)
+    assert scores["class_csdf"] == pytest.approx(1.0, abs=1e-6)
+    assert scores["joint_acc"] == 1.0 and scores["csdf_fallback_pairs"] == 0
+    copy = ev.transfer_scores(canon[pairs[:, 1]], pairs, cache, judges, real, 0.0)
+    assert copy["class_csdf"] < scores["class_csdf"] and copy["joint_acc"] < scores["joint_acc"]
+
+
+def test_missing_target_cell_falls_back_to_each_judges_label(judged):
+    cache, canon, judges, _, _ = judged
+    idx = cache.indices("test")
+    keep = idx[~((cache.class_labels[idx] == 0) & (cache.content_labels[idx] == 1))]  # drop cell (0, 1)
+    real = ev.real_reference(cache, keep, canon, judges)
+    pairs = np.array([[a, b] for a in keep for b in keep
+                      if cache.class_labels[a] == 0 and cache.content_labels[b] == 1 and cache.class_labels[b] != 0])
+    scores = ev.transfer_scores(canon[pairs[:, 1]], pairs, cache, judges, real, 0.0)
+    assert scores["csdf_fallback_pairs"] == len(pairs) > 0
+    # the content judge's reference is then the real clips of B's content, which include B itself
+    assert scores["content_csdf"] > 0.5
+
+
+def test_classifier_cache_is_reused_only_on_an_exact_match(judged, tmp_path):
+    cache, canon, _, _, folder = judged
+    train = cache.indices("train")
+    args = (canon[train], cache.content_labels[train], cache.class_labels[train], cache.content_names,
+            cache.class_names)
+    _, reused = get_judges(folder, *args, FAST_JUDGE)
+    assert reused
+    key = training_key(*args, FAST_JUDGE)
+    assert load_judges(folder / "classifiers.pt", key) is not None
+    shuffled = np.roll(cache.class_labels[train], 1)
+    assert training_key(args[0], args[1], shuffled, args[3], args[4], FAST_JUDGE) != key
+    assert training_key(*args, ClassifierConfig(epochs=41)) != key
+
+    class Payload:  # a pickled object: refused by weights_only=True, so the judges are retrained
+        def __reduce__(self):
+            return (print, ("ran",))
+
+    torch.save({"format": "dlord-classifiers", "version": 1, "key": key, "evil": Payload()}, tmp_path / "x.pt")
+    assert load_judges(tmp_path / "x.pt", key) is None
+
+
+# --------------------------------------------------------------------------------------- the command
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    """A synthetic identity ('rris') cache and a tiny model trained on it for a few epochs."""
+    from models.train import train
+
+    root = tmp_path_factory.mktemp("evaluate")
+    cache = synthetic_cache(layout="rris")
+    write_cache(root / "c.h5", cache)
+    model = train(load_cache(root / "c.h5"), root / "run", preset="quick", epochs={"1": 4, "2a": 3, "2b": 3},
+                  model_overrides=TINY, device="cpu")
+    return root, model
+
+
+def test_evaluate_writes_the_documented_report(tiny_run):
+    root, model = tiny_run
+    report_dir = root / "report"
+    runner = CliRunner()
+    args = ["evaluate", str(root / "c.h5"), "--model", str(model), "--report", str(report_dir), "--pairs", "8",
+            "--compare", str(model), "--json", "-q"]
+    result = runner.invoke(cli, args, catch_exceptions=False)
+    assert result.exit_code == 0, result.output
+    report = json.loads(result.output)
+    saved = json.loads((report_dir / "report.json").read_text())
+    assert saved["transfer"] == report["transfer"]
+    assert set(report["reconstruction"]) >= {"mpjpe", "bone_var_ratio"}
+    assert set(report["disentanglement"]) >= {"class_ratio", "content_ratio", "leak_class_to_content",
+                                              "leak_content_to_class", "chance_class", "chance_content"}
+    assert set(report["classifiers"]) >= {"content_real_acc", "class_real_acc"}
+    assert set(report["transfer"]) == {"dlord", "copy_content", "copy_style", "compare"}
+    for scores in report["transfer"].values():
+        assert set(scores) >= {"content_acc", "class_acc", "content_csdf", "class_csdf", "content_fid",
+                               "class_fid", "diversity", "joint_acc"}
+    assert report["pairs"] == 8 and report["seed"] == 0 and report["model"] == str(model)
+    # the same model as --compare, on the same pairs and seeds: the same numbers
+    assert report["transfer"]["compare"] == report["transfer"]["dlord"]
+    assert report["transfer"]["dlord"]["diversity"] > 0 and report["transfer"]["copy_content"]["diversity"] == 0
+    assert report["diversity_reference"]["cells"] == N_CLASS * N_CONTENT
+    assert report["disentanglement"]["chance_class"] == pytest.approx(1 / N_CLASS)
+    assert 0.0 <= report["disentanglement"]["class_encoder_acc"] <= 1.0
+    for png in ("class_codes.png", "content_codes.png", "transfer.png", "gait.png"):  # rris: class = identity
+        assert (report_dir / png).read_bytes()[:4] == b"\x89PNG"
+    assert "| dlord |" in (report_dir / "report.md").read_text()
+    # a second run reuses the judges; the headline table goes to stdout without --json
+    again = runner.invoke(cli, args[:-2] + ["-q"], catch_exceptions=False)
+    assert again.exit_code == 0 and "| copy_style |" in again.output
+    assert json.loads((report_dir / "report.json").read_text())["classifiers"]["reused"] is True
+
+
+def test_generation_is_stylizes_path(tiny_run):
+    from models.inference import Clip, stylize
+
+    root, model = tiny_run
+    cache = load_cache(root / "c.h5")
+    canon = ev.canonical(cache.positions, cache.norm)
+    mut = ev.ModelUnderTest.load(model, cache)
+    codes = mut.encode(canon)
+    pairs = np.array([[0, 20], [26, 5]])
+    outputs, _ = ev.generate(mut, codes, pairs, 3, seed=11)
+    for p, (a, b) in enumerate(pairs):
+        clip = lambda i: Clip(None, mut.to_model(canon[i]), ev.clip_transform(cache, i), 1.0)
+        expected = stylize(mut.engine, [clip(a)], clip(b), samples=3, seed=11 + p)[0]
+        assert np.allclose(mut.to_model(outputs[p]), expected, atol=1e-5)
+
+
+def test_bad_inputs_are_one_line_errors(tiny_run, tmp_path):
+    root, model = tiny_run
+    runner = CliRunner()
+    result = runner.invoke(cli, ["evaluate", str(tmp_path / "none.h5"), "--model", str(model)])
+    assert result.exit_code == 1 and "no such cache file" in result.output
+    result = runner.invoke(cli, ["evaluate", str(root / "c.h5"), "--model", str(model), "--pairs", "zero"])
+    assert result.exit_code == 1 and "--pairs" in result.output
+    result = runner.invoke(cli, ["evaluate", str(root / "c.h5"), "--model", str(model), "--split", "val"])
+    assert result.exit_code == 1 and "no clips in the 'val' split" in result.output
+    assert "Traceback" not in result.output
+
+
+XIA_NAMES = {"neutral_jump.bvh": "neutral_16_000.bvh", "proud_walk.bvh": "proud_01_000.bvh",
+             "old_kick.bvh": "old_22_000.bvh", "childlike_run.bvh": "childlike_13_000.bvh"}
+
+
+def test_default_model_on_bundled_xia_clips(fixtures, tmp_path):
+    """The built-in model on the 6 distinct Xia clips in the repo (angry_punch.bvh is angry_18_000.bvh), within a
+    minute. One clip per cell leaves a single test clip, so the pairs come from the train split; the leakage probes
+    need two clips of a label and report 'undefined' instead of a number."""
+    from conftest import ROOT
+    from models.inference import DEFAULT_MODEL
+
+    if not DEFAULT_MODEL.exists():
+        pytest.skip(f"the built-in model {DEFAULT_MODEL} is not built (examples/train_default_model.sh)")
+    data = tmp_path / "xia"
+    data.mkdir()
+    for example, xia_name in XIA_NAMES.items():
+        shutil.copy(ROOT / "examples" / "data" / example, data / xia_name)
+    for name in ("angry_18_000.bvh", "neutral_18_000.bvh"):
+        shutil.copy(fixtures / "bvh" / name, data / name)
+    runner = CliRunner()
+    result = runner.invoke(cli, ["preprocess", str(data), "-o", str(tmp_path / "xia.h5"), "--layout", "xia",
+                                 "--workers", "1", "--quiet"], catch_exceptions=False)
+    assert result.exit_code == 0, result.output
+    result = runner.invoke(cli, ["evaluate", str(tmp_path / "xia.h5"), "--split", "train", "--pairs", "8",
+                                 "--report", str(tmp_path / "rep"), "--json", "-q"], catch_exceptions=False)
+    assert result.exit_code == 0, result.output
+    report = json.loads(result.output)
+    assert report["pairs"] == 8 and report["model"] == str(DEFAULT_MODEL)
+    # the model was trained on these clips (they are in the Xia subset): reconstruction is close, in Xia units
+    assert 0 < report["reconstruction"]["mpjpe"] < 3.0
+    assert report["transfer"]["copy_content"]["class_acc"] == 0.0
+    assert report["disentanglement"]["leak_class_to_content"] is None
+    assert "undefined" in report["disentanglement"]["probes"]["leak_class_to_content"]
+    assert (tmp_path / "rep" / "transfer.png").exists() and not (tmp_path / "rep" / "gait.png").exists()
