@@ -30,7 +30,10 @@ def _names(text: str | None) -> list[str] | None:
               help="Longest marker gap (frames) that is filled by interpolation; longer gaps skip the clip.")
 @click.option("--workers", type=click.IntRange(1), help="Reader processes (default: all cores).")
 @click.option("--seed", default=0, show_default=True, type=int, help="Seed of the train / test split.")
-@click.option("--test-subjects", help="MHAD: comma-separated test subjects (default s11,s12).")
+@click.option("--test-subjects", help="MHAD / RRIS: comma-separated test subjects (MHAD default s11,s12; RRIS "
+                                     "default: a 150/30/20 split by subject), e.g. S04 to leave one body out.")
+@click.option("--test-trials", help="RRIS: comma-separated trials held out of EVERY subject, e.g. 07,08 (seen bodies, "
+                                    "unseen trials).")
 @click.option("--test-takes", help="Bandai-Namco: comma-separated test takes, e.g. 003,004 (default: 80/20 per cell).")
 @click.option("--pattern", help="folder layout: file-name regex with (?P<class>..)(?P<content>..)[(?P<take>..)].")
 @click.option("--manifest", type=click.Path(exists=True, dir_okay=False),
@@ -44,7 +47,7 @@ def _names(text: str | None) -> list[str] | None:
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout.")
 @user_errors
 def command(sources, output, layout, frames, joints, hips, root, source, max_gap, workers, seed, test_subjects,
-            test_takes, pattern, manifest, class_level, content_level, strict, quiet, as_json):
+            test_trials, test_takes, pattern, manifest, class_level, content_level, strict, quiet, as_json):
     """Read SRC (folders, files, or '-' for a list of paths on stdin) and write the normalized cache.
 
     Bad files are skipped and named on stderr with a reason; they are also recorded in the cache.
@@ -55,7 +58,8 @@ def command(sources, output, layout, frames, joints, hips, root, source, max_gap
     hip_pair = _names(hips)
     if hip_pair is not None and len(hip_pair) != 2:
         raise UserError("--hips needs exactly two names: LEFT,RIGHT")
-    layout_options = {"test_subjects": _names(test_subjects), "test_takes": _names(test_takes), "pattern": pattern,
+    layout_options = {"test_subjects": _names(test_subjects), "test_trials": _names(test_trials),
+                      "test_takes": _names(test_takes), "pattern": pattern,
                       "manifest": manifest, "class_level": class_level, "content_level": content_level}
     options = PreprocessOptions(layout=layout, frames=frames, joints=[] if joints == "all" else _names(joints),
                                 hips=tuple(hip_pair) if hip_pair else None, root=root, source=source,

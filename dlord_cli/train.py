@@ -82,6 +82,9 @@ class RichReporter:
               help="paper = the appendix widths and schedule; quick = narrow model, minutes on 2 CPU cores.")
 @click.option("--mode", type=click.Choice(["dlord", "lord"]), default="dlord", show_default=True,
               help="lord = the LORD baseline: class code + per-clip content code, no content labels.")
+@click.option("--class-input", type=click.Choice(["clip", "tpose"]), default=None,
+              help="What the class encoder sees: a clip (default), or tpose = a static clip of the clip's body in "
+                   "its rest pose (legs down, arms out; the paper's LORD retargeting baseline, --mode lord).")
 @click.option("--batch-size", type=click.IntRange(1), default=None, help="Clips per step (preset: 64 / 8).")
 @click.option("--lr", type=click.FloatRange(min=0, min_open=True), default=None,
               help="Adam learning rate of the networks (preset: 1e-4 / 1e-3).")
@@ -94,8 +97,8 @@ class RichReporter:
 @click.option("--half", is_flag=True, help="Store the bundle's weights as float16 (half the size).")
 @click.option("-q", "--quiet", is_flag=True, help="No progress display.")
 @user_errors
-def command(cache, run_dir, stages, epochs, preset, mode, batch_size, lr, latent_lr_mult, checkpoint_every, seed,
-            device, resume, half, quiet):
+def command(cache, run_dir, stages, epochs, preset, mode, class_input, batch_size, lr, latent_lr_mult,
+            checkpoint_every, seed, device, resume, half, quiet):
     """Train D-LORD on CACHE (from `dlord preprocess`), writing RUN_DIR/model.dlord.
 
     Under torchrun (e.g. `torchrun --nproc-per-node 2 -m dlord_cli.main train CACHE -o RUN`) the stages run with
@@ -111,8 +114,8 @@ def command(cache, run_dir, stages, epochs, preset, mode, batch_size, lr, latent
     with RichReporter(quiet=quiet) as reporter:
         bundle = train(
             data, run_dir, preset=preset, stages=stage_list, mode=mode, epochs=epoch_map,
-            train_overrides={"batch_size": batch_size, "lr": lr, "latent_lr_mult": latent_lr_mult,
-                             "checkpoint_every": checkpoint_every},
+            train_overrides={"class_input": class_input, "batch_size": batch_size, "lr": lr,
+                             "latent_lr_mult": latent_lr_mult, "checkpoint_every": checkpoint_every},
             seed=seed, device=device, resume=resume, reporter=reporter, cache_path=cache, half=half,
         )
     if bundle is not None and not quiet:

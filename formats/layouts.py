@@ -253,15 +253,29 @@ class MhadLayout(Layout):
 
 class RrisLayout(Layout):
     """`<root>/<subject>/<task>_<trial>.(c3d|csv)`: class = subject, content = task, take = trial.
-    Split by subject in proportion 150 / 30 / 20 (train / val / test, the paper's RRIS split), seeded."""
+
+    Split: by default whole subjects in proportion 150 / 30 / 20 (train / val / test, the paper's RRIS split),
+    seeded. `test_subjects` (e.g. ("S04",)) puts those subjects in test and every other one in train (leave
+    subjects out: an unseen body); `test_trials` (e.g. ("07", "08")) puts those trials of EVERY subject in test
+    and the rest in train (seen bodies, unseen repetitions). Both may be given: a test subject is test whole.
+    Trials compare as numbers when they are digits ("7" = "07"); subjects compare without case.
+    """
 
     name = "rris"
     description = "RRIS Ability: <subject>/<task>_<trial>.c3d|csv"
     extensions = ("c3d", "csv")
     _stem = re.compile(r"^(?P<task>[A-Za-z][A-Za-z0-9-]*)_(?P<trial>\d+)$")
 
-    def __init__(self, fractions: dict[str, float] | None = None):
+    def __init__(self, fractions: dict[str, float] | None = None, test_subjects: Iterable[str] | None = None,
+                 test_trials: Iterable[str] | None = None):
         self.fractions = fractions or {"train": 150, "val": 30, "test": 20}
+        self.test_subjects = {str(s).lower() for s in test_subjects} if test_subjects else set()
+        self.test_trials = {self._trial_id(t) for t in test_trials} if test_trials else set()
+
+    @staticmethod
+    def _trial_id(trial: str | int) -> str:
+        text = str(trial).strip()
+        return str(int(text)) if text.isdigit() else text
 
     def labels(self, path, root=None):
         if reason := self._extension_reason(path):
@@ -272,9 +286,15 @@ class RrisLayout(Layout):
         if root is not None and path.parent.resolve() == Path(root).resolve():
             return "file is not inside a <subject> folder (RRIS layout: <root>/<subject>/<task>_<trial>)"
         subject = path.parent.name
-        return ClipLabels(cls=subject, content=m["task"], take=m["trial"], group=subject)
+        split = None
+        if self.test_subjects or self.test_trials:
+            held_out = subject.lower() in self.test_subjects or self._trial_id(m["trial"]) in self.test_trials
+            split = "test" if held_out else "train"
+        return ClipLabels(cls=subject, content=m["task"], take=m["trial"], group=subject, split=split)
 
     def split(self, labels, seed=0):
+        if self.test_subjects or self.test_trials:
+            return [lab.split for lab in labels]
         return group_split(labels, seed, self.fractions)
 
     def detect(self, paths):

@@ -164,7 +164,14 @@ class Bundle:
         if x.ndim != 4 or x.shape[1:] != (self.config.frames, len(self.joint_names), 3):
             raise ValueError(f"expected clips [N, {self.config.frames}, {len(self.joint_names)}, 3], "
                              f"got {list(x.shape)}")
-        return self.encoders(to_channels(x))
+        c, e, a = self.encoders(to_channels(x))
+        if self.train_config.get("class_input") == "tpose":  # the class code comes from the body's T-pose clip
+            from .retarget import tpose_clips
+
+            poses = tpose_clips(x.cpu().numpy(), self.joint_names, self.parents, self.bones, self.norm)
+            enc = self.encoders
+            c = enc.class_enc(enc.standardize(to_channels(self._tensor(poses))))
+        return c, e, a
 
     @torch.no_grad()
     def decode(self, class_codes, content_codes, au_codes=None) -> torch.Tensor:

@@ -74,6 +74,8 @@ class TrainConfig:
     kl_weight: float = 1.0        # 1 = the plain negative ELBO
     vae_lr: float = 1e-3          # stage 2b only: the VAE is tiny and sees n codes per epoch
     checkpoint_every: int = 25    # epochs
+    class_input: str = "clip"     # what E_c sees in stage 2a and inference: "clip", or "tpose" = a static clip of
+                                  # the clip's body in its rest pose (the paper's LORD retargeting baseline)
 
 
 PRESETS: dict[str, tuple[ModelConfig, TrainConfig]] = {

@@ -388,6 +388,15 @@ def evaluate(cache_path, model_path, report_dir, *, split: str = "test", pairs: 
         if gait is not None:
             eval_plots.plot_gait(*gait, report_dir / "gait.png")
             figures.append("gait.png")
+    if cache.layout in IDENTITY_LAYOUTS:  # bone lengths and stride of the class body (models/retarget.py)
+        from .retarget import retarget_pairs, retarget_scores
+
+        log("retargeting")
+        body_pairs = retarget_pairs(cache.class_labels, cache.split, style_split=split, limit=pairs, seed=seed)
+        report["retargeting"] = retarget_scores(
+            generate(model, codes, body_pairs, 1, seed)[0], body_pairs, canon, cache.class_labels,
+            cache.content_labels, cache.bones, takes=cache.takes,
+            predict_content=lambda clips: judges["content"].run(clips)[0])
     report["figures"] = figures
     report["seconds"] = round(time.time() - started, 1)
     write_report(report, tables, report_dir)
@@ -532,6 +541,10 @@ def write_report(report: dict, tables: dict, folder: Path) -> None:
         lines += [f"### Mean distance of {kind} codes (rows: label) to {kind} centroids (columns)", ""]
         lines += _table([""] + names, [[names[i]] + [_fmt(v, 2) for v in row] for i, row in enumerate(tables[kind])])
         lines.append("")
+    if "retargeting" in report:
+        from .retarget import report_lines
+
+        lines += report_lines(report["retargeting"], report["units"])
     lines += ["## Figures", ""] + [f"![{f}]({f})" for f in report["figures"]] + [""]
     payload = dict(report, centroid_tables=tables)
     with atomic_path(folder / "report.json") as tmp:

@@ -323,9 +323,11 @@ def body_lengths(positions: np.ndarray, parents: np.ndarray) -> np.ndarray:
 
 def with_bone_lengths(positions: np.ndarray, parents: np.ndarray, lengths: np.ndarray) -> np.ndarray:
     """Positions whose bones have `lengths` [J], keeping every bone's direction per frame and the root's path."""
+    from .retarget import topological_order
+
     parents = np.asarray(parents)
     out = positions.astype(np.float64).copy()
-    for j in range(len(parents)):  # parents precede children in a model's joint order
+    for j in topological_order(parents):  # parents first (a derived marker tree need not follow joint order)
         p = parents[j]
         if p < 0:
             continue
@@ -335,11 +337,21 @@ def with_bone_lengths(positions: np.ndarray, parents: np.ndarray, lengths: np.nd
     return out.astype(np.float32)
 
 
+def body_parents(engine: Engine) -> np.ndarray:
+    """The model's joint hierarchy for bone lengths: its file hierarchy, or for markers without one (C3D) the
+    CMU joint table / the cache's bone tree (models.retarget.body_hierarchy), so --skeleton style|content also
+    reshapes marker outputs."""
+    from .retarget import body_hierarchy
+
+    b = engine.bundle
+    return body_hierarchy(b.joint_names, b.parents, b.bones)
+
+
 def body_of(engine: Engine, clip: Clip, units: str) -> np.ndarray:
     """A prepared clip's model-joint bone lengths in `units` (the output's)."""
     motion = clip.motion.subset([clip.motion.joint_names[_find(clip.motion.joint_names, n)]
                                  for n in engine.bundle.joint_names])
-    lengths = body_lengths(motion.positions, engine.bundle.parents)
+    lengths = body_lengths(motion.positions, body_parents(engine))
     src, dst = metres_per_unit(clip.motion.units, engine.bundle.norm), metres_per_unit(units, engine.bundle.norm)
     return lengths * (src / dst) if src and dst and clip.motion.units != units else lengths
 
@@ -415,7 +427,7 @@ def write_output(engine: Engine, positions: np.ndarray, path: str, fps: float, u
             info["ik_error_max_cm"] = info["ik_error_max"] * mpu * 100
     else:
         if body is not None and skeleton != "generated":
-            positions = with_bone_lengths(positions, engine.bundle.parents, body)
+            positions = with_bone_lengths(positions, body_parents(engine), body)
         motion = positions_motion(engine, positions, fps, units, up_axis, source)
     info["joints"] = motion.n_joints
     formats.write(motion, path, format="csv" if path == "-" else None)

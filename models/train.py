@@ -40,6 +40,7 @@ LOG = "log.jsonl"
 PLOT = "loss.png"
 BUNDLE = "model.dlord"
 MODES = ("dlord", "lord")
+CLASS_INPUTS = ("clip", "tpose")
 
 
 class Reporter:
@@ -228,6 +229,14 @@ class Trainer:
         n_contents = self.data.n_clips if self.lord else self.data.n_contents
         torch.manual_seed(state.seed)
         self.model = DLordModel(cfg, self.data.n_joints, self.data.n_classes, n_contents, self.data.n_clips).to(device)
+        self.class_inputs = self.data.positions
+        if state.train_cfg.class_input == "tpose":  # E_c sees each clip's body as a static T-pose clip
+            from .networks import to_channels
+            from .retarget import tpose_clips
+
+            clips = cache.positions[self.data.clip_index]
+            poses = tpose_clips(clips, cache.joint_names, cache.parents, cache.bones, cache.norm)
+            self.class_inputs = to_channels(torch.from_numpy(poses)).to(device)
 
     # -- bookkeeping
     @property
@@ -294,7 +303,7 @@ class Trainer:
                                         else int(j) for j, p in zip(idx, picks)], dtype=torch.long)
             idx, partner = idx.to(self.device), partner.to(self.device)
             target = d.positions[idx]
-            out, c, e, a = net(d.positions[partner], target)
+            out, c, e, a = net(self.class_inputs[partner], target)
             content_target = t.content_codes[idx] if self.lord else t.content_codes[d.content_labels[idx]]
             terms = {"cross_construction" if cross else "reconstruction": losses.reconstruction(out, target),
                      "class_code": losses.code_distance(c, t.class_codes[d.class_labels[idx]].detach()),
@@ -424,6 +433,8 @@ def fit(cache: Cache, run_dir, *, preset: str = "paper", stages=STAGES, mode: st
     stages = [s for s in STAGES if s in set(stages)]
     if mode not in MODES:
         raise FormatError(None, f"unknown mode {mode!r} (dlord or lord)")
+    if (train_overrides or {}).get("class_input") not in (None, *CLASS_INPUTS):
+        raise FormatError(None, f"unknown class input {train_overrides['class_input']!r} (clip or tpose)")
     torch_device = resolve_device(device)
     ckpt_path = run_dir / CHECKPOINT
     payload = None

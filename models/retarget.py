@@ -1,0 +1,307 @@
+"""Retargeting (paper §IV, MHAD / RRIS): the class is a body, so `stylize --style A --content B` must move with A's
+bone lengths and A's gait length. Metrics, their report section, and the T-pose class input of
+the LORD baseline. (The left-foot figure, paper Fig. 10, is evaluate's gait.png: models/eval_plots.plot_gait.)
+
+Every metric takes clips [N, T, J, 3] in ONE linear space shared by outputs and real clips (canonical source units
+or the cache's normalized units: the errors are ratios, so a common scale and offset cancel), Z up. numpy only.
+
+- bone-length error: per bone, |median length in the output - median length in the class body's real clip| /
+  the real one, averaged over bones (bones shorter than 1 % of the body's mean bone are skipped: markers that
+  coincide, e.g. CMU Hips / LHipJoint).
+- stride: root travel in the ground plane from the first to the last frame of a clip. Outputs keep the content
+  clip's timing (T frames, the same number of gait cycles), so travel per clip compares like travel per gait
+  cycle. Counted only where the reference travels at least `min_travel` of the body's standing height
+  (walk, run, jump; punches and kicks stay in place and would divide by ~0).
+- body / stride transfer: `transfer_slope`, 1 = the class body's proportions (or travel), 0 = the content's.
+- the reference: the class body's real clip of the content clip's task, the same take (trial) when it exists,
+  else the first such clip.
+"""
+from __future__ import annotations
+
+import re
+from collections import deque
+from typing import Callable, Sequence
+
+import numpy as np
+
+# The CMU 31-joint set (Xia BVH, ../shared/data/synthetic_rris markers): each joint's anatomical parent, used when
+# the markers carry no hierarchy (the cache's bones are then a spanning tree, which skips coincident markers).
+CMU31_PARENTS = {
+    "LHipJoint": "Hips", "LeftUpLeg": "LHipJoint", "LeftLeg": "LeftUpLeg", "LeftFoot": "LeftLeg",
+    "LeftToeBase": "LeftFoot", "RHipJoint": "Hips", "RightUpLeg": "RHipJoint", "RightLeg": "RightUpLeg",
+    "RightFoot": "RightLeg", "RightToeBase": "RightFoot", "LowerBack": "Hips", "Spine": "LowerBack",
+    "Spine1": "Spine", "Neck": "Spine1", "Neck1": "Neck", "Head": "Neck1", "LeftShoulder": "Spine1",
+    "LeftArm": "LeftShoulder", "LeftForeArm": "LeftArm", "LeftHand": "LeftForeArm", "LeftFingerBase": "LeftHand",
+    "LeftHandIndex1": "LeftFingerBase", "LThumb": "LeftHand", "RightShoulder": "Spine1", "RightArm": "RightShoulder",
+    "RightForeArm": "RightArm", "RightHand": "RightForeArm", "RightFingerBase": "RightHand",
+    "RightHandIndex1": "RightFingerBase", "RThumb": "RightHand",
+}
+# T-pose direction of a joint from its parent, by name (canonical frame: +x forward, +y left, +z up); `s` is the
+# side (+1 left, -1 right). First match wins, so "upleg" precedes "leg" and "thumb" precedes "hand".
+_DIRECTIONS = (
+    ("hipjoint", lambda s: (0.0, s, 0.0)),
+    ("upleg", lambda s: (0.0, 0.5 * s, -0.866)),          # hip to thigh top: down and out
+    ("toe", lambda s: (1.0, 0.0, 0.0)),                   # feet point forward
+    ("leg", lambda s: (0.0, 0.0, -1.0)), ("knee", lambda s: (0.0, 0.0, -1.0)),
+    ("foot", lambda s: (0.0, 0.0, -1.0)), ("ankle", lambda s: (0.0, 0.0, -1.0)),
+    ("thumb", lambda s: (0.707, 0.707 * s, 0.0)),
+    ("shoulder", lambda s: (0.0, s, 0.0)), ("arm", lambda s: (0.0, s, 0.0)), ("elbow", lambda s: (0.0, s, 0.0)),
+    ("hand", lambda s: (0.0, s, 0.0)), ("wrist", lambda s: (0.0, s, 0.0)), ("finger", lambda s: (0.0, s, 0.0)),
+    ("spine", lambda s: (0.0, 0.0, 1.0)), ("back", lambda s: (0.0, 0.0, 1.0)), ("chest", lambda s: (0.0, 0.0, 1.0)),
+    ("neck", lambda s: (0.0, 0.0, 1.0)), ("head", lambda s: (0.0, 0.0, 1.0)),
+)
+
+
+# ------------------------------------------------------------------------------------------------- bodies
+def bone_lengths(clips: np.ndarray, bones: np.ndarray) -> np.ndarray:
+    """Time-median length of each bone (pairs [B, 2]) of clips [N, T, J, 3] (or one clip [T, J, 3]) -> [N, B]."""
+    x = np.asarray(clips, np.float64)
+    x = x[None] if x.ndim == 3 else x
+    bones = np.asarray(bones, np.int64).reshape(-1, 2)
+    return np.median(np.linalg.norm(x[:, :, bones[:, 1]] - x[:, :, bones[:, 0]], axis=-1), axis=1)
+
+
+def bone_length_error(outputs: np.ndarray, references: np.ndarray, bones: np.ndarray,
+                      min_fraction: float = 0.01) -> np.ndarray:
+    """Mean relative bone-length error of each output against its reference clip's body, [N]."""
+    out, ref = bone_lengths(outputs, bones), bone_lengths(references, bones)
+    keep = ref > min_fraction * ref.mean(axis=1, keepdims=True)
+    rel = np.abs(out - ref) / np.where(keep, ref, 1.0)
+    return (rel * keep).sum(axis=1) / np.maximum(keep.sum(axis=1), 1)
+
+
+def root_travel(clips: np.ndarray, root: int = 0) -> np.ndarray:
+    """Ground-plane distance the root moves from the first to the last frame, [N]."""
+    x = np.asarray(clips, np.float64)
+    x = x[None] if x.ndim == 3 else x
+    return np.linalg.norm(x[:, -1, root, :2] - x[:, 0, root, :2], axis=-1)
+
+
+def standing_height(clips: np.ndarray) -> np.ndarray:
+    """Vertical extent of the first frame, [N] (the scale `min_travel` is measured in)."""
+    x = np.asarray(clips, np.float64)
+    x = x[None] if x.ndim == 3 else x
+    return x[:, 0, :, 2].max(axis=1) - x[:, 0, :, 2].min(axis=1)
+
+
+def reference_clips(pairs: np.ndarray, class_labels, content_labels, takes: Sequence[str] | None = None,
+                    pool: np.ndarray | None = None) -> np.ndarray:
+    """For each (style clip a, content clip b): the index of the real clip of a's class doing b's content (b's
+    take when one exists, else the first), or -1 when the class body has no clip of that content. `pool`
+    restricts the candidates (default: every clip)."""
+    class_labels, content_labels = np.asarray(class_labels), np.asarray(content_labels)
+    candidates = np.arange(len(class_labels)) if pool is None else np.asarray(pool)
+    refs = np.full(len(pairs), -1, np.int64)
+    for p, (a, b) in enumerate(np.asarray(pairs, np.int64)):
+        match = candidates[(class_labels[candidates] == class_labels[a])
+                           & (content_labels[candidates] == content_labels[b])]
+        if len(match):
+            same_take = [i for i in match if takes is not None and takes[i] == takes[b]]
+            refs[p] = same_take[0] if same_take else match[0]
+    return refs
+
+
+def retarget_pairs(class_labels, split: Sequence[str], *, style_split: str = "test", limit: int | None = None,
+                   seed: int = 0) -> np.ndarray:
+    """(style clip a, content clip b) pairs [P, 2] across bodies: a from `style_split`; b from the same split in
+    another class, or, when that split holds one class only (a left-out body), from every clip of the other
+    classes. `limit` draws that many pairs (seeded)."""
+    class_labels = np.asarray(class_labels)
+    split = np.asarray(split)
+    styles = np.nonzero(split == style_split)[0]
+    same_split = styles if len(set(class_labels[styles])) > 1 else np.arange(len(class_labels))
+    pairs = np.array([(a, b) for a in styles for b in same_split if class_labels[a] != class_labels[b]],
+                     np.int64).reshape(-1, 2)
+    if limit is not None and len(pairs) > limit:
+        pairs = pairs[np.sort(np.random.default_rng(seed).choice(len(pairs), limit, replace=False))]
+    return pairs
+
+
+def transfer_slope(outputs: np.ndarray, targets: np.ndarray, sources: np.ndarray) -> float | None:
+    """How far outputs moved from the source body to the target body, in log ratios over all pairs and bones
+    ([P, B] lengths): the least-squares slope of log(out / source) on log(target / source). 1 = the target's
+    proportions, 0 = the source's (copy-content); noise does not bias it, unlike the mean error."""
+    valid = (outputs > 0) & (targets > 0) & (sources > 0)
+    if not valid.any():
+        return None
+    want = np.log(targets[valid] / sources[valid])
+    got = np.log(outputs[valid] / sources[valid])
+    denominator = float((want * want).sum())
+    return float((want * got).sum() / denominator) if denominator > 0 else None
+
+
+def retarget_scores(outputs: np.ndarray, pairs: np.ndarray, clips: np.ndarray, class_labels, content_labels,
+                    bones: np.ndarray, *, takes: Sequence[str] | None = None, root: int = 0,
+                    min_travel: float = 0.25, predict_content: Callable[[np.ndarray], np.ndarray] | None = None,
+                    pool: np.ndarray | None = None) -> dict:
+    """Retargeting numbers for outputs [P, T, J, 3] of pairs [P, 2] (style clip a, content clip b) of `clips`,
+    and the same numbers for copy-content (the content clip B itself as the output).
+
+    `predict_content` (clips -> content label ids) gives content accuracy of outputs, of copy-content and of the
+    real reference clips. Pairs whose class body has no real clip of the content are left out (counted)."""
+    pairs = np.asarray(pairs, np.int64)
+    class_labels = np.asarray(class_labels)
+    refs = reference_clips(pairs, class_labels, content_labels, takes, pool)
+    have = refs >= 0
+    result = {"pairs": int(len(pairs)), "pairs_with_reference": int(have.sum()),
+              "cross_body_pairs": int((class_labels[pairs[:, 0]] != class_labels[pairs[:, 1]]).sum()),
+              "min_travel_of_height": float(min_travel)}
+    if not have.any():
+        return result
+    ref = clips[refs[have]]
+    candidates = {"output": np.asarray(outputs)[have], "copy_content": clips[pairs[have, 1]]}
+    ref_travel = root_travel(ref, root)
+    moving = ref_travel >= min_travel * standing_height(ref)
+    result["stride_pairs"] = int(moving.sum())
+    content_truth = np.asarray(content_labels)[pairs[have, 1]]
+    source = candidates["copy_content"]
+    for name, clip_set in candidates.items():
+        bone = bone_length_error(clip_set, ref, bones)
+        travel = root_travel(clip_set, root)
+        stride = np.abs(travel - ref_travel) / np.maximum(ref_travel, 1e-12)
+        scores = {"bone_length_error": float(bone.mean()), "bone_length_error_max": float(bone.max()),
+                  "stride_error": float(stride[moving].mean()) if moving.any() else None,
+                  "stride_ratio": float((root_travel(clip_set, root)[moving] / ref_travel[moving]).mean())
+                  if moving.any() else None,
+                  "body_transfer": transfer_slope(bone_lengths(clip_set, bones), bone_lengths(ref, bones),
+                                                  bone_lengths(source, bones)),
+                  "stride_transfer": transfer_slope(travel[moving, None], ref_travel[moving, None],
+                                                    root_travel(source, root)[moving, None])
+                  if moving.any() else None}
+        if predict_content is not None:
+            scores["content_acc"] = float((np.asarray(predict_content(clip_set)) == content_truth).mean())
+        result[name] = scores
+    if predict_content is not None:
+        result["real_content_acc"] = float((np.asarray(predict_content(ref)) == content_truth).mean())
+    return result
+
+
+# -------------------------------------------------------------------------------------------------- report
+def report_lines(scores: dict, units: str = "") -> list[str]:
+    """The retargeting section of `dlord evaluate`'s report.md (markdown lines) from `retarget_scores`."""
+    def pct(value):
+        return "-" if value is None else f"{100 * value:.1f} %"
+
+    lines = ["## Retargeting (class = body)", "",
+             f"{scores['pairs']} (style body A, content clip B) pairs across bodies, {scores['pairs_with_reference']} "
+             f"with a real clip of A doing B's task (the reference: same trial when there is one); stride on the "
+             f"{scores.get('stride_pairs', 0)} pairs whose reference root travels at least "
+             f"{scores['min_travel_of_height']:g} x its standing height.", ""]
+    if "output" not in scores:
+        return lines + ["No pair has a reference clip.", ""]
+    def num(value):
+        return "-" if value is None else f"{value:.3f}"
+
+    header = ["method", "bone-length error", "max", "body transfer", "stride error", "stride ratio out/ref",
+              "stride transfer", "content acc"]
+    rows = []
+    for name in ("output", "copy_content"):
+        s = scores[name]
+        rows.append([name, pct(s["bone_length_error"]), pct(s["bone_length_error_max"]), num(s["body_transfer"]),
+                     pct(s["stride_error"]), num(s["stride_ratio"]), num(s["stride_transfer"]),
+                     pct(s.get("content_acc"))])
+    rows.append(["real reference clips", "0", "0", "1", "0", "1", "1", pct(scores.get("real_content_acc"))])
+    lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(row) + " |" for row in rows]
+    return lines + ["", "- bone-length error: per bone |median length - reference body's| / reference, mean over "
+                        "bones (models/retarget.py); stride: root travel over the clip (the content's timing, so "
+                        "per gait cycle alike); transfer: 1 = the class body's proportions / travel, 0 = the "
+                        "content clip's.", ""]
+
+
+# ------------------------------------------------------------------------------------------------- T-pose
+def _side(name: str) -> float:
+    bare = name.rsplit(":", 1)[-1]
+    low = bare.lower()
+    if low.startswith("left") or low.endswith(("_l", ".l")) or re.match(r"^L[A-Z_]", bare):
+        return 1.0
+    if low.startswith("right") or low.endswith(("_r", ".r")) or re.match(r"^R[A-Z_]", bare):
+        return -1.0
+    return 0.0
+
+
+def tpose_direction(name: str) -> np.ndarray | None:
+    """Unit direction of joint `name` from its parent in the canonical T-pose (legs down, arms out sideways,
+    spine up, toes forward), or None when the name says nothing."""
+    low = name.rsplit(":", 1)[-1].lower()
+    for key, direction in _DIRECTIONS:
+        if key in low:
+            v = np.asarray(direction(_side(name)), np.float64)
+            return v / np.linalg.norm(v)
+    return None
+
+
+def body_hierarchy(joint_names: Sequence[str], parents: np.ndarray | None, bones: np.ndarray) -> np.ndarray:
+    """Parent index per joint (-1 root): the file's hierarchy when it has one, else the CMU 31-joint table when
+    every name is in it, else the bone tree (cache `bones`) hung from the first joint."""
+    names = list(joint_names)
+    parents = np.asarray(parents if parents is not None else [], np.int64)
+    if len(parents) == len(names) and (parents >= 0).any():
+        return parents
+    if set(names) - {"Hips"} <= set(CMU31_PARENTS) and "Hips" in names:
+        return np.array([names.index(CMU31_PARENTS[n]) if n in CMU31_PARENTS else -1 for n in names], np.int64)
+    neighbours = {j: [] for j in range(len(names))}
+    for a, b in np.asarray(bones, np.int64).reshape(-1, 2):
+        neighbours[int(a)].append(int(b))
+        neighbours[int(b)].append(int(a))
+    out = np.full(len(names), -1, np.int64)
+    seen, queue = {0}, deque([0])
+    while queue:
+        j = queue.popleft()
+        for k in neighbours[j]:
+            if k not in seen:
+                seen.add(k)
+                out[k] = j
+                queue.append(k)
+    return out
+
+
+def rest_pose(clip: np.ndarray, joint_names: Sequence[str], hierarchy: np.ndarray) -> np.ndarray:
+    """The T-pose [J, 3] of the body performing `clip` [T, J, 3] (canonical frame: Z up, facing +x): every
+    joint at its parent + the time-median parent distance along `tpose_direction` (a joint whose name says
+    nothing keeps its first-frame direction), the root where the clip's root is at frame 0."""
+    clip = np.asarray(clip, np.float64)
+    pose = np.zeros(clip.shape[1:])
+    order = topological_order(hierarchy)
+    for j in order:
+        p = hierarchy[j]
+        if p < 0:
+            pose[j] = clip[0, j]
+            continue
+        length = float(np.median(np.linalg.norm(clip[:, j] - clip[:, p], axis=-1)))
+        direction = tpose_direction(joint_names[j])
+        if direction is None:
+            offset = clip[0, j] - clip[0, p]
+            direction = offset / max(np.linalg.norm(offset), 1e-12)
+        pose[j] = pose[p] + length * direction
+    return pose
+
+
+def topological_order(hierarchy: np.ndarray) -> list[int]:
+    """Joint indices with every parent before its children."""
+    children = {j: [] for j in range(len(hierarchy))}
+    roots = []
+    for j, p in enumerate(hierarchy):
+        (roots if p < 0 else children[int(p)]).append(j)
+    order, queue = [], deque(roots)
+    while queue:
+        j = queue.popleft()
+        order.append(j)
+        queue.extend(children[j])
+    return order
+
+
+def tpose_clips(normalized: np.ndarray, joint_names: Sequence[str], parents, bones, norm: dict) -> np.ndarray:
+    """The LORD baseline's class input: for each normalized clip [N, T, J, 3], a static clip of its body's T-pose
+    (every frame the same rest pose), in the same normalization."""
+    from formats.normalize import SCALINGS, NormStats
+
+    stats = NormStats.from_dict(norm)
+    scaling = SCALINGS[stats.method]
+    hierarchy = body_hierarchy(joint_names, parents, bones)
+    x = np.asarray(normalized)
+    out = np.empty(x.shape, np.float32)
+    for n in range(len(x)):
+        pose = rest_pose(scaling.invert(x[n], stats), joint_names, hierarchy)
+        out[n] = scaling.apply(np.broadcast_to(pose, x.shape[1:]), stats)
+    return out

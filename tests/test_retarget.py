@@ -1,0 +1,198 @@
+"""Retargeting (class = body): RRIS split options, metrics, the left-foot figure, the T-pose class input of the
+LORD baseline, and `--skeleton style|content` on marker (C3D) outputs. Real bodies: ../shared/data/synthetic_rris."""
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+import formats
+from dlord_cli.main import cli
+from formats.layouts import RrisLayout
+from formats.normalize import Normalizer
+from models.retarget import (CMU31_PARENTS, body_hierarchy, bone_length_error, bone_lengths, reference_clips,
+                             report_lines, rest_pose, retarget_pairs, retarget_scores, root_travel, tpose_clips)
+
+RRIS = Path("synthetic_rris")
+
+
+def run(*args):
+    result = CliRunner().invoke(cli, [str(a) for a in args], catch_exceptions=False)
+    assert result.exit_code == 0, result.output
+    return result
+
+
+def canonical(shared_data, subject, clip, frames=256):
+    motion = formats.read(shared_data / RRIS / subject / f"{clip}.c3d")
+    return Normalizer(frames).canonicalize(motion)[0], motion.joint_names
+
+
+@pytest.fixture(scope="module")
+def tiny_rris(tmp_path_factory):
+    """Three bodies x (walk 01, walk 02, punch 01) copied from synthetic_rris, preprocessed at 32 frames with
+    trial 02 held out, and a LORD model with the T-pose class input trained on it for a few epochs."""
+    from tests.conftest import SHARED_DATA
+
+    if not SHARED_DATA.is_dir():
+        pytest.skip(f"real data folder {SHARED_DATA} is absent")
+    root = tmp_path_factory.mktemp("rris")
+    for subject in ("S01", "S02", "S03"):
+        (root / "src" / subject).mkdir(parents=True)
+        for clip in ("walk_01", "walk_02", "punch_01"):
+            shutil.copy(SHARED_DATA / RRIS / subject / f"{clip}.c3d", root / "src" / subject)
+    run("preprocess", root / "src", "-o", root / "tiny.h5", "--layout", "rris", "--test-trials", "2",
+        "--frames", 32, "--workers", 1, "-q")
+    run("train", root / "tiny.h5", "-o", root / "run", "--mode", "lord", "--class-input", "tpose", "--preset",
+        "quick", "--epochs", "1=4,2a=4", "--device", "cpu", "-q")
+    return root
+
+
+# ----------------------------------------------------------------------------------------------- splits
+def test_rris_test_trials_and_test_subjects_fix_the_split(tmp_path):
+    files = [tmp_path / s / f"walk_{t}.c3d" for s in ("S01", "S02", "S03") for t in ("01", "07", "08")]
+    by_trial = RrisLayout(test_trials=["7", "08"])
+    labels = [by_trial.labels(f, tmp_path) for f in files]
+    assert by_trial.split(labels) == ["train", "test", "test"] * 3  # "7" matches trial 07
+    by_subject = RrisLayout(test_subjects=["s03"])
+    labels = [by_subject.labels(f, tmp_path) for f in files]
+    assert by_subject.split(labels) == ["train"] * 6 + ["test"] * 3
+    both = RrisLayout(test_subjects=["S03"], test_trials=["01"])
+    assert both.split([both.labels(f, tmp_path) for f in files]) == ["test", "train", "train"] * 2 + ["test"] * 3
+    default = RrisLayout()  # unchanged: whole subjects 150 / 30 / 20
+    assert set(default.split([default.labels(f, tmp_path) for f in files])) <= {"train", "val", "test"}
+
+
+def test_preprocess_cli_test_trials_and_leave_one_subject_out(tiny_rris, tmp_path):
+    from formats.cache import load_cache
+
+    cache = load_cache(tiny_rris / "tiny.h5")
+    assert [t for t, s in zip(cache.takes, cache.split) if s == "test"] == ["02"] * 3
+    out = json.loads(run("preprocess", tiny_rris / "src", "-o", tmp_path / "loo.h5", "--layout", "rris",
+                         "--test-subjects", "S02", "--frames", 32, "--workers", 1, "-q", "--json").stdout)
+    assert out["splits"] == {"train": 6, "test": 3}
+    loo = load_cache(tmp_path / "loo.h5")
+    assert {loo.class_names[c] for c, s in zip(loo.class_labels, loo.split) if s == "test"} == {"S02"}
+
+
+# ---------------------------------------------------------------------------------------------- metrics
+def test_bone_error_and_stride_measure_the_bodies(shared_data):
+    base, _ = canonical(shared_data, "S01", "walk_04")
+    tall, _ = canonical(shared_data, "S02", "walk_04")  # legs 1.18, trunk 1.08, arms 1.10 x S01
+    from formats.preprocess import derive_bones
+
+    bones = derive_bones([base])
+    assert bone_length_error(base[None], base[None], bones)[0] < 1e-6
+    error = bone_length_error(tall[None], base[None], bones)[0]
+    assert 0.08 < error < 0.18
+    lengths = bone_lengths(np.stack([tall, base]), bones)
+    assert np.allclose(np.sort(lengths[0][lengths[1] > 1] / lengths[1][lengths[1] > 1])[[0, -1]], [1.08, 1.18],
+                       atol=0.005)
+    assert root_travel(tall) / root_travel(base) == pytest.approx(1.18, rel=0.01)  # stride follows the legs
+
+
+def test_retarget_scores_perfect_output_and_copy_content():
+    rng = np.random.default_rng(0)
+    walk = np.cumsum(rng.normal(0, 0.01, (40, 3, 3)), axis=0)
+    walk[:, :, 0] += np.linspace(0, 4, 40)[:, None]  # the root travels 4 units
+    walk[:, 1, 2] -= 1.0
+    walk[:, 2, 2] -= 2.0
+    big = walk * 1.2
+    clips = np.stack([walk, walk, big, big])
+    cls, content, takes = [0, 0, 1, 1], [0, 1, 0, 1], ["01", "01", "01", "01"]
+    bones = np.array([[0, 1], [1, 2]])
+    pairs = np.array([[2, 0], [3, 1]])  # body 1 takes body 0's clips
+    assert reference_clips(pairs, cls, content, takes).tolist() == [2, 3]
+    truth = clips[[2, 3]]
+    scores = retarget_scores(truth, pairs, clips, cls, content, bones, takes=takes,
+                             predict_content=lambda x: np.array([0, 1])[: len(x)])
+    assert scores["output"]["bone_length_error"] < 1e-9 and scores["output"]["stride_error"] < 1e-9
+    assert scores["copy_content"]["bone_length_error"] == pytest.approx(1 / 6, rel=0.02)  # |1 - 1.2| / 1.2
+    assert scores["copy_content"]["stride_ratio"] == pytest.approx(1 / 1.2, rel=0.02)
+    assert scores["output"]["content_acc"] == 1.0 and scores["stride_pairs"] == 2
+    assert scores["output"]["body_transfer"] == pytest.approx(1.0) == scores["output"]["stride_transfer"]
+    assert scores["copy_content"]["body_transfer"] == 0.0 == scores["copy_content"]["stride_transfer"]
+    half_way = retarget_scores((truth + clips[[0, 1]]) / 2, pairs, clips, cls, content, bones, takes=takes)
+    assert half_way["output"]["body_transfer"] == pytest.approx(np.log(1.1) / np.log(1.2), abs=1e-3)  # 1.1 x B
+    table = "\n".join(report_lines(scores))
+    assert "| output | 0.0 % |" in table and "| copy_content | 16.7 % |" in table
+
+
+def test_retarget_pairs_cross_bodies_and_use_every_clip_for_a_left_out_body():
+    cls = np.array([0, 0, 1, 1, 2, 2])
+    seen = retarget_pairs(cls, ["train", "test"] * 3)
+    assert len(seen) == 6 and all(cls[a] != cls[b] for a, b in seen)
+    assert set(seen.ravel()) == {1, 3, 5}
+    left_out = retarget_pairs(cls, ["train"] * 4 + ["test"] * 2)
+    assert set(left_out[:, 0]) == {4, 5} and set(left_out[:, 1]) == {0, 1, 2, 3}
+    assert len(retarget_pairs(cls, ["train"] * 4 + ["test"] * 2, limit=3)) == 3
+
+
+# ---------------------------------------------------------------------------------------------- T-pose
+def test_rest_pose_is_a_t_pose_with_the_body_bone_lengths(shared_data):
+    clip, names = canonical(shared_data, "S04", "run_03")
+    hierarchy = body_hierarchy(names, np.array([]), np.zeros((0, 2)))
+    assert [names[p] if p >= 0 else None for p in hierarchy] == [CMU31_PARENTS.get(n) for n in names]
+    pose = rest_pose(clip, names, hierarchy)
+    j = {n: i for i, n in enumerate(names)}
+    for child, parent in CMU31_PARENTS.items():
+        median = np.median(np.linalg.norm(clip[:, j[child]] - clip[:, j[parent]], axis=-1))
+        assert np.linalg.norm(pose[j[child]] - pose[j[parent]]) == pytest.approx(median, abs=1e-3)
+    hips, head = pose[j["Hips"]], pose[j["Head"]]
+    assert np.allclose(pose[j["LeftFoot"], [0]], hips[0]) and pose[j["LeftFoot"], 2] < hips[2] - 800
+    assert pose[j["LeftFoot"], 1] > hips[1] > pose[j["RightFoot"], 1]  # facing +x: left is +y
+    assert pose[j["LeftHand"], 1] - pose[j["LeftArm"], 1] > 400  # arms straight out sideways
+    assert pose[j["LeftHand"], 2] == pytest.approx(pose[j["LeftArm"], 2])
+    assert head[2] > hips[2] + 400 and np.allclose(head[:2], hips[:2])
+
+
+def test_lord_with_tpose_class_input_codes_a_body_not_a_motion(tiny_rris):
+    import torch
+
+    from formats.cache import load_cache
+    from models.bundle import load_bundle
+    from models.networks import to_channels
+
+    cache = load_cache(tiny_rris / "tiny.h5")
+    bundle = load_bundle(tiny_rris / "run" / "model.dlord")
+    assert bundle.mode == "lord" and bundle.train_config["class_input"] == "tpose"
+    poses = tpose_clips(cache.positions, cache.joint_names, cache.parents, cache.bones, cache.norm)
+    assert np.ptp(poses, axis=1).max() < 1e-6  # static clips
+    codes = bundle.encode(cache.positions)[0].numpy()
+    distance = np.linalg.norm(codes[:, None] - codes[None], axis=-1)
+    same = cache.class_labels[:, None] == cache.class_labels[None]
+    assert distance[same].max() < 0.01 * distance[~same].min()  # walk and punch of one body: one code
+    with torch.no_grad():  # the bundle's class code is E_c of the T-pose clip, whatever the motion
+        direct = bundle.encoders.class_enc(bundle.encoders.standardize(to_channels(torch.from_numpy(poses))))
+    assert np.allclose(codes, direct.numpy(), atol=1e-5)
+
+
+def test_skeleton_style_and_content_reshape_marker_outputs(tiny_rris, tmp_path):
+    from formats.preprocess import derive_bones
+
+    style, content = tiny_rris / "src" / "S02" / "walk_01.c3d", tiny_rris / "src" / "S03" / "punch_01.c3d"
+    body = {p: bone_lengths(formats.read(p).positions, derive_bones([formats.read(style).positions]))[0]
+            for p in (style, content)}
+    bones = derive_bones([formats.read(style).positions])
+    keep = body[style] > 1
+    for choice, wanted in (("style", style), ("content", content)):
+        out = tmp_path / f"{choice}.c3d"
+        run("stylize", "--model", tiny_rris / "run" / "model.dlord", "--style", style, "--content", content,
+            "-o", out, "--skeleton", choice)
+        got = bone_lengths(formats.read(out).positions, bones)[0]
+        assert np.abs(got[keep] / body[wanted][keep] - 1).max() < 1e-3, choice
+
+
+def test_evaluate_has_a_retargeting_section_for_identity_layouts(tiny_rris):
+    report_dir = tiny_rris / "report"
+    result = run("evaluate", tiny_rris / "tiny.h5", "--model", tiny_rris / "run" / "model.dlord", "--report",
+                 report_dir, "--pairs", 6, "--samples", 1, "--json", "-q")
+    section = json.loads(result.stdout)["retargeting"]
+    assert section["pairs"] == 6 == section["cross_body_pairs"] == section["pairs_with_reference"]
+    copy = section["copy_content"]
+    assert 0.05 < copy["bone_length_error"] < 0.3  # S01-S03 bodies differ by 8-18 % per region
+    assert set(section["output"]) >= {"bone_length_error", "stride_error", "stride_ratio", "content_acc"}
+    assert "## Retargeting (class = body)" in (report_dir / "report.md").read_text()
