@@ -12,10 +12,10 @@ from .ui import UserError, progress, user_errors, warn
 AU_CHOICES = ("sample", "content", "zero")
 
 
-def default_output(style: str, content: str, ext: str | None) -> str:
+def default_output(style: str, content: str) -> str:
     """'<content>_as_<style>.<ext>': B's action performed in A's class; the extension follows B's format."""
     content_ext = Path(content).suffix.lower().lstrip(".")
-    ext = ext or (content_ext if content_ext in ("bvh", "c3d", "csv", "npz", "trc") else "csv")
+    ext = content_ext if content_ext in ("bvh", "c3d", "csv", "npz", "trc") else "csv"
     return f"{Path(content).stem}_as_{Path(style).stem}.{ext}"
 
 
@@ -124,7 +124,7 @@ def command(styles, content, output, model, samples, seed, au, weights, frames, 
     ready = []  # (style paths, content path, out, style clips, content clip)
     for number, (style_paths, content_path, out) in enumerate(jobs, 1):
         try:
-            ready.append((style_paths, content_path, out or default_output(style_paths[0], content_path, None),
+            ready.append((style_paths, content_path, out or default_output(style_paths[0], content_path),
                           [clip(s) for s in style_paths], clip(content_path)))
         except FormatError as exc:
             if len(jobs) == 1:

@@ -107,8 +107,9 @@ class Engine:
     def nearest(self, codes: np.ndarray, kind: str) -> list[tuple[str, float, np.ndarray]]:
         """For each code, (nearest label, confidence, distances to every label's table code).
 
-        Confidence is a softmax over negative squared distances, with the temperature set by the typical squared
-        distance between the table's own codes, so it reads as "how much closer than the other labels"."""
+        Confidence is a softmax over negative squared distances divided by a quarter of the median squared distance
+        between the table's own codes: a code a typical label spacing closer to one label than to the others reads
+        as ~e^4 more likely, so the number reads as "how much closer than the other labels"."""
         table = (self.bundle.class_table if kind == "class" else self.bundle.content_table).cpu().numpy()
         names = self.bundle.class_names if kind == "class" else self.bundle.content_names
         d2 = ((codes[:, None, :] - table[None]) ** 2).sum(-1)
