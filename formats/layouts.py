@@ -318,6 +318,11 @@ class BandaiLayout(Layout):
     extensions = ("bvh",)
     hips = ("UpperLeg_L", "UpperLeg_R")
     units = None  # the reader's (cm)
+    # Every joint but `joint_Root`: in these files it is a point that stays at the origin while Hips carries the
+    # root motion, so it holds no motion and its link to Hips is no bone (87 -> 512 cm over a walk, measured).
+    joints = ("Hips", "Spine", "Chest", "Neck", "Head", "Shoulder_L", "UpperArm_L", "LowerArm_L", "Hand_L",
+              "Shoulder_R", "UpperArm_R", "LowerArm_R", "Hand_R", "UpperLeg_L", "LowerLeg_L", "Foot_L", "Toes_L",
+              "UpperLeg_R", "LowerLeg_R", "Foot_R", "Toes_R")
     _name = re.compile(r"^dataset-(?P<k>\d+)_(?P<content>[^_]+)_(?P<style>[^_]+)_(?P<take>\d+)$")
 
     def __init__(self, test_takes: Iterable[str] | None = None, test_fraction: float = 0.2, cross_check: bool = True):

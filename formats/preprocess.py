@@ -195,6 +195,23 @@ def run_isolated(paths: list[str], func: Callable[[str], ClipResult], workers: i
                 on_done(ClipResult(p, False, reason="the reader crashed (its worker process died)"))
 
 
+# A hierarchy link whose length varies more than this (std / mean over the training frames) is not a bone: e.g. a
+# root that stays put while a child's position channels carry the motion. Mocap bones vary by < 0.1 %.
+NON_RIGID = 0.01
+
+
+def rigid_bones(arrays: Sequence[np.ndarray], bones: np.ndarray) -> tuple[np.ndarray, list[tuple[int, int]]]:
+    """The (parent, child) links of `bones` that keep their length over the clips [T, J, 3], and those that do not
+    (left out of the skeleton-consistency loss, Eq. 2)."""
+    if len(bones) == 0:
+        return bones, []
+    frames = np.concatenate([np.asarray(a, np.float64) for a in arrays])
+    lengths = np.linalg.norm(frames[:, bones[:, 1]] - frames[:, bones[:, 0]], axis=-1)
+    spread = lengths.std(0) / np.maximum(lengths.mean(0), 1e-12)
+    keep = spread <= NON_RIGID
+    return bones[keep], [(int(a), int(b)) for a, b in bones[~keep]]
+
+
 def derive_bones(arrays: Sequence[np.ndarray]) -> np.ndarray:
     """Bones for markers without a hierarchy: the minimum spanning tree of the markers, weighted by how much each
     pair's distance varies over time (markers on one rigid segment keep their distance). [B, 2] pairs."""
@@ -312,6 +329,10 @@ def preprocess(files: list[tuple[Path, Path | None, bool]], options: PreprocessO
     if len(parents):
         child = np.nonzero(parents >= 0)[0]
         bones = np.stack([parents[child], child], axis=1) if len(child) else np.zeros((0, 2), np.int64)
+        bones, loose = rigid_bones(train, bones)
+        if loose:
+            stats.extra["non_rigid_links"] = [[first_train.joint_names[a], first_train.joint_names[b]]
+                                              for a, b in loose]
     else:
         bones = derive_bones(train[:64])
     class_names = sorted({lab.cls for lab in labels})

@@ -53,7 +53,7 @@ def test_bandai_dataset2_gives_280_clips_7_styles_10_actions(shared_data, tmp_pa
     assert summary["layout"] == "bandai" and summary["clips"] == 280 and summary["ignored"] >= 2  # cfg/*.txt
     info = info_json(tmp_path / "b.h5")
     assert len(info["classes"]) == 7 and len(info["contents"]) == 10 and set(info["classes"].values()) == {40}
-    assert info["frames"] == 64 and len(info["joints"]) == 22 and 0 <= info["value_range"][0] <= info["value_range"][1] <= 1
+    assert info["frames"] == 64 and len(info["joints"]) == 21 and "joint_Root" not in info["joints"] and 0 <= info["value_range"][0] <= info["value_range"][1] <= 1
 
 
 def test_mhad_sample_is_four_clips_of_s01_jumping(shared_data, tmp_path):
@@ -247,3 +247,27 @@ def test_a_file_that_kills_its_worker_fails_alone():
     assert set(results) == set(paths)
     assert not results["poison.bvh"].ok and "crashed" in results["poison.bvh"].reason
     assert all(results[p].ok for p in paths if p != "poison.bvh")
+
+
+def test_bandai_static_root_is_left_out_and_only_rigid_links_are_bones(tmp_path):
+    """Bandai-Namco's joint_Root stays at the origin while Hips carries the motion: it is not in the default
+    joints, and with --joints all its link to Hips (length changes with the walk) is kept out of the bones."""
+    from tests.conftest import FIXTURES
+
+    src = tmp_path / "bvh"
+    src.mkdir()
+    for name in ("dataset-2_raise-up-both-hands_active_001.bvh", "dataset-2_raise-up-left-hand_active_003.bvh"):
+        shutil.copy(FIXTURES / "bvh" / name, src / name)
+    default = run("preprocess", src, "-o", tmp_path / "d.h5", "--frames", 64, "--workers", 1, "--quiet")
+    assert default.exit_code == 0, default.output
+    cache = load_cache(tmp_path / "d.h5")
+    assert "joint_Root" not in cache.joint_names and len(cache.joint_names) == 21
+    assert cache.joint_names[int(np.nonzero(cache.parents < 0)[0][0])] == "Hips"
+    every = run("preprocess", src, "-o", tmp_path / "a.h5", "--frames", 64, "--workers", 1, "--quiet",
+                    "--joints", "all")
+    assert every.exit_code == 0, every.output
+    cache = load_cache(tmp_path / "a.h5")
+    root = cache.joint_names.index("joint_Root")
+    assert len(cache.joint_names) == 22 and root not in cache.bones[:, 0]
+    assert cache.norm["non_rigid_links"] == [["joint_Root", "Hips"]]
+    assert len(cache.bones) == 20  # the 21 links of the hierarchy, less the loose one
