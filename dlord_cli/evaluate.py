@@ -5,7 +5,7 @@ import json
 
 import click
 
-from .ui import UserError, user_errors, warn
+from .ui import SMOOTH, UserError, user_errors, warn
 
 
 def parse_pairs(value: str) -> int | None:
@@ -21,6 +21,19 @@ def parse_pairs(value: str) -> int | None:
     return count
 
 
+def parse_compare(values: tuple[str, ...], resolve) -> dict:
+    """('lord=a.dlord', 'b.dlord') -> {'lord': path a, 'compare': path b}; names must be unique."""
+    named = {}
+    for k, value in enumerate(values):
+        name, sep, path = value.partition("=")
+        if not sep or not name or "/" in name or path == "":
+            name, path = ("compare" if k == 0 else f"compare_{k + 1}"), value
+        if name in named:
+            raise UserError(f"--compare: the name '{name}' is given twice")
+        named[name] = resolve(path)
+    return named
+
+
 @click.command()
 @click.argument("cache", type=click.Path(dir_okay=False))
 @click.option("--model", metavar="FILE", help="Model bundle (.dlord). Default: $DLORD_MODEL or the built-in model.")
@@ -31,12 +44,16 @@ def parse_pairs(value: str) -> int | None:
               help="Transfer pairs (style A, content B, different classes): all, or N drawn with --seed.")
 @click.option("--samples", type=click.IntRange(1), default=4, show_default=True,
               help="AU samples per pair for the diversity measure.")
-@click.option("--compare", "compare", metavar="FILE", help="A second model (e.g. --mode lord) scored on the same pairs.")
+@click.option("--compare", "compare", metavar="[NAME=]FILE", multiple=True,
+              help="Another model scored on the same pairs, reported as NAME (default: compare, compare_2, ...); "
+                   "repeat it, e.g. --compare lord=runs/lord/model.dlord --compare paper=runs/paper/model.dlord.")
+@click.option("--smooth", type=SMOOTH, default="auto", show_default=True,
+              help="Temporal smoothing of the outputs, as `dlord stylize --smooth` (auto = the model's own; 0 = raw).")
 @click.option("--seed", type=int, default=0, show_default=True)
 @click.option("--json", "as_json", is_flag=True, help="Print report.json on stdout instead of the headline table.")
 @click.option("-q", "--quiet", is_flag=True, help="No progress messages.")
 @user_errors
-def command(cache, model, split, report_dir, pairs, samples, compare, seed, as_json, quiet):
+def command(cache, model, split, report_dir, pairs, samples, compare, smooth, seed, as_json, quiet):
     """Reconstruction, disentanglement and transfer quality of MODEL on CACHE.
 
     \b
@@ -46,7 +63,8 @@ def command(cache, model, split, report_dir, pairs, samples, compare, seed, as_j
     from models.inference import resolve_model
 
     report = evaluate(cache, resolve_model(model), report_dir, split=split, pairs=parse_pairs(pairs), seed=seed,
-                      compare_path=resolve_model(compare) if compare else None, samples=samples,
+                      compare=parse_compare(compare, resolve_model), samples=samples,
+                      smooth=None if smooth == "auto" else smooth,
                       log=(lambda text: None) if quiet else (lambda text: warn(text)))
     if as_json:
         click.echo(json.dumps(report, indent=2))

@@ -7,7 +7,7 @@ from pathlib import Path
 import click
 
 from .stylize import _device
-from .ui import UserError, user_errors
+from .ui import SMOOTH, UserError, user_errors
 
 
 @click.command()
@@ -18,8 +18,9 @@ from .ui import UserError, user_errors
 @click.option("--format", "ext", type=click.Choice(["bvh", "csv", "c3d", "npz", "trc"]), default=None,
               help="Output format (default: bvh when the model has a BVH template, else csv).")
 @click.option("--seed", type=int, default=0, show_default=True)
-@click.option("--smooth", type=click.FloatRange(0), default=4.0, show_default=True,
-              help="Gaussian smoothing over time, sigma in generator frames (of 256); 0 = raw network output.")
+@click.option("--smooth", type=SMOOTH, default="auto", show_default=True,
+              help="Gaussian smoothing over time, sigma in generator frames (of 256); auto = the model's own "
+                   "measured sigma; 0 = raw network output.")
 @click.option("--skeleton", type=click.Choice(["generated", "style", "content"]), default="generated",
               show_default=True, help="Bone lengths written: the generated ones, or those of the --class / "
                                       "--content example file (style = the --class file).")
@@ -36,9 +37,10 @@ def command(class_, content, count, out_dir, ext, seed, smooth, skeleton, model,
       dlord sample --class old --content walk -n 4 -o samples/
       dlord sample --class examples/data/old_kick.bvh --content walk -n 2
     """
-    from models.inference import Engine, body_of, smooth as smoothed, write_output
+    from models.inference import Engine, body_of, smooth as smoothed, smoothing_sigma, write_output
 
     engine = Engine.load(model, _device(device))
+    smooth = smoothing_sigma(engine, smooth)
     bundle = engine.bundle
     if list_labels:
         if as_json:

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import click
 
-from .ui import UserError, progress, user_errors, warn
+from .ui import SMOOTH, UserError, progress, user_errors, warn
 
 AU_CHOICES = ("sample", "content", "zero")
 
@@ -64,10 +64,14 @@ def _read_text(path: str) -> str:
 @click.option("--au", type=click.Choice(AU_CHOICES), default="sample", show_default=True,
               help="AU code: sampled from the VAE, the content clip's own (AU encoder), or zero.")
 @click.option("--weights", metavar="W1,W2,..", help="Weights of the --style clips' class codes (mixing).")
-@click.option("--frames", type=click.IntRange(2), help="Output frame count (default: the content clip's).")
+@click.option("--duration", type=click.Choice(["predicted", "content"]), default="predicted", show_default=True,
+              help="Output length: predicted = the model's duration for this style and action (style changes "
+                   "tempo; models without a duration model use the content clip's), content = the content clip's.")
+@click.option("--frames", type=click.IntRange(2), help="Output frame count (overrides --duration).")
 @click.option("--fps", type=click.FloatRange(0, min_open=True), help="Output frame rate (default: the content's).")
-@click.option("--smooth", type=click.FloatRange(0), default=4.0, show_default=True,
-              help="Gaussian smoothing of the generated motion over time, sigma in generator frames (of 256); "
+@click.option("--smooth", type=SMOOTH, default="auto", show_default=True,
+              help="Gaussian smoothing of the generated motion over time, sigma in generator frames (of 256): auto = "
+                   "the least the model measured to bring its jitter within 1.2x real clips (4 for older models); "
                    "0 = raw network output.")
 @click.option("--skeleton", type=click.Choice(["generated", "style", "content"]), default="generated",
               show_default=True,
@@ -81,7 +85,8 @@ def _read_text(path: str) -> str:
 @click.option("--json", "as_json", is_flag=True, help="Print what was written as JSON on stdout.")
 @click.option("-q", "--quiet", is_flag=True, help="No progress bar.")
 @user_errors
-def command(styles, content, output, model, samples, seed, au, weights, frames, fps, smooth, skeleton, fix_feet,
+def command(styles, content, output, model, samples, seed, au, weights, duration, frames, fps, smooth, skeleton,
+            fix_feet,
             render_path, pairs, device, as_json, quiet):
     """Take the class from --style and the content from --content and write the result.
 
@@ -109,10 +114,11 @@ def command(styles, content, output, model, samples, seed, au, weights, frames, 
 
     import formats
     from formats.errors import FormatError
-    from models.inference import (Engine, body_of, fix_feet as lock_feet, smooth as smoothed, stylize_batch,
-                                  write_output)
+    from models.inference import (Engine, body_of, fix_feet as lock_feet, job_codes, output_timing,
+                                  smooth as smoothed, smoothing_sigma, stylize_batch, write_output)
 
     engine = Engine.load(model, _device(device))
+    smooth = smoothing_sigma(engine, smooth)
     written, rendered, failed = [], [], 0
     cache: dict[str, object] = {}
 
@@ -131,17 +137,20 @@ def command(styles, content, output, model, samples, seed, au, weights, frames, 
                 raise
             warn(f"pair {number} skipped: {exc}")
             failed += 1
-    generated = stylize_batch(engine, [(styles, weight_list, content) for _, _, _, styles, content in ready],
-                              au=au, samples=samples, seed=seed) if ready else []
+    batch = [(styles, weight_list, content) for _, _, _, styles, content in ready]
+    codes = job_codes(engine, batch) if ready else None
+    generated = stylize_batch(engine, batch, au=au, samples=samples, seed=seed, codes=codes)
     with progress(quiet or len(jobs) == 1) as bar:
         task = bar.add_task("stylize", total=len(ready), info="")
-        for (style_paths, content_path, out, style_clips, content_clip), outputs in zip(ready, generated):
-            _, out_fps = content_clip.transform.timing(frames, fps)
+        for j, ((style_paths, content_path, out, style_clips, content_clip), outputs) in enumerate(
+                zip(ready, generated)):
+            out_frames, out_fps = output_timing(engine, content_clip, codes["class"][j], codes["content"][j], frames,
+                                                fps, duration)
             motion = content_clip.motion
             body = _body(engine, body_of, skeleton, style_clips, content_clip, weight_list)
             for k, normalized in enumerate(outputs):
                 positions = engine.to_source(smoothed(normalized, smooth), content_clip.transform,
-                                             content_clip.unit_scale, frames, fps)
+                                             content_clip.unit_scale, out_frames, out_fps)
                 path = sample_path(out, k, samples)
                 try:
                     feet = None

@@ -77,15 +77,25 @@ class RichReporter:
 @click.option("--stages", default="1,2a,2b", show_default=True, help="Stages to run, in order.")
 @click.option("--epochs", default=None,
               help="Epochs: N for every selected stage, or 1=N,2a=N,2b=N. Defaults from the preset "
-                   "(paper: 500, 300, 1000; quick: 800, 300, 500).")
-@click.option("--preset", type=click.Choice(["paper", "quick"]), default="paper", show_default=True,
-              help="paper = the appendix widths and schedule; quick = narrow model, minutes on 2 CPU cores.")
+                   "(default: 150, 80, 300; paper: 500, 300, 1000; quick: 800, 300, 500).")
+@click.option("--preset", type=click.Choice(["default", "paper", "quick"]), default="default", show_default=True,
+              help="default = the best measured recipe (trajectory representation); paper = the appendix widths "
+                   "and schedule, literally; quick = narrow model for small sets, minutes on 2 CPU cores.")
 @click.option("--mode", type=click.Choice(["dlord", "lord"]), default="dlord", show_default=True,
               help="lord = the LORD baseline: class code + per-clip content code, no content labels.")
 @click.option("--class-input", type=click.Choice(["clip", "tpose"]), default=None,
               help="What the class encoder sees: a clip (default), or tpose = a static clip of the clip's body in "
                    "its rest pose (legs down, arms out; the paper's LORD retargeting baseline, --mode lord).")
-@click.option("--batch-size", type=click.IntRange(1), default=None, help="Clips per step (preset: 64 / 8).")
+@click.option("--representation", type=click.Choice(["positions", "trajectory"]), default=None,
+              help="What the networks read and write: positions (the paper's normalized positions) or trajectory "
+                   "(root velocity + height and root-relative pose, standardized; reconstruction as a per-element "
+                   "mean). Default: the preset's.")
+@click.option("--au-noise", type=click.FloatRange(min=0), default=None,
+              help="Sigma of the noise on AU codes in stage 1 (preset: 1).")
+@click.option("--au-l2", type=click.FloatRange(min=0), default=None, help="Lambda of the AU code L2 (preset: 1e-3).")
+@click.option("--freeze-generator", is_flag=True, default=None,
+              help="Stage 2a trains the encoders only, against the stage-1 generator (the paper tunes both).")
+@click.option("--batch-size", type=click.IntRange(1), default=None, help="Clips per step (preset: 16 / 64 / 8).")
 @click.option("--lr", type=click.FloatRange(min=0, min_open=True), default=None,
               help="Adam learning rate of the networks (preset: 1e-4 / 1e-3).")
 @click.option("--latent-lr-mult", type=click.FloatRange(min=0, min_open=True), default=None,
@@ -97,8 +107,8 @@ class RichReporter:
 @click.option("--half", is_flag=True, help="Store the bundle's weights as float16 (half the size).")
 @click.option("-q", "--quiet", is_flag=True, help="No progress display.")
 @user_errors
-def command(cache, run_dir, stages, epochs, preset, mode, class_input, batch_size, lr, latent_lr_mult,
-            checkpoint_every, seed, device, resume, half, quiet):
+def command(cache, run_dir, stages, epochs, preset, mode, class_input, representation, au_noise, au_l2,
+            freeze_generator, batch_size, lr, latent_lr_mult, checkpoint_every, seed, device, resume, half, quiet):
     """Train D-LORD on CACHE (from `dlord preprocess`), writing RUN_DIR/model.dlord.
 
     Under torchrun (e.g. `torchrun --nproc-per-node 2 -m dlord_cli.main train CACHE -o RUN`) the stages run with
@@ -114,8 +124,12 @@ def command(cache, run_dir, stages, epochs, preset, mode, class_input, batch_siz
     with RichReporter(quiet=quiet) as reporter:
         bundle = train(
             data, run_dir, preset=preset, stages=stage_list, mode=mode, epochs=epoch_map,
+            model_overrides={"representation": representation},
             train_overrides={"class_input": class_input, "batch_size": batch_size, "lr": lr,
-                             "latent_lr_mult": latent_lr_mult, "checkpoint_every": checkpoint_every},
+                             "latent_lr_mult": latent_lr_mult, "checkpoint_every": checkpoint_every,
+                             "au_noise_std": au_noise, "au_l2": au_l2,
+                             "tune_generator": False if freeze_generator else None,
+                             "per_element": None if representation is None else representation == "trajectory"},
             seed=seed, device=device, resume=resume, reporter=reporter, cache_path=cache, half=half,
         )
     if bundle is not None and not quiet:

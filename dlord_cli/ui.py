@@ -49,3 +49,23 @@ def progress(quiet: bool = False, transient: bool = False):
 
 def warn(message: str) -> None:
     click.echo(f"dlord: {message}", err=True)
+
+
+class SmoothParam(click.ParamType):
+    """--smooth: "auto" (the sigma the model measured for itself when trained) or a sigma >= 0."""
+
+    name = "auto|SIGMA"
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, float) or value == "auto":
+            return value
+        try:
+            sigma = float(value)
+        except ValueError:
+            self.fail(f"expected 'auto' or a number >= 0, got '{value}'", param, ctx)
+        if sigma < 0:
+            self.fail(f"expected 'auto' or a number >= 0, got '{value}'", param, ctx)
+        return sigma
+
+
+SMOOTH = SmoothParam()

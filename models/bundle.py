@@ -26,6 +26,7 @@ from formats.errors import FormatError
 from .config import ModelConfig, TrainConfig, from_dict, to_dict
 from .data import TrainingData
 from .networks import DLordModel, from_channels, to_channels
+from .representation import root_joint
 
 FORMAT = "dlord-bundle"
 VERSION = 1
@@ -40,7 +41,8 @@ def _jsonable(value):
 
 
 def save_bundle(path, model: DLordModel, model_cfg: ModelConfig, cache: Cache, data: TrainingData, *,
-                mode: str, train_cfg: TrainConfig, summary: dict, half: bool = False) -> Path:
+                mode: str, train_cfg: TrainConfig, summary: dict, half: bool = False,
+                duration: dict | None = None) -> Path:
     """Write the bundle atomically; returns its path."""
     path = Path(path)
     train_sources = [cache.sources[i] for i in data.clip_index] if cache.sources else []
@@ -58,7 +60,7 @@ def save_bundle(path, model: DLordModel, model_cfg: ModelConfig, cache: Cache, d
         "train_sources": train_sources,
         "train_n_frames": np.asarray(cache.n_frames)[data.clip_index].tolist(),
         "train_fps": np.asarray(cache.fps)[data.clip_index].tolist(),
-        "summary": summary, "dtype": "float16" if half else "float32",
+        "summary": summary, "dtype": "float16" if half else "float32", "duration": duration,
     }
     tensors = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
     if half:
@@ -101,6 +103,15 @@ class Bundle:
     train_class_labels: np.ndarray
     train_content_labels: np.ndarray
     summary: dict
+    duration: dict | None = None  # the log-duration regression of `models.train.fit_duration`; None: none fitted
+
+    def predict_seconds(self, class_codes, content_codes) -> np.ndarray | None:
+        """[N] output durations in seconds from class and content codes, or None when the bundle has no duration
+        model (bundles before it, LORD mode)."""
+        if not self.duration:
+            return None
+        x = np.concatenate([np.asarray(class_codes, np.float64), np.asarray(content_codes, np.float64)], axis=1)
+        return np.exp(x @ np.asarray(self.duration["weights"], np.float64) + float(self.duration["bias"]))
 
     def train_timing(self, content: str | None = None) -> tuple[int, float]:
         """(frames, fps): the median original length and rate of the training clips with this content label
@@ -164,13 +175,14 @@ class Bundle:
         if x.ndim != 4 or x.shape[1:] != (self.config.frames, len(self.joint_names), 3):
             raise ValueError(f"expected clips [N, {self.config.frames}, {len(self.joint_names)}, 3], "
                              f"got {list(x.shape)}")
-        c, e, a = self.encoders(to_channels(x))
+        coder = self.model.coder
+        c, e, a = self.encoders(coder.encode(to_channels(x)))
         if self.train_config.get("class_input") == "tpose":  # the class code comes from the body's T-pose clip
             from .retarget import tpose_clips
 
             poses = tpose_clips(x.cpu().numpy(), self.joint_names, self.parents, self.bones, self.norm)
             enc = self.encoders
-            c = enc.class_enc(enc.standardize(to_channels(self._tensor(poses))))
+            c = enc.class_enc(enc.standardize(coder.encode(to_channels(self._tensor(poses)))))
         return c, e, a
 
     @torch.no_grad()
@@ -178,7 +190,7 @@ class Bundle:
         """Codes -> normalized clips [N, T, J, 3]. `au_codes` None means zeros (the AU prior's centre)."""
         c, e = self._tensor(class_codes), self._tensor(content_codes)
         a = torch.zeros(len(e), self.config.au_dim, device=e.device) if au_codes is None else self._tensor(au_codes)
-        return from_channels(self.generator(c, e, a), len(self.joint_names))
+        return from_channels(self.model.coder.decode(self.generator(c, e, a)), len(self.joint_names))
 
     @torch.no_grad()
     def sample_au(self, n: int, generator: torch.Generator | None = None, decoder_noise: bool = True) -> torch.Tensor:
@@ -222,7 +234,7 @@ def load_bundle(path) -> Bundle:
         class_labels = tensors.pop("train/class_labels")
         content_labels = tensors.pop("train/content_labels")
         model = DLordModel(cfg, meta["n_joints"], len(meta["class_names"]), len(meta["content_names"]),
-                           meta["n_clips"])
+                           meta["n_clips"], root=root_joint(meta["parents"]))
         model.load_state_dict({k: v.float() if v.is_floating_point() else v for k, v in tensors.items()})
     except (KeyError, TypeError, ValueError, RuntimeError) as exc:
         raise FormatError(path, f"damaged dlord model bundle ({type(exc).__name__}: {exc})") from None
@@ -236,5 +248,5 @@ def load_bundle(path) -> Bundle:
         train_n_frames=np.asarray(meta.get("train_n_frames", []), np.int64),
         train_fps=np.asarray(meta.get("train_fps", []), np.float64),
         train_class_labels=class_labels.numpy(), train_content_labels=content_labels.numpy(),
-        summary=meta["summary"],
+        summary=meta["summary"], duration=meta.get("duration"),
     )

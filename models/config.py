@@ -47,6 +47,8 @@ class ModelConfig:
     vae_hidden: int = 8
     vae_latent: int = 2
     frames: int = 256
+    representation: str = "positions"  # what the networks read and write (models/representation.py):
+                                       # "positions" (the paper; tanh output) or "trajectory" (linear output)
 
     @property
     def decoder_in(self) -> int:
@@ -72,6 +74,10 @@ class TrainConfig:
     alpha_au: float = 10.0
     alpha_content: float = 10.0
     kl_weight: float = 1.0        # 1 = the plain negative ELBO
+    tune_generator: bool = True   # stage 2a also trains the generator (the paper); False keeps stage 1's, so the
+                                  # encoders must land on codes the stage-1 generator knows
+    per_element: bool = False     # reconstruction as a mean over frames x channels instead of Eq. 1's sum, so a
+                                  # standardized representation keeps the loss weights' balance (terms ~1)
     vae_lr: float = 1e-3          # stage 2b only: the VAE is tiny and sees n codes per epoch
     checkpoint_every: int = 25    # epochs
     class_input: str = "clip"     # what E_c sees in stage 2a and inference: "clip", or "tpose" = a static clip of
@@ -87,6 +93,13 @@ PRESETS: dict[str, tuple[ModelConfig, TrainConfig]] = {
                     cosine=True),
     ),
 }
+
+# `default` — the best measured recipe (docs/RESULTS.md, Bandai-Namco dataset-2 ablations): `quick`'s widths and
+# learning rates, the trajectory representation with a per-element reconstruction, batch 16, epochs 150 / 80 / 300.
+PRESETS["default"] = (
+    replace(PRESETS["quick"][0], representation="trajectory"),
+    replace(PRESETS["quick"][1], epochs={"1": 150, "2a": 80, "2b": 300}, batch_size=16, per_element=True),
+)
 
 STAGES = ("1", "2a", "2b")
 

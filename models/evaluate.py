@@ -9,8 +9,10 @@ undo the per-clip root offset, yaw, length and frame rate too (`Normalizer.inver
 
 Generation is `dlord stylize`'s path minus reading files: clips are encoded with the stage-2 encoders
 (`Bundle.encode`, per clip, so batching does not change a code), the class code comes from style clip A, the content
-code from content clip B, K AU codes from `Engine.au_codes("sample", K, seed_p)` and `Engine.decode` makes the clips.
-Output k of pair p therefore equals `stylize(engine, [A], B, samples=K, seed=seed_p)[k]` with seed_p = seed + p.
+code from content clip B, K AU codes from `Engine.au_codes("sample", K, seed_p)`, `Engine.decode` makes the clips and
+they are smoothed over time and their bones held at time-median lengths, as `dlord stylize` writes them
+(`--smooth`, default 4; `--skeleton generated`). Output k of pair p therefore equals
+`rigid(smooth(stylize(engine, [A], B, samples=K, seed=seed_p)[k]))` with seed_p = seed + p.
 
 Disentanglement uses the encoder codes: centroid tables put the evaluated split's codes against the TRAIN split's
 per-label centroids (so a label with one test clip still has a meaningful own-centroid distance); leakage probes
@@ -34,7 +36,7 @@ from formats.normalize import SCALINGS, ClipTransform, Normalizer, NormStats
 
 from .classifiers import ClassifierConfig, Judge, get_judges
 
-METHODS = ("dlord", "copy_content", "copy_style", "compare")
+METHODS = ("dlord", "copy_content", "copy_style")  # then every --compare model, under its name
 DIVERSITY_PAIRS = 100   # pairs whose K samples are all decoded for the diversity measure
 IDENTITY_LAYOUTS = ("mhad", "rris")  # the class label is a person: draw the gait figure
 LEFT_FOOT = ("LeftFoot", "LeftAnkle", "LANK", "LHEE", "Foot_L", "LeftToeBase", "LTOE")
@@ -53,10 +55,11 @@ class ModelUnderTest:
 
     engine: object  # models.inference.Engine
     path: Path
+    smooth: float = 4.0  # sigma of the temporal smoothing `dlord stylize` applies (--smooth auto: the bundle's)
 
     @classmethod
-    def load(cls, path, cache: Cache) -> "ModelUnderTest":
-        from .inference import Engine
+    def load(cls, path, cache: Cache, smooth: float | None = None) -> "ModelUnderTest":
+        from .inference import Engine, smoothing_sigma
 
         engine = Engine.load(path)
         b = engine.bundle
@@ -70,7 +73,7 @@ class ModelUnderTest:
                                     f"{cache.positions.shape[1]}")
         if not b.has_encoders:
             raise FormatError(path, "the model has no trained encoders (stage 2a); train it with --stages 1,2a,2b")
-        return cls(engine, Path(path))
+        return cls(engine, Path(path), smoothing_sigma(engine, "auto" if smooth is None else smooth))
 
     @property
     def bundle(self):
@@ -91,10 +94,17 @@ class ModelUnderTest:
         return {k: np.concatenate(v) for k, v in parts.items()}
 
     def decode(self, class_codes, content_codes, au_codes, batch: int = 64) -> np.ndarray:
-        """Codes -> canonical clips."""
+        """Codes -> canonical clips as `dlord stylize` writes them: smoothed over time, bones at their time-median
+        lengths (`--skeleton generated`)."""
+        from .inference import body_parents, rigid, smooth
+
         out = [self.engine.decode(class_codes[s:s + batch], content_codes[s:s + batch], au_codes[s:s + batch])
                for s in range(0, len(class_codes), batch)]
-        return self.to_canonical(np.concatenate(out))
+        clips = self.to_canonical(smooth(np.concatenate(out), self.smooth))
+        parents = body_parents(self.engine)
+        if (np.asarray(parents) >= 0).any():
+            clips = np.stack([rigid(clip, parents) for clip in clips]) if len(clips) else clips
+        return clips
 
 
 # ------------------------------------------------------------------------------------------ measurements
@@ -197,11 +207,83 @@ def mean_pairwise_distance(clips: np.ndarray) -> float | None:
     return float(np.mean([mpjpe(clips[i], clips[j]) for i in range(len(clips)) for j in range(i + 1, len(clips))]))
 
 
+RIGID_CV = 0.01  # a bone whose length varies by under 1 % of its mean counts as rigid
+
+
+def bone_cv(clips: np.ndarray, bones: np.ndarray) -> np.ndarray:
+    """[B] std over time / mean over time of each bone's length, averaged over clips [N, T, J, 3]: a ratio, so
+    long and short bones weigh alike. A bone of length 0 throughout counts as rigid (0)."""
+    bones = np.asarray(bones).reshape(-1, 2)
+    lengths = np.linalg.norm(clips[:, :, bones[:, 1]] - clips[:, :, bones[:, 0]], axis=-1).astype(np.float64)
+    return (lengths.std(axis=1) / np.maximum(lengths.mean(axis=1), 1e-12)).mean(axis=0)
+
+
+def mean_acceleration(clips: np.ndarray) -> float | None:
+    """Jitter: mean |x[t+1] - 2 x[t] + x[t-1]| (Euclidean, per joint) over frames, joints and clips [N, T, J, 3]."""
+    if len(clips) == 0 or clips.shape[1] < 3:
+        return None
+    clips = np.asarray(clips, np.float64)
+    return float(np.linalg.norm(clips[:, 2:] - 2 * clips[:, 1:-1] + clips[:, :-2], axis=-1).mean())
+
+
+def motion_quality(clips: np.ndarray, bones: np.ndarray, real_accel: float | None = None) -> dict:
+    """Bone rigidity and jitter of clips [N, T, J, 3]; accel_ratio is against the real clips' `real_accel`."""
+    cv = bone_cv(clips, bones) if len(clips) and len(np.asarray(bones).reshape(-1, 2)) else np.zeros(0)
+    accel = mean_acceleration(clips)
+    return {"bone_cv_mean": float(cv.mean()) if len(cv) else None,
+            "bone_cv_max": float(cv.max()) if len(cv) else None,
+            "bones_rigid_frac": float((cv < RIGID_CV).mean()) if len(cv) else None,
+            "accel": accel, "accel_ratio": accel / real_accel if accel is not None and real_accel else None}
+
+
+def clip_seconds(cache: Cache) -> np.ndarray:
+    """[N] each clip's real duration: the cache resamples clips to T frames, n_frames and fps keep the original."""
+    return (np.asarray(cache.n_frames, np.float64) - 1) / np.asarray(cache.fps, np.float64)
+
+
+def output_seconds(engine, class_codes: np.ndarray, content_codes: np.ndarray,
+                   content_seconds: np.ndarray) -> tuple[np.ndarray, str]:
+    """[P] output durations and where they come from: the engine's `predict_duration` where it has one and it
+    answers, else the content clip's duration (what `dlord stylize` writes)."""
+    predict = getattr(engine, "predict_duration", None)
+    predicted = predict(class_codes, content_codes) if predict is not None else None
+    if predicted is None:
+        return np.asarray(content_seconds, np.float64), "content clip"
+    return np.asarray(predicted, np.float64), "predict_duration"
+
+
+def duration_targets(pairs: np.ndarray, cache: Cache, idx: np.ndarray) -> np.ndarray:
+    """[P] mean real duration of the split's clips in the target cell (class of A, content of B); of every split clip
+    of A's class where that cell has none."""
+    seconds, cls, con = clip_seconds(cache)[idx], cache.class_labels[idx], cache.content_labels[idx]
+
+    def cell_mean(c: int, e: int) -> float:
+        cell = (cls == c) & (con == e)
+        return float(seconds[cell if cell.any() else cls == c].mean())
+
+    keys = [(int(cache.class_labels[a]), int(cache.content_labels[b])) for a, b in pairs]
+    means = {k: cell_mean(*k) for k in set(keys)}
+    return np.array([means[k] for k in keys], np.float64)
+
+
+def duration_scores(output_s: np.ndarray, target_s: np.ndarray, style_labels: np.ndarray,
+                    class_names: list[str]) -> dict:
+    """Per style (class of A): mean output vs mean target duration over its pairs; and the mean relative error."""
+    per_style = {class_names[c]: {"output_s": float(output_s[style_labels == c].mean()),
+                                  "real_s": float(target_s[style_labels == c].mean())}
+                 for c in np.unique(style_labels)}
+    error = float(np.mean(np.abs(output_s - target_s) / target_s)) if len(target_s) else None
+    return {"duration": per_style, "duration_rel_error": error}
+
+
 def make_pairs(cache: Cache, idx: np.ndarray, limit: int | None, seed: int) -> np.ndarray:
-    """[P, 2] (style clip A, content clip B) over the split with class(A) != class(B): all, or `limit` drawn
-    without replacement (seeded), kept in the enumeration order."""
-    cls = cache.class_labels
-    pairs = np.array([(a, b) for a in idx for b in idx if cls[a] != cls[b]], dtype=np.int64).reshape(-1, 2)
+    """[P, 2] (style clip A, content clip B) over the split that differ in both labels (class and content; class
+    only where the split has a single content label): all, or `limit` drawn without replacement (seeded), kept in
+    the enumeration order. Where A and B share the content, copying A would pass for a transfer."""
+    cls, con = cache.class_labels, cache.content_labels
+    both = len(set(con[idx].tolist())) > 1
+    pairs = np.array([(a, b) for a in idx for b in idx if cls[a] != cls[b] and (not both or con[a] != con[b])],
+                     dtype=np.int64).reshape(-1, 2)
     if limit is not None and limit < len(pairs):
         pick = np.sort(np.random.default_rng(seed).choice(len(pairs), size=limit, replace=False))
         pairs = pairs[pick]
@@ -283,6 +365,24 @@ def generate(model: ModelUnderTest, codes: dict, pairs: np.ndarray, samples: int
             float(np.mean(spreads)) if spreads else None)
 
 
+def quality_scores(cache: Cache, idx: np.ndarray, canon: np.ndarray, pairs: np.ndarray, generated: dict) -> dict:
+    """Bone rigidity, jitter and durations of each method's outputs, with the split's real clips as the reference;
+    `generated` maps a model's method name to (outputs, ModelUnderTest, codes)."""
+    seconds, targets = clip_seconds(cache), duration_targets(pairs, cache, idx)
+    a, b = pairs[:, 0], pairs[:, 1]
+    methods = {name: (clips, output_seconds(m.engine, codes["class"][a], codes["content"][b], seconds[b]))
+               for name, (clips, m, codes) in generated.items()}
+    methods["copy_content"] = (canon[b], (seconds[b], "content clip"))
+    methods["copy_style"] = (canon[a], (seconds[a], "style clip"))
+    quality = {"real": motion_quality(canon[idx], cache.bones)}
+    for name in [m for m in METHODS if m in methods] + [m for m in methods if m not in METHODS]:
+        clips, (output_s, source) = methods[name]
+        quality[name] = {**motion_quality(clips, cache.bones, quality["real"]["accel"]),
+                         **duration_scores(output_s, targets, cache.class_labels[a], list(cache.class_names)),
+                         "duration_from": source}
+    return quality
+
+
 def real_reference(cache: Cache, idx: np.ndarray, canon: np.ndarray, judges: dict[str, Judge]) -> dict:
     """The split's real clips as the judges see them, grouped by cell and by label (indices into `idx`)."""
     content_pred, content_feat = judges["content"].run(canon[idx])
@@ -309,8 +409,8 @@ def real_spread(cache: Cache, canon: np.ndarray) -> dict:
 
 # ------------------------------------------------------------------------------------------------- main
 def evaluate(cache_path, model_path, report_dir, *, split: str = "test", pairs: int | None = None, seed: int = 0,
-             compare_path=None, samples: int = 4, classifier_cfg: ClassifierConfig = ClassifierConfig(),
-             log: Callable[[str], None] = lambda text: None) -> dict:
+             compare: dict | None = None, samples: int = 4, classifier_cfg: ClassifierConfig = ClassifierConfig(),
+             smooth: float | None = None, log: Callable[[str], None] = lambda text: None) -> dict:
     """Run every measurement; write report.json, report.md and the PNGs to `report_dir`; return the report."""
     from . import eval_plots
 
@@ -325,19 +425,24 @@ def evaluate(cache_path, model_path, report_dir, *, split: str = "test", pairs: 
     if len(train_idx) == 0:
         raise FormatError(cache_path, "no train clips to train the judging classifiers on")
     canon = canonical(cache.positions, cache.norm)
-    model = ModelUnderTest.load(model_path, cache)
-    compare = ModelUnderTest.load(compare_path, cache) if compare_path else None
+    model = ModelUnderTest.load(model_path, cache, smooth)
+    compared = {name: ModelUnderTest.load(path, cache, smooth) for name, path in (compare or {}).items()}
+    clash = set(compared) & {*METHODS, "real"}
+    if clash:
+        raise FormatError(None, f"--compare name {sorted(clash)[0]!r} is taken by a built-in method; choose another")
     report: dict = {"model": str(model_path), "cache": str(cache_path), "split": split, "seed": int(seed),
+                    "smooth": model.smooth,
                     "units": cache.units, "layout": cache.layout,
                     "class_names": list(cache.class_names), "content_names": list(cache.content_names)}
 
     log("encoding clips")
     codes = model.encode(canon)
     report["reconstruction"] = reconstruction(cache, idx, canon, model, codes)
-    if compare is not None:
-        compare_codes = compare.encode(canon)
-        report["compare_model"] = str(compare_path)
-        report["compare_reconstruction"] = reconstruction(cache, idx, canon, compare, compare_codes)
+    compare_codes = {name: other.encode(canon) for name, other in compared.items()}
+    if compared:
+        report["compare_models"] = {name: str(other.path) for name, other in compared.items()}
+        report["compare_reconstruction"] = {name: reconstruction(cache, idx, canon, other, compare_codes[name])
+                                            for name, other in compared.items()}
 
     log("disentanglement")
     report["disentanglement"], tables = disentanglement(cache, idx, train_idx, codes, seed, model)
@@ -367,11 +472,13 @@ def evaluate(cache_path, model_path, report_dir, *, split: str = "test", pairs: 
     transfer["dlord"] = transfer_scores(outputs, pair_list, cache, judges, real, diversity)
     transfer["copy_content"] = transfer_scores(canon[pair_list[:, 1]], pair_list, cache, judges, real, 0.0)
     transfer["copy_style"] = transfer_scores(canon[pair_list[:, 0]], pair_list, cache, judges, real, 0.0)
-    compare_outputs = None
-    if compare is not None:
-        compare_outputs, compare_div = generate(compare, compare_codes, pair_list, samples, seed)
-        transfer["compare"] = transfer_scores(compare_outputs, pair_list, cache, judges, real, compare_div)
+    generated = {"dlord": (outputs, model, codes)}
+    for name, other in compared.items():
+        other_outputs, other_div = generate(other, compare_codes[name], pair_list, samples, seed)
+        transfer[name] = transfer_scores(other_outputs, pair_list, cache, judges, real, other_div)
+        generated[name] = (other_outputs, other, compare_codes[name])
     report["transfer"] = transfer
+    report["quality"] = quality_scores(cache, idx, canon, pair_list, generated)
     report["diversity_reference"] = real_spread(cache, canon)
     report["diversity_how"] = (f"mean MPJPE ({cache.units}) between the {samples} AU samples of one pair, over the "
                                f"first {min(DIVERSITY_PAIRS, len(pair_list))} pairs; copies are deterministic (0)")
@@ -504,6 +611,30 @@ def headline(report: dict) -> list[str]:
     return _table(["method"] + [label for _, label in HEADLINE], rows)
 
 
+def quality_lines(report: dict) -> list[str]:
+    """Bone rigidity, jitter and duration per method next to the real clips, and the durations per style."""
+    q, split = report["quality"], report["split"]
+    rows = [[f"real {split} clips" if m == "real" else m, _fmt(v["bone_cv_mean"], 4), _fmt(v["bone_cv_max"], 4),
+             _fmt(v["bones_rigid_frac"]), _fmt(v["accel_ratio"]), _fmt(v.get("duration_rel_error"))]
+            for m, v in q.items()]
+    lines = ["## Motion quality", ""] + _table(
+        ["", "bone std/mean (mean)", "bone std/mean (max)", f"rigid bones (< {RIGID_CV:.0%})", "accel ratio (out/real)",
+         "duration rel. error"], rows)
+    shown = ["dlord", "copy_content"] + [m for m in q if m not in (*METHODS, "real")]
+    lines += ["", "### Duration per style (seconds)", ""] + _table(
+        ["style", "real s"] + [f"{m} s" for m in shown],
+        [[style, _fmt(v["real_s"], 2)] + [_fmt(q[m]["duration"][style]["output_s"], 2) for m in shown]
+         for style, v in q["dlord"]["duration"].items()])
+    return lines + [
+        "", "- Bone std/mean: per bone, std / mean of its length over a clip's frames, averaged over clips; the goal is "
+        f"under {RIGID_CV:.0%} for every bone.",
+        f"- Accel ratio: mean |x[t+1] - 2 x[t] + x[t-1]| per joint over the model's frames, outputs / real {split} "
+        f"clips ({_fmt(q['real']['accel'], 4)} {report['units']} per frame squared); the goal is at most 1.5.",
+        f"- Duration: dlord's from {q['dlord']['duration_from']}; real = mean duration of the {split} clips of the "
+        "target cell (class of A, content of B), of A's class where the cell has none; error = mean "
+        "|output - real| / real over pairs.", ""]
+
+
 def write_report(report: dict, tables: dict, folder: Path) -> None:
     r, d, c = report["reconstruction"], report["disentanglement"], report["classifiers"]
     lines = [f"# dlord evaluate: {Path(report['model']).name} on {Path(report['cache']).name} ({report['split']})", "",
@@ -519,11 +650,10 @@ def write_report(report: dict, tables: dict, folder: Path) -> None:
         + f"): mean distance ({report['units']}) between outputs that share B (class effect) or A (content effect).",
         f"- Judges: 1D-conv classifiers trained on {c['train_clips']} real train clips "
         f"({'reused from classifiers.pt' if c['reused'] else 'trained in this run'}); 'both' = content AND class "
-        "recognised.", "", "## Reconstruction (stage-2 encoders -> decoder)", ""]
+        "recognised.", ""] + quality_lines(report) + ["## Reconstruction (stage-2 encoders -> decoder)", ""]
     recon = [["model", _fmt(r["mpjpe"]), _fmt(r["bone_var_ratio"]), _fmt(r["bone_std_output"]), _fmt(r["bone_std_real"])]]
-    if "compare_reconstruction" in report:
-        q = report["compare_reconstruction"]
-        recon.append(["compare", _fmt(q["mpjpe"]), _fmt(q["bone_var_ratio"]), _fmt(q["bone_std_output"]),
+    for name, q in report.get("compare_reconstruction", {}).items():
+        recon.append([name, _fmt(q["mpjpe"]), _fmt(q["bone_var_ratio"]), _fmt(q["bone_std_output"]),
                       _fmt(q["bone_std_real"])])
     lines += _table(["", f"MPJPE ({r['units']})", "bone var ratio (out/real)", "bone std out", "bone std real"], recon)
     lines += ["", "## Disentanglement (encoder codes)", "",

@@ -146,6 +146,10 @@ class Engine:
         gen = torch.Generator().manual_seed(int(seed))
         return self.bundle.sample_au(samples, generator=gen).cpu().numpy()
 
+    def predict_duration(self, class_codes: np.ndarray, content_codes: np.ndarray) -> np.ndarray | None:
+        """[N] seconds an output of these codes should last (the bundle's duration model), or None without one."""
+        return self.bundle.predict_seconds(class_codes, content_codes)
+
     def decode(self, class_codes: np.ndarray, content_codes: np.ndarray, au_codes: np.ndarray) -> np.ndarray:
         """Codes [N, D] -> normalized clips [N, T, J, 3]."""
         with torch.no_grad():
@@ -172,11 +176,11 @@ def stylize(engine: Engine, styles: list[Clip], content: Clip, *, weights: list[
     return stylize_batch(engine, [(styles, weights, content)], au=au, samples=samples, seed=seed)[0]
 
 
-def stylize_batch(engine: Engine, jobs: list[tuple[list[Clip], list[float] | None, Clip]], *, au: str = "sample",
-                  samples: int = 1, seed: int = 0, chunk: int = 256) -> list[np.ndarray]:
-    """Many (styles, weights, content) jobs with one encoder pass over the distinct clips and batched decoding.
-
-    Every job gets the same K AU draws for a seed, so a pair gives the same output alone or in a batch."""
+def job_codes(engine: Engine, jobs: list[tuple[list[Clip], list[float] | None, Clip]],
+              chunk: int = 256) -> dict[str, np.ndarray]:
+    """Per (styles, weights, content) job: the weighted mix of the style clips' class codes, the content clip's
+    content and AU codes ({"class": [N, Dc], "content": [N, De], "au": [N, Da]}), one encoder pass over the
+    distinct clips."""
     distinct: dict[int, int] = {}
     clips: list[Clip] = []
     for styles, _, content in jobs:
@@ -189,28 +193,60 @@ def stylize_batch(engine: Engine, jobs: list[tuple[list[Clip], list[float] | Non
         for k, v in engine.encode(clips[start:start + chunk]).items():
             codes[k].append(v)
     codes = {k: np.concatenate(v) for k, v in codes.items()}
-    shared_au = engine.au_codes(au, samples, seed) if au != "content" else None
-    class_rows, content_rows, au_rows = [], [], []
+    class_rows, content_rows = [], []
     for styles, weights, content in jobs:
         w = np.full(len(styles), 1.0 / len(styles)) if weights is None else np.asarray(weights, np.float64)
         if len(w) != len(styles):
             raise ValueError(f"{len(w)} weights for {len(styles)} style clips")
         w = w / w.sum()
-        style_codes = codes["class"][[distinct[id(c)] for c in styles]]
-        class_rows.append(np.repeat((w[:, None] * style_codes).sum(0, keepdims=True), samples, 0))
-        row = distinct[id(content)]
-        content_rows.append(np.repeat(codes["content"][row][None], samples, 0))
-        au_rows.append(shared_au if shared_au is not None else
-                       engine.au_codes("content", samples, seed, content_au=codes["au"][row]))
-    class_codes = np.concatenate(class_rows).astype(np.float32)
-    content_codes = np.concatenate(content_rows).astype(np.float32)
-    au_codes = np.concatenate(au_rows).astype(np.float32)
+        class_rows.append((w[:, None] * codes["class"][[distinct[id(c)] for c in styles]]).sum(0))
+        content_rows.append(distinct[id(content)])
+    return {"class": np.stack(class_rows).astype(np.float32), "content": codes["content"][content_rows],
+            "au": codes["au"][content_rows]}
+
+
+def stylize_batch(engine: Engine, jobs: list[tuple[list[Clip], list[float] | None, Clip]], *, au: str = "sample",
+                  samples: int = 1, seed: int = 0, chunk: int = 256,
+                  codes: dict[str, np.ndarray] | None = None) -> list[np.ndarray]:
+    """Many (styles, weights, content) jobs with one encoder pass over the distinct clips and batched decoding
+    (`codes`: the jobs' `job_codes` when already computed).
+
+    Every job gets the same K AU draws for a seed, so a pair gives the same output alone or in a batch."""
+    if not jobs:
+        return []
+    codes = codes if codes is not None else job_codes(engine, jobs, chunk)
+    shared_au = engine.au_codes(au, samples, seed) if au != "content" else None
+    class_codes = np.repeat(codes["class"], samples, 0).astype(np.float32)
+    content_codes = np.repeat(codes["content"], samples, 0).astype(np.float32)
+    au_codes = np.concatenate([shared_au if shared_au is not None else
+                               engine.au_codes("content", samples, seed, content_au=row) for row in codes["au"]]
+                              ).astype(np.float32)
     out = np.concatenate([engine.decode(class_codes[i:i + chunk], content_codes[i:i + chunk], au_codes[i:i + chunk])
                           for i in range(0, len(class_codes), chunk)])
     return [out[j * samples:(j + 1) * samples] for j in range(len(jobs))]
 
 
-DEFAULT_SMOOTH = 4.0  # generator frames (of T = 256); see `smooth`
+def output_timing(engine: Engine, content: Clip, class_code: np.ndarray, content_code: np.ndarray,
+                  frames: int | None, fps: float | None, duration: str = "predicted") -> tuple[int, float]:
+    """(frames, fps) of a stylized clip: given frames win; else with `duration` "predicted" the model's duration
+    for these codes (when it has a duration model) at the content clip's rate (or `fps`); else the content clip's
+    timing (`ClipTransform.timing`)."""
+    if frames is None and duration == "predicted":
+        seconds = engine.predict_duration(class_code[None], content_code[None])
+        if seconds is not None:
+            rate = float(fps) if fps is not None else content.transform.fps
+            return max(2, int(round(float(seconds[0]) * rate)) + 1), rate
+    return content.transform.timing(frames, fps)
+
+
+DEFAULT_SMOOTH = 4.0  # generator frames (of T = 256), for bundles that did not measure their own; see `smooth`
+
+
+def smoothing_sigma(engine: Engine, sigma: float | str = "auto") -> float:
+    """A --smooth value: a number, or "auto" = the sigma the bundle measured at training (`choose_smoothing`)."""
+    if sigma != "auto":
+        return float(sigma)
+    return float(engine.bundle.summary.get("smoothing", {}).get("sigma", DEFAULT_SMOOTH))
 
 
 def smooth(normalized: np.ndarray, sigma: float = DEFAULT_SMOOTH) -> np.ndarray:
@@ -338,6 +374,12 @@ def with_bone_lengths(positions: np.ndarray, parents: np.ndarray, lengths: np.nd
     return out.astype(np.float32)
 
 
+def rigid(positions: np.ndarray, parents: np.ndarray) -> np.ndarray:
+    """[T, J, 3] with every bone held at its time-median length (directions and the root's path kept): the
+    generator's bones wobble by a few percent; a body's do not."""
+    return with_bone_lengths(positions, parents, body_lengths(positions, parents))
+
+
 def body_parents(engine: Engine) -> np.ndarray:
     """The model's joint hierarchy for bone lengths: its file hierarchy, or for markers without one (C3D) the
     CMU joint table / the cache's bone tree (models.retarget.body_hierarchy), so --skeleton style|content also
@@ -405,9 +447,9 @@ def write_output(engine: Engine, positions: np.ndarray, path: str, fps: float, u
                  style: Motion | None = None, body: np.ndarray | None = None) -> tuple[dict, Motion]:
     """Write generated positions (in `units` / `up_axis`) to `path` by extension; '-' streams CSV to stdout.
 
-    skeleton: which bone lengths the file carries: "generated" (the generated motion's own), "style" (the style
-    clip's body) or "content" (the content clip's); for BVH see `bvh_motion`, for position formats `body` gives
-    the chosen body's bone lengths [J] (None = keep the generated positions).
+    skeleton: which bone lengths the file carries: "generated" (the generated motion's own, each bone at its
+    time-median length), "style" (the style clip's body) or "content" (the content clip's); for BVH see
+    `bvh_motion`, for position formats `body` gives the chosen body's bone lengths [J].
     Returns what was written (path, frames, fps, and for BVH the IK fit error) and the written Motion."""
     import formats
 
@@ -427,8 +469,11 @@ def write_output(engine: Engine, positions: np.ndarray, path: str, fps: float, u
             info["ik_error_mean_cm"] = info["ik_error_mean"] * mpu * 100
             info["ik_error_max_cm"] = info["ik_error_max"] * mpu * 100
     else:
+        parents = body_parents(engine)
         if body is not None and skeleton != "generated":
-            positions = with_bone_lengths(positions, body_parents(engine), body)
+            positions = with_bone_lengths(positions, parents, body)
+        elif (np.asarray(parents) >= 0).any():
+            positions = rigid(positions, parents)
         motion = positions_motion(engine, positions, fps, units, up_axis, source)
     info["joints"] = motion.n_joints
     formats.write(motion, path, format="csv" if path == "-" else None)

@@ -7,9 +7,11 @@ from __future__ import annotations
 import torch
 
 
-def reconstruction(output: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """Eq. 1: squared L2 distance per clip (sum over frames, joints, axes), batch mean."""
-    return (output - target).pow(2).flatten(1).sum(1).mean()
+def reconstruction(output: torch.Tensor, target: torch.Tensor, per_element: bool = False) -> torch.Tensor:
+    """Eq. 1: squared L2 distance per clip (sum over frames, joints, axes), batch mean; with `per_element` the mean
+    over frames, joints and axes instead of the sum."""
+    error = (output - target).pow(2).flatten(1)
+    return (error.mean(1) if per_element else error.sum(1)).mean()
 
 
 def code_l2(codes: torch.Tensor) -> torch.Tensor:

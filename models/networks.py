@@ -4,7 +4,8 @@ Motion tensors at the networks' boundary are [N, J*3, T] (the Conv1d shape) stor
 view of the cache layout [N, T, J*3]: `to_channels` / `from_channels` are views, not copies. Inside, every temporal
 convolution is a Conv2d with a (1, k) kernel on [N, C, 1, T] in torch.channels_last memory format, which is the same
 frame-major memory: on CPU oneDNN runs these convolutions ~1.3-1.5x faster than Conv1d's channel-major layout
-(benchmarks/bench_train.py). The maths is exactly a Conv1d's.
+(benchmarks/bench_train.py). The maths is exactly a Conv1d's. Generator and encoders work in the feature space of
+`DLordModel.coder` (models/representation.py): the normalized positions themselves in the paper's representation.
 """
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ from torch import nn
 from torch.nn import functional as F
 
 from .config import ModelConfig
+from .representation import MotionCoder
 
 SLOPE = 0.2  # LeakyReLU negative slope (as in LORD)
 
@@ -102,6 +104,7 @@ class Decoder(nn.Module):
         self.up1 = TemporalConv(width, width, 5, padding=2)
         self.up2 = TemporalConv(width, width, 5, padding=2)
         self.out = TemporalConv(width, n_joints * 3, 7, padding=3)
+        self.squash = cfg.representation == "positions"  # tanh for [0, 1] positions; standardized codes are unbounded
 
     @property
     def n_adain(self) -> int:
@@ -117,7 +120,8 @@ class Decoder(nn.Module):
             h = block(h, adain_params[4 * k: 4 * k + 4])
         h = F.leaky_relu(self.up1(F.interpolate(h, scale_factor=(1, 2), mode="nearest")), SLOPE)
         h = F.leaky_relu(self.up2(F.interpolate(h, scale_factor=(1, 2), mode="nearest")), SLOPE)
-        return torch.tanh(self.out(h)).squeeze(2)
+        out = self.out(h).squeeze(2)
+        return torch.tanh(out) if self.squash else out
 
 
 class Generator(nn.Module):
@@ -250,11 +254,14 @@ class LatentTables(nn.Module):
 
 
 class DLordModel(nn.Module):
-    """Everything training optimizes and a bundle stores: generator, latent tables, encoders, AU-VAE."""
+    """Everything training optimizes and a bundle stores: generator, latent tables, encoders, AU-VAE, and the
+    coder between normalized positions and what generator and encoders work on (`root`: the root joint's index)."""
 
-    def __init__(self, cfg: ModelConfig, n_joints: int, n_classes: int, n_contents: int, n_clips: int):
+    def __init__(self, cfg: ModelConfig, n_joints: int, n_classes: int, n_contents: int, n_clips: int,
+                 root: int = 0):
         super().__init__()
         self.cfg, self.n_joints = cfg, n_joints
+        self.coder = MotionCoder(cfg.representation, n_joints, root)
         self.generator = Generator(cfg, n_joints)
         self.tables = LatentTables(cfg, n_classes, n_contents, n_clips)
         self.encoders = Encoders(cfg, n_joints)

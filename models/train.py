@@ -22,6 +22,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import torch
 from torch import distributed as dist
 from torch.nn.parallel import DistributedDataParallel
@@ -33,7 +34,8 @@ from formats.errors import FormatError
 from . import losses
 from .config import STAGES, ModelConfig, TrainConfig, from_dict, preset as get_preset, to_dict, with_overrides
 from .data import TrainingData, training_data
-from .networks import DLordModel
+from .networks import DLordModel, from_channels
+from .representation import root_joint
 
 CHECKPOINT = "checkpoint.pt"
 LOG = "log.jsonl"
@@ -143,7 +145,10 @@ def _optimizer(stage: str, model: DLordModel, cfg: TrainConfig) -> torch.optim.O
         groups = [{"params": list(model.generator.parameters()), "lr": cfg.lr},
                   {"params": [p for p in model.tables.parameters()], "lr": cfg.lr * cfg.latent_lr_mult}]
     elif stage == "2a":
-        groups = [{"params": list(model.generator.parameters()) + list(model.encoders.parameters()), "lr": cfg.lr}]
+        params = list(model.encoders.parameters())
+        if cfg.tune_generator:
+            params = list(model.generator.parameters()) + params
+        groups = [{"params": params, "lr": cfg.lr}]
     else:
         groups = [{"params": list(model.vae.parameters()), "lr": cfg.vae_lr}]
     for g in groups:
@@ -228,15 +233,22 @@ class Trainer:
         cfg = state.model_cfg
         n_contents = self.data.n_clips if self.lord else self.data.n_contents
         torch.manual_seed(state.seed)
-        self.model = DLordModel(cfg, self.data.n_joints, self.data.n_classes, n_contents, self.data.n_clips).to(device)
-        self.class_inputs = self.data.positions
+        root = root_joint(cache.parents)
+        self.model = DLordModel(cfg, self.data.n_joints, self.data.n_classes, n_contents, self.data.n_clips,
+                                root=root).to(device)
+        coder, x = self.model.coder, self.data.positions
+        with torch.no_grad():  # deterministic in the data, so a resumed run refits the same statistics
+            coder.fit(x, x[:, 3 * root:3 * root + 2, 0].mean(0))
+            self.targets = coder.encode(x)  # what the generator reconstructs and the encoders read
+        self.class_inputs = self.targets
         if state.train_cfg.class_input == "tpose":  # E_c sees each clip's body as a static T-pose clip
             from .networks import to_channels
             from .retarget import tpose_clips
 
             clips = cache.positions[self.data.clip_index]
             poses = tpose_clips(clips, cache.joint_names, cache.parents, cache.bones, cache.norm)
-            self.class_inputs = to_channels(torch.from_numpy(poses)).to(device)
+            with torch.no_grad():
+                self.class_inputs = coder.encode(to_channels(torch.from_numpy(poses)).to(device))
 
     # -- bookkeeping
     @property
@@ -279,10 +291,11 @@ class Trainer:
             width = self.state.model_cfg.content_dim if self.lord else self.state.model_cfg.au_dim
             noise = (torch.randn(len(idx), width, generator=rng) * cfg.au_noise_std).to(self.device)
             idx = idx.to(self.device)
-            target = d.positions[idx]
+            target = self.targets[idx]
             out, reg = net(idx, d.class_labels[idx], d.content_labels[idx], noise)
-            terms = {"reconstruction": losses.reconstruction(out, target),
-                     "skeleton": losses.skeleton_consistency(out, d.bones, d.metres_per_unit),
+            terms = {"reconstruction": losses.reconstruction(out, target, cfg.per_element),
+                     "skeleton": losses.skeleton_consistency(self.model.coder.decode(out), d.bones,
+                                                             d.metres_per_unit),
                      ("content_l2" if self.lord else "au_l2"): losses.code_l2(reg)}
             loss = terms["reconstruction"] + cfg.skeleton_weight * terms["skeleton"] + cfg.au_l2 * \
                 terms["content_l2" if self.lord else "au_l2"]
@@ -302,13 +315,15 @@ class Trainer:
                 partner = torch.tensor([int(d.partners[j][int(p) % len(d.partners[j])]) if len(d.partners[j])
                                         else int(j) for j, p in zip(idx, picks)], dtype=torch.long)
             idx, partner = idx.to(self.device), partner.to(self.device)
-            target = d.positions[idx]
+            target = self.targets[idx]
             out, c, e, a = net(self.class_inputs[partner], target)
             content_target = t.content_codes[idx] if self.lord else t.content_codes[d.content_labels[idx]]
-            terms = {"cross_construction" if cross else "reconstruction": losses.reconstruction(out, target),
+            terms = {"cross_construction" if cross else "reconstruction":
+                     losses.reconstruction(out, target, cfg.per_element),
                      "class_code": losses.code_distance(c, t.class_codes[d.class_labels[idx]].detach()),
                      "content_code": losses.code_distance(e, content_target.detach()),
-                     "skeleton": losses.skeleton_consistency(out, d.bones, d.metres_per_unit)}
+                     "skeleton": losses.skeleton_consistency(self.model.coder.decode(out), d.bones,
+                                                             d.metres_per_unit)}
             loss = (terms.get("reconstruction", 0) + terms.get("cross_construction", 0)
                     + cfg.alpha_class * terms["class_code"] + cfg.alpha_content * terms["content_code"]
                     + cfg.skeleton_weight * terms["skeleton"])
@@ -350,7 +365,7 @@ class Trainer:
         epochs = int(cfg.epochs[stage])
         first_time = state.stage != stage  # not resuming this stage: statistics are set once, then checkpointed
         if stage == "2a" and first_time:
-            self.model.encoders.set_input_stats(self.data.positions)
+            self.model.encoders.set_input_stats(self.targets)
         if stage == "2b":
             self.model.vae.set_code_stats(self.model.tables.au_codes.detach())
         module = {"1": lambda: Stage1(self.model, self.lord), "2a": lambda: Stage2a(self.model),
@@ -418,7 +433,7 @@ def _write_log(run_dir: Path, log: list) -> None:
         tmp.write_text("".join(json.dumps(r) + "\n" for r in log))
 
 
-def fit(cache: Cache, run_dir, *, preset: str = "paper", stages=STAGES, mode: str = "dlord",
+def fit(cache: Cache, run_dir, *, preset: str = "default", stages=STAGES, mode: str = "dlord",
         epochs: dict | None = None, model_overrides: dict | None = None, train_overrides: dict | None = None,
         seed: int = 0, device: str = "auto", resume: bool = False, reporter: Reporter | None = None,
         cache_path=None) -> Trainer:
@@ -492,7 +507,74 @@ def train(cache: Cache, run_dir, *, half: bool = False, **options) -> Path | Non
     summary = {"completed": state.completed, "epochs": {s: int(state.train_cfg.epochs[s]) for s in state.completed},
                "seconds": state.seconds, "final": {r["stage"]: r for r in state.log}, "preset": state.preset,
                "seed": state.seed, "world_size": trainer.world}
+    duration = fit_duration(trainer, cache) if "2a" in state.completed and not trainer.lord else None
+    if "2a" in state.completed:
+        summary["smoothing"] = choose_smoothing(trainer)
     bundle = Path(run_dir) / BUNDLE
     save_bundle(bundle, trainer.model, state.model_cfg, cache, trainer.data, mode=state.mode,
-                train_cfg=state.train_cfg, summary=summary, half=half)
+                train_cfg=state.train_cfg, summary=summary, half=half, duration=duration)
     return bundle
+
+
+SMOOTH_GRID = (0.0, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)  # sigmas tried, generator frames
+SMOOTH_TARGET = 1.2   # outputs may jitter up to this x the real clips' frame-to-frame acceleration
+
+
+@torch.no_grad()
+def choose_smoothing(trainer: Trainer, clips: int = 256) -> dict:
+    """The least temporal smoothing that brings reconstructions of training clips (encoders -> generator) within
+    SMOOTH_TARGET of the real clips' mean acceleration. How much a generator jitters depends on the model (raw
+    outputs 2x real for the trajectory representation, ~60x for the paper's positions), so the bundle says how
+    much `stylize --smooth auto` filters."""
+    from .inference import smooth
+
+    def accel(x):
+        return float(np.linalg.norm(x[:, 2:] - 2 * x[:, 1:-1] + x[:, :-2], axis=-1).mean())
+
+    model, d = trainer.model, trainer.data
+    pick = torch.linspace(0, d.n_clips - 1, min(clips, d.n_clips)).long().to(trainer.device)
+    model.eval()
+    c, e, a = model.encoders(trainer.targets[pick])
+    out = model.coder.decode(model.generator(c, e, a))
+    model.train()
+    fake = from_channels(out, d.n_joints).cpu().numpy()
+    real = accel(from_channels(d.positions[pick], d.n_joints).cpu().numpy())
+    ratios = {sigma: accel(smooth(fake, sigma)) / max(real, 1e-12) for sigma in SMOOTH_GRID}
+    sigma = next((s for s in SMOOTH_GRID if ratios[s] <= SMOOTH_TARGET), SMOOTH_GRID[-1])
+    return {"sigma": sigma, "accel_ratio": ratios[sigma], "raw_accel_ratio": ratios[0.0],
+            "how": f"least sigma of {list(SMOOTH_GRID)} with training reconstructions' acceleration <= "
+                   f"{SMOOTH_TARGET} x the real clips'"}
+
+
+DURATION_RIDGE = 1.0  # ridge penalty per training clip, on standardized codes
+
+
+@torch.no_grad()
+def fit_duration(trainer: Trainer, cache: Cache) -> dict:
+    """Log-duration (seconds) as a ridge regression on the encoders' class ++ content codes of the training clips.
+
+    Resampling to T frames throws duration away, and elderly clips last 2-3x as long as active ones (DESIGN.md
+    §10), so the output's length is predicted from the codes that choose its style and action. Linear in log time
+    means style and action scale the duration by factors that multiply."""
+    enc = trainer.model.encoders
+    enc.eval()
+    codes = []
+    for start in range(0, trainer.data.n_clips, 256):
+        x = enc.standardize(trainer.targets[start:start + 256])
+        codes.append(torch.cat([enc.class_enc(x), enc.content_enc(x)], 1).double().cpu())
+    enc.train()
+    x = torch.cat(codes)
+    index = trainer.data.clip_index
+    seconds = (torch.as_tensor(cache.n_frames[index], dtype=torch.float64) - 1).clamp_min(1) / \
+        torch.as_tensor(cache.fps[index], dtype=torch.float64)
+    y = seconds.log()
+    mean, std = x.mean(0), x.std(0).clamp_min(1e-8)
+    z = (x - mean) / std
+    gram = z.T @ z + DURATION_RIDGE * len(z) * torch.eye(z.shape[1], dtype=torch.float64)
+    w = torch.linalg.solve(gram, z.T @ (y - y.mean()))
+    fitted = z @ w + y.mean()
+    r2 = 1.0 - float(((y - fitted) ** 2).sum() / ((y - y.mean()) ** 2).sum().clamp_min(1e-12))
+    weights = w / std
+    return {"weights": weights.tolist(), "bias": float(y.mean() - (mean * weights).sum()), "train_r2": r2,
+            "train_rel_error": float(((fitted.exp() - seconds).abs() / seconds).mean()),
+            "how": "log seconds = codes . weights + bias, codes = class ++ content code from the encoders"}

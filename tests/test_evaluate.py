@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import shutil
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -104,12 +105,89 @@ def test_clip_measures():
         pytest.approx(4.0 / 3.0)
 
 
-def test_pairs_have_different_classes_and_sampling_is_seeded():
+def test_bone_rigidity_is_zero_for_a_moving_rigid_body_and_the_stretch_ratio_otherwise():
+    frames = 40
+    t = np.arange(frames) * 2 * np.pi / frames  # whole periods: mean sin = 0, mean sin^2 = 1/2
+    turn = np.stack([np.cos(t), np.sin(t), np.zeros(frames)], -1)
+    rigid = np.zeros((frames, 3, 3))
+    rigid[:, 1] = turn  # joint 1 circles joint 0 at distance 1, joint 2 sits 2 above joint 1
+    rigid[:, 2] = turn + [0, 0, 2.0]
+    rigid += np.linspace(0, 5, frames)[:, None, None]  # and the whole body walks away
+    bones = np.array([[0, 1], [1, 2]])
+    assert np.allclose(ev.bone_cv(rigid[None], bones), 0.0, atol=1e-12)
+    stretched = []
+    for amplitude in (0.1, 0.2):  # bone 1-2 has length 2 (1 + amplitude sin t): std / mean = amplitude / sqrt 2
+        clip = rigid.copy()
+        clip[:, 2, 2] = clip[:, 1, 2] + 2 * (1 + amplitude * np.sin(t))
+        stretched.append(clip)
+    cv = ev.bone_cv(np.stack(stretched), bones)
+    assert cv[0] == pytest.approx(0.0, abs=1e-12) and cv[1] == pytest.approx(0.15 / np.sqrt(2))
+    quality = ev.motion_quality(np.stack(stretched), bones)
+    assert quality["bone_cv_max"] == pytest.approx(0.15 / np.sqrt(2))
+    assert quality["bone_cv_mean"] == pytest.approx(0.075 / np.sqrt(2)) and quality["bones_rigid_frac"] == 0.5
+
+
+def test_acceleration_is_zero_for_constant_velocity_and_rises_with_noise():
+    t = np.linspace(0, 1, 60)
+    steady = np.zeros((1, 60, 2, 3))
+    steady[0, :, :, 0] = 3.0 * t[:, None]
+    assert ev.mean_acceleration(steady) == pytest.approx(0.0, abs=1e-12)
+    zigzag = np.zeros((1, 10, 1, 3))
+    zigzag[0, :, 0, 1] = 0.5 * (-1.0) ** np.arange(10)  # x[t+1] - 2 x[t] + x[t-1] = -+4 * 0.5
+    assert ev.mean_acceleration(zigzag) == pytest.approx(2.0)
+    smooth = np.zeros((4, 60, 2, 3))
+    smooth[..., 1] = np.sin(2 * np.pi * t)[None, :, None]
+    noisy = smooth + np.random.default_rng(4).normal(0, 0.01, smooth.shape)
+    clean = ev.mean_acceleration(smooth)
+    assert ev.mean_acceleration(noisy) > 2 * clean
+    quality = ev.motion_quality(noisy, np.array([[0, 1]]), real_accel=clean)
+    assert quality["accel_ratio"] == pytest.approx(ev.mean_acceleration(noisy) / clean)
+    assert ev.mean_acceleration(smooth[:, :2]) is None
+
+
+def test_durations_fall_back_to_the_content_clip_and_targets_to_the_style_class():
+    cache = synthetic_cache()
+    cache.fps = np.full(cache.n_clips, 10.0)
+    cache.n_frames = 11 + 10 * cache.content_labels + cache.class_labels  # 1 + content + 0.1 class seconds
+    idx = cache.indices("test")
+    of = {(int(cache.class_labels[i]), int(cache.content_labels[i])): int(i) for i in idx}
+    pairs = np.array([[of[0, 0], of[1, 2]], [of[2, 1], of[0, 0]]])
+    seconds = ev.clip_seconds(cache)
+    assert seconds[of[1, 2]] == pytest.approx(3.1) and seconds[of[2, 1]] == pytest.approx(2.2)
+    codes = np.zeros((2, 3))
+
+    class NoAnswer:
+        def predict_duration(self, class_codes, content_codes):
+            return None
+
+    class Predictor:
+        def predict_duration(self, class_codes, content_codes):
+            return np.array([4.0, 0.5])
+
+    for engine in (object(), NoAnswer()):  # no predictor, or one that does not answer: B's duration
+        out, source = ev.output_seconds(engine, codes, codes, seconds[pairs[:, 1]])
+        assert np.allclose(out, [3.1, 1.0]) and source == "content clip"
+    out, source = ev.output_seconds(Predictor(), codes, codes, seconds[pairs[:, 1]])
+    assert np.allclose(out, [4.0, 0.5]) and source == "predict_duration"
+    # target cells (0, 2) -> 3.0 s and (2, 0) -> 1.2 s; without cell (0, 2), every test clip of class 0: 1.5 s
+    targets = ev.duration_targets(pairs, cache, idx)
+    assert np.allclose(targets, [3.0, 1.2])
+    assert np.allclose(ev.duration_targets(pairs, cache, idx[idx != of[0, 2]]), [1.5, 1.2])
+    scores = ev.duration_scores(np.array([3.1, 1.0]), targets, cache.class_labels[pairs[:, 0]], cache.class_names)
+    assert scores["duration"] == {"tall": {"output_s": pytest.approx(3.1), "real_s": pytest.approx(3.0)},
+                                  "short": {"output_s": pytest.approx(1.0), "real_s": pytest.approx(1.2)}}
+    assert scores["duration_rel_error"] == pytest.approx((0.1 / 3.0 + 0.2 / 1.2) / 2)
+
+
+def test_pairs_differ_in_both_labels_and_sampling_is_seeded():
     cache = synthetic_cache()
     idx = cache.indices("test")
+    cls, con = cache.class_labels, cache.content_labels
     every = ev.make_pairs(cache, idx, None, 0)
-    assert len(every) == sum(1 for a in idx for b in idx if cache.class_labels[a] != cache.class_labels[b])
-    assert (cache.class_labels[every[:, 0]] != cache.class_labels[every[:, 1]]).all()
+    assert len(every) == sum(1 for a in idx for b in idx if cls[a] != cls[b] and con[a] != con[b]) > 0
+    assert (cls[every[:, 0]] != cls[every[:, 1]]).all() and (con[every[:, 0]] != con[every[:, 1]]).all()
+    one_action = replace(cache, content_labels=np.zeros_like(con))  # e.g. identities doing one task: class only
+    assert len(ev.make_pairs(one_action, idx, None, 0)) == sum(1 for a in idx for b in idx if cls[a] != cls[b])
     some = ev.make_pairs(cache, idx, 10, 7)
     assert len(some) == 10 and np.array_equal(some, ev.make_pairs(cache, idx, 10, 7))
     assert {tuple(p) for p in some} <= {tuple(p) for p in every}
@@ -225,7 +303,7 @@ def test_evaluate_writes_the_documented_report(tiny_run):
     report_dir = root / "report"
     runner = CliRunner()
     args = ["evaluate", str(root / "c.h5"), "--model", str(model), "--report", str(report_dir), "--pairs", "8",
-            "--compare", str(model), "--json", "-q"]
+            "--compare", str(model), "--compare", f"again={model}", "--json", "-q"]
     result = runner.invoke(cli, args, catch_exceptions=False)
     assert result.exit_code == 0, result.output
     report = json.loads(result.output)
@@ -235,13 +313,14 @@ def test_evaluate_writes_the_documented_report(tiny_run):
     assert set(report["disentanglement"]) >= {"class_ratio", "content_ratio", "leak_class_to_content",
                                               "leak_content_to_class", "chance_class", "chance_content"}
     assert set(report["classifiers"]) >= {"content_real_acc", "class_real_acc"}
-    assert set(report["transfer"]) == {"dlord", "copy_content", "copy_style", "compare"}
+    assert set(report["transfer"]) == {"dlord", "copy_content", "copy_style", "compare", "again"}
+    assert report["compare_models"] == {"compare": str(model), "again": str(model)}
     for scores in report["transfer"].values():
         assert set(scores) >= {"content_acc", "class_acc", "content_csdf", "class_csdf", "content_fid",
                                "class_fid", "diversity", "joint_acc"}
     assert report["pairs"] == 8 and report["seed"] == 0 and report["model"] == str(model)
     # the same model as --compare, on the same pairs and seeds: the same numbers
-    assert report["transfer"]["compare"] == report["transfer"]["dlord"]
+    assert report["transfer"]["compare"] == report["transfer"]["dlord"] == report["transfer"]["again"]
     assert report["transfer"]["dlord"]["diversity"] > 0 and report["transfer"]["copy_content"]["diversity"] == 0
     assert report["diversity_reference"]["cells"] == N_CLASS * N_CONTENT
     assert report["disentanglement"]["chance_class"] == pytest.approx(1 / N_CLASS)
@@ -249,6 +328,20 @@ def test_evaluate_writes_the_documented_report(tiny_run):
     for png in ("class_codes.png", "content_codes.png", "transfer.png", "gait.png"):  # rris: class = identity
         assert (report_dir / png).read_bytes()[:4] == b"\x89PNG"
     assert "| dlord |" in (report_dir / "report.md").read_text()
+    quality = report["quality"]
+    assert set(quality) == {"real", "dlord", "copy_content", "copy_style", "compare", "again"}
+    assert quality["compare"] == quality["dlord"] and quality["real"]["accel_ratio"] is None
+    for method, scores in quality.items():
+        keys = ["bone_cv_mean", "bone_cv_max", "bones_rigid_frac", "accel"] + \
+            ([] if method == "real" else ["accel_ratio", "duration_rel_error"])
+        assert all(np.isfinite(scores[k]) for k in keys), (method, scores)
+        if method != "real":
+            assert set(scores["duration"]) == set(report["class_names"])
+    # every synthetic clip lasts as long as the others: copying either clip gets the duration exactly
+    assert quality["copy_content"]["duration_rel_error"] == 0.0 == quality["copy_style"]["duration_rel_error"]
+    assert quality["copy_content"]["bones_rigid_frac"] == quality["copy_style"]["bones_rigid_frac"]
+    markdown = (report_dir / "report.md").read_text()
+    assert "## Motion quality" in markdown and "### Duration per style (seconds)" in markdown
     # a second run reuses the judges; the headline table goes to stdout without --json
     again = runner.invoke(cli, args[:-2] + ["-q"], catch_exceptions=False)
     assert again.exit_code == 0 and "| copy_style |" in again.output
@@ -256,7 +349,7 @@ def test_evaluate_writes_the_documented_report(tiny_run):
 
 
 def test_generation_is_stylizes_path(tiny_run):
-    from models.inference import Clip, stylize
+    from models.inference import Clip, body_parents, rigid, smooth, stylize
 
     root, model = tiny_run
     cache = load_cache(root / "c.h5")
@@ -267,7 +360,8 @@ def test_generation_is_stylizes_path(tiny_run):
     outputs, _ = ev.generate(mut, codes, pairs, 3, seed=11)
     for p, (a, b) in enumerate(pairs):
         clip = lambda i: Clip(None, mut.to_model(canon[i]), ev.clip_transform(cache, i), 1.0)
-        expected = stylize(mut.engine, [clip(a)], clip(b), samples=3, seed=11 + p)[0]
+        expected = smooth(stylize(mut.engine, [clip(a)], clip(b), samples=3, seed=11 + p)[0], mut.smooth)
+        expected = rigid(expected, body_parents(mut.engine))
         assert np.allclose(mut.to_model(outputs[p]), expected, atol=1e-5)
 
 
@@ -281,6 +375,12 @@ def test_bad_inputs_are_one_line_errors(tiny_run, tmp_path):
     result = runner.invoke(cli, ["evaluate", str(root / "c.h5"), "--model", str(model), "--split", "val"])
     assert result.exit_code == 1 and "no clips in the 'val' split" in result.output
     assert "Traceback" not in result.output
+    result = runner.invoke(cli, ["evaluate", str(root / "c.h5"), "--model", str(model), "--compare", f"a={model}",
+                                 "--compare", f"a={model}"])
+    assert result.exit_code == 1 and "the name 'a' is given twice" in result.output
+    result = runner.invoke(cli, ["evaluate", str(root / "c.h5"), "--model", str(model), "--report",
+                                 str(tmp_path / "r"), "--compare", f"copy_style={model}"])
+    assert result.exit_code == 1 and "'copy_style' is taken" in result.output
 
 
 XIA_NAMES = {"neutral_jump.bvh": "neutral_16_000.bvh", "proud_walk.bvh": "proud_01_000.bvh",

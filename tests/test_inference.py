@@ -140,6 +140,33 @@ def test_frames_and_fps_options(tmp_path):
     assert abs(motion.duration - content.duration) <= 1 / 30 + 1e-6
 
 
+def test_duration_follows_the_models_duration_model(tmp_path):
+    """A bundle with a duration model sets the output length (at the content clip's rate) unless told
+    --duration content or --frames; the built-in model has none and keeps the content clip's timing."""
+    import torch
+
+    payload = torch.load(DEFAULT_MODEL, map_location="cpu", weights_only=True)
+    meta = json.loads(payload["meta_json"])
+    dims = meta["model_cfg"]["class_dim"] + meta["model_cfg"]["content_dim"]
+    meta["duration"] = {"weights": [0.0] * dims, "bias": float(np.log(2.5))}  # every output lasts 2.5 s
+    payload["meta_json"] = json.dumps(meta)
+    model = tmp_path / "timed.dlord"
+    torch.save(payload, model)
+    content = formats.read(CONTENT)
+    lengths = {}
+    for mode in ("predicted", "content"):
+        out = tmp_path / f"{mode}.npz"
+        assert run("stylize", "--style", STYLE, "--content", CONTENT, "--model", model, "--duration", mode,
+                   "-o", out).exit_code == 0
+        lengths[mode] = formats.read(out)
+    assert lengths["predicted"].n_frames == round(2.5 * content.fps) + 1
+    assert lengths["predicted"].fps == pytest.approx(content.fps)
+    assert lengths["content"].n_frames == content.n_frames
+    assert run("stylize", "--style", STYLE, "--content", CONTENT, "--model", model, "--frames", 50,
+               "-o", tmp_path / "f.npz").exit_code == 0
+    assert formats.read(tmp_path / "f.npz").n_frames == 50
+
+
 def test_stdout_streams_csv():
     result = CliRunner().invoke(cli, ["stylize", "--style", str(STYLE), "--content", str(CONTENT), "-o", "-"])
     assert result.exit_code == 0

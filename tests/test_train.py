@@ -250,3 +250,70 @@ def test_help_does_not_import_torch():
     result = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
     assert result.returncode == 0, result.stderr
     assert "--resume" in result.stdout and "--preset" in result.stdout
+
+
+def test_trajectory_representation_inverts_exactly_and_is_standardized(bandai_cache):
+    """Root velocity + height and root-relative joints, standardized: decoding gives the positions back."""
+    from models.representation import MotionCoder, root_joint
+
+    cache = load_cache(bandai_cache)
+    x = to_channels(torch.as_tensor(np.asarray(cache.positions, np.float32)))
+    root = root_joint(cache.parents)
+    assert cache.joint_names[root] == "Hips"
+    coder = MotionCoder("trajectory", len(cache.joint_names), root)
+    coder.fit(x, x[:, 3 * root:3 * root + 2, 0].mean(0))
+    features = coder.encode(x)
+    assert torch.allclose(coder.decode(features), x, atol=1e-5)
+    assert features.mean((0, 2)).abs().max() < 1e-3 and (features.std((0, 2)) - 1).abs().max() < 1e-2
+    # the root's x channel is its frame-to-frame velocity: summing it gives the root's travel
+    raw_vx = features[:, 3 * root] * coder.std[3 * root] + coder.mean[3 * root]
+    travel = x[:, 3 * root, -1] - x[:, 3 * root, 0]
+    assert torch.allclose(raw_vx[:, 1:].sum(1), travel, atol=1e-5)
+
+
+def test_trajectory_model_learns_and_its_bundle_decodes_positions(bandai_cache, tmp_path):
+    cache = load_cache(bandai_cache)
+    bundle = load_bundle(train(cache, tmp_path / "traj", preset="quick", epochs={"1": 300, "2a": 20, "2b": 20},
+                               model_overrides={**SMALL, "representation": "trajectory"},
+                               train_overrides={**FAST, "per_element": True}, device="cpu"))
+    assert bundle.config.representation == "trajectory" and not bundle.model.generator.decoder.squash
+    out = bundle.decode(bundle.class_table[bundle.train_class_labels], bundle.content_table[bundle.train_content_labels],
+                        bundle.au_table).numpy()
+    scale_cm = float(cache.norm["scale"])  # Bandai units are cm
+    error_cm = np.linalg.norm(out - cache.positions, axis=-1).mean() * scale_cm
+    print(f"stage-1 reconstruction, trajectory representation: {error_cm:.2f} cm")
+    assert error_cm < 3.0
+
+
+def test_duration_model_follows_the_clips_durations(xia_cache, tmp_path):
+    """Two clips of two styles, one lasting 3x the other: the fitted log-duration regression gives each its own."""
+    from models.train import fit_duration
+
+    cache = load_cache(xia_cache)
+    trainer = fit(cache, tmp_path / "d", preset="quick", stages=["1", "2a"], epochs={"1": 100, "2a": 50},
+                  model_overrides=SMALL, train_overrides=FAST, device="cpu")
+    cache.n_frames = np.array([80, 240])
+    cache.fps = np.array([120.0, 120.0])
+    model = fit_duration(trainer, cache)
+    enc = trainer.model.encoders
+    with torch.no_grad():
+        x = enc.standardize(trainer.targets)
+        codes = torch.cat([enc.class_enc(x), enc.content_enc(x)], 1).numpy()
+    predicted = np.exp(codes @ np.array(model["weights"]) + model["bias"])
+    assert np.allclose(predicted, [79 / 120, 239 / 120], rtol=0.1), predicted
+    assert model["train_r2"] > 0.9
+
+
+def test_bundle_measures_the_smoothing_its_outputs_need(xia_run):
+    """The least sigma of the grid whose smoothed training reconstructions are within 1.2x real acceleration;
+    `--smooth auto` reads it back."""
+    from models.inference import Engine, smoothing_sigma
+    from models.train import SMOOTH_GRID, SMOOTH_TARGET
+
+    _, b, _ = xia_run
+    chosen = b.summary["smoothing"]
+    assert chosen["sigma"] in SMOOTH_GRID
+    assert chosen["accel_ratio"] <= SMOOTH_TARGET or chosen["sigma"] == SMOOTH_GRID[-1]
+    if chosen["sigma"] > 0:  # a smaller sigma would not have been enough
+        assert chosen["raw_accel_ratio"] > SMOOTH_TARGET
+    assert smoothing_sigma(Engine(b), "auto") == chosen["sigma"] and smoothing_sigma(Engine(b), 2) == 2.0
