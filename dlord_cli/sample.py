@@ -67,9 +67,11 @@ def command(class_, content, count, out_dir, ext, seed, smooth, skeleton, model,
                         "as an example file to take its body")
     body = body_of(engine, chosen, units) if chosen is not None else None
     ext = ext or ("bvh" if bundle.bvh_template or (motion is not None and motion.skeleton) else "csv")
+    seconds = engine.predict_duration(class_code[None], content_code[None])  # the style's tempo, when it knows
+    frames = max(2, int(round(float(seconds[0]) * transform.fps)) + 1) if seconds is not None else None
     written = []
     for k, normalized in enumerate(clips):
-        positions = engine.to_source(smoothed(normalized, smooth), transform, scale)
+        positions = engine.to_source(smoothed(normalized, smooth), transform, scale, frames)
         path = str(Path(out_dir) / f"{_slug(class_name)}_{_slug(content_name)}_{k:03d}.{ext}")
         info, _ = write_output(engine, positions, path, transform.fps, units, up, content=motion,
                                source=f"dlord sample: class {class_name}, content {content_name}, sample {k}",

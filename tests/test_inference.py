@@ -132,6 +132,23 @@ def test_position_outputs_keep_the_content_timing(tmp_path, ext):
     assert motion.n_joints == 21
 
 
+def test_position_outputs_hold_every_bone_at_one_length(tmp_path):
+    """--skeleton generated: each bone at its time-median length, so a position file is a rigid body."""
+    out = tmp_path / "o.npz"
+    assert run("stylize", "--style", STYLE, "--content", CONTENT, "-o", out).exit_code == 0
+    motion = formats.read(out)
+    child = np.nonzero(motion.parents >= 0)[0]
+    lengths = np.linalg.norm(motion.positions[:, child] - motion.positions[:, motion.parents[child]], axis=-1)
+    assert (lengths.std(0) / lengths.mean(0)).max() < 1e-4
+    engine = Engine.load()  # the generator alone wobbles: a real difference for the step to remove
+    style, content = engine.prepare(formats.read(STYLE)), engine.prepare(formats.read(CONTENT))
+    codes = engine.encode([style, content])
+    au = np.zeros((1, engine.bundle.config.au_dim), np.float32)
+    generated = engine.to_source(engine.decode(codes["class"][:1], codes["content"][1:], au)[0], content.transform)
+    raw_lengths = np.linalg.norm(generated[:, child] - generated[:, motion.parents[child]], axis=-1)
+    assert (raw_lengths.std(0) / raw_lengths.mean(0)).max() > 1e-3
+
+
 def test_frames_and_fps_options(tmp_path):
     out = tmp_path / "o.npz"
     assert run("stylize", "--style", STYLE, "--content", CONTENT, "-o", out, "--fps", "30").exit_code == 0
@@ -165,6 +182,10 @@ def test_duration_follows_the_models_duration_model(tmp_path):
     assert run("stylize", "--style", STYLE, "--content", CONTENT, "--model", model, "--frames", 50,
                "-o", tmp_path / "f.npz").exit_code == 0
     assert formats.read(tmp_path / "f.npz").n_frames == 50
+    assert run("sample", "--model", model, "--class", "old", "--content", "walk", "-n", 1, "-o", tmp_path / "s",
+               "--ext", "npz").exit_code == 0
+    sampled = formats.read(next((tmp_path / "s").glob("*.npz")))
+    assert sampled.n_frames == round(2.5 * sampled.fps) + 1
 
 
 def test_stdout_streams_csv():
