@@ -183,7 +183,7 @@ def test_duration_follows_the_models_duration_model(tmp_path):
                "-o", tmp_path / "f.npz").exit_code == 0
     assert formats.read(tmp_path / "f.npz").n_frames == 50
     assert run("sample", "--model", model, "--class", "old", "--content", "walk", "-n", 1, "-o", tmp_path / "s",
-               "--ext", "npz").exit_code == 0
+               "--format", "npz").exit_code == 0
     sampled = formats.read(next((tmp_path / "s").glob("*.npz")))
     assert sampled.n_frames == round(2.5 * sampled.fps) + 1
 
