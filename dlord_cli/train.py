@@ -91,7 +91,7 @@ class RichReporter:
                    "(root velocity + height and root-relative pose, standardized; reconstruction as a per-element "
                    "mean). Default: the preset's.")
 @click.option("--au-noise", type=click.FloatRange(min=0), default=None,
-              help="Sigma of the noise on AU codes in stage 1 (preset: 1).")
+              help="Sigma of the noise on AU codes in stage 1 (preset default: 0.5, paper / quick: 1).")
 @click.option("--au-l2", type=click.FloatRange(min=0), default=None, help="Lambda of the AU code L2 (preset: 1e-3).")
 @click.option("--freeze-generator", is_flag=True, default=None,
               help="Stage 2a trains the encoders only, against the stage-1 generator (the paper tunes both).")

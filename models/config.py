@@ -95,10 +95,12 @@ PRESETS: dict[str, tuple[ModelConfig, TrainConfig]] = {
 }
 
 # `default` — the best measured recipe (docs/RESULTS.md, Bandai-Namco dataset-2 ablations): `quick`'s widths and
-# learning rates, the trajectory representation with a per-element reconstruction, batch 16, epochs 150 / 80 / 300.
+# learning rates, the trajectory representation with a per-element reconstruction, AU noise sigma 0.5, batch 16,
+# epochs 150 / 80 / 300 (1748 s of epoch time for 977 clips on one CPU thread).
 PRESETS["default"] = (
     replace(PRESETS["quick"][0], representation="trajectory"),
-    replace(PRESETS["quick"][1], epochs={"1": 150, "2a": 80, "2b": 300}, batch_size=16, per_element=True),
+    replace(PRESETS["quick"][1], epochs={"1": 150, "2a": 80, "2b": 300}, batch_size=16, per_element=True,
+            au_noise_std=0.5),
 )
 
 STAGES = ("1", "2a", "2b")
