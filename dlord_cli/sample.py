@@ -67,8 +67,7 @@ def command(class_, content, count, out_dir, ext, seed, smooth, skeleton, model,
                         "as an example file to take its body")
     body = body_of(engine, chosen, units) if chosen is not None else None
     ext = ext or ("bvh" if bundle.bvh_template or (motion is not None and motion.skeleton) else "csv")
-    seconds = engine.predict_duration(class_code[None], content_code[None])  # the style's tempo, when it knows
-    frames = max(2, int(round(float(seconds[0]) * transform.fps)) + 1) if seconds is not None else None
+    frames = engine.predicted_frames(class_code, content_code, transform.fps)  # the style's tempo, when it knows
     written = []
     for k, normalized in enumerate(clips):
         positions = engine.to_source(smoothed(normalized, smooth), transform, scale, frames)

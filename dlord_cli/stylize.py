@@ -86,8 +86,7 @@ def _read_text(path: str) -> str:
 @click.option("-q", "--quiet", is_flag=True, help="No progress bar.")
 @user_errors
 def command(styles, content, output, model, samples, seed, au, weights, duration, frames, fps, smooth, skeleton,
-            fix_feet,
-            render_path, pairs, device, as_json, quiet):
+            fix_feet, render_path, pairs, device, as_json, quiet):
     """Take the class from --style and the content from --content and write the result.
 
     \b

@@ -35,6 +35,7 @@ from formats.errors import FormatError
 from formats.normalize import SCALINGS, ClipTransform, Normalizer, NormStats
 
 from .classifiers import ClassifierConfig, Judge, get_judges
+from .inference import Engine, body_parents, mean_acceleration, rigid, smooth, smoothing_sigma
 
 METHODS = ("dlord", "copy_content", "copy_style")  # then every --compare model, under its name
 DIVERSITY_PAIRS = 100   # pairs whose K samples are all decoded for the diversity measure
@@ -53,14 +54,12 @@ def canonical(positions: np.ndarray, norm: dict) -> np.ndarray:
 class ModelUnderTest:
     """A model bundle with the conversions between the cache's canonical clips and the model's input space."""
 
-    engine: object  # models.inference.Engine
+    engine: Engine
     path: Path
     smooth: float = 4.0  # sigma of the temporal smoothing `dlord stylize` applies (--smooth auto: the bundle's)
 
     @classmethod
     def load(cls, path, cache: Cache, smooth: float | None = None) -> "ModelUnderTest":
-        from .inference import Engine, smoothing_sigma
-
         engine = Engine.load(path)
         b = engine.bundle
         if list(b.joint_names) != list(cache.joint_names):
@@ -96,15 +95,11 @@ class ModelUnderTest:
     def decode(self, class_codes, content_codes, au_codes, batch: int = 64) -> np.ndarray:
         """Codes -> canonical clips as `dlord stylize` writes them: smoothed over time, bones at their time-median
         lengths (`--skeleton generated`)."""
-        from .inference import body_parents, rigid, smooth
-
         out = [self.engine.decode(class_codes[s:s + batch], content_codes[s:s + batch], au_codes[s:s + batch])
                for s in range(0, len(class_codes), batch)]
         clips = self.to_canonical(smooth(np.concatenate(out), self.smooth))
         parents = body_parents(self.engine)
-        if (np.asarray(parents) >= 0).any():
-            clips = np.stack([rigid(clip, parents) for clip in clips]) if len(clips) else clips
-        return clips
+        return np.stack([rigid(clip, parents) for clip in clips]) if len(clips) else clips
 
 
 # ------------------------------------------------------------------------------------------ measurements
@@ -216,14 +211,6 @@ def bone_cv(clips: np.ndarray, bones: np.ndarray) -> np.ndarray:
     bones = np.asarray(bones).reshape(-1, 2)
     lengths = np.linalg.norm(clips[:, :, bones[:, 1]] - clips[:, :, bones[:, 0]], axis=-1).astype(np.float64)
     return (lengths.std(axis=1) / np.maximum(lengths.mean(axis=1), 1e-12)).mean(axis=0)
-
-
-def mean_acceleration(clips: np.ndarray) -> float | None:
-    """Jitter: mean |x[t+1] - 2 x[t] + x[t-1]| (Euclidean, per joint) over frames, joints and clips [N, T, J, 3]."""
-    if len(clips) == 0 or clips.shape[1] < 3:
-        return None
-    clips = np.asarray(clips, np.float64)
-    return float(np.linalg.norm(clips[:, 2:] - 2 * clips[:, 1:-1] + clips[:, :-2], axis=-1).mean())
 
 
 def motion_quality(clips: np.ndarray, bones: np.ndarray, real_accel: float | None = None) -> dict:

@@ -150,6 +150,11 @@ class Engine:
         """[N] seconds an output of these codes should last (the bundle's duration model), or None without one."""
         return self.bundle.predict_seconds(class_codes, content_codes)
 
+    def predicted_frames(self, class_code: np.ndarray, content_code: np.ndarray, fps: float) -> int | None:
+        """Frames at `fps` of one output of these codes by the duration model, or None without one."""
+        seconds = self.predict_duration(class_code[None], content_code[None])
+        return max(2, int(round(float(seconds[0]) * fps)) + 1) if seconds is not None else None
+
     def decode(self, class_codes: np.ndarray, content_codes: np.ndarray, au_codes: np.ndarray) -> np.ndarray:
         """Codes [N, D] -> normalized clips [N, T, J, 3]."""
         with torch.no_grad():
@@ -232,10 +237,10 @@ def output_timing(engine: Engine, content: Clip, class_code: np.ndarray, content
     for these codes (when it has a duration model) at the content clip's rate (or `fps`); else the content clip's
     timing (`ClipTransform.timing`)."""
     if frames is None and duration == "predicted":
-        seconds = engine.predict_duration(class_code[None], content_code[None])
-        if seconds is not None:
-            rate = float(fps) if fps is not None else content.transform.fps
-            return max(2, int(round(float(seconds[0]) * rate)) + 1), rate
+        rate = float(fps) if fps is not None else content.transform.fps
+        predicted = engine.predicted_frames(class_code, content_code, rate)
+        if predicted is not None:
+            return predicted, rate
     return content.transform.timing(frames, fps)
 
 
@@ -247,6 +252,14 @@ def smoothing_sigma(engine: Engine, sigma: float | str = "auto") -> float:
     if sigma != "auto":
         return float(sigma)
     return float(engine.bundle.summary.get("smoothing", {}).get("sigma", DEFAULT_SMOOTH))
+
+
+def mean_acceleration(clips: np.ndarray) -> float | None:
+    """Jitter: mean |x[t+1] - 2 x[t] + x[t-1]| (Euclidean, per joint) over frames, joints and clips [N, T, J, 3]."""
+    if len(clips) == 0 or clips.shape[1] < 3:
+        return None
+    clips = np.asarray(clips, np.float64)
+    return float(np.linalg.norm(clips[:, 2:] - 2 * clips[:, 1:-1] + clips[:, :-2], axis=-1).mean())
 
 
 def smooth(normalized: np.ndarray, sigma: float = DEFAULT_SMOOTH) -> np.ndarray:
@@ -376,7 +389,7 @@ def with_bone_lengths(positions: np.ndarray, parents: np.ndarray, lengths: np.nd
 
 def rigid(positions: np.ndarray, parents: np.ndarray) -> np.ndarray:
     """[T, J, 3] with every bone held at its time-median length (directions and the root's path kept): the
-    generator's bones wobble by a few percent; a body's do not."""
+    generator's bones wobble by a few percent; a body's do not. Without bones (no parents) it is unchanged."""
     return with_bone_lengths(positions, parents, body_lengths(positions, parents))
 
 
@@ -472,7 +485,7 @@ def write_output(engine: Engine, positions: np.ndarray, path: str, fps: float, u
         parents = body_parents(engine)
         if body is not None and skeleton != "generated":
             positions = with_bone_lengths(positions, parents, body)
-        elif (np.asarray(parents) >= 0).any():
+        else:
             positions = rigid(positions, parents)
         motion = positions_motion(engine, positions, fps, units, up_axis, source)
     info["joints"] = motion.n_joints

@@ -22,7 +22,6 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
 import torch
 from torch import distributed as dist
 from torch.nn.parallel import DistributedDataParallel
@@ -526,10 +525,7 @@ def choose_smoothing(trainer: Trainer, clips: int = 256) -> dict:
     SMOOTH_TARGET of the real clips' mean acceleration. How much a generator jitters depends on the model (raw
     outputs 2x real for the trajectory representation, ~60x for the paper's positions), so the bundle says how
     much `stylize --smooth auto` filters."""
-    from .inference import smooth
-
-    def accel(x):
-        return float(np.linalg.norm(x[:, 2:] - 2 * x[:, 1:-1] + x[:, :-2], axis=-1).mean())
+    from .inference import mean_acceleration as accel, smooth
 
     model, d = trainer.model, trainer.data
     pick = torch.linspace(0, d.n_clips - 1, min(clips, d.n_clips)).long().to(trainer.device)
@@ -560,8 +556,8 @@ def fit_duration(trainer: Trainer, cache: Cache) -> dict:
     enc.eval()
     codes = []
     for start in range(0, trainer.data.n_clips, 256):
-        x = enc.standardize(trainer.targets[start:start + 256])
-        codes.append(torch.cat([enc.class_enc(x), enc.content_enc(x)], 1).double().cpu())
+        c, e, _ = enc(trainer.targets[start:start + 256])
+        codes.append(torch.cat([c, e], 1).double().cpu())
     enc.train()
     x = torch.cat(codes)
     index = trainer.data.clip_index
