@@ -33,7 +33,8 @@ def _names(text: str | None) -> list[str] | None:
 @click.option("--test-subjects", help="MHAD / RRIS: comma-separated test subjects (MHAD default s11,s12; RRIS "
                                      "default: a 150/30/20 split by subject), e.g. S04 to leave one body out.")
 @click.option("--test-trials", help="RRIS: comma-separated trials held out of EVERY subject, e.g. 07,08 (seen bodies, "
-                                    "unseen trials).")
+                                    "unseen trials); SUBJECT:TRIAL holds out one subject's trial only, e.g. "
+                                    "S01:01,S01:02,S02:03,S02:04 (each motion stays in training on other bodies).")
 @click.option("--test-takes", help="Bandai-Namco: comma-separated test takes, e.g. 003,004 (default: 80/20 per cell).")
 @click.option("--pattern", help="folder layout: file-name regex with (?P<class>..)(?P<content>..)[(?P<take>..)].")
 @click.option("--manifest", type=click.Path(exists=True, dir_okay=False),

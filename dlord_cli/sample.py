@@ -37,7 +37,7 @@ def command(class_, content, count, out_dir, ext, seed, smooth, skeleton, model,
       dlord sample --class old --content walk -n 4 -o samples/
       dlord sample --class examples/data/old_kick.bvh --content walk -n 2
     """
-    from models.inference import Engine, body_of, smooth as smoothed, smoothing_sigma, write_output
+    from models.inference import Engine, output_body, smooth as smoothed, smoothing_sigma, write_output
 
     engine = Engine.load(model, _device(device))
     smooth = smoothing_sigma(engine, smooth)
@@ -65,7 +65,7 @@ def command(class_, content, count, out_dir, ext, seed, smooth, skeleton, model,
     if skeleton != "generated" and chosen is None:
         raise UserError(f"--skeleton {skeleton}: give the --{'class' if skeleton == 'style' else 'content'} "
                         "as an example file to take its body")
-    body = body_of(engine, chosen, units) if chosen is not None else None
+    body = output_body(engine, skeleton, class_code, units, [class_clip] if class_clip else [], content_clip)
     ext = ext or ("bvh" if bundle.bvh_template or (motion is not None and motion.skeleton) else "csv")
     frames = engine.predicted_frames(class_code, content_code, transform.fps)  # the style's tempo, when it knows
     written = []

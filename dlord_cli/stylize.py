@@ -113,8 +113,8 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
 
     import formats
     from formats.errors import FormatError
-    from models.inference import (Engine, body_of, fix_feet as lock_feet, job_codes, output_timing,
-                                  smooth as smoothed, smoothing_sigma, stylize_batch, write_output)
+    from models.inference import (Engine, fix_feet as lock_feet, job_codes, output_body, output_timing,
+                                  shape_body, smooth as smoothed, smoothing_sigma, stylize_batch, write_output)
 
     engine = Engine.load(model, _device(device))
     smooth = smoothing_sigma(engine, smooth)
@@ -146,7 +146,8 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
             out_frames, out_fps = output_timing(engine, content_clip, codes["class"][j], codes["content"][j], frames,
                                                 fps, duration)
             motion = content_clip.motion
-            body = _body(engine, body_of, skeleton, style_clips, content_clip, weight_list)
+            body = output_body(engine, skeleton, codes["class"][j], motion.units, style_clips, content_clip,
+                               weight_list)
             for k, normalized in enumerate(outputs):
                 positions = engine.to_source(smoothed(normalized, smooth), content_clip.transform,
                                              content_clip.unit_scale, out_frames, out_fps)
@@ -154,7 +155,8 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
                 try:
                     feet = None
                     if fix_feet:
-                        positions, feet = lock_feet(engine, positions, out_fps, motion.units, motion.up_axis)
+                        positions, feet = lock_feet(engine, shape_body(engine, positions, body), out_fps,
+                                                    motion.units, motion.up_axis)
                     info, out_motion = write_output(
                         engine, positions, path, out_fps, motion.units, motion.up_axis, content=motion,
                         source=f"dlord stylize: style {', '.join(style_paths)}; content {content_path}",
@@ -189,21 +191,6 @@ def _render(path: str, styles, content, outputs, quiet: bool, streaming: bool) -
         render([*styles, content, *outputs], path, labels=labels, trail=None,
                on_frame=lambda done, total: bar.update(task, completed=done, total=total))
     click.echo(f"rendered {path}", err=streaming)  # keep a CSV stream on stdout clean
-
-
-def _body(engine, body_of, skeleton, style_clips, content_clip, weights):
-    """Bone lengths [J] for position outputs (in the content clip's units): the content's, or the style clips'
-    (weighted like their class codes), or None for the generated ones."""
-    import numpy as np
-
-    units = content_clip.motion.units
-    if skeleton == "content":
-        return body_of(engine, content_clip, units)
-    if skeleton == "style":
-        w = np.asarray(weights if weights else [1.0] * len(style_clips), float)
-        bodies = np.stack([body_of(engine, c, units) for c in style_clips])
-        return (w[:, None] * bodies).sum(0) / w.sum()
-    return None
 
 
 def _weights(text: str, n: int) -> list[float]:

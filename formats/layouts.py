@@ -257,8 +257,11 @@ class RrisLayout(Layout):
     Split: by default whole subjects in proportion 150 / 30 / 20 (train / val / test, the paper's RRIS split),
     seeded. `test_subjects` (e.g. ("S04",)) puts those subjects in test and every other one in train (leave
     subjects out: an unseen body); `test_trials` (e.g. ("07", "08")) puts those trials of EVERY subject in test
-    and the rest in train (seen bodies, unseen repetitions). Both may be given: a test subject is test whole.
-    Trials compare as numbers when they are digits ("7" = "07"); subjects compare without case.
+    and the rest in train (seen bodies, unseen repetitions). An entry "SUBJECT:TRIAL" (e.g. "S01:01") holds out
+    that trial of that subject only: rotating the held-out trials over the subjects keeps every trial in training
+    on the other bodies, so a test clip is a known motion on a known body that was never seen together (the
+    retargeting test). Both options may be given: a test subject is test whole. Trials compare as numbers when
+    they are digits ("7" = "07"); subjects compare without case.
     """
 
     name = "rris"
@@ -270,7 +273,13 @@ class RrisLayout(Layout):
                  test_trials: Iterable[str] | None = None):
         self.fractions = fractions or {"train": 150, "val": 30, "test": 20}
         self.test_subjects = {str(s).lower() for s in test_subjects} if test_subjects else set()
-        self.test_trials = {self._trial_id(t) for t in test_trials} if test_trials else set()
+        self.test_trials, self.test_cells = set(), set()
+        for entry in test_trials or ():
+            subject, _, trial = str(entry).rpartition(":")
+            if subject:
+                self.test_cells.add((subject.strip().lower(), self._trial_id(trial)))
+            else:
+                self.test_trials.add(self._trial_id(trial))
 
     @staticmethod
     def _trial_id(trial: str | int) -> str:
@@ -287,13 +296,19 @@ class RrisLayout(Layout):
             return "file is not inside a <subject> folder (RRIS layout: <root>/<subject>/<task>_<trial>)"
         subject = path.parent.name
         split = None
-        if self.test_subjects or self.test_trials:
-            held_out = subject.lower() in self.test_subjects or self._trial_id(m["trial"]) in self.test_trials
+        if self._held_out_given:
+            trial = self._trial_id(m["trial"])
+            held_out = (subject.lower() in self.test_subjects or trial in self.test_trials
+                        or (subject.lower(), trial) in self.test_cells)
             split = "test" if held_out else "train"
         return ClipLabels(cls=subject, content=m["task"], take=m["trial"], group=subject, split=split)
 
+    @property
+    def _held_out_given(self) -> bool:
+        return bool(self.test_subjects or self.test_trials or self.test_cells)
+
     def split(self, labels, seed=0):
-        if self.test_subjects or self.test_trials:
+        if self._held_out_given:
             return [lab.split for lab in labels]
         return group_split(labels, seed, self.fractions)
 

@@ -42,7 +42,7 @@ def _jsonable(value):
 
 def save_bundle(path, model: DLordModel, model_cfg: ModelConfig, cache: Cache, data: TrainingData, *,
                 mode: str, train_cfg: TrainConfig, summary: dict, half: bool = False,
-                duration: dict | None = None) -> Path:
+                duration: dict | None = None, body: dict | None = None) -> Path:
     """Write the bundle atomically; returns its path."""
     path = Path(path)
     train_sources = [cache.sources[i] for i in data.clip_index] if cache.sources else []
@@ -61,6 +61,7 @@ def save_bundle(path, model: DLordModel, model_cfg: ModelConfig, cache: Cache, d
         "train_n_frames": np.asarray(cache.n_frames)[data.clip_index].tolist(),
         "train_fps": np.asarray(cache.fps)[data.clip_index].tolist(),
         "summary": summary, "dtype": "float16" if half else "float32", "duration": duration,
+        "body": body,
     }
     tensors = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
     if half:
@@ -104,6 +105,17 @@ class Bundle:
     train_content_labels: np.ndarray
     summary: dict
     duration: dict | None = None  # the log-duration regression of `models.train.fit_duration`; None: none fitted
+    body: dict | None = None  # the bone-length read-out of `models.train.fit_body`; None: none fitted
+
+    def predict_body(self, class_codes) -> np.ndarray | None:
+        """[N, J] bone lengths (joint to its parent in `body["hierarchy"]`, 0 for roots; units `body["units"]`)
+        the class codes stand for, or None when the bundle has no body read-out (bundles before it)."""
+        if not self.body:
+            return None
+        x = np.asarray(class_codes, np.float64)
+        log_lengths = x @ np.asarray(self.body["weights"], np.float64) + np.asarray(self.body["bias"], np.float64)
+        lengths = np.maximum(np.exp(log_lengths) - float(self.body["floor"]), 0.0)
+        return np.where(np.asarray(self.body["hierarchy"]) >= 0, lengths, 0.0)
 
     def predict_seconds(self, class_codes, content_codes) -> np.ndarray | None:
         """[N] output durations in seconds from class and content codes, or None when the bundle has no duration
@@ -248,5 +260,5 @@ def load_bundle(path) -> Bundle:
         train_n_frames=np.asarray(meta.get("train_n_frames", []), np.int64),
         train_fps=np.asarray(meta.get("train_fps", []), np.float64),
         train_class_labels=class_labels.numpy(), train_content_labels=content_labels.numpy(),
-        summary=meta["summary"], duration=meta.get("duration"),
+        summary=meta["summary"], duration=meta.get("duration"), body=meta.get("body"),
     )

@@ -10,9 +10,10 @@ undo the per-clip root offset, yaw, length and frame rate too (`Normalizer.inver
 Generation is `dlord stylize`'s path minus reading files: clips are encoded with the stage-2 encoders
 (`Bundle.encode`, per clip, so batching does not change a code), the class code comes from style clip A, the content
 code from content clip B, K AU codes from `Engine.au_codes("sample", K, seed_p)`, `Engine.decode` makes the clips and
-they are smoothed over time and their bones held at time-median lengths, as `dlord stylize` writes them
-(`--smooth`, default 4; `--skeleton generated`). Output k of pair p therefore equals
-`rigid(smooth(stylize(engine, [A], B, samples=K, seed=seed_p)[k]))` with seed_p = seed + p.
+they are smoothed over time and their bones held at the lengths the class code stands for (the body read-out;
+older bundles: the generated bones' time-median lengths), as `dlord stylize` writes them (`--smooth auto`,
+`--skeleton generated`). Output k of pair p therefore equals
+`shape_body(smooth(stylize(engine, [A], B, samples=K, seed=seed_p)[k]), body(A))` with seed_p = seed + p.
 
 Disentanglement uses the encoder codes: centroid tables put the evaluated split's codes against the TRAIN split's
 per-label centroids (so a label with one test clip still has a meaningful own-centroid distance); leakage probes
@@ -35,7 +36,7 @@ from formats.errors import FormatError
 from formats.normalize import SCALINGS, ClipTransform, Normalizer, NormStats
 
 from .classifiers import ClassifierConfig, Judge, get_judges
-from .inference import Engine, body_parents, mean_acceleration, rigid, smooth, smoothing_sigma
+from .inference import Engine, mean_acceleration, shape_body, smooth, smoothing_sigma
 
 METHODS = ("dlord", "copy_content", "copy_style")  # then every --compare model, under its name
 DIVERSITY_PAIRS = 100   # pairs whose K samples are all decoded for the diversity measure
@@ -92,14 +93,17 @@ class ModelUnderTest:
                 parts[key].append(value.cpu().numpy())
         return {k: np.concatenate(v) for k, v in parts.items()}
 
-    def decode(self, class_codes, content_codes, au_codes, batch: int = 64) -> np.ndarray:
-        """Codes -> canonical clips as `dlord stylize` writes them: smoothed over time, bones at their time-median
-        lengths (`--skeleton generated`)."""
+    def decode(self, class_codes, content_codes, au_codes, batch: int = 64, body_read_out: bool = True) -> np.ndarray:
+        """Codes -> canonical clips as `dlord stylize` writes them (`--skeleton generated`): smoothed over time,
+        bones at the lengths the class code stands for (the body read-out; older bundles: the generated bones'
+        time-median lengths, also with `body_read_out` False)."""
         out = [self.engine.decode(class_codes[s:s + batch], content_codes[s:s + batch], au_codes[s:s + batch])
                for s in range(0, len(class_codes), batch)]
         clips = self.to_canonical(smooth(np.concatenate(out), self.smooth))
-        parents = body_parents(self.engine)
-        return np.stack([rigid(clip, parents) for clip in clips]) if len(clips) else clips
+        bodies = self.bundle.predict_body(class_codes) if body_read_out else None  # the cache's units
+        if bodies is None:
+            return np.stack([shape_body(self.engine, clip, None) for clip in clips]) if len(clips) else clips
+        return np.stack([shape_body(self.engine, clip, body) for clip, body in zip(clips, bodies)])
 
 
 # ------------------------------------------------------------------------------------------ measurements
@@ -477,24 +481,45 @@ def evaluate(cache_path, model_path, report_dir, *, split: str = "test", pairs: 
 
     figures = ["class_codes.png", "content_codes.png", "transfer.png"]
     eval_plots.plot_transfer(transfer, report["classifiers"], report_dir / "transfer.png")
-    if cache.layout in IDENTITY_LAYOUTS and len(pair_list):
-        gait = gait_example(cache, pair_list, canon, outputs)
+    if cache.layout in IDENTITY_LAYOUTS:  # bone lengths and stride of the class body (models/retarget.py)
+        log("retargeting")
+        report["retargeting"], gait = retargeting(cache, split, canon, model, codes, compared, compare_codes,
+                                                  judges, pairs, seed)
         if gait is not None:
             eval_plots.plot_gait(*gait, report_dir / "gait.png")
             figures.append("gait.png")
-    if cache.layout in IDENTITY_LAYOUTS:  # bone lengths and stride of the class body (models/retarget.py)
-        from .retarget import retarget_pairs, retarget_scores
-
-        log("retargeting")
-        body_pairs = retarget_pairs(cache.class_labels, cache.split, style_split=split, limit=pairs, seed=seed)
-        report["retargeting"] = retarget_scores(
-            generate(model, codes, body_pairs, 1, seed)[0], body_pairs, canon, cache.class_labels,
-            cache.content_labels, cache.bones, takes=cache.takes,
-            predict_content=lambda clips: judges["content"].run(clips)[0])
     report["figures"] = figures
     report["seconds"] = round(time.time() - started, 1)
     write_report(report, tables, report_dir)
     return report
+
+
+def retargeting(cache: Cache, split: str, canon: np.ndarray, model: ModelUnderTest, codes: dict, compared: dict,
+                compare_codes: dict, judges: dict[str, Judge], pairs: int | None, seed: int) -> tuple[dict, tuple]:
+    """Bone lengths and stride of the class body (models/retarget.py) on pairs whose reference is held out, and
+    the left-foot figure of one of them. Retargeting keeps B's own performance, so the outputs take B's AU code
+    (`stylize --au content`); the sampled-AU row shows what a fresh variation costs."""
+    from .retarget import reference_clips, retarget_pairs, retarget_scores
+
+    body_pairs = retarget_pairs(cache.class_labels, cache.content_labels, cache.split, takes=cache.takes,
+                                style_split=split, limit=pairs, seed=seed)
+    a, b = body_pairs[:, 0], body_pairs[:, 1]
+    outputs = {"dlord, AU of B": model.decode(codes["class"][a], codes["content"][b], codes["au"][b])}
+    if model.bundle.mode != "lord":  # LORD has no AU code
+        outputs["dlord, AU sampled"] = generate(model, codes, body_pairs, 1, seed)[0]
+    if model.bundle.body:  # what the generator's own bones give, without the body read-out
+        outputs["dlord, AU of B, generator's bones"] = model.decode(codes["class"][a], codes["content"][b],
+                                                                    codes["au"][b], body_read_out=False)
+    for name, other in compared.items():
+        other_codes = compare_codes[name]
+        outputs[f"{name}, AU of B"] = other.decode(other_codes["class"][a], other_codes["content"][b],
+                                                   other_codes["au"][b])
+    held_out = cache.indices(split)
+    scores = retarget_scores(outputs, body_pairs, canon, cache.class_labels, cache.content_labels, cache.bones,
+                             takes=cache.takes, pool=held_out,
+                             predict_content=lambda clips: judges["content"].run(clips)[0])
+    refs = reference_clips(body_pairs, cache.class_labels, cache.content_labels, cache.takes, pool=held_out)
+    return scores, gait_example(cache, body_pairs, refs, canon, outputs["dlord, AU of B"])
 
 
 def reconstruction(cache: Cache, idx: np.ndarray, canon: np.ndarray, model: ModelUnderTest, codes: dict) -> dict:
@@ -548,24 +573,22 @@ def disentanglement(cache: Cache, idx: np.ndarray, train_idx: np.ndarray, codes:
     return result, {"class": class_table.tolist(), "content": content_table.tolist()}
 
 
-def gait_example(cache: Cache, pairs: np.ndarray, canon: np.ndarray, outputs: np.ndarray):
-    """(foot name, {label: trajectory [T, 3]}) for the first pair whose style subject has a real clip of the
-    content; the first pair when none has."""
+def gait_example(cache: Cache, pairs: np.ndarray, refs: np.ndarray, canon: np.ndarray, outputs: np.ndarray):
+    """(foot name, {label: left-foot trajectory [T, 3]}, units) of paper Fig. 10 for the first walking pair with
+    a reference clip (refs: `models.retarget.reference_clips`), else the first pair with one; None without a
+    left foot or pairs."""
     foot = next((cache.joint_names.index(n) for n in LEFT_FOOT if n in cache.joint_names), None)
-    if foot is None:
+    if foot is None or not len(pairs):
         return None
-    chosen, target = 0, None
-    for p, (a, b) in enumerate(pairs):
-        match = [i for i in range(cache.n_clips) if cache.class_labels[i] == cache.class_labels[a]
-                 and cache.content_labels[i] == cache.content_labels[b]]
-        if match:
-            chosen, target = p, match[0]
-            break
+    walking = [p for p, (_, b) in enumerate(pairs) if "walk" in cache.content_names[cache.content_labels[b]].lower()]
+    with_ref = [p for p in range(len(pairs)) if refs[p] >= 0]
+    chosen = next((p for p in walking if refs[p] >= 0), with_ref[0] if with_ref else 0)
     a, b = pairs[chosen]
-    name = lambda i: f"{cache.class_names[cache.class_labels[i]]} / {cache.content_names[cache.content_labels[i]]}"
+    name = lambda i: " ".join(filter(None, (cache.class_names[cache.class_labels[i]], "/",
+                                            cache.content_names[cache.content_labels[i]], cache.takes[i])))
     tracks = {f"content source ({name(b)})": canon[b, :, foot], "output": outputs[chosen, :, foot]}
-    if target is not None:
-        tracks[f"real target ({name(target)})"] = canon[target, :, foot]
+    if refs[chosen] >= 0:
+        tracks[f"real target ({name(refs[chosen])})"] = canon[refs[chosen], :, foot]
     return cache.joint_names[foot], tracks, cache.units
 
 

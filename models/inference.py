@@ -393,6 +393,13 @@ def rigid(positions: np.ndarray, parents: np.ndarray) -> np.ndarray:
     return with_bone_lengths(positions, parents, body_lengths(positions, parents))
 
 
+def shape_body(engine: Engine, positions: np.ndarray, body: np.ndarray | None) -> np.ndarray:
+    """Positions [T, J, 3] with the bone lengths `body` [J] (`output_body`), or without one rigid at the
+    generated bones' time-median lengths."""
+    parents = body_parents(engine)
+    return with_bone_lengths(positions, parents, body) if body is not None else rigid(positions, parents)
+
+
 def body_parents(engine: Engine) -> np.ndarray:
     """The model's joint hierarchy for bone lengths: its file hierarchy, or for markers without one (C3D) the
     CMU joint table / the cache's bone tree (models.retarget.body_hierarchy), so --skeleton style|content also
@@ -401,6 +408,26 @@ def body_parents(engine: Engine) -> np.ndarray:
 
     b = engine.bundle
     return body_hierarchy(b.joint_names, b.parents, b.bones)
+
+
+def output_body(engine: Engine, skeleton: str, class_code: np.ndarray, units: str, style_clips: list[Clip] = (),
+                content_clip: Clip | None = None, weights: list[float] | None = None) -> np.ndarray | None:
+    """The bone lengths [J] (in `units`) an output is written with. skeleton "generated": the body the class code
+    stands for (the bundle's body read-out, `Bundle.predict_body`; None for bundles without one, which keep the
+    generated bones' time-median lengths); "content": the content clip's; "style": the style clips' (weighted
+    like their class codes)."""
+    if skeleton == "content":
+        return body_of(engine, content_clip, units)
+    if skeleton == "style":
+        w = np.asarray(weights if weights else [1.0] * len(style_clips), float)
+        bodies = np.stack([body_of(engine, c, units) for c in style_clips])
+        return (w[:, None] * bodies).sum(0) / w.sum()
+    lengths = engine.bundle.predict_body(np.asarray(class_code)[None])
+    if lengths is None:
+        return None
+    norm = engine.bundle.norm
+    src, dst = metres_per_unit(engine.bundle.body["units"], norm), metres_per_unit(units, norm)
+    return lengths[0] * (src / dst) if src and dst and units != engine.bundle.body["units"] else lengths[0]
 
 
 def body_of(engine: Engine, clip: Clip, units: str) -> np.ndarray:
@@ -460,9 +487,10 @@ def write_output(engine: Engine, positions: np.ndarray, path: str, fps: float, u
                  style: Motion | None = None, body: np.ndarray | None = None) -> tuple[dict, Motion]:
     """Write generated positions (in `units` / `up_axis`) to `path` by extension; '-' streams CSV to stdout.
 
-    skeleton: which bone lengths the file carries: "generated" (the generated motion's own, each bone at its
-    time-median length), "style" (the style clip's body) or "content" (the content clip's); for BVH see
-    `bvh_motion`, for position formats `body` gives the chosen body's bone lengths [J].
+    skeleton: which bone lengths the file carries: "generated" (the body the class code stands for, `body`
+    from `output_body`, or without one each generated bone at its time-median length), "style" (the style
+    clip's body) or "content" (the content clip's); for BVH see `bvh_motion`, for position formats `body` gives
+    the chosen body's bone lengths [J].
     Returns what was written (path, frames, fps, and for BVH the IK fit error) and the written Motion."""
     import formats
 
@@ -471,6 +499,8 @@ def write_output(engine: Engine, positions: np.ndarray, path: str, fps: float, u
         raise FormatError(path, f"cannot write '.{ext}' (choose from {', '.join('.' + e for e in WRITABLE)})")
     info = {"path": path, "frames": int(len(positions)), "fps": float(fps), "skeleton": skeleton}
     if ext == "bvh":
+        if skeleton == "generated" and body is not None:  # IK onto the targets: their bones make the skeleton
+            positions = shape_body(engine, positions, body)
         motion = bvh_motion(engine, positions, fps, content, skeleton, style)
         motion.source = source
         info["ik_error_mean"] = float(motion.meta["ik_error"]["mean"])
@@ -482,12 +512,7 @@ def write_output(engine: Engine, positions: np.ndarray, path: str, fps: float, u
             info["ik_error_mean_cm"] = info["ik_error_mean"] * mpu * 100
             info["ik_error_max_cm"] = info["ik_error_max"] * mpu * 100
     else:
-        parents = body_parents(engine)
-        if body is not None and skeleton != "generated":
-            positions = with_bone_lengths(positions, parents, body)
-        else:
-            positions = rigid(positions, parents)
-        motion = positions_motion(engine, positions, fps, units, up_axis, source)
+        motion = positions_motion(engine, shape_body(engine, positions, body), fps, units, up_axis, source)
     info["joints"] = motion.n_joints
     formats.write(motion, path, format="csv" if path == "-" else None)
     return info, motion

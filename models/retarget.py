@@ -86,32 +86,37 @@ def standing_height(clips: np.ndarray) -> np.ndarray:
 
 def reference_clips(pairs: np.ndarray, class_labels, content_labels, takes: Sequence[str] | None = None,
                     pool: np.ndarray | None = None) -> np.ndarray:
-    """For each (style clip a, content clip b): the index of the real clip of a's class doing b's content (b's
-    take when one exists, else the first), or -1 when the class body has no clip of that content. `pool`
-    restricts the candidates (default: every clip)."""
+    """For each (style clip a, content clip b): the index of the real clip of a's class doing b's content, or -1
+    when the class body has no clip of that content. It is the clip of b's take when one exists; else the first
+    clip of the cell in `pool` (default: every clip)."""
     class_labels, content_labels = np.asarray(class_labels), np.asarray(content_labels)
-    candidates = np.arange(len(class_labels)) if pool is None else np.asarray(pool)
+    first, same_take = {}, {}
+    for i in (np.arange(len(class_labels)) if pool is None else np.asarray(pool))[::-1]:  # the first one wins
+        first[(int(class_labels[i]), int(content_labels[i]))] = int(i)
+    if takes is not None:
+        for i in range(len(class_labels) - 1, -1, -1):
+            same_take[(int(class_labels[i]), int(content_labels[i]), str(takes[i]))] = i
     refs = np.full(len(pairs), -1, np.int64)
-    for p, (a, b) in enumerate(np.asarray(pairs, np.int64)):
-        match = candidates[(class_labels[candidates] == class_labels[a])
-                           & (content_labels[candidates] == content_labels[b])]
-        if len(match):
-            same_take = [i for i in match if takes is not None and takes[i] == takes[b]]
-            refs[p] = same_take[0] if same_take else match[0]
+    for p, (a, b) in enumerate(np.asarray(pairs, np.int64).reshape(-1, 2)):
+        cell = (int(class_labels[a]), int(content_labels[b]))
+        take = same_take.get(cell + (str(takes[b]),)) if takes is not None else None
+        refs[p] = take if take is not None else first.get(cell, -1)
     return refs
 
 
-def retarget_pairs(class_labels, split: Sequence[str], *, style_split: str = "test", limit: int | None = None,
-                   seed: int = 0) -> np.ndarray:
-    """(style clip a, content clip b) pairs [P, 2] across bodies: a from `style_split`; b from the same split in
-    another class, or, when that split holds one class only (a left-out body), from every clip of the other
-    classes. `limit` draws that many pairs (seeded)."""
-    class_labels = np.asarray(class_labels)
-    split = np.asarray(split)
+def retarget_pairs(class_labels, content_labels, split: Sequence[str], *, takes: Sequence[str] | None = None,
+                   style_split: str = "test", limit: int | None = None, seed: int = 0) -> np.ndarray:
+    """(style clip a, content clip b) pairs [P, 2] across bodies whose reference, the real clip of a's body doing
+    b's content and take (`reference_clips`), is in `style_split` too: the model never saw that body perform
+    that motion. a is from `style_split`; b is any clip of another class, in any split (for a left-out body, or
+    trials held out per body, the content clip is usually a training clip of its own body). `limit` draws that
+    many pairs (seeded)."""
+    class_labels, split = np.asarray(class_labels), np.asarray(split)
     styles = np.nonzero(split == style_split)[0]
-    same_split = styles if len(set(class_labels[styles])) > 1 else np.arange(len(class_labels))
-    pairs = np.array([(a, b) for a in styles for b in same_split if class_labels[a] != class_labels[b]],
-                     np.int64).reshape(-1, 2)
+    candidates = np.array([(a, b) for a in styles for b in range(len(class_labels))
+                           if class_labels[a] != class_labels[b]], np.int64).reshape(-1, 2)
+    refs = reference_clips(candidates, class_labels, content_labels, takes, pool=styles)
+    pairs = candidates[(refs >= 0) & np.isin(refs, styles)]
     if limit is not None and len(pairs) > limit:
         pairs = pairs[np.sort(np.random.default_rng(seed).choice(len(pairs), limit, replace=False))]
     return pairs
@@ -130,12 +135,13 @@ def transfer_slope(outputs: np.ndarray, targets: np.ndarray, sources: np.ndarray
     return float((want * got).sum() / denominator) if denominator > 0 else None
 
 
-def retarget_scores(outputs: np.ndarray, pairs: np.ndarray, clips: np.ndarray, class_labels, content_labels,
-                    bones: np.ndarray, *, takes: Sequence[str] | None = None, root: int = 0,
+def retarget_scores(outputs: dict[str, np.ndarray], pairs: np.ndarray, clips: np.ndarray, class_labels,
+                    content_labels, bones: np.ndarray, *, takes: Sequence[str] | None = None, root: int = 0,
                     min_travel: float = 0.25, predict_content: Callable[[np.ndarray], np.ndarray] | None = None,
                     pool: np.ndarray | None = None) -> dict:
-    """Retargeting numbers for outputs [P, T, J, 3] of pairs [P, 2] (style clip a, content clip b) of `clips`,
-    and the same numbers for copy-content (the content clip B itself as the output).
+    """Retargeting numbers for each method's outputs (name -> [P, T, J, 3]) of pairs [P, 2] (style clip a,
+    content clip b) of `clips`, and the same numbers for copy-content (the content clip B itself as the output);
+    `result["methods"]` lists them in that order. The reference is `reference_clips(..., pool)`.
 
     `predict_content` (clips -> content label ids) gives content accuracy of outputs, of copy-content and of the
     real reference clips. Pairs whose class body has no real clip of the content are left out (counted)."""
@@ -149,7 +155,9 @@ def retarget_scores(outputs: np.ndarray, pairs: np.ndarray, clips: np.ndarray, c
     if not have.any():
         return result
     ref = clips[refs[have]]
-    candidates = {"output": np.asarray(outputs)[have], "copy_content": clips[pairs[have, 1]]}
+    candidates = {**{name: np.asarray(out)[have] for name, out in outputs.items()},
+                  "copy_content": clips[pairs[have, 1]]}
+    result["methods"] = list(candidates)
     ref_travel = root_travel(ref, root)
     moving = ref_travel >= min_travel * standing_height(ref)
     result["stride_pairs"] = int(moving.sum())
@@ -184,10 +192,11 @@ def report_lines(scores: dict, units: str = "") -> list[str]:
 
     lines = ["## Retargeting (class = body)", "",
              f"{scores['pairs']} (style body A, content clip B) pairs across bodies, {scores['pairs_with_reference']} "
-             f"with a real clip of A doing B's task (the reference: same trial when there is one); stride on the "
+             f"with a real clip of A doing B's task (the reference: same trial when there is one, held out of "
+             f"training); stride on the "
              f"{scores.get('stride_pairs', 0)} pairs whose reference root travels at least "
              f"{scores['min_travel_of_height']:g} x its standing height.", ""]
-    if "output" not in scores:
+    if "methods" not in scores:
         return lines + ["No pair has a reference clip.", ""]
     def num(value):
         return "-" if value is None else f"{value:.3f}"
@@ -195,7 +204,7 @@ def report_lines(scores: dict, units: str = "") -> list[str]:
     header = ["method", "bone-length error", "max", "body transfer", "stride error", "stride ratio out/ref",
               "stride transfer", "content acc"]
     rows = []
-    for name in ("output", "copy_content"):
+    for name in scores["methods"]:
         s = scores[name]
         rows.append([name, pct(s["bone_length_error"]), pct(s["bone_length_error_max"]), num(s["body_transfer"]),
                      pct(s["stride_error"]), num(s["stride_ratio"]), num(s["stride_transfer"]),

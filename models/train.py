@@ -22,6 +22,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import torch
 from torch import distributed as dist
 from torch.nn.parallel import DistributedDataParallel
@@ -507,11 +508,12 @@ def train(cache: Cache, run_dir, *, half: bool = False, **options) -> Path | Non
                "seconds": state.seconds, "final": {r["stage"]: r for r in state.log}, "preset": state.preset,
                "seed": state.seed, "world_size": trainer.world}
     duration = fit_duration(trainer, cache) if "2a" in state.completed and not trainer.lord else None
+    body = fit_body(trainer, cache) if "2a" in state.completed else None
     if "2a" in state.completed:
         summary["smoothing"] = choose_smoothing(trainer)
     bundle = Path(run_dir) / BUNDLE
     save_bundle(bundle, trainer.model, state.model_cfg, cache, trainer.data, mode=state.mode,
-                train_cfg=state.train_cfg, summary=summary, half=half, duration=duration)
+                train_cfg=state.train_cfg, summary=summary, half=half, duration=duration, body=body)
     return bundle
 
 
@@ -543,34 +545,76 @@ def choose_smoothing(trainer: Trainer, clips: int = 256) -> dict:
 
 
 DURATION_RIDGE = 1.0  # ridge penalty per training clip, on standardized codes
+BODY_RIDGE = 1e-3     # the body read-out: bodies are few and sharply apart in the class space, so barely shrunk
+
+
+def ridge(x: torch.Tensor, y: torch.Tensor, penalty: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Ridge regression of y [N, K] (or [N]) on x [N, D] with `penalty` per sample on standardized x: (weights
+    [D, K], bias [K], fitted [N, K]) in x's own units."""
+    mean, std = x.mean(0), x.std(0).clamp_min(1e-8)
+    z = (x - mean) / std
+    gram = z.T @ z + penalty * len(z) * torch.eye(z.shape[1], dtype=x.dtype)
+    w = torch.linalg.solve(gram, z.T @ (y - y.mean(0)))
+    weights = w / (std[:, None] if w.ndim == 2 else std)
+    bias = y.mean(0) - mean @ weights
+    return weights, bias, x @ weights + bias
 
 
 @torch.no_grad()
+def encoder_codes(trainer: Trainer) -> tuple[torch.Tensor, torch.Tensor]:
+    """The encoders' class and content codes of every training clip (float64, CPU), as `Bundle.encode` makes
+    them: the class code from the class input (the clip, or its T-pose for `--class-input tpose`)."""
+    enc = trainer.model.encoders
+    enc.eval()
+    classes, contents = [], []
+    for start in range(0, trainer.data.n_clips, 256):
+        rows = slice(start, start + 256)
+        contents.append(enc(trainer.targets[rows])[1])
+        classes.append(enc.class_enc(enc.standardize(trainer.class_inputs[rows])))
+    enc.train()
+    return torch.cat(classes).double().cpu(), torch.cat(contents).double().cpu()
+
+
 def fit_duration(trainer: Trainer, cache: Cache) -> dict:
     """Log-duration (seconds) as a ridge regression on the encoders' class ++ content codes of the training clips.
 
     Resampling to T frames throws duration away, and elderly clips last 2-3x as long as active ones (DESIGN.md
     §10), so the output's length is predicted from the codes that choose its style and action. Linear in log time
     means style and action scale the duration by factors that multiply."""
-    enc = trainer.model.encoders
-    enc.eval()
-    codes = []
-    for start in range(0, trainer.data.n_clips, 256):
-        c, e, _ = enc(trainer.targets[start:start + 256])
-        codes.append(torch.cat([c, e], 1).double().cpu())
-    enc.train()
-    x = torch.cat(codes)
+    x = torch.cat(encoder_codes(trainer), 1)
     index = trainer.data.clip_index
     seconds = (torch.as_tensor(cache.n_frames[index], dtype=torch.float64) - 1).clamp_min(1) / \
         torch.as_tensor(cache.fps[index], dtype=torch.float64)
     y = seconds.log()
-    mean, std = x.mean(0), x.std(0).clamp_min(1e-8)
-    z = (x - mean) / std
-    gram = z.T @ z + DURATION_RIDGE * len(z) * torch.eye(z.shape[1], dtype=torch.float64)
-    w = torch.linalg.solve(gram, z.T @ (y - y.mean()))
-    fitted = z @ w + y.mean()
+    weights, bias, fitted = ridge(x, y, DURATION_RIDGE)
     r2 = 1.0 - float(((y - fitted) ** 2).sum() / ((y - y.mean()) ** 2).sum().clamp_min(1e-12))
-    weights = w / std
-    return {"weights": weights.tolist(), "bias": float(y.mean() - (mean * weights).sum()), "train_r2": r2,
+    return {"weights": weights.tolist(), "bias": float(bias), "train_r2": r2,
             "train_rel_error": float(((fitted.exp() - seconds).abs() / seconds).mean()),
             "how": "log seconds = codes . weights + bias, codes = class ++ content code from the encoders"}
+
+
+def fit_body(trainer: Trainer, cache: Cache) -> dict:
+    """The body a class code stands for: each bone's log length (time-median, canonical units) as a ridge
+    regression on the encoders' class code of the training clips.
+
+    When the class is a person (retargeting) the body is the class's, whatever the action; the generator's own
+    bones miss it by a few percent and vary with the content, so outputs are held at this read-out instead
+    (`--skeleton generated`). `floor` keeps coincident markers (zero-length links) finite in log space."""
+    from formats.normalize import SCALINGS, NormStats
+
+    from .inference import body_lengths
+    from .retarget import body_hierarchy
+
+    hierarchy = body_hierarchy(cache.joint_names, cache.parents, cache.bones)
+    stats = NormStats.from_dict(cache.norm)
+    clips = SCALINGS[stats.method].invert(cache.positions[trainer.data.clip_index], stats)
+    lengths = torch.as_tensor(np.stack([body_lengths(clip, hierarchy) for clip in clips]), dtype=torch.float64)
+    floor = 1e-3 * float(lengths[:, hierarchy >= 0].median())
+    y = (lengths + floor).log()
+    weights, bias, fitted = ridge(encoder_codes(trainer)[0], y, BODY_RIDGE)
+    fitted_lengths = (fitted.exp() - floor).clamp_min(0)
+    has_bone = torch.as_tensor(hierarchy >= 0) & (lengths.median(0).values > 10 * floor)
+    rel = ((fitted_lengths - lengths).abs() / lengths.clamp_min(floor))[:, has_bone]
+    return {"weights": weights.tolist(), "bias": bias.tolist(), "floor": floor, "hierarchy": hierarchy.tolist(),
+            "units": cache.units, "train_rel_error": float(rel.mean()),
+            "how": "log(length + floor) per joint (to its parent in `hierarchy`) = class code . weights + bias"}

@@ -325,6 +325,10 @@ def test_evaluate_writes_the_documented_report(tiny_run):
     assert report["diversity_reference"]["cells"] == N_CLASS * N_CONTENT
     assert report["disentanglement"]["chance_class"] == pytest.approx(1 / N_CLASS)
     assert 0.0 <= report["disentanglement"]["class_encoder_acc"] <= 1.0
+    body = report["retargeting"]  # rris: class = identity; compared models get a row each
+    assert body["methods"] == ["dlord, AU of B", "dlord, AU sampled", "dlord, AU of B, generator's bones",
+                               "compare, AU of B", "again, AU of B", "copy_content"]
+    assert body["compare, AU of B"] == body["dlord, AU of B"] != body["dlord, AU sampled"]
     for png in ("class_codes.png", "content_codes.png", "transfer.png", "gait.png"):  # rris: class = identity
         assert (report_dir / png).read_bytes()[:4] == b"\x89PNG"
     assert "| dlord |" in (report_dir / "report.md").read_text()
@@ -349,7 +353,7 @@ def test_evaluate_writes_the_documented_report(tiny_run):
 
 
 def test_generation_is_stylizes_path(tiny_run):
-    from models.inference import Clip, body_parents, rigid, smooth, stylize
+    from models.inference import Clip, output_body, shape_body, smooth, stylize
 
     root, model = tiny_run
     cache = load_cache(root / "c.h5")
@@ -360,9 +364,12 @@ def test_generation_is_stylizes_path(tiny_run):
     outputs, _ = ev.generate(mut, codes, pairs, 3, seed=11)
     for p, (a, b) in enumerate(pairs):
         clip = lambda i: Clip(None, mut.to_model(canon[i]), ev.clip_transform(cache, i), 1.0)
-        expected = smooth(stylize(mut.engine, [clip(a)], clip(b), samples=3, seed=11 + p)[0], mut.smooth)
-        expected = rigid(expected, body_parents(mut.engine))
-        assert np.allclose(mut.to_model(outputs[p]), expected, atol=1e-5)
+        expected = mut.to_canonical(smooth(stylize(mut.engine, [clip(a)], clip(b), samples=3, seed=11 + p)[0],
+                                           mut.smooth))
+        body = output_body(mut.engine, "generated", codes["class"][a], cache.units)  # the body read-out
+        assert body is not None and body.shape == (len(cache.joint_names),)
+        expected = shape_body(mut.engine, expected, body)
+        assert np.allclose(mut.to_model(outputs[p]), mut.to_model(expected), atol=1e-5)
 
 
 def test_bad_inputs_are_one_line_errors(tiny_run, tmp_path):

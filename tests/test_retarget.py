@@ -62,6 +62,10 @@ def test_rris_test_trials_and_test_subjects_fix_the_split(tmp_path):
     assert by_subject.split(labels) == ["train"] * 6 + ["test"] * 3
     both = RrisLayout(test_subjects=["S03"], test_trials=["01"])
     assert both.split([both.labels(f, tmp_path) for f in files]) == ["test", "train", "train"] * 2 + ["test"] * 3
+    rotated = RrisLayout(test_trials=["s01:07", "S02:8", "S03:01"])  # SUBJECT:TRIAL holds out one body's trial
+    assert rotated.split([rotated.labels(f, tmp_path) for f in files]) == ["train", "test", "train",
+                                                                            "train", "train", "test",
+                                                                            "test", "train", "train"]
     default = RrisLayout()  # unchanged: whole subjects 150 / 30 / 20
     assert set(default.split([default.labels(f, tmp_path) for f in files])) <= {"train", "val", "test"}
 
@@ -107,28 +111,39 @@ def test_retarget_scores_perfect_output_and_copy_content():
     pairs = np.array([[2, 0], [3, 1]])  # body 1 takes body 0's clips
     assert reference_clips(pairs, cls, content, takes).tolist() == [2, 3]
     truth = clips[[2, 3]]
-    scores = retarget_scores(truth, pairs, clips, cls, content, bones, takes=takes,
+    scores = retarget_scores({"output": truth}, pairs, clips, cls, content, bones, takes=takes,
                              predict_content=lambda x: np.array([0, 1])[: len(x)])
+    assert scores["methods"] == ["output", "copy_content"]
     assert scores["output"]["bone_length_error"] < 1e-9 and scores["output"]["stride_error"] < 1e-9
     assert scores["copy_content"]["bone_length_error"] == pytest.approx(1 / 6, rel=0.02)  # |1 - 1.2| / 1.2
     assert scores["copy_content"]["stride_ratio"] == pytest.approx(1 / 1.2, rel=0.02)
     assert scores["output"]["content_acc"] == 1.0 and scores["stride_pairs"] == 2
     assert scores["output"]["body_transfer"] == pytest.approx(1.0) == scores["output"]["stride_transfer"]
     assert scores["copy_content"]["body_transfer"] == 0.0 == scores["copy_content"]["stride_transfer"]
-    half_way = retarget_scores((truth + clips[[0, 1]]) / 2, pairs, clips, cls, content, bones, takes=takes)
+    half_way = retarget_scores({"output": (truth + clips[[0, 1]]) / 2}, pairs, clips, cls, content, bones, takes=takes)
     assert half_way["output"]["body_transfer"] == pytest.approx(np.log(1.1) / np.log(1.2), abs=1e-3)  # 1.1 x B
     table = "\n".join(report_lines(scores))
     assert "| output | 0.0 % |" in table and "| copy_content | 16.7 % |" in table
 
 
-def test_retarget_pairs_cross_bodies_and_use_every_clip_for_a_left_out_body():
+def test_retarget_pairs_only_where_the_body_never_performed_the_motion_in_training():
     cls = np.array([0, 0, 1, 1, 2, 2])
-    seen = retarget_pairs(cls, ["train", "test"] * 3)
+    content = np.zeros(6, np.int64)
+    takes = ["01", "02"] * 3
+    # trials 02 held out of every body: content clips are other bodies' trial 02 (their reference is held out)
+    seen = retarget_pairs(cls, content, ["train", "test"] * 3, takes=takes)
     assert len(seen) == 6 and all(cls[a] != cls[b] for a, b in seen)
     assert set(seen.ravel()) == {1, 3, 5}
-    left_out = retarget_pairs(cls, ["train"] * 4 + ["test"] * 2)
+    # a left-out body: every clip of the other bodies is a content clip
+    left_out = retarget_pairs(cls, content, ["train"] * 4 + ["test"] * 2, takes=takes)
     assert set(left_out[:, 0]) == {4, 5} and set(left_out[:, 1]) == {0, 1, 2, 3}
-    assert len(retarget_pairs(cls, ["train"] * 4 + ["test"] * 2, limit=3)) == 3
+    assert len(retarget_pairs(cls, content, ["train"] * 4 + ["test"] * 2, takes=takes, limit=3)) == 3
+    # trials rotated over bodies (body 0 holds out 01, body 1 holds out 02, body 2 none): a content clip is a
+    # training clip of another body whose take the style body has held out
+    rotated = retarget_pairs(cls, content, ["test", "train", "train", "test", "train", "train"], takes=takes)
+    assert sorted(map(tuple, rotated.tolist())) == [(0, 2), (0, 4), (3, 1), (3, 5)]
+    refs = reference_clips(rotated, cls, content, takes)
+    assert all(takes[r] == takes[b] and cls[r] == cls[a] for r, (a, b) in zip(refs, rotated))
 
 
 # ---------------------------------------------------------------------------------------------- T-pose
@@ -170,20 +185,26 @@ def test_lord_with_tpose_class_input_codes_a_body_not_a_motion(tiny_rris):
     assert np.allclose(codes, direct.numpy(), atol=1e-5)
 
 
-def test_skeleton_style_and_content_reshape_marker_outputs(tiny_rris, tmp_path):
+def test_skeleton_choice_reshapes_marker_outputs(tiny_rris, tmp_path):
+    """style / content: that clip's body exactly; generated: the body the style clip's class code stands for
+    (the bundle's body read-out), here S02's, although the content is S03's punch."""
     from formats.preprocess import derive_bones
+    from models.bundle import load_bundle
 
     style, content = tiny_rris / "src" / "S02" / "walk_01.c3d", tiny_rris / "src" / "S03" / "punch_01.c3d"
     body = {p: bone_lengths(formats.read(p).positions, derive_bones([formats.read(style).positions]))[0]
             for p in (style, content)}
     bones = derive_bones([formats.read(style).positions])
     keep = body[style] > 1
-    for choice, wanted in (("style", style), ("content", content)):
+    assert load_bundle(tiny_rris / "run" / "model.dlord").body["train_rel_error"] < 0.01
+    for choice, wanted, tolerance in (("style", style, 1e-3), ("content", content, 1e-3),
+                                      ("generated", style, 0.02)):
         out = tmp_path / f"{choice}.c3d"
         run("stylize", "--model", tiny_rris / "run" / "model.dlord", "--style", style, "--content", content,
             "-o", out, "--skeleton", choice)
         got = bone_lengths(formats.read(out).positions, bones)[0]
-        assert np.abs(got[keep] / body[wanted][keep] - 1).max() < 1e-3, choice
+        assert np.abs(got[keep] / body[wanted][keep] - 1).max() < tolerance, choice
+    assert np.abs(body[content][keep] / body[style][keep] - 1).max() > 0.05  # the two bodies differ
 
 
 def test_evaluate_has_a_retargeting_section_for_identity_layouts(tiny_rris):
@@ -194,5 +215,12 @@ def test_evaluate_has_a_retargeting_section_for_identity_layouts(tiny_rris):
     assert section["pairs"] == 6 == section["cross_body_pairs"] == section["pairs_with_reference"]
     copy = section["copy_content"]
     assert 0.05 < copy["bone_length_error"] < 0.3  # S01-S03 bodies differ by 8-18 % per region
-    assert set(section["output"]) >= {"bone_length_error", "stride_error", "stride_ratio", "content_acc"}
-    assert "## Retargeting (class = body)" in (report_dir / "report.md").read_text()
+    # a LORD model: no sampled-AU row; the generator's own bones next to the body read-out
+    assert section["methods"] == ["dlord, AU of B", "dlord, AU of B, generator's bones", "copy_content"]
+    assert (section["dlord, AU of B"]["bone_length_error"]
+            < section["dlord, AU of B, generator's bones"]["bone_length_error"])
+    for method in section["methods"]:
+        assert set(section[method]) >= {"bone_length_error", "stride_error", "stride_ratio", "content_acc"}
+    text = (report_dir / "report.md").read_text()
+    assert "## Retargeting (class = body)" in text and "| dlord, AU of B |" in text
+    assert (report_dir / "gait.png").stat().st_size > 0
