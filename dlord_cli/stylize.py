@@ -155,8 +155,8 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
                 try:
                     feet = None
                     if fix_feet:
-                        positions, feet = lock_feet(engine, shape_body(engine, positions, body), out_fps,
-                                                    motion.units, motion.up_axis)
+                        shaped = shape_body(engine, positions, body, motion.up_axis)
+                        positions, feet = lock_feet(engine, shaped, out_fps, motion.units, motion.up_axis)
                     info, out_motion = write_output(
                         engine, positions, path, out_fps, motion.units, motion.up_axis, content=motion,
                         source=f"dlord stylize: style {', '.join(style_paths)}; content {content_path}",

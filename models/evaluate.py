@@ -36,7 +36,7 @@ from formats.errors import FormatError
 from formats.normalize import SCALINGS, ClipTransform, Normalizer, NormStats
 
 from .classifiers import ClassifierConfig, Judge, get_judges
-from .inference import Engine, mean_acceleration, shape_body, smooth, smoothing_sigma
+from .inference import Engine, body_lengths, body_parents, mean_acceleration, shape_body, smooth, smoothing_sigma
 
 METHODS = ("dlord", "copy_content", "copy_style")  # then every --compare model, under its name
 DIVERSITY_PAIRS = 100   # pairs whose K samples are all decoded for the diversity measure
@@ -503,18 +503,24 @@ def retargeting(cache: Cache, split: str, canon: np.ndarray, model: ModelUnderTe
 
     body_pairs = retarget_pairs(cache.class_labels, cache.content_labels, cache.split, takes=cache.takes,
                                 style_split=split, limit=pairs, seed=seed)
+    held_out = cache.indices(split)
+    if not len(body_pairs):
+        return retarget_scores({}, body_pairs, canon, cache.class_labels, cache.content_labels, cache.bones,
+                               takes=cache.takes, pool=held_out), None
     a, b = body_pairs[:, 0], body_pairs[:, 1]
     outputs = {"dlord, AU of B": model.decode(codes["class"][a], codes["content"][b], codes["au"][b])}
     if model.bundle.mode != "lord":  # LORD has no AU code
         outputs["dlord, AU sampled"] = generate(model, codes, body_pairs, 1, seed)[0]
+    own_bones = model.decode(codes["class"][a], codes["content"][b], codes["au"][b], body_read_out=False)
     if model.bundle.body:  # what the generator's own bones give, without the body read-out
-        outputs["dlord, AU of B, generator's bones"] = model.decode(codes["class"][a], codes["content"][b],
-                                                                    codes["au"][b], body_read_out=False)
+        outputs["dlord, AU of B, generator's bones"] = own_bones
+    parents = body_parents(model.engine)  # `stylize --skeleton style`: the style clip's measured body
+    outputs["dlord, AU of B, --skeleton style"] = np.stack(
+        [shape_body(model.engine, clip, body_lengths(canon[i], parents)) for clip, i in zip(own_bones, a)])
     for name, other in compared.items():
         other_codes = compare_codes[name]
         outputs[f"{name}, AU of B"] = other.decode(other_codes["class"][a], other_codes["content"][b],
                                                    other_codes["au"][b])
-    held_out = cache.indices(split)
     scores = retarget_scores(outputs, body_pairs, canon, cache.class_labels, cache.content_labels, cache.bones,
                              takes=cache.takes, pool=held_out,
                              predict_content=lambda clips: judges["content"].run(clips)[0])

@@ -20,6 +20,7 @@ from formats.normalize import ClipTransform, Normalizer, NormStats, resample
 from formats.skeleton import skeleton_from_pose
 
 from .bundle import Bundle, load_bundle
+from .representation import root_joint
 
 DEFAULT_MODEL = Path(__file__).resolve().parent / "default" / "xia_quick.dlord"
 AU_MODES = ("sample", "content", "zero")
@@ -393,11 +394,40 @@ def rigid(positions: np.ndarray, parents: np.ndarray) -> np.ndarray:
     return with_bone_lengths(positions, parents, body_lengths(positions, parents))
 
 
-def shape_body(engine: Engine, positions: np.ndarray, body: np.ndarray | None) -> np.ndarray:
-    """Positions [T, J, 3] with the bone lengths `body` [J] (`output_body`), or without one rigid at the
-    generated bones' time-median lengths."""
+def shape_body(engine: Engine, positions: np.ndarray, body: np.ndarray | None, up_axis: str = "z") -> np.ndarray:
+    """Positions [T, J, 3] on the body `body` [J] (`output_body`), or without one rigid at the generated bones'
+    time-median lengths. A body with longer or shorter legs than the generated one also moves its root that much
+    farther (steps follow leg length, the retargeting rule), so the feet do not slide."""
     parents = body_parents(engine)
-    return with_bone_lengths(positions, parents, body) if body is not None else rigid(positions, parents)
+    if body is None:
+        return rigid(positions, parents)
+    ratio = leg_ratio(body_lengths(positions, parents), body, parents, foot_indices(engine.bundle.joint_names))
+    floor = float(positions[..., "xyz".index(up_axis.lower())].min())
+    return scale_root_path(with_bone_lengths(positions, parents, body), ratio, parents, floor, up_axis)
+
+
+def leg_ratio(old: np.ndarray, new: np.ndarray, parents: np.ndarray, feet: list[int]) -> float:
+    """Leg length (thigh + shin, both legs) of body `new` over body `old` ([J] bone lengths); without ankles
+    with a knee and hip above them, the median ratio over all bones."""
+    parents = np.asarray(parents)
+    legs = [(f, parents[f]) for f in feet if parents[f] >= 0 and parents[parents[f]] >= 0]
+    if legs:
+        return float(sum(new[f] + new[k] for f, k in legs) / max(sum(old[f] + old[k] for f, k in legs), 1e-12))
+    bones = (parents >= 0) & (old > 0)
+    return float(np.median(new[bones] / old[bones])) if bones.any() else 1.0
+
+
+def scale_root_path(positions: np.ndarray, ratio: float, parents: np.ndarray, floor: float,
+                    up_axis: str = "z") -> np.ndarray:
+    """The whole body moved so that its root travels `ratio` x as far from its first-frame position over the
+    ground and stands `ratio` x as high above `floor` (the up coordinate the feet of the motion stood on)."""
+    if abs(ratio - 1.0) < 1e-9:
+        return positions
+    up = "xyz".index(up_axis.lower())
+    root = positions[:, root_joint(parents)].astype(np.float64)
+    target = root[:1] + (root - root[:1]) * ratio
+    target[:, up] = floor + (root[:, up] - floor) * ratio
+    return (positions + (target - root)[:, None]).astype(np.float32)
 
 
 def body_parents(engine: Engine) -> np.ndarray:
@@ -499,8 +529,8 @@ def write_output(engine: Engine, positions: np.ndarray, path: str, fps: float, u
         raise FormatError(path, f"cannot write '.{ext}' (choose from {', '.join('.' + e for e in WRITABLE)})")
     info = {"path": path, "frames": int(len(positions)), "fps": float(fps), "skeleton": skeleton}
     if ext == "bvh":
-        if skeleton == "generated" and body is not None:  # IK onto the targets: their bones make the skeleton
-            positions = shape_body(engine, positions, body)
+        if body is not None:  # IK onto targets on the chosen body (the skeleton of "generated" is their bones)
+            positions = shape_body(engine, positions, body, up_axis)
         motion = bvh_motion(engine, positions, fps, content, skeleton, style)
         motion.source = source
         info["ik_error_mean"] = float(motion.meta["ik_error"]["mean"])
@@ -512,7 +542,7 @@ def write_output(engine: Engine, positions: np.ndarray, path: str, fps: float, u
             info["ik_error_mean_cm"] = info["ik_error_mean"] * mpu * 100
             info["ik_error_max_cm"] = info["ik_error_max"] * mpu * 100
     else:
-        motion = positions_motion(engine, shape_body(engine, positions, body), fps, units, up_axis, source)
+        motion = positions_motion(engine, shape_body(engine, positions, body, up_axis), fps, units, up_axis, source)
     info["joints"] = motion.n_joints
     formats.write(motion, path, format="csv" if path == "-" else None)
     return info, motion

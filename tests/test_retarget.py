@@ -15,7 +15,8 @@ from dlord_cli.main import cli
 from formats.layouts import RrisLayout
 from formats.normalize import Normalizer
 from models.retarget import (CMU31_PARENTS, body_hierarchy, bone_length_error, bone_lengths, reference_clips,
-                             report_lines, rest_pose, retarget_pairs, retarget_scores, root_travel, tpose_clips)
+                             report_lines, rest_pose, retarget_pairs, retarget_scores, root_travel, standing_height,
+                             tpose_clips)
 
 RRIS = Path("synthetic_rris")
 
@@ -96,6 +97,22 @@ def test_bone_error_and_stride_measure_the_bodies(shared_data):
     assert np.allclose(np.sort(lengths[0][lengths[1] > 1] / lengths[1][lengths[1] > 1])[[0, -1]], [1.08, 1.18],
                        atol=0.005)
     assert root_travel(tall) / root_travel(base) == pytest.approx(1.18, rel=0.01)  # stride follows the legs
+
+
+def test_a_motion_put_on_a_longer_legged_body_travels_as_far_as_that_body_does(shared_data):
+    """S01's walk on S02's bones (legs 1.18x) with the root path scaled by the leg ratio is S02's real walk."""
+    from models.inference import body_lengths, foot_indices, leg_ratio, scale_root_path, with_bone_lengths
+
+    base, names = canonical(shared_data, "S01", "walk_04")
+    tall, _ = canonical(shared_data, "S02", "walk_04")
+    hierarchy = body_hierarchy(names, np.array([]), np.zeros((0, 2)))
+    ratio = leg_ratio(body_lengths(base, hierarchy), body_lengths(tall, hierarchy), hierarchy, foot_indices(names))
+    assert ratio == pytest.approx(1.18, rel=1e-4)
+    reshaped = with_bone_lengths(base, hierarchy, body_lengths(tall, hierarchy))
+    assert root_travel(reshaped) / root_travel(tall) == pytest.approx(1 / 1.18, rel=1e-3)  # bones alone: too short
+    moved = scale_root_path(reshaped, ratio, hierarchy, floor=float(base[..., 2].min()))
+    moved -= moved[:1, :1]  # canonical clips start with the root at the origin
+    assert np.abs(moved - tall).max() < 1e-3 * standing_height(tall)[0]
 
 
 def test_retarget_scores_perfect_output_and_copy_content():
@@ -216,9 +233,11 @@ def test_evaluate_has_a_retargeting_section_for_identity_layouts(tiny_rris):
     copy = section["copy_content"]
     assert 0.05 < copy["bone_length_error"] < 0.3  # S01-S03 bodies differ by 8-18 % per region
     # a LORD model: no sampled-AU row; the generator's own bones next to the body read-out
-    assert section["methods"] == ["dlord, AU of B", "dlord, AU of B, generator's bones", "copy_content"]
+    assert section["methods"] == ["dlord, AU of B", "dlord, AU of B, generator's bones",
+                                  "dlord, AU of B, --skeleton style", "copy_content"]
     assert (section["dlord, AU of B"]["bone_length_error"]
             < section["dlord, AU of B, generator's bones"]["bone_length_error"])
+    assert section["dlord, AU of B, --skeleton style"]["bone_length_error"] < 1e-3  # A's clip is A's body
     for method in section["methods"]:
         assert set(section[method]) >= {"bone_length_error", "stride_error", "stride_ratio", "content_acc"}
     text = (report_dir / "report.md").read_text()
