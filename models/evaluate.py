@@ -37,6 +37,7 @@ from formats.normalize import SCALINGS, ClipTransform, Normalizer, NormStats
 
 from .classifiers import ClassifierConfig, Judge, get_judges
 from .inference import Engine, body_lengths, body_parents, mean_acceleration, shape_body, smooth, smoothing_sigma
+from .representation import root_joint
 
 METHODS = ("dlord", "copy_content", "copy_style")  # then every --compare model, under its name
 DIVERSITY_PAIRS = 100   # pairs whose K samples are all decoded for the diversity measure
@@ -103,7 +104,15 @@ class ModelUnderTest:
         bodies = self.bundle.predict_body(class_codes) if body_read_out else None  # the cache's units
         if bodies is None:
             return np.stack([shape_body(self.engine, clip, None) for clip in clips]) if len(clips) else clips
-        return np.stack([shape_body(self.engine, clip, body) for clip, body in zip(clips, bodies)])
+        return np.stack([self.on_body(clip, body) for clip, body in zip(clips, bodies)])
+
+    def on_body(self, clip: np.ndarray, body: np.ndarray) -> np.ndarray:
+        """A canonical clip put on `body` as `stylize` writes it, still starting where the generated clip does
+        (canonical clips start with the root at the origin; the leg-ratio lift of the root is a matter of the
+        floor under a written file)."""
+        shaped = shape_body(self.engine, clip, body)
+        root = root_joint(body_parents(self.engine))
+        return shaped - (shaped[:1, root] - clip[:1, root])
 
 
 # ------------------------------------------------------------------------------------------ measurements
@@ -516,7 +525,7 @@ def retargeting(cache: Cache, split: str, canon: np.ndarray, model: ModelUnderTe
         outputs["dlord, AU of B, generator's bones"] = own_bones
     parents = body_parents(model.engine)  # `stylize --skeleton style`: the style clip's measured body
     outputs["dlord, AU of B, --skeleton style"] = np.stack(
-        [shape_body(model.engine, clip, body_lengths(canon[i], parents)) for clip, i in zip(own_bones, a)])
+        [model.on_body(clip, body_lengths(canon[i], parents)) for clip, i in zip(own_bones, a)])
     for name, other in compared.items():
         other_codes = compare_codes[name]
         outputs[f"{name}, AU of B"] = other.decode(other_codes["class"][a], other_codes["content"][b],
