@@ -369,8 +369,9 @@ def test_generation_is_stylizes_path(tiny_run):
                                            mut.smooth))
         body = output_body(mut.engine, "generated", codes["class"][a], cache.units)  # the body read-out
         assert body is not None and body.shape == (len(cache.joint_names),)
-        expected = shape_body(mut.engine, expected, body)
-        assert np.allclose(mut.to_model(outputs[p]), mut.to_model(expected), atol=1e-5)
+        shaped = shape_body(mut.engine, expected, body)
+        shaped -= shaped[:1, 0] - expected[:1, 0]  # canonical clips keep the generated frame-0 root (joint 0 here)
+        assert np.allclose(mut.to_model(outputs[p]), mut.to_model(shaped), atol=1e-5)
 
 
 def test_bad_inputs_are_one_line_errors(tiny_run, tmp_path):
