@@ -22,8 +22,9 @@ from .ui import SMOOTH, UserError, user_errors
               help="Gaussian smoothing over time, sigma in generator frames (of 256); auto = the model's own "
                    "measured sigma; 0 = raw network output.")
 @click.option("--skeleton", type=click.Choice(["generated", "style", "content"]), default="generated",
-              show_default=True, help="Bone lengths written: the generated ones, or those of the --class / "
-                                      "--content example file (style = the --class file).")
+              show_default=True, help="Bone lengths written: the body the class code stands for (the model's "
+                                      "body read-out), or those of the --class / --content example file "
+                                      "(style = the --class file).")
 @click.option("--model", metavar="FILE", help="Model bundle (.dlord). Default: $DLORD_MODEL or the built-in model.")
 @click.option("--list-labels", is_flag=True, help="Print the model's class and content vocabularies and exit.")
 @click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True)

@@ -75,8 +75,10 @@ def _read_text(path: str) -> str:
                    "0 = raw network output.")
 @click.option("--skeleton", type=click.Choice(["generated", "style", "content"]), default="generated",
               show_default=True,
-              help="Bone lengths the output carries: the generated motion's own (a retargeted body), the style "
-                   "clip's (its file skeleton for BVH), or the content clip's exactly.")
+              help="Bone lengths the output carries: the body the style's class code stands for (the model's "
+                   "body read-out: a retargeted person), the style clip's (its file skeleton for BVH, its "
+                   "markers' lengths otherwise; for a person the model never saw), or the content clip's exactly. "
+                   "The root steps in proportion to the legs.")
 @click.option("--fix-feet", is_flag=True, help="Detect foot contacts and lock the feet so they do not skate.")
 @click.option("--render", "render_path", metavar="OUT.(gif|mp4|png)",
               help="Also render style | content | output side by side (one pair only).")

@@ -114,6 +114,7 @@ class Bundle:
             return None
         x = np.asarray(class_codes, np.float64)
         log_lengths = x @ np.asarray(self.body["weights"], np.float64) + np.asarray(self.body["bias"], np.float64)
+        log_lengths = np.clip(log_lengths, self.body["low"], self.body["high"])
         lengths = np.maximum(np.exp(log_lengths) - float(self.body["floor"]), 0.0)
         return np.where(np.asarray(self.body["hierarchy"]) >= 0, lengths, 0.0)
 

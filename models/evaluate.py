@@ -528,8 +528,10 @@ def retargeting(cache: Cache, split: str, canon: np.ndarray, model: ModelUnderTe
         [model.on_body(clip, body_lengths(canon[i], parents)) for clip, i in zip(own_bones, a)])
     for name, other in compared.items():
         other_codes = compare_codes[name]
-        outputs[f"{name}, AU of B"] = other.decode(other_codes["class"][a], other_codes["content"][b],
-                                                   other_codes["au"][b])
+        args = other_codes["class"][a], other_codes["content"][b], other_codes["au"][b]
+        outputs[f"{name}, AU of B"] = other.decode(*args)
+        if other.bundle.body:
+            outputs[f"{name}, AU of B, generator's bones"] = other.decode(*args, body_read_out=False)
     scores = retarget_scores(outputs, body_pairs, canon, cache.class_labels, cache.content_labels, cache.bones,
                              takes=cache.takes, pool=held_out,
                              predict_content=lambda clips: judges["content"].run(clips)[0])

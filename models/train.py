@@ -599,7 +599,8 @@ def fit_body(trainer: Trainer, cache: Cache) -> dict:
 
     When the class is a person (retargeting) the body is the class's, whatever the action; the generator's own
     bones miss it by a few percent and vary with the content, so outputs are held at this read-out instead
-    (`--skeleton generated`). `floor` keeps coincident markers (zero-length links) finite in log space."""
+    (`--skeleton generated`). `floor` keeps coincident markers (zero-length links) finite in log space; a code
+    far from the training ones cannot read out a body beyond the training bodies' range."""
     from formats.normalize import SCALINGS, NormStats
 
     from .inference import body_lengths
@@ -611,10 +612,19 @@ def fit_body(trainer: Trainer, cache: Cache) -> dict:
     lengths = torch.as_tensor(np.stack([body_lengths(clip, hierarchy) for clip in clips]), dtype=torch.float64)
     floor = 1e-3 * float(lengths[:, hierarchy >= 0].median())
     y = (lengths + floor).log()
-    weights, bias, fitted = ridge(encoder_codes(trainer)[0], y, BODY_RIDGE)
-    fitted_lengths = (fitted.exp() - floor).clamp_min(0)
+    codes = encoder_codes(trainer)[0]
+    # the label codes (`sample --class LABEL`) stand for their class's mean body, so they are fitted too
+    labels = trainer.data.class_labels.cpu()
+    table = trainer.model.tables.class_codes.detach().double().cpu()
+    present = labels.unique()
+    class_y = torch.stack([y[labels == c].mean(0) for c in present])
+    weights, bias, _ = ridge(torch.cat([codes, table[present]]), torch.cat([y, class_y]), BODY_RIDGE)
+    fitted_lengths = ((codes @ weights + bias).exp() - floor).clamp_min(0)
     has_bone = torch.as_tensor(hierarchy >= 0) & (lengths.median(0).values > 10 * floor)
     rel = ((fitted_lengths - lengths).abs() / lengths.clamp_min(floor))[:, has_bone]
     return {"weights": weights.tolist(), "bias": bias.tolist(), "floor": floor, "hierarchy": hierarchy.tolist(),
+            "low": y.min(0).values.tolist(), "high": y.max(0).values.tolist(),
             "units": cache.units, "train_rel_error": float(rel.mean()),
-            "how": "log(length + floor) per joint (to its parent in `hierarchy`) = class code . weights + bias"}
+            "how": "log(length + floor) per joint (to its parent in `hierarchy`) = class code . weights + bias, "
+                   "fitted on the encoders' codes of the training clips and the class table, clamped to the "
+                   "training bodies' range [low, high]"}

@@ -327,8 +327,9 @@ def test_evaluate_writes_the_documented_report(tiny_run):
     assert 0.0 <= report["disentanglement"]["class_encoder_acc"] <= 1.0
     body = report["retargeting"]  # rris: class = identity; compared models get a row each
     assert body["methods"] == ["dlord, AU of B", "dlord, AU sampled", "dlord, AU of B, generator's bones",
-                               "dlord, AU of B, --skeleton style", "compare, AU of B", "again, AU of B",
-                               "copy_content"]
+                               "dlord, AU of B, --skeleton style", "compare, AU of B",
+                               "compare, AU of B, generator's bones", "again, AU of B",
+                               "again, AU of B, generator's bones", "copy_content"]
     assert body["compare, AU of B"] == body["dlord, AU of B"] != body["dlord, AU sampled"]
     for png in ("class_codes.png", "content_codes.png", "transfer.png", "gait.png"):  # rris: class = identity
         assert (report_dir / png).read_bytes()[:4] == b"\x89PNG"

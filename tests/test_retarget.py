@@ -222,6 +222,10 @@ def test_skeleton_choice_reshapes_marker_outputs(tiny_rris, tmp_path):
         got = bone_lengths(formats.read(out).positions, bones)[0]
         assert np.abs(got[keep] / body[wanted][keep] - 1).max() < tolerance, choice
     assert np.abs(body[content][keep] / body[style][keep] - 1).max() > 0.05  # the two bodies differ
+    out = json.loads(run("sample", "--model", tiny_rris / "run" / "model.dlord", "--class", "S02", "--content",
+                         "walk_01", "-n", 1, "--format", "c3d", "-o", tmp_path / "samples", "--json").stdout)
+    got = bone_lengths(formats.read(out[0]["path"]).positions, bones)[0]  # labels only (LORD: a clip's)
+    assert np.abs(got[keep] / body[style][keep] - 1).max() < 0.02
 
 
 def test_evaluate_has_a_retargeting_section_for_identity_layouts(tiny_rris):
