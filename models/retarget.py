@@ -215,7 +215,11 @@ def report_lines(scores: dict, units: str = "") -> list[str]:
     return lines + ["", "- bone-length error: per bone |median length - reference body's| / reference, mean over "
                         "bones (models/retarget.py); stride: root travel over the clip (the content's timing, so "
                         "per gait cycle alike); transfer: 1 = the class body's proportions / travel, 0 = the "
-                        "content clip's.", ""]
+                        "content clip's.",
+                    "- rows: 'AU of B' = `stylize --au content` (B's own performance), 'AU sampled' = a new "
+                    "variation (`--au sample`), 'generator's bones' = without the body read-out, '--skeleton "
+                    "style' = on the style clip's measured bones; all as written (smoothed, root stepping with "
+                    "the legs).", ""]
 
 
 # ------------------------------------------------------------------------------------------------- T-pose

@@ -247,3 +247,32 @@ def test_evaluate_has_a_retargeting_section_for_identity_layouts(tiny_rris):
     text = (report_dir / "report.md").read_text()
     assert "## Retargeting (class = body)" in text and "| dlord, AU of B |" in text
     assert (report_dir / "gait.png").stat().st_size > 0
+
+
+def test_mhad_sample_end_to_end_as_the_readme_runs_it(shared_data, tmp_path):
+    """README's MHAD smoke test on the four real skeletal CSV clips: preprocess (mhad layout) -> train -> stylize
+    to BVH and CSV; the BVH carries the body the subject's class code reads out, on the model's joints."""
+    from formats.cache import load_cache
+    from models.bundle import load_bundle
+    from models.inference import body_lengths
+
+    sample = shared_data / "berkeley_mhad_sample"
+    out = json.loads(run("preprocess", sample, "-o", tmp_path / "mhad.h5", "--frames", 64, "--workers", 1, "-q",
+                         "--json").stdout)
+    assert out["layout"] == "mhad" and out["clips"] == 4 and out["classes"] == {"s01": 4}
+    run("train", tmp_path / "mhad.h5", "-o", tmp_path / "run", "--preset", "quick", "--epochs", "1=6,2a=4,2b=4",
+        "--device", "cpu", "-q")
+    model = tmp_path / "run" / "model.dlord"
+    style, content = sample / "skl_s01_a01_r01_pos.csv", sample / "skl_s01_a01_r02_pos.csv"
+    for ext in ("bvh", "csv"):
+        run("stylize", "--model", model, "--style", style, "--content", content, "-o", tmp_path / f"out.{ext}")
+    source, bvh, csv = (formats.read(p) for p in (content, tmp_path / "out.bvh", tmp_path / "out.csv"))
+    cache, bundle = load_cache(tmp_path / "mhad.h5"), load_bundle(model)
+    assert bvh.joint_names == csv.joint_names == list(cache.joint_names) and bvh.n_frames == csv.n_frames > 0
+    hierarchy = np.asarray(bundle.body["hierarchy"])
+    read_out = bundle.predict_body(bundle.class_table.numpy())[0]
+    for written in (bvh, csv):
+        assert np.allclose(body_lengths(written.positions, hierarchy), read_out, rtol=1e-3, atol=1e-3)
+    real = body_lengths(source.positions, hierarchy)  # one subject: the read-out is that subject's body
+    has_bone = real > 0.05 * real.max()
+    assert np.abs(read_out[has_bone] / real[has_bone] - 1).mean() < 0.02
