@@ -507,10 +507,12 @@ def train(cache: Cache, run_dir, *, half: bool = False, **options) -> Path | Non
     summary = {"completed": state.completed, "epochs": {s: int(state.train_cfg.epochs[s]) for s in state.completed},
                "seconds": state.seconds, "final": {r["stage"]: r for r in state.log}, "preset": state.preset,
                "seed": state.seed, "world_size": trainer.world}
-    duration = fit_duration(trainer, cache) if "2a" in state.completed and not trainer.lord else None
-    body = fit_body(trainer, cache) if "2a" in state.completed else None
-    if "2a" in state.completed:
-        summary["smoothing"] = choose_smoothing(trainer)
+    duration = body = None
+    if "2a" in state.completed:  # read-outs of the encoders' codes, computed once
+        codes = encoder_codes(trainer)
+        duration = fit_duration(trainer, cache, codes) if not trainer.lord else None
+        body = fit_body(trainer, cache, codes)
+        summary["smoothing"] = choose_smoothing(trainer, codes)
     bundle = Path(run_dir) / BUNDLE
     save_bundle(bundle, trainer.model, state.model_cfg, cache, trainer.data, mode=state.mode,
                 train_cfg=state.train_cfg, summary=summary, half=half, duration=duration, body=body)
@@ -522,18 +524,17 @@ SMOOTH_TARGET = 1.2   # outputs may jitter up to this x the real clips' frame-to
 
 
 @torch.no_grad()
-def choose_smoothing(trainer: Trainer, clips: int = 256) -> dict:
-    """The least temporal smoothing that brings reconstructions of training clips (encoders -> generator) within
-    SMOOTH_TARGET of the real clips' mean acceleration. How much a generator jitters depends on the model (raw
-    outputs 2x real for the trajectory representation, ~60x for the paper's positions), so the bundle says how
+def choose_smoothing(trainer: Trainer, codes: tuple[torch.Tensor, ...], clips: int = 256) -> dict:
+    """The least temporal smoothing that brings reconstructions of training clips (`encoder_codes` -> generator)
+    within SMOOTH_TARGET of the real clips' mean acceleration. How much a generator jitters depends on the model
+    (raw outputs 2x real for the trajectory representation, ~60x for the paper's positions), so the bundle says how
     much `stylize --smooth auto` filters."""
     from .inference import mean_acceleration as accel, smooth
 
     model, d = trainer.model, trainer.data
     pick = torch.linspace(0, d.n_clips - 1, min(clips, d.n_clips)).long().to(trainer.device)
     model.eval()
-    c, e, a = model.encoders(trainer.targets[pick])
-    out = model.coder.decode(model.generator(c, e, a))
+    out = model.coder.decode(model.generator(*(code[pick] for code in codes)))
     model.train()
     fake = from_channels(out, d.n_joints).cpu().numpy()
     real = accel(from_channels(d.positions[pick], d.n_joints).cpu().numpy())
@@ -561,27 +562,29 @@ def ridge(x: torch.Tensor, y: torch.Tensor, penalty: float) -> tuple[torch.Tenso
 
 
 @torch.no_grad()
-def encoder_codes(trainer: Trainer) -> tuple[torch.Tensor, torch.Tensor]:
-    """The encoders' class and content codes of every training clip (float64, CPU), as `Bundle.encode` makes
-    them: the class code from the class input (the clip, or its T-pose for `--class-input tpose`)."""
+def encoder_codes(trainer: Trainer) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """The encoders' class, content and AU codes of every training clip (on the trainer's device), as
+    `Bundle.encode` makes them: the class code from the class input (the clip, or its T-pose for
+    `--class-input tpose`)."""
     enc = trainer.model.encoders
     enc.eval()
-    classes, contents = [], []
+    parts = []
     for start in range(0, trainer.data.n_clips, 256):
         rows = slice(start, start + 256)
-        contents.append(enc(trainer.targets[rows])[1])
-        classes.append(enc.class_enc(enc.standardize(trainer.class_inputs[rows])))
+        _, e, a = enc(trainer.targets[rows])
+        parts.append((enc.class_enc(enc.standardize(trainer.class_inputs[rows])), e, a))
     enc.train()
-    return torch.cat(classes).double().cpu(), torch.cat(contents).double().cpu()
+    return tuple(torch.cat(column) for column in zip(*parts))
 
 
-def fit_duration(trainer: Trainer, cache: Cache) -> dict:
-    """Log-duration (seconds) as a ridge regression on the encoders' class ++ content codes of the training clips.
+def fit_duration(trainer: Trainer, cache: Cache, codes: tuple[torch.Tensor, ...]) -> dict:
+    """Log-duration (seconds) as a ridge regression on the encoders' class ++ content codes of the training clips
+    (`encoder_codes`).
 
     Resampling to T frames throws duration away, and elderly clips last 2-3x as long as active ones (DESIGN.md
     §10), so the output's length is predicted from the codes that choose its style and action. Linear in log time
     means style and action scale the duration by factors that multiply."""
-    x = torch.cat(encoder_codes(trainer), 1)
+    x = torch.cat(codes[:2], 1).double().cpu()
     index = trainer.data.clip_index
     seconds = (torch.as_tensor(cache.n_frames[index], dtype=torch.float64) - 1).clamp_min(1) / \
         torch.as_tensor(cache.fps[index], dtype=torch.float64)
@@ -593,9 +596,9 @@ def fit_duration(trainer: Trainer, cache: Cache) -> dict:
             "how": "log seconds = codes . weights + bias, codes = class ++ content code from the encoders"}
 
 
-def fit_body(trainer: Trainer, cache: Cache) -> dict:
+def fit_body(trainer: Trainer, cache: Cache, codes: tuple[torch.Tensor, ...]) -> dict:
     """The body a class code stands for: each bone's log length (time-median, canonical units) as a ridge
-    regression on the encoders' class code of the training clips.
+    regression on the encoders' class code of the training clips (`encoder_codes`).
 
     When the class is a person (retargeting) the body is the class's, whatever the action; the generator's own
     bones miss it by a few percent and vary with the content, so outputs are held at this read-out instead
@@ -612,14 +615,14 @@ def fit_body(trainer: Trainer, cache: Cache) -> dict:
     lengths = torch.as_tensor(np.stack([body_lengths(clip, hierarchy) for clip in clips]), dtype=torch.float64)
     floor = 1e-3 * float(lengths[:, hierarchy >= 0].median())
     y = (lengths + floor).log()
-    codes = encoder_codes(trainer)[0]
+    class_codes = codes[0].double().cpu()
     # the label codes (`sample --class LABEL`) stand for their class's mean body, so they are fitted too
     labels = trainer.data.class_labels.cpu()
     table = trainer.model.tables.class_codes.detach().double().cpu()
     present = labels.unique()
     class_y = torch.stack([y[labels == c].mean(0) for c in present])
-    weights, bias, _ = ridge(torch.cat([codes, table[present]]), torch.cat([y, class_y]), BODY_RIDGE)
-    fitted_lengths = ((codes @ weights + bias).exp() - floor).clamp_min(0)
+    weights, bias, _ = ridge(torch.cat([class_codes, table[present]]), torch.cat([y, class_y]), BODY_RIDGE)
+    fitted_lengths = ((class_codes @ weights + bias).exp() - floor).clamp_min(0)
     has_bone = torch.as_tensor(hierarchy >= 0) & (lengths.median(0).values > 10 * floor)
     rel = ((fitted_lengths - lengths).abs() / lengths.clamp_min(floor))[:, has_bone]
     return {"weights": weights.tolist(), "bias": bias.tolist(), "floor": floor, "hierarchy": hierarchy.tolist(),

@@ -287,14 +287,14 @@ def test_trajectory_model_learns_and_its_bundle_decodes_positions(bandai_cache, 
 
 def test_duration_model_follows_the_clips_durations(xia_cache, tmp_path):
     """Two clips of two styles, one lasting 3x the other: the fitted log-duration regression gives each its own."""
-    from models.train import fit_duration
+    from models.train import encoder_codes, fit_duration
 
     cache = load_cache(xia_cache)
     trainer = fit(cache, tmp_path / "d", preset="quick", stages=["1", "2a"], epochs={"1": 100, "2a": 50},
                   model_overrides=SMALL, train_overrides=FAST, device="cpu")
     cache.n_frames = np.array([80, 240])
     cache.fps = np.array([120.0, 120.0])
-    model = fit_duration(trainer, cache)
+    model = fit_duration(trainer, cache, encoder_codes(trainer))
     enc = trainer.model.encoders
     with torch.no_grad():
         x = enc.standardize(trainer.targets)
