@@ -94,14 +94,20 @@ class ModelUnderTest:
                 parts[key].append(value.cpu().numpy())
         return {k: np.concatenate(v) for k, v in parts.items()}
 
-    def decode(self, class_codes, content_codes, au_codes, batch: int = 64, body_read_out: bool = True) -> np.ndarray:
-        """Codes -> canonical clips as `dlord stylize` writes them (`--skeleton generated`): smoothed over time,
-        bones at the lengths the class code stands for (the body read-out; older bundles: the generated bones'
-        time-median lengths, also with `body_read_out` False)."""
+    def decode(self, class_codes, content_codes, au_codes) -> np.ndarray:
+        """Codes -> canonical clips as `dlord stylize` writes them (`--skeleton generated`)."""
+        return self.written(self.smoothed(class_codes, content_codes, au_codes), class_codes)
+
+    def smoothed(self, class_codes, content_codes, au_codes, batch: int = 64) -> np.ndarray:
+        """Codes -> the generator's canonical clips, smoothed over time as `stylize` smooths them."""
         out = [self.engine.decode(class_codes[s:s + batch], content_codes[s:s + batch], au_codes[s:s + batch])
                for s in range(0, len(class_codes), batch)]
-        clips = self.to_canonical(smooth(np.concatenate(out), self.smooth))
-        bodies = self.bundle.predict_body(class_codes) if body_read_out else None  # the cache's units
+        return self.to_canonical(smooth(np.concatenate(out), self.smooth))
+
+    def written(self, clips: np.ndarray, class_codes=None) -> np.ndarray:
+        """Smoothed clips with their bones as written: at the lengths `class_codes` stand for (the body read-out),
+        or, without codes or for bundles without a read-out, at the generated bones' time-median lengths."""
+        bodies = self.bundle.predict_body(class_codes) if class_codes is not None else None  # the cache's units
         if bodies is None:
             return np.stack([shape_body(self.engine, clip, None) for clip in clips]) if len(clips) else clips
         return np.stack([self.on_body(clip, body) for clip, body in zip(clips, bodies)])
@@ -517,21 +523,25 @@ def retargeting(cache: Cache, split: str, canon: np.ndarray, model: ModelUnderTe
         return retarget_scores({}, body_pairs, canon, cache.class_labels, cache.content_labels, cache.bones,
                                takes=cache.takes, pool=held_out), None
     a, b = body_pairs[:, 0], body_pairs[:, 1]
-    outputs = {"dlord, AU of B": model.decode(codes["class"][a], codes["content"][b], codes["au"][b])}
+
+    def au_of_b(m: ModelUnderTest, m_codes: dict) -> tuple[np.ndarray, np.ndarray]:
+        """One generator pass, written on the read-out body and on the generator's own bones."""
+        generated = m.smoothed(m_codes["class"][a], m_codes["content"][b], m_codes["au"][b])
+        return m.written(generated, m_codes["class"][a]), m.written(generated)
+
+    read_out, own_bones = au_of_b(model, codes)
+    outputs = {"dlord, AU of B": read_out}
     if model.bundle.mode != "lord":  # LORD has no AU code
         outputs["dlord, AU sampled"] = generate(model, codes, body_pairs, 1, seed)[0]
-    own_bones = model.decode(codes["class"][a], codes["content"][b], codes["au"][b], body_read_out=False)
     if model.bundle.body:  # what the generator's own bones give, without the body read-out
         outputs["dlord, AU of B, generator's bones"] = own_bones
     parents = body_parents(model.engine)  # `stylize --skeleton style`: the style clip's measured body
     outputs["dlord, AU of B, --skeleton style"] = np.stack(
         [model.on_body(clip, body_lengths(canon[i], parents)) for clip, i in zip(own_bones, a)])
     for name, other in compared.items():
-        other_codes = compare_codes[name]
-        args = other_codes["class"][a], other_codes["content"][b], other_codes["au"][b]
-        outputs[f"{name}, AU of B"] = other.decode(*args)
+        outputs[f"{name}, AU of B"], other_own = au_of_b(other, compare_codes[name])
         if other.bundle.body:
-            outputs[f"{name}, AU of B, generator's bones"] = other.decode(*args, body_read_out=False)
+            outputs[f"{name}, AU of B, generator's bones"] = other_own
     scores = retarget_scores(outputs, body_pairs, canon, cache.class_labels, cache.content_labels, cache.bones,
                              takes=cache.takes, pool=held_out,
                              predict_content=lambda clips: judges["content"].run(clips)[0])
@@ -600,7 +610,7 @@ def gait_example(cache: Cache, pairs: np.ndarray, refs: np.ndarray, canon: np.nd
     walking = [p for p, (_, b) in enumerate(pairs) if "walk" in cache.content_names[cache.content_labels[b]].lower()]
     with_ref = [p for p in range(len(pairs)) if refs[p] >= 0]
     chosen = next((p for p in walking if refs[p] >= 0), with_ref[0] if with_ref else 0)
-    a, b = pairs[chosen]
+    b = pairs[chosen, 1]
     name = lambda i: " ".join(filter(None, (cache.class_names[cache.class_labels[i]], "/",
                                             cache.content_names[cache.content_labels[i]], cache.takes[i])))
     tracks = {f"content source ({name(b)})": canon[b, :, foot], "output": outputs[chosen, :, foot]}

@@ -407,8 +407,9 @@ def shape_body(engine: Engine, positions: np.ndarray, body: np.ndarray | None, u
 
 
 def leg_ratio(old: np.ndarray, new: np.ndarray, parents: np.ndarray, feet: list[int]) -> float:
-    """Leg length (thigh + shin, both legs) of body `new` over body `old` ([J] bone lengths); without ankles
-    with a knee and hip above them, the median ratio over all bones."""
+    """Leg length of body `new` over body `old` ([J] bone lengths): the two bones above each foot joint with
+    two ancestors (`foot_indices`: ankles give thigh + shin, toes shin + foot), summed over both legs; without
+    such feet, the median ratio over all bones."""
     parents = np.asarray(parents)
     legs = [(f, parents[f]) for f in feet if parents[f] >= 0 and parents[parents[f]] >= 0]
     if legs:
