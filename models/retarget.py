@@ -116,7 +116,7 @@ def retarget_pairs(class_labels, content_labels, split: Sequence[str], *, takes:
     candidates = np.array([(a, b) for a in styles for b in range(len(class_labels))
                            if class_labels[a] != class_labels[b]], np.int64).reshape(-1, 2)
     refs = reference_clips(candidates, class_labels, content_labels, takes, pool=styles)
-    pairs = candidates[(refs >= 0) & np.isin(refs, styles)]
+    pairs = candidates[np.isin(refs, styles)]  # -1 (no reference) is never a clip index
     if limit is not None and len(pairs) > limit:
         pairs = pairs[np.sort(np.random.default_rng(seed).choice(len(pairs), limit, replace=False))]
     return pairs
@@ -162,19 +162,18 @@ def retarget_scores(outputs: dict[str, np.ndarray], pairs: np.ndarray, clips: np
     moving = ref_travel >= min_travel * standing_height(ref)
     result["stride_pairs"] = int(moving.sum())
     content_truth = np.asarray(content_labels)[pairs[have, 1]]
-    source = candidates["copy_content"]
+    ref_body, source_body = bone_lengths(ref, bones), bone_lengths(candidates["copy_content"], bones)
+    source_travel = root_travel(candidates["copy_content"], root)
     for name, clip_set in candidates.items():
         bone = bone_length_error(clip_set, ref, bones)
         travel = root_travel(clip_set, root)
         stride = np.abs(travel - ref_travel) / np.maximum(ref_travel, 1e-12)
         scores = {"bone_length_error": float(bone.mean()), "bone_length_error_max": float(bone.max()),
                   "stride_error": float(stride[moving].mean()) if moving.any() else None,
-                  "stride_ratio": float((root_travel(clip_set, root)[moving] / ref_travel[moving]).mean())
-                  if moving.any() else None,
-                  "body_transfer": transfer_slope(bone_lengths(clip_set, bones), bone_lengths(ref, bones),
-                                                  bone_lengths(source, bones)),
+                  "stride_ratio": float((travel[moving] / ref_travel[moving]).mean()) if moving.any() else None,
+                  "body_transfer": transfer_slope(bone_lengths(clip_set, bones), ref_body, source_body),
                   "stride_transfer": transfer_slope(travel[moving, None], ref_travel[moving, None],
-                                                    root_travel(source, root)[moving, None])
+                                                    source_travel[moving, None])
                   if moving.any() else None}
         if predict_content is not None:
             scores["content_acc"] = float((np.asarray(predict_content(clip_set)) == content_truth).mean())
