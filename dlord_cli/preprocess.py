@@ -20,6 +20,10 @@ def _names(text: str | None) -> list[str] | None:
 @click.option("--layout", default="auto", show_default=True,
               type=click.Choice(["auto", "xia", "mhad", "rris", "bandai", "folder"]),
               help="Where labels come from; auto detects it from the file names.")
+@click.option("--body", default="auto", show_default=True, type=click.Choice(["auto", "rig", "canonical"]),
+              help="canonical: every clip on dlord's humanoid body (19 joints in leg lengths; any rig, several "
+                   "datasets in one cache); rig: the files' own joints; auto: canonical when the SRC folders are "
+                   "different datasets (Xia + Bandai-Namco ...), else rig.")
 @click.option("--frames", default=256, show_default=True, type=click.IntRange(2), help="Frames per clip (T).")
 @click.option("--joints", help="Comma-separated joint / marker subset, or 'all' (default: the layout's, e.g. Xia's 21).")
 @click.option("--hips", help="LEFT,RIGHT hip joint / marker names for the facing direction.")
@@ -48,7 +52,7 @@ def _names(text: str | None) -> list[str] | None:
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout.")
 @reading_options
 @user_errors
-def command(sources, output, layout, frames, joints, hips, root, source, max_gap, workers, seed, test_subjects,
+def command(sources, output, layout, body, frames, joints, hips, root, source, max_gap, workers, seed, test_subjects,
             test_trials, test_takes, pattern, manifest, class_level, content_level, strict, quiet, as_json,
             read_options):
     """Read SRC (folders, files, or '-' for a list of paths on stdin) and write the normalized cache.
@@ -66,7 +70,7 @@ def command(sources, output, layout, frames, joints, hips, root, source, max_gap
                       "manifest": manifest, "class_level": class_level, "content_level": content_level}
     options = PreprocessOptions(layout=layout, frames=frames, joints=[] if joints == "all" else _names(joints),
                                 hips=tuple(hip_pair) if hip_pair else None, root=root, source=source,
-                                max_gap=max_gap, workers=workers, seed=seed, read_options=read_options,
+                                max_gap=max_gap, workers=workers, seed=seed, read_options=read_options, body=body,
                                 layout_options={k: v for k, v in layout_options.items() if v is not None})
     stdin_lines = sys.stdin.read().splitlines() if "-" in sources else None
     files = collect_paths(sources, stdin_lines)

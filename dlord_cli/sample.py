@@ -60,7 +60,8 @@ def command(class_, content, count, out_dir, ext, seed, smooth, skeleton, model,
         raise UserError(f"--skeleton {skeleton}: give the --{'class' if skeleton == 'style' else 'content'} "
                         "as an example file to take its body")
     # placed and timed like the example content clip, else at the origin with the label's training timing
-    where = Placement.of(content_clip) if content_clip else Placement(engine.default_transform(content_name))
+    where = Placement.of(content_clip) if content_clip else Placement(engine.default_transform(content_name),
+                                                                      frame=engine.sample_frame())
     ext = ext or ("bvh" if bundle.bvh_template or (where.motion is not None and where.motion.skeleton) else "csv")
     stylizer = Stylizer(engine, smooth=smooth, skeleton=skeleton)
     written = []

@@ -12,8 +12,9 @@ from .ui import (MAX_FRAMES, SMOOTH, UserError, check_outputs, engine_options, p
 
 
 @click.command()
-@click.option("--style", "styles", multiple=True, metavar="FILE",
-              help="Clip giving the class (style / identity). Repeat with --weights to mix styles.")
+@click.option("--style", "styles", multiple=True, metavar="FILE|NAME",
+              help="Clip giving the class (style / identity), or the name of one of the model's styles (`dlord "
+                   "sample --list-labels`). Repeat with --weights to mix styles.")
 @click.option("--content", metavar="FILE", help="Clip giving the content (action), place, heading and timing.")
 @click.option("-o", "--output", metavar="OUT",
               help="Output file (.bvh .c3d .csv .npz .trc); '-' streams CSV to stdout. "
@@ -35,12 +36,16 @@ from .ui import (MAX_FRAMES, SMOOTH, UserError, check_outputs, engine_options, p
               help="Gaussian smoothing of the generated motion over time, sigma in generator frames (of 256): auto = "
                    "the least the model measured to bring its jitter within 1.2x real clips (4 for older models); "
                    "0 = raw network output.")
-@click.option("--skeleton", type=click.Choice(["generated", "style", "content"]), default="generated",
+@click.option("--skeleton", type=click.Choice(["auto", "generated", "style", "content"]), default="auto",
               show_default=True,
-              help="Bone lengths the output carries: the body the style's class code stands for (the model's "
-                   "body read-out: a retargeted person), the style clip's (its file skeleton for BVH, its "
-                   "markers' lengths otherwise; for a person the model never saw), or the content clip's exactly. "
+              help="Body the output carries: content = the content clip's rig exactly (BVH: its HIERARCHY, joints "
+                   "outside the model keep their rotations); style = the style clip's (its file skeleton for BVH; "
+                   "a person the model never saw); generated = the body the class code stands for (the model's "
+                   "body read-out); auto = style for a model whose class is a person (MHAD / RRIS), else content. "
                    "The root steps in proportion to the legs.")
+@click.option("--joint-map", type=click.Path(dir_okay=False, exists=True),
+              help="CSV 'canonical,source' (or JSON) naming your rig's joints, for rigs the automatic mapping does "
+                   "not find (models of the canonical humanoid body; used for each clip that has those joints).")
 @click.option("--fix-feet", is_flag=True, help="Detect foot contacts and lock the feet so they do not skate.")
 @click.option("--render", "render_path", metavar="OUT.(gif|mp4|png)",
               help="Also render style | content | output side by side (one pair only).")
@@ -53,7 +58,7 @@ from .ui import (MAX_FRAMES, SMOOTH, UserError, check_outputs, engine_options, p
 @reading_options
 @user_errors
 def command(styles, content, output, model, samples, seed, au, weights, duration, frames, fps, smooth, skeleton,
-            fix_feet, render_path, view_path, pairs, device, threads, runtime, as_json, quiet, read_options):
+            joint_map, fix_feet, render_path, view_path, pairs, device, threads, runtime, as_json, quiet, read_options):
     """Take the class from --style and the content from --content and write the result.
 
     \b
@@ -75,7 +80,7 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
     if any(out == "-" for _, _, out in jobs) and (samples > 1 or len(jobs) > 1):
         raise UserError("'-o -' streams one clip; use files for --samples > 1 or --pairs")
     jobs = [(s, c, out or default_output(s[0], c)) for s, c, out in jobs]
-    check_outputs([p for s, c, _ in jobs for p in (*s, c)], [sample_path(o, k, samples) for *_, o in jobs
+    check_outputs([p for s, c, _ in jobs for p in (*s, c) if Path(p).exists()], [sample_path(o, k, samples) for *_, o in jobs
                                                             for k in range(samples)],
                   made_from=[f"pair {n}" if pairs else "the output" for n in range(1, len(jobs) + 1)
                              for _ in range(samples)])
@@ -91,14 +96,23 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
 
     def clip(path: str):
         if path not in clips:
-            clips[path] = engine.prepare(read_options.read(path))
+            clips[path] = engine.prepare(read_options.read(path), joint_map)
         return clips[path]
+
+    def style(value: str):
+        """A style clip, or a style the model knows by name (its class code)."""
+        if Path(value).exists():
+            return clip(value)
+        if value in engine.bundle.class_names:
+            return value
+        raise FormatError(value, "no such file, and not a style of the model (styles: "
+                                 f"{', '.join(engine.bundle.class_names)})")
 
     ready, failed = [], 0  # (style paths, content path, out, (style clips, weights, content clip))
     for number, (style_paths, content_path, out) in enumerate(jobs, 1):
         try:
             ready.append((style_paths, content_path, out,
-                          ([clip(s) for s in style_paths], weight_list, clip(content_path))))
+                          ([style(s) for s in style_paths], weight_list, clip(content_path))))
         except FormatError as exc:
             if len(jobs) == 1:
                 raise
@@ -126,7 +140,8 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
     for line in [json.dumps(written, indent=1)] if as_json else [written_line(i) for i in written if i["path"] != "-"]:
         click.echo(line)
     if render_path or view_path:
-        _draw(render_path, view_path, [clips[s].motion for s in jobs[0][0]], clips[jobs[0][1]].motion, rendered,
+        _draw(render_path, view_path, [clips[s].motion for s in jobs[0][0] if s in clips], clips[jobs[0][1]].motion,
+              rendered,
               quiet, streaming=jobs[0][2] == "-")
     if failed:
         raise UserError(f"{failed} of {len(jobs)} pairs failed (named above)")

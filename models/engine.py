@@ -1,6 +1,7 @@
-"""A loaded model for inference: user clips in (mapped onto the model's joints by name, normalized with the
-statistics stored in the bundle), codes out and back, and the inverse that puts generated clips into a clip's
-place, heading, duration and frame rate. The pipeline around it is dlord.models.stylizer."""
+"""A loaded model for inference: user clips in (mapped onto the model's joints: by name, or for a model of the
+canonical humanoid body by `map_joints` from any rig; normalized with the statistics stored in the bundle), codes
+out and back, and the inverse that puts generated clips into a clip's place, heading, duration and frame rate. The
+pipeline around it is dlord.models.stylizer."""
 from __future__ import annotations
 
 import os
@@ -9,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
+from dlord.formats.body.humanoid import (CanonicalFrame, JointMapping, fill_missing, from_canonical, map_joints,
+                                        to_canonical)
 from dlord.formats.body.joints import find_joint
 from dlord.formats.body.normalize import ClipTransform, Normalizer, NormStats
 from dlord.formats.errors import FormatError
@@ -20,6 +23,7 @@ from .runtime import make_backend
 
 DEFAULT_MODEL = Path(__file__).resolve().parent / "default" / "xia_quick.dlord"
 AU_MODES = ("sample", "content", "zero")
+IDENTITY_LAYOUTS = ("mhad", "rris")  # datasets whose class label is a person, not a style
 
 
 def resolve_model(path: str | os.PathLike | None = None) -> Path:
@@ -34,12 +38,19 @@ def resolve_model(path: str | os.PathLike | None = None) -> Path:
 
 @dataclass
 class Clip:
-    """A user clip prepared for the model: the motion as read, its normalized [T, J, 3] and the inverse."""
+    """A user clip prepared for the model: the motion as read, its normalized [T, J, 3] and the inverse.
+    `joints`: the rig's joint name of each model joint (None where the rig has none, e.g. a canonical toe);
+    `model_positions`: the model's joints [T, J, 3] in the clip's units and axes; `frame`: for a model of the
+    canonical body, what puts canonical positions back into the clip's units, axes, place and heading."""
 
     motion: Motion
     normalized: np.ndarray
     transform: ClipTransform
     unit_scale: float  # model units per clip unit (1 when they agree)
+    joints: list[str | None]
+    model_positions: np.ndarray
+    frame: CanonicalFrame | None = None
+    mapping: JointMapping | None = None
 
     @property
     def name(self) -> str:
@@ -56,7 +67,8 @@ class Engine:
         self.bundle_path = path
         self.backend = make_backend(bundle, device, runtime, threads)
         self.stats = NormStats.from_dict(bundle.norm)
-        self.normalizer = Normalizer(self.stats.frames, joints=bundle.joint_names,
+        self.canonical = bundle.norm.get("body") == "canonical"
+        self.normalizer = Normalizer(self.stats.frames, joints=None if self.canonical else bundle.joint_names,
                                      hips=tuple(bundle.norm["hips"]) if bundle.norm.get("hips") else None,
                                      root=bundle.norm.get("root"), method=self.stats.method)
 
@@ -69,9 +81,17 @@ class Engine:
         path = resolve_model(path)
         return cls(load_bundle(path), device, path, runtime, threads)
 
+    @property
+    def class_is_identity(self) -> bool:
+        """The model's class is a person (MHAD / RRIS layouts), not a style."""
+        return self.bundle.layout in IDENTITY_LAYOUTS
+
     # ------------------------------------------------------------------ input
-    def prepare(self, motion: Motion) -> Clip:
-        """Map `motion` onto the model's joints, convert units, normalize as in training."""
+    def prepare(self, motion: Motion, joint_map=None) -> Clip:
+        """Map `motion` onto the model's joints, convert units, normalize as in training. `joint_map`
+        (canonical -> rig name, or a file; canonical-body models only) wins over the automatic mapping."""
+        if self.canonical:
+            return self._prepare_canonical(motion, joint_map)
         missing = [n for n in self.bundle.joint_names if find_joint(motion.joint_names, n) is None]
         if missing:
             raise FormatError(motion.source or None,
@@ -87,7 +107,36 @@ class Engine:
         else:  # same or unknown units: take the clip as being in the model's units
             motion_model = replace(motion, units=self.bundle.units)
         canonical, transform = self.normalizer.canonicalize(motion_model)
-        return Clip(motion, Normalizer.apply(canonical, self.stats), transform, scale)
+        joints = [motion.joint_names[find_joint(motion.joint_names, n)] for n in self.bundle.joint_names]
+        return Clip(motion, Normalizer.apply(canonical, self.stats), transform, scale, joints,
+                    motion.subset(joints).positions)
+
+    def _prepare_canonical(self, motion: Motion, joint_map=None) -> Clip:
+        """Any humanoid rig: its joints mapped onto the canonical body, in leg lengths (formats/body/humanoid.py).
+        A joint map naming joints this rig does not have is for another clip's rig: this one maps without it
+        when it can."""
+        try:
+            mapping = map_joints(motion, joint_map)
+        except FormatError as exc:
+            if joint_map is None or "joint map names" not in exc.reason:
+                raise
+            try:
+                mapping = map_joints(motion)
+            except FormatError:
+                raise exc from None
+        body, frame = to_canonical(motion, mapping)
+        body.positions = fill_missing(body.positions)
+        canonical, transform = self.normalizer.canonicalize(body)
+        return Clip(motion, Normalizer.apply(canonical, self.stats), transform, 1.0,
+                    [mapping.source_name(c) for c in self.bundle.joint_names],
+                    from_canonical(body.positions, frame), frame, mapping)
+
+    def sample_frame(self) -> CanonicalFrame | None:
+        """Where label-only samples of a canonical-body model go: metres, Z-up, at the origin (the training
+        clips' median leg length); None for other models (their own units)."""
+        if not self.canonical:
+            return None
+        return CanonicalFrame("m", "z", float(self.bundle.norm.get("metres_per_unit") or 1.0), 0.0)
 
     # ---------------------------------------------------------------- codes
     def encode(self, clips: list[Clip]) -> Codes:
@@ -149,9 +198,12 @@ class Engine:
 
     # --------------------------------------------------------------- output
     def to_source(self, normalized: np.ndarray, transform: ClipTransform, unit_scale: float = 1.0,
-                  frames: int | None = None, fps: float | None = None) -> np.ndarray:
-        """Undo the normalization: into `transform`'s place, heading, length and rate, in the clip's units."""
-        return Normalizer.invert(normalized, self.stats, transform, frames, fps) / unit_scale
+                  frames: int | None = None, fps: float | None = None,
+                  frame: CanonicalFrame | None = None) -> np.ndarray:
+        """Undo the normalization: into `transform`'s place, heading, length and rate, in the clip's units (for a
+        canonical-body model, through the clip's `frame` into its units, axes, place and heading)."""
+        positions = Normalizer.invert(normalized, self.stats, transform, frames, fps) / unit_scale
+        return from_canonical(positions, frame) if frame is not None else positions
 
     def default_transform(self, content: str | None = None) -> ClipTransform:
         """Where label-only samples go: origin, no yaw, the median length and rate of matching training clips."""

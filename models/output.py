@@ -29,13 +29,16 @@ def positions_motion(engine: Engine, positions: np.ndarray, fps: float, units: s
 
 
 def bvh_motion(engine: Engine, positions: np.ndarray, fps: float, content: Motion | None,
-               skeleton: str = "generated", style: Motion | None = None) -> Motion:
+               skeleton: str = "generated", style: Motion | None = None, content_joints: list | None = None,
+               style_joints: list | None = None) -> Motion:
     """Solve model-joint positions (in `content`'s units and axes) onto a BVH skeleton.
 
     Topology: the style clip's file skeleton for skeleton="style" (A must be a BVH); otherwise the content clip's
     own when it is a BVH (its rotations as prior, so joints outside the model keep them), else the model's
     template. Bone lengths: "generated" rescales that skeleton's offsets to the generated motion's time-median
-    bone lengths (a retargeted clip carries the generated body); "style" / "content" keep the file's offsets."""
+    bone lengths (a retargeted clip carries the generated body); "style" / "content" keep the file's offsets.
+    content_joints / style_joints: that rig's joint name of each model joint (`Clip.joints`; None = by the model's
+    names); model joints the rig lacks (None) are not targets."""
     if skeleton not in SKELETONS:
         raise ValueError(f"unknown skeleton choice '{skeleton}' (choose from {', '.join(SKELETONS)})")
     units, up = (content.units, content.up_axis) if content is not None else (engine.bundle.units,
@@ -50,19 +53,24 @@ def bvh_motion(engine: Engine, positions: np.ndarray, fps: float, content: Motio
             raise FormatError(style.source if style is not None else None,
                               "--skeleton style needs a BVH style clip (its file skeleton is written)")
         target, to_units, to_up = style.skeleton, style.units, style.up_axis
+        joints = style_joints
         if content is not None and content.skeleton is not None and content.skeleton.names == target.names:
             prior = _resample_angles(content.rotations, len(positions))  # same topology: B's rotations as prior
     elif content is not None and content.skeleton is not None:
-        target, to_units, to_up = content.skeleton, content.units, content.up_axis
+        target, to_units, to_up, joints = content.skeleton, content.units, content.up_axis, content_joints
         prior = _resample_angles(content.rotations, len(positions))
         prior_t = resample(content.translations, len(positions))
     elif engine.bundle.bvh_template:
         target, to_units, to_up = skeleton_from_dict(engine.bundle.bvh_template), engine.bundle.units, "y"
+        joints = None
     else:
         raise FormatError(None, "cannot write BVH: the model's joints are unconnected markers (no bones); "
                                 "write .csv, .c3d or .npz instead")
     positions = convert_space(positions, units, up, to_units, to_up, engine.bundle.norm)
-    names = [target.names[find_joint(target.names, n)] for n in engine.bundle.joint_names]
+    if joints is None:
+        joints = [target.names[find_joint(target.names, n)] for n in engine.bundle.joint_names]
+    kept = [k for k, name in enumerate(joints) if name is not None]
+    names, positions = [joints[k] for k in kept], positions[:, kept]
     return solve_ik(positions, names, target, prior, "targets" if skeleton == "generated" else "skeleton",
                     prior_translations=prior_t, fps=fps, units=to_units, up_axis=to_up)
 
@@ -102,21 +110,28 @@ def body_parents(engine: Engine) -> np.ndarray:
     return body_hierarchy(b.joint_names, b.parents, b.bones)
 
 
-def output_body(engine: Engine, skeleton: str, class_code: np.ndarray, units: str, style_clips: list[Clip] = (),
-                content_clip: Clip | None = None, weights: list[float] | None = None) -> np.ndarray | None:
+def output_body(engine: Engine, skeleton: str, class_code: np.ndarray, units: str, styles: list = (),
+                content_clip: Clip | None = None, weights: list[float] | None = None,
+                frame=None) -> np.ndarray | None:
     """The bone lengths [J] (in `units`) an output is written with. skeleton "generated": the body the class code
     stands for (the bundle's body read-out, `Bundle.predict_body`; None for bundles without one, which keep the
     generated bones' time-median lengths); "content": the content clip's; "style": the style clips' (weighted
-    like their class codes)."""
+    like their class codes; a style given by its label has no body, so it is refused). `frame`: the canonical
+    frame of a label-only sample (a canonical-body read-out is in leg lengths)."""
     if skeleton == "content":
         return body_of(engine, content_clip, units)
     if skeleton == "style":
-        w = np.asarray(weights if weights else [1.0] * len(style_clips), float)
-        bodies = np.stack([body_of(engine, c, units) for c in style_clips])
+        if any(not isinstance(c, Clip) for c in styles):
+            raise FormatError(None, "--skeleton style needs style clips, not style names (their body is the clip's)")
+        w = np.asarray(weights if weights else [1.0] * len(styles), float)
+        bodies = np.stack([body_of(engine, c, units) for c in styles])
         return (w[:, None] * bodies).sum(0) / w.sum()
     lengths = engine.bundle.predict_body(np.asarray(class_code)[None])
     if lengths is None:
         return None
+    if engine.canonical:  # leg lengths: on the content clip's leg (or a sample's nominal one)
+        frame = content_clip.frame if content_clip is not None else frame
+        return lengths[0] * (frame.leg_length if frame is not None else 1.0)
     norm = engine.bundle.norm
     src, dst = metres_per_unit(engine.bundle.body["units"], norm), metres_per_unit(units, norm)
     return lengths[0] * (src / dst) if src and dst and units != engine.bundle.body["units"] else lengths[0]
@@ -124,9 +139,7 @@ def output_body(engine: Engine, skeleton: str, class_code: np.ndarray, units: st
 
 def body_of(engine: Engine, clip: Clip, units: str) -> np.ndarray:
     """A prepared clip's model-joint bone lengths in `units` (the output's)."""
-    motion = clip.motion.subset([clip.motion.joint_names[find_joint(clip.motion.joint_names, n)]
-                                 for n in engine.bundle.joint_names])
-    lengths = body_lengths(motion.positions, body_parents(engine))
+    lengths = body_lengths(clip.model_positions, body_parents(engine))
     src, dst = metres_per_unit(clip.motion.units, engine.bundle.norm), metres_per_unit(units, engine.bundle.norm)
     return lengths * (src / dst) if src and dst and clip.motion.units != units else lengths
 
@@ -162,24 +175,28 @@ def _resample_angles(angles: np.ndarray, frames: int) -> np.ndarray:
 
 def write_output(engine: Engine, positions: np.ndarray, path: str, fps: float, units: str, up_axis: str,
                  content: Motion | None = None, source: str = "", skeleton: str = "generated",
-                 style: Motion | None = None, body: np.ndarray | None = None) -> tuple[dict, Motion]:
+                 style: Motion | None = None, body: np.ndarray | None = None, content_joints: list | None = None,
+                 style_joints: list | None = None) -> tuple[dict, Motion]:
     """Write generated positions (in `units` / `up_axis`) to `path` by extension; '-' streams CSV to stdout.
 
     skeleton: which bone lengths the file carries: "generated" (the body the class code stands for, `body`
     from `output_body`, or without one each generated bone at its time-median length), "style" (the style
     clip's body) or "content" (the content clip's); for BVH see `bvh_motion`, for position formats `body` gives
     the chosen body's bone lengths [J].
-    Returns what was written (path, frames, fps, and for BVH the IK fit error) and the written Motion."""
+    A canonical-body model's output on a BVH content rig is solved onto that rig for every format, so a position
+    file carries the content file's joints too. Returns what was written (path, frames, fps, and for BVH the IK
+    fit error) and the written Motion."""
     from dlord import formats
 
     ext = "csv" if path == "-" else Path(path).suffix.lower().lstrip(".")
     if ext not in WRITABLE:
         raise FormatError(path, f"cannot write '.{ext}' (choose from {', '.join('.' + e for e in WRITABLE)})")
     info = {"path": path, "frames": int(len(positions)), "fps": float(fps), "skeleton": skeleton}
-    if ext == "bvh":
+    on_rig = engine.canonical and content is not None and content.skeleton is not None
+    if ext == "bvh" or on_rig:
         if body is not None:  # IK onto targets on the chosen body (the skeleton of "generated" is their bones)
             positions = shape_body(engine, positions, body, up_axis)
-        motion = bvh_motion(engine, positions, fps, content, skeleton, style)
+        motion = bvh_motion(engine, positions, fps, content, skeleton, style, content_joints, style_joints)
         motion.source = source
         info["ik_error_mean"] = float(motion.meta["ik_error"]["mean"])
         info["ik_error_max"] = float(motion.meta["ik_error"]["max"])
@@ -189,6 +206,9 @@ def write_output(engine: Engine, positions: np.ndarray, path: str, fps: float, u
         if mpu:
             info["ik_error_mean_cm"] = info["ik_error_mean"] * mpu * 100
             info["ik_error_max_cm"] = info["ik_error_max"] * mpu * 100
+        if ext != "bvh":  # the rig's joints as positions
+            motion = Motion(motion.positions, list(motion.joint_names), np.asarray(motion.parents), fps,
+                            motion.units, motion.up_axis, source)
     else:
         motion = positions_motion(engine, shape_body(engine, positions, body, up_axis), fps, units, up_axis, source)
     info["joints"] = motion.n_joints

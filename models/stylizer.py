@@ -13,12 +13,15 @@ from dlord.formats.errors import FormatError
 from dlord.formats.motion import Motion
 
 from .codes import Codes
+from dlord.formats.body.humanoid import CanonicalFrame
+
 from .engine import Clip, Engine
 from .output import SKELETONS, fix_feet, output_body, shape_body, write_output
 
 DURATIONS = ("predicted", "content")
-# A job: the style clips (their class codes mixed by the weights; None = equal) and the content clip.
-Job = tuple[list[Clip], "list[float] | None", Clip]
+# A job: the styles (clips, or class labels of the model: their class codes mixed by the weights; None = equal) and
+# the content clip.
+Job = tuple["list[Clip | str]", "list[float] | None", Clip]
 
 
 @dataclass
@@ -30,10 +33,12 @@ class Placement:
     transform: ClipTransform
     unit_scale: float = 1.0
     motion: Motion | None = None
+    frame: CanonicalFrame | None = None  # canonical-body models: into the clip's units, axes, place and heading
+    joints: list[str | None] | None = None  # the rig's name of each model joint (`Clip.joints`)
 
     @classmethod
     def of(cls, clip: Clip) -> "Placement":
-        return cls(clip.transform, clip.unit_scale, clip.motion)
+        return cls(clip.transform, clip.unit_scale, clip.motion, clip.frame, clip.joints)
 
 
 @dataclass
@@ -48,6 +53,8 @@ class Stylized:
     style: Motion | None  # the (first) style clip, for --skeleton style
     body: np.ndarray | None  # bone lengths [J] in `units` (`output_body`), None: the generated bones, rigid
     feet: dict | None = None  # skate before / after when the feet were locked
+    content_joints: list[str | None] | None = None  # the content rig's name of each model joint
+    style_joints: list[str | None] | None = None  # the style rig's
 
 
 class Stylizer:
@@ -55,17 +62,18 @@ class Stylizer:
     --duration / --frames / --fps, --fix-feet; `max_frames` refuses an output longer than that (a typo in --fps or
     --frames must not take all the memory)."""
 
-    def __init__(self, engine: Engine, *, smooth: float | str = "auto", skeleton: str = "generated",
+    def __init__(self, engine: Engine, *, smooth: float | str = "auto", skeleton: str = "auto",
                  duration: str = "predicted", frames: int | None = None, fps: float | None = None,
                  fix_feet: bool = False, max_frames: int | None = None):
-        if skeleton not in SKELETONS:
+        if skeleton not in (*SKELETONS, "auto"):
             raise ValueError(f"unknown skeleton choice '{skeleton}' (choose from {', '.join(SKELETONS)})")
         if duration not in DURATIONS:
             raise ValueError(f"unknown duration choice '{duration}' (choose from {', '.join(DURATIONS)})")
         if fix_feet and not foot_indices(engine.bundle.joint_names):
             raise FormatError(None, "--fix-feet: the model's skeleton has no known foot joints "
                                     f"(looked for {', '.join(n for pair in FOOT_JOINTS for n in pair)})")
-        self.engine, self.skeleton, self.duration = engine, skeleton, duration
+        self.engine, self.skeleton, self.duration = engine, resolve_skeleton(engine, skeleton), duration
+        self.skeleton_asked = skeleton
         self.frames, self.fps, self.fix_feet, self.max_frames = frames, fps, fix_feet, max_frames
         self.sigma = smoothing_sigma(engine, smooth)
 
@@ -77,7 +85,7 @@ class Stylizer:
         clips: list[Clip] = []
         for styles, _, content in jobs:
             for clip in [*styles, content]:
-                if id(clip) not in distinct:
+                if isinstance(clip, Clip) and id(clip) not in distinct:
                     distinct[id(clip)] = len(clips)
                     clips.append(clip)
         codes = Codes.concat([self.engine.encode(clips[s:s + chunk]) for s in range(0, len(clips), chunk)])
@@ -87,7 +95,9 @@ class Stylizer:
             if len(w) != len(styles):
                 raise ValueError(f"{len(w)} weights for {len(styles)} style clips")
             w = w / w.sum()
-            class_rows.append((w[:, None] * codes.class_[[distinct[id(c)] for c in styles]]).sum(0))
+            style_codes = np.stack([codes.class_[distinct[id(c)]] if isinstance(c, Clip)
+                                    else self.engine.label_code(c, "class") for c in styles])
+            class_rows.append((w[:, None] * style_codes).sum(0))
             content_rows.append(distinct[id(content)])
         rows = codes[content_rows]
         return Codes(np.stack(class_rows), rows.content, rows.au)
@@ -127,23 +137,28 @@ class Stylizer:
             raise FormatError(None, f"{frames} output frames asked for (at {fps:g} fps); at most {self.max_frames}")
         return frames, fps
 
-    def body(self, class_code: np.ndarray, units: str, style_clips: list[Clip] = (), content_clip: Clip | None = None,
-             weights: list[float] | None = None) -> np.ndarray | None:
+    def body(self, class_code: np.ndarray, units: str, styles: list = (), content_clip: Clip | None = None,
+             weights: list[float] | None = None, frame: CanonicalFrame | None = None) -> np.ndarray | None:
         """The bone lengths [J] in `units` an output carries (--skeleton; `output_body`)."""
-        return output_body(self.engine, self.skeleton, class_code, units, style_clips, content_clip, weights)
+        return output_body(self.engine, self.skeleton, class_code, units, styles, content_clip, weights, frame)
 
     def place(self, normalized: np.ndarray, where: Placement, class_code: np.ndarray, content_code: np.ndarray,
-              body: np.ndarray | None, style: Motion | None = None) -> Stylized:
+              body: np.ndarray | None, style: Clip | None = None) -> Stylized:
         """A generated clip into `where`'s place, heading, duration and rate, in its units; feet locked
         (--fix-feet) on the output's body."""
         frames, fps = self.timing(where.transform, class_code, content_code)
-        positions = self.engine.to_source(normalized, where.transform, where.unit_scale, frames, fps)
-        units, up = (where.motion.units, where.motion.up_axis) if where.motion is not None else \
-            (self.engine.bundle.units, self.engine.bundle.up_axis)
+        positions = self.engine.to_source(normalized, where.transform, where.unit_scale, frames, fps, where.frame)
+        if where.motion is not None:
+            units, up = where.motion.units, where.motion.up_axis
+        elif where.frame is not None:
+            units, up = where.frame.units, where.frame.up_axis
+        else:
+            units, up = self.engine.bundle.units, self.engine.bundle.up_axis
         feet = None
         if self.fix_feet:
             positions, feet = fix_feet(self.engine, self.shape(positions, body, up), fps, units, up)
-        return Stylized(positions, fps, units, up, where.motion, style, body, feet)
+        return Stylized(positions, fps, units, up, where.motion, style.motion if style is not None else None, body,
+                        feet, where.joints, style.joints if style is not None else None)
 
     def shape(self, positions: np.ndarray, body: np.ndarray | None, up_axis: str = "z") -> np.ndarray:
         """Positions [T, J, 3] on `body` (bones at those lengths, the root stepping with the legs), or without
@@ -161,8 +176,9 @@ class Stylizer:
         results = []
         for j, (styles, weights, content) in enumerate(jobs):
             body = self.body(codes.class_[j], content.motion.units, styles, content, weights)
+            first_clip = next((c for c in styles if isinstance(c, Clip)), None)
             results.append([self.place(clip, Placement.of(content), codes.class_[j], codes.content[j], body,
-                                       styles[0].motion)
+                                       first_clip)
                             for clip in generated[j * samples:(j + 1) * samples]])
         return results
 
@@ -170,20 +186,38 @@ class Stylizer:
                style_clip: Clip | None = None, content_clip: Clip | None = None) -> list[Stylized]:
         """`count` clips of one class code and one content code with distinct AU samples (`dlord sample`)."""
         codes = self.with_au(Codes(class_code[None], content_code[None], np.zeros((1, 0))), "sample", count, seed)
-        units = where.motion.units if where.motion is not None else self.engine.bundle.units
-        body = self.body(class_code, units, [style_clip] if style_clip else [], content_clip)
-        style = style_clip.motion if style_clip else None
-        return [self.place(clip, where, class_code, content_code, body, style) for clip in self.generate(codes)]
+        units = where.motion.units if where.motion is not None else (
+            where.frame.units if where.frame is not None else self.engine.bundle.units)
+        body = self.body(class_code, units, [style_clip] if style_clip else [], content_clip, frame=where.frame)
+        return [self.place(clip, where, class_code, content_code, body, style_clip) for clip in self.generate(codes)]
 
     def write(self, out: Stylized, path: str, source: str = "") -> tuple[dict, Motion]:
         """Write an output by the extension of `path` ('-' = CSV on stdout): BVH on a real rig by inverse
         kinematics, positions otherwise. Returns what was written and the Motion."""
         info, motion = write_output(self.engine, out.positions, path, out.fps, out.units, out.up_axis,
                                     content=out.content, source=source, skeleton=self.skeleton, style=out.style,
-                                    body=out.body)
+                                    body=out.body, content_joints=out.content_joints, style_joints=out.style_joints)
+        info["skeleton_why"] = skeleton_reason(self.engine, self.skeleton_asked, self.skeleton)
         if out.feet:
             info.update(out.feet)
         return info, motion
+
+
+def resolve_skeleton(engine: Engine, skeleton: str) -> str:
+    """--skeleton auto: the style clip's body for a model whose class is a person (retargeting), the content
+    clip's rig for a style model (a user's own character keeps its skeleton); other choices as given."""
+    if skeleton != "auto":
+        return skeleton
+    return "style" if engine.class_is_identity else "content"
+
+
+def skeleton_reason(engine: Engine, asked: str, chosen: str) -> str:
+    """Why an output carries the body it does, for the printed line and --json."""
+    if asked != "auto":
+        return f"--skeleton {asked}"
+    if chosen == "style":
+        return "auto: the model's class is a person, so the output takes the style clip's body"
+    return "auto: a style model keeps the content clip's rig"
 
 
 DEFAULT_SMOOTH = 4.0  # generator frames (of T = 256), for bundles that did not measure their own; see `smooth`

@@ -12,6 +12,9 @@ import torch
 from click.testing import CliRunner
 
 from dlord.cli.main import cli
+from dlord.formats.body.geometry import body_lengths
+from dlord.formats.motion import Motion
+from dlord.models.output import body_parents
 from dlord.formats.datasets.cache import Cache, load_cache, write_cache
 from dlord.models.evaluate import metrics, protocol
 from dlord.models.evaluate.model import ModelUnderTest, canonical, clip_transform
@@ -366,14 +369,18 @@ def test_generation_is_stylizes_path(tiny_run):
     mut = ModelUnderTest.load(model, cache)
     codes = mut.encode(canon)
     pairs = np.array([[0, 20], [26, 5]])
-    outputs, _ = protocol.generate(mut, codes, pairs, 3, seed=11)
+    outputs, _ = protocol.generate(mut, codes, pairs, 3, seed=11, canon=canon)
     for p, (a, b) in enumerate(pairs):
-        clip = lambda i: Clip(None, mut.to_model(canon[i]), clip_transform(cache, i), 1.0)
-        stylizer = Stylizer(mut.engine, smooth=mut.smooth)  # as `dlord stylize` runs it
+        clip = lambda i: Clip(Motion(canon[i], list(cache.joint_names), cache.parents, 30.0, cache.units, "z"),
+                              mut.to_model(canon[i]), clip_transform(cache, i), 1.0, list(cache.joint_names), canon[i])
+        stylizer = Stylizer(mut.engine, smooth=mut.smooth)  # as `dlord stylize` runs it: --skeleton auto
+        # a style model keeps the content clip's body, an identity model (this cache's) takes the style clip's
+        assert stylizer.skeleton == ("style" if cache.layout in ("mhad", "rris") else "content")
         job_codes = stylizer.job_codes([([clip(a)], None, clip(b))])
         expected = mut.to_canonical(stylizer.generate(stylizer.with_au(job_codes, "sample", 3, seed=11 + p))[0])
-        body = stylizer.body(job_codes.class_[0], cache.units)  # the body read-out
-        assert body is not None and body.shape == (len(cache.joint_names),)
+        body = stylizer.body(job_codes.class_[0], cache.units, [clip(a)], clip(b))
+        source = a if stylizer.skeleton == "style" else b
+        assert np.allclose(body, body_lengths(canon[source], body_parents(mut.engine)), rtol=1e-4)
         shaped = stylizer.shape(expected, body)
         shaped -= shaped[:1, 0] - expected[:1, 0]  # canonical clips keep the generated frame-0 root (joint 0 here)
         assert np.allclose(mut.to_model(outputs[p]), mut.to_model(shaped), atol=1e-5)

@@ -394,6 +394,28 @@ def to_canonical(motion: Motion, mapping: JointMapping | None = None, units: str
                   fps=motion.fps, units="leg", up_axis="z", source=motion.source), frame
 
 
+def fill_missing(positions: np.ndarray) -> np.ndarray:
+    """Canonical positions [T, 19, 3] with the optional joints a rig lacks (NaN) put where a body has them:
+    spine half way from the pelvis to the chest, neck half way from the chest to the head, a toe 0.16 leg lengths
+    ahead of its ankle (ahead = the hips' left x up) and 0.06 lower, not under the floor. Models need every joint."""
+    p = np.array(positions, np.float32, copy=True)
+    at = {n: CANONICAL_NAMES.index(n) for n in CANONICAL_NAMES}
+    for joint, (a, b) in (("spine", ("pelvis", "chest")), ("neck", ("chest", "head"))):
+        if np.isnan(p[:, at[joint]]).any():
+            p[:, at[joint]] = 0.5 * (p[:, at[a]] + p[:, at[b]])
+    left = p[:, at["left_hip"]] - p[:, at["right_hip"]]
+    forward = np.cross(left, np.array([0.0, 0.0, 1.0], np.float32))
+    forward[:, 2] = 0
+    forward /= np.maximum(np.linalg.norm(forward, axis=-1, keepdims=True), 1e-9)
+    for side in ("left", "right"):
+        toe, ankle = at[f"{side}_toe"], p[:, at[f"{side}_ankle"]]
+        if np.isnan(p[:, toe]).any():
+            guess = ankle + 0.16 * forward - np.array([0, 0, 0.06], np.float32)
+            guess[:, 2] = np.maximum(guess[:, 2], 0.0)
+            p[:, toe] = guess
+    return p
+
+
 def from_canonical(positions: np.ndarray, frame: CanonicalFrame) -> np.ndarray:
     """Canonical positions [T, 19, 3] back in the source's units, up axis, place and heading."""
     p = np.asarray(positions, np.float64) * frame.leg_length @ yaw_matrix(frame.yaw) + frame.offset

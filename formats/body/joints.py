@@ -12,12 +12,12 @@ from typing import Sequence
 # Plug-in-Gait / Helen Hayes markers, common lower-case variants.
 HIP_CANDIDATES = (
     ("LeftUpLeg", "RightUpLeg"), ("UpperLeg_L", "UpperLeg_R"), ("LASI", "RASI"), ("LHip", "RHip"),
-    ("LeftHip", "RightHip"), ("L_Hip", "R_Hip"), ("hip_l", "hip_r"), ("LFWT", "RFWT"),
+    ("LeftHip", "RightHip"), ("L_Hip", "R_Hip"), ("hip_l", "hip_r"), ("LFWT", "RFWT"), ("left_hip", "right_hip"),
 )
 ROOT_CANDIDATES = ("Hips", "Pelvis", "pelvis", "hips", "Root")
-# (ankle, toe) names per known skeleton (CMU / Xia, Bandai-Namco), for foot contacts.
+# (ankle, toe) names per known skeleton (CMU / Xia, Bandai-Namco, dlord's canonical body), for foot contacts.
 FOOT_JOINTS = (("LeftFoot", "LeftToeBase"), ("RightFoot", "RightToeBase"), ("Foot_L", "Toes_L"),
-               ("Foot_R", "Toes_R"))
+               ("Foot_R", "Toes_R"), ("left_ankle", "left_toe"), ("right_ankle", "right_toe"))
 # One left-foot joint or marker, in order of preference, for gait figures.
 LEFT_FOOT = ("LeftFoot", "LeftAnkle", "LANK", "LHEE", "Foot_L", "LeftToeBase", "LTOE")
 # DESIGN.md §2: the paper's (and Aberman et al.'s) 21 of the CMU skeleton's 31 joints.

@@ -10,7 +10,7 @@ import csv
 import json
 import re
 from collections import Counter, defaultdict
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Iterable, Sequence
 
@@ -50,6 +50,7 @@ class ClipLabels:
     take: str = ""
     group: str = ""
     split: str | None = None
+    dataset: str = ""  # the source folder a mixed layout found the clip under (`MixedLayout`)
 
 
 # ----------------------------------------------------------------------------------------------------- splitting
@@ -130,6 +131,10 @@ class Layout:
 
     def labels(self, path: Path, root: Path | None = None) -> ClipLabels | str:
         raise NotImplementedError
+
+    def units_of(self, root: Path | None) -> str | None:
+        """The units of the files found under `root` when the dataset knows them (`units`)."""
+        return self.units
 
     def split(self, labels: Sequence[ClipLabels], seed: int = 0) -> list[str]:
         return stratified_split(labels, seed)
@@ -450,6 +455,51 @@ class FolderLayout(Layout):
         return score * 0.5, reason + " (the generic fallback)"  # any named layout that fits wins
 
 
+# One style vocabulary across datasets (`MixedLayout`): the names the same instruction got in different datasets.
+# Bandai-Namco dataset-2 names win (its 1117 takes are most of the data); merged only where the instruction given to
+# the actors is the same word: old = elderly, tired = exhausted, masculinity = masculine, neutral = normal (the
+# unstyled take), childlike = childish. Kept apart on purpose: Xia's depressed and Bandai's sad, youthful and
+# childish (different instructions, other actors' readings of them).
+STYLE_SYNONYMS = {"old": "elderly", "tired": "exhausted", "masculinity": "masculine", "neutral": "normal",
+                  "childlike": "childish"}
+
+
+class MixedLayout(Layout):
+    """Several datasets in one cache: each SRC folder keeps its own layout (labels, split, units), and the style
+    names are unified by `STYLE_SYNONYMS` (content names are plain actions in every layout: walk, run, kick ...).
+    A clip's `dataset` label is its SRC folder."""
+
+    name = "mixed"
+    description = "one layout per SRC folder (e.g. Xia + Bandai-Namco), style names unified"
+
+    def __init__(self, parts: dict[Path, Layout]):
+        self.parts = parts
+
+    def _part(self, root: Path | None) -> Layout | None:
+        return self.parts.get(Path(root)) if root is not None else None
+
+    def labels(self, path, root=None):
+        layout = self._part(root)
+        if layout is None:
+            return "not under one of the SRC folders of a mixed layout"
+        labels = layout.labels(path, root)
+        if not isinstance(labels, ClipLabels):
+            return labels
+        return replace(labels, cls=STYLE_SYNONYMS.get(labels.cls, labels.cls), dataset=str(root))
+
+    def units_of(self, root: Path | None) -> str | None:
+        layout = self._part(root)
+        return layout.units if layout is not None else None
+
+    def split(self, labels, seed=0):
+        out = [""] * len(labels)
+        for root, layout in self.parts.items():
+            mine = [i for i, lab in enumerate(labels) if lab.dataset == str(root)]
+            for i, s in zip(mine, layout.split([labels[i] for i in mine], seed) if mine else []):
+                out[i] = s
+        return out
+
+
 LAYOUTS: dict[str, type[Layout]] = {cls.name: cls for cls in (XiaLayout, MhadLayout, RrisLayout, BandaiLayout,
                                                                FolderLayout)}
 
@@ -467,9 +517,20 @@ def make_layout(name: str, **options) -> Layout:
 
 
 def detect_layout(paths: Sequence[tuple[Path, Path | None]], **options) -> tuple[Layout, str]:
-    """The best-fitting layout for these files and a sentence saying why ("auto")."""
+    """The best-fitting layout for these files and a sentence saying why ("auto"). Files from several SRC folders
+    whose best layouts differ (Xia + Bandai-Namco) get a `MixedLayout` of each folder's own."""
     if not paths:
         raise FormatError(None, "no motion files to detect a layout from")
+    roots = sorted({r for _, r in paths if r is not None}, key=str)
+    if len(roots) > 1:
+        found = {root: _best_layout([(p, r) for p, r in paths if r == root], **options) for root in roots}
+        if len({layout.name for layout, _ in found.values()}) > 1:
+            reason = "; ".join(f"{root.name}: {layout.name}" for root, (layout, _) in found.items())
+            return MixedLayout({root: layout for root, (layout, _) in found.items()}), f"one per folder ({reason})"
+    return _best_layout(paths, **options)
+
+
+def _best_layout(paths: Sequence[tuple[Path, Path | None]], **options) -> tuple[Layout, str]:
     scored = []
     for name in LAYOUTS:
         layout = make_layout(name, **options)

@@ -28,9 +28,10 @@ import numpy as np
 
 from dlord.formats.datasets.cache import Cache
 from dlord.formats.errors import FormatError, FormatWarning, duplicate_names
-from dlord.formats.datasets.layouts import ClipLabels, Layout, detect_layout, make_layout
+from dlord.formats.datasets.layouts import ClipLabels, Layout, MixedLayout, detect_layout, make_layout
 from dlord.formats.body.normalize import ClipTransform, Normalizer, NormStats
 from dlord.formats.files.read_options import ReadOptions
+from dlord.formats.motion import metres_per_unit
 
 
 @dataclass
@@ -47,6 +48,7 @@ class PreprocessOptions:
     method: str = "paper"
     layout_options: dict = field(default_factory=dict)  # e.g. test_subjects, test_takes, pattern, manifest
     read_options: ReadOptions = ReadOptions()  # --allow-truncated, --markers, --units, --up
+    body: str = "auto"  # "rig": the files' own joints; "canonical": the humanoid body; auto = canonical for mixed
 
 
 @dataclass
@@ -64,6 +66,7 @@ class ClipResult:
     size: int = 0
     sha256: str = ""
     gaps_filled: int = 0
+    leg_metres: float | None = None  # canonical body: the clip's leg length in metres (when its units are known)
 
 
 @dataclass
@@ -128,10 +131,16 @@ def _sha256(path: Path) -> str:
     return digest.hexdigest()
 
 
-def process_file(path: str, normalizer: Normalizer, max_gap: int, units: str | None,
-                 read_options: ReadOptions = ReadOptions()) -> ClipResult:
-    """Read, gap-fill and canonicalize one file; every failure becomes a one-line reason."""
+def process_file(path: str, normalizer: Normalizer, max_gap: int, units: str | dict | None,
+                 read_options: ReadOptions = ReadOptions(), body: str = "rig") -> ClipResult:
+    """Read, gap-fill and canonicalize one file; every failure becomes a one-line reason. `units`: the files'
+    units when the dataset knows them (one for all, or per path); body "canonical" maps the rig onto the humanoid
+    body first (formats/body/humanoid.py)."""
     from dlord.formats.body.gaps import GapError, fill_gaps
+    from dlord.formats.body.humanoid import fill_missing, to_canonical
+
+    if isinstance(units, dict):
+        units = units.get(path)
 
     try:
         with warnings.catch_warnings():  # what a warning says is a skip reason here
@@ -149,10 +158,15 @@ def process_file(path: str, normalizer: Normalizer, max_gap: int, units: str | N
             motion.positions, gaps = filled.astype(np.float32), report.total_gaps
         if units is not None:
             motion.units = units
+        leg_metres = None
+        if body == "canonical":
+            motion, frame = to_canonical(motion)
+            motion.positions, template = fill_missing(motion.positions), None
+            leg_metres = frame.leg_length * metres_per_unit(frame.units) if metres_per_unit(frame.units) else None
         array, transform = normalizer.canonicalize(motion)
         return ClipResult(path, True, array=array, transform=transform, joint_names=motion.joint_names,
                           parents=motion.parents, bvh_template=template, size=os.path.getsize(path),
-                          sha256=_sha256(Path(path)), gaps_filled=gaps)
+                          sha256=_sha256(Path(path)), gaps_filled=gaps, leg_metres=leg_metres)
     except FormatError as exc:
         return ClipResult(path, False, reason=exc.reason)
     except GapError as exc:
@@ -251,8 +265,9 @@ def run_isolated(paths: list[str], func: Callable[[str], ClipResult], workers: i
                 on_done(ClipResult(p, False, reason="the reader crashed (its worker process died)"))
 
 
-# A hierarchy link whose length varies more than this (std / mean over the training frames) is not a bone: e.g. a
-# root that stays put while a child's position channels carry the motion. Mocap bones vary by < 0.1 %.
+# A hierarchy link whose length varies more than this within a clip (std / mean over its frames, the median over the
+# training clips) is not a bone: e.g. a root that stays put while a child's position channels carry the motion.
+# Mocap bones vary by < 0.1 %. Within a clip, not across clips: the clips of a cache may be of different bodies.
 NON_RIGID = 0.01
 
 
@@ -261,9 +276,9 @@ def rigid_bones(arrays: Sequence[np.ndarray], bones: np.ndarray) -> tuple[np.nda
     (left out of the skeleton-consistency loss, Eq. 2)."""
     if len(bones) == 0:
         return bones, []
-    frames = np.concatenate([np.asarray(a, np.float64) for a in arrays])
-    lengths = np.linalg.norm(frames[:, bones[:, 1]] - frames[:, bones[:, 0]], axis=-1)
-    spread = lengths.std(0) / np.maximum(lengths.mean(0), 1e-12)
+    clips = np.stack([np.asarray(a, np.float64) for a in arrays])
+    lengths = np.linalg.norm(clips[:, :, bones[:, 1]] - clips[:, :, bones[:, 0]], axis=-1)  # [N, T, B]
+    spread = np.median(lengths.std(1) / np.maximum(lengths.mean(1), 1e-12), axis=0)
     keep = spread <= NON_RIGID
     return bones[keep], [(int(a), int(b)) for a, b in bones[~keep]]
 
@@ -345,8 +360,12 @@ def preprocess(files: list[tuple[Path, Path | None, bool]], options: PreprocessO
     if not labelled:
         why = (skipped or ignored)[0][1] if (skipped or ignored) else "no files"
         raise FormatError(None, f"no file fits the {layout.name} layout (e.g. {why})")
-    normalizer = Normalizer(options.frames, joints=layout.joints if options.joints is None else options.joints,
-                            hips=options.hips or layout.hips, root=options.root, method=options.method)
+    body = options.body if options.body != "auto" else "canonical" if isinstance(layout, MixedLayout) else "rig"
+    if body == "canonical":  # the humanoid body's own joints, hips and root
+        normalizer = Normalizer(options.frames, hips=("left_hip", "right_hip"), root="pelvis", method=options.method)
+    else:
+        normalizer = Normalizer(options.frames, joints=layout.joints if options.joints is None else options.joints,
+                                hips=options.hips or layout.hips, root=options.root, method=options.method)
     workers = options.workers or os.cpu_count() or 1
     results: dict[str, ClipResult] = {}
 
@@ -357,8 +376,9 @@ def preprocess(files: list[tuple[Path, Path | None, bool]], options: PreprocessO
 
     if on_start:
         on_start(len(labelled))
-    reader = functools.partial(process_file, normalizer=normalizer, max_gap=options.max_gap,
-                               units=options.read_options.units or layout.units, read_options=options.read_options)
+    units = {str(p): options.read_options.units or layout.units_of(r) for p, r, _ in files}
+    reader = functools.partial(process_file, normalizer=normalizer, max_gap=options.max_gap, units=units,
+                               read_options=options.read_options, body=body)
     run_isolated([p for p, _ in labelled], reader, workers, done)
     label_of = dict(labelled)
     good = [results[p] for p, _ in labelled if results[p].ok]
@@ -376,6 +396,11 @@ def preprocess(files: list[tuple[Path, Path | None, bool]], options: PreprocessO
     stats: NormStats = normalizer.fit(train)
     if layout.metres_per_unit is not None:
         stats.extra["metres_per_unit"] = layout.metres_per_unit
+    if body == "canonical":  # lengths are leg lengths; metres: the median training clip's leg
+        stats.extra["body"] = "canonical"
+        legs = [r.leg_metres for r, s in zip(good, split) if s == "train" and r.leg_metres]
+        if legs:
+            stats.extra["metres_per_unit"] = float(np.median(legs))
     # Inference must normalize user clips exactly like these: keep the facing / origin joints that were given.
     if normalizer.hips:
         stats.extra["hips"] = list(normalizer.hips)

@@ -19,7 +19,7 @@ from dlord.models.codes import Codes
 from dlord.models.engine import Engine
 from dlord.models.output import body_parents
 from dlord.models.stylizer import Stylizer
-from dlord.formats.body.geometry import root_joint
+from dlord.formats.body.geometry import body_lengths, root_joint
 
 
 def canonical(positions: np.ndarray, norm: dict) -> np.ndarray:
@@ -72,9 +72,22 @@ class ModelUnderTest:
         return Codes.concat([Codes(*self.engine.backend.encode(self.to_model(canon[s:s + batch])))
                              for s in range(0, len(canon), batch)])
 
-    def decode(self, class_codes, content_codes, au_codes) -> np.ndarray:
-        """Codes -> canonical clips as `dlord stylize` writes them (`--skeleton generated`)."""
-        return self.written(self.smoothed(class_codes, content_codes, au_codes), class_codes)
+    def decode(self, class_codes, content_codes, au_codes, bodies: np.ndarray | None = None) -> np.ndarray:
+        """Codes -> canonical clips as `dlord stylize` writes them: on `bodies` [N, J] (the bone lengths of the
+        clips --skeleton takes them from, `bodies_for`), else on the body the class codes stand for."""
+        clips = self.smoothed(class_codes, content_codes, au_codes)
+        if bodies is None:
+            return self.written(clips, class_codes)
+        return np.stack([self.on_body(clip, body) for clip, body in zip(clips, bodies)]) if len(clips) else clips
+
+    def bodies_for(self, canon: np.ndarray, pairs: np.ndarray) -> np.ndarray | None:
+        """The bone lengths [P, J] of each pair's output as `stylize` chooses them (`--skeleton auto`): the content
+        clip's for a style model, the style clip's for an identity model; None for `generated`."""
+        column = {"content": 1, "style": 0}.get(self.stylizer.skeleton)
+        if column is None:
+            return None
+        parents = body_parents(self.engine)
+        return np.stack([body_lengths(canon[i], parents) for i in pairs[:, column]]) if len(pairs) else None
 
     def smoothed(self, class_codes, content_codes, au_codes, batch: int = 64) -> np.ndarray:
         """Codes -> the generator's canonical clips, smoothed over time as `stylize` smooths them."""

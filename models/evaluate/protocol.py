@@ -9,9 +9,9 @@ and plots.py.
 Generation is `dlord stylize`'s path minus reading files, through the same `Stylizer`: clips are encoded with the
 stage-2 encoders (`Bundle.encode`, per clip, so batching does not change a code), the class code comes from style
 clip A, the content code from content clip B, K AU codes from `Engine.au_codes("sample", K, seed_p)`; the generator's
-clips are smoothed over time and their bones held at the lengths the class code stands for (the body read-out;
-older bundles: the generated bones' time-median lengths), as `dlord stylize` writes them (`--smooth auto`,
-`--skeleton generated`). Output k of pair p therefore equals `Stylizer.shape(Stylizer.generate(...)[k], body(A))`
+clips are smoothed over time and their bones held at the lengths `dlord stylize` writes by default (`--smooth auto`,
+`--skeleton auto`: B's bones for a style model, A's for an identity model; `--skeleton generated` models: the body
+the class code stands for). Output k of pair p therefore equals `Stylizer.shape(Stylizer.generate(...)[k], body)`
 for the job (A, B) with K samples at seed_p = seed + p.
 
 Disentanglement uses the encoder codes: centroid tables put the evaluated split's codes against the TRAIN split's
@@ -42,7 +42,7 @@ from dlord.formats.body.geometry import body_lengths
 from dlord.models.output import body_parents
 
 DIVERSITY_PAIRS = 100   # pairs whose K samples are all decoded for the diversity measure
-IDENTITY_LAYOUTS = ("mhad", "rris")  # the class label is a person: draw the gait figure
+from dlord.models.engine import IDENTITY_LAYOUTS  # the class label is a person: draw the gait figure
 
 
 def make_pairs(cache: Cache, idx: np.ndarray, limit: int | None, seed: int) -> np.ndarray:
@@ -94,25 +94,27 @@ def transfer_scores(outputs: np.ndarray, pairs: np.ndarray, cache: Cache, judges
         **factor_effects(outputs, pairs),
     }
 
-def generate(model: ModelUnderTest, codes: Codes, pairs: np.ndarray, samples: int, seed: int,
+def generate(model: ModelUnderTest, codes: Codes, pairs: np.ndarray, samples: int, seed: int, canon: np.ndarray,
              tick: Callable[[int], None] = lambda n: None) -> tuple[np.ndarray, float | None]:
-    """Sample 0 of every pair (canonical clips [P, T, J, 3]) and the mean pairwise distance between the K samples
-    of the first DIVERSITY_PAIRS pairs."""
+    """Sample 0 of every pair (canonical clips [P, T, J, 3], on the body `stylize` would write) and the mean
+    pairwise distance between the K samples of the first DIVERSITY_PAIRS pairs."""
     engine = model.engine
+    bodies = model.bodies_for(canon, pairs)
     au = np.stack([engine.au_codes("sample", samples, seed + p)[0] for p in range(len(pairs))]) if len(pairs) else \
         np.zeros((0, model.bundle.config.au_dim), np.float32)
     outputs = []
     for start in range(0, len(pairs), 64):
         chunk = pairs[start:start + 64]
         outputs.append(model.decode(codes.class_[chunk[:, 0]], codes.content[chunk[:, 1]],
-                                    au[start:start + 64]))
+                                    au[start:start + 64], None if bodies is None else bodies[start:start + 64]))
         tick(len(chunk))
     spreads = []
     if samples > 1:
         for p, (a, b) in enumerate(pairs[:DIVERSITY_PAIRS]):
             k_codes = engine.au_codes("sample", samples, seed + p)
             clips = model.decode(np.repeat(codes.class_[a:a + 1], samples, 0),
-                                 np.repeat(codes.content[b:b + 1], samples, 0), k_codes)
+                                 np.repeat(codes.content[b:b + 1], samples, 0), k_codes,
+                                 None if bodies is None else np.repeat(bodies[p:p + 1], samples, 0))
             spreads.append(mean_pairwise_distance(clips))
     empty = np.zeros((0, model.bundle.config.frames, len(model.bundle.joint_names), 3), np.float32)
     return (np.concatenate(outputs) if outputs else empty,
@@ -223,13 +225,13 @@ def evaluate(cache_path, model_path, report_dir, *, split: str = "test", pairs: 
     report["samples"] = int(samples)
     log(f"transfer on {len(pair_list)} pairs")
     transfer = {}
-    outputs, diversity = generate(model, codes, pair_list, samples, seed)
+    outputs, diversity = generate(model, codes, pair_list, samples, seed, canon)
     transfer["dlord"] = transfer_scores(outputs, pair_list, cache, judges, real, diversity)
     transfer["copy_content"] = transfer_scores(canon[pair_list[:, 1]], pair_list, cache, judges, real, 0.0)
     transfer["copy_style"] = transfer_scores(canon[pair_list[:, 0]], pair_list, cache, judges, real, 0.0)
     generated = {"dlord": (outputs, model, codes)}
     for name, other in compared.items():
-        other_outputs, other_div = generate(other, compare_codes[name], pair_list, samples, seed)
+        other_outputs, other_div = generate(other, compare_codes[name], pair_list, samples, seed, canon)
         transfer[name] = transfer_scores(other_outputs, pair_list, cache, judges, real, other_div)
         generated[name] = (other_outputs, other, compare_codes[name])
     report["transfer"] = transfer
@@ -282,7 +284,7 @@ def retargeting(cache: Cache, split: str, canon: np.ndarray, model: ModelUnderTe
     read_out, own_bones = au_of_b(model, codes)
     outputs = {"dlord, AU of B": read_out}
     if model.bundle.mode != "lord":  # LORD has no AU code
-        outputs["dlord, AU sampled"] = generate(model, codes, body_pairs, 1, seed)[0]
+        outputs["dlord, AU sampled"] = generate(model, codes, body_pairs, 1, seed, canon)[0]  # as stylize writes
     if model.bundle.body:  # what the generator's own bones give, without the body read-out
         outputs["dlord, AU of B, generator's bones"] = own_bones
     parents = body_parents(model.engine)  # `stylize --skeleton style`: the style clip's measured body
