@@ -1,0 +1,159 @@
+"""Models of the canonical humanoid body: several datasets in one cache, any rig in, the content rig out."""
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from dlord.cli.main import cli
+from dlord.formats import read
+from dlord.formats.body.humanoid import CANONICAL_NAMES, fill_missing
+from dlord.formats.datasets.cache import load_cache
+
+XIA = ("angry_18_000.bvh", "neutral_18_000.bvh")
+BANDAI = ("dataset-2_raise-up-both-hands_active_001.bvh", "dataset-2_raise-up-left-hand_active_003.bvh")
+
+
+def _run(args, **kw):
+    result = CliRunner().invoke(cli, [str(a) for a in args], catch_exceptions=False, **kw)
+    return result
+
+
+@pytest.fixture(scope="module")
+def humanoid(tmp_path_factory, request):
+    """A mixed Xia + Bandai-Namco canonical cache and a few-epoch model of it."""
+    from tests.conftest import FIXTURES
+
+    root = tmp_path_factory.mktemp("humanoid")
+    for folder, names in (("xia", XIA), ("bandai", BANDAI)):
+        (root / folder).mkdir()
+        for name in names:
+            shutil.copy(FIXTURES / "bvh" / name, root / folder / name)
+    result = _run(["preprocess", root / "xia", root / "bandai", "-o", root / "h.h5", "--workers", "1", "--quiet",
+                   "--json"])
+    assert result.exit_code == 0, result.output
+    result = _run(["train", root / "h.h5", "-o", root / "run", "--preset", "quick", "--epochs", "1=25,2a=10,2b=10",
+                   "--device", "cpu", "--quiet"])
+    assert result.exit_code == 0, result.output
+    return root, root / "run" / "model.dlord"
+
+
+def test_several_datasets_make_one_canonical_cache(humanoid):
+    root, _ = humanoid
+    cache = load_cache(root / "h.h5")
+    assert cache.layout == "mixed" and cache.units == "leg" and cache.up_axis == "z"
+    assert list(cache.joint_names) == list(CANONICAL_NAMES) and cache.norm["body"] == "canonical"
+    # one style vocabulary: Xia's "neutral" is Bandai-Namco's "normal"
+    assert sorted(cache.class_names) == ["active", "angry", "normal"]
+    assert 0.6 < cache.norm["metres_per_unit"] < 1.1  # the median training clip's leg, in metres
+    # rigid within each clip although the bodies differ between clips: limbs are bones of the skeleton loss
+    bones = {(CANONICAL_NAMES[a], CANONICAL_NAMES[b]) for a, b in cache.bones}
+    assert {("left_hip", "left_knee"), ("left_knee", "left_ankle"), ("right_elbow", "right_wrist")} <= bones
+
+
+def test_fill_missing_puts_optional_joints_on_the_body():
+    p = np.zeros((2, len(CANONICAL_NAMES), 3), np.float32)
+    at = CANONICAL_NAMES.index
+    p[:, at("chest")] = [0, 0, 0.5]
+    p[:, at("head")] = [0, 0, 0.9]
+    p[:, at("left_hip")], p[:, at("right_hip")] = [0, 0.1, 0], [0, -0.1, 0]
+    p[:, at("left_ankle")], p[:, at("right_ankle")] = [0, 0.1, -0.9], [0, -0.1, -0.9]
+    for joint in ("spine", "neck", "left_toe", "right_toe"):
+        p[:, at(joint)] = np.nan
+    filled = fill_missing(p)
+    assert np.isfinite(filled).all()
+    assert np.allclose(filled[0, at("spine")], [0, 0, 0.25]) and np.allclose(filled[0, at("neck")], [0, 0, 0.7])
+    assert filled[0, at("left_toe"), 0] > 0.1  # ahead of the ankle: the body faces +x (left = +y)
+
+
+def test_any_rig_keeps_its_hierarchy(humanoid, tmp_path):
+    """Content clips of other rigs (LAFAN1, pybvh, a 55-joint MotionBuilder rig, CMU) map without a joint map;
+    the written BVH has the content file's joints, order, offsets and channels."""
+    from tests.conftest import FIXTURES
+
+    _, model = humanoid
+    style = FIXTURES / "bvh" / XIA[0]
+    for rig in sorted((FIXTURES / "rigs").glob("*.bvh")):
+        out = tmp_path / f"{rig.stem}_out.bvh"
+        result = _run(["stylize", "--model", model, "--style", style, "--content", rig, "-o", out, "--json"])
+        assert result.exit_code == 0, (rig.name, result.output)
+        info = json.loads(result.output)[0]
+        assert info["skeleton"] == "content" and "style model keeps the content clip's rig" in info["skeleton_why"]
+        source, written = read(rig), read(out)
+        assert written.skeleton.names == source.skeleton.names
+        assert written.skeleton.channels == source.skeleton.channels
+        assert np.allclose(written.skeleton.offsets, source.skeleton.offsets, atol=1e-4)
+
+
+def test_unmapped_joints_keep_the_content_rotations(humanoid, tmp_path):
+    from tests.conftest import FIXTURES
+
+    _, model = humanoid
+    rig = FIXTURES / "rigs" / "bvhpython_test_freebvh.bvh"  # 55 joints: fingers outside the canonical body
+    out = tmp_path / "o.bvh"
+    assert _run(["stylize", "--model", model, "--style", FIXTURES / "bvh" / XIA[0], "--content", rig, "-o", out,
+                 "--duration", "content"]).exit_code == 0
+    source, written = read(rig), read(out)
+    finger = next(i for i, n in enumerate(source.joint_names) if "index" in n.lower() and "2" in n)
+    assert np.allclose(written.rotations[:, finger], source.rotations[:, finger], atol=1e-3)
+
+
+def test_style_by_name_and_mixed_with_a_file(humanoid, tmp_path):
+    from tests.conftest import FIXTURES
+
+    _, model = humanoid
+    content = FIXTURES / "bvh" / BANDAI[0]
+    named = tmp_path / "named.bvh"
+    assert _run(["stylize", "--model", model, "--style", "angry", "--content", content, "-o", named,
+                 "--au", "zero"]).exit_code == 0
+    from_file = tmp_path / "file.bvh"
+    assert _run(["stylize", "--model", model, "--style", FIXTURES / "bvh" / XIA[0], "--content", content,
+                 "-o", from_file, "--au", "zero"]).exit_code == 0
+    mixed = tmp_path / "mixed.bvh"
+    result = _run(["stylize", "--model", model, "--style", "normal", "--style", FIXTURES / "bvh" / XIA[0],
+                   "--weights", "0.7,0.3", "--content", content, "-o", mixed, "--au", "zero"])
+    assert result.exit_code == 0, result.output
+    a, b, m = (read(p).positions for p in (named, from_file, mixed))
+    assert a.shape[1] == b.shape[1] and not np.allclose(m[:min(len(m), len(a))], a[:min(len(m), len(a))])
+    result = _run(["stylize", "--model", model, "--style", "grumpy", "--content", content, "-o", tmp_path / "x.bvh"])
+    assert result.exit_code == 1 and "not a style of the model" in result.output and "angry" in result.output
+    assert not (tmp_path / "x.bvh").exists()
+
+
+def test_position_outputs_carry_the_content_rigs_joints(humanoid, tmp_path):
+    from tests.conftest import FIXTURES
+
+    _, model = humanoid
+    rig = FIXTURES / "rigs" / "lafan1_gmr_walk1_subject1_cut8.bvh"
+    out = tmp_path / "o.csv"
+    assert _run(["stylize", "--model", model, "--style", "angry", "--content", rig, "-o", out]).exit_code == 0
+    assert read(out).joint_names == read(rig).joint_names
+
+
+def test_joint_map_names_the_joints_of_an_unknown_rig(humanoid, tmp_path):
+    """A joint map written for another rig does not stop a rig that maps by itself (one --joint-map serves a
+    batch of rigs); `dlord info` with it names the joint it could not find."""
+    from tests.conftest import FIXTURES
+
+    _, model = humanoid
+    bad = tmp_path / "bad.csv"
+    bad.write_text("left_knee,NoSuchKnee\n")
+    rig = FIXTURES / "rigs" / "pybvh_test1.bvh"
+    result = _run(["stylize", "--model", model, "--style", "angry", "--content", rig, "-o", tmp_path / "o.bvh",
+                   "--joint-map", bad])
+    assert result.exit_code == 0  # the map names joints of another rig: this one maps without it
+    result = _run(["info", rig, "--joint-map", bad])
+    assert result.exit_code == 1 and "NoSuchKnee" in result.output and "Traceback" not in result.output
+
+
+def test_label_samples_are_in_metres(humanoid, tmp_path):
+    _, model = humanoid
+    result = _run(["sample", "--model", model, "--class", "angry", "--content", "raise-up-both-hands", "-n", "1",
+                   "-o", tmp_path, "--format", "csv", "--json"])
+    assert result.exit_code == 0, result.output
+    motion = read(json.loads(result.output)[0]["path"])
+    height = np.ptp(motion.positions[0, :, 2])
+    assert motion.units == "m" and 0.8 < height < 2.2  # a person (of a few-epoch model) in metres, Z-up
