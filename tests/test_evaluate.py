@@ -15,10 +15,14 @@ from dlord.cli.main import cli
 from dlord.formats.datasets.cache import Cache, load_cache, write_cache
 from dlord.models.evaluate import metrics, protocol
 from dlord.models.evaluate.model import ModelUnderTest, canonical, clip_transform
-from dlord.models.evaluate.judges import ClassifierConfig, get_judges, load_judges, training_key
+from dlord.formats.body.geometry import body_lengths
+from dlord.models.evaluate.judges import (ClassifierConfig, get_judges, load_judges, on_bodies, reproportion,
+                                          training_key)
+from dlord.models.evaluate.neighbours import NearestJudge
 from dlord.models.stylizer import mean_acceleration
 
-FAST_JUDGE = ClassifierConfig(channels=(16, 32, 64), epochs=40, batch_size=16)
+FAST_JUDGE = ClassifierConfig(channels=(16, 32, 64), epochs=40, batch_size=16, stats_epochs=100)
+PARENTS, FEET = np.array([-1, 0, 1, 2]), [1]  # the synthetic chain (foot_indices of its joint names)
 TINY = {"class_dim": 8, "content_dim": 8, "au_dim": 4, "mlp_hidden": 16, "fc_mult": 2,
         "encoder_channels": (8, 8, 8, 8, 8, 8), "encoder_fc": 16}
 N_CLASS, N_CONTENT, TAKES, FRAMES, JOINTS = 3, 3, 3, 64, 4
@@ -203,14 +207,16 @@ def judged(tmp_path_factory):
     train = cache.indices("train")
     folder = tmp_path_factory.mktemp("judges")
     judges, reused = get_judges(folder, canon[train], cache.content_labels[train], cache.class_labels[train],
-                                cache.content_names, cache.class_names, FAST_JUDGE)
+                                cache.content_names, cache.class_names, PARENTS, FEET, FAST_JUDGE)
     assert not reused
     idx = cache.indices("test")
-    return cache, canon, judges, protocol.real_reference(cache, idx, canon, judges), folder
+    every = np.arange(cache.n_clips)
+    nearest = NearestJudge.fit(canon, cache.class_labels, cache.content_labels, every, PARENTS, FEET)
+    return cache, canon, judges, protocol.real_reference(cache, idx, canon, judges), folder, nearest
 
 
 def test_judges_recognise_real_test_clips(judged):
-    cache, _, _, real, _ = judged
+    cache, _, _, real, _, _ = judged
     idx = cache.indices("test")
     assert (real["content_pred"] == cache.content_labels[idx]).mean() == 1.0
     assert (real["class_pred"] == cache.class_labels[idx]).mean() == 1.0
@@ -218,11 +224,11 @@ def test_judges_recognise_real_test_clips(judged):
 
 
 def test_copy_baselines_score_the_judges_real_accuracy(judged):
-    cache, canon, judges, real, _ = judged
+    cache, canon, judges, real, _, nearest = judged
     idx = cache.indices("test")
     pairs = protocol.make_pairs(cache, idx, None, 0)
-    copy_content = protocol.transfer_scores(canon[pairs[:, 1]], pairs, cache, judges, real, 0.0)
-    copy_style = protocol.transfer_scores(canon[pairs[:, 0]], pairs, cache, judges, real, 0.0)
+    copy_content = protocol.transfer_scores(canon[pairs[:, 1]], pairs, cache, judges, real, 0.0, nearest)
+    copy_style = protocol.transfer_scores(canon[pairs[:, 0]], pairs, cache, judges, real, 0.0, nearest)
     position = {int(i): k for k, i in enumerate(idx)}
     b_correct = [real["content_pred"][position[b]] == cache.content_labels[b] for b in pairs[:, 1]]
     a_correct = [real["class_pred"][position[a]] == cache.class_labels[a] for a in pairs[:, 0]]
@@ -238,52 +244,120 @@ def test_copy_baselines_score_the_judges_real_accuracy(judged):
 
 
 def test_an_ideal_transfer_beats_both_copies_and_identical_clips_have_csdf_one(judged):
-    cache, canon, judges, real, _ = judged
+    cache, canon, judges, real, _, nearest = judged
     idx = cache.indices("test")
     pairs = protocol.make_pairs(cache, idx, None, 0)
     # every target cell has exactly one real test clip: outputting it is a perfect transfer
     target = {(int(cache.class_labels[i]), int(cache.content_labels[i])): i for i in idx}
     ideal = canon[[target[(int(cache.class_labels[a]), int(cache.content_labels[b]))] for a, b in pairs]]
-    scores = protocol.transfer_scores(ideal, pairs, cache, judges, real, None)
+    scores = protocol.transfer_scores(ideal, pairs, cache, judges, real, None, nearest)
     assert scores["content_csdf"] == pytest.approx(1.0, abs=1e-6)
     assert scores["class_csdf"] == pytest.approx(1.0, abs=1e-6)
     assert scores["joint_acc"] == 1.0 and scores["csdf_fallback_pairs"] == 0
-    copy = protocol.transfer_scores(canon[pairs[:, 1]], pairs, cache, judges, real, 0.0)
+    copy = protocol.transfer_scores(canon[pairs[:, 1]], pairs, cache, judges, real, 0.0, nearest)
     assert copy["class_csdf"] < scores["class_csdf"] and copy["joint_acc"] < scores["joint_acc"]
 
 
 def test_missing_target_cell_falls_back_to_each_judges_label(judged):
-    cache, canon, judges, _, _ = judged
+    cache, canon, judges, _, _, nearest = judged
     idx = cache.indices("test")
     keep = idx[~((cache.class_labels[idx] == 0) & (cache.content_labels[idx] == 1))]  # drop cell (0, 1)
     real = protocol.real_reference(cache, keep, canon, judges)
     pairs = np.array([[a, b] for a in keep for b in keep
                       if cache.class_labels[a] == 0 and cache.content_labels[b] == 1 and cache.class_labels[b] != 0])
-    scores = protocol.transfer_scores(canon[pairs[:, 1]], pairs, cache, judges, real, 0.0)
+    scores = protocol.transfer_scores(canon[pairs[:, 1]], pairs, cache, judges, real, 0.0, nearest)
     assert scores["csdf_fallback_pairs"] == len(pairs) > 0
     # the content judge's reference is then the real clips of B's content, which include B itself
     assert scores["content_csdf"] > 0.5
 
 
+def test_nearest_judge_finds_the_other_takes_of_a_cell_whatever_the_body(judged):
+    cache, canon, judges, real, _, nearest = judged
+    idx = cache.indices("test")
+    content, classes = cache.content_labels[idx], cache.class_labels[idx]
+    # leave-one-out: each real test clip against the other clips; its cell's two train takes are nearest
+    assert [np.array_equal(v, want) for v, want in zip(nearest.judge(canon[idx], content, idx), (content, classes))] \
+        == [True, True]
+    # on other bodies the verdicts do not change: every clip is put on one body before it is compared
+    moved = reproportion(canon[idx], PARENTS, FEET, 0.15, np.random.default_rng(0))
+    assert all(np.array_equal(a, b) for a, b in zip(nearest.judge(moved, content, idx),
+                                                    nearest.judge(canon[idx], content, idx)))
+    assert np.array_equal(nearest.judge(canon[idx[:1]], content[:1], cache.indices("train")[:1])[1], classes[:1])
+    pairs = protocol.make_pairs(cache, idx, None, 0)
+    copy = protocol.transfer_scores(canon[pairs[:, 1]], pairs, cache, judges, real, 0.0, nearest)
+    assert copy["judges"]["nearest"]["class_acc"] == 0.0 and copy["judges"]["nearest"]["content_acc"] == 1.0
+    assert set(copy["judges"]) == {"conv", "stats", "nearest"} and copy["agreed"]["class_acc"] == 0.0
+    target = {(int(cache.class_labels[i]), int(cache.content_labels[i])): i for i in idx}
+    ideal = canon[[target[(int(cache.class_labels[a]), int(cache.content_labels[b]))] for a, b in pairs]]
+    scores = protocol.transfer_scores(ideal, pairs, cache, judges, real, None, nearest)
+    assert scores["judges"]["nearest"]["joint_acc"] == 1.0
+    panel = protocol.real_panel(cache, idx, canon, judges, nearest, real, PARENTS, FEET, 0)
+    assert panel["real"]["judges"]["nearest"]["class_acc"] == 1.0
+    assert panel["reproportioned"]["judges"]["nearest"] == panel["real"]["judges"]["nearest"]
+    assert panel["reproportioned"]["judges"]["conv"]["content_acc"] >= 0.8
+
+
+def test_agreement_counts_a_pair_only_where_every_judge_says_so():
+    want_content, want_class = np.array([0, 1, 2, 0]), np.array([1, 1, 0, 2])
+    same = {name: (want_content, want_class) for name in ("a", "b", "c")}
+    scores = protocol.panel_scores(same, want_content, want_class)
+    assert scores["agreed"] == {"content_acc": 1.0, "class_acc": 1.0, "joint_acc": 1.0}
+    assert set(scores["agreement"]["class"]) == {"a~b", "a~c", "b~c"}
+    assert all(v == 1.0 for task in scores["agreement"].values() for v in task.values())
+    split = dict(same, c=(want_content, np.array([1, 0, 0, 0])))  # c says the target class only on pairs 0 and 2
+    scores = protocol.panel_scores(split, want_content, want_class)
+    assert scores["judges"]["c"]["class_acc"] == 0.5 and scores["judges"]["a"]["class_acc"] == 1.0
+    assert scores["agreed"]["class_acc"] == 0.5 and scores["agreed"]["content_acc"] == 1.0
+    assert scores["agreement"]["class"] == {"a~b": 1.0, "a~c": 0.5, "b~c": 0.5}
+    assert scores["agreement"]["content"]["a~c"] == 1.0
+
+
+def test_reproportion_changes_bone_lengths_within_the_spread_and_keeps_directions():
+    rng = np.random.default_rng(5)
+    cache = synthetic_cache()
+    clips = canonical(cache.positions, cache.norm)[:6]
+    rigid = on_bodies(clips, PARENTS, FEET, body_lengths(clips, PARENTS))  # the clips at their own median bones
+    moved = reproportion(rigid, PARENTS, FEET, 0.15, rng)
+    ratio = body_lengths(moved, PARENTS)[:, 1:] / body_lengths(rigid, PARENTS)[:, 1:]
+    assert ((ratio > 0.85 ** 2 - 1e-4) & (ratio < 1.15 ** 2 + 1e-4)).all()
+    assert ratio.std(axis=1).min() > 0.005  # an independent factor per bone, not one scale
+    bones = lambda x: x[..., 1:, :] - x[..., PARENTS[1:], :]
+    unit = lambda b: b / np.linalg.norm(b, axis=-1, keepdims=True)
+    assert np.allclose(unit(bones(moved)), unit(bones(rigid)), atol=1e-4)
+    lengths = np.linalg.norm(bones(moved), axis=-1)  # rigid bodies: every frame on the new lengths
+    assert np.allclose(lengths, lengths[:, :1], rtol=1e-4)
+
+
 def test_classifier_cache_is_reused_only_on_an_exact_match(judged, tmp_path):
-    cache, canon, _, _, folder = judged
+    cache, canon, _, _, folder, _ = judged
     train = cache.indices("train")
     args = (canon[train], cache.content_labels[train], cache.class_labels[train], cache.content_names,
             cache.class_names)
-    _, reused = get_judges(folder, *args, FAST_JUDGE)
-    assert reused
-    key = training_key(*args, FAST_JUDGE)
+    judges, reused = get_judges(folder, *args, PARENTS, FEET, FAST_JUDGE)
+    assert reused and set(judges) == {"conv", "stats"} and all(set(j) == {"content", "class"} for j in judges.values())
+    key = training_key(*args, FAST_JUDGE, PARENTS, FEET)
     assert load_judges(folder / "classifiers.pt", key) is not None
     shuffled = np.roll(cache.class_labels[train], 1)
-    assert training_key(args[0], args[1], shuffled, args[3], args[4], FAST_JUDGE) != key
-    assert training_key(*args, ClassifierConfig(epochs=41)) != key
+    assert training_key(args[0], args[1], shuffled, args[3], args[4], FAST_JUDGE, PARENTS, FEET) != key
+    assert training_key(*args, ClassifierConfig(epochs=41), PARENTS, FEET) != key
+    assert training_key(*args, replace(FAST_JUDGE, proportions=0.0), PARENTS, FEET) != key
+    assert training_key(*args, FAST_JUDGE, np.array([-1, 0, 0, 2]), FEET) != key
 
     class Payload:  # a pickled object: refused by weights_only=True, so the judges are retrained
         def __reduce__(self):
             return (print, ("ran",))
 
-    torch.save({"format": "dlord-classifiers", "version": 1, "key": key, "evil": Payload()}, tmp_path / "x.pt")
+    torch.save({"format": "dlord-classifiers", "version": 2, "key": key, "evil": Payload()}, tmp_path / "x.pt")
     assert load_judges(tmp_path / "x.pt", key) is None
+    # a cache whose stats judge was taken out, or whose weights do not fit its net, is not used
+    payload = torch.load(folder / "classifiers.pt", weights_only=True)
+    meta = json.loads(payload["meta_json"])
+    del meta["judges"]["stats/class"]
+    torch.save(dict(payload, meta_json=json.dumps(meta)), tmp_path / "no_stats.pt")
+    assert load_judges(tmp_path / "no_stats.pt", key) is None
+    bad = {k: (v[:-1] if k == "stats/class/head.1.weight" else v) for k, v in payload["tensors"].items()}
+    torch.save(dict(payload, tensors=bad), tmp_path / "bad_shape.pt")
+    assert load_judges(tmp_path / "bad_shape.pt", key) is None
 
 
 # --------------------------------------------------------------------------------------- the command
@@ -320,6 +394,14 @@ def test_evaluate_writes_the_documented_report(tiny_run):
     for scores in report["transfer"].values():
         assert set(scores) >= {"content_acc", "class_acc", "content_csdf", "class_csdf", "content_fid",
                                "class_fid", "diversity", "joint_acc"}
+        assert set(scores["judges"]) == {"conv", "stats", "nearest"} and set(scores["agreed"]) == {
+            "content_acc", "class_acc", "joint_acc"} and set(scores["agreement"]["class"]) == {
+            "conv~stats", "conv~nearest", "stats~nearest"}
+        assert scores["judges"]["conv"]["class_acc"] == scores["class_acc"]  # the conv judges are the headline's
+    for clips in ("real", "reproportioned"):  # every judge on the real test clips, and on other bodies
+        assert set(report["classifiers"][clips]["judges"]) == {"conv", "stats", "nearest"}
+    assert report["classifiers"]["real"]["judges"]["conv"]["class_acc"] == report["classifiers"]["class_real_acc"]
+    assert report["classifiers"]["augmented"] is True and report["classifiers"]["proportions"] == 0.15
     assert report["pairs"] == 8 and report["seed"] == 0 and report["model"] == str(model)
     # the same model as --compare, on the same pairs and seeds: the same numbers
     assert report["transfer"]["compare"] == report["transfer"]["dlord"] == report["transfer"]["again"]
@@ -350,6 +432,7 @@ def test_evaluate_writes_the_documented_report(tiny_run):
     assert quality["copy_content"]["bones_rigid_frac"] == quality["copy_style"]["bones_rigid_frac"]
     markdown = (report_dir / "report.md").read_text()
     assert "## Motion quality" in markdown and "### Duration per style (seconds)" in markdown
+    assert "## Every judge" in markdown and "| real test clips, re-proportioned |" in markdown
     # a second run reuses the judges; the headline table goes to stdout without --json
     again = runner.invoke(cli, args[:-2] + ["-q"], catch_exceptions=False)
     assert again.exit_code == 0 and "| copy_style |" in again.output

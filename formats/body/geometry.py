@@ -28,11 +28,12 @@ def bone_lengths(positions: np.ndarray, parents: np.ndarray) -> np.ndarray:
 
 
 def body_lengths(positions: np.ndarray, parents: np.ndarray) -> np.ndarray:
-    """The body of a clip [T, J, 3]: the time-median length of each joint's bone to its parent, [J] (0 for roots)."""
+    """The body of a clip [T, J, 3]: the time-median length of each joint's bone to its parent, [J] (0 for roots);
+    of clips [..., T, J, 3]: [..., J]."""
     parents = np.asarray(parents)
     child = np.nonzero(parents >= 0)[0]
-    lengths = np.zeros(positions.shape[1])
-    lengths[child] = np.median(segment_lengths(positions, np.stack([parents[child], child], axis=1)), axis=0)
+    lengths = np.zeros(positions.shape[:-3] + positions.shape[-2:-1])
+    lengths[..., child] = np.median(segment_lengths(positions, np.stack([parents[child], child], axis=1)), axis=-2)
     return lengths
 
 
@@ -61,16 +62,18 @@ def convert_space(positions: np.ndarray, units: str, up_axis: str, to_units: str
 
 
 def with_bone_lengths(positions: np.ndarray, parents: np.ndarray, lengths: np.ndarray) -> np.ndarray:
-    """Positions whose bones have `lengths` [J], keeping every bone's direction per frame and the root's path."""
+    """Positions [..., T, J, 3] whose bones have `lengths` [J] (or one body per clip: [..., 1, J]), keeping every
+    bone's direction per frame and the root's path."""
     parents = np.asarray(parents)
+    lengths = np.asarray(lengths)
     out = positions.astype(np.float64).copy()
     for j in topological_order(parents):  # parents first (a derived marker tree need not follow joint order)
         p = parents[j]
         if p < 0:
             continue
-        bone = positions[:, j] - positions[:, p]
+        bone = positions[..., j, :] - positions[..., p, :]
         norm = np.linalg.norm(bone, axis=-1, keepdims=True)
-        out[:, j] = out[:, p] + bone / np.maximum(norm, 1e-12) * lengths[j]
+        out[..., j, :] = out[..., p, :] + bone / np.maximum(norm, 1e-12) * lengths[..., j, None]
     return out.astype(np.float32)
 
 

@@ -1,13 +1,19 @@
-"""The judges of `dlord evaluate` (paper §IV-B, Table II): 1D-convolution classifiers trained on REAL clips.
+"""The learned judges of `dlord evaluate` (paper §IV-B, Table II): classifiers trained on REAL clips.
 
-One net recognises the content (action), one the class (style / identity). Both see canonical positions in the
-source's units (root of frame 0 at the origin, facing +x, Z-up; `scaling undone`), standardized per channel with
-statistics of their training clips, so they judge real clips and any model's outputs in one representation,
-whatever normalization a model was trained with. The 256-d penultimate fully connected layer is the feature
-space of CSDF and FID.
+Two kinds, each with a content (action) and a class (style / identity) head, so that a verdict does not hang on one
+architecture's blind spots: `conv`, the paper's 1D convolutions over canonical positions in time, whose 256-d
+penultimate layer is the feature space of CSDF and FID; and `stats`, an MLP on per-clip statistics that ignore time
+order (`clip_statistics`). Both see canonical clips in the source's units (root of frame 0 at the origin, facing +x,
+Z-up; scaling undone), standardized with statistics of their training clips, so they judge real clips and any
+model's outputs in one representation, whatever normalization a model was trained with.
 
-A trained pair is cached in the report folder (`classifiers.pt`), keyed by a hash of the clips and labels it was
-trained on and of its configuration; it is reused only on an exact match and loaded with `weights_only=True`.
+A judge trained on one actor's body learns that body: every learned judge is trained on its clips put on random
+bodies (`reproportion`: each bone's length and the height scaled within ±`proportions`), so outputs on another
+body's proportions are judged by their motion. The non-learned nearest-neighbour judge is in neighbours.py.
+
+The trained judges are cached in the report folder (`classifiers.pt`), keyed by a hash of the clips, labels and
+hierarchy they were trained on and of their configuration; reused only on an exact match and loaded with
+`weights_only=True`.
 """
 from __future__ import annotations
 
@@ -21,10 +27,14 @@ import torch
 from torch import nn
 
 from dlord.formats.atomic import atomic_path
+from dlord.formats.body.geometry import body_lengths, leg_ratio, scale_root_path, with_bone_lengths
 
 FORMAT = "dlord-classifiers"
-VERSION = 1
+VERSION = 2
 FEATURES = 256
+PROPORTIONS = 0.15  # the bodies judges are trained and tested on: bone lengths and height within 1 +- this
+KINDS = ("conv", "stats")
+TASKS = ("content", "class")
 
 
 @dataclass(frozen=True)
@@ -37,6 +47,10 @@ class ClassifierConfig:
     weight_decay: float = 1e-4
     dropout: float = 0.3
     seed: int = 0
+    proportions: float = PROPORTIONS  # training bodies: bone lengths and height within 1 +- this (0: the real ones)
+    bodies: int = 8             # bodies per training clip (the real one and bodies - 1 random), one drawn per epoch
+    stats_hidden: int = 256
+    stats_epochs: int = 200
 
 
 class MotionClassifier(nn.Module):
@@ -62,18 +76,53 @@ class MotionClassifier(nn.Module):
         return self.head(self.features(x))
 
 
+class StatsClassifier(nn.Module):
+    """MLP on `clip_statistics`: FC hidden -> FC 256 (the features) -> FC n_labels, LReLU, dropout."""
+
+    def __init__(self, in_features: int, n_labels: int, cfg: ClassifierConfig):
+        super().__init__()
+        self.penultimate = nn.Sequential(nn.Linear(in_features, cfg.stats_hidden), nn.LeakyReLU(0.2),
+                                         nn.Dropout(cfg.dropout), nn.Linear(cfg.stats_hidden, cfg.features),
+                                         nn.LeakyReLU(0.2))
+        self.head = nn.Sequential(nn.Dropout(cfg.dropout), nn.Linear(cfg.features, n_labels))
+
+    def features(self, x: torch.Tensor) -> torch.Tensor:
+        return self.penultimate(x)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.head(self.features(x))
+
+
+NETS = {"conv": MotionClassifier, "stats": StatsClassifier}
+
+
+def clip_statistics(clips: np.ndarray) -> np.ndarray:
+    """Canonical clips [N, T, J, 3] -> [N, 6J + 6]: the pose around the joints' centroid (mean and std over time of
+    every coordinate), each joint's speed and acceleration magnitude (mean; speed also std) and the centroid's
+    velocity (mean and std). What a style changes (posture, amplitude, pace, travel) without the time order a
+    convolution reads, so the two kinds of judge err on different things."""
+    x = np.asarray(clips, np.float32)
+    centre = x.mean(axis=2, keepdims=True)
+    pose, velocity = x - centre, np.diff(x, axis=1)
+    speed, accel = np.linalg.norm(velocity, axis=-1), np.linalg.norm(np.diff(velocity, axis=1), axis=-1)
+    travel = np.diff(centre[:, :, 0], axis=1)
+    n = len(x)
+    return np.concatenate([pose.mean(1).reshape(n, -1), pose.std(1).reshape(n, -1), speed.mean(1), speed.std(1),
+                           accel.mean(1), travel.mean(1), travel.std(1)], axis=1).astype(np.float32)
+
+
 @dataclass
 class Judge:
-    """A trained classifier with the standardization of its inputs."""
+    """A trained classifier of one kind (`KINDS`) with the standardization of its inputs."""
 
-    net: MotionClassifier
-    mean: np.ndarray   # [C] per channel
-    std: np.ndarray    # [C]
+    net: nn.Module
+    mean: np.ndarray   # [C] per channel (conv) or per statistic (stats)
+    std: np.ndarray
     names: list[str]
+    kind: str = "conv"
 
     def _input(self, clips: np.ndarray) -> torch.Tensor:
-        x = np.asarray(clips, np.float32).reshape(len(clips), clips.shape[1], -1).transpose(0, 2, 1)
-        return torch.from_numpy((x - self.mean[None, :, None]) / self.std[None, :, None]).float()
+        return standardized(judge_input(self.kind, clips), self.mean, self.std)
 
     @torch.no_grad()
     def run(self, clips: np.ndarray, batch: int = 128) -> tuple[np.ndarray, np.ndarray]:
@@ -85,77 +134,140 @@ class Judge:
             preds.append(self.net.head(f).argmax(1).numpy())
             feats.append(f.numpy())
         if not preds:
-            return np.zeros(0, np.int64), np.zeros((0, self.net.penultimate[0].out_features), np.float32)
+            return np.zeros(0, np.int64), np.zeros((0, self.net.head[-1].in_features), np.float32)
         return np.concatenate(preds), np.concatenate(feats)
 
 
-def _channel_stats(clips: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    flat = clips.reshape(len(clips), clips.shape[1], -1)
-    mean = flat.mean(axis=(0, 1)).astype(np.float32)
-    std = flat.std(axis=(0, 1)).astype(np.float32)
+def judge_input(kind: str, clips: np.ndarray) -> np.ndarray:
+    """What a judge of `kind` reads from canonical clips [N, T, J, 3]: channels [N, 3J, T] or statistics [N, F]."""
+    clips = np.asarray(clips, np.float32)
+    if kind == "stats":
+        return clip_statistics(clips)
+    return clips.reshape(len(clips), clips.shape[1], -1).transpose(0, 2, 1)
+
+
+def standardized(x: np.ndarray, mean: np.ndarray, std: np.ndarray) -> torch.Tensor:
+    shape = (1, -1) + (1,) * (x.ndim - 2)
+    return torch.from_numpy((x - mean.reshape(shape)) / std.reshape(shape)).float()
+
+
+def channel_stats(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and std of each channel (axis 1) of `judge_input` rows, the std floored so constant channels stay 0."""
+    axes = (0,) + tuple(range(2, x.ndim))
+    mean, std = x.mean(axis=axes).astype(np.float32), x.std(axis=axes).astype(np.float32)
     return mean, np.maximum(std, 1e-6 * max(float(std.max()), 1e-12) + 1e-8).astype(np.float32)
 
 
-def train_judge(clips: np.ndarray, labels: np.ndarray, names: list[str], cfg: ClassifierConfig) -> Judge:
-    """Fit one classifier on canonical clips [N, T, J, 3] with integer labels (seeded, CPU-deterministic).
+# ------------------------------------------------------------------------------------- bodies
+def on_bodies(clips: np.ndarray, parents: np.ndarray, feet: list[int], bodies: np.ndarray) -> np.ndarray:
+    """Canonical clips [N, T, J, 3] put on `bodies` [N, J] (bone lengths): bone directions kept, the root's path over
+    the ground and height above the floor scaled with the leg length (steps follow legs, feet stay on the floor);
+    `stylize`'s rule for writing an output on another body (`output.shape_body`)."""
+    clips = np.asarray(clips, np.float32)
+    if not len(clips):
+        return clips
+    old = body_lengths(clips, parents)
+    moved = with_bone_lengths(clips, parents, np.asarray(bodies)[:, None])
+    return np.stack([scale_root_path(clip, leg_ratio(o, b, parents, feet), parents, float(real[..., 2].min()))
+                     for clip, real, o, b in zip(moved, clips, old, bodies)])
+
+
+def reproportion(clips: np.ndarray, parents: np.ndarray, feet: list[int], spread: float,
+                 rng: np.random.Generator) -> np.ndarray:
+    """Clips on random proportions: each bone's length times an independent factor in 1 ± spread and the whole
+    body times one more (the height) in 1 ± spread (`on_bodies`)."""
+    n, joints = len(clips), clips.shape[2]
+    factors = rng.uniform(1 - spread, 1 + spread, (n, joints)) * rng.uniform(1 - spread, 1 + spread, (n, 1))
+    return on_bodies(clips, parents, feet, body_lengths(np.asarray(clips, np.float32), parents) * factors)
+
+
+def training_bodies(clips: np.ndarray, parents: np.ndarray, feet: list[int], cfg: ClassifierConfig) -> np.ndarray:
+    """[K, N, T, J, 3]: the clips on their own bodies, then on K - 1 random ones (`reproportion`, seeded); K = 1
+    without augmentation."""
+    if cfg.proportions <= 0 or cfg.bodies <= 1:
+        return np.asarray(clips, np.float32)[None]
+    rng = np.random.default_rng(cfg.seed)
+    return np.stack([np.asarray(clips, np.float32)] +
+                    [reproportion(clips, parents, feet, cfg.proportions, rng) for _ in range(cfg.bodies - 1)])
+
+
+# ------------------------------------------------------------------------------------- training
+def train_judges(clips: np.ndarray, labels: dict[str, np.ndarray], names: dict[str, list[str]], parents: np.ndarray,
+                 feet: list[int], cfg: ClassifierConfig) -> dict[str, dict[str, Judge]]:
+    """{kind: {task: Judge}} for every kind and task (`labels` / `names` per task), fitted on canonical clips
+    [N, T, J, 3] put on `training_bodies` (seeded, CPU-deterministic).
 
     Runs on one thread: these nets are small enough that intra-op threading costs more than it gives (measured
     2x slower with 2 threads on a loaded 2-core machine)."""
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        return _fit(clips, labels, names, cfg)
+        pool = training_bodies(clips, parents, feet, cfg)
+        judges = {}
+        for kind in KINDS:
+            x = np.stack([judge_input(kind, variant) for variant in pool])
+            mean, std = channel_stats(x[0])
+            x = standardized(x.reshape(-1, *x.shape[2:]), mean, std).reshape(*x.shape)
+            judges[kind] = {task: _fit(kind, x, labels[task], names[task], mean, std, cfg) for task in TASKS}
+        return judges
     finally:
         torch.set_num_threads(threads)
 
 
-def _fit(clips: np.ndarray, labels: np.ndarray, names: list[str], cfg: ClassifierConfig) -> Judge:
+def _fit(kind: str, x: torch.Tensor, labels: np.ndarray, names: list[str], mean: np.ndarray, std: np.ndarray,
+         cfg: ClassifierConfig) -> Judge:
+    """x: standardized inputs of every training body [K, N, ...]; each epoch takes each clip on one of them."""
     torch.manual_seed(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
-    mean, std = _channel_stats(clips)
-    net = MotionClassifier(clips.shape[2] * clips.shape[3], len(names), cfg)
-    judge = Judge(net, mean, std, list(names))
-    x, y = judge._input(clips), torch.as_tensor(np.asarray(labels), dtype=torch.long)
+    net = NETS[kind](x.shape[2], len(names), cfg)
+    y = torch.as_tensor(np.asarray(labels), dtype=torch.long)
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+    n = x.shape[1]
     net.train()
-    for _ in range(cfg.epochs):
-        order = torch.randperm(len(x), generator=gen)
-        for start in range(0, len(x), cfg.batch_size):
+    for _ in range(cfg.epochs if kind == "conv" else cfg.stats_epochs):
+        order = torch.randperm(n, generator=gen)
+        body = torch.randint(len(x), (n,), generator=gen)
+        for start in range(0, n, cfg.batch_size):
             idx = order[start:start + cfg.batch_size]
-            loss = nn.functional.cross_entropy(net(x[idx]), y[idx])
+            loss = nn.functional.cross_entropy(net(x[body[idx], idx]), y[idx])
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
     net.eval()
-    return judge
+    return Judge(net, mean, std, list(names), kind)
 
 
+# ------------------------------------------------------------------------------------- the cache
 def training_key(clips: np.ndarray, content: np.ndarray, classes: np.ndarray, content_names, class_names,
-                 cfg: ClassifierConfig) -> str:
-    """sha256 of exactly what the judges learn from: the training clips, both label sets and the config."""
+                 cfg: ClassifierConfig, parents: np.ndarray, feet: list[int]) -> str:
+    """sha256 of exactly what the judges learn from: the training clips, both label sets, the hierarchy and feet
+    their bodies are changed on, and the config."""
     h = hashlib.sha256()
     h.update(f"{FORMAT}:{VERSION}:{list(clips.shape)}".encode())
     h.update(np.ascontiguousarray(clips, np.float32).tobytes())
     h.update(np.ascontiguousarray(content, np.int64).tobytes())
     h.update(np.ascontiguousarray(classes, np.int64).tobytes())
-    h.update(json.dumps([list(content_names), list(class_names), asdict(cfg)], sort_keys=True).encode())
+    h.update(json.dumps([list(content_names), list(class_names), asdict(cfg), np.asarray(parents).tolist(),
+                         [int(f) for f in feet]], sort_keys=True).encode())
     return h.hexdigest()
 
 
-def save_judges(path: Path, key: str, judges: dict[str, Judge], cfg: ClassifierConfig) -> None:
+def save_judges(path: Path, key: str, judges: dict[str, dict[str, Judge]], cfg: ClassifierConfig) -> None:
     tensors, meta = {}, {"config": asdict(cfg), "judges": {}}
-    for name, judge in judges.items():
-        for k, v in judge.net.state_dict().items():
-            tensors[f"{name}/{k}"] = v.detach().clone()
-        tensors[f"{name}/_mean"] = torch.from_numpy(judge.mean)
-        tensors[f"{name}/_std"] = torch.from_numpy(judge.std)
-        meta["judges"][name] = {"names": judge.names, "in_channels": int(judge.mean.shape[0])}
+    for kind, tasks in judges.items():
+        for task, judge in tasks.items():
+            name = f"{kind}/{task}"
+            for k, v in judge.net.state_dict().items():
+                tensors[f"{name}/{k}"] = v.detach().clone()
+            tensors[f"{name}/_mean"] = torch.from_numpy(judge.mean)
+            tensors[f"{name}/_std"] = torch.from_numpy(judge.std)
+            meta["judges"][name] = {"names": judge.names, "in_channels": int(judge.mean.shape[0])}
     payload = {"format": FORMAT, "version": VERSION, "key": key, "meta_json": json.dumps(meta), "tensors": tensors}
     with atomic_path(path) as tmp:
         torch.save(payload, tmp)
 
 
-def load_judges(path: Path, key: str) -> dict[str, Judge] | None:
+def load_judges(path: Path, key: str) -> dict[str, dict[str, Judge]] | None:
     """The cached judges when `path` holds exactly `key`'s; None for anything else (missing, stale, foreign)."""
     if not path.exists():
         return None
@@ -167,28 +279,31 @@ def load_judges(path: Path, key: str) -> dict[str, Judge] | None:
         cfg = ClassifierConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in meta["config"].items()})
         judges = {}
         for name, info in meta["judges"].items():
+            kind, task = name.split("/")
             prefix = f"{name}/"
             state = {k[len(prefix):]: v for k, v in payload["tensors"].items()
                      if k.startswith(prefix) and not k[len(prefix):].startswith("_")}
-            net = MotionClassifier(info["in_channels"], len(info["names"]), cfg)
+            net = NETS[kind](info["in_channels"], len(info["names"]), cfg)
             net.load_state_dict(state)
             net.eval()
-            judges[name] = Judge(net, payload["tensors"][prefix + "_mean"].numpy(),
-                                 payload["tensors"][prefix + "_std"].numpy(), info["names"])
-        return judges
+            judges.setdefault(kind, {})[task] = Judge(net, payload["tensors"][prefix + "_mean"].numpy(),
+                                                      payload["tensors"][prefix + "_std"].numpy(), info["names"], kind)
+        return judges if all(set(judges.get(kind, {})) == set(TASKS) for kind in KINDS) else None
     except Exception:  # unreadable or refused by weights_only: retrain rather than trust it
         return None
 
 
 def get_judges(folder: Path, clips: np.ndarray, content: np.ndarray, classes: np.ndarray, content_names,
-               class_names, cfg: ClassifierConfig = ClassifierConfig()) -> tuple[dict[str, Judge], bool]:
-    """({"content": Judge, "class": Judge}, reused?) trained on `clips` or read from folder/classifiers.pt."""
+               class_names, parents: np.ndarray, feet: list[int], cfg: ClassifierConfig = ClassifierConfig()
+               ) -> tuple[dict[str, dict[str, Judge]], bool]:
+    """({kind: {"content": Judge, "class": Judge}}, reused?) trained on `clips` or read from
+    folder/classifiers.pt; `parents` / `feet` are the hierarchy and foot joints the training bodies are made on."""
     path = Path(folder) / "classifiers.pt"
-    key = training_key(clips, content, classes, content_names, class_names, cfg)
+    key = training_key(clips, content, classes, content_names, class_names, cfg, parents, feet)
     cached = load_judges(path, key)
     if cached is not None:
         return cached, True
-    judges = {"content": train_judge(clips, content, list(content_names), cfg),
-              "class": train_judge(clips, classes, list(class_names), cfg)}
+    judges = train_judges(clips, {"content": content, "class": classes},
+                          {"content": list(content_names), "class": list(class_names)}, parents, feet, cfg)
     save_judges(path, key, judges, cfg)
     return judges, False

@@ -31,14 +31,16 @@ from dlord.formats.datasets.cache import Cache, load_cache
 from dlord.formats.errors import FormatError
 from dlord.formats.body.joints import LEFT_FOOT
 from dlord.models.codes import Codes
-from dlord.models.evaluate.judges import ClassifierConfig, Judge, get_judges
+from dlord.models.evaluate.judges import PROPORTIONS, ClassifierConfig, Judge, get_judges, reproportion
 from dlord.models.evaluate.metrics import (bone_variance, centroid_table, chance_level, clip_seconds, cosine_rows,
                                            duration_scores, duration_targets, factor_effects, frechet_distance,
                                            mean_pairwise_distance, motion_quality, mpjpe, output_seconds,
                                            probe_accuracy)
 from dlord.models.evaluate.model import ModelUnderTest, canonical, to_source
+from dlord.models.evaluate.neighbours import NearestJudge
 from dlord.models.evaluate.report import METHODS, write_report
-from dlord.formats.body.geometry import body_lengths
+from dlord.formats.body.geometry import body_hierarchy, body_lengths
+from dlord.formats.body.joints import foot_indices
 from dlord.models.output import body_parents
 
 DIVERSITY_PAIRS = 100   # pairs whose K samples are all decoded for the diversity measure
@@ -60,11 +62,46 @@ def make_pairs(cache: Cache, idx: np.ndarray, limit: int | None, seed: int) -> n
 
 
 # --------------------------------------------------------------------------------------------- transfer
-def transfer_scores(outputs: np.ndarray, pairs: np.ndarray, cache: Cache, judges: dict[str, Judge],
-                    real: dict, diversity: float | None) -> dict:
-    """Recognition, CSDF and FID of one method's outputs (canonical clips, one per pair)."""
-    content_pred, content_feat = judges["content"].run(outputs)
-    class_pred, class_feat = judges["class"].run(outputs)
+Judges = dict[str, dict[str, Judge]]  # {kind: {"content": Judge, "class": Judge}} (judges.get_judges)
+
+
+def verdicts(clips: np.ndarray, judges: Judges, nearest: NearestJudge, content: np.ndarray,
+             exclude: np.ndarray | None = None, conv: tuple | None = None) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """{judge: (content verdict [N], class verdict [N])} of every judge on canonical clips: the learned kinds and
+    the nearest-neighbour judge (which looks for the class among real clips of `content`, skipping `exclude`).
+    `conv`: the conv judges' verdicts where they are already known."""
+    out = {kind: conv if kind == "conv" and conv is not None else
+           (tasks["content"].run(clips)[0], tasks["class"].run(clips)[0]) for kind, tasks in judges.items()}
+    out["nearest"] = nearest.judge(clips, content, exclude)
+    return out
+
+
+def panel_scores(verdict: dict[str, tuple[np.ndarray, np.ndarray]], want_content: np.ndarray,
+                 want_class: np.ndarray) -> dict:
+    """Every judge's content / class / both accuracy; `agreed`: the same where a clip counts only when ALL judges
+    say so; `agreement`: per pair of judges, the fraction of clips on which their verdicts (target or not) agree."""
+    if not len(want_class):
+        return {"judges": {}, "agreed": {}, "agreement": {"content": {}, "class": {}}}
+    ok = {name: (content == want_content, cls == want_class) for name, (content, cls) in verdict.items()}
+
+    def accuracy(content_ok: np.ndarray, class_ok: np.ndarray) -> dict:
+        return {"content_acc": float(content_ok.mean()), "class_acc": float(class_ok.mean()),
+                "joint_acc": float((content_ok & class_ok).mean())}
+
+    names = list(ok)
+    every = [np.all([ok[n][t] for n in names], axis=0) for t in (0, 1)]
+    return {"judges": {name: accuracy(*v) for name, v in ok.items()}, "agreed": accuracy(*every),
+            "agreement": {task: {f"{a}~{b}": float((ok[a][t] == ok[b][t]).mean())
+                                 for i, a in enumerate(names) for b in names[i + 1:]}
+                          for t, task in enumerate(("content", "class"))}}
+
+
+def transfer_scores(outputs: np.ndarray, pairs: np.ndarray, cache: Cache, judges: Judges, real: dict,
+                    diversity: float | None, nearest: NearestJudge) -> dict:
+    """Recognition (by the conv judges, and by every judge in `judges` / `agreed` / `agreement`), CSDF and FID of
+    one method's outputs (canonical clips, one per pair)."""
+    content_pred, content_feat = judges["conv"]["content"].run(outputs)
+    class_pred, class_feat = judges["conv"]["class"].run(outputs)
     want_content = cache.content_labels[pairs[:, 1]]
     want_class = cache.class_labels[pairs[:, 0]]
     content_ok, class_ok = content_pred == want_content, class_pred == want_class
@@ -92,7 +129,21 @@ def transfer_scores(outputs: np.ndarray, pairs: np.ndarray, cache: Cache, judges
         "diversity": diversity,
         "csdf_fallback_pairs": fallback,
         **factor_effects(outputs, pairs),
+        **panel_scores(verdicts(outputs, judges, nearest, want_content, conv=(content_pred, class_pred)),
+                       want_content, want_class),
     }
+
+
+def real_panel(cache: Cache, idx: np.ndarray, canon: np.ndarray, judges: Judges, nearest: NearestJudge,
+               real: dict, parents: np.ndarray, feet: list[int], seed: int) -> dict:
+    """Every judge on the split's real clips (the nearest-neighbour judge leave-one-out: each clip against the
+    other reference clips), as they are and put on random proportions (`reproportion`, ± PROPORTIONS, seeded)."""
+    content, classes = cache.content_labels[idx], cache.class_labels[idx]
+    moved = reproportion(canon[idx], parents, feet, PROPORTIONS, np.random.default_rng(seed))
+    return {"real": panel_scores(verdicts(canon[idx], judges, nearest, content, idx,
+                                          conv=(real["content_pred"], real["class_pred"])), content, classes),
+            "reproportioned": panel_scores(verdicts(moved, judges, nearest, content, idx), content, classes)}
+
 
 def generate(model: ModelUnderTest, codes: Codes, pairs: np.ndarray, samples: int, seed: int,
              tick: Callable[[int], None] = lambda n: None) -> tuple[np.ndarray, float | None]:
@@ -137,10 +188,10 @@ def quality_scores(cache: Cache, idx: np.ndarray, canon: np.ndarray, pairs: np.n
     return quality
 
 
-def real_reference(cache: Cache, idx: np.ndarray, canon: np.ndarray, judges: dict[str, Judge]) -> dict:
+def real_reference(cache: Cache, idx: np.ndarray, canon: np.ndarray, judges: Judges) -> dict:
     """The split's real clips as the judges see them, grouped by cell and by label (indices into `idx`)."""
-    content_pred, content_feat = judges["content"].run(canon[idx])
-    class_pred, class_feat = judges["class"].run(canon[idx])
+    content_pred, content_feat = judges["conv"]["content"].run(canon[idx])
+    class_pred, class_feat = judges["conv"]["class"].run(canon[idx])
     cells, by_content, by_class = {}, {}, {}
     for k, i in enumerate(idx):
         cls, con = int(cache.class_labels[i]), int(cache.content_labels[i])
@@ -206,15 +257,23 @@ def evaluate(cache_path, model_path, report_dir, *, split: str = "test", pairs: 
     plots.plot_codes(codes.content, cache.content_labels, cache.content_names, "content codes (by content)",
                           report_dir / "content_codes.png", seed)
 
-    log("classifiers on real train clips")
+    log("judges on real train clips")
+    parents, feet = body_hierarchy(cache.joint_names, cache.parents, cache.bones), foot_indices(cache.joint_names)
     judges, reused = get_judges(report_dir, canon[train_idx], cache.content_labels[train_idx],
-                                cache.class_labels[train_idx], cache.content_names, cache.class_names, classifier_cfg)
+                                cache.class_labels[train_idx], cache.content_names, cache.class_names, parents, feet,
+                                classifier_cfg)
     real = real_reference(cache, idx, canon, judges)
+    reference = np.union1d(train_idx, idx)  # the split alone often has one take per cell; train holds the others
+    nearest = NearestJudge.fit(canon[reference], cache.class_labels[reference], cache.content_labels[reference],
+                               reference, parents, feet)
     report["classifiers"] = {
         "content_real_acc": float((real["content_pred"] == cache.content_labels[idx]).mean()),
         "class_real_acc": float((real["class_pred"] == cache.class_labels[idx]).mean()),
         "chance_content": chance_level(cache.content_labels[idx]), "chance_class": chance_level(cache.class_labels[idx]),
         "reused": reused, "train_clips": int(len(train_idx)), "test_clips": int(len(idx)),
+        "reference_clips": int(len(reference)), "proportions": PROPORTIONS,
+        "augmented": classifier_cfg.proportions > 0 and classifier_cfg.bodies > 1,
+        **real_panel(cache, idx, canon, judges, nearest, real, parents, feet, seed),
     }
 
     pair_list = make_pairs(cache, idx, pairs, seed)
@@ -224,13 +283,13 @@ def evaluate(cache_path, model_path, report_dir, *, split: str = "test", pairs: 
     log(f"transfer on {len(pair_list)} pairs")
     transfer = {}
     outputs, diversity = generate(model, codes, pair_list, samples, seed)
-    transfer["dlord"] = transfer_scores(outputs, pair_list, cache, judges, real, diversity)
-    transfer["copy_content"] = transfer_scores(canon[pair_list[:, 1]], pair_list, cache, judges, real, 0.0)
-    transfer["copy_style"] = transfer_scores(canon[pair_list[:, 0]], pair_list, cache, judges, real, 0.0)
+    transfer["dlord"] = transfer_scores(outputs, pair_list, cache, judges, real, diversity, nearest)
+    transfer["copy_content"] = transfer_scores(canon[pair_list[:, 1]], pair_list, cache, judges, real, 0.0, nearest)
+    transfer["copy_style"] = transfer_scores(canon[pair_list[:, 0]], pair_list, cache, judges, real, 0.0, nearest)
     generated = {"dlord": (outputs, model, codes)}
     for name, other in compared.items():
         other_outputs, other_div = generate(other, compare_codes[name], pair_list, samples, seed)
-        transfer[name] = transfer_scores(other_outputs, pair_list, cache, judges, real, other_div)
+        transfer[name] = transfer_scores(other_outputs, pair_list, cache, judges, real, other_div, nearest)
         generated[name] = (other_outputs, other, compare_codes[name])
     report["transfer"] = transfer
     report["quality"] = quality_scores(cache, idx, canon, pair_list, generated)
@@ -259,7 +318,7 @@ def evaluate(cache_path, model_path, report_dir, *, split: str = "test", pairs: 
 
 
 def retargeting(cache: Cache, split: str, canon: np.ndarray, model: ModelUnderTest, codes: Codes,
-                compared: dict[str, ModelUnderTest], compare_codes: dict[str, Codes], judges: dict[str, Judge],
+                compared: dict[str, ModelUnderTest], compare_codes: dict[str, Codes], judges: Judges,
                 pairs: int | None, seed: int) -> tuple[dict, tuple]:
     """Bone lengths and stride of the class body (models/retarget.py) on pairs whose reference is held out, and
     the left-foot figure of one of them. Retargeting keeps B's own performance, so the outputs take B's AU code
@@ -294,7 +353,7 @@ def retargeting(cache: Cache, split: str, canon: np.ndarray, model: ModelUnderTe
             outputs[f"{name}, AU of B, generator's bones"] = other_own
     scores = retarget_scores(outputs, body_pairs, canon, cache.class_labels, cache.content_labels, cache.bones,
                              takes=cache.takes, pool=held_out,
-                             predict_content=lambda clips: judges["content"].run(clips)[0])
+                             predict_content=lambda clips: judges["conv"]["content"].run(clips)[0])
     refs = reference_clips(body_pairs, cache.class_labels, cache.content_labels, cache.takes, pool=held_out)
     return scores, gait_example(cache, body_pairs, refs, canon, outputs["dlord, AU of B"])
 

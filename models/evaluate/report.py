@@ -39,6 +39,39 @@ def headline(report: dict) -> list[str]:
     return _table(["method"] + [label for _, label in HEADLINE], rows)
 
 
+JUDGES = (("conv", "1D-conv"), ("stats", "stats MLP"), ("nearest", "nearest real"), ("agreed", "all agree"))
+
+
+def judge_lines(report: dict) -> list[str]:
+    """One table of every judge (content / class / both per judge, and where all agree) on the real clips, the
+    real clips on other proportions and every method; then how often each pair of judges agrees."""
+    c, split = report["classifiers"], report["split"]
+
+    def row(label: str, scores: dict) -> list[str]:
+        cells = [label]
+        for name, _ in JUDGES:
+            s = scores["agreed"] if name == "agreed" else scores["judges"].get(name, {})
+            cells += [_fmt(s.get(k)) for k in ("content_acc", "class_acc", "joint_acc")]
+        return cells
+
+    header = ["clips"] + [f"{label} {k}" for _, label in JUDGES for k in ("content", "class", "both")]
+    rows = [row(f"real {split} clips", c["real"]), row(f"real {split} clips, re-proportioned", c["reproportioned"])]
+    rows += [row(method, scores) for method, scores in report["transfer"].items()]
+    pairs = list(next(iter(report["transfer"].values()))["agreement"]["class"])
+    agree = [[method] + [_fmt(scores["agreement"][task].get(p)) for task in ("class", "content") for p in pairs]
+             for method, scores in report["transfer"].items()]
+    return ["## Every judge", ""] + _table(header, rows) + [
+        "", f"- 1D-conv: the judges above; stats MLP: an MLP on per-clip pose / speed statistics; both trained on the "
+        f"real train clips{' put on random proportions' if c['augmented'] else ''} (bone lengths and height within "
+        f"±{c['proportions']:.0%}). Nearest real: the class of the nearest of the {c['reference_clips']} real "
+        "(train + evaluated split) clips of B's content, the content of the nearest real clip, with every clip put on "
+        "one body; real clips leave-one-out.",
+        f"- Re-proportioned: the real {split} clips on random bodies (bone lengths and height within "
+        f"±{c['proportions']:.0%}, seed {report['seed']}). All agree: a clip counts only where every judge says so.",
+        "", "### Agreement between judges (fraction of pairs with the same verdict)", ""] + _table(
+        ["method"] + [f"{task} {p}" for task in ("class", "content") for p in pairs], agree) + [""]
+
+
 def quality_lines(report: dict) -> list[str]:
     """Bone rigidity, jitter and duration per method next to the real clips, and the durations per style."""
     q, split = report["quality"], report["split"]
@@ -78,7 +111,7 @@ def write_report(report: dict, tables: dict, folder: Path) -> None:
         + f"): mean distance ({report['units']}) between outputs that share B (class effect) or A (content effect).",
         f"- Judges: 1D-conv classifiers trained on {c['train_clips']} real train clips "
         f"({'reused from classifiers.pt' if c['reused'] else 'trained in this run'}); 'both' = content AND class "
-        "recognised.", ""] + quality_lines(report) + ["## Reconstruction (stage-2 encoders -> decoder)", ""]
+        "recognised.", ""] + judge_lines(report) + quality_lines(report) + ["## Reconstruction (stage-2 encoders -> decoder)", ""]
     recon = [["model", _fmt(r["mpjpe"]), _fmt(r["bone_var_ratio"]), _fmt(r["bone_std_output"]), _fmt(r["bone_std_real"])]]
     for name, q in report.get("compare_reconstruction", {}).items():
         recon.append([name, _fmt(q["mpjpe"]), _fmt(q["bone_var_ratio"]), _fmt(q["bone_std_output"]),
