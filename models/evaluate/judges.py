@@ -119,7 +119,7 @@ class Judge:
     mean: np.ndarray   # [C] per channel (conv) or per statistic (stats)
     std: np.ndarray
     names: list[str]
-    kind: str = "conv"
+    kind: str
 
     def _input(self, clips: np.ndarray) -> torch.Tensor:
         return standardized(judge_input(self.kind, clips), self.mean, self.std)

@@ -10,7 +10,7 @@ put on one body (the reference clips' mean bone lengths; `judges.on_bodies`: bon
 scaled with the leg length), so two takes of one motion on different bodies coincide; the root's trajectory enters
 as per-frame velocity, so where a clip ends up matters less than how it moves; the cache already resampled every
 clip to the same number of frames, so frame t of two clips is the same fraction of their duration (time alignment
-by resampling; a further stride to at most `FRAMES` frames only saves time). Each channel is standardized with
+by resampling; taking at most `FRAMES` of them, evenly spaced, only saves time). Each channel is standardized with
 the reference clips' statistics (as the learned judges' inputs are), so the root velocity weighs like a joint.
 """
 from __future__ import annotations
@@ -55,16 +55,18 @@ class NearestJudge:
         """[N, T', 3J]: root-relative joints of the clips put on `body`, the root's channels its velocity."""
         clips = np.asarray(clips, np.float32)
         frames = np.unique(np.linspace(0, clips.shape[1] - 1, min(FRAMES, clips.shape[1])).round().astype(int))
-        x = on_bodies(clips, self.parents, self.feet, np.repeat(self.body[None], len(clips), 0))[:, frames]
+        x = on_bodies(clips[:, frames], self.parents, self.feet, np.repeat(self.body[None], len(clips), 0))
         root = root_joint(self.parents)
         pose = x - x[:, :, root:root + 1]
         pose[:, :, root] = np.diff(x[:, :, root], axis=1, prepend=x[:, :1, root])
         return pose.reshape(len(x), len(frames), -1)
 
-    def represent(self, clips: np.ndarray, channels: np.ndarray | None = None) -> np.ndarray:
-        """[N, F]: `channels`, standardized per channel, flattened over time."""
-        x = self.channels(clips) if channels is None else channels
-        return ((x - self.mean) / self.std).reshape(len(x), -1).astype(np.float32)
+    def represent(self, clips: np.ndarray, channels: np.ndarray | None = None, batch: int = 512) -> np.ndarray:
+        """[N, F]: `channels`, standardized per channel, flattened over time (`batch` clips at a time)."""
+        if channels is None:
+            return np.concatenate([self.represent(clips, self.channels(clips[s:s + batch]))
+                                   for s in range(0, len(clips), batch)])
+        return ((channels - self.mean) / self.std).reshape(len(channels), -1).astype(np.float32)
 
     def judge(self, clips: np.ndarray, content: np.ndarray, exclude: np.ndarray | None = None
               ) -> tuple[np.ndarray, np.ndarray]:
