@@ -48,7 +48,7 @@ class ClassifierConfig:
     dropout: float = 0.3
     seed: int = 0
     proportions: float = PROPORTIONS  # training bodies: bone lengths and height within 1 +- this (0: the real ones)
-    bodies: int = 8             # bodies per training clip (the real one and bodies - 1 random), one drawn per epoch
+    bodies: int = 8  # bodies per training clip (the real one and bodies - 1 random), one drawn per epoch
     stats_hidden: int = 256
     stats_epochs: int = 200
 
