@@ -21,7 +21,7 @@ from dlord.models.evaluate.judges import (ClassifierConfig, get_judges, load_jud
 from dlord.models.evaluate.neighbours import NearestJudge
 from dlord.models.stylizer import mean_acceleration
 
-FAST_JUDGE = ClassifierConfig(channels=(16, 32, 64), epochs=40, batch_size=16, stats_epochs=100)
+FAST_JUDGE = ClassifierConfig(channels=(16, 32, 64), epochs=40, batch_size=16)
 PARENTS, FEET = np.array([-1, 0, 1, 2]), [1]  # the synthetic chain (foot_indices of its joint names)
 TINY = {"class_dim": 8, "content_dim": 8, "au_dim": 4, "mlp_hidden": 16, "fc_mult": 2,
         "encoder_channels": (8, 8, 8, 8, 8, 8), "encoder_fc": 16}

@@ -50,7 +50,6 @@ class ClassifierConfig:
     proportions: float = PROPORTIONS  # training bodies: bone lengths and height within 1 +- this (0: the real ones)
     bodies: int = 8  # bodies per training clip (the real one and bodies - 1 random), one drawn per epoch
     stats_hidden: int = 256
-    stats_epochs: int = 200
 
 
 class MotionClassifier(nn.Module):
@@ -159,14 +158,16 @@ def channel_stats(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 # ------------------------------------------------------------------------------------- bodies
-def on_bodies(clips: np.ndarray, parents: np.ndarray, feet: list[int], bodies: np.ndarray) -> np.ndarray:
+def on_bodies(clips: np.ndarray, parents: np.ndarray, feet: list[int], bodies: np.ndarray,
+              own: np.ndarray | None = None) -> np.ndarray:
     """Canonical clips [N, T, J, 3] put on `bodies` [N, J] (bone lengths): bone directions kept, the root's path over
     the ground and height above the floor scaled with the leg length (steps follow legs, feet stay on the floor);
-    `stylize`'s rule for writing an output on another body (`output.shape_body`)."""
+    `stylize`'s rule for writing an output on another body (`output.shape_body`). `own`: the clips' bodies
+    (`body_lengths`), where already known."""
     clips = np.asarray(clips, np.float32)
     if not len(clips):
         return clips
-    old = body_lengths(clips, parents)
+    old = body_lengths(clips, parents) if own is None else own
     moved = with_bone_lengths(clips, parents, np.asarray(bodies)[:, None])
     return np.stack([scale_root_path(clip, leg_ratio(o, b, parents, feet), parents, float(real[..., 2].min()))
                      for clip, real, o, b in zip(moved, clips, old, bodies)])
@@ -176,9 +177,11 @@ def reproportion(clips: np.ndarray, parents: np.ndarray, feet: list[int], spread
                  rng: np.random.Generator) -> np.ndarray:
     """Clips on random proportions: each bone's length times an independent factor in 1 ± spread and the whole
     body times one more (the height) in 1 ± spread (`on_bodies`)."""
+    clips = np.asarray(clips, np.float32)
     n, joints = len(clips), clips.shape[2]
     factors = rng.uniform(1 - spread, 1 + spread, (n, joints)) * rng.uniform(1 - spread, 1 + spread, (n, 1))
-    return on_bodies(clips, parents, feet, body_lengths(np.asarray(clips, np.float32), parents) * factors)
+    own = body_lengths(clips, parents)
+    return on_bodies(clips, parents, feet, own * factors, own)
 
 
 def training_bodies(clips: np.ndarray, parents: np.ndarray, feet: list[int], cfg: ClassifierConfig) -> np.ndarray:
@@ -224,7 +227,7 @@ def _fit(kind: str, x: torch.Tensor, labels: np.ndarray, names: list[str], mean:
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     n = x.shape[1]
     net.train()
-    for _ in range(cfg.epochs if kind == "conv" else cfg.stats_epochs):
+    for _ in range(cfg.epochs):
         order = torch.randperm(n, generator=gen)
         body = torch.randint(len(x), (n,), generator=gen)
         for start in range(0, n, cfg.batch_size):
