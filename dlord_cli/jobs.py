@@ -65,6 +65,10 @@ def written_line(info: dict) -> str:
         line += f", IK fit error mean {info['ik_error_mean_cm']:.2g} cm, max {info['ik_error_max_cm']:.2g} cm"
     elif "ik_error_mean" in info:
         line += f", IK fit error mean {info['ik_error_mean']:.3g}, max {info['ik_error_max']:.3g} (file units)"
+    if "skeleton_why" in info:
+        line += f", body: {info['skeleton']}" + (" (auto)" if info["skeleton_why"].startswith("auto") else "")
+    if "au_why" in info:
+        line += f", AU: {info['au']}" + (" (auto)" if info["au_why"].startswith("auto") else "")
     if "skate_before" in info:
         line += f", foot skate {info['skate_before']:.3g} -> {info['skate_after']:.3g} per contact frame"
     return line

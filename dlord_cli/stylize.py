@@ -23,8 +23,10 @@ from .ui import (MAX_FRAMES, SMOOTH, UserError, check_outputs, engine_options, p
 @click.option("--samples", type=click.IntRange(1, 1000), default=1, show_default=True,
               help="Write K (at most 1000) diverse outputs (distinct AU samples), named OUT_s0, OUT_s1, ...")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the AU samples.")
-@click.option("--au", type=click.Choice(["sample", "content", "zero"]), default="sample", show_default=True,
-              help="AU code: sampled from the VAE, the content clip's own (AU encoder), or zero.")
+@click.option("--au", type=click.Choice(["auto", "sample", "content", "zero"]), default="auto", show_default=True,
+              help="AU code: sampled from the VAE (a new take), the content clip's own (AU encoder: B's own "
+                   "performance), or zero; auto = content for a model whose class is a person (retargeting B's "
+                   "exact motion), sample for a style model or when --samples asks for several.")
 @click.option("--weights", metavar="W1,W2,..", help="Weights of the --style clips' class codes (mixing).")
 @click.option("--duration", type=click.Choice(["predicted", "content"]), default="predicted", show_default=True,
               help="Output length: predicted = the model's duration for this style and action (style changes "
@@ -87,11 +89,12 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
 
     from dlord.formats.errors import FormatError
     from dlord.models.engine import Engine
-    from dlord.models.stylizer import Stylizer
+    from dlord.models.stylizer import Stylizer, resolve_au
 
     engine = Engine.load(model, device, runtime, threads)
     stylizer = Stylizer(engine, smooth=smooth, skeleton=skeleton, duration=duration, frames=frames, fps=fps,
                         fix_feet=fix_feet, max_frames=MAX_FRAMES)
+    au, au_why = resolve_au(engine, au, samples)
     clips: dict[str, object] = {}
 
     def clip(path: str):
@@ -135,7 +138,7 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
                     continue
                 rendered.append(motion)
                 written.append({**info, "style": style_paths, "content": content_path, "sample": k, "au": au,
-                                "seed": seed})
+                                "au_why": au_why, "seed": seed})
             bar.update(task, advance=1, info=Path(out).name)
     for line in [json.dumps(written, indent=1)] if as_json else [written_line(i) for i in written if i["path"] != "-"]:
         click.echo(line)

@@ -1,16 +1,26 @@
 #!/usr/bin/env bash
-# Regenerates the built-in default model, models/default/xia_quick.dlord, with dlord's own pipeline:
-# the Xia subset (41 BVH clips; ../shared/data/xia_subset, or the folder given as $1) -> cache -> `--preset quick`
-# (seed 0; deterministic on CPU) -> a float16 bundle (about 14 MB). About 3-4 minutes on 2 CPU cores.
+# Regenerates the built-in default model, models/default/humanoid.dlord, with dlord's own pipeline: every styled
+# clip of ../shared/data on the canonical humanoid body -- Bandai-Namco dataset-2 takes 001-002 + 009-020 (the
+# xz archive), dataset-1, and the Xia subset -- one cache of three datasets (`--layout auto` gives each folder its
+# own layout and unifies the style names), Bandai-2 takes 003-004 held out as the test split (Xia keeps its own
+# 80/20 split; dataset-1 has no take 003-004, so all of it trains). Then the default preset (seed 0, one torch
+# thread, deterministic on CPU) and a float16 bundle. About 50 min on 2 CPU cores.
+#   $1: ../shared/data (default)
 set -euo pipefail
 cd "$(dirname "$0")/.."
-DATA=${1:-../shared/data/xia_subset}
+DATA=${1:-../shared/data}
 DLORD=${DLORD:-.venv/bin/dlord}
 WORK=$(mktemp -d)
 trap 'rm -rf "$WORK"' EXIT
-"$DLORD" preprocess "$DATA" -o "$WORK/xia.h5" --layout xia --seed 0 --quiet
-"$DLORD" train "$WORK/xia.h5" -o "$WORK/run" --preset quick --seed 0 --device cpu --half --quiet
+BANDAI="$DATA/bandai_namco"
+mkdir -p "$WORK/bandai-2"
+tar xJf "$BANDAI/dataset-2-takes-009-020.tar.xz" -C "$WORK"
+ln -s "$WORK"/Bandai-Namco-Research-Motiondataset-2-takes-009-020/*.bvh "$WORK/bandai-2/"
+ln -s "$(cd "$BANDAI/Bandai-Namco-Research-Motiondataset-2/data" && pwd)"/*.bvh "$WORK/bandai-2/"
+"$DLORD" preprocess "$WORK/bandai-2" "$BANDAI/Bandai-Namco-Research-Motiondataset-1/data" "$DATA/xia_subset" \
+    -o "$WORK/humanoid.h5" --test-takes 003,004 --seed 0 --quiet
+OMP_NUM_THREADS=1 "$DLORD" train "$WORK/humanoid.h5" -o "$WORK/run" --seed 0 --device cpu --threads 1 --half --quiet
 mkdir -p models/default
-cp "$WORK/run/model.dlord" models/default/xia_quick.dlord.part
-mv models/default/xia_quick.dlord.part models/default/xia_quick.dlord
-ls -l models/default/xia_quick.dlord
+cp "$WORK/run/model.dlord" models/default/humanoid.dlord.part
+mv models/default/humanoid.dlord.part models/default/humanoid.dlord
+ls -l models/default/humanoid.dlord

@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from dlord.formats.body.humanoid import (CanonicalFrame, JointMapping, fill_missing, from_canonical, map_joints,
-                                        to_canonical)
+from dlord.formats.body.humanoid import (CanonicalFrame, JointMapping, fill_missing, fit_torso, from_canonical,
+                                        map_joints, to_canonical, torso_offsets)
 from dlord.formats.body.joints import find_joint
 from dlord.formats.body.normalize import ClipTransform, Normalizer, NormStats
 from dlord.formats.errors import FormatError
@@ -126,6 +126,7 @@ class Engine:
                 raise exc from None
         body, frame = to_canonical(motion, mapping)
         body.positions = fill_missing(body.positions)
+        frame.torso = torso_offsets(body.positions)
         canonical, transform = self.normalizer.canonicalize(body)
         return Clip(motion, Normalizer.apply(canonical, self.stats), transform, 1.0,
                     [mapping.source_name(c) for c in self.bundle.joint_names],
@@ -201,9 +202,12 @@ class Engine:
                   frames: int | None = None, fps: float | None = None,
                   frame: CanonicalFrame | None = None) -> np.ndarray:
         """Undo the normalization: into `transform`'s place, heading, length and rate, in the clip's units (for a
-        canonical-body model, through the clip's `frame` into its units, axes, place and heading)."""
+        canonical-body model, through the clip's `frame` into its units, axes, place and heading, the pelvis and
+        chest where that clip's rig has them, `fit_torso`)."""
         positions = Normalizer.invert(normalized, self.stats, transform, frames, fps) / unit_scale
-        return from_canonical(positions, frame) if frame is not None else positions
+        if frame is None:
+            return positions
+        return from_canonical(fit_torso(positions, frame.torso) if frame.torso is not None else positions, frame)
 
     def default_transform(self, content: str | None = None) -> ClipTransform:
         """Where label-only samples go: origin, no yaw, the median length and rate of matching training clips."""

@@ -211,6 +211,16 @@ def resolve_skeleton(engine: Engine, skeleton: str) -> str:
     return "style" if engine.class_is_identity else "content"
 
 
+def resolve_au(engine: Engine, au: str, samples: int = 1) -> tuple[str, str]:
+    """(AU mode, why) for --au: auto = the content clip's own AU code for a model whose class is a person (the
+    output is B's performance on A's body), a sampled one for a style model or for several --samples."""
+    if au != "auto":
+        return au, f"--au {au}"
+    if engine.class_is_identity and samples == 1:
+        return "content", "auto: the model's class is a person, so the output keeps the content clip's own AU code"
+    return "sample", "auto: a sampled AU code (a new take)" + (" for each of --samples" if samples > 1 else "")
+
+
 def skeleton_reason(engine: Engine, asked: str, chosen: str) -> str:
     """Why an output carries the body it does, for the printed line and --json."""
     if asked != "auto":

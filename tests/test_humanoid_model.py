@@ -157,3 +157,20 @@ def test_label_samples_are_in_metres(humanoid, tmp_path):
     motion = read(json.loads(result.output)[0]["path"])
     height = np.ptp(motion.positions[0, :, 2])
     assert motion.units == "m" and 0.8 < height < 2.2  # a person (of a few-epoch model) in metres, Z-up
+
+
+def test_fit_torso_puts_pelvis_and_chest_where_the_rig_has_them():
+    """A clip's own torso offsets give the clip back; another rig's move only the pelvis and the chest."""
+    from dlord.formats.body.humanoid import fit_torso, to_canonical, torso_offsets
+    from tests.conftest import FIXTURES
+
+    xia, _ = to_canonical(read(FIXTURES / "bvh" / XIA[0]))
+    bandai, _ = to_canonical(read(FIXTURES / "bvh" / BANDAI[0]))
+    own = fit_torso(xia.positions, torso_offsets(xia.positions))
+    moved = np.linalg.norm(own - xia.positions, axis=-1)
+    assert moved.mean() < 0.01 and moved.max() < 0.06  # leg lengths: shoulders move a little against the chest
+    other = fit_torso(xia.positions, torso_offsets(bandai.positions))
+    changed = np.linalg.norm(other - xia.positions, axis=-1).mean(0)
+    torso = [CANONICAL_NAMES.index("pelvis"), CANONICAL_NAMES.index("chest")]
+    assert (changed[torso] > 0.02).all() and np.delete(changed, torso).max() == 0
+    assert np.allclose(torso_offsets(other), torso_offsets(bandai.positions), atol=0.02)

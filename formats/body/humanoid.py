@@ -75,6 +75,47 @@ class CanonicalFrame:
     leg_length: float
     yaw: float
     offset: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    torso: np.ndarray | None = None  # the rig's own torso geometry (`torso_offsets`), fitted onto outputs
+
+
+# The rig joints that stand for the pelvis and the chest sit at different places between rigs (Mixamo's Hips is a
+# hand above its hip joints, Bandai-Namco's level with them; the chest is whichever spine joint the arms hang from).
+# Each torso joint is kept as an offset from the midpoint of the two joints it carries, in the frame those span.
+_TORSO = (("pelvis", "left_hip", "right_hip", "chest"), ("chest", "left_shoulder", "right_shoulder", "head"))
+
+
+def _torso_frames(p: np.ndarray, left: int, right: int, up: int) -> tuple[np.ndarray, np.ndarray]:
+    """(midpoint [T, 3], rotation [T, 3, 3]: columns across, forward, up) of a left / right pair and a joint above."""
+    middle = 0.5 * (p[:, left] + p[:, right])
+    across = p[:, left] - p[:, right]
+    across /= np.maximum(np.linalg.norm(across, axis=-1, keepdims=True), 1e-9)
+    upward = p[:, up] - middle
+    upward -= across * np.sum(upward * across, axis=-1, keepdims=True)
+    upward /= np.maximum(np.linalg.norm(upward, axis=-1, keepdims=True), 1e-9)
+    return middle, np.stack([across, np.cross(upward, across), upward], axis=-1)
+
+
+def torso_offsets(positions: np.ndarray) -> np.ndarray:
+    """[2, 3]: the pelvis and the chest of canonical positions [T, 19, 3] as offsets from the midpoint of the hips
+    (of the shoulders), in the frame of that pair and the chest (the head), time medians: a rig's torso shape."""
+    p = np.asarray(positions, np.float64)
+    out = []
+    for joint, left, right, up in _TORSO:
+        middle, frames = _torso_frames(p, *(CANONICAL_NAMES.index(n) for n in (left, right, up)))
+        out.append(np.median(np.einsum("tji,tj->ti", frames, p[:, CANONICAL_NAMES.index(joint)] - middle), axis=0))
+    return np.array(out)
+
+
+def fit_torso(positions: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """Canonical positions [T, 19, 3] with the pelvis and chest moved to a rig's own torso shape (`torso_offsets`):
+    where that rig's root and chest joints would be for these hips and shoulders. A generated clip learned its torso
+    from the training rigs; inverse kinematics onto another rig then fits hips and spine at once, tilts the whole
+    body and misplaces every limb below (measured: 6-10 cm mean on a Mixamo rig)."""
+    p = np.array(positions, np.float64, copy=True)
+    for (joint, left, right, up), offset in zip(_TORSO, np.asarray(offsets, np.float64)):
+        middle, frames = _torso_frames(p, *(CANONICAL_NAMES.index(n) for n in (left, right, up)))
+        p[:, CANONICAL_NAMES.index(joint)] = middle + np.einsum("tij,j->ti", frames, offset)
+    return p.astype(np.float32)
 
 
 # ------------------------------------------------------------------------------------------------ joint maps
