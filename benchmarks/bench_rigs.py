@@ -88,7 +88,9 @@ def main() -> None:
     ap.add_argument("--model", default=None)
     ap.add_argument("--judges", type=Path, default=None, help="folder to keep the trained judges in")
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--rigs", default=",".join(["bandai", *RIGS, "xia"]), help="comma-separated rows to run")
     args = ap.parse_args()
+    rows = args.rigs.split(",")
     started = time.time()
     cache = load_cache(args.cache)
     engine = Engine.load(args.model)
@@ -110,6 +112,8 @@ def main() -> None:
         sources = {(a, s): b2 / f"dataset-2_{a}_{s}_003.bvh" for a in ACTIONS for s in styles}
         contents = {"bandai": {key: path for key, path in sources.items()}}
         for rig_name, rig_file in RIGS.items():
+            if rig_name not in rows:
+                continue
             rig = formats.read(DATA / "external_bvh" / rig_file)
             contents[rig_name] = {}
             for key, path in sources.items():
@@ -122,7 +126,9 @@ def main() -> None:
                            and cache.content_names[cache.content_labels[i]] in ACTIONS}
         results = {}
         for rig_name, clips in contents.items():
-            rows = {"name": [], "file": []}
+            if rig_name not in rows:
+                continue
+            wanted = {"name": [], "file": []}
             outputs = {"name": [], "file": []}
             quality = []
             for (action, own_style), path in clips.items():
@@ -138,13 +144,13 @@ def main() -> None:
                         out.parent.mkdir(parents=True, exist_ok=True)
                         info, _ = stylizer.write(result, str(out))
                         outputs[how].append(out)
-                        rows[how].append((cache.content_names.index(action), cache.class_names.index(target),
+                        wanted[how].append((cache.content_names.index(action), cache.class_names.index(target),
                                           info.get("ik_error_mean_cm", float("nan"))))
                         if how == "name":
                             quality.append((*motion_quality(engine, out), *motion_quality(engine, path)))
             report = {}
             for how in ("name", "file"):
-                want = np.array(rows[how])
+                want = np.array(wanted[how])
                 clips_canon = judged(engine, cache, outputs[how])
                 verdict = protocol.verdicts(clips_canon, judges, nearest, want[:, 0].astype(int))
                 panel = protocol.panel_scores(verdict, want[:, 0].astype(int), want[:, 1].astype(int))

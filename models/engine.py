@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from dlord.formats.body.humanoid import (CanonicalFrame, JointMapping, fill_missing, fit_torso, from_canonical,
-                                        map_joints, to_canonical, torso_offsets)
+                                        map_joints, on_training_body, to_canonical, torso_offsets)
 from dlord.formats.body.joints import find_joint
 from dlord.formats.body.normalize import ClipTransform, Normalizer, NormStats
 from dlord.formats.errors import FormatError
@@ -21,7 +21,7 @@ from .bundle import Bundle, load_bundle
 from .codes import Codes
 from .runtime import make_backend
 
-DEFAULT_MODEL = Path(__file__).resolve().parent / "default" / "xia_quick.dlord"
+DEFAULT_MODEL = Path(__file__).resolve().parent / "default" / "humanoid.dlord"
 AU_MODES = ("sample", "content", "zero")
 IDENTITY_LAYOUTS = ("mhad", "rris")  # datasets whose class label is a person, not a style
 
@@ -125,12 +125,19 @@ class Engine:
             except FormatError:
                 raise exc from None
         body, frame = to_canonical(motion, mapping)
-        body.positions = fill_missing(body.positions)
-        frame.torso = torso_offsets(body.positions)
+        own = fill_missing(body.positions)
+        frame.torso = torso_offsets(own)
+        norm = self.bundle.norm
+        if norm.get("torso") is not None and norm.get("body_lengths") is not None and not self.class_is_identity:
+            body.positions = on_training_body(own, norm["torso"], norm["body_lengths"])  # a style is no body
+        elif norm.get("torso") is not None:  # the rig's pelvis and chest where the training rigs had them
+            body.positions = fit_torso(own, norm["torso"])
+        else:
+            body.positions = own
         canonical, transform = self.normalizer.canonicalize(body)
         return Clip(motion, Normalizer.apply(canonical, self.stats), transform, 1.0,
-                    [mapping.source_name(c) for c in self.bundle.joint_names],
-                    from_canonical(body.positions, frame), frame, mapping)
+                    [mapping.source_name(c) for c in self.bundle.joint_names], from_canonical(own, frame), frame,
+                    mapping)
 
     def sample_frame(self) -> CanonicalFrame | None:
         """Where label-only samples of a canonical-body model go: metres, Z-up, at the origin (the training

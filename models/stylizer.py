@@ -59,16 +59,18 @@ class Stylized:
 
 class Stylizer:
     """A model's outputs as `dlord stylize` writes them. Settings are the command's: --smooth, --skeleton,
-    --duration / --frames / --fps, --fix-feet; `max_frames` refuses an output longer than that (a typo in --fps or
+    --duration / --frames / --fps, --fix-feet (None = auto: when the model has foot joints); `max_frames` refuses an output longer than that (a typo in --fps or
     --frames must not take all the memory)."""
 
     def __init__(self, engine: Engine, *, smooth: float | str = "auto", skeleton: str = "auto",
                  duration: str = "predicted", frames: int | None = None, fps: float | None = None,
-                 fix_feet: bool = False, max_frames: int | None = None):
+                 fix_feet: bool | None = None, max_frames: int | None = None):
         if skeleton not in (*SKELETONS, "auto"):
             raise ValueError(f"unknown skeleton choice '{skeleton}' (choose from {', '.join(SKELETONS)})")
         if duration not in DURATIONS:
             raise ValueError(f"unknown duration choice '{duration}' (choose from {', '.join(DURATIONS)})")
+        if fix_feet is None:  # auto: lock the feet wherever the model knows them (generated feet slide ~3x real)
+            fix_feet = bool(foot_indices(engine.bundle.joint_names))
         if fix_feet and not foot_indices(engine.bundle.joint_names):
             raise FormatError(None, "--fix-feet: the model's skeleton has no known foot joints "
                                     f"(looked for {', '.join(n for pair in FOOT_JOINTS for n in pair)})")

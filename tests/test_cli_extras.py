@@ -17,7 +17,7 @@ from dlord.cli.main import cli
 from dlord.formats.motion import too_short_to_label
 
 ROOT = Path(__file__).resolve().parents[1]
-MODEL = ROOT / "models" / "default" / "xia_quick.dlord"
+MODEL = ROOT / "models" / "default" / "humanoid.dlord"
 XIA = ROOT / "tests" / "fixtures" / "bvh" / "neutral_18_000.bvh"
 
 
@@ -26,7 +26,7 @@ def test_info_model_card(tmp_path):
     assert result.exit_code == 0, result.output
     card = json.loads(result.stdout)
     assert card["kind"] == "model" and card["sha256"] == hashlib.sha256(MODEL.read_bytes()).hexdigest()
-    assert "neutral" in card["classes"] and "walk" in card["contents"] and "Hips" in card["joints"]
+    assert "normal" in card["classes"] and "walk" in card["contents"] and "pelvis" in card["joints"]
     training = card["training"]
     assert training["preset"] and training["seconds"] > 0 and training["clips"] == len(training["sources"]) > 0
     assert card["scores"] is None

@@ -508,15 +508,16 @@ def test_default_model_on_bundled_xia_clips(fixtures, tmp_path):
         shutil.copy(fixtures / "bvh" / name, data / name)
     runner = CliRunner()
     result = runner.invoke(cli, ["preprocess", str(data), "-o", str(tmp_path / "xia.h5"), "--layout", "xia",
-                                 "--workers", "1", "--quiet"], catch_exceptions=False)
+                                 "--body", "canonical", "--workers", "1", "--quiet"], catch_exceptions=False)
     assert result.exit_code == 0, result.output
     result = runner.invoke(cli, ["evaluate", str(tmp_path / "xia.h5"), "--split", "train", "--pairs", "8",
                                  "--report", str(tmp_path / "rep"), "--json", "-q"], catch_exceptions=False)
     assert result.exit_code == 0, result.output
     report = json.loads(result.output)
     assert report["pairs"] == 8 and report["model"] == str(DEFAULT_MODEL)
-    # the model was trained on these clips (they are in the Xia subset): reconstruction is close, in Xia units
-    assert 0 < report["reconstruction"]["mpjpe"] < 3.0
+    # the model was trained on these clips (they are in the Xia subset): in leg lengths, mostly the drift of the
+    # integrated root velocity (docs/RESULTS.md)
+    assert report["units"] == "leg" and 0 < report["reconstruction"]["mpjpe"] < 0.5
     assert report["transfer"]["copy_content"]["class_acc"] == 0.0
     assert report["disentanglement"]["leak_class_to_content"] is None
     assert "undefined" in report["disentanglement"]["probes"]["leak_class_to_content"]

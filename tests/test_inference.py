@@ -50,8 +50,7 @@ def test_bvh_output_rereads_on_the_content_skeleton(stylized):
     content, motion = formats.read(CONTENT), formats.read(out)
     assert motion.joint_names == content.joint_names  # all 31 joints of B, not just the model's 21
     assert motion.meta["frame_time"] == pytest.approx(content.meta["frame_time"], rel=1e-6)
-    assert abs(motion.n_frames - content.n_frames) <= 1
-    assert abs(motion.duration - content.duration) <= 1.0 / content.fps + 1e-9
+    assert motion.n_frames == info["frames"]  # the model's duration for this style and action, at B's rate
     lengths = bone_lengths(motion.positions, motion.parents)
     moving = lengths.mean(0) > 1e-6
     assert (lengths[:, moving].std(0) / lengths[:, moving].mean(0)).max() < 0.01
@@ -72,7 +71,8 @@ def test_output_starts_where_the_content_clip_starts(stylized):
     start_gap = np.linalg.norm(motion.positions[0, root] - content.positions[0, root])
     assert start_gap < 0.1 * content.meta["height"]
     # the root trajectory is the generated one, not a copy of B's
-    assert not np.allclose(motion.positions[:, root], content.positions[:, root], atol=1e-3)
+    frames = min(motion.n_frames, content.n_frames)
+    assert not np.allclose(motion.positions[:frames, root], content.positions[:frames, root], atol=1e-3)
 
 
 def test_samples_are_diverse_and_seeded(tmp_path):
@@ -122,7 +122,7 @@ def test_mixing_from_the_cli(tmp_path):
     result = run("stylize", "--style", STYLE, "--style", EXAMPLES / "old_kick.bvh", "--weights", "0.7,0.3",
                  "--content", CONTENT, "-o", tmp_path / "mix.csv")
     assert result.exit_code == 0, result.output
-    assert formats.read(tmp_path / "mix.csv").n_joints == 21
+    assert formats.read(tmp_path / "mix.csv").joint_names == formats.read(CONTENT).joint_names  # B's rig
     bad = run("stylize", "--style", STYLE, "--weights", "0.7,0.3", "--content", CONTENT, "-o", tmp_path / "x.csv")
     assert bad.exit_code != 0 and "2 weights for 1" in bad.output
 
@@ -130,33 +130,37 @@ def test_mixing_from_the_cli(tmp_path):
 @pytest.mark.parametrize("ext", ["csv", "c3d", "npz"])
 def test_position_outputs_keep_the_content_timing(tmp_path, ext):
     out = tmp_path / f"o.{ext}"
-    assert run("stylize", "--style", STYLE, "--content", CONTENT, "-o", out).exit_code == 0
+    assert run("stylize", "--style", STYLE, "--content", CONTENT, "-o", out, "--duration", "content").exit_code == 0
     content, motion = formats.read(CONTENT), formats.read(out)
     assert motion.n_frames == content.n_frames
     assert motion.fps == pytest.approx(content.fps, rel=1e-3)
-    assert motion.n_joints == 21
+    assert motion.joint_names == content.joint_names  # a canonical-body model writes the content rig's joints
 
 
 def test_position_outputs_hold_every_bone_at_one_length(tmp_path):
-    """--skeleton generated: each bone at its time-median length, so a position file is a rigid body."""
+    """Each bone at one length, so a position file is a rigid body (here: the content rig, solved by IK)."""
     out = tmp_path / "o.npz"
     assert run("stylize", "--style", STYLE, "--content", CONTENT, "-o", out).exit_code == 0
     motion = formats.read(out)
     child = np.nonzero(motion.parents >= 0)[0]
     lengths = np.linalg.norm(motion.positions[:, child] - motion.positions[:, motion.parents[child]], axis=-1)
-    assert (lengths.std(0) / lengths.mean(0)).max() < 1e-4
+    bones = lengths.mean(0) > 1e-6  # CMU's zero-length links (LHipJoint ...) are no bones
+    assert (lengths[:, bones].std(0) / lengths[:, bones].mean(0)).max() < 1e-4
     engine = Engine.load()  # the generator alone wobbles: a real difference for the step to remove
     style, content = engine.prepare(formats.read(STYLE)), engine.prepare(formats.read(CONTENT))
     codes = engine.encode([style, content])
     au = np.zeros((1, engine.bundle.config.au_dim), np.float32)
     generated = engine.to_source(engine.decode(codes.class_[:1], codes.content[1:], au)[0], content.transform)
-    raw_lengths = np.linalg.norm(generated[:, child] - generated[:, motion.parents[child]], axis=-1)
+    parents = np.asarray(engine.bundle.parents)
+    kids = np.nonzero(parents >= 0)[0]
+    raw_lengths = np.linalg.norm(generated[:, kids] - generated[:, parents[kids]], axis=-1)
     assert (raw_lengths.std(0) / raw_lengths.mean(0)).max() > 1e-3
 
 
 def test_frames_and_fps_options(tmp_path):
     out = tmp_path / "o.npz"
-    assert run("stylize", "--style", STYLE, "--content", CONTENT, "-o", out, "--fps", "30").exit_code == 0
+    assert run("stylize", "--style", STYLE, "--content", CONTENT, "-o", out, "--fps", "30",
+               "--duration", "content").exit_code == 0
     content, motion = formats.read(CONTENT), formats.read(out)
     assert motion.fps == 30
     assert abs(motion.duration - content.duration) <= 1 / 30 + 1e-6
@@ -164,7 +168,7 @@ def test_frames_and_fps_options(tmp_path):
 
 def test_duration_follows_the_models_duration_model(tmp_path):
     """A bundle with a duration model sets the output length (at the content clip's rate) unless told
-    --duration content or --frames; the built-in model has none and keeps the content clip's timing."""
+    --duration content or --frames (here a bundle whose duration model says 2.5 s for everything)."""
     import torch
 
     payload = torch.load(DEFAULT_MODEL, map_location="cpu", weights_only=True)
@@ -187,14 +191,15 @@ def test_duration_follows_the_models_duration_model(tmp_path):
     assert run("stylize", "--style", STYLE, "--content", CONTENT, "--model", model, "--frames", 50,
                "-o", tmp_path / "f.npz").exit_code == 0
     assert formats.read(tmp_path / "f.npz").n_frames == 50
-    assert run("sample", "--model", model, "--class", "old", "--content", "walk", "-n", 1, "-o", tmp_path / "s",
+    assert run("sample", "--model", model, "--class", "elderly", "--content", "walk", "-n", 1, "-o", tmp_path / "s",
                "--format", "npz").exit_code == 0
     sampled = formats.read(next((tmp_path / "s").glob("*.npz")))
     assert sampled.n_frames == round(2.5 * sampled.fps) + 1
 
 
 def test_stdout_streams_csv():
-    result = CliRunner().invoke(cli, ["stylize", "--style", str(STYLE), "--content", str(CONTENT), "-o", "-"])
+    result = CliRunner().invoke(cli, ["stylize", "--style", str(STYLE), "--content", str(CONTENT), "-o", "-",
+                                      "--duration", "content"])
     assert result.exit_code == 0
     lines = [l for l in result.output.splitlines() if l and not l.startswith("#")]
     assert lines[0].startswith("frame,") and len(lines) == formats.read(CONTENT).n_frames + 1
@@ -209,19 +214,29 @@ def test_default_output_name(tmp_path, monkeypatch):
 def test_pairs_batch_from_stdin(tmp_path):
     lines = "\n".join([f"{STYLE},{CONTENT},{tmp_path / 'p1.csv'}",
                        f"{EXAMPLES / 'old_kick.bvh'},{EXAMPLES / 'angry_punch.bvh'},{tmp_path / 'p2.bvh'}"])
-    result = run("stylize", "--pairs", "-", "--json", input=lines + "\n")
+    result = run("stylize", "--pairs", "-", "--json", "--duration", "content", input=lines + "\n")
     assert result.exit_code == 0, result.output
     written = json.loads(result.stdout)
     assert [Path(w["path"]).name for w in written] == ["p1.csv", "p2.bvh"]
     assert formats.read(tmp_path / "p2.bvh").n_frames == formats.read(EXAMPLES / "angry_punch.bvh").n_frames
 
 
-def test_unmappable_skeleton_names_the_missing_joints(tmp_path):
-    bandai = FIXTURES / "bvh" / "dataset-2_raise-up-both-hands_active_001.bvh"
-    result = run("stylize", "--style", STYLE, "--content", bandai, "-o", tmp_path / "x.bvh")
-    assert result.exit_code == 1
-    assert "missing" in result.output and "LeftUpLeg" in result.output and "Traceback" not in result.output
-    assert not (tmp_path / "x.bvh").exists()
+def test_other_rigs_map_and_unmappable_ones_name_the_missing_joints(tmp_path):
+    bandai = FIXTURES / "bvh" / "dataset-2_raise-up-both-hands_active_001.bvh"  # Bandai-Namco's rig: maps
+    result = run("stylize", "--style", STYLE, "--content", bandai, "-o", tmp_path / "b.bvh")
+    assert result.exit_code == 0, result.output
+    assert formats.read(tmp_path / "b.bvh").joint_names == formats.read(bandai).joint_names
+    chain = "".join(f"{'  ' * k}JOINT J{k}\n{'  ' * k}{{\n{'  ' * k}  OFFSET 0 1 0\n"
+                    f"{'  ' * k}  CHANNELS 3 Zrotation Xrotation Yrotation\n" for k in range(1, 4))
+    chain += "    End Site\n    {\n      OFFSET 0 1 0\n    }\n" + "".join(f"{'  ' * k}}}\n" for k in range(3, 0, -1))
+    snake = tmp_path / "snake.bvh"  # a four-joint chain: no humanoid
+    snake.write_text("HIERARCHY\nROOT J0\n{\n  OFFSET 0 0 0\n  CHANNELS 6 Xposition Yposition Zposition Zrotation "
+                     "Xrotation Yrotation\n" + chain + "}\nMOTION\nFrames: 2\nFrame Time: 0.033333\n"
+                     + "0 0 0 0 0 0 0 0 0 0 0 0 0 0 0\n" * 2)
+    result = run("stylize", "--style", STYLE, "--content", snake, "-o", tmp_path / "x.bvh")
+    assert result.exit_code == 1 and len(result.output.strip().splitlines()) == 1
+    assert "snake.bvh" in result.output and "left_hip" in result.output and "--joint-map" in result.output
+    assert "Traceback" not in result.output and not (tmp_path / "x.bvh").exists()
 
 
 def test_model_selection_and_bad_models(tmp_path, monkeypatch):
@@ -247,32 +262,34 @@ def test_encode_names_labels_and_writes_codes(tmp_path):
     result = run("encode", *sorted(EXAMPLES.glob("*.bvh")), "--json", "-o", tmp_path / "codes.h5")
     assert result.exit_code == 0, result.output
     clips = json.loads(result.stdout)["clips"]
-    assert len(clips) == 5
+    assert len(clips) == 6
     for clip in clips:
         assert 0 < clip["class_confidence"] <= 1 and 0 < clip["content_confidence"] <= 1
         assert len(clip["class_code"]) > 0
-    # content (the action) is what this small model recovers most reliably on its training data
+    # content (the action) is what the model recovers most reliably, on two rigs
     actions = [Path(c["file"]).stem.split("_")[1] for c in clips]
-    assert sum(c["content"] == a for c, a in zip(clips, actions)) >= 4
+    assert sum(c["content"] == a for c, a in zip(clips, actions)) >= 5
     import h5py
 
     with h5py.File(tmp_path / "codes.h5") as f:
-        assert f["class"].shape[0] == 5 and f["nearest_class"].shape == (5,)
+        assert f["class"].shape[0] == 6 and f["nearest_class"].shape == (6,)
 
 
 def test_sample_from_labels_and_files(tmp_path):
     listing = run("sample", "--list-labels", "--json")
     labels = json.loads(listing.stdout)
-    assert "old" in labels["classes"] and "walk" in labels["contents"]
-    result = run("sample", "--class", "old", "--content", "walk", "-n", "2", "-o", tmp_path, "--seed", "4")
+    assert "elderly" in labels["classes"] and "walk" in labels["contents"]
+    result = run("sample", "--class", "elderly", "--content", "walk", "-n", "2", "-o", tmp_path, "--seed", "4",
+                 "--format", "bvh")
     assert result.exit_code == 0, result.output
-    a, b = (formats.read(tmp_path / f"old_walk_00{k}.bvh") for k in range(2))
-    assert a.n_joints == 31 and not np.allclose(a.positions, b.positions)
+    a, b = (formats.read(tmp_path / f"elderly_walk_00{k}.bvh") for k in range(2))
+    assert a.n_joints == 19 and not np.allclose(a.positions, b.positions)  # on the canonical body, in metres
+    assert a.units == "m" and 1.0 < np.ptp(a.positions[0, :, 2]) < 2.1  # floor to head joint
     result = run("sample", "--class", EXAMPLES / "old_kick.bvh", "--content", "walk", "-n", "1", "-o", tmp_path,
                  "--format", "csv")
     assert result.exit_code == 0 and (tmp_path / "old-kick_walk_000.csv").exists()
     bad = run("sample", "--class", "elvish", "--content", "walk")
-    assert bad.exit_code == 1 and "elvish" in bad.output and "old" in bad.output
+    assert bad.exit_code == 1 and "elvish" in bad.output and "elderly" in bad.output
 
 
 def test_stylize_runs_from_a_fresh_process(tmp_path):
@@ -319,7 +336,8 @@ def test_skeleton_choice_sets_the_written_body(tmp_path, tall_style):
     written = {}
     for choice in ("generated", "style", "content"):
         out = tmp_path / f"{choice}.bvh"
-        result = run("stylize", "--style", tall_style, "--content", CONTENT, "-o", out, "--skeleton", choice)
+        result = run("stylize", "--style", tall_style, "--content", CONTENT, "-o", out, "--skeleton", choice,
+                     "--duration", "content")
         assert result.exit_code == 0, result.output
         written[choice] = formats.read(out)
     np.testing.assert_allclose(written["content"].skeleton.offsets, content.skeleton.offsets, atol=1e-5)
@@ -327,15 +345,13 @@ def test_skeleton_choice_sets_the_written_body(tmp_path, tall_style):
     assert not np.allclose(written["generated"].skeleton.offsets, content.skeleton.offsets, atol=1e-3)
     for choice, motion in written.items():  # every choice keeps B's topology and timing
         assert motion.joint_names == content.joint_names and motion.n_frames == content.n_frames
-    # position outputs: the chosen body's bone lengths
-    names = Engine.load().bundle.joint_names
-    parents = Engine.load().bundle.parents
+    # position outputs: the chosen body's bone lengths (on the rig's joints: solved onto the BVH rig)
     for choice, source in (("style", tall), ("content", content)):
         out = tmp_path / f"{choice}.npz"
         assert run("stylize", "--style", tall_style, "--content", CONTENT, "-o", out, "--skeleton",
                    choice).exit_code == 0
-        got = body_lengths(formats.read(out).positions, parents)
-        want = body_lengths(source.subset(names).positions, parents)
+        got = body_lengths(formats.read(out).positions, content.parents)
+        want = body_lengths(source.positions, source.parents)
         np.testing.assert_allclose(got, want, rtol=1e-3, atol=1e-4)
 
 

@@ -22,7 +22,7 @@ from dlord.formats.errors import joint_mismatch
 from tests.conftest import ROOT
 from tests.corpus import DAMAGES, damage_cache, make_corpus
 
-DEFAULT_MODEL = ROOT / "models" / "default" / "xia_quick.dlord"
+DEFAULT_MODEL = ROOT / "models" / "default" / "humanoid.dlord"
 needs_model = pytest.mark.skipif(not DEFAULT_MODEL.exists(), reason="the default model file is not built "
                                  "(examples/train_default_model.sh)")
 

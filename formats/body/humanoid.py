@@ -457,6 +457,22 @@ def fill_missing(positions: np.ndarray) -> np.ndarray:
     return p
 
 
+def on_training_body(positions: np.ndarray, torso: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """Canonical positions [T, 19, 3] on the body a style model was trained on: pelvis and chest placed as in the
+    training rigs (`fit_torso`), every bone at the training clips' median length (directions kept, the root path
+    scaled with the legs, over the same floor). Rigs place their joints differently (where the head joint sits,
+    how wide the hips are) and a style model must not read that as a style."""
+    from dlord.formats.body.geometry import body_lengths, leg_ratio, scale_root_path, with_bone_lengths
+
+    p = fit_torso(positions, torso)
+    old = body_lengths(p, CANONICAL_PARENTS)
+    feet = [CANONICAL_NAMES.index(n) for n in ("left_ankle", "right_ankle")]
+    shaped = with_bone_lengths(p, CANONICAL_PARENTS, np.asarray(lengths, np.float64))
+    floor = float(np.nanmin(p[..., 2]))
+    ratio = leg_ratio(old, np.asarray(lengths, np.float64), CANONICAL_PARENTS, feet)
+    return scale_root_path(shaped, ratio, CANONICAL_PARENTS, floor, "z").astype(np.float32)
+
+
 def from_canonical(positions: np.ndarray, frame: CanonicalFrame) -> np.ndarray:
     """Canonical positions [T, 19, 3] back in the source's units, up axis, place and heading."""
     p = np.asarray(positions, np.float64) * frame.leg_length @ yaw_matrix(frame.yaw) + frame.offset
