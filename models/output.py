@@ -155,7 +155,7 @@ def fix_feet(engine: Engine, positions: np.ndarray, fps: float, units: str, up_a
                                 f"(looked for {', '.join(n for pair in FOOT_JOINTS for n in pair)})")
     mpu = metres_per_unit(units, engine.bundle.norm) or 1.0
     contacts = detect_contacts(positions, feet, fps, up_axis, metres_per_unit=mpu)
-    fixed = fix_foot_skate(positions, contacts, feet, engine.bundle.parents)
+    fixed = fix_foot_skate(positions, contacts, feet, body_parents(engine))  # markers: the derived bone tree
     report = {"skate_before": skate_per_contact_frame(positions, contacts, feet, up_axis),
               "skate_after": skate_per_contact_frame(fixed, contacts, feet, up_axis),
               "contact_frames": int(contacts.sum())}
