@@ -18,7 +18,6 @@ from dlord.models.output import body_parents
 from dlord.formats.datasets.cache import Cache, load_cache, write_cache
 from dlord.models.evaluate import metrics, protocol
 from dlord.models.evaluate.model import ModelUnderTest, canonical, clip_transform
-from dlord.formats.body.geometry import body_lengths
 from dlord.models.evaluate.judges import (ClassifierConfig, get_judges, load_judges, on_bodies, reproportion,
                                           training_key)
 from dlord.models.evaluate.neighbours import NearestJudge

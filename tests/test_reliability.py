@@ -182,6 +182,14 @@ def _run_dlord(*args, **kwargs) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "dlord.cli.main", *args], **kwargs)
 
 
+def _as_terminal_job() -> None:
+    """A child as a shell starts a foreground job: Ctrl-C and SIGTERM neither ignored nor blocked. (A test process
+    may pass on an ignored or blocked SIGINT -- a child inherits both, and then rightly keeps running, as a
+    background job of a script does.)"""
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_closed_stdout_exits_quietly(case):
     child = _run_dlord("convert", "a/x.bvh", "-o", "-", stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     child.stdout.read(100)
@@ -225,7 +233,7 @@ def test_killed_preprocess_leaves_no_process_and_no_temp_file(case, signum, code
             shutil.copy(clip, source / clip.name.replace("_18_", f"_{i:02d}_"))
     before = checksums(case)
     child = _run_dlord("preprocess", str(source), "-o", str(case / "c.h5"), "--workers", "2", "-q",
-                       stderr=subprocess.PIPE, start_new_session=True)
+                       stderr=subprocess.PIPE, start_new_session=True, preexec_fn=_as_terminal_job)
     workers: set[int] = set()
     deadline = time.monotonic() + 60
     while len(workers) < 3 and time.monotonic() < deadline and child.poll() is None:  # forkserver + 2 workers
