@@ -59,8 +59,8 @@ class Stylized:
 
 class Stylizer:
     """A model's outputs as `dlord stylize` writes them. Settings are the command's: --smooth, --skeleton,
-    --duration / --frames / --fps, --fix-feet (None = auto: when the model has foot joints); `max_frames` refuses an output longer than that (a typo in --fps or
-    --frames must not take all the memory)."""
+    --duration / --frames / --fps, --fix-feet (None = auto: when the model has foot joints); `max_frames` refuses
+    an output longer than that (a typo in --fps or --frames must not take all the memory)."""
 
     def __init__(self, engine: Engine, *, smooth: float | str = "auto", skeleton: str = "auto",
                  duration: str = "predicted", frames: int | None = None, fps: float | None = None,
