@@ -28,8 +28,7 @@ import numpy as np
 from dlord import formats
 from dlord.formats.body.contacts import detect_contacts, skate_per_contact_frame
 from dlord.formats.body.geometry import body_hierarchy
-from dlord.formats.body.humanoid import (CanonicalFrame, fill_missing, fit_torso, from_canonical, map_joints,
-                                        to_canonical, torso_offsets)
+from dlord.formats.body.humanoid import CanonicalFrame, canonical_body, fit_torso, from_canonical, map_joints
 from dlord.formats.body.ik import solve_ik
 from dlord.formats.body.joints import foot_indices
 from dlord.formats.datasets.cache import load_cache
@@ -51,12 +50,11 @@ ACTIONS = ("walk", "run")
 def onto_rig(motion, rig):
     """`motion` performed by `rig`'s skeleton: canonical joints at the rig's leg length, units and up axis and
     torso shape, solved onto its hierarchy (the rig's offsets kept; joints outside the canonical body at rest)."""
-    body, _ = to_canonical(motion)
+    body, _ = canonical_body(motion)
     rig_mapping = map_joints(rig)
-    rig_body, rig_frame = to_canonical(rig, rig_mapping)
+    _, rig_frame = canonical_body(rig, rig_mapping)
     frame = CanonicalFrame(rig.units, rig_frame.up_axis, rig_frame.leg_length, 0.0)
-    torso = torso_offsets(fill_missing(rig_body.positions))
-    positions = from_canonical(fit_torso(fill_missing(body.positions), torso), frame)
+    positions = from_canonical(fit_torso(body.positions, rig_frame.torso), frame)
     names = list(rig_mapping.indices)
     columns = [list(body.joint_names).index(c) for c in names]
     solved = solve_ik(positions[:, columns], [rig.joint_names[rig_mapping.indices[c]] for c in names],

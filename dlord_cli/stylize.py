@@ -84,8 +84,8 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
     if any(out == "-" for _, _, out in jobs) and (samples > 1 or len(jobs) > 1):
         raise UserError("'-o -' streams one clip; use files for --samples > 1 or --pairs")
     jobs = [(s, c, out or default_output(s[0], c)) for s, c, out in jobs]
-    check_outputs([p for s, c, _ in jobs for p in (*s, c) if Path(p).exists()], [sample_path(o, k, samples) for *_, o in jobs
-                                                            for k in range(samples)],
+    inputs = [p for s, c, _ in jobs for p in (*s, c) if Path(p).exists()]  # not the style names
+    check_outputs(inputs, [sample_path(o, k, samples) for *_, o in jobs for k in range(samples)],
                   made_from=[f"pair {n}" if pairs else "the output" for n in range(1, len(jobs) + 1)
                              for _ in range(samples)])
 
@@ -146,8 +146,7 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
         click.echo(line)
     if render_path or view_path:
         _draw(render_path, view_path, [clips[s].motion for s in jobs[0][0] if s in clips], clips[jobs[0][1]].motion,
-              rendered,
-              quiet, streaming=jobs[0][2] == "-")
+              rendered, quiet, streaming=jobs[0][2] == "-")
     if failed:
         raise UserError(f"{failed} of {len(jobs)} pairs failed (named above)")
 

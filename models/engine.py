@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from dlord.formats.body.humanoid import (CanonicalFrame, JointMapping, fill_missing, fit_torso, from_canonical,
-                                        map_joints, on_training_body, to_canonical, torso_offsets)
+from dlord.formats.body.humanoid import (CanonicalFrame, JointMapping, canonical_body, fit_torso, from_canonical,
+                                        map_joints, on_training_body)
 from dlord.formats.body.joints import find_joint
 from dlord.formats.body.normalize import ClipTransform, Normalizer, NormStats
 from dlord.formats.errors import FormatError
@@ -124,9 +124,8 @@ class Engine:
                 mapping = map_joints(motion)
             except FormatError:
                 raise exc from None
-        body, frame = to_canonical(motion, mapping)
-        own = fill_missing(body.positions)
-        frame.torso = torso_offsets(own)
+        body, frame = canonical_body(motion, mapping)
+        own = body.positions
         norm = self.bundle.norm
         if norm.get("torso") is not None and norm.get("body_lengths") is not None and not self.class_is_identity:
             body.positions = on_training_body(own, norm["torso"], norm["body_lengths"])  # a style is no body

@@ -40,6 +40,14 @@ class Placement:
     def of(cls, clip: Clip) -> "Placement":
         return cls(clip.transform, clip.unit_scale, clip.motion, clip.frame, clip.joints)
 
+    def space(self, engine: Engine) -> tuple[str, str]:
+        """(units, up axis) the output is in: the clip's, a label sample's frame, else the model's own."""
+        if self.motion is not None:
+            return self.motion.units, self.motion.up_axis
+        if self.frame is not None:
+            return self.frame.units, self.frame.up_axis
+        return engine.bundle.units, engine.bundle.up_axis
+
 
 @dataclass
 class Stylized:
@@ -150,12 +158,7 @@ class Stylizer:
         (--fix-feet) on the output's body."""
         frames, fps = self.timing(where.transform, class_code, content_code)
         positions = self.engine.to_source(normalized, where.transform, where.unit_scale, frames, fps, where.frame)
-        if where.motion is not None:
-            units, up = where.motion.units, where.motion.up_axis
-        elif where.frame is not None:
-            units, up = where.frame.units, where.frame.up_axis
-        else:
-            units, up = self.engine.bundle.units, self.engine.bundle.up_axis
+        units, up = where.space(self.engine)
         feet = None
         if self.fix_feet:
             positions, feet = fix_feet(self.engine, self.shape(positions, body, up), fps, units, up)
@@ -188,8 +191,7 @@ class Stylizer:
                style_clip: Clip | None = None, content_clip: Clip | None = None) -> list[Stylized]:
         """`count` clips of one class code and one content code with distinct AU samples (`dlord sample`)."""
         codes = self.with_au(Codes(class_code[None], content_code[None], np.zeros((1, 0))), "sample", count, seed)
-        units = where.motion.units if where.motion is not None else (
-            where.frame.units if where.frame is not None else self.engine.bundle.units)
+        units, _ = where.space(self.engine)
         body = self.body(class_code, units, [style_clip] if style_clip else [], content_clip, frame=where.frame)
         return [self.place(clip, where, class_code, content_code, body, style_clip) for clip in self.generate(codes)]
 

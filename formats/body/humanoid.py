@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from dlord.formats.body.conventions import match_convention
-from dlord.formats.body.geometry import bone_lengths
+from dlord.formats.body.geometry import body_lengths, bone_lengths, leg_ratio, scale_root_path, with_bone_lengths
 from dlord.formats.body.joints import body_side, find_joint
 from dlord.formats.body.normalize import facing_yaw, up_rotation, yaw_matrix
 from dlord.formats.body.units import guess_units
@@ -435,6 +435,15 @@ def to_canonical(motion: Motion, mapping: JointMapping | None = None, units: str
                   fps=motion.fps, units="leg", up_axis="z", source=motion.source), frame
 
 
+def canonical_body(motion: Motion, mapping: JointMapping | None = None) -> tuple[Motion, CanonicalFrame]:
+    """What a model of the canonical body reads of `motion`, in training (preprocess) and in use (Engine) alike:
+    `to_canonical` with the optional joints filled (`fill_missing`), and the frame carrying the rig's torso shape."""
+    body, frame = to_canonical(motion, mapping)
+    body.positions = fill_missing(body.positions)
+    frame.torso = torso_offsets(body.positions)
+    return body, frame
+
+
 def fill_missing(positions: np.ndarray) -> np.ndarray:
     """Canonical positions [T, 19, 3] with the optional joints a rig lacks (NaN) put where a body has them:
     spine half way from the pelvis to the chest, neck half way from the chest to the head, a toe 0.16 leg lengths
@@ -462,8 +471,6 @@ def on_training_body(positions: np.ndarray, torso: np.ndarray, lengths: np.ndarr
     training rigs (`fit_torso`), every bone at the training clips' median length (directions kept, the root path
     scaled with the legs, over the same floor). Rigs place their joints differently (where the head joint sits,
     how wide the hips are) and a style model must not read that as a style."""
-    from dlord.formats.body.geometry import body_lengths, leg_ratio, scale_root_path, with_bone_lengths
-
     p = fit_torso(positions, torso)
     old = body_lengths(p, CANONICAL_PARENTS)
     feet = [CANONICAL_NAMES.index(n) for n in ("left_ankle", "right_ankle")]

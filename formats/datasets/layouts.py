@@ -489,7 +489,7 @@ class MixedLayout(Layout):
 
     def units_of(self, root: Path | None) -> str | None:
         layout = self._part(root)
-        return layout.units if layout is not None else None
+        return layout.units_of(root) if layout is not None else None
 
     def split(self, labels, seed=0):
         out = [""] * len(labels)

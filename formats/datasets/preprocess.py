@@ -138,7 +138,7 @@ def process_file(path: str, normalizer: Normalizer, max_gap: int, units: str | d
     units when the dataset knows them (one for all, or per path); body "canonical" maps the rig onto the humanoid
     body first (formats/body/humanoid.py)."""
     from dlord.formats.body.gaps import GapError, fill_gaps
-    from dlord.formats.body.humanoid import fill_missing, to_canonical, torso_offsets
+    from dlord.formats.body.humanoid import canonical_body
 
     if isinstance(units, dict):
         units = units.get(path)
@@ -161,10 +161,9 @@ def process_file(path: str, normalizer: Normalizer, max_gap: int, units: str | d
             motion.units = units
         leg_metres = torso = None
         if body == "canonical":
-            motion, frame = to_canonical(motion)
-            motion.positions, template = fill_missing(motion.positions), None
+            motion, frame = canonical_body(motion)
+            template, torso = None, frame.torso
             leg_metres = frame.leg_length * metres_per_unit(frame.units) if metres_per_unit(frame.units) else None
-            torso = torso_offsets(motion.positions)
         array, transform = normalizer.canonicalize(motion)
         return ClipResult(path, True, array=array, transform=transform, joint_names=motion.joint_names,
                           parents=motion.parents, bvh_template=template, size=os.path.getsize(path),
