@@ -69,6 +69,8 @@ def written_line(info: dict) -> str:
         line += f", body: {info['skeleton']}" + (" (auto)" if info["skeleton_why"].startswith("auto") else "")
     if "au_why" in info:
         line += f", AU: {info['au']}" + (" (auto)" if info["au_why"].startswith("auto") else "")
+    if "transfer_why" in info:
+        line += f", transfer: {info['transfer']}" + (" (auto)" if info["transfer_why"].startswith("auto") else "")
     if "skate_before" in info:
         line += f", foot skate {info['skate_before']:.3g} -> {info['skate_after']:.3g} per contact frame"
     return line

@@ -28,9 +28,10 @@ from .ui import (MAX_FRAMES, SMOOTH, UserError, check_outputs, engine_options, p
                    "performance), or zero; auto = content for a model whose class is a person (retargeting B's "
                    "exact motion), sample for a style model or when --samples asks for several.")
 @click.option("--weights", metavar="W1,W2,..", help="Weights of the --style clips' class codes (mixing).")
-@click.option("--duration", type=click.Choice(["predicted", "content"]), default="predicted", show_default=True,
+@click.option("--duration", type=click.Choice(["auto", "predicted", "content"]), default="auto", show_default=True,
               help="Output length: predicted = the model's duration for this style and action (style changes "
-                   "tempo; models without a duration model use the content clip's), content = the content clip's.")
+                   "tempo; models without a duration model use the content clip's), content = the content clip's; "
+                   "auto = content for a model whose class is a person (B's timing), else predicted.")
 @click.option("--frames", type=click.IntRange(2, MAX_FRAMES),
               help=f"Output frame count, at most {MAX_FRAMES} (overrides --duration).")
 @click.option("--fps", type=click.FloatRange(0, min_open=True), help="Output frame rate (default: the content's).")
@@ -45,6 +46,10 @@ from .ui import (MAX_FRAMES, SMOOTH, UserError, check_outputs, engine_options, p
                    "a person the model never saw); generated = the body the class code stands for (the model's "
                    "body read-out); auto = style for a model whose class is a person (MHAD / RRIS), else content. "
                    "The root steps in proportion to the legs.")
+@click.option("--transfer", type=click.Choice(["auto", "decode", "residual"]), default="auto", show_default=True,
+              help="residual = the content clip plus what the style changes, B + G(A's class, B) - G(B's own codes): "
+                   "B's detail and path stay B's; decode = the generator's output as it is; auto = residual for a "
+                   "model whose class is a person, decode for a style model (measured: docs/RESULTS*.md).")
 @click.option("--joint-map", type=click.Path(dir_okay=False, exists=True),
               help="CSV 'canonical,source' (or JSON) naming your rig's joints, for rigs the automatic mapping does "
                    "not find (models of the canonical humanoid body; used for each clip that has those joints).")
@@ -62,7 +67,7 @@ from .ui import (MAX_FRAMES, SMOOTH, UserError, check_outputs, engine_options, p
 @reading_options
 @user_errors
 def command(styles, content, output, model, samples, seed, au, weights, duration, frames, fps, smooth, skeleton,
-            joint_map, fix_feet, render_path, view_path, pairs, device, threads, runtime, as_json, quiet, read_options):
+            transfer, joint_map, fix_feet, render_path, view_path, pairs, device, threads, runtime, as_json, quiet, read_options):
     """Take the class from --style and the content from --content and write the result.
 
     \b
@@ -95,7 +100,7 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
 
     engine = Engine.load(model, device, runtime, threads)
     stylizer = Stylizer(engine, smooth=smooth, skeleton=skeleton, duration=duration, frames=frames, fps=fps,
-                        fix_feet=fix_feet, max_frames=MAX_FRAMES)
+                        fix_feet=fix_feet, max_frames=MAX_FRAMES, transfer=transfer)
     au, au_why = resolve_au(engine, au, samples)
     clips: dict[str, object] = {}
 

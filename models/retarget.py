@@ -15,6 +15,8 @@ or the cache's normalized units: the errors are ratios, so a common scale and of
 - body / stride transfer: `transfer_slope`, 1 = the class body's proportions (or travel), 0 = the content's.
 - the reference: the class body's real clip of the content clip's task, the same take (trial) when it exists,
   else the first such clip.
+- MPJPE vs the reference: mean joint distance to it, frame for frame (clips share T frames, their frame-0 root at
+  the origin facing +x); where the reference is A's own take of B's trial, it is the ground truth.
 """
 from __future__ import annotations
 
@@ -149,6 +151,7 @@ def retarget_scores(outputs: dict[str, np.ndarray], pairs: np.ndarray, clips: np
         travel = root_travel(clip_set, root)
         stride = np.abs(travel - ref_travel) / np.maximum(ref_travel, 1e-12)
         scores = {"bone_length_error": float(bone.mean()), "bone_length_error_max": float(bone.max()),
+                  "mpjpe": float(np.linalg.norm(np.asarray(clip_set, np.float64) - ref, axis=-1).mean()),
                   "stride_error": float(stride[moving].mean()) if moving.any() else None,
                   "stride_ratio": float((travel[moving] / ref_travel[moving]).mean()) if moving.any() else None,
                   "body_transfer": transfer_slope(median_bone_lengths(clip_set, bones), ref_body, source_body),
@@ -181,14 +184,15 @@ def report_lines(scores: dict, units: str = "") -> list[str]:
         return "-" if value is None else f"{value:.3f}"
 
     header = ["method", "bone-length error", "max", "body transfer", "stride error", "stride ratio out/ref",
-              "stride transfer", "content acc"]
+              "stride transfer", f"MPJPE vs reference{f' ({units})' if units else ''}", "content acc"]
     rows = []
     for name in scores["methods"]:
         s = scores[name]
-        rows.append([name, pct(s["bone_length_error"]), pct(s["bone_length_error_max"]), num(s["body_transfer"]),
+        label = f"**{name}** (`stylize`, no flags)" if name == scores.get("stylize_default") else name
+        rows.append([label, pct(s["bone_length_error"]), pct(s["bone_length_error_max"]), num(s["body_transfer"]),
                      pct(s["stride_error"]), num(s["stride_ratio"]), num(s["stride_transfer"]),
-                     pct(s.get("content_acc"))])
-    rows.append(["real reference clips", "0", "0", "1", "0", "1", "1", pct(scores.get("real_content_acc"))])
+                     f"{s['mpjpe']:.4g}" if "mpjpe" in s else "-", pct(s.get("content_acc"))])
+    rows.append(["real reference clips", "0", "0", "1", "0", "1", "1", "0", pct(scores.get("real_content_acc"))])
     lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     lines += ["| " + " | ".join(row) + " |" for row in rows]
     return lines + ["", "- bone-length error: per bone |median length - reference body's| / reference, mean over "
@@ -196,9 +200,11 @@ def report_lines(scores: dict, units: str = "") -> list[str]:
                         "per gait cycle alike); transfer: 1 = the class body's proportions / travel, 0 = the "
                         "content clip's.",
                     "- rows: 'AU of B' = `stylize --au content` (B's own performance), 'AU sampled' = a new "
-                    "variation (`--au sample`), 'generator's bones' = without the body read-out, '--skeleton "
+                    "variation (`--au sample`), 'decode' / 'residual' = `--transfer` (the generator's output, or B "
+                    "plus what A's class changes), 'generator's bones' = without the body read-out, '--skeleton "
                     "style' = on the style clip's measured bones; all as written (smoothed, root stepping with "
-                    "the legs).", ""]
+                    "the legs). 'classical retargeting' = B's motion on A's measured bones, the root stepping "
+                    "with the legs (no model).", ""]
 
 
 def tpose_direction(name: str) -> np.ndarray | None:

@@ -19,6 +19,9 @@ from .engine import Clip, Engine
 from .output import SKELETONS, fix_feet, output_body, shape_body, write_output
 
 DURATIONS = ("predicted", "content")
+TRANSFERS = ("decode", "residual")
+# Row for row: the content clips' normalized clips [N, T, J, 3] and their own codes (for --transfer residual).
+Sources = tuple[np.ndarray, Codes]
 # A job: the styles (clips, or class labels of the model: their class codes mixed by the weights; None = equal) and
 # the content clip.
 Job = tuple["list[Clip | str]", "list[float] | None", Clip]
@@ -71,18 +74,21 @@ class Stylizer:
     an output longer than that (a typo in --fps or --frames must not take all the memory)."""
 
     def __init__(self, engine: Engine, *, smooth: float | str = "auto", skeleton: str = "auto",
-                 duration: str = "predicted", frames: int | None = None, fps: float | None = None,
-                 fix_feet: bool | None = None, max_frames: int | None = None):
+                 duration: str = "auto", frames: int | None = None, fps: float | None = None,
+                 fix_feet: bool | None = None, max_frames: int | None = None, transfer: str = "auto"):
         if skeleton not in (*SKELETONS, "auto"):
             raise ValueError(f"unknown skeleton choice '{skeleton}' (choose from {', '.join(SKELETONS)})")
-        if duration not in DURATIONS:
-            raise ValueError(f"unknown duration choice '{duration}' (choose from {', '.join(DURATIONS)})")
+        if duration not in (*DURATIONS, "auto"):
+            raise ValueError(f"unknown duration choice '{duration}' (choose from {', '.join(DURATIONS)}, auto)")
+        if duration == "auto":  # a person's retargeted take keeps B's timing; a style changes the tempo
+            duration = "content" if engine.class_is_identity else "predicted"
         if fix_feet is None:  # auto: lock the feet wherever the model knows them (generated feet slide ~3x real)
             fix_feet = bool(foot_indices(engine.bundle.joint_names))
         if fix_feet and not foot_indices(engine.bundle.joint_names):
             raise FormatError(None, "--fix-feet: the model's skeleton has no known foot joints "
                                     f"(looked for {', '.join(n for pair in FOOT_JOINTS for n in pair)})")
         self.engine, self.skeleton, self.duration = engine, resolve_skeleton(engine, skeleton), duration
+        self.transfer, self.transfer_why = resolve_transfer(engine, transfer)
         self.skeleton_asked = skeleton
         self.frames, self.fps, self.fix_feet, self.max_frames = frames, fps, fix_feet, max_frames
         self.sigma = smoothing_sigma(engine, smooth)
@@ -91,6 +97,10 @@ class Stylizer:
     def job_codes(self, jobs: list[Job], chunk: int = 256) -> Codes:
         """Per job: the weighted mix of the style clips' class codes and the content clip's content and AU codes,
         one encoder pass over the distinct clips."""
+        return self.encode_jobs(jobs, chunk)[0]
+
+    def encode_jobs(self, jobs: list[Job], chunk: int = 256) -> tuple[Codes, Codes]:
+        """(`job_codes`, each job's content clip's own codes: what the residual transfer subtracts)."""
         distinct: dict[int, int] = {}
         clips: list[Clip] = []
         for styles, _, content in jobs:
@@ -110,7 +120,7 @@ class Stylizer:
             class_rows.append((w[:, None] * style_codes).sum(0))
             content_rows.append(distinct[id(content)])
         rows = codes[content_rows]
-        return Codes(np.stack(class_rows), rows.content, rows.au)
+        return Codes(np.stack(class_rows), rows.content, rows.au), rows
 
     def with_au(self, codes: Codes, au: str = "sample", samples: int = 1, seed: int = 0) -> Codes:
         """Each row `samples` times with its AU codes: the same K draws for every row (so a pair gives the same
@@ -121,15 +131,25 @@ class Stylizer:
         return repeated.with_au(np.tile(self.engine.au_codes(au, samples, seed), (len(codes), 1)))
 
     # -------------------------------------------------------------------------------------- generation
-    def generate(self, codes: Codes, chunk: int = 256) -> np.ndarray:
-        """Codes -> the generator's normalized clips [N, T, J, 3], smoothed over time (--smooth)."""
+    def generate(self, codes: Codes, chunk: int = 256, sources: Sources | None = None) -> np.ndarray:
+        """Codes -> the generator's normalized clips [N, T, J, 3], smoothed over time (--smooth). With `sources`
+        (row for row: the content clip and its own codes) and --transfer residual, each row is its content clip
+        plus what the codes change: B + G(codes) - G(B's own codes), so B's detail, and the path and pose the
+        generator does not reproduce exactly, stay B's."""
+        out = self._decode(codes, chunk)
+        if sources is None or self.transfer == "decode":
+            return smooth(out, self.sigma)
+        clips, own = sources
+        return (clips + smooth(out - self._decode(own, chunk), self.sigma)).astype(np.float32)
+
+    def _decode(self, codes: Codes, chunk: int) -> np.ndarray:
         e = self.engine
         out = [e.decode(codes.class_[s:s + chunk], codes.content[s:s + chunk], codes.au[s:s + chunk])
                for s in range(0, len(codes), chunk)]
         if not out:
             b = e.bundle
             return np.zeros((0, b.config.frames, len(b.joint_names), 3), np.float32)
-        return smooth(np.concatenate(out), self.sigma)
+        return np.concatenate(out)
 
     # ------------------------------------------------------------------------------------------ placing
     def timing(self, transform: ClipTransform, class_code: np.ndarray, content_code: np.ndarray) -> tuple[int, float]:
@@ -176,8 +196,10 @@ class Stylizer:
         like the content clip (one encoder pass and batched decoding for all jobs)."""
         if not jobs:
             return []
-        codes = self.job_codes(jobs)
-        generated = self.generate(self.with_au(codes, au, samples, seed))
+        codes, own = self.encode_jobs(jobs)
+        sources = (np.repeat(np.stack([content.normalized for _, _, content in jobs]), samples, 0),
+                   own.repeat(samples))
+        generated = self.generate(self.with_au(codes, au, samples, seed), sources=sources)
         results = []
         for j, (styles, weights, content) in enumerate(jobs):
             body = self.body(codes.class_[j], content.motion.units, styles, content, weights)
@@ -193,7 +215,12 @@ class Stylizer:
         codes = self.with_au(Codes(class_code[None], content_code[None], np.zeros((1, 0))), "sample", count, seed)
         units, _ = where.space(self.engine)
         body = self.body(class_code, units, [style_clip] if style_clip else [], content_clip, frame=where.frame)
-        return [self.place(clip, where, class_code, content_code, body, style_clip) for clip in self.generate(codes)]
+        sources = None
+        if content_clip is not None:  # a content clip's own take is what the residual transfer starts from
+            own = self.engine.encode([content_clip])
+            sources = (np.repeat(content_clip.normalized[None], count, 0), own.repeat(count))
+        return [self.place(clip, where, class_code, content_code, body, style_clip)
+                for clip in self.generate(codes, sources=sources)]
 
     def write(self, out: Stylized, path: str, source: str = "") -> tuple[dict, Motion]:
         """Write an output by the extension of `path` ('-' = CSV on stdout): BVH on a real rig by inverse
@@ -202,6 +229,8 @@ class Stylizer:
                                     content=out.content, source=source, skeleton=self.skeleton, style=out.style,
                                     body=out.body, content_joints=out.content_joints, style_joints=out.style_joints)
         info["skeleton_why"] = skeleton_reason(self.engine, self.skeleton_asked, self.skeleton)
+        if out.content is not None:  # label-only samples have no content clip to transfer onto
+            info["transfer"], info["transfer_why"] = self.transfer, self.transfer_why
         if out.feet:
             info.update(out.feet)
         return info, motion
@@ -223,6 +252,19 @@ def resolve_au(engine: Engine, au: str, samples: int = 1) -> tuple[str, str]:
     if engine.class_is_identity and samples == 1:
         return "content", "auto: the model's class is a person, so the output keeps the content clip's own AU code"
     return "sample", "auto: a sampled AU code (a new take)" + (" for each of --samples" if samples > 1 else "")
+
+
+def resolve_transfer(engine: Engine, transfer: str) -> tuple[str, str]:
+    """(transfer mode, why) for --transfer: auto = residual for a model whose class is a person (the output is B's
+    own performance, so the generator's reconstruction error must not land in it), plain decoding for a style
+    model."""
+    if transfer not in (*TRANSFERS, "auto"):
+        raise ValueError(f"unknown transfer choice '{transfer}' (choose from {', '.join(TRANSFERS)}, auto)")
+    if transfer != "auto":
+        return transfer, f"--transfer {transfer}"
+    if engine.class_is_identity:
+        return "residual", "auto: the model's class is a person, so the output is B plus what A's class changes"
+    return "decode", "auto: a style model decodes the codes"
 
 
 def skeleton_reason(engine: Engine, asked: str, chosen: str) -> str:

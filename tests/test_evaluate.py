@@ -412,11 +412,15 @@ def test_evaluate_writes_the_documented_report(tiny_run):
     assert report["disentanglement"]["chance_class"] == pytest.approx(1 / N_CLASS)
     assert 0.0 <= report["disentanglement"]["class_encoder_acc"] <= 1.0
     body = report["retargeting"]  # rris: class = identity; compared models get a row each
-    assert body["methods"] == ["dlord, AU of B", "dlord, AU sampled", "dlord, AU of B, generator's bones",
-                               "dlord, AU of B, --skeleton style", "compare, AU of B",
-                               "compare, AU of B, generator's bones", "again, AU of B",
-                               "again, AU of B, generator's bones", "copy_content"]
-    assert body["compare, AU of B"] == body["dlord, AU of B"] != body["dlord, AU sampled"]
+    assert body["methods"] == [
+        "dlord, AU of B, decode", "dlord, AU of B, decode, generator's bones", "dlord, AU of B, decode, --skeleton style",
+        "dlord, AU of B, residual", "dlord, AU of B, residual, --skeleton style",
+        "dlord, AU sampled (as stylize --au sample)", "classical retargeting",
+        *[f"{name}, AU of B, {row}" for name in ("compare", "again")
+          for row in ("decode", "decode, generator's bones", "residual")], "copy_content"]
+    assert body["compare, AU of B, decode"] == body["dlord, AU of B, decode"] != body["dlord, AU of B, residual"]
+    assert body["again, AU of B, residual"] == body["dlord, AU of B, residual"]
+    assert body["dlord, AU of B, decode"] != body["dlord, AU sampled (as stylize --au sample)"]
     for png in ("class_codes.png", "content_codes.png", "transfer.png", "gait.png"):  # rris: class = identity
         assert (report_dir / png).read_bytes()[:4] == b"\x89PNG"
     assert "| dlord |" in (report_dir / "report.md").read_text()
@@ -458,8 +462,11 @@ def test_generation_is_stylizes_path(tiny_run):
         stylizer = Stylizer(mut.engine, smooth=mut.smooth)  # as `dlord stylize` runs it: --skeleton auto
         # a style model keeps the content clip's body, an identity model (this cache's) takes the style clip's
         assert stylizer.skeleton == ("style" if cache.layout in ("mhad", "rris") else "content")
-        job_codes = stylizer.job_codes([([clip(a)], None, clip(b))])
-        expected = mut.to_canonical(stylizer.generate(stylizer.with_au(job_codes, "sample", 3, seed=11 + p))[0])
+        job_codes, own = stylizer.encode_jobs([([clip(a)], None, clip(b))])
+        assert stylizer.transfer == ("residual" if cache.layout in ("mhad", "rris") else "decode")  # --transfer auto
+        sources = (np.repeat(clip(b).normalized[None], 3, 0), own.repeat(3))
+        expected = mut.to_canonical(stylizer.generate(stylizer.with_au(job_codes, "sample", 3, seed=11 + p),
+                                                      sources=sources)[0])
         body = stylizer.body(job_codes.class_[0], cache.units, [clip(a)], clip(b))
         source = a if stylizer.skeleton == "style" else b
         assert np.allclose(body, body_lengths(canon[source], body_parents(mut.engine)), rtol=1e-4)

@@ -118,6 +118,36 @@ def test_style_mixing_interpolates_class_codes(engine):
     assert np.abs(mixed - plain_a).max() > 1e-3
 
 
+def test_residual_transfer_adds_only_what_the_codes_change(engine):
+    """--transfer residual: B + G(codes) - G(B's own codes). A's class on B moves B by exactly the difference the
+    class makes in the generator (smoothed); B's own class gives B back, without the reconstruction error."""
+    from dlord.models.stylizer import Stylizer, smooth
+
+    a, b = engine.prepare(formats.read(STYLE)), engine.prepare(formats.read(CONTENT))
+    residual, plain = Stylizer(engine, smooth=2, transfer="residual"), Stylizer(engine, smooth=2, transfer="decode")
+    codes, own = residual.encode_jobs([([a], None, b)])
+    assert np.allclose(own.content, codes.content) and np.allclose(own.class_, engine.encode([b]).class_)
+    sources = (b.normalized[None], own)
+    out = residual.generate(codes, sources=sources)
+    difference = engine.decode(codes.class_, codes.content, codes.au) - engine.decode(own.class_, own.content, own.au)
+    np.testing.assert_allclose(out, b.normalized[None] + smooth(difference, 2), atol=1e-5)
+    np.testing.assert_allclose(residual.generate(own, sources=sources), b.normalized[None], atol=1e-6)
+    reconstruction = plain.generate(own, sources=sources)  # decode ignores the sources: the generator's own clip
+    assert np.abs(reconstruction - b.normalized[None]).max() > 1e-3
+    # the whole path: a style model's auto is decode; both write B's rig, and the outputs differ
+    assert Stylizer(engine).transfer == "decode"
+    first, second = (s.stylize([([a], None, b)], au="content")[0][0].positions for s in (plain, residual))
+    assert first.shape == second.shape and np.abs(first - second).max() > 1e-3
+
+
+def test_transfer_choice_is_printed_and_in_json(tmp_path):
+    out = json.loads(run("stylize", "--style", STYLE, "--content", CONTENT, "-o", tmp_path / "r.bvh",
+                         "--transfer", "residual", "--json").output)
+    assert out[0]["transfer"] == "residual" and out[0]["transfer_why"] == "--transfer residual"
+    line = run("stylize", "--style", STYLE, "--content", CONTENT, "-o", tmp_path / "d.bvh").output
+    assert "transfer: decode (auto)" in line
+
+
 def test_mixing_from_the_cli(tmp_path):
     result = run("stylize", "--style", STYLE, "--style", EXAMPLES / "old_kick.bvh", "--weights", "0.7,0.3",
                  "--content", CONTENT, "-o", tmp_path / "mix.csv")

@@ -238,16 +238,25 @@ def test_evaluate_has_a_retargeting_section_for_identity_layouts(tiny_rris):
     assert section["pairs"] == 6 == section["cross_body_pairs"] == section["pairs_with_reference"]
     copy = section["copy_content"]
     assert 0.05 < copy["bone_length_error"] < 0.3  # S01-S03 bodies differ by 8-18 % per region
-    # a LORD model: no sampled-AU row; the generator's own bones next to the body read-out
-    assert section["methods"] == ["dlord, AU of B", "dlord, AU of B, generator's bones",
-                                  "dlord, AU of B, --skeleton style", "copy_content"]
-    assert (section["dlord, AU of B"]["bone_length_error"]
-            < section["dlord, AU of B, generator's bones"]["bone_length_error"])
-    assert section["dlord, AU of B, --skeleton style"]["bone_length_error"] < 1e-3  # A's clip is A's body
+    # a LORD model: no sampled-AU row; both transfers; the generator's own bones next to the body read-out
+    assert section["methods"] == ["dlord, AU of B, decode", "dlord, AU of B, decode, generator's bones",
+                                  "dlord, AU of B, decode, --skeleton style", "dlord, AU of B, residual",
+                                  "dlord, AU of B, residual, --skeleton style", "classical retargeting",
+                                  "copy_content"]
+    assert (section["dlord, AU of B, decode"]["bone_length_error"]
+            < section["dlord, AU of B, decode, generator's bones"]["bone_length_error"])
+    for method in ("dlord, AU of B, decode, --skeleton style", "dlord, AU of B, residual, --skeleton style",
+                   "classical retargeting"):
+        assert section[method]["bone_length_error"] < 1e-3, method  # A's clip is A's body
+    # the synthetic bodies were made by classical retargeting: it is the ground truth here, up to the smoothing
+    # of the cache's resampling, far closer than B itself
+    assert section["classical retargeting"]["mpjpe"] < 0.2 * copy["mpjpe"]
+    assert section["stylize_default"] == "dlord, AU of B, residual, --skeleton style"  # identity model: auto
     for method in section["methods"]:
-        assert set(section[method]) >= {"bone_length_error", "stride_error", "stride_ratio", "content_acc"}
+        assert set(section[method]) >= {"bone_length_error", "stride_error", "stride_ratio", "content_acc", "mpjpe"}
     text = (report_dir / "report.md").read_text()
-    assert "## Retargeting (class = body)" in text and "| dlord, AU of B |" in text
+    assert "## Retargeting (class = body)" in text and "| classical retargeting |" in text
+    assert "| **dlord, AU of B, residual, --skeleton style** (`stylize`, no flags) |" in text
     assert (report_dir / "gait.png").stat().st_size > 0
 
 

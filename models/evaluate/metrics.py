@@ -124,10 +124,10 @@ def clip_seconds(cache: Cache) -> np.ndarray:
 
 
 def output_seconds(engine, class_codes: np.ndarray, content_codes: np.ndarray,
-                   content_seconds: np.ndarray) -> tuple[np.ndarray, str]:
-    """[P] output durations and where they come from: the engine's `predict_duration` where it has one and it
-    answers, else the content clip's duration (what `dlord stylize` writes)."""
-    predict = getattr(engine, "predict_duration", None)
+                   content_seconds: np.ndarray, duration: str = "predicted") -> tuple[np.ndarray, str]:
+    """[P] output durations and where they come from, as `dlord stylize --duration DURATION` writes them: the
+    engine's `predict_duration` where it has one and it answers, else (or for "content") the content clip's."""
+    predict = getattr(engine, "predict_duration", None) if duration == "predicted" else None
     predicted = predict(class_codes, content_codes) if predict is not None else None
     if predicted is None:
         return np.asarray(content_seconds, np.float64), "content clip"

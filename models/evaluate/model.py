@@ -43,7 +43,8 @@ class ModelUnderTest:
         return self.stylizer.sigma
 
     @classmethod
-    def load(cls, path, cache: Cache, smooth: float | None = None, device: str = "cpu") -> "ModelUnderTest":
+    def load(cls, path, cache: Cache, smooth: float | None = None, device: str = "cpu",
+             transfer: str = "auto") -> "ModelUnderTest":
         engine = Engine.load(path, device, runtime="torch")  # evaluate runs torch anyway (the judges): one backend
         b = engine.bundle
         if problem := joint_mismatch(b.joint_names, cache.joint_names):
@@ -55,7 +56,13 @@ class ModelUnderTest:
                                     f"{cache.positions.shape[1]}")
         if not b.has_encoders:
             raise FormatError(path, "the model has no trained encoders (stage 2a); train it with --stages 1,2a,2b")
-        return cls(engine, Path(path), Stylizer(engine, smooth="auto" if smooth is None else smooth))
+        return cls(engine, Path(path), Stylizer(engine, smooth="auto" if smooth is None else smooth,
+                                                transfer=transfer))
+
+    def with_transfer(self, transfer: str) -> "ModelUnderTest":
+        """The same model, its outputs made by `stylize --transfer TRANSFER`."""
+        return ModelUnderTest(self.engine, self.path, Stylizer(self.engine, smooth=self.stylizer.sigma,
+                                                               transfer=transfer))
 
     @property
     def bundle(self):
@@ -72,10 +79,12 @@ class ModelUnderTest:
         return Codes.concat([Codes(*self.engine.backend.encode(self.to_model(canon[s:s + batch])))
                              for s in range(0, len(canon), batch)])
 
-    def decode(self, class_codes, content_codes, au_codes, bodies: np.ndarray | None = None) -> np.ndarray:
+    def decode(self, class_codes, content_codes, au_codes, bodies: np.ndarray | None = None,
+               sources: tuple[np.ndarray, Codes] | None = None) -> np.ndarray:
         """Codes -> canonical clips as `dlord stylize` writes them: on `bodies` [N, J] (the bone lengths of the
-        clips --skeleton takes them from, `bodies_for`), else on the body the class codes stand for."""
-        clips = self.smoothed(class_codes, content_codes, au_codes)
+        clips --skeleton takes them from, `bodies_for`), else on the body the class codes stand for. `sources`:
+        the content clips (canonical) and their own codes, row for row, for --transfer residual."""
+        clips = self.smoothed(class_codes, content_codes, au_codes, sources=sources)
         if bodies is None:
             return self.written(clips, class_codes)
         return np.stack([self.on_body(clip, body) for clip, body in zip(clips, bodies)]) if len(clips) else clips
@@ -89,9 +98,13 @@ class ModelUnderTest:
         parents = body_parents(self.engine)
         return np.stack([body_lengths(canon[i], parents) for i in pairs[:, column]]) if len(pairs) else None
 
-    def smoothed(self, class_codes, content_codes, au_codes, batch: int = 64) -> np.ndarray:
-        """Codes -> the generator's canonical clips, smoothed over time as `stylize` smooths them."""
-        return self.to_canonical(self.stylizer.generate(Codes(class_codes, content_codes, au_codes), chunk=batch))
+    def smoothed(self, class_codes, content_codes, au_codes, batch: int = 64,
+                 sources: tuple[np.ndarray, Codes] | None = None) -> np.ndarray:
+        """Codes -> the generator's canonical clips, smoothed over time as `stylize` smooths them (and, with
+        `sources` and --transfer residual, onto the content clips as `stylize` puts them)."""
+        model_sources = None if sources is None else (self.to_model(sources[0]), sources[1])
+        return self.to_canonical(self.stylizer.generate(Codes(class_codes, content_codes, au_codes), chunk=batch,
+                                                        sources=model_sources))
 
     def written(self, clips: np.ndarray, class_codes=None) -> np.ndarray:
         """Smoothed clips with their bones as written: at the lengths `class_codes` stand for (the body read-out),

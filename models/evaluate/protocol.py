@@ -157,7 +157,8 @@ def generate(model: ModelUnderTest, codes: Codes, pairs: np.ndarray, samples: in
     for start in range(0, len(pairs), 64):
         chunk = pairs[start:start + 64]
         outputs.append(model.decode(codes.class_[chunk[:, 0]], codes.content[chunk[:, 1]],
-                                    au[start:start + 64], None if bodies is None else bodies[start:start + 64]))
+                                    au[start:start + 64], None if bodies is None else bodies[start:start + 64],
+                                    (canon[chunk[:, 1]], codes[chunk[:, 1]])))
         tick(len(chunk))
     spreads = []
     if samples > 1:
@@ -165,7 +166,8 @@ def generate(model: ModelUnderTest, codes: Codes, pairs: np.ndarray, samples: in
             k_codes = engine.au_codes("sample", samples, seed + p)
             clips = model.decode(np.repeat(codes.class_[a:a + 1], samples, 0),
                                  np.repeat(codes.content[b:b + 1], samples, 0), k_codes,
-                                 None if bodies is None else np.repeat(bodies[p:p + 1], samples, 0))
+                                 None if bodies is None else np.repeat(bodies[p:p + 1], samples, 0),
+                                 (np.repeat(canon[b:b + 1], samples, 0), codes[b].repeat(samples)))
             spreads.append(mean_pairwise_distance(clips))
     empty = np.zeros((0, model.bundle.config.frames, len(model.bundle.joint_names), 3), np.float32)
     return (np.concatenate(outputs) if outputs else empty,
@@ -177,7 +179,8 @@ def quality_scores(cache: Cache, idx: np.ndarray, canon: np.ndarray, pairs: np.n
     `generated` maps a model's method name to (outputs, ModelUnderTest, codes)."""
     seconds, targets = clip_seconds(cache), duration_targets(pairs, cache, idx)
     a, b = pairs[:, 0], pairs[:, 1]
-    methods = {name: (clips, output_seconds(m.engine, codes.class_[a], codes.content[b], seconds[b]))
+    methods = {name: (clips, output_seconds(m.engine, codes.class_[a], codes.content[b], seconds[b],
+                                            m.stylizer.duration))
                for name, (clips, m, codes) in generated.items()}
     methods["copy_content"] = (canon[b], (seconds[b], "content clip"))
     methods["copy_style"] = (canon[a], (seconds[a], "style clip"))
@@ -217,7 +220,7 @@ def real_spread(cache: Cache, canon: np.ndarray) -> dict:
 # ------------------------------------------------------------------------------------------------- main
 def evaluate(cache_path, model_path, report_dir, *, split: str = "test", pairs: int | None = None, seed: int = 0,
              compare: dict | None = None, samples: int = 4, classifier_cfg: ClassifierConfig = ClassifierConfig(),
-             smooth: float | None = None, device: str = "cpu",
+             smooth: float | None = None, transfer: str = "auto", device: str = "cpu",
              log: Callable[[str], None] = lambda text: None) -> dict:
     """Run every measurement; write report.json, report.md and the PNGs to `report_dir`; return the report."""
     from dlord.models.evaluate import plots
@@ -233,13 +236,14 @@ def evaluate(cache_path, model_path, report_dir, *, split: str = "test", pairs: 
     if len(train_idx) == 0:
         raise FormatError(cache_path, "no train clips to train the judging classifiers on")
     canon = canonical(cache.positions, cache.norm)
-    model = ModelUnderTest.load(model_path, cache, smooth, device)
-    compared = {name: ModelUnderTest.load(path, cache, smooth, device) for name, path in (compare or {}).items()}
+    model = ModelUnderTest.load(model_path, cache, smooth, device, transfer)
+    compared = {name: ModelUnderTest.load(path, cache, smooth, device, transfer)
+                for name, path in (compare or {}).items()}
     clash = set(compared) & {*METHODS, "real"}
     if clash:
         raise FormatError(None, f"--compare name {sorted(clash)[0]!r} is taken by a built-in method; choose another")
     report: dict = {"model": str(model_path), "cache": str(cache_path), "split": split, "seed": int(seed),
-                    "smooth": model.smooth,
+                    "smooth": model.smooth, "transfer": model.stylizer.transfer,
                     "units": cache.units, "layout": cache.layout,
                     "class_names": list(cache.class_names), "content_names": list(cache.content_names)}
 
@@ -334,30 +338,44 @@ def retargeting(cache: Cache, split: str, canon: np.ndarray, model: ModelUnderTe
         return retarget_scores({}, body_pairs, canon, cache.class_labels, cache.content_labels, cache.bones,
                                takes=cache.takes, pool=held_out), None
     a, b = body_pairs[:, 0], body_pairs[:, 1]
+    parents = body_parents(model.engine)
+    style_bodies = np.stack([body_lengths(canon[i], parents) for i in a])  # `--skeleton style`: A's measured body
 
-    def au_of_b(m: ModelUnderTest, m_codes: Codes) -> tuple[np.ndarray, np.ndarray]:
-        """One generator pass, written on the read-out body and on the generator's own bones."""
-        generated = m.smoothed(m_codes.class_[a], m_codes.content[b], m_codes.au[b])
+    def au_of_b(m: ModelUnderTest, m_codes: Codes, transfer: str) -> tuple[np.ndarray, np.ndarray]:
+        """One generator pass (B's AU code, `--transfer TRANSFER`), written on the read-out body and on the
+        generator's own bones."""
+        m = m.with_transfer(transfer)
+        generated = m.smoothed(m_codes.class_[a], m_codes.content[b], m_codes.au[b],
+                               sources=(canon[b], m_codes[b]))
         return m.written(generated, m_codes.class_[a]), m.written(generated)
 
-    read_out, own_bones = au_of_b(model, codes)
-    outputs = {"dlord, AU of B": read_out}
+    def on_style_bodies(m: ModelUnderTest, clips: np.ndarray) -> np.ndarray:
+        return np.stack([m.on_body(clip, body) for clip, body in zip(clips, style_bodies)])
+
+    outputs = {}
+    for transfer in ("decode", "residual"):
+        read_out, own_bones = au_of_b(model, codes, transfer)
+        outputs[f"dlord, AU of B, {transfer}"] = read_out
+        if model.bundle.body and transfer == "decode":  # the generator's own bones, without the body read-out
+            outputs["dlord, AU of B, decode, generator's bones"] = own_bones
+        outputs[f"dlord, AU of B, {transfer}, --skeleton style"] = on_style_bodies(model, own_bones)
     if model.bundle.mode != "lord":  # LORD has no AU code
-        outputs["dlord, AU sampled"] = generate(model, codes, body_pairs, 1, seed, canon)[0]  # as stylize writes
-    if model.bundle.body:  # what the generator's own bones give, without the body read-out
-        outputs["dlord, AU of B, generator's bones"] = own_bones
-    parents = body_parents(model.engine)  # `stylize --skeleton style`: the style clip's measured body
-    outputs["dlord, AU of B, --skeleton style"] = np.stack(
-        [model.on_body(clip, body_lengths(canon[i], parents)) for clip, i in zip(own_bones, a)])
+        outputs["dlord, AU sampled (as stylize --au sample)"] = generate(model, codes, body_pairs, 1, seed, canon)[0]
+    # the method a user would otherwise use: B's motion on A's measured bones, the root stepping with the legs
+    outputs["classical retargeting"] = on_style_bodies(model, canon[b])
     for name, other in compared.items():
-        outputs[f"{name}, AU of B"], other_own = au_of_b(other, compare_codes[name])
-        if other.bundle.body:
-            outputs[f"{name}, AU of B, generator's bones"] = other_own
+        for transfer in ("decode", "residual"):
+            outputs[f"{name}, AU of B, {transfer}"], other_own = au_of_b(other, compare_codes[name], transfer)
+            if other.bundle.body and transfer == "decode":
+                outputs[f"{name}, AU of B, decode, generator's bones"] = other_own
     scores = retarget_scores(outputs, body_pairs, canon, cache.class_labels, cache.content_labels, cache.bones,
                              takes=cache.takes, pool=held_out,
                              predict_content=lambda clips: judges["conv"]["content"].run(clips)[0])
     refs = reference_clips(body_pairs, cache.class_labels, cache.content_labels, cache.takes, pool=held_out)
-    return scores, gait_example(cache, body_pairs, refs, canon, outputs["dlord, AU of B"])
+    stylize_rows = {"style": f"dlord, AU of B, {model.stylizer.transfer}, --skeleton style",
+                    "content": None, "generated": f"dlord, AU of B, {model.stylizer.transfer}"}
+    scores["stylize_default"] = stylize_rows.get(model.stylizer.skeleton)  # `stylize` with no flags (au auto)
+    return scores, gait_example(cache, body_pairs, refs, canon, outputs[f"dlord, AU of B, {model.stylizer.transfer}"])
 
 
 def reconstruction(cache: Cache, idx: np.ndarray, canon: np.ndarray, model: ModelUnderTest, codes: Codes) -> dict:
