@@ -51,12 +51,15 @@ def parse_compare(values: tuple[str, ...], resolve) -> dict:
               help="Temporal smoothing of the outputs, as `dlord stylize --smooth` (auto = the model's own; 0 = raw).")
 @click.option("--transfer", type=click.Choice(["auto", "decode", "residual"]), default="auto", show_default=True,
               help="How the outputs are made, as `dlord stylize --transfer` (every model of the run).")
+@click.option("--strength", type=click.FloatRange(0, 10), default=1.0, show_default=True,
+              help="Style strength, as `dlord stylize --strength` (every model of the run).")
 @click.option("--seed", type=int, default=0, show_default=True)
 @compute_options
 @click.option("--json", "as_json", is_flag=True, help="Print report.json on stdout instead of the headline table.")
 @click.option("-q", "--quiet", is_flag=True, help="No progress messages.")
 @user_errors
-def command(cache, model, split, report_dir, pairs, samples, compare, smooth, transfer, seed, device, threads, as_json, quiet):
+def command(cache, model, split, report_dir, pairs, samples, compare, smooth, transfer, strength, seed, device, threads,
+            as_json, quiet):
     """Reconstruction, disentanglement and transfer quality of MODEL on CACHE.
 
     \b
@@ -70,7 +73,8 @@ def command(cache, model, split, report_dir, pairs, samples, compare, smooth, tr
     set_threads(threads)
     report = evaluate(cache, resolve_model(model), report_dir, split=split, pairs=parse_pairs(pairs), seed=seed,
                       compare=parse_compare(compare, resolve_model), samples=samples,
-                      smooth=None if smooth == "auto" else smooth, transfer=transfer, device=str(torch_device),
+                      smooth=None if smooth == "auto" else smooth, transfer=transfer, strength=strength,
+                      device=str(torch_device),
                       log=(lambda text: None) if quiet else (lambda text: warn(text)))
     if as_json:
         click.echo(json.dumps(report, indent=2))

@@ -50,6 +50,9 @@ from .ui import (MAX_FRAMES, SMOOTH, UserError, check_outputs, engine_options, p
               help="residual = the content clip plus what the style changes, B + G(A's class, B) - G(B's own codes): "
                    "B's detail and path stay B's; decode = the generator's output as it is; auto = residual for a "
                    "model whose class is a person, decode for a style model (measured: docs/RESULTS*.md).")
+@click.option("--strength", type=click.FloatRange(0, 10), default=1.0, show_default=True,
+              help="Style strength: the output is the content plus STRENGTH x what the style changes (0 = the "
+                   "content as the transfer makes it, 1 = the model's transfer, above 1 = exaggerated).")
 @click.option("--joint-map", type=click.Path(dir_okay=False, exists=True),
               help="CSV 'canonical,source' (or JSON) naming your rig's joints, for rigs the automatic mapping does "
                    "not find (models of the canonical humanoid body; used for each clip that has those joints).")
@@ -67,7 +70,8 @@ from .ui import (MAX_FRAMES, SMOOTH, UserError, check_outputs, engine_options, p
 @reading_options
 @user_errors
 def command(styles, content, output, model, samples, seed, au, weights, duration, frames, fps, smooth, skeleton,
-            transfer, joint_map, fix_feet, render_path, view_path, pairs, device, threads, runtime, as_json, quiet, read_options):
+            transfer, strength, joint_map, fix_feet, render_path, view_path, pairs, device, threads, runtime, as_json,
+            quiet, read_options):
     """Take the class from --style and the content from --content and write the result.
 
     \b
@@ -100,7 +104,8 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
 
     engine = Engine.load(model, device, runtime, threads)
     stylizer = Stylizer(engine, smooth=smooth, skeleton=skeleton, duration=duration, frames=frames, fps=fps,
-                        fix_feet=fix_feet, max_frames=MAX_FRAMES, transfer=transfer)
+                        fix_feet=fix_feet, max_frames=MAX_FRAMES, transfer=transfer,
+                        strength=strength)
     au, au_why = resolve_au(engine, au, samples)
     clips: dict[str, object] = {}
 

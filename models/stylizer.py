@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dlord.formats.body.geometry import root_joint
 from dlord.formats.body.joints import FOOT_JOINTS, foot_indices
 from dlord.formats.body.normalize import ClipTransform
 from dlord.formats.errors import FormatError
@@ -75,7 +76,8 @@ class Stylizer:
 
     def __init__(self, engine: Engine, *, smooth: float | str = "auto", skeleton: str = "auto",
                  duration: str = "auto", frames: int | None = None, fps: float | None = None,
-                 fix_feet: bool | None = None, max_frames: int | None = None, transfer: str = "auto"):
+                 fix_feet: bool | None = None, max_frames: int | None = None, transfer: str = "auto",
+                 strength: float = 1.0):
         if skeleton not in (*SKELETONS, "auto"):
             raise ValueError(f"unknown skeleton choice '{skeleton}' (choose from {', '.join(SKELETONS)})")
         if duration not in (*DURATIONS, "auto"):
@@ -89,6 +91,9 @@ class Stylizer:
                                     f"(looked for {', '.join(n for pair in FOOT_JOINTS for n in pair)})")
         self.engine, self.skeleton, self.duration = engine, resolve_skeleton(engine, skeleton), duration
         self.transfer, self.transfer_why = resolve_transfer(engine, transfer)
+        if not np.isfinite(strength) or strength < 0:
+            raise ValueError(f"style strength must be a finite number >= 0, not {strength}")
+        self.strength = float(strength)
         self.skeleton_asked = skeleton
         self.frames, self.fps, self.fix_feet, self.max_frames = frames, fps, fix_feet, max_frames
         self.sigma = smoothing_sigma(engine, smooth)
@@ -133,14 +138,21 @@ class Stylizer:
     # -------------------------------------------------------------------------------------- generation
     def generate(self, codes: Codes, chunk: int = 256, sources: Sources | None = None) -> np.ndarray:
         """Codes -> the generator's normalized clips [N, T, J, 3], smoothed over time (--smooth). With `sources`
-        (row for row: the content clip and its own codes) and --transfer residual, each row is its content clip
-        plus what the codes change: B + G(codes) - G(B's own codes), so B's detail, and the path and pose the
-        generator does not reproduce exactly, stay B's."""
+        (row for row: the content clip and its own codes), the output is a base plus `strength` x what the codes
+        change, G(codes) - G(B's own codes): the base is B itself for --transfer residual (B's detail, and the path
+        and pose the generator does not reproduce exactly, stay B's), G(B's own codes) for decode (strength 1:
+        the generator's output as it is)."""
         out = self._decode(codes, chunk)
-        if sources is None or self.transfer == "decode":
+        if sources is None or (self.transfer == "decode" and self.strength == 1.0):
             return smooth(out, self.sigma)
         clips, own = sources
-        return (clips + smooth(out - self._decode(own, chunk), self.sigma)).astype(np.float32)
+        reconstructed = self._decode(own, chunk)
+        if self.transfer == "decode":
+            base = smooth(reconstructed, self.sigma)
+            return (base + self.strength * smooth(out - reconstructed, self.sigma)).astype(np.float32)
+        moved = grounded(clips + self.strength * smooth(out - reconstructed, self.sigma), clips)
+        root = root_joint(self.engine.bundle.parents)
+        return on_path(moved, clips[:, :, root, :2], stride_ratio(out, reconstructed, root, self.strength), root)
 
     def _decode(self, codes: Codes, chunk: int) -> np.ndarray:
         e = self.engine
@@ -234,6 +246,34 @@ class Stylizer:
         if out.feet:
             info.update(out.feet)
         return info, motion
+
+
+def stride_ratio(out: np.ndarray, reconstructed: np.ndarray, root: int, strength: float = 1.0) -> np.ndarray:
+    """[N] how much farther the codes make the root travel than the content clip's own codes do: the ratio of the
+    two generated clips' ground-path lengths, `strength` of the way from 1, in [1/2, 2] (1 where the content's own
+    path hardly moves)."""
+    def length(x):
+        return np.linalg.norm(np.diff(x[:, :, root, :2], axis=1), axis=-1).sum(1)
+    own = length(reconstructed)
+    ratio = np.where(own > 1e-6, length(out) / np.maximum(own, 1e-6), 1.0)
+    return np.clip(1.0 + strength * (ratio - 1.0), 0.5, 2.0)
+
+
+def grounded(clips: np.ndarray, on: np.ndarray) -> np.ndarray:
+    """Clips [N, T, J, 3] (Z up) moved up or down so that each one's lowest point is that of `on`'s clip: a body
+    the class makes longer-legged reaches below B's floor otherwise, and the whole output stands in the ground."""
+    return clips + (on[..., 2].min(axis=(1, 2)) - clips[..., 2].min(axis=(1, 2)))[:, None, None, None] * \
+        np.array([0, 0, 1], np.float32)
+
+
+def on_path(clips: np.ndarray, path: np.ndarray, ratio: np.ndarray, root: int) -> np.ndarray:
+    """Clips [N, T, J, 3] moved in the ground plane so that the root follows `path` [N, T, 2] (about its first
+    frame) scaled by `ratio` [N]; the pose about the root and the height stay."""
+    start = path[:, :1]
+    wanted = start + ratio[:, None, None] * (path - start)
+    out = np.array(clips, np.float32)
+    out[..., :2] += (wanted - out[:, :, root, :2])[:, :, None]
+    return out
 
 
 def resolve_skeleton(engine: Engine, skeleton: str) -> str:

@@ -119,25 +119,54 @@ def test_style_mixing_interpolates_class_codes(engine):
 
 
 def test_residual_transfer_adds_only_what_the_codes_change(engine):
-    """--transfer residual: B + G(codes) - G(B's own codes). A's class on B moves B by exactly the difference the
-    class makes in the generator (smoothed); B's own class gives B back, without the reconstruction error."""
-    from dlord.models.stylizer import Stylizer, smooth
+    """--transfer residual: B + G(codes) - G(B's own codes) about the root, standing on B's floor, the root on B's
+    path scaled by the codes' stride. B's own codes give B back, without the reconstruction error."""
+    from dlord.formats.body.geometry import root_joint
+    from dlord.models.stylizer import Stylizer, smooth, stride_ratio
 
     a, b = engine.prepare(formats.read(STYLE)), engine.prepare(formats.read(CONTENT))
     residual, plain = Stylizer(engine, smooth=2, transfer="residual"), Stylizer(engine, smooth=2, transfer="decode")
     codes, own = residual.encode_jobs([([a], None, b)])
     assert np.allclose(own.content, codes.content) and np.allclose(own.class_, engine.encode([b]).class_)
     sources = (b.normalized[None], own)
-    out = residual.generate(codes, sources=sources)
-    difference = engine.decode(codes.class_, codes.content, codes.au) - engine.decode(own.class_, own.content, own.au)
-    np.testing.assert_allclose(out, b.normalized[None] + smooth(difference, 2), atol=1e-5)
+    out = residual.generate(codes, sources=sources)[0]
+    generated = engine.decode(codes.class_, codes.content, codes.au)
+    reconstructed = engine.decode(own.class_, own.content, own.au)
+    r = root_joint(engine.bundle.parents)
+    about_root = lambda x: x - x[..., r:r + 1, :]  # noqa: E731
+    np.testing.assert_allclose(about_root(out), about_root(b.normalized + smooth(generated - reconstructed, 2)[0]),
+                               atol=1e-5)
+    assert out[..., 2].min() == pytest.approx(b.normalized[..., 2].min(), abs=1e-6)  # on B's floor
+    ratio = stride_ratio(generated, reconstructed, r)[0]
+    path = b.normalized[:, r, :2]
+    np.testing.assert_allclose(out[:, r, :2], path[:1] + ratio * (path - path[:1]), atol=1e-5)
+    assert abs(ratio - 1) > 1e-3  # the style changes the stride
     np.testing.assert_allclose(residual.generate(own, sources=sources), b.normalized[None], atol=1e-6)
-    reconstruction = plain.generate(own, sources=sources)  # decode ignores the sources: the generator's own clip
+    reconstruction = plain.generate(own, sources=sources)  # decode: the generator's own clip
     assert np.abs(reconstruction - b.normalized[None]).max() > 1e-3
     # the whole path: a style model's auto is decode; both write B's rig, and the outputs differ
     assert Stylizer(engine).transfer == "decode"
     first, second = (s.stylize([([a], None, b)], au="content")[0][0].positions for s in (plain, residual))
     assert first.shape == second.shape and np.abs(first - second).max() > 1e-3
+
+
+def test_style_strength_scales_what_the_style_changes(engine):
+    """--strength 0: the content as the transfer makes it (residual: B itself; decode: B's reconstruction),
+    1: the transfer, 2: twice the change."""
+    from dlord.models.stylizer import Stylizer
+
+    a, b = engine.prepare(formats.read(STYLE)), engine.prepare(formats.read(CONTENT))
+    codes, own = Stylizer(engine).encode_jobs([([a], None, b)])
+    sources = (b.normalized[None], own)
+    for transfer in ("decode", "residual"):
+        out = {k: Stylizer(engine, smooth=2, transfer=transfer, strength=k).generate(codes, sources=sources)[0]
+               for k in (0.0, 1.0, 2.0)}
+        content = Stylizer(engine, smooth=2, transfer=transfer).generate(own, sources=sources)[0]
+        np.testing.assert_allclose(out[0.0], content, atol=1e-5)
+        change = [np.abs(out[k] - content).mean() for k in (1.0, 2.0)]
+        assert 1.6 < change[1] / change[0] < 2.4, (transfer, change)
+    with pytest.raises(ValueError, match="strength"):
+        Stylizer(engine, strength=float("nan"))
 
 
 def test_transfer_choice_is_printed_and_in_json(tmp_path):

@@ -220,7 +220,7 @@ def real_spread(cache: Cache, canon: np.ndarray) -> dict:
 # ------------------------------------------------------------------------------------------------- main
 def evaluate(cache_path, model_path, report_dir, *, split: str = "test", pairs: int | None = None, seed: int = 0,
              compare: dict | None = None, samples: int = 4, classifier_cfg: ClassifierConfig = ClassifierConfig(),
-             smooth: float | None = None, transfer: str = "auto", device: str = "cpu",
+             smooth: float | None = None, transfer: str = "auto", strength: float = 1.0, device: str = "cpu",
              log: Callable[[str], None] = lambda text: None) -> dict:
     """Run every measurement; write report.json, report.md and the PNGs to `report_dir`; return the report."""
     from dlord.models.evaluate import plots
@@ -236,14 +236,15 @@ def evaluate(cache_path, model_path, report_dir, *, split: str = "test", pairs: 
     if len(train_idx) == 0:
         raise FormatError(cache_path, "no train clips to train the judging classifiers on")
     canon = canonical(cache.positions, cache.norm)
-    model = ModelUnderTest.load(model_path, cache, smooth, device, transfer)
-    compared = {name: ModelUnderTest.load(path, cache, smooth, device, transfer)
+    model = ModelUnderTest.load(model_path, cache, smooth, device, transfer, strength)
+    compared = {name: ModelUnderTest.load(path, cache, smooth, device, transfer, strength)
                 for name, path in (compare or {}).items()}
     clash = set(compared) & {*METHODS, "real"}
     if clash:
         raise FormatError(None, f"--compare name {sorted(clash)[0]!r} is taken by a built-in method; choose another")
     report: dict = {"model": str(model_path), "cache": str(cache_path), "split": split, "seed": int(seed),
                     "smooth": model.smooth, "transfer": model.stylizer.transfer,
+                    "strength": model.stylizer.strength,
                     "units": cache.units, "layout": cache.layout,
                     "class_names": list(cache.class_names), "content_names": list(cache.content_names)}
 
