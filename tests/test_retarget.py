@@ -252,6 +252,9 @@ def test_evaluate_has_a_retargeting_section_for_identity_layouts(tiny_rris):
     # of the cache's resampling, far closer than B itself
     assert section["classical retargeting"]["mpjpe"] < 0.2 * copy["mpjpe"]
     assert section["stylize_default"] == "dlord, AU of B, residual, --skeleton style"  # identity model: auto
+    # residual: B's motion plus what A's class changes, so far nearer A's real take of it than the decoded clip
+    assert (section["dlord, AU of B, residual, --skeleton style"]["mpjpe"]
+            < 0.5 * section["dlord, AU of B, decode, --skeleton style"]["mpjpe"])
     for method in section["methods"]:
         assert set(section[method]) >= {"bone_length_error", "stride_error", "stride_ratio", "content_acc", "mpjpe"}
     text = (report_dir / "report.md").read_text()
