@@ -34,7 +34,6 @@ import numpy as np
 from dlord.formats.body.rotations import (POSITION_CHANNELS, ROTATION_CHANNELS, full_rotation_order,
                                          local_rotation_matrices, matrix_to_euler, best_fit_rotation, swing,
                                          unit_vectors)
-from dlord.formats.body.skeleton import forward_kinematics
 from dlord.formats.motion import BvhSkeleton, Motion
 
 BONE_LENGTH_MODES = ("skeleton", "targets")
@@ -77,31 +76,39 @@ def solve_ik(target_positions: np.ndarray, target_names: list[str], skeleton: Bv
 
     prior = (np.asarray(prior_rotations, dtype=np.float64) if prior_rotations is not None
              else np.zeros((n_frames, n_joints, 3)))
-    local = (local_rotation_matrices(skeleton, prior) if prior_rotations is not None
-             else np.broadcast_to(np.eye(3), (n_frames, n_joints, 3, 3)).copy())
-    translations = np.repeat(skeleton.offsets[None], n_frames, axis=0)
+    # Joint-major arrays ([J, T, ...]): every step below works on one joint's contiguous block of frames.
+    local = (np.ascontiguousarray(local_rotation_matrices(skeleton, prior).transpose(1, 0, 2, 3))
+             if prior_rotations is not None else np.broadcast_to(np.eye(3), (n_joints, n_frames, 3, 3)).copy())
+    translations = np.repeat(skeleton.offsets[:, None], n_frames, axis=1)
     if prior_translations is not None:
         untargeted_free = [j for j in free if j not in target_of]
-        translations[:, untargeted_free] = np.asarray(prior_translations, dtype=np.float64)[:, untargeted_free]
+        translations[untargeted_free] = np.asarray(prior_translations, dtype=np.float64)[:, untargeted_free] \
+            .transpose(1, 0, 2)
+    goals = np.ascontiguousarray(targets.transpose(1, 0, 2))
     rotatable = [sum(c in ROTATION_CHANNELS for c in ch) == 3 for ch in skeleton.channels]
 
-    world_pos = np.empty((n_frames, n_joints, 3))
-    world_rot = np.empty((n_frames, n_joints, 3, 3))
-    for j, p in enumerate(parents):
-        parent_rot = world_rot[:, p] if p >= 0 else np.broadcast_to(np.eye(3), (n_frames, 3, 3))
-        parent_pos = world_pos[:, p] if p >= 0 else np.zeros((n_frames, 3))
+    world_pos = np.empty((n_joints, n_frames, 3))
+    world_rot = np.empty((n_joints, n_frames, 3, 3))
+    identity, origin = np.broadcast_to(np.eye(3), (n_frames, 3, 3)), np.zeros((n_frames, 3))
+    for j, p in enumerate(parents.tolist()):
+        parent_rot = world_rot[p] if p >= 0 else identity
+        parent_pos = world_pos[p] if p >= 0 else origin
         if j in free and j in target_of:
-            translations[:, j] = np.einsum("tba,tb->ta", parent_rot, targets[:, target_of[j]] - parent_pos)
-        world_pos[:, j] = parent_pos + np.einsum("tab,tb->ta", parent_rot, translations[:, j])
+            translations[j] = np.einsum("tba,tb->ta", parent_rot, goals[target_of[j]] - parent_pos)
+        world_pos[j] = parent_pos + np.einsum("tab,tb->ta", parent_rot, translations[j])
         if aims[j] and rotatable[j]:
             rest = np.stack([_chain_vector(path, local, translations) for path in aims[j]], axis=1)
-            goal = np.stack([targets[:, target_of[path[-1]]] for path in aims[j]], axis=1) - world_pos[:, j, None]
-            world = _aim(parent_rot, local[:, j], rest, goal, use_prior=prior_rotations is not None)
-            local[:, j] = np.swapaxes(parent_rot, 1, 2) @ world
-        world_rot[:, j] = parent_rot @ local[:, j]
+            goal = np.stack([goals[target_of[path[-1]]] for path in aims[j]], axis=1) - world_pos[j, :, None]
+            world = _aim(parent_rot, local[j], rest, goal, use_prior=prior_rotations is not None)
+            local[j] = np.swapaxes(parent_rot, 1, 2) @ world
+        np.matmul(parent_rot, local[j], out=world_rot[j])
 
+    local = local.transpose(1, 0, 2, 3)
+    translations = np.ascontiguousarray(translations.transpose(1, 0, 2))
     rotations = _continuous_euler(local, skeleton, prior if prior_rotations is not None else None)
-    positions, _ = forward_kinematics(parents, translations, local_rotation_matrices(skeleton, rotations))
+    # The walk above is forward kinematics of (translations, local): the written angles are those rotations
+    # (Euler round trip, ~1e-15), so its positions are the FK of the result.
+    positions = np.ascontiguousarray(world_pos.transpose(1, 0, 2))
     meta = {"ik_error": _fit_error(positions, targets, target_of, skeleton.names),
             "bone_length_mismatch": mismatch, "bone_lengths": bone_lengths}
     return Motion(positions=positions, joint_names=list(skeleton.names), parents=parents, fps=fps, units=units,
@@ -220,10 +227,11 @@ def _rescaled(skeleton: BvhSkeleton, targets, target_of, bones, free) -> BvhSkel
 # ------------------------------------------------------------------------------------------ rotations
 
 def _chain_vector(path: list[int], local: np.ndarray, translations: np.ndarray) -> np.ndarray:
-    """[T, 3]: from the joint above `path` to its last joint, in that joint's frame (intermediates as they are)."""
-    vector = translations[:, path[-1]]
+    """[T, 3]: from the joint above `path` to its last joint, in that joint's frame (intermediates as they are);
+    local [J, T, 3, 3] and translations [J, T, 3] joint-major."""
+    vector = translations[path[-1]]
     for m in reversed(path[:-1]):
-        vector = translations[:, m] + np.einsum("tab,tb->ta", local[:, m], vector)
+        vector = translations[m] + np.einsum("tab,tb->ta", local[m], vector)
     return vector
 
 
@@ -240,7 +248,8 @@ def _aim(parent_rot, prior_local, rest, goal, use_prior: bool) -> np.ndarray:
         start = parent_rot @ reference
     first = np.einsum("tab,tb->ta", start, rest_dir[:, 0])
     world = swing(first, goal_dir[:, 0]) @ start
-    world = np.where(valid[:, :1, None], world, start)
+    if not valid[:, 0].all():
+        world = np.where(valid[:, :1, None], world, start)
     if rest.shape[1] > 1:
         weights = valid[..., None].astype(np.float64)
         fitted, collinear = best_fit_rotation(rest_dir * weights, goal_dir * weights)
@@ -253,6 +262,9 @@ def _continuous_euler(local: np.ndarray, skeleton: BvhSkeleton, prior: np.ndarra
 
     Each rotation has two Euler triples (a, b, c) and (a + 180, 180 - b, c + 180), each up to turns of 360;
     frame by frame the one nearest the previous frame is kept (the first frame: nearest the prior, else 0).
+    Vectorized over frames: which triple is nearest depends on the previous frame's choice only (not on its
+    turns), so each frame's choice is a map of the previous one (keep, flip or a constant), solved for all
+    frames at once by a scan; the turns then follow from wrapped differences between consecutive choices.
     """
     n_frames, n_joints = local.shape[:2]
     principal = np.empty((n_frames, n_joints, 3))
@@ -262,13 +274,29 @@ def _continuous_euler(local: np.ndarray, skeleton: BvhSkeleton, prior: np.ndarra
         principal[:, joints] = matrix_to_euler(local[:, joints], order)
     dual = principal + np.array([180.0, 0.0, 180.0])
     dual[..., 1] = 180.0 - principal[..., 1]
-    out = np.empty_like(principal)
     previous = prior[0] if prior is not None else np.zeros((n_joints, 3))
-    for t in range(n_frames):
-        near_principal = previous + _wrap(principal[t] - previous)
-        near_dual = previous + _wrap(dual[t] - previous)
-        use_dual = np.abs(near_dual - previous).sum(-1) < np.abs(near_principal - previous).sum(-1)
-        previous = out[t] = np.where(use_dual[:, None], near_dual, near_principal)
+    # The cost of a step is the sum of its wrapped angle changes. From p[t-1] to p[t] it equals d[t-1] to d[t]
+    # (the 180s cancel, the middle angle changes sign), and from p[t-1] to d[t] equals d[t-1] to p[t]: so a frame
+    # keeps the previous frame's choice where staying is cheaper and switches where crossing is (ties: principal).
+    same = np.abs(_turns_off(principal[1:] - principal[:-1])).sum(-1)  # [T-1, J]
+    cross = np.abs(_turns_off(dual[1:] - principal[:-1])).sum(-1)
+    after_principal, after_dual = cross < same, same < cross  # the choice at t when t-1 chose principal / dual
+    first = np.abs(_wrap(dual[0] - previous)).sum(-1) < np.abs(_wrap(principal[0] - previous)).sum(-1)
+    # choice[t] = map_t(choice[t-1]), each map keep, switch or a constant: scanned for all frames at once
+    constant = np.concatenate([np.ones((1, n_joints), bool), after_principal == after_dual])
+    value = np.concatenate([first[None], after_principal])  # the choice where the map is constant
+    switches = np.concatenate([np.zeros((1, n_joints), np.int64), after_principal & ~after_dual]).cumsum(0)
+    last = np.maximum.accumulate(np.where(constant, np.arange(n_frames)[:, None], 0), axis=0)
+    columns = np.arange(n_joints)
+    use_dual = value[last, columns] ^ ((switches - switches[last, columns]) % 2 == 1)
+    chosen = np.where(use_dual[..., None], dual, principal)
+    # out[t] = out[t-1] + wrap(chosen[t] - out[t-1]) = chosen[t] + 360 turns[t]; wrap(x) = x - 360 floor((x+180)/360)
+    start = previous + _wrap(chosen[0] - previous)
+    turns = np.empty((n_frames, n_joints, 3))
+    turns[0] = np.round((start - chosen[0]) / 360.0)
+    turns[1:] = -np.floor((chosen[1:] - chosen[:-1] + 180.0) / 360.0)
+    out = chosen + 360.0 * turns.cumsum(0)
+    out[0] = start
     # Joints with fewer than three rotation channels are never solved: they keep the prior's angles exactly.
     unsolved = [j for j, ch in enumerate(skeleton.channels) if sum(c in ROTATION_CHANNELS for c in ch) < 3]
     out[:, unsolved] = prior[:, unsolved] if prior is not None else 0.0
@@ -277,6 +305,11 @@ def _continuous_euler(local: np.ndarray, skeleton: BvhSkeleton, prior: np.ndarra
 
 def _wrap(degrees: np.ndarray) -> np.ndarray:
     return (degrees + 180.0) % 360.0 - 180.0
+
+
+def _turns_off(degrees: np.ndarray) -> np.ndarray:
+    """`_wrap` by floor (faster than %, the same up to rounding): for costs that are compared."""
+    return degrees - 360.0 * np.floor((degrees + 180.0) / 360.0)
 
 
 def _fit_error(positions, targets, target_of, names) -> dict:

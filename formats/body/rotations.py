@@ -97,25 +97,43 @@ def local_rotation_matrices(skeleton: BvhSkeleton, rotations: np.ndarray) -> np.
 
 def unit_vectors(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Directions of the vectors [..., 3] (zero vectors stay ~0) and their lengths [...]."""
-    norm = np.linalg.norm(v, axis=-1, keepdims=True)
-    return v / np.maximum(norm, _TINY), norm[..., 0]
+    x, y, z = v[..., 0], v[..., 1], v[..., 2]
+    norm = np.sqrt(x * x + y * y + z * z)  # np.linalg.norm's sum, without its axis handling
+    return v / np.maximum(norm, _TINY)[..., None], norm
+
+
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b for [..., 3] vectors (np.cross without its axis handling, which costs more than the product)."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
+    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
+    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+    return out
 
 
 def swing(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """[..., 3, 3]: the smallest rotation taking direction a onto direction b (both [..., 3])."""
+    """[..., 3, 3]: the smallest rotation taking direction a onto direction b (both [..., 3]).
+
+    Rodrigues with axis v = a x b and cos = a . b (unit a, b): I + [v]x + [v]x^2 / (1 + cos), element by element."""
     a, _ = unit_vectors(a)
     b, _ = unit_vectors(b)
-    axis = np.cross(a, b)
-    cos = np.sum(a * b, axis=-1)
-    skew = np.zeros(a.shape + (3,))
-    skew[..., 0, 1], skew[..., 0, 2], skew[..., 1, 2] = -axis[..., 2], axis[..., 1], -axis[..., 0]
-    skew -= np.swapaxes(skew, -1, -2)
+    axis = cross(a, b)
+    cos = a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
     factor = 1.0 / np.maximum(1.0 + cos, _TINY)
-    rot = np.eye(3) + skew + (skew @ skew) * factor[..., None, None]
+    x, y, z = axis[..., 0], axis[..., 1], axis[..., 2]
+    xx, yy, zz = x * x, y * y, z * z
+    xy, xz, yz = x * y * factor, x * z * factor, y * z * factor
+    rot = np.empty(a.shape + (3,))
+    rot[..., 0, 0] = 1.0 - (yy + zz) * factor
+    rot[..., 1, 1] = 1.0 - (xx + zz) * factor
+    rot[..., 2, 2] = 1.0 - (xx + yy) * factor
+    rot[..., 0, 1], rot[..., 1, 0] = xy - z, xy + z
+    rot[..., 0, 2], rot[..., 2, 0] = xz + y, xz - y
+    rot[..., 1, 2], rot[..., 2, 1] = yz - x, yz + x
     opposite = cos < -1.0 + 1e-9
     if np.any(opposite):  # half turn about any axis perpendicular to a
         helper = np.where(np.abs(a[..., :1]) < 0.9, [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
-        n, _ = unit_vectors(np.cross(a, helper))
+        n, _ = unit_vectors(cross(a, helper))
         half = 2.0 * n[..., :, None] * n[..., None, :] - np.eye(3)
         rot = np.where(opposite[..., None, None], half, rot)
     return rot
