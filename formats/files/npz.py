@@ -64,8 +64,10 @@ def write_npz(motion: Motion, path) -> None:
     )
     if str(path) == "-":
         raise FormatError(path, "npz cannot be written to stdout (binary archive); give a file name")
+    # Stored, not deflated: float32 positions deflate to only ~0.63 of their size, and deflating took ~8x the
+    # rest of the write (20 ms against 1-2 ms for a 925-frame, 31-joint clip); np.load reads both alike.
     with atomic_path(path) as tmp, open(tmp, "wb") as handle:  # a file object: np.savez adds no suffix
-        np.savez_compressed(handle, **arrays)
+        np.savez(handle, **arrays)
 
 
 FORMATS = [FormatSpec("npz", ("npz",), reader=read_npz, writer=write_npz,
