@@ -176,13 +176,14 @@ def _resample_angles(angles: np.ndarray, frames: int) -> np.ndarray:
 def write_output(engine: Engine, positions: np.ndarray, path: str, fps: float, units: str, up_axis: str,
                  content: Motion | None = None, source: str = "", skeleton: str = "generated",
                  style: Motion | None = None, body: np.ndarray | None = None, content_joints: list | None = None,
-                 style_joints: list | None = None) -> tuple[dict, Motion]:
+                 style_joints: list | None = None, shaped: bool = False) -> tuple[dict, Motion]:
     """Write generated positions (in `units` / `up_axis`) to `path` by extension; '-' streams CSV to stdout.
 
     skeleton: which bone lengths the file carries: "generated" (the body the class code stands for, `body`
     from `output_body`, or without one each generated bone at its time-median length), "style" (the style
     clip's body) or "content" (the content clip's); for BVH see `bvh_motion`, for position formats `body` gives
-    the chosen body's bone lengths [J].
+    the chosen body's bone lengths [J]; `shaped`: the positions are on that body already (`Stylizer.place`
+    shapes the body before locking the feet, which keeps every bone length), so they are not shaped again.
     A canonical-body model's output on a BVH content rig is solved onto that rig for every format, so a position
     file carries the content file's joints too. Returns what was written (path, frames, fps, and for BVH the IK
     fit error) and the written Motion."""
@@ -193,8 +194,10 @@ def write_output(engine: Engine, positions: np.ndarray, path: str, fps: float, u
         raise FormatError(path, f"cannot write '.{ext}' (choose from {', '.join('.' + e for e in WRITABLE)})")
     info = {"path": path, "frames": int(len(positions)), "fps": float(fps), "skeleton": skeleton}
     on_rig = engine.canonical and content is not None and content.skeleton is not None
+    if shaped:
+        positions = np.asarray(positions, np.float32)  # what shaping returns
     if ext == "bvh" or on_rig:
-        if body is not None:  # IK onto targets on the chosen body (the skeleton of "generated" is their bones)
+        if body is not None and not shaped:  # IK onto targets on the chosen body (the skeleton of "generated" is their bones)
             positions = shape_body(engine, positions, body, up_axis)
         motion = bvh_motion(engine, positions, fps, content, skeleton, style, content_joints, style_joints)
         motion.source = source
@@ -210,7 +213,8 @@ def write_output(engine: Engine, positions: np.ndarray, path: str, fps: float, u
             motion = Motion(motion.positions, list(motion.joint_names), np.asarray(motion.parents), fps,
                             motion.units, motion.up_axis, source)
     else:
-        motion = positions_motion(engine, shape_body(engine, positions, body, up_axis), fps, units, up_axis, source)
+        motion = positions_motion(engine, positions if shaped else shape_body(engine, positions, body, up_axis), fps,
+                                  units, up_axis, source)
     info["joints"] = motion.n_joints
     formats.write(motion, path, format="csv" if path == "-" else None)
     return info, motion

@@ -63,6 +63,7 @@ class Stylized:
     feet: dict | None = None  # skate before / after when the feet were locked
     content_joints: list[str | None] | None = None  # the content rig's name of each model joint
     style_joints: list[str | None] | None = None  # the style rig's
+    shaped: bool = False  # positions already on `body` (locking the feet keeps every bone): not shaped again
 
 
 class Stylizer:
@@ -163,7 +164,7 @@ class Stylizer:
         if self.fix_feet:
             positions, feet = fix_feet(self.engine, self.shape(positions, body, up), fps, units, up)
         return Stylized(positions, fps, units, up, where.motion, style.motion if style is not None else None, body,
-                        feet, where.joints, style.joints if style is not None else None)
+                        feet, where.joints, style.joints if style is not None else None, shaped=self.fix_feet)
 
     def shape(self, positions: np.ndarray, body: np.ndarray | None, up_axis: str = "z") -> np.ndarray:
         """Positions [T, J, 3] on `body` (bones at those lengths, the root stepping with the legs), or without
@@ -200,7 +201,8 @@ class Stylizer:
         kinematics, positions otherwise. Returns what was written and the Motion."""
         info, motion = write_output(self.engine, out.positions, path, out.fps, out.units, out.up_axis,
                                     content=out.content, source=source, skeleton=self.skeleton, style=out.style,
-                                    body=out.body, content_joints=out.content_joints, style_joints=out.style_joints)
+                                    body=out.body, content_joints=out.content_joints, style_joints=out.style_joints,
+                                    shaped=out.shaped)
         info["skeleton_why"] = skeleton_reason(self.engine, self.skeleton_asked, self.skeleton)
         if out.feet:
             info.update(out.feet)

@@ -1,0 +1,49 @@
+"""What the stylize path computes once and reuses (the body shaped once, per-content-clip work in a batch) gives
+the outputs it gave when every output computed everything itself (the built-in canonical-body model)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dlord import formats
+from dlord.formats.body.geometry import bone_lengths
+from dlord.models.engine import Engine
+from dlord.models.output import body_parents, write_output
+from dlord.models.stylizer import Stylizer
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "data"
+RIGS = Path(__file__).resolve().parent / "fixtures" / "rigs"
+
+
+@pytest.fixture(scope="module")
+def stylizer():
+    return Stylizer(Engine.load(None, runtime="numpy"))
+
+
+def _prepared(stylizer, path):
+    return stylizer.engine.prepare(formats.read(path))
+
+
+def _height(positions):
+    return float(np.ptp(positions[0], axis=0).max())
+
+
+def test_locked_feet_keep_every_bone_so_the_body_is_shaped_once(stylizer, tmp_path):
+    style, content = _prepared(stylizer, EXAMPLES / "elderly_walk.bvh"), _prepared(stylizer, EXAMPLES / "proud_walk.bvh")
+    out = stylizer.stylize([([style], None, content)])[0][0]
+    assert out.shaped and out.feet and out.body is not None
+    lengths = bone_lengths(out.positions, body_parents(stylizer.engine))
+    float32 = 4 * np.finfo(np.float32).eps * np.abs(out.positions).max()  # the body is shaped in float32
+    assert np.abs(lengths - out.body).max() < float32  # every bone of every frame on the output's body
+    for ext in ("bvh", "npz"):  # written as it is, and as it was when write shaped the body a second time
+        once, _ = write_output(stylizer.engine, out.positions, str(tmp_path / f"once.{ext}"), out.fps, out.units,
+                               out.up_axis, content=out.content, skeleton=stylizer.skeleton, body=out.body,
+                               content_joints=out.content_joints, shaped=True)
+        twice, _ = write_output(stylizer.engine, out.positions, str(tmp_path / f"twice.{ext}"), out.fps, out.units,
+                                out.up_axis, content=out.content, skeleton=stylizer.skeleton, body=out.body,
+                                content_joints=out.content_joints, shaped=False)
+        a, b = (formats.read(tmp_path / f"{n}.{ext}").positions for n in ("once", "twice"))
+        assert a.shape == b.shape and np.abs(a - b).max() < 1e-5 * _height(b)
+        assert once["ik_error_mean"] <= twice["ik_error_mean"] * 1.01 + 1e-9
