@@ -3,13 +3,15 @@ inverse kinematics onto a real skeleton (the content clip's own rig where it is 
 NPZ / TRC."""
 from __future__ import annotations
 
+from collections import OrderedDict
 from pathlib import Path
 
 import numpy as np
 
 from dlord.formats.body.geometry import (body_hierarchy, body_lengths, convert_space, leg_ratio, rigid,
                                         scale_root_path, with_bone_lengths)
-from dlord.formats.body.ik import solve_ik
+from dlord.formats.body.ik import joint_major, solve_ik
+from dlord.formats.body.rotations import local_rotation_matrices
 from dlord.formats.body.joints import FOOT_JOINTS, find_joint, foot_indices
 from dlord.formats.body.normalize import resample
 from dlord.formats.body.skeleton import skeleton_from_pose
@@ -28,9 +30,43 @@ def positions_motion(engine: Engine, positions: np.ndarray, fps: float, units: s
     return Motion(positions, list(b.joint_names), np.asarray(b.parents), fps, units, up_axis, source)
 
 
+class PriorCache:
+    """What every output solved onto one content rig shares: the clip's angles unwrapped over time, and per output
+    length the prior (angles and translations resampled to it, and the angles' rotation matrices). Keyed by the
+    content Motion itself (held while cached, so no other clip can take its id), for the `clips` last used and
+    `lengths` lengths each; the arrays are read-only (solve_ik copies what it changes)."""
+
+    def __init__(self, clips: int = 8, lengths: int = 16):
+        self.clips, self.lengths = clips, lengths
+        self._entries: OrderedDict[int, tuple[Motion, np.ndarray, OrderedDict]] = OrderedDict()
+
+    def prior(self, content: Motion, frames: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(angles [T, J, 3], translations [T, J, 3], joint-major rotation matrices [J, T, 3, 3]) of `content`
+        resampled to `frames`, on its own skeleton."""
+        entry = self._entries.get(id(content))
+        if entry is None or entry[0] is not content:
+            entry = (content, _unwrapped(content.rotations), OrderedDict())
+            self._entries[id(content)] = entry
+            while len(self._entries) > self.clips:
+                self._entries.popitem(last=False)
+        self._entries.move_to_end(id(content))
+        _, unwrapped, by_length = entry
+        if frames not in by_length:
+            angles = resample(unwrapped, frames)
+            arrays = (angles, resample(content.translations, frames),
+                      joint_major(local_rotation_matrices(content.skeleton, angles)))
+            for a in arrays:
+                a.setflags(write=False)
+            by_length[frames] = arrays
+            while len(by_length) > self.lengths:
+                by_length.popitem(last=False)
+        by_length.move_to_end(frames)
+        return by_length[frames]
+
+
 def bvh_motion(engine: Engine, positions: np.ndarray, fps: float, content: Motion | None,
                skeleton: str = "generated", style: Motion | None = None, content_joints: list | None = None,
-               style_joints: list | None = None) -> Motion:
+               style_joints: list | None = None, cache: PriorCache | None = None) -> Motion:
     """Solve model-joint positions (in `content`'s units and axes) onto a BVH skeleton.
 
     Topology: the style clip's file skeleton for skeleton="style" (A must be a BVH); otherwise the content clip's
@@ -43,7 +79,7 @@ def bvh_motion(engine: Engine, positions: np.ndarray, fps: float, content: Motio
         raise ValueError(f"unknown skeleton choice '{skeleton}' (choose from {', '.join(SKELETONS)})")
     units, up = (content.units, content.up_axis) if content is not None else (engine.bundle.units,
                                                                               engine.bundle.up_axis)
-    prior = prior_t = None
+    prior = prior_t = prior_m = None
     if engine.bundle.bvh_template is None and (content is None or content.skeleton is None) and \
             (np.asarray(engine.bundle.parents) >= 0).any() and (skeleton != "style" or style is None
                                                                  or style.skeleton is None):
@@ -58,8 +94,11 @@ def bvh_motion(engine: Engine, positions: np.ndarray, fps: float, content: Motio
             prior = _resample_angles(content.rotations, len(positions))  # same topology: B's rotations as prior
     elif content is not None and content.skeleton is not None:
         target, to_units, to_up, joints = content.skeleton, content.units, content.up_axis, content_joints
-        prior = _resample_angles(content.rotations, len(positions))
-        prior_t = resample(content.translations, len(positions))
+        if cache is not None:
+            prior, prior_t, prior_m = cache.prior(content, len(positions))
+        else:
+            prior = _resample_angles(content.rotations, len(positions))
+            prior_t = resample(content.translations, len(positions))
     elif engine.bundle.bvh_template:
         target, to_units, to_up = skeleton_from_dict(engine.bundle.bvh_template), engine.bundle.units, "y"
         joints = None
@@ -72,7 +111,7 @@ def bvh_motion(engine: Engine, positions: np.ndarray, fps: float, content: Motio
     kept = [k for k, name in enumerate(joints) if name is not None]
     names, positions = [joints[k] for k in kept], positions[:, kept]
     return solve_ik(positions, names, target, prior, "targets" if skeleton == "generated" else "skeleton",
-                    prior_translations=prior_t, fps=fps, units=to_units, up_axis=to_up)
+                    prior_translations=prior_t, fps=fps, units=to_units, up_axis=to_up, prior_matrices=prior_m)
 
 
 def _bvh_from_pose(engine: Engine, positions, fps, content, skeleton, style, units, up) -> Motion:
@@ -170,20 +209,26 @@ def skeleton_from_dict(d: dict) -> BvhSkeleton:
 
 def _resample_angles(angles: np.ndarray, frames: int) -> np.ndarray:
     """Euler angles [T, J, 3] resampled in time after unwrapping, so no interpolation crosses a 360 jump."""
-    return resample(np.rad2deg(np.unwrap(np.deg2rad(angles), axis=0)), frames)
+    return resample(_unwrapped(angles), frames)
+
+
+def _unwrapped(angles: np.ndarray) -> np.ndarray:
+    return np.rad2deg(np.unwrap(np.deg2rad(angles), axis=0))
 
 
 def write_output(engine: Engine, positions: np.ndarray, path: str, fps: float, units: str, up_axis: str,
                  content: Motion | None = None, source: str = "", skeleton: str = "generated",
                  style: Motion | None = None, body: np.ndarray | None = None, content_joints: list | None = None,
-                 style_joints: list | None = None, shaped: bool = False) -> tuple[dict, Motion]:
+                 style_joints: list | None = None, shaped: bool = False,
+                 cache: PriorCache | None = None) -> tuple[dict, Motion]:
     """Write generated positions (in `units` / `up_axis`) to `path` by extension; '-' streams CSV to stdout.
 
     skeleton: which bone lengths the file carries: "generated" (the body the class code stands for, `body`
     from `output_body`, or without one each generated bone at its time-median length), "style" (the style
     clip's body) or "content" (the content clip's); for BVH see `bvh_motion`, for position formats `body` gives
     the chosen body's bone lengths [J]; `shaped`: the positions are on that body already (`Stylizer.place`
-    shapes the body before locking the feet, which keeps every bone length), so they are not shaped again.
+    shapes the body before locking the feet, which keeps every bone length), so they are not shaped again;
+    `cache`: the content rig's prior shared between outputs (`PriorCache`, `Stylizer.write`).
     A canonical-body model's output on a BVH content rig is solved onto that rig for every format, so a position
     file carries the content file's joints too. Returns what was written (path, frames, fps, and for BVH the IK
     fit error) and the written Motion."""
@@ -199,7 +244,7 @@ def write_output(engine: Engine, positions: np.ndarray, path: str, fps: float, u
     if ext == "bvh" or on_rig:
         if body is not None and not shaped:  # IK onto targets on the chosen body (the skeleton of "generated" is their bones)
             positions = shape_body(engine, positions, body, up_axis)
-        motion = bvh_motion(engine, positions, fps, content, skeleton, style, content_joints, style_joints)
+        motion = bvh_motion(engine, positions, fps, content, skeleton, style, content_joints, style_joints, cache)
         motion.source = source
         info["ik_error_mean"] = float(motion.meta["ik_error"]["mean"])
         info["ik_error_max"] = float(motion.meta["ik_error"]["max"])

@@ -16,7 +16,7 @@ from .codes import Codes
 from dlord.formats.body.humanoid import CanonicalFrame
 
 from .engine import Clip, Engine
-from .output import SKELETONS, fix_feet, output_body, shape_body, write_output
+from .output import SKELETONS, PriorCache, fix_feet, output_body, shape_body, write_output
 
 DURATIONS = ("predicted", "content")
 # A job: the styles (clips, or class labels of the model: their class codes mixed by the weights; None = equal) and
@@ -87,6 +87,7 @@ class Stylizer:
         self.skeleton_asked = skeleton
         self.frames, self.fps, self.fix_feet, self.max_frames = frames, fps, fix_feet, max_frames
         self.sigma = smoothing_sigma(engine, smooth)
+        self.priors = PriorCache()  # outputs onto one content rig share its resampled prior (`write`)
 
     # ------------------------------------------------------------------------------------------- codes
     def job_codes(self, jobs: list[Job], chunk: int = 256) -> Codes:
@@ -202,7 +203,7 @@ class Stylizer:
         info, motion = write_output(self.engine, out.positions, path, out.fps, out.units, out.up_axis,
                                     content=out.content, source=source, skeleton=self.skeleton, style=out.style,
                                     body=out.body, content_joints=out.content_joints, style_joints=out.style_joints,
-                                    shaped=out.shaped)
+                                    shaped=out.shaped, cache=self.priors)
         info["skeleton_why"] = skeleton_reason(self.engine, self.skeleton_asked, self.skeleton)
         if out.feet:
             info.update(out.feet)

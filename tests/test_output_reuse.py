@@ -47,3 +47,29 @@ def test_locked_feet_keep_every_bone_so_the_body_is_shaped_once(stylizer, tmp_pa
         a, b = (formats.read(tmp_path / f"{n}.{ext}").positions for n in ("once", "twice"))
         assert a.shape == b.shape and np.abs(a - b).max() < 1e-5 * _height(b)
         assert once["ik_error_mean"] <= twice["ik_error_mean"] * 1.01 + 1e-9
+
+
+@pytest.mark.parametrize("sizes", [(8, 16), (1, 1)])  # the default cache, and one that evicts at every change
+def test_a_batch_over_two_content_rigs_writes_what_each_pair_writes_alone(stylizer, tmp_path, sizes):
+    from dlord.models.output import PriorCache
+
+    styles = [_prepared(stylizer, EXAMPLES / n) for n in ("elderly_walk.bvh", "angry_punch.bvh")]
+    contents = [_prepared(stylizer, EXAMPLES / "proud_walk.bvh"), _prepared(stylizer, RIGS / "bvhpython_test_freebvh.bvh"),
+                _prepared(stylizer, EXAMPLES / "childlike_run.bvh")]  # two rigs (Bandai-Namco, Mixamo); two clips of one
+    jobs = [(s, c) for c in contents for s in styles] + [(styles[0], contents[0]), (styles[1], contents[1])]
+    batch = Stylizer(stylizer.engine)
+    batch.priors = PriorCache(*sizes)
+    results = batch.stylize([([s], None, c) for s, c in jobs])
+    for k, ((style, content), (out,)) in enumerate(zip(jobs, results)):
+        single = Stylizer(stylizer.engine).stylize([([style], None, content)])[0][0]
+        for ext in ("bvh", "npz"):
+            info, written = batch.write(out, str(tmp_path / f"batch{k}.{ext}"))
+            # the same output written with nothing reused: byte for byte the same file
+            info_alone, written_alone = Stylizer(stylizer.engine).write(out, str(tmp_path / f"alone{k}.{ext}"))
+            assert written.joint_names == written_alone.joint_names == content.motion.joint_names
+            np.testing.assert_array_equal(written.positions, written_alone.positions)
+            assert info["ik_error_mean"] == info_alone["ik_error_mean"]
+            assert (tmp_path / f"batch{k}.{ext}").read_bytes() == (tmp_path / f"alone{k}.{ext}").read_bytes()
+            # and the pair stylized alone (its own generator pass) writes the same motion
+            _, written_single = Stylizer(stylizer.engine).write(single, str(tmp_path / f"single{k}.{ext}"))
+            assert np.abs(written_single.positions - written.positions).max() < 1e-4 * _height(written.positions)

@@ -105,17 +105,19 @@ def contact_locks(foot: np.ndarray, contact: np.ndarray, blend_frames: int, cent
     n_frames = len(foot)
     lock = foot.copy()
     weight = np.zeros(n_frames)
-    frames = np.arange(n_frames)
     for start, stop in runs(contact):
         held = anchored[start:stop] if anchored is not None else np.zeros(stop - start, bool)
         point = foot[start:stop][held].mean(axis=0) if held.any() else foot[start:stop].mean(axis=0)
         if centre is not None:
             point = _reachable(point, centre[start:stop], reach[start:stop])
+        # the run's weight is 0 farther than blend_frames from it: only its window is compared
+        lo, hi = max(0, start - blend_frames), min(n_frames, stop + blend_frames)
+        frames = np.arange(lo, hi)
         outside = np.maximum(start - frames, frames - (stop - 1)).clip(min=0)
         run_weight = np.clip(1.0 - outside / (blend_frames + 1.0), 0.0, 1.0)
-        stronger = run_weight > weight
-        lock[stronger] = point
-        weight[stronger] = run_weight[stronger]
+        stronger = run_weight > weight[lo:hi]
+        lock[lo:hi][stronger] = point
+        weight[lo:hi][stronger] = run_weight[stronger]
     return lock, weight
 
 

@@ -43,12 +43,14 @@ _TINY = 1e-9
 def solve_ik(target_positions: np.ndarray, target_names: list[str], skeleton: BvhSkeleton,
              prior_rotations: np.ndarray | None = None, bone_lengths: str = "skeleton", *,
              prior_translations: np.ndarray | None = None, fps: float = 30.0, units: str = "unknown",
-             up_axis: str = "y") -> Motion:
+             up_axis: str = "y", prior_matrices: np.ndarray | None = None) -> Motion:
     """Fit local rotations of `skeleton` so that its forward kinematics lands on `target_positions`.
 
     target_positions: [T, K, 3] world positions of the joints `target_names` (a subset of skeleton.names), in the
     skeleton's units and axes. prior_rotations: [T, J, 3] Euler degrees (each joint's channel order) whose twist
-    is kept and which untargeted joints keep; prior_translations: [T, J, 3], used only for untargeted free joints.
+    is kept and which untargeted joints keep; prior_translations: [T, J, 3], used only for untargeted free joints;
+    prior_matrices: `joint_major(local_rotation_matrices(skeleton, prior_rotations))` [J, T, 3, 3] when the caller
+    has it already (several solves onto one rig with one prior); it is not modified.
     bone_lengths: "skeleton" keeps the offsets; "targets" rescales each bone along its rest direction to the
     time-median target bone length (the returned motion's skeleton then has the new offsets).
     Returns a Motion on the (possibly rescaled) skeleton with rotations, translations and the FK positions of all
@@ -77,8 +79,15 @@ def solve_ik(target_positions: np.ndarray, target_names: list[str], skeleton: Bv
     prior = (np.asarray(prior_rotations, dtype=np.float64) if prior_rotations is not None
              else np.zeros((n_frames, n_joints, 3)))
     # Joint-major arrays ([J, T, ...]): every step below works on one joint's contiguous block of frames.
-    local = (np.ascontiguousarray(local_rotation_matrices(skeleton, prior).transpose(1, 0, 2, 3))
-             if prior_rotations is not None else np.broadcast_to(np.eye(3), (n_joints, n_frames, 3, 3)).copy())
+    if prior_rotations is None:
+        local = np.broadcast_to(np.eye(3), (n_joints, n_frames, 3, 3)).copy()
+    elif prior_matrices is not None:
+        if np.shape(prior_matrices) != (n_joints, n_frames, 3, 3):
+            raise ValueError(f"prior matrices must be [{n_joints}, {n_frames}, 3, 3] (joint-major), "
+                             f"got {list(np.shape(prior_matrices))}")
+        local = np.array(prior_matrices, dtype=np.float64)  # a copy: the walk writes its solved joints
+    else:
+        local = joint_major(local_rotation_matrices(skeleton, prior))
     translations = np.repeat(skeleton.offsets[:, None], n_frames, axis=1)
     if prior_translations is not None:
         untargeted_free = [j for j in free if j not in target_of]
@@ -113,6 +122,11 @@ def solve_ik(target_positions: np.ndarray, target_names: list[str], skeleton: Bv
             "bone_length_mismatch": mismatch, "bone_lengths": bone_lengths}
     return Motion(positions=positions, joint_names=list(skeleton.names), parents=parents, fps=fps, units=units,
                   up_axis=up_axis, skeleton=skeleton, rotations=rotations, translations=translations, meta=meta)
+
+
+def joint_major(matrices: np.ndarray) -> np.ndarray:
+    """[T, J, 3, 3] -> a contiguous [J, T, 3, 3] (what `solve_ik` walks; give it as prior_matrices to reuse)."""
+    return np.ascontiguousarray(np.asarray(matrices, np.float64).transpose(1, 0, 2, 3))
 
 
 # ------------------------------------------------------------------------------------------ structure
@@ -319,4 +333,4 @@ def _fit_error(positions, targets, target_of, names) -> dict:
             "per_joint": {names[j]: float(distance[:, i].mean()) for i, j in enumerate(joints)}}
 
 
-__all__ = ["BONE_LENGTH_MODES", "solve_ik"]
+__all__ = ["BONE_LENGTH_MODES", "joint_major", "solve_ik"]
