@@ -12,6 +12,7 @@ import numpy as np
 
 from dlord.formats.body.humanoid import (CanonicalFrame, JointMapping, canonical_body, fit_torso, from_canonical,
                                         map_joints, on_training_body)
+from dlord.formats.body.geometry import median
 from dlord.formats.body.joints import find_joint
 from dlord.formats.body.normalize import ClipTransform, Normalizer, NormStats
 from dlord.formats.errors import FormatError
@@ -160,7 +161,7 @@ class Engine:
         names = self.bundle.class_names if kind == "class" else self.bundle.content_names
         d2 = ((codes[:, None, :] - table[None]) ** 2).sum(-1)
         spread = ((table[:, None] - table[None]) ** 2).sum(-1)
-        temperature = float(np.median(spread[np.triu_indices(len(table), 1)])) if len(table) > 1 else 1.0
+        temperature = float(median(spread[np.triu_indices(len(table), 1)])) if len(table) > 1 else 1.0
         logits = -d2 / max(temperature, 1e-12) * 4.0
         prob = np.exp(logits - logits.max(1, keepdims=True))
         prob /= prob.sum(1, keepdims=True)

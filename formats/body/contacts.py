@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from dlord.formats.body.geometry import percentile
+
 _AXES = {"x": 0, "y": 1, "z": 2}
 # The floor under each foot joint is its lowest level in the clip, read as a low percentile so that a
 # single glitched frame does not set it.
@@ -65,7 +67,7 @@ def detect_contacts(positions: np.ndarray, foot_indices, fps: float, up_axis: st
         raise ValueError(f"fps and metres_per_unit must be positive, got {fps} and {metres_per_unit}")
     up, _ = _up(up_axis)
     foot = positions[:, feet] * metres_per_unit
-    height = foot[..., up] - np.percentile(foot[..., up], FLOOR_PERCENTILE, axis=0)
+    height = foot[..., up] - percentile(foot[..., up], FLOOR_PERCENTILE, axis=0)
     speed = (np.linalg.norm(np.gradient(foot, axis=0), axis=-1) * fps if len(foot) > 1
              else np.zeros(height.shape))
     contacts = (height < height_thresh) & (speed < velocity_thresh)

@@ -12,6 +12,53 @@ from dlord.formats.body.normalize import up_rotation
 from dlord.formats.motion import metres_per_unit
 
 
+def median(a, axis=None):
+    """np.median, value for value (the same partition and mean), without its NaN check, which imports numpy.ma
+    (~30 ms of a one-pair `stylize`); NaN anywhere along the axis still gives NaN."""
+    a = np.asarray(a)
+    if a.dtype.kind != "f" or a.size == 0:
+        return np.median(a, axis=axis)
+    if axis is None:
+        a, axis = a.reshape(-1), 0
+    axis = axis % a.ndim
+    half = a.shape[axis] // 2
+    kth = [half - 1, half] if a.shape[axis] % 2 == 0 else [half]
+    out = np.mean(np.take(np.partition(a, kth, axis=axis), kth, axis=axis), axis=axis)
+    nan = np.isnan(a).any(axis=axis)
+    return out if not nan.any() else np.where(nan, np.nan, out)[()].astype(out.dtype)
+
+
+def percentile(a, q: float, axis: int = 0):
+    """np.percentile(a, q, axis) for a float q (linear, numpy's own steps: partition, lerp), without np.unique's
+    import of numpy.ma; NaN anywhere along the axis gives NaN."""
+    a = np.moveaxis(np.asarray(a), axis, 0)
+    n = a.shape[0]
+    if a.dtype.kind != "f" or n == 0:
+        return np.percentile(np.moveaxis(a, 0, axis), q, axis=axis)
+    virtual = (n - 1) * float(np.true_divide(q, 100))
+    lo = n - 1 if virtual >= n - 1 else 0 if virtual < 0 else int(np.floor(virtual))
+    hi = lo + 1 if 0 <= virtual < n - 1 else lo
+    gamma = virtual - lo  # (any weight where lo == hi)
+    part = np.partition(a, sorted({0, n - 1, lo, hi}), axis=0)
+    below, above = part[lo], part[hi]
+    diff = above - below
+    out = np.asarray(np.add(below, diff * gamma))
+    np.subtract(above, diff * (1 - gamma), out=out, where=gamma >= 0.5, casting="unsafe", dtype=type(out.dtype))
+    nan = np.isnan(a).any(axis=0)
+    if nan.any():
+        out = np.where(nan, np.nan, out).astype(out.dtype)
+    return out[()] if out.ndim == 0 else out
+
+
+def nanmedian(a, axis=None):
+    """np.nanmedian, through `median` where nothing is NaN (the same values; np.nanmedian imports numpy.ma and
+    goes row by row for 600 or more rows)."""
+    a = np.asarray(a)
+    if a.dtype.kind == "f" and np.isnan(a).any():
+        return np.nanmedian(a, axis=axis)
+    return median(a, axis=axis)
+
+
 def segment_lengths(positions: np.ndarray, pairs: np.ndarray) -> np.ndarray:
     """[..., B] distance between the joints of each pair [B, 2] (a bone: parent, child), from positions [..., J, 3],
     in the positions' own precision."""
@@ -33,14 +80,14 @@ def body_lengths(positions: np.ndarray, parents: np.ndarray) -> np.ndarray:
     parents = np.asarray(parents)
     child = np.nonzero(parents >= 0)[0]
     lengths = np.zeros(positions.shape[:-3] + positions.shape[-2:-1])
-    lengths[..., child] = np.median(segment_lengths(positions, np.stack([parents[child], child], axis=1)), axis=-2)
+    lengths[..., child] = median(segment_lengths(positions, np.stack([parents[child], child], axis=1)), axis=-2)
     return lengths
 
 
 def median_bone_lengths(clips: np.ndarray, bones: np.ndarray) -> np.ndarray:
     """Time-median length of each bone (pairs [B, 2]) of clips [N, T, J, 3] (or one clip [T, J, 3]) -> [N, B]."""
     x = np.asarray(clips, np.float64)
-    return np.median(segment_lengths(x[None] if x.ndim == 3 else x, bones), axis=1)
+    return median(segment_lengths(x[None] if x.ndim == 3 else x, bones), axis=1)
 
 
 def root_joint(parents) -> int:
@@ -92,7 +139,7 @@ def leg_ratio(old: np.ndarray, new: np.ndarray, parents: np.ndarray, feet: list[
     if legs:
         return float(sum(new[f] + new[k] for f, k in legs) / max(sum(old[f] + old[k] for f, k in legs), 1e-12))
     bones = (parents >= 0) & (old > 0)
-    return float(np.median(new[bones] / old[bones])) if bones.any() else 1.0
+    return float(median(new[bones] / old[bones])) if bones.any() else 1.0
 
 
 def scale_root_path(positions: np.ndarray, ratio: float, parents: np.ndarray, floor: float,

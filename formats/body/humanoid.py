@@ -31,7 +31,8 @@ from pathlib import Path
 import numpy as np
 
 from dlord.formats.body.conventions import match_convention
-from dlord.formats.body.geometry import body_lengths, bone_lengths, leg_ratio, scale_root_path, with_bone_lengths
+from dlord.formats.body.geometry import (body_lengths, bone_lengths, leg_ratio, median, nanmedian, scale_root_path,
+                                        with_bone_lengths)
 from dlord.formats.body.joints import body_side, find_joint
 from dlord.formats.body.normalize import facing_yaw, up_rotation, yaw_matrix
 from dlord.formats.body.units import guess_units
@@ -102,7 +103,7 @@ def torso_offsets(positions: np.ndarray) -> np.ndarray:
     out = []
     for joint, left, right, up in _TORSO:
         middle, frames = _torso_frames(p, *(CANONICAL_NAMES.index(n) for n in (left, right, up)))
-        out.append(np.median(np.einsum("tji,tj->ti", frames, p[:, CANONICAL_NAMES.index(joint)] - middle), axis=0))
+        out.append(median(np.einsum("tji,tj->ti", frames, p[:, CANONICAL_NAMES.index(joint)] - middle), axis=0))
     return np.array(out)
 
 
@@ -179,7 +180,7 @@ def _rest_lengths(motion: Motion, parents: np.ndarray) -> np.ndarray:
     """Time-median bone length of each joint to its parent (0 for roots); NaN-tolerant (markers)."""
     bones = bone_lengths(motion.positions, parents)  # [T, J] float64, NaN where a marker is missing
     with np.errstate(all="ignore"):
-        lengths = np.nanmedian(np.where(np.isfinite(bones), bones, np.nan), axis=0) if len(bones) else bones[0]
+        lengths = nanmedian(np.where(np.isfinite(bones), bones, np.nan), axis=0) if len(bones) else bones[0]
     return np.where((parents >= 0) & np.isfinite(lengths), lengths, 0.0)
 
 
@@ -302,8 +303,8 @@ def _topology(motion: Motion, parents: np.ndarray, lengths: np.ndarray) -> tuple
         return {}, "a leg or arm chain has fewer than two bones"
     found = {"pelvis": pelvis, "chest": chest, "head": _head_end(head_path, motion.joint_names)}
     p = motion.positions.astype(np.float64)
-    legs_down = np.nanmedian(p[:, [limbs[0][2], limbs[1][2]]].mean(axis=1) - p[:, pelvis], axis=0)
-    spine_up = np.nanmedian(p[:, chest] - p[:, pelvis], axis=0)
+    legs_down = nanmedian(p[:, [limbs[0][2], limbs[1][2]]].mean(axis=1) - p[:, pelvis], axis=0)
+    spine_up = nanmedian(p[:, chest] - p[:, pelvis], axis=0)
     if not -(spine_up @ legs_down) > 0.4 * np.linalg.norm(spine_up) * np.linalg.norm(legs_down):  # < 66 deg
         return {}, "the trunk does not stand upright above the legs (a four-legged rig?)"
     sides = _sides(motion, limbs, found["head"])
@@ -332,9 +333,9 @@ def _sides(motion: Motion, limbs: list[list[int]], head: int) -> list[str] | Non
         return [n.pop() for n in names]
     p = motion.positions.astype(np.float64)
     ankles = p[:, [limbs[0][2], limbs[1][2]]].mean(axis=1)
-    up = np.nanmedian(p[:, head] - ankles, axis=0)
+    up = nanmedian(p[:, head] - ankles, axis=0)
     toes = [limb[3] for limb in limbs[:2] if len(limb) > 3]
-    forward = (np.nanmedian(p[:, toes].mean(axis=1) - ankles, axis=0) if len(toes) == 2
+    forward = (nanmedian(p[:, toes].mean(axis=1) - ankles, axis=0) if len(toes) == 2
                else np.nanmean(p[-1:, limbs[0][0]] - p[:1, limbs[0][0]], axis=0))
     forward = forward - up * (forward @ up) / max(up @ up, 1e-12)
     if not np.isfinite(forward).all() or np.linalg.norm(forward) < 1e-3 * np.linalg.norm(up):
@@ -342,7 +343,7 @@ def _sides(motion: Motion, limbs: list[list[int]], head: int) -> list[str] | Non
     left = np.cross(up, forward)
     out = []
     for a, b in ((0, 1), (2, 3)):
-        first_left = float(np.nanmedian(p[:, limbs[a][0]] - p[:, limbs[b][0]], axis=0) @ left) > 0
+        first_left = float(nanmedian(p[:, limbs[a][0]] - p[:, limbs[b][0]], axis=0) @ left) > 0
         out += ["left", "right"] if first_left else ["right", "left"]
     return out
 
@@ -388,7 +389,7 @@ def leg_length(motion: Motion, mapping: JointMapping) -> float:
     legs = []
     for side in ("left", "right"):
         hip, knee, ankle = (p[:, mapping.indices[f"{side}_{j}"]] for j in ("hip", "knee", "ankle"))
-        legs.append(np.nanmedian(np.linalg.norm(knee - hip, axis=-1) + np.linalg.norm(ankle - knee, axis=-1)))
+        legs.append(nanmedian(np.linalg.norm(knee - hip, axis=-1) + np.linalg.norm(ankle - knee, axis=-1)))
     return float(np.mean(legs))
 
 
@@ -396,7 +397,7 @@ def detect_up_axis(motion: Motion, mapping: JointMapping) -> str:
     """The axis the head stands above the ankles along (time median), 'x', 'y' or 'z'."""
     p = motion.positions.astype(np.float64)
     ankles = p[:, [mapping.indices["left_ankle"], mapping.indices["right_ankle"]]].mean(axis=1)
-    return "xyz"[int(np.nanargmax(np.nanmedian(p[:, mapping.indices["head"]] - ankles, axis=0)))]
+    return "xyz"[int(np.nanargmax(nanmedian(p[:, mapping.indices["head"]] - ankles, axis=0)))]
 
 
 def body_space(motion: Motion) -> tuple[str, str] | None:

@@ -31,6 +31,7 @@ from dataclasses import replace
 
 import numpy as np
 
+from dlord.formats.body.geometry import median
 from dlord.formats.body.rotations import (POSITION_CHANNELS, ROTATION_CHANNELS, full_rotation_order,
                                          local_rotation_matrices, matrix_to_euler, best_fit_rotation, swing,
                                          unit_vectors)
@@ -201,7 +202,7 @@ def _rest_vector(skeleton: BvhSkeleton, path: list[int]) -> np.ndarray:
 
 
 def _median_length(targets, target_of, a: int, e: int) -> float:
-    return float(np.median(np.linalg.norm(targets[:, target_of[e]] - targets[:, target_of[a]], axis=-1)))
+    return float(median(np.linalg.norm(targets[:, target_of[e]] - targets[:, target_of[a]], axis=-1)))
 
 
 def _bone_name(skeleton: BvhSkeleton, a: int, e: int) -> str:
@@ -230,7 +231,7 @@ def _rescaled(skeleton: BvhSkeleton, targets, target_of, bones, free) -> BvhSkel
             for j in path:
                 if np.isnan(scale[j]):
                     scale[j] = factor
-    body = float(np.nanmedian(scale)) if np.isfinite(scale).any() else 1.0
+    body = float(median(scale[np.isfinite(scale)])) if np.isfinite(scale).any() else 1.0
     scale = np.where(np.isnan(scale), body, scale)
     scale[sorted(free)] = 1.0
     offsets = skeleton.offsets * scale[:, None]
