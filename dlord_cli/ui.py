@@ -153,7 +153,9 @@ def engine_options(func):
 
 def progress(quiet: bool = False, transient: bool = False):
     """A rich progress bar on stderr, shown only on a terminal (a redirected stderr, e.g. a pipeline's log, gets
-    errors and warnings, never bars); --quiet silences it."""
+    errors and warnings, never bars); --quiet silences it (without importing rich: ~50 ms of a one-pair run)."""
+    if quiet:
+        return _Silent()
     from rich.console import Console
     from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn,
                                TimeRemainingColumn)
@@ -164,6 +166,38 @@ def progress(quiet: bool = False, transient: bool = False):
         TimeElapsedColumn(), TimeRemainingColumn(),
         console=console, disable=quiet or not console.is_terminal, transient=transient,
     )
+
+
+class _Silent:
+    """A disabled progress bar: the calls of rich's Progress that the commands make, doing nothing; its console
+    (messages printed above a bar) is rich's, on stderr, made when first used."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return None
+
+    def start(self) -> None:
+        pass
+
+    def stop(self) -> None:
+        pass
+
+    def add_task(self, *args, **kwargs) -> int:
+        return 0
+
+    def update(self, *args, **kwargs) -> None:
+        pass
+
+    def advance(self, *args, **kwargs) -> None:
+        pass
+
+    @functools.cached_property
+    def console(self):
+        from rich.console import Console
+
+        return Console(stderr=True)
 
 
 def warn(message: str) -> None:
