@@ -1,5 +1,5 @@
-"""What the stylize path computes once and reuses (the body shaped once, per-content-clip work in a batch) gives
-the outputs it gave when every output computed everything itself (the built-in canonical-body model)."""
+"""What makes `stylize` fast gives what the slower way gave: the body shaped once, per-content-clip work reused in a
+batch (the built-in canonical-body model), numpy's median / percentile without numpy.ma, a silent progress bar."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -73,3 +73,32 @@ def test_a_batch_over_two_content_rigs_writes_what_each_pair_writes_alone(styliz
             # and the pair stylized alone (its own generator pass) writes the same motion
             _, written_single = Stylizer(stylizer.engine).write(single, str(tmp_path / f"single{k}.{ext}"))
             assert np.abs(written_single.positions - written.positions).max() < 1e-4 * _height(written.positions)
+
+
+def test_median_and_percentile_are_numpys_value_for_value():
+    from dlord.formats.body.geometry import median, nanmedian, percentile
+
+    rng = np.random.default_rng(0)
+    for n in (1, 2, 3, 10, 925):
+        for dtype in (np.float32, np.float64):
+            a = rng.normal(size=(n, 4, 3)).astype(dtype)
+            for axis in (None, 0, 1, -1):
+                np.testing.assert_array_equal(median(a, axis=axis), np.median(a, axis=axis))
+            for q in (0.0, 2.0, 50.0, 97.5, 100.0):
+                x, y = percentile(a, q, axis=0), np.percentile(a, q, axis=0)
+                assert x.dtype == y.dtype
+                np.testing.assert_array_equal(x, y)
+            a[0, 1, 2] = np.nan
+            np.testing.assert_array_equal(median(a, axis=0), np.median(a, axis=0))
+            np.testing.assert_array_equal(percentile(a, 2.0, axis=0), np.percentile(a, 2.0, axis=0))
+            np.testing.assert_array_equal(nanmedian(a, axis=0), np.nanmedian(a, axis=0))
+
+
+def test_a_quiet_progress_bar_takes_the_calls_of_a_rich_one():
+    from dlord.cli.ui import progress
+
+    with progress(quiet=True) as bar:
+        task = bar.add_task("stylize", total=3, info="")
+        bar.update(task, advance=1, info="x")
+        bar.advance(task)
+    assert hasattr(bar.console, "print")
