@@ -56,6 +56,8 @@ def _load() -> None:
     for module in _BUILTIN_MODULES:
         for spec in importlib.import_module(module).FORMATS:
             register(spec)
+    if not _may_declare_plugins():
+        return
     from importlib.metadata import entry_points
 
     for ep in entry_points(group=ENTRY_POINT_GROUP):
@@ -63,6 +65,44 @@ def _load() -> None:
         obj = obj() if callable(obj) and not isinstance(obj, FormatSpec) else obj
         for spec in obj if isinstance(obj, (list, tuple)) else [obj]:
             register(spec)
+
+
+def _may_declare_plugins() -> bool:
+    """Whether a distribution on sys.path may declare the entry-point group: a look at the entry_points.txt files
+    importlib.metadata would read, since importing it costs 30-80 ms of a one-pair `stylize`. Whatever the look
+    does not cover (a zip or egg on the path, another distribution finder, an unreadable folder) says yes."""
+    import sys
+
+    for finder in sys.meta_path:
+        if hasattr(finder, "find_distributions") and getattr(finder, "__name__", "") != "PathFinder":
+            return True
+    tag = f"[{ENTRY_POINT_GROUP}]"
+    for entry in sys.path:
+        folder = entry or "."
+        if not os.path.isdir(folder):
+            if os.path.exists(folder):
+                return True  # a zip archive
+            continue
+        try:
+            names = os.listdir(folder)
+        except OSError:
+            return True
+        for name in names:
+            low = name.lower()
+            if low.endswith(".egg"):
+                return True
+            if low.endswith((".dist-info", ".egg-info")):
+                try:
+                    with open(os.path.join(folder, name, "entry_points.txt"), encoding="utf-8",
+                              errors="replace") as handle:
+                        if tag in handle.read():
+                            return True
+                except FileNotFoundError:
+                    continue
+                except OSError:
+                    if os.path.isdir(os.path.join(folder, name)):
+                        return True
+    return False
 
 
 def formats() -> dict[str, FormatSpec]:
