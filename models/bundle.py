@@ -323,7 +323,8 @@ def load_bundle(path) -> Bundle:
         cfg = from_dict(ModelConfig, meta["model_cfg"])
         class_labels = tensors.pop("train/class_labels")
         content_labels = tensors.pop("train/content_labels")
-        weights = {k: v.astype(np.float32) if v.dtype.kind == "f" else v for k, v in tensors.items()}
+        # copy=False: the reader made every tensor a fresh array already (~50 ms of copies for the built-in model)
+        weights = {k: v.astype(np.float32, copy=False) if v.dtype.kind == "f" else v for k, v in tensors.items()}
         return Bundle(
             config=cfg, train_config=meta["train_cfg"], mode=meta["mode"], weights=weights,
             class_names=meta["class_names"], content_names=meta["content_names"], norm=meta["norm"],
