@@ -76,7 +76,8 @@ def main() -> None:
 
         a, b = (formats.read(outputs[r]).positions for r in ("numpy", "torch"))
         height = float(np.ptp(b[0, :, 1]))
-    print(f"{args.repeats} runs each, {threads} threads, bytecode {args.bytecode}, load average before {load_before[0]:.2f} / "
+    print(f"{args.repeats} runs each, {threads} threads, bytecode {args.bytecode}, "
+          f"load average before {load_before[0]:.2f} / "
           f"{load_before[1]:.2f}, after {load_after[0]:.2f} / {load_after[1]:.2f} (1 / 5 min), "
           f"{os.cpu_count()} CPUs")
     medians = {name: (statistics.median(w for w, _ in r), statistics.median(c for _, c in r))

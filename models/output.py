@@ -33,35 +33,39 @@ def positions_motion(engine: Engine, positions: np.ndarray, fps: float, units: s
 class PriorCache:
     """What every output solved onto one content rig shares: the clip's angles unwrapped over time, and per output
     length the prior (angles and translations resampled to it, and the angles' rotation matrices). Keyed by the
-    content Motion itself (held while cached, so no other clip can take its id), for the `clips` last used and
-    `lengths` lengths each; the arrays are read-only (solve_ik copies what it changes)."""
+    content Motion itself (held while cached, so no other clip can take its id); the least recently used go first
+    once the arrays pass `max_bytes` (a prior bigger than that is computed and not kept). The arrays are read-only
+    (solve_ik copies what it changes)."""
 
-    def __init__(self, clips: int = 8, lengths: int = 16):
-        self.clips, self.lengths = clips, lengths
-        self._entries: OrderedDict[int, tuple[Motion, np.ndarray, OrderedDict]] = OrderedDict()
+    def __init__(self, max_bytes: int = 64 << 20):
+        self.max_bytes = max_bytes
+        self._entries: OrderedDict[tuple, tuple] = OrderedDict()  # key -> (content, arrays...)
+
+    def _get(self, key: tuple, content: Motion, make):
+        entry = self._entries.get(key)
+        if entry is not None and entry[0] is content:
+            self._entries.move_to_end(key)
+            return entry[1:]
+        arrays = make()
+        size = sum(a.nbytes for a in arrays)
+        if size <= self.max_bytes:
+            for a in arrays:
+                a.setflags(write=False)
+            self._entries[key] = (content, *arrays)
+            while sum(a.nbytes for e in self._entries.values() for a in e[1:]) > self.max_bytes:
+                self._entries.popitem(last=False)
+        return arrays
 
     def prior(self, content: Motion, frames: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(angles [T, J, 3], translations [T, J, 3], joint-major rotation matrices [J, T, 3, 3]) of `content`
         resampled to `frames`, on its own skeleton."""
-        entry = self._entries.get(id(content))
-        if entry is None or entry[0] is not content:
-            entry = (content, _unwrapped(content.rotations), OrderedDict())
-            self._entries[id(content)] = entry
-            while len(self._entries) > self.clips:
-                self._entries.popitem(last=False)
-        self._entries.move_to_end(id(content))
-        _, unwrapped, by_length = entry
-        if frames not in by_length:
+        def make():
+            (unwrapped,) = self._get((id(content), "unwrapped"), content, lambda: (_unwrapped(content.rotations),))
             angles = resample(unwrapped, frames)
-            arrays = (angles, resample(content.translations, frames),
-                      joint_major(local_rotation_matrices(content.skeleton, angles)))
-            for a in arrays:
-                a.setflags(write=False)
-            by_length[frames] = arrays
-            while len(by_length) > self.lengths:
-                by_length.popitem(last=False)
-        by_length.move_to_end(frames)
-        return by_length[frames]
+            return (angles, resample(content.translations, frames),
+                    joint_major(local_rotation_matrices(content.skeleton, angles)))
+
+        return self._get((id(content), frames), content, make)
 
 
 def bvh_motion(engine: Engine, positions: np.ndarray, fps: float, content: Motion | None,
@@ -242,7 +246,8 @@ def write_output(engine: Engine, positions: np.ndarray, path: str, fps: float, u
     if shaped:
         positions = np.asarray(positions, np.float32)  # what shaping returns
     if ext == "bvh" or on_rig:
-        if body is not None and not shaped:  # IK onto targets on the chosen body (the skeleton of "generated" is their bones)
+        if body is not None and not shaped:  # IK onto targets on the chosen body (the skeleton of "generated" is
+            # their bones)
             positions = shape_body(engine, positions, body, up_axis)
         motion = bvh_motion(engine, positions, fps, content, skeleton, style, content_joints, style_joints, cache)
         motion.source = source

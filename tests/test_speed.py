@@ -31,7 +31,8 @@ def _height(positions):
 
 
 def test_locked_feet_keep_every_bone_so_the_body_is_shaped_once(stylizer, tmp_path):
-    style, content = _prepared(stylizer, EXAMPLES / "elderly_walk.bvh"), _prepared(stylizer, EXAMPLES / "proud_walk.bvh")
+    style = _prepared(stylizer, EXAMPLES / "elderly_walk.bvh")
+    content = _prepared(stylizer, EXAMPLES / "proud_walk.bvh")
     out = stylizer.stylize([([style], None, content)])[0][0]
     assert out.shaped and out.feet and out.body is not None
     lengths = bone_lengths(out.positions, body_parents(stylizer.engine))
@@ -49,16 +50,17 @@ def test_locked_feet_keep_every_bone_so_the_body_is_shaped_once(stylizer, tmp_pa
         assert once["ik_error_mean"] <= twice["ik_error_mean"] * 1.01 + 1e-9
 
 
-@pytest.mark.parametrize("sizes", [(8, 16), (1, 1)])  # the default cache, and one that evicts at every change
-def test_a_batch_over_two_content_rigs_writes_what_each_pair_writes_alone(stylizer, tmp_path, sizes):
+@pytest.mark.parametrize("max_bytes", [64 << 20, 8 << 20, 0])  # the default; one that evicts; one that keeps none
+def test_a_batch_over_two_content_rigs_writes_what_each_pair_writes_alone(stylizer, tmp_path, max_bytes):
     from dlord.models.output import PriorCache
 
     styles = [_prepared(stylizer, EXAMPLES / n) for n in ("elderly_walk.bvh", "angry_punch.bvh")]
-    contents = [_prepared(stylizer, EXAMPLES / "proud_walk.bvh"), _prepared(stylizer, RIGS / "bvhpython_test_freebvh.bvh"),
-                _prepared(stylizer, EXAMPLES / "childlike_run.bvh")]  # two rigs (Bandai-Namco, Mixamo); two clips of one
+    # two rigs (Bandai-Namco, Mixamo), two clips of the first
+    contents = [_prepared(stylizer, p) for p in (EXAMPLES / "proud_walk.bvh", RIGS / "bvhpython_test_freebvh.bvh",
+                                                 EXAMPLES / "childlike_run.bvh")]
     jobs = [(s, c) for c in contents for s in styles] + [(styles[0], contents[0]), (styles[1], contents[1])]
     batch = Stylizer(stylizer.engine)
-    batch.priors = PriorCache(*sizes)
+    batch.priors = PriorCache(max_bytes)
     results = batch.stylize([([s], None, c) for s, c in jobs])
     for k, ((style, content), (out,)) in enumerate(zip(jobs, results)):
         single = Stylizer(stylizer.engine).stylize([([style], None, content)])[0][0]
