@@ -1,0 +1,107 @@
+"""What makes `stylize` fast gives what the slower way gave: the body shaped once, per-content-clip work reused in a
+batch (the built-in canonical-body model), numpy's median / percentile without numpy.ma, a silent progress bar."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dlord import formats
+from dlord.formats.body.geometry import bone_lengths
+from dlord.models.engine import Engine
+from dlord.models.output import body_parents, write_output
+from dlord.models.stylizer import Stylizer
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "data"
+RIGS = Path(__file__).resolve().parent / "fixtures" / "rigs"
+
+
+@pytest.fixture(scope="module")
+def stylizer():
+    return Stylizer(Engine.load(None, runtime="numpy"))
+
+
+def _prepared(stylizer, path):
+    return stylizer.engine.prepare(formats.read(path))
+
+
+def _height(positions):
+    return float(np.ptp(positions[0], axis=0).max())
+
+
+def test_locked_feet_keep_every_bone_so_the_body_is_shaped_once(stylizer, tmp_path):
+    style = _prepared(stylizer, EXAMPLES / "elderly_walk.bvh")
+    content = _prepared(stylizer, EXAMPLES / "proud_walk.bvh")
+    out = stylizer.stylize([([style], None, content)])[0][0]
+    assert out.shaped and out.feet and out.body is not None
+    lengths = bone_lengths(out.positions, body_parents(stylizer.engine))
+    float32 = 4 * np.finfo(np.float32).eps * np.abs(out.positions).max()  # the body is shaped in float32
+    assert np.abs(lengths - out.body).max() < float32  # every bone of every frame on the output's body
+    for ext in ("bvh", "npz"):  # written as it is, and as it was when write shaped the body a second time
+        once, _ = write_output(stylizer.engine, out.positions, str(tmp_path / f"once.{ext}"), out.fps, out.units,
+                               out.up_axis, content=out.content, skeleton=stylizer.skeleton, body=out.body,
+                               content_joints=out.content_joints, shaped=True)
+        twice, _ = write_output(stylizer.engine, out.positions, str(tmp_path / f"twice.{ext}"), out.fps, out.units,
+                                out.up_axis, content=out.content, skeleton=stylizer.skeleton, body=out.body,
+                                content_joints=out.content_joints, shaped=False)
+        a, b = (formats.read(tmp_path / f"{n}.{ext}").positions for n in ("once", "twice"))
+        assert a.shape == b.shape and np.abs(a - b).max() < 1e-5 * _height(b)
+        assert once["ik_error_mean"] <= twice["ik_error_mean"] * 1.01 + 1e-9
+
+
+@pytest.mark.parametrize("max_bytes", [64 << 20, 8 << 20, 0])  # the default; one that evicts; one that keeps none
+def test_a_batch_over_two_content_rigs_writes_what_each_pair_writes_alone(stylizer, tmp_path, max_bytes):
+    from dlord.models.output import PriorCache
+
+    styles = [_prepared(stylizer, EXAMPLES / n) for n in ("elderly_walk.bvh", "angry_punch.bvh")]
+    # two rigs (Bandai-Namco, Mixamo), two clips of the first
+    contents = [_prepared(stylizer, p) for p in (EXAMPLES / "proud_walk.bvh", RIGS / "bvhpython_test_freebvh.bvh",
+                                                 EXAMPLES / "childlike_run.bvh")]
+    jobs = [(s, c) for c in contents for s in styles] + [(styles[0], contents[0]), (styles[1], contents[1])]
+    batch = Stylizer(stylizer.engine)
+    batch.priors = PriorCache(max_bytes)
+    results = batch.stylize([([s], None, c) for s, c in jobs])
+    for k, ((style, content), (out,)) in enumerate(zip(jobs, results)):
+        single = Stylizer(stylizer.engine).stylize([([style], None, content)])[0][0]
+        for ext in ("bvh", "npz"):
+            info, written = batch.write(out, str(tmp_path / f"batch{k}.{ext}"))
+            # the same output written with nothing reused: byte for byte the same file
+            info_alone, written_alone = Stylizer(stylizer.engine).write(out, str(tmp_path / f"alone{k}.{ext}"))
+            assert written.joint_names == written_alone.joint_names == content.motion.joint_names
+            np.testing.assert_array_equal(written.positions, written_alone.positions)
+            assert info["ik_error_mean"] == info_alone["ik_error_mean"]
+            assert (tmp_path / f"batch{k}.{ext}").read_bytes() == (tmp_path / f"alone{k}.{ext}").read_bytes()
+            # and the pair stylized alone (its own generator pass) writes the same motion
+            _, written_single = Stylizer(stylizer.engine).write(single, str(tmp_path / f"single{k}.{ext}"))
+            assert np.abs(written_single.positions - written.positions).max() < 1e-4 * _height(written.positions)
+
+
+def test_median_and_percentile_are_numpys_value_for_value():
+    from dlord.formats.body.geometry import median, nanmedian, percentile
+
+    rng = np.random.default_rng(0)
+    for n in (1, 2, 3, 10, 925):
+        for dtype in (np.float32, np.float64):
+            a = rng.normal(size=(n, 4, 3)).astype(dtype)
+            for axis in (None, 0, 1, -1):
+                np.testing.assert_array_equal(median(a, axis=axis), np.median(a, axis=axis))
+            for q in (0.0, 2.0, 50.0, 97.5, 100.0):
+                x, y = percentile(a, q, axis=0), np.percentile(a, q, axis=0)
+                assert x.dtype == y.dtype
+                np.testing.assert_array_equal(x, y)
+            a[0, 1, 2] = np.nan  # one NaN (the only value of its slice where n = 1)
+            np.testing.assert_array_equal(median(a, axis=0), np.median(a, axis=0))
+            np.testing.assert_array_equal(percentile(a, 2.0, axis=0), np.percentile(a, 2.0, axis=0))
+            if n > 1:  # (an all-NaN slice only warns)
+                np.testing.assert_array_equal(nanmedian(a, axis=0), np.nanmedian(a, axis=0))
+
+
+def test_a_quiet_progress_bar_takes_the_calls_of_a_rich_one():
+    from dlord.cli.ui import progress
+
+    with progress(quiet=True) as bar:
+        task = bar.add_task("stylize", total=3, info="")
+        bar.update(task, advance=1, info="x")
+        bar.advance(task)
+    assert hasattr(bar.console, "print")
