@@ -23,8 +23,9 @@ def _convert_one(src: Path, dst: str | Path, fmt: str | None, read_options) -> N
     from dlord import formats
     from dlord.formats.registry import for_path
 
-    motion = read_options.read(src)
     spec = for_path(dst if str(dst) != "-" else "stdout.csv", want="writer", format=fmt)
+    # NPZ holds positions only; the other writers use a BVH's channels (BVH, glTF) or its End Sites (point files)
+    motion = read_options.read(src, channels=spec.name != "npz")
     if spec.name == "bvh" and motion.skeleton is None:
         raise formats.FormatError(src, "cannot write BVH from a marker / joint-position file (it has no skeleton; "
                                        "fitting one needs inverse kinematics, not available yet)")

@@ -138,7 +138,7 @@ def command(path, as_json, joint_map, read_options):
     else:
         from dlord.formats.body.humanoid import describe_mapping
 
-        motion = read_options.read(path)
+        motion = read_options.read(path, channels=False)  # what info prints needs positions only
         summary = motion_summary(motion)
         summary["humanoid"] = describe_mapping(motion, joint_map)
     if as_json:

@@ -177,9 +177,12 @@ def _path_up(parents: np.ndarray, joint: int) -> list[int]:
 
 def _rest_lengths(motion: Motion, parents: np.ndarray) -> np.ndarray:
     """Time-median bone length of each joint to its parent (0 for roots); NaN-tolerant (markers)."""
-    bones = bone_lengths(motion.positions, parents)  # [T, J] float64, NaN where a marker is missing
-    with np.errstate(all="ignore"):
-        lengths = np.nanmedian(np.where(np.isfinite(bones), bones, np.nan), axis=0) if len(bones) else bones[0]
+    lengths = np.zeros(len(parents))
+    for j, p in enumerate(parents.tolist()):  # one bone at a time: no float64 copy of the whole clip
+        if p >= 0 and motion.n_frames:
+            bone = bone_lengths(motion.positions[:, [p, j]], [-1, 0])[:, 1]  # float64, NaN where a marker is missing
+            with np.errstate(all="ignore"):
+                lengths[j] = np.nanmedian(np.where(np.isfinite(bone), bone, np.nan))
     return np.where((parents >= 0) & np.isfinite(lengths), lengths, 0.0)
 
 
@@ -384,19 +387,22 @@ def map_joints(motion: Motion, joint_map: dict[str, str] | str | os.PathLike | N
 
 def leg_length(motion: Motion, mapping: JointMapping) -> float:
     """Hip -> knee -> ankle in the motion's units: the mean over both legs of the time-median lengths."""
-    p = motion.positions.astype(np.float64)
     legs = []
     for side in ("left", "right"):
-        hip, knee, ankle = (p[:, mapping.indices[f"{side}_{j}"]] for j in ("hip", "knee", "ankle"))
+        hip, knee, ankle = (_track(motion, mapping.indices[f"{side}_{j}"]) for j in ("hip", "knee", "ankle"))
         legs.append(np.nanmedian(np.linalg.norm(knee - hip, axis=-1) + np.linalg.norm(ankle - knee, axis=-1)))
     return float(np.mean(legs))
 
 
 def detect_up_axis(motion: Motion, mapping: JointMapping) -> str:
     """The axis the head stands above the ankles along (time median), 'x', 'y' or 'z'."""
-    p = motion.positions.astype(np.float64)
-    ankles = p[:, [mapping.indices["left_ankle"], mapping.indices["right_ankle"]]].mean(axis=1)
-    return "xyz"[int(np.nanargmax(np.nanmedian(p[:, mapping.indices["head"]] - ankles, axis=0)))]
+    ankles = _track(motion, [mapping.indices["left_ankle"], mapping.indices["right_ankle"]]).mean(axis=1)
+    return "xyz"[int(np.nanargmax(np.nanmedian(_track(motion, mapping.indices["head"]) - ankles, axis=0)))]
+
+
+def _track(motion: Motion, joint) -> np.ndarray:
+    """The positions of one joint [T, 3] (or of a list of joints, [T, K, 3]) in float64, copying only those."""
+    return motion.positions[:, joint].astype(np.float64)
 
 
 def body_space(motion: Motion) -> tuple[str, str] | None:

@@ -37,26 +37,31 @@ _FRAME_TIME_RANGE = (1e-4, 3600.0)
 # ---------------------------------------------------------------------------------------------- reading
 
 def read_bvh(path: str | os.PathLike, end_sites: bool = False, units: str | None = None,
-             up: str | None = None) -> Motion:
+             up: str | None = None, channels: bool = True) -> Motion:
     """Read a BVH file into a Motion with world joint positions, the skeleton and the local channels.
 
     end_sites: also return End Site positions, as extra joints named "<parent>_End" after the real ones.
     units / up: the unit of the file's numbers and its up axis; when None they are detected from the body
     (`body_space`: leg length, head above the feet; for a rig that is no humanoid the units from the skeleton's
     height, `skeleton_height`, and up "y"), and the guesses kept in motion.meta["units_guessed"] / ["up_guessed"].
+    channels: keep the local channels (motion.rotations / translations, float64 [T, J, 3] each: together four
+    times the float32 positions); False for a reader of positions only (`dlord info`, conversion to NPZ), whose
+    motion keeps the skeleton but no channels, so a large file costs little more than its positions.
     motion.meta always holds "frame_time" (as written in the file) and "height" (in file units).
     """
     path = Path(path)
-    streamed = None if end_sites else _read_streaming(path)
+    streamed = None if end_sites else _read_streaming(path, channels)
     if streamed is not None:  # the usual, well-formed file: read in chunks, memory grows with the frames read
-        skeleton, frame_time, translations, rotations, world_pos = streamed
+        skeleton, frame_time, translations, rotations, world_pos, height = streamed
     else:  # anything unusual: the whole text at once, which names what is wrong and where
         skeleton, frame_time, translations, rotations, world_pos, world_rot = _read_whole(path)
+        height = skeleton_height(skeleton, translations)
+        if not channels:
+            translations = rotations = None
     names, parents = list(skeleton.names), skeleton.parents
     if end_sites:
         world_pos, names, parents = _append_end_sites(skeleton, world_pos, world_rot)
 
-    height = skeleton_height(skeleton, translations)
     meta = {"frame_time": frame_time, "height": height}
     motion = Motion(positions=world_pos, joint_names=names, parents=parents, fps=1.0 / frame_time,
                     units=units or "unknown", up_axis=up or "y", source=str(path), skeleton=skeleton,
@@ -89,12 +94,14 @@ def _read_whole(path: Path):
     return skeleton, frame_time, translations, rotations, world_pos, world_rot
 
 
-_CHUNK_BYTES = 1 << 22  # frame text parsed (and turned into positions) per step of the streaming reader
+_CHUNK_BYTES = 1 << 22  # header text read per step while looking for the MOTION section
+_FRAME_BYTES = 1 << 20  # frame text parsed (and turned into positions) per step: ~10 MB of float64 working arrays
 
 
-def _read_streaming(path: Path):
-    """(skeleton, frame time, translations, rotations, world positions) read chunk by chunk, or None when the
-    file is anything but plain (then the whole-text reader runs and names the problem)."""
+def _read_streaming(path: Path, channels: bool = True):
+    """(skeleton, frame time, translations, rotations, world positions, skeleton height) read chunk by chunk, or
+    None when the file is anything but plain (then the whole-text reader runs and names the problem).
+    translations / rotations are None unless `channels`."""
     try:
         with open(path, "rb") as handle:
             head = handle.read(_CHUNK_BYTES)
@@ -114,19 +121,29 @@ def _read_streaming(path: Path):
             rest = os.fstat(handle.fileno()).st_size - motion.end()
             # at most one frame per 2 bytes a value: np.empty touches no memory until frames are written
             capacity = min(n_frames, rest // (2 * skeleton.n_channels) + 1)
-            return (skeleton, frame_time, *_stream_frames(handle, head[motion.end():], skeleton, n_frames, capacity))
+            pending = head[motion.end():]
+            del head
+            return (skeleton, frame_time,
+                    *_stream_frames(handle, pending, skeleton, n_frames, capacity, channels))
     except (FormatError, UnicodeDecodeError, ValueError, OSError):
         return None
 
 
-def _stream_frames(handle, pending: bytes, skeleton: BvhSkeleton, n_frames: int, capacity: int):
+def _stream_frames(handle, pending: bytes, skeleton: BvhSkeleton, n_frames: int, capacity: int, channels: bool):
+    """Frame text -> float64 values -> channels and forward kinematics, one block of whole lines at a time.
+
+    A block ends at its last line end; the part line after it waits for the next read. Only the float32 world
+    positions (and with `channels` the float64 channels) are kept for the whole clip, every buffer sized by the
+    file's bytes, never by the header alone. The translations' first frame and range, which `skeleton_height`
+    needs, are gathered on the way."""
     n_joints, n_channels = len(skeleton.names), skeleton.n_channels
-    translations = np.empty((capacity, n_joints, 3))
-    rotations = np.empty((capacity, n_joints, 3))
+    translations = np.empty((capacity, n_joints, 3)) if channels else None
+    rotations = np.empty((capacity, n_joints, 3)) if channels else None
     world_pos = np.empty((capacity, n_joints, 3), np.float32)
+    first = low = high = None
     done = 0
     while done < n_frames:
-        more = handle.read(_CHUNK_BYTES)
+        more = handle.read(_FRAME_BYTES)
         cut = pending.rfind(b"\n") + 1 if more else len(pending)
         block, pending = pending[:cut], pending[cut:] + more
         if not block.strip():
@@ -134,19 +151,26 @@ def _stream_frames(handle, pending: bytes, skeleton: BvhSkeleton, n_frames: int,
                 break
             continue
         values = np.loadtxt(block.decode("ascii").splitlines(), dtype=np.float64, comments=None, ndmin=2)
+        del block
         if values.shape[1] != n_channels or not np.isfinite(values).all():
             raise ValueError("not a plain frame block")
         values = values[:n_frames - done]
         end = done + len(values)
         if end > capacity:
             raise ValueError("more frames than the file has room for")
-        translations[done:end], rotations[done:end] = split_channels(skeleton, values)
-        world_pos[done:end] = forward_kinematics(
-            skeleton.parents, translations[done:end], local_rotation_matrices(skeleton, rotations[done:end]))[0]
+        local_t, local_r = split_channels(skeleton, values)
+        if channels:
+            translations[done:end], rotations[done:end] = local_t, local_r
+        world_pos[done:end] = forward_kinematics(skeleton.parents, local_t,
+                                                 local_rotation_matrices(skeleton, local_r))[0]
+        if first is None:
+            first, low, high = local_t[0], local_t.min(axis=0), local_t.max(axis=0)
+        else:
+            low, high = np.minimum(low, local_t.min(axis=0)), np.maximum(high, local_t.max(axis=0))
         done = end
     if done != n_frames:
         raise ValueError("fewer frames than the header says")
-    return translations, rotations, world_pos
+    return translations, rotations, world_pos, _height(skeleton, first, high - low)
 
 
 def _decode(path: Path) -> str:
@@ -356,12 +380,22 @@ def with_end_sites(motion: Motion) -> Motion:
     if (skeleton is None or motion.rotations is None or motion.translations is None
             or len(motion.joint_names) != len(skeleton.names) or all(site is None for site in skeleton.end_sites)):
         return motion
-    world_pos, world_rot = forward_kinematics(skeleton.parents, motion.translations,
-                                              local_rotation_matrices(skeleton, motion.rotations))
-    positions, names, parents = _append_end_sites(skeleton, world_pos, world_rot)
-    sites = positions[:, len(skeleton.names):]  # the joints keep the motion's own positions
-    return replace(motion, positions=np.concatenate([motion.positions, sites], axis=1), joint_names=names,
-                   parents=parents, skeleton=None, rotations=None, translations=None)
+    n_joints = len(skeleton.names)
+    positions = np.empty((motion.n_frames, n_joints + sum(site is not None for site in skeleton.end_sites), 3),
+                         np.float32)
+    positions[:, :n_joints] = motion.positions  # the joints keep the motion's own positions
+    step = max(1, _FK_FRAMES)
+    for start in range(0, motion.n_frames, step):  # in blocks of frames: no float64 [T, J, 3, 3] of a long clip
+        frames = slice(start, start + step)
+        world_pos, world_rot = forward_kinematics(skeleton.parents, motion.translations[frames],
+                                                  local_rotation_matrices(skeleton, motion.rotations[frames]))
+        block, names, parents = _append_end_sites(skeleton, world_pos, world_rot)
+        positions[frames, n_joints:] = block[:, n_joints:]
+    return replace(motion, positions=positions, joint_names=names, parents=parents, skeleton=None, rotations=None,
+                   translations=None)
+
+
+_FK_FRAMES = 4096  # frames per block of with_end_sites' forward kinematics
 
 
 def skeleton_height(skeleton: BvhSkeleton, translations: np.ndarray | None = None) -> float:
@@ -371,11 +405,18 @@ def skeleton_height(skeleton: BvhSkeleton, translations: np.ndarray | None = Non
     (Bandai-Namco rigs put every bone in position channels and leave odd OFFSETs); a translation that
     changes during the clip is a trajectory, not a bone, and counts as length 0.
     """
+    if translations is None:
+        return _height(skeleton, None, None)
+    return _height(skeleton, translations[0], np.ptp(translations, axis=0))
+
+
+def _height(skeleton: BvhSkeleton, first: np.ndarray | None, spread: np.ndarray | None) -> float:
+    """`skeleton_height` from the translations' first frame [J, 3] and their range over the clip [J, 3]."""
     lengths = np.linalg.norm(skeleton.offsets, axis=1)
     moving = [j for j, names in enumerate(skeleton.channels) if any(c in POSITION_CHANNELS for c in names)]
-    if translations is not None and moving:
-        bones = np.linalg.norm(translations[0, moving], axis=1)
-        fixed = np.ptp(translations, axis=0)[moving].max(axis=1) <= _FIXED_BONE_TOLERANCE * bones
+    if first is not None and moving:
+        bones = np.linalg.norm(first[moving], axis=1)
+        fixed = spread[moving].max(axis=1) <= _FIXED_BONE_TOLERANCE * bones
         lengths[moving] = np.where(fixed, bones, 0.0)
     owners = [j for j, site in enumerate(skeleton.end_sites) if site is not None]
     parents = np.concatenate([skeleton.parents, np.array(owners, dtype=np.int64)])

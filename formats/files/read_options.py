@@ -38,14 +38,19 @@ class ReadOptions:
             options["markers"] = "all" if self.markers.strip() == "all" else labels
         return options
 
-    def read(self, path: str | os.PathLike, format: str | None = None) -> Motion:
+    def read(self, path: str | os.PathLike, format: str | None = None, channels: bool = True) -> Motion:
+        """`path` read with these options. channels=False: the caller needs positions only, so a reader that
+        keeps local channels (BVH: rotations, translations) may leave them out (`read_bvh(channels=False)`)."""
         from dlord import formats
         from dlord.formats import registry
 
         if not os.path.isfile(path):  # formats.read names what is wrong (no such file, a folder)
             return formats.read(path, format=format)
-        motion = formats.read(path, format=format,
-                              **self.reader_options(registry.for_path(path, want="reader", format=format).reader))
+        reader = registry.for_path(path, want="reader", format=format).reader
+        options = self.reader_options(reader)
+        if not channels and "channels" in inspect.signature(reader).parameters:
+            options["channels"] = False
+        motion = formats.read(path, format=format, **options)
         if self.units:
             motion.units = self.units
             motion.meta.pop("units_guessed", None)
