@@ -169,8 +169,15 @@ def skeleton_from_dict(d: dict) -> BvhSkeleton:
 
 
 def _resample_angles(angles: np.ndarray, frames: int) -> np.ndarray:
-    """Euler angles [T, J, 3] resampled in time after unwrapping, so no interpolation crosses a 360 jump."""
-    return resample(np.rad2deg(np.unwrap(np.deg2rad(angles), axis=0)), frames)
+    """Euler angles [T, J, 3] resampled in time after unwrapping, so no interpolation crosses a 360 jump.
+
+    One joint at a time: unwrapping works on a few copies of what it is given, which for a long content clip's
+    every joint at once would be gigabytes."""
+    angles = np.asarray(angles)
+    out = np.empty((frames,) + angles.shape[1:])
+    for j in range(angles.shape[1]):
+        out[:, j] = resample(np.rad2deg(np.unwrap(np.deg2rad(angles[:, j]), axis=0)), frames)
+    return out
 
 
 def write_output(engine: Engine, positions: np.ndarray, path: str, fps: float, units: str, up_axis: str,
