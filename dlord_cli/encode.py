@@ -43,7 +43,7 @@ def command(files, model, output, as_json, device, threads, runtime, quiet, read
         task = bar.add_task("read", total=len(paths), info="")
         for path in paths:
             try:
-                clips.append(engine.prepare(read_options.read(path)))
+                clips.append(engine.prepare(read_options.read(path, channels=False)))  # codes: positions only
             except FormatError as exc:
                 warn(f"skipped {exc}")
                 skipped.append({"file": path, "reason": exc.reason})

@@ -101,7 +101,8 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
 
     def clip(path: str):
         if path not in clips:
-            clips[path] = engine.prepare(read_options.read(path), joint_map)
+            # a BVH's channels are the inverse kinematics' prior only: float32 is exact enough, half the memory
+            clips[path] = engine.prepare(read_options.read(path, channels="float32"), joint_map)
         return clips[path]
 
     def style(value: str):

@@ -176,7 +176,7 @@ def _resample_angles(angles: np.ndarray, frames: int) -> np.ndarray:
     angles = np.asarray(angles)
     out = np.empty((frames,) + angles.shape[1:])
     for j in range(angles.shape[1]):
-        out[:, j] = resample(np.rad2deg(np.unwrap(np.deg2rad(angles[:, j]), axis=0)), frames)
+        out[:, j] = resample(np.rad2deg(np.unwrap(np.deg2rad(angles[:, j].astype(np.float64)), axis=0)), frames)
     return out
 
 

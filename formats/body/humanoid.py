@@ -427,7 +427,8 @@ def to_canonical(motion: Motion, mapping: JointMapping | None = None, units: str
     up = (up or detect_up_axis(motion, mapping)).lower()
     units = units or motion.units
     index = [mapping.indices.get(c, -1) for c in CANONICAL_NAMES]
-    p = np.where(np.array(index)[None, :, None] >= 0, motion.positions[:, index].astype(np.float64), np.nan)
+    p = motion.positions[:, index].astype(np.float64)
+    p[:, np.array(index) < 0] = np.nan
     p = p @ up_rotation(up).T
     yaw = facing_yaw(p[0, CANONICAL_NAMES.index("left_hip")] - p[0, CANONICAL_NAMES.index("right_hip")])
     if yaw is None:
@@ -435,7 +436,9 @@ def to_canonical(motion: Motion, mapping: JointMapping | None = None, units: str
     feet = [CANONICAL_NAMES.index(f"{s}_{j}") for s in ("left", "right") for j in ("ankle", "toe")]
     offset = np.array([*p[0, 0, :2], np.nanmin(p[:, feet, 2])])
     scale = leg_length(motion, mapping)
-    p = (p - offset) @ yaw_matrix(yaw).T / scale
+    p -= offset  # in place: a long clip holds two float64 copies at most
+    p = p @ yaw_matrix(yaw).T
+    p /= scale
     frame = CanonicalFrame(units, up, scale, yaw, offset)
     return Motion(positions=p.astype(np.float32), joint_names=list(CANONICAL_NAMES), parents=CANONICAL_PARENTS,
                   fps=motion.fps, units="leg", up_axis="z", source=motion.source), frame
@@ -488,7 +491,8 @@ def on_training_body(positions: np.ndarray, torso: np.ndarray, lengths: np.ndarr
 
 def from_canonical(positions: np.ndarray, frame: CanonicalFrame) -> np.ndarray:
     """Canonical positions [T, 19, 3] back in the source's units, up axis, place and heading."""
-    p = np.asarray(positions, np.float64) * frame.leg_length @ yaw_matrix(frame.yaw) + frame.offset
+    p = np.multiply(positions, frame.leg_length, dtype=np.float64) @ yaw_matrix(frame.yaw)
+    p += frame.offset  # in place: a long clip holds two float64 copies at most
     return (p @ up_rotation(frame.up_axis)).astype(np.float32)
 
 

@@ -37,27 +37,30 @@ _FRAME_TIME_RANGE = (1e-4, 3600.0)
 # ---------------------------------------------------------------------------------------------- reading
 
 def read_bvh(path: str | os.PathLike, end_sites: bool = False, units: str | None = None,
-             up: str | None = None, channels: bool = True) -> Motion:
+             up: str | None = None, channels: bool | str = True) -> Motion:
     """Read a BVH file into a Motion with world joint positions, the skeleton and the local channels.
 
     end_sites: also return End Site positions, as extra joints named "<parent>_End" after the real ones.
     units / up: the unit of the file's numbers and its up axis; when None they are detected from the body
     (`body_space`: leg length, head above the feet; for a rig that is no humanoid the units from the skeleton's
     height, `skeleton_height`, and up "y"), and the guesses kept in motion.meta["units_guessed"] / ["up_guessed"].
-    channels: keep the local channels (motion.rotations / translations, float64 [T, J, 3] each: together four
-    times the float32 positions); False for a reader of positions only (`dlord info`, conversion to NPZ), whose
-    motion keeps the skeleton but no channels, so a large file costs little more than its positions.
+    channels: True (or "float64") keeps the local channels exactly (motion.rotations / translations, float64
+    [T, J, 3] each: together four times the float32 positions); "float32" keeps them in half that, for a user of
+    the channels as a prior, not to write them back (stylize's inverse kinematics onto the content rig); False
+    for a reader of positions only (`dlord info`, conversion to NPZ), whose motion keeps the skeleton but no
+    channels, so a large file costs little more than its positions.
     motion.meta always holds "frame_time" (as written in the file) and "height" (in file units).
     """
     path = Path(path)
-    streamed = None if end_sites else _read_streaming(path, channels)
+    dtype = _channel_dtype(channels)
+    streamed = None if end_sites else _read_streaming(path, dtype)
     if streamed is not None:  # the usual, well-formed file: read in chunks, memory grows with the frames read
         skeleton, frame_time, translations, rotations, world_pos, height = streamed
     else:  # anything unusual: the whole text at once, which names what is wrong and where
         skeleton, frame_time, translations, rotations, world_pos, world_rot = _read_whole(path)
         height = skeleton_height(skeleton, translations)
-        if not channels:
-            translations = rotations = None
+        translations, rotations = ((None, None) if dtype is None else
+                                   (translations.astype(dtype, copy=False), rotations.astype(dtype, copy=False)))
     names, parents = list(skeleton.names), skeleton.parents
     if end_sites:
         world_pos, names, parents = _append_end_sites(skeleton, world_pos, world_rot)
@@ -98,10 +101,19 @@ _CHUNK_BYTES = 1 << 22  # header text read per step while looking for the MOTION
 _FRAME_BYTES = 1 << 20  # frame text parsed (and turned into positions) per step: ~10 MB of float64 working arrays
 
 
-def _read_streaming(path: Path, channels: bool = True):
+def _channel_dtype(channels: bool | str):
+    """The dtype `read_bvh(channels=...)` keeps the channels in (None: not kept)."""
+    if channels is False or channels == "none":
+        return None
+    if channels is True or channels in ("float64", "float32"):
+        return np.float32 if channels == "float32" else np.float64
+    raise ValueError(f"channels must be True, False, 'float64', 'float32' or 'none', got {channels!r}")
+
+
+def _read_streaming(path: Path, dtype=np.float64):
     """(skeleton, frame time, translations, rotations, world positions, skeleton height) read chunk by chunk, or
     None when the file is anything but plain (then the whole-text reader runs and names the problem).
-    translations / rotations are None unless `channels`."""
+    translations / rotations are kept in `dtype`, None when it is None."""
     try:
         with open(path, "rb") as handle:
             head = handle.read(_CHUNK_BYTES)
@@ -124,21 +136,22 @@ def _read_streaming(path: Path, channels: bool = True):
             pending = head[motion.end():]
             del head
             return (skeleton, frame_time,
-                    *_stream_frames(handle, pending, skeleton, n_frames, capacity, channels))
+                    *_stream_frames(handle, pending, skeleton, n_frames, capacity, dtype))
     except (FormatError, UnicodeDecodeError, ValueError, OSError):
         return None
 
 
-def _stream_frames(handle, pending: bytes, skeleton: BvhSkeleton, n_frames: int, capacity: int, channels: bool):
+def _stream_frames(handle, pending: bytes, skeleton: BvhSkeleton, n_frames: int, capacity: int, dtype):
     """Frame text -> float64 values -> channels and forward kinematics, one block of whole lines at a time.
 
     A block ends at its last line end; the part line after it waits for the next read. Only the float32 world
-    positions (and with `channels` the float64 channels) are kept for the whole clip, every buffer sized by the
+    positions (and the channels, in `dtype` unless None) are kept for the whole clip, every buffer sized by the
     file's bytes, never by the header alone. The translations' first frame and range, which `skeleton_height`
     needs, are gathered on the way."""
     n_joints, n_channels = len(skeleton.names), skeleton.n_channels
-    translations = np.empty((capacity, n_joints, 3)) if channels else None
-    rotations = np.empty((capacity, n_joints, 3)) if channels else None
+    channels = dtype is not None
+    translations = np.empty((capacity, n_joints, 3), dtype) if channels else None
+    rotations = np.empty((capacity, n_joints, 3), dtype) if channels else None
     world_pos = np.empty((capacity, n_joints, 3), np.float32)
     first = low = high = None
     done = 0

@@ -38,9 +38,10 @@ class ReadOptions:
             options["markers"] = "all" if self.markers.strip() == "all" else labels
         return options
 
-    def read(self, path: str | os.PathLike, format: str | None = None, channels: bool = True) -> Motion:
-        """`path` read with these options. channels=False: the caller needs positions only, so a reader that
-        keeps local channels (BVH: rotations, translations) may leave them out (`read_bvh(channels=False)`)."""
+    def read(self, path: str | os.PathLike, format: str | None = None, channels: bool | str = True) -> Motion:
+        """`path` read with these options. channels, for a reader that keeps local channels (BVH: rotations,
+        translations; `read_bvh(channels=...)`): True exact, "float32" as a prior (half the memory), False the
+        caller needs positions only."""
         from dlord import formats
         from dlord.formats import registry
 
@@ -48,8 +49,8 @@ class ReadOptions:
             return formats.read(path, format=format)
         reader = registry.for_path(path, want="reader", format=format).reader
         options = self.reader_options(reader)
-        if not channels and "channels" in inspect.signature(reader).parameters:
-            options["channels"] = False
+        if channels is not True and "channels" in inspect.signature(reader).parameters:
+            options["channels"] = channels
         motion = formats.read(path, format=format, **options)
         if self.units:
             motion.units = self.units
