@@ -66,7 +66,7 @@ def with_bone_lengths(positions: np.ndarray, parents: np.ndarray, lengths: np.nd
     bone's direction per frame and the root's path."""
     parents = np.asarray(parents)
     lengths = np.asarray(lengths)
-    out = positions.astype(np.float64).copy()
+    out = np.array(positions, np.float64)  # a copy
     for j in topological_order(parents):  # parents first (a derived marker tree need not follow joint order)
         p = parents[j]
         if p < 0:

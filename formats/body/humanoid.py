@@ -98,12 +98,20 @@ def _torso_frames(p: np.ndarray, left: int, right: int, up: int) -> tuple[np.nda
 def torso_offsets(positions: np.ndarray) -> np.ndarray:
     """[2, 3]: the pelvis and the chest of canonical positions [T, 19, 3] as offsets from the midpoint of the hips
     (of the shoulders), in the frame of that pair and the chest (the head), time medians: a rig's torso shape."""
-    p = np.asarray(positions, np.float64)
+    p, at = _torso_joints(positions)
     out = []
     for joint, left, right, up in _TORSO:
-        middle, frames = _torso_frames(p, *(CANONICAL_NAMES.index(n) for n in (left, right, up)))
-        out.append(np.median(np.einsum("tji,tj->ti", frames, p[:, CANONICAL_NAMES.index(joint)] - middle), axis=0))
+        middle, frames = _torso_frames(p, at[left], at[right], at[up])
+        out.append(np.median(np.einsum("tji,tj->ti", frames, p[:, at[joint]] - middle), axis=0))
     return np.array(out)
+
+
+def _torso_joints(positions: np.ndarray) -> tuple[np.ndarray, dict[str, int]]:
+    """The joints `_TORSO` names, in float64 [T, K, 3], and where each is in it: a long clip's other joints are
+    not copied."""
+    names = sorted({name for row in _TORSO for name in row}, key=CANONICAL_NAMES.index)
+    return (np.asarray(positions)[:, [CANONICAL_NAMES.index(n) for n in names]].astype(np.float64),
+            {name: k for k, name in enumerate(names)})
 
 
 def fit_torso(positions: np.ndarray, offsets: np.ndarray) -> np.ndarray:
@@ -111,11 +119,13 @@ def fit_torso(positions: np.ndarray, offsets: np.ndarray) -> np.ndarray:
     where that rig's root and chest joints would be for these hips and shoulders. A generated clip learned its torso
     from the training rigs; inverse kinematics onto another rig then fits hips and spine at once, tilts the whole
     body and misplaces every limb below (measured: 6-10 cm mean on a Mixamo rig)."""
-    p = np.array(positions, np.float64, copy=True)
+    p, at = _torso_joints(positions)
+    out = np.array(positions, np.float32, copy=True)
     for (joint, left, right, up), offset in zip(_TORSO, np.asarray(offsets, np.float64)):
-        middle, frames = _torso_frames(p, *(CANONICAL_NAMES.index(n) for n in (left, right, up)))
-        p[:, CANONICAL_NAMES.index(joint)] = middle + np.einsum("tij,j->ti", frames, offset)
-    return p.astype(np.float32)
+        middle, frames = _torso_frames(p, at[left], at[right], at[up])
+        p[:, at[joint]] = middle + np.einsum("tij,j->ti", frames, offset)
+        out[:, CANONICAL_NAMES.index(joint)] = p[:, at[joint]]
+    return out
 
 
 # ------------------------------------------------------------------------------------------------ joint maps

@@ -54,10 +54,15 @@ def resample(positions: np.ndarray, frames: int) -> np.ndarray:
         return positions.copy()
     if n == 1:
         return np.repeat(positions, frames, axis=0)
+    lo, w = _resample_rows(n, frames, positions.ndim)
+    return (1.0 - w) * positions[lo] + w * positions[lo + 1]
+
+
+def _resample_rows(n: int, frames: int, ndim: int) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, w) of `resample` from n > 1 frames: frame t of the result is (1 - w[t]) x[lo[t]] + w[t] x[lo[t] + 1]."""
     t = np.linspace(0.0, n - 1, frames)
     lo = np.minimum(np.floor(t).astype(np.int64), n - 2)
-    w = (t - lo).reshape(-1, *([1] * (positions.ndim - 1)))
-    return (1.0 - w) * positions[lo] + w * positions[lo + 1]
+    return lo, (t - lo).reshape(-1, *([1] * (ndim - 1)))
 
 
 @dataclass
@@ -204,8 +209,13 @@ class Normalizer:
         if not motion.fps or not np.isfinite(motion.fps) or motion.fps <= 0:
             raise FormatError(motion.source or None, f"frame rate {motion.fps} is not positive")
         hips = self._hip_indices(motion)
-        p = motion.positions.astype(np.float64) @ up_rotation(motion.up_axis).T
-        p = resample(p, self.frames)
+        rotation = up_rotation(motion.up_axis).T
+        if motion.n_frames in (1, self.frames):
+            p = resample(motion.positions.astype(np.float64) @ rotation, self.frames)
+        else:  # `resample` of the rotated clip, rotating only the frames it reads (the same numbers, row by row)
+            lo, w = _resample_rows(motion.n_frames, self.frames, 3)
+            p = ((1.0 - w) * (motion.positions[lo].astype(np.float64) @ rotation)
+                 + w * (motion.positions[lo + 1].astype(np.float64) @ rotation))
         root = self._root_position(motion, p, hips).copy()
         p -= root
         yaw = facing_yaw(p[0, hips[0]] - p[0, hips[1]])
