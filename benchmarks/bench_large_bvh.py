@@ -4,8 +4,11 @@
 
 The file is made (once, outside the repository) by repeating the frames of a bundled Xia clip until it is --mb
 megabytes. Each command runs in its own process; its peak resident memory is the kernel's (wait4's ru_maxrss).
-The goal is a peak of at most 3x the decoded world positions (frames x joints x 3 float32, as Motion holds them), whatever the text's
-size; the ratio printed is peak / decoded positions, measured in this run.
+The goal is a peak of at most 3x the decoded world positions (frames x joints x 3 float32, as Motion holds them),
+whatever the text's size; the ratio printed is peak / decoded positions, measured in this run. Each command also
+runs on the 80-frame clip the file is made of: that peak is the process's fixed cost (Python, numpy, for stylize
+the model), and "growth" = (peak - that) / positions is what the data costs. `convert` writes NPZ (positions);
+`convert-bvh` writes BVH, which keeps the file's channels exactly (float64).
 """
 from __future__ import annotations
 
@@ -64,15 +67,21 @@ def main() -> None:
     print(f"{opts.file}: {size_mb:.0f} MiB text, {frames} frames x {joints} joints; "
           f"decoded positions {decoded_mb:.0f} MiB")
     out = Path(tempfile.mkdtemp(prefix="dlord_bench_"))
-    runs = {"info": ["info", str(opts.file)], "convert": ["convert", str(opts.file), "-o", str(out / "big.npz")]}
-    if not opts.skip_stylize:
-        runs["stylize"] = ["stylize", "--style", str(STYLE), "--content", str(opts.file), "-o", str(out / "s.bvh"),
-                           "--quiet"]
-    print(f"{'command':10s} {'seconds':>8s} {'peak MiB':>9s} {'peak / positions':>17s}")
-    for name, args in runs.items():
+    def runs(clip: Path) -> dict[str, list[str]]:
+        commands = {"info": ["info", str(clip)], "convert": ["convert", str(clip), "-o", str(out / "big.npz")],
+                    "convert-bvh": ["convert", str(clip), "-o", str(out / "big.bvh")]}
+        if not opts.skip_stylize:
+            commands["stylize"] = ["stylize", "--style", str(STYLE), "--content", str(clip), "-o",
+                                   str(out / "s.bvh"), "--quiet"]
+        return commands
+
+    small = {name: measure(args)[1] for name, args in runs(SOURCE).items()}
+    print(f"{'command':12s} {'seconds':>8s} {'peak MiB':>9s} {'peak / positions':>17s} {'small-clip MiB':>15s} "
+          f"{'growth':>8s}")
+    for name, args in runs(opts.file).items():
         seconds, peak, status = measure(args)
-        print(f"{name:10s} {seconds:8.1f} {peak:9.0f} {peak / decoded_mb:16.2f}x" + ("" if status == 0 else
-                                                                                     f"  (exit {status})"))
+        print(f"{name:12s} {seconds:8.1f} {peak:9.0f} {peak / decoded_mb:16.2f}x {small[name]:15.0f} "
+              f"{(peak - small[name]) / decoded_mb:7.2f}x" + ("" if status == 0 else f"  (exit {status})"))
 
 
 if __name__ == "__main__":

@@ -61,13 +61,33 @@ def convert_space(positions: np.ndarray, units: str, up_axis: str, to_units: str
     return positions
 
 
+FRAME_BLOCK = 16384  # frames a long clip's float64 working copies hold at a time
+
+
+def frame_blocks(n_frames: int, size: int = FRAME_BLOCK) -> list[slice]:
+    """Slices of at most `size` frames covering 0 .. n_frames (one empty slice for no frames): per-frame maths on
+    a long clip in float64, one block at a time, without a float64 copy of the whole clip."""
+    return [slice(start, start + size) for start in range(0, n_frames, size)] or [slice(0, 0)]
+
+
 def with_bone_lengths(positions: np.ndarray, parents: np.ndarray, lengths: np.ndarray) -> np.ndarray:
     """Positions [..., T, J, 3] whose bones have `lengths` [J] (or one body per clip: [..., 1, J]), keeping every
     bone's direction per frame and the root's path."""
     parents = np.asarray(parents)
     lengths = np.asarray(lengths)
+    positions = np.asarray(positions)
+    order = topological_order(parents)  # parents first (a derived marker tree need not follow joint order)
+    if positions.ndim < 3:
+        return _with_bone_lengths(positions, parents, lengths, order)
+    out = np.empty(positions.shape, np.float32)
+    for frames in frame_blocks(positions.shape[-3]):
+        out[..., frames, :, :] = _with_bone_lengths(positions[..., frames, :, :], parents, lengths, order)
+    return out
+
+
+def _with_bone_lengths(positions: np.ndarray, parents: np.ndarray, lengths: np.ndarray, order) -> np.ndarray:
     out = np.array(positions, np.float64)  # a copy
-    for j in topological_order(parents):  # parents first (a derived marker tree need not follow joint order)
+    for j in order:
         p = parents[j]
         if p < 0:
             continue
@@ -105,7 +125,11 @@ def scale_root_path(positions: np.ndarray, ratio: float, parents: np.ndarray, fl
     root = positions[:, root_joint(parents)].astype(np.float64)
     target = root[:1] + (root - root[:1]) * ratio
     target[:, up] = floor + (root[:, up] - floor) * ratio
-    return (positions + (target - root)[:, None]).astype(np.float32)
+    shift = target - root
+    out = np.empty(positions.shape, np.float32)
+    for frames in frame_blocks(len(positions)):  # float64 a block of frames at a time
+        out[frames] = positions[frames] + shift[frames, None]
+    return out
 
 
 def body_hierarchy(joint_names: Sequence[str], parents: np.ndarray | None, bones: np.ndarray) -> np.ndarray:

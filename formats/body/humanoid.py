@@ -31,7 +31,8 @@ from pathlib import Path
 import numpy as np
 
 from dlord.formats.body.conventions import match_convention
-from dlord.formats.body.geometry import body_lengths, bone_lengths, leg_ratio, scale_root_path, with_bone_lengths
+from dlord.formats.body.geometry import (body_lengths, bone_lengths, frame_blocks, leg_ratio, scale_root_path,
+                                        with_bone_lengths)
 from dlord.formats.body.joints import body_side, find_joint
 from dlord.formats.body.normalize import facing_yaw, up_rotation, yaw_matrix
 from dlord.formats.body.units import guess_units
@@ -437,20 +438,33 @@ def to_canonical(motion: Motion, mapping: JointMapping | None = None, units: str
     up = (up or detect_up_axis(motion, mapping)).lower()
     units = units or motion.units
     index = [mapping.indices.get(c, -1) for c in CANONICAL_NAMES]
-    p = motion.positions[:, index].astype(np.float64)
-    p[:, np.array(index) < 0] = np.nan
-    p = p @ up_rotation(up).T
-    yaw = facing_yaw(p[0, CANONICAL_NAMES.index("left_hip")] - p[0, CANONICAL_NAMES.index("right_hip")])
+    absent = np.array(index) < 0
+    rotation = up_rotation(up).T
+
+    def rotated(frames: slice) -> np.ndarray:  # float64, Z-up; frame by frame the same numbers as all at once
+        p = motion.positions[frames][:, index].astype(np.float64)
+        p[:, absent] = np.nan
+        return p @ rotation
+
+    first = rotated(slice(0, 1))[0]
+    yaw = facing_yaw(first[CANONICAL_NAMES.index("left_hip")] - first[CANONICAL_NAMES.index("right_hip")])
     if yaw is None:
         raise FormatError(motion.source or None, "the hips coincide in the ground plane at frame 0")
     feet = [CANONICAL_NAMES.index(f"{s}_{j}") for s in ("left", "right") for j in ("ankle", "toe")]
-    offset = np.array([*p[0, 0, :2], np.nanmin(p[:, feet, 2])])
+    blocks = frame_blocks(motion.n_frames)  # a long clip: a block of frames at a time, two passes
+    floor = np.nanmin([np.nanmin(rotated(frames)[:, feet, 2]) for frames in blocks])
+    offset = np.array([*first[0, :2], floor])
     scale = leg_length(motion, mapping)
-    p -= offset  # in place: a long clip holds two float64 copies at most
-    p = p @ yaw_matrix(yaw).T
-    p /= scale
+    turn = yaw_matrix(yaw).T
+    out = np.empty((motion.n_frames, len(CANONICAL_NAMES), 3), np.float32)
+    for frames in blocks:
+        p = rotated(frames)
+        p -= offset
+        p = p @ turn
+        p /= scale
+        out[frames] = p
     frame = CanonicalFrame(units, up, scale, yaw, offset)
-    return Motion(positions=p.astype(np.float32), joint_names=list(CANONICAL_NAMES), parents=CANONICAL_PARENTS,
+    return Motion(positions=out, joint_names=list(CANONICAL_NAMES), parents=CANONICAL_PARENTS,
                   fps=motion.fps, units="leg", up_axis="z", source=motion.source), frame
 
 
@@ -501,9 +515,14 @@ def on_training_body(positions: np.ndarray, torso: np.ndarray, lengths: np.ndarr
 
 def from_canonical(positions: np.ndarray, frame: CanonicalFrame) -> np.ndarray:
     """Canonical positions [T, 19, 3] back in the source's units, up axis, place and heading."""
-    p = np.multiply(positions, frame.leg_length, dtype=np.float64) @ yaw_matrix(frame.yaw)
-    p += frame.offset  # in place: a long clip holds two float64 copies at most
-    return (p @ up_rotation(frame.up_axis)).astype(np.float32)
+    positions = np.asarray(positions)
+    turn, up = yaw_matrix(frame.yaw), up_rotation(frame.up_axis)
+    out = np.empty(positions.shape, np.float32)
+    for frames in frame_blocks(len(positions)):  # float64 a block of frames at a time
+        p = np.multiply(positions[frames], frame.leg_length, dtype=np.float64) @ turn
+        p += frame.offset
+        out[frames] = p @ up
+    return out
 
 
 def describe_mapping(motion: Motion, joint_map=None) -> list[str]:
