@@ -144,3 +144,35 @@ def test_end_sites_in_frame_blocks_equal_one_block(monkeypatch):
     np.testing.assert_array_equal(blocks.positions[:, :motion.n_joints], motion.positions)
     sites = read_bvh(XIA, end_sites=True)  # the reader's own End Sites agree within float32
     np.testing.assert_allclose(blocks.positions, sites.positions, rtol=0, atol=1e-4)
+
+
+@pytest.mark.parametrize("path", CLIPS, ids=lambda p: p.name)
+def test_the_writer_in_blocks_writes_the_same_text(monkeypatch, tmp_path, path):
+    from dlord.formats.files import bvh_writer
+
+    motion = read_bvh(path)
+    bvh.write_bvh(motion, tmp_path / "one.bvh")
+    with monkeypatch.context() as patch:
+        patch.setattr(bvh_writer, "_WRITE_FRAMES", 7)
+        bvh.write_bvh(motion, tmp_path / "blocks.bvh")
+    assert (tmp_path / "blocks.bvh").read_bytes() == (tmp_path / "one.bvh").read_bytes()
+    # the text keeps the file's values: every frame value as written in the source (6 decimals here)
+    _, source = frame_text(path)
+    _, written = frame_text(tmp_path / "blocks.bvh")
+    if all(len(v.split(".")[-1]) == 6 for v in source[0].split()):
+        assert [line.split() for line in written] == [line.split() for line in source[:len(written)]]
+
+
+def test_the_writer_refuses_a_bad_value_in_a_later_block_before_writing(monkeypatch, tmp_path):
+    from dlord.formats.files import bvh_writer
+
+    motion = read_bvh(XIA)
+    motion.rotations = motion.rotations.copy()
+    motion.rotations[-1, 3, 1] = np.nan
+    target = tmp_path / "out.bvh"
+    target.write_text("keep")
+    with monkeypatch.context() as patch:
+        patch.setattr(bvh_writer, "_WRITE_FRAMES", 7)
+        with pytest.raises(FormatError, match="NaN or inf"):
+            bvh.write_bvh(motion, target)
+    assert target.read_text() == "keep"

@@ -510,7 +510,7 @@ def on_training_body(positions: np.ndarray, torso: np.ndarray, lengths: np.ndarr
     shaped = with_bone_lengths(p, CANONICAL_PARENTS, np.asarray(lengths, np.float64))
     floor = float(np.nanmin(p[..., 2]))
     ratio = leg_ratio(old, np.asarray(lengths, np.float64), CANONICAL_PARENTS, feet)
-    return scale_root_path(shaped, ratio, CANONICAL_PARENTS, floor, "z").astype(np.float32)
+    return scale_root_path(shaped, ratio, CANONICAL_PARENTS, floor, "z").astype(np.float32, copy=False)
 
 
 def from_canonical(positions: np.ndarray, frame: CanonicalFrame) -> np.ndarray:

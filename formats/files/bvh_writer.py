@@ -36,40 +36,63 @@ def write_bvh(motion: Motion, path: str | os.PathLike, precision: int = 6) -> No
     unknown = {c for names in skeleton.channels for c in names} - set(POSITION_CHANNELS + ROTATION_CHANNELS)
     if unknown:
         raise FormatError(path, f"bad skeleton: unknown channel {', '.join(sorted(unknown))}")
-    values = _frame_values(path, motion, skeleton)
+    n_frames = _check_frames(path, motion, skeleton)  # every frame checked before a byte is written
     order = _depth_first(skeleton.parents)
     header = _hierarchy_text(skeleton, order, precision)
     columns = _column_order(skeleton, order)
     frame_time = 1.0 / motion.fps
-    text_head = header + f"MOTION\nFrames: {len(values)}\nFrame Time: {frame_time:.10g}\n"
+    text_head = header + f"MOTION\nFrames: {n_frames}\nFrame Time: {frame_time:.10g}\n"
+
+    def frames_text(out) -> None:  # a block of frames at a time: a long clip needs no [T, C] copy of its channels
+        for start in range(0, n_frames, _WRITE_FRAMES):
+            block = _frame_values(path, motion, skeleton, slice(start, start + _WRITE_FRAMES))
+            np.savetxt(out, block[:, columns], fmt=f"%.{precision}f", delimiter=" ")
+
     if str(path) == "-":
         sys.stdout.write(text_head)
-        np.savetxt(sys.stdout, values[:, columns], fmt=f"%.{precision}f", delimiter=" ")
+        frames_text(sys.stdout)
         return
     with atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8", newline="\n") as out:
         out.write(text_head)
-        np.savetxt(out, values[:, columns], fmt=f"%.{precision}f", delimiter=" ")
+        frames_text(out)
 
 
-def _frame_values(path, motion: Motion, skeleton: BvhSkeleton) -> np.ndarray:
-    """The channel values [T, C] in the skeleton's (file) column order."""
+_WRITE_FRAMES = 8192  # frames formatted per block
+
+
+def _check_frames(path, motion: Motion, skeleton: BvhSkeleton) -> int:
+    """The number of frames, once every block of channel values is known to be writable (else FormatError)."""
+    rotations = np.asarray(motion.rotations)
+    n_frames = len(rotations) if rotations.ndim >= 3 else 0
+    for start in range(0, max(n_frames, 1), _WRITE_FRAMES):
+        _frame_values(path, motion, skeleton, slice(start, start + _WRITE_FRAMES))
+    return n_frames
+
+
+def _frame_values(path, motion: Motion, skeleton: BvhSkeleton, frames: slice = slice(None)) -> np.ndarray:
+    """The channel values [T, C] of `frames` in the skeleton's (file) column order."""
     n_joints = len(skeleton.names)
-    rotations = np.asarray(motion.rotations, dtype=np.float64)
+    rotations = np.asarray(motion.rotations)
+    if rotations.ndim >= 3:
+        rotations = rotations[frames]
+    rotations = np.asarray(rotations, dtype=np.float64)
     if rotations.ndim == 4 and rotations.shape[1:] == (n_joints, 3, 3):
         rotations = np.stack([matrix_to_euler(rotations[:, j], full_rotation_order(skeleton.channels[j]))
                               for j in range(n_joints)], axis=1)
     if rotations.ndim != 3 or rotations.shape[1:] != (n_joints, 3) or len(rotations) == 0:
+        shape = [len(motion.rotations), *rotations.shape[1:]] if rotations.ndim else []  # the clip's, not a block's
         raise FormatError(path, f"rotations must be [T, {n_joints}, 3] for this {n_joints}-joint skeleton, "
-                                f"got {list(rotations.shape)}")
+                                f"got {shape}")
     if not np.isfinite(motion.fps) or motion.fps <= 0:
         raise FormatError(path, f"fps must be positive, got {motion.fps}")
     positions, rotation_slots = channel_columns(skeleton)
     values = np.empty((len(rotations), skeleton.n_channels))
     if positions:
-        translations = None if motion.translations is None else np.asarray(motion.translations, np.float64)
-        if translations is None or translations.shape != rotations.shape:
+        translations = motion.translations
+        if translations is None or np.shape(translations) != (len(motion.rotations), n_joints, 3):
             raise FormatError(path, f"the skeleton has position channels, so translations [T, {n_joints}, 3] "
                                     "are needed")
+        translations = np.asarray(translations[frames], np.float64)
         column, joint, axis = np.array(positions).T
         values[:, column] = translations[:, joint, axis]
     if rotation_slots:
