@@ -59,7 +59,7 @@ def bvh_motion(engine: Engine, positions: np.ndarray, fps: float, content: Motio
     elif content is not None and content.skeleton is not None:
         target, to_units, to_up, joints = content.skeleton, content.units, content.up_axis, content_joints
         prior = _resample_angles(content.rotations, len(positions))
-        prior_t = resample(content.translations, len(positions))
+        prior_t = resample(np.asarray(content.translations, np.float32), len(positions))  # as `_resample_angles`
     elif engine.bundle.bvh_template:
         target, to_units, to_up = skeleton_from_dict(engine.bundle.bvh_template), engine.bundle.units, "y"
         joints = None
@@ -172,11 +172,14 @@ def _resample_angles(angles: np.ndarray, frames: int) -> np.ndarray:
     """Euler angles [T, J, 3] resampled in time after unwrapping, so no interpolation crosses a 360 jump.
 
     One joint at a time: unwrapping works on a few copies of what it is given, which for a long content clip's
-    every joint at once would be gigabytes."""
+    every joint at once would be gigabytes. The angles are taken in float32, what `dlord stylize` reads a clip's
+    channels in (`read_bvh(channels="float32")`: a prior needs no more), so a clip read exactly gives the same
+    output."""
     angles = np.asarray(angles)
     out = np.empty((frames,) + angles.shape[1:])
     for j in range(angles.shape[1]):
-        out[:, j] = resample(np.rad2deg(np.unwrap(np.deg2rad(angles[:, j].astype(np.float64)), axis=0)), frames)
+        joint = angles[:, j].astype(np.float32).astype(np.float64)
+        out[:, j] = resample(np.rad2deg(np.unwrap(np.deg2rad(joint), axis=0)), frames)
     return out
 
 
