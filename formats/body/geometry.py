@@ -33,7 +33,9 @@ def body_lengths(positions: np.ndarray, parents: np.ndarray) -> np.ndarray:
     parents = np.asarray(parents)
     child = np.nonzero(parents >= 0)[0]
     lengths = np.zeros(positions.shape[:-3] + positions.shape[-2:-1])
-    lengths[..., child] = np.median(segment_lengths(positions, np.stack([parents[child], child], axis=1)), axis=-2)
+    for c in child:  # one bone at a time: no [..., T, B, 3] difference of a long clip
+        bone = np.asarray(positions[..., [parents[c], c], :])
+        lengths[..., c] = np.median(segment_lengths(bone, [[0, 1]]), axis=-2)[..., 0]
     return lengths
 
 

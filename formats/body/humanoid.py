@@ -507,9 +507,10 @@ def on_training_body(positions: np.ndarray, torso: np.ndarray, lengths: np.ndarr
     p = fit_torso(positions, torso)
     old = body_lengths(p, CANONICAL_PARENTS)
     feet = [CANONICAL_NAMES.index(n) for n in ("left_ankle", "right_ankle")]
-    shaped = with_bone_lengths(p, CANONICAL_PARENTS, np.asarray(lengths, np.float64))
     floor = float(np.nanmin(p[..., 2]))
     ratio = leg_ratio(old, np.asarray(lengths, np.float64), CANONICAL_PARENTS, feet)
+    shaped = with_bone_lengths(p, CANONICAL_PARENTS, np.asarray(lengths, np.float64))
+    del p  # a long clip: at most the input, the fitted torso and the shaped body at once
     return scale_root_path(shaped, ratio, CANONICAL_PARENTS, floor, "z").astype(np.float32, copy=False)
 
 
