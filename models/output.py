@@ -60,9 +60,13 @@ class PriorCache:
         """(angles [T, J, 3], translations [T, J, 3], joint-major rotation matrices [J, T, 3, 3]) of `content`
         resampled to `frames`, on its own skeleton."""
         def make():
-            (unwrapped,) = self._get((id(content), "unwrapped"), content, lambda: (_unwrapped(content.rotations),))
-            angles = resample(unwrapped, frames)
-            return (angles, resample(content.translations, frames),
+            if 2 * content.rotations.size * 8 > self.max_bytes:  # too long to keep unwrapped: a joint at a time
+                angles = _resample_angles(content.rotations, frames)
+            else:
+                (unwrapped,) = self._get((id(content), "unwrapped"), content,
+                                         lambda: (_unwrapped(content.rotations),))
+                angles = resample(unwrapped, frames)
+            return (angles, resample(np.asarray(content.translations, np.float32), frames),
                     joint_major(local_rotation_matrices(content.skeleton, angles)))
 
         return self._get((id(content), frames), content, make)
@@ -102,7 +106,7 @@ def bvh_motion(engine: Engine, positions: np.ndarray, fps: float, content: Motio
             prior, prior_t, prior_m = cache.prior(content, len(positions))
         else:
             prior = _resample_angles(content.rotations, len(positions))
-            prior_t = resample(content.translations, len(positions))
+            prior_t = resample(np.asarray(content.translations, np.float32), len(positions))  # as the angles
     elif engine.bundle.bvh_template:
         target, to_units, to_up = skeleton_from_dict(engine.bundle.bvh_template), engine.bundle.units, "y"
         joints = None
@@ -212,12 +216,22 @@ def skeleton_from_dict(d: dict) -> BvhSkeleton:
 
 
 def _resample_angles(angles: np.ndarray, frames: int) -> np.ndarray:
-    """Euler angles [T, J, 3] resampled in time after unwrapping, so no interpolation crosses a 360 jump."""
-    return resample(_unwrapped(angles), frames)
+    """Euler angles [T, J, 3] resampled in time after unwrapping, so no interpolation crosses a 360 jump.
+
+    One joint at a time: unwrapping works on a few copies of what it is given, which for a long content clip's
+    every joint at once would be gigabytes. The angles are taken in float32, what `dlord stylize` reads a clip's
+    channels in (`read_bvh(channels="float32")`: a prior needs no more), so a clip read exactly gives the same
+    output."""
+    angles = np.asarray(angles)
+    out = np.empty((frames,) + angles.shape[1:])
+    for j in range(angles.shape[1]):
+        out[:, j] = resample(_unwrapped(angles[:, j]), frames)
+    return out
 
 
 def _unwrapped(angles: np.ndarray) -> np.ndarray:
-    return np.rad2deg(np.unwrap(np.deg2rad(angles), axis=0))
+    """Euler angles [T, ...] unwrapped over time, taken in float32 (see `_resample_angles`)."""
+    return np.rad2deg(np.unwrap(np.deg2rad(np.asarray(angles).astype(np.float32).astype(np.float64)), axis=0))
 
 
 def write_output(engine: Engine, positions: np.ndarray, path: str, fps: float, units: str, up_axis: str,

@@ -31,8 +31,8 @@ from pathlib import Path
 import numpy as np
 
 from dlord.formats.body.conventions import match_convention
-from dlord.formats.body.geometry import (body_lengths, bone_lengths, leg_ratio, median, nanmedian, scale_root_path,
-                                        with_bone_lengths)
+from dlord.formats.body.geometry import (body_lengths, bone_lengths, frame_blocks, leg_ratio, median, nanmedian,
+                                         scale_root_path, with_bone_lengths)
 from dlord.formats.body.joints import body_side, find_joint
 from dlord.formats.body.normalize import facing_yaw, up_rotation, yaw_matrix
 from dlord.formats.body.units import guess_units
@@ -99,12 +99,20 @@ def _torso_frames(p: np.ndarray, left: int, right: int, up: int) -> tuple[np.nda
 def torso_offsets(positions: np.ndarray) -> np.ndarray:
     """[2, 3]: the pelvis and the chest of canonical positions [T, 19, 3] as offsets from the midpoint of the hips
     (of the shoulders), in the frame of that pair and the chest (the head), time medians: a rig's torso shape."""
-    p = np.asarray(positions, np.float64)
+    p, at = _torso_joints(positions)
     out = []
     for joint, left, right, up in _TORSO:
-        middle, frames = _torso_frames(p, *(CANONICAL_NAMES.index(n) for n in (left, right, up)))
-        out.append(median(np.einsum("tji,tj->ti", frames, p[:, CANONICAL_NAMES.index(joint)] - middle), axis=0))
+        middle, frames = _torso_frames(p, at[left], at[right], at[up])
+        out.append(median(np.einsum("tji,tj->ti", frames, p[:, at[joint]] - middle), axis=0))
     return np.array(out)
+
+
+def _torso_joints(positions: np.ndarray) -> tuple[np.ndarray, dict[str, int]]:
+    """The joints `_TORSO` names, in float64 [T, K, 3], and where each is in it: a long clip's other joints are
+    not copied."""
+    names = sorted({name for row in _TORSO for name in row}, key=CANONICAL_NAMES.index)
+    return (np.asarray(positions)[:, [CANONICAL_NAMES.index(n) for n in names]].astype(np.float64),
+            {name: k for k, name in enumerate(names)})
 
 
 def fit_torso(positions: np.ndarray, offsets: np.ndarray) -> np.ndarray:
@@ -112,11 +120,13 @@ def fit_torso(positions: np.ndarray, offsets: np.ndarray) -> np.ndarray:
     where that rig's root and chest joints would be for these hips and shoulders. A generated clip learned its torso
     from the training rigs; inverse kinematics onto another rig then fits hips and spine at once, tilts the whole
     body and misplaces every limb below (measured: 6-10 cm mean on a Mixamo rig)."""
-    p = np.array(positions, np.float64, copy=True)
+    p, at = _torso_joints(positions)
+    out = np.array(positions, np.float32, copy=True)
     for (joint, left, right, up), offset in zip(_TORSO, np.asarray(offsets, np.float64)):
-        middle, frames = _torso_frames(p, *(CANONICAL_NAMES.index(n) for n in (left, right, up)))
-        p[:, CANONICAL_NAMES.index(joint)] = middle + np.einsum("tij,j->ti", frames, offset)
-    return p.astype(np.float32)
+        middle, frames = _torso_frames(p, at[left], at[right], at[up])
+        p[:, at[joint]] = middle + np.einsum("tij,j->ti", frames, offset)
+        out[:, CANONICAL_NAMES.index(joint)] = p[:, at[joint]]
+    return out
 
 
 # ------------------------------------------------------------------------------------------------ joint maps
@@ -178,9 +188,12 @@ def _path_up(parents: np.ndarray, joint: int) -> list[int]:
 
 def _rest_lengths(motion: Motion, parents: np.ndarray) -> np.ndarray:
     """Time-median bone length of each joint to its parent (0 for roots); NaN-tolerant (markers)."""
-    bones = bone_lengths(motion.positions, parents)  # [T, J] float64, NaN where a marker is missing
-    with np.errstate(all="ignore"):
-        lengths = nanmedian(np.where(np.isfinite(bones), bones, np.nan), axis=0) if len(bones) else bones[0]
+    lengths = np.zeros(len(parents))
+    for j, p in enumerate(parents.tolist()):  # one bone at a time: no float64 copy of the whole clip
+        if p >= 0 and motion.n_frames:
+            bone = bone_lengths(motion.positions[:, [p, j]], [-1, 0])[:, 1]  # float64, NaN where a marker is missing
+            with np.errstate(all="ignore"):
+                lengths[j] = nanmedian(np.where(np.isfinite(bone), bone, np.nan))
     return np.where((parents >= 0) & np.isfinite(lengths), lengths, 0.0)
 
 
@@ -385,19 +398,22 @@ def map_joints(motion: Motion, joint_map: dict[str, str] | str | os.PathLike | N
 
 def leg_length(motion: Motion, mapping: JointMapping) -> float:
     """Hip -> knee -> ankle in the motion's units: the mean over both legs of the time-median lengths."""
-    p = motion.positions.astype(np.float64)
     legs = []
     for side in ("left", "right"):
-        hip, knee, ankle = (p[:, mapping.indices[f"{side}_{j}"]] for j in ("hip", "knee", "ankle"))
+        hip, knee, ankle = (_track(motion, mapping.indices[f"{side}_{j}"]) for j in ("hip", "knee", "ankle"))
         legs.append(nanmedian(np.linalg.norm(knee - hip, axis=-1) + np.linalg.norm(ankle - knee, axis=-1)))
     return float(np.mean(legs))
 
 
 def detect_up_axis(motion: Motion, mapping: JointMapping) -> str:
     """The axis the head stands above the ankles along (time median), 'x', 'y' or 'z'."""
-    p = motion.positions.astype(np.float64)
-    ankles = p[:, [mapping.indices["left_ankle"], mapping.indices["right_ankle"]]].mean(axis=1)
-    return "xyz"[int(np.nanargmax(nanmedian(p[:, mapping.indices["head"]] - ankles, axis=0)))]
+    ankles = _track(motion, [mapping.indices["left_ankle"], mapping.indices["right_ankle"]]).mean(axis=1)
+    return "xyz"[int(np.nanargmax(nanmedian(_track(motion, mapping.indices["head"]) - ankles, axis=0)))]
+
+
+def _track(motion: Motion, joint) -> np.ndarray:
+    """The positions of one joint [T, 3] (or of a list of joints, [T, K, 3]) in float64, copying only those."""
+    return motion.positions[:, joint].astype(np.float64)
 
 
 def body_space(motion: Motion) -> tuple[str, str] | None:
@@ -422,17 +438,33 @@ def to_canonical(motion: Motion, mapping: JointMapping | None = None, units: str
     up = (up or detect_up_axis(motion, mapping)).lower()
     units = units or motion.units
     index = [mapping.indices.get(c, -1) for c in CANONICAL_NAMES]
-    p = np.where(np.array(index)[None, :, None] >= 0, motion.positions[:, index].astype(np.float64), np.nan)
-    p = p @ up_rotation(up).T
-    yaw = facing_yaw(p[0, CANONICAL_NAMES.index("left_hip")] - p[0, CANONICAL_NAMES.index("right_hip")])
+    absent = np.array(index) < 0
+    rotation = up_rotation(up).T
+
+    def rotated(frames: slice) -> np.ndarray:  # float64, Z-up; frame by frame the same numbers as all at once
+        p = motion.positions[frames][:, index].astype(np.float64)
+        p[:, absent] = np.nan
+        return p @ rotation
+
+    first = rotated(slice(0, 1))[0]
+    yaw = facing_yaw(first[CANONICAL_NAMES.index("left_hip")] - first[CANONICAL_NAMES.index("right_hip")])
     if yaw is None:
         raise FormatError(motion.source or None, "the hips coincide in the ground plane at frame 0")
     feet = [CANONICAL_NAMES.index(f"{s}_{j}") for s in ("left", "right") for j in ("ankle", "toe")]
-    offset = np.array([*p[0, 0, :2], np.nanmin(p[:, feet, 2])])
+    blocks = frame_blocks(motion.n_frames)  # a long clip: a block of frames at a time, two passes
+    floor = np.nanmin([np.nanmin(rotated(frames)[:, feet, 2]) for frames in blocks])
+    offset = np.array([*first[0, :2], floor])
     scale = leg_length(motion, mapping)
-    p = (p - offset) @ yaw_matrix(yaw).T / scale
+    turn = yaw_matrix(yaw).T
+    out = np.empty((motion.n_frames, len(CANONICAL_NAMES), 3), np.float32)
+    for frames in blocks:
+        p = rotated(frames)
+        p -= offset
+        p = p @ turn
+        p /= scale
+        out[frames] = p
     frame = CanonicalFrame(units, up, scale, yaw, offset)
-    return Motion(positions=p.astype(np.float32), joint_names=list(CANONICAL_NAMES), parents=CANONICAL_PARENTS,
+    return Motion(positions=out, joint_names=list(CANONICAL_NAMES), parents=CANONICAL_PARENTS,
                   fps=motion.fps, units="leg", up_axis="z", source=motion.source), frame
 
 
@@ -475,16 +507,23 @@ def on_training_body(positions: np.ndarray, torso: np.ndarray, lengths: np.ndarr
     p = fit_torso(positions, torso)
     old = body_lengths(p, CANONICAL_PARENTS)
     feet = [CANONICAL_NAMES.index(n) for n in ("left_ankle", "right_ankle")]
-    shaped = with_bone_lengths(p, CANONICAL_PARENTS, np.asarray(lengths, np.float64))
     floor = float(np.nanmin(p[..., 2]))
     ratio = leg_ratio(old, np.asarray(lengths, np.float64), CANONICAL_PARENTS, feet)
-    return scale_root_path(shaped, ratio, CANONICAL_PARENTS, floor, "z").astype(np.float32)
+    shaped = with_bone_lengths(p, CANONICAL_PARENTS, np.asarray(lengths, np.float64))
+    del p  # a long clip: at most the input, the fitted torso and the shaped body at once
+    return scale_root_path(shaped, ratio, CANONICAL_PARENTS, floor, "z").astype(np.float32, copy=False)
 
 
 def from_canonical(positions: np.ndarray, frame: CanonicalFrame) -> np.ndarray:
     """Canonical positions [T, 19, 3] back in the source's units, up axis, place and heading."""
-    p = np.asarray(positions, np.float64) * frame.leg_length @ yaw_matrix(frame.yaw) + frame.offset
-    return (p @ up_rotation(frame.up_axis)).astype(np.float32)
+    positions = np.asarray(positions)
+    turn, up = yaw_matrix(frame.yaw), up_rotation(frame.up_axis)
+    out = np.empty(positions.shape, np.float32)
+    for frames in frame_blocks(len(positions)):  # float64 a block of frames at a time
+        p = np.multiply(positions[frames], frame.leg_length, dtype=np.float64) @ turn
+        p += frame.offset
+        out[frames] = p @ up
+    return out
 
 
 def describe_mapping(motion: Motion, joint_map=None) -> list[str]:

@@ -38,14 +38,20 @@ class ReadOptions:
             options["markers"] = "all" if self.markers.strip() == "all" else labels
         return options
 
-    def read(self, path: str | os.PathLike, format: str | None = None) -> Motion:
+    def read(self, path: str | os.PathLike, format: str | None = None, channels: bool | str = True) -> Motion:
+        """`path` read with these options. channels, for a reader that keeps local channels (BVH: rotations,
+        translations; `read_bvh(channels=...)`): True exact, "float32" as a prior (half the memory), False the
+        caller needs positions only."""
         from dlord import formats
         from dlord.formats import registry
 
         if not os.path.isfile(path):  # formats.read names what is wrong (no such file, a folder)
             return formats.read(path, format=format)
-        motion = formats.read(path, format=format,
-                              **self.reader_options(registry.for_path(path, want="reader", format=format).reader))
+        reader = registry.for_path(path, want="reader", format=format).reader
+        options = self.reader_options(reader)
+        if channels is not True and "channels" in inspect.signature(reader).parameters:
+            options["channels"] = channels
+        motion = formats.read(path, format=format, **options)
         if self.units:
             motion.units = self.units
             motion.meta.pop("units_guessed", None)
