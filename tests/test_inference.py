@@ -119,10 +119,9 @@ def test_style_mixing_interpolates_class_codes(engine):
 
 
 def test_residual_transfer_adds_only_what_the_codes_change(engine):
-    """--transfer residual: B + G(codes) - G(B's own codes) about the root, standing on B's floor, the root on B's
-    path scaled by the codes' stride. B's own codes give B back, without the reconstruction error."""
-    from dlord.formats.body.geometry import root_joint
-    from dlord.models.stylizer import Stylizer, smooth, stride_ratio
+    """--transfer residual: B + G(codes) - G(B's own codes), standing on B's floor. B's own codes give B back,
+    without the reconstruction error."""
+    from dlord.models.stylizer import Stylizer, smooth
 
     a, b = engine.prepare(formats.read(STYLE)), engine.prepare(formats.read(CONTENT))
     residual, plain = Stylizer(engine, smooth=2, transfer="residual"), Stylizer(engine, smooth=2, transfer="decode")
@@ -130,17 +129,12 @@ def test_residual_transfer_adds_only_what_the_codes_change(engine):
     assert np.allclose(own.content, codes.content) and np.allclose(own.class_, engine.encode([b]).class_)
     sources = (b.normalized[None], own)
     out = residual.generate(codes, sources=sources)[0]
-    generated = engine.decode(codes.class_, codes.content, codes.au)
-    reconstructed = engine.decode(own.class_, own.content, own.au)
-    r = root_joint(engine.bundle.parents)
-    about_root = lambda x: x - x[..., r:r + 1, :]  # noqa: E731
-    np.testing.assert_allclose(about_root(out), about_root(b.normalized + smooth(generated - reconstructed, 2)[0]),
-                               atol=1e-5)
+    difference = engine.decode(codes.class_, codes.content, codes.au) - engine.decode(own.class_, own.content, own.au)
+    moved = b.normalized + smooth(difference, 2)[0]
     assert out[..., 2].min() == pytest.approx(b.normalized[..., 2].min(), abs=1e-6)  # on B's floor
-    ratio = stride_ratio(generated, reconstructed, r)[0]
-    path = b.normalized[:, r, :2]
-    np.testing.assert_allclose(out[:, r, :2], path[:1] + ratio * (path - path[:1]), atol=1e-5)
-    assert abs(ratio - 1) > 1e-3  # the style changes the stride
+    lift = out[..., 2] - moved[..., 2]
+    np.testing.assert_allclose(lift, lift.flat[0], atol=1e-5)  # the whole clip moved up or down alike
+    np.testing.assert_allclose(out[..., :2], moved[..., :2], atol=1e-5)
     np.testing.assert_allclose(residual.generate(own, sources=sources), b.normalized[None], atol=1e-6)
     reconstruction = plain.generate(own, sources=sources)  # decode: the generator's own clip
     assert np.abs(reconstruction - b.normalized[None]).max() > 1e-3
