@@ -471,7 +471,7 @@ def test_generation_is_stylizes_path(tiny_run):
         source = a if stylizer.skeleton == "style" else b
         assert np.allclose(body, body_lengths(canon[source], body_parents(mut.engine)), rtol=1e-4)
         shaped = stylizer.shape(expected, body)
-        shaped -= shaped[:1, 0] - expected[:1, 0]  # canonical clips keep the generated frame-0 root (joint 0 here)
+        shaped -= shaped[:1, 0]  # canonical clips start with the root (joint 0 here) at the origin
         assert np.allclose(mut.to_model(outputs[p]), mut.to_model(shaped), atol=1e-5)
 
 

@@ -108,20 +108,24 @@ class ModelUnderTest:
 
     def written(self, clips: np.ndarray, class_codes=None) -> np.ndarray:
         """Smoothed clips with their bones as written: at the lengths `class_codes` stand for (the body read-out),
-        or, without codes or for bundles without a read-out, at the generated bones' time-median lengths."""
+        or, without codes or for bundles without a read-out, at the generated bones' time-median lengths; each
+        starting at the origin (`at_origin`)."""
         bodies = self.bundle.predict_body(class_codes) if class_codes is not None else None  # the cache's units
         if bodies is None:
-            return np.stack([self.stylizer.shape(clip, None) for clip in clips]) if len(clips) else clips
+            return np.stack([self.at_origin(self.stylizer.shape(clip, None)) for clip in clips]) if len(clips) \
+                else clips
         return np.stack([self.on_body(clip, body) for clip, body in zip(clips, bodies)])
 
     def on_body(self, clip: np.ndarray, body: np.ndarray) -> np.ndarray:
-        """A canonical clip put on `body` as `stylize` writes it, still starting where the generated clip does
-        (canonical clips start with the root at the origin; the leg-ratio lift of the root is a matter of the
-        floor under a written file)."""
-        shaped = self.stylizer.shape(clip, body)
-        root = root_joint(body_parents(self.engine))
-        return shaped - (shaped[:1, root] - clip[:1, root])
+        """A canonical clip put on `body` as `stylize` writes it, starting at the origin (`at_origin`)."""
+        return self.at_origin(self.stylizer.shape(clip, body))
 
+    def at_origin(self, clip: np.ndarray) -> np.ndarray:
+        """A clip [T, J, 3] moved so that its frame-0 root is at the origin, as the cache holds every real clip
+        (a written file preprocessed again would be): where it stands in the world — the floor under the residual
+        transfer, the leg-ratio lift of the root — is a matter of the written file (benchmarks/bench_retarget.py
+        measures that), not of the judges or the distances here."""
+        return clip - clip[:1, root_joint(body_parents(self.engine))]
 
 
 def clip_transform(cache: Cache, i: int) -> ClipTransform:
