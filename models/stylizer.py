@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dlord.formats.body.geometry import body_lengths, leg_ratio, root_joint
 from dlord.formats.body.joints import FOOT_JOINTS, foot_indices
 from dlord.formats.body.normalize import ClipTransform
 from dlord.formats.errors import FormatError
@@ -16,7 +17,7 @@ from .codes import Codes
 from dlord.formats.body.humanoid import CanonicalFrame
 
 from .engine import Clip, Engine
-from .output import SKELETONS, PriorCache, fix_feet, output_body, shape_body, write_output
+from .output import SKELETONS, PriorCache, body_parents, fix_feet, output_body, shape_body, write_output
 
 DURATIONS = ("predicted", "content")
 TRANSFERS = ("decode", "residual")
@@ -141,8 +142,9 @@ class Stylizer:
         """Codes -> the generator's normalized clips [N, T, J, 3], smoothed over time (--smooth). With `sources`
         (row for row: the content clip and its own codes), the output is a base plus `strength` x what the codes
         change, G(codes) - G(B's own codes): the base is B itself for --transfer residual (B's detail, and the pose
-        and path the generator does not reproduce exactly, stay B's; the result stands on B's floor), G(B's own
-        codes) for decode (strength 1: the generator's output as it is)."""
+        and path the generator does not reproduce exactly, stay B's; the result stands on B's floor, and for a model
+        whose class is a person its steps follow its legs), G(B's own codes) for decode (strength 1: the
+        generator's output as it is)."""
         out = self._decode(codes, chunk)
         if sources is None or (self.transfer == "decode" and self.strength == 1.0):
             return smooth(out, self.sigma)
@@ -151,7 +153,11 @@ class Stylizer:
         if self.transfer == "decode":
             base = smooth(reconstructed, self.sigma)
             return (base + self.strength * smooth(out - reconstructed, self.sigma)).astype(np.float32)
-        return grounded(clips + self.strength * smooth(out - reconstructed, self.sigma), clips)
+        moved = grounded(clips + self.strength * smooth(out - reconstructed, self.sigma), clips)
+        if self.engine.class_is_identity:  # the class is a body: B's steps, as long as the new legs make them
+            moved = steps_follow_legs(moved, clips, body_parents(self.engine),
+                                      foot_indices(self.engine.bundle.joint_names))
+        return moved
 
     def _decode(self, codes: Codes, chunk: int) -> np.ndarray:
         e = self.engine
@@ -255,6 +261,20 @@ def grounded(clips: np.ndarray, on: np.ndarray) -> np.ndarray:
     lift = on[..., 2].min(axis=(1, 2)) - clips[..., 2].min(axis=(1, 2))
     out = np.array(clips, np.float32)
     out[..., 2] += lift[:, None, None]
+    return out
+
+
+def steps_follow_legs(clips: np.ndarray, sources: np.ndarray, parents: np.ndarray, feet: list[int]) -> np.ndarray:
+    """Clips [N, T, J, 3] moved in the ground plane so that each root follows its source clip's path, scaled about
+    its first frame by the legs' ratio (the clip's over the source's): the classical retargeting rule, for models
+    whose class is a person. (Adding the generator's path difference instead missed the truth's stride by 3.1 %
+    on seen bodies and 1.3 % on a new one, against 0.0 % this way: docs/RESULTS_RETARGETING.md.)"""
+    root = root_joint(parents)
+    out = np.array(clips, np.float32)
+    for n in range(len(out)):
+        ratio = leg_ratio(body_lengths(sources[n], parents), body_lengths(out[n], parents), parents, feet)
+        path = sources[n, :, root, :2]
+        out[n, ..., :2] += (path[:1] + ratio * (path - path[:1]) - out[n, :, root, :2])[:, None]
     return out
 
 

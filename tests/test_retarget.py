@@ -230,6 +230,40 @@ def test_skeleton_choice_reshapes_marker_outputs(tiny_rris, tmp_path):
     assert np.abs(got[keep] / body[style][keep] - 1).max() < 0.02
 
 
+def test_residual_retargeting_keeps_bs_steps_on_the_new_legs(tiny_rris):
+    """An identity model's default transfer: B plus what A's class changes about the root, on B's floor, the root
+    on B's own path scaled by the legs' ratio (the classical rule), whatever path the generator makes."""
+    from dlord.formats.body.geometry import body_lengths, leg_ratio
+    from dlord.formats.body.joints import foot_indices
+    from dlord.models.engine import Engine
+    from dlord.models.output import body_parents
+    from dlord.models.stylizer import Stylizer
+
+    engine = Engine.load(tiny_rris / "run" / "model.dlord")
+    stylizer = Stylizer(engine, smooth=0)
+    assert stylizer.transfer == "residual" and stylizer.duration == "content"  # auto, for a person
+    a, b = (engine.prepare(formats.read(tiny_rris / "src" / p)) for p in ("S02/walk_01.c3d", "S03/walk_02.c3d"))
+    codes, own = stylizer.encode_jobs([([a], None, b)])
+    out = stylizer.generate(codes, sources=(b.normalized[None], own))[0]
+    parents, feet = body_parents(engine), foot_indices(engine.bundle.joint_names)
+    ratio = leg_ratio(body_lengths(b.normalized, parents), body_lengths(out, parents), parents, feet)
+    path = b.normalized[:, 0, :2]
+    np.testing.assert_allclose(out[:, 0, :2], path[:1] + ratio * (path - path[:1]), atol=1e-5)
+    assert out[..., 2].min() == pytest.approx(b.normalized[..., 2].min(), abs=1e-6)
+    # the rule itself, on legs 20 % longer than the source's: 20 % longer steps, the pose about the root kept
+    from dlord.formats.body.geometry import with_bone_lengths
+    from dlord.models.stylizer import steps_follow_legs
+
+    body = body_lengths(b.normalized, parents)
+    legs = np.zeros(len(body), bool)
+    legs[[j for f in feet for j in (f, parents[f])]] = True
+    longer = with_bone_lengths(b.normalized, parents, np.where(legs, 1.2 * body, body))
+    moved = steps_follow_legs(longer[None], b.normalized[None], parents, feet)[0]
+    np.testing.assert_allclose(moved[:, 0, :2], path[:1] + 1.2 * (path - path[:1]), atol=1e-5)
+    np.testing.assert_allclose(moved - moved[:, :1], longer - longer[:, :1], atol=1e-5)
+    assert np.linalg.norm(path[-1] - path[0]) > 0.05  # B walks: the steps are there to scale
+
+
 def test_evaluate_has_a_retargeting_section_for_identity_layouts(tiny_rris):
     report_dir = tiny_rris / "report"
     result = run("evaluate", tiny_rris / "tiny.h5", "--model", tiny_rris / "run" / "model.dlord", "--report",
