@@ -77,7 +77,8 @@ def bvh_motion(engine: Engine, positions: np.ndarray, fps: float, content: Motio
                style_joints: list | None = None, cache: PriorCache | None = None) -> Motion:
     """Solve model-joint positions (in `content`'s units and axes) onto a BVH skeleton.
 
-    Topology: the style clip's file skeleton for skeleton="style" (A must be a BVH); otherwise the content clip's
+    Topology: the style clip's file skeleton for skeleton="style" (a style clip of markers: the content clip's rig
+    with its offsets at the positions' bone lengths, the style body `shape_body` gave them); otherwise the content clip's
     own when it is a BVH (its rotations as prior, so joints outside the model keep them), else the model's
     template. Bone lengths: "generated" rescales that skeleton's offsets to the generated motion's time-median
     bone lengths (a retargeted clip carries the generated body); "style" / "content" keep the file's offsets.
@@ -87,6 +88,9 @@ def bvh_motion(engine: Engine, positions: np.ndarray, fps: float, content: Motio
         raise ValueError(f"unknown skeleton choice '{skeleton}' (choose from {', '.join(SKELETONS)})")
     units, up = (content.units, content.up_axis) if content is not None else (engine.bundle.units,
                                                                               engine.bundle.up_axis)
+    if skeleton == "style" and (style is None or style.skeleton is None) and content is not None \
+            and content.skeleton is not None:  # a style person of markers: the content rig on their bones
+        skeleton = "generated"  # = the content rig's offsets rescaled to the positions, on the style's body
     prior = prior_t = prior_m = None
     if engine.bundle.bvh_template is None and (content is None or content.skeleton is None) and \
             (np.asarray(engine.bundle.parents) >= 0).any() and (skeleton != "style" or style is None

@@ -150,6 +150,19 @@ def test_unknown_names_map_by_topology_to_the_same_joints(path):  # MHAD: with r
     assert_a_body(to_canonical(anonymous, by_tree)[0])
 
 
+def test_markers_named_after_cmu_joints_map_without_a_hierarchy():
+    """Marker files of a CMU / Xia rig (synthetic RRIS, marker exports) carry the joint names but no tree: the CMU
+    tree of those names finds the same body as the BVH does."""
+    motion = formats.read(FIXTURES / "bvh" / "angry_18_000.bvh")
+    markers = Motion(positions=motion.positions, joint_names=list(motion.joint_names),
+                     parents=np.full(motion.n_joints, -1), fps=motion.fps, units=motion.units,
+                     up_axis=motion.up_axis, source="markers.c3d")
+    assert map_joints(markers).indices == map_joints(motion).indices
+    renamed = replace(markers, joint_names=[f"m{i}" for i in range(motion.n_joints)])  # names no rule knows
+    with pytest.raises(FormatError, match="no joint hierarchy"):
+        map_joints(renamed)
+
+
 def _motion(names, parents, offsets, frames=3) -> Motion:
     offsets = np.asarray(offsets, np.float64)
     pose = np.zeros_like(offsets)

@@ -174,3 +174,30 @@ def test_fit_torso_puts_pelvis_and_chest_where_the_rig_has_them():
     torso = [CANONICAL_NAMES.index("pelvis"), CANONICAL_NAMES.index("chest")]
     assert (changed[torso] > 0.02).all() and np.delete(changed, torso).max() == 0
     assert np.allclose(torso_offsets(other), torso_offsets(bandai.positions), atol=0.02)
+
+
+def test_skeleton_style_from_markers_puts_that_body_on_the_content_rig(humanoid, tmp_path):
+    """`--skeleton style` with a style person of markers (an MHAD CSV): the BVH keeps the content rig's HIERARCHY
+    and takes that person's bone lengths (was: refused, 'needs a BVH style clip')."""
+    from dlord.formats.body.humanoid import map_joints
+    from dlord.formats.motion import metres_per_unit
+    from tests.conftest import FIXTURES
+
+    _, model = humanoid
+    style, content = FIXTURES / "markers" / "skl_s01_a01_r01_pos_head150.csv", FIXTURES / "bvh" / BANDAI[1]
+    out = tmp_path / "on_the_person.bvh"
+    result = _run(["stylize", "--model", model, "--style", style, "--content", content, "--skeleton", "style",
+                   "-o", out, "--json"])
+    assert result.exit_code == 0, result.output
+    assert json.loads(result.stdout)[0]["ik_error_mean_cm"] < 2
+
+    def bones(path):
+        motion = read(path)
+        at, p = map_joints(motion).indices, motion.positions * metres_per_unit(motion.units)
+        return np.array([np.median(np.linalg.norm(p[:, at[a]] - p[:, at[b]], axis=-1)) for a, b in (
+            ("left_hip", "left_knee"), ("left_knee", "left_ankle"), ("right_shoulder", "right_elbow"))])
+
+    written, person, rig = bones(out), bones(style), bones(content)
+    np.testing.assert_allclose(written, person, rtol=0.02)
+    assert np.abs(rig / person - 1).max() > 0.04  # the content actor's body differs
+    assert read(out).joint_names == read(content).joint_names

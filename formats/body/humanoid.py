@@ -31,9 +31,9 @@ from pathlib import Path
 import numpy as np
 
 from dlord.formats.body.conventions import match_convention
-from dlord.formats.body.geometry import (body_lengths, bone_lengths, frame_blocks, leg_ratio, median, nanmedian,
-                                         scale_root_path, with_bone_lengths)
-from dlord.formats.body.joints import body_side, find_joint
+from dlord.formats.body.geometry import (body_hierarchy, body_lengths, bone_lengths, frame_blocks, leg_ratio, median,
+                                         nanmedian, scale_root_path, with_bone_lengths)
+from dlord.formats.body.joints import CMU31_PARENTS, body_side, find_joint
 from dlord.formats.body.normalize import facing_yaw, up_rotation, yaw_matrix
 from dlord.formats.body.units import guess_units
 from dlord.formats.errors import FormatError
@@ -174,8 +174,13 @@ def _user_indices(motion: Motion, joint_map, origin) -> dict[str, int]:
 # ------------------------------------------------------------------------------------------------ the tree
 
 def _hierarchy(motion: Motion) -> np.ndarray | None:
+    """The file's joint tree; for markers without one, the CMU tree when they carry the CMU joint names (marker
+    exports of CMU / Xia rigs, synthetic RRIS, MHAD-style C3D); else None."""
     parents = motion.parents
-    return parents if len(parents) == motion.n_joints and (parents >= 0).any() else None
+    if len(parents) == motion.n_joints and (parents >= 0).any():
+        return parents
+    tree = body_hierarchy(motion.joint_names, None, np.zeros((0, 2), np.int64))
+    return tree if (tree >= 0).any() and set(motion.joint_names) <= set(CMU31_PARENTS) | {"Hips"} else None
 
 
 def _path_up(parents: np.ndarray, joint: int) -> list[int]:
