@@ -142,17 +142,19 @@ class Stylizer:
         """Codes -> the generator's normalized clips [N, T, J, 3], smoothed over time (--smooth). With `sources`
         (row for row: the content clip and its own codes), the output is a base plus `strength` x what the codes
         change, G(codes) - G(B's own codes): the base is B itself for --transfer residual (B's detail, and the pose
-        and path the generator does not reproduce exactly, stay B's; the result stands on B's floor, and for a model
-        whose class is a person its steps follow its legs), G(B's own codes) for decode (strength 1: the
-        generator's output as it is)."""
+        and path the generator does not reproduce exactly, stay B's; for a model whose class is a person its steps
+        follow its legs), G(B's own codes) for decode (strength 1: the generator's output as it is). Either way
+        the output stands on B's floor (`grounded`)."""
         out = self._decode(codes, chunk)
-        if sources is None or (self.transfer == "decode" and self.strength == 1.0):
+        if sources is None:
             return smooth(out, self.sigma)
         clips, own = sources
+        if self.transfer == "decode" and self.strength == 1.0:
+            return grounded(smooth(out, self.sigma), clips)
         reconstructed = self._decode(own, chunk)
         if self.transfer == "decode":
             base = smooth(reconstructed, self.sigma)
-            return (base + self.strength * smooth(out - reconstructed, self.sigma)).astype(np.float32)
+            return grounded(base + self.strength * smooth(out - reconstructed, self.sigma), clips)
         moved = grounded(clips + self.strength * smooth(out - reconstructed, self.sigma), clips)
         if self.engine.class_is_identity:  # the class is a body: B's steps, as long as the new legs make them
             moved = steps_follow_legs(moved, clips, body_parents(self.engine),
@@ -256,8 +258,8 @@ class Stylizer:
 
 def grounded(clips: np.ndarray, on: np.ndarray) -> np.ndarray:
     """Clips [N, T, J, 3] (Z up) moved up or down so that each one's lowest point is that of `on`'s clip: a body
-    the class makes longer-legged would reach below B's floor, and the whole output stand in the ground (measured
-    on a body no training saw: 120 mm from the truth, 26 mm grounded)."""
+    the class makes longer-legged would reach below B's floor (a body no training saw: 120 mm from the truth,
+    26 mm grounded), and a decoded clip floats or sinks by what the generator misses of the height."""
     lift = on[..., 2].min(axis=(1, 2)) - clips[..., 2].min(axis=(1, 2))
     out = np.array(clips, np.float32)
     out[..., 2] += lift[:, None, None]

@@ -138,6 +138,11 @@ def test_residual_transfer_adds_only_what_the_codes_change(engine):
     np.testing.assert_allclose(residual.generate(own, sources=sources), b.normalized[None], atol=1e-6)
     reconstruction = plain.generate(own, sources=sources)  # decode: the generator's own clip
     assert np.abs(reconstruction - b.normalized[None]).max() > 1e-3
+    decoded, free = plain.generate(codes, sources=sources)[0], plain.generate(codes)[0]  # on B's floor, or not
+    assert decoded[..., 2].min() == pytest.approx(b.normalized[..., 2].min(), abs=1e-6)
+    lift = decoded - free
+    np.testing.assert_allclose(lift[..., :2], 0, atol=1e-6)
+    np.testing.assert_allclose(lift[..., 2], lift[0, 0, 2], atol=1e-5)
     # the whole path: a style model's auto is decode; both write B's rig, and the outputs differ
     assert Stylizer(engine).transfer == "decode"
     first, second = (s.stylize([([a], None, b)], au="content")[0][0].positions for s in (plain, residual))
