@@ -413,12 +413,21 @@ def test_skeleton_choice_sets_the_written_body(tmp_path, tall_style):
         np.testing.assert_allclose(got, want, rtol=1e-3, atol=1e-4)
 
 
-def test_skeleton_style_needs_a_bvh_style_clip(tmp_path):
+def test_skeleton_style_of_a_marker_clip_is_the_content_rig_on_its_bones(tmp_path):
+    """A style clip of markers (the style BVH written as CSV) has no skeleton to write: the BVH is the content
+    clip's rig with the style's measured bones, as the style BVH itself gives them."""
+    from dlord.formats.body.geometry import body_lengths
+
     csv_style = tmp_path / "jump.csv"
     formats.write(formats.read(STYLE), csv_style)
-    result = run("stylize", "--style", csv_style, "--content", CONTENT, "-o", tmp_path / "o.bvh",
-                 "--skeleton", "style")
-    assert result.exit_code == 1 and "needs a BVH style clip" in result.output
+    for style, out in ((csv_style, tmp_path / "from_csv.bvh"), (STYLE, tmp_path / "from_bvh.bvh")):
+        assert run("stylize", "--style", style, "--content", CONTENT, "-o", out, "--skeleton", "style",
+                   "--au", "zero").exit_code == 0
+    from_csv, from_bvh, content = (formats.read(p) for p in (tmp_path / "from_csv.bvh", tmp_path / "from_bvh.bvh",
+                                                             CONTENT))
+    assert from_csv.joint_names == content.joint_names
+    np.testing.assert_allclose(body_lengths(from_csv.positions, content.parents),
+                               body_lengths(from_bvh.positions, from_bvh.parents), rtol=0.02, atol=0.02)
 
 
 def test_marker_model_writes_bvh_on_a_skeleton_built_from_the_pose(tmp_path):
