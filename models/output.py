@@ -77,10 +77,10 @@ def bvh_motion(engine: Engine, positions: np.ndarray, fps: float, content: Motio
                style_joints: list | None = None, cache: PriorCache | None = None) -> Motion:
     """Solve model-joint positions (in `content`'s units and axes) onto a BVH skeleton.
 
-    Topology: the style clip's file skeleton for skeleton="style" (a style clip of markers: the content clip's rig
-    with its offsets at the positions' bone lengths, the style body `shape_body` gave them); otherwise the content clip's
-    own when it is a BVH (its rotations as prior, so joints outside the model keep them), else the model's
-    template. Bone lengths: "generated" rescales that skeleton's offsets to the generated motion's time-median
+    Topology: the style clip's file skeleton for skeleton="style" (a style clip of markers: the content clip's
+    rig with its offsets at the positions' bone lengths, the style body `shape_body` gave them); otherwise the
+    content clip's own when it is a BVH (its rotations as prior, so joints outside the model keep them), else the
+    model's template. Bone lengths: "generated" rescales that skeleton's offsets to the generated motion's time-median
     bone lengths (a retargeted clip carries the generated body); "style" / "content" keep the file's offsets.
     content_joints / style_joints: that rig's joint name of each model joint (`Clip.joints`; None = by the model's
     names); model joints the rig lacks (None) are not targets."""

@@ -413,7 +413,8 @@ def test_evaluate_writes_the_documented_report(tiny_run):
     assert 0.0 <= report["disentanglement"]["class_encoder_acc"] <= 1.0
     body = report["retargeting"]  # rris: class = identity; compared models get a row each
     assert body["methods"] == [
-        "dlord, AU of B, decode", "dlord, AU of B, decode, generator's bones", "dlord, AU of B, decode, --skeleton style",
+        "dlord, AU of B, decode", "dlord, AU of B, decode, generator's bones",
+        "dlord, AU of B, decode, --skeleton style",
         "dlord, AU of B, residual", "dlord, AU of B, residual, --skeleton style",
         "dlord, AU sampled (as stylize --au sample)", "classical retargeting",
         *[f"{name}, AU of B, {row}" for name in ("compare", "again")

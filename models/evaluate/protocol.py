@@ -361,7 +361,8 @@ def retargeting(cache: Cache, split: str, canon: np.ndarray, model: ModelUnderTe
             outputs["dlord, AU of B, decode, generator's bones"] = own_bones
         outputs[f"dlord, AU of B, {transfer}, --skeleton style"] = on_style_bodies(model, own_bones)
     if model.bundle.mode != "lord":  # LORD has no AU code
-        outputs["dlord, AU sampled (as stylize --au sample)"] = generate(model, codes, body_pairs, 1, seed, canon)[0]
+        outputs["dlord, AU sampled (as stylize --au sample)"] = generate(model, codes, body_pairs, 1, seed,
+                                                                          canon)[0]
     # the method a user would otherwise use: B's motion on A's measured bones, the root stepping with the legs
     outputs["classical retargeting"] = on_style_bodies(model, canon[b])
     for name, other in compared.items():
@@ -373,10 +374,11 @@ def retargeting(cache: Cache, split: str, canon: np.ndarray, model: ModelUnderTe
                              takes=cache.takes, pool=held_out,
                              predict_content=lambda clips: judges["conv"]["content"].run(clips)[0])
     refs = reference_clips(body_pairs, cache.class_labels, cache.content_labels, cache.takes, pool=held_out)
-    stylize_rows = {"style": f"dlord, AU of B, {model.stylizer.transfer}, --skeleton style",
-                    "content": None, "generated": f"dlord, AU of B, {model.stylizer.transfer}"}
-    scores["stylize_default"] = stylize_rows.get(model.stylizer.skeleton)  # `stylize` with no flags (au auto)
-    return scores, gait_example(cache, body_pairs, refs, canon, outputs[f"dlord, AU of B, {model.stylizer.transfer}"])
+    # the row `stylize` writes with this run's settings (evaluate's defaults: `stylize` with no flags)
+    default = f"dlord, AU of B, {model.stylizer.transfer}" + (", --skeleton style" if model.stylizer.skeleton ==
+                                                             "style" else "")
+    scores["stylize_default"] = default
+    return scores, gait_example(cache, body_pairs, refs, canon, outputs[default])
 
 
 def reconstruction(cache: Cache, idx: np.ndarray, canon: np.ndarray, model: ModelUnderTest, codes: Codes) -> dict:
