@@ -53,6 +53,7 @@ def model_card(path: Path) -> dict:
     summary = bundle.summary
     return {
         "kind": "model", "path": str(path), "sha256": digest.hexdigest(), "mode": bundle.mode,
+        "class_is": bundle.class_kind,
         "classes": list(bundle.class_names), "contents": list(bundle.content_names),
         "joints": list(bundle.joint_names), "layout": bundle.layout, "units": bundle.units, "up_axis": bundle.up_axis,
         "training": {"clips": len(bundle.train_class_labels), "sources": list(bundle.train_sources),
@@ -70,8 +71,8 @@ def _print_card(card: dict) -> None:
     stages = t["stages"] or []
     epochs = ", ".join(f"{stage} ({n} epochs)" for stage, n in (t["epochs"] or {}).items() if stage in stages)
     lines = [
-        f"{card['path']}: dlord model ({card['mode']}), layout {card['layout']}, units {card['units']}, "
-        f"up {card['up_axis']}",
+        f"{card['path']}: dlord model ({card['mode']}, class = {card['class_is']}), layout {card['layout']}, "
+        f"units {card['units']}, up {card['up_axis']}",
         f"classes ({len(card['classes'])}): " + ", ".join(card["classes"]),
         f"contents ({len(card['contents'])}): " + ", ".join(card["contents"][:40])
         + (" ..." if len(card["contents"]) > 40 else ""),

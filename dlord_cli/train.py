@@ -86,6 +86,10 @@ class RichReporter:
 @click.option("--class-input", type=click.Choice(["clip", "tpose"]), default=None,
               help="What the class encoder sees: a clip (default), or tpose = a static clip of the clip's body in "
                    "its rest pose (legs down, arms out; the paper's LORD retargeting baseline, --mode lord).")
+@click.option("--class-is", "class_kind", type=click.Choice(["auto", "style", "person"]), default="auto",
+              show_default=True,
+              help="What a class label is: a person (stylize then retargets by default: the style clip's body, B's "
+                   "own AU, timing and motion) or a style; auto = person for mhad / rris caches, else style.")
 @click.option("--representation", type=click.Choice(["positions", "trajectory"]), default=None,
               help="What the networks read and write: positions (the paper's normalized positions) or trajectory "
                    "(root velocity + height and root-relative pose, standardized; reconstruction as a per-element "
@@ -107,7 +111,7 @@ class RichReporter:
 @click.option("--half", is_flag=True, help="Store the bundle's weights as float16 (half the size).")
 @click.option("-q", "--quiet", is_flag=True, help="No progress display.")
 @user_errors
-def command(cache, run_dir, stages, epochs, preset, mode, class_input, representation, au_noise, au_l2,
+def command(cache, run_dir, stages, epochs, preset, mode, class_input, class_kind, representation, au_noise, au_l2,
             freeze_generator, batch_size, lr, latent_lr_mult, checkpoint_every, seed, device, threads, resume, half,
             quiet):
     """Train D-LORD on CACHE (from `dlord preprocess`), writing RUN_DIR/model.dlord.
@@ -130,7 +134,7 @@ def command(cache, run_dir, stages, epochs, preset, mode, class_input, represent
         bundle = train(
             data, run_dir, preset=preset, stages=stage_list, mode=mode, epochs=epoch_map,
             model_overrides={"representation": representation},
-            train_overrides={"class_input": class_input, "batch_size": batch_size, "lr": lr,
+            train_overrides={"class_input": class_input, "class_kind": class_kind, "batch_size": batch_size, "lr": lr,
                              "latent_lr_mult": latent_lr_mult, "checkpoint_every": checkpoint_every,
                              "au_noise_std": au_noise, "au_l2": au_l2,
                              "tune_generator": False if freeze_generator else None,

@@ -28,7 +28,7 @@ from dlord.formats.body.geometry import root_joint
 from dlord.formats.errors import FormatError
 
 from .bundle_file import is_torch_zip, read_torch_zip, refused
-from .config import ModelConfig, TrainConfig, from_dict, to_dict
+from .config import IDENTITY_LAYOUTS, ModelConfig, TrainConfig, from_dict, to_dict
 
 if TYPE_CHECKING:  # torch and the modules are imported where they are used: CPU inference runs without them
     import torch
@@ -120,6 +120,13 @@ class Bundle:
     duration: dict | None = None  # log-duration regression (`dlord.models.calibrate.fit_duration`); None: none fitted
     body: dict | None = None  # bone-length read-out (`dlord.models.calibrate.fit_body`); None: none fitted
     path: Path | None = None  # where it was read from (for error messages)
+
+    @property
+    def class_kind(self) -> str:
+        """What a class label is, "person" or "style": as trained (`dlord train --class-is`), else (bundles that
+        did not say) by the cache's layout (MHAD / RRIS: person)."""
+        kind = self.train_config.get("class_kind", "auto")
+        return kind if kind != "auto" else ("person" if self.layout in IDENTITY_LAYOUTS else "style")
 
     @cached_property
     def model(self) -> "DLordModel":

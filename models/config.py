@@ -82,7 +82,13 @@ class TrainConfig:
     checkpoint_every: int = 25    # epochs
     class_input: str = "clip"     # what E_c sees in stage 2a and inference: "clip", or "tpose" = a static clip of
                                   # the clip's body in its rest pose (the paper's LORD retargeting baseline)
+    class_kind: str = "auto"      # what a class label is: "person" (retargeting: stylize's auto choices take the
+                                  # style clip's body, B's AU, timing and residual transfer) or "style"; "auto" =
+                                  # by the cache's layout (IDENTITY_LAYOUTS), resolved when training starts
 
+
+IDENTITY_LAYOUTS = ("mhad", "rris")  # datasets whose class label is a person, not a style
+CLASS_KINDS = ("auto", "style", "person")
 
 PRESETS: dict[str, tuple[ModelConfig, TrainConfig]] = {
     "paper": (ModelConfig(), TrainConfig()),

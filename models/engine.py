@@ -24,7 +24,6 @@ from .runtime import make_backend
 
 DEFAULT_MODEL = Path(__file__).resolve().parent / "default" / "humanoid.dlord"
 AU_MODES = ("sample", "content", "zero")
-IDENTITY_LAYOUTS = ("mhad", "rris")  # datasets whose class label is a person, not a style
 
 
 def resolve_model(path: str | os.PathLike | None = None) -> Path:
@@ -84,8 +83,8 @@ class Engine:
 
     @property
     def class_is_identity(self) -> bool:
-        """The model's class is a person (MHAD / RRIS layouts), not a style."""
-        return self.bundle.layout in IDENTITY_LAYOUTS
+        """The model's class is a person, not a style (`Bundle.class_kind`)."""
+        return self.bundle.class_kind == "person"
 
     # ------------------------------------------------------------------ input
     def prepare(self, motion: Motion, joint_map=None) -> Clip:

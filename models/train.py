@@ -31,7 +31,8 @@ from dlord.formats.datasets.cache import Cache
 from dlord.formats.errors import FormatError
 
 from . import losses
-from .config import STAGES, ModelConfig, TrainConfig, from_dict, preset as get_preset, to_dict, with_overrides
+from .config import (CLASS_KINDS, IDENTITY_LAYOUTS, STAGES, ModelConfig, TrainConfig, from_dict, preset as get_preset,
+                     to_dict, with_overrides)
 from .data import TrainingData, training_data
 from .device import init_distributed, resolve_device, tune_cpu
 from .networks import DLordModel
@@ -410,6 +411,8 @@ def fit(cache: Cache, run_dir, *, preset: str = "default", stages=STAGES, mode: 
         raise FormatError(None, f"unknown mode {mode!r} (dlord or lord)")
     if (train_overrides or {}).get("class_input") not in (None, *CLASS_INPUTS):
         raise FormatError(None, f"unknown class input {train_overrides['class_input']!r} (clip or tpose)")
+    if (train_overrides or {}).get("class_kind") not in (None, *CLASS_KINDS):
+        raise FormatError(None, f"unknown class kind {train_overrides['class_kind']!r} ({', '.join(CLASS_KINDS)})")
     torch_device = resolve_device(device)
     ckpt_path = run_dir / CHECKPOINT
     payload = None
@@ -427,6 +430,9 @@ def fit(cache: Cache, run_dir, *, preset: str = "default", stages=STAGES, mode: 
         train_cfg = with_overrides(train_cfg, **(train_overrides or {}))
         if epochs:
             train_cfg = with_overrides(train_cfg, epochs={**train_cfg.epochs, **epochs})
+        if train_cfg.class_kind == "auto":  # the bundle says what its class is, whatever the cache was called
+            train_cfg = with_overrides(train_cfg,
+                                       class_kind="person" if cache.layout in IDENTITY_LAYOUTS else "style")
         frames = cache.positions.shape[1]
         model_cfg = with_overrides(model_cfg, frames=frames, base_frames=frames // 4,
                                    au_dim=0 if mode == "lord" else None)

@@ -324,3 +324,27 @@ def test_mhad_sample_end_to_end_as_the_readme_runs_it(shared_data, tmp_path):
     real = body_lengths(source.positions, hierarchy)  # one subject: the read-out is that subject's body
     has_bone = real > 0.05 * real.max()
     assert np.abs(read_out[has_bone] / real[has_bone] - 1).mean() < 0.02
+
+
+def test_what_a_class_is_is_set_at_training_and_drives_the_auto_choices(tiny_rris, tmp_path):
+    """`dlord train --class-is`: an rris cache's classes are people by default (the bundle says "person"); the
+    same cache trained as styles gets a style model's choices (content rig, sampled AU, decoding, no retargeting
+    section)."""
+    from dlord.models.bundle import load_bundle
+    from dlord.models.engine import Engine
+    from dlord.models.stylizer import Stylizer, resolve_au
+
+    assert load_bundle(tiny_rris / "run" / "model.dlord").train_config["class_kind"] == "person"
+    run("train", tiny_rris / "tiny.h5", "-o", tmp_path / "as_styles", "--mode", "lord", "--preset", "quick",
+        "--epochs", "1=2,2a=2", "--class-is", "style", "--device", "cpu", "-q")
+    engine = Engine.load(tmp_path / "as_styles" / "model.dlord")
+    stylizer = Stylizer(engine)
+    assert not engine.class_is_identity and engine.bundle.train_config["class_kind"] == "style"
+    assert (stylizer.skeleton, stylizer.transfer, stylizer.duration) == ("content", "decode", "predicted")
+    assert resolve_au(engine, "auto")[0] == "sample"
+    report = json.loads(run("evaluate", tiny_rris / "tiny.h5", "--model", tmp_path / "as_styles" / "model.dlord",
+                            "--report", tmp_path / "report", "--pairs", 4, "--samples", 1, "--json", "-q").stdout)
+    assert "retargeting" not in report
+    cards = [json.loads(run("info", m, "--json").stdout) for m in (tiny_rris / "run" / "model.dlord",
+                                                                   tmp_path / "as_styles" / "model.dlord")]
+    assert [card["class_is"] for card in cards] == ["person", "style"]

@@ -44,7 +44,6 @@ from dlord.formats.body.joints import foot_indices
 from dlord.models.output import body_parents
 
 DIVERSITY_PAIRS = 100   # pairs whose K samples are all decoded for the diversity measure
-from dlord.models.engine import IDENTITY_LAYOUTS  # the class label is a person: draw the gait figure
 
 
 def make_pairs(cache: Cache, idx: np.ndarray, limit: int | None, seed: int) -> np.ndarray:
@@ -311,7 +310,7 @@ def evaluate(cache_path, model_path, report_dir, *, split: str = "test", pairs: 
 
     figures = ["class_codes.png", "content_codes.png", "transfer.png"]
     plots.plot_transfer(transfer, report["classifiers"], report_dir / "transfer.png")
-    if cache.layout in IDENTITY_LAYOUTS:  # bone lengths and stride of the class body (models/retarget.py)
+    if model.engine.class_is_identity:  # bone lengths and stride of the class body (models/retarget.py)
         log("retargeting")
         report["retargeting"], gait = retargeting(cache, split, canon, model, codes, compared, compare_codes,
                                                   judges, pairs, seed)
