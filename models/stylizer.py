@@ -151,7 +151,7 @@ class Stylizer:
         clips, own = sources
         if self.transfer == "decode" and self.strength == 1.0:
             return grounded(smooth(out, self.sigma), clips)
-        reconstructed = self._decode(own, chunk)
+        reconstructed = self._decode_distinct(own, chunk)
         if self.transfer == "decode":
             base = smooth(reconstructed, self.sigma)
             return grounded(base + self.strength * smooth(out - reconstructed, self.sigma), clips)
@@ -160,6 +160,15 @@ class Stylizer:
             moved = steps_follow_legs(moved, clips, body_parents(self.engine),
                                       foot_indices(self.engine.bundle.joint_names))
         return moved
+
+    def _decode_distinct(self, codes: Codes, chunk: int) -> np.ndarray:
+        """`_decode` with each distinct row decoded once: a content clip's own codes repeat for each of its
+        --samples and for every pair that shares it."""
+        rows = np.concatenate([codes.class_, codes.content, codes.au], axis=1)
+        if len(rows) == 0:
+            return self._decode(codes, chunk)
+        _, first, inverse = np.unique(rows, axis=0, return_index=True, return_inverse=True)
+        return self._decode(codes[first], chunk)[inverse.reshape(-1)]
 
     def _decode(self, codes: Codes, chunk: int) -> np.ndarray:
         e = self.engine
