@@ -33,7 +33,7 @@ import numpy as np
 from dlord.formats.body.conventions import match_convention
 from dlord.formats.body.geometry import (body_hierarchy, body_lengths, bone_lengths, frame_blocks, leg_ratio, median,
                                          nanmedian, scale_root_path, with_bone_lengths)
-from dlord.formats.body.joints import CMU31_PARENTS, body_side, find_joint
+from dlord.formats.body.joints import body_side, find_joint
 from dlord.formats.body.normalize import facing_yaw, up_rotation, yaw_matrix
 from dlord.formats.body.units import guess_units
 from dlord.formats.errors import FormatError
@@ -179,8 +179,8 @@ def _hierarchy(motion: Motion) -> np.ndarray | None:
     parents = motion.parents
     if len(parents) == motion.n_joints and (parents >= 0).any():
         return parents
-    tree = body_hierarchy(motion.joint_names, None, np.zeros((0, 2), np.int64))
-    return tree if (tree >= 0).any() and set(motion.joint_names) <= set(CMU31_PARENTS) | {"Hips"} else None
+    tree = body_hierarchy(motion.joint_names, None, np.zeros((0, 2), np.int64))  # the CMU table, or no bones
+    return tree if (tree >= 0).any() else None
 
 
 def _path_up(parents: np.ndarray, joint: int) -> list[int]:
