@@ -17,6 +17,7 @@ from .codes import Codes
 from dlord.formats.body.humanoid import CanonicalFrame
 
 from .engine import Clip, Engine
+from .timewarp import timing_of, warp
 from .output import SKELETONS, PriorCache, body_parents, fix_feet, output_body, shape_body, write_output
 
 DURATIONS = ("predicted", "content")
@@ -98,6 +99,9 @@ class Stylizer:
         self.skeleton_asked = skeleton
         self.frames, self.fps, self.fix_feet, self.max_frames = frames, fps, fix_feet, max_frames
         self.sigma = smoothing_sigma(engine, smooth)
+        # the residual transfer keeps B's timing where the output keeps B's duration (a person's take, or
+        # --duration content), and takes the generated steps where the style sets the tempo (`timewarp`)
+        self.style_timing = self.transfer == "residual" and duration == "predicted" and frames is None
         self.priors = PriorCache()  # outputs onto one content rig share its resampled prior (`write`)
 
     # ------------------------------------------------------------------------------------------- codes
@@ -143,8 +147,9 @@ class Stylizer:
         (row for row: the content clip and its own codes), the output is a base plus `strength` x what the codes
         change, G(codes) - G(B's own codes): the base is B itself for --transfer residual (B's detail, and the pose
         and path the generator does not reproduce exactly, stay B's; for a model whose class is a person its steps
-        follow its legs), G(B's own codes) for decode (strength 1: the generator's output as it is). Either way
-        the output stands on B's floor (`grounded`)."""
+        follow its legs), G(B's own codes) for decode (strength 1: the generator's output as it is). Where the style
+        sets the tempo (`style_timing`) B is first put on the generated clip's steps, so that B's detail and the
+        difference line up. Either way the output stands on B's floor (`grounded`)."""
         out = self._decode(codes, chunk)
         if sources is None:
             return smooth(out, self.sigma)
@@ -155,6 +160,9 @@ class Stylizer:
         if self.transfer == "decode":
             base = smooth(reconstructed, self.sigma)
             return grounded(base + self.strength * smooth(out - reconstructed, self.sigma), clips)
+        if self.style_timing:  # B (and its reconstruction) on the generated clip's steps, so the two line up
+            frames = timing_of(out, reconstructed, root_joint(body_parents(self.engine)), self.strength)
+            clips, reconstructed = warp(clips, frames), warp(reconstructed, frames)
         moved = grounded(clips + self.strength * smooth(out - reconstructed, self.sigma), clips)
         if self.engine.class_is_identity:  # the class is a body: B's steps, as long as the new legs make them
             moved = steps_follow_legs(moved, clips, body_parents(self.engine),
@@ -308,16 +316,17 @@ def resolve_au(engine: Engine, au: str, samples: int = 1) -> tuple[str, str]:
 
 
 def resolve_transfer(engine: Engine, transfer: str) -> tuple[str, str]:
-    """(transfer mode, why) for --transfer: auto = residual for a model whose class is a person (the output is B's
-    own performance, so the generator's reconstruction error must not land in it), plain decoding for a style
-    model."""
+    """(transfer mode, why) for --transfer: auto = residual, B's own motion plus what A's class changes — for a
+    person, so that the generator's reconstruction error does not land in B's take; for a style, because it is
+    the output every judge finds nearest real motion at the same style scores (docs/RESULTS.md (f): content FID
+    12.8 against 63.7 decoded)."""
     if transfer not in (*TRANSFERS, "auto"):
         raise ValueError(f"unknown transfer choice '{transfer}' (choose from {', '.join(TRANSFERS)}, auto)")
     if transfer != "auto":
         return transfer, f"--transfer {transfer}"
     if engine.class_is_identity:
         return "residual", "auto: the model's class is a person, so the output is B plus what A's class changes"
-    return "decode", "auto: a style model decodes the codes"
+    return "residual", "auto: the output is B's own motion plus what A's style changes"
 
 
 def skeleton_reason(engine: Engine, asked: str, chosen: str) -> str:

@@ -119,23 +119,34 @@ def test_style_mixing_interpolates_class_codes(engine):
 
 
 def test_residual_transfer_adds_only_what_the_codes_change(engine):
-    """--transfer residual: B + G(codes) - G(B's own codes), standing on B's floor. B's own codes give B back,
-    without the reconstruction error."""
+    """--transfer residual: B + G(codes) - G(B's own codes), standing on B's floor; where the style sets the
+    tempo (a style model's --duration auto), B and its reconstruction are first put on the generated clip's steps.
+    B's own codes give B back, without the reconstruction error."""
     from dlord.models.stylizer import Stylizer, smooth
+    from dlord.models.timewarp import timing_of, warp
 
     a, b = engine.prepare(formats.read(STYLE)), engine.prepare(formats.read(CONTENT))
-    residual, plain = Stylizer(engine, smooth=2, transfer="residual"), Stylizer(engine, smooth=2, transfer="decode")
-    codes, own = residual.encode_jobs([([a], None, b)])
+    on_b = Stylizer(engine, smooth=2, transfer="residual", duration="content")
+    styled = Stylizer(engine, smooth=2, transfer="residual")
+    plain = Stylizer(engine, smooth=2, transfer="decode")
+    assert (on_b.style_timing, styled.style_timing, plain.style_timing) == (False, True, False)
+    codes, own = on_b.encode_jobs([([a], None, b)])
     assert np.allclose(own.content, codes.content) and np.allclose(own.class_, engine.encode([b]).class_)
     sources = (b.normalized[None], own)
-    out = residual.generate(codes, sources=sources)[0]
-    difference = engine.decode(codes.class_, codes.content, codes.au) - engine.decode(own.class_, own.content, own.au)
-    moved = b.normalized + smooth(difference, 2)[0]
-    assert out[..., 2].min() == pytest.approx(b.normalized[..., 2].min(), abs=1e-6)  # on B's floor
-    lift = out[..., 2] - moved[..., 2]
-    np.testing.assert_allclose(lift, lift.flat[0], atol=1e-5)  # the whole clip moved up or down alike
-    np.testing.assert_allclose(out[..., :2], moved[..., :2], atol=1e-5)
-    np.testing.assert_allclose(residual.generate(own, sources=sources), b.normalized[None], atol=1e-6)
+    generated = engine.decode(codes.class_, codes.content, codes.au)
+    reconstructed = engine.decode(own.class_, own.content, own.au)
+    frames = timing_of(generated, reconstructed, 0)
+    assert np.abs(frames - np.arange(frames.shape[1])).max() > 1  # the style moves B's steps
+    for stylizer, base, difference in (
+            (on_b, b.normalized[None], generated - reconstructed),
+            (styled, warp(b.normalized[None], frames), generated - warp(reconstructed, frames))):
+        out = stylizer.generate(codes, sources=sources)[0]
+        moved = base[0] + smooth(difference, 2)[0]
+        assert out[..., 2].min() == pytest.approx(b.normalized[..., 2].min(), abs=1e-6)  # on B's floor
+        lift = out[..., 2] - moved[..., 2]
+        np.testing.assert_allclose(lift, lift.flat[0], atol=1e-5)  # the whole clip moved up or down alike
+        np.testing.assert_allclose(out[..., :2], moved[..., :2], atol=1e-5)
+        np.testing.assert_allclose(stylizer.generate(own, sources=sources), b.normalized[None], atol=1e-5)
     reconstruction = plain.generate(own, sources=sources)  # decode: the generator's own clip
     assert np.abs(reconstruction - b.normalized[None]).max() > 1e-3
     decoded, free = plain.generate(codes, sources=sources)[0], plain.generate(codes)[0]  # on B's floor, or not
@@ -143,9 +154,9 @@ def test_residual_transfer_adds_only_what_the_codes_change(engine):
     lift = decoded - free
     np.testing.assert_allclose(lift[..., :2], 0, atol=1e-6)
     np.testing.assert_allclose(lift[..., 2], lift[0, 0, 2], atol=1e-5)
-    # the whole path: a style model's auto is decode; both write B's rig, and the outputs differ
-    assert Stylizer(engine).transfer == "decode"
-    first, second = (s.stylize([([a], None, b)], au="content")[0][0].positions for s in (plain, residual))
+    # the whole path: residual is every model's auto; both write B's rig, and the outputs differ
+    assert Stylizer(engine).transfer == "residual"
+    first, second = (s.stylize([([a], None, b)], au="content")[0][0].positions for s in (plain, styled))
     assert first.shape == second.shape and np.abs(first - second).max() > 1e-3
 
 
@@ -173,7 +184,7 @@ def test_transfer_choice_is_printed_and_in_json(tmp_path):
                          "--transfer", "residual", "--json").output)
     assert out[0]["transfer"] == "residual" and out[0]["transfer_why"] == "--transfer residual"
     line = run("stylize", "--style", STYLE, "--content", CONTENT, "-o", tmp_path / "d.bvh").output
-    assert "transfer: decode (auto)" in line
+    assert "transfer: residual (auto)" in line
 
 
 def test_mixing_from_the_cli(tmp_path):

@@ -1,0 +1,83 @@
+"""Dynamic time warping of clips: which moment of one clip each frame of another matches. The residual transfer of a
+style model uses it to carry the content clip's own detail on the timing the style gives the generated clip (an
+elderly walk's slower steps), instead of adding a difference of two clips whose steps fall at different frames.
+
+Measured on the Bandai-Namco test pairs (docs/RESULTS.md (f)): content FID 17.9 -> 12.8 with the judges' style and
+content scores kept; without the smoothing of the frame map the warped clip stutters (acceleration 3.5x real).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+BAND = 48  # frames (of the generator's 256) a match may lie from the same frame: a step's length, not a whole clip
+MAP_SMOOTH = 8.0  # sigma in frames of the Gaussian that smooths the frame map (a DTW path steps in whole frames)
+CHUNK = 32  # clips per cost matrix: 32 x 256 x 256 floats
+
+
+def pose_features(clips: np.ndarray, root: int) -> np.ndarray:
+    """[N, T, J, 3] -> [N, T, 3J]: each frame's pose about its root (where the body is does not decide the match)."""
+    return (clips - clips[:, :, root:root + 1]).reshape(clips.shape[0], clips.shape[1], -1).astype(np.float32)
+
+
+def match_frames(reference: np.ndarray, moving: np.ndarray, band: int = BAND) -> np.ndarray:
+    """For features [N, T, F] of two clips a row, the (mean) frame of `moving` that each frame of `reference` is
+    matched with by dynamic time warping (squared distance, steps (1,1), (1,0), (0,1), within `band` frames of the
+    diagonal): [N, T] float."""
+    n, t, _ = reference.shape
+    cost = ((reference ** 2).sum(-1)[:, :, None] + (moving ** 2).sum(-1)[:, None, :]
+            - 2 * np.einsum("nif,njf->nij", reference, moving))
+    i, j = np.indices((t, t))
+    cost[:, np.abs(i - j) > band] = np.inf
+    total = np.full((n, t + 1, t + 1), np.inf, np.float32)  # total[:, i, j]: best path to frames (i - 1, j - 1)
+    total[:, 0, 0] = 0
+    for k in range(2, 2 * t + 1):  # one anti-diagonal i + j = k at a time: each cell needs only the two before
+        i = np.arange(max(1, k - t), min(t, k - 1) + 1)
+        j = k - i
+        before = np.minimum(np.minimum(total[:, i - 1, j - 1], total[:, i - 1, j]), total[:, i, j - 1])
+        total[:, i, j] = cost[:, i - 1, j - 1] + before
+    rows = np.arange(n)
+    sums, counts = np.zeros((n, t)), np.zeros((n, t))
+    i, j = np.full(n, t), np.full(n, t)
+    walking = np.ones(n, bool)
+    while walking.any():  # back from the last frames, every clip at once
+        sums[rows[walking], i[walking] - 1] += j[walking] - 1
+        counts[rows[walking], i[walking] - 1] += 1
+        step = np.stack([total[rows, i - 1, j - 1], total[rows, i - 1, j], total[rows, i, j - 1]]).argmin(0)
+        walking &= (i > 1) | (j > 1)
+        i = np.where(walking & (step != 2), i - 1, i)
+        j = np.where(walking & (step != 1), j - 1, j)
+        i, j = np.maximum(i, 1), np.maximum(j, 1)
+    return sums / np.maximum(counts, 1)
+
+
+def smooth_frame_map(frames: np.ndarray, sigma: float = MAP_SMOOTH) -> np.ndarray:
+    """A frame map [N, T] smoothed (the ends extended as straight lines, so an even map stays as it is) and kept
+    non-decreasing within [0, T - 1]: time that moves evenly."""
+    t = frames.shape[1]
+    if sigma > 0 and t > 1:
+        radius = min(int(np.ceil(3 * sigma)), t - 1)
+        kernel = np.exp(-0.5 * (np.arange(-radius, radius + 1) / sigma) ** 2)
+        padded = np.pad(frames, ((0, 0), (radius, radius)), mode="reflect", reflect_type="odd")
+        frames = np.stack([np.convolve(row, kernel / kernel.sum(), mode="valid") for row in padded])
+    return np.clip(np.maximum.accumulate(frames, axis=1), 0, t - 1)
+
+
+def warp(clips: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """Clips [N, T, J, 3] read at fractional frames [N, T'] (linear between frames): [N, T', J, 3]."""
+    low = np.floor(frames).astype(int)
+    high = np.minimum(low + 1, clips.shape[1] - 1)
+    frac = (frames - low)[..., None, None]
+    rows = np.arange(clips.shape[0])[:, None]
+    return (clips[rows, low] * (1 - frac) + clips[rows, high] * frac).astype(np.float32)
+
+
+def timing_of(target: np.ndarray, source: np.ndarray, root: int, amount: float = 1.0) -> np.ndarray:
+    """For clips [N, T, J, 3] a row, the frames of `source` that put it on `target`'s timing (`warp(source, ...)`
+    moves like `target`): the smoothed DTW frame map, CHUNK clips at a time. `amount` scales how far the map moves
+    from the source's own timing (0: unchanged, 1: the target's, 2: twice the change)."""
+    maps = [match_frames(pose_features(target[s:s + CHUNK], root), pose_features(source[s:s + CHUNK], root))
+            for s in range(0, len(target), CHUNK)]
+    if not maps:
+        return np.zeros(target.shape[:2])
+    own = np.arange(target.shape[1], dtype=np.float64)
+    return smooth_frame_map(own + amount * (np.concatenate(maps) - own), sigma=MAP_SMOOTH)
