@@ -260,6 +260,26 @@ def test_an_ideal_transfer_beats_both_copies_and_identical_clips_have_csdf_one(j
     assert copy["class_csdf"] < scores["class_csdf"] and copy["joint_acc"] < scores["joint_acc"]
 
 
+def test_real_target_takes_are_train_takes_of_each_pairs_cell(judged):
+    """The FID yardstick of real motion: per pair a train take of (A's class, B's content), -1 where none."""
+    cache, canon, judges, real, _, _ = judged
+    idx, train = cache.indices("test"), cache.indices("train")
+    pairs = protocol.make_pairs(cache, idx, None, 0)
+    drop = train[(cache.class_labels[train] == 0) & (cache.content_labels[train] == 1)]
+    kept = np.setdiff1d(train, drop)  # one cell without a train take
+    takes = protocol.real_target_takes(cache, kept, pairs, 0)
+    found = takes >= 0
+    assert np.isin(takes[found], kept).all()
+    assert np.array_equal(cache.class_labels[takes[found]], cache.class_labels[pairs[found, 0]])
+    assert np.array_equal(cache.content_labels[takes[found]], cache.content_labels[pairs[found, 1]])
+    no_take = (cache.class_labels[pairs[:, 0]] == 0) & (cache.content_labels[pairs[:, 1]] == 1)
+    assert no_take.any() and np.array_equal(~found, no_take)
+    fid = protocol.real_target_fid(cache, kept, canon, pairs, judges, real, 0)
+    content_feat = judges["conv"]["content"].run(canon[takes[found]])[1]
+    assert fid["pairs"] == found.sum()
+    assert fid["content_fid"] == pytest.approx(metrics.frechet_distance(content_feat, real["content_feat"]))
+
+
 def test_missing_target_cell_falls_back_to_each_judges_label(judged):
     cache, canon, judges, _, _, nearest = judged
     idx = cache.indices("test")
@@ -400,6 +420,8 @@ def test_evaluate_writes_the_documented_report(tiny_run):
             "content_acc", "class_acc", "joint_acc"} and set(scores["agreement"]["class"]) == {
             "conv~stats", "conv~nearest", "stats~nearest"}
         assert scores["judges"]["conv"]["class_acc"] == scores["class_acc"]  # the conv judges are the headline's
+    assert report["real_target_fid"]["pairs"] > 0 and report["real_target_fid"]["content_fid"] >= 0
+    assert "A real take of the target cell" in (report_dir / "report.md").read_text()
     for clips in ("real", "reproportioned"):  # every judge on the real test clips, and on other bodies
         assert set(report["classifiers"][clips]["judges"]) == {"conv", "stats", "nearest"}
     assert report["classifiers"]["real"]["judges"]["conv"]["class_acc"] == report["classifiers"]["class_real_acc"]

@@ -133,6 +133,32 @@ def transfer_scores(outputs: np.ndarray, pairs: np.ndarray, cache: Cache, judges
     }
 
 
+def real_target_takes(cache: Cache, train_idx: np.ndarray, pairs: np.ndarray, seed: int) -> np.ndarray:
+    """Per pair, a real train take of its target cell (class of A, content of B), drawn with `seed`; -1 where the
+    cell has no train take."""
+    rng = np.random.default_rng(seed)
+    cells: dict[tuple[int, int], list[int]] = {}
+    for i in train_idx:
+        cells.setdefault((int(cache.class_labels[i]), int(cache.content_labels[i])), []).append(int(i))
+    keys = ((int(cache.class_labels[a]), int(cache.content_labels[b])) for a, b in pairs)
+    return np.array([rng.choice(cells[key]) if key in cells else -1 for key in keys], int)
+
+
+def real_target_fid(cache: Cache, train_idx: np.ndarray, canon: np.ndarray, pairs: np.ndarray, judges: Judges,
+                    real: dict, seed: int) -> dict:
+    """What real motion of the right cell scores on the FID: `real_target_takes` against the evaluated clips. The
+    copies' FID compares those clips with themselves, a floor no new take reaches (on Bandai-Namco's test pairs a
+    real take of the cell scores 16.6, the copies 2.3). Pairs whose cell has no train take are left out."""
+    takes = real_target_takes(cache, train_idx, pairs, seed)
+    takes = takes[takes >= 0]
+    if len(takes) < 2:
+        return {"pairs": int(len(takes)), "content_fid": None, "class_fid": None}
+    clips = canon[takes]
+    return {"pairs": int(len(takes)),
+            "content_fid": frechet_distance(judges["conv"]["content"].run(clips)[1], real["content_feat"]),
+            "class_fid": frechet_distance(judges["conv"]["class"].run(clips)[1], real["class_feat"])}
+
+
 def real_panel(cache: Cache, idx: np.ndarray, canon: np.ndarray, judges: Judges, nearest: NearestJudge,
                real: dict, parents: np.ndarray, feet: list[int], seed: int) -> dict:
     """Every judge on the split's real clips (the nearest-neighbour judge leave-one-out: each clip against the
@@ -307,6 +333,7 @@ def evaluate(cache_path, model_path, report_dir, *, split: str = "test", pairs: 
                           "clip, the content judge's features are compared with the real clips of B's content and the "
                           "class judge's with the real clips of A's class (counted in csdf_fallback_pairs)")
     report["fid_how"] = f"Frechet distance between the outputs' features and the real {split} clips' features"
+    report["real_target_fid"] = real_target_fid(cache, train_idx, canon, pair_list, judges, real, seed)
 
     figures = ["class_codes.png", "content_codes.png", "transfer.png"]
     plots.plot_transfer(transfer, report["classifiers"], report_dir / "transfer.png")

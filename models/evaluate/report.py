@@ -29,6 +29,15 @@ def _table(header: list[str], rows: list[list[str]]) -> list[str]:
         ["| " + " | ".join(r) + " |" for r in rows]
 
 
+def real_target_line(fid: dict) -> str:
+    """The FID yardstick of real motion: a real train take of each pair's target cell (`real_target_fid`)."""
+    if fid["content_fid"] is None:
+        return "No train take of the target cells to measure a real take's FID on."
+    return (f"A real take of the target cell (from the train split, {fid['pairs']} pairs): content FID "
+            f"{_fmt(fid['content_fid'])}, class FID {_fmt(fid['class_fid'])} — the copies compare the evaluated "
+            "clips with themselves.")
+
+
 def headline(report: dict) -> list[str]:
     """The Table II-style rows (markdown), with the judges' accuracy on real clips first."""
     c = report["classifiers"]
@@ -102,7 +111,7 @@ def write_report(report: dict, tables: dict, folder: Path) -> None:
              f"{report['pairs']} of {report['pairs_total']} (style A, content B) pairs with different classes, "
              f"seed {report['seed']}, {report['samples']} AU samples per pair for diversity. Units: {report['units']}.",
              "", "## Transfer (paper Table II)", ""] + headline(report) + [
-        "", f"- CSDF: {report['csdf_how']}.", f"- FID: {report['fid_how']}.",
+        "", f"- CSDF: {report['csdf_how']}.", f"- FID: {report['fid_how']}. {real_target_line(report['real_target_fid'])}",
         f"- Diversity: {report['diversity_how']}. Real-clip spread: "
         f"{_fmt(report['diversity_reference']['real_spread'])} over {report['diversity_reference']['cells']} cells "
         f"with several takes.",
