@@ -27,7 +27,7 @@ offset. So the remaining error is the difference between the targets' and the sk
 """
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -50,7 +50,7 @@ def solve_ik(target_positions: np.ndarray, target_names: list[str], skeleton: Bv
     target_positions: [T, K, 3] world positions of the joints `target_names` (a subset of skeleton.names), in the
     skeleton's units and axes. prior_rotations: [T, J, 3] Euler degrees (each joint's channel order) whose twist
     is kept and which untargeted joints keep; prior_translations: [T, J, 3], used only for untargeted free joints;
-    prior_matrices: `joint_major(local_rotation_matrices(skeleton, prior_rotations))` [J, T, 3, 3] when the caller
+    prior_matrices: `joint_major(local_rotation_matrices(skeleton, prior_rotations))` [J, 3, 3, T] when the caller
     has it already (several solves onto one rig with one prior); it is not modified.
     bone_lengths: "skeleton" keeps the offsets; "targets" rescales each bone along its rest direction to the
     time-median target bone length (the returned motion's skeleton then has the new offsets).
@@ -59,75 +59,139 @@ def solve_ik(target_positions: np.ndarray, target_names: list[str], skeleton: Bv
     meta["bone_length_mismatch"] = {"mean", "max", "per_bone"} (skeleton minus target median bone length,
     before any rescaling).
     """
-    targets = np.asarray(target_positions, dtype=np.float64)
-    n_frames, n_joints = _check_inputs(targets, target_names, skeleton, prior_rotations, prior_translations)
+    clip = IKClip(target_positions, prior_rotations, prior_translations, prior_matrices, fps)
+    return solve_ik_clips([clip], target_names, skeleton, bone_lengths, units=units, up_axis=up_axis)[0]
+
+
+@dataclass
+class IKClip:
+    """One clip's part of a `solve_ik_clips` call: what `solve_ik` takes for it (targets, priors, fps)."""
+
+    target_positions: np.ndarray
+    prior_rotations: np.ndarray | None = None
+    prior_translations: np.ndarray | None = None
+    prior_matrices: np.ndarray | None = None
+    fps: float = 30.0
+
+
+def solve_ik_clips(clips: list[IKClip], target_names: list[str], skeleton: BvhSkeleton,
+                   bone_lengths: str = "skeleton", *, units: str = "unknown", up_axis: str = "y") -> list[Motion]:
+    """`solve_ik` for several clips onto one skeleton, in one walk over their frames one after another (the walk's
+    numpy calls then cost once for all of them); each clip's own steps (its bone lengths, its prior, its
+    continuous angles, its fit error) stay its own, so a clip gives the same motion alone or among others.
+    Every clip must have a prior or none must."""
     if bone_lengths not in BONE_LENGTH_MODES:
         raise ValueError(f"bone_lengths must be one of {', '.join(BONE_LENGTH_MODES)}, got '{bone_lengths}'")
+    if not clips:
+        return []
+    use_prior = clips[0].prior_rotations is not None
+    if any((c.prior_rotations is not None) != use_prior for c in clips):
+        raise ValueError("either every clip has prior rotations or none has")
+    targets = [np.asarray(c.target_positions, dtype=np.float64) for c in clips]
+    lengths = [_check_inputs(t, target_names, skeleton, c.prior_rotations, c.prior_translations)[0]
+               for t, c in zip(targets, clips)]
+    n_joints, n_frames = len(skeleton.names), sum(lengths)
+    starts = np.cumsum([0] + lengths[:-1])
     parents = skeleton.parents
     target_of = {skeleton.names.index(n): k for k, n in enumerate(target_names)}
     free = _free_joints(skeleton, target_of)
     unplaced = [skeleton.names[j] for j in target_of
                 if j not in free and not _has_targeted_ancestor(parents, j, target_of)]
-    if unplaced and prior_translations is None:
+    if unplaced and any(c.prior_translations is None for c in clips):
         raise ValueError(f"nothing places the topmost targeted joint(s) {', '.join(unplaced)}: they have no "
                          "position channels and no targeted ancestor (target the root or give prior_translations)")
     aims = _aims(parents, target_of, free)
     bones = [(a, path) for a in target_of for path in aims[a]]  # (targeted joint, path to a targeted child)
-    mismatch = _bone_mismatch(skeleton, targets, target_of, bones)
-    if bone_lengths == "targets":
-        skeleton = _rescaled(skeleton, targets, target_of, bones, free)
+    bone_medians = [_median_lengths(t, target_of, bones) for t in targets]
+    mismatches = [_bone_mismatch(skeleton, m, bones) for m in bone_medians]
+    skeletons = ([_rescaled(skeleton, m, bones, free) for m in bone_medians] if bone_lengths == "targets"
+                 else [skeleton] * len(clips))
 
-    prior = (np.asarray(prior_rotations, dtype=np.float64) if prior_rotations is not None
-             else np.zeros((n_frames, n_joints, 3)))
-    # Joint-major arrays ([J, T, ...]): every step below works on one joint's contiguous block of frames.
-    if prior_rotations is None:
-        local = np.broadcast_to(np.eye(3), (n_joints, n_frames, 3, 3)).copy()
-    elif prior_matrices is not None:
-        if np.shape(prior_matrices) != (n_joints, n_frames, 3, 3):
-            raise ValueError(f"prior matrices must be [{n_joints}, {n_frames}, 3, 3] (joint-major), "
-                             f"got {list(np.shape(prior_matrices))}")
-        local = np.array(prior_matrices, dtype=np.float64)  # a copy: the walk writes its solved joints
+    # Joint-major, element-major arrays ([J, 3, 3, T], [J, 3, T]): each step below is a few numpy calls on
+    # contiguous runs of frames, the clips' frames one after another.
+    if not use_prior:
+        local = np.broadcast_to(np.eye(3)[:, :, None], (n_joints, 3, 3, n_frames)).copy()
     else:
-        local = joint_major(local_rotation_matrices(skeleton, prior))
-    translations = np.repeat(skeleton.offsets[:, None], n_frames, axis=1)
-    if prior_translations is not None:
-        untargeted_free = [j for j in free if j not in target_of]
-        translations[untargeted_free] = np.asarray(prior_translations, dtype=np.float64)[:, untargeted_free] \
-            .transpose(1, 0, 2)
-    goals = np.ascontiguousarray(targets.transpose(1, 0, 2))
+        local = np.concatenate([_prior_matrices(skeleton, c, n) for c, n in zip(clips, lengths)], axis=-1,
+                               dtype=np.float64)
+    translations = np.concatenate([np.repeat(s.offsets[:, :, None], n, axis=2) for s, n in zip(skeletons, lengths)],
+                                  axis=-1)
+    untargeted_free = [j for j in free if j not in target_of]
+    if untargeted_free and clips[0].prior_translations is not None:
+        translations[untargeted_free] = np.concatenate(
+            [np.asarray(c.prior_translations, dtype=np.float64)[:, untargeted_free].transpose(1, 2, 0)
+             for c in clips], axis=-1)
+    goals = np.concatenate([t.transpose(1, 2, 0) for t in targets], axis=-1)  # [K, 3, T]
     rotatable = [sum(c in ROTATION_CHANNELS for c in ch) == 3 for ch in skeleton.channels]
 
-    world_pos = np.empty((n_joints, n_frames, 3))
-    world_rot = np.empty((n_joints, n_frames, 3, 3))
-    identity, origin = np.broadcast_to(np.eye(3), (n_frames, 3, 3)), np.zeros((n_frames, 3))
+    world_pos = np.empty((n_joints, 3, n_frames))
+    world_rot = np.empty((n_joints, 3, 3, n_frames))
+    identity = np.broadcast_to(np.eye(3)[:, :, None], (3, 3, n_frames))
     for j, p in enumerate(parents.tolist()):
         parent_rot = world_rot[p] if p >= 0 else identity
-        parent_pos = world_pos[p] if p >= 0 else origin
-        if j in free and j in target_of:
-            translations[j] = np.einsum("tba,tb->ta", parent_rot, goals[target_of[j]] - parent_pos)
-        world_pos[j] = parent_pos + np.einsum("tab,tb->ta", parent_rot, translations[j])
+        if p < 0:
+            if j in target_of:  # a free root stands on its target
+                translations[j] = goals[target_of[j]]
+            world_pos[j] = translations[j]
+        else:
+            if j in free and j in target_of:
+                translations[j] = _unrotate(parent_rot, goals[target_of[j]] - world_pos[p])
+            world_pos[j] = world_pos[p] + _rotate(parent_rot, translations[j])
         if aims[j] and rotatable[j]:
-            rest = np.stack([_chain_vector(path, local, translations) for path in aims[j]], axis=1)
-            goal = np.stack([goals[target_of[path[-1]]] for path in aims[j]], axis=1) - world_pos[j, :, None]
-            world = _aim(parent_rot, local[j], rest, goal, use_prior=prior_rotations is not None)
-            local[j] = np.swapaxes(parent_rot, 1, 2) @ world
-        np.matmul(parent_rot, local[j], out=world_rot[j])
+            rest = np.stack([_chain_vector(path, local, translations) for path in aims[j]])
+            goal = np.stack([goals[target_of[path[-1]]] for path in aims[j]]) - world_pos[j]
+            world = _aim(parent_rot, local[j], rest, goal, use_prior, starts)
+            local[j] = world if p < 0 else _compose(parent_rot, world, transpose_first=True)
+        world_rot[j] = local[j] if p < 0 else _compose(parent_rot, local[j])
 
-    local = local.transpose(1, 0, 2, 3)
-    translations = np.ascontiguousarray(translations.transpose(1, 0, 2))
-    rotations = _continuous_euler(local, skeleton, prior if prior_rotations is not None else None)
+    first_priors = (np.stack([np.asarray(c.prior_rotations, dtype=np.float64)[0] for c in clips]) if use_prior
+                    else None)
+    rotations = _continuous_euler(local, skeleton, first_priors, starts)
     # The walk above is forward kinematics of (translations, local): the written angles are those rotations
     # (Euler round trip, ~1e-15), so its positions are the FK of the result.
-    positions = np.ascontiguousarray(world_pos.transpose(1, 0, 2))
-    meta = {"ik_error": _fit_error(positions, targets, target_of, skeleton.names),
-            "bone_length_mismatch": mismatch, "bone_lengths": bone_lengths}
-    return Motion(positions=positions, joint_names=list(skeleton.names), parents=parents, fps=fps, units=units,
-                  up_axis=up_axis, skeleton=skeleton, rotations=rotations, translations=translations, meta=meta)
+    unsolved = [j for j, ok in enumerate(rotatable) if not ok]
+    motions = []
+    for k, (clip, start, n) in enumerate(zip(clips, starts, lengths)):
+        frames = slice(start, start + n)
+        positions = np.ascontiguousarray(world_pos[..., frames].transpose(2, 0, 1))
+        angles = rotations[frames].copy()
+        # Joints with fewer than three rotation channels are never solved: they keep the prior's angles exactly.
+        angles[:, unsolved] = np.asarray(clip.prior_rotations, dtype=np.float64)[:, unsolved] if use_prior else 0.0
+        meta = {"ik_error": _fit_error(positions, targets[k], target_of, skeleton.names),
+                "bone_length_mismatch": mismatches[k], "bone_lengths": bone_lengths}
+        motions.append(Motion(positions=positions, joint_names=list(skeleton.names), parents=parents,
+                              fps=clip.fps, units=units, up_axis=up_axis, skeleton=skeletons[k], rotations=angles,
+                              translations=np.ascontiguousarray(translations[..., frames].transpose(2, 0, 1)),
+                              meta=meta))
+    return motions
 
 
 def joint_major(matrices: np.ndarray) -> np.ndarray:
-    """[T, J, 3, 3] -> a contiguous [J, T, 3, 3] (what `solve_ik` walks; give it as prior_matrices to reuse)."""
-    return np.ascontiguousarray(np.asarray(matrices, np.float64).transpose(1, 0, 2, 3))
+    """[T, J, 3, 3] -> a contiguous [J, 3, 3, T], each matrix element a run of frames (what `solve_ik` walks; give
+    it as prior_matrices to reuse)."""
+    return np.ascontiguousarray(np.asarray(matrices, np.float64).transpose(1, 2, 3, 0))
+
+
+def _prior_matrices(skeleton: BvhSkeleton, clip: IKClip, n_frames: int) -> np.ndarray:
+    if clip.prior_matrices is None:
+        return joint_major(local_rotation_matrices(skeleton, np.asarray(clip.prior_rotations, dtype=np.float64)))
+    if np.shape(clip.prior_matrices) != (len(skeleton.names), 3, 3, n_frames):
+        raise ValueError(f"prior matrices must be [{len(skeleton.names)}, 3, 3, {n_frames}] (joint-major), "
+                         f"got {list(np.shape(clip.prior_matrices))}")
+    return clip.prior_matrices  # not written: the walk works on a concatenated copy
+
+
+# Products of element-major rotations [3, 3, T] and vectors [3, T].
+def _rotate(rotation: np.ndarray, vector: np.ndarray) -> np.ndarray:
+    return np.einsum("abt,bt->at", rotation, vector)
+
+
+def _unrotate(rotation: np.ndarray, vector: np.ndarray) -> np.ndarray:
+    return np.einsum("bat,bt->at", rotation, vector)
+
+
+def _compose(a: np.ndarray, b: np.ndarray, transpose_first: bool = False) -> np.ndarray:
+    return np.einsum("bat,bct->act" if transpose_first else "abt,bct->act", a, b)
 
 
 # ------------------------------------------------------------------------------------------ structure
@@ -201,33 +265,36 @@ def _rest_vector(skeleton: BvhSkeleton, path: list[int]) -> np.ndarray:
     return skeleton.offsets[path].sum(axis=0)
 
 
-def _median_length(targets, target_of, a: int, e: int) -> float:
-    return float(median(np.linalg.norm(targets[:, target_of[e]] - targets[:, target_of[a]], axis=-1)))
+def _median_lengths(targets, target_of, bones) -> np.ndarray:
+    """[B]: the time-median target length of each bone (targeted joint, path to a targeted child)."""
+    if not bones:
+        return np.zeros(0)
+    heads, ends = [target_of[a] for a, _ in bones], [target_of[path[-1]] for _, path in bones]
+    return median(np.linalg.norm(targets[:, ends] - targets[:, heads], axis=-1), axis=0)
 
 
 def _bone_name(skeleton: BvhSkeleton, a: int, e: int) -> str:
     return f"{skeleton.names[a]}->{skeleton.names[e]}"
 
 
-def _bone_mismatch(skeleton, targets, target_of, bones) -> dict:
-    per_bone = {_bone_name(skeleton, a, path[-1]):
-                float(np.linalg.norm(_rest_vector(skeleton, path)) - _median_length(targets, target_of, a, path[-1]))
-                for a, path in bones}
+def _bone_mismatch(skeleton, lengths: np.ndarray, bones) -> dict:
+    per_bone = {_bone_name(skeleton, a, path[-1]): float(np.linalg.norm(_rest_vector(skeleton, path)) - length)
+                for (a, path), length in zip(bones, lengths.tolist())}
     values = np.abs(list(per_bone.values())) if per_bone else np.zeros(1)
     return {"mean": float(values.mean()), "max": float(values.max()), "per_bone": per_bone}
 
 
-def _rescaled(skeleton: BvhSkeleton, targets, target_of, bones, free) -> BvhSkeleton:
+def _rescaled(skeleton: BvhSkeleton, lengths: np.ndarray, bones, free) -> BvhSkeleton:
     """A copy of `skeleton` whose bones between targeted joints have the targets' median lengths.
 
     Every offset on a bone's path is scaled by the same factor (along its rest direction); joints on no such
     path (fingers, thumbs) and End Sites take the median factor, free joints keep theirs.
     """
     scale = np.full(len(skeleton.names), np.nan)
-    for a, path in bones:
+    for (a, path), length in zip(bones, lengths.tolist()):
         rest = np.linalg.norm(_rest_vector(skeleton, path))
         if rest > _TINY:
-            factor = _median_length(targets, target_of, a, path[-1]) / rest
+            factor = length / rest
             for j in path:
                 if np.isnan(scale[j]):
                     scale[j] = factor
@@ -242,79 +309,91 @@ def _rescaled(skeleton: BvhSkeleton, targets, target_of, bones, free) -> BvhSkel
 # ------------------------------------------------------------------------------------------ rotations
 
 def _chain_vector(path: list[int], local: np.ndarray, translations: np.ndarray) -> np.ndarray:
-    """[T, 3]: from the joint above `path` to its last joint, in that joint's frame (intermediates as they are);
-    local [J, T, 3, 3] and translations [J, T, 3] joint-major."""
+    """[3, T]: from the joint above `path` to its last joint, in that joint's frame (intermediates as they are);
+    local [J, 3, 3, T] and translations [J, 3, T]."""
     vector = translations[path[-1]]
     for m in reversed(path[:-1]):
-        vector = translations[m] + np.einsum("tab,tb->ta", local[m], vector)
+        vector = translations[m] + _rotate(local[m], vector)
     return vector
 
 
-def _aim(parent_rot, prior_local, rest, goal, use_prior: bool) -> np.ndarray:
-    """World rotation [T, 3, 3] pointing the rest vectors [T, N, 3] (joint frame) along goal [T, N, 3] (world)."""
-    rest_dir, rest_len = unit_vectors(rest)
-    goal_dir, goal_len = unit_vectors(goal)
+def _aim(parent_rot, prior_local, rest, goal, use_prior: bool, starts: np.ndarray) -> np.ndarray:
+    """World rotation [3, 3, T] pointing the rest vectors [N, 3, T] (joint frame) along goal [N, 3, T] (world);
+    `starts`: where each clip's frames begin (the reference without a prior is each clip's own)."""
+    rest_dir, rest_len = unit_vectors(np.moveaxis(rest, 1, -1))  # [N, T, 3] views of element-major arrays
+    goal_dir, goal_len = unit_vectors(np.moveaxis(goal, 1, -1))
     valid = (rest_len > _TINY) & (goal_len > _TINY)
     if use_prior:
-        start = parent_rot @ prior_local
+        start = _compose(parent_rot, prior_local)
     else:  # per-clip reference: from the rest direction to the mean direction of the first aim, in the parent
-        mean_local = np.einsum("tba,tb->a", parent_rot, goal_dir[:, 0])
-        reference = swing(rest_dir[:, 0].mean(axis=0), mean_local) if np.linalg.norm(mean_local) > _TINY else np.eye(3)
-        start = parent_rot @ reference
-    first = np.einsum("tab,tb->ta", start, rest_dir[:, 0])
-    world = swing(first, goal_dir[:, 0]) @ start
-    if not valid[:, 0].all():
-        world = np.where(valid[:, :1, None], world, start)
-    if rest.shape[1] > 1:
+        counts = np.diff(np.append(starts, rest.shape[-1]))
+        mean_local = np.add.reduceat(_unrotate(parent_rot, goal_dir[0].T), starts, axis=-1).T  # [clips, 3]
+        mean_rest = np.add.reduceat(rest_dir[0].T, starts, axis=-1).T / counts[:, None]
+        reference = np.where((np.linalg.norm(mean_local, axis=-1) > _TINY)[:, None, None],
+                             swing(mean_rest, mean_local), np.eye(3))
+        start = _compose(parent_rot, np.repeat(reference.transpose(1, 2, 0), counts, axis=-1))
+    first = _rotate(start, rest_dir[0].T)
+    world = _compose(np.moveaxis(swing(first.T, goal_dir[0]), 0, -1), start)
+    if not valid[0].all():
+        world = np.where(valid[0], world, start)
+    if rest.shape[0] > 1:
         weights = valid[..., None].astype(np.float64)
-        fitted, collinear = best_fit_rotation(rest_dir * weights, goal_dir * weights)
-        world = np.where(collinear[:, None, None], world, fitted)
+        fitted, collinear = best_fit_rotation(np.moveaxis(rest_dir * weights, 0, 1),
+                                              np.moveaxis(goal_dir * weights, 0, 1))
+        world = np.where(collinear, world, np.moveaxis(fitted, 0, -1))
     return world
 
 
-def _continuous_euler(local: np.ndarray, skeleton: BvhSkeleton, prior: np.ndarray | None) -> np.ndarray:
-    """Euler degrees [T, J, 3] in each joint's channel order, continuous over time.
+def _continuous_euler(local: np.ndarray, skeleton: BvhSkeleton, first_priors: np.ndarray | None,
+                      starts: np.ndarray) -> np.ndarray:
+    """Euler degrees [T, J, 3] in each joint's channel order, continuous over each clip's frames; local: [J, 3,
+    3, T] (element-major) of clips one after another, clip k's frames from starts[k].
 
     Each rotation has two Euler triples (a, b, c) and (a + 180, 180 - b, c + 180), each up to turns of 360;
-    frame by frame the one nearest the previous frame is kept (the first frame: nearest the prior, else 0).
-    Vectorized over frames: which triple is nearest depends on the previous frame's choice only (not on its
-    turns), so each frame's choice is a map of the previous one (keep, flip or a constant), solved for all
-    frames at once by a scan; the turns then follow from wrapped differences between consecutive choices.
+    frame by frame the one nearest the previous frame is kept (a clip's first frame: nearest its prior's first
+    frame `first_priors` [clips, J, 3], else 0). Vectorized over frames: which triple is nearest depends on the
+    previous frame's choice only (not on its turns), so each frame's choice is a map of the previous one (keep,
+    flip or a constant), solved for all frames at once by a scan; the turns then follow from wrapped differences
+    between consecutive choices.
     """
-    n_frames, n_joints = local.shape[:2]
+    n_joints, n_frames = local.shape[0], local.shape[-1]
     principal = np.empty((n_frames, n_joints, 3))
     orders = [full_rotation_order(c) for c in skeleton.channels]
     for order in set(orders):
         joints = [j for j, o in enumerate(orders) if o == order]
-        principal[:, joints] = matrix_to_euler(local[:, joints], order)
+        matrices = local if len(joints) == n_joints else local[joints]
+        principal[:, joints] = matrix_to_euler(np.moveaxis(matrices, -1, 1), order).transpose(1, 0, 2)
     dual = principal + np.array([180.0, 0.0, 180.0])
     dual[..., 1] = 180.0 - principal[..., 1]
-    previous = prior[0] if prior is not None else np.zeros((n_joints, 3))
+    previous = first_priors if first_priors is not None else np.zeros((len(starts), n_joints, 3))
     # The cost of a step is the sum of its wrapped angle changes. From p[t-1] to p[t] it equals d[t-1] to d[t]
     # (the 180s cancel, the middle angle changes sign), and from p[t-1] to d[t] equals d[t-1] to p[t]: so a frame
     # keeps the previous frame's choice where staying is cheaper and switches where crossing is (ties: principal).
     same = np.abs(_turns_off(principal[1:] - principal[:-1])).sum(-1)  # [T-1, J]
     cross = np.abs(_turns_off(dual[1:] - principal[:-1])).sum(-1)
     after_principal, after_dual = cross < same, same < cross  # the choice at t when t-1 chose principal / dual
-    first = np.abs(_wrap(dual[0] - previous)).sum(-1) < np.abs(_wrap(principal[0] - previous)).sum(-1)
-    # choice[t] = map_t(choice[t-1]), each map keep, switch or a constant: scanned for all frames at once
+    # choice[t] = map_t(choice[t-1]), each map keep, switch or a constant (a clip's first frame: its own choice):
+    # scanned for all frames at once
     constant = np.concatenate([np.ones((1, n_joints), bool), after_principal == after_dual])
-    value = np.concatenate([first[None], after_principal])  # the choice where the map is constant
-    switches = np.concatenate([np.zeros((1, n_joints), np.int64), after_principal & ~after_dual]).cumsum(0)
+    value = np.concatenate([np.zeros((1, n_joints), bool), after_principal])  # the choice where the map is constant
+    flips = np.concatenate([np.zeros((1, n_joints), np.int64), after_principal & ~after_dual])
+    constant[starts] = True
+    value[starts] = np.abs(_wrap(dual[starts] - previous)).sum(-1) < np.abs(_wrap(principal[starts] - previous)).sum(-1)
+    flips[starts] = 0
+    switches = flips.cumsum(0)
     last = np.maximum.accumulate(np.where(constant, np.arange(n_frames)[:, None], 0), axis=0)
     columns = np.arange(n_joints)
     use_dual = value[last, columns] ^ ((switches - switches[last, columns]) % 2 == 1)
     chosen = np.where(use_dual[..., None], dual, principal)
     # out[t] = out[t-1] + wrap(chosen[t] - out[t-1]) = chosen[t] + 360 turns[t]; wrap(x) = x - 360 floor((x+180)/360)
-    start = previous + _wrap(chosen[0] - previous)
-    turns = np.empty((n_frames, n_joints, 3))
-    turns[0] = np.round((start - chosen[0]) / 360.0)
-    turns[1:] = -np.floor((chosen[1:] - chosen[:-1] + 180.0) / 360.0)
-    out = chosen + 360.0 * turns.cumsum(0)
-    out[0] = start
-    # Joints with fewer than three rotation channels are never solved: they keep the prior's angles exactly.
-    unsolved = [j for j, ch in enumerate(skeleton.channels) if sum(c in ROTATION_CHANNELS for c in ch) < 3]
-    out[:, unsolved] = prior[:, unsolved] if prior is not None else 0.0
+    first = previous + _wrap(chosen[starts] - previous)
+    steps = np.empty((n_frames, n_joints, 3))
+    steps[1:] = -np.floor((chosen[1:] - chosen[:-1] + 180.0) / 360.0)
+    steps[starts] = np.round((first - chosen[starts]) / 360.0)
+    turns = steps.cumsum(0)  # whole numbers: exact; each clip's count starts at its first frame
+    turns -= np.repeat(turns[starts] - steps[starts], np.diff(np.append(starts, n_frames)), axis=0)
+    out = chosen + 360.0 * turns
+    out[starts] = first
     return out
 
 
@@ -334,4 +413,4 @@ def _fit_error(positions, targets, target_of, names) -> dict:
             "per_joint": {names[j]: float(distance[:, i].mean()) for i, j in enumerate(joints)}}
 
 
-__all__ = ["BONE_LENGTH_MODES", "joint_major", "solve_ik"]
+__all__ = ["BONE_LENGTH_MODES", "IKClip", "joint_major", "solve_ik", "solve_ik_clips"]

@@ -103,12 +103,20 @@ def unit_vectors(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a x b for [..., 3] vectors (np.cross without its axis handling, which costs more than the product)."""
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    """a x b for [..., 3] vectors (np.cross without its axis handling, which costs more than the product); each
+    component a contiguous array (`_components_first`)."""
+    out = _components_first(np.broadcast_shapes(a.shape, b.shape), 1)
     out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
     out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
     out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
     return out
+
+
+def _components_first(shape: tuple, trailing: int) -> np.ndarray:
+    """An empty array of `shape` whose last `trailing` axes are outermost in memory: filled and read one component
+    at a time over many frames (inverse kinematics walks [3, 3, T] runs of frames), each is a contiguous run."""
+    empty = np.empty(shape[-trailing:] + shape[:-trailing])
+    return np.moveaxis(empty, tuple(range(trailing)), tuple(range(-trailing, 0)))
 
 
 def swing(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -123,7 +131,7 @@ def swing(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     x, y, z = axis[..., 0], axis[..., 1], axis[..., 2]
     xx, yy, zz = x * x, y * y, z * z
     xy, xz, yz = x * y * factor, x * z * factor, y * z * factor
-    rot = np.empty(a.shape + (3,))
+    rot = _components_first(a.shape + (3,), 2)
     rot[..., 0, 0] = 1.0 - (yy + zz) * factor
     rot[..., 1, 1] = 1.0 - (xx + zz) * factor
     rot[..., 2, 2] = 1.0 - (xx + yy) * factor
