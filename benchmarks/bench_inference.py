@@ -3,9 +3,10 @@
     python benchmarks/bench_inference.py [--model M] [--pairs 400] [--threads N] [--runtime numpy|torch]
 
 Prints, in one run: seconds for one `stylize` pair (model load + read A and B + generate + IK + write BVH, and the
-same without the model load), batch pairs/s for NPZ and for BVH output through the same code the CLI uses (on the
-chosen runtime, and the NPZ batch on the other runtime too, with their ratio), the IK error of the BVH outputs, and
-foot skate (cm per contact frame) before / after --fix-feet on the example walk.
+same without the model load), batch pairs/s for NPZ and for BVH output through the same code the CLI uses
+(`Stylizer.stylize`, then `Stylizer.write_many`; on the chosen runtime, and the NPZ batch on the other runtime too,
+with their ratio), the IK error of the BVH outputs, and foot skate (cm per contact frame) before / after --fix-feet
+on the example walk.
 """
 from __future__ import annotations
 
@@ -43,8 +44,9 @@ def batch(stylizer: Stylizer, clips: list, pairs: int, out_dir: Path, ext: str) 
     jobs = list(itertools.islice(itertools.cycle(itertools.permutations(clips, 2)), pairs))
     start = time.perf_counter()
     results = stylizer.stylize([([a], None, b) for a, b in jobs])
-    infos = [stylizer.write(outputs[0], str(out_dir / f"p{k}.{ext}"))[0] for k, outputs in enumerate(results)]
-    return time.perf_counter() - start, infos
+    written = stylizer.write_many([outputs[0] for outputs in results],
+                                  [str(out_dir / f"p{k}.{ext}") for k in range(len(results))])
+    return time.perf_counter() - start, [info for info, _ in written]
 
 
 def main() -> None:

@@ -10,6 +10,8 @@ from .jobs import default_output, parse_weights, read_pairs, sample_path, writte
 from .ui import (MAX_FRAMES, SMOOTH, UserError, check_outputs, engine_options, progress, reading_options,
                  user_errors, warn)
 
+WRITE_BATCH = 64  # pairs written at a time: their outputs onto one rig share one inverse kinematics pass
+
 
 @click.command()
 @click.option("--style", "styles", multiple=True, metavar="FILE|NAME",
@@ -138,21 +140,27 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
     results = stylizer.stylize([job for *_, job in ready], au=au, samples=samples, seed=seed)
     with progress(quiet or len(jobs) == 1) as bar:
         task = bar.add_task("stylize", total=len(ready), info="")
-        for (style_paths, content_path, out, _), outputs in zip(ready, results):
-            for k, result in enumerate(outputs):
-                try:
-                    info, motion = stylizer.write(result, sample_path(out, k, samples), source=(
-                        f"dlord stylize: style {', '.join(style_paths)}; content {content_path}"))
-                except FormatError as exc:
+        for start in range(0, len(ready), WRITE_BATCH):  # outputs onto one rig share their inverse kinematics
+            batch = [(style_paths, content_path, sample_path(out, k, samples), k, result)
+                     for (style_paths, content_path, out, _), outputs in zip(ready[start:start + WRITE_BATCH],
+                                                                            results[start:start + WRITE_BATCH])
+                     for k, result in enumerate(outputs)]
+            files = stylizer.write_many([result for *_, result in batch], [path for _, _, path, _, _ in batch],
+                                        [f"dlord stylize: style {', '.join(style_paths)}; content {content_path}"
+                                         for style_paths, content_path, *_ in batch])
+            for (style_paths, content_path, _, k, _), file in zip(batch, files):
+                if isinstance(file, FormatError):
                     if len(jobs) == 1:
-                        raise
-                    warn(f"not written: {exc}")
+                        raise file
+                    warn(f"not written: {file}")
                     failed += 1
                     continue
+                info, motion = file
                 rendered.append(motion)
                 written.append({**info, "style": style_paths, "content": content_path, "sample": k, "au": au,
                                 "au_why": au_why, "seed": seed})
-            bar.update(task, advance=1, info=Path(out).name)
+            done = ready[start:start + WRITE_BATCH]
+            bar.update(task, advance=len(done), info=Path(done[-1][2]).name)
     for line in [json.dumps(written, indent=1)] if as_json else [written_line(i) for i in written if i["path"] != "-"]:
         click.echo(line)
     if render_path or view_path:

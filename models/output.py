@@ -4,13 +4,14 @@ NPZ / TRC."""
 from __future__ import annotations
 
 from collections import OrderedDict
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from dlord.formats.body.geometry import (body_hierarchy, body_lengths, convert_space, leg_ratio, rigid,
                                         scale_root_path, with_bone_lengths)
-from dlord.formats.body.ik import joint_major, solve_ik
+from dlord.formats.body.ik import IKClip, joint_major, solve_ik_clips
 from dlord.formats.body.rotations import local_rotation_matrices
 from dlord.formats.body.joints import FOOT_JOINTS, find_joint, foot_indices
 from dlord.formats.body.normalize import resample
@@ -75,7 +76,61 @@ class PriorCache:
 def bvh_motion(engine: Engine, positions: np.ndarray, fps: float, content: Motion | None,
                skeleton: str = "generated", style: Motion | None = None, content_joints: list | None = None,
                style_joints: list | None = None, cache: PriorCache | None = None) -> Motion:
-    """Solve model-joint positions (in `content`'s units and axes) onto a BVH skeleton.
+    """Model-joint positions (in `content`'s units and axes) solved onto a BVH skeleton (`ik_task`)."""
+    return solve_tasks([ik_task(engine, positions, fps, content, skeleton, style, content_joints, style_joints,
+                                cache)])[0]
+
+
+@dataclass
+class IKTask:
+    """One output's inverse kinematics (`ik_task`): its clip, and the rig and settings it is solved onto, which
+    outputs onto one rig share (`solve_tasks` solves them together)."""
+
+    clip: IKClip
+    names: list[str]
+    target: BvhSkeleton
+    bone_lengths: str
+    units: str
+    up_axis: str
+
+    def rig(self) -> tuple:
+        """What tasks solved in one `solve_ik_clips` call must share."""
+        return (id(self.target), tuple(self.names), self.bone_lengths, self.units, self.up_axis,
+                self.clip.prior_rotations is not None, self.clip.prior_translations is not None)
+
+
+IK_BLOCK = 4096  # frames solved in one `solve_ik_clips` call: enough clips to share its numpy calls, few enough
+# that its float64 working arrays stay in the CPU's caches (larger blocks measured slower per output)
+
+
+def solve_tasks(tasks: list[IKTask]) -> list[Motion]:
+    """Each task's solved Motion, in order; tasks onto one rig are solved together, up to `IK_BLOCK` frames at a
+    time (each gives the motion it gives alone)."""
+    motions: list[Motion | None] = [None] * len(tasks)
+    groups: dict[tuple, list[int]] = {}
+    for k, task in enumerate(tasks):
+        groups.setdefault(task.rig(), []).append(k)
+    for members in groups.values():
+        blocks, frames = [[]], 0
+        for k in members:
+            n = len(tasks[k].clip.target_positions)
+            if blocks[-1] and frames + n > IK_BLOCK:
+                blocks, frames = blocks + [[]], 0
+            blocks[-1].append(k)
+            frames += n
+        for block in blocks:
+            first = tasks[block[0]]
+            solved = solve_ik_clips([tasks[m].clip for m in block], first.names, first.target, first.bone_lengths,
+                                    units=first.units, up_axis=first.up_axis)
+            for m, motion in zip(block, solved):
+                motions[m] = motion
+    return motions
+
+
+def ik_task(engine: Engine, positions: np.ndarray, fps: float, content: Motion | None,
+            skeleton: str = "generated", style: Motion | None = None, content_joints: list | None = None,
+            style_joints: list | None = None, cache: PriorCache | None = None) -> IKTask:
+    """The inverse kinematics that puts model-joint positions (in `content`'s units and axes) on a BVH skeleton.
 
     Topology: the style clip's file skeleton for skeleton="style" (a style clip of markers: the content clip's
     rig with its offsets at the positions' bone lengths, the style body `shape_body` gave them); otherwise the
@@ -122,11 +177,11 @@ def bvh_motion(engine: Engine, positions: np.ndarray, fps: float, content: Motio
         joints = [target.names[find_joint(target.names, n)] for n in engine.bundle.joint_names]
     kept = [k for k, name in enumerate(joints) if name is not None]
     names, positions = [joints[k] for k in kept], positions[:, kept]
-    return solve_ik(positions, names, target, prior, "targets" if skeleton == "generated" else "skeleton",
-                    prior_translations=prior_t, fps=fps, units=to_units, up_axis=to_up, prior_matrices=prior_m)
+    return IKTask(IKClip(positions, prior, prior_t, prior_m, fps), names, target,
+                  "targets" if skeleton == "generated" else "skeleton", to_units, to_up)
 
 
-def _bvh_from_pose(engine: Engine, positions, fps, content, skeleton, style, units, up) -> Motion:
+def _bvh_from_pose(engine: Engine, positions, fps, content, skeleton, style, units, up) -> IKTask:
     """BVH output for models trained on joint positions with a hierarchy but no BVH (e.g. MHAD skeletal CSV):
     the rest pose is frame 0 of the body the choice names (generated output, content clip or style clip)."""
     names = list(engine.bundle.joint_names)
@@ -137,8 +192,8 @@ def _bvh_from_pose(engine: Engine, positions, fps, content, skeleton, style, uni
     else:
         pose = positions[0]
     target = skeleton_from_pose(names, engine.bundle.parents, pose)
-    return solve_ik(positions, names, target, None, "targets" if skeleton == "generated" else "skeleton", fps=fps,
-                    units=units, up_axis=up)
+    return IKTask(IKClip(positions, fps=fps), names, target, "targets" if skeleton == "generated" else "skeleton",
+                  units, up)
 
 
 def shape_body(engine: Engine, positions: np.ndarray, body: np.ndarray | None, up_axis: str = "z") -> np.ndarray:
@@ -238,6 +293,25 @@ def _unwrapped(angles: np.ndarray) -> np.ndarray:
     return np.rad2deg(np.unwrap(np.deg2rad(np.asarray(angles).astype(np.float32).astype(np.float64)), axis=0))
 
 
+@dataclass
+class OutputFile:
+    """One output for `write_outputs`: generated positions [T, J, 3] (in `units` / `up_axis`), the file to write
+    them to, and what decides how (see `write_output`)."""
+
+    positions: np.ndarray
+    path: str
+    fps: float
+    units: str
+    up_axis: str
+    content: Motion | None = None
+    source: str = ""
+    style: Motion | None = None
+    body: np.ndarray | None = None
+    content_joints: list | None = None
+    style_joints: list | None = None
+    shaped: bool = False
+
+
 def write_output(engine: Engine, positions: np.ndarray, path: str, fps: float, units: str, up_axis: str,
                  content: Motion | None = None, source: str = "", skeleton: str = "generated",
                  style: Motion | None = None, body: np.ndarray | None = None, content_joints: list | None = None,
@@ -254,35 +328,78 @@ def write_output(engine: Engine, positions: np.ndarray, path: str, fps: float, u
     A canonical-body model's output on a BVH content rig is solved onto that rig for every format, so a position
     file carries the content file's joints too. Returns what was written (path, frames, fps, and for BVH the IK
     fit error) and the written Motion."""
+    (written,) = write_outputs(engine, [OutputFile(positions, path, fps, units, up_axis, content, source, style, body,
+                                                   content_joints, style_joints, shaped)], skeleton, cache)
+    if isinstance(written, FormatError):
+        raise written
+    return written
+
+
+def write_outputs(engine: Engine, outputs: list[OutputFile], skeleton: str = "generated",
+                  cache: PriorCache | None = None) -> list[tuple[dict, Motion] | FormatError]:
+    """`write_output` for many outputs: those solved onto one rig share their inverse kinematics (`solve_tasks`).
+    Each output's result is (what was written, the written Motion), or the FormatError that kept it from being
+    written (an unknown extension, a rig it cannot go on, a file that cannot be written), so one bad output
+    does not stop the others."""
     from dlord import formats
 
+    results: list = [None] * len(outputs)
+    tasks: dict[int, IKTask] = {}  # output -> its inverse kinematics
+    for k, out in enumerate(outputs):
+        try:
+            ext = _extension(out.path)
+            positions = np.asarray(out.positions, np.float32) if out.shaped else out.positions  # what shaping returns
+            if ext == "bvh" or (engine.canonical and out.content is not None and out.content.skeleton is not None):
+                if out.body is not None and not out.shaped:  # IK onto targets on the chosen body (the skeleton of
+                    # "generated" is their bones)
+                    positions = shape_body(engine, positions, out.body, out.up_axis)
+                tasks[k] = ik_task(engine, positions, out.fps, out.content, skeleton, out.style, out.content_joints,
+                                   out.style_joints, cache)
+            else:
+                results[k] = positions_motion(engine, positions if out.shaped else
+                                              shape_body(engine, positions, out.body, out.up_axis), out.fps,
+                                              out.units, out.up_axis, out.source)
+        except FormatError as exc:
+            results[k] = exc
+    for k, motion in zip(tasks, solve_tasks(list(tasks.values()))):
+        results[k] = motion
+    for k, out in enumerate(outputs):
+        if isinstance(results[k], FormatError):
+            continue
+        info = {"path": out.path, "frames": int(len(out.positions)), "fps": float(out.fps), "skeleton": skeleton}
+        motion = results[k]
+        if k in tasks:
+            motion.source = out.source
+            info.update(_ik_error(engine, motion))
+            if _extension(out.path) != "bvh":  # the rig's joints as positions
+                motion = Motion(motion.positions, list(motion.joint_names), np.asarray(motion.parents), out.fps,
+                                motion.units, motion.up_axis, out.source)
+        info["joints"] = motion.n_joints
+        try:
+            formats.write(motion, out.path, format="csv" if out.path == "-" else None)
+        except FormatError as exc:
+            results[k] = exc
+            continue
+        results[k] = (info, motion)
+    return results
+
+
+def _extension(path: str) -> str:
+    """The format `path` is written in by its extension (CSV for '-'); FormatError for one dlord cannot write."""
     ext = "csv" if path == "-" else Path(path).suffix.lower().lstrip(".")
     if ext not in WRITABLE:
         raise FormatError(path, f"cannot write '.{ext}' (choose from {', '.join('.' + e for e in WRITABLE)})")
-    info = {"path": path, "frames": int(len(positions)), "fps": float(fps), "skeleton": skeleton}
-    on_rig = engine.canonical and content is not None and content.skeleton is not None
-    if shaped:
-        positions = np.asarray(positions, np.float32)  # what shaping returns
-    if ext == "bvh" or on_rig:
-        if body is not None and not shaped:  # IK onto targets on the chosen body (the skeleton of "generated" is
-            # their bones)
-            positions = shape_body(engine, positions, body, up_axis)
-        motion = bvh_motion(engine, positions, fps, content, skeleton, style, content_joints, style_joints, cache)
-        motion.source = source
-        info["ik_error_mean"] = float(motion.meta["ik_error"]["mean"])
-        info["ik_error_max"] = float(motion.meta["ik_error"]["max"])
-        # clips of unknown units were taken as the model's (Engine.prepare), so the model's unit applies
-        mpu = metres_per_unit(motion.units, engine.bundle.norm) or (
-            metres_per_unit(engine.bundle.units, engine.bundle.norm) if motion.units == "unknown" else None)
-        if mpu:
-            info["ik_error_mean_cm"] = info["ik_error_mean"] * mpu * 100
-            info["ik_error_max_cm"] = info["ik_error_max"] * mpu * 100
-        if ext != "bvh":  # the rig's joints as positions
-            motion = Motion(motion.positions, list(motion.joint_names), np.asarray(motion.parents), fps,
-                            motion.units, motion.up_axis, source)
-    else:
-        motion = positions_motion(engine, positions if shaped else shape_body(engine, positions, body, up_axis), fps,
-                                  units, up_axis, source)
-    info["joints"] = motion.n_joints
-    formats.write(motion, path, format="csv" if path == "-" else None)
-    return info, motion
+    return ext
+
+
+def _ik_error(engine: Engine, motion: Motion) -> dict:
+    """A solved motion's fit error for the written info: in its units and, where they are known, in cm."""
+    error = {"ik_error_mean": float(motion.meta["ik_error"]["mean"]),
+             "ik_error_max": float(motion.meta["ik_error"]["max"])}
+    # clips of unknown units were taken as the model's (Engine.prepare), so the model's unit applies
+    mpu = metres_per_unit(motion.units, engine.bundle.norm) or (
+        metres_per_unit(engine.bundle.units, engine.bundle.norm) if motion.units == "unknown" else None)
+    if mpu:
+        error["ik_error_mean_cm"] = error["ik_error_mean"] * mpu * 100
+        error["ik_error_max_cm"] = error["ik_error_max"] * mpu * 100
+    return error

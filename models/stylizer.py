@@ -17,7 +17,8 @@ from .codes import Codes
 from dlord.formats.body.humanoid import CanonicalFrame
 
 from .engine import Clip, Engine
-from .output import SKELETONS, PriorCache, body_parents, fix_feet, output_body, shape_body, write_output
+from .output import (SKELETONS, OutputFile, PriorCache, body_parents, fix_feet, output_body, shape_body,
+                     write_outputs)
 
 DURATIONS = ("predicted", "content")
 TRANSFERS = ("decode", "residual")
@@ -253,16 +254,29 @@ class Stylizer:
     def write(self, out: Stylized, path: str, source: str = "") -> tuple[dict, Motion]:
         """Write an output by the extension of `path` ('-' = CSV on stdout): BVH on a real rig by inverse
         kinematics, positions otherwise. Returns what was written and the Motion."""
-        info, motion = write_output(self.engine, out.positions, path, out.fps, out.units, out.up_axis,
-                                    content=out.content, source=source, skeleton=self.skeleton, style=out.style,
-                                    body=out.body, content_joints=out.content_joints, style_joints=out.style_joints,
-                                    shaped=out.shaped, cache=self.priors)
-        info["skeleton_why"] = skeleton_reason(self.engine, self.skeleton_asked, self.skeleton)
-        if out.content is not None:  # label-only samples have no content clip to transfer onto
-            info["transfer"], info["transfer_why"] = self.transfer, self.transfer_why
-        if out.feet:
-            info.update(out.feet)
-        return info, motion
+        (written,) = self.write_many([out], [path], [source])
+        if isinstance(written, FormatError):
+            raise written
+        return written
+
+    def write_many(self, outputs: list[Stylized], paths: list[str],
+                   sources: list[str] | None = None) -> list[tuple[dict, Motion] | FormatError]:
+        """`write` for many outputs at once (outputs onto one rig share their inverse kinematics, `write_outputs`):
+        for each, what was written and the Motion, or the FormatError that kept it from being written."""
+        files = [OutputFile(out.positions, path, out.fps, out.units, out.up_axis, out.content, source, out.style,
+                            out.body, out.content_joints, out.style_joints, out.shaped)
+                 for out, path, source in zip(outputs, paths, sources or [""] * len(outputs), strict=True)]
+        results = write_outputs(self.engine, files, self.skeleton, self.priors)
+        for out, result in zip(outputs, results):
+            if isinstance(result, FormatError):
+                continue
+            info = result[0]
+            info["skeleton_why"] = skeleton_reason(self.engine, self.skeleton_asked, self.skeleton)
+            if out.content is not None:  # label-only samples have no content clip to transfer onto
+                info["transfer"], info["transfer_why"] = self.transfer, self.transfer_why
+            if out.feet:
+                info.update(out.feet)
+        return results
 
 
 def grounded(clips: np.ndarray, on: np.ndarray) -> np.ndarray:
