@@ -13,6 +13,7 @@ import pytest
 
 from dlord import formats
 from dlord.formats.body.rotations import local_rotation_matrices
+from dlord.formats.files import bvh_writer
 from dlord.formats.files.bvh import read_bvh, write_bvh
 from dlord.formats.errors import FormatError
 from dlord.formats.motion import Motion
@@ -417,11 +418,10 @@ def test_failing_write_leaves_the_existing_file_untouched(tmp_path, monkeypatch)
     target.write_bytes(XIA_FIXTURE.read_bytes())
     motion = read_bvh(BANDAI_FIXTURE)
 
-    def disk_full(handle, *args, **kwargs):
-        handle.write("0.0 0.0 0.0")
+    def disk_full(values, precision):  # the disk fills once the header is written, at the frames
         raise OSError(28, "No space left on device")
 
-    monkeypatch.setattr(np, "savetxt", disk_full)
+    monkeypatch.setattr(bvh_writer, "fixed_point_text", disk_full)
     with pytest.raises(FormatError, match=r"keep\.bvh: cannot write the file: No space"):
         write_bvh(motion, target)
     assert target.read_bytes() == XIA_FIXTURE.read_bytes()
@@ -444,3 +444,19 @@ def test_write_to_stdout(capsys, tmp_path):
     copy = tmp_path / "stdout.bvh"
     copy.write_text(capsys.readouterr().out)
     assert np.abs(read_bvh(copy).positions - motion.positions).max() < 1e-3
+
+
+def test_frame_text_is_what_savetxt_writes_character_for_character():
+    import io
+
+    rng = np.random.default_rng(3)
+    blocks = [rng.uniform(-400, 400, (300, 96)),  # angles and positions as a BVH holds them
+              rng.normal(size=(40, 9)) * 10.0 ** rng.integers(-9, 13, (40, 9)),  # every magnitude, both signs
+              np.arange(-3000, 3000).reshape(60, 100) / 128.0,  # exact ties at 6 decimals (k / 128): half to even
+              np.array([[0.0, -0.0, 1e-9, -1e-9, 0.5, 1.5, 2.5, 999999.9999995, 1e15, -3e17]]),
+              np.array([[1e19, -1.0]])]  # beyond int64 digits
+    for values in blocks:
+        for precision in (0, 3, 6, 9):
+            expected = io.StringIO()
+            np.savetxt(expected, values, fmt=f"%.{precision}f", delimiter=" ")
+            assert bvh_writer.fixed_point_text(values, precision) == expected.getvalue()

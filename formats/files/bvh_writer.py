@@ -46,7 +46,7 @@ def write_bvh(motion: Motion, path: str | os.PathLike, precision: int = 6) -> No
     def frames_text(out) -> None:  # a block of frames at a time: a long clip needs no [T, C] copy of its channels
         for start in range(0, n_frames, _WRITE_FRAMES):
             block = _frame_values(path, motion, skeleton, slice(start, start + _WRITE_FRAMES))
-            np.savetxt(out, block[:, columns], fmt=f"%.{precision}f", delimiter=" ")
+            out.write(fixed_point_text(block[:, columns], precision))
 
     if str(path) == "-":
         sys.stdout.write(text_head)
@@ -58,6 +58,50 @@ def write_bvh(motion: Motion, path: str | os.PathLike, precision: int = 6) -> No
 
 
 _WRITE_FRAMES = 8192  # frames formatted per block
+
+
+def fixed_point_text(values: np.ndarray, precision: int) -> str:
+    """Rows of `values` [T, C] (finite) as np.savetxt(fmt=f"%.{precision}f", delimiter=" ") writes them, character
+    for character, with the digits made by numpy: Python formats ~2.5 million numbers a second, which was most of
+    a BVH write. A number is rounded to `precision` decimals by np.rint (half to even, as Python rounds the exact
+    value); the few whose scaled value lies within float error of a tie, or is too large to be exact in float64,
+    take their digits from Python itself."""
+    values = np.asarray(values, np.float64)
+    scale = 10 ** precision
+    scaled = np.abs(values) * scale
+    if not len(values) or scaled.max() >= 2.0 ** 62:  # (digits beyond int64: leave them all to Python)
+        return "".join(" ".join(f"{v:.{precision}f}" for v in row) + "\n" for row in values.tolist())
+    units = np.rint(scaled)
+    unsure = (np.abs(np.abs(scaled - units) - 0.5) <= scaled * 2.0 ** -50) | (scaled >= 2.0 ** 52)
+    units = units.astype(np.int64)
+    units[unsure] = [int(f"{v:.{precision}f}".replace(".", "")) for v in np.abs(values[unsure]).tolist()]
+    whole, fraction = np.divmod(units.reshape(-1), scale)
+    width = len(str(int(whole.max())))
+    # one row of characters per number (sign, whole digits, point, decimals, separator), 0 where a number has
+    # no character; the text is the rest, number by number
+    chars = np.zeros((1 + width + (precision > 0) + precision + 1, len(whole)), np.uint8)
+    chars[0] = np.signbit(values.reshape(-1)) * ord("-")
+    chars[1:1 + width] = _digits(whole, width)
+    for k in range(1, width):  # no leading zeros
+        chars[width - k] *= whole >= 10 ** k
+    if precision:
+        chars[width + 1] = ord(".")
+        chars[width + 2:-1] = _digits(fraction, precision)
+    chars[-1] = ord(" ")
+    chars[-1, values.shape[1] - 1::values.shape[1]] = ord("\n")
+    chars = np.ascontiguousarray(chars.T).reshape(-1)
+    return chars[chars != 0].tobytes().decode("ascii")
+
+
+def _digits(numbers: np.ndarray, count: int) -> np.ndarray:
+    """[count, N] ASCII digits of whole numbers [N] >= 0 below 10 ** count, leading zeros included."""
+    out = np.empty((count, len(numbers)), np.uint8)
+    rest = numbers.astype(np.int32) if count <= 9 else numbers  # (int32 divides faster)
+    for k in range(count - 1, -1, -1):
+        above = rest // 10
+        out[k] = rest - 10 * above + ord("0")
+        rest = above
+    return out
 
 
 def _check_frames(path, motion: Motion, skeleton: BvhSkeleton) -> int:
