@@ -79,10 +79,14 @@ def body_lengths(positions: np.ndarray, parents: np.ndarray) -> np.ndarray:
     of clips [..., T, J, 3]: [..., J]."""
     parents = np.asarray(parents)
     child = np.nonzero(parents >= 0)[0]
+    positions = np.asarray(positions)
     lengths = np.zeros(positions.shape[:-3] + positions.shape[-2:-1])
-    for c in child:  # one bone at a time: no [..., T, B, 3] difference of a long clip
-        bone = np.asarray(positions[..., [parents[c], c], :])
-        lengths[..., c] = median(segment_lengths(bone, [[0, 1]]), axis=-2)[..., 0]
+    if len(child):  # every bone's lengths [..., T, B] a block of frames at a time (no [..., T, B, 3] difference of
+        # a long clip), then one median over time
+        pairs = np.stack([parents[child], child], axis=1)
+        bones = np.concatenate([segment_lengths(positions[..., frames, :, :], pairs)
+                                for frames in frame_blocks(positions.shape[-3])], axis=-2)
+        lengths[..., child] = median(bones, axis=-2)
     return lengths
 
 
