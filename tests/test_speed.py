@@ -1,5 +1,6 @@
 """What makes `stylize` fast gives what the slower way gave: the body shaped once, per-content-clip work reused in a
-batch (the built-in canonical-body model), numpy's median / percentile without numpy.ma, a silent progress bar."""
+batch (the built-in canonical-body model), outputs onto one rig solved together, numpy's median / percentile without
+numpy.ma, a silent progress bar."""
 from __future__ import annotations
 
 from pathlib import Path
@@ -8,6 +9,7 @@ import numpy as np
 import pytest
 
 from dlord import formats
+from dlord.formats.errors import FormatError
 from dlord.formats.body.geometry import bone_lengths
 from dlord.models.engine import Engine
 from dlord.models.output import body_parents, write_output
@@ -105,3 +107,32 @@ def test_a_quiet_progress_bar_takes_the_calls_of_a_rich_one():
         bar.update(task, advance=1, info="x")
         bar.advance(task)
     assert hasattr(bar.console, "print")
+
+
+def test_outputs_written_together_are_the_files_each_writes_alone(stylizer, tmp_path):
+    """write_many solves the outputs onto one rig in one inverse-kinematics pass: every file must be the one that
+    output writes by itself, on two rigs with repeated content clips (a mix-up of outputs, frames or priors
+    between them would change some file), and a bad output fails alone."""
+    clips = {name: _prepared(stylizer, path) for name, path in [
+        ("jump", EXAMPLES / "neutral_jump.bvh"), ("walk", EXAMPLES / "proud_walk.bvh"),  # Xia's rig
+        ("run", EXAMPLES / "childlike_run.bvh"), ("elderly", EXAMPLES / "elderly_walk.bvh"),  # a CMU rig, cm
+        ("lafan", RIGS / "lafan1_gmr_walk1_subject1_cut8.bvh")]}  # LAFAN1's rig
+    jobs = [("jump", "walk"), ("elderly", "walk"), ("run", "elderly"), ("jump", "elderly"), ("walk", "run"),
+            ("lafan", "walk"), ("run", "lafan"), ("elderly", "lafan"), ("walk", "elderly")]
+    outputs = [out for (out,) in stylizer.stylize([([clips[s]], None, clips[c]) for s, c in jobs])]
+    for ext in ("bvh", "npz"):
+        paths = [str(tmp_path / f"together{k}.{ext}") for k in range(len(jobs))]
+        together = Stylizer(stylizer.engine).write_many(outputs, paths)
+        for k, (out, (info, motion)) in enumerate(zip(outputs, together)):
+            alone_info, alone = Stylizer(stylizer.engine).write(out, str(tmp_path / f"alone{k}.{ext}"))
+            assert {**info, "path": None} == {**alone_info, "path": None}
+            assert (tmp_path / f"together{k}.{ext}").read_bytes() == (tmp_path / f"alone{k}.{ext}").read_bytes()
+            assert motion.joint_names == clips[jobs[k][1]].motion.joint_names
+        files = {(tmp_path / f"together{k}.{ext}").read_bytes() for k in range(len(jobs))}
+        assert len(files) == len(jobs)  # every output its own: a mix-up could not pass unseen
+    # one output that cannot be written is its own FormatError; the others are written
+    bad = Stylizer(stylizer.engine).write_many(outputs[:3], [str(tmp_path / "a.bvh"), str(tmp_path / "b.xyz"),
+                                                              str(tmp_path / "alone0.bvh" / "c.bvh")])
+    assert isinstance(bad[0], tuple) and (tmp_path / "a.bvh").read_bytes() == (tmp_path / "alone0.bvh").read_bytes()
+    assert all(isinstance(b, FormatError) for b in bad[1:])
+    assert "b.xyz" in str(bad[1]) and "c.bvh" in str(bad[2])
