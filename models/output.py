@@ -4,7 +4,7 @@ NPZ / TRC."""
 from __future__ import annotations
 
 from collections import OrderedDict
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -92,10 +92,11 @@ class IKTask:
     bone_lengths: str
     units: str
     up_axis: str
+    angles: bool = True  # False: positions only (`solve_ik_clips`), for a position file of the rig's joints
 
     def rig(self) -> tuple:
         """What tasks solved in one `solve_ik_clips` call must share."""
-        return (id(self.target), tuple(self.names), self.bone_lengths, self.units, self.up_axis,
+        return (id(self.target), tuple(self.names), self.bone_lengths, self.units, self.up_axis, self.angles,
                 self.clip.prior_rotations is not None, self.clip.prior_translations is not None)
 
 
@@ -121,7 +122,7 @@ def solve_tasks(tasks: list[IKTask]) -> list[Motion]:
         for block in blocks:
             first = tasks[block[0]]
             solved = solve_ik_clips([tasks[m].clip for m in block], first.names, first.target, first.bone_lengths,
-                                    units=first.units, up_axis=first.up_axis)
+                                    units=first.units, up_axis=first.up_axis, angles=first.angles)
             for m, motion in zip(block, solved):
                 motions[m] = motion
     return motions
@@ -353,8 +354,8 @@ def write_outputs(engine: Engine, outputs: list[OutputFile], skeleton: str = "ge
                 if out.body is not None and not out.shaped:  # IK onto targets on the chosen body (the skeleton of
                     # "generated" is their bones)
                     positions = shape_body(engine, positions, out.body, out.up_axis)
-                tasks[k] = ik_task(engine, positions, out.fps, out.content, skeleton, out.style, out.content_joints,
-                                   out.style_joints, cache)
+                tasks[k] = replace(ik_task(engine, positions, out.fps, out.content, skeleton, out.style,
+                                           out.content_joints, out.style_joints, cache), angles=ext == "bvh")
             else:
                 results[k] = positions_motion(engine, positions if out.shaped else
                                               shape_body(engine, positions, out.body, out.up_axis), out.fps,

@@ -187,3 +187,39 @@ def test_bad_arguments_are_refused_with_a_reason():
         solve_ik(targets, names, motion.skeleton, motion.rotations[:-1])
     with pytest.raises(ValueError, match="places the topmost"):
         solve_ik(targets[:, 1:], names[1:], motion.skeleton)  # no root target and no position channels on legs
+
+
+@pytest.mark.parametrize("with_prior", [True, False], ids=["prior", "no_prior"])
+def test_clips_solved_together_are_each_solved_alone(with_prior):
+    """solve_ik_clips walks several clips' frames at once; each keeps its own bone lengths, reference, first-frame
+    angles and fit error: the motion it gives alone (to float rounding: numpy may sum a one-frame clip's products in
+    another order)."""
+    from dlord.formats.body.ik import IKClip, solve_ik_clips
+
+    motion, names, targets = clip_and_targets(XIA_CLIP)
+    height = motion.meta["height"]
+    rng = np.random.default_rng(2)
+    cuts = [slice(0, 20), slice(20, 21), slice(21, 50), slice(50, None)]
+    clips = []
+    for k, cut in enumerate(cuts):  # each clip its own: spun about the vertical, stretched, its own prior
+        spin = euler_to_matrix(np.array([0.0, 40.0 * k, 0.0]), "XYZ")
+        part = (1.0 + 0.02 * k) * np.einsum("ab,tjb->tja", spin, targets[cut]) + rng.normal(size=3)
+        prior = motion.rotations[cut] + 5.0 * k if with_prior else None
+        translations = motion.translations[cut] if with_prior else None
+        clips.append(IKClip(part, prior, translations, fps=30.0 + k))
+    for mode in ("skeleton", "targets"):
+        together = solve_ik_clips(clips, names, motion.skeleton, mode)
+        positions_only = solve_ik_clips(clips, names, motion.skeleton, mode, angles=False)
+        for clip, solved, unangled in zip(clips, together, positions_only):
+            alone = solve_ik(clip.target_positions, names, motion.skeleton, clip.prior_rotations, mode,
+                             prior_translations=clip.prior_translations, fps=clip.fps)
+            for got in (solved, unangled):
+                np.testing.assert_allclose(got.positions, alone.positions, rtol=0, atol=1e-9 * height)
+                np.testing.assert_allclose(got.skeleton.offsets, alone.skeleton.offsets, rtol=1e-12)
+                assert got.meta["bone_length_mismatch"] == alone.meta["bone_length_mismatch"]
+                for key in ("mean", "max"):
+                    assert got.meta["ik_error"][key] == pytest.approx(alone.meta["ik_error"][key], abs=1e-9 * height)
+                assert got.fps == alone.fps
+            np.testing.assert_allclose(solved.rotations, alone.rotations, rtol=0, atol=1e-8)  # degrees
+            np.testing.assert_allclose(solved.translations, alone.translations, rtol=0, atol=1e-9 * height)
+            assert unangled.rotations is None

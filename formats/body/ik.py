@@ -75,11 +75,13 @@ class IKClip:
 
 
 def solve_ik_clips(clips: list[IKClip], target_names: list[str], skeleton: BvhSkeleton,
-                   bone_lengths: str = "skeleton", *, units: str = "unknown", up_axis: str = "y") -> list[Motion]:
+                   bone_lengths: str = "skeleton", *, units: str = "unknown", up_axis: str = "y",
+                   angles: bool = True) -> list[Motion]:
     """`solve_ik` for several clips onto one skeleton, in one walk over their frames one after another (the walk's
     numpy calls then cost once for all of them); each clip's own steps (its bone lengths, its prior, its
     continuous angles, its fit error) stay its own, so a clip gives the same motion alone or among others.
-    Every clip must have a prior or none must."""
+    Every clip must have a prior or none must. angles=False leaves out the Euler angles (the motions' rotations are
+    None): a position file of the rig's joints needs only their positions."""
     if bone_lengths not in BONE_LENGTH_MODES:
         raise ValueError(f"bone_lengths must be one of {', '.join(BONE_LENGTH_MODES)}, got '{bone_lengths}'")
     if not clips:
@@ -144,9 +146,10 @@ def solve_ik_clips(clips: list[IKClip], target_names: list[str], skeleton: BvhSk
             local[j] = world if p < 0 else _compose(parent_rot, world, transpose_first=True)
         world_rot[j] = local[j] if p < 0 else _compose(parent_rot, local[j])
 
-    first_priors = (np.stack([np.asarray(c.prior_rotations, dtype=np.float64)[0] for c in clips]) if use_prior
-                    else None)
-    rotations = _continuous_euler(local, skeleton, first_priors, starts)
+    if angles:
+        first_priors = (np.stack([np.asarray(c.prior_rotations, dtype=np.float64)[0] for c in clips]) if use_prior
+                        else None)
+        rotations = _continuous_euler(local, skeleton, first_priors, starts)
     # The walk above is forward kinematics of (translations, local): the written angles are those rotations
     # (Euler round trip, ~1e-15), so its positions are the FK of the result.
     unsolved = [j for j, ok in enumerate(rotatable) if not ok]
@@ -154,13 +157,16 @@ def solve_ik_clips(clips: list[IKClip], target_names: list[str], skeleton: BvhSk
     for k, (clip, start, n) in enumerate(zip(clips, starts, lengths)):
         frames = slice(start, start + n)
         positions = np.ascontiguousarray(world_pos[..., frames].transpose(2, 0, 1))
-        angles = rotations[frames].copy()
-        # Joints with fewer than three rotation channels are never solved: they keep the prior's angles exactly.
-        angles[:, unsolved] = np.asarray(clip.prior_rotations, dtype=np.float64)[:, unsolved] if use_prior else 0.0
+        clip_angles = None
+        if angles:
+            clip_angles = rotations[frames].copy()
+            # Joints with fewer than three rotation channels are never solved: they keep the prior's angles exactly.
+            clip_angles[:, unsolved] = (np.asarray(clip.prior_rotations, dtype=np.float64)[:, unsolved] if use_prior
+                                        else 0.0)
         meta = {"ik_error": _fit_error(positions, targets[k], target_of, skeleton.names),
                 "bone_length_mismatch": mismatches[k], "bone_lengths": bone_lengths}
         motions.append(Motion(positions=positions, joint_names=list(skeleton.names), parents=parents,
-                              fps=clip.fps, units=units, up_axis=up_axis, skeleton=skeletons[k], rotations=angles,
+                              fps=clip.fps, units=units, up_axis=up_axis, skeleton=skeletons[k], rotations=clip_angles,
                               translations=np.ascontiguousarray(translations[..., frames].transpose(2, 0, 1)),
                               meta=meta))
     return motions
