@@ -56,6 +56,36 @@ def test_swing_and_best_fit_rotation_recover_known_rotations():
     np.testing.assert_allclose(np.einsum("tab,tb->ta", rot[1:], normal), normal, atol=1e-9)
 
 
+def test_best_fit_rotation_is_the_svd_kabsch_rotation():
+    """The element-wise best fit (Horn's quaternion by Newton's method) against Kabsch by SVD: well fitted,
+    noisy, mirrored (a reflection fits best: the best rotation), two directions, missing (zero) directions,
+    nearly and exactly collinear ones."""
+    rng = np.random.default_rng(4)
+    frames = 500
+    truth = euler_to_matrix(rng.uniform(-180, 180, (frames, 3)), "ZYX")
+    for n, noise, mirror in [(3, 0.0, False), (3, 0.2, False), (3, 1.5, False), (3, 0.2, True), (2, 0.1, False),
+                             (4, 0.5, False)]:
+        local = rng.normal(size=(frames, n, 3))
+        local /= np.linalg.norm(local, axis=-1, keepdims=True)
+        world = np.einsum("tab,tnb->tna", truth, local) + noise * rng.normal(size=(frames, n, 3))
+        world *= -1.0 if mirror else 1.0
+        world /= np.linalg.norm(world, axis=-1, keepdims=True)
+        keep = rng.random((frames, n, 1)) > 0.1
+        local, world = local * keep, world * keep
+        local[:20] = local[:20, :1]  # collinear directions
+        local[20:40, 1:] = local[20:40, :1] + 1e-4 * rng.normal(size=(20, n - 1, 3))  # nearly
+        world[40:42] = 0.0  # nothing to fit
+        u, singular, vt = np.linalg.svd(np.einsum("tni,tnj->tij", world, local))
+        u[..., :, 2] *= np.sign(np.linalg.det(u @ vt))[..., None]
+        kabsch, kabsch_collinear = u @ vt, singular[:, 1] < 1e-3 * np.maximum(singular[:, 0], 1e-9)
+        fitted, collinear = best_fit_rotation(local, world)
+        assert np.isfinite(fitted).all()
+        np.testing.assert_array_equal(collinear, kabsch_collinear)
+        assert collinear[:20].all() and collinear[40:42].all() and not collinear[60:].all()
+        np.testing.assert_allclose(fitted[~collinear], kabsch[~collinear], atol=1e-9)
+        np.testing.assert_allclose(np.linalg.det(fitted), 1.0, atol=1e-12)
+
+
 @pytest.mark.parametrize("path", [XIA_CLIP, BANDAI_CLIP], ids=["xia_zyx", "bandai_zxy"])
 def test_own_rotations_as_prior_reproduce_the_clip(path):
     motion, names, targets = clip_and_targets(path)

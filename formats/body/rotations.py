@@ -149,13 +149,93 @@ def swing(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def best_fit_rotation(local_dirs: np.ndarray, world_dirs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Kabsch / Wahba: rotations [T, 3, 3] taking local_dirs [T, N, 3] closest onto world_dirs, and a [T] mask
-    of the frames where the directions are collinear (the roll about them is then undetermined)."""
-    covariance = np.einsum("tni,tnj->tij", world_dirs, local_dirs)
-    u, s, vt = np.linalg.svd(covariance)
-    flip = np.sign(np.linalg.det(u @ vt))
-    u[..., :, 2] *= flip[..., None]
-    collinear = s[:, 1] < _COLLINEAR * np.maximum(s[:, 0], _TINY)
-    return u @ vt, collinear
+    of the frames where the directions are collinear (the roll about them is then undetermined).
+
+    Element by element over frames (np.linalg.svd costs ~5 us a 3x3 matrix): the rotation is the quaternion
+    of the largest eigenvalue of Horn's symmetric 4x4 matrix, the eigenvalue found by Newton's method from
+    above on its characteristic polynomial (Theobald's QCP), the quaternion a row of the adjugate; collinear
+    where the second singular value of the directions' covariance is below `_COLLINEAR` of the first."""
+    m = np.einsum("...ni,...nj->ij...", world_dirs, local_dirs)  # [3, 3, T]: sum of world x local^T
+    m = m / np.maximum(np.sqrt((m * m).sum((0, 1))), _TINY)  # at unit (Frobenius) size: the fit does not change
+    (xx, yx, zx), (xy, yy, zy), (xz, yz, zz) = m  # s_ab = sum of local_a world_b = m[b, a]
+    k = np.array([[xx + yy + zz, yz - zy, zx - xz, xy - yx],
+                  [yz - zy, xx - yy - zz, xy + yx, zx + xz],
+                  [zx - xz, xy + yx, yy - xx - zz, yz + zy],
+                  [xy - yx, zx + xz, yz + zy, zz - xx - yy]])
+    # det(K - x I) = x^4 + c2 x^2 + c1 x + c0 (K is traceless)
+    c2 = -2.0 * (m * m).sum((0, 1))
+    c1 = -8.0 * _det3(m)
+    c0 = _det4(k)
+    value = np.full(c0.shape, np.sqrt(3.0))  # above the largest eigenvalue: the sum of m's singular values
+    todo = np.arange(value.size)
+    for _ in range(_NEWTON_STEPS):  # monotone from above; quadratic once near
+        x = value[todo]
+        slope = (4.0 * x * x + 2.0 * c2[todo]) * x + c1[todo]
+        step = np.divide(((x * x + c2[todo]) * x + c1[todo]) * x + c0[todo], slope, out=np.zeros_like(x),
+                         where=slope > _TINY)
+        value[todo] = x - step
+        todo = todo[np.abs(step) > 1e-13 * np.maximum(x, 1.0)]
+        if not len(todo):
+            break
+    shifted = k - value * np.eye(4)[:, :, None]
+    rows = _adjugate_rows(shifted)  # [4, 4, T]: each row parallel to the quaternion (where it is not ~0)
+    best = np.argmax((rows * rows).sum(1), axis=0)
+    w, x, y, z = np.take_along_axis(rows, best[None, None], axis=0)[0]
+    norm = np.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = (c / np.maximum(norm, _TINY) for c in (w, x, y, z))
+    w = np.where(norm > _TINY, w, 1.0)  # (no fit at all: collinear below, the identity here)
+    rotation = _components_first(w.shape + (3, 3), 2)
+    rotation[..., 0, 0], rotation[..., 1, 1], rotation[..., 2, 2] = (1 - 2 * (y * y + z * z), 1 - 2 * (x * x + z * z),
+                                                                   1 - 2 * (x * x + y * y))
+    rotation[..., 0, 1], rotation[..., 1, 0] = 2 * (x * y - w * z), 2 * (x * y + w * z)
+    rotation[..., 0, 2], rotation[..., 2, 0] = 2 * (x * z + w * y), 2 * (x * z - w * y)
+    rotation[..., 1, 2], rotation[..., 2, 1] = 2 * (y * z - w * x), 2 * (y * z + w * x)
+    first, second = _top_singular_values(m)
+    return rotation, second < _COLLINEAR * np.maximum(first, _TINY)
+
+
+_NEWTON_STEPS = 60  # at most: a frame whose eigenvalue repeats (collinear directions, whose fit is not used)
+# converges only linearly
+
+
+def _det3(m) -> np.ndarray:
+    """det of [3, 3, ...] element-major matrices (or 3 x 3 nested lists of arrays)."""
+    return (m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+            + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]))
+
+
+def _minor(a: np.ndarray, row: int, column: int) -> list:
+    """[a] without `row` and `column`, as nested lists of its elements' arrays (no copies)."""
+    return [[a[r, c] for c in range(len(a)) if c != column] for r in range(len(a)) if r != row]
+
+
+def _adjugate_rows(a: np.ndarray) -> np.ndarray:
+    """adj(a) of a symmetric [4, 4, ...] element-major matrix (rows = columns): row i, entry j the cofactor (j, i)."""
+    out = np.empty_like(a)
+    for i in range(4):
+        for j in range(4):
+            out[i, j] = (-1) ** (i + j) * _det3(_minor(a, j, i))
+    return out
+
+
+def _det4(a: np.ndarray) -> np.ndarray:
+    """det of [4, 4, ...] element-major matrices (Laplace expansion along the first row)."""
+    return sum((-1) ** j * a[0, j] * _det3(_minor(a, 0, j)) for j in range(4))
+
+
+def _top_singular_values(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The two largest singular values of [3, 3, ...] element-major matrices: square roots of the eigenvalues of
+    m^T m, by the trigonometric solution of its characteristic cubic."""
+    c = np.einsum("ki...,kj...->ij...", m, m)
+    mean = (c[0, 0] + c[1, 1] + c[2, 2]) / 3.0
+    off = c[0, 1] ** 2 + c[0, 2] ** 2 + c[1, 2] ** 2
+    spread = np.sqrt(((c[0, 0] - mean) ** 2 + (c[1, 1] - mean) ** 2 + (c[2, 2] - mean) ** 2 + 2.0 * off) / 6.0)
+    scaled = (c - mean * np.eye(3)[:, :, None] if c.ndim == 3 else c - mean * np.eye(3)) / np.maximum(spread, _TINY)
+    angle = np.arccos(np.clip(_det3(scaled) / 2.0, -1.0, 1.0)) / 3.0
+    largest = mean + 2.0 * spread * np.cos(angle)
+    smallest = mean + 2.0 * spread * np.cos(angle + 2.0 * np.pi / 3.0)
+    middle = 3.0 * mean - largest - smallest
+    return np.sqrt(np.maximum(largest, 0.0)), np.sqrt(np.maximum(middle, 0.0))
 
 
 def matrix_to_quaternion(matrices: np.ndarray) -> np.ndarray:
