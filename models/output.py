@@ -4,7 +4,7 @@ NPZ / TRC."""
 from __future__ import annotations
 
 from collections import OrderedDict
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -73,14 +73,6 @@ class PriorCache:
         return self._get((id(content), frames), content, make)
 
 
-def bvh_motion(engine: Engine, positions: np.ndarray, fps: float, content: Motion | None,
-               skeleton: str = "generated", style: Motion | None = None, content_joints: list | None = None,
-               style_joints: list | None = None, cache: PriorCache | None = None) -> Motion:
-    """Model-joint positions (in `content`'s units and axes) solved onto a BVH skeleton (`ik_task`)."""
-    return solve_tasks([ik_task(engine, positions, fps, content, skeleton, style, content_joints, style_joints,
-                                cache)])[0]
-
-
 @dataclass
 class IKTask:
     """One output's inverse kinematics (`ik_task`): its clip, and the rig and settings it is solved onto, which
@@ -130,8 +122,9 @@ def solve_tasks(tasks: list[IKTask]) -> list[Motion]:
 
 def ik_task(engine: Engine, positions: np.ndarray, fps: float, content: Motion | None,
             skeleton: str = "generated", style: Motion | None = None, content_joints: list | None = None,
-            style_joints: list | None = None, cache: PriorCache | None = None) -> IKTask:
-    """The inverse kinematics that puts model-joint positions (in `content`'s units and axes) on a BVH skeleton.
+            style_joints: list | None = None, cache: PriorCache | None = None, angles: bool = True) -> IKTask:
+    """The inverse kinematics that puts model-joint positions (in `content`'s units and axes) on a BVH skeleton
+    (`solve_tasks` solves it; angles=False: for the rig's positions only).
 
     Topology: the style clip's file skeleton for skeleton="style" (a style clip of markers: the content clip's
     rig with its offsets at the positions' bone lengths, the style body `shape_body` gave them); otherwise the
@@ -151,7 +144,7 @@ def ik_task(engine: Engine, positions: np.ndarray, fps: float, content: Motion |
     if engine.bundle.bvh_template is None and (content is None or content.skeleton is None) and \
             (np.asarray(engine.bundle.parents) >= 0).any() and (skeleton != "style" or style is None
                                                                  or style.skeleton is None):
-        return _bvh_from_pose(engine, positions, fps, content, skeleton, style, units, up)
+        return _bvh_from_pose(engine, positions, fps, content, skeleton, style, units, up, angles)
     if skeleton == "style":
         if style is None or style.skeleton is None:
             raise FormatError(style.source if style is not None else None,
@@ -179,10 +172,10 @@ def ik_task(engine: Engine, positions: np.ndarray, fps: float, content: Motion |
     kept = [k for k, name in enumerate(joints) if name is not None]
     names, positions = [joints[k] for k in kept], positions[:, kept]
     return IKTask(IKClip(positions, prior, prior_t, prior_m, fps), names, target,
-                  "targets" if skeleton == "generated" else "skeleton", to_units, to_up)
+                  "targets" if skeleton == "generated" else "skeleton", to_units, to_up, angles)
 
 
-def _bvh_from_pose(engine: Engine, positions, fps, content, skeleton, style, units, up) -> IKTask:
+def _bvh_from_pose(engine: Engine, positions, fps, content, skeleton, style, units, up, angles) -> IKTask:
     """BVH output for models trained on joint positions with a hierarchy but no BVH (e.g. MHAD skeletal CSV):
     the rest pose is frame 0 of the body the choice names (generated output, content clip or style clip)."""
     names = list(engine.bundle.joint_names)
@@ -194,7 +187,7 @@ def _bvh_from_pose(engine: Engine, positions, fps, content, skeleton, style, uni
         pose = positions[0]
     target = skeleton_from_pose(names, engine.bundle.parents, pose)
     return IKTask(IKClip(positions, fps=fps), names, target, "targets" if skeleton == "generated" else "skeleton",
-                  units, up)
+                  units, up, angles)
 
 
 def shape_body(engine: Engine, positions: np.ndarray, body: np.ndarray | None, up_axis: str = "z") -> np.ndarray:
@@ -297,7 +290,7 @@ def _unwrapped(angles: np.ndarray) -> np.ndarray:
 @dataclass
 class OutputFile:
     """One output for `write_outputs`: generated positions [T, J, 3] (in `units` / `up_axis`), the file to write
-    them to, and what decides how (see `write_output`)."""
+    them to, and what decides how (see `write_outputs`)."""
 
     positions: np.ndarray
     path: str
@@ -313,49 +306,35 @@ class OutputFile:
     shaped: bool = False
 
 
-def write_output(engine: Engine, positions: np.ndarray, path: str, fps: float, units: str, up_axis: str,
-                 content: Motion | None = None, source: str = "", skeleton: str = "generated",
-                 style: Motion | None = None, body: np.ndarray | None = None, content_joints: list | None = None,
-                 style_joints: list | None = None, shaped: bool = False,
-                 cache: PriorCache | None = None) -> tuple[dict, Motion]:
-    """Write generated positions (in `units` / `up_axis`) to `path` by extension; '-' streams CSV to stdout.
-
-    skeleton: which bone lengths the file carries: "generated" (the body the class code stands for, `body`
-    from `output_body`, or without one each generated bone at its time-median length), "style" (the style
-    clip's body) or "content" (the content clip's); for BVH see `bvh_motion`, for position formats `body` gives
-    the chosen body's bone lengths [J]; `shaped`: the positions are on that body already (`Stylizer.place`
-    shapes the body before locking the feet, which keeps every bone length), so they are not shaped again;
-    `cache`: the content rig's prior shared between outputs (`PriorCache`, `Stylizer.write`).
-    A canonical-body model's output on a BVH content rig is solved onto that rig for every format, so a position
-    file carries the content file's joints too. Returns what was written (path, frames, fps, and for BVH the IK
-    fit error) and the written Motion."""
-    (written,) = write_outputs(engine, [OutputFile(positions, path, fps, units, up_axis, content, source, style, body,
-                                                   content_joints, style_joints, shaped)], skeleton, cache)
-    if isinstance(written, FormatError):
-        raise written
-    return written
-
-
 def write_outputs(engine: Engine, outputs: list[OutputFile], skeleton: str = "generated",
                   cache: PriorCache | None = None) -> list[tuple[dict, Motion] | FormatError]:
-    """`write_output` for many outputs: those solved onto one rig share their inverse kinematics (`solve_tasks`).
-    Each output's result is (what was written, the written Motion), or the FormatError that kept it from being
-    written (an unknown extension, a rig it cannot go on, a file that cannot be written), so one bad output
-    does not stop the others."""
+    """Write generated positions (in each output's `units` / `up_axis`) to its `path` by extension; '-' streams CSV
+    to stdout. Outputs solved onto one rig share their inverse kinematics (`solve_tasks`).
+
+    skeleton: which bone lengths the files carry: "generated" (the body the class code stands for, `body`
+    from `output_body`, or without one each generated bone at its time-median length), "style" (the style
+    clip's body) or "content" (the content clip's); for BVH see `ik_task`, for position formats `body` gives
+    the chosen body's bone lengths [J]; `shaped`: the positions are on that body already (`Stylizer.place`
+    shapes the body before locking the feet, which keeps every bone length), so they are not shaped again;
+    `cache`: the content rig's prior shared between outputs (`PriorCache`, `Stylizer.write_many`).
+    A canonical-body model's output on a BVH content rig is solved onto that rig for every format, so a position
+    file carries the content file's joints too. Each output's result is (what was written: path, frames, fps, and
+    on a rig the IK fit error; the written Motion), or the FormatError that kept it from being written (an
+    unknown extension, a rig it cannot go on, a file that cannot be written): one bad output stops no other."""
     from dlord import formats
 
     results: list = [None] * len(outputs)
     tasks: dict[int, IKTask] = {}  # output -> its inverse kinematics
     for k, out in enumerate(outputs):
         try:
-            ext = _extension(out.path)
+            ext = _extension(out.path)  # (checked before anything is solved)
             positions = np.asarray(out.positions, np.float32) if out.shaped else out.positions  # what shaping returns
             if ext == "bvh" or (engine.canonical and out.content is not None and out.content.skeleton is not None):
                 if out.body is not None and not out.shaped:  # IK onto targets on the chosen body (the skeleton of
                     # "generated" is their bones)
                     positions = shape_body(engine, positions, out.body, out.up_axis)
-                tasks[k] = replace(ik_task(engine, positions, out.fps, out.content, skeleton, out.style,
-                                           out.content_joints, out.style_joints, cache), angles=ext == "bvh")
+                tasks[k] = ik_task(engine, positions, out.fps, out.content, skeleton, out.style, out.content_joints,
+                                   out.style_joints, cache, angles=ext == "bvh")
             else:
                 results[k] = positions_motion(engine, positions if out.shaped else
                                               shape_body(engine, positions, out.body, out.up_axis), out.fps,

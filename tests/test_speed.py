@@ -12,7 +12,7 @@ from dlord import formats
 from dlord.formats.errors import FormatError
 from dlord.formats.body.geometry import bone_lengths
 from dlord.models.engine import Engine
-from dlord.models.output import body_parents, write_output
+from dlord.models.output import OutputFile, body_parents, write_outputs
 from dlord.models.stylizer import Stylizer
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "data"
@@ -41,12 +41,10 @@ def test_locked_feet_keep_every_bone_so_the_body_is_shaped_once(stylizer, tmp_pa
     float32 = 4 * np.finfo(np.float32).eps * np.abs(out.positions).max()  # the body is shaped in float32
     assert np.abs(lengths - out.body).max() < float32  # every bone of every frame on the output's body
     for ext in ("bvh", "npz"):  # written as it is, and as it was when write shaped the body a second time
-        once, _ = write_output(stylizer.engine, out.positions, str(tmp_path / f"once.{ext}"), out.fps, out.units,
-                               out.up_axis, content=out.content, skeleton=stylizer.skeleton, body=out.body,
-                               content_joints=out.content_joints, shaped=True)
-        twice, _ = write_output(stylizer.engine, out.positions, str(tmp_path / f"twice.{ext}"), out.fps, out.units,
-                                out.up_axis, content=out.content, skeleton=stylizer.skeleton, body=out.body,
-                                content_joints=out.content_joints, shaped=False)
+        (once, _), (twice, _) = write_outputs(stylizer.engine, [
+            OutputFile(out.positions, str(tmp_path / f"{name}.{ext}"), out.fps, out.units, out.up_axis, out.content,
+                       body=out.body, content_joints=out.content_joints, shaped=shaped)
+            for name, shaped in (("once", True), ("twice", False))], stylizer.skeleton)
         a, b = (formats.read(tmp_path / f"{n}.{ext}").positions for n in ("once", "twice"))
         assert a.shape == b.shape and np.abs(a - b).max() < 1e-5 * _height(b)
         assert once["ik_error_mean"] <= twice["ik_error_mean"] * 1.01 + 1e-9
