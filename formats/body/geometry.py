@@ -129,24 +129,31 @@ def with_bone_lengths(positions: np.ndarray, parents: np.ndarray, lengths: np.nd
     parents = np.asarray(parents)
     lengths = np.asarray(lengths)
     positions = np.asarray(positions)
-    order = topological_order(parents)  # parents first (a derived marker tree need not follow joint order)
+    levels = _levels(parents)
     if positions.ndim < 3:
-        return _with_bone_lengths(positions, parents, lengths, order)
+        return _with_bone_lengths(positions, parents, lengths, levels)
     out = np.empty(positions.shape, np.float32)
     for frames in frame_blocks(positions.shape[-3]):
-        out[..., frames, :, :] = _with_bone_lengths(positions[..., frames, :, :], parents, lengths, order)
+        out[..., frames, :, :] = _with_bone_lengths(positions[..., frames, :, :], parents, lengths, levels)
     return out
 
 
-def _with_bone_lengths(positions: np.ndarray, parents: np.ndarray, lengths: np.ndarray, order) -> np.ndarray:
+def _levels(parents: np.ndarray) -> list[np.ndarray]:
+    """The joints below a root by depth (children of roots first): each level's parents are placed before it (a
+    derived marker tree need not follow joint order)."""
+    depth = {}
+    for j in topological_order(parents):
+        depth[j] = depth[parents[j]] + 1 if parents[j] >= 0 else 0
+    return [np.array([j for j in depth if depth[j] == d]) for d in range(1, max(depth.values(), default=0) + 1)]
+
+
+def _with_bone_lengths(positions: np.ndarray, parents: np.ndarray, lengths: np.ndarray, levels) -> np.ndarray:
     out = np.array(positions, np.float64)  # a copy
-    for j in order:
-        p = parents[j]
-        if p < 0:
-            continue
-        bone = positions[..., j, :] - positions[..., p, :]
+    for joints in levels:  # every bone of a level at once: its direction at its length, from its placed parent
+        bone = positions[..., joints, :] - positions[..., parents[joints], :]
         norm = np.linalg.norm(bone, axis=-1, keepdims=True)
-        out[..., j, :] = out[..., p, :] + bone / np.maximum(norm, 1e-12) * lengths[..., j, None]
+        out[..., joints, :] = out[..., parents[joints], :] + bone / np.maximum(norm, 1e-12) * lengths[..., joints,
+                                                                                                     None]
     return out.astype(np.float32)
 
 
