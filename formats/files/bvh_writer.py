@@ -36,7 +36,7 @@ def write_bvh(motion: Motion, path: str | os.PathLike, precision: int = 6) -> No
     unknown = {c for names in skeleton.channels for c in names} - set(POSITION_CHANNELS + ROTATION_CHANNELS)
     if unknown:
         raise FormatError(path, f"bad skeleton: unknown channel {', '.join(sorted(unknown))}")
-    n_frames = _check_frames(path, motion, skeleton)  # every frame checked before a byte is written
+    n_frames, first_block = _check_frames(path, motion, skeleton)  # every frame checked before a byte is written
     order = _depth_first(skeleton.parents)
     header = _hierarchy_text(skeleton, order, precision)
     columns = _column_order(skeleton, order)
@@ -45,7 +45,8 @@ def write_bvh(motion: Motion, path: str | os.PathLike, precision: int = 6) -> No
 
     def frames_text(out) -> None:  # a block of frames at a time: a long clip needs no [T, C] copy of its channels
         for start in range(0, n_frames, _WRITE_FRAMES):
-            block = _frame_values(path, motion, skeleton, slice(start, start + _WRITE_FRAMES))
+            block = first_block if start == 0 else _frame_values(path, motion, skeleton,
+                                                                 slice(start, start + _WRITE_FRAMES))
             out.write(fixed_point_text(block[:, columns], precision))
 
     if str(path) == "-":
@@ -104,13 +105,15 @@ def _digits(numbers: np.ndarray, count: int) -> np.ndarray:
     return out
 
 
-def _check_frames(path, motion: Motion, skeleton: BvhSkeleton) -> int:
-    """The number of frames, once every block of channel values is known to be writable (else FormatError)."""
+def _check_frames(path, motion: Motion, skeleton: BvhSkeleton) -> tuple[int, np.ndarray]:
+    """The number of frames and the first block's channel values, once every block of channel values is known to
+    be writable (else FormatError)."""
     rotations = np.asarray(motion.rotations)
     n_frames = len(rotations) if rotations.ndim >= 3 else 0
-    for start in range(0, max(n_frames, 1), _WRITE_FRAMES):
+    first = _frame_values(path, motion, skeleton, slice(0, _WRITE_FRAMES))
+    for start in range(_WRITE_FRAMES, n_frames, _WRITE_FRAMES):
         _frame_values(path, motion, skeleton, slice(start, start + _WRITE_FRAMES))
-    return n_frames
+    return n_frames, first
 
 
 def _frame_values(path, motion: Motion, skeleton: BvhSkeleton, frames: slice = slice(None)) -> np.ndarray:
