@@ -92,8 +92,9 @@ class IKTask:
                 self.clip.prior_rotations is not None, self.clip.prior_translations is not None)
 
 
-IK_BLOCK = 4096  # frames solved in one `solve_ik_clips` call: enough clips to share its numpy calls, few enough
-# that its float64 working arrays stay in the CPU's caches (larger blocks measured slower per output)
+IK_BLOCK = 8192  # frames solved in one `solve_ik_clips` call: enough clips to share its numpy calls (measured on
+# the built-in model's outputs, ~460 frames each: 2.2x faster per NPZ output than one at a time; no faster beyond),
+# few enough to bound its float64 working arrays (~20 MB each for a 31-joint rig)
 
 
 def solve_tasks(tasks: list[IKTask]) -> list[Motion]:
