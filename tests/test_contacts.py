@@ -158,6 +158,18 @@ def test_locks_blend_in_and_out():
     assert (weight[:6] == 0).all() and (weight[24:] == 0).all()
 
 
+def test_a_frame_between_two_contacts_takes_the_nearer_one_and_the_earlier_of_two_as_near():
+    foot = np.arange(20.0)[:, None] * np.array([1.0, 0.0, 0.0])
+    contact = np.zeros(20, bool)
+    contact[2:5] = contact[10:12] = True  # runs at x = 3 and 10.5; frame 7 is 3 frames from each
+    lock, weight = contact_locks(foot, contact, blend_frames=4)
+    np.testing.assert_allclose(lock[:8, 0], 3.0)  # up to the frame as near to both: the earlier run
+    np.testing.assert_allclose(lock[8:16, 0], 10.5)
+    np.testing.assert_allclose(lock[16:], foot[16:])  # farther than blend_frames: free
+    np.testing.assert_allclose(weight, [0.6, 0.8, 1, 1, 1, 0.8, 0.6, 0.4, 0.6, 0.8, 1, 1, 0.8, 0.6, 0.4, 0.2, 0, 0,
+                                        0, 0])
+
+
 def test_bad_arguments_are_refused():
     positions = np.zeros((10, 3, 3))
     with pytest.raises(ValueError, match="foot indices"):

@@ -102,24 +102,30 @@ def contact_locks(foot: np.ndarray, contact: np.ndarray, blend_frames: int, cent
     The point is the run's mean position, or its mean over the run's `anchored` frames [T] where it has some
     (a toe while its ankle is locked); given `centre` [T, 3] (the hip, for an ankle) and `reach` [T] (the leg's
     length), it is then moved to the nearest point that every frame of the run can reach (so the leg never has
-    to stretch to it).
+    to stretch to it). A frame takes the run nearest it (the earlier of two as near): its weight falls with that
+    distance.
     """
     n_frames = len(foot)
-    lock = foot.copy()
-    weight = np.zeros(n_frames)
-    for start, stop in runs(contact):
+    spans = runs(contact)
+    if not spans:
+        return foot.copy(), np.zeros(n_frames)
+    points = []
+    for start, stop in spans:
         held = anchored[start:stop] if anchored is not None else np.zeros(stop - start, bool)
         point = foot[start:stop][held].mean(axis=0) if held.any() else foot[start:stop].mean(axis=0)
         if centre is not None:
             point = _reachable(point, centre[start:stop], reach[start:stop])
-        # the run's weight is 0 farther than blend_frames from it: only its window is compared
-        lo, hi = max(0, start - blend_frames), min(n_frames, stop + blend_frames)
-        frames = np.arange(lo, hi)
-        outside = np.maximum(start - frames, frames - (stop - 1)).clip(min=0)
-        run_weight = np.clip(1.0 - outside / (blend_frames + 1.0), 0.0, 1.0)
-        stronger = run_weight > weight[lo:hi]
-        lock[lo:hi][stronger] = point
-        weight[lo:hi][stronger] = run_weight[stronger]
+        points.append(point)
+    starts, stops = np.array(spans).T
+    t = np.arange(n_frames)
+    before = np.searchsorted(starts, t, side="right") - 1  # the last run starting at or before each frame
+    beyond = n_frames + blend_frames + 1  # (no run on that side)
+    left = np.where(before >= 0, t - (stops[np.maximum(before, 0)] - 1), beyond).clip(min=0)  # 0: in the run
+    after = np.minimum(before + 1, len(spans) - 1)
+    right = np.where(before + 1 < len(spans), starts[after] - t, beyond)
+    weight = np.clip(1.0 - np.minimum(left, right) / (blend_frames + 1.0), 0.0, 1.0)
+    nearest = np.where(left <= right, np.maximum(before, 0), after)
+    lock = np.where((weight > 0)[:, None], np.asarray(points)[nearest], foot)
     return lock, weight
 
 
