@@ -116,8 +116,8 @@ def solve_ik_clips(clips: list[IKClip], target_names: list[str], skeleton: BvhSk
     else:
         local = np.concatenate([_prior_matrices(skeleton, c, n) for c, n in zip(clips, lengths)], axis=-1,
                                dtype=np.float64)
-    translations = np.concatenate([np.repeat(s.offsets[:, :, None], n, axis=2) for s, n in zip(skeletons, lengths)],
-                                  axis=-1)
+    translations = np.concatenate([np.broadcast_to(s.offsets[:, :, None], (n_joints, 3, n))
+                                   for s, n in zip(skeletons, lengths)], axis=-1, dtype=np.float64)
     untargeted_free = [j for j in free if j not in target_of]
     if untargeted_free and clips[0].prior_translations is not None:
         translations[untargeted_free] = np.concatenate(
