@@ -1,6 +1,8 @@
 """Inverse kinematics: joint positions (e.g. what the generator emits) -> local rotations on a real BVH skeleton.
 
-`solve_ik` walks the skeleton once, parents before children, every step vectorized over frames. At each joint it
+`solve_ik` walks the skeleton once, parents before children, every step vectorized over frames (`solve_ik_clips`:
+over the frames of several clips onto one skeleton at once, each clip's own steps kept its own; the arrays are
+element-major, [J, 3, 3, T], so each step is a few numpy calls on contiguous runs of frames). At each joint it
 knows the joint's world position (from its parent) and chooses the world rotation that points its bones at the
 targets:
 
@@ -13,7 +15,7 @@ targets:
   reference (the smallest rotation from the rest direction to the clip's mean direction: minimal twist, and no
   180-degree flip where a rig's rest pose points a bone away from where it goes, e.g. Bandai-Namco's legs);
 * several aims (hips: both legs + spine; chest: neck + both shoulders): the best-fit rotation of the unit
-  directions (Kabsch / Wahba, SVD per frame), falling back to swing alignment where they are collinear;
+  directions (Kabsch / Wahba, `best_fit_rotation`), falling back to swing alignment where they are collinear;
 * untargeted intermediate joints are solved by the same rule after their parent, so their swing corrects what
   the parent's best fit could not (with the clip's own prior that correction is the identity: they keep the
   prior's rotation); joints with no targeted descendant (fingers, thumbs, leaves) keep the prior rotation.
