@@ -1,7 +1,7 @@
 """Style transfer across skeletons: the same content clips on other rigs, stylized by the plain command's pipeline,
 judged on the canonical body by every judge of `dlord evaluate`.
 
-    python benchmarks/bench_rigs.py CACHE [--model M] [--judges DIR] [--json OUT]
+    python benchmarks/bench_rigs.py CACHE [--model M] [--judges DIR] [--json OUT] [--transfer T]
 
 CACHE is the canonical cache the model was trained on (its train clips train the judges, as evaluate does;
 e.g. the one examples/train_default_model.sh builds). Content clips:
@@ -87,12 +87,13 @@ def main() -> None:
     ap.add_argument("--judges", type=Path, default=None, help="folder to keep the trained judges in")
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--rigs", default=",".join(["bandai", *RIGS, "xia"]), help="comma-separated rows to run")
+    ap.add_argument("--transfer", default="auto", choices=["auto", "decode", "residual"], help="as stylize's")
     args = ap.parse_args()
     rows = args.rigs.split(",")
     started = time.time()
     cache = load_cache(args.cache)
     engine = Engine.load(args.model)
-    stylizer = Stylizer(engine)
+    stylizer = Stylizer(engine, transfer=args.transfer)
     canon = canonical(cache.positions, cache.norm)
     train, test = cache.indices("train"), cache.indices("test")
     parents, feet = body_hierarchy(cache.joint_names, cache.parents, cache.bones), foot_indices(cache.joint_names)

@@ -20,7 +20,7 @@ def test_a_late_clip_is_matched_frame_for_frame_later():
     frames = match_frames(early.reshape(1, 128, -1), late.reshape(1, 128, -1), band=16)
     np.testing.assert_allclose(frames[0, 20:100], np.arange(20, 100) + 6, atol=0.5)
     same = match_frames(early.reshape(1, 128, -1), early.reshape(1, 128, -1))
-    np.testing.assert_array_equal(same[0], np.arange(128))
+    np.testing.assert_allclose(same[0], np.arange(128), atol=1e-3)
 
 
 def test_the_band_keeps_matches_near_the_diagonal():
@@ -44,10 +44,11 @@ def test_warp_reads_clips_between_frames():
 
 
 def test_timing_of_puts_a_clip_on_anothers_steps_and_amount_scales_the_change():
-    target, source = stepping(0.0), stepping(6.0)
+    """On the generator's 256 frames, three steps a clip: matched on every STRIDE-th frame, drawn out and smoothed."""
+    target, source = stepping(0.0, 256), stepping(10.0, 256)
     frames = timing_of(target, source, root=0)
     moved = warp(source, frames)
-    assert np.abs(moved - target)[:, 20:100].max() < 0.1 < np.abs(source - target)[:, 20:100].max()
-    np.testing.assert_allclose(timing_of(target, source, root=0, amount=0.0)[0], np.arange(128), atol=1e-9)
-    half = timing_of(target, source, root=0, amount=0.5)[0, 20:100] - np.arange(20, 100)
-    np.testing.assert_allclose(half, 3.0, atol=0.5)
+    assert np.abs(moved - target)[:, 30:220].max() < 0.1 < np.abs(source - target)[:, 30:220].max()
+    np.testing.assert_allclose(timing_of(target, source, root=0, amount=0.0)[0], np.arange(256), atol=1e-9)
+    half = timing_of(target, source, root=0, amount=0.5)[0, 30:220] - np.arange(30, 220)
+    np.testing.assert_allclose(half, 5.0, atol=0.75)
