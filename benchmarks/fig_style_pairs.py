@@ -1,5 +1,5 @@
 """Pictures of style transfer beside the real target take: three Bandai-Namco test pairs (content take 003, style
-clip of another action from take 004), each as content | decoded | residual (stylize's default) | the real take 003
+clip of another action from take 004), each as content | decoded (stylize's default for a style) | residual | the real take 003
 of the target cell, as key-frame sheets stacked into one PNG.
 
     python benchmarks/fig_style_pairs.py [--data DIR] [--model M] [-o docs/style_pairs.png]
@@ -50,7 +50,7 @@ def main() -> None:
                       "--seed", 0, *model)
                 outputs.append(out)
             sheet = tmp / f"{k}.png"
-            labels = (f"content: {action} {own_style} 003 | decode ({target}) | residual, the default ({target}) | "
+            labels = (f"content: {action} {own_style} 003 | decode, the default ({target}) | residual ({target}) | "
                       f"real take: {action} {target} 003")
             dlord("render", content, *outputs, real, "-o", sheet, "--labels", labels, "--keyframes", 6, "-q")
             sheets.append(mpimg.imread(sheet))

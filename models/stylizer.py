@@ -330,17 +330,16 @@ def resolve_au(engine: Engine, au: str, samples: int = 1) -> tuple[str, str]:
 
 
 def resolve_transfer(engine: Engine, transfer: str) -> tuple[str, str]:
-    """(transfer mode, why) for --transfer: auto = residual, B's own motion plus what A's class changes — for a
-    person, so that the generator's reconstruction error does not land in B's take; for a style, because it is
-    the output every judge finds nearest real motion at the same style scores (docs/RESULTS.md (f): content FID
-    12.8 against 63.7 decoded)."""
+    """(transfer mode, why) for --transfer: auto = residual for a model whose class is a person (the output is B's
+    own performance, so the generator's reconstruction error must not land in it), plain decoding for a style
+    model (on other rigs and on the 19-style judges the residual keeps too much of B: docs/RESULTS.md (f))."""
     if transfer not in (*TRANSFERS, "auto"):
         raise ValueError(f"unknown transfer choice '{transfer}' (choose from {', '.join(TRANSFERS)}, auto)")
     if transfer != "auto":
         return transfer, f"--transfer {transfer}"
     if engine.class_is_identity:
         return "residual", "auto: the model's class is a person, so the output is B plus what A's class changes"
-    return "residual", "auto: the output is B's own motion plus what A's style changes"
+    return "decode", "auto: a style model decodes the codes"
 
 
 def skeleton_reason(engine: Engine, asked: str, chosen: str) -> str:

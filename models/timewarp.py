@@ -2,9 +2,9 @@
 style model uses it to carry the content clip's own detail on the timing the style gives the generated clip (an
 elderly walk's slower steps), instead of adding a difference of two clips whose steps fall at different frames.
 
-Measured on the Bandai-Namco test pairs (docs/RESULTS.md (f)): content FID 17.9 -> 12.8 with the judges' style and
+Measured on the Bandai-Namco test pairs (docs/RESULTS.md (f)): content FID 17.9 -> 13.0 with the judges' style and
 content scores kept; without the smoothing of the frame map the warped clip stutters (acceleration 3.5x real);
-matched on every 4th frame, the same scores to +-0.003 at a 16th of the work.
+matched on every 4th frame, within 0.004 of matching every frame at a 16th of the work.
 """
 from __future__ import annotations
 
@@ -49,21 +49,29 @@ def match_frames(reference: np.ndarray, moving: np.ndarray, band: int = BAND) ->
         i = np.where(walking & (step != 2), i - 1, i)
         j = np.where(walking & (step != 1), j - 1, j)
         i, j = np.maximum(i, 1), np.maximum(j, 1)
-    return _between_frames(cost, np.rint(sums / np.maximum(counts, 1)).astype(int))
+    return _between_frames(reference, moving, np.rint(sums / np.maximum(counts, 1)).astype(int))
 
 
-def _between_frames(cost: np.ndarray, matched: np.ndarray) -> np.ndarray:
-    """Each frame's match [N, T] moved to the lowest point of a parabola through the costs at the matched frame
-    and its two neighbours: a match between frames, so a clip matched on every STRIDE-th frame is not off by up to
-    half a stride."""
+def _between_frames(reference: np.ndarray, moving: np.ndarray, matched: np.ndarray) -> np.ndarray:
+    """Each frame's match [N, T] moved to the nearest point of `moving`'s path between the matched frame and the
+    nearer of its neighbours (features [N, T, F]): a match between frames, so a clip matched on every STRIDE-th
+    frame is not off by up to half a stride, and a frame that matches exactly stays where it is."""
     n, t = matched.shape
-    j = np.clip(matched, 1, cost.shape[2] - 2)
-    rows, frames = np.arange(n)[:, None], np.arange(t)[None, :]
-    before, at, after = (cost[rows, frames, j + k].astype(np.float64) for k in (-1, 0, 1))
-    curve = before - 2 * at + after
-    with np.errstate(invalid="ignore", divide="ignore"):
-        shift = np.where(np.isfinite(curve) & (curve > 0), 0.5 * (before - after) / curve, 0.0)
-    return np.where(matched == j, j + np.clip(shift, -0.5, 0.5), matched)
+    rows = np.arange(n)[:, None]
+    here = reference - moving[rows, matched]
+    best = np.zeros((n, t))
+    best_miss = (here ** 2).sum(-1)
+    for side in (-1, 1):
+        other = np.clip(matched + side, 0, moving.shape[1] - 1)
+        step = moving[rows, other] - moving[rows, matched]
+        length = (step ** 2).sum(-1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            along = np.clip(np.where(length > 0, (here * step).sum(-1) / length, 0.0), 0.0, 1.0)
+        miss = ((here - along[..., None] * step) ** 2).sum(-1)
+        better = miss < best_miss
+        best = np.where(better, side * along, best)
+        best_miss = np.where(better, miss, best_miss)
+    return matched + best
 
 
 def smooth_frame_map(frames: np.ndarray, sigma: float = MAP_SMOOTH) -> np.ndarray:
@@ -95,10 +103,10 @@ def timing_of(target: np.ndarray, source: np.ndarray, root: int, amount: float =
     t = target.shape[1]
     if len(target) == 0:
         return np.zeros(target.shape[:2])
-    coarse = np.arange(0, t, STRIDE)
+    coarse = np.unique(np.append(np.arange(0, t, STRIDE), t - 1))  # the last frame too: the map ends where it should
     maps = np.concatenate([match_frames(pose_features(target[s:s + CHUNK, coarse], root),
                                         pose_features(source[s:s + CHUNK, coarse], root), BAND // STRIDE)
                            for s in range(0, len(target), CHUNK)])
     own = np.arange(t, dtype=np.float64)
-    frames = np.stack([np.interp(own, coarse, row * STRIDE) for row in maps])
+    frames = np.stack([np.interp(own, coarse, np.interp(row, np.arange(len(coarse)), coarse)) for row in maps])
     return smooth_frame_map(own + amount * (frames - own), sigma=MAP_SMOOTH)

@@ -154,8 +154,8 @@ def test_residual_transfer_adds_only_what_the_codes_change(engine):
     lift = decoded - free
     np.testing.assert_allclose(lift[..., :2], 0, atol=1e-6)
     np.testing.assert_allclose(lift[..., 2], lift[0, 0, 2], atol=1e-5)
-    # the whole path: residual is every model's auto; both write B's rig, and the outputs differ
-    assert Stylizer(engine).transfer == "residual"
+    # the whole path: a style model's auto is decode; both write B's rig, and the outputs differ
+    assert Stylizer(engine).transfer == "decode"
     first, second = (s.stylize([([a], None, b)], au="content")[0][0].positions for s in (plain, styled))
     assert first.shape == second.shape and np.abs(first - second).max() > 1e-3
 
@@ -184,7 +184,7 @@ def test_transfer_choice_is_printed_and_in_json(tmp_path):
                          "--transfer", "residual", "--json").output)
     assert out[0]["transfer"] == "residual" and out[0]["transfer_why"] == "--transfer residual"
     line = run("stylize", "--style", STYLE, "--content", CONTENT, "-o", tmp_path / "d.bvh").output
-    assert "transfer: residual (auto)" in line
+    assert "transfer: decode (auto)" in line
 
 
 def test_mixing_from_the_cli(tmp_path):

@@ -340,7 +340,7 @@ def test_what_a_class_is_is_set_at_training_and_drives_the_auto_choices(tiny_rri
     engine = Engine.load(tmp_path / "as_styles" / "model.dlord")
     stylizer = Stylizer(engine)
     assert not engine.class_is_identity and engine.bundle.train_config["class_kind"] == "style"
-    assert (stylizer.skeleton, stylizer.transfer, stylizer.duration) == ("content", "residual", "predicted")
+    assert (stylizer.skeleton, stylizer.transfer, stylizer.duration) == ("content", "decode", "predicted")
     assert resolve_au(engine, "auto")[0] == "sample"
     report = json.loads(run("evaluate", tiny_rris / "tiny.h5", "--model", tmp_path / "as_styles" / "model.dlord",
                             "--report", tmp_path / "report", "--pairs", 4, "--samples", 1, "--json", "-q").stdout)

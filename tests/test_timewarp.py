@@ -25,7 +25,7 @@ def test_a_late_clip_is_matched_frame_for_frame_later():
 
 def test_the_band_keeps_matches_near_the_diagonal():
     frames = match_frames(stepping(0.0).reshape(1, 128, -1), stepping(30.0).reshape(1, 128, -1), band=8)
-    assert np.abs(frames[0] - np.arange(128)).max() <= 8
+    assert np.abs(frames[0] - np.arange(128)).max() <= 9  # the band, and a step between frames
 
 
 def test_smoothing_keeps_an_even_map_and_makes_any_map_move_forward():
