@@ -22,9 +22,9 @@ def pose_features(clips: np.ndarray, root: int) -> np.ndarray:
 
 
 def match_frames(reference: np.ndarray, moving: np.ndarray, band: int = BAND) -> np.ndarray:
-    """For features [N, T, F] of two clips a row, the (mean) frame of `moving` that each frame of `reference` is
-    matched with by dynamic time warping (squared distance, steps (1,1), (1,0), (0,1), within `band` frames of the
-    diagonal): [N, T] float."""
+    """For features [N, T, F] of two clips a row, the moment of `moving` that each frame of `reference` is matched
+    with by dynamic time warping (squared distance, steps (1,1), (1,0), (0,1), within `band` frames of the
+    diagonal; a frame matched with several, their middle; then `_between_frames`): [N, T] float."""
     n, t, _ = reference.shape
     cost = ((reference ** 2).sum(-1)[:, :, None] + (moving ** 2).sum(-1)[:, None, :]
             - 2 * np.einsum("nif,njf->nij", reference, moving))
