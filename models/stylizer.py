@@ -161,10 +161,11 @@ class Stylizer:
         if self.transfer == "decode":
             base = smooth(reconstructed, self.sigma)
             return grounded(base + self.strength * smooth(out - reconstructed, self.sigma), clips)
+        base = clips
         if self.style_timing:  # B (and its reconstruction) on the generated clip's steps, so the two line up
             frames = timing_of(out, reconstructed, root_joint(body_parents(self.engine)), self.strength)
-            clips, reconstructed = warp(clips, frames), warp(reconstructed, frames)
-        moved = grounded(clips + self.strength * smooth(out - reconstructed, self.sigma), clips)
+            base, reconstructed = warp(clips, frames), warp(reconstructed, frames)
+        moved = grounded(base + self.strength * smooth(out - reconstructed, self.sigma), clips)
         if self.engine.class_is_identity:  # the class is a body: B's steps, as long as the new legs make them
             moved = steps_follow_legs(moved, clips, body_parents(self.engine),
                                       foot_indices(self.engine.bundle.joint_names))

@@ -283,3 +283,28 @@ def test_vicon_and_shared_prefixes_do_not_hide_the_names(prefix):
     prefixed = replace(motion, joint_names=[prefix + n for n in motion.joint_names])
     mapped = map_joints(prefixed)
     assert mapped.convention == "lafan1_ubisoft" and mapped.indices == map_joints(motion).indices
+
+
+def test_a_placeholder_spine_or_neck_is_spread_before_the_training_body_lengths():
+    """The CMU rig's LowerBack sits on its Hips and its Neck on Spine1: bones of no length, no direction. Put on the
+    training body's lengths as they are, the neck and head would land anywhere (a style read there lost its head by
+    0.28 leg lengths); spread half way first, they keep the rig's chest-to-head line."""
+    from dlord.formats.body.geometry import body_lengths
+    from dlord.formats.body.humanoid import canonical_body, on_training_body, spread_collapsed, torso_offsets
+
+    body, _ = canonical_body(read_bvh(RIGS / "fairmotion_pfnn_hierarchy.bvh"))
+    at = {n: CANONICAL_NAMES.index(n) for n in CANONICAL_NAMES}
+    p = body.positions
+    parents = np.array(CANONICAL_PARENTS)
+    own = body_lengths(p, parents)
+    assert own[at["spine"]] < 1e-3 and own[at["neck"]] < 1e-3  # the placeholders, as the rig has them
+    spread = spread_collapsed(p)
+    np.testing.assert_allclose(spread[:, at["neck"]], 0.5 * (p[:, at["chest"]] + p[:, at["head"]]), atol=1e-6)
+    np.testing.assert_allclose(spread[:, at["spine"]], 0.5 * (p[:, at["pelvis"]] + p[:, at["chest"]]), atol=1e-6)
+    keep = [at[n] for n in CANONICAL_NAMES if n not in ("spine", "neck")]
+    np.testing.assert_array_equal(spread[:, keep], p[:, keep])  # nothing else moves
+    lengths = np.where(own > 1e-3, own, 0.2)  # a body whose spine and neck are bones
+    trained = on_training_body(p, torso_offsets(p), lengths)
+    np.testing.assert_allclose(body_lengths(trained, parents)[1:], lengths[1:], rtol=1e-3)  # every bone its length
+    head_up = trained[:, at["head"], 2] - trained[:, at["chest"], 2]
+    assert (head_up > 0.3).all()  # the head above the chest by the neck and head bones, not fallen onto it

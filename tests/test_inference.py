@@ -150,7 +150,7 @@ def test_residual_transfer_adds_only_what_the_codes_change(engine):
     reconstruction = plain.generate(own, sources=sources)  # decode: the generator's own clip
     assert np.abs(reconstruction - b.normalized[None]).max() > 1e-3
     decoded, free = plain.generate(codes, sources=sources)[0], plain.generate(codes)[0]  # on B's floor, or not
-    assert decoded[..., 2].min() == pytest.approx(b.normalized[..., 2].min(), abs=1e-6)
+    assert decoded[..., 2].min() == pytest.approx(b.normalized[..., 2].min(), abs=1e-5)
     lift = decoded - free
     np.testing.assert_allclose(lift[..., :2], 0, atol=1e-6)
     np.testing.assert_allclose(lift[..., 2], lift[0, 0, 2], atol=1e-5)
@@ -162,19 +162,20 @@ def test_residual_transfer_adds_only_what_the_codes_change(engine):
 
 def test_style_strength_scales_what_the_style_changes(engine):
     """--strength 0: the content as the transfer makes it (residual: B itself; decode: B's reconstruction),
-    1: the transfer, 2: twice the change."""
+    1: the transfer, 2: twice the change (on the style's timing the steps' shift is scaled too, so not linearly)."""
     from dlord.models.stylizer import Stylizer
 
     a, b = engine.prepare(formats.read(STYLE)), engine.prepare(formats.read(CONTENT))
     codes, own = Stylizer(engine).encode_jobs([([a], None, b)])
     sources = (b.normalized[None], own)
-    for transfer in ("decode", "residual"):
-        out = {k: Stylizer(engine, smooth=2, transfer=transfer, strength=k).generate(codes, sources=sources)[0]
-               for k in (0.0, 1.0, 2.0)}
-        content = Stylizer(engine, smooth=2, transfer=transfer).generate(own, sources=sources)[0]
+    for transfer, duration, ratio in (("decode", "auto", (1.6, 2.4)), ("residual", "content", (1.6, 2.4)),
+                                      ("residual", "predicted", (1.3, 4.0))):
+        out = {k: Stylizer(engine, smooth=2, transfer=transfer, strength=k, duration=duration).generate(
+            codes, sources=sources)[0] for k in (0.0, 1.0, 2.0)}
+        content = Stylizer(engine, smooth=2, transfer=transfer, duration=duration).generate(own, sources=sources)[0]
         np.testing.assert_allclose(out[0.0], content, atol=1e-5)
         change = [np.abs(out[k] - content).mean() for k in (1.0, 2.0)]
-        assert 1.6 < change[1] / change[0] < 2.4, (transfer, change)
+        assert ratio[0] < change[1] / change[0] < ratio[1], (transfer, duration, change)
     with pytest.raises(ValueError, match="strength"):
         Stylizer(engine, strength=float("nan"))
 

@@ -482,13 +482,30 @@ def canonical_body(motion: Motion, mapping: JointMapping | None = None) -> tuple
     return body, frame
 
 
+_BETWEEN = (("spine", ("pelvis", "chest")), ("neck", ("chest", "head")))  # optional joints: where a body has them
+COLLAPSED = 1e-3  # leg lengths: a bone shorter than this is a rig's placeholder joint, not a bone
+
+
+def spread_collapsed(positions: np.ndarray) -> np.ndarray:
+    """Canonical positions [T, 19, 3] with a spine or neck joint that sits on its parent (a rig's placeholder: the
+    CMU rig's LowerBack on its Hips, Neck on Spine1) put half way along, as `fill_missing` puts one a rig lacks.
+    A bone of no length has no direction, so giving it a length (`on_training_body`) would put its child anywhere:
+    a style read on such a rig lost its neck and head by 0.28 leg lengths, and its style (0.83 -> 0.05)."""
+    p = np.array(positions, np.float32, copy=True)
+    at = {n: CANONICAL_NAMES.index(n) for n in CANONICAL_NAMES}
+    for joint, (a, b) in _BETWEEN:
+        collapsed = np.linalg.norm(p[:, at[joint]] - p[:, at[a]], axis=-1) < COLLAPSED
+        p[collapsed, at[joint]] = 0.5 * (p[collapsed, at[a]] + p[collapsed, at[b]])
+    return p
+
+
 def fill_missing(positions: np.ndarray) -> np.ndarray:
     """Canonical positions [T, 19, 3] with the optional joints a rig lacks (NaN) put where a body has them:
     spine half way from the pelvis to the chest, neck half way from the chest to the head, a toe 0.16 leg lengths
     ahead of its ankle (ahead = the hips' left x up) and 0.06 lower, not under the floor. Models need every joint."""
     p = np.array(positions, np.float32, copy=True)
     at = {n: CANONICAL_NAMES.index(n) for n in CANONICAL_NAMES}
-    for joint, (a, b) in (("spine", ("pelvis", "chest")), ("neck", ("chest", "head"))):
+    for joint, (a, b) in _BETWEEN:
         if np.isnan(p[:, at[joint]]).any():
             p[:, at[joint]] = 0.5 * (p[:, at[a]] + p[:, at[b]])
     left = p[:, at["left_hip"]] - p[:, at["right_hip"]]
@@ -509,7 +526,7 @@ def on_training_body(positions: np.ndarray, torso: np.ndarray, lengths: np.ndarr
     training rigs (`fit_torso`), every bone at the training clips' median length (directions kept, the root path
     scaled with the legs, over the same floor). Rigs place their joints differently (where the head joint sits,
     how wide the hips are) and a style model must not read that as a style."""
-    p = fit_torso(positions, torso)
+    p = fit_torso(spread_collapsed(positions), torso)
     old = body_lengths(p, CANONICAL_PARENTS)
     feet = [CANONICAL_NAMES.index(n) for n in ("left_ankle", "right_ankle")]
     floor = float(np.nanmin(p[..., 2]))
