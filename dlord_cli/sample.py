@@ -39,6 +39,7 @@ def command(class_, content, count, out_dir, ext, seed, smooth, skeleton, model,
       dlord sample --class old --content walk -n 4 -o samples/
       dlord sample --class examples/data/old_kick.bvh --content walk -n 2
     """
+    from dlord.formats.errors import FormatError
     from dlord.models.engine import Engine
     from dlord.models.stylizer import Placement, Stylizer
 
@@ -64,11 +65,15 @@ def command(class_, content, count, out_dir, ext, seed, smooth, skeleton, model,
                                                                       frame=engine.sample_frame())
     ext = ext or ("bvh" if bundle.bvh_template or (where.motion is not None and where.motion.skeleton) else "csv")
     stylizer = Stylizer(engine, smooth=smooth, skeleton=skeleton)
-    written = []
-    for k, out in enumerate(stylizer.sample(class_code, content_code, where, count, seed, class_clip, content_clip)):
-        path = str(Path(out_dir) / f"{_slug(class_name)}_{_slug(content_name)}_{k:03d}.{ext}")
-        info, _ = stylizer.write(out, path, f"dlord sample: class {class_name}, content {content_name}, sample {k}")
-        written.append({**info, "class": class_name, "content": content_name, "sample": k, "seed": seed})
+    outputs = stylizer.sample(class_code, content_code, where, count, seed, class_clip, content_clip)
+    paths = [str(Path(out_dir) / f"{_slug(class_name)}_{_slug(content_name)}_{k:03d}.{ext}") for k in range(count)]
+    files = stylizer.write_many(outputs, paths, [f"dlord sample: class {class_name}, content {content_name}, "
+                                                 f"sample {k}" for k in range(count)])  # one IK walk for all
+    failed = next((file for file in files if isinstance(file, FormatError)), None)
+    if failed is not None:
+        raise failed
+    written = [{**info, "class": class_name, "content": content_name, "sample": k, "seed": seed}
+               for k, (info, _) in enumerate(files)]
     if as_json:
         click.echo(json.dumps(written, indent=1))
     else:
