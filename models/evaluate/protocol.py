@@ -133,13 +133,19 @@ def transfer_scores(outputs: np.ndarray, pairs: np.ndarray, cache: Cache, judges
     }
 
 
+def cells_of(cache: Cache, indices) -> dict[tuple[int, int], list[int]]:
+    """The clips `indices` (cache indices) grouped by (class, content) cell."""
+    cells: dict[tuple[int, int], list[int]] = {}
+    for i in indices:
+        cells.setdefault((int(cache.class_labels[i]), int(cache.content_labels[i])), []).append(int(i))
+    return cells
+
+
 def real_target_takes(cache: Cache, train_idx: np.ndarray, pairs: np.ndarray, seed: int) -> np.ndarray:
     """Per pair, a real train take of its target cell (class of A, content of B), drawn with `seed`; -1 where the
     cell has no train take."""
     rng = np.random.default_rng(seed)
-    cells: dict[tuple[int, int], list[int]] = {}
-    for i in train_idx:
-        cells.setdefault((int(cache.class_labels[i]), int(cache.content_labels[i])), []).append(int(i))
+    cells = cells_of(cache, train_idx)
     keys = ((int(cache.class_labels[a]), int(cache.content_labels[b])) for a, b in pairs)
     return np.array([rng.choice(cells[key]) if key in cells else -1 for key in keys], int)
 
@@ -234,9 +240,7 @@ def real_reference(cache: Cache, idx: np.ndarray, canon: np.ndarray, judges: Jud
 
 def real_spread(cache: Cache, canon: np.ndarray) -> dict:
     """Mean pairwise distance between real takes of one (class, content) cell, over every cell with 2+ clips."""
-    cells = {}
-    for i in range(cache.n_clips):
-        cells.setdefault((int(cache.class_labels[i]), int(cache.content_labels[i])), []).append(i)
+    cells = cells_of(cache, range(cache.n_clips))
     spreads = [mean_pairwise_distance(canon[m]) for m in cells.values() if len(m) >= 2]
     return {"real_spread": float(np.mean(spreads)) if spreads else None, "cells": len(spreads),
             "how": "mean MPJPE between takes of one (class, content) cell, every split, canonical frame"}
