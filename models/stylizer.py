@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dlord.formats.body.geometry import body_lengths, leg_ratio, root_joint
+from dlord.formats.body.geometry import body_lengths, gaussian_kernel, leg_ratio, root_joint
 from dlord.formats.body.joints import FOOT_JOINTS, foot_indices
 from dlord.formats.body.normalize import ClipTransform
 from dlord.formats.errors import FormatError
@@ -378,9 +378,8 @@ def smooth(normalized: np.ndarray, sigma: float = DEFAULT_SMOOTH) -> np.ndarray:
     the pose (reconstruction error unchanged to 1 %), measured on the example clips."""
     if sigma <= 0:
         return normalized
-    radius = int(np.ceil(3 * sigma))
-    kernel = np.exp(-0.5 * (np.arange(-radius, radius + 1) / sigma) ** 2)
-    kernel /= kernel.sum()
+    kernel = gaussian_kernel(sigma)
+    radius = len(kernel) // 2
     x = np.asarray(normalized)
     axis = x.ndim - 3
     pad = [(0, 0)] * x.ndim

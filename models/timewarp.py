@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from dlord.formats.body.geometry import gaussian_kernel
+
 BAND = 48  # frames (of the generator's 256) a match may lie from the same frame: a step's length, not a whole clip
 MAP_SMOOTH = 8.0  # sigma in frames of the Gaussian that smooths the frame map (a DTW path steps in whole frames)
 STRIDE = 4  # frames between the frames matched: the map is smoothed over 8 frames anyway, and 16x less work
@@ -79,10 +81,10 @@ def smooth_frame_map(frames: np.ndarray, sigma: float = MAP_SMOOTH) -> np.ndarra
     non-decreasing within [0, T - 1]: time that moves evenly."""
     t = frames.shape[1]
     if sigma > 0 and t > 1:
-        radius = min(int(np.ceil(3 * sigma)), t - 1)
-        kernel = np.exp(-0.5 * (np.arange(-radius, radius + 1) / sigma) ** 2)
+        radius = min(int(np.ceil(3 * sigma)), t - 1)  # reflecting needs fewer than t frames each side
+        kernel = gaussian_kernel(sigma, radius)
         padded = np.pad(frames, ((0, 0), (radius, radius)), mode="reflect", reflect_type="odd")
-        frames = np.stack([np.convolve(row, kernel / kernel.sum(), mode="valid") for row in padded])
+        frames = np.stack([np.convolve(row, kernel, mode="valid") for row in padded])
     return np.clip(np.maximum.accumulate(frames, axis=1), 0, t - 1)
 
 

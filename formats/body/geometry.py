@@ -12,6 +12,13 @@ from dlord.formats.body.normalize import up_rotation
 from dlord.formats.motion import metres_per_unit
 
 
+def gaussian_kernel(sigma: float, radius: int | None = None) -> np.ndarray:
+    """A normalized Gaussian of `sigma` samples, out to `radius` each side (default: 3 sigma, rounded up)."""
+    radius = int(np.ceil(3 * sigma)) if radius is None else radius
+    kernel = np.exp(-0.5 * (np.arange(-radius, radius + 1) / sigma) ** 2)
+    return kernel / kernel.sum()
+
+
 def median(a, axis=None):
     """np.median, value for value (the same partition and mean), without its NaN check, which imports numpy.ma
     (~30 ms of a one-pair `stylize`); NaN anywhere along the axis still gives NaN."""
