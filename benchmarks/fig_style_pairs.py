@@ -1,6 +1,6 @@
 """Pictures of style transfer beside the real target take: three Bandai-Namco test pairs (content take 003, style
-clip of another action from take 004), each as content | decoded (stylize's default for a style) | residual | the real take 003
-of the target cell, as key-frame sheets stacked into one PNG.
+clip of another action from take 004), each as content | decoded (stylize's default for a style) | residual | the
+real take 003 of the target cell, as key-frame sheets stacked into one PNG.
 
     python benchmarks/fig_style_pairs.py [--data DIR] [--model M] [-o docs/style_pairs.png]
 
