@@ -352,7 +352,7 @@ def write_outputs(engine: Engine, outputs: list[OutputFile], skeleton: str = "ge
         if k in tasks:
             motion.source = out.source
             info.update(_ik_error(engine, motion))
-            if _extension(out.path) != "bvh":  # the rig's joints as positions
+            if not tasks[k].angles:  # a position file: the rig's joints as positions
                 motion = Motion(motion.positions, list(motion.joint_names), np.asarray(motion.parents), out.fps,
                                 motion.units, motion.up_axis, out.source)
         info["joints"] = motion.n_joints
