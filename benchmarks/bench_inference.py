@@ -3,9 +3,9 @@
     python benchmarks/bench_inference.py [--model M] [--pairs 400] [--threads N] [--runtime numpy|torch]
 
 Prints, in one run: seconds for one `stylize` pair (model load + read A and B + generate + IK + write BVH, and the
-same without the model load), batch pairs/s for NPZ and for BVH output through the same code the CLI uses
-(`Stylizer.stylize`, then `Stylizer.write_many`; on the chosen runtime, and the NPZ batch on the other runtime too,
-with their ratio), the IK error of the BVH outputs, and foot skate (cm per contact frame) before / after --fix-feet
+same without the model load), batch pairs/s for NPZ and for BVH output through the code `stylize --pairs` runs
+(`models.batch.write_pairs`: in one process, and in one worker process per core, as `--workers auto` takes on idle
+cores; on the chosen runtime, and the NPZ batch on the other runtime too, with their ratio), the IK error of the BVH outputs, and foot skate (cm per contact frame) before / after --fix-feet
 on the example walk.
 """
 from __future__ import annotations
@@ -23,6 +23,8 @@ import torch
 
 from dlord import formats
 from dlord.formats.motion import metres_per_unit
+from dlord.formats.workers import usable_cores
+from dlord.models.batch import PairJobs, write_pairs
 from dlord.models.engine import Engine
 from dlord.models.output import fix_feet
 from dlord.models.stylizer import Stylizer
@@ -40,12 +42,14 @@ def one_pair(stylizer: Stylizer, out: Path, style: Path, content: Path):
     return info, result, c
 
 
-def batch(stylizer: Stylizer, clips: list, pairs: int, out_dir: Path, ext: str) -> tuple[float, list[dict]]:
+def batch(stylizer: Stylizer, clips: list, pairs: int, out_dir: Path, ext: str,
+          workers: int = 1) -> tuple[float, list[dict]]:
+    """`pairs` pairs written as `dlord stylize --pairs` writes them (`write_pairs`, in `workers` processes)."""
     jobs = list(itertools.islice(itertools.cycle(itertools.permutations(clips, 2)), pairs))
     start = time.perf_counter()
-    results = stylizer.stylize([([a], None, b) for a, b in jobs])
-    written = stylizer.write_many([outputs[0] for outputs in results],
-                                  [str(out_dir / f"p{k}.{ext}") for k in range(len(results))])
+    work = PairJobs([([a], None, b) for a, b in jobs], [[str(out_dir / f"p{k}.{ext}")] for k in range(len(jobs))],
+                    [""] * len(jobs))
+    written = [file for _, files in write_pairs(stylizer, work, workers) for file in files]
     return time.perf_counter() - start, [info for info, _ in written]
 
 
@@ -79,6 +83,9 @@ def main() -> None:
         npz_s, _ = batch(stylizer, clips, args.pairs, tmp, "npz")
         bvh_pairs = max(20, args.pairs // 4)
         bvh_s, bvh_infos = batch(stylizer, clips, bvh_pairs, tmp, "bvh")
+        workers = usable_cores() if args.runtime == "numpy" else 1
+        npz_w, _ = batch(stylizer, clips, args.pairs, tmp, "npz", workers)
+        bvh_w, _ = batch(stylizer, clips, bvh_pairs, tmp, "bvh", workers)
         other = "torch" if args.runtime == "numpy" else "numpy"
         other_s, _ = batch(Stylizer(Engine.load(args.model, runtime=other)), clips, args.pairs, tmp, "npz")
 
@@ -90,10 +97,12 @@ def main() -> None:
           f"load average {os.getloadavg()[0]:.2f}")
     print(f"one pair end to end (load model + read 2 BVH + generate + IK + write BVH): {single:.3f} s")
     print(f"one pair with the model already loaded:                                  {loaded:.3f} s")
-    print(f"batch, NPZ output: {args.pairs} pairs in {npz_s:.2f} s = {args.pairs / npz_s:.0f} pairs/s")
+    print(f"batch, NPZ output, one process: {args.pairs} pairs in {npz_s:.2f} s = {args.pairs / npz_s:.0f} pairs/s")
     print(f"batch, NPZ output on the {other} runtime: {args.pairs / other_s:.0f} pairs/s "
           f"({args.runtime} / {other} = {other_s / npz_s:.2f}x)")
-    print(f"batch, BVH output (IK): {bvh_pairs} pairs in {bvh_s:.2f} s = {bvh_pairs / bvh_s:.0f} pairs/s")
+    print(f"batch, BVH output (IK), one process: {bvh_pairs} pairs in {bvh_s:.2f} s = {bvh_pairs / bvh_s:.0f} pairs/s")
+    print(f"batch in {workers} worker processes (`stylize --pairs` on idle cores): NPZ {args.pairs / npz_w:.0f} "
+          f"pairs/s ({npz_s / npz_w:.2f}x one), BVH {bvh_pairs / bvh_w:.0f} pairs/s ({bvh_s / bvh_w:.2f}x one)")
     print(f"IK error of BVH outputs (model units): mean {ik.mean():.3f}, worst clip mean {ik.max():.3f}; "
           f"single pair mean {info['ik_error_mean']:.3f} max {info['ik_error_max']:.3f}")
     cm = 100 * (mpu or 0.01)

@@ -26,7 +26,8 @@ import torch
 from dlord.formats.datasets.cache import load_cache
 from dlord.models.bundle import load_bundle
 from dlord.models.config import preset, with_overrides
-from dlord.models.device import auto_threads, tune_cpu, usable_cores
+from dlord.formats.workers import usable_cores
+from dlord.models.device import auto_threads, tune_cpu
 from dlord.models.engine import resolve_model
 from dlord.models.train import Reporter, RunState, Stage1, Trainer, _optimizer, _rng
 

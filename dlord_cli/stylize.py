@@ -7,10 +7,8 @@ from pathlib import Path
 import click
 
 from .jobs import default_output, parse_weights, read_pairs, sample_path, written_line
-from .ui import (MAX_FRAMES, SMOOTH, UserError, check_outputs, engine_options, progress, reading_options,
+from .ui import (MAX_FRAMES, SMOOTH, WORKERS, UserError, check_outputs, engine_options, progress, reading_options,
                  user_errors, warn)
-
-WRITE_BATCH = 64  # pairs written at a time: their outputs onto one rig share one inverse kinematics pass
 
 
 @click.command()
@@ -66,14 +64,17 @@ WRITE_BATCH = 64  # pairs written at a time: their outputs onto one rig share on
 @click.option("--view", "view_path", metavar="OUT.html",
               help="Also write style | content | output as an interactive page (`dlord view`; one pair only).")
 @click.option("--pairs", metavar="FILE", help="Batch: lines 'style,content[,out]' from FILE or '-' (stdin).")
+@click.option("--workers", type=WORKERS, default="auto", show_default=True,
+              help="Processes writing --pairs: auto = the cores the load average leaves free (1 on the torch "
+                   "runtime).")
 @engine_options
 @click.option("--json", "as_json", is_flag=True, help="Print what was written as JSON on stdout.")
 @click.option("-q", "--quiet", is_flag=True, help="No progress bar.")
 @reading_options
 @user_errors
 def command(styles, content, output, model, samples, seed, au, weights, duration, frames, fps, smooth, skeleton,
-            transfer, strength, joint_map, fix_feet, render_path, view_path, pairs, device, threads, runtime, as_json,
-            quiet, read_options):
+            transfer, strength, joint_map, fix_feet, render_path, view_path, pairs, workers, device, threads, runtime,
+            as_json, quiet, read_options):
     """Take the class from --style and the content from --content and write the result.
 
     \b
@@ -101,6 +102,7 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
                              for _ in range(samples)])
 
     from dlord.formats.errors import FormatError
+    from dlord.models.batch import PairJobs, pair_workers, write_pairs
     from dlord.models.engine import Engine
     from dlord.models.stylizer import Stylizer, resolve_au
 
@@ -136,19 +138,18 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
                 raise
             warn(f"pair {number} skipped: {exc}")
             failed += 1
-    written, rendered = [], []
-    results = stylizer.stylize([job for *_, job in ready], au=au, samples=samples, seed=seed)
+    work = PairJobs([job for *_, job in ready], [[sample_path(out, k, samples) for k in range(samples)]
+                                                  for _, _, out, _ in ready],
+                    [f"dlord stylize: style {', '.join(style_paths)}; content {content_path}"
+                     for style_paths, content_path, _, _ in ready], au, samples, seed)
+    batches = write_pairs(stylizer, work, pair_workers(workers, stylizer, len(ready)))  # forks before the bar
+    written, rendered, done = [], [], 0
     with progress(quiet or len(jobs) == 1) as bar:
         task = bar.add_task("stylize", total=len(ready), info="")
-        for start in range(0, len(ready), WRITE_BATCH):  # outputs onto one rig share their inverse kinematics
-            batch = [(style_paths, content_path, sample_path(out, k, samples), k, result)
-                     for (style_paths, content_path, out, _), outputs in zip(ready[start:start + WRITE_BATCH],
-                                                                            results[start:start + WRITE_BATCH])
-                     for k, result in enumerate(outputs)]
-            files = stylizer.write_many([result for *_, result in batch], [path for _, _, path, _, _ in batch],
-                                        [f"dlord stylize: style {', '.join(style_paths)}; content {content_path}"
-                                         for style_paths, content_path, *_ in batch])
-            for (style_paths, content_path, _, k, _), file in zip(batch, files):
+        for count, files in batches:
+            outputs = [(style_paths, content_path, k) for style_paths, content_path, _, _ in ready[done:done + count]
+                       for k in range(samples)]
+            for (style_paths, content_path, k), file in zip(outputs, files):
                 if isinstance(file, FormatError):
                     if len(jobs) == 1:
                         raise file
@@ -159,8 +160,8 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
                 rendered.append(motion)
                 written.append({**info, "style": style_paths, "content": content_path, "sample": k, "au": au,
                                 "au_why": au_why, "seed": seed})
-            done = ready[start:start + WRITE_BATCH]
-            bar.update(task, advance=len(done), info=Path(done[-1][2]).name)
+            done += count
+            bar.update(task, advance=count, info=Path(ready[done - 1][2]).name)
     for line in [json.dumps(written, indent=1)] if as_json else [written_line(i) for i in written if i["path"] != "-"]:
         click.echo(line)
     if render_path or view_path:

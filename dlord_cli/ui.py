@@ -224,6 +224,26 @@ class SmoothParam(click.ParamType):
 SMOOTH = SmoothParam()
 
 
+class CountParam(click.ParamType):
+    """--workers: "auto" or a whole number >= 1."""
+
+    name = "auto|N"
+
+    def convert(self, value, param, ctx):
+        if value == "auto" or (isinstance(value, int) and value >= 1):
+            return value
+        try:
+            count = int(value)
+        except ValueError:
+            count = 0
+        if count < 1:
+            self.fail(f"expected 'auto' or a whole number >= 1, got '{value}'", param, ctx)
+        return count
+
+
+WORKERS = CountParam()
+
+
 # ------------------------------------------------------------------ reading options (every command that reads motion)
 def reading_options(func):
     """Add --allow-truncated, --markers, --units and --up; the command gets them as `read_options` (a ReadOptions,

@@ -14,6 +14,9 @@ class FormatError(Exception):
         self.reason = " ".join(str(reason).split())  # always one line
         super().__init__(f"{self.path}: {self.reason}" if self.path else self.reason)
 
+    def __reduce__(self):  # pickled by its two fields (a worker process's error reaches the main process)
+        return type(self), (self.path, self.reason)
+
 
 class FormatWarning(UserWarning):
     """Something odd in a file that is still read (the CLI prints it as one line 'dlord: warning: PATH: ...')."""

@@ -16,6 +16,7 @@ import torch
 from torch import distributed as dist
 
 from dlord.formats.errors import FormatError
+from dlord.formats.workers import free_cores, load_average, usable_cores
 
 DEVICES = ("auto", "cpu", "cuda")
 
@@ -34,14 +35,6 @@ def resolve_device(choice: str) -> torch.device:
     return torch.device("cpu")
 
 
-def usable_cores() -> int:
-    """Cores this process may run on (its CPU affinity), else the machine's count."""
-    try:
-        return len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        return os.cpu_count() or 1
-
-
 def auto_threads(cores: int, load: float, processes: int = 1) -> int:
     """The intra-op thread count "auto" picks for one of `processes` local processes (torchrun ranks).
 
@@ -50,8 +43,7 @@ def auto_threads(cores: int, load: float, processes: int = 1) -> int:
     shared among the local processes."""
     if cores <= 2:
         return 1
-    free = cores - int(load + 0.5)
-    return max(1, min(cores, free) // max(1, processes))
+    return max(1, free_cores(cores, load) // max(1, processes))
 
 
 def set_threads(choice: str | int = "auto") -> int:
@@ -62,11 +54,7 @@ def set_threads(choice: str | int = "auto") -> int:
     if choice == "auto":
         if os.environ.get("OMP_NUM_THREADS"):
             return torch.get_num_threads()
-        try:
-            load = os.getloadavg()[0]
-        except (AttributeError, OSError):  # no load average on this platform: assume idle
-            load = 0.0
-        threads = auto_threads(usable_cores(), load, int(os.environ.get("LOCAL_WORLD_SIZE", "1")))
+        threads = auto_threads(usable_cores(), load_average(), int(os.environ.get("LOCAL_WORLD_SIZE", "1")))
     else:
         try:
             threads = int(choice)

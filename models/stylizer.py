@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dlord.formats.body.geometry import body_lengths, gaussian_kernel, leg_ratio, root_joint
+from dlord.formats.body.geometry import body_lengths, gaussian_kernel, leg_ratio, root_joint, vector_lengths
 from dlord.formats.body.joints import FOOT_JOINTS, foot_indices
 from dlord.formats.body.normalize import ClipTransform
 from dlord.formats.errors import FormatError
@@ -367,7 +367,7 @@ def mean_acceleration(clips: np.ndarray) -> float | None:
     if len(clips) == 0 or clips.shape[1] < 3:
         return None
     clips = np.asarray(clips, np.float64)
-    return float(np.linalg.norm(clips[:, 2:] - 2 * clips[:, 1:-1] + clips[:, :-2], axis=-1).mean())
+    return float(vector_lengths(clips[:, 2:] - 2 * clips[:, 1:-1] + clips[:, :-2]).mean())
 
 
 def smooth(normalized: np.ndarray, sigma: float = DEFAULT_SMOOTH) -> np.ndarray:
@@ -387,6 +387,8 @@ def smooth(normalized: np.ndarray, sigma: float = DEFAULT_SMOOTH) -> np.ndarray:
     padded = np.pad(x, pad, mode="edge")
     out = np.zeros_like(x, dtype=np.float64)
     length = x.shape[axis]
+    window = [slice(None)] * x.ndim
     for k, w in enumerate(kernel):
-        out += w * np.take(padded, np.arange(k, k + length), axis=axis)
+        window[axis] = slice(k, k + length)
+        out += w * padded[tuple(window)]
     return out.astype(np.float32)

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dlord.formats.body.geometry import percentile
+from dlord.formats.body.geometry import percentile, vector_lengths
 
 _AXES = {"x": 0, "y": 1, "z": 2}
 # The floor under each foot joint is its lowest level in the clip, read as a low percentile so that a
@@ -68,7 +68,7 @@ def detect_contacts(positions: np.ndarray, foot_indices, fps: float, up_axis: st
     up, _ = _up(up_axis)
     foot = positions[:, feet] * metres_per_unit
     height = foot[..., up] - percentile(foot[..., up], FLOOR_PERCENTILE, axis=0)
-    speed = (np.linalg.norm(np.gradient(foot, axis=0), axis=-1) * fps if len(foot) > 1
+    speed = (vector_lengths(np.gradient(foot, axis=0)) * fps if len(foot) > 1
              else np.zeros(height.shape))
     contacts = (height < height_thresh) & (speed < velocity_thresh)
     shortest = max(1, int(round(min_duration * fps)))
@@ -90,7 +90,7 @@ def skate_per_contact_frame(positions: np.ndarray, contacts: np.ndarray, foot_in
     if not both.any():
         return 0.0
     step = np.diff(positions[:, feet][..., horizontal], axis=0)
-    return float(np.linalg.norm(step, axis=-1)[both].mean())
+    return float(vector_lengths(step)[both].mean())
 
 
 def contact_locks(foot: np.ndarray, contact: np.ndarray, blend_frames: int, centre: np.ndarray | None = None,
@@ -133,7 +133,7 @@ def _reachable(point: np.ndarray, centres: np.ndarray, radii: np.ndarray, iterat
     """A point near `point` inside every ball (centres [N, 3], radii [N]), by averaged projections."""
     for _ in range(iterations):
         offset = point - centres
-        distance = np.linalg.norm(offset, axis=-1)
+        distance = vector_lengths(offset)
         over = distance > radii
         if not over.any():
             break
@@ -147,19 +147,19 @@ def two_bone_ik(hip: np.ndarray, knee: np.ndarray, ankle_target: np.ndarray, thi
     """New knee and ankle [T, 3] with |hip-knee| = thigh, |knee-ankle| = shin and the ankle as close to the
     target as the leg reaches; the knee stays in the plane of hip, target and the old knee (same bend)."""
     reach = ankle_target - hip
-    distance = np.linalg.norm(reach, axis=-1)
+    distance = vector_lengths(reach)
     direction = reach / np.maximum(distance, _TINY)[:, None]
     distance = np.clip(distance, np.abs(thigh - shin) + 1e-6 * (thigh + shin), (1.0 - 1e-6) * (thigh + shin))
     along = (thigh ** 2 - shin ** 2 + distance ** 2) / (2.0 * distance)
     out = np.sqrt(np.maximum(thigh ** 2 - along ** 2, 0.0))
     bend = knee - hip
     bend = bend - np.sum(bend * direction, axis=-1, keepdims=True) * direction
-    bend_length = np.linalg.norm(bend, axis=-1)
+    bend_length = vector_lengths(bend)
     straight = bend_length < _TINY  # a straight leg gives no bend plane: bend along any perpendicular
     if np.any(straight):
         helper = np.where(np.abs(direction[:, :1]) < 0.9, [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
         bend = np.where(straight[:, None], np.cross(direction, helper), bend)
-        bend_length = np.linalg.norm(bend, axis=-1)
+        bend_length = vector_lengths(bend)
     bend = bend / bend_length[:, None]
     return hip + along[:, None] * direction + out[:, None] * bend, hip + distance[:, None] * direction
 
@@ -200,8 +200,8 @@ def fix_foot_skate(positions: np.ndarray, contacts: np.ndarray, foot_indices, pa
         if hip < 0:
             raise ValueError(f"foot joint {ankle} needs a knee (parent) and a hip (grandparent)")
         toes = [t for t in feet if t != ankle and ankle in _ancestors(parents, t)]
-        thigh = np.linalg.norm(out[:, knee] - out[:, hip], axis=-1)
-        shin = np.linalg.norm(out[:, ankle] - out[:, knee], axis=-1)
+        thigh = vector_lengths(out[:, knee] - out[:, hip])
+        shin = vector_lengths(out[:, ankle] - out[:, knee])
         reach = (1.0 - _SLACK) * (thigh + shin)
         lock, weight = contact_locks(positions[:, ankle], contacts[:, column[ankle]], blend_frames,
                                      centre=positions[:, hip], reach=reach)
@@ -213,7 +213,7 @@ def fix_foot_skate(positions: np.ndarray, contacts: np.ndarray, foot_indices, pa
                                       reach=reach, anchored=weight >= 1.0) for t in toes}
         for t, (toe_lock, toe_weight) in toe_locks.items():  # a toe on the ground carries the foot with it
             shift += (1.0 - weight)[:, None] * toe_weight[:, None] * (toe_lock - positions[:, t])
-        moving = np.linalg.norm(shift, axis=-1) > 0
+        moving = vector_lengths(shift) > 0
         if not moving.any():
             continue
         frames = np.flatnonzero(moving)
@@ -225,11 +225,11 @@ def fix_foot_skate(positions: np.ndarray, contacts: np.ndarray, foot_indices, pa
         foot_joints = _subtree(parents, ankle)
         moved[:, foot_joints] += (new_ankle - old[:, ankle])[:, None]
         for t, (toe_lock, toe_weight) in toe_locks.items():
-            length = np.linalg.norm(old[:, t] - old[:, parents[t]], axis=-1)
+            length = vector_lengths(old[:, t] - old[:, parents[t]])
             base = moved[:, parents[t]]
             aim = moved[:, t] + toe_weight[frames, None] * (toe_lock[frames] - moved[:, t])
             reach = aim - base
-            toe = base + length[:, None] * reach / np.maximum(np.linalg.norm(reach, axis=-1), _TINY)[:, None]
+            toe = base + length[:, None] * reach / np.maximum(vector_lengths(reach), _TINY)[:, None]
             moved[:, _subtree(parents, t)] += (toe - moved[:, t])[:, None]
         out[frames] = moved
     return out

@@ -66,12 +66,22 @@ def nanmedian(a, axis=None):
     return median(a, axis=axis)
 
 
+def vector_lengths(vectors: np.ndarray) -> np.ndarray:
+    """|v| of vectors [..., 2 or 3], in their precision: np.linalg.norm's sum (the same bits) without its reduction
+    over so short an axis, which costs ~10x as much on a clip's joints."""
+    v = np.asarray(vectors)
+    squares = v[..., 0] * v[..., 0]
+    for k in range(1, v.shape[-1]):
+        squares += v[..., k] * v[..., k]
+    return np.sqrt(squares)
+
+
 def segment_lengths(positions: np.ndarray, pairs: np.ndarray) -> np.ndarray:
     """[..., B] distance between the joints of each pair [B, 2] (a bone: parent, child), from positions [..., J, 3],
     in the positions' own precision."""
     positions = np.asarray(positions)
     pairs = np.asarray(pairs, np.int64).reshape(-1, 2)
-    return np.linalg.norm(positions[..., pairs[:, 1], :] - positions[..., pairs[:, 0], :], axis=-1)
+    return vector_lengths(positions[..., pairs[:, 1], :] - positions[..., pairs[:, 0], :])
 
 
 def bone_lengths(positions: np.ndarray, parents: np.ndarray) -> np.ndarray:
@@ -158,7 +168,7 @@ def _with_bone_lengths(positions: np.ndarray, parents: np.ndarray, lengths: np.n
     out = np.array(positions, np.float64)  # a copy
     for joints in levels:  # every bone of a level at once: its direction at its length, from its placed parent
         bone = positions[..., joints, :] - positions[..., parents[joints], :]
-        norm = np.linalg.norm(bone, axis=-1, keepdims=True)
+        norm = vector_lengths(bone)[..., None]
         out[..., joints, :] = out[..., parents[joints], :] + bone / np.maximum(norm, 1e-12) * lengths[..., joints,
                                                                                                      None]
     return out.astype(np.float32)

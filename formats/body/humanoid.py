@@ -32,7 +32,7 @@ import numpy as np
 
 from dlord.formats.body.conventions import match_convention
 from dlord.formats.body.geometry import (body_hierarchy, body_lengths, bone_lengths, frame_blocks, leg_ratio, median,
-                                         nanmedian, scale_root_path, with_bone_lengths)
+                                         nanmedian, scale_root_path, vector_lengths, with_bone_lengths)
 from dlord.formats.body.joints import body_side, find_joint
 from dlord.formats.body.normalize import facing_yaw, up_rotation, yaw_matrix
 from dlord.formats.body.units import guess_units
@@ -89,10 +89,10 @@ def _torso_frames(p: np.ndarray, left: int, right: int, up: int) -> tuple[np.nda
     """(midpoint [T, 3], rotation [T, 3, 3]: columns across, forward, up) of a left / right pair and a joint above."""
     middle = 0.5 * (p[:, left] + p[:, right])
     across = p[:, left] - p[:, right]
-    across /= np.maximum(np.linalg.norm(across, axis=-1, keepdims=True), 1e-9)
+    across /= np.maximum(vector_lengths(across)[..., None], 1e-9)
     upward = p[:, up] - middle
     upward -= across * np.sum(upward * across, axis=-1, keepdims=True)
-    upward /= np.maximum(np.linalg.norm(upward, axis=-1, keepdims=True), 1e-9)
+    upward /= np.maximum(vector_lengths(upward)[..., None], 1e-9)
     return middle, np.stack([across, np.cross(upward, across), upward], axis=-1)
 
 

@@ -33,7 +33,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from dlord.formats.body.geometry import median
+from dlord.formats.body.geometry import median, vector_lengths
 from dlord.formats.body.rotations import (POSITION_CHANNELS, ROTATION_CHANNELS, full_rotation_order,
                                          local_rotation_matrices, matrix_to_euler, best_fit_rotation, swing,
                                          unit_vectors)
@@ -278,7 +278,7 @@ def _median_lengths(targets, target_of, bones) -> np.ndarray:
     if not bones:
         return np.zeros(0)
     heads, ends = [target_of[a] for a, _ in bones], [target_of[path[-1]] for _, path in bones]
-    return median(np.linalg.norm(targets[:, ends] - targets[:, heads], axis=-1), axis=0)
+    return median(vector_lengths(targets[:, ends] - targets[:, heads]), axis=0)
 
 
 def _bone_name(skeleton: BvhSkeleton, a: int, e: int) -> str:
@@ -337,7 +337,7 @@ def _aim(parent_rot, prior_local, rest, goal, use_prior: bool, starts: np.ndarra
         counts = np.diff(np.append(starts, rest.shape[-1]))
         mean_local = np.add.reduceat(_unrotate(parent_rot, goal_dir[0].T), starts, axis=-1).T  # [clips, 3]
         mean_rest = np.add.reduceat(rest_dir[0].T, starts, axis=-1).T / counts[:, None]
-        reference = np.where((np.linalg.norm(mean_local, axis=-1) > _TINY)[:, None, None],
+        reference = np.where((vector_lengths(mean_local) > _TINY)[:, None, None],
                              swing(mean_rest, mean_local), np.eye(3))
         start = _compose(parent_rot, np.repeat(reference.transpose(1, 2, 0), counts, axis=-1))
     first = _rotate(start, rest_dir[0].T)
@@ -416,7 +416,7 @@ def _turns_off(degrees: np.ndarray) -> np.ndarray:
 
 def _fit_error(positions, targets, target_of, names) -> dict:
     joints = sorted(target_of)
-    distance = np.linalg.norm(positions[:, joints] - targets[:, [target_of[j] for j in joints]], axis=-1)
+    distance = vector_lengths(positions[:, joints] - targets[:, [target_of[j] for j in joints]])
     return {"mean": float(distance.mean()), "max": float(distance.max()),
             "per_joint": {names[j]: float(distance[:, i].mean()) for i, j in enumerate(joints)}}
 

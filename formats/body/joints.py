@@ -5,6 +5,7 @@ thigh_l ...). Every step that finds a joint by its name asks this module.
 """
 from __future__ import annotations
 
+import functools
 import re
 from typing import Sequence
 
@@ -79,4 +80,9 @@ def side_sign(name: str) -> float:
 
 def foot_indices(joint_names: Sequence[str]) -> list[int]:
     """Indices of the known ankle and toe joints (`FOOT_JOINTS`) present in `joint_names`."""
-    return [i for pair in FOOT_JOINTS for n in pair if (i := find_joint(joint_names, n)) is not None]
+    return list(_foot_indices(tuple(joint_names)))
+
+
+@functools.lru_cache(maxsize=64)  # asked for a model's joints for every output it writes
+def _foot_indices(joint_names: tuple[str, ...]) -> tuple[int, ...]:
+    return tuple(i for pair in FOOT_JOINTS for n in pair if (i := find_joint(joint_names, n)) is not None)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from dlord.formats.body.geometry import vector_lengths
 from dlord.formats.motion import BvhSkeleton
 
 POSITION_CHANNELS = ("Xposition", "Yposition", "Zposition")
@@ -97,8 +98,7 @@ def local_rotation_matrices(skeleton: BvhSkeleton, rotations: np.ndarray) -> np.
 
 def unit_vectors(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Directions of the vectors [..., 3] (zero vectors stay ~0) and their lengths [...]."""
-    x, y, z = v[..., 0], v[..., 1], v[..., 2]
-    norm = np.sqrt(x * x + y * y + z * z)  # np.linalg.norm's sum, without its axis handling
+    norm = vector_lengths(v)
     return v / np.maximum(norm, _TINY)[..., None], norm
 
 

@@ -7,15 +7,10 @@ clips, applies it and assembles the `Cache`.
 """
 from __future__ import annotations
 
-import contextlib
 import functools
 import hashlib
 import multiprocessing
 import os
-import select
-import signal
-import threading
-import time
 import warnings
 from collections import Counter
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -32,6 +27,7 @@ from dlord.formats.datasets.layouts import ClipLabels, Layout, MixedLayout, dete
 from dlord.formats.body.normalize import ClipTransform, Normalizer, NormStats
 from dlord.formats.files.read_options import ReadOptions
 from dlord.formats.motion import metres_per_unit
+from dlord.formats.workers import stop, usable_cores, worker_start
 
 
 @dataclass
@@ -184,42 +180,6 @@ def process_chunk(paths: list[str], func: Callable[[str], ClipResult]) -> list[C
     return [func(p) for p in paths]
 
 
-def _die_with(pid: int) -> None:
-    """Exit as soon as process `pid` is gone (a thread of each worker)."""
-    try:
-        handle = os.pidfd_open(pid)  # readable once the process has exited
-        select.select([handle], [], [])
-    except (AttributeError, OSError):  # no pidfd (not Linux, old kernel): poll
-        while True:
-            try:
-                os.kill(pid, 0)
-            except ProcessLookupError:
-                break
-            except PermissionError:
-                pass
-            time.sleep(0.5)
-    os._exit(1)
-
-
-def _worker_start(main_pid: int) -> None:
-    """A reader process leaves Ctrl-C to the main process, and dies with it, even when that one is killed with
-    SIGKILL. (Its parent is the forkserver, which itself waits for every worker: the workers hold its pipe.)"""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    threading.Thread(target=_die_with, args=(main_pid,), daemon=True).start()
-
-
-def _stop(pool: ProcessPoolExecutor) -> None:
-    """Kill the workers now instead of waiting for their chunks (Ctrl-C / SIGTERM must act at once)."""
-    processes = list((getattr(pool, "_processes", None) or {}).values())  # no public way before Python 3.14
-    for process in processes:
-        with contextlib.suppress(Exception):
-            process.kill()
-    pool.shutdown(wait=False, cancel_futures=True)
-    for process in processes:
-        with contextlib.suppress(Exception):
-            process.join(timeout=1)
-
-
 def _run_pool(paths: list[str], workers: int, chunk: int, task: Callable,
               on_done: Callable[[ClipResult], None]) -> list[str]:
     """Run `task` over `paths` in chunks; returns the paths left unfinished (in order) when a worker died."""
@@ -229,7 +189,7 @@ def _run_pool(paths: list[str], workers: int, chunk: int, task: Callable,
     else:
         context = multiprocessing.get_context("spawn")
     unfinished = set(paths)
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_worker_start,
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=worker_start,
                                initargs=(os.getpid(),))
     try:
         futures = [pool.submit(task, paths[i:i + chunk]) for i in range(0, len(paths), chunk)]
@@ -241,7 +201,7 @@ def _run_pool(paths: list[str], workers: int, chunk: int, task: Callable,
         pool.shutdown(wait=True)
         return [p for p in paths if p in unfinished]
     except BaseException:
-        _stop(pool)
+        stop(pool)
         raise
     pool.shutdown(wait=True)
     return []
@@ -377,7 +337,7 @@ def preprocess(files: list[tuple[Path, Path | None, bool]], options: PreprocessO
     else:
         normalizer = Normalizer(options.frames, joints=layout.joints if options.joints is None else options.joints,
                                 hips=options.hips or layout.hips, root=options.root, method=options.method)
-    workers = options.workers or os.cpu_count() or 1
+    workers = options.workers or usable_cores()
     results: dict[str, ClipResult] = {}
 
     def done(result: ClipResult) -> None:

@@ -1,0 +1,68 @@
+"""Worker processes: how many cores are free for them, and workers that die with the process that started them
+(preprocess's readers, `stylize --pairs`'s writers). No torch here: the numpy commands count cores too."""
+from __future__ import annotations
+
+import contextlib
+import os
+import select
+import signal
+import threading
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+
+def usable_cores() -> int:
+    """Cores this process may run on (its CPU affinity), else the machine's count."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def load_average() -> float:
+    """The 1-minute load average (0 where the platform has none: taken as idle)."""
+    try:
+        return os.getloadavg()[0]
+    except (AttributeError, OSError):
+        return 0.0
+
+
+def free_cores(cores: int, load: float) -> int:
+    """The cores that the load average leaves to this command (at least one)."""
+    return max(1, min(cores, cores - int(load + 0.5)))
+
+
+def die_with(pid: int) -> None:
+    """Exit as soon as process `pid` is gone (a thread of each worker)."""
+    try:
+        handle = os.pidfd_open(pid)  # readable once the process has exited
+        select.select([handle], [], [])
+    except (AttributeError, OSError):  # no pidfd (not Linux, old kernel): poll
+        while True:
+            try:
+                os.kill(pid, 0)
+            except ProcessLookupError:
+                break
+            except PermissionError:
+                pass
+            time.sleep(0.5)
+    os._exit(1)
+
+
+def worker_start(main_pid: int) -> None:
+    """A worker leaves Ctrl-C to the main process, and dies with it, even when that one is killed with SIGKILL.
+    (A forkserver's worker: the forkserver itself waits for every worker, which hold its pipe.)"""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    threading.Thread(target=die_with, args=(main_pid,), daemon=True).start()
+
+
+def stop(pool: ProcessPoolExecutor) -> None:
+    """Kill the workers now instead of waiting for their tasks (Ctrl-C / SIGTERM must act at once)."""
+    processes = list((getattr(pool, "_processes", None) or {}).values())  # no public way before Python 3.14
+    for process in processes:
+        with contextlib.suppress(Exception):
+            process.kill()
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        with contextlib.suppress(Exception):
+            process.join(timeout=1)

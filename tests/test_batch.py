@@ -1,0 +1,107 @@
+"""`stylize --pairs` in worker processes (models/batch.py): the files one process writes, in the order asked, one
+bad output failing alone, workers that die with the command; and the rules that pick how many."""
+from __future__ import annotations
+
+import itertools
+import json
+import os
+import pickle
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from dlord.formats.errors import FormatError
+from dlord.formats.workers import free_cores
+from dlord.models.batch import SMALLEST_BATCH, pair_workers
+from dlord.models.engine import Engine
+from dlord.models.stylizer import Stylizer
+from tests.test_reliability import _descendants, _running
+
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "data"
+PAIRS = 40  # three batches (`write_pairs`): more than one for each of two workers
+
+
+def _pairs_file(folder: Path, name: str, ext: str = "npz", bad: int | None = None, count: int = PAIRS) -> Path:
+    clips = sorted(EXAMPLES.glob("*.bvh"))
+    pairs = itertools.islice(itertools.cycle(itertools.permutations(clips, 2)), count)
+    (folder / "not_a_folder").write_text("a file")
+    lines = [f"{s},{c},{folder / ('not_a_folder' if k == bad else name) / f'p{k}.{ext}'}"
+             for k, (s, c) in enumerate(pairs)]
+    path = folder / f"{name}.txt"
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def _stylize(*args: str, timeout: float = 240) -> subprocess.CompletedProcess:
+    """The command as a user runs it: workers are forked from a process that has started no thread."""
+    return subprocess.run([sys.executable, "-m", "dlord.cli.main", "stylize", *args], capture_output=True, text=True,
+                          timeout=timeout, env={**os.environ, "OMP_NUM_THREADS": "1"})
+
+
+def test_two_workers_write_the_files_one_process_writes_in_the_order_asked(tmp_path):
+    runs = {}
+    for workers in ("1", "2"):
+        result = _stylize("--pairs", str(_pairs_file(tmp_path, f"w{workers}")), "--workers", workers, "--json",
+                          "--quiet")
+        assert result.returncode == 0, result.stderr
+        runs[workers] = json.loads(result.stdout)
+    assert [Path(i["path"]).name for i in runs["2"]] == [f"p{k}.npz" for k in range(PAIRS)]
+    for one, two in zip(runs["1"], runs["2"]):
+        assert {k: v for k, v in one.items() if k != "path"} == {k: v for k, v in two.items() if k != "path"}
+        a, b = np.load(one["path"]), np.load(two["path"])
+        assert a.files == b.files and all(np.array_equal(a[k], b[k]) for k in a.files)
+
+
+def test_an_unwritable_output_in_a_worker_fails_alone(tmp_path):
+    result = _stylize("--pairs", str(_pairs_file(tmp_path, "out", "csv", bad=3)), "--workers", "2", "--quiet")
+    assert result.returncode == 1
+    assert "not_a_folder/p3.csv: cannot write the file" in result.stderr
+    assert "Traceback" not in result.stderr
+    assert sorted(p.name for p in (tmp_path / "out").iterdir()) == sorted(f"p{k}.csv" for k in range(PAIRS)
+                                                                        if k != 3)
+
+
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="needs /proc to follow the worker processes")
+def test_workers_die_with_a_killed_stylize(tmp_path):
+    pairs = _pairs_file(tmp_path, "out", "bvh", count=10 * PAIRS)  # long enough to be killed
+    child = subprocess.Popen([sys.executable, "-m", "dlord.cli.main", "stylize", "--pairs", str(pairs), "--workers",
+                              "2", "--quiet"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    workers: set[int] = set()
+    deadline = time.monotonic() + 120
+    while len(workers) < 2 and time.monotonic() < deadline and child.poll() is None:
+        workers |= _descendants(child.pid)
+        time.sleep(0.05)
+    assert child.poll() is None and len(workers) >= 2, child.stderr.read()
+    os.kill(child.pid, signal.SIGKILL)
+    child.wait(10)
+    sent = time.monotonic()
+    while time.monotonic() - sent < 5 and any(_running(p) for p in workers):
+        time.sleep(0.05)
+    assert not [p for p in workers if _running(p)], "worker processes outlived stylize"
+
+
+def test_a_write_error_reaches_the_main_process_whole():
+    error = pickle.loads(pickle.dumps(FormatError("out/x.bvh", "cannot write the file: No space left")))
+    assert (error.path, error.reason, str(error)) == ("out/x.bvh", "cannot write the file: No space left",
+                                                      "out/x.bvh: cannot write the file: No space left")
+
+
+def test_how_many_workers():
+    assert [free_cores(2, load) for load in (0.0, 0.4, 1.0, 1.6, 6.0)] == [2, 2, 1, 1, 1]
+    assert free_cores(16, 3.2) == 13
+    numpy_stylizer = Stylizer(Engine.load(None, runtime="numpy"))
+    assert pair_workers("3", numpy_stylizer, 100) == 3
+    assert pair_workers("auto", numpy_stylizer, SMALLEST_BATCH) == 1  # one batch: nothing to share out
+    assert 1 <= pair_workers("auto", numpy_stylizer, 100) <= os.cpu_count()
+    torch_stylizer = Stylizer(Engine.load(None, runtime="torch"))
+    assert pair_workers("auto", torch_stylizer, 100) == 1
+
+
+def test_workers_refused_below_one():
+    result = _stylize("--pairs", "-", "--workers", "0", timeout=60)
+    assert result.returncode == 2 and "expected 'auto' or a whole number >= 1" in result.stderr
