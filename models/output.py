@@ -322,8 +322,6 @@ def write_outputs(engine: Engine, outputs: list[OutputFile], skeleton: str = "ge
     file carries the content file's joints too. Each output's result is (what was written: path, frames, fps, and
     on a rig the IK fit error; the written Motion), or the FormatError that kept it from being written (an
     unknown extension, a rig it cannot go on, a file that cannot be written): one bad output stops no other."""
-    from dlord import formats
-
     results: list = [None] * len(outputs)
     tasks: dict[int, IKTask] = {}  # output -> its inverse kinematics
     for k, out in enumerate(outputs):
@@ -356,13 +354,39 @@ def write_outputs(engine: Engine, outputs: list[OutputFile], skeleton: str = "ge
                 motion = Motion(motion.positions, list(motion.joint_names), np.asarray(motion.parents), out.fps,
                                 motion.units, motion.up_axis, out.source)
         info["joints"] = motion.n_joints
-        try:
-            formats.write(motion, out.path, format="csv" if out.path == "-" else None)
-        except FormatError as exc:
-            results[k] = exc
-            continue
         results[k] = (info, motion)
+    files = [k for k, result in enumerate(results) if not isinstance(result, FormatError)]
+    for k, error in zip(files, _write_files([(results[k][1], outputs[k].path) for k in files])):
+        if error is not None:
+            results[k] = error
     return results
+
+
+WRITERS = 4  # files written at once: each waits ~1 ms for its fsync (atomic_path), the others meanwhile write
+
+
+def _write_files(files: list[tuple[Motion, str]]) -> list[FormatError | None]:
+    """Write each (motion, path) by the path's extension ('-': CSV on stdout); per file None or its FormatError.
+    Several at once in threads (the waits for the disk overlap; numpy and the disk calls let go of the GIL); on an
+    interrupt the files being written are finished and the rest are not started."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from dlord import formats
+
+    def write(motion: Motion, path: str) -> FormatError | None:
+        try:
+            formats.write(motion, path, format="csv" if path == "-" else None)
+        except FormatError as exc:
+            return exc
+        return None
+
+    if len(files) < 2 or any(path == "-" for _, path in files):
+        return [write(motion, path) for motion, path in files]
+    pool = ThreadPoolExecutor(min(WRITERS, len(files)))
+    try:
+        return list(pool.map(lambda file: write(*file), files))
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _extension(path: str) -> str:
