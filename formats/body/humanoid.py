@@ -34,7 +34,7 @@ from dlord.formats.body.conventions import match_convention
 from dlord.formats.body.geometry import (body_hierarchy, body_lengths, bone_lengths, frame_blocks, leg_ratio, median,
                                          nanmedian, scale_root_path, vector_lengths, with_bone_lengths)
 from dlord.formats.body.joints import body_side, find_joint
-from dlord.formats.body.normalize import facing_yaw, up_rotation, yaw_matrix
+from dlord.formats.body.normalize import facing_yaw, rotated, up_rotation, yaw_matrix
 from dlord.formats.body.units import guess_units
 from dlord.formats.errors import FormatError
 from dlord.formats.motion import Motion
@@ -542,9 +542,9 @@ def from_canonical(positions: np.ndarray, frame: CanonicalFrame) -> np.ndarray:
     turn, up = yaw_matrix(frame.yaw), up_rotation(frame.up_axis)
     out = np.empty(positions.shape, np.float32)
     for frames in frame_blocks(len(positions)):  # float64 a block of frames at a time
-        p = np.multiply(positions[frames], frame.leg_length, dtype=np.float64) @ turn
+        p = rotated(np.multiply(positions[frames], frame.leg_length, dtype=np.float64), turn)
         p += frame.offset
-        out[frames] = p @ up
+        out[frames] = rotated(p, up)
     return out
 
 

@@ -107,7 +107,7 @@ def solve_ik_clips(clips: list[IKClip], target_names: list[str], skeleton: BvhSk
     aims = _aims(parents, target_of, free)
     bones = [(a, path) for a in target_of for path in aims[a]]  # (targeted joint, path to a targeted child)
     bone_medians = [_median_lengths(t, target_of, bones) for t in targets]
-    mismatches = [_bone_mismatch(skeleton, m, bones) for m in bone_medians]
+    mismatches = _bone_mismatches(skeleton, bone_medians, bones)
     skeletons = ([_rescaled(skeleton, m, bones, free) for m in bone_medians] if bone_lengths == "targets"
                  else [skeleton] * len(clips))
 
@@ -285,11 +285,18 @@ def _bone_name(skeleton: BvhSkeleton, a: int, e: int) -> str:
     return f"{skeleton.names[a]}->{skeleton.names[e]}"
 
 
-def _bone_mismatch(skeleton, lengths: np.ndarray, bones) -> dict:
-    per_bone = {_bone_name(skeleton, a, path[-1]): float(np.linalg.norm(_rest_vector(skeleton, path)) - length)
-                for (a, path), length in zip(bones, lengths.tolist())}
-    values = np.abs(list(per_bone.values())) if per_bone else np.zeros(1)
-    return {"mean": float(values.mean()), "max": float(values.max()), "per_bone": per_bone}
+def _bone_mismatches(skeleton, lengths: list[np.ndarray], bones) -> list[dict]:
+    """Per clip: the skeleton's bone lengths minus the clip's targets' median ones [B] (its rest lengths and bone
+    names taken once for all clips)."""
+    names = [_bone_name(skeleton, a, path[-1]) for a, path in bones]
+    rest = np.array([vector_lengths(_rest_vector(skeleton, path)) for _, path in bones])
+    out = []
+    for clip_lengths in lengths:
+        differences = rest - clip_lengths
+        values = np.abs(differences) if len(differences) else np.zeros(1)
+        out.append({"mean": float(values.mean()), "max": float(values.max()),
+                    "per_bone": dict(zip(names, differences.tolist()))})
+    return out
 
 
 def _rescaled(skeleton: BvhSkeleton, lengths: np.ndarray, bones, free) -> BvhSkeleton:
@@ -418,7 +425,7 @@ def _fit_error(positions, targets, target_of, names) -> dict:
     joints = sorted(target_of)
     distance = vector_lengths(positions[:, joints] - targets[:, [target_of[j] for j in joints]])
     return {"mean": float(distance.mean()), "max": float(distance.max()),
-            "per_joint": {names[j]: float(distance[:, i].mean()) for i, j in enumerate(joints)}}
+            "per_joint": dict(zip([names[j] for j in joints], distance.mean(axis=0).tolist()))}
 
 
 __all__ = ["BONE_LENGTH_MODES", "IKClip", "joint_major", "solve_ik", "solve_ik_clips"]

@@ -38,6 +38,13 @@ def yaw_matrix(angle: float) -> np.ndarray:
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
+def rotated(points: np.ndarray, matrix: np.ndarray) -> np.ndarray:
+    """points [..., 3] @ matrix [3, 3] as one matrix product (numpy multiplies a [T, J, 3] stack J rows at a time:
+    twice the time on a clip)."""
+    points = np.asarray(points)
+    return (points.reshape(-1, 3) @ matrix).reshape(points.shape[:-1] + (matrix.shape[-1],))
+
+
 def facing_yaw(across: np.ndarray) -> float | None:
     """The rotation about z (radians, in [-pi, pi]) that turns `across` (left hip - right hip, Z-up) to +y, so that
     the body faces +x; None when `across` has no ground-plane length."""
@@ -243,9 +250,9 @@ class Normalizer:
         """Normalized [T, J, 3] -> positions in the source's units, up axis, place and heading, at the original
         length and frame rate (or the `frames` / `fps` given; see ClipTransform.timing)."""
         p = _scaling(stats.method).invert(array, stats)
-        p = p @ yaw_matrix(transform.yaw)  # row vectors: p R^T undone by p R
+        p = rotated(p, yaw_matrix(transform.yaw))  # row vectors: p R^T undone by p R
         p = p + transform.root_offset
         out_frames, _ = transform.timing(frames, fps)
         p = resample(p, out_frames)
-        return (p @ up_rotation(transform.up_axis)).astype(np.float32)
+        return rotated(p, up_rotation(transform.up_axis)).astype(np.float32)
 
