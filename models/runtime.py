@@ -25,9 +25,10 @@ if TYPE_CHECKING:
     from .bundle import Bundle
 
 RUNTIMES = ("auto", "numpy", "torch")
-CHUNK = 8  # clips per pass, on one BLAS thread: the activations stay in cache and no thread hand-offs (measured
-           # on 2 busy cores, 128 clips: decode 0.50 s in chunks of 8 vs 0.94 s in one pass on 2 BLAS threads,
-           # encode 0.37 vs 0.95 s; 2 clips encode in ~30 ms on one thread, ~0.5 s on two)
+CHUNK = 32  # clips per pass, on one BLAS thread: no thread hand-offs (on 2 busy cores, 128 clips: decode 0.50 s in
+            # chunks of 8 on one thread vs 0.94 s in one pass on 2 BLAS threads, encode 0.37 vs 0.95 s); on one
+            # thread, the built-in model per clip: decode 1.66 / 1.41 / 1.34 / 1.31 ms in chunks of 8 / 16 / 32 / 64,
+            # encode 1.38 / 1.21 / 1.24 / 1.24 ms
 SLOPE = np.float32(0.2)  # networks.SLOPE
 
 
