@@ -33,7 +33,8 @@ def free_cores(cores: int, load: float) -> int:
 
 
 def die_with(pid: int) -> None:
-    """Exit as soon as process `pid` is gone (a thread of each worker)."""
+    """Exit as soon as process `pid` is gone (a thread of each worker): by SIGTERM first, which a writer
+    (`writer_start`) takes as its cue to finish or remove the file it is writing."""
     try:
         handle = os.pidfd_open(pid)  # readable once the process has exited
         select.select([handle], [], [])
@@ -46,6 +47,8 @@ def die_with(pid: int) -> None:
             except PermissionError:
                 pass
             time.sleep(0.5)
+    os.kill(os.getpid(), signal.SIGTERM)
+    time.sleep(1.0)
     os._exit(1)
 
 
@@ -56,9 +59,30 @@ def worker_start(main_pid: int) -> None:
     threading.Thread(target=die_with, args=(main_pid,), daemon=True).start()
 
 
-def stop(pool: ProcessPoolExecutor) -> None:
-    """Kill the workers now instead of waiting for their tasks (Ctrl-C / SIGTERM must act at once)."""
+def writer_start(main_pid: int) -> None:
+    """`worker_start` for a worker that writes files: SIGTERM (`stop` with a grace) raises SystemExit in it, so
+    that the file it is writing is finished or removed (atomic_path) before it exits."""
+    worker_start(main_pid)
+    signal.signal(signal.SIGTERM, _exit_on_sigterm)
+
+
+def _exit_on_sigterm(signum, frame):
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)  # once: a second SIGTERM must not cut the clean-up short
+    raise SystemExit(128 + signum)
+
+
+def stop(pool: ProcessPoolExecutor, grace: float = 0.0) -> None:
+    """Stop the workers now instead of waiting for their tasks (Ctrl-C / SIGTERM must act at once): with a grace
+    (writers, `writer_start`), SIGTERM and up to `grace` seconds to clean up; then SIGKILL."""
     processes = list((getattr(pool, "_processes", None) or {}).values())  # no public way before Python 3.14
+    if grace:
+        for process in processes:
+            with contextlib.suppress(Exception):
+                process.terminate()
+        deadline = time.monotonic() + grace
+        for process in processes:
+            with contextlib.suppress(Exception):
+                process.join(timeout=max(0.0, deadline - time.monotonic()))
     for process in processes:
         with contextlib.suppress(Exception):
             process.kill()

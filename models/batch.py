@@ -15,13 +15,14 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 
 from dlord.formats.errors import FormatError
-from dlord.formats.workers import free_cores, load_average, stop, usable_cores, worker_start
+from dlord.formats.workers import free_cores, load_average, stop, usable_cores, writer_start
 
 from .stylizer import Job, Stylizer
 
 WRITE_BATCH = 64  # jobs written at a time at most: their outputs onto one rig share one inverse kinematics pass
 # (one pass pays for itself from ~16 outputs of ~460 frames on: `output.IK_BLOCK`)
 SMALLEST_BATCH = 16
+STOP_GRACE = 0.5  # seconds a stopped worker has to finish or remove the file it is writing (~ms)
 BATCHES = 8  # jobs split into this many batches where the sizes above allow: a few for each of several workers
 
 
@@ -60,7 +61,10 @@ _INHERITED: tuple[Stylizer, PairJobs] | None = None  # what the forked workers w
 
 def _write_in_worker(start: int, stop: int) -> list:
     stylizer, work = _INHERITED
-    return [r if isinstance(r, FormatError) else (r[0], None) for r in write_batch(stylizer, work, start, stop)]
+    try:
+        return [r if isinstance(r, FormatError) else (r[0], None) for r in write_batch(stylizer, work, start, stop)]
+    except SystemExit as exc:  # stopped by the main process: the file being written is finished or removed
+        os._exit(exc.code if isinstance(exc.code, int) else 1)
 
 
 def write_pairs(stylizer: Stylizer, work: PairJobs, workers: int = 1) -> Iterator[tuple[int, list]]:
@@ -77,7 +81,7 @@ def write_pairs(stylizer: Stylizer, work: PairJobs, workers: int = 1) -> Iterato
     global _INHERITED
     _INHERITED = stylizer, work
     pool = ProcessPoolExecutor(min(workers, len(bounds)), mp_context=multiprocessing.get_context("fork"),
-                               initializer=worker_start, initargs=(os.getpid(),))
+                               initializer=writer_start, initargs=(os.getpid(),))
     try:
         futures = [pool.submit(_write_in_worker, a, b) for a, b in bounds]  # the workers fork at the first
     finally:
@@ -93,6 +97,6 @@ def _collect(pool: ProcessPoolExecutor, futures: list, bounds: list) -> Iterator
         stop(pool)
         raise FormatError(None, "a worker process died (out of memory?); try --workers 1") from None
     except BaseException:
-        stop(pool)
+        stop(pool, grace=STOP_GRACE)
         raise
     pool.shutdown()

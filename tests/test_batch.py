@@ -20,7 +20,7 @@ from dlord.formats.workers import free_cores
 from dlord.models.batch import SMALLEST_BATCH, pair_workers
 from dlord.models.engine import Engine
 from dlord.models.stylizer import Stylizer
-from tests.test_reliability import _descendants, _running
+from tests.test_reliability import _as_terminal_job, _descendants, _running
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "data"
 PAIRS = 40  # three batches (`write_pairs`): more than one for each of two workers
@@ -67,22 +67,27 @@ def test_an_unwritable_output_in_a_worker_fails_alone(tmp_path):
 
 
 @pytest.mark.skipif(not Path("/proc").is_dir(), reason="needs /proc to follow the worker processes")
-def test_workers_die_with_a_killed_stylize(tmp_path):
-    pairs = _pairs_file(tmp_path, "out", "bvh", count=10 * PAIRS)  # long enough to be killed
+@pytest.mark.parametrize("signum,group,code", [(signal.SIGKILL, False, -9), (signal.SIGINT, True, 130),
+                                               (signal.SIGTERM, True, 143)],
+                         ids=["SIGKILL", "Ctrl-C", "SIGTERM to the job"])
+def test_a_stopped_stylize_leaves_no_worker_and_no_temp_file(tmp_path, signum, group, code):
+    pairs = _pairs_file(tmp_path, "out", "bvh", count=10 * PAIRS)  # long enough to be stopped while writing
     child = subprocess.Popen([sys.executable, "-m", "dlord.cli.main", "stylize", "--pairs", str(pairs), "--workers",
-                              "2", "--quiet"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    workers: set[int] = set()
+                              "2", "--quiet"], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                             start_new_session=True, preexec_fn=_as_terminal_job)
     deadline = time.monotonic() + 120
-    while len(workers) < 2 and time.monotonic() < deadline and child.poll() is None:
-        workers |= _descendants(child.pid)
-        time.sleep(0.05)
+    while len(list((tmp_path / "out").glob("*.bvh"))) < 20 and time.monotonic() < deadline:
+        time.sleep(0.02)
+    workers = _descendants(child.pid)
     assert child.poll() is None and len(workers) >= 2, child.stderr.read()
-    os.kill(child.pid, signal.SIGKILL)
-    child.wait(10)
+    (os.killpg if group else os.kill)(child.pid, signum)
+    assert child.wait(10) == code
     sent = time.monotonic()
     while time.monotonic() - sent < 5 and any(_running(p) for p in workers):
         time.sleep(0.05)
     assert not [p for p in workers if _running(p)], "worker processes outlived stylize"
+    assert b"Traceback" not in child.stderr.read()
+    assert not list((tmp_path / "out").glob(".*")), "a temp file was left"
 
 
 def test_a_write_error_reaches_the_main_process_whole():
