@@ -24,6 +24,11 @@ def _convert_one(src: Path, dst: str | Path, fmt: str | None, read_options) -> N
     from dlord.formats.registry import for_path
 
     spec = for_path(dst if str(dst) != "-" else "stdout.csv", want="writer", format=fmt)
+    if spec.name == "bvh" and str(dst) != "-" and src.is_file() and for_path(src, want="reader").name == "bvh":
+        from dlord.formats.files.bvh import convert_bvh
+
+        if convert_bvh(src, dst):  # BVH to BVH: the same text as reading and writing, streamed block by block
+            return
     # NPZ holds positions only; the other writers use a BVH's channels (BVH, glTF) or its End Sites (point files)
     motion = read_options.read(src, channels=spec.name != "npz")
     if spec.name == "bvh" and motion.skeleton is None:

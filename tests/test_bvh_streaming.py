@@ -176,3 +176,71 @@ def test_the_writer_refuses_a_bad_value_in_a_later_block_before_writing(monkeypa
         with pytest.raises(FormatError, match="NaN or inf"):
             bvh.write_bvh(motion, target)
     assert target.read_text() == "keep"
+
+
+@pytest.mark.parametrize("path", CLIPS, ids=lambda p: p.name)
+@pytest.mark.parametrize("block_bytes", [37, 1 << 20])
+def test_convert_streams_the_text_reading_and_writing_whole_writes(monkeypatch, tmp_path, path, block_bytes):
+    bvh.write_bvh(whole_text_read(path, monkeypatch), tmp_path / "whole.bvh")
+    with monkeypatch.context() as patch:
+        patch.setattr(bvh, "_FRAME_BYTES", block_bytes)
+        streamed = bvh.convert_bvh(path, tmp_path / "streamed.bvh")
+    if bvh._read_streaming(path) is None:  # an unusual file: left to the whole-text path, nothing written
+        assert not streamed and not (tmp_path / "streamed.bvh").exists()
+        return
+    assert streamed
+    assert (tmp_path / "streamed.bvh").read_bytes() == (tmp_path / "whole.bvh").read_bytes()
+
+
+@pytest.mark.parametrize("block_bytes", [41, 1 << 20])
+def test_convert_of_a_truncated_file_writes_nothing_and_the_command_names_it(monkeypatch, tmp_path, block_bytes):
+    from click.testing import CliRunner
+
+    from dlord.cli.main import cli
+
+    head, frames = frame_text(XIA)
+    cut = tmp_path / "cut.bvh"
+    cut.write_text(head + "\n".join(frames)[: -len(frames[-1]) // 2])
+    target = tmp_path / "out.bvh"
+    target.write_text("keep")
+    with monkeypatch.context() as patch:
+        patch.setattr(bvh, "_FRAME_BYTES", block_bytes)
+        assert not bvh.convert_bvh(cut, target)  # found out after frames were written: the write is undone
+        result = CliRunner().invoke(cli, ["convert", str(cut), "-o", str(target)])
+    assert result.exit_code == 1 and "truncated?" in result.output
+    assert target.read_text() == "keep" and sorted(p.name for p in tmp_path.iterdir()) == ["cut.bvh", "out.bvh"]
+
+
+def test_convert_command_streams_a_plain_bvh(monkeypatch, tmp_path):
+    from click.testing import CliRunner
+
+    from dlord.cli.main import cli
+
+    def no_read(*args, **kwargs):
+        raise AssertionError("read whole")
+
+    with monkeypatch.context() as patch:
+        patch.setattr(ReadOptions, "read", no_read)
+        result = CliRunner().invoke(cli, ["convert", str(XIA), "-o", str(tmp_path / "out.bvh")])
+    assert result.exit_code == 0, result.output
+    bvh.write_bvh(read_bvh(XIA), tmp_path / "whole.bvh")
+    assert (tmp_path / "out.bvh").read_bytes() == (tmp_path / "whole.bvh").read_bytes()
+
+
+def test_convert_memory_does_not_grow_with_the_frames(monkeypatch, tmp_path):
+    head, frames = frame_text(XIA)
+    repeats = 300
+    long = tmp_path / "long.bvh"
+    long.write_text(head.replace(f"Frames: {len(frames)}", f"Frames: {len(frames) * repeats}")
+                    + "\n".join(frames * repeats) + "\n")
+    values_bytes = len(frames) * repeats * len(frames[0].split()) * 8  # the clip's channels in float64
+    with monkeypatch.context() as patch:
+        patch.setattr(bvh, "_FRAME_BYTES", 1 << 16)
+        patch.setattr(bvh, "_CHUNK_BYTES", 1 << 16)  # (the header's read, whose frames are the first blocks)
+        tracemalloc.start()
+        try:
+            assert bvh.convert_bvh(long, tmp_path / "out.bvh")
+            peak = tracemalloc.get_traced_memory()[1]
+        finally:
+            tracemalloc.stop()
+    assert peak < values_bytes / 10, f"{peak / 2**20:.1f} MiB for {values_bytes / 2**20:.1f} MiB of channels"

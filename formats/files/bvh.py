@@ -13,9 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from dlord.formats.errors import FormatError
+from dlord.formats.errors import FormatError, warn_duplicate_names
 from dlord.formats.files.bvh_frames import is_number, parse_frames, split_channels
-from dlord.formats.files.bvh_writer import write_bvh
+from dlord.formats.files.bvh_writer import write_bvh, write_frames
 from dlord.formats.motion import BvhSkeleton, Motion
 from dlord.formats.registry import FormatSpec
 from dlord.formats.body.humanoid import body_space
@@ -116,61 +116,90 @@ def _read_streaming(path: Path, dtype=np.float64):
     translations / rotations are kept in `dtype`, None when it is None."""
     try:
         with open(path, "rb") as handle:
-            head = handle.read(_CHUNK_BYTES)
-            while True:  # the header: up to the Frame Time line
-                motion = re.search(rb"^[ \t]*MOTION[ \t]*\r?\n([^\n]*\n){2}", head, re.M)
-                if motion or len(head) > 64 * _CHUNK_BYTES:
-                    break
-                more = handle.read(_CHUNK_BYTES)
-                if not more:
-                    break
-                head += more
-            if motion is None or head.startswith(b"\xef\xbb\xbf"):
-                return None
-            header = head[:motion.end()].decode("utf-8")
-            skeleton = _parse_hierarchy(path, header[:header.rindex("MOTION")])
-            n_frames, frame_time, _, _ = _parse_motion_header(path, header, header.rindex("MOTION") + 7, 1)
-            rest = os.fstat(handle.fileno()).st_size - motion.end()
+            skeleton, frame_time, n_frames, start, blocks = _streamed_blocks(path, handle)
+            rest = os.fstat(handle.fileno()).st_size - start
             # at most one frame per 2 bytes a value: np.empty touches no memory until frames are written
             capacity = min(n_frames, rest // (2 * skeleton.n_channels) + 1)
-            pending = head[motion.end():]
-            del head
-            return (skeleton, frame_time,
-                    *_stream_frames(handle, pending, skeleton, n_frames, capacity, dtype))
+            return (skeleton, frame_time, *_stream_frames(blocks, skeleton, capacity, dtype))
     except (FormatError, UnicodeDecodeError, ValueError, OSError):
         return None
 
 
-def _stream_frames(handle, pending: bytes, skeleton: BvhSkeleton, n_frames: int, capacity: int, dtype):
-    """Frame text -> float64 values -> channels and forward kinematics, one block of whole lines at a time.
+class _NotPlain(ValueError):
+    """A file the streaming reader leaves to the whole-text reader (which names what is wrong)."""
 
-    A block ends at its last line end; the part line after it waits for the next read. Only the float32 world
-    positions (and the channels, in `dtype` unless None) are kept for the whole clip, every buffer sized by the
-    file's bytes, never by the header alone. The translations' first frame and range, which `skeleton_height`
-    needs, are gathered on the way."""
-    n_joints, n_channels = len(skeleton.names), skeleton.n_channels
+
+def _streamed_blocks(path: Path, handle):
+    """(skeleton, frame time, frames, the frames' byte offset, their values' blocks) of an open BVH file: the header
+    parsed, the frames an iterator of float64 [n, C] blocks read `_FRAME_BYTES` at a time, in the file's column
+    order.
+    _NotPlain (a ValueError), here or from the blocks, for anything but a plain file."""
+    head = handle.read(_CHUNK_BYTES)
+    while True:  # the header: up to the Frame Time line
+        motion = re.search(rb"^[ \t]*MOTION[ \t]*\r?\n([^\n]*\n){2}", head, re.M)
+        if motion or len(head) > 64 * _CHUNK_BYTES:
+            break
+        more = handle.read(_CHUNK_BYTES)
+        if not more:
+            break
+        head += more
+    if motion is None or head.startswith(b"\xef\xbb\xbf"):
+        raise _NotPlain("no plain header")
+    header = head[:motion.end()].decode("utf-8")
+    skeleton = _parse_hierarchy(path, header[:header.rindex("MOTION")])
+    n_frames, frame_time, _, _ = _parse_motion_header(path, header, header.rindex("MOTION") + 7, 1)
+    return (skeleton, frame_time, n_frames, motion.end(),
+            _value_blocks(handle, head[motion.end():], skeleton.n_channels, n_frames))
+
+
+def _value_blocks(handle, pending: bytes, n_channels: int, n_frames: int):
+    """Frame text -> float64 values [n, n_channels], one block of whole lines at a time, `n_frames` rows in all.
+
+    A block is the whole lines of up to `_FRAME_BYTES` (or one longer line), the header's read included; the part
+    line after it waits for the next read. Text after the last frame is not read (as the whole-text reader
+    ignores it)."""
+    done, ended = 0, False
+    while done < n_frames:
+        try:
+            if not ended and (len(pending) < _FRAME_BYTES or b"\n" not in pending):
+                more = handle.read(_FRAME_BYTES)
+                pending, ended = pending + more, not more
+            cut = pending.rfind(b"\n", 0, _FRAME_BYTES) + 1 or pending.find(b"\n") + 1 or (len(pending) if ended else 0)
+            block, pending = pending[:cut], pending[cut:]
+            if not block.strip():
+                if ended:
+                    break
+                continue
+            values = np.loadtxt(block.decode("ascii").splitlines(), dtype=np.float64, comments=None, ndmin=2)
+        except (OSError, UnicodeDecodeError, ValueError) as exc:
+            raise _NotPlain(str(exc)) from None
+        del block
+        if values.shape[1] != n_channels or not np.isfinite(values).all():
+            raise _NotPlain("not a plain frame block")
+        values = values[:n_frames - done]
+        done += len(values)
+        yield values
+    if done != n_frames:
+        raise _NotPlain("fewer frames than the header says")
+
+
+def _stream_frames(blocks, skeleton: BvhSkeleton, capacity: int, dtype):
+    """Value blocks -> channels and forward kinematics, a block at a time.
+
+    Only the float32 world positions (and the channels, in `dtype` unless None) are kept for the whole clip, every
+    buffer sized by the file's bytes (`capacity` frames), never by the header alone. The translations' first frame
+    and range, which `skeleton_height` needs, are gathered on the way."""
+    n_joints = len(skeleton.names)
     channels = dtype is not None
     translations = np.empty((capacity, n_joints, 3), dtype) if channels else None
     rotations = np.empty((capacity, n_joints, 3), dtype) if channels else None
     world_pos = np.empty((capacity, n_joints, 3), np.float32)
     first = low = high = None
     done = 0
-    while done < n_frames:
-        more = handle.read(_FRAME_BYTES)
-        cut = pending.rfind(b"\n") + 1 if more else len(pending)
-        block, pending = pending[:cut], pending[cut:] + more
-        if not block.strip():
-            if not more:
-                break
-            continue
-        values = np.loadtxt(block.decode("ascii").splitlines(), dtype=np.float64, comments=None, ndmin=2)
-        del block
-        if values.shape[1] != n_channels or not np.isfinite(values).all():
-            raise ValueError("not a plain frame block")
-        values = values[:n_frames - done]
+    for values in blocks:
         end = done + len(values)
         if end > capacity:
-            raise ValueError("more frames than the file has room for")
+            raise _NotPlain("more frames than the file has room for")
         local_t, local_r = split_channels(skeleton, values)
         if channels:
             translations[done:end], rotations[done:end] = local_t, local_r
@@ -181,9 +210,30 @@ def _stream_frames(handle, pending: bytes, skeleton: BvhSkeleton, n_frames: int,
         else:
             low, high = np.minimum(low, local_t.min(axis=0)), np.maximum(high, local_t.max(axis=0))
         done = end
-    if done != n_frames:
-        raise ValueError("fewer frames than the header says")
     return translations, rotations, world_pos, _height(skeleton, first, high - low)
+
+
+def convert_bvh(source: str | os.PathLike, path: str | os.PathLike, precision: int = 6) -> bool:
+    """Write BVH `source` as `path` (atomically) a block of frames at a time, straight from the reader to the writer:
+    the text `write_bvh(read_bvh(source), path)` writes, byte for byte, in memory that does not grow with the clip.
+    False, writing nothing, for a file that is anything but plain (the caller reads and writes it whole, which
+    names what is wrong)."""
+    source = Path(source)
+    try:
+        handle = open(source, "rb")
+    except OSError:
+        return False
+    with handle:
+        try:
+            skeleton, frame_time, n_frames, _, blocks = _streamed_blocks(source, handle)
+        except (FormatError, UnicodeDecodeError, ValueError, OSError):
+            return False
+        try:  # the frame time as written from a Motion (fps = 1 / frame time), for the same digits
+            write_frames(path, skeleton, 1.0 / (1.0 / frame_time), n_frames, blocks, precision)
+        except _NotPlain:  # (the partial output is removed: an atomic write)
+            return False
+    warn_duplicate_names(source, skeleton.names)  # as `formats.read` does
+    return True
 
 
 def _decode(path: Path) -> str:

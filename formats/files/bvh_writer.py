@@ -37,16 +37,25 @@ def write_bvh(motion: Motion, path: str | os.PathLike, precision: int = 6) -> No
     if unknown:
         raise FormatError(path, f"bad skeleton: unknown channel {', '.join(sorted(unknown))}")
     n_frames, first_block = _check_frames(path, motion, skeleton)  # every frame checked before a byte is written
-    order = _depth_first(skeleton.parents)
-    header = _hierarchy_text(skeleton, order, precision)
-    columns = _column_order(skeleton, order)
-    frame_time = 1.0 / motion.fps
-    text_head = header + f"MOTION\nFrames: {n_frames}\nFrame Time: {frame_time:.10g}\n"
+    # a block at a time: a long clip needs no [T, C] copy of its channels
+    blocks = (first_block if start == 0 else
+              _frame_values(path, motion, skeleton, slice(start, start + _WRITE_FRAMES))
+              for start in range(0, n_frames, _WRITE_FRAMES))
+    write_frames(path, skeleton, 1.0 / motion.fps, n_frames, blocks, precision)
 
-    def frames_text(out) -> None:  # a block of frames at a time: a long clip needs no [T, C] copy of its channels
-        for start in range(0, n_frames, _WRITE_FRAMES):
-            block = first_block if start == 0 else _frame_values(path, motion, skeleton,
-                                                                 slice(start, start + _WRITE_FRAMES))
+
+def write_frames(path: str | os.PathLike, skeleton: BvhSkeleton, frame_time: float, n_frames: int, blocks,
+                 precision: int = 6) -> None:
+    """The BVH text of `skeleton` and its `n_frames` frames, given as blocks of channel values [n, C] in the
+    skeleton's column order (finite; an iterable, formatted as it comes), to `path` atomically ("-": stdout).
+    An exception from `blocks` leaves no file (and an existing `path` as it was)."""
+    order = _depth_first(skeleton.parents)
+    columns = _column_order(skeleton, order)
+    text_head = (_hierarchy_text(skeleton, order, precision)
+                 + f"MOTION\nFrames: {n_frames}\nFrame Time: {frame_time:.10g}\n")
+
+    def frames_text(out) -> None:
+        for block in blocks:
             out.write(fixed_point_text(block[:, columns], precision))
 
     if str(path) == "-":
