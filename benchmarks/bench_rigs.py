@@ -73,7 +73,7 @@ def motion_quality(engine: Engine, path: Path) -> tuple[float, float]:
     """(foot skate in cm per contact frame, mean acceleration in m / frame^2) of a file's canonical joints."""
     clip = engine.prepare(formats.read(path))
     mpu = metres_per_unit(clip.motion.units) or 1.0
-    p = clip.model_positions * mpu
+    p = from_canonical(canonical_body(clip.motion, clip.mapping)[0].positions, clip.frame) * mpu  # the rig's joints
     feet = foot_indices(engine.bundle.joint_names)
     contacts = detect_contacts(p, feet, clip.motion.fps, clip.motion.up_axis, metres_per_unit=1.0)
     return (100 * skate_per_contact_frame(p, contacts, feet, clip.motion.up_axis),

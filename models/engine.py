@@ -12,7 +12,7 @@ import numpy as np
 
 from dlord.formats.body.humanoid import (CanonicalFrame, JointMapping, canonical_body, fit_torso, from_canonical,
                                         map_joints, on_training_body)
-from dlord.formats.body.geometry import median
+from dlord.formats.body.geometry import body_hierarchy, body_lengths, median
 from dlord.formats.body.joints import find_joint
 from dlord.formats.body.normalize import ClipTransform, Normalizer, NormStats
 from dlord.formats.errors import FormatError
@@ -40,15 +40,16 @@ def resolve_model(path: str | os.PathLike | None = None) -> Path:
 class Clip:
     """A user clip prepared for the model: the motion as read, its normalized [T, J, 3] and the inverse.
     `joints`: the rig's joint name of each model joint (None where the rig has none, e.g. a canonical toe);
-    `model_positions`: the model's joints [T, J, 3] in the clip's units and axes; `frame`: for a model of the
-    canonical body, what puts canonical positions back into the clip's units, axes, place and heading."""
+    `body`: the model's joints' bone lengths [J] in the clip's units (time medians over the hierarchy `body_parents`
+    gives: what --skeleton content / style put an output on); `frame`: for a model of the canonical body, what puts
+    canonical positions back into the clip's units, axes, place and heading."""
 
     motion: Motion
     normalized: np.ndarray
     transform: ClipTransform
     unit_scale: float  # model units per clip unit (1 when they agree)
     joints: list[str | None]
-    model_positions: np.ndarray
+    body: np.ndarray
     frame: CanonicalFrame | None = None
     mapping: JointMapping | None = None
 
@@ -108,8 +109,9 @@ class Engine:
             motion_model = replace(motion, units=self.bundle.units)
         canonical, transform = self.normalizer.canonicalize(motion_model)
         joints = [motion.joint_names[find_joint(motion.joint_names, n)] for n in self.bundle.joint_names]
+        index = [motion.joint_names.index(n) for n in joints]
         return Clip(motion, Normalizer.apply(canonical, self.stats), transform, scale, joints,
-                    motion.subset(joints).positions)
+                    body_lengths(motion.positions, body_parents(self), lambda block: block[:, index]))
 
     def _prepare_canonical(self, motion: Motion, joint_map=None) -> Clip:
         """Any humanoid rig: its joints mapped onto the canonical body, in leg lengths (formats/body/humanoid.py).
@@ -125,18 +127,17 @@ class Engine:
             except FormatError:
                 raise exc from None
         body, frame = canonical_body(motion, mapping)
-        own = body.positions
+        # the rig's own body (its canonical joints back in its frame), before the positions are reshaped in place
+        # below: a long clip is held once
+        lengths = body_lengths(body.positions, body_parents(self), lambda block: from_canonical(block, frame))
         norm = self.bundle.norm
         if norm.get("torso") is not None and norm.get("body_lengths") is not None and not self.class_is_identity:
-            body.positions = on_training_body(own, norm["torso"], norm["body_lengths"])  # a style is no body
+            on_training_body(body.positions, norm["torso"], norm["body_lengths"], in_place=True)  # a style is no body
         elif norm.get("torso") is not None:  # the rig's pelvis and chest where the training rigs had them
-            body.positions = fit_torso(own, norm["torso"])
-        else:
-            body.positions = own
+            fit_torso(body.positions, norm["torso"], in_place=True)
         canonical, transform = self.normalizer.canonicalize(body)
         return Clip(motion, Normalizer.apply(canonical, self.stats), transform, 1.0,
-                    [mapping.source_name(c) for c in self.bundle.joint_names], from_canonical(own, frame), frame,
-                    mapping)
+                    [mapping.source_name(c) for c in self.bundle.joint_names], lengths, frame, mapping)
 
     def sample_frame(self) -> CanonicalFrame | None:
         """Where label-only samples of a canonical-body model go: metres, Z-up, at the origin (the training
@@ -220,3 +221,10 @@ class Engine:
         frames, fps = self.bundle.train_timing(content)
         return ClipTransform(np.zeros(3), 0.0, frames, fps, self.bundle.units, self.bundle.up_axis)
 
+
+def body_parents(engine: Engine) -> np.ndarray:
+    """The model's joint hierarchy for bone lengths: its file hierarchy, or for markers without one (C3D) the
+    CMU joint table / the cache's bone tree (`body_hierarchy`), so --skeleton style|content also reshapes marker
+    outputs."""
+    b = engine.bundle
+    return body_hierarchy(b.joint_names, b.parents, b.bones)

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dlord.formats.body.geometry import (body_hierarchy, body_lengths, convert_space, leg_ratio, rigid,
+from dlord.formats.body.geometry import (body_lengths, convert_space, leg_ratio, rigid,
                                         scale_root_path, with_bone_lengths)
 from dlord.formats.body.ik import IKClip, joint_major, solve_ik_clips
 from dlord.formats.body.rotations import local_rotation_matrices
@@ -19,7 +19,7 @@ from dlord.formats.body.skeleton import skeleton_from_pose
 from dlord.formats.errors import FormatError
 from dlord.formats.motion import BvhSkeleton, Motion, metres_per_unit
 
-from .engine import Clip, Engine
+from .engine import Clip, Engine, body_parents
 SKELETONS = ("generated", "style", "content")  # which body an output carries: see `output_body`
 WRITABLE = ("bvh", "c3d", "csv", "npz", "trc")
 
@@ -203,14 +203,6 @@ def shape_body(engine: Engine, positions: np.ndarray, body: np.ndarray | None, u
     return scale_root_path(with_bone_lengths(positions, parents, body), ratio, parents, floor, up_axis)
 
 
-def body_parents(engine: Engine) -> np.ndarray:
-    """The model's joint hierarchy for bone lengths: its file hierarchy, or for markers without one (C3D) the
-    CMU joint table / the cache's bone tree (`body_hierarchy`), so --skeleton style|content also reshapes marker
-    outputs."""
-    b = engine.bundle
-    return body_hierarchy(b.joint_names, b.parents, b.bones)
-
-
 def output_body(engine: Engine, skeleton: str, class_code: np.ndarray, units: str, styles: list = (),
                 content_clip: Clip | None = None, weights: list[float] | None = None,
                 frame=None) -> np.ndarray | None:
@@ -240,7 +232,7 @@ def output_body(engine: Engine, skeleton: str, class_code: np.ndarray, units: st
 
 def body_of(engine: Engine, clip: Clip, units: str) -> np.ndarray:
     """A prepared clip's model-joint bone lengths in `units` (the output's)."""
-    lengths = body_lengths(clip.model_positions, body_parents(engine))
+    lengths = clip.body
     src, dst = metres_per_unit(clip.motion.units, engine.bundle.norm), metres_per_unit(units, engine.bundle.norm)
     return lengths * (src / dst) if src and dst and clip.motion.units != units else lengths
 

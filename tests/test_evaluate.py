@@ -481,7 +481,8 @@ def test_generation_is_stylizes_path(tiny_run):
     outputs, _ = protocol.generate(mut, codes, pairs, 3, seed=11, canon=canon)
     for p, (a, b) in enumerate(pairs):
         clip = lambda i: Clip(Motion(canon[i], list(cache.joint_names), cache.parents, 30.0, cache.units, "z"),
-                              mut.to_model(canon[i]), clip_transform(cache, i), 1.0, list(cache.joint_names), canon[i])
+                              mut.to_model(canon[i]), clip_transform(cache, i), 1.0, list(cache.joint_names),
+                              body_lengths(canon[i], body_parents(mut.engine)))
         stylizer = Stylizer(mut.engine, smooth=mut.smooth)  # as `dlord stylize` runs it: --skeleton auto
         # a style model keeps the content clip's body, an identity model (this cache's) takes the style clip's
         assert stylizer.skeleton == ("style" if cache.layout in ("mhad", "rris") else "content")

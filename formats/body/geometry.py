@@ -81,17 +81,20 @@ def bone_lengths(positions: np.ndarray, parents: np.ndarray) -> np.ndarray:
     return np.where(parents >= 0, segment_lengths(np.asarray(positions, np.float64), pairs), 0.0)
 
 
-def body_lengths(positions: np.ndarray, parents: np.ndarray) -> np.ndarray:
+def body_lengths(positions: np.ndarray, parents: np.ndarray, transform=None) -> np.ndarray:
     """The body of a clip [T, J, 3]: the time-median length of each joint's bone to its parent, [J] (0 for roots);
-    of clips [..., T, J, 3]: [..., J]."""
+    of clips [..., T, J, 3]: [..., J]. `transform`: measure transform(a block of frames) [..., n, J, 3] instead, the
+    positions a function of the clip's frame by frame (e.g. its joints put back in a source frame), which a long
+    clip then never holds all at once."""
     parents = np.asarray(parents)
     child = np.nonzero(parents >= 0)[0]
     positions = np.asarray(positions)
-    lengths = np.zeros(positions.shape[:-3] + positions.shape[-2:-1])
+    lengths = np.zeros(positions.shape[:-3] + (positions.shape[-2] if transform is None else len(parents),))
     if len(child):  # every bone's lengths [..., T, B] a block of frames at a time (no [..., T, B, 3] difference of
         # a long clip), then one median over time
         pairs = np.stack([parents[child], child], axis=1)
-        bones = np.concatenate([segment_lengths(positions[..., frames, :, :], pairs)
+        measured = transform or (lambda block: block)
+        bones = np.concatenate([segment_lengths(measured(positions[..., frames, :, :]), pairs)
                                 for frames in frame_blocks(positions.shape[-3])], axis=-2)
         lengths[..., child] = median(bones, axis=-2)
     return lengths
@@ -130,16 +133,18 @@ def frame_blocks(n_frames: int, size: int = FRAME_BLOCK) -> list[slice]:
     return [slice(start, start + size) for start in range(0, n_frames, size)] or [slice(0, 0)]
 
 
-def with_bone_lengths(positions: np.ndarray, parents: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+def with_bone_lengths(positions: np.ndarray, parents: np.ndarray, lengths: np.ndarray,
+                      in_place: bool = False) -> np.ndarray:
     """Positions [..., T, J, 3] whose bones have `lengths` [J] (or one body per clip: [..., 1, J]), keeping every
-    bone's direction per frame and the root's path."""
+    bone's direction per frame and the root's path. in_place: written into `positions` (float32 [..., T, J, 3]), for
+    a long clip that must not be held twice."""
     parents = np.asarray(parents)
     lengths = np.asarray(lengths)
     positions = np.asarray(positions)
     levels = _levels(parents)
     if positions.ndim < 3:
         return _with_bone_lengths(positions, parents, lengths, levels)
-    out = np.empty(positions.shape, np.float32)
+    out = positions if in_place else np.empty(positions.shape, np.float32)
     for frames in frame_blocks(positions.shape[-3]):
         out[..., frames, :, :] = _with_bone_lengths(positions[..., frames, :, :], parents, lengths, levels)
     return out
@@ -183,9 +188,10 @@ def leg_ratio(old: np.ndarray, new: np.ndarray, parents: np.ndarray, feet: list[
 
 
 def scale_root_path(positions: np.ndarray, ratio: float, parents: np.ndarray, floor: float,
-                    up_axis: str = "z") -> np.ndarray:
+                    up_axis: str = "z", in_place: bool = False) -> np.ndarray:
     """The whole body moved so that its root travels `ratio` x as far from its first-frame position over the
-    ground and stands `ratio` x as high above `floor` (the up coordinate the feet of the motion stood on)."""
+    ground and stands `ratio` x as high above `floor` (the up coordinate the feet of the motion stood on).
+    in_place: written into `positions` (float32 [T, J, 3])."""
     if abs(ratio - 1.0) < 1e-9:
         return positions
     up = "xyz".index(up_axis.lower())
@@ -193,7 +199,7 @@ def scale_root_path(positions: np.ndarray, ratio: float, parents: np.ndarray, fl
     target = root[:1] + (root - root[:1]) * ratio
     target[:, up] = floor + (root[:, up] - floor) * ratio
     shift = target - root
-    out = np.empty(positions.shape, np.float32)
+    out = positions if in_place else np.empty(positions.shape, np.float32)
     for frames in frame_blocks(len(positions)):  # float64 a block of frames at a time
         out[frames] = positions[frames] + shift[frames, None]
     return out

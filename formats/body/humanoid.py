@@ -99,11 +99,14 @@ def _torso_frames(p: np.ndarray, left: int, right: int, up: int) -> tuple[np.nda
 def torso_offsets(positions: np.ndarray) -> np.ndarray:
     """[2, 3]: the pelvis and the chest of canonical positions [T, 19, 3] as offsets from the midpoint of the hips
     (of the shoulders), in the frame of that pair and the chest (the head), time medians: a rig's torso shape."""
-    p, at = _torso_joints(positions)
     out = []
     for joint, left, right, up in _TORSO:
-        middle, frames = _torso_frames(p, at[left], at[right], at[up])
-        out.append(median(np.einsum("tji,tj->ti", frames, p[:, at[joint]] - middle), axis=0))
+        local = np.empty((len(positions), 3))
+        for frames in frame_blocks(len(positions)):  # float64 a block of frames at a time
+            p, at = _torso_joints(positions[frames])
+            middle, axes = _torso_frames(p, at[left], at[right], at[up])
+            local[frames] = np.einsum("tji,tj->ti", axes, p[:, at[joint]] - middle)
+        out.append(median(local, axis=0))
     return np.array(out)
 
 
@@ -115,17 +118,19 @@ def _torso_joints(positions: np.ndarray) -> tuple[np.ndarray, dict[str, int]]:
             {name: k for k, name in enumerate(names)})
 
 
-def fit_torso(positions: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+def fit_torso(positions: np.ndarray, offsets: np.ndarray, in_place: bool = False) -> np.ndarray:
     """Canonical positions [T, 19, 3] with the pelvis and chest moved to a rig's own torso shape (`torso_offsets`):
     where that rig's root and chest joints would be for these hips and shoulders. A generated clip learned its torso
     from the training rigs; inverse kinematics onto another rig then fits hips and spine at once, tilts the whole
-    body and misplaces every limb below (measured: 6-10 cm mean on a Mixamo rig)."""
-    p, at = _torso_joints(positions)
-    out = np.array(positions, np.float32, copy=True)
-    for (joint, left, right, up), offset in zip(_TORSO, np.asarray(offsets, np.float64)):
-        middle, frames = _torso_frames(p, at[left], at[right], at[up])
-        p[:, at[joint]] = middle + np.einsum("tij,j->ti", frames, offset)
-        out[:, CANONICAL_NAMES.index(joint)] = p[:, at[joint]]
+    body and misplaces every limb below (measured: 6-10 cm mean on a Mixamo rig). in_place: written into
+    `positions` (float32), for a long clip that must not be held twice."""
+    out = positions if in_place else np.array(positions, np.float32, copy=True)
+    for frames in frame_blocks(len(out)):  # float64 a block of frames at a time
+        p, at = _torso_joints(positions[frames])
+        for (joint, left, right, up), offset in zip(_TORSO, np.asarray(offsets, np.float64)):
+            middle, axes = _torso_frames(p, at[left], at[right], at[up])
+            p[:, at[joint]] = middle + np.einsum("tij,j->ti", axes, offset)
+            out[frames, CANONICAL_NAMES.index(joint)] = p[:, at[joint]]
     return out
 
 
@@ -477,7 +482,7 @@ def canonical_body(motion: Motion, mapping: JointMapping | None = None) -> tuple
     """What a model of the canonical body reads of `motion`, in training (preprocess) and in use (Engine) alike:
     `to_canonical` with the optional joints filled (`fill_missing`), and the frame carrying the rig's torso shape."""
     body, frame = to_canonical(motion, mapping)
-    body.positions = fill_missing(body.positions)
+    fill_missing(body.positions, in_place=True)  # (its own array: no second copy of a long clip)
     frame.torso = torso_offsets(body.positions)
     return body, frame
 
@@ -486,12 +491,13 @@ _BETWEEN = (("spine", ("pelvis", "chest")), ("neck", ("chest", "head")))  # opti
 COLLAPSED = 1e-3  # leg lengths: a bone shorter than this is a rig's placeholder joint, not a bone
 
 
-def spread_collapsed(positions: np.ndarray) -> np.ndarray:
+def spread_collapsed(positions: np.ndarray, in_place: bool = False) -> np.ndarray:
     """Canonical positions [T, 19, 3] with a spine or neck joint that sits on its parent (a rig's placeholder: the
     CMU rig's LowerBack on its Hips, Neck on Spine1) put half way along, as `fill_missing` puts one a rig lacks.
     A bone of no length has no direction, so giving it a length (`on_training_body`) would put its child anywhere:
-    a style read on such a rig lost its neck and head by 0.28 leg lengths, and its style (0.83 -> 0.05)."""
-    p = np.array(positions, np.float32, copy=True)
+    a style read on such a rig lost its neck and head by 0.28 leg lengths, and its style (0.83 -> 0.05).
+    in_place: spread in `positions` (float32)."""
+    p = positions if in_place else np.array(positions, np.float32, copy=True)
     at = {n: CANONICAL_NAMES.index(n) for n in CANONICAL_NAMES}
     for joint, (a, b) in _BETWEEN:
         collapsed = np.linalg.norm(p[:, at[joint]] - p[:, at[a]], axis=-1) < COLLAPSED
@@ -499,11 +505,12 @@ def spread_collapsed(positions: np.ndarray) -> np.ndarray:
     return p
 
 
-def fill_missing(positions: np.ndarray) -> np.ndarray:
+def fill_missing(positions: np.ndarray, in_place: bool = False) -> np.ndarray:
     """Canonical positions [T, 19, 3] with the optional joints a rig lacks (NaN) put where a body has them:
     spine half way from the pelvis to the chest, neck half way from the chest to the head, a toe 0.16 leg lengths
-    ahead of its ankle (ahead = the hips' left x up) and 0.06 lower, not under the floor. Models need every joint."""
-    p = np.array(positions, np.float32, copy=True)
+    ahead of its ankle (ahead = the hips' left x up) and 0.06 lower, not under the floor. Models need every joint.
+    in_place: filled in `positions` (float32)."""
+    p = positions if in_place else np.array(positions, np.float32, copy=True)
     at = {n: CANONICAL_NAMES.index(n) for n in CANONICAL_NAMES}
     for joint, (a, b) in _BETWEEN:
         if np.isnan(p[:, at[joint]]).any():
@@ -521,19 +528,21 @@ def fill_missing(positions: np.ndarray) -> np.ndarray:
     return p
 
 
-def on_training_body(positions: np.ndarray, torso: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+def on_training_body(positions: np.ndarray, torso: np.ndarray, lengths: np.ndarray,
+                     in_place: bool = False) -> np.ndarray:
     """Canonical positions [T, 19, 3] on the body a style model was trained on: pelvis and chest placed as in the
     training rigs (`fit_torso`), every bone at the training clips' median length (directions kept, the root path
     scaled with the legs, over the same floor). Rigs place their joints differently (where the head joint sits,
-    how wide the hips are) and a style model must not read that as a style."""
-    p = fit_torso(spread_collapsed(positions), torso)
+    how wide the hips are) and a style model must not read that as a style. in_place: written into `positions`
+    (float32), for a long clip that must not be held twice."""
+    p = spread_collapsed(positions, in_place)  # (at most one copy of the clip: every step below in place)
+    fit_torso(p, torso, in_place=True)
     old = body_lengths(p, CANONICAL_PARENTS)
     feet = [CANONICAL_NAMES.index(n) for n in ("left_ankle", "right_ankle")]
     floor = float(np.nanmin(p[..., 2]))
     ratio = leg_ratio(old, np.asarray(lengths, np.float64), CANONICAL_PARENTS, feet)
-    shaped = with_bone_lengths(p, CANONICAL_PARENTS, np.asarray(lengths, np.float64))
-    del p  # a long clip: at most the input, the fitted torso and the shaped body at once
-    return scale_root_path(shaped, ratio, CANONICAL_PARENTS, floor, "z").astype(np.float32, copy=False)
+    with_bone_lengths(p, CANONICAL_PARENTS, np.asarray(lengths, np.float64), in_place=True)
+    return scale_root_path(p, ratio, CANONICAL_PARENTS, floor, "z", in_place=True)
 
 
 def from_canonical(positions: np.ndarray, frame: CanonicalFrame) -> np.ndarray:
