@@ -87,7 +87,7 @@ def _code(engine, value: str, kind: str, read_options):
     if value in names:
         return engine.label_code(value, kind), value, None
     if Path(value).exists():
-        clip = engine.prepare(read_options.read(value, channels="float32"))  # channels: an IK prior at most
+        clip = engine.prepare(read_options.read(value, channels=False))  # (a BVH's channels: `prior_channels`)
         return engine.encode([clip]).of(kind)[0], Path(value).stem, clip
     raise UserError(f"--{kind}: '{value}' is neither a {kind} label of the model ({', '.join(names)}) nor a file")
 

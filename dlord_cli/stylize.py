@@ -113,8 +113,9 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
 
     def clip(path: str):
         if path not in clips:
-            # a BVH's channels are the inverse kinematics' prior only: float32 is exact enough, half the memory
-            clips[path] = engine.prepare(read_options.read(path, channels="float32"), joint_map)
+            # positions only: a BVH's channels are the inverse kinematics' prior, read again from the file a block
+            # at a time when an output is written (`prior_channels`), so a long clip is held once
+            clips[path] = engine.prepare(read_options.read(path, channels=False), joint_map)
         return clips[path]
 
     def style(value: str):

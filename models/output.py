@@ -9,14 +9,15 @@ from pathlib import Path
 
 import numpy as np
 
-from dlord.formats.body.geometry import (body_lengths, convert_space, leg_ratio, rigid,
+from dlord.formats.body.geometry import (body_lengths, convert_space, frame_blocks, leg_ratio, rigid,
                                         scale_root_path, with_bone_lengths)
 from dlord.formats.body.ik import IKClip, joint_major, solve_ik_clips
 from dlord.formats.body.rotations import local_rotation_matrices
 from dlord.formats.body.joints import FOOT_JOINTS, find_joint, foot_indices
-from dlord.formats.body.normalize import resample
+from dlord.formats.body.normalize import resample_blocks
 from dlord.formats.body.skeleton import skeleton_from_pose
 from dlord.formats.errors import FormatError
+from dlord.formats.files.bvh import read_channel_blocks
 from dlord.formats.motion import BvhSkeleton, Motion, metres_per_unit
 
 from .engine import Clip, Engine, body_parents
@@ -32,11 +33,11 @@ def positions_motion(engine: Engine, positions: np.ndarray, fps: float, units: s
 
 
 class PriorCache:
-    """What every output solved onto one content rig shares: the clip's angles unwrapped over time, and per output
-    length the prior (angles and translations resampled to it, and the angles' rotation matrices). Keyed by the
-    content Motion itself (held while cached, so no other clip can take its id); the least recently used go first
-    once the arrays pass `max_bytes` (a prior bigger than that is computed and not kept). The arrays are read-only
-    (solve_ik copies what it changes)."""
+    """What every output solved onto one content rig shares: the clip's angles unwrapped over time and its
+    translations (`unwrapped_channels`, for a clip short enough to keep them), and per output length the prior
+    (`prior_channels`, and the angles' rotation matrices). Keyed by the content Motion itself (held while cached, so
+    no other clip can take its id); the least recently used go first once the arrays pass `max_bytes` (a prior
+    bigger than that is computed and not kept). The arrays are read-only (solve_ik copies what it changes)."""
 
     def __init__(self, max_bytes: int = 64 << 20):
         self.max_bytes = max_bytes
@@ -61,14 +62,13 @@ class PriorCache:
         """(angles [T, J, 3], translations [T, J, 3], joint-major rotation matrices [J, T, 3, 3]) of `content`
         resampled to `frames`, on its own skeleton."""
         def make():
-            if 2 * content.rotations.size * 8 > self.max_bytes:  # too long to keep unwrapped: a joint at a time
-                angles = _resample_angles(content.rotations, frames)
+            if 2 * content.positions.size * 8 > self.max_bytes:  # too long to keep unwrapped: read in blocks
+                angles, translations = prior_channels(content, frames)
             else:
-                (unwrapped,) = self._get((id(content), "unwrapped"), content,
-                                         lambda: (_unwrapped(content.rotations),))
-                angles = resample(unwrapped, frames)
-            return (angles, resample(np.asarray(content.translations, np.float32), frames),
-                    joint_major(local_rotation_matrices(content.skeleton, angles)))
+                whole = self._get((id(content), "unwrapped"), content,
+                                  lambda: tuple(map(np.concatenate, zip(*unwrapped_channels(content)))))
+                angles, translations = resample_blocks([whole], content.n_frames, frames)
+            return angles, translations, joint_major(local_rotation_matrices(content.skeleton, angles))
 
         return self._get((id(content), frames), content, make)
 
@@ -153,14 +153,13 @@ def ik_task(engine: Engine, positions: np.ndarray, fps: float, content: Motion |
         target, to_units, to_up = style.skeleton, style.units, style.up_axis
         joints = style_joints
         if content is not None and content.skeleton is not None and content.skeleton.names == target.names:
-            prior = _resample_angles(content.rotations, len(positions))  # same topology: B's rotations as prior
+            prior, _ = prior_channels(content, len(positions))  # same topology: B's rotations as prior
     elif content is not None and content.skeleton is not None:
         target, to_units, to_up, joints = content.skeleton, content.units, content.up_axis, content_joints
         if cache is not None:
             prior, prior_t, prior_m = cache.prior(content, len(positions))
         else:
-            prior = _resample_angles(content.rotations, len(positions))
-            prior_t = resample(np.asarray(content.translations, np.float32), len(positions))  # as the angles
+            prior, prior_t = prior_channels(content, len(positions))
     elif engine.bundle.bvh_template:
         target, to_units, to_up = skeleton_from_dict(engine.bundle.bvh_template), engine.bundle.units, "y"
         joints = None
@@ -261,23 +260,44 @@ def skeleton_from_dict(d: dict) -> BvhSkeleton:
                        end_sites=[None if e is None else np.asarray(e, np.float64) for e in d["end_sites"]])
 
 
-def _resample_angles(angles: np.ndarray, frames: int) -> np.ndarray:
-    """Euler angles [T, J, 3] resampled in time after unwrapping, so no interpolation crosses a 360 jump.
-
-    One joint at a time: unwrapping works on a few copies of what it is given, which for a long content clip's
-    every joint at once would be gigabytes. The angles are taken in float32, what `dlord stylize` reads a clip's
-    channels in (`read_bvh(channels="float32")`: a prior needs no more), so a clip read exactly gives the same
-    output."""
-    angles = np.asarray(angles)
-    out = np.empty((frames,) + angles.shape[1:])
-    for j in range(angles.shape[1]):
-        out[:, j] = resample(_unwrapped(angles[:, j]), frames)
-    return out
+def prior_channels(content: Motion, frames: int) -> tuple[np.ndarray, np.ndarray]:
+    """The inverse kinematics prior of a content rig for an output of `frames` frames: its angles unwrapped over
+    time (`unwrapped_channels`), so no interpolation crosses a 360 jump, and its translations, both resampled
+    ([frames, J, 3]) a block of frames at a time: a long clip's channels are never whole in memory (only the rows
+    the resampling reads)."""
+    return tuple(resample_blocks(unwrapped_channels(content), content.n_frames, frames))
 
 
-def _unwrapped(angles: np.ndarray) -> np.ndarray:
-    """Euler angles [T, ...] unwrapped over time, taken in float32 (see `_resample_angles`)."""
-    return np.rad2deg(np.unwrap(np.deg2rad(np.asarray(angles).astype(np.float32).astype(np.float64)), axis=0))
+def unwrapped_channels(content: Motion):
+    """A content rig's Euler angles unwrapped over time (float64 degrees) and its translations (float32), [n, J, 3]
+    each, a block of frames at a time. The channels are taken in float32, what `dlord stylize` used to keep them in
+    (a prior needs no more). A clip read without them (`read_bvh(channels=False)`: `dlord stylize` holds a content
+    clip's positions only) has them read again from its file."""
+    if content.rotations is not None:
+        blocks = ((content.translations[rows], content.rotations[rows]) for rows in frame_blocks(content.n_frames))
+    else:
+        blocks = read_channel_blocks(content.source, content.skeleton, content.n_frames)
+    state = None
+    for translations, rotations in blocks:
+        radians, state = _unwrap(np.deg2rad(np.asarray(rotations, np.float32).astype(np.float64)), state)
+        yield np.rad2deg(radians), np.asarray(translations, np.float32)
+
+
+def _unwrap(radians: np.ndarray, state: tuple | None) -> tuple[np.ndarray, tuple]:
+    """np.unwrap(axis=0) of a block of frames [m, ...] that continues the blocks before it: the numbers of the whole
+    clip at once. `state`: what the call on the block before returned (None for the first block); numpy's steps,
+    its running sum of corrections carried from block to block (so the additions are the same, in the same order)."""
+    if state is None:  # the clip's first frame stays as it is
+        rest, state = _unwrap(radians[1:], (radians[:1], np.zeros_like(radians[:1])))
+        return np.concatenate([radians[:1], rest]), state
+    last, total = state
+    steps = np.diff(np.concatenate([last, radians]), axis=0)
+    wrapped = np.mod(steps + np.pi, 2 * np.pi) - np.pi
+    np.copyto(wrapped, np.pi, where=(wrapped == -np.pi) & (steps > 0))
+    fix = wrapped - steps
+    np.copyto(fix, 0, where=abs(steps) < np.pi)
+    totals = np.concatenate([total, fix]).cumsum(axis=0)
+    return radians + totals[1:], (radians[-1:] if len(radians) else last, totals[-1:])
 
 
 @dataclass

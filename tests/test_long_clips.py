@@ -57,3 +57,71 @@ def test_the_canonical_body_in_place_equals_a_copy(engine):
     in_place = humanoid.on_training_body(body.positions, norm["torso"], norm["body_lengths"], in_place=True)
     assert in_place is body.positions
     np.testing.assert_array_equal(in_place, copied)
+
+
+def old_prior(motion, frames: int) -> tuple[np.ndarray, np.ndarray]:
+    """The prior as computed before it was read in blocks: the whole clip's float32 channels, np.unwrap, resample."""
+    from dlord.formats.body.normalize import resample
+
+    degrees = np.rad2deg(np.unwrap(np.deg2rad(motion.rotations.astype(np.float32).astype(np.float64)), axis=0))
+    return resample(degrees, frames), resample(motion.translations.astype(np.float32), frames)
+
+
+@pytest.mark.parametrize("path", [XIA, RIG], ids=lambda p: p.name)
+def test_the_prior_read_again_from_the_file_in_blocks_is_the_whole_clips(monkeypatch, path):
+    from dlord.formats.files import bvh
+    from dlord.models.output import prior_channels
+
+    full = read_bvh(path)
+    light = read_bvh(path, channels=False)
+    for frames in (full.n_frames, 1, 2, full.n_frames // 3, 2 * full.n_frames + 1):
+        angles, translations = old_prior(full, frames)
+        with monkeypatch.context() as patch:
+            patch.setattr(bvh, "_FRAME_BYTES", 500)  # blocks of a frame or two
+            small_blocks(patch, 5)
+            for motion in (light, full, read_bvh(path, channels="float32")):  # from the file, from memory
+                got_angles, got_translations = prior_channels(motion, frames)
+                assert got_angles.dtype == angles.dtype and got_translations.dtype == translations.dtype
+                np.testing.assert_array_equal(got_angles, angles)
+                np.testing.assert_array_equal(got_translations, translations)
+
+
+def test_unwrapping_in_blocks_is_numpys_whole_clip():
+    from dlord.models.output import _unwrap
+
+    rng = np.random.default_rng(3)
+    radians = np.cumsum(rng.normal(scale=2.5, size=(200, 4, 3)), axis=0)
+    radians[100:120, 0, 0] = [np.pi, -np.pi] * 10  # steps of exactly 2 pi, and of pi (a tie)
+    radians[130:, 1, 1] = radians[129, 1, 1] + np.pi
+    expected = np.unwrap(radians, axis=0)
+    for size in (1, 2, 7, 200):
+        state, parts = None, []
+        for start in range(0, len(radians), size):
+            part, state = _unwrap(radians[start:start + size], state)
+            parts.append(part)
+        np.testing.assert_array_equal(np.concatenate(parts), expected)
+
+
+def test_a_content_file_changed_since_it_was_read_is_refused(tmp_path):
+    from dlord.formats.errors import FormatError
+    from dlord.models.output import prior_channels
+
+    copy = tmp_path / "clip.bvh"
+    copy.write_bytes(XIA.read_bytes())
+    motion = read_bvh(copy, channels=False)
+    copy.write_bytes(RIG.read_bytes())
+    with pytest.raises(FormatError, match="changed since it was read"):
+        prior_channels(motion, 10)
+
+
+@pytest.mark.parametrize("max_bytes", [64 << 20, 0])  # keeps the unwrapped clip; reads it again for each length
+def test_the_prior_cache_gives_the_whole_clips_prior(max_bytes):
+    from dlord.models.output import PriorCache
+
+    full, light = read_bvh(XIA), read_bvh(XIA, channels=False)
+    cache = PriorCache(max_bytes)
+    for frames in (33, full.n_frames, 33, 200):
+        angles, translations, _ = cache.prior(light, frames)
+        expected = old_prior(full, frames)
+        np.testing.assert_array_equal(angles, expected[0])
+        np.testing.assert_array_equal(translations, expected[1])

@@ -91,12 +91,17 @@ def body_lengths(positions: np.ndarray, parents: np.ndarray, transform=None) -> 
     positions = np.asarray(positions)
     lengths = np.zeros(positions.shape[:-3] + (positions.shape[-2] if transform is None else len(parents),))
     if len(child):  # every bone's lengths [..., T, B] a block of frames at a time (no [..., T, B, 3] difference of
-        # a long clip), then one median over time
+        # a long clip), then each bone's median over time (the median's copy is of one bone's lengths)
         pairs = np.stack([parents[child], child], axis=1)
         measured = transform or (lambda block: block)
-        bones = np.concatenate([segment_lengths(measured(positions[..., frames, :, :]), pairs)
-                                for frames in frame_blocks(positions.shape[-3])], axis=-2)
-        lengths[..., child] = median(bones, axis=-2)
+        bones = None
+        for frames in frame_blocks(positions.shape[-3]):
+            block = segment_lengths(measured(positions[..., frames, :, :]), pairs)
+            if bones is None:
+                bones = np.empty(block.shape[:-2] + (positions.shape[-3], len(child)), block.dtype)
+            bones[..., frames, :] = block
+        for k, j in enumerate(child):
+            lengths[..., j] = median(bones[..., k], axis=-1)
     return lengths
 
 

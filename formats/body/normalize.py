@@ -65,6 +65,39 @@ def _resample_rows(n: int, frames: int, ndim: int) -> tuple[np.ndarray, np.ndarr
     return lo, (t - lo).reshape(-1, *([1] * (ndim - 1)))
 
 
+def resample_blocks(blocks, n: int, frames: int) -> list[np.ndarray]:
+    """`resample` of several arrays of a clip of `n` frames given as consecutive blocks of frames (an iterable of
+    tuples of arrays [m, ...], the same m frames each): for each array the same numbers, holding only the rows read
+    (two per output frame), so a long clip need never be whole."""
+    if n in (1, frames):
+        return [rows if n == frames else np.repeat(rows, frames, axis=0)
+                for rows in _gather(blocks, n, [np.arange(n)])]
+    lo, w = _resample_rows(n, frames, 1)
+    gathered = _gather(blocks, n, [lo, lo + 1])
+    out = []
+    for below, above in zip(gathered[::2], gathered[1::2]):
+        weight = w.reshape(-1, *([1] * (below.ndim - 1)))
+        out.append((1.0 - weight) * below + weight * above)
+    return out
+
+
+def _gather(blocks, n: int, indices: list[np.ndarray]) -> list[np.ndarray]:
+    """For each array of the blocks (see `resample_blocks`) and each array of (ascending) frame indices, those
+    frames, array by array: [array 0 at indices 0, array 0 at indices 1, ..., array 1 at indices 0, ...]."""
+    out, start = None, 0
+    for block in blocks:
+        if out is None:
+            out = [np.empty((len(rows),) + a.shape[1:], a.dtype) for a in block for rows in indices]
+        end = start + len(block[0])
+        for k, (a, rows) in enumerate((a, rows) for a in block for rows in indices):
+            first, last = np.searchsorted(rows, [start, end])
+            out[k][first:last] = a[rows[first:last] - start]
+        start = end
+    if start != n:
+        raise ValueError(f"blocks of {start} frames in all, for a clip of {n}")
+    return out
+
+
 @dataclass
 class ClipTransform:
     """What undoes `canonicalize` for one clip: positions_source = R_up^T (R_yaw^T p + root_offset), then

@@ -213,6 +213,40 @@ def _stream_frames(blocks, skeleton: BvhSkeleton, capacity: int, dtype):
     return translations, rotations, world_pos, _height(skeleton, first, high - low)
 
 
+def read_channel_blocks(path: str | os.PathLike, skeleton: BvhSkeleton, n_frames: int):
+    """The local channels of BVH `path` read again, a block of frames at a time: (translations, rotations) float64
+    [n, J, 3] each, the numbers `read_bvh` gives, for a user of a long clip's channels that read its positions only
+    (`read_bvh(channels=False)`) and must not hold them all (`dlord stylize`'s inverse kinematics prior).
+    FormatError when the file is no longer the one read (another skeleton or frame count)."""
+    path = Path(path)
+    handle = streamed = None
+    try:
+        handle = open(path, "rb")
+        streamed = _streamed_blocks(path, handle)
+    except (FormatError, UnicodeDecodeError, ValueError, OSError):  # an unusual file: the whole text, as it was read
+        if handle is not None:
+            handle.close()
+    if streamed is None:
+        motion = read_bvh(path)
+        _check_same(path, motion.skeleton, motion.n_frames, skeleton, n_frames)
+        yield motion.translations, motion.rotations
+        return
+    found, _, frames, _, blocks = streamed
+    with handle:
+        _check_same(path, found, frames, skeleton, n_frames)
+        try:
+            for values in blocks:
+                yield split_channels(found, values)
+        except _NotPlain as exc:
+            raise FormatError(path, f"cannot read its channels again ({exc})") from None
+
+
+def _check_same(path: Path, found: BvhSkeleton, frames: int, skeleton: BvhSkeleton, n_frames: int) -> None:
+    if (frames != n_frames or found.names != skeleton.names or found.channels != skeleton.channels
+            or not np.array_equal(found.offsets, skeleton.offsets)):
+        raise FormatError(path, "the file changed since it was read (another skeleton or frame count)")
+
+
 def convert_bvh(source: str | os.PathLike, path: str | os.PathLike, precision: int = 6) -> bool:
     """Write BVH `source` as `path` (atomically) a block of frames at a time, straight from the reader to the writer:
     the text `write_bvh(read_bvh(source), path)` writes, byte for byte, in memory that does not grow with the clip.
