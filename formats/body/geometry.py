@@ -129,7 +129,7 @@ def convert_space(positions: np.ndarray, units: str, up_axis: str, to_units: str
     return positions
 
 
-FRAME_BLOCK = 16384  # frames a long clip's float64 working copies hold at a time
+FRAME_BLOCK = 8192  # frames a long clip's float64 working copies hold at a time (~6 MB each for 31 joints)
 
 
 def frame_blocks(n_frames: int, size: int = FRAME_BLOCK) -> list[slice]:
