@@ -8,7 +8,9 @@ The goal is a peak of at most 3x the decoded world positions (frames x joints x 
 whatever the text's size; the ratio printed is peak / decoded positions, measured in this run. Each command also
 runs on the 80-frame clip the file is made of: that peak is the process's fixed cost (Python, numpy, for stylize
 the model), and "growth" = (peak - that) / positions is what the data costs. `convert` writes NPZ (positions);
-`convert-bvh` writes BVH, which keeps the file's channels exactly (float64).
+`convert-bvh` writes BVH, streamed block by block from the reader to the writer; `stylize` writes BVH onto the
+content rig at the model's duration (the content's channels read again from the file as the IK prior).
+Results: docs/RESULTS.md, section (e).
 """
 from __future__ import annotations
 

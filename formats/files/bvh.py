@@ -132,8 +132,8 @@ class _NotPlain(ValueError):
 def _streamed_blocks(path: Path, handle):
     """(skeleton, frame time, frames, the frames' byte offset, their values' blocks) of an open BVH file: the header
     parsed, the frames an iterator of float64 [n, C] blocks read `_FRAME_BYTES` at a time, in the file's column
-    order.
-    _NotPlain (a ValueError), here or from the blocks, for anything but a plain file."""
+    order. Anything but a plain file raises _NotPlain (a ValueError), here or from the blocks, or the parser's
+    FormatError."""
     head = handle.read(_CHUNK_BYTES)
     while True:  # the header: up to the Frame Time line
         motion = re.search(rb"^[ \t]*MOTION[ \t]*\r?\n([^\n]*\n){2}", head, re.M)
