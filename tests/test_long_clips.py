@@ -125,3 +125,17 @@ def test_the_prior_cache_gives_the_whole_clips_prior(max_bytes):
         expected = old_prior(full, frames)
         np.testing.assert_array_equal(angles, expected[0])
         np.testing.assert_array_equal(translations, expected[1])
+
+
+def test_stylize_writes_the_same_file_with_the_channels_read_again(engine, tmp_path):
+    from dlord.models.stylizer import Stylizer
+
+    style = engine.prepare(read_bvh(FIXTURES.parent.parent / "examples" / "data" / "neutral_jump.bvh",
+                                    channels=False))
+    written = []
+    for channels in (True, False):  # in memory (exact), or read again from the file when the output is written
+        stylizer = Stylizer(engine)
+        (out,), = stylizer.stylize([([style], None, engine.prepare(read_bvh(XIA, channels=channels)))])
+        stylizer.write(out, str(tmp_path / f"{channels}.bvh"))
+        written.append((tmp_path / f"{channels}.bvh").read_bytes())
+    assert written[0] == written[1]
