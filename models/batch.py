@@ -20,8 +20,8 @@ from dlord.formats.workers import free_cores, load_average, stop, usable_cores, 
 from .stylizer import Job, Stylizer
 
 WRITE_BATCH = 64  # jobs written at a time at most: their outputs onto one rig share one inverse kinematics pass
-# (one pass pays for itself from ~16 outputs of ~460 frames on: `output.IK_BLOCK`)
-SMALLEST_BATCH = 16
+SMALLEST_BATCH = 8  # (outputs of ~460 frames: 3.6 ms of inverse kinematics each in passes of 8, 3.5 in passes of
+# 18, `output.IK_BLOCK`)
 STOP_GRACE = 0.5  # seconds a stopped worker has to finish or remove the file it is writing (~ms)
 BATCHES = 8  # jobs split into this many batches where the sizes above allow: a few for each of several workers
 
