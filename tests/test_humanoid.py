@@ -285,14 +285,32 @@ def test_vicon_and_shared_prefixes_do_not_hide_the_names(prefix):
     assert mapped.convention == "lafan1_ubisoft" and mapped.indices == map_joints(motion).indices
 
 
+def test_a_placeholder_spine_or_neck_maps_to_the_next_bone():
+    """The CMU rig's LowerBack sits on its Hips and its Neck on Spine1 (bones of no length): its spine and neck are
+    the joints above them, Spine and Neck1, so its canonical body has a bone wherever a body has one (an output shaped
+    on it put its head 0.18 leg lengths off); a user's map naming the placeholders stays as it is."""
+    from dlord.formats.body.geometry import body_lengths
+    from dlord.formats.body.humanoid import COLLAPSED, canonical_body
+
+    motion = read_bvh(RIGS / "fairmotion_pfnn_hierarchy.bvh")
+    mapping = map_joints(motion)
+    assert (mapping.source_name("spine"), mapping.source_name("neck")) == ("Spine", "Neck1")
+    assert "past a placeholder" in mapping.how["neck"]
+    lengths = body_lengths(canonical_body(motion, mapping)[0].positions, np.array(CANONICAL_PARENTS))
+    assert (lengths[1:] > 50 * COLLAPSED).all()
+    user = map_joints(motion, {"spine": "LowerBack", "neck": "Neck"})
+    assert (user.source_name("spine"), user.source_name("neck")) == ("LowerBack", "Neck")
+
+
 def test_a_placeholder_spine_or_neck_is_spread_before_the_training_body_lengths():
-    """The CMU rig's LowerBack sits on its Hips and its Neck on Spine1: bones of no length, no direction. Put on the
-    training body's lengths as they are, the neck and head would land anywhere (a style read there lost its head by
-    0.28 leg lengths); spread half way first, they keep the rig's chest-to-head line."""
+    """A user's map may name the CMU rig's placeholders (LowerBack on its Hips, Neck on Spine1): bones of no length,
+    no direction. Put on the training body's lengths as they are, the neck and head would land anywhere (a style read
+    there lost its head by 0.28 leg lengths); spread half way first, they keep the rig's chest-to-head line."""
     from dlord.formats.body.geometry import body_lengths
     from dlord.formats.body.humanoid import canonical_body, on_training_body, spread_collapsed, torso_offsets
 
-    body, _ = canonical_body(read_bvh(RIGS / "fairmotion_pfnn_hierarchy.bvh"))
+    motion = read_bvh(RIGS / "fairmotion_pfnn_hierarchy.bvh")
+    body, _ = canonical_body(motion, map_joints(motion, {"spine": "LowerBack", "neck": "Neck"}))
     at = {n: CANONICAL_NAMES.index(n) for n in CANONICAL_NAMES}
     p = body.positions
     parents = np.array(CANONICAL_PARENTS)

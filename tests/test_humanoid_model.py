@@ -201,3 +201,19 @@ def test_skeleton_style_from_markers_puts_that_body_on_the_content_rig(humanoid,
     np.testing.assert_allclose(written, person, rtol=0.02)
     assert np.abs(rig / person - 1).max() > 0.04  # the content actor's body differs
     assert read(out).joint_names == read(content).joint_names
+
+
+def test_the_content_body_of_a_cmu_rig_clip_has_every_bone():
+    """A style model writes onto the content clip's body (--skeleton auto = content): bone lengths of the clip's
+    canonical joints. The CMU rig's LowerBack (on its Hips) and Neck (on Spine1) mapped as spine and neck gave bones of
+    no length, and the output's chest, neck and head went along the half-bones above them (0.18 leg lengths off,
+    style read by the stats judge 0.17 of the time instead of 0.86)."""
+    from dlord.formats.body.humanoid import COLLAPSED
+    from dlord.models.engine import Engine
+    from dlord.models.output import body_of
+    from tests.conftest import FIXTURES
+
+    engine = Engine.load(None)
+    clip = engine.prepare(read(FIXTURES / "rigs" / "fairmotion_pfnn_hierarchy.bvh"))
+    lengths = body_of(engine, clip, clip.motion.units) / clip.frame.leg_length
+    assert engine.canonical and (lengths[1:] > 50 * COLLAPSED).all(), lengths.round(3)

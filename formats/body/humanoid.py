@@ -12,7 +12,8 @@ the chest), then the topology: the pelvis is the first joint with three big bran
 largest holds two arm chains and the head, and must stand upright above the legs (no quadruped); a leg's two
 longest consecutive bones are thigh + shin, an arm ends where the fingers branch off (else as a leg). Sides come
 from the names, else from the rest pose: left = up x forward, forward from the feet (ankle -> toe) or the travel.
-Spine, neck and toes are optional (NaN when the rig has none).
+A spine or neck found on a placeholder joint of no length (CMU's LowerBack, Neck) is the next joint above it that
+is a bone. Spine, neck and toes are optional (NaN when the rig has none).
 
 A joint map FILE (`read_joint_map`) is JSON, {"left_knee": "Knee.L", ...}, or CSV lines `canonical,source`
 ('#' comments and a `canonical,source` header allowed); the joints it names win over every rule.
@@ -397,15 +398,41 @@ def map_joints(motion: Motion, joint_map: dict[str, str] | str | os.PathLike | N
     if missing:
         raise FormatError(motion.source or None, f"not a humanoid rig this can map: no {', '.join(missing)} "
                                                  f"({why or 'names unknown'}); {JOINT_MAP_HINT}")
+    if parents is not None:
+        _past_placeholders(motion, found, how, parents, lengths)
     order = {c: found[c] for c in CANONICAL_NAMES if c in found}
     return JointMapping(order, {c: how[c] for c in order}, list(motion.joint_names), convention)
 
 
+def _past_placeholders(motion: Motion, found: dict, how: dict, parents: np.ndarray, lengths: np.ndarray) -> None:
+    """A spine or neck found on a joint that sits on its parent (a placeholder of no length: the CMU rig's
+    LowerBack on its Hips, Neck on Spine1) moves up to the next joint towards the chest / head that is a bone
+    (Spine, Neck1), else it is left to `fill_missing`; a user's map stays as it is. A bone of no length has no
+    direction: an output shaped on that rig's body (--skeleton content) put the chest, neck and head along the
+    half-bone above it, 0.18 leg lengths off (0.11 with Spine, Neck1), and the stats judge read its style 0.17
+    of the time (0.86 on the Bandai-Namco rig; 0.50 with Spine, Neck1)."""
+    shortest = COLLAPSED * _leg_length(motion, found)
+    for joint, (_, above) in _BETWEEN:
+        if joint not in found or how[joint] == "user map" or lengths[found[joint]] >= shortest:
+            continue
+        path = _path_up(parents, found[above])
+        up = path[1:path.index(found[joint])] if found[joint] in path else []  # above it, the nearest last
+        bone = next((j for j in reversed(up) if lengths[j] >= shortest), None)
+        if bone is None:
+            del found[joint], how[joint]
+        else:
+            found[joint], how[joint] = bone, f"{how[joint]}, past a placeholder"
+
+
 def leg_length(motion: Motion, mapping: JointMapping) -> float:
     """Hip -> knee -> ankle in the motion's units: the mean over both legs of the time-median lengths."""
+    return _leg_length(motion, mapping.indices)
+
+
+def _leg_length(motion: Motion, indices: dict[str, int]) -> float:
     legs = []
     for side in ("left", "right"):
-        hip, knee, ankle = (_track(motion, mapping.indices[f"{side}_{j}"]) for j in ("hip", "knee", "ankle"))
+        hip, knee, ankle = (_track(motion, indices[f"{side}_{j}"]) for j in ("hip", "knee", "ankle"))
         legs.append(nanmedian(np.linalg.norm(knee - hip, axis=-1) + np.linalg.norm(ankle - knee, axis=-1)))
     return float(np.mean(legs))
 
