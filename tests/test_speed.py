@@ -47,7 +47,8 @@ def test_locked_feet_keep_every_bone_so_the_body_is_shaped_once(stylizer, tmp_pa
             for name, shaped in (("once", True), ("twice", False))], stylizer.skeleton)
         a, b = (formats.read(tmp_path / f"{n}.{ext}").positions for n in ("once", "twice"))
         assert a.shape == b.shape and np.abs(a - b).max() < 1e-5 * _height(b)
-        assert once["ik_error_mean"] <= twice["ik_error_mean"] * 1.01 + 1e-9
+        # no worse fit, up to the positions' float32 rounding (a rig whose every target is reachable fits to ~1e-7)
+        assert once["ik_error_mean"] <= twice["ik_error_mean"] * 1.01 + float32
 
 
 @pytest.mark.parametrize("max_bytes", [64 << 20, 8 << 20, 0])  # the default; one that evicts; one that keeps none
