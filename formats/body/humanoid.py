@@ -35,6 +35,7 @@ from dlord.formats.body.conventions import match_convention
 from dlord.formats.body.geometry import (body_hierarchy, body_lengths, bone_lengths, frame_blocks, leg_ratio, median,
                                          nanmedian, scale_root_path, vector_lengths, with_bone_lengths)
 from dlord.formats.body.joints import body_side, find_joint
+from dlord.formats.body.markersets import MarkerRules, match_markers
 from dlord.formats.body.normalize import facing_yaw, rotated, up_rotation, yaw_matrix
 from dlord.formats.body.units import guess_units
 from dlord.formats.errors import FormatError
@@ -56,14 +57,19 @@ JOINT_MAP_HINT = "pass --joint-map FILE (CSV lines 'canonical,source', e.g. 'lef
 @dataclass
 class JointMapping:
     """canonical joint -> source joint index, and how each was found ('rule:<convention>', 'tree', 'topology',
-    'user map'); `convention` is the name table that matched (None when none did)."""
+    'user map'); `convention` is the name table that matched (None when none did). A lab marker file's joints are
+    rules over its markers instead (`markers`, formats/body/markersets.py; `indices` then empty)."""
 
     indices: dict[str, int]
     how: dict[str, str]
     source_names: list[str]
     convention: str | None = None
+    markers: MarkerRules | None = None
 
     def source_name(self, canonical: str) -> str | None:
+        if self.markers is not None:
+            rule = self.markers.rules.get(canonical)
+            return "+".join(self.source_names[i] for i in rule.markers) or None if rule is not None else None
         i = self.indices.get(canonical)
         return None if i is None else self.source_names[i]
 
@@ -400,6 +406,13 @@ def map_joints(motion: Motion, joint_map: dict[str, str] | str | os.PathLike | N
                     found[canonical], how[canonical] = i, "topology"
             _fill_from_tree(found, how, parents, lengths)
     missing = [c for c in REQUIRED if c not in found]
+    if missing and parents is None:
+        rules, missing_rules = match_markers(motion, found)
+        if rules is not None and not missing_rules:
+            return JointMapping({}, {c: rule.how for c, rule in rules.rules.items()}, list(motion.joint_names),
+                                "lab markers", rules)
+        if rules is not None:
+            missing, why = missing_rules, "the lab marker rules find no markers for them"
     if missing:
         raise FormatError(motion.source or None, f"not a humanoid rig this can map: no {', '.join(missing)} "
                                                  f"({why or 'names unknown'}); {JOINT_MAP_HINT}")
@@ -429,23 +442,38 @@ def _past_placeholders(motion: Motion, found: dict, how: dict, parents: np.ndarr
             found[joint], how[joint] = bone, f"{how[joint]}, past a placeholder"
 
 
+_LEGS = tuple(f"{side}_{j}" for side in ("left", "right") for j in ("hip", "knee", "ankle"))
+
+
 def leg_length(motion: Motion, mapping: JointMapping) -> float:
     """Hip -> knee -> ankle in the motion's units: the mean over both legs of the time-median lengths."""
-    return _leg_length(motion, mapping.indices)
+    if mapping.markers is None:
+        return _leg_length(motion, mapping.indices)
+    return _legs(_tracks(motion, mapping, _LEGS))
 
 
 def _leg_length(motion: Motion, indices: dict[str, int]) -> float:
-    legs = []
-    for side in ("left", "right"):
-        hip, knee, ankle = (_track(motion, indices[f"{side}_{j}"]) for j in ("hip", "knee", "ankle"))
-        legs.append(nanmedian(np.linalg.norm(knee - hip, axis=-1) + np.linalg.norm(ankle - knee, axis=-1)))
+    return _legs(np.stack([_track(motion, indices[j]) for j in _LEGS], axis=1))
+
+
+def _legs(p: np.ndarray) -> float:
+    """The leg length of hip, knee, ankle tracks [T, 6, 3] (left, then right)."""
+    legs = [nanmedian(np.linalg.norm(p[:, k + 1] - p[:, k], axis=-1) + np.linalg.norm(p[:, k + 2] - p[:, k + 1],
+                                                                                       axis=-1)) for k in (0, 3)]
     return float(np.mean(legs))
 
 
 def detect_up_axis(motion: Motion, mapping: JointMapping) -> str:
     """The axis the head stands above the ankles along (time median), 'x', 'y' or 'z'."""
-    ankles = _track(motion, [mapping.indices["left_ankle"], mapping.indices["right_ankle"]]).mean(axis=1)
-    return "xyz"[int(np.nanargmax(nanmedian(_track(motion, mapping.indices["head"]) - ankles, axis=0)))]
+    p = _tracks(motion, mapping, ("left_ankle", "right_ankle", "head"))
+    return "xyz"[int(np.nanargmax(nanmedian(p[:, 2] - p[:, :2].mean(axis=1), axis=0)))]
+
+
+def _tracks(motion: Motion, mapping: JointMapping, joints) -> np.ndarray:
+    """Canonical joints' positions [T, K, 3] in float64: the rig's joints, or a marker file's joint centres."""
+    if mapping.markers is not None:
+        return mapping.markers.centres(motion.positions)[:, [CANONICAL_NAMES.index(j) for j in joints]]
+    return _track(motion, [mapping.indices[j] for j in joints])
 
 
 def _track(motion: Motion, joint) -> np.ndarray:
@@ -479,16 +507,18 @@ def to_canonical(motion: Motion, mapping: JointMapping | None = None, units: str
     rotation = up_rotation(up).T
 
     def rotated(frames: slice) -> np.ndarray:  # float64, Z-up; frame by frame the same numbers as all at once
+        if mapping.markers is not None:
+            return mapping.markers.centres(motion.positions[frames]) @ rotation
         p = motion.positions[frames][:, index].astype(np.float64)
         p[:, absent] = np.nan
         return p @ rotation
 
-    first = rotated(slice(0, 1))[0]
+    blocks = frame_blocks(motion.n_frames)  # a long clip: a block of frames at a time, two passes
+    first = rotated(blocks[0])[0] if mapping.markers is not None else rotated(slice(0, 1))[0]  # (gaps filled)
     yaw = facing_yaw(first[CANONICAL_NAMES.index("left_hip")] - first[CANONICAL_NAMES.index("right_hip")])
     if yaw is None:
         raise FormatError(motion.source or None, "the hips coincide in the ground plane at frame 0")
     feet = [CANONICAL_NAMES.index(f"{s}_{j}") for s in ("left", "right") for j in ("ankle", "toe")]
-    blocks = frame_blocks(motion.n_frames)  # a long clip: a block of frames at a time, two passes
     floor = np.nanmin([np.nanmin(rotated(frames)[:, feet, 2]) for frames in blocks])
     offset = np.array([*first[0, :2], floor])
     scale = leg_length(motion, mapping)

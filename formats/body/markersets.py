@@ -1,0 +1,288 @@
+"""Joint centres of the canonical body from the standard lab marker sets, and a file's own markers moved onto a
+generated motion.
+
+A lab's markers sit on the skin over bony landmarks, not at the joints a model of the canonical body reads, so
+each canonical joint is a rule over markers (`match_markers`). Names are compared after `bare_name`, lower-case,
+without '.', '_', '-' or spaces (R.ASIS = RASI's spelling R_ASIS = ASISr), in the spellings of Vicon Plug-in
+Gait (LASI LKNE LANK LSHO LELB LWRA/LWRB LFHD C7 CLAV STRN T10 ...), Helen Hayes / Motion Analysis (VSAC, RKNE_2
+= the medial knee), OpenSim (R.ASIS, V.Sacral, R.Knee.Medial, R.Acromium, R.Thigh.Upper, R.TH1 ...) and the
+usual variants. The rules, in order of preference:
+
+- pelvis: half way between the ASIS midpoint and the PSIS midpoint (else the sacrum marker);
+- hips: Harrington et al. 2007 (J Biomech 40:595) in the pelvis frame (origin the ASIS midpoint; x forward,
+  from the PSIS / sacrum; y up; z right): x = -0.24 PD - 9.9 mm, y = -0.30 PW - 10.9 mm, z = +-(0.33 PW + 7.3 mm),
+  PW the ASIS width, PD the ASIS-to-PSIS depth (time medians);
+- knee / ankle: the midpoint of the lateral and medial markers; else the lateral marker moved medially (along
+  the hips' left-right axis, square to the bone above) by the Plug-in Gait offset, half a typical joint width
+  plus a marker radius (knee 55 mm, ankle 42 mm); else, for marker clusters (OpenSim's R.Thigh.* and R.Shank.*),
+  the functional joint centre of the two segments (SCoRE, Ehrig et al. 2006: the point fixed in both; a hinge
+  leaves it anywhere on its axis, and the ridge term takes the point nearest both clusters);
+- toe, shoulder (acromion), elbow, wrist, head: the mean of the markers there; without head markers the head is
+  estimated 0.3 of the pelvis-to-shoulders length above the shoulders' midpoint;
+- chest: the mean of the thorax markers (C7, T10, CLAV, STRN, clavicles ...); spine and neck are left to
+  `fill_missing`.
+Joint tracks that miss samples (a marker's gap) are interpolated as the marker readers fill gaps (formats/body/gaps.py).
+
+Outputs (`attach_markers`, `place_markers`): each marker rides on one body segment, the one whose joint it makes
+(a knee marker on the thigh, a malleolus on the shank, ...), else the segment in whose frame it keeps the steadiest
+coordinates over the content clip; it keeps its mean coordinates in that frame (along the bone as a fraction of
+the bone's length, so it stays at its joint on a body of other proportions).
+"""
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+import numpy as np
+
+from dlord.formats.body.gaps import fill_gaps
+from dlord.formats.body.geometry import nanmedian, vector_lengths
+from dlord.formats.body.joints import bare_name
+from dlord.formats.motion import UNIT_TO_METRES, metres_per_unit
+
+# landmark -> its spellings after `_key`; {s}: l / r, {side}: left / right
+_SIDED = {
+    "asis": ("{s}asi", "{s}asis", "asis{s}", "{side}asis", "{s}fwt"),
+    "psis": ("{s}psi", "{s}psis", "psis{s}", "{side}psis", "{s}bwt"),
+    "knee_lat": ("{s}kne", "{s}knee", "{s}kneelat", "{s}kneelateral", "{side}knee"),
+    "knee_med": ("{s}kneemed", "{s}kneemedial", "{s}knein", "{s}kne2", "{s}mkne", "{s}kneem"),
+    "ankle_lat": ("{s}ank", "{s}ankle", "{s}anklelat", "{s}anklelateral", "{s}lmal", "{side}ankle"),
+    "ankle_med": ("{s}anklemed", "{s}anklemedial", "{s}ankin", "{s}ank2", "{s}mmal", "{s}ankm"),
+    "toe": ("{s}toe", "{s}toetip", "{s}toes", "{side}toe"),
+    "shoulder": ("{s}sho", "{s}shoulder", "{s}acromium", "{s}acromion", "{s}acr", "{side}shoulder"),
+    "elbow": ("{s}elb", "{s}elbow", "{s}elbowlat", "{s}elbowmed", "{s}elbowlateral", "{s}elbowmedial", "{s}elbin",
+              "{side}elbow"),
+    "wrist": ("{s}wra", "{s}wrb", "{s}wri", "{s}wrist", "{s}wristmed", "{s}wristlat", "{s}wristmedial",
+              "{s}wristlateral", "{side}wrist"),
+    "head": ("{s}fhd", "{s}bhd", "{s}temple", "{s}head"),
+    "thorax": ("{s}clavicle",),
+    "thigh": ("{s}thi", "{s}thigh", "{s}thighupper", "{s}thighfront", "{s}thighrear", "{s}th1", "{s}th2", "{s}th3",
+              "{s}th4"),
+    "shank": ("{s}tib", "{s}sha", "{s}shank", "{s}shankupper", "{s}shankfront", "{s}shankrear", "{s}sh1", "{s}sh2",
+              "{s}sh3", "{s}sh4"),
+    "foot": ("{s}hee", "{s}heel", "{s}toe", "{s}toetip", "{s}midfootsup", "{s}midfootlat", "{s}toelat", "{s}toemed",
+             "{s}mt5", "{s}footmedial", "{s}footlateral", "{s}foo", "{s}foo2"),
+}
+_CENTRAL = {"sacrum": ("sacr", "sacrum", "vsacral", "vsac", "s2", "sacral"),
+            "head": ("tophead", "head", "vertex"),
+            "thorax": ("c7", "t10", "clav", "strn", "sternum", "ij", "px", "t1", "ster", "xiph")}
+_SIDES = {"left": {"s": "l", "side": "left"}, "right": {"s": "r", "side": "right"}}
+_MEDIAL_M = {"knee": 0.055, "ankle": 0.042}  # Plug-in Gait: half a typical joint width + a 7 mm marker radius
+_HEAD_ABOVE = 0.3  # a head without markers: this much of the pelvis -> shoulders length above the shoulders
+_RIDGE = 0.01  # SCoRE's ridge, per frame: a hinge's free direction stays near both clusters
+
+
+def _key(name: str) -> str:
+    return re.sub(r"[^a-z0-9]", "", bare_name(name).lower())
+
+
+@dataclass(frozen=True)
+class Rule:
+    """How one canonical joint is made: `kind` 'mean' | 'hip' | 'medial' | 'score' | 'head'; `markers` the marker
+    indices it reads; `params` what was fitted on the clip; `how` the line `dlord info` prints."""
+
+    kind: str
+    markers: tuple[int, ...]
+    how: str
+    params: tuple = ()
+
+
+@dataclass
+class MarkerRules:
+    """A marker file's canonical joints as rules over its markers (`match_markers`)."""
+
+    rules: dict[str, Rule]
+    names: list[str]
+
+    def centres(self, positions: np.ndarray) -> np.ndarray:
+        """Canonical joints [T, 19, 3] (float64, NaN for joints without a rule) of marker positions [T, M, 3];
+        a joint's missing samples are interpolated (held at the ends)."""
+        from dlord.formats.body.humanoid import CANONICAL_NAMES
+
+        p = np.asarray(positions, np.float64)
+        out = np.full((len(p), len(CANONICAL_NAMES), 3), np.nan)
+        at = {n: k for k, n in enumerate(CANONICAL_NAMES)}
+        for joint in _ORDER:
+            if joint in self.rules:
+                out[:, at[joint]] = _evaluate(self.rules[joint], joint, p, lambda n: out[:, at[n]])
+        some = [k for k in range(out.shape[1]) if np.isfinite(out[:, k]).all(axis=-1).any()]
+        if len(p) and np.isnan(out[:, some]).any():
+            out[:, some] = fill_gaps(out[:, some], len(p))[0]
+        return out
+
+
+_ORDER = ("pelvis", "left_hip", "right_hip", "left_knee", "right_knee", "left_ankle", "right_ankle", "left_toe",
+          "right_toe", "chest", "left_shoulder", "right_shoulder", "left_elbow", "right_elbow", "left_wrist",
+          "right_wrist", "head")
+
+
+def _unit(v: np.ndarray) -> np.ndarray:
+    return v / np.maximum(vector_lengths(v)[..., None], 1e-12)
+
+
+def _pelvis_frame(p: np.ndarray, markers: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """(origin [T, 3], axes [T, 3, 3], columns forward, up, right) of (LASIS, RASIS, posterior markers...)."""
+    left, right, back = p[:, markers[0]], p[:, markers[1]], p[:, list(markers[2:])].mean(axis=1)
+    origin = 0.5 * (left + right)
+    z = _unit(right - left)
+    x = origin - back
+    x = _unit(x - z * np.sum(x * z, axis=-1, keepdims=True))
+    return origin, np.stack([x, np.cross(z, x), z], axis=-1)
+
+
+def _cluster_pose(points: np.ndarray, shape: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(centroid [T, 3], rotation [T, 3, 3]) that best carries a cluster's reference `shape` [K, 3] (centred) onto
+    `points` [T, K, 3] (Kabsch)."""
+    centre = points.mean(axis=1)
+    h = np.einsum("ki,tkj->tij", shape, points - centre[:, None])
+    h = np.where(np.isfinite(h), h, 0.0)
+    u, _, vt = np.linalg.svd(h)
+    d = np.sign(np.linalg.det(np.einsum("tji,tkj->tik", vt, u)))
+    fix = np.ones((len(points), 3))
+    fix[:, 2] = np.where(d == 0, 1.0, d)
+    return centre, np.einsum("tji,tj,tkj->tik", vt, fix, u)
+
+
+def _cluster(p: np.ndarray, markers: tuple[int, ...], joints: tuple[str, ...], joint) -> np.ndarray:
+    return np.concatenate([p[:, list(markers)], *(joint(j)[:, None] for j in joints)], axis=1)
+
+
+def _evaluate(rule: Rule, joint: str, p: np.ndarray, joint_track) -> np.ndarray:
+    """One joint's track [T, 3] by its rule; `joint_track(name)` gives a joint made before it."""
+    if rule.kind == "mean":
+        groups = rule.params or ((rule.markers,),)
+        return np.mean([p[:, list(g)].mean(axis=1) for g in groups[0]], axis=0)
+    if rule.kind == "hip":
+        origin, axes = _pelvis_frame(p, rule.markers)
+        return origin + np.einsum("tij,j->ti", axes, rule.params[0])
+    if rule.kind == "medial":
+        above, distance, sign = rule.params
+        lateral = p[:, rule.markers[0]]
+        axis = _unit(lateral - joint_track(above))
+        across = _unit(joint_track("left_hip") - joint_track("right_hip"))
+        medial = across - axis * np.sum(across * axis, axis=-1, keepdims=True)
+        return lateral - sign * distance * _unit(medial)
+    if rule.kind == "score":
+        (m1, j1, shape1, a), (m2, j2, shape2, b) = rule.params
+        o1, r1 = _cluster_pose(_cluster(p, m1, j1, joint_track), shape1)
+        o2, r2 = _cluster_pose(_cluster(p, m2, j2, joint_track), shape2)
+        return 0.5 * (o1 + np.einsum("tij,j->ti", r1, a) + o2 + np.einsum("tij,j->ti", r2, b))
+    shoulders = 0.5 * (joint_track("left_shoulder") + joint_track("right_shoulder"))  # "head": an estimate
+    return shoulders + _HEAD_ABOVE * (shoulders - joint_track("pelvis"))
+
+
+# ------------------------------------------------------------------------------------------------ matching
+
+def _landmarks(names: list[str]) -> dict[str, list[int]]:
+    """'left_asis', 'sacrum', ... -> indices of the markers spelled so (a name may serve several landmarks)."""
+    keys = [_key(n) for n in names]
+    found: dict[str, list[int]] = {}
+    for landmark, spellings in _SIDED.items():
+        for side, words in _SIDES.items():
+            wanted = {s.format(**words) for s in spellings}
+            hits = [i for i, k in enumerate(keys) if k in wanted]
+            if hits:
+                found[f"{side}_{landmark}"] = hits
+    for landmark, spellings in _CENTRAL.items():
+        hits = [i for i, k in enumerate(keys) if k in spellings]
+        if hits:
+            found.setdefault(landmark, []).extend(hits)
+    return found
+
+
+def _file_metres(motion, width: float) -> float:
+    """Metres per file unit: the reader's units, else the one that makes the ASIS width a pelvis's (0.15-0.45 m)."""
+    known = metres_per_unit(motion.units)
+    if known:
+        return known
+    return next((m for m in (UNIT_TO_METRES[u] for u in ("mm", "cm", "m")) if 0.15 <= width * m <= 0.45), 1.0)
+
+
+def match_markers(motion, given: dict[str, int] | None = None) -> tuple[MarkerRules | None, list[str]]:
+    """(the rules this marker file's names allow, the canonical joints that stay without one); (None, []) when no
+    name is a lab landmark. `given`: canonical -> marker index a user's joint map names (wins over the rules)."""
+    from dlord.formats.body.humanoid import REQUIRED
+
+    names = list(motion.joint_names)
+    marks = _landmarks(names)
+    if not any(k.endswith(("asis", "knee_lat", "ankle_lat", "shoulder")) for k in marks):
+        return None, []
+    rules = {c: Rule("mean", (i,), "user map") for c, i in (given or {}).items()}
+    p = motion.positions.astype(np.float64)
+    tracks: dict[str, np.ndarray] = {}
+
+    def track(joint: str) -> np.ndarray:
+        if joint not in tracks:
+            tracks[joint] = _evaluate(rules[joint], joint, p, track)
+        return tracks[joint]
+
+    def add(joint: str, rule: Rule | None) -> None:
+        if joint not in rules and rule is not None:
+            rules[joint] = rule
+
+    back = ([marks["left_psis"][0], marks["right_psis"][0]] if "left_psis" in marks and "right_psis" in marks
+            else marks.get("sacrum", [])[:1])
+    metres = metres_per_unit(motion.units)
+    if "left_asis" in marks and "right_asis" in marks and back:
+        pelvis = (marks["left_asis"][0], marks["right_asis"][0], *back)
+        add("pelvis", Rule("mean", pelvis, "ASIS midpoint and PSIS / sacrum midpoint, halved",
+                           (((pelvis[:2]), tuple(back)),)))
+        width = float(nanmedian(vector_lengths(p[:, pelvis[0]] - p[:, pelvis[1]])))
+        depth = float(nanmedian(vector_lengths(0.5 * (p[:, pelvis[0]] + p[:, pelvis[1]])
+                                               - p[:, list(back)].mean(axis=1))))
+        metres = _file_metres(motion, width)
+        mm = 0.001 / metres
+        for side, sign in (("left", -1.0), ("right", 1.0)):
+            offset = np.array([-0.24 * depth - 9.9 * mm, -0.30 * width - 10.9 * mm, sign * (0.33 * width + 7.3 * mm)])
+            add(f"{side}_hip", Rule("hip", pelvis, "Harrington 2007 regression", (offset,)))
+    for side, sign in (("left", 1.0), ("right", -1.0)):
+        for joint, above, cluster_above, cluster in (("knee", "hip", "thigh", "shank"), ("ankle", "knee", "shank",
+                                                                                        "foot")):
+            lat, med = marks.get(f"{side}_{joint}_lat"), marks.get(f"{side}_{joint}_med")
+            name, parent = f"{side}_{joint}", f"{side}_{above}"
+            if lat and med:
+                add(name, Rule("mean", (lat[0], med[0]), "lateral / medial midpoint"))
+            elif (lat or med) and parent in rules and "left_hip" in rules and metres:
+                one = (lat or med)[0]
+                add(name, Rule("medial", (one,), f"moved {_MEDIAL_M[joint] * 1000:.0f} mm medially",
+                               (parent, _MEDIAL_M[joint] / metres, sign if lat else -sign)))
+            elif parent in rules and f"{side}_{cluster}" in marks:
+                add(name, _score(p, marks.get(f"{side}_{cluster_above}", []), (parent,),
+                                 marks[f"{side}_{cluster}"], track))
+        for joint in ("toe", "shoulder", "elbow", "wrist"):
+            if f"{side}_{joint}" in marks:
+                ids = tuple(marks[f"{side}_{joint}"][:1] if joint == "toe" else marks[f"{side}_{joint}"])
+                add(f"{side}_{joint}", Rule("mean", ids, "mean" if len(ids) > 1 else "marker"))
+    for joint in ("chest", "head"):
+        region = "thorax" if joint == "chest" else "head"
+        ids = tuple(marks.get(region, []) + marks.get(f"left_{region}", []) + marks.get(f"right_{region}", []))
+        if ids:
+            add(joint, Rule("mean", ids, "mean" if len(ids) > 1 else "marker"))
+    if {"left_shoulder", "right_shoulder", "pelvis"} <= set(rules):
+        add("head", Rule("head", (), f"estimated: {_HEAD_ABOVE:g} x pelvis -> shoulders above the shoulders"))
+    rules = {c: rules[c] for c in _ORDER if c in rules}
+    return MarkerRules(rules, names), [c for c in REQUIRED if c not in rules]
+
+
+def _score(p, above: list[int], above_joints: tuple[str, ...], below: list[int], track) -> Rule | None:
+    """The functional centre (SCoRE) of the joint between two marker clusters (each with 3+ points, a joint made
+    before counting as one): the point that moves with both, by least squares over the clip."""
+    first = _cluster(p, tuple(above), above_joints, track)
+    second = p[:, below]
+    if first.shape[1] < 3 or second.shape[1] < 3:
+        return None
+    valid = np.isfinite(first).all(axis=(1, 2)) & np.isfinite(second).all(axis=(1, 2))
+    if valid.sum() < 10:
+        return None
+    shapes = []
+    for points in (first, second):
+        ref = points[np.flatnonzero(valid)[0]]
+        shapes.append(ref - ref.mean(axis=0))
+    o1, r1 = _cluster_pose(first[valid], shapes[0])
+    o2, r2 = _cluster_pose(second[valid], shapes[1])
+    a = np.concatenate([r1, -r2], axis=2)  # [T, 3, 6]: r1 c1 + o1 = r2 c2 + o2
+    normal = np.einsum("tki,tkj->ij", a, a) + _RIDGE * len(a) * np.eye(6)
+    x = np.linalg.solve(normal, np.einsum("tki,tk->i", a, o2 - o1))
+    ids = tuple(above) + tuple(below)
+    return Rule("score", ids, "functional centre, SCoRE",
+                ((tuple(above), above_joints, shapes[0], x[:3]), (tuple(below), (), shapes[1], x[3:])))
