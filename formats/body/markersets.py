@@ -16,7 +16,8 @@ usual variants. The rules, in order of preference:
   the hips' left-right axis, square to the bone above) by the Plug-in Gait offset, half a typical joint width
   plus a marker radius (knee 55 mm, ankle 42 mm); else, for marker clusters (OpenSim's R.Thigh.* and R.Shank.*),
   the functional joint centre of the two segments (SCoRE, Ehrig et al. 2006: the point fixed in both; a hinge
-  leaves it anywhere on its axis, and the ridge term takes the point nearest both clusters);
+  leaves it anywhere on its axis: it is slid along the axis to the left-right offset of the joint above, so a
+  knee is under its hip, an ankle under its knee, as on average in walking);
 - toe, shoulder (acromion), elbow, wrist, head: the mean of the markers there; without head markers the head is
   estimated 0.3 of the pelvis-to-shoulders length above the shoulders' midpoint;
 - chest: the mean of the thorax markers (C7, T10, CLAV, STRN, clavicles ...); spine and neck are left to
@@ -69,7 +70,7 @@ _CENTRAL = {"sacrum": ("sacr", "sacrum", "vsacral", "vsac", "s2", "sacral"),
 _SIDES = {"left": {"s": "l", "side": "left"}, "right": {"s": "r", "side": "right"}}
 _MEDIAL_M = {"knee": 0.055, "ankle": 0.042}  # Plug-in Gait: half a typical joint width + a 7 mm marker radius
 _HEAD_ABOVE = 0.3  # a head without markers: this much of the pelvis -> shoulders length above the shoulders
-_RIDGE = 0.01  # SCoRE's ridge, per frame: a hinge's free direction stays near both clusters
+_RIDGE = 1e-4  # SCoRE's ridge, per frame: a hinge's free direction stays finite
 
 
 def _key(name: str) -> str:
@@ -173,9 +174,10 @@ def _evaluate(rule: Rule, joint: str, p: np.ndarray, joint_track) -> np.ndarray:
 
 # ------------------------------------------------------------------------------------------------ matching
 
-def _landmarks(names: list[str]) -> dict[str, list[int]]:
-    """'left_asis', 'sacrum', ... -> indices of the markers spelled so (a name may serve several landmarks)."""
-    keys = [_key(n) for n in names]
+def _landmarks(names: list[str], present: np.ndarray) -> dict[str, list[int]]:
+    """'left_asis', 'sacrum', ... -> indices of the markers spelled so (a name may serve several landmarks), of
+    those `present` (seen in some frame: a file may list markers it never recorded)."""
+    keys = [_key(n) if seen else "" for n, seen in zip(names, present)]
     found: dict[str, list[int]] = {}
     for landmark, spellings in _SIDED.items():
         for side, words in _SIDES.items():
@@ -204,11 +206,11 @@ def match_markers(motion, given: dict[str, int] | None = None) -> tuple[MarkerRu
     from dlord.formats.body.humanoid import REQUIRED
 
     names = list(motion.joint_names)
-    marks = _landmarks(names)
+    p = motion.positions.astype(np.float64)
+    marks = _landmarks(names, np.isfinite(p).all(axis=-1).any(axis=0))
     if not any(k.endswith(("asis", "knee_lat", "ankle_lat", "shoulder")) for k in marks):
         return None, []
     rules = {c: Rule("mean", (i,), "user map") for c, i in (given or {}).items()}
-    p = motion.positions.astype(np.float64)
     tracks: dict[str, np.ndarray] = {}
 
     def track(joint: str) -> np.ndarray:
@@ -281,8 +283,18 @@ def _score(p, above: list[int], above_joints: tuple[str, ...], below: list[int],
     o1, r1 = _cluster_pose(first[valid], shapes[0])
     o2, r2 = _cluster_pose(second[valid], shapes[1])
     a = np.concatenate([r1, -r2], axis=2)  # [T, 3, 6]: r1 c1 + o1 = r2 c2 + o2
-    normal = np.einsum("tki,tkj->ij", a, a) + _RIDGE * len(a) * np.eye(6)
-    x = np.linalg.solve(normal, np.einsum("tki,tk->i", a, o2 - o1))
+    normal = np.einsum("tki,tkj->ij", a, a)
+    x = np.linalg.solve(normal + _RIDGE * len(a) * np.eye(6), np.einsum("tki,tk->i", a, o2 - o1))
+    # slid along the hinge (the least determined direction) to the left-right offset of the joint above
+    free = np.linalg.eigh(normal)[1][:, 0]
+    centre = 0.5 * (o1 + np.einsum("tij,j->ti", r1, x[:3]) + o2 + np.einsum("tij,j->ti", r2, x[3:]))
+    along = 0.5 * (np.einsum("tij,j->ti", r1, free[:3]) + np.einsum("tij,j->ti", r2, free[3:]))
+    across = _unit(track("left_hip") - track("right_hip"))[valid]
+    pelvis = track("pelvis")[valid]
+    wanted = np.sum((track(above_joints[0])[valid] - pelvis) * across, axis=-1)
+    reach = float(np.mean(np.sum(along * across, axis=-1)))
+    if abs(reach) > 0.5:  # the hinge runs left-right
+        x = x + free * float(np.mean(wanted - np.sum((centre - pelvis) * across, axis=-1))) / reach
     ids = tuple(above) + tuple(below)
     return Rule("score", ids, "functional centre, SCoRE",
                 ((tuple(above), above_joints, shapes[0], x[:3]), (tuple(below), (), shapes[1], x[3:])))
