@@ -13,6 +13,7 @@ import numpy as np
 from dlord.formats.body.humanoid import (CanonicalFrame, JointMapping, canonical_body, fit_torso, from_canonical,
                                         map_joints, on_training_body)
 from dlord.formats.body.geometry import body_hierarchy, body_lengths, median
+from dlord.formats.body.markersets import MarkerAttachment, attach_markers
 from dlord.formats.body.joints import find_joint
 from dlord.formats.body.normalize import ClipTransform, Normalizer, NormStats
 from dlord.formats.errors import FormatError
@@ -42,7 +43,8 @@ class Clip:
     `joints`: the rig's joint name of each model joint (None where the rig has none, e.g. a canonical toe);
     `body`: the model's joints' bone lengths [J] in the clip's units (time medians over the hierarchy `body_parents`
     gives: what --skeleton content / style put an output on); `frame`: for a model of the canonical body, what puts
-    canonical positions back into the clip's units, axes, place and heading."""
+    canonical positions back into the clip's units, axes, place and heading; `markers`: a lab marker file's markers
+    on the body's segments, which its position outputs carry (`markers_motion`)."""
 
     motion: Motion
     normalized: np.ndarray
@@ -52,6 +54,7 @@ class Clip:
     body: np.ndarray
     frame: CanonicalFrame | None = None
     mapping: JointMapping | None = None
+    markers: MarkerAttachment | None = None
 
     @property
     def name(self) -> str:
@@ -130,6 +133,8 @@ class Engine:
         # the rig's own body (its canonical joints back in its frame), before the positions are reshaped in place
         # below: a long clip is held once
         lengths = body_lengths(body.positions, body_parents(self), lambda block: from_canonical(block, frame))
+        markers = (attach_markers(motion, from_canonical(body.positions, frame), mapping.markers)
+                   if mapping.markers is not None else None)
         norm = self.bundle.norm
         if norm.get("torso") is not None and norm.get("body_lengths") is not None and not self.class_is_identity:
             on_training_body(body.positions, norm["torso"], norm["body_lengths"], in_place=True)  # a style is no body
@@ -137,7 +142,7 @@ class Engine:
             fit_torso(body.positions, norm["torso"], in_place=True)
         canonical, transform = self.normalizer.canonicalize(body)
         return Clip(motion, Normalizer.apply(canonical, self.stats), transform, 1.0,
-                    [mapping.source_name(c) for c in self.bundle.joint_names], lengths, frame, mapping)
+                    [mapping.source_name(c) for c in self.bundle.joint_names], lengths, frame, mapping, markers)
 
     def sample_frame(self) -> CanonicalFrame | None:
         """Where label-only samples of a canonical-body model go: metres, Z-up, at the origin (the training

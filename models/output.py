@@ -1,6 +1,6 @@
 """Generated positions as files a user opens: the body an output carries (`--skeleton`), foot locking, BVH by
 inverse kinematics onto a real skeleton (the content clip's own rig where it is a BVH), or positions for C3D / CSV /
-NPZ / TRC."""
+NPZ / TRC (a lab marker content clip's own markers, moved with the body's segments: `markers_motion`)."""
 from __future__ import annotations
 
 from collections import OrderedDict
@@ -14,6 +14,7 @@ from dlord.formats.body.geometry import (body_lengths, convert_space, frame_bloc
 from dlord.formats.body.ik import IKClip, joint_major, solve_ik_clips
 from dlord.formats.body.rotations import local_rotation_matrices
 from dlord.formats.body.joints import FOOT_JOINTS, find_joint, foot_indices
+from dlord.formats.body.markersets import MarkerAttachment, place_markers
 from dlord.formats.body.normalize import resample_blocks
 from dlord.formats.body.skeleton import skeleton_from_pose
 from dlord.formats.errors import FormatError
@@ -30,6 +31,14 @@ def positions_motion(engine: Engine, positions: np.ndarray, fps: float, units: s
     """Model-joint positions [T, J, 3] as a Motion on the model's skeleton (for C3D / CSV / NPZ outputs)."""
     b = engine.bundle
     return Motion(positions, list(b.joint_names), np.asarray(b.parents), fps, units, up_axis, source)
+
+
+def markers_motion(positions: np.ndarray, markers: MarkerAttachment, fps: float, units: str, up_axis: str,
+                   source: str = "") -> Motion:
+    """A lab marker content clip's markers on generated canonical joints [T, 19, 3] (`place_markers`): the file
+    a lab opens in its own tools (its marker names, units, axes), not joint centres it never measured."""
+    return Motion(place_markers(markers, positions), list(markers.names), np.zeros(0, np.int64), fps, units,
+                  up_axis, source)
 
 
 class PriorCache:
@@ -177,11 +186,14 @@ def ik_task(engine: Engine, positions: np.ndarray, fps: float, content: Motion |
 
 def _bvh_from_pose(engine: Engine, positions, fps, content, skeleton, style, units, up, angles) -> IKTask:
     """BVH output for models trained on joint positions with a hierarchy but no BVH (e.g. MHAD skeletal CSV):
-    the rest pose is frame 0 of the body the choice names (generated output, content clip or style clip)."""
+    the rest pose is frame 0 of the body the choice names (generated output, content clip or style clip). A clip
+    without the model's joints (a lab marker clip under a canonical-body model) gives the output's own frame 0,
+    which is on that clip's body already (`shape_body`)."""
     names = list(engine.bundle.joint_names)
     source = {"content": content, "style": style}.get(skeleton)
-    if source is not None:
-        pose = source.positions[0, [find_joint(source.joint_names, n) for n in names]]
+    index = [find_joint(source.joint_names, n) for n in names] if source is not None else [None]
+    if None not in index:
+        pose = source.positions[0, index]
         pose = convert_space(pose, source.units, source.up_axis, units, up, engine.bundle.norm)
     else:
         pose = positions[0]
@@ -317,6 +329,7 @@ class OutputFile:
     content_joints: list | None = None
     style_joints: list | None = None
     shaped: bool = False
+    markers: MarkerAttachment | None = None
 
 
 def write_outputs(engine: Engine, outputs: list[OutputFile], skeleton: str = "generated",
@@ -331,7 +344,8 @@ def write_outputs(engine: Engine, outputs: list[OutputFile], skeleton: str = "ge
     shapes the body before locking the feet, which keeps every bone length), so they are not shaped again;
     `cache`: the content rig's prior shared between outputs (`PriorCache`, `Stylizer.write_many`).
     A canonical-body model's output on a BVH content rig is solved onto that rig for every format, so a position
-    file carries the content file's joints too. Each output's result is (what was written: path, frames, fps, and
+    file carries the content file's joints too; on a lab marker content clip (`markers`) a position file carries
+    that clip's markers. Each output's result is (what was written: path, frames, fps, and
     on a rig the IK fit error; the written Motion), or the FormatError that kept it from being written (an
     unknown extension, a rig it cannot go on, a file that cannot be written): one bad output stops no other."""
     results: list = [None] * len(outputs)
@@ -347,9 +361,10 @@ def write_outputs(engine: Engine, outputs: list[OutputFile], skeleton: str = "ge
                 tasks[k] = ik_task(engine, positions, out.fps, out.content, skeleton, out.style, out.content_joints,
                                    out.style_joints, cache, angles=ext == "bvh")
             else:
-                results[k] = positions_motion(engine, positions if out.shaped else
-                                              shape_body(engine, positions, out.body, out.up_axis), out.fps,
-                                              out.units, out.up_axis, out.source)
+                shaped = positions if out.shaped else shape_body(engine, positions, out.body, out.up_axis)
+                results[k] = (markers_motion(shaped, out.markers, out.fps, out.units, out.up_axis, out.source)
+                              if out.markers is not None and engine.canonical else
+                              positions_motion(engine, shaped, out.fps, out.units, out.up_axis, out.source))
         except FormatError as exc:
             results[k] = exc
     for k, motion in zip(tasks, solve_tasks(list(tasks.values()))):

@@ -9,6 +9,7 @@ import numpy as np
 
 from dlord.formats.body.geometry import body_lengths, gaussian_kernel, leg_ratio, root_joint, vector_lengths
 from dlord.formats.body.joints import FOOT_JOINTS, foot_indices
+from dlord.formats.body.markersets import MarkerAttachment
 from dlord.formats.body.normalize import ClipTransform
 from dlord.formats.errors import FormatError
 from dlord.formats.motion import Motion
@@ -41,10 +42,11 @@ class Placement:
     motion: Motion | None = None
     frame: CanonicalFrame | None = None  # canonical-body models: into the clip's units, axes, place and heading
     joints: list[str | None] | None = None  # the rig's name of each model joint (`Clip.joints`)
+    markers: MarkerAttachment | None = None  # a lab marker clip's markers on the body (`Clip.markers`)
 
     @classmethod
     def of(cls, clip: Clip) -> "Placement":
-        return cls(clip.transform, clip.unit_scale, clip.motion, clip.frame, clip.joints)
+        return cls(clip.transform, clip.unit_scale, clip.motion, clip.frame, clip.joints, clip.markers)
 
     def space(self, engine: Engine) -> tuple[str, str]:
         """(units, up axis) the output is in: the clip's, a label sample's frame, else the model's own."""
@@ -70,6 +72,7 @@ class Stylized:
     content_joints: list[str | None] | None = None  # the content rig's name of each model joint
     style_joints: list[str | None] | None = None  # the style rig's
     shaped: bool = False  # positions already on `body` (locking the feet keeps every bone): not shaped again
+    markers: MarkerAttachment | None = None  # the content's lab markers, which a position file carries
 
 
 class Stylizer:
@@ -221,7 +224,8 @@ class Stylizer:
         if self.fix_feet:
             positions, feet = fix_feet(self.engine, self.shape(positions, body, up), fps, units, up)
         return Stylized(positions, fps, units, up, where.motion, style.motion if style is not None else None, body,
-                        feet, where.joints, style.joints if style is not None else None, shaped=self.fix_feet)
+                        feet, where.joints, style.joints if style is not None else None, shaped=self.fix_feet,
+                        markers=where.markers)
 
     def shape(self, positions: np.ndarray, body: np.ndarray | None, up_axis: str = "z") -> np.ndarray:
         """Positions [T, J, 3] on `body` (bones at those lengths, the root stepping with the legs), or without
@@ -273,7 +277,7 @@ class Stylizer:
         """`write` for many outputs at once (outputs onto one rig share their inverse kinematics, `write_outputs`):
         for each, what was written and the Motion, or the FormatError that kept it from being written."""
         files = [OutputFile(out.positions, path, out.fps, out.units, out.up_axis, out.content, source, out.style,
-                            out.body, out.content_joints, out.style_joints, out.shaped)
+                            out.body, out.content_joints, out.style_joints, out.shaped, out.markers)
                  for out, path, source in zip(outputs, paths, sources or [""] * len(outputs), strict=True)]
         results = write_outputs(self.engine, files, self.skeleton, self.priors)
         for out, result in zip(outputs, results):

@@ -65,8 +65,8 @@ def test_model_output_only_c3d_needs_markers_all(external):
 
 def test_units_and_up_override_what_the_file_says(external):
     path = external / "osim_subject01_walk1_head40.trc"
-    default = ReadOptions(allow_truncated=True).read(path)
-    assert (default.up_axis, default.units) == ("z", "mm")
+    default = ReadOptions(allow_truncated=True).read(path)  # its lab markers map: the head stands along Y
+    assert (default.up_axis, default.units, default.meta["up_guessed"]) == ("y", "mm", "y")
     shown = json.loads(run("info", "--allow-truncated", "--up", "y", "--units", "m", "--json", path).output)
     assert (shown["up_axis"], shown["units"]) == ("y", "m")
     # OpenSim's walk is Y-up: the vertical spread of the markers (a standing body) is along Y

@@ -298,3 +298,107 @@ def _score(p, above: list[int], above_joints: tuple[str, ...], below: list[int],
     ids = tuple(above) + tuple(below)
     return Rule("score", ids, "functional centre, SCoRE",
                 ((tuple(above), above_joints, shapes[0], x[:3]), (tuple(below), (), shapes[1], x[3:])))
+
+
+# ------------------------------------------------------------------------------------------------ outputs
+
+# segment -> (origin joint, joints the bone runs to (their midpoint), lateral reference); a leg's (an arm's)
+# reference is the normal of its hip-knee-ankle (shoulder-elbow-wrist) plane, steadied by the hips' (shoulders')
+# left-right axis where the limb is straight
+_SEGMENTS = {
+    "pelvis": ("pelvis", ("left_hip", "right_hip"), "hips"), "torso": ("chest", ("pelvis",), "shoulders"),
+    "head": ("head", ("neck",), "shoulders"),
+    **{f"{side}_{segment}": (top, (bottom,), limb) for side in ("left", "right") for segment, top, bottom, limb in (
+        ("thigh", f"{side}_hip", f"{side}_knee", f"{side}_leg"), ("shank", f"{side}_knee", f"{side}_ankle",
+                                                                    f"{side}_leg"),
+        ("foot", f"{side}_ankle", f"{side}_toe", f"{side}_leg"),
+        ("upper_arm", f"{side}_shoulder", f"{side}_elbow", f"{side}_arm"),
+        ("forearm", f"{side}_elbow", f"{side}_wrist", f"{side}_arm"))},
+}
+# the segment a joint's own markers ride on: the one the joint ends (or starts) where it is rigid
+_JOINT_SEGMENT = {"pelvis": "pelvis", "chest": "torso", "head": "head", "left_hip": "pelvis", "right_hip": "pelvis",
+                  **{f"{side}_{joint}": f"{side}_{segment}" for side in ("left", "right") for joint, segment in (
+                      ("knee", "thigh"), ("ankle", "shank"), ("toe", "foot"), ("shoulder", "upper_arm"),
+                      ("elbow", "upper_arm"), ("wrist", "forearm"))}}
+_STEADY = 0.2  # the weight of the hips' / shoulders' axis in a limb's reference: a straight limb's plane is none
+
+
+@dataclass
+class MarkerAttachment:
+    """A marker file's markers on the canonical body's segments: per marker its segment (`_SEGMENTS` order, -1
+    for one never recorded) and mean coordinates there (across, forward, along the bone as a fraction of its
+    length)."""
+
+    names: list[str]
+    segments: np.ndarray
+    local: np.ndarray
+
+
+def _segment_frames(joints: np.ndarray, segment: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(origin [T, 3], axes [T, 3, 3]: columns across, forward, along the bone, length [T]) of a segment of
+    canonical joints [T, 19, 3]."""
+    from dlord.formats.body.humanoid import CANONICAL_NAMES
+
+    j = lambda name: joints[:, CANONICAL_NAMES.index(name)]  # noqa: E731
+    top, ends, reference = _SEGMENTS[segment]
+    bone = np.mean([j(e) for e in ends], axis=0) - j(top)
+    length = vector_lengths(bone)
+    along = bone / np.maximum(length[:, None], 1e-12)
+    if reference in ("hips", "shoulders"):
+        ref = j(f"left_{reference[:-1]}") - j(f"right_{reference[:-1]}")
+    else:
+        side, limb = reference.split("_")
+        a, b, c = ((f"{side}_hip", f"{side}_knee", f"{side}_ankle") if limb == "leg" else
+                   (f"{side}_shoulder", f"{side}_elbow", f"{side}_wrist"))
+        bend = np.cross(j(b) - j(a), j(c) - j(b)) * (1.0 if limb == "leg" else -1.0)
+        bend /= np.maximum((vector_lengths(j(b) - j(a)) * vector_lengths(j(c) - j(b)))[:, None], 1e-12)
+        pair = "hip" if limb == "leg" else "shoulder"
+        ref = bend + _STEADY * _unit(j(f"left_{pair}") - j(f"right_{pair}"))
+    across = _unit(ref - along * np.sum(ref * along, axis=-1, keepdims=True))
+    return j(top), np.stack([across, np.cross(along, across), along], axis=-1), length
+
+
+def _local(markers: np.ndarray, frames) -> np.ndarray:
+    """Markers [T, M, 3] in a segment's frames: [T, M, 3], the last coordinate in bone lengths."""
+    origin, axes, length = frames
+    local = np.einsum("tji,tmj->tmi", axes, markers - origin[:, None])
+    local[..., 2] /= np.maximum(length[:, None], 1e-12)
+    return local
+
+
+def attach_markers(motion, joints: np.ndarray, rules: MarkerRules) -> MarkerAttachment:
+    """Each of `motion`'s markers on a segment of its canonical joints [T, 19, 3] (in the motion's frame, every
+    joint filled): a joint's own markers on that joint's segment (`_JOINT_SEGMENT`), the others on the segment in
+    whose frame they are steadiest (least variance, the along-bone coordinate in file units)."""
+    markers = np.asarray(motion.positions, np.float64)
+    names = list(_SEGMENTS)
+    own = {i: _JOINT_SEGMENT[joint] for joint, rule in rules.rules.items() if rule.kind != "score"
+           for i in rule.markers}
+    spread, means = np.full((len(names), markers.shape[1]), np.inf), np.zeros((len(names), markers.shape[1], 3))
+    with np.errstate(all="ignore"):
+        for k, segment in enumerate(names):  # one segment at a time: a long clip's coordinates are held once
+            frames = _segment_frames(joints, segment)
+            local = _local(markers, frames)
+            local[..., 2] *= np.nanmedian(frames[2])
+            var = np.nanvar(local, axis=0).sum(-1)
+            spread[k] = np.where(np.isfinite(var), var, np.inf)
+            means[k] = np.nanmean(local, axis=0) / np.array([1.0, 1.0, np.nanmedian(frames[2])])
+    segments = np.where(np.isfinite(spread).any(0), np.argmin(spread, 0), -1)
+    for i, segment in own.items():
+        segments[i] = names.index(segment)
+    local = means[segments, np.arange(markers.shape[1])]
+    local[segments < 0] = np.nan
+    return MarkerAttachment(list(motion.joint_names), segments, local)
+
+
+def place_markers(attachment: MarkerAttachment, joints: np.ndarray) -> np.ndarray:
+    """The attached markers [T, M, 3] (float32) on canonical joints [T, 19, 3]: each in its segment's frames."""
+    out = np.full((len(joints), len(attachment.names), 3), np.nan, np.float32)
+    for k, segment in enumerate(_SEGMENTS):
+        on = np.flatnonzero(attachment.segments == k)
+        if len(on):
+            origin, axes, length = _segment_frames(np.asarray(joints, np.float64), segment)
+            local = np.repeat(attachment.local[on][None], len(joints), 0)
+            local[..., 2] = local[..., 2] * length[:, None]
+            out[:, on] = origin[:, None] + np.einsum("tij,tmj->tmi", axes, local)
+    return out

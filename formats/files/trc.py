@@ -11,8 +11,9 @@ Rules, because real files disagree with their own headers:
 - NumMarkers (or the names row, where that is longer) sets the column layout; markers without a name in the
   names row are called "Marker<k>" (1-based). Cells past the layout (trajectories some writers append unlabelled) are dropped and the number of rows that
   had any is kept in meta["undeclared_rows"].
-- fps from DataRate; up axis "z" (lab frame of the C3D the TRC came from) unless `up_axis=` is given -
-  OpenSim-prepared TRCs are Y-up: pass up_axis="y".
+- fps from DataRate; up axis: `up_axis=` when given, else the axis a humanoid's head stands above its feet
+  along where the markers map (`body_space`: OpenSim-prepared TRCs are Y-up), else "z" (the lab frame of the C3D
+  the TRC came from); meta["up_guessed"] when it was detected.
 """
 from __future__ import annotations
 
@@ -36,7 +37,8 @@ def _cells(line: str, delimiter: str) -> list[str]:
     return [cell.strip() for cell in line.split(delimiter)]
 
 
-def read_trc(path: Path, *, allow_truncated: bool = False, up_axis: str = "z", units: str | None = None) -> Motion:
+def read_trc(path: Path, *, allow_truncated: bool = False, up_axis: str | None = None,
+             units: str | None = None) -> Motion:
     path = Path(path)
     lines = read_text(path).splitlines()
     if not lines[0].startswith("PathFileType"):
@@ -85,11 +87,18 @@ def read_trc(path: Path, *, allow_truncated: bool = False, up_axis: str = "z", u
         meta["truncated"] = (promised, len(data))
     if not len(data):
         raise FormatError(path, "no data rows")
-    if up_axis not in ("x", "y", "z"):
+    if up_axis not in ("x", "y", "z", None):
         raise FormatError(path, f"up_axis must be x, y or z, got {up_axis!r}")
-    return Motion(positions=data[:, 2:].reshape(len(data), n_markers, 3), joint_names=names,
-                  parents=np.zeros(0, np.int64), fps=fps, units=units or header.get("Units", "unknown") or "unknown",
-                  up_axis=up_axis, source=str(path), meta=meta)
+    motion = Motion(positions=data[:, 2:].reshape(len(data), n_markers, 3), joint_names=names,
+                    parents=np.zeros(0, np.int64), fps=fps, units=units or header.get("Units", "unknown") or "unknown",
+                    up_axis=up_axis or "z", source=str(path), meta=meta)
+    if up_axis is None:
+        from dlord.formats.body.humanoid import body_space
+
+        space = body_space(motion)
+        if space is not None:
+            motion.up_axis = meta["up_guessed"] = space[1]
+    return motion
 
 
 def write_trc(motion: Motion, path) -> None:
