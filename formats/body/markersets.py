@@ -26,8 +26,8 @@ Joint tracks that miss samples (a marker's gap) are interpolated as the marker r
 
 Outputs (`attach_markers`, `place_markers`): each marker rides on one body segment, the one whose joint it makes
 (a knee marker on the thigh, a malleolus on the shank, ...), else the segment in whose frame it keeps the steadiest
-coordinates over the content clip; it keeps its mean coordinates in that frame (along the bone as a fraction of
-the bone's length, so it stays at its joint on a body of other proportions).
+coordinates over the content clip; it keeps its mean coordinates in that frame (along a limb's bone as a fraction
+of the bone's length, so it stays at its joint on a body of other proportions).
 """
 from __future__ import annotations
 
@@ -320,6 +320,7 @@ _JOINT_SEGMENT = {"pelvis": "pelvis", "chest": "torso", "head": "head", "left_hi
                   **{f"{side}_{joint}": f"{side}_{segment}" for side in ("left", "right") for joint, segment in (
                       ("knee", "thigh"), ("ankle", "shank"), ("toe", "foot"), ("shoulder", "upper_arm"),
                       ("elbow", "upper_arm"), ("wrist", "forearm"))}}
+_RIGID = ("pelvis", "torso", "head")  # segments whose markers spread far past a short bone (pelvis -> hips)
 _STEADY = 0.2  # the weight of the hips' / shoulders' axis in a limb's reference: a straight limb's plane is none
 
 
@@ -335,8 +336,8 @@ class MarkerAttachment:
 
 
 def _segment_frames(joints: np.ndarray, segment: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(origin [T, 3], axes [T, 3, 3]: columns across, forward, along the bone, length [T]) of a segment of
-    canonical joints [T, 19, 3]."""
+    """(origin [T, 3], axes [T, 3, 3]: columns across, forward, along the bone, length [T] (1 for `_RIGID`)) of a
+    segment of canonical joints [T, 19, 3]."""
     from dlord.formats.body.humanoid import CANONICAL_NAMES
 
     j = lambda name: joints[:, CANONICAL_NAMES.index(name)]  # noqa: E731
@@ -355,6 +356,8 @@ def _segment_frames(joints: np.ndarray, segment: str) -> tuple[np.ndarray, np.nd
         pair = "hip" if limb == "leg" else "shoulder"
         ref = bend + _STEADY * _unit(j(f"left_{pair}") - j(f"right_{pair}"))
     across = _unit(ref - along * np.sum(ref * along, axis=-1, keepdims=True))
+    if segment in _RIGID:  # file units along the bone: its markers keep their distances, whatever the bone's length
+        length = np.ones_like(length)
     return j(top), np.stack([across, np.cross(along, across), along], axis=-1), length
 
 
@@ -374,7 +377,7 @@ def attach_markers(motion, joints: np.ndarray, rules: MarkerRules) -> MarkerAtta
     names = list(_SEGMENTS)
     own = {i: _JOINT_SEGMENT[joint] for joint, rule in rules.rules.items() if rule.kind != "score"
            for i in rule.markers}
-    spread, means = np.full((len(names), markers.shape[1]), np.inf), np.zeros((len(names), markers.shape[1], 3))
+    spread = np.full((len(names), markers.shape[1]), np.inf)
     with np.errstate(all="ignore"):
         for k, segment in enumerate(names):  # one segment at a time: a long clip's coordinates are held once
             frames = _segment_frames(joints, segment)
@@ -382,13 +385,33 @@ def attach_markers(motion, joints: np.ndarray, rules: MarkerRules) -> MarkerAtta
             local[..., 2] *= np.nanmedian(frames[2])
             var = np.nanvar(local, axis=0).sum(-1)
             spread[k] = np.where(np.isfinite(var), var, np.inf)
-            means[k] = np.nanmean(local, axis=0) / np.array([1.0, 1.0, np.nanmedian(frames[2])])
     segments = np.where(np.isfinite(spread).any(0), np.argmin(spread, 0), -1)
     for i, segment in own.items():
         segments[i] = names.index(segment)
-    local = means[segments, np.arange(markers.shape[1])]
+    local = np.full((markers.shape[1], 3), np.nan)
+    for k, segment in enumerate(names):
+        on = np.flatnonzero(segments == k)
+        if len(on):
+            frames = _segment_frames(joints, segment)
+            scale = np.array([1.0, 1.0, np.nanmedian(frames[2])])
+            local[on] = _rigid_mean(_local(markers[:, on], frames) * scale) / scale
     local[segments < 0] = np.nan
     return MarkerAttachment(list(motion.joint_names), segments, local)
+
+
+def _rigid_mean(local: np.ndarray) -> np.ndarray:
+    """[K, 3]: markers' coordinates [T, K, 3] in a segment's frames as one rigid shape (their mean after each frame
+    is turned onto the first, Procrustes) at their mean pose: skin and a segment frame made of joints move against
+    each other, and plain means would pull markers that swing about the frame together (a head's, by 10%)."""
+    whole = local[np.isfinite(local).all(axis=(1, 2))]
+    if len(whole) == 0 or local.shape[1] < 3:
+        with np.errstate(all="ignore"):
+            return np.nanmean(local, axis=0)
+    first = whole[0] - whole[0].mean(axis=0)
+    centre, turn = _cluster_pose(whole, first)
+    shape = np.einsum("tji,tkj->tki", turn, whole - centre[:, None]).mean(axis=0)
+    centre, turn = _cluster_pose(whole.mean(axis=0)[None], shape)
+    return centre[0] + shape @ turn[0].T
 
 
 def place_markers(attachment: MarkerAttachment, joints: np.ndarray) -> np.ndarray:

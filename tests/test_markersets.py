@@ -1,0 +1,156 @@
+"""Lab marker sets (formats/body/markersets.py): canonical joint centres by rule from Plug-in Gait / Helen Hayes /
+OpenSim markers, and stylized outputs that carry the content file's own markers."""
+from __future__ import annotations
+
+import itertools
+import json
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from dlord import formats
+from dlord.formats import FormatError
+from dlord.formats.body.humanoid import CANONICAL_NAMES, describe_mapping, fill_missing, map_joints
+from dlord.formats.body.markersets import attach_markers, place_markers
+from dlord.models.engine import DEFAULT_MODEL, Engine
+from dlord.models.stylizer import Stylizer
+from dlord.cli.main import cli
+
+from conftest import FIXTURES
+
+OSIM = FIXTURES / "markers" / "osim_subject01_walk1.trc"
+PIG = "c3d_marker_samples/BTKData/C3DSamples/PiG/PiG_Motion-FlatFoot-Full.c3d"
+needs_model = pytest.mark.skipif(not DEFAULT_MODEL.exists(), reason="the default model file is not built "
+                                 "(examples/train_default_model.sh)")
+
+
+def joints(motion):
+    """{canonical joint: [T, 3]} of a marker file by its lab rules."""
+    mapping = map_joints(motion)
+    assert mapping.convention == "lab markers"
+    centres = mapping.markers.centres(motion.positions)
+    return {name: centres[:, k] for k, name in enumerate(CANONICAL_NAMES)}
+
+
+def marker(motion, name):
+    return motion.positions[:, motion.joint_names.index(name)].astype(np.float64)
+
+
+def check_body(motion, up: int, asis: tuple[str, str]):
+    """Each joint where its rule puts it: the hip centres inside the pelvis (between and below the ASIS), a knee
+    between its hip and ankle, plausible bones, the head above the shoulders."""
+    j = joints(motion)
+    left, right = marker(motion, asis[0]), marker(motion, asis[1])
+    width = np.linalg.norm(left - right, axis=-1)
+    for side, own in (("left", left), ("right", right)):
+        hip = j[f"{side}_hip"]
+        assert np.all(np.linalg.norm(hip - own, axis=-1) < width)  # nearer its ASIS than the ASIS width
+        assert np.all(np.linalg.norm(hip - j["pelvis"], axis=-1) < 0.7 * width)
+        assert np.all(hip[:, up] < 0.5 * (left + right)[:, up])  # below the ASIS
+        assert np.all(j[f"{side}_ankle"][:, up] < j[f"{side}_knee"][:, up])
+        assert np.all(j[f"{side}_knee"][:, up] < hip[:, up])
+        for a, b in (("hip", "knee"), ("knee", "ankle")):
+            bone = np.median(np.linalg.norm(j[f"{side}_{a}"] - j[f"{side}_{b}"], axis=-1))
+            assert 330 < bone < 500, (side, a, b, bone)  # mm: an adult's thigh / shank
+        assert np.all(j["head"][:, up] > j[f"{side}_shoulder"][:, up])
+    hips = np.median(np.linalg.norm(j["left_hip"] - j["right_hip"], axis=-1))
+    assert 0.5 * np.median(width) < hips < np.median(width)  # hip centres closer than the ASIS
+    knees = np.min(np.linalg.norm(j["left_knee"] - j["right_knee"], axis=-1))
+    assert knees < 1.3 * hips  # a functional (SCoRE) knee slid under its hip, not out at the thigh markers
+    return j
+
+
+def test_opensim_walk_maps_by_lab_rules_and_reads_y_up():
+    motion = formats.read(OSIM)
+    assert motion.up_axis == "y"  # detected from the mapped body (the file does not say)
+    check_body(motion, 1, ("L.ASIS", "R.ASIS"))
+    lines = describe_mapping(motion)
+    assert "convention lab markers" in lines[0] and "up y" in lines[0] and "units mm" in lines[0]
+    text = "\n".join(lines)
+    assert "Harrington 2007" in text and "SCoRE" in text and "R.Acromium" in text
+
+
+def test_plug_in_gait_walk_maps_by_lab_rules(shared_data):
+    path = shared_data / PIG
+    if not path.exists():
+        pytest.skip(f"{path} is absent")
+    motion = formats.read(path)
+    j = check_body(motion, 2, ("LASI", "RASI"))
+    knee = marker(motion, "LKNE")
+    assert np.allclose(np.linalg.norm(j["left_knee"] - knee, axis=-1), 55, atol=0.5)  # the PiG offset, in mm
+    assert "moved 55 mm medially" in "\n".join(describe_mapping(motion))
+
+
+def test_markers_that_are_no_lab_set_or_no_whole_body_are_refused_in_one_line(fixtures):
+    for path in (fixtures / "markers" / "pc_real.c3d", fixtures / "markers" / "pyomeca_markers.trc"):
+        motion = formats.read(path, allow_truncated=True)
+        with pytest.raises(FormatError) as caught:
+            map_joints(motion)
+        assert "\n" not in str(caught.value) and "--joint-map" in str(caught.value)
+    assert "lab marker rules" in str(caught.value)  # pyomeca's arm: ASIS / PSIS only, no legs
+
+
+def test_markers_ride_their_segments_on_the_content_clip():
+    motion = formats.read(OSIM)
+    body = np.stack(list(joints(motion).values()), axis=1)
+    filled = fill_missing(body.astype(np.float32))  # spine / neck as a model reads them
+    attachment = attach_markers(motion, filled, map_joints(motion).markers)
+    error = np.linalg.norm(place_markers(attachment, filled) - motion.positions, axis=-1)
+    assert np.median(error) < 10  # mm: skin markers move on their segments by a few mm
+
+
+def _rigid_pairs(attachment, content, output):
+    """Per pair of markers on one segment that keep their distance in the content (30 mm or more apart, within 2%
+    of it in 90% of the frames; a hand's markers on the forearm do not): the output's median distance / the
+    content's."""
+    ratios = []
+    for segment in set(attachment.segments.tolist()) - {-1}:
+        for a, b in itertools.combinations(np.flatnonzero(attachment.segments == segment), 2):
+            before = np.linalg.norm(content.positions[:, a] - content.positions[:, b], axis=-1)
+            typical = np.nanmedian(before)
+            if typical > 30 and np.nanpercentile(np.abs(before / typical - 1), 90) < 0.02:
+                after = np.nanmedian(np.linalg.norm(output.positions[:, a] - output.positions[:, b], axis=-1))
+                ratios.append(after / typical)
+    return np.array(ratios)
+
+
+@needs_model
+def test_stylized_opensim_walk_carries_its_markers(tmp_path):
+    """The output holds the content's markers (names, rate, units), rigid where the segments are, and its joint
+    centres re-read by the same rules are the stylized joints."""
+    engine = Engine.load()
+    content = formats.read(OSIM)
+    clip = engine.prepare(content)
+    stylizer = Stylizer(engine)
+    out = stylizer.stylize([(["elderly"], None, clip)], seed=0)[0][0]
+    stylizer.write(out, str(tmp_path / "out.trc"))
+    back = formats.read(tmp_path / "out.trc")
+    assert back.joint_names == content.joint_names and back.fps == content.fps and back.units == "mm"
+    assert back.up_axis == "y"
+    ratios = _rigid_pairs(clip.markers, content, back)
+    assert len(ratios) > 20 and np.all(np.abs(ratios - 1) < 0.03)
+    reread = map_joints(back).markers.centres(back.positions)
+    error = np.linalg.norm(reread - out.positions, axis=-1)[:, [k for k, n in enumerate(CANONICAL_NAMES)
+                                                                if n not in ("spine", "neck")]]
+    # mm; the hips are the generated body's (narrower than the content's Harrington centres), the functional
+    # knees and ankles slide with them
+    assert error.mean() < 20 and error.mean(axis=0).max() < 45
+
+
+@needs_model
+def test_dlord_stylize_writes_the_content_markers(tmp_path, shared_data):
+    path = shared_data / PIG
+    if not path.exists():
+        pytest.skip(f"{path} is absent")
+    result = CliRunner().invoke(cli, ["stylize", "--style", "elderly", "--content", str(path), "-o",
+                                      str(tmp_path / "out.c3d"), "--json"],
+                                catch_exceptions=False)
+    assert result.exit_code == 0, result.output
+    content, back = formats.read(path), formats.read(tmp_path / "out.c3d")
+    assert back.joint_names == content.joint_names and back.fps == content.fps and back.units == content.units
+    assert json.loads(result.stdout)[0]["joints"] == content.n_joints
+    engine = Engine.load()
+    ratios = _rigid_pairs(engine.prepare(content).markers, content, back)
+    assert len(ratios) > 50 and np.all(np.abs(ratios - 1) < 0.03)
+    check_body(back, 2, ("LASI", "RASI"))  # a body the same rules read again
