@@ -150,9 +150,8 @@ def _cluster(p: np.ndarray, markers: tuple[int, ...], joints: tuple[str, ...], j
 
 def _evaluate(rule: Rule, joint: str, p: np.ndarray, joint_track) -> np.ndarray:
     """One joint's track [T, 3] by its rule; `joint_track(name)` gives a joint made before it."""
-    if rule.kind == "mean":
-        groups = rule.params or ((rule.markers,),)
-        return np.mean([p[:, list(g)].mean(axis=1) for g in groups[0]], axis=0)
+    if rule.kind == "mean":  # of the markers, or of the means of groups of them (`params`)
+        return np.mean([p[:, list(g)].mean(axis=1) for g in rule.params or (rule.markers,)], axis=0)
     if rule.kind == "hip":
         origin, axes = _pelvis_frame(p, rule.markers)
         return origin + np.einsum("tij,j->ti", axes, rule.params[0])
@@ -228,7 +227,7 @@ def match_markers(motion, given: dict[str, int] | None = None) -> tuple[MarkerRu
     if "left_asis" in marks and "right_asis" in marks and back:
         pelvis = (marks["left_asis"][0], marks["right_asis"][0], *back)
         add("pelvis", Rule("mean", pelvis, "ASIS midpoint and PSIS / sacrum midpoint, halved",
-                           (((pelvis[:2]), tuple(back)),)))
+                           (pelvis[:2], tuple(back))))
         width = float(nanmedian(vector_lengths(p[:, pelvis[0]] - p[:, pelvis[1]])))
         depth = float(nanmedian(vector_lengths(0.5 * (p[:, pelvis[0]] + p[:, pelvis[1]])
                                                - p[:, list(back)].mean(axis=1))))
