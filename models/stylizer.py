@@ -193,13 +193,17 @@ class Stylizer:
         return np.concatenate(out)
 
     # ------------------------------------------------------------------------------------------ placing
-    def timing(self, transform: ClipTransform, class_code: np.ndarray, content_code: np.ndarray) -> tuple[int, float]:
+    def timing(self, transform: ClipTransform, class_code: np.ndarray, content_code: np.ndarray,
+               own_class: np.ndarray | None = None) -> tuple[int, float]:
         """(frames, fps) of an output: --frames wins; else with --duration predicted the model's duration for
-        these codes (when it has a duration model) at the content clip's rate (or --fps); else the clip's timing."""
+        these codes (when it has a duration model; given the content clip's own class code, as far as the clip's
+        length is unusual its length at the style's tempo, `Engine.output_seconds`) at the content clip's rate (or
+        --fps); else the clip's timing."""
         frames, fps = None, None
         if self.frames is None and self.duration == "predicted":
             rate = float(self.fps) if self.fps is not None else transform.fps
-            predicted = self.engine.predicted_frames(class_code, content_code, rate)
+            seconds = (transform.n_frames - 1) / transform.fps if transform.n_frames > 1 else 0.0
+            predicted = self.engine.predicted_frames(class_code, content_code, rate, own_class, seconds)
             if predicted is not None:
                 frames, fps = predicted, rate
         if frames is None:
@@ -214,10 +218,10 @@ class Stylizer:
         return output_body(self.engine, self.skeleton, class_code, units, styles, content_clip, weights, frame)
 
     def place(self, normalized: np.ndarray, where: Placement, class_code: np.ndarray, content_code: np.ndarray,
-              body: np.ndarray | None, style: Clip | None = None) -> Stylized:
+              body: np.ndarray | None, style: Clip | None = None, own_class: np.ndarray | None = None) -> Stylized:
         """A generated clip into `where`'s place, heading, duration and rate, in its units; feet locked
-        (--fix-feet) on the output's body."""
-        frames, fps = self.timing(where.transform, class_code, content_code)
+        (--fix-feet) on the output's body. `own_class`: the content clip's own class code (`timing`)."""
+        frames, fps = self.timing(where.transform, class_code, content_code, own_class)
         positions = self.engine.to_source(normalized, where.transform, where.unit_scale, frames, fps, where.frame)
         units, up = where.space(self.engine)
         feet = None
@@ -247,7 +251,7 @@ class Stylizer:
             body = self.body(codes.class_[j], content.motion.units, styles, content, weights)
             first_clip = next((c for c in styles if isinstance(c, Clip)), None)
             results.append([self.place(clip, Placement.of(content), codes.class_[j], codes.content[j], body,
-                                       first_clip)
+                                       first_clip, own.class_[j])
                             for clip in generated[j * samples:(j + 1) * samples]])
         return results
 
@@ -257,11 +261,12 @@ class Stylizer:
         codes = self.with_au(Codes(class_code[None], content_code[None], np.zeros((1, 0))), "sample", count, seed)
         units, _ = where.space(self.engine)
         body = self.body(class_code, units, [style_clip] if style_clip else [], content_clip, frame=where.frame)
-        sources = None
+        sources = own = None
         if content_clip is not None:  # a content clip's own take is what the residual transfer starts from
             own = self.engine.encode([content_clip])
             sources = (np.repeat(content_clip.normalized[None], count, 0), own.repeat(count))
-        return [self.place(clip, where, class_code, content_code, body, style_clip)
+        return [self.place(clip, where, class_code, content_code, body, style_clip,
+                           own.class_[0] if own is not None else None)
                 for clip in self.generate(codes, sources=sources)]
 
     def write(self, out: Stylized, path: str, source: str = "") -> tuple[dict, Motion]:

@@ -165,18 +165,18 @@ def test_durations_fall_back_to_the_content_clip_and_targets_to_the_style_class(
     codes = np.zeros((2, 3))
 
     class NoAnswer:
-        def predict_duration(self, class_codes, content_codes):
+        def output_seconds(self, class_codes, content_codes, own_class_codes, content_seconds):
             return None
 
     class Predictor:
-        def predict_duration(self, class_codes, content_codes):
+        def output_seconds(self, class_codes, content_codes, own_class_codes, content_seconds):
             return np.array([4.0, 0.5])
 
     for engine in (object(), NoAnswer()):  # no predictor, or one that does not answer: B's duration
-        out, source = metrics.output_seconds(engine, codes, codes, seconds[pairs[:, 1]])
+        out, source = metrics.output_seconds(engine, codes, codes, codes, seconds[pairs[:, 1]])
         assert np.allclose(out, [3.1, 1.0]) and source == "content clip"
-    out, source = metrics.output_seconds(Predictor(), codes, codes, seconds[pairs[:, 1]])
-    assert np.allclose(out, [4.0, 0.5]) and source == "predict_duration"
+    out, source = metrics.output_seconds(Predictor(), codes, codes, codes, seconds[pairs[:, 1]])
+    assert np.allclose(out, [4.0, 0.5]) and source == "duration model"
     # target cells (0, 2) -> 3.0 s and (2, 0) -> 1.2 s; without cell (0, 2), every test clip of class 0: 1.5 s
     targets = metrics.duration_targets(pairs, cache, idx)
     assert np.allclose(targets, [3.0, 1.2])

@@ -5,6 +5,7 @@ import json
 import shutil
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -265,6 +266,45 @@ def test_duration_follows_the_models_duration_model(tmp_path):
                "--format", "npz").exit_code == 0
     sampled = formats.read(next((tmp_path / "s").glob("*.npz")))
     assert sampled.n_frames == round(2.5 * sampled.fps) + 1
+
+
+def test_an_unusually_long_or_short_take_keeps_its_own_length_at_the_styles_tempo():
+    """`Engine.output_seconds`: the model's duration where the content clip is of the usual length for its own
+    class and content (within TYPICAL x of the model's duration for it), the clip's own length times the style's
+    tempo change where it is UNLIKE x or more unlike, in between a share of each."""
+    from dlord.models.engine import TYPICAL, UNLIKE
+
+    class Model:  # the duration model: 2 s for the clip's own class (code 0), 3 s for the target's (code 1)
+        def predict_duration(self, class_codes, content_codes):
+            return np.where(class_codes[:, 0] > 0.5, 3.0, 2.0)
+
+    target, own, content = np.ones((4, 1)), np.zeros((4, 1)), np.zeros((4, 1))
+    seconds = np.array([2.0, 2.0 * TYPICAL, 2.0 * UNLIKE, 20.0])
+    out = Engine.output_seconds(Model(), target, content, own, seconds)
+    assert out[:2] == pytest.approx([3.0, 3.0])  # a take of the usual length: the model's duration
+    assert out[2:] == pytest.approx([2.0 * UNLIKE * 1.5, 20.0 * 1.5])  # its own length, 1.5x the tempo
+    between = Engine.output_seconds(Model(), target[:1], content[:1], own[:1], np.array([2.0 * 2.0]))
+    assert 3.0 < between[0] < 4.0 * 1.5
+    assert Engine.output_seconds(Model(), target[:1], content[:1], own[:1], np.zeros(1)) == pytest.approx([3.0])
+
+
+def test_a_long_take_is_not_squeezed_into_the_models_usual_duration(tmp_path):
+    """The plain command on a take five times as long as the example walk (its frames five times over: 13.6 s,
+    where the duration model gives it 6.8 s for its own class) writes more than the model's duration for the
+    target style, towards the take's own length at that style's tempo."""
+    walk = formats.read(CONTENT)
+    long = replace(walk, positions=np.concatenate([walk.positions] * 5),
+                   rotations=np.concatenate([walk.rotations] * 5), translations=np.concatenate([walk.translations] * 5))
+    formats.write(long, tmp_path / "long_walk.bvh")
+    engine = Engine.load(None)
+    clip = engine.prepare(formats.read(tmp_path / "long_walk.bvh"))
+    own, elderly = engine.encode([clip]), engine.label_code("elderly", "class")
+    usual = engine.predicted_frames(elderly, own.content[0], clip.transform.fps)
+    assert run("stylize", "--style", "elderly", "--content", tmp_path / "long_walk.bvh", "-o",
+               tmp_path / "out.npz").exit_code == 0
+    frames = formats.read(tmp_path / "out.npz").n_frames
+    tempo = engine.predict_duration(elderly[None], own.content) / engine.predict_duration(own.class_, own.content)
+    assert 1.2 * usual < frames < long.n_frames * float(tempo[0]), (frames, usual, long.n_frames)
 
 
 def test_stdout_streams_csv():

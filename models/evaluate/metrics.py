@@ -123,15 +123,16 @@ def clip_seconds(cache: Cache) -> np.ndarray:
     return (np.asarray(cache.n_frames, np.float64) - 1) / np.asarray(cache.fps, np.float64)
 
 
-def output_seconds(engine, class_codes: np.ndarray, content_codes: np.ndarray,
+def output_seconds(engine, class_codes: np.ndarray, content_codes: np.ndarray, own_class_codes: np.ndarray,
                    content_seconds: np.ndarray, duration: str = "predicted") -> tuple[np.ndarray, str]:
     """[P] output durations and where they come from, as `dlord stylize --duration DURATION` writes them: the
-    engine's `predict_duration` where it has one and it answers, else (or for "content") the content clip's."""
-    predict = getattr(engine, "predict_duration", None) if duration == "predicted" else None
-    predicted = predict(class_codes, content_codes) if predict is not None else None
+    engine's `output_seconds` (the duration model, given the content clips' own class codes and lengths) where it
+    has one and it answers, else (or for "content") the content clip's."""
+    predict = getattr(engine, "output_seconds", None) if duration == "predicted" else None
+    predicted = predict(class_codes, content_codes, own_class_codes, content_seconds) if predict is not None else None
     if predicted is None:
         return np.asarray(content_seconds, np.float64), "content clip"
-    return np.asarray(predicted, np.float64), "predict_duration"
+    return np.asarray(predicted, np.float64), "duration model"
 
 
 def duration_targets(pairs: np.ndarray, cache: Cache, idx: np.ndarray) -> np.ndarray:

@@ -210,8 +210,8 @@ def quality_scores(cache: Cache, idx: np.ndarray, canon: np.ndarray, pairs: np.n
     `generated` maps a model's method name to (outputs, ModelUnderTest, codes)."""
     seconds, targets = clip_seconds(cache), duration_targets(pairs, cache, idx)
     a, b = pairs[:, 0], pairs[:, 1]
-    methods = {name: (clips, output_seconds(m.engine, codes.class_[a], codes.content[b], seconds[b],
-                                            m.stylizer.duration))
+    methods = {name: (clips, output_seconds(m.engine, codes.class_[a], codes.content[b], codes.class_[b],
+                                            seconds[b], m.stylizer.duration))
                for name, (clips, m, codes) in generated.items()}
     methods["copy_content"] = (canon[b], (seconds[b], "content clip"))
     methods["copy_style"] = (canon[a], (seconds[a], "style clip"))
