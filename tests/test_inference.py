@@ -271,7 +271,8 @@ def test_duration_follows_the_models_duration_model(tmp_path):
 def test_an_unusually_long_or_short_take_keeps_its_own_length_at_the_styles_tempo():
     """`Engine.output_seconds`: the model's duration where the content clip is of the usual length for its own
     class and content (within TYPICAL x of the model's duration for it), the clip's own length times the style's
-    tempo change where it is UNLIKE x or more unlike, in between a share of each."""
+    tempo change where it is UNLIKE x or more unlike (up to UNLIKE x the model's duration), in between a share of
+    each."""
     from dlord.models.engine import TYPICAL, UNLIKE
 
     class Model:  # the duration model: 2 s for the clip's own class (code 0), 3 s for the target's (code 1)
@@ -282,7 +283,8 @@ def test_an_unusually_long_or_short_take_keeps_its_own_length_at_the_styles_temp
     seconds = np.array([2.0, 2.0 * TYPICAL, 2.0 * UNLIKE, 20.0])
     out = Engine.output_seconds(Model(), target, content, own, seconds)
     assert out[:2] == pytest.approx([3.0, 3.0])  # a take of the usual length: the model's duration
-    assert out[2:] == pytest.approx([2.0 * UNLIKE * 1.5, 20.0 * 1.5])  # its own length, 1.5x the tempo
+    assert out[2] == pytest.approx(2.0 * UNLIKE * 1.5)  # its own length, 1.5x the tempo
+    assert out[3] == pytest.approx(3.0 * UNLIKE)  # and no more than UNLIKE x the model's duration
     between = Engine.output_seconds(Model(), target[:1], content[:1], own[:1], np.array([2.0 * 2.0]))
     assert 3.0 < between[0] < 4.0 * 1.5
     assert Engine.output_seconds(Model(), target[:1], content[:1], own[:1], np.zeros(1)) == pytest.approx([3.0])
