@@ -39,6 +39,7 @@ import numpy as np
 from dlord.formats.body.gaps import fill_gaps
 from dlord.formats.body.geometry import nanmedian, vector_lengths
 from dlord.formats.body.joints import bare_name
+from dlord.formats.body.rotations import best_fit_rotation, unit_vectors
 from dlord.formats.motion import UNIT_TO_METRES, metres_per_unit
 
 # landmark -> its spellings after `_key`; {s}: l / r, {side}: left / right
@@ -117,31 +118,26 @@ _ORDER = ("pelvis", "left_hip", "right_hip", "left_knee", "right_knee", "left_an
           "right_wrist", "head")
 
 
-def _unit(v: np.ndarray) -> np.ndarray:
-    return v / np.maximum(vector_lengths(v)[..., None], 1e-12)
+def _direction(v: np.ndarray) -> np.ndarray:
+    return unit_vectors(v)[0]
 
 
 def _pelvis_frame(p: np.ndarray, markers: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
     """(origin [T, 3], axes [T, 3, 3], columns forward, up, right) of (LASIS, RASIS, posterior markers...)."""
     left, right, back = p[:, markers[0]], p[:, markers[1]], p[:, list(markers[2:])].mean(axis=1)
     origin = 0.5 * (left + right)
-    z = _unit(right - left)
+    z = _direction(right - left)
     x = origin - back
-    x = _unit(x - z * np.sum(x * z, axis=-1, keepdims=True))
+    x = _direction(x - z * np.sum(x * z, axis=-1, keepdims=True))
     return origin, np.stack([x, np.cross(z, x), z], axis=-1)
 
 
 def _cluster_pose(points: np.ndarray, shape: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(centroid [T, 3], rotation [T, 3, 3]) that best carries a cluster's reference `shape` [K, 3] (centred) onto
-    `points` [T, K, 3] (Kabsch)."""
+    `points` [T, K, 3] (Kabsch, by `best_fit_rotation`)."""
     centre = points.mean(axis=1)
-    h = np.einsum("ki,tkj->tij", shape, points - centre[:, None])
-    h = np.where(np.isfinite(h), h, 0.0)
-    u, _, vt = np.linalg.svd(h)
-    d = np.sign(np.linalg.det(np.einsum("tji,tkj->tik", vt, u)))
-    fix = np.ones((len(points), 3))
-    fix[:, 2] = np.where(d == 0, 1.0, d)
-    return centre, np.einsum("tji,tj,tkj->tik", vt, fix, u)
+    turn, _ = best_fit_rotation(np.broadcast_to(shape, points.shape), points - centre[:, None])
+    return centre, turn
 
 
 def _cluster(p: np.ndarray, markers: tuple[int, ...], joints: tuple[str, ...], joint) -> np.ndarray:
@@ -158,10 +154,10 @@ def _evaluate(rule: Rule, joint: str, p: np.ndarray, joint_track) -> np.ndarray:
     if rule.kind == "medial":
         above, distance, sign = rule.params
         lateral = p[:, rule.markers[0]]
-        axis = _unit(lateral - joint_track(above))
-        across = _unit(joint_track("left_hip") - joint_track("right_hip"))
+        axis = _direction(lateral - joint_track(above))
+        across = _direction(joint_track("left_hip") - joint_track("right_hip"))
         medial = across - axis * np.sum(across * axis, axis=-1, keepdims=True)
-        return lateral - sign * distance * _unit(medial)
+        return lateral - sign * distance * _direction(medial)
     if rule.kind == "score":
         (m1, j1, shape1, a), (m2, j2, shape2, b) = rule.params
         o1, r1 = _cluster_pose(_cluster(p, m1, j1, joint_track), shape1)
@@ -288,7 +284,7 @@ def _score(p, above: list[int], above_joints: tuple[str, ...], below: list[int],
     free = np.linalg.eigh(normal)[1][:, 0]
     centre = 0.5 * (o1 + np.einsum("tij,j->ti", r1, x[:3]) + o2 + np.einsum("tij,j->ti", r2, x[3:]))
     along = 0.5 * (np.einsum("tij,j->ti", r1, free[:3]) + np.einsum("tij,j->ti", r2, free[3:]))
-    across = _unit(track("left_hip") - track("right_hip"))[valid]
+    across = _direction(track("left_hip") - track("right_hip"))[valid]
     pelvis = track("pelvis")[valid]
     wanted = np.sum((track(above_joints[0])[valid] - pelvis) * across, axis=-1)
     reach = float(np.mean(np.sum(along * across, axis=-1)))
@@ -353,8 +349,8 @@ def _segment_frames(joints: np.ndarray, segment: str) -> tuple[np.ndarray, np.nd
         bend = np.cross(j(b) - j(a), j(c) - j(b)) * (1.0 if limb == "leg" else -1.0)
         bend /= np.maximum((vector_lengths(j(b) - j(a)) * vector_lengths(j(c) - j(b)))[:, None], 1e-12)
         pair = "hip" if limb == "leg" else "shoulder"
-        ref = bend + _STEADY * _unit(j(f"left_{pair}") - j(f"right_{pair}"))
-    across = _unit(ref - along * np.sum(ref * along, axis=-1, keepdims=True))
+        ref = bend + _STEADY * _direction(j(f"left_{pair}") - j(f"right_{pair}"))
+    across = _direction(ref - along * np.sum(ref * along, axis=-1, keepdims=True))
     if segment in _RIGID:  # file units along the bone: its markers keep their distances, whatever the bone's length
         length = np.ones_like(length)
     return j(top), np.stack([across, np.cross(along, across), along], axis=-1), length
