@@ -506,7 +506,7 @@ def to_canonical(motion: Motion, mapping: JointMapping | None = None, units: str
     absent = np.array(index) < 0
     rotation = up_rotation(up).T
 
-    def rotated(frames: slice) -> np.ndarray:  # float64, Z-up; frame by frame the same numbers as all at once
+    def z_up(frames: slice) -> np.ndarray:  # float64, Z-up; frame by frame the same numbers as all at once
         if mapping.markers is not None:
             return mapping.markers.centres(motion.positions[frames]) @ rotation
         p = motion.positions[frames][:, index].astype(np.float64)
@@ -514,18 +514,18 @@ def to_canonical(motion: Motion, mapping: JointMapping | None = None, units: str
         return p @ rotation
 
     blocks = frame_blocks(motion.n_frames)  # a long clip: a block of frames at a time, two passes
-    first = rotated(blocks[0])[0] if mapping.markers is not None else rotated(slice(0, 1))[0]  # (gaps filled)
+    first = z_up(blocks[0])[0] if mapping.markers is not None else z_up(slice(0, 1))[0]  # (gaps filled)
     yaw = facing_yaw(first[CANONICAL_NAMES.index("left_hip")] - first[CANONICAL_NAMES.index("right_hip")])
     if yaw is None:
         raise FormatError(motion.source or None, "the hips coincide in the ground plane at frame 0")
     feet = [CANONICAL_NAMES.index(f"{s}_{j}") for s in ("left", "right") for j in ("ankle", "toe")]
-    floor = np.nanmin([np.nanmin(rotated(frames)[:, feet, 2]) for frames in blocks])
+    floor = np.nanmin([np.nanmin(z_up(frames)[:, feet, 2]) for frames in blocks])
     offset = np.array([*first[0, :2], floor])
     scale = leg_length(motion, mapping)
     turn = yaw_matrix(yaw).T
     out = np.empty((motion.n_frames, len(CANONICAL_NAMES), 3), np.float32)
     for frames in blocks:
-        p = rotated(frames)
+        p = z_up(frames)
         p -= offset
         p = p @ turn
         p /= scale
