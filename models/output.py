@@ -363,7 +363,7 @@ def write_outputs(engine: Engine, outputs: list[OutputFile], skeleton: str = "ge
             else:
                 shaped = positions if out.shaped else shape_body(engine, positions, out.body, out.up_axis)
                 results[k] = (markers_motion(shaped, out.markers, out.fps, out.units, out.up_axis, out.source)
-                              if out.markers is not None and engine.canonical else
+                              if out.markers is not None else
                               positions_motion(engine, shaped, out.fps, out.units, out.up_axis, out.source))
         except FormatError as exc:
             results[k] = exc
