@@ -99,6 +99,9 @@ class RichReporter:
 @click.option("--au-l2", type=click.FloatRange(min=0), default=None, help="Lambda of the AU code L2 (preset: 1e-3).")
 @click.option("--freeze-generator", is_flag=True, default=None,
               help="Stage 2a trains the encoders only, against the stage-1 generator (the paper tunes both).")
+@click.option("--adversarial", type=click.FloatRange(min=0), default=None,
+              help="Weight of a realism term in stage 2a: a label-conditioned discriminator scores clips generated "
+                   "with another class's clip (preset: 0 = off, the paper).")
 @click.option("--batch-size", type=click.IntRange(1), default=None, help="Clips per step (preset: 16 / 64 / 8).")
 @click.option("--lr", type=click.FloatRange(min=0, min_open=True), default=None,
               help="Adam learning rate of the networks (preset: 1e-4 / 1e-3).")
@@ -112,7 +115,7 @@ class RichReporter:
 @click.option("-q", "--quiet", is_flag=True, help="No progress display.")
 @user_errors
 def command(cache, run_dir, stages, epochs, preset, mode, class_input, class_kind, representation, au_noise, au_l2,
-            freeze_generator, batch_size, lr, latent_lr_mult, checkpoint_every, seed, device, threads, resume, half,
+            freeze_generator, adversarial, batch_size, lr, latent_lr_mult, checkpoint_every, seed, device, threads, resume, half,
             quiet):
     """Train D-LORD on CACHE (from `dlord preprocess`), writing RUN_DIR/model.dlord.
 
@@ -136,7 +139,7 @@ def command(cache, run_dir, stages, epochs, preset, mode, class_input, class_kin
             model_overrides={"representation": representation},
             train_overrides={"class_input": class_input, "class_kind": class_kind, "batch_size": batch_size, "lr": lr,
                              "latent_lr_mult": latent_lr_mult, "checkpoint_every": checkpoint_every,
-                             "au_noise_std": au_noise, "au_l2": au_l2,
+                             "au_noise_std": au_noise, "au_l2": au_l2, "adversarial": adversarial,
                              "tune_generator": False if freeze_generator else None,
                              "per_element": None if representation is None else representation == "trajectory"},
             seed=seed, device=device, resume=resume, reporter=reporter, cache_path=cache, half=half,

@@ -79,6 +79,11 @@ class TrainConfig:
     per_element: bool = False     # reconstruction as a mean over frames x channels instead of Eq. 1's sum, so a
                                   # standardized representation keeps the loss weights' balance (terms ~1)
     vae_lr: float = 1e-3          # stage 2b only: the VAE is tiny and sees n codes per epoch
+    adversarial: float = 0.0      # weight of stage 2a's realism term (not in the paper; 0 = off): every step also
+                                  # generates each clip's content with another class's clip as the class input, and
+                                  # a discriminator conditioned on (class, content) labels scores it against real
+                                  # clips (hinge loss); the generator and encoders are trained to pass it
+    disc_lr: float = 2e-4         # the discriminator's Adam learning rate (betas as `betas`)
     checkpoint_every: int = 25    # epochs
     class_input: str = "clip"     # what E_c sees in stage 2a and inference: "clip", or "tpose" = a static clip of
                                   # the clip's body in its rest pose (the paper's LORD retargeting baseline)

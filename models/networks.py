@@ -1,4 +1,5 @@
-"""The D-LORD networks (paper appendix): class MLP + AdaIN decoder, three 1D-conv encoders, the AU-VAE.
+"""The D-LORD networks (paper appendix): class MLP + AdaIN decoder, three 1D-conv encoders, the AU-VAE; and the
+realism discriminator of stage 2a's adversarial term (not in the paper; training only, never in a bundle).
 
 Motion tensors at the networks' boundary are [N, J*3, T] (the Conv1d shape) stored frame-major, i.e. as a transposed
 view of the cache layout [N, T, J*3]: `to_channels` / `from_channels` are views, not copies. Inside, every temporal
@@ -189,6 +190,35 @@ class Encoders(nn.Module):
         x = self.standardize(x)
         au = self.au_enc(x) if self.au_enc is not None else x.new_zeros(x.shape[0], 0)
         return self.class_enc(x), self.content_enc(x), au
+
+
+class Discriminator(nn.Module):
+    """Realism judge of stage 2a's adversarial term: is a clip [N, J*3, T] a real clip of (class, content)?
+
+    Conv k7, four Conv k4/s2 (T -> T/16), a mean over time; the score is a linear read-out plus projections onto
+    a class and a content embedding (a projection discriminator, Miyato & Koyama 2018), so a clip must look like
+    real motion of that cell, not just real motion. Spectral norm on every layer keeps the game stable.
+    Reads the encoders' standardized input, so its scale is the same for every representation.
+    """
+
+    def __init__(self, cfg: ModelConfig, n_joints: int, n_classes: int, n_contents: int):
+        super().__init__()
+        sn = nn.utils.parametrizations.spectral_norm
+        layers, width = [], n_joints * 3
+        for k, channels in enumerate(cfg.encoder_channels[:5]):
+            conv = TemporalConv(width, channels, 7, 1, 3) if k == 0 else TemporalConv(width, channels, 4, 2, 1)
+            layers += [sn(conv), nn.LeakyReLU(SLOPE)]
+            width = channels
+        self.convs = nn.Sequential(*layers)
+        self.score = sn(nn.Linear(width, 1))
+        self.class_embed = sn(nn.Embedding(n_classes, width))
+        self.content_embed = sn(nn.Embedding(n_contents, width))
+
+    def forward(self, x, class_label, content_label):
+        """Standardized clips [N, J*3, T] and their labels -> realism scores [N]."""
+        h = self.convs(_planar(x)).mean((2, 3))
+        cell = self.class_embed(class_label) + self.content_embed(content_label)
+        return self.score(h).squeeze(1) + (h * cell).sum(1)
 
 
 class AUVAE(nn.Module):

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import torch
 from torch import distributed as dist
+from torch.nn import functional as F
 from torch.nn.parallel import DistributedDataParallel
 
 from dlord.formats.atomic import atomic_path
@@ -105,7 +106,10 @@ class Stage1(torch.nn.Module):
 
 
 class Stage2a(torch.nn.Module):
-    """Eq. 5 forward: class code from M_i, content and AU codes from M_j, generate M_j."""
+    """Eq. 5 forward: class code from M_i, content and AU codes from M_j, generate M_j.
+
+    `x_i` may stack k class inputs per clip of `x_j` ([k*N, ...]): each is combined with the same content and AU
+    codes (the adversarial term's other-class combinations ride along with the reconstruction in one pass)."""
 
     def __init__(self, model: DLordModel):
         super().__init__()
@@ -117,7 +121,8 @@ class Stage2a(torch.nn.Module):
         x_j_in = enc.standardize(x_j)
         e = enc.content_enc(x_j_in)
         a = enc.au_enc(x_j_in) if enc.au_enc is not None else x_j.new_zeros(len(x_j), 0)
-        return self.generator(c, e, a), c, e, a
+        k = len(x_i) // len(x_j)
+        return self.generator(c, e.repeat(k, 1), a.repeat(k, 1)), c, e, a
 
 
 class Stage2b(torch.nn.Module):
@@ -157,9 +162,11 @@ def _optimizer(stage: str, model: DLordModel, cfg: TrainConfig) -> torch.optim.O
     return torch.optim.Adam(groups, betas=tuple(cfg.betas), fused=True)
 
 
-def save_checkpoint(run_dir: Path, model: DLordModel, optimizer, state: RunState) -> None:
+def save_checkpoint(run_dir: Path, model: DLordModel, optimizer, state: RunState, critic=None) -> None:
     payload = {"format": "dlord-checkpoint", "meta_json": json.dumps(state.meta()), "model": model.state_dict(),
                "optimizer": optimizer.state_dict() if optimizer is not None else {}}
+    if critic is not None:
+        payload["critic"] = critic.state()
     with atomic_path(run_dir / CHECKPOINT) as tmp:
         torch.save(payload, tmp)
 
@@ -174,6 +181,34 @@ def load_checkpoint(path: Path) -> dict:
     if not isinstance(payload, dict) or payload.get("format") != "dlord-checkpoint":
         raise FormatError(path, "not a dlord checkpoint")
     return payload
+
+
+class Critic:
+    """The discriminator of stage 2a's realism term with its optimizer (training only; kept in checkpoints, never in
+    bundles). Hinge losses: the discriminator pushes real clips above +1 and generated ones below -1; the generator
+    is asked to raise its clips' scores."""
+
+    def __init__(self, cfg: ModelConfig, train_cfg: TrainConfig, data: TrainingData, device):
+        from .networks import Discriminator
+
+        self.net = Discriminator(cfg, data.n_joints, data.n_classes, data.n_contents).to(device)
+        self.opt = torch.optim.Adam(self.net.parameters(), lr=train_cfg.disc_lr, betas=tuple(train_cfg.betas))
+        classes = data.class_labels.cpu()
+        self.order = torch.argsort(classes, stable=True)          # clips grouped by class
+        counts = torch.bincount(classes, minlength=data.n_classes)
+        self.count, self.start = counts[classes], (torch.cumsum(counts, 0) - counts)[classes]  # per clip: its class's
+
+    def other_class(self, idx: torch.Tensor, rng: torch.Generator) -> torch.Tensor:
+        """For each clip of `idx`, a training clip drawn uniformly from those of the other classes."""
+        u = (torch.rand(len(idx), generator=rng, dtype=torch.float64) * (len(self.order) - self.count[idx])).long()
+        return self.order[torch.where(u < self.start[idx], u, u + self.count[idx])]
+
+    def state(self) -> dict:
+        return {"net": self.net.state_dict(), "opt": self.opt.state_dict()}
+
+    def load(self, state: dict) -> None:
+        self.net.load_state_dict(state["net"])
+        self.opt.load_state_dict(state["opt"])
 
 
 # ---------------------------------------------------------------------------------------------------------- trainer
@@ -202,6 +237,9 @@ class Trainer:
             coder.fit(x, x[:, 3 * root:3 * root + 2, 0].mean(0))
             self.targets = coder.encode(x)  # what the generator reconstructs and the encoders read
         self.class_inputs = self.targets
+        several_classes = len(torch.unique(self.data.class_labels)) > 1
+        self.critic = (Critic(cfg, state.train_cfg, self.data, device) if state.train_cfg.adversarial > 0
+                       and self.data.has_pairs and several_classes and not self.lord else None)
         if state.train_cfg.class_input == "tpose":  # E_c sees each clip's body as a static T-pose clip
             from .networks import to_channels
             from .retarget import tpose_clips
@@ -275,9 +313,15 @@ class Trainer:
                 picks = torch.randint(0, 1 << 30, (len(idx),), generator=rng)
                 partner = torch.tensor([int(d.partners[j][int(p) % len(d.partners[j])]) if len(d.partners[j])
                                         else int(j) for j, p in zip(idx, picks)], dtype=torch.long)
-            idx, partner = idx.to(self.device), partner.to(self.device)
+            class_input = self.class_inputs[partner.to(self.device)]
+            if self.critic is not None:
+                other = self.critic.other_class(idx, rng).to(self.device)
+                class_input = torch.cat([class_input, self.class_inputs[other]])
+            idx = idx.to(self.device)
             target = self.targets[idx]
-            out, c, e, a = net(self.class_inputs[partner], target)
+            out, c, e, a = net(class_input, target)
+            n = len(idx)
+            out, fake, c = out[:n], out[n:], c[:n]
             content_target = t.content_codes[idx] if self.lord else t.content_codes[d.content_labels[idx]]
             terms = {"cross_construction" if cross else "reconstruction":
                      losses.reconstruction(out, target, cfg.per_element),
@@ -291,9 +335,25 @@ class Trainer:
             if not self.lord:
                 terms["au_code"] = losses.code_distance(a, t.au_codes[idx].detach())
                 loss = loss + cfg.alpha_au * terms["au_code"]
+            if self.critic is not None:
+                cell = (d.class_labels[other], d.content_labels[idx])
+                terms["adversarial"] = -self.critic_net(self.model.encoders.standardize(fake), *cell).mean()
+                loss = loss + cfg.adversarial * terms["adversarial"]
             self._step(opt, loss)
+            if self.critic is not None:
+                terms.update(self._critic_step(target, fake.detach(), (d.class_labels[idx], d.content_labels[idx]),
+                                               cell))
             count = self._accumulate(sums, count, loss, terms, len(idx))
         return sums, count
+
+    def _critic_step(self, real, fake, real_cell, fake_cell) -> dict:
+        """One discriminator step (hinge loss) on real clips and the generator's other-class clips."""
+        standardize = self.model.encoders.standardize
+        real_score = self.critic_net(standardize(real), *real_cell)
+        fake_score = self.critic_net(standardize(fake), *fake_cell)
+        loss = F.relu(1 - real_score).mean() + F.relu(1 + fake_score).mean()
+        self._step(self.critic.opt, loss)
+        return {"discriminator": loss, "real_score": real_score.mean(), "fake_score": fake_score.mean()}
 
     def _epoch_2b(self, net, opt, rng) -> tuple[dict, int]:
         cfg, codes = self.state.train_cfg, self.model.tables.au_codes.detach()
@@ -332,6 +392,8 @@ class Trainer:
         module = {"1": lambda: Stage1(self.model, self.lord), "2a": lambda: Stage2a(self.model),
                   "2b": lambda: Stage2b(self.model)}[stage]()
         net = self._wrap(module)
+        if stage == "2a" and self.critic is not None:
+            self.critic_net = self._wrap(self.critic.net)
         opt = _optimizer(stage, self.model, cfg)
         if optimizer_state:
             opt.load_state_dict(optimizer_state)
@@ -379,7 +441,7 @@ class Trainer:
     def _checkpoint(self, optimizer, plot: bool) -> None:
         """Checkpoint; redraw the loss curve at stage ends and at most once a minute in between (~1 s a plot)."""
         if self.main:
-            save_checkpoint(self.run_dir, self.model, optimizer, self.state)
+            save_checkpoint(self.run_dir, self.model, optimizer, self.state, self.critic)
             if plot or time.monotonic() - self._plotted > 60:
                 from .plotting import plot_losses
                 plot_losses(self.state.log, self.run_dir / PLOT)
@@ -447,6 +509,8 @@ def fit(cache: Cache, run_dir, *, preset: str = "default", stages=STAGES, mode: 
     optimizer_state = None
     if payload is not None:
         trainer.model.load_state_dict(payload["model"])
+        if trainer.critic is not None and "critic" in payload:
+            trainer.critic.load(payload["critic"])
         optimizer_state = payload["optimizer"] or None
     for stage in stages:
         if stage in state.completed:

@@ -347,3 +347,48 @@ def test_bundle_measures_the_smoothing_its_outputs_need(xia_run):
     if chosen["sigma"] > 0:  # a smaller sigma would not have been enough
         assert chosen["raw_accel_ratio"] > SMOOTH_TARGET
     assert smoothing_sigma(Engine(b), "auto") == chosen["sigma"] and smoothing_sigma(Engine(b), 2) == 2.0
+
+
+@pytest.fixture(scope="module")
+def two_style_cache(tmp_path_factory):
+    """Two styles x two contents (the Bandai fixtures, each also filed under the other style and content), so every
+    clip has a same-class partner and clips of another class: what the adversarial term needs."""
+    root = tmp_path_factory.mktemp("two_styles")
+    (root / "bvh").mkdir()
+    both, left = BANDAI
+    for name, target in ((both, both), (left, left), (left, "dataset-2_raise-up-both-hands_normal_001.bvh"),
+                         (both, "dataset-2_raise-up-left-hand_normal_003.bvh")):
+        shutil.copy(FIXTURES / "bvh" / name, root / "bvh" / target)
+    result = run_cli("preprocess", root / "bvh", "-o", root / "c.h5", "--frames", 64, "--workers", 1, "--quiet")
+    assert result.exit_code == 0, result.output
+    return str(root / "c.h5")
+
+
+def test_adversarial_term_trains_a_discriminator_that_stays_out_of_the_bundle(two_style_cache, tmp_path,
+                                                                              no_loss_plot):
+    cache = load_cache(two_style_cache)
+    assert sorted(cache.class_names) == ["active", "normal"]
+    run = tmp_path / "adv"
+    trainer = fit(cache, run, preset="quick", epochs={"1": 60, "2a": 40, "2b": 2}, model_overrides=SMALL,
+                  train_overrides={**FAST, "adversarial": 0.1, "disc_lr": 2e-3}, device="cpu")
+    stage2a = [r for r in trainer.state.log if r["stage"] == "2a"]
+    assert all({"adversarial", "discriminator", "real_score", "fake_score"} <= set(r) for r in stage2a)
+    # the discriminator learns to tell real clips from other-class combinations (hinge loss below its start of 2)
+    assert stage2a[-1]["real_score"] > stage2a[-1]["fake_score"]
+    assert stage2a[-1]["discriminator"] < stage2a[0]["discriminator"] < 2.1
+    # its weights are checkpointed (a resumed run continues the same game) and never written to the bundle
+    saved = torch.load(run / "checkpoint.pt", weights_only=True)["critic"]["net"]
+    assert all(torch.equal(saved[k], v) for k, v in trainer.critic.net.state_dict().items())
+    bundle = load_bundle(write_bundle(trainer, cache, run))
+    assert not any("embed" in k or "critic" in k for k in bundle.weights)
+    # the class input of a generated clip is always a clip of another class, every one of them drawn
+    clips, labels = torch.arange(trainer.data.n_clips).repeat(100), trainer.data.class_labels
+    picks = trainer.critic.other_class(clips, torch.Generator().manual_seed(0))
+    assert (labels[picks] != labels[clips]).all()
+    assert set(picks.tolist()) == set(range(trainer.data.n_clips))
+
+
+def test_no_adversarial_term_by_default(bandai_run):
+    *_, log, trainer = bandai_run
+    assert trainer.critic is None
+    assert not any("adversarial" in r or "discriminator" in r for r in log)
