@@ -102,6 +102,21 @@ def test_median_and_percentile_are_numpys_value_for_value():
                 np.testing.assert_array_equal(nanmedian(a, axis=0), np.nanmedian(a, axis=0))
 
 
+@pytest.mark.parametrize("block", [8192, 40, 1])  # all bones at once; a few at a time; one at a time
+def test_body_lengths_are_each_bones_median_however_many_are_taken_at_once(monkeypatch, block):
+    from dlord.formats.body import geometry
+
+    monkeypatch.setattr(geometry, "FRAME_BLOCK", block)
+    rng = np.random.default_rng(1)
+    parents = np.array([-1, 0, 1, 2, 1, 4, 0])
+    for shape in ((101, 7, 3), (3, 50, 7, 3)):  # a clip, clips
+        clips = rng.normal(size=shape)
+        bones = bone_lengths(clips, parents)  # [..., T, J]
+        want = np.stack([np.median(bones[..., j], axis=-1) if p >= 0 else np.zeros(bones.shape[:-2])
+                         for j, p in enumerate(parents)], axis=-1)
+        np.testing.assert_array_equal(geometry.body_lengths(clips, parents), want)
+
+
 def test_a_quiet_progress_bar_takes_the_calls_of_a_rich_one():
     from dlord.cli.ui import progress
 

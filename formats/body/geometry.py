@@ -101,7 +101,8 @@ def body_lengths(positions: np.ndarray, parents: np.ndarray, transform=None) -> 
     positions = np.asarray(positions)
     lengths = np.zeros(positions.shape[:-3] + (positions.shape[-2] if transform is None else len(parents),))
     if len(child):  # every bone's lengths [..., T, B] a block of frames at a time (no [..., T, B, 3] difference of
-        # a long clip), then each bone's median over time (the median's copy is of one bone's lengths)
+        # a long clip), then their medians over time, as many bones at once as a block of frames' worth of copy
+        # holds (the median copies what it partitions: all bones of clips of up to FRAME_BLOCK frames in all at once)
         pairs = np.stack([parents[child], child], axis=1)
         measured = transform or (lambda block: block)
         bones = None
@@ -110,8 +111,9 @@ def body_lengths(positions: np.ndarray, parents: np.ndarray, transform=None) -> 
             if bones is None:
                 bones = np.empty(block.shape[:-2] + (positions.shape[-3], len(child)), block.dtype)
             bones[..., frames, :] = block
-        for k, j in enumerate(child):
-            lengths[..., j] = median(bones[..., k], axis=-1)
+        step = max(1, FRAME_BLOCK * len(child) // max(bones[..., 0].size, 1))
+        for k in range(0, len(child), step):
+            lengths[..., child[k:k + step]] = median(bones[..., k:k + step], axis=-2)
     return lengths
 
 
