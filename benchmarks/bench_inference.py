@@ -91,7 +91,7 @@ def main() -> None:
 
         mpu = metres_per_unit(c.motion.units, engine.bundle.norm) or metres_per_unit(engine.bundle.units,
                                                                                       engine.bundle.norm)
-        fixed, report = fix_feet(engine, positions, c.transform.fps, c.motion.units, c.motion.up_axis)
+        ((fixed, report),) = fix_feet(engine, [positions], [c.transform.fps], [c.motion.units], [c.motion.up_axis])
     ik = np.array([i["ik_error_mean"] for i in bvh_infos])
     print(f"device: cpu, runtime {args.runtime}, torch threads {torch.get_num_threads()}, model {engine.bundle_path}, "
           f"load average {os.getloadavg()[0]:.2f}")

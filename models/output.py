@@ -248,22 +248,34 @@ def body_of(engine: Engine, clip: Clip, units: str) -> np.ndarray:
     return lengths * (src / dst) if src and dst and clip.motion.units != units else lengths
 
 
-def fix_feet(engine: Engine, positions: np.ndarray, fps: float, units: str, up_axis: str) -> tuple[np.ndarray, dict]:
-    """Lock feet during detected contacts (dlord.formats.body.contacts); returns positions and skate before / after
-    (position units per contact frame)."""
+def fix_feet(engine: Engine, clips: list[np.ndarray], fps: list[float], units: list[str],
+             up_axes: list[str]) -> list[tuple[np.ndarray, dict]]:
+    """Feet locked during detected contacts (dlord.formats.body.contacts) on each clip [T, J, 3] (with its fps,
+    units and up axis; the clips of one up axis at once, end to end): per clip its positions and skate before /
+    after (position units per contact frame)."""
     from dlord.formats.body.contacts import detect_contacts, fix_foot_skate, skate_per_contact_frame
 
     feet = foot_indices(engine.bundle.joint_names)
     if not feet:
         raise FormatError(None, "--fix-feet: the model's skeleton has no known foot joints "
                                 f"(looked for {', '.join(n for pair in FOOT_JOINTS for n in pair)})")
-    mpu = metres_per_unit(units, engine.bundle.norm) or 1.0
-    contacts = detect_contacts(positions, feet, fps, up_axis, metres_per_unit=mpu)
-    fixed = fix_foot_skate(positions, contacts, feet, body_parents(engine))  # markers: the derived bone tree
-    report = {"skate_before": skate_per_contact_frame(positions, contacts, feet, up_axis),
-              "skate_after": skate_per_contact_frame(fixed, contacts, feet, up_axis),
-              "contact_frames": int(contacts.sum())}
-    return fixed, report
+    results: list = [None] * len(clips)
+    for up in dict.fromkeys(up_axes):
+        members = [k for k, axis in enumerate(up_axes) if axis == up]
+        lengths = [len(clips[k]) for k in members]
+        positions = np.concatenate([clips[k] for k in members])
+        mpu = [metres_per_unit(units[k], engine.bundle.norm) or 1.0 for k in members]
+        contacts = detect_contacts(positions, feet, [fps[k] for k in members], up, metres_per_unit=mpu,
+                                   lengths=lengths)
+        fixed = fix_foot_skate(positions, contacts, feet, body_parents(engine), lengths=lengths)  # markers: the
+        # derived bone tree
+        before, after = (skate_per_contact_frame(p, contacts, feet, up, lengths) for p in (positions, fixed))
+        bounds = np.cumsum([0] + lengths)
+        for n, k in enumerate(members):
+            rows = slice(bounds[n], bounds[n + 1])
+            results[k] = fixed[rows], {"skate_before": float(before[n]), "skate_after": float(after[n]),
+                                       "contact_frames": int(contacts[rows].sum())}
+    return results
 
 
 def skeleton_from_dict(d: dict) -> BvhSkeleton:

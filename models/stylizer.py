@@ -217,19 +217,24 @@ class Stylizer:
         """The bone lengths [J] in `units` an output carries (--skeleton; `output_body`)."""
         return output_body(self.engine, self.skeleton, class_code, units, styles, content_clip, weights, frame)
 
-    def place(self, normalized: np.ndarray, where: Placement, class_code: np.ndarray, content_code: np.ndarray,
-              body: np.ndarray | None, style: Clip | None = None, own_class: np.ndarray | None = None) -> Stylized:
-        """A generated clip into `where`'s place, heading, duration and rate, in its units; feet locked
-        (--fix-feet) on the output's body. `own_class`: the content clip's own class code (`timing`)."""
-        frames, fps = self.timing(where.transform, class_code, content_code, own_class)
-        positions = self.engine.to_source(normalized, where.transform, where.unit_scale, frames, fps, where.frame)
-        units, up = where.space(self.engine)
-        feet = None
-        if self.fix_feet:
-            positions, feet = fix_feet(self.engine, self.shape(positions, body, up), fps, units, up)
-        return Stylized(positions, fps, units, up, where.motion, style.motion if style is not None else None, body,
-                        feet, where.joints, style.joints if style is not None else None, shaped=self.fix_feet,
-                        markers=where.markers)
+    def place(self, normalized: np.ndarray, where: list[Placement], class_code: np.ndarray,
+              content_code: np.ndarray, body: list, style: list, own_class: np.ndarray | None = None) -> list[Stylized]:
+        """Generated clips [N, T, J, 3] each into its `where`'s place, heading, duration and rate, in its units;
+        feet locked (--fix-feet) on the output's body, the clips' together. Per clip: its class and content codes
+        (rows of [N, C]), body, style clip (or None) and content clip's own class code (`own_class`, `timing`)."""
+        timings = [self.timing(w.transform, class_code[n], content_code[n],
+                               own_class[n] if own_class is not None else None) for n, w in enumerate(where)]
+        positions = [self.engine.to_source(clip, w.transform, w.unit_scale, frames, fps, w.frame)
+                     for clip, w, (frames, fps) in zip(normalized, where, timings)]
+        spaces = [w.space(self.engine) for w in where]
+        feet = [None] * len(positions)
+        if self.fix_feet and positions:
+            shaped = [self.shape(p, b, up) for p, b, (_, up) in zip(positions, body, spaces)]
+            positions, feet = zip(*fix_feet(self.engine, shaped, [fps for _, fps in timings],
+                                            [units for units, _ in spaces], [up for _, up in spaces]))
+        return [Stylized(p, fps, units, up, w.motion, s.motion if s is not None else None, b, f, w.joints,
+                         s.joints if s is not None else None, shaped=self.fix_feet, markers=w.markers)
+                for p, (_, fps), (units, up), w, b, s, f in zip(positions, timings, spaces, where, body, style, feet)]
 
     def shape(self, positions: np.ndarray, body: np.ndarray | None, up_axis: str = "z") -> np.ndarray:
         """Positions [T, J, 3] on `body` (bones at those lengths, the root stepping with the legs), or without
@@ -246,14 +251,13 @@ class Stylizer:
         sources = (np.repeat(np.stack([content.normalized for _, _, content in jobs]), samples, 0),
                    own.repeat(samples))
         generated = self.generate(self.with_au(codes, au, samples, seed), sources=sources)
-        results = []
-        for j, (styles, weights, content) in enumerate(jobs):
-            body = self.body(codes.class_[j], content.motion.units, styles, content, weights)
-            first_clip = next((c for c in styles if isinstance(c, Clip)), None)
-            results.append([self.place(clip, Placement.of(content), codes.class_[j], codes.content[j], body,
-                                       first_clip, own.class_[j])
-                            for clip in generated[j * samples:(j + 1) * samples]])
-        return results
+        bodies = [self.body(codes.class_[j], content.motion.units, styles, content, weights)
+                  for j, (styles, weights, content) in enumerate(jobs)]
+        firsts = [next((c for c in styles if isinstance(c, Clip)), None) for styles, _, _ in jobs]
+        rows = np.repeat(np.arange(len(jobs)), samples)  # each output's job
+        placed = self.place(generated, [Placement.of(jobs[j][2]) for j in rows], codes.class_[rows],
+                            codes.content[rows], [bodies[j] for j in rows], [firsts[j] for j in rows], own.class_[rows])
+        return [placed[j * samples:(j + 1) * samples] for j in range(len(jobs))]
 
     def sample(self, class_code: np.ndarray, content_code: np.ndarray, where: Placement, count: int, seed: int = 0,
                style_clip: Clip | None = None, content_clip: Clip | None = None) -> list[Stylized]:
@@ -265,9 +269,9 @@ class Stylizer:
         if content_clip is not None:  # a content clip's own take is what the residual transfer starts from
             own = self.engine.encode([content_clip])
             sources = (np.repeat(content_clip.normalized[None], count, 0), own.repeat(count))
-        return [self.place(clip, where, class_code, content_code, body, style_clip,
-                           own.class_[0] if own is not None else None)
-                for clip in self.generate(codes, sources=sources)]
+        return self.place(self.generate(codes, sources=sources), [where] * count, np.repeat(class_code[None], count, 0),
+                          np.repeat(content_code[None], count, 0), [body] * count, [style_clip] * count,
+                          own.class_.repeat(count, 0) if own is not None else None)
 
     def write(self, out: Stylized, path: str, source: str = "") -> tuple[dict, Motion]:
         """Write an output by the extension of `path` ('-' = CSV on stdout): BVH on a real rig by inverse

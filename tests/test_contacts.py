@@ -1,6 +1,8 @@
 """dlord.formats.body.contacts: foot contacts on real walks, skate measurement and foot locking."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -8,6 +10,7 @@ from dlord import formats
 from dlord.formats.body.contacts import (contact_locks, detect_contacts, fix_foot_skate, runs, skate_per_contact_frame,
                               two_bone_ik)
 
+EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "data"
 XIA_FEET = ["LeftFoot", "LeftToeBase", "RightFoot", "RightToeBase"]
 BANDAI_FEET = ["Foot_L", "Toes_L", "Foot_R", "Toes_R"]
 XIA_METRES_PER_UNIT = 0.056  # the CMU skeleton's unit (1/0.45 inch), what Aberman's Xia retarget uses
@@ -52,7 +55,7 @@ def test_walks_have_alternating_contacts_with_a_walking_duty_factor(shared_data,
     assert (~left & ~right).mean() < 0.05  # walking has (almost) no flight phase
     assert (left & right).mean() < 0.35  # ... and only short double support
     # Steps alternate: between two left foot-strikes there is a right one (stances open at frame 0 are no strike).
-    starts = sorted([(s, "L") for s, _ in runs(left) if s > 0] + [(s, "R") for s, _ in runs(right) if s > 0])
+    starts = sorted([(s, "L") for s in runs(left)[0] if s > 0] + [(s, "R") for s in runs(right)[0] if s > 0])
     sides = [side for _, side in starts]
     assert len(sides) >= 3
     assert all(a != b for a, b in zip(sides, sides[1:]))
@@ -180,3 +183,47 @@ def test_bad_arguments_are_refused():
         fix_foot_skate(positions, np.zeros((9, 1), bool), [2], [-1, 0, 1])
     with pytest.raises(ValueError, match="knee"):
         fix_foot_skate(positions, np.zeros((10, 1), bool), [1], [-1, 0, 1])
+
+
+def test_runs_end_at_the_end_of_their_clip():
+    mask = np.array([1, 1, 1, 0, 1, 1, 1, 1], bool)
+    starts, stops = runs(mask, [2, 1, 0, 5])
+    assert list(zip(starts.tolist(), stops.tolist())) == [(0, 2), (2, 3), (4, 8)]
+    starts, stops = runs(mask)
+    assert list(zip(starts.tolist(), stops.tolist())) == [(0, 3), (4, 8)]
+    with pytest.raises(ValueError, match="end to end"):
+        runs(mask, [3, 3])
+
+
+def test_clips_end_to_end_are_each_what_they_are_alone():
+    """Clips laid end to end (`lengths`, a batch of outputs) are each taken alone: contacts, locks and skate the
+    same numbers to the bit, at each clip's frame rate and units, with stances cut at a clip's end, clips of one
+    to three frames, and sliding feet whose locks are out of the legs' reach (moved within it)."""
+    walk, run = (formats.read(EXAMPLES / f"{name}.bvh") for name in ("proud_walk", "childlike_run"))
+    assert walk.joint_names == run.joint_names
+    index, parents = [walk.joint_names.index(n) for n in XIA_FEET], walk.parents
+    pieces = [walk.positions[:140], walk.positions[140:], run.positions[:1], run.positions, walk.positions[7:9],
+              run.positions[30:33], walk.positions[::2]]
+    rates = [120.0, 120.0, 30.0, 120.0, 60.0, 120.0, 60.0]
+    scales = [0.056, 0.056, 0.056, 0.05, 0.056, 0.056, 0.06]
+    clips = []
+    for positions, rate, metres in zip(pieces, rates, scales):
+        positions = positions.astype(np.float64)
+        if len(positions) > 3:
+            truth = detect_contacts(positions, index, rate, up_axis="y", metres_per_unit=metres)
+            positions = slide_feet(positions, parents, index, truth, 0.3 / metres / rate)
+        clips.append(positions)
+    lengths = [len(c) for c in clips]
+    together = np.concatenate(clips)
+    contacts = detect_contacts(together, index, rates, "y", metres_per_unit=scales, lengths=lengths)
+    fixed = fix_foot_skate(together, contacts, index, parents, lengths=lengths)
+    skate = skate_per_contact_frame(fixed, contacts, index, "y", lengths)
+    bounds = np.cumsum([0] + lengths)
+    for k, clip in enumerate(clips):
+        rows = slice(bounds[k], bounds[k + 1])
+        alone = detect_contacts(clip, index, rates[k], "y", metres_per_unit=scales[k])
+        np.testing.assert_array_equal(contacts[rows], alone)
+        np.testing.assert_array_equal(fixed[rows], fix_foot_skate(clip, alone, index, parents))
+        assert skate[k] == skate_per_contact_frame(fixed[rows], alone, index, "y")
+    assert contacts[bounds[1] - 1].any() and contacts[bounds[1]].any()  # a stance cut by the clips' end
+    assert (skate > 0).sum() >= 3 and (fixed != together).any()

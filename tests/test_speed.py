@@ -82,6 +82,30 @@ def test_a_batch_over_two_content_rigs_writes_what_each_pair_writes_alone(styliz
             assert gap.max() < 0.01 * height and (gap > 1e-4 * height).mean() < 0.05
 
 
+def test_outputs_placed_together_are_each_placed_alone(stylizer, monkeypatch):
+    """`place` puts a batch's outputs in their frames and locks their feet together: each must be what it is
+    placed alone, on rigs of two up axes, units and frame rates, with --samples (the same generated clips)."""
+    clips = [_prepared(stylizer, p) for p in (EXAMPLES / "proud_walk.bvh", EXAMPLES / "elderly_walk.bvh",
+                                              RIGS / "pybvh_test1.bvh", RIGS / "lafan1_gmr_walk1_subject1_cut8.bvh")]
+    assert len({(c.motion.up_axis, c.motion.units, c.motion.fps) for c in clips}) == 4
+    jobs = [([a], None, b) for a in clips[:2] for b in clips]
+    together = stylizer.stylize(jobs, samples=2)
+    place = Stylizer.place
+
+    def one_by_one(self, normalized, where, class_code, content_code, body, style, own_class=None):
+        return [place(self, normalized[n:n + 1], where[n:n + 1], class_code[n:n + 1], content_code[n:n + 1],
+                      body[n:n + 1], style[n:n + 1], own_class[n:n + 1])[0] for n in range(len(where))]
+
+    monkeypatch.setattr(Stylizer, "place", one_by_one)
+    alone = stylizer.stylize(jobs, samples=2)
+    for outputs, singles in zip(together, alone):
+        for out, single in zip(outputs, singles, strict=True):
+            np.testing.assert_array_equal(out.positions, single.positions)
+            assert (out.fps, out.units, out.up_axis, out.feet) == (single.fps, single.units, single.up_axis,
+                                                                  single.feet)
+    assert sum(out.feet["contact_frames"] > 0 for outputs in together for out in outputs) >= 4
+
+
 def test_median_and_percentile_are_numpys_value_for_value():
     from dlord.formats.body.geometry import median, nanmedian, percentile
 
