@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dlord.formats.body.geometry import (body_lengths, convert_space, frame_blocks, leg_ratio, rigid,
+from dlord.formats.body.geometry import (body_lengths, convert_space, frame_blocks, leg_ratio,
                                         scale_root_path, with_bone_lengths)
 from dlord.formats.body.ik import IKClip, joint_major, solve_ik_clips
 from dlord.formats.body.rotations import local_rotation_matrices
@@ -202,16 +202,29 @@ def _bvh_from_pose(engine: Engine, positions, fps, content, skeleton, style, uni
                   units, up, angles)
 
 
-def shape_body(engine: Engine, positions: np.ndarray, body: np.ndarray | None, up_axis: str = "z") -> np.ndarray:
-    """Positions [T, J, 3] on the body `body` [J] (`output_body`), or without one rigid at the generated bones'
-    time-median lengths. A body with longer or shorter legs than the generated one also moves its root that much
-    farther (steps follow leg length, the retargeting rule), so the feet do not slide."""
+def shape_body(engine: Engine, clips: list[np.ndarray], bodies: list, up_axes: list[str]) -> list[np.ndarray]:
+    """Each clip [T, J, 3] on its body [J] (`output_body`), or without one (None) rigid at its generated bones'
+    time-median lengths (the generator's bones wobble by a few percent; a body's do not); the clips' bones put at
+    their lengths together (end to end), each as alone. A body with longer or shorter legs than the generated one
+    also moves its root that much farther (steps follow leg length, the retargeting rule), so the feet do not
+    slide."""
+    if not clips:
+        return []
     parents = body_parents(engine)
-    if body is None:
-        return rigid(positions, parents)
-    ratio = leg_ratio(body_lengths(positions, parents), body, parents, foot_indices(engine.bundle.joint_names))
-    floor = float(positions[..., "xyz".index(up_axis.lower())].min())
-    return scale_root_path(with_bone_lengths(positions, parents, body), ratio, parents, floor, up_axis)
+    lengths = [len(clip) for clip in clips]
+    positions = np.concatenate(clips)
+    measured = body_lengths(positions, parents, lengths=lengths)
+    targets = np.stack([measured[k] if body is None else np.asarray(body, np.float64) for k, body in enumerate(bodies)])
+    shaped = with_bone_lengths(positions, parents, np.repeat(targets, lengths, axis=0))
+    bounds = np.cumsum([0] + lengths)
+    out = []
+    for k, (clip, body, up) in enumerate(zip(clips, bodies, up_axes, strict=True)):
+        rows = shaped[bounds[k]:bounds[k + 1]]
+        if body is not None:
+            ratio = leg_ratio(measured[k], body, parents, foot_indices(engine.bundle.joint_names))
+            rows = scale_root_path(rows, ratio, parents, float(clip[..., "xyz".index(up.lower())].min()), up)
+        out.append(rows)
+    return out
 
 
 def output_body(engine: Engine, skeleton: str, class_code: np.ndarray, units: str, styles: list = (),
@@ -369,11 +382,11 @@ def write_outputs(engine: Engine, outputs: list[OutputFile], skeleton: str = "ge
             if ext == "bvh" or (engine.canonical and out.content is not None and out.content.skeleton is not None):
                 if out.body is not None and not out.shaped:  # IK onto targets on the chosen body (the skeleton of
                     # "generated" is their bones)
-                    positions = shape_body(engine, positions, out.body, out.up_axis)
+                    positions = shape_body(engine, [positions], [out.body], [out.up_axis])[0]
                 tasks[k] = ik_task(engine, positions, out.fps, out.content, skeleton, out.style, out.content_joints,
                                    out.style_joints, cache, angles=ext == "bvh")
             else:
-                shaped = positions if out.shaped else shape_body(engine, positions, out.body, out.up_axis)
+                shaped = positions if out.shaped else shape_body(engine, [positions], [out.body], [out.up_axis])[0]
                 results[k] = (markers_motion(shaped, out.markers, out.fps, out.units, out.up_axis, out.source)
                               if out.markers is not None else
                               positions_motion(engine, shaped, out.fps, out.units, out.up_axis, out.source))

@@ -229,7 +229,7 @@ class Stylizer:
         spaces = [w.space(self.engine) for w in where]
         feet = [None] * len(positions)
         if self.fix_feet and positions:
-            shaped = [self.shape(p, b, up) for p, b, (_, up) in zip(positions, body, spaces)]
+            shaped = shape_body(self.engine, positions, body, [up for _, up in spaces])
             positions, feet = zip(*fix_feet(self.engine, shaped, [fps for _, fps in timings],
                                             [units for units, _ in spaces], [up for _, up in spaces]))
         return [Stylized(p, fps, units, up, w.motion, s.motion if s is not None else None, b, f, w.joints,
@@ -239,7 +239,7 @@ class Stylizer:
     def shape(self, positions: np.ndarray, body: np.ndarray | None, up_axis: str = "z") -> np.ndarray:
         """Positions [T, J, 3] on `body` (bones at those lengths, the root stepping with the legs), or without
         one rigid at the generated bones' time-median lengths (`shape_body`)."""
-        return shape_body(self.engine, positions, body, up_axis)
+        return shape_body(self.engine, [positions], [body], [up_axis])[0]
 
     # ---------------------------------------------------------------------------------- the whole path
     def stylize(self, jobs: list[Job], au: str = "sample", samples: int = 1, seed: int = 0) -> list[list[Stylized]]:

@@ -106,6 +106,21 @@ def test_outputs_placed_together_are_each_placed_alone(stylizer, monkeypatch):
     assert sum(out.feet["contact_frames"] > 0 for outputs in together for out in outputs) >= 4
 
 
+def test_bodies_shaped_together_are_each_shaped_alone(stylizer):
+    from dlord.models.output import shape_body
+
+    walk, run = (_prepared(stylizer, EXAMPLES / n) for n in ("proud_walk.bvh", "childlike_run.bvh"))
+    clips = [walk.normalized[:200], run.normalized[5:], walk.normalized[:1], run.normalized[::3] * 2.0]
+    bodies = [None, 1.2 * walk.body, run.body, None]
+    up_axes = ["z", "y", "z", "x"]
+    together = shape_body(stylizer.engine, clips, bodies, up_axes)
+    for clip, body, up, shaped in zip(clips, bodies, up_axes, together, strict=True):
+        np.testing.assert_array_equal(shaped, shape_body(stylizer.engine, [clip], [body], [up])[0])
+        if body is not None:  # on its body
+            assert np.abs(bone_lengths(shaped, body_parents(stylizer.engine))[:, 1:] - body[1:]).max() < 1e-5
+    assert not np.array_equal(together[1][:, 0], clips[1][:, 0])  # longer legs: the root went farther
+
+
 def test_median_and_percentile_are_numpys_value_for_value():
     from dlord.formats.body.geometry import median, nanmedian, percentile
 

@@ -2,15 +2,15 @@
 
 Works on joint positions [T, J, 3] in any unit: thresholds are given in metres and metres per second and
 converted with `metres_per_unit` (BVH files in centimetres: 0.01; the CMU / Xia skeleton: about 0.056). Given
-`lengths`, the frames are several clips laid end to end (clip k: its `lengths[k]` frames, after those of the clips
-before it), each taken as if alone, with the same numbers: a batch of outputs costs a few numpy calls, not a few
-per clip (measured on the built-in model's outputs: 0.5 ms of locking per output in batches of 50, 1.9 alone).
+`lengths`, the frames are several clips laid end to end (`geometry.clip_bounds`), each taken as if alone, with the
+same numbers: a batch of outputs costs a few numpy calls, not a few per clip (measured on the built-in model's
+outputs: 0.5 ms of locking per output in batches of 50, 1.9 alone).
 """
 from __future__ import annotations
 
 import numpy as np
 
-from dlord.formats.body.geometry import percentile, vector_lengths
+from dlord.formats.body.geometry import clip_bounds, percentile, vector_lengths
 
 _AXES = {"x": 0, "y": 1, "z": 2}
 # The floor under each foot joint is its lowest level in the clip, read as a low percentile so that a
@@ -39,20 +39,11 @@ def _check(positions: np.ndarray, foot_indices) -> tuple[np.ndarray, list[int]]:
     return positions, feet
 
 
-def _clips(n_frames: int, lengths) -> tuple[np.ndarray, np.ndarray]:
-    """(first frame, end) [clips] of the clips of `lengths` frames laid end to end (None: one clip of n_frames)."""
-    lengths = np.array([n_frames] if lengths is None else lengths, np.int64).reshape(-1)
-    end = np.cumsum(lengths)
-    if (lengths < 0).any() or (end[-1] if len(end) else 0) != n_frames:
-        raise ValueError(f"clips of {lengths.tolist()} frames laid end to end, for {n_frames} frames")
-    return end - lengths, end
-
-
 def runs(mask: np.ndarray, lengths=None) -> tuple[np.ndarray, np.ndarray]:
     """(starts, stops) of every run of True in a 1-D bool array (stops exclusive), none across two clips
     (`lengths`)."""
     mask = np.asarray(mask, dtype=bool)
-    first, end = _clips(len(mask), lengths)
+    first, end = clip_bounds(len(mask), lengths)
     first, end = first[end > first], end[end > first]
     begins, ends = mask.copy(), mask.copy()
     begins[1:] &= ~mask[:-1]
@@ -67,7 +58,7 @@ def _drop_short(mask: np.ndarray, value: bool, shortest: np.ndarray, lengths) ->
     n_frames, columns = mask.shape
     lengths = np.tile(np.array([n_frames] if lengths is None else lengths, np.int64), columns)
     flat = mask.T.reshape(-1)  # column after column: clips of `lengths`, once per column
-    first, end = _clips(len(flat), lengths)
+    first, end = clip_bounds(len(flat), lengths)
     starts, stops = runs(flat == value, lengths)
     clip = np.searchsorted(end, starts, side="right")
     short = (stops - starts < np.tile(shortest, columns)[clip]) & (starts > first[clip]) & (stops < end[clip])
@@ -102,7 +93,7 @@ def detect_contacts(positions: np.ndarray, foot_indices, fps, up_axis: str = "z"
     seconds are removed (gaps first, so that one noisy frame does not split a stance).
     """
     positions, feet = _check(positions, foot_indices)
-    first, end = _clips(len(positions), lengths)
+    first, end = clip_bounds(len(positions), lengths)
     rate, scale = (np.broadcast_to(np.asarray(v, np.float64), first.shape) for v in (fps, metres_per_unit))
     if (rate <= 0).any() or (scale <= 0).any():
         raise ValueError(f"fps and metres_per_unit must be positive, got {fps} and {metres_per_unit}")
@@ -128,7 +119,7 @@ def skate_per_contact_frame(positions: np.ndarray, contacts: np.ndarray, foot_in
     """
     positions, feet = _check(positions, foot_indices)
     _, horizontal = _up(up_axis)
-    first, end = _clips(len(positions), lengths)
+    first, end = clip_bounds(len(positions), lengths)
     contacts = np.asarray(contacts, dtype=bool)
     both = contacts[1:] & contacts[:-1]
     step = vector_lengths(np.diff(positions[:, feet][..., horizontal], axis=0))
@@ -163,7 +154,7 @@ def contact_locks(foot: np.ndarray, contact: np.ndarray, blend_frames: int, cent
     points = _group_means(foot[frames[taken]], np.bincount(run[taken], minlength=len(starts)))
     if centre is not None:
         points = _reachable(points, centre[frames], reach[frames], run)
-    first, end = _clips(n_frames, lengths)
+    first, end = clip_bounds(n_frames, lengths)
     clip = np.repeat(np.arange(len(first)), end - first)
     t = np.arange(n_frames)
     before = np.searchsorted(starts, t, side="right") - 1  # the last run starting at or before each frame

@@ -91,18 +91,21 @@ def bone_lengths(positions: np.ndarray, parents: np.ndarray) -> np.ndarray:
     return np.where(parents >= 0, segment_lengths(np.asarray(positions, np.float64), pairs), 0.0)
 
 
-def body_lengths(positions: np.ndarray, parents: np.ndarray, transform=None) -> np.ndarray:
+def body_lengths(positions: np.ndarray, parents: np.ndarray, transform=None, lengths=None) -> np.ndarray:
     """The body of a clip [T, J, 3]: the time-median length of each joint's bone to its parent, [J] (0 for roots);
-    of clips [..., T, J, 3]: [..., J]. `transform`: measure transform(a block of frames) [..., n, J, 3] instead, the
-    positions a function of the clip's frame by frame (e.g. its joints put back in a source frame), which a long
-    clip then never holds all at once."""
+    of clips [..., T, J, 3]: [..., J]; of clips [T, J, 3] laid end to end (`lengths`, `clip_bounds`): [clips, J].
+    `transform`: measure transform(a block of frames) [..., n, J, 3] instead, the positions a function of the
+    clip's frame by frame (e.g. its joints put back in a source frame), which a long clip then never holds all at
+    once."""
     parents = np.asarray(parents)
     child = np.nonzero(parents >= 0)[0]
     positions = np.asarray(positions)
-    lengths = np.zeros(positions.shape[:-3] + (positions.shape[-2] if transform is None else len(parents),))
+    clips = [slice(None)] if lengths is None else [slice(*b) for b in zip(*clip_bounds(len(positions), lengths))]
+    out = np.zeros((len(clips),) + positions.shape[:-3] + (positions.shape[-2] if transform is None
+                                                            else len(parents),))
     if len(child):  # every bone's lengths [..., T, B] a block of frames at a time (no [..., T, B, 3] difference of
-        # a long clip), then their medians over time, as many bones at once as a block of frames' worth of copy
-        # holds (the median copies what it partitions: all bones of clips of up to FRAME_BLOCK frames in all at once)
+        # a long clip), then their medians over each clip's time, as many bones at once as a block of frames' worth
+        # of copy holds (the median copies what it partitions: all bones of a clip of up to FRAME_BLOCK frames)
         pairs = np.stack([parents[child], child], axis=1)
         measured = transform or (lambda block: block)
         bones = None
@@ -111,10 +114,12 @@ def body_lengths(positions: np.ndarray, parents: np.ndarray, transform=None) -> 
             if bones is None:
                 bones = np.empty(block.shape[:-2] + (positions.shape[-3], len(child)), block.dtype)
             bones[..., frames, :] = block
-        step = max(1, FRAME_BLOCK * len(child) // max(bones[..., 0].size, 1))
-        for k in range(0, len(child), step):
-            lengths[..., child[k:k + step]] = median(bones[..., k:k + step], axis=-2)
-    return lengths
+        for c, rows in enumerate(clips):
+            clip = bones[..., rows, :]
+            step = max(1, FRAME_BLOCK * len(child) // max(clip[..., 0].size, 1))
+            for k in range(0, len(child), step):
+                out[c][..., child[k:k + step]] = median(clip[..., k:k + step], axis=-2)
+    return out if lengths is not None else out[0]
 
 
 def median_bone_lengths(clips: np.ndarray, bones: np.ndarray) -> np.ndarray:
@@ -144,6 +149,16 @@ def convert_space(positions: np.ndarray, units: str, up_axis: str, to_units: str
 FRAME_BLOCK = 8192  # frames a long clip's float64 working copies hold at a time (~6 MB each for 31 joints)
 
 
+def clip_bounds(n_frames: int, lengths=None) -> tuple[np.ndarray, np.ndarray]:
+    """(first frame, end) [clips] of clips of `lengths` frames laid end to end along time (None: one clip of
+    n_frames): a batch of outputs of different lengths, whose per-frame maths is then a few numpy calls in all."""
+    lengths = np.array([n_frames] if lengths is None else lengths, np.int64).reshape(-1)
+    end = np.cumsum(lengths)
+    if (lengths < 0).any() or (end[-1] if len(end) else 0) != n_frames:
+        raise ValueError(f"clips of {lengths.tolist()} frames laid end to end, for {n_frames} frames")
+    return end - lengths, end
+
+
 def frame_blocks(n_frames: int, size: int = FRAME_BLOCK) -> list[slice]:
     """Slices of at most `size` frames covering 0 .. n_frames (one empty slice for no frames): per-frame maths on
     a long clip in float64, one block at a time, without a float64 copy of the whole clip."""
@@ -152,18 +167,20 @@ def frame_blocks(n_frames: int, size: int = FRAME_BLOCK) -> list[slice]:
 
 def with_bone_lengths(positions: np.ndarray, parents: np.ndarray, lengths: np.ndarray,
                       in_place: bool = False) -> np.ndarray:
-    """Positions [..., T, J, 3] whose bones have `lengths` [J] (or one body per clip: [..., 1, J]), keeping every
-    bone's direction per frame and the root's path. in_place: written into `positions` (float32 [..., T, J, 3]), for
-    a long clip that must not be held twice."""
+    """Positions [..., T, J, 3] whose bones have `lengths` [J] (or one body per clip: [..., 1, J]; per frame:
+    [..., T, J]), keeping every bone's direction per frame and the root's path. in_place: written into `positions`
+    (float32 [..., T, J, 3]), for a long clip that must not be held twice."""
     parents = np.asarray(parents)
     lengths = np.asarray(lengths)
     positions = np.asarray(positions)
     levels = _levels(parents)
     if positions.ndim < 3:
         return _with_bone_lengths(positions, parents, lengths, levels)
+    per_frame = lengths.ndim > 1 and lengths.shape[-2] == positions.shape[-3]
     out = positions if in_place else np.empty(positions.shape, np.float32)
     for frames in frame_blocks(positions.shape[-3]):
-        out[..., frames, :, :] = _with_bone_lengths(positions[..., frames, :, :], parents, lengths, levels)
+        out[..., frames, :, :] = _with_bone_lengths(positions[..., frames, :, :], parents,
+                                                    lengths[..., frames, :] if per_frame else lengths, levels)
     return out
 
 
@@ -184,12 +201,6 @@ def _with_bone_lengths(positions: np.ndarray, parents: np.ndarray, lengths: np.n
         out[..., joints, :] = out[..., parents[joints], :] + bone / np.maximum(norm, 1e-12) * lengths[..., joints,
                                                                                                      None]
     return out.astype(np.float32)
-
-
-def rigid(positions: np.ndarray, parents: np.ndarray) -> np.ndarray:
-    """[T, J, 3] with every bone held at its time-median length (directions and the root's path kept): the
-    generator's bones wobble by a few percent; a body's do not. Without bones (no parents) it is unchanged."""
-    return with_bone_lengths(positions, parents, body_lengths(positions, parents))
 
 
 def leg_ratio(old: np.ndarray, new: np.ndarray, parents: np.ndarray, feet: list[int]) -> float:
