@@ -239,16 +239,23 @@ class Engine:
         return self.backend.decode(class_codes, content_codes, au_codes)
 
     # --------------------------------------------------------------- output
-    def to_source(self, normalized: np.ndarray, transform: ClipTransform, unit_scale: float = 1.0,
-                  frames: int | None = None, fps: float | None = None,
-                  frame: CanonicalFrame | None = None) -> np.ndarray:
-        """Undo the normalization: into `transform`'s place, heading, length and rate, in the clip's units (for a
-        canonical-body model, through the clip's `frame` into its units, axes, place and heading, the pelvis and
-        chest where that clip's rig has them, `fit_torso`)."""
-        positions = Normalizer.invert(normalized, self.stats, transform, frames, fps) / unit_scale
-        if frame is None:
-            return positions
-        return from_canonical(fit_torso(positions, frame.torso) if frame.torso is not None else positions, frame)
+    def to_source(self, normalized: np.ndarray, transforms: list[ClipTransform], unit_scales: list[float],
+                  timings: list[tuple[int | None, float | None]], frames: list[CanonicalFrame | None]) -> list:
+        """Undo the normalization of clips [N, T, J, 3]: each into its transform's place, heading, length and rate
+        (`timings`: its (frames, fps), None = the transform's), in its clip's units (`unit_scales`: model units
+        per clip unit; for a canonical-body model, through its clip's CanonicalFrame into its units, axes, place
+        and heading, the pelvis and chest where that clip's rig has them, `fit_torso`: the clips' together)."""
+        positions = [Normalizer.invert(clip, self.stats, transform, n, fps) / scale
+                     for clip, transform, scale, (n, fps) in zip(normalized, transforms, unit_scales, timings,
+                                                                 strict=True)]
+        fitted = [k for k, frame in enumerate(frames) if frame is not None and frame.torso is not None]
+        if fitted:
+            lengths = [len(positions[k]) for k in fitted]
+            together = fit_torso(np.concatenate([positions[k] for k in fitted]),
+                                 np.stack([frames[k].torso for k in fitted]), in_place=True, lengths=lengths)
+            for k, rows in zip(fitted, np.split(together, np.cumsum(lengths)[:-1])):
+                positions[k] = rows
+        return [p if frame is None else from_canonical(p, frame) for p, frame in zip(positions, frames)]
 
     def default_transform(self, content: str | None = None) -> ClipTransform:
         """Where label-only samples go: origin, no yaw, the median length and rate of matching training clips."""

@@ -224,8 +224,8 @@ class Stylizer:
         (rows of [N, C]), body, style clip (or None) and content clip's own class code (`own_class`, `timing`)."""
         timings = [self.timing(w.transform, class_code[n], content_code[n],
                                own_class[n] if own_class is not None else None) for n, w in enumerate(where)]
-        positions = [self.engine.to_source(clip, w.transform, w.unit_scale, frames, fps, w.frame)
-                     for clip, w, (frames, fps) in zip(normalized, where, timings)]
+        positions = self.engine.to_source(normalized, [w.transform for w in where], [w.unit_scale for w in where],
+                                          timings, [w.frame for w in where])
         spaces = [w.space(self.engine) for w in where]
         feet = [None] * len(positions)
         if self.fix_feet and positions:

@@ -221,7 +221,8 @@ def test_position_outputs_hold_every_bone_at_one_length(tmp_path):
     style, content = engine.prepare(formats.read(STYLE)), engine.prepare(formats.read(CONTENT))
     codes = engine.encode([style, content])
     au = np.zeros((1, engine.bundle.config.au_dim), np.float32)
-    generated = engine.to_source(engine.decode(codes.class_[:1], codes.content[1:], au)[0], content.transform)
+    (generated,) = engine.to_source(engine.decode(codes.class_[:1], codes.content[1:], au), [content.transform],
+                                    [1.0], [(None, None)], [None])
     parents = np.asarray(engine.bundle.parents)
     kids = np.nonzero(parents >= 0)[0]
     raw_lengths = np.linalg.norm(generated[:, kids] - generated[:, parents[kids]], axis=-1)

@@ -121,6 +121,18 @@ def test_bodies_shaped_together_are_each_shaped_alone(stylizer):
     assert not np.array_equal(together[1][:, 0], clips[1][:, 0])  # longer legs: the root went farther
 
 
+def test_torsos_fitted_together_are_each_fitted_alone(stylizer):
+    from dlord.formats.body.humanoid import fit_torso
+
+    rigs = [_prepared(stylizer, p) for p in (EXAMPLES / "proud_walk.bvh", RIGS / "pybvh_test1.bvh",
+                                             RIGS / "lafan1_gmr_walk1_subject1_cut8.bvh")]
+    torsos = [rig.frame.torso for rig in rigs]
+    assert all(t is not None for t in torsos) and not np.array_equal(torsos[0], torsos[1])
+    clips = [rigs[0].normalized[:120], rigs[1].normalized[3:], rigs[2].normalized[:1]]
+    together = fit_torso(np.concatenate(clips), np.stack(torsos), lengths=[len(c) for c in clips])
+    np.testing.assert_array_equal(together, np.concatenate([fit_torso(c, t) for c, t in zip(clips, torsos)]))
+
+
 def test_median_and_percentile_are_numpys_value_for_value():
     from dlord.formats.body.geometry import median, nanmedian, percentile
 

@@ -32,8 +32,9 @@ from pathlib import Path
 import numpy as np
 
 from dlord.formats.body.conventions import match_convention
-from dlord.formats.body.geometry import (body_hierarchy, body_lengths, bone_lengths, frame_blocks, leg_ratio, median,
-                                         nanmedian, scale_root_path, vector_lengths, with_bone_lengths)
+from dlord.formats.body.geometry import (body_hierarchy, body_lengths, bone_lengths, clip_bounds, frame_blocks,
+                                         leg_ratio, median, nanmedian, scale_root_path, vector_lengths,
+                                         with_bone_lengths)
 from dlord.formats.body.joints import body_side, find_joint
 from dlord.formats.body.markersets import MarkerRules, match_markers
 from dlord.formats.body.normalize import facing_yaw, rotated, up_rotation, yaw_matrix
@@ -125,18 +126,25 @@ def _torso_joints(positions: np.ndarray) -> tuple[np.ndarray, dict[str, int]]:
             {name: k for k, name in enumerate(names)})
 
 
-def fit_torso(positions: np.ndarray, offsets: np.ndarray, in_place: bool = False) -> np.ndarray:
+def fit_torso(positions: np.ndarray, offsets: np.ndarray, in_place: bool = False, lengths=None) -> np.ndarray:
     """Canonical positions [T, 19, 3] with the pelvis and chest moved to a rig's own torso shape (`torso_offsets`):
     where that rig's root and chest joints would be for these hips and shoulders. A generated clip learned its torso
     from the training rigs; inverse kinematics onto another rig then fits hips and spine at once, tilts the whole
     body and misplaces every limb below (measured: 6-10 cm mean on a Mixamo rig). in_place: written into
-    `positions` (float32), for a long clip that must not be held twice."""
+    `positions` (float32), for a long clip that must not be held twice. `lengths`: clips laid end to end
+    (`geometry.clip_bounds`), each on its own rig's `offsets` [clips, 2, 3]."""
     out = positions if in_place else np.array(positions, np.float32, copy=True)
+    offsets = np.asarray(offsets, np.float64)
+    if lengths is None:
+        per_frame = np.broadcast_to(offsets, (len(out),) + offsets.shape)
+    else:
+        first, end = clip_bounds(len(out), lengths)
+        per_frame = np.repeat(offsets, end - first, axis=0)
     for frames in frame_blocks(len(out)):  # float64 a block of frames at a time
         p, at = _torso_joints(positions[frames])
-        for (joint, left, right, up), offset in zip(_TORSO, np.asarray(offsets, np.float64)):
+        for k, (joint, left, right, up) in enumerate(_TORSO):
             middle, axes = _torso_frames(p, at[left], at[right], at[up])
-            p[:, at[joint]] = middle + np.einsum("tij,j->ti", axes, offset)
+            p[:, at[joint]] = middle + np.einsum("tij,tj->ti", axes, per_frame[frames, k])
             out[frames, CANONICAL_NAMES.index(joint)] = p[:, at[joint]]
     return out
 
