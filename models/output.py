@@ -3,7 +3,10 @@ inverse kinematics onto a real skeleton (the content clip's own rig where it is 
 NPZ / TRC (a lab marker content clip's own markers, moved with the body's segments: `markers_motion`)."""
 from __future__ import annotations
 
+import itertools
 from collections import OrderedDict
+from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -106,10 +109,10 @@ IK_BLOCK = 8192  # frames solved in one `solve_ik_clips` call: enough clips to s
 # few enough to bound its float64 working arrays (~20 MB each for a 31-joint rig)
 
 
-def solve_tasks(tasks: list[IKTask]) -> list[Motion]:
-    """Each task's solved Motion, in order; tasks onto one rig are solved together, up to `IK_BLOCK` frames at a
-    time (each gives the motion it gives alone)."""
-    motions: list[Motion | None] = [None] * len(tasks)
+def solve_tasks(tasks: list[IKTask]) -> Iterator[tuple[int, Motion]]:
+    """Each task's solved Motion with its index, a block of them as soon as it is solved (their files can be
+    written meanwhile); tasks onto one rig are solved together, up to `IK_BLOCK` frames at a time (each gives the
+    motion it gives alone)."""
     groups: dict[tuple, list[int]] = {}
     for k, task in enumerate(tasks):
         groups.setdefault(task.rig(), []).append(k)
@@ -123,11 +126,9 @@ def solve_tasks(tasks: list[IKTask]) -> list[Motion]:
             frames += n
         for block in blocks:
             first = tasks[block[0]]
-            solved = solve_ik_clips([tasks[m].clip for m in block], first.names, first.target, first.bone_lengths,
-                                    units=first.units, up_axis=first.up_axis, angles=first.angles)
-            for m, motion in zip(block, solved):
-                motions[m] = motion
-    return motions
+            yield from zip(block, solve_ik_clips([tasks[m].clip for m in block], first.names, first.target,
+                                                 first.bone_lengths, units=first.units, up_axis=first.up_axis,
+                                                 angles=first.angles))
 
 
 def ik_task(engine: Engine, positions: np.ndarray, fps: float, content: Motion | None,
@@ -392,53 +393,59 @@ def write_outputs(engine: Engine, outputs: list[OutputFile], skeleton: str = "ge
                               positions_motion(engine, shaped, out.fps, out.units, out.up_axis, out.source))
         except FormatError as exc:
             results[k] = exc
-    for k, motion in zip(tasks, solve_tasks(list(tasks.values()))):
-        results[k] = motion
-    for k, out in enumerate(outputs):
-        if isinstance(results[k], FormatError):
-            continue
-        info = {"path": out.path, "frames": int(len(out.positions)), "fps": float(out.fps), "skeleton": skeleton}
-        motion = results[k]
-        if k in tasks:
-            motion.source = out.source
-            info.update(_ik_error(engine, motion))
-            if not tasks[k].angles:  # a position file: the rig's joints as positions
-                motion = Motion(motion.positions, list(motion.joint_names), np.asarray(motion.parents), out.fps,
-                                motion.units, motion.up_axis, out.source)
-        info["joints"] = motion.n_joints
-        results[k] = (info, motion)
-    files = [k for k, result in enumerate(results) if not isinstance(result, FormatError)]
-    for k, error in zip(files, _write_files([(results[k][1], outputs[k].path) for k in files])):
-        if error is not None:
-            results[k] = error
+    threaded = len(outputs) > 1 and all(out.path != "-" for out in outputs)
+    pool = ThreadPoolExecutor(min(WRITERS, len(outputs))) if threaded else None
+    writing = {}  # output -> its file's FormatError or None (threaded: a future of it)
+    try:
+        keys = list(tasks)
+        ready = [(k, results[k]) for k in range(len(outputs)) if k not in tasks]
+        solved = ((keys[m], motion) for m, motion in solve_tasks(list(tasks.values())))
+        for k, motion in itertools.chain(ready, solved):  # each output's file started once its Motion is final
+            if isinstance(motion, FormatError):
+                continue
+            results[k] = _written(engine, outputs[k], motion, tasks.get(k), skeleton)
+            if pool is not None:
+                writing[k] = pool.submit(_write_file, results[k][1], outputs[k].path)
+        if pool is None:  # one file, or CSV on stdout among them: one after another, in order
+            writing = {k: _write_file(results[k][1], outputs[k].path) for k in range(len(outputs))
+                       if not isinstance(results[k], FormatError)}
+        for k, error in writing.items():
+            error = error.result() if pool is not None else error
+            if error is not None:
+                results[k] = error
+    finally:  # (an interrupt: the files being written are finished, the rest not started)
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
     return results
 
 
 WRITERS = 4  # files written at once: each waits ~1 ms for its fsync (atomic_path), the others meanwhile write
+# (numpy and the disk calls let go of the GIL) and the next outputs are solved
 
 
-def _write_files(files: list[tuple[Motion, str]]) -> list[FormatError | None]:
-    """Write each (motion, path) by the path's extension ('-': CSV on stdout); per file None or its FormatError.
-    Several at once in threads (the waits for the disk overlap; numpy and the disk calls let go of the GIL); on an
-    interrupt the files being written are finished and the rest are not started."""
-    from concurrent.futures import ThreadPoolExecutor
+def _written(engine: Engine, out: OutputFile, motion: Motion, task: IKTask | None, skeleton: str) -> tuple:
+    """(what is written: path, frames, fps, on a rig the IK fit error; the Motion to write) of an output whose
+    Motion is final (`task`: its inverse kinematics, None for positions as generated)."""
+    info = {"path": out.path, "frames": int(len(out.positions)), "fps": float(out.fps), "skeleton": skeleton}
+    if task is not None:
+        motion.source = out.source
+        info.update(_ik_error(engine, motion))
+        if not task.angles:  # a position file: the rig's joints as positions
+            motion = Motion(motion.positions, list(motion.joint_names), np.asarray(motion.parents), out.fps,
+                            motion.units, motion.up_axis, out.source)
+    info["joints"] = motion.n_joints
+    return info, motion
 
+
+def _write_file(motion: Motion, path: str) -> FormatError | None:
+    """Write a motion by the path's extension ('-': CSV on stdout): None, or the FormatError that kept it."""
     from dlord import formats
 
-    def write(motion: Motion, path: str) -> FormatError | None:
-        try:
-            formats.write(motion, path, format="csv" if path == "-" else None)
-        except FormatError as exc:
-            return exc
-        return None
-
-    if len(files) < 2 or any(path == "-" for _, path in files):
-        return [write(motion, path) for motion, path in files]
-    pool = ThreadPoolExecutor(min(WRITERS, len(files)))
     try:
-        return list(pool.map(lambda file: write(*file), files))
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+        formats.write(motion, path, format="csv" if path == "-" else None)
+    except FormatError as exc:
+        return exc
+    return None
 
 
 def _extension(path: str) -> str:
