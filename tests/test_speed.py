@@ -133,6 +133,29 @@ def test_torsos_fitted_together_are_each_fitted_alone(stylizer):
     np.testing.assert_array_equal(together, np.concatenate([fit_torso(c, t) for c, t in zip(clips, torsos)]))
 
 
+@pytest.mark.parametrize("block", [8192, 7])  # one block of frames; several
+def test_bones_put_at_their_lengths_keep_directions_and_root(monkeypatch, block):
+    from dlord.formats.body import geometry
+
+    monkeypatch.setattr(geometry, "FRAME_BLOCK", block)
+    rng = np.random.default_rng(2)
+    parents = np.array([3, 0, -1, 2, 2, 4])  # a derived tree: parents after some of their children
+    clips = rng.normal(size=(2, 30, 6, 3)).astype(np.float32)
+    for lengths in (rng.uniform(0.5, 2, 6), rng.uniform(0.5, 2, (2, 1, 6)), rng.uniform(0.5, 2, (2, 30, 6))):
+        out = geometry.with_bone_lengths(clips, parents, lengths)
+        want = np.broadcast_to(lengths, clips.shape[:-1])[..., parents >= 0]
+        np.testing.assert_allclose(bone_lengths(out, parents)[..., parents >= 0], want, rtol=1e-5)
+        child = np.nonzero(parents >= 0)[0]
+        directions = [p[..., child, :] - p[..., parents[child], :] for p in (out, clips)]
+        cos = (directions[0] * directions[1]).sum(-1) / np.prod([np.linalg.norm(d, axis=-1) for d in directions], 0)
+        assert cos.min() > 1 - 1e-5
+        np.testing.assert_array_equal(out[..., 2, :], clips[..., 2, :])  # the root
+        in_place = clips.copy()
+        geometry.with_bone_lengths(in_place, parents, lengths, in_place=True)
+        np.testing.assert_array_equal(in_place, out)
+    np.testing.assert_array_equal(geometry.with_bone_lengths(clips[0, 0], parents, lengths[0, 0]), out[0, 0])
+
+
 def test_median_and_percentile_are_numpys_value_for_value():
     from dlord.formats.body.geometry import median, nanmedian, percentile
 

@@ -173,34 +173,30 @@ def with_bone_lengths(positions: np.ndarray, parents: np.ndarray, lengths: np.nd
     parents = np.asarray(parents)
     lengths = np.asarray(lengths)
     positions = np.asarray(positions)
-    levels = _levels(parents)
+    order = [j for j in topological_order(parents) if parents[j] >= 0]  # parents placed first (a derived marker
+    # tree need not follow joint order)
     if positions.ndim < 3:
-        return _with_bone_lengths(positions, parents, lengths, levels)
+        return _with_bone_lengths(positions, parents, lengths, order)
     per_frame = lengths.ndim > 1 and lengths.shape[-2] == positions.shape[-3]
     out = positions if in_place else np.empty(positions.shape, np.float32)
     for frames in frame_blocks(positions.shape[-3]):
         out[..., frames, :, :] = _with_bone_lengths(positions[..., frames, :, :], parents,
-                                                    lengths[..., frames, :] if per_frame else lengths, levels)
+                                                    lengths[..., frames, :] if per_frame else lengths, order)
     return out
 
 
-def _levels(parents: np.ndarray) -> list[np.ndarray]:
-    """The joints below a root by depth (children of roots first): each level's parents are placed before it (a
-    derived marker tree need not follow joint order)."""
-    depth = {}
-    for j in topological_order(parents):
-        depth[j] = depth[parents[j]] + 1 if parents[j] >= 0 else 0
-    return [np.array([j for j in depth if depth[j] == d]) for d in range(1, max(depth.values(), default=0) + 1)]
-
-
-def _with_bone_lengths(positions: np.ndarray, parents: np.ndarray, lengths: np.ndarray, levels) -> np.ndarray:
-    out = np.array(positions, np.float64)  # a copy
-    for joints in levels:  # every bone of a level at once: its direction at its length, from its placed parent
-        bone = positions[..., joints, :] - positions[..., parents[joints], :]
+def _with_bone_lengths(positions: np.ndarray, parents: np.ndarray, lengths: np.ndarray, order) -> np.ndarray:
+    """`with_bone_lengths` of a block, on joint-major copies ([J, ..., 3]: each joint's frames one contiguous run,
+    which a bone at a time reads and writes whole: 1.7x faster on a batch's outputs than gathering the joints of
+    each depth at once)."""
+    joints = np.ascontiguousarray(np.moveaxis(positions, -2, 0))
+    out = joints.astype(np.float64)  # a copy
+    lengths = np.moveaxis(np.broadcast_to(lengths, positions.shape[:-1]), -1, 0)
+    for j in order:  # the bone's direction at its length, from its placed parent
+        bone = joints[j] - joints[parents[j]]
         norm = vector_lengths(bone)[..., None]
-        out[..., joints, :] = out[..., parents[joints], :] + bone / np.maximum(norm, 1e-12) * lengths[..., joints,
-                                                                                                     None]
-    return out.astype(np.float32)
+        out[j] = out[parents[j]] + bone / np.maximum(norm, 1e-12) * lengths[j][..., None]
+    return np.moveaxis(out, 0, -2).astype(np.float32, order="C")
 
 
 def leg_ratio(old: np.ndarray, new: np.ndarray, parents: np.ndarray, feet: list[int]) -> float:
