@@ -106,7 +106,8 @@ def solve_ik_clips(clips: list[IKClip], target_names: list[str], skeleton: BvhSk
                          "position channels and no targeted ancestor (target the root or give prior_translations)")
     aims = _aims(parents, target_of, free)
     bones = [(a, path) for a in target_of for path in aims[a]]  # (targeted joint, path to a targeted child)
-    bone_medians = [_median_lengths(t, target_of, bones) for t in targets]
+    goals = np.concatenate([t.transpose(1, 2, 0) for t in targets], axis=-1)  # [K, 3, T]
+    bone_medians = _median_lengths(goals, target_of, bones, starts, lengths)
     mismatches = _bone_mismatches(skeleton, bone_medians, bones)
     skeletons = ([_rescaled(skeleton, m, bones, free) for m in bone_medians] if bone_lengths == "targets"
                  else [skeleton] * len(clips))
@@ -125,7 +126,6 @@ def solve_ik_clips(clips: list[IKClip], target_names: list[str], skeleton: BvhSk
         translations[untargeted_free] = np.concatenate(
             [np.asarray(c.prior_translations, dtype=np.float64)[:, untargeted_free].transpose(1, 2, 0)
              for c in clips], axis=-1)
-    goals = np.concatenate([t.transpose(1, 2, 0) for t in targets], axis=-1)  # [K, 3, T]
     rotatable = [sum(c in ROTATION_CHANNELS for c in ch) == 3 for ch in skeleton.channels]
 
     world_pos = np.empty((n_joints, 3, n_frames))
@@ -273,12 +273,14 @@ def _rest_vector(skeleton: BvhSkeleton, path: list[int]) -> np.ndarray:
     return skeleton.offsets[path].sum(axis=0)
 
 
-def _median_lengths(targets, target_of, bones) -> np.ndarray:
-    """[B]: the time-median target length of each bone (targeted joint, path to a targeted child)."""
+def _median_lengths(goals, target_of, bones, starts, lengths) -> list[np.ndarray]:
+    """Per clip [B]: the time-median target length of each bone (targeted joint, path to a targeted child), of
+    goals [K, 3, T] (the clips' frames one after another, clip k's `lengths[k]` from `starts[k]`)."""
     if not bones:
-        return np.zeros(0)
+        return [np.zeros(0) for _ in lengths]
     heads, ends = [target_of[a] for a, _ in bones], [target_of[path[-1]] for _, path in bones]
-    return median(vector_lengths(targets[:, ends] - targets[:, heads]), axis=0)
+    measured = vector_lengths(np.moveaxis(goals[ends] - goals[heads], 1, -1))  # [B, T]
+    return [median(measured[:, start:start + n], axis=-1) for start, n in zip(starts, lengths)]
 
 
 def _bone_name(skeleton: BvhSkeleton, a: int, e: int) -> str:
