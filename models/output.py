@@ -281,8 +281,8 @@ def fix_feet(engine: Engine, clips: list[np.ndarray], fps: list[float], units: l
         mpu = [metres_per_unit(units[k], engine.bundle.norm) or 1.0 for k in members]
         contacts = detect_contacts(positions, feet, [fps[k] for k in members], up, metres_per_unit=mpu,
                                    lengths=lengths)
-        fixed = fix_foot_skate(positions, contacts, feet, body_parents(engine), lengths=lengths)  # markers: the
-        # derived bone tree
+        # (markers: the derived bone tree)
+        fixed = fix_foot_skate(positions, contacts, feet, body_parents(engine), lengths=lengths)
         before, after = (skate_per_contact_frame(p, contacts, feet, up, lengths) for p in (positions, fixed))
         bounds = np.cumsum([0] + lengths)
         for n, k in enumerate(members):
