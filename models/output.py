@@ -3,13 +3,16 @@ inverse kinematics onto a real skeleton (the content clip's own rig where it is 
 NPZ / TRC (a lab marker content clip's own markers, moved with the body's segments: `markers_motion`)."""
 from __future__ import annotations
 
+import itertools
 from collections import OrderedDict
+from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from dlord.formats.body.geometry import (body_lengths, convert_space, frame_blocks, leg_ratio, rigid,
+from dlord.formats.body.geometry import (body_lengths, convert_space, frame_blocks, leg_ratio,
                                         scale_root_path, with_bone_lengths)
 from dlord.formats.body.ik import IKClip, joint_major, solve_ik_clips
 from dlord.formats.body.rotations import local_rotation_matrices
@@ -106,10 +109,10 @@ IK_BLOCK = 8192  # frames solved in one `solve_ik_clips` call: enough clips to s
 # few enough to bound its float64 working arrays (~20 MB each for a 31-joint rig)
 
 
-def solve_tasks(tasks: list[IKTask]) -> list[Motion]:
-    """Each task's solved Motion, in order; tasks onto one rig are solved together, up to `IK_BLOCK` frames at a
-    time (each gives the motion it gives alone)."""
-    motions: list[Motion | None] = [None] * len(tasks)
+def solve_tasks(tasks: list[IKTask]) -> Iterator[tuple[int, Motion]]:
+    """Each task's solved Motion with its index, a block of them as soon as it is solved (their files can be
+    written meanwhile); tasks onto one rig are solved together, up to `IK_BLOCK` frames at a time (each gives the
+    motion it gives alone)."""
     groups: dict[tuple, list[int]] = {}
     for k, task in enumerate(tasks):
         groups.setdefault(task.rig(), []).append(k)
@@ -123,11 +126,9 @@ def solve_tasks(tasks: list[IKTask]) -> list[Motion]:
             frames += n
         for block in blocks:
             first = tasks[block[0]]
-            solved = solve_ik_clips([tasks[m].clip for m in block], first.names, first.target, first.bone_lengths,
-                                    units=first.units, up_axis=first.up_axis, angles=first.angles)
-            for m, motion in zip(block, solved):
-                motions[m] = motion
-    return motions
+            yield from zip(block, solve_ik_clips([tasks[m].clip for m in block], first.names, first.target,
+                                                 first.bone_lengths, units=first.units, up_axis=first.up_axis,
+                                                 angles=first.angles))
 
 
 def ik_task(engine: Engine, positions: np.ndarray, fps: float, content: Motion | None,
@@ -202,16 +203,29 @@ def _bvh_from_pose(engine: Engine, positions, fps, content, skeleton, style, uni
                   units, up, angles)
 
 
-def shape_body(engine: Engine, positions: np.ndarray, body: np.ndarray | None, up_axis: str = "z") -> np.ndarray:
-    """Positions [T, J, 3] on the body `body` [J] (`output_body`), or without one rigid at the generated bones'
-    time-median lengths. A body with longer or shorter legs than the generated one also moves its root that much
-    farther (steps follow leg length, the retargeting rule), so the feet do not slide."""
+def shape_body(engine: Engine, clips: list[np.ndarray], bodies: list, up_axes: list[str]) -> list[np.ndarray]:
+    """Each clip [T, J, 3] on its body [J] (`output_body`), or without one (None) rigid at its generated bones'
+    time-median lengths (the generator's bones wobble by a few percent; a body's do not); the clips' bones put at
+    their lengths together (end to end), each as alone. A body with longer or shorter legs than the generated one
+    also moves its root that much farther (steps follow leg length, the retargeting rule), so the feet do not
+    slide."""
+    if not clips:
+        return []
     parents = body_parents(engine)
-    if body is None:
-        return rigid(positions, parents)
-    ratio = leg_ratio(body_lengths(positions, parents), body, parents, foot_indices(engine.bundle.joint_names))
-    floor = float(positions[..., "xyz".index(up_axis.lower())].min())
-    return scale_root_path(with_bone_lengths(positions, parents, body), ratio, parents, floor, up_axis)
+    lengths = [len(clip) for clip in clips]
+    positions = np.concatenate(clips)
+    measured = body_lengths(positions, parents, lengths=lengths)
+    targets = np.stack([measured[k] if body is None else np.asarray(body, np.float64) for k, body in enumerate(bodies)])
+    shaped = with_bone_lengths(positions, parents, np.repeat(targets, lengths, axis=0))
+    bounds = np.cumsum([0] + lengths)
+    out = []
+    for k, (clip, body, up) in enumerate(zip(clips, bodies, up_axes, strict=True)):
+        rows = shaped[bounds[k]:bounds[k + 1]]
+        if body is not None:
+            ratio = leg_ratio(measured[k], body, parents, foot_indices(engine.bundle.joint_names))
+            rows = scale_root_path(rows, ratio, parents, float(clip[..., "xyz".index(up.lower())].min()), up)
+        out.append(rows)
+    return out
 
 
 def output_body(engine: Engine, skeleton: str, class_code: np.ndarray, units: str, styles: list = (),
@@ -248,22 +262,34 @@ def body_of(engine: Engine, clip: Clip, units: str) -> np.ndarray:
     return lengths * (src / dst) if src and dst and clip.motion.units != units else lengths
 
 
-def fix_feet(engine: Engine, positions: np.ndarray, fps: float, units: str, up_axis: str) -> tuple[np.ndarray, dict]:
-    """Lock feet during detected contacts (dlord.formats.body.contacts); returns positions and skate before / after
-    (position units per contact frame)."""
+def fix_feet(engine: Engine, clips: list[np.ndarray], fps: list[float], units: list[str],
+             up_axes: list[str]) -> list[tuple[np.ndarray, dict]]:
+    """Feet locked during detected contacts (dlord.formats.body.contacts) on each clip [T, J, 3] (with its fps,
+    units and up axis; the clips of one up axis at once, end to end): per clip its positions and skate before /
+    after (position units per contact frame)."""
     from dlord.formats.body.contacts import detect_contacts, fix_foot_skate, skate_per_contact_frame
 
     feet = foot_indices(engine.bundle.joint_names)
     if not feet:
         raise FormatError(None, "--fix-feet: the model's skeleton has no known foot joints "
                                 f"(looked for {', '.join(n for pair in FOOT_JOINTS for n in pair)})")
-    mpu = metres_per_unit(units, engine.bundle.norm) or 1.0
-    contacts = detect_contacts(positions, feet, fps, up_axis, metres_per_unit=mpu)
-    fixed = fix_foot_skate(positions, contacts, feet, body_parents(engine))  # markers: the derived bone tree
-    report = {"skate_before": skate_per_contact_frame(positions, contacts, feet, up_axis),
-              "skate_after": skate_per_contact_frame(fixed, contacts, feet, up_axis),
-              "contact_frames": int(contacts.sum())}
-    return fixed, report
+    results: list = [None] * len(clips)
+    for up in dict.fromkeys(up_axes):
+        members = [k for k, axis in enumerate(up_axes) if axis == up]
+        lengths = [len(clips[k]) for k in members]
+        positions = np.concatenate([clips[k] for k in members])
+        mpu = [metres_per_unit(units[k], engine.bundle.norm) or 1.0 for k in members]
+        contacts = detect_contacts(positions, feet, [fps[k] for k in members], up, metres_per_unit=mpu,
+                                   lengths=lengths)
+        # (markers: the derived bone tree)
+        fixed = fix_foot_skate(positions, contacts, feet, body_parents(engine), lengths=lengths)
+        before, after = (skate_per_contact_frame(p, contacts, feet, up, lengths) for p in (positions, fixed))
+        bounds = np.cumsum([0] + lengths)
+        for n, k in enumerate(members):
+            rows = slice(bounds[n], bounds[n + 1])
+            results[k] = fixed[rows], {"skate_before": float(before[n]), "skate_after": float(after[n]),
+                                       "contact_frames": int(contacts[rows].sum())}
+    return results
 
 
 def skeleton_from_dict(d: dict) -> BvhSkeleton:
@@ -357,63 +383,69 @@ def write_outputs(engine: Engine, outputs: list[OutputFile], skeleton: str = "ge
             if ext == "bvh" or (engine.canonical and out.content is not None and out.content.skeleton is not None):
                 if out.body is not None and not out.shaped:  # IK onto targets on the chosen body (the skeleton of
                     # "generated" is their bones)
-                    positions = shape_body(engine, positions, out.body, out.up_axis)
+                    positions = shape_body(engine, [positions], [out.body], [out.up_axis])[0]
                 tasks[k] = ik_task(engine, positions, out.fps, out.content, skeleton, out.style, out.content_joints,
                                    out.style_joints, cache, angles=ext == "bvh")
             else:
-                shaped = positions if out.shaped else shape_body(engine, positions, out.body, out.up_axis)
+                shaped = positions if out.shaped else shape_body(engine, [positions], [out.body], [out.up_axis])[0]
                 results[k] = (markers_motion(shaped, out.markers, out.fps, out.units, out.up_axis, out.source)
                               if out.markers is not None else
                               positions_motion(engine, shaped, out.fps, out.units, out.up_axis, out.source))
         except FormatError as exc:
             results[k] = exc
-    for k, motion in zip(tasks, solve_tasks(list(tasks.values()))):
-        results[k] = motion
-    for k, out in enumerate(outputs):
-        if isinstance(results[k], FormatError):
-            continue
-        info = {"path": out.path, "frames": int(len(out.positions)), "fps": float(out.fps), "skeleton": skeleton}
-        motion = results[k]
-        if k in tasks:
-            motion.source = out.source
-            info.update(_ik_error(engine, motion))
-            if not tasks[k].angles:  # a position file: the rig's joints as positions
-                motion = Motion(motion.positions, list(motion.joint_names), np.asarray(motion.parents), out.fps,
-                                motion.units, motion.up_axis, out.source)
-        info["joints"] = motion.n_joints
-        results[k] = (info, motion)
-    files = [k for k, result in enumerate(results) if not isinstance(result, FormatError)]
-    for k, error in zip(files, _write_files([(results[k][1], outputs[k].path) for k in files])):
-        if error is not None:
-            results[k] = error
+    threaded = len(outputs) > 1 and all(out.path != "-" for out in outputs)
+    pool = ThreadPoolExecutor(min(WRITERS, len(outputs))) if threaded else None
+    writing = {}  # output -> its file's FormatError or None (threaded: a future of it)
+    try:
+        keys = list(tasks)
+        ready = [(k, results[k]) for k in range(len(outputs)) if k not in tasks]
+        solved = ((keys[m], motion) for m, motion in solve_tasks(list(tasks.values())))
+        for k, motion in itertools.chain(ready, solved):  # each output's file started once its Motion is final
+            if isinstance(motion, FormatError):
+                continue
+            results[k] = _written(engine, outputs[k], motion, tasks.get(k), skeleton)
+            if pool is not None:
+                writing[k] = pool.submit(_write_file, results[k][1], outputs[k].path)
+        if pool is None:  # one file, or CSV on stdout among them: one after another, in order
+            writing = {k: _write_file(results[k][1], outputs[k].path) for k in range(len(outputs))
+                       if not isinstance(results[k], FormatError)}
+        for k, error in writing.items():
+            error = error.result() if pool is not None else error
+            if error is not None:
+                results[k] = error
+    finally:  # (an interrupt: the files being written are finished, the rest not started)
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
     return results
 
 
 WRITERS = 4  # files written at once: each waits ~1 ms for its fsync (atomic_path), the others meanwhile write
+# (numpy and the disk calls let go of the GIL) and the next outputs are solved
 
 
-def _write_files(files: list[tuple[Motion, str]]) -> list[FormatError | None]:
-    """Write each (motion, path) by the path's extension ('-': CSV on stdout); per file None or its FormatError.
-    Several at once in threads (the waits for the disk overlap; numpy and the disk calls let go of the GIL); on an
-    interrupt the files being written are finished and the rest are not started."""
-    from concurrent.futures import ThreadPoolExecutor
+def _written(engine: Engine, out: OutputFile, motion: Motion, task: IKTask | None, skeleton: str) -> tuple:
+    """(what is written: path, frames, fps, on a rig the IK fit error; the Motion to write) of an output whose
+    Motion is final (`task`: its inverse kinematics, None for positions as generated)."""
+    info = {"path": out.path, "frames": int(len(out.positions)), "fps": float(out.fps), "skeleton": skeleton}
+    if task is not None:
+        motion.source = out.source
+        info.update(_ik_error(engine, motion))
+        if not task.angles:  # a position file: the rig's joints as positions
+            motion = Motion(motion.positions, list(motion.joint_names), np.asarray(motion.parents), out.fps,
+                            motion.units, motion.up_axis, out.source)
+    info["joints"] = motion.n_joints
+    return info, motion
 
+
+def _write_file(motion: Motion, path: str) -> FormatError | None:
+    """Write a motion by the path's extension ('-': CSV on stdout): None, or the FormatError that kept it."""
     from dlord import formats
 
-    def write(motion: Motion, path: str) -> FormatError | None:
-        try:
-            formats.write(motion, path, format="csv" if path == "-" else None)
-        except FormatError as exc:
-            return exc
-        return None
-
-    if len(files) < 2 or any(path == "-" for _, path in files):
-        return [write(motion, path) for motion, path in files]
-    pool = ThreadPoolExecutor(min(WRITERS, len(files)))
     try:
-        return list(pool.map(lambda file: write(*file), files))
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+        formats.write(motion, path, format="csv" if path == "-" else None)
+    except FormatError as exc:
+        return exc
+    return None
 
 
 def _extension(path: str) -> str:

@@ -82,6 +82,80 @@ def test_a_batch_over_two_content_rigs_writes_what_each_pair_writes_alone(styliz
             assert gap.max() < 0.01 * height and (gap > 1e-4 * height).mean() < 0.05
 
 
+def test_outputs_placed_together_are_each_placed_alone(stylizer, monkeypatch):
+    """`place` puts a batch's outputs in their frames and locks their feet together: each must be what it is
+    placed alone, on rigs of two up axes, units and frame rates, with --samples (the same generated clips)."""
+    clips = [_prepared(stylizer, p) for p in (EXAMPLES / "proud_walk.bvh", EXAMPLES / "elderly_walk.bvh",
+                                              RIGS / "pybvh_test1.bvh", RIGS / "lafan1_gmr_walk1_subject1_cut8.bvh")]
+    assert len({(c.motion.up_axis, c.motion.units, c.motion.fps) for c in clips}) == 4
+    jobs = [([a], None, b) for a in clips[:2] for b in clips]
+    together = stylizer.stylize(jobs, samples=2)
+    place = Stylizer.place
+
+    def one_by_one(self, normalized, where, class_code, content_code, body, style, own_class=None):
+        return [place(self, normalized[n:n + 1], where[n:n + 1], class_code[n:n + 1], content_code[n:n + 1],
+                      body[n:n + 1], style[n:n + 1], own_class[n:n + 1])[0] for n in range(len(where))]
+
+    monkeypatch.setattr(Stylizer, "place", one_by_one)
+    alone = stylizer.stylize(jobs, samples=2)
+    for outputs, singles in zip(together, alone):
+        for out, single in zip(outputs, singles, strict=True):
+            np.testing.assert_array_equal(out.positions, single.positions)
+            assert (out.fps, out.units, out.up_axis, out.feet) == (single.fps, single.units, single.up_axis,
+                                                                  single.feet)
+    assert sum(out.feet["contact_frames"] > 0 for outputs in together for out in outputs) >= 4
+
+
+def test_bodies_shaped_together_are_each_shaped_alone(stylizer):
+    from dlord.models.output import shape_body
+
+    walk, run = (_prepared(stylizer, EXAMPLES / n) for n in ("proud_walk.bvh", "childlike_run.bvh"))
+    clips = [walk.normalized[:200], run.normalized[5:], walk.normalized[:1], run.normalized[::3] * 2.0]
+    bodies = [None, 1.2 * walk.body, run.body, None]
+    up_axes = ["z", "y", "z", "x"]
+    together = shape_body(stylizer.engine, clips, bodies, up_axes)
+    for clip, body, up, shaped in zip(clips, bodies, up_axes, together, strict=True):
+        np.testing.assert_array_equal(shaped, shape_body(stylizer.engine, [clip], [body], [up])[0])
+        if body is not None:  # on its body
+            assert np.abs(bone_lengths(shaped, body_parents(stylizer.engine))[:, 1:] - body[1:]).max() < 1e-5
+    assert not np.array_equal(together[1][:, 0], clips[1][:, 0])  # longer legs: the root went farther
+
+
+def test_torsos_fitted_together_are_each_fitted_alone(stylizer):
+    from dlord.formats.body.humanoid import fit_torso
+
+    rigs = [_prepared(stylizer, p) for p in (EXAMPLES / "proud_walk.bvh", RIGS / "pybvh_test1.bvh",
+                                             RIGS / "lafan1_gmr_walk1_subject1_cut8.bvh")]
+    torsos = [rig.frame.torso for rig in rigs]
+    assert all(t is not None for t in torsos) and not np.array_equal(torsos[0], torsos[1])
+    clips = [rigs[0].normalized[:120], rigs[1].normalized[3:], rigs[2].normalized[:1]]
+    together = fit_torso(np.concatenate(clips), np.stack(torsos), lengths=[len(c) for c in clips])
+    np.testing.assert_array_equal(together, np.concatenate([fit_torso(c, t) for c, t in zip(clips, torsos)]))
+
+
+@pytest.mark.parametrize("block", [8192, 7])  # one block of frames; several
+def test_bones_put_at_their_lengths_keep_directions_and_root(monkeypatch, block):
+    from dlord.formats.body import geometry
+
+    monkeypatch.setattr(geometry, "FRAME_BLOCK", block)
+    rng = np.random.default_rng(2)
+    parents = np.array([3, 0, -1, 2, 2, 4])  # a derived tree: parents after some of their children
+    clips = rng.normal(size=(2, 30, 6, 3)).astype(np.float32)
+    for lengths in (rng.uniform(0.5, 2, 6), rng.uniform(0.5, 2, (2, 1, 6)), rng.uniform(0.5, 2, (2, 30, 6))):
+        out = geometry.with_bone_lengths(clips, parents, lengths)
+        want = np.broadcast_to(lengths, clips.shape[:-1])[..., parents >= 0]
+        np.testing.assert_allclose(bone_lengths(out, parents)[..., parents >= 0], want, rtol=1e-5)
+        child = np.nonzero(parents >= 0)[0]
+        directions = [p[..., child, :] - p[..., parents[child], :] for p in (out, clips)]
+        cos = (directions[0] * directions[1]).sum(-1) / np.prod([np.linalg.norm(d, axis=-1) for d in directions], 0)
+        assert cos.min() > 1 - 1e-5
+        np.testing.assert_array_equal(out[..., 2, :], clips[..., 2, :])  # the root
+        in_place = clips.copy()
+        geometry.with_bone_lengths(in_place, parents, lengths, in_place=True)
+        np.testing.assert_array_equal(in_place, out)
+    np.testing.assert_array_equal(geometry.with_bone_lengths(clips[0, 0], parents, lengths[0, 0]), out[0, 0])
+
+
 def test_median_and_percentile_are_numpys_value_for_value():
     from dlord.formats.body.geometry import median, nanmedian, percentile
 
@@ -100,6 +174,21 @@ def test_median_and_percentile_are_numpys_value_for_value():
             np.testing.assert_array_equal(percentile(a, 2.0, axis=0), np.percentile(a, 2.0, axis=0))
             if n > 1:  # (an all-NaN slice only warns)
                 np.testing.assert_array_equal(nanmedian(a, axis=0), np.nanmedian(a, axis=0))
+
+
+@pytest.mark.parametrize("block", [8192, 40, 1])  # all bones at once; a few at a time; one at a time
+def test_body_lengths_are_each_bones_median_however_many_are_taken_at_once(monkeypatch, block):
+    from dlord.formats.body import geometry
+
+    monkeypatch.setattr(geometry, "FRAME_BLOCK", block)
+    rng = np.random.default_rng(1)
+    parents = np.array([-1, 0, 1, 2, 1, 4, 0])
+    for shape in ((101, 7, 3), (3, 50, 7, 3)):  # a clip, clips
+        clips = rng.normal(size=shape)
+        bones = bone_lengths(clips, parents)  # [..., T, J]
+        want = np.stack([np.median(bones[..., j], axis=-1) if p >= 0 else np.zeros(bones.shape[:-2])
+                         for j, p in enumerate(parents)], axis=-1)
+        np.testing.assert_array_equal(geometry.body_lengths(clips, parents), want)
 
 
 def test_a_quiet_progress_bar_takes_the_calls_of_a_rich_one():
