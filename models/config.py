@@ -105,13 +105,14 @@ PRESETS: dict[str, tuple[ModelConfig, TrainConfig]] = {
     ),
 }
 
-# `default` — the best measured recipe (docs/RESULTS.md, Bandai-Namco dataset-2 ablations): `quick`'s widths and
-# learning rates, the trajectory representation with a per-element reconstruction, AU noise sigma 0.5, batch 16,
-# epochs 150 / 80 / 300 (1748 s of epoch time for 977 clips on one CPU thread).
+# `default` — the best measured recipe (docs/RESULTS.md, Bandai-Namco dataset-2 ablations and section (g)):
+# `quick`'s widths and learning rates, the trajectory representation with a per-element reconstruction, AU noise
+# sigma 0.5, batch 16, epochs 150 / 80 / 300, and stage 2a's realism term at weight 0.2 (content FID of the decoded
+# outputs 47.4 -> 18.0, style +0.05 by two judges; 2909 s of epoch time for 977 clips on one CPU thread, 2 busy cores).
 PRESETS["default"] = (
     replace(PRESETS["quick"][0], representation="trajectory"),
     replace(PRESETS["quick"][1], epochs={"1": 150, "2a": 80, "2b": 300}, batch_size=16, per_element=True,
-            au_noise_std=0.5),
+            au_noise_std=0.5, adversarial=0.2),
 )
 
 STAGES = ("1", "2a", "2b")
