@@ -30,7 +30,7 @@ from .ui import (MAX_FRAMES, SMOOTH, WORKERS, UserError, check_outputs, engine_o
 @click.option("--weights", metavar="W1,W2,..", help="Weights of the --style clips' class codes (mixing).")
 @click.option("--duration", type=click.Choice(["auto", "predicted", "content"]), default="auto", show_default=True,
               help="Output length: predicted = the model's duration for this style and action (style changes "
-                   "tempo; a take of unusual length keeps its own length at the style's tempo; models without a "
+                   "tempo; a much longer take keeps its own length at the style's tempo; models without a "
                    "duration model use the content clip's), content = the content clip's; "
                    "auto = content for a model whose class is a person (B's timing), else predicted.")
 @click.option("--frames", type=click.IntRange(2, MAX_FRAMES),

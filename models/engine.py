@@ -25,9 +25,9 @@ from .runtime import make_backend
 
 DEFAULT_MODEL = Path(__file__).resolve().parent / "default" / "humanoid.dlord"
 AU_MODES = ("sample", "content", "zero")
-TYPICAL, UNLIKE = 1.5, 3.0  # a content clip this many times longer or shorter than the model's duration for its own
-# class and content is a take of the usual length / one whose own length sets the output's, up to UNLIKE x the
-# model's duration (`output_seconds`)
+TYPICAL, UNLIKE = 1.5, 3.0  # a content clip this many times longer than the model's duration for its own class and
+# content is a take of the usual length / one whose own length sets the output's, up to UNLIKE x the model's
+# duration (`output_seconds`)
 
 
 def resolve_model(path: str | os.PathLike | None = None) -> Path:
@@ -207,21 +207,24 @@ class Engine:
                        content_seconds: np.ndarray) -> np.ndarray | None:
         """[N] seconds an output lasts with --duration predicted, or None without a duration model: the model's
         duration for these codes, moved towards the content clip's own length times the style's change of tempo
-        (the model's duration for the codes over that for the clip's own class) as far as the clip's length is
-        unlike the model's duration for it (not at all within `TYPICAL` x, fully from `UNLIKE` x), and never
-        beyond `UNLIKE` x the model's duration either way (one generated clip stretched no further: a 30-minute
-        take is not one 30-minute output). A take of a training set's usual length gets the model's duration; a
-        user's 2-s or 12-s take keeps its steps at the style's tempo instead of becoming a 6-s clip. Bandai-2 test
-        pairs (2000): error against the target cell's real takes 0.208 (the model's duration alone 0.209, the
-        tempo ratio alone 0.260, the content's 0.327)."""
+        (the model's duration for the codes over that for the clip's own class) as far as the clip is longer than
+        the model's duration for it (not at all within `TYPICAL` x, fully from `UNLIKE` x), and never beyond
+        `UNLIKE` x the model's duration (one generated clip stretched no further: a 30-minute take is not one
+        30-minute output). A take of a training set's usual length gets the model's duration; a user's 12-s take
+        keeps its steps at the style's tempo instead of becoming a 6-s clip, its steps played twice as fast.
+        A short take gets the model's duration too: the generator makes as many steps of the style as a usual
+        take's, and played in a 1-s take's length they ran 2-3x too fast (Xia's 0.7-3 s test takes on the
+        built-in model: acceleration 5.5x the content clip's, 1.8x at the model's duration). Bandai-2 test pairs
+        (2000): error against the target cell's real takes 0.208 (the model's duration alone 0.209, the tempo
+        ratio alone 0.260, the content's 0.327)."""
         predicted = self.predict_duration(class_codes, content_codes)
         if predicted is None:
             return None
         own = self.predict_duration(own_class_codes, content_codes)
         seconds = np.asarray(content_seconds, np.float64)
-        ratio = np.where(seconds > 0, seconds / own, 1.0)
+        ratio = np.where(seconds > own, seconds / own, 1.0)
         unlike = np.clip((np.abs(np.log(ratio)) - np.log(TYPICAL)) / np.log(UNLIKE / TYPICAL), 0.0, 1.0)
-        return predicted * np.clip(ratio, 1.0 / UNLIKE, UNLIKE) ** unlike
+        return predicted * np.minimum(ratio, UNLIKE) ** unlike
 
     def predicted_frames(self, class_code: np.ndarray, content_code: np.ndarray, fps: float,
                          own_class_code: np.ndarray | None = None, content_seconds: float = 0.0) -> int | None:

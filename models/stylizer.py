@@ -196,8 +196,8 @@ class Stylizer:
     def timing(self, transform: ClipTransform, class_code: np.ndarray, content_code: np.ndarray,
                own_class: np.ndarray | None = None) -> tuple[int, float]:
         """(frames, fps) of an output: --frames wins; else with --duration predicted the model's duration for
-        these codes (when it has a duration model; given the content clip's own class code, as far as the clip's
-        length is unusual its length at the style's tempo, `Engine.output_seconds`) at the content clip's rate (or
+        these codes (when it has a duration model; given the content clip's own class code, as far as the clip is
+        unusually long its length at the style's tempo, `Engine.output_seconds`) at the content clip's rate (or
         --fps); else the clip's timing."""
         frames, fps = None, None
         if self.frames is None and self.duration == "predicted":

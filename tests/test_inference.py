@@ -271,11 +271,11 @@ def test_duration_follows_the_models_duration_model(tmp_path):
     assert sampled.n_frames == round(2.5 * sampled.fps) + 1
 
 
-def test_an_unusually_long_or_short_take_keeps_its_own_length_at_the_styles_tempo():
+def test_an_unusually_long_take_keeps_its_own_length_at_the_styles_tempo():
     """`Engine.output_seconds`: the model's duration where the content clip is of the usual length for its own
-    class and content (within TYPICAL x of the model's duration for it), the clip's own length times the style's
-    tempo change where it is UNLIKE x or more unlike (up to UNLIKE x the model's duration), in between a share of
-    each."""
+    class and content (within TYPICAL x of the model's duration for it) or shorter, the clip's own length times the
+    style's tempo change where it is UNLIKE x or more longer (up to UNLIKE x the model's duration), in between a
+    share of each."""
     from dlord.models.engine import TYPICAL, UNLIKE
 
     class Model:  # the duration model: 2 s for the clip's own class (code 0), 3 s for the target's (code 1)
@@ -291,6 +291,8 @@ def test_an_unusually_long_or_short_take_keeps_its_own_length_at_the_styles_temp
     between = Engine.output_seconds(Model(), target[:1], content[:1], own[:1], np.array([2.0 * 2.0]))
     assert 3.0 < between[0] < 4.0 * 1.5
     assert Engine.output_seconds(Model(), target[:1], content[:1], own[:1], np.zeros(1)) == pytest.approx([3.0])
+    short = Engine.output_seconds(Model(), target[:2], content[:2], own[:2], np.array([2.0 / TYPICAL, 2.0 / UNLIKE]))
+    assert short == pytest.approx([3.0, 3.0])  # a short take: the model's duration, its steps at the model's pace
 
 
 def test_a_long_take_is_not_squeezed_into_the_models_usual_duration(tmp_path):
