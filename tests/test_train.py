@@ -229,7 +229,7 @@ def test_kill_during_stage1_then_resume(bandai_cache, tmp_path, no_loss_plot):
     assert [r["loss"] for r in log] == [r["loss"] for r in straight]
 
 
-def _ddp_worker(rank, world, port, cache_path, out_dir):
+def _ddp_worker(rank, world, port, cache_path, out_dir, adversarial=0.0):
     os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank), WORLD_SIZE=str(world),
                       LOCAL_RANK=str(rank))
     torch.set_num_threads(1)
@@ -237,13 +237,18 @@ def _ddp_worker(rank, world, port, cache_path, out_dir):
 
     dlord.models.plotting.plot_losses = lambda log, path: None
     trainer = fit(load_cache(cache_path), os.path.join(out_dir, "run"), preset="quick",
-                  epochs={"1": 4, "2a": 2, "2b": 2}, model_overrides=SMALL, train_overrides={"batch_size": 2},
+                  epochs={"1": 4, "2a": 2, "2b": 2}, model_overrides=SMALL,
+                  train_overrides={"batch_size": 2, "adversarial": adversarial},
                   device="cpu", seed=rank)  # different seeds: DDP's initial broadcast must make them agree
-    torch.save(trainer.model.state_dict(), os.path.join(out_dir, f"rank{rank}.pt"))
+    state = trainer.model.state_dict()
+    if trainer.critic is not None:
+        state.update({f"critic.{k}": v for k, v in trainer.critic.net.state_dict().items()})
+    torch.save(state, os.path.join(out_dir, f"rank{rank}.pt"))
     torch.distributed.destroy_process_group()
 
 
-def test_ddp_two_cpu_processes_stay_in_sync(bandai_cache, tmp_path):
+@pytest.mark.parametrize("adversarial", [0.0, 0.1])  # the realism term's discriminator is kept in sync too
+def test_ddp_two_cpu_processes_stay_in_sync(bandai_cache, two_style_cache, tmp_path, adversarial):
     import torch.distributed as dist
     import torch.multiprocessing as mp
 
@@ -252,9 +257,11 @@ def test_ddp_two_cpu_processes_stay_in_sync(bandai_cache, tmp_path):
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    mp.spawn(_ddp_worker, args=(2, port, bandai_cache, str(tmp_path)), nprocs=2, join=True)
+    cache = two_style_cache if adversarial else bandai_cache
+    mp.spawn(_ddp_worker, args=(2, port, cache, str(tmp_path), adversarial), nprocs=2, join=True)
     states = [torch.load(tmp_path / f"rank{r}.pt", weights_only=True) for r in range(2)]
     assert states[0].keys() == states[1].keys()
+    assert any(k.startswith("critic.") for k in states[0]) == bool(adversarial)
     for name in states[0]:
         assert torch.equal(states[0][name], states[1][name]), name
     log = [json.loads(line) for line in open(tmp_path / "run" / "log.jsonl")]
