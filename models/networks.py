@@ -138,17 +138,23 @@ class Generator(nn.Module):
         return self.decoder(z, self.mlp(class_code))
 
 
+def conv_stack(width: int, channels: tuple[int, ...], wrap=None) -> tuple[nn.Sequential, int]:
+    """(Conv k7, then Conv k4/s2 for every further width (T -> T / 2 each), each with a LeakyReLU; the last width):
+    the encoders' and the discriminator's temporal layers. `wrap`: applied to each convolution (spectral norm)."""
+    layers = []
+    for k, out in enumerate(channels):
+        conv = TemporalConv(width, out, 7, 1, 3) if k == 0 else TemporalConv(width, out, 4, 2, 1)
+        layers += [wrap(conv) if wrap is not None else conv, nn.LeakyReLU(SLOPE)]
+        width = out
+    return nn.Sequential(*layers), width
+
+
 class Encoder(nn.Module):
     """Motion [N, J*3, T] -> code [N, latent]: Conv k7, five Conv k4/s2 (T -> T/32), FC, FC, FC."""
 
     def __init__(self, cfg: ModelConfig, n_joints: int, latent: int):
         super().__init__()
-        layers, width = [], n_joints * 3
-        for k, channels in enumerate(cfg.encoder_channels):
-            conv = TemporalConv(width, channels, 7, 1, 3) if k == 0 else TemporalConv(width, channels, 4, 2, 1)
-            layers += [conv, nn.LeakyReLU(SLOPE)]
-            width = channels
-        self.convs = nn.Sequential(*layers)
+        self.convs, width = conv_stack(n_joints * 3, cfg.encoder_channels)
         frames = cfg.frames // 2 ** (len(cfg.encoder_channels) - 1)
         self.fcs = nn.Sequential(
             nn.Flatten(), nn.Linear(width * frames, cfg.encoder_fc), nn.LeakyReLU(SLOPE),
@@ -204,12 +210,7 @@ class Discriminator(nn.Module):
     def __init__(self, cfg: ModelConfig, n_joints: int, n_classes: int, n_contents: int):
         super().__init__()
         sn = nn.utils.parametrizations.spectral_norm
-        layers, width = [], n_joints * 3
-        for k, channels in enumerate(cfg.encoder_channels[:5]):
-            conv = TemporalConv(width, channels, 7, 1, 3) if k == 0 else TemporalConv(width, channels, 4, 2, 1)
-            layers += [sn(conv), nn.LeakyReLU(SLOPE)]
-            width = channels
-        self.convs = nn.Sequential(*layers)
+        self.convs, width = conv_stack(n_joints * 3, cfg.encoder_channels[:5], sn)
         self.score = sn(nn.Linear(width, 1))
         self.class_embed = sn(nn.Embedding(n_classes, width))
         self.content_embed = sn(nn.Embedding(n_contents, width))
