@@ -223,7 +223,7 @@ class Engine:
         own = self.predict_duration(own_class_codes, content_codes)
         seconds = np.asarray(content_seconds, np.float64)
         ratio = np.where(seconds > own, seconds / own, 1.0)
-        unlike = np.clip((np.abs(np.log(ratio)) - np.log(TYPICAL)) / np.log(UNLIKE / TYPICAL), 0.0, 1.0)
+        unlike = np.clip((np.log(ratio) - np.log(TYPICAL)) / np.log(UNLIKE / TYPICAL), 0.0, 1.0)  # ratio >= 1
         return predicted * np.minimum(ratio, UNLIKE) ** unlike
 
     def predicted_frames(self, class_code: np.ndarray, content_code: np.ndarray, fps: float,
