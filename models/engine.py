@@ -12,7 +12,7 @@ import numpy as np
 
 from dlord.formats.body.humanoid import (CanonicalFrame, JointMapping, canonical_body, fit_torso, from_canonical,
                                         map_joints, on_training_body)
-from dlord.formats.body.geometry import body_hierarchy, body_lengths, median
+from dlord.formats.body.geometry import body_hierarchy, body_lengths, clip_slices, median
 from dlord.formats.body.markersets import MarkerAttachment, attach_markers
 from dlord.formats.body.joints import find_joint
 from dlord.formats.body.normalize import ClipTransform, Normalizer, NormStats
@@ -256,8 +256,8 @@ class Engine:
             lengths = [len(positions[k]) for k in fitted]
             together = fit_torso(np.concatenate([positions[k] for k in fitted]),
                                  np.stack([frames[k].torso for k in fitted]), in_place=True, lengths=lengths)
-            for k, rows in zip(fitted, np.split(together, np.cumsum(lengths)[:-1])):
-                positions[k] = rows
+            for k, rows in zip(fitted, clip_slices(len(together), lengths)):
+                positions[k] = together[rows]
         return [p if frame is None else from_canonical(p, frame) for p, frame in zip(positions, frames)]
 
     def default_transform(self, content: str | None = None) -> ClipTransform:

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dlord.formats.body.geometry import (body_lengths, convert_space, frame_blocks, leg_ratio,
+from dlord.formats.body.geometry import (body_lengths, clip_slices, convert_space, frame_blocks, leg_ratio,
                                         scale_root_path, with_bone_lengths)
 from dlord.formats.body.ik import IKClip, joint_major, solve_ik_clips
 from dlord.formats.body.rotations import local_rotation_matrices
@@ -217,10 +217,10 @@ def shape_body(engine: Engine, clips: list[np.ndarray], bodies: list, up_axes: l
     measured = body_lengths(positions, parents, lengths=lengths)
     targets = np.stack([measured[k] if body is None else np.asarray(body, np.float64) for k, body in enumerate(bodies)])
     shaped = with_bone_lengths(positions, parents, np.repeat(targets, lengths, axis=0))
-    bounds = np.cumsum([0] + lengths)
     out = []
-    for k, (clip, body, up) in enumerate(zip(clips, bodies, up_axes, strict=True)):
-        rows = shaped[bounds[k]:bounds[k + 1]]
+    for k, (frames, clip, body, up) in enumerate(zip(clip_slices(len(shaped), lengths), clips, bodies, up_axes,
+                                                     strict=True)):
+        rows = shaped[frames]
         if body is not None:
             ratio = leg_ratio(measured[k], body, parents, foot_indices(engine.bundle.joint_names))
             rows = scale_root_path(rows, ratio, parents, float(clip[..., "xyz".index(up.lower())].min()), up)
@@ -284,9 +284,7 @@ def fix_feet(engine: Engine, clips: list[np.ndarray], fps: list[float], units: l
         # (markers: the derived bone tree)
         fixed = fix_foot_skate(positions, contacts, feet, body_parents(engine), lengths=lengths)
         before, after = (skate_per_contact_frame(p, contacts, feet, up, lengths) for p in (positions, fixed))
-        bounds = np.cumsum([0] + lengths)
-        for n, k in enumerate(members):
-            rows = slice(bounds[n], bounds[n + 1])
+        for n, (k, rows) in enumerate(zip(members, clip_slices(len(fixed), lengths))):
             results[k] = fixed[rows], {"skate_before": float(before[n]), "skate_after": float(after[n]),
                                        "contact_frames": int(contacts[rows].sum())}
     return results

@@ -100,7 +100,7 @@ def body_lengths(positions: np.ndarray, parents: np.ndarray, transform=None, len
     parents = np.asarray(parents)
     child = np.nonzero(parents >= 0)[0]
     positions = np.asarray(positions)
-    clips = [slice(None)] if lengths is None else [slice(*b) for b in zip(*clip_bounds(len(positions), lengths))]
+    clips = [slice(None)] if lengths is None else clip_slices(len(positions), lengths)
     out = np.zeros((len(clips),) + positions.shape[:-3] + (positions.shape[-2] if transform is None
                                                             else len(parents),))
     if len(child):  # every bone's lengths [..., T, B] a block of frames at a time (no [..., T, B, 3] difference of
@@ -157,6 +157,11 @@ def clip_bounds(n_frames: int, lengths=None) -> tuple[np.ndarray, np.ndarray]:
     if (lengths < 0).any() or (end[-1] if len(end) else 0) != n_frames:
         raise ValueError(f"clips of {lengths.tolist()} frames laid end to end, for {n_frames} frames")
     return end - lengths, end
+
+
+def clip_slices(n_frames: int, lengths) -> list[slice]:
+    """The frames of each of clips of `lengths` frames laid end to end (`clip_bounds`), to take them apart again."""
+    return [slice(int(a), int(b)) for a, b in zip(*clip_bounds(n_frames, lengths))]
 
 
 def frame_blocks(n_frames: int, size: int = FRAME_BLOCK) -> list[slice]:
