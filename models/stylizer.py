@@ -229,9 +229,9 @@ class Stylizer:
         spaces = [w.space(self.engine) for w in where]
         feet = [None] * len(positions)
         if self.fix_feet and positions:
-            shaped = shape_body(self.engine, positions, body, [up for _, up in spaces])
-            positions, feet = zip(*fix_feet(self.engine, shaped, [fps for _, fps in timings],
-                                            [units for units, _ in spaces], [up for _, up in spaces]))
+            ups = [up for _, up in spaces]
+            positions, feet = zip(*fix_feet(self.engine, shape_body(self.engine, positions, body, ups),
+                                            [fps for _, fps in timings], [units for units, _ in spaces], ups))
         return [Stylized(p, fps, units, up, w.motion, s.motion if s is not None else None, b, f, w.joints,
                          s.joints if s is not None else None, shaped=self.fix_feet, markers=w.markers)
                 for p, (_, fps), (units, up), w, b, s, f in zip(positions, timings, spaces, where, body, style, feet)]
