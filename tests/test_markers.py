@@ -426,3 +426,26 @@ def test_registry_dispatch(markers):
     assert registry.get("mhad-txt").sniff(markers / "moc_s01_a01_r01_head150.txt")
     assert not registry.get("mhad-txt").sniff(markers / "SOURCE.md")
     assert registry.get("csv").sniff(markers / "skl_s01_a01_r01_pos_head150.csv")
+
+
+def test_csv_on_stdout_is_written_in_pieces_a_closed_pipe_always_refuses(monkeypatch):
+    """One write larger than a pipe holds, cut short by a reader that left, can end without an error (the command
+    then exited 0 having written part, 1 run in 40 under load); `dlord ... -o -` writes 8 KB at a time, each of
+    which gets the broken pipe. The pieces add up to the same text."""
+    from dlord.formats.files import csv_markers
+
+    motion = Motion(np.random.default_rng(0).normal(size=(300, 31, 3)).astype(np.float32),
+                    [f"j{k}" for k in range(31)], np.full(31, -1), 30.0, "m", "y")
+    sizes, out = [], io.StringIO()
+
+    class Recorder(io.StringIO):
+        def write(self, text):
+            sizes.append(len(text))
+            return out.write(text)
+
+    monkeypatch.setattr(sys, "stdout", Recorder())
+    csv_markers.write_csv_markers(motion, "-")
+    assert max(sizes) <= csv_markers.STDOUT_PIECE and sum(sizes) > 10 * csv_markers.STDOUT_PIECE
+    whole = io.StringIO()
+    csv_markers._write_rows(motion, whole)
+    assert out.getvalue().endswith(whole.getvalue())

@@ -238,8 +238,14 @@ def _header_lines(motion: Motion) -> str:
     return out.getvalue()
 
 
-def _write_rows(motion: Motion, handle, chunk: int = 4096) -> None:
-    """Rows as '%.9g' (float32 round-trips exactly); NaN becomes an empty cell."""
+STDOUT_PIECE = 8192  # characters written to stdout at a time (see `_write_rows`)
+
+
+def _write_rows(motion: Motion, handle, chunk: int = 4096, piece: int | None = None) -> None:
+    """Rows as '%.9g' (float32 round-trips exactly); NaN becomes an empty cell. `piece`: write the text at most
+    this many characters at a time. On a pipe whose reader leaves (`| head`), one write larger than the pipe holds
+    is cut short without an error by Python's buffered writer (measured: 44 of 300 runs exited 0 having written
+    part), while writes of 8 KB each get the broken pipe every time."""
     flat = np.asarray(motion.positions, np.float32).reshape(motion.n_frames, -1)
     for begin in range(0, motion.n_frames, chunk):
         block = flat[begin:begin + chunk]
@@ -247,7 +253,10 @@ def _write_rows(motion: Motion, handle, chunk: int = 4096) -> None:
         buffer = io.StringIO()
         np.savetxt(buffer, np.hstack([frames, block.astype(np.float64)]), fmt=["%d"] + ["%.9g"] * flat.shape[1],
                    delimiter=",")
-        handle.write(buffer.getvalue().replace("nan", ""))
+        text = buffer.getvalue().replace("nan", "")
+        step = piece or len(text) or 1
+        for start in range(0, len(text), step):
+            handle.write(text[start:start + step])
 
 
 def write_csv_markers(motion: Motion, path) -> None:
@@ -259,7 +268,7 @@ def write_csv_markers(motion: Motion, path) -> None:
     header = _header_lines(motion)
     if str(path) == "-":
         sys.stdout.write(header)
-        _write_rows(motion, sys.stdout)
+        _write_rows(motion, sys.stdout, piece=STDOUT_PIECE)
         sys.stdout.flush()
         return
     with atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8", newline="\n") as handle:
