@@ -31,11 +31,12 @@ def _alive(pid: int) -> bool:
 _SWEPT: set[tuple[int, str]] = set()  # (process, folder) already cleaned of other processes' leftovers
 
 
-def remove_stale_parts(path: Path) -> list[Path]:
+def remove_stale_parts(path: Path, again: bool = False) -> list[Path]:
     """Remove the temp files that killed runs left beside `path` (their process is gone); returns them. Each folder
-    is swept once per process: a batch writing thousands of files there must not list it thousands of times."""
+    is swept once per process: a batch writing thousands of files there must not list it thousands of times.
+    `again`: sweep it even so (this process has just killed writers of its own, `models.batch`)."""
     swept = (os.getpid(), os.path.abspath(path.parent))
-    if swept in _SWEPT:
+    if swept in _SWEPT and not again:
         return []
     _SWEPT.add(swept)
     pattern = re.compile(r"\.(.+)\.(\d+)\.[a-z0-9_]{8}(\.[^/]*)?")

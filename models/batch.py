@@ -13,7 +13,9 @@ from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
+from pathlib import Path
 
+from dlord.formats.atomic import remove_stale_parts
 from dlord.formats.errors import FormatError
 from dlord.formats.workers import free_cores, load_average, stop, usable_cores, writer_start
 
@@ -86,17 +88,25 @@ def write_pairs(stylizer: Stylizer, work: PairJobs, workers: int = 1) -> Iterato
         futures = [pool.submit(_write_in_worker, a, b) for a, b in bounds]  # the workers fork at the first
     finally:
         _INHERITED = None
-    return _collect(pool, futures, bounds)
+    return _collect(pool, futures, bounds, [Path(p) for paths in work.paths for p in paths if p != "-"])
 
 
-def _collect(pool: ProcessPoolExecutor, futures: list, bounds: list) -> Iterator[tuple[int, list]]:
+def _collect(pool: ProcessPoolExecutor, futures: list, bounds: list, outputs: list[Path]) -> Iterator[tuple[int, list]]:
     try:
         for (a, b), future in zip(bounds, futures):
             yield b - a, future.result()
     except BrokenProcessPool:
-        stop(pool)
+        _stop_writers(pool, 0.0, outputs)
         raise FormatError(None, "a worker process died (out of memory?); try --workers 1") from None
     except BaseException:
-        stop(pool, grace=STOP_GRACE)
+        _stop_writers(pool, STOP_GRACE, outputs)
         raise
     pool.shutdown()
+
+
+def _stop_writers(pool: ProcessPoolExecutor, grace: float, outputs: list[Path]) -> None:
+    """Stop the workers (`formats.workers.stop`); the temp file of one killed while writing (its grace over: a
+    slow disk's fsync) is removed from the outputs' folders, as the next write there would (`remove_stale_parts`)."""
+    stop(pool, grace=grace)
+    for one_in_folder in {path.parent: path for path in outputs}.values():
+        remove_stale_parts(one_in_folder, again=True)

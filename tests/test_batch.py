@@ -4,20 +4,23 @@ from __future__ import annotations
 
 import itertools
 import json
+import multiprocessing
 import os
 import pickle
 import signal
 import subprocess
 import sys
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from dlord.formats.atomic import remove_stale_parts
 from dlord.formats.errors import FormatError
 from dlord.formats.workers import free_cores
-from dlord.models.batch import SMALLEST_BATCH, pair_workers
+from dlord.models.batch import SMALLEST_BATCH, _stop_writers, pair_workers
 from dlord.models.engine import Engine
 from dlord.models.stylizer import Stylizer
 from tests.test_reliability import _as_terminal_job, _descendants, _running
@@ -110,3 +113,22 @@ def test_how_many_workers():
 def test_workers_refused_below_one():
     result = _stylize("--pairs", "-", "--workers", "0", timeout=60)
     assert result.returncode == 2 and "expected 'auto' or a whole number >= 1" in result.stderr
+
+
+def test_stopped_writers_leave_no_temp_file_even_when_killed(tmp_path):
+    """A worker killed while writing (its grace over: a slow disk's fsync under load) leaves its temp file; the
+    command removes it from the outputs' folder after stopping the workers, even a folder already swept, and
+    leaves the temp file of a process still running alone."""
+    gone = subprocess.Popen(["true"])
+    gone.wait()
+    out = tmp_path / "out"
+    out.mkdir()
+    remove_stale_parts(out / "p0.bvh")  # swept once already by this process
+    dead = out / f".p1.bvh.{gone.pid}.abcd1234.bvh.part"
+    alive = out / f".p2.bvh.{os.getpid()}.abcd1234.bvh.part"
+    for part in (dead, alive):
+        part.write_text("HIERARCHY")
+    pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("fork"))
+    pool.submit(int).result()
+    _stop_writers(pool, 0.0, [out / "p1.bvh", out / "p2.bvh"])
+    assert not dead.exists() and alive.exists()
