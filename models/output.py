@@ -106,7 +106,7 @@ class IKTask:
 
 IK_BLOCK = 8192  # frames solved in one `solve_ik_clips` call: enough clips to share its numpy calls (measured on
 # the built-in model's outputs, ~460 frames each: 2.2x faster per NPZ output than one at a time; no faster beyond),
-# few enough to bound its float64 working arrays (~20 MB each for a 31-joint rig)
+# few enough to bound its working arrays (float64 ~20 MB each for a 31-joint rig, half that for positions)
 
 
 def solve_tasks(tasks: list[IKTask]) -> Iterator[tuple[int, Motion]]:

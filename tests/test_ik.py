@@ -223,7 +223,7 @@ def test_bad_arguments_are_refused_with_a_reason():
 def test_clips_solved_together_are_each_solved_alone(with_prior):
     """solve_ik_clips walks several clips' frames at once; each keeps its own bone lengths, reference, first-frame
     angles and fit error: the motion it gives alone (to float rounding: numpy may sum a one-frame clip's products in
-    another order)."""
+    another order; without angles, to the float32 precision of that walk)."""
     from dlord.formats.body.ik import IKClip, solve_ik_clips
 
     motion, names, targets = clip_and_targets(XIA_CLIP)
@@ -243,12 +243,13 @@ def test_clips_solved_together_are_each_solved_alone(with_prior):
         for clip, solved, unangled in zip(clips, together, positions_only):
             alone = solve_ik(clip.target_positions, names, motion.skeleton, clip.prior_rotations, mode,
                              prior_translations=clip.prior_translations, fps=clip.fps)
-            for got in (solved, unangled):
-                np.testing.assert_allclose(got.positions, alone.positions, rtol=0, atol=1e-9 * height)
+            for got, precision in ((solved, 1e-9), (unangled, 1e-5)):  # positions only: a float32 walk
+                np.testing.assert_allclose(got.positions, alone.positions, rtol=0, atol=precision * height)
                 np.testing.assert_allclose(got.skeleton.offsets, alone.skeleton.offsets, rtol=1e-12)
                 assert got.meta["bone_length_mismatch"] == alone.meta["bone_length_mismatch"]
                 for key in ("mean", "max"):
-                    assert got.meta["ik_error"][key] == pytest.approx(alone.meta["ik_error"][key], abs=1e-9 * height)
+                    assert got.meta["ik_error"][key] == pytest.approx(alone.meta["ik_error"][key],
+                                                                      abs=precision * height)
                 assert got.fps == alone.fps
             np.testing.assert_allclose(solved.rotations, alone.rotations, rtol=0, atol=1e-8)  # degrees
             np.testing.assert_allclose(solved.translations, alone.translations, rtol=0, atol=1e-9 * height)

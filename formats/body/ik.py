@@ -83,7 +83,7 @@ def solve_ik_clips(clips: list[IKClip], target_names: list[str], skeleton: BvhSk
     numpy calls then cost once for all of them); each clip's own steps (its bone lengths, its prior, its
     continuous angles, its fit error) stay its own, so a clip gives the same motion alone or among others.
     Every clip must have a prior or none must. angles=False leaves out the Euler angles (the motions' rotations are
-    None): a position file of the rig's joints needs only their positions."""
+    None) and walks in float32: a position file of the rig's joints needs only their positions."""
     if bone_lengths not in BONE_LENGTH_MODES:
         raise ValueError(f"bone_lengths must be one of {', '.join(BONE_LENGTH_MODES)}, got '{bone_lengths}'")
     if not clips:
@@ -113,14 +113,17 @@ def solve_ik_clips(clips: list[IKClip], target_names: list[str], skeleton: BvhSk
                  else [skeleton] * len(clips))
 
     # Joint-major, element-major arrays ([J, 3, 3, T], [J, 3, T]): each step below is a few numpy calls on
-    # contiguous runs of frames, the clips' frames one after another.
+    # contiguous runs of frames, the clips' frames one after another. Without angles the walk is in float32, the
+    # precision position files keep (~1e-6 of the body's size; 1.2x faster on the built-in model's outputs).
+    real = np.float64 if angles else np.float32
+    goals = goals.astype(real, copy=False)
     if not use_prior:
-        local = np.broadcast_to(np.eye(3)[:, :, None], (n_joints, 3, 3, n_frames)).copy()
+        local = np.broadcast_to(np.eye(3, dtype=real)[:, :, None], (n_joints, 3, 3, n_frames)).copy()
     else:
         local = np.concatenate([_prior_matrices(skeleton, c, n) for c, n in zip(clips, lengths)], axis=-1,
-                               dtype=np.float64)
+                               dtype=real)
     translations = np.concatenate([np.broadcast_to(s.offsets[:, :, None], (n_joints, 3, n))
-                                   for s, n in zip(skeletons, lengths)], axis=-1, dtype=np.float64)
+                                   for s, n in zip(skeletons, lengths)], axis=-1, dtype=real)
     untargeted_free = [j for j in free if j not in target_of]
     if untargeted_free and clips[0].prior_translations is not None:
         translations[untargeted_free] = np.concatenate(
@@ -128,9 +131,9 @@ def solve_ik_clips(clips: list[IKClip], target_names: list[str], skeleton: BvhSk
              for c in clips], axis=-1)
     rotatable = [sum(c in ROTATION_CHANNELS for c in ch) == 3 for ch in skeleton.channels]
 
-    world_pos = np.empty((n_joints, 3, n_frames))
-    world_rot = np.empty((n_joints, 3, 3, n_frames))
-    identity = np.broadcast_to(np.eye(3)[:, :, None], (3, 3, n_frames))
+    world_pos = np.empty((n_joints, 3, n_frames), real)
+    world_rot = np.empty((n_joints, 3, 3, n_frames), real)
+    identity = np.broadcast_to(np.eye(3, dtype=real)[:, :, None], (3, 3, n_frames))
     for j, p in enumerate(parents.tolist()):
         parent_rot = world_rot[p] if p >= 0 else identity
         if p < 0:
