@@ -87,6 +87,16 @@ def save_bundle(path, model: "DLordModel", model_cfg: ModelConfig, cache: "Cache
     return path
 
 
+
+def duration_features(class_codes, content_codes, interactions: bool = True) -> np.ndarray:
+    """[N, D] what the duration model reads: class ++ content codes, and with interactions their products
+    (class_i x content_j): a style changes the length of each action by its own factor (Bandai-2's training
+    takes: elderly runs last 2.6x the normal ones, elderly walks 1.5x, elderly waves 1.1x), which a model linear
+    in the two codes cannot say (`calibrate.fit_duration`)."""
+    c, e = np.asarray(class_codes, np.float64), np.asarray(content_codes, np.float64)
+    parts = [c, e] + ([(c[:, :, None] * e[:, None, :]).reshape(len(c), -1)] if interactions else [])
+    return np.concatenate(parts, axis=1)
+
 @dataclass
 class Bundle:
     """A loaded model. `weights` are the state dict as float32 numpy arrays; `model` (torch) is built from them
@@ -170,8 +180,11 @@ class Bundle:
         model (bundles before it, LORD mode)."""
         if not self.duration:
             return None
-        x = np.concatenate([np.asarray(class_codes, np.float64), np.asarray(content_codes, np.float64)], axis=1)
-        return np.exp(x @ np.asarray(self.duration["weights"], np.float64) + float(self.duration["bias"]))
+        x = duration_features(class_codes, content_codes, self.duration.get("interactions", False))
+        log_seconds = x @ np.asarray(self.duration["weights"], np.float64) + float(self.duration["bias"])
+        if "low" in self.duration:  # a code unlike the training ones reads out no length beyond theirs
+            log_seconds = np.clip(log_seconds, self.duration["low"], self.duration["high"])
+        return np.exp(log_seconds)
 
     def train_timing(self, content: str | None = None) -> tuple[int, float]:
         """(frames, fps): the median original length and rate of the training clips with this content label

@@ -25,7 +25,9 @@ if TYPE_CHECKING:
 
 SMOOTH_GRID = (0.0, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)  # sigmas tried, generator frames
 SMOOTH_TARGET = 1.2   # outputs may jitter up to this x the real clips' frame-to-frame acceleration
-DURATION_RIDGE = 1.0  # ridge penalty per training clip, on standardized codes
+DURATION_RIDGE = 0.1  # ridge penalty per training clip, on standardized features (`bundle.duration_features`):
+# Bandai-2 test pairs' error 0.087 at 0.03-0.1 (0.094 at 0.003, 0.099 at 1; fitted on Bandai-2 or on the built-in
+# model's cache alike)
 BODY_RIDGE = 1e-3     # the body read-out: bodies are few and sharply apart in the class space, so barely shrunk
 
 
@@ -90,22 +92,29 @@ def ridge(x: torch.Tensor, y: torch.Tensor, penalty: float) -> tuple[torch.Tenso
 
 
 def fit_duration(trainer: "Trainer", cache: Cache, codes: Codes) -> dict:
-    """Log-duration (seconds) as a ridge regression on the encoders' class ++ content codes of the training clips
-    (`encoder_codes`).
+    """Log-duration (seconds) as a ridge regression on the encoders' class and content codes of the training clips
+    (`encoder_codes`) and their products (`bundle.duration_features`), clamped to the training clips' range.
 
     Resampling to T frames throws duration away, and elderly clips last 2-3x as long as active ones (DESIGN.md
     §10), so the output's length is predicted from the codes that choose its style and action. Linear in log time
-    means style and action scale the duration by factors that multiply."""
-    x = torch.from_numpy(np.concatenate([codes.class_, codes.content], 1)).double()
+    means style and action scale the duration by factors that multiply; the products let that factor be the
+    style's own for each action. Bandai-2 test pairs (style and action of other clips, 2000): mean error against
+    the target cell's real takes 0.21 with the two codes alone, 0.087 with their products (the training cells'
+    own mean lengths would give 0.071; a real take is 0.028 from its cell's mean)."""
+    from .bundle import duration_features
+
+    x = torch.from_numpy(duration_features(codes.class_, codes.content))
     index = trainer.data.clip_index
     seconds = (torch.as_tensor(cache.n_frames[index], dtype=torch.float64) - 1).clamp_min(1) / \
         torch.as_tensor(cache.fps[index], dtype=torch.float64)
     y = seconds.log()
     weights, bias, fitted = ridge(x, y, DURATION_RIDGE)
     r2 = 1.0 - float(((y - fitted) ** 2).sum() / ((y - y.mean()) ** 2).sum().clamp_min(1e-12))
-    return {"weights": weights.tolist(), "bias": float(bias), "train_r2": r2,
+    return {"weights": weights.tolist(), "bias": float(bias), "interactions": True,
+            "low": float(y.min()), "high": float(y.max()), "train_r2": r2,
             "train_rel_error": float(((fitted.exp() - seconds).abs() / seconds).mean()),
-            "how": "log seconds = codes . weights + bias, codes = class ++ content code from the encoders"}
+            "how": "log seconds = features . weights + bias, clamped to [low, high]; features = class ++ content "
+                   "code from the encoders ++ their products class_i x content_j (row-major)"}
 
 
 def fit_body(trainer: "Trainer", cache: Cache, codes: Codes) -> dict:

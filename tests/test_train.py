@@ -324,6 +324,7 @@ def test_trajectory_model_learns_and_its_bundle_decodes_positions(bandai_cache, 
 
 def test_duration_model_follows_the_clips_durations(xia_run):
     """Two clips of two styles, one lasting 3x the other: the fitted log-duration regression gives each its own."""
+    from dlord.models.bundle import duration_features
     from dlord.models.calibrate import encoder_codes, fit_duration
 
     cache, _, _, trainer = xia_run
@@ -334,9 +335,10 @@ def test_duration_model_follows_the_clips_durations(xia_run):
     enc = trainer.model.encoders
     with torch.no_grad():
         x = enc.standardize(trainer.targets)
-        codes = torch.cat([enc.class_enc(x), enc.content_enc(x)], 1).numpy()
+        codes = duration_features(enc.class_enc(x).numpy(), enc.content_enc(x).numpy())
     predicted = np.exp(codes @ np.array(model["weights"]) + model["bias"])
     assert np.allclose(predicted, [79 / 120, 239 / 120], rtol=0.1), predicted
+    assert model["interactions"] and model["low"] == pytest.approx(np.log(79 / 120))
     assert model["train_r2"] > 0.9
 
 
