@@ -13,7 +13,9 @@ e.g. the one examples/train_default_model.sh builds). Content clips:
 Each clip is stylized with every other Bandai-2 style, given by name (the class table) and by a style clip (take
 004 of the same action), as `dlord stylize` does (--skeleton auto = the content rig). The written BVH is read back,
 mapped again and judged. Reported per rig: style / content accuracy of every judge and where all agree, IK fit
-error, foot skate (cm per contact frame, output vs the content clip) and frame-to-frame acceleration ratio.
+error, foot skate (cm per contact frame, output vs the content clip) and frame-to-frame acceleration ratio; and for
+each external rig, the style accuracy of the Bandai row's outputs (by name) moved onto it the same way, with no model
+in between: what that rig's mapping and the judges lose on their own.
 """
 from __future__ import annotations
 
@@ -27,8 +29,9 @@ import numpy as np
 
 from dlord import formats
 from dlord.formats.body.contacts import detect_contacts, skate_per_contact_frame
-from dlord.formats.body.geometry import body_hierarchy
-from dlord.formats.body.humanoid import CanonicalFrame, canonical_body, fit_torso, from_canonical, map_joints
+from dlord.formats.body.geometry import body_hierarchy, body_lengths
+from dlord.formats.body.humanoid import (CANONICAL_PARENTS, CanonicalFrame, canonical_body, from_canonical, map_joints,
+                                       on_training_body)
 from dlord.formats.body.ik import solve_ik
 from dlord.formats.body.joints import foot_indices
 from dlord.formats.datasets.cache import load_cache
@@ -48,13 +51,17 @@ ACTIONS = ("walk", "run")
 
 
 def onto_rig(motion, rig):
-    """`motion` performed by `rig`'s skeleton: canonical joints at the rig's leg length, units and up axis and
-    torso shape, solved onto its hierarchy (the rig's offsets kept; joints outside the canonical body at rest)."""
+    """`motion` performed by `rig`'s skeleton: canonical joints on the rig's body (its torso shape and bone lengths,
+    `on_training_body`: the motion's directions, the root path scaled with the legs) in its units and up axis,
+    solved onto its hierarchy (the rig's offsets kept; joints outside the canonical body at rest). On the motion's
+    own bone lengths the rig could not reach them: its neck missed by 12 cm on the Mixamo rig and the head came out
+    below it, a bent neck the judges read as another style."""
     body, _ = canonical_body(motion)
     rig_mapping = map_joints(rig)
-    _, rig_frame = canonical_body(rig, rig_mapping)
+    rig_body, rig_frame = canonical_body(rig, rig_mapping)
     frame = CanonicalFrame(rig.units, rig_frame.up_axis, rig_frame.leg_length, 0.0)
-    positions = from_canonical(fit_torso(body.positions, rig_frame.torso), frame)
+    lengths = body_lengths(rig_body.positions, CANONICAL_PARENTS)
+    positions = from_canonical(on_training_body(body.positions, rig_frame.torso, lengths), frame)
     names = list(rig_mapping.indices)
     columns = [list(body.joint_names).index(c) for c in names]
     solved = solve_ik(positions[:, columns], [rig.joint_names[rig_mapping.indices[c]] for c in names],
@@ -110,10 +117,11 @@ def main() -> None:
         styles = sorted({p.stem.split("_")[2] for p in b2.glob("dataset-2_walk_*_003.bvh")})
         sources = {(a, s): b2 / f"dataset-2_{a}_{s}_003.bvh" for a in ACTIONS for s in styles}
         contents = {"bandai": {key: path for key, path in sources.items()}}
+        rigs = {}
         for rig_name, rig_file in RIGS.items():
             if rig_name not in rows:
                 continue
-            rig = formats.read(DATA / "external_bvh" / rig_file)
+            rig = rigs[rig_name] = formats.read(DATA / "external_bvh" / rig_file)
             contents[rig_name] = {}
             for key, path in sources.items():
                 out = scratch / rig_name / path.name
@@ -123,7 +131,11 @@ def main() -> None:
         contents["xia"] = {(cache.content_names[cache.content_labels[i]], cache.class_names[cache.class_labels[i]]):
                            Path(cache.sources[i]) for i in test if "xia" in cache.sources[i]
                            and cache.content_names[cache.content_labels[i]] in ACTIONS}
-        results = {}
+        def judge(paths: list[Path], want: np.ndarray) -> dict:
+            verdict = protocol.verdicts(judged(engine, cache, paths), judges, nearest, want[:, 0].astype(int))
+            return protocol.panel_scores(verdict, want[:, 0].astype(int), want[:, 1].astype(int))
+
+        results, bandai_outputs = {}, None
         for rig_name, clips in contents.items():
             if rig_name not in rows:
                 continue
@@ -150,11 +162,19 @@ def main() -> None:
             report = {}
             for how in ("name", "file"):
                 want = np.array(wanted[how])
-                clips_canon = judged(engine, cache, outputs[how])
-                verdict = protocol.verdicts(clips_canon, judges, nearest, want[:, 0].astype(int))
-                panel = protocol.panel_scores(verdict, want[:, 0].astype(int), want[:, 1].astype(int))
+                panel = judge(outputs[how], want)
                 report[how] = {"judges": panel["judges"], "agreed": panel["agreed"], "outputs": len(want),
                                "ik_error_cm": float(np.nanmean(want[:, 2]))}
+            if rig_name == "bandai":
+                bandai_outputs = outputs["name"], np.array(wanted["name"])
+            elif rig_name in rigs and bandai_outputs is not None:  # the instrument on this rig, without the model
+                moved = []
+                for path in bandai_outputs[0]:
+                    moved.append(scratch / "moved" / rig_name / path.name)
+                    moved[-1].parent.mkdir(parents=True, exist_ok=True)
+                    formats.write(onto_rig(formats.read(path), rigs[rig_name]), moved[-1])
+                panel = judge(moved, bandai_outputs[1])
+                report["bandai_outputs_moved"] = {"judges": panel["judges"], "agreed": panel["agreed"]}
             q = np.array(quality)
             report["skate_cm"] = {"output": float(q[:, 0].mean()), "content": float(q[:, 2].mean())}
             report["accel_ratio"] = float(q[:, 1].mean() / max(q[:, 3].mean(), 1e-12))
@@ -162,6 +182,9 @@ def main() -> None:
             line = " | ".join(f"{how}: " + " ".join(f"{j} {v['class_acc']:.2f}/{v['content_acc']:.2f}"
                                                     for j, v in report[how]["judges"].items())
                               + f" agreed {report[how]['agreed']['class_acc']:.2f}" for how in ("name", "file"))
+            if "bandai_outputs_moved" in report:
+                line += " | Bandai's outputs moved here: " + " ".join(
+                    f"{j} {v['class_acc']:.2f}" for j, v in report["bandai_outputs_moved"]["judges"].items())
             print(f"{rig_name:12s} {line} | IK {report['name']['ik_error_cm']:.2f} cm | skate "
                   f"{report['skate_cm']['output']:.2f} vs {report['skate_cm']['content']:.2f} cm | accel "
                   f"{report['accel_ratio']:.2f}x", flush=True)
