@@ -87,7 +87,6 @@ def save_bundle(path, model: "DLordModel", model_cfg: ModelConfig, cache: "Cache
     return path
 
 
-
 def duration_features(class_codes, content_codes, interactions: bool = True) -> np.ndarray:
     """[N, D] what the duration model reads: class ++ content codes, and with interactions their products
     (class_i x content_j): a style changes the length of each action by its own factor (Bandai-2's training
@@ -96,6 +95,7 @@ def duration_features(class_codes, content_codes, interactions: bool = True) -> 
     c, e = np.asarray(class_codes, np.float64), np.asarray(content_codes, np.float64)
     parts = [c, e] + ([(c[:, :, None] * e[:, None, :]).reshape(len(c), -1)] if interactions else [])
     return np.concatenate(parts, axis=1)
+
 
 @dataclass
 class Bundle:

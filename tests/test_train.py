@@ -342,6 +342,34 @@ def test_duration_model_follows_the_clips_durations(xia_run):
     assert model["train_r2"] > 0.9
 
 
+def test_duration_model_reads_a_style_s_own_factor_for_each_action():
+    """A style that slows one action 4x and another not at all: the class and content codes alone cannot say it
+    (log time linear in the two), their products can; `Bundle.predict_seconds` reads such a model back, clamped
+    to the training clips' range."""
+    from types import SimpleNamespace
+
+    from dlord.models.bundle import Bundle, duration_features
+    from dlord.models.calibrate import DURATION_RIDGE, ridge
+
+    rng = np.random.default_rng(0)
+    styles, actions = np.eye(2)[[0, 0, 1, 1] * 10], np.eye(2)[[0, 1, 0, 1] * 10]  # one-hot codes, 10 takes a cell
+    styles, actions = styles + 0.01 * rng.normal(size=styles.shape), actions + 0.01 * rng.normal(size=actions.shape)
+    seconds = np.array([2.0, 3.0, 2.0, 12.0] * 10)  # style 1 makes action 1 4x longer, action 0 no longer
+    y = torch.from_numpy(np.log(seconds))
+    for interactions, worst in ((False, 0.3), (True, 0.05)):
+        x = torch.from_numpy(duration_features(styles, actions, interactions))
+        weights, bias, fitted = ridge(x, y, DURATION_RIDGE / 100)
+        error = np.abs(np.exp(fitted.numpy()) / seconds - 1).max()
+        assert (error > worst) if not interactions else (error < worst), (interactions, error)
+    model = {"weights": weights.tolist(), "bias": float(bias), "interactions": True,
+             "low": float(np.log(2.0)), "high": float(np.log(12.0))}
+    bundle = SimpleNamespace(duration=model)
+    predicted = Bundle.predict_seconds(bundle, styles[:4], actions[:4])
+    np.testing.assert_allclose(predicted, [2.0, 3.0, 2.0, 12.0], rtol=0.05)
+    far = Bundle.predict_seconds(bundle, 50 * styles[3:4], 50 * actions[3:4])  # a code unlike any training one
+    assert far[0] == pytest.approx(12.0)  # clamped: no length beyond the training clips'
+
+
 def test_bundle_measures_the_smoothing_its_outputs_need(xia_run):
     """The least sigma of the grid whose smoothed training reconstructions are within 1.2x real acceleration;
     `--smooth auto` reads it back."""
