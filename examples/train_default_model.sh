@@ -4,7 +4,8 @@
 # xz archive), dataset-1, and the Xia subset -- one cache of three datasets (`--layout auto` gives each folder its
 # own layout and unifies the style names), Bandai-2 takes 003-004 held out as the test split (Xia keeps its own
 # 80/20 split; dataset-1 has no take 003-004, so all of it trains). Then the default preset (seed 0, one torch
-# thread, deterministic on CPU; stage 2a with its realism term) and a float16 bundle. About 56 min on 2 CPU cores.
+# thread, deterministic on CPU; stage 2a with its realism term) and a float16 bundle. 39 min on 2 idle CPU cores
+# (56 min next to a second training); the bundle it writes is bit-identical to the shipped one.
 #   $1: ../shared/data (default)
 set -euo pipefail
 cd "$(dirname "$0")/.."
