@@ -26,8 +26,8 @@ if TYPE_CHECKING:
 SMOOTH_GRID = (0.0, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)  # sigmas tried, generator frames
 SMOOTH_TARGET = 1.2   # outputs may jitter up to this x the real clips' frame-to-frame acceleration
 DURATION_RIDGE = 0.1  # ridge penalty per training clip, on standardized features (`bundle.duration_features`):
-# Bandai-2 test pairs' error 0.087 at 0.03-0.1 (0.094 at 0.003, 0.099 at 1; fitted on Bandai-2 or on the built-in
-# model's cache alike)
+# Bandai-2 test pairs' error 0.087 / 0.091 at 0.03-0.1 for the Bandai-only / built-in model (0.094 / 0.113 at
+# 0.003, 0.099 / 0.097 at 1; docs/RESULTS.md (h))
 BODY_RIDGE = 1e-3     # the body read-out: bodies are few and sharply apart in the class space, so barely shrunk
 
 

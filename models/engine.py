@@ -214,7 +214,8 @@ class Engine:
         keeps its steps at the style's tempo instead of becoming a 6-s clip, its steps played twice as fast.
         A short take gets the model's duration too: the generator makes as many steps of the style as a usual
         take's, and played in a 1-s take's length they ran 2-3x too fast (Xia's 0.7-3 s test takes on the
-        built-in model: acceleration 5.5x the content clip's, 1.8x at the model's duration). Bandai-2 test pairs
+        built-in model: acceleration 5.5x the content clip's, 1.8x at the linear duration model's duration, 1.95x at
+        that of the model with the codes' products, `bundle.duration_features`). Bandai-2 test pairs
         (2000), the built-in model: error against the target cell's real takes 0.091 (the model's duration alone
         0.091, the content's length times the tempo ratio 0.117, the content's length 0.327)."""
         predicted = self.predict_duration(class_codes, content_codes)
