@@ -181,10 +181,16 @@ class Bundle:
         if not self.duration:
             return None
         x = duration_features(class_codes, content_codes, self.duration.get("interactions", False))
-        log_seconds = x @ np.asarray(self.duration["weights"], np.float64) + float(self.duration["bias"])
+        log_seconds = x @ self._duration_weights + float(self.duration["bias"])
         if "low" in self.duration:  # a code unlike the training ones reads out no length beyond theirs
             log_seconds = np.clip(log_seconds, self.duration["low"], self.duration["high"])
         return np.exp(log_seconds)
+
+    @cached_property
+    def _duration_weights(self) -> np.ndarray:
+        """The duration model's weights as an array, once (a list of ~4000 in the bundle's JSON: converting it
+        on each call cost 2 % of a `--pairs` batch)."""
+        return np.asarray(self.duration["weights"], np.float64)
 
     def train_timing(self, content: str | None = None) -> tuple[int, float]:
         """(frames, fps): the median original length and rate of the training clips with this content label

@@ -128,7 +128,7 @@ def solve_tasks(tasks: list[IKTask]) -> Iterator[tuple[int, Motion]]:
             first = tasks[block[0]]
             yield from zip(block, solve_ik_clips([tasks[m].clip for m in block], first.names, first.target,
                                                  first.bone_lengths, units=first.units, up_axis=first.up_axis,
-                                                 angles=first.angles))
+                                                 angles=first.angles, report_mismatch=False))
 
 
 def ik_task(engine: Engine, positions: np.ndarray, fps: float, content: Motion | None,

@@ -78,12 +78,14 @@ class IKClip:
 
 def solve_ik_clips(clips: list[IKClip], target_names: list[str], skeleton: BvhSkeleton,
                    bone_lengths: str = "skeleton", *, units: str = "unknown", up_axis: str = "y",
-                   angles: bool = True) -> list[Motion]:
+                   angles: bool = True, report_mismatch: bool = True) -> list[Motion]:
     """`solve_ik` for several clips onto one skeleton, in one walk over their frames one after another (the walk's
     numpy calls then cost once for all of them); each clip's own steps (its bone lengths, its prior, its
     continuous angles, its fit error) stay its own, so a clip gives the same motion alone or among others.
     Every clip must have a prior or none must. angles=False leaves out the Euler angles (the motions' rotations are
-    None) and walks in float32: a position file of the rig's joints needs only their positions."""
+    None) and walks in float32: a position file of the rig's joints needs only their positions.
+    report_mismatch=False leaves out meta["bone_length_mismatch"] (its time-medians of every bone of every clip
+    were 8 % of a `stylize --pairs` batch that never read them)."""
     if bone_lengths not in BONE_LENGTH_MODES:
         raise ValueError(f"bone_lengths must be one of {', '.join(BONE_LENGTH_MODES)}, got '{bone_lengths}'")
     if not clips:
@@ -91,7 +93,11 @@ def solve_ik_clips(clips: list[IKClip], target_names: list[str], skeleton: BvhSk
     use_prior = clips[0].prior_rotations is not None
     if any((c.prior_rotations is not None) != use_prior for c in clips):
         raise ValueError("either every clip has prior rotations or none has")
-    targets = [np.asarray(c.target_positions, dtype=np.float64) for c in clips]
+    # Without angles the walk is in float32, the precision position files keep (~1e-6 of the body's size; 1.2x
+    # faster on the built-in model's outputs); the bone medians and offsets are in float64 whatever the walk's type.
+    real = np.float64 if angles else np.float32
+    medians = bone_lengths == "targets" or report_mismatch
+    targets = [np.asarray(c.target_positions, dtype=np.float64 if medians else real) for c in clips]
     lengths = [_check_inputs(t, target_names, skeleton, c.prior_rotations, c.prior_translations)[0]
                for t, c in zip(targets, clips)]
     n_joints, n_frames = len(skeleton.names), sum(lengths)
@@ -107,15 +113,16 @@ def solve_ik_clips(clips: list[IKClip], target_names: list[str], skeleton: BvhSk
     aims = _aims(parents, target_of, free)
     bones = [(a, path) for a in target_of for path in aims[a]]  # (targeted joint, path to a targeted child)
     goals = np.concatenate([t.transpose(1, 2, 0) for t in targets], axis=-1)  # [K, 3, T]
-    bone_medians = _median_lengths(goals, target_of, bones, starts, lengths)
-    mismatches = _bone_mismatches(skeleton, bone_medians, bones)
-    skeletons = ([_rescaled(skeleton, m, bones, free) for m in bone_medians] if bone_lengths == "targets"
-                 else [skeleton] * len(clips))
+    skeletons, mismatches = [skeleton] * len(clips), [None] * len(clips)
+    if medians:
+        bone_medians = _median_lengths(goals, target_of, bones, starts, lengths)
+        if report_mismatch:
+            mismatches = _bone_mismatches(skeleton, bone_medians, bones)
+        if bone_lengths == "targets":
+            skeletons = [_rescaled(skeleton, m, bones, free) for m in bone_medians]
 
     # Joint-major, element-major arrays ([J, 3, 3, T], [J, 3, T]): each step below is a few numpy calls on
-    # contiguous runs of frames, the clips' frames one after another. Without angles the walk is in float32, the
-    # precision position files keep (~1e-6 of the body's size; 1.2x faster on the built-in model's outputs).
-    real = np.float64 if angles else np.float32
+    # contiguous runs of frames, the clips' frames one after another.
     goals = goals.astype(real, copy=False)
     if not use_prior:
         local = np.broadcast_to(np.eye(3, dtype=real)[:, :, None], (n_joints, 3, 3, n_frames)).copy()
@@ -168,8 +175,9 @@ def solve_ik_clips(clips: list[IKClip], target_names: list[str], skeleton: BvhSk
             # Joints with fewer than three rotation channels are never solved: they keep the prior's angles exactly.
             clip_angles[:, unsolved] = (np.asarray(clip.prior_rotations, dtype=np.float64)[:, unsolved] if use_prior
                                         else 0.0)
-        meta = {"ik_error": _fit_error(positions, targets[k], target_of, skeleton.names),
-                "bone_length_mismatch": mismatches[k], "bone_lengths": bone_lengths}
+        meta = {"ik_error": _fit_error(positions, targets[k], target_of, skeleton.names), "bone_lengths": bone_lengths}
+        if report_mismatch:
+            meta["bone_length_mismatch"] = mismatches[k]
         motions.append(Motion(positions=positions, joint_names=list(skeleton.names), parents=parents,
                               fps=clip.fps, units=units, up_axis=up_axis, skeleton=skeletons[k], rotations=clip_angles,
                               translations=np.ascontiguousarray(translations[..., frames].transpose(2, 0, 1)),
