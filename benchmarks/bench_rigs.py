@@ -13,7 +13,8 @@ e.g. the one examples/train_default_model.sh builds). Content clips:
 Each clip is stylized with every other Bandai-2 style, given by name (the class table) and by a style clip (take
 004 of the same action), as `dlord stylize` does (--skeleton auto = the content rig). The written BVH is read back,
 mapped again and judged. Reported per rig: style / content accuracy of every judge and where all agree, IK fit
-error, foot skate (cm per contact frame, output vs the content clip) and frame-to-frame acceleration ratio; and for
+error, foot skate (cm per contact frame, output vs the content clip) and frame-to-frame acceleration ratio (to the
+content clip's, and to the real take 004 of the target style and action played at the content clip's rate); and for
 each external rig, the style accuracy of the Bandai row's outputs (by name) moved onto it the same way, with no model
 in between: what that rig's mapping and the judges lose on their own.
 """
@@ -34,6 +35,7 @@ from dlord.formats.body.humanoid import (CANONICAL_PARENTS, CanonicalFrame, cano
                                        on_training_body)
 from dlord.formats.body.ik import solve_ik
 from dlord.formats.body.joints import foot_indices
+from dlord.formats.body.normalize import resample
 from dlord.formats.datasets.cache import load_cache
 from dlord.formats.motion import metres_per_unit
 from dlord.models.engine import Engine
@@ -85,6 +87,17 @@ def motion_quality(engine: Engine, path: Path) -> tuple[float, float]:
     contacts = detect_contacts(p, feet, clip.motion.fps, clip.motion.up_axis, metres_per_unit=1.0)
     return (100 * skate_per_contact_frame(p, contacts, feet, clip.motion.up_axis),
             mean_acceleration(p[None]) or 0.0)
+
+
+def played_at(engine: Engine, path: Path, fps: float) -> float:
+    """Mean acceleration (m / frame^2) of a file's canonical joints played at `fps` (linear resampling over its
+    duration): a real take of the target style at the content clip's rate, the reference an output's jitter is
+    read against when the style itself moves faster than the content clip."""
+    clip = engine.prepare(formats.read(path))
+    mpu = metres_per_unit(clip.motion.units) or 1.0
+    p = from_canonical(canonical_body(clip.motion, clip.mapping)[0].positions, clip.frame) * mpu
+    frames = max(3, int(round((len(p) - 1) / clip.motion.fps * fps)) + 1)
+    return mean_acceleration(resample(p, frames)[None]) or 0.0
 
 
 def main() -> None:
@@ -158,7 +171,9 @@ def main() -> None:
                         wanted[how].append((cache.content_names.index(action), cache.class_names.index(target),
                                           info.get("ik_error_mean_cm", float("nan"))))
                         if how == "name":
-                            quality.append((*motion_quality(engine, out), *motion_quality(engine, path)))
+                            target_take = b2 / f"dataset-2_{action}_{target}_004.bvh"
+                            quality.append((*motion_quality(engine, out), *motion_quality(engine, path),
+                                            played_at(engine, target_take, content_clip.motion.fps)))
             report = {}
             for how in ("name", "file"):
                 want = np.array(wanted[how])
@@ -178,6 +193,7 @@ def main() -> None:
             q = np.array(quality)
             report["skate_cm"] = {"output": float(q[:, 0].mean()), "content": float(q[:, 2].mean())}
             report["accel_ratio"] = float(q[:, 1].mean() / max(q[:, 3].mean(), 1e-12))
+            report["accel_ratio_target_take"] = float(q[:, 1].mean() / max(q[:, 4].mean(), 1e-12))
             results[rig_name] = report
             line = " | ".join(f"{how}: " + " ".join(f"{j} {v['class_acc']:.2f}/{v['content_acc']:.2f}"
                                                     for j, v in report[how]["judges"].items())
@@ -187,7 +203,8 @@ def main() -> None:
                     f"{j} {v['class_acc']:.2f}" for j, v in report["bandai_outputs_moved"]["judges"].items())
             print(f"{rig_name:12s} {line} | IK {report['name']['ik_error_cm']:.2f} cm | skate "
                   f"{report['skate_cm']['output']:.2f} vs {report['skate_cm']['content']:.2f} cm | accel "
-                  f"{report['accel_ratio']:.2f}x", flush=True)
+                  f"{report['accel_ratio']:.2f}x the content's, {report['accel_ratio_target_take']:.2f}x a real take "
+                  "of the style at its rate", flush=True)
     results["seconds"] = round(time.time() - started, 1)
     if args.json:
         args.json.write_text(json.dumps(results, indent=1))
