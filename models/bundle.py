@@ -181,16 +181,10 @@ class Bundle:
         if not self.duration:
             return None
         x = duration_features(class_codes, content_codes, self.duration.get("interactions", False))
-        log_seconds = x @ self._duration_weights + float(self.duration["bias"])
+        log_seconds = x @ np.asarray(self.duration["weights"], np.float64) + float(self.duration["bias"])
         if "low" in self.duration:  # a code unlike the training ones reads out no length beyond theirs
             log_seconds = np.clip(log_seconds, self.duration["low"], self.duration["high"])
         return np.exp(log_seconds)
-
-    @cached_property
-    def _duration_weights(self) -> np.ndarray:
-        """The duration model's weights as an array, once (a list of ~4000 in the bundle's JSON: converting it
-        on each call cost 2 % of a `--pairs` batch)."""
-        return np.asarray(self.duration["weights"], np.float64)
 
     def train_timing(self, content: str | None = None) -> tuple[int, float]:
         """(frames, fps): the median original length and rate of the training clips with this content label
@@ -361,10 +355,18 @@ def load_bundle(path) -> Bundle:
             train_n_frames=np.asarray(meta.get("train_n_frames", []), np.int64),
             train_fps=np.asarray(meta.get("train_fps", []), np.float64),
             train_class_labels=class_labels, train_content_labels=content_labels,
-            summary=meta["summary"], duration=meta.get("duration"), body=meta.get("body"), path=path,
+            summary=meta["summary"], duration=_duration_model(meta.get("duration")), body=meta.get("body"), path=path,
         )
     except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise FormatError(path, f"damaged dlord model bundle ({type(exc).__name__}: {exc})") from None
+
+
+def _duration_model(duration: dict | None) -> dict | None:
+    """The bundle's duration model with its weights as an array, converted once: a list of ~4000 in the JSON,
+    converted on every `predict_seconds` call it cost 2 % of a `--pairs` batch."""
+    if duration is None:
+        return None
+    return {**duration, "weights": np.asarray(duration["weights"], np.float64)}
 
 
 def _legacy_payload(path: Path):
