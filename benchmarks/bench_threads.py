@@ -4,7 +4,8 @@
     python benchmarks/bench_threads.py --cache xia.h5 --threads 1 2 4 8 --seconds 6
 
 Training: stage-1 epochs of the default preset on the cache's train split, through the trainer's own code
-(samples/s). Inference: the bundle's encoders + generator on batches of the cache's clips (clips/s). Each is timed
+(samples/s); on 2 cores also as `dlord train --threads auto` runs it (one thread, then `ThreadGovernor` after each
+epoch), with its ratio to the best fixed count. Inference: the bundle's encoders + generator on batches of the cache's clips (clips/s). Each is timed
 for every thread count twice: alone, and while a busy Python loop started here competes for a core. The table and
 the ratios (competed / alone, N threads / 1 thread) come from this one run; the load average beside them says how
 idle "alone" was. dlord.models.device.auto_threads is the rule drawn from these numbers.
@@ -27,7 +28,7 @@ from dlord.formats.datasets.cache import load_cache
 from dlord.models.bundle import load_bundle
 from dlord.models.config import preset, with_overrides
 from dlord.formats.workers import usable_cores
-from dlord.models.device import auto_threads, tune_cpu
+from dlord.models.device import ThreadGovernor, auto_threads, set_threads, tune_cpu
 from dlord.models.engine import resolve_model
 from dlord.models.train import Reporter, RunState, Stage1, Trainer, _optimizer, _rng
 
@@ -110,6 +111,13 @@ def main() -> None:
             for competed in (False, True):
                 with competitor(competed):
                     rows[threads, competed] = {name: rate(fn, args.seconds) for name, fn in work.items()}
+        governed = {}  # training with `dlord train --threads auto`'s choice: its start, then its governor
+        if 1 < usable_cores() <= 2:
+            for competed in (False, True):
+                with competitor(competed):
+                    set_threads("auto")
+                    governor = ThreadGovernor(usable_cores())
+                    governed[competed] = rate(lambda: work["train"]() + 0 * governor.update(), args.seconds)
         load_after = os.getloadavg()
 
     print(f"torch {torch.__version__}, {usable_cores()} usable cores, cache {cache_path} ({cache.n_clips} clips), "
@@ -130,6 +138,10 @@ def main() -> None:
               f"{rows[threads, True]['infer'] / one[1]['infer']:.2f}")
     print(f"auto_threads here now: {auto_threads(usable_cores(), load_after[0])} "
           f"(rule: 1 on <= 2 cores, else the cores the 1-min load leaves free)")
+    for competed, value in governed.items():
+        best = max(rows[t, competed]["train"] for t in args.threads)
+        print(f"train --threads auto (1 thread, then the governor each epoch), {'+1 busy' if competed else 'alone'}: "
+              f"{value:.1f} samples/s, best fixed count / auto = {best / value:.2f}")
 
 
 if __name__ == "__main__":

@@ -40,10 +40,10 @@ class RichReporter:
 
     _SKIP = {"stage", "epoch", "lr", "latent_lr", "seconds", "samples_per_s"}
 
-    def __init__(self, quiet: bool):
+    def __init__(self, quiet: bool, on_epoch=None):
         from .ui import progress
 
-        self.quiet = quiet
+        self.quiet, self.on_epoch = quiet, on_epoch
         self.bar = progress(quiet=quiet)
         self.task = None
 
@@ -58,6 +58,8 @@ class RichReporter:
         self.task = self.bar.add_task(f"stage {stage}", total=epochs, completed=first_epoch, info="")
 
     def epoch_end(self, record):
+        if self.on_epoch is not None:
+            self.on_epoch()
         terms = " ".join(f"{k} {v:.4g}" for k, v in record.items() if k not in self._SKIP)
         self.bar.update(self.task, completed=record["epoch"],
                         info=f"{terms}  {record['samples_per_s']:.0f} clips/s")
@@ -123,17 +125,18 @@ def command(cache, run_dir, stages, epochs, preset, mode, class_input, class_kin
     DistributedDataParallel.
     """
     from dlord.formats.datasets.cache import load_cache
-    from dlord.models.device import resolve_device, set_threads
+    from dlord.models.device import resolve_device, set_threads, thread_governor
     from dlord.models.train import train
 
     device = resolve_device(device).type  # a bad --device / --threads fails before the cache loads
     set_threads(threads)
+    governor = thread_governor(threads) if device == "cpu" else None
     stage_list = _parse_stages(stages)
     epoch_map = _parse_epochs(epochs, stage_list)
     data = load_cache(cache)  # checked (labels, joints, parents, bones)
 
     started = time.perf_counter()
-    with RichReporter(quiet=quiet) as reporter:
+    with RichReporter(quiet=quiet, on_epoch=governor.update if governor else None) as reporter:
         bundle = train(
             data, run_dir, preset=preset, stages=stage_list, mode=mode, epochs=epoch_map,
             model_overrides={"representation": representation},

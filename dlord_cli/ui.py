@@ -276,7 +276,8 @@ def compute_options(func):
     dlord.models.device.resolve_device / set_threads inside the command (torch stays unimported for --help)."""
     func = click.option("--threads", default="auto", show_default=True, metavar="auto|N",
                         help="CPU threads for torch. auto: OMP_NUM_THREADS when set, else 1 on machines of 2 cores "
-                             "or fewer or when the load average says other work holds the cores, else the free "
-                             "cores (benchmarks/bench_threads.py).")(func)
+                             "or fewer (`train`: both cores for each epoch after one in which nothing else ran) or "
+                             "when the load average says other work holds the cores, else the free cores "
+                             "(benchmarks/bench_threads.py).")(func)
     return click.option("--device", type=click.Choice(["auto", "cpu", "cuda"]), default="auto", show_default=True,
                         help="auto = CUDA when present, else CPU.")(func)

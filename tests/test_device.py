@@ -46,6 +46,44 @@ def test_set_threads_respects_omp_num_threads_and_explicit_counts(monkeypatch):
             set_threads(bad)
 
 
+def test_the_governor_takes_both_cores_only_while_nothing_else_ran(monkeypatch):
+    """`dlord train --threads auto` on 2 cores: after each epoch, one thread if other processes used the CPU since
+    the last look, both if they did not (the machine's busy CPU seconds minus this process's, over the wall time)."""
+    before = torch.get_num_threads()
+    samples = iter([(0.0, 100.0, 10.0),    # start: wall, machine busy CPU s, own CPU s
+                    (2.0, 104.0, 12.0),    # 2 s: the machine 4 s busy, this process 2: others 1 core -> one thread
+                    (4.0, 108.1, 16.0),    # others 0.05 core -> both cores
+                    (4.5, 109.0, 16.5),    # half a second later: too soon to read, unchanged
+                    (6.0, 112.0, 18.0),    # since 4 s: others 0.95 core -> one
+                    None])                 # no /proc/stat any more: unchanged
+    monkeypatch.setattr(device.ThreadGovernor, "_sample", staticmethod(lambda: next(samples)))
+    try:
+        torch.set_num_threads(2)
+        governor = device.ThreadGovernor(2)
+        assert [governor.update() for _ in range(5)] == [1, 2, 2, 1, 1]
+        assert torch.get_num_threads() == 1
+    finally:
+        torch.set_num_threads(before)
+
+
+def test_only_train_auto_on_two_cores_gets_a_governor(monkeypatch):
+    monkeypatch.delenv("OMP_NUM_THREADS", raising=False)
+    monkeypatch.delenv("LOCAL_WORLD_SIZE", raising=False)
+    monkeypatch.setattr(device, "usable_cores", lambda: 2)
+    assert isinstance(device.thread_governor("auto"), device.ThreadGovernor)
+    assert device.thread_governor("1") is None and device.thread_governor(2) is None  # a count asked for stays
+    monkeypatch.setenv("LOCAL_WORLD_SIZE", "2")
+    assert device.thread_governor("auto") is None                                    # torchrun ranks share them
+    monkeypatch.delenv("LOCAL_WORLD_SIZE")
+    monkeypatch.setenv("OMP_NUM_THREADS", "1")
+    assert device.thread_governor("auto") is None
+    monkeypatch.delenv("OMP_NUM_THREADS")
+    for cores in (1, 8):                                                             # one core; the load rule
+        monkeypatch.setattr(device, "usable_cores", lambda: cores)
+        assert device.thread_governor("auto") is None
+    assert device.ThreadGovernor._sample() is None or len(device.ThreadGovernor._sample()) == 3
+
+
 def test_resolve_device():
     assert resolve_device("cpu") == torch.device("cpu")
     assert resolve_device("auto").type == ("cuda" if torch.cuda.is_available() else "cpu")
