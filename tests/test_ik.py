@@ -252,11 +252,11 @@ def test_clips_solved_together_are_each_solved_alone(with_prior):
                                                                       abs=precision * height)
                 assert got.fps == alone.fps
             np.testing.assert_allclose(solved.rotations, alone.rotations, rtol=0, atol=1e-8)  # degrees
+            np.testing.assert_allclose(solved.translations, alone.translations, rtol=0, atol=1e-9 * height)
+            assert unangled.rotations is None
         # Without the mismatch report (what stylize's outputs take): the same positions, no report.
         for unreported, unangled in zip(solve_ik_clips(clips, names, motion.skeleton, mode, angles=False,
                                                        report_mismatch=False), positions_only):
             assert "bone_length_mismatch" not in unreported.meta
             np.testing.assert_allclose(unreported.positions, unangled.positions, rtol=0, atol=1e-6 * height)
             np.testing.assert_array_equal(unreported.skeleton.offsets, unangled.skeleton.offsets)
-            np.testing.assert_allclose(solved.translations, alone.translations, rtol=0, atol=1e-9 * height)
-            assert unangled.rotations is None
