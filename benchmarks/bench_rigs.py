@@ -78,11 +78,16 @@ def judged(engine: Engine, cache, paths: list[Path]) -> np.ndarray:
     return canonical(normalized, cache.norm)
 
 
-def motion_quality(engine: Engine, path: Path) -> tuple[float, float]:
-    """(foot skate in cm per contact frame, mean acceleration in m / frame^2) of a file's canonical joints."""
+def canonical_metres(engine: Engine, path: Path) -> tuple:
+    """(the prepared clip, its canonical joints in the rig's frame, in metres [T, 19, 3]) of a file."""
     clip = engine.prepare(formats.read(path))
     mpu = metres_per_unit(clip.motion.units) or 1.0
-    p = from_canonical(canonical_body(clip.motion, clip.mapping)[0].positions, clip.frame) * mpu  # the rig's joints
+    return clip, from_canonical(canonical_body(clip.motion, clip.mapping)[0].positions, clip.frame) * mpu
+
+
+def motion_quality(engine: Engine, path: Path) -> tuple[float, float]:
+    """(foot skate in cm per contact frame, mean acceleration in m / frame^2) of a file's canonical joints."""
+    clip, p = canonical_metres(engine, path)
     feet = foot_indices(engine.bundle.joint_names)
     contacts = detect_contacts(p, feet, clip.motion.fps, clip.motion.up_axis, metres_per_unit=1.0)
     return (100 * skate_per_contact_frame(p, contacts, feet, clip.motion.up_axis),
@@ -93,9 +98,7 @@ def played_at(engine: Engine, path: Path, fps: float) -> float:
     """Mean acceleration (m / frame^2) of a file's canonical joints played at `fps` (linear resampling over its
     duration): a real take of the target style at the content clip's rate, the reference an output's jitter is
     read against when the style itself moves faster than the content clip."""
-    clip = engine.prepare(formats.read(path))
-    mpu = metres_per_unit(clip.motion.units) or 1.0
-    p = from_canonical(canonical_body(clip.motion, clip.mapping)[0].positions, clip.frame) * mpu
+    clip, p = canonical_metres(engine, path)
     frames = max(3, int(round((len(p) - 1) / clip.motion.fps * fps)) + 1)
     return mean_acceleration(resample(p, frames)[None]) or 0.0
 

@@ -5,10 +5,11 @@
 
 Training: stage-1 epochs of the default preset on the cache's train split, through the trainer's own code
 (samples/s); on 2 cores also as `dlord train --threads auto` runs it (one thread, then `ThreadGovernor` after each
-epoch), with its ratio to the best fixed count. Inference: the bundle's encoders + generator on batches of the cache's clips (clips/s). Each is timed
-for every thread count twice: alone, and while a busy Python loop started here competes for a core. The table and
-the ratios (competed / alone, N threads / 1 thread) come from this one run; the load average beside them says how
-idle "alone" was. dlord.models.device.auto_threads is the rule drawn from these numbers.
+epoch), with its ratio to the best fixed count. Inference: the bundle's encoders + generator on batches of the
+cache's clips (clips/s). Each is timed for every thread count twice: alone, and while a busy Python loop started
+here competes for a core. The table and the ratios (competed / alone, N threads / 1 thread) come from this one run;
+the load average beside them says how idle "alone" was. dlord.models.device.auto_threads is the rule drawn from
+these numbers.
 """
 from __future__ import annotations
 
@@ -117,7 +118,12 @@ def main() -> None:
                 with competitor(competed):
                     set_threads("auto")
                     governor = ThreadGovernor(usable_cores())
-                    governed[competed] = rate(lambda: work["train"]() + 0 * governor.update(), args.seconds)
+
+                    def governed_epoch() -> int:
+                        done = work["train"]()
+                        governor.update()  # as `dlord train` does after each epoch
+                        return done
+                    governed[competed] = rate(governed_epoch, args.seconds)
         load_after = os.getloadavg()
 
     print(f"torch {torch.__version__}, {usable_cores()} usable cores, cache {cache_path} ({cache.n_clips} clips), "
