@@ -96,8 +96,8 @@ def solve_ik_clips(clips: list[IKClip], target_names: list[str], skeleton: BvhSk
     # Without angles the walk is in float32, the precision position files keep (~1e-6 of the body's size; 1.2x
     # faster on the built-in model's outputs); the bone medians and offsets are in float64 whatever the walk's type.
     real = np.float64 if angles else np.float32
-    medians = bone_lengths == "targets" or report_mismatch
-    targets = [np.asarray(c.target_positions, dtype=np.float64 if medians else real) for c in clips]
+    need_medians = bone_lengths == "targets" or report_mismatch
+    targets = [np.asarray(c.target_positions, dtype=np.float64 if need_medians else real) for c in clips]
     lengths = [_check_inputs(t, target_names, skeleton, c.prior_rotations, c.prior_translations)[0]
                for t, c in zip(targets, clips)]
     n_joints, n_frames = len(skeleton.names), sum(lengths)
@@ -114,7 +114,7 @@ def solve_ik_clips(clips: list[IKClip], target_names: list[str], skeleton: BvhSk
     bones = [(a, path) for a in target_of for path in aims[a]]  # (targeted joint, path to a targeted child)
     goals = np.concatenate([t.transpose(1, 2, 0) for t in targets], axis=-1)  # [K, 3, T]
     skeletons, mismatches = [skeleton] * len(clips), [None] * len(clips)
-    if medians:
+    if need_medians:
         bone_medians = _median_lengths(goals, target_of, bones, starts, lengths)
         if report_mismatch:
             mismatches = _bone_mismatches(skeleton, bone_medians, bones)
