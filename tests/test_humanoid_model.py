@@ -66,7 +66,30 @@ def test_fill_missing_puts_optional_joints_on_the_body():
     filled = fill_missing(p)
     assert np.isfinite(filled).all()
     assert np.allclose(filled[0, at("spine")], [0, 0, 0.25]) and np.allclose(filled[0, at("neck")], [0, 0, 0.7])
-    assert filled[0, at("left_toe"), 0] > 0.1  # ahead of the ankle: the body faces +x (left = +y)
+    assert filled[0, at("left_toe"), 0] > 0.05  # ahead of the ankle: the body faces +x (left = +y)
+
+
+def test_a_rig_without_toes_stands_on_the_floor_its_feet_would():
+    """A real take read as a rig without toe joints (MotionBuilder's mocapbank rig has none): the ankles stand
+    over the floor as a foot's ankle does and the guessed toes reach the floor, so the body is where the same take
+    with its real toes puts it (standing the ankles on the floor sank every joint by ~0.09 leg lengths and laid the
+    guessed feet flat at ankle height)."""
+    from dataclasses import replace
+
+    from tests.conftest import FIXTURES
+    from dlord.formats.body.humanoid import canonical_body, map_joints
+
+    motion = read(FIXTURES / "bvh" / "dataset-2_raise-up-both-hands_active_001.bvh")
+    mapping = map_joints(motion)
+    toeless = replace(mapping, indices={c: i for c, i in mapping.indices.items() if not c.endswith("_toe")})
+    real, _ = canonical_body(motion, mapping)
+    guessed, _ = canonical_body(motion, toeless)
+    at = CANONICAL_NAMES.index
+    body = [at(n) for n in CANONICAL_NAMES if not n.endswith("_toe")]
+    assert np.abs(guessed.positions[:, body] - real.positions[:, body]).max() < 0.02
+    toes = [at("left_toe"), at("right_toe")]
+    assert abs(float(guessed.positions[:, toes, 2].min())) < 0.02
+    assert np.linalg.norm(guessed.positions[:, toes] - real.positions[:, toes], axis=-1).mean() < 0.03
 
 
 def test_any_rig_keeps_its_hierarchy(humanoid, tmp_path):

@@ -526,10 +526,15 @@ def to_canonical(motion: Motion, mapping: JointMapping | None = None, units: str
     yaw = facing_yaw(first[CANONICAL_NAMES.index("left_hip")] - first[CANONICAL_NAMES.index("right_hip")])
     if yaw is None:
         raise FormatError(motion.source or None, "the hips coincide in the ground plane at frame 0")
-    feet = [CANONICAL_NAMES.index(f"{s}_{j}") for s in ("left", "right") for j in ("ankle", "toe")]
-    floor = np.nanmin([np.nanmin(z_up(frames)[:, feet, 2]) for frames in blocks])
-    offset = np.array([*first[0, :2], floor])
     scale = leg_length(motion, mapping)
+    ankles, toes = ([CANONICAL_NAMES.index(f"{s}_{j}") for s in ("left", "right")] for j in ("ankle", "toe"))
+    lowest = np.array([[np.nanmin(np.append(z_up(frames)[:, joints, 2], np.inf)) for joints in (ankles, toes)]
+                       for frames in blocks]).min(0)
+    # without toes the lowest ankle stands where a foot's ankle does over the floor, not on it (on it, the feet
+    # `fill_missing` guesses lay flat at ankle height, and the 1D-conv judge took real Bandai-Namco takes solved
+    # onto a toe-less MotionBuilder rig for another style: 0.46 against 0.91)
+    floor = min(lowest) if np.isfinite(lowest[1]) else lowest[0] - TOE_BELOW_ANKLE * scale
+    offset = np.array([*first[0, :2], floor])
     turn = yaw_matrix(yaw).T
     out = np.empty((motion.n_frames, len(CANONICAL_NAMES), 3), np.float32)
     for frames in blocks:
@@ -553,6 +558,10 @@ def canonical_body(motion: Motion, mapping: JointMapping | None = None) -> tuple
 
 
 _BETWEEN = (("spine", ("pelvis", "chest")), ("neck", ("chest", "head")))  # optional joints: where a body has them
+# Where a rig without toes has them (leg lengths, the heading frame): the mean toe of the Bandai-Namco training takes
+# on the canonical body (dataset-2: 0.106 ahead of the ankle and 0.095 below it, the lowest ankle 0.094 above the
+# floor; dataset-1: 0.098 / 0.102 / 0.094).
+TOE_AHEAD, TOE_BELOW_ANKLE = 0.10, 0.095
 COLLAPSED = 1e-3  # leg lengths: a bone shorter than this is a rig's placeholder joint, not a bone
 
 
@@ -572,8 +581,9 @@ def spread_collapsed(positions: np.ndarray, in_place: bool = False) -> np.ndarra
 
 def fill_missing(positions: np.ndarray, in_place: bool = False) -> np.ndarray:
     """Canonical positions [T, 19, 3] with the optional joints a rig lacks (NaN) put where a body has them:
-    spine half way from the pelvis to the chest, neck half way from the chest to the head, a toe 0.16 leg lengths
-    ahead of its ankle (ahead = the hips' left x up) and 0.06 lower, not under the floor. Models need every joint.
+    spine half way from the pelvis to the chest, neck half way from the chest to the head, a toe `TOE_AHEAD` leg
+    lengths ahead of its ankle (ahead = the hips' left x up) and `TOE_BELOW_ANKLE` lower, not under the floor.
+    Models need every joint.
     in_place: filled in `positions` (float32)."""
     p = positions if in_place else np.array(positions, np.float32, copy=True)
     at = {n: CANONICAL_NAMES.index(n) for n in CANONICAL_NAMES}
@@ -587,7 +597,7 @@ def fill_missing(positions: np.ndarray, in_place: bool = False) -> np.ndarray:
     for side in ("left", "right"):
         toe, ankle = at[f"{side}_toe"], p[:, at[f"{side}_ankle"]]
         if np.isnan(p[:, toe]).any():
-            guess = ankle + 0.16 * forward - np.array([0, 0, 0.06], np.float32)
+            guess = ankle + TOE_AHEAD * forward - np.array([0, 0, TOE_BELOW_ANKLE], np.float32)
             guess[:, 2] = np.maximum(guess[:, 2], 0.0)
             p[:, toe] = guess
     return p
