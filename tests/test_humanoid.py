@@ -11,7 +11,7 @@ from click.testing import CliRunner
 from dlord import formats
 from dlord.cli.main import cli
 from dlord.formats.body.conventions import CONVENTIONS, match_convention
-from dlord.formats.body.humanoid import (CANONICAL_NAMES, CANONICAL_PARENTS, REQUIRED, body_space,
+from dlord.formats.body.humanoid import (CANONICAL_NAMES, CANONICAL_PARENTS, REQUIRED, TOE_BELOW_ANKLE, body_space,
                                          detect_up_axis, from_canonical, map_joints, read_joint_map, to_canonical)
 from dlord.formats.errors import FormatError
 from dlord.formats.files.bvh import read_bvh
@@ -58,7 +58,9 @@ def assert_a_body(canonical: Motion) -> None:
         assert -0.1 < hip_below_pelvis < 0.4
     assert 1.2 < median["head"][2] < 2.2  # a person stands about 2 leg lengths tall
     feet = [CANONICAL_NAMES.index(f"{s}_{j}") for s in ("left", "right") for j in ("ankle", "toe")]
-    assert np.nanmin(canonical.positions[:, feet, 2]) == pytest.approx(0.0, abs=1e-5)  # feet on the floor
+    # feet on the floor; a rig without toes: its lowest ankle where a foot's ankle stands above it
+    lowest = 0.0 if np.isfinite(canonical.positions[:, feet[1::2]]).any() else TOE_BELOW_ANKLE
+    assert np.nanmin(canonical.positions[:, feet, 2]) == pytest.approx(lowest, abs=1e-5)
     assert np.nanmin(canonical.positions[..., 2]) > -0.25  # nothing deep below it
     np.testing.assert_allclose(_at(canonical, "pelvis")[0, :2], 0.0, atol=1e-5)
     if np.isfinite(_at(canonical, "left_toe")).all():  # facing +x: the toes ahead of the ankles at frame 0
