@@ -16,7 +16,8 @@ mapped again and judged. Reported per rig: style / content accuracy of every jud
 error, foot skate (cm per contact frame, output vs the content clip) and frame-to-frame acceleration ratio (to the
 content clip's, and to the real take 004 of the target style and action played at the content clip's rate); and for
 each external rig, the style accuracy of the Bandai row's outputs (by name) moved onto it the same way, with no model
-in between: what that rig's mapping and the judges lose on their own.
+in between, and its real content clips judged by their own labels: what that rig's mapping and the judges lose on
+their own.
 """
 from __future__ import annotations
 
@@ -147,8 +148,11 @@ def main() -> None:
         contents["xia"] = {(cache.content_names[cache.content_labels[i]], cache.class_names[cache.class_labels[i]]):
                            Path(cache.sources[i]) for i in test if "xia" in cache.sources[i]
                            and cache.content_names[cache.content_labels[i]] in ACTIONS}
-        def judge(paths: list[Path], want: np.ndarray) -> dict:
-            verdict = protocol.verdicts(judged(engine, cache, paths), judges, nearest, want[:, 0].astype(int))
+        index_of = {Path(source).name: i for i, source in enumerate(cache.sources)}
+
+        def judge(paths: list[Path], want: np.ndarray, exclude: np.ndarray | None = None) -> dict:
+            verdict = protocol.verdicts(judged(engine, cache, paths), judges, nearest, want[:, 0].astype(int),
+                                        exclude)
             return protocol.panel_scores(verdict, want[:, 0].astype(int), want[:, 1].astype(int))
 
         results, bandai_outputs = {}, None
@@ -193,6 +197,11 @@ def main() -> None:
                     formats.write(onto_rig(formats.read(path), rigs[rig_name]), moved[-1])
                 panel = judge(moved, bandai_outputs[1])
                 report["bandai_outputs_moved"] = {"judges": panel["judges"], "agreed": panel["agreed"]}
+            # the instrument on this rig with real motion: the content clips themselves, judged by their own labels
+            real = [(cache.content_names.index(action), cache.class_names.index(own), 0.0) for action, own in clips]
+            panel = judge(list(clips.values()), np.array(real),  # the nearest judge: leave-one-out (its own take)
+                          np.array([index_of.get(path.name, -1) for path in clips.values()]))
+            report["real_content"] = {"judges": panel["judges"], "agreed": panel["agreed"]}
             q = np.array(quality)
             report["skate_cm"] = {"output": float(q[:, 0].mean()), "content": float(q[:, 2].mean())}
             report["accel_ratio"] = float(q[:, 1].mean() / max(q[:, 3].mean(), 1e-12))
@@ -201,6 +210,8 @@ def main() -> None:
             line = " | ".join(f"{how}: " + " ".join(f"{j} {v['class_acc']:.2f}/{v['content_acc']:.2f}"
                                                     for j, v in report[how]["judges"].items())
                               + f" agreed {report[how]['agreed']['class_acc']:.2f}" for how in ("name", "file"))
+            line += " | its real content clips: " + " ".join(
+                f"{j} {v['class_acc']:.2f}/{v['content_acc']:.2f}" for j, v in report["real_content"]["judges"].items())
             if "bandai_outputs_moved" in report:
                 line += " | Bandai's outputs moved here: " + " ".join(
                     f"{j} {v['class_acc']:.2f}" for j, v in report["bandai_outputs_moved"]["judges"].items())
