@@ -112,11 +112,15 @@ def main() -> None:
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--rigs", default=",".join(["bandai", *RIGS, "xia"]), help="comma-separated rows to run")
     ap.add_argument("--transfer", default="auto", choices=["auto", "decode", "residual"], help="as stylize's")
+    ap.add_argument("--reader", default=None, help="the model whose input reading (Engine.prepare) the judges read "
+                                                    "every file through (default: --model), to compare models that "
+                                                    "read their inputs differently on one instrument")
     args = ap.parse_args()
     rows = args.rigs.split(",")
     started = time.time()
     cache = load_cache(args.cache)
     engine = Engine.load(args.model)
+    reader = Engine.load(args.reader) if args.reader else engine
     stylizer = Stylizer(engine, transfer=args.transfer)
     canon = canonical(cache.positions, cache.norm)
     train, test = cache.indices("train"), cache.indices("test")
@@ -151,7 +155,7 @@ def main() -> None:
         index_of = {Path(source).name: i for i, source in enumerate(cache.sources)}
 
         def judge(paths: list[Path], want: np.ndarray, exclude: np.ndarray | None = None) -> dict:
-            verdict = protocol.verdicts(judged(engine, cache, paths), judges, nearest, want[:, 0].astype(int),
+            verdict = protocol.verdicts(judged(reader, cache, paths), judges, nearest, want[:, 0].astype(int),
                                         exclude)
             return protocol.panel_scores(verdict, want[:, 0].astype(int), want[:, 1].astype(int))
 
