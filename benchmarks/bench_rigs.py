@@ -202,7 +202,7 @@ def main() -> None:
                 panel = judge(moved, bandai_outputs[1])
                 report["bandai_outputs_moved"] = {"judges": panel["judges"], "agreed": panel["agreed"]}
             # the instrument on this rig with real motion: the content clips themselves, judged by their own labels
-            real = [(cache.content_names.index(action), cache.class_names.index(own), 0.0) for action, own in clips]
+            real = [(cache.content_names.index(action), cache.class_names.index(own)) for action, own in clips]
             panel = judge(list(clips.values()), np.array(real),  # the nearest judge: leave-one-out (its own take)
                           np.array([index_of.get(path.name, -1) for path in clips.values()]))
             report["real_content"] = {"judges": panel["judges"], "agreed": panel["agreed"]}

@@ -10,7 +10,7 @@ from click.testing import CliRunner
 
 from dlord.cli.main import cli
 from dlord.formats import read
-from dlord.formats.body.humanoid import CANONICAL_NAMES, fill_missing
+from dlord.formats.body.humanoid import CANONICAL_NAMES, TOE_AHEAD, fill_missing
 from dlord.formats.datasets.cache import load_cache
 
 XIA = ("angry_18_000.bvh", "neutral_18_000.bvh")
@@ -66,7 +66,7 @@ def test_fill_missing_puts_optional_joints_on_the_body():
     filled = fill_missing(p)
     assert np.isfinite(filled).all()
     assert np.allclose(filled[0, at("spine")], [0, 0, 0.25]) and np.allclose(filled[0, at("neck")], [0, 0, 0.7])
-    assert filled[0, at("left_toe"), 0] > 0.05  # ahead of the ankle: the body faces +x (left = +y)
+    assert filled[0, at("left_toe"), 0] == pytest.approx(TOE_AHEAD)  # ahead of the ankle: faces +x (left = +y)
 
 
 def test_a_rig_without_toes_stands_on_the_floor_its_feet_would():

@@ -527,13 +527,15 @@ def to_canonical(motion: Motion, mapping: JointMapping | None = None, units: str
     if yaw is None:
         raise FormatError(motion.source or None, "the hips coincide in the ground plane at frame 0")
     scale = leg_length(motion, mapping)
-    ankles, toes = ([CANONICAL_NAMES.index(f"{s}_{j}") for s in ("left", "right")] for j in ("ankle", "toe"))
-    lowest = np.array([[np.nanmin(np.append(z_up(frames)[:, joints, 2], np.inf)) for joints in (ankles, toes)]
-                       for frames in blocks]).min(0)
+    feet = [CANONICAL_NAMES.index(f"{s}_{j}") for j in ("ankle", "toe") for s in ("left", "right")]
+    # the lowest ankle and toe, one pass over the clip (fmin: the toes a rig lacks are NaN)
+    lowest = np.array([[np.fmin.reduce(z[:, :2], axis=None), np.fmin.reduce(z[:, 2:], axis=None)]
+                       for z in (z_up(frames)[:, feet, 2] for frames in blocks)])
+    ankle, toe = np.fmin.reduce(lowest, axis=0)
     # without toes the lowest ankle stands where a foot's ankle does over the floor, not on it (on it, the feet
     # `fill_missing` guesses lay flat at ankle height, and the 1D-conv judge took real Bandai-Namco takes solved
     # onto a toe-less MotionBuilder rig for another style: 0.46 against 0.91)
-    floor = min(lowest) if np.isfinite(lowest[1]) else lowest[0] - TOE_BELOW_ANKLE * scale
+    floor = min(ankle, toe) if np.isfinite(toe) else ankle - TOE_BELOW_ANKLE * scale
     offset = np.array([*first[0, :2], floor])
     turn = yaw_matrix(yaw).T
     out = np.empty((motion.n_frames, len(CANONICAL_NAMES), 3), np.float32)
