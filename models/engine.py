@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from dlord.formats.body.humanoid import (CanonicalFrame, JointMapping, canonical_body, fit_torso, from_canonical,
-                                        map_joints, on_training_body)
+from dlord.formats.body.humanoid import (CanonicalFrame, JointMapping, canonical_body, from_canonical, map_joints,
+                                        onto_body)
 from dlord.formats.body.geometry import body_hierarchy, body_lengths, clip_slices, median
 from dlord.formats.body.markersets import MarkerAttachment, attach_markers
 from dlord.formats.body.joints import find_joint
@@ -75,6 +75,9 @@ class Engine:
         self.backend = make_backend(bundle, device, runtime, threads)
         self.stats = NormStats.from_dict(bundle.norm)
         self.canonical = bundle.norm.get("body") == "canonical"
+        if self.canonical and bundle.norm.get("torso") is not None and bundle.norm.get("body_shape") is None:
+            raise FormatError(path, "a canonical-body model of an older dlord (it knows its training rigs' torso, "
+                                    "not their body shape): train it again (`dlord preprocess` + `dlord train`)")
         self.normalizer = Normalizer(self.stats.frames, joints=None if self.canonical else bundle.joint_names,
                                      hips=tuple(bundle.norm["hips"]) if bundle.norm.get("hips") else None,
                                      root=bundle.norm.get("root"), method=self.stats.method)
@@ -138,11 +141,10 @@ class Engine:
         lengths = body_lengths(body.positions, body_parents(self), lambda block: from_canonical(block, frame))
         markers = (attach_markers(motion, from_canonical(body.positions, frame), mapping.markers)
                    if mapping.markers is not None else None)
-        norm = self.bundle.norm
-        if norm.get("torso") is not None and norm.get("body_lengths") is not None and not self.class_is_identity:
-            on_training_body(body.positions, norm["torso"], norm["body_lengths"], in_place=True)  # a style is no body
-        elif norm.get("torso") is not None:  # the rig's pelvis and chest where the training rigs had them
-            fit_torso(body.positions, norm["torso"], in_place=True)
+        if self.bundle.norm.get("body_shape") is not None:  # on the training body (a style is no body); for an
+            # identity model only the rig's pelvis, chest and neck where the training rigs have them
+            onto_body(body.positions, self.bundle.norm["body_shape"], in_place=True,
+                      keep_sizes=self.class_is_identity)
         canonical, transform = self.normalizer.canonicalize(body)
         return Clip(motion, Normalizer.apply(canonical, self.stats), transform, 1.0,
                     [mapping.source_name(c) for c in self.bundle.joint_names], lengths, frame, mapping, markers)
@@ -247,17 +249,19 @@ class Engine:
                   timings: list[tuple[int | None, float | None]], frames: list[CanonicalFrame | None]) -> list:
         """Undo the normalization of clips [N, T, J, 3]: each into its transform's place, heading, length and rate
         (`timings`: its (frames, fps), None = the transform's), in its clip's units (`unit_scales`: model units
-        per clip unit; for a canonical-body model, through its clip's CanonicalFrame into its units, axes, place
-        and heading, the pelvis and chest where that clip's rig has them, `fit_torso`: the clips' together)."""
+        per clip unit; for a canonical-body model, onto its clip's rig (`onto_body`: the clips' together; the
+        pelvis, chest and neck only for an identity model) and through its CanonicalFrame into its units, axes,
+        place and heading)."""
         positions = [Normalizer.invert(clip, self.stats, transform, n, fps) / scale
                      for clip, transform, scale, (n, fps) in zip(normalized, transforms, unit_scales, timings,
                                                                  strict=True)]
-        fitted = [k for k, frame in enumerate(frames) if frame is not None and frame.torso is not None]
-        if fitted:
-            lengths = [len(positions[k]) for k in fitted]
-            together = fit_torso(np.concatenate([positions[k] for k in fitted]),
-                                 np.stack([frames[k].torso for k in fitted]), in_place=True, lengths=lengths)
-            for k, rows in zip(fitted, clip_slices(len(together), lengths)):
+        placed = [k for k, frame in enumerate(frames) if frame is not None and frame.shape is not None]
+        if placed and self.bundle.norm.get("body_shape") is not None:
+            lengths = [len(positions[k]) for k in placed]
+            together = onto_body(np.concatenate([positions[k] for k in placed]),
+                                 np.stack([frames[k].shape for k in placed]), in_place=True, lengths=lengths,
+                                 keep_sizes=self.class_is_identity)
+            for k, rows in zip(placed, clip_slices(len(together), lengths)):
                 positions[k] = together[rows]
         return [p if frame is None else from_canonical(p, frame) for p, frame in zip(positions, frames)]
 

@@ -304,12 +304,13 @@ def test_a_placeholder_spine_or_neck_maps_to_the_next_bone():
     assert (user.source_name("spine"), user.source_name("neck")) == ("LowerBack", "Neck")
 
 
-def test_a_placeholder_spine_or_neck_is_spread_before_the_training_body_lengths():
+def test_a_placeholder_spine_or_neck_is_spread_before_the_body_is_read():
     """A user's map may name the CMU rig's placeholders (LowerBack on its Hips, Neck on Spine1): bones of no length,
-    no direction. Put on the training body's lengths as they are, the neck and head would land anywhere (a style read
-    there lost its head by 0.28 leg lengths); spread half way first, they keep the rig's chest-to-head line."""
+    no direction. Read as they are, the spine's direction from the hips and the neck's place would be anywhere (a
+    style read there lost its head by 0.28 leg lengths); spread half way first, they keep the rig's pelvis-to-chest
+    and chest-to-head lines, on another body too."""
     from dlord.formats.body.geometry import body_lengths
-    from dlord.formats.body.humanoid import canonical_body, on_training_body, spread_collapsed, torso_offsets
+    from dlord.formats.body.humanoid import body_shape, canonical_body, onto_body, spread_collapsed
 
     motion = read_bvh(RIGS / "fairmotion_pfnn_hierarchy.bvh")
     body, _ = canonical_body(motion, map_joints(motion, {"spine": "LowerBack", "neck": "Neck"}))
@@ -323,8 +324,10 @@ def test_a_placeholder_spine_or_neck_is_spread_before_the_training_body_lengths(
     np.testing.assert_allclose(spread[:, at["spine"]], 0.5 * (p[:, at["pelvis"]] + p[:, at["chest"]]), atol=1e-6)
     keep = [at[n] for n in CANONICAL_NAMES if n not in ("spine", "neck")]
     np.testing.assert_array_equal(spread[:, keep], p[:, keep])  # nothing else moves
-    lengths = np.where(own > 1e-3, own, 0.2)  # a body whose spine and neck are bones
-    trained = on_training_body(p, torso_offsets(p), lengths)
-    np.testing.assert_allclose(body_lengths(trained, parents)[1:], lengths[1:], rtol=1e-3)  # every bone its length
-    head_up = trained[:, at["head"], 2] - trained[:, at["chest"], 2]
-    assert (head_up > 0.3).all()  # the head above the chest by the neck and head bones, not fallen onto it
+    bandai, _ = canonical_body(read_bvh(FIXTURES / "bvh" / "dataset-2_raise-up-left-hand_active_003.bvh"))
+    moved = onto_body(p, body_shape(bandai.positions))
+    np.testing.assert_allclose(body_shape(moved), body_shape(bandai.positions), atol=1e-5)  # on that body
+    lengths = body_lengths(moved, parents)
+    assert lengths[at["spine"]] > 0.1 and lengths[at["neck"]] > 0.05  # bones now, as the body's are
+    head_up = moved[:, at["head"], 2] - moved[:, at["chest"], 2]
+    assert (head_up > 0.2).all()  # the head above the chest, not fallen onto it

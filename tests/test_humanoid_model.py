@@ -182,23 +182,46 @@ def test_label_samples_are_in_metres(humanoid, tmp_path):
     assert motion.units == "m" and 0.8 < height < 2.2  # a person (of a few-epoch model) in metres, Z-up
 
 
-def test_fit_torso_puts_pelvis_and_chest_where_the_rig_has_them():
-    """A clip's own torso offsets give the clip back; another rig's move only the pelvis and the chest."""
-    from dlord.formats.body.humanoid import fit_torso, to_canonical, torso_offsets
+def test_a_rigs_torso_puts_pelvis_chest_and_neck_where_that_rig_has_them():
+    """keep_sizes (an identity model's reading, a person's body being its class): a clip's own shape gives the clip
+    back but for its pelvis, chest and neck at their median places; another rig's moves those three only."""
+    from dlord.formats.body.humanoid import SHAPE_SIZE, body_shape, onto_body, spread_collapsed, to_canonical
     from tests.conftest import FIXTURES
 
     xia, _ = to_canonical(read(FIXTURES / "bvh" / XIA[0]))
     bandai, _ = to_canonical(read(FIXTURES / "bvh" / BANDAI[0]))
-    own = fit_torso(xia.positions, torso_offsets(xia.positions))
-    moved = np.linalg.norm(own - xia.positions, axis=-1)
-    assert moved.mean() < 0.01 and moved.max() < 0.06  # leg lengths: shoulders move a little against the chest
-    other = fit_torso(xia.positions, torso_offsets(bandai.positions))
-    changed = np.linalg.norm(other - xia.positions, axis=-1).mean(0)
-    torso = [CANONICAL_NAMES.index("pelvis"), CANONICAL_NAMES.index("chest")]
-    assert (changed[torso] > 0.02).all() and np.delete(changed, torso).max() == 0
-    assert np.allclose(torso_offsets(other), torso_offsets(bandai.positions), atol=0.02)
+    xia = spread_collapsed(xia.positions)
+    placed = [CANONICAL_NAMES.index(n) for n in ("pelvis", "chest", "neck")]
+    own = onto_body(xia, body_shape(xia), keep_sizes=True)
+    moved = np.linalg.norm(own - xia, axis=-1)
+    assert np.delete(moved, placed, axis=1).max() < 1e-5 and moved[:, placed].mean() < 0.03  # leg lengths: their
+    # sway about their median places
+    other = onto_body(xia, body_shape(bandai.positions), keep_sizes=True)
+    changed = np.linalg.norm(other - xia, axis=-1).mean(0)
+    assert (changed[placed[:2]] > 0.02).all() and np.delete(changed, placed).max() < 1e-5
+    offsets = slice(SHAPE_SIZE - 9, SHAPE_SIZE)
+    np.testing.assert_allclose(body_shape(other)[offsets], body_shape(bandai.positions)[offsets], atol=1e-6)
+    np.testing.assert_allclose(body_shape(other)[:offsets.start], body_shape(xia)[:offsets.start], atol=1e-6)
 
 
+def test_an_output_placed_on_a_rig_reads_back_as_it_was_generated():
+    """Placing a clip onto a rig's body and reading it back onto the training body is the reading of the clip
+    itself, for every rig: an output written on a user's rig is judged (and read again) as the model made it. The
+    two steps were different before (a torso fit, then every bone at the rig's length, walked from the moved pelvis
+    and chest): real clips' arms came back 0.048 leg lengths off on the Mixamo and CMU rigs, the style of outputs
+    on the CMU rig fell from 0.81 to 0.56 (1D-conv judge)."""
+    from dlord.formats.body.humanoid import body_shape, canonical_body, onto_body
+    from tests.conftest import FIXTURES
+
+    training = body_shape(canonical_body(read(FIXTURES / "bvh" / BANDAI[1]))[0].positions)
+    clips = [canonical_body(read(FIXTURES / "bvh" / name))[0].positions for name in (XIA[0], BANDAI[0])]
+    for rig in sorted((FIXTURES / "rigs").glob("*.bvh")):
+        shape = canonical_body(read(rig))[1].shape
+        for clip in clips:
+            on_rig = onto_body(clip, shape)
+            np.testing.assert_allclose(body_shape(on_rig), shape, atol=1e-5)
+            back, direct = onto_body(on_rig, training), onto_body(clip, training)
+            assert np.abs(back - direct).max() < 1e-4, rig.name  # leg lengths
 def test_skeleton_style_from_markers_puts_that_body_on_the_content_rig(humanoid, tmp_path):
     """`--skeleton style` with a style person of markers (an MHAD CSV): the BVH keeps the content rig's HIERARCHY
     and takes that person's bone lengths (was: refused, 'needs a BVH style clip')."""

@@ -44,7 +44,7 @@ def test_prepare_in_frame_blocks_equals_one_block(monkeypatch, engine, path):
         blocks = engine.prepare(motion)
     np.testing.assert_array_equal(blocks.normalized, whole.normalized)
     np.testing.assert_array_equal(blocks.body, whole.body)
-    np.testing.assert_array_equal(blocks.frame.torso, whole.frame.torso)
+    np.testing.assert_array_equal(blocks.frame.shape, whole.frame.shape)
     assert (blocks.transform.yaw, blocks.transform.n_frames) == (whole.transform.yaw, whole.transform.n_frames)
 
 
@@ -52,9 +52,9 @@ def test_the_canonical_body_in_place_equals_a_copy(engine):
     body, _ = humanoid.canonical_body(read_bvh(XIA, channels=False))
     norm = engine.bundle.norm
     before = body.positions.copy()
-    copied = humanoid.on_training_body(body.positions, norm["torso"], norm["body_lengths"])
+    copied = humanoid.onto_body(body.positions, norm["body_shape"])
     np.testing.assert_array_equal(body.positions, before)  # (a copy leaves its input alone)
-    in_place = humanoid.on_training_body(body.positions, norm["torso"], norm["body_lengths"], in_place=True)
+    in_place = humanoid.onto_body(body.positions, norm["body_shape"], in_place=True)
     assert in_place is body.positions
     np.testing.assert_array_equal(in_place, copied)
 

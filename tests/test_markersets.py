@@ -37,9 +37,10 @@ def marker(motion, name):
     return motion.positions[:, motion.joint_names.index(name)].astype(np.float64)
 
 
-def check_body(motion, up: int, asis: tuple[str, str]):
+def check_body(motion, up: int, asis: tuple[str, str], knees_apart: float = 1.3):
     """Each joint where its rule puts it: the hip centres inside the pelvis (between and below the ASIS), a knee
-    between its hip and ankle, plausible bones, the head above the shoulders."""
+    between its hip and ankle, plausible bones, the head above the shoulders, the knees at most `knees_apart` x
+    the hips' width apart."""
     j = joints(motion)
     left, right = marker(motion, asis[0]), marker(motion, asis[1])
     width = np.linalg.norm(left - right, axis=-1)
@@ -57,7 +58,7 @@ def check_body(motion, up: int, asis: tuple[str, str]):
     hips = np.median(np.linalg.norm(j["left_hip"] - j["right_hip"], axis=-1))
     assert 0.5 * np.median(width) < hips < np.median(width)  # hip centres closer than the ASIS
     knees = np.min(np.linalg.norm(j["left_knee"] - j["right_knee"], axis=-1))
-    assert knees < 1.3 * hips  # a functional (SCoRE) knee slid under its hip, not out at the thigh markers
+    assert knees < knees_apart * hips  # a functional (SCoRE) knee slid under its hip, not out at the thigh markers
     return j
 
 
@@ -130,12 +131,21 @@ def test_stylized_opensim_walk_carries_its_markers(tmp_path):
     assert back.up_axis == "y"
     ratios = _rigid_pairs(clip.markers, content, back)
     assert len(ratios) > 20 and np.all(np.abs(ratios - 1) < 0.03)
-    reread = map_joints(back).markers.centres(back.positions)
-    error = np.linalg.norm(reread - out.positions, axis=-1)[:, [k for k, n in enumerate(CANONICAL_NAMES)
-                                                                if n not in ("spine", "neck")]]
-    # mm; the hips are the generated body's (narrower than the content's Harrington centres), the functional
-    # knees and ankles slide with them
-    assert error.mean() < 20 and error.mean(axis=0).max() < 45
+    rules = map_joints(back).markers
+    reread = rules.centres(back.positions)
+    error = reread - out.positions
+    at = CANONICAL_NAMES.index
+    for side in ("left", "right"):  # a functional (SCoRE) knee or ankle of an output's legs, which bend as hinges,
+        # is anywhere along the hinge's axis: the error across it
+        hip, knee, ankle = (out.positions[:, at(f"{side}_{j}")].astype(np.float64) for j in ("hip", "knee", "ankle"))
+        axis = np.cross(knee - hip, ankle - knee)
+        axis /= np.linalg.norm(axis, axis=-1, keepdims=True)
+        for joint in (f"{side}_knee", f"{side}_ankle"):
+            assert rules.rules[joint].kind == "score"
+            e = error[:, at(joint)]
+            error[:, at(joint)] = e - np.sum(e * axis, axis=-1, keepdims=True) * axis
+    error = np.linalg.norm(error, axis=-1)[:, [k for k, n in enumerate(CANONICAL_NAMES) if n not in ("spine", "neck")]]
+    assert error.mean() < 10 and error.mean(axis=0).max() < 25  # mm
 
 
 @needs_model
@@ -153,4 +163,6 @@ def test_dlord_stylize_writes_the_content_markers(tmp_path, shared_data):
     engine = Engine.load()
     ratios = _rigid_pairs(engine.prepare(content).markers, content, back)
     assert len(ratios) > 50 and np.all(np.abs(ratios - 1) < 0.03)
-    check_body(back, 2, ("LASI", "RASI"))  # a body the same rules read again
+    # a body the same rules read again; its legs keep the generated directions from the content's hip centres (a
+    # wider body's than the training one's), so they stand farther apart
+    check_body(back, 2, ("LASI", "RASI"), knees_apart=1.4)

@@ -121,18 +121,19 @@ def test_bodies_shaped_together_are_each_shaped_alone(stylizer):
     assert not np.array_equal(together[1][:, 0], clips[1][:, 0])  # longer legs: the root went farther
 
 
-def test_torsos_fitted_together_are_each_fitted_alone(stylizer):
-    from dlord.formats.body.humanoid import fit_torso
+@pytest.mark.parametrize("keep_sizes", [False, True])
+def test_clips_placed_together_are_each_placed_alone(stylizer, keep_sizes):
+    from dlord.formats.body.humanoid import onto_body
 
     rigs = [_prepared(stylizer, p) for p in (EXAMPLES / "proud_walk.bvh", RIGS / "pybvh_test1.bvh",
                                              RIGS / "lafan1_gmr_walk1_subject1_cut8.bvh")]
-    torsos = [rig.frame.torso for rig in rigs]
-    assert all(t is not None for t in torsos) and not np.array_equal(torsos[0], torsos[1])
+    shapes = [rig.frame.shape for rig in rigs]
+    assert all(t is not None for t in shapes) and not np.array_equal(shapes[0], shapes[1])
     clips = [rigs[0].normalized[:120], rigs[1].normalized[3:], rigs[2].normalized[:1]]
-    together = fit_torso(np.concatenate(clips), np.stack(torsos), lengths=[len(c) for c in clips])
-    np.testing.assert_array_equal(together, np.concatenate([fit_torso(c, t) for c, t in zip(clips, torsos)]))
-
-
+    together = onto_body(np.concatenate(clips), np.stack(shapes), lengths=[len(c) for c in clips],
+                         keep_sizes=keep_sizes)
+    alone = [onto_body(c, t, keep_sizes=keep_sizes) for c, t in zip(clips, shapes)]
+    np.testing.assert_array_equal(together, np.concatenate(alone))
 @pytest.mark.parametrize("block", [8192, 7])  # one block of frames; several
 def test_bones_put_at_their_lengths_keep_directions_and_root(monkeypatch, block):
     from dlord.formats.body import geometry

@@ -32,9 +32,8 @@ from pathlib import Path
 import numpy as np
 
 from dlord.formats.body.conventions import match_convention
-from dlord.formats.body.geometry import (body_hierarchy, body_lengths, bone_lengths, clip_bounds, frame_blocks,
-                                         leg_ratio, median, nanmedian, scale_root_path, vector_lengths,
-                                         with_bone_lengths)
+from dlord.formats.body.geometry import (body_hierarchy, bone_lengths, clip_bounds, frame_blocks, median, nanmedian,
+                                         vector_lengths)
 from dlord.formats.body.joints import body_side, find_joint
 from dlord.formats.body.markersets import MarkerRules, match_markers
 from dlord.formats.body.normalize import facing_yaw, rotated, up_rotation, yaw_matrix
@@ -84,68 +83,124 @@ class CanonicalFrame:
     leg_length: float
     yaw: float
     offset: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    torso: np.ndarray | None = None  # the rig's own torso geometry (`torso_offsets`), fitted onto outputs
+    shape: np.ndarray | None = None  # the rig's own body (`body_shape`), what its outputs are placed onto
 
 
-# The rig joints that stand for the pelvis and the chest sit at different places between rigs (Mixamo's Hips is a
-# hand above its hip joints, Bandai-Namco's level with them; the chest is whichever spine joint the arms hang from).
-# Each torso joint is kept as an offset from the midpoint of the two joints it carries, in the frame those span.
-_TORSO = (("pelvis", "left_hip", "right_hip", "chest"), ("chest", "left_shoulder", "right_shoulder", "head"))
+# ------------------------------------------------------------------------------------------------ body shape
+
+# A body's shape (`body_shape`, [SHAPE_SIZE]): what differs between two rigs performing one motion, as time medians.
+# The torso is read as a chain of points every rig has -- the hips' midpoint, the spine joint, the shoulders'
+# midpoint, the head -- whose directions are the motion and whose lengths (with the half widths of the hips and
+# shoulders, and the limbs' bones) are the body's. The rig joints that stand for the pelvis, the chest and the neck
+# sit where that rig puts them (Mixamo's Hips a hand above its hip joints, Bandai-Namco's level with them; the chest
+# whichever spine joint the arms hang from): offsets in the hips' frame (across, forward, up towards the shoulders)
+# and the shoulders' frame (up towards the head) that are the rig's convention, not motion.
+_AT = {n: k for k, n in enumerate(CANONICAL_NAMES)}
+_LIMB_JOINTS = np.array([_AT[f"{side}_{j}"] for side in ("left", "right")
+                         for j in ("knee", "ankle", "toe", "elbow", "wrist")])  # each one's bone from its parent
+SHAPE_SIZE = 24  # half widths (hips, shoulders); chain (hips -> spine -> shoulders -> head); limbs; 3 offsets
+_SIZES = 15  # the lengths: scaled by a body's; the rest are offsets, put where a body has them
+_LEG_BONES = [5 + k for k in (0, 1, 5, 6)]  # thigh and shin of each leg in the shape
+_PLACED = ("pelvis", "chest", "neck")
 
 
-def _torso_frames(p: np.ndarray, left: int, right: int, up: int) -> tuple[np.ndarray, np.ndarray]:
-    """(midpoint [T, 3], rotation [T, 3, 3]: columns across, forward, up) of a left / right pair and a joint above."""
-    middle = 0.5 * (p[:, left] + p[:, right])
-    across = p[:, left] - p[:, right]
-    across /= np.maximum(vector_lengths(across)[..., None], 1e-9)
-    upward = p[:, up] - middle
-    upward -= across * np.sum(upward * across, axis=-1, keepdims=True)
-    upward /= np.maximum(vector_lengths(upward)[..., None], 1e-9)
-    return middle, np.stack([across, np.cross(upward, across), upward], axis=-1)
+def _frame(middle, left, right, up):
+    """(rotation [n, 3, 3]: columns across, forward, up; half width [n]) of a left / right pair and a point above."""
+    across = left - right
+    half = 0.5 * vector_lengths(across)
+    across = across / np.maximum(2 * half, 1e-9)[:, None]
+    upward = up - middle
+    upward = upward - across * np.sum(upward * across, axis=-1, keepdims=True)
+    upward = upward / np.maximum(vector_lengths(upward), 1e-9)[:, None]
+    return np.stack([across, np.cross(upward, across), upward], axis=-1), half
 
 
-def torso_offsets(positions: np.ndarray) -> np.ndarray:
-    """[2, 3]: the pelvis and the chest of canonical positions [T, 19, 3] as offsets from the midpoint of the hips
-    (of the shoulders), in the frame of that pair and the chest (the head), time medians: a rig's torso shape."""
-    out = []
-    for joint, left, right, up in _TORSO:
-        local = np.empty((len(positions), 3))
-        for frames in frame_blocks(len(positions)):  # float64 a block of frames at a time
-            p, at = _torso_joints(positions[frames])
-            middle, axes = _torso_frames(p, at[left], at[right], at[up])
-            local[frames] = np.einsum("tji,tj->ti", axes, p[:, at[joint]] - middle)
-        out.append(median(local, axis=0))
-    return np.array(out)
+def _unit(v):
+    length = vector_lengths(v)
+    return v / np.maximum(length, 1e-12)[..., None], length
 
 
-def _torso_joints(positions: np.ndarray) -> tuple[np.ndarray, dict[str, int]]:
-    """The joints `_TORSO` names, in float64 [T, K, 3], and where each is in it: a long clip's other joints are
-    not copied."""
-    names = sorted({name for row in _TORSO for name in row}, key=CANONICAL_NAMES.index)
-    return (np.asarray(positions)[:, [CANONICAL_NAMES.index(n) for n in names]].astype(np.float64),
-            {name: k for k, name in enumerate(names)})
+def _read_shape(p: np.ndarray) -> dict:
+    """Per frame of canonical positions [n, 19, 3] (float64, nothing collapsed): the shape's values [n, SHAPE_SIZE],
+    and the motion: hips' midpoint, the frames' across axes, the chain's and the limbs' directions."""
+    hips = 0.5 * (p[:, _AT["left_hip"]] + p[:, _AT["right_hip"]])
+    shoulders = 0.5 * (p[:, _AT["left_shoulder"]] + p[:, _AT["right_shoulder"]])
+    hip_axes, hip_half = _frame(hips, p[:, _AT["left_hip"]], p[:, _AT["right_hip"]], shoulders)
+    shoulder_axes, shoulder_half = _frame(shoulders, p[:, _AT["left_shoulder"]], p[:, _AT["right_shoulder"]],
+                                          p[:, _AT["head"]])
+    chain = [_unit(b - a) for a, b in ((hips, p[:, _AT["spine"]]), (p[:, _AT["spine"]], shoulders),
+                                       (shoulders, p[:, _AT["head"]]))]
+    limbs, limb_lengths = _unit(p[:, _LIMB_JOINTS] - p[:, CANONICAL_PARENTS[_LIMB_JOINTS]])
+    local = [np.einsum("tji,tj->ti", axes, p[:, _AT[joint]] - origin)
+             for joint, axes, origin in (("pelvis", hip_axes, hips), ("chest", shoulder_axes, shoulders),
+                                         ("neck", shoulder_axes, shoulders))]
+    values = np.concatenate([np.stack([hip_half, shoulder_half] + [length for _, length in chain], axis=-1),
+                             limb_lengths, *local], axis=-1)
+    return {"values": values, "hips": hips, "hip_across": hip_axes[:, :, 0], "shoulder_across": shoulder_axes[:, :, 0],
+            "chain": [d for d, _ in chain], "limbs": limbs}
 
 
-def fit_torso(positions: np.ndarray, offsets: np.ndarray, in_place: bool = False, lengths=None) -> np.ndarray:
-    """Canonical positions [T, 19, 3] with the pelvis and chest moved to a rig's own torso shape (`torso_offsets`):
-    where that rig's root and chest joints would be for these hips and shoulders. A generated clip learned its torso
-    from the training rigs; inverse kinematics onto another rig then fits hips and spine at once, tilts the whole
-    body and misplaces every limb below (measured: 6-10 cm mean on a Mixamo rig). in_place: written into
-    `positions` (float32), for a long clip that must not be held twice. `lengths`: clips laid end to end
-    (`geometry.clip_bounds`), each on its own rig's `offsets` [clips, 2, 3]."""
-    out = positions if in_place else np.array(positions, np.float32, copy=True)
-    offsets = np.asarray(offsets, np.float64)
+def body_shape(positions: np.ndarray, lengths=None) -> np.ndarray:
+    """[SHAPE_SIZE] float64: the shape of the body canonical positions [T, 19, 3] perform on, time medians (a
+    placeholder spine or neck of no length spread first, `spread_collapsed`); of clips laid end to end (`lengths`,
+    `geometry.clip_bounds`): [clips, SHAPE_SIZE]."""
+    values = np.empty((len(positions), SHAPE_SIZE))
+    for frames in frame_blocks(len(positions)):  # float64 a block of frames at a time
+        values[frames] = _read_shape(spread_collapsed(positions[frames]).astype(np.float64))["values"]
     if lengths is None:
-        per_frame = np.broadcast_to(offsets, (len(out),) + offsets.shape)
-    else:
-        first, end = clip_bounds(len(out), lengths)
-        per_frame = np.repeat(offsets, end - first, axis=0)
+        return median(values, axis=0)
+    first, end = clip_bounds(len(positions), lengths)
+    return np.stack([median(values[a:b], axis=0) for a, b in zip(first, end)])
+
+
+def onto_body(positions: np.ndarray, shape: np.ndarray, in_place: bool = False, lengths=None,
+              keep_sizes: bool = False) -> np.ndarray:
+    """Canonical positions [T, 19, 3] performed on a body of `shape` (`body_shape`): the torso chain's and the
+    limbs' directions kept, every length and half width scaled by the shape's over the clip's own, the hips'
+    midpoint travelling that much farther with the legs over the same floor, and the pelvis, chest and neck put
+    where the shape's rig has them. One step both ways: reading a rig's clip onto the training body (a style model
+    must not read a rig's proportions as a style) and placing an output onto the rig it is written on, which then
+    reads back as it was generated (onto_body(onto_body(x, rig), s) = onto_body(x, s); placing and reading were
+    two different steps before, and an output on the CMU rig read back with its neck and head moved, its style
+    0.81 -> 0.56 by the 1D-conv judge). keep_sizes: only the pelvis, chest and neck move (a person's body is the
+    class of an identity model). `lengths`: clips laid end to end, each with its own `shape` [clips, SHAPE_SIZE].
+    in_place: written into `positions` (float32), for a long clip that must not be held twice."""
+    out = positions if in_place else np.array(positions, np.float32, copy=True)
+    first, end = clip_bounds(len(out), lengths)
+    own = body_shape(out, lengths).reshape(len(first), SHAPE_SIZE)
+    shape = np.broadcast_to(np.asarray(shape, np.float64).reshape(-1, SHAPE_SIZE), own.shape).copy()
+    if keep_sizes:
+        shape[:, :_SIZES] = own[:, :_SIZES]
+    scale = shape[:, :_SIZES] / np.maximum(own[:, :_SIZES], 1e-9)
+    ratio = shape[:, _LEG_BONES].sum(axis=1) / np.maximum(own[:, _LEG_BONES].sum(axis=1), 1e-9)
+    clip = np.repeat(np.arange(len(first)), end - first)
+    floor = np.array([np.nanmin(out[a:b, :, 2]) if b > a else 0.0 for a, b in zip(first, end)])
+    start = 0.5 * (out[first.clip(max=max(len(out) - 1, 0)), _AT["left_hip"]]
+                   + out[first.clip(max=max(len(out) - 1, 0)), _AT["right_hip"]]).astype(np.float64)
+    rotate = lambda axes, offsets: np.einsum("tij,tj->ti", axes, offsets)
     for frames in frame_blocks(len(out)):  # float64 a block of frames at a time
-        p, at = _torso_joints(positions[frames])
-        for k, (joint, left, right, up) in enumerate(_TORSO):
-            middle, axes = _torso_frames(p, at[left], at[right], at[up])
-            p[:, at[joint]] = middle + np.einsum("tij,tj->ti", axes, per_frame[frames, k])
-            out[frames, CANONICAL_NAMES.index(joint)] = p[:, at[joint]]
+        k = clip[frames]
+        read = _read_shape(spread_collapsed(out[frames]).astype(np.float64))
+        size = read["values"][:, :_SIZES] * scale[k]
+        p = np.empty(out[frames].shape, np.float64)
+        hips = start[k] + (read["hips"] - start[k]) * ratio[k, None]
+        hips[:, 2] = floor[k] + (read["hips"][:, 2] - floor[k]) * ratio[k]
+        p[:, _AT["left_hip"]] = hips + size[:, :1] * read["hip_across"]
+        p[:, _AT["right_hip"]] = hips - size[:, :1] * read["hip_across"]
+        p[:, _AT["spine"]] = hips + size[:, 2:3] * read["chain"][0]
+        shoulders = p[:, _AT["spine"]] + size[:, 3:4] * read["chain"][1]
+        p[:, _AT["left_shoulder"]] = shoulders + size[:, 1:2] * read["shoulder_across"]
+        p[:, _AT["right_shoulder"]] = shoulders - size[:, 1:2] * read["shoulder_across"]
+        p[:, _AT["head"]] = shoulders + size[:, 4:5] * read["chain"][2]
+        hip_axes, _ = _frame(hips, p[:, _AT["left_hip"]], p[:, _AT["right_hip"]], shoulders)
+        shoulder_axes, _ = _frame(shoulders, p[:, _AT["left_shoulder"]], p[:, _AT["right_shoulder"]],
+                                  p[:, _AT["head"]])
+        for n, (joint, axes, origin) in enumerate(zip(_PLACED, (hip_axes, shoulder_axes, shoulder_axes),
+                                                      (hips, shoulders, shoulders))):
+            p[:, _AT[joint]] = origin + rotate(axes, shape[k, _SIZES + 3 * n:_SIZES + 3 * n + 3])
+        for n, joint in enumerate(_LIMB_JOINTS):  # parents first
+            p[:, joint] = p[:, CANONICAL_PARENTS[joint]] + size[:, 5 + n, None] * read["limbs"][:, n]
+        out[frames] = p
     return out
 
 
@@ -552,10 +607,10 @@ def to_canonical(motion: Motion, mapping: JointMapping | None = None, units: str
 
 def canonical_body(motion: Motion, mapping: JointMapping | None = None) -> tuple[Motion, CanonicalFrame]:
     """What a model of the canonical body reads of `motion`, in training (preprocess) and in use (Engine) alike:
-    `to_canonical` with the optional joints filled (`fill_missing`), and the frame carrying the rig's torso shape."""
+    `to_canonical` with the optional joints filled (`fill_missing`), and the frame carrying the rig's body shape."""
     body, frame = to_canonical(motion, mapping)
     fill_missing(body.positions, in_place=True)  # (its own array: no second copy of a long clip)
-    frame.torso = torso_offsets(body.positions)
+    frame.shape = body_shape(body.positions)
     return body, frame
 
 
@@ -570,7 +625,7 @@ COLLAPSED = 1e-3  # leg lengths: a bone shorter than this is a rig's placeholder
 def spread_collapsed(positions: np.ndarray, in_place: bool = False) -> np.ndarray:
     """Canonical positions [T, 19, 3] with a spine or neck joint that sits on its parent (a rig's placeholder: the
     CMU rig's LowerBack on its Hips, Neck on Spine1) put half way along, as `fill_missing` puts one a rig lacks.
-    A bone of no length has no direction, so giving it a length (`on_training_body`) would put its child anywhere:
+    A bone of no length has no direction, so giving it a length (`onto_body`) would put its child anywhere:
     a style read on such a rig lost its neck and head by 0.28 leg lengths, and its style (0.83 -> 0.05).
     in_place: spread in `positions` (float32)."""
     p = positions if in_place else np.array(positions, np.float32, copy=True)
@@ -603,23 +658,6 @@ def fill_missing(positions: np.ndarray, in_place: bool = False) -> np.ndarray:
             guess[:, 2] = np.maximum(guess[:, 2], 0.0)
             p[:, toe] = guess
     return p
-
-
-def on_training_body(positions: np.ndarray, torso: np.ndarray, lengths: np.ndarray,
-                     in_place: bool = False) -> np.ndarray:
-    """Canonical positions [T, 19, 3] on the body a style model was trained on: pelvis and chest placed as in the
-    training rigs (`fit_torso`), every bone at the training clips' median length (directions kept, the root path
-    scaled with the legs, over the same floor). Rigs place their joints differently (where the head joint sits,
-    how wide the hips are) and a style model must not read that as a style. in_place: written into `positions`
-    (float32), for a long clip that must not be held twice."""
-    p = spread_collapsed(positions, in_place)  # (at most one copy of the clip: every step below in place)
-    fit_torso(p, torso, in_place=True)
-    old = body_lengths(p, CANONICAL_PARENTS)
-    feet = [CANONICAL_NAMES.index(n) for n in ("left_ankle", "right_ankle")]
-    floor = float(np.nanmin(p[..., 2]))
-    ratio = leg_ratio(old, np.asarray(lengths, np.float64), CANONICAL_PARENTS, feet)
-    with_bone_lengths(p, CANONICAL_PARENTS, np.asarray(lengths, np.float64), in_place=True)
-    return scale_root_path(p, ratio, CANONICAL_PARENTS, floor, "z", in_place=True)
 
 
 def from_canonical(positions: np.ndarray, frame: CanonicalFrame) -> np.ndarray:

@@ -63,7 +63,7 @@ class ClipResult:
     sha256: str = ""
     gaps_filled: int = 0
     leg_metres: float | None = None  # canonical body: the clip's leg length in metres (when its units are known)
-    torso: np.ndarray | None = None  # canonical body: the rig's torso shape (`torso_offsets`)
+    shape: np.ndarray | None = None  # canonical body: the rig's body shape (`body_shape`)
 
 
 @dataclass
@@ -155,16 +155,16 @@ def process_file(path: str, normalizer: Normalizer, max_gap: int, units: str | d
             motion.positions, gaps = filled.astype(np.float32), report.total_gaps
         if units is not None:
             motion.units = units
-        leg_metres = torso = None
+        leg_metres = shape = None
         if body == "canonical":
             motion, frame = canonical_body(motion)
-            template, torso = None, frame.torso
+            template, shape = None, frame.shape
             leg_metres = frame.leg_length * metres_per_unit(frame.units) if metres_per_unit(frame.units) else None
         array, transform = normalizer.canonicalize(motion)
         return ClipResult(path, True, array=array, transform=transform, joint_names=motion.joint_names,
                           parents=motion.parents, bvh_template=template, size=os.path.getsize(path),
                           sha256=_sha256(Path(path)), gaps_filled=gaps, leg_metres=leg_metres,
-                          torso=torso)
+                          shape=shape)
     except FormatError as exc:
         return ClipResult(path, False, reason=exc.reason)
     except GapError as exc:
@@ -243,15 +243,6 @@ def rigid_bones(arrays: Sequence[np.ndarray], bones: np.ndarray) -> tuple[np.nda
     spread = np.median(lengths.std(1) / np.maximum(lengths.mean(1), 1e-12), axis=0)
     keep = spread <= NON_RIGID
     return bones[keep], [(int(a), int(b)) for a, b in bones[~keep]]
-
-
-def training_body(clips: Sequence[np.ndarray], torso) -> np.ndarray:
-    """[19]: the median canonical bone lengths of training clips with the median torso (`fit_torso`): the body a
-    style model's inputs are put on (`on_training_body`)."""
-    from dlord.formats.body.geometry import body_lengths
-    from dlord.formats.body.humanoid import CANONICAL_PARENTS, fit_torso
-
-    return np.median([body_lengths(fit_torso(c, torso), CANONICAL_PARENTS) for c in clips], axis=0)
 
 
 def derive_bones(arrays: Sequence[np.ndarray]) -> np.ndarray:
@@ -372,9 +363,8 @@ def preprocess(files: list[tuple[Path, Path | None, bool]], options: PreprocessO
         legs = [r.leg_metres for r, s in zip(good, split) if s == "train" and r.leg_metres]
         if legs:
             stats.extra["metres_per_unit"] = float(np.median(legs))
-        # the torso shape a model of this cache knows: every user rig's input is put on it (Engine.prepare)
-        stats.extra["torso"] = np.median([r.torso for r, s in zip(good, split) if s == "train"], axis=0).tolist()
-        stats.extra["body_lengths"] = training_body(train, stats.extra["torso"]).tolist()
+        # the body a model of this cache knows: every user rig's input is put on it (Engine.prepare)
+        stats.extra["body_shape"] = np.median([r.shape for r, s in zip(good, split) if s == "train"], axis=0).tolist()
     # Inference must normalize user clips exactly like these: keep the facing / origin joints that were given.
     if normalizer.hips:
         stats.extra["hips"] = list(normalizer.hips)
