@@ -32,8 +32,8 @@ from pathlib import Path
 import numpy as np
 
 from dlord.formats.body.conventions import match_convention
-from dlord.formats.body.geometry import (body_hierarchy, bone_lengths, clip_bounds, frame_blocks, median, nanmedian,
-                                         vector_lengths)
+from dlord.formats.body.geometry import (FRAME_BLOCK, body_hierarchy, bone_lengths, clip_bounds, frame_blocks, median,
+                                         nanmedian, vector_lengths)
 from dlord.formats.body.joints import body_side, find_joint
 from dlord.formats.body.markersets import MarkerRules, match_markers
 from dlord.formats.body.normalize import facing_yaw, rotated, up_rotation, yaw_matrix
@@ -144,12 +144,24 @@ def body_shape(positions: np.ndarray, lengths=None) -> np.ndarray:
     """[SHAPE_SIZE] float64: the shape of the body canonical positions [T, 19, 3] perform on, time medians (a
     placeholder spine or neck of no length spread first, `spread_collapsed`); of clips laid end to end (`lengths`,
     `geometry.clip_bounds`): [clips, SHAPE_SIZE]."""
-    values = np.empty((len(positions), SHAPE_SIZE))
+    return _clip_medians(_readings(positions, keep=False)[0], len(positions), lengths)
+
+
+def _readings(positions: np.ndarray, keep: bool) -> tuple[np.ndarray, list | None]:
+    """(the shape's values per frame [T, SHAPE_SIZE], each block's `_read_shape` when `keep`)."""
+    values, kept = np.empty((len(positions), SHAPE_SIZE)), []
     for frames in frame_blocks(len(positions)):  # float64 a block of frames at a time
-        values[frames] = _read_shape(spread_collapsed(positions[frames]).astype(np.float64))["values"]
+        read = _read_shape(spread_collapsed(positions[frames]).astype(np.float64))
+        values[frames] = read["values"]
+        if keep:
+            kept.append(read)
+    return values, kept if keep else None
+
+
+def _clip_medians(values: np.ndarray, n_frames: int, lengths) -> np.ndarray:
     if lengths is None:
         return median(values, axis=0)
-    first, end = clip_bounds(len(positions), lengths)
+    first, end = clip_bounds(n_frames, lengths)
     return np.stack([median(values[a:b], axis=0) for a, b in zip(first, end)])
 
 
@@ -167,7 +179,8 @@ def onto_body(positions: np.ndarray, shape: np.ndarray, in_place: bool = False, 
     in_place: written into `positions` (float32), for a long clip that must not be held twice."""
     out = positions if in_place else np.array(positions, np.float32, copy=True)
     first, end = clip_bounds(len(out), lengths)
-    own = body_shape(out, lengths).reshape(len(first), SHAPE_SIZE)
+    values, kept = _readings(out, keep=len(out) <= 4 * FRAME_BLOCK)  # (a long clip's read again below)
+    own = _clip_medians(values, len(out), lengths).reshape(len(first), SHAPE_SIZE)
     shape = np.broadcast_to(np.asarray(shape, np.float64).reshape(-1, SHAPE_SIZE), own.shape).copy()
     if keep_sizes:
         shape[:, :_SIZES] = own[:, :_SIZES]
@@ -178,9 +191,9 @@ def onto_body(positions: np.ndarray, shape: np.ndarray, in_place: bool = False, 
     start = 0.5 * (out[first.clip(max=max(len(out) - 1, 0)), _AT["left_hip"]]
                    + out[first.clip(max=max(len(out) - 1, 0)), _AT["right_hip"]]).astype(np.float64)
     rotate = lambda axes, offsets: np.einsum("tij,tj->ti", axes, offsets)
-    for frames in frame_blocks(len(out)):  # float64 a block of frames at a time
+    for block, frames in enumerate(frame_blocks(len(out))):  # float64 a block of frames at a time
         k = clip[frames]
-        read = _read_shape(spread_collapsed(out[frames]).astype(np.float64))
+        read = kept[block] if kept else _read_shape(spread_collapsed(out[frames]).astype(np.float64))
         size = read["values"][:, :_SIZES] * scale[k]
         p = np.empty(out[frames].shape, np.float64)
         hips = start[k] + (read["hips"] - start[k]) * ratio[k, None]
