@@ -31,7 +31,7 @@ import numpy as np
 
 from dlord import formats
 from dlord.formats.body.contacts import detect_contacts, skate_per_contact_frame
-from dlord.formats.body.geometry import body_hierarchy, body_lengths
+from dlord.formats.body.geometry import body_hierarchy
 from dlord.formats.body.humanoid import CanonicalFrame, canonical_body, from_canonical, map_joints, onto_body
 from dlord.formats.body.ik import solve_ik
 from dlord.formats.body.joints import foot_indices
@@ -54,15 +54,15 @@ ACTIONS = ("walk", "run")
 
 def onto_rig(motion, rig):
     """`motion` performed by `rig`'s skeleton: canonical joints on the rig's body (`onto_body`: the motion's
-    directions on the rig's lengths and torso, the root path scaled with the legs) in its units and up axis,
+    directions on the rig's lengths and torso, the path in leg lengths) in its units and up axis,
     solved onto its hierarchy (the rig's offsets kept; joints outside the canonical body at rest). On the motion's
     own bone lengths the rig could not reach them: its neck missed by 12 cm on the Mixamo rig and the head came out
     below it, a bent neck the judges read as another style."""
     body, _ = canonical_body(motion)
     rig_mapping = map_joints(rig)
-    rig_body, rig_frame = canonical_body(rig, rig_mapping)
+    _, rig_frame = canonical_body(rig, rig_mapping)
     frame = CanonicalFrame(rig.units, rig_frame.up_axis, rig_frame.leg_length, 0.0)
-    positions = from_canonical(onto_body(body.positions, rig_frame.shape), frame)
+    positions = from_canonical(onto_body(body.positions, rig_frame.body_shape), frame)
     names = list(rig_mapping.indices)
     columns = [list(body.joint_names).index(c) for c in names]
     solved = solve_ik(positions[:, columns], [rig.joint_names[rig_mapping.indices[c]] for c in names],

@@ -255,11 +255,11 @@ class Engine:
         positions = [Normalizer.invert(clip, self.stats, transform, n, fps) / scale
                      for clip, transform, scale, (n, fps) in zip(normalized, transforms, unit_scales, timings,
                                                                  strict=True)]
-        placed = [k for k, frame in enumerate(frames) if frame is not None and frame.shape is not None]
+        placed = [k for k, frame in enumerate(frames) if frame is not None and frame.body_shape is not None]
         if placed and self.bundle.norm.get("body_shape") is not None:
             lengths = [len(positions[k]) for k in placed]
             together = onto_body(np.concatenate([positions[k] for k in placed]),
-                                 np.stack([frames[k].shape for k in placed]), in_place=True, lengths=lengths,
+                                 np.stack([frames[k].body_shape for k in placed]), in_place=True, lengths=lengths,
                                  keep_sizes=self.class_is_identity)
             for k, rows in zip(placed, clip_slices(len(together), lengths)):
                 positions[k] = together[rows]

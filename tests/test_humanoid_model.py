@@ -184,21 +184,22 @@ def test_label_samples_are_in_metres(humanoid, tmp_path):
 
 def test_a_rigs_torso_puts_pelvis_chest_and_neck_where_that_rig_has_them():
     """keep_sizes (an identity model's reading, a person's body being its class): a clip's own shape gives the clip
-    back but for its pelvis, chest and neck at their median places; another rig's moves those three only."""
-    from dlord.formats.body.humanoid import SHAPE_SIZE, body_shape, onto_body, spread_collapsed, to_canonical
+    back but for its pelvis, chest and neck at their median places; another rig's moves those three only (the Xia
+    rig's placeholder spine stays on its pelvis)."""
+    from dlord.formats.body.humanoid import SHAPE_SIZE, body_shape, onto_body, to_canonical
     from tests.conftest import FIXTURES
 
     xia, _ = to_canonical(read(FIXTURES / "bvh" / XIA[0]))
     bandai, _ = to_canonical(read(FIXTURES / "bvh" / BANDAI[0]))
-    xia = spread_collapsed(xia.positions)
+    xia = xia.positions
     placed = [CANONICAL_NAMES.index(n) for n in ("pelvis", "chest", "neck")]
     own = onto_body(xia, body_shape(xia), keep_sizes=True)
     moved = np.linalg.norm(own - xia, axis=-1)
-    assert np.delete(moved, placed, axis=1).max() < 1e-5 and moved[:, placed].mean() < 0.03  # leg lengths: their
+    assert np.delete(moved, placed, axis=1).max() == 0 and moved[:, placed].mean() < 0.03  # leg lengths: their
     # sway about their median places
     other = onto_body(xia, body_shape(bandai.positions), keep_sizes=True)
     changed = np.linalg.norm(other - xia, axis=-1).mean(0)
-    assert (changed[placed[:2]] > 0.02).all() and np.delete(changed, placed).max() < 1e-5
+    assert (changed[placed[:2]] > 0.02).all() and np.delete(changed, placed).max() == 0
     offsets = slice(SHAPE_SIZE - 9, SHAPE_SIZE)
     np.testing.assert_allclose(body_shape(other)[offsets], body_shape(bandai.positions)[offsets], atol=1e-6)
     np.testing.assert_allclose(body_shape(other)[:offsets.start], body_shape(xia)[:offsets.start], atol=1e-6)
@@ -216,7 +217,7 @@ def test_an_output_placed_on_a_rig_reads_back_as_it_was_generated():
     training = body_shape(canonical_body(read(FIXTURES / "bvh" / BANDAI[1]))[0].positions)
     clips = [canonical_body(read(FIXTURES / "bvh" / name))[0].positions for name in (XIA[0], BANDAI[0])]
     for rig in sorted((FIXTURES / "rigs").glob("*.bvh")):
-        shape = canonical_body(read(rig))[1].shape
+        shape = canonical_body(read(rig))[1].body_shape
         for clip in clips:
             on_rig = onto_body(clip, shape)
             np.testing.assert_allclose(body_shape(on_rig), shape, atol=1e-5)
@@ -263,3 +264,19 @@ def test_the_content_body_of_a_cmu_rig_clip_has_every_bone():
     clip = engine.prepare(read(FIXTURES / "rigs" / "fairmotion_pfnn_hierarchy.bvh"))
     lengths = body_of(engine, clip, clip.motion.units) / clip.frame.leg_length
     assert engine.canonical and (lengths[1:] > 50 * COLLAPSED).all(), lengths.round(3)
+
+
+def test_a_gap_stays_in_its_frames_on_another_body():
+    """A marker file's gap (NaN) is NaN in its frames only: the body's medians skip it (one missing wrist sample
+    once made every frame NaN); a clip of no frames comes back as it is."""
+    from dlord.formats.body.humanoid import body_shape, canonical_body, onto_body
+    from tests.conftest import FIXTURES
+
+    clip = canonical_body(read(FIXTURES / "bvh" / XIA[0]))[0].positions
+    shape = canonical_body(read(FIXTURES / "rigs" / "bvhpython_test_freebvh.bvh"))[1].body_shape
+    gap = clip.copy()
+    gap[5, CANONICAL_NAMES.index("left_wrist")] = np.nan
+    moved = onto_body(gap, shape)
+    assert np.flatnonzero(np.isnan(moved).any(axis=(1, 2))).tolist() == [5]
+    assert np.isfinite(body_shape(gap)).all()
+    assert onto_body(clip[:0], shape).shape == (0, 19, 3)

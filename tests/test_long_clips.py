@@ -33,6 +33,7 @@ def small_blocks(monkeypatch, size: int = 7):
 
     for module in (geometry, humanoid):
         monkeypatch.setattr(module, "frame_blocks", blocks)
+    monkeypatch.setattr(humanoid, "FRAME_BLOCK", size)  # (onto_body reads a clip of over 4 blocks twice)
 
 
 @pytest.mark.parametrize("path", [XIA, RIG], ids=lambda p: p.name)
@@ -44,7 +45,7 @@ def test_prepare_in_frame_blocks_equals_one_block(monkeypatch, engine, path):
         blocks = engine.prepare(motion)
     np.testing.assert_array_equal(blocks.normalized, whole.normalized)
     np.testing.assert_array_equal(blocks.body, whole.body)
-    np.testing.assert_array_equal(blocks.frame.shape, whole.frame.shape)
+    np.testing.assert_array_equal(blocks.frame.body_shape, whole.frame.body_shape)
     assert (blocks.transform.yaw, blocks.transform.n_frames) == (whole.transform.yaw, whole.transform.n_frames)
 
 

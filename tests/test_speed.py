@@ -127,7 +127,7 @@ def test_clips_placed_together_are_each_placed_alone(stylizer, keep_sizes):
 
     rigs = [_prepared(stylizer, p) for p in (EXAMPLES / "proud_walk.bvh", RIGS / "pybvh_test1.bvh",
                                              RIGS / "lafan1_gmr_walk1_subject1_cut8.bvh")]
-    shapes = [rig.frame.shape for rig in rigs]
+    shapes = [rig.frame.body_shape for rig in rigs]
     assert all(t is not None for t in shapes) and not np.array_equal(shapes[0], shapes[1])
     clips = [rigs[0].normalized[:120], rigs[1].normalized[3:], rigs[2].normalized[:1]]
     together = onto_body(np.concatenate(clips), np.stack(shapes), lengths=[len(c) for c in clips],

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from dlord.formats.body.conventions import match_convention
-from dlord.formats.body.geometry import (FRAME_BLOCK, body_hierarchy, bone_lengths, clip_bounds, frame_blocks, median,
+from dlord.formats.body.geometry import (FRAME_BLOCK, body_hierarchy, bone_lengths, clip_bounds, frame_blocks,
                                          nanmedian, vector_lengths)
 from dlord.formats.body.joints import body_side, find_joint
 from dlord.formats.body.markersets import MarkerRules, match_markers
@@ -83,7 +83,7 @@ class CanonicalFrame:
     leg_length: float
     yaw: float
     offset: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    shape: np.ndarray | None = None  # the rig's own body (`body_shape`), what its outputs are placed onto
+    body_shape: np.ndarray | None = None  # the rig's own body (`body_shape`), what its outputs are placed onto
 
 
 # ------------------------------------------------------------------------------------------------ body shape
@@ -100,8 +100,8 @@ _LIMB_JOINTS = np.array([_AT[f"{side}_{j}"] for side in ("left", "right")
                          for j in ("knee", "ankle", "toe", "elbow", "wrist")])  # each one's bone from its parent
 SHAPE_SIZE = 24  # half widths (hips, shoulders); chain (hips -> spine -> shoulders -> head); limbs; 3 offsets
 _SIZES = 15  # the lengths: scaled by a body's; the rest are offsets, put where a body has them
-_LEG_BONES = [5 + k for k in (0, 1, 5, 6)]  # thigh and shin of each leg in the shape
 _PLACED = ("pelvis", "chest", "neck")
+_PLACED_AT = [_AT[n] for n in _PLACED]
 
 
 def _frame(middle, left, right, up):
@@ -141,15 +141,15 @@ def _read_shape(p: np.ndarray) -> dict:
 
 
 def body_shape(positions: np.ndarray, lengths=None) -> np.ndarray:
-    """[SHAPE_SIZE] float64: the shape of the body canonical positions [T, 19, 3] perform on, time medians (a
-    placeholder spine or neck of no length spread first, `spread_collapsed`); of clips laid end to end (`lengths`,
-    `geometry.clip_bounds`): [clips, SHAPE_SIZE]."""
+    """[SHAPE_SIZE] float64: the shape of the body canonical positions [T, 19, 3] perform on, time medians over the
+    frames that have them (a placeholder spine or neck of no length spread first, `spread_collapsed`; NaN for a
+    clip of no frames); of clips laid end to end (`lengths`, `geometry.clip_bounds`): [clips, SHAPE_SIZE]."""
     return _clip_medians(_readings(positions, keep=False)[0], len(positions), lengths)
 
 
 def _readings(positions: np.ndarray, keep: bool) -> tuple[np.ndarray, list | None]:
-    """(the shape's values per frame [T, SHAPE_SIZE], each block's `_read_shape` when `keep`)."""
-    values, kept = np.empty((len(positions), SHAPE_SIZE)), []
+    """(the shape's values per frame [T, SHAPE_SIZE] float32, each block's `_read_shape` when `keep`)."""
+    values, kept = np.empty((len(positions), SHAPE_SIZE), np.float32), []
     for frames in frame_blocks(len(positions)):  # float64 a block of frames at a time
         read = _read_shape(spread_collapsed(positions[frames]).astype(np.float64))
         values[frames] = read["values"]
@@ -159,45 +159,44 @@ def _readings(positions: np.ndarray, keep: bool) -> tuple[np.ndarray, list | Non
 
 
 def _clip_medians(values: np.ndarray, n_frames: int, lengths) -> np.ndarray:
-    if lengths is None:
-        return median(values, axis=0)
+    """Each clip's medians of `_readings`' values (a marker's gap is NaN in its frames only)."""
     first, end = clip_bounds(n_frames, lengths)
-    return np.stack([median(values[a:b], axis=0) for a, b in zip(first, end)])
+    out = np.full((len(first), SHAPE_SIZE), np.nan)
+    for k, (a, b) in enumerate(zip(first, end)):
+        if b > a:
+            out[k] = nanmedian(values[a:b], axis=0)
+    return out[0] if lengths is None else out
 
 
 def onto_body(positions: np.ndarray, shape: np.ndarray, in_place: bool = False, lengths=None,
               keep_sizes: bool = False) -> np.ndarray:
-    """Canonical positions [T, 19, 3] performed on a body of `shape` (`body_shape`): the torso chain's and the
-    limbs' directions kept, every length and half width scaled by the shape's over the clip's own, the hips'
-    midpoint travelling that much farther with the legs over the same floor, and the pelvis, chest and neck put
-    where the shape's rig has them. One step both ways: reading a rig's clip onto the training body (a style model
-    must not read a rig's proportions as a style) and placing an output onto the rig it is written on, which then
-    reads back as it was generated (onto_body(onto_body(x, rig), s) = onto_body(x, s); placing and reading were
-    two different steps before, and an output on the CMU rig read back with its neck and head moved, its style
-    0.81 -> 0.56 by the 1D-conv judge). keep_sizes: only the pelvis, chest and neck move (a person's body is the
-    class of an identity model). `lengths`: clips laid end to end, each with its own `shape` [clips, SHAPE_SIZE].
-    in_place: written into `positions` (float32), for a long clip that must not be held twice."""
+    """Canonical positions [T, 19, 3] performed on a body of `shape` (`body_shape`): the hips' midpoint where it is,
+    the torso chain's and the limbs' directions kept, every length and half width scaled by the shape's over the
+    clip's own (a link of no length left as it is), and the pelvis, chest and neck put where the shape's rig has
+    them. One step both ways: reading a rig's clip onto the training body (a style model must not read a rig's
+    proportions as a style), and placing an output onto the rig it is written on, which then reads back as it was
+    generated: onto_body(onto_body(x, rig), s) = onto_body(x, s). (Placing and reading were two different steps
+    before; outputs on the CMU rig read back with their neck and head moved.) keep_sizes: only the pelvis, chest
+    and neck move (a person's body is an identity model's class). `lengths`: clips laid end to end, each with its
+    own `shape` [clips, SHAPE_SIZE]. in_place: written into `positions` (float32), for a long clip that must not be
+    held twice."""
     out = positions if in_place else np.array(positions, np.float32, copy=True)
+    if not len(out):
+        return out
     first, end = clip_bounds(len(out), lengths)
     values, kept = _readings(out, keep=len(out) <= 4 * FRAME_BLOCK)  # (a long clip's read again below)
     own = _clip_medians(values, len(out), lengths).reshape(len(first), SHAPE_SIZE)
-    shape = np.broadcast_to(np.asarray(shape, np.float64).reshape(-1, SHAPE_SIZE), own.shape).copy()
-    if keep_sizes:
-        shape[:, :_SIZES] = own[:, :_SIZES]
-    scale = shape[:, :_SIZES] / np.maximum(own[:, :_SIZES], 1e-9)
-    ratio = shape[:, _LEG_BONES].sum(axis=1) / np.maximum(own[:, _LEG_BONES].sum(axis=1), 1e-9)
+    shape = np.broadcast_to(np.asarray(shape, np.float64).reshape(-1, SHAPE_SIZE), own.shape)
+    with np.errstate(invalid="ignore", divide="ignore"):  # (a clip of no frames: NaN)
+        scale = np.where(keep_sizes | (own[:, :_SIZES] < COLLAPSED), 1.0, shape[:, :_SIZES] / own[:, :_SIZES])
     clip = np.repeat(np.arange(len(first)), end - first)
-    floor = np.array([np.nanmin(out[a:b, :, 2]) if b > a else 0.0 for a, b in zip(first, end)])
-    start = 0.5 * (out[first.clip(max=max(len(out) - 1, 0)), _AT["left_hip"]]
-                   + out[first.clip(max=max(len(out) - 1, 0)), _AT["right_hip"]]).astype(np.float64)
     rotate = lambda axes, offsets: np.einsum("tij,tj->ti", axes, offsets)
     for block, frames in enumerate(frame_blocks(len(out))):  # float64 a block of frames at a time
         k = clip[frames]
         read = kept[block] if kept else _read_shape(spread_collapsed(out[frames]).astype(np.float64))
         size = read["values"][:, :_SIZES] * scale[k]
         p = np.empty(out[frames].shape, np.float64)
-        hips = start[k] + (read["hips"] - start[k]) * ratio[k, None]
-        hips[:, 2] = floor[k] + (read["hips"][:, 2] - floor[k]) * ratio[k]
+        hips = read["hips"]
         p[:, _AT["left_hip"]] = hips + size[:, :1] * read["hip_across"]
         p[:, _AT["right_hip"]] = hips - size[:, :1] * read["hip_across"]
         p[:, _AT["spine"]] = hips + size[:, 2:3] * read["chain"][0]
@@ -211,6 +210,9 @@ def onto_body(positions: np.ndarray, shape: np.ndarray, in_place: bool = False, 
         for n, (joint, axes, origin) in enumerate(zip(_PLACED, (hip_axes, shoulder_axes, shoulder_axes),
                                                       (hips, shoulders, shoulders))):
             p[:, _AT[joint]] = origin + rotate(axes, shape[k, _SIZES + 3 * n:_SIZES + 3 * n + 3])
+        if keep_sizes:  # (the others as they were: a placeholder spine stays on its pelvis)
+            out[frames, _PLACED_AT] = p[:, _PLACED_AT]
+            continue
         for n, joint in enumerate(_LIMB_JOINTS):  # parents first
             p[:, joint] = p[:, CANONICAL_PARENTS[joint]] + size[:, 5 + n, None] * read["limbs"][:, n]
         out[frames] = p
@@ -623,7 +625,7 @@ def canonical_body(motion: Motion, mapping: JointMapping | None = None) -> tuple
     `to_canonical` with the optional joints filled (`fill_missing`), and the frame carrying the rig's body shape."""
     body, frame = to_canonical(motion, mapping)
     fill_missing(body.positions, in_place=True)  # (its own array: no second copy of a long clip)
-    frame.shape = body_shape(body.positions)
+    frame.body_shape = body_shape(body.positions)
     return body, frame
 
 

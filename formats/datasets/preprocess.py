@@ -63,7 +63,7 @@ class ClipResult:
     sha256: str = ""
     gaps_filled: int = 0
     leg_metres: float | None = None  # canonical body: the clip's leg length in metres (when its units are known)
-    shape: np.ndarray | None = None  # canonical body: the rig's body shape (`body_shape`)
+    body_shape: np.ndarray | None = None  # canonical body: the rig's body shape (`humanoid.body_shape`)
 
 
 @dataclass
@@ -158,13 +158,13 @@ def process_file(path: str, normalizer: Normalizer, max_gap: int, units: str | d
         leg_metres = shape = None
         if body == "canonical":
             motion, frame = canonical_body(motion)
-            template, shape = None, frame.shape
+            template, shape = None, frame.body_shape
             leg_metres = frame.leg_length * metres_per_unit(frame.units) if metres_per_unit(frame.units) else None
         array, transform = normalizer.canonicalize(motion)
         return ClipResult(path, True, array=array, transform=transform, joint_names=motion.joint_names,
                           parents=motion.parents, bvh_template=template, size=os.path.getsize(path),
                           sha256=_sha256(Path(path)), gaps_filled=gaps, leg_metres=leg_metres,
-                          shape=shape)
+                          body_shape=shape)
     except FormatError as exc:
         return ClipResult(path, False, reason=exc.reason)
     except GapError as exc:
@@ -364,7 +364,7 @@ def preprocess(files: list[tuple[Path, Path | None, bool]], options: PreprocessO
         if legs:
             stats.extra["metres_per_unit"] = float(np.median(legs))
         # the body a model of this cache knows: every user rig's input is put on it (Engine.prepare)
-        stats.extra["body_shape"] = np.median([r.shape for r, s in zip(good, split) if s == "train"], axis=0).tolist()
+        stats.extra["body_shape"] = np.median([r.body_shape for r, s in zip(good, split) if s == "train"], axis=0).tolist()
     # Inference must normalize user clips exactly like these: keep the facing / origin joints that were given.
     if normalizer.hips:
         stats.extra["hips"] = list(normalizer.hips)
