@@ -54,6 +54,22 @@ def test_several_datasets_make_one_canonical_cache(humanoid):
     assert {("left_hip", "left_knee"), ("left_knee", "left_ankle"), ("right_elbow", "right_wrist")} <= bones
 
 
+def test_a_canonical_cache_holds_every_clip_on_one_body(humanoid):
+    """The Xia (CMU rig) and Bandai-Namco clips are read onto the cache's body (`norm["body_shape"]`, the median of
+    its train clips' shapes), the body every rig's input is read onto in use: a model of the cache does not learn
+    two rigs' proportions and torso joints as two styles."""
+    from dlord.formats.body.humanoid import SHAPE_SIZE, body_shape
+    from dlord.models.evaluate.model import canonical
+
+    root, _ = humanoid
+    cache = load_cache(root / "h.h5")
+    shapes = body_shape(canonical(cache.positions, cache.norm).reshape(-1, len(CANONICAL_NAMES), 3),
+                        lengths=[cache.positions.shape[1]] * len(cache.positions))
+    target = np.asarray(cache.norm["body_shape"])
+    assert target.shape == (SHAPE_SIZE,)
+    np.testing.assert_allclose(shapes, np.broadcast_to(target, shapes.shape), atol=2e-3)  # (resampled to 256 frames)
+
+
 def test_fill_missing_puts_optional_joints_on_the_body():
     p = np.zeros((2, len(CANONICAL_NAMES), 3), np.float32)
     at = CANONICAL_NAMES.index

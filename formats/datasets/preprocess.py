@@ -25,6 +25,7 @@ from dlord.formats.datasets.cache import Cache
 from dlord.formats.errors import FormatError, FormatWarning, duplicate_names
 from dlord.formats.datasets.layouts import ClipLabels, Layout, MixedLayout, detect_layout, make_layout
 from dlord.formats.body.normalize import ClipTransform, Normalizer, NormStats
+from dlord.formats.body.humanoid import onto_body
 from dlord.formats.files.read_options import ReadOptions
 from dlord.formats.motion import metres_per_unit
 from dlord.formats.workers import stop, usable_cores, worker_start
@@ -352,6 +353,10 @@ def preprocess(files: list[tuple[Path, Path | None, bool]], options: PreprocessO
     skipped += mismatched
     labels = [label_of[r.path] for r in good]
     split = layout.split(labels, options.seed)
+    if body == "canonical":  # every clip on one body, the one a model of this cache reads every rig onto
+        shape = np.median([r.body_shape for r, s in zip(good, split) if s == "train"], axis=0)
+        for r in good:
+            r.array = onto_body(r.array, shape)
     train = [r.array for r, s in zip(good, split) if s == "train"]
     if not train:
         raise FormatError(None, "no clip landed in the train split (check the split options)")
@@ -364,7 +369,7 @@ def preprocess(files: list[tuple[Path, Path | None, bool]], options: PreprocessO
         if legs:
             stats.extra["metres_per_unit"] = float(np.median(legs))
         # the body a model of this cache knows: every user rig's input is put on it (Engine.prepare)
-        stats.extra["body_shape"] = np.median([r.body_shape for r, s in zip(good, split) if s == "train"], axis=0).tolist()
+        stats.extra["body_shape"] = shape.tolist()
     # Inference must normalize user clips exactly like these: keep the facing / origin joints that were given.
     if normalizer.hips:
         stats.extra["hips"] = list(normalizer.hips)
