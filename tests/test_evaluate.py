@@ -546,8 +546,9 @@ def test_default_model_on_bundled_xia_clips(fixtures, tmp_path):
     report = json.loads(result.output)
     assert report["pairs"] == 8 and report["model"] == str(DEFAULT_MODEL)
     # the model was trained on these clips (they are in the Xia subset): in leg lengths, mostly the drift of the
-    # integrated root velocity (docs/RESULTS.md)
-    assert report["units"] == "leg" and 0 < report["reconstruction"]["mpjpe"] < 0.5
+    # integrated root velocity (docs/RESULTS.md), against the clips read onto the model's body (0.67; the model
+    # trained on each rig's own body read so: 0.95)
+    assert report["units"] == "leg" and 0 < report["reconstruction"]["mpjpe"] < 1.0
     assert report["transfer"]["copy_content"]["class_acc"] == 0.0
     assert report["disentanglement"]["leak_class_to_content"] is None
     assert "undefined" in report["disentanglement"]["probes"]["leak_class_to_content"]

@@ -412,11 +412,12 @@ def retargeting(cache: Cache, split: str, canon: np.ndarray, model: ModelUnderTe
 
 
 def reconstruction(cache: Cache, idx: np.ndarray, canon: np.ndarray, model: ModelUnderTest, codes: Codes) -> dict:
-    """Encoders -> decoder on the split's clips, compared as written (every normalization step undone)."""
+    """Encoders -> decoder on the split's clips, compared as written (every normalization step undone) with the
+    clips as the model reads them (`ModelUnderTest.read`: a canonical-body model's on its training body)."""
     out = model.decode(codes.class_[idx], codes.content[idx], codes.au[idx])
     errors, var_out, var_real = [], [], []
     for k, i in enumerate(idx):
-        real_src, out_src = to_source(cache, canon[i], i), to_source(cache, out[k], i)
+        real_src, out_src = to_source(cache, model.read(canon[i][None])[0], i), to_source(cache, out[k], i)
         errors.append(mpjpe(out_src, real_src))
         var_out.append(bone_variance(out_src, cache.bones))
         var_real.append(bone_variance(real_src, cache.bones))
