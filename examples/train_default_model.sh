@@ -4,9 +4,8 @@
 # xz archive), dataset-1, and the Xia subset -- one cache of three datasets (`--layout auto` gives each folder its
 # own layout and unifies the style names), Bandai-2 takes 003-004 held out as the test split (Xia keeps its own
 # 80/20 split; dataset-1 has no take 003-004, so all of it trains). Then the default preset (seed 0, one torch
-# thread, deterministic on CPU; stage 2a with its realism term) and a float16 bundle. 39 min on 2 idle CPU cores
-# (56 min next to a second training). It writes the shipped bundle's weights and tables (the shipped file's body
-# shape, `norm["body_shape"]`, was put in from this script's cache when placing became `onto_body`; weights untouched).
+# thread, deterministic on CPU; stage 2a with its realism term) and a float16 bundle; preprocess puts every clip on
+# the cache's median body (`onto_body`). 49 min on 2 CPU cores next to a second training (docs/RESULTS.md (m)).
 #   $1: ../shared/data (default)
 set -euo pipefail
 cd "$(dirname "$0")/.."
