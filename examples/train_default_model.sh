@@ -5,7 +5,8 @@
 # own layout and unifies the style names), Bandai-2 takes 003-004 held out as the test split (Xia keeps its own
 # 80/20 split; dataset-1 has no take 003-004, so all of it trains). Then the default preset (seed 0, one torch
 # thread, deterministic on CPU; stage 2a with its realism term) and a float16 bundle; preprocess puts every clip on
-# the cache's median body (`onto_body`). 49 min on 2 CPU cores next to a second training (docs/RESULTS.md (m)).
+# the cache's median body (`onto_body`). 49 min on 2 CPU cores next to a second training. Runs of this recipe differ a
+# lot (FID 24 and 71 for caches 0.001 apart); the shipped file is the best measured run (docs/RESULTS.md (m)).
 #   $1: ../shared/data (default)
 set -euo pipefail
 cd "$(dirname "$0")/.."
