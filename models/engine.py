@@ -141,13 +141,19 @@ class Engine:
         lengths = body_lengths(body.positions, body_parents(self), lambda block: from_canonical(block, frame))
         markers = (attach_markers(motion, from_canonical(body.positions, frame), mapping.markers)
                    if mapping.markers is not None else None)
-        if self.bundle.norm.get("body_shape") is not None:  # on the training body (a style is no body); for an
-            # identity model only the rig's pelvis, chest and neck where the training rigs have them
-            onto_body(body.positions, self.bundle.norm["body_shape"], in_place=True,
-                      keep_sizes=self.class_is_identity)
+        self.onto_training_body(body.positions, in_place=True)
         canonical, transform = self.normalizer.canonicalize(body)
         return Clip(motion, Normalizer.apply(canonical, self.stats), transform, 1.0,
                     [mapping.source_name(c) for c in self.bundle.joint_names], lengths, frame, mapping, markers)
+
+    def onto_training_body(self, positions: np.ndarray, in_place: bool = False, lengths=None) -> np.ndarray:
+        """Canonical positions [T, 19, 3] (clips end to end: `lengths`) as this model reads any input: onto its
+        training body (`norm["body_shape"]`, `onto_body`: a style is no body), an identity model's only with the
+        rig's pelvis, chest and neck where the training rigs have them; as they are for a model without one."""
+        shape = self.bundle.norm.get("body_shape") if self.canonical else None
+        if shape is None:
+            return positions
+        return onto_body(positions, shape, in_place=in_place, lengths=lengths, keep_sizes=self.class_is_identity)
 
     def sample_frame(self) -> CanonicalFrame | None:
         """Where label-only samples of a canonical-body model go: metres, Z-up, at the origin (the training

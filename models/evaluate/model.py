@@ -12,7 +12,6 @@ from pathlib import Path
 
 import numpy as np
 
-from dlord.formats.body.humanoid import onto_body
 from dlord.formats.body.normalize import SCALINGS, ClipTransform, Normalizer, NormStats
 from dlord.formats.datasets.cache import Cache
 from dlord.formats.errors import FormatError, joint_mismatch
@@ -70,14 +69,10 @@ class ModelUnderTest:
         return self.engine.bundle
 
     def read(self, canon: np.ndarray) -> np.ndarray:
-        """Canonical clips [N, T, J, 3] as the model reads any input (`Engine.prepare`): a canonical-body model's
-        onto its training body (its own rigs' proportions are not a style); other models' as they are."""
-        shape = self.bundle.norm.get("body_shape") if self.engine.canonical else None
-        if shape is None or not len(canon):
-            return canon
+        """Canonical clips [N, T, J, 3] as the model reads any input (`Engine.onto_training_body`)."""
         n, t = canon.shape[:2]
-        return onto_body(canon.reshape(n * t, *canon.shape[2:]), shape, lengths=[t] * n,
-                         keep_sizes=self.engine.class_is_identity).reshape(canon.shape)
+        return self.engine.onto_training_body(canon.reshape(n * t, *canon.shape[2:]),
+                                              lengths=[t] * n).reshape(canon.shape)
 
     def to_model(self, canon: np.ndarray) -> np.ndarray:
         return Normalizer.apply(self.read(canon), self.engine.stats)
