@@ -5,8 +5,9 @@
 Prints, in one run: seconds for one `stylize` pair (model load + read A and B + generate + IK + write BVH, and the
 same without the model load), batch pairs/s for NPZ and for BVH output through the code `stylize --pairs` runs
 (`models.batch.write_pairs`: in one process, and in one worker process per core, as `--workers auto` takes on idle
-cores; on the chosen runtime, and the NPZ batch on the other runtime too, with their ratio), the IK error of the BVH outputs, and foot skate (cm per contact frame) before / after --fix-feet
-on the example walk.
+cores; on the chosen runtime, and the NPZ batch on the other runtime too, with their ratio), the IK error of the
+BVH outputs, and foot skate (cm per contact frame) before / after --fix-feet on the example walk. torch is imported
+only for its runtime's rows, after the numpy runtime's, as `stylize` on the numpy runtime never imports it.
 """
 from __future__ import annotations
 
@@ -19,7 +20,6 @@ import time
 from pathlib import Path
 
 import numpy as np
-import torch
 
 from dlord import formats
 from dlord.formats.motion import metres_per_unit
@@ -53,6 +53,14 @@ def batch(stylizer: Stylizer, clips: list, pairs: int, out_dir: Path, ext: str,
     return time.perf_counter() - start, [info for info, _ in written]
 
 
+def torch_threads(threads: int | None) -> None:
+    """Import torch (for its runtime) on `threads` threads."""
+    import torch
+
+    if threads:
+        torch.set_num_threads(threads)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", default=None)
@@ -61,10 +69,11 @@ def main() -> None:
     parser.add_argument("--runtime", choices=["numpy", "torch"], default="numpy")
     args = parser.parse_args()
     if args.threads:
-        torch.set_num_threads(args.threads)
         from threadpoolctl import threadpool_limits
 
         threadpool_limits(args.threads)
+    if args.runtime == "torch":
+        torch_threads(args.threads)
     load = functools.partial(Engine.load, args.model, runtime=args.runtime)
     style, content = EXAMPLES / "neutral_jump.bvh", EXAMPLES / "proud_walk.bvh"
     with tempfile.TemporaryDirectory() as tmp:
@@ -87,12 +96,16 @@ def main() -> None:
         npz_w, _ = batch(stylizer, clips, args.pairs, tmp, "npz", workers)
         bvh_w, _ = batch(stylizer, clips, bvh_pairs, tmp, "bvh", workers)
         other = "torch" if args.runtime == "numpy" else "numpy"
+        if other == "torch":  # imported last, as `stylize` on the numpy runtime never imports it (its ~170k
+            torch_threads(args.threads)  # objects would make every full garbage collection ~60 ms)
         other_s, _ = batch(Stylizer(Engine.load(args.model, runtime=other)), clips, args.pairs, tmp, "npz")
 
         mpu = metres_per_unit(c.motion.units, engine.bundle.norm) or metres_per_unit(engine.bundle.units,
                                                                                       engine.bundle.norm)
         ((fixed, report),) = fix_feet(engine, [positions], [c.transform.fps], [c.motion.units], [c.motion.up_axis])
     ik = np.array([i["ik_error_mean"] for i in bvh_infos])
+    import torch
+
     print(f"device: cpu, runtime {args.runtime}, torch threads {torch.get_num_threads()}, model {engine.bundle_path}, "
           f"load average {os.getloadavg()[0]:.2f}")
     print(f"one pair end to end (load model + read 2 BVH + generate + IK + write BVH): {single:.3f} s")

@@ -123,6 +123,26 @@ class NumpyBackend:
         out += self.w[f"{name}.bias"]
         return out.reshape(n, t, -1)
 
+    def _conv_doubled(self, name: str, x: np.ndarray) -> np.ndarray:
+        """`_conv` (kernel 5, padding 2) of x's frames each repeated twice (nearest upsampling), [N, T, C] ->
+        [N, 2T, O], without repeating them: an even output frame 2i sees frames i-1, i-1, i, i, i+1 of x and an
+        odd one i-1, i, i, i+1, i+1, so both are a kernel of 3 frames over x (summed taps), one product for the
+        pair (6/10 of the products of the repeated frames)."""
+        kernel = self._kernels.get(f"{name}:doubled")
+        if kernel is None:  # [O, C, 1, 5] -> taps [5, C, O] -> [3*C, 2*O]: (frames i-1, i, i+1) x (even, odd)
+            taps = self.w[f"{name}.weight"][:, :, 0, :].transpose(2, 1, 0)
+            even = np.stack([taps[0] + taps[1], taps[2] + taps[3], taps[4]])
+            odd = np.stack([taps[0], taps[1] + taps[2], taps[3] + taps[4]])
+            kernel = self._kernels[f"{name}:doubled"] = np.ascontiguousarray(
+                np.concatenate([even, odd], axis=2).reshape(3 * taps.shape[1], -1))
+        padded = np.pad(x, ((0, 0), (1, 1), (0, 0)))
+        windows = np.lib.stride_tricks.sliding_window_view(padded, 3, axis=1)   # [N, T, C, 3]
+        n, t = windows.shape[:2]
+        out = windows.transpose(0, 1, 3, 2).reshape(n * t, -1) @ kernel           # [N*T, 2*O]: even | odd
+        out = out.reshape(n, 2 * t, -1)                                         # frames 2i, 2i+1 in turn
+        out += self.w[f"{name}.bias"]
+        return out
+
     @staticmethod
     def _leaky(x: np.ndarray) -> np.ndarray:
         return np.maximum(x, x * SLOPE)  # = LeakyReLU for a slope below 1
@@ -151,8 +171,8 @@ class NumpyBackend:
             block = f"generator.decoder.blocks.{k}"
             r = self._leaky(self._adain(self._conv(f"{block}.conv1", h, 1, pad), s1, b1))
             h = h + self._adain(self._conv(f"{block}.conv2", r, 1, pad), s2, b2)
-        for up in ("up1", "up2"):
-            h = self._leaky(self._conv(f"generator.decoder.{up}", np.repeat(h, 2, axis=1), 1, 2))
+        for up in ("up1", "up2"):  # (torch: nearest interpolation to twice the frames, then a conv of kernel 5)
+            h = self._leaky(self._conv_doubled(f"generator.decoder.{up}", h))
         out = self._conv("generator.decoder.out", h, 1, 3)
         return np.tanh(out) if self.cfg.representation == "positions" else out
 

@@ -84,6 +84,11 @@ def test_best_fit_rotation_is_the_svd_kabsch_rotation():
         assert collinear[:20].all() and collinear[40:42].all() and not collinear[60:].all()
         np.testing.assert_allclose(fitted[~collinear], kabsch[~collinear], atol=1e-9)
         np.testing.assert_allclose(np.linalg.det(fitted), 1.0, atol=1e-12)
+        # float32 directions (a position file's walk) are fitted in float64: only their rounding differs
+        fitted32, collinear32 = best_fit_rotation(local.astype(np.float32), world.astype(np.float32))
+        clear = ~collinear & (singular[:, 1] > 1e-2 * singular[:, 0])
+        np.testing.assert_array_equal(collinear32[clear], False)
+        np.testing.assert_allclose(fitted32[clear], kabsch[clear], atol=2e-6)
 
 
 @pytest.mark.parametrize("path", [XIA_CLIP, BANDAI_CLIP], ids=["xia_zyx", "bandai_zxy"])

@@ -360,16 +360,19 @@ def _aim(parent_rot, prior_local, rest, goal, use_prior: bool, starts: np.ndarra
         reference = np.where((vector_lengths(mean_local) > _TINY)[:, None, None],
                              swing(mean_rest, mean_local), np.eye(3))
         start = _compose(parent_rot, np.repeat(reference.transpose(1, 2, 0), counts, axis=-1))
-    first = _rotate(start, rest_dir[0].T)
-    world = _compose(np.moveaxis(swing(first.T, goal_dir[0]), 0, -1), start)
-    if not valid[0].all():
-        world = np.where(valid[0], world, start)
-    if rest.shape[0] > 1:
-        weights = valid[..., None].astype(np.float64)
+    fitted = collinear = None
+    if rest.shape[0] > 1:  # several aims: their best fit, the first aim's swing only where they are collinear
+        weights = valid[..., None].astype(rest_dir.dtype)
         fitted, collinear = best_fit_rotation(np.moveaxis(rest_dir * weights, 0, 1),
                                               np.moveaxis(goal_dir * weights, 0, 1))
-        world = np.where(collinear, world, np.moveaxis(fitted, 0, -1))
-    return world
+        fitted = np.moveaxis(fitted, 0, -1)
+        if not collinear.any():
+            return fitted
+    first = _rotate(start, rest_dir[0].T)
+    world = _compose(np.moveaxis(swing(first.T, goal_dir[0], unit=True), 0, -1), start)
+    if not valid[0].all():
+        world = np.where(valid[0], world, start)
+    return world if fitted is None else np.where(collinear, world, fitted)
 
 
 def _continuous_euler(local: np.ndarray, skeleton: BvhSkeleton, first_priors: np.ndarray | None,

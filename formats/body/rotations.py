@@ -105,33 +105,35 @@ def unit_vectors(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """a x b for [..., 3] vectors (np.cross without its axis handling, which costs more than the product); each
     component a contiguous array (`_components_first`)."""
-    out = _components_first(np.broadcast_shapes(a.shape, b.shape), 1)
+    out = _components_first(np.broadcast_shapes(a.shape, b.shape), 1, np.result_type(a, b, np.float32))
     out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
     out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
     out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
     return out
 
 
-def _components_first(shape: tuple, trailing: int) -> np.ndarray:
+def _components_first(shape: tuple, trailing: int, dtype=np.float64) -> np.ndarray:
     """An empty array of `shape` whose last `trailing` axes are outermost in memory: filled and read one component
     at a time over many frames (inverse kinematics walks [3, 3, T] runs of frames), each is a contiguous run."""
-    empty = np.empty(shape[-trailing:] + shape[:-trailing])
+    empty = np.empty(shape[-trailing:] + shape[:-trailing], dtype)
     return np.moveaxis(empty, tuple(range(trailing)), tuple(range(-trailing, 0)))
 
 
-def swing(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """[..., 3, 3]: the smallest rotation taking direction a onto direction b (both [..., 3]).
+def swing(a: np.ndarray, b: np.ndarray, unit: bool = False) -> np.ndarray:
+    """[..., 3, 3]: the smallest rotation taking direction a onto direction b (both [..., 3]; `unit`: they are unit
+    vectors already, as inverse kinematics' aims are).
 
     Rodrigues with axis v = a x b and cos = a . b (unit a, b): I + [v]x + [v]x^2 / (1 + cos), element by element."""
-    a, _ = unit_vectors(a)
-    b, _ = unit_vectors(b)
+    if not unit:
+        a, _ = unit_vectors(a)
+        b, _ = unit_vectors(b)
     axis = cross(a, b)
     cos = a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
     factor = 1.0 / np.maximum(1.0 + cos, _TINY)
     x, y, z = axis[..., 0], axis[..., 1], axis[..., 2]
     xx, yy, zz = x * x, y * y, z * z
     xy, xz, yz = x * y * factor, x * z * factor, y * z * factor
-    rot = _components_first(a.shape + (3,), 2)
+    rot = _components_first(a.shape + (3,), 2, np.result_type(a, b, np.float32))
     rot[..., 0, 0] = 1.0 - (yy + zz) * factor
     rot[..., 1, 1] = 1.0 - (xx + zz) * factor
     rot[..., 2, 2] = 1.0 - (xx + yy) * factor
@@ -155,7 +157,9 @@ def best_fit_rotation(local_dirs: np.ndarray, world_dirs: np.ndarray) -> tuple[n
     of the largest eigenvalue of Horn's symmetric 4x4 matrix, the eigenvalue found by Newton's method from
     above on its characteristic polynomial (Theobald's QCP), the quaternion a row of the adjugate; collinear
     where the second singular value of the directions' covariance is below `_COLLINEAR` of the first."""
-    m = np.einsum("...ni,...nj->ij...", world_dirs, local_dirs)  # [3, 3, T]: sum of world x local^T
+    # [3, 3, T]: sum of world x local^T, in float64 whatever the directions' type (in float32 the eigenvalue, and
+    # so the rotation, lose 1e-5 to 1e-4 to the quartic's conditioning)
+    m = np.einsum("...ni,...nj->ij...", world_dirs, local_dirs, dtype=np.float64)
     m = m / np.maximum(np.sqrt((m * m).sum((0, 1))), _TINY)  # at unit (Frobenius) size: the fit does not change
     (xx, yx, zx), (xy, yy, zy), (xz, yz, zz) = m  # s_ab = sum of local_a world_b = m[b, a]
     k = np.array([[xx + yy + zz, yz - zy, zx - xz, xy - yx],
@@ -184,7 +188,7 @@ def best_fit_rotation(local_dirs: np.ndarray, world_dirs: np.ndarray) -> tuple[n
     norm = np.sqrt(w * w + x * x + y * y + z * z)
     w, x, y, z = (c / np.maximum(norm, _TINY) for c in (w, x, y, z))
     w = np.where(norm > _TINY, w, 1.0)  # (no fit at all: collinear below, the identity here)
-    rotation = _components_first(w.shape + (3, 3), 2)
+    rotation = _components_first(w.shape + (3, 3), 2, w.dtype)
     rotation[..., 0, 0], rotation[..., 1, 1], rotation[..., 2, 2] = (1 - 2 * (y * y + z * z), 1 - 2 * (x * x + z * z),
                                                                    1 - 2 * (x * x + y * y))
     rotation[..., 0, 1], rotation[..., 1, 0] = 2 * (x * y - w * z), 2 * (x * y + w * z)
@@ -213,8 +217,10 @@ def _adjugate_rows(a: np.ndarray) -> np.ndarray:
     """adj(a) of a symmetric [4, 4, ...] element-major matrix (rows = columns): row i, entry j the cofactor (j, i)."""
     out = np.empty_like(a)
     for i in range(4):
-        for j in range(4):
+        for j in range(i, 4):  # adj of a symmetric matrix is symmetric: 10 cofactors, not 16
             out[i, j] = (-1) ** (i + j) * _det3(_minor(a, j, i))
+            if j != i:
+                out[j, i] = out[i, j]
     return out
 
 
