@@ -120,24 +120,30 @@ def _unit(v):
     return v / np.maximum(length, 1e-12)[..., None], length
 
 
-def _read_shape(p: np.ndarray) -> dict:
-    """Per frame of canonical positions [n, 19, 3] (float64, nothing collapsed): the shape's values [n, SHAPE_SIZE],
-    and the motion: hips' midpoint, the frames' across axes, the chain's and the limbs' directions."""
-    hips = 0.5 * (p[:, _AT["left_hip"]] + p[:, _AT["right_hip"]])
-    shoulders = 0.5 * (p[:, _AT["left_shoulder"]] + p[:, _AT["right_shoulder"]])
-    hip_axes, hip_half = _frame(hips, p[:, _AT["left_hip"]], p[:, _AT["right_hip"]], shoulders)
-    shoulder_axes, shoulder_half = _frame(shoulders, p[:, _AT["left_shoulder"]], p[:, _AT["right_shoulder"]],
-                                          p[:, _AT["head"]])
-    chain = [_unit(b - a) for a, b in ((hips, p[:, _AT["spine"]]), (p[:, _AT["spine"]], shoulders),
-                                       (shoulders, p[:, _AT["head"]]))]
-    limbs, limb_lengths = _unit(p[:, _LIMB_JOINTS] - p[:, CANONICAL_PARENTS[_LIMB_JOINTS]])
-    local = [np.einsum("tji,tj->ti", axes, p[:, _AT[joint]] - origin)
+def _read_shape(q: np.ndarray) -> dict:
+    """Per frame of canonical positions, joint-major [19, n, 3] (float64, nothing collapsed; each joint's frames one
+    contiguous run, ~2x faster than a frame-major clip's strided joints): the shape's values [n, SHAPE_SIZE], and the
+    motion: hips' midpoint, the frames' across axes, the chain's and the limbs' directions ([10, n, 3])."""
+    hips = 0.5 * (q[_AT["left_hip"]] + q[_AT["right_hip"]])
+    shoulders = 0.5 * (q[_AT["left_shoulder"]] + q[_AT["right_shoulder"]])
+    hip_axes, hip_half = _frame(hips, q[_AT["left_hip"]], q[_AT["right_hip"]], shoulders)
+    shoulder_axes, shoulder_half = _frame(shoulders, q[_AT["left_shoulder"]], q[_AT["right_shoulder"]],
+                                          q[_AT["head"]])
+    chain = [_unit(b - a) for a, b in ((hips, q[_AT["spine"]]), (q[_AT["spine"]], shoulders),
+                                       (shoulders, q[_AT["head"]]))]
+    limbs, limb_lengths = _unit(q[_LIMB_JOINTS] - q[CANONICAL_PARENTS[_LIMB_JOINTS]])
+    local = [np.einsum("tji,tj->ti", axes, q[_AT[joint]] - origin)
              for joint, axes, origin in (("pelvis", hip_axes, hips), ("chest", shoulder_axes, shoulders),
                                          ("neck", shoulder_axes, shoulders))]
     values = np.concatenate([np.stack([hip_half, shoulder_half] + [length for _, length in chain], axis=-1),
-                             limb_lengths, *local], axis=-1)
+                             limb_lengths.T, *local], axis=-1)
     return {"values": values, "hips": hips, "hip_across": hip_axes[:, :, 0], "shoulder_across": shoulder_axes[:, :, 0],
             "chain": [d for d, _ in chain], "limbs": limbs}
+
+
+def _joint_major(positions: np.ndarray) -> np.ndarray:
+    """[n, 19, 3] -> [19, n, 3] float64, a placeholder spine or neck of no length spread first (`_read_shape`)."""
+    return np.array(spread_collapsed(positions).transpose(1, 0, 2), np.float64, order="C")
 
 
 def body_shape(positions: np.ndarray, lengths=None) -> np.ndarray:
@@ -151,7 +157,7 @@ def _readings(positions: np.ndarray, keep: bool) -> tuple[np.ndarray, list | Non
     """(the shape's values per frame [T, SHAPE_SIZE] float32, each block's `_read_shape` when `keep`)."""
     values, kept = np.empty((len(positions), SHAPE_SIZE), np.float32), []
     for frames in frame_blocks(len(positions)):  # float64 a block of frames at a time
-        read = _read_shape(spread_collapsed(positions[frames]).astype(np.float64))
+        read = _read_shape(_joint_major(positions[frames]))
         values[frames] = read["values"]
         if keep:
             kept.append(read)
@@ -193,29 +199,28 @@ def onto_body(positions: np.ndarray, shape: np.ndarray, in_place: bool = False, 
     rotate = lambda axes, offsets: np.einsum("tij,tj->ti", axes, offsets)
     for block, frames in enumerate(frame_blocks(len(out))):  # float64 a block of frames at a time
         k = clip[frames]
-        read = kept[block] if kept else _read_shape(spread_collapsed(out[frames]).astype(np.float64))
+        read = kept[block] if kept else _read_shape(_joint_major(out[frames]))
         size = read["values"][:, :_SIZES] * scale[k]
-        p = np.empty(out[frames].shape, np.float64)
+        q = np.empty((out.shape[1], len(k), 3), np.float64)  # joint-major, as `_read_shape`
         hips = read["hips"]
-        p[:, _AT["left_hip"]] = hips + size[:, :1] * read["hip_across"]
-        p[:, _AT["right_hip"]] = hips - size[:, :1] * read["hip_across"]
-        p[:, _AT["spine"]] = hips + size[:, 2:3] * read["chain"][0]
-        shoulders = p[:, _AT["spine"]] + size[:, 3:4] * read["chain"][1]
-        p[:, _AT["left_shoulder"]] = shoulders + size[:, 1:2] * read["shoulder_across"]
-        p[:, _AT["right_shoulder"]] = shoulders - size[:, 1:2] * read["shoulder_across"]
-        p[:, _AT["head"]] = shoulders + size[:, 4:5] * read["chain"][2]
-        hip_axes, _ = _frame(hips, p[:, _AT["left_hip"]], p[:, _AT["right_hip"]], shoulders)
-        shoulder_axes, _ = _frame(shoulders, p[:, _AT["left_shoulder"]], p[:, _AT["right_shoulder"]],
-                                  p[:, _AT["head"]])
+        q[_AT["left_hip"]] = hips + size[:, :1] * read["hip_across"]
+        q[_AT["right_hip"]] = hips - size[:, :1] * read["hip_across"]
+        q[_AT["spine"]] = hips + size[:, 2:3] * read["chain"][0]
+        shoulders = q[_AT["spine"]] + size[:, 3:4] * read["chain"][1]
+        q[_AT["left_shoulder"]] = shoulders + size[:, 1:2] * read["shoulder_across"]
+        q[_AT["right_shoulder"]] = shoulders - size[:, 1:2] * read["shoulder_across"]
+        q[_AT["head"]] = shoulders + size[:, 4:5] * read["chain"][2]
+        hip_axes, _ = _frame(hips, q[_AT["left_hip"]], q[_AT["right_hip"]], shoulders)
+        shoulder_axes, _ = _frame(shoulders, q[_AT["left_shoulder"]], q[_AT["right_shoulder"]], q[_AT["head"]])
         for n, (joint, axes, origin) in enumerate(zip(_PLACED, (hip_axes, shoulder_axes, shoulder_axes),
                                                       (hips, shoulders, shoulders))):
-            p[:, _AT[joint]] = origin + rotate(axes, shape[k, _SIZES + 3 * n:_SIZES + 3 * n + 3])
+            q[_AT[joint]] = origin + rotate(axes, shape[k, _SIZES + 3 * n:_SIZES + 3 * n + 3])
         if keep_sizes:  # (the others as they were: a placeholder spine stays on its pelvis)
-            out[frames, _PLACED_AT] = p[:, _PLACED_AT]
+            out[frames, _PLACED_AT] = q[_PLACED_AT].transpose(1, 0, 2)
             continue
         for n, joint in enumerate(_LIMB_JOINTS):  # parents first
-            p[:, joint] = p[:, CANONICAL_PARENTS[joint]] + size[:, 5 + n, None] * read["limbs"][:, n]
-        out[frames] = p
+            q[joint] = q[CANONICAL_PARENTS[joint]] + size[:, 5 + n, None] * read["limbs"][n]
+        out[frames] = q.transpose(1, 0, 2)
     return out
 
 
