@@ -9,7 +9,7 @@ import pytest
 from dlord import formats
 from dlord.formats.body.rotations import local_rotation_matrices
 from dlord.formats.body.rotations import best_fit_rotation, swing
-from dlord.formats.body.ik import solve_ik
+from dlord.formats.body.ik import IKClip, solve_ik, solve_ik_clips
 from dlord.formats.body.rotations import euler_to_matrix, matrix_to_euler
 
 BVH_FIXTURES = Path(__file__).resolve().parent / "fixtures" / "bvh"
@@ -54,6 +54,34 @@ def test_swing_and_best_fit_rotation_recover_known_rotations():
     # Minimal (no twist about a): the rotation turns about a x b, which it leaves in place.
     normal = np.cross(a[1:], b[1:])
     np.testing.assert_allclose(np.einsum("tab,tb->ta", rot[1:], normal), normal, atol=1e-9)
+
+
+def test_float32_swing_turns_opposite_directions_by_a_half_turn():
+    """-1 + 1e-9 rounds to -1 in float32: the opposite case must still be seen (it was the identity)."""
+    a = np.array([[0.3, -0.5, 0.8], [1.0, 0.0, 0.0]], np.float32)
+    a /= np.linalg.norm(a, axis=1, keepdims=True)
+    rot = swing(a, -a)
+    np.testing.assert_allclose(np.einsum("tab,tb->ta", rot, a), -a, atol=1e-5)
+    np.testing.assert_allclose(np.linalg.det(rot), 1.0, atol=1e-5)
+
+
+@pytest.mark.parametrize("path", [XIA_CLIP, BANDAI_CLIP], ids=["xia_zyx", "bandai_zxy"])
+def test_a_float32_walk_through_degenerate_targets_stays_on_the_float64_walk(path):
+    """Frames whose targets all sit on one point, or on one line (tracking loss, a bad solve upstream), give
+    no rotation to aim at: the float32 walk (a position file's) must stay as bounded as the float64 one (a
+    start matrix that is not quite a rotation, left unnormalized, grew to 1e26 down the chain)."""
+    motion, names, targets = clip_and_targets(path)
+    degenerate = targets[:6].copy()
+    degenerate[1] = degenerate[1, :1]  # every target on the root
+    degenerate[2, 1:] = degenerate[2, :1] + 1e-12 * (degenerate[2, 1:] - degenerate[2, :1])
+    degenerate[3] = degenerate[3, :1] + np.linspace(0.0, 1.0, len(names))[:, None] * np.array([0.0, 1.0, 0.0])
+    for prior in (None, motion.rotations[:6]):
+        walk64 = solve_ik(degenerate, names, motion.skeleton, prior, fps=motion.fps)
+        walk32 = solve_ik_clips([IKClip(degenerate.astype(np.float32), prior)], names, motion.skeleton,
+                                angles=False)[0]
+        assert np.isfinite(walk32.positions).all()
+        np.testing.assert_allclose(walk32.meta["ik_error"]["max"], walk64.meta["ik_error"]["max"], rtol=1e-3)
+        assert np.abs(walk32.positions).max() < 2 * np.abs(walk64.positions).max()
 
 
 def test_best_fit_rotation_is_the_svd_kabsch_rotation():

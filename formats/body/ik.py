@@ -369,7 +369,7 @@ def _aim(parent_rot, prior_local, rest, goal, use_prior: bool, starts: np.ndarra
         if not collinear.any():
             return fitted
     first = _rotate(start, rest_dir[0].T)
-    world = _compose(np.moveaxis(swing(first.T, goal_dir[0], unit=True), 0, -1), start)
+    world = _compose(np.moveaxis(swing(first.T, goal_dir[0]), 0, -1), start)
     if not valid[0].all():
         world = np.where(valid[0], world, start)
     return world if fitted is None else np.where(collinear, world, fitted)

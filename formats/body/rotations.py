@@ -119,14 +119,12 @@ def _components_first(shape: tuple, trailing: int, dtype=np.float64) -> np.ndarr
     return np.moveaxis(empty, tuple(range(trailing)), tuple(range(-trailing, 0)))
 
 
-def swing(a: np.ndarray, b: np.ndarray, unit: bool = False) -> np.ndarray:
-    """[..., 3, 3]: the smallest rotation taking direction a onto direction b (both [..., 3]; `unit`: they are unit
-    vectors already, as inverse kinematics' aims are).
+def swing(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """[..., 3, 3]: the smallest rotation taking direction a onto direction b (both [..., 3]).
 
     Rodrigues with axis v = a x b and cos = a . b (unit a, b): I + [v]x + [v]x^2 / (1 + cos), element by element."""
-    if not unit:
-        a, _ = unit_vectors(a)
-        b, _ = unit_vectors(b)
+    a, _ = unit_vectors(a)
+    b, _ = unit_vectors(b)
     axis = cross(a, b)
     cos = a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1] + a[..., 2] * b[..., 2]
     factor = 1.0 / np.maximum(1.0 + cos, _TINY)
@@ -140,7 +138,7 @@ def swing(a: np.ndarray, b: np.ndarray, unit: bool = False) -> np.ndarray:
     rot[..., 0, 1], rot[..., 1, 0] = xy - z, xy + z
     rot[..., 0, 2], rot[..., 2, 0] = xz + y, xz - y
     rot[..., 1, 2], rot[..., 2, 1] = yz - x, yz + x
-    opposite = cos < -1.0 + 1e-9
+    opposite = cos < -1.0 + (1e-9 if cos.dtype == np.float64 else 1e-6)  # (float32: -1 + 1e-9 rounds to -1)
     if np.any(opposite):  # half turn about any axis perpendicular to a
         helper = np.where(np.abs(a[..., :1]) < 0.9, [1.0, 0.0, 0.0], [0.0, 1.0, 0.0])
         n, _ = unit_vectors(cross(a, helper))
