@@ -29,6 +29,17 @@ def _alive(pid: int) -> bool:
 
 
 _SWEPT: set[tuple[int, str]] = set()  # (process, folder) already cleaned of other processes' leftovers
+_WRITING: set[str] = set()  # this process's temp files being written (`remove_unfinished`)
+
+
+def remove_unfinished() -> None:
+    """Remove the temp files this process is still writing: the last step of a worker about to exit at once
+    (`os._exit`, which stops its writer threads mid-write): stopped while its batch waited for them
+    (`models.batch`), or its parent gone and its grace over (`workers.die_with`: no parent is left to sweep the
+    folder; a CI run on 2 busy cores once found such a file)."""
+    for tmp in list(_WRITING):
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
 
 
 def remove_stale_parts(path: Path, again: bool = False) -> list[Path]:
@@ -119,6 +130,7 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None):
     except OSError as exc:
         raise _write_error(path, "", exc) from None
     os.close(fd)
+    _WRITING.add(tmp)
     umask = os.umask(0)
     os.umask(umask)
     os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the file the mode a plain open() would
@@ -139,3 +151,5 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None):
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+    finally:
+        _WRITING.discard(tmp)

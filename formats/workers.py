@@ -10,6 +10,8 @@ import threading
 import time
 from concurrent.futures import ProcessPoolExecutor
 
+from dlord.formats.atomic import remove_unfinished
+
 
 def usable_cores() -> int:
     """Cores this process may run on (its CPU affinity), else the machine's count."""
@@ -49,6 +51,7 @@ def die_with(pid: int) -> None:
             time.sleep(0.5)
     os.kill(os.getpid(), signal.SIGTERM)
     time.sleep(1.0)
+    remove_unfinished()  # (a writer thread still at work after the grace: a loaded machine)
     os._exit(1)
 
 

@@ -15,7 +15,7 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 
-from dlord.formats.atomic import remove_stale_parts
+from dlord.formats.atomic import remove_stale_parts, remove_unfinished
 from dlord.formats.errors import FormatError
 from dlord.formats.workers import free_cores, load_average, stop, usable_cores, writer_start
 
@@ -66,6 +66,7 @@ def _write_in_worker(start: int, stop: int) -> list:
     try:
         return [r if isinstance(r, FormatError) else (r[0], None) for r in write_batch(stylizer, work, start, stop)]
     except SystemExit as exc:  # stopped by the main process: the file being written is finished or removed
+        remove_unfinished()  # (a writer thread's, where the stop came while the batch waited for its writers)
         os._exit(exc.code if isinstance(exc.code, int) else 1)
 
 

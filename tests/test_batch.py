@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dlord.formats.atomic import remove_stale_parts
+from dlord.formats.atomic import atomic_path, remove_stale_parts, remove_unfinished
 from dlord.formats.errors import FormatError
 from dlord.formats.workers import free_cores
 from dlord.models.batch import SMALLEST_BATCH, _stop_writers, pair_workers
@@ -91,6 +91,21 @@ def test_a_stopped_stylize_leaves_no_worker_and_no_temp_file(tmp_path, signum, g
     assert not [p for p in workers if _running(p)], "worker processes outlived stylize"
     assert b"Traceback" not in child.stderr.read()
     assert not list((tmp_path / "out").glob(".*")), "a temp file was left"
+
+
+def test_a_worker_exiting_at_once_removes_the_files_it_was_writing(tmp_path):
+    """A worker whose parent was killed exits a grace after its SIGTERM even if a writer thread is still at work
+    (a loaded machine): it first removes the temp files it was writing, which no sweep of its parent would now."""
+    with pytest.raises(FormatError, match="x.bvh"):  # (the interrupted write itself then fails, naming its file)
+        with atomic_path(tmp_path / "x.bvh") as tmp:
+            tmp.write_text("half a file")
+            remove_unfinished()
+            assert not tmp.exists()
+    assert list(tmp_path.iterdir()) == []
+    with atomic_path(tmp_path / "y.bvh") as tmp:  # a finished write is no longer this process's to remove
+        tmp.write_text("whole")
+    remove_unfinished()
+    assert (tmp_path / "y.bvh").read_text() == "whole"
 
 
 def test_a_write_error_reaches_the_main_process_whole():
