@@ -32,6 +32,25 @@ _SWEPT: set[tuple[int, str]] = set()  # (process, folder) already cleaned of oth
 _WRITING: set[str] = set()  # this process's temp files being written (`remove_unfinished`)
 
 
+def _umask() -> int:
+    """The process's umask, read without setting it where Linux shows it (/proc/self/status): setting it to read
+    it (os.umask) leaves a moment in which another writer thread's new folder would be made world-writable."""
+    try:
+        with open("/proc/self/status") as status:
+            for line in status:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    with _UMASK_LOCK:
+        umask = os.umask(0o077)  # (the most closed value, for that moment)
+        os.umask(umask)
+    return umask
+
+
+_UMASK_LOCK = threading.Lock()
+
+
 def remove_unfinished() -> None:
     """Remove the temp files this process is still writing: the last step of a worker about to exit at once
     (`os._exit`, which stops its writer threads mid-write): stopped while its batch waited for them
@@ -131,9 +150,7 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None):
         raise _write_error(path, "", exc) from None
     os.close(fd)
     _WRITING.add(tmp)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the file the mode a plain open() would
+    os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the file the mode a plain open() would
     try:
         with _Interrupts() as interrupts:
             try:

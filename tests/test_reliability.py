@@ -320,3 +320,21 @@ def test_corpus_files_are_what_the_cases_say(corpus):
 
     with h5py.File(corpus / "label_out_of_range.h5") as f:
         assert (np.asarray(f["labels/class"]) == 99).all()
+
+
+def test_written_files_take_the_umask_and_writing_never_sets_it(tmp_path, monkeypatch):
+    """A file written atomically gets the mode a plain open() gives (mkstemp's 0600 would hide it from a group);
+    reading the umask must not set it, even for a moment (os.umask can only read it by setting it), or a folder
+    that another writer thread makes meanwhile would be world-writable."""
+    previous = os.umask(0o027)
+    try:
+        calls = []
+        real_umask = os.umask
+        monkeypatch.setattr(os, "umask", lambda mask: calls.append(mask) or real_umask(mask))
+        with atomic_path(tmp_path / "f.txt") as tmp:
+            tmp.write_text("x")
+        assert (tmp_path / "f.txt").stat().st_mode & 0o777 == 0o640
+        if Path("/proc/self/status").is_file():
+            assert calls == []
+    finally:
+        os.umask(previous)
