@@ -5,7 +5,7 @@ import json
 
 import click
 
-from .ui import SMOOTH, UserError, compute_options, user_errors, warn
+from .ui import SMOOTH, FiniteFloatRange, UserError, compute_options, user_errors, warn
 
 
 def parse_pairs(value: str) -> int | None:
@@ -51,7 +51,7 @@ def parse_compare(values: tuple[str, ...], resolve) -> dict:
               help="Temporal smoothing of the outputs, as `dlord stylize --smooth` (auto = the model's own; 0 = raw).")
 @click.option("--transfer", type=click.Choice(["auto", "decode", "residual"]), default="auto", show_default=True,
               help="How the outputs are made, as `dlord stylize --transfer` (every model of the run).")
-@click.option("--strength", type=click.FloatRange(0, 10), default=1.0, show_default=True,
+@click.option("--strength", type=FiniteFloatRange(0, 10), default=1.0, show_default=True,
               help="Style strength, as `dlord stylize --strength` (every model of the run).")
 @click.option("--seed", type=int, default=0, show_default=True)
 @compute_options

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from .ui import MAX_SIDE, UserError, check_outputs, progress, reading_options, user_errors
+from .ui import MAX_SIDE, FiniteFloatRange, UserError, check_outputs, progress, reading_options, user_errors
 
 
 def _size(text: str | None) -> tuple[int, int] | None:
@@ -24,7 +24,7 @@ def _size(text: str | None) -> tuple[int, int] | None:
               help="OUT.gif or OUT.mp4 (video, panels side by side) or OUT.png (key-frame sheet).")
 @click.option("--labels", metavar="'A | B | ...'",
               help="One caption per input, separated by '|' (default: file names).")
-@click.option("--fps", type=click.FloatRange(0, 240, min_open=True),
+@click.option("--fps", type=FiniteFloatRange(0, 240, min_open=True),
               help="Output frame rate, at most 240 (default: the fastest input's, at most 30).")
 @click.option("--size", metavar="WxH", help=f"Picture size in pixels, 16 to {MAX_SIDE} a side (default: 360x360 per panel).")
 @click.option("--trail", metavar="JOINT", help="Draw this joint's path, e.g. LeftFoot (the gait figure).")

@@ -84,8 +84,9 @@ def command(class_, content, count, out_dir, ext, seed, smooth, skeleton, model,
 def _code(engine, value: str, kind: str, read_options):
     """(code, display name, prepared clip or None) for a label or a clip file."""
     names = engine.bundle.class_names if kind == "class" else engine.bundle.content_names
-    if value in names:
-        return engine.label_code(value, kind), value, None
+    known = engine.label(value, kind)  # (any case; a style's synonym: old = elderly, ...)
+    if known is not None and not Path(value).exists():
+        return engine.label_code(known, kind), known, None
     if Path(value).exists():
         clip = engine.prepare(read_options.read(value, channels=False))  # (a BVH's channels: `prior_channels`)
         return engine.encode([clip]).of(kind)[0], Path(value).stem, clip

@@ -7,8 +7,8 @@ from pathlib import Path
 import click
 
 from .jobs import default_output, parse_weights, read_pairs, sample_path, written_line
-from .ui import (MAX_FRAMES, SMOOTH, WORKERS, UserError, check_outputs, engine_options, progress, reading_options,
-                 user_errors, warn)
+from .ui import (MAX_FRAMES, SMOOTH, WORKERS, FiniteFloatRange, UserError, check_outputs, engine_options, progress,
+                 reading_options, user_errors, warn)
 
 
 @click.command()
@@ -35,7 +35,8 @@ from .ui import (MAX_FRAMES, SMOOTH, WORKERS, UserError, check_outputs, engine_o
                    "auto = content for a model whose class is a person (B's timing), else predicted.")
 @click.option("--frames", type=click.IntRange(2, MAX_FRAMES),
               help=f"Output frame count, at most {MAX_FRAMES} (overrides --duration).")
-@click.option("--fps", type=click.FloatRange(0, min_open=True), help="Output frame rate (default: the content's).")
+@click.option("--fps", type=FiniteFloatRange(0.001, 10000),
+              help="Output frame rate (default: the content's).")
 @click.option("--smooth", type=SMOOTH, default="auto", show_default=True,
               help="Gaussian smoothing of the generated motion over time, sigma in generator frames (of 256): auto = "
                    "the least the model measured to bring its jitter within 1.2x real clips (4 for older models); "
@@ -51,7 +52,7 @@ from .ui import (MAX_FRAMES, SMOOTH, WORKERS, UserError, check_outputs, engine_o
               help="residual = the content clip plus what the style changes, B + G(A's class, B) - G(B's own codes): "
                    "B's detail and path stay B's; decode = the generator's output as it is; auto = residual for a "
                    "model whose class is a person, decode for a style model (measured: docs/RESULTS*.md).")
-@click.option("--strength", type=click.FloatRange(0, 10), default=1.0, show_default=True,
+@click.option("--strength", type=FiniteFloatRange(0, 10), default=1.0, show_default=True,
               help="Style strength: the output is the content plus STRENGTH x what the style changes (0 = the "
                    "content as the transfer makes it, 1 = the model's transfer, above 1 = exaggerated).")
 @click.option("--joint-map", type=click.Path(dir_okay=False, exists=True),
@@ -96,11 +97,16 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
     weight_list = parse_weights(weights, len(styles)) if weights else None
     if any(out == "-" for _, _, out in jobs) and (samples > 1 or len(jobs) > 1):
         raise UserError("'-o -' streams one clip; use files for --samples > 1 or --pairs")
+    if as_json and any(out == "-" for _, _, out in jobs):
+        raise UserError("--json and '-o -' both write to stdout; write the clip to a file for --json")
+    check_drawings(render_path, view_path)
     jobs = [(s, c, out or default_output(s[0], c)) for s, c, out in jobs]
     inputs = [p for s, c, _ in jobs for p in (*s, c) if Path(p).exists()]  # not the style names
-    check_outputs(inputs, [sample_path(o, k, samples) for *_, o in jobs for k in range(samples)],
+    drawings = [(path, option) for path, option in ((render_path, "--render"), (view_path, "--view")) if path]
+    check_outputs(inputs, [sample_path(o, k, samples) for *_, o in jobs for k in range(samples)]
+                  + [path for path, _ in drawings],
                   made_from=[f"pair {n}" if pairs else "the output" for n in range(1, len(jobs) + 1)
-                             for _ in range(samples)])
+                             for _ in range(samples)] + [option for _, option in drawings])
 
     from dlord.formats.errors import FormatError
     from dlord.models.batch import PairJobs, pair_workers, write_pairs
@@ -125,8 +131,9 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
         """A style clip, or a style the model knows by name (its class code)."""
         if Path(value).exists():
             return clip(value)
-        if value in engine.bundle.class_names:
-            return value
+        known = engine.label(value, "class")  # (any case; a synonym: old = elderly, ...)
+        if known is not None:
+            return known
         raise FormatError(value, "no such file, and not a style of the model (styles: "
                                  f"{', '.join(engine.bundle.class_names)})")
 
@@ -171,6 +178,17 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
               rendered, quiet, streaming=jobs[0][2] == "-")
     if failed:
         raise UserError(f"{failed} of {len(jobs)} pairs failed (named above)")
+
+
+def check_drawings(render_path: str | None, view_path: str | None) -> None:
+    """--render / --view paths checked before any work (a picture is drawn last: a bad one must not fail the command
+    after its clips are written)."""
+    if render_path:
+        from dlord.formats.draw.render import output_kind
+
+        output_kind(render_path)
+    if view_path and not view_path.lower().endswith((".html", ".htm")):
+        raise UserError(f"{view_path}: --view writes an .html page")
 
 
 def _draw(render_path, view_path, styles, content, outputs, quiet: bool, streaming: bool) -> None:

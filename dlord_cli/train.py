@@ -8,7 +8,7 @@ import time
 
 import click
 
-from .ui import UserError, compute_options, user_errors, warn
+from .ui import FiniteFloatRange, UserError, compute_options, user_errors, warn
 
 
 def _parse_stages(text: str) -> list[str]:
@@ -96,18 +96,18 @@ class RichReporter:
               help="What the networks read and write: positions (the paper's normalized positions) or trajectory "
                    "(root velocity + height and root-relative pose, standardized; reconstruction as a per-element "
                    "mean). Default: the preset's.")
-@click.option("--au-noise", type=click.FloatRange(min=0), default=None,
+@click.option("--au-noise", type=FiniteFloatRange(min=0), default=None,
               help="Sigma of the noise on AU codes in stage 1 (preset default: 0.5, paper / quick: 1).")
-@click.option("--au-l2", type=click.FloatRange(min=0), default=None, help="Lambda of the AU code L2 (preset: 1e-3).")
+@click.option("--au-l2", type=FiniteFloatRange(min=0), default=None, help="Lambda of the AU code L2 (preset: 1e-3).")
 @click.option("--freeze-generator", is_flag=True, default=None,
               help="Stage 2a trains the encoders only, against the stage-1 generator (the paper tunes both).")
-@click.option("--adversarial", type=click.FloatRange(min=0), default=None,
+@click.option("--adversarial", type=FiniteFloatRange(min=0), default=None,
               help="Weight of a realism term in stage 2a: a label-conditioned discriminator scores clips generated "
                    "with another class's clip (preset: 0 = off, the paper).")
 @click.option("--batch-size", type=click.IntRange(1), default=None, help="Clips per step (preset: 16 / 64 / 8).")
-@click.option("--lr", type=click.FloatRange(min=0, min_open=True), default=None,
+@click.option("--lr", type=FiniteFloatRange(min=0, min_open=True), default=None,
               help="Adam learning rate of the networks (preset: 1e-4 / 1e-3).")
-@click.option("--latent-lr-mult", type=click.FloatRange(min=0, min_open=True), default=None,
+@click.option("--latent-lr-mult", type=FiniteFloatRange(min=0, min_open=True), default=None,
               help="Latent tables learn at lr x this (preset: 1 / 10).")
 @click.option("--checkpoint-every", type=click.IntRange(1), default=None, help="Epochs between checkpoints (25).")
 @click.option("--seed", type=int, default=0, show_default=True)

@@ -204,8 +204,22 @@ def warn(message: str) -> None:
     click.echo(f"dlord: {message}", err=True)
 
 
+class FiniteFloatRange(click.FloatRange):
+    """click.FloatRange that also refuses nan and inf: nan passes its comparisons (then a traceback deep inside, or a
+    file with a nan frame rate), and inf passes an open upper end."""
+
+    def convert(self, value, param, ctx):
+        number = super().convert(value, param, ctx)
+        if not math.isfinite(number):
+            self.fail(f"expected a finite number, got '{value}'", param, ctx)
+        return number
+
+
+MAX_SMOOTH = 64.0  # --smooth sigma, generator frames (of 256): beyond it every clip is a straight line
+
+
 class SmoothParam(click.ParamType):
-    """--smooth: "auto" (the sigma the model measured for itself when trained) or a sigma >= 0."""
+    """--smooth: "auto" (the sigma the model measured for itself when trained) or a sigma from 0 to MAX_SMOOTH."""
 
     name = "auto|SIGMA"
 
@@ -216,8 +230,8 @@ class SmoothParam(click.ParamType):
             sigma = float(value)
         except ValueError:
             self.fail(f"expected 'auto' or a number >= 0, got '{value}'", param, ctx)
-        if sigma < 0:
-            self.fail(f"expected 'auto' or a number >= 0, got '{value}'", param, ctx)
+        if not 0 <= sigma <= MAX_SMOOTH:  # (nan too)
+            self.fail(f"expected 'auto' or a number from 0 to {MAX_SMOOTH:g}, got '{value}'", param, ctx)
         return sigma
 
 

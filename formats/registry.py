@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import importlib
 import os
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -49,22 +50,35 @@ def register(spec: FormatSpec) -> FormatSpec:
 
 
 def _load() -> None:
-    global _loaded
+    """Register the built-in formats and the plugins, once. Under a lock: writer threads that write a batch's
+    first files at once (`dlord sample` of labels reads nothing before) saw a half-filled registry ("no writer
+    for extension '.csv' (known: bvh)"). A module that asks for the formats while they load (the same thread)
+    sees those registered so far."""
+    global _loaded, _loading
     if _loaded:
         return
-    _loaded = True
-    for module in _BUILTIN_MODULES:
-        for spec in importlib.import_module(module).FORMATS:
-            register(spec)
-    if not _may_declare_plugins():
-        return
-    from importlib.metadata import entry_points
+    with _LOAD_LOCK:
+        if _loaded or _loading:
+            return
+        _loading = True
+        try:
+            for module in _BUILTIN_MODULES:
+                for spec in importlib.import_module(module).FORMATS:
+                    register(spec)
+            if _may_declare_plugins():
+                from importlib.metadata import entry_points
 
-    for ep in entry_points(group=ENTRY_POINT_GROUP):
-        obj = ep.load()
-        obj = obj() if callable(obj) and not isinstance(obj, FormatSpec) else obj
-        for spec in obj if isinstance(obj, (list, tuple)) else [obj]:
-            register(spec)
+                for ep in entry_points(group=ENTRY_POINT_GROUP):
+                    obj = ep.load()
+                    obj = obj() if callable(obj) and not isinstance(obj, FormatSpec) else obj
+                    for spec in obj if isinstance(obj, (list, tuple)) else [obj]:
+                        register(spec)
+        finally:
+            _loaded, _loading = True, False  # (once, as before: a plugin that fails to load is not retried)
+
+
+_LOAD_LOCK = threading.RLock()
+_loading = False
 
 
 def _may_declare_plugins() -> bool:

@@ -5,6 +5,7 @@ pipeline around it is dlord.models.stylizer."""
 from __future__ import annotations
 
 import os
+import warnings
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -100,6 +101,7 @@ class Engine:
     def prepare(self, motion: Motion, joint_map=None) -> Clip:
         """Map `motion` onto the model's joints, convert units, normalize as in training. `joint_map`
         (canonical -> rig name, or a file; canonical-body models only) wins over the automatic mapping."""
+        check_values(motion)
         if self.canonical:
             return self._prepare_canonical(motion, joint_map)
         missing = [n for n in self.bundle.joint_names if find_joint(motion.joint_names, n) is None]
@@ -184,11 +186,25 @@ class Engine:
         best = d2.argmin(1)
         return [(names[b], float(prob[i, b]), np.sqrt(d2[i])) for i, b in enumerate(best)]
 
+    def label(self, name: str, kind: str) -> str | None:
+        """The model's `kind` ("class" / "content") label that a user's `name` means, or None: the label itself,
+        in any case, or for a style a synonym the datasets' style names were unified by (`STYLE_SYNONYMS`: old =
+        elderly, tired = exhausted, ...), as the README lists them."""
+        from dlord.formats.datasets.layouts import STYLE_SYNONYMS
+
+        names = self.bundle.class_names if kind == "class" else self.bundle.content_names
+        by_case = {n.lower(): n for n in names}
+        key = name.strip().lower()
+        if kind == "class" and key not in by_case:
+            key = STYLE_SYNONYMS.get(key, key)
+        return name if name in names else by_case.get(key)
+
     def label_code(self, label: str, kind: str) -> np.ndarray:
         names = self.bundle.class_names if kind == "class" else self.bundle.content_names
-        if label not in names:
+        known = self.label(label, kind)
+        if known is None:
             raise FormatError(None, f"unknown {kind} label '{label}' (the model knows: {', '.join(names)})")
-        return self.bundle.table(kind)[names.index(label)].copy()
+        return self.bundle.table(kind)[names.index(known)].copy()
 
     def au_codes(self, mode: str, samples: int, seed: int, content_au: np.ndarray | None = None) -> np.ndarray:
         """[samples, au_dim] AU codes: VAE samples (seeded), the content clip's own, or zeros."""
@@ -275,6 +291,34 @@ class Engine:
         """Where label-only samples go: origin, no yaw, the median length and rate of matching training clips."""
         frames, fps = self.bundle.train_timing(content)
         return ClipTransform(np.zeros(3), 0.0, frames, fps, self.bundle.units, self.bundle.up_axis)
+
+
+FARTHEST = 1e6  # body sizes a joint may be from the clip's middle (a walk of 1 km is ~600): beyond, a damaged value
+
+
+def check_values(motion: Motion) -> None:
+    """Refuse, in one line, a clip whose joint positions no body makes: infinite, or one value far beyond the rest
+    (a BVH channel of 1e30, a glitched marker), which overflowed into NaN deep inside (a traceback) or wrote inf.
+    NaN stays a gap. Without copying the clip (a long take is held once): its extremes against the body's size and
+    middle, measured on at most ~2000 frames."""
+    p = np.asarray(motion.positions)
+    if p.size == 0:
+        return
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # (all-NaN frames of a marker clip)
+        highest, lowest = np.nanmax(p, axis=(0, 1)), np.nanmin(p, axis=(0, 1))
+        if not np.isfinite(highest).all() and not np.isnan(highest).all():
+            frame = int(np.argwhere(np.isinf(p))[0][0]) if np.isinf(p).any() else 0
+            raise FormatError(motion.source or None, f"joint positions are infinite at frame {frame}")
+        some = p[::max(1, len(p) // 2000)]
+        size = float(np.nanmedian((np.nanmax(some, axis=1) - np.nanmin(some, axis=1)).max(-1)))  # widest axis
+        middle = np.nanmedian(some.reshape(-1, 3), axis=0)
+    far = float(np.nanmax(np.maximum(highest - middle, middle - lowest)))
+    if size > 0 and np.isfinite(far) and far > FARTHEST * size:  # (one point has no size to judge by)
+        frame = int(np.argwhere(np.abs(p - middle) > FARTHEST * size)[0][0])
+        raise FormatError(motion.source or None,
+                          f"a joint is {far:.3g} {motion.units} from the clip's middle (frame {frame}), "
+                          f"{far / size:.2g} times the body's size: a damaged value?")
 
 
 def body_parents(engine: Engine) -> np.ndarray:

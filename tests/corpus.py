@@ -71,6 +71,9 @@ def make_corpus(folder: Path) -> dict[str, Path]:
     _, rows = _bvh_parts()
     put("huge_header.bvh", _with_header("100000000", "0.008333", rows[:3]))
     put("tiny_frame_time.bvh", _with_header(str(len(rows)), "1e-300", rows))
+    glitched = [row.split() for row in rows]
+    glitched[1][0] = "1e30"  # one root channel of one frame
+    put("huge_value.bvh", _with_header(str(len(rows)), "0.008333", [" ".join(row) for row in glitched]))
     put("cr_only.bvh", XIA[0].read_text().replace("\n", "\r"))
     put("deep.bvh", deep_chain(10_000))
     put("duplicate_names.bvh", _with_header(str(len(rows)), "0.008333", rows).replace("JOINT LeftUpLeg",

@@ -115,6 +115,23 @@ REFUSED = [
      "is a file, not a folder"),
     ("export into a file", ["export", "a/x.bvh", "-o", "file_not_folder/o.glb"], 1, "is a file, not a folder"),
     ("render into a file", ["render", "a/x.bvh", "-o", "file_not_folder/o.png"], 1, "is a file, not a folder"),
+    # found by a new user's session: a page over the content, pictures checked only after the clip was written
+    ("stylize --view onto the content", ["stylize", "--style", "a/x.bvh", "--content", "b/x.bvh", "-o", "o.bvh",
+                                         "--view", "b/x.bvh"], 1, r"b/x\.bvh: --view writes an \.html page"),
+    ("stylize --render .txt", ["stylize", "--style", "a/x.bvh", "--content", "b/x.bvh", "-o", "o.bvh",
+                               "--render", "o.txt"], 1, r"o\.txt: cannot render to '\.txt'"),
+    ("stylize --render and --view one file", ["stylize", "--style", "a/x.bvh", "--content", "b/x.bvh", "-o", "o.bvh",
+                                              "--render", "o.gif", "--view", "o.gif"], 1, "--view writes an .html"),
+    ("stylize -o - --json", ["stylize", "--style", "a/x.bvh", "--content", "b/x.bvh", "-o", "-", "--json"], 1,
+     "--json and '-o -' both write to stdout"),
+    ("stylize --fps nan", ["stylize", "--style", "a/x.bvh", "--content", "b/x.bvh", "-o", "o.bvh", "--fps", "nan"],
+     2, "expected a finite number, got 'nan'"),
+    ("stylize --strength nan", ["stylize", "--style", "a/x.bvh", "--content", "b/x.bvh", "-o", "o.bvh",
+                                "--strength", "nan"], 2, "expected a finite number, got 'nan'"),
+    ("stylize --smooth inf", ["stylize", "--style", "a/x.bvh", "--content", "b/x.bvh", "-o", "o.bvh",
+                              "--smooth", "inf"], 2, "expected 'auto' or a number from 0 to 64"),
+    ("BVH channel 1e30", ["info", "huge_value.bvh"], 1, r"1e\+30 value on line \d+ \(frame values must be finite, "
+                                                          r"at most 1e\+15"),
 ]
 
 
@@ -338,3 +355,59 @@ def test_written_files_take_the_umask_and_writing_never_sets_it(tmp_path, monkey
             assert calls == []
     finally:
         os.umask(previous)
+
+
+def test_threads_writing_the_first_files_of_a_process_find_every_format(tmp_path):
+    """The format registry loads on first use; writer threads that start at once (`dlord sample` of labels reads
+    nothing first) must all see it whole, not the part one of them has registered so far."""
+    script = f"""
+import threading, numpy as np
+from dlord import formats
+from dlord.formats.motion import Motion
+motion = Motion(positions=np.zeros((3, 2, 3), np.float32), joint_names=["a", "b"], parents=np.array([-1, 0]),
+                fps=30.0, units="m", up_axis="z")
+start, errors = threading.Barrier(8), []
+def write(k):
+    start.wait()
+    try:
+        formats.write(motion, r"{tmp_path}/f%d.%s" % (k, ("csv", "npz", "trc", "c3d")[k % 4]))
+    except Exception as exc:
+        errors.append(str(exc))
+threads = [threading.Thread(target=write, args=(k,)) for k in range(8)]
+[t.start() for t in threads]
+[t.join() for t in threads]
+print(errors)
+"""
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0 and result.stdout.strip() == "[]", result.stdout + result.stderr
+    assert len(list(tmp_path.iterdir())) == 8
+
+
+def test_style_names_take_any_case_and_the_documented_synonyms(tmp_path):
+    """`--style old` is the README's synonym of elderly (STYLE_SYNONYMS), and a name's case is the user's."""
+    content = str(ROOT / "examples" / "data" / "proud_walk.bvh")
+    written = {}
+    for name in ("elderly", "old", "Elderly"):
+        out = tmp_path / f"{name}.npz"
+        result = CliRunner().invoke(cli, ["stylize", "--style", name, "--content", content, "-o", str(out), "-q"])
+        assert result.exit_code == 0, result.output
+        written[name] = np.load(out)["positions"]
+    np.testing.assert_array_equal(written["old"], written["elderly"])
+    np.testing.assert_array_equal(written["Elderly"], written["elderly"])
+    result = CliRunner().invoke(cli, ["stylize", "--style", "bogus", "--content", content, "-o", str(tmp_path / "b.npz")])
+    assert result.exit_code == 1 and "not a style of the model" in result.output
+
+
+def test_a_clip_with_a_joint_far_beyond_its_body_is_refused_in_one_line():
+    """A glitched value of a marker file (no reader range to catch it) would overflow into NaN deep inside."""
+    from dlord.formats import read
+    from dlord.formats.errors import FormatError
+    from dlord.models.engine import Engine
+
+    motion = read(ROOT / "examples" / "data" / "proud_walk.bvh")
+    motion.positions[40, 3] = 1e30
+    with pytest.raises(FormatError, match="from the clip's middle \\(frame 40\\).*a damaged value"):
+        Engine.load(None, runtime="numpy").prepare(motion)
+    motion.positions[40, 3] = np.inf
+    with pytest.raises(FormatError, match="infinite at frame 40"):
+        Engine.load(None, runtime="numpy").prepare(motion)

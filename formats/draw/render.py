@@ -269,10 +269,15 @@ class _Mp4Sink:
             self._raise_failure()
 
 
-def _output_kind(path: Path) -> str:
+def output_kind(path: Path) -> str:
+    """The kind of picture `path` asks for (gif, mp4, png); FormatError for another, or for an MP4 without ffmpeg
+    (checked before anything is drawn, or a command that renders last would fail after its other outputs)."""
+    path = Path(path)
     kind = path.suffix.lower().lstrip(".")
     if kind not in OUTPUT_KINDS:
         raise FormatError(path, f"cannot render to '.{kind}' (use .gif, .mp4 or .png)")
+    if kind == "mp4" and find_ffmpeg() is None:
+        raise FormatError(path, VIDEO_INSTALL_HINT)
     return kind
 
 
@@ -294,7 +299,7 @@ def render(motions: Sequence[Motion], path, labels: Sequence[str] | None = None,
     Written atomically; bad inputs raise FormatError.
     """
     path = Path(path)
-    kind = _output_kind(path)
+    kind = output_kind(path)
     motions = [drop_static_roots(m) for m in motions]
     if not motions:
         raise FormatError(path, "nothing to render (no input motions)")
@@ -313,8 +318,6 @@ def render(motions: Sequence[Motion], path, labels: Sequence[str] | None = None,
     if width < 16 or height < 16:
         raise FormatError(path, f"size {width}x{height} is too small (at least 16x16)")
     ffmpeg = find_ffmpeg() if kind == "mp4" else None
-    if kind == "mp4" and ffmpeg is None:
-        raise FormatError(path, VIDEO_INSTALL_HINT)
     out_fps = float(fps) if fps else min(max(m.fps for m in motions), MAX_DEFAULT_FPS)
     clips, times = drawing_clips(motions, labels, out_fps, trail)
     camera = Camera(camera_azimuth(clips, motions))

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from dlord.formats.errors import FormatError, warn_duplicate_names
-from dlord.formats.files.bvh_frames import is_number, parse_frames, split_channels
+from dlord.formats.files.bvh_frames import MAX_VALUE, is_number, parse_frames, split_channels
 from dlord.formats.files.bvh_writer import write_bvh, write_frames
 from dlord.formats.motion import BvhSkeleton, Motion
 from dlord.formats.registry import FormatSpec
@@ -174,7 +174,7 @@ def _value_blocks(handle, pending: bytes, n_channels: int, n_frames: int):
         except (OSError, UnicodeDecodeError, ValueError) as exc:
             raise _NotPlain(str(exc)) from None
         del block
-        if values.shape[1] != n_channels or not np.isfinite(values).all():
+        if values.shape[1] != n_channels or not (np.abs(values) <= MAX_VALUE).all():  # (nan, inf: the slow path names them)
             raise _NotPlain("not a plain frame block")
         values = values[:n_frames - done]
         done += len(values)
@@ -337,6 +337,10 @@ class _Tokens:
         if not all(map(math.isfinite, values)):
             tok, line = next(item for item in chunk if not math.isfinite(float(item[0])))
             raise FormatError(self.path, f"{what} {inside} is not finite: '{tok}' (line {line})")
+        if not all(abs(v) <= MAX_VALUE for v in values):
+            tok, line = next(item for item in chunk if not abs(float(item[0])) <= MAX_VALUE)
+            raise FormatError(self.path, f"{what} {inside} is out of range: '{tok}' (line {line}; a damaged value? "
+                                         f"offsets and channels are at most {MAX_VALUE:g})")
         return values
 
 

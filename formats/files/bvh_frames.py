@@ -30,13 +30,16 @@ def parse_frames(path: Path, block: str, n_frames: int, n_channels: int, first_l
         values = None
     if values is None or values.shape != (n_frames, n_channels):
         values = _examine_frames(path, block.encode("utf-8"), n_frames, n_channels, first_line)
-    not_finite = np.flatnonzero(~np.isfinite(values.reshape(-1)))
-    if len(not_finite):
-        bad = int(not_finite[0])
+    out_of_range = np.flatnonzero(~(np.abs(values.reshape(-1)) <= MAX_VALUE))  # (nan and inf too)
+    if len(out_of_range):
+        bad = int(out_of_range[0])
         token_line, _, _ = _line_layout(block.encode("utf-8"))
         raise FormatError(path, f"{values.flat[bad]} value on line {first_line + int(token_line[bad])} "
-                                "(frame values must be finite)")
+                                f"(frame values must be finite, at most {MAX_VALUE:g}: a damaged value?)")
     return values
+
+
+MAX_VALUE = 1e15  # |channel value| at most: beyond it no rig moves (1e13 m in cm), and float32 positions overflow
 
 
 def _line_layout(data: bytes) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
