@@ -10,11 +10,12 @@ from .ui import UserError, finite_floats
 OUTPUT_EXTENSIONS = ("bvh", "c3d", "csv", "npz", "trc")
 
 
-def default_output(style: str, content: str) -> str:
-    """'<content>_as_<style>.<ext>': B's action performed in A's class; the extension follows B's format."""
+def default_output(styles: list[str], content: str) -> str:
+    """'<content>_as_<style>[+<style>...].<ext>': B's action performed in A's class (a mix names every style, so
+    that it does not take the file of its first style alone); the extension follows B's format."""
     content_ext = Path(content).suffix.lower().lstrip(".")
     ext = content_ext if content_ext in OUTPUT_EXTENSIONS else "csv"
-    return f"{Path(content).stem}_as_{Path(style).stem}.{ext}"
+    return f"{Path(content).stem}_as_{'+'.join(Path(style).stem for style in styles)}.{ext}"
 
 
 def sample_path(path: str, k: int, samples: int) -> str:

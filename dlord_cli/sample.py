@@ -6,13 +6,14 @@ from pathlib import Path
 
 import click
 
-from .ui import SMOOTH, UserError, engine_options, reading_options, user_errors
+from .ui import MAX_SAMPLES, SMOOTH, UserError, engine_options, reading_options, user_errors
 
 
 @click.command()
 @click.option("--class", "class_", metavar="LABEL|FILE", help="Class label of the model, or a clip to encode.")
 @click.option("--content", metavar="LABEL|FILE", help="Content label of the model, or a clip to encode.")
-@click.option("-n", "count", type=click.IntRange(1), default=4, show_default=True, help="Clips (AU samples).")
+@click.option("-n", "count", type=click.IntRange(1, MAX_SAMPLES), default=4, show_default=True,
+              help=f"Clips (AU samples), at most {MAX_SAMPLES}.")
 @click.option("-o", "--out-dir", type=click.Path(file_okay=False), default="samples", show_default=True)
 @click.option("--format", "ext", type=click.Choice(["bvh", "csv", "c3d", "npz", "trc"]), default=None,
               help="Output format (default: bvh when the model has a BVH template, else csv).")

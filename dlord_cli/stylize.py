@@ -7,8 +7,8 @@ from pathlib import Path
 import click
 
 from .jobs import default_output, parse_weights, read_pairs, sample_path, written_line
-from .ui import (MAX_FRAMES, SMOOTH, WORKERS, FiniteFloatRange, UserError, check_outputs, engine_options, progress,
-                 reading_options, user_errors, warn)
+from .ui import (MAX_FRAMES, MAX_SAMPLES, SMOOTH, WORKERS, FiniteFloatRange, UserError, check_outputs, engine_options,
+                 progress, reading_options, user_errors, warn)
 
 
 @click.command()
@@ -20,8 +20,8 @@ from .ui import (MAX_FRAMES, SMOOTH, WORKERS, FiniteFloatRange, UserError, check
               help="Output file (.bvh .c3d .csv .npz .trc); '-' streams CSV to stdout. "
                    "Default: <content>_as_<style>.<content's extension>.")
 @click.option("--model", metavar="FILE", help="Model bundle (.dlord). Default: $DLORD_MODEL or the built-in model.")
-@click.option("--samples", type=click.IntRange(1, 1000), default=1, show_default=True,
-              help="Write K (at most 1000) diverse outputs (distinct AU samples), named OUT_s0, OUT_s1, ...")
+@click.option("--samples", type=click.IntRange(1, MAX_SAMPLES), default=1, show_default=True,
+              help=f"Write K (at most {MAX_SAMPLES}) diverse outputs (distinct AU samples), named OUT_s0, OUT_s1, ...")
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the AU samples.")
 @click.option("--au", type=click.Choice(["auto", "sample", "content", "zero"]), default="auto", show_default=True,
               help="AU code: sampled from the VAE (a new take), the content clip's own (AU encoder: B's own "
@@ -100,7 +100,7 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
     if as_json and any(out == "-" for _, _, out in jobs):
         raise UserError("--json and '-o -' both write to stdout; write the clip to a file for --json")
     check_drawings(render_path, view_path)
-    jobs = [(s, c, out or default_output(s[0], c)) for s, c, out in jobs]
+    jobs = [(s, c, out or default_output(s, c)) for s, c, out in jobs]
     inputs = [p for s, c, _ in jobs for p in (*s, c) if Path(p).exists()]  # not the style names
     drawings = [(path, option) for path, option in ((render_path, "--render"), (view_path, "--view")) if path]
     check_outputs(inputs, [sample_path(o, k, samples) for *_, o in jobs for k in range(samples)]

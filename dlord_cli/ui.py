@@ -215,6 +215,7 @@ class FiniteFloatRange(click.FloatRange):
         return number
 
 
+MAX_SAMPLES = 1000  # --samples / sample -n: outputs of one command's one pair (each held until written)
 MAX_SMOOTH = 64.0  # --smooth sigma, generator frames (of 256): beyond it every clip is a straight line
 
 

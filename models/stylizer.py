@@ -210,6 +210,9 @@ class Stylizer:
             frames, fps = transform.timing(self.frames, self.fps)
         if self.max_frames is not None and frames > self.max_frames:
             raise FormatError(None, f"{frames} output frames asked for (at {fps:g} fps); at most {self.max_frames}")
+        if not MIN_FPS <= fps <= MAX_FPS:  # (--frames keeps the clip's duration: 250000 frames of 3 s were 92311 fps)
+            raise FormatError(None, f"{frames} output frames at {fps:.6g} fps: a file plays {MIN_FPS:.3g} to "
+                                    f"{MAX_FPS:g} fps (--frames keeps the clip's length; give --fps too)")
         return frames, fps
 
     def body(self, class_code: np.ndarray, units: str, styles: list = (), content_clip: Clip | None = None,
@@ -366,6 +369,9 @@ def skeleton_reason(engine: Engine, asked: str, chosen: str) -> str:
 
 
 DEFAULT_SMOOTH = 4.0  # generator frames (of T = 256), for bundles that did not measure their own; see `smooth`
+
+
+MIN_FPS, MAX_FPS = 1 / 3600, 10000.0  # an output's rate: a BVH's Frame Time is 0.0001 s to an hour (its reader's)
 
 
 def smoothing_sigma(engine: Engine, sigma: float | str = "auto") -> float:

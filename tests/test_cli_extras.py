@@ -103,3 +103,13 @@ def test_a_batch_convert_writes_no_progress_to_a_redirected_stderr(tmp_path):
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.split() == [str(p.with_suffix(".csv")) for p in inputs] and proc.stderr == ""
+
+
+def test_info_reads_dlords_own_npz_motion_files(tmp_path):
+    """An .npz is a zip archive like a model bundle: info must read it as the motion it is."""
+    out = tmp_path / "walk.npz"
+    assert CliRunner().invoke(cli, ["convert", str(ROOT / "examples" / "data" / "proud_walk.bvh"), "-o",
+                                    str(out)]).exit_code == 0
+    result = CliRunner().invoke(cli, ["info", str(out), "--json"])
+    assert result.exit_code == 0, result.output
+    assert json.loads(result.stdout)["frames"] == 326

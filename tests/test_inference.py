@@ -326,6 +326,10 @@ def test_default_output_name(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     assert run("stylize", "--style", STYLE, "--content", CONTENT).exit_code == 0
     assert (tmp_path / "proud_walk_as_neutral_jump.bvh").exists()
+    # a mix names every style: a later run of its first style alone must not take its file
+    assert run("stylize", "--style", STYLE, "--style", "elderly", "--weights", "0.7,0.3",
+               "--content", CONTENT).exit_code == 0
+    assert (tmp_path / "proud_walk_as_neutral_jump+elderly.bvh").exists()
 
 
 def test_pairs_batch_from_stdin(tmp_path):

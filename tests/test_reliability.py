@@ -130,6 +130,10 @@ REFUSED = [
                                 "--strength", "nan"], 2, "expected a finite number, got 'nan'"),
     ("stylize --smooth inf", ["stylize", "--style", "a/x.bvh", "--content", "b/x.bvh", "-o", "o.bvh",
                               "--smooth", "inf"], 2, "expected 'auto' or a number from 0 to 64"),
+    ("stylize --frames at 92311 fps", ["stylize", "--style", "a/x.bvh", "--content", "b/x.bvh", "-o", "o.bvh",
+                                       "--frames", "250000"], 1, r"250000 output frames at \d+ fps: a file plays"),
+    ("sample -n 100000", ["sample", "--class", "elderly", "--content", "walk", "-n", "100000"], 2,
+     r"100000 is not in the range 1<=x<=1000"),
     ("BVH channel 1e30", ["info", "huge_value.bvh"], 1, r"1e\+30 value on line \d+ \(frame values must be finite, "
                                                           r"at most 1e\+15"),
 ]
@@ -394,7 +398,8 @@ def test_style_names_take_any_case_and_the_documented_synonyms(tmp_path):
         written[name] = np.load(out)["positions"]
     np.testing.assert_array_equal(written["old"], written["elderly"])
     np.testing.assert_array_equal(written["Elderly"], written["elderly"])
-    result = CliRunner().invoke(cli, ["stylize", "--style", "bogus", "--content", content, "-o", str(tmp_path / "b.npz")])
+    result = CliRunner().invoke(cli, ["stylize", "--style", "bogus", "--content", content, "-o",
+                                      str(tmp_path / "b.npz")])
     assert result.exit_code == 1 and "not a style of the model" in result.output
 
 

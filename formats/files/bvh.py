@@ -174,7 +174,8 @@ def _value_blocks(handle, pending: bytes, n_channels: int, n_frames: int):
         except (OSError, UnicodeDecodeError, ValueError) as exc:
             raise _NotPlain(str(exc)) from None
         del block
-        if values.shape[1] != n_channels or not (np.abs(values) <= MAX_VALUE).all():  # (nan, inf: the slow path names them)
+        # (a value out of range, nan or inf: the slow path names it)
+        if values.shape[1] != n_channels or not (np.abs(values) <= MAX_VALUE).all():
             raise _NotPlain("not a plain frame block")
         values = values[:n_frames - done]
         done += len(values)
