@@ -17,7 +17,7 @@ from dlord.formats.errors import FormatError
 from dlord.formats.files.bvh import read_bvh
 from dlord.formats.motion import Motion, UNIT_TO_METRES
 
-from tests.conftest import FIXTURES
+from tests.conftest import FIXTURES, ROOT
 
 RIGS = FIXTURES / "rigs"
 # file -> (convention, units, up axis) the mapping must find without a joint map
@@ -331,3 +331,17 @@ def test_a_placeholder_spine_or_neck_is_spread_before_the_body_is_read():
     assert lengths[at["spine"]] > 0.1 and lengths[at["neck"]] > 0.05  # bones now, as the body's are
     head_up = moved[:, at["head"], 2] - moved[:, at["chest"], 2]
     assert (head_up > 0.2).all()  # the head above the chest, not fallen onto it
+
+
+@pytest.mark.parametrize("ext", ["trc", "c3d"])
+def test_a_cmu_rig_written_as_points_reads_back_standing_and_maps(tmp_path, ext):
+    """TRC / C3D keep no hierarchy, and write a BVH's End Sites as points `J_End`: the CMU table must still give
+    the tree (it gave none, so the file read back Z-up, lying down, and could not be stylized)."""
+    from dlord import formats
+    from dlord.formats.body.humanoid import map_joints
+
+    source = formats.read(ROOT / "examples" / "data" / "proud_walk.bvh")
+    formats.write(source, tmp_path / f"walk.{ext}")
+    points = formats.read(tmp_path / f"walk.{ext}")
+    assert any(n.endswith("_End") for n in points.joint_names) and points.up_axis == source.up_axis == "y"
+    assert map_joints(points).indices["chest"] == points.joint_names.index("Spine1")

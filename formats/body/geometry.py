@@ -236,13 +236,15 @@ def scale_root_path(positions: np.ndarray, ratio: float, parents: np.ndarray, fl
 
 def body_hierarchy(joint_names: Sequence[str], parents: np.ndarray | None, bones: np.ndarray) -> np.ndarray:
     """Parent index per joint (-1 root): the file's hierarchy when it has one, else the CMU 31-joint table when
-    every name is in it, else the bone tree (cache `bones`) hung from the first joint."""
+    every name is in it (a name `J_End`, a BVH End Site that a position file writes as a point, hangs from J),
+    else the bone tree (cache `bones`) hung from the first joint."""
     names = list(joint_names)
     parents = np.asarray(parents if parents is not None else [], np.int64)
     if len(parents) == len(names) and (parents >= 0).any():
         return parents
-    if set(names) - {"Hips"} <= set(CMU31_PARENTS) and "Hips" in names:
-        return np.array([names.index(CMU31_PARENTS[n]) if n in CMU31_PARENTS else -1 for n in names], np.int64)
+    table = {**CMU31_PARENTS, **{f"{n}_End": n for n in [*CMU31_PARENTS, "Hips"]}}
+    if set(names) - {"Hips"} <= set(table) and "Hips" in names:
+        return np.array([names.index(table[n]) if table.get(n) in names else -1 for n in names], np.int64)
     neighbours = {j: [] for j in range(len(names))}
     for a, b in np.asarray(bones, np.int64).reshape(-1, 2):
         neighbours[int(a)].append(int(b))
