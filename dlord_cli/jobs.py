@@ -27,7 +27,8 @@ def sample_path(path: str, k: int, samples: int) -> str:
 
 
 def read_pairs(source: str) -> list[tuple[str, str, str | None]]:
-    """Lines 'style,content[,out]' from a file or '-' (stdin); blank lines and '#' comments are skipped."""
+    """Lines 'style,content[,out]' from a file or '-' (stdin); blank lines, '#' comments, a UTF-8 byte-order mark
+    (a spreadsheet's export) and a first line that names the columns ('style,content,out') are skipped."""
     if source == "-":
         text = sys.stdin.read()
     else:
@@ -36,10 +37,13 @@ def read_pairs(source: str) -> list[tuple[str, str, str | None]]:
         except (OSError, UnicodeDecodeError) as exc:
             raise UserError(f"{source}: cannot read pairs file ({exc.__class__.__name__})") from None
     pairs = []
-    for number, line in enumerate(text.splitlines(), 1):
+    for number, line in enumerate(text.removeprefix("\ufeff").splitlines(), 1):
         line = line.strip()
         if not line or line.startswith("#"):
             continue
+        if not pairs and [c.strip().lower() for c in line.split(",")] in (["style", "content"],
+                                                                           ["style", "content", "out"]):
+            continue  # the columns' names
         cells = [c.strip() for c in line.split(",")]
         if len(cells) not in (2, 3) or not all(cells):
             raise UserError(f"{source}: line {number}: expected 'style,content[,out]', got '{line}'")

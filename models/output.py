@@ -449,8 +449,11 @@ def _write_file(motion: Motion, path: str) -> FormatError | None:
 def _extension(path: str) -> str:
     """The format `path` is written in by its extension (CSV for '-'); FormatError for one dlord cannot write."""
     ext = "csv" if path == "-" else Path(path).suffix.lower().lstrip(".")
+    choose = ", ".join("." + e for e in WRITABLE)
+    if not ext:  # (a folder given as -o, or a name without an extension)
+        raise FormatError(path, f"give an output file name with its format's extension ({choose})")
     if ext not in WRITABLE:
-        raise FormatError(path, f"cannot write '.{ext}' (choose from {', '.join('.' + e for e in WRITABLE)})")
+        raise FormatError(path, f"cannot write '.{ext}' (choose from {choose})")
     return ext
 
 

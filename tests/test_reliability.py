@@ -134,6 +134,8 @@ REFUSED = [
                                        "--frames", "250000"], 1, r"250000 output frames at \d+ fps: a file plays"),
     ("sample -n 100000", ["sample", "--class", "elderly", "--content", "walk", "-n", "100000"], 2,
      r"100000 is not in the range 1<=x<=1000"),
+    ("stylize -o without an extension", ["stylize", "--style", "a/x.bvh", "--content", "b/x.bvh", "-o", "noext"], 1,
+     r"noext: give an output file name with its format's extension \(\.bvh"),
     ("BVH channel 1e30", ["info", "huge_value.bvh"], 1, r"1e\+30 value on line \d+ \(frame values must be finite, "
                                                           r"at most 1e\+15"),
 ]
@@ -416,3 +418,13 @@ def test_a_clip_with_a_joint_far_beyond_its_body_is_refused_in_one_line():
     motion.positions[40, 3] = np.inf
     with pytest.raises(FormatError, match="infinite at frame 40"):
         Engine.load(None, runtime="numpy").prepare(motion)
+
+
+def test_a_pairs_file_saved_by_a_spreadsheet_is_read(tmp_path):
+    """A UTF-8 byte-order mark and a first line naming the columns (what Excel writes) are not a pair."""
+    pairs = tmp_path / "pairs.csv"
+    walk = ROOT / "examples" / "data" / "proud_walk.bvh"
+    pairs.write_bytes(f"\ufeffstyle,content,out\nelderly,{walk},{tmp_path / 'p1.npz'}\n".encode("utf-8"))
+    result = CliRunner().invoke(cli, ["stylize", "--pairs", str(pairs), "-q"])
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "p1.npz").exists() and len(list(tmp_path.glob("*.npz"))) == 1
