@@ -41,10 +41,12 @@ def read_pairs(source: str) -> list[tuple[str, str, str | None]]:
         line = line.strip()
         if not line or line.startswith("#"):
             continue
-        if not pairs and [c.strip().lower() for c in line.split(",")] in (["style", "content"],
-                                                                           ["style", "content", "out"]):
-            continue  # the columns' names
         cells = [c.strip() for c in line.split(",")]
+        if not pairs and [c.lower() for c in cells[:2]] == ["style", "content"] and \
+                (len(cells) == 2 or cells[2].lower() in ("out", "output", "")):
+            continue  # the columns' names
+        if len(cells) == 3 and not cells[2]:  # a spreadsheet's empty last cell: the default output
+            cells = cells[:2]
         if len(cells) not in (2, 3) or not all(cells):
             raise UserError(f"{source}: line {number}: expected 'style,content[,out]', got '{line}'")
         pairs.append((cells[0], cells[1], cells[2] if len(cells) == 3 else None))

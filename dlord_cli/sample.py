@@ -86,7 +86,7 @@ def _code(engine, value: str, kind: str, read_options):
     """(code, display name, prepared clip or None) for a label or a clip file."""
     names = engine.bundle.class_names if kind == "class" else engine.bundle.content_names
     known = engine.label(value, kind)  # (any case; a style's synonym: old = elderly, ...)
-    if known is not None and not Path(value).exists():
+    if known is not None and not Path(value).is_file():  # (a folder of that name, e.g. an earlier -o, is no clip)
         return engine.label_code(known, kind), known, None
     if Path(value).exists():
         clip = engine.prepare(read_options.read(value, channels=False))  # (a BVH's channels: `prior_channels`)

@@ -129,7 +129,7 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
 
     def style(value: str):
         """A style clip, or a style the model knows by name (its class code)."""
-        if Path(value).exists():
+        if Path(value).is_file():  # (a folder of a style's name, e.g. an earlier -o, is no style clip)
             return clip(value)
         known = engine.label(value, "class")  # (any case; a synonym: old = elderly, ...)
         if known is not None:

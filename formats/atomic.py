@@ -148,10 +148,10 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None):
                                    suffix=suffix if suffix is not None else path.suffix + ".part", dir=path.parent)
     except OSError as exc:
         raise _write_error(path, "", exc) from None
-    os.close(fd)
     _WRITING.add(tmp)
-    os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the file the mode a plain open() would
+    os.close(fd)
     try:
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the file the mode a plain open() would
         with _Interrupts() as interrupts:
             try:
                 yield Path(tmp)

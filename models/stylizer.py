@@ -211,7 +211,7 @@ class Stylizer:
         if self.max_frames is not None and frames > self.max_frames:
             raise FormatError(None, f"{frames} output frames asked for (at {fps:g} fps); at most {self.max_frames}")
         if not MIN_FPS <= fps <= MAX_FPS:  # (--frames keeps the clip's duration: 250000 frames of 3 s were 92311 fps)
-            raise FormatError(None, f"{frames} output frames at {fps:.6g} fps: a file plays {MIN_FPS:.3g} to "
+            raise FormatError(None, f"{frames} output frames at {fps:.6g} fps: a file plays {MIN_FPS:g} to "
                                     f"{MAX_FPS:g} fps (--frames keeps the clip's length; give --fps too)")
         return frames, fps
 
@@ -371,7 +371,7 @@ def skeleton_reason(engine: Engine, asked: str, chosen: str) -> str:
 DEFAULT_SMOOTH = 4.0  # generator frames (of T = 256), for bundles that did not measure their own; see `smooth`
 
 
-MIN_FPS, MAX_FPS = 1 / 3600, 10000.0  # an output's rate: a BVH's Frame Time is 0.0001 s to an hour (its reader's)
+MIN_FPS, MAX_FPS = 0.001, 10000.0  # an output's rate, as --fps takes it: a BVH's Frame Time is 0.0001 s to an hour
 
 
 def smoothing_sigma(engine: Engine, sigma: float | str = "auto") -> float:

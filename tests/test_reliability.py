@@ -415,16 +415,33 @@ def test_a_clip_with_a_joint_far_beyond_its_body_is_refused_in_one_line():
     motion.positions[40, 3] = 1e30
     with pytest.raises(FormatError, match="from the clip's middle \\(frame 40\\).*a damaged value"):
         Engine.load(None, runtime="numpy").prepare(motion)
-    motion.positions[40, 3] = np.inf
-    with pytest.raises(FormatError, match="infinite at frame 40"):
-        Engine.load(None, runtime="numpy").prepare(motion)
+    for value in (np.inf, -np.inf):  # (-inf: a -1e300 marker value read as float32)
+        motion.positions[40, 3] = value
+        with pytest.raises(FormatError, match="infinite at frame 40"):
+            Engine.load(None, runtime="numpy").prepare(motion)
 
 
 def test_a_pairs_file_saved_by_a_spreadsheet_is_read(tmp_path):
     """A UTF-8 byte-order mark and a first line naming the columns (what Excel writes) are not a pair."""
     pairs = tmp_path / "pairs.csv"
     walk = ROOT / "examples" / "data" / "proud_walk.bvh"
-    pairs.write_bytes(f"\ufeffstyle,content,out\nelderly,{walk},{tmp_path / 'p1.npz'}\n".encode("utf-8"))
+    pairs.write_bytes(f"\ufeffStyle,Content,Output\nelderly,{walk},{tmp_path / 'p1.npz'}\n".encode("utf-8"))
     result = CliRunner().invoke(cli, ["stylize", "--pairs", str(pairs), "-q"])
     assert result.exit_code == 0, result.output
     assert (tmp_path / "p1.npz").exists() and len(list(tmp_path.glob("*.npz"))) == 1
+    # a row whose output cell is empty (other rows have one): the default output name
+    pairs.write_text(f"style,content,out\nelderly,{walk},\n")
+    result = CliRunner().invoke(cli, ["stylize", "--pairs", str(pairs), "-q"], catch_exceptions=False)
+    assert result.exit_code == 0, result.output
+
+
+def test_a_folder_named_like_a_label_is_not_a_clip(tmp_path, monkeypatch):
+    """`sample --class angry -o angry` twice: the second run must not take the folder for a class clip."""
+    monkeypatch.chdir(tmp_path)
+    for _ in range(2):
+        result = CliRunner().invoke(cli, ["sample", "--class", "angry", "--content", "walk", "-n", "1", "-o", "angry"])
+        assert result.exit_code == 0, result.output
+    (tmp_path / "elderly").mkdir()
+    walk = str(ROOT / "examples" / "data" / "proud_walk.bvh")
+    result = CliRunner().invoke(cli, ["stylize", "--style", "elderly", "--content", walk, "-o", "w.npz", "-q"])
+    assert result.exit_code == 0, result.output
