@@ -421,8 +421,9 @@ def test_a_clip_with_a_joint_far_beyond_its_body_is_refused_in_one_line():
             Engine.load(None, runtime="numpy").prepare(motion)
 
 
-def test_a_pairs_file_saved_by_a_spreadsheet_is_read(tmp_path):
+def test_a_pairs_file_saved_by_a_spreadsheet_is_read(tmp_path, monkeypatch):
     """A UTF-8 byte-order mark and a first line naming the columns (what Excel writes) are not a pair."""
+    monkeypatch.chdir(tmp_path)  # (the empty output cell's default name is written here)
     pairs = tmp_path / "pairs.csv"
     walk = ROOT / "examples" / "data" / "proud_walk.bvh"
     pairs.write_bytes(f"\ufeffStyle,Content,Output\nelderly,{walk},{tmp_path / 'p1.npz'}\n".encode("utf-8"))
@@ -433,6 +434,7 @@ def test_a_pairs_file_saved_by_a_spreadsheet_is_read(tmp_path):
     pairs.write_text(f"style,content,out\nelderly,{walk},\n")
     result = CliRunner().invoke(cli, ["stylize", "--pairs", str(pairs), "-q"], catch_exceptions=False)
     assert result.exit_code == 0, result.output
+    assert (tmp_path / "proud_walk_as_elderly.bvh").exists()
 
 
 def test_a_folder_named_like_a_label_is_not_a_clip(tmp_path, monkeypatch):
