@@ -130,9 +130,8 @@ def command(path, as_json, joint_map, read_options):
     if path.is_dir():
         raise UserError(f"{path}: is a folder; give a cache, a model or a motion file")
     magic = _magic(path)
-    zipped_motion = path.suffix.lower() == ".npz"  # (a zip too: dlord's own motion archive)
-    if path.suffix.lower() == ".dlord" or (magic.startswith(b"PK\x03\x04") and not zipped_motion):  # bundles are
-        # torch zip archives
+    # bundles are torch zip archives; an .npz (dlord's own motion archive) is a zip too
+    if path.suffix.lower() == ".dlord" or (magic.startswith(b"PK\x03\x04") and path.suffix.lower() != ".npz"):
         summary = model_card(path)
     elif magic == b"\x89HDF\r\n\x1a\n" or path.suffix.lower() in (".h5", ".hdf5"):
         from dlord.formats.datasets.cache import load_cache

@@ -307,9 +307,8 @@ def check_values(motion: Motion) -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # (all-NaN frames of a marker clip)
         highest, lowest = np.nanmax(p, axis=(0, 1)), np.nanmin(p, axis=(0, 1))
-        extremes = np.concatenate([highest, lowest])
-        if np.isinf(extremes).any():  # (+inf and -inf: a -1e300 marker value read as float32)
-            frame = int(np.argwhere(np.isinf(p))[0][0]) if np.isinf(p).any() else 0
+        if np.isinf(highest).any() or np.isinf(lowest).any():  # (-inf too: a -1e300 marker value as float32)
+            frame = int(np.argwhere(np.isinf(p))[0][0])
             raise FormatError(motion.source or None, f"joint positions are infinite at frame {frame}")
         some = p[::max(1, len(p) // 2000)]
         size = float(np.nanmedian((np.nanmax(some, axis=1) - np.nanmin(some, axis=1)).max(-1)))  # widest axis

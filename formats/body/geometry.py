@@ -234,6 +234,9 @@ def scale_root_path(positions: np.ndarray, ratio: float, parents: np.ndarray, fl
     return out
 
 
+_CMU31_WITH_END_SITES = {**CMU31_PARENTS, **{f"{n}_End": n for n in [*CMU31_PARENTS, "Hips"]}}  # (`body_hierarchy`)
+
+
 def body_hierarchy(joint_names: Sequence[str], parents: np.ndarray | None, bones: np.ndarray) -> np.ndarray:
     """Parent index per joint (-1 root): the file's hierarchy when it has one, else the CMU 31-joint table when
     every name is in it (a name `J_End`, a BVH End Site that a position file writes as a point, hangs from J),
@@ -242,9 +245,9 @@ def body_hierarchy(joint_names: Sequence[str], parents: np.ndarray | None, bones
     parents = np.asarray(parents if parents is not None else [], np.int64)
     if len(parents) == len(names) and (parents >= 0).any():
         return parents
-    table = {**CMU31_PARENTS, **{f"{n}_End": n for n in [*CMU31_PARENTS, "Hips"]}}
-    if set(names) - {"Hips"} <= set(table) and "Hips" in names:
-        return np.array([names.index(table[n]) if table.get(n) in names else -1 for n in names], np.int64)
+    if set(names) - {"Hips"} <= _CMU31_WITH_END_SITES.keys() and "Hips" in names:
+        return np.array([names.index(_CMU31_WITH_END_SITES[n]) if _CMU31_WITH_END_SITES.get(n) in names else -1
+                         for n in names], np.int64)
     neighbours = {j: [] for j in range(len(names))}
     for a, b in np.asarray(bones, np.int64).reshape(-1, 2):
         neighbours[int(a)].append(int(b))
