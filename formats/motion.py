@@ -131,6 +131,23 @@ class Motion:
         )
 
 
+# Unit names other tools' C3D and TRC readers know (C3D POINT:UNITS, the TRC Units cell). Positions in another unit
+# dlord measures (a dataset's own, "xia") are written in LAB_UNIT by those writers (`in_lab_units`).
+LAB_UNITS = ("mm", "cm", "m", "in")
+LAB_UNIT = "mm"
+
+
+def in_lab_units(motion: Motion) -> Motion:
+    """`motion` with its positions in a unit other tools' C3D / TRC readers know: as it is when its units are one
+    (LAB_UNITS) or are not known to dlord either ("unknown"), else converted into LAB_UNIT by `metres_per_unit`
+    (reading the file back gives the same positions in metres)."""
+    mpu = metres_per_unit(motion.units)
+    if motion.units in LAB_UNITS or mpu is None:
+        return motion
+    return replace(motion, positions=motion.positions * np.float32(mpu / UNIT_TO_METRES[LAB_UNIT]),
+                   units=LAB_UNIT, skeleton=None, rotations=None, translations=None)
+
+
 MIN_FRAMES_TO_LABEL = 3  # one or two frames hold a pose (a T-pose), not a motion: no style or action to see
 
 

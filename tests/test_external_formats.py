@@ -124,7 +124,8 @@ def test_bvh_to_c3d_keeps_the_up_axis_and_the_end_sites(fixtures, tmp_path):
     with_sites = read_bvh(source, end_sites=True)
     assert written.up_axis == "y" == json.loads(run("info", "--json", out).output)["up_axis"]
     assert written.joint_names == with_sites.joint_names and any(n.endswith("_End") for n in written.joint_names)
-    assert np.allclose(written.positions, with_sites.positions, atol=1e-3)
+    assert written.units == "mm"  # Xia units are no C3D unit: in mm, the same metres
+    assert np.allclose(written.positions * 0.001, with_sites.positions * with_sites.metres_per_unit(), atol=1e-6)
 
 
 def test_bvh_to_csv_and_trc_keep_the_end_sites(fixtures, tmp_path):
@@ -135,7 +136,9 @@ def test_bvh_to_csv_and_trc_keep_the_end_sites(fixtures, tmp_path):
         assert run("convert", source, "-o", out).exit_code == 0
         written = formats.read(out)
         assert written.joint_names == with_sites.joint_names
-        assert np.allclose(written.positions, with_sites.positions, atol=1e-3)
+        assert written.units == {"csv": "xia", "trc": "mm"}[suffix]  # a TRC in a unit other tools read
+        assert np.allclose(written.positions * written.metres_per_unit(),
+                           with_sites.positions * with_sites.metres_per_unit(), atol=1e-6)
 
 
 # ----------------------------------------------------------------------------------------------------------- FBX

@@ -346,6 +346,32 @@ def test_trc_writer_round_trip(markers, tmp_path):
     assert np.nanmax(np.abs(again.positions - motion.positions)) < 1e-3
 
 
+@pytest.mark.parametrize("ext", ["c3d", "trc"])
+def test_a_unit_other_tools_do_not_know_is_written_in_mm(fixtures, tmp_path, ext):
+    """A Xia clip's own unit ("xia") is no C3D POINT:UNITS / TRC Units other tools read: its positions are
+    written in mm, and read back the same in metres (`dlord convert` writes the same file)."""
+    from click.testing import CliRunner
+
+    from dlord.cli.main import cli
+
+    source = fixtures / "bvh" / "angry_18_000.bvh"
+    xia = formats.read(source)
+    assert xia.units == "xia"
+    out = tmp_path / f"xia.{ext}"
+    formats.write(xia, out)
+    again = formats.read(out)
+    unit = (ezc3d.c3d(str(out))["parameters"]["POINT"]["UNITS"]["value"][0] if ext == "c3d" else
+            out.read_text().splitlines()[2].split("\t")[4])
+    assert unit == again.units == "mm"
+    assert again.joint_names[:xia.n_joints] == xia.joint_names  # (the End Sites follow the joints)
+    np.testing.assert_allclose(again.positions[:, :xia.n_joints] * again.metres_per_unit(),
+                               xia.positions * xia.metres_per_unit(), rtol=1e-5, atol=1e-6)
+    result = CliRunner().invoke(cli, ["convert", str(source), "-o", str(tmp_path / f"cli.{ext}")])
+    assert result.exit_code == 0, result.output
+    converted = formats.read(tmp_path / f"cli.{ext}")
+    assert converted.units == "mm" and np.allclose(converted.positions, again.positions, rtol=1e-5, atol=1e-3)
+
+
 # --------------------------------------------------------------------------------------------------- MHAD txt
 def test_mhad_optical_text(markers):
     path = markers / "moc_s01_a01_r01_head150.txt"

@@ -33,7 +33,7 @@ import numpy as np
 from dlord.formats.atomic import atomic_path
 from dlord.formats.errors import FormatError
 from dlord.formats.files.isolated import parse_isolated
-from dlord.formats.motion import Motion
+from dlord.formats.motion import Motion, in_lab_units
 from dlord.formats.registry import FormatSpec
 
 DEFAULT_TIMEOUT_S = 120.0
@@ -289,14 +289,15 @@ _SCREEN_AXES = {"x": ("+Y", "+X"), "y": ("+X", "+Y"), "z": ("+X", "+Z")}  # up a
 def write_c3d(motion: Motion, path) -> None:
     """Float storage; NaN samples become residual -1 with zero coordinates (the C3D way to say 'missing').
 
-    POINT:X_SCREEN / Y_SCREEN record the up axis, so a Y-up source re-reads as Y-up; BVH End Sites become points."""
+    POINT:X_SCREEN / Y_SCREEN record the up axis, so a Y-up source re-reads as Y-up; BVH End Sites become points;
+    positions in a unit other tools do not know (a dataset's own, "xia") are written in mm (`in_lab_units`)."""
     import ezc3d
 
     from dlord.formats.files.bvh import with_end_sites
 
-    motion = with_end_sites(motion)
     if str(path) == "-":
         raise FormatError(path, "C3D cannot be written to stdout (binary); give a file name")
+    motion = in_lab_units(with_end_sites(motion))  # POINT:UNITS other tools read ("xia" in mm)
     positions = np.asarray(motion.positions, np.float64)
     n_frames, n_points, _ = positions.shape
     missing = ~np.isfinite(positions).all(axis=2).T  # [J, T]; inf is a gap too, as on reading

@@ -26,7 +26,7 @@ import numpy as np
 from dlord.formats.atomic import atomic_path
 from dlord.formats.errors import FormatError
 from dlord.formats.files.marker_text import numeric_block, read_text
-from dlord.formats.motion import Motion
+from dlord.formats.motion import Motion, in_lab_units
 from dlord.formats.registry import FormatSpec
 
 
@@ -102,12 +102,13 @@ def read_trc(path: Path, *, allow_truncated: bool = False, up_axis: str | None =
 
 
 def write_trc(motion: Motion, path) -> None:
-    """Tab-separated TRC, missing samples as empty cells; positions as '%.6f'; BVH End Sites as points."""
+    """Tab-separated TRC, missing samples as empty cells; positions as '%.6f'; BVH End Sites as points; positions
+    in a unit other tools do not know (a dataset's own, "xia") in mm (`in_lab_units`)."""
     from dlord.formats.files.bvh import with_end_sites
 
     if str(path) == "-":
         raise FormatError(path, "TRC is written to files only; use csv for stdout")
-    motion = with_end_sites(motion)
+    motion = in_lab_units(with_end_sites(motion))  # a Units cell other tools read ("xia" in mm)
     for name in motion.joint_names:
         if any(ch in name for ch in "\t\r\n"):
             raise FormatError(path, f"marker name {name!r} cannot be a TRC column name")
