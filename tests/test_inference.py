@@ -360,6 +360,28 @@ def test_other_rigs_map_and_unmappable_ones_name_the_missing_joints(tmp_path):
     assert "Traceback" not in result.output and not (tmp_path / "x.bvh").exists()
 
 
+@pytest.mark.parametrize("content, up, units", [("rigs/pybvh_test1.bvh", "y", "cm"),  # a Z-up rig in inches
+                                                 ("markers/skl_s01_a01_r01_pos_head150.csv", "z", "mm")])  # Y-up, cm
+def test_the_up_axis_and_units_given_for_the_content_are_the_outputs(tmp_path, content, up, units):
+    """--up / --units name the content clip's frame (the user's scene), and the output is written in it: it stands
+    along the axis given, in a file that says that axis and those units. (The humanoid mapping took its own look at
+    the body over the user's word: the output stood along the body's axis in a file that said the user's.)"""
+    from dlord.formats.body.humanoid import detect_up_axis, map_joints
+
+    written = {}
+    for ext in ("csv", "c3d"):
+        out = tmp_path / f"out.{ext}"
+        result = run("stylize", "--style", "elderly", "--content", FIXTURES / content, "--up", up, "--units", units,
+                     "-o", out, "-q")
+        assert result.exit_code == 0, result.output
+        written[ext] = formats.read(out)
+        assert (written[ext].up_axis, written[ext].units) == (up, units)
+    assert detect_up_axis(written["csv"], map_joints(written["csv"])) == up  # (the C3D: the same points, no tree)
+    np.testing.assert_allclose(written["c3d"].positions, written["csv"].positions, rtol=1e-5, atol=1e-3)
+    shown = run("info", FIXTURES / content, "--up", up).output  # what the mapping takes, and what it sees
+    assert f"up {up} (given; the body stands along " in shown
+
+
 def test_model_selection_and_bad_models(tmp_path, monkeypatch):
     fake = tmp_path / "evil.dlord"
     import pickle

@@ -581,9 +581,11 @@ def body_space(motion: Motion) -> tuple[str, str] | None:
 def to_canonical(motion: Motion, mapping: JointMapping | None = None, units: str | None = None,
                  up: str | None = None) -> tuple[Motion, CanonicalFrame]:
     """The canonical joints of `motion` in the canonical frame (module docstring), and what undoes it.
-    units / up override the motion's (a reader's guess); optional joints the rig lacks are NaN."""
+    units / up override the motion's (a reader's guess); the up axis is otherwise the one the user gave
+    (motion.meta["up_declared"], `--up`), else the one the body stands along (`detect_up_axis`); optional joints
+    the rig lacks are NaN."""
     mapping = mapping or map_joints(motion)
-    up = (up or detect_up_axis(motion, mapping)).lower()
+    up = (up or motion.meta.get("up_declared") or detect_up_axis(motion, mapping)).lower()
     units = units or motion.units
     index = [mapping.indices.get(c, -1) for c in CANONICAL_NAMES]
     absent = np.array(index) < 0
@@ -702,8 +704,12 @@ def describe_mapping(motion: Motion, joint_map=None) -> list[str]:
             raise  # the user's file is wrong, not the rig
         return [f"humanoid: {exc.reason}"]
     units = guess_units(leg_length(motion, mapping), "leg")
+    up = detected = detect_up_axis(motion, mapping)
+    declared = motion.meta.get("up_declared")  # (--up: what `to_canonical` takes)
+    if declared and declared != detected:
+        up = f"{declared} (given; the body stands along {detected})"
     lines = [f"humanoid: convention {mapping.convention or 'none (topology)'}, units {units} "
-             f"(leg {leg_length(motion, mapping):.4g} file units), up {detect_up_axis(motion, mapping)}"]
+             f"(leg {leg_length(motion, mapping):.4g} file units), up {up}"]
     lines += [f"  {c:<15} <- {mapping.source_name(c) or '-'} ({mapping.how.get(c, 'not in the rig')})"
               for c in CANONICAL_NAMES]
     return lines

@@ -2,7 +2,8 @@
 
 Defined once so that every command, and preprocess's worker processes (the record is picklable), read a file the
 same way. Each option goes to the readers that take it (C3D and TRC take allow_truncated, C3D takes markers);
-units and up axis are overrides applied to whatever the reader found, for every format.
+units and up axis are overrides applied to whatever the reader found, for every format; a given up axis is kept
+in motion.meta["up_declared"], so that what maps a body (`humanoid.to_canonical`) takes it over the body's look.
 """
 from __future__ import annotations
 
@@ -55,6 +56,7 @@ class ReadOptions:
         if self.units:
             motion.units = self.units
             motion.meta.pop("units_guessed", None)
-        if self.up_axis:
-            motion.up_axis = self.up_axis
+        if self.up_axis:  # the user's word: the humanoid mapping takes it over its own guess (`to_canonical`)
+            motion.up_axis = motion.meta["up_declared"] = self.up_axis
+            motion.meta.pop("up_guessed", None)
         return motion
