@@ -2,6 +2,7 @@
 line it prints for each file it wrote."""
 from __future__ import annotations
 
+import csv
 import sys
 from pathlib import Path
 
@@ -27,8 +28,10 @@ def sample_path(path: str, k: int, samples: int) -> str:
 
 
 def read_pairs(source: str) -> list[tuple[str, str, str | None]]:
-    """Lines 'style,content[,out]' from a file or '-' (stdin); blank lines, '#' comments, a UTF-8 byte-order mark
-    (a spreadsheet's export) and a first line that names the columns ('style,content,out') are skipped."""
+    """Lines 'style,content[,out]' from a file or '-' (stdin), read as CSV (`csv` module: a cell in double quotes
+    may hold commas and spaces, "" is a quote, as a spreadsheet writes them); blank lines, '#' comments, a UTF-8
+    byte-order mark (a spreadsheet's export), a first line that names the columns ('style,content,out') and an
+    empty output cell (the default output name) are taken as they are."""
     if source == "-":
         text = sys.stdin.read()
     else:
@@ -41,7 +44,11 @@ def read_pairs(source: str) -> list[tuple[str, str, str | None]]:
         line = line.strip()
         if not line or line.startswith("#"):
             continue
-        cells = [c.strip() for c in line.split(",")]
+        try:  # (one line at a time: a file name holds no line break, and an error names its line; strict: an
+            # unclosed quote is refused, not read as a name)
+            cells = [c.strip() for c in next(csv.reader([line], skipinitialspace=True, strict=True))]
+        except csv.Error as exc:
+            raise UserError(f"{source}: line {number}: {exc} in '{line}'") from None
         if not pairs and [c.lower() for c in cells[:2]] == ["style", "content"] and \
                 (len(cells) == 2 or cells[2].lower() in ("out", "output", "")):
             continue  # the columns' names

@@ -437,6 +437,29 @@ def test_a_pairs_file_saved_by_a_spreadsheet_is_read(tmp_path, monkeypatch):
     assert (tmp_path / "proud_walk_as_elderly.bvh").exists()
 
 
+def test_a_pairs_file_with_quoted_cells_is_read_as_csv(tmp_path, monkeypatch):
+    """A spreadsheet quotes a cell holding a space or a comma ("a b.bvh","c.bvh"; "" is a quote): read as CSV, with
+    what plain lines have (a header, in quotes too, and an empty output cell)."""
+    from dlord.cli.jobs import read_pairs
+
+    monkeypatch.chdir(tmp_path)
+    walk = tmp_path / "proud walk, take 1.bvh"
+    shutil.copy(ROOT / "examples" / "data" / "proud_walk.bvh", walk)
+    pairs = tmp_path / "pairs.csv"
+    pairs.write_text(f'"Style","Content","Output"\n"elderly","{walk}","{tmp_path / "out, 1.npz"}"\n'
+                     f'elderly, "{walk}",""\n')
+    assert read_pairs(str(pairs)) == [("elderly", str(walk), str(tmp_path / "out, 1.npz")),
+                                      ("elderly", str(walk), None)]
+    result = CliRunner().invoke(cli, ["stylize", "--pairs", str(pairs), "-q"])
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "out, 1.npz").exists() and (tmp_path / "proud walk, take 1_as_elderly.bvh").exists()
+    pairs.write_text('"a b.bvh","c ""2"".bvh"\n')
+    assert read_pairs(str(pairs)) == [("a b.bvh", 'c "2".bvh', None)]
+    pairs.write_text('elderly,"a.bvh\n')  # an unclosed quote: one cell too few, one line naming the file
+    result = CliRunner().invoke(cli, ["stylize", "--pairs", str(pairs), "-q"])
+    assert result.exit_code == 1 and "pairs.csv: line 1" in result.output and "Traceback" not in result.output
+
+
 def test_a_folder_named_like_a_label_is_not_a_clip(tmp_path, monkeypatch):
     """`sample --class angry -o angry` twice: the second run must not take the folder for a class clip."""
     monkeypatch.chdir(tmp_path)
