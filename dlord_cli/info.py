@@ -138,11 +138,11 @@ def command(path, as_json, joint_map, read_options):
 
         summary = cache_summary(load_cache(path))
     else:
-        from dlord.formats.body.humanoid import describe_mapping
+        from dlord.formats.body.humanoid import mapping_summary
 
         motion = read_options.read(path, channels=False)  # what info prints needs positions only
         summary = motion_summary(motion)
-        summary["humanoid"] = describe_mapping(motion, joint_map)
+        summary["humanoid"] = mapping_summary(motion, joint_map)
     if as_json:
         click.echo(json.dumps(summary))
     elif summary["kind"] == "cache":
@@ -150,8 +150,10 @@ def command(path, as_json, joint_map, read_options):
     elif summary["kind"] == "model":
         _print_card(summary)
     else:
+        from dlord.formats.body.humanoid import mapping_lines
+
         click.echo(f"{summary['source']}: {summary['frames']} frames at {summary['fps']:g} fps "
                    f"({summary['duration']:.2f} s), {len(summary['joints'])} joints, units {summary['units']}, "
                    f"up {summary['up_axis']}, {summary['missing_samples']} missing samples")
         click.echo("joints: " + ", ".join(summary["joints"]))
-        click.echo("\n".join(summary["humanoid"]))
+        click.echo("\n".join(mapping_lines(summary["humanoid"])))

@@ -248,6 +248,32 @@ def test_info_prints_the_mapping_and_a_refusal_line(tmp_path):
     assert failed.exit_code != 0 and f"{bad_map}: unknown canonical joints elbow" in failed.output
 
 
+def test_info_json_gives_the_mapping_as_data(tmp_path):
+    """`info --json`: the mapping as objects (canonical, joint, rule), the units and up axis found, not the printed
+    lines; a rig that does not map says why; the printed lines are those objects' lines."""
+    rig = RIGS / "bvhpython_test_freebvh.bvh"
+    shown = json.loads(CliRunner().invoke(cli, ["info", "--json", str(rig)]).output)["humanoid"]
+    assert {k: shown[k] for k in ("maps", "convention", "units", "up_axis", "up_detected")} == {
+        "maps": True, "convention": "mixamo", "units": "cm", "up_axis": "y", "up_detected": "y"}
+    assert shown["leg_length"] == pytest.approx(82.7, abs=0.05)
+    assert [j["canonical"] for j in shown["joints"]] == list(CANONICAL_NAMES)
+    by_name = {j["canonical"]: j for j in shown["joints"]}
+    assert by_name["left_knee"] == {"canonical": "left_knee", "joint": "mixamorig:LeftLeg", "rule": "rule:mixamo"}
+    assert by_name["chest"] == {"canonical": "chest", "joint": "mixamorig:Spine2", "rule": "tree"}
+    printed = CliRunner().invoke(cli, ["info", str(rig)]).output
+    assert "chest           <- mixamorig:Spine2 (tree)" in printed
+    assert json.loads(CliRunner().invoke(cli, ["info", "--json", "--up", "z", str(rig)]).output)["humanoid"][
+        "up_axis"] == "z"
+    markers = json.loads(CliRunner().invoke(cli, ["info", "--json", str(FIXTURES / "markers" / "pc_real.c3d")])
+                         .output)["humanoid"]
+    assert markers["maps"] is False and "--joint-map" in markers["reason"] and set(markers) == {"maps", "reason"}
+    lab = json.loads(CliRunner().invoke(cli, ["info", "--json", str(FIXTURES / "markers" / "osim_subject01_walk1.trc")])
+                     .output)["humanoid"]
+    pelvis = lab["joints"][0]
+    assert lab["convention"] == "lab markers" and "L.ASIS" in pelvis["markers"]
+    assert pelvis["joint"] == "+".join(pelvis["markers"])
+
+
 @pytest.mark.parametrize("name", sorted(EXTERNAL))
 def test_every_external_bvh_maps_or_is_refused(shared_data, name):
     motion = formats.read(shared_data / "external_bvh" / name)

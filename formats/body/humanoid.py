@@ -694,22 +694,48 @@ def from_canonical(positions: np.ndarray, frame: CanonicalFrame) -> np.ndarray:
     return out
 
 
-def describe_mapping(motion: Motion, joint_map=None) -> list[str]:
-    """Lines for `dlord info`: the convention, units and up axis detected, and canonical <- source (how) per joint;
-    one line naming what is missing for a rig that does not map."""
+def mapping_summary(motion: Motion, joint_map=None) -> dict:
+    """How `motion`'s rig maps onto the canonical body, for `dlord info` (its --json): {"maps": True, "convention"
+    (None: by topology), "units" and "leg_length" (in file units) found, "up_axis" (the one the mapping takes),
+    "up_detected" (the axis the body stands along), "joints": [{"canonical", "joint" (the rig's, or a marker file's
+    markers joined by '+'; None: not in the rig), "rule" (how it was found; None: not in the rig)} in canonical
+    order, and "markers" (the list) for a marker file]}; for a rig that does not map {"maps": False, "reason"}."""
     try:
         mapping = map_joints(motion, joint_map)
     except FormatError as exc:
         if joint_map is not None and exc.path == str(joint_map):
             raise  # the user's file is wrong, not the rig
-        return [f"humanoid: {exc.reason}"]
-    units = guess_units(leg_length(motion, mapping), "leg")
-    up = detected = detect_up_axis(motion, mapping)
-    declared = motion.meta.get("up_declared")  # (--up: what `to_canonical` takes)
-    if declared and declared != detected:
-        up = f"{declared} (given; the body stands along {detected})"
-    lines = [f"humanoid: convention {mapping.convention or 'none (topology)'}, units {units} "
-             f"(leg {leg_length(motion, mapping):.4g} file units), up {up}"]
-    lines += [f"  {c:<15} <- {mapping.source_name(c) or '-'} ({mapping.how.get(c, 'not in the rig')})"
-              for c in CANONICAL_NAMES]
+        return {"maps": False, "reason": exc.reason}
+    length = leg_length(motion, mapping)
+    detected = detect_up_axis(motion, mapping)
+    joints = []
+    for c in CANONICAL_NAMES:
+        joint = {"canonical": c, "joint": mapping.source_name(c), "rule": mapping.how.get(c)}
+        if mapping.markers is not None:
+            rule = mapping.markers.rules.get(c)
+            joint["markers"] = [mapping.source_names[i] for i in rule.markers] if rule is not None else []
+        joints.append(joint)
+    return {"maps": True, "convention": mapping.convention, "units": guess_units(length, "leg"),
+            "leg_length": float(length), "up_axis": motion.meta.get("up_declared") or detected,
+            "up_detected": detected, "joints": joints}
+
+
+def mapping_lines(summary: dict) -> list[str]:
+    """`mapping_summary` as `dlord info` prints it: the convention, units and up axis, and canonical <- source (how)
+    per joint; one line naming what is missing for a rig that does not map."""
+    if not summary["maps"]:
+        return [f"humanoid: {summary['reason']}"]
+    up = summary["up_axis"]
+    if up != summary["up_detected"]:  # (--up: what `to_canonical` takes)
+        up = f"{up} (given; the body stands along {summary['up_detected']})"
+    lines = [f"humanoid: convention {summary['convention'] or 'none (topology)'}, units {summary['units']} "
+             f"(leg {summary['leg_length']:.4g} file units), up {up}"]
+    lines += [f"  {j['canonical']:<15} <- {j['joint'] or '-'} "
+              f"({j['rule'] if j['rule'] is not None else 'not in the rig'})" for j in summary["joints"]]
     return lines
+
+
+def describe_mapping(motion: Motion, joint_map=None) -> list[str]:
+    """Lines for `dlord info`: the convention, units and up axis detected, and canonical <- source (how) per joint;
+    one line naming what is missing for a rig that does not map (`mapping_lines` of `mapping_summary`)."""
+    return mapping_lines(mapping_summary(motion, joint_map))
