@@ -6,6 +6,8 @@ from pathlib import Path
 
 import click
 
+from dlord.formats.motion import MAX_FPS, MIN_FPS
+
 from .jobs import default_output, parse_weights, read_pairs, sample_path, written_line
 from .ui import (MAX_FRAMES, MAX_SAMPLES, SMOOTH, WORKERS, FiniteFloatRange, UserError, check_outputs, engine_options,
                  progress, reading_options, user_errors, warn)
@@ -35,7 +37,7 @@ from .ui import (MAX_FRAMES, MAX_SAMPLES, SMOOTH, WORKERS, FiniteFloatRange, Use
                    "auto = content for a model whose class is a person (B's timing), else predicted.")
 @click.option("--frames", type=click.IntRange(2, MAX_FRAMES),
               help=f"Output frame count, at most {MAX_FRAMES} (overrides --duration).")
-@click.option("--fps", type=FiniteFloatRange(0.001, 10000),
+@click.option("--fps", type=FiniteFloatRange(MIN_FPS, MAX_FPS),
               help="Output frame rate (default: the content's).")
 @click.option("--smooth", type=SMOOTH, default="auto", show_default=True,
               help="Gaussian smoothing of the generated motion over time, sigma in generator frames (of 256): auto = "
@@ -99,7 +101,7 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
         raise UserError("'-o -' streams one clip; use files for --samples > 1 or --pairs")
     if as_json and any(out == "-" for _, _, out in jobs):
         raise UserError("--json and '-o -' both write to stdout; write the clip to a file for --json")
-    check_drawings(render_path, view_path)
+    ffmpeg = check_drawings(render_path, view_path)
     jobs = [(s, c, out or default_output(s, c)) for s, c, out in jobs]
     inputs = [p for s, c, _ in jobs for p in (*s, c) if Path(p).exists()]  # not the style names
     drawings = [(path, option) for path, option in ((render_path, "--render"), (view_path, "--view")) if path]
@@ -175,23 +177,26 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
         click.echo(line)
     if render_path or view_path:
         _draw(render_path, view_path, [clips[s].motion for s in jobs[0][0] if s in clips], clips[jobs[0][1]].motion,
-              rendered, quiet, streaming=jobs[0][2] == "-")
+              rendered, quiet, streaming=jobs[0][2] == "-", ffmpeg=ffmpeg)
     if failed:
         raise UserError(f"{failed} of {len(jobs)} pairs failed (named above)")
 
 
-def check_drawings(render_path: str | None, view_path: str | None) -> None:
+def check_drawings(render_path: str | None, view_path: str | None) -> str | None:
     """--render / --view paths checked before any work (a picture is drawn last: a bad one must not fail the command
-    after its clips are written)."""
+    after its clips are written); the ffmpeg an MP4 --render is encoded with (looked up once, given to `render`)."""
+    ffmpeg = None
     if render_path:
-        from dlord.formats.draw.render import output_kind
+        from dlord.formats.draw.render import picture_output
 
-        output_kind(render_path)
+        _, ffmpeg = picture_output(render_path)
     if view_path and not view_path.lower().endswith((".html", ".htm")):
         raise UserError(f"{view_path}: --view writes an .html page")
+    return ffmpeg
 
 
-def _draw(render_path, view_path, styles, content, outputs, quiet: bool, streaming: bool) -> None:
+def _draw(render_path, view_path, styles, content, outputs, quiet: bool, streaming: bool,
+          ffmpeg: str | None = None) -> None:
     """style | content | output(s) as a video / sheet (--render) and as a page (--view)."""
     motions = [*styles, content, *outputs]
     labels = ([f"style: {Path(m.source).stem}" for m in styles] + [f"content: {Path(content.source).stem}"]
@@ -201,7 +206,7 @@ def _draw(render_path, view_path, styles, content, outputs, quiet: bool, streami
 
         with progress(quiet) as bar:
             task = bar.add_task("render", total=None, info=Path(render_path).name)
-            render(motions, render_path, labels=labels, trail=None,
+            render(motions, render_path, labels=labels, trail=None, ffmpeg=ffmpeg,
                    on_frame=lambda done, total: bar.update(task, completed=done, total=total))
         click.echo(f"rendered {render_path}", err=streaming)  # keep a CSV stream on stdout clean
     if view_path:

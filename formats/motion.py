@@ -148,6 +148,10 @@ def in_lab_units(motion: Motion) -> Motion:
                    units=LAB_UNIT, skeleton=None, rotations=None, translations=None)
 
 
+# An output's frame rate, as `stylize --fps` takes it and the stylizer checks a computed one (a BVH's Frame Time is
+# 0.0001 s to an hour). Here, not in models/, so the command line reads it without importing the models (torch).
+MIN_FPS, MAX_FPS = 0.001, 10000
+
 MIN_FRAMES_TO_LABEL = 3  # one or two frames hold a pose (a T-pose), not a motion: no style or action to see
 
 

@@ -12,7 +12,7 @@ from dlord.formats.body.joints import FOOT_JOINTS, foot_indices
 from dlord.formats.body.markersets import MarkerAttachment
 from dlord.formats.body.normalize import ClipTransform
 from dlord.formats.errors import FormatError
-from dlord.formats.motion import Motion
+from dlord.formats.motion import MAX_FPS, MIN_FPS, Motion  # (an output's rate, as --fps takes it)
 
 from .codes import Codes
 from dlord.formats.body.humanoid import CanonicalFrame
@@ -369,9 +369,6 @@ def skeleton_reason(engine: Engine, asked: str, chosen: str) -> str:
 
 
 DEFAULT_SMOOTH = 4.0  # generator frames (of T = 256), for bundles that did not measure their own; see `smooth`
-
-
-MIN_FPS, MAX_FPS = 0.001, 10000.0  # an output's rate, as --fps takes it: a BVH's Frame Time is 0.0001 s to an hour
 
 
 def smoothing_sigma(engine: Engine, sigma: float | str = "auto") -> float:

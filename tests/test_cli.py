@@ -38,6 +38,25 @@ def test_help_and_format_commands_do_not_import_torch(tmp_path):
     assert proc.stdout.strip().splitlines()[-1] == "False False"
 
 
+def test_the_output_rate_bounds_are_defined_once():
+    """stylize --fps takes the rates the stylizer accepts for a computed output rate: one pair of bounds, in
+    formats/ (the command line reads it without importing the models)."""
+    from dlord.cli.stylize import command
+    from dlord.formats.motion import MAX_FPS, MIN_FPS
+
+    fps = next(p for p in command.params if p.name == "fps")
+    assert (fps.type.min, fps.type.max) == (MIN_FPS, MAX_FPS) == (0.001, 10000)
+    code = "import sys; from dlord.models import stylizer; from dlord.formats import motion; " \
+           "assert (stylizer.MIN_FPS, stylizer.MAX_FPS) == (motion.MIN_FPS, motion.MAX_FPS); " \
+           "print('ok')"
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert proc.returncode == 0 and proc.stdout.strip() == "ok", proc.stderr
+    proc = subprocess.run([sys.executable, "-c", "import sys; import dlord.cli.stylize; "
+                           "print('torch' in sys.modules, 'dlord.models.stylizer' in sys.modules)"],
+                          capture_output=True, text=True, cwd=ROOT, timeout=60)
+    assert proc.returncode == 0 and proc.stdout.strip() == "False False", proc.stderr
+
+
 def test_a_plugin_package_adds_a_format(tmp_path):
     """A package that declares a FormatSpec under [project.entry-points."dlord.formats"] is picked up."""
     (tmp_path / "xyz_plugin").mkdir()

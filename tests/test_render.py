@@ -123,6 +123,29 @@ def test_mp4_without_ffmpeg_is_one_line_and_writes_nothing(tmp_path, monkeypatch
     assert not out.exists() and not list(tmp_path.iterdir())
 
 
+def test_an_mp4_looks_ffmpeg_up_once(tmp_path, monkeypatch):
+    """`render` and `stylize --render` find ffmpeg once per picture (the check before any work finds the one
+    that encodes it), with a stand-in ffmpeg that takes the frames and writes a file."""
+    import dlord.formats.draw.render as drawing
+
+    fake = tmp_path / "ffmpeg"
+    fake.write_text('#!/bin/sh\nfor last; do :; done\ncat > /dev/null\nprintf mp4 > "$last"\n')
+    fake.chmod(0o755)
+    looked = []
+    monkeypatch.setattr(drawing, "find_ffmpeg", lambda: looked.append(1) or str(fake))
+    render([formats.read(XIA_SHORT)], tmp_path / "one.mp4", fps=5, size=(64, 64))
+    assert (tmp_path / "one.mp4").read_bytes() == b"mp4" and len(looked) == 1
+    model = ROOT / "models" / "default" / "humanoid.dlord"
+    if not model.exists():
+        pytest.skip("the default model file is not built (examples/train_default_model.sh)")
+    looked.clear()
+    monkeypatch.chdir(tmp_path)
+    result = CliRunner().invoke(cli, ["stylize", "--style", "elderly", "--content", str(XIA_SHORT), "-o", "o.npz",
+                                      "--render", "o.mp4", "-q"])
+    assert result.exit_code == 0, result.output
+    assert (tmp_path / "o.mp4").read_bytes() == b"mp4" and len(looked) == 1
+
+
 @pytest.mark.parametrize("kwargs, message", [
     ({"labels": ["one"]}, "1 labels for 2 inputs"),
     ({"keyframes": 3}, "key frames"),

@@ -272,13 +272,20 @@ class _Mp4Sink:
 def output_kind(path: Path) -> str:
     """The kind of picture `path` asks for (gif, mp4, png); FormatError for another, or for an MP4 without ffmpeg
     (checked before anything is drawn, or a command that renders last would fail after its other outputs)."""
+    return picture_output(path)[0]
+
+
+def picture_output(path: Path) -> tuple[str, str | None]:
+    """(`output_kind`, the ffmpeg an MP4 is encoded with, None for the others): ffmpeg looked up once, and the
+    path a command checked before its work given to `render`."""
     path = Path(path)
     kind = path.suffix.lower().lstrip(".")
     if kind not in OUTPUT_KINDS:
         raise FormatError(path, f"cannot render to '.{kind}' (use .gif, .mp4 or .png)")
-    if kind == "mp4" and find_ffmpeg() is None:
+    ffmpeg = find_ffmpeg() if kind == "mp4" else None
+    if kind == "mp4" and ffmpeg is None:
         raise FormatError(path, VIDEO_INSTALL_HINT)
-    return kind
+    return kind, ffmpeg
 
 
 def default_size(kind: str, n_inputs: int, keyframes: int = DEFAULT_KEYFRAMES) -> tuple[int, int]:
@@ -290,16 +297,20 @@ def default_size(kind: str, n_inputs: int, keyframes: int = DEFAULT_KEYFRAMES) -
 # ------------------------------------------------------------------------------------------------ render
 def render(motions: Sequence[Motion], path, labels: Sequence[str] | None = None, fps: float | None = None,
            size: tuple[int, int] | None = None, trail: str | None = None, keyframes: int | None = None,
-           on_frame: Callable[[int, int], None] | None = None) -> dict:
+           on_frame: Callable[[int, int], None] | None = None, ffmpeg: str | None = None) -> dict:
     """Draw `motions` side by side into `path` (.gif / .mp4 video, or a .png sheet of `keyframes` poses per input).
 
     labels: one caption per motion (default: file names). fps: output rate (default: the fastest input's, at
     most 30). size: (width, height) pixels of the whole picture. trail: a joint whose path is drawn (e.g. a foot).
-    on_frame(done, total) is called after each frame (or key frame). Returns {"frames", "fps", "size", "kind"}.
+    on_frame(done, total) is called after each frame (or key frame). ffmpeg: the one `picture_output` found for
+    an MP4 (a command that checked its pictures first), None: looked up here. Returns {"frames", "fps", "size",
+    "kind"}.
     Written atomically; bad inputs raise FormatError.
     """
     path = Path(path)
-    kind = output_kind(path)
+    kind = path.suffix.lower().lstrip(".")
+    if ffmpeg is None or kind != "mp4":
+        kind, ffmpeg = picture_output(path)  # (ffmpeg looked up once, here or by the caller)
     motions = [drop_static_roots(m) for m in motions]
     if not motions:
         raise FormatError(path, "nothing to render (no input motions)")
@@ -317,7 +328,6 @@ def render(motions: Sequence[Motion], path, labels: Sequence[str] | None = None,
         width, height = width - width % 2, height - height % 2  # H.264 in yuv420p needs even sizes
     if width < 16 or height < 16:
         raise FormatError(path, f"size {width}x{height} is too small (at least 16x16)")
-    ffmpeg = find_ffmpeg() if kind == "mp4" else None
     out_fps = float(fps) if fps else min(max(m.fps for m in motions), MAX_DEFAULT_FPS)
     clips, times = drawing_clips(motions, labels, out_fps, trail)
     camera = Camera(camera_azimuth(clips, motions))
