@@ -31,12 +31,15 @@ def cache_summary(cache) -> dict:
 def motion_summary(motion) -> dict:
     import numpy as np
 
-    return {
+    summary = {
         "kind": "motion", "source": motion.source, "frames": motion.n_frames, "fps": motion.fps,
         "duration": motion.duration, "joints": list(motion.joint_names), "units": motion.units,
         "up_axis": motion.up_axis, "hierarchy": bool(len(motion.parents)), "skeleton": motion.skeleton is not None,
         "missing_samples": int(np.isnan(motion.positions).any(axis=2).sum()),
     }
+    if motion.meta.get("original_source"):  # an .npz: what it was written from (`source` is the file itself)
+        summary["original_source"] = motion.meta["original_source"]
+    return summary
 
 
 def model_card(path: Path) -> dict:
@@ -155,5 +158,7 @@ def command(path, as_json, joint_map, read_options):
         click.echo(f"{summary['source']}: {summary['frames']} frames at {summary['fps']:g} fps "
                    f"({summary['duration']:.2f} s), {len(summary['joints'])} joints, units {summary['units']}, "
                    f"up {summary['up_axis']}, {summary['missing_samples']} missing samples")
+        if "original_source" in summary:
+            click.echo(f"written from: {summary['original_source']}")
         click.echo("joints: " + ", ".join(summary["joints"]))
         click.echo("\n".join(mapping_lines(summary["humanoid"])))

@@ -113,3 +113,26 @@ def test_info_reads_dlords_own_npz_motion_files(tmp_path):
     result = CliRunner().invoke(cli, ["info", str(out), "--json"])
     assert result.exit_code == 0, result.output
     assert json.loads(result.stdout)["frames"] == 326
+
+
+def test_an_npz_is_named_as_itself_and_its_recorded_source_as_extra(tmp_path):
+    """`info` and the errors about an .npz name the .npz, not the clip it was written from (which `info` shows as
+    extra information)."""
+    walk = ROOT / "examples" / "data" / "proud_walk.bvh"
+    out = tmp_path / "walk.npz"
+    assert CliRunner().invoke(cli, ["convert", str(walk), "-o", str(out)]).exit_code == 0
+    shown = json.loads(CliRunner().invoke(cli, ["info", str(out), "--json"]).stdout)
+    assert shown["source"] == str(out) and shown["original_source"] == str(walk)
+    printed = CliRunner().invoke(cli, ["info", str(out)]).output.splitlines()
+    assert printed[0].startswith(f"{out}: 326 frames") and printed[1] == f"written from: {walk}"
+    points = tmp_path / "points.npz"  # a marker file that maps onto no body, as an archive
+    assert CliRunner().invoke(cli, ["convert", str(ROOT / "tests" / "fixtures" / "markers" / "pc_real.c3d"), "-o",
+                                    str(points)]).exit_code == 0
+    for args in (["info", str(points)], ["stylize", "--style", "elderly", "--content", str(points), "-o",
+                                         str(tmp_path / "o.csv")]):
+        result = CliRunner().invoke(cli, args)
+        lines = [line for line in result.output.splitlines() if "not a humanoid rig" in line]
+        assert lines and all(line.startswith(("humanoid: ", f"dlord: error: {points}: ")) for line in lines)
+        assert not [line for line in result.output.splitlines() if "pc_real.c3d" in line
+                    and not line.startswith("written from: ")] and "Traceback" not in result.output
+    assert result.exit_code == 1 and not (tmp_path / "o.csv").exists()

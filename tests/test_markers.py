@@ -400,7 +400,8 @@ def test_npz_round_trip(markers, tmp_path):
         again = formats.read(out)
         assert same(again.positions, motion.positions) and again.joint_names == motion.joint_names
         assert np.array_equal(again.parents, motion.parents) and again.fps == motion.fps
-        assert (again.units, again.up_axis, again.source) == (motion.units, motion.up_axis, motion.source)
+        assert (again.units, again.up_axis, again.source) == (motion.units, motion.up_axis, str(out))
+        assert again.meta["original_source"] == motion.source  # (the archive itself is the source read)
         with np.load(out, allow_pickle=False) as archive:
             assert archive["joint_names"].dtype.kind == "U"
 

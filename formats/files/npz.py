@@ -3,6 +3,8 @@
 Arrays: positions float32 [T, J, 3], joint_names <U [J], parents int64 [J] (or [0]), fps float64 (),
 units / up_axis / source <U (), npz_version int64 (). Strings are unicode arrays, so `np.load(...,
 allow_pickle=False)` reads everything. The BVH skeleton and `meta` are not stored (write BVH for those).
+A read archive's `source` is the .npz file itself (what `info` and errors name); the source it records (the clip it
+was written from, or the command that made it) is meta["original_source"].
 """
 from __future__ import annotations
 
@@ -41,11 +43,14 @@ def read_npz(path: Path) -> Motion:
     def text(key: str, default: str) -> str:
         return str(arrays[key]) if key in arrays else default
 
+    meta = {"npz_version": version}
+    if text("source", ""):
+        meta["original_source"] = text("source", "")
     try:
         return Motion(
             positions=arrays["positions"], joint_names=[str(n) for n in arrays["joint_names"].reshape(-1)],
             parents=arrays["parents"], fps=float(arrays["fps"]), units=text("units", "unknown"),
-            up_axis=text("up_axis", "y"), source=text("source", str(path)), meta={"npz_version": version},
+            up_axis=text("up_axis", "y"), source=str(path), meta=meta,
         )
     except (ValueError, TypeError) as exc:
         raise FormatError(path, f"inconsistent motion archive ({exc})") from None
