@@ -11,7 +11,7 @@ from click.testing import CliRunner
 
 from dlord import formats
 from dlord.formats import FormatError
-from dlord.formats.body.humanoid import CANONICAL_NAMES, describe_mapping, fill_missing, map_joints
+from dlord.formats.body.humanoid import CANONICAL_NAMES, fill_missing, map_joints, mapping_lines, mapping_summary
 from dlord.formats.body.markersets import attach_markers, place_markers
 from dlord.models.engine import DEFAULT_MODEL, Engine
 from dlord.models.stylizer import Stylizer
@@ -66,7 +66,7 @@ def test_opensim_walk_maps_by_lab_rules_and_reads_y_up():
     motion = formats.read(OSIM)
     assert motion.up_axis == "y"  # detected from the mapped body (the file does not say)
     check_body(motion, 1, ("L.ASIS", "R.ASIS"))
-    lines = describe_mapping(motion)
+    lines = mapping_lines(mapping_summary(motion))
     assert "convention lab markers" in lines[0] and "up y" in lines[0] and "units mm" in lines[0]
     text = "\n".join(lines)
     assert "Harrington 2007" in text and "SCoRE" in text and "R.Acromium" in text
@@ -80,7 +80,7 @@ def test_plug_in_gait_walk_maps_by_lab_rules(shared_data):
     j = check_body(motion, 2, ("LASI", "RASI"))
     knee = marker(motion, "LKNE")
     assert np.allclose(np.linalg.norm(j["left_knee"] - knee, axis=-1), 55, atol=0.5)  # the PiG offset, in mm
-    assert "moved 55 mm medially" in "\n".join(describe_mapping(motion))
+    assert "moved 55 mm medially" in "\n".join(mapping_lines(mapping_summary(motion)))
 
 
 def test_markers_that_are_no_lab_set_or_no_whole_body_are_refused_in_one_line(fixtures):

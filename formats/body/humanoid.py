@@ -734,8 +734,3 @@ def mapping_lines(summary: dict) -> list[str]:
               f"({j['rule'] if j['rule'] is not None else 'not in the rig'})" for j in summary["joints"]]
     return lines
 
-
-def describe_mapping(motion: Motion, joint_map=None) -> list[str]:
-    """Lines for `dlord info`: the convention, units and up axis detected, and canonical <- source (how) per joint;
-    one line naming what is missing for a rig that does not map (`mapping_lines` of `mapping_summary`)."""
-    return mapping_lines(mapping_summary(motion, joint_map))
