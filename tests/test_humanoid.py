@@ -274,6 +274,17 @@ def test_info_json_gives_the_mapping_as_data(tmp_path):
     assert pelvis["joint"] == "+".join(pelvis["markers"])
 
 
+def test_info_shows_the_units_the_mapping_takes():
+    """--units is what maps the body (to_canonical takes motion.units), so info shows it, with what the leg's length
+    suggests beside it where the two differ; a file read without --units shows the detected units alone."""
+    rig = RIGS / "bvhpython_test_freebvh.bvh"
+    given = json.loads(CliRunner().invoke(cli, ["info", "--json", "--units", "m", str(rig)]).output)["humanoid"]
+    assert (given["units"], given["units_from_leg"]) == ("m", "cm")
+    printed = CliRunner().invoke(cli, ["info", "--units", "m", str(rig)]).output
+    assert "units m (the leg's length suggests cm)" in printed
+    assert "units cm (leg" in CliRunner().invoke(cli, ["info", str(rig)]).output
+
+
 @pytest.mark.parametrize("name", sorted(EXTERNAL))
 def test_every_external_bvh_maps_or_is_refused(shared_data, name):
     motion = formats.read(shared_data / "external_bvh" / name)

@@ -696,7 +696,8 @@ def from_canonical(positions: np.ndarray, frame: CanonicalFrame) -> np.ndarray:
 
 def mapping_summary(motion: Motion, joint_map=None) -> dict:
     """How `motion`'s rig maps onto the canonical body, for `dlord info` (its --json): {"maps": True, "convention"
-    (None: by topology), "units" and "leg_length" (in file units) found, "up_axis" (the one the mapping takes),
+    (None: by topology), "units" (the motion's, which the mapping takes), "units_from_leg" (what its leg's length
+    suggests) and "leg_length" (in file units), "up_axis" (the one the mapping takes),
     "up_detected" (the axis the body stands along), "joints": [{"canonical", "joint" (the rig's, or a marker file's
     markers joined by '+'; None: not in the rig), "rule" (how it was found; None: not in the rig)} in canonical
     order, and "markers" (the list) for a marker file]}; for a rig that does not map {"maps": False, "reason"}."""
@@ -715,7 +716,8 @@ def mapping_summary(motion: Motion, joint_map=None) -> dict:
             rule = mapping.markers.rules.get(c)
             joint["markers"] = [mapping.source_names[i] for i in rule.markers] if rule is not None else []
         joints.append(joint)
-    return {"maps": True, "convention": mapping.convention, "units": guess_units(length, "leg"),
+    return {"maps": True, "convention": mapping.convention, "units": motion.units,
+            "units_from_leg": guess_units(length, "leg"),
             "leg_length": float(length), "up_axis": motion.meta.get("up_declared") or detected,
             "up_detected": detected, "joints": joints}
 
@@ -728,7 +730,10 @@ def mapping_lines(summary: dict) -> list[str]:
     up = summary["up_axis"]
     if up != summary["up_detected"]:  # (--up: what `to_canonical` takes)
         up = f"{up} (given; the body stands along {summary['up_detected']})"
-    lines = [f"humanoid: convention {summary['convention'] or 'none (topology)'}, units {summary['units']} "
+    units = summary["units"]
+    if units != summary["units_from_leg"]:  # (the file's word or --units: what `to_canonical` takes)
+        units = f"{units} (the leg's length suggests {summary['units_from_leg']})"
+    lines = [f"humanoid: convention {summary['convention'] or 'none (topology)'}, units {units} "
              f"(leg {summary['leg_length']:.4g} file units), up {up}"]
     lines += [f"  {j['canonical']:<15} <- {j['joint'] or '-'} "
               f"({j['rule'] if j['rule'] is not None else 'not in the rig'})" for j in summary["joints"]]
