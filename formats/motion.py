@@ -131,6 +131,27 @@ class Motion:
         )
 
 
+def recorded_tree(values, n_joints: int) -> np.ndarray | None:
+    """The joint tree a point file (C3D POINT:DLORD_PARENTS, a TRC's Parents cell) records for the rig it was
+    written from, as parents int [J] (-1 for roots), when `values` is one: n_joints integers in -1..J-1, every
+    joint reaching a root, some joint with a parent; else None (the file's points are then unconnected markers)."""
+    try:
+        parents = np.asarray(values, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError):
+        return None
+    if len(parents) != n_joints or not n_joints or not np.all(np.isfinite(parents)) or np.any(parents % 1):
+        return None
+    parents = parents.astype(np.int64)
+    if np.any((parents < -1) | (parents >= n_joints)) or not (parents >= 0).any():
+        return None
+    depth = parents.copy()
+    for _ in range(n_joints):  # after J steps up every chain must have reached a root: no cycle
+        depth = np.where(depth >= 0, parents[np.maximum(depth, 0)], -1)
+        if not (depth >= 0).any():
+            return parents
+    return None
+
+
 # Unit names other tools' C3D and TRC readers know (C3D POINT:UNITS, the TRC Units cell). Positions in another unit
 # dlord measures (a dataset's own, "xia") are written in LAB_UNIT by those writers (`in_lab_units`).
 LAB_UNITS = ("mm", "cm", "m", "in")

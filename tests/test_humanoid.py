@@ -382,3 +382,26 @@ def test_a_cmu_rig_written_as_points_reads_back_standing_and_maps(tmp_path, ext)
     points = formats.read(tmp_path / f"walk.{ext}")
     assert any(n.endswith("_End") for n in points.joint_names) and points.up_axis == source.up_axis == "y"
     assert map_joints(points).indices["chest"] == points.joint_names.index("Spine1")
+
+
+@pytest.mark.parametrize("ext", ["trc", "c3d"])
+@pytest.mark.parametrize("rig", [RIGS / "bvhpython_test_freebvh.bvh", RIGS / "lafan1_gmr_walk1_subject1_cut8.bvh",
+                                 RIGS / "pybvh_test1.bvh",
+                                 FIXTURES / "bvh" / "dataset-2_raise-up-left-hand_active_003.bvh"],
+                         ids=["mixamo", "lafan1", "humanik_z_up", "bandai_namco"])
+def test_any_rig_written_as_points_reads_back_connected_standing_and_maps(tmp_path, rig, ext):
+    """A C3D / TRC written from a rig records its joint tree: a Mixamo, LAFAN1, HumanIK or Bandai-Namco rig (any
+    rig outside the CMU table) read back as unconnected points, so it could not be mapped ('no chest') and hence not
+    be stylized, encoded or drawn with bones, and a TRC of a Y-up rig read back Z-up, lying down."""
+    from dlord import formats
+    from dlord.formats.body.humanoid import map_joints
+
+    source = formats.read(rig)
+    formats.write(source, tmp_path / f"clip.{ext}")
+    points = formats.read(tmp_path / f"clip.{ext}")
+    n = len(source.joint_names)
+    assert points.joint_names[:n] == source.joint_names and len(points.joint_names) > n  # + the End Sites
+    assert np.array_equal(points.parents[:n], source.parents)
+    assert [points.joint_names[p] for p in points.parents[n:]] == [j[:-len("_End")] for j in points.joint_names[n:]]
+    assert points.up_axis == source.up_axis
+    assert map_joints(points).indices == map_joints(source).indices

@@ -476,3 +476,44 @@ def test_csv_on_stdout_is_written_in_pieces_a_closed_pipe_always_refuses(monkeyp
     whole = io.StringIO()
     csv_markers._write_rows(motion, whole)
     assert out.getvalue().endswith(whole.getvalue())
+
+
+def test_c3d_records_a_rigs_tree_past_255_points_for_both_parsers_and_relinks_a_subset(tmp_path):
+    """POINT:DLORD_PARENTS holds the tree of a rig written as points (255 values a parameter: a C3D dimension is
+    one byte, a longer one made a file ezc3d refuses); ezc3d and py-c3d read it; a marker subset hangs each kept
+    point from its nearest kept ancestor; points without a tree stay unconnected."""
+    from dlord.formats.files.c3d import _tree_values
+
+    n = 300
+    parents = np.arange(n) - 1
+    parents[150] = 0  # a second branch from the root
+    positions = np.cumsum(np.ones((3, n, 3), np.float32), axis=1)
+    path = tmp_path / "chain.c3d"
+    formats.write(Motion(positions, [f"j{k}" for k in range(n)], parents, fps=30.0, units="cm", up_axis="y"), path)
+    again = formats.read(path)
+    assert np.array_equal(again.parents, parents) and again.n_joints == n
+    for parser in ("ezc3d", "py-c3d"):
+        parsed = _parse(path, parser)
+        assert np.array_equal(_tree_values(parsed["tree"], parsed["used"]), parents), parser
+    part = formats.read(path, markers=["j0", "j5", "j149", "j151"])
+    assert part.parents.tolist() == [-1, 0, 1, 0]
+    loose = tmp_path / "loose.c3d"
+    formats.write(Motion(positions[:, :4], ["a", "b", "c", "d"], [], fps=30.0, units="mm"), loose)
+    assert len(formats.read(loose).parents) == 0
+
+
+def test_trc_records_a_rigs_tree_in_a_parents_cell_and_ignores_a_bad_one(tmp_path):
+    """write_trc adds a Parents cell (comma-separated, no spaces: OpenSim splits at spaces) after the standard
+    header cells; a cell that is no tree of the file's markers is ignored, not an error."""
+    parents = np.array([-1, 0, 1, 1])
+    motion = Motion(np.random.default_rng(0).normal(size=(5, 4, 3)).astype(np.float32), list("abcd"), parents,
+                    fps=60.0, units="mm", up_axis="z")
+    path = tmp_path / "rig.trc"
+    formats.write(motion, path)
+    keys, values = (line.split("\t") for line in path.read_text().splitlines()[1:3])
+    assert keys[-1] == "Parents" and values[-1] == "-1,0,1,1" and len(keys) == len(values)
+    assert np.array_equal(formats.read(path).parents, parents)
+    for bad in ("-1,0,1", "-1,0,9,1", "1,0,1,1", "-1,x,1,1"):  # too short, out of range, a cycle, no number
+        text = path.read_text().replace("\t-1,0,1,1\n", f"\t{bad}\n")
+        (tmp_path / "bad.trc").write_text(text)
+        assert len(formats.read(tmp_path / "bad.trc").parents) == 0, bad

@@ -15,6 +15,9 @@ What the reader returns:
   listed in meta["excluded_points"]. `markers="all"` keeps every point, a list of labels keeps those, in order.
 - fps from POINT:RATE, units from POINT:UNITS, up axis from POINT:Y_SCREEN where the file has it (what
   `write_c3d` writes), else "z" (the C3D lab convention), unless `up_axis=` is given.
+- the joint tree from POINT:DLORD_PARENTS (DLORD_PARENTS2, ... past 255 points, as LABELS2), which `write_c3d`
+  records for a rig (a BVH's joints and End Sites): each point's parent index, -1 for a root. A file without a
+  valid one holds unconnected markers (parents = []).
 - ezc3d parses first; on any ezc3d failure (an exception, a crash, or more than EZC3D_TIMEOUT_S) py-c3d reads
   the file and meta["fallback"] keeps ezc3d's reason.
 - a file holding fewer frames than its header promises raises FormatError ("truncated: ..."), or with
@@ -26,6 +29,7 @@ import functools
 import os
 import struct
 import warnings
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -33,7 +37,7 @@ import numpy as np
 from dlord.formats.atomic import atomic_path
 from dlord.formats.errors import FormatError
 from dlord.formats.files.isolated import parse_isolated
-from dlord.formats.motion import Motion, in_lab_units
+from dlord.formats.motion import Motion, in_lab_units, recorded_tree
 from dlord.formats.registry import FormatSpec
 
 DEFAULT_TIMEOUT_S = 120.0
@@ -72,6 +76,16 @@ def _label_list(values_by_name: dict[str, list[str]], used: int) -> list[str]:
     return [str(s).strip() for s in labels[:used]]
 
 
+def _tree_values(values_by_name: dict[str, list[float]], used: int) -> list[float]:
+    """DLORD_PARENTS, DLORD_PARENTS2, ... joined (the points' parent indices) and cut to `used` entries."""
+    values = list(values_by_name.get("DLORD_PARENTS", []))
+    k = 2
+    while f"DLORD_PARENTS{k}" in values_by_name:
+        values += values_by_name[f"DLORD_PARENTS{k}"]
+        k += 1
+    return values[:used]
+
+
 def _type_groups(values_by_name: dict[str, list[str]]) -> dict[str, list[str]]:
     """{group parameter name: labels} for the model-output groups (TYPE_GROUPS pairs are (parameter, type))."""
     listed = [str(v).strip().upper() for v in values_by_name.get("TYPE_GROUPS", [])]
@@ -87,6 +101,9 @@ def _parse_ezc3d(path: Path) -> dict:
     used = int(np.asarray(point["USED"]["value"]).reshape(-1)[0])
     strings = {k: list(v["value"]) for k, v in point.items() if k != "__METADATA__" and isinstance(v, dict)
                and len(v.get("value", [])) and isinstance(v["value"][0], str)}
+    tree = {k: np.asarray(v["value"], np.float64).reshape(-1).tolist() for k, v in point.items()
+            if k.startswith("DLORD_PARENTS") and isinstance(v, dict) and len(v.get("value", []))
+            and not isinstance(v["value"][0], str)}
     xyz = np.asarray(c3d["data"]["points"][:3], dtype=np.float64).transpose(2, 1, 0)
     residuals = np.asarray(c3d["data"]["meta_points"]["residuals"][0], dtype=np.float64).T
     analog = c3d["parameters"].get("ANALOG", {})
@@ -94,7 +111,7 @@ def _parse_ezc3d(path: Path) -> dict:
     rate = float(np.asarray(point["RATE"]["value"]).reshape(-1)[0])
     analog_rate = float(np.asarray(analog.get("RATE", {}).get("value", [0])).reshape(-1)[0]) if analog_used else 0
     return dict(
-        xyz=xyz, residuals=residuals, used=used, strings=strings, rate=rate,
+        xyz=xyz, residuals=residuals, used=used, strings=strings, tree=tree, rate=rate,
         scale=float(np.asarray(point["SCALE"]["value"]).reshape(-1)[0]),
         data_start=int(np.asarray(point["DATA_START"]["value"]).reshape(-1)[0]),
         analog_per_frame=analog_used * (int(round(analog_rate / rate)) if rate else 0),
@@ -110,14 +127,17 @@ def _parse_pyc3d(path: Path) -> dict:
         reader = pyc3d.Reader(handle)
         frames = [points[:, :4].astype(np.float64) for _, points, _ in reader.read_frames(copy=True)]
         group = reader.get("POINT")
-        strings = {}
+        strings, tree = {}, {}
         for name, param in group.param_items() if group is not None else []:
             if param.bytes_per_element == -1:  # character parameters: one string, or a column of them
                 values = [param.string_value] if len(param.dimensions) <= 1 else param.string_array
                 strings[name.upper()] = [str(v) for v in np.asarray(values).reshape(-1)]
+            elif name.upper().startswith("DLORD_PARENTS") and param.bytes_per_element in (1, 2, 4):
+                values = getattr(param, {1: "int8_array", 2: "int16_array", 4: "float_array"}[param.bytes_per_element])
+                tree[name.upper()] = np.asarray(values, np.float64).reshape(-1).tolist()
         data = np.stack(frames) if frames else np.zeros((0, reader.point_used, 4))
         return dict(
-            xyz=data[:, :, :3], residuals=data[:, :, 3], used=int(reader.point_used), strings=strings,
+            xyz=data[:, :, :3], residuals=data[:, :, 3], used=int(reader.point_used), strings=strings, tree=tree,
             rate=float(reader.point_rate), scale=float(reader.point_scale), data_start=int(reader.header.data_block),
             analog_per_frame=int(reader.analog_used) * int(reader.analog_per_frame),
             trial_fields=_trial_fields({name: {"value": reader.get(f"TRIAL:{name}").uint16_array}
@@ -266,11 +286,17 @@ def read_c3d(path: Path, *, markers: str | list[str] | None = None, up_axis: str
     if not keep:
         raise FormatError(path, "no marker points left after excluding model outputs "
                                 "(use markers='all', --markers all)")
-    return Motion(
-        positions=xyz[:, keep], joint_names=[labels[i] for i in keep], parents=np.zeros(0, np.int64),
-        fps=parsed["rate"], units=_units(parsed["strings"]),
-        up_axis=up_axis or _screen_up(parsed["strings"]), source=str(path), meta=meta,
+    tree = recorded_tree(_tree_values(parsed.get("tree", {}), used), used)
+    motion = Motion(
+        positions=xyz, joint_names=labels, parents=tree if tree is not None else np.zeros(0, np.int64),
+        fps=parsed["rate"], units=_units(parsed["strings"]), up_axis=up_axis or _screen_up(parsed["strings"]),
+        source=str(path), meta=meta,
     )
+    if keep != list(range(used)):  # the points kept (a recorded tree: each hung from its nearest kept ancestor)
+        motion = replace(motion.subset([labels[i] for i in keep]), meta=meta)
+        if not (motion.parents >= 0).any():
+            motion.parents = np.zeros(0, np.int64)
+    return motion
 
 
 def _frames_held(path: Path, parsed: dict, frames_read: int) -> int:
@@ -290,7 +316,9 @@ def write_c3d(motion: Motion, path) -> None:
     """Float storage; NaN samples become residual -1 with zero coordinates (the C3D way to say 'missing').
 
     POINT:X_SCREEN / Y_SCREEN record the up axis, so a Y-up source re-reads as Y-up; BVH End Sites become points;
-    positions in a unit other tools do not know (a dataset's own, "xia") are written in mm (`in_lab_units`)."""
+    a rig's joint tree is recorded in POINT:DLORD_PARENTS (255 a parameter: DLORD_PARENTS2, ...), so the rig
+    re-reads connected and maps onto the humanoid body; positions in a unit other tools do not know (a dataset's
+    own, "xia") are written in mm (`in_lab_units`)."""
     import ezc3d
 
     from dlord.formats.files.bvh import with_end_sites
@@ -312,6 +340,9 @@ def write_c3d(motion: Motion, path) -> None:
     x_screen, y_screen = _SCREEN_AXES.get(motion.up_axis, _SCREEN_AXES["z"])
     c3d.add_parameter("POINT", "X_SCREEN", [x_screen])
     c3d.add_parameter("POINT", "Y_SCREEN", [y_screen])
+    tree = recorded_tree(motion.parents, n_points)
+    for k, start in enumerate(range(0, n_points, 255) if tree is not None else ()):  # a dimension is one byte
+        c3d.add_parameter("POINT", f"DLORD_PARENTS{k + 1 if k else ''}", [float(p) for p in tree[start:start + 255]])
     c3d["data"]["points"] = points
     c3d["data"]["meta_points"] = {"residuals": residuals, "camera_masks": np.zeros((7, n_points, n_frames), bool)}
     with atomic_path(path, suffix=".c3d") as tmp:

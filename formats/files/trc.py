@@ -14,6 +14,9 @@ Rules, because real files disagree with their own headers:
 - fps from DataRate; up axis: `up_axis=` when given, else the axis a humanoid's head stands above its feet
   along where the markers map (`body_space`: OpenSim-prepared TRCs are Y-up), else "z" (the lab frame of the C3D
   the TRC came from); meta["up_guessed"] when it was detected.
+- the joint tree from a `Parents` header cell (each marker's parent index, comma-separated, -1 for a root), which
+  `write_trc` adds for a rig (a BVH's joints and End Sites) after the standard cells; without a valid one the
+  markers are unconnected (parents = []).
 """
 from __future__ import annotations
 
@@ -26,7 +29,7 @@ import numpy as np
 from dlord.formats.atomic import atomic_path
 from dlord.formats.errors import FormatError
 from dlord.formats.files.marker_text import numeric_block, read_text
-from dlord.formats.motion import Motion, in_lab_units
+from dlord.formats.motion import Motion, in_lab_units, recorded_tree
 from dlord.formats.registry import FormatSpec
 
 
@@ -89,8 +92,10 @@ def read_trc(path: Path, *, allow_truncated: bool = False, up_axis: str | None =
         raise FormatError(path, "no data rows")
     if up_axis not in ("x", "y", "z", None):
         raise FormatError(path, f"up_axis must be x, y or z, got {up_axis!r}")
+    tree = recorded_tree(header["Parents"].split(","), n_markers) if header.get("Parents") else None
     motion = Motion(positions=data[:, 2:].reshape(len(data), n_markers, 3), joint_names=names,
-                    parents=np.zeros(0, np.int64), fps=fps, units=units or header.get("Units", "unknown") or "unknown",
+                    parents=tree if tree is not None else np.zeros(0, np.int64), fps=fps,
+                    units=units or header.get("Units", "unknown") or "unknown",
                     up_axis=up_axis or "z", source=str(path), meta=meta)
     if up_axis is None:
         from dlord.formats.body.humanoid import body_space
@@ -102,8 +107,10 @@ def read_trc(path: Path, *, allow_truncated: bool = False, up_axis: str | None =
 
 
 def write_trc(motion: Motion, path) -> None:
-    """Tab-separated TRC, missing samples as empty cells; positions as '%.6f'; BVH End Sites as points; positions
-    in a unit other tools do not know (a dataset's own, "xia") in mm (`in_lab_units`)."""
+    """Tab-separated TRC, missing samples as empty cells; positions as '%.6f'; BVH End Sites as points; a rig's
+    joint tree in a `Parents` cell after the standard header cells (comma-separated, no spaces: OpenSim splits
+    cells at spaces and tabs), so the rig re-reads connected, standing along its own up axis; positions in a unit
+    other tools do not know (a dataset's own, "xia") in mm (`in_lab_units`)."""
     from dlord.formats.files.bvh import with_end_sites
 
     if str(path) == "-":
@@ -113,12 +120,14 @@ def write_trc(motion: Motion, path) -> None:
         if any(ch in name for ch in "\t\r\n"):
             raise FormatError(path, f"marker name {name!r} cannot be a TRC column name")
     n_frames, n_markers = motion.n_frames, motion.n_joints
+    tree = recorded_tree(motion.parents, n_markers)
+    extra_keys, extra_values = (["Parents"], [",".join(str(int(p)) for p in tree)]) if tree is not None else ([], [])
     head = [
         "\t".join(["PathFileType", "4", "(X/Y/Z)", os.path.basename(str(path))]),
         "\t".join(["DataRate", "CameraRate", "NumFrames", "NumMarkers", "Units", "OrigDataRate",
-                   "OrigDataStartFrame", "OrigNumFrames"]),
+                   "OrigDataStartFrame", "OrigNumFrames"] + extra_keys),
         "\t".join([f"{motion.fps:g}", f"{motion.fps:g}", str(n_frames), str(n_markers), motion.units,
-                   f"{motion.fps:g}", "1", str(n_frames)]),
+                   f"{motion.fps:g}", "1", str(n_frames)] + extra_values),
         "\t".join(["Frame#", "Time"] + [cell for name in motion.joint_names for cell in (name, "", "")]),
         "\t".join(["", ""] + [f"{axis}{k + 1}" for k in range(n_markers) for axis in "XYZ"]),
         "",
