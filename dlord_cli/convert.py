@@ -4,12 +4,12 @@ One line per file written on stdout (pipe-friendly); bad files are named on stde
 """
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import click
 
-from .ui import UserError, check_outputs, os_error_message, progress, reading_options, user_errors, warn
+from .ui import (UserError, check_outputs, os_error_message, progress, reading_options, stdin_paths, user_errors,
+                 warn)
 
 
 def _output_for(path: Path, fmt: str, out_dir: Path | None) -> Path:
@@ -50,7 +50,7 @@ def command(inputs, output, fmt, out_dir, quiet, read_options):
     paths: list[Path] = []
     for item in inputs:
         if item == "-":
-            paths += [Path(line.strip()) for line in sys.stdin.read().splitlines() if line.strip()]
+            paths += [Path(line) for line in stdin_paths()]
         else:
             paths.append(Path(item))
     if output is None and fmt is None:

@@ -6,7 +6,8 @@ from pathlib import Path
 
 import click
 
-from .ui import UserError, check_outputs, engine_options, progress, reading_options, user_errors, warn
+from .ui import (UserError, check_outputs, engine_options, progress, reading_options, stdin_paths, user_errors,
+                 warn)
 
 
 @click.command()
@@ -26,13 +27,11 @@ def command(files, model, output, as_json, device, threads, runtime, quiet, read
       dlord encode clip.bvh --json
       dlord encode clips/*.c3d -o codes.h5
     """
-    import sys
-
     from dlord.formats.errors import FormatError
     from dlord.formats.motion import too_short_to_label
     from dlord.models.engine import Engine
 
-    paths = [line.strip() for f in files for line in (sys.stdin if f == "-" else [f]) if line.strip()]
+    paths = [path for f in files for path in (stdin_paths() if f == "-" else [f.strip()]) if path]
     if output and Path(output).suffix.lower() not in (".h5", ".hdf5", ".npz"):
         raise UserError(f"{output}: codes are written as .h5 or .npz")
     if output:

@@ -2,12 +2,11 @@
 from __future__ import annotations
 
 import json
-import sys
 from collections import Counter
 
 import click
 
-from .ui import UserError, check_outputs, progress, reading_options, user_errors, warn
+from .ui import UserError, check_outputs, progress, reading_options, stdin_paths, user_errors, warn
 
 
 def _names(text: str | None) -> list[str] | None:
@@ -72,7 +71,7 @@ def command(sources, output, layout, body, frames, joints, hips, root, source, m
                                 hips=tuple(hip_pair) if hip_pair else None, root=root, source=source,
                                 max_gap=max_gap, workers=workers, seed=seed, read_options=read_options, body=body,
                                 layout_options={k: v for k, v in layout_options.items() if v is not None})
-    stdin_lines = sys.stdin.read().splitlines() if "-" in sources else None
+    stdin_lines = stdin_paths() if "-" in sources else None
     files = collect_paths(sources, stdin_lines)
     check_outputs([path for path, _, _ in files], [output])
     with progress(quiet=quiet, transient=True) as bar:

@@ -92,6 +92,27 @@ def user_errors(func):
     return wrapper
 
 
+# The first line of a motion file's own text: what '-' (file names on stdin) does not take for a file name.
+_MOTION_TEXT = {"HIERARCHY": "a BVH file's text", "PathFileType": "a TRC file's text",
+                "# dlord markers": "a dlord CSV file's text"}
+
+
+def stdin_paths() -> list[str]:
+    """The file names '-' stands for: one a line on stdin (blank lines skipped), bytes decoded as the file system
+    does. A motion file piped in itself (`cat take.bvh | dlord convert - ...`: a BVH's or TRC's text, a C3D's or
+    FBX's bytes) is refused in one line: each of its lines was taken for a file name (a 'no such file' for every
+    line of a BVH, a traceback for a C3D's NUL bytes, its bytes printed back)."""
+    stream = getattr(sys.stdin, "buffer", None)
+    data = stream.read() if stream is not None else sys.stdin.read().encode("utf-8", "surrogateescape")
+    lines = [line.strip() for line in os.fsdecode(data).splitlines() if line.strip()]
+    what = "binary data (a C3D, FBX or NPZ file?)" if b"\0" in data else \
+        next((kind for start, kind in _MOTION_TEXT.items() if lines and lines[0].startswith(start)), None)
+    if what is not None:
+        raise UserError(f"-: stdin holds {what}, not file names: '-' reads one file name a line "
+                        "(e.g. ls *.bvh | dlord ... -); give the file itself as an argument")
+    return lines
+
+
 def check_outputs(inputs, outputs, made_from=None) -> None:
     """Refuse, before any work, an output path that is one of the run's inputs or that two jobs share.
 

@@ -136,3 +136,23 @@ def test_an_npz_is_named_as_itself_and_its_recorded_source_as_extra(tmp_path):
         assert not [line for line in result.output.splitlines() if "pc_real.c3d" in line
                     and not line.startswith("written from: ")] and "Traceback" not in result.output
     assert result.exit_code == 1 and not (tmp_path / "o.csv").exists()
+
+
+@pytest.mark.parametrize("command", ["convert", "encode", "preprocess"])
+def test_a_motion_file_piped_into_a_file_list_is_one_line_not_a_name_per_line(tmp_path, fixtures, command):
+    """'-' reads file names, one a line. `cat take.bvh | dlord convert - ...` took each line of the BVH for a file
+    name (a 'no such file' per line, or '-o takes exactly one input, got 142'), and a C3D's bytes made a traceback
+    (ValueError: embedded null byte) in convert and preprocess, and were printed back by encode."""
+    walk = ROOT / "examples" / "data" / "proud_walk.bvh"
+    c3d = next((fixtures / "markers").glob("*.c3d"))
+    args = {"convert": ["convert", "-", "--to", "csv", "--out-dir", str(tmp_path)], "encode": ["encode", "-"],
+            "preprocess": ["preprocess", "-", "-o", str(tmp_path / "x.h5")]}[command]
+    for piped, what in ((walk.read_bytes(), "a BVH file's text"), (c3d.read_bytes(), "binary data")):
+        result = CliRunner().invoke(cli, args, input=piped, catch_exceptions=False)
+        assert result.exit_code == 1, result.output
+        lines = result.stderr.strip().splitlines()
+        assert len(lines) == 1 and lines[0].startswith(f"dlord: error: -: stdin holds {what}"), lines
+    assert list(tmp_path.iterdir()) == []
+    if command == "convert":  # a list of names still works
+        result = CliRunner().invoke(cli, args, input=f"{walk}\n\n", catch_exceptions=False)
+        assert result.exit_code == 0 and result.stdout.strip() == str(tmp_path / "proud_walk.csv")
