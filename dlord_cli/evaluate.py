@@ -53,7 +53,8 @@ def parse_compare(values: tuple[str, ...], resolve) -> dict:
               help="How the outputs are made, as `dlord stylize --transfer` (every model of the run).")
 @click.option("--strength", type=FiniteFloatRange(0, 10), default=1.0, show_default=True,
               help="Style strength, as `dlord stylize --strength` (every model of the run).")
-@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True,
+              help="Seed of the drawn pairs (--pairs N), the AU samples and the judges' random proportions.")
 @compute_options
 @click.option("--json", "as_json", is_flag=True, help="Print report.json on stdout instead of the headline table.")
 @click.option("-q", "--quiet", is_flag=True, help="No progress messages.")

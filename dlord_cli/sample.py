@@ -14,10 +14,12 @@ from .ui import MAX_SAMPLES, SMOOTH, UserError, engine_options, reading_options,
 @click.option("--content", metavar="LABEL|FILE", help="Content label of the model, or a clip to encode.")
 @click.option("-n", "count", type=click.IntRange(1, MAX_SAMPLES), default=4, show_default=True,
               help=f"Clips (AU samples), at most {MAX_SAMPLES}.")
-@click.option("-o", "--out-dir", type=click.Path(file_okay=False), default="samples", show_default=True)
+@click.option("-o", "--out-dir", type=click.Path(file_okay=False), default="samples", show_default=True,
+              help="Folder of the clips, named CLASS_CONTENT_000.EXT, CLASS_CONTENT_001.EXT, ... (made if missing).")
 @click.option("--format", "ext", type=click.Choice(["bvh", "csv", "c3d", "npz", "trc"]), default=None,
-              help="Output format (default: bvh when the model has a BVH template, else csv).")
-@click.option("--seed", type=int, default=0, show_default=True)
+              help="Output format (default: bvh when the model has a BVH template or the --content file is a BVH, "
+                   "else csv).")
+@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the AU samples.")
 @click.option("--smooth", type=SMOOTH, default="auto", show_default=True,
               help="Gaussian smoothing over time, sigma in generator frames (of 256); auto = the model's own "
                    "measured sigma; 0 = raw network output.")

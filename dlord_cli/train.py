@@ -110,7 +110,8 @@ class RichReporter:
 @click.option("--latent-lr-mult", type=FiniteFloatRange(min=0, min_open=True), default=None,
               help="Latent tables learn at lr x this (preset: 1 / 10).")
 @click.option("--checkpoint-every", type=click.IntRange(1), default=None, help="Epochs between checkpoints (25).")
-@click.option("--seed", type=int, default=0, show_default=True)
+@click.option("--seed", type=int, default=0, show_default=True,
+              help="Seed of the initial weights, batch order, AU noise and cross-construction partners.")
 @compute_options
 @click.option("--resume", is_flag=True, help="Continue the run in RUN_DIR from its last checkpoint.")
 @click.option("--half", is_flag=True, help="Store the bundle's weights as float16 (half the size).")

@@ -92,6 +92,18 @@ def test_every_command_with_progress_has_quiet(name):
     assert result.exit_code == 0 and "--quiet" in result.output
 
 
+def test_every_option_of_every_command_is_explained_in_its_help():
+    """`dlord COMMAND --help` gives all options: sample's -o/--out-dir and --seed, train's and evaluate's --seed
+    showed only their default, not what they are."""
+    import click
+
+    ctx = click.Context(cli)
+    unexplained = [f"{name} {option.opts[-1]}" for name in cli.list_commands(ctx)
+                   for option in cli.get_command(ctx, name).params
+                   if isinstance(option, click.Option) and not option.hidden and not (option.help or "").strip()]
+    assert unexplained == []
+
+
 def test_a_batch_convert_writes_no_progress_to_a_redirected_stderr(tmp_path):
     """A pipeline's stderr is a file, not a terminal: it gets errors and warnings only, never a progress bar."""
     src = ROOT / "examples" / "data" / "proud_walk.bvh"
