@@ -235,6 +235,8 @@ class Stylizer:
             ups = [up for _, up in spaces]
             positions, feet = zip(*fix_feet(self.engine, shape_body(self.engine, positions, body, ups),
                                             [fps for _, fps in timings], [units for units, _ in spaces], ups))
+        positions = [on_floor_of(p, w, self.engine.bundle.joint_names, up)
+                     for p, w, (_, up) in zip(positions, where, spaces)]
         return [Stylized(p, fps, units, up, w.motion, s.motion if s is not None else None, b, f, w.joints,
                          s.joints if s is not None else None, shaped=self.fix_feet, markers=w.markers)
                 for p, (_, fps), (units, up), w, b, s, f in zip(positions, timings, spaces, where, body, style, feet)]
@@ -302,6 +304,36 @@ class Stylizer:
             if out.feet:
                 info.update(out.feet)
         return results
+
+
+FLOOR_PERCENTILE = 10.0  # of frames: a clip's floor is where its lowest foot joint is but for brief dips and jumps
+
+
+def floor_height(positions: np.ndarray, feet: list[int], axis: int) -> float:
+    """The height a clip [T, J, 3] stands at: its lowest foot joint's height, per frame, at FLOOR_PERCENTILE of
+    the frames (a toe that dips below the floor for a few frames, or a jump, does not move it)."""
+    return float(np.nanpercentile(positions[:, feet, axis].min(axis=1), FLOOR_PERCENTILE))
+
+
+def on_floor_of(positions: np.ndarray, where: Placement, joint_names: list[str], up: str) -> np.ndarray:
+    """An output [T, J, 3] (the model's joints, in the content clip's units and axes, on its final body) moved
+    along `up` to stand on the content clip's floor (`floor_height` of the foot joints both have). `grounded` did
+    this before the output took the content rig's bone lengths, which move its feet again (a Mixamo walk's stance
+    foot 1 cm into the floor, a toe 4 cm); without a content clip or shared foot joints, as it is."""
+    if where.motion is None or where.joints is None or not len(positions):
+        return positions
+    index = {name: j for j, name in enumerate(where.motion.joint_names)}
+    feet = [i for i in foot_indices(joint_names) if where.joints[i] in index]
+    if not feet:
+        return positions
+    axis = "xyz".index(up.lower())
+    lift = floor_height(where.motion.positions, [index[where.joints[i]] for i in feet], axis) - \
+        floor_height(positions, feet, axis)
+    if not np.isfinite(lift):
+        return positions
+    out = np.array(positions, np.float32)
+    out[..., axis] += lift
+    return out
 
 
 def grounded(clips: np.ndarray, on: np.ndarray) -> np.ndarray:

@@ -382,6 +382,28 @@ def test_the_up_axis_and_units_given_for_the_content_are_the_outputs(tmp_path, c
     assert f"up {up} (given; the body stands along " in shown
 
 
+@pytest.mark.parametrize("rig", ["bvhpython_test_freebvh.bvh", "lafan1_gmr_walk1_subject1_cut8.bvh", "pybvh_test1.bvh"])
+def test_a_written_bvh_stands_on_the_content_clips_floor(tmp_path, rig):
+    """The output on the content rig (its bone lengths, IK onto its HIERARCHY) stands where the content's feet
+    stand: the height its lowest foot joint keeps (`floor_height`) within 0.5 cm (Mixamo, LAFAN1: cm; the Z-up
+    HumanIK rig: inches). Grounding only before the rig's bone lengths were put on sank the Mixamo and LAFAN1
+    walks' stance feet 1.7-2.4 cm into the floor and the HumanIK one 1.1 inches."""
+    from dlord.formats.body.humanoid import map_joints
+    from dlord.models.stylizer import floor_height
+
+    out = tmp_path / "out.bvh"
+    result = run("stylize", "--style", "elderly", "--content", FIXTURES / "rigs" / rig, "-o", out, "-q")
+    assert result.exit_code == 0, result.output
+    floors = []
+    for motion in (formats.read(FIXTURES / "rigs" / rig), formats.read(out)):
+        mapping = map_joints(motion)
+        feet = [mapping.indices[n] for n in ("left_ankle", "left_toe", "right_ankle", "right_toe")
+                if mapping.indices.get(n, -1) >= 0]
+        floors.append(floor_height(motion.positions, feet, "xyz".index(motion.up_axis)))
+    cm = 2.54 if rig == "pybvh_test1.bvh" else 1.0
+    assert abs(floors[1] - floors[0]) * cm < 0.5, floors
+
+
 def test_model_selection_and_bad_models(tmp_path, monkeypatch):
     fake = tmp_path / "evil.dlord"
     import pickle
