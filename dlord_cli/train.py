@@ -38,7 +38,7 @@ def _parse_epochs(text: str | None, stages: list[str]) -> dict:
 class RichReporter:
     """Progress on stderr: one bar per stage with every loss term and samples/s (duck-types dlord.models.train.Reporter)."""
 
-    _SKIP = {"stage", "epoch", "lr", "latent_lr", "seconds", "samples_per_s"}
+    _SKIP = {"stage", "epoch", "lr", "latent_lr", "seconds", "samples_per_s", "rolled_back_to"}
 
     def __init__(self, quiet: bool, on_epoch=None):
         from .ui import progress

@@ -16,6 +16,7 @@ takes its share of every epoch's permutation; rank 0 alone writes files.
 """
 from __future__ import annotations
 
+import copy
 import json
 import math
 import time
@@ -57,6 +58,18 @@ class Reporter:
     def stage_end(self, stage: str) -> None: ...
 
     def message(self, text: str) -> None: ...
+
+
+# An epoch whose reconstruction error is this many times the best of its stage so far has diverged (a healthy
+# run's worst spike: 3.0x, stage 2a of a Bandai-only run; diverged runs: 10^5-10^7x, the realism term's game lost
+# in one step): the stage goes back to its best epoch's weights and goes on at half the learning rate.
+DIVERGED = 10.0
+MAX_ROLLBACKS = 5
+
+
+def fit_error(record: dict) -> float:
+    """An epoch's reconstruction error (reconstruction plus stage 2a's cross-construction): what diverges."""
+    return record.get("reconstruction", 0.0) + record.get("cross_construction", 0.0)
 
 
 @dataclass
@@ -400,15 +413,30 @@ class Trainer:
         epoch_fn = {"1": self._epoch_1, "2a": self._epoch_2a, "2b": self._epoch_2b}[stage]
         first = state.epoch if state.stage == stage else 0
         state.stage, state.epoch = stage, first
+        rollbacks = sum(1 for r in state.log if r["stage"] == stage and "rolled_back_to" in r)
+        best = None  # (fit_error, epoch, weights and optimizer states) of this stage's best epoch
         self.reporter.stage_start(stage, epochs, first)
         for epoch in range(first, epochs):
-            factor = _lr_factor(cfg, epoch, epochs)
+            factor = _lr_factor(cfg, epoch, epochs) * 0.5 ** rollbacks
             for g in opt.param_groups:
                 g["lr"] = g["base_lr"] * factor
             started = time.perf_counter()
             sums, count = epoch_fn(net, opt, _rng(state.seed, stage, epoch, self.rank))
             seconds = time.perf_counter() - started
             record = self._record(stage, epoch + 1, sums, count, opt, seconds)
+            error = fit_error(record)
+            if best is not None and not error <= DIVERGED * best[0]:  # (NaN too)
+                if rollbacks == MAX_ROLLBACKS:
+                    raise FormatError(self.run_dir, f"stage {stage} diverged {rollbacks + 1} times (reconstruction "
+                                                    f"error {error:.3g} at epoch {epoch + 1}); try a lower --lr")
+                self._restore(best[2], opt)
+                rollbacks += 1
+                record["rolled_back_to"] = best[1]
+                self.reporter.message(f"stage {stage} epoch {epoch + 1} diverged (reconstruction error {error:.3g}, "
+                                      f"best {best[0]:.3g}): back to epoch {best[1]}'s weights, learning rate "
+                                      f"x{0.5 ** rollbacks:g}")
+            elif best is None or error < best[0]:
+                best = (error, epoch + 1, self._snapshot(opt))
             state.log.append(record)
             state.epoch, state.seconds = epoch + 1, state.seconds + seconds
             if self.main:
@@ -426,6 +454,17 @@ class Trainer:
             state.stage, state.epoch = None, 0
             self._checkpoint(None, plot=True)
         self.reporter.stage_end(stage)
+
+    def _snapshot(self, opt) -> dict:
+        """The weights and optimizer states a diverged epoch goes back to (copies, in memory)."""
+        return copy.deepcopy({"model": self.model.state_dict(), "opt": opt.state_dict(),
+                              "critic": self.critic.state() if self.critic is not None else None})
+
+    def _restore(self, snapshot: dict, opt) -> None:
+        self.model.load_state_dict(snapshot["model"])
+        opt.load_state_dict(snapshot["opt"])
+        if snapshot["critic"] is not None:
+            self.critic.load(snapshot["critic"])
 
     def _record(self, stage, epoch, sums, count, opt, seconds) -> dict:
         reduced = self._reduce(sums, count)

@@ -386,6 +386,52 @@ def test_bundle_measures_the_smoothing_its_outputs_need(xia_run):
     assert smoothing_sigma(Engine(b), "auto") == chosen["sigma"] and smoothing_sigma(Engine(b), 2) == 2.0
 
 
+def _blow_up_at(monkeypatch, epochs):
+    """Stage 2a's epochs `epochs` (1-based) start from weights blown up 1000x: the one-step divergence of the
+    realism term's game (two of nine default-preset trainings, docs/RESULTS.md (o))."""
+    from dlord.models.train import Trainer
+
+    original, seen = Trainer._epoch_2a, []
+
+    def epoch(self, net, opt, rng):
+        seen.append(len(seen) + 1)
+        if seen[-1] in epochs:
+            with torch.no_grad():
+                for p in self.model.generator.parameters():
+                    p.mul_(1000.0)
+        return original(self, net, opt, rng)
+    monkeypatch.setattr(Trainer, "_epoch_2a", epoch)
+
+
+def test_a_diverged_epoch_goes_back_to_the_best_weights_at_half_the_rate(bandai_cache, tmp_path, no_loss_plot,
+                                                                          monkeypatch):
+    cache = load_cache(bandai_cache)
+    kw = dict(preset="quick", epochs={"1": 4, "2a": 6, "2b": 1}, model_overrides=SMALL, train_overrides=FAST,
+              device="cpu", seed=3)
+    calm = [r for r in fit(cache, tmp_path / "calm", **kw).state.log if r["stage"] == "2a"]
+    _blow_up_at(monkeypatch, {4})
+    trainer = fit(cache, tmp_path / "blown", **kw)
+    log = [r for r in trainer.state.log if r["stage"] == "2a"]
+    strip = lambda r: {k: v for k, v in r.items() if k not in ("seconds", "samples_per_s")}  # noqa: E731
+    assert [strip(r) for r in log[:3]] == [strip(r) for r in calm[:3]]  # nothing changes before
+    best = min(range(3), key=lambda i: log[i]["reconstruction"] + log[i].get("cross_construction", 0)) + 1
+    assert log[3]["rolled_back_to"] == best and "rolled_back_to" not in log[4]
+    assert log[3]["reconstruction"] > 100 * calm[3]["reconstruction"]
+    assert log[4]["lr"] == pytest.approx(calm[4]["lr"] / 2)  # and on at half the rate
+    assert log[5]["reconstruction"] < 2 * calm[5]["reconstruction"]  # from sane weights
+    assert all(torch.isfinite(p).all() for p in trainer.model.parameters())
+
+
+def test_a_stage_that_keeps_diverging_stops_with_one_line(bandai_cache, tmp_path, no_loss_plot, monkeypatch):
+    from dlord.formats.errors import FormatError
+    from dlord.models.train import MAX_ROLLBACKS
+
+    _blow_up_at(monkeypatch, set(range(3, 4 + MAX_ROLLBACKS)))  # every epoch from the third on
+    with pytest.raises(FormatError, match=f"stage 2a diverged {MAX_ROLLBACKS + 1} times .* try a lower --lr"):
+        fit(load_cache(bandai_cache), tmp_path / "run", preset="quick", epochs={"1": 4, "2a": 12, "2b": 1},
+            model_overrides=SMALL, train_overrides=FAST, device="cpu", seed=3)
+
+
 @pytest.fixture(scope="module")
 def two_style_cache(tmp_path_factory):
     """Two styles x two contents (the Bandai fixtures, each also filed under the other style and content), so every
