@@ -11,10 +11,10 @@ from pathlib import Path
 
 import numpy as np
 
-from dlord.formats.body.humanoid import (CanonicalFrame, JointMapping, canonical_body, from_canonical, map_joints,
+from dlord.formats.body.humanoid import (CANONICAL_NAMES, CanonicalFrame, JointMapping, canonical_body, from_canonical, map_joints,
                                         onto_body)
 from dlord.formats.body.geometry import body_hierarchy, body_lengths, clip_slices, median
-from dlord.formats.body.markersets import MarkerAttachment, attach_markers
+from dlord.formats.body.markersets import MarkerAttachment, attach_markers, attach_points
 from dlord.formats.body.joints import find_joint
 from dlord.formats.body.normalize import ClipTransform, Normalizer, NormStats
 from dlord.formats.errors import FormatError
@@ -141,8 +141,12 @@ class Engine:
         # the rig's own body (its canonical joints back in its frame), before the positions are reshaped in place
         # below: a long clip is held once
         lengths = body_lengths(body.positions, body_parents(self), lambda block: from_canonical(block, frame))
-        markers = (attach_markers(motion, from_canonical(body.positions, frame), mapping.markers)
-                   if mapping.markers is not None else None)
+        markers = None
+        if mapping.markers is not None:
+            markers = attach_markers(motion, from_canonical(body.positions, frame), mapping.markers)
+        elif motion.skeleton is None and len(motion.joint_names) > len(CANONICAL_NAMES):  # a rig as positions:
+            # its position outputs carry every point (no channels to solve onto)
+            markers = attach_points(motion, from_canonical(body.positions, frame), mapping.indices)
         self.onto_training_body(body.positions, in_place=True)
         canonical, transform = self.normalizer.canonicalize(body)
         return Clip(motion, Normalizer.apply(canonical, self.stats), transform, 1.0,

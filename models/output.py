@@ -39,9 +39,10 @@ def positions_motion(engine: Engine, positions: np.ndarray, fps: float, units: s
 def markers_motion(positions: np.ndarray, markers: MarkerAttachment, fps: float, units: str, up_axis: str,
                    source: str = "") -> Motion:
     """A lab marker content clip's markers on generated canonical joints [T, 19, 3] (`place_markers`): the file
-    a lab opens in its own tools (its marker names, units, axes), not joint centres it never measured."""
-    return Motion(place_markers(markers, positions), list(markers.names), np.zeros(0, np.int64), fps, units,
-                  up_axis, source)
+    a lab opens in its own tools (its marker names, units, axes), not joint centres it never measured; for a rig
+    stored as positions (`attach_points`) every point of the rig, with its tree."""
+    parents = markers.parents if markers.parents is not None else np.zeros(0, np.int64)
+    return Motion(place_markers(markers, positions), list(markers.names), parents, fps, units, up_axis, source)
 
 
 class PriorCache:

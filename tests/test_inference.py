@@ -404,6 +404,28 @@ def test_a_written_bvh_stands_on_the_content_clips_floor(tmp_path, rig):
     assert abs(floors[1] - floors[0]) * cm < 0.5, floors
 
 
+@pytest.mark.parametrize("stored", ["csv", "c3d"])
+def test_a_rig_stored_as_positions_keeps_every_point_in_a_position_output(tmp_path, stored):
+    """A Mixamo rig as a CSV of joints or a C3D with its tree (no channels to solve onto) is content: the output
+    carries all 70 points (fingers, clavicles, toe ends), names, order and tree, none missing; its bones keep their
+    lengths (the clavicle's to the arm within 5 % over time: it rides on the chest). It carried the 19 canonical
+    joints only."""
+    rig = tmp_path / f"mixamo.{stored}"
+    assert run("convert", FIXTURES / "rigs" / "bvhpython_test_freebvh.bvh", "-o", rig, "-q").exit_code == 0
+    out = tmp_path / f"out.{stored}"
+    result = run("stylize", "--style", "proud", "--content", rig, "-o", out, "-q")
+    assert result.exit_code == 0, result.output
+    content, written = formats.read(rig), formats.read(out)
+    assert written.joint_names == content.joint_names and len(written.joint_names) == 70
+    np.testing.assert_array_equal(written.parents, content.parents)
+    assert np.isfinite(written.positions).all()
+    bone = lambda m: np.linalg.norm(m.positions[:, 1:] - m.positions[:, m.parents[1:]], axis=-1)  # noqa: E731
+    real = bone(content).mean(0) > 0.5  # cm (the rig has a bone of no length)
+    out_bones, content_bones = bone(written)[:, real], bone(content)[:, real]
+    assert (out_bones.std(0) / out_bones.mean(0)).max() < 0.05
+    assert np.median(np.abs(out_bones.mean(0) / content_bones.mean(0) - 1)) < 0.01
+
+
 def test_model_selection_and_bad_models(tmp_path, monkeypatch):
     fake = tmp_path / "evil.dlord"
     import pickle

@@ -32,7 +32,7 @@ of the bone's length, so it stays at its joint on a body of other proportions).
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -328,6 +328,8 @@ class MarkerAttachment:
     names: list[str]
     segments: np.ndarray
     local: np.ndarray
+    parents: np.ndarray | None = None  # a rig's tree (its points are joints, `attach_points`), None: markers
+    joint_of: np.ndarray | None = None  # per point, the canonical joint it is (-1: none; `attach_points`)
 
 
 def _segment_frames(joints: np.ndarray, segment: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -364,14 +366,17 @@ def _local(markers: np.ndarray, frames) -> np.ndarray:
     return local
 
 
-def attach_markers(motion, joints: np.ndarray, rules: MarkerRules) -> MarkerAttachment:
+def attach_markers(motion, joints: np.ndarray, rules: MarkerRules,
+                   own: dict[int, str] | None = None) -> MarkerAttachment:
     """Each of `motion`'s markers on a segment of its canonical joints [T, 19, 3] (in the motion's frame, every
-    joint filled): a joint's own markers on that joint's segment (`_JOINT_SEGMENT`), the others on the segment in
-    whose frame they are steadiest (least variance, the along-bone coordinate in file units)."""
+    joint filled): a joint's own markers on that joint's segment (`_JOINT_SEGMENT`; `own`: marker -> segment,
+    given), the others on the segment in whose frame they are steadiest (least variance, the along-bone
+    coordinate in file units)."""
     markers = np.asarray(motion.positions, np.float64)
     names = list(_SEGMENTS)
-    own = {i: _JOINT_SEGMENT[joint] for joint, rule in rules.rules.items() if rule.kind != "score"
-           for i in rule.markers}
+    if own is None:
+        own = {i: _JOINT_SEGMENT[joint] for joint, rule in rules.rules.items() if rule.kind != "score"
+               for i in rule.markers}
     spread = np.full((len(names), markers.shape[1]), np.inf)
     with np.errstate(all="ignore"):
         for k, segment in enumerate(names):  # one segment at a time: a long clip's coordinates are held once
@@ -394,6 +399,30 @@ def attach_markers(motion, joints: np.ndarray, rules: MarkerRules) -> MarkerAtta
     return MarkerAttachment(list(motion.joint_names), segments, local)
 
 
+def attach_points(motion, joints: np.ndarray, indices: dict[str, int]) -> MarkerAttachment:
+    """`attach_markers` for a rig stored as positions (a CSV of joints, a C3D / TRC with its tree; no BVH channels
+    to solve onto): a point that is a canonical joint (`indices`: canonical name -> the rig's point) comes back at
+    that joint, every other point (fingers, twist bones, a clavicle, props) rides on the segment of its nearest
+    mapped ancestor (a clavicle on the chest's, fingers on the forearm); the rig's tree is kept for the file."""
+    from dlord.formats.body.humanoid import CANONICAL_NAMES
+
+    segment_of = {**_JOINT_SEGMENT, "spine": "torso", "neck": "torso"}
+    canonical_at = {i: c for c, i in indices.items() if i >= 0}
+    parents = np.asarray(motion.parents, np.int64)
+    own = {}
+    for point in range(len(motion.joint_names)):
+        j = point
+        while j >= 0 and j not in canonical_at and len(parents) == len(motion.joint_names):
+            j = int(parents[j])
+        if j >= 0 and j in canonical_at:
+            own[point] = segment_of[canonical_at[j]]
+    attached = attach_markers(motion, joints, MarkerRules({}, list(motion.joint_names)), own)
+    joint_of = np.full(len(attached.names), -1, np.int64)
+    for i, c in canonical_at.items():
+        joint_of[i] = CANONICAL_NAMES.index(c)
+    return replace(attached, parents=parents if len(parents) == len(attached.names) else None, joint_of=joint_of)
+
+
 def _rigid_mean(local: np.ndarray) -> np.ndarray:
     """[K, 3]: markers' coordinates [T, K, 3] in a segment's frames as one rigid shape (their mean after each frame
     is turned onto the first, Procrustes) at their mean pose: skin and a segment frame made of joints move against
@@ -410,7 +439,8 @@ def _rigid_mean(local: np.ndarray) -> np.ndarray:
 
 
 def place_markers(attachment: MarkerAttachment, joints: np.ndarray) -> np.ndarray:
-    """The attached markers [T, M, 3] (float32) on canonical joints [T, 19, 3]: each in its segment's frames."""
+    """The attached markers [T, M, 3] (float32) on canonical joints [T, 19, 3]: each in its segment's frames; a
+    rig's point that is a canonical joint (`joint_of`) at that joint."""
     out = np.full((len(joints), len(attachment.names), 3), np.nan, np.float32)
     for k, segment in enumerate(_SEGMENTS):
         on = np.flatnonzero(attachment.segments == k)
@@ -419,4 +449,7 @@ def place_markers(attachment: MarkerAttachment, joints: np.ndarray) -> np.ndarra
             local = np.repeat(attachment.local[on][None], len(joints), 0)
             local[..., 2] = local[..., 2] * length[:, None]
             out[:, on] = origin[:, None] + np.einsum("tij,tmj->tmi", axes, local)
+    if attachment.joint_of is not None:
+        own = np.flatnonzero(attachment.joint_of >= 0)
+        out[:, own] = np.asarray(joints)[:, attachment.joint_of[own]]
     return out
