@@ -65,6 +65,9 @@ class Reporter:
 # in one step): the stage goes back to its best epoch's weights and goes on at half the learning rate.
 DIVERGED = 10.0
 MAX_ROLLBACKS = 5
+# Epochs of a stage at its start that are never its best: a few-clip run's first stage-2a epochs spike 14x and
+# recover (64 -> 883 -> 153 -> ... 60), and the weights at an epoch's end can already hold the next one's spike.
+WARMUP = 3
 
 
 def fit_error(record: dict) -> float:
@@ -435,7 +438,7 @@ class Trainer:
                 self.reporter.message(f"stage {stage} epoch {epoch + 1} diverged (reconstruction error {error:.3g}, "
                                       f"best {best[0]:.3g}): back to epoch {best[1]}'s weights, learning rate "
                                       f"x{0.5 ** rollbacks:g}")
-            elif best is None or error < best[0]:
+            elif epoch + 1 >= WARMUP and (best is None or error < best[0]):
                 best = (error, epoch + 1, self._snapshot(opt))
             state.log.append(record)
             state.epoch, state.seconds = epoch + 1, state.seconds + seconds

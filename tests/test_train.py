@@ -405,28 +405,31 @@ def _blow_up_at(monkeypatch, epochs):
 
 def test_a_diverged_epoch_goes_back_to_the_best_weights_at_half_the_rate(bandai_cache, tmp_path, no_loss_plot,
                                                                           monkeypatch):
+    from dlord.models.train import WARMUP
+
     cache = load_cache(bandai_cache)
-    kw = dict(preset="quick", epochs={"1": 4, "2a": 6, "2b": 1}, model_overrides=SMALL, train_overrides=FAST,
+    kw = dict(preset="quick", epochs={"1": 4, "2a": 8, "2b": 1}, model_overrides=SMALL, train_overrides=FAST,
               device="cpu", seed=3)
     calm = [r for r in fit(cache, tmp_path / "calm", **kw).state.log if r["stage"] == "2a"]
-    _blow_up_at(monkeypatch, {4})
+    _blow_up_at(monkeypatch, {6})
     trainer = fit(cache, tmp_path / "blown", **kw)
     log = [r for r in trainer.state.log if r["stage"] == "2a"]
     strip = lambda r: {k: v for k, v in r.items() if k not in ("seconds", "samples_per_s")}  # noqa: E731
-    assert [strip(r) for r in log[:3]] == [strip(r) for r in calm[:3]]  # nothing changes before
-    best = min(range(3), key=lambda i: log[i]["reconstruction"] + log[i].get("cross_construction", 0)) + 1
-    assert log[3]["rolled_back_to"] == best and "rolled_back_to" not in log[4]
-    assert log[3]["reconstruction"] > 100 * calm[3]["reconstruction"]
-    assert log[4]["lr"] == pytest.approx(calm[4]["lr"] / 2)  # and on at half the rate
-    assert log[5]["reconstruction"] < 2 * calm[5]["reconstruction"]  # from sane weights
+    assert [strip(r) for r in log[:5]] == [strip(r) for r in calm[:5]]  # nothing changes before
+    kept = range(WARMUP - 1, 5)  # (the first epochs are never a stage's best: their spikes recover)
+    best = min(kept, key=lambda i: log[i]["reconstruction"] + log[i].get("cross_construction", 0)) + 1
+    assert log[5]["rolled_back_to"] == best and "rolled_back_to" not in log[6]
+    assert log[5]["reconstruction"] > 100 * calm[5]["reconstruction"]
+    assert log[6]["lr"] == pytest.approx(calm[6]["lr"] / 2)  # and on at half the rate
+    assert log[7]["reconstruction"] < 2 * calm[7]["reconstruction"]  # from sane weights
     assert all(torch.isfinite(p).all() for p in trainer.model.parameters())
 
 
 def test_a_stage_that_keeps_diverging_stops_with_one_line(bandai_cache, tmp_path, no_loss_plot, monkeypatch):
     from dlord.formats.errors import FormatError
-    from dlord.models.train import MAX_ROLLBACKS
+    from dlord.models.train import MAX_ROLLBACKS, WARMUP
 
-    _blow_up_at(monkeypatch, set(range(3, 4 + MAX_ROLLBACKS)))  # every epoch from the third on
+    _blow_up_at(monkeypatch, set(range(WARMUP + 1, WARMUP + 2 + MAX_ROLLBACKS)))  # every epoch after the first best
     with pytest.raises(FormatError, match=f"stage 2a diverged {MAX_ROLLBACKS + 1} times .* try a lower --lr"):
         fit(load_cache(bandai_cache), tmp_path / "run", preset="quick", epochs={"1": 4, "2a": 12, "2b": 1},
             model_overrides=SMALL, train_overrides=FAST, device="cpu", seed=3)
