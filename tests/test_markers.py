@@ -482,7 +482,7 @@ def test_c3d_records_a_rigs_tree_past_255_points_for_both_parsers_and_relinks_a_
     """POINT:DLORD_PARENTS holds the tree of a rig written as points (255 values a parameter: a C3D dimension is
     one byte, a longer one made a file ezc3d refuses); ezc3d and py-c3d read it; a marker subset hangs each kept
     point from its nearest kept ancestor; points without a tree stay unconnected."""
-    from dlord.formats.files.c3d import _tree_values
+    from dlord.formats.files.c3d import _continued
 
     n = 300
     parents = np.arange(n) - 1
@@ -494,7 +494,7 @@ def test_c3d_records_a_rigs_tree_past_255_points_for_both_parsers_and_relinks_a_
     assert np.array_equal(again.parents, parents) and again.n_joints == n
     for parser in ("ezc3d", "py-c3d"):
         parsed = _parse(path, parser)
-        assert np.array_equal(_tree_values(parsed["tree"], parsed["used"]), parents), parser
+        assert np.array_equal(_continued(parsed["tree"], "DLORD_PARENTS", parsed["used"]), parents), parser
     part = formats.read(path, markers=["j0", "j5", "j149", "j151"])
     assert part.parents.tolist() == [-1, 0, 1, 0]
     loose = tmp_path / "loose.c3d"

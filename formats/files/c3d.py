@@ -66,22 +66,13 @@ def _processor(path: Path) -> str:
     return _PROCESSORS[code]
 
 
-def _label_list(values_by_name: dict[str, list[str]], used: int) -> list[str]:
-    """LABELS, LABELS2, LABELS3, ... joined and cut to `used` entries."""
-    labels = list(values_by_name.get("LABELS", []))
+def _continued(values_by_name: dict[str, list], name: str, used: int) -> list:
+    """A POINT parameter continued past 255 values (LABELS, LABELS2, LABELS3, ...; DLORD_PARENTS, ...): its parts
+    joined and cut to `used` entries."""
+    values = list(values_by_name.get(name, []))
     k = 2
-    while f"LABELS{k}" in values_by_name:
-        labels += values_by_name[f"LABELS{k}"]
-        k += 1
-    return [str(s).strip() for s in labels[:used]]
-
-
-def _tree_values(values_by_name: dict[str, list[float]], used: int) -> list[float]:
-    """DLORD_PARENTS, DLORD_PARENTS2, ... joined (the points' parent indices) and cut to `used` entries."""
-    values = list(values_by_name.get("DLORD_PARENTS", []))
-    k = 2
-    while f"DLORD_PARENTS{k}" in values_by_name:
-        values += values_by_name[f"DLORD_PARENTS{k}"]
+    while f"{name}{k}" in values_by_name:
+        values += values_by_name[f"{name}{k}"]
         k += 1
     return values[:used]
 
@@ -268,7 +259,7 @@ def read_c3d(path: Path, *, markers: str | list[str] | None = None, up_axis: str
         meta["truncated"] = (parsed["promised"], found)
         xyz = xyz[:found]
 
-    labels = unique_labels(_label_list(parsed["strings"], used))
+    labels = unique_labels([str(v).strip() for v in _continued(parsed["strings"], "LABELS", used)])
     labels += [f"point{i + 1}" for i in range(len(labels), used)]
     groups = _type_groups(parsed["strings"])
     model_outputs = {label for names in groups.values() for label in names}
@@ -286,7 +277,7 @@ def read_c3d(path: Path, *, markers: str | list[str] | None = None, up_axis: str
     if not keep:
         raise FormatError(path, "no marker points left after excluding model outputs "
                                 "(use markers='all', --markers all)")
-    tree = recorded_tree(_tree_values(parsed.get("tree", {}), used), used)
+    tree = recorded_tree(_continued(parsed.get("tree", {}), "DLORD_PARENTS", used), used)
     motion = Motion(
         positions=xyz, joint_names=labels, parents=tree if tree is not None else np.zeros(0, np.int64),
         fps=parsed["rate"], units=_units(parsed["strings"]), up_axis=up_axis or _screen_up(parsed["strings"]),
