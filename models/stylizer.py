@@ -235,8 +235,8 @@ class Stylizer:
             ups = [up for _, up in spaces]
             positions, feet = zip(*fix_feet(self.engine, shape_body(self.engine, positions, body, ups),
                                             [fps for _, fps in timings], [units for units, _ in spaces], ups))
-        positions = [on_floor_of(p, w, self.engine.bundle.joint_names, up)
-                     for p, w, (_, up) in zip(positions, where, spaces)]
+            positions = [on_floor_of(p, w, self.engine.bundle.joint_names, up)  # (on B's body: shaped)
+                         for p, w, (_, up) in zip(positions, where, spaces)]
         return [Stylized(p, fps, units, up, w.motion, s.motion if s is not None else None, b, f, w.joints,
                          s.joints if s is not None else None, shaped=self.fix_feet, markers=w.markers)
                 for p, (_, fps), (units, up), w, b, s, f in zip(positions, timings, spaces, where, body, style, feet)]
@@ -312,7 +312,11 @@ FLOOR_PERCENTILE = 10.0  # of frames: a clip's floor is where its lowest foot jo
 def floor_height(positions: np.ndarray, feet: list[int], axis: int) -> float:
     """The height a clip [T, J, 3] stands at: its lowest foot joint's height, per frame, at FLOOR_PERCENTILE of
     the frames (a toe that dips below the floor for a few frames, or a jump, does not move it)."""
-    return float(np.nanpercentile(positions[:, feet, axis].min(axis=1), FLOOR_PERCENTILE))
+    heights = positions[:, feet, axis]
+    seen = np.isfinite(heights).any(axis=1)  # (a marker file's foot marker may be missing for a while)
+    if not seen.any():
+        return float("nan")
+    return float(np.percentile(np.nanmin(heights[seen], axis=1), FLOOR_PERCENTILE))
 
 
 def on_floor_of(positions: np.ndarray, where: Placement, joint_names: list[str], up: str) -> np.ndarray:

@@ -418,6 +418,12 @@ class Trainer:
         state.stage, state.epoch = stage, first
         rollbacks = sum(1 for r in state.log if r["stage"] == stage and "rolled_back_to" in r)
         best = None  # (fit_error, epoch, weights and optimizer states) of this stage's best epoch
+        done = [r for r in state.log if r["stage"] == stage and r["epoch"] <= first]
+        if done:  # resumed: the checkpointed weights are the last epoch's (after a rollback: the best one's)
+            last = done[-1] if "rolled_back_to" not in done[-1] else \
+                next(r for r in done if r["epoch"] == done[-1]["rolled_back_to"])
+            if math.isfinite(fit_error(last)):
+                best = (fit_error(last), last["epoch"], self._snapshot(opt))
         self.reporter.stage_start(stage, epochs, first)
         for epoch in range(first, epochs):
             factor = _lr_factor(cfg, epoch, epochs) * 0.5 ** rollbacks
@@ -438,7 +444,7 @@ class Trainer:
                 self.reporter.message(f"stage {stage} epoch {epoch + 1} diverged (reconstruction error {error:.3g}, "
                                       f"best {best[0]:.3g}): back to epoch {best[1]}'s weights, learning rate "
                                       f"x{0.5 ** rollbacks:g}")
-            elif epoch + 1 >= WARMUP and (best is None or error < best[0]):
+            elif epoch + 1 >= WARMUP and math.isfinite(error) and (best is None or error < best[0]):
                 best = (error, epoch + 1, self._snapshot(opt))
             state.log.append(record)
             state.epoch, state.seconds = epoch + 1, state.seconds + seconds

@@ -404,6 +404,21 @@ def test_a_written_bvh_stands_on_the_content_clips_floor(tmp_path, rig):
     assert abs(floors[1] - floors[0]) * cm < 0.5, floors
 
 
+def test_the_floor_of_a_clip_with_a_foot_marker_missing_is_its_other_feet():
+    """`floor_height` reads every frame a foot point was seen in: a toe marker missing for the whole take (or a while)
+    leaves the other foot points' floor, not NaN (which left the output ungrounded)."""
+    from dlord.models.stylizer import floor_height
+
+    clip = np.zeros((100, 3, 3), np.float32)
+    clip[:, 0, 2] = 2.0  # an ankle 2 above the floor
+    clip[:, 1, 2] = np.nan  # its toe never recorded
+    clip[:30, 2, 2] = np.nan  # the other ankle missing for 30 frames, else on the floor's 0
+    assert floor_height(clip, [0, 1, 2], 2) == pytest.approx(0.0)
+    clip[:, 2, 2] = np.nan
+    assert floor_height(clip, [0, 1, 2], 2) == pytest.approx(2.0)
+    assert np.isnan(floor_height(clip, [1, 2], 2))
+
+
 @pytest.mark.parametrize("stored", ["csv", "c3d"])
 def test_a_rig_stored_as_positions_keeps_every_point_in_a_position_output(tmp_path, stored):
     """A Mixamo rig as a CSV of joints or a C3D with its tree (no channels to solve onto) is content: the output
