@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from dlord.formats.body.humanoid import (CANONICAL_NAMES, CanonicalFrame, JointMapping, canonical_body, from_canonical, map_joints,
-                                        onto_body)
+from dlord.formats.body.humanoid import (CANONICAL_NAMES, CanonicalFrame, JointMapping, canonical_body, from_canonical,
+                                        map_joints, onto_body)
 from dlord.formats.body.geometry import body_hierarchy, body_lengths, clip_slices, median
 from dlord.formats.body.markersets import MarkerAttachment, attach_markers, attach_points
 from dlord.formats.body.joints import find_joint

@@ -578,6 +578,12 @@ def body_space(motion: Motion) -> tuple[str, str] | None:
 
 # ------------------------------------------------------------------------------------------------ the frame
 
+def mapping_up_axis(motion: Motion, mapping: JointMapping, detected: str | None = None) -> str:
+    """The up axis a mapping takes: the one the user gave (`--up`: motion.meta["up_declared"]), else the one the
+    body stands along (`detected`, or `detect_up_axis`)."""
+    return motion.meta.get("up_declared") or detected or detect_up_axis(motion, mapping)
+
+
 def to_canonical(motion: Motion, mapping: JointMapping | None = None, units: str | None = None,
                  up: str | None = None) -> tuple[Motion, CanonicalFrame]:
     """The canonical joints of `motion` in the canonical frame (module docstring), and what undoes it.
@@ -585,7 +591,7 @@ def to_canonical(motion: Motion, mapping: JointMapping | None = None, units: str
     (motion.meta["up_declared"], `--up`), else the one the body stands along (`detect_up_axis`); optional joints
     the rig lacks are NaN."""
     mapping = mapping or map_joints(motion)
-    up = (up or motion.meta.get("up_declared") or detect_up_axis(motion, mapping)).lower()
+    up = (up or mapping_up_axis(motion, mapping)).lower()
     units = units or motion.units
     index = [mapping.indices.get(c, -1) for c in CANONICAL_NAMES]
     absent = np.array(index) < 0
@@ -718,7 +724,7 @@ def mapping_summary(motion: Motion, joint_map=None) -> dict:
         joints.append(joint)
     return {"maps": True, "convention": mapping.convention, "units": motion.units,
             "units_from_leg": guess_units(length, "leg"),
-            "leg_length": float(length), "up_axis": motion.meta.get("up_declared") or detected,
+            "leg_length": float(length), "up_axis": mapping_up_axis(motion, mapping, detected),
             "up_detected": detected, "joints": joints}
 
 

@@ -409,12 +409,15 @@ def attach_points(motion, joints: np.ndarray, indices: dict[str, int]) -> Marker
     segment_of = {**_JOINT_SEGMENT, "spine": "torso", "neck": "torso"}
     canonical_at = {i: c for c, i in indices.items() if i >= 0}
     parents = np.asarray(motion.parents, np.int64)
+    tree = len(parents) == len(motion.joint_names)  # (no tree: only the mapped points have a segment of their own)
     own = {}
     for point in range(len(motion.joint_names)):
         j = point
-        while j >= 0 and j not in canonical_at and len(parents) == len(motion.joint_names):
+        for _ in range(len(parents) if tree else 0):  # (bounded: a malformed tree may hold a cycle)
+            if j < 0 or j in canonical_at:
+                break
             j = int(parents[j])
-        if j >= 0 and j in canonical_at:
+        if j in canonical_at:
             own[point] = segment_of[canonical_at[j]]
     attached = attach_markers(motion, joints, MarkerRules({}, list(motion.joint_names)), own)
     joint_of = np.full(len(attached.names), -1, np.int64)

@@ -269,15 +269,11 @@ class _Mp4Sink:
             self._raise_failure()
 
 
-def output_kind(path: Path) -> str:
-    """The kind of picture `path` asks for (gif, mp4, png); FormatError for another, or for an MP4 without ffmpeg
-    (checked before anything is drawn, or a command that renders last would fail after its other outputs)."""
-    return picture_output(path)[0]
-
-
 def picture_output(path: Path) -> tuple[str, str | None]:
-    """(`output_kind`, the ffmpeg an MP4 is encoded with, None for the others): ffmpeg looked up once, and the
-    path a command checked before its work given to `render`."""
+    """(the kind of picture `path` asks for: gif, mp4, png; the ffmpeg an MP4 is encoded with, None for the
+    others); FormatError for another kind, or for an MP4 without ffmpeg (checked before anything is drawn, or a
+    command that renders last would fail after its other outputs). ffmpeg is looked up once: a command that checked
+    its pictures before its work gives it to `render`."""
     path = Path(path)
     kind = path.suffix.lower().lstrip(".")
     if kind not in OUTPUT_KINDS:
