@@ -70,11 +70,12 @@ def main() -> None:
           f"decoded positions {decoded_mb:.0f} MiB")
     out = Path(tempfile.mkdtemp(prefix="dlord_bench_"))
     def runs(clip: Path) -> dict[str, list[str]]:
-        commands = {"info": ["info", str(clip)], "convert": ["convert", str(clip), "-o", str(out / "big.npz")],
-                    "convert-bvh": ["convert", str(clip), "-o", str(out / "big.bvh")]}
+        commands = {"info": ["info", str(clip)],  # (the small clip's outputs are replaced by the large one's: --force)
+                    "convert": ["convert", str(clip), "-o", str(out / "big.npz"), "--force"],
+                    "convert-bvh": ["convert", str(clip), "-o", str(out / "big.bvh"), "--force"]}
         if not opts.skip_stylize:
             commands["stylize"] = ["stylize", "--style", str(STYLE), "--content", str(clip), "-o",
-                                   str(out / "s.bvh"), "--quiet"]
+                                   str(out / "s.bvh"), "--quiet", "--force"]
         return commands
 
     small = {name: measure(args)[1] for name, args in runs(SOURCE).items()}

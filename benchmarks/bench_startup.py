@@ -58,7 +58,8 @@ def main() -> None:
         outputs = {r: Path(tmp) / f"{r}.bvh" for r in ("numpy", "torch")}
         commands = {
             f"stylize, {r} runtime": [*dlord, "stylize", "--style", str(DATA / "neutral_jump.bvh"), "--content",
-                                      str(DATA / "proud_walk.bvh"), "-o", str(outputs[r]), "-q", "--runtime", r]
+                                      str(DATA / "proud_walk.bvh"), "-o", str(outputs[r]), "-q", "--runtime", r,
+                                      "--force"]  # (the same output every repeat)
             for r in ("numpy", "torch")}
         commands['python -c "import torch"'] = [sys.executable, "-c", "import torch"]
         commands["dlord --help"] = [*dlord, "--help"]

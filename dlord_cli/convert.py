@@ -8,8 +8,8 @@ from pathlib import Path
 
 import click
 
-from .ui import (UserError, check_outputs, os_error_message, progress, reading_options, stdin_paths, user_errors,
-                 warn)
+from .ui import (UserError, check_outputs, force_option, os_error_message, progress, reading_options, stdin_paths,
+                 user_errors, warn)
 
 
 def _output_for(path: Path, fmt: str, out_dir: Path | None) -> Path:
@@ -43,9 +43,10 @@ def _convert_one(src: Path, dst: str | Path, fmt: str | None, read_options) -> N
 @click.option("--to", "fmt", help="Output format name (bvh, csv, c3d, npz, trc ...), for batches.")
 @click.option("--out-dir", type=click.Path(file_okay=False), help="Folder for --to outputs (default: beside each input).")
 @click.option("-q", "--quiet", is_flag=True, help="No progress bar (shown on a terminal for 8 files or more).")
+@force_option
 @reading_options
 @user_errors
-def command(inputs, output, fmt, out_dir, quiet, read_options):
+def command(inputs, output, fmt, out_dir, quiet, force, read_options):
     """Convert motion files; IN may be '-' (one path per line on stdin)."""
     paths: list[Path] = []
     for item in inputs:
@@ -63,7 +64,7 @@ def command(inputs, output, fmt, out_dir, quiet, read_options):
         raise UserError("no input files")
     outputs = [output if output is not None else _output_for(src, fmt, Path(out_dir) if out_dir else None)
                for src in paths]
-    check_outputs(paths, outputs, made_from=paths)
+    check_outputs(paths, outputs, made_from=paths, force=force)
     failed = 0
     with progress(quiet or len(paths) < 8) as bar:
         task = bar.add_task("convert", total=len(paths), info="")

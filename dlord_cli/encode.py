@@ -6,8 +6,8 @@ from pathlib import Path
 
 import click
 
-from .ui import (UserError, check_outputs, engine_options, progress, reading_options, stdin_paths, user_errors,
-                 warn)
+from .ui import (UserError, check_outputs, engine_options, force_option, progress, reading_options, stdin_paths,
+                 user_errors, warn)
 
 
 @click.command()
@@ -17,9 +17,10 @@ from .ui import (UserError, check_outputs, engine_options, progress, reading_opt
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object per clip list on stdout.")
 @engine_options
 @click.option("-q", "--quiet", is_flag=True, help="No progress bar.")
+@force_option
 @reading_options
 @user_errors
-def command(files, model, output, as_json, device, threads, runtime, quiet, read_options):
+def command(files, model, output, as_json, device, threads, runtime, quiet, force, read_options):
     """Encode FILES ('-' reads paths from stdin) and name the nearest class and content label of each.
 
     \b
@@ -35,7 +36,7 @@ def command(files, model, output, as_json, device, threads, runtime, quiet, read
     if output and Path(output).suffix.lower() not in (".h5", ".hdf5", ".npz"):
         raise UserError(f"{output}: codes are written as .h5 or .npz")
     if output:
-        check_outputs(paths, [output])
+        check_outputs(paths, [output], force=force)
     engine = Engine.load(model, device, runtime, threads)
     clips, skipped = [], []
     with progress(quiet or len(paths) < 8) as bar:

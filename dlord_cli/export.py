@@ -3,15 +3,16 @@ from __future__ import annotations
 
 import click
 
-from .ui import UserError, check_outputs, reading_options, user_errors, warn
+from .ui import UserError, check_outputs, force_option, reading_options, user_errors, warn
 
 
 @click.command()
 @click.argument("input_path", metavar="FILE")
 @click.option("-o", "--output", required=True, metavar="OUT.glb", help="The glTF binary to write.")
+@force_option
 @reading_options
 @user_errors
-def command(input_path, output, read_options):
+def command(input_path, output, force, read_options):
     """Export a motion file as an animated GLB: one node per joint, capsule bones, Y up, metres.
 
     Rotations come from the BVH channels when FILE has them; joint positions with bones get rotations that align
@@ -21,7 +22,7 @@ def command(input_path, output, read_options):
 
     if not output.lower().endswith(".glb"):
         raise UserError(f"{output}: the output must be a .glb file (glTF binary)")
-    check_outputs([input_path], [output])
+    check_outputs([input_path], [output], force=force)
     motion = read_options.read(input_path)
     info = write_glb(motion, output)
     warn(f"{output}: {info['joints']} joints, {info['frames']} frames ({info['seconds']:.2f} s), {info['mode']}")

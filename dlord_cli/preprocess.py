@@ -6,7 +6,8 @@ from collections import Counter
 
 import click
 
-from .ui import UserError, check_outputs, progress, reading_options, stdin_paths, user_errors, warn
+from .ui import (UserError, check_outputs, force_option, progress, reading_options, stdin_paths, user_errors,
+                 warn)
 
 
 def _names(text: str | None) -> list[str] | None:
@@ -49,11 +50,12 @@ def _names(text: str | None) -> list[str] | None:
 @click.option("--strict", is_flag=True, help="Any bad file is fatal: exit non-zero and write nothing.")
 @click.option("--quiet", "-q", is_flag=True, help="No progress bar.")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout.")
+@force_option
 @reading_options
 @user_errors
 def command(sources, output, layout, body, frames, joints, hips, root, source, max_gap, workers, seed, test_subjects,
             test_trials, test_takes, pattern, manifest, class_level, content_level, strict, quiet, as_json,
-            read_options):
+            force, read_options):
     """Read SRC (folders, files, or '-' for a list of paths on stdin) and write the normalized cache.
 
     Bad files are skipped and named on stderr with a reason; they are also recorded in the cache.
@@ -73,7 +75,7 @@ def command(sources, output, layout, body, frames, joints, hips, root, source, m
                                 layout_options={k: v for k, v in layout_options.items() if v is not None})
     stdin_lines = stdin_paths() if "-" in sources else None
     files = collect_paths(sources, stdin_lines)
-    check_outputs([path for path, _, _ in files], [output])
+    check_outputs([path for path, _, _ in files], [output], force=force)
     with progress(quiet=quiet, transient=True) as bar:
         task = bar.add_task("reading", total=None, info="")
 

@@ -3,7 +3,8 @@ from __future__ import annotations
 
 import click
 
-from .ui import MAX_SIDE, FiniteFloatRange, UserError, check_outputs, progress, reading_options, user_errors
+from .ui import (MAX_SIDE, FiniteFloatRange, UserError, check_outputs, force_option, progress, reading_options,
+                 user_errors)
 
 
 def _size(text: str | None) -> tuple[int, int] | None:
@@ -31,9 +32,10 @@ def _size(text: str | None) -> tuple[int, int] | None:
 @click.option("--keyframes", type=click.IntRange(1, 100), metavar="N",
               help="PNG only: poses per input, at most 100 (default 6).")
 @click.option("-q", "--quiet", is_flag=True, help="No progress bar.")
+@force_option
 @reading_options
 @user_errors
-def command(inputs, output, labels, fps, size, trail, keyframes, quiet, read_options):
+def command(inputs, output, labels, fps, size, trail, keyframes, quiet, force, read_options):
     """Render motion files (any format dlord reads, model outputs included) to a video or a PNG sheet.
 
     \b
@@ -45,7 +47,7 @@ def command(inputs, output, labels, fps, size, trail, keyframes, quiet, read_opt
     captions = [part.strip() for part in labels.split("|")] if labels is not None else None
     if captions is not None and len(captions) != len(inputs):
         raise UserError(f"--labels has {len(captions)} captions for {len(inputs)} inputs (separate them with '|')")
-    check_outputs(inputs, [output])
+    check_outputs(inputs, [output], force=force)
     picture_size = _size(size)
     motions = [read_options.read(path) for path in inputs]
     bar = progress(quiet, transient=True)

@@ -6,7 +6,8 @@ from pathlib import Path
 
 import click
 
-from .ui import MAX_SAMPLES, SMOOTH, UserError, engine_options, reading_options, user_errors
+from .ui import (MAX_SAMPLES, SMOOTH, UserError, check_outputs, engine_options, force_option, reading_options,
+                 user_errors)
 
 
 @click.command()
@@ -31,10 +32,11 @@ from .ui import MAX_SAMPLES, SMOOTH, UserError, engine_options, reading_options,
 @click.option("--list-labels", is_flag=True, help="Print the model's class and content vocabularies and exit.")
 @engine_options
 @click.option("--json", "as_json", is_flag=True, help="Print what was written (or the labels) as JSON.")
+@force_option
 @reading_options
 @user_errors
 def command(class_, content, count, out_dir, ext, seed, smooth, skeleton, model, list_labels, device, threads,
-            runtime, as_json, read_options):
+            runtime, as_json, force, read_options):
     """Generate N clips of one class and one content with distinct AU samples.
 
     \b
@@ -57,8 +59,8 @@ def command(class_, content, count, out_dir, ext, seed, smooth, skeleton, model,
         return
     if not class_ or not content:
         raise UserError("give --class and --content (labels from --list-labels, or clip files)")
-    class_code, class_name, class_clip = _code(engine, class_, "class", read_options)
-    content_code, content_name, content_clip = _code(engine, content, "content", read_options)
+    class_name, class_clip = _label_or_clip(engine, class_, "class", read_options)
+    content_name, content_clip = _label_or_clip(engine, content, "content", read_options)
     chosen = {"style": class_clip, "content": content_clip}.get(skeleton)
     if skeleton != "generated" and chosen is None:
         raise UserError(f"--skeleton {skeleton}: give the --{'class' if skeleton == 'style' else 'content'} "
@@ -67,9 +69,13 @@ def command(class_, content, count, out_dir, ext, seed, smooth, skeleton, model,
     where = Placement.of(content_clip) if content_clip else Placement(engine.default_transform(content_name),
                                                                       frame=engine.sample_frame())
     ext = ext or ("bvh" if bundle.bvh_template or (where.motion is not None and where.motion.skeleton) else "csv")
+    paths = [str(Path(out_dir) / f"{_slug(class_name)}_{_slug(content_name)}_{k:03d}.{ext}") for k in range(count)]
+    check_outputs([value for value, clip in ((class_, class_clip), (content, content_clip)) if clip], paths,
+                  force=force)
+    class_code, content_code = _code(engine, class_name, class_clip, "class"), \
+        _code(engine, content_name, content_clip, "content")
     stylizer = Stylizer(engine, smooth=smooth, skeleton=skeleton)
     outputs = stylizer.sample(class_code, content_code, where, count, seed, class_clip, content_clip)
-    paths = [str(Path(out_dir) / f"{_slug(class_name)}_{_slug(content_name)}_{k:03d}.{ext}") for k in range(count)]
     files = stylizer.write_many(outputs, paths, [f"dlord sample: class {class_name}, content {content_name}, "
                                                  f"sample {k}" for k in range(count)])  # one IK walk for all
     failed = next((file for file in files if isinstance(file, FormatError)), None)
@@ -84,16 +90,20 @@ def command(class_, content, count, out_dir, ext, seed, smooth, skeleton, model,
             click.echo(f"wrote {info['path']}: {info['frames']} frames at {info['fps']:g} fps")
 
 
-def _code(engine, value: str, kind: str, read_options):
-    """(code, display name, prepared clip or None) for a label or a clip file."""
+def _label_or_clip(engine, value: str, kind: str, read_options):
+    """(display name, prepared clip or None) for a label or a clip file."""
     names = engine.bundle.class_names if kind == "class" else engine.bundle.content_names
+    if Path(value).is_file():  # (a folder of a label's name, e.g. an earlier -o, is no clip)
+        return Path(value).stem, engine.prepare(read_options.read(value, channels=False))  # (channels: the IK prior)
     known = engine.label(value, kind)  # (any case; a style's synonym: old = elderly, ...)
-    if known is not None and not Path(value).is_file():  # (a folder of that name, e.g. an earlier -o, is no clip)
-        return engine.label_code(known, kind), known, None
-    if Path(value).exists():
-        clip = engine.prepare(read_options.read(value, channels=False))  # (a BVH's channels: `prior_channels`)
-        return engine.encode([clip]).of(kind)[0], Path(value).stem, clip
+    if known is not None:
+        return known, None
     raise UserError(f"--{kind}: '{value}' is neither a {kind} label of the model ({', '.join(names)}) nor a file")
+
+
+def _code(engine, name: str, clip, kind: str):
+    """The class or content code of a label (its table's row) or of a clip (encoded)."""
+    return engine.label_code(name, kind) if clip is None else engine.encode([clip]).of(kind)[0]
 
 
 def _slug(text: str) -> str:

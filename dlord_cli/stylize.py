@@ -10,7 +10,7 @@ from dlord.formats.motion import MAX_FPS, MIN_FPS
 
 from .jobs import default_output, parse_weights, read_pairs, sample_path, written_line
 from .ui import (MAX_FRAMES, MAX_SAMPLES, SMOOTH, WORKERS, FiniteFloatRange, UserError, check_outputs, engine_options,
-                 progress, reading_options, user_errors, warn)
+                 force_option, progress, reading_options, user_errors, warn)
 
 
 @click.command()
@@ -74,11 +74,12 @@ from .ui import (MAX_FRAMES, MAX_SAMPLES, SMOOTH, WORKERS, FiniteFloatRange, Use
 @engine_options
 @click.option("--json", "as_json", is_flag=True, help="Print what was written as JSON on stdout.")
 @click.option("-q", "--quiet", is_flag=True, help="No progress bar.")
+@force_option
 @reading_options
 @user_errors
 def command(styles, content, output, model, samples, seed, au, weights, duration, frames, fps, smooth, skeleton,
             transfer, strength, joint_map, fix_feet, render_path, view_path, pairs, workers, device, threads, runtime,
-            as_json, quiet, read_options):
+            as_json, quiet, force, read_options):
     """Take the class from --style and the content from --content and write the result.
 
     \b
@@ -108,7 +109,7 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
     check_outputs(inputs, [sample_path(o, k, samples) for *_, o in jobs for k in range(samples)]
                   + [path for path, _ in drawings],
                   made_from=[f"pair {n}" if pairs else "the output" for n in range(1, len(jobs) + 1)
-                             for _ in range(samples)] + [option for _, option in drawings])
+                             for _ in range(samples)] + [option for _, option in drawings], force=force)
 
     from dlord.formats.errors import FormatError
     from dlord.models.batch import PairJobs, pair_workers, write_pairs

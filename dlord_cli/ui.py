@@ -113,11 +113,12 @@ def stdin_paths() -> list[str]:
     return lines
 
 
-def check_outputs(inputs, outputs, made_from=None) -> None:
-    """Refuse, before any work, an output path that is one of the run's inputs or that two jobs share.
+def check_outputs(inputs, outputs, made_from=None, force: bool = False) -> None:
+    """Refuse, before any work, an output path that is one of the run's inputs, that two jobs share, that is a
+    folder, or (without --force) that exists: an earlier output is never overwritten unasked.
 
     made_from[i] names the job that writes outputs[i] (e.g. its input), for the message. Paths are compared after
-    resolving links ('-' = stdout is never compared); overwriting an older output of an earlier run stays allowed.
+    resolving links ('-' = stdout is never compared nor refused). An input is never overwritten, even with force.
     """
     def key(path) -> tuple:
         real = os.path.realpath(path)
@@ -132,9 +133,8 @@ def check_outputs(inputs, outputs, made_from=None) -> None:
         if str(path) != "-":
             given_inputs.setdefault(key(path), str(path))
     seen = {}
-    for i, path in enumerate(outputs):
-        if path is None or str(path) == "-":
-            continue
+    files = [(i, path) for i, path in enumerate(outputs) if path is not None and str(path) != "-"]
+    for i, path in files:
         k = key(path)
         if k in given_inputs:
             raise UserError(f"{path}: the output would overwrite the input {given_inputs[k]}")
@@ -142,6 +142,20 @@ def check_outputs(inputs, outputs, made_from=None) -> None:
         if k in seen:
             raise UserError(f"{path}: two jobs of this run would write this one file ({seen[k]} and {job})")
         seen[k] = job
+        if os.path.isdir(path):
+            raise UserError(f"{path}: is a folder; give an output file name")
+    existing = [path for _, path in files if os.path.lexists(path)]
+    if existing and not force:
+        count = (f"{len(existing)} of the {len(files)} outputs {'exists' if len(existing) == 1 else 'exist'}; "
+                 if len(files) > 1 else "")
+        raise UserError(f"{existing[0]} exists ({count}pass --force to overwrite)")
+
+
+def force_option(func):
+    """-f / --force of every command that writes output files (`check_outputs`)."""
+    return click.option("-f", "--force", is_flag=True,
+                        help="Overwrite output files that exist (without it the command stops, before any work, "
+                             "rather than replace an earlier output).")(func)
 
 
 def finite_floats(text: str, option: str) -> list[float]:

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import click
 
-from .ui import UserError, reading_options, user_errors, warn
+from .ui import UserError, check_outputs, force_option, reading_options, user_errors, warn
 
 
 @click.command()
@@ -12,9 +12,10 @@ from .ui import UserError, reading_options, user_errors, warn
 @click.option("--labels", metavar="'A | B | ...'",
               help="One caption per input, separated by '|' (default: file names).")
 @click.option("--trail", metavar="JOINT", help="Draw this joint's path (default: a left foot, where one is named).")
+@force_option
 @reading_options
 @user_errors
-def command(inputs, output, labels, trail, read_options):
+def command(inputs, output, labels, trail, force, read_options):
     """Write an interactive viewer: orbit, zoom, play/pause, frame scrubber, speed, foot trail, floor grid.
 
     The page needs no network and no install: the clips are embedded in it.
@@ -29,6 +30,7 @@ def command(inputs, output, labels, trail, read_options):
     captions = [part.strip() for part in labels.split("|")] if labels is not None else None
     if captions is not None and len(captions) != len(inputs):
         raise UserError(f"--labels has {len(captions)} captions for {len(inputs)} inputs (separate them with '|')")
+    check_outputs(inputs, [output], force=force)
     motions = [read_options.read(path) for path in inputs]
     info = write_view(motions, output, labels=captions, trail=trail)
     warn(f"{output}: {info['clips']} clips, {info['frames']} frames at {info['fps']:g} fps, "

@@ -89,6 +89,10 @@ REFUSED = [
     ("stylize --pairs one output twice", ["stylize", "--pairs", "pairs_same_output.txt"], 1,
      r"same\.csv: two jobs .*\(pair 1 and pair 2\)"),
     ("render -o an input", ["render", "a/x.bvh", "-o", "a/x.bvh"], 1, "would overwrite the input"),
+    ("convert -o the input --force", ["convert", "a/x.bvh", "-o", "a/x.bvh", "--force"], 1,
+     "would overwrite the input"),
+    ("stylize -o a folder", ["stylize", "--style", "a/x.bvh", "--content", "b/x.bvh", "-o", "src", "-f"], 1,
+     "src: is a folder; give an output file name"),
     # unbounded memory: limits on requested sizes, buffers sized by the data
     ("stylize --frames 10000000", ["stylize", "--style", "a/x.bvh", "--content", "b/x.bvh", "-o", "o.csv",
                                    "--frames", "10000000"], 2, r"10000000 is not in the range 2<=x<=250000"),
@@ -151,10 +155,82 @@ def test_refused_with_one_line(case, name, args, code, message):
     assert re.search(message, lines[0]), result.stderr
 
 
-def test_overwriting_an_earlier_output_stays_allowed(case):
-    result = invoke(case, ["convert", "a/x.bvh", "-o", "earlier.csv"], allowed_changes=("earlier.csv",))
+# Every command that writes output files, run where an earlier run's output already is: (arguments, that output)
+EARLIER = [
+    pytest.param(["convert", "a/x.bvh", "-o", "o.csv"], "o.csv", id="convert"),
+    pytest.param(["export", "a/x.bvh", "-o", "o.glb"], "o.glb", id="export"),
+    pytest.param(["render", "a/x.bvh", "-o", "o.png"], "o.png", id="render"),
+    pytest.param(["view", "a/x.bvh", "-o", "o.html"], "o.html", id="view"),
+    pytest.param(["preprocess", "src", "-o", "o.h5", "-q", "--workers", "1", "--frames", "32"], "o.h5",
+                 id="preprocess"),
+    pytest.param(["encode", "a/x.bvh", "-o", "o.npz"], "o.npz", id="encode", marks=needs_model),
+    pytest.param(["stylize", "--style", "a/x.bvh", "--content", "b/x.bvh", "-o", "o.csv", "-q"], "o.csv",
+                 id="stylize", marks=needs_model),
+    pytest.param(["stylize", "--style", "a/x.bvh", "--content", "b/x.bvh", "-o", "new.csv", "--render", "o.png",
+                  "-q"], "o.png", id="stylize --render", marks=needs_model),
+    pytest.param(["sample", "--class", "elderly", "--content", "walk", "-n", "1", "-o", "s", "--format", "csv"],
+                 "s/elderly_walk_000.csv", id="sample", marks=needs_model),
+]
+
+
+def _no_work(monkeypatch, loads_model: bool) -> None:
+    """Make reading a clip, loading a model, preprocessing and generating fail the test: a refusal must come first."""
+    from dlord.formats.datasets import preprocess
+    from dlord.formats.files.read_options import ReadOptions
+    from dlord.models.engine import Engine
+    from dlord.models.stylizer import Stylizer
+
+    def work(*args, **kwargs):
+        raise AssertionError("work done before the output was checked")
+
+    for owner, name in [(ReadOptions, "read"), (preprocess, "preprocess"), (Stylizer, "sample"),
+                        *([] if loads_model else [(Engine, "load")])]:
+        monkeypatch.setattr(owner, name, work)
+
+
+@pytest.mark.parametrize("args,output", EARLIER)
+def test_an_earlier_output_is_refused_before_any_work_unless_forced(case, monkeypatch, args, output):
+    (case / output).parent.mkdir(exist_ok=True)
+    shutil.copy(case / "earlier.csv", case / output)
+    with monkeypatch.context() as patched:
+        _no_work(patched, loads_model=args[0] == "sample")  # (sample's output names need the model's labels)
+        result = invoke(case, args)  # (and the earlier output unchanged)
+    assert result.exit_code == 1, result.output
+    line = result.stderr.strip()  # (stylize --render: "1 of the 2 outputs exists; " between)
+    assert line.startswith(f"dlord: error: {output} exists (") and line.endswith("pass --force to overwrite)"), line
+    assert "\n" not in line
+    assert not (case / "new.csv").exists()  # stylize --render: not its clip either
+    result = invoke(case, [*args, "-f"], allowed_changes=(output,))
     assert result.exit_code == 0, result.output
-    assert (case / "earlier.csv").read_text().startswith("frame") or (case / "earlier.csv").stat().st_size > 1000
+    assert (case / output).read_bytes() != (case / "earlier.csv").read_bytes()
+
+
+@needs_model
+def test_a_batch_names_its_first_earlier_output_and_how_many_exist(case):
+    (case / "pairs.txt").write_text("a/x.bvh,b/x.bvh,o1.csv\nb/x.bvh,a/x.bvh,o2.csv\na/x.bvh,a/x.bvh,o3.csv\n")
+    for name in ("o2.csv", "o3.csv", "s_s1.csv"):
+        shutil.copy(case / "earlier.csv", case / name)
+    result = invoke(case, ["stylize", "--pairs", "pairs.txt", "-q"])
+    assert result.exit_code == 1 and not (case / "o1.csv").exists(), result.output
+    assert "o2.csv exists (2 of the 3 outputs exist; pass --force to overwrite)" in result.stderr
+    result = invoke(case, ["stylize", "--style", "a/x.bvh", "--content", "b/x.bvh", "-o", "s.csv", "--samples",
+                           "3", "-q"])
+    assert "s_s1.csv exists (1 of the 3 outputs exists; pass --force" in result.stderr
+    assert not (case / "s_s0.csv").exists()
+    result = invoke(case, ["convert", "a/x.bvh", "b/x.bvh", "--to", "csv"])  # a/x.csv, b/x.csv
+    assert result.exit_code == 0, result.output
+    result = invoke(case, ["convert", "a/x.bvh", "b/x.bvh", "--to", "csv"])
+    assert result.exit_code == 1 and "a/x.csv exists (2 of the 2 outputs exist;" in result.stderr
+    result = invoke(case, ["stylize", "--pairs", "pairs.txt", "-q", "--force"],
+                    allowed_changes=("o2.csv", "o3.csv"))
+    assert result.exit_code == 0 and (case / "o1.csv").exists(), result.output
+
+
+def test_stdout_is_never_an_earlier_output(case):
+    (case / "-").write_text("a file named '-'\n")
+    result = invoke(case, ["convert", "a/x.bvh", "-o", "-"])
+    assert result.exit_code == 0 and result.stdout.startswith("# dlord markers"), result.stderr
+    assert (case / "-").read_text() == "a file named '-'\n"
 
 
 def test_cr_only_line_ends_read(case):
@@ -195,7 +271,7 @@ def test_disk_full_is_one_line_naming_the_output_and_keeps_the_earlier_file(case
         raise OSError(28, "No space left on device")
 
     monkeypatch.setattr(os, "fsync", full)
-    result = invoke(case, args)
+    result = invoke(case, [*args, "--force"])
     assert result.exit_code == 1, result.output
     assert f"{args[args.index('-o') + 1]}: cannot write the file: No space left on device" in result.stderr
     assert ".part" not in result.stderr
@@ -463,8 +539,9 @@ def test_a_pairs_file_with_quoted_cells_is_read_as_csv(tmp_path, monkeypatch):
 def test_a_folder_named_like_a_label_is_not_a_clip(tmp_path, monkeypatch):
     """`sample --class angry -o angry` twice: the second run must not take the folder for a class clip."""
     monkeypatch.chdir(tmp_path)
-    for _ in range(2):
-        result = CliRunner().invoke(cli, ["sample", "--class", "angry", "--content", "walk", "-n", "1", "-o", "angry"])
+    for again in ([], ["--force"]):
+        result = CliRunner().invoke(cli, ["sample", "--class", "angry", "--content", "walk", "-n", "1", "-o", "angry",
+                                          *again])
         assert result.exit_code == 0, result.output
     (tmp_path / "elderly").mkdir()
     walk = str(ROOT / "examples" / "data" / "proud_walk.bvh")
