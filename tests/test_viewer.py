@@ -177,7 +177,7 @@ def test_cli_view(tmp_path):
     assert out.exists() and '"label":"a"' in out.read_text() and str(out) in result.stdout
     bad = CliRunner().invoke(cli, ["view", str(XIA), "-o", str(tmp_path / "v.png")])
     assert bad.exit_code == 1 and "must be an .html file" in bad.output
-    missing = CliRunner().invoke(cli, ["view", str(tmp_path / "nope.bvh"), "-o", str(out)])
+    missing = CliRunner().invoke(cli, ["view", str(tmp_path / "nope.bvh"), "-o", str(tmp_path / "m.html")])
     assert missing.exit_code == 1 and f"dlord: error: {tmp_path / 'nope.bvh'}" in missing.output
 
 
