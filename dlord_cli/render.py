@@ -28,7 +28,9 @@ def _size(text: str | None) -> tuple[int, int] | None:
 @click.option("--fps", type=FiniteFloatRange(0, 240, min_open=True),
               help="Output frame rate, at most 240 (default: the fastest input's, at most 30).")
 @click.option("--size", metavar="WxH", help=f"Picture size in pixels, 16 to {MAX_SIDE} a side (default: 360x360 per panel).")
-@click.option("--trail", metavar="JOINT", help="Draw this joint's path, e.g. LeftFoot (the gait figure).")
+@click.option("--trail", metavar="JOINT",
+              help="Draw this joint's path (the gait figure): a joint of each input, or a canonical joint such as "
+                   "left_ankle, found in each input's rig.")
 @click.option("--keyframes", type=click.IntRange(1, 100), metavar="N",
               help="PNG only: poses per input, at most 100 (default 6).")
 @click.option("-q", "--quiet", is_flag=True, help="No progress bar.")
@@ -40,7 +42,7 @@ def command(inputs, output, labels, fps, size, trail, keyframes, quiet, force, r
 
     \b
       dlord render neutral_jump.bvh proud_walk.bvh out.bvh -o out.gif \\
-          --labels "style: neutral jump | content: proud walk | output" --trail LeftFoot
+          --labels "style: neutral jump | content: proud walk | output" --trail left_ankle
     """
     from dlord.formats.draw.render import render
 

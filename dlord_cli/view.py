@@ -11,7 +11,8 @@ from .ui import UserError, check_outputs, force_option, reading_options, user_er
 @click.option("-o", "--output", required=True, metavar="OUT.html", help="The page to write (open it in any browser).")
 @click.option("--labels", metavar="'A | B | ...'",
               help="One caption per input, separated by '|' (default: file names).")
-@click.option("--trail", metavar="JOINT", help="Draw this joint's path (default: a left foot, where one is named).")
+@click.option("--trail", metavar="JOINT", help="Draw this joint's path: a joint of each input, or a canonical joint "
+                                            "such as left_ankle (default: a left foot, where one is named).")
 @force_option
 @reading_options
 @user_errors

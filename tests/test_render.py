@@ -18,7 +18,7 @@ from dlord.formats.draw import plotstyle
 from dlord.formats.errors import FormatError
 from dlord.formats.body.joints import body_side
 from dlord.formats.draw.render import Camera, find_ffmpeg, render
-from dlord.formats.draw.scene import camera_azimuth
+from dlord.formats.draw.scene import camera_azimuth, trail_joint
 
 ROOT = Path(__file__).resolve().parents[1]
 XIA_SHORT = ROOT / "tests" / "fixtures" / "bvh" / "neutral_18_000.bvh"  # 79 frames @ 120 fps: 0.65 s
@@ -26,6 +26,7 @@ JUMP = ROOT / "examples" / "data" / "neutral_jump.bvh"  # 150 frames @ 120 fps: 
 WALK = ROOT / "examples" / "data" / "proud_walk.bvh"  # 326 frames: 2.7 s, travels
 BANDAI = ROOT / "tests" / "fixtures" / "bvh" / "dataset-2_raise-up-left-hand_active_003.bvh"  # cm
 MARKERS = ROOT / "tests" / "fixtures" / "markers" / "pc_real.c3d"  # no bones
+LAB = ROOT / "tests" / "fixtures" / "markers" / "osim_subject01_walk1.trc"  # OpenSim lab markers, no bones
 
 
 def gif_frames(path: Path) -> list[np.ndarray]:
@@ -89,6 +90,36 @@ def test_trail_grows_over_time(tmp_path):
     assert pixels_near(frames[0], plotstyle.TRAIL) < 3
     counts = [pixels_near(f, plotstyle.TRAIL) for f in frames]
     assert counts[-1] > 20 and counts[-1] > counts[len(counts) // 2] > counts[1]
+
+
+def test_a_canonical_trail_joint_is_found_in_every_rig():
+    """--trail left_ankle is each rig's own left ankle (CMU LeftFoot, Bandai-Namco Foot_L, a lab file's marker
+    nearest the ankle centre); a clip's own joint names come first; anything else is one line listing both kinds."""
+    walk, bandai, lab = formats.read(WALK), formats.read(BANDAI), formats.read(LAB)
+    assert walk.joint_names[trail_joint(walk, "left_ankle")] == "LeftFoot"
+    assert bandai.joint_names[trail_joint(bandai, "Left_Ankle")] == "Foot_L"
+    assert bandai.joint_names[trail_joint(bandai, "Foot_L")] == "Foot_L"
+    assert lab.joint_names[trail_joint(lab, "left_toe")] == "L.Toe.Tip"
+    assert lab.joint_names[trail_joint(lab, "left_ankle")].startswith("L.")
+    with pytest.raises(FormatError, match=r"no joint 'LeftFoot' for --trail: give one of its joints \(joint_Root, Hips, "
+                                          r".* and \d+ more\) or a canonical joint \(pelvis, .*left_ankle, .*\)$"):
+        trail_joint(bandai, "LeftFoot")
+    with pytest.raises(FormatError, match="canonical joint names need a rig that maps onto the humanoid body"):
+        trail_joint(formats.read(MARKERS), "left_ankle")
+
+
+def test_one_canonical_trail_is_drawn_on_clips_of_two_rigs(tmp_path):
+    """`dlord render walk.bvh bandai.bvh --trail left_wrist`: a trail in both panels (LeftHand failed on Hand_L)."""
+    out = tmp_path / "two.gif"
+    result = CliRunner().invoke(cli, ["render", str(WALK), str(BANDAI), "-o", str(out), "--fps", "5", "--size",
+                                      "320x160", "--trail", "left_wrist", "-q"])
+    assert result.exit_code == 0, result.output
+    last = gif_frames(out)[-1]
+    assert pixels_near(last[:, :160], plotstyle.TRAIL) > 10 and pixels_near(last[:, 160:], plotstyle.TRAIL) > 10
+    result = CliRunner().invoke(cli, ["render", str(WALK), str(BANDAI), "-o", str(tmp_path / "no.gif"), "--trail",
+                                      "LeftHand"])
+    assert result.exit_code == 1 and "or a canonical joint (pelvis" in result.output
+    assert not (tmp_path / "no.gif").exists()
 
 
 def test_markers_without_bones_render_as_points(tmp_path):

@@ -1,6 +1,6 @@
 """Motion as pictures: stick-figure videos (GIF, MP4) and key-frame contact sheets (PNG), headless.
 
-    render([style, content, output], "out.gif", labels=["style", "content", "output"], fps=15, trail="LeftFoot")
+    render([style, content, output], "out.gif", labels=["style", "content", "output"], fps=15, trail="left_ankle")
 
 Every panel shares one fixed orthographic camera (same direction, same scale) over a floor grid, Z up after the
 cache's axis handling (`normalize.up_rotation`), in metres where the units are known. Inputs of different lengths
@@ -297,7 +297,7 @@ def render(motions: Sequence[Motion], path, labels: Sequence[str] | None = None,
     """Draw `motions` side by side into `path` (.gif / .mp4 video, or a .png sheet of `keyframes` poses per input).
 
     labels: one caption per motion (default: file names). fps: output rate (default: the fastest input's, at
-    most 30). size: (width, height) pixels of the whole picture. trail: a joint whose path is drawn (e.g. a foot).
+    most 30). size: (width, height) pixels of the whole picture. trail: a joint whose path is drawn (`trail_joint`).
     on_frame(done, total) is called after each frame (or key frame). ffmpeg: the one `picture_output` found for
     an MP4 (a command that checked its pictures first), None: looked up here. Returns {"frames", "fps", "size",
     "kind"}.

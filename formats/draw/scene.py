@@ -10,6 +10,7 @@ from typing import Sequence
 import numpy as np
 
 from dlord.formats.body.geometry import bone_lengths
+from dlord.formats.body.humanoid import CANONICAL_NAMES, map_joints
 from dlord.formats.body.joints import HIP_CANDIDATES, bare_name, body_side
 from dlord.formats.body.normalize import up_rotation
 from dlord.formats.body.skeleton import longest_chain
@@ -82,14 +83,44 @@ def _check(motion: Motion, trail: str | None) -> int | None:
         raise FormatError(where, "no finite positions to render")
     if not motion.fps or not np.isfinite(motion.fps) or motion.fps <= 0:
         raise FormatError(where, f"frame rate {motion.fps} is not positive")
-    if trail is None:
-        return None
-    bare = [bare_name(n) for n in motion.joint_names]
-    for names in (motion.joint_names, bare):
+    return None if trail is None else trail_joint(motion, trail)
+
+
+def trail_joint(motion: Motion, trail: str) -> int:
+    """The joint `trail` names in `motion`: one of its own joints (with or without a 'Subject:' prefix), or a
+    canonical joint (`left_ankle`, any case) where its rig maps onto the canonical humanoid body, so that one
+    `--trail` works on clips of different rigs side by side (a lab marker file: the marker of that joint's rule
+    nearest its centre)."""
+    for names in (motion.joint_names, [bare_name(n) for n in motion.joint_names]):
         if trail in names:
             return names.index(trail)
-    shown = ", ".join(motion.joint_names[:12]) + (" ..." if motion.n_joints > 12 else "")
-    raise FormatError(where, f"no joint '{trail}' for --trail (joints: {shown})")
+    try:
+        mapping = map_joints(motion)
+    except FormatError:
+        mapping = None
+    if mapping is None or mapping.markers is None:
+        accepted = dict(mapping.indices) if mapping else {}
+    else:
+        accepted = {c: rule.markers for c, rule in mapping.markers.rules.items() if rule.markers}
+    canonical = trail.strip().lower()
+    if canonical in accepted:
+        at = accepted[canonical]
+        return at if mapping.markers is None else _nearest_marker(motion, mapping.markers, at,
+                                                                  CANONICAL_NAMES.index(canonical))
+    shown = ", ".join(motion.joint_names[:12]) + (f" and {motion.n_joints - 12} more" if motion.n_joints > 12 else "")
+    also = (f" or a canonical joint ({', '.join(c for c in CANONICAL_NAMES if c in accepted)})" if mapping else
+            "; canonical joint names need a rig that maps onto the humanoid body, and this one does not")
+    raise FormatError(motion.source or None, f"no joint '{trail}' for --trail: give one of its joints ({shown})"
+                                             f"{also}")
+
+
+def _nearest_marker(motion: Motion, rules, markers: tuple[int, ...], joint: int) -> int:
+    """Of the markers a lab joint-centre rule reads, the one nearest that joint's centre (time median)."""
+    centre = rules.centres(motion.positions)[:, joint]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a marker never seen: all-NaN
+        gaps = np.nanmedian(np.linalg.norm(motion.positions[:, list(markers)] - centre[:, None], axis=-1), axis=0)
+    return int(markers[int(np.argmin(np.where(np.isfinite(gaps), gaps, np.inf)))])
 
 
 def drawing_clips(motions: Sequence[Motion], labels: Sequence[str] | None, fps: float,
