@@ -92,13 +92,13 @@ def command(class_, content, count, out_dir, ext, seed, smooth, skeleton, model,
 
 def _label_or_clip(engine, value: str, kind: str, read_options):
     """(display name, prepared clip or None) for a label or a clip file."""
-    names = engine.bundle.class_names if kind == "class" else engine.bundle.content_names
     if Path(value).is_file():  # (a folder of a label's name, e.g. an earlier -o, is no clip)
         return Path(value).stem, engine.prepare(read_options.read(value, channels=False))  # (channels: the IK prior)
-    known = engine.label(value, kind)  # (any case; a style's synonym: old = elderly, ...)
+    known = engine.label(value, kind)  # (any case; spaces, hyphens, underscores alike; a style's synonym)
     if known is not None:
         return known, None
-    raise UserError(f"--{kind}: '{value}' is neither a {kind} label of the model ({', '.join(names)}) nor a file")
+    raise UserError(f"--{kind}: '{value}' is neither a {kind} label of the model nor a file "
+                    f"({engine.label_choices(value, kind)})")
 
 
 def _code(engine, name: str, clip, kind: str):

@@ -134,11 +134,10 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
         """A style clip, or a style the model knows by name (its class code)."""
         if Path(value).is_file():  # (a folder of a style's name, e.g. an earlier -o, is no style clip)
             return clip(value)
-        known = engine.label(value, "class")  # (any case; a synonym: old = elderly, ...)
+        known = engine.label(value, "class")  # (any case; spaces, hyphens, underscores alike; a synonym)
         if known is not None:
             return known
-        raise FormatError(value, "no such file, and not a style of the model (styles: "
-                                 f"{', '.join(engine.bundle.class_names)})")
+        raise FormatError(value, f"no such file, and not a style of the model ({engine.label_choices(value, 'class')})")
 
     ready, failed = [], 0  # (style paths, content path, out, (style clips, weights, content clip))
     for number, (style_paths, content_path, out) in enumerate(jobs, 1):

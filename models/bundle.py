@@ -157,6 +157,10 @@ class Bundle:
     def n_clips(self) -> int:
         return len(self.train_class_labels)
 
+    def label_names(self, kind: str) -> list[str]:
+        """The "class" or "content" vocabulary, in table order."""
+        return self.class_names if kind == "class" else self.content_names
+
     def table(self, kind: str) -> np.ndarray:
         """The stage-1 codes of "class", "content" or "au" (numpy; see `class_table`)."""
         key = {"class": "tables.class_codes", "content": "tables.content_codes", "au": "tables.au_codes"}[kind]

@@ -5,6 +5,7 @@ pipeline around it is dlord.models.stylizer."""
 from __future__ import annotations
 
 import os
+import re
 import warnings
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -29,6 +30,11 @@ AU_MODES = ("sample", "content", "zero")
 TYPICAL, UNLIKE = 1.5, 3.0  # a content clip this many times longer than the model's duration for its own class and
 # content is a take of the usual length / one whose own length sets the output's, up to UNLIKE x the model's
 # duration (`output_seconds`)
+
+
+def label_key(name: str) -> str:
+    """A label as users type it: in lower case, a run of spaces, hyphens or underscores as one hyphen."""
+    return re.sub(r"[\s_-]+", "-", name.strip().lower()).strip("-")
 
 
 def resolve_model(path: str | os.PathLike | None = None) -> Path:
@@ -180,7 +186,7 @@ class Engine:
         between the table's own codes: a code a typical label spacing closer to one label than to the others reads
         as ~e^4 more likely, so the number reads as "how much closer than the other labels"."""
         table = self.bundle.table(kind)
-        names = self.bundle.class_names if kind == "class" else self.bundle.content_names
+        names = self.bundle.label_names(kind)
         d2 = ((codes[:, None, :] - table[None]) ** 2).sum(-1)
         spread = ((table[:, None] - table[None]) ** 2).sum(-1)
         temperature = float(median(spread[np.triu_indices(len(table), 1)])) if len(table) > 1 else 1.0
@@ -192,23 +198,38 @@ class Engine:
 
     def label(self, name: str, kind: str) -> str | None:
         """The model's `kind` ("class" / "content") label that a user's `name` means, or None: the label itself,
-        in any case, or for a style a synonym the datasets' style names were unified by (`STYLE_SYNONYMS`: old =
-        elderly, tired = exhausted, ...), as the README lists them."""
+        or one that reads the same ignoring case and taking spaces, hyphens and underscores alike (`label_key`:
+        'Not confident' = not-confident), or for a style a synonym the datasets' style names were unified by
+        (`STYLE_SYNONYMS`: old = elderly, tired = exhausted, ...), as the README lists them. A name that two labels
+        read as (walk_left and walk-left) is refused in one line naming both."""
         from dlord.formats.datasets.layouts import STYLE_SYNONYMS
 
-        names = self.bundle.class_names if kind == "class" else self.bundle.content_names
-        by_case = {n.lower(): n for n in names}
-        key = name.strip().lower()
-        if kind == "class" and key not in by_case:
-            key = STYLE_SYNONYMS.get(key, key)
-        return name if name in names else by_case.get(key)
+        names = self.bundle.label_names(kind)
+        if name in names:
+            return name
+        key = label_key(name)
+        matches = [n for n in names if label_key(n) == key]
+        if not matches and kind == "class" and key in STYLE_SYNONYMS:
+            matches = [n for n in names if label_key(n) == label_key(STYLE_SYNONYMS[key])]
+        if len(matches) > 1:
+            raise FormatError(None, f"'{name}' could be any of the model's {kind} labels {', '.join(matches)}: "
+                                    "give one of them as it is written")
+        return matches[0] if matches else None
+
+    def label_choices(self, name: str, kind: str) -> str:
+        """What an error on a name the model does not know lists: the close labels first, then all of them."""
+        import difflib
+
+        names = self.bundle.label_names(kind)
+        keys = {label_key(n): n for n in names}
+        close = [keys[k] for k in difflib.get_close_matches(label_key(name), list(keys), n=3, cutoff=0.6)]
+        return (f"did you mean {' or '.join(close)}? " if close else "") + f"{kind} labels: {', '.join(names)}"
 
     def label_code(self, label: str, kind: str) -> np.ndarray:
-        names = self.bundle.class_names if kind == "class" else self.bundle.content_names
         known = self.label(label, kind)
         if known is None:
-            raise FormatError(None, f"unknown {kind} label '{label}' (the model knows: {', '.join(names)})")
-        return self.bundle.table(kind)[names.index(known)].copy()
+            raise FormatError(None, f"unknown {kind} label '{label}' ({self.label_choices(label, kind)})")
+        return self.bundle.table(kind)[self.bundle.label_names(kind).index(known)].copy()
 
     def au_codes(self, mode: str, samples: int, seed: int, content_au: np.ndarray | None = None) -> np.ndarray:
         """[samples, au_dim] AU codes: VAE samples (seeded), the content clip's own, or zeros."""

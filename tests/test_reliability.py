@@ -481,6 +481,43 @@ def test_style_names_take_any_case_and_the_documented_synonyms(tmp_path):
     assert result.exit_code == 1 and "not a style of the model" in result.output
 
 
+@needs_model
+def test_style_names_take_spaces_hyphens_and_underscores_alike(tmp_path):
+    """`--style "not confident"` is the model's not-confident (so are Not_Confident and 'not - confident'); a
+    name it does not know is one line naming the close labels first."""
+    content = str(ROOT / "examples" / "data" / "proud_walk.bvh")
+    written = {}
+    for name in ("not-confident", "not confident", "Not_Confident", " not - confident "):
+        out = tmp_path / f"{len(written)}.npz"
+        result = CliRunner().invoke(cli, ["stylize", "--style", name, "--content", content, "-o", str(out), "-q"])
+        assert result.exit_code == 0, result.output
+        written[name] = np.load(out)["positions"]
+    for name in written:
+        np.testing.assert_array_equal(written[name], written["not-confident"])
+    result = CliRunner().invoke(cli, ["stylize", "--style", "not confidnt", "--content", content, "-o",
+                                      str(tmp_path / "b.npz")])
+    assert result.exit_code == 1 and "(did you mean not-confident? class labels: active," in result.output
+    assert len(result.output.strip().splitlines()) == 1
+    result = CliRunner().invoke(cli, ["sample", "--class", "elderly", "--content", "Walk Left", "-n", "1", "-o",
+                                      str(tmp_path / "s")])
+    assert result.exit_code == 0 and (tmp_path / "s" / "elderly_walk-left_000.csv").exists(), result.output
+
+
+def test_a_name_two_labels_read_alike_is_refused_naming_both():
+    from types import SimpleNamespace
+
+    from dlord.formats.errors import FormatError
+    from dlord.models.engine import Engine
+
+    names = ["walk_left", "walk-left", "run"]
+    engine = SimpleNamespace(bundle=SimpleNamespace(label_names=lambda kind: names))
+    assert Engine.label(engine, "walk_left", "content") == "walk_left"  # as written: that one
+    assert Engine.label(engine, "RUN", "content") == "run" and Engine.label(engine, "jump", "content") is None
+    with pytest.raises(FormatError, match="'walk left' could be any of the model's content labels walk_left, "
+                                          "walk-left: give one of them as it is written"):
+        Engine.label(engine, "walk left", "content")
+
+
 def test_a_clip_with_a_joint_far_beyond_its_body_is_refused_in_one_line():
     """A glitched value of a marker file (no reader range to catch it) would overflow into NaN deep inside."""
     from dlord.formats import read
