@@ -38,7 +38,9 @@ def test_every_reading_command_offers_the_reading_options(command):
 def test_truncated_c3d_is_refused_naming_the_cli_option_and_read_with_it(external):
     path = external / "ezc3d_Optotrak.c3d"
     refused = run("info", path)
-    assert refused.exit_code == 1 and "--allow-truncated" in refused.output and "1149" in refused.output
+    assert refused.output.strip() == (f"dlord: error: {path}: truncated: header promises 1149 frames, file holds 29 "
+                                      "(pass --allow-truncated to read the 29 it holds)")  # (no API keyword)
+    assert refused.exit_code == 1
     motion = ReadOptions(allow_truncated=True).read(path)
     assert motion.n_frames == 29 and motion.meta["truncated"] == (1149, 29)
     shown = json.loads(run("info", "--allow-truncated", "--json", path).output)
@@ -47,8 +49,9 @@ def test_truncated_c3d_is_refused_naming_the_cli_option_and_read_with_it(externa
 
 def test_truncated_trc_reads_with_the_option(external):
     path = external / "pyc3dtools_Walking01_head40.trc"
-    with pytest.raises(FormatError, match="--allow-truncated"):
+    with pytest.raises(FormatError, match=r"\(pass --allow-truncated to read the 40 it holds\)$") as refused:
         formats.read(path)
+    assert "allow_truncated" not in str(refused.value)
     motion = ReadOptions(allow_truncated=True).read(path)
     assert motion.n_frames == 40 and motion.n_joints == 16 and motion.meta["truncated"] == (375, 40)
 
@@ -56,7 +59,8 @@ def test_truncated_trc_reads_with_the_option(external):
 def test_model_output_only_c3d_needs_markers_all(external):
     path = external / "btk_others_Analysis.c3d"
     refused = run("info", path)
-    assert refused.exit_code == 1 and "--markers all" in refused.output
+    assert refused.exit_code == 1 and "(pass --markers all to keep them)" in refused.output
+    assert "markers='all'" not in refused.output
     motion = ReadOptions(markers="all").read(path)
     assert motion.n_joints > 0 and "excluded_points" not in motion.meta
     chosen = ReadOptions(markers=",".join(motion.joint_names[:2])).read(path)

@@ -70,9 +70,11 @@ def test_c3d_truncated_file_is_reported(markers, tmp_path, name):
     data = (markers / name).read_bytes()
     cut = tmp_path / name
     cut.write_bytes(data[:len(data) * 3 // 4])
-    with pytest.raises(FormatError, match=r"truncated: header promises 89 frames, file holds \d+") as info:
+    with pytest.raises(FormatError, match=r"truncated: header promises 89 frames, file holds (\d+) \(pass "
+                                          r"--allow-truncated to read the \1 it holds\)$") as info:
         formats.read(cut)
     assert str(cut) in str(info.value)
+    assert "allow_truncated" not in str(info.value)  # (the library's keyword, which a command-line user cannot pass)
     partial = formats.read(cut, allow_truncated=True)
     promised, found = partial.meta["truncated"]
     assert promised == 89 and 0 < found < 89 == formats.read(markers / name).n_frames

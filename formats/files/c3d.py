@@ -37,6 +37,7 @@ import numpy as np
 from dlord.formats.atomic import atomic_path
 from dlord.formats.errors import FormatError
 from dlord.formats.files.isolated import parse_isolated
+from dlord.formats.files.read_options import truncated
 from dlord.formats.motion import Motion, in_lab_units, recorded_tree
 from dlord.formats.registry import FormatSpec
 
@@ -254,8 +255,7 @@ def read_c3d(path: Path, *, markers: str | list[str] | None = None, up_axis: str
     found = _frames_held(path, parsed, len(xyz))
     if found < parsed["promised"]:
         if not allow_truncated:
-            raise FormatError(path, f"truncated: header promises {parsed['promised']} frames, file holds {found} "
-                                    "(allow_truncated=True, --allow-truncated, reads what is there)")
+            raise FormatError(path, truncated(parsed["promised"], found))
         meta["truncated"] = (parsed["promised"], found)
         xyz = xyz[:found]
 
@@ -275,8 +275,8 @@ def read_c3d(path: Path, *, markers: str | list[str] | None = None, up_axis: str
             raise FormatError(path, f"markers not in file: {', '.join(absent)}")
         keep = [labels.index(m) for m in wanted]
     if not keep:
-        raise FormatError(path, "no marker points left after excluding model outputs "
-                                "(use markers='all', --markers all)")
+        raise FormatError(path, "no marker points left after excluding model outputs (pass --markers all to keep "
+                                "them)")
     tree = recorded_tree(_continued(parsed.get("tree", {}), "DLORD_PARENTS", used), used)
     motion = Motion(
         positions=xyz, joint_names=labels, parents=tree if tree is not None else np.zeros(0, np.int64),

@@ -14,6 +14,13 @@ from dataclasses import dataclass
 from dlord.formats.motion import Motion
 
 
+def truncated(promised: int, found: int) -> str:
+    """The reason a C3D / TRC file holding fewer frames than its header promises is refused, saying what a user
+    can do (the library's keyword is `allow_truncated=True`)."""
+    return (f"truncated: header promises {promised} frames, file holds {found} (pass --allow-truncated to read the "
+            f"{found} it holds)")
+
+
 @dataclass(frozen=True)
 class ReadOptions:
     allow_truncated: bool = False  # read the frames a file holds when its header promises more

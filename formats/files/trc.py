@@ -29,6 +29,7 @@ import numpy as np
 from dlord.formats.atomic import atomic_path
 from dlord.formats.errors import FormatError
 from dlord.formats.files.marker_text import numeric_block, read_text
+from dlord.formats.files.read_options import truncated
 from dlord.formats.motion import Motion, in_lab_units, recorded_tree
 from dlord.formats.registry import FormatSpec
 
@@ -85,8 +86,7 @@ def read_trc(path: Path, *, allow_truncated: bool = False, up_axis: str | None =
     meta = {"undeclared_rows": undeclared} if undeclared else {}
     if len(data) < promised:
         if not allow_truncated:
-            raise FormatError(path, f"truncated: header promises {promised} frames, file holds {len(data)} "
-                                    "(allow_truncated=True, --allow-truncated, reads what is there)")
+            raise FormatError(path, truncated(promised, len(data)))
         meta["truncated"] = (promised, len(data))
     if not len(data):
         raise FormatError(path, "no data rows")
