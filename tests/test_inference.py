@@ -332,6 +332,31 @@ def test_default_output_name(tmp_path, monkeypatch):
     assert (tmp_path / "proud_walk_as_neutral_jump+elderly.bvh").exists()
 
 
+def test_default_output_extension_is_one_dlord_writes():
+    from dlord.cli.jobs import default_output
+
+    assert default_output(["a.bvh"], "clips/walk.c3d") == "walk_as_a.c3d"
+    assert default_output(["elderly"], "take.FBX") == "take_as_elderly.bvh"  # its rig (FBX is read only)
+    assert default_output(["elderly"], "moc_s01.txt") == "moc_s01_as_elderly.csv"  # MHAD text: points only
+
+
+def test_fbx_content_is_written_as_a_bvh_on_its_rig_by_default(tmp_path, monkeypatch, shared_data):
+    """FBX is read, not written: with no -o an FBX content clip's output is a BVH of its own rig (every joint, its
+    bones, units and up axis) that an animator opens where the FBX opened, not a CSV of points."""
+    pytest.importorskip("ufbx")
+    fbx = shared_data / "external_fbx" / "lafan1resolved_Geno_stance.fbx"
+    monkeypatch.chdir(tmp_path)
+    result = run("stylize", "--style", "elderly", "--content", fbx, "-q")
+    assert result.exit_code == 0, result.output
+    assert [p.name for p in tmp_path.iterdir()] == ["lafan1resolved_Geno_stance_as_elderly.bvh"]
+    content, written = formats.read(fbx), formats.read(tmp_path / "lafan1resolved_Geno_stance_as_elderly.bvh")
+    assert sorted(written.joint_names) == sorted(content.joint_names) and len(written.joint_names) == 75
+    assert (written.units, written.up_axis) == (content.units, content.up_axis)
+    bones = lambda m: dict(zip(m.joint_names, bone_lengths(m.positions[0], m.parents)))  # noqa: E731
+    mine, rig = bones(written), bones(content)
+    assert max(abs(mine[name] - rig[name]) for name in rig) < 0.01  # cm
+
+
 def test_pairs_batch_from_stdin(tmp_path):
     lines = "\n".join([f"{STYLE},{CONTENT},{tmp_path / 'p1.csv'}",
                        f"{EXAMPLES / 'old_kick.bvh'},{EXAMPLES / 'angry_punch.bvh'},{tmp_path / 'p2.bvh'}"])
