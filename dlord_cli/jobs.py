@@ -2,7 +2,7 @@
 line it prints for each file it wrote."""
 from __future__ import annotations
 
-import csv
+import re
 import sys
 from pathlib import Path
 
@@ -33,8 +33,9 @@ def sample_path(path: str, k: int, samples: int) -> str:
 
 
 def read_pairs(source: str) -> list[tuple[str, str, str | None]]:
-    """Lines 'style,content[,out]' from a file or '-' (stdin), read as CSV (`csv` module: a cell in double quotes
-    may hold commas and spaces, "" is a quote, as a spreadsheet writes them); blank lines, '#' comments, a UTF-8
+    """Lines 'style,content[,out]' from a file or '-' (stdin), read as CSV (a cell in double quotes may hold commas
+    and spaces, "" is a quote, as a spreadsheet writes them; spaces around a cell, quoted or not, are not part of
+    it, as a person writing the file by hand puts them: `"a b.bvh" , c.bvh`); blank lines, '#' comments, a UTF-8
     byte-order mark (a spreadsheet's export), a first line that names the columns ('style,content,out') and an
     empty output cell (the default output name) are taken as they are."""
     if source == "-":
@@ -49,10 +50,9 @@ def read_pairs(source: str) -> list[tuple[str, str, str | None]]:
         line = line.strip()
         if not line or line.startswith("#"):
             continue
-        try:  # (one line at a time: a file name holds no line break, and an error names its line; strict: an
-            # unclosed quote is refused, not read as a name)
-            cells = [c.strip() for c in next(csv.reader([line], skipinitialspace=True, strict=True))]
-        except csv.Error as exc:
+        try:  # (one line at a time: a file name holds no line break, and an error names its line)
+            cells = csv_cells(line)
+        except ValueError as exc:
             raise UserError(f"{source}: line {number}: {exc} in '{line}'") from None
         if not pairs and [c.lower() for c in cells[:2]] == ["style", "content"] and \
                 (len(cells) == 2 or cells[2].lower() in ("out", "output", "")):
@@ -65,6 +65,27 @@ def read_pairs(source: str) -> list[tuple[str, str, str | None]]:
     if not pairs:
         raise UserError(f"{source}: no pairs")
     return pairs
+
+
+_CELL = re.compile(r'\s*(?:"((?:[^"]|"")*)"|([^,"][^,]*|))\s*(,|$)')
+
+
+def csv_cells(line: str) -> list[str]:
+    """One CSV line's cells, each without the spaces around it: a quoted cell holds commas and spaces ("" is a
+    quote; a quote inside a cell that does not start with one is itself); ValueError for an unclosed quote or text
+    after a closing one (`"a"b`), so that neither is taken for a file name. (The csv module refuses a space between
+    a closing quote and its comma.)"""
+    cells, at = [], 0
+    while True:
+        match = _CELL.match(line, at)
+        if match is None:
+            rest = line[at:].lstrip()
+            raise ValueError("unclosed quote" if rest[1:].count('"') % 2 == 0 else "text after a closing quote")
+        quoted, plain, end = match.groups()
+        cells.append(quoted.replace('""', '"') if quoted is not None else plain.strip())
+        if not end:
+            return cells
+        at = match.end()
 
 
 def parse_weights(text: str, n: int) -> list[float]:

@@ -571,6 +571,22 @@ def test_a_pairs_file_with_quoted_cells_is_read_as_csv(tmp_path, monkeypatch):
     pairs.write_text('elderly,"a.bvh\n')  # an unclosed quote: one cell too few, one line naming the file
     result = CliRunner().invoke(cli, ["stylize", "--pairs", str(pairs), "-q"])
     assert result.exit_code == 1 and "pairs.csv: line 1" in result.output and "Traceback" not in result.output
+    assert "unclosed quote" in result.output
+
+
+def test_a_pairs_file_written_by_hand_may_space_its_quoted_cells(tmp_path):
+    """A person puts spaces (or tabs) around cells, quoted ones too: `"a b.bvh" , c.bvh` (the csv module refused
+    the space after the closing quote); text after a closing quote is still refused, not read as a name."""
+    from dlord.cli.jobs import read_pairs
+
+    pairs = tmp_path / "pairs.csv"
+    pairs.write_text('"a b.bvh" , c.bvh\n  "d, 1.bvh"\t,\t"e ""2"".bvh"  ,  "o 1.csv"  \n f.bvh ,"g.bvh" , \n')
+    assert read_pairs(str(pairs)) == [("a b.bvh", "c.bvh", None), ("d, 1.bvh", 'e "2".bvh', "o 1.csv"),
+                                      ("f.bvh", "g.bvh", None)]
+    pairs.write_text('a.bvh,c.bvh\n"a" b.bvh,c.bvh\n')
+    result = CliRunner().invoke(cli, ["stylize", "--pairs", str(pairs), "-q"])
+    assert result.exit_code == 1 and result.output.strip() == (
+        f"""dlord: error: {pairs}: line 2: text after a closing quote in '"a" b.bvh,c.bvh'""")
 
 
 def test_a_folder_named_like_a_label_is_not_a_clip(tmp_path, monkeypatch):
