@@ -444,12 +444,13 @@ def test_the_floor_of_a_clip_with_a_foot_marker_missing_is_its_other_feet():
     assert np.isnan(floor_height(clip, [1, 2], 2))
 
 
-@pytest.mark.parametrize("stored", ["csv", "c3d"])
+@pytest.mark.parametrize("stored", ["csv", "c3d", "trc"])
 def test_a_rig_stored_as_positions_keeps_every_point_in_a_position_output(tmp_path, stored):
-    """A Mixamo rig as a CSV of joints or a C3D with its tree (no channels to solve onto) is content: the output
-    carries all 70 points (fingers, clavicles, toe ends), names, order and tree, none missing; its bones keep their
-    lengths (the clavicle's to the arm within 5 % over time: it rides on the chest). It carried the 19 canonical
-    joints only."""
+    """A Mixamo rig as a CSV of joints or a C3D / TRC with its tree (no channels to solve onto) is content: the
+    output carries all 70 points (fingers, clavicles, toe ends), names, order and tree, none missing; its bones keep
+    their lengths (the clavicle's to the arm within 5 % over time: it rides on the chest). It carried the 19
+    canonical joints only. Every bone to a point that is no canonical joint is the content's own length: fingers
+    were 2.6 % short (their mean place in the forearm's frames is pulled towards the wrist they swing about)."""
     rig = tmp_path / f"mixamo.{stored}"
     assert run("convert", FIXTURES / "rigs" / "bvhpython_test_freebvh.bvh", "-o", rig, "-q").exit_code == 0
     out = tmp_path / f"out.{stored}"
@@ -464,6 +465,13 @@ def test_a_rig_stored_as_positions_keeps_every_point_in_a_position_output(tmp_pa
     out_bones, content_bones = bone(written)[:, real], bone(content)[:, real]
     assert (out_bones.std(0) / out_bones.mean(0)).max() < 0.05
     assert np.median(np.abs(out_bones.mean(0) / content_bones.mean(0) - 1)) < 0.01
+    from dlord.formats.body.humanoid import map_joints
+
+    attached = real & ~np.isin(np.arange(1, 70), list(map_joints(content).indices.values()))
+    assert attached.sum() > 40  # fingers, eyes, head top, clavicles, toe ends
+    np.testing.assert_allclose(bone(written)[:, attached], np.broadcast_to(bone(content)[:1, attached],
+                                                                           (written.n_frames, attached.sum())),
+                               rtol=1e-4)
 
 
 def test_model_selection_and_bad_models(tmp_path, monkeypatch):

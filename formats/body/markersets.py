@@ -37,7 +37,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from dlord.formats.body.gaps import fill_gaps
-from dlord.formats.body.geometry import nanmedian, vector_lengths
+from dlord.formats.body.geometry import body_lengths, nanmedian, vector_lengths, with_bone_lengths
 from dlord.formats.body.joints import bare_name
 from dlord.formats.body.rotations import best_fit_rotation, unit_vectors
 from dlord.formats.motion import UNIT_TO_METRES, metres_per_unit
@@ -330,6 +330,7 @@ class MarkerAttachment:
     local: np.ndarray
     parents: np.ndarray | None = None  # a rig's tree (its points are joints, `attach_points`), None: markers
     joint_of: np.ndarray | None = None  # per point, the canonical joint it is (-1: none; `attach_points`)
+    lengths: np.ndarray | None = None  # per point, its bone to its tree parent in the content (`attach_points`)
 
 
 def _segment_frames(joints: np.ndarray, segment: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -423,7 +424,9 @@ def attach_points(motion, joints: np.ndarray, indices: dict[str, int]) -> Marker
     joint_of = np.full(len(attached.names), -1, np.int64)
     for i, c in canonical_at.items():
         joint_of[i] = CANONICAL_NAMES.index(c)
-    return replace(attached, parents=parents if len(parents) == len(attached.names) else None, joint_of=joint_of)
+    if not tree:
+        return replace(attached, joint_of=joint_of)
+    return replace(attached, parents=parents, joint_of=joint_of, lengths=body_lengths(motion.positions, parents))
 
 
 def _rigid_mean(local: np.ndarray) -> np.ndarray:
@@ -455,4 +458,9 @@ def place_markers(attachment: MarkerAttachment, joints: np.ndarray) -> np.ndarra
     if attachment.joint_of is not None:
         own = np.flatnonzero(attachment.joint_of >= 0)
         out[:, own] = np.asarray(joints)[:, attachment.joint_of[own]]
+    if attachment.lengths is not None:  # a rig's other points at its own bone lengths, from their placed parents:
+        # a point's mean place in its segment's frames is pulled towards the joint it swings about (a hand's
+        # fingers about the wrist, on the forearm's segment: 2.6 % short; a toe's end 2.4 %)
+        held = np.where((attachment.joint_of >= 0) | ~np.isfinite(attachment.lengths), -1, attachment.parents)
+        out = with_bone_lengths(out, held, np.nan_to_num(attachment.lengths), in_place=True)
     return out
