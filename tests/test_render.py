@@ -101,8 +101,8 @@ def test_a_canonical_trail_joint_is_found_in_every_rig():
     assert bandai.joint_names[trail_joint(bandai, "Foot_L")] == "Foot_L"
     assert lab.joint_names[trail_joint(lab, "left_toe")] == "L.Toe.Tip"
     assert lab.joint_names[trail_joint(lab, "left_ankle")].startswith("L.")
-    with pytest.raises(FormatError, match=r"no joint 'LeftFoot' for --trail: give one of its joints \(joint_Root, Hips, "
-                                          r".* and \d+ more\) or a canonical joint \(pelvis, .*left_ankle, .*\)$"):
+    with pytest.raises(FormatError, match=r"no joint 'LeftFoot' for --trail: give one of its joints \(joint_Root, "
+                                          r"Hips, .* and \d+ more\) or a canonical joint \(pelvis, .*left_ankle, .*\)$"):
         trail_joint(bandai, "LeftFoot")
     with pytest.raises(FormatError, match="canonical joint names need a rig that maps onto the humanoid body"):
         trail_joint(formats.read(MARKERS), "left_ankle")
