@@ -206,7 +206,7 @@ def test_convert_of_a_truncated_file_writes_nothing_and_the_command_names_it(mon
     with monkeypatch.context() as patch:
         patch.setattr(bvh, "_FRAME_BYTES", block_bytes)
         assert not bvh.convert_bvh(cut, target)  # found out after frames were written: the write is undone
-        result = CliRunner().invoke(cli, ["convert", str(cut), "-o", str(target)])
+        result = CliRunner().invoke(cli, ["convert", str(cut), "-o", str(target), "--force"])  # (it exists)
     assert result.exit_code == 1 and "truncated?" in result.output
     assert target.read_text() == "keep" and sorted(p.name for p in tmp_path.iterdir()) == ["cut.bvh", "out.bvh"]
 
