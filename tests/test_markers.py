@@ -519,3 +519,20 @@ def test_trc_records_a_rigs_tree_in_a_parents_cell_and_ignores_a_bad_one(tmp_pat
         text = path.read_text().replace("\t-1,0,1,1\n", f"\t{bad}\n")
         (tmp_path / "bad.trc").write_text(text)
         assert len(formats.read(tmp_path / "bad.trc").parents) == 0, bad
+
+
+def test_trc_keeps_the_rate_and_up_axis_it_was_written_with(fixtures, tmp_path):
+    """A TRC re-reads at the rate its Time column was computed with (a Xia BVH's 120.0048 fps was written as
+    DataRate '120.005', the times with the exact rate) and along the up axis it was written with (MHAD's Y-up
+    optical markers, which no humanoid rule maps, re-read Z-up: lying down)."""
+    for source in (fixtures / "bvh" / "angry_18_000.bvh", fixtures / "markers" / "moc_s01_a01_r01_head150.txt"):
+        motion = formats.read(source)
+        path = tmp_path / f"{source.stem}.trc"
+        formats.write(motion, path)
+        again = formats.read(path)
+        assert again.up_axis == motion.up_axis == "y", source.name
+        assert again.fps == pytest.approx(motion.fps, rel=1e-10), source.name
+        lines = path.read_text().splitlines()
+        rate = float(dict(zip(lines[1].split("\t"), lines[2].split("\t")))["DataRate"])
+        rows = np.array([[float(cell) for cell in line.split("\t")[:2]] for line in lines[6:]])
+        np.testing.assert_allclose(rows[:, 1], (rows[:, 0] - 1) / rate, atol=1e-6)

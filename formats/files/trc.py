@@ -11,9 +11,10 @@ Rules, because real files disagree with their own headers:
 - NumMarkers (or the names row, where that is longer) sets the column layout; markers without a name in the
   names row are called "Marker<k>" (1-based). Cells past the layout (trajectories some writers append unlabelled) are dropped and the number of rows that
   had any is kept in meta["undeclared_rows"].
-- fps from DataRate; up axis: `up_axis=` when given, else the axis a humanoid's head stands above its feet
-  along where the markers map (`body_space`: OpenSim-prepared TRCs are Y-up), else "z" (the lab frame of the C3D
-  the TRC came from); meta["up_guessed"] when it was detected.
+- fps from DataRate; up axis: `up_axis=` when given, else an `UpAxis` header cell (x, y or z: what `write_trc`
+  records), else the axis a humanoid's head stands above its feet along where the markers map (`body_space`:
+  OpenSim-prepared TRCs are Y-up), else "z" (the lab frame of the C3D the TRC came from); meta["up_guessed"] when
+  it was detected.
 - the joint tree from a `Parents` header cell (each marker's parent index, comma-separated, -1 for a root), which
   `write_trc` adds for a rig (a BVH's joints and End Sites) after the standard cells; without a valid one the
   markers are unconnected (parents = []).
@@ -93,6 +94,8 @@ def read_trc(path: Path, *, allow_truncated: bool = False, up_axis: str | None =
     if up_axis not in ("x", "y", "z", None):
         raise FormatError(path, f"up_axis must be x, y or z, got {up_axis!r}")
     tree = recorded_tree(header["Parents"].split(","), n_markers) if header.get("Parents") else None
+    recorded_up = header.get("UpAxis", "").lower()
+    up_axis = up_axis or (recorded_up if recorded_up in ("x", "y", "z") else None)
     motion = Motion(positions=data[:, 2:].reshape(len(data), n_markers, 3), joint_names=names,
                     parents=tree if tree is not None else np.zeros(0, np.int64), fps=fps,
                     units=units or header.get("Units", "unknown") or "unknown",
@@ -107,10 +110,12 @@ def read_trc(path: Path, *, allow_truncated: bool = False, up_axis: str | None =
 
 
 def write_trc(motion: Motion, path) -> None:
-    """Tab-separated TRC, missing samples as empty cells; positions as '%.6f'; BVH End Sites as points; a rig's
-    joint tree in a `Parents` cell after the standard header cells (comma-separated, no spaces: OpenSim splits
-    cells at spaces and tabs), so the rig re-reads connected, standing along its own up axis; positions in a unit
-    other tools do not know (a dataset's own, "xia") in mm (`in_lab_units`)."""
+    """Tab-separated TRC, missing samples as empty cells; positions as '%.6f'; BVH End Sites as points. After the
+    standard header cells an `UpAxis` cell (TRC has no field for it: a Y-up clip no humanoid rule maps re-read
+    Z-up, lying down) and a rig's joint tree in a `Parents` cell (comma-separated, no spaces: OpenSim splits cells
+    at spaces and tabs), so a rig re-reads connected and standing. The rates carry the digits the Time column is
+    computed with (a BVH's 120.00048 fps written as '120' re-read at another rate than its times). Positions in a
+    unit other tools do not know (a dataset's own, "xia") in mm (`in_lab_units`)."""
     from dlord.formats.files.bvh import with_end_sites
 
     if str(path) == "-":
@@ -121,13 +126,15 @@ def write_trc(motion: Motion, path) -> None:
             raise FormatError(path, f"marker name {name!r} cannot be a TRC column name")
     n_frames, n_markers = motion.n_frames, motion.n_joints
     tree = recorded_tree(motion.parents, n_markers)
-    extra_keys, extra_values = (["Parents"], [",".join(str(int(p)) for p in tree)]) if tree is not None else ([], [])
+    extra_keys, extra_values = ["UpAxis"], [motion.up_axis]
+    if tree is not None:
+        extra_keys, extra_values = extra_keys + ["Parents"], extra_values + [",".join(str(int(p)) for p in tree)]
+    rate = f"{motion.fps:.12g}"
     head = [
         "\t".join(["PathFileType", "4", "(X/Y/Z)", os.path.basename(str(path))]),
         "\t".join(["DataRate", "CameraRate", "NumFrames", "NumMarkers", "Units", "OrigDataRate",
                    "OrigDataStartFrame", "OrigNumFrames"] + extra_keys),
-        "\t".join([f"{motion.fps:g}", f"{motion.fps:g}", str(n_frames), str(n_markers), motion.units,
-                   f"{motion.fps:g}", "1", str(n_frames)] + extra_values),
+        "\t".join([rate, rate, str(n_frames), str(n_markers), motion.units, rate, "1", str(n_frames)] + extra_values),
         "\t".join(["Frame#", "Time"] + [cell for name in motion.joint_names for cell in (name, "", "")]),
         "\t".join(["", ""] + [f"{axis}{k + 1}" for k in range(n_markers) for axis in "XYZ"]),
         "",
@@ -136,7 +143,7 @@ def write_trc(motion: Motion, path) -> None:
     with atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8", newline="\n") as handle:
         handle.write("\n".join(head) + "\n")
         flat = np.asarray(motion.positions, np.float64).reshape(n_frames, -1)
-        table = np.hstack([frames[:, None] + 1, frames[:, None] / motion.fps, flat])
+        table = np.hstack([frames[:, None] + 1, frames[:, None] / float(rate), flat])
         buffer = io.StringIO()
         np.savetxt(buffer, table, fmt=["%d", "%.6f"] + ["%.6f"] * flat.shape[1], delimiter="\t")
         handle.write(buffer.getvalue().replace("nan", ""))
