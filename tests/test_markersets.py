@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import warnings
 
 import numpy as np
 import pytest
@@ -100,6 +101,20 @@ def test_markers_ride_their_segments_on_the_content_clip():
     error = np.linalg.norm(place_markers(attachment, filled) - motion.positions, axis=-1)
     assert np.median(error) < 10  # mm: skin markers move on their segments by a few mm
 
+
+
+def test_a_marker_missing_in_every_frame_rides_no_segment_and_warns_nothing():
+    """A lab file's marker with no sample (BTK's Gait.trc has 13) is on no segment; its spread was numpy's "Degrees
+    of freedom <= 0" RuntimeWarning, printed on stderr by every `dlord stylize` of such a file."""
+    motion = formats.read(OSIM)
+    ghost = np.full((motion.n_frames, 1, 3), np.nan, np.float32)
+    motion = formats.Motion(np.concatenate([motion.positions, ghost], axis=1), motion.joint_names + ["Ghost"], [],
+                            fps=motion.fps, units=motion.units, up_axis=motion.up_axis)
+    body = fill_missing(np.stack(list(joints(motion).values()), axis=1).astype(np.float32))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        attachment = attach_markers(motion, body, map_joints(motion).markers)
+    assert attachment.segments[-1] == -1 and np.isnan(place_markers(attachment, body)[:, -1]).all()
 
 def _rigid_pairs(attachment, content, output):
     """Per pair of markers on one segment that keep their distance in the content (30 mm or more apart, within 2%

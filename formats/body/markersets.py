@@ -32,6 +32,7 @@ of the bone's length, so it stays at its joint on a body of other proportions).
 from __future__ import annotations
 
 import re
+import warnings
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -379,7 +380,8 @@ def attach_markers(motion, joints: np.ndarray, rules: MarkerRules,
         own = {i: _JOINT_SEGMENT[joint] for joint, rule in rules.rules.items() if rule.kind != "score"
                for i in rule.markers}
     spread = np.full((len(names), markers.shape[1]), np.inf)
-    with np.errstate(all="ignore"):
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a marker missing in every frame: no spread (inf), no warning
         for k, segment in enumerate(names):  # one segment at a time: a long clip's coordinates are held once
             frames = _segment_frames(joints, segment)
             local = _local(markers, frames)
