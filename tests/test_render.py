@@ -286,6 +286,19 @@ def test_frames_with_every_marker_missing_render_without_warnings(tmp_path):
     assert Image.open(tmp_path / "gap.gif").n_frames == expected_frames([motion], 10)
 
 
+
+def test_a_key_frame_with_every_marker_missing_is_drawn(tmp_path):
+    """A sheet's key frame in which no marker is seen (BTK's Gait.c3d begins with one) is drawn about the nearest
+    frame that shows the figure (its centre was NaN: 'arange: cannot compute length', a traceback)."""
+    from dataclasses import replace
+
+    motion = formats.read(MARKERS)
+    positions = motion.positions.copy()
+    positions[:3] = np.nan
+    out = tmp_path / "sheet.png"
+    render([replace(motion, positions=positions)], out, keyframes=3, size=(240, 100))
+    assert Image.open(out).size == (240, 100)
+
 def test_inputs_of_different_rates_share_one_time_axis():
     from dlord.formats.draw.scene import drawing_clips
 
