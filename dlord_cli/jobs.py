@@ -111,6 +111,8 @@ def written_line(info: dict) -> str:
         line += f", AU: {info['au']}" + (" (auto)" if info["au_why"].startswith("auto") else "")
     if "transfer_why" in info:
         line += f", transfer: {info['transfer']}" + (" (auto)" if info["transfer_why"].startswith("auto") else "")
-    if "skate_before" in info:
+    if info.get("contact_frames") == 0:  # (not '0 -> 0 per contact frame': feet that never stop are not locked)
+        line += ", feet: no contact found, none locked"
+    elif "skate_before" in info:
         line += f", foot skate {info['skate_before']:.3g} -> {info['skate_after']:.3g} per contact frame"
     return line

@@ -340,6 +340,18 @@ def test_default_output_extension_is_one_dlord_writes():
     assert default_output(["elderly"], "moc_s01.txt") == "moc_s01_as_elderly.csv"  # MHAD text: points only
 
 
+
+def test_the_printed_line_says_when_no_foot_contact_was_found():
+    """An output whose feet never stop (a generated walk too fast for its steps) has no contact to lock: the line
+    said 'foot skate 0 -> 0 per contact frame', which reads as feet that do not slide."""
+    from dlord.cli.jobs import written_line
+
+    info = {"path": "out.bvh", "frames": 63, "fps": 30.0, "joints": 22}
+    assert written_line({**info, "skate_before": 0.0, "skate_after": 0.0, "contact_frames": 0}).endswith(
+        ", feet: no contact found, none locked")
+    assert written_line({**info, "skate_before": 0.5, "skate_after": 0.001, "contact_frames": 40}).endswith(
+        ", foot skate 0.5 -> 0.001 per contact frame")
+
 def test_fbx_content_is_written_as_a_bvh_on_its_rig_by_default(tmp_path, monkeypatch, shared_data):
     """FBX is read, not written: with no -o an FBX content clip's output is a BVH of its own rig (every joint, its
     bones, units and up axis) that an animator opens where the FBX opened, not a CSV of points."""
