@@ -176,6 +176,32 @@ def test_c3d_writer_more_than_255_labels(tmp_path):
     assert same(again.positions, motion.positions)
 
 
+
+@pytest.mark.filterwarnings("ignore:No analog data found")  # (py-c3d, of a points-only file)
+def test_c3d_of_more_than_65535_frames_reads_back_whole_for_both_parsers(tmp_path):
+    """Past 65535 frames the header's and POINT:FRAMES' 16-bit words overflow: a written clip of 66000 frames
+    re-read as its first 65535 (dlord, ezc3d and py-c3d alike, no warning); it records its count in
+    TRIAL:ACTUAL_START_FIELD / END_FIELD and POINT:LONG_FRAMES. Such a file written by py-c3d was read by ezc3d
+    to its end, 16 frames of the last block's padding at the origin too."""
+    import c3d
+
+    frames = 66000
+    positions = np.zeros((frames, 1, 3), np.float32)
+    positions[:, 0, 0] = np.arange(frames)
+    out = tmp_path / "long.c3d"
+    formats.write(Motion(positions, ["a"], [], fps=100.0, units="mm"), out)
+    with open(out, "rb") as handle:
+        reader = c3d.Reader(handle)
+        assert (reader.first_frame, reader.last_frame) == (1, frames)
+        assert np.array_equal([p[0, 0] for _, p, _ in reader.read_frames()], positions[:, 0, 0])
+    assert same(formats.read(out).positions, positions)
+    writer = c3d.Writer(point_rate=100.0)
+    writer.add_frames([(np.array([[x, 0, 0, 0, 0]], np.float32), np.zeros((0, 0))) for x in positions[:, 0, 0]])
+    writer.set_point_labels(["a"])
+    with open(tmp_path / "py-c3d.c3d", "wb") as handle:
+        writer.write(handle)
+    assert same(formats.read(tmp_path / "py-c3d.c3d").positions, positions)
+
 # --------------------------------------------------------------------------------------------------------- CSV
 def test_csv_mhad_skeletal_table(markers):
     motion = formats.read(markers / "skl_s01_a01_r01_pos_head150.csv")

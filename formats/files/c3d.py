@@ -21,7 +21,8 @@ What the reader returns:
 - ezc3d parses first; on any ezc3d failure (an exception, a crash, or more than EZC3D_TIMEOUT_S) py-c3d reads
   the file and meta["fallback"] keeps ezc3d's reason.
 - a file holding fewer frames than its header promises raises FormatError ("truncated: ..."), or with
-  `allow_truncated=True` returns the frames present and meta["truncated"] = (promised, found).
+  `allow_truncated=True` returns the frames present and meta["truncated"] = (promised, found). Past 65535 frames
+  the count is TRIAL:ACTUAL_END_FIELD's (py-c3d reads those frames where ezc3d reads fewer or more).
 """
 from __future__ import annotations
 
@@ -188,6 +189,10 @@ def _parse_with_fallback(path: Path, isolate: bool, timeout: float, ezc3d_timeou
         except FormatError as exc:
             failures.append(f"{parser}: {exc.reason}")
             continue
+        read = len(parsed["xyz"])
+        if parser == "ezc3d" and read < parsed["promised"] <= _frames_held(path, parsed, parsed["promised"]):
+            failures.append(f"ezc3d: read {read} of the {parsed['promised']} frames the file holds")  # (past 65535)
+            continue
         if failures:
             parsed["fallback"] = failures[0]
         return parsed
@@ -252,6 +257,8 @@ def read_c3d(path: Path, *, markers: str | list[str] | None = None, up_axis: str
             "storage": "float" if parsed["scale"] < 0 else "int", "first_frame": parsed["first_frame"]}
     if "fallback" in parsed:
         meta["fallback"] = parsed["fallback"]
+    if len(xyz) > parsed["promised"] > 0xFFFF:  # ezc3d reads a long file (its count in TRIAL:ACTUAL_END_FIELD) to
+        xyz = xyz[:parsed["promised"]]  # its end, the zeros that pad its last block too: frames at the origin
     found = _frames_held(path, parsed, len(xyz))
     if found < parsed["promised"]:
         if not allow_truncated:
@@ -306,7 +313,9 @@ _SCREEN_AXES = {"x": ("+Y", "+X"), "y": ("+X", "+Y"), "z": ("+X", "+Z")}  # up a
 def write_c3d(motion: Motion, path) -> None:
     """Float storage; NaN samples become residual -1 with zero coordinates (the C3D way to say 'missing').
 
-    POINT:X_SCREEN / Y_SCREEN record the up axis, so a Y-up source re-reads as Y-up; BVH End Sites become points;
+    POINT:X_SCREEN / Y_SCREEN record the up axis, so a Y-up source re-reads as Y-up; past 65535 frames the count is
+    in TRIAL:ACTUAL_START_FIELD / END_FIELD and POINT:LONG_FRAMES (without them every reader, this one too, read
+    the first 65535 frames of a longer clip and no more); BVH End Sites become points;
     a rig's joint tree is recorded in POINT:DLORD_PARENTS (255 a parameter: DLORD_PARENTS2, ...), so the rig
     re-reads connected and maps onto the humanoid body; positions in a unit other tools do not know (a dataset's
     own, "xia") are written in mm (`in_lab_units`)."""
@@ -336,6 +345,12 @@ def write_c3d(motion: Motion, path) -> None:
         c3d.add_parameter("POINT", f"DLORD_PARENTS{k + 1 if k else ''}", [float(p) for p in tree[start:start + 255]])
     c3d["data"]["points"] = points
     c3d["data"]["meta_points"] = {"residuals": residuals, "camera_masks": np.zeros((7, n_points, n_frames), bool)}
+    if n_frames > 0xFFFF:  # the header's and POINT:FRAMES' 16-bit words hold no more: where the C3D spec says to look
+        for name, frame in (("ACTUAL_START_FIELD", 1), ("ACTUAL_END_FIELD", n_frames)):
+            words = [frame & 0xFFFF, frame >> 16]
+            c3d.add_parameter("TRIAL", name, words)  # (stored as floats: made integers, as readers expect)
+            c3d["parameters"]["TRIAL"][name].update(type=ezc3d.ezc3d.INT, value=np.array(words))
+        c3d.add_parameter("POINT", "LONG_FRAMES", [float(n_frames)])
     with atomic_path(path, suffix=".c3d") as tmp:
         c3d.write(str(tmp))
 
