@@ -56,6 +56,16 @@ def test_truncated_trc_reads_with_the_option(external):
     assert motion.n_frames == 40 and motion.n_joints == 16 and motion.meta["truncated"] == (375, 40)
 
 
+
+def test_a_lower_body_trc_stands_along_its_own_up_axis(external):
+    """A lab's lower-body marker set (pelvis and legs, no humanoid to map) in an OpenSim TRC is Y-up, as its ASIS
+    stand above its ankles: it was read Z-up (lying down: rendered, converted and written so)."""
+    motion = ReadOptions(allow_truncated=True).read(external / "pyc3dtools_Walking01_head40.trc")
+    assert (motion.up_axis, motion.meta["up_guessed"]) == ("y", "y")
+    asis = motion.positions[:, [motion.joint_names.index("LASI"), motion.joint_names.index("RASI")]].mean(axis=1)
+    heels = motion.positions[:, [motion.joint_names.index("LHEE"), motion.joint_names.index("RHEE")]].mean(axis=1)
+    assert np.all(asis[:, 1] - heels[:, 1] > 700)  # mm: the pelvis above the feet along Y
+
 def test_model_output_only_c3d_needs_markers_all(external):
     path = external / "btk_others_Analysis.c3d"
     refused = run("info", path)

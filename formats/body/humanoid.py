@@ -566,14 +566,27 @@ def _track(motion: Motion, joint) -> np.ndarray:
 
 def body_space(motion: Motion) -> tuple[str, str] | None:
     """(units, up axis) of a humanoid rig detected from its body (leg length, head above feet), on at most ~240
-    frames spread over the clip (medians need no more; a reader calls this on every file); None when the rig does
-    not map."""
+    frames spread over the clip (medians need no more; a reader calls this on every file); of a lab file of the
+    legs' markers only (a lower-body gait set, which maps to no whole humanoid) from its legs and its pelvis above
+    its ankles; None otherwise."""
     sample = replace(motion, positions=motion.positions[::max(1, motion.n_frames // 240)])
     try:
         mapping = map_joints(sample)
     except FormatError:
-        return None
+        return _legs_space(sample)
     return guess_units(leg_length(sample, mapping), "leg"), detect_up_axis(sample, mapping)
+
+
+def _legs_space(motion: Motion) -> tuple[str, str] | None:
+    """`body_space` of lab markers whose rules find the pelvis and both legs (an OpenSim lower-body TRC, Y-up, was
+    read Z-up: lying down); None for other files."""
+    rules, _ = match_markers(motion)
+    if rules is None or not {"pelvis", *_LEGS} <= set(rules.rules):
+        return None
+    legs = rules.centres(motion.positions)[:, [CANONICAL_NAMES.index(j) for j in _LEGS]]
+    asis = motion.positions[:, list(rules.rules["pelvis"].markers[:2])].astype(np.float64).mean(axis=1)
+    above = nanmedian(asis - 0.5 * (legs[:, 2] + legs[:, 5]), axis=0)  # (the ASIS: a file's PSIS are often lost)
+    return guess_units(_legs(legs), "leg"), "xyz"[int(np.nanargmax(above))]
 
 
 # ------------------------------------------------------------------------------------------------ the frame

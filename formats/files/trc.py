@@ -12,9 +12,9 @@ Rules, because real files disagree with their own headers:
   names row are called "Marker<k>" (1-based). Cells past the layout (trajectories some writers append unlabelled) are dropped and the number of rows that
   had any is kept in meta["undeclared_rows"].
 - fps from DataRate; up axis: `up_axis=` when given, else an `UpAxis` header cell (x, y or z: what `write_trc`
-  records), else the axis a humanoid's head stands above its feet along where the markers map (`body_space`:
-  OpenSim-prepared TRCs are Y-up), else "z" (the lab frame of the C3D the TRC came from); meta["up_guessed"] when
-  it was detected.
+  records), else the axis a humanoid's head (a lower-body marker set: its pelvis) stands above its feet along
+  where the markers map (`body_space`: OpenSim-prepared TRCs are Y-up), else "z" (the lab frame of the C3D the
+  TRC came from); meta["up_guessed"] when it was detected.
 - the joint tree from a `Parents` header cell (each marker's parent index, comma-separated, -1 for a root), which
   `write_trc` adds for a rig (a BVH's joints and End Sites) after the standard cells; without a valid one the
   markers are unconnected (parents = []).
