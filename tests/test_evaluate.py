@@ -499,8 +499,9 @@ def test_generation_is_stylizes_path(tiny_run):
         assert np.allclose(mut.to_model(outputs[p]), mut.to_model(shaped), atol=1e-5)
 
 
-def test_bad_inputs_are_one_line_errors(tiny_run, tmp_path):
+def test_bad_inputs_are_one_line_errors(tiny_run, tmp_path, monkeypatch):
     root, model = tiny_run
+    monkeypatch.chdir(tmp_path)  # the default --report folder, 'report', is made here if at all
     runner = CliRunner()
     result = runner.invoke(cli, ["evaluate", str(tmp_path / "none.h5"), "--model", str(model)])
     assert result.exit_code == 1 and "no such cache file" in result.output
@@ -515,6 +516,7 @@ def test_bad_inputs_are_one_line_errors(tiny_run, tmp_path):
     result = runner.invoke(cli, ["evaluate", str(root / "c.h5"), "--model", str(model), "--report",
                                  str(tmp_path / "r"), "--compare", f"copy_style={model}"])
     assert result.exit_code == 1 and "'copy_style' is taken" in result.output
+    assert not (tmp_path / "report").exists() and not (tmp_path / "r").exists()  # refused before any folder is made
 
 
 XIA_NAMES = {"neutral_jump.bvh": "neutral_16_000.bvh", "proud_walk.bvh": "proud_01_000.bvh",

@@ -256,7 +256,6 @@ def evaluate(cache_path, model_path, report_dir, *, split: str = "test", pairs: 
 
     started = time.time()
     report_dir = Path(report_dir)
-    report_dir.mkdir(parents=True, exist_ok=True)
     cache = load_cache(cache_path)
     idx = cache.indices(split)
     train_idx = cache.indices("train")
@@ -271,6 +270,7 @@ def evaluate(cache_path, model_path, report_dir, *, split: str = "test", pairs: 
     clash = set(compared) & {*METHODS, "real"}
     if clash:
         raise FormatError(None, f"--compare name {sorted(clash)[0]!r} is taken by a built-in method; choose another")
+    report_dir.mkdir(parents=True, exist_ok=True)  # (after the checks: a refused run leaves no empty folder)
     report: dict = {"model": str(model_path), "cache": str(cache_path), "split": split, "seed": int(seed),
                     "smooth": model.smooth, "transfer": model.stylizer.transfer,
                     "strength": model.stylizer.strength,
