@@ -19,27 +19,42 @@ class TrainingData:
 
     positions       float32 [n, J*3, T] channels-first, normalized
     class_labels, content_labels  int64 [n] into the cache's full vocabularies (tables have one row per name)
+    domain_labels   int64 [n]: the dataset each clip came from (the cache's `datasets`; all 0 for one dataset)
     clip_index      int64 [n]: rows of the cache these clips came from
     bones           int64 [B, 2]
     metres_per_unit normalized unit -> metres (cache scale x source unit), so the skeleton loss is in m^2
-    partners        per clip, the clips with the same class and a different content (cross-construction, Eq. 5)
+    partners        per clip, the clips with the same class and dataset and a different content (cross-construction,
+                    Eq. 5: the partner's class code must be the clip's own)
     """
 
     positions: torch.Tensor
     class_labels: torch.Tensor
     content_labels: torch.Tensor
+    domain_labels: torch.Tensor
     clip_index: np.ndarray
     bones: torch.Tensor
     metres_per_unit: float
     partners: list[np.ndarray]
     n_classes: int
     n_contents: int
+    domain_names: list[str]
     n_joints: int
     frames: int
 
     @property
     def n_clips(self) -> int:
         return self.positions.shape[0]
+
+    @property
+    def n_domains(self) -> int:
+        return len(self.domain_names)
+
+    def home_domains(self) -> torch.Tensor:
+        """Per class, the dataset most of its training clips came from (0 for a class without any)."""
+        counts = torch.zeros(self.n_classes, self.n_domains, dtype=torch.int64)
+        counts.index_put_((self.class_labels.cpu(), self.domain_labels.cpu()),
+                          torch.ones(self.n_clips, dtype=torch.int64), accumulate=True)
+        return counts.argmax(1)
 
     @property
     def has_pairs(self) -> bool:
@@ -49,6 +64,7 @@ class TrainingData:
         self.positions = self.positions.to(device)
         self.class_labels = self.class_labels.to(device)
         self.content_labels = self.content_labels.to(device)
+        self.domain_labels = self.domain_labels.to(device)
         self.bones = self.bones.to(device)
         return self
 
@@ -72,12 +88,16 @@ def training_data(cache: Cache, path=None) -> TrainingData:
         raise FormatError(path, "positions contain NaN or inf; fill gaps before training")
     classes = np.asarray(cache.class_labels[index], dtype=np.int64)
     contents = np.asarray(cache.content_labels[index], dtype=np.int64)
-    partners = [np.nonzero((classes == classes[k]) & (contents != contents[k]))[0] for k in range(n)]
+    names = sorted({cache.datasets[i] for i in index}) if cache.datasets else [""]
+    domains = np.array([names.index(cache.datasets[i]) for i in index] if cache.datasets else [0] * n, np.int64)
+    partners = [np.nonzero((classes == classes[k]) & (domains == domains[k]) & (contents != contents[k]))[0]
+                for k in range(n)]
     bones = np.asarray(cache.bones, dtype=np.int64).reshape(-1, 2)
     return TrainingData(
         positions=to_channels(torch.from_numpy(positions)),
         class_labels=torch.from_numpy(classes), content_labels=torch.from_numpy(contents),
+        domain_labels=torch.from_numpy(domains),
         clip_index=index, bones=torch.from_numpy(bones), metres_per_unit=metres_per_normalized_unit(cache),
-        partners=partners, n_classes=len(cache.class_names), n_contents=len(cache.content_names),
+        partners=partners, n_classes=len(cache.class_names), n_contents=len(cache.content_names), domain_names=names,
         n_joints=joints, frames=frames,
     )

@@ -271,9 +271,14 @@ class LatentTables(nn.Module):
 
     Class / content rows start U(-0.05, 0.05) as in LORD. AU codes start N(eps_i, s^2) with a random mean
     eps_i ~ N(0, s^2), s = 0.05 (the paper's sigma = 1 is the noise added at every training forward pass).
+    With several datasets (`n_domains` > 1) a clip's class code is its class's row plus its dataset's row (zero at
+    the start): a style name shared by datasets keeps one row, and each dataset's own reading of the styles (other
+    actors, studio, instructions) has a place of its own instead of blurring the shared row. Training only:
+    `fold_domains` writes each class's code with its own dataset's row before a bundle is made.
     """
 
-    def __init__(self, cfg: ModelConfig, n_classes: int, n_contents: int, n_clips: int, init_std: float = 0.05):
+    def __init__(self, cfg: ModelConfig, n_classes: int, n_contents: int, n_clips: int, init_std: float = 0.05,
+                 n_domains: int = 1):
         super().__init__()
         self.class_codes = nn.Parameter(torch.empty(n_classes, cfg.class_dim).uniform_(-0.05, 0.05))
         self.content_codes = nn.Parameter(torch.empty(n_contents, cfg.content_dim).uniform_(-0.05, 0.05))
@@ -282,6 +287,20 @@ class LatentTables(nn.Module):
             self.au_codes = nn.Parameter(means + torch.randn(n_clips, cfg.au_dim) * init_std)
         else:
             self.au_codes = None
+        self.domain_codes = nn.Parameter(torch.zeros(n_domains, cfg.class_dim)) if n_domains > 1 else None
+
+    def class_code(self, class_label: torch.Tensor, domain_label: torch.Tensor) -> torch.Tensor:
+        """The class code of clips of these classes from these datasets."""
+        code = self.class_codes[class_label]
+        return code if self.domain_codes is None else code + self.domain_codes[domain_label]
+
+    @torch.no_grad()
+    def fold_domains(self, home: torch.Tensor) -> None:
+        """Each class's row becomes its code in `home[class]` (the dataset most of its training clips came from,
+        where it was learnt), and the dataset rows go: what a bundle stores and a style name stands for."""
+        if self.domain_codes is not None:
+            self.class_codes.add_(self.domain_codes[home.to(self.domain_codes.device)])
+            self.domain_codes = None
 
 
 class DLordModel(nn.Module):
@@ -289,11 +308,11 @@ class DLordModel(nn.Module):
     coder between normalized positions and what generator and encoders work on (`root`: the root joint's index)."""
 
     def __init__(self, cfg: ModelConfig, n_joints: int, n_classes: int, n_contents: int, n_clips: int,
-                 root: int = 0):
+                 root: int = 0, n_domains: int = 1):
         super().__init__()
         self.cfg, self.n_joints = cfg, n_joints
         self.coder = MotionCoder(cfg.representation, n_joints, root)
         self.generator = Generator(cfg, n_joints)
-        self.tables = LatentTables(cfg, n_classes, n_contents, n_clips)
+        self.tables = LatentTables(cfg, n_classes, n_contents, n_clips, n_domains=n_domains)
         self.encoders = Encoders(cfg, n_joints)
         self.vae = AUVAE(cfg) if cfg.au_dim else None

@@ -111,9 +111,9 @@ class Stage1(torch.nn.Module):
         super().__init__()
         self.generator, self.tables, self.lord = model.generator, model.tables, lord
 
-    def forward(self, clip, class_label, content_label, noise):
+    def forward(self, clip, class_label, content_label, domain_label, noise):
         t = self.tables
-        c = t.class_codes[class_label]
+        c = t.class_code(class_label, domain_label)
         if self.lord:
             reg = t.content_codes[clip]
             return self.generator(c, reg + noise, reg.new_zeros(len(clip), 0)), reg
@@ -247,7 +247,7 @@ class Trainer:
         torch.manual_seed(state.seed)
         root = root_joint(cache.parents)
         self.model = DLordModel(cfg, self.data.n_joints, self.data.n_classes, n_contents, self.data.n_clips,
-                                root=root).to(device)
+                                root=root, n_domains=self.data.n_domains).to(device)
         coder, x = self.model.coder, self.data.positions
         with torch.no_grad():  # deterministic in the data, so a resumed run refits the same statistics
             coder.fit(x, x[:, 3 * root:3 * root + 2, 0].mean(0))
@@ -307,7 +307,7 @@ class Trainer:
             noise = (torch.randn(len(idx), width, generator=rng) * cfg.au_noise_std).to(self.device)
             idx = idx.to(self.device)
             target = self.targets[idx]
-            out, reg = net(idx, d.class_labels[idx], d.content_labels[idx], noise)
+            out, reg = net(idx, d.class_labels[idx], d.content_labels[idx], d.domain_labels[idx], noise)
             terms = {"reconstruction": losses.reconstruction(out, target, cfg.per_element),
                      "skeleton": losses.skeleton_consistency(self.model.coder.decode(out), d.bones,
                                                              d.metres_per_unit),
@@ -341,7 +341,8 @@ class Trainer:
             content_target = t.content_codes[idx] if self.lord else t.content_codes[d.content_labels[idx]]
             terms = {"cross_construction" if cross else "reconstruction":
                      losses.reconstruction(out, target, cfg.per_element),
-                     "class_code": losses.code_distance(c, t.class_codes[d.class_labels[idx]].detach()),
+                     "class_code": losses.code_distance(c, t.class_code(d.class_labels[idx],
+                                                                        d.domain_labels[idx]).detach()),
                      "content_code": losses.code_distance(e, content_target.detach()),
                      "skeleton": losses.skeleton_consistency(self.model.coder.decode(out), d.bones,
                                                              d.metres_per_unit)}
@@ -590,6 +591,13 @@ def write_bundle(trainer: Trainer, cache: Cache, run_dir, *, half: bool = False)
     summary = {"completed": state.completed, "epochs": {s: int(state.train_cfg.epochs[s]) for s in state.completed},
                "seconds": state.seconds, "final": {r["stage"]: r for r in state.log}, "preset": state.preset,
                "seed": state.seed, "world_size": trainer.world, "threads": torch.get_num_threads()}
+    if trainer.model.tables.domain_codes is not None:
+        home = trainer.data.home_domains()
+        trainer.model.tables.fold_domains(home)
+        summary["datasets"] = {"names": trainer.data.domain_names,
+                               "class_home": {cache.class_names[c]: trainer.data.domain_names[int(d)]
+                                              for c, d in enumerate(home)
+                                              if (trainer.data.class_labels == c).any()}}
     read_outs = {"duration": None, "body": None}
     if "2a" in state.completed:
         read_outs = calibrate(trainer, cache)

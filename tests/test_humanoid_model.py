@@ -296,3 +296,65 @@ def test_a_gap_stays_in_its_frames_on_another_body():
     assert np.flatnonzero(np.isnan(moved).any(axis=(1, 2))).tolist() == [5]
     assert np.isfinite(body_shape(gap)).all()
     assert onto_body(clip[:0], shape).shape == (0, 19, 3)
+
+
+def test_a_cache_of_several_datasets_records_where_each_clip_came_from(humanoid, tmp_path):
+    """`clips/dataset` holds each clip's SRC folder; a cache of one dataset writes none (and reads back [])."""
+    from dataclasses import replace
+
+    from dlord.formats.datasets.cache import write_cache
+
+    root, _ = humanoid
+    cache = load_cache(root / "h.h5")
+    assert [d for d in cache.datasets] == [str(root / ("xia" if "xia" in s else "bandai")) for s in cache.sources]
+    write_cache(tmp_path / "one.h5", replace(cache, datasets=[]))
+    assert load_cache(tmp_path / "one.h5").datasets == []
+
+
+def test_each_dataset_has_a_class_code_part_of_its_own(humanoid):
+    """Training: a clip's class code is its class's row plus its dataset's, and a cross-construction partner
+    shares both (its class code is the clip's own); a cache of one dataset trains as before, without them."""
+    from dataclasses import replace
+
+    import torch
+
+    from dlord.models.config import preset
+    from dlord.models.data import training_data
+    from dlord.models.networks import DLordModel
+
+    root, _ = humanoid
+    cache = load_cache(root / "h.h5")
+    n = cache.n_clips
+    same_class = replace(cache, class_labels=np.zeros(n, np.int64), content_labels=np.array([0, 1, 0, 1]),
+                         split=["train"] * n, datasets=["a", "a", "b", "b"])
+    data = training_data(same_class)
+    assert data.domain_names == ["a", "b"] and data.domain_labels.tolist() == [0, 0, 1, 1]
+    assert [p.tolist() for p in data.partners] == [[1], [0], [3], [2]]
+    assert [p.tolist() for p in training_data(replace(same_class, datasets=[])).partners] == [[1, 3], [0, 2],
+                                                                                              [1, 3], [0, 2]]
+    cfg = preset("quick")[0]
+    model = DLordModel(cfg, 19, 3, 4, n, n_domains=2)
+    tables = model.tables
+    with torch.no_grad():
+        tables.domain_codes.normal_()
+    code = tables.class_code(torch.tensor([2, 2]), torch.tensor([0, 1]))
+    torch.testing.assert_close(code, tables.class_codes[[2, 2]] + tables.domain_codes[[0, 1]])
+    assert not torch.equal(code[0], code[1])
+    expected = tables.class_codes.detach() + tables.domain_codes.detach()[[1, 0, 1]]
+    tables.fold_domains(torch.tensor([1, 0, 1]))
+    torch.testing.assert_close(tables.class_codes.detach(), expected)
+    assert tables.domain_codes is None and not any("domain" in k for k in model.state_dict())
+    assert DLordModel(cfg, 19, 3, 4, n).tables.domain_codes is None
+
+
+def test_a_model_of_several_datasets_names_each_styles_home(humanoid):
+    """The bundle holds each class's code as learnt on the dataset most of its clips came from (the dataset rows
+    are folded in, so a bundle is read as any other) and says which that is."""
+    from dlord.models.bundle import load_bundle
+
+    root, model_path = humanoid
+    bundle = load_bundle(model_path)
+    assert not any("domain" in k for k in bundle.weights)
+    home = bundle.summary["datasets"]["class_home"]
+    assert home == {"angry": str(root / "xia"), "normal": str(root / "xia"), "active": str(root / "bandai")}
+    assert bundle.model.tables.domain_codes is None  # loads as any bundle does

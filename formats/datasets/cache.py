@@ -36,6 +36,8 @@ class Cache:
     skipped        list[(path, reason)]
     layout         str ("xia", "mhad", "rris", "bandai", "folder")
     bvh_template   dict | None: a BvhSkeleton as JSON-able dict when the sources were BVH
+    datasets       list[str] [N]: the SRC folder each clip came from in a cache of several datasets (a mixed
+                   layout), so training can tell a dataset's own take on a shared style name; [] = one dataset
     """
 
     positions: np.ndarray
@@ -61,6 +63,7 @@ class Cache:
     skipped: list[tuple[str, str]] = field(default_factory=list)
     layout: str = "folder"
     bvh_template: dict | None = None
+    datasets: list[str] = field(default_factory=list)
     schema_version: int = SCHEMA_VERSION
 
     @property
@@ -124,6 +127,8 @@ def write_cache(path: str | os.PathLike, cache: Cache, created_by: str = "dlord"
             f["clips/source"] = _strings(cache.sources)
             f["clips/size"] = np.asarray(cache.sizes, np.int64)
             f["clips/sha256"] = _strings(cache.sha256)
+            if cache.datasets:
+                f["clips/dataset"] = _strings(cache.datasets)
             f["skipped/path"] = _strings([p for p, _ in cache.skipped])
             f["skipped/reason"] = _strings([r for _, r in cache.skipped])
             f.flush()
@@ -178,6 +183,7 @@ def load_cache(path: str | os.PathLike) -> Cache:
                 skipped=list(zip(_text(f["skipped/path"]), _text(f["skipped/reason"]))),
                 layout=_plain(f.attrs.get("layout", "folder")),
                 bvh_template=json.loads(_plain(template)) if template is not None else None,
+                datasets=_text(f["clips/dataset"]) if "clips/dataset" in f else [],
                 schema_version=int(version),
             )
         except (KeyError, OSError, ValueError) as exc:
@@ -208,6 +214,8 @@ def inconsistency(cache: Cache) -> str | None:
                     f"{len(vocabulary)} {name} names")
     if len(cache.split) != n:
         return f"{len(cache.split)} split entries for {n} clips"
+    if cache.datasets and len(cache.datasets) != n:
+        return f"{len(cache.datasets)} dataset entries for {n} clips"
     if len(cache.joint_names) != joints:
         return f"{len(cache.joint_names)} joint names for clips of {joints} joints"
     if len(set(cache.joint_names)) != joints:

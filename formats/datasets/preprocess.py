@@ -404,6 +404,7 @@ def preprocess(files: list[tuple[Path, Path | None, bool]], options: PreprocessO
         sources=[r.path for r in good], sizes=np.array([r.size for r in good], np.int64),
         sha256=[r.sha256 for r in good], skipped=skipped, layout=layout.name,
         bvh_template=first_train.bvh_template,
+        datasets=[lab.dataset for lab in labels] if any(lab.dataset for lab in labels) else [],
     )
     gaps = {r.path: r.gaps_filled for r in good if r.gaps_filled}
     return PreprocessResult(cache, reason, ignored, gaps)
