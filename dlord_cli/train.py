@@ -104,6 +104,10 @@ class RichReporter:
 @click.option("--adversarial", type=FiniteFloatRange(min=0), default=None,
               help="Weight of a realism term in stage 2a: a label-conditioned discriminator scores clips generated "
                    "with another class's clip (preset: 0 = off, the paper).")
+@click.option("--dataset-codes", is_flag=True, default=None,
+              help="A cache of several datasets (a mixed layout): each dataset gets a class-code part of its own, "
+                   "for its actors' reading of a shared style name; the bundle keeps each style as learnt on the "
+                   "dataset most of its clips came from (measured: docs/RESULTS.md (p); off by default).")
 @click.option("--batch-size", type=click.IntRange(1), default=None, help="Clips per step (preset: 16 / 64 / 8).")
 @click.option("--lr", type=FiniteFloatRange(min=0, min_open=True), default=None,
               help="Adam learning rate of the networks (preset: 1e-4 / 1e-3).")
@@ -118,8 +122,8 @@ class RichReporter:
 @click.option("-q", "--quiet", is_flag=True, help="No progress display.")
 @user_errors
 def command(cache, run_dir, stages, epochs, preset, mode, class_input, class_kind, representation, au_noise, au_l2,
-            freeze_generator, adversarial, batch_size, lr, latent_lr_mult, checkpoint_every, seed, device, threads, resume, half,
-            quiet):
+            freeze_generator, adversarial, dataset_codes, batch_size, lr, latent_lr_mult, checkpoint_every, seed, device,
+            threads, resume, half, quiet):
     """Train D-LORD on CACHE (from `dlord preprocess`), writing RUN_DIR/model.dlord.
 
     Under torchrun (e.g. `torchrun --nproc-per-node 2 -m dlord.cli.main train CACHE -o RUN`) the stages run with
@@ -144,6 +148,7 @@ def command(cache, run_dir, stages, epochs, preset, mode, class_input, class_kin
             train_overrides={"class_input": class_input, "class_kind": class_kind, "batch_size": batch_size, "lr": lr,
                              "latent_lr_mult": latent_lr_mult, "checkpoint_every": checkpoint_every,
                              "au_noise_std": au_noise, "au_l2": au_l2, "adversarial": adversarial,
+                             "dataset_codes": dataset_codes,
                              "tune_generator": False if freeze_generator else None,
                              "per_element": None if representation is None else representation == "trajectory"},
             seed=seed, device=device, resume=resume, reporter=reporter, cache_path=cache, half=half,

@@ -87,6 +87,10 @@ class TrainConfig:
     checkpoint_every: int = 25    # epochs
     class_input: str = "clip"     # what E_c sees in stage 2a and inference: "clip", or "tpose" = a static clip of
                                   # the clip's body in its rest pose (the paper's LORD retargeting baseline)
+    dataset_codes: bool = False   # a cache of several datasets: each dataset gets a class-code part of its own (its
+                                  # own reading of a shared style name), folded into each class's home dataset for the
+                                  # bundle; measured in docs/RESULTS.md (p): more style by one judge, smoother outputs,
+                                  # twice the content FID of the shipped model, so off by default
     class_kind: str = "auto"      # what a class label is: "person" (retargeting: stylize's auto choices take the
                                   # style clip's body, B's AU, timing and residual transfer) or "style"; "auto" =
                                   # by the cache's layout (IDENTITY_LAYOUTS), resolved when training starts

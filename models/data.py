@@ -76,7 +76,8 @@ def metres_per_normalized_unit(cache: Cache) -> float:
     return float(cache.norm.get("scale", 1.0)) * float(source)
 
 
-def training_data(cache: Cache, path=None) -> TrainingData:
+def training_data(cache: Cache, path=None, by_dataset: bool = False) -> TrainingData:
+    """`by_dataset`: label each clip with its dataset (the cache's `datasets`) instead of one for all."""
     index = cache.indices("train")
     if len(index) == 0:
         raise FormatError(path, "the cache has no clips in the train split")
@@ -88,8 +89,9 @@ def training_data(cache: Cache, path=None) -> TrainingData:
         raise FormatError(path, "positions contain NaN or inf; fill gaps before training")
     classes = np.asarray(cache.class_labels[index], dtype=np.int64)
     contents = np.asarray(cache.content_labels[index], dtype=np.int64)
-    names = sorted({cache.datasets[i] for i in index}) if cache.datasets else [""]
-    domains = np.array([names.index(cache.datasets[i]) for i in index] if cache.datasets else [0] * n, np.int64)
+    by_dataset = by_dataset and bool(cache.datasets)
+    names = sorted({cache.datasets[i] for i in index}) if by_dataset else [""]
+    domains = np.array([names.index(cache.datasets[i]) for i in index] if by_dataset else [0] * n, np.int64)
     partners = [np.nonzero((classes == classes[k]) & (domains == domains[k]) & (contents != contents[k]))[0]
                 for k in range(n)]
     bones = np.asarray(cache.bones, dtype=np.int64).reshape(-1, 2)

@@ -240,7 +240,7 @@ class Trainer:
             seed = torch.tensor([state.seed], dtype=torch.int64, device=device)
             dist.broadcast(seed, 0)
             state.seed = int(seed.item())
-        self.data: TrainingData = training_data(cache, cache_path).to(device)
+        self.data: TrainingData = training_data(cache, cache_path, state.train_cfg.dataset_codes).to(device)
         self.lord = state.mode == "lord"
         cfg = state.model_cfg
         n_contents = self.data.n_clips if self.lord else self.data.n_contents

@@ -327,10 +327,11 @@ def test_each_dataset_has_a_class_code_part_of_its_own(humanoid):
     n = cache.n_clips
     same_class = replace(cache, class_labels=np.zeros(n, np.int64), content_labels=np.array([0, 1, 0, 1]),
                          split=["train"] * n, datasets=["a", "a", "b", "b"])
-    data = training_data(same_class)
+    assert training_data(same_class).n_domains == 1  # not asked for: one dataset, as before
+    data = training_data(same_class, by_dataset=True)
     assert data.domain_names == ["a", "b"] and data.domain_labels.tolist() == [0, 0, 1, 1]
     assert [p.tolist() for p in data.partners] == [[1], [0], [3], [2]]
-    assert [p.tolist() for p in training_data(replace(same_class, datasets=[])).partners] == [[1, 3], [0, 2],
+    assert [p.tolist() for p in training_data(replace(same_class, datasets=[]), by_dataset=True).partners] == [[1, 3], [0, 2],
                                                                                               [1, 3], [0, 2]]
     cfg = preset("quick")[0]
     model = DLordModel(cfg, 19, 3, 4, n, n_domains=2)
@@ -347,13 +348,18 @@ def test_each_dataset_has_a_class_code_part_of_its_own(humanoid):
     assert DLordModel(cfg, 19, 3, 4, n).tables.domain_codes is None
 
 
-def test_a_model_of_several_datasets_names_each_styles_home(humanoid):
-    """The bundle holds each class's code as learnt on the dataset most of its clips came from (the dataset rows
-    are folded in, so a bundle is read as any other) and says which that is."""
+def test_a_model_of_several_datasets_names_each_styles_home(humanoid, tmp_path):
+    """`train --dataset-codes`: the bundle holds each class's code as learnt on the dataset most of its clips came
+    from (the dataset rows are folded in, so a bundle is read as any other) and says which that is."""
     from dlord.models.bundle import load_bundle
 
-    root, model_path = humanoid
-    bundle = load_bundle(model_path)
+    root, plain = humanoid
+    assert "datasets" not in load_bundle(plain).summary  # not asked for
+    result = _run(["train", root / "h.h5", "-o", tmp_path / "run", "--preset", "quick", "--dataset-codes",
+                   "--epochs", "1=3,2a=2,2b=2", "--device", "cpu", "--quiet"])
+    assert result.exit_code == 0, result.output
+    bundle = load_bundle(tmp_path / "run" / "model.dlord")
+    assert bundle.train_config["dataset_codes"] is True
     assert not any("domain" in k for k in bundle.weights)
     home = bundle.summary["datasets"]["class_home"]
     assert home == {"angry": str(root / "xia"), "normal": str(root / "xia"), "active": str(root / "bandai")}
