@@ -5,6 +5,7 @@ from __future__ import annotations
 import re
 import sys
 from pathlib import Path
+from typing import NamedTuple
 
 from .ui import UserError, finite_floats
 
@@ -32,7 +33,16 @@ def sample_path(path: str, k: int, samples: int) -> str:
     return str(p.with_name(f"{p.stem}_s{k}{p.suffix}"))
 
 
-def read_pairs(source: str) -> list[tuple[str, str, str | None]]:
+class Pair(NamedTuple):
+    """One line of a pairs file; `line` is its number, so a message about the pair names where it was written."""
+
+    style: str
+    content: str
+    out: str | None
+    line: int
+
+
+def read_pairs(source: str) -> list[Pair]:
     """Lines 'style,content[,out]' from a file or '-' (stdin), read as CSV (a cell in double quotes may hold commas
     and spaces, "" is a quote, as a spreadsheet writes them; spaces around a cell, quoted or not, are not part of
     it, as a person writing the file by hand puts them: `"a b.bvh" , c.bvh`); blank lines, '#' comments, a UTF-8
@@ -61,7 +71,7 @@ def read_pairs(source: str) -> list[tuple[str, str, str | None]]:
             cells = cells[:2]
         if len(cells) not in (2, 3) or not all(cells):
             raise UserError(f"{source}: line {number}: expected 'style,content[,out]', got '{line}'")
-        pairs.append((cells[0], cells[1], cells[2] if len(cells) == 3 else None))
+        pairs.append(Pair(cells[0], cells[1], cells[2] if len(cells) == 3 else None, number))
     if not pairs:
         raise UserError(f"{source}: no pairs")
     return pairs

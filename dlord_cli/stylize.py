@@ -93,11 +93,14 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
             raise UserError("--pairs replaces --style / --content / -o; give one or the other")
         if render_path or view_path:
             raise UserError("--render / --view draw one pair; they cannot be combined with --pairs")
-        jobs = [([s], c, o) for s, c, o in read_pairs(pairs)]
+        listed = read_pairs(pairs)
+        jobs = [([pair.style], pair.content, pair.out) for pair in listed]
+        where = [f"{'stdin' if pairs == '-' else pairs}: line {pair.line}" for pair in listed]
     else:
         if not styles or not content:
             raise UserError("give --style FILE and --content FILE (or --pairs FILE)")
         jobs = [(list(styles), content, output)]
+        where = ["the output"]
     weight_list = parse_weights(weights, len(styles)) if weights else None
     if any(out == "-" for _, _, out in jobs) and (samples > 1 or len(jobs) > 1):
         raise UserError("'-o -' streams one clip; use files for --samples > 1 or --pairs")
@@ -109,8 +112,8 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
     drawings = [(path, option) for path, option in ((render_path, "--render"), (view_path, "--view")) if path]
     check_outputs(inputs, [sample_path(o, k, samples) for *_, o in jobs for k in range(samples)]
                   + [path for path, _ in drawings],
-                  made_from=[f"pair {n}" if pairs else "the output" for n in range(1, len(jobs) + 1)
-                             for _ in range(samples)] + [option for _, option in drawings], force=force)
+                  made_from=[name for name in where for _ in range(samples)] + [option for _, option in drawings],
+                  force=force)
 
     from dlord.formats.errors import FormatError
     from dlord.models.batch import PairJobs, pair_workers, write_pairs
@@ -147,8 +150,8 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
                           ([style(s) for s in style_paths], weight_list, clip(content_path))))
         except FormatError as exc:
             if len(jobs) == 1:
-                raise
-            warn(f"pair {number} skipped: {exc}")
+                raise UserError(f"{where[0]}: {exc}") if pairs else exc from None
+            warn(f"{where[number - 1]}: skipped: {exc}")
             failed += 1
     work = PairJobs([job for *_, job in ready], [[sample_path(out, k, samples) for k in range(samples)]
                                                   for _, _, out, _ in ready],

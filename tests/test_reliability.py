@@ -87,7 +87,7 @@ REFUSED = [
      r"o/x\.csv: two jobs of this run would write this one file \(a/x\.bvh and b/x\.bvh\)"),
     ("convert -o the input", ["convert", "a/x.bvh", "-o", "a/x.bvh"], 1, "would overwrite the input"),
     ("stylize --pairs one output twice", ["stylize", "--pairs", "pairs_same_output.txt"], 1,
-     r"same\.csv: two jobs .*\(pair 1 and pair 2\)"),
+     r"same\.csv: two jobs .*\(pairs_same_output\.txt: line 1 and pairs_same_output\.txt: line 2\)"),
     ("render -o an input", ["render", "a/x.bvh", "-o", "a/x.bvh"], 1, "would overwrite the input"),
     ("convert -o the input --force", ["convert", "a/x.bvh", "-o", "a/x.bvh", "--force"], 1,
      "would overwrite the input"),
@@ -561,13 +561,13 @@ def test_a_pairs_file_with_quoted_cells_is_read_as_csv(tmp_path, monkeypatch):
     pairs = tmp_path / "pairs.csv"
     pairs.write_text(f'"Style","Content","Output"\n"elderly","{walk}","{tmp_path / "out, 1.npz"}"\n'
                      f'elderly, "{walk}",""\n')
-    assert read_pairs(str(pairs)) == [("elderly", str(walk), str(tmp_path / "out, 1.npz")),
+    assert [p[:3] for p in read_pairs(str(pairs))] == [("elderly", str(walk), str(tmp_path / "out, 1.npz")),
                                       ("elderly", str(walk), None)]
     result = CliRunner().invoke(cli, ["stylize", "--pairs", str(pairs), "-q"])
     assert result.exit_code == 0, result.output
     assert (tmp_path / "out, 1.npz").exists() and (tmp_path / "proud walk, take 1_as_elderly.bvh").exists()
     pairs.write_text('"a b.bvh","c ""2"".bvh"\n')
-    assert read_pairs(str(pairs)) == [("a b.bvh", 'c "2".bvh', None)]
+    assert [p[:3] for p in read_pairs(str(pairs))] == [("a b.bvh", 'c "2".bvh', None)]
     pairs.write_text('elderly,"a.bvh\n')  # an unclosed quote: one cell too few, one line naming the file
     result = CliRunner().invoke(cli, ["stylize", "--pairs", str(pairs), "-q"])
     assert result.exit_code == 1 and "pairs.csv: line 1" in result.output and "Traceback" not in result.output
@@ -581,12 +581,30 @@ def test_a_pairs_file_written_by_hand_may_space_its_quoted_cells(tmp_path):
 
     pairs = tmp_path / "pairs.csv"
     pairs.write_text('"a b.bvh" , c.bvh\n  "d, 1.bvh"\t,\t"e ""2"".bvh"  ,  "o 1.csv"  \n f.bvh ,"g.bvh" , \n')
-    assert read_pairs(str(pairs)) == [("a b.bvh", "c.bvh", None), ("d, 1.bvh", 'e "2".bvh', "o 1.csv"),
+    assert [p[:3] for p in read_pairs(str(pairs))] == [("a b.bvh", "c.bvh", None), ("d, 1.bvh", 'e "2".bvh', "o 1.csv"),
                                       ("f.bvh", "g.bvh", None)]
     pairs.write_text('a.bvh,c.bvh\n"a" b.bvh,c.bvh\n')
     result = CliRunner().invoke(cli, ["stylize", "--pairs", str(pairs), "-q"])
     assert result.exit_code == 1 and result.output.strip() == (
         f"""dlord: error: {pairs}: line 2: text after a closing quote in '"a" b.bvh,c.bvh'""")
+
+
+def test_a_bad_pair_is_named_by_its_pairs_file_line(tmp_path, monkeypatch):
+    """In a batch of a thousand lines, 'pair 7' is not where to look: a pair that fails (or the only one) is named
+    by its file and line, comments and blank lines counted as the editor counts them."""
+    monkeypatch.chdir(tmp_path)
+    walk = str(ROOT / "examples" / "data" / "proud_walk.bvh")
+    pairs = tmp_path / "pairs.csv"
+    pairs.write_text(f"# style,content,out\n\nelderly,{walk},a.npz\nno_such_style.bvh,{walk},b.npz\n")
+    result = CliRunner().invoke(cli, ["stylize", "--pairs", str(pairs), "-q"])
+    assert result.exit_code == 1 and (tmp_path / "a.npz").exists() and not (tmp_path / "b.npz").exists()
+    assert f"{pairs}: line 4: skipped: no_such_style.bvh: no such file" in result.output
+    pairs.write_text(f"# one pair\nno_such_style.bvh,{walk},b.npz\n")
+    result = CliRunner().invoke(cli, ["stylize", "--pairs", str(pairs), "-q"])
+    assert result.exit_code == 1 and result.output.startswith(f"dlord: error: {pairs}: line 2: no_such_style.bvh: ")
+    twice = f"elderly,{walk},c.npz\nelderly,{walk},c.npz\n"
+    result = CliRunner().invoke(cli, ["stylize", "--pairs", "-", "-q"], input=twice)
+    assert result.exit_code == 1 and "stdin: line 1 and stdin: line 2" in result.output
 
 
 def test_a_folder_named_like_a_label_is_not_a_clip(tmp_path, monkeypatch):
