@@ -583,7 +583,8 @@ def train(cache: Cache, run_dir, *, half: bool = False, **options) -> Path | Non
 
 def write_bundle(trainer: Trainer, cache: Cache, run_dir, *, half: bool = False) -> Path:
     """RUN_DIR/model.dlord from a fitted trainer: weights, the run's summary and, after stage 2a, the read-outs
-    of `calibrate` (smoothing, duration, body)."""
+    of `calibrate` (smoothing, duration, body). A run with dataset codes has them folded into its class table first,
+    in the trainer's model itself (`fold_domains`: the bundle's tables are the only ones inference knows)."""
     from .bundle import save_bundle
     from .calibrate import calibrate
 

@@ -757,4 +757,3 @@ def mapping_lines(summary: dict) -> list[str]:
     lines += [f"  {j['canonical']:<15} <- {j['joint'] or '-'} "
               f"({j['rule'] if j['rule'] is not None else 'not in the rig'})" for j in summary["joints"]]
     return lines
-

@@ -127,9 +127,11 @@ def _sheet_reach(clips: list[DrawingClip]) -> float:
 def _key_frame(clip: DrawingClip, index: int, reach: float) -> _Frame:
     """The floor patch of a sheet's cell: about the figure at frame `index`, or where the nearest frame that shows
     some of it puts it (a frame of no marker seen: BTK's Gait.c3d starts with one, and its centre is NaN)."""
-    centres = horizontal_centre(clip.source_positions)
-    seen = np.flatnonzero(np.isfinite(centres).all(axis=1))
-    centre = centres[seen[np.argmin(np.abs(seen - index))]]
+    centre = horizontal_centre(clip.source_positions[index])
+    if not np.isfinite(centre).all():  # (the whole clip's centres only then: a sheet asks for up to 100 frames)
+        centres = horizontal_centre(clip.source_positions)
+        seen = np.flatnonzero(np.isfinite(centres).all(axis=1))
+        centre = centres[seen[np.argmin(np.abs(seen - index))]]
     return _Frame(np.array([centre[0], centre[1], _floor_height(clip)]), centre - reach, centre + reach)
 
 
