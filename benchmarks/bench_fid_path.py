@@ -36,15 +36,16 @@ DECODE = Stylizer.generate
 def on_path_of_content(axes: tuple[int, ...], sigma: float, shuffled: bool = False):
     """`Stylizer.generate` whose decoded output also takes B's root path on `axes` (see the module's text); with
     `shuffled`, each output takes that of another pair's B instead (a control: real drift, but not B's)."""
-    def generate(self: Stylizer, codes, chunk: int = 256, sources=None) -> np.ndarray:
-        out = DECODE(self, codes, chunk, sources)
+    def generate(self: Stylizer, codes, chunk: int = 256, sources=None, seconds=None) -> np.ndarray:
+        out = DECODE(self, codes, chunk, sources, seconds)
         if sources is None or not axes:
             return out
         clips, own = sources
         root = root_joint(body_parents(self.engine))
         generated, reconstructed = self._decode(codes, chunk), self._decode_distinct(own, chunk)
         frames = timing_of(generated, reconstructed, root, 1.0)
-        error = smooth(warp(clips, frames) - smooth(warp(reconstructed, frames), self.sigma), sigma)
+        error = smooth(warp(clips, frames) - smooth(warp(reconstructed, frames), self.sigmas(seconds, len(clips))),
+                       sigma)
         shift = np.zeros_like(error[:, :, root:root + 1])
         shift[..., list(axes)] = error[:, :, root:root + 1, list(axes)]
         if shuffled:

@@ -23,7 +23,8 @@ from .ui import (MAX_SAMPLES, SMOOTH, UserError, check_outputs, engine_options, 
 @click.option("--seed", type=int, default=0, show_default=True, help="Seed of the AU samples.")
 @click.option("--smooth", type=SMOOTH, default="auto", show_default=True,
               help="Gaussian smoothing over time, sigma in generator frames (of 256); auto = the model's own "
-                   "measured sigma; 0 = raw network output.")
+                   "measured sigma, as a width in seconds (at its training clips' typical length); 0 = raw network "
+                   "output.")
 @click.option("--skeleton", type=click.Choice(["generated", "style", "content"]), default="generated",
               show_default=True, help="Bone lengths written: the body the class code stands for (the model's "
                                       "body read-out), or those of the --class / --content example file "

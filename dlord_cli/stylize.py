@@ -42,8 +42,8 @@ from .ui import (MAX_FRAMES, MAX_SAMPLES, SMOOTH, WORKERS, FiniteFloatRange, Use
               help="Output frame rate (default: the content's).")
 @click.option("--smooth", type=SMOOTH, default="auto", show_default=True,
               help="Gaussian smoothing of the generated motion over time, sigma in generator frames (of 256): auto = "
-                   "the least the model measured to bring its jitter within 1.2x real clips (4 for older models); "
-                   "0 = raw network output.")
+                   "the least the model measured to bring its jitter within 1.2x real clips (4 for older models), "
+                   "as a width in seconds (that sigma at its training clips' typical length); 0 = raw network output.")
 @click.option("--skeleton", type=click.Choice(["auto", "generated", "style", "content"]), default="auto",
               show_default=True,
               help="Body the output carries: content = the content clip's rig exactly (BVH: its HIERARCHY, joints "

@@ -200,6 +200,10 @@ class Bundle:
             keep = self.train_content_labels == self.content_names.index(content)
         return int(np.median(self.train_n_frames[keep])), float(np.median(self.train_fps[keep]))
 
+    def train_seconds(self) -> np.ndarray:
+        """[N] the training clips' lengths in seconds (none when the bundle does not list them)."""
+        return (self.train_n_frames - 1) / np.maximum(self.train_fps, 1e-9)
+
     @property
     def generator(self):
         return self.model.generator

@@ -102,7 +102,8 @@ class Stylizer:
         self.strength = float(strength)
         self.skeleton_asked = skeleton
         self.frames, self.fps, self.fix_feet, self.max_frames = frames, fps, fix_feet, max_frames
-        self.sigma = smoothing_sigma(engine, smooth)
+        self.smooth_asked, self.sigma = smooth, smoothing_sigma(engine, smooth)
+        self.sigma_seconds = smoothing_seconds(engine) if smooth == "auto" else None
         # the residual transfer keeps B's timing where the output keeps B's duration (a person's take, or
         # --duration content), and takes the generated steps where the style sets the tempo (`timewarp`)
         self.style_timing = self.transfer == "residual" and duration == "predicted" and frames is None
@@ -146,8 +147,10 @@ class Stylizer:
         return repeated.with_au(np.tile(self.engine.au_codes(au, samples, seed), (len(codes), 1)))
 
     # -------------------------------------------------------------------------------------- generation
-    def generate(self, codes: Codes, chunk: int = 256, sources: Sources | None = None) -> np.ndarray:
-        """Codes -> the generator's normalized clips [N, T, J, 3], smoothed over time (--smooth). With `sources`
+    def generate(self, codes: Codes, chunk: int = 256, sources: Sources | None = None,
+                 seconds: np.ndarray | None = None) -> np.ndarray:
+        """Codes -> the generator's normalized clips [N, T, J, 3], smoothed over time (--smooth; `seconds`: each
+        output's length as written, which the auto smoothing is measured in, `sigmas`). With `sources`
         (row for row: the content clip and its own codes), the output is a base plus `strength` x what the codes
         change, G(codes) - G(B's own codes): the base is B itself for --transfer residual (B's detail, and the pose
         and path the generator does not reproduce exactly, stay B's; for a model whose class is a person its steps
@@ -155,24 +158,37 @@ class Stylizer:
         sets the tempo (`style_timing`) B is first put on the generated clip's steps, so that B's detail and the
         difference line up. Either way the output stands on B's floor (`grounded`)."""
         out = self._decode(codes, chunk)
+        sigma = self.sigmas(seconds, len(out))
         if sources is None:
-            return smooth(out, self.sigma)
+            return smooth(out, sigma)
         clips, own = sources
         if self.transfer == "decode" and self.strength == 1.0:
-            return grounded(smooth(out, self.sigma), clips)
+            return grounded(smooth(out, sigma), clips)
         reconstructed = self._decode_distinct(own, chunk)
         if self.transfer == "decode":
-            base = smooth(reconstructed, self.sigma)
-            return grounded(base + self.strength * smooth(out - reconstructed, self.sigma), clips)
+            base = smooth(reconstructed, sigma)
+            return grounded(base + self.strength * smooth(out - reconstructed, sigma), clips)
         base = clips
         if self.style_timing:  # B (and its reconstruction) on the generated clip's steps, so the two line up
             frames = timing_of(out, reconstructed, root_joint(body_parents(self.engine)), self.strength)
             base, reconstructed = warp(clips, frames), warp(reconstructed, frames)
-        moved = grounded(base + self.strength * smooth(out - reconstructed, self.sigma), clips)
+        moved = grounded(base + self.strength * smooth(out - reconstructed, sigma), clips)
         if self.engine.class_is_identity:  # the class is a body: B's steps, as long as the new legs make them
             moved = steps_follow_legs(moved, clips, body_parents(self.engine),
                                       foot_indices(self.engine.bundle.joint_names))
         return moved
+
+    def sigmas(self, seconds: np.ndarray | None, count: int) -> np.ndarray:
+        """[count] smoothing sigmas in generator frames: for --smooth auto on a bundle that measured its smoothing
+        in seconds, that width for each output over its `seconds` (a clip's T frames span its whole length, so a
+        2-s output's generator frames are 2.5x closer in time than a 5-s one's: at one sigma in frames its jitter
+        had 6x the acceleration, Xia's 1-2-s takes restyled 1.85x their own); else the one sigma, in frames."""
+        if self.sigma_seconds is None or seconds is None:
+            return np.full(count, self.sigma)
+        seconds = np.asarray(seconds, np.float64)
+        frames = self.engine.bundle.config.frames - 1
+        sigma = self.sigma_seconds * frames / np.maximum(seconds, 1e-9)
+        return np.where(seconds > 0, np.minimum(sigma, frames / 4), self.sigma)  # (a quarter of the clip: a line)
 
     def _decode_distinct(self, codes: Codes, chunk: int) -> np.ndarray:
         """`_decode` with each distinct row decoded once: a content clip's own codes repeat for each of its
@@ -220,13 +236,18 @@ class Stylizer:
         """The bone lengths [J] in `units` an output carries (--skeleton; `output_body`)."""
         return output_body(self.engine, self.skeleton, class_code, units, styles, content_clip, weights, frame)
 
-    def place(self, normalized: np.ndarray, where: list[Placement], class_code: np.ndarray,
-              content_code: np.ndarray, body: list, style: list, own_class: np.ndarray | None = None) -> list[Stylized]:
-        """Generated clips [N, T, J, 3] each into its `where`'s place, heading, duration and rate, in its units;
-        feet locked (--fix-feet) on the output's body, the clips' together. Per clip: its class and content codes
-        (rows of [N, C]), body, style clip (or None) and content clip's own class code (`own_class`, `timing`)."""
-        timings = [self.timing(w.transform, class_code[n], content_code[n],
-                               own_class[n] if own_class is not None else None) for n, w in enumerate(where)]
+    def timings(self, where: list[Placement], class_code: np.ndarray, content_code: np.ndarray,
+                own_class: np.ndarray | None = None) -> list[tuple[int, float]]:
+        """(frames, fps) of each output (`timing`): per output its place, class and content codes (rows of [N, C])
+        and content clip's own class code (`own_class`)."""
+        return [self.timing(w.transform, class_code[n], content_code[n], own_class[n] if own_class is not None
+                            else None) for n, w in enumerate(where)]
+
+    def place(self, normalized: np.ndarray, where: list[Placement], timings: list[tuple[int, float]], body: list,
+              style: list) -> list[Stylized]:
+        """Generated clips [N, T, J, 3] each into its `where`'s place, heading and (frames, fps) (`timings`), in its
+        units; feet locked (--fix-feet) on the output's body, the clips' together. Per clip: its body and style
+        clip (or None)."""
         positions = self.engine.to_source(normalized, [w.transform for w in where], [w.unit_scale for w in where],
                                           timings, [w.frame for w in where])
         spaces = [w.space(self.engine) for w in where]
@@ -255,13 +276,15 @@ class Stylizer:
         codes, own = self.encode_jobs(jobs)
         sources = (np.repeat(np.stack([content.normalized for _, _, content in jobs]), samples, 0),
                    own.repeat(samples))
-        generated = self.generate(self.with_au(codes, au, samples, seed), sources=sources)
+        rows = np.repeat(np.arange(len(jobs)), samples)  # each output's job
+        where = [Placement.of(jobs[j][2]) for j in rows]
+        timings = self.timings(where, codes.class_[rows], codes.content[rows], own.class_[rows])
+        generated = self.generate(self.with_au(codes, au, samples, seed), sources=sources,
+                                  seconds=seconds_of(timings))
         bodies = [self.body(codes.class_[j], content.motion.units, styles, content, weights)
                   for j, (styles, weights, content) in enumerate(jobs)]
         firsts = [next((c for c in styles if isinstance(c, Clip)), None) for styles, _, _ in jobs]
-        rows = np.repeat(np.arange(len(jobs)), samples)  # each output's job
-        placed = self.place(generated, [Placement.of(jobs[j][2]) for j in rows], codes.class_[rows],
-                            codes.content[rows], [bodies[j] for j in rows], [firsts[j] for j in rows], own.class_[rows])
+        placed = self.place(generated, where, timings, [bodies[j] for j in rows], [firsts[j] for j in rows])
         return [placed[j * samples:(j + 1) * samples] for j in range(len(jobs))]
 
     def sample(self, class_code: np.ndarray, content_code: np.ndarray, where: Placement, count: int, seed: int = 0,
@@ -274,9 +297,11 @@ class Stylizer:
         if content_clip is not None:  # a content clip's own take is what the residual transfer starts from
             own = self.engine.encode([content_clip])
             sources = (np.repeat(content_clip.normalized[None], count, 0), own.repeat(count))
-        return self.place(self.generate(codes, sources=sources), [where] * count, np.repeat(class_code[None], count, 0),
-                          np.repeat(content_code[None], count, 0), [body] * count, [style_clip] * count,
-                          own.class_.repeat(count, 0) if own is not None else None)
+        timings = self.timings([where] * count, np.repeat(class_code[None], count, 0),
+                               np.repeat(content_code[None], count, 0),
+                               own.class_.repeat(count, 0) if own is not None else None)
+        return self.place(self.generate(codes, sources=sources, seconds=seconds_of(timings)), [where] * count,
+                          timings, [body] * count, [style_clip] * count)
 
     def write(self, out: Stylized, path: str, source: str = "") -> tuple[dict, Motion]:
         """Write an output by the extension of `path` ('-' = CSV on stdout): BVH on a real rig by inverse
@@ -414,6 +439,26 @@ def smoothing_sigma(engine: Engine, sigma: float | str = "auto") -> float:
     return float(engine.bundle.summary.get("smoothing", {}).get("sigma", DEFAULT_SMOOTH))
 
 
+def smoothing_seconds(engine: Engine) -> float | None:
+    """The width in seconds of --smooth auto's Gaussian: the bundle's sigma at the length it was measured for; None
+    for a bundle that does not list its training clips (its sigma stays one number of generator frames).
+
+    `choose_smoothing` measures the sigma on training clips as a ratio of mean accelerations in generator frames,
+    where a clip's real acceleration grows with the square of its length (its T frames span all of it) and the
+    generator's jitter does not: the length that ratio stands for is the clips' root-mean-square length (built-in
+    model: 6.0 s, median 5.3 s)."""
+    seconds = engine.bundle.train_seconds()
+    rms = float(np.sqrt(np.mean(seconds ** 2))) if len(seconds) else 0.0
+    if not rms > 0:
+        return None
+    return smoothing_sigma(engine) * rms / (engine.bundle.config.frames - 1)
+
+
+def seconds_of(timings: list[tuple[int, float]]) -> np.ndarray:
+    """[N] each output's length in seconds from its (frames, fps)."""
+    return np.array([(frames - 1) / fps if frames > 1 and fps > 0 else 0.0 for frames, fps in timings], np.float64)
+
+
 def mean_acceleration(clips: np.ndarray) -> float | None:
     """Jitter: mean |x[t+1] - 2 x[t] + x[t-1]| (Euclidean, per joint) over frames, joints and clips [N, T, J, 3]."""
     if len(clips) == 0 or clips.shape[1] < 3:
@@ -422,12 +467,21 @@ def mean_acceleration(clips: np.ndarray) -> float | None:
     return float(vector_lengths(clips[:, 2:] - 2 * clips[:, 1:-1] + clips[:, :-2]).mean())
 
 
-def smooth(normalized: np.ndarray, sigma: float = DEFAULT_SMOOTH) -> np.ndarray:
-    """Gaussian filter along time (axis -3 of [..., T, J, 3]), sigma in generator frames; 0 leaves it as is.
+def smooth(normalized: np.ndarray, sigma: float | np.ndarray = DEFAULT_SMOOTH) -> np.ndarray:
+    """Gaussian filter along time (axis -3 of [..., T, J, 3]), sigma in generator frames; 0 leaves it as is; an
+    array of sigmas [N] filters each clip of [N, T, J, 3] with its own.
 
     The generator's outputs carry frame-to-frame jitter (DESIGN.md §10: acceleration 30-90x real clips; measured
     ~60x on the default model). sigma = 4 of 256 frames brings walks to ~1.5x real acceleration without moving
     the pose (reconstruction error unchanged to 1 %), measured on the example clips."""
+    if np.ndim(sigma):
+        sigma = np.asarray(sigma, np.float64)
+        if len(np.unique(sigma)) == 1:
+            return smooth(normalized, float(sigma[0])) if len(sigma) else normalized
+        out = np.empty(np.shape(normalized), np.float32)
+        for value in np.unique(sigma):
+            out[sigma == value] = smooth(normalized[sigma == value], float(value))
+        return out
     if sigma <= 0:
         return normalized
     kernel = gaussian_kernel(sigma)

@@ -470,7 +470,7 @@ def test_evaluate_writes_the_documented_report(tiny_run):
 
 def test_generation_is_stylizes_path(tiny_run):
     from dlord.models.engine import Clip
-    from dlord.models.stylizer import Stylizer
+    from dlord.models.stylizer import Placement, Stylizer, seconds_of
 
     root, model = tiny_run
     cache = load_cache(root / "c.h5")
@@ -478,19 +478,21 @@ def test_generation_is_stylizes_path(tiny_run):
     mut = ModelUnderTest.load(model, cache)
     codes = mut.encode(canon)
     pairs = np.array([[0, 20], [26, 5]])
-    outputs, _ = protocol.generate(mut, codes, pairs, 3, seed=11, canon=canon)
+    outputs, _ = protocol.generate(mut, codes, pairs, 3, seed=11, canon=canon, seconds=metrics.clip_seconds(cache))
     for p, (a, b) in enumerate(pairs):
         clip = lambda i: Clip(Motion(canon[i], list(cache.joint_names), cache.parents, 30.0, cache.units, "z"),
                               mut.to_model(canon[i]), clip_transform(cache, i), 1.0, list(cache.joint_names),
                               body_lengths(canon[i], body_parents(mut.engine)))
-        stylizer = Stylizer(mut.engine, smooth=mut.smooth)  # as `dlord stylize` runs it: --skeleton auto
+        stylizer = Stylizer(mut.engine)  # as `dlord stylize` runs it: --smooth auto, --skeleton auto
         # a style model keeps the content clip's body, an identity model (this cache's) takes the style clip's
         assert stylizer.skeleton == ("style" if cache.layout in ("mhad", "rris") else "content")
         job_codes, own = stylizer.encode_jobs([([clip(a)], None, clip(b))])
         assert stylizer.transfer == ("residual" if cache.layout in ("mhad", "rris") else "decode")  # --transfer auto
         sources = (np.repeat(clip(b).normalized[None], 3, 0), own.repeat(3))
+        timings = stylizer.timings([Placement.of(clip(b))], job_codes.class_, job_codes.content, own.class_)
+        assert stylizer.sigma_seconds is not None  # the smoothing is a width in time: each output's own frames
         expected = mut.to_canonical(stylizer.generate(stylizer.with_au(job_codes, "sample", 3, seed=11 + p),
-                                                      sources=sources)[0])
+                                                      sources=sources, seconds=seconds_of(timings * 3))[0])
         body = stylizer.body(job_codes.class_[0], cache.units, [clip(a)], clip(b))
         source = a if stylizer.skeleton == "style" else b
         assert np.allclose(body, body_lengths(canon[source], body_parents(mut.engine)), rtol=1e-4)

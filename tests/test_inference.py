@@ -183,6 +183,33 @@ def test_style_strength_scales_what_the_style_changes(engine):
         Stylizer(engine, strength=float("nan"))
 
 
+def test_auto_smoothing_is_a_width_in_time(engine):
+    """--smooth auto holds the model's measured sigma as a width in seconds: a clip's T generator frames span its
+    whole length, so a short output gets more frames of smoothing and a long one fewer (Xia's 1-2-s takes restyled
+    at one sigma in frames jittered 1.85x their own, docs/RESULTS.md (q))."""
+    from dlord.models.stylizer import Stylizer, mean_acceleration, smooth, smoothing_sigma
+
+    auto = Stylizer(engine, duration="content")
+    sigma, typical = smoothing_sigma(engine), np.sqrt(np.mean(engine.bundle.train_seconds() ** 2))
+    np.testing.assert_allclose(auto.sigmas(np.array([typical, typical / 2, 2 * typical]), 3),
+                               [sigma, 2 * sigma, sigma / 2], rtol=1e-9)
+    assert (Stylizer(engine, smooth=2).sigmas(np.array([1.0, 9.0]), 2) == 2).all()  # a number: generator frames
+    b = engine.prepare(formats.read(CONTENT))
+    seconds = (b.motion.n_frames - 1) / b.motion.fps
+    assert seconds < typical / 2  # a short Xia take, kept at its length (--duration content)
+    job = [(["elderly"], None, b)]
+    fixed = Stylizer(engine, smooth=sigma, duration="content")
+    out_auto, out_fixed = (s.stylize(job, au="zero")[0][0].positions for s in (auto, fixed))
+    assert out_auto.shape == out_fixed.shape
+    assert mean_acceleration(out_auto[None]) < 0.8 * mean_acceleration(out_fixed[None])
+    codes = auto.job_codes(job)
+    raw = Stylizer(engine, smooth=0).generate(codes)
+    np.testing.assert_allclose(auto.generate(codes, seconds=np.array([seconds])),
+                               smooth(raw, sigma * typical / seconds), atol=1e-6)
+    two = np.concatenate([raw, raw])  # one sigma per clip
+    np.testing.assert_allclose(smooth(two, np.array([1.0, 3.0])), np.concatenate([smooth(raw, 1.0), smooth(raw, 3.0)]))
+
+
 def test_transfer_choice_is_printed_and_in_json(tmp_path):
     out = json.loads(run("stylize", "--style", STYLE, "--content", CONTENT, "-o", tmp_path / "r.bvh",
                          "--transfer", "residual", "--json").output)

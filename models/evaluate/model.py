@@ -17,6 +17,7 @@ from dlord.formats.datasets.cache import Cache
 from dlord.formats.errors import FormatError, joint_mismatch
 from dlord.models.codes import Codes
 from dlord.models.engine import Engine
+from dlord.models.evaluate.metrics import output_seconds
 from dlord.models.output import body_parents
 from dlord.models.stylizer import Stylizer
 from dlord.formats.body.geometry import body_lengths, root_joint
@@ -61,7 +62,7 @@ class ModelUnderTest:
 
     def with_transfer(self, transfer: str) -> "ModelUnderTest":
         """The same model, its outputs made by `stylize --transfer TRANSFER`."""
-        return ModelUnderTest(self.engine, self.path, Stylizer(self.engine, smooth=self.stylizer.sigma,
+        return ModelUnderTest(self.engine, self.path, Stylizer(self.engine, smooth=self.stylizer.smooth_asked,
                                                                transfer=transfer, strength=self.stylizer.strength))
 
     @property
@@ -86,11 +87,12 @@ class ModelUnderTest:
                              for s in range(0, len(canon), batch)])
 
     def decode(self, class_codes, content_codes, au_codes, bodies: np.ndarray | None = None,
-               sources: tuple[np.ndarray, Codes] | None = None) -> np.ndarray:
+               sources: tuple[np.ndarray, Codes] | None = None, seconds: np.ndarray | None = None) -> np.ndarray:
         """Codes -> canonical clips as `dlord stylize` writes them: on `bodies` [N, J] (the bone lengths of the
         clips --skeleton takes them from, `bodies_for`), else on the body the class codes stand for. `sources`:
-        the content clips (canonical) and their own codes, row for row, for --transfer residual."""
-        clips = self.smoothed(class_codes, content_codes, au_codes, sources=sources)
+        the content clips (canonical) and their own codes, row for row, for --transfer residual; `seconds`: each
+        output's length (`output_seconds`)."""
+        clips = self.smoothed(class_codes, content_codes, au_codes, sources=sources, seconds=seconds)
         if bodies is None:
             return self.written(clips, class_codes)
         return np.stack([self.on_body(clip, body) for clip, body in zip(clips, bodies)]) if len(clips) else clips
@@ -105,12 +107,20 @@ class ModelUnderTest:
         return np.stack([body_lengths(canon[i], parents) for i in pairs[:, column]]) if len(pairs) else None
 
     def smoothed(self, class_codes, content_codes, au_codes, batch: int = 64,
-                 sources: tuple[np.ndarray, Codes] | None = None) -> np.ndarray:
-        """Codes -> the generator's canonical clips, smoothed over time as `stylize` smooths them (and, with
-        `sources` and --transfer residual, onto the content clips as `stylize` puts them)."""
+                 sources: tuple[np.ndarray, Codes] | None = None, seconds: np.ndarray | None = None) -> np.ndarray:
+        """Codes -> the generator's canonical clips, smoothed over time as `stylize` smooths them (`seconds`: each
+        output's length, as `output_seconds`) (and, with `sources` and --transfer residual, onto the content clips
+        as `stylize` puts them)."""
         model_sources = None if sources is None else (self.to_model(sources[0]), sources[1])
         return self.to_canonical(self.stylizer.generate(Codes(class_codes, content_codes, au_codes), chunk=batch,
-                                                        sources=model_sources))
+                                                        sources=model_sources, seconds=seconds))
+
+    def output_seconds(self, codes: Codes, pairs: np.ndarray, seconds: np.ndarray) -> np.ndarray:
+        """[P] the length `stylize` writes each pair's output at (`metrics.output_seconds`: --duration as this
+        model's stylizer has it), from every clip's codes and length `seconds` [N]."""
+        a, b = pairs[:, 0], pairs[:, 1]
+        return output_seconds(self.engine, codes.class_[a], codes.content[b], codes.class_[b], seconds[b],
+                              self.stylizer.duration)[0]
 
     def written(self, clips: np.ndarray, class_codes=None) -> np.ndarray:
         """Smoothed clips with their bones as written: at the lengths `class_codes` stand for (the body read-out),

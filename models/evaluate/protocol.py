@@ -177,11 +177,13 @@ def real_panel(cache: Cache, idx: np.ndarray, canon: np.ndarray, judges: Judges,
 
 
 def generate(model: ModelUnderTest, codes: Codes, pairs: np.ndarray, samples: int, seed: int, canon: np.ndarray,
-             tick: Callable[[int], None] = lambda n: None) -> tuple[np.ndarray, float | None]:
+             seconds: np.ndarray, tick: Callable[[int], None] = lambda n: None) -> tuple[np.ndarray, float | None]:
     """Sample 0 of every pair (canonical clips [P, T, J, 3], on the body `stylize` would write) and the mean
-    pairwise distance between the K samples of the first DIVERSITY_PAIRS pairs."""
+    pairwise distance between the K samples of the first DIVERSITY_PAIRS pairs. `seconds`: every clip's length
+    (`clip_seconds`), which gives each output the length `stylize` writes it at (its smoothing is in seconds)."""
     engine = model.engine
     bodies = model.bodies_for(canon, pairs)
+    lengths = model.output_seconds(codes, pairs, seconds)
     au = np.stack([engine.au_codes("sample", samples, seed + p)[0] for p in range(len(pairs))]) if len(pairs) else \
         np.zeros((0, model.bundle.config.au_dim), np.float32)
     outputs = []
@@ -189,7 +191,7 @@ def generate(model: ModelUnderTest, codes: Codes, pairs: np.ndarray, samples: in
         chunk = pairs[start:start + 64]
         outputs.append(model.decode(codes.class_[chunk[:, 0]], codes.content[chunk[:, 1]],
                                     au[start:start + 64], None if bodies is None else bodies[start:start + 64],
-                                    (canon[chunk[:, 1]], codes[chunk[:, 1]])))
+                                    (canon[chunk[:, 1]], codes[chunk[:, 1]]), lengths[start:start + 64]))
         tick(len(chunk))
     spreads = []
     if samples > 1:
@@ -198,7 +200,8 @@ def generate(model: ModelUnderTest, codes: Codes, pairs: np.ndarray, samples: in
             clips = model.decode(np.repeat(codes.class_[a:a + 1], samples, 0),
                                  np.repeat(codes.content[b:b + 1], samples, 0), k_codes,
                                  None if bodies is None else np.repeat(bodies[p:p + 1], samples, 0),
-                                 (np.repeat(canon[b:b + 1], samples, 0), codes[b].repeat(samples)))
+                                 (np.repeat(canon[b:b + 1], samples, 0), codes[b].repeat(samples)),
+                                 np.repeat(lengths[p:p + 1], samples))
             spreads.append(mean_pairwise_distance(clips))
     empty = np.zeros((0, model.bundle.config.frames, len(model.bundle.joint_names), 3), np.float32)
     return (np.concatenate(outputs) if outputs else empty,
@@ -272,7 +275,8 @@ def evaluate(cache_path, model_path, report_dir, *, split: str = "test", pairs: 
         raise FormatError(None, f"--compare name {sorted(clash)[0]!r} is taken by a built-in method; choose another")
     report_dir.mkdir(parents=True, exist_ok=True)  # (after the checks: a refused run leaves no empty folder)
     report: dict = {"model": str(model_path), "cache": str(cache_path), "split": split, "seed": int(seed),
-                    "smooth": model.smooth, "transfer": model.stylizer.transfer,
+                    "smooth": model.smooth, "smooth_seconds": model.stylizer.sigma_seconds,
+                    "transfer": model.stylizer.transfer,
                     "strength": model.stylizer.strength,
                     "units": cache.units, "layout": cache.layout,
                     "class_names": list(cache.class_names), "content_names": list(cache.content_names)}
@@ -318,13 +322,14 @@ def evaluate(cache_path, model_path, report_dir, *, split: str = "test", pairs: 
     report["samples"] = int(samples)
     log(f"transfer on {len(pair_list)} pairs")
     transfer = {}
-    outputs, diversity = generate(model, codes, pair_list, samples, seed, canon)
+    outputs, diversity = generate(model, codes, pair_list, samples, seed, canon, clip_seconds(cache))
     transfer["dlord"] = transfer_scores(outputs, pair_list, cache, judges, real, diversity, nearest)
     transfer["copy_content"] = transfer_scores(canon[pair_list[:, 1]], pair_list, cache, judges, real, 0.0, nearest)
     transfer["copy_style"] = transfer_scores(canon[pair_list[:, 0]], pair_list, cache, judges, real, 0.0, nearest)
     generated = {"dlord": (outputs, model, codes)}
     for name, other in compared.items():
-        other_outputs, other_div = generate(other, compare_codes[name], pair_list, samples, seed, canon)
+        other_outputs, other_div = generate(other, compare_codes[name], pair_list, samples, seed, canon,
+                                            clip_seconds(cache))
         transfer[name] = transfer_scores(other_outputs, pair_list, cache, judges, real, other_div, nearest)
         generated[name] = (other_outputs, other, compare_codes[name])
     report["transfer"] = transfer
@@ -377,7 +382,8 @@ def retargeting(cache: Cache, split: str, canon: np.ndarray, model: ModelUnderTe
         generator's own bones."""
         m = m.with_transfer(transfer)
         generated = m.smoothed(m_codes.class_[a], m_codes.content[b], m_codes.au[b],
-                               sources=(canon[b], m_codes[b]))
+                               sources=(canon[b], m_codes[b]),
+                               seconds=m.output_seconds(m_codes, body_pairs, clip_seconds(cache)))
         return m.written(generated, m_codes.class_[a]), m.written(generated)
 
     def on_style_bodies(m: ModelUnderTest, clips: np.ndarray) -> np.ndarray:
@@ -392,7 +398,7 @@ def retargeting(cache: Cache, split: str, canon: np.ndarray, model: ModelUnderTe
         outputs[f"dlord, AU of B, {transfer}, --skeleton style"] = on_style_bodies(model, own_bones)
     if model.bundle.mode != "lord":  # LORD has no AU code
         outputs["dlord, AU sampled (as stylize --au sample)"] = generate(model, codes, body_pairs, 1, seed,
-                                                                          canon)[0]
+                                                                          canon, clip_seconds(cache))[0]
     # the method a user would otherwise use: B's motion on A's measured bones, the root stepping with the legs
     outputs["classical retargeting"] = on_style_bodies(model, canon[b])
     for name, other in compared.items():
