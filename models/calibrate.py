@@ -100,21 +100,49 @@ def fit_duration(trainer: "Trainer", cache: Cache, codes: Codes) -> dict:
     means style and action scale the duration by factors that multiply; the products let that factor be the
     style's own for each action. Bandai-2 test pairs (style and action of other clips, 2000): mean error against
     the target cell's real takes 0.21 with the two codes alone, 0.087 with their products (the training cells'
-    own mean lengths would give 0.071; a real take is 0.028 from its cell's mean)."""
+    own mean lengths would give 0.071; a real take is 0.028 from its cell's mean). A cache of several datasets
+    (`Cache.datasets`) cuts its takes to lengths of its own, so each dataset gets a term too (`duration_regression`)."""
     from .bundle import duration_features
 
     x = torch.from_numpy(duration_features(codes.class_, codes.content))
     index = trainer.data.clip_index
     seconds = (torch.as_tensor(cache.n_frames[index], dtype=torch.float64) - 1).clamp_min(1) / \
         torch.as_tensor(cache.fps[index], dtype=torch.float64)
+    return duration_regression(x, seconds, [cache.datasets[i] for i in index] if cache.datasets else [])
+
+
+def duration_regression(x: torch.Tensor, seconds: torch.Tensor, datasets: list[str]) -> dict:
+    """The duration model of `fit_duration`: log `seconds` [N] as a ridge regression on features `x` [N, D], with a
+    term for each dataset of `datasets` (one per clip; none given or one dataset: no terms) that the model then
+    reads at its largest dataset's.
+
+    Datasets cut their takes to lengths of their own (Xia's walks last 2-3 s, Bandai-2's 7-13 s), and a style that
+    only one of them has (Xia's sexy, strutting, depressed) otherwise took that dataset's length as the style's
+    tempo: a Bandai walk restyled sexy lasted 2.0 s. But the generator makes the step count of the usual take it
+    learnt, the largest dataset's, whatever the content clip (built-in model, a walk of Bandai-2 or of Xia: 14
+    crossings of the feet as normal, 27 as elderly, 9 as sexy), so its length is read at that dataset's term: the
+    sexy walk's 9 crossings in 2.0 s were 4.4 a second, where Xia's real takes make 1.4."""
     y = seconds.log()
-    weights, bias, fitted = ridge(x, y, DURATION_RIDGE)
+    names = sorted(set(datasets))
+    terms: dict = {}
+    if len(names) > 1:
+        which = torch.as_tensor([names.index(d) for d in datasets])
+        weights, bias, fitted = ridge(torch.cat([x, torch.nn.functional.one_hot(which, len(names)).to(x.dtype)], 1),
+                                      y, DURATION_RIDGE)
+        largest = int(torch.bincount(which, minlength=len(names)).argmax())
+        offsets = weights[x.shape[1]:] - weights[x.shape[1] + largest]
+        weights, bias = weights[:x.shape[1]], bias + weights[x.shape[1] + largest]
+        terms = {"datasets": {n: float(offsets[k]) for k, n in enumerate(names)}, "read_at": names[largest]}
+    else:
+        weights, bias, fitted = ridge(x, y, DURATION_RIDGE)
     r2 = 1.0 - float(((y - fitted) ** 2).sum() / ((y - y.mean()) ** 2).sum().clamp_min(1e-12))
     return {"weights": weights.tolist(), "bias": float(bias), "interactions": True,
             "low": float(y.min()), "high": float(y.max()), "train_r2": r2,
-            "train_rel_error": float(((fitted.exp() - seconds).abs() / seconds).mean()),
+            "train_rel_error": float(((fitted.exp() - seconds).abs() / seconds).mean()), **terms,
             "how": "log seconds = features . weights + bias, clamped to [low, high]; features = class ++ content "
-                   "code from the encoders ++ their products class_i x content_j (row-major)"}
+                   "code from the encoders ++ their products class_i x content_j (row-major)"
+                   + ("; fitted with a term per dataset (`datasets`, log seconds against the largest's), read at "
+                      "the largest's (`read_at`)" if terms else "")}
 
 
 def fit_body(trainer: "Trainer", cache: Cache, codes: Codes) -> dict:

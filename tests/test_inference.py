@@ -323,12 +323,13 @@ def test_an_unusually_long_take_keeps_its_own_length_at_the_styles_tempo():
 
 
 def test_a_long_take_is_not_squeezed_into_the_models_usual_duration(tmp_path):
-    """The plain command on a take five times as long as the example walk (its frames five times over: 13.6 s,
-    where the duration model gives it 6.8 s for its own class) writes more than the model's duration for the
-    target style, towards the take's own length at that style's tempo."""
+    """The plain command on a take ten times as long as the example walk (its frames ten times over: 27 s, where
+    the duration model gives it 10 s for its own class) writes more than the model's duration for the target
+    style, towards the take's own length at that style's tempo."""
     walk = formats.read(CONTENT)
-    long = replace(walk, positions=np.concatenate([walk.positions] * 5),
-                   rotations=np.concatenate([walk.rotations] * 5), translations=np.concatenate([walk.translations] * 5))
+    long = replace(walk, positions=np.concatenate([walk.positions] * 10),
+                   rotations=np.concatenate([walk.rotations] * 10),
+                   translations=np.concatenate([walk.translations] * 10))
     formats.write(long, tmp_path / "long_walk.bvh")
     engine = Engine.load(None)
     clip = engine.prepare(formats.read(tmp_path / "long_walk.bvh"))
@@ -577,19 +578,20 @@ def test_stylize_runs_from_a_fresh_process(tmp_path):
 
 
 def test_default_smoothing_removes_the_generator_jitter(tmp_path):
-    """Raw generator output jitters (DESIGN.md §10); the default --smooth brings a walk near real acceleration."""
+    """Raw generator output jitters (DESIGN.md §10); the default --smooth brings the plain command's walk to the
+    content clip's acceleration (measured: 1.66x raw, 0.97x smoothed)."""
     real = formats.read(CONTENT)
 
     def acceleration(motion):
         return np.linalg.norm(np.diff(motion.positions, 2, axis=0), axis=-1).mean()
 
     ratios = {}
-    for sigma in ("0", "4"):
+    for sigma in ("0", "auto"):
         out = tmp_path / f"s{sigma}.npz"
         assert run("stylize", "--style", STYLE, "--content", CONTENT, "-o", out, "--smooth", sigma,
                    "--au", "zero").exit_code == 0
         ratios[sigma] = acceleration(formats.read(out)) / acceleration(real.subset(formats.read(out).joint_names))
-    assert ratios["4"] < 3.0 < ratios["0"]
+    assert ratios["auto"] < 1.2 and ratios["0"] > 1.4 * ratios["auto"], ratios
 
 
 @pytest.fixture

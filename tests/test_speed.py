@@ -92,9 +92,9 @@ def test_outputs_placed_together_are_each_placed_alone(stylizer, monkeypatch):
     together = stylizer.stylize(jobs, samples=2)
     place = Stylizer.place
 
-    def one_by_one(self, normalized, where, class_code, content_code, body, style, own_class=None):
-        return [place(self, normalized[n:n + 1], where[n:n + 1], class_code[n:n + 1], content_code[n:n + 1],
-                      body[n:n + 1], style[n:n + 1], own_class[n:n + 1])[0] for n in range(len(where))]
+    def one_by_one(self, normalized, where, timings, body, style):
+        return [place(self, normalized[n:n + 1], where[n:n + 1], timings[n:n + 1], body[n:n + 1], style[n:n + 1])[0]
+                for n in range(len(where))]
 
     monkeypatch.setattr(Stylizer, "place", one_by_one)
     alone = stylizer.stylize(jobs, samples=2)

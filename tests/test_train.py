@@ -10,6 +10,7 @@ import socket
 import subprocess
 import sys
 import time
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -368,6 +369,30 @@ def test_duration_model_reads_a_style_s_own_factor_for_each_action():
     np.testing.assert_allclose(predicted, [2.0, 3.0, 2.0, 12.0], rtol=0.05)
     far = Bundle.predict_seconds(bundle, 50 * styles[3:4], 50 * actions[3:4])  # a code unlike any training one
     assert far[0] == pytest.approx(12.0)  # clamped: no length beyond the training clips'
+
+
+def test_duration_model_reads_a_style_of_one_dataset_at_the_largest_dataset_s_lengths():
+    """Two datasets cut their takes to lengths of their own (B's are a quarter of A's); style 1 exists only in B and
+    lasts 0.75x style 0 there. With a term per dataset its tempo is its own, read at the largest dataset's lengths
+    (6 s beside style 0's 8 s); without, it took B's segment length for the style's (about 1.5 s)."""
+    from dlord.models.bundle import Bundle, duration_features
+    from dlord.models.calibrate import duration_regression
+
+    rng = np.random.default_rng(0)
+    cells = [(0, "A", 8.0)] * 30 + [(0, "B", 2.0)] * 10 + [(1, "B", 1.5)] * 10
+    styles = np.eye(2)[[c for c, _, _ in cells]] + 0.01 * rng.normal(size=(len(cells), 2))
+    actions = np.ones((len(cells), 1)) + 0.01 * rng.normal(size=(len(cells), 1))
+    seconds = torch.tensor([s for _, _, s in cells], dtype=torch.float64)
+    x = torch.from_numpy(duration_features(styles, actions))
+    query = duration_features(np.eye(2), np.ones((2, 1)))
+    with_terms = duration_regression(x, seconds, [d for _, d, _ in cells])
+    assert with_terms["read_at"] == "A" and with_terms["datasets"]["A"] == 0.0
+    assert with_terms["datasets"]["B"] == pytest.approx(np.log(0.25), abs=0.1)
+    np.testing.assert_allclose(Bundle.predict_seconds(SimpleNamespace(duration=with_terms), np.eye(2),
+                                                      np.ones((2, 1))), [8.0, 6.0], rtol=0.1)
+    without = duration_regression(x, seconds, [])
+    assert "datasets" not in without
+    assert np.exp(query[1] @ np.array(without["weights"]) + without["bias"]) < 2.5
 
 
 def test_bundle_measures_the_smoothing_its_outputs_need(xia_run):
