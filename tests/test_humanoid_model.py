@@ -202,7 +202,7 @@ def test_a_rigs_torso_puts_pelvis_chest_and_neck_where_that_rig_has_them():
     """keep_sizes (an identity model's reading, a person's body being its class): a clip's own shape gives the clip
     back but for its pelvis, chest and neck at their median places; another rig's moves those three only (the Xia
     rig's placeholder spine stays on its pelvis)."""
-    from dlord.formats.body.humanoid import SHAPE_SIZE, body_shape, onto_body, to_canonical
+    from dlord.formats.body.humanoid import OFFSETS, body_shape, onto_body, to_canonical
     from tests.conftest import FIXTURES
 
     xia, _ = to_canonical(read(FIXTURES / "bvh" / XIA[0]))
@@ -216,9 +216,9 @@ def test_a_rigs_torso_puts_pelvis_chest_and_neck_where_that_rig_has_them():
     other = onto_body(xia, body_shape(bandai.positions), keep_sizes=True)
     changed = np.linalg.norm(other - xia, axis=-1).mean(0)
     assert (changed[placed[:2]] > 0.02).all() and np.delete(changed, placed).max() == 0
-    offsets = slice(SHAPE_SIZE - 9, SHAPE_SIZE)
-    np.testing.assert_allclose(body_shape(other)[offsets], body_shape(bandai.positions)[offsets], atol=1e-6)
-    np.testing.assert_allclose(body_shape(other)[:offsets.start], body_shape(xia)[:offsets.start], atol=1e-6)
+    np.testing.assert_allclose(body_shape(other)[OFFSETS], body_shape(bandai.positions)[OFFSETS], atol=1e-6)
+    kept = np.r_[:OFFSETS.start, OFFSETS.stop:len(body_shape(xia))]  # the lengths and the feet's pitch
+    np.testing.assert_allclose(body_shape(other)[kept], body_shape(xia)[kept], atol=1e-6)
 
 
 def test_an_output_placed_on_a_rig_reads_back_as_it_was_generated():

@@ -94,14 +94,21 @@ class CanonicalFrame:
 # shoulders, and the limbs' bones) are the body's. The rig joints that stand for the pelvis, the chest and the neck
 # sit where that rig puts them (Mixamo's Hips a hand above its hip joints, Bandai-Namco's level with them; the chest
 # whichever spine joint the arms hang from): offsets in the hips' frame (across, forward, up towards the shoulders)
-# and the shoulders' frame (up towards the head) that are the rig's convention, not motion.
+# and the shoulders' frame (up towards the head) that are the rig's convention, not motion. So is where a rig puts
+# its ankle and toe joints: the foot's pitch, the ankle -> toe bone's angle below the horizontal (radians, the mean
+# of both feet; a foot on the floor: Bandai-Namco's 40 degrees, LAFAN1's 24, CMU's 11), read from the motion as the
+# rest (the rest pose does not tell it: Bandai-Namco's and LAFAN1's toe offsets are level); NaN for a rig without
+# toes, and in an older dlord's shape of 24 values (`_full_shapes`), neither of which turns a foot.
 _AT = {n: k for k, n in enumerate(CANONICAL_NAMES)}
 _LIMB_JOINTS = np.array([_AT[f"{side}_{j}"] for side in ("left", "right")
                          for j in ("knee", "ankle", "toe", "elbow", "wrist")])  # each one's bone from its parent
-SHAPE_SIZE = 24  # half widths (hips, shoulders); chain (hips -> spine -> shoulders -> head); limbs; 3 offsets
-_SIZES = 15  # the lengths: scaled by a body's; the rest are offsets, put where a body has them
+_TOE_BONES = [k for k, joint in enumerate(_LIMB_JOINTS) if CANONICAL_NAMES[joint].endswith("_toe")]  # of the limbs
+SHAPE_SIZE = 25  # half widths (hips, shoulders); chain (hips -> spine -> shoulders -> head); limbs; 3 offsets; pitch
+_SIZES = 15  # the lengths: scaled by a body's; then offsets, put where a body has them; then the feet's pitch
 _PLACED = ("pelvis", "chest", "neck")
 _PLACED_AT = [_AT[n] for n in _PLACED]
+OFFSETS = slice(_SIZES, _SIZES + 3 * len(_PLACED))
+PITCH = SHAPE_SIZE - 1
 
 
 def _frame(middle, left, right, up):
@@ -120,6 +127,45 @@ def _unit(v):
     return v / np.maximum(length, 1e-12)[..., None], length
 
 
+def _pitch(directions: np.ndarray) -> np.ndarray:
+    """Radians below the horizontal of unit directions [..., 3] (Z-up)."""
+    return np.arctan2(-directions[..., 2], vector_lengths(directions[..., :2]))
+
+
+def _pitched(directions: np.ndarray, turn: np.ndarray) -> np.ndarray:
+    """Unit directions [..., n, 3] turned `turn` [n] radians further below the horizontal, about the horizontal
+    axis across each (its heading kept, its length 1); one standing vertical has no heading and stays."""
+    level = vector_lengths(directions[..., :2])
+    cos, sin, tilted = np.cos(turn), np.sin(turn), level > 1e-9
+    out = np.array(directions, copy=True)
+    along = np.where(tilted, (level * cos + directions[..., 2] * sin) / np.maximum(level, 1e-9), 1.0)
+    out[..., :2] *= along[..., None]
+    out[..., 2] = np.where(tilted, directions[..., 2] * cos - level * sin, directions[..., 2])
+    return out
+
+
+def _full_shapes(shape) -> np.ndarray:
+    """Shapes [k, SHAPE_SIZE] float64 of one shape or a stack; one of an older dlord (24 values: a bundle's or a
+    cache's `norm["body_shape"]`) has no foot pitch (NaN: its feet are not turned)."""
+    rows = np.atleast_2d(np.asarray(shape, np.float64))
+    if rows.shape[1] == SHAPE_SIZE - 1:
+        rows = np.concatenate([rows, np.full((len(rows), 1), np.nan)], axis=1)
+    if rows.shape[1] != SHAPE_SIZE:
+        raise ValueError(f"a body shape has {SHAPE_SIZE} values (or an older dlord's {SHAPE_SIZE - 1}), "
+                         f"not {rows.shape[1]}")
+    return rows
+
+
+def median_shape(shapes) -> np.ndarray:
+    """[SHAPE_SIZE]: the body of clips of these shapes [clips, SHAPE_SIZE] (a cache's training body): each value's
+    median, the feet's pitch over the clips whose rigs have toes (NaN when none has)."""
+    shapes = _full_shapes(np.asarray(shapes))
+    out = np.median(shapes, axis=0)
+    toes = shapes[np.isfinite(shapes[:, PITCH]), PITCH]
+    out[PITCH] = np.median(toes) if len(toes) else np.nan
+    return out
+
+
 def _read_shape(q: np.ndarray) -> dict:
     """Per frame of canonical positions, joint-major [19, n, 3] (float64, nothing collapsed; each joint's frames one
     contiguous run, ~2x faster than a frame-major clip's strided joints): the shape's values [n, SHAPE_SIZE], and the
@@ -136,7 +182,7 @@ def _read_shape(q: np.ndarray) -> dict:
              for joint, axes, origin in (("pelvis", hip_axes, hips), ("chest", shoulder_axes, shoulders),
                                          ("neck", shoulder_axes, shoulders))]
     values = np.concatenate([np.stack([hip_half, shoulder_half] + [length for _, length in chain], axis=-1),
-                             limb_lengths.T, *local], axis=-1)
+                             limb_lengths.T, *local, _pitch(limbs[_TOE_BONES]).mean(axis=0)[:, None]], axis=-1)
     return {"values": values, "hips": hips, "hip_across": hip_axes[:, :, 0], "shoulder_across": shoulder_axes[:, :, 0],
             "chain": [d for d, _ in chain], "limbs": limbs}
 
@@ -149,7 +195,8 @@ def _joint_major(positions: np.ndarray) -> np.ndarray:
 def body_shape(positions: np.ndarray, lengths=None) -> np.ndarray:
     """[SHAPE_SIZE] float64: the shape of the body canonical positions [T, 19, 3] perform on, time medians over the
     frames that have them (a placeholder spine or neck of no length spread first, `spread_collapsed`; NaN for a
-    clip of no frames); of clips laid end to end (`lengths`, `geometry.clip_bounds`): [clips, SHAPE_SIZE]."""
+    clip of no frames; the feet's pitch of the toes as they are, `canonical_body` tells a rig's guessed ones); of
+    clips laid end to end (`lengths`, `geometry.clip_bounds`): [clips, SHAPE_SIZE]."""
     return _clip_medians(_readings(positions, keep=False)[0], len(positions), lengths)
 
 
@@ -178,23 +225,28 @@ def onto_body(positions: np.ndarray, shape: np.ndarray, in_place: bool = False, 
               keep_sizes: bool = False) -> np.ndarray:
     """Canonical positions [T, 19, 3] performed on a body of `shape` (`body_shape`): the hips' midpoint where it is,
     the torso chain's and the limbs' directions kept, every length and half width scaled by the shape's over the
-    clip's own (a link of no length left as it is), and the pelvis, chest and neck put where the shape's rig has
-    them. One step both ways: reading a rig's clip onto the training body (a style model must not read a rig's
-    proportions as a style), and placing an output onto the rig it is written on, which then reads back as it was
-    generated: onto_body(onto_body(x, rig), s) = onto_body(x, s). (Placing and reading were two different steps
-    before; outputs on the CMU rig read back with their neck and head moved.) keep_sizes: only the pelvis, chest
-    and neck move (a person's body is an identity model's class). `lengths`: clips laid end to end, each with its
-    own `shape` [clips, SHAPE_SIZE]. in_place: written into `positions` (float32), for a long clip that must not be
-    held twice."""
+    clip's own (a link of no length left as it is), the pelvis, chest and neck put where the shape's rig has
+    them, and each toe turned about its ankle (`_pitched`, its length kept) by the shape's foot pitch less the
+    clip's own: where a rig puts its ankle and toe joints is its convention, and Bandai-Namco's 40 degrees written
+    on the CMU rig (11) stood its outputs on tiptoe, the ankle ~7 cm above a grounded toe (no turn where either
+    pitch is NaN: a rig without toes, an older dlord's shape). One step both ways: reading a rig's clip onto the
+    training body (a style model must not read a rig's proportions as a style), and placing an output onto the
+    rig it is written on, which then reads back as it was generated: onto_body(onto_body(x, rig), s) =
+    onto_body(x, s). (Placing and reading were two different steps before; outputs on the CMU rig read back with
+    their neck and head moved.) keep_sizes: only the pelvis, chest and neck move (a person's body, feet included,
+    is an identity model's class). `lengths`: clips laid end to end, each with its own `shape` [clips,
+    SHAPE_SIZE]. in_place: written into `positions` (float32), for a long clip that must not be held twice."""
     out = positions if in_place else np.array(positions, np.float32, copy=True)
     if not len(out):
         return out
     first, end = clip_bounds(len(out), lengths)
     values, kept = _readings(out, keep=len(out) <= 4 * FRAME_BLOCK)  # (a long clip's read again below)
     own = _clip_medians(values, len(out), lengths).reshape(len(first), SHAPE_SIZE)
-    shape = np.broadcast_to(np.asarray(shape, np.float64).reshape(-1, SHAPE_SIZE), own.shape)
+    shape = np.broadcast_to(_full_shapes(shape), own.shape)
     with np.errstate(invalid="ignore", divide="ignore"):  # (a clip of no frames: NaN)
         scale = np.where(keep_sizes | (own[:, :_SIZES] < COLLAPSED), 1.0, shape[:, :_SIZES] / own[:, :_SIZES])
+    turn = shape[:, PITCH] - own[:, PITCH]  # each clip's toes about their ankles: to the shape's pitch
+    turn = np.where(np.isfinite(turn), turn, 0.0)
     clip = np.repeat(np.arange(len(first)), end - first)
     rotate = lambda axes, offsets: np.einsum("tij,tj->ti", axes, offsets)
     for block, frames in enumerate(frame_blocks(len(out))):  # float64 a block of frames at a time
@@ -218,8 +270,10 @@ def onto_body(positions: np.ndarray, shape: np.ndarray, in_place: bool = False, 
         if keep_sizes:  # (the others as they were: a placeholder spine stays on its pelvis)
             out[frames, _PLACED_AT] = q[_PLACED_AT].transpose(1, 0, 2)
             continue
+        limbs = read["limbs"]
+        limbs[_TOE_BONES] = _pitched(limbs[_TOE_BONES], turn[k])
         for n, joint in enumerate(_LIMB_JOINTS):  # parents first
-            q[joint] = q[CANONICAL_PARENTS[joint]] + size[:, 5 + n, None] * read["limbs"][n]
+            q[joint] = q[CANONICAL_PARENTS[joint]] + size[:, 5 + n, None] * limbs[n]
         out[frames] = q.transpose(1, 0, 2)
     return out
 
@@ -650,8 +704,12 @@ def canonical_body(motion: Motion, mapping: JointMapping | None = None) -> tuple
     """What a model of the canonical body reads of `motion`, in training (preprocess) and in use (Engine) alike:
     `to_canonical` with the optional joints filled (`fill_missing`), and the frame carrying the rig's body shape."""
     body, frame = to_canonical(motion, mapping)
+    # (a toe with a NaN is one `fill_missing` guesses, all of its frames)
+    guessed_toes = any(np.isnan(body.positions[:, _AT[toe]]).any() for toe in ("left_toe", "right_toe"))
     fill_missing(body.positions, in_place=True)  # (its own array: no second copy of a long clip)
     frame.body_shape = body_shape(body.positions)
+    if guessed_toes:  # a guessed toe tells no rig's pitch: its feet are placed as generated
+        frame.body_shape[PITCH] = np.nan
     return body, frame
 
 
