@@ -57,12 +57,15 @@ def test_several_datasets_make_one_canonical_cache(humanoid):
 def test_a_canonical_cache_holds_every_clip_on_one_body(humanoid):
     """The Xia (CMU rig) and Bandai-Namco clips are read onto the cache's body (`norm["body_shape"]`, the median of
     its train clips' shapes), the body every rig's input is read onto in use: a model of the cache does not learn
-    two rigs' proportions and torso joints as two styles."""
-    from dlord.formats.body.humanoid import SHAPE_SIZE, body_shape
+    two rigs' proportions and torso joints as two styles, nor their feet's pitch (Xia's ~12 degrees, Bandai-Namco's
+    ~40) as two styles' feet."""
+    from dlord.formats.body.humanoid import PITCH, SHAPE_SIZE, body_shape, canonical_body
     from dlord.models.evaluate.model import canonical
 
     root, _ = humanoid
     cache = load_cache(root / "h.h5")
+    own = [canonical_body(read(root / cache.sources[i]))[1].body_shape[PITCH] for i in cache.indices("train")]
+    assert cache.norm["body_shape"][PITCH] == pytest.approx(np.median(own), abs=1e-6) and np.ptp(own) > 0.3
     shapes = body_shape(canonical(cache.positions, cache.norm).reshape(-1, len(CANONICAL_NAMES), 3),
                         lengths=[cache.positions.shape[1]] * len(cache.positions))
     target = np.asarray(cache.norm["body_shape"])

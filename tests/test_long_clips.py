@@ -140,3 +140,18 @@ def test_stylize_writes_the_same_file_with_the_channels_read_again(engine, tmp_p
         stylizer.write(out, str(tmp_path / f"{channels}.bvh"))
         written.append((tmp_path / f"{channels}.bvh").read_bytes())
     assert written[0] == written[1]
+
+
+def test_feet_turned_in_frame_blocks_equal_one_block(monkeypatch):
+    """A rig's foot pitch (`onto_body` turning the toes) a block of frames at a time, read once or twice (over 4
+    blocks), in place or on a copy: the numbers of the whole clip at once."""
+    body, _ = humanoid.canonical_body(read_bvh(XIA, channels=False))
+    shape = humanoid.canonical_body(read_bvh(FIXTURES / "bvh" / "dataset-2_raise-up-left-hand_active_003.bvh",
+                                             channels=False))[1].body_shape
+    whole = humanoid.onto_body(body.positions, shape)
+    assert humanoid.body_shape(whole)[humanoid.PITCH] == pytest.approx(shape[humanoid.PITCH], abs=1e-5)
+    for size in (7, len(body.positions) // 3):
+        with monkeypatch.context() as patch:
+            small_blocks(patch, size)
+            np.testing.assert_array_equal(humanoid.onto_body(body.positions, shape), whole)
+            np.testing.assert_array_equal(humanoid.onto_body(body.positions.copy(), shape, in_place=True), whole)
