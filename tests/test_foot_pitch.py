@@ -62,6 +62,20 @@ def test_a_foot_placed_on_a_flatter_rig_takes_that_rigs_pitch(bandai, cmu_shape)
     np.testing.assert_allclose(heading(placed), heading(bandai), atol=1e-5)  # in the foot's own vertical plane
 
 
+def test_a_clips_pitch_is_where_its_feet_stand_not_their_swing(bandai):
+    """A foot's pitch over all frames is half its swing, which is motion; the shape's is where the feet stand
+    still (the densest fifth of each foot's frames): a standing take followed by twice as many frames of swing
+    (the toes 5-45 degrees further down) keeps it, where the time median moves by over 10 degrees."""
+    own = body_shape(bandai)
+    turns = np.radians(np.linspace(5, 45, 2 * len(bandai)))
+    frames = np.resize(np.arange(len(bandai)), len(turns))
+    swing = onto_body(bandai[frames], own + turns[:, None] * (np.arange(SHAPE_SIZE) == PITCH),
+                      lengths=[1] * len(turns))  # (one-frame clips, each turned its own way)
+    walk = np.concatenate([bandai, swing])
+    assert body_shape(walk)[PITCH] == pytest.approx(own[PITCH], abs=np.radians(0.5))
+    assert np.median(foot_pitch(walk)) > np.degrees(own[PITCH]) + 10
+
+
 def test_placed_on_one_rig_then_another_is_placed_on_the_other(bandai, cmu_shape):
     """onto_body(onto_body(x, rig), s) = onto_body(x, s) holds for the feet: an output written on a flat-footed rig
     reads back onto the training body with the pitch it was generated with."""

@@ -33,7 +33,7 @@ import numpy as np
 
 from dlord.formats.body.conventions import match_convention
 from dlord.formats.body.geometry import (FRAME_BLOCK, body_hierarchy, bone_lengths, clip_bounds, frame_blocks,
-                                         nanmedian, vector_lengths)
+                                         median, nanmedian, vector_lengths)
 from dlord.formats.body.joints import body_side, find_joint
 from dlord.formats.body.markersets import MarkerRules, match_markers
 from dlord.formats.body.normalize import facing_yaw, rotated, up_rotation, yaw_matrix
@@ -95,10 +95,13 @@ class CanonicalFrame:
 # sit where that rig puts them (Mixamo's Hips a hand above its hip joints, Bandai-Namco's level with them; the chest
 # whichever spine joint the arms hang from): offsets in the hips' frame (across, forward, up towards the shoulders)
 # and the shoulders' frame (up towards the head) that are the rig's convention, not motion. So is where a rig puts
-# its ankle and toe joints: the foot's pitch, the ankle -> toe bone's angle below the horizontal (radians, the mean
-# of both feet; a foot on the floor: Bandai-Namco's 40 degrees, LAFAN1's 24, CMU's 11), read from the motion as the
-# rest (the rest pose does not tell it: Bandai-Namco's and LAFAN1's toe offsets are level); NaN for a rig without
-# toes, and in an older dlord's shape of 24 values (`_full_shapes`), neither of which turns a foot.
+# its ankle and toe joints: the feet's pitch, the ankle -> toe bone's angle below the horizontal on a foot standing
+# on the floor (radians; Bandai-Namco's 40 degrees, LAFAN1's 24, CMU's 11), read from the motion (the rest pose does
+# not tell it: Bandai-Namco's and LAFAN1's toe offsets are level), but not as a time median: a foot's median over
+# all frames is half its swing, which is motion (a Bandai-Namco dataset-1 clip's 39.6-52 degrees, 47 at the median,
+# on the rig whose feet stand at 39.6-41.6), so each foot's is the densest fifth of its frames' pitch (`_standing`),
+# the mean of both feet's the shape's. NaN for a rig without toes, and in an older dlord's shape of 24 values
+# (`_full_shapes`), neither of which turns a foot.
 _AT = {n: k for k, n in enumerate(CANONICAL_NAMES)}
 _LIMB_JOINTS = np.array([_AT[f"{side}_{j}"] for side in ("left", "right")
                          for j in ("knee", "ankle", "toe", "elbow", "wrist")])  # each one's bone from its parent
@@ -109,6 +112,8 @@ _PLACED = ("pelvis", "chest", "neck")
 _PLACED_AT = [_AT[n] for n in _PLACED]
 OFFSETS = slice(_SIZES, _SIZES + 3 * len(_PLACED))
 PITCH = SHAPE_SIZE - 1
+_READ_SIZE = SHAPE_SIZE + 1  # read per frame: the pitch of each foot
+STANDING = 0.2  # the share of a clip's frames a foot is taken to stand flat on the floor in (`_standing`)
 
 
 def _frame(middle, left, right, up):
@@ -166,10 +171,23 @@ def median_shape(shapes) -> np.ndarray:
     return out
 
 
+def _standing(pitch: np.ndarray) -> float:
+    """A foot's standing pitch of its frames' pitch [n] (NaN skipped): the median of the densest fifth of them (the
+    shortest range holding `STANDING` of the frames), where a foot stands still on the floor; NaN with none. An
+    order statistic: a foot turned by d in every frame stands d further (`onto_body`'s invariant holds)."""
+    p = np.sort(pitch[np.isfinite(pitch)])
+    if not len(p):
+        return np.nan
+    k = max(1, int(np.ceil(STANDING * len(p))))
+    start = int(np.argmin(p[k - 1:] - p[:len(p) - k + 1]))
+    return float(median(p[start:start + k]))
+
+
 def _read_shape(q: np.ndarray) -> dict:
     """Per frame of canonical positions, joint-major [19, n, 3] (float64, nothing collapsed; each joint's frames one
-    contiguous run, ~2x faster than a frame-major clip's strided joints): the shape's values [n, SHAPE_SIZE], and the
-    motion: hips' midpoint, the frames' across axes, the chain's and the limbs' directions ([10, n, 3])."""
+    contiguous run, ~2x faster than a frame-major clip's strided joints): the shape's values, each foot's pitch in
+    place of the feet's ([n, SHAPE_SIZE + 1]; `_clip_shapes`), and the motion: hips' midpoint, the frames' across
+    axes, the chain's and the limbs' directions ([10, n, 3])."""
     hips = 0.5 * (q[_AT["left_hip"]] + q[_AT["right_hip"]])
     shoulders = 0.5 * (q[_AT["left_shoulder"]] + q[_AT["right_shoulder"]])
     hip_axes, hip_half = _frame(hips, q[_AT["left_hip"]], q[_AT["right_hip"]], shoulders)
@@ -182,7 +200,7 @@ def _read_shape(q: np.ndarray) -> dict:
              for joint, axes, origin in (("pelvis", hip_axes, hips), ("chest", shoulder_axes, shoulders),
                                          ("neck", shoulder_axes, shoulders))]
     values = np.concatenate([np.stack([hip_half, shoulder_half] + [length for _, length in chain], axis=-1),
-                             limb_lengths.T, *local, _pitch(limbs[_TOE_BONES]).mean(axis=0)[:, None]], axis=-1)
+                             limb_lengths.T, *local, _pitch(limbs[_TOE_BONES]).T], axis=-1)
     return {"values": values, "hips": hips, "hip_across": hip_axes[:, :, 0], "shoulder_across": shoulder_axes[:, :, 0],
             "chain": [d for d, _ in chain], "limbs": limbs}
 
@@ -193,16 +211,16 @@ def _joint_major(positions: np.ndarray) -> np.ndarray:
 
 
 def body_shape(positions: np.ndarray, lengths=None) -> np.ndarray:
-    """[SHAPE_SIZE] float64: the shape of the body canonical positions [T, 19, 3] perform on, time medians over the
-    frames that have them (a placeholder spine or neck of no length spread first, `spread_collapsed`; NaN for a
-    clip of no frames; the feet's pitch of the toes as they are, `canonical_body` tells a rig's guessed ones); of
-    clips laid end to end (`lengths`, `geometry.clip_bounds`): [clips, SHAPE_SIZE]."""
-    return _clip_medians(_readings(positions, keep=False)[0], len(positions), lengths)
+    """[SHAPE_SIZE] float64: the shape of the body canonical positions [T, 19, 3] perform on: time medians over the
+    frames that have them, and the pitch the feet stand at (`_standing`; of the toes as they are: `canonical_body`
+    tells a rig's guessed ones). A placeholder spine or neck of no length is spread first (`spread_collapsed`); NaN
+    for a clip of no frames; of clips laid end to end (`lengths`, `geometry.clip_bounds`): [clips, SHAPE_SIZE]."""
+    return _clip_shapes(_readings(positions, keep=False)[0], len(positions), lengths)
 
 
 def _readings(positions: np.ndarray, keep: bool) -> tuple[np.ndarray, list | None]:
-    """(the shape's values per frame [T, SHAPE_SIZE] float32, each block's `_read_shape` when `keep`)."""
-    values, kept = np.empty((len(positions), SHAPE_SIZE), np.float32), []
+    """(the shape's values per frame [T, SHAPE_SIZE + 1] float32, each block's `_read_shape` when `keep`)."""
+    values, kept = np.empty((len(positions), _READ_SIZE), np.float32), []
     for frames in frame_blocks(len(positions)):  # float64 a block of frames at a time
         read = _read_shape(_joint_major(positions[frames]))
         values[frames] = read["values"]
@@ -211,13 +229,15 @@ def _readings(positions: np.ndarray, keep: bool) -> tuple[np.ndarray, list | Non
     return values, kept if keep else None
 
 
-def _clip_medians(values: np.ndarray, n_frames: int, lengths) -> np.ndarray:
-    """Each clip's medians of `_readings`' values (a marker's gap is NaN in its frames only)."""
+def _clip_shapes(values: np.ndarray, n_frames: int, lengths) -> np.ndarray:
+    """Each clip's shape of `_readings`' values: their medians, the mean of both feet's standing pitch (a marker's
+    gap is NaN in its frames only)."""
     first, end = clip_bounds(n_frames, lengths)
     out = np.full((len(first), SHAPE_SIZE), np.nan)
     for k, (a, b) in enumerate(zip(first, end)):
         if b > a:
-            out[k] = nanmedian(values[a:b], axis=0)
+            out[k, :PITCH] = nanmedian(values[a:b, :PITCH], axis=0)
+            out[k, PITCH] = np.mean([_standing(values[a:b, foot]) for foot in (PITCH, PITCH + 1)])
     return out[0] if lengths is None else out
 
 
@@ -226,7 +246,7 @@ def onto_body(positions: np.ndarray, shape: np.ndarray, in_place: bool = False, 
     """Canonical positions [T, 19, 3] performed on a body of `shape` (`body_shape`): the hips' midpoint where it is,
     the torso chain's and the limbs' directions kept, every length and half width scaled by the shape's over the
     clip's own (a link of no length left as it is), the pelvis, chest and neck put where the shape's rig has
-    them, and each toe turned about its ankle (`_pitched`, its length kept) by the shape's foot pitch less the
+    them, and each toe turned about its ankle (`_pitched`, its length kept) by the shape's feet's pitch less the
     clip's own: where a rig puts its ankle and toe joints is its convention, and Bandai-Namco's 40 degrees written
     on the CMU rig (11) stood its outputs on tiptoe, the ankle ~7 cm above a grounded toe (no turn where either
     pitch is NaN: a rig without toes, an older dlord's shape). One step both ways: reading a rig's clip onto the
@@ -241,7 +261,7 @@ def onto_body(positions: np.ndarray, shape: np.ndarray, in_place: bool = False, 
         return out
     first, end = clip_bounds(len(out), lengths)
     values, kept = _readings(out, keep=len(out) <= 4 * FRAME_BLOCK)  # (a long clip's read again below)
-    own = _clip_medians(values, len(out), lengths).reshape(len(first), SHAPE_SIZE)
+    own = _clip_shapes(values, len(out), lengths).reshape(len(first), SHAPE_SIZE)
     shape = np.broadcast_to(_full_shapes(shape), own.shape)
     with np.errstate(invalid="ignore", divide="ignore"):  # (a clip of no frames: NaN)
         scale = np.where(keep_sizes | (own[:, :_SIZES] < COLLAPSED), 1.0, shape[:, :_SIZES] / own[:, :_SIZES])
