@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from dlord.formats.body.humanoid import (CANONICAL_NAMES, CanonicalFrame, JointMapping, canonical_body, from_canonical,
-                                        map_joints, onto_body)
+from dlord.formats.body.humanoid import (CANONICAL_NAMES, PITCH, CanonicalFrame, JointMapping, canonical_body,
+                                        from_canonical, map_joints, onto_body, without_pitch)
 from dlord.formats.body.geometry import body_hierarchy, body_lengths, clip_slices, median
 from dlord.formats.body.markersets import MarkerAttachment, attach_markers, attach_points
 from dlord.formats.body.joints import find_joint
@@ -153,18 +153,23 @@ class Engine:
         elif motion.skeleton is None and len(motion.joint_names) > len(CANONICAL_NAMES):  # a rig as positions:
             # its position outputs carry every point (no channels to solve onto)
             markers = attach_points(motion, from_canonical(body.positions, frame), mapping.indices)
-        self.onto_training_body(body.positions, in_place=True)
+        self.onto_training_body(body.positions, in_place=True, guessed_toes=np.isnan(frame.body_shape[PITCH]))
         canonical, transform = self.normalizer.canonicalize(body)
         return Clip(motion, Normalizer.apply(canonical, self.stats), transform, 1.0,
                     [mapping.source_name(c) for c in self.bundle.joint_names], lengths, frame, mapping, markers)
 
-    def onto_training_body(self, positions: np.ndarray, in_place: bool = False, lengths=None) -> np.ndarray:
+    def onto_training_body(self, positions: np.ndarray, in_place: bool = False, lengths=None,
+                           guessed_toes: bool = False) -> np.ndarray:
         """Canonical positions [T, 19, 3] (clips end to end: `lengths`) as this model reads any input: onto its
         training body (`norm["body_shape"]`, `onto_body`: a style is no body), an identity model's only with the
-        rig's pelvis, chest and neck where the training rigs have them; as they are for a model without one."""
+        rig's pelvis, chest and neck where the training rigs have them; as they are for a model without one.
+        guessed_toes: a rig without toes, whose guessed ones (`fill_missing`) stand as the training takes' do and
+        are not turned."""
         shape = self.bundle.norm.get("body_shape") if self.canonical else None
         if shape is None:
             return positions
+        if guessed_toes:
+            shape = without_pitch(shape)
         return onto_body(positions, shape, in_place=in_place, lengths=lengths, keep_sizes=self.class_is_identity)
 
     def sample_frame(self) -> CanonicalFrame | None:

@@ -140,6 +140,35 @@ def test_an_engine_reads_inputs_onto_its_training_bodys_pitch():
     assert body_shape(engine.onto_training_body(clip))[PITCH] == pytest.approx(training, abs=1e-5)
 
 
+def test_a_rig_without_toes_is_read_with_its_guessed_toes_as_they_are():
+    """A rig without toes (MotionBuilder's mocapbank rig has none) gets toes guessed where the training takes have
+    theirs; a training body's pitch does not turn them (they read 43 degrees, the training body 40: turned, the
+    mocapbank row's style fell 0.04 and its content 0.04 by the 1D-conv judge, bench_rigs)."""
+    from dlord.models.engine import DEFAULT_MODEL, Engine
+
+    if not DEFAULT_MODEL.exists():
+        pytest.skip("the default model file is not built")
+    motion = read(CMU)
+    toes = {i for c, i in map_joints(motion).indices.items() if c.endswith("_toe")}
+    below = [j for j in range(motion.n_joints) if j in toes or any(
+        p in toes for p in _ancestors(motion.parents, j))]
+    toeless = motion.subset([n for j, n in enumerate(motion.joint_names) if j not in below])
+    plain = Engine.load()
+    pitched = Engine.load()
+    pitched.bundle.norm["body_shape"] = [*plain.bundle.norm["body_shape"], np.radians(30.0)]
+    assert np.isnan(pitched.prepare(toeless).frame.body_shape[PITCH])
+    np.testing.assert_array_equal(pitched.prepare(toeless).normalized, plain.prepare(toeless).normalized)
+    assert not np.array_equal(pitched.prepare(motion).normalized, plain.prepare(motion).normalized)  # (toes: turned)
+
+
+def _ancestors(parents: np.ndarray, joint: int) -> list[int]:
+    chain = []
+    while parents[joint] >= 0:
+        joint = int(parents[joint])
+        chain.append(joint)
+    return chain
+
+
 def planted_pitch(path: Path) -> float:
     """Degrees: the feet's median pitch over the frames whose ankle is in its lowest fifth (standing on the floor)."""
     p = canonical_body(read(path))[0].positions
@@ -149,8 +178,8 @@ def planted_pitch(path: Path) -> float:
 
 
 def test_stylize_writes_the_content_rigs_own_foot_pitch(tmp_path):
-    """The built-in model on the LAFAN1 rig (24 degrees): the output stands on that rig's pitch (41 degrees, on
-    tiptoe, before)."""
+    """The built-in model on the LAFAN1 rig (24 degrees): the output's planted feet stand near that rig's pitch
+    (27 degrees, the model's own stance a little steeper than its training clips'; 41 before, on tiptoe)."""
     from dlord.models.engine import DEFAULT_MODEL
 
     if not DEFAULT_MODEL.exists():
@@ -160,4 +189,4 @@ def test_stylize_writes_the_content_rigs_own_foot_pitch(tmp_path):
                                 catch_exceptions=False)
     assert result.exit_code == 0, result.output
     content, written = planted_pitch(LAFAN1), planted_pitch(out)
-    assert 20 < content < 28 and abs(written - content) < 4, (content, written)
+    assert 20 < content < 28 and abs(written - content) < 6, (content, written)

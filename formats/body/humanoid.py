@@ -161,6 +161,12 @@ def _full_shapes(shape) -> np.ndarray:
     return rows
 
 
+def without_pitch(shape) -> np.ndarray:
+    """`shape` [SHAPE_SIZE] (or an older dlord's 24 values) with no pitch, onto which no foot turns: for a clip
+    whose toes are guessed (`fill_missing` puts them as the Bandai-Namco training takes have theirs)."""
+    return np.r_[_full_shapes(shape)[0, :PITCH], np.nan]
+
+
 def median_shape(shapes) -> np.ndarray:
     """[SHAPE_SIZE]: the body of clips of these shapes [clips, SHAPE_SIZE] (a cache's training body): each value's
     median, the feet's pitch over the clips whose rigs have toes (NaN when none has)."""

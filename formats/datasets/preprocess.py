@@ -25,7 +25,7 @@ from dlord.formats.datasets.cache import Cache
 from dlord.formats.errors import FormatError, FormatWarning, duplicate_names
 from dlord.formats.datasets.layouts import ClipLabels, Layout, MixedLayout, detect_layout, make_layout
 from dlord.formats.body.normalize import ClipTransform, Normalizer, NormStats
-from dlord.formats.body.humanoid import median_shape, onto_body
+from dlord.formats.body.humanoid import PITCH, median_shape, onto_body, without_pitch
 from dlord.formats.files.read_options import ReadOptions
 from dlord.formats.motion import metres_per_unit
 from dlord.formats.workers import stop, usable_cores, worker_start
@@ -355,8 +355,8 @@ def preprocess(files: list[tuple[Path, Path | None, bool]], options: PreprocessO
     split = layout.split(labels, options.seed)
     if body == "canonical":  # every clip on one body, the one a model of this cache reads every rig onto
         shape = median_shape([r.body_shape for r, s in zip(good, split) if s == "train"])
-        for r in good:
-            r.array = onto_body(r.array, shape)
+        for r in good:  # (a rig without toes: its guessed ones as they are, as Engine.prepare reads them)
+            r.array = onto_body(r.array, shape if np.isfinite(r.body_shape[PITCH]) else without_pitch(shape))
     train = [r.array for r, s in zip(good, split) if s == "train"]
     if not train:
         raise FormatError(None, "no clip landed in the train split (check the split options)")
