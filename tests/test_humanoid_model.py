@@ -57,12 +57,15 @@ def test_several_datasets_make_one_canonical_cache(humanoid):
 def test_a_canonical_cache_holds_every_clip_on_one_body(humanoid):
     """The Xia (CMU rig) and Bandai-Namco clips are read onto the cache's body (`norm["body_shape"]`, the median of
     its train clips' shapes), the body every rig's input is read onto in use: a model of the cache does not learn
-    two rigs' proportions and torso joints as two styles."""
-    from dlord.formats.body.humanoid import SHAPE_SIZE, body_shape
+    two rigs' proportions and torso joints as two styles, nor their feet's pitch (Xia's ~12 degrees, Bandai-Namco's
+    ~40) as two styles' feet."""
+    from dlord.formats.body.humanoid import PITCH, SHAPE_SIZE, body_shape, canonical_body
     from dlord.models.evaluate.model import canonical
 
     root, _ = humanoid
     cache = load_cache(root / "h.h5")
+    own = [canonical_body(read(root / cache.sources[i]))[1].body_shape[PITCH] for i in cache.indices("train")]
+    assert cache.norm["body_shape"][PITCH] == pytest.approx(np.median(own), abs=1e-6) and np.ptp(own) > 0.3
     shapes = body_shape(canonical(cache.positions, cache.norm).reshape(-1, len(CANONICAL_NAMES), 3),
                         lengths=[cache.positions.shape[1]] * len(cache.positions))
     target = np.asarray(cache.norm["body_shape"])
@@ -202,7 +205,7 @@ def test_a_rigs_torso_puts_pelvis_chest_and_neck_where_that_rig_has_them():
     """keep_sizes (an identity model's reading, a person's body being its class): a clip's own shape gives the clip
     back but for its pelvis, chest and neck at their median places; another rig's moves those three only (the Xia
     rig's placeholder spine stays on its pelvis)."""
-    from dlord.formats.body.humanoid import SHAPE_SIZE, body_shape, onto_body, to_canonical
+    from dlord.formats.body.humanoid import OFFSETS, body_shape, onto_body, to_canonical
     from tests.conftest import FIXTURES
 
     xia, _ = to_canonical(read(FIXTURES / "bvh" / XIA[0]))
@@ -216,9 +219,9 @@ def test_a_rigs_torso_puts_pelvis_chest_and_neck_where_that_rig_has_them():
     other = onto_body(xia, body_shape(bandai.positions), keep_sizes=True)
     changed = np.linalg.norm(other - xia, axis=-1).mean(0)
     assert (changed[placed[:2]] > 0.02).all() and np.delete(changed, placed).max() == 0
-    offsets = slice(SHAPE_SIZE - 9, SHAPE_SIZE)
-    np.testing.assert_allclose(body_shape(other)[offsets], body_shape(bandai.positions)[offsets], atol=1e-6)
-    np.testing.assert_allclose(body_shape(other)[:offsets.start], body_shape(xia)[:offsets.start], atol=1e-6)
+    np.testing.assert_allclose(body_shape(other)[OFFSETS], body_shape(bandai.positions)[OFFSETS], atol=1e-6)
+    kept = np.r_[:OFFSETS.start, OFFSETS.stop:len(body_shape(xia))]  # the lengths and the feet's pitch
+    np.testing.assert_allclose(body_shape(other)[kept], body_shape(xia)[kept], atol=1e-6)
 
 
 def test_an_output_placed_on_a_rig_reads_back_as_it_was_generated():
