@@ -1,5 +1,5 @@
 """Feet of outputs on each rig against the rig's own content clip: the foot's pitch and the ankle's and toe's
-heights on planted frames, what stood outputs on tiptoe off Bandai-Namco's rig (docs/RESULTS.md (q)).
+heights on planted frames, what stood outputs on tiptoe off Bandai-Namco's rig (docs/RESULTS.md (r)).
 
     python benchmarks/bench_feet.py [--model M] [--style elderly] [--json OUT] [--keep DIR] [CONTENT ...]
 

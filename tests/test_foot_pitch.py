@@ -125,19 +125,19 @@ def test_a_training_body_takes_the_median_pitch_of_the_clips_with_toes():
 
 
 def test_an_engine_reads_inputs_onto_its_training_bodys_pitch():
-    """A bundle whose training body has a pitch reads every rig's feet at it; the shipped bundle's 24 values
-    (no pitch) leave an input's feet as they are."""
+    """A bundle whose training body has a pitch (the shipped one's: its train clips' 39.6 degrees) reads every
+    rig's feet at it; an older bundle's 24 values (no pitch) leave an input's feet as they are."""
     from dlord.models.engine import DEFAULT_MODEL, Engine
 
     if not DEFAULT_MODEL.exists():
         pytest.skip("the default model file is not built")
     engine = Engine.load()
     clip = canonical_body(read(CMU))[0].positions
-    assert len(engine.bundle.norm["body_shape"]) == PITCH
-    np.testing.assert_allclose(foot_pitch(engine.onto_training_body(clip)), foot_pitch(clip), atol=1e-4)
-    training = np.radians(40.0)
-    engine.bundle.norm["body_shape"] = [*engine.bundle.norm["body_shape"], training]
+    training = engine.bundle.norm["body_shape"][PITCH]
+    assert np.degrees(training) == pytest.approx(39.58, abs=0.01)
     assert body_shape(engine.onto_training_body(clip))[PITCH] == pytest.approx(training, abs=1e-5)
+    engine.bundle.norm["body_shape"] = engine.bundle.norm["body_shape"][:PITCH]
+    np.testing.assert_allclose(foot_pitch(engine.onto_training_body(clip)), foot_pitch(clip), atol=1e-4)
 
 
 def test_a_rig_without_toes_is_read_with_its_guessed_toes_as_they_are():
@@ -153,8 +153,8 @@ def test_a_rig_without_toes_is_read_with_its_guessed_toes_as_they_are():
     below = [j for j in range(motion.n_joints) if j in toes or any(
         p in toes for p in _ancestors(motion.parents, j))]
     toeless = motion.subset([n for j, n in enumerate(motion.joint_names) if j not in below])
-    plain = Engine.load()
-    pitched = Engine.load()
+    plain, pitched = Engine.load(), Engine.load()
+    plain.bundle.norm["body_shape"] = plain.bundle.norm["body_shape"][:PITCH]  # an older bundle: no pitch
     pitched.bundle.norm["body_shape"] = [*plain.bundle.norm["body_shape"], np.radians(30.0)]
     assert np.isnan(pitched.prepare(toeless).frame.body_shape[PITCH])
     np.testing.assert_array_equal(pitched.prepare(toeless).normalized, plain.prepare(toeless).normalized)
