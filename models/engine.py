@@ -12,8 +12,8 @@ from pathlib import Path
 
 import numpy as np
 
-from dlord.formats.body.humanoid import (CANONICAL_NAMES, PITCH, CanonicalFrame, JointMapping, canonical_body,
-                                        from_canonical, map_joints, onto_body, without_pitch)
+from dlord.formats.body.humanoid import (CANONICAL_NAMES, PITCH, SHAPE_SIZE, CanonicalFrame, JointMapping,
+                                        canonical_body, from_canonical, map_joints, onto_body, without_pitch)
 from dlord.formats.body.geometry import body_hierarchy, body_lengths, clip_slices, median
 from dlord.formats.body.markersets import MarkerAttachment, attach_markers, attach_points
 from dlord.formats.body.joints import find_joint
@@ -85,6 +85,10 @@ class Engine:
         if self.canonical and bundle.norm.get("torso") is not None and bundle.norm.get("body_shape") is None:
             raise FormatError(path, "a canonical-body model of an older dlord (it knows its training rigs' torso, "
                                     "not their body shape): train it again (`dlord preprocess` + `dlord train`)")
+        shape = bundle.norm.get("body_shape") if self.canonical else None
+        if shape is not None and len(shape) not in (SHAPE_SIZE - 1, SHAPE_SIZE):
+            raise FormatError(path, f"its training body has {len(shape)} values, where this dlord reads "
+                                    f"{SHAPE_SIZE - 1} or {SHAPE_SIZE} (a model of a newer dlord? update dlord)")
         self.normalizer = Normalizer(self.stats.frames, joints=None if self.canonical else bundle.joint_names,
                                      hips=tuple(bundle.norm["hips"]) if bundle.norm.get("hips") else None,
                                      root=bundle.norm.get("root"), method=self.stats.method)

@@ -190,3 +190,18 @@ def test_stylize_writes_the_content_rigs_own_foot_pitch(tmp_path):
     assert result.exit_code == 0, result.output
     content, written = planted_pitch(LAFAN1), planted_pitch(out)
     assert 20 < content < 28 and abs(written - content) < 6, (content, written)
+
+
+def test_a_training_body_of_another_size_is_refused_in_one_line():
+    """A bundle whose training body has neither 24 (an older dlord) nor 25 values is no model this dlord reads: one
+    line naming it at load, not a traceback at the first clip."""
+    from dlord.formats.errors import FormatError
+    from dlord.models.bundle import load_bundle
+    from dlord.models.engine import DEFAULT_MODEL, Engine
+
+    if not DEFAULT_MODEL.exists():
+        pytest.skip("the default model file is not built")
+    bundle = load_bundle(DEFAULT_MODEL)
+    bundle.norm["body_shape"] = [*bundle.norm["body_shape"], 0.1]
+    with pytest.raises(FormatError, match="training body has 26 values.*newer dlord"):
+        Engine(bundle, path=DEFAULT_MODEL)
