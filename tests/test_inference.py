@@ -342,6 +342,20 @@ def test_a_long_take_is_not_squeezed_into_the_models_usual_duration(tmp_path):
     assert 1.2 * usual < frames < long.n_frames * float(tempo[0]), (frames, usual, long.n_frames)
 
 
+def test_a_style_only_xia_has_walks_at_a_walking_pace(engine):
+    """The built-in model's duration model has a term per dataset and is read at Bandai-2's (the generator makes
+    that dataset's step counts): the example walk restyled sexy, a style only the Xia subset's 2-s takes have,
+    lasts as a walk of about nine steps does (5.5 s), not Xia's segment length (2.0 s before: 4.4 steps a second)."""
+    from dlord.models.stylizer import Stylizer
+
+    assert engine.bundle.duration["read_at"] == "bandai-2"
+    assert engine.bundle.duration["datasets"]["bandai-2"] == 0.0
+    assert min(engine.bundle.duration["datasets"].values()) < np.log(0.5)  # Xia's takes: a third as long
+    b = engine.prepare(formats.read(CONTENT))
+    out = Stylizer(engine).stylize([(["sexy"], None, b)])[0][0]
+    assert (len(out.positions) - 1) / out.fps > 4.0
+
+
 def test_stdout_streams_csv():
     result = CliRunner().invoke(cli, ["stylize", "--style", str(STYLE), "--content", str(CONTENT), "-o", "-",
                                       "--duration", "content"])
