@@ -6,7 +6,9 @@
 # 80/20 split; dataset-1 has no take 003-004, so all of it trains). Then the default preset (seed 0, one torch
 # thread, deterministic on CPU; stage 2a with its realism term) and a float16 bundle; preprocess puts every clip on
 # the cache's median body (`onto_body`). 49 min on 2 CPU cores next to a second training. Runs of this recipe differ a
-# lot (FID 24 and 71 for caches 0.001 apart); the shipped file is the best measured run (docs/RESULTS.md (m)).
+# lot (FID 24 and 71 for caches 0.001 apart); the shipped file is the best measured run (docs/RESULTS.md (m)), its
+# duration model refitted from its checkpoint with a term per dataset (q) and its training body given the feet's
+# pitch (r), both of which this script's preprocess and train now do themselves.
 #   $1: ../shared/data (default)
 set -euo pipefail
 cd "$(dirname "$0")/.."
