@@ -348,16 +348,21 @@ def on_floor_of(positions: np.ndarray, where: Placement, joint_names: list[str],
     """An output [T, J, 3] (the model's joints, in the content clip's units and axes, on its final body) moved
     along `up` to stand on the content clip's floor (`floor_height` of the foot joints both have). `grounded` did
     this before the output took the content rig's bone lengths, which move its feet again (a Mixamo walk's stance
-    foot 1 cm into the floor, a toe 4 cm); without a content clip or shared foot joints, as it is."""
-    if where.motion is None or where.joints is None or not len(positions):
-        return positions
-    index = {name: j for j, name in enumerate(where.motion.joint_names)}
-    feet = [i for i in foot_indices(joint_names) if where.joints[i] in index]
-    if not feet:
+    foot 1 cm into the floor, a toe 4 cm). A label-only sample (no content clip) stands on its frame's ground plane,
+    height 0: its root was put at the origin, the feet a leg length under the floor. Without shared foot joints (or
+    the content rig's names of the model's joints), as it is."""
+    if not len(positions) or (where.motion is not None and where.joints is None):
         return positions
     axis = "xyz".index(up.lower())
-    lift = floor_height(where.motion.positions, [index[where.joints[i]] for i in feet], axis) - \
-        floor_height(positions, feet, axis)
+    if where.motion is None:
+        feet, floor = foot_indices(joint_names), 0.0
+    else:
+        index = {name: j for j, name in enumerate(where.motion.joint_names)}
+        feet = [i for i in foot_indices(joint_names) if where.joints[i] in index]
+        floor = floor_height(where.motion.positions, [index[where.joints[i]] for i in feet], axis) if feet else 0.0
+    if not feet:
+        return positions
+    lift = floor - floor_height(positions, feet, axis)
     if not np.isfinite(lift):
         return positions
     out = np.array(positions, np.float32)

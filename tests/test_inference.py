@@ -568,6 +568,20 @@ def test_sample_from_labels_and_files(tmp_path):
     assert bad.exit_code == 1 and "elvish" in bad.output and "elderly" in bad.output
 
 
+def test_label_samples_stand_on_the_ground_plane(tmp_path):
+    """A sample from labels has no content clip's floor: it stands on its own frame's, height 0 (its root had been
+    put at the origin: the feet 0.86 m under the floor, the hips on it)."""
+    from dlord.models.stylizer import floor_height
+
+    result = run("sample", "--class", "elderly", "--content", "walk", "-n", "1", "-o", tmp_path, "--format", "csv")
+    assert result.exit_code == 0, result.output
+    motion = formats.read(tmp_path / "elderly_walk_000.csv")
+    feet = [motion.joint_names.index(n) for n in ("left_ankle", "right_ankle", "left_toe", "right_toe")]
+    assert motion.units == "m" and motion.up_axis == "z"
+    assert abs(floor_height(motion.positions, feet, 2)) < 0.01
+    assert 0.6 < np.median(motion.positions[:, motion.joint_names.index("pelvis"), 2]) < 1.2
+
+
 def test_stylize_runs_from_a_fresh_process(tmp_path):
     """The console script end to end, as the README's main job runs it."""
     out = tmp_path / "o.bvh"
