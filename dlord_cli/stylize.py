@@ -109,6 +109,7 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
     ffmpeg = check_drawings(render_path, view_path)
     jobs = [(s, c, out or default_output(s, c)) for s, c, out in jobs]
     inputs = [p for s, c, _ in jobs for p in (*s, c) if Path(p).exists()]  # not the style names
+    inputs += [path for path in (pairs, joint_map) if path]  # read too: never overwritten, --force or not
     drawings = [(path, option) for path, option in ((render_path, "--render"), (view_path, "--view")) if path]
     check_outputs(inputs, [sample_path(o, k, samples) for *_, o in jobs for k in range(samples)]
                   + [path for path, _ in drawings],

@@ -39,6 +39,8 @@ def corpus(tmp_path_factory) -> Path:
     (folder / "pairs_same_output.txt").write_text(f"a/x.bvh,b/x.bvh,{folder}/o/same.csv\n"
                                                   f"b/x.bvh,a/x.bvh,{folder}/o/same.csv\n")
     (folder / "earlier.csv").write_text("an output of an earlier run\n")
+    (folder / "pairs_self.csv").write_text("a/x.bvh,b/x.bvh,pairs_self.csv\n")  # its own output: a typo
+    (folder / "map.csv").write_text("left_knee,LeftLeg\n")
     return folder
 
 
@@ -86,6 +88,11 @@ REFUSED = [
     ("convert two inputs one output", ["convert", "a/x.bvh", "b/x.bvh", "--to", "csv", "--out-dir", "o"], 1,
      r"o/x\.csv: two jobs of this run would write this one file \(a/x\.bvh and b/x\.bvh\)"),
     ("convert -o the input", ["convert", "a/x.bvh", "-o", "a/x.bvh"], 1, "would overwrite the input"),
+    ("stylize --pairs over the pairs file --force", ["stylize", "--pairs", "pairs_self.csv", "--force"], 1,
+     r"pairs_self\.csv: the output would overwrite the input"),
+    ("stylize -o the --joint-map --force", ["stylize", "--style", "a/x.bvh", "--content", "b/x.bvh", "--joint-map",
+                                            "map.csv", "-o", "map.csv", "--force"], 1,
+     r"map\.csv: the output would overwrite the input"),
     ("stylize --pairs one output twice", ["stylize", "--pairs", "pairs_same_output.txt"], 1,
      r"same\.csv: two jobs .*\(pairs_same_output\.txt: line 1 and pairs_same_output\.txt: line 2\)"),
     ("render -o an input", ["render", "a/x.bvh", "-o", "a/x.bvh"], 1, "would overwrite the input"),
