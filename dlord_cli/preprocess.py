@@ -75,7 +75,7 @@ def command(sources, output, layout, body, frames, joints, hips, root, source, m
                                 layout_options={k: v for k, v in layout_options.items() if v is not None})
     stdin_lines = stdin_paths() if "-" in sources else None
     files = collect_paths(sources, stdin_lines)
-    check_outputs([path for path, _, _ in files], [output], force=force)
+    check_outputs([path for path, _, _ in files] + ([manifest] if manifest else []), [output], force=force)
     with progress(quiet=quiet, transient=True) as bar:
         task = bar.add_task("reading", total=None, info="")
 

@@ -41,6 +41,7 @@ def corpus(tmp_path_factory) -> Path:
     (folder / "earlier.csv").write_text("an output of an earlier run\n")
     (folder / "pairs_self.csv").write_text("a/x.bvh,b/x.bvh,pairs_self.csv\n")  # its own output: a typo
     (folder / "map.csv").write_text("left_knee,LeftLeg\n")
+    (folder / "labels.csv").write_text("path,class,content\nsrc/angry_18_000.bvh,angry,walk\n")
     return folder
 
 
@@ -93,6 +94,9 @@ REFUSED = [
     ("stylize -o the --joint-map --force", ["stylize", "--style", "a/x.bvh", "--content", "b/x.bvh", "--joint-map",
                                             "map.csv", "-o", "map.csv", "--force"], 1,
      r"map\.csv: the output would overwrite the input"),
+    ("preprocess -o the --manifest --force", ["preprocess", "src", "--layout", "folder", "--manifest", "labels.csv",
+                                              "-o", "labels.csv", "--force", "-q"], 1,
+     r"labels\.csv: the output would overwrite the input"),
     ("stylize --pairs one output twice", ["stylize", "--pairs", "pairs_same_output.txt"], 1,
      r"same\.csv: two jobs .*\(pairs_same_output\.txt: line 1 and pairs_same_output\.txt: line 2\)"),
     ("render -o an input", ["render", "a/x.bvh", "-o", "a/x.bvh"], 1, "would overwrite the input"),
