@@ -488,7 +488,7 @@ def test_the_floor_of_a_clip_with_a_foot_marker_missing_is_its_other_feet():
 def test_a_rig_stored_as_positions_keeps_every_point_in_a_position_output(tmp_path, stored):
     """A Mixamo rig as a CSV of joints or a C3D / TRC with its tree (no channels to solve onto) is content: the
     output carries all 70 points (fingers, clavicles, toe ends), names, order and tree, none missing; its bones keep
-    their lengths (the clavicle's to the arm within 5 % over time: it rides on the chest). It carried the 19
+    their lengths (each one exactly: the test below). It carried the 19
     canonical joints only. Every bone to a point that is no canonical joint is the content's own length: fingers
     were 2.6 % short (their mean place in the forearm's frames is pulled towards the wrist they swing about)."""
     rig = tmp_path / f"mixamo.{stored}"
@@ -512,6 +512,25 @@ def test_a_rig_stored_as_positions_keeps_every_point_in_a_position_output(tmp_pa
     np.testing.assert_allclose(bone(written)[:, attached], np.broadcast_to(bone(content)[:1, attached],
                                                                            (written.n_frames, attached.sum())),
                                rtol=1e-4)
+
+
+@pytest.mark.parametrize("rig,stored", [("bvhpython_test_freebvh.bvh", "csv"), ("pybvh_test1.bvh", "trc")])
+def test_a_rig_stored_as_positions_keeps_every_bone_between_its_joints(tmp_path, rig, stored):
+    """A point between two placed ones, whose child is a canonical joint (Mixamo's clavicle before the arm, the
+    HumanIK Spine the body skips between Hips and Spine1, its Neck1), keeps both bones at the rig's lengths: placed
+    from its parent alone, the bone to its child took the body's pose (HumanIK TRC Spine -> Spine1: 4.45 in, written
+    2.6 to 13.3 in; Mixamo's clavicle -> arm 12.9 cm, written up to 13.9)."""
+    path = tmp_path / f"rig.{stored}"
+    assert run("convert", FIXTURES / "rigs" / rig, "-o", path, "-q").exit_code == 0
+    out = tmp_path / f"out.{stored}"
+    result = run("stylize", "--style", "elderly", "--content", path, "-o", out, "-q")
+    assert result.exit_code == 0, result.output
+    content, written = formats.read(path), formats.read(out)
+    np.testing.assert_array_equal(written.parents, content.parents)
+    bones = lambda m: np.linalg.norm(m.positions[:, 1:] - m.positions[:, m.parents[1:]], axis=-1)  # noqa: E731
+    np.testing.assert_allclose(bones(written), np.broadcast_to(bones(content)[:1], (written.n_frames,
+                                                                                     len(content.parents) - 1)),
+                               rtol=1e-4, atol=1e-4)
 
 
 def test_model_selection_and_bad_models(tmp_path, monkeypatch):

@@ -465,4 +465,37 @@ def place_markers(attachment: MarkerAttachment, joints: np.ndarray) -> np.ndarra
         # fingers about the wrist, on the forearm's segment: 2.6 % short; a toe's end 2.4 %)
         held = np.where((attachment.joint_of >= 0) | ~np.isfinite(attachment.lengths), -1, attachment.parents)
         out = with_bone_lengths(out, held, np.nan_to_num(attachment.lengths), in_place=True)
+        bridges = _bridge(out, attachment.parents, attachment.joint_of, attachment.lengths)
+        held[bridges] = -1
+        if np.isin(held, bridges).any():  # a bridge's other points, from where it now is
+            out = with_bone_lengths(out, held, np.nan_to_num(attachment.lengths), in_place=True)
     return out
+
+
+def _bridge(out: np.ndarray, parents: np.ndarray, joint_of: np.ndarray, lengths: np.ndarray) -> np.ndarray:
+    """Move each point of a rig that is no canonical joint but the parent of exactly one (a clavicle before the
+    shoulder, a twist bone before the knee, a spine joint the body skips) onto the circle where both its bones keep
+    the rig's lengths, nearest where its segment put it: placed from its parent alone, the bone to that joint took
+    whatever the body's pose gave (a HumanIK TRC's Spine -> Spine1 4.5 in: 2.9 to 13 in). In place; the points
+    moved."""
+    mapped, known = joint_of >= 0, np.isfinite(lengths)
+    child = np.flatnonzero(mapped & known & (parents >= 0))
+    bridge = parents[child]
+    fits = ~mapped[bridge] & known[bridge] & (parents[bridge] >= 0)
+    child, bridge = child[fits], bridge[fits]
+    ids, counts = np.unique(bridge, return_counts=True)
+    single = np.isin(bridge, ids[counts == 1])  # (two joints hanging from one point: no circle keeps both)
+    child, bridge = child[single], bridge[single]
+    if not len(bridge):
+        return bridge
+    top = out[:, parents[bridge]].astype(np.float64)
+    span = out[:, child] - top
+    d = np.maximum(vector_lengths(span), 1e-12)[..., None]
+    axis = span / d
+    first, second = lengths[bridge][:, None], lengths[child][:, None]
+    along = np.clip((first ** 2 - second ** 2 + d ** 2) / (2 * d), -first, first)
+    guess = out[:, bridge] - top
+    side = guess - axis * np.sum(guess * axis, axis=-1, keepdims=True)
+    side /= np.maximum(vector_lengths(side), 1e-12)[..., None]
+    out[:, bridge] = top + axis * along + side * np.sqrt(np.maximum(first ** 2 - along ** 2, 0.0))
+    return bridge
