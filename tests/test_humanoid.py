@@ -113,6 +113,18 @@ def test_each_convention_table_finds_its_joints(convention):
     assert {c: i for c, i in indices.items()} == {c: i for c, i in truth.items() if c not in ("spine", "chest")}
 
 
+def test_dlord_s_own_canonical_body_maps_every_joint(tmp_path):
+    """What `dlord sample` and a BVH on the model's template write (the canonical names) reads back with its toes:
+    left_toe / right_toe were 'not in the rig' (the SMPL table names toes {side}_foot), so the clip, read again as
+    a style or content clip, stood on guessed toes."""
+    motion = formats.read(RIGS / "fairmotion_pfnn_hierarchy.bvh")
+    canonical, _ = to_canonical(motion)
+    path = tmp_path / "canonical.csv"
+    formats.write(canonical, path)
+    mapping = map_joints(formats.read(path))
+    assert {c: i for c, i in mapping.indices.items()} == {c: i for i, c in enumerate(CANONICAL_NAMES)}
+
+
 def test_the_bvh_reader_detects_units_and_up_axis_and_takes_overrides():
     mixamo = read_bvh(RIGS / "bvhpython_test_freebvh.bvh")
     assert (mixamo.units, mixamo.up_axis) == ("cm", "y") and mixamo.meta["units_guessed"] == "cm"

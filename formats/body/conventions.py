@@ -38,9 +38,11 @@ CONVENTIONS: dict[str, tuple[tuple[str, ...], dict[str, tuple[str, ...]]]] = {
         "pelvis": ("pelvis",), "neck": ("neck_01", "neck"),
         "hip": ("thigh_{s}",), "knee": ("calf_{s}",), "ankle": ("foot_{s}",), "toe": ("ball_{s}",),
         "shoulder": ("upperarm_{s}",), "elbow": ("lowerarm_{s}",), "wrist": ("hand_{s}",)}),
+    # SMPL, and dlord's own canonical body (`sample` outputs, BVH on the model's template), whose toe is {side}_toe
     "smpl": (("left_hip", "left_knee"), {
         "pelvis": ("pelvis",),
-        "hip": ("{side}_hip",), "knee": ("{side}_knee",), "ankle": ("{side}_ankle",), "toe": ("{side}_foot",),
+        "hip": ("{side}_hip",), "knee": ("{side}_knee",), "ankle": ("{side}_ankle",),
+        "toe": ("{side}_foot", "{side}_toe"),
         "shoulder": ("{side}_shoulder",), "elbow": ("{side}_elbow",), "wrist": ("{side}_wrist",)}),
     "optitrack_motive": (("LThigh", "LShin"), {
         "pelvis": ("Hip", "Hips"),
