@@ -117,6 +117,7 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
                   force=force)
 
     from dlord.formats.errors import FormatError
+    from dlord.formats.motion import too_short_to_label
     from dlord.models.batch import PairJobs, pair_workers, write_pairs
     from dlord.models.engine import Engine
     from dlord.models.stylizer import Stylizer, resolve_au
@@ -135,10 +136,20 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
             clips[path] = engine.prepare(read_options.read(path, channels=False), joint_map)
         return clips[path]
 
+    warned = set()
+
+    def posed(path: str, role: str, guess: str):
+        """The clip of `path`, with a warning (once per file and role) where it is a pose, not a motion."""
+        prepared = clip(path)
+        if (path, role) not in warned and (warning := too_short_to_label(prepared.motion, guess)):
+            warn(warning)
+            warned.add((path, role))
+        return prepared
+
     def style(value: str):
         """A style clip, or a style the model knows by name (its class code)."""
         if Path(value).is_file():  # (a folder of a style's name, e.g. an earlier -o, is no style clip)
-            return clip(value)
+            return posed(value, "style", "the style it gives is a guess")
         known = engine.label(value, "class")  # (any case; spaces, hyphens, underscores alike; a synonym)
         if known is not None:
             return known
@@ -148,7 +159,8 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
     for number, (style_paths, content_path, out) in enumerate(jobs, 1):
         try:
             ready.append((style_paths, content_path, out,
-                          ([style(s) for s in style_paths], weight_list, clip(content_path))))
+                          ([style(s) for s in style_paths], weight_list,
+                           posed(content_path, "content", "the action it gives is a guess"))))
         except FormatError as exc:
             if len(jobs) == 1:
                 raise UserError(f"{where[0]}: {exc}") if pairs else exc from None

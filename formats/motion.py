@@ -176,10 +176,11 @@ MIN_FPS, MAX_FPS = 0.001, 10000
 MIN_FRAMES_TO_LABEL = 3  # one or two frames hold a pose (a T-pose), not a motion: no style or action to see
 
 
-def too_short_to_label(motion: Motion) -> str | None:
-    """Why style / action labels of `motion` would be a guess (a 1-2 frame clip, e.g. a T-pose), else None."""
+def too_short_to_label(motion: Motion, guess: str = "its class and content labels are a guess") -> str | None:
+    """Why style / action labels of `motion` would be a guess (a 1-2 frame clip, e.g. a T-pose), else None;
+    `guess` says what is guessed (stylize: the style a style clip gives, the action a content clip gives)."""
     if motion.n_frames >= MIN_FRAMES_TO_LABEL:
         return None
     name = motion.source or "clip"
     return (f"{name}: only {motion.n_frames} frame{'s' if motion.n_frames != 1 else ''} (a pose such as a T-pose, "
-            f"not a motion): its class and content labels are a guess")
+            f"not a motion): {guess}")

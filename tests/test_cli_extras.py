@@ -86,6 +86,24 @@ def test_one_or_two_frames_are_too_short_to_label():
     assert too_short_to_label(three) is None
 
 
+def test_stylize_warns_of_a_pose_given_as_style_or_content(tmp_path):
+    """A T-pose (2 frames) given to stylize holds no style and no action: as encode does, it says so, once per
+    file, on stderr (the output was written with no word of it)."""
+    lines = XIA.read_text().splitlines()
+    at = next(i for i, line in enumerate(lines) if line.startswith("Frames:"))
+    pose = tmp_path / "tpose.bvh"
+    pose.write_text("\n".join(lines[:at] + ["Frames: 2"] + lines[at + 1:at + 4]) + "\n")
+    result = CliRunner().invoke(cli, ["stylize", "--style", str(pose), "--content", str(pose), "-o",
+                                      str(tmp_path / "o.bvh"), "-q"])
+    assert result.exit_code == 0, result.output
+    assert result.stderr.count("only 2 frames") == 2, result.stderr
+    assert f"{pose}: only 2 frames (a pose such as a T-pose, not a motion): the style it gives is a guess" in \
+        result.stderr and "the action it gives is a guess" in result.stderr
+    plain = CliRunner().invoke(cli, ["stylize", "--style", str(XIA), "--content", str(XIA), "-o",
+                                     str(tmp_path / "p.bvh"), "-q"])
+    assert plain.exit_code == 0 and "only" not in plain.stderr
+
+
 @pytest.mark.parametrize("name", ["preprocess", "train", "encode", "stylize", "evaluate", "render", "convert"])
 def test_every_command_with_progress_has_quiet(name):
     result = CliRunner().invoke(cli, [name, "--help"])
