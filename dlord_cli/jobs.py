@@ -53,8 +53,13 @@ def read_pairs(source: str) -> list[Pair]:
     else:
         try:
             text = Path(source).read_text()
-        except (OSError, UnicodeDecodeError) as exc:
-            raise UserError(f"{source}: cannot read pairs file ({exc.__class__.__name__})") from None
+        except IsADirectoryError:
+            raise UserError(f"{source}: is a folder, not a pairs file") from None
+        except OSError as exc:  # (no such file, permission denied: the reason, not the exception's class name)
+            raise UserError(f"{source}: cannot read the pairs file: {(exc.strerror or str(exc)).lower()}") from None
+        except UnicodeDecodeError as exc:
+            raise UserError(f"{source}: not a pairs file: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at "
+                            f"offset {exc.start})") from None
     pairs = []
     for number, line in enumerate(text.removeprefix("\ufeff").splitlines(), 1):
         line = line.strip()
