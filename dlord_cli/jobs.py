@@ -7,6 +7,8 @@ import sys
 from pathlib import Path
 from typing import NamedTuple
 
+from dlord.formats.errors import unreadable
+
 from .ui import UserError, finite_floats
 
 OUTPUT_EXTENSIONS = ("bvh", "c3d", "csv", "npz", "trc")
@@ -53,13 +55,8 @@ def read_pairs(source: str) -> list[Pair]:
     else:
         try:
             text = Path(source).read_text()
-        except IsADirectoryError:
-            raise UserError(f"{source}: is a folder, not a pairs file") from None
-        except OSError as exc:  # (no such file, permission denied: the reason, not the exception's class name)
-            raise UserError(f"{source}: cannot read the pairs file: {(exc.strerror or str(exc)).lower()}") from None
-        except UnicodeDecodeError as exc:
-            raise UserError(f"{source}: not a pairs file: not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at "
-                            f"offset {exc.start})") from None
+        except (OSError, UnicodeDecodeError) as exc:
+            raise UserError(f"{source}: cannot read the pairs file: {unreadable(exc)}") from None
     pairs = []
     for number, line in enumerate(text.removeprefix("\ufeff").splitlines(), 1):
         line = line.strip()

@@ -18,6 +18,16 @@ class FormatError(Exception):
         return type(self), (self.path, self.reason)
 
 
+def unreadable(exc: OSError | UnicodeDecodeError) -> str:
+    """Why a text file (a pairs file, a joint map) could not be read, in words: 'no such file or directory', 'is a
+    folder', 'not UTF-8 text (byte 0xb7 at offset 13)', not the exception's repr."""
+    if isinstance(exc, IsADirectoryError):
+        return "is a folder"
+    if isinstance(exc, UnicodeDecodeError):
+        return f"not UTF-8 text (byte 0x{exc.object[exc.start]:02x} at offset {exc.start})"
+    return (exc.strerror or str(exc)).lower()
+
+
 class FormatWarning(UserWarning):
     """Something odd in a file that is still read (the CLI prints it as one line 'dlord: warning: PATH: ...')."""
 

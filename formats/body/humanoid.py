@@ -38,7 +38,7 @@ from dlord.formats.body.joints import body_side, find_joint
 from dlord.formats.body.markersets import MarkerRules, match_markers
 from dlord.formats.body.normalize import facing_yaw, rotated, up_rotation, yaw_matrix
 from dlord.formats.body.units import guess_units
-from dlord.formats.errors import FormatError
+from dlord.formats.errors import FormatError, unreadable
 from dlord.formats.motion import Motion
 
 _LIMBS = (("hip", "pelvis"), ("knee", "hip"), ("ankle", "knee"), ("toe", "ankle"),
@@ -232,7 +232,7 @@ def read_joint_map(path: str | os.PathLike) -> dict[str, str]:
     try:
         text = path.read_text(encoding="utf-8-sig")
     except (OSError, UnicodeDecodeError) as exc:
-        raise FormatError(path, f"cannot read the joint map ({exc})") from exc
+        raise FormatError(path, f"cannot read the joint map: {unreadable(exc)}") from None
     if path.suffix.lower() == ".json" or text.lstrip().startswith("{"):
         try:
             pairs = json.loads(text)
