@@ -5,6 +5,7 @@ import json
 import shutil
 import subprocess
 import sys
+import warnings
 from dataclasses import replace
 from pathlib import Path
 
@@ -13,6 +14,7 @@ import pytest
 from click.testing import CliRunner
 
 from dlord import formats
+from dlord.formats import Motion
 from dlord.cli.main import cli
 from dlord.formats.body.geometry import bone_lengths
 from tests.conftest import FIXTURES, ROOT
@@ -531,6 +533,31 @@ def test_a_rig_stored_as_positions_keeps_every_bone_between_its_joints(tmp_path,
     np.testing.assert_allclose(bones(written), np.broadcast_to(bones(content)[:1], (written.n_frames,
                                                                                      len(content.parents) - 1)),
                                rtol=1e-4, atol=1e-4)
+
+
+def test_a_rig_stored_as_positions_with_gaps_is_content(tmp_path):
+    """A CSV of a rig's joints with a gap in a mapped joint (the left knee, 10 frames) is filled as a marker file's
+    joint centres are: it stopped stylize ('positions contain NaN or infinite values (fill gaps first)', an option
+    stylize does not have). A point missing in every frame (a finger) stays missing in the output, and numpy's
+    'All-NaN slice' / 'Mean of empty slice' warnings no longer print source lines on stderr."""
+    rig = formats.read(FIXTURES / "rigs" / "bvhpython_test_freebvh.bvh")
+    positions = rig.positions.copy()
+    knee, finger = (rig.joint_names.index(n) for n in ("mixamorig:LeftLeg", "mixamorig:RightHandIndex2"))
+    positions[10:20, knee] = np.nan
+    positions[:, finger] = np.nan
+    gappy = tmp_path / "gappy.csv"
+    formats.write(Motion(positions, rig.joint_names, rig.parents, rig.fps, rig.units, rig.up_axis), gappy)
+    out = tmp_path / "out.csv"
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        result = run("stylize", "--style", "elderly", "--content", gappy, "-o", out, "-q")
+        info = run("info", gappy)
+    assert result.exit_code == 0, result.output
+    assert info.exit_code == 0, info.output
+    assert not [w for w in caught if issubclass(w.category, RuntimeWarning)], [str(w.message) for w in caught]
+    written = formats.read(out)
+    missing = np.isnan(written.positions).any(-1)
+    assert missing[:, finger].all() and not np.delete(missing, finger, axis=1).any()
 
 
 def test_model_selection_and_bad_models(tmp_path, monkeypatch):

@@ -2,6 +2,7 @@
 leg ratio and the root path that follows it, joint hierarchies, and units / up-axis conversion. numpy only."""
 from __future__ import annotations
 
+import warnings
 from collections import deque
 from typing import Sequence
 
@@ -59,10 +60,13 @@ def percentile(a, q: float, axis: int = 0):
 
 def nanmedian(a, axis=None):
     """np.nanmedian, through `median` where nothing is NaN (the same values; np.nanmedian imports numpy.ma and
-    goes row by row for 600 or more rows)."""
+    goes row by row for 600 or more rows). A slice of NaN only is NaN, without numpy's warning (a marker or a
+    rig's point missing in every frame: no length, no place), which printed a source line on stderr."""
     a = np.asarray(a)
     if a.dtype.kind == "f" and np.isnan(a).any():
-        return np.nanmedian(a, axis=axis)
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", "All-NaN slice encountered", RuntimeWarning)
+            return np.nanmedian(a, axis=axis)
     return median(a, axis=axis)
 
 

@@ -32,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from dlord.formats.body.conventions import match_convention
+from dlord.formats.body.gaps import fill_gaps
 from dlord.formats.body.geometry import (FRAME_BLOCK, body_hierarchy, bone_lengths, clip_bounds, frame_blocks,
                                          nanmedian, vector_lengths)
 from dlord.formats.body.joints import body_side, find_joint
@@ -609,15 +610,18 @@ def to_canonical(motion: Motion, mapping: JointMapping | None = None, units: str
     index = [mapping.indices.get(c, -1) for c in CANONICAL_NAMES]
     absent = np.array(index) < 0
     rotation = up_rotation(up).T
+    blocks = frame_blocks(motion.n_frames)  # a long clip: a block of frames at a time, two passes
+    filled = _filled_joints(motion, index, absent, blocks) if mapping.markers is None else None
 
     def z_up(frames: slice) -> np.ndarray:  # float64, Z-up; frame by frame the same numbers as all at once
         if mapping.markers is not None:
             return mapping.markers.centres(motion.positions[frames]) @ rotation
+        if filled is not None:
+            return filled[frames] @ rotation
         p = motion.positions[frames][:, index].astype(np.float64)
         p[:, absent] = np.nan
         return p @ rotation
 
-    blocks = frame_blocks(motion.n_frames)  # a long clip: a block of frames at a time, two passes
     first = z_up(blocks[0])[0] if mapping.markers is not None else z_up(slice(0, 1))[0]  # (gaps filled)
     yaw = facing_yaw(first[CANONICAL_NAMES.index("left_hip")] - first[CANONICAL_NAMES.index("right_hip")])
     if yaw is None:
@@ -644,6 +648,20 @@ def to_canonical(motion: Motion, mapping: JointMapping | None = None, units: str
     frame = CanonicalFrame(units, up, scale, yaw, offset)
     return Motion(positions=out, joint_names=list(CANONICAL_NAMES), parents=CANONICAL_PARENTS,
                   fps=motion.fps, units="leg", up_axis="z", source=motion.source), frame
+
+
+def _filled_joints(motion: Motion, index: list[int], absent: np.ndarray, blocks) -> np.ndarray | None:
+    """The mapped joints [T, 19, 3] (float64) with their missing samples interpolated (held at the ends), as a
+    marker file's joint centres are, where a rig stored as positions (a CSV of joints) has gaps; None where it has
+    none (a BVH, a long clip: nothing copied). A gap had stopped stylize: 'positions contain NaN'."""
+    present = [i for i in index if i >= 0]
+    if not any(np.isnan(motion.positions[frames][:, present]).any() for frames in blocks):
+        return None
+    joints = motion.positions[:, index].astype(np.float64)
+    joints[:, absent] = np.nan
+    seen = np.isfinite(joints).all(axis=-1).any(axis=0)  # (a joint missing in every frame stays missing)
+    joints[:, seen] = fill_gaps(joints[:, seen], len(joints))[0]
+    return joints
 
 
 def canonical_body(motion: Motion, mapping: JointMapping | None = None) -> tuple[Motion, CanonicalFrame]:

@@ -422,13 +422,16 @@ def attach_points(motion, joints: np.ndarray, indices: dict[str, int]) -> Marker
             j = int(parents[j])
         if j in canonical_at:
             own[point] = segment_of[canonical_at[j]]
-    attached = attach_markers(motion, joints, MarkerRules({}, list(motion.joint_names)), own)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a point missing in every frame: no place, no length
+        attached = attach_markers(motion, joints, MarkerRules({}, list(motion.joint_names)), own)
+        lengths = body_lengths(motion.positions, parents) if tree else None
     joint_of = np.full(len(attached.names), -1, np.int64)
     for i, c in canonical_at.items():
         joint_of[i] = CANONICAL_NAMES.index(c)
     if not tree:
         return replace(attached, joint_of=joint_of)
-    return replace(attached, parents=parents, joint_of=joint_of, lengths=body_lengths(motion.positions, parents))
+    return replace(attached, parents=parents, joint_of=joint_of, lengths=lengths)
 
 
 def _rigid_mean(local: np.ndarray) -> np.ndarray:
