@@ -558,6 +558,12 @@ def test_a_rig_stored_as_positions_with_gaps_is_content(tmp_path):
     written = formats.read(out)
     missing = np.isnan(written.positions).any(-1)
     assert missing[:, finger].all() and not np.delete(missing, finger, axis=1).any()
+    positions[:, knee] = np.nan  # a joint the body needs, never seen: named, not 'positions contain NaN'
+    formats.write(Motion(positions, rig.joint_names, rig.parents, rig.fps, rig.units, rig.up_axis), gappy)
+    result = run("stylize", "--style", "elderly", "--content", gappy, "-o", out, "-q", "--force")
+    assert result.exit_code == 1
+    assert result.stderr.strip() == f"dlord: error: {gappy}: mixamorig:LeftLeg (left_knee) has no position in any " \
+                                    "frame", result.stderr
 
 
 def test_model_selection_and_bad_models(tmp_path, monkeypatch):

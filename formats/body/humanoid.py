@@ -659,7 +659,11 @@ def _filled_joints(motion: Motion, index: list[int], absent: np.ndarray, blocks)
         return None
     joints = motion.positions[:, index].astype(np.float64)
     joints[:, absent] = np.nan
-    seen = np.isfinite(joints).all(axis=-1).any(axis=0)  # (a joint missing in every frame stays missing)
+    seen = np.isfinite(joints).all(axis=-1).any(axis=0)  # (an optional joint missing in every frame stays so)
+    never = [c for c, i, ok in zip(CANONICAL_NAMES, index, seen) if i >= 0 and not ok and c in REQUIRED]
+    if never:
+        raise FormatError(motion.source or None, f"{motion.joint_names[index[CANONICAL_NAMES.index(never[0])]]} "
+                                                 f"({never[0]}) has no position in any frame")
     joints[:, seen] = fill_gaps(joints[:, seen], len(joints))[0]
     return joints
 
