@@ -32,8 +32,8 @@ def _convert_one(src: Path, dst: str | Path, fmt: str | None, read_options) -> N
     # NPZ holds positions only; the other writers use a BVH's channels (BVH, glTF) or its End Sites (point files)
     motion = read_options.read(src, channels=spec.name != "npz")
     if spec.name == "bvh" and motion.skeleton is None:
-        raise formats.FormatError(src, "cannot write BVH from a marker / joint-position file (it has no skeleton; "
-                                       "fitting one needs inverse kinematics, not available yet)")
+        raise formats.FormatError(src, "cannot write BVH from a marker / joint-position file: it holds no joint "
+                                       "rotations (convert writes BVH from BVH or FBX)")
     formats.write(motion, dst, format=fmt if str(dst) != "-" else (fmt or "csv"))
 
 
