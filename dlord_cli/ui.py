@@ -275,7 +275,8 @@ SMOOTH = SmoothParam()
 
 
 class CountParam(click.ParamType):
-    """--workers: "auto" or a whole number >= 1."""
+    """--workers, --threads: "auto" or a whole number >= 1 (checked here: the numpy runtime never reads
+    --threads, so a typo there went unsaid)."""
 
     name = "auto|N"
 
@@ -291,7 +292,7 @@ class CountParam(click.ParamType):
         return count
 
 
-WORKERS = CountParam()
+COUNT = CountParam()  # --workers, --threads
 
 
 # ------------------------------------------------------------------ reading options (every command that reads motion)
@@ -324,7 +325,7 @@ def reading_options(func):
 def compute_options(func):
     """--device and --threads for a command that runs a model; resolve them with
     dlord.models.device.resolve_device / set_threads inside the command (torch stays unimported for --help)."""
-    func = click.option("--threads", default="auto", show_default=True, metavar="auto|N",
+    func = click.option("--threads", type=COUNT, default="auto", show_default=True, metavar="auto|N",
                         help="CPU threads for torch. auto: OMP_NUM_THREADS when set, else 1 on machines of 2 cores "
                              "or fewer (`train`: both cores for each epoch after one in which nothing else ran) or "
                              "when the load average says other work holds the cores, else the free cores "
