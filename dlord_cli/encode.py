@@ -66,13 +66,46 @@ def command(files, model, output, as_json, device, threads, runtime, quiet, forc
             {**r, "class_code": codes.class_[i].tolist(), "content_code": codes.content[i].tolist(),
              "au_code": codes.au[i].tolist()} for i, r in enumerate(rows)], "skipped": skipped}))
     else:
-        width = max(len(Path(r["file"]).name) for r in rows)
-        for r in rows:
-            guess = "  (labels are a guess: too few frames)" if "warning" in r else ""
-            click.echo(f"{Path(r['file']).name:<{width}}  class {r['class']} ({r['class_confidence']:.2f})  "
-                       f"content {r['content']} ({r['content_confidence']:.2f}){guess}")
+        click.echo("\n".join(row_lines(rows)))
     if skipped:
         raise SystemExit(1)
+
+
+def row_lines(rows: list[dict]) -> list[str]:
+    """'clip.bvh  class elderly (0.49)  content walk (0.27)', one line a clip (encode, and info of its codes)."""
+    width = max((len(Path(r["file"]).name) for r in rows), default=0)
+    return [f"{Path(r['file']).name:<{width}}  class {r['class']} ({r['class_confidence']:.2f})  content "
+            f"{r['content']} ({r['content_confidence']:.2f})"
+            + ("  (labels are a guess: too few frames)" if "warning" in r else "") for r in rows]
+
+
+CODES_KEYS = ("source", "class", "content", "au", "nearest_class", "class_confidence", "nearest_content",
+              "content_confidence")
+
+
+def read_codes(path: Path) -> dict | None:
+    """What a CODES file of `encode -o` holds (`dlord info` shows it): its clips, the codes' sizes and each clip's
+    nearest labels; None for an HDF5 / NPZ file that is no such file (a cache, a motion archive)."""
+    import numpy as np
+
+    if path.suffix.lower() == ".npz":
+        with np.load(path, allow_pickle=False) as f:
+            if not set(CODES_KEYS) <= set(f.files):
+                return None
+            data = {k: f[k] for k in CODES_KEYS}
+    else:
+        import h5py
+
+        with h5py.File(path, "r") as f:
+            if not set(CODES_KEYS) <= set(f.keys()):
+                return None
+            data = {k: f[k].asstr()[()] if f[k].dtype.kind == "O" else f[k][()] for k in CODES_KEYS}
+    rows = [{"file": str(file), "class": str(c), "class_confidence": float(cc), "content": str(n),
+             "content_confidence": float(nc)}
+            for file, c, cc, n, nc in zip(data["source"], data["nearest_class"], data["class_confidence"],
+                                          data["nearest_content"], data["content_confidence"])]
+    return {"kind": "codes", "path": str(path), "clips": len(rows),
+            "code_sizes": {k: int(np.shape(data[k])[-1]) for k in ("class", "content", "au")}, "rows": rows}
 
 
 def _write_codes(path: str, sources: list[str], codes, rows: list[dict]) -> None:

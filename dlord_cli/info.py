@@ -92,6 +92,19 @@ def _print_card(card: dict) -> None:
     click.echo("\n".join(lines))
 
 
+def _codes(path: Path) -> dict | None:
+    """`encode.read_codes` of an HDF5 / NPZ file, None where it is no codes file (or not readable as one: the cache
+    or motion reader then says what is wrong with it)."""
+    import zipfile
+
+    from .encode import read_codes
+
+    try:
+        return read_codes(path)
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile):
+        return None
+
+
 def _magic(path: Path) -> bytes:
     with open(path, "rb") as f:
         return f.read(8)
@@ -133,10 +146,13 @@ def command(path, as_json, joint_map, read_options):
     if path.is_dir():
         raise UserError(f"{path}: is a folder; give a cache, a model or a motion file")
     magic = _magic(path)
-    # bundles are torch zip archives; an .npz (dlord's own motion archive) is a zip too
+    hdf5 = magic == b"\x89HDF\r\n\x1a\n" or path.suffix.lower() in (".h5", ".hdf5")
+    # bundles are torch zip archives; an .npz (dlord's own motion archive, or encode's codes) is a zip too
     if path.suffix.lower() == ".dlord" or (magic.startswith(b"PK\x03\x04") and path.suffix.lower() != ".npz"):
         summary = model_card(path)
-    elif magic == b"\x89HDF\r\n\x1a\n" or path.suffix.lower() in (".h5", ".hdf5"):
+    elif (hdf5 or path.suffix.lower() == ".npz") and (summary := _codes(path)) is not None:
+        pass
+    elif hdf5:
         from dlord.formats.datasets.cache import load_cache
 
         summary = cache_summary(load_cache(path))
@@ -152,6 +168,13 @@ def command(path, as_json, joint_map, read_options):
         _print_cache(summary)
     elif summary["kind"] == "model":
         _print_card(summary)
+    elif summary["kind"] == "codes":
+        from .encode import row_lines
+
+        sizes = summary["code_sizes"]
+        click.echo(f"{path}: dlord encode codes of {summary['clips']} clip(s): class {sizes['class']}, content "
+                   f"{sizes['content']}, AU {sizes['au']} values each")
+        click.echo("\n".join(row_lines(summary["rows"])))
     else:
         from dlord.formats.body.humanoid import mapping_lines
 

@@ -86,6 +86,24 @@ def test_one_or_two_frames_are_too_short_to_label():
     assert too_short_to_label(three) is None
 
 
+@pytest.mark.parametrize("ext", ["h5", "npz"])
+def test_info_shows_the_codes_encode_wrote(tmp_path, ext):
+    """`dlord info CODES` of what `dlord encode -o CODES` wrote: its clips and their nearest labels, as encode printed
+    them (it was 'not a dlord cache (HDF5 file without a schema_version attribute)' / 'not a dlord motion
+    archive: missing array(s) positions, ...')."""
+    codes = tmp_path / f"codes.{ext}"
+    encoded = CliRunner().invoke(cli, ["encode", str(XIA), "-o", str(codes), "-q"])
+    assert encoded.exit_code == 0, encoded.output
+    text = CliRunner().invoke(cli, ["info", str(codes)])
+    assert text.exit_code == 0, text.output
+    lines = text.stdout.splitlines()
+    assert lines[0].startswith(f"{codes}: dlord encode codes of 1 clip(s): class ") and lines[1:] == \
+        encoded.stdout.splitlines()
+    card = json.loads(CliRunner().invoke(cli, ["info", str(codes), "--json"]).stdout)
+    assert card["kind"] == "codes" and card["clips"] == 1 and card["rows"][0]["file"] == str(XIA)
+    assert set(card["code_sizes"]) == {"class", "content", "au"} and min(card["code_sizes"].values()) > 0
+
+
 def test_stylize_warns_of_a_pose_given_as_style_or_content(tmp_path):
     """A T-pose (2 frames) given to stylize holds no style and no action: as encode does, it says so, once per
     file, on stderr (the output was written with no word of it)."""
