@@ -26,7 +26,7 @@ def _size(text: str | None) -> tuple[int, int] | None:
 @click.option("--labels", metavar="'A | B | ...'",
               help="One caption per input, separated by '|' (default: file names).")
 @click.option("--fps", type=FiniteFloatRange(0, 240, min_open=True),
-              help="Output frame rate, at most 240 (default: the fastest input's, at most 30).")
+              help="Output frame rate, at most 240, a GIF's at most 50 (default: the fastest input's, at most 30).")
 @click.option("--size", metavar="WxH", help=f"Picture size in pixels, 16 to {MAX_SIDE} a side (default: 360x360 per panel).")
 @click.option("--trail", metavar="JOINT",
               help="Draw this joint's path (the gait figure): a joint of each input, or a canonical joint such as "

@@ -47,6 +47,24 @@ def expected_frames(motions, fps: float) -> int:
     return int(round(max(m.duration for m in motions) * fps)) + 1
 
 
+@pytest.mark.parametrize("fps", [None, 24, 240])
+def test_a_gif_plays_in_the_clip_s_time(tmp_path, fps):
+    """A GIF's delays are whole 1/100 s: at 30 fps (the default) each frame was stored as 3/100 s and the walk played
+    11 % fast; now the delays (3, 3, 4, ...) add up to its time. Above 50 fps, where browsers play a delay under
+    2/100 s as 1/10 s, it is drawn at 50."""
+    walk = formats.read(WALK)
+    out = tmp_path / "walk.gif"
+    info = render([walk], out, fps=fps, size=(64, 64))
+    image = Image.open(out)
+    delays = []
+    for k in range(image.n_frames):
+        image.seek(k)
+        delays.append(image.info["duration"])
+    assert image.n_frames == info["frames"] == expected_frames([walk], info["fps"])
+    assert info["fps"] == {None: 30, 24: 24, 240: 50}[fps] and min(delays) >= 20
+    assert abs(sum(delays) / 1000 - image.n_frames / info["fps"]) <= 0.01
+
+
 def test_two_input_gif_counts_sizes_and_holds_the_shorter_clip(tmp_path):
     short, jump = formats.read(XIA_SHORT), formats.read(JUMP)
     out = tmp_path / "pair.gif"

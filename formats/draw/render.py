@@ -28,6 +28,7 @@ from dlord.formats.draw.scene import DrawingClip, camera_azimuth, drawing_clips,
 OUTPUT_KINDS = ("gif", "mp4", "png")
 DEFAULT_KEYFRAMES = 6
 MAX_DEFAULT_FPS = 30.0  # GIF delays are in 1/100 s, and more frames rarely help judge a motion
+MAX_GIF_FPS = 50.0  # a GIF delay under 2/100 s is played as 1/10 s by browsers: a faster --fps is drawn at 50
 ELEVATION_DEG = 15.0
 VIDEO_INSTALL_HINT = "MP4 needs ffmpeg: pip install 'dlord[video]' (it ships one), or write a .gif"
 
@@ -237,7 +238,15 @@ class _GifSink:
     def __exit__(self, exc_type, exc, tb) -> None:
         if exc_type is None:
             self.frames[0].save(self.tmp, format="GIF", save_all=True, append_images=self.frames[1:], loop=0,
-                                duration=int(round(1000.0 / self.fps)), disposal=1)
+                                duration=gif_delays(len(self.frames), self.fps), disposal=1)
+
+
+def gif_delays(n_frames: int, fps: float) -> list[int]:
+    """Each frame's delay in ms, whole hundredths of a second (all a GIF holds) that add up to the clip's time: one
+    delay of round(1000 / fps) ms is stored as 3/100 s at 30 fps, and every GIF played 11 % fast (a 5.83 s take in
+    5.28 s); 3, 3, 4, 3, 3, 4 ... plays it in time."""
+    ticks = np.round(np.arange(n_frames + 1) * 100.0 / fps)
+    return (np.diff(ticks) * 10).astype(int).tolist()
 
 
 class _Mp4Sink:
@@ -331,6 +340,8 @@ def render(motions: Sequence[Motion], path, labels: Sequence[str] | None = None,
     if width < 16 or height < 16:
         raise FormatError(path, f"size {width}x{height} is too small (at least 16x16)")
     out_fps = float(fps) if fps else min(max(m.fps for m in motions), MAX_DEFAULT_FPS)
+    if kind == "gif":
+        out_fps = min(out_fps, MAX_GIF_FPS)
     clips, times = drawing_clips(motions, labels, out_fps, trail)
     camera = Camera(camera_azimuth(clips, motions))
     if kind == "png":
