@@ -252,14 +252,17 @@ class Stylizer:
                                           timings, [w.frame for w in where])
         spaces = [w.space(self.engine) for w in where]
         feet = [None] * len(positions)
-        if self.fix_feet and positions:
+        if positions:  # on B's body first (the floor is B's on its own bones), feet locked or not
             ups = [up for _, up in spaces]
-            positions, feet = zip(*fix_feet(self.engine, shape_body(self.engine, positions, body, ups),
-                                            [fps for _, fps in timings], [units for units, _ in spaces], ups))
-            positions = [on_floor_of(p, w, self.engine.bundle.joint_names, up)  # (on B's body: shaped)
-                         for p, w, (_, up) in zip(positions, where, spaces)]
+            positions = shape_body(self.engine, positions, body, ups)
+            if self.fix_feet:
+                positions, feet = zip(*fix_feet(self.engine, positions, [fps for _, fps in timings],
+                                                [units for units, _ in spaces], ups))
+            positions = [on_floor_of(p, w, self.engine.bundle.joint_names, up)
+                         for p, w, (_, up) in zip(positions, where, spaces)]  # (--no-fix-feet: 2.6 cm into a
+            # Mixamo floor, 9.5 cm into mocapbank's)
         return [Stylized(p, fps, units, up, w.motion, s.motion if s is not None else None, b, f, w.joints,
-                         s.joints if s is not None else None, shaped=self.fix_feet, markers=w.markers)
+                         s.joints if s is not None else None, shaped=True, markers=w.markers)
                 for p, (_, fps), (units, up), w, b, s, f in zip(positions, timings, spaces, where, body, style, feet)]
 
     def shape(self, positions: np.ndarray, body: np.ndarray | None, up_axis: str = "z") -> np.ndarray:

@@ -449,17 +449,19 @@ def test_the_up_axis_and_units_given_for_the_content_are_the_outputs(tmp_path, c
     assert f"up {up} (given; the body stands along " in shown
 
 
+@pytest.mark.parametrize("feet", ["--fix-feet", "--no-fix-feet"])
 @pytest.mark.parametrize("rig", ["bvhpython_test_freebvh.bvh", "lafan1_gmr_walk1_subject1_cut8.bvh", "pybvh_test1.bvh"])
-def test_a_written_bvh_stands_on_the_content_clips_floor(tmp_path, rig):
+def test_a_written_bvh_stands_on_the_content_clips_floor(tmp_path, rig, feet):
     """The output on the content rig (its bone lengths, IK onto its HIERARCHY) stands where the content's feet
     stand: the height its lowest foot joint keeps (`floor_height`) within 0.5 cm (Mixamo, LAFAN1: cm; the Z-up
     HumanIK rig: inches). Grounding only before the rig's bone lengths were put on sank the Mixamo and LAFAN1
-    walks' stance feet 1.7-2.4 cm into the floor and the HumanIK one 1.1 inches."""
+    walks' stance feet 1.7-2.4 cm into the floor and the HumanIK one 1.1 inches; with --no-fix-feet the output was
+    not put on the floor at all (Mixamo 2.6 cm into it, HumanIK 1 inch)."""
     from dlord.formats.body.humanoid import map_joints
     from dlord.models.stylizer import floor_height
 
     out = tmp_path / "out.bvh"
-    result = run("stylize", "--style", "elderly", "--content", FIXTURES / "rigs" / rig, "-o", out, "-q")
+    result = run("stylize", "--style", "elderly", "--content", FIXTURES / "rigs" / rig, "-o", out, "-q", feet)
     assert result.exit_code == 0, result.output
     floors = []
     for motion in (formats.read(FIXTURES / "rigs" / rig), formats.read(out)):
