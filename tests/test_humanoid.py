@@ -113,6 +113,22 @@ def test_each_convention_table_finds_its_joints(convention):
     assert {c: i for c, i in indices.items()} == {c: i for c, i in truth.items() if c not in ("spine", "chest")}
 
 
+@pytest.mark.parametrize("rig", ["bvhpython_test_freebvh.bvh", "lafan1_gmr_walk1_subject1_cut8.bvh", "pybvh_test1.bvh"])
+def test_a_rig_s_joints_without_their_tree_map_by_name_and_place(rig):
+    """A CSV of a rig's joints another tool wrote has no parents line: its chest (and spine) are the rig's Spine* /
+    Chest* point nearest the shoulders' middle (and half way up to it), the chest the tree gives; a Mixamo joint CSV
+    was refused 'no chest (the lab marker rules find no markers for them)'."""
+    motion = formats.read(RIGS / rig)
+    with_tree = map_joints(motion)
+    bare = map_joints(Motion(motion.positions, motion.joint_names, np.zeros(0, np.int64), motion.fps, motion.units,
+                             motion.up_axis))
+    assert bare.markers is None and set(REQUIRED) <= set(bare.indices)
+    assert bare.indices["chest"] == with_tree.indices["chest"] and bare.how["chest"] == "name and place"
+    assert {c: i for c, i in bare.indices.items() if c != "spine"} == \
+        {c: i for c, i in with_tree.indices.items() if c != "spine"}
+    assert "spine" in bare.indices
+
+
 def test_dlord_s_own_canonical_body_maps_every_joint(tmp_path):
     """What `dlord sample` and a BVH on the model's template write (the canonical names) reads back with its toes:
     left_toe / right_toe were 'not in the rig' (the SMPL table names toes {side}_foot), so the clip, read again as

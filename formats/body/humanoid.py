@@ -26,6 +26,7 @@ import csv
 import io
 import json
 import os
+import re
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -35,7 +36,7 @@ from dlord.formats.body.conventions import match_convention
 from dlord.formats.body.gaps import fill_gaps
 from dlord.formats.body.geometry import (FRAME_BLOCK, body_hierarchy, bone_lengths, clip_bounds, frame_blocks,
                                          nanmedian, vector_lengths)
-from dlord.formats.body.joints import body_side, find_joint
+from dlord.formats.body.joints import bare_name, body_side, find_joint
 from dlord.formats.body.markersets import MarkerRules, match_markers
 from dlord.formats.body.normalize import facing_yaw, rotated, up_rotation, yaw_matrix
 from dlord.formats.body.units import guess_units
@@ -319,6 +320,37 @@ def _fill_from_tree(found: dict, how: dict, parents: np.ndarray, lengths: np.nda
             found["neck"], how["neck"] = above[above.index(found["chest"]) - 1], "tree"
 
 
+_TORSO_NAME = re.compile(r"spine|chest", re.IGNORECASE)
+
+
+def _torso_by_name(motion: Motion, found: dict, how: dict) -> None:
+    """chest and spine of a rig's joints stored without their tree (a CSV of joints another tool wrote): the rig's
+    Spine* / Chest* points between the pelvis and the shoulders, the chest the one nearest the shoulders' middle,
+    the spine the one nearest half way up to it (the tree gives them otherwise: a Mixamo joint CSV without its
+    parents line was 'no chest (the lab marker rules find no markers for them)')."""
+    if "chest" in found or not {"pelvis", "left_shoulder", "right_shoulder"} <= set(found):
+        return
+    taken = set(found.values())
+    names = [j for j, n in enumerate(motion.joint_names) if j not in taken and _TORSO_NAME.search(bare_name(n))]
+    if not names:
+        return
+    some = np.asarray(motion.positions[::max(1, motion.n_frames // 2000)], np.float64)  # (a long take: a sample)
+    with np.errstate(all="ignore"):
+        place = nanmedian(some, axis=0)  # [J, 3]
+    pelvis = place[found["pelvis"]]
+    shoulders = (place[found["left_shoulder"]] + place[found["right_shoulder"]]) / 2
+    up = shoulders - pelvis
+    height = (place[names] - pelvis) @ up / max(float(up @ up), 1e-12)  # 0 at the pelvis, 1 at the shoulders
+    inside = [(j, h) for j, h in zip(names, height) if 0 < h < 1.2]
+    if not inside:
+        return
+    chest = min(inside, key=lambda c: np.linalg.norm(place[c[0]] - shoulders))
+    found["chest"], how["chest"] = chest[0], "name and place"
+    below = [c for c in inside if c[1] < chest[1]]
+    if "spine" not in found and below:
+        found["spine"], how["spine"] = min(below, key=lambda c: abs(c[1] - chest[1] / 2))[0], "name and place"
+
+
 def _children(parents: np.ndarray) -> list[list[int]]:
     kids = [[] for _ in parents]
     for j, p in enumerate(parents):
@@ -489,6 +521,8 @@ def map_joints(motion: Motion, joint_map: dict[str, str] | str | os.PathLike | N
                 if canonical not in found:
                     found[canonical], how[canonical] = i, "topology"
             _fill_from_tree(found, how, parents, lengths)
+    if parents is None:
+        _torso_by_name(motion, found, how)
     missing = [c for c in REQUIRED if c not in found]
     if missing and parents is None:
         rules, missing_rules = match_markers(motion, found)
