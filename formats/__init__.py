@@ -19,6 +19,8 @@ def read(path: str | os.PathLike, format: str | None = None, **opts) -> Motion:
     """Read one motion file; `format` overrides the extension; `opts` go to the reader."""
     from dlord.formats import registry
 
+    if str(path) == "-":  # (stdin: convert, encode and preprocess take '-' as a list of paths, not as a clip)
+        raise FormatError(path, "a clip is read from a file, not from stdin; give its file name")
     path = Path(path)
     if not path.exists():
         raise FormatError(path, "no such file")

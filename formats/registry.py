@@ -149,7 +149,8 @@ def for_path(path: str | os.PathLike, *, want: str, format: str | None = None) -
     candidates = [s for s in _formats.values() if ext in s.extensions and getattr(s, want) is not None]
     if not candidates:
         known = sorted({e for s in _formats.values() if getattr(s, want) for e in s.extensions})
-        raise FormatError(path, f"no {want} for extension '.{ext}' (known: {', '.join(known)})")
+        what = f"extension '.{ext}'" if ext else "a file without an extension"  # (it was "extension '.'")
+        raise FormatError(path, f"no {want} for {what} (known: {', '.join(known)})")
     if len(candidates) > 1 and want == "reader":
         for spec in candidates:
             if spec.sniff is not None and spec.sniff(path):

@@ -36,6 +36,7 @@ def corpus(tmp_path_factory) -> Path:
     assert result.exit_code == 0, result.output
     for damage in DAMAGES:
         damage_cache(folder / "good.h5", folder / f"{damage}.h5", damage)
+    shutil.copy(folder / "a" / "x.bvh", folder / "take")  # a clip saved without its extension
     points = CliRunner().invoke(cli, ["convert", str(folder / "a" / "x.bvh"), "-o", str(folder / "points.csv")])
     assert points.exit_code == 0, points.output
     (folder / "pairs_same_output.txt").write_text(f"a/x.bvh,b/x.bvh,{folder}/o/same.csv\n"
@@ -91,6 +92,10 @@ REFUSED = [
     ("convert two inputs one output", ["convert", "a/x.bvh", "b/x.bvh", "--to", "csv", "--out-dir", "o"], 1,
      r"o/x\.csv: two jobs of this run would write this one file \(a/x\.bvh and b/x\.bvh\)"),
     ("convert -o the input", ["convert", "a/x.bvh", "-o", "a/x.bvh"], 1, "would overwrite the input"),
+    ("info of a file without an extension", ["info", "take"], 1,
+     r"take: no reader for a file without an extension \(known: bvh, "),
+    ("stylize --content -", ["stylize", "--style", "a/x.bvh", "--content", "-", "-o", "o.bvh"], 1,
+     r"-: a clip is read from a file, not from stdin; give its file name$"),
     ("convert points to BVH", ["convert", "points.csv", "-o", "o.bvh"], 1, r"points\.csv: cannot write BVH from a "
      r"marker / joint-position file: it holds no joint rotations \(convert writes BVH from BVH or FBX\)$"),
     ("stylize --pairs over the pairs file --force", ["stylize", "--pairs", "pairs_self.csv", "--force"], 1,
