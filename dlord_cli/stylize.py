@@ -9,7 +9,7 @@ import click
 from dlord.formats.motion import MAX_FPS, MIN_FPS
 
 from .jobs import default_output, parse_weights, read_pairs, sample_path, written_line
-from .ui import (COUNT, MAX_FRAMES, MAX_SAMPLES, SMOOTH, FiniteFloatRange, UserError, check_outputs, engine_options,
+from .ui import (MAX_FRAMES, MAX_SAMPLES, SMOOTH, WORKERS, FiniteFloatRange, UserError, check_outputs, engine_options,
                  force_option, progress, reading_options, user_errors, warn)
 
 
@@ -69,7 +69,7 @@ from .ui import (COUNT, MAX_FRAMES, MAX_SAMPLES, SMOOTH, FiniteFloatRange, UserE
 @click.option("--view", "view_path", metavar="OUT.html",
               help="Also write style | content | output as an interactive page (`dlord view`; one pair only).")
 @click.option("--pairs", metavar="FILE", help="Batch: lines 'style,content[,out]' from FILE or '-' (stdin).")
-@click.option("--workers", type=COUNT, default="auto", show_default=True,
+@click.option("--workers", type=WORKERS, default="auto", show_default=True,
               help="Processes writing --pairs: auto = the cores the load average leaves free (1 on the torch "
                    "runtime).")
 @engine_options

@@ -275,8 +275,7 @@ SMOOTH = SmoothParam()
 
 
 class CountParam(click.ParamType):
-    """--workers, --threads: "auto" or a whole number >= 1 (checked here: the numpy runtime never reads
-    --threads, so a typo there went unsaid)."""
+    """--workers: "auto" or a whole number >= 1."""
 
     name = "auto|N"
 
@@ -292,7 +291,21 @@ class CountParam(click.ParamType):
         return count
 
 
-COUNT = CountParam()  # --workers, --threads
+WORKERS = CountParam()
+
+
+def _threads(ctx, param, value):
+    """--threads checked as it is parsed, one line and exit 1 as `set_threads` says it: the numpy runtime (stylize,
+    sample and encode by default) never reads it, so 'abc' or 0 went unsaid."""
+    if value == "auto":
+        return value
+    try:
+        count = int(value)
+    except ValueError:
+        count = 0
+    if count < 1:
+        raise UserError(f"--threads {value!r}: give auto or a positive number")
+    return count
 
 
 # ------------------------------------------------------------------ reading options (every command that reads motion)
@@ -325,7 +338,7 @@ def reading_options(func):
 def compute_options(func):
     """--device and --threads for a command that runs a model; resolve them with
     dlord.models.device.resolve_device / set_threads inside the command (torch stays unimported for --help)."""
-    func = click.option("--threads", type=COUNT, default="auto", show_default=True, metavar="auto|N",
+    func = click.option("--threads", callback=_threads, default="auto", show_default=True, metavar="auto|N",
                         help="CPU threads for torch. auto: OMP_NUM_THREADS when set, else 1 on machines of 2 cores "
                              "or fewer (`train`: both cores for each epoch after one in which nothing else ran) or "
                              "when the load average says other work holds the cores, else the free cores "

@@ -207,7 +207,7 @@ def test_convert_bvh_to_csv_and_back_and_refusals(fixtures, tmp_path):
                        atol=1e-3 * np.ptp(original.positions))
     assert again.fps == pytest.approx(original.fps, rel=1e-3)
     refused = run("convert", tmp_path / "a.csv", "-o", tmp_path / "a.bvh")
-    assert refused.exit_code == 1 and "inverse kinematics" in refused.stderr and not (tmp_path / "a.bvh").exists()
+    assert refused.exit_code == 1 and "holds no joint rotations" in refused.stderr and not (tmp_path / "a.bvh").exists()
     streamed = run("convert", src, "-o", "-")
     assert streamed.exit_code == 0 and streamed.stdout.count("\n") > original.n_frames
     (tmp_path / "bad.bvh").write_text("HIERARCHY\nROOT")
