@@ -47,6 +47,20 @@ def expected_frames(motions, fps: float) -> int:
     return int(round(max(m.duration for m in motions) * fps)) + 1
 
 
+def test_inputs_of_one_file_name_are_captioned_with_their_folders(tmp_path):
+    """`dlord render walk.bvh out/walk.bvh` (a content clip and its output) captioned both panels 'walk.bvh'."""
+    from dlord.formats.draw.scene import drawing_clips
+
+    (tmp_path / "out").mkdir()
+    shutil.copy(XIA_SHORT, tmp_path / "walk.bvh")
+    shutil.copy(XIA_SHORT, tmp_path / "out" / "walk.bvh")
+    motions = [formats.read(tmp_path / "walk.bvh"), formats.read(tmp_path / "out" / "walk.bvh"), formats.read(JUMP)]
+    clips, _ = drawing_clips(motions, None, 10, None)
+    assert [c.label for c in clips] == [f"{tmp_path.name}/walk.bvh", "out/walk.bvh", "neutral_jump.bvh"]
+    clips, _ = drawing_clips(motions, ["a", "b", "c"], 10, None)
+    assert [c.label for c in clips] == ["a", "b", "c"]
+
+
 @pytest.mark.parametrize("fps", [None, 24, 240])
 def test_a_gif_plays_in_the_clip_s_time(tmp_path, fps):
     """A GIF's delays are whole 1/100 s: at 30 fps (the default) each frame was stored as 3/100 s and the walk played

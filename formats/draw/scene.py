@@ -123,6 +123,15 @@ def _nearest_marker(motion: Motion, rules, markers: tuple[int, ...], joint: int)
     return int(markers[int(np.argmin(np.where(np.isfinite(gaps), gaps, np.inf)))])
 
 
+def default_labels(motions: Sequence[Motion]) -> list[str]:
+    """Each input's file name, with its folder where two inputs share a name (a content clip and its output in
+    another folder were both captioned 'walk.bvh')."""
+    paths = [Path(m.source) if m.source else None for m in motions]
+    names = [p.name if p is not None else f"input {i + 1}" for i, p in enumerate(paths)]
+    return [str(Path(p.parent.name) / p.name) if p is not None and names.count(p.name) > 1 else name
+            for p, name in zip(paths, names)]
+
+
 def drawing_clips(motions: Sequence[Motion], labels: Sequence[str] | None, fps: float,
                   trail: str | None) -> tuple[list[DrawingClip], np.ndarray]:
     """The inputs checked, Z up, scaled to metres where known, sampled on one time axis at `fps` (the viewer too)."""
@@ -130,9 +139,10 @@ def drawing_clips(motions: Sequence[Motion], labels: Sequence[str] | None, fps: 
     duration = max(m.duration for m in motions)
     times = np.arange(int(round(duration * fps)) + 1) / fps
     clips = []
+    names = labels or default_labels(motions)
     for i, (motion, scale) in enumerate(zip(motions, _unit_scales(motions))):
         source = _z_up(motion, scale)
-        label = labels[i] if labels else (Path(motion.source).name if motion.source else f"input {i + 1}")
+        label = names[i]
         clips.append(DrawingClip(_sample(source, motion.fps, times), motion.bones, [body_side(n) for n in motion.joint_names],
                            label, trails[i], source, float(motion.fps), scale))
     return clips, times
