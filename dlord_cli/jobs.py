@@ -7,6 +7,8 @@ import sys
 from pathlib import Path
 from typing import NamedTuple
 
+from dlord.formats.errors import unreadable
+
 from .ui import UserError, finite_floats
 
 OUTPUT_EXTENSIONS = ("bvh", "c3d", "csv", "npz", "trc")
@@ -54,7 +56,7 @@ def read_pairs(source: str) -> list[Pair]:
         try:
             text = Path(source).read_text()
         except (OSError, UnicodeDecodeError) as exc:
-            raise UserError(f"{source}: cannot read pairs file ({exc.__class__.__name__})") from None
+            raise UserError(f"{source}: cannot read the pairs file: {unreadable(exc)}") from None
     pairs = []
     for number, line in enumerate(text.removeprefix("\ufeff").splitlines(), 1):
         line = line.strip()

@@ -252,14 +252,17 @@ class Stylizer:
                                           timings, [w.frame for w in where])
         spaces = [w.space(self.engine) for w in where]
         feet = [None] * len(positions)
-        if self.fix_feet and positions:
+        if positions:  # on B's body first (the floor is B's on its own bones), feet locked or not
             ups = [up for _, up in spaces]
-            positions, feet = zip(*fix_feet(self.engine, shape_body(self.engine, positions, body, ups),
-                                            [fps for _, fps in timings], [units for units, _ in spaces], ups))
-            positions = [on_floor_of(p, w, self.engine.bundle.joint_names, up)  # (on B's body: shaped)
-                         for p, w, (_, up) in zip(positions, where, spaces)]
+            positions = shape_body(self.engine, positions, body, ups)
+            if self.fix_feet:
+                positions, feet = zip(*fix_feet(self.engine, positions, [fps for _, fps in timings],
+                                                [units for units, _ in spaces], ups))
+            positions = [on_floor_of(p, w, self.engine.bundle.joint_names, up)
+                         for p, w, (_, up) in zip(positions, where, spaces)]  # (--no-fix-feet: 2.6 cm into a
+            # Mixamo floor, 9.5 cm into mocapbank's)
         return [Stylized(p, fps, units, up, w.motion, s.motion if s is not None else None, b, f, w.joints,
-                         s.joints if s is not None else None, shaped=self.fix_feet, markers=w.markers)
+                         s.joints if s is not None else None, shaped=True, markers=w.markers)
                 for p, (_, fps), (units, up), w, b, s, f in zip(positions, timings, spaces, where, body, style, feet)]
 
     def shape(self, positions: np.ndarray, body: np.ndarray | None, up_axis: str = "z") -> np.ndarray:
@@ -348,16 +351,21 @@ def on_floor_of(positions: np.ndarray, where: Placement, joint_names: list[str],
     """An output [T, J, 3] (the model's joints, in the content clip's units and axes, on its final body) moved
     along `up` to stand on the content clip's floor (`floor_height` of the foot joints both have). `grounded` did
     this before the output took the content rig's bone lengths, which move its feet again (a Mixamo walk's stance
-    foot 1 cm into the floor, a toe 4 cm); without a content clip or shared foot joints, as it is."""
-    if where.motion is None or where.joints is None or not len(positions):
-        return positions
-    index = {name: j for j, name in enumerate(where.motion.joint_names)}
-    feet = [i for i in foot_indices(joint_names) if where.joints[i] in index]
-    if not feet:
+    foot 1 cm into the floor, a toe 4 cm). A label-only sample (no content clip) stands on its frame's ground plane,
+    height 0: its root was put at the origin, the feet a leg length under the floor. Without shared foot joints (or
+    the content rig's names of the model's joints), as it is."""
+    if not len(positions) or (where.motion is not None and where.joints is None):
         return positions
     axis = "xyz".index(up.lower())
-    lift = floor_height(where.motion.positions, [index[where.joints[i]] for i in feet], axis) - \
-        floor_height(positions, feet, axis)
+    if where.motion is None:
+        feet, floor = foot_indices(joint_names), 0.0
+    else:
+        index = {name: j for j, name in enumerate(where.motion.joint_names)}
+        feet = [i for i in foot_indices(joint_names) if where.joints[i] in index]
+        floor = floor_height(where.motion.positions, [index[where.joints[i]] for i in feet], axis) if feet else 0.0
+    if not feet:
+        return positions
+    lift = floor - floor_height(positions, feet, axis)
     if not np.isfinite(lift):
         return positions
     out = np.array(positions, np.float32)

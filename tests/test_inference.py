@@ -5,6 +5,7 @@ import json
 import shutil
 import subprocess
 import sys
+import warnings
 from dataclasses import replace
 from pathlib import Path
 
@@ -13,6 +14,7 @@ import pytest
 from click.testing import CliRunner
 
 from dlord import formats
+from dlord.formats import Motion
 from dlord.cli.main import cli
 from dlord.formats.body.geometry import bone_lengths
 from tests.conftest import FIXTURES, ROOT
@@ -461,17 +463,19 @@ def test_the_up_axis_and_units_given_for_the_content_are_the_outputs(tmp_path, c
     assert f"up {up} (given; the body stands along " in shown
 
 
+@pytest.mark.parametrize("feet", ["--fix-feet", "--no-fix-feet"])
 @pytest.mark.parametrize("rig", ["bvhpython_test_freebvh.bvh", "lafan1_gmr_walk1_subject1_cut8.bvh", "pybvh_test1.bvh"])
-def test_a_written_bvh_stands_on_the_content_clips_floor(tmp_path, rig):
+def test_a_written_bvh_stands_on_the_content_clips_floor(tmp_path, rig, feet):
     """The output on the content rig (its bone lengths, IK onto its HIERARCHY) stands where the content's feet
     stand: the height its lowest foot joint keeps (`floor_height`) within 0.5 cm (Mixamo, LAFAN1: cm; the Z-up
     HumanIK rig: inches). Grounding only before the rig's bone lengths were put on sank the Mixamo and LAFAN1
-    walks' stance feet 1.7-2.4 cm into the floor and the HumanIK one 1.1 inches."""
+    walks' stance feet 1.7-2.4 cm into the floor and the HumanIK one 1.1 inches; with --no-fix-feet the output was
+    not put on the floor at all (Mixamo 2.6 cm into it, HumanIK 1 inch)."""
     from dlord.formats.body.humanoid import map_joints
     from dlord.models.stylizer import floor_height
 
     out = tmp_path / "out.bvh"
-    result = run("stylize", "--style", "elderly", "--content", FIXTURES / "rigs" / rig, "-o", out, "-q")
+    result = run("stylize", "--style", "elderly", "--content", FIXTURES / "rigs" / rig, "-o", out, "-q", feet)
     assert result.exit_code == 0, result.output
     floors = []
     for motion in (formats.read(FIXTURES / "rigs" / rig), formats.read(out)):
@@ -502,7 +506,7 @@ def test_the_floor_of_a_clip_with_a_foot_marker_missing_is_its_other_feet():
 def test_a_rig_stored_as_positions_keeps_every_point_in_a_position_output(tmp_path, stored):
     """A Mixamo rig as a CSV of joints or a C3D / TRC with its tree (no channels to solve onto) is content: the
     output carries all 70 points (fingers, clavicles, toe ends), names, order and tree, none missing; its bones keep
-    their lengths (the clavicle's to the arm within 5 % over time: it rides on the chest). It carried the 19
+    their lengths (each one exactly: the test below). It carried the 19
     canonical joints only. Every bone to a point that is no canonical joint is the content's own length: fingers
     were 2.6 % short (their mean place in the forearm's frames is pulled towards the wrist they swing about)."""
     rig = tmp_path / f"mixamo.{stored}"
@@ -526,6 +530,56 @@ def test_a_rig_stored_as_positions_keeps_every_point_in_a_position_output(tmp_pa
     np.testing.assert_allclose(bone(written)[:, attached], np.broadcast_to(bone(content)[:1, attached],
                                                                            (written.n_frames, attached.sum())),
                                rtol=1e-4)
+
+
+@pytest.mark.parametrize("rig,stored", [("bvhpython_test_freebvh.bvh", "csv"), ("pybvh_test1.bvh", "trc")])
+def test_a_rig_stored_as_positions_keeps_every_bone_between_its_joints(tmp_path, rig, stored):
+    """A point between two placed ones, whose child is a canonical joint (Mixamo's clavicle before the arm, the
+    HumanIK Spine the body skips between Hips and Spine1, its Neck1), keeps both bones at the rig's lengths: placed
+    from its parent alone, the bone to its child took the body's pose (HumanIK TRC Spine -> Spine1: 4.45 in, written
+    2.6 to 13.3 in; Mixamo's clavicle -> arm 12.9 cm, written up to 13.9)."""
+    path = tmp_path / f"rig.{stored}"
+    assert run("convert", FIXTURES / "rigs" / rig, "-o", path, "-q").exit_code == 0
+    out = tmp_path / f"out.{stored}"
+    result = run("stylize", "--style", "elderly", "--content", path, "-o", out, "-q")
+    assert result.exit_code == 0, result.output
+    content, written = formats.read(path), formats.read(out)
+    np.testing.assert_array_equal(written.parents, content.parents)
+    bones = lambda m: np.linalg.norm(m.positions[:, 1:] - m.positions[:, m.parents[1:]], axis=-1)  # noqa: E731
+    np.testing.assert_allclose(bones(written), np.broadcast_to(bones(content)[:1], (written.n_frames,
+                                                                                     len(content.parents) - 1)),
+                               rtol=1e-4, atol=1e-4)
+
+
+def test_a_rig_stored_as_positions_with_gaps_is_content(tmp_path):
+    """A CSV of a rig's joints with a gap in a mapped joint (the left knee, 10 frames) is filled as a marker file's
+    joint centres are: it stopped stylize ('positions contain NaN or infinite values (fill gaps first)', an option
+    stylize does not have). A point missing in every frame (a finger) stays missing in the output, and numpy's
+    'All-NaN slice' / 'Mean of empty slice' warnings no longer print source lines on stderr."""
+    rig = formats.read(FIXTURES / "rigs" / "bvhpython_test_freebvh.bvh")
+    positions = rig.positions.copy()
+    knee, finger = (rig.joint_names.index(n) for n in ("mixamorig:LeftLeg", "mixamorig:RightHandIndex2"))
+    positions[10:20, knee] = np.nan
+    positions[:, finger] = np.nan
+    gappy = tmp_path / "gappy.csv"
+    formats.write(Motion(positions, rig.joint_names, rig.parents, rig.fps, rig.units, rig.up_axis), gappy)
+    out = tmp_path / "out.csv"
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        result = run("stylize", "--style", "elderly", "--content", gappy, "-o", out, "-q")
+        info = run("info", gappy)
+    assert result.exit_code == 0, result.output
+    assert info.exit_code == 0, info.output
+    assert not [w for w in caught if issubclass(w.category, RuntimeWarning)], [str(w.message) for w in caught]
+    written = formats.read(out)
+    missing = np.isnan(written.positions).any(-1)
+    assert missing[:, finger].all() and not np.delete(missing, finger, axis=1).any()
+    positions[:, knee] = np.nan  # a joint the body needs, never seen: named, not 'positions contain NaN'
+    formats.write(Motion(positions, rig.joint_names, rig.parents, rig.fps, rig.units, rig.up_axis), gappy)
+    result = run("stylize", "--style", "elderly", "--content", gappy, "-o", out, "-q", "--force")
+    assert result.exit_code == 1
+    assert result.stderr.strip() == f"dlord: error: {gappy}: mixamorig:LeftLeg (left_knee) has no position in any " \
+                                    "frame", result.stderr
 
 
 def test_model_selection_and_bad_models(tmp_path, monkeypatch):
@@ -580,6 +634,20 @@ def test_sample_from_labels_and_files(tmp_path):
     assert result.exit_code == 0 and (tmp_path / "old-kick_walk_000.csv").exists()
     bad = run("sample", "--class", "elvish", "--content", "walk")
     assert bad.exit_code == 1 and "elvish" in bad.output and "elderly" in bad.output
+
+
+def test_label_samples_stand_on_the_ground_plane(tmp_path):
+    """A sample from labels has no content clip's floor: it stands on its own frame's, height 0 (its root had been
+    put at the origin: the feet 0.86 m under the floor, the hips on it)."""
+    from dlord.models.stylizer import floor_height
+
+    result = run("sample", "--class", "elderly", "--content", "walk", "-n", "1", "-o", tmp_path, "--format", "csv")
+    assert result.exit_code == 0, result.output
+    motion = formats.read(tmp_path / "elderly_walk_000.csv")
+    feet = [motion.joint_names.index(n) for n in ("left_ankle", "right_ankle", "left_toe", "right_toe")]
+    assert motion.units == "m" and motion.up_axis == "z"
+    assert abs(floor_height(motion.positions, feet, 2)) < 0.01
+    assert 0.6 < np.median(motion.positions[:, motion.joint_names.index("pelvis"), 2]) < 1.2
 
 
 def test_stylize_runs_from_a_fresh_process(tmp_path):

@@ -36,9 +36,15 @@ def corpus(tmp_path_factory) -> Path:
     assert result.exit_code == 0, result.output
     for damage in DAMAGES:
         damage_cache(folder / "good.h5", folder / f"{damage}.h5", damage)
+    shutil.copy(folder / "a" / "x.bvh", folder / "take")  # a clip saved without its extension
+    points = CliRunner().invoke(cli, ["convert", str(folder / "a" / "x.bvh"), "-o", str(folder / "points.csv")])
+    assert points.exit_code == 0, points.output
     (folder / "pairs_same_output.txt").write_text(f"a/x.bvh,b/x.bvh,{folder}/o/same.csv\n"
                                                   f"b/x.bvh,a/x.bvh,{folder}/o/same.csv\n")
     (folder / "earlier.csv").write_text("an output of an earlier run\n")
+    (folder / "pairs_self.csv").write_text("a/x.bvh,b/x.bvh,pairs_self.csv\n")  # its own output: a typo
+    (folder / "map.csv").write_text("left_knee,LeftLeg\n")
+    (folder / "labels.csv").write_text("path,class,content\nsrc/angry_18_000.bvh,angry,walk\n")
     return folder
 
 
@@ -86,6 +92,29 @@ REFUSED = [
     ("convert two inputs one output", ["convert", "a/x.bvh", "b/x.bvh", "--to", "csv", "--out-dir", "o"], 1,
      r"o/x\.csv: two jobs of this run would write this one file \(a/x\.bvh and b/x\.bvh\)"),
     ("convert -o the input", ["convert", "a/x.bvh", "-o", "a/x.bvh"], 1, "would overwrite the input"),
+    ("info of a file without an extension", ["info", "take"], 1,
+     r"take: no reader for a file without an extension \(known: bvh, "),
+    ("stylize --content -", ["stylize", "--style", "a/x.bvh", "--content", "-", "-o", "o.bvh"], 1,
+     r"-: a clip is read from a file, not from stdin; give its file name$"),
+    ("convert points to BVH", ["convert", "points.csv", "-o", "o.bvh"], 1, r"points\.csv: cannot write BVH from a "
+     r"marker / joint-position file: it holds no joint rotations \(convert writes BVH from BVH or FBX\)$"),
+    ("stylize --pairs over the pairs file --force", ["stylize", "--pairs", "pairs_self.csv", "--force"], 1,
+     r"pairs_self\.csv: the output would overwrite the input"),
+    ("stylize -o the --joint-map --force", ["stylize", "--style", "a/x.bvh", "--content", "b/x.bvh", "--joint-map",
+                                            "map.csv", "-o", "map.csv", "--force"], 1,
+     r"map\.csv: the output would overwrite the input"),
+    ("preprocess -o the --manifest --force", ["preprocess", "src", "--layout", "folder", "--manifest", "labels.csv",
+                                              "-o", "labels.csv", "--force", "-q"], 1,
+     r"labels\.csv: the output would overwrite the input"),
+    ("stylize --pairs missing", ["stylize", "--pairs", "missing.csv"], 1,
+     r"missing\.csv: cannot read the pairs file: no such file or directory$"),
+    ("stylize --pairs a folder", ["stylize", "--pairs", "src"], 1, r"src: cannot read the pairs file: is a folder$"),
+    ("stylize --pairs a C3D", ["stylize", "--pairs", "scale_inf.c3d"], 1,
+     r"scale_inf\.c3d: cannot read the pairs file: not UTF-8 text \(byte 0x[0-9a-f]{2} at offset \d+\)$"),
+    ("info --joint-map missing", ["info", "a/x.bvh", "--joint-map", "missing.json"], 1,
+     r"missing\.json: cannot read the joint map: no such file or directory$"),
+    ("info --joint-map a C3D", ["info", "a/x.bvh", "--joint-map", "scale_inf.c3d"], 1,
+     r"scale_inf\.c3d: cannot read the joint map: not UTF-8 text \(byte 0x[0-9a-f]{2} at offset \d+\)$"),
     ("stylize --pairs one output twice", ["stylize", "--pairs", "pairs_same_output.txt"], 1,
      r"same\.csv: two jobs .*\(pairs_same_output\.txt: line 1 and pairs_same_output\.txt: line 2\)"),
     ("render -o an input", ["render", "a/x.bvh", "-o", "a/x.bvh"], 1, "would overwrite the input"),
@@ -128,6 +157,10 @@ REFUSED = [
                                               "--render", "o.gif", "--view", "o.gif"], 1, "--view writes an .html"),
     ("stylize -o - --json", ["stylize", "--style", "a/x.bvh", "--content", "b/x.bvh", "-o", "-", "--json"], 1,
      "--json and '-o -' both write to stdout"),
+    ("stylize --threads abc", ["stylize", "--style", "a/x.bvh", "--content", "b/x.bvh", "-o", "o.bvh", "--threads",
+                               "abc"], 1, r"^dlord: error: --threads 'abc': give auto or a positive number$"),
+    ("sample --threads 0", ["sample", "--class", "elderly", "--content", "walk", "--threads", "0"], 1,
+     r"^dlord: error: --threads '0': give auto or a positive number$"),
     ("stylize --fps nan", ["stylize", "--style", "a/x.bvh", "--content", "b/x.bvh", "-o", "o.bvh", "--fps", "nan"],
      2, "expected a finite number, got 'nan'"),
     ("stylize --strength nan", ["stylize", "--style", "a/x.bvh", "--content", "b/x.bvh", "-o", "o.bvh",

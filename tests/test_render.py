@@ -47,6 +47,38 @@ def expected_frames(motions, fps: float) -> int:
     return int(round(max(m.duration for m in motions) * fps)) + 1
 
 
+def test_inputs_of_one_file_name_are_captioned_with_their_folders(tmp_path):
+    """`dlord render walk.bvh out/walk.bvh` (a content clip and its output) captioned both panels 'walk.bvh'."""
+    from dlord.formats.draw.scene import drawing_clips
+
+    (tmp_path / "out").mkdir()
+    shutil.copy(XIA_SHORT, tmp_path / "walk.bvh")
+    shutil.copy(XIA_SHORT, tmp_path / "out" / "walk.bvh")
+    motions = [formats.read(tmp_path / "walk.bvh"), formats.read(tmp_path / "out" / "walk.bvh"), formats.read(JUMP)]
+    clips, _ = drawing_clips(motions, None, 10, None)
+    assert [c.label for c in clips] == [f"{tmp_path.name}/walk.bvh", "out/walk.bvh", "neutral_jump.bvh"]
+    clips, _ = drawing_clips(motions, ["a", "b", "c"], 10, None)
+    assert [c.label for c in clips] == ["a", "b", "c"]
+
+
+@pytest.mark.parametrize("fps", [None, 24, 240])
+def test_a_gif_plays_in_the_clip_s_time(tmp_path, fps):
+    """A GIF's delays are whole 1/100 s: at 30 fps (the default) each frame was stored as 3/100 s and the walk played
+    11 % fast; now the delays (3, 3, 4, ...) add up to its time. Above 50 fps, where browsers play a delay under
+    2/100 s as 1/10 s, it is drawn at 50."""
+    walk = formats.read(WALK)
+    out = tmp_path / "walk.gif"
+    info = render([walk], out, fps=fps, size=(64, 64))
+    image = Image.open(out)
+    delays = []
+    for k in range(image.n_frames):
+        image.seek(k)
+        delays.append(image.info["duration"])
+    assert image.n_frames == info["frames"] == expected_frames([walk], info["fps"])
+    assert info["fps"] == {None: 30, 24: 24, 240: 50}[fps] and min(delays) >= 20
+    assert abs(sum(delays) / 1000 - image.n_frames / info["fps"]) <= 0.01
+
+
 def test_two_input_gif_counts_sizes_and_holds_the_shorter_clip(tmp_path):
     short, jump = formats.read(XIA_SHORT), formats.read(JUMP)
     out = tmp_path / "pair.gif"

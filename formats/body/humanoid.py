@@ -26,19 +26,21 @@ import csv
 import io
 import json
 import os
+import re
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from dlord.formats.body.conventions import match_convention
+from dlord.formats.body.gaps import fill_gaps
 from dlord.formats.body.geometry import (FRAME_BLOCK, body_hierarchy, bone_lengths, clip_bounds, frame_blocks,
                                          median, nanmedian, vector_lengths)
-from dlord.formats.body.joints import body_side, find_joint
+from dlord.formats.body.joints import bare_name, body_side, find_joint
 from dlord.formats.body.markersets import MarkerRules, match_markers
 from dlord.formats.body.normalize import facing_yaw, rotated, up_rotation, yaw_matrix
 from dlord.formats.body.units import guess_units
-from dlord.formats.errors import FormatError
+from dlord.formats.errors import FormatError, unreadable
 from dlord.formats.motion import Motion
 
 _LIMBS = (("hip", "pelvis"), ("knee", "hip"), ("ankle", "knee"), ("toe", "ankle"),
@@ -312,7 +314,7 @@ def read_joint_map(path: str | os.PathLike) -> dict[str, str]:
     try:
         text = path.read_text(encoding="utf-8-sig")
     except (OSError, UnicodeDecodeError) as exc:
-        raise FormatError(path, f"cannot read the joint map ({exc})") from exc
+        raise FormatError(path, f"cannot read the joint map: {unreadable(exc)}") from None
     if path.suffix.lower() == ".json" or text.lstrip().startswith("{"):
         try:
             pairs = json.loads(text)
@@ -396,6 +398,37 @@ def _fill_from_tree(found: dict, how: dict, parents: np.ndarray, lengths: np.nda
         above = _path_up(parents, found["head"])
         if found["chest"] in above and above.index(found["chest"]) >= 2:
             found["neck"], how["neck"] = above[above.index(found["chest"]) - 1], "tree"
+
+
+_TORSO_NAME = re.compile(r"spine|chest", re.IGNORECASE)
+
+
+def _torso_by_name(motion: Motion, found: dict, how: dict) -> None:
+    """chest and spine of a rig's joints stored without their tree (a CSV of joints another tool wrote): the rig's
+    Spine* / Chest* points between the pelvis and the shoulders, the chest the one nearest the shoulders' middle,
+    the spine the one nearest half way up to it (the tree gives them otherwise: a Mixamo joint CSV without its
+    parents line was 'no chest (the lab marker rules find no markers for them)')."""
+    if "chest" in found or not {"pelvis", "left_shoulder", "right_shoulder"} <= set(found):
+        return
+    taken = set(found.values())
+    names = [j for j, n in enumerate(motion.joint_names) if j not in taken and _TORSO_NAME.search(bare_name(n))]
+    if not names:
+        return
+    some = np.asarray(motion.positions[::max(1, motion.n_frames // 2000)], np.float64)  # (a long take: a sample)
+    with np.errstate(all="ignore"):
+        place = nanmedian(some, axis=0)  # [J, 3]
+    pelvis = place[found["pelvis"]]
+    shoulders = (place[found["left_shoulder"]] + place[found["right_shoulder"]]) / 2
+    up = shoulders - pelvis
+    height = (place[names] - pelvis) @ up / max(float(up @ up), 1e-12)  # 0 at the pelvis, 1 at the shoulders
+    inside = [(j, h) for j, h in zip(names, height) if 0 < h < 1.2]
+    if not inside:
+        return
+    chest = min(inside, key=lambda c: np.linalg.norm(place[c[0]] - shoulders))
+    found["chest"], how["chest"] = chest[0], "name and place"
+    below = [c for c in inside if c[1] < chest[1]]
+    if "spine" not in found and below:
+        found["spine"], how["spine"] = min(below, key=lambda c: abs(c[1] - chest[1] / 2))[0], "name and place"
 
 
 def _children(parents: np.ndarray) -> list[list[int]]:
@@ -568,6 +601,8 @@ def map_joints(motion: Motion, joint_map: dict[str, str] | str | os.PathLike | N
                 if canonical not in found:
                     found[canonical], how[canonical] = i, "topology"
             _fill_from_tree(found, how, parents, lengths)
+    if parents is None:
+        _torso_by_name(motion, found, how)
     missing = [c for c in REQUIRED if c not in found]
     if missing and parents is None:
         rules, missing_rules = match_markers(motion, found)
@@ -689,15 +724,18 @@ def to_canonical(motion: Motion, mapping: JointMapping | None = None, units: str
     index = [mapping.indices.get(c, -1) for c in CANONICAL_NAMES]
     absent = np.array(index) < 0
     rotation = up_rotation(up).T
+    blocks = frame_blocks(motion.n_frames)  # a long clip: a block of frames at a time, two passes
+    filled = _filled_joints(motion, index, absent, blocks) if mapping.markers is None else None
 
     def z_up(frames: slice) -> np.ndarray:  # float64, Z-up; frame by frame the same numbers as all at once
         if mapping.markers is not None:
             return mapping.markers.centres(motion.positions[frames]) @ rotation
+        if filled is not None:
+            return filled[frames] @ rotation
         p = motion.positions[frames][:, index].astype(np.float64)
         p[:, absent] = np.nan
         return p @ rotation
 
-    blocks = frame_blocks(motion.n_frames)  # a long clip: a block of frames at a time, two passes
     first = z_up(blocks[0])[0] if mapping.markers is not None else z_up(slice(0, 1))[0]  # (gaps filled)
     yaw = facing_yaw(first[CANONICAL_NAMES.index("left_hip")] - first[CANONICAL_NAMES.index("right_hip")])
     if yaw is None:
@@ -724,6 +762,24 @@ def to_canonical(motion: Motion, mapping: JointMapping | None = None, units: str
     frame = CanonicalFrame(units, up, scale, yaw, offset)
     return Motion(positions=out, joint_names=list(CANONICAL_NAMES), parents=CANONICAL_PARENTS,
                   fps=motion.fps, units="leg", up_axis="z", source=motion.source), frame
+
+
+def _filled_joints(motion: Motion, index: list[int], absent: np.ndarray, blocks) -> np.ndarray | None:
+    """The mapped joints [T, 19, 3] (float64) with their missing samples interpolated (held at the ends), as a
+    marker file's joint centres are, where a rig stored as positions (a CSV of joints) has gaps; None where it has
+    none (a BVH, a long clip: nothing copied). A gap had stopped stylize: 'positions contain NaN'."""
+    present = [i for i in index if i >= 0]
+    if not any(np.isnan(motion.positions[frames][:, present]).any() for frames in blocks):
+        return None
+    joints = motion.positions[:, index].astype(np.float64)
+    joints[:, absent] = np.nan
+    seen = np.isfinite(joints).all(axis=-1).any(axis=0)  # (an optional joint missing in every frame stays so)
+    never = [c for c, i, ok in zip(CANONICAL_NAMES, index, seen) if i >= 0 and not ok and c in REQUIRED]
+    if never:
+        raise FormatError(motion.source or None, f"{motion.joint_names[index[CANONICAL_NAMES.index(never[0])]]} "
+                                                 f"({never[0]}) has no position in any frame")
+    joints[:, seen] = fill_gaps(joints[:, seen], len(joints))[0]
+    return joints
 
 
 def canonical_body(motion: Motion, mapping: JointMapping | None = None) -> tuple[Motion, CanonicalFrame]:
