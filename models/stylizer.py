@@ -334,13 +334,13 @@ class Stylizer:
         return results
 
 
-FLOOR_PERCENTILE = 10.0  # of frames: a clip's floor is where its lowest foot joint is but for brief dips and jumps
+FLOOR_PERCENTILE = 10.0  # of frames: a clip's floor is where its lowest joint is but for brief dips and jumps
 
 
-def floor_height(positions: np.ndarray, feet: list[int], axis: int) -> float:
-    """The height a clip [T, J, 3] stands at: its lowest foot joint's height, per frame, at FLOOR_PERCENTILE of
-    the frames (a toe that dips below the floor for a few frames, or a jump, does not move it)."""
-    heights = positions[:, feet, axis]
+def floor_height(positions: np.ndarray, joints: list[int], axis: int) -> float:
+    """The height a clip [T, J, 3] stands at: the lowest of its `joints`' heights, per frame, at FLOOR_PERCENTILE
+    of the frames (a toe that dips below the floor for a few frames, or a jump, does not move it)."""
+    heights = positions[:, joints, axis]
     seen = np.isfinite(heights).any(axis=1)  # (a marker file's foot marker may be missing for a while)
     if not seen.any():
         return float("nan")
@@ -349,23 +349,26 @@ def floor_height(positions: np.ndarray, feet: list[int], axis: int) -> float:
 
 def on_floor_of(positions: np.ndarray, where: Placement, joint_names: list[str], up: str) -> np.ndarray:
     """An output [T, J, 3] (the model's joints, in the content clip's units and axes, on its final body) moved
-    along `up` to stand on the content clip's floor (`floor_height` of the foot joints both have). `grounded` did
-    this before the output took the content rig's bone lengths, which move its feet again (a Mixamo walk's stance
-    foot 1 cm into the floor, a toe 4 cm). A label-only sample (no content clip) stands on its frame's ground plane,
-    height 0: its root was put at the origin, the feet a leg length under the floor. Without shared foot joints (or
-    the content rig's names of the model's joints), as it is."""
+    along `up` to stand on the content clip's floor (`floor_height` of the joints both have: whatever touches the
+    floor, the feet of a walk, the knee of a kneel, whose ankles stand off it: MotionBuilder's kneeling take
+    floated 7 cm with the feet alone). `grounded` did this before the output took the content rig's bone lengths,
+    which move its feet again (a Mixamo walk's stance foot 1 cm into the floor, a toe 4 cm). A label-only sample
+    (no content clip) stands on its frame's ground plane, height 0: its root was put at the origin, the feet a leg
+    length under the floor. Without shared foot joints (or the content rig's names of the model's joints), as it
+    is."""
     if not len(positions) or (where.motion is not None and where.joints is None):
         return positions
     axis = "xyz".index(up.lower())
     if where.motion is None:
-        feet, floor = foot_indices(joint_names), 0.0
+        shared, floor = list(range(len(joint_names))), 0.0
     else:
         index = {name: j for j, name in enumerate(where.motion.joint_names)}
-        feet = [i for i in foot_indices(joint_names) if where.joints[i] in index]
-        floor = floor_height(where.motion.positions, [index[where.joints[i]] for i in feet], axis) if feet else 0.0
-    if not feet:
+        shared = [i for i in range(len(joint_names)) if where.joints[i] in index]
+        floor = floor_height(where.motion.positions, [index[where.joints[i]] for i in shared], axis) if shared \
+            else 0.0
+    if not any(i in shared for i in foot_indices(joint_names)):
         return positions
-    lift = floor - floor_height(positions, feet, axis)
+    lift = floor - floor_height(positions, shared, axis)
     if not np.isfinite(lift):
         return positions
     out = np.array(positions, np.float32)

@@ -358,6 +358,20 @@ def test_a_style_only_xia_has_walks_at_a_walking_pace(engine):
     assert (len(out.positions) - 1) / out.fps > 4.0
 
 
+def test_a_kneeling_take_is_restyled_on_its_floor(tmp_path):
+    """The floor an output is put on is where the content touches it, whatever joint does: MotionBuilder's
+    kneeling take rests on its knee with its ankles off the floor, and with the feet alone the output floated 7 cm
+    (its lowest joint's 10th percentile 9.99 cm against the content's 2.94)."""
+    from dlord.models.stylizer import FLOOR_PERCENTILE
+
+    content = FIXTURES / "rigs" / "bvhpython_test_mocapbank.bvh"
+    out = tmp_path / "kneel.bvh"
+    assert run("stylize", "--style", "elderly", "--content", content, "-o", out, "--duration", "content").exit_code == 0
+    lowest = [np.percentile(m.positions[..., "xyz".index(m.up_axis)].min(axis=1), FLOOR_PERCENTILE)
+              for m in (formats.read(content), formats.read(out))]
+    assert abs(lowest[1] - lowest[0]) < 1.0, lowest  # cm
+
+
 def test_stdout_streams_csv():
     result = CliRunner().invoke(cli, ["stylize", "--style", str(STYLE), "--content", str(CONTENT), "-o", "-",
                                       "--duration", "content"])
