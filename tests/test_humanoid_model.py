@@ -239,7 +239,8 @@ def test_an_output_placed_on_a_rig_reads_back_as_it_was_generated():
         shape = canonical_body(read(rig))[1].body_shape
         for clip in clips:
             on_rig = onto_body(clip, shape)
-            np.testing.assert_allclose(body_shape(on_rig), shape, atol=1e-5)
+            told = np.isfinite(shape)  # (a rig without toes tells no pitch: mocapbank's)
+            np.testing.assert_allclose(body_shape(on_rig)[told], shape[told], atol=1e-5)
             back, direct = onto_body(on_rig, training), onto_body(clip, training)
             assert np.abs(back - direct).max() < 1e-4, rig.name  # leg lengths
 def test_skeleton_style_from_markers_puts_that_body_on_the_content_rig(humanoid, tmp_path):
