@@ -280,15 +280,21 @@ class CountParam(click.ParamType):
     name = "auto|N"
 
     def convert(self, value, param, ctx):
-        if value == "auto" or (isinstance(value, int) and value >= 1):
+        if value == "auto":
             return value
-        try:
-            count = int(value)
-        except ValueError:
-            count = 0
-        if count < 1:
+        count = whole_count(value)
+        if count is None:
             self.fail(f"expected 'auto' or a whole number >= 1, got '{value}'", param, ctx)
         return count
+
+
+def whole_count(value) -> int | None:
+    """`value` as a whole number >= 1 (an int, or text of one), else None."""
+    try:
+        count = int(value)
+    except (TypeError, ValueError):
+        return None
+    return count if count >= 1 else None
 
 
 WORKERS = CountParam()
@@ -299,11 +305,8 @@ def _threads(ctx, param, value):
     sample and encode by default) never reads it, so 'abc' or 0 went unsaid."""
     if value == "auto":
         return value
-    try:
-        count = int(value)
-    except ValueError:
-        count = 0
-    if count < 1:
+    count = whole_count(value)
+    if count is None:
         raise UserError(f"--threads {value!r}: give auto or a positive number")
     return count
 
