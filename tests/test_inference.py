@@ -350,8 +350,8 @@ def test_a_style_only_xia_has_walks_at_a_walking_pace(engine):
     lasts as a walk of about nine steps does (5.5 s), not Xia's segment length (2.0 s before: 4.4 steps a second)."""
     from dlord.models.stylizer import Stylizer
 
-    assert engine.bundle.duration["read_at"] == "bandai-2"
-    assert engine.bundle.duration["datasets"]["bandai-2"] == 0.0
+    read_at = engine.bundle.duration["read_at"]  # (the folder the script's preprocess was given)
+    assert read_at.endswith("bandai-2") and engine.bundle.duration["datasets"][read_at] == 0.0
     assert min(engine.bundle.duration["datasets"].values()) < np.log(0.5)  # Xia's takes: a third as long
     b = engine.prepare(formats.read(CONTENT))
     out = Stylizer(engine).stylize([(["sexy"], None, b)])[0][0]
