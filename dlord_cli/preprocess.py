@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 from collections import Counter
+from pathlib import Path
 
 import click
 
@@ -76,6 +77,8 @@ def command(sources, output, layout, body, frames, joints, hips, root, source, m
     stdin_lines = stdin_paths() if "-" in sources else None
     files = collect_paths(sources, stdin_lines)
     check_outputs([path for path, _, _ in files] + ([manifest] if manifest else []), [output], force=force)
+    if Path(output).suffix.lower() not in (".h5", ".hdf5"):  # (an HDF5 file was written as x.csv when asked)
+        raise UserError(f"{output}: a cache is an HDF5 file; name it .h5")
     with progress(quiet=quiet, transient=True) as bar:
         task = bar.add_task("reading", total=None, info="")
 

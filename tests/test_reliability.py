@@ -106,6 +106,8 @@ REFUSED = [
     ("preprocess -o the --manifest --force", ["preprocess", "src", "--layout", "folder", "--manifest", "labels.csv",
                                               "-o", "labels.csv", "--force", "-q"], 1,
      r"labels\.csv: the output would overwrite the input"),
+    ("preprocess -o a CSV", ["preprocess", "src", "-o", "cache.csv", "-q"], 1,
+     r"cache\.csv: a cache is an HDF5 file; name it \.h5$"),
     ("stylize --pairs missing", ["stylize", "--pairs", "missing.csv"], 1,
      r"missing\.csv: cannot read the pairs file: no such file or directory$"),
     ("stylize --pairs a folder", ["stylize", "--pairs", "src"], 1, r"src: cannot read the pairs file: is a folder$"),
@@ -292,7 +294,7 @@ def test_joint_mismatch_names_the_joints():
 
 
 @pytest.mark.parametrize("args", [["convert", "a/x.bvh", "-o", "earlier.csv"],
-                                  ["preprocess", "src", "-o", "earlier.csv", "-q", "--workers", "1"],
+                                  ["preprocess", "src", "-o", "earlier.h5", "-q", "--workers", "1"],
                                   ["export", "a/x.bvh", "-o", "earlier.glb"],
                                   ["render", "a/x.bvh", "-o", "earlier.png"]], ids=lambda a: a[0])
 def test_disk_full_is_one_line_naming_the_output_and_keeps_the_earlier_file(case, monkeypatch, args):
