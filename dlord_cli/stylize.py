@@ -37,7 +37,7 @@ from .ui import (MAX_FRAMES, MAX_SAMPLES, SMOOTH, WORKERS, FiniteFloatRange, Use
                    "duration model use the content clip's), content = the content clip's; "
                    "auto = content for a model whose class is a person (B's timing), else predicted.")
 @click.option("--frames", type=click.IntRange(2, MAX_FRAMES),
-              help=f"Output frame count, at most {MAX_FRAMES} (overrides --duration).")
+              help=f"Output frame count, at most {MAX_FRAMES}, at --fps or the content's rate (overrides --duration).")
 @click.option("--fps", type=FiniteFloatRange(MIN_FPS, MAX_FPS),
               help="Output frame rate (default: the content's).")
 @click.option("--smooth", type=SMOOTH, default="auto", show_default=True,

@@ -211,7 +211,7 @@ class Stylizer:
     # ------------------------------------------------------------------------------------------ placing
     def timing(self, transform: ClipTransform, class_code: np.ndarray, content_code: np.ndarray,
                own_class: np.ndarray | None = None) -> tuple[int, float]:
-        """(frames, fps) of an output: --frames wins; else with --duration predicted the model's duration for
+        """(frames, fps) of an output: --frames wins (at --fps, else the content clip's rate); else with --duration predicted the model's duration for
         these codes (when it has a duration model; given the content clip's own class code, as far as the clip is
         unusually long its length at the style's tempo, `Engine.output_seconds`) at the content clip's rate (or
         --fps); else the clip's timing."""
@@ -226,9 +226,9 @@ class Stylizer:
             frames, fps = transform.timing(self.frames, self.fps)
         if self.max_frames is not None and frames > self.max_frames:
             raise FormatError(None, f"{frames} output frames asked for (at {fps:g} fps); at most {self.max_frames}")
-        if not MIN_FPS <= fps <= MAX_FPS:  # (--frames keeps the clip's duration: 250000 frames of 3 s were 92311 fps)
+        if not MIN_FPS <= fps <= MAX_FPS:  # (a content clip's own rate: a BVH Frame Time may be up to an hour)
             raise FormatError(None, f"{frames} output frames at {fps:.6g} fps: a file plays {MIN_FPS:g} to "
-                                    f"{MAX_FPS:g} fps (--frames keeps the clip's length; give --fps too)")
+                                    f"{MAX_FPS:g} fps (give --fps)")
         return frames, fps
 
     def body(self, class_code: np.ndarray, units: str, styles: list = (), content_clip: Clip | None = None,

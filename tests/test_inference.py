@@ -294,6 +294,7 @@ def test_duration_follows_the_models_duration_model(tmp_path):
     assert run("stylize", "--style", STYLE, "--content", CONTENT, "--model", model, "--frames", 50,
                "-o", tmp_path / "f.npz").exit_code == 0
     assert formats.read(tmp_path / "f.npz").n_frames == 50
+    assert formats.read(tmp_path / "f.npz").fps == pytest.approx(content.fps)  # at the scene's rate, not squeezed
     assert run("sample", "--model", model, "--class", "elderly", "--content", "walk", "-n", 1, "-o", tmp_path / "s",
                "--format", "npz").exit_code == 0
     sampled = formats.read(next((tmp_path / "s").glob("*.npz")))

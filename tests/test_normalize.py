@@ -75,13 +75,14 @@ def test_forward_then_inverse_is_exact_at_the_original_length():
     assert np.allclose(back, motion.positions, atol=1e-5)
 
 
-def test_inverse_timing_keeps_duration():
+def test_inverse_timing_keeps_duration_or_rate():
     motion = walker(frames=91, fps=30.0)  # 3 s
     norm = Normalizer(frames=32)
     array, transform = norm.canonicalize(motion)
     stats = norm.fit([array])
     assert transform.timing(fps=60) == (181, 60.0)
-    assert transform.timing(frames=46) == (46, 15.0)
+    assert transform.timing(frames=46) == (46, 30.0)  # the clip's rate: 1.5 s
+    assert transform.timing(frames=46, fps=15) == (46, 15.0)
     assert norm.invert(norm.apply(array, stats), stats, transform, fps=60).shape == (181, 3, 3)
 
 

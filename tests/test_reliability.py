@@ -169,8 +169,6 @@ REFUSED = [
                                 "--strength", "nan"], 2, "expected a finite number, got 'nan'"),
     ("stylize --smooth inf", ["stylize", "--style", "a/x.bvh", "--content", "b/x.bvh", "-o", "o.bvh",
                               "--smooth", "inf"], 2, "expected 'auto' or a number from 0 to 64"),
-    ("stylize --frames at 92311 fps", ["stylize", "--style", "a/x.bvh", "--content", "b/x.bvh", "-o", "o.bvh",
-                                       "--frames", "250000"], 1, r"250000 output frames at \d+ fps: a file plays"),
     ("sample -n 100000", ["sample", "--class", "elderly", "--content", "walk", "-n", "100000"], 2,
      r"100000 is not in the range 1<=x<=1000"),
     ("stylize -o without an extension", ["stylize", "--style", "a/x.bvh", "--content", "b/x.bvh", "-o", "noext"], 1,

@@ -119,15 +119,14 @@ class ClipTransform:
     up_axis: str
 
     def timing(self, frames: int | None = None, fps: float | None = None) -> tuple[int, float]:
-        """(frames, fps) of an output: the original by default; given fps keeps the duration, given frames too."""
-        duration = (self.n_frames - 1) / self.fps if self.n_frames > 1 else 0.0
+        """(frames, fps) of an output: the original by default; a given fps alone keeps the duration; given
+        frames play at the given fps, else at the clip's own rate (an animator's scene rate stays)."""
         if frames is None and fps is None:
             return self.n_frames, self.fps
         if frames is None:
+            duration = (self.n_frames - 1) / self.fps if self.n_frames > 1 else 0.0
             return max(1, int(round(duration * fps)) + 1), float(fps)
-        if fps is None:
-            fps = (frames - 1) / duration if frames > 1 and duration > 0 else self.fps
-        return int(frames), float(fps)
+        return int(frames), float(fps if fps is not None else self.fps)
 
 
 @dataclass
