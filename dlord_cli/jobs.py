@@ -49,10 +49,13 @@ def read_pairs(source: str) -> list[Pair]:
     and spaces, "" is a quote, as a spreadsheet writes them; spaces around a cell, quoted or not, are not part of
     it, as a person writing the file by hand puts them: `"a b.bvh" , c.bvh`); blank lines, '#' comments, a UTF-8
     byte-order mark (a spreadsheet's export), a first line that names the columns ('style,content,out') and an
-    empty output cell (the default output name) are taken as they are."""
+    empty output cell (the default output name, in the working folder) are taken as they are. A relative path in a
+    file is relative to that file's folder, as in a dataset manifest (stdin's: to the working folder)."""
+    base = Path(".")
     if source == "-":
         text = sys.stdin.read()
     else:
+        base = Path(source).parent
         try:
             text = Path(source).read_text()
         except (OSError, UnicodeDecodeError) as exc:
@@ -73,10 +76,23 @@ def read_pairs(source: str) -> list[Pair]:
             cells = cells[:2]
         if len(cells) not in (2, 3) or not all(cells):
             raise UserError(f"{source}: line {number}: expected 'style,content[,out]', got '{line}'")
-        pairs.append(Pair(cells[0], cells[1], cells[2] if len(cells) == 3 else None, number))
+        out = _beside(base, cells[2]) if len(cells) == 3 and cells[2] != "-" else cells[2] if len(cells) == 3 else None
+        pairs.append(Pair(_style_beside(base, cells[0]), _beside(base, cells[1]), out, number))
     if not pairs:
         raise UserError(f"{source}: no pairs")
     return pairs
+
+
+def _beside(base: Path, cell: str) -> str:
+    """A pairs file's path `cell` as the command opens it (relative to the file's folder `base`)."""
+    return cell if base == Path(".") or Path(cell).is_absolute() else str(base / cell)
+
+
+def _style_beside(base: Path, cell: str) -> str:
+    """A style cell: a clip beside the pairs file, or a style name (no folder, no extension) kept as it is."""
+    path = _beside(base, cell)
+    is_name = Path(cell).name == cell and not Path(cell).suffix
+    return cell if is_name and not Path(path).is_file() else path
 
 
 _CELL = re.compile(r'\s*(?:"((?:[^"]|"")*)"|([^,"][^,]*|))\s*(,|$)')

@@ -600,7 +600,7 @@ def test_a_pairs_file_with_quoted_cells_is_read_as_csv(tmp_path, monkeypatch):
     assert result.exit_code == 0, result.output
     assert (tmp_path / "out, 1.npz").exists() and (tmp_path / "proud walk, take 1_as_elderly.bvh").exists()
     pairs.write_text('"a b.bvh","c ""2"".bvh"\n')
-    assert [p[:3] for p in read_pairs(str(pairs))] == [("a b.bvh", 'c "2".bvh', None)]
+    assert [p[:3] for p in read_pairs(str(pairs))] == [(str(tmp_path / "a b.bvh"), str(tmp_path / 'c "2".bvh'), None)]
     pairs.write_text('elderly,"a.bvh\n')  # an unclosed quote: one cell too few, one line naming the file
     result = CliRunner().invoke(cli, ["stylize", "--pairs", str(pairs), "-q"])
     assert result.exit_code == 1 and "pairs.csv: line 1" in result.output and "Traceback" not in result.output
@@ -614,12 +614,37 @@ def test_a_pairs_file_written_by_hand_may_space_its_quoted_cells(tmp_path):
 
     pairs = tmp_path / "pairs.csv"
     pairs.write_text('"a b.bvh" , c.bvh\n  "d, 1.bvh"\t,\t"e ""2"".bvh"  ,  "o 1.csv"  \n f.bvh ,"g.bvh" , \n')
-    assert [p[:3] for p in read_pairs(str(pairs))] == [("a b.bvh", "c.bvh", None), ("d, 1.bvh", 'e "2".bvh', "o 1.csv"),
-                                      ("f.bvh", "g.bvh", None)]
+    assert [p[:3] for p in read_pairs(str(pairs))] == [
+        tuple(str(tmp_path / c) if c else None for c in cells)  # (each beside the pairs file)
+        for cells in (("a b.bvh", "c.bvh", None), ("d, 1.bvh", 'e "2".bvh', "o 1.csv"), ("f.bvh", "g.bvh", None))]
     pairs.write_text('a.bvh,c.bvh\n"a" b.bvh,c.bvh\n')
     result = CliRunner().invoke(cli, ["stylize", "--pairs", str(pairs), "-q"])
     assert result.exit_code == 1 and result.output.strip() == (
         f"""dlord: error: {pairs}: line 2: text after a closing quote in '"a" b.bvh,c.bvh'""")
+
+
+def test_a_pairs_files_paths_are_relative_to_its_folder(tmp_path, monkeypatch):
+    """proj/pairs.csv naming clips/a.bvh means proj/clips/a.bvh from any working folder (as a dataset manifest's
+    paths); a style name stays a name; stdin's paths are the working folder's."""
+    project, elsewhere = tmp_path / "proj", tmp_path / "elsewhere"
+    (project / "clips").mkdir(parents=True)
+    elsewhere.mkdir()
+    shutil.copy(ROOT / "examples" / "data" / "proud_walk.bvh", project / "clips" / "walk.bvh")
+    (project / "pairs.csv").write_text("clips/walk.bvh,clips/walk.bvh,out/a.npz\nelderly,clips/walk.bvh,out/b.npz\n")
+    (project / "out").mkdir()
+    monkeypatch.chdir(elsewhere)
+    result = CliRunner().invoke(cli, ["stylize", "--pairs", str(project / "pairs.csv"), "-q"])
+    assert result.exit_code == 0, result.output
+    assert sorted(p.name for p in (project / "out").iterdir()) == ["a.npz", "b.npz"]
+    assert not list(elsewhere.iterdir())
+    from dlord.cli.jobs import read_pairs
+    assert read_pairs(str(project / "pairs.csv"))[1].style == "elderly"
+    (project / "elderly").write_text("")  # a file of that name beside the pairs file: a clip, as --style takes it
+    assert read_pairs(str(project / "pairs.csv"))[1].style == str(project / "elderly")
+    (project / "elderly").unlink()
+    monkeypatch.chdir(project)
+    result = CliRunner().invoke(cli, ["stylize", "--pairs", "-", "-q"], input="elderly,clips/walk.bvh,c.npz\n")
+    assert result.exit_code == 0 and (project / "c.npz").exists(), result.output
 
 
 def test_a_bad_pair_is_named_by_its_pairs_file_line(tmp_path, monkeypatch):
@@ -631,10 +656,11 @@ def test_a_bad_pair_is_named_by_its_pairs_file_line(tmp_path, monkeypatch):
     pairs.write_text(f"# style,content,out\n\nelderly,{walk},a.npz\nno_such_style.bvh,{walk},b.npz\n")
     result = CliRunner().invoke(cli, ["stylize", "--pairs", str(pairs), "-q"])
     assert result.exit_code == 1 and (tmp_path / "a.npz").exists() and not (tmp_path / "b.npz").exists()
-    assert f"{pairs}: line 4: skipped: no_such_style.bvh: no such file" in result.output
+    assert f"{pairs}: line 4: skipped: {tmp_path / 'no_such_style.bvh'}: no such file" in result.output
     pairs.write_text(f"# one pair\nno_such_style.bvh,{walk},b.npz\n")
     result = CliRunner().invoke(cli, ["stylize", "--pairs", str(pairs), "-q"])
-    assert result.exit_code == 1 and result.output.startswith(f"dlord: error: {pairs}: line 2: no_such_style.bvh: ")
+    assert result.exit_code == 1 and result.output.startswith(
+        f"dlord: error: {pairs}: line 2: {tmp_path / 'no_such_style.bvh'}: ")
     twice = f"elderly,{walk},c.npz\nelderly,{walk},c.npz\n"
     result = CliRunner().invoke(cli, ["stylize", "--pairs", "-", "-q"], input=twice)
     assert result.exit_code == 1 and "stdin: line 1 and stdin: line 2" in result.output
