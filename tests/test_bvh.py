@@ -5,6 +5,7 @@ import json
 import re
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import bvhio
@@ -15,7 +16,7 @@ from dlord import formats
 from dlord.formats.body.rotations import local_rotation_matrices
 from dlord.formats.files import bvh_writer
 from dlord.formats.files.bvh import read_bvh, write_bvh
-from dlord.formats.errors import FormatError
+from dlord.formats.errors import FormatError, FormatWarning
 from dlord.formats.motion import Motion
 from dlord.formats.body.rotations import EULER_ORDERS, euler_to_matrix, matrix_to_euler
 from dlord.formats.body.geometry import bone_lengths
@@ -353,12 +354,21 @@ def test_bad_input_gives_a_specific_format_error(bad_results, case):
     assert re.search(result["pattern"], result["reason"]), result["reason"]
 
 
-def test_extra_frame_lines_beyond_frames_are_ignored(tmp_path):
+def test_extra_frame_lines_beyond_frames_are_read_as_promised_with_a_warning(tmp_path):
+    """A file whose 'Frames:' was not updated after an edit: the promised frames, as other readers play them, and a
+    warning that counts the rows left (the whole-text reader's, the end-site path)."""
     text = XIA_FIXTURE.read_text()
     start, lines = frame_lines(text)
     longer = tmp_path / "longer.bvh"
-    longer.write_text(text.rstrip("\n") + "\n" + lines[start] + "\n")
-    np.testing.assert_array_equal(read_bvh(longer).positions, read_bvh(XIA_FIXTURE).positions)
+    longer.write_text(text.rstrip("\n") + "\n" + lines[start] + "\n\n" + lines[start] + "\n")
+    for end_sites in (False, True):
+        with pytest.warns(FormatWarning, match=r"longer.bvh: 2 more rows after the \d+ frames 'Frames:' promises"):
+            longer_motion = read_bvh(longer, end_sites=end_sites)
+        np.testing.assert_array_equal(longer_motion.positions, read_bvh(XIA_FIXTURE, end_sites=end_sites).positions)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", FormatWarning)
+        read_bvh(XIA_FIXTURE)  # (no rows after its frames: no warning)
+        read_bvh(XIA_FIXTURE, end_sites=True)
 
 
 # ------------------------------------------------------------------------------------------ writing

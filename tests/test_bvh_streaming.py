@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dlord.formats.errors import FormatError
+from dlord.formats.errors import FormatError, FormatWarning
 from dlord.formats.files import bvh
 from dlord.formats.files.bvh import read_bvh, with_end_sites
 from dlord.formats.files.read_options import ReadOptions
@@ -114,7 +114,8 @@ def test_more_frames_than_the_header_reads_the_header_count(monkeypatch, tmp_pat
     head, frames = frame_text(XIA)
     fewer = tmp_path / "fewer.bvh"
     fewer.write_text(head.replace(f"Frames: {len(frames)}", "Frames: 30") + "\n".join(frames) + "\n")
-    motion = streamed_read(fewer, monkeypatch, 97)
+    with pytest.warns(FormatWarning, match=f"fewer.bvh: {len(frames) - 30} more rows after the 30 frames"):
+        motion = streamed_read(fewer, monkeypatch, 97)  # (rows counted across blocks, each once)
     assert motion.n_frames == 30
     np.testing.assert_array_equal(motion.positions, read_bvh(XIA).positions[:30])
 

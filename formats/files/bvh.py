@@ -8,12 +8,13 @@ from __future__ import annotations
 import math
 import os
 import re
+import warnings
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
-from dlord.formats.errors import FormatError, warn_duplicate_names
+from dlord.formats.errors import FormatError, FormatWarning, warn_duplicate_names
 from dlord.formats.files.bvh_frames import MAX_VALUE, is_number, parse_frames, split_channels
 from dlord.formats.files.bvh_writer import write_bvh, write_frames
 from dlord.formats.motion import BvhSkeleton, Motion
@@ -90,6 +91,7 @@ def _read_whole(path: Path):
     after_motion = motion_match.end() + 1  # past the MOTION line's "\n" (or the end of the text)
     n_frames, frame_time, data_start, data_line = _parse_motion_header(path, text, after_motion, line_no)
     values = parse_frames(path, text[data_start:], n_frames, skeleton.n_channels, data_line)
+    warn_rows_after(path, n_frames, len(_TEXT_ROW.findall(text, data_start)) - n_frames)
 
     translations, rotations = split_channels(skeleton, values)
     world_pos, world_rot = forward_kinematics(skeleton.parents, translations,
@@ -129,11 +131,12 @@ class _NotPlain(ValueError):
     """A file the streaming reader leaves to the whole-text reader (which names what is wrong)."""
 
 
-def _streamed_blocks(path: Path, handle):
+def _streamed_blocks(path: Path, handle, warn_after: bool = True):
     """(skeleton, frame time, frames, the frames' byte offset, their values' blocks) of an open BVH file: the header
     parsed, the frames an iterator of float64 [n, C] blocks read `_FRAME_BYTES` at a time, in the file's column
     order. Anything but a plain file raises _NotPlain (a ValueError), here or from the blocks, or the parser's
-    FormatError."""
+    FormatError. warn_after: warn where rows follow the promised frames (`warn_rows_after`), once the frames are
+    read (not when the same file is read again)."""
     head = handle.read(_CHUNK_BYTES)
     while True:  # the header: up to the Frame Time line
         motion = re.search(rb"^[ \t]*MOTION[ \t]*\r?\n([^\n]*\n){2}", head, re.M)
@@ -149,16 +152,16 @@ def _streamed_blocks(path: Path, handle):
     skeleton = _parse_hierarchy(path, header[:header.rindex("MOTION")])
     n_frames, frame_time, _, _ = _parse_motion_header(path, header, header.rindex("MOTION") + 7, 1)
     return (skeleton, frame_time, n_frames, motion.end(),
-            _value_blocks(handle, head[motion.end():], skeleton.n_channels, n_frames))
+            _value_blocks(handle, head[motion.end():], skeleton.n_channels, n_frames, path if warn_after else None))
 
 
-def _value_blocks(handle, pending: bytes, n_channels: int, n_frames: int):
+def _value_blocks(handle, pending: bytes, n_channels: int, n_frames: int, warn_path: Path | None = None):
     """Frame text -> float64 values [n, n_channels], one block of whole lines at a time, `n_frames` rows in all.
 
     A block is the whole lines of up to `_FRAME_BYTES` (or one longer line), the header's read included; the part
-    line after it waits for the next read. Text after the last frame is not read (as the whole-text reader
-    ignores it)."""
-    done, ended = 0, False
+    line after it waits for the next read. Rows after the last frame are not read, as by the whole-text reader
+    (but counted and warned about, with `warn_path`)."""
+    done, ended, rows_after = 0, False, 0
     while done < n_frames:
         try:
             if not ended and (len(pending) < _FRAME_BYTES or b"\n" not in pending):
@@ -177,11 +180,35 @@ def _value_blocks(handle, pending: bytes, n_channels: int, n_frames: int):
         # (a value out of range, nan or inf: the slow path names it)
         if values.shape[1] != n_channels or not (np.abs(values) <= MAX_VALUE).all():
             raise _NotPlain("not a plain frame block")
+        rows_after = len(values) - (n_frames - done)  # (a block's rows after the last frame, if it holds it)
         values = values[:n_frames - done]
         done += len(values)
         yield values
     if done != n_frames:
         raise _NotPlain("fewer frames than the header says")
+    if warn_path is not None:
+        rows = max(rows_after, 0)
+        while True:  # whole lines at a time: a row cut by a read is counted once
+            more = handle.read(_FRAME_BYTES)
+            pending += more
+            cut = pending.rfind(b"\n") + 1 if more else len(pending)
+            rows += len(_ROW.findall(pending[:cut]))
+            pending = pending[cut:]
+            if not more:
+                break
+        warn_rows_after(warn_path, n_frames, rows)
+
+
+_ROW = re.compile(rb"^[ \t]*\S", re.M)  # a line with text on it
+_TEXT_ROW = re.compile(_ROW.pattern.decode(), re.M)
+
+
+def warn_rows_after(path: Path, n_frames: int, rows: int) -> None:
+    """Warn that `rows` lines of text follow the `n_frames` frames the header promised: a file whose 'Frames:' was
+    not updated after an edit plays the promised frames only, as other BVH readers do."""
+    if rows:
+        warnings.warn(FormatWarning(f"{path}: {rows} more row{'s' if rows != 1 else ''} after the {n_frames} frames "
+                                    f"'Frames:' promises; read {n_frames} (correct 'Frames:' to read them)"))
 
 
 def _stream_frames(blocks, skeleton: BvhSkeleton, capacity: int, dtype):
@@ -223,7 +250,7 @@ def read_channel_blocks(path: str | os.PathLike, skeleton: BvhSkeleton, n_frames
     handle = streamed = None
     try:
         handle = open(path, "rb")
-        streamed = _streamed_blocks(path, handle)
+        streamed = _streamed_blocks(path, handle, warn_after=False)
     except (FormatError, UnicodeDecodeError, ValueError, OSError):  # an unusual file: the whole text, as it was read
         if handle is not None:
             handle.close()
