@@ -71,10 +71,11 @@ def onto_rig(motion, rig):
     return solved
 
 
-def judged(engine: Engine, cache, paths: list[Path]) -> np.ndarray:
-    """Canonical clips [N, T, J, 3] in the cache's space, as the model reads these files."""
+def judged(engine: Engine, paths: list[Path]) -> np.ndarray:
+    """Canonical clips [N, T, J, 3] as the model reads these files, its own normalization undone (a cache made by
+    another preprocess has other offsets: the feet's pitch moves its mean height 4 cm)."""
     normalized = np.stack([engine.prepare(formats.read(p)).normalized for p in paths])
-    return canonical(normalized, cache.norm)
+    return canonical(normalized, engine.stats.to_dict())
 
 
 def canonical_metres(engine: Engine, path: Path) -> tuple:
@@ -154,7 +155,7 @@ def main() -> None:
         index_of = {Path(source).name: i for i, source in enumerate(cache.sources)}
 
         def judge(paths: list[Path], want: np.ndarray, exclude: np.ndarray | None = None) -> dict:
-            verdict = protocol.verdicts(judged(reader, cache, paths), judges, nearest, want[:, 0].astype(int),
+            verdict = protocol.verdicts(judged(reader, paths), judges, nearest, want[:, 0].astype(int),
                                         exclude)
             return protocol.panel_scores(verdict, want[:, 0].astype(int), want[:, 1].astype(int))
 
