@@ -62,8 +62,9 @@ from .ui import (MAX_FRAMES, MAX_SAMPLES, SMOOTH, WORKERS, FiniteFloatRange, Use
               help="CSV 'canonical,source' (or JSON) naming your rig's joints, for rigs the automatic mapping does "
                    "not find (models of the canonical humanoid body; used for each clip that has those joints).")
 @click.option("--fix-feet/--no-fix-feet", default=None,
-              help="Detect foot contacts and lock the feet so they do not skate (default: on when the model knows "
-                   "the feet; generated feet slide about 3x as much as the content clip's, measured).")
+              help="Detect foot contacts and lock the feet so they do not skate, and where a generated path runs "
+                   "ahead of its steps, go as far as the steps carry the body (default: on when the model knows "
+                   "the feet).")
 @click.option("--render", "render_path", metavar="OUT.(gif|mp4|png)",
               help="Also render style | content | output side by side (one pair only).")
 @click.option("--view", "view_path", metavar="OUT.html",

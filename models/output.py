@@ -263,32 +263,74 @@ def body_of(engine: Engine, clip: Clip, units: str) -> np.ndarray:
     return lengths * (src / dst) if src and dst and clip.motion.units != units else lengths
 
 
+# A generated output whose weight-bearing foot still slides once locked, faster than this (m/s, `support_speed`)
+# and than its content clip's own foot does, travels as far as its steps carry it instead: the walks the generator
+# steps too short for their path (0.2-1.8 m/s on other rigs' content clips, against 0.00-0.01 where the locking
+# holds the feet; a real run's landing foot moves 0.3 m/s by this measure; docs/RESULTS.md (s)).
+STILL_SLIDING = 0.1
+
+
 def fix_feet(engine: Engine, clips: list[np.ndarray], fps: list[float], units: list[str],
-             up_axes: list[str]) -> list[tuple[np.ndarray, dict]]:
+             up_axes: list[str], allowed: list[float] | None = None) -> list[tuple[np.ndarray, dict]]:
     """Feet locked during detected contacts (dlord.formats.body.contacts) on each clip [T, J, 3] (with its fps,
     units and up axis; the clips of one up axis at once, end to end): per clip its positions and skate before /
-    after (position units per contact frame)."""
-    from dlord.formats.body.contacts import detect_contacts, fix_foot_skate, skate_per_contact_frame
+    after (position units per contact frame). `allowed` (m/s, per clip; for a path that is the generator's, not a
+    take's): where the foot bearing the weight still slides faster once locked, the clip goes as far as its steps
+    carry the body instead (`on_its_support`) and is locked again."""
+    from dlord.formats.body.contacts import (detect_contacts, fix_foot_skate, on_its_support, skate_per_contact_frame,
+                                             support_speed)
 
     feet = foot_indices(engine.bundle.joint_names)
     if not feet:
         raise FormatError(None, "--fix-feet: the model's skeleton has no known foot joints "
                                 f"(looked for {', '.join(n for pair in FOOT_JOINTS for n in pair)})")
     results: list = [None] * len(clips)
+    parents = body_parents(engine)  # (markers: the derived bone tree)
     for up in dict.fromkeys(up_axes):
         members = [k for k, axis in enumerate(up_axes) if axis == up]
         lengths = [len(clips[k]) for k in members]
-        positions = np.concatenate([clips[k] for k in members])
-        mpu = [metres_per_unit(units[k], engine.bundle.norm) or 1.0 for k in members]
-        contacts = detect_contacts(positions, feet, [fps[k] for k in members], up, metres_per_unit=mpu,
-                                   lengths=lengths)
-        # (markers: the derived bone tree)
-        fixed = fix_foot_skate(positions, contacts, feet, body_parents(engine), lengths=lengths)
-        before, after = (skate_per_contact_frame(p, contacts, feet, up, lengths) for p in (positions, fixed))
+        generated = positions = np.concatenate([clips[k] for k in members])
+        scales = [metres_per_unit(units[k], engine.bundle.norm) or 1.0 for k in members]
+        rates = [fps[k] for k in members]
+        contacts = detect_contacts(positions, feet, rates, up, metres_per_unit=scales, lengths=lengths)
+        fixed = fix_foot_skate(positions, contacts, feet, parents, lengths=lengths)
+        if allowed is not None:
+            sliding = (support_speed(fixed, feet, rates, up, metres_per_unit=scales, lengths=lengths)
+                       > np.array([allowed[k] for k in members]))
+            if sliding.any():  # (those clips alone, again)
+                rows = np.repeat(sliding, lengths)
+                again = [n for n in range(len(members)) if sliding[n]]
+                part = {key: [values[n] for n in again] for key, values in
+                        (("lengths", lengths), ("rates", rates), ("scales", scales))}
+                held = on_its_support(positions[rows], feet, part["rates"], up, metres_per_unit=part["scales"],
+                                      lengths=part["lengths"])
+                held_contacts = detect_contacts(held, feet, part["rates"], up, metres_per_unit=part["scales"],
+                                                lengths=part["lengths"])
+                positions, contacts, fixed = positions.copy(), contacts.copy(), fixed.copy()
+                positions[rows], contacts[rows] = held, held_contacts
+                fixed[rows] = fix_foot_skate(held, held_contacts, feet, parents, lengths=part["lengths"])
+        before, after = (skate_per_contact_frame(p, contacts, feet, up, lengths) for p in (generated, fixed))
         for n, (k, rows) in enumerate(zip(members, clip_slices(len(fixed), lengths))):
             results[k] = fixed[rows], {"skate_before": float(before[n]), "skate_after": float(after[n]),
                                        "contact_frames": int(contacts[rows].sum())}
     return results
+
+
+def slide_allowed(engine: Engine, content: Motion | None, joints: list[str | None] | None) -> float:
+    """How fast (m/s, `support_speed`) an output's weight-bearing foot may slide: as fast as its content clip's
+    own does (a run lands on a rolling foot), at least `STILL_SLIDING`; `joints`: the content rig's name of each
+    model joint."""
+    from dlord.formats.body.contacts import support_speed
+
+    if content is None or joints is None:
+        return STILL_SLIDING
+    names = {name: j for j, name in enumerate(content.joint_names)}
+    rig = [names[joints[f]] for f in foot_indices(engine.bundle.joint_names) if joints[f] in names]
+    if not rig or content.n_frames < 2:
+        return STILL_SLIDING
+    own = support_speed(content.positions[:, rig], range(len(rig)), content.fps, content.up_axis,
+                        metres_per_unit=metres_per_unit(content.units, engine.bundle.norm) or 1.0)[0]
+    return max(STILL_SLIDING, float(own)) if np.isfinite(own) else STILL_SLIDING
 
 
 def skeleton_from_dict(d: dict) -> BvhSkeleton:

@@ -227,3 +227,37 @@ def test_clips_end_to_end_are_each_what_they_are_alone():
         assert skate[k] == skate_per_contact_frame(fixed[rows], alone, index, "y")
     assert contacts[bounds[1] - 1].any() and contacts[bounds[1]].any()  # a stance cut by the clips' end
     assert (skate > 0).sum() >= 3 and (fixed != together).any()
+
+
+def test_a_body_that_glides_on_its_feet_stands_and_one_in_the_air_flies_on():
+    """`on_its_support`: a generated path that runs ahead of its steps. A body gliding along the floor at 0.4 m/s
+    with planted-looking feet goes nowhere while a foot is down; in the air (a jump's frames, feet 30 cm up) it
+    keeps its flight; and it does so per clip of a batch."""
+    from dlord.formats.body.contacts import on_its_support
+
+    fps, frames = 30.0, 91
+    t = np.arange(frames) / fps
+    body = np.zeros((frames, 3, 3))  # pelvis, left ankle, right ankle (z up, metres)
+    body[:, 0, 2] = 0.9
+    body[:, 1, 1], body[:, 2, 1] = 0.1, -0.1
+    body[:, :, 0] += 0.4 * t[:, None]  # gliding along x
+    air = slice(30, 60)
+    body[air, 1:, 2] = 0.3
+    held = on_its_support(body, [1, 2], fps)
+    step = np.diff(held[:, 0, 0]) * fps
+    assert np.abs(step[3:20]).max() < 0.01 and np.abs(step[70:87]).max() < 0.01  # on the floor: standing
+    assert np.allclose(step[40:50], 0.4, atol=1e-6)  # in the air: the generated flight
+    np.testing.assert_allclose(held[..., 1:], body[..., 1:])  # nothing moves sideways or up
+    # a walk whose stance feet stand still moves nothing (the real walk of the examples, Xia units)
+    walk = formats.read(EXAMPLES / "proud_walk.bvh")
+    index = [walk.joint_names.index(n) for n in XIA_FEET]
+    real = walk.positions.astype(np.float64)
+    planted = on_its_support(real, index, walk.fps, "y", metres_per_unit=XIA_METRES_PER_UNIT)
+    travel = lambda p: np.linalg.norm(p[-1, 0, [0, 2]] - p[0, 0, [0, 2]])  # noqa: E731
+    assert abs(travel(planted) / travel(real) - 1) < 0.1
+    # clips end to end (each at its own rate) are each what they are alone
+    other = body[::-1, :, [1, 0, 2]] * 100.0  # (the other way, along y, in cm, at 60 fps)
+    together = on_its_support(np.concatenate([body, other]), [1, 2], [fps, 60.0], metres_per_unit=[1.0, 0.01],
+                              lengths=[frames, frames])
+    np.testing.assert_array_equal(together[:frames], held)
+    np.testing.assert_array_equal(together[frames:], on_its_support(other, [1, 2], 60.0, metres_per_unit=0.01))

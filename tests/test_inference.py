@@ -502,6 +502,61 @@ def test_a_written_bvh_stands_on_the_content_clips_floor(tmp_path, rig, feet):
     assert abs(floors[1] - floors[0]) * cm < 0.5, floors
 
 
+def test_a_turn_in_place_restyled_keeps_its_feet_planted(tmp_path):
+    """The Mixamo take turns on the spot; the built-in model makes it an exhausted walk whose path ran ahead of
+    its steps: the foot bearing the weight slid ~0.5 m/s (`support_speed`; the content's 0.006), too fast for any
+    contact to be found and locked. The written BVH now travels as far as its steps carry it (`on_its_support`):
+    over AU seeds 0-3 that foot slides under 0.06 m/s, and the slower ankle (median over frames) at most half as
+    fast as with --no-fix-feet."""
+    from dlord.formats.body.contacts import support_speed
+    from dlord.formats.body.humanoid import map_joints
+    from dlord.formats.motion import metres_per_unit
+
+    def speeds(path):
+        motion = formats.read(path)
+        indices = map_joints(motion).indices
+        metres = motion.positions.astype(np.float64) * metres_per_unit(motion.units)
+        ankles = [np.linalg.norm(np.diff(metres[:, indices[j], ::2], axis=0), axis=1) * motion.fps  # (Y-up)
+                  for j in ("left_ankle", "right_ankle")]
+        feet = [indices[j] for j in ("left_ankle", "left_toe", "right_ankle", "right_toe")]
+        return support_speed(metres, feet, motion.fps, "y")[0], float(np.median(np.minimum(*ankles)))
+
+    content = FIXTURES / "rigs" / "bvhpython_test_freebvh.bvh"
+    assert speeds(content)[0] < 0.02
+    for seed in ("0", "1", "2", "3"):
+        measured = []
+        for feet in ("--fix-feet", "--no-fix-feet"):
+            out = tmp_path / f"{seed}{feet}.bvh"
+            result = run("stylize", "--style", "exhausted", "--content", content, "-o", out, "--seed", seed, "-q", feet)
+            assert result.exit_code == 0, result.output
+            measured.append(speeds(out))
+        (support, ankle), (loose_support, loose_ankle) = measured
+        assert support < 0.06 and loose_support > 0.4 and ankle < loose_ankle / 1.8, measured
+
+
+def test_only_outputs_whose_locked_feet_still_slide_leave_the_generated_path(monkeypatch):
+    """The path is the generator's wherever the locking holds the feet (a Xia walk restyled elderly or normal: its
+    clip and the same with the second pass switched off are one), and moves only where the weight-bearing foot
+    still slides faster than the content's own does (`slide_allowed`: a run's landing foot rolls 0.3 m/s)."""
+    import dlord.models.output as output
+    from dlord.models.stylizer import Stylizer
+
+    engine = Engine.load(None)
+    walk = engine.prepare(formats.read(CONTENT))
+    turn = engine.prepare(formats.read(FIXTURES / "rigs" / "bvhpython_test_freebvh.bvh"))
+    run_clip = engine.prepare(formats.read(EXAMPLES / "childlike_run.bvh"))
+    assert output.slide_allowed(engine, walk.motion, walk.joints) == output.STILL_SLIDING
+    assert output.slide_allowed(engine, run_clip.motion, run_clip.joints) > 2 * output.STILL_SLIDING
+    assert output.slide_allowed(engine, None, None) == output.STILL_SLIDING  # (a label sample: no content clip)
+    jobs = [(["elderly"], None, walk), (["normal"], None, walk), (["exhausted"], None, turn)]
+    moved = [out[0].positions for out in Stylizer(engine).stylize(jobs)]
+    monkeypatch.setattr(output, "STILL_SLIDING", np.inf)
+    kept = [out[0].positions for out in Stylizer(engine).stylize(jobs)]
+    np.testing.assert_array_equal(moved[0], kept[0])
+    np.testing.assert_array_equal(moved[1], kept[1])
+    assert np.abs(moved[2] - kept[2]).max() > 10  # cm: the exhausted walk on the spot steps back where it stands
+
+
 def test_the_floor_of_a_clip_with_a_foot_marker_missing_is_its_other_feet():
     """`floor_height` reads every frame a foot point was seen in: a toe marker missing for the whole take (or a while)
     leaves the other foot points' floor, not NaN (which left the output ungrounded)."""

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dlord.formats.body.geometry import clip_bounds, percentile, vector_lengths
+from dlord.formats.body.geometry import clip_bounds, gaussian_kernel, percentile, vector_lengths
 
 _AXES = {"x": 0, "y": 1, "z": 2}
 # The floor under each foot joint is its lowest level in the clip, read as a low percentile so that a
@@ -108,6 +108,84 @@ def detect_contacts(positions: np.ndarray, foot_indices, fps, up_axis: str = "z"
     contacts = (height < height_thresh) & (speed < velocity_thresh)
     shortest = np.maximum(1, np.round(min_duration * rate)).astype(np.int64)
     return _drop_short(_drop_short(contacts, False, shortest, lengths), True, shortest, lengths)
+
+
+# A foot joint bears weight from GROUNDED_FULL metres above its floor down, and none from GROUNDED_NONE up; among
+# the grounded joints of a frame the slowest bears it, softly (SUPPORT_SPEED metres per second apart: a third).
+# The support's steps are smoothed over SUPPORT_SMOOTH seconds, so that a foot's frame-to-frame jitter does not
+# shake the whole body (every output moved so, on the Bandai rig: 1.38x the content clip's acceleration unsmoothed,
+# 1.17x at 0.05 s, against 1.11x unmoved; the sliding outputs alone at 0.1 s: 1.11x; docs/RESULTS.md (s)).
+GROUNDED_FULL, GROUNDED_NONE, SUPPORT_SPEED, SUPPORT_SMOOTH = 0.02, 0.06, 0.05, 0.1
+
+
+def _support(positions: np.ndarray, foot_indices, fps, up_axis: str, metres_per_unit, lengths):
+    """What `on_its_support` reads: (the support's horizontal step [T, 2] in metres from each frame to the next,
+    how grounded the support is [T] (0-1), clip starts, ends, rates, metres per unit, horizontal axes)."""
+    positions, feet = _check(positions, foot_indices)
+    first, end = clip_bounds(len(positions), lengths)
+    rate, scale = (np.broadcast_to(np.asarray(v, np.float64), first.shape) for v in (fps, metres_per_unit))
+    up, horizontal = _up(up_axis)
+    clip = np.repeat(np.arange(len(first)), end - first)
+    foot = positions[:, feet] * scale[clip, None, None]
+    height = foot[..., up].copy()
+    for a, b in zip(first, end):
+        if b > a:
+            height[a:b] -= percentile(foot[a:b, :, up], FLOOR_PERCENTILE, axis=0)
+    step = np.zeros((len(positions), len(feet), 2))  # frame t -> t + 1, within a clip
+    step[:-1] = np.diff(foot[..., horizontal], axis=0)
+    step[end[end > first] - 1] = 0.0
+    middle = height.copy()
+    middle[:-1] = 0.5 * (height[:-1] + height[1:])
+    grounded = np.clip((GROUNDED_NONE - middle) / (GROUNDED_NONE - GROUNDED_FULL), 0.0, 1.0)
+    speed = vector_lengths(step) * rate[clip, None]
+    on = grounded > 0
+    slowest = np.where(on, speed, np.inf).min(axis=1, keepdims=True)
+    behind = np.where(on, speed - np.where(np.isfinite(slowest), slowest, 0.0), 0.0)  # (>= 0 where grounded)
+    share = grounded * np.exp(-behind / SUPPORT_SPEED)
+    support = (share[..., None] * step).sum(axis=1) / np.maximum(share.sum(axis=1), _TINY)[:, None]
+    return support, grounded.max(axis=1), first, end, rate, scale, horizontal
+
+
+def support_speed(positions: np.ndarray, foot_indices, fps, up_axis: str = "z", metres_per_unit=1.0,
+                  lengths=None) -> np.ndarray:
+    """[clips] How fast the foot that bears the weight slides (m/s): the median over the frames some foot joint
+    is near its floor (below `GROUNDED_NONE`) of the support's speed (`on_its_support`'s)."""
+    support, grounded, first, end, rate, _, _ = _support(positions, foot_indices, fps, up_axis, metres_per_unit,
+                                                         lengths)
+    out = np.zeros(len(first))
+    for k, (a, b) in enumerate(zip(first, end)):
+        down = grounded[a:b - 1] > 0
+        if down.any():
+            out[k] = float(np.median(vector_lengths(support[a:b - 1][down]))) * rate[k]
+    return out
+
+
+def on_its_support(positions: np.ndarray, foot_indices, fps, up_axis: str = "z", metres_per_unit=1.0,
+                   lengths=None) -> np.ndarray:
+    """Positions [T, J, 3] moved along the floor, frame by frame, so that the foot joint bearing the weight stays
+    where it stands: the body travels as far as its steps carry it.
+
+    A generated walk can step less than its root travels (feet sliding a third of a metre per second and more,
+    too fast for any contact to be found and locked). Per frame the support is the slowest foot joint near its
+    floor (a soft choice, so that weight passes from heel to toe to the other foot smoothly); the whole body is
+    moved back by the support's horizontal step, as far as some joint is grounded. With no foot near the floor (a
+    jump, a run's flight) the path is the generated one; a foot that already stands still moves nothing. Heights
+    are read above each joint's floor (`FLOOR_PERCENTILE`), speeds in metres per second (`fps`,
+    `metres_per_unit`: one value or one per clip of `lengths`)."""
+    support, grounded, first, end, rate, scale, horizontal = _support(positions, foot_indices, fps, up_axis,
+                                                                      metres_per_unit, lengths)
+    support *= grounded[:, None]  # (partly grounded: partly held)
+    back = np.zeros((len(positions), 2))  # each clip from its own first frame (alone, to the bit)
+    for k, (a, b) in enumerate(zip(first, end)):
+        if b - a > 1:
+            kernel = gaussian_kernel(SUPPORT_SMOOTH * rate[k])
+            r = len(kernel) // 2
+            padded = np.pad(support[a:b - 1], [(r, r), (0, 0)], mode="edge")  # (its last frame steps nowhere)
+            steps = np.stack([np.convolve(padded[:, c], kernel, mode="valid") for c in (0, 1)], axis=1)
+            back[a + 1:b] = -np.cumsum(steps, axis=0) / scale[k]
+    out = np.asarray(positions, np.float64).copy()
+    out[..., horizontal] += back[:, None, :]
+    return out
 
 
 def skate_per_contact_frame(positions: np.ndarray, contacts: np.ndarray, foot_indices, up_axis: str = "z",
