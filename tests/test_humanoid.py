@@ -262,6 +262,9 @@ def test_info_prints_the_mapping_and_a_refusal_line(tmp_path):
     assert "humanoid: convention mixamo, units cm" in result.output and ", up y" in result.output
     assert "left_knee       <- mixamorig:LeftLeg (rule:mixamo)" in result.output
     assert "chest           <- mixamorig:Spine2 (tree)" in result.output
+    # the spine is the joint half way up from the pelvis to the chest by length: Spine1, 21.7 of Mixamo's 35.2 cm
+    # (the rule summed the bones chest first and took Spine, 10 cm up; the IK onto the rig missed it by twice as much)
+    assert "spine           <- mixamorig:Spine1 (tree)" in result.output
     rig = tmp_path / "chain.bvh"
     rig.write_text("HIERARCHY\nROOT a\n{\n OFFSET 0 0 0\n CHANNELS 3 Xposition Yposition Zposition\n JOINT b\n {\n"
                    "  OFFSET 0 10 0\n  CHANNELS 0\n  End Site\n  {\n   OFFSET 0 10 0\n  }\n }\n}\n"

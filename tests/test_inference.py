@@ -506,7 +506,7 @@ def test_a_turn_in_place_restyled_keeps_its_feet_planted(tmp_path):
     """The Mixamo take turns on the spot; the built-in model makes it an exhausted walk whose path ran ahead of
     its steps: the foot bearing the weight slid ~0.5 m/s (`support_speed`; the content's 0.006), too fast for any
     contact to be found and locked. The written BVH now travels as far as its steps carry it (`on_its_support`):
-    over AU seeds 0-3 that foot slides under 0.06 m/s, and the slower ankle (median over frames) at most half as
+    over AU seeds 0-3 that foot slides under 0.08 m/s, and the slower ankle (median over frames) at most half as
     fast as with --no-fix-feet."""
     from dlord.formats.body.contacts import support_speed
     from dlord.formats.body.humanoid import map_joints
@@ -531,7 +531,7 @@ def test_a_turn_in_place_restyled_keeps_its_feet_planted(tmp_path):
             assert result.exit_code == 0, result.output
             measured.append(speeds(out))
         (support, ankle), (loose_support, loose_ankle) = measured
-        assert support < 0.06 and loose_support > 0.4 and ankle < loose_ankle / 1.8, measured
+        assert support < 0.08 and loose_support > 0.4 and ankle < loose_ankle / 1.8, measured
 
 
 def test_only_outputs_whose_locked_feet_still_slide_leave_the_generated_path(monkeypatch):

@@ -391,9 +391,10 @@ def _fill_from_tree(found: dict, how: dict, parents: np.ndarray, lengths: np.nda
         between = _path_up(parents, found["chest"])
         between = between[1:between.index(found["pelvis"])] if found["pelvis"] in between else []
         if between:
-            along = np.cumsum([lengths[j] for j in reversed(between + [found["chest"]])])
+            chain = list(reversed(between)) + [found["chest"]]  # pelvis side first
+            along = np.cumsum([lengths[j] for j in chain])  # each joint's way up from the pelvis
             middle = int(np.argmin(np.abs(along[:-1] - along[-1] / 2)))
-            found["spine"], how["spine"] = list(reversed(between))[middle], "tree"
+            found["spine"], how["spine"] = chain[middle], "tree"
     if "chest" in found and "head" in found and "neck" not in found:
         above = _path_up(parents, found["head"])
         if found["chest"] in above and above.index(found["chest"]) >= 2:
