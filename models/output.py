@@ -9,6 +9,7 @@ from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
@@ -268,17 +269,31 @@ def body_of(engine: Engine, clip: Clip, units: str) -> np.ndarray:
 # steps too short for their path (0.2-1.8 m/s on other rigs' content clips, against 0.00-0.01 where the locking
 # holds the feet; a real run's landing foot moves 0.3 m/s by this measure; docs/RESULTS.md (s)).
 STILL_SLIDING = 0.1
+# ... and one with a foot on the floor on this share of frames fewer than its content clip is first put on its feet
+# (`on_the_ground`): the styles learnt from a few short takes float over most of a walk (no foot within 2 cm on
+# 60-90 % of the frames, real walks 0 %). (At 0.25 the Bandai styles' walks were lowered too, some floating on a
+# quarter of their frames, and the nearest-real judge's style fell 0.04-0.08 on five rigs.)
+HOVERING = 0.5
+
+
+class Gait(NamedTuple):
+    """What a content clip's feet do, which its output's may do too: how fast the weight-bearing foot slides (m/s,
+    at least `STILL_SLIDING`) and the share of frames some foot is on the floor."""
+
+    slide: float = STILL_SLIDING
+    grounded: float = 1.0
 
 
 def fix_feet(engine: Engine, clips: list[np.ndarray], fps: list[float], units: list[str],
-             up_axes: list[str], allowed: list[float] | None = None) -> list[tuple[np.ndarray, dict]]:
+             up_axes: list[str], gaits: list[Gait] | None = None) -> list[tuple[np.ndarray, dict]]:
     """Feet locked during detected contacts (dlord.formats.body.contacts) on each clip [T, J, 3] (with its fps,
     units and up axis; the clips of one up axis at once, end to end): per clip its positions and skate before /
-    after (position units per contact frame). `allowed` (m/s, per clip; for a path that is the generator's, not a
+    after (position units per contact frame). `gaits` (per clip; for a path that is the generator's, not a
     take's): where the foot bearing the weight still slides faster once locked, the clip goes as far as its steps
-    carry the body instead (`on_its_support`) and is locked again."""
-    from dlord.formats.body.contacts import (detect_contacts, fix_foot_skate, on_its_support, skate_per_contact_frame,
-                                             support_speed)
+    carry the body instead (`on_its_support`), where its feet float it is first put on them (`on_the_ground`),
+    and it is locked again."""
+    from dlord.formats.body.contacts import (detect_contacts, fix_foot_skate, grounded_share, on_its_support,
+                                             on_the_ground, skate_per_contact_frame, support_speed)
 
     feet = foot_indices(engine.bundle.joint_names)
     if not feet:
@@ -294,15 +309,22 @@ def fix_feet(engine: Engine, clips: list[np.ndarray], fps: list[float], units: l
         rates = [fps[k] for k in members]
         contacts = detect_contacts(positions, feet, rates, up, metres_per_unit=scales, lengths=lengths)
         fixed = fix_foot_skate(positions, contacts, feet, parents, lengths=lengths)
-        if allowed is not None:
+        if gaits is not None:
             sliding = (support_speed(fixed, feet, rates, up, metres_per_unit=scales, lengths=lengths)
-                       > np.array([allowed[k] for k in members]))
-            if sliding.any():  # (those clips alone, again)
-                rows = np.repeat(sliding, lengths)
-                again = [n for n in range(len(members)) if sliding[n]]
-                part = {key: [values[n] for n in again] for key, values in
+                       > np.array([gaits[k].slide for k in members]))
+            hovering = (grounded_share(fixed, feet, up, metres_per_unit=scales, lengths=lengths)
+                        < np.array([gaits[k].grounded for k in members]) - HOVERING)
+            again = sliding | hovering
+            if again.any():  # (those clips alone, again)
+                rows = np.repeat(again, lengths)
+                picked = [n for n in range(len(members)) if again[n]]
+                part = {key: [values[n] for n in picked] for key, values in
                         (("lengths", lengths), ("rates", rates), ("scales", scales))}
-                held = on_its_support(positions[rows], feet, part["rates"], up, metres_per_unit=part["scales"],
+                held = positions[rows]
+                lowered = on_the_ground(held, feet, part["rates"], up, metres_per_unit=part["scales"],
+                                        lengths=part["lengths"])
+                held = np.where(np.repeat(hovering[picked], part["lengths"])[:, None, None], lowered, held)
+                held = on_its_support(held, feet, part["rates"], up, metres_per_unit=part["scales"],
                                       lengths=part["lengths"])
                 held_contacts = detect_contacts(held, feet, part["rates"], up, metres_per_unit=part["scales"],
                                                 lengths=part["lengths"])
@@ -316,21 +338,22 @@ def fix_feet(engine: Engine, clips: list[np.ndarray], fps: list[float], units: l
     return results
 
 
-def slide_allowed(engine: Engine, content: Motion | None, joints: list[str | None] | None) -> float:
-    """How fast (m/s, `support_speed`) an output's weight-bearing foot may slide: as fast as its content clip's
-    own does (a run lands on a rolling foot), at least `STILL_SLIDING`; `joints`: the content rig's name of each
-    model joint."""
-    from dlord.formats.body.contacts import support_speed
+def content_gait(engine: Engine, content: Motion | None, joints: list[str | None] | None) -> Gait:
+    """What an output's feet may do (`Gait`): what its content clip's own do (a run lands on a rolling foot and
+    leaves the floor), `joints` the content rig's name of each model joint; a label sample's: a walk's."""
+    from dlord.formats.body.contacts import grounded_share, support_speed
 
     if content is None or joints is None:
-        return STILL_SLIDING
+        return Gait()
     names = {name: j for j, name in enumerate(content.joint_names)}
     rig = [names[joints[f]] for f in foot_indices(engine.bundle.joint_names) if joints[f] in names]
     if not rig or content.n_frames < 2:
-        return STILL_SLIDING
-    own = support_speed(content.positions[:, rig], range(len(rig)), content.fps, content.up_axis,
-                        metres_per_unit=metres_per_unit(content.units, engine.bundle.norm) or 1.0)[0]
-    return max(STILL_SLIDING, float(own)) if np.isfinite(own) else STILL_SLIDING
+        return Gait()
+    feet, scale = content.positions[:, rig], metres_per_unit(content.units, engine.bundle.norm) or 1.0
+    slide = support_speed(feet, range(len(rig)), content.fps, content.up_axis, metres_per_unit=scale)[0]
+    grounded = grounded_share(feet, range(len(rig)), content.up_axis, metres_per_unit=scale)[0]
+    return Gait(max(STILL_SLIDING, float(slide)) if np.isfinite(slide) else STILL_SLIDING,
+                float(grounded) if np.isfinite(grounded) else 1.0)
 
 
 def skeleton_from_dict(d: dict) -> BvhSkeleton:

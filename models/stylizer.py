@@ -19,7 +19,7 @@ from dlord.formats.body.humanoid import CanonicalFrame
 
 from .engine import Clip, Engine
 from .output import (SKELETONS, OutputFile, PriorCache, body_parents, fix_feet, output_body, shape_body,
-                     slide_allowed, write_outputs)
+                     content_gait, write_outputs)
 from .timewarp import timing_of, warp
 
 DURATIONS = ("predicted", "content")
@@ -256,13 +256,13 @@ class Stylizer:
             ups = [up for _, up in spaces]
             positions = shape_body(self.engine, positions, body, ups)
             if self.fix_feet:
-                allowed = None
+                gaits = None
                 if self.transfer == "decode":  # (the path is the generator's); once per content clip
                     own = {id(w.motion): w for w in where}
-                    own = {key: slide_allowed(self.engine, w.motion, w.joints) for key, w in own.items()}
-                    allowed = [own[id(w.motion)] for w in where]
+                    own = {key: content_gait(self.engine, w.motion, w.joints) for key, w in own.items()}
+                    gaits = [own[id(w.motion)] for w in where]
                 positions, feet = zip(*fix_feet(self.engine, positions, [fps for _, fps in timings],
-                                                [units for units, _ in spaces], ups, allowed))
+                                                [units for units, _ in spaces], ups, gaits))
             positions = [on_floor_of(p, w, self.engine.bundle.joint_names, up)
                          for p, w, (_, up) in zip(positions, where, spaces)]  # (--no-fix-feet: 2.6 cm into a
             # Mixamo floor, 9.5 cm into mocapbank's)

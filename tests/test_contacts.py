@@ -261,3 +261,28 @@ def test_a_body_that_glides_on_its_feet_stands_and_one_in_the_air_flies_on():
                               lengths=[frames, frames])
     np.testing.assert_array_equal(together[:frames], held)
     np.testing.assert_array_equal(together[frames:], on_its_support(other, [1, 2], 60.0, metres_per_unit=0.01))
+
+
+def test_a_body_whose_feet_hover_is_put_on_them_and_a_run_keeps_its_flight():
+    """`on_the_ground` lowers each frame by its lowest foot joint's height above the floor (smoothed); a frame on
+    its feet stays; `grounded_share` counts the frames with a foot on the floor."""
+    from dlord.formats.body.contacts import grounded_share, on_the_ground
+
+    fps, frames = 30.0, 90
+    body = np.zeros((frames, 3, 3))  # pelvis, two ankles (z up, metres)
+    body[:, 0, 2] = 0.9
+    body[:, 1:, 2] = 0.08  # hovering 8 cm ...
+    touching = (np.arange(frames) % 30) < 4  # ... but for 4 frames a second, each foot
+    body[touching, 1, 2] = 0.0
+    body[np.roll(touching, 15), 2, 2] = 0.0
+    assert grounded_share(body, [1, 2])[0] == pytest.approx(24 / 90)
+    down = on_the_ground(body, [1, 2], fps)
+    lowest = down[:, 1:, 2].min(axis=1)
+    assert np.median(lowest) < 0.01 and (lowest > 0.03).mean() < 0.25  # on its feet (8 cm up on 73 % before)
+    np.testing.assert_allclose(down[:, 0, 2] - down[:, 1, 2], body[:, 0, 2] - body[:, 1, 2])  # legs as they were
+    assert grounded_share(down, [1, 2])[0] > 0.7  # (from 0.27)
+    standing = body.copy()
+    standing[:, 1:, 2] = 0.0
+    np.testing.assert_array_equal(on_the_ground(standing, [1, 2], fps), standing)
+    assert grounded_share(np.concatenate([standing, body]), [1, 2], lengths=[frames, frames]).tolist() == \
+        [1.0, pytest.approx(24 / 90)]

@@ -535,9 +535,9 @@ def test_a_turn_in_place_restyled_keeps_its_feet_planted(tmp_path):
 
 
 def test_only_outputs_whose_locked_feet_still_slide_leave_the_generated_path(monkeypatch):
-    """The path is the generator's wherever the locking holds the feet (a Xia walk restyled elderly or normal: its
+    """The path is the generator's wherever the locking holds the feet (a Xia walk restyled elderly or exhausted: its
     clip and the same with the second pass switched off are one), and moves only where the weight-bearing foot
-    still slides faster than the content's own does (`slide_allowed`: a run's landing foot rolls 0.3 m/s)."""
+    still slides faster than the content's own does (`content_gait`: a run's landing foot rolls 0.3 m/s)."""
     import dlord.models.output as output
     from dlord.models.stylizer import Stylizer
 
@@ -545,16 +545,42 @@ def test_only_outputs_whose_locked_feet_still_slide_leave_the_generated_path(mon
     walk = engine.prepare(formats.read(CONTENT))
     turn = engine.prepare(formats.read(FIXTURES / "rigs" / "bvhpython_test_freebvh.bvh"))
     run_clip = engine.prepare(formats.read(EXAMPLES / "childlike_run.bvh"))
-    assert output.slide_allowed(engine, walk.motion, walk.joints) == output.STILL_SLIDING
-    assert output.slide_allowed(engine, run_clip.motion, run_clip.joints) > 2 * output.STILL_SLIDING
-    assert output.slide_allowed(engine, None, None) == output.STILL_SLIDING  # (a label sample: no content clip)
-    jobs = [(["elderly"], None, walk), (["normal"], None, walk), (["exhausted"], None, turn)]
+    assert output.content_gait(engine, walk.motion, walk.joints) == (output.STILL_SLIDING, 1.0)
+    run_gait = output.content_gait(engine, run_clip.motion, run_clip.joints)
+    assert run_gait.slide > 2 * output.STILL_SLIDING and run_gait.grounded < 0.7  # (it leaves the floor)
+    assert output.content_gait(engine, None, None) == output.Gait()  # (a label sample: no content clip)
+    jobs = [(["elderly"], None, walk), (["exhausted"], None, walk), (["exhausted"], None, turn)]
     moved = [out[0].positions for out in Stylizer(engine).stylize(jobs)]
     monkeypatch.setattr(output, "STILL_SLIDING", np.inf)
+    monkeypatch.setattr(output, "HOVERING", np.inf)
     kept = [out[0].positions for out in Stylizer(engine).stylize(jobs)]
     np.testing.assert_array_equal(moved[0], kept[0])
     np.testing.assert_array_equal(moved[1], kept[1])
     assert np.abs(moved[2] - kept[2]).max() > 10  # cm: the exhausted walk on the spot steps back where it stands
+
+
+def test_a_style_that_floats_over_a_walk_stands_on_its_feet(tmp_path):
+    """The styles learnt from a few short Xia takes float: restyled sexy, the Xia walk's output had no foot within
+    4 cm of the floor on 70 % of its frames (the content: none), its lowest foot 7 cm up (median). The written file
+    now stands on its feet (`on_the_ground`), while --no-fix-feet writes the generated clip as it is."""
+    from dlord.formats.body.humanoid import map_joints
+    from dlord.formats.motion import metres_per_unit
+
+    def lowest(path):  # each frame's lowest foot joint above its floor, metres
+        motion = formats.read(path)
+        indices = map_joints(motion).indices
+        feet = [indices[j] for j in ("left_ankle", "left_toe", "right_ankle", "right_toe")]
+        height = motion.positions[:, feet, 1] * metres_per_unit(motion.units)  # (Y-up)
+        return (height - np.percentile(height, 2, axis=0)).min(axis=1)
+
+    heights = {}
+    for feet in ("--fix-feet", "--no-fix-feet"):
+        out = tmp_path / f"{feet}.bvh"
+        assert run("stylize", "--style", "sexy", "--content", CONTENT, "-o", out, "-q", feet).exit_code == 0
+        heights[feet] = lowest(out)
+    assert np.median(lowest(CONTENT)) < 0.01 and (lowest(CONTENT) > 0.04).mean() == 0
+    assert np.median(heights["--no-fix-feet"]) > 0.05 and (heights["--no-fix-feet"] > 0.04).mean() > 0.5
+    assert np.median(heights["--fix-feet"]) < 0.03 and (heights["--fix-feet"] > 0.04).mean() < 0.1
 
 
 def test_the_floor_of_a_clip_with_a_foot_marker_missing_is_its_other_feet():

@@ -188,6 +188,49 @@ def on_its_support(positions: np.ndarray, foot_indices, fps, up_axis: str = "z",
     return out
 
 
+def _heights(positions: np.ndarray, foot_indices, up_axis: str, metres_per_unit, lengths):
+    """(each frame's lowest foot joint above that joint's floor, metres [T]; clip starts, ends, metres per unit,
+    the up axis)."""
+    positions, feet = _check(positions, foot_indices)
+    first, end = clip_bounds(len(positions), lengths)
+    scale = np.broadcast_to(np.asarray(metres_per_unit, np.float64), first.shape)
+    up, _ = _up(up_axis)
+    height = positions[:, feet, up].copy()
+    for a, b in zip(first, end):
+        if b > a:
+            height[a:b] -= percentile(height[a:b], FLOOR_PERCENTILE, axis=0)
+    clip = np.repeat(np.arange(len(first)), end - first)
+    return height.min(axis=1) * scale[clip], first, end, scale, up
+
+
+def grounded_share(positions: np.ndarray, foot_indices, up_axis: str = "z", metres_per_unit=1.0,
+                   lengths=None) -> np.ndarray:
+    """[clips] The share of frames with some foot joint on its floor (within `GROUNDED_FULL`): about 1 for a walk,
+    less for a run or a jump."""
+    lowest, first, end, _, _ = _heights(positions, foot_indices, up_axis, metres_per_unit, lengths)
+    return np.array([float((lowest[a:b] <= GROUNDED_FULL).mean()) if b > a else 1.0 for a, b in zip(first, end)])
+
+
+def on_the_ground(positions: np.ndarray, foot_indices, fps, up_axis: str = "z", metres_per_unit=1.0,
+                  lengths=None) -> np.ndarray:
+    """Positions [T, J, 3] lowered, frame by frame, by how far their lowest foot joint is above its floor
+    (smoothed over `SUPPORT_SMOOTH` seconds, and never below it): a body whose feet hover stands on them. For a
+    clip whose content keeps a foot on the floor (a walk) where the generated one floats over most of its frames
+    (the styles learnt from a few short takes: median lowest foot 9 cm up)."""
+    lowest, first, end, scale, up = _heights(positions, foot_indices, up_axis, metres_per_unit, lengths)
+    rate = np.broadcast_to(np.asarray(fps, np.float64), first.shape)
+    down = np.zeros(len(lowest))
+    for k, (a, b) in enumerate(zip(first, end)):
+        if b > a:
+            kernel = gaussian_kernel(SUPPORT_SMOOTH * rate[k])
+            r = len(kernel) // 2
+            above = np.maximum(lowest[a:b], 0.0)
+            down[a:b] = np.minimum(np.convolve(np.pad(above, r, mode="edge"), kernel, "valid"), above) / scale[k]
+    out = np.asarray(positions, np.float64).copy()
+    out[..., up] -= down[:, None]
+    return out
+
+
 def skate_per_contact_frame(positions: np.ndarray, contacts: np.ndarray, foot_indices, up_axis: str = "z",
                             lengths=None):
     """Mean horizontal displacement of a foot joint between two consecutive contact frames (position units); given
