@@ -1,6 +1,7 @@
 """Footprints from above: each ankle's track on the floor (grey) and the frames it is near the floor (dots, the
 darker the slower), with the pelvis path, for a content clip and outputs written from it, side by side. A planted
-foot is one dot; a sliding one draws a dotted line.
+foot is one dot; a sliding one draws a dotted line. Below each, the lowest foot joint's height above its floor
+over time: a walk touches 0 on every frame; a floating one does not.
 
     python benchmarks/fig_footprints.py CONTENT OUTPUT [OUTPUT ...] -o FIG.png [--labels 'A | B | ...']
 """
@@ -25,7 +26,7 @@ def tracks(path: Path) -> dict:
     up = "xyz".index(motion.up_axis)
     horizontal = [a for a in range(3) if a != up]
     metres = motion.positions.astype(np.float64) * (metres_per_unit(motion.units) or 1.0)
-    out = {"pelvis": metres[:, indices["pelvis"]][:, horizontal], "ankles": []}
+    out = {"pelvis": metres[:, indices["pelvis"]][:, horizontal], "ankles": [], "fps": motion.fps}
     for side in ("left", "right"):
         ankle = metres[:, indices[f"{side}_ankle"]]
         height = ankle[:, up] - np.percentile(ankle[:, up], 2)
@@ -33,6 +34,8 @@ def tracks(path: Path) -> dict:
         out["ankles"].append((ankle[:, horizontal], height, speed))
     feet = [indices[j] for j in ("left_ankle", "left_toe", "right_ankle", "right_toe") if indices.get(j, -1) >= 0]
     out["support"] = float(support_speed(metres, feet, motion.fps, motion.up_axis)[0])
+    heights = metres[:, feet, up]
+    out["lowest"] = (heights - np.percentile(heights, 2, axis=0)).min(axis=1)
     return out
 
 
@@ -51,9 +54,14 @@ def main() -> None:
     files = [args.content, *args.outputs]
     labels = ([s.strip() for s in args.labels.split("|")] if args.labels else
               ["content"] + [p.stem for p in args.outputs])
-    fig, axes = plt.subplots(1, len(files), figsize=(4.2 * len(files), 4.4))
-    for ax, path, label in zip(np.atleast_1d(axes), files, labels):
+    fig, axes = plt.subplots(2, len(files), figsize=(4.2 * len(files), 6.0), height_ratios=[3, 1], squeeze=False)
+    for ax, below, path, label in zip(axes[0], axes[1], files, labels):
         t = tracks(path)
+        below.plot(np.arange(len(t["lowest"])) / t["fps"], 100 * t["lowest"], color="k", lw=0.8)
+        below.set_ylim(-1, 15)
+        below.set_ylabel("lowest foot, cm", fontsize=7)
+        below.set_xlabel("s", fontsize=7)
+        below.tick_params(labelsize=7)
         ax.plot(*t["pelvis"].T, color="tab:blue", lw=1, label="pelvis")
         for (track, height, speed), colour in zip(t["ankles"], ("tab:red", "tab:green")):
             ax.plot(*track.T, color="0.8", lw=0.8)
