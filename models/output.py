@@ -278,10 +278,11 @@ HOVERING = 0.5
 
 class Gait(NamedTuple):
     """What a content clip's feet do, which its output's may do too: how fast the weight-bearing foot slides (m/s,
-    at least `STILL_SLIDING`) and the share of frames some foot is on the floor."""
+    at least `STILL_SLIDING`) and the share of frames some foot is on the floor (0 where no clip says: a label
+    sample of a jump must keep its flight)."""
 
     slide: float = STILL_SLIDING
-    grounded: float = 1.0
+    grounded: float = 0.0
 
 
 def fix_feet(engine: Engine, clips: list[np.ndarray], fps: list[float], units: list[str],
@@ -340,7 +341,7 @@ def fix_feet(engine: Engine, clips: list[np.ndarray], fps: list[float], units: l
 
 def content_gait(engine: Engine, content: Motion | None, joints: list[str | None] | None) -> Gait:
     """What an output's feet may do (`Gait`): what its content clip's own do (a run lands on a rolling foot and
-    leaves the floor), `joints` the content rig's name of each model joint; a label sample's: a walk's."""
+    leaves the floor), `joints` the content rig's name of each model joint; without a clip, `Gait()`."""
     from dlord.formats.body.contacts import grounded_share, support_speed
 
     if content is None or joints is None:
@@ -353,7 +354,7 @@ def content_gait(engine: Engine, content: Motion | None, joints: list[str | None
     slide = support_speed(feet, range(len(rig)), content.fps, content.up_axis, metres_per_unit=scale)[0]
     grounded = grounded_share(feet, range(len(rig)), content.up_axis, metres_per_unit=scale)[0]
     return Gait(max(STILL_SLIDING, float(slide)) if np.isfinite(slide) else STILL_SLIDING,
-                float(grounded) if np.isfinite(grounded) else 1.0)
+                float(grounded) if np.isfinite(grounded) else 0.0)
 
 
 def skeleton_from_dict(d: dict) -> BvhSkeleton:

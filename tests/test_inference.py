@@ -746,6 +746,22 @@ def test_label_samples_stand_on_the_ground_plane(tmp_path):
     assert 0.6 < np.median(motion.positions[:, motion.joint_names.index("pelvis"), 2]) < 1.2
 
 
+def test_a_label_sample_of_a_jump_keeps_its_flight(tmp_path, monkeypatch):
+    """No content clip says how often a sample's feet touch the floor (`Gait()`): a jump sampled from labels is not
+    put on its feet (`on_the_ground` would pull its flight down); its heights are the generated ones."""
+    import dlord.models.output as output
+
+    heights = []
+    for hovering in (output.HOVERING, np.inf):
+        monkeypatch.setattr(output, "HOVERING", hovering)
+        out = tmp_path / str(hovering)
+        assert run("sample", "--class", "elderly", "--content", "jump", "-n", "1", "-o", out,
+                   "--format", "npz").exit_code == 0
+        heights.append(formats.read(out / "elderly_jump_000.npz").positions[..., 2])
+    np.testing.assert_array_equal(heights[0], heights[1])
+    assert heights[0].min(axis=1).max() - np.percentile(heights[0].min(axis=1), 10) > 0.1  # (it leaves the floor)
+
+
 def test_stylize_runs_from_a_fresh_process(tmp_path):
     """The console script end to end, as the README's main job runs it."""
     out = tmp_path / "o.bvh"
