@@ -240,6 +240,8 @@ def test_a_joint_map_file_names_what_the_rules_cannot(tmp_path):
     ("left_kneecap,j3\n", "unknown canonical joints left_kneecap"),
     ('{"left_knee": 3}', "one object of names"),
     ("left_knee,NoSuchJoint\n", "names 'NoSuchJoint' for left_knee"),
+    ("spine,Spine2\nchest,Spine2\n", "'Spine2' of "),  # one rig joint for two canonical ones: the IK's traceback
+    ("left_knee,RightLeg\n", "both left_knee (user map) and right_knee (rule:lafan1_ubisoft)"),
 ])
 def test_a_bad_joint_map_is_one_line_naming_the_file(tmp_path, text, reason):
     path = tmp_path / "bad.csv"

@@ -618,7 +618,21 @@ def map_joints(motion: Motion, joint_map: dict[str, str] | str | os.PathLike | N
     if parents is not None:
         _past_placeholders(motion, found, how, parents, lengths)
     order = {c: found[c] for c in CANONICAL_NAMES if c in found}
+    _one_joint_each(motion, order, how, origin)
     return JointMapping(order, {c: how[c] for c in order}, list(motion.joint_names), convention)
+
+
+def _one_joint_each(motion: Motion, order: dict, how: dict, origin) -> None:
+    """A user's map that gives one rig joint to two canonical joints (itself, or beside what the rules found)
+    is refused in one line naming the map: the IK cannot put one joint in two places (it failed in a
+    traceback)."""
+    seen = {}
+    for canonical, i in order.items():
+        other = seen.setdefault(i, canonical)
+        if other != canonical and "user map" in (how[other], how[canonical]):
+            raise FormatError(origin, f"'{motion.joint_names[i]}' of {motion.source or 'the motion'} would be both "
+                                      f"{other} ({how[other]}) and {canonical} ({how[canonical]}); map each "
+                                      f"canonical joint onto a joint of its own")
 
 
 def _past_placeholders(motion: Motion, found: dict, how: dict, parents: np.ndarray, lengths: np.ndarray) -> None:
