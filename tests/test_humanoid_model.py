@@ -189,6 +189,12 @@ def test_joint_map_names_the_joints_of_an_unknown_rig(humanoid, tmp_path):
     assert result.exit_code == 0  # the map names joints of another rig: this one maps without it
     result = _run(["info", rig, "--joint-map", bad])
     assert result.exit_code == 1 and "NoSuchKnee" in result.output and "Traceback" not in result.output
+    typo = tmp_path / "typo.csv"  # this rig's map (its chest is right) with one name wrong: not dropped in silence
+    typo.write_text("chest,Spine2\nleft_knee,NoSuchKnee\n")
+    result = _run(["stylize", "--model", model, "--style", "angry", "--content", rig, "-o", tmp_path / "t.bvh",
+                   "--joint-map", typo])
+    assert result.exit_code == 1 and "typo.csv: joint map names 'NoSuchKnee'" in result.output
+    assert not (tmp_path / "t.bvh").exists()
 
 
 def test_label_samples_are_in_metres(humanoid, tmp_path):
