@@ -7,12 +7,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from dlord.formats.body.contacts import out_of_the_floor
 from dlord.formats.body.geometry import body_lengths, gaussian_kernel, leg_ratio, root_joint, vector_lengths
 from dlord.formats.body.joints import FOOT_JOINTS, foot_indices
 from dlord.formats.body.markersets import MarkerAttachment
 from dlord.formats.body.normalize import ClipTransform
 from dlord.formats.errors import FormatError
-from dlord.formats.motion import MAX_FPS, MIN_FPS, Motion  # (an output's rate, as --fps takes it)
+from dlord.formats.motion import MAX_FPS, MIN_FPS, Motion, metres_per_unit  # (MAX_FPS, MIN_FPS: an output's rate,
+# as --fps takes it)
 
 from .codes import Codes
 from dlord.formats.body.humanoid import CanonicalFrame
@@ -263,9 +265,11 @@ class Stylizer:
                     gaits = [own[id(w.motion)] for w in where]
                 positions, feet = zip(*fix_feet(self.engine, positions, [fps for _, fps in timings],
                                                 [units for units, _ in spaces], ups, gaits))
-            positions = [on_floor_of(p, w, self.engine.bundle.joint_names, up)
-                         for p, w, (_, up) in zip(positions, where, spaces)]  # (--no-fix-feet: 2.6 cm into a
-            # Mixamo floor, 9.5 cm into mocapbank's)
+            parents = body_parents(self.engine) if self.fix_feet else None  # (and no foot through the floor)
+            positions = [on_floor_of(p, w, self.engine.bundle.joint_names, up, parents, fps,
+                                     metres_per_unit(units, self.engine.bundle.norm) or 1.0)
+                         for p, w, (units, up), (_, fps) in zip(positions, where, spaces, timings)]
+            # (--no-fix-feet: 2.6 cm into a Mixamo floor, 9.5 cm into mocapbank's)
         return [Stylized(p, fps, units, up, w.motion, s.motion if s is not None else None, b, f, w.joints,
                          s.joints if s is not None else None, shaped=True, markers=w.markers)
                 for p, (_, fps), (units, up), w, b, s, f in zip(positions, timings, spaces, where, body, style, feet)]
@@ -352,7 +356,8 @@ def floor_height(positions: np.ndarray, joints: list[int], axis: int) -> float:
     return float(np.percentile(np.nanmin(heights[seen], axis=1), FLOOR_PERCENTILE))
 
 
-def on_floor_of(positions: np.ndarray, where: Placement, joint_names: list[str], up: str) -> np.ndarray:
+def on_floor_of(positions: np.ndarray, where: Placement, joint_names: list[str], up: str, parents=None,
+                fps: float | None = None, metres: float = 1.0) -> np.ndarray:
     """An output [T, J, 3] (the model's joints, in the content clip's units and axes, on its final body) moved
     along `up` to stand on the content clip's floor (`floor_height` of the joints both have: whatever touches the
     floor, the feet of a walk, the knee of a kneel, whose ankles stand off it: MotionBuilder's kneeling take
@@ -360,7 +365,8 @@ def on_floor_of(positions: np.ndarray, where: Placement, joint_names: list[str],
     which move its feet again (a Mixamo walk's stance foot 1 cm into the floor, a toe 4 cm). A label-only sample
     (no content clip) stands on its frame's ground plane, height 0: its root was put at the origin, the feet a leg
     length under the floor. Without shared foot joints (or the content rig's names of the model's joints), as it
-    is."""
+    is. With the model's `parents` and `fps` (and `metres` per unit), no foot sinks into that floor
+    (`out_of_the_floor`: a leg that goes through it bends to stand on it)."""
     if not len(positions) or (where.motion is not None and where.joints is None):
         return positions
     axis = "xyz".index(up.lower())
@@ -378,7 +384,10 @@ def on_floor_of(positions: np.ndarray, where: Placement, joint_names: list[str],
         return positions
     out = np.array(positions, np.float32)
     out[..., axis] += lift
-    return out
+    if parents is None or fps is None:
+        return out
+    feet = [i for i in foot_indices(joint_names) if i in shared]
+    return out_of_the_floor(out, feet, parents, floor, fps, up, metres).astype(np.float32)
 
 
 def grounded(clips: np.ndarray, on: np.ndarray) -> np.ndarray:

@@ -286,3 +286,31 @@ def test_a_body_whose_feet_hover_is_put_on_them_and_a_run_keeps_its_flight():
     np.testing.assert_array_equal(on_the_ground(standing, [1, 2], fps), standing)
     assert grounded_share(np.concatenate([standing, body]), [1, 2], lengths=[frames, frames]).tolist() == \
         [1.0, pytest.approx(24 / 90)]
+
+
+def test_a_foot_through_the_floor_is_raised_onto_it_and_the_leg_bends():
+    """`out_of_the_floor`: an ankle that sinks 15 cm for a few frames is raised onto the floor by bending its leg
+    (thigh and shin keep their lengths, the hip and the other leg stay); a centimetre's dip is left as it is."""
+    from dlord.formats.body.contacts import out_of_the_floor
+
+    fps, frames = 30.0, 60
+    parents = [-1, 0, 1, 2, 0, 4, 5]  # pelvis; left hip, knee, ankle; right hip, knee, ankle (z up, metres)
+    body = np.zeros((frames, 7, 3))
+    body[:, 0] = [0.0, 0.0, 0.95]
+    for hip, side in ((1, 0.1), (4, -0.1)):
+        body[:, hip] = [0.0, side, 0.9]
+        body[:, hip + 1] = [0.05, side, 0.48]
+        body[:, hip + 2] = [0.0, side, 0.05]
+    sunk = body.copy()
+    sunk[25:35, 3, 2] -= 0.15  # the left ankle 10 cm under the floor (and the shin longer: as generated)
+    raised = out_of_the_floor(sunk, [3, 6], parents, floor=0.05, fps=fps)
+    assert raised[:, 3, 2].min() >= 0.05 - 1e-9
+    thigh = lambda p: np.linalg.norm(p[:, 2] - p[:, 1], axis=1)  # noqa: E731
+    shin = lambda p: np.linalg.norm(p[:, 3] - p[:, 2], axis=1)  # noqa: E731
+    np.testing.assert_allclose(thigh(raised), thigh(sunk))
+    np.testing.assert_allclose(shin(raised), shin(sunk))
+    np.testing.assert_array_equal(raised[:, [0, 1, 4, 5, 6]], sunk[:, [0, 1, 4, 5, 6]])
+    np.testing.assert_array_equal(raised[:15], sunk[:15])  # (away from the dip: as it was)
+    dipped = body.copy()
+    dipped[25:35, 3, 2] -= 0.01
+    np.testing.assert_array_equal(out_of_the_floor(dipped, [3, 6], parents, floor=0.05, fps=fps), dipped)

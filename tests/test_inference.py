@@ -583,6 +583,27 @@ def test_a_style_that_floats_over_a_walk_stands_on_its_feet(tmp_path):
     assert np.median(heights["--fix-feet"]) < 0.03 and (heights["--fix-feet"] > 0.04).mean() < 0.1
 
 
+def test_a_run_restyled_does_not_sink_a_foot_into_the_floor(tmp_path):
+    """The Xia run (a test take) restyled proud: the generator put the stance foot 18 cm under the floor for 0.3 s
+    (--no-fix-feet writes it so); the written file's feet now stay on it, the leg bent onto it
+    (`out_of_the_floor`)."""
+    from dlord.formats.body.humanoid import map_joints
+    from dlord.formats.motion import metres_per_unit
+    from dlord.models.stylizer import floor_height
+
+    content = formats.read(FIXTURES / "bvh" / "neutral_13_000.bvh")
+    feet = [map_joints(content).indices[j] for j in ("left_ankle", "left_toe", "right_ankle", "right_toe")]
+    floor = floor_height(content.positions, feet, 1)
+    deepest = {}
+    for option in ("--fix-feet", "--no-fix-feet"):
+        out = tmp_path / f"{option}.bvh"
+        result = run("stylize", "--style", "proud", "--content", content.source, "-o", out, "-q", option)
+        assert result.exit_code == 0, result.output
+        motion = formats.read(out)
+        deepest[option] = float((motion.positions[:, feet, 1].min() - floor) * metres_per_unit(motion.units))
+    assert deepest["--no-fix-feet"] < -0.1 and deepest["--fix-feet"] > -0.03, deepest
+
+
 def test_the_floor_of_a_clip_with_a_foot_marker_missing_is_its_other_feet():
     """`floor_height` reads every frame a foot point was seen in: a toe marker missing for the whole take (or a while)
     leaves the other foot points' floor, not NaN (which left the output ungrounded)."""

@@ -231,6 +231,47 @@ def on_the_ground(positions: np.ndarray, foot_indices, fps, up_axis: str = "z", 
     return out
 
 
+def out_of_the_floor(positions: np.ndarray, foot_indices, parents, floor: float, fps: float, up_axis: str = "z",
+                     metres_per_unit: float = 1.0, tolerance: float = 0.03) -> np.ndarray:
+    """Positions [T, J, 3] whose feet do not sink below `floor` (the height the clip stands at, in its units): where
+    a foot's lowest joint goes under it by more than `tolerance` metres, its ankle is raised by as much (the dip
+    widened by 0.1 s each side and smoothed, so the foot rises into it and back) and the leg bends to it by
+    two-bone IK (hip fixed; the foot's joints move with the ankle); the rest of the body is untouched. (A
+    generated run's stance foot sank 18 cm for 0.3 s; a walk's toes dip a centimetre, and are left as they are.)"""
+    positions, feet = _check(positions, foot_indices)
+    parents = np.asarray(parents, dtype=np.int64).reshape(-1)
+    up, _ = _up(up_axis)
+    out = positions.copy()
+    reach = max(1, int(round(0.1 * fps)))
+    kernel = gaussian_kernel(reach / 2)
+    for ankle in feet:
+        if any(a in feet for a in _ancestors(parents, ankle)):
+            continue  # a toe: raised with its ankle
+        knee = parents[ankle]
+        hip = parents[knee] if knee >= 0 else -1
+        if hip < 0:
+            raise ValueError(f"foot joint {ankle} needs a knee (parent) and a hip (grandparent)")
+        foot = [ankle] + [t for t in feet if t != ankle and ankle in _ancestors(parents, t)]
+        below = np.maximum(floor - positions[:, foot, up].min(axis=1), 0.0)
+        if not len(below) or not np.isfinite(below).all() or below.max() * metres_per_unit <= tolerance:
+            continue
+        padded = np.pad(below, reach, mode="edge")
+        widened = np.max(np.stack([padded[k:k + len(below)] for k in range(2 * reach + 1)]), axis=0)
+        r = len(kernel) // 2
+        lift = np.maximum(np.convolve(np.pad(widened, r, mode="edge"), kernel, "valid"), below)
+        frames = np.flatnonzero(lift > 0)
+        old = out[frames]
+        target = old[:, ankle].copy()
+        target[:, up] += lift[frames]
+        thigh = vector_lengths(old[:, knee] - old[:, hip])
+        shin = vector_lengths(old[:, ankle] - old[:, knee])
+        new_knee, new_ankle = two_bone_ik(old[:, hip], old[:, knee], target, thigh, shin)
+        old[:, knee] = new_knee
+        old[:, _subtree(parents, ankle)] += (new_ankle - old[:, ankle])[:, None]
+        out[frames] = old
+    return out
+
+
 def skate_per_contact_frame(positions: np.ndarray, contacts: np.ndarray, foot_indices, up_axis: str = "z",
                             lengths=None):
     """Mean horizontal displacement of a foot joint between two consecutive contact frames (position units); given
