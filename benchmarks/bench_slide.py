@@ -27,7 +27,8 @@ from dlord.models.engine import Engine
 from dlord.models.stylizer import Stylizer
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
-CONTENTS = {  # a turn in place, a near-in-place take, walks of three rigs, a Bandai-2 and a Xia test walk (sexy_01 is a test take of the built-in model)
+# a turn in place, a near-in-place take, walks of three rigs, a Bandai-2 walk and a Xia test take of the built-in model
+CONTENTS = {
     "mixamo_turn": "external_bvh/bvhpython_test_freebvh.bvh",
     "humanik_zup": "external_bvh/pybvh_test1.bvh",
     "cmu_walk": "external_bvh/pybvh_cmu_12_01_walk.bvh",

@@ -213,10 +213,10 @@ class Stylizer:
     # ------------------------------------------------------------------------------------------ placing
     def timing(self, transform: ClipTransform, class_code: np.ndarray, content_code: np.ndarray,
                own_class: np.ndarray | None = None) -> tuple[int, float]:
-        """(frames, fps) of an output: --frames wins (at --fps, else the content clip's rate); else with --duration predicted the model's duration for
-        these codes (when it has a duration model; given the content clip's own class code, as far as the clip is
-        unusually long its length at the style's tempo, `Engine.output_seconds`) at the content clip's rate (or
-        --fps); else the clip's timing."""
+        """(frames, fps) of an output: --frames wins (at --fps, else the content clip's rate); else with --duration
+        predicted the model's duration for these codes (when it has a duration model; given the content clip's own
+        class code, as far as the clip is unusually long its length at the style's tempo, `Engine.output_seconds`)
+        at the content clip's rate (or --fps); else the clip's timing."""
         frames, fps = None, None
         if self.frames is None and self.duration == "predicted":
             rate = float(self.fps) if self.fps is not None else transform.fps

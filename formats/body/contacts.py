@@ -244,14 +244,8 @@ def out_of_the_floor(positions: np.ndarray, foot_indices, parents, floor: float,
     out = positions.copy()
     reach = max(1, int(round(0.1 * fps)))
     kernel = gaussian_kernel(reach / 2)
-    for ankle in feet:
-        if any(a in feet for a in _ancestors(parents, ankle)):
-            continue  # a toe: raised with its ankle
-        knee = parents[ankle]
-        hip = parents[knee] if knee >= 0 else -1
-        if hip < 0:
-            raise ValueError(f"foot joint {ankle} needs a knee (parent) and a hip (grandparent)")
-        foot = [ankle] + [t for t in feet if t != ankle and ankle in _ancestors(parents, t)]
+    for ankle, knee, hip, toes in _legs(parents, feet):
+        foot = [ankle, *toes]
         below = np.maximum(floor - positions[:, foot, up].min(axis=1), 0.0)
         if not len(below) or not np.isfinite(below).all() or below.max() * metres_per_unit <= tolerance:
             continue
@@ -418,14 +412,7 @@ def fix_foot_skate(positions: np.ndarray, contacts: np.ndarray, foot_indices, pa
         raise ValueError(f"{len(parents)} parents for {positions.shape[1]} joints")
     out = positions.copy()
     column = {joint: f for f, joint in enumerate(feet)}
-    for ankle in feet:
-        if any(a in column for a in _ancestors(parents, ankle)):
-            continue  # a toe: handled with its ankle
-        knee = parents[ankle]
-        hip = parents[knee] if knee >= 0 else -1
-        if hip < 0:
-            raise ValueError(f"foot joint {ankle} needs a knee (parent) and a hip (grandparent)")
-        toes = [t for t in feet if t != ankle and ankle in _ancestors(parents, t)]
+    for ankle, knee, hip, toes in _legs(parents, feet):
         thigh = vector_lengths(out[:, knee] - out[:, hip])
         shin = vector_lengths(out[:, ankle] - out[:, knee])
         reach = (1.0 - _SLACK) * (thigh + shin)
@@ -459,6 +446,22 @@ def fix_foot_skate(positions: np.ndarray, contacts: np.ndarray, foot_indices, pa
             moved[:, _subtree(parents, t)] += (toe - moved[:, t])[:, None]
         out[frames] = moved
     return out
+
+
+def _legs(parents: np.ndarray, feet: list[int]) -> list[tuple[int, int, int, list[int]]]:
+    """(ankle, knee, hip, the toes below the ankle) of each leg of foot joints `feet` (ankles, and optionally toe
+    joints below them); ValueError for an ankle without a knee (parent) and a hip (grandparent)."""
+    legs = []
+    for ankle in feet:
+        if any(a in feet for a in _ancestors(parents, ankle)):
+            continue  # a toe: with its ankle
+        knee = parents[ankle]
+        hip = parents[knee] if knee >= 0 else -1
+        if hip < 0:
+            raise ValueError(f"foot joint {ankle} needs a knee (parent) and a hip (grandparent)")
+        toes = [t for t in feet if t != ankle and ankle in _ancestors(parents, t)]
+        legs.append((int(ankle), int(knee), int(hip), toes))
+    return legs
 
 
 def _ancestors(parents: np.ndarray, joint: int) -> list[int]:
