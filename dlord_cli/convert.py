@@ -70,14 +70,19 @@ def command(inputs, output, fmt, out_dir, quiet, force, read_options):
         task = bar.add_task("convert", total=len(paths), info="")
         for src, dst in zip(paths, outputs):
             bar.update(task, advance=1, info=src.name)
-            failed += not _convert_reporting(src, dst, fmt, read_options)
+            error = _convert_reporting(src, dst, fmt, read_options)
+            if error and len(paths) == 1:  # (one file: its reason is the error, not a count of one)
+                raise UserError(error)
+            if error:
+                warn(error)
+                failed += 1
     if failed:
         raise UserError(f"{failed} of {len(paths)} file(s) failed")
 
 
-def _convert_reporting(src: Path, dst, fmt: str | None, read_options) -> bool:
-    """Convert one file of a batch: True when written (its path on stdout), False when it failed (named on stderr;
-    one bad file never stops the batch)."""
+def _convert_reporting(src: Path, dst, fmt: str | None, read_options) -> str | None:
+    """Convert one file of a batch: None when written (its path on stdout), else the one line that says why not
+    (one bad file never stops the batch)."""
     try:
         _convert_one(src, dst, fmt, read_options)
     except BrokenPipeError:
@@ -91,8 +96,7 @@ def _convert_reporting(src: Path, dst, fmt: str | None, read_options) -> bool:
             text = os_error_message(exc) if exc.filename else f"{dst}: {os_error_message(exc)}"
         else:
             text = f"{src}: {type(exc).__name__}: {exc}"
-        warn(" ".join(text.split()))
-        return False
+        return " ".join(text.split())
     if str(dst) != "-":
         click.echo(str(dst))
-    return True
+    return None

@@ -51,7 +51,7 @@ def read_pairs(source: str) -> list[Pair]:
     byte-order mark (a spreadsheet's export), a first line that names the columns ('style,content,out') and an
     empty output cell (the default output name, in the working folder) are taken as they are. A relative path in a
     file is relative to that file's folder, as in a dataset manifest (stdin's: to the working folder)."""
-    base = Path(".")
+    base, name = Path("."), "stdin" if source == "-" else source  # (as the pairs' own messages name it)
     if source == "-":
         text = sys.stdin.read()
     else:
@@ -68,18 +68,18 @@ def read_pairs(source: str) -> list[Pair]:
         try:  # (one line at a time: a file name holds no line break, and an error names its line)
             cells = csv_cells(line)
         except ValueError as exc:
-            raise UserError(f"{source}: line {number}: {exc} in '{line}'") from None
+            raise UserError(f"{name}: line {number}: {exc} in '{line}'") from None
         if not pairs and [c.lower() for c in cells[:2]] == ["style", "content"] and \
                 (len(cells) == 2 or cells[2].lower() in ("out", "output", "")):
             continue  # the columns' names
         if len(cells) == 3 and not cells[2]:  # a spreadsheet's empty last cell: the default output
             cells = cells[:2]
         if len(cells) not in (2, 3) or not all(cells):
-            raise UserError(f"{source}: line {number}: expected 'style,content[,out]', got '{line}'")
+            raise UserError(f"{name}: line {number}: expected 'style,content[,out]', got '{line}'")
         out = _beside(base, cells[2]) if len(cells) == 3 and cells[2] != "-" else cells[2] if len(cells) == 3 else None
         pairs.append(Pair(_style_beside(base, cells[0]), _beside(base, cells[1]), out, number))
     if not pairs:
-        raise UserError(f"{source}: no pairs")
+        raise UserError(f"{name}: no pairs")
     return pairs
 
 

@@ -184,7 +184,7 @@ def test_refused_with_one_line(case, name, args, code, message):
     assert result.exit_code == code, result.output
     usage = ("Usage:", "Try ")  # click's usage errors print the usage above the one-line error
     lines = [line for line in result.stderr.splitlines() if line.strip() and not line.startswith(usage)]
-    assert 1 <= len(lines) <= 2, result.stderr  # the error; convert adds its "N of M file(s) failed"
+    assert len(lines) == 1, result.stderr  # (convert of one file: its reason, not also "1 of 1 file(s) failed")
     assert re.search(message, lines[0]), result.stderr
 
 
@@ -664,6 +664,9 @@ def test_a_bad_pair_is_named_by_its_pairs_file_line(tmp_path, monkeypatch):
     twice = f"elderly,{walk},c.npz\nelderly,{walk},c.npz\n"
     result = CliRunner().invoke(cli, ["stylize", "--pairs", "-", "-q"], input=twice)
     assert result.exit_code == 1 and "stdin: line 1 and stdin: line 2" in result.output
+    for text, said in (('elderly,"a\n', "stdin: line 1: unclosed quote"), ("", "stdin: no pairs")):  # (not '-:')
+        result = CliRunner().invoke(cli, ["stylize", "--pairs", "-", "-q"], input=text)
+        assert result.exit_code == 1 and result.output.startswith(f"dlord: error: {said}"), result.output
 
 
 def test_a_folder_named_like_a_label_is_not_a_clip(tmp_path, monkeypatch):
