@@ -6,12 +6,18 @@ import warnings
 from collections import Counter
 
 
+def printable(text: str) -> str:
+    """`text` with control characters (a NUL of a binary file a reason quotes) written as escapes: a reason is
+    printed on a terminal and stored as an HDF5 string, which holds no NUL."""
+    return "".join(c if c.isprintable() else ascii(c)[1:-1] for c in text)
+
+
 class FormatError(Exception):
     """A file could not be read or written; str() is one line: 'PATH: reason'."""
 
     def __init__(self, path: str | os.PathLike | None, reason: str):
         self.path = str(path) if path is not None else None
-        self.reason = " ".join(str(reason).split())  # always one line
+        self.reason = printable(" ".join(str(reason).split()))  # always one line
         super().__init__(f"{self.path}: {self.reason}" if self.path else self.reason)
 
     def __reduce__(self):  # pickled by its two fields (a worker process's error reaches the main process)

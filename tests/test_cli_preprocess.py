@@ -91,7 +91,8 @@ def _bvh_corpus(fixtures: Path, folder: Path) -> list[str]:
     bad = {"old_18_000.bvh": good[: len(good) // 2], "proud_18_000.bvh": b"",
            "sexy_18_000.bvh": bytes(np.random.default_rng(0).integers(0, 256, 4000, dtype=np.uint8)),
            "angry_22_000.bvh": b"\n".join(nan), "proud_22_000.bvh": b"\n".join(narrow),
-           "sexy_22_000.bvh": good.replace(b"LeftLeg", b"Left\xffLeg", 1)}
+           "sexy_22_000.bvh": good.replace(b"LeftLeg", b"Left\xffLeg", 1),
+           "strutting_18_000.bvh": b"garbage\x00\x01 " + good}  # its reason quotes a NUL
     for name, data in bad.items():
         (folder / name).write_bytes(data)
     return list(bad)
@@ -104,7 +105,8 @@ def test_bad_bvh_corpus_is_skipped_with_a_reason_each(fixtures, tmp_path):
     lines = [line for line in result.stderr.splitlines() if line.startswith("dlord: skipped")]
     assert sorted(Path(line.split()[2].rstrip(":")).name for line in lines) == sorted(bad)
     assert all(len(line.split(": ", 2)[-1]) > 5 for line in lines) and "Traceback" not in result.stderr
-    assert {Path(p).name for p, _ in load_cache(tmp_path / "c.h5").skipped} == set(bad)
+    skipped = dict((Path(p).name, r) for p, r in load_cache(tmp_path / "c.h5").skipped)
+    assert set(skipped) == set(bad) and "'garbage\\x00\\x01'" in skipped["strutting_18_000.bvh"]
     strict = run("preprocess", tmp_path / "in", "-o", tmp_path / "s.h5", "--workers", 2, "--quiet", "--strict")
     assert strict.exit_code != 0 and not (tmp_path / "s.h5").exists() and "--strict" in strict.stderr
 
