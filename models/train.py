@@ -17,6 +17,7 @@ takes its share of every epoch's permutation; rank 0 alone writes files.
 from __future__ import annotations
 
 import copy
+import hashlib
 import json
 import math
 import time
@@ -89,18 +90,29 @@ class RunState:
     epoch: int = 0                                   # epochs of `stage` done
     log: list = field(default_factory=list)
     seconds: float = 0.0
+    cache: dict | None = None                        # `cache_identity` of the cache trained on (older runs: None)
 
     def meta(self) -> dict:
         return {"model_cfg": to_dict(self.model_cfg), "train_cfg": to_dict(self.train_cfg), "mode": self.mode,
                 "seed": self.seed, "preset": self.preset, "completed": self.completed, "stage": self.stage,
-                "epoch": self.epoch, "log": self.log, "seconds": self.seconds}
+                "epoch": self.epoch, "log": self.log, "seconds": self.seconds, "cache": self.cache}
 
     @classmethod
     def from_meta(cls, meta: dict) -> "RunState":
         return cls(model_cfg=from_dict(ModelConfig, meta["model_cfg"]),
                    train_cfg=from_dict(TrainConfig, meta["train_cfg"]), mode=meta["mode"], seed=meta["seed"],
                    preset=meta["preset"], completed=meta["completed"], stage=meta["stage"], epoch=meta["epoch"],
-                   log=meta["log"], seconds=meta["seconds"])
+                   log=meta["log"], seconds=meta["seconds"], cache=meta.get("cache"))
+
+
+def cache_identity(cache: Cache) -> dict:
+    """What a run was trained on, so that `--resume` with another cache is refused (its weights would not load, or
+    would go on learning other clips under the same labels): the sizes a user recognizes and a digest of the
+    clips' files, labels, split, joints and frames."""
+    what = [list(cache.positions.shape), cache.joint_names, cache.class_names, cache.content_names, list(cache.split),
+            list(cache.sha256), cache.class_labels.tolist(), cache.content_labels.tolist()]
+    return {"clips": int(cache.n_clips), "joints": len(cache.joint_names), "classes": len(cache.class_names),
+            "sha256": hashlib.sha256(json.dumps(what).encode()).hexdigest()}
 
 
 # ---------------------------------------------------------------------------------------------------------- stages
@@ -530,6 +542,11 @@ def fit(cache: Cache, run_dir, *, preset: str = "default", stages=STAGES, mode: 
     if resume and ckpt_path.exists():
         payload = load_checkpoint(ckpt_path)
         state = RunState.from_meta(json.loads(payload["meta_json"]))
+        if state.cache is not None and state.cache != (now := cache_identity(cache)):
+            was = f"{state.cache['clips']} clips, {state.cache['joints']} joints, {state.cache['classes']} classes"
+            raise FormatError(cache_path, f"not the cache the run in {run_dir} was trained on ({was}; this one: "
+                                          f"{now['clips']} clips, {now['joints']} joints, {now['classes']} classes): "
+                                          "resume it with that cache, or train into another folder")
         reporter.message(f"resuming: stages done {state.completed or 'none'}, "
                          f"stage {state.stage or '-'} at epoch {state.epoch}")
     else:
@@ -547,7 +564,7 @@ def fit(cache: Cache, run_dir, *, preset: str = "default", stages=STAGES, mode: 
         frames = cache.positions.shape[1]
         model_cfg = with_overrides(model_cfg, frames=frames, base_frames=frames // 4,
                                    au_dim=0 if mode == "lord" else None)
-        state = RunState(model_cfg, train_cfg, mode, seed, preset)
+        state = RunState(model_cfg, train_cfg, mode, seed, preset, cache=cache_identity(cache))
     if stages and stages[0] != "1" and "1" not in state.completed:
         raise FormatError(run_dir, f"stage {stages[0]} needs a finished stage 1: run it first (or --resume a run "
                                    "that has one)")

@@ -281,6 +281,16 @@ def test_cli_errors_are_one_line(bandai_cache, tmp_path):
     assert epochs.exit_code == 1 and "--epochs" in epochs.output
 
 
+def test_resume_on_another_cache_is_refused(bandai_cache, xia_cache, tmp_path, no_loss_plot):
+    """A run resumed with another cache stops in one line naming it (it was a size-mismatch traceback)."""
+    first = run_cli("train", bandai_cache, "-o", tmp_path / "r", "--preset", "quick", "--stages", "1", "--epochs", 1,
+                    "--threads", 1, "--quiet")
+    assert first.exit_code == 0, first.output
+    other = run_cli("train", xia_cache, "-o", tmp_path / "r", "--resume", "--threads", 1, "--quiet")
+    assert other.exit_code == 1 and other.stderr.startswith(f"dlord: error: {xia_cache}: not the cache the run")
+    assert "Traceback" not in other.output and len(other.stderr.splitlines()) == 1
+
+
 def test_help_does_not_import_torch():
     code = "import sys; from dlord.cli.main import cli; cli(['train', '--help'], standalone_mode=False); " \
            "assert 'torch' not in sys.modules"
