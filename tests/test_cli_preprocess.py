@@ -199,6 +199,23 @@ def test_user_mistakes_are_one_line_errors(tmp_path):
     assert bad.exit_code == 1 and "junk.h5" in bad.stderr
 
 
+def test_held_out_takes_that_match_no_clip_are_refused(fixtures, tmp_path):
+    """A typo in --test-takes (or --test-subjects / --test-trials) stops in one line (it was a traceback for a non-number, or a cache
+    with no test split without a word); a take given without its zeros is that take."""
+    src = tmp_path / "bandai"
+    src.mkdir()
+    for name in ("dataset-2_raise-up-both-hands_active_001.bvh", "dataset-2_raise-up-left-hand_active_003.bvh"):
+        shutil.copy(fixtures / "bvh" / name, src / name)
+    for option, value, said in (("--test-takes", "abc", "'abc' is not a take number"),
+                                ("--test-takes", "007", "--test-takes 007: no clip is held out by it")):
+        result = run("preprocess", src, "-o", tmp_path / "x.h5", "--layout", "bandai", option, value, "--workers", 1,
+                     "--quiet")
+        assert result.exit_code == 1 and said in result.stderr and len(result.stderr.splitlines()) == 1
+        assert "Traceback" not in result.output and not (tmp_path / "x.h5").exists()
+    summary, _ = preprocess_json(src, "-o", tmp_path / "x.h5", "--test-takes", "3")
+    assert summary["splits"] == {"train": 1, "test": 1}
+
+
 def test_convert_bvh_to_csv_and_back_and_refusals(fixtures, tmp_path):
     src = fixtures / "bvh" / "angry_18_000.bvh"
     out = run("convert", src, "-o", tmp_path / "a.csv")

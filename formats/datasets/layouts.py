@@ -341,6 +341,9 @@ class BandaiLayout(Layout):
     _name = re.compile(r"^dataset-(?P<k>\d+)_(?P<content>[^_]+)_(?P<style>[^_]+)_(?P<take>\d+)$")
 
     def __init__(self, test_takes: Iterable[str] | None = None, test_fraction: float = 0.2, cross_check: bool = True):
+        if bad := [t for t in test_takes or () if not str(t).strip().isdigit()]:
+            raise FormatError(None, f"--test-takes: '{bad[0]}' is not a take number (Bandai-Namco takes are 001, "
+                                    "002, ...)")
         self.test_takes = {f"{int(t):03d}" for t in test_takes} if test_takes else None
         self.test_fraction = test_fraction
         self.cross_check = cross_check
