@@ -72,11 +72,15 @@ def command(files, model, output, as_json, device, threads, runtime, quiet, forc
 
 
 def row_lines(rows: list[dict]) -> list[str]:
-    """'clip.bvh  class elderly (0.49)  content walk (0.27)', one line a clip (encode, and info of its codes)."""
-    width = max((len(Path(r["file"]).name) for r in rows), default=0)
-    return [f"{Path(r['file']).name:<{width}}  class {r['class']} ({r['class_confidence']:.2f})  content "
+    """'clip.bvh  class elderly (0.49)  content walk (0.27)', one line a clip (encode, and info of its codes). Clips
+    of one name in several folders (angry/walk/take1.bvh, old/walk/take1.bvh) are named by their paths."""
+    names = [Path(r["file"]).name for r in rows]
+    if len(set(names)) < len(names):
+        names = [r["file"] for r in rows]
+    width = max(map(len, names), default=0)
+    return [f"{name:<{width}}  class {r['class']} ({r['class_confidence']:.2f})  content "
             f"{r['content']} ({r['content_confidence']:.2f})"
-            + ("  (labels are a guess: too few frames)" if "warning" in r else "") for r in rows]
+            + ("  (labels are a guess: too few frames)" if "warning" in r else "") for name, r in zip(names, rows)]
 
 
 CODES_KEYS = ("source", "class", "content", "au", "nearest_class", "class_confidence", "nearest_content",

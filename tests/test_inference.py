@@ -736,6 +736,20 @@ def test_encode_names_labels_and_writes_codes(tmp_path):
         assert f["class"].shape[0] == 6 and f["nearest_class"].shape == (6,)
 
 
+def test_encode_names_clips_of_one_name_by_their_paths(tmp_path):
+    """A user's layout angry/walk/take1.bvh, old/walk/take1.bvh: each row says which clip it is (all read
+    'take1.bvh' before)."""
+    for style in ("angry", "old"):
+        (tmp_path / style / "walk").mkdir(parents=True)
+        shutil.copy(CONTENT, tmp_path / style / "walk" / "take1.bvh")
+    clips = [tmp_path / "angry" / "walk" / "take1.bvh", tmp_path / "old" / "walk" / "take1.bvh"]
+    result = run("encode", *clips, "--threads", 1)
+    assert result.exit_code == 0, result.output
+    assert [line.split()[0] for line in result.stdout.splitlines()] == [str(c) for c in clips]
+    alone = run("encode", clips[0], STYLE, "--threads", 1)
+    assert [line.split()[0] for line in alone.stdout.splitlines()] == ["take1.bvh", STYLE.name]
+
+
 def test_sample_from_labels_and_files(tmp_path):
     listing = run("sample", "--list-labels", "--json")
     labels = json.loads(listing.stdout)
