@@ -224,6 +224,10 @@ def test_skeleton_choice_reshapes_marker_outputs(tiny_rris, tmp_path):
         got = bone_lengths(formats.read(out).positions, bones)[0]
         assert np.abs(got[keep] / body[wanted][keep] - 1).max() < tolerance, choice
     assert np.abs(body[content][keep] / body[style][keep] - 1).max() > 0.05  # the two bodies differ
+    by_name = CliRunner().invoke(cli, ["stylize", "--model", str(tiny_rris / "run" / "model.dlord"), "--style", "S02",
+                                       "--content", str(content), "-o", str(tmp_path / "name.c3d")])
+    assert by_name.exit_code == 1 and "a person model's auto" in by_name.stderr  # no --skeleton was given
+    assert "--skeleton generated" in by_name.stderr and not (tmp_path / "name.c3d").exists()
     out = json.loads(run("sample", "--model", tiny_rris / "run" / "model.dlord", "--class", "S02", "--content",
                          "walk_01", "-n", 1, "--format", "c3d", "-o", tmp_path / "samples", "--json").stdout)
     got = bone_lengths(formats.read(out[0]["path"]).positions, bones)[0]  # labels only (LORD: a clip's)
