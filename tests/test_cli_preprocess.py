@@ -182,9 +182,14 @@ def test_skeleton_mismatch_is_skipped(fixtures, tmp_path):
                       ("cat", "dataset-2_raise-up-both-hands_active_001.bvh")):
         (tree / who / "act").mkdir(parents=True)
         shutil.copy(fixtures / "bvh" / name, tree / who / "act" / name)
+    (tree / "dan" / "act").mkdir(parents=True)  # the Xia rig with one joint named otherwise: as many joints
+    renamed = (fixtures / "bvh" / "neutral_13_000.bvh").read_text().replace("LeftLeg", "LeftKnee")
+    (tree / "dan" / "act" / "neutral_13_000.bvh").write_text(renamed)
     summary, _ = preprocess_json(tree, "-o", tmp_path / "x.h5", "--layout", "folder")
-    assert summary["clips"] == 2 and len(summary["skipped"]) == 1
-    assert "joint set differs" in summary["skipped"][0]["reason"] and "dataset-2" in summary["skipped"][0]["path"]
+    assert summary["clips"] == 2 and len(summary["skipped"]) == 2
+    why = {Path(s["path"]).parts[-3]: s["reason"] for s in summary["skipped"]}
+    assert "joint set differs" in why["cat"] and "22 joints vs 31" in why["cat"] and "--body canonical" in why["cat"]
+    assert "joint 'LeftKnee' where they have 'LeftLeg'" in why["dan"]  # not '31 joints vs 31'
 
 
 def test_user_mistakes_are_one_line_errors(tmp_path):

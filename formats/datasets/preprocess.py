@@ -299,8 +299,11 @@ def _keep_one_skeleton(results: list[ClipResult]) -> tuple[list[ClipResult], lis
         if k == common:
             kept.append(r)
         elif k[0] != common[0]:
-            skipped.append((r.path, f"joint set differs from the other clips ({len(k[0])} joints vs "
-                                    f"{len(common[0])}; one cache holds one skeleton)"))
+            ours, theirs = next(((a, b) for a, b in zip(k[0], common[0]) if a != b), (None, None))
+            how = (f"joint '{ours}' where they have '{theirs}'" if len(k[0]) == len(common[0])
+                   else f"{len(k[0])} joints vs {len(common[0])}")
+            skipped.append((r.path, f"joint set differs from the other clips ({how}; one cache holds one skeleton: "
+                                    "--body canonical puts every rig on one body)"))
         else:
             skipped.append((r.path, f"units/up axis {k[1]}/{k[2]} differ from the other clips' {common[1]}/"
                                     f"{common[2]} (one cache never mixes them)"))
