@@ -164,6 +164,11 @@ def test_folder_layouts_and_stdin_lists(fixtures, tmp_path):
                         "tree/bob/punch/bob-punch-1.bvh,neutral,punch,1,test\n")
     summary, _ = preprocess_json(tree, "-o", tmp_path / "m.h5", "--layout", "folder", "--manifest", manifest)
     assert summary["classes"] == {"angry": 1, "neutral": 1} and summary["splits"] == {"train": 1, "test": 1}
+    with open(manifest, "a") as f:  # a line whose file is not there is named, not dropped without a word
+        f.write("tree/bob/punch/bob-punch-2.bvh,neutral,punch,2,train\n")
+    summary, result = preprocess_json(tree, "-o", tmp_path / "m2.h5", "--manifest", manifest)
+    assert summary["clips"] == 2 and [Path(s["path"]).name for s in summary["skipped"]] == ["bob-punch-2.bvh"]
+    assert "listed in the labels manifest, but no such file" in result.stderr
     listing = "\n".join(str(p) for p in sorted(tree.rglob("*.bvh"))) + "\n"
     unfit = run("preprocess", "-", "-o", tmp_path / "u.h5", "--layout", "xia", "--quiet", input=listing)
     assert unfit.exit_code == 1 and "no file fits the xia layout" in unfit.stderr

@@ -23,7 +23,7 @@ import numpy as np
 
 from dlord.formats.datasets.cache import Cache
 from dlord.formats.errors import FormatError, FormatWarning, duplicate_names
-from dlord.formats.datasets.layouts import ClipLabels, Layout, MixedLayout, detect_layout, make_layout
+from dlord.formats.datasets.layouts import ClipLabels, FolderLayout, Layout, MixedLayout, detect_layout, make_layout
 from dlord.formats.body.normalize import ClipTransform, Normalizer, NormStats
 from dlord.formats.body.humanoid import PITCH, median_shape, onto_body, without_pitch
 from dlord.formats.files.read_options import ReadOptions
@@ -323,6 +323,9 @@ def preprocess(files: list[tuple[Path, Path | None, bool]], options: PreprocessO
     else:
         layout, reason = make_layout(options.layout, **layout_opts), f"{options.layout} (given)"
     labelled, skipped, ignored = _label_files(layout, files)
+    if isinstance(layout, FolderLayout) and layout.manifest is not None:  # a typo in a manifest line is a bad file
+        skipped += [(str(path), "listed in the labels manifest, but no such file") for path in layout.manifest
+                    if not path.exists()]
     if not labelled:
         why = (skipped or ignored)[0][1] if (skipped or ignored) else "no files"
         raise FormatError(None, f"no file fits the {layout.name} layout (e.g. {why})")
