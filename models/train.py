@@ -574,7 +574,11 @@ def fit(cache: Cache, run_dir, *, preset: str = "default", stages=STAGES, mode: 
         _write_log(run_dir, state.log)
     optimizer_state = None
     if payload is not None:
-        trainer.model.load_state_dict(payload["model"])
+        try:
+            trainer.model.load_state_dict(payload["model"])
+        except RuntimeError:  # a checkpoint of an older dlord, which did not record its cache
+            raise FormatError(ckpt_path, f"its weights do not fit a model of {cache_path or 'this cache'}: was the "
+                                         "run trained on another cache? Resume it with that one") from None
         if trainer.critic is not None and "critic" in payload:
             trainer.critic.load(payload["critic"])
         optimizer_state = payload["optimizer"] or None

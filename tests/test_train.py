@@ -289,6 +289,12 @@ def test_resume_on_another_cache_is_refused(bandai_cache, xia_cache, tmp_path, n
     other = run_cli("train", xia_cache, "-o", tmp_path / "r", "--resume", "--threads", 1, "--quiet")
     assert other.exit_code == 1 and other.stderr.startswith(f"dlord: error: {xia_cache}: not the cache the run")
     assert "Traceback" not in other.output and len(other.stderr.splitlines()) == 1
+    payload = torch.load(tmp_path / "r" / "checkpoint.pt", weights_only=True)  # as an older dlord wrote it
+    meta = json.loads(payload["meta_json"])
+    del meta["cache"]
+    torch.save(dict(payload, meta_json=json.dumps(meta)), tmp_path / "r" / "checkpoint.pt")
+    older = run_cli("train", xia_cache, "-o", tmp_path / "r", "--resume", "--threads", 1, "--quiet")
+    assert older.exit_code == 1 and "do not fit a model of" in older.stderr and "Traceback" not in older.output
 
 
 def test_help_does_not_import_torch():
