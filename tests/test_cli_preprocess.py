@@ -91,7 +91,8 @@ def _bvh_corpus(fixtures: Path, folder: Path) -> list[str]:
     bad = {"old_18_000.bvh": good[: len(good) // 2], "proud_18_000.bvh": b"",
            "sexy_18_000.bvh": bytes(np.random.default_rng(0).integers(0, 256, 4000, dtype=np.uint8)),
            "angry_22_000.bvh": b"\n".join(nan), "proud_22_000.bvh": b"\n".join(narrow),
-           "sexy_22_000.bvh": good.replace(b"LeftLeg", b"Left\xffLeg", 1)}
+           "sexy_22_000.bvh": good.replace(b"LeftLeg", b"Left\xffLeg", 1),
+           "strutting_18_000.bvh": b"garbage\x00\x01 " + good}  # its reason quotes a NUL
     for name, data in bad.items():
         (folder / name).write_bytes(data)
     return list(bad)
@@ -104,7 +105,8 @@ def test_bad_bvh_corpus_is_skipped_with_a_reason_each(fixtures, tmp_path):
     lines = [line for line in result.stderr.splitlines() if line.startswith("dlord: skipped")]
     assert sorted(Path(line.split()[2].rstrip(":")).name for line in lines) == sorted(bad)
     assert all(len(line.split(": ", 2)[-1]) > 5 for line in lines) and "Traceback" not in result.stderr
-    assert {Path(p).name for p, _ in load_cache(tmp_path / "c.h5").skipped} == set(bad)
+    skipped = dict((Path(p).name, r) for p, r in load_cache(tmp_path / "c.h5").skipped)
+    assert set(skipped) == set(bad) and "'garbage\\x00\\x01'" in skipped["strutting_18_000.bvh"]
     strict = run("preprocess", tmp_path / "in", "-o", tmp_path / "s.h5", "--workers", 2, "--quiet", "--strict")
     assert strict.exit_code != 0 and not (tmp_path / "s.h5").exists() and "--strict" in strict.stderr
 
@@ -162,6 +164,11 @@ def test_folder_layouts_and_stdin_lists(fixtures, tmp_path):
                         "tree/bob/punch/bob-punch-1.bvh,neutral,punch,1,test\n")
     summary, _ = preprocess_json(tree, "-o", tmp_path / "m.h5", "--layout", "folder", "--manifest", manifest)
     assert summary["classes"] == {"angry": 1, "neutral": 1} and summary["splits"] == {"train": 1, "test": 1}
+    with open(manifest, "a") as f:  # a line whose file is not there is named, not dropped without a word
+        f.write("tree/bob/punch/bob-punch-2.bvh,neutral,punch,2,train\n")
+    summary, result = preprocess_json(tree, "-o", tmp_path / "m2.h5", "--manifest", manifest)
+    assert summary["clips"] == 2 and [Path(s["path"]).name for s in summary["skipped"]] == ["bob-punch-2.bvh"]
+    assert "listed in the labels manifest, but no such file" in result.stderr
     listing = "\n".join(str(p) for p in sorted(tree.rglob("*.bvh"))) + "\n"
     unfit = run("preprocess", "-", "-o", tmp_path / "u.h5", "--layout", "xia", "--quiet", input=listing)
     assert unfit.exit_code == 1 and "no file fits the xia layout" in unfit.stderr
@@ -180,9 +187,14 @@ def test_skeleton_mismatch_is_skipped(fixtures, tmp_path):
                       ("cat", "dataset-2_raise-up-both-hands_active_001.bvh")):
         (tree / who / "act").mkdir(parents=True)
         shutil.copy(fixtures / "bvh" / name, tree / who / "act" / name)
+    (tree / "dan" / "act").mkdir(parents=True)  # the Xia rig with one joint named otherwise: as many joints
+    renamed = (fixtures / "bvh" / "neutral_13_000.bvh").read_text().replace("LeftLeg", "LeftKnee")
+    (tree / "dan" / "act" / "neutral_13_000.bvh").write_text(renamed)
     summary, _ = preprocess_json(tree, "-o", tmp_path / "x.h5", "--layout", "folder")
-    assert summary["clips"] == 2 and len(summary["skipped"]) == 1
-    assert "joint set differs" in summary["skipped"][0]["reason"] and "dataset-2" in summary["skipped"][0]["path"]
+    assert summary["clips"] == 2 and len(summary["skipped"]) == 2
+    why = {Path(s["path"]).parts[-3]: s["reason"] for s in summary["skipped"]}
+    assert "joint set differs" in why["cat"] and "22 joints vs 31" in why["cat"] and "--body canonical" in why["cat"]
+    assert "joint 'LeftKnee' where they have 'LeftLeg'" in why["dan"]  # not '31 joints vs 31'
 
 
 def test_user_mistakes_are_one_line_errors(tmp_path):
@@ -195,6 +207,23 @@ def test_user_mistakes_are_one_line_errors(tmp_path):
     junk.write_text("not hdf5")
     bad = run("info", junk)
     assert bad.exit_code == 1 and "junk.h5" in bad.stderr
+
+
+def test_held_out_takes_that_match_no_clip_are_refused(fixtures, tmp_path):
+    """A typo in --test-takes (or --test-subjects / --test-trials) stops in one line (it was a traceback for a non-number, or a cache
+    with no test split without a word); a take given without its zeros is that take."""
+    src = tmp_path / "bandai"
+    src.mkdir()
+    for name in ("dataset-2_raise-up-both-hands_active_001.bvh", "dataset-2_raise-up-left-hand_active_003.bvh"):
+        shutil.copy(fixtures / "bvh" / name, src / name)
+    for option, value, said in (("--test-takes", "abc", "'abc' is not a take number"),
+                                ("--test-takes", "007", "--test-takes 007: no clip is held out by it")):
+        result = run("preprocess", src, "-o", tmp_path / "x.h5", "--layout", "bandai", option, value, "--workers", 1,
+                     "--quiet")
+        assert result.exit_code == 1 and said in result.stderr and len(result.stderr.splitlines()) == 1
+        assert "Traceback" not in result.output and not (tmp_path / "x.h5").exists()
+    summary, _ = preprocess_json(src, "-o", tmp_path / "x.h5", "--test-takes", "3")
+    assert summary["splits"] == {"train": 1, "test": 1}
 
 
 def test_convert_bvh_to_csv_and_back_and_refusals(fixtures, tmp_path):

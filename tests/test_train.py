@@ -281,6 +281,22 @@ def test_cli_errors_are_one_line(bandai_cache, tmp_path):
     assert epochs.exit_code == 1 and "--epochs" in epochs.output
 
 
+def test_resume_on_another_cache_is_refused(bandai_cache, xia_cache, tmp_path, no_loss_plot):
+    """A run resumed with another cache stops in one line naming it (it was a size-mismatch traceback)."""
+    first = run_cli("train", bandai_cache, "-o", tmp_path / "r", "--preset", "quick", "--stages", "1", "--epochs", 1,
+                    "--threads", 1, "--quiet")
+    assert first.exit_code == 0, first.output
+    other = run_cli("train", xia_cache, "-o", tmp_path / "r", "--resume", "--threads", 1, "--quiet")
+    assert other.exit_code == 1 and other.stderr.startswith(f"dlord: error: {xia_cache}: not the cache the run")
+    assert "Traceback" not in other.output and len(other.stderr.splitlines()) == 1
+    payload = torch.load(tmp_path / "r" / "checkpoint.pt", weights_only=True)  # as an older dlord wrote it
+    meta = json.loads(payload["meta_json"])
+    del meta["cache"]
+    torch.save(dict(payload, meta_json=json.dumps(meta)), tmp_path / "r" / "checkpoint.pt")
+    older = run_cli("train", xia_cache, "-o", tmp_path / "r", "--resume", "--threads", 1, "--quiet")
+    assert older.exit_code == 1 and "do not fit a model of" in older.stderr and "Traceback" not in older.output
+
+
 def test_help_does_not_import_torch():
     code = "import sys; from dlord.cli.main import cli; cli(['train', '--help'], standalone_mode=False); " \
            "assert 'torch' not in sys.modules"
