@@ -93,7 +93,9 @@ def command(sources, output, layout, body, frames, joints, hips, root, source, m
     held_out = {"--test-takes": (test_takes, cache.takes), "--test-trials": (test_trials, cache.takes),
                 "--test-subjects": (test_subjects, cache.class_names)}
     for option, (asked, present) in held_out.items():  # a typo would leave the cache without a test split
-        if asked and "test" not in cache.split:
+        if asked and not result.layout.uses(option.lstrip("-").replace("-", "_")):
+            warn(f"{option}: the {result.layout.name} layout does not hold out by it; its own split is used")
+        elif asked and "test" not in cache.split:
             raise UserError(f"{option} {asked}: no clip is held out by it, so the cache would have no test split "
                             f"(present: {', '.join(sorted(set(present))[:12]) or 'none'})")
     for path, reason in cache.skipped:

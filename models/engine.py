@@ -126,7 +126,9 @@ class Engine:
             raise FormatError(motion.source or None,
                               f"skeleton does not map onto the model: missing {', '.join(missing)} "
                               f"(the model expects {len(self.bundle.joint_names)} joints: "
-                              f"{', '.join(self.bundle.joint_names)})")
+                              f"{', '.join(self.bundle.joint_names)}; it was trained on one rig's own joints: "
+                              "a model that takes any humanoid rig is trained on a cache of "
+                              "`dlord preprocess --body canonical`)")
         scale = 1.0
         clip_m = metres_per_unit(motion.units)
         model_m = metres_per_unit(self.bundle.units, self.bundle.norm)

@@ -104,3 +104,18 @@ def test_not_a_bundle(tmp_path):
         load_bundle(other)
     with pytest.raises(FormatError, match="no such file"):
         load_bundle(tmp_path / "missing.dlord")
+
+
+def test_a_model_of_one_rigs_joints_refuses_another_rig_and_says_what_takes_any(trained):
+    """A model trained on the Xia rig's own joints cannot read a Bandai-Namco clip: the one-line refusal names
+    what is missing and how a model that takes any humanoid rig is made (`preprocess --body canonical`)."""
+    from conftest import FIXTURES
+
+    from dlord import formats
+    from dlord.formats.errors import FormatError
+    from dlord.models.engine import Engine
+
+    _, path = trained
+    clip = formats.read(FIXTURES / "bvh" / "dataset-2_raise-up-left-hand_active_003.bvh")
+    with pytest.raises(FormatError, match=r"missing .*; it was trained on one rig's own joints: .*--body canonical"):
+        Engine.load(path).prepare(clip)

@@ -301,3 +301,21 @@ def test_bandai_static_root_is_left_out_and_only_rigid_links_are_bones(tmp_path)
     assert len(cache.joint_names) == 22 and root not in cache.bones[:, 0]
     assert cache.norm["non_rigid_links"] == [["joint_Root", "Hips"]]
     assert len(cache.bones) == 20  # the 21 links of the hierarchy, less the loose one
+
+
+def test_a_held_out_option_the_layout_does_not_use_is_said(tmp_path):
+    """--test-subjects on Bandai-Namco files (whose layout holds out takes) was dropped without a word: now a
+    warning says the layout's own split is used; an option some part of a mixed run uses says nothing."""
+    from tests.conftest import FIXTURES
+
+    src = tmp_path / "bandai"
+    src.mkdir()
+    for name in ("dataset-2_raise-up-both-hands_active_001.bvh", "dataset-2_raise-up-left-hand_active_003.bvh"):
+        shutil.copy(FIXTURES / "bvh" / name, src / name)
+    result = run("preprocess", src, "-o", tmp_path / "a.h5", "--frames", 32, "--workers", 1, "--quiet",
+                 "--test-subjects", "S01")
+    assert result.exit_code == 0, result.output
+    assert "--test-subjects: the bandai layout does not hold out by it; its own split is used" in result.output
+    result = run("preprocess", src, "-o", tmp_path / "b.h5", "--frames", 32, "--workers", 1, "--quiet",
+                 "--test-takes", "003")
+    assert result.exit_code == 0 and "does not hold out" not in result.output, result.output

@@ -136,6 +136,12 @@ class Layout:
         """The units of the files found under `root` when the dataset knows them (`units`)."""
         return self.units
 
+    def uses(self, option: str) -> bool:
+        """Whether this layout takes the layout option `option` (`make_layout` drops the ones it does not)."""
+        import inspect
+
+        return option in inspect.signature(type(self).__init__).parameters
+
     def split(self, labels: Sequence[ClipLabels], seed: int = 0) -> list[str]:
         return stratified_split(labels, seed)
 
@@ -480,6 +486,9 @@ class MixedLayout(Layout):
 
     def _part(self, root: Path | None) -> Layout | None:
         return self.parts.get(Path(root)) if root is not None else None
+
+    def uses(self, option: str) -> bool:
+        return any(part.uses(option) for part in self.parts.values())
 
     def labels(self, path, root=None):
         layout = self._part(root)

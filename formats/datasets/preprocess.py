@@ -71,6 +71,7 @@ class ClipResult:
 class PreprocessResult:
     cache: Cache
     layout_reason: str
+    layout: Layout
     ignored: list[tuple[str, str]]  # files found in folders whose names are not part of the layout
     gaps_filled: dict[str, int]  # source -> filled gap count, for clips that had gaps
 
@@ -413,7 +414,7 @@ def preprocess(files: list[tuple[Path, Path | None, bool]], options: PreprocessO
         datasets=[lab.dataset for lab in labels] if any(lab.dataset for lab in labels) else [],
     )
     gaps = {r.path: r.gaps_filled for r in good if r.gaps_filled}
-    return PreprocessResult(cache, reason, ignored, gaps)
+    return PreprocessResult(cache, reason, layout, ignored, gaps)
 
 
 def transforms(cache: Cache) -> list[ClipTransform]:
