@@ -549,6 +549,10 @@ def fit(cache: Cache, run_dir, *, preset: str = "default", stages=STAGES, mode: 
                                           "resume it with that cache, or train into another folder")
         reporter.message(f"resuming: stages done {state.completed or 'none'}, "
                          f"stage {state.stage or '-'} at epoch {state.epoch}")
+        if epochs and any(int(state.train_cfg.epochs[s]) != int(n) for s, n in epochs.items()):
+            kept = ",".join(f"{s}={int(state.train_cfg.epochs[s])}" for s in STAGES)
+            reporter.message(f"--epochs is not applied to a resumed run: it keeps its own schedule ({kept}; its "
+                             "learning rates were planned for it); train into another folder for another one")
     else:
         if ckpt_path.exists():
             raise FormatError(run_dir, "already holds a training run; pass --resume to continue it or choose "

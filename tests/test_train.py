@@ -297,6 +297,21 @@ def test_resume_on_another_cache_is_refused(bandai_cache, xia_cache, tmp_path, n
     assert older.exit_code == 1 and "do not fit a model of" in older.stderr and "Traceback" not in older.output
 
 
+def test_resume_with_other_epochs_says_the_run_keeps_its_schedule(bandai_cache, tmp_path, no_loss_plot):
+    """--epochs given again with --resume is not applied (the stages' learning rates were planned for the run's
+    own counts): it was ignored without a word; now a line says so and names the schedule kept."""
+    first = run_cli("train", bandai_cache, "-o", tmp_path / "r", "--preset", "quick", "--stages", "1", "--epochs", 1,
+                    "--threads", 1, "--quiet")
+    assert first.exit_code == 0, first.output
+    again = run_cli("train", bandai_cache, "-o", tmp_path / "r", "--resume", "--stages", "1", "--epochs", "1=3",
+                    "--threads", 1)
+    assert again.exit_code == 0, again.output
+    assert "--epochs is not applied to a resumed run: it keeps its own schedule (1=1," in " ".join(again.output.split())
+    same = run_cli("train", bandai_cache, "-o", tmp_path / "r", "--resume", "--stages", "1", "--epochs", "1=1",
+                   "--threads", 1)
+    assert same.exit_code == 0 and "not applied" not in same.output, same.output
+
+
 def test_help_does_not_import_torch():
     code = "import sys; from dlord.cli.main import cli; cli(['train', '--help'], standalone_mode=False); " \
            "assert 'torch' not in sys.modules"
