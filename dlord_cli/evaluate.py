@@ -77,6 +77,9 @@ def command(cache, model, split, report_dir, pairs, samples, compare, smooth, tr
                       smooth=None if smooth == "auto" else smooth, transfer=transfer, strength=strength,
                       device=str(torch_device),
                       log=(lambda text: None) if quiet else (lambda text: warn(text)))
+    asked = parse_pairs(pairs)
+    if asked is not None and report["pairs"] < asked:  # (a small split: every pair it has, said)
+        warn(f"--pairs {asked}: the {split} split has {report['pairs_total']} pairs; all {report['pairs']} are scored")
     if as_json:
         click.echo(json.dumps(report, indent=2))
         return

@@ -396,6 +396,18 @@ def tiny_run(tmp_path_factory):
     return root, model
 
 
+def test_more_pairs_asked_than_the_split_has_is_said(tiny_run, tmp_path):
+    """--pairs 100000 on a small split scores every pair it has; a line on stderr says so (it said nothing)."""
+    root, model = tiny_run
+    result = CliRunner().invoke(cli, ["evaluate", str(root / "c.h5"), "--model", str(model), "--report",
+                                      str(tmp_path / "r"), "--pairs", "100000", "--json", "-q"])
+    assert result.exit_code == 0, result.output
+    report = json.loads(result.stdout)
+    assert report["pairs"] == report["pairs_total"] < 100000
+    assert f"--pairs 100000: the test split has {report['pairs_total']} pairs; all {report['pairs']} are scored" \
+        in result.stderr
+
+
 def test_evaluate_writes_the_documented_report(tiny_run):
     root, model = tiny_run
     report_dir = root / "report"
