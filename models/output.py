@@ -278,6 +278,11 @@ STILL_SLIDING = 0.1
 HOVERING = 0.5
 
 
+# A content clip's gait is read from at most GAIT_WINDOWS windows of GAIT_WINDOW seconds spread over it: a
+# 212,880-frame take read whole held 47 MiB more at the peak of its stylize.
+GAIT_WINDOWS, GAIT_WINDOW = 16, 2.0
+
+
 class Gait(NamedTuple):
     """What a content clip's feet do, which its output's may do too: how fast the weight-bearing foot slides (m/s,
     at least `STILL_SLIDING`) and the share of frames some foot is on the floor (0 where no clip says: a label
@@ -352,9 +357,18 @@ def content_gait(engine: Engine, content: Motion | None, joints: list[str | None
     rig = [names[joints[f]] for f in foot_indices(engine.bundle.joint_names) if joints[f] in names]
     if not rig or content.n_frames < 2:
         return Gait()
-    feet, scale = content.positions[:, rig], metres_per_unit(content.units, engine.bundle.norm) or 1.0
-    slide = support_speed(feet, range(len(rig)), content.fps, content.up_axis, metres_per_unit=scale)[0]
-    grounded = grounded_share(feet, range(len(rig)), content.up_axis, metres_per_unit=scale)[0]
+    window = max(2, int(round(GAIT_WINDOW * content.fps)))
+    starts = np.unique(np.linspace(0, max(content.n_frames - window, 0), GAIT_WINDOWS).astype(np.int64))
+    rows = np.unique(np.concatenate([np.arange(a, min(a + window, content.n_frames)) for a in starts]))
+    if len(rows) < content.n_frames:  # (a long take: windows spread over it, its feet read a window at a time)
+        lengths = np.diff(np.r_[0, np.flatnonzero(np.diff(rows) > 1) + 1, len(rows)]).tolist()
+    else:
+        lengths = None
+    feet, scale = content.positions[rows][:, rig], metres_per_unit(content.units, engine.bundle.norm) or 1.0
+    slide = np.median(support_speed(feet, range(len(rig)), content.fps, content.up_axis, metres_per_unit=scale,
+                                    lengths=lengths))
+    grounded = np.mean(grounded_share(feet, range(len(rig)), content.up_axis, metres_per_unit=scale,
+                                      lengths=lengths))
     return Gait(max(STILL_SLIDING, float(slide)) if np.isfinite(slide) else STILL_SLIDING,
                 float(grounded) if np.isfinite(grounded) else 0.0)
 
