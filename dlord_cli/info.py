@@ -123,7 +123,7 @@ def _print_cache(s: dict) -> None:
     table.add_row("contents", ", ".join(f"{k} ({v})" for k, v in sorted(s["contents"].items())))
     if s["value_range"]:
         table.add_row("train values", f"{s['value_range'][0]:.4f} .. {s['value_range'][1]:.4f}")
-    table.add_row("normalization", ", ".join(f"{k}={v}" for k, v in s["norm"].items()))
+    table.add_row("normalization", ", ".join(f"{k}={_short(v)}" for k, v in s["norm"].items()))
     table.add_row("sources", f"units {s['units']}, up {s['up_axis']}, frames {s['source_frames']}, "
                              f"fps {s['source_fps']}, BVH template {'yes' if s['bvh_template'] else 'no'}")
     table.add_row("skipped", str(len(s["skipped"])))
@@ -185,3 +185,14 @@ def command(path, as_json, joint_map, read_options):
             click.echo(f"written from: {summary['original_source']}")
         click.echo("joints: " + ", ".join(summary["joints"]))
         click.echo("\n".join(mapping_lines(summary["humanoid"])))
+
+
+def _short(value) -> str:
+    """A normalization value as a person reads it: numbers to 4 significant digits, a long list (the training
+    body's 25 shape values) as its length and first values; `--json` keeps every digit."""
+    if isinstance(value, float):
+        return f"{value:.4g}"
+    if isinstance(value, (list, tuple)) and value and all(isinstance(v, (int, float)) for v in value):
+        shown = ", ".join(f"{v:.4g}" for v in value[:3])
+        return f"[{shown}{f', ... ({len(value)} values)' if len(value) > 3 else ''}]"
+    return str(value)

@@ -319,3 +319,19 @@ def test_a_held_out_option_the_layout_does_not_use_is_said(tmp_path):
     result = run("preprocess", src, "-o", tmp_path / "b.h5", "--frames", 32, "--workers", 1, "--quiet",
                  "--test-takes", "003")
     assert result.exit_code == 0 and "does not hold out" not in result.output, result.output
+
+
+def test_info_of_a_canonical_cache_reads_as_a_table(tmp_path):
+    """`info` of a cache showed the training body's 25 shape values at full precision across a dozen table rows;
+    it shows numbers to 4 digits and a long list by its first values and length, while --json keeps them all."""
+    from tests.conftest import FIXTURES
+
+    src = tmp_path / "bandai"
+    src.mkdir()
+    for name in ("dataset-2_raise-up-both-hands_active_001.bvh", "dataset-2_raise-up-left-hand_active_003.bvh"):
+        shutil.copy(FIXTURES / "bvh" / name, src / name)
+    assert run("preprocess", src, "-o", tmp_path / "c.h5", "--frames", 32, "--workers", 1, "--quiet",
+               "--body", "canonical").exit_code == 0
+    shown = " ".join(run("info", tmp_path / "c.h5").output.replace("│", " ").split())  # (the table wraps)
+    assert "(25 values)]" in shown and "body=canonical" in shown
+    assert len(info_json(tmp_path / "c.h5")["norm"]["body_shape"]) == 25
