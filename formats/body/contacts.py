@@ -81,6 +81,25 @@ def _gradient(x: np.ndarray, first: np.ndarray, end: np.ndarray) -> np.ndarray:
     return out
 
 
+def _above_floors(heights: np.ndarray, first: np.ndarray, end: np.ndarray) -> np.ndarray:
+    """Foot joints' heights [T, F] above each joint's floor in its clip (`FLOOR_PERCENTILE` of its frames), in
+    place."""
+    for a, b in zip(first, end):
+        if b > a:
+            heights[a:b] -= percentile(heights[a:b], FLOOR_PERCENTILE, axis=0)
+    return heights
+
+
+def _smoothed(values: np.ndarray, sigma: float) -> np.ndarray:
+    """A Gaussian of `sigma` frames along the first axis of [n] or [n, k] (the ends held)."""
+    kernel = gaussian_kernel(sigma)
+    r = len(kernel) // 2
+    padded = np.pad(values, [(r, r)] + [(0, 0)] * (values.ndim - 1), mode="edge")
+    if values.ndim == 1:
+        return np.convolve(padded, kernel, mode="valid")
+    return np.stack([np.convolve(padded[:, c], kernel, mode="valid") for c in range(values.shape[1])], axis=1)
+
+
 def detect_contacts(positions: np.ndarray, foot_indices, fps, up_axis: str = "z",
                     height_thresh: float = 0.05, velocity_thresh: float = 0.5, metres_per_unit=1.0,
                     min_duration: float = 0.05, lengths=None) -> np.ndarray:
@@ -100,10 +119,7 @@ def detect_contacts(positions: np.ndarray, foot_indices, fps, up_axis: str = "z"
     up, _ = _up(up_axis)
     clip = np.repeat(np.arange(len(first)), end - first)
     foot = positions[:, feet] * scale[clip, None, None]
-    height = foot[..., up].copy()
-    for a, b in zip(first, end):  # above each clip's floor
-        if b > a:
-            height[a:b] -= percentile(foot[a:b, :, up], FLOOR_PERCENTILE, axis=0)
+    height = _above_floors(foot[..., up].copy(), first, end)
     speed = vector_lengths(_gradient(foot, first, end)) * rate[clip, None]
     contacts = (height < height_thresh) & (speed < velocity_thresh)
     shortest = np.maximum(1, np.round(min_duration * rate)).astype(np.int64)
@@ -127,10 +143,7 @@ def _support(positions: np.ndarray, foot_indices, fps, up_axis: str, metres_per_
     up, horizontal = _up(up_axis)
     clip = np.repeat(np.arange(len(first)), end - first)
     foot = positions[:, feet] * scale[clip, None, None]
-    height = foot[..., up].copy()
-    for a, b in zip(first, end):
-        if b > a:
-            height[a:b] -= percentile(foot[a:b, :, up], FLOOR_PERCENTILE, axis=0)
+    height = _above_floors(foot[..., up].copy(), first, end)
     step = np.zeros((len(positions), len(feet), 2))  # frame t -> t + 1, within a clip
     step[:-1] = np.diff(foot[..., horizontal], axis=0)
     step[end[end > first] - 1] = 0.0
@@ -177,12 +190,8 @@ def on_its_support(positions: np.ndarray, foot_indices, fps, up_axis: str = "z",
     support *= grounded[:, None]  # (partly grounded: partly held)
     back = np.zeros((len(positions), 2))  # each clip from its own first frame (alone, to the bit)
     for k, (a, b) in enumerate(zip(first, end)):
-        if b - a > 1:
-            kernel = gaussian_kernel(SUPPORT_SMOOTH * rate[k])
-            r = len(kernel) // 2
-            padded = np.pad(support[a:b - 1], [(r, r), (0, 0)], mode="edge")  # (its last frame steps nowhere)
-            steps = np.stack([np.convolve(padded[:, c], kernel, mode="valid") for c in (0, 1)], axis=1)
-            back[a + 1:b] = -np.cumsum(steps, axis=0) / scale[k]
+        if b - a > 1:  # (its last frame steps nowhere)
+            back[a + 1:b] = -np.cumsum(_smoothed(support[a:b - 1], SUPPORT_SMOOTH * rate[k]), axis=0) / scale[k]
     out = np.asarray(positions, np.float64).copy()
     out[..., horizontal] += back[:, None, :]
     return out
@@ -195,10 +204,7 @@ def _heights(positions: np.ndarray, foot_indices, up_axis: str, metres_per_unit,
     first, end = clip_bounds(len(positions), lengths)
     scale = np.broadcast_to(np.asarray(metres_per_unit, np.float64), first.shape)
     up, _ = _up(up_axis)
-    height = positions[:, feet, up].copy()
-    for a, b in zip(first, end):
-        if b > a:
-            height[a:b] -= percentile(height[a:b], FLOOR_PERCENTILE, axis=0)
+    height = _above_floors(positions[:, feet, up].copy(), first, end)
     clip = np.repeat(np.arange(len(first)), end - first)
     return height.min(axis=1) * scale[clip], first, end, scale, up
 
@@ -222,10 +228,8 @@ def on_the_ground(positions: np.ndarray, foot_indices, fps, up_axis: str = "z", 
     down = np.zeros(len(lowest))
     for k, (a, b) in enumerate(zip(first, end)):
         if b > a:
-            kernel = gaussian_kernel(SUPPORT_SMOOTH * rate[k])
-            r = len(kernel) // 2
             above = np.maximum(lowest[a:b], 0.0)
-            down[a:b] = np.minimum(np.convolve(np.pad(above, r, mode="edge"), kernel, "valid"), above) / scale[k]
+            down[a:b] = np.minimum(_smoothed(above, SUPPORT_SMOOTH * rate[k]), above) / scale[k]
     out = np.asarray(positions, np.float64).copy()
     out[..., up] -= down[:, None]
     return out
@@ -243,7 +247,6 @@ def out_of_the_floor(positions: np.ndarray, foot_indices, parents, floor: float,
     up, _ = _up(up_axis)
     out = positions.copy()
     reach = max(1, int(round(0.1 * fps)))
-    kernel = gaussian_kernel(reach / 2)
     for ankle, knee, hip, toes in _legs(parents, feet):
         foot = [ankle, *toes]
         below = np.maximum(floor - positions[:, foot, up].min(axis=1), 0.0)
@@ -251,8 +254,7 @@ def out_of_the_floor(positions: np.ndarray, foot_indices, parents, floor: float,
             continue
         padded = np.pad(below, reach, mode="edge")
         widened = np.max(np.stack([padded[k:k + len(below)] for k in range(2 * reach + 1)]), axis=0)
-        r = len(kernel) // 2
-        lift = np.maximum(np.convolve(np.pad(widened, r, mode="edge"), kernel, "valid"), below)
+        lift = np.maximum(_smoothed(widened, reach / 2), below)
         frames = np.flatnonzero(lift > 0)
         old = out[frames]
         target = old[:, ankle].copy()
