@@ -72,12 +72,12 @@ def command(cache, model, split, report_dir, pairs, samples, compare, smooth, tr
 
     torch_device = resolve_device(device)
     set_threads(threads)
-    report = evaluate(cache, resolve_model(model), report_dir, split=split, pairs=parse_pairs(pairs), seed=seed,
+    asked = parse_pairs(pairs)
+    report = evaluate(cache, resolve_model(model), report_dir, split=split, pairs=asked, seed=seed,
                       compare=parse_compare(compare, resolve_model), samples=samples,
                       smooth=None if smooth == "auto" else smooth, transfer=transfer, strength=strength,
                       device=str(torch_device),
                       log=(lambda text: None) if quiet else (lambda text: warn(text)))
-    asked = parse_pairs(pairs)
     if asked is not None and report["pairs"] < asked:  # (a small split: every pair it has, said)
         warn(f"--pairs {asked}: the {split} split has {report['pairs_total']} pairs; all {report['pairs']} are scored")
     if as_json:

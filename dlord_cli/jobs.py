@@ -76,16 +76,16 @@ def read_pairs(source: str) -> list[Pair]:
             cells = cells[:2]
         if len(cells) not in (2, 3) or not all(cells):
             raise UserError(f"{name}: line {number}: expected 'style,content[,out]', got '{line}'")
-        out = _beside(base, cells[2]) if len(cells) == 3 and cells[2] != "-" else cells[2] if len(cells) == 3 else None
-        pairs.append(Pair(_style_beside(base, cells[0]), _beside(base, cells[1]), out, number))
+        pairs.append(Pair(_style_beside(base, cells[0]), _beside(base, cells[1]),
+                          _beside(base, cells[2]) if len(cells) == 3 else None, number))
     if not pairs:
         raise UserError(f"{name}: no pairs")
     return pairs
 
 
 def _beside(base: Path, cell: str) -> str:
-    """A pairs file's path `cell` as the command opens it (relative to the file's folder `base`)."""
-    return cell if base == Path(".") or Path(cell).is_absolute() else str(base / cell)
+    """A pairs file's path `cell` as the command opens it (relative to the file's folder `base`; '-' the stream)."""
+    return cell if cell == "-" or base == Path(".") or Path(cell).is_absolute() else str(base / cell)
 
 
 def _style_beside(base: Path, cell: str) -> str:

@@ -260,9 +260,11 @@ class Stylizer:
             if self.fix_feet:
                 gaits = None
                 if self.transfer == "decode":  # (the path is the generator's); once per content clip
-                    own = {id(w.motion): w for w in where}
-                    own = {key: content_gait(self.engine, w.motion, w.joints) for key, w in own.items()}
-                    gaits = [own[id(w.motion)] for w in where]
+                    gait_of: dict = {}
+                    for w in where:
+                        if id(w.motion) not in gait_of:
+                            gait_of[id(w.motion)] = content_gait(self.engine, w.motion, w.joints)
+                    gaits = [gait_of[id(w.motion)] for w in where]
                 positions, feet = zip(*fix_feet(self.engine, positions, [fps for _, fps in timings],
                                                 [units for units, _ in spaces], ups, gaits))
             parents = body_parents(self.engine) if self.fix_feet else None  # (and no foot through the floor)

@@ -138,9 +138,7 @@ class Layout:
 
     def uses(self, option: str) -> bool:
         """Whether this layout takes the layout option `option` (`make_layout` drops the ones it does not)."""
-        import inspect
-
-        return option in inspect.signature(type(self).__init__).parameters
+        return option in _options_of(type(self))
 
     def split(self, labels: Sequence[ClipLabels], seed: int = 0) -> list[str]:
         return stratified_split(labels, seed)
@@ -518,14 +516,19 @@ LAYOUTS: dict[str, type[Layout]] = {cls.name: cls for cls in (XiaLayout, MhadLay
 
 def make_layout(name: str, **options) -> Layout:
     """A layout by name; options a layout does not take are dropped (so one CLI can pass all of them)."""
-    import inspect
-
     try:
         cls = LAYOUTS[name]
     except KeyError:
         raise FormatError(None, f"unknown layout '{name}' (known: auto, {', '.join(LAYOUTS)})") from None
-    accepted = inspect.signature(cls.__init__).parameters
+    accepted = _options_of(cls)
     return cls(**{k: v for k, v in options.items() if k in accepted and v is not None})
+
+
+def _options_of(cls: type) -> set[str]:
+    """The layout options a layout class takes: its constructor's parameters."""
+    import inspect
+
+    return set(inspect.signature(cls.__init__).parameters) - {"self"}
 
 
 def detect_layout(paths: Sequence[tuple[Path, Path | None]], **options) -> tuple[Layout, str]:
