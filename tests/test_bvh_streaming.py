@@ -245,3 +245,20 @@ def test_convert_memory_does_not_grow_with_the_frames(monkeypatch, tmp_path):
         finally:
             tracemalloc.stop()
     assert peak < values_bytes / 10, f"{peak / 2**20:.1f} MiB for {values_bytes / 2**20:.1f} MiB of channels"
+
+
+def test_a_file_read_again_for_its_channels_is_warned_about_once(tmp_path):
+    """An unusual file (a byte-order mark: the whole-text reader) whose rows outrun 'Frames:' is warned about when it
+    is read, not again when stylize reads its channels back as the IK prior."""
+    import warnings
+
+    head, frames = frame_text(XIA)
+    odd = tmp_path / "odd.bvh"
+    odd.write_text("\ufeff" + head + "\n".join(frames + frames[:1]) + "\n")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        motion = read_bvh(odd, channels=False)
+        assert len(list(bvh.read_channel_blocks(odd, motion.skeleton, motion.n_frames))) == 1
+    assert [str(w.message) for w in caught if issubclass(w.category, FormatWarning)] == [
+        f"{odd}: 1 more row after the {len(frames)} frames 'Frames:' promises; read {len(frames)} (correct "
+        "'Frames:' to read them)"]

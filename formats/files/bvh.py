@@ -255,7 +255,9 @@ def read_channel_blocks(path: str | os.PathLike, skeleton: BvhSkeleton, n_frames
         if handle is not None:
             handle.close()
     if streamed is None:
-        motion = read_bvh(path)
+        with warnings.catch_warnings():  # (read again: what is odd in it was said when it was first read)
+            warnings.simplefilter("ignore", FormatWarning)
+            motion = read_bvh(path)
         _check_same(path, motion.skeleton, motion.n_frames, skeleton, n_frames)
         yield motion.translations, motion.rotations
         return
