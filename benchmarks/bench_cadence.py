@@ -95,6 +95,10 @@ def main() -> None:
             cell = (cache.class_names.index(style), cache.content_names.index(action))
             xia.append((content, own, style, len(out.positions), out.fps, crossings(out.positions[None], up)[0],
                         rate.get(cell, np.nan)))
+            own_steps = crossings(own[None], "xyz".index(content.motion.up_axis))[0]
+            print(f"  {path.stem} ({own_steps} crossings in {(len(own) - 1) / content.motion.fps:.2f} s) as {style}: "
+                  f"{xia[-1][5]} in {(xia[-1][3] - 1) / xia[-1][4]:.2f} s, "
+                  f"{xia[-1][5] / ((xia[-1][3] - 1) / xia[-1][4]):.2f}/s; its style's real rate {1 / xia[-1][6]:.2f}/s")
 
     # Bandai-2 test pairs differing in both labels
     test = np.flatnonzero(bandai2 & (np.array(cache.split) == "test"))
@@ -112,6 +116,19 @@ def main() -> None:
     pair_steps, pair_rate = crossings(generated), np.array([rate.get(c, np.nan) for c in cells])
 
     print(f"{len(xia)} Xia outputs of {len(paths)} content clips; {n} Bandai-2 test pairs")
+    cell_steps = defaultdict(list)
+    for i in np.flatnonzero(bandai2):
+        cell_steps[(cache.class_labels[i], cache.content_labels[i])].append(steps[i])
+    real_steps = np.array([np.mean(cell_steps[c]) for c in cells])
+    action = cache.content_labels[b]
+    gait = (pair_steps >= MIN_CROSSINGS) & np.isfinite(pair_rate)
+    for c in np.unique(action[gait]):
+        rows = gait & (action == c)
+        print(f"  {cache.content_names[c]}: crossings generated {pair_steps[rows].mean():.1f}, real "
+              f"{real_steps[rows].mean():.1f} ({rows.sum()} pairs)")
+    print(f"  gait pairs ({gait.sum()}): duration error, the duration model "
+          f"{np.mean(np.abs(predicted[gait] / real[gait] - 1)):.3f}, crossings x the style's rate "
+          f"{np.mean(np.abs(pair_steps[gait] * pair_rate[gait] / real[gait] - 1)):.3f}")
     for margin in margins:
         accel = []
         for content, own, style, frames, fps, count, per in xia:
