@@ -13,7 +13,7 @@ from click.testing import CliRunner
 from dlord import formats
 from dlord.formats import FormatError
 from dlord.formats.body.humanoid import CANONICAL_NAMES, fill_missing, map_joints, mapping_lines, mapping_summary
-from dlord.formats.body.markersets import attach_markers, place_markers
+from dlord.formats.body.markersets import _SEGMENTS, attach_markers, place_markers
 from dlord.models.engine import DEFAULT_MODEL, Engine
 from dlord.models.stylizer import Stylizer
 from dlord.cli.main import cli
@@ -161,6 +161,39 @@ def test_stylized_opensim_walk_carries_its_markers(tmp_path):
             error[:, at(joint)] = e - np.sum(e * axis, axis=-1, keepdims=True) * axis
     error = np.linalg.norm(error, axis=-1)[:, [k for k, n in enumerate(CANONICAL_NAMES) if n not in ("spine", "neck")]]
     assert error.mean() < 10 and error.mean(axis=0).max() < 25  # mm
+
+
+@needs_model
+def test_markers_on_a_body_of_other_proportions_are_a_scaled_copy_and_stay_above_the_floor(tmp_path):
+    """On the generated body (--skeleton generated, `dlord sample`'s default) a foot's markers ride a foot of
+    other length: they are the content's foot scaled with the bone, so the heel keeps its height over the floor
+    (it kept the content's centimetres under a lower ankle, and stood at a fifth of its height, or under the
+    floor)."""
+    engine = Engine.load()
+    content = formats.read(OSIM)
+    clip = engine.prepare(content)
+    stylizer = Stylizer(engine, skeleton="generated")
+    out = stylizer.stylize([(["elderly"], None, clip)], seed=0)[0][0]
+    _, back = stylizer.write(out, str(tmp_path / "out.trc"))
+    up = "xyz".index(content.up_axis)
+    centres, at = joints(content), CANONICAL_NAMES.index
+    segments = list(_SEGMENTS)
+    for side in ("left", "right"):
+        foot = np.flatnonzero(clip.markers.segments == segments.index(f"{side}_foot"))
+        assert len(foot) >= 3
+        bone = [np.median(np.linalg.norm(centres[f"{side}_toe"] - centres[f"{side}_ankle"], axis=-1)),
+                np.median(np.linalg.norm(out.positions[:, at(f"{side}_toe")] - out.positions[:, at(f"{side}_ankle")],
+                                         axis=-1))]
+        assert abs(bone[1] / bone[0] - 1) > 0.2  # (a foot of other length indeed)
+        for a, b in itertools.combinations(foot, 2):  # the foot's shape, at the bone's scale
+            before, after = (np.median(np.linalg.norm(m.positions[:, a] - m.positions[:, b], axis=-1))
+                             for m in (content, back))
+            assert after / before == pytest.approx(bone[1] / bone[0], rel=0.1), (back.joint_names[a],
+                                                                                back.joint_names[b])
+        for k in foot:  # each foot marker as high over the floor where it stands (5 % of frames) as the content's,
+            # within the foot's scale
+            before, after = (np.percentile(m.positions[:, k, up], 5) for m in (content, back))
+            assert after > 0.5 * before > 0, back.joint_names[k]
 
 
 @needs_model

@@ -26,8 +26,10 @@ Joint tracks that miss samples (a marker's gap) are interpolated as the marker r
 
 Outputs (`attach_markers`, `place_markers`): each marker rides on one body segment, the one whose joint it makes
 (a knee marker on the thigh, a malleolus on the shank, ...), else the segment in whose frame it keeps the steadiest
-coordinates over the content clip; it keeps its mean coordinates in that frame (along a limb's bone as a fraction
-of the bone's length, so it stays at its joint on a body of other proportions).
+coordinates over the content clip; it keeps its mean coordinates in that frame, on a limb in the bone's lengths: a
+body of other proportions carries the content's segment scaled with its bone, so a marker stays at its joint and on
+the skin (a generated foot 0.6-0.7x the content's has its heel that much nearer its lower ankle; with the content's
+centimetres from the bone it stood under the floor).
 """
 from __future__ import annotations
 
@@ -323,8 +325,8 @@ _STEADY = 0.2  # the weight of the hips' / shoulders' axis in a limb's reference
 @dataclass
 class MarkerAttachment:
     """A marker file's markers on the canonical body's segments: per marker its segment (`_SEGMENTS` order, -1
-    for one never recorded) and mean coordinates there (across, forward, along the bone as a fraction of its
-    length)."""
+    for one never recorded) and mean coordinates there (across, forward, along the bone: in its lengths, the
+    content's median one across and forward, each frame's along; file units on a `_RIGID` segment)."""
 
     names: list[str]
     segments: np.ndarray
@@ -396,8 +398,8 @@ def attach_markers(motion, joints: np.ndarray, rules: MarkerRules,
         on = np.flatnonzero(segments == k)
         if len(on):
             frames = _segment_frames(joints, segment)
-            scale = np.array([1.0, 1.0, np.nanmedian(frames[2])])
-            local[on] = _rigid_mean(_local(markers[:, on], frames) * scale) / scale
+            size = np.nanmedian(frames[2])  # (the bone's length in the content; 1 on a rigid segment)
+            local[on] = _rigid_mean(_local(markers[:, on], frames) * np.array([1.0, 1.0, size])) / size
     local[segments < 0] = np.nan
     return MarkerAttachment(list(motion.joint_names), segments, local)
 
@@ -457,8 +459,7 @@ def place_markers(attachment: MarkerAttachment, joints: np.ndarray) -> np.ndarra
         on = np.flatnonzero(attachment.segments == k)
         if len(on):
             origin, axes, length = _segment_frames(np.asarray(joints, np.float64), segment)
-            local = np.repeat(attachment.local[on][None], len(joints), 0)
-            local[..., 2] = local[..., 2] * length[:, None]
+            local = attachment.local[on][None] * length[:, None, None]
             out[:, on] = origin[:, None] + np.einsum("tij,tmj->tmi", axes, local)
     if attachment.joint_of is not None:
         own = np.flatnonzero(attachment.joint_of >= 0)
