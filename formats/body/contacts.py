@@ -235,26 +235,36 @@ def on_the_ground(positions: np.ndarray, foot_indices, fps, up_axis: str = "z", 
     return out
 
 
+EASING = 0.1  # seconds each side over which a correction of a body part out of the floor comes and goes
+
+
+def eased(correction: np.ndarray, fps: float) -> np.ndarray:
+    """A correction per frame [T] (how far a foot is under the floor, how far a toe bends up out of it) eased in
+    and out: widened by `EASING` each side and smoothed, never less than itself, so the body part moves into it and
+    back instead of snapping."""
+    reach = max(1, int(round(EASING * fps)))
+    padded = np.pad(correction, reach, mode="edge")
+    widened = np.max(np.stack([padded[k:k + len(correction)] for k in range(2 * reach + 1)]), axis=0)
+    return np.maximum(_smoothed(widened, reach / 2), correction)
+
+
 def out_of_the_floor(positions: np.ndarray, foot_indices, parents, floor: float, fps: float, up_axis: str = "z",
                      metres_per_unit: float = 1.0, tolerance: float = 0.03) -> np.ndarray:
     """Positions [T, J, 3] whose feet do not sink below `floor` (the height the clip stands at, in its units): where
-    a foot's lowest joint goes under it by more than `tolerance` metres, its ankle is raised by as much (the dip
-    widened by 0.1 s each side and smoothed, so the foot rises into it and back) and the leg bends to it by
-    two-bone IK (hip fixed; the foot's joints move with the ankle); the rest of the body is untouched. (A
-    generated run's stance foot sank 18 cm for 0.3 s; a walk's toes dip a centimetre, and are left as they are.)"""
+    a foot's lowest joint goes under it by more than `tolerance` metres, its ankle is raised by as much (`eased`, so
+    the foot rises into it and back) and the leg bends to it by two-bone IK (hip fixed; the foot's joints move with
+    the ankle); the rest of the body is untouched. (A generated run's stance foot sank 18 cm for 0.3 s; a walk's
+    toes dip a centimetre, and are left as they are.)"""
     positions, feet = _check(positions, foot_indices)
     parents = np.asarray(parents, dtype=np.int64).reshape(-1)
     up, _ = _up(up_axis)
     out = positions.copy()
-    reach = max(1, int(round(0.1 * fps)))
     for ankle, knee, hip, toes in _legs(parents, feet):
         foot = [ankle, *toes]
         below = np.maximum(floor - positions[:, foot, up].min(axis=1), 0.0)
         if not len(below) or not np.isfinite(below).all() or below.max() * metres_per_unit <= tolerance:
             continue
-        padded = np.pad(below, reach, mode="edge")
-        widened = np.max(np.stack([padded[k:k + len(below)] for k in range(2 * reach + 1)]), axis=0)
-        lift = np.maximum(_smoothed(widened, reach / 2), below)
+        lift = eased(below, fps)
         frames = np.flatnonzero(lift > 0)
         old = out[frames]
         target = old[:, ankle].copy()
