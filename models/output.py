@@ -17,7 +17,7 @@ from dlord.formats.body.geometry import (body_lengths, clip_slices, convert_spac
                                         scale_root_path, with_bone_lengths)
 from dlord.formats.body.ik import IKClip, joint_major, solve_ik_clips
 from dlord.formats.body.rotations import local_rotation_matrices
-from dlord.formats.body.joints import FOOT_JOINTS, find_joint, foot_indices
+from dlord.formats.body.joints import FOOT_JOINTS, find_joint, foot_indices, toe_indices
 from dlord.formats.body.markersets import MarkerAttachment, place_markers
 from dlord.formats.body.normalize import resample_blocks
 from dlord.formats.body.skeleton import skeleton_from_pose
@@ -153,7 +153,7 @@ def ik_task(engine: Engine, positions: np.ndarray, fps: float, content: Motion |
     if skeleton == "style" and (style is None or style.skeleton is None) and content is not None \
             and content.skeleton is not None:  # a style person of markers: the content rig on their bones
         skeleton = "generated"  # = the content rig's offsets rescaled to the positions, on the style's body
-    prior = prior_t = prior_m = None
+    prior = prior_t = prior_m = rig = None
     if engine.bundle.bvh_template is None and (content is None or content.skeleton is None) and \
             (np.asarray(engine.bundle.parents) >= 0).any() and (skeleton != "style" or style is None
                                                                  or style.skeleton is None):
@@ -162,12 +162,13 @@ def ik_task(engine: Engine, positions: np.ndarray, fps: float, content: Motion |
         if style is None or style.skeleton is None:
             raise FormatError(style.source if style is not None else None,
                               "--skeleton style needs a BVH style clip (its file skeleton is written)")
-        target, to_units, to_up = style.skeleton, style.units, style.up_axis
+        target, to_units, to_up, rig = style.skeleton, style.units, style.up_axis, style
         joints = style_joints
         if content is not None and content.skeleton is not None and content.skeleton.names == target.names:
             prior, _ = prior_channels(content, len(positions))  # same topology: B's rotations as prior
     elif content is not None and content.skeleton is not None:
-        target, to_units, to_up, joints = content.skeleton, content.units, content.up_axis, content_joints
+        target, to_units, to_up, joints, rig = (content.skeleton, content.units, content.up_axis, content_joints,
+                                                content)
         if cache is not None:
             prior, prior_t, prior_m = cache.prior(content, len(positions))
         else:
@@ -183,8 +184,40 @@ def ik_task(engine: Engine, positions: np.ndarray, fps: float, content: Motion |
         joints = [target.names[find_joint(target.names, n)] for n in engine.bundle.joint_names]
     kept = [k for k, name in enumerate(joints) if name is not None]
     names, positions = [joints[k] for k in kept], positions[:, kept]
-    return IKTask(IKClip(positions, prior, prior_t, prior_m, fps), names, target,
+    floors = None
+    if rig is not None:
+        toes = [joints[k] for k in toe_indices(engine.bundle.joint_names) if joints[k] is not None]
+        floors = toe_floors(rig, target, names, toes, positions, to_up)
+    return IKTask(IKClip(positions, prior, prior_t, prior_m, fps, floors), names, target,
                   "targets" if skeleton == "generated" else "skeleton", to_units, to_up, angles)
+
+
+def toe_floors(rig: Motion, target: BvhSkeleton, names: list[str], toes: list[str], positions: np.ndarray,
+               up: str) -> dict[str, float]:
+    """The heights (along `up`) that the joints past a rig's toes keep at or above (`IKClip.floors`): such a joint
+    (a toe's end, a JOINT outside the model with no target between it and a toe) keeps the content's toe rotation,
+    and a foot pitched otherwise put it through the floor (LAFAN1 Geno's RightToeBaseEnd 2.5 cm). Each stays on the
+    output's floor (`floor_height` of its targets `positions`, the rig's joints `names`), or as far under it as the
+    rig's own clip puts it (Geno's bind pose: that joint 0.9 cm under the floor its toe stands on)."""
+    from .stylizer import floor_height
+
+    index = {name: j for j, name in enumerate(target.names)}
+    mapped, toe = {index[n] for n in names}, {index[n] for n in toes if n in index}
+    past = []
+    for j in range(len(target.names)):
+        above = int(target.parents[j])
+        while above >= 0 and above not in mapped:
+            above = int(target.parents[above])
+        if j not in mapped and above in toe:
+            past.append(target.names[j])
+    own = {name: j for j, name in enumerate(rig.joint_names)}
+    if not past or any(name not in own for name in past + names):
+        return {}
+    axis = "xyz".index(up.lower())
+    floor = floor_height(positions, list(range(len(names))), axis)
+    rig_floor = floor_height(rig.positions, [own[n] for n in names], axis)
+    return {name: floor + float(np.fmin(0.0, floor_height(rig.positions, [own[name]], axis) - rig_floor))
+            for name in past}
 
 
 def _bvh_from_pose(engine: Engine, positions, fps, content, skeleton, style, units, up, angles) -> IKTask:

@@ -122,7 +122,7 @@ def test_any_rig_keeps_its_hierarchy(humanoid, tmp_path):
         out = tmp_path / f"{rig.stem}_out.bvh"
         result = _run(["stylize", "--model", model, "--style", style, "--content", rig, "-o", out, "--json"])
         assert result.exit_code == 0, (rig.name, result.output)
-        info = json.loads(result.output)[0]
+        info = json.loads(result.stdout)[0]
         assert info["skeleton"] == "content" and "style model keeps the content clip's rig" in info["skeleton_why"]
         source, written = read(rig), read(out)
         assert written.skeleton.names == source.skeleton.names

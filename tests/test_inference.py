@@ -502,6 +502,42 @@ def test_a_written_bvh_stands_on_the_content_clips_floor(tmp_path, rig, feet):
     assert abs(floors[1] - floors[0]) * cm < 0.5, floors
 
 
+def test_a_joint_past_the_toe_bends_on_the_floor_and_nothing_else_moves(engine, tmp_path):
+    """LAFAN1 Geno's rig has a JOINT past each toe (RightToeBaseEnd, outside the canonical body), which keeps the
+    content's toe rotation: an output whose foot pitches at push-off as the content's never does put it 2.5 cm
+    through the floor (the content holds it 0.9 cm under the floor of its mapped joints, never lower). The toe
+    now bends up on the floor, eased in and out: that joint stays where the content holds it or higher, the toe
+    turns no faster than its foot, and every other joint of the output is where it was (the same IK fit)."""
+    from dlord.formats.body.humanoid import map_joints
+    from dlord.formats.body.rotations import local_rotation_matrices
+    from dlord.models.output import ik_task, solve_tasks
+    from dlord.models.stylizer import Stylizer, floor_height
+
+    content = formats.read(FIXTURES / "rigs" / "lafan1resolved_Geno_bind.bvh")
+    for skeleton in ("content", "generated"):
+        stylizer = Stylizer(engine, skeleton=skeleton)
+        out = stylizer.stylize([(["elderly"], None, engine.prepare(content))], seed=0)[0][0]
+        stylizer.write(out, str(tmp_path / "out.bvh"))
+        written = formats.read(tmp_path / "out.bvh")
+        up = "xyz".index(content.up_axis)
+        floor = floor_height(content.positions, list(map_joints(content).indices.values()), up)
+        ends = [content.joint_names.index(name) for name in ("LeftToeBaseEnd", "RightToeBaseEnd")]
+        held = np.minimum(content.positions[:, ends, up].min(axis=0), floor)  # where the content holds them
+        assert (written.positions[:, ends, up].min(axis=0) > held - 0.1).all(), skeleton  # cm
+        task = ik_task(engine, out.positions, out.fps, out.content, skeleton, content_joints=out.content_joints)
+        (_, bent), (_, kept) = solve_tasks([task, replace(task, clip=replace(task.clip, floors=None))])
+        assert (kept.positions[:, ends, up].min(axis=0) < held - 1.0).all()  # through the floor, unbent
+        assert np.abs(bent.positions - written.positions).max() < 1e-3
+        others = [j for j in range(len(content.joint_names)) if j not in ends]
+        assert np.abs(bent.positions[:, others] - kept.positions[:, others]).max() < 1e-6
+        assert bent.meta["ik_error"]["mean"] == pytest.approx(kept.meta["ik_error"]["mean"])
+        turns = local_rotation_matrices(bent.skeleton, bent.rotations)
+        for side in ("Left", "Right"):
+            step = [np.arccos(np.clip((np.einsum("tij,tij->t", turns[:-1, j], turns[1:, j]) - 1) / 2, -1, 1)).max()
+                    for j in (content.joint_names.index(f"{side}ToeBase"), content.joint_names.index(f"{side}Foot"))]
+            assert step[0] <= step[1], (skeleton, side, np.degrees(step))
+
+
 def test_a_turn_in_place_restyled_keeps_its_feet_planted(tmp_path):
     """The Mixamo take turns on the spot; the built-in model makes it an exhausted walk whose path ran ahead of
     its steps: the foot bearing the weight slid ~0.5 m/s (`support_speed`; the content's 0.006), too fast for any

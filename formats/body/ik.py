@@ -18,7 +18,12 @@ targets:
   directions (Kabsch / Wahba, `best_fit_rotation`), falling back to swing alignment where they are collinear;
 * untargeted intermediate joints are solved by the same rule after their parent, so their swing corrects what
   the parent's best fit could not (with the clip's own prior that correction is the identity: they keep the
-  prior's rotation); joints with no targeted descendant (fingers, thumbs, leaves) keep the prior rotation.
+  prior's rotation); joints with no targeted descendant (fingers, thumbs, leaves) keep the prior rotation;
+* but for a clip's `floors` (`IKClip`): an untargeted joint kept at or above a height on the up axis, where the
+  prior would put it under, turns its nearest targeted ancestor (one with no targeted descendant: a toe) up about
+  the horizontal axis across the bone to it, just enough. A toe's end on a rig that has one as a JOINT (LAFAN1
+  Geno's RightToeBaseEnd) keeps the content's toe rotation, and a foot pitched otherwise at push-off put it
+  through the floor; so a toe bends on the floor.
 
 Local translations are the skeleton's offsets (fixed bone lengths) except where a joint moves freely: the
 skeleton root, a child of the root that has position channels (Bandai-Namco's Hips below its ground joint
@@ -33,6 +38,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from dlord.formats.body.contacts import eased
 from dlord.formats.body.geometry import median, vector_lengths
 from dlord.formats.body.rotations import (POSITION_CHANNELS, ROTATION_CHANNELS, full_rotation_order,
                                          local_rotation_matrices, matrix_to_euler, best_fit_rotation, swing,
@@ -74,6 +80,7 @@ class IKClip:
     prior_translations: np.ndarray | None = None
     prior_matrices: np.ndarray | None = None
     fps: float = 30.0
+    floors: dict[str, float] | None = None  # joint -> the height (on the up axis) it keeps at or above (see above)
 
 
 def solve_ik_clips(clips: list[IKClip], target_names: list[str], skeleton: BvhSkeleton,
@@ -137,6 +144,9 @@ def solve_ik_clips(clips: list[IKClip], target_names: list[str], skeleton: BvhSk
             [np.asarray(c.prior_translations, dtype=np.float64)[:, untargeted_free].transpose(1, 2, 0)
              for c in clips], axis=-1)
     rotatable = [sum(c in ROTATION_CHANNELS for c in ch) == 3 for ch in skeleton.channels]
+    grounded = _grounded(skeleton, clips, lengths, target_of, aims, rotatable, real)
+    up = "xyz".index(up_axis.lower()) if grounded else None
+    spans = [(slice(start, start + n), c.fps) for c, start, n in zip(clips, starts, lengths)]
 
     world_pos = np.empty((n_joints, 3, n_frames), real)
     world_rot = np.empty((n_joints, 3, 3, n_frames), real)
@@ -157,6 +167,9 @@ def solve_ik_clips(clips: list[IKClip], target_names: list[str], skeleton: BvhSk
             world = _aim(parent_rot, local[j], rest, goal, use_prior, starts)
             local[j] = world if p < 0 else _compose(parent_rot, world, transpose_first=True)
         world_rot[j] = local[j] if p < 0 else _compose(parent_rot, local[j])
+        if j in grounded:
+            world_rot[j] = _above_floors(world_rot[j], world_pos[j], grounded[j], local, translations, up, spans)
+            local[j] = world_rot[j] if p < 0 else _compose(parent_rot, world_rot[j], transpose_first=True)
 
     if angles:
         first_priors = (np.stack([np.asarray(c.prior_rotations, dtype=np.float64)[0] for c in clips]) if use_prior
@@ -332,6 +345,49 @@ def _rescaled(skeleton: BvhSkeleton, lengths: np.ndarray, bones, free) -> BvhSke
     offsets = skeleton.offsets * scale[:, None]
     end_sites = [None if site is None else np.asarray(site) * body for site in skeleton.end_sites]
     return replace(skeleton, offsets=offsets, end_sites=end_sites)
+
+
+def _grounded(skeleton: BvhSkeleton, clips: list[IKClip], lengths: list[int], target_of: dict[int, int], aims,
+              rotatable: list[bool], real) -> dict[int, list[tuple[list[int], np.ndarray]]]:
+    """The clips' `floors` by the joint that turns for them: {its nearest targeted ancestor, one with no targeted
+    descendant and three rotation channels: [(path from its child to the joint, the floor per frame [T])]} (a clip
+    without one: -inf); the floors of other joints are left out."""
+    named = sorted({name for c in clips for name in (c.floors or {})})
+    unknown = [name for name in named if name not in skeleton.names]
+    if unknown:
+        raise ValueError(f"floors of joints not in the skeleton: {', '.join(unknown)}")
+    out: dict[int, list] = {}
+    for name in named:
+        path = [skeleton.names.index(name)]
+        while path[0] >= 0 and path[0] not in target_of:
+            path.insert(0, int(skeleton.parents[path[0]]))
+        pivot = path.pop(0)
+        if path and pivot >= 0 and not aims[pivot] and rotatable[pivot]:
+            floor = np.array([(c.floors or {}).get(name, np.nan) for c in clips], np.float64)
+            floor = np.where(np.isnan(floor), -np.inf, floor)
+            out.setdefault(pivot, []).append((path, np.repeat(floor, lengths).astype(real)))
+    return out
+
+
+def _above_floors(rotation, origin, chains, local, translations, up: int, spans) -> np.ndarray:
+    """A joint's world rotation [3, 3, T] (at `origin` [3, T]) turned up, frame by frame, by as much as each chain's
+    end (`_grounded`, one after another) would sink below its floor, eased in and out (`contacts.eased`, each clip's
+    frames and rate: `spans`), about the horizontal axis across the bone to it (a bone standing vertical stays)."""
+    for path, floor in chains:
+        bone = _rotate(rotation, _chain_vector(path, local, translations))
+        length = vector_lengths(bone.T)
+        level = np.sqrt(np.maximum(length ** 2 - bone[up] ** 2, 0.0))
+        pitch = np.arctan2(bone[up], level)
+        lowest = np.arcsin(np.clip((floor - origin[up]) / np.maximum(length, _TINY), -1.0, 1.0))
+        turn = np.maximum(lowest - pitch, 0.0)
+        for frames, fps in spans:
+            turn[frames] = eased(turn[frames], fps)
+        pitch = np.minimum(pitch + turn, np.pi / 2)
+        raised = bone * (np.cos(pitch) * length / np.maximum(level, _TINY))
+        raised[up] = np.sin(pitch) * length
+        raised = np.where(level > _TINY * np.maximum(length, 1.0), raised, bone)
+        rotation = _compose(np.moveaxis(swing(bone.T, raised.T), 0, -1), rotation)
+    return rotation
 
 
 # ------------------------------------------------------------------------------------------ rotations
