@@ -181,6 +181,53 @@ def test_folder_layouts_and_stdin_lists(fixtures, tmp_path):
     assert summary["layout"] == "xia" and summary["clips"] == 2 and summary["frames"] == 32
 
 
+def _labels_by_file(cache_path: Path) -> dict[Path, tuple[str, str, str, str]]:
+    cache = load_cache(cache_path)
+    return {Path(source).resolve(): (cache.class_names[cache.class_labels[i]], cache.content_names[
+        cache.content_labels[i]], cache.takes[i], cache.split[i]) for i, source in enumerate(cache.sources)}
+
+
+@pytest.mark.parametrize("layout", ["rris", "auto"])
+def test_a_piped_rris_list_is_labelled_as_its_common_folder(shared_data, tmp_path, layout):
+    """`find takes -name '*.c3d' | dlord preprocess - --layout rris`: each file's subject is its folder below the
+    folder holding them all, as when that folder is given (each piped file was its own root: all refused)."""
+    root = shared_data / "synthetic_rris"
+    options = ("--layout", layout, "--frames", 16, "--test-trials", "S01:01,S02:03")
+    from_folder, _ = preprocess_json(root, "-o", tmp_path / "folder.h5", *options)
+    listing = "\n".join(str(p) for p in sorted(root.rglob("*.c3d"), reverse=True))  # the list's order is no label
+    from_list, _ = preprocess_json("-", "-o", tmp_path / "list.h5", *options, input=listing)
+    assert from_list["clips"] == from_folder["clips"] == len(listing.splitlines()) and from_list["skipped"] == []
+    assert _labels_by_file(tmp_path / "list.h5") == _labels_by_file(tmp_path / "folder.h5")
+    assert from_list["classes"] == from_folder["classes"] and from_list["splits"] == from_folder["splits"]
+
+
+def test_a_piped_list_of_datasets_keeps_one_layout_per_folder_and_folder_levels_count_from_the_common_folder(
+        fixtures, tmp_path):
+    """Piped files of two datasets (Xia names, Bandai-Namco names) are two datasets, one per folder, as two SRC
+    folders are; the folder layout's levels of a piped tree count from the folder holding them all."""
+    for folder, names in (("xia", ("angry_18_000.bvh", "neutral_18_000.bvh")),
+                          ("bandai", ("dataset-2_raise-up-both-hands_active_001.bvh",
+                                      "dataset-2_raise-up-left-hand_active_003.bvh"))):
+        (tmp_path / "mix" / folder).mkdir(parents=True)
+        for name in names:
+            shutil.copy(fixtures / "bvh" / name, tmp_path / "mix" / folder / name)
+    listing = "\n".join(str(p) for p in sorted((tmp_path / "mix").rglob("*.bvh")))
+    piped, _ = preprocess_json("-", "-o", tmp_path / "piped.h5", "--frames", 16, input=listing)
+    given, _ = preprocess_json(tmp_path / "mix" / "xia", tmp_path / "mix" / "bandai", "-o", tmp_path / "given.h5",
+                               "--frames", 16)
+    assert piped["layout"] == given["layout"] == "mixed" and piped["clips"] == given["clips"] == 4
+    assert _labels_by_file(tmp_path / "piped.h5") == _labels_by_file(tmp_path / "given.h5")
+    tree = tmp_path / "tree"
+    for who, name in (("ann", "angry_18_000.bvh"), ("bob", "neutral_18_000.bvh")):
+        (tree / who / "punch").mkdir(parents=True)
+        shutil.copy(fixtures / "bvh" / name, tree / who / "punch" / f"{who}-punch-1.bvh")
+    listing = "\n".join(str(p) for p in sorted(tree.rglob("*.bvh")))
+    piped, _ = preprocess_json("-", "-o", tmp_path / "t.h5", "--layout", "folder", "--frames", 16, input=listing)
+    given, _ = preprocess_json(tree, "-o", tmp_path / "g.h5", "--layout", "folder", "--frames", 16)
+    assert piped["classes"] == given["classes"] == {"ann": 1, "bob": 1} and piped["skipped"] == []
+    assert _labels_by_file(tmp_path / "t.h5") == _labels_by_file(tmp_path / "g.h5")
+
+
 def test_skeleton_mismatch_is_skipped(fixtures, tmp_path):
     tree = tmp_path / "mixed"
     for who, name in (("ann", "angry_18_000.bvh"), ("bob", "neutral_18_000.bvh"),

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import re
 from collections import Counter, defaultdict
 from dataclasses import dataclass, replace
@@ -297,7 +298,8 @@ class RrisLayout(Layout):
         if not m:
             return "name is not <task>_<trial> (RRIS layout)"
         if root is not None and path.parent.resolve() == Path(root).resolve():
-            return "file is not inside a <subject> folder (RRIS layout: <root>/<subject>/<task>_<trial>)"
+            return ("file is not inside a <subject> folder below the root (RRIS layout: <root>/<subject>/"
+                    "<task>_<trial>; files piped or named one by one: the root is the folder holding them all)")
         subject = path.parent.name
         split = None
         if self._held_out_given:
@@ -445,7 +447,7 @@ class FolderLayout(Layout):
                 return f"name does not match the pattern {self.pattern.pattern!r}"
             groups = m.groupdict()
             return ClipLabels(cls=groups["class"], content=groups["content"], take=groups.get("take") or "")
-        rel = Path(path).relative_to(root).parts[:-1] if root is not None else Path(path).parts[:-1]
+        rel = Path(os.path.relpath(path, root) if root is not None else path).parts[:-1]
         need = max(self.class_level, self.content_level) + 1
         if len(rel) < need:
             return f"needs {need} folder level(s) below the root for class and content, has {len(rel)}"

@@ -288,6 +288,32 @@ def _label_files(layout: Layout, files: list[tuple[Path, Path | None, bool]]):
     return labelled, skipped, ignored
 
 
+def _choose_layout(files: list[tuple[Path, Path | None, bool]], options: PreprocessOptions
+                   ) -> tuple[Layout, str, list[tuple[Path, Path | None, bool]]]:
+    """The layout, why, and `files` with the root each is labelled under. Files named one by one (a piped list,
+    file arguments) are labelled as if the folder holding them all had been given, so that a path's folders mean
+    what they mean in a folder run (an RRIS subject is the folder below that one, the folder layout counts its
+    levels from it); but with --layout auto, named files whose own folders are datasets of different layouts
+    (a list of Xia and Bandai-Namco files) keep their own folders, as several SRC folders do (`detect_layout`)."""
+    layout_opts = {"source": options.source, **options.layout_options}
+    named = [p for p, _, explicit in files if explicit]
+    rooted = files
+    if named:
+        common = Path(os.path.commonpath([os.path.abspath(p.parent) for p in named]))
+        rooted = [(p, common if explicit else r, explicit) for p, r, explicit in files]
+    if options.layout != "auto":
+        return make_layout(options.layout, **layout_opts), f"{options.layout} (given)", rooted
+    if named:
+        try:
+            layout, reason = detect_layout([(p, r) for p, r, _ in files], **layout_opts)
+            if isinstance(layout, MixedLayout):
+                return layout, f"auto: {layout.name} ({reason})", files
+        except FormatError:  # (a folder that fits no layout by itself: an RRIS subject's)
+            pass
+    layout, reason = detect_layout([(p, r) for p, r, _ in rooted], **layout_opts)
+    return layout, f"auto: {layout.name} ({reason})", rooted
+
+
 def _keep_one_skeleton(results: list[ClipResult]) -> tuple[list[ClipResult], list[tuple[str, str]]]:
     """One cache = one skeleton: keep the most common (joint names, units, up axis); skip the others."""
     def key(r):
@@ -317,12 +343,7 @@ def preprocess(files: list[tuple[Path, Path | None, bool]], options: PreprocessO
     """Build a Cache from `files` (as from `collect_paths`). Raises FormatError when no clip could be read."""
     if not files:
         raise FormatError(None, "no motion files found")
-    layout_opts = {"source": options.source, **options.layout_options}
-    if options.layout == "auto":
-        layout, reason = detect_layout([(p, r) for p, r, _ in files], **layout_opts)
-        reason = f"auto: {layout.name} ({reason})"
-    else:
-        layout, reason = make_layout(options.layout, **layout_opts), f"{options.layout} (given)"
+    layout, reason, files = _choose_layout(files, options)
     labelled, skipped, ignored = _label_files(layout, files)
     if isinstance(layout, FolderLayout) and layout.manifest is not None:  # a typo in a manifest line is a bad file
         skipped += [(str(path), "listed in the labels manifest, but no such file") for path in layout.manifest
