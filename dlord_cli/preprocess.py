@@ -98,6 +98,9 @@ def command(sources, output, layout, body, frames, joints, hips, root, source, m
         elif asked and "test" not in cache.split:
             raise UserError(f"{option} {asked}: no clip is held out by it, so the cache would have no test split "
                             f"(present: {', '.join(sorted(set(present))[:12]) or 'none'})")
+    if result.styles_merged:  # (a user looking for the old clips finds them under elderly)
+        warn("style synonyms are one label (STYLE_SYNONYMS): "
+             + ", ".join(f"{name} -> {to}" for name, to in sorted(result.styles_merged.items())))
     for path, reason in cache.skipped:
         warn(f"skipped {path}: {reason}")
     if strict and cache.skipped:
@@ -110,7 +113,7 @@ def command(sources, output, layout, body, frames, joints, hips, root, source, m
         "contents": dict(Counter(cache.content_names[i] for i in cache.content_labels)),
         "splits": dict(Counter(cache.split)), "units": cache.units,
         "skipped": [{"path": p, "reason": r} for p, r in cache.skipped],
-        "ignored": len(result.ignored), "gaps_filled": result.gaps_filled,
+        "ignored": len(result.ignored), "gaps_filled": result.gaps_filled, "styles_merged": result.styles_merged,
     }
     if as_json:
         click.echo(json.dumps(summary))

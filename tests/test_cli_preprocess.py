@@ -228,6 +228,27 @@ def test_a_piped_list_of_datasets_keeps_one_layout_per_folder_and_folder_levels_
     assert _labels_by_file(tmp_path / "t.h5") == _labels_by_file(tmp_path / "g.h5")
 
 
+def test_style_synonyms_in_one_folder_are_one_label(fixtures, tmp_path):
+    """old_punch.bvh and elderly_run.bvh in one folder are one style, by the name STYLE_SYNONYMS gives it, as
+    across the datasets of a mixed run (they were two classes of one instruction); said on stderr and in --json.
+    A synonym alone keeps the dataset's own word."""
+    from dlord.formats.datasets.layouts import STYLE_SYNONYMS
+
+    folder = tmp_path / "styles"
+    folder.mkdir()
+    elderly = STYLE_SYNONYMS["old"]
+    for source, name in (("neutral_18_000.bvh", "old_punch.bvh"), ("neutral_13_000.bvh", f"{elderly}_run.bvh"),
+                         ("angry_18_000.bvh", "angry_punch.bvh")):
+        shutil.copy(fixtures / "bvh" / source, folder / name)
+    options = ("--layout", "folder", "--pattern", r"^(?P<class>[a-z]+)_(?P<content>[a-z]+)\.bvh$", "--frames", 16)
+    summary, result = preprocess_json(folder, "-o", tmp_path / "s.h5", *options)
+    assert summary["classes"] == {elderly: 2, "angry": 1} and summary["styles_merged"] == {"old": elderly}
+    assert f"old -> {elderly}" in result.stderr
+    (folder / f"{elderly}_run.bvh").unlink()
+    alone, result = preprocess_json(folder, "-o", tmp_path / "a.h5", *options)
+    assert alone["classes"] == {"old": 1, "angry": 1} and alone["styles_merged"] == {} and "synonym" not in result.stderr
+
+
 def test_skeleton_mismatch_is_skipped(fixtures, tmp_path):
     tree = tmp_path / "mixed"
     for who, name in (("ann", "angry_18_000.bvh"), ("bob", "neutral_18_000.bvh"),

@@ -144,6 +144,13 @@ class Layout:
     def split(self, labels: Sequence[ClipLabels], seed: int = 0) -> list[str]:
         return stratified_split(labels, seed)
 
+    def style_names(self, classes: Iterable[str]) -> dict[str, str]:
+        """The class names of a run that become another (`STYLE_SYNONYMS`): synonyms that meet in one run
+        (old_walk.bvh and elderly_run.bvh in one folder) are one label, by the name the table gives them; a name
+        alone keeps the dataset's own word (a Xia cache says old)."""
+        classes = set(classes)
+        return {name: to for name, to in STYLE_SYNONYMS.items() if name in classes and to in classes}
+
     def detect(self, paths: Sequence[tuple[Path, Path | None]]) -> tuple[float, str]:
         """Fraction of files whose names fit this layout, and a sentence saying so."""
         if not paths:
@@ -464,19 +471,20 @@ class FolderLayout(Layout):
         return score * 0.5, reason + " (the generic fallback)"  # any named layout that fits wins
 
 
-# One style vocabulary across datasets (`MixedLayout`): the names the same instruction got in different datasets.
-# Bandai-Namco dataset-2 names win (its 1117 takes are most of the data); merged only where the instruction given to
-# the actors is the same word: old = elderly, tired = exhausted, masculinity = masculine, neutral = normal (the
-# unstyled take), childlike = childish. Kept apart on purpose: Xia's depressed and Bandai's sad, youthful and
-# childish (different instructions, other actors' readings of them).
+# One style vocabulary (`Layout.style_names`: across the datasets of a mixed run, and where synonyms meet in one):
+# the names the same instruction got in different datasets. Bandai-Namco dataset-2 names win (its 1117 takes are
+# most of the data); merged only where the instruction given to the actors is the same word: old = elderly, tired =
+# exhausted, masculinity = masculine, neutral = normal (the unstyled take), childlike = childish. Kept apart on
+# purpose: Xia's depressed and Bandai's sad, youthful and childish (different instructions, other actors' readings
+# of them).
 STYLE_SYNONYMS = {"old": "elderly", "tired": "exhausted", "masculinity": "masculine", "neutral": "normal",
                   "childlike": "childish"}
 
 
 class MixedLayout(Layout):
     """Several datasets in one cache: each SRC folder keeps its own layout (labels, split, units), and the style
-    names are unified by `STYLE_SYNONYMS` (content names are plain actions in every layout: walk, run, kick ...).
-    A clip's `dataset` label is its SRC folder."""
+    names are unified by `STYLE_SYNONYMS` (`style_names`; content names are plain actions in every layout: walk,
+    run, kick ...). A clip's `dataset` label is its SRC folder."""
 
     name = "mixed"
     description = "one layout per SRC folder (e.g. Xia + Bandai-Namco), style names unified"
@@ -495,9 +503,12 @@ class MixedLayout(Layout):
         if layout is None:
             return "not under one of the SRC folders of a mixed layout"
         labels = layout.labels(path, root)
-        if not isinstance(labels, ClipLabels):
-            return labels
-        return replace(labels, cls=STYLE_SYNONYMS.get(labels.cls, labels.cls), dataset=str(root))
+        return replace(labels, dataset=str(root)) if isinstance(labels, ClipLabels) else labels
+
+    def style_names(self, classes):
+        """Every synonym, the other name present or not: the datasets of a mixed cache share one vocabulary."""
+        classes = set(classes)
+        return {name: to for name, to in STYLE_SYNONYMS.items() if name in classes}
 
     def units_of(self, root: Path | None) -> str | None:
         layout = self._part(root)

@@ -15,7 +15,7 @@ import warnings
 from collections import Counter
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable, Iterable, Sequence
 
@@ -74,6 +74,7 @@ class PreprocessResult:
     layout: Layout
     ignored: list[tuple[str, str]]  # files found in folders whose names are not part of the layout
     gaps_filled: dict[str, int]  # source -> filled gap count, for clips that had gaps
+    styles_merged: dict[str, str]  # a class name -> the synonym it was given (`Layout.style_names`)
 
 
 def motion_extensions() -> set[str]:
@@ -345,6 +346,8 @@ def preprocess(files: list[tuple[Path, Path | None, bool]], options: PreprocessO
         raise FormatError(None, "no motion files found")
     layout, reason, files = _choose_layout(files, options)
     labelled, skipped, ignored = _label_files(layout, files)
+    renamed = layout.style_names({labels.cls for _, labels in labelled})
+    labelled = [(path, replace(labels, cls=renamed.get(labels.cls, labels.cls))) for path, labels in labelled]
     if isinstance(layout, FolderLayout) and layout.manifest is not None:  # a typo in a manifest line is a bad file
         skipped += [(str(path), "listed in the labels manifest, but no such file") for path in layout.manifest
                     if not path.exists()]
@@ -435,7 +438,7 @@ def preprocess(files: list[tuple[Path, Path | None, bool]], options: PreprocessO
         datasets=[lab.dataset for lab in labels] if any(lab.dataset for lab in labels) else [],
     )
     gaps = {r.path: r.gaps_filled for r in good if r.gaps_filled}
-    return PreprocessResult(cache, reason, layout, ignored, gaps)
+    return PreprocessResult(cache, reason, layout, ignored, gaps, renamed)
 
 
 def transforms(cache: Cache) -> list[ClipTransform]:
