@@ -119,24 +119,31 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
                   made_from=[name for name in where for _ in range(samples)] + [option for _, option in drawings],
                   force=force)
 
+    from dlord.formats.body.humanoid import names_a_joint, names_no_joint, read_joint_map
     from dlord.formats.errors import FormatError
     from dlord.formats.motion import too_short_to_label
     from dlord.models.batch import PairJobs, pair_workers, write_pairs
     from dlord.models.engine import Engine
     from dlord.models.stylizer import Stylizer, resolve_au
 
+    if joint_map:
+        read_joint_map(joint_map)  # a bad map stops the run before any work (not once per pair)
     engine = Engine.load(model, device, runtime, threads)
     stylizer = Stylizer(engine, smooth=smooth, skeleton=skeleton, duration=duration, frames=frames, fps=fps,
                         fix_feet=fix_feet, max_frames=MAX_FRAMES, transfer=transfer,
                         strength=strength)
     au, au_why = resolve_au(engine, au, samples)
     clips: dict[str, object] = {}
+    map_fits: list[bool] = []  # for each clip read: whether --joint-map names one of its joints
 
     def clip(path: str):
         if path not in clips:
             # positions only: a BVH's channels are the inverse kinematics' prior, read again from the file a block
             # at a time when an output is written (`prior_channels`), so a long clip is held once
-            clips[path] = engine.prepare(read_options.read(path, channels=False), joint_map)
+            motion = read_options.read(path, channels=False)
+            if joint_map:
+                map_fits.append(names_a_joint(motion, joint_map))
+            clips[path] = engine.prepare(motion, joint_map)
         return clips[path]
 
     warned = set()
@@ -169,6 +176,9 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
                 raise UserError(f"{where[0]}: {exc}") if pairs else exc from None
             warn(f"{where[number - 1]}: skipped: {exc}")
             failed += 1
+    if map_fits and not any(map_fits):  # (a map may be meant for one rig of several: silent where one fits)
+        clips_read = "the clip" if len(map_fits) == 1 else f"any of the {len(map_fits)} clips"
+        warn(f"--joint-map {joint_map} {names_no_joint(read_joint_map(joint_map), clips_read)}: not used")
     work = PairJobs([job for *_, job in ready], [[sample_path(out, k, samples) for k in range(samples)]
                                                   for _, _, out, _ in ready],
                     [f"dlord stylize: style {', '.join(style_paths)}; content {content_path}"

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from dlord.formats.body.humanoid import (CANONICAL_NAMES, PITCH, SHAPE_SIZE, CanonicalFrame, JointMapping,
-                                        canonical_body, from_canonical, map_joints, onto_body, read_joint_map,
+                                        canonical_body, from_canonical, map_joints, names_a_joint, onto_body,
                                         without_pitch)
 from dlord.formats.body.geometry import body_hierarchy, body_lengths, clip_slices, median
 from dlord.formats.body.markersets import MarkerAttachment, attach_markers, attach_points
@@ -70,12 +70,6 @@ class Clip:
     @property
     def name(self) -> str:
         return Path(self.motion.source).stem if self.motion.source else "clip"
-
-
-def _names_a_joint_of(motion: Motion, joint_map) -> bool:
-    """Whether a joint map (canonical -> rig name, or its file) names any joint of `motion`."""
-    names = (joint_map if isinstance(joint_map, dict) else read_joint_map(joint_map)).values()
-    return any(find_joint(motion.joint_names, name) is not None for name in names)
 
 
 class Engine:
@@ -146,12 +140,12 @@ class Engine:
     def _prepare_canonical(self, motion: Motion, joint_map=None) -> Clip:
         """Any humanoid rig: its joints mapped onto the canonical body, in leg lengths (formats/body/humanoid.py).
         A joint map naming none of this rig's joints is for another clip's rig: this one maps without it when it
-        can. One naming some of them is this rig's, and a name it gets wrong is refused (it was dropped whole, the
+        can (`dlord stylize` says when it names no joint of any clip it reads). One naming some of them is this rig's, and a name it gets wrong is refused (it was dropped whole, the
         joints it named right with it, without a word)."""
         try:
             mapping = map_joints(motion, joint_map)
         except FormatError as exc:
-            if joint_map is None or "joint map names" not in exc.reason or _names_a_joint_of(motion, joint_map):
+            if joint_map is None or names_a_joint(motion, joint_map):
                 raise
             try:
                 mapping = map_joints(motion)

@@ -239,7 +239,8 @@ def test_a_joint_map_file_names_what_the_rules_cannot(tmp_path):
     ("left_knee,j3,extra\n", "line 1: expected 'canonical,source'"),
     ("left_kneecap,j3\n", "unknown canonical joints left_kneecap"),
     ('{"left_knee": 3}', "one object of names"),
-    ("left_knee,NoSuchJoint\n", "names 'NoSuchJoint' for left_knee"),
+    ("head,Head\nleft_knee,NoSuchJoint\n", "names 'NoSuchJoint' for left_knee, which is not a joint of"),
+    ("left_knee,NoSuchJoint\n", "names no joint of"),  # another rig's map, or the wrong file
     ("spine,Spine2\nchest,Spine2\n", "'Spine2' of "),  # one rig joint for two canonical ones: the IK's traceback
     ("left_knee,RightLeg\n", "both left_knee (user map) and right_knee (rule:lafan1_ubisoft)"),
 ])

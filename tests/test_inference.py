@@ -456,6 +456,33 @@ def test_other_rigs_map_and_unmappable_ones_name_the_missing_joints(tmp_path):
     assert "Traceback" not in result.output and not (tmp_path / "x.bvh").exists()
 
 
+def test_a_joint_map_that_names_no_joint_of_any_clip_is_said(tmp_path):
+    """A --joint-map naming no joint of any clip of the run was not used, without a word: stylize says so in one
+    line naming the map and what it lists (the clips map by themselves, as a batch whose map is for another rig
+    of it does), and stays silent where the map names a joint of one clip; `info`, whose one clip is what the
+    map is given for, refuses it."""
+    lafan, other = FIXTURES / "rigs" / "lafan1_gmr_walk1_subject1_cut8.bvh", FIXTURES / "rigs" / "pybvh_test1.bvh"
+    wrong = tmp_path / "wrong.csv"
+    wrong.write_text("left_knee,NoSuchKnee\nright_knee,NoSuchKneeR\nhead,NoSuchHead\nchest,NoSuchChest\n")
+    cases = {"the clip": ["--style", "elderly", "--content", other],
+             "any of the 2 clips": ["--style", lafan, "--content", other]}
+    for which, (what, clips) in enumerate(cases.items()):
+        out = tmp_path / f"o{which}.bvh"
+        result = run("stylize", *clips, "-o", out, "--joint-map", wrong)
+        assert result.exit_code == 0 and out.exists(), result.output
+        said = [line for line in result.stderr.splitlines() if "--joint-map" in line]
+        assert len(said) == 1 and f"{wrong} names no joint of {what}" in said[0] and "not used" in said[0]
+        assert "'NoSuchKnee', 'NoSuchKneeR', 'NoSuchHead', ..." in said[0]
+    lafans = tmp_path / "lafan.csv"  # names a joint of the style clip's rig only: silent for the content clip
+    lafans.write_text("left_toe,LeftToe\n")
+    assert "LeftToe" in formats.read(lafan).joint_names and "LeftToe" not in formats.read(other).joint_names
+    result = run("stylize", *cases["any of the 2 clips"], "-o", tmp_path / "fits.bvh", "--joint-map", lafans)
+    assert result.exit_code == 0 and "--joint-map" not in result.stderr, result.output
+    refused = run("info", other, "--joint-map", wrong)
+    assert refused.exit_code == 1 and len(refused.output.strip().splitlines()) == 1
+    assert refused.output.startswith(f"dlord: error: {wrong}: joint map names no joint of {other}")
+
+
 @pytest.mark.parametrize("content, up, units", [("rigs/pybvh_test1.bvh", "y", "cm"),  # a Z-up rig in inches
                                                  ("markers/skl_s01_a01_r01_pos_head150.csv", "z", "mm")])  # Y-up, cm
 def test_the_up_axis_and_units_given_for_the_content_are_the_outputs(tmp_path, content, up, units):

@@ -337,13 +337,29 @@ def read_joint_map(path: str | os.PathLike) -> dict[str, str]:
     return dict(pairs)
 
 
+def names_a_joint(motion: Motion, joint_map: dict[str, str] | str | os.PathLike) -> bool:
+    """Whether a joint map (canonical -> rig name, or its file) names any joint of `motion`: one that names none
+    is another rig's (one map may serve several rigs), or the wrong file."""
+    names = (joint_map if isinstance(joint_map, dict) else read_joint_map(joint_map)).values()
+    return any(find_joint(motion.joint_names, name) is not None for name in names)
+
+
+def names_no_joint(joint_map: dict[str, str], of: str) -> str:
+    """What is wrong with a joint map that names no joint of `of`, with the first names it lists."""
+    names = list(joint_map.values())
+    listed = ", ".join(f"'{name}'" for name in names[:3]) + (", ..." if len(names) > 3 else "")
+    return f"names no joint of {of} (it lists {listed}; a map of another rig, or the wrong file?)"
+
+
 def _user_indices(motion: Motion, joint_map, origin) -> dict[str, int]:
+    of = motion.source or "the motion"
+    if not names_a_joint(motion, joint_map):
+        raise FormatError(origin, f"joint map {names_no_joint(joint_map, of)}")
     found = {}
     for canonical, source in joint_map.items():
         i = find_joint(motion.joint_names, source)
         if i is None:
-            raise FormatError(origin, f"joint map names '{source}' for {canonical}, which is not a joint of "
-                                      f"{motion.source or 'the motion'}")
+            raise FormatError(origin, f"joint map names '{source}' for {canonical}, which is not a joint of {of}")
         found[canonical] = i
     return found
 
