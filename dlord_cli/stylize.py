@@ -133,6 +133,10 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
                         fix_feet=fix_feet, max_frames=MAX_FRAMES, transfer=transfer,
                         strength=strength)
     au, au_why = resolve_au(engine, au, samples)
+    if joint_map and not engine.canonical:
+        warn(f"--joint-map {joint_map}: not used: this model reads clips by its training rig's joint names (a joint "
+             "map is for models of the canonical humanoid body)")
+        joint_map = None
     clips: dict[str, object] = {}
     map_fits: list[bool] = []  # for each clip read: whether --joint-map names one of its joints
 

@@ -922,11 +922,15 @@ def test_marker_model_writes_bvh_on_a_skeleton_built_from_the_pose(tmp_path):
     bundle = train(load_cache(tmp_path / "m.h5"), tmp_path / "run", preset="quick", epochs={"1": 3, "2a": 2, "2b": 2},
                    model_overrides=small, device="cpu")
     source = formats.read(clip)
+    joint_map = tmp_path / "map.csv"  # (a model of one rig's joints reads clips by name: said, not ignored)
+    joint_map.write_text("head,Head\n")
     for choice in ("generated", "content"):
         out = tmp_path / f"{choice}.bvh"
         result = run("stylize", "--model", bundle, "--style", clip, "--content", clip, "-o", out,
-                     "--skeleton", choice, "--json")
+                     "--skeleton", choice, "--json", "--joint-map", joint_map)
         assert result.exit_code == 0, result.output
+        assert f"--joint-map {joint_map}: not used: this model reads clips by its training rig's joint names" \
+            in result.stderr
         motion = formats.read(out)
         assert motion.joint_names == source.joint_names and motion.n_frames == source.n_frames
         assert motion.skeleton.channels[0][:3] == ["Xposition", "Yposition", "Zposition"]
