@@ -162,6 +162,9 @@ def command(path, as_json, joint_map, read_options):
         motion = read_options.read(path, channels=False)  # what info prints needs positions only
         summary = motion_summary(motion)
         summary["humanoid"] = mapping_summary(motion, joint_map)
+    if joint_map and summary["kind"] != "motion":  # (it was ignored without a word)
+        raise UserError(f"--joint-map {joint_map}: {path} is a {summary['kind']} file, not a motion file whose rig "
+                        "a joint map names")
     if as_json:
         click.echo(json.dumps(summary))
     elif summary["kind"] == "cache":

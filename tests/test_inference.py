@@ -460,7 +460,7 @@ def test_a_joint_map_that_names_no_joint_of_any_clip_is_said(tmp_path):
     """A --joint-map naming no joint of any clip of the run was not used, without a word: stylize says so in one
     line naming the map and what it lists (the clips map by themselves, as a batch whose map is for another rig
     of it does), and stays silent where the map names a joint of one clip; `info`, whose one clip is what the
-    map is given for, refuses it."""
+    map is given for, refuses it, as it refuses a map for a file that is no motion."""
     lafan, other = FIXTURES / "rigs" / "lafan1_gmr_walk1_subject1_cut8.bvh", FIXTURES / "rigs" / "pybvh_test1.bvh"
     wrong = tmp_path / "wrong.csv"
     wrong.write_text("left_knee,NoSuchKnee\nright_knee,NoSuchKneeR\nhead,NoSuchHead\nchest,NoSuchChest\n")
@@ -481,6 +481,8 @@ def test_a_joint_map_that_names_no_joint_of_any_clip_is_said(tmp_path):
     refused = run("info", other, "--joint-map", wrong)
     assert refused.exit_code == 1 and len(refused.output.strip().splitlines()) == 1
     assert refused.output.startswith(f"dlord: error: {wrong}: joint map names no joint of {other}")
+    refused = run("info", DEFAULT_MODEL, "--joint-map", wrong)  # a model has no rig of its own to map
+    assert refused.exit_code == 1 and "not a motion file" in refused.output and "Traceback" not in refused.output
 
 
 @pytest.mark.parametrize("content, up, units", [("rigs/pybvh_test1.bvh", "y", "cm"),  # a Z-up rig in inches
