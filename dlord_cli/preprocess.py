@@ -98,6 +98,10 @@ def command(sources, output, layout, body, frames, joints, hips, root, source, m
         elif asked and "test" not in cache.split:
             raise UserError(f"{option} {asked}: no clip is held out by it, so the cache would have no test split "
                             f"(present: {', '.join(sorted(set(present))[:12]) or 'none'})")
+    for option, asked in (("--pattern", pattern), ("--manifest", manifest)):  # (auto found a layout of names)
+        if asked and not result.layout.uses(option.lstrip("-")):
+            warn(f"{option}: the {result.layout.name} layout does not label by it; its own labels are used (give "
+                 "--layout folder to label by it)")
     if result.styles_merged:  # (a user looking for the old clips finds them under elderly)
         warn("style synonyms are one label (STYLE_SYNONYMS): "
              + ", ".join(f"{name} -> {to}" for name, to in sorted(result.styles_merged.items())))

@@ -389,6 +389,22 @@ def test_a_held_out_option_the_layout_does_not_use_is_said(tmp_path):
     assert result.exit_code == 0 and "does not hold out" not in result.output, result.output
 
 
+def test_a_labelling_option_of_the_folder_layout_that_auto_does_not_use_is_said(fixtures, tmp_path):
+    """--manifest (or --pattern) with --layout auto on files whose names fit a named layout was dropped without
+    a word (its labels never used): a warning says so and how to use it; with --layout folder it labels."""
+    src = tmp_path / "clips"
+    src.mkdir()
+    for name in ("angry_18_000.bvh", "neutral_18_000.bvh"):
+        shutil.copy(fixtures / "bvh" / name, src / name)
+    manifest = tmp_path / "labels.csv"
+    manifest.write_text("path,class,content\nclips/angry_18_000.bvh,ann,punch\nclips/neutral_18_000.bvh,bob,punch\n")
+    detected, result = preprocess_json(src, "-o", tmp_path / "a.h5", "--frames", 16, "--manifest", manifest)
+    assert detected["layout"] == "xia" and "--manifest: the xia layout does not label by it" in result.stderr
+    given, result = preprocess_json(src, "-o", tmp_path / "f.h5", "--frames", 16, "--manifest", manifest,
+                                    "--layout", "folder")
+    assert given["classes"] == {"ann": 1, "bob": 1} and "--manifest" not in result.stderr
+
+
 def test_info_of_a_canonical_cache_reads_as_a_table(tmp_path):
     """`info` of a cache showed the training body's 25 shape values at full precision across a dozen table rows;
     it shows numbers to 4 digits and a long list by its first values and length, while --json keeps them all."""
