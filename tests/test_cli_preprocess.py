@@ -181,6 +181,74 @@ def test_folder_layouts_and_stdin_lists(fixtures, tmp_path):
     assert summary["layout"] == "xia" and summary["clips"] == 2 and summary["frames"] == 32
 
 
+def _labels_by_file(cache_path: Path) -> dict[Path, tuple[str, str, str, str]]:
+    cache = load_cache(cache_path)
+    return {Path(source).resolve(): (cache.class_names[cache.class_labels[i]], cache.content_names[
+        cache.content_labels[i]], cache.takes[i], cache.split[i]) for i, source in enumerate(cache.sources)}
+
+
+@pytest.mark.parametrize("layout", ["rris", "auto"])
+def test_a_piped_rris_list_is_labelled_as_its_common_folder(shared_data, tmp_path, layout):
+    """`find takes -name '*.c3d' | dlord preprocess - --layout rris`: each file's subject is its folder below the
+    folder holding them all, as when that folder is given (each piped file was its own root: all refused)."""
+    root = shared_data / "synthetic_rris"
+    options = ("--layout", layout, "--frames", 16, "--test-trials", "S01:01,S02:03")
+    from_folder, _ = preprocess_json(root, "-o", tmp_path / "folder.h5", *options)
+    listing = "\n".join(str(p) for p in sorted(root.rglob("*.c3d"), reverse=True))  # the list's order is no label
+    from_list, _ = preprocess_json("-", "-o", tmp_path / "list.h5", *options, input=listing)
+    assert from_list["clips"] == from_folder["clips"] == len(listing.splitlines()) and from_list["skipped"] == []
+    assert _labels_by_file(tmp_path / "list.h5") == _labels_by_file(tmp_path / "folder.h5")
+    assert from_list["classes"] == from_folder["classes"] and from_list["splits"] == from_folder["splits"]
+
+
+def test_a_piped_list_of_datasets_keeps_one_layout_per_folder_and_folder_levels_count_from_the_common_folder(
+        fixtures, tmp_path):
+    """Piped files of two datasets (Xia names, Bandai-Namco names) are two datasets, one per folder, as two SRC
+    folders are; the folder layout's levels of a piped tree count from the folder holding them all."""
+    for folder, names in (("xia", ("angry_18_000.bvh", "neutral_18_000.bvh")),
+                          ("bandai", ("dataset-2_raise-up-both-hands_active_001.bvh",
+                                      "dataset-2_raise-up-left-hand_active_003.bvh"))):
+        (tmp_path / "mix" / folder).mkdir(parents=True)
+        for name in names:
+            shutil.copy(fixtures / "bvh" / name, tmp_path / "mix" / folder / name)
+    listing = "\n".join(str(p) for p in sorted((tmp_path / "mix").rglob("*.bvh")))
+    piped, _ = preprocess_json("-", "-o", tmp_path / "piped.h5", "--frames", 16, input=listing)
+    given, _ = preprocess_json(tmp_path / "mix" / "xia", tmp_path / "mix" / "bandai", "-o", tmp_path / "given.h5",
+                               "--frames", 16)
+    assert piped["layout"] == given["layout"] == "mixed" and piped["clips"] == given["clips"] == 4
+    assert _labels_by_file(tmp_path / "piped.h5") == _labels_by_file(tmp_path / "given.h5")
+    tree = tmp_path / "tree"
+    for who, name in (("ann", "angry_18_000.bvh"), ("bob", "neutral_18_000.bvh")):
+        (tree / who / "punch").mkdir(parents=True)
+        shutil.copy(fixtures / "bvh" / name, tree / who / "punch" / f"{who}-punch-1.bvh")
+    listing = "\n".join(str(p) for p in sorted(tree.rglob("*.bvh")))
+    piped, _ = preprocess_json("-", "-o", tmp_path / "t.h5", "--layout", "folder", "--frames", 16, input=listing)
+    given, _ = preprocess_json(tree, "-o", tmp_path / "g.h5", "--layout", "folder", "--frames", 16)
+    assert piped["classes"] == given["classes"] == {"ann": 1, "bob": 1} and piped["skipped"] == []
+    assert _labels_by_file(tmp_path / "t.h5") == _labels_by_file(tmp_path / "g.h5")
+
+
+def test_style_synonyms_in_one_folder_are_one_label(fixtures, tmp_path):
+    """old_punch.bvh and elderly_run.bvh in one folder are one style, by the name STYLE_SYNONYMS gives it, as
+    across the datasets of a mixed run (they were two classes of one instruction); said on stderr and in --json.
+    A synonym alone keeps the dataset's own word."""
+    from dlord.formats.datasets.layouts import STYLE_SYNONYMS
+
+    folder = tmp_path / "styles"
+    folder.mkdir()
+    elderly = STYLE_SYNONYMS["old"]
+    for source, name in (("neutral_18_000.bvh", "old_punch.bvh"), ("neutral_13_000.bvh", f"{elderly}_run.bvh"),
+                         ("angry_18_000.bvh", "angry_punch.bvh")):
+        shutil.copy(fixtures / "bvh" / source, folder / name)
+    options = ("--layout", "folder", "--pattern", r"^(?P<class>[a-z]+)_(?P<content>[a-z]+)\.bvh$", "--frames", 16)
+    summary, result = preprocess_json(folder, "-o", tmp_path / "s.h5", *options)
+    assert summary["classes"] == {elderly: 2, "angry": 1} and summary["styles_merged"] == {"old": elderly}
+    assert f"old -> {elderly}" in result.stderr
+    (folder / f"{elderly}_run.bvh").unlink()
+    alone, result = preprocess_json(folder, "-o", tmp_path / "a.h5", *options)
+    assert alone["classes"] == {"old": 1, "angry": 1} and alone["styles_merged"] == {} and "synonym" not in result.stderr
+
+
 def test_skeleton_mismatch_is_skipped(fixtures, tmp_path):
     tree = tmp_path / "mixed"
     for who, name in (("ann", "angry_18_000.bvh"), ("bob", "neutral_18_000.bvh"),
@@ -319,6 +387,22 @@ def test_a_held_out_option_the_layout_does_not_use_is_said(tmp_path):
     result = run("preprocess", src, "-o", tmp_path / "b.h5", "--frames", 32, "--workers", 1, "--quiet",
                  "--test-takes", "003")
     assert result.exit_code == 0 and "does not hold out" not in result.output, result.output
+
+
+def test_a_labelling_option_of_the_folder_layout_that_auto_does_not_use_is_said(fixtures, tmp_path):
+    """--manifest (or --pattern) with --layout auto on files whose names fit a named layout was dropped without
+    a word (its labels never used): a warning says so and how to use it; with --layout folder it labels."""
+    src = tmp_path / "clips"
+    src.mkdir()
+    for name in ("angry_18_000.bvh", "neutral_18_000.bvh"):
+        shutil.copy(fixtures / "bvh" / name, src / name)
+    manifest = tmp_path / "labels.csv"
+    manifest.write_text("path,class,content\nclips/angry_18_000.bvh,ann,punch\nclips/neutral_18_000.bvh,bob,punch\n")
+    detected, result = preprocess_json(src, "-o", tmp_path / "a.h5", "--frames", 16, "--manifest", manifest)
+    assert detected["layout"] == "xia" and "--manifest: the xia layout does not label by it" in result.stderr
+    given, result = preprocess_json(src, "-o", tmp_path / "f.h5", "--frames", 16, "--manifest", manifest,
+                                    "--layout", "folder")
+    assert given["classes"] == {"ann": 1, "bob": 1} and "--manifest" not in result.stderr
 
 
 def test_info_of_a_canonical_cache_reads_as_a_table(tmp_path):

@@ -456,6 +456,35 @@ def test_other_rigs_map_and_unmappable_ones_name_the_missing_joints(tmp_path):
     assert "Traceback" not in result.output and not (tmp_path / "x.bvh").exists()
 
 
+def test_a_joint_map_that_names_no_joint_of_any_clip_is_said(tmp_path):
+    """A --joint-map naming no joint of any clip of the run was not used, without a word: stylize says so in one
+    line naming the map and what it lists (the clips map by themselves, as a batch whose map is for another rig
+    of it does), and stays silent where the map names a joint of one clip; `info`, whose one clip is what the
+    map is given for, refuses it, as it refuses a map for a file that is no motion."""
+    lafan, other = FIXTURES / "rigs" / "lafan1_gmr_walk1_subject1_cut8.bvh", FIXTURES / "rigs" / "pybvh_test1.bvh"
+    wrong = tmp_path / "wrong.csv"
+    wrong.write_text("left_knee,NoSuchKnee\nright_knee,NoSuchKneeR\nhead,NoSuchHead\nchest,NoSuchChest\n")
+    cases = {"the clip": ["--style", "elderly", "--content", other],
+             "any of the 2 clips": ["--style", lafan, "--content", other]}
+    for which, (what, clips) in enumerate(cases.items()):
+        out = tmp_path / f"o{which}.bvh"
+        result = run("stylize", *clips, "-o", out, "--joint-map", wrong)
+        assert result.exit_code == 0 and out.exists(), result.output
+        said = [line for line in result.stderr.splitlines() if "--joint-map" in line]
+        assert len(said) == 1 and f"{wrong} names no joint of {what}" in said[0] and "not used" in said[0]
+        assert "'NoSuchKnee', 'NoSuchKneeR', 'NoSuchHead', ..." in said[0]
+    lafans = tmp_path / "lafan.csv"  # names a joint of the style clip's rig only: silent for the content clip
+    lafans.write_text("left_toe,LeftToe\n")
+    assert "LeftToe" in formats.read(lafan).joint_names and "LeftToe" not in formats.read(other).joint_names
+    result = run("stylize", *cases["any of the 2 clips"], "-o", tmp_path / "fits.bvh", "--joint-map", lafans)
+    assert result.exit_code == 0 and "--joint-map" not in result.stderr, result.output
+    refused = run("info", other, "--joint-map", wrong)
+    assert refused.exit_code == 1 and len(refused.output.strip().splitlines()) == 1
+    assert refused.output.startswith(f"dlord: error: {wrong}: joint map names no joint of {other}")
+    refused = run("info", DEFAULT_MODEL, "--joint-map", wrong)  # a model has no rig of its own to map
+    assert refused.exit_code == 1 and "not a motion file" in refused.output and "Traceback" not in refused.output
+
+
 @pytest.mark.parametrize("content, up, units", [("rigs/pybvh_test1.bvh", "y", "cm"),  # a Z-up rig in inches
                                                  ("markers/skl_s01_a01_r01_pos_head150.csv", "z", "mm")])  # Y-up, cm
 def test_the_up_axis_and_units_given_for_the_content_are_the_outputs(tmp_path, content, up, units):
@@ -931,11 +960,15 @@ def test_marker_model_writes_bvh_on_a_skeleton_built_from_the_pose(tmp_path):
     bundle = train(load_cache(tmp_path / "m.h5"), tmp_path / "run", preset="quick", epochs={"1": 3, "2a": 2, "2b": 2},
                    model_overrides=small, device="cpu")
     source = formats.read(clip)
+    joint_map = tmp_path / "map.csv"  # (a model of one rig's joints reads clips by name: said, not ignored)
+    joint_map.write_text("head,Head\n")
     for choice in ("generated", "content"):
         out = tmp_path / f"{choice}.bvh"
         result = run("stylize", "--model", bundle, "--style", clip, "--content", clip, "-o", out,
-                     "--skeleton", choice, "--json")
+                     "--skeleton", choice, "--json", "--joint-map", joint_map)
         assert result.exit_code == 0, result.output
+        assert f"--joint-map {joint_map}: not used: this model reads clips by its training rig's joint names" \
+            in result.stderr
         motion = formats.read(out)
         assert motion.joint_names == source.joint_names and motion.n_frames == source.n_frames
         assert motion.skeleton.channels[0][:3] == ["Xposition", "Yposition", "Zposition"]
