@@ -65,6 +65,12 @@ def test_rris_labels_and_subject_split(tmp_path):
     assert Counter(rris.split(four)) == {"train": 3, "val": 1}
 
 
+def test_rris_detection_counts_subject_folders_not_the_root(tmp_path):
+    paths = [(tmp_path / s / f"walk_0{t}.c3d", tmp_path) for s in ("S01", "S02") for t in (1, 2)]
+    _, reason = RrisLayout().detect(paths + [(tmp_path / "SOURCE.txt", tmp_path)])  # a note beside the subjects
+    assert "in 2 subject folders" in reason
+
+
 def test_group_split_always_keeps_a_train_group():
     labels = [ClipLabels("a", "walk", group="a")]
     assert group_split(labels, 0, {"train": 1, "val": 1, "test": 5}) == ["train"]

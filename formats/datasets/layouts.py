@@ -327,7 +327,8 @@ class RrisLayout(Layout):
 
     def detect(self, paths):
         score, reason = super().detect(paths)
-        subjects = {p.parent for p, _ in paths}
+        subjects = {p.parent for p, root in paths  # (a file beside the subject folders is in none: SOURCE.txt)
+                    if root is None or p.parent.resolve() != Path(root).resolve()}
         if len(subjects) < 2:  # one folder of task_trial files is more likely something else
             return score * 0.5, reason + ", but in a single folder"
         return score, reason + f" in {len(subjects)} subject folders"
