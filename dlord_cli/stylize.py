@@ -126,8 +126,7 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
     from dlord.models.engine import Engine
     from dlord.models.stylizer import Stylizer, resolve_au
 
-    if joint_map:
-        read_joint_map(joint_map)  # a bad map stops the run before any work (not once per pair)
+    names_of_map = read_joint_map(joint_map) if joint_map else None  # a bad map stops the run before any work
     engine = Engine.load(model, device, runtime, threads)
     stylizer = Stylizer(engine, smooth=smooth, skeleton=skeleton, duration=duration, frames=frames, fps=fps,
                         fix_feet=fix_feet, max_frames=MAX_FRAMES, transfer=transfer,
@@ -146,7 +145,7 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
             # at a time when an output is written (`prior_channels`), so a long clip is held once
             motion = read_options.read(path, channels=False)
             if joint_map:
-                map_fits.append(names_a_joint(motion, joint_map))
+                map_fits.append(names_a_joint(motion, names_of_map))
             clips[path] = engine.prepare(motion, joint_map)
         return clips[path]
 
@@ -182,7 +181,7 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
             failed += 1
     if map_fits and not any(map_fits):  # (a map may be meant for one rig of several: silent where one fits)
         clips_read = "the clip" if len(map_fits) == 1 else f"any of the {len(map_fits)} clips"
-        warn(f"--joint-map {joint_map} {names_no_joint(read_joint_map(joint_map), clips_read)}: not used")
+        warn(f"--joint-map {joint_map} {names_no_joint(names_of_map, clips_read)}: not used")
     work = PairJobs([job for *_, job in ready], [[sample_path(out, k, samples) for k in range(samples)]
                                                   for _, _, out, _ in ready],
                     [f"dlord stylize: style {', '.join(style_paths)}; content {content_path}"
