@@ -140,8 +140,9 @@ class Engine:
     def _prepare_canonical(self, motion: Motion, joint_map=None) -> Clip:
         """Any humanoid rig: its joints mapped onto the canonical body, in leg lengths (formats/body/humanoid.py).
         A joint map naming none of this rig's joints is for another clip's rig: this one maps without it when it
-        can (`dlord stylize` says when it names no joint of any clip it reads). One naming some of them is this rig's, and a name it gets wrong is refused (it was dropped whole, the
-        joints it named right with it, without a word)."""
+        can (`dlord stylize` says when it names no joint of any clip it reads). One naming some of them is this
+        rig's, and a name it gets wrong is refused (it was dropped whole, the joints it named right with it,
+        without a word)."""
         try:
             mapping = map_joints(motion, joint_map)
         except FormatError as exc:
