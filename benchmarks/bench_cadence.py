@@ -72,10 +72,11 @@ def main() -> None:
     seconds = (cache.n_frames - 1) / cache.fps
     steps = crossings(cache.positions)
     bandai2 = np.array([Path(s).name.startswith("dataset-2_") for s in cache.sources])
-    per_step, cell_seconds = defaultdict(list), defaultdict(list)
+    per_step, cell_seconds, cell_steps = defaultdict(list), defaultdict(list), defaultdict(list)
     for i in np.flatnonzero(bandai2):
         cell = (cache.class_labels[i], cache.content_labels[i])
         cell_seconds[cell].append(seconds[i])
+        cell_steps[cell].append(steps[i])
         if cache.split[i] == "train" and steps[i] >= MIN_CROSSINGS:
             per_step[cell].append(seconds[i] / steps[i])
     rate = {cell: float(np.median(v)) for cell, v in per_step.items()}
@@ -84,21 +85,20 @@ def main() -> None:
     stylizer = Stylizer(engine)
     paths = [Path(cache.sources[i]) for i in cache.indices("test") if "xia" in cache.sources[i]
              and cache.content_names[cache.content_labels[i]] in ("walk", "run")]
-    xia = []  # (content clip, content positions, style, the default output's frames and fps, its crossings)
+    xia = []  # (content clip, its positions, style, the output's seconds and fps, its crossings, the style's rate)
     for path in paths:
         content = engine.prepare(formats.read(path))
         own = canonical_metres(engine, path)[1]
+        own_steps = crossings(own[None], "xyz".index(content.motion.up_axis))[0]
         action = cache.content_names[cache.content_labels[cache.sources.index(str(path))]]
         for style in STYLES:
             out = stylizer.stylize([([style], None, content)])[0][0]
-            up = "xyz".index(out.up_axis)
-            cell = (cache.class_names.index(style), cache.content_names.index(action))
-            xia.append((content, own, style, len(out.positions), out.fps, crossings(out.positions[None], up)[0],
-                        rate.get(cell, np.nan)))
-            own_steps = crossings(own[None], "xyz".index(content.motion.up_axis))[0]
+            count = crossings(out.positions[None], "xyz".index(out.up_axis))[0]
+            length = (len(out.positions) - 1) / out.fps
+            per = rate.get((cache.class_names.index(style), cache.content_names.index(action)), np.nan)
+            xia.append((content, own, style, length, out.fps, count, per))
             print(f"  {path.stem} ({own_steps} crossings in {(len(own) - 1) / content.motion.fps:.2f} s) as {style}: "
-                  f"{xia[-1][5]} in {(xia[-1][3] - 1) / xia[-1][4]:.2f} s, "
-                  f"{xia[-1][5] / ((xia[-1][3] - 1) / xia[-1][4]):.2f}/s; its style's real rate {1 / xia[-1][6]:.2f}/s")
+                  f"{count} in {length:.2f} s, {count / length:.2f}/s; its style's real rate {1 / per:.2f}/s")
 
     # Bandai-2 test pairs differing in both labels
     test = np.flatnonzero(bandai2 & (np.array(cache.split) == "test"))
@@ -116,9 +116,6 @@ def main() -> None:
     pair_steps, pair_rate = crossings(generated), np.array([rate.get(c, np.nan) for c in cells])
 
     print(f"{len(xia)} Xia outputs of {len(paths)} content clips; {n} Bandai-2 test pairs")
-    cell_steps = defaultdict(list)
-    for i in np.flatnonzero(bandai2):
-        cell_steps[(cache.class_labels[i], cache.content_labels[i])].append(steps[i])
     real_steps = np.array([np.mean(cell_steps[c]) for c in cells])
     action = cache.content_labels[b]
     gait = (pair_steps >= MIN_CROSSINGS) & np.isfinite(pair_rate)
@@ -131,8 +128,8 @@ def main() -> None:
           f"{np.mean(np.abs(pair_steps[gait] * pair_rate[gait] / real[gait] - 1)):.3f}")
     for margin in margins:
         accel = []
-        for content, own, style, frames, fps, count, per in xia:
-            length = bounded(np.array([(frames - 1) / fps]), np.array([count]), np.array([per]), margin)[0]
+        for content, own, style, seconds_now, fps, count, per in xia:
+            length = bounded(np.array([seconds_now]), np.array([count]), np.array([per]), margin)[0]
             timed = Stylizer(engine, frames=int(round(length * fps)) + 1)
             out = timed.stylize([([style], None, content)])[0][0]
             metres = out.positions * (metres_per_unit(out.units) or 1.0)  # (read back: the same)
