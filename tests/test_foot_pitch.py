@@ -29,9 +29,21 @@ def foot_pitch(positions: np.ndarray) -> np.ndarray:
     return np.degrees(np.arctan2(-bone[..., 2], np.hypot(bone[..., 0], bone[..., 1])))
 
 
-def latitude(degrees) -> np.ndarray:
-    """Mercator latitude (asinh tan) of pitches in degrees: where onto_body turns feet."""
-    return np.arcsinh(np.tan(np.radians(degrees)))
+def facing_pitch(positions: np.ndarray) -> np.ndarray:
+    """[T, 2] degrees below the horizontal of each foot's ankle -> toe in the vertical plane the hips face: the
+    angle onto_body turns feet by."""
+    across = positions[:, CANONICAL_NAMES.index("left_hip")] - positions[:, CANONICAL_NAMES.index("right_hip")]
+    forward = np.stack([across[:, 1], -across[:, 0], np.zeros(len(across))], axis=-1)
+    forward /= np.linalg.norm(forward, axis=-1, keepdims=True)
+    bone = toe_bones(positions).astype(np.float64)
+    return np.degrees(np.arctan2(-bone[..., 2], np.sum(bone * forward[:, None], axis=-1)))
+
+
+def hips_left(positions: np.ndarray) -> np.ndarray:
+    """[T, 3] the horizontal unit axis across the hips, to the left: the axis onto_body turns feet about."""
+    across = positions[:, CANONICAL_NAMES.index("left_hip")] - positions[:, CANONICAL_NAMES.index("right_hip")]
+    across[:, 2] = 0
+    return across / np.linalg.norm(across, axis=-1, keepdims=True)
 
 
 def toe_bones(positions: np.ndarray) -> np.ndarray:
@@ -50,30 +62,31 @@ def cmu_shape():
 
 
 def test_a_foot_placed_on_a_flatter_rig_takes_that_rigs_pitch(bandai, cmu_shape):
-    """Every frame's feet turn about each ankle in the foot's vertical plane (heading kept) by one distance of
-    Mercator latitude (asinh tan pitch): the rig's pitch less the clip's, so a foot standing at the clip's pitch
-    stands at the rig's; their bones keep the length the rig's shape gives them and no other joint moves."""
+    """Every frame's feet turn about each ankle by the rig's pitch less the clip's, about the horizontal axis
+    across the hips (their pitch in the plane the hips face changes by that angle, their reach across the hips
+    not at all), so that the feet stand at the rig's pitch; their bones keep the length the rig's shape gives
+    them and no other joint moves."""
     own = body_shape(bandai)
     assert np.degrees(own[PITCH]) > 35 and np.degrees(cmu_shape[PITCH]) < 15
     placed = onto_body(bandai, cmu_shape)
     assert body_shape(placed)[PITCH] == pytest.approx(cmu_shape[PITCH], abs=1e-5)
-    np.testing.assert_allclose(latitude(foot_pitch(placed)) - latitude(foot_pitch(bandai)),
-                               latitude(np.degrees(cmu_shape[PITCH])) - latitude(np.degrees(own[PITCH])), atol=1e-4)
+    np.testing.assert_allclose(facing_pitch(placed) - facing_pitch(bandai),
+                               np.degrees(cmu_shape[PITCH] - own[PITCH]), atol=1e-3)
     level = onto_body(bandai, np.r_[cmu_shape[:PITCH], np.nan])  # the same body with no pitch to stand on
     others = [j for j in range(len(CANONICAL_NAMES)) if j not in TOES]
     np.testing.assert_array_equal(placed[:, others], level[:, others])
     np.testing.assert_allclose(np.linalg.norm(toe_bones(placed), axis=-1), np.linalg.norm(toe_bones(level), axis=-1),
                                atol=1e-6)
-    heading = lambda p: toe_bones(p)[..., :2] / np.linalg.norm(toe_bones(p)[..., :2], axis=-1, keepdims=True)
-    np.testing.assert_allclose(heading(placed), heading(bandai), atol=1e-5)  # in the foot's own vertical plane
+    unit = lambda p: toe_bones(p) / np.linalg.norm(toe_bones(p), axis=-1, keepdims=True)
+    across = lambda p: np.sum(unit(p) * hips_left(p)[:, None], axis=-1)
+    np.testing.assert_allclose(across(placed), across(bandai), atol=1e-5)  # turned about the hips' axis
 
 
-def test_a_foot_pointing_down_turns_little_and_does_not_flick(bandai, cmu_shape):
-    """A foot near straight down (toe-off, a kick) has no steady heading: turned by one angle, a 2-degree wobble
-    about the vertical swung the toe round a cone of that angle (the built-in model's outputs written on the CMU
-    rig: feet turning up to 127 degrees in a frame). Turned by one latitude, it moves at most e^|turn| times as
-    fast as it did (1.75x from the training body's 40 degrees to the CMU rig's 11), and turns the less the
-    steeper it points."""
+def test_a_foot_pointing_down_turns_with_the_body_and_does_not_flick(bandai, cmu_shape):
+    """A foot near straight down (toe-off, a kick) has no steady heading of its own: turned about the axis across
+    it, a 2-degree wobble about the vertical swung the toe round a cone of the turn (the built-in model's outputs
+    written on the CMU rig: feet turning up to 127 degrees in a frame). Turned about the axis across the hips, it
+    turns like a flat one and moves about as fast as it did; read back onto its own body it is as it was."""
     clip = np.concatenate([bandai] * 5)
     frames = np.arange(60, 84)  # (under a fifth of the frames: the feet still stand at the clip's pitch)
     ankle, toe = (CANONICAL_NAMES.index(n) for n in ("left_ankle", "left_toe"))
@@ -83,10 +96,9 @@ def test_a_foot_pointing_down_turns_little_and_does_not_flick(bandai, cmu_shape)
     placed = onto_body(clip, cmu_shape)
     unit = lambda p: (lambda d: d / np.linalg.norm(d, axis=-1, keepdims=True))(p[frames, toe] - p[frames, ankle])
     speed = lambda d: np.degrees(np.arccos(np.clip(np.sum(d[1:] * d[:-1], axis=-1), -1, 1)))
-    turn = latitude(np.degrees(cmu_shape[PITCH])) - latitude(np.degrees(body_shape(clip)[PITCH]))
-    assert speed(unit(placed)).max() < np.exp(abs(turn)) * speed(unit(clip)).max() < 2.0  # (by an angle: 16)
-    steep = foot_pitch(placed)[frames, 0]
-    assert np.all(steep > 80) and np.all(88 - steep < 0.1 * (np.degrees(body_shape(clip)[PITCH] - cmu_shape[PITCH])))
+    assert speed(unit(placed)).max() < 1.5 * speed(unit(clip)).max() < 2.0  # (the hips turn a little; by heading: 15x)
+    turn = np.degrees(cmu_shape[PITCH] - body_shape(clip)[PITCH])
+    np.testing.assert_allclose(facing_pitch(placed)[frames, 0] - facing_pitch(clip)[frames, 0], turn, atol=1e-3)
     back = onto_body(placed, body_shape(clip))  # turns add: read back onto its own body, the clip's feet again
     np.testing.assert_allclose(unit(back), unit(clip), atol=1e-5)
 

@@ -75,13 +75,11 @@ def test_a_batch_over_two_content_rigs_writes_what_each_pair_writes_alone(styliz
             assert (tmp_path / f"batch{k}.{ext}").read_bytes() == (tmp_path / f"alone{k}.{ext}").read_bytes()
             # and the pair stylized alone (its own generator pass, whose float rounding differs by ~1e-5) writes
             # the same motion, but where that rounding tips a foot-contact decision: a lock a few frames long
-            # (measured: 18 of 610 frames of one output, 0.45 % of the height at the toe; a lock held one frame
-            # longer, released as the foot reaches the contact's 0.5 m/s: 24 of 1463 frames, 1.24 % at the knee;
-            # 4e-5 without locking)
+            # (measured: 18 of 610 frames of one output, 0.45 % of the height at the toe; 4e-5 without locking)
             _, written_single = Stylizer(stylizer.engine).write(single, str(tmp_path / f"single{k}.{ext}"))
             gap = np.abs(written_single.positions - written.positions).max(axis=(1, 2))
             height = _height(written.positions)
-            assert gap.max() < 0.02 * height and (gap > 1e-4 * height).mean() < 0.05
+            assert gap.max() < 0.01 * height and (gap > 1e-4 * height).mean() < 0.05
 
 
 def test_outputs_placed_together_are_each_placed_alone(stylizer, monkeypatch):

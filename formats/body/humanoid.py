@@ -97,14 +97,13 @@ class CanonicalFrame:
 # sit where that rig puts them (Mixamo's Hips a hand above its hip joints, Bandai-Namco's level with them; the chest
 # whichever spine joint the arms hang from): offsets in the hips' frame (across, forward, up towards the shoulders)
 # and the shoulders' frame (up towards the head) that are the rig's convention, not motion. So is where a rig puts
-# its ankle and toe joints: the feet's pitch, the ankle -> toe bone's angle below the horizontal on a foot standing
-# on the floor (radians; Bandai-Namco's 40 degrees, LAFAN1's 24, CMU's 11), read from the motion (the rest pose does
-# not tell it: Bandai-Namco's and LAFAN1's toe offsets are level), but not as a time median: a foot's median over
-# all frames is half its swing, which is motion (a Bandai-Namco dataset-1 clip's 39.6-52 degrees, 47 at the median,
-# on the rig whose feet stand at 39.6-41.6), so each foot's is the densest fifth of its frames' pitch (`_standing`,
-# measured in the Mercator latitude the feet are turned in, `_latitude`), the mean of both feet's the shape's. NaN
-# for a rig without toes, and in an older dlord's shape of 24 values (`_full_shapes`), neither of which turns a
-# foot.
+# its ankle and toe joints: the feet's pitch, the ankle -> toe bone's angle below the horizontal (in the vertical
+# plane the hips face) on a foot standing on the floor (radians; Bandai-Namco's 40 degrees, LAFAN1's 24, CMU's 11),
+# read from the motion (the rest pose does not tell it: Bandai-Namco's and LAFAN1's toe offsets are level), but not
+# as a time median: a foot's median over all frames is half its swing, which is motion (a Bandai-Namco dataset-1
+# clip's 39.6-52 degrees, 47 at the median, on the rig whose feet stand at 39.6-41.6), so each foot's is the densest
+# fifth of its frames' pitch (`_standing`), the mean of both feet's the shape's. NaN for a rig without toes, and in
+# an older dlord's shape of 24 values (`_full_shapes`), neither of which turns a foot.
 _AT = {n: k for k, n in enumerate(CANONICAL_NAMES)}
 _LIMB_JOINTS = np.array([_AT[f"{side}_{j}"] for side in ("left", "right")
                          for j in ("knee", "ankle", "toe", "elbow", "wrist")])  # each one's bone from its parent
@@ -135,33 +134,30 @@ def _unit(v):
     return v / np.maximum(length, 1e-12)[..., None], length
 
 
-def _pitch(directions: np.ndarray) -> np.ndarray:
-    """Radians below the horizontal of unit directions [..., 3] (Z-up)."""
-    return np.arctan2(-directions[..., 2], vector_lengths(directions[..., :2]))
+def _forward(hip_across: np.ndarray) -> np.ndarray:
+    """[n, 3] the horizontal direction the hips face (Z-up) of their across axes [n, 3]; zero where the hips stand
+    on end (no facing)."""
+    level = np.stack([hip_across[:, 1], -hip_across[:, 0], np.zeros(len(hip_across))], axis=-1)  # across x up
+    return level / np.maximum(vector_lengths(level), 1e-9)[:, None]
 
 
-def _latitude(pitch):
-    """A foot's pitch (radians below the horizontal) as a Mercator latitude, asinh(tan pitch): the coordinate in
-    which `onto_body` turns feet, by one distance for every frame. Straight down (or up) is infinitely far: a foot
-    there stays, one near it turns little (`_pitched`)."""
-    return np.arcsinh(np.tan(pitch))
+def _pitch(directions: np.ndarray, forward: np.ndarray) -> np.ndarray:
+    """Radians below the horizontal of unit directions [..., n, 3] (Z-up), in the vertical plane the hips face
+    (`forward` [n, 3], `_forward`): the angle the feet are turned by (`_pitched`)."""
+    return np.arctan2(-directions[..., 2], np.sum(directions * forward, axis=-1))
 
 
-def _pitched(directions: np.ndarray, turn: np.ndarray) -> np.ndarray:
-    """Unit directions [..., n, 3] of the feet turned further down by `turn` [n] of Mercator latitude
-    (`_latitude`), about the horizontal axis across each (its heading kept, its length 1). A standing foot's pitch
-    changes by what turns a rig's feet onto another's; one pointing near straight down -- toe-off, a kick, where a
-    foot's heading is no steady thing -- turns the less the steeper it points. (Turned by one angle in every
-    frame, such a foot's every wobble of heading swung the toe round a cone of that angle: the built-in model's
-    toes written on the CMU rig turned up to 127 degrees in a frame, and moved with 1.7x their ankles'
-    frame-to-frame acceleration, 1.1x before the turn.) Turns add (latitudes do): onto_body's invariant holds."""
-    level = vector_lengths(directions[..., :2])
-    pitch = np.arctan(np.sinh(_latitude(_pitch(directions)) + turn))
-    out = np.array(directions, copy=True)
-    tilted = level > 1e-9
-    out[..., :2] *= np.where(tilted, np.cos(pitch) / np.maximum(level, 1e-9), 1.0)[..., None]
-    out[..., 2] = np.where(tilted, -np.sin(pitch), directions[..., 2])
-    return out
+def _pitched(directions: np.ndarray, turn: np.ndarray, forward: np.ndarray) -> np.ndarray:
+    """Unit directions [..., n, 3] of the feet turned `turn` [n] radians further down about their ankles, about
+    the horizontal axis across the hips (`forward` [n, 3], `_forward`): their `_pitch` changes by `turn`, and
+    turns add. (About the axis across each foot's own heading instead, a foot pointing near straight down --
+    toe-off, a kick -- has no steady heading, and its every wobble swung the toe round a cone of the turn: the
+    built-in model's toes written on the CMU rig turned up to 127 degrees in a frame.) Where the hips face
+    nowhere the feet stay."""
+    axis = np.cross([0.0, 0.0, 1.0], forward)  # (to the hips' left: a positive turn lowers a forward-pointing toe)
+    out = directions * np.cos(turn)[..., None] + np.cross(axis, directions) * np.sin(turn)[..., None]
+    out += axis * np.sum(axis * directions, axis=-1, keepdims=True) * (1 - np.cos(turn))[..., None]  # (Rodrigues)
+    return np.where((vector_lengths(forward) > 0.5)[..., None], out, directions)
 
 
 def _full_shapes(shape) -> np.ndarray:
@@ -193,11 +189,10 @@ def median_shape(shapes) -> np.ndarray:
 
 
 def _standing(pitch: np.ndarray) -> float:
-    """A foot's standing latitude (`_latitude`) of its frames' pitch [n] (NaN skipped): the median of the densest
-    fifth of them (the shortest range holding `STANDING` of the frames), where a foot stands still on the floor;
-    NaN with none. An order statistic in the latitude the feet are turned in: a foot turned by d in every frame
-    stands d further (`onto_body`'s invariant holds)."""
-    p = np.sort(_latitude(pitch[np.isfinite(pitch)]))
+    """A foot's standing pitch of its frames' pitch [n] (NaN skipped): the median of the densest fifth of them (the
+    shortest range holding `STANDING` of the frames), where a foot stands still on the floor; NaN with none. An
+    order statistic: a foot turned by d in every frame stands d further (`onto_body`'s invariant holds)."""
+    p = np.sort(pitch[np.isfinite(pitch)])
     if not len(p):
         return np.nan
     k = max(1, int(np.ceil(STANDING * len(p))))
@@ -222,7 +217,8 @@ def _read_shape(q: np.ndarray) -> dict:
              for joint, axes, origin in (("pelvis", hip_axes, hips), ("chest", shoulder_axes, shoulders),
                                          ("neck", shoulder_axes, shoulders))]
     values = np.concatenate([np.stack([hip_half, shoulder_half] + [length for _, length in chain], axis=-1),
-                             limb_lengths.T, *local, _pitch(limbs[_TOE_BONES]).T], axis=-1)
+                             limb_lengths.T, *local, _pitch(limbs[_TOE_BONES], _forward(hip_axes[:, :, 0])).T],
+                            axis=-1)
     return {"values": values, "hips": hips, "hip_across": hip_axes[:, :, 0], "shoulder_across": shoulder_axes[:, :, 0],
             "chain": [d for d, _ in chain], "limbs": limbs}
 
@@ -252,15 +248,14 @@ def _readings(positions: np.ndarray, keep: bool) -> tuple[np.ndarray, list | Non
 
 
 def _clip_shapes(values: np.ndarray, n_frames: int, lengths) -> np.ndarray:
-    """Each clip's shape of `_readings`' values: their medians, the mean of both feet's standing latitude as a pitch
-    (a marker's gap is NaN in its frames only)."""
+    """Each clip's shape of `_readings`' values: their medians, the mean of both feet's standing pitch (a marker's
+    gap is NaN in its frames only)."""
     first, end = clip_bounds(n_frames, lengths)
     out = np.full((len(first), SHAPE_SIZE), np.nan)
     for k, (a, b) in enumerate(zip(first, end)):
         if b > a:
             out[k, :PITCH] = nanmedian(values[a:b, :PITCH], axis=0)
-            out[k, PITCH] = np.arctan(np.sinh(np.mean([_standing(values[a:b, foot]) for foot in (PITCH,
-                                                                                                   PITCH + 1)])))
+            out[k, PITCH] = np.mean([_standing(values[a:b, foot]) for foot in (PITCH, PITCH + 1)])
     return out[0] if lengths is None else out
 
 
@@ -268,17 +263,17 @@ def onto_body(positions: np.ndarray, shape: np.ndarray, in_place: bool = False, 
               keep_sizes: bool = False) -> np.ndarray:
     """Canonical positions [T, 19, 3] performed on a body of `shape` (`body_shape`): the hips' midpoint where it is,
     the torso chain's and the limbs' directions kept, every length and half width scaled by the shape's over the
-    clip's own (a link of no length left as it is), the pelvis, chest and neck put where the shape's rig has
-    them, and each toe turned about its ankle (`_pitched`, its length kept) by the shape's feet's pitch less the
-    clip's own (as Mercator latitudes): where a rig puts its ankle and toe joints is its convention, and Bandai-Namco's 40 degrees written
-    on the CMU rig (11) stood its outputs on tiptoe, the ankle ~7 cm above a grounded toe (no turn where either
-    pitch is NaN: a rig without toes, an older dlord's shape). One step both ways: reading a rig's clip onto the
-    training body (a style model must not read a rig's proportions as a style), and placing an output onto the
-    rig it is written on, which then reads back as it was generated: onto_body(onto_body(x, rig), s) =
-    onto_body(x, s). (Placing and reading were two different steps before; outputs on the CMU rig read back with
-    their neck and head moved.) keep_sizes: only the pelvis, chest and neck move (a person's body, feet included,
-    is an identity model's class). `lengths`: clips laid end to end, each with its own `shape` [clips,
-    SHAPE_SIZE]. in_place: written into `positions` (float32), for a long clip that must not be held twice."""
+    clip's own (a link of no length left as it is), the pelvis, chest and neck put where the shape's rig has them,
+    and each toe turned about its ankle (`_pitched`: about the axis across the hips, its length kept) by the shape's
+    feet's pitch less the clip's own: where a rig puts its ankle and toe joints is its convention, and Bandai-Namco's
+    40 degrees written on the CMU rig (11) stood its outputs on tiptoe, the ankle ~7 cm above a grounded toe
+    (no turn where either pitch is NaN: a rig without toes, an older dlord's shape). One step both ways: reading a
+    rig's clip onto the training body (a style model must not read a rig's proportions as a style), and placing an
+    output onto the rig it is written on, which then reads back as it was generated: onto_body(onto_body(x, rig), s)
+    = onto_body(x, s). (Placing and reading were two different steps before; outputs on the CMU rig read back with
+    their neck and head moved.) keep_sizes: only the pelvis, chest and neck move (a person's body, feet included, is
+    an identity model's class). `lengths`: clips laid end to end, each with its own `shape` [clips, SHAPE_SIZE].
+    in_place: written into `positions` (float32), for a long clip that must not be held twice."""
     out = positions if in_place else np.array(positions, np.float32, copy=True)
     if not len(out):
         return out
@@ -288,8 +283,7 @@ def onto_body(positions: np.ndarray, shape: np.ndarray, in_place: bool = False, 
     shape = np.broadcast_to(_full_shapes(shape), own.shape)
     with np.errstate(invalid="ignore", divide="ignore"):  # (a clip of no frames: NaN)
         scale = np.where(keep_sizes | (own[:, :_SIZES] < COLLAPSED), 1.0, shape[:, :_SIZES] / own[:, :_SIZES])
-    turn = _latitude(shape[:, PITCH]) - _latitude(own[:, PITCH])  # each clip's toes about their ankles: to the
-    # shape's pitch
+    turn = shape[:, PITCH] - own[:, PITCH]  # each clip's toes about their ankles: to the shape's pitch
     turn = np.where(np.isfinite(turn), turn, 0.0)
     clip = np.repeat(np.arange(len(first)), end - first)
     rotate = lambda axes, offsets: np.einsum("tij,tj->ti", axes, offsets)
@@ -315,7 +309,7 @@ def onto_body(positions: np.ndarray, shape: np.ndarray, in_place: bool = False, 
             out[frames, _PLACED_AT] = q[_PLACED_AT].transpose(1, 0, 2)
             continue
         limbs = read["limbs"]
-        limbs[_TOE_BONES] = _pitched(limbs[_TOE_BONES], turn[k])
+        limbs[_TOE_BONES] = _pitched(limbs[_TOE_BONES], turn[k], _forward(read["hip_across"]))
         for n, joint in enumerate(_LIMB_JOINTS):  # parents first
             q[joint] = q[CANONICAL_PARENTS[joint]] + size[:, 5 + n, None] * limbs[n]
         out[frames] = q.transpose(1, 0, 2)
