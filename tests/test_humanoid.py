@@ -259,7 +259,7 @@ def test_read_joint_map_reads_both_formats(tmp_path):
     assert read_joint_map(tmp_path / "m.csv") == read_joint_map(tmp_path / "m.json") == {"head": "Kopf"}
 
 
-def test_info_prints_the_mapping_and_a_refusal_line(tmp_path):
+def test_info_prints_the_mapping_and_a_refusal_line(tmp_path, monkeypatch):
     result = CliRunner().invoke(cli, ["info", str(RIGS / "bvhpython_test_freebvh.bvh")])
     assert result.exit_code == 0, result.output
     assert "humanoid: convention mixamo, units cm" in result.output and ", up y" in result.output
@@ -280,6 +280,9 @@ def test_info_prints_the_mapping_and_a_refusal_line(tmp_path):
     bad_map.write_text("elbow,b\n")
     failed = CliRunner().invoke(cli, ["info", str(rig), "--joint-map", str(bad_map)])
     assert failed.exit_code != 0 and f"{bad_map}: unknown canonical joints elbow" in failed.output
+    monkeypatch.chdir(tmp_path)  # the map named as './bad.csv': still the user's file that is wrong, not the rig
+    failed = CliRunner().invoke(cli, ["info", str(rig), "--joint-map", "./bad.csv"])
+    assert failed.exit_code == 1 and failed.output.startswith("dlord: error: bad.csv: unknown canonical joints elbow")
 
 
 def test_info_json_gives_the_mapping_as_data(tmp_path):

@@ -324,7 +324,16 @@ def onto_body(positions: np.ndarray, shape: np.ndarray, in_place: bool = False, 
 
 # ------------------------------------------------------------------------------------------------ joint maps
 
-def read_joint_map(path: str | os.PathLike) -> dict[str, str]:
+class JointMap(dict):
+    """canonical -> source joint name, read from the file `path`: read once for a run of many clips, it still names
+    that file in what it says about a joint it gets wrong (a plain dict names the clip)."""
+
+    def __init__(self, names: dict[str, str], path: str | os.PathLike):
+        super().__init__(names)
+        self.path = str(path)
+
+
+def read_joint_map(path: str | os.PathLike) -> JointMap:
     """canonical -> source joint name from a JSON object or 2-column CSV file; FormatError naming the file."""
     path = Path(path)
     try:
@@ -350,7 +359,7 @@ def read_joint_map(path: str | os.PathLike) -> dict[str, str]:
     unknown = sorted(set(pairs) - set(CANONICAL_NAMES))
     if unknown:
         raise FormatError(path, f"unknown canonical joints {', '.join(unknown)} (known: {', '.join(CANONICAL_NAMES)})")
-    return dict(pairs)
+    return JointMap(pairs, path)
 
 
 def names_a_joint(motion: Motion, joint_map: dict[str, str] | str | os.PathLike) -> bool:
@@ -614,9 +623,9 @@ def map_joints(motion: Motion, joint_map: dict[str, str] | str | os.PathLike | N
 
     joint_map: canonical -> source name, or a joint map FILE. FormatError, one line naming the file and the
     canonical joints it could not find, for a rig that is no humanoid."""
-    origin = motion.source or None
     if joint_map is not None and not isinstance(joint_map, dict):
-        origin, joint_map = joint_map, read_joint_map(joint_map)
+        joint_map = read_joint_map(joint_map)
+    origin = getattr(joint_map, "path", None) or motion.source or None  # (a wrong name is the map file's)
     found = _user_indices(motion, joint_map, origin) if joint_map else {}
     how = {c: "user map" for c in found}
     convention, by_name = match_convention(motion.joint_names)
@@ -907,10 +916,12 @@ def mapping_summary(motion: Motion, joint_map=None) -> dict:
     "up_detected" (the axis the body stands along), "joints": [{"canonical", "joint" (the rig's, or a marker file's
     markers joined by '+'; None: not in the rig), "rule" (how it was found; None: not in the rig)} in canonical
     order, and "markers" (the list) for a marker file]}; for a rig that does not map {"maps": False, "reason"}."""
+    if joint_map is not None and not isinstance(joint_map, dict):
+        joint_map = read_joint_map(joint_map)  # (a map that cannot be read is the user's file, not the rig)
     try:
         mapping = map_joints(motion, joint_map)
     except FormatError as exc:
-        if joint_map is not None and exc.path == str(joint_map):
+        if exc.path is not None and exc.path == getattr(joint_map, "path", None):
             raise  # the user's file is wrong, not the rig
         return {"maps": False, "reason": exc.reason}
     length = leg_length(motion, mapping)
