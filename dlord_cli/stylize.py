@@ -9,8 +9,8 @@ import click
 from dlord.formats.motion import MAX_FPS, MIN_FPS
 
 from .jobs import default_output, parse_weights, read_pairs, sample_path, written_line
-from .ui import (MAX_FRAMES, MAX_SAMPLES, SMOOTH, WORKERS, FiniteFloatRange, UserError, check_outputs, engine_options,
-                 force_option, progress, reading_options, user_errors, warn)
+from .ui import (MAX_FRAMES, MAX_SAMPLES, SMOOTH, WORKERS, FiniteFloatRange, JointMapUse, UserError, check_outputs,
+                 engine_options, force_option, joint_map_option, progress, reading_options, user_errors, warn)
 
 
 @click.command()
@@ -58,9 +58,7 @@ from .ui import (MAX_FRAMES, MAX_SAMPLES, SMOOTH, WORKERS, FiniteFloatRange, Use
 @click.option("--strength", type=FiniteFloatRange(0, 10), default=1.0, show_default=True,
               help="Style strength: the output is the content plus STRENGTH x what the style changes (0 = the "
                    "content as the transfer makes it, 1 = the model's transfer, above 1 = exaggerated).")
-@click.option("--joint-map", type=click.Path(dir_okay=False, exists=True),
-              help="CSV 'canonical,source' (or JSON) naming your rig's joints, for rigs the automatic mapping does "
-                   "not find (models of the canonical humanoid body; used for each clip that has those joints).")
+@joint_map_option
 @click.option("--fix-feet/--no-fix-feet", default=None,
               help="Detect foot contacts and lock the feet so they do not skate, and where a generated path runs "
                    "ahead of its steps, go as far as the steps carry the body (default: on when the model knows "
@@ -119,34 +117,26 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
                   made_from=[name for name in where for _ in range(samples)] + [option for _, option in drawings],
                   force=force)
 
-    from dlord.formats.body.humanoid import names_a_joint, names_no_joint, read_joint_map
     from dlord.formats.errors import FormatError
     from dlord.formats.motion import too_short_to_label
     from dlord.models.batch import PairJobs, pair_workers, write_pairs
     from dlord.models.engine import Engine
     from dlord.models.stylizer import Stylizer, resolve_au
 
-    names_of_map = read_joint_map(joint_map) if joint_map else None  # a bad map stops the run before any work
+    joint_map_use = JointMapUse(joint_map)  # a bad map stops the run before any work
     engine = Engine.load(model, device, runtime, threads)
     stylizer = Stylizer(engine, smooth=smooth, skeleton=skeleton, duration=duration, frames=frames, fps=fps,
                         fix_feet=fix_feet, max_frames=MAX_FRAMES, transfer=transfer,
                         strength=strength)
     au, au_why = resolve_au(engine, au, samples)
-    if joint_map and not engine.canonical:
-        warn(f"--joint-map {joint_map}: not used: this model reads clips by its training rig's joint names (a joint "
-             "map is for models of the canonical humanoid body)")
-        joint_map = None
+    joint_map_use.for_model(engine)
     clips: dict[str, object] = {}
-    map_fits: list[bool] = []  # for each clip read: whether --joint-map names one of its joints
 
     def clip(path: str):
         if path not in clips:
             # positions only: a BVH's channels are the inverse kinematics' prior, read again from the file a block
             # at a time when an output is written (`prior_channels`), so a long clip is held once
-            motion = read_options.read(path, channels=False)
-            if joint_map:
-                map_fits.append(names_a_joint(motion, names_of_map))
-            clips[path] = engine.prepare(motion, joint_map)
+            clips[path] = joint_map_use.prepare(engine, read_options.read(path, channels=False))
         return clips[path]
 
     warned = set()
@@ -179,9 +169,7 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
                 raise UserError(f"{where[0]}: {exc}") if pairs else exc from None
             warn(f"{where[number - 1]}: skipped: {exc}")
             failed += 1
-    if map_fits and not any(map_fits):  # (a map may be meant for one rig of several: silent where one fits)
-        clips_read = "the clip" if len(map_fits) == 1 else f"any of the {len(map_fits)} clips"
-        warn(f"--joint-map {joint_map} {names_no_joint(names_of_map, clips_read)}: not used")
+    joint_map_use.say_if_unused()
     work = PairJobs([job for *_, job in ready], [[sample_path(out, k, samples) for k in range(samples)]
                                                   for _, _, out, _ in ready],
                     [f"dlord stylize: style {', '.join(style_paths)}; content {content_path}"

@@ -338,6 +338,52 @@ def reading_options(func):
     return wrapper
 
 
+
+# ------------------------------------------------------------- --joint-map (the commands that read clips for a model)
+def joint_map_option(func):
+    """--joint-map FILE of `stylize` and `encode`, one option with one meaning (`JointMapUse`)."""
+    return click.option("--joint-map", metavar="FILE",
+                        help="CSV 'canonical,source' (or JSON) naming your rig's joints, for rigs the automatic "
+                             "mapping does not find (models of the canonical humanoid body; used for each clip that "
+                             "has those joints).")(func)
+
+
+class JointMapUse:
+    """A --joint-map FILE as a run of many clips uses it: read once, before any work (a bad map stops the run in one
+    line naming it); given to each clip it reads; not used, with a word, by a model of one rig's own joints; and
+    said in one line where it names no joint of any clip read (the wrong file, another rig's map)."""
+
+    def __init__(self, path: str | None):
+        from dlord.formats.body.humanoid import read_joint_map
+
+        self.path = path
+        self.names = read_joint_map(path) if path else None
+        self.fits: list[bool] = []  # per clip read: whether the map names one of its joints
+
+    def for_model(self, engine) -> None:
+        """Drop the map, saying so, for a model that reads clips by its training rig's joint names."""
+        if self.names is not None and not engine.canonical:
+            warn(f"--joint-map {self.path}: not used: this model reads clips by its training rig's joint names (a "
+                 "joint map is for models of the canonical humanoid body)")
+            self.names = None
+
+    def prepare(self, engine, motion):
+        """`engine.prepare` of one clip read, with the map."""
+        from dlord.formats.body.humanoid import names_a_joint
+
+        if self.names is not None:
+            self.fits.append(names_a_joint(motion, self.names))
+        return engine.prepare(motion, self.names)
+
+    def say_if_unused(self) -> None:
+        """One line where the map named no joint of any clip read (a map may be meant for one rig of several:
+        silent where one fits)."""
+        from dlord.formats.body.humanoid import names_no_joint
+
+        if self.fits and not any(self.fits):
+            clips_read = "the clip" if len(self.fits) == 1 else f"any of the {len(self.fits)} clips"
+            warn(f"--joint-map {self.path} {names_no_joint(self.names, clips_read)}: not used")
+
 def compute_options(func):
     """--device and --threads for a command that runs a model; resolve them with
     dlord.models.device.resolve_device / set_threads inside the command (torch stays unimported for --help)."""
