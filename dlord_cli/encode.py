@@ -6,8 +6,8 @@ from pathlib import Path
 
 import click
 
-from .ui import (UserError, check_outputs, engine_options, force_option, progress, reading_options, stdin_paths,
-                 user_errors, warn)
+from .ui import (JointMapUse, UserError, check_outputs, engine_options, force_option, joint_map_option, progress,
+                 reading_options, stdin_paths, user_errors, warn)
 
 
 @click.command()
@@ -15,18 +15,20 @@ from .ui import (UserError, check_outputs, engine_options, force_option, progres
 @click.option("--model", metavar="FILE", help="Model bundle (.dlord). Default: $DLORD_MODEL or the built-in model.")
 @click.option("-o", "--output", metavar="CODES", help="Write the codes to CODES.h5 or CODES.npz.")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object per clip list on stdout.")
+@joint_map_option
 @engine_options
 @click.option("-q", "--quiet", is_flag=True, help="No progress bar.")
 @force_option
 @reading_options
 @user_errors
-def command(files, model, output, as_json, device, threads, runtime, quiet, force, read_options):
+def command(files, model, output, as_json, joint_map, device, threads, runtime, quiet, force, read_options):
     """Encode FILES ('-' reads paths from stdin) and name the nearest class and content label of each.
 
     \b
       dlord encode examples/data/*.bvh
       dlord encode clip.bvh --json
       dlord encode clips/*.c3d -o codes.h5
+      dlord encode odd_rig.bvh --joint-map map.csv
     """
     from dlord.formats.errors import FormatError
     from dlord.formats.motion import too_short_to_label
@@ -36,18 +38,21 @@ def command(files, model, output, as_json, device, threads, runtime, quiet, forc
     if output and Path(output).suffix.lower() not in (".h5", ".hdf5", ".npz"):
         raise UserError(f"{output}: codes are written as .h5 or .npz")
     if output:
-        check_outputs(paths, [output], force=force)
+        check_outputs([*paths, *([joint_map] if joint_map else [])], [output], force=force)
+    joint_map_use = JointMapUse(joint_map)  # a bad map stops the run before the model loads
     engine = Engine.load(model, device, runtime, threads)
+    joint_map_use.for_model(engine)
     clips, skipped = [], []
     with progress(quiet or len(paths) < 8) as bar:
         task = bar.add_task("read", total=len(paths), info="")
         for path in paths:
             try:
-                clips.append(engine.prepare(read_options.read(path, channels=False)))  # codes: positions only
+                clips.append(joint_map_use.prepare(engine, read_options.read(path, channels=False)))  # positions only
             except FormatError as exc:
                 warn(f"skipped {exc}")
                 skipped.append({"file": path, "reason": exc.reason})
             bar.update(task, advance=1, info=Path(path).name)
+    joint_map_use.say_if_unused()
     if not clips:
         raise UserError("no clip could be encoded")
     codes = engine.encode(clips)

@@ -485,6 +485,53 @@ def test_a_joint_map_that_names_no_joint_of_any_clip_is_said(tmp_path):
     assert refused.exit_code == 1 and "not a motion file" in refused.output and "Traceback" not in refused.output
 
 
+def test_encode_takes_a_joint_map_for_a_rig_the_mapping_cannot_place(tmp_path):
+    """A rig's joint positions under names nothing goes by (j0, j1, ...) and without a tree map only by a
+    --joint-map: encode takes one as stylize does (it had no such option), and the clip encodes as the named rig
+    it was written from; a map naming no joint of any clip is said in one line, as stylize says it."""
+    from dlord.formats.body.humanoid import map_joints
+
+    lafan = FIXTURES / "rigs" / "lafan1_gmr_walk1_subject1_cut8.bvh"
+    named = formats.read(lafan, channels=False)
+    anonymous = tmp_path / "anonymous.csv"
+    formats.write(replace(named, joint_names=[f"j{i}" for i in range(named.n_joints)], parents=np.array([], int),
+                          skeleton=None), anonymous)
+    joint_map = tmp_path / "rig.json"
+    joint_map.write_text(json.dumps({c: f"j{i}" for c, i in map_joints(named).indices.items()}))
+    refused = run("encode", anonymous)
+    assert refused.exit_code == 1 and "anonymous.csv: not a humanoid rig" in refused.stderr
+    result = run("encode", anonymous, lafan, "--json", "--joint-map", joint_map)
+    assert result.exit_code == 0 and "--joint-map" not in result.stderr, result.output
+    by_map, by_name = json.loads(result.stdout)["clips"]
+    assert (by_map["class"], by_map["content"]) == (by_name["class"], by_name["content"])
+    np.testing.assert_allclose(by_map["class_code"], by_name["class_code"], atol=1e-3)
+    wrong = tmp_path / "wrong.csv"
+    wrong.write_text("left_knee,NoSuchKnee\n")
+    result = run("encode", lafan, lafan, "--joint-map", wrong)
+    said = [line for line in result.stderr.splitlines() if "--joint-map" in line]
+    assert result.exit_code == 0 and len(said) == 1, result.output
+    assert f"{wrong} names no joint of any of the 2 clips (it lists 'NoSuchKnee'" in said[0] and "not used" in said[0]
+
+
+def test_a_joint_map_is_read_once_for_a_run_of_many_clips(tmp_path, monkeypatch):
+    """stylize and encode read the --joint-map file once, not again for every clip; a name it gets wrong still
+    names the file."""
+    from dlord.formats.body import humanoid
+
+    reads = []
+    read_joint_map = humanoid.read_joint_map
+    monkeypatch.setattr(humanoid, "read_joint_map", lambda path: reads.append(path) or read_joint_map(path))
+    lafan, other = FIXTURES / "rigs" / "lafan1_gmr_walk1_subject1_cut8.bvh", FIXTURES / "rigs" / "pybvh_test1.bvh"
+    joint_map = tmp_path / "lafan.csv"
+    joint_map.write_text("left_toe,LeftToe\n")
+    assert run("encode", lafan, other, CONTENT, "--joint-map", joint_map).exit_code == 0 and len(reads) == 1
+    result = run("stylize", "--style", lafan, "--content", other, "-o", tmp_path / "o.npz", "--joint-map", joint_map)
+    assert result.exit_code == 0 and len(reads) == 2, result.output
+    joint_map.write_text("left_toe,LeftToe\nleft_knee,NoSuchKnee\n")
+    result = run("encode", lafan, "--joint-map", joint_map)
+    assert result.exit_code == 1 and f"skipped {joint_map}: joint map names 'NoSuchKnee'" in result.stderr
+
+
 @pytest.mark.parametrize("content, up, units", [("rigs/pybvh_test1.bvh", "y", "cm"),  # a Z-up rig in inches
                                                  ("markers/skl_s01_a01_r01_pos_head150.csv", "z", "mm")])  # Y-up, cm
 def test_the_up_axis_and_units_given_for_the_content_are_the_outputs(tmp_path, content, up, units):
@@ -972,6 +1019,8 @@ def test_marker_model_writes_bvh_on_a_skeleton_built_from_the_pose(tmp_path):
         motion = formats.read(out)
         assert motion.joint_names == source.joint_names and motion.n_frames == source.n_frames
         assert motion.skeleton.channels[0][:3] == ["Xposition", "Yposition", "Zposition"]
+    result = run("encode", "--model", bundle, clip, "--joint-map", joint_map)  # encode says it as stylize does
+    assert result.exit_code == 0 and f"--joint-map {joint_map}: not used: this model reads" in result.stderr
     # --skeleton content: the rest pose is the content clip's first frame, so the offsets are its bone vectors
     written = formats.read(tmp_path / "content.bvh").skeleton.offsets
     first = source.positions[0].astype(np.float64)
