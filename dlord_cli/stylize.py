@@ -37,9 +37,11 @@ from .ui import (MAX_FRAMES, MAX_SAMPLES, SMOOTH, WORKERS, FiniteFloatRange, Joi
                    "duration model use the content clip's), content = the content clip's; "
                    "auto = content for a model whose class is a person (B's timing), else predicted.")
 @click.option("--frames", type=click.IntRange(2, MAX_FRAMES),
-              help=f"Output frame count, at most {MAX_FRAMES}, at --fps or the content's rate (overrides --duration).")
+              help=f"Output frame count N, at most {MAX_FRAMES}: N frames at --fps or the content's rate, lasting "
+                   "N / rate seconds (overrides --duration).")
 @click.option("--fps", type=FiniteFloatRange(MIN_FPS, MAX_FPS),
-              help="Output frame rate (default: the content's).")
+              help="Output frame rate (default: the content's); without --frames the output keeps its length in "
+                   "seconds.")
 @click.option("--smooth", type=SMOOTH, default="auto", show_default=True,
               help="Gaussian smoothing of the generated motion over time, sigma in generator frames (of 256): auto = "
                    "the least the model measured to bring its jitter within 1.2x real clips (4 for older models), "

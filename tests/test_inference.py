@@ -269,6 +269,19 @@ def test_frames_and_fps_options(tmp_path):
     assert abs(motion.duration - content.duration) <= 1 / 30 + 1e-6
 
 
+def test_frames_alone_are_played_at_the_contents_rate(tmp_path):
+    """--frames 100 on a 30 fps clip of 2.3 s wrote 100 frames at 43.68 fps (squeezed into the clip's length): an
+    animator asking for 100 frames gets them at the scene's rate (3.3 s), or at --fps when given too."""
+    rig = FIXTURES / "rigs" / "bvhpython_test_freebvh.bvh"
+    assert formats.read(rig).fps == pytest.approx(30.0, rel=1e-4)
+    for out, rate in ((tmp_path / "out.bvh", []), (tmp_path / "out60.npz", ["--fps", 60])):
+        result = run("stylize", "--style", "proud", "--content", rig, "--frames", 100, "-o", out, *rate)
+        fps = 60.0 if rate else 30.0
+        assert result.exit_code == 0 and f"wrote {out}: 100 frames at {fps:g} fps" in result.output, result.output
+        written = formats.read(out)
+        assert written.n_frames == 100 and written.fps == pytest.approx(fps, rel=1e-4)
+
+
 def test_duration_follows_the_models_duration_model(tmp_path):
     """A bundle with a duration model sets the output length (at the content clip's rate) unless told
     --duration content or --frames (here a bundle whose duration model says 2.5 s for everything)."""
