@@ -656,6 +656,32 @@ def test_a_pairs_files_paths_are_relative_to_its_folder(tmp_path, monkeypatch):
     assert result.exit_code == 0 and (project / "c.npz").exists(), result.output
 
 
+def test_a_pairs_file_named_by_a_relative_path_never_overwrites_its_inputs(tmp_path, monkeypatch):
+    """`--pairs proj/pairs.csv` run from proj's parent: its cells are proj's (QA: 'clips/a.bvh: no such file'
+    unless run from proj/), and an output cell naming an input by the pairs file's folder (`clips/a.bvh`, or
+    the pairs file itself) is refused before any work, --force or not; stdin's cells, by the working folder."""
+    project = tmp_path / "proj"
+    (project / "clips").mkdir(parents=True)
+    shutil.copy(ROOT / "examples" / "data" / "proud_walk.bvh", project / "clips" / "a.bvh")
+    pairs = project / "pairs.csv"
+    monkeypatch.chdir(tmp_path)
+    pairs.write_text("elderly,clips/a.bvh,out.npz\n")
+    result = CliRunner().invoke(cli, ["stylize", "--pairs", "proj/pairs.csv", "-q"])
+    assert result.exit_code == 0 and (project / "out.npz").exists(), result.output
+    before = (project / "clips" / "a.bvh").read_bytes()
+    for out, named in (("clips/a.bvh", "proj/clips/a.bvh"), ("pairs.csv", "proj/pairs.csv")):
+        pairs.write_text(f"elderly,clips/a.bvh,{out}\n")
+        result = CliRunner().invoke(cli, ["stylize", "--pairs", "proj/pairs.csv", "-q", "--force"])
+        assert result.exit_code == 1 and result.output.strip() == (
+            f"dlord: error: {named}: the output would overwrite the input {named}"), result.output
+    assert (project / "clips" / "a.bvh").read_bytes() == before
+    monkeypatch.chdir(project)
+    result = CliRunner().invoke(cli, ["stylize", "--pairs", "-", "-q", "--force"],
+                                input="elderly,clips/a.bvh,clips/a.bvh\n")
+    assert result.exit_code == 1 and "clips/a.bvh: the output would overwrite the input clips/a.bvh" in result.output
+    assert (project / "clips" / "a.bvh").read_bytes() == before
+
+
 def test_a_bad_pair_is_named_by_its_pairs_file_line(tmp_path, monkeypatch):
     """In a batch of a thousand lines, 'pair 7' is not where to look: a pair that fails (or the only one) is named
     by its file and line, comments and blank lines counted as the editor counts them."""
