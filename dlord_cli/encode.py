@@ -38,7 +38,7 @@ def command(files, model, output, as_json, joint_map, device, threads, runtime, 
     if output and Path(output).suffix.lower() not in (".h5", ".hdf5", ".npz"):
         raise UserError(f"{output}: codes are written as .h5 or .npz")
     if output:
-        check_outputs([*paths, *([joint_map] if joint_map else [])], [output], force=force)
+        check_outputs(paths + ([joint_map] if joint_map else []), [output], force=force)  # the map: never overwritten
     joint_map_use = JointMapUse(joint_map)  # a bad map stops the run before the model loads
     engine = Engine.load(model, device, runtime, threads)
     joint_map_use.for_model(engine)
