@@ -338,7 +338,6 @@ def reading_options(func):
     return wrapper
 
 
-
 # ------------------------------------------------------------- --joint-map (the commands that read clips for a model)
 def joint_map_option(func):
     """--joint-map FILE of `stylize` and `encode`, one option with one meaning (`JointMapUse`)."""
@@ -383,6 +382,7 @@ class JointMapUse:
         if self.fits and not any(self.fits):
             clips_read = "the clip" if len(self.fits) == 1 else f"any of the {len(self.fits)} clips"
             warn(f"--joint-map {self.path} {names_no_joint(self.names, clips_read)}: not used")
+
 
 def compute_options(func):
     """--device and --threads for a command that runs a model; resolve them with
