@@ -13,6 +13,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from dlord.formats.body.contacts import floor_height
 from dlord.formats.body.geometry import (body_lengths, clip_slices, convert_space, frame_blocks, leg_ratio,
                                         scale_root_path, with_bone_lengths)
 from dlord.formats.body.ik import IKClip, joint_major, solve_ik_clips
@@ -199,8 +200,6 @@ def toe_floors(rig: Motion, target: BvhSkeleton, names: list[str], toes: list[st
     and a foot pitched otherwise put it through the floor (LAFAN1 Geno's RightToeBaseEnd 2.5 cm). Each stays on the
     output's floor (`floor_height` of its targets `positions`, the rig's joints `names`), or as far under it as the
     rig's own clip puts it (Geno's bind pose: that joint 0.9 cm under the floor its toe stands on)."""
-    from .stylizer import floor_height
-
     index = {name: j for j, name in enumerate(target.names)}
     mapped, toe = {index[n] for n in names}, {index[n] for n in toes if n in index}
     past = []

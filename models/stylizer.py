@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dlord.formats.body.contacts import out_of_the_floor
+from dlord.formats.body.contacts import floor_height, out_of_the_floor
 from dlord.formats.body.geometry import body_lengths, gaussian_kernel, leg_ratio, root_joint, vector_lengths
 from dlord.formats.body.joints import FOOT_JOINTS, foot_indices
 from dlord.formats.body.markersets import MarkerAttachment
@@ -343,19 +343,6 @@ class Stylizer:
             if out.feet:
                 info.update(out.feet)
         return results
-
-
-FLOOR_PERCENTILE = 10.0  # of frames: a clip's floor is where its lowest joint is but for brief dips and jumps
-
-
-def floor_height(positions: np.ndarray, joints: list[int], axis: int) -> float:
-    """The height a clip [T, J, 3] stands at: the lowest of its `joints`' heights, per frame, at FLOOR_PERCENTILE
-    of the frames (a toe that dips below the floor for a few frames, or a jump, does not move it)."""
-    heights = positions[:, joints, axis]
-    seen = np.isfinite(heights).any(axis=1)  # (a marker file's foot marker may be missing for a while)
-    if not seen.any():
-        return float("nan")
-    return float(np.percentile(np.nanmin(heights[seen], axis=1), FLOOR_PERCENTILE))
 
 
 def on_floor_of(positions: np.ndarray, where: Placement, joint_names: list[str], up: str, parents=None,

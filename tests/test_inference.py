@@ -363,12 +363,12 @@ def test_a_kneeling_take_is_restyled_on_its_floor(tmp_path):
     """The floor an output is put on is where the content touches it, whatever joint does: MotionBuilder's
     kneeling take rests on its knee with its ankles off the floor, and with the feet alone the output floated 7 cm
     (its lowest joint's 10th percentile 9.99 cm against the content's 2.94)."""
-    from dlord.models.stylizer import FLOOR_PERCENTILE
+    from dlord.formats.body.contacts import CLIP_FLOOR_PERCENTILE
 
     content = FIXTURES / "rigs" / "bvhpython_test_mocapbank.bvh"
     out = tmp_path / "kneel.bvh"
     assert run("stylize", "--style", "elderly", "--content", content, "-o", out, "--duration", "content").exit_code == 0
-    lowest = [np.percentile(m.positions[..., "xyz".index(m.up_axis)].min(axis=1), FLOOR_PERCENTILE)
+    lowest = [np.percentile(m.positions[..., "xyz".index(m.up_axis)].min(axis=1), CLIP_FLOOR_PERCENTILE)
               for m in (formats.read(content), formats.read(out))]
     assert abs(lowest[1] - lowest[0]) < 1.0, lowest  # cm
 
@@ -516,7 +516,7 @@ def test_a_written_bvh_stands_on_the_content_clips_floor(tmp_path, rig, feet):
     walks' stance feet 1.7-2.4 cm into the floor and the HumanIK one 1.1 inches; with --no-fix-feet the output was
     not put on the floor at all (Mixamo 2.6 cm into it, HumanIK 1 inch)."""
     from dlord.formats.body.humanoid import map_joints
-    from dlord.models.stylizer import floor_height
+    from dlord.formats.body.contacts import floor_height
 
     out = tmp_path / "out.bvh"
     result = run("stylize", "--style", "elderly", "--content", FIXTURES / "rigs" / rig, "-o", out, "-q", feet)
@@ -540,7 +540,8 @@ def test_a_joint_past_the_toe_bends_on_the_floor_and_nothing_else_moves(engine, 
     from dlord.formats.body.humanoid import map_joints
     from dlord.formats.body.rotations import local_rotation_matrices
     from dlord.models.output import ik_task, solve_tasks
-    from dlord.models.stylizer import Stylizer, floor_height
+    from dlord.formats.body.contacts import floor_height
+    from dlord.models.stylizer import Stylizer
 
     content = formats.read(FIXTURES / "rigs" / "lafan1resolved_Geno_bind.bvh")
     for skeleton in ("content", "generated"):
@@ -654,7 +655,7 @@ def test_a_run_restyled_does_not_sink_a_foot_into_the_floor(tmp_path):
     (`out_of_the_floor`)."""
     from dlord.formats.body.humanoid import map_joints
     from dlord.formats.motion import metres_per_unit
-    from dlord.models.stylizer import floor_height
+    from dlord.formats.body.contacts import floor_height
 
     content = formats.read(FIXTURES / "bvh" / "neutral_13_000.bvh")
     feet = [map_joints(content).indices[j] for j in ("left_ankle", "left_toe", "right_ankle", "right_toe")]
@@ -672,7 +673,7 @@ def test_a_run_restyled_does_not_sink_a_foot_into_the_floor(tmp_path):
 def test_the_floor_of_a_clip_with_a_foot_marker_missing_is_its_other_feet():
     """`floor_height` reads every frame a foot point was seen in: a toe marker missing for the whole take (or a while)
     leaves the other foot points' floor, not NaN (which left the output ungrounded)."""
-    from dlord.models.stylizer import floor_height
+    from dlord.formats.body.contacts import floor_height
 
     clip = np.zeros((100, 3, 3), np.float32)
     clip[:, 0, 2] = 2.0  # an ankle 2 above the floor
@@ -835,7 +836,7 @@ def test_sample_from_labels_and_files(tmp_path):
 def test_label_samples_stand_on_the_ground_plane(tmp_path):
     """A sample from labels has no content clip's floor: it stands on its own frame's, height 0 (its root had been
     put at the origin: the feet 0.86 m under the floor, the hips on it)."""
-    from dlord.models.stylizer import floor_height
+    from dlord.formats.body.contacts import floor_height
 
     result = run("sample", "--class", "elderly", "--content", "walk", "-n", "1", "-o", tmp_path, "--format", "csv")
     assert result.exit_code == 0, result.output

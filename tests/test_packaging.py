@@ -33,3 +33,33 @@ def test_install_puts_only_the_dlord_namespace_in_site_packages(tmp_path):
                                 "sys.path[:0] = [sys.argv[1]]; print(u.find_spec('models'), u.find_spec('formats'))",
                                 str(target)], capture_output=True, text=True, timeout=60, cwd=tmp_path)
     assert installed.stdout.split() == ["None", "None"]
+
+
+def _imported(path) -> set[str]:
+    """Every module a source file imports, at its top or inside a function, by its `dlord.` name (relative imports
+    of models/ resolved)."""
+    import ast
+
+    names = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            names |= {alias.name for alias in node.names}
+        elif isinstance(node, ast.ImportFrom):
+            base = "dlord.models." if node.level else ""
+            names.add(base + (node.module or ""))
+    return names
+
+
+def test_nothing_imports_upward():
+    """ARCHITECTURE.md: formats imports neither models nor cli, models never cli, and the modules the stylizer
+    is built on never import it (output.toe_floors took `floor_height` from the stylizer; it is the floor of
+    formats.body.contacts)."""
+    upward = {"formats": ("dlord.models", "dlord.cli"), "models": ("dlord.cli",)}
+    for room, refused in upward.items():
+        for path in (ROOT / room).rglob("*.py"):
+            assert not [m for m in _imported(path) if m.startswith(refused)], path
+    below = [m.removeprefix("dlord.models.") for m in _imported(ROOT / "models" / "stylizer.py")
+             if m.startswith("dlord.models.")]
+    assert below
+    for module in below:
+        assert "dlord.models.stylizer" not in _imported(ROOT / "models" / f"{module}.py"), module

@@ -235,6 +235,20 @@ def on_the_ground(positions: np.ndarray, foot_indices, fps, up_axis: str = "z", 
     return out
 
 
+CLIP_FLOOR_PERCENTILE = 10.0  # of frames: a clip's floor is where its lowest joint is but for brief dips and jumps
+
+
+def floor_height(positions: np.ndarray, joints: list[int], axis: int) -> float:
+    """The height a clip [T, J, 3] stands at: the lowest of its `joints`' heights, per frame, at
+    CLIP_FLOOR_PERCENTILE of the frames (a toe that dips below the floor for a few frames, or a jump, does not move
+    it). The one floor an output is put on and kept out of (`stylizer.on_floor_of`, `output.toe_floors`)."""
+    heights = positions[:, joints, axis]
+    seen = np.isfinite(heights).any(axis=1)  # (a marker file's foot marker may be missing for a while)
+    if not seen.any():
+        return float("nan")
+    return float(np.percentile(np.nanmin(heights[seen], axis=1), CLIP_FLOOR_PERCENTILE))
+
+
 EASING = 0.1  # seconds each side over which a correction of a body part out of the floor comes and goes
 
 
