@@ -267,9 +267,10 @@ class Stylizer:
                     gaits = [gait_of[id(w.motion)] for w in where]
                 positions, feet = zip(*fix_feet(self.engine, positions, [fps for _, fps in timings],
                                                 [units for units, _ in spaces], ups, gaits))
-            parents = body_parents(self.engine) if self.fix_feet else None  # (and no foot through the floor)
-            positions = [on_floor_of(p, w, self.engine.bundle.joint_names, up, parents, fps,
-                                     metres_per_unit(units, self.engine.bundle.norm) or 1.0)
+            parents = body_parents(self.engine)
+            positions = [on_floor_of(p, w, self.engine.bundle.joint_names, up, feet_out_of_it=self.fix_feet,
+                                     parents=parents, fps=fps,
+                                     metres=metres_per_unit(units, self.engine.bundle.norm) or 1.0)
                          for p, w, (units, up), (_, fps) in zip(positions, where, spaces, timings)]
             # (--no-fix-feet: 2.6 cm into a Mixamo floor, 9.5 cm into mocapbank's)
         return [Stylized(p, fps, units, up, w.motion, s.motion if s is not None else None, b, f, w.joints,
@@ -345,8 +346,9 @@ class Stylizer:
         return results
 
 
-def on_floor_of(positions: np.ndarray, where: Placement, joint_names: list[str], up: str, parents=None,
-                fps: float | None = None, metres: float = 1.0) -> np.ndarray:
+def on_floor_of(positions: np.ndarray, where: Placement, joint_names: list[str], up: str, *,
+                feet_out_of_it: bool = False, parents=None, fps: float | None = None,
+                metres: float = 1.0) -> np.ndarray:
     """An output [T, J, 3] (the model's joints, in the content clip's units and axes, on its final body) moved
     along `up` to stand on the content clip's floor (`floor_height` of the joints both have: whatever touches the
     floor, the feet of a walk, the knee of a kneel, whose ankles stand off it: MotionBuilder's kneeling take
@@ -354,8 +356,8 @@ def on_floor_of(positions: np.ndarray, where: Placement, joint_names: list[str],
     which move its feet again (a Mixamo walk's stance foot 1 cm into the floor, a toe 4 cm). A label-only sample
     (no content clip) stands on its frame's ground plane, height 0: its root was put at the origin, the feet a leg
     length under the floor. Without shared foot joints (or the content rig's names of the model's joints), as it
-    is. With the model's `parents` and `fps` (and `metres` per unit), no foot sinks into that floor
-    (`out_of_the_floor`: a leg that goes through it bends to stand on it)."""
+    is. `feet_out_of_it` (--fix-feet): no foot sinks into that floor either (`out_of_the_floor`: a leg that goes
+    through it bends to stand on it, by the model's `parents`, at `fps`, `metres` per unit)."""
     if not len(positions) or (where.motion is not None and where.joints is None):
         return positions
     axis = "xyz".index(up.lower())
@@ -373,8 +375,10 @@ def on_floor_of(positions: np.ndarray, where: Placement, joint_names: list[str],
         return positions
     out = np.array(positions, np.float32)
     out[..., axis] += lift
-    if parents is None or fps is None:
+    if not feet_out_of_it:
         return out
+    if parents is None or fps is None:
+        raise ValueError("feet kept out of the floor need the model's parents and the output's fps")
     feet = [i for i in foot_indices(joint_names) if i in shared]
     return out_of_the_floor(out, feet, parents, floor, fps, up, metres).astype(np.float32)
 

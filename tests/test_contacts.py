@@ -314,3 +314,26 @@ def test_a_foot_through_the_floor_is_raised_onto_it_and_the_leg_bends():
     dipped = body.copy()
     dipped[25:35, 3, 2] -= 0.01
     np.testing.assert_array_equal(out_of_the_floor(dipped, [3, 6], parents, floor=0.05, fps=fps), dipped)
+
+
+def test_on_floor_of_keeps_the_feet_out_of_the_floor_when_asked_not_when_given_the_tree():
+    """`stylizer.on_floor_of` puts an output on its floor, and keeps its feet out of it (`out_of_the_floor`) only
+    where `feet_out_of_it` says so (--fix-feet); the model's tree and rate given alone no longer switch it on."""
+    from dlord.models.stylizer import Placement, on_floor_of
+
+    names = ["pelvis", "left_hip", "left_knee", "left_ankle", "right_hip", "right_knee", "right_ankle"]
+    parents = np.array([-1, 0, 1, 2, 0, 4, 5])
+    body = np.zeros((60, 7, 3))
+    body[:, 0] = [0.0, 0.0, 0.95]
+    for hip, side in ((1, 0.1), (4, -0.1)):
+        body[:, hip] = [0.0, side, 0.9]
+        body[:, hip + 1] = [0.05, side, 0.48]
+        body[:, hip + 2] = [0.0, side, 0.05]
+    body[28:32, 3, 2] -= 0.2  # the left ankle 15 cm under the floor for 4 frames (too few to move the floor)
+    sample = Placement(transform=None)  # a label-only sample: its floor is the ground plane, height 0
+    placed = on_floor_of(body, sample, names, "z", parents=parents, fps=30.0)
+    np.testing.assert_allclose(placed, body - [0.0, 0.0, 0.05], atol=1e-6)  # lowered onto it, and only that
+    raised = on_floor_of(body, sample, names, "z", feet_out_of_it=True, parents=parents, fps=30.0)
+    assert raised[:, 3, 2].min() >= -1e-6 and placed[:, 3, 2].min() < -0.14
+    with pytest.raises(ValueError, match="parents"):
+        on_floor_of(body, sample, names, "z", feet_out_of_it=True)
