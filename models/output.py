@@ -87,6 +87,11 @@ class PriorCache:
 
         return self._get((id(content), frames), content, make)
 
+    def depths(self, rig: Motion, names: list[str], points: list[str], axis: int) -> np.ndarray:
+        """`content_depths` of a rig's clip, read once for all the outputs onto it."""
+        return self._get((id(rig), "depths", tuple(names), tuple(points), axis), rig,
+                         lambda: (content_depths(rig, names, points, axis),))[0]
+
 
 @dataclass
 class IKTask:
@@ -188,18 +193,19 @@ def ik_task(engine: Engine, positions: np.ndarray, fps: float, content: Motion |
     floors = None
     if rig is not None:
         toes = [joints[k] for k in toe_indices(engine.bundle.joint_names) if joints[k] is not None]
-        floors = toe_floors(rig, target, names, toes, positions, to_up)
+        floors = toe_floors(rig, target, names, toes, positions, to_up, cache)
     return IKTask(IKClip(positions, prior, prior_t, prior_m, fps, floors), names, target,
                   "targets" if skeleton == "generated" else "skeleton", to_units, to_up, angles)
 
 
 def toe_floors(rig: Motion, target: BvhSkeleton, names: list[str], toes: list[str], positions: np.ndarray,
-               up: str) -> dict[str, float]:
+               up: str, cache: PriorCache | None = None) -> dict[str, float]:
     """The heights (along `up`) that the joints past a rig's toes keep at or above (`IKClip.floors`): such a joint
     (a toe's end, a JOINT outside the model with no target between it and a toe) keeps the content's toe rotation,
     and a foot pitched otherwise put it through the floor (LAFAN1 Geno's RightToeBaseEnd 2.5 cm). Each stays on the
     output's floor (`floor_height` of its targets `positions`, the rig's joints `names`), or as far under it as the
-    rig's own clip puts it (Geno's bind pose: that joint 0.9 cm under the floor its toe stands on)."""
+    rig's own clip puts it (Geno's bind pose: that joint 0.9 cm under the floor its toe stands on: `content_depths`,
+    read once per rig clip through `cache`)."""
     index = {name: j for j, name in enumerate(target.names)}
     mapped, toe = {index[n] for n in names}, {index[n] for n in toes if n in index}
     past = []
@@ -209,14 +215,22 @@ def toe_floors(rig: Motion, target: BvhSkeleton, names: list[str], toes: list[st
             above = int(target.parents[above])
         if j not in mapped and above in toe:
             past.append(target.names[j])
-    own = {name: j for j, name in enumerate(rig.joint_names)}
+    own = set(rig.joint_names)
     if not past or any(name not in own for name in past + names):
         return {}
     axis = "xyz".index(up.lower())
+    depths = cache.depths(rig, names, past, axis) if cache is not None else content_depths(rig, names, past, axis)
     floor = floor_height(positions, list(range(len(names))), axis)
+    return {name: floor + float(depth) for name, depth in zip(past, depths)}
+
+
+def content_depths(rig: Motion, names: list[str], points: list[str], axis: int) -> np.ndarray:
+    """How far under its floor (`floor_height` of its joints `names`) a rig's own clip holds each of its joints
+    `points` [P] (0 where on or above it): the lower levels `toe_floors` allows."""
+    own = {name: j for j, name in enumerate(rig.joint_names)}
     rig_floor = floor_height(rig.positions, [own[n] for n in names], axis)
-    return {name: floor + float(np.fmin(0.0, floor_height(rig.positions, [own[name]], axis) - rig_floor))
-            for name in past}
+    levels = np.array([floor_height(rig.positions, [own[name]], axis) for name in points])
+    return np.fmin(0.0, levels - rig_floor)
 
 
 def _bvh_from_pose(engine: Engine, positions, fps, content, skeleton, style, units, up, angles) -> IKTask:

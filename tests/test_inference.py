@@ -568,6 +568,34 @@ def test_a_joint_past_the_toe_bends_on_the_floor_and_nothing_else_moves(engine, 
             assert step[0] <= step[1], (skeleton, side, np.degrees(step))
 
 
+def test_the_floors_past_the_toes_are_read_once_per_content_clip(engine, tmp_path, monkeypatch):
+    """Outputs onto one content rig share how far under its floor the content holds the points past its toes
+    (`content_depths`, a pass over the whole content clip): read once for a batch of outputs (it was read again for
+    every one), giving each the floors it has alone."""
+    from dlord.models import output
+    from dlord.models.stylizer import Stylizer
+
+    original, calls = output.content_depths, []
+
+    def counted(*args):
+        calls.append(args[2])
+        return original(*args)
+
+    monkeypatch.setattr(output, "content_depths", counted)
+    content = formats.read(FIXTURES / "rigs" / "lafan1resolved_Geno_bind.bvh")
+    stylizer = Stylizer(engine)
+    outs = stylizer.stylize([(["elderly"], None, engine.prepare(content))], samples=3, seed=0)[0]
+    written = stylizer.write_many(outs, [str(tmp_path / f"out{k}.bvh") for k in range(len(outs))])
+    assert len(outs) == 3 and not [w for w in written if isinstance(w, Exception)]
+    assert [set(points) for points in calls] == [{"LeftToeBaseEnd", "RightToeBaseEnd"}]
+    for out in outs:
+        alone = output.ik_task(engine, out.positions, out.fps, out.content, content_joints=out.content_joints)
+        shared = output.ik_task(engine, out.positions, out.fps, out.content, content_joints=out.content_joints,
+                                cache=stylizer.priors)
+        assert alone.clip.floors == shared.clip.floors and set(alone.clip.floors) == set(calls[0])
+    assert len(calls) == 4  # (alone: read again each time; shared: from the batch's)
+
+
 def test_a_turn_in_place_restyled_keeps_its_feet_planted(tmp_path):
     """The Mixamo take turns on the spot; the built-in model makes it an exhausted walk whose path ran ahead of
     its steps: the foot bearing the weight slid ~0.5 m/s (`support_speed`; the content's 0.006), too fast for any
