@@ -43,6 +43,11 @@ class BvhSkeleton:
     def n_channels(self) -> int:
         return sum(len(c) for c in self.channels)
 
+    def end_site_name(self, joint: int) -> str:
+        """The name a joint's End Site takes as a point of its own, "<joint>_End": `read_bvh(end_sites=True)`, the
+        points of a CSV / C3D / TRC output, the floors of the inverse kinematics (`IKClip.floors`)."""
+        return f"{self.names[joint]}_End"
+
 
 @dataclass
 class Motion:

@@ -14,7 +14,7 @@ from typing import NamedTuple
 import numpy as np
 
 from dlord.formats.body.contacts import floor_height
-from dlord.formats.body.geometry import (body_lengths, clip_slices, convert_space, frame_blocks, leg_ratio,
+from dlord.formats.body.geometry import (body_lengths, clip_slices, convert_space, leg_ratio,
                                         scale_root_path, with_bone_lengths)
 from dlord.formats.body.ik import IKClip, joint_major, solve_ik_clips
 from dlord.formats.body.rotations import local_rotation_matrices
@@ -23,7 +23,7 @@ from dlord.formats.body.markersets import MarkerAttachment, place_markers
 from dlord.formats.body.normalize import resample_blocks
 from dlord.formats.body.skeleton import skeleton_from_pose
 from dlord.formats.errors import FormatError
-from dlord.formats.files.bvh import read_channel_blocks
+from dlord.formats.files.bvh import channel_blocks, end_site_points
 from dlord.formats.motion import BvhSkeleton, Motion, metres_per_unit
 
 from .engine import Clip, Engine, body_parents
@@ -200,12 +200,13 @@ def ik_task(engine: Engine, positions: np.ndarray, fps: float, content: Motion |
 
 def toe_floors(rig: Motion, target: BvhSkeleton, names: list[str], toes: list[str], positions: np.ndarray,
                up: str, cache: PriorCache | None = None) -> dict[str, float]:
-    """The heights (along `up`) that the joints past a rig's toes keep at or above (`IKClip.floors`): such a joint
-    (a toe's end, a JOINT outside the model with no target between it and a toe) keeps the content's toe rotation,
-    and a foot pitched otherwise put it through the floor (LAFAN1 Geno's RightToeBaseEnd 2.5 cm). Each stays on the
-    output's floor (`floor_height` of its targets `positions`, the rig's joints `names`), or as far under it as the
-    rig's own clip puts it (Geno's bind pose: that joint 0.9 cm under the floor its toe stands on: `content_depths`,
-    read once per rig clip through `cache`)."""
+    """The heights (along `up`) that the points past a rig's toes keep at or above (`IKClip.floors`): such a point
+    (a toe's end: a JOINT outside the model with no target between it and a toe, or the End Site of a toe or of
+    such a joint) keeps the content's toe rotation, and a foot pitched otherwise put it through the floor (LAFAN1
+    Geno's RightToeBaseEnd 2.5 cm, a Mixamo toe's End Site 7.5 cm). Each stays on the output's floor
+    (`floor_height` of its targets `positions`, the rig's joints `names`), or as far under it as the rig's own clip
+    puts it (Geno's bind pose: that joint 0.9 cm under the floor its toe stands on: `content_depths`, read once per
+    rig clip through `cache`)."""
     index = {name: j for j, name in enumerate(target.names)}
     mapped, toe = {index[n] for n in names}, {index[n] for n in toes if n in index}
     past = []
@@ -214,22 +215,30 @@ def toe_floors(rig: Motion, target: BvhSkeleton, names: list[str], toes: list[st
         while above >= 0 and above not in mapped:
             above = int(target.parents[above])
         if j not in mapped and above in toe:
-            past.append(target.names[j])
+            past.append(j)
+    ends = [target.end_site_name(j) for j in sorted(toe.union(past)) if target.end_sites[j] is not None
+            and np.any(target.end_sites[j])]  # (an End Site on its joint, offset 0, is that joint)
+    points = [target.names[j] for j in past] + ends
     own = set(rig.joint_names)
-    if not past or any(name not in own for name in past + names):
+    if not points or any(name not in own for name in [target.names[j] for j in past] + names):
         return {}
     axis = "xyz".index(up.lower())
-    depths = cache.depths(rig, names, past, axis) if cache is not None else content_depths(rig, names, past, axis)
+    depths = cache.depths(rig, names, points, axis) if cache is not None else content_depths(rig, names, points, axis)
     floor = floor_height(positions, list(range(len(names))), axis)
-    return {name: floor + float(depth) for name, depth in zip(past, depths)}
+    return {name: floor + float(depth) for name, depth in zip(points, depths)}
 
 
 def content_depths(rig: Motion, names: list[str], points: list[str], axis: int) -> np.ndarray:
-    """How far under its floor (`floor_height` of its joints `names`) a rig's own clip holds each of its joints
-    `points` [P] (0 where on or above it): the lower levels `toe_floors` allows."""
+    """How far under its floor (`floor_height` of its joints `names`) a rig's own clip holds each of `points` [P],
+    its joints or End Sites ("<joint>_End", where its channels put them: `end_site_points`), 0 where on or above it:
+    the lower levels `toe_floors` allows."""
     own = {name: j for j, name in enumerate(rig.joint_names)}
     rig_floor = floor_height(rig.positions, [own[n] for n in names], axis)
-    levels = np.array([floor_height(rig.positions, [own[name]], axis) for name in points])
+    ends = {rig.skeleton.end_site_name(j): j for j, site in enumerate(rig.skeleton.end_sites) if site is not None}
+    tip = {p: k for k, p in enumerate(p for p in points if p not in own)}
+    sites = end_site_points(rig, [ends[p] for p in tip]) if tip else None
+    levels = np.array([floor_height(rig.positions, [own[p]], axis) if p in own else
+                       floor_height(sites, [tip[p]], axis) for p in points])
     return np.fmin(0.0, levels - rig_floor)
 
 
@@ -438,12 +447,8 @@ def unwrapped_channels(content: Motion):
     each, a block of frames at a time. The channels are taken in float32, what `dlord stylize` used to keep them in
     (a prior needs no more). A clip read without them (`read_bvh(channels=False)`: `dlord stylize` holds a content
     clip's positions only) has them read again from its file."""
-    if content.rotations is not None:
-        blocks = ((content.translations[rows], content.rotations[rows]) for rows in frame_blocks(content.n_frames))
-    else:
-        blocks = read_channel_blocks(content.source, content.skeleton, content.n_frames)
     state = None
-    for translations, rotations in blocks:
+    for translations, rotations in channel_blocks(content):
         radians, state = _unwrap(np.deg2rad(np.asarray(rotations, np.float32).astype(np.float64)), state)
         yield np.rad2deg(radians), np.asarray(translations, np.float32)
 

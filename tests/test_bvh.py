@@ -470,3 +470,22 @@ def test_frame_text_is_what_savetxt_writes_character_for_character():
             expected = io.StringIO()
             np.savetxt(expected, values, fmt=f"%.{precision}f", delimiter=" ")
             assert bvh_writer.fixed_point_text(values, precision) == expected.getvalue()
+
+
+@pytest.mark.parametrize("rig", ["bvhpython_test_freebvh.bvh", "pybvh_test1.bvh"])
+def test_end_site_points_of_a_clip_read_for_its_positions_only(rig, monkeypatch):
+    """`end_site_points`: the End Sites of some joints in every frame, where `read_bvh(end_sites=True)` puts them
+    (Mixamo's toes and fingers, the Z-up HumanIK rig's), from the clip's own channels or, for a clip read for its
+    positions only (`dlord stylize`'s content), from its file read again a block of frames at a time."""
+    from dlord.formats.files import bvh
+    from dlord.formats.files.bvh import end_site_points
+
+    path = Path(__file__).resolve().parent / "fixtures" / "rigs" / rig
+    whole, positions_only = read_bvh(path, end_sites=True), read_bvh(path, channels=False)
+    owners = [j for j, site in enumerate(positions_only.skeleton.end_sites) if site is not None][::-1]
+    expected = whole.positions[:, [whole.joint_names.index(positions_only.skeleton.end_site_name(j)) for j in owners]]
+    monkeypatch.setattr(bvh, "frame_blocks", lambda n: [slice(a, a + 7) for a in range(0, n, 7)])
+    for motion in (read_bvh(path), positions_only):
+        points = end_site_points(motion, owners)
+        assert points.dtype == np.float32
+        np.testing.assert_allclose(points, expected, atol=1e-4 * whole.meta["height"])

@@ -293,3 +293,52 @@ def test_clips_solved_together_are_each_solved_alone(with_prior):
             assert "bone_length_mismatch" not in unreported.meta
             np.testing.assert_allclose(unreported.positions, unangled.positions, rtol=0, atol=1e-6 * height)
             np.testing.assert_array_equal(unreported.skeleton.offsets, unangled.skeleton.offsets)
+
+
+def _leg_rig():
+    """A leg on its own (metres, Y up, facing +z): hips, knee, ankle, toe, and the toe's End Site 8 cm ahead."""
+    from dlord.formats.motion import BvhSkeleton
+
+    rotation = ["Zrotation", "Xrotation", "Yrotation"]
+    return BvhSkeleton(names=["Hips", "Knee", "Ankle", "Toe"], parents=np.array([-1, 0, 1, 2]),
+                       offsets=np.array([[0.0, 0.0, 0.0], [0.0, -0.5, 0.0], [0.0, -0.45, 0.0], [0.0, -0.05, 0.15]]),
+                       channels=[["Xposition", "Yposition", "Zposition", *rotation], rotation, rotation, rotation],
+                       end_sites=[None, None, None, np.array([0.0, 0.0, 0.08])])
+
+
+def test_a_toes_end_site_kept_above_its_floor_bends_the_toe_forwards_and_up_smoothly():
+    """`IKClip.floors` of an End Site ("Toe_End"): a toe whose prior points its End Site straight down, swaying a
+    little from frame to frame (ahead and behind the vertical, side to side: a Mixamo or CMU toe at push-off on a
+    foot pitched otherwise than the content's), bends up about the axis across its foot and shin until the End Site
+    is on the floor: forwards (never back towards the heel, where the End Site's own slight lean pointed), in the
+    leg's plane, with no flick; every joint where it was, the same fit."""
+    skeleton = _leg_rig()
+    frames = 60
+    t = np.arange(frames)
+    lift = 0.06 * np.clip(np.sin(np.pi * (t - 20) / 30), 0.0, None)  # the foot leaves the floor half-way
+    prior = np.zeros((frames, 4, 3))
+    prior[:, 3, 1] = 90.0 + 3.0 * (-1.0) ** t  # Xrotation: the End Site down, 3 deg ahead of / behind vertical
+    prior[:, 3, 0] = 2.0 * (-1.0) ** (t // 2)  # Zrotation: a sway to the side
+    translations = np.broadcast_to(skeleton.offsets, (frames, 4, 3)).copy()
+    translations[:, 0] = np.stack([np.zeros(frames), 1.0 + lift, 0.01 * t], axis=1)
+    from dlord.formats.body.skeleton import forward_kinematics
+    targets = forward_kinematics(skeleton.parents, translations, local_rotation_matrices(skeleton, prior))[0]
+    names = skeleton.names
+    kept, bent = (solve_ik_clips([IKClip(targets, prior, translations, fps=30.0, floors=floors)], names, skeleton,
+                                 up_axis="y")[0] for floors in (None, {"Toe_End": 0.0}))
+
+    def end_site(motion):
+        world = forward_kinematics(skeleton.parents, motion.translations,
+                                   local_rotation_matrices(skeleton, motion.rotations))[1][:, 3]
+        return motion.positions[:, 3] + world @ skeleton.end_sites[3]
+
+    assert end_site(kept)[:, 1].min() < -0.07  # through the floor, unbent
+    tip = end_site(bent)
+    assert tip[:, 1].min() > -1e-6
+    ahead = tip - bent.positions[:, 3]
+    assert (ahead[:, 2] > 0.05).all() and np.abs(ahead[:, 0]).max() < 0.003  # forwards, in the leg's plane
+    np.testing.assert_allclose(bent.positions, kept.positions, atol=1e-12)
+    assert bent.meta["ik_error"] == kept.meta["ik_error"]
+    assert geodesic_steps(skeleton, bent.rotations)[:, 3].max() < 15.0  # (the prior's own sway: 6-7 deg a frame)
+    with pytest.raises(ValueError, match="not in the skeleton"):
+        solve_ik_clips([IKClip(targets, prior, translations, floors={"Knee_End": 0.0})], names, skeleton)

@@ -568,6 +568,48 @@ def test_a_joint_past_the_toe_bends_on_the_floor_and_nothing_else_moves(engine, 
             assert step[0] <= step[1], (skeleton, side, np.degrees(step))
 
 
+def test_a_toes_end_site_stays_out_of_the_floor_and_nothing_else_moves(engine, tmp_path):
+    """A Mixamo toe ends in an End Site (mixamorig:LeftToeBase_End, not a joint the solve places), which kept the
+    content's toe rotation while the output's foot pitched otherwise: 7.5 cm through the floor (`dlord stylize
+    --style elderly`), where the content holds it on the floor (0.07 cm under at its lowest). The toe now bends up
+    as for a joint past it (Geno's), from the End Site's offset and the toe's rotation: that End Site stays where the
+    content holds it or higher, the toe turns no faster than its foot, every joint of the output is where it was
+    (the same IK fit)."""
+    from dlord.formats.body.contacts import floor_height
+    from dlord.formats.body.humanoid import map_joints
+    from dlord.formats.body.rotations import local_rotation_matrices
+    from dlord.formats.files.bvh import read_bvh, with_end_sites
+    from dlord.models.output import ik_task, solve_tasks
+    from dlord.models.stylizer import Stylizer
+
+    path = FIXTURES / "rigs" / "bvhpython_test_freebvh.bvh"
+    content, own = formats.read(path), read_bvh(path, end_sites=True)
+    up = "xyz".index(content.up_axis)
+    floor = floor_height(content.positions, list(map_joints(content).indices.values()), up)
+    ends = [own.joint_names.index(f"mixamorig:{side}ToeBase_End") for side in ("Left", "Right")]
+    held = np.minimum(own.positions[:, ends, up].min(axis=0), floor)  # where the content holds them
+    assert (held > floor - 0.1).all()
+    for skeleton in ("content", "generated"):
+        stylizer = Stylizer(engine, skeleton=skeleton)
+        out = stylizer.stylize([(["elderly"], None, engine.prepare(content))], seed=0)[0][0]
+        stylizer.write(out, str(tmp_path / "out.bvh"))
+        written = read_bvh(tmp_path / "out.bvh", end_sites=True)
+        assert (written.positions[:, ends, up].min(axis=0) > held - 0.1).all(), skeleton  # cm
+        task = ik_task(engine, out.positions, out.fps, out.content, skeleton, content_joints=out.content_joints)
+        assert sorted(task.clip.floors) == sorted(own.joint_names[e] for e in ends)
+        (_, bent), (_, kept) = solve_tasks([task, replace(task, clip=replace(task.clip, floors=None))])
+        assert (with_end_sites(kept).positions[:, ends, up].min(axis=0) < held - 3.0).all()  # through it, unbent
+        np.testing.assert_allclose(with_end_sites(bent).positions, written.positions, atol=1e-3)
+        np.testing.assert_array_equal(bent.positions, kept.positions)  # (no joint past a Mixamo toe)
+        assert bent.meta["ik_error"] == kept.meta["ik_error"]
+        turns = local_rotation_matrices(bent.skeleton, bent.rotations)
+        for side in ("Left", "Right"):
+            step = [np.arccos(np.clip((np.einsum("tij,tij->t", turns[:-1, j], turns[1:, j]) - 1) / 2, -1, 1)).max()
+                    for j in (content.joint_names.index(f"mixamorig:{side}ToeBase"),
+                              content.joint_names.index(f"mixamorig:{side}Foot"))]
+            assert step[0] <= step[1], (skeleton, side, np.degrees(step))
+
+
 def test_the_floors_past_the_toes_are_read_once_per_content_clip(engine, tmp_path, monkeypatch):
     """Outputs onto one content rig share how far under its floor the content holds the points past its toes
     (`content_depths`, a pass over the whole content clip): read once for a batch of outputs (it was read again for

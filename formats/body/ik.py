@@ -19,11 +19,12 @@ targets:
 * untargeted intermediate joints are solved by the same rule after their parent, so their swing corrects what
   the parent's best fit could not (with the clip's own prior that correction is the identity: they keep the
   prior's rotation); joints with no targeted descendant (fingers, thumbs, leaves) keep the prior rotation;
-* but for a clip's `floors` (`IKClip`): an untargeted joint kept at or above a height on the up axis, where the
-  prior would put it under, turns its nearest targeted ancestor (one with no targeted descendant: a toe) up about
-  the horizontal axis across the bone to it, just enough. A toe's end on a rig that has one as a JOINT (LAFAN1
-  Geno's RightToeBaseEnd) keeps the content's toe rotation, and a foot pitched otherwise at push-off put it
-  through the floor; so a toe bends on the floor.
+* but for a clip's `floors` (`IKClip`): an untargeted joint, or an End Site, kept at or above a height on the up
+  axis, where the prior would put it under, turns its nearest targeted ancestor (one with no targeted descendant:
+  a toe; for an End Site, its own joint where that is one) up, just enough, about the axis across the foot and
+  shin it hangs from: as a toe bends. A toe's end keeps the content's toe rotation, and a foot pitched otherwise
+  put it through the floor: a JOINT past the toe (LAFAN1 Geno's RightToeBaseEnd) 2.5 cm at push-off, the End Site
+  of a Mixamo toe 7.5 cm, of a CMU toe 9 cm; so a toe bends on the floor.
 
 Local translations are the skeleton's offsets (fixed bone lengths) except where a joint moves freely: the
 skeleton root, a child of the root that has position channels (Bandai-Namco's Hips below its ground joint
@@ -41,8 +42,8 @@ import numpy as np
 from dlord.formats.body.contacts import eased
 from dlord.formats.body.geometry import median, vector_lengths
 from dlord.formats.body.rotations import (POSITION_CHANNELS, ROTATION_CHANNELS, full_rotation_order,
-                                         local_rotation_matrices, matrix_to_euler, best_fit_rotation, swing,
-                                         unit_vectors)
+                                         local_rotation_matrices, matrix_to_euler, best_fit_rotation, cross,
+                                         swing, unit_vectors)
 from dlord.formats.motion import BvhSkeleton, Motion
 
 BONE_LENGTH_MODES = ("skeleton", "targets")
@@ -80,7 +81,9 @@ class IKClip:
     prior_translations: np.ndarray | None = None
     prior_matrices: np.ndarray | None = None
     fps: float = 30.0
-    floors: dict[str, float] | None = None  # joint -> the height (on the up axis) it keeps at or above (see above)
+    # joint, or End Site ("<joint>_End": `BvhSkeleton.end_site_name`) -> the height (on the up axis) it keeps at or
+    # above (see above)
+    floors: dict[str, float] | None = None
 
 
 def solve_ik_clips(clips: list[IKClip], target_names: list[str], skeleton: BvhSkeleton,
@@ -144,7 +147,7 @@ def solve_ik_clips(clips: list[IKClip], target_names: list[str], skeleton: BvhSk
             [np.asarray(c.prior_translations, dtype=np.float64)[:, untargeted_free].transpose(1, 2, 0)
              for c in clips], axis=-1)
     rotatable = [sum(c in ROTATION_CHANNELS for c in ch) == 3 for ch in skeleton.channels]
-    grounded = _grounded(skeleton, clips, lengths, target_of, aims, rotatable, real)
+    grounded = _grounded(skeleton, skeletons, clips, lengths, target_of, aims, rotatable, real)
     up = "xyz".index(up_axis.lower()) if grounded else None
     spans = [(slice(start, start + n), c.fps) for c, start, n in zip(clips, starts, lengths)]
 
@@ -168,7 +171,9 @@ def solve_ik_clips(clips: list[IKClip], target_names: list[str], skeleton: BvhSk
             local[j] = world if p < 0 else _compose(parent_rot, world, transpose_first=True)
         world_rot[j] = local[j] if p < 0 else _compose(parent_rot, local[j])
         if j in grounded:
-            world_rot[j] = _above_floors(world_rot[j], world_pos[j], grounded[j], local, translations, up, spans)
+            knee = world_pos[parents[p]] if parents[p] >= 0 else world_pos[p]
+            world_rot[j] = _above_floors(world_rot[j], world_pos[j], world_pos[j] - world_pos[p], knee - world_pos[p],
+                                         grounded[j], local, translations, up, spans)
             local[j] = world_rot[j] if p < 0 else _compose(parent_rot, world_rot[j], transpose_first=True)
 
     if angles:
@@ -347,56 +352,97 @@ def _rescaled(skeleton: BvhSkeleton, lengths: np.ndarray, bones, free) -> BvhSke
     return replace(skeleton, offsets=offsets, end_sites=end_sites)
 
 
-def _grounded(skeleton: BvhSkeleton, clips: list[IKClip], lengths: list[int], target_of: dict[int, int], aims,
-              rotatable: list[bool], real) -> dict[int, list[tuple[list[int], np.ndarray]]]:
-    """The clips' `floors` by the joint that turns for them: {its nearest targeted ancestor, one with no targeted
-    descendant and three rotation channels: [(path from its child to the joint, the floor per frame [T])]} (a clip
-    without one: -inf); the floors of other joints are left out."""
+def _grounded(skeleton: BvhSkeleton, skeletons: list[BvhSkeleton], clips: list[IKClip], lengths: list[int],
+              target_of: dict[int, int], aims, rotatable: list[bool], real) -> dict[int, list[tuple]]:
+    """The clips' `floors` by the joint that turns for them: {its nearest targeted ancestor (an End Site's: its
+    joint or that joint's), one with no targeted descendant and three rotation channels: [(path from its child to
+    the floored joint or the End Site's, the End Site's offset per frame [3, T] (each clip's skeleton's) or None, the
+    floor per frame [T])]} (a clip without one: -inf); the floors of other joints, and of End Sites on their joint
+    (offset 0: LAFAN1 Geno's, that joint's floor), are left out."""
+    ends = {skeleton.end_site_name(j): j for j, site in enumerate(skeleton.end_sites)
+            if site is not None and skeleton.end_site_name(j) not in skeleton.names}
     named = sorted({name for c in clips for name in (c.floors or {})})
-    unknown = [name for name in named if name not in skeleton.names]
+    unknown = [name for name in named if name not in skeleton.names and name not in ends]
     if unknown:
-        raise ValueError(f"floors of joints not in the skeleton: {', '.join(unknown)}")
+        raise ValueError(f"floors of joints or End Sites not in the skeleton: {', '.join(unknown)}")
     out: dict[int, list] = {}
     for name in named:
-        path = [skeleton.names.index(name)]
+        site = name not in skeleton.names
+        if site and not np.any(skeleton.end_sites[ends[name]]):
+            continue
+        path = [ends[name] if site else skeleton.names.index(name)]
         while path[0] >= 0 and path[0] not in target_of:
             path.insert(0, int(skeleton.parents[path[0]]))
         pivot = path.pop(0)
-        if path and pivot >= 0 and not aims[pivot] and rotatable[pivot]:
+        if (path or site) and pivot >= 0 and skeleton.parents[pivot] >= 0 and not aims[pivot] and rotatable[pivot]:
             floor = np.array([(c.floors or {}).get(name, np.nan) for c in clips], np.float64)
             floor = np.where(np.isnan(floor), -np.inf, floor)
-            out.setdefault(pivot, []).append((path, np.repeat(floor, lengths).astype(real)))
+            tip = None if not site else np.concatenate(
+                [np.broadcast_to(np.asarray(s.end_sites[ends[name]], np.float64)[:, None], (3, n))
+                 for s, n in zip(skeletons, lengths)], axis=1).astype(real)
+            out.setdefault(pivot, []).append((path, tip, np.repeat(floor, lengths).astype(real)))
     return out
 
 
-def _above_floors(rotation, origin, chains, local, translations, up: int, spans) -> np.ndarray:
-    """A joint's world rotation [3, 3, T] (at `origin` [3, T]) turned up, frame by frame, by as much as each chain's
-    end (`_grounded`, one after another) would sink below its floor, eased in and out (`contacts.eased`, each clip's
-    frames and rate: `spans`), about the horizontal axis across the bone to it (a bone standing vertical stays)."""
-    for path, floor in chains:
-        bone = _rotate(rotation, _chain_vector(path, local, translations))
-        length = vector_lengths(bone.T)
-        level = np.sqrt(np.maximum(length ** 2 - bone[up] ** 2, 0.0))
-        pitch = np.arctan2(bone[up], level)
-        lowest = np.arcsin(np.clip((floor - origin[up]) / np.maximum(length, _TINY), -1.0, 1.0))
-        turn = np.maximum(lowest - pitch, 0.0)
+def _above_floors(rotation, origin, foot, shin, chains, local, translations, up: int, spans) -> np.ndarray:
+    """A joint's world rotation [3, 3, T] (at `origin` [3, T]) turned, frame by frame, by as much as each chain's end
+    (`_grounded`, one after another) would sink below its floor, eased in and out (`contacts.eased`, each clip's
+    frames and rate: `spans`), no further than that end's highest: about the axis across `foot` (the bone [3, T]
+    from its parent to it) and `shin` (from that parent up to the next), as a toe bends, up towards the shin; where
+    the foot lies along the shin, about the horizontal axis across the foot. (About the horizontal axis across the
+    chain's bone, or across the foot, an End Site pointing down at push-off, or a foot stood past vertical, flicked
+    with their slightest sway: 130-175 deg a frame on CMU and Mixamo walks.) Frames with nothing to turn keep their
+    rotation."""
+    vertical = np.zeros((1, 3))
+    vertical[0, up] = 1.0
+    across, size = unit_vectors(cross(foot.T, shin.T))
+    flat, flat_size = unit_vectors(cross(foot.T, vertical))
+    angled = size > 1e-3 * np.maximum(vector_lengths(foot.T) * vector_lengths(shin.T), _TINY)  # (not in line)
+    axis = np.where(angled[:, None], across, flat)  # [T, 3]
+    usable = angled | (flat_size > _TINY * np.maximum(vector_lengths(foot.T), 1.0))
+    for path, tip, floor in chains:
+        bone = _rotate(rotation, _chain_vector(path, local, translations, tip)).T  # [T, 3]
+        along = (bone * axis).sum(axis=1)
+        perpendicular, ahead = bone[:, up] - along * axis[:, up], cross(axis, bone)[:, up]
+        reach, phase = np.hypot(perpendicular, ahead), np.arctan2(perpendicular, ahead)  # height: along + reach sin
+        need = (floor - origin[up] - along * axis[:, up]) / np.maximum(reach, _TINY)
+        sinking = (origin[up] + bone[:, up] < floor) & (reach > _TINY) & usable
+        turn = np.where(sinking, np.mod(np.arcsin(np.clip(need, -1.0, 1.0)) - phase, 2 * np.pi), 0.0)
         for frames, fps in spans:
             turn[frames] = eased(turn[frames], fps)
-        pitch = np.minimum(pitch + turn, np.pi / 2)
-        raised = bone * (np.cos(pitch) * length / np.maximum(level, _TINY))
-        raised[up] = np.sin(pitch) * length
-        raised = np.where(level > _TINY * np.maximum(length, 1.0), raised, bone)
-        rotation = _compose(np.moveaxis(swing(bone.T, raised.T), 0, -1), rotation)
+        turn = np.where(usable, np.minimum(turn, np.mod(np.pi / 2 - phase, 2 * np.pi)), 0.0)
+        turned = turn > 0
+        if turned.any():
+            rotation = np.where(turned, _compose(_about(axis.T, turn), rotation), rotation)
     return rotation
+
+
+def _about(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """[3, 3, T]: the rotations by `angle` [T] (radians, right-handed) about unit `axis` [3, T] (Rodrigues)."""
+    cos, sin = np.cos(angle), np.sin(angle)
+    x, y, z = axis
+    out = (1.0 - cos) * axis[:, None] * axis[None, :]
+    out[0, 0] += cos
+    out[1, 1] += cos
+    out[2, 2] += cos
+    out[0, 1] -= sin * z
+    out[1, 0] += sin * z
+    out[0, 2] += sin * y
+    out[2, 0] -= sin * y
+    out[1, 2] -= sin * x
+    out[2, 1] += sin * x
+    return out
 
 
 # ------------------------------------------------------------------------------------------ rotations
 
-def _chain_vector(path: list[int], local: np.ndarray, translations: np.ndarray) -> np.ndarray:
-    """[3, T]: from the joint above `path` to its last joint, in that joint's frame (intermediates as they are);
-    local [J, 3, 3, T] and translations [J, 3, T]."""
-    vector = translations[path[-1]]
-    for m in reversed(path[:-1]):
+def _chain_vector(path: list[int], local: np.ndarray, translations: np.ndarray,
+                  tip: np.ndarray | None = None) -> np.ndarray:
+    """[3, T]: from the joint above `path` to its last joint, or past it to `tip` [3, T] (an End Site's offset in
+    that last joint's frame, the joint above's own where `path` is empty), in the joint above's frame
+    (intermediates as they are); local [J, 3, 3, T] and translations [J, 3, T]."""
+    vector, through = (translations[path[-1]], path[:-1]) if tip is None else (tip, path)
+    for m in reversed(through):
         vector = translations[m] + _rotate(local[m], vector)
     return vector
 

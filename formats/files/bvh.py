@@ -19,6 +19,7 @@ from dlord.formats.files.bvh_frames import MAX_VALUE, is_number, parse_frames, s
 from dlord.formats.files.bvh_writer import write_bvh, write_frames
 from dlord.formats.motion import BvhSkeleton, Motion
 from dlord.formats.registry import FormatSpec
+from dlord.formats.body.geometry import frame_blocks
 from dlord.formats.body.humanoid import body_space
 from dlord.formats.body.rotations import POSITION_CHANNELS, ROTATION_CHANNELS, local_rotation_matrices
 from dlord.formats.body.skeleton import forward_kinematics, longest_chain
@@ -499,7 +500,7 @@ def _append_end_sites(skeleton: BvhSkeleton, world_pos: np.ndarray,
         return world_pos, list(skeleton.names), skeleton.parents
     offsets = np.array([skeleton.end_sites[j] for j in owners])
     sites = world_pos[:, owners] + np.einsum("tjab,jb->tja", world_rot[:, owners], offsets)
-    names = list(skeleton.names) + [f"{skeleton.names[j]}_End" for j in owners]
+    names = list(skeleton.names) + [skeleton.end_site_name(j) for j in owners]
     parents = np.concatenate([skeleton.parents, np.array(owners, dtype=np.int64)])
     return np.concatenate([world_pos, sites], axis=1), names, parents
 
@@ -527,6 +528,44 @@ def with_end_sites(motion: Motion) -> Motion:
 
 
 _FK_FRAMES = 4096  # frames per block of with_end_sites' forward kinematics
+
+
+def channel_blocks(motion: Motion):
+    """A BVH motion's local channels, (translations, rotations) [n, J, 3] a block of frames at a time: its own, or
+    read again from its file (a clip read for its positions only, `read_bvh(channels=False)`)."""
+    if motion.rotations is not None:
+        return ((motion.translations[rows], motion.rotations[rows]) for rows in frame_blocks(motion.n_frames))
+    return read_channel_blocks(motion.source, motion.skeleton, motion.n_frames)
+
+
+def end_site_points(motion: Motion, owners: list[int]) -> np.ndarray:
+    """Where the End Sites of joints `owners` of a BVH motion are in every frame, [T, len(owners), 3] float32: each
+    owner's position (the motion's) plus its End Site offset turned by the owner's world rotation, composed down its
+    chain of local rotations a block of frames at a time (`channel_blocks`): a clip read for its positions only has
+    its End Sites without the whole clip's channels in memory."""
+    skeleton = motion.skeleton
+    chain = set()
+    for j in owners:
+        while j >= 0 and j not in chain:
+            chain.add(j)
+            j = int(skeleton.parents[j])
+    chain = sorted(chain)  # (file order: a parent before its children)
+    at = {j: k for k, j in enumerate(chain)}
+    above = [at.get(int(skeleton.parents[j]), -1) for j in chain]
+    turned_by = replace(skeleton, channels=[skeleton.channels[j] for j in chain])  # (their rotation orders)
+    sites = np.array([skeleton.end_sites[j] for j in owners], np.float64).reshape(-1, 3)
+    out = np.empty((motion.n_frames, len(owners), 3), np.float32)
+    start = 0
+    for _, rotations in channel_blocks(motion):
+        local = local_rotation_matrices(turned_by, np.asarray(rotations, np.float64)[:, chain])
+        world = np.empty_like(local)
+        for k, p in enumerate(above):
+            world[:, k] = local[:, k] if p < 0 else world[:, p] @ local[:, k]
+        rows = slice(start, start + len(local))
+        offsets = np.einsum("tsab,sb->tsa", world[:, [at[j] for j in owners]], sites)
+        out[rows] = motion.positions[rows][:, owners] + offsets
+        start += len(local)
+    return out
 
 
 def skeleton_height(skeleton: BvhSkeleton, translations: np.ndarray | None = None) -> float:
