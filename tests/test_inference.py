@@ -376,12 +376,12 @@ def test_a_kneeling_take_is_restyled_on_its_floor(tmp_path):
     """The floor an output is put on is where the content touches it, whatever joint does: MotionBuilder's
     kneeling take rests on its knee with its ankles off the floor, and with the feet alone the output floated 7 cm
     (its lowest joint's 10th percentile 9.99 cm against the content's 2.94)."""
-    from dlord.models.stylizer import FLOOR_PERCENTILE
+    from dlord.formats.body.contacts import CLIP_FLOOR_PERCENTILE
 
     content = FIXTURES / "rigs" / "bvhpython_test_mocapbank.bvh"
     out = tmp_path / "kneel.bvh"
     assert run("stylize", "--style", "elderly", "--content", content, "-o", out, "--duration", "content").exit_code == 0
-    lowest = [np.percentile(m.positions[..., "xyz".index(m.up_axis)].min(axis=1), FLOOR_PERCENTILE)
+    lowest = [np.percentile(m.positions[..., "xyz".index(m.up_axis)].min(axis=1), CLIP_FLOOR_PERCENTILE)
               for m in (formats.read(content), formats.read(out))]
     assert abs(lowest[1] - lowest[0]) < 1.0, lowest  # cm
 
@@ -576,7 +576,7 @@ def test_a_written_bvh_stands_on_the_content_clips_floor(tmp_path, rig, feet):
     walks' stance feet 1.7-2.4 cm into the floor and the HumanIK one 1.1 inches; with --no-fix-feet the output was
     not put on the floor at all (Mixamo 2.6 cm into it, HumanIK 1 inch)."""
     from dlord.formats.body.humanoid import map_joints
-    from dlord.models.stylizer import floor_height
+    from dlord.formats.body.contacts import floor_height
 
     out = tmp_path / "out.bvh"
     result = run("stylize", "--style", "elderly", "--content", FIXTURES / "rigs" / rig, "-o", out, "-q", feet)
@@ -600,7 +600,8 @@ def test_a_joint_past_the_toe_bends_on_the_floor_and_nothing_else_moves(engine, 
     from dlord.formats.body.humanoid import map_joints
     from dlord.formats.body.rotations import local_rotation_matrices
     from dlord.models.output import ik_task, solve_tasks
-    from dlord.models.stylizer import Stylizer, floor_height
+    from dlord.formats.body.contacts import floor_height
+    from dlord.models.stylizer import Stylizer
 
     content = formats.read(FIXTURES / "rigs" / "lafan1resolved_Geno_bind.bvh")
     for skeleton in ("content", "generated"):
@@ -625,6 +626,76 @@ def test_a_joint_past_the_toe_bends_on_the_floor_and_nothing_else_moves(engine, 
             step = [np.arccos(np.clip((np.einsum("tij,tij->t", turns[:-1, j], turns[1:, j]) - 1) / 2, -1, 1)).max()
                     for j in (content.joint_names.index(f"{side}ToeBase"), content.joint_names.index(f"{side}Foot"))]
             assert step[0] <= step[1], (skeleton, side, np.degrees(step))
+
+
+def test_a_toes_end_site_stays_out_of_the_floor_and_nothing_else_moves(engine, tmp_path):
+    """A Mixamo toe ends in an End Site (mixamorig:LeftToeBase_End, not a joint the solve places), which kept the
+    content's toe rotation while the output's foot pitched otherwise: 7.5 cm through the floor (`dlord stylize
+    --style elderly`), where the content holds it on the floor (0.07 cm under at its lowest). The toe now bends up
+    as for a joint past it (Geno's), from the End Site's offset and the toe's rotation: that End Site stays where the
+    content holds it or higher, the toe turns no faster than its foot, every joint of the output is where it was
+    (the same IK fit)."""
+    from dlord.formats.body.contacts import floor_height
+    from dlord.formats.body.humanoid import map_joints
+    from dlord.formats.body.rotations import local_rotation_matrices
+    from dlord.formats.files.bvh import read_bvh, with_end_sites
+    from dlord.models.output import ik_task, solve_tasks
+    from dlord.models.stylizer import Stylizer
+
+    path = FIXTURES / "rigs" / "bvhpython_test_freebvh.bvh"
+    content, own = formats.read(path), read_bvh(path, end_sites=True)
+    up = "xyz".index(content.up_axis)
+    floor = floor_height(content.positions, list(map_joints(content).indices.values()), up)
+    ends = [own.joint_names.index(f"mixamorig:{side}ToeBase_End") for side in ("Left", "Right")]
+    held = np.minimum(own.positions[:, ends, up].min(axis=0), floor)  # where the content holds them
+    assert (held > floor - 0.1).all()
+    for skeleton in ("content", "generated"):
+        stylizer = Stylizer(engine, skeleton=skeleton)
+        out = stylizer.stylize([(["elderly"], None, engine.prepare(content))], seed=0)[0][0]
+        stylizer.write(out, str(tmp_path / "out.bvh"))
+        written = read_bvh(tmp_path / "out.bvh", end_sites=True)
+        assert (written.positions[:, ends, up].min(axis=0) > held - 0.1).all(), skeleton  # cm
+        task = ik_task(engine, out.positions, out.fps, out.content, skeleton, content_joints=out.content_joints)
+        assert sorted(task.clip.floors) == sorted(own.joint_names[e] for e in ends)
+        (_, bent), (_, kept) = solve_tasks([task, replace(task, clip=replace(task.clip, floors=None))])
+        assert (with_end_sites(kept).positions[:, ends, up].min(axis=0) < held - 3.0).all()  # through it, unbent
+        np.testing.assert_allclose(with_end_sites(bent).positions, written.positions, atol=1e-3)
+        np.testing.assert_array_equal(bent.positions, kept.positions)  # (no joint past a Mixamo toe)
+        assert bent.meta["ik_error"] == kept.meta["ik_error"]
+        turns = local_rotation_matrices(bent.skeleton, bent.rotations)
+        for side in ("Left", "Right"):
+            step = [np.arccos(np.clip((np.einsum("tij,tij->t", turns[:-1, j], turns[1:, j]) - 1) / 2, -1, 1)).max()
+                    for j in (content.joint_names.index(f"mixamorig:{side}ToeBase"),
+                              content.joint_names.index(f"mixamorig:{side}Foot"))]
+            assert step[0] <= step[1], (skeleton, side, np.degrees(step))
+
+
+def test_the_floors_past_the_toes_are_read_once_per_content_clip(engine, tmp_path, monkeypatch):
+    """Outputs onto one content rig share how far under its floor the content holds the points past its toes
+    (`content_depths`, a pass over the whole content clip): read once for a batch of outputs (it was read again for
+    every one), giving each the floors it has alone."""
+    from dlord.models import output
+    from dlord.models.stylizer import Stylizer
+
+    original, calls = output.content_depths, []
+
+    def counted(*args):
+        calls.append(args[2])
+        return original(*args)
+
+    monkeypatch.setattr(output, "content_depths", counted)
+    content = formats.read(FIXTURES / "rigs" / "lafan1resolved_Geno_bind.bvh")
+    stylizer = Stylizer(engine)
+    outs = stylizer.stylize([(["elderly"], None, engine.prepare(content))], samples=3, seed=0)[0]
+    written = stylizer.write_many(outs, [str(tmp_path / f"out{k}.bvh") for k in range(len(outs))])
+    assert len(outs) == 3 and not [w for w in written if isinstance(w, Exception)]
+    assert [set(points) for points in calls] == [{"LeftToeBaseEnd", "RightToeBaseEnd"}]
+    for out in outs:
+        alone = output.ik_task(engine, out.positions, out.fps, out.content, content_joints=out.content_joints)
+        shared = output.ik_task(engine, out.positions, out.fps, out.content, content_joints=out.content_joints,
+                                cache=stylizer.priors)
+        assert alone.clip.floors == shared.clip.floors and set(alone.clip.floors) == set(calls[0])
+    assert len(calls) == 4  # (alone: read again each time; shared: from the batch's)
 
 
 def test_a_turn_in_place_restyled_keeps_its_feet_planted(tmp_path):
@@ -714,7 +785,7 @@ def test_a_run_restyled_does_not_sink_a_foot_into_the_floor(tmp_path):
     (`out_of_the_floor`)."""
     from dlord.formats.body.humanoid import map_joints
     from dlord.formats.motion import metres_per_unit
-    from dlord.models.stylizer import floor_height
+    from dlord.formats.body.contacts import floor_height
 
     content = formats.read(FIXTURES / "bvh" / "neutral_13_000.bvh")
     feet = [map_joints(content).indices[j] for j in ("left_ankle", "left_toe", "right_ankle", "right_toe")]
@@ -732,7 +803,7 @@ def test_a_run_restyled_does_not_sink_a_foot_into_the_floor(tmp_path):
 def test_the_floor_of_a_clip_with_a_foot_marker_missing_is_its_other_feet():
     """`floor_height` reads every frame a foot point was seen in: a toe marker missing for the whole take (or a while)
     leaves the other foot points' floor, not NaN (which left the output ungrounded)."""
-    from dlord.models.stylizer import floor_height
+    from dlord.formats.body.contacts import floor_height
 
     clip = np.zeros((100, 3, 3), np.float32)
     clip[:, 0, 2] = 2.0  # an ankle 2 above the floor
@@ -895,7 +966,7 @@ def test_sample_from_labels_and_files(tmp_path):
 def test_label_samples_stand_on_the_ground_plane(tmp_path):
     """A sample from labels has no content clip's floor: it stands on its own frame's, height 0 (its root had been
     put at the origin: the feet 0.86 m under the floor, the hips on it)."""
-    from dlord.models.stylizer import floor_height
+    from dlord.formats.body.contacts import floor_height
 
     result = run("sample", "--class", "elderly", "--content", "walk", "-n", "1", "-o", tmp_path, "--format", "csv")
     assert result.exit_code == 0, result.output
