@@ -9,7 +9,7 @@ import numpy as np
 
 from dlord.formats.body.contacts import floor_height, out_of_the_floor
 from dlord.formats.body.geometry import body_lengths, gaussian_kernel, leg_ratio, root_joint, vector_lengths
-from dlord.formats.body.joints import FOOT_JOINTS, foot_indices
+from dlord.formats.body.joints import FOOT_JOINTS, foot_indices, toe_indices
 from dlord.formats.body.markersets import MarkerAttachment
 from dlord.formats.body.normalize import ClipTransform
 from dlord.formats.errors import FormatError
@@ -346,6 +346,9 @@ class Stylizer:
         return results
 
 
+TOE_DIP = 0.01  # metres a foot may dip into the floor, as a toe rolling at push-off does, before its leg bends
+
+
 def on_floor_of(positions: np.ndarray, where: Placement, joint_names: list[str], up: str, *,
                 feet_out_of_it: bool = False, parents=None, fps: float | None = None,
                 metres: float = 1.0) -> np.ndarray:
@@ -356,8 +359,11 @@ def on_floor_of(positions: np.ndarray, where: Placement, joint_names: list[str],
     which move its feet again (a Mixamo walk's stance foot 1 cm into the floor, a toe 4 cm). A label-only sample
     (no content clip) stands on its frame's ground plane, height 0: its root was put at the origin, the feet a leg
     length under the floor. Without shared foot joints (or the content rig's names of the model's joints), as it
-    is. `feet_out_of_it` (--fix-feet): no foot sinks into that floor either (`out_of_the_floor`: a leg that goes
-    through it bends to stand on it, by the model's `parents`, at `fps`, `metres` per unit)."""
+    is. `feet_out_of_it` (--fix-feet): no higher than its ankles stand on the content's ankles' floor either (the
+    lowest point of a walk is a toe at push-off, which a rig's feet's pitch moves, `onto_body`: the stance foot of an
+    output on a flatter-footed rig than the training body's floated over it, Mixamo ankles 1.0-2.7 cm, a lab walk's
+    heel markers 4 cm), and no foot sinks into the floor by more than `TOE_DIP` (`out_of_the_floor`: a leg that
+    goes through it bends to stand on it, by the model's `parents`, at `fps`, `metres` per unit)."""
     if not len(positions) or (where.motion is not None and where.joints is None):
         return positions
     axis = "xyz".index(up.lower())
@@ -371,6 +377,11 @@ def on_floor_of(positions: np.ndarray, where: Placement, joint_names: list[str],
     if not any(i in shared for i in foot_indices(joint_names)):
         return positions
     lift = floor - floor_height(positions, shared, axis)
+    toes = set(toe_indices(joint_names))
+    ankles = [i for i in foot_indices(joint_names) if i in shared and i not in toes]
+    if feet_out_of_it and where.motion is not None and ankles:  # and no higher than its ankles stand on the content's
+        own = [index[where.joints[i]] for i in ankles]
+        lift = np.fmin(lift, floor_height(where.motion.positions, own, axis) - floor_height(positions, ankles, axis))
     if not np.isfinite(lift):
         return positions
     out = np.array(positions, np.float32)
@@ -380,7 +391,7 @@ def on_floor_of(positions: np.ndarray, where: Placement, joint_names: list[str],
     if parents is None or fps is None:
         raise ValueError("feet kept out of the floor need the model's parents and the output's fps")
     feet = [i for i in foot_indices(joint_names) if i in shared]
-    return out_of_the_floor(out, feet, parents, floor, fps, up, metres).astype(np.float32)
+    return out_of_the_floor(out, feet, parents, floor, fps, up, metres, tolerance=TOE_DIP).astype(np.float32)
 
 
 def grounded(clips: np.ndarray, on: np.ndarray) -> np.ndarray:

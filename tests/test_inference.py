@@ -591,6 +591,31 @@ def test_a_written_bvh_stands_on_the_content_clips_floor(tmp_path, rig, feet):
     assert abs(floors[1] - floors[0]) * cm < 0.5, floors
 
 
+@pytest.mark.parametrize("rig", ["bvhpython_test_freebvh.bvh", "lafan1_gmr_walk1_subject1_cut8.bvh", "pybvh_test1.bvh"])
+def test_a_written_bvh_stands_on_its_feet_not_over_them(tmp_path, rig):
+    """Where the feet stand flat (the ankles' floor) the output stands as low as the content does, within 1 cm: the
+    lowest point of a walk is a toe at push-off, which the rig's feet's pitch moves, and aligned by it alone the
+    stance feet of outputs on these flatter-footed rigs floated 2.0-2.6 cm over the floor (HumanIK 0.7 inch); the
+    toes stay out of the floor but for TOE_DIP."""
+    from dlord.formats.body.contacts import floor_height
+    from dlord.formats.body.humanoid import map_joints
+    from dlord.models.stylizer import TOE_DIP
+
+    out = tmp_path / "out.bvh"
+    result = run("stylize", "--style", "elderly", "--content", FIXTURES / "rigs" / rig, "-o", out, "-q")
+    assert result.exit_code == 0, result.output
+    floors = []
+    for motion in (formats.read(FIXTURES / "rigs" / rig), formats.read(out)):
+        at = map_joints(motion).indices
+        up = "xyz".index(motion.up_axis)
+        floors.append([floor_height(motion.positions, [at[f"{side}_{j}"] for side in ("left", "right")], up)
+                       for j in ("ankle", "toe")])
+    cm = 2.54 if rig == "pybvh_test1.bvh" else 1.0
+    (content_ankles, content_toes), (ankles, toes) = floors
+    assert abs(ankles - content_ankles) * cm < 1.0, floors
+    assert (toes - content_toes) * cm > -100 * TOE_DIP, floors
+
+
 def test_a_joint_past_the_toe_bends_on_the_floor_and_nothing_else_moves(engine, tmp_path):
     """LAFAN1 Geno's rig has a JOINT past each toe (RightToeBaseEnd, outside the canonical body), which keeps the
     content's toe rotation: an output whose foot pitches at push-off as the content's never does put it 2.5 cm
