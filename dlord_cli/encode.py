@@ -49,7 +49,7 @@ def command(files, model, output, as_json, joint_map, device, threads, runtime, 
             try:
                 clips.append(joint_map_use.prepare(engine, read_options.read(path, channels=False)))  # positions only
             except FormatError as exc:
-                warn(f"skipped {exc}")
+                warn(f"skipped {exc}" if exc.path in (None, path) else f"skipped {path}: {exc}")  # (a --joint-map's)
                 skipped.append({"file": path, "reason": exc.reason})
             bar.update(task, advance=1, info=Path(path).name)
     joint_map_use.say_if_unused()

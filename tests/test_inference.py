@@ -528,7 +528,7 @@ def test_encode_takes_a_joint_map_for_a_rig_the_mapping_cannot_place(tmp_path):
 
 def test_a_joint_map_is_read_once_for_a_run_of_many_clips(tmp_path, monkeypatch):
     """stylize and encode read the --joint-map file once, not again for every clip; a name it gets wrong still
-    names the file."""
+    names the file, after the clip it made encode skip."""
     from dlord.formats.body import humanoid
 
     reads = []
@@ -542,7 +542,8 @@ def test_a_joint_map_is_read_once_for_a_run_of_many_clips(tmp_path, monkeypatch)
     assert result.exit_code == 0 and len(reads) == 2, result.output
     joint_map.write_text("left_toe,LeftToe\nleft_knee,NoSuchKnee\n")
     result = run("encode", lafan, "--joint-map", joint_map)
-    assert result.exit_code == 1 and f"skipped {joint_map}: joint map names 'NoSuchKnee'" in result.stderr
+    assert result.exit_code == 1  # the clip is what was skipped, for what its map says
+    assert f"skipped {lafan}: {joint_map}: joint map names 'NoSuchKnee'" in result.stderr, result.stderr
 
 
 @pytest.mark.parametrize("content, up, units", [("rigs/pybvh_test1.bvh", "y", "cm"),  # a Z-up rig in inches
