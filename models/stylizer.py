@@ -17,7 +17,7 @@ from dlord.formats.motion import MAX_FPS, MIN_FPS, Motion, metres_per_unit  # (M
 # as --fps takes it)
 
 from .codes import Codes
-from dlord.formats.body.humanoid import CanonicalFrame
+from dlord.formats.body.humanoid import CanonicalFrame, JointMapping, canonical_body, from_canonical
 
 from .engine import Clip, Engine
 from .output import (SKELETONS, OutputFile, PriorCache, body_parents, fix_feet, output_body, shape_body,
@@ -45,10 +45,19 @@ class Placement:
     frame: CanonicalFrame | None = None  # canonical-body models: into the clip's units, axes, place and heading
     joints: list[str | None] | None = None  # the rig's name of each model joint (`Clip.joints`)
     markers: MarkerAttachment | None = None  # a lab marker clip's markers on the body (`Clip.markers`)
+    mapping: JointMapping | None = None  # how the clip's joints or markers make the canonical body (`Clip.mapping`)
 
     @classmethod
     def of(cls, clip: Clip) -> "Placement":
-        return cls(clip.transform, clip.unit_scale, clip.motion, clip.frame, clip.joints, clip.markers)
+        return cls(clip.transform, clip.unit_scale, clip.motion, clip.frame, clip.joints, clip.markers, clip.mapping)
+
+    def canonical_floor(self, joints: list[int], axis: int) -> float:
+        """`floor_height` of canonical `joints` as the clip's mapping makes them (a marker file's ankles are no one
+        marker), in the clip's units and axes; NaN without a mapping."""
+        if self.mapping is None or self.frame is None or self.motion is None:
+            return float("nan")
+        return floor_height(from_canonical(canonical_body(self.motion, self.mapping)[0].positions, self.frame), joints,
+                            axis)
 
     def space(self, engine: Engine) -> tuple[str, str]:
         """(units, up axis) the output is in: the clip's, a label sample's frame, else the model's own."""
@@ -378,10 +387,13 @@ def on_floor_of(positions: np.ndarray, where: Placement, joint_names: list[str],
         return positions
     lift = floor - floor_height(positions, shared, axis)
     toes = set(toe_indices(joint_names))
-    ankles = [i for i in foot_indices(joint_names) if i in shared and i not in toes]
+    ankles = [i for i in foot_indices(joint_names) if i not in toes]
     if feet_out_of_it and where.motion is not None and ankles:  # and no higher than its ankles stand on the content's
-        own = [index[where.joints[i]] for i in ankles]
-        lift = np.fmin(lift, floor_height(where.motion.positions, own, axis) - floor_height(positions, ankles, axis))
+        if all(i in shared for i in ankles):
+            own = floor_height(where.motion.positions, [index[where.joints[i]] for i in ankles], axis)
+        else:  # (a lab marker file's: no marker is an ankle)
+            own = where.canonical_floor(ankles, axis)
+        lift = np.fmin(lift, own - floor_height(positions, ankles, axis))
     if not np.isfinite(lift):
         return positions
     out = np.array(positions, np.float32)

@@ -617,6 +617,25 @@ def test_a_written_bvh_stands_on_its_feet_not_over_them(tmp_path, rig):
     assert (toes - content_toes) * cm > -100 * TOE_DIP, floors
 
 
+def test_a_lab_walk_stands_on_its_ankles_though_no_marker_is_one(tmp_path):
+    """A lab marker file has no marker at the ankle (OpenSim's subject01: shank, heel, midfoot and toe markers): its
+    ankles' floor is where its mapping puts them, and the output stands on it, within 1 cm (it stood 1.9 cm over it,
+    the heel markers 1.1-1.7 cm over the content's)."""
+    from dlord.formats.body.contacts import floor_height
+    from dlord.formats.body.humanoid import CANONICAL_NAMES, canonical_body, from_canonical
+
+    content = FIXTURES / "markers" / "osim_subject01_walk1.trc"
+    out = tmp_path / "out.trc"
+    result = run("stylize", "--style", "elderly", "--content", content, "-o", out, "-q")
+    assert result.exit_code == 0, result.output
+    ankles = [CANONICAL_NAMES.index(n) for n in ("left_ankle", "right_ankle")]
+    floors = []
+    for motion in (formats.read(content), formats.read(out)):
+        body, frame = canonical_body(motion)
+        floors.append(floor_height(from_canonical(body.positions, frame), ankles, "xyz".index(motion.up_axis)))
+    assert abs(floors[1] - floors[0]) < 10.0, floors  # (mm)
+
+
 def test_a_joint_past_the_toe_bends_on_the_floor_and_nothing_else_moves(engine, tmp_path):
     """LAFAN1 Geno's rig has a JOINT past each toe (RightToeBaseEnd, outside the canonical body), which keeps the
     content's toe rotation: an output whose foot pitches at push-off as the content's never does put it 2.5 cm
