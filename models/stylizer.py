@@ -4,6 +4,7 @@ what turns its output into a clip a user can open)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -50,14 +51,6 @@ class Placement:
     @classmethod
     def of(cls, clip: Clip) -> "Placement":
         return cls(clip.transform, clip.unit_scale, clip.motion, clip.frame, clip.joints, clip.markers, clip.mapping)
-
-    def canonical_floor(self, joints: list[int], axis: int) -> float:
-        """`floor_height` of canonical `joints` as the clip's mapping makes them (a marker file's ankles are no one
-        marker), in the clip's units and axes; NaN without a mapping."""
-        if self.mapping is None or self.frame is None or self.motion is None:
-            return float("nan")
-        return floor_height(from_canonical(canonical_body(self.motion, self.mapping)[0].positions, self.frame), joints,
-                            axis)
 
     def space(self, engine: Engine) -> tuple[str, str]:
         """(units, up axis) the output is in: the clip's, a label sample's frame, else the model's own."""
@@ -276,10 +269,14 @@ class Stylizer:
                     gaits = [gait_of[id(w.motion)] for w in where]
                 positions, feet = zip(*fix_feet(self.engine, positions, [fps for _, fps in timings],
                                                 [units for units, _ in spaces], ups, gaits))
-            parents = body_parents(self.engine)
-            positions = [on_floor_of(p, w, self.engine.bundle.joint_names, up, feet_out_of_it=self.fix_feet,
-                                     parents=parents, fps=fps,
-                                     metres=metres_per_unit(units, self.engine.bundle.norm) or 1.0)
+            parents, names = body_parents(self.engine), self.engine.bundle.joint_names
+            floors_of: dict = {}  # (once per content clip: a marker file's ankles are read from its whole clip)
+            for w, up in zip(where, ups):
+                if (id(w.motion), up) not in floors_of:
+                    floors_of[id(w.motion), up] = content_floors(w, names, up, self.fix_feet)
+            positions = [on_floor_of(p, w, names, up, feet_out_of_it=self.fix_feet, parents=parents, fps=fps,
+                                     metres=metres_per_unit(units, self.engine.bundle.norm) or 1.0,
+                                     floors=floors_of[id(w.motion), up])
                          for p, w, (units, up), (_, fps) in zip(positions, where, spaces, timings)]
             # (--no-fix-feet: 2.6 cm into a Mixamo floor, 9.5 cm into mocapbank's)
         return [Stylized(p, fps, units, up, w.motion, s.motion if s is not None else None, b, f, w.joints,
@@ -358,9 +355,37 @@ class Stylizer:
 TOE_DIP = 0.01  # metres a foot may dip into the floor, as a toe rolling at push-off does, before its leg bends
 
 
+class ContentFloors(NamedTuple):
+    """Where a content clip stands (`content_floors`): the model's joints its rig has (`shared`), their floor, and
+    its ankles' floor (NaN where not asked for or not known)."""
+
+    shared: list[int]
+    floor: float
+    ankles: float
+
+
+def content_floors(where: Placement, joint_names: list[str], up: str, ankles: bool = False) -> ContentFloors:
+    """`ContentFloors` of an output's place: of its content clip (a label-only sample: every joint, height 0), with
+    its ankles' floor when `ankles` (a lab marker file's, where no marker is an ankle, as its mapping makes them)."""
+    if where.motion is None:
+        return ContentFloors(list(range(len(joint_names))), 0.0, float("nan"))
+    axis = "xyz".index(up.lower())
+    index = {name: j for j, name in enumerate(where.motion.joint_names)}
+    shared = [i for i in range(len(joint_names)) if where.joints is not None and where.joints[i] in index]
+    floor = floor_height(where.motion.positions, [index[where.joints[i]] for i in shared], axis) if shared else 0.0
+    ankle_floor, toes = float("nan"), set(toe_indices(joint_names))
+    own = [i for i in foot_indices(joint_names) if i not in toes]
+    if ankles and own and all(i in shared for i in own):
+        ankle_floor = floor_height(where.motion.positions, [index[where.joints[i]] for i in own], axis)
+    elif ankles and own and where.mapping is not None and where.frame is not None:
+        canonical = from_canonical(canonical_body(where.motion, where.mapping)[0].positions, where.frame)
+        ankle_floor = floor_height(canonical, own, axis)
+    return ContentFloors(shared, floor, ankle_floor)
+
+
 def on_floor_of(positions: np.ndarray, where: Placement, joint_names: list[str], up: str, *,
                 feet_out_of_it: bool = False, parents=None, fps: float | None = None,
-                metres: float = 1.0) -> np.ndarray:
+                metres: float = 1.0, floors: ContentFloors | None = None) -> np.ndarray:
     """An output [T, J, 3] (the model's joints, in the content clip's units and axes, on its final body) moved
     along `up` to stand on the content clip's floor (`floor_height` of the joints both have: whatever touches the
     floor, the feet of a walk, the knee of a kneel, whose ankles stand off it: MotionBuilder's kneeling take
@@ -372,28 +397,20 @@ def on_floor_of(positions: np.ndarray, where: Placement, joint_names: list[str],
     lowest point of a walk is a toe at push-off, which a rig's feet's pitch moves, `onto_body`: the stance foot of an
     output on a flatter-footed rig than the training body's floated over it, Mixamo ankles 1.0-2.7 cm, a lab walk's
     heel markers 4 cm), and no foot sinks into the floor by more than `TOE_DIP` (`out_of_the_floor`: a leg that
-    goes through it bends to stand on it, by the model's `parents`, at `fps`, `metres` per unit)."""
+    goes through it bends to stand on it, by the model's `parents`, at `fps`, `metres` per unit). `floors`: the
+    content clip's (`content_floors`), computed once for all the outputs onto it."""
     if not len(positions) or (where.motion is not None and where.joints is None):
         return positions
     axis = "xyz".index(up.lower())
-    if where.motion is None:
-        shared, floor = list(range(len(joint_names))), 0.0
-    else:
-        index = {name: j for j, name in enumerate(where.motion.joint_names)}
-        shared = [i for i in range(len(joint_names)) if where.joints[i] in index]
-        floor = floor_height(where.motion.positions, [index[where.joints[i]] for i in shared], axis) if shared \
-            else 0.0
+    shared, floor, ankle_floor = floors or content_floors(where, joint_names, up, feet_out_of_it)
     if not any(i in shared for i in foot_indices(joint_names)):
         return positions
     lift = floor - floor_height(positions, shared, axis)
-    toes = set(toe_indices(joint_names))
-    ankles = [i for i in foot_indices(joint_names) if i not in toes]
-    if feet_out_of_it and where.motion is not None and ankles:  # and no higher than its ankles stand on the content's
-        if all(i in shared for i in ankles):
-            own = floor_height(where.motion.positions, [index[where.joints[i]] for i in ankles], axis)
-        else:  # (a lab marker file's: no marker is an ankle)
-            own = where.canonical_floor(ankles, axis)
-        lift = np.fmin(lift, own - floor_height(positions, ankles, axis))
+    if feet_out_of_it and where.motion is not None:  # and no higher than its ankles stand on the content's
+        toes = set(toe_indices(joint_names))
+        ankles = [i for i in foot_indices(joint_names) if i not in toes]
+        if ankles:
+            lift = np.fmin(lift, ankle_floor - floor_height(positions, ankles, axis))
     if not np.isfinite(lift):
         return positions
     out = np.array(positions, np.float32)
