@@ -10,7 +10,7 @@ import numpy as np
 
 from dlord.formats.body.contacts import floor_height, out_of_the_floor
 from dlord.formats.body.geometry import body_lengths, gaussian_kernel, leg_ratio, root_joint, vector_lengths
-from dlord.formats.body.joints import FOOT_JOINTS, foot_indices, toe_indices
+from dlord.formats.body.joints import FOOT_JOINTS, ankle_indices, foot_indices
 from dlord.formats.body.markersets import MarkerAttachment
 from dlord.formats.body.normalize import ClipTransform
 from dlord.formats.errors import FormatError
@@ -373,8 +373,7 @@ def content_floors(where: Placement, joint_names: list[str], up: str, ankles: bo
     index = {name: j for j, name in enumerate(where.motion.joint_names)}
     shared = [i for i in range(len(joint_names)) if where.joints is not None and where.joints[i] in index]
     floor = floor_height(where.motion.positions, [index[where.joints[i]] for i in shared], axis) if shared else 0.0
-    ankle_floor, toes = float("nan"), set(toe_indices(joint_names))
-    own = [i for i in foot_indices(joint_names) if i not in toes]
+    ankle_floor, own = float("nan"), ankle_indices(joint_names)
     if ankles and own and all(i in shared for i in own):
         ankle_floor = floor_height(where.motion.positions, [index[where.joints[i]] for i in own], axis)
     elif ankles and own and where.mapping is not None and where.frame is not None:
@@ -406,11 +405,9 @@ def on_floor_of(positions: np.ndarray, where: Placement, joint_names: list[str],
     if not any(i in shared for i in foot_indices(joint_names)):
         return positions
     lift = floor - floor_height(positions, shared, axis)
-    if feet_out_of_it and where.motion is not None:  # and no higher than its ankles stand on the content's
-        toes = set(toe_indices(joint_names))
-        ankles = [i for i in foot_indices(joint_names) if i not in toes]
-        if ankles:
-            lift = np.fmin(lift, ankle_floor - floor_height(positions, ankles, axis))
+    ankles = ankle_indices(joint_names)
+    if feet_out_of_it and where.motion is not None and ankles:  # and no higher than its ankles stand on the content's
+        lift = np.fmin(lift, ankle_floor - floor_height(positions, ankles, axis))
     if not np.isfinite(lift):
         return positions
     out = np.array(positions, np.float32)

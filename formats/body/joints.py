@@ -88,6 +88,12 @@ def toe_indices(joint_names: Sequence[str]) -> list[int]:
     return list(dict.fromkeys(i for _, toe in FOOT_JOINTS if (i := find_joint(joint_names, toe)) is not None))
 
 
+def ankle_indices(joint_names: Sequence[str]) -> list[int]:
+    """Indices of the known ankle joints present in `joint_names`: the foot joints that are no toe."""
+    toes = set(toe_indices(joint_names))
+    return [i for i in foot_indices(joint_names) if i not in toes]
+
+
 @functools.lru_cache(maxsize=64)  # asked for a model's joints for every output it writes
 def _foot_indices(joint_names: tuple[str, ...]) -> tuple[int, ...]:
     return tuple(i for pair in FOOT_JOINTS for n in pair if (i := find_joint(joint_names, n)) is not None)
