@@ -43,7 +43,8 @@ def parse_compare(values: tuple[str, ...], resolve) -> dict:
 @click.option("--pairs", default="all", show_default=True, metavar="all|N",
               help="Transfer pairs (style A, content B, different classes): all, or N drawn with --seed.")
 @click.option("--samples", type=click.IntRange(1), default=4, show_default=True,
-              help="AU samples per pair for the diversity measure.")
+              help="AU samples per pair: the diversity measure, and the headline figures of every draw "
+                   "(mean, min and max over the draws).")
 @click.option("--compare", "compare", metavar="[NAME=]FILE", multiple=True,
               help="Another model scored on the same pairs, reported as NAME (default: compare, compare_2, ...); "
                    "repeat it, e.g. --compare lord=runs/lord/model.dlord --compare paper=runs/paper/model.dlord.")
@@ -53,14 +54,17 @@ def parse_compare(values: tuple[str, ...], resolve) -> dict:
               help="How the outputs are made, as `dlord stylize --transfer` (every model of the run).")
 @click.option("--strength", type=FiniteFloatRange(0, 10), default=1.0, show_default=True,
               help="Style strength, as `dlord stylize --strength` (every model of the run).")
+@click.option("--au", type=click.Choice(["sample", "content", "zero"]), default="sample", show_default=True,
+              help="AU code of the transfer pairs' outputs, as `dlord stylize --au`: sampled (a new take, one per "
+                   "--samples draw), the content clip's own, or zero (every model of the run).")
 @click.option("--seed", type=int, default=0, show_default=True,
               help="Seed of the drawn pairs (--pairs N), the AU samples and the judges' random proportions.")
 @compute_options
 @click.option("--json", "as_json", is_flag=True, help="Print report.json on stdout instead of the headline table.")
 @click.option("-q", "--quiet", is_flag=True, help="No progress messages.")
 @user_errors
-def command(cache, model, split, report_dir, pairs, samples, compare, smooth, transfer, strength, seed, device, threads,
-            as_json, quiet):
+def command(cache, model, split, report_dir, pairs, samples, compare, smooth, transfer, strength, au, seed, device,
+            threads, as_json, quiet):
     """Reconstruction, disentanglement and transfer quality of MODEL on CACHE.
 
     \b
@@ -75,7 +79,7 @@ def command(cache, model, split, report_dir, pairs, samples, compare, smooth, tr
     asked = parse_pairs(pairs)
     report = evaluate(cache, resolve_model(model), report_dir, split=split, pairs=asked, seed=seed,
                       compare=parse_compare(compare, resolve_model), samples=samples,
-                      smooth=None if smooth == "auto" else smooth, transfer=transfer, strength=strength,
+                      smooth=None if smooth == "auto" else smooth, transfer=transfer, strength=strength, au=au,
                       device=str(torch_device),
                       log=(lambda text: None) if quiet else (lambda text: warn(text)))
     if asked is not None and report["pairs"] < asked:  # (a small split: every pair it has, said)

@@ -432,6 +432,17 @@ def test_evaluate_writes_the_documented_report(tiny_run):
             "content_acc", "class_acc", "joint_acc"} and set(scores["agreement"]["class"]) == {
             "conv~stats", "conv~nearest", "stats~nearest"}
         assert scores["judges"]["conv"]["class_acc"] == scores["class_acc"]  # the conv judges are the headline's
+    for method in ("dlord", "compare", "again"):  # every generated method on each of its 4 AU draws
+        draws = report["transfer"][method]["au_draws"]
+        assert draws["draws"] == report["samples"] == 4
+        for key in ("content_acc", "class_acc", "joint_acc", "content_fid", "class_fid"):
+            values = draws[key]["draws"]
+            assert values[0] == report["transfer"][method][key]  # draw 0 is the headline
+            assert draws[key]["min"] == min(values) <= draws[key]["mean"] <= max(values) == draws[key]["max"]
+        assert len(set(draws["content_fid"]["draws"])) > 1  # the draws decode other AU codes
+    assert report["transfer"]["again"]["au_draws"] == report["transfer"]["dlord"]["au_draws"]  # same model, seed
+    assert "au_draws" not in report["transfer"]["copy_content"]  # a copy has no AU code
+    assert "### Over the AU draws" in (report_dir / "report.md").read_text()
     assert report["real_target_fid"]["pairs"] > 0 and report["real_target_fid"]["content_fid"] >= 0
     assert "A real take of the target cell" in (report_dir / "report.md").read_text()
     for clips in ("real", "reproportioned"):  # every judge on the real test clips, and on other bodies
@@ -490,7 +501,9 @@ def test_generation_is_stylizes_path(tiny_run):
     mut = ModelUnderTest.load(model, cache)
     codes = mut.encode(canon)
     pairs = np.array([[0, 20], [26, 5]])
-    outputs, _ = protocol.generate(mut, codes, pairs, 3, seed=11, canon=canon, seconds=metrics.clip_seconds(cache))
+    draw = 2  # the third of each pair's 3 AU samples (draw 0 is evaluate's headline; every draw is scored)
+    outputs, _ = protocol.generate(mut, codes, pairs, 3, seed=11, canon=canon, seconds=metrics.clip_seconds(cache),
+                                   draw=draw)
     for p, (a, b) in enumerate(pairs):
         clip = lambda i: Clip(Motion(canon[i], list(cache.joint_names), cache.parents, 30.0, cache.units, "z"),
                               mut.to_model(canon[i]), clip_transform(cache, i), 1.0, list(cache.joint_names),
@@ -504,13 +517,37 @@ def test_generation_is_stylizes_path(tiny_run):
         timings = stylizer.timings([Placement.of(clip(b))], job_codes.class_, job_codes.content, own.class_)
         assert stylizer.sigma_seconds is not None  # the smoothing is a width in time: each output's own frames
         expected = mut.to_canonical(stylizer.generate(stylizer.with_au(job_codes, "sample", 3, seed=11 + p),
-                                                      sources=sources, seconds=seconds_of(timings * 3))[0])
+                                                      sources=sources, seconds=seconds_of(timings * 3))[draw])
         body = stylizer.body(job_codes.class_[0], cache.units, [clip(a)], clip(b))
         source = a if stylizer.skeleton == "style" else b
         assert np.allclose(body, body_lengths(canon[source], body_parents(mut.engine)), rtol=1e-4)
         shaped = stylizer.shape(expected, body)
         shaped -= shaped[:1, 0]  # canonical clips start with the root (joint 0 here) at the origin
         assert np.allclose(mut.to_model(outputs[p]), mut.to_model(shaped), atol=1e-5)
+
+
+def test_outputs_take_the_au_code_stylize_would(tiny_run, tmp_path):
+    root, model = tiny_run
+    cache = load_cache(root / "c.h5")
+    canon = canonical(cache.positions, cache.norm)
+    mut = ModelUnderTest.load(model, cache)
+    codes = mut.encode(canon)
+    pairs, seconds = np.array([[0, 20], [26, 5]]), metrics.clip_seconds(cache)
+    run = lambda au, draw=0: protocol.generate(mut, codes, pairs, 3, seed=11, canon=canon, seconds=seconds,
+                                               draw=draw, au=au)
+    own, own_2, zero, sampled = run("content"), run("content", 2), run("zero"), run("sample")
+    assert np.array_equal(own[0], own_2[0]) and own[1] == 0.0  # B's own code: every draw alike, no spread
+    assert not np.allclose(own[0], zero[0]) and not np.allclose(own[0], sampled[0]) and sampled[1] > 0
+    by_hand = mut.decode(codes.class_[pairs[:, 0]], codes.content[pairs[:, 1]], codes.au[pairs[:, 1]],
+                         mut.bodies_for(canon, pairs), (canon[pairs[:, 1]], codes[pairs[:, 1]]),
+                         mut.output_seconds(codes, pairs, seconds))
+    assert np.allclose(own[0], by_hand, atol=1e-6)
+    result = CliRunner().invoke(cli, ["evaluate", str(root / "c.h5"), "--model", str(model), "--report",
+                                      str(tmp_path / "r"), "--pairs", "4", "--au", "zero", "--json", "-q"])
+    assert result.exit_code == 0, result.output
+    report = json.loads(result.output)
+    assert report["au"] == "zero" and report["transfer"]["dlord"]["au_draws"]["draws"] == 1
+    assert report["transfer"]["dlord"]["diversity"] == 0.0
 
 
 def test_bad_inputs_are_one_line_errors(tiny_run, tmp_path, monkeypatch):

@@ -8,11 +8,13 @@ and plots.py.
 
 Generation is `dlord stylize`'s path minus reading files, through the same `Stylizer`: clips are encoded with the
 stage-2 encoders (`Bundle.encode`, per clip, so batching does not change a code), the class code comes from style
-clip A, the content code from content clip B, K AU codes from `Engine.au_codes("sample", K, seed_p)`; the generator's
+clip A, the content code from content clip B, K AU codes from `Engine.au_codes("sample", K, seed_p)` (or B's own
+/ zero codes: `--au`, as `dlord stylize --au`); the generator's
 clips are smoothed over time and their bones held at the lengths `dlord stylize` writes by default (`--smooth auto`,
 `--skeleton auto`: B's bones for a style model, A's for an identity model; `--skeleton generated` models: the body
 the class code stands for). Output k of pair p therefore equals `Stylizer.shape(Stylizer.generate(...)[k], body)`
-for the job (A, B) with K samples at seed_p = seed + p.
+for the job (A, B) with K samples at seed_p = seed + p. The headline scores output 0; the conv judges' figures and
+the FIDs are also read on each of the other K - 1 draws (`au_draws`), since one draw's figures move with the AU code.
 
 Disentanglement uses the encoder codes: centroid tables put the evaluated split's codes against the TRAIN split's
 per-label centroids (so a label with one test clip still has a meaningful own-centroid distance); leakage probes
@@ -99,11 +101,9 @@ def transfer_scores(outputs: np.ndarray, pairs: np.ndarray, cache: Cache, judges
                     diversity: float | None, nearest: NearestJudge) -> dict:
     """Recognition (by the conv judges, and by every judge in `judges` / `agreed` / `agreement`), CSDF and FID of
     one method's outputs (canonical clips, one per pair)."""
-    content_pred, content_feat = judges["conv"]["content"].run(outputs)
-    class_pred, class_feat = judges["conv"]["class"].run(outputs)
+    drawn, (content_pred, class_pred), (content_feat, class_feat) = conv_scores(outputs, pairs, cache, judges, real)
     want_content = cache.content_labels[pairs[:, 1]]
     want_class = cache.class_labels[pairs[:, 0]]
-    content_ok, class_ok = content_pred == want_content, class_pred == want_class
     csdf = {"content": [], "class": []}
     fallback = 0
     for p, (a, b) in enumerate(pairs):
@@ -118,13 +118,9 @@ def transfer_scores(outputs: np.ndarray, pairs: np.ndarray, cache: Cache, judges
             if refs[kind] is not None and len(refs[kind]):
                 csdf[kind].append(float(cosine_rows(feat[p:p + 1], real[kind + "_feat"][refs[kind]]).mean()))
     return {
-        "content_acc": float(content_ok.mean()) if len(pairs) else None,
-        "class_acc": float(class_ok.mean()) if len(pairs) else None,
-        "joint_acc": float((content_ok & class_ok).mean()) if len(pairs) else None,
+        **drawn,
         "content_csdf": float(np.mean(csdf["content"])) if csdf["content"] else None,
         "class_csdf": float(np.mean(csdf["class"])) if csdf["class"] else None,
-        "content_fid": frechet_distance(content_feat, real["content_feat"]),
-        "class_fid": frechet_distance(class_feat, real["class_feat"]),
         "diversity": diversity,
         "csdf_fallback_pairs": fallback,
         **factor_effects(outputs, pairs),
@@ -177,26 +173,29 @@ def real_panel(cache: Cache, idx: np.ndarray, canon: np.ndarray, judges: Judges,
 
 
 def generate(model: ModelUnderTest, codes: Codes, pairs: np.ndarray, samples: int, seed: int, canon: np.ndarray,
-             seconds: np.ndarray, tick: Callable[[int], None] = lambda n: None) -> tuple[np.ndarray, float | None]:
-    """Sample 0 of every pair (canonical clips [P, T, J, 3], on the body `stylize` would write) and the mean
-    pairwise distance between the K samples of the first DIVERSITY_PAIRS pairs. `seconds`: every clip's length
-    (`clip_seconds`), which gives each output the length `stylize` writes it at (its smoothing is in seconds)."""
+             seconds: np.ndarray, tick: Callable[[int], None] = lambda n: None, draw: int = 0, au: str = "sample"
+             ) -> tuple[np.ndarray, float | None]:
+    """Sample `draw` (0 unless asked) of every pair (canonical clips [P, T, J, 3], on the body `stylize` would
+    write) and the mean pairwise distance between the K samples of the first DIVERSITY_PAIRS pairs (draw 0 only;
+    0 for an AU code that is not sampled). `seconds`: every clip's length (`clip_seconds`), which gives each output
+    the length `stylize` writes it at (its smoothing is in seconds); `au`: the AU code, as `stylize --au`."""
     engine = model.engine
     bodies = model.bodies_for(canon, pairs)
     lengths = model.output_seconds(codes, pairs, seconds)
-    au = np.stack([engine.au_codes("sample", samples, seed + p)[0] for p in range(len(pairs))]) if len(pairs) else \
-        np.zeros((0, model.bundle.config.au_dim), np.float32)
+    au_of = lambda p, b: engine.au_codes(au, samples, seed + p, codes.au[b])
+    au_codes = np.stack([au_of(p, b)[draw] for p, (_, b) in enumerate(pairs)]) if len(pairs) \
+        else np.zeros((0, model.bundle.config.au_dim), np.float32)
     outputs = []
     for start in range(0, len(pairs), 64):
         chunk = pairs[start:start + 64]
         outputs.append(model.decode(codes.class_[chunk[:, 0]], codes.content[chunk[:, 1]],
-                                    au[start:start + 64], None if bodies is None else bodies[start:start + 64],
+                                    au_codes[start:start + 64], None if bodies is None else bodies[start:start + 64],
                                     (canon[chunk[:, 1]], codes[chunk[:, 1]]), lengths[start:start + 64]))
         tick(len(chunk))
     spreads = []
-    if samples > 1:
+    if samples > 1 and draw == 0:
         for p, (a, b) in enumerate(pairs[:DIVERSITY_PAIRS]):
-            k_codes = engine.au_codes("sample", samples, seed + p)
+            k_codes = au_of(p, b)
             clips = model.decode(np.repeat(codes.class_[a:a + 1], samples, 0),
                                  np.repeat(codes.content[b:b + 1], samples, 0), k_codes,
                                  None if bodies is None else np.repeat(bodies[p:p + 1], samples, 0),
@@ -206,6 +205,46 @@ def generate(model: ModelUnderTest, codes: Codes, pairs: np.ndarray, samples: in
     empty = np.zeros((0, model.bundle.config.frames, len(model.bundle.joint_names), 3), np.float32)
     return (np.concatenate(outputs) if outputs else empty,
             float(np.mean(spreads)) if spreads else None)
+
+
+DRAWN = ("content_acc", "class_acc", "joint_acc", "content_fid", "class_fid")  # read on every AU draw
+
+
+def conv_scores(outputs: np.ndarray, pairs: np.ndarray, cache: Cache, judges: Judges, real: dict
+                ) -> tuple[dict, tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
+    """The DRAWN figures of outputs (the conv judges' accuracies, None without pairs, and the FIDs), with the conv
+    judges' (content, class) verdicts and (content, class) features."""
+    content_pred, content_feat = judges["conv"]["content"].run(outputs)
+    class_pred, class_feat = judges["conv"]["class"].run(outputs)
+    content_ok = content_pred == cache.content_labels[pairs[:, 1]]
+    class_ok = class_pred == cache.class_labels[pairs[:, 0]]
+    accuracy = lambda ok: float(ok.mean()) if len(pairs) else None
+    return ({"content_acc": accuracy(content_ok), "class_acc": accuracy(class_ok),
+             "joint_acc": accuracy(content_ok & class_ok),
+             "content_fid": frechet_distance(content_feat, real["content_feat"]),
+             "class_fid": frechet_distance(class_feat, real["class_feat"])},
+            (content_pred, class_pred), (content_feat, class_feat))
+
+
+def au_draws(first: dict, model: ModelUnderTest, codes: Codes, pairs: np.ndarray, samples: int, seed: int,
+             canon: np.ndarray, seconds: np.ndarray, cache: Cache, judges: Judges, real: dict, au: str = "sample"
+             ) -> dict:
+    """How far one method's headline figures move with the AU draw: the DRAWN figures of each of the K sampled
+    AU codes per pair (`first`: draw 0's scores, the headline), and their mean, min and max. One draw's content
+    FID moves by ~10 between draws of the built-in model on Bandai-Namco's test pairs, as much as many changes to
+    a model do; a difference smaller than the range is not a difference. One draw where the AU code is not
+    sampled (`au`: content, zero)."""
+    rows = [{k: first[k] for k in DRAWN}]
+    for draw in range(1, samples if len(pairs) and au == "sample" else 1):
+        rows.append(conv_scores(generate(model, codes, pairs, samples, seed, canon, seconds, draw=draw, au=au)[0],
+                                pairs, cache, judges, real)[0])
+    summary = {}
+    for key in DRAWN:
+        values = [row[key] for row in rows]
+        finite = [v for v in values if v is not None and math.isfinite(v)]
+        summary[key] = {"draws": values, "mean": float(np.mean(finite)) if finite else None,
+                        "min": min(finite) if finite else None, "max": max(finite) if finite else None}
+    return {"draws": len(rows), **summary}
 
 
 def quality_scores(cache: Cache, idx: np.ndarray, canon: np.ndarray, pairs: np.ndarray, generated: dict) -> dict:
@@ -252,7 +291,8 @@ def real_spread(cache: Cache, canon: np.ndarray) -> dict:
 # ------------------------------------------------------------------------------------------------- main
 def evaluate(cache_path, model_path, report_dir, *, split: str = "test", pairs: int | None = None, seed: int = 0,
              compare: dict | None = None, samples: int = 4, classifier_cfg: ClassifierConfig = ClassifierConfig(),
-             smooth: float | None = None, transfer: str = "auto", strength: float = 1.0, device: str = "cpu",
+             smooth: float | None = None, transfer: str = "auto", strength: float = 1.0, au: str = "sample",
+             device: str = "cpu",
              log: Callable[[str], None] = lambda text: None) -> dict:
     """Run every measurement; write report.json, report.md and the PNGs to `report_dir`; return the report."""
     from dlord.models.evaluate import plots
@@ -277,7 +317,7 @@ def evaluate(cache_path, model_path, report_dir, *, split: str = "test", pairs: 
     report: dict = {"model": str(model_path), "cache": str(cache_path), "split": split, "seed": int(seed),
                     "smooth": model.smooth, "smooth_seconds": model.stylizer.sigma_seconds,
                     "transfer": model.stylizer.transfer,
-                    "strength": model.stylizer.strength,
+                    "strength": model.stylizer.strength, "au": au,
                     "units": cache.units, "layout": cache.layout,
                     "class_names": list(cache.class_names), "content_names": list(cache.content_names)}
 
@@ -322,15 +362,20 @@ def evaluate(cache_path, model_path, report_dir, *, split: str = "test", pairs: 
     report["samples"] = int(samples)
     log(f"transfer on {len(pair_list)} pairs")
     transfer = {}
-    outputs, diversity = generate(model, codes, pair_list, samples, seed, canon, clip_seconds(cache))
+    seconds = clip_seconds(cache)
+    outputs, diversity = generate(model, codes, pair_list, samples, seed, canon, seconds, au=au)
     transfer["dlord"] = transfer_scores(outputs, pair_list, cache, judges, real, diversity, nearest)
+    transfer["dlord"]["au_draws"] = au_draws(transfer["dlord"], model, codes, pair_list, samples, seed, canon,
+                                             seconds, cache, judges, real, au)
     transfer["copy_content"] = transfer_scores(canon[pair_list[:, 1]], pair_list, cache, judges, real, 0.0, nearest)
     transfer["copy_style"] = transfer_scores(canon[pair_list[:, 0]], pair_list, cache, judges, real, 0.0, nearest)
     generated = {"dlord": (outputs, model, codes)}
     for name, other in compared.items():
-        other_outputs, other_div = generate(other, compare_codes[name], pair_list, samples, seed, canon,
-                                            clip_seconds(cache))
+        other_outputs, other_div = generate(other, compare_codes[name], pair_list, samples, seed, canon, seconds,
+                                            au=au)
         transfer[name] = transfer_scores(other_outputs, pair_list, cache, judges, real, other_div, nearest)
+        transfer[name]["au_draws"] = au_draws(transfer[name], other, compare_codes[name], pair_list, samples, seed,
+                                              canon, seconds, cache, judges, real, au)
         generated[name] = (other_outputs, other, compare_codes[name])
     report["transfer"] = transfer
     report["quality"] = quality_scores(cache, idx, canon, pair_list, generated)

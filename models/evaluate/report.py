@@ -48,6 +48,20 @@ def headline(report: dict) -> list[str]:
     return _table(["method"] + [label for _, label in HEADLINE], rows)
 
 
+def draw_lines(report: dict) -> list[str]:
+    """The headline figures of each generated method over its K AU draws: mean [min, max] (`protocol.au_draws`)."""
+    drawn = {m: v["au_draws"] for m, v in report["transfer"].items() if "au_draws" in v}
+    if not drawn or max(d["draws"] for d in drawn.values()) < 2:
+        return []
+    keys = [(k, label) for k, label in HEADLINE if k in next(iter(drawn.values()))]
+    cell = lambda f: f"{_fmt(f['mean'])} [{_fmt(f['min'])}, {_fmt(f['max'])}]"
+    return ["", "### Over the AU draws", "", f"Each pair decoded with each of its {report['samples']} AU samples, every "
+            "draw scored on every pair by the 1D-conv judges: mean [min, max] over the draws (the table above is draw "
+            "0). A difference between models smaller than these ranges is the AU draw's, not the model's.", ""] + \
+        _table(["method", "draws"] + [label for _, label in keys],
+               [[m, str(d["draws"])] + [cell(d[k]) for k, _ in keys] for m, d in drawn.items()])
+
+
 JUDGES = (("conv", "1D-conv"), ("stats", "stats MLP"), ("nearest", "nearest real"), ("agreed", "all agree"))
 
 
@@ -109,8 +123,9 @@ def write_report(report: dict, tables: dict, folder: Path) -> None:
     r, d, c = report["reconstruction"], report["disentanglement"], report["classifiers"]
     lines = [f"# dlord evaluate: {Path(report['model']).name} on {Path(report['cache']).name} ({report['split']})", "",
              f"{report['pairs']} of {report['pairs_total']} (style A, content B) pairs with different classes, "
-             f"seed {report['seed']}, {report['samples']} AU samples per pair for diversity. Units: {report['units']}.",
-             "", "## Transfer (paper Table II)", ""] + headline(report) + [
+             f"seed {report['seed']}, {report['samples']} AU samples per pair for diversity, the outputs' AU code: "
+             f"{report['au']}. Units: {report['units']}.",
+             "", "## Transfer (paper Table II)", ""] + headline(report) + draw_lines(report) + [
         "", f"- CSDF: {report['csdf_how']}.", f"- FID: {report['fid_how']}. {real_target_line(report['real_target_fid'])}",
         f"- Diversity: {report['diversity_how']}. Real-clip spread: "
         f"{_fmt(report['diversity_reference']['real_spread'])} over {report['diversity_reference']['cells']} cells "
