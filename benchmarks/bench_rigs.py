@@ -1,7 +1,7 @@
 """Style transfer across skeletons: the same content clips on other rigs, stylized by the plain command's pipeline,
 judged on the canonical body by every judge of `dlord evaluate`.
 
-    python benchmarks/bench_rigs.py CACHE [--model M] [--judges DIR] [--json OUT] [--transfer T]
+    python benchmarks/bench_rigs.py CACHE [--model M] [--judges DIR] [--json OUT] [--transfer T] [--au A]
 
 CACHE is the canonical cache the model was trained on (its train clips train the judges, as evaluate does;
 e.g. the one examples/train_default_model.sh builds). Content clips:
@@ -112,6 +112,7 @@ def main() -> None:
     ap.add_argument("--rigs", default=",".join(["bandai", *RIGS, "xia"]), help="comma-separated rows to run")
     ap.add_argument("--transfer", default="auto", choices=["auto", "decode", "residual"], help="as stylize's")
     ap.add_argument("--smooth", default="auto", help="as stylize's: a sigma in generator frames, or auto")
+    ap.add_argument("--au", default="sample", choices=["sample", "content", "zero"], help="as stylize's --au")
     ap.add_argument("--reader", default=None, help="the model whose input reading (Engine.prepare) the judges read "
                                                     "every file through (default: --model), to compare models that "
                                                     "read their inputs differently on one instrument")
@@ -174,7 +175,7 @@ def main() -> None:
                     for how in ("name", "file"):
                         style = target if how == "name" else engine.prepare(
                             formats.read(b2 / f"dataset-2_{action}_{target}_004.bvh"))
-                        result = stylizer.stylize([([style], None, content_clip)])[0][0]
+                        result = stylizer.stylize([([style], None, content_clip)], au=args.au)[0][0]
                         out = scratch / "out" / rig_name / f"{path.stem}_as_{target}_{how}.bvh"
                         out.parent.mkdir(parents=True, exist_ok=True)
                         info, _ = stylizer.write(result, str(out))

@@ -278,6 +278,14 @@ def test_real_target_takes_are_train_takes_of_each_pairs_cell(judged):
     content_feat = judges["conv"]["content"].run(canon[takes[found]])[1]
     assert fid["pairs"] == found.sum()
     assert fid["content_fid"] == pytest.approx(metrics.frechet_distance(content_feat, real["content_feat"]))
+    drawn = protocol.real_target_fid(cache, kept, canon, pairs, judges, real, 0, draws=3)
+    assert drawn["content_fid"] == fid["content_fid"] and drawn["draws"]["draws"] == 3  # draw 0 is the headline
+    second = protocol.real_target_takes(cache, kept, pairs, 1)  # the next draw: other takes of the same cells
+    second_feat = judges["conv"]["content"].run(canon[second[second >= 0]])[1]
+    assert drawn["draws"]["content_fid"]["draws"][1] == pytest.approx(
+        metrics.frechet_distance(second_feat, real["content_feat"]))
+    assert drawn["draws"]["content_fid"]["min"] <= drawn["draws"]["content_fid"]["mean"] <= \
+        drawn["draws"]["content_fid"]["max"]
 
 
 def test_missing_target_cell_falls_back_to_each_judges_label(judged):

@@ -147,18 +147,33 @@ def real_target_takes(cache: Cache, train_idx: np.ndarray, pairs: np.ndarray, se
 
 
 def real_target_fid(cache: Cache, train_idx: np.ndarray, canon: np.ndarray, pairs: np.ndarray, judges: Judges,
-                    real: dict, seed: int) -> dict:
+                    real: dict, seed: int, draws: int = 1) -> dict:
     """What real motion of the right cell scores on the FID: `real_target_takes` against the evaluated clips. The
     copies' FID compares those clips with themselves, a floor no new take reaches (on Bandai-Namco's test pairs a
-    real take of the cell scores 16.6, the copies 2.3). Pairs whose cell has no train take are left out."""
-    takes = real_target_takes(cache, train_idx, pairs, seed)
-    takes = takes[takes >= 0]
-    if len(takes) < 2:
-        return {"pairs": int(len(takes)), "content_fid": None, "class_fid": None}
-    clips = canon[takes]
-    return {"pairs": int(len(takes)),
-            "content_fid": frechet_distance(judges["conv"]["content"].run(clips)[1], real["content_feat"]),
-            "class_fid": frechet_distance(judges["conv"]["class"].run(clips)[1], real["class_feat"])}
+    real take of the cell scores 16.6, the copies 2.3). Pairs whose cell has no train take are left out. The
+    headline is the takes drawn with `seed`; `draws` sets of takes (seed, seed + 1, ...) give its spread, as
+    `au_draws` gives a model's."""
+    rows = []
+    for draw in range(draws):
+        takes = real_target_takes(cache, train_idx, pairs, seed + draw)
+        takes = takes[takes >= 0]
+        if len(takes) < 2:
+            return {"pairs": int(len(takes)), "content_fid": None, "class_fid": None}
+        clips = canon[takes]
+        rows.append({"content_fid": frechet_distance(judges["conv"]["content"].run(clips)[1], real["content_feat"]),
+                     "class_fid": frechet_distance(judges["conv"]["class"].run(clips)[1], real["class_feat"])})
+    return {"pairs": int(len(takes)), **rows[0], "draws": {"draws": len(rows), **spread(rows, FIDS)}}
+
+
+def spread(rows: list[dict], keys) -> dict:
+    """{key: {draws: every row's value, mean, min, max}} over rows (None / non-finite values left out)."""
+    out = {}
+    for key in keys:
+        values = [row[key] for row in rows]
+        finite = [v for v in values if v is not None and math.isfinite(v)]
+        out[key] = {"draws": values, "mean": float(np.mean(finite)) if finite else None,
+                    "min": min(finite) if finite else None, "max": max(finite) if finite else None}
+    return out
 
 
 def real_panel(cache: Cache, idx: np.ndarray, canon: np.ndarray, judges: Judges, nearest: NearestJudge,
@@ -207,7 +222,8 @@ def generate(model: ModelUnderTest, codes: Codes, pairs: np.ndarray, samples: in
             float(np.mean(spreads)) if spreads else None)
 
 
-DRAWN = ("content_acc", "class_acc", "joint_acc", "content_fid", "class_fid")  # read on every AU draw
+FIDS = ("content_fid", "class_fid")
+DRAWN = ("content_acc", "class_acc", "joint_acc", *FIDS)  # read on every AU draw
 
 
 def conv_scores(outputs: np.ndarray, pairs: np.ndarray, cache: Cache, judges: Judges, real: dict
@@ -238,13 +254,7 @@ def au_draws(first: dict, model: ModelUnderTest, codes: Codes, pairs: np.ndarray
     for draw in range(1, samples if len(pairs) and au == "sample" else 1):
         rows.append(conv_scores(generate(model, codes, pairs, samples, seed, canon, seconds, draw=draw, au=au)[0],
                                 pairs, cache, judges, real)[0])
-    summary = {}
-    for key in DRAWN:
-        values = [row[key] for row in rows]
-        finite = [v for v in values if v is not None and math.isfinite(v)]
-        summary[key] = {"draws": values, "mean": float(np.mean(finite)) if finite else None,
-                        "min": min(finite) if finite else None, "max": max(finite) if finite else None}
-    return {"draws": len(rows), **summary}
+    return {"draws": len(rows), **spread(rows, DRAWN)}
 
 
 def quality_scores(cache: Cache, idx: np.ndarray, canon: np.ndarray, pairs: np.ndarray, generated: dict) -> dict:
@@ -387,7 +397,7 @@ def evaluate(cache_path, model_path, report_dir, *, split: str = "test", pairs: 
                           "clip, the content judge's features are compared with the real clips of B's content and the "
                           "class judge's with the real clips of A's class (counted in csdf_fallback_pairs)")
     report["fid_how"] = f"Frechet distance between the outputs' features and the real {split} clips' features"
-    report["real_target_fid"] = real_target_fid(cache, train_idx, canon, pair_list, judges, real, seed)
+    report["real_target_fid"] = real_target_fid(cache, train_idx, canon, pair_list, judges, real, seed, samples)
 
     figures = ["class_codes.png", "content_codes.png", "transfer.png"]
     plots.plot_transfer(transfer, report["classifiers"], report_dir / "transfer.png")

@@ -33,9 +33,14 @@ def real_target_line(fid: dict) -> str:
     """The FID yardstick of real motion: a real train take of each pair's target cell (`real_target_fid`)."""
     if fid["content_fid"] is None:
         return "No train take of the target cells to measure a real take's FID on."
+    drawn = fid.get("draws", {"draws": 1})
+    ranges = "" if drawn["draws"] < 2 else (
+        f" ({drawn['draws']} draws of takes: content {_fmt(drawn['content_fid']['min'])}-"
+        f"{_fmt(drawn['content_fid']['max'])}, class {_fmt(drawn['class_fid']['min'])}-"
+        f"{_fmt(drawn['class_fid']['max'])})")
     return (f"A real take of the target cell (from the train split, {fid['pairs']} pairs): content FID "
-            f"{_fmt(fid['content_fid'])}, class FID {_fmt(fid['class_fid'])} — the copies compare the evaluated "
-            "clips with themselves.")
+            f"{_fmt(fid['content_fid'])}, class FID {_fmt(fid['class_fid'])}{ranges} — the copies compare the "
+            "evaluated clips with themselves.")
 
 
 def headline(report: dict) -> list[str]:
