@@ -18,12 +18,12 @@ from dlord.models.output import body_parents
 from dlord.formats.datasets.cache import Cache, load_cache, write_cache
 from dlord.models.evaluate import metrics, protocol
 from dlord.models.evaluate.model import ModelUnderTest, canonical, clip_transform
-from dlord.models.evaluate.judges import (ClassifierConfig, get_judges, load_judges, on_bodies, reproportion,
-                                          training_key)
+from dlord.models.evaluate.judges import (VERSION, ClassifierConfig, get_judges, judge_input, load_judges, on_bodies,
+                                          reproportion, standardized, training_key)
 from dlord.models.evaluate.neighbours import NearestJudge
 from dlord.models.stylizer import mean_acceleration
 
-FAST_JUDGE = ClassifierConfig(channels=(16, 32, 64), epochs=40, batch_size=16)
+FAST_JUDGE = ClassifierConfig(channels=(16, 32, 64), epochs=40, batch_size=16, members=2)
 PARENTS, FEET = np.array([-1, 0, 1, 2]), [1]  # the synthetic chain (foot_indices of its joint names)
 TINY = {"class_dim": 8, "content_dim": 8, "au_dim": 4, "mlp_hidden": 16, "fc_mult": 2,
         "encoder_channels": (8, 8, 8, 8, 8, 8), "encoder_fc": 16}
@@ -225,6 +225,25 @@ def test_judges_recognise_real_test_clips(judged):
     assert real["content_feat"].shape == (len(idx), 256)
 
 
+def test_a_judge_is_its_members_mean_probability(judged):
+    """Each judge is an ensemble: the verdict is the members' mean probability, the features the first member's."""
+    cache, canon, judges, _, _, _ = judged
+    for kind in ("conv", "stats"):
+        judge = judges[kind]["class"]
+        assert len(judge.nets) == FAST_JUDGE.members == 2
+        first, second = (dict(net.state_dict()) for net in judge.nets)
+        assert not all(torch.equal(first[k], second[k]) for k in first)  # members of other seeds
+        clips = canon[:12]
+        pred, feat = judge.run(clips)
+        rows = judge_input(kind, clips)
+        with torch.no_grad():
+            probs = [torch.softmax(net(standardized(rows, m, s)), 1) for net, m, s in
+                     zip(judge.nets, judge.means, judge.stds)]
+            own = judge.nets[0].features(standardized(rows, judge.means[0], judge.stds[0])).numpy()
+        assert np.array_equal(pred, (probs[0] + probs[1]).argmax(1).numpy())
+        assert np.allclose(feat, own)
+
+
 def test_copy_baselines_score_the_judges_real_accuracy(judged):
     cache, canon, judges, real, _, nearest = judged
     idx = cache.indices("test")
@@ -371,13 +390,14 @@ def test_classifier_cache_is_reused_only_on_an_exact_match(judged, tmp_path):
     assert training_key(args[0], args[1], shuffled, args[3], args[4], FAST_JUDGE, PARENTS, FEET) != key
     assert training_key(*args, ClassifierConfig(epochs=41), PARENTS, FEET) != key
     assert training_key(*args, replace(FAST_JUDGE, proportions=0.0), PARENTS, FEET) != key
+    assert training_key(*args, replace(FAST_JUDGE, members=1), PARENTS, FEET) != key
     assert training_key(*args, FAST_JUDGE, np.array([-1, 0, 0, 2]), FEET) != key
 
     class Payload:  # a pickled object: refused by weights_only=True, so the judges are retrained
         def __reduce__(self):
             return (print, ("ran",))
 
-    torch.save({"format": "dlord-classifiers", "version": 2, "key": key, "evil": Payload()}, tmp_path / "x.pt")
+    torch.save({"format": "dlord-classifiers", "version": VERSION, "key": key, "evil": Payload()}, tmp_path / "x.pt")
     assert load_judges(tmp_path / "x.pt", key) is None
     # a cache whose stats judge was taken out, or whose weights do not fit its net, is not used
     payload = torch.load(folder / "classifiers.pt", weights_only=True)
@@ -385,7 +405,7 @@ def test_classifier_cache_is_reused_only_on_an_exact_match(judged, tmp_path):
     del meta["judges"]["stats/class"]
     torch.save(dict(payload, meta_json=json.dumps(meta)), tmp_path / "no_stats.pt")
     assert load_judges(tmp_path / "no_stats.pt", key) is None
-    bad = {k: (v[:-1] if k == "stats/class/head.1.weight" else v) for k, v in payload["tensors"].items()}
+    bad = {k: (v[:-1] if k == "stats/class/1/head.1.weight" else v) for k, v in payload["tensors"].items()}
     torch.save(dict(payload, tensors=bad), tmp_path / "bad_shape.pt")
     assert load_judges(tmp_path / "bad_shape.pt", key) is None
 

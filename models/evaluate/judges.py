@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +30,7 @@ from dlord.formats.atomic import atomic_path
 from dlord.formats.body.geometry import body_lengths, leg_ratio, scale_root_path, with_bone_lengths
 
 FORMAT = "dlord-classifiers"
-VERSION = 2
+VERSION = 3  # 3: each judge an ensemble of `members` nets
 FEATURES = 256
 PROPORTIONS = 0.15  # the bodies judges are trained and tested on: bone lengths and height within 1 +- this
 KINDS = ("conv", "stats")
@@ -50,6 +50,8 @@ class ClassifierConfig:
     proportions: float = PROPORTIONS  # training bodies: bone lengths and height within 1 +- this (0: the real ones)
     bodies: int = 8  # bodies per training clip (the real one and bodies - 1 random), one drawn per epoch
     stats_hidden: int = 256
+    members: int = 3  # nets per judge, seeds seed, seed + 1, ...: one 1D-conv style judge scored 0.886-0.950 on the
+    #                   Bandai-2 test clips over five seeds (0.821-0.943 re-proportioned), three together 0.950 / 0.943
 
 
 class MotionClassifier(nn.Module):
@@ -112,28 +114,32 @@ def clip_statistics(clips: np.ndarray) -> np.ndarray:
 
 @dataclass
 class Judge:
-    """A trained classifier of one kind (`KINDS`) with the standardization of its inputs."""
+    """A trained classifier of one kind (`KINDS`): an ensemble of nets (seeds seed, seed + 1, ...), each with the
+    standardization of its own training inputs. The verdict is the label of the members' mean probability; the
+    features (CSDF, FID) are the first member's, one fixed space."""
 
-    net: nn.Module
-    mean: np.ndarray   # [C] per channel (conv) or per statistic (stats)
-    std: np.ndarray
+    nets: list[nn.Module]
+    means: list[np.ndarray]   # per member: [C] per channel (conv) or per statistic (stats)
+    stds: list[np.ndarray]
     names: list[str]
     kind: str
-
-    def _input(self, clips: np.ndarray) -> torch.Tensor:
-        return standardized(judge_input(self.kind, clips), self.mean, self.std)
 
     @torch.no_grad()
     def run(self, clips: np.ndarray, batch: int = 128) -> tuple[np.ndarray, np.ndarray]:
         """Canonical clips [N, T, J, 3] -> (predicted labels [N], 256-d features [N, 256])."""
-        self.net.eval()
         preds, feats = [], []
         for start in range(0, len(clips), batch):
-            f = self.net.features(self._input(clips[start:start + batch]))
-            preds.append(self.net.head(f).argmax(1).numpy())
-            feats.append(f.numpy())
+            rows = judge_input(self.kind, clips[start:start + batch])
+            probs = 0
+            for k, (net, mean, std) in enumerate(zip(self.nets, self.means, self.stds)):
+                net.eval()
+                f = net.features(standardized(rows, mean, std))
+                probs = probs + torch.softmax(net.head(f), 1)
+                if k == 0:
+                    feats.append(f.numpy())
+            preds.append(probs.argmax(1).numpy())
         if not preds:
-            return np.zeros(0, np.int64), np.zeros((0, self.net.head[-1].in_features), np.float32)
+            return np.zeros(0, np.int64), np.zeros((0, self.nets[0].head[-1].in_features), np.float32)
         return np.concatenate(preds), np.concatenate(feats)
 
 
@@ -198,31 +204,37 @@ def training_bodies(clips: np.ndarray, parents: np.ndarray, feet: list[int], cfg
 def train_judges(clips: np.ndarray, labels: dict[str, np.ndarray], names: dict[str, list[str]], parents: np.ndarray,
                  feet: list[int], cfg: ClassifierConfig) -> dict[str, dict[str, Judge]]:
     """{kind: {task: Judge}} for every kind and task (`labels` / `names` per task), fitted on canonical clips
-    [N, T, J, 3] put on `training_bodies` (seeded, CPU-deterministic).
+    [N, T, J, 3] put on `training_bodies`: `cfg.members` nets each, member m with seed cfg.seed + m for its
+    bodies, initialization and order (seeded, CPU-deterministic).
 
     Runs on one thread: these nets are small enough that intra-op threading costs more than it gives (measured
     2x slower with 2 threads on a loaded 2-core machine)."""
     threads = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        pool = training_bodies(clips, parents, feet, cfg)
-        judges = {}
-        for kind in KINDS:
-            x = np.stack([judge_input(kind, variant) for variant in pool])
-            mean, std = channel_stats(x[0])
-            x = standardized(x.reshape(-1, *x.shape[2:]), mean, std).reshape(*x.shape)
-            judges[kind] = {task: _fit(kind, x, labels[task], names[task], mean, std, cfg) for task in TASKS}
-        return judges
+        members = {kind: {task: [] for task in TASKS} for kind in KINDS}
+        for m in range(max(cfg.members, 1)):
+            member = replace(cfg, seed=cfg.seed + m)
+            pool = training_bodies(clips, parents, feet, member)
+            for kind in KINDS:
+                x = np.stack([judge_input(kind, variant) for variant in pool])
+                mean, std = channel_stats(x[0])
+                x = standardized(x.reshape(-1, *x.shape[2:]), mean, std).reshape(*x.shape)
+                for task in TASKS:
+                    members[kind][task].append((_fit(kind, x, labels[task], len(names[task]), member), mean, std))
+        return {kind: {task: Judge([n for n, _, _ in fitted], [m for _, m, _ in fitted], [s for _, _, s in fitted],
+                                   list(names[task]), kind) for task, fitted in tasks.items()}
+                for kind, tasks in members.items()}
     finally:
         torch.set_num_threads(threads)
 
 
-def _fit(kind: str, x: torch.Tensor, labels: np.ndarray, names: list[str], mean: np.ndarray, std: np.ndarray,
-         cfg: ClassifierConfig) -> Judge:
-    """x: standardized inputs of every training body [K, N, ...]; each epoch takes each clip on one of them."""
+def _fit(kind: str, x: torch.Tensor, labels: np.ndarray, n_labels: int, cfg: ClassifierConfig) -> nn.Module:
+    """One net on x, the standardized inputs of every training body [K, N, ...]; each epoch takes each clip on one
+    of them."""
     torch.manual_seed(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
-    net = NETS[kind](x.shape[2], len(names), cfg)
+    net = NETS[kind](x.shape[2], n_labels, cfg)
     y = torch.as_tensor(np.asarray(labels), dtype=torch.long)
     opt = torch.optim.AdamW(net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
     n = x.shape[1]
@@ -237,7 +249,7 @@ def _fit(kind: str, x: torch.Tensor, labels: np.ndarray, names: list[str], mean:
             loss.backward()
             opt.step()
     net.eval()
-    return Judge(net, mean, std, list(names), kind)
+    return net
 
 
 # ------------------------------------------------------------------------------------- the cache
@@ -260,11 +272,13 @@ def save_judges(path: Path, key: str, judges: dict[str, dict[str, Judge]], cfg: 
     for kind, tasks in judges.items():
         for task, judge in tasks.items():
             name = f"{kind}/{task}"
-            for k, v in judge.net.state_dict().items():
-                tensors[f"{name}/{k}"] = v.detach().clone()
-            tensors[f"{name}/_mean"] = torch.from_numpy(judge.mean)
-            tensors[f"{name}/_std"] = torch.from_numpy(judge.std)
-            meta["judges"][name] = {"names": judge.names, "in_channels": int(judge.mean.shape[0])}
+            for m, (net, mean, std) in enumerate(zip(judge.nets, judge.means, judge.stds)):
+                for k, v in net.state_dict().items():
+                    tensors[f"{name}/{m}/{k}"] = v.detach().clone()
+                tensors[f"{name}/{m}/_mean"] = torch.from_numpy(mean)
+                tensors[f"{name}/{m}/_std"] = torch.from_numpy(std)
+            meta["judges"][name] = {"names": judge.names, "in_channels": int(judge.means[0].shape[0]),
+                                    "members": len(judge.nets)}
     payload = {"format": FORMAT, "version": VERSION, "key": key, "meta_json": json.dumps(meta), "tensors": tensors}
     with atomic_path(path) as tmp:
         torch.save(payload, tmp)
@@ -283,14 +297,18 @@ def load_judges(path: Path, key: str) -> dict[str, dict[str, Judge]] | None:
         judges = {}
         for name, info in meta["judges"].items():
             kind, task = name.split("/")
-            prefix = f"{name}/"
-            state = {k[len(prefix):]: v for k, v in payload["tensors"].items()
-                     if k.startswith(prefix) and not k[len(prefix):].startswith("_")}
-            net = NETS[kind](info["in_channels"], len(info["names"]), cfg)
-            net.load_state_dict(state)
-            net.eval()
-            judges.setdefault(kind, {})[task] = Judge(net, payload["tensors"][prefix + "_mean"].numpy(),
-                                                      payload["tensors"][prefix + "_std"].numpy(), info["names"], kind)
+            nets, means, stds = [], [], []
+            for m in range(info["members"]):
+                prefix = f"{name}/{m}/"
+                state = {k[len(prefix):]: v for k, v in payload["tensors"].items()
+                         if k.startswith(prefix) and not k[len(prefix):].startswith("_")}
+                net = NETS[kind](info["in_channels"], len(info["names"]), cfg)
+                net.load_state_dict(state)
+                net.eval()
+                nets.append(net)
+                means.append(payload["tensors"][prefix + "_mean"].numpy())
+                stds.append(payload["tensors"][prefix + "_std"].numpy())
+            judges.setdefault(kind, {})[task] = Judge(nets, means, stds, info["names"], kind)
         return judges if all(set(judges.get(kind, {})) == set(TASKS) for kind in KINDS) else None
     except Exception:  # unreadable or refused by weights_only: retrain rather than trust it
         return None
