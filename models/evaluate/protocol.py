@@ -46,6 +46,8 @@ from dlord.formats.body.joints import foot_indices
 from dlord.models.output import body_parents
 
 DIVERSITY_PAIRS = 100   # pairs whose K samples are all decoded for the diversity measure
+FIDS = ("content_fid", "class_fid")
+DRAWN = ("content_acc", "class_acc", "joint_acc", *FIDS)  # the figures read on every AU draw (`au_draws`)
 
 
 def make_pairs(cache: Cache, idx: np.ndarray, limit: int | None, seed: int) -> np.ndarray:
@@ -150,7 +152,8 @@ def real_target_fid(cache: Cache, train_idx: np.ndarray, canon: np.ndarray, pair
                     real: dict, seed: int, draws: int = 1) -> dict:
     """What real motion of the right cell scores on the FID: `real_target_takes` against the evaluated clips. The
     copies' FID compares those clips with themselves, a floor no new take reaches (on Bandai-Namco's test pairs a
-    real take of the cell scores 16.6, the copies 2.3). Pairs whose cell has no train take are left out. The
+    real take of the cell scores 16.6 and the copies 2.3 with one set of judges, 54-70 and 6.6 with another). Pairs
+    whose cell has no train take are left out. The
     headline is the takes drawn with `seed`; `draws` sets of takes (seed, seed + 1, ...) give its spread, as
     `au_draws` gives a model's."""
     rows = []
@@ -222,10 +225,6 @@ def generate(model: ModelUnderTest, codes: Codes, pairs: np.ndarray, samples: in
             float(np.mean(spreads)) if spreads else None)
 
 
-FIDS = ("content_fid", "class_fid")
-DRAWN = ("content_acc", "class_acc", "joint_acc", *FIDS)  # read on every AU draw
-
-
 def conv_scores(outputs: np.ndarray, pairs: np.ndarray, cache: Cache, judges: Judges, real: dict
                 ) -> tuple[dict, tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
     """The DRAWN figures of outputs (the conv judges' accuracies, None without pairs, and the FIDs), with the conv
@@ -246,10 +245,10 @@ def au_draws(first: dict, model: ModelUnderTest, codes: Codes, pairs: np.ndarray
              canon: np.ndarray, seconds: np.ndarray, cache: Cache, judges: Judges, real: dict, au: str = "sample"
              ) -> dict:
     """How far one method's headline figures move with the AU draw: the DRAWN figures of each of the K sampled
-    AU codes per pair (`first`: draw 0's scores, the headline), and their mean, min and max. One draw's content
-    FID moves by ~10 between draws of the built-in model on Bandai-Namco's test pairs, as much as many changes to
-    a model do; a difference smaller than the range is not a difference. One draw where the AU code is not
-    sampled (`au`: content, zero)."""
+    AU codes per pair (`first`: draw 0's scores, the headline), and their mean, min and max. The built-in model's
+    content FID on Bandai-Namco's test pairs is 48-62 over four draws, as much as many changes to a model move it;
+    a difference smaller than the range is not a difference. One draw where the AU code is not sampled (`au`:
+    content, zero)."""
     rows = [{k: first[k] for k in DRAWN}]
     for draw in range(1, samples if len(pairs) and au == "sample" else 1):
         rows.append(conv_scores(generate(model, codes, pairs, samples, seed, canon, seconds, draw=draw, au=au)[0],
@@ -371,22 +370,18 @@ def evaluate(cache_path, model_path, report_dir, *, split: str = "test", pairs: 
     report["pairs_total"] = int(len(make_pairs(cache, idx, None, seed)))
     report["samples"] = int(samples)
     log(f"transfer on {len(pair_list)} pairs")
-    transfer = {}
+    scored, generated = {}, {}
     seconds = clip_seconds(cache)
-    outputs, diversity = generate(model, codes, pair_list, samples, seed, canon, seconds, au=au)
-    transfer["dlord"] = transfer_scores(outputs, pair_list, cache, judges, real, diversity, nearest)
-    transfer["dlord"]["au_draws"] = au_draws(transfer["dlord"], model, codes, pair_list, samples, seed, canon,
-                                             seconds, cache, judges, real, au)
-    transfer["copy_content"] = transfer_scores(canon[pair_list[:, 1]], pair_list, cache, judges, real, 0.0, nearest)
-    transfer["copy_style"] = transfer_scores(canon[pair_list[:, 0]], pair_list, cache, judges, real, 0.0, nearest)
-    generated = {"dlord": (outputs, model, codes)}
-    for name, other in compared.items():
-        other_outputs, other_div = generate(other, compare_codes[name], pair_list, samples, seed, canon, seconds,
-                                            au=au)
-        transfer[name] = transfer_scores(other_outputs, pair_list, cache, judges, real, other_div, nearest)
-        transfer[name]["au_draws"] = au_draws(transfer[name], other, compare_codes[name], pair_list, samples, seed,
-                                              canon, seconds, cache, judges, real, au)
-        generated[name] = (other_outputs, other, compare_codes[name])
+    for name, m, m_codes in [("dlord", model, codes)] + [(n, o, compare_codes[n]) for n, o in compared.items()]:
+        outputs, diversity = generate(m, m_codes, pair_list, samples, seed, canon, seconds, au=au)
+        scored[name] = transfer_scores(outputs, pair_list, cache, judges, real, diversity, nearest)
+        scored[name]["au_draws"] = au_draws(scored[name], m, m_codes, pair_list, samples, seed, canon, seconds,
+                                            cache, judges, real, au)
+        generated[name] = (outputs, m, m_codes)
+    transfer = {"dlord": scored.pop("dlord"),  # then the copies, then the --compare models (the report's order)
+                "copy_content": transfer_scores(canon[pair_list[:, 1]], pair_list, cache, judges, real, 0.0, nearest),
+                "copy_style": transfer_scores(canon[pair_list[:, 0]], pair_list, cache, judges, real, 0.0, nearest),
+                **scored}
     report["transfer"] = transfer
     report["quality"] = quality_scores(cache, idx, canon, pair_list, generated)
     report["diversity_reference"] = real_spread(cache, canon)
