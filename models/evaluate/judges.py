@@ -5,7 +5,9 @@ architecture's blind spots: `conv`, the paper's 1D convolutions over canonical p
 penultimate layer is the feature space of CSDF and FID; and `stats`, an MLP on per-clip statistics that ignore time
 order (`clip_statistics`). Both see canonical clips in the source's units (root of frame 0 at the origin, facing +x,
 Z-up; scaling undone), standardized with statistics of their training clips, so they judge real clips and any
-model's outputs in one representation, whatever normalization a model was trained with.
+model's outputs in one representation, whatever normalization a model was trained with. Each judge is an ensemble
+of `ClassifierConfig.members` nets of consecutive seeds: one net's verdicts move with its seed by as much as the
+differences between models that evaluate is asked to tell apart.
 
 A judge trained on one actor's body learns that body: every learned judge is trained on its clips put on random
 bodies (`reproportion`: each bone's length and the height scaled within ±`proportions`), so outputs on another
