@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from dlord.formats.body.geometry import frame_blocks
 from dlord.formats.errors import FormatError, FormatWarning
 from dlord.formats.files import bvh
 from dlord.formats.files.bvh import read_bvh, with_end_sites
@@ -138,7 +139,7 @@ def test_end_sites_in_frame_blocks_equal_one_block(monkeypatch):
     motion = read_bvh(XIA)
     whole = with_end_sites(motion)
     with monkeypatch.context() as patch:
-        patch.setattr(bvh, "_FK_FRAMES", 7)
+        patch.setattr(bvh, "frame_blocks", lambda n: frame_blocks(n, 7))  # (end_site_points' blocks of frames)
         blocks = with_end_sites(motion)
     assert blocks.joint_names == whole.joint_names and len(whole.joint_names) > motion.n_joints
     np.testing.assert_array_equal(blocks.positions, whole.positions)

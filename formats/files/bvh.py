@@ -506,28 +506,19 @@ def _append_end_sites(skeleton: BvhSkeleton, world_pos: np.ndarray,
 
 
 def with_end_sites(motion: Motion) -> Motion:
-    """`motion` with its BVH End Sites (head top, toe and finger tips) added as named points "<joint>_End", for
-    writers of point formats (CSV, C3D, TRC); motions without a skeleton, or that already hold them, unchanged."""
+    """`motion` with its BVH End Sites (head top, toe and finger tips) added as named points "<joint>_End"
+    (`end_site_points`), for writers of point formats (CSV, C3D, TRC); motions without a skeleton, or that already
+    hold them, unchanged."""
     skeleton = motion.skeleton
     if (skeleton is None or motion.rotations is None or motion.translations is None
             or len(motion.joint_names) != len(skeleton.names) or all(site is None for site in skeleton.end_sites)):
         return motion
-    n_joints = len(skeleton.names)
-    positions = np.empty((motion.n_frames, n_joints + sum(site is not None for site in skeleton.end_sites), 3),
-                         np.float32)
-    positions[:, :n_joints] = motion.positions  # the joints keep the motion's own positions
-    step = max(1, _FK_FRAMES)
-    for start in range(0, motion.n_frames, step):  # in blocks of frames: no float64 [T, J, 3, 3] of a long clip
-        frames = slice(start, start + step)
-        world_pos, world_rot = forward_kinematics(skeleton.parents, motion.translations[frames],
-                                                  local_rotation_matrices(skeleton, motion.rotations[frames]))
-        block, names, parents = _append_end_sites(skeleton, world_pos, world_rot)
-        positions[frames, n_joints:] = block[:, n_joints:]
-    return replace(motion, positions=positions, joint_names=names, parents=parents, skeleton=None, rotations=None,
-                   translations=None)
-
-
-_FK_FRAMES = 4096  # frames per block of with_end_sites' forward kinematics
+    owners = [j for j, site in enumerate(skeleton.end_sites) if site is not None]
+    positions = np.concatenate([np.asarray(motion.positions, np.float32), end_site_points(motion, owners)], axis=1)
+    return replace(motion, positions=positions, joint_names=list(skeleton.names) +
+                   [skeleton.end_site_name(j) for j in owners],
+                   parents=np.concatenate([skeleton.parents, np.array(owners, dtype=np.int64)]), skeleton=None,
+                   rotations=None, translations=None)
 
 
 def channel_blocks(motion: Motion):
