@@ -8,7 +8,7 @@ import pytest
 
 from dlord import formats
 from dlord.formats.body.rotations import local_rotation_matrices
-from dlord.formats.body.rotations import best_fit_rotation, swing
+from dlord.formats.body.rotations import axis_angle, best_fit_rotation, swing
 from dlord.formats.body.ik import IKClip, solve_ik, solve_ik_clips
 from dlord.formats.body.rotations import euler_to_matrix, matrix_to_euler
 
@@ -54,6 +54,22 @@ def test_swing_and_best_fit_rotation_recover_known_rotations():
     # Minimal (no twist about a): the rotation turns about a x b, which it leaves in place.
     normal = np.cross(a[1:], b[1:])
     np.testing.assert_allclose(np.einsum("tab,tb->ta", rot[1:], normal), normal, atol=1e-9)
+
+
+def test_axis_angle_turns_about_its_axis_by_its_angle():
+    """The one Rodrigues rotation (the IK's toe turns, the feet's pitch): the swing between two directions is the
+    turn about their cross product by the angle between them; the axis stays; angles add."""
+    rng = np.random.default_rng(1)
+    a, b = rng.normal(size=(40, 3)), rng.normal(size=(40, 3))
+    axis = np.cross(a, b)
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    angle = np.arccos(np.sum(a * b, 1) / np.linalg.norm(a, axis=1) / np.linalg.norm(b, axis=1))
+    np.testing.assert_allclose(axis_angle(axis, angle), swing(a, b), atol=1e-9)
+    np.testing.assert_allclose(np.einsum("tab,tb->ta", axis_angle(axis, angle), axis), axis, atol=1e-12)
+    twice = axis_angle(axis, 2 * angle)
+    np.testing.assert_allclose(twice, axis_angle(axis, angle) @ axis_angle(axis, angle), atol=1e-9)
+    quarter = axis_angle(np.array([0.0, 0.0, 1.0]), np.pi / 2)  # one axis, one angle: right-handed
+    np.testing.assert_allclose(quarter @ [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], atol=1e-12)
 
 
 def test_float32_swing_turns_opposite_directions_by_a_half_turn():

@@ -39,6 +39,7 @@ from dlord.formats.body.geometry import (FRAME_BLOCK, body_hierarchy, bone_lengt
 from dlord.formats.body.joints import bare_name, body_side, find_joint
 from dlord.formats.body.markersets import MarkerRules, match_markers
 from dlord.formats.body.normalize import facing_yaw, rotated, up_rotation, yaw_matrix
+from dlord.formats.body.rotations import axis_angle
 from dlord.formats.body.units import guess_units
 from dlord.formats.errors import FormatError, unreadable
 from dlord.formats.motion import Motion
@@ -155,8 +156,7 @@ def _pitched(directions: np.ndarray, turn: np.ndarray, forward: np.ndarray) -> n
     built-in model's toes written on the CMU rig turned up to 127 degrees in a frame.) Where the hips face
     nowhere the feet stay."""
     axis = np.cross([0.0, 0.0, 1.0], forward)  # (to the hips' left: a positive turn lowers a forward-pointing toe)
-    out = directions * np.cos(turn)[..., None] + np.cross(axis, directions) * np.sin(turn)[..., None]
-    out += axis * np.sum(axis * directions, axis=-1, keepdims=True) * (1 - np.cos(turn))[..., None]  # (Rodrigues)
+    out = (axis_angle(axis, turn) @ directions[..., None])[..., 0]
     return np.where((vector_lengths(forward) > 0.5)[..., None], out, directions)
 
 

@@ -41,8 +41,8 @@ import numpy as np
 
 from dlord.formats.body.contacts import eased
 from dlord.formats.body.geometry import median, vector_lengths
-from dlord.formats.body.rotations import (POSITION_CHANNELS, ROTATION_CHANNELS, full_rotation_order,
-                                         local_rotation_matrices, matrix_to_euler, best_fit_rotation, cross,
+from dlord.formats.body.rotations import (POSITION_CHANNELS, ROTATION_CHANNELS, axis_angle, best_fit_rotation,
+                                         cross, full_rotation_order, local_rotation_matrices, matrix_to_euler,
                                          swing, unit_vectors)
 from dlord.formats.motion import BvhSkeleton, Motion
 
@@ -413,25 +413,9 @@ def _above_floors(rotation, origin, foot, shin, chains, local, translations, up:
         turn = np.where(usable, np.minimum(turn, np.mod(np.pi / 2 - phase, 2 * np.pi)), 0.0)
         turned = turn > 0
         if turned.any():
-            rotation = np.where(turned, _compose(_about(axis.T, turn), rotation), rotation)
+            rotation = np.where(turned, _compose(np.moveaxis(axis_angle(axis, turn), (-2, -1), (0, 1)), rotation),
+                                rotation)
     return rotation
-
-
-def _about(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
-    """[3, 3, T]: the rotations by `angle` [T] (radians, right-handed) about unit `axis` [3, T] (Rodrigues)."""
-    cos, sin = np.cos(angle), np.sin(angle)
-    x, y, z = axis
-    out = (1.0 - cos) * axis[:, None] * axis[None, :]
-    out[0, 0] += cos
-    out[1, 1] += cos
-    out[2, 2] += cos
-    out[0, 1] -= sin * z
-    out[1, 0] += sin * z
-    out[0, 2] += sin * y
-    out[2, 0] -= sin * y
-    out[1, 2] -= sin * x
-    out[2, 1] += sin * x
-    return out
 
 
 # ------------------------------------------------------------------------------------------ rotations

@@ -119,6 +119,27 @@ def _components_first(shape: tuple, trailing: int, dtype=np.float64) -> np.ndarr
     return np.moveaxis(empty, tuple(range(trailing)), tuple(range(-trailing, 0)))
 
 
+def axis_angle(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """[..., 3, 3]: the rotations by `angle` [...] (radians, right-handed) about unit `axis` [..., 3] (Rodrigues:
+    cos I + sin [axis]x + (1 - cos) axis axis^T), each component a contiguous array (`_components_first`)."""
+    axis = np.asarray(axis)
+    cos, sin = np.cos(angle), np.sin(angle)
+    x, y, z = axis[..., 0], axis[..., 1], axis[..., 2]
+    rot = _components_first(np.broadcast_shapes(axis.shape[:-1], np.shape(angle)) + (3, 3), 2,
+                            np.result_type(axis, angle, np.float32))
+    for i in range(3):
+        for j in range(3):
+            rot[..., i, j] = (1.0 - cos) * axis[..., i] * axis[..., j]
+        rot[..., i, i] += cos
+    rot[..., 0, 1] -= sin * z
+    rot[..., 1, 0] += sin * z
+    rot[..., 0, 2] += sin * y
+    rot[..., 2, 0] -= sin * y
+    rot[..., 1, 2] -= sin * x
+    rot[..., 2, 1] += sin * x
+    return rot
+
+
 def swing(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """[..., 3, 3]: the smallest rotation taking direction a onto direction b (both [..., 3]).
 
