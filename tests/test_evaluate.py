@@ -222,11 +222,11 @@ def test_judges_recognise_real_test_clips(judged):
     idx = cache.indices("test")
     assert (real["content_pred"] == cache.content_labels[idx]).mean() == 1.0
     assert (real["class_pred"] == cache.class_labels[idx]).mean() == 1.0
-    assert real["content_feat"].shape == (len(idx), 256)
+    assert real["content_feat"].shape == (FAST_JUDGE.members, len(idx), 256)  # every member's features
 
 
 def test_a_judge_is_its_members_mean_probability(judged):
-    """Each judge is an ensemble: the verdict is the members' mean probability, the features the first member's."""
+    """Each judge is an ensemble: the verdict is the members' mean probability; the features are every member's."""
     cache, canon, judges, _, _, _ = judged
     for kind in ("conv", "stats"):
         judge = judges[kind]["class"]
@@ -239,9 +239,10 @@ def test_a_judge_is_its_members_mean_probability(judged):
         with torch.no_grad():
             probs = [torch.softmax(net(standardized(rows, m, s)), 1) for net, m, s in
                      zip(judge.nets, judge.means, judge.stds)]
-            own = judge.nets[0].features(standardized(rows, judge.means[0], judge.stds[0])).numpy()
+            own = [net.features(standardized(rows, m, s)).numpy() for net, m, s in
+                   zip(judge.nets, judge.means, judge.stds)]
         assert np.array_equal(pred, (probs[0] + probs[1]).argmax(1).numpy())
-        assert np.allclose(feat, own)
+        assert feat.shape == (2, len(clips), 256) and np.allclose(feat, np.stack(own))
 
 
 def test_copy_baselines_score_the_judges_real_accuracy(judged):
@@ -296,13 +297,15 @@ def test_real_target_takes_are_train_takes_of_each_pairs_cell(judged):
     fid = protocol.real_target_fid(cache, kept, canon, pairs, judges, real, 0)
     content_feat = judges["conv"]["content"].run(canon[takes[found]])[1]
     assert fid["pairs"] == found.sum()
-    assert fid["content_fid"] == pytest.approx(metrics.frechet_distance(content_feat, real["content_feat"]))
+    members = [metrics.frechet_distance(f, r) for f, r in zip(content_feat, real["content_feat"])]
+    assert fid["fid_members"]["content"] == pytest.approx(members) and members[0] != pytest.approx(members[1])
+    assert fid["content_fid"] == pytest.approx(np.mean(members))  # the mean over the members' feature spaces
     drawn = protocol.real_target_fid(cache, kept, canon, pairs, judges, real, 0, draws=3)
     assert drawn["content_fid"] == fid["content_fid"] and drawn["draws"]["draws"] == 3  # draw 0 is the headline
     second = protocol.real_target_takes(cache, kept, pairs, 1)  # the next draw: other takes of the same cells
     second_feat = judges["conv"]["content"].run(canon[second[second >= 0]])[1]
     assert drawn["draws"]["content_fid"]["draws"][1] == pytest.approx(
-        metrics.frechet_distance(second_feat, real["content_feat"]))
+        np.mean([metrics.frechet_distance(f, r) for f, r in zip(second_feat, real["content_feat"])]))
     assert drawn["draws"]["content_fid"]["min"] <= drawn["draws"]["content_fid"]["mean"] <= \
         drawn["draws"]["content_fid"]["max"]
 
@@ -460,6 +463,9 @@ def test_evaluate_writes_the_documented_report(tiny_run):
             "content_acc", "class_acc", "joint_acc"} and set(scores["agreement"]["class"]) == {
             "conv~stats", "conv~nearest", "stats~nearest"}
         assert scores["judges"]["conv"]["class_acc"] == scores["class_acc"]  # the conv judges are the headline's
+        for task in ("content", "class"):  # each FID is the mean over the judge members' feature spaces
+            members = scores["fid_members"][task]
+            assert len(members) == ClassifierConfig().members and scores[f"{task}_fid"] == pytest.approx(np.mean(members))
     for method in ("dlord", "compare", "again"):  # every generated method on each of its 4 AU draws
         draws = report["transfer"][method]["au_draws"]
         assert draws["draws"] == report["samples"] == 4
@@ -473,6 +479,7 @@ def test_evaluate_writes_the_documented_report(tiny_run):
     assert "### Over the AU draws" in (report_dir / "report.md").read_text()
     assert report["real_target_fid"]["pairs"] > 0 and report["real_target_fid"]["content_fid"] >= 0
     assert "A real take of the target cell" in (report_dir / "report.md").read_text()
+    assert "- Content FID in each member's feature space: dlord " in (report_dir / "report.md").read_text()
     for clips in ("real", "reproportioned"):  # every judge on the real test clips, and on other bodies
         assert set(report["classifiers"][clips]["judges"]) == {"conv", "stats", "nearest"}
     assert report["classifiers"]["real"]["judges"]["conv"]["class_acc"] == report["classifiers"]["class_real_acc"]

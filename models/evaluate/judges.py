@@ -2,7 +2,7 @@
 
 Two kinds, each with a content (action) and a class (style / identity) head, so that a verdict does not hang on one
 architecture's blind spots: `conv`, the paper's 1D convolutions over canonical positions in time, whose 256-d
-penultimate layer is the feature space of CSDF and FID; and `stats`, an MLP on per-clip statistics that ignore time
+penultimate layers are the feature spaces of CSDF and FID; and `stats`, an MLP on per-clip statistics that ignore time
 order (`clip_statistics`). Both see canonical clips in the source's units (root of frame 0 at the origin, facing +x,
 Z-up; scaling undone), standardized with statistics of their training clips, so they judge real clips and any
 model's outputs in one representation, whatever normalization a model was trained with. Each judge is an ensemble
@@ -117,8 +117,9 @@ def clip_statistics(clips: np.ndarray) -> np.ndarray:
 @dataclass
 class Judge:
     """A trained classifier of one kind (`KINDS`): an ensemble of nets (seeds seed, seed + 1, ...), each with the
-    standardization of its own training inputs. The verdict is the label of the members' mean probability; the
-    features (CSDF, FID) are the first member's, one fixed space."""
+    standardization of its own training inputs. The verdict is the label of the members' mean probability; `run`
+    gives every member's features, since one net's feature space moves with its seed as its verdicts do (CSDF reads
+    the first member's, FID is the mean over the members' spaces: `metrics.member_frechet`)."""
 
     nets: list[nn.Module]
     means: list[np.ndarray]   # per member: [C] per channel (conv) or per statistic (stats)
@@ -128,21 +129,22 @@ class Judge:
 
     @torch.no_grad()
     def run(self, clips: np.ndarray, batch: int = 128) -> tuple[np.ndarray, np.ndarray]:
-        """Canonical clips [N, T, J, 3] -> (predicted labels [N], 256-d features [N, 256])."""
+        """Canonical clips [N, T, J, 3] -> (predicted labels [N], each member's 256-d features [M, N, 256])."""
         preds, feats = [], []
         for start in range(0, len(clips), batch):
             rows = judge_input(self.kind, clips[start:start + batch])
-            probs = 0
-            for k, (net, mean, std) in enumerate(zip(self.nets, self.means, self.stds)):
+            probs, members = 0, []
+            for net, mean, std in zip(self.nets, self.means, self.stds):
                 net.eval()
                 f = net.features(standardized(rows, mean, std))
                 probs = probs + torch.softmax(net.head(f), 1)
-                if k == 0:
-                    feats.append(f.numpy())
+                members.append(f.numpy())
             preds.append(probs.argmax(1).numpy())
+            feats.append(np.stack(members))
         if not preds:
-            return np.zeros(0, np.int64), np.zeros((0, self.nets[0].head[-1].in_features), np.float32)
-        return np.concatenate(preds), np.concatenate(feats)
+            return (np.zeros(0, np.int64),
+                    np.zeros((len(self.nets), 0, self.nets[0].head[-1].in_features), np.float32))
+        return np.concatenate(preds), np.concatenate(feats, axis=1)
 
 
 def judge_input(kind: str, clips: np.ndarray) -> np.ndarray:

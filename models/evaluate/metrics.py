@@ -90,6 +90,14 @@ def frechet_distance(a: np.ndarray, b: np.ndarray) -> float | None:
     return float(((a.mean(0) - b.mean(0)) ** 2).sum() + np.trace(s1) + np.trace(s2) - 2 * cross)
 
 
+def member_frechet(a: np.ndarray, b: np.ndarray) -> dict:
+    """FID in each judge member's feature space (`Judge.run`'s [M, N, F] against [M, N', F]) and their mean, the
+    headline: one feature net's FID moves with its seed (the built-in model's outputs on Bandai-Namco's test pairs
+    score 59, 45 and 36 in three members' spaces), so a single space would rank models by its own seed."""
+    members = [frechet_distance(x, y) for x, y in zip(a, b)]
+    return {"fid": None if None in members else float(np.mean(members)), "members": members}
+
+
 def mean_pairwise_distance(clips: np.ndarray) -> float | None:
     """Mean MPJPE over all unordered pairs of clips [K, T, J, 3]."""
     if len(clips) < 2:

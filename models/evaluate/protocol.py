@@ -35,9 +35,8 @@ from dlord.formats.body.joints import LEFT_FOOT
 from dlord.models.codes import Codes
 from dlord.models.evaluate.judges import PROPORTIONS, ClassifierConfig, Judge, get_judges, reproportion
 from dlord.models.evaluate.metrics import (bone_variance, centroid_table, chance_level, clip_seconds, cosine_rows,
-                                           duration_scores, duration_targets, factor_effects, frechet_distance,
-                                           mean_pairwise_distance, motion_quality, mpjpe, output_seconds,
-                                           probe_accuracy)
+                                           duration_scores, duration_targets, factor_effects, mean_pairwise_distance,
+                                           member_frechet, motion_quality, mpjpe, output_seconds, probe_accuracy)
 from dlord.models.evaluate.model import ModelUnderTest, canonical, to_source
 from dlord.models.evaluate.neighbours import NearestJudge
 from dlord.models.evaluate.report import METHODS, write_report
@@ -118,7 +117,7 @@ def transfer_scores(outputs: np.ndarray, pairs: np.ndarray, cache: Cache, judges
             refs = {"content": cell, "class": cell}
         for kind, feat in (("content", content_feat), ("class", class_feat)):
             if refs[kind] is not None and len(refs[kind]):
-                csdf[kind].append(float(cosine_rows(feat[p:p + 1], real[kind + "_feat"][refs[kind]]).mean()))
+                csdf[kind].append(float(cosine_rows(feat[0, p:p + 1], real[kind + "_feat"][0, refs[kind]]).mean()))
     return {
         **drawn,
         "content_csdf": float(np.mean(csdf["content"])) if csdf["content"] else None,
@@ -152,8 +151,8 @@ def real_target_fid(cache: Cache, train_idx: np.ndarray, canon: np.ndarray, pair
                     real: dict, seed: int, draws: int = 1) -> dict:
     """What real motion of the right cell scores on the FID: `real_target_takes` against the evaluated clips. The
     copies' FID compares those clips with themselves, a floor no new take reaches (on Bandai-Namco's test pairs a
-    real take of the cell scores 16.6 and the copies 2.3 with one set of judges, 54-70 and 6.6 with another). Pairs
-    whose cell has no train take are left out. The
+    real take of the cell scores 51-67 over four draws of takes and copy-content 5.6, in the mean of three judge
+    members' spaces). Pairs whose cell has no train take are left out. The
     headline is the takes drawn with `seed`; `draws` sets of takes (seed, seed + 1, ...) give its spread, as
     `au_draws` gives a model's."""
     rows = []
@@ -163,8 +162,7 @@ def real_target_fid(cache: Cache, train_idx: np.ndarray, canon: np.ndarray, pair
         if len(takes) < 2:
             return {"pairs": int(len(takes)), "content_fid": None, "class_fid": None}
         clips = canon[takes]
-        rows.append({"content_fid": frechet_distance(judges["conv"]["content"].run(clips)[1], real["content_feat"]),
-                     "class_fid": frechet_distance(judges["conv"]["class"].run(clips)[1], real["class_feat"])})
+        rows.append(fids(judges["conv"]["content"].run(clips)[1], judges["conv"]["class"].run(clips)[1], real))
     return {"pairs": int(len(takes)), **rows[0], "draws": {"draws": len(rows), **spread(rows, FIDS)}}
 
 
@@ -227,8 +225,8 @@ def generate(model: ModelUnderTest, codes: Codes, pairs: np.ndarray, samples: in
 
 def conv_scores(outputs: np.ndarray, pairs: np.ndarray, cache: Cache, judges: Judges, real: dict
                 ) -> tuple[dict, tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
-    """The DRAWN figures of outputs (the conv judges' accuracies, None without pairs, and the FIDs), with the conv
-    judges' (content, class) verdicts and (content, class) features."""
+    """The DRAWN figures of outputs (the conv judges' accuracies, None without pairs, and the FIDs with each judge
+    member's), with the conv judges' (content, class) verdicts and (content, class) features [M, N, F]."""
     content_pred, content_feat = judges["conv"]["content"].run(outputs)
     class_pred, class_feat = judges["conv"]["class"].run(outputs)
     content_ok = content_pred == cache.content_labels[pairs[:, 1]]
@@ -236,9 +234,17 @@ def conv_scores(outputs: np.ndarray, pairs: np.ndarray, cache: Cache, judges: Ju
     accuracy = lambda ok: float(ok.mean()) if len(pairs) else None
     return ({"content_acc": accuracy(content_ok), "class_acc": accuracy(class_ok),
              "joint_acc": accuracy(content_ok & class_ok),
-             "content_fid": frechet_distance(content_feat, real["content_feat"]),
-             "class_fid": frechet_distance(class_feat, real["class_feat"])},
+             **fids(content_feat, class_feat, real)},
             (content_pred, class_pred), (content_feat, class_feat))
+
+
+def fids(content_feat: np.ndarray, class_feat: np.ndarray, real: dict) -> dict:
+    """The FIDS of the conv judges' features [M, N, F] against the real clips': each the mean over the judges'
+    member spaces (`member_frechet`), with every member's figure (`fid_members`)."""
+    content = member_frechet(content_feat, real["content_feat"])
+    klass = member_frechet(class_feat, real["class_feat"])
+    return {"content_fid": content["fid"], "class_fid": klass["fid"],
+            "fid_members": {"content": content["members"], "class": klass["members"]}}
 
 
 def au_draws(first: dict, model: ModelUnderTest, codes: Codes, pairs: np.ndarray, samples: int, seed: int,
@@ -246,7 +252,7 @@ def au_draws(first: dict, model: ModelUnderTest, codes: Codes, pairs: np.ndarray
              ) -> dict:
     """How far one method's headline figures move with the AU draw: the DRAWN figures of each of the K sampled
     AU codes per pair (`first`: draw 0's scores, the headline), and their mean, min and max. The built-in model's
-    content FID on Bandai-Namco's test pairs is 48-62 over four draws, as much as many changes to a model move it;
+    content FID on Bandai-Namco's test pairs is 39-51 over four draws, as much as many changes to a model move it;
     a difference smaller than the range is not a difference. One draw where the AU code is not sampled (`au`:
     content, zero)."""
     rows = [{k: first[k] for k in DRAWN}]
@@ -387,11 +393,14 @@ def evaluate(cache_path, model_path, report_dir, *, split: str = "test", pairs: 
     report["diversity_reference"] = real_spread(cache, canon)
     report["diversity_how"] = (f"mean MPJPE ({cache.units}) between the {samples} AU samples of one pair, over the "
                                f"first {min(DIVERSITY_PAIRS, len(pair_list))} pairs; copies are deterministic (0)")
-    report["csdf_how"] = ("mean cosine similarity of 256-d penultimate features between the output and the real "
-                          f"{split} clips of the target cell (class of A, content of B); where that cell has no real "
-                          "clip, the content judge's features are compared with the real clips of B's content and the "
-                          "class judge's with the real clips of A's class (counted in csdf_fallback_pairs)")
-    report["fid_how"] = f"Frechet distance between the outputs' features and the real {split} clips' features"
+    report["csdf_how"] = ("mean cosine similarity of 256-d penultimate features (the conv judge's first member's) "
+                          f"between the output and the real {split} clips of the target cell (class of A, content of "
+                          "B); where that cell has no real clip, the content judge's features are compared with the "
+                          "real clips of B's content and the class judge's with the real clips of A's class (counted "
+                          "in csdf_fallback_pairs)")
+    report["fid_how"] = (f"Frechet distance between the outputs' features and the real {split} clips' features, the "
+                         f"mean over the conv judge's {len(judges['conv']['content'].nets)} members' feature spaces "
+                         "(each member's in `fid_members`)")
     report["real_target_fid"] = real_target_fid(cache, train_idx, canon, pair_list, judges, real, seed, samples)
 
     figures = ["class_codes.png", "content_codes.png", "transfer.png"]

@@ -43,6 +43,17 @@ def real_target_line(fid: dict) -> str:
             "evaluated clips with themselves.")
 
 
+def member_line(report: dict) -> str:
+    """Content FID in each judge member's feature space, per method and for the real take (the headline's mean)."""
+    rows = {m: v["fid_members"]["content"] for m, v in report["transfer"].items() if "fid_members" in v}
+    if "fid_members" in report["real_target_fid"]:
+        rows["real take of the cell"] = report["real_target_fid"]["fid_members"]["content"]
+    if not rows:
+        return ""
+    return ("- Content FID in each member's feature space: "
+            + "; ".join(f"{m} " + " / ".join(_fmt(f, 1) for f in fids) for m, fids in rows.items()) + ".")
+
+
 def headline(report: dict) -> list[str]:
     """The Table II-style rows (markdown), with the judges' accuracy on real clips first."""
     c = report["classifiers"]
@@ -132,6 +143,7 @@ def write_report(report: dict, tables: dict, folder: Path) -> None:
              f"{report['au']}. Units: {report['units']}.",
              "", "## Transfer (paper Table II)", ""] + headline(report) + draw_lines(report) + [
         "", f"- CSDF: {report['csdf_how']}.", f"- FID: {report['fid_how']}. {real_target_line(report['real_target_fid'])}",
+        *filter(None, [member_line(report)]),
         f"- Diversity: {report['diversity_how']}. Real-clip spread: "
         f"{_fmt(report['diversity_reference']['real_spread'])} over {report['diversity_reference']['cells']} cells "
         f"with several takes.",
