@@ -108,6 +108,10 @@ class RichReporter:
               help="A cache of several datasets (a mixed layout): each dataset gets a class-code part of its own, "
                    "for its actors' reading of a shared style name; the bundle keeps each style as learnt on the "
                    "dataset most of its clips came from (measured: docs/RESULTS.md (p); off by default).")
+@click.option("--dataset-contents", is_flag=True, default=None,
+              help="A cache of several datasets (a mixed layout): a content name they share (walk, run) gets a "
+                   "content code per dataset; the bundle keeps each name's code from the dataset most of its clips "
+                   "came from, so its labels are the cache's.")
 @click.option("--batch-size", type=click.IntRange(1), default=None, help="Clips per step (preset: 16 / 64 / 8).")
 @click.option("--lr", type=FiniteFloatRange(min=0, min_open=True), default=None,
               help="Adam learning rate of the networks (preset: 1e-4 / 1e-3).")
@@ -122,7 +126,7 @@ class RichReporter:
 @click.option("-q", "--quiet", is_flag=True, help="No progress display.")
 @user_errors
 def command(cache, run_dir, stages, epochs, preset, mode, class_input, class_kind, representation, au_noise, au_l2,
-            freeze_generator, adversarial, dataset_codes, batch_size, lr, latent_lr_mult, checkpoint_every, seed, device,
+            freeze_generator, adversarial, dataset_codes, dataset_contents, batch_size, lr, latent_lr_mult, checkpoint_every, seed, device,
             threads, resume, half, quiet):
     """Train D-LORD on CACHE (from `dlord preprocess`), writing RUN_DIR/model.dlord.
 
@@ -148,7 +152,7 @@ def command(cache, run_dir, stages, epochs, preset, mode, class_input, class_kin
             train_overrides={"class_input": class_input, "class_kind": class_kind, "batch_size": batch_size, "lr": lr,
                              "latent_lr_mult": latent_lr_mult, "checkpoint_every": checkpoint_every,
                              "au_noise_std": au_noise, "au_l2": au_l2, "adversarial": adversarial,
-                             "dataset_codes": dataset_codes,
+                             "dataset_codes": dataset_codes, "dataset_contents": dataset_contents,
                              "tune_generator": False if freeze_generator else None,
                              "per_element": None if representation is None else representation == "trajectory"},
             seed=seed, device=device, resume=resume, reporter=reporter, cache_path=cache, half=half,

@@ -79,7 +79,7 @@ def save_bundle(path, model: "DLordModel", model_cfg: ModelConfig, cache: "Cache
     if half:
         tensors = {k: v.half() if v.is_floating_point() else v for k, v in tensors.items()}
     tensors["train/class_labels"] = data.class_labels.cpu().clone()
-    tensors["train/content_labels"] = data.content_labels.cpu().clone()
+    tensors["train/content_labels"] = data.content_names_labels()
     payload = {"format": FORMAT, "version": VERSION, "meta_json": json.dumps(meta, default=_jsonable),
                "tensors": tensors}
     with atomic_path(path) as tmp:

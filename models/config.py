@@ -91,6 +91,10 @@ class TrainConfig:
                                   # own reading of a shared style name), folded into each class's home dataset for the
                                   # bundle; measured in docs/RESULTS.md (p): more style by one judge, smoother outputs,
                                   # twice the content FID of the shipped model, so off by default
+    dataset_contents: bool = False  # a cache of several datasets: a content name shared by datasets (walk, run) gets
+                                  # one content code per dataset, so one dataset's walks are not asked to share
+                                  # another's code (other actors, speeds, takes); the bundle keeps each name's code
+                                  # from its home dataset (most of its clips), so its vocabulary is the cache's
     class_kind: str = "auto"      # what a class label is: "person" (retargeting: stylize's auto choices take the
                                   # style clip's body, B's AU, timing and residual transfer) or "style"; "auto" =
                                   # by the cache's layout (IDENTITY_LAYOUTS), resolved when training starts

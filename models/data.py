@@ -1,6 +1,7 @@
 """Cache -> the tensors training needs (train split only)."""
 from __future__ import annotations
 
+from collections import Counter
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,6 +21,8 @@ class TrainingData:
     positions       float32 [n, J*3, T] channels-first, normalized
     class_labels, content_labels  int64 [n] into the cache's full vocabularies (tables have one row per name)
     domain_labels   int64 [n]: the dataset each clip came from (the cache's `datasets`; all 0 for one dataset)
+    content_rows    int64 [n_contents]: the cache's content label each row of the content table reads (the
+                    identity, unless `by_dataset_content` gave a shared name extra rows, one per further dataset)
     clip_index      int64 [n]: rows of the cache these clips came from
     bones           int64 [B, 2]
     metres_per_unit normalized unit -> metres (cache scale x source unit), so the skeleton loss is in m^2
@@ -36,7 +39,7 @@ class TrainingData:
     metres_per_unit: float
     partners: list[np.ndarray]
     n_classes: int
-    n_contents: int
+    content_rows: np.ndarray
     domain_names: list[str]
     n_joints: int
     frames: int
@@ -44,6 +47,14 @@ class TrainingData:
     @property
     def n_clips(self) -> int:
         return self.positions.shape[0]
+
+    @property
+    def n_contents(self) -> int:
+        return len(self.content_rows)
+
+    def content_names_labels(self) -> torch.Tensor:
+        """Each clip's label in the cache's content vocabulary (its row's name)."""
+        return torch.from_numpy(self.content_rows)[self.content_labels.cpu()]
 
     @property
     def n_domains(self) -> int:
@@ -76,8 +87,29 @@ def metres_per_normalized_unit(cache: Cache) -> float:
     return float(cache.norm.get("scale", 1.0)) * float(source)
 
 
-def training_data(cache: Cache, path=None, by_dataset: bool = False) -> TrainingData:
-    """`by_dataset`: label each clip with its dataset (the cache's `datasets`) instead of one for all."""
+def rows_by_dataset(contents: np.ndarray, datasets: list[str], n_names: int) -> tuple[np.ndarray, np.ndarray]:
+    """Content labels -> rows of a content table with one row per (dataset, name): a name keeps its own row in its
+    home dataset (the one with most of its clips; the first by name on a tie), and each further dataset with clips
+    of it gets a row after the names, in (name, dataset) order. Returns (row per clip, name per row)."""
+    counts = Counter(zip(contents.tolist(), datasets))
+    home: dict[int, str] = {}
+    for name, dataset in sorted(counts):
+        if name not in home or counts[name, dataset] > counts[name, home[name]]:
+            home[name] = dataset
+    row = {(name, dataset): name for name, dataset in home.items()}
+    names = list(range(n_names))
+    for name, dataset in sorted(counts):
+        if (name, dataset) not in row:
+            row[name, dataset] = len(names)
+            names.append(name)
+    return (np.array([row[pair] for pair in zip(contents.tolist(), datasets)], np.int64),
+            np.array(names, np.int64))
+
+
+def training_data(cache: Cache, path=None, by_dataset: bool = False,
+                  by_dataset_content: bool = False) -> TrainingData:
+    """`by_dataset`: label each clip with its dataset (the cache's `datasets`) instead of one for all;
+    `by_dataset_content`: content rows per (dataset, name) (`rows_by_dataset`)."""
     index = cache.indices("train")
     if len(index) == 0:
         raise FormatError(path, "the cache has no clips in the train split")
@@ -94,12 +126,15 @@ def training_data(cache: Cache, path=None, by_dataset: bool = False) -> Training
     domains = np.array([names.index(cache.datasets[i]) for i in index] if by_dataset else [0] * n, np.int64)
     partners = [np.nonzero((classes == classes[k]) & (domains == domains[k]) & (contents != contents[k]))[0]
                 for k in range(n)]
+    rows = np.arange(len(cache.content_names), dtype=np.int64)
+    if by_dataset_content and cache.datasets:
+        contents, rows = rows_by_dataset(contents, [cache.datasets[i] for i in index], len(rows))
     bones = np.asarray(cache.bones, dtype=np.int64).reshape(-1, 2)
     return TrainingData(
         positions=to_channels(torch.from_numpy(positions)),
         class_labels=torch.from_numpy(classes), content_labels=torch.from_numpy(contents),
         domain_labels=torch.from_numpy(domains),
         clip_index=index, bones=torch.from_numpy(bones), metres_per_unit=metres_per_normalized_unit(cache),
-        partners=partners, n_classes=len(cache.class_names), n_contents=len(cache.content_names), domain_names=names,
+        partners=partners, n_classes=len(cache.class_names), content_rows=rows, domain_names=names,
         n_joints=joints, frames=frames,
     )

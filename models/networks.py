@@ -302,6 +302,12 @@ class LatentTables(nn.Module):
             self.class_codes.add_(self.domain_codes[home.to(self.domain_codes.device)])
             self.domain_codes = None
 
+    @torch.no_grad()
+    def fold_contents(self, n_names: int) -> None:
+        """Keep the first `n_names` content rows (each name's code in its home dataset, `rows_by_dataset`) and drop
+        the rows other datasets had for a shared name: what a bundle stores and a content name stands for."""
+        self.content_codes = nn.Parameter(self.content_codes[:n_names].clone())
+
 
 class DLordModel(nn.Module):
     """Everything training optimizes and a bundle stores: generator, latent tables, encoders, AU-VAE, and the

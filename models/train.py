@@ -252,7 +252,8 @@ class Trainer:
             seed = torch.tensor([state.seed], dtype=torch.int64, device=device)
             dist.broadcast(seed, 0)
             state.seed = int(seed.item())
-        self.data: TrainingData = training_data(cache, cache_path, state.train_cfg.dataset_codes).to(device)
+        self.data: TrainingData = training_data(cache, cache_path, state.train_cfg.dataset_codes,
+                                                      state.train_cfg.dataset_contents).to(device)
         self.lord = state.mode == "lord"
         cfg = state.model_cfg
         n_contents = self.data.n_clips if self.lord else self.data.n_contents
@@ -606,10 +607,25 @@ def train(cache: Cache, run_dir, *, half: bool = False, **options) -> Path | Non
     return write_bundle(trainer, cache, run_dir, half=half) if trainer.main else None
 
 
+def _content_datasets(data: TrainingData, cache: Cache) -> dict:
+    """Per content name that had rows of its own per dataset, the dataset whose row the bundle keeps (home) and
+    the others."""
+    labels = data.content_labels.cpu()
+    dataset_of = {int(r): cache.datasets[int(data.clip_index[int(torch.nonzero(labels == r)[0])])]
+                  for r in torch.unique(labels)}
+    split = {}
+    for r in range(len(cache.content_names), data.n_contents):
+        name = cache.content_names[int(data.content_rows[r])]
+        entry = split.setdefault(name, {"home": dataset_of[int(data.content_rows[r])], "others": []})
+        entry["others"].append(dataset_of[r])
+    return split
+
+
 def write_bundle(trainer: Trainer, cache: Cache, run_dir, *, half: bool = False) -> Path:
     """RUN_DIR/model.dlord from a fitted trainer: weights, the run's summary and, after stage 2a, the read-outs
     of `calibrate` (smoothing, duration, body). A run with dataset codes has them folded into its class table first,
-    in the trainer's model itself (`fold_domains`: the bundle's tables are the only ones inference knows)."""
+    and one with dataset contents keeps each content name's home row (`fold_domains`, `fold_contents`, in the
+    trainer's model itself: the bundle's tables are the only ones inference knows)."""
     from .bundle import save_bundle
     from .calibrate import calibrate
 
@@ -624,6 +640,9 @@ def write_bundle(trainer: Trainer, cache: Cache, run_dir, *, half: bool = False)
                                "class_home": {cache.class_names[c]: trainer.data.domain_names[int(d)]
                                               for c, d in enumerate(home)
                                               if (trainer.data.class_labels == c).any()}}
+    if trainer.data.n_contents > len(cache.content_names) and not trainer.lord:
+        summary["content_datasets"] = _content_datasets(trainer.data, cache)
+        trainer.model.tables.fold_contents(len(cache.content_names))
     read_outs = {"duration": None, "body": None}
     if "2a" in state.completed:
         read_outs = calibrate(trainer, cache)
