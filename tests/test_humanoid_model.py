@@ -358,6 +358,47 @@ def test_each_dataset_has_a_class_code_part_of_its_own(humanoid):
     assert DLordModel(cfg, 19, 3, 4, n).tables.domain_codes is None
 
 
+def test_a_shared_content_name_gets_a_row_per_dataset_and_its_home_row_in_the_table():
+    """`rows_by_dataset`: a name keeps its row in the dataset with most of its clips (the first by name on a tie);
+    each further dataset's clips of it get a row of their own after the names."""
+    from dlord.models.data import rows_by_dataset
+
+    rows, names = rows_by_dataset(np.array([0, 0, 0, 1, 1, 0]), ["b", "b", "a", "a", "c", "c"], 3)
+    assert rows.tolist() == [0, 0, 3, 1, 5, 4]  # name 0: home b (2 clips); name 1: a and c tie, home a
+    assert names.tolist() == [0, 1, 2, 0, 0, 1]
+    rows, names = rows_by_dataset(np.array([2, 1]), ["a", "b"], 3)  # no name shared: the labels as they were
+    assert rows.tolist() == [2, 1] and names.tolist() == [0, 1, 2]
+
+
+def test_a_model_with_dataset_contents_reads_as_the_caches_vocabulary(humanoid, tmp_path):
+    """`train --dataset-contents`: training sees one content row per (dataset, name); the bundle keeps each name's
+    home row, the cache's names and labels, and says which dataset each kept row came from."""
+    from dataclasses import replace
+
+    import torch
+
+    from dlord.models.bundle import load_bundle
+    from dlord.models.train import fit, write_bundle
+
+    root, _ = humanoid
+    cache = load_cache(root / "h.h5")
+    n = cache.n_clips
+    shared = replace(cache, content_labels=np.zeros(n, np.int64), split=["train"] * n,
+                     datasets=["a", "a", "a", "b"])  # 4 clips
+    trainer = fit(shared, tmp_path / "run", preset="quick", epochs={"1": 3, "2a": 2, "2b": 2}, device="cpu",
+                  train_overrides={"dataset_contents": True})
+    assert trainer.data.n_contents == len(cache.content_names) + 1
+    assert trainer.data.content_labels.tolist() == [0, 0, 0, len(cache.content_names)]
+    learnt = trainer.model.tables.content_codes.detach().clone()
+    assert not torch.equal(learnt[0], learnt[-1])  # two codes for one name
+    bundle = load_bundle(write_bundle(trainer, shared, tmp_path / "run"))
+    assert bundle.content_names == list(cache.content_names)
+    torch.testing.assert_close(bundle.model.tables.content_codes.detach(), learnt[:len(cache.content_names)])
+    assert bundle.train_content_labels.tolist() == [0] * n
+    assert bundle.summary["content_datasets"] == {cache.content_names[0]: {"home": "a", "others": ["b"]}}
+    assert bundle.train_config["dataset_contents"] is True
+
+
 def test_a_model_of_several_datasets_names_each_styles_home(humanoid, tmp_path):
     """`train --dataset-codes`: the bundle holds each class's code as learnt on the dataset most of its clips came
     from (the dataset rows are folded in, so a bundle is read as any other) and says which that is."""
