@@ -111,7 +111,7 @@ class RichReporter:
 @click.option("--dataset-contents", is_flag=True, default=None,
               help="A cache of several datasets (a mixed layout): a content name they share (walk, run) gets a "
                    "content code per dataset; the bundle keeps each name's code from the dataset most of its clips "
-                   "came from, so its labels are the cache's.")
+                   "came from, so its labels are the cache's (measured: docs/RESULTS.md (w); off by default).")
 @click.option("--batch-size", type=click.IntRange(1), default=None, help="Clips per step (preset: 16 / 64 / 8).")
 @click.option("--lr", type=FiniteFloatRange(min=0, min_open=True), default=None,
               help="Adam learning rate of the networks (preset: 1e-4 / 1e-3).")
@@ -126,8 +126,8 @@ class RichReporter:
 @click.option("-q", "--quiet", is_flag=True, help="No progress display.")
 @user_errors
 def command(cache, run_dir, stages, epochs, preset, mode, class_input, class_kind, representation, au_noise, au_l2,
-            freeze_generator, adversarial, dataset_codes, dataset_contents, batch_size, lr, latent_lr_mult, checkpoint_every, seed, device,
-            threads, resume, half, quiet):
+            freeze_generator, adversarial, dataset_codes, dataset_contents, batch_size, lr, latent_lr_mult,
+            checkpoint_every, seed, device, threads, resume, half, quiet):
     """Train D-LORD on CACHE (from `dlord preprocess`), writing RUN_DIR/model.dlord.
 
     Under torchrun (e.g. `torchrun --nproc-per-node 2 -m dlord.cli.main train CACHE -o RUN`) the stages run with

@@ -94,7 +94,9 @@ class TrainConfig:
     dataset_contents: bool = False  # a cache of several datasets: a content name shared by datasets (walk, run) gets
                                   # one content code per dataset, so one dataset's walks are not asked to share
                                   # another's code (other actors, speeds, takes); the bundle keeps each name's code
-                                  # from its home dataset (most of its clips), so its vocabulary is the cache's
+                                  # from its home dataset (most of its clips), so its vocabulary is the cache's;
+                                  # measured in docs/RESULTS.md (w): locomotion style up at one seed of two, content
+                                  # FID 1.7-2.3x the shipped model's at both, so off by default
     class_kind: str = "auto"      # what a class label is: "person" (retargeting: stylize's auto choices take the
                                   # style clip's body, B's AU, timing and residual transfer) or "style"; "auto" =
                                   # by the cache's layout (IDENTITY_LAYOUTS), resolved when training starts
