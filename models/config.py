@@ -95,8 +95,8 @@ class TrainConfig:
                                   # one content code per dataset, so one dataset's walks are not asked to share
                                   # another's code (other actors, speeds, takes); the bundle keeps each name's code
                                   # from its home dataset (most of its clips), so its vocabulary is the cache's;
-                                  # measured in docs/RESULTS.md (w): locomotion style up at one seed of two, content
-                                  # FID 1.7-2.3x the shipped model's at both, so off by default
+                                  # measured in docs/RESULTS.md (w) over three seeds: style +0.01-0.03 by the three
+                                  # judges, content FID 1.46x the recipe's, so off by default
     class_kind: str = "auto"      # what a class label is: "person" (retargeting: stylize's auto choices take the
                                   # style clip's body, B's AU, timing and residual transfer) or "style"; "auto" =
                                   # by the cache's layout (IDENTITY_LAYOUTS), resolved when training starts
