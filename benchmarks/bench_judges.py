@@ -78,7 +78,6 @@ def main() -> None:
     print(json.dumps(results))
 
 
-
 def ensemble(judges: list[dict]) -> dict:
     """Single-net judges of several seeds as one ensemble judge per kind and task."""
     return {kind: {task: Judge([n for j in judges for n in j[kind][task].nets],

@@ -131,11 +131,12 @@ class Judge:
     def run(self, clips: np.ndarray, batch: int = 128) -> tuple[np.ndarray, np.ndarray]:
         """Canonical clips [N, T, J, 3] -> (predicted labels [N], each member's 256-d features [M, N, 256])."""
         preds, feats = [], []
+        for net in self.nets:
+            net.eval()
         for start in range(0, len(clips), batch):
             rows = judge_input(self.kind, clips[start:start + batch])
             probs, members = 0, []
             for net, mean, std in zip(self.nets, self.means, self.stds):
-                net.eval()
                 f = net.features(standardized(rows, mean, std))
                 probs = probs + torch.softmax(net.head(f), 1)
                 members.append(f.numpy())
