@@ -127,7 +127,7 @@ def parse_weights(text: str, n: int) -> list[float]:
 
 
 def written_line(info: dict) -> str:
-    """'wrote OUT: frames, rate, joints[, IK fit error][, foot skate]' for one written output."""
+    """'wrote OUT: frames, rate, joints[, IK fit error][, the stance foot's slide]' for one written output."""
     line = f"wrote {info['path']}: {info['frames']} frames at {info['fps']:g} fps, {info['joints']} joints"
     if "ik_error_mean_cm" in info:
         line += f", IK fit error mean {info['ik_error_mean_cm']:.2g} cm, max {info['ik_error_max_cm']:.2g} cm"
@@ -141,6 +141,10 @@ def written_line(info: dict) -> str:
         line += f", transfer: {info['transfer']}" + (" (auto)" if info["transfer_why"].startswith("auto") else "")
     if info.get("contact_frames") == 0:  # (not '0 -> 0 per contact frame': feet that never stop are not locked)
         line += ", feet: no contact found, none locked"
-    elif "skate_before" in info:
+    if "stance_slide" in info:  # (what a viewer sees; the skate per contact frame cannot see a foot never found)
+        content = info.get("content_stance_slide")
+        line += f", stance foot slides {info['stance_slide']:.2f} m/s" + (
+            f" (content {content:.2f})" if content is not None else "")
+    elif "skate_before" in info and info.get("contact_frames") != 0:
         line += f", foot skate {info['skate_before']:.3g} -> {info['skate_after']:.3g} per contact frame"
     return line

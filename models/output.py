@@ -329,7 +329,10 @@ STILL_SLIDING = 0.1
 # ... and one with a foot on the floor on this share of frames fewer than its content clip is first put on its feet
 # (`on_the_ground`): the styles learnt from a few short takes float over most of a walk (no foot within 2 cm on
 # 60-90 % of the frames, real walks 0 %). (At 0.25 the Bandai styles' walks were lowered too, some floating on a
-# quarter of their frames, and the nearest-real judge's style fell 0.04-0.08 on five rigs.)
+# quarter of their frames, and the nearest-real judge's style fell 0.04-0.08 on five rigs.) One that still slides
+# once carried by its steps, with a foot on the floor less often than its content clip's, is put on its feet too:
+# with no foot down its support had nothing to stand on (--strength 2 and --transfer residual on CMU rigs slid
+# 0.4-0.9 m/s, a foot down on 18-42 % of frames against the content's 53-100 %).
 HOVERING = 0.5
 
 
@@ -340,23 +343,29 @@ GAIT_WINDOWS, GAIT_WINDOW = 16, 2.0
 
 class Gait(NamedTuple):
     """What a content clip's feet do, which its output's may do too: how fast the weight-bearing foot slides (m/s,
-    at least `STILL_SLIDING`) and the share of frames some foot is on the floor (0 where no clip says: a label
-    sample of a jump must keep its flight)."""
+    the median over frames; None where no clip says) and the share of frames some foot is on the floor (0 where no
+    clip says: a label sample of a jump must keep its flight)."""
 
-    slide: float = STILL_SLIDING
+    slide: float | None = None
     grounded: float = 0.0
+
+    @property
+    def allowed(self) -> float:
+        """How fast an output's weight-bearing foot may slide (m/s): its content's, at least `STILL_SLIDING`."""
+        return max(STILL_SLIDING, self.slide or 0.0)
 
 
 def fix_feet(engine: Engine, clips: list[np.ndarray], fps: list[float], units: list[str],
              up_axes: list[str], gaits: list[Gait] | None = None) -> list[tuple[np.ndarray, dict]]:
     """Feet locked during detected contacts (dlord.formats.body.contacts) on each clip [T, J, 3] (with its fps,
     units and up axis; the clips of one up axis at once, end to end): per clip its positions and skate before /
-    after (position units per contact frame). `gaits` (per clip; for a path that is the generator's, not a
+    after (position units per contact frame), how fast its weight-bearing foot slides (`stance_slide`, m/s; its
+    content clip's: `content_stance_slide`). `gaits` (per clip; for a path that is the generator's, not a
     take's): where the foot bearing the weight still slides faster once locked, the clip goes as far as its steps
     carry the body instead (`on_its_support`), where its feet float it is first put on them (`on_the_ground`),
     and it is locked again."""
-    from dlord.formats.body.contacts import (detect_contacts, fix_foot_skate, grounded_share, on_its_support,
-                                             on_the_ground, skate_per_contact_frame, support_speed)
+    from dlord.formats.body.contacts import (detect_contacts, fix_foot_skate, grounded_share,
+                                             skate_per_contact_frame, support_speed)
 
     feet = foot_indices(engine.bundle.joint_names)
     if not feet:
@@ -373,32 +382,49 @@ def fix_feet(engine: Engine, clips: list[np.ndarray], fps: list[float], units: l
         contacts = detect_contacts(positions, feet, rates, up, metres_per_unit=scales, lengths=lengths)
         fixed = fix_foot_skate(positions, contacts, feet, parents, lengths=lengths)
         if gaits is not None:
-            sliding = (support_speed(fixed, feet, rates, up, metres_per_unit=scales, lengths=lengths)
-                       > np.array([gaits[k].slide for k in members]))
+            slide = np.array([gaits[k].allowed for k in members])
+            grounded = np.array([gaits[k].grounded for k in members])
+            sliding = support_speed(fixed, feet, rates, up, metres_per_unit=scales, lengths=lengths) > slide
             hovering = (grounded_share(fixed, feet, up, metres_per_unit=scales, lengths=lengths)
-                        < np.array([gaits[k].grounded for k in members]) - HOVERING)
+                        < grounded - HOVERING)
             again = sliding | hovering
             if again.any():  # (those clips alone, again)
                 rows = np.repeat(again, lengths)
-                picked = [n for n in range(len(members)) if again[n]]
+                picked = np.flatnonzero(again)
                 part = {key: [values[n] for n in picked] for key, values in
                         (("lengths", lengths), ("rates", rates), ("scales", scales))}
-                held = positions[rows]
-                lowered = on_the_ground(held, feet, part["rates"], up, metres_per_unit=part["scales"],
-                                        lengths=part["lengths"])
-                held = np.where(np.repeat(hovering[picked], part["lengths"])[:, None, None], lowered, held)
-                held = on_its_support(held, feet, part["rates"], up, metres_per_unit=part["scales"],
-                                      lengths=part["lengths"])
-                held_contacts = detect_contacts(held, feet, part["rates"], up, metres_per_unit=part["scales"],
-                                                lengths=part["lengths"])
+                measure = {"metres_per_unit": part["scales"], "lengths": part["lengths"]}
+                held = _carried(positions[rows], hovering[picked], feet, up, part)
+                held_contacts = detect_contacts(held, feet, part["rates"], up, **measure)
+                locked = fix_foot_skate(held, held_contacts, feet, parents, lengths=part["lengths"])
+                still = ((support_speed(locked, feet, part["rates"], up, **measure) > slide[picked])
+                         & (grounded_share(locked, feet, up, **measure) < grounded[picked]))
+                if still.any():  # (no foot down for the support to stand on: put on its feet first)
+                    held = np.where(np.repeat(still, part["lengths"])[:, None, None],
+                                    _carried(held, still, feet, up, part), held)
+                    held_contacts = detect_contacts(held, feet, part["rates"], up, **measure)
+                    locked = fix_foot_skate(held, held_contacts, feet, parents, lengths=part["lengths"])
                 positions, contacts, fixed = positions.copy(), contacts.copy(), fixed.copy()
-                positions[rows], contacts[rows] = held, held_contacts
-                fixed[rows] = fix_foot_skate(held, held_contacts, feet, parents, lengths=part["lengths"])
+                positions[rows], contacts[rows], fixed[rows] = held, held_contacts, locked
         before, after = (skate_per_contact_frame(p, contacts, feet, up, lengths) for p in (generated, fixed))
+        stance = support_speed(fixed, feet, rates, up, metres_per_unit=scales, lengths=lengths)
         for n, (k, rows) in enumerate(zip(members, clip_slices(len(fixed), lengths))):
             results[k] = fixed[rows], {"skate_before": float(before[n]), "skate_after": float(after[n]),
-                                       "contact_frames": int(contacts[rows].sum())}
+                                       "contact_frames": int(contacts[rows].sum()), "stance_slide": float(stance[n])}
+            if gaits is not None and gaits[k].slide is not None:
+                results[k][1]["content_stance_slide"] = gaits[k].slide
     return results
+
+
+def _carried(clips: np.ndarray, lower: np.ndarray, feet: list[int], up: str, part: dict) -> np.ndarray:
+    """Clips end to end (`part`: their lengths, rates and metres per unit) put on their feet where `lower` says
+    (per clip, `on_the_ground`), then moved as far as their steps carry them (`on_its_support`)."""
+    from dlord.formats.body.contacts import on_its_support, on_the_ground
+
+    measure = {"metres_per_unit": part["scales"], "lengths": part["lengths"]}
+    lowered = on_the_ground(clips, feet, part["rates"], up, **measure)
+    clips = np.where(np.repeat(lower, part["lengths"])[:, None, None], lowered, clips)
+    return on_its_support(clips, feet, part["rates"], up, **measure)
 
 
 def content_gait(engine: Engine, content: Motion | None, joints: list[str | None] | None) -> Gait:
@@ -424,7 +450,7 @@ def content_gait(engine: Engine, content: Motion | None, joints: list[str | None
                                     lengths=lengths))
     grounded = np.mean(grounded_share(feet, range(len(rig)), content.up_axis, metres_per_unit=scale,
                                       lengths=lengths))
-    return Gait(max(STILL_SLIDING, float(slide)) if np.isfinite(slide) else STILL_SLIDING,
+    return Gait(float(slide) if np.isfinite(slide) else None,
                 float(grounded) if np.isfinite(grounded) else 0.0)
 
 

@@ -3,7 +3,7 @@ feet -> a Motion to write. `dlord stylize`, `dlord sample` and `dlord evaluate` 
 what turns its output into a clip a user can open)."""
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 import numpy as np
@@ -252,21 +252,24 @@ class Stylizer:
         """Generated clips [N, T, J, 3] each into its `where`'s place, heading and (frames, fps) (`timings`), in its
         units; feet locked (--fix-feet) on the output's body, the clips' together. Per clip: its body and style
         clip (or None)."""
+        frames = [w.frame for w in where]
+        if self.skeleton == "style":  # onto the style rig's shape, the rig it is written on (IK onto a LAFAN1 style
+            # clip's rig from a CMU content clip's shape: 5.7 cm mean fit error; on its own shape 0.2)
+            frames = [f if f is None or s is None or s.frame is None else replace(f, body_shape=s.frame.body_shape)
+                      for f, s in zip(frames, style)]
         positions = self.engine.to_source(normalized, [w.transform for w in where], [w.unit_scale for w in where],
-                                          timings, [w.frame for w in where])
+                                          timings, frames)
         spaces = [w.space(self.engine) for w in where]
         feet = [None] * len(positions)
         if positions:  # on B's body first (the floor is B's on its own bones), feet locked or not
             ups = [up for _, up in spaces]
             positions = shape_body(self.engine, positions, body, ups)
             if self.fix_feet:
-                gaits = None
-                if self.transfer == "decode":  # (the path is the generator's); once per content clip
-                    gait_of: dict = {}
-                    for w in where:
-                        if id(w.motion) not in gait_of:
-                            gait_of[id(w.motion)] = content_gait(self.engine, w.motion, w.joints)
-                    gaits = [gait_of[id(w.motion)] for w in where]
+                gait_of: dict = {}  # (once per content clip)
+                for w in where:
+                    if id(w.motion) not in gait_of:
+                        gait_of[id(w.motion)] = content_gait(self.engine, w.motion, w.joints)
+                gaits = [gait_of[id(w.motion)] for w in where]
                 positions, feet = zip(*fix_feet(self.engine, positions, [fps for _, fps in timings],
                                                 [units for units, _ in spaces], ups, gaits))
             parents, names = body_parents(self.engine), self.engine.bundle.joint_names

@@ -423,6 +423,12 @@ def test_the_printed_line_says_when_no_foot_contact_was_found():
         ", feet: no contact found, none locked")
     assert written_line({**info, "skate_before": 0.5, "skate_after": 0.001, "contact_frames": 40}).endswith(
         ", foot skate 0.5 -> 0.001 per contact frame")
+    measured = {**info, "skate_before": 0.5, "skate_after": 0.001, "contact_frames": 40, "stance_slide": 0.0123}
+    assert written_line(measured).endswith(", stance foot slides 0.01 m/s")
+    assert written_line({**measured, "content_stance_slide": 0.06}).endswith(
+        ", stance foot slides 0.01 m/s (content 0.06)")
+    assert written_line({**measured, "contact_frames": 0}).endswith(
+        ", feet: no contact found, none locked, stance foot slides 0.01 m/s")
 
 def test_fbx_content_is_written_as_a_bvh_on_its_rig_by_default(tmp_path, monkeypatch, shared_data):
     """FBX is read, not written: with no -o an FBX content clip's output is a BVH of its own rig (every joint, its
@@ -786,7 +792,8 @@ def test_only_outputs_whose_locked_feet_still_slide_leave_the_generated_path(mon
     walk = engine.prepare(formats.read(CONTENT))
     turn = engine.prepare(formats.read(FIXTURES / "rigs" / "bvhpython_test_freebvh.bvh"))
     run_clip = engine.prepare(formats.read(EXAMPLES / "childlike_run.bvh"))
-    assert output.content_gait(engine, walk.motion, walk.joints) == (output.STILL_SLIDING, 1.0)
+    walk_gait = output.content_gait(engine, walk.motion, walk.joints)
+    assert walk_gait.slide < 0.05 and walk_gait.allowed == output.STILL_SLIDING and walk_gait.grounded == 1.0
     run_gait = output.content_gait(engine, run_clip.motion, run_clip.joints)
     assert run_gait.slide > 2 * output.STILL_SLIDING and run_gait.grounded < 0.7  # (it leaves the floor)
     assert output.content_gait(engine, None, None) == output.Gait()  # (a label sample: no content clip)
@@ -798,6 +805,64 @@ def test_only_outputs_whose_locked_feet_still_slide_leave_the_generated_path(mon
     np.testing.assert_array_equal(moved[0], kept[0])
     np.testing.assert_array_equal(moved[1], kept[1])
     assert np.abs(moved[2] - kept[2]).max() > 10  # cm: the exhausted walk on the spot steps back where it stands
+
+
+def _stance_slide(path) -> tuple[float, float]:
+    """(how fast a written clip's weight-bearing foot slides, m/s; the share of frames a foot is on the floor)."""
+    from dlord.formats.body.contacts import grounded_share, support_speed
+    from dlord.formats.body.humanoid import map_joints
+    from dlord.formats.motion import metres_per_unit
+
+    motion = formats.read(path)
+    indices = map_joints(motion).indices
+    feet = [indices[j] for j in ("left_ankle", "left_toe", "right_ankle", "right_toe")]
+    scale = metres_per_unit(motion.units)
+    return (support_speed(motion.positions, feet, motion.fps, motion.up_axis, metres_per_unit=scale)[0],
+            grounded_share(motion.positions, feet, motion.up_axis, metres_per_unit=scale)[0])
+
+
+def test_the_residual_transfer_keeps_the_stance_foot_planted(tmp_path):
+    """`--transfer residual` adds the generator's change to B's own motion, and on the Xia walk that change moved
+    the feet 0.2 m/s with a foot on the floor a third of the time: its path was taken for B's, so nothing carried
+    it. It is checked against the content's gait as a decoded path is (`fix_feet`'s `gaits`): the stance foot
+    stays put, and the printed line says how fast it slides, beside the content's own."""
+    speeds, printed = {}, {}
+    for feet in ("--fix-feet", "--no-fix-feet"):
+        out = tmp_path / f"{feet}.bvh"
+        result = run("stylize", "--style", "elderly", "--content", CONTENT, "--transfer", "residual", "-o", out, feet)
+        assert result.exit_code == 0, result.output
+        speeds[feet], printed[feet] = _stance_slide(out), result.output
+    assert "stance foot slides 0.00 m/s (content 0.03)" in printed["--fix-feet"]
+    assert "stance foot" not in printed["--no-fix-feet"]
+    (slide, grounded), (loose, loose_grounded) = speeds["--fix-feet"], speeds["--no-fix-feet"]
+    assert slide < 0.05 < 0.3 < loose and grounded > 0.9 > 0.5 > loose_grounded, speeds
+
+
+def test_a_strong_style_that_floats_and_slides_is_put_on_its_feet(shared_data, tmp_path):
+    """`--strength 2` on a CMU walk (pybvh's 12_01) floated and slid: a foot on the floor on 23 % of the frames
+    (the content's 53 %), the stance foot at 0.67 m/s, where the support had no foot to stand on and the lowering
+    waits for 50 % fewer grounded frames than the content's (`HOVERING`). A clip that still slides once carried
+    by its steps is now put on its feet first: the stance foot stays put."""
+    content = shared_data / "external_bvh" / "pybvh_cmu_12_01_walk.bvh"
+    out = tmp_path / "strong.bvh"
+    result = run("stylize", "--style", "elderly", "--content", content, "--strength", "2", "-o", out)
+    assert result.exit_code == 0, result.output
+    slide, grounded = _stance_slide(out)
+    assert slide < 0.05 and grounded > 0.8, (slide, grounded)
+
+
+def test_skeleton_style_writes_the_output_on_the_style_rigs_shape(tmp_path):
+    """`--skeleton style` writes on the style clip's rig, but the output had been placed on the content rig's shape
+    (where its pelvis, chest and neck joints sit, its feet's pitch) with the style's bone lengths only: from the
+    CMU proud walk onto the LAFAN1 rig the IK fit error was 5.7 cm mean, 11 cm max. On the style rig's shape it
+    fits as the content rig does."""
+    style = FIXTURES / "rigs" / "lafan1_gmr_walk1_subject1_cut8.bvh"
+    out = tmp_path / "on_style.bvh"
+    result = run("stylize", "--style", style, "--content", CONTENT, "--skeleton", "style", "-o", out, "--json")
+    assert result.exit_code == 0, result.output
+    info = json.loads(result.output)[0]
+    assert info["skeleton"] == "style" and info["ik_error_mean_cm"] < 0.5 and info["ik_error_max_cm"] < 2.0, info
+    assert formats.read(out).skeleton.names == formats.read(style).skeleton.names
 
 
 def test_a_style_that_floats_over_a_walk_stands_on_its_feet(tmp_path):
