@@ -48,7 +48,8 @@ def read_pairs(source: str) -> list[Pair]:
     """Lines 'style,content[,out]' from a file or '-' (stdin), read as CSV (a cell in double quotes may hold commas
     and spaces, "" is a quote, as a spreadsheet writes them; spaces around a cell, quoted or not, are not part of
     it, as a person writing the file by hand puts them: `"a b.bvh" , c.bvh`); blank lines, '#' comments, a UTF-8
-    byte-order mark (a spreadsheet's export), a first line that names the columns ('style,content,out') and an
+    byte-order mark (a spreadsheet's export), a first line that names the columns ('style,content,out', in any
+    order: the lines below are read in it) and an
     empty output cell (the default output name, in the working folder) are taken as they are. A relative path in a
     file is relative to that file's folder, as in a dataset manifest (stdin's: to the working folder)."""
     base, name = Path("."), "stdin" if source == "-" else source  # (as the pairs' own messages name it)
@@ -60,7 +61,7 @@ def read_pairs(source: str) -> list[Pair]:
             text = Path(source).read_text()
         except (OSError, UnicodeDecodeError) as exc:
             raise UserError(f"{source}: cannot read the pairs file: {unreadable(exc)}") from None
-    pairs = []
+    pairs, columns = [], None  # (the columns' order: the first line's names, else `_COLUMNS`)
     for number, line in enumerate(text.removeprefix("\ufeff").splitlines(), 1):
         line = line.strip()
         if not line or line.startswith("#"):
@@ -69,18 +70,37 @@ def read_pairs(source: str) -> list[Pair]:
             cells = csv_cells(line)
         except ValueError as exc:
             raise UserError(f"{name}: line {number}: {exc} in '{line}'") from None
-        if not pairs and [c.lower() for c in cells[:2]] == ["style", "content"] and \
-                (len(cells) == 2 or cells[2].lower() in ("out", "output", "")):
-            continue  # the columns' names
-        if len(cells) == 3 and not cells[2]:  # a spreadsheet's empty last cell: the default output
-            cells = cells[:2]
-        if len(cells) not in (2, 3) or not all(cells):
-            raise UserError(f"{name}: line {number}: expected 'style,content[,out]', got '{line}'")
-        pairs.append(Pair(_style_beside(base, cells[0]), _beside(base, cells[1]),
-                          _beside(base, cells[2]) if len(cells) == 3 else None, number))
+        if columns is None:
+            columns = _columns(cells)
+            if columns is not None:
+                continue  # the columns' names
+            columns = list(_COLUMNS)
+        if len(cells) == len(columns) + 1 and not cells[-1]:
+            cells = cells[:-1]  # a spreadsheet's empty last cell
+        named = dict(zip(columns, cells))  # (in the order the first line gave)
+        if named.get("out") == "":
+            del named["out"]  # an empty output cell: the default output
+        if len(cells) > len(columns) or not {"style", "content"} <= set(named) or not all(named.values()):
+            raise UserError(f"{name}: line {number}: expected '{','.join(columns)}', got '{line}'")
+        out = named.get("out")
+        pairs.append(Pair(_style_beside(base, named["style"]), _beside(base, named["content"]),
+                          _beside(base, out) if out else None, number))
     if not pairs:
         raise UserError(f"{name}: no pairs")
     return pairs
+
+
+_COLUMNS = ("style", "content", "out")  # a pairs file's, unless its first line names them in another order
+
+
+def _columns(cells: list[str]) -> list[str] | None:
+    """A pairs file's first line as the names of its columns, in any order ('content,style,output'), or None."""
+    names = [{"output": "out"}.get(cell.lower(), cell.lower()) for cell in cells]
+    if len(names) > 2 and not names[-1]:  # (a spreadsheet's empty last cell)
+        names = names[:-1]
+    if any(n not in _COLUMNS for n in names) or len(set(names)) < len(names) or not {"style", "content"} <= set(names):
+        return None
+    return names
 
 
 def _beside(base: Path, cell: str) -> str:

@@ -105,6 +105,9 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
         jobs = [(list(styles), content, output)]
         where = ["the output"]
     weight_list = parse_weights(weights, len(styles)) if weights else None
+    if samples > 1 and au in ("content", "zero"):
+        raise UserError(f"--samples {samples} with --au {au}: every sample would take one AU code, so the outputs "
+                        "would be one clip (--au sample, or auto, gives diverse ones)")
     if any(out == "-" for _, _, out in jobs) and (samples > 1 or len(jobs) > 1):
         raise UserError("'-o -' streams one clip; use files for --samples > 1 or --pairs")
     if as_json and any(out == "-" for _, _, out in jobs):

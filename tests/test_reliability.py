@@ -592,6 +592,37 @@ def test_a_pairs_file_saved_by_a_spreadsheet_is_read(tmp_path, monkeypatch):
     assert (tmp_path / "proud_walk_as_elderly.bvh").exists()
 
 
+def test_several_samples_of_one_fixed_au_code_are_refused(tmp_path):
+    """`--samples 2 --au content` wrote two outputs 1e-4 apart, as if diverse: refused before any work."""
+    walk = ROOT / "examples" / "data" / "proud_walk.bvh"
+    for au in ("content", "zero"):
+        result = CliRunner().invoke(cli, ["stylize", "--style", "elderly", "--content", str(walk), "--samples", "2",
+                                          "--au", au, "-o", str(tmp_path / "o.npz")])
+        assert result.exit_code == 1 and not list(tmp_path.iterdir())
+        assert result.output.strip() == (f"dlord: error: --samples 2 with --au {au}: every sample would take one AU "
+                                         "code, so the outputs would be one clip (--au sample, or auto, gives diverse "
+                                         "ones)")
+
+
+def test_a_pairs_files_first_line_may_name_its_columns_in_any_order(tmp_path):
+    """'content,style,output' was read as a pair (a style clip named 'style' that no file is), then the pairs in
+    the wrong columns: a first line of the column names, in any order, gives the order of the lines below it."""
+    from dlord.cli.jobs import read_pairs
+    from dlord.cli.ui import UserError
+
+    pairs = tmp_path / "pairs.csv"
+    pairs.write_text("content,style,output\nwalk.bvh,elderly,out.npz\nrun.bvh,angry,\n")
+    walk, out = str(tmp_path / "walk.bvh"), str(tmp_path / "out.npz")
+    assert [p[:3] for p in read_pairs(str(pairs))] == [("elderly", walk, out), ("angry", str(tmp_path / "run.bvh"), None)]
+    pairs.write_text("Output,Content,Style\nout.npz,walk.bvh,elderly\n")
+    assert [p[:3] for p in read_pairs(str(pairs))] == [("elderly", walk, out)]
+    pairs.write_text("content,style\nwalk.bvh,elderly,out.npz\n")  # (more cells than the first line names)
+    with pytest.raises(UserError, match="line 2: expected 'content,style', got 'walk.bvh,elderly,out.npz'"):
+        read_pairs(str(pairs))
+    pairs.write_text("style,style,out\nelderly,walk.bvh,out.npz\n")  # (no header: a pair, whose clip is no file)
+    assert read_pairs(str(pairs))[0][:2] == ("style", str(tmp_path / "style"))
+
+
 def test_a_pairs_file_with_quoted_cells_is_read_as_csv(tmp_path, monkeypatch):
     """A spreadsheet quotes a cell holding a space or a comma ("a b.bvh","c.bvh"; "" is a quote): read as CSV, with
     what plain lines have (a header, in quotes too, and an empty output cell)."""
