@@ -8,6 +8,8 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import numpy as np
+
 from dlord.formats.errors import FormatError, warn_duplicate_names
 from dlord.formats.motion import BvhSkeleton, Motion
 from dlord.formats.registry import FormatSpec, register
@@ -35,8 +37,31 @@ def read(path: str | os.PathLike, format: str | None = None, **opts) -> Motion:
         raise FormatError(path, f"not a valid {spec.name} file ({exc})") from exc
     if not motion.source:
         motion.source = str(path)
+    _check_read(path, motion)
     warn_duplicate_names(path, motion.joint_names)
     return motion
+
+
+def _check_read(path: Path, motion: Motion) -> None:
+    """What every reader's clip must be, whatever its format: a joint tree with no cycle (a CSV's '# parents:'
+    line of 3 0 1 2 ... hung every command that walks the tree), a positive frame rate, no infinite position (a
+    text cell of 1e300 is inf in float32)."""
+    from dlord.formats.motion import in_a_cycle
+
+    parents = motion.parents
+    if len(parents):
+        if np.any((parents < -1) | (parents >= len(parents))):
+            raise FormatError(path, f"joint tree: parent indices must be -1..{len(parents) - 1}")
+        joint = in_a_cycle(parents)
+        if joint is not None:
+            raise FormatError(path, f"joint tree: '{motion.joint_names[joint]}' is its own ancestor (a cycle)")
+    if not (np.isfinite(motion.fps) and motion.fps > 0):
+        raise FormatError(path, f"frame rate {motion.fps:g} is not positive")
+    infinite = np.isinf(motion.positions)
+    if infinite.any():
+        frame, joint, _ = np.argwhere(infinite)[0]
+        raise FormatError(path, f"'{motion.joint_names[joint]}' is infinite at frame {frame} (a value beyond "
+                                "float32's range)")
 
 
 def write(motion: Motion, path: str | os.PathLike, format: str | None = None, **opts) -> None:

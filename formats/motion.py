@@ -75,7 +75,8 @@ class Motion:
     meta: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        self.positions = np.asarray(self.positions, dtype=np.float32)
+        with np.errstate(over="ignore"):  # (a value beyond float32's range is inf, which `formats.read` refuses)
+            self.positions = np.asarray(self.positions, dtype=np.float32)
         self.parents = np.asarray(self.parents, dtype=np.int64).reshape(-1)
         self.joint_names = list(self.joint_names)
         if self.positions.ndim != 3 or self.positions.shape[2] != 3:
@@ -147,14 +148,20 @@ def recorded_tree(values, n_joints: int) -> np.ndarray | None:
     if len(parents) != n_joints or not n_joints or not np.all(np.isfinite(parents)) or np.any(parents % 1):
         return None
     parents = parents.astype(np.int64)
-    if np.any((parents < -1) | (parents >= n_joints)) or not (parents >= 0).any():
+    if np.any((parents < -1) | (parents >= n_joints)) or not (parents >= 0).any() or in_a_cycle(parents) is not None:
         return None
-    depth = parents.copy()
-    for _ in range(n_joints):  # after J steps up every chain must have reached a root: no cycle
-        depth = np.where(depth >= 0, parents[np.maximum(depth, 0)], -1)
-        if not (depth >= 0).any():
-            return parents
-    return None
+    return parents
+
+
+def in_a_cycle(parents: np.ndarray) -> int | None:
+    """A joint whose chain of parents (each in -1..J-1) never reaches a root, or None for a tree (a forest)."""
+    parents = np.asarray(parents, np.int64)
+    up = parents.copy()
+    for _ in range(len(parents)):  # after J steps up every chain must have reached a root
+        if not (up >= 0).any():
+            return None
+        up = np.where(up >= 0, parents[np.maximum(up, 0)], -1)
+    return int(np.flatnonzero(up >= 0)[0])
 
 
 # Unit names other tools' C3D and TRC readers know (C3D POINT:UNITS, the TRC Units cell). Positions in another unit

@@ -295,6 +295,11 @@ BAD_CSV = {
     "duplicates.csv": (b"time,A.x,A.y,A.z,A.x,A.y,A.z\n0,1,2,3,4,5,6\n", "duplicate marker names A"),
     "header_only.csv": (b"time,A.x,A.y,A.z\n", "no data rows"),
     "time_backwards.csv": (b"time,A.x,A.y,A.z\n0,1,2,3\n0,1,2,3\n", "time column does not increase"),
+    "tree_cycle.csv": (b"# fps: 30\n# parents: 1 2 0\nframe,A.x,A.y,A.z,B.x,B.y,B.z,C.x,C.y,C.z\n"
+                       b"0,0,0,0,0,1,0,0,2,0\n", "joint tree: 'A' is its own ancestor (a cycle)"),
+    "zero_fps.csv": (b"# fps: 0\nframe,A.x,A.y,A.z\n0,1,2,3\n1,1,2,3\n", "frame rate 0 is not positive"),
+    "beyond_float32.csv": (b"time,A.x,A.y,A.z\n0,1,2,3\n0.1,1,1e300,3\n",
+                           "'A' is infinite at frame 1 (a value beyond float32's range)"),
     "vicon_short.csv": (b"Trajectories\n100\n", "shorter than its 5 header lines"),
     "vicon_devices_only.csv": (b"Devices\n1000\n,,FP\nFrame,Sub Frame,Fx\n,,N\n1,0,5\n", "no marker data"),
     "vicon_ragged.csv": (b"Trajectories\n100\n,,S:A,,\nFrame,Sub Frame,X,Y,Z\n,,mm,mm,mm\n1,0,1,2,3\n2,0,1\n",
@@ -305,6 +310,9 @@ BAD_OTHER = {
     "garbage.trc": (b"hello\nworld\n", "not a TRC file"),
     "nan.trc": (b"PathFileType\t4\t(X/Y/Z)\tx\nDataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\n"
                 b"100\t100\t1\t1\tmm\nFrame#\tTime\tA\nX1\tY1\tZ1\n\n1\t0\tnan\t1\t2\n", "'nan' is not a number"),
+    "beyond_float32.trc": (b"PathFileType\t4\t(X/Y/Z)\tx\nDataRate\tCameraRate\tNumFrames\tNumMarkers\tUnits\n"
+                           b"100\t100\t1\t1\tmm\nFrame#\tTime\tA\nX1\tY1\tZ1\n\n1\t0\t1e300\t1\t2\n",
+                           "'A' is infinite at frame 0"),
     "no_rate.trc": (b"PathFileType\t4\nDataRate\tNumMarkers\n100\t1\nFrame#\tTime\tA\n\t\tX1\tY1\tZ1\n",
                     "TRC header has no NumFrames"),
     "empty.txt": (b"", "empty file"),
@@ -324,6 +332,19 @@ def test_bad_inputs_are_one_line_format_errors(tmp_path, name):
         formats.read(path)
     message = str(info.value)
     assert message.startswith(f"{path}: ") and reason in message and "\n" not in message
+
+
+def test_an_npz_joint_tree_with_a_cycle_is_refused(tmp_path):
+    """Every reader's tree is checked where `formats.read` takes it (a cycle hung `map_joints` for ever)."""
+    arrays = dict(positions=np.zeros((2, 3, 3), np.float32), joint_names=np.array(["a", "b", "c"]), fps=np.float64(30))
+    np.savez(tmp_path / "cycle.npz", parents=np.array([-1, 2, 1]), **arrays)
+    with pytest.raises(FormatError, match="cycle.npz: joint tree: 'b' is its own ancestor"):
+        formats.read(tmp_path / "cycle.npz")
+    np.savez(tmp_path / "range.npz", parents=np.array([-1, 0, 7]), **arrays)
+    with pytest.raises(FormatError, match=r"range.npz: joint tree: parent indices must be -1\.\.2"):
+        formats.read(tmp_path / "range.npz")
+    np.savez(tmp_path / "tree.npz", parents=np.array([1, -1, 1]), **arrays)  # (a child before its parent: a tree)
+    assert formats.read(tmp_path / "tree.npz").parents.tolist() == [1, -1, 1]
 
 
 def test_npz_without_positions_and_with_pickles_refused(tmp_path):
