@@ -60,6 +60,8 @@ def command(inputs, output, fmt, out_dir, quiet, force, read_options):
         raise UserError(f"-o takes exactly one input, got {len(paths)}; use --to FORMAT [--out-dir DIR]")
     if out_dir and output:
         raise UserError("--out-dir goes with --to, not with -o")
+    if fmt and output:  # (-o z.csv --to c3d wrote C3D data into z.csv)
+        raise UserError("--to goes with batches; -o OUT takes its format from its extension ('-': CSV)")
     if not paths:
         raise UserError("no input files")
     outputs = [output if output is not None else _output_for(src, fmt, Path(out_dir) if out_dir else None)

@@ -9,10 +9,11 @@ from .ui import UserError, check_outputs, force_option, reading_options, user_er
 @click.command()
 @click.argument("input_path", metavar="FILE")
 @click.option("-o", "--output", required=True, metavar="OUT.glb", help="The glTF binary to write.")
+@click.option("-q", "--quiet", is_flag=True, help="No summary line on stderr.")
 @force_option
 @reading_options
 @user_errors
-def command(input_path, output, force, read_options):
+def command(input_path, output, quiet, force, read_options):
     """Export a motion file as an animated GLB: one node per joint, capsule bones, Y up, metres.
 
     Rotations come from the BVH channels when FILE has them; joint positions with bones get rotations that align
@@ -25,7 +26,8 @@ def command(input_path, output, force, read_options):
     check_outputs([input_path], [output], force=force)
     motion = read_options.read(input_path)
     info = write_glb(motion, output)
-    warn(f"{output}: {info['joints']} joints, {info['frames']} frames ({info['seconds']:.2f} s), {info['mode']}")
+    if not quiet:
+        warn(f"{output}: {info['joints']} joints, {info['frames']} frames ({info['seconds']:.2f} s), {info['mode']}")
     if motion.metres_per_unit() is None:
         warn(f"{input_path}: units unknown, 1 unit written as 1 m (give --units)")
     click.echo(output)

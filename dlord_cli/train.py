@@ -80,9 +80,10 @@ class RichReporter:
 @click.option("--epochs", default=None,
               help="Epochs: N for every selected stage, or 1=N,2a=N,2b=N. Defaults from the preset "
                    "(default: 150, 80, 300; paper: 500, 300, 1000; quick: 800, 300, 500).")
-@click.option("--preset", type=click.Choice(["default", "paper", "quick"]), default="default", show_default=True,
-              help="default = the best measured recipe (trajectory representation); paper = the appendix widths "
-                   "and schedule, literally; quick = narrow model for small sets, minutes on 2 CPU cores.")
+@click.option("--preset", type=click.Choice(["default", "paper", "quick"]), default=None,
+              help="default (the default) = the best measured recipe (trajectory representation); paper = the "
+                   "appendix widths and schedule, literally; quick = narrow model for small sets, minutes on 2 CPU "
+                   "cores. A resumed run keeps its own.")
 @click.option("--mode", type=click.Choice(["dlord", "lord"]), default="dlord", show_default=True,
               help="lord = the LORD baseline: class code + per-clip content code, no content labels.")
 @click.option("--class-input", type=click.Choice(["clip", "tpose"]), default=None,

@@ -13,10 +13,11 @@ from .ui import UserError, check_outputs, force_option, reading_options, user_er
               help="One caption per input, separated by '|' (default: file names).")
 @click.option("--trail", metavar="JOINT", help="Draw this joint's path: a joint of each input, or a canonical joint "
                                             "such as left_ankle (default: a left foot, where one is named).")
+@click.option("-q", "--quiet", is_flag=True, help="No summary line on stderr.")
 @force_option
 @reading_options
 @user_errors
-def command(inputs, output, labels, trail, force, read_options):
+def command(inputs, output, labels, trail, quiet, force, read_options):
     """Write an interactive viewer: orbit, zoom, play/pause, frame scrubber, speed, foot trail, floor grid.
 
     The page needs no network and no install: the clips are embedded in it.
@@ -34,6 +35,7 @@ def command(inputs, output, labels, trail, force, read_options):
     check_outputs(inputs, [output], force=force)
     motions = [read_options.read(path) for path in inputs]
     info = write_view(motions, output, labels=captions, trail=trail)
-    warn(f"{output}: {info['clips']} clips, {info['frames']} frames at {info['fps']:g} fps, "
-         f"{info['bytes'] / 1e6:.2f} MB")
+    if not quiet:
+        warn(f"{output}: {info['clips']} clips, {info['frames']} frames at {info['fps']:g} fps, "
+             f"{info['bytes'] / 1e6:.2f} MB")
     click.echo(output)

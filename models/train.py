@@ -518,15 +518,26 @@ def _write_log(run_dir: Path, log: list) -> None:
         tmp.write_text("".join(json.dumps(r) + "\n" for r in log))
 
 
-def fit(cache: Cache, run_dir, *, preset: str = "default", stages=STAGES, mode: str = "dlord",
+def _not_the_runs(state: RunState, preset: str | None, model_overrides: dict | None,
+                  train_overrides: dict | None) -> list[str]:
+    """The settings asked of a resumed run that are not its own ('preset paper', 'lr 0.001'), which it keeps."""
+    asked = [f"preset {preset}"] if preset is not None and preset != state.preset else []
+    for config, overrides in ((state.model_cfg, model_overrides), (state.train_cfg, train_overrides)):
+        asked += [f"{key} {value}" for key, value in (overrides or {}).items()
+                  if value not in (None, "auto") and getattr(config, key) != value]
+    return asked
+
+
+def fit(cache: Cache, run_dir, *, preset: str | None = None, stages=STAGES, mode: str = "dlord",
         epochs: dict | None = None, model_overrides: dict | None = None, train_overrides: dict | None = None,
         seed: int = 0, device: str = "auto", resume: bool = False, reporter: Reporter | None = None,
         cache_path=None) -> Trainer:
     """Run the stages on the cache's train split; returns the Trainer (its `model`, `state`, `data`).
 
-    `epochs` overrides stage epochs ({"1": 50}); `*_overrides` override preset fields (None values ignored).
-    With `resume`, configuration comes from RUN_DIR/checkpoint.pt and the run continues where it stopped;
-    stages already completed are skipped.
+    `preset`: None = "default"; `epochs` overrides stage epochs ({"1": 50}); `*_overrides` override preset fields
+    (None values ignored). With `resume`, configuration comes from RUN_DIR/checkpoint.pt and the run continues
+    where it stopped (a message names any setting asked for that differs from the run's own); stages already
+    completed are skipped.
     """
     reporter = reporter or Reporter()
     run_dir = Path(run_dir)
@@ -554,10 +565,15 @@ def fit(cache: Cache, run_dir, *, preset: str = "default", stages=STAGES, mode: 
             kept = ",".join(f"{s}={int(state.train_cfg.epochs[s])}" for s in STAGES)
             reporter.message(f"--epochs is not applied to a resumed run: it keeps its own schedule ({kept}; its "
                              "learning rates were planned for it); train into another folder for another one")
+        ignored = _not_the_runs(state, preset, model_overrides, train_overrides)
+        if ignored:
+            reporter.message(f"not applied to a resumed run, which keeps its own settings: {', '.join(ignored)}; "
+                             "train into another folder for other ones")
     else:
         if ckpt_path.exists():
             raise FormatError(run_dir, "already holds a training run; pass --resume to continue it or choose "
                                        "another folder")
+        preset = preset or "default"
         model_cfg, train_cfg = get_preset(preset)
         model_cfg = with_overrides(model_cfg, **(model_overrides or {}))
         train_cfg = with_overrides(train_cfg, **(train_overrides or {}))

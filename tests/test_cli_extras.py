@@ -128,6 +128,18 @@ def test_every_command_with_progress_has_quiet(name):
     assert result.exit_code == 0 and "--quiet" in result.output
 
 
+@pytest.mark.parametrize("name,out", [("export", "x.glb"), ("view", "x.html")])
+def test_quiet_silences_the_summary_line_of_export_and_view(tmp_path, name, out):
+    """A script passes -q to every command; export and view refused it and always wrote a summary to stderr."""
+    lines = {}
+    for quiet in ([], ["-q"]):
+        result = CliRunner().invoke(cli, [name, str(XIA), "-o", str(tmp_path / out), "--force", *quiet])
+        assert result.exit_code == 0, result.output
+        assert result.stdout.strip() == str(tmp_path / out)
+        lines[bool(quiet)] = result.stderr
+    assert lines[False].startswith(f"dlord: {tmp_path / out}: ") and lines[True] == ""
+
+
 def test_every_option_of_every_command_is_explained_in_its_help():
     """`dlord COMMAND --help` gives all options: sample's -o/--out-dir and --seed, train's and evaluate's --seed
     showed only their default, not what they are."""

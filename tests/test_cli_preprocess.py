@@ -307,6 +307,8 @@ def test_convert_bvh_to_csv_and_back_and_refusals(fixtures, tmp_path):
     assert refused.exit_code == 1 and "holds no joint rotations" in refused.stderr and not (tmp_path / "a.bvh").exists()
     streamed = run("convert", src, "-o", "-")
     assert streamed.exit_code == 0 and streamed.stdout.count("\n") > original.n_frames
+    both = run("convert", src, "-o", tmp_path / "z.csv", "--to", "c3d")  # (wrote C3D data into z.csv)
+    assert both.exit_code == 1 and "--to goes with batches" in both.stderr and not (tmp_path / "z.csv").exists()
     (tmp_path / "bad.bvh").write_text("HIERARCHY\nROOT")
     batch = run("convert", "-", "--to", "npz", "--out-dir", tmp_path / "npz",
                 input=f"{src}\n{fixtures / 'bvh' / 'neutral_18_000.bvh'}\n{tmp_path / 'bad.bvh'}\n")

@@ -310,6 +310,12 @@ def test_resume_with_other_epochs_says_the_run_keeps_its_schedule(bandai_cache, 
     same = run_cli("train", bandai_cache, "-o", tmp_path / "r", "--resume", "--stages", "1", "--epochs", "1=1",
                    "--threads", 1)
     assert same.exit_code == 0 and "not applied" not in same.output, same.output
+    # (another preset or a setting the run does not have was kept without a word too)
+    other = run_cli("train", bandai_cache, "-o", tmp_path / "r", "--resume", "--stages", "1", "--preset", "paper",
+                    "--lr", "0.01", "--batch-size", "8", "--threads", 1)
+    assert other.exit_code == 0, other.output
+    assert ("not applied to a resumed run, which keeps its own settings: preset paper, lr 0.01; train into another"
+            in " ".join(other.output.split())), other.output  # (batch size 8 is the quick run's own)
 
 
 def test_help_does_not_import_torch():
