@@ -20,7 +20,8 @@ from .ui import (MAX_SAMPLES, SMOOTH, UserError, check_outputs, engine_options, 
 @click.option("--format", "ext", type=click.Choice(["bvh", "csv", "c3d", "npz", "trc"]), default=None,
               help="Output format (default: bvh when the model has a BVH template or the --content file is a BVH, "
                    "else csv).")
-@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the AU samples.")
+@click.option("--seed", type=int, default=0, show_default=True,
+              help="Seed of the AU samples (sample k of a seed is the same whatever their count).")
 @click.option("--smooth", type=SMOOTH, default="auto", show_default=True,
               help="Gaussian smoothing over time, sigma in generator frames (of 256); auto = the model's own "
                    "measured sigma, as a width in seconds (at its training clips' typical length); 0 = raw network "

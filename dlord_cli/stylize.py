@@ -25,7 +25,8 @@ from .ui import (MAX_FRAMES, MAX_SAMPLES, SMOOTH, WORKERS, FiniteFloatRange, Joi
 @click.option("--model", metavar="FILE", help="Model bundle (.dlord). Default: $DLORD_MODEL or the built-in model.")
 @click.option("--samples", type=click.IntRange(1, MAX_SAMPLES), default=1, show_default=True,
               help=f"Write K (at most {MAX_SAMPLES}) diverse outputs (distinct AU samples), named OUT_s0, OUT_s1, ...")
-@click.option("--seed", type=int, default=0, show_default=True, help="Seed of the AU samples.")
+@click.option("--seed", type=int, default=0, show_default=True,
+              help="Seed of the AU samples (sample k of a seed is the same whatever their count).")
 @click.option("--au", type=click.Choice(["auto", "sample", "content", "zero"]), default="auto", show_default=True,
               help="AU code: sampled from the VAE (a new take), the content clip's own (AU encoder: B's own "
                    "performance), or zero; auto = content for a model whose class is a person (retargeting B's "

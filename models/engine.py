@@ -246,7 +246,8 @@ class Engine:
         return self.bundle.table(kind)[self.bundle.label_names(kind).index(known)].copy()
 
     def au_codes(self, mode: str, samples: int, seed: int, content_au: np.ndarray | None = None) -> np.ndarray:
-        """[samples, au_dim] AU codes: VAE samples (seeded), the content clip's own, or zeros."""
+        """[samples, au_dim] AU codes: VAE samples (sample k of `seed` the same whatever `samples` is,
+        `sample_seed`), the content clip's own, or zeros."""
         dim = self.bundle.config.au_dim
         if dim == 0 or mode == "zero":
             return np.zeros((samples, dim), np.float32)
@@ -256,11 +257,11 @@ class Engine:
             return np.repeat(content_au[None], samples, axis=0)
         if mode != "sample":
             raise ValueError(f"unknown AU mode '{mode}' (choose from {', '.join(AU_MODES)})")
+        seeds = [sample_seed(seed, k) for k in range(samples)]
         if not self.bundle.has_vae:  # no stage 2b: fall back to the spread of the stage-1 AU table
             table = self.bundle.table("au")
-            rng = np.random.default_rng(seed)
-            return table[rng.integers(0, len(table), samples)].astype(np.float32)
-        return self.backend.sample_au(samples, seed)
+            return np.stack([table[np.random.default_rng(s).integers(0, len(table))] for s in seeds]).astype(np.float32)
+        return np.concatenate([self.backend.sample_au(1, s) for s in seeds])
 
     def predict_duration(self, class_codes: np.ndarray, content_codes: np.ndarray) -> np.ndarray | None:
         """[N] seconds an output of these codes should last (the bundle's duration model), or None without one."""
@@ -330,6 +331,13 @@ class Engine:
         """Where label-only samples go: origin, no yaw, the median length and rate of matching training clips."""
         frames, fps = self.bundle.train_timing(content)
         return ClipTransform(np.zeros(3), 0.0, frames, fps, self.bundle.units, self.bundle.up_axis)
+
+
+def sample_seed(seed: int, k: int) -> int:
+    """The seed of AU sample k of `seed`: `seed` itself for the first, so one output is the first of several, and
+    a stream of its own for each other (they were drawn from one stream, z's then noises, so `sample -n 1` and
+    `-n 3` wrote different first clips and no sample of a batch could be drawn again alone)."""
+    return int(seed) if k == 0 else int(np.random.SeedSequence([int(seed) & 0xFFFFFFFF, k]).generate_state(1)[0])
 
 
 FARTHEST = 1e6  # body sizes a joint may be from the clip's middle (a walk of 1 km is ~600): beyond, a damaged value

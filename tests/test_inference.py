@@ -865,6 +865,30 @@ def test_skeleton_style_writes_the_output_on_the_style_rigs_shape(tmp_path):
     assert formats.read(out).skeleton.names == formats.read(style).skeleton.names
 
 
+def test_sample_k_of_a_seed_is_the_same_whatever_the_count(tmp_path):
+    """AU samples were drawn from one stream (every z, then every noise), so `sample -n 1` and `-n 3` wrote
+    different first clips and `stylize --samples 2`'s first output was not the plain command's: sample k of a seed
+    is now its own stream, the first the seed's."""
+    engine = Engine.load(None)
+    np.testing.assert_array_equal(engine.au_codes("sample", 3, 7)[:1], engine.au_codes("sample", 1, 7))
+    three = engine.au_codes("sample", 3, 7)
+    assert len({row.tobytes() for row in three}) == 3
+    np.testing.assert_array_equal(three[2:], engine.au_codes("sample", 4, 7)[2:3])
+    written = {}
+    for n in ("1", "3"):
+        assert run("sample", "--class", "elderly", "--content", "walk", "-n", n, "--seed", "7", "-o", tmp_path / n,
+                   "--format", "npz").exit_code == 0
+        written[n] = formats.read(tmp_path / n / "elderly_walk_000.npz").positions
+    np.testing.assert_allclose(written["1"], written["3"], atol=1e-5)  # (metres; a batch of 3 rounds otherwise)
+    one, two = tmp_path / "one.npz", tmp_path / "two.npz"
+    assert run("stylize", "--style", "elderly", "--content", CONTENT, "-o", one, "--seed", "3").exit_code == 0
+    assert run("stylize", "--style", "elderly", "--content", CONTENT, "-o", two, "--seed", "3",
+               "--samples", "2").exit_code == 0
+    np.testing.assert_allclose(formats.read(one).positions, formats.read(tmp_path / "two_s0.npz").positions,
+                               atol=1e-3)  # (cm)
+    assert not np.allclose(formats.read(one).positions, formats.read(tmp_path / "two_s1.npz").positions)
+
+
 def test_a_style_that_floats_over_a_walk_stands_on_its_feet(tmp_path):
     """The styles learnt from a few short Xia takes float: restyled sexy, the Xia walk's output had no foot within
     4 cm of the floor on 70 % of its frames (the content: none), its lowest foot 7 cm up (median). The written file

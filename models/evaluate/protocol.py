@@ -13,7 +13,8 @@ clip A, the content code from content clip B, K AU codes from `Engine.au_codes("
 clips are smoothed over time and their bones held at the lengths `dlord stylize` writes by default (`--smooth auto`,
 `--skeleton auto`: B's bones for a style model, A's for an identity model; `--skeleton generated` models: the body
 the class code stands for). Output k of pair p therefore equals `Stylizer.shape(Stylizer.generate(...)[k], body)`
-for the job (A, B) with K samples at seed_p = seed + p. The headline scores output 0; the conv judges' figures and
+for the job (A, B) with K samples at seed_p = seed + p (output 0 is the plain command's at --seed seed_p: sample k
+of a seed does not depend on K, `engine.sample_seed`). The headline scores output 0; the conv judges' figures and
 the FIDs are also read on each of the other K - 1 draws (`au_draws`), since one draw's figures move with the AU code.
 
 Disentanglement uses the encoder codes: centroid tables put the evaluated split's codes against the TRAIN split's
