@@ -28,6 +28,8 @@ def read(path: str | os.PathLike, format: str | None = None, **opts) -> Motion:
         raise FormatError(path, "no such file")
     if path.is_dir():
         raise FormatError(path, "is a folder, not a motion file")
+    if not path.is_file():  # (a named pipe blocked its reader for ever)
+        raise FormatError(path, "not a regular file (a pipe or a device); give a motion file")
     spec = registry.for_path(path, want="reader", format=format)
     try:
         motion = spec.reader(path, **opts)

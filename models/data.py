@@ -106,6 +106,11 @@ def rows_by_dataset(contents: np.ndarray, datasets: list[str], n_names: int) -> 
             np.array(names, np.int64))
 
 
+# The paper's scaling puts the train split's positions in [0, 1] (one scale, the widest axis); beyond by more, the
+# cache's bytes were damaged (a flipped byte trained without a word on values of -55).
+NORMALIZED_SLACK = 1e-3
+
+
 def training_data(cache: Cache, path=None, by_dataset: bool = False,
                   by_dataset_content: bool = False) -> TrainingData:
     """`by_dataset`: label each clip with its dataset (the cache's `datasets`) instead of one for all;
@@ -119,6 +124,10 @@ def training_data(cache: Cache, path=None, by_dataset: bool = False,
         raise FormatError(path, f"clips have {frames} frames; the networks need a multiple of 32 (the paper uses 256)")
     if not np.isfinite(positions).all():
         raise FormatError(path, "positions contain NaN or inf; fill gaps before training")
+    low, high = float(positions.min()), float(positions.max())
+    if cache.norm.get("method") == "paper" and (low < -NORMALIZED_SLACK or high > 1 + NORMALIZED_SLACK):
+        raise FormatError(path, f"train positions span {low:.3g} to {high:.3g}, where the normalization puts them in "
+                                "0..1: a damaged cache (make it again with `dlord preprocess`)")
     classes = np.asarray(cache.class_labels[index], dtype=np.int64)
     contents = np.asarray(cache.content_labels[index], dtype=np.int64)
     by_dataset = by_dataset and bool(cache.datasets)

@@ -39,11 +39,17 @@ def label_key(name: str) -> str:
 
 
 def resolve_model(path: str | os.PathLike | None = None) -> Path:
-    """--model, else $DLORD_MODEL, else the default model shipped in the package."""
+    """--model, else $DLORD_MODEL, else the default model shipped in the package; a run folder (`train -o RUN`)
+    stands for the model it wrote, RUN/model.dlord."""
     chosen = path or os.environ.get("DLORD_MODEL") or DEFAULT_MODEL
     chosen = Path(chosen)
+    where = "--model" if path else ("DLORD_MODEL" if os.environ.get("DLORD_MODEL") else "the default model")
+    if chosen.is_dir():
+        if not (chosen / "model.dlord").is_file():
+            raise FormatError(chosen, f"a folder without a model.dlord (from {where}): give the model file, or a "
+                                      "run folder whose training has finished")
+        return chosen / "model.dlord"
     if not chosen.exists():
-        where = "--model" if path else ("DLORD_MODEL" if os.environ.get("DLORD_MODEL") else "the default model")
         raise FormatError(chosen, f"model file not found (from {where})")
     return chosen
 

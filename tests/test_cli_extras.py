@@ -140,6 +140,18 @@ def test_quiet_silences_the_summary_line_of_export_and_view(tmp_path, name, out)
     assert lines[False].startswith(f"dlord: {tmp_path / out}: ") and lines[True] == ""
 
 
+def test_a_run_folder_given_as_model_is_the_model_it_wrote(tmp_path):
+    """`--model run1` (the folder `train -o run1` writes) said 'Is a directory'."""
+    run_dir = tmp_path / "run1"
+    run_dir.mkdir()
+    args = ["sample", "--model", str(run_dir), "--list-labels"]
+    empty = CliRunner().invoke(cli, args)
+    assert empty.exit_code == 1 and f"{run_dir}: a folder without a model.dlord (from --model)" in empty.output
+    (run_dir / "model.dlord").write_bytes(MODEL.read_bytes())
+    listed = CliRunner().invoke(cli, args)
+    assert listed.exit_code == 0 and "elderly" in listed.output
+
+
 def test_every_option_of_every_command_is_explained_in_its_help():
     """`dlord COMMAND --help` gives all options: sample's -o/--out-dir and --seed, train's and evaluate's --seed
     showed only their default, not what they are."""

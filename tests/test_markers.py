@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import functools
 import io
+import os
 import pickle
 import re
 import sys
@@ -332,6 +333,13 @@ def test_bad_inputs_are_one_line_format_errors(tmp_path, name):
         formats.read(path)
     message = str(info.value)
     assert message.startswith(f"{path}: ") and reason in message and "\n" not in message
+
+
+def test_a_named_pipe_is_refused_not_waited_on(tmp_path):
+    """`info x.bvh` on a FIFO blocked for ever in its reader's open."""
+    os.mkfifo(tmp_path / "x.bvh")
+    with pytest.raises(FormatError, match="x.bvh: not a regular file"):
+        formats.read(tmp_path / "x.bvh")
 
 
 def test_an_npz_joint_tree_with_a_cycle_is_refused(tmp_path):

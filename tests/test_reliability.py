@@ -12,6 +12,7 @@ import sys
 import time
 from pathlib import Path
 
+import h5py
 import numpy as np
 import pytest
 from click.testing import CliRunner
@@ -36,6 +37,9 @@ def corpus(tmp_path_factory) -> Path:
     assert result.exit_code == 0, result.output
     for damage in DAMAGES:
         damage_cache(folder / "good.h5", folder / f"{damage}.h5", damage)
+    shutil.copy(folder / "good.h5", folder / "scrambled.h5")  # consistent, but its values are no normalized clips
+    with h5py.File(folder / "scrambled.h5", "a") as f:
+        f["positions"][...] = f["positions"][...] * 55 + 1
     shutil.copy(folder / "a" / "x.bvh", folder / "take")  # a clip saved without its extension
     points = CliRunner().invoke(cli, ["convert", str(folder / "a" / "x.bvh"), "-o", str(folder / "points.csv")])
     assert points.exit_code == 0, points.output
@@ -146,6 +150,8 @@ REFUSED = [
                          "o.csv", "--weights", "inf,1"], 1, "--weights: expected finite numbers"),
     *[(f"train on a cache: {damage}", ["train", f"{damage}.h5", "-o", "run"], 1, f"{damage}.h5: damaged dlord cache")
       for damage in DAMAGES],
+    ("train on a cache of damaged values", ["train", "scrambled.h5", "-o", "run"], 1,
+     r"scrambled\.h5: train positions span 1 to 56, where the normalization puts them in 0\.\.1: a damaged cache"),
     ("C3D SCALE=inf", ["convert", "scale_inf.c3d", "-o", "o.csv"], 1, "POINT:SCALE is inf: it must be a finite"),
     ("C3D SCALE=nan", ["convert", "scale_nan.c3d", "-o", "o.csv"], 1, "POINT:SCALE is nan: it must be a finite"),
     ("--model random bytes", ["stylize", "--model", "random.dlord", "--style", "a/x.bvh", "--content", "b/x.bvh",
