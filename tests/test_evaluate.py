@@ -41,10 +41,15 @@ def synthetic_clip(cls: int, content: int, rng: np.random.Generator) -> np.ndarr
 
 
 def synthetic_cache(seed: int = 0, layout: str = "folder") -> Cache:
-    """3 classes x 3 contents x 3 takes; takes 0-1 train, take 2 test. Normalized = canonical (offset 0, scale 1)."""
+    """3 classes x 3 contents x 3 takes; takes 0-1 train, take 2 test; normalized as preprocess does (the train
+    split in 0..1)."""
     rng = np.random.default_rng(seed)
     cells = [(c, e, k) for c in range(N_CLASS) for e in range(N_CONTENT) for k in range(TAKES)]
-    positions = np.stack([synthetic_clip(c, e, rng) for c, e, _ in cells]).astype(np.float32)
+    positions = np.stack([synthetic_clip(c, e, rng) for c, e, _ in cells])
+    train = positions[[k < TAKES - 1 for *_, k in cells]]
+    offset = train.reshape(-1, 3).min(0)
+    scale = float((train.reshape(-1, 3).max(0) - offset).max())
+    positions = ((positions - offset) / scale).astype(np.float32)
     n = len(cells)
     return Cache(
         positions=positions, class_labels=np.array([c for c, _, _ in cells]),
@@ -53,7 +58,7 @@ def synthetic_cache(seed: int = 0, layout: str = "folder") -> Cache:
         split=["test" if k == TAKES - 1 else "train" for *_, k in cells],
         joint_names=["Hips", "LeftFoot", "Spine", "Head"], parents=np.array([-1, 0, 1, 2]),
         bones=np.array([[0, 1], [1, 2], [2, 3]]),
-        norm={"method": "paper", "offset": [0.0, 0.0, 0.0], "scale": 1.0, "frames": FRAMES},
+        norm={"method": "paper", "offset": offset.tolist(), "scale": scale, "frames": FRAMES},
         root_offset=np.zeros((n, 3)), yaw=np.zeros(n), n_frames=np.full(n, FRAMES), fps=np.full(n, 30.0),
         units="m", up_axis="z", sources=[f"clip{i}.bvh" for i in range(n)], sizes=np.zeros(n, np.int64),
         sha256=["0" * 64] * n, layout=layout)
