@@ -84,6 +84,9 @@ def command(cache, model, split, report_dir, pairs, samples, compare, smooth, tr
                       log=(lambda text: None) if quiet else (lambda text: warn(text)))
     if asked is not None and report["pairs"] < asked:  # (a small split: every pair it has, said)
         warn(f"--pairs {asked}: the {split} split has {report['pairs_total']} pairs; all {report['pairs']} are scored")
+    for name, how in report["disentanglement"]["probes"].items():  # (a probe not measured: why)
+        if report["disentanglement"][name] is None:
+            warn(f"warning: {cache}: the {name} probe is {how}")
     if as_json:
         click.echo(json.dumps(report, indent=2))
         return

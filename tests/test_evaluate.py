@@ -88,7 +88,21 @@ def test_probe_finds_real_structure_and_sits_at_chance_on_shuffled_labels():
     leak, chance, _ = metrics.probe_accuracy(codes, shuffled)
     assert abs(leak - chance) < 0.12
     single = metrics.probe_accuracy(codes[:3], np.array([0, 1, 2]))
-    assert single[0] is None and "undefined" in single[2]
+    assert single[0] is None and single[2].startswith(metrics.NOT_MEASURED)
+
+
+def test_probe_of_two_clips_a_label_is_not_measured():
+    """Two clips a label make 2 folds whose training halves hold one clip a label, as many clips as labels: LDA
+    refuses that (it raised sklearn's ValueError through `dlord evaluate`); one more clip a label is measured."""
+    rng = np.random.default_rng(3)
+    pairs = np.repeat(np.arange(5), 2)
+    acc, chance, how = metrics.probe_accuracy(rng.normal(size=(10, 8)), pairs)
+    assert acc is None and chance == pytest.approx(0.2)
+    assert how == f"{metrics.NOT_MEASURED}: 2-fold stratified CV trains on 5 clips for 5 labels; LDA needs more " \
+                  "clips than labels"
+    triples = np.repeat(np.arange(5), 3)
+    acc, chance, how = metrics.probe_accuracy(rng.normal(size=(15, 8)) + 5.0 * np.eye(8)[triples], triples)
+    assert acc > 3 * chance and "3-fold" in how
 
 
 def test_centroid_table_ratio_separates_clustered_from_mixed_codes():
@@ -615,9 +629,10 @@ XIA_NAMES = {"neutral_jump.bvh": "neutral_16_000.bvh", "proud_walk.bvh": "proud_
 
 
 def test_default_model_on_bundled_xia_clips(fixtures, tmp_path):
-    """The built-in model on the 6 distinct Xia clips in the repo (angry_punch.bvh is angry_18_000.bvh), within a
-    minute. One clip per cell leaves a single test clip, so the pairs come from the train split; the leakage probes
-    need two clips of a label and report 'undefined' instead of a number."""
+    """The built-in model on the 7 distinct Xia clips in the repo (angry_punch.bvh is angry_18_000.bvh), within a
+    minute. One clip per cell leaves a single test clip, so the pairs come from the train split. The probes need two
+    clips of a label, and LDA more training clips than labels (run and punch have two clips each: 2 folds of one clip
+    a label), so they report 'not measured' instead of a number (it was sklearn's ValueError), and say so."""
     from conftest import ROOT
     from dlord.models.engine import DEFAULT_MODEL
 
@@ -627,7 +642,7 @@ def test_default_model_on_bundled_xia_clips(fixtures, tmp_path):
     data.mkdir()
     for example, xia_name in XIA_NAMES.items():
         shutil.copy(ROOT / "examples" / "data" / example, data / xia_name)
-    for name in ("angry_18_000.bvh", "neutral_18_000.bvh"):
+    for name in ("angry_18_000.bvh", "neutral_18_000.bvh", "neutral_13_000.bvh"):
         shutil.copy(fixtures / "bvh" / name, data / name)
     runner = CliRunner()
     result = runner.invoke(cli, ["preprocess", str(data), "-o", str(tmp_path / "xia.h5"), "--layout", "xia",
@@ -636,13 +651,17 @@ def test_default_model_on_bundled_xia_clips(fixtures, tmp_path):
     result = runner.invoke(cli, ["evaluate", str(tmp_path / "xia.h5"), "--split", "train", "--pairs", "8",
                                  "--report", str(tmp_path / "rep"), "--json", "-q"], catch_exceptions=False)
     assert result.exit_code == 0, result.output
-    report = json.loads(result.output)
+    report = json.loads(result.stdout)
     assert report["pairs"] == 8 and report["model"] == str(DEFAULT_MODEL)
     # the model was trained on these clips (they are in the Xia subset): in leg lengths, mostly the drift of the
     # integrated root velocity (docs/RESULTS.md), against the clips read onto the model's body (0.67; the model
     # trained on each rig's own body read so: 0.95)
     assert report["units"] == "leg" and 0 < report["reconstruction"]["mpjpe"] < 1.0
     assert report["transfer"]["copy_content"]["class_acc"] == 0.0
-    assert report["disentanglement"]["leak_class_to_content"] is None
-    assert "undefined" in report["disentanglement"]["probes"]["leak_class_to_content"]
+    probes = report["disentanglement"]
+    assert probes["leak_class_to_content"] is None and probes["content_to_content"] is None
+    not_fitted = f"{metrics.NOT_MEASURED}: 2-fold stratified CV trains on 2 clips for 2 labels"
+    assert probes["probes"]["content_to_content"].startswith(not_fitted)
+    assert f"warning: {tmp_path / 'xia.h5'}: the content_to_content probe is {not_fitted}" in result.stderr
+    assert "| content codes -> content labels | not measured |" in (tmp_path / "rep" / "report.md").read_text()
     assert (tmp_path / "rep" / "transfer.png").exists() and not (tmp_path / "rep" / "gait.png").exists()

@@ -50,9 +50,14 @@ def chance_level(labels: np.ndarray) -> float:
     return float(counts.max() / counts.sum())
 
 
+NOT_MEASURED = "not measured"  # a probe's figure where the clips cannot fit it (None in report.json)
+
+
 def probe_accuracy(codes: np.ndarray, labels: np.ndarray, seed: int = 0) -> tuple[float | None, float, str]:
     """Cross-validated accuracy of a shrinkage LDA predicting `labels` from `codes`, the chance level, and how
-    (or why not). Labels with a single clip are left out (a fold cannot hold them out and test them)."""
+    (or why not: None). Labels with a single clip are left out (a fold cannot hold them out and test them); a probe
+    whose training folds hold no more clips than labels (two clips a label: one each) is not measured, LDA cannot
+    fit it."""
     from sklearn.discriminant_analysis import LinearDiscriminantAnalysis
     from sklearn.model_selection import StratifiedKFold, cross_val_score
 
@@ -61,9 +66,13 @@ def probe_accuracy(codes: np.ndarray, labels: np.ndarray, seed: int = 0) -> tupl
     x, y = codes[keep], labels[keep]
     n_labels = len(np.unique(y))
     if n_labels < 2:
-        return None, chance_level(labels) if len(labels) else 0.0, "undefined: fewer than 2 labels with 2+ clips"
+        return None, chance_level(labels) if len(labels) else 0.0, f"{NOT_MEASURED}: fewer than 2 labels with 2+ clips"
     folds = int(min(5, np.unique(y, return_counts=True)[1].min()))
     cv = StratifiedKFold(n_splits=folds, shuffle=True, random_state=seed)
+    fewest = min(len(train) for train, _ in cv.split(x, y))
+    if fewest <= n_labels:
+        return None, chance_level(y), (f"{NOT_MEASURED}: {folds}-fold stratified CV trains on {fewest} clips for "
+                                       f"{n_labels} labels; LDA needs more clips than labels")
     lda = LinearDiscriminantAnalysis(solver="lsqr", shrinkage="auto")
     scores = cross_val_score(lda, x, y, cv=cv)
     return float(scores.mean()), chance_level(y), f"shrinkage LDA, {folds}-fold stratified CV, {len(y)} clips"

@@ -7,7 +7,7 @@ import math
 from pathlib import Path
 
 from dlord.formats.atomic import atomic_path
-from dlord.models.evaluate.metrics import RIGID_CV
+from dlord.models.evaluate.metrics import NOT_MEASURED, RIGID_CV
 
 METHODS = ("dlord", "copy_content", "copy_style")  # then every --compare model, under its name
 
@@ -161,11 +161,12 @@ def write_report(report: dict, tables: dict, folder: Path) -> None:
     lines += ["", "## Disentanglement (encoder codes)", "",
               f"Centroid ratio (own / other centroid distance, lower = better): class {_fmt(d['class_ratio'])}, "
               f"content {_fmt(d['content_ratio'])} ({d['tables']}).", ""]
+    probe = lambda name: NOT_MEASURED if d[name] is None else _fmt(d[name])
     lines += _table(["probe", "accuracy", "chance"], [
-        ["class codes -> content labels (leak)", _fmt(d["leak_class_to_content"]), _fmt(d["chance_content"])],
-        ["content codes -> class labels (leak)", _fmt(d["leak_content_to_class"]), _fmt(d["chance_class"])],
-        ["class codes -> class labels", _fmt(d["class_to_class"]), _fmt(d["chance_class"])],
-        ["content codes -> content labels", _fmt(d["content_to_content"]), _fmt(d["chance_content"])]])
+        ["class codes -> content labels (leak)", probe("leak_class_to_content"), _fmt(d["chance_content"])],
+        ["content codes -> class labels (leak)", probe("leak_content_to_class"), _fmt(d["chance_class"])],
+        ["class codes -> class labels", probe("class_to_class"), _fmt(d["chance_class"])],
+        ["content codes -> content labels", probe("content_to_content"), _fmt(d["chance_content"])]])
     lines += [""] + [f"- {name}: {how}" for name, how in d["probes"].items()] + [
         f"- encoded codes of the {report['split']} clips nearest to their own label's table code: class "
         f"{_fmt(d['class_encoder_acc'])}, content {_fmt(d['content_encoder_acc'])}", ""]
