@@ -13,6 +13,7 @@ from click.testing import CliRunner
 
 from dlord.cli.main import cli
 from dlord.formats.body.geometry import body_lengths
+from dlord.formats.errors import FormatError
 from dlord.formats.motion import Motion
 from dlord.models.output import body_parents
 from dlord.formats.datasets.cache import Cache, load_cache, write_cache
@@ -218,6 +219,17 @@ def test_pairs_differ_in_both_labels_and_sampling_is_seeded():
     some = protocol.make_pairs(cache, idx, 10, 7)
     assert len(some) == 10 and np.array_equal(some, protocol.make_pairs(cache, idx, 10, 7))
     assert {tuple(p) for p in some} <= {tuple(p) for p in every}
+
+
+def test_a_split_without_a_transfer_pair_is_refused_in_one_line(tmp_path):
+    """A test split whose clips share one class (2 of 10 Xia clips, both neutral) has no pair: it was a traceback
+    from the duration model's empty input; refused before the model is read or the report folder made."""
+    cache = synthetic_cache()
+    split = ["test" if s == "test" and c == 0 else "train" for s, c in zip(cache.split, cache.class_labels)]
+    write_cache(tmp_path / "one_class_test.h5", replace(cache, split=split))
+    with pytest.raises(FormatError, match="no transfer pair in the 'test' split: none of its 3 clips differs"):
+        protocol.evaluate(tmp_path / "one_class_test.h5", tmp_path / "never_read.dlord", tmp_path / "report")
+    assert not (tmp_path / "report").exists()
 
 
 # ----------------------------------------------------------------------------------- judges and transfer

@@ -322,6 +322,10 @@ def evaluate(cache_path, model_path, report_dir, *, split: str = "test", pairs: 
         raise FormatError(cache_path, f"no clips in the '{split}' split (splits: {sorted(set(cache.split))})")
     if len(train_idx) == 0:
         raise FormatError(cache_path, "no train clips to train the judging classifiers on")
+    every_pair = make_pairs(cache, idx, None, seed)
+    if len(every_pair) == 0:
+        raise FormatError(cache_path, f"no transfer pair in the '{split}' split: none of its {len(idx)} clips differs "
+                                      "from another in class (and content); evaluate another --split")
     canon = canonical(cache.positions, cache.norm)
     model = ModelUnderTest.load(model_path, cache, smooth, device, transfer, strength)
     compared = {name: ModelUnderTest.load(path, cache, smooth, device, transfer, strength)
@@ -374,7 +378,7 @@ def evaluate(cache_path, model_path, report_dir, *, split: str = "test", pairs: 
 
     pair_list = make_pairs(cache, idx, pairs, seed)
     report["pairs"] = int(len(pair_list))
-    report["pairs_total"] = int(len(make_pairs(cache, idx, None, seed)))
+    report["pairs_total"] = int(len(every_pair))
     report["samples"] = int(samples)
     log(f"transfer on {len(pair_list)} pairs")
     scored, generated = {}, {}
