@@ -118,7 +118,11 @@ class Motion:
         missing = [n for n in names if n not in self.joint_names]
         if missing:
             raise KeyError(f"joints not in motion: {', '.join(missing)}")
-        index = [self.joint_names.index(n) for n in names]
+        return self.joints_at([self.joint_names.index(n) for n in names])
+
+    def joints_at(self, index: list[int]) -> "Motion":
+        """Keep only the joints at `index` (in that order: by index, so that joints of one name stay apart);
+        parents are re-linked to the nearest kept ancestor. The BVH skeleton and channels are left out."""
         keep = {old: new for new, old in enumerate(index)}
         parents = []
         for old in index:
@@ -129,7 +133,7 @@ class Motion:
         return replace(
             self,
             positions=self.positions[:, index],
-            joint_names=list(names),
+            joint_names=[self.joint_names[i] for i in index],
             parents=np.array(parents if len(self.parents) else [], dtype=np.int64),
             skeleton=None,
             rotations=None,

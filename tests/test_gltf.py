@@ -13,7 +13,7 @@ from click.testing import CliRunner
 
 from dlord import formats
 from dlord.cli.main import cli
-from dlord.formats.motion import UNIT_TO_METRES
+from dlord.formats.motion import UNIT_TO_METRES, Motion
 from dlord.formats.errors import FormatError
 from dlord.formats.files.gltf import Y_UP_FROM_Z_UP
 from dlord.formats.body.rotations import continuous, matrix_to_quaternion
@@ -161,6 +161,50 @@ def test_positions_with_bones_get_rotations_that_follow_the_bones(tmp_path):
                     assert cosine > 1 - 1e-6
     assert any(kind == "rotation" for _, kind in glb.channels())
     assert "meshes" in glb.doc and all("mesh" in glb.doc["nodes"][int(p)] for p in set(motion.parents[1:]))
+
+
+@pytest.mark.parametrize("ext", ["csv", "trc", "c3d"])
+def test_a_tree_listed_child_before_parent_plays_back_every_joint(tmp_path, ext):
+    """A point file may list a valid joint tree in any order (here the MHAD skeleton reversed: every parent after
+    its children); the export walks it parents first (it raised check_parents' ValueError) and each joint's node
+    plays back that joint's positions."""
+    motion = formats.read(MHAD_SKELETON)
+    last = motion.n_joints - 1
+    parents = np.array([-1 if p < 0 else last - p for p in motion.parents[::-1]])
+    assert (parents > np.arange(motion.n_joints)).sum() == motion.n_joints - 1
+    reversed_path = tmp_path / f"reversed.{ext}"
+    formats.write(Motion(motion.positions[:, ::-1], motion.joint_names[::-1], parents, motion.fps, motion.units,
+                         motion.up_axis), reversed_path)
+    read = formats.read(reversed_path)
+    assert read.joint_names == motion.joint_names[::-1] and np.array_equal(read.parents, parents)
+    result = CliRunner().invoke(cli, ["export", str(reversed_path), "-o", str(tmp_path / "out.glb")])
+    assert result.exit_code == 0, result.output
+    glb = Glb(tmp_path / "out.glb")
+    names = [node["name"] for node in glb.doc["nodes"]]
+    assert sorted(names) == sorted(read.joint_names) and glb.doc["scenes"][0]["nodes"] == [names.index("Hips")]
+    node_of = [names.index(name) for name in read.joint_names]
+    expected = expected_positions(read, read.metres_per_unit())
+    for frame in (0, read.n_frames - 1):
+        positions, _ = glb.world(frame)
+        np.testing.assert_allclose(positions[node_of], expected[frame], atol=1e-6)
+
+
+def test_a_tree_with_a_cycle_is_refused_in_one_line(tmp_path):
+    motion = formats.read(MHAD_SKELETON)
+    hips, spine = motion.joint_index("Hips"), motion.joint_index("spine")
+    cyclic = tmp_path / "cyclic.csv"
+    formats.write(motion, cyclic)
+    text = cyclic.read_text()
+    listed = " ".join(map(str, motion.parents))
+    assert motion.parents[spine] == hips and f"# parents: {listed}\n" in text
+    cyclic.write_text(text.replace(listed, " ".join(map(str, np.where(np.arange(motion.n_joints) == hips, spine,
+                                                                       motion.parents)))))
+    for command in ("export", "convert"):
+        result = CliRunner().invoke(cli, [command, str(cyclic), "-o", str(tmp_path / "out.glb")])
+        assert result.exit_code == 1 and "Traceback" not in result.output
+        assert result.output == f"dlord: error: {cyclic}: the joint tree has a cycle: {motion.n_joints} joints " \
+                                "never reach a root (Hips, spine, spine1, spine2, ...)\n"
+        assert not (tmp_path / "out.glb").exists()
 
 
 def test_markers_without_bones_animate_translations_only(tmp_path):

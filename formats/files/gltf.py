@@ -1,9 +1,9 @@
 """Animated glTF 2.0 binary (.glb): a motion that plays in any glTF viewer and imports into Blender.
 
-One node per joint (named like the joint, parented like the skeleton) with translation / rotation animation
-channels, and capsule bone geometry (trimesh) riding on each parent joint, coloured by body side. glTF is Y-up and
-in metres: axes go through the cache's Z-up (`normalize.up_rotation`) and then to Y-up; units are converted where
-known (else 1 unit is written as 1 m, or give `units=`).
+One node per joint (named like the joint, parented like the skeleton, parents first) with translation / rotation
+animation channels, and capsule bone geometry (trimesh) riding on each parent joint, coloured by body side. glTF is
+Y-up and in metres: axes go through the cache's Z-up (`normalize.up_rotation`) and then to Y-up; units are
+converted where known (else 1 unit is written as 1 m, or give `units=`).
 
 Rotations come from the BVH channels when the motion has them. For joint positions with bones (CSV, NPZ, model
 outputs) each joint's rotation is the one aligning its bones with their first-frame directions (swing for one
@@ -28,6 +28,7 @@ from dlord.formats.body.rotations import best_fit_rotation, continuous, local_ro
 from dlord.formats.motion import UNIT_TO_METRES, Motion
 from dlord.formats.body.normalize import up_rotation
 from dlord.formats.registry import FormatSpec
+from dlord.formats.body.geometry import topological_order
 from dlord.formats.body.skeleton import longest_chain, static_root_markers
 
 GLB_MAGIC, GLB_VERSION = b"glTF", 2
@@ -117,8 +118,24 @@ def _position_rig(motion: Motion, basis: np.ndarray, scale: float) -> Rig:
                float(motion.fps), "rotations from bone directions (first frame = rest pose)")
 
 
+def _parents_first(motion: Motion) -> Motion:
+    """`motion` with its joints reordered parents first, as the joint loops here and `longest_chain` walk them: a
+    CSV, C3D, TRC or NPZ may list a valid tree in any order (a BVH or FBX lists it so already). A cycle (joints
+    that never reach a root) is refused in one line."""
+    parents = motion.parents
+    if not len(parents) or (parents < np.arange(len(parents))).all():
+        return motion
+    order = topological_order(parents)
+    if len(order) < len(parents):
+        stuck = [motion.joint_names[j] for j in sorted(set(range(len(parents))) - set(order))]
+        raise FormatError(motion.source or None, f"the joint tree has a cycle: {len(stuck)} joints never reach a "
+                                                 f"root ({', '.join(stuck[:4])}{', ...' if len(stuck) > 4 else ''})")
+    return motion.joints_at(order)
+
+
 def rig(motion: Motion, units: str | None = None) -> Rig:
-    """The motion as local TRS in glTF's frame (Y up, metres)."""
+    """The motion as local TRS in glTF's frame (Y up, metres), its joints parents first."""
+    motion = _parents_first(motion)
     if motion.n_frames < 1:
         raise FormatError(motion.source or None, "no frames to export")
     if not motion.fps or not np.isfinite(motion.fps) or motion.fps <= 0:
