@@ -158,14 +158,14 @@ def recorded_tree(values, n_joints: int) -> np.ndarray | None:
 
 
 def in_a_cycle(parents: np.ndarray) -> int | None:
-    """A joint whose chain of parents (each in -1..J-1) never reaches a root, or None for a tree (a forest)."""
+    """A joint that is its own ancestor (parents each in -1..J-1), or None for a tree (a forest)."""
     parents = np.asarray(parents, np.int64)
     up = parents.copy()
-    for _ in range(len(parents)):  # after J steps up every chain must have reached a root
+    for _ in range(len(parents)):  # after J steps up every chain must have reached a root, or be on a cycle
         if not (up >= 0).any():
             return None
         up = np.where(up >= 0, parents[np.maximum(up, 0)], -1)
-    return int(np.flatnonzero(up >= 0)[0])
+    return int(up[np.flatnonzero(up >= 0)[0]])
 
 
 # Unit names other tools' C3D and TRC readers know (C3D POINT:UNITS, the TRC Units cell). Positions in another unit

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import logging
 import struct
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +16,7 @@ from dlord import formats
 from dlord.cli.main import cli
 from dlord.formats.motion import UNIT_TO_METRES, Motion
 from dlord.formats.errors import FormatError
-from dlord.formats.files.gltf import Y_UP_FROM_Z_UP
+from dlord.formats.files.gltf import Y_UP_FROM_Z_UP, write_glb
 from dlord.formats.body.rotations import continuous, matrix_to_quaternion
 from dlord.formats.body.normalize import up_rotation
 from dlord.formats.body.rotations import euler_to_matrix
@@ -190,6 +191,7 @@ def test_a_tree_listed_child_before_parent_plays_back_every_joint(tmp_path, ext)
 
 
 def test_a_tree_with_a_cycle_is_refused_in_one_line(tmp_path):
+    """A file's cycle is refused where it is read (`formats.read`); a Motion made in code is refused by the export."""
     motion = formats.read(MHAD_SKELETON)
     hips, spine = motion.joint_index("Hips"), motion.joint_index("spine")
     cyclic = tmp_path / "cyclic.csv"
@@ -202,9 +204,12 @@ def test_a_tree_with_a_cycle_is_refused_in_one_line(tmp_path):
     for command in ("export", "convert"):
         result = CliRunner().invoke(cli, [command, str(cyclic), "-o", str(tmp_path / "out.glb")])
         assert result.exit_code == 1 and "Traceback" not in result.output
-        assert result.output == f"dlord: error: {cyclic}: the joint tree has a cycle: {motion.n_joints} joints " \
-                                "never reach a root (Hips, spine, spine1, spine2, ...)\n"
+        assert result.output == f"dlord: error: {cyclic}: joint tree: 'spine' is its own ancestor (a cycle)\n"
         assert not (tmp_path / "out.glb").exists()
+    looped = replace(motion, parents=np.where(np.arange(motion.n_joints) == hips, spine, motion.parents))
+    with pytest.raises(FormatError, match=f"the joint tree has a cycle: {motion.n_joints} joints never reach a root "
+                                          r"\(Hips, spine, spine1, spine2, \.\.\.\)"):
+        write_glb(looped, tmp_path / "out.glb")
 
 
 def test_markers_without_bones_animate_translations_only(tmp_path):

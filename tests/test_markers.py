@@ -297,7 +297,7 @@ BAD_CSV = {
     "header_only.csv": (b"time,A.x,A.y,A.z\n", "no data rows"),
     "time_backwards.csv": (b"time,A.x,A.y,A.z\n0,1,2,3\n0,1,2,3\n", "time column does not increase"),
     "tree_cycle.csv": (b"# fps: 30\n# parents: 1 2 0\nframe,A.x,A.y,A.z,B.x,B.y,B.z,C.x,C.y,C.z\n"
-                       b"0,0,0,0,0,1,0,0,2,0\n", "joint tree: 'A' is its own ancestor (a cycle)"),
+                       b"0,0,0,0,0,1,0,0,2,0\n", "joint tree: 'B' is its own ancestor (a cycle)"),
     "zero_fps.csv": (b"# fps: 0\nframe,A.x,A.y,A.z\n0,1,2,3\n1,1,2,3\n", "frame rate 0 is not positive"),
     "beyond_float32.csv": (b"time,A.x,A.y,A.z\n0,1,2,3\n0.1,1,1e300,3\n",
                            "'A' is infinite at frame 1 (a value beyond float32's range)"),
