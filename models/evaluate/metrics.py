@@ -3,6 +3,8 @@ probes, the judges' feature distances (cosine, FID), diversity and factor effect
 durations."""
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 from dlord.formats.datasets.cache import Cache
@@ -74,7 +76,9 @@ def probe_accuracy(codes: np.ndarray, labels: np.ndarray, seed: int = 0) -> tupl
         return None, chance_level(y), (f"{NOT_MEASURED}: {folds}-fold stratified CV trains on {fewest} clips for "
                                        f"{n_labels} labels; LDA needs more clips than labels")
     lda = LinearDiscriminantAnalysis(solver="lsqr", shrinkage="auto")
-    scores = cross_val_score(lda, x, y, cv=cv)
+    with warnings.catch_warnings():  # (a label with one clip in a training fold: sklearn's "Only one sample
+        warnings.simplefilter("ignore", UserWarning)  # available" per fold, the figure still its own)
+        scores = cross_val_score(lda, x, y, cv=cv)
     return float(scores.mean()), chance_level(y), f"shrinkage LDA, {folds}-fold stratified CV, {len(y)} clips"
 
 
