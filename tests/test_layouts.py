@@ -62,7 +62,8 @@ def test_rris_labels_and_subject_split(tmp_path):
     assert Counter(per_subject.values()) == {"train": 150, "val": 30, "test": 20}
     assert split == rris.split(labels, seed=3) and split != rris.split(labels, seed=4)
     four = [ClipLabels(f"S0{s}", "walk", group=f"S0{s}") for s in range(1, 5)]
-    assert Counter(rris.split(four)) == {"train": 3, "val": 1}
+    assert Counter(rris.split(four)) == {"train": 3, "test": 1}  # (was 3 / 1 val / no test: nothing to evaluate)
+    assert Counter(rris.split(four[:2])) == {"train": 1, "test": 1} and rris.split(four[:1]) == ["train"]
 
 
 def test_rris_detection_counts_subject_folders_not_the_root(tmp_path):

@@ -96,7 +96,9 @@ def stratified_split(labels: Sequence[ClipLabels], seed: int, test_fraction: flo
 
 
 def group_split(labels: Sequence[ClipLabels], seed: int, fractions: dict[str, float]) -> list[str]:
-    """Whole groups (subjects) to splits in proportion to `fractions` (largest remainder, seeded; train >= 1)."""
+    """Whole groups (subjects) to splits in proportion to `fractions` (largest remainder, seeded; train >= 1, and
+    test >= 1 where there are two groups or more: four RRIS subjects were 3 train / 1 val / no test, which
+    `evaluate` then had nothing to measure on)."""
     groups = sorted({lab.group for lab in labels})
     order = [groups[i] for i in np.random.default_rng(seed).permutation(len(groups))]
     names = list(fractions)
@@ -105,10 +107,12 @@ def group_split(labels: Sequence[ClipLabels], seed: int, fractions: dict[str, fl
     counts = [int(np.floor(q)) for q in quotas]
     for k in sorted(range(len(names)), key=lambda k: -(quotas[k] - counts[k]))[: len(groups) - sum(counts)]:
         counts[k] += 1
-    if "train" in names and groups and counts[names.index("train")] == 0:
-        donor = max(range(len(names)), key=lambda k: counts[k])
-        counts[donor] -= 1
-        counts[names.index("train")] += 1
+    for needed, at_least in (("train", 1), ("test", 2)):  # (from val first: nothing trains or measures on it)
+        if needed in names and len(groups) >= at_least and counts[names.index(needed)] == 0:
+            donor = max((k for k in range(len(names)) if names[k] != "train" or counts[k] > 1),
+                        key=lambda k: (names[k] == "val" and counts[k] > 0, counts[k]))
+            counts[donor] -= 1
+            counts[names.index(needed)] += 1
     assignment, start = {}, 0
     for name, count in zip(names, counts):
         for g in order[start:start + count]:
