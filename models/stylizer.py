@@ -350,6 +350,9 @@ class Stylizer:
             info["skeleton_why"] = skeleton_reason(self.engine, self.skeleton_asked, self.skeleton)
             if out.content is not None:  # label-only samples have no content clip to transfer onto
                 info["transfer"], info["transfer_why"] = self.transfer, self.transfer_why
+                info["seconds"] = (info["frames"] - 1) / info["fps"] if info["frames"] > 1 else 0.0
+                info["content_seconds"] = out.content.duration
+                info["duration"] = "predicted" if self.frames is None and self.duration == "predicted" else "given"
             if out.feet:
                 info.update(out.feet)
         return results
