@@ -360,10 +360,10 @@ def fix_feet(engine: Engine, clips: list[np.ndarray], fps: list[float], units: l
     """Feet locked during detected contacts (dlord.formats.body.contacts) on each clip [T, J, 3] (with its fps,
     units and up axis; the clips of one up axis at once, end to end): per clip its positions and skate before /
     after (position units per contact frame), how fast its weight-bearing foot slides (`stance_slide`, m/s; its
-    content clip's: `content_stance_slide`). `gaits` (per clip; for a path that is the generator's, not a
-    take's): where the foot bearing the weight still slides faster once locked, the clip goes as far as its steps
-    carry the body instead (`on_its_support`), where its feet float it is first put on them (`on_the_ground`),
-    and it is locked again."""
+    content clip's: `content_stance_slide`). `gaits` (per clip, its content clip's `content_gait`; None: locking
+    only): where the foot bearing the weight still slides faster once locked, the clip goes as far as its steps
+    carry the body instead (`on_its_support`), where its feet float (or it still slides with fewer feet down than
+    its content's) it is first put on them (`on_the_ground`), and it is locked again."""
     from dlord.formats.body.contacts import (detect_contacts, fix_foot_skate, grounded_share,
                                              skate_per_contact_frame, support_speed)
 
