@@ -146,13 +146,16 @@ def parse_weights(text: str, n: int) -> list[float]:
     return values
 
 
+MOTION_SECONDS = 0.25  # a content clip shorter is a pose (`too_short_to_label`), whose length says nothing
+
+
 def written_line(info: dict) -> str:
     """'wrote OUT: frames, rate, joints[, IK fit error][, the stance foot's slide]' for one written output."""
     line = f"wrote {info['path']}: {info['frames']} frames at {info['fps']:g} fps, {info['joints']} joints"
     seconds, content = info.get("seconds"), info.get("content_seconds")
-    if info.get("duration") == "predicted" and content and not 2 / 3 <= seconds / content <= 3 / 2:
-        line += (f" ({seconds:.1f} s from a {content:.1f}-s content clip: the style's duration for the action; "
-                 "--duration content keeps the clip's)")
+    if info.get("duration") == "predicted" and content and content >= MOTION_SECONDS and \
+            not 2 / 3 <= seconds / content <= 3 / 2:  # (a pose has no length to compare with: it was warned of)
+        line += f" ({seconds:.1f} s from a {content:.1f}-s content clip: the style's duration for the action)"
     if "ik_error_mean_cm" in info:
         line += f", IK fit error mean {info['ik_error_mean_cm']:.2g} cm, max {info['ik_error_max_cm']:.2g} cm"
     elif "ik_error_mean" in info:

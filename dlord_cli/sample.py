@@ -94,7 +94,8 @@ def command(class_, content, count, out_dir, ext, seed, smooth, skeleton, model,
 
 def _label_or_clip(engine, value: str, kind: str, read_options):
     """(display name, prepared clip or None) for a label or a clip file."""
-    if Path(value).is_file():  # (a folder of a label's name, e.g. an earlier -o, is no clip)
+    if Path(value).exists() and not Path(value).is_dir():  # (a folder of a label's name, e.g. an earlier -o,
+        # is no clip; a pipe is refused by the reader)
         return Path(value).stem, engine.prepare(read_options.read(value, channels=False))  # (channels: the IK prior)
     known = engine.label(value, kind)  # (any case; spaces, hyphens, underscores alike; a style's synonym)
     if known is not None:

@@ -157,7 +157,8 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
 
     def style(value: str):
         """A style clip, or a style the model knows by name (its class code)."""
-        if Path(value).is_file():  # (a folder of a style's name, e.g. an earlier -o, is no style clip)
+        if Path(value).exists() and not Path(value).is_dir():  # (a folder of a style's name, e.g. an earlier -o,
+            # is no style clip; a pipe is refused by the reader)
             return posed(value, "style", "the style it gives is a guess")
         known = engine.label(value, "class")  # (any case; spaces, hyphens, underscores alike; a synonym)
         if known is not None:

@@ -152,6 +152,17 @@ def test_a_run_folder_given_as_model_is_the_model_it_wrote(tmp_path):
     assert listed.exit_code == 0 and "elderly" in listed.output
 
 
+def test_a_named_pipe_is_refused_by_every_command_that_reads_one(tmp_path):
+    """`info x.bvh` on a FIFO waited for ever on its magic bytes; as a style or a --class it was 'no such file'."""
+    pipe = tmp_path / "x.bvh"
+    os.mkfifo(pipe)
+    for args in (["info", str(pipe)], ["stylize", "--style", str(pipe), "--content", str(XIA), "-o",
+                                       str(tmp_path / "o.bvh")],
+                 ["sample", "--class", str(pipe), "--content", "walk", "-o", str(tmp_path / "s")]):
+        result = CliRunner().invoke(cli, args)
+        assert result.exit_code == 1 and f"{pipe}: not a regular file (a pipe or a device)" in result.output, args
+
+
 def test_every_option_of_every_command_is_explained_in_its_help():
     """`dlord COMMAND --help` gives all options: sample's -o/--out-dir and --seed, train's and evaluate's --seed
     showed only their default, not what they are."""
