@@ -36,8 +36,8 @@ def _names(text: str | None) -> list[str] | None:
 @click.option("--workers", type=click.IntRange(1), help="Reader processes (default: all cores).")
 @click.option("--seed", default=0, show_default=True, type=int, help="Seed of the train / test split.")
 @click.option("--test-subjects", help="MHAD / RRIS: comma-separated test subjects (MHAD default s11,s12; RRIS "
-                                     "default: a 150/30/20 split by subject, at least one test subject of two or more), e.g. S04 to "
-                                     "leave one body out.")
+                                     "default: a 150/30/20 split by subject, at least one test subject of two or "
+                                     "more), e.g. S04 to leave one body out.")
 @click.option("--test-trials", help="RRIS: comma-separated trials held out of EVERY subject, e.g. 07,08 (seen bodies, "
                                     "unseen trials); SUBJECT:TRIAL holds out one subject's trial only, e.g. "
                                     "S01:01,S01:02,S02:03,S02:04 (each motion stays in training on other bodies).")

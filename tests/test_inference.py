@@ -442,7 +442,8 @@ def test_the_printed_line_says_when_the_style_sets_a_much_other_length(tmp_path)
         "wrote out.bvh: 63 frames at 30 fps, 22 joints (12.2 s from a 2.7-s content clip: the style's duration for "
         "the action)")
     assert "content clip" not in written_line({**info, "seconds": 3.9, "duration": "predicted"})
-    assert "content clip" not in written_line({**info, "seconds": 5.3, "content_seconds": 0.03, "duration": "predicted"})
+    pose = {**info, "seconds": 5.3, "content_seconds": 0.03, "duration": "predicted"}
+    assert "content clip" not in written_line(pose)
     assert "content clip" not in written_line({**info, "seconds": 12.25, "duration": "given"})
     out = tmp_path / "o.bvh"
     default = run("stylize", "--style", "elderly", "--content", CONTENT, "-o", out)
