@@ -388,11 +388,16 @@ def test_a_kneeling_take_is_restyled_on_its_floor(tmp_path):
 
 
 def test_stdout_streams_csv():
+    """The clip on stdout; what was written (its frames, length, feet) on stderr, as a file's line says it."""
     result = CliRunner().invoke(cli, ["stylize", "--style", str(STYLE), "--content", str(CONTENT), "-o", "-",
                                       "--duration", "content"])
     assert result.exit_code == 0
-    lines = [l for l in result.output.splitlines() if l and not l.startswith("#")]
+    lines = [l for l in result.stdout.splitlines() if l and not l.startswith("#")]
     assert lines[0].startswith("frame,") and len(lines) == formats.read(CONTENT).n_frames + 1
+    assert result.stderr.startswith(f"dlord: wrote stdout: {formats.read(CONTENT).n_frames} frames at ")
+    assert "stance foot slides" in result.stderr
+    quiet = CliRunner().invoke(cli, ["stylize", "--style", str(STYLE), "--content", str(CONTENT), "-o", "-", "-q"])
+    assert quiet.exit_code == 0 and quiet.stderr == ""
 
 
 def test_default_output_name(tmp_path, monkeypatch):
