@@ -35,8 +35,9 @@ from .ui import (MAX_FRAMES, MAX_SAMPLES, SMOOTH, WORKERS, FiniteFloatRange, Joi
 @click.option("--duration", type=click.Choice(["auto", "predicted", "content"]), default="auto", show_default=True,
               help="Output length: predicted = the model's duration for this style and action (style changes "
                    "tempo; a much longer take keeps its own length at the style's tempo; models without a "
-                   "duration model use the content clip's), content = the content clip's; "
-                   "auto = content for a model whose class is a person (B's timing), else predicted.")
+                   "duration model use the content clip's), content = the content clip's (a walk or run the style "
+                   "makes much longer: the style's tempo, cut to it); auto = content for a model whose class is a "
+                   "person (B's timing), else predicted.")
 @click.option("--frames", type=click.IntRange(2, MAX_FRAMES),
               help=f"Output frame count N, at most {MAX_FRAMES}: N frames at --fps or the content's rate, lasting "
                    "N / rate seconds (overrides --duration).")

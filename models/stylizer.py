@@ -52,6 +52,19 @@ class Placement:
     def of(cls, clip: Clip) -> "Placement":
         return cls(clip.transform, clip.unit_scale, clip.motion, clip.frame, clip.joints, clip.markers, clip.mapping)
 
+    def travels(self, engine: Engine) -> bool:
+        """Whether the content clip goes somewhere (its root at least `TRAVELLING` m/s over the floor, first frame
+        to last): a walk or a run, which a cut keeps, not a punch or a jump, whose action a cut would lose."""
+        if self.motion is None or self.joints is None or self.motion.n_frames < 2:
+            return False
+        name = self.joints[root_joint(engine.bundle.parents)]
+        if name not in self.motion.joint_names:
+            return False
+        path = self.motion.positions[[0, -1], self.motion.joint_names.index(name)].astype(np.float64)
+        across = [a for a in range(3) if a != "xyz".index(self.motion.up_axis.lower())]
+        metres = metres_per_unit(self.motion.units, engine.bundle.norm) or 1.0
+        return bool(np.linalg.norm(path[1, across] - path[0, across]) * metres / self.motion.duration >= TRAVELLING)
+
     def space(self, engine: Engine) -> tuple[str, str]:
         """(units, up axis) the output is in: the clip's, a label sample's frame, else the model's own."""
         if self.motion is not None:
@@ -111,6 +124,9 @@ class Stylizer:
         # the residual transfer keeps B's timing where the output keeps B's duration (a person's take, or
         # --duration content), and takes the generated steps where the style sets the tempo (`timewarp`)
         self.style_timing = self.transfer == "residual" and duration == "predicted" and frames is None
+        # --duration content on a decoded output the style makes much longer: the style's tempo, cut to the clip's
+        # length (played in it, the model's 12-s elderly walk made the 2.7-s Xia walk's feet skate 0.4-0.8 m/s)
+        self.cuts = self.transfer == "decode" and duration == "content" and frames is None
         self.priors = PriorCache()  # outputs onto one content rig share its resampled prior (`write`)
 
     # ------------------------------------------------------------------------------------------- codes
@@ -214,17 +230,19 @@ class Stylizer:
 
     # ------------------------------------------------------------------------------------------ placing
     def timing(self, transform: ClipTransform, class_code: np.ndarray, content_code: np.ndarray,
-               own_class: np.ndarray | None = None) -> tuple[int, float]:
+               own_class: np.ndarray | None = None, travels: bool = False) -> tuple[int, float]:
         """(frames, fps) of an output: --frames wins (at --fps, else the content clip's rate); else with --duration
         predicted the model's duration for these codes (when it has a duration model; given the content clip's own
         class code, as far as the clip is unusually long its length at the style's tempo, `Engine.output_seconds`)
-        at the content clip's rate (or --fps); else the clip's timing."""
+        at the content clip's rate (or --fps); else the clip's timing, and with --duration content a clip that
+        `travels`, which the style makes much longer, at the style's length, to be cut to the clip's (`cuts`)."""
         frames, fps = None, None
-        if self.frames is None and self.duration == "predicted":
+        if self.frames is None and (self.duration == "predicted" or self.cuts and travels):
             rate = float(self.fps) if self.fps is not None else transform.fps
             seconds = (transform.n_frames - 1) / transform.fps if transform.n_frames > 1 else 0.0
             predicted = self.engine.predicted_frames(class_code, content_code, rate, own_class, seconds)
-            if predicted is not None:
+            if predicted is not None and (self.duration == "predicted"
+                                          or predicted > CUT_BEYOND * transform.timing(None, self.fps)[0]):
                 frames, fps = predicted, rate
         if frames is None:
             frames, fps = transform.timing(self.frames, self.fps)
@@ -244,8 +262,12 @@ class Stylizer:
                 own_class: np.ndarray | None = None) -> list[tuple[int, float]]:
         """(frames, fps) of each output (`timing`): per output its place, class and content codes (rows of [N, C])
         and content clip's own class code (`own_class`)."""
+        travels: dict = {}  # (once per content clip)
+        for w in where:
+            if self.cuts and id(w.motion) not in travels:
+                travels[id(w.motion)] = w.travels(self.engine)
         return [self.timing(w.transform, class_code[n], content_code[n], own_class[n] if own_class is not None
-                            else None) for n, w in enumerate(where)]
+                            else None, travels.get(id(w.motion), False)) for n, w in enumerate(where)]
 
     def place(self, normalized: np.ndarray, where: list[Placement], timings: list[tuple[int, float]], body: list,
               style: list) -> list[Stylized]:
@@ -259,6 +281,8 @@ class Stylizer:
                       for f, s in zip(frames, style)]
         positions = self.engine.to_source(normalized, [w.transform for w in where], [w.unit_scale for w in where],
                                           timings, frames)
+        if self.cuts:  # (`cuts`: the clip's own length, from the start of the style's longer one)
+            positions = [p[:w.transform.timing(None, self.fps)[0]] for p, w in zip(positions, where)]
         spaces = [w.space(self.engine) for w in where]
         feet = [None] * len(positions)
         if positions:  # on B's body first (the floor is B's on its own bones), feet locked or not
@@ -357,6 +381,10 @@ class Stylizer:
                 info.update(out.feet)
         return results
 
+
+CUT_BEYOND = 1.5  # --duration content: a style's length this many times the clip's is cut to it, not squeezed
+TRAVELLING = 0.3  # m/s of a content clip's root, first frame to last: it goes somewhere (Xia walks 1.2-1.7,
+# its punch, kick and jump 0.0-0.2)
 
 TOE_DIP = 0.01  # metres a foot may dip into the floor, as a toe rolling at push-off does, before its leg bends
 

@@ -197,7 +197,7 @@ def test_auto_smoothing_is_a_width_in_time(engine):
     np.testing.assert_allclose(auto.sigmas(np.array([typical, typical / 2, 2 * typical]), 3),
                                [sigma, 2 * sigma, sigma / 2], rtol=1e-9)
     assert (Stylizer(engine, smooth=2).sigmas(np.array([1.0, 9.0]), 2) == 2).all()  # a number: generator frames
-    b = engine.prepare(formats.read(CONTENT))
+    b = engine.prepare(formats.read(FIXTURES / "bvh" / "neutral_18_000.bvh"))  # (a punch: played whole)
     seconds = (b.motion.n_frames - 1) / b.motion.fps
     assert seconds < typical / 2  # a short Xia take, kept at its length (--duration content)
     job = [(["elderly"], None, b)]
@@ -915,6 +915,23 @@ def test_sample_k_of_a_seed_is_the_same_whatever_the_count(tmp_path):
     np.testing.assert_allclose(formats.read(one).positions, formats.read(tmp_path / "two_s0.npz").positions,
                                atol=1e-3)  # (cm)
     assert not np.allclose(formats.read(one).positions, formats.read(tmp_path / "two_s1.npz").positions)
+
+
+def test_duration_content_cuts_a_walk_at_the_styles_tempo(tmp_path):
+    """--duration content played the model's 12-s elderly walk in the Xia walk's 2.7 s: steps 4.5x too fast, the
+    stance foot at 0.66 m/s (the content's 0.03). A clip that goes somewhere (`Placement.travels`) now takes the
+    style's tempo, cut to its own length; a punch on the spot is still played in its length, whole."""
+    from dlord.models.stylizer import Placement
+
+    engine = Engine.load(None)
+    punch = FIXTURES / "bvh" / "neutral_18_000.bvh"
+    assert Placement.of(engine.prepare(formats.read(CONTENT))).travels(engine)
+    assert not Placement.of(engine.prepare(formats.read(punch))).travels(engine)
+    out = tmp_path / "kept.bvh"
+    result = run("stylize", "--style", "elderly", "--content", CONTENT, "--duration", "content", "-o", out)
+    assert result.exit_code == 0, result.output
+    slide, grounded = _stance_slide(out)
+    assert formats.read(out).n_frames == formats.read(CONTENT).n_frames and slide < 0.05 and grounded > 0.9
 
 
 def test_a_style_that_floats_over_a_walk_stands_on_its_feet(tmp_path):
