@@ -381,10 +381,11 @@ def fix_feet(engine: Engine, clips: list[np.ndarray], fps: list[float], units: l
         rates = [fps[k] for k in members]
         contacts = detect_contacts(positions, feet, rates, up, metres_per_unit=scales, lengths=lengths)
         fixed = fix_foot_skate(positions, contacts, feet, parents, lengths=lengths)
+        stance = support_speed(fixed, feet, rates, up, metres_per_unit=scales, lengths=lengths)
         if gaits is not None:
             slide = np.array([gaits[k].allowed for k in members])
             grounded = np.array([gaits[k].grounded for k in members])
-            sliding = support_speed(fixed, feet, rates, up, metres_per_unit=scales, lengths=lengths) > slide
+            sliding = stance > slide
             hovering = (grounded_share(fixed, feet, up, metres_per_unit=scales, lengths=lengths)
                         < grounded - HOVERING)
             again = sliding | hovering
@@ -397,17 +398,22 @@ def fix_feet(engine: Engine, clips: list[np.ndarray], fps: list[float], units: l
                 held = _carried(positions[rows], hovering[picked], feet, up, part)
                 held_contacts = detect_contacts(held, feet, part["rates"], up, **measure)
                 locked = fix_foot_skate(held, held_contacts, feet, parents, lengths=part["lengths"])
-                still = ((support_speed(locked, feet, part["rates"], up, **measure) > slide[picked])
-                         & (grounded_share(locked, feet, up, **measure) < grounded[picked]))
-                if still.any():  # (no foot down for the support to stand on: put on its feet first)
-                    held = np.where(np.repeat(still, part["lengths"])[:, None, None],
-                                    _carried(held, still, feet, up, part), held)
-                    held_contacts = detect_contacts(held, feet, part["rates"], up, **measure)
-                    locked = fix_foot_skate(held, held_contacts, feet, parents, lengths=part["lengths"])
+                stance[picked] = support_speed(locked, feet, part["rates"], up, **measure)
+                still = (stance[picked] > slide[picked]) & (grounded_share(locked, feet, up, **measure)
+                                                            < grounded[picked])
+                if still.any():  # (no foot down for the support to stand on: put on its feet first; those alone)
+                    again_rows = np.repeat(still, part["lengths"])
+                    sub = {key: [values[n] for n in np.flatnonzero(still)] for key, values in part.items()}
+                    sub_measure = {"metres_per_unit": sub["scales"], "lengths": sub["lengths"]}
+                    held[again_rows] = _carried(held[again_rows], np.ones(int(still.sum()), bool), feet, up, sub)
+                    held_contacts[again_rows] = detect_contacts(held[again_rows], feet, sub["rates"], up,
+                                                                **sub_measure)
+                    locked[again_rows] = fix_foot_skate(held[again_rows], held_contacts[again_rows], feet, parents,
+                                                        lengths=sub["lengths"])
+                    stance[picked[still]] = support_speed(locked[again_rows], feet, sub["rates"], up, **sub_measure)
                 positions, contacts, fixed = positions.copy(), contacts.copy(), fixed.copy()
                 positions[rows], contacts[rows], fixed[rows] = held, held_contacts, locked
         before, after = (skate_per_contact_frame(p, contacts, feet, up, lengths) for p in (generated, fixed))
-        stance = support_speed(fixed, feet, rates, up, metres_per_unit=scales, lengths=lengths)
         for n, (k, rows) in enumerate(zip(members, clip_slices(len(fixed), lengths))):
             results[k] = fixed[rows], {"skate_before": float(before[n]), "skate_after": float(after[n]),
                                        "contact_frames": int(contacts[rows].sum()), "stance_slide": float(stance[n])}
