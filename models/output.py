@@ -390,27 +390,17 @@ def fix_feet(engine: Engine, clips: list[np.ndarray], fps: list[float], units: l
                         < grounded - HOVERING)
             again = sliding | hovering
             if again.any():  # (those clips alone, again)
-                rows = np.repeat(again, lengths)
-                picked = np.flatnonzero(again)
-                part = {key: [values[n] for n in picked] for key, values in
-                        (("lengths", lengths), ("rates", rates), ("scales", scales))}
-                measure = {"metres_per_unit": part["scales"], "lengths": part["lengths"]}
-                held = _carried(positions[rows], hovering[picked], feet, up, part)
-                held_contacts = detect_contacts(held, feet, part["rates"], up, **measure)
-                locked = fix_foot_skate(held, held_contacts, feet, parents, lengths=part["lengths"])
-                stance[picked] = support_speed(locked, feet, part["rates"], up, **measure)
-                still = (stance[picked] > slide[picked]) & (grounded_share(locked, feet, up, **measure)
-                                                            < grounded[picked])
+                rows, picked = np.repeat(again, lengths), np.flatnonzero(again)
+                part = _clips_of(lengths, rates, scales, picked)
+                held, held_contacts, locked, stance[picked], down = _carried_and_locked(
+                    positions[rows], hovering[picked], feet, parents, up, part)
+                still = (stance[picked] > slide[picked]) & (down < grounded[picked])
                 if still.any():  # (no foot down for the support to stand on: put on its feet first; those alone)
                     again_rows = np.repeat(still, part["lengths"])
-                    sub = {key: [values[n] for n in np.flatnonzero(still)] for key, values in part.items()}
-                    sub_measure = {"metres_per_unit": sub["scales"], "lengths": sub["lengths"]}
-                    held[again_rows] = _carried(held[again_rows], np.ones(int(still.sum()), bool), feet, up, sub)
-                    held_contacts[again_rows] = detect_contacts(held[again_rows], feet, sub["rates"], up,
-                                                                **sub_measure)
-                    locked[again_rows] = fix_foot_skate(held[again_rows], held_contacts[again_rows], feet, parents,
-                                                        lengths=sub["lengths"])
-                    stance[picked[still]] = support_speed(locked[again_rows], feet, sub["rates"], up, **sub_measure)
+                    sub = _clips_of(part["lengths"], part["rates"], part["scales"], np.flatnonzero(still))
+                    held[again_rows], held_contacts[again_rows], locked[again_rows], stance[picked[still]], _ = \
+                        _carried_and_locked(held[again_rows], np.ones(len(sub["lengths"]), bool), feet, parents, up,
+                                            sub)
                 positions, contacts, fixed = positions.copy(), contacts.copy(), fixed.copy()
                 positions[rows], contacts[rows], fixed[rows] = held, held_contacts, locked
         before, after = (skate_per_contact_frame(p, contacts, feet, up, lengths) for p in (generated, fixed))
@@ -422,15 +412,27 @@ def fix_feet(engine: Engine, clips: list[np.ndarray], fps: list[float], units: l
     return results
 
 
-def _carried(clips: np.ndarray, lower: np.ndarray, feet: list[int], up: str, part: dict) -> np.ndarray:
-    """Clips end to end (`part`: their lengths, rates and metres per unit) put on their feet where `lower` says
-    (per clip, `on_the_ground`), then moved as far as their steps carry them (`on_its_support`)."""
-    from dlord.formats.body.contacts import on_its_support, on_the_ground
+def _clips_of(lengths: list, rates: list, scales: list, picked) -> dict:
+    """Some of clips laid end to end (`picked`): their lengths, rates and metres per unit."""
+    return {key: [values[n] for n in picked] for key, values in
+            (("lengths", lengths), ("rates", rates), ("scales", scales))}
+
+
+def _carried_and_locked(clips: np.ndarray, lower: np.ndarray, feet: list[int], parents, up: str, part: dict) -> tuple:
+    """Clips end to end (`part`, `_clips_of`) put on their feet where `lower` says (per clip, `on_the_ground`),
+    moved as far as their steps carry them (`on_its_support`), and their feet locked: (the carried positions, their
+    contacts, the locked positions, how fast each one's stance foot slides and its share of grounded frames)."""
+    from dlord.formats.body.contacts import (detect_contacts, fix_foot_skate, grounded_share, on_its_support,
+                                             on_the_ground, support_speed)
 
     measure = {"metres_per_unit": part["scales"], "lengths": part["lengths"]}
     lowered = on_the_ground(clips, feet, part["rates"], up, **measure)
-    clips = np.where(np.repeat(lower, part["lengths"])[:, None, None], lowered, clips)
-    return on_its_support(clips, feet, part["rates"], up, **measure)
+    carried = on_its_support(np.where(np.repeat(lower, part["lengths"])[:, None, None], lowered, clips), feet,
+                             part["rates"], up, **measure)
+    contacts = detect_contacts(carried, feet, part["rates"], up, **measure)
+    locked = fix_foot_skate(carried, contacts, feet, parents, lengths=part["lengths"])
+    return (carried, contacts, locked, support_speed(locked, feet, part["rates"], up, **measure),
+            grounded_share(locked, feet, up, **measure))
 
 
 def content_gait(engine: Engine, content: Motion | None, joints: list[str | None] | None) -> Gait:
