@@ -9,7 +9,8 @@ from typing import NamedTuple
 import numpy as np
 
 from dlord.formats.body.contacts import floor_height, out_of_the_floor
-from dlord.formats.body.geometry import body_lengths, gaussian_kernel, leg_ratio, root_joint, vector_lengths
+from dlord.formats.body.geometry import (body_lengths, convert_space, gaussian_kernel, leg_ratio, root_joint,
+                                         vector_lengths)
 from dlord.formats.body.joints import FOOT_JOINTS, ankle_indices, foot_indices
 from dlord.formats.body.markersets import MarkerAttachment
 from dlord.formats.body.normalize import ClipTransform
@@ -54,16 +55,18 @@ class Placement:
 
     def travels(self, engine: Engine) -> bool:
         """Whether the content clip goes somewhere (its root at least `TRAVELLING` m/s over the floor, first frame
-        to last): a walk or a run, which a cut keeps, not a punch or a jump, whose action a cut would lose."""
+        to last: `retarget.root_travel`): a walk, a run or a forward jump, which a cut at the style's tempo keeps,
+        not a punch or a kick on the spot, whose action a cut would lose."""
+        from .retarget import root_travel
+
         if self.motion is None or self.joints is None or self.motion.n_frames < 2:
             return False
         name = self.joints[root_joint(engine.bundle.parents)]
         if name not in self.motion.joint_names:
             return False
-        path = self.motion.positions[[0, -1], self.motion.joint_names.index(name)].astype(np.float64)
-        across = [a for a in range(3) if a != "xyz".index(self.motion.up_axis.lower())]
-        metres = metres_per_unit(self.motion.units, engine.bundle.norm) or 1.0
-        return bool(np.linalg.norm(path[1, across] - path[0, across]) * metres / self.motion.duration >= TRAVELLING)
+        ends = self.motion.positions[[0, -1]][:, [self.motion.joint_names.index(name)]].astype(np.float64)
+        metres = convert_space(ends, self.motion.units, self.motion.up_axis, "m", "z", engine.bundle.norm)
+        return bool(root_travel(metres)[0] / self.motion.duration >= TRAVELLING)
 
     def space(self, engine: Engine) -> tuple[str, str]:
         """(units, up axis) the output is in: the clip's, a label sample's frame, else the model's own."""
@@ -374,7 +377,7 @@ class Stylizer:
             info["skeleton_why"] = skeleton_reason(self.engine, self.skeleton_asked, self.skeleton)
             if out.content is not None:  # label-only samples have no content clip to transfer onto
                 info["transfer"], info["transfer_why"] = self.transfer, self.transfer_why
-                info["seconds"] = (info["frames"] - 1) / info["fps"] if info["frames"] > 1 else 0.0
+                info["seconds"] = result[1].duration
                 info["content_seconds"] = out.content.duration
                 info["duration"] = "predicted" if self.frames is None and self.duration == "predicted" else "given"
             if out.feet:
@@ -383,8 +386,8 @@ class Stylizer:
 
 
 CUT_BEYOND = 1.5  # --duration content: a style's length this many times the clip's is cut to it, not squeezed
-TRAVELLING = 0.3  # m/s of a content clip's root, first frame to last: it goes somewhere (Xia walks 1.2-1.7,
-# its punch, kick and jump 0.0-0.2)
+TRAVELLING = 0.3  # m/s of a content clip's root, first frame to last: it goes somewhere (the Xia subset's walks
+# 0.9-1.4, runs 1.4-2.3, forward jumps 0.6-0.9; its punches and kicks 0.02-0.10)
 
 TOE_DIP = 0.01  # metres a foot may dip into the floor, as a toe rolling at push-off does, before its leg bends
 
