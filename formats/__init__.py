@@ -59,9 +59,9 @@ def _check_read(path: Path, motion: Motion) -> None:
             raise FormatError(path, f"joint tree: '{motion.joint_names[joint]}' is its own ancestor (a cycle)")
     if not (np.isfinite(motion.fps) and motion.fps > 0):
         raise FormatError(path, f"frame rate {motion.fps:g} is not positive")
-    infinite = np.isinf(motion.positions)
-    if infinite.any():
-        frame, joint, _ = np.argwhere(infinite)[0]
+    values = motion.positions.reshape(-1)
+    if values.size and np.isinf([np.fmax.reduce(values), np.fmin.reduce(values)]).any():  # (no copy of a long take;
+        frame, joint, _ = np.argwhere(np.isinf(motion.positions))[0]  # NaN, a gap, passes)
         raise FormatError(path, f"'{motion.joint_names[joint]}' is infinite at frame {frame} (a value beyond "
                                 "float32's range)")
 
