@@ -105,6 +105,7 @@ class IKTask:
     units: str
     up_axis: str
     angles: bool = True  # False: positions only (`solve_ik_clips`), for a position file of the rig's joints
+    feet: tuple[str, ...] = ()  # the rig's names of the model's foot joints, where the written stance is read
 
     def rig(self) -> tuple:
         """What tasks solved in one `solve_ik_clips` call must share."""
@@ -194,8 +195,9 @@ def ik_task(engine: Engine, positions: np.ndarray, fps: float, content: Motion |
     if rig is not None:
         toes = [joints[k] for k in toe_indices(engine.bundle.joint_names) if joints[k] is not None]
         floors = toe_floors(rig, target, names, toes, positions, to_up, cache)
+    feet = tuple(joints[f] for f in foot_indices(engine.bundle.joint_names) if joints[f] is not None)
     return IKTask(IKClip(positions, prior, prior_t, prior_m, fps, floors), names, target,
-                  "targets" if skeleton == "generated" else "skeleton", to_units, to_up, angles)
+                  "targets" if skeleton == "generated" else "skeleton", to_units, to_up, angles, feet)
 
 
 def toe_floors(rig: Motion, target: BvhSkeleton, names: list[str], toes: list[str], positions: np.ndarray,
@@ -257,7 +259,7 @@ def _bvh_from_pose(engine: Engine, positions, fps, content, skeleton, style, uni
         pose = positions[0]
     target = skeleton_from_pose(names, engine.bundle.parents, pose)
     return IKTask(IKClip(positions, fps=fps), names, target, "targets" if skeleton == "generated" else "skeleton",
-                  units, up, angles)
+                  units, up, angles, tuple(names[f] for f in foot_indices(names)))
 
 
 def shape_body(engine: Engine, clips: list[np.ndarray], bodies: list, up_axes: list[str]) -> list[np.ndarray]:
@@ -438,25 +440,31 @@ def _carried_and_locked(clips: np.ndarray, lower: np.ndarray, feet: list[int], p
 def content_gait(engine: Engine, content: Motion | None, joints: list[str | None] | None) -> Gait:
     """What an output's feet may do (`Gait`): what its content clip's own do (a run lands on a rolling foot and
     leaves the floor), `joints` the content rig's name of each model joint; without a clip, `Gait()`."""
-    from dlord.formats.body.contacts import grounded_share, support_speed
-
     if content is None or joints is None:
         return Gait()
-    names = {name: j for j, name in enumerate(content.joint_names)}
-    rig = [names[joints[f]] for f in foot_indices(engine.bundle.joint_names) if joints[f] in names]
-    if not rig or content.n_frames < 2:
+    return gait_of(engine, content, [joints[f] for f in foot_indices(engine.bundle.joint_names)])
+
+
+def gait_of(engine: Engine, clip: Motion, feet: list[str | None]) -> Gait:
+    """What a clip's feet do (`Gait`), read on its joints named `feet` (those it has): a content clip's, and a
+    written output's on the rig it is written on, by one measure."""
+    from dlord.formats.body.contacts import grounded_share, support_speed
+
+    names = {name: j for j, name in enumerate(clip.joint_names)}
+    rig = [names[name] for name in feet if name in names]
+    if not rig or clip.n_frames < 2:
         return Gait()
-    window = max(2, int(round(GAIT_WINDOW * content.fps)))
-    starts = np.unique(np.linspace(0, max(content.n_frames - window, 0), GAIT_WINDOWS).astype(np.int64))
-    rows = np.unique(np.concatenate([np.arange(a, min(a + window, content.n_frames)) for a in starts]))
-    if len(rows) < content.n_frames:  # (a long take: windows spread over it, its feet read a window at a time)
+    window = max(2, int(round(GAIT_WINDOW * clip.fps)))
+    starts = np.unique(np.linspace(0, max(clip.n_frames - window, 0), GAIT_WINDOWS).astype(np.int64))
+    rows = np.unique(np.concatenate([np.arange(a, min(a + window, clip.n_frames)) for a in starts]))
+    if len(rows) < clip.n_frames:  # (a long take: windows spread over it, its feet read a window at a time)
         lengths = np.diff(np.r_[0, np.flatnonzero(np.diff(rows) > 1) + 1, len(rows)]).tolist()
     else:
         lengths = None
-    feet, scale = content.positions[rows][:, rig], metres_per_unit(content.units, engine.bundle.norm) or 1.0
-    slide = np.median(support_speed(feet, range(len(rig)), content.fps, content.up_axis, metres_per_unit=scale,
+    points, scale = clip.positions[rows][:, rig], metres_per_unit(clip.units, engine.bundle.norm) or 1.0
+    slide = np.median(support_speed(points, range(len(rig)), clip.fps, clip.up_axis, metres_per_unit=scale,
                                     lengths=lengths))
-    grounded = np.mean(grounded_share(feet, range(len(rig)), content.up_axis, metres_per_unit=scale,
+    grounded = np.mean(grounded_share(points, range(len(rig)), clip.up_axis, metres_per_unit=scale,
                                       lengths=lengths))
     return Gait(float(slide) if np.isfinite(slide) else None,
                 float(grounded) if np.isfinite(grounded) else 0.0)
@@ -600,6 +608,12 @@ def _written(engine: Engine, out: OutputFile, motion: Motion, task: IKTask | Non
             motion = Motion(motion.positions, list(motion.joint_names), np.asarray(motion.parents), out.fps,
                             motion.units, motion.up_axis, out.source)
     info["joints"] = motion.n_joints
+    # (read on the file: the inverse kinematics and the floor move feet after they are locked; a marker file's
+    # markers are no feet, and its model joints' figure stands)
+    slide = gait_of(engine, motion, task.feet if task is not None else
+                    [engine.bundle.joint_names[f] for f in foot_indices(engine.bundle.joint_names)]).slide
+    if slide is not None:
+        info["stance_slide"] = slide
     return info, motion
 
 

@@ -88,7 +88,7 @@ class Stylized:
     content: Motion | None  # the content clip as read (its rig, for BVH), None for label-only samples
     style: Motion | None  # the (first) style clip, for --skeleton style
     body: np.ndarray | None  # bone lengths [J] in `units` (`output_body`), None: the generated bones, rigid
-    feet: dict | None = None  # skate before / after when the feet were locked
+    feet: dict | None = None  # skate before / after when the feet were locked; the content's stance slide
     content_joints: list[str | None] | None = None  # the content rig's name of each model joint
     style_joints: list[str | None] | None = None  # the style rig's
     shaped: bool = False  # positions already on `body` (locking the feet keeps every bone): not shaped again
@@ -291,14 +291,16 @@ class Stylizer:
         if positions:  # on B's body first (the floor is B's on its own bones), feet locked or not
             ups = [up for _, up in spaces]
             positions = shape_body(self.engine, positions, body, ups)
+            gait_of: dict = {}  # (once per content clip)
+            for w in where:
+                if id(w.motion) not in gait_of:
+                    gait_of[id(w.motion)] = content_gait(self.engine, w.motion, w.joints)
+            gaits = [gait_of[id(w.motion)] for w in where]
             if self.fix_feet:
-                gait_of: dict = {}  # (once per content clip)
-                for w in where:
-                    if id(w.motion) not in gait_of:
-                        gait_of[id(w.motion)] = content_gait(self.engine, w.motion, w.joints)
-                gaits = [gait_of[id(w.motion)] for w in where]
                 positions, feet = zip(*fix_feet(self.engine, positions, [fps for _, fps in timings],
                                                 [units for units, _ in spaces], ups, gaits))
+            else:  # (the written file's slide is printed beside its content's all the same)
+                feet = [None if g.slide is None else {"content_stance_slide": g.slide} for g in gaits]
             parents, names = body_parents(self.engine), self.engine.bundle.joint_names
             floors_of: dict = {}  # (once per content clip: a marker file's ankles are read from its whole clip)
             for w, up in zip(where, ups):
@@ -380,8 +382,8 @@ class Stylizer:
                 info["seconds"] = result[1].duration
                 info["content_seconds"] = out.content.duration
                 info["duration"] = "predicted" if self.frames is None and self.duration == "predicted" else "given"
-            if out.feet:
-                info.update(out.feet)
+            if out.feet:  # (what the file says, `_written`'s, where it was read there)
+                info.update({key: value for key, value in out.feet.items() if key not in info})
         return results
 
 

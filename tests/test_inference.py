@@ -853,17 +853,23 @@ def test_the_residual_transfer_keeps_the_stance_foot_planted(tmp_path):
     """`--transfer residual` adds the generator's change to B's own motion, and on the Xia walk that change moved
     the feet 0.2 m/s with a foot on the floor a third of the time: its path was taken for B's, so nothing carried
     it. It is checked against the content's gait as a decoded path is (`fix_feet`'s `gaits`): the stance foot
-    stays put, and the printed line says how fast it slides, beside the content's own."""
+    stays put, and the printed line says how fast it slides, beside the content's own: read on the written file (it
+    was read before the inverse kinematics and the floor, up to 0.08 m/s below the file's), --no-fix-feet too."""
+    from dlord.cli.jobs import written_line
+
     speeds, printed = {}, {}
     for feet in ("--fix-feet", "--no-fix-feet"):
         out = tmp_path / f"{feet}.bvh"
-        result = run("stylize", "--style", "elderly", "--content", CONTENT, "--transfer", "residual", "-o", out, feet)
+        result = run("stylize", "--style", "elderly", "--content", CONTENT, "--transfer", "residual", "-o", out, feet,
+                     "--json")
         assert result.exit_code == 0, result.output
-        speeds[feet], printed[feet] = _stance_slide(out), result.output
-    assert "stance foot slides 0.00 m/s (content 0.03)" in printed["--fix-feet"]
-    assert "stance foot" not in printed["--no-fix-feet"]
+        speeds[feet], printed[feet] = _stance_slide(out), json.loads(result.output)[0]
     (slide, grounded), (loose, loose_grounded) = speeds["--fix-feet"], speeds["--no-fix-feet"]
     assert slide < 0.05 < 0.3 < loose and grounded > 0.9 > 0.5 > loose_grounded, speeds
+    for feet, info in printed.items():
+        assert info["stance_slide"] == pytest.approx(speeds[feet][0], abs=0.005), (feet, info)  # (the file rounds)
+        assert info["content_stance_slide"] == pytest.approx(0.03, abs=0.005)
+    assert "stance foot slides 0.00 m/s (content 0.03)" in written_line(printed["--fix-feet"])
 
 
 def test_a_strong_style_that_floats_and_slides_is_put_on_its_feet(shared_data, tmp_path):
