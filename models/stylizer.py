@@ -301,19 +301,30 @@ class Stylizer:
                                                 [units for units, _ in spaces], ups, gaits))
             else:  # (the written file's slide is printed beside its content's all the same)
                 feet = [None if g.slide is None else {"content_stance_slide": g.slide} for g in gaits]
-            parents, names = body_parents(self.engine), self.engine.bundle.joint_names
-            floors_of: dict = {}  # (once per content clip: a marker file's ankles are read from its whole clip)
-            for w, up in zip(where, ups):
-                if (id(w.motion), up) not in floors_of:
-                    floors_of[id(w.motion), up] = content_floors(w, names, up, self.fix_feet)
+            parents, names, norm = body_parents(self.engine), self.engine.bundle.joint_names, self.engine.bundle.norm
+            stands = [self.stands_on(w, s) for w, s in zip(where, style)]
+            floors_of: dict = {}  # (once per clip stood on: a marker file's ankles are read from its whole clip)
+            for w, (units, _) in zip(stands, spaces):
+                if (id(w.motion), units) not in floors_of:
+                    floors_of[id(w.motion), units] = clip_floors(w, names, units, self.fix_feet, norm)
             positions = [on_floor_of(p, w, names, up, feet_out_of_it=self.fix_feet, parents=parents, fps=fps,
-                                     metres=metres_per_unit(units, self.engine.bundle.norm) or 1.0,
-                                     floors=floors_of[id(w.motion), up])
-                         for p, w, (units, up), (_, fps) in zip(positions, where, spaces, timings)]
+                                     metres=metres_per_unit(units, norm) or 1.0, floors=floors_of[id(w.motion), units])
+                         for p, w, (units, up), (_, fps) in zip(positions, stands, spaces, timings)]
             # (--no-fix-feet: 2.6 cm into a Mixamo floor, 9.5 cm into mocapbank's)
         return [Stylized(p, fps, units, up, w.motion, s.motion if s is not None else None, b, f, w.joints,
                          s.joints if s is not None else None, shaped=True, markers=w.markers)
                 for p, (_, fps), (units, up), w, b, s, f in zip(positions, timings, spaces, where, body, style, feet)]
+
+    def stands_on(self, where: Placement, style: Clip | None) -> Placement:
+        """The clip whose floor an output stands on as that clip's own takes do: for --skeleton style on a BVH style
+        clip, whose HIERARCHY the file is written on, the style clip (rigs put their foot joints at their own
+        heights over the floor: Bandai-Namco's toes 4.25 cm, CMU's at 0; on the content's floor a Bandai-rig output's
+        toes stood 0.6 cm under its own); else, and for a lab marker content clip (whose own markers its output,
+        a .trc by default, carries), its place's content clip."""
+        if self.skeleton == "style" and style is not None and style.motion.skeleton is not None \
+                and where.markers is None:
+            return Placement.of(style)
+        return where
 
     def shape(self, positions: np.ndarray, body: np.ndarray | None, up_axis: str = "z") -> np.ndarray:
         """Positions [T, J, 3] on `body` (bones at those lengths, the root stepping with the legs), or without
@@ -394,8 +405,8 @@ TRAVELLING = 0.3  # m/s of a content clip's root, first frame to last: it goes s
 TOE_DIP = 0.01  # metres a foot may dip into the floor, as a toe rolling at push-off does, before its leg bends
 
 
-class ContentFloors(NamedTuple):
-    """Where a content clip stands (`content_floors`): the model's joints its rig has (`shared`), their floor, and
+class Floors(NamedTuple):
+    """Where an output's clip stands (`clip_floors`): the model's joints its rig has (`shared`), their floor, and
     its ankles' floor (NaN where not asked for or not known)."""
 
     shared: list[int]
@@ -403,12 +414,14 @@ class ContentFloors(NamedTuple):
     ankles: float
 
 
-def content_floors(where: Placement, joint_names: list[str], up: str, ankles: bool = False) -> ContentFloors:
-    """`ContentFloors` of an output's place: of its content clip (a label-only sample: every joint, height 0), with
-    its ankles' floor when `ankles` (a lab marker file's, where no marker is an ankle, as its mapping makes them)."""
+def clip_floors(where: Placement, joint_names: list[str], units: str | None = None, ankles: bool = False,
+                norm: dict | None = None) -> Floors:
+    """`Floors` of the clip an output stands on (`Stylizer.stands_on`; a label-only sample: every joint, height 0),
+    read along its own up axis, in `units` (the output's; None: the clip's own), with its ankles' floor when `ankles`
+    (a lab marker file's, where no marker is an ankle, as its mapping makes them)."""
     if where.motion is None:
-        return ContentFloors(list(range(len(joint_names))), 0.0, float("nan"))
-    axis = "xyz".index(up.lower())
+        return Floors(list(range(len(joint_names))), 0.0, float("nan"))
+    axis = "xyz".index(where.motion.up_axis.lower())
     index = {name: j for j, name in enumerate(where.motion.joint_names)}
     shared = [i for i in range(len(joint_names)) if where.joints is not None and where.joints[i] in index]
     floor = floor_height(where.motion.positions, [index[where.joints[i]] for i in shared], axis) if shared else 0.0
@@ -418,34 +431,38 @@ def content_floors(where: Placement, joint_names: list[str], up: str, ankles: bo
     elif ankles and own and where.mapping is not None and where.frame is not None:
         canonical = from_canonical(canonical_body(where.motion, where.mapping)[0].positions, where.frame)
         ankle_floor = floor_height(canonical, own, axis)
-    return ContentFloors(shared, floor, ankle_floor)
+    units = units or where.motion.units
+    src, dst = metres_per_unit(where.motion.units, norm), metres_per_unit(units, norm)
+    scale = src / dst if src and dst and where.motion.units != units else 1.0  # (another up axis keeps heights)
+    return Floors(shared, floor * scale, ankle_floor * scale)
 
 
 def on_floor_of(positions: np.ndarray, where: Placement, joint_names: list[str], up: str, *,
                 feet_out_of_it: bool = False, parents=None, fps: float | None = None,
-                metres: float = 1.0, floors: ContentFloors | None = None) -> np.ndarray:
+                metres: float = 1.0, floors: Floors | None = None) -> np.ndarray:
     """An output [T, J, 3] (the model's joints, in the content clip's units and axes, on its final body) moved
-    along `up` to stand on the content clip's floor (`floor_height` of the joints both have: whatever touches the
+    along `up` to stand on the floor of the clip `where` holds (the content clip; for an output on the style clip's
+    rig the style clip, `Stylizer.stands_on`) (`floor_height` of the joints both have: whatever touches the
     floor, the feet of a walk, the knee of a kneel, whose ankles stand off it: MotionBuilder's kneeling take
     floated 7 cm with the feet alone). `grounded` did this before the output took the content rig's bone lengths,
     which move its feet again (a Mixamo walk's stance foot 1 cm into the floor, a toe 4 cm). A label-only sample
     (no content clip) stands on its frame's ground plane, height 0: its root was put at the origin, the feet a leg
     length under the floor. Without shared foot joints (or the content rig's names of the model's joints), as it
-    is. `feet_out_of_it` (--fix-feet): no higher than its ankles stand on the content's ankles' floor either (the
+    is. `feet_out_of_it` (--fix-feet): no higher than its ankles stand on that clip's ankles' floor either (the
     lowest point of a walk is a toe at push-off, which a rig's feet's pitch moves, `onto_body`: the stance foot of an
     output on a flatter-footed rig than the training body's floated over it, Mixamo ankles 1.0-2.7 cm, a lab walk's
     heel markers 4 cm), and no foot sinks into the floor by more than `TOE_DIP` (`out_of_the_floor`: a leg that
-    goes through it bends to stand on it, by the model's `parents`, at `fps`, `metres` per unit). `floors`: the
-    content clip's (`content_floors`), computed once for all the outputs onto it."""
+    goes through it bends to stand on it, by the model's `parents`, at `fps`, `metres` per unit). `floors`: that
+    clip's in the output's units (`clip_floors`; None: read here, in the clip's own), once for all the outputs on it."""
     if not len(positions) or (where.motion is not None and where.joints is None):
         return positions
     axis = "xyz".index(up.lower())
-    shared, floor, ankle_floor = floors or content_floors(where, joint_names, up, feet_out_of_it)
+    shared, floor, ankle_floor = floors or clip_floors(where, joint_names, ankles=feet_out_of_it)
     if not any(i in shared for i in foot_indices(joint_names)):
         return positions
     lift = floor - floor_height(positions, shared, axis)
     ankles = ankle_indices(joint_names)
-    if feet_out_of_it and where.motion is not None and ankles:  # and no higher than its ankles stand on the content's
+    if feet_out_of_it and where.motion is not None and ankles:  # and no higher than its ankles stand on the clip's
         lift = np.fmin(lift, ankle_floor - floor_height(positions, ankles, axis))
     if not np.isfinite(lift):
         return positions

@@ -899,6 +899,32 @@ def test_skeleton_style_writes_the_output_on_the_style_rigs_shape(tmp_path):
     assert formats.read(out).skeleton.names == formats.read(style).skeleton.names
 
 
+def _toe_floor(path) -> float:
+    """Metres a clip's own toe joints stand above its 0 (`floor_height`, along its up axis)."""
+    from dlord.formats.body.contacts import floor_height
+    from dlord.formats.body.joints import toe_indices
+    from dlord.formats.motion import metres_per_unit
+
+    motion = formats.read(path)
+    return floor_height(motion.positions, toe_indices(motion.joint_names),
+                        "xyz".index(motion.up_axis)) * metres_per_unit(motion.units)
+
+
+def test_skeleton_style_stands_on_the_floor_as_the_style_rigs_own_takes_do(tmp_path):
+    """Rigs put their foot joints at their own heights over the floor: a Bandai-Namco take's toes 4.25 cm (its
+    joint_Root at 0), the Xia walk's -0.6 cm. `--skeleton style` wrote on the style rig but on the content rig's
+    floor: the Bandai rig's toes 0.6 cm under the floor from the Xia walk (4.8 cm lower than its own takes'), the
+    Xia rig's 4.5 cm over it from a Bandai take. On the style rig it stands as the style clip does; on the content
+    rig (--skeleton auto), as the content clip does."""
+    bandai = FIXTURES / "bvh" / "dataset-2_raise-up-both-hands_active_001.bvh"
+    for style, content, skeleton, own in ((bandai, CONTENT, "style", bandai), (CONTENT, bandai, "style", CONTENT),
+                                          (bandai, CONTENT, "auto", CONTENT)):
+        out = tmp_path / f"{style.stem}_{content.stem}_{skeleton}.bvh"
+        assert run("stylize", "--style", style, "--content", content, "--skeleton", skeleton,
+                   "-o", out).exit_code == 0
+        assert abs(_toe_floor(out) - _toe_floor(own)) < 0.01, (style.name, skeleton, _toe_floor(out), _toe_floor(own))
+
+
 def test_sample_k_of_a_seed_is_the_same_whatever_the_count(tmp_path):
     """AU samples were drawn from one stream (every z, then every noise), so `sample -n 1` and `-n 3` wrote
     different first clips and `stylize --samples 2`'s first output was not the plain command's: sample k of a seed
