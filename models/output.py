@@ -142,7 +142,8 @@ def solve_tasks(tasks: list[IKTask]) -> Iterator[tuple[int, Motion]]:
 
 def ik_task(engine: Engine, positions: np.ndarray, fps: float, content: Motion | None,
             skeleton: str = "generated", style: Motion | None = None, content_joints: list | None = None,
-            style_joints: list | None = None, cache: PriorCache | None = None, angles: bool = True) -> IKTask:
+            style_joints: list | None = None, cache: PriorCache | None = None, angles: bool = True,
+            space: tuple[str, str] | None = None) -> IKTask:
     """The inverse kinematics that puts model-joint positions (in `content`'s units and axes) on a BVH skeleton
     (`solve_tasks` solves it; angles=False: for the rig's positions only).
 
@@ -152,11 +153,13 @@ def ik_task(engine: Engine, positions: np.ndarray, fps: float, content: Motion |
     model's template. Bone lengths: "generated" rescales that skeleton's offsets to the generated motion's time-median
     bone lengths (a retargeted clip carries the generated body); "style" / "content" keep the file's offsets.
     content_joints / style_joints: that rig's joint name of each model joint (`Clip.joints`; None = by the model's
-    names); model joints the rig lacks (None) are not targets."""
+    names); model joints the rig lacks (None) are not targets. `space`: the positions' units and up axis (default:
+    the content clip's, else the model's; a label sample's are its frame's, metres, where the model's are leg
+    lengths: onto a style rig it was solved 0.8x too small, 4.8 cm mean fit error)."""
     if skeleton not in SKELETONS:
         raise ValueError(f"unknown skeleton choice '{skeleton}' (choose from {', '.join(SKELETONS)})")
-    units, up = (content.units, content.up_axis) if content is not None else (engine.bundle.units,
-                                                                              engine.bundle.up_axis)
+    units, up = space or ((content.units, content.up_axis) if content is not None else (engine.bundle.units,
+                                                                                       engine.bundle.up_axis))
     if skeleton == "style" and (style is None or style.skeleton is None) and content is not None \
             and content.skeleton is not None:  # a style person of markers: the content rig on their bones
         skeleton = "generated"  # = the content rig's offsets rescaled to the positions, on the style's body
@@ -559,7 +562,7 @@ def write_outputs(engine: Engine, outputs: list[OutputFile], skeleton: str = "ge
                     # "generated" is their bones)
                     positions = shape_body(engine, [positions], [out.body], [out.up_axis])[0]
                 tasks[k] = ik_task(engine, positions, out.fps, out.content, skeleton, out.style, out.content_joints,
-                                   out.style_joints, cache, angles=ext == "bvh")
+                                   out.style_joints, cache, angles=ext == "bvh", space=(out.units, out.up_axis))
             else:
                 shaped = positions if out.shaped else shape_body(engine, [positions], [out.body], [out.up_axis])[0]
                 results[k] = (markers_motion(shaped, out.markers, out.fps, out.units, out.up_axis, out.source)

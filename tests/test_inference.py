@@ -925,6 +925,22 @@ def test_skeleton_style_stands_on_the_floor_as_the_style_rigs_own_takes_do(tmp_p
         assert abs(_toe_floor(out) - _toe_floor(own)) < 0.01, (style.name, skeleton, _toe_floor(out), _toe_floor(own))
 
 
+def test_a_label_sample_on_the_style_rig_is_solved_in_its_own_units(tmp_path):
+    """A label sample (no content clip) is generated in its frame's metres, but its inverse kinematics took the
+    positions for the model's units (leg lengths): onto a Bandai-Namco style rig the targets were converted 0.8x
+    too small, 4.8 cm mean fit error, 16.5 max. Solved in the output's own units it fits as a stylized clip does."""
+    style = FIXTURES / "bvh" / "dataset-2_raise-up-both-hands_active_001.bvh"
+    result = run("sample", "--class", style, "--content", "walk", "-n", "1", "--skeleton", "style", "--format", "bvh",
+                 "-o", tmp_path, "--json")
+    assert result.exit_code == 0, result.output
+    info = json.loads(result.output)[0]
+    assert info["ik_error_mean_cm"] < 1.0 and info["ik_error_max_cm"] < 3.0, info
+    written = formats.read(info["path"])
+    assert written.skeleton.names == formats.read(style).skeleton.names
+    hips = written.positions[:, written.joint_names.index("Hips"), 1]
+    assert 80 < np.median(hips) < 100  # cm: the style actor's hips (91 cm in the take), not 0.8x them
+
+
 def test_sample_k_of_a_seed_is_the_same_whatever_the_count(tmp_path):
     """AU samples were drawn from one stream (every z, then every noise), so `sample -n 1` and `-n 3` wrote
     different first clips and `stylize --samples 2`'s first output was not the plain command's: sample k of a seed
