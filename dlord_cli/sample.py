@@ -6,6 +6,7 @@ from pathlib import Path
 
 import click
 
+from .jobs import written_line
 from .ui import (MAX_SAMPLES, SMOOTH, UserError, check_outputs, engine_options, force_option, reading_options,
                  user_errors)
 
@@ -34,11 +35,12 @@ from .ui import (MAX_SAMPLES, SMOOTH, UserError, check_outputs, engine_options, 
 @click.option("--list-labels", is_flag=True, help="Print the model's class and content vocabularies and exit.")
 @engine_options
 @click.option("--json", "as_json", is_flag=True, help="Print what was written (or the labels) as JSON.")
+@click.option("-q", "--quiet", is_flag=True, help="No line per written clip.")
 @force_option
 @reading_options
 @user_errors
 def command(class_, content, count, out_dir, ext, seed, smooth, skeleton, model, list_labels, device, threads,
-            runtime, as_json, force, read_options):
+            runtime, as_json, quiet, force, read_options):
     """Generate N clips of one class and one content with distinct AU samples.
 
     \b
@@ -87,9 +89,9 @@ def command(class_, content, count, out_dir, ext, seed, smooth, skeleton, model,
                for k, (info, _) in enumerate(files)]
     if as_json:
         click.echo(json.dumps(written, indent=1))
-    else:
+    elif not quiet:
         for info in written:
-            click.echo(f"wrote {info['path']}: {info['frames']} frames at {info['fps']:g} fps")
+            click.echo(written_line(info))
 
 
 def _label_or_clip(engine, value: str, kind: str, read_options):

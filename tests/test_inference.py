@@ -941,6 +941,16 @@ def test_a_label_sample_on_the_style_rig_is_solved_in_its_own_units(tmp_path):
     assert 80 < np.median(hips) < 100  # cm: the style actor's hips (91 cm in the take), not 0.8x them
 
 
+def test_sample_says_what_it_wrote_as_stylize_does_and_q_silences_it(tmp_path):
+    """`sample` printed frames and rate only, and took no -q (every other command that writes files does)."""
+    said = run("sample", "--class", "elderly", "--content", "walk", "-n", "1", "-o", tmp_path / "a", "--format", "bvh")
+    assert said.exit_code == 0, said.output
+    assert re.fullmatch(r"wrote \S+: \d+ frames at 30 fps, 19 joints, IK fit error mean [^,]+ cm, max [^,]+ cm, "
+                        r"body: generated, stance foot slides \d\.\d\d m/s\n", said.output), said.output
+    quiet = run("sample", "--class", "elderly", "--content", "walk", "-n", "1", "-o", tmp_path / "b", "-q")
+    assert quiet.exit_code == 0 and quiet.output == "" and any((tmp_path / "b").iterdir()), quiet.output
+
+
 def test_sample_k_of_a_seed_is_the_same_whatever_the_count(tmp_path):
     """AU samples were drawn from one stream (every z, then every noise), so `sample -n 1` and `-n 3` wrote
     different first clips and `stylize --samples 2`'s first output was not the plain command's: sample k of a seed
