@@ -2,6 +2,7 @@
 of the model, as `dlord stylize` writes them; each output read back like any user file.
 
     python benchmarks/bench_slide.py [--model M] [--seeds 0,1] [--styles a,b,..] [--json OUT]
+    python benchmarks/bench_slide.py --strengths 1,1.5,2 [--style elderly] [--model M] [--json OUT]
 
 Two measures, in m/s. The slower ankle's horizontal speed, median over frames: in a walk one foot stands while
 the other swings, so it is near 0 for planted feet (real Bandai-2 walks: 0.02-0.03) and is the sliding speed for
@@ -9,6 +10,14 @@ feet that slide (but a heel that rises over a standing toe, or a run's flight, c
 (`contacts.support_speed`): how fast the foot joint bearing the weight slides, median over the frames some foot
 joint is near the floor. Reported per content file: the content's own value, the outputs' median and largest,
 and how many outputs slide faster than 0.1 m/s.
+
+With --strengths, the runs and jumps that an exaggerated style (`--strength` above 1) slid on (docs/RESULTS.md (x))
+are stylized into one style at each strength (AU seeds per clip, `STRONG`), one line per output: the written file's
+support speed, the slowest foot joint within 3 cm of its floor (median over frames, the QA passes' measure), the
+figure stylize prints (`stance_slide`, measured before the IK), the content's two, and how far the body goes: the
+root's horizontal speed and step length (root path per step: a step is a swap of which ankle leads along the
+path), for the written file and for the generated path (--no-fix-feet, not written), so that a fix which only
+holds the body back shows.
 """
 from __future__ import annotations
 
@@ -37,6 +46,15 @@ CONTENTS = {
     "xia_walk": "xia_subset/sexy_01_000.bvh",
 }
 SLIDING = 0.1  # m/s
+# (clip, AU seeds): a Xia proud run and a sexy jump, the dme Blender take (a run), a Xia neutral run
+STRONG = {
+    "xia_proud_run": ("xia_subset/proud_13_000.bvh", (0,)),
+    "xia_sexy_jump": ("xia_subset/sexy_16_000.bvh", (0,)),
+    "dme_blender": ("external_bvh/dme_blender_example.bvh", (0, 1, 2)),
+    "xia_neutral_run": ("xia_subset/neutral_13_000.bvh", (0,)),
+}
+NEAR = 0.03  # m: a foot joint this close to its floor may bear weight (the QA passes' measure)
+LEADS = 0.05  # m: an ankle this far ahead of the other along the path leads (a step is a change of leader)
 
 
 def foot_speeds(path: Path) -> tuple[float, float]:
@@ -55,14 +73,107 @@ def foot_speeds(path: Path) -> tuple[float, float]:
     return float(np.median(np.minimum(*speeds))), float(support)
 
 
+def _feet(motion) -> tuple[np.ndarray, list[int], int, list[int]]:
+    """(positions in metres [T, J, 3], the ankles' and toes' indices, the pelvis's, the horizontal axes)."""
+    mapping = map_joints(motion)
+    up = "xyz".index(motion.up_axis)
+    metres = motion.positions.astype(np.float64) * (metres_per_unit(motion.units) or 1.0)
+    feet = [mapping.indices[j] for j in ("left_ankle", "left_toe", "right_ankle", "right_toe")
+            if mapping.indices.get(j, -1) >= 0]
+    return metres, feet, mapping.indices["pelvis"], [a for a in range(3) if a != up]
+
+
+def stance_near(path: Path) -> float:
+    """The slowest ankle or toe within `NEAR` of its floor (its 2nd percentile height), horizontal speed in m/s,
+    median over the frames that have one."""
+    motion = formats.read(path)
+    metres, feet, _, horizontal = _feet(motion)
+    up = "xyz".index(motion.up_axis)
+    height = metres[:-1, feet, up] - np.percentile(metres[:, feet, up], 2, axis=0)
+    speed = np.linalg.norm(np.diff(metres[:, feet][..., horizontal], axis=0), axis=-1) * motion.fps
+    slowest = np.where(height < NEAR, speed, np.inf).min(axis=1)
+    return float(np.median(slowest[np.isfinite(slowest)])) if np.isfinite(slowest).any() else float("nan")
+
+
+def travel(metres: np.ndarray, fps: float, root: int, ankles: tuple[int, int], horizontal: list[int]) -> tuple:
+    """(the root's horizontal speed, m/s, over 0.1 s hops; its path per step, m: NaN where it makes none)."""
+    hop = max(1, int(round(0.1 * fps)))
+    path = metres[::hop, root][:, horizontal]
+    hops = np.diff(path, axis=0)
+    distance = float(np.linalg.norm(hops, axis=1).sum())
+    heading = np.repeat(hops, hop, axis=0)[:len(metres)]
+    heading = np.concatenate([heading, np.repeat(heading[-1:], len(metres) - len(heading), 0)])
+    lead = np.einsum("ti,ti->t", metres[:, ankles[0]][:, horizontal] - metres[:, ankles[1]][:, horizontal],
+                     heading / np.maximum(np.linalg.norm(heading, axis=1, keepdims=True), 1e-9))
+    sides = np.sign(lead[np.abs(lead) > LEADS])
+    steps = int((np.diff(sides) != 0).sum())
+    return distance / ((len(path) - 1) * hop / fps), distance / steps if steps else float("nan")
+
+
+def travel_of(motion) -> tuple:
+    """`travel` of a motion read back (any rig)."""
+    mapping = map_joints(motion)
+    metres, _, root, horizontal = _feet(motion)
+    return travel(metres, motion.fps, root, (mapping.indices["left_ankle"], mapping.indices["right_ankle"]),
+                  horizontal)
+
+
+def strong(engine: Engine, strengths: list[float], style: str) -> dict:
+    """One line per output of `STRONG` at each strength (see the module's docstring)."""
+    from dlord.formats.body.joints import find_joint
+
+    names = engine.bundle.joint_names
+    root = find_joint(names, "pelvis") if find_joint(names, "pelvis") is not None else 0
+    ankles = tuple(find_joint(names, n) for n in ("left_ankle", "right_ankle"))
+    print(f"{'clip':16s} {'strength':>8s} {'seed':>4s} | stance: written, 3 cm, printed | content: support, 3 cm | "
+          "root m/s written (generated) | step m written (generated)")
+    results = {}
+    with tempfile.TemporaryDirectory() as scratch:
+        for name, (relative, seeds) in STRONG.items():
+            path = DATA / relative
+            if not path.exists():
+                print(f"{name:16s} skipped: {path} not found")
+                continue
+            content_motion = formats.read(path)
+            content = engine.prepare(content_motion)
+            own = foot_speeds(path)[1], stance_near(path)
+            for strength in strengths:
+                fixed, loose = (Stylizer(engine, strength=strength, fix_feet=f) for f in (True, False))
+                for seed in seeds:
+                    result = fixed.stylize([([style], None, content)], seed=seed)[0][0]
+                    out = Path(scratch) / f"{name}_{strength}_{seed}.bvh"
+                    written = fixed.write(result, str(out))[1]
+                    generated = loose.stylize([([style], None, content)], seed=seed)[0][0]
+                    scale = metres_per_unit(generated.units, engine.bundle.norm) or 1.0
+                    axes = [a for a in range(3) if a != "xyz".index(generated.up_axis)]
+                    row = {"support": foot_speeds(out)[1], "near": stance_near(out),
+                           "printed": result.feet["stance_slide"], "content_support": own[0], "content_near": own[1],
+                           "travel": travel_of(written),
+                           "generated": travel(generated.positions.astype(np.float64) * scale, generated.fps, root,
+                                               ankles, axes)}
+                    results[f"{name}/{strength:g}/{seed}"] = row
+                    print(f"{name:16s} {strength:8g} {seed:4d} | {row['support']:.2f}, {row['near']:.2f}, "
+                          f"{row['printed']:.2f} | {own[0]:.2f}, {own[1]:.2f} | {row['travel'][0]:.2f} "
+                          f"({row['generated'][0]:.2f}) | {row['travel'][1]:.2f} ({row['generated'][1]:.2f})",
+                          flush=True)
+    return results
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--model", default=None)
     ap.add_argument("--seeds", default="0,1")
     ap.add_argument("--styles", default=None, help="comma-separated style names (default: every style)")
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--strengths", default=None, help="comma-separated --strength values: the runs and jumps instead")
+    ap.add_argument("--style", default="elderly", help="with --strengths: the one style")
     args = ap.parse_args()
     engine = Engine.load(args.model)
+    if args.strengths:
+        results = strong(engine, [float(s) for s in args.strengths.split(",")], args.style)
+        if args.json:
+            args.json.write_text(json.dumps(results, indent=1))
+        return
     stylizer = Stylizer(engine)
     styles = args.styles.split(",") if args.styles else list(engine.bundle.class_names)
     seeds = [int(s) for s in args.seeds.split(",")]
