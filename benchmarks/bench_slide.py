@@ -2,7 +2,8 @@
 of the model, as `dlord stylize` writes them; each output read back like any user file.
 
     python benchmarks/bench_slide.py [--model M] [--seeds 0,1] [--styles a,b,..] [--json OUT]
-    python benchmarks/bench_slide.py --strengths 1,1.5,2 [--style elderly] [--model M] [--json OUT]
+    python benchmarks/bench_slide.py --strengths 1,1.5,2 [--styles elderly] [--seeds ..] [--wide] [--model M]
+        [--json OUT] [--against EARLIER.json]
 
 Two measures, in m/s. The slower ankle's horizontal speed, median over frames: in a walk one foot stands while
 the other swings, so it is near 0 for planted feet (real Bandai-2 walks: 0.02-0.03) and is the sliding speed for
@@ -12,16 +13,18 @@ joint is near the floor. Reported per content file: the content's own value, the
 and how many outputs slide faster than 0.1 m/s.
 
 With --strengths, the runs and jumps that an exaggerated style (`--strength` above 1) slid on (docs/RESULTS.md (x))
-are stylized into one style at each strength (AU seeds per clip, `STRONG`), one line per output: the written file's
-support speed, the slowest foot joint within 3 cm of its floor (median over frames, the QA passes' measure), the
-figure stylize prints (`stance_slide`, measured before the IK), the content's two, and how far the body goes: the
-root's horizontal speed and step length (root path per step: a step is a swap of which ankle leads along the
-path), for the written file and for the generated path (--no-fix-feet, not written), so that a fix which only
-holds the body back shows.
+are stylized into each style (elderly) at each strength (AU seeds per clip, `STRONG`; --wide: `WIDE` too), one
+line per output: the written file's support speed, the slowest foot joint within 3 cm of its floor (median over
+frames, the QA passes' measure), the figure stylize prints (`stance_slide`, measured before the IK), the content's
+two, and how far the body goes: the root's horizontal speed and step length (root path per step: a step is a swap
+of which ankle leads along the path), for the written file and for the generated path (--no-fix-feet, not
+written), so that a fix which only holds the body back shows. Then how many slide faster than their content
+allows, and with --against an earlier run's --json (the same options, on other code), what changed (`compared`).
 """
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import tempfile
 from pathlib import Path
@@ -52,6 +55,15 @@ STRONG = {
     "xia_sexy_jump": ("xia_subset/sexy_16_000.bvh", (0,)),
     "dme_blender": ("external_bvh/dme_blender_example.bvh", (0, 1, 2)),
     "xia_neutral_run": ("xia_subset/neutral_13_000.bvh", (0,)),
+}
+# more runs and jumps (--wide): Xia angry run, childlike and neutral jumps, the examples' run and jump, a Bandai-2 run
+WIDE = {
+    "xia_angry_run": ("xia_subset/angry_13_000.bvh", (0, 1)),
+    "xia_child_jump": ("xia_subset/childlike_16_000.bvh", (0, 1)),
+    "xia_neutral_jump": ("xia_subset/neutral_16_000.bvh", (0, 1)),
+    "example_run": (str(Path(__file__).resolve().parents[1] / "examples" / "data" / "childlike_run.bvh"), (0, 1)),
+    "example_jump": (str(Path(__file__).resolve().parents[1] / "examples" / "data" / "neutral_jump.bvh"), (0, 1)),
+    "bandai_run": ("bandai_namco/Bandai-Namco-Research-Motiondataset-2/data/dataset-2_run_normal_003.bvh", (0, 1)),
 }
 NEAR = 0.03  # m: a foot joint this close to its floor may bear weight (the QA passes' measure)
 LEADS = 0.05  # m: an ankle this far ahead of the other along the path leads (a step is a change of leader)
@@ -118,65 +130,102 @@ def travel_of(motion) -> tuple:
                   horizontal)
 
 
-def strong(engine: Engine, strengths: list[float], style: str) -> dict:
-    """One line per output of `STRONG` at each strength (see the module's docstring)."""
+def strong(engine: Engine, strengths: list[float], styles: list[str], seeds: list[int] | None,
+           clips: dict) -> dict:
+    """One line per output of `clips` (name: (path under DATA, its AU seeds; `seeds` instead where given)) in each
+    style at each strength (see the module's docstring)."""
     from dlord.formats.body.joints import find_joint
+    from dlord.models.output import STILL_SLIDING
 
     names = engine.bundle.joint_names
     root = find_joint(names, "pelvis") if find_joint(names, "pelvis") is not None else 0
     ankles = tuple(find_joint(names, n) for n in ("left_ankle", "right_ankle"))
-    print(f"{'clip':16s} {'strength':>8s} {'seed':>4s} | stance: written, 3 cm, printed | content: support, 3 cm | "
-          "root m/s written (generated) | step m written (generated)")
+    print(f"{'clip':16s} {'style':9s} {'strength':>8s} {'seed':>4s} | stance: written, 3 cm, printed | content: "
+          "support, 3 cm | root m/s written (generated) | step m written (generated)")
     results = {}
     with tempfile.TemporaryDirectory() as scratch:
-        for name, (relative, seeds) in STRONG.items():
+        for name, (relative, own_seeds) in clips.items():
             path = DATA / relative
             if not path.exists():
                 print(f"{name:16s} skipped: {path} not found")
                 continue
-            content_motion = formats.read(path)
-            content = engine.prepare(content_motion)
+            content = engine.prepare(formats.read(path))
             own = foot_speeds(path)[1], stance_near(path)
-            for strength in strengths:
+            for style, strength in itertools.product(styles, strengths):
                 fixed, loose = (Stylizer(engine, strength=strength, fix_feet=f) for f in (True, False))
-                for seed in seeds:
+                for seed in seeds or own_seeds:
                     result = fixed.stylize([([style], None, content)], seed=seed)[0][0]
-                    out = Path(scratch) / f"{name}_{strength}_{seed}.bvh"
+                    out = Path(scratch) / f"{name}_{style}_{strength}_{seed}.bvh"
                     written = fixed.write(result, str(out))[1]
                     generated = loose.stylize([([style], None, content)], seed=seed)[0][0]
                     scale = metres_per_unit(generated.units, engine.bundle.norm) or 1.0
                     axes = [a for a in range(3) if a != "xyz".index(generated.up_axis)]
+                    metres = _feet(written)[0]
                     row = {"support": foot_speeds(out)[1], "near": stance_near(out),
                            "printed": result.feet["stance_slide"], "content_support": own[0], "content_near": own[1],
+                           "allowed": max(STILL_SLIDING, result.feet.get("content_stance_slide") or 0.0),
                            "travel": travel_of(written),
                            "generated": travel(generated.positions.astype(np.float64) * scale, generated.fps, root,
-                                               ankles, axes)}
-                    results[f"{name}/{strength:g}/{seed}"] = row
-                    print(f"{name:16s} {strength:8g} {seed:4d} | {row['support']:.2f}, {row['near']:.2f}, "
+                                               ankles, axes),
+                           "acceleration": float(np.linalg.norm(np.diff(metres, 2, axis=0), axis=-1).mean()
+                                                 * written.fps ** 2)}
+                    results[f"{name}/{style}/{strength:g}/{seed}"] = row
+                    print(f"{name:16s} {style:9s} {strength:8g} {seed:4d} | {row['support']:.2f}, {row['near']:.2f}, "
                           f"{row['printed']:.2f} | {own[0]:.2f}, {own[1]:.2f} | {row['travel'][0]:.2f} "
                           f"({row['generated'][0]:.2f}) | {row['travel'][1]:.2f} ({row['generated'][1]:.2f})",
                           flush=True)
     return results
 
 
+def compared(results: dict, before: dict | None) -> None:
+    """How many outputs slide faster than their content allows (`Gait.allowed`, on the written file's support
+    speed; and by the 3 cm measure); against `before` (an earlier --json of the same run), the same for it and, over
+    the outputs that changed, the written support speed, root speed and joint acceleration (the mean over frames
+    and joints of the written file's, m/s^2), after over before."""
+    def above(rows: dict, measure: str) -> int:
+        return sum(r[measure] > r["allowed"] for r in rows.values())
+
+    print(f"above allowed: {above(results, 'support')} of {len(results)} (3 cm: {above(results, 'near')})")
+    if before is None:
+        return
+    shared = {k: before[k] for k in results if k in before}
+    changed = [k for k in shared if shared[k]["acceleration"] != results[k]["acceleration"]]
+    print(f"before: {above(shared, 'support')} of {len(shared)} (3 cm: {above(shared, 'near')}); "
+          f"{len(changed)} changed")
+    if changed:
+        speed = np.array([results[k]["travel"][0] / shared[k]["travel"][0] for k in changed])
+        acceleration = np.array([results[k]["acceleration"] / shared[k]["acceleration"] for k in changed])
+        print(f"changed: support median {np.median([shared[k]['support'] for k in changed]):.3f} -> "
+              f"{np.median([results[k]['support'] for k in changed]):.3f} m/s, root speed x{np.median(speed):.3f} "
+              f"(x{speed.min():.2f}-{speed.max():.2f}), joint acceleration x{np.median(acceleration):.3f} "
+              f"(x{acceleration.min():.2f}-{acceleration.max():.2f})")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--model", default=None)
-    ap.add_argument("--seeds", default="0,1")
-    ap.add_argument("--styles", default=None, help="comma-separated style names (default: every style)")
+    ap.add_argument("--seeds", default=None, help="comma-separated AU seeds (default: 0,1; with --strengths each "
+                                                  "clip's own, `STRONG`)")
+    ap.add_argument("--styles", default=None, help="comma-separated style names (default: every style; with "
+                                                   "--strengths: elderly)")
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--strengths", default=None, help="comma-separated --strength values: the runs and jumps instead")
-    ap.add_argument("--style", default="elderly", help="with --strengths: the one style")
+    ap.add_argument("--wide", action="store_true", help="with --strengths: the runs and jumps of `WIDE` too")
+    ap.add_argument("--against", type=Path, default=None, help="with --strengths: an earlier --json to compare with")
     args = ap.parse_args()
     engine = Engine.load(args.model)
+    seeds = [int(s) for s in args.seeds.split(",")] if args.seeds else None
     if args.strengths:
-        results = strong(engine, [float(s) for s in args.strengths.split(",")], args.style)
+        results = strong(engine, [float(s) for s in args.strengths.split(",")],
+                         args.styles.split(",") if args.styles else ["elderly"], seeds,
+                         {**STRONG, **(WIDE if args.wide else {})})
+        compared(results, json.loads(args.against.read_text()) if args.against else None)
         if args.json:
             args.json.write_text(json.dumps(results, indent=1))
         return
     stylizer = Stylizer(engine)
     styles = args.styles.split(",") if args.styles else list(engine.bundle.class_names)
-    seeds = [int(s) for s in args.seeds.split(",")]
+    seeds = seeds or [0, 1]
     results = {}
     with tempfile.TemporaryDirectory() as scratch:
         for name, relative in CONTENTS.items():
