@@ -100,8 +100,11 @@ def _smoothed(values: np.ndarray, sigma: float) -> np.ndarray:
     return np.stack([np.convolve(padded[:, c], kernel, mode="valid") for c in range(values.shape[1])], axis=1)
 
 
+CONTACT_SPEED = 0.5  # metres per second: a foot joint near its floor that moves slower is on it
+
+
 def detect_contacts(positions: np.ndarray, foot_indices, fps, up_axis: str = "z",
-                    height_thresh: float = 0.05, velocity_thresh: float = 0.5, metres_per_unit=1.0,
+                    height_thresh: float = 0.05, velocity_thresh: float = CONTACT_SPEED, metres_per_unit=1.0,
                     min_duration: float = 0.05, lengths=None) -> np.ndarray:
     """bool [T, F]: foot joint f is on the ground at frame t. `fps` and `metres_per_unit`: one value, or one per
     clip (`lengths`).
@@ -174,7 +177,7 @@ def support_speed(positions: np.ndarray, foot_indices, fps, up_axis: str = "z", 
 
 
 def on_its_support(positions: np.ndarray, foot_indices, fps, up_axis: str = "z", metres_per_unit=1.0,
-                   lengths=None) -> np.ndarray:
+                   lengths=None, smooth: float = SUPPORT_SMOOTH) -> np.ndarray:
     """Positions [T, J, 3] moved along the floor, frame by frame, so that the foot joint bearing the weight stays
     where it stands: the body travels as far as its steps carry it.
 
@@ -184,14 +187,14 @@ def on_its_support(positions: np.ndarray, foot_indices, fps, up_axis: str = "z",
     moved back by the support's horizontal step, as far as some joint is grounded. With no foot near the floor (a
     jump, a run's flight) the path is the generated one; a foot that already stands still moves nothing. Heights
     are read above each joint's floor (`FLOOR_PERCENTILE`), speeds in metres per second (`fps`,
-    `metres_per_unit`: one value or one per clip of `lengths`)."""
+    `metres_per_unit`: one value or one per clip of `lengths`); the steps are smoothed over `smooth` seconds."""
     support, grounded, first, end, rate, scale, horizontal = _support(positions, foot_indices, fps, up_axis,
                                                                       metres_per_unit, lengths)
     support *= grounded[:, None]  # (partly grounded: partly held)
     back = np.zeros((len(positions), 2))  # each clip from its own first frame (alone, to the bit)
     for k, (a, b) in enumerate(zip(first, end)):
         if b - a > 1:  # (its last frame steps nowhere)
-            back[a + 1:b] = -np.cumsum(_smoothed(support[a:b - 1], SUPPORT_SMOOTH * rate[k]), axis=0) / scale[k]
+            back[a + 1:b] = -np.cumsum(_smoothed(support[a:b - 1], smooth * rate[k]), axis=0) / scale[k]
     out = np.asarray(positions, np.float64).copy()
     out[..., horizontal] += back[:, None, :]
     return out
