@@ -13,7 +13,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from dlord.formats.body.contacts import floor_height
+from dlord.formats.body.contacts import CONTACT_SPEED, SUPPORT_SMOOTH, floor_height
 from dlord.formats.body.geometry import (body_lengths, clip_slices, convert_space, leg_ratio,
                                         scale_root_path, with_bone_lengths)
 from dlord.formats.body.ik import IKClip, joint_major, solve_ik_clips
@@ -339,6 +339,16 @@ STILL_SLIDING = 0.1
 # with no foot down its support had nothing to stand on (--strength 2 and --transfer residual on CMU rigs slid
 # 0.4-0.9 m/s, a foot down on 18-42 % of frames against the content's 53-100 %).
 HOVERING = 0.5
+# ... and one that slides yet is carried and locked once more by STILL_STEPS: its steps smoothed over 0.05 s (not
+# `contacts.SUPPORT_SMOOTH`'s 0.1), a foot joint near its floor on it below 2 m/s (not `CONTACT_SPEED`'s 0.5).
+# Under --strength 1.5-2 a run's or a jump's stance foot slides 1-4 m/s and the support passes to the other foot
+# within a few frames: smoothed over 0.1 s, each such change was spread over a run's whole stance, and the carried
+# stance foot still slid 0.5-2 m/s, too fast to be found as a contact and locked (Xia proud run at 2: 0.69 m/s
+# carried, 0.72 written). `benchmarks/bench_slide.py --strengths 1.5,2 --styles elderly,proud,sexy,childish --seeds
+# 0,1 --wide`: 146 of 160 outputs slid faster than their content allows, with this pass 2 (both under the limit
+# before the IK, so not passed through it); the changed ones' joint acceleration x1.14 (median), root speed x1.13.
+# 0.03 s and 0.5 m/s: 27, x1.14; 0.05 s and 1.5 m/s: 5, x1.13; 0.1 s and 2 m/s: 9, x1.09; 0.03 s and 2 m/s: 2, x1.21.
+STILL_STEPS = (0.05, 2.0)
 
 
 # A content clip's gait is read from at most GAIT_WINDOWS windows of GAIT_WINDOW seconds spread over it: a
@@ -368,7 +378,8 @@ def fix_feet(engine: Engine, clips: list[np.ndarray], fps: list[float], units: l
     content clip's: `content_stance_slide`). `gaits` (per clip, its content clip's `content_gait`; None: locking
     only): where the foot bearing the weight still slides faster once locked, the clip goes as far as its steps
     carry the body instead (`on_its_support`), where its feet float (or it still slides with fewer feet down than
-    its content's) it is first put on them (`on_the_ground`), and it is locked again."""
+    its content's) it is first put on them (`on_the_ground`), and it is locked again; one that slides yet is
+    carried and locked once more by `STILL_STEPS`."""
     from dlord.formats.body.contacts import (detect_contacts, fix_foot_skate, grounded_share,
                                              skate_per_contact_frame, support_speed)
 
@@ -399,13 +410,17 @@ def fix_feet(engine: Engine, clips: list[np.ndarray], fps: list[float], units: l
                 part = _clips_of(lengths, rates, scales, picked)
                 held, held_contacts, locked, stance[picked], down = _carried_and_locked(
                     positions[rows], hovering[picked], feet, parents, up, part)
-                still = (stance[picked] > slide[picked]) & (down < grounded[picked])
-                if still.any():  # (no foot down for the support to stand on: put on its feet first; those alone)
-                    again_rows = np.repeat(still, part["lengths"])
-                    sub = _clips_of(part["lengths"], part["rates"], part["scales"], np.flatnonzero(still))
-                    held[again_rows], held_contacts[again_rows], locked[again_rows], stance[picked[still]], _ = \
-                        _carried_and_locked(held[again_rows], np.ones(len(sub["lengths"]), bool), feet, parents, up,
-                                            sub)
+                # those that still slide, alone: with fewer feet down than their content's, put on their feet and
+                # carried again (no foot down for the support to stand on); then any that slide yet, carried and
+                # locked again by `STILL_STEPS`
+                for lower, steps in ((True, (SUPPORT_SMOOTH, CONTACT_SPEED)), (False, STILL_STEPS)):
+                    still = (stance[picked] > slide[picked]) & ((down < grounded[picked]) if lower else True)
+                    if still.any():
+                        again_rows = np.repeat(still, part["lengths"])
+                        sub = _clips_of(part["lengths"], part["rates"], part["scales"], np.flatnonzero(still))
+                        held[again_rows], held_contacts[again_rows], locked[again_rows], stance[picked[still]], \
+                            down[still] = _carried_and_locked(held[again_rows], np.full(len(sub["lengths"]), lower),
+                                                              feet, parents, up, sub, *steps)
                 positions, contacts, fixed = positions.copy(), contacts.copy(), fixed.copy()
                 positions[rows], contacts[rows], fixed[rows] = held, held_contacts, locked
         before, after = (skate_per_contact_frame(p, contacts, feet, up, lengths) for p in (generated, fixed))
@@ -423,18 +438,21 @@ def _clips_of(lengths: list, rates: list, scales: list, picked) -> dict:
             (("lengths", lengths), ("rates", rates), ("scales", scales))}
 
 
-def _carried_and_locked(clips: np.ndarray, lower: np.ndarray, feet: list[int], parents, up: str, part: dict) -> tuple:
+def _carried_and_locked(clips: np.ndarray, lower: np.ndarray, feet: list[int], parents, up: str, part: dict,
+                        smooth: float = SUPPORT_SMOOTH, contact_speed: float = CONTACT_SPEED) -> tuple:
     """Clips end to end (`part`, `_clips_of`) put on their feet where `lower` says (per clip, `on_the_ground`),
-    moved as far as their steps carry them (`on_its_support`), and their feet locked: (the carried positions, their
-    contacts, the locked positions, how fast each one's stance foot slides and its share of grounded frames)."""
+    moved as far as their steps carry them (`on_its_support`, the steps smoothed over `smooth` seconds), and their
+    feet locked where a foot joint near its floor moves slower than `contact_speed` m/s: (the carried positions,
+    their contacts, the locked positions, how fast each one's stance foot slides and its share of grounded
+    frames)."""
     from dlord.formats.body.contacts import (detect_contacts, fix_foot_skate, grounded_share, on_its_support,
                                              on_the_ground, support_speed)
 
     measure = {"metres_per_unit": part["scales"], "lengths": part["lengths"]}
     lowered = on_the_ground(clips, feet, part["rates"], up, **measure)
     carried = on_its_support(np.where(np.repeat(lower, part["lengths"])[:, None, None], lowered, clips), feet,
-                             part["rates"], up, **measure)
-    contacts = detect_contacts(carried, feet, part["rates"], up, **measure)
+                             part["rates"], up, smooth=smooth, **measure)
+    contacts = detect_contacts(carried, feet, part["rates"], up, velocity_thresh=contact_speed, **measure)
     locked = fix_foot_skate(carried, contacts, feet, parents, lengths=part["lengths"])
     return (carried, contacts, locked, support_speed(locked, feet, part["rates"], up, **measure),
             grounded_share(locked, feet, up, **measure))

@@ -885,6 +885,29 @@ def test_a_strong_style_that_floats_and_slides_is_put_on_its_feet(shared_data, t
     assert slide < 0.05 and grounded > 0.8, (slide, grounded)
 
 
+def test_a_strong_style_on_a_run_or_a_jump_keeps_its_stance_foot_planted(tmp_path):
+    """`--strength 2` on the examples' run and jump slid 0.65 and 0.69 m/s (their contents 0.23 and 0.05): carried
+    by steps smoothed over 0.1 s, the stance foot still slid 0.5-2 m/s, too fast to be found as a contact and
+    locked. Such a clip is carried and locked once more (`output.STILL_STEPS`): its stance foot slides no faster than
+    its content's allows, as printed, and the body still goes where it went (more than half as far as the
+    generated path, --no-fix-feet)."""
+    for name in ("childlike_run", "neutral_jump"):
+        travelled = []
+        for feet in ("--fix-feet", "--no-fix-feet"):
+            out = tmp_path / f"{name}{feet}.bvh"
+            result = run("stylize", "--style", "elderly", "--content", EXAMPLES / f"{name}.bvh", "--strength", "2",
+                         "-o", out, feet, "--json")
+            assert result.exit_code == 0, result.output
+            root = formats.read(out).positions[::12, 0][:, ::2]  # (the hips along the floor, every 0.1 s; Y up)
+            travelled.append(np.linalg.norm(np.diff(root, axis=0), axis=1).sum())
+            if feet == "--fix-feet":
+                info = json.loads(result.output)[0]
+                slide, _ = _stance_slide(out)
+                allowed = max(0.1, info["content_stance_slide"])
+                assert slide < allowed and info["stance_slide"] < allowed, (name, slide, info)
+        assert travelled[0] > travelled[1] / 2, (name, travelled)
+
+
 def test_skeleton_style_writes_the_output_on_the_style_rigs_shape(tmp_path):
     """`--skeleton style` writes on the style clip's rig, but the output had been placed on the content rig's shape
     (where its pelvis, chest and neck joints sit, its feet's pitch) with the style's bone lengths only: from the
