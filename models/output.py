@@ -339,16 +339,18 @@ STILL_SLIDING = 0.1
 # with no foot down its support had nothing to stand on (--strength 2 and --transfer residual on CMU rigs slid
 # 0.4-0.9 m/s, a foot down on 18-42 % of frames against the content's 53-100 %).
 HOVERING = 0.5
-# ... and one that slides yet is carried and locked once more by STILL_STEPS: its steps smoothed over 0.05 s (not
-# `contacts.SUPPORT_SMOOTH`'s 0.1), a foot joint near its floor on it below 2 m/s (not `CONTACT_SPEED`'s 0.5).
-# Under --strength 1.5-2 a run's or a jump's stance foot slides 1-4 m/s and the support passes to the other foot
-# within a few frames: smoothed over 0.1 s, each such change was spread over a run's whole stance, and the carried
-# stance foot still slid 0.5-2 m/s, too fast to be found as a contact and locked (Xia proud run at 2: 0.69 m/s
-# carried, 0.72 written). `benchmarks/bench_slide.py --strengths 1.5,2 --styles elderly,proud,sexy,childish --seeds
-# 0,1 --wide`: 146 of 160 outputs slid faster than their content allows, with this pass 2 (both under the limit
-# before the IK, so not passed through it); the changed ones' joint acceleration x1.14 (median), root speed x1.13.
-# 0.03 s and 0.5 m/s: 27, x1.14; 0.05 s and 1.5 m/s: 5, x1.13; 0.1 s and 2 m/s: 9, x1.09; 0.03 s and 2 m/s: 2, x1.21.
-STILL_STEPS = (0.05, 2.0)
+# ... and one that slides yet is carried and locked again, by each of STILL_STEPS in turn while it still slides (the
+# seconds its steps are smoothed over, `contacts.SUPPORT_SMOOTH` 0.1 the first time; the speed in m/s below which a
+# foot joint near its floor is on it, `CONTACT_SPEED` 0.5 the first time). Under --strength 1.5-2 a run's or a
+# jump's stance foot slides 1-4 m/s and the support passes to the other foot within a few frames: smoothed over
+# 0.1 s, each such change was spread over a run's whole stance, and the carried stance foot still slid 0.5-2 m/s,
+# too fast to be found as a contact and locked (Xia proud run at 2: 0.69 m/s carried, 0.72 written).
+# `benchmarks/bench_slide.py --strengths 1.5,2 --styles elderly,proud,sexy,childish --seeds 0,1 --wide`: 146 of 160
+# outputs slid faster than their content allows; with these two passes 2 (both under the limit before the IK, so
+# never passed through them), the changed outputs' joint acceleration x1.06 (median), root speed x1.07. The first
+# pass alone: 36, x1.05; one pass of 0.05 s and 2 m/s: 2, x1.14 (and the five walks at strength 1 that slid, on the
+# HumanIK, CMU and Mixamo rigs, x1.10-1.55 against x1.03-1.22); 0.03 s and 0.5 m/s: 27, x1.14.
+STILL_STEPS = ((SUPPORT_SMOOTH, 1.0), (0.05, 2.0))
 
 
 # A content clip's gait is read from at most GAIT_WINDOWS windows of GAIT_WINDOW seconds spread over it: a
@@ -379,7 +381,7 @@ def fix_feet(engine: Engine, clips: list[np.ndarray], fps: list[float], units: l
     only): where the foot bearing the weight still slides faster once locked, the clip goes as far as its steps
     carry the body instead (`on_its_support`), where its feet float (or it still slides with fewer feet down than
     its content's) it is first put on them (`on_the_ground`), and it is locked again; one that slides yet is
-    carried and locked once more by `STILL_STEPS`."""
+    carried and locked again by `STILL_STEPS`."""
     from dlord.formats.body.contacts import (detect_contacts, fix_foot_skate, grounded_share,
                                              skate_per_contact_frame, support_speed)
 
@@ -413,7 +415,7 @@ def fix_feet(engine: Engine, clips: list[np.ndarray], fps: list[float], units: l
                 # those that still slide, alone: with fewer feet down than their content's, put on their feet and
                 # carried again (no foot down for the support to stand on); then any that slide yet, carried and
                 # locked again by `STILL_STEPS`
-                for lower, steps in ((True, (SUPPORT_SMOOTH, CONTACT_SPEED)), (False, STILL_STEPS)):
+                for lower, steps in ((True, (SUPPORT_SMOOTH, CONTACT_SPEED)), *((False, step) for step in STILL_STEPS)):
                     still = (stance[picked] > slide[picked]) & ((down < grounded[picked]) if lower else True)
                     if still.any():
                         again_rows = np.repeat(still, part["lengths"])

@@ -888,7 +888,7 @@ def test_a_strong_style_that_floats_and_slides_is_put_on_its_feet(shared_data, t
 def test_a_strong_style_on_a_run_or_a_jump_keeps_its_stance_foot_planted(tmp_path):
     """`--strength 2` on the examples' run and jump slid 0.65 and 0.69 m/s (their contents 0.23 and 0.05): carried
     by steps smoothed over 0.1 s, the stance foot still slid 0.5-2 m/s, too fast to be found as a contact and
-    locked. Such a clip is carried and locked once more (`output.STILL_STEPS`): its stance foot slides no faster than
+    locked. Such a clip is carried and locked again (`output.STILL_STEPS`): its stance foot slides no faster than
     its content's allows, as printed, and the body still goes where it went (more than half as far as the
     generated path, --no-fix-feet)."""
     for name in ("childlike_run", "neutral_jump"):
