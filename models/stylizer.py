@@ -307,13 +307,45 @@ class Stylizer:
             for w, (units, _) in zip(stands, spaces):
                 if (id(w.motion), units) not in floors_of:
                     floors_of[id(w.motion), units] = clip_floors(w, names, units, self.fix_feet, norm)
-            positions = [on_floor_of(p, w, names, up, feet_out_of_it=self.fix_feet, parents=parents, fps=fps,
-                                     metres=metres_per_unit(units, norm) or 1.0, floors=floors_of[id(w.motion), units])
-                         for p, w, (units, up), (_, fps) in zip(positions, stands, spaces, timings)]
-            # (--no-fix-feet: 2.6 cm into a Mixamo floor, 9.5 cm into mocapbank's)
+
+            def floored(outputs: list[int], clips) -> list[np.ndarray]:  # (--no-fix-feet: 2.6 cm into a Mixamo
+                # floor, 9.5 cm into mocapbank's)
+                return [on_floor_of(p, stands[k], names, spaces[k][1], feet_out_of_it=self.fix_feet, parents=parents,
+                                    fps=timings[k][1], metres=metres_per_unit(spaces[k][0], norm) or 1.0,
+                                    floors=floors_of[id(stands[k].motion), spaces[k][0]])
+                        for k, p in zip(outputs, clips)]
+
+            positions = floored(range(len(positions)), positions)
+            if self.fix_feet:
+                positions, feet = self.locked_on_the_floor(list(positions), list(feet), gaits, timings, spaces,
+                                                           floored)
         return [Stylized(p, fps, units, up, w.motion, s.motion if s is not None else None, b, f, w.joints,
                          s.joints if s is not None else None, shaped=True, markers=w.markers)
                 for p, (_, fps), (units, up), w, b, s, f in zip(positions, timings, spaces, where, body, style, feet)]
+
+    def locked_on_the_floor(self, positions: list, feet: list, gaits: list, timings: list, spaces: list,
+                            floored) -> tuple[list, list]:
+        """Outputs on their floor whose stance foot slides faster than their content's allows (`Gait.allowed`)
+        locked again there (`fix_feet`) and put on the floor again (`floored`), each kept so where its foot then
+        slides less: the floor raises a foot that went through it, its leg bent, after the feet were locked (a Xia
+        run restyled proud: 0.02 m/s locked, 0.52 on the floor; 0.21 once locked there)."""
+        from dlord.formats.body.contacts import support_speed
+
+        joints, norm = foot_indices(self.engine.bundle.joint_names), self.engine.bundle.norm
+
+        def slide(k: int, clip) -> float:
+            (units, up), (_, fps) = spaces[k], timings[k]
+            return float(support_speed(clip, joints, fps, up, metres_per_unit=metres_per_unit(units, norm) or 1.0)[0])
+
+        sliding = [k for k, clip in enumerate(positions) if slide(k, clip) > gaits[k].allowed]
+        if not sliding:
+            return positions, feet
+        again = fix_feet(self.engine, [positions[k] for k in sliding], [timings[k][1] for k in sliding],
+                         [spaces[k][0] for k in sliding], [spaces[k][1] for k in sliding], [gaits[k] for k in sliding])
+        for k, clip, (_, info) in zip(sliding, floored(sliding, [p for p, _ in again]), again):
+            if slide(k, clip) < slide(k, positions[k]):
+                positions[k], feet[k] = clip, info
+        return positions, feet
 
     def stands_on(self, where: Placement, style: Clip | None) -> Placement:
         """The clip whose floor an output stands on as that clip's own takes do: for --skeleton style on a BVH style

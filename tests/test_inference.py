@@ -908,6 +908,18 @@ def test_a_strong_style_on_a_run_or_a_jump_keeps_its_stance_foot_planted(tmp_pat
         assert travelled[0] > travelled[1] / 2, (name, travelled)
 
 
+def test_an_output_that_slides_once_on_its_floor_is_locked_again_there(tmp_path):
+    """The floor comes after the feet are locked, and raises a foot that went through it with its leg bent: the
+    examples' run restyled strutting slid 0.02 m/s once locked and 0.39 in the written file (its content 0.23). An
+    output that slides once on its floor is locked again there (`Stylizer.locked_on_the_floor`)."""
+    out = tmp_path / "strutting.bvh"
+    result = run("stylize", "--style", "strutting", "--content", EXAMPLES / "childlike_run.bvh", "-o", out, "--json")
+    assert result.exit_code == 0, result.output
+    info = json.loads(result.output)[0]
+    slide, _ = _stance_slide(out)
+    assert slide < info["content_stance_slide"] and info["stance_slide"] < info["content_stance_slide"], (slide, info)
+
+
 def test_skeleton_style_writes_the_output_on_the_style_rigs_shape(tmp_path):
     """`--skeleton style` writes on the style clip's rig, but the output had been placed on the content rig's shape
     (where its pelvis, chest and neck joints sit, its feet's pitch) with the style's bone lengths only: from the
