@@ -15,7 +15,7 @@ and how many outputs slide faster than 0.1 m/s.
 With --strengths, the runs and jumps that an exaggerated style (`--strength` above 1) slid on (docs/RESULTS.md (x))
 are stylized into each style (elderly) at each strength (AU seeds per clip, `STRONG`; --wide: `WIDE` too), one
 line per output: the written file's support speed, the slowest foot joint within 3 cm of its floor (median over
-frames, the QA passes' measure), the figure stylize prints (`stance_slide`, measured before the IK), the content's
+frames, the QA passes' measure), the figure stylize prints (`stance_slide`, read on the written file), the content's
 two, and how far the body goes: the root's horizontal speed and step length (root path per step: a step is a swap
 of which ankle leads along the path), for the written file and for the generated path (--no-fix-feet, not
 written), so that a fix which only holds the body back shows. Then how many slide faster than their content
