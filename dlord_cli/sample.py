@@ -35,7 +35,8 @@ from .ui import (MAX_SAMPLES, SMOOTH, UserError, check_outputs, engine_options, 
 @click.option("--list-labels", is_flag=True, help="Print the model's class and content vocabularies and exit.")
 @engine_options
 @click.option("--json", "as_json", is_flag=True, help="Print what was written (or the labels) as JSON.")
-@click.option("-q", "--quiet", is_flag=True, help="No line per written clip.")
+@click.option("-q", "--quiet", is_flag=True, help="No progress bar (sample draws none: taken, as every command "
+                                                   "that writes files takes it; what was written stays on stdout).")
 @force_option
 @reading_options
 @user_errors
@@ -89,7 +90,7 @@ def command(class_, content, count, out_dir, ext, seed, smooth, skeleton, model,
                for k, (info, _) in enumerate(files)]
     if as_json:
         click.echo(json.dumps(written, indent=1))
-    elif not quiet:
+    else:
         for info in written:
             click.echo(written_line(info))
 

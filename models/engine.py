@@ -28,6 +28,10 @@ from .runtime import make_backend
 
 DEFAULT_MODEL = Path(__file__).resolve().parent / "default" / "humanoid.dlord"
 AU_MODES = ("sample", "content", "zero")
+# A content clip longer than LONG_TAKE[1] x this percentile of the training clips' lengths is warned of
+# (`Engine.too_long`; the built-in model's: 12.7 s, so 15.9: its own 15.5-s elderly walk restyled keeps 9.6 of its
+# 10.1 m, a 22.9-s CMU take 9.6 of 13.6, a 18.6-s walk 6 of 20)
+LONG_TAKE = (99, 1.25)
 TYPICAL, UNLIKE = 1.5, 3.0  # a content clip this many times longer than the model's duration for its own class and
 # content is a take of the usual length / one whose own length sets the output's, up to UNLIKE x the model's
 # duration (`output_seconds`)
@@ -193,6 +197,22 @@ class Engine:
         if not self.canonical:
             return None
         return CanonicalFrame("m", "z", float(self.bundle.norm.get("metres_per_unit") or 1.0), 0.0)
+
+    def too_long(self, motion: Motion) -> str | None:
+        """Why a content clip longer than the clips the model learnt from (`LONG_TAKE`) is no
+        motion it can restyle whole, else None: it reads a clip as one motion in its frames (256), so a long take's
+        steps come out as the model's few, slowed over its length (a Bandai-Namco walk laid end to end twice,
+        18.6 s and 20 m: restyled elderly, 19.5 s covering 6 m; once, 9.3 s: 9.6 of 10.1 m)."""
+        lengths = self.bundle.train_seconds()
+        if not len(lengths) or motion.n_frames < 2:
+            return None
+        percentile, times = LONG_TAKE
+        longest = float(np.percentile(lengths, percentile))
+        if motion.duration <= times * longest:
+            return None
+        return (f"{motion.source or 'content clip'}: a {motion.duration:.0f}-s take, longer than the clips the model "
+                f"learnt from ({percentile} % of them up to {longest:.0f} s): it is restyled as one motion of their "
+                f"kind, and a long walk or run loses most of its path; stylize it in pieces of up to {longest:.0f} s")
 
     # ---------------------------------------------------------------- codes
     def encode(self, clips: list[Clip]) -> Codes:

@@ -976,14 +976,33 @@ def test_a_label_sample_on_the_style_rig_is_solved_in_its_own_units(tmp_path):
     assert 80 < np.median(hips) < 100  # cm: the style actor's hips (91 cm in the take), not 0.8x them
 
 
-def test_sample_says_what_it_wrote_as_stylize_does_and_q_silences_it(tmp_path):
-    """`sample` printed frames and rate only, and took no -q (every other command that writes files does)."""
+def test_sample_says_what_it_wrote_as_stylize_does_and_takes_q(tmp_path):
+    """`sample` printed frames and rate only, and took no -q (every other command that writes files does; as
+    stylize's, it silences progress, not the data on stdout)."""
     said = run("sample", "--class", "elderly", "--content", "walk", "-n", "1", "-o", tmp_path / "a", "--format", "bvh")
     assert said.exit_code == 0, said.output
     assert re.fullmatch(r"wrote \S+: \d+ frames at 30 fps, 19 joints, IK fit error mean [^,]+ cm, max [^,]+ cm, "
                         r"body: generated, stance foot slides \d\.\d\d m/s\n", said.output), said.output
-    quiet = run("sample", "--class", "elderly", "--content", "walk", "-n", "1", "-o", tmp_path / "b", "-q")
-    assert quiet.exit_code == 0 and quiet.output == "" and any((tmp_path / "b").iterdir()), quiet.output
+    quiet = run("sample", "--class", "elderly", "--content", "walk", "-n", "1", "-o", tmp_path / "a", "--format",
+                "bvh", "-q", "--force")
+    assert quiet.exit_code == 0 and quiet.output == said.output, quiet.output
+
+
+def test_a_take_longer_than_the_models_clips_is_warned_of(tmp_path):
+    """The model reads a clip as one motion in its 256 frames: a walk twice the length of its training clips came
+    out as a few slow steps over its length (18.6 s and 20 m restyled: 6 m). stylize says so, once per file."""
+    walk = formats.read(CONTENT)
+    longest = float(np.percentile(Engine.load(None).bundle.train_seconds(), 99))
+    times = int(np.ceil(1.25 * longest / walk.duration)) + 1
+    long = replace(walk, positions=np.concatenate([walk.positions] * times), skeleton=None, rotations=None)
+    formats.write(long, tmp_path / "long.csv")
+    pairs = tmp_path / "pairs.csv"
+    pairs.write_text(f"elderly,{tmp_path / 'long.csv'},{tmp_path / 'a.npz'}\nangry,{tmp_path / 'long.csv'},"
+                     f"{tmp_path / 'b.npz'}\nelderly,{CONTENT},{tmp_path / 'c.npz'}\n")
+    result = run("stylize", "--pairs", pairs, "-q")
+    assert result.exit_code == 0, result.output
+    warned = [line for line in result.output.splitlines() if "longer than the clips the model learnt from" in line]
+    assert len(warned) == 1 and "long.csv" in warned[0] and f"up to {longest:.0f} s" in warned[0], result.output
 
 
 def test_sample_k_of_a_seed_is_the_same_whatever_the_count(tmp_path):
