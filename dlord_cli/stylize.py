@@ -149,11 +149,9 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
     warned = set()
 
     def posed(path: str, role: str, guess: str):
-        """The clip of `path`, with a warning (once per file and role) where it is a pose, not a motion, or a
-        content clip longer than the model's (`Engine.too_long`)."""
+        """The clip of `path`, with a warning (once per file and role) where it is a pose, not a motion."""
         prepared = clip(path)
-        if (path, role) not in warned and (warning := too_short_to_label(prepared.motion, guess) or (
-                engine.too_long(prepared.motion) if role == "content" else None)):
+        if (path, role) not in warned and (warning := too_short_to_label(prepared.motion, guess)):
             warn(warning)
             warned.add((path, role))
         return prepared

@@ -28,9 +28,9 @@ from .runtime import make_backend
 
 DEFAULT_MODEL = Path(__file__).resolve().parent / "default" / "humanoid.dlord"
 AU_MODES = ("sample", "content", "zero")
-# A content clip longer than LONG_TAKE[1] x this percentile of the training clips' lengths is warned of
-# (`Engine.too_long`; the built-in model's: 12.7 s, so 15.9: its own 15.5-s elderly walk restyled keeps 9.6 of its
-# 10.1 m, a 22.9-s CMU take 9.6 of 13.6, a 18.6-s walk 6 of 20)
+# A content clip longer than LONG_TAKE[1] x this percentile of the training clips' lengths is restyled in pieces of
+# at most the percentile's length (`Engine.pieces`; the built-in model's: 12.7 s, so 15.9: its own 15.5-s elderly
+# walk restyled whole keeps 9.6 of its 10.1 m, a 22.9-s CMU take 9.6 of 13.6, an 18.6-s walk 6 of 20)
 LONG_TAKE = (99, 1.25)
 TYPICAL, UNLIKE = 1.5, 3.0  # a content clip this many times longer than the model's duration for its own class and
 # content is a take of the usual length / one whose own length sets the output's, up to UNLIKE x the model's
@@ -198,21 +198,31 @@ class Engine:
             return None
         return CanonicalFrame("m", "z", float(self.bundle.norm.get("metres_per_unit") or 1.0), 0.0)
 
-    def too_long(self, motion: Motion) -> str | None:
-        """Why a content clip longer than the clips the model learnt from (`LONG_TAKE`) is no
-        motion it can restyle whole, else None: it reads a clip as one motion in its frames (256), so a long take's
-        steps come out as the model's few, slowed over its length (a Bandai-Namco walk laid end to end twice,
-        18.6 s and 20 m: restyled elderly, 19.5 s covering 6 m; once, 9.3 s: 9.6 of 10.1 m)."""
+    def longest_motion(self) -> float | None:
+        """Seconds: the longest clip the model restyles whole (`LONG_TAKE`; None where the bundle lists no training
+        lengths)."""
         lengths = self.bundle.train_seconds()
-        if not len(lengths) or motion.n_frames < 2:
+        if not len(lengths):
             return None
         percentile, times = LONG_TAKE
-        longest = float(np.percentile(lengths, percentile))
-        if motion.duration <= times * longest:
-            return None
-        return (f"{motion.source or 'content clip'}: a {motion.duration:.0f}-s take, longer than the clips the model "
-                f"learnt from ({percentile} % of them up to {longest:.0f} s): it is restyled as one motion of their "
-                f"kind, and a long walk or run loses most of its path; stylize it in pieces of up to {longest:.0f} s")
+        return times * float(np.percentile(lengths, percentile))
+
+    def pieces(self, clip: Clip) -> list[Clip]:
+        """A content clip as the model restyles it: itself, or a take longer than the model's clips
+        (`longest_motion`) in equal pieces of at most their length, one after another, each prepared as the clip
+        was (its rig's mapping): the model reads a clip as one motion in its frames (256), so a long take's steps
+        came out as the model's few, slowed over its length (a Bandai-Namco walk laid end to end twice, 18.6 s
+        and 20 m: restyled elderly, 19.5 s covering 6 m)."""
+        longest = self.longest_motion()
+        motion = clip.motion
+        if longest is None or motion.duration <= longest or motion.n_frames < 4:
+            return [clip]
+        count = int(np.ceil(motion.duration / (longest / LONG_TAKE[1])))
+        bounds = np.linspace(0, motion.n_frames, count + 1).round().astype(np.int64)
+        joint_map = None  # (a rig's joints as the whole clip's were mapped, a joint map's too; markers by their rules)
+        if self.canonical and clip.mapping is not None and clip.mapping.markers is None:
+            joint_map = {name: rig for name, rig in zip(self.bundle.joint_names, clip.joints) if rig is not None}
+        return [self.prepare(_frames_of(motion, a, b), joint_map) for a, b in zip(bounds[:-1], bounds[1:])]
 
     # ---------------------------------------------------------------- codes
     def encode(self, clips: list[Clip]) -> Codes:
@@ -400,3 +410,10 @@ def body_parents(engine: Engine) -> np.ndarray:
     outputs."""
     b = engine.bundle
     return body_hierarchy(b.joint_names, b.parents, b.bones)
+
+
+def _frames_of(motion: Motion, start: int, end: int) -> Motion:
+    """Frames [start, end) of a clip, its channels with them."""
+    cut = (lambda a: None if a is None else a[start:end])
+    return replace(motion, positions=motion.positions[start:end], rotations=cut(motion.rotations),
+                   translations=cut(motion.translations))

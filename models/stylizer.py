@@ -273,10 +273,11 @@ class Stylizer:
                             else None, travels.get(id(w.motion), False)) for n, w in enumerate(where)]
 
     def place(self, normalized: np.ndarray, where: list[Placement], timings: list[tuple[int, float]], body: list,
-              style: list) -> list[Stylized]:
+              style: list, joined: tuple[list[list[int]], list[Placement]] | None = None) -> list[Stylized]:
         """Generated clips [N, T, J, 3] each into its `where`'s place, heading and (frames, fps) (`timings`), in its
         units; feet locked (--fix-feet) on the output's body, the clips' together. Per clip: its body and style
-        clip (or None)."""
+        clip (or None). `joined`: the outputs as (per output, its clips: a long take's pieces in order, `stitched`;
+        per output, the whole take's place)."""
         frames = [w.frame for w in where]
         if self.skeleton == "style":  # onto the style rig's shape, the rig it is written on (IK onto a LAFAN1 style
             # clip's rig from a CMU content clip's shape: 5.7 cm mean fit error; on its own shape 0.2)
@@ -286,6 +287,13 @@ class Stylizer:
                                           timings, frames)
         if self.cuts:  # (`cuts`: the clip's own length, from the start of the style's longer one)
             positions = [p[:w.transform.timing(None, self.fps)[0]] for p, w in zip(positions, where)]
+        if joined is not None and any(len(clips) > 1 for clips in joined[0]):  # (a long take's pieces, as one)
+            groups, root = joined[0], root_joint(self.engine.bundle.parents)
+            positions = [positions[ks[0]] if len(ks) == 1 else
+                         stitched([positions[k] for k in ks], root, where[ks[0]].space(self.engine)[1],
+                                  timings[ks[0]][1]) for ks in groups]
+            timings = [(len(p), timings[ks[0]][1]) for p, ks in zip(positions, groups)]
+            body, style, where = [body[ks[0]] for ks in groups], [style[ks[0]] for ks in groups], joined[1]
         spaces = [w.space(self.engine) for w in where]
         feet = [None] * len(positions)
         if positions:  # on B's body first (the floor is B's on its own bones), feet locked or not
@@ -369,18 +377,26 @@ class Stylizer:
         like the content clip (one encoder pass and batched decoding for all jobs)."""
         if not jobs:
             return []
-        codes, own = self.encode_jobs(jobs)
-        sources = (np.repeat(np.stack([content.normalized for _, _, content in jobs]), samples, 0),
+        pieces = [self.engine.pieces(content) for _, _, content in jobs]  # (a long take: in pieces, `pieces`)
+        parts = [(styles, weights, piece) for (styles, weights, _), clips in zip(jobs, pieces) for piece in clips]
+        codes, own = self.encode_jobs(parts)
+        sources = (np.repeat(np.stack([piece.normalized for _, _, piece in parts]), samples, 0),
                    own.repeat(samples))
-        rows = np.repeat(np.arange(len(jobs)), samples)  # each output's job
-        where = [Placement.of(jobs[j][2]) for j in rows]
+        rows = np.repeat(np.arange(len(parts)), samples)  # each generated clip's part
+        where = [Placement.of(parts[p][2]) for p in rows]
         timings = self.timings(where, codes.class_[rows], codes.content[rows], own.class_[rows])
         generated = self.generate(self.with_au(codes, au, samples, seed), sources=sources,
                                   seconds=seconds_of(timings))
-        bodies = [self.body(codes.class_[j], content.motion.units, styles, content, weights)
-                  for j, (styles, weights, content) in enumerate(jobs)]
+        # per output (job j, sample k, in that order): its generated clips, the pieces of its take in order
+        job_of = np.repeat(np.arange(len(jobs)), [len(clips) for clips in pieces])
+        outputs = [[int(n) for n in np.flatnonzero((job_of[rows] == j) & (np.arange(len(rows)) % samples == k))]
+                   for j in range(len(jobs)) for k in range(samples)]
+        bodies = [self.body(codes.class_[np.flatnonzero(job_of == j)[0]], content.motion.units, styles, content,
+                            weights) for j, (styles, weights, content) in enumerate(jobs)]
         firsts = [next((c for c in styles if isinstance(c, Clip)), None) for styles, _, _ in jobs]
-        placed = self.place(generated, where, timings, [bodies[j] for j in rows], [firsts[j] for j in rows])
+        placed = self.place(generated, where, timings, [bodies[job_of[p]] for p in rows],
+                            [firsts[job_of[p]] for p in rows],
+                            joined=(outputs, [Placement.of(jobs[n // samples][2]) for n in range(len(outputs))]))
         return [placed[j * samples:(j + 1) * samples] for j in range(len(jobs))]
 
     def sample(self, class_code: np.ndarray, content_code: np.ndarray, where: Placement, count: int, seed: int = 0,
@@ -506,6 +522,29 @@ def on_floor_of(positions: np.ndarray, where: Placement, joint_names: list[str],
         raise ValueError("feet kept out of the floor need the model's parents and the output's fps")
     feet = [i for i in foot_indices(joint_names) if i in shared]
     return out_of_the_floor(out, feet, parents, floor, fps, up, metres, tolerance=TOE_DIP).astype(np.float32)
+
+
+TRANSITION = 0.25  # seconds over which a long take's piece eases from where the one before it ended (`stitched`)
+
+
+def stitched(clips: list[np.ndarray], root: int, up: str, fps: float) -> np.ndarray:
+    """A long take's outputs, piece after piece [T_k, J, 3], as one clip: each piece moved along the floor to go on
+    one step from where the piece before it ended (each was placed where its piece of the take starts, but goes as
+    far as its own steps carry it), and its first `TRANSITION` seconds eased from the pose the one before would have
+    reached (the difference between them decaying to nothing, an inertialized transition), so no joint jumps."""
+    axis = "xyz".index(up.lower())
+    floor = [k for k in range(3) if k != axis]
+    out = [np.asarray(clips[0], np.float32)]
+    ease = max(1, int(round(TRANSITION * fps)))
+    for clip in clips[1:]:
+        before, clip = out[-1], np.array(clip, np.float32)
+        velocity = before[-1] - before[-2] if len(before) > 1 else np.zeros_like(before[-1])
+        clip[..., floor] += (before[-1, root] + velocity[root] - clip[0, root])[floor]
+        n = min(ease, len(clip))
+        weight = 0.5 * (1.0 + np.cos(np.pi * np.arange(n) / n))  # (1 at the seam, 0 after it)
+        clip[:n] += weight[:, None, None] * (before[-1] + velocity - clip[0])[None]
+        out.append(clip)
+    return np.concatenate(out)
 
 
 def grounded(clips: np.ndarray, on: np.ndarray) -> np.ndarray:

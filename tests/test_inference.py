@@ -988,21 +988,50 @@ def test_sample_says_what_it_wrote_as_stylize_does_and_takes_q(tmp_path):
     assert quiet.exit_code == 0 and quiet.output == said.output, quiet.output
 
 
-def test_a_take_longer_than_the_models_clips_is_warned_of(tmp_path):
+def _travel(motion) -> float:
+    """Metres the pelvis goes along the floor, read every 0.1 s."""
+    from dlord.formats.body.humanoid import map_joints
+    from dlord.formats.motion import metres_per_unit
+
+    up = "xyz".index(motion.up_axis)
+    root = motion.positions[::max(1, round(motion.fps / 10)), map_joints(motion).indices["pelvis"]]
+    floor = np.delete(root, up, axis=1) * metres_per_unit(motion.units)
+    return float(np.linalg.norm(np.diff(floor, axis=0), axis=1).sum())
+
+
+def test_a_take_longer_than_the_models_clips_is_restyled_in_pieces(tmp_path):
     """The model reads a clip as one motion in its 256 frames: a walk twice the length of its training clips came
-    out as a few slow steps over its length (18.6 s and 20 m restyled: 6 m). stylize says so, once per file."""
+    out as a few slow steps over its length (18.6 s and 20 m restyled elderly: 6 m). A take longer than the model's
+    clips is restyled in pieces (`Engine.pieces`), one after another (`stitched`): it goes on walking, and no joint
+    jumps where one piece meets the next."""
+    from dlord.models.stylizer import Stylizer
+
     walk = formats.read(CONTENT)
-    longest = float(np.percentile(Engine.load(None).bundle.train_seconds(), 99))
-    times = int(np.ceil(1.25 * longest / walk.duration)) + 1
-    long = replace(walk, positions=np.concatenate([walk.positions] * times), skeleton=None, rotations=None)
+    engine = Engine.load(None)
+    copies = int(np.ceil(engine.longest_motion() / walk.duration)) + 1
+    root, up = walk.joint_names.index("Hips"), "xyz".index(walk.up_axis)
+    laps = [walk.positions]
+    for _ in range(copies - 1):  # (each lap on from where the last one ended)
+        lap = walk.positions.copy()
+        shift = laps[-1][-1, root] - lap[0, root] + (laps[-1][-1, root] - laps[-1][-2, root])
+        shift[up] = 0.0
+        laps.append(lap + shift)
+    long = replace(walk, positions=np.concatenate(laps), skeleton=None, rotations=None)
     formats.write(long, tmp_path / "long.csv")
-    pairs = tmp_path / "pairs.csv"
-    pairs.write_text(f"elderly,{tmp_path / 'long.csv'},{tmp_path / 'a.npz'}\nangry,{tmp_path / 'long.csv'},"
-                     f"{tmp_path / 'b.npz'}\nelderly,{CONTENT},{tmp_path / 'c.npz'}\n")
-    result = run("stylize", "--pairs", pairs, "-q")
+    taken = formats.read(tmp_path / "long.csv")
+    pieces = engine.pieces(engine.prepare(taken))
+    assert len(pieces) == int(np.ceil(taken.duration * 1.25 / engine.longest_motion())) == 2
+    out = tmp_path / "out.csv"
+    result = run("stylize", "--style", "elderly", "--content", tmp_path / "long.csv", "-o", out)
     assert result.exit_code == 0, result.output
-    warned = [line for line in result.output.splitlines() if "longer than the clips the model learnt from" in line]
-    assert len(warned) == 1 and "long.csv" in warned[0] and f"up to {longest:.0f} s" in warned[0], result.output
+    written = formats.read(out)
+    assert _travel(written) > 0.6 * _travel(taken), (_travel(written), _travel(taken))  # (whole: 0.3)
+    ((first,),) = Stylizer(engine).stylize([(["elderly"], None, pieces[0])])
+    seam, around = len(first.positions), int(0.25 * written.fps)  # (where the second piece starts)
+    speed = np.linalg.norm(np.diff(written.positions, axis=0), axis=-1).max(axis=1)
+    near = np.zeros(len(speed), bool)
+    near[seam - around:seam + around] = True
+    assert speed[near].max() < 1.5 * np.percentile(speed[~near], 99), (speed[near].max(), speed[~near].max())
 
 
 def test_sample_k_of_a_seed_is_the_same_whatever_the_count(tmp_path):
