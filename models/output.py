@@ -346,8 +346,9 @@ HOVERING = 0.5
 # 0.1 s, each such change was spread over a run's whole stance, and the carried stance foot still slid 0.5-2 m/s,
 # too fast to be found as a contact and locked (Xia proud run at 2: 0.69 m/s carried, 0.72 written).
 # `benchmarks/bench_slide.py --strengths 1.5,2 --styles elderly,proud,sexy,childish --seeds 0,1 --wide`: 146 of 160
-# outputs slid faster than their content allows; with these two passes 2 (both under the limit before the IK, so
-# never passed through them), the changed outputs' joint acceleration x1.06 (median), root speed x1.07. The first
+# outputs slid faster than their content allows; with these two passes 2 (both under the limit before the floor
+# step; `Stylizer.locked_on_the_floor` now takes them: 0), the changed outputs' joint acceleration x1.06 (median),
+# root speed x1.07. At strength 1 (--strengths 1 --styles <all 19> --seeds 0 --wide): 89 of 190 -> 1, x1.08. The first
 # pass alone: 36, x1.05; one pass of 0.05 s and 2 m/s: 2, x1.14 (and the five walks at strength 1 that slid, on the
 # HumanIK, CMU and Mixamo rigs, x1.10-1.55 against x1.03-1.22); 0.03 s and 0.5 m/s: 27, x1.14.
 STILL_STEPS = ((SUPPORT_SMOOTH, 1.0), (0.05, 2.0))
