@@ -14,7 +14,7 @@ from typing import NamedTuple
 import numpy as np
 
 from dlord.formats.body.contacts import CONTACT_SPEED, SUPPORT_SMOOTH, floor_height
-from dlord.formats.body.geometry import (body_lengths, clip_slices, convert_space, leg_ratio,
+from dlord.formats.body.geometry import (body_lengths, clip_slices, convert_space, leg_ratio, root_joint,
                                         scale_root_path, with_bone_lengths)
 from dlord.formats.body.ik import IKClip, joint_major, solve_ik_clips
 from dlord.formats.body.rotations import local_rotation_matrices
@@ -198,9 +198,40 @@ def ik_task(engine: Engine, positions: np.ndarray, fps: float, content: Motion |
     if rig is not None:
         toes = [joints[k] for k in toe_indices(engine.bundle.joint_names) if joints[k] is not None]
         floors = toe_floors(rig, target, names, toes, positions, to_up, cache)
+        hips = joints[root_joint(engine.bundle.parents)]
+        if prior_t is not None and rig is content and hips in names:
+            prior_t = root_with_the_hips(prior_t, target, content, hips, positions[:, names.index(hips)], to_up)
     feet = tuple(joints[f] for f in foot_indices(engine.bundle.joint_names) if joints[f] is not None)
     return IKTask(IKClip(positions, prior, prior_t, prior_m, fps, floors), names, target,
                   "targets" if skeleton == "generated" else "skeleton", to_units, to_up, angles, feet)
+
+
+# A rig root outside the model (Bandai-Namco's joint_Root, an Unreal mannequin's root) that goes at least this share of
+# its hips' way, first frame to last, along the floor carries the root motion: the output's goes with its hips.
+ROOT_MOTION = 0.5
+
+
+def root_with_the_hips(prior_t: np.ndarray, target: BvhSkeleton, content: Motion, hips: str, goal: np.ndarray,
+                       up: str) -> np.ndarray:
+    """The inverse kinematics prior's translations [T, J, 3] with a travelling rig root (`ROOT_MOTION`; a root the
+    model has no joint for, with position channels) moved along the floor as the output's hips (`goal` [T, 3]) move
+    away from the content's: it kept the content clip's path (4 of the 174 Bandai-Namco dataset-1 takes: the
+    output's hips ended 1.2 m from a root a game engine takes the root motion from). Otherwise as they are."""
+    names = content.joint_names
+    root = int(np.flatnonzero(np.asarray(target.parents) < 0)[0])
+    if target.names[root] == hips or not target.channels[root] or not any(
+            c.lower().endswith("position") for c in target.channels[root]) or hips not in names:
+        return prior_t
+    floor = [k for k in range(3) if k != "xyz".index(up.lower())]
+    ends = content.positions[[0, -1]][:, [names.index(target.names[root]), names.index(hips)]][..., floor]
+    root_way, hips_way = (float(np.linalg.norm(ends[1, k] - ends[0, k])) for k in (0, 1))
+    if not hips_way or root_way < ROOT_MOTION * hips_way:
+        return prior_t
+    own = [content.positions[:, [names.index(target.names[root]), names.index(hips)]]]
+    (path,) = resample_blocks([own], content.n_frames, len(goal))
+    out = np.array(prior_t, copy=True)
+    out[:, root, floor] = (path[:, 0] + goal - path[:, 1])[:, floor]
+    return out
 
 
 def toe_floors(rig: Motion, target: BvhSkeleton, names: list[str], toes: list[str], positions: np.ndarray,

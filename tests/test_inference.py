@@ -920,6 +920,25 @@ def test_an_output_that_slides_once_on_its_floor_is_locked_again_there(tmp_path)
     assert slide < info["content_stance_slide"] and info["stance_slide"] < info["content_stance_slide"], (slide, info)
 
 
+def test_a_rig_root_that_carries_the_root_motion_goes_with_the_output(tmp_path):
+    """A rig root outside the model that travels with the hips (Bandai-Namco dataset-1's joint_Root in 4 of its
+    174 takes; an Unreal mannequin's root) kept the content clip's path: restyled, the hips ended 1.2 m from it,
+    where a game engine reads the root motion. It now goes with the output's hips, as the content's does; a root
+    that stays put (the other Bandai-Namco takes) stays put."""
+    content = FIXTURES / "bvh" / "dataset-1_dash_normal_001.bvh"
+    still = FIXTURES / "bvh" / "dataset-2_raise-up-both-hands_active_001.bvh"
+    for clip in (content, still):
+        out = tmp_path / clip.name
+        assert run("stylize", "--style", "strutting", "--content", clip, "-o", out).exit_code == 0
+        for motion in (formats.read(clip), formats.read(out)):
+            root, hips = (motion.positions[:, motion.joint_names.index(n)] for n in ("joint_Root", "Hips"))
+            apart = np.linalg.norm((hips - root)[:, [0, 2]], axis=1).max()  # (cm, along the floor; Y up)
+            if clip == content:
+                assert apart < 15, (motion.source, apart)  # (the take's own: 10 cm)
+            else:
+                assert np.allclose(root, root[0]), motion.source
+
+
 def test_skeleton_style_writes_the_output_on_the_style_rigs_shape(tmp_path):
     """`--skeleton style` writes on the style clip's rig, but the output had been placed on the content rig's shape
     (where its pelvis, chest and neck joints sit, its feet's pitch) with the style's bone lengths only: from the
