@@ -92,7 +92,8 @@ def test_outputs_placed_together_are_each_placed_alone(stylizer, monkeypatch):
     together = stylizer.stylize(jobs, samples=2)
     place = Stylizer.place
 
-    def one_by_one(self, normalized, where, timings, body, style):
+    def one_by_one(self, normalized, where, timings, body, style, joined=None):
+        assert joined is None or all(len(parts) == 1 for parts in joined[0])  # (no long take here: no pieces)
         return [place(self, normalized[n:n + 1], where[n:n + 1], timings[n:n + 1], body[n:n + 1], style[n:n + 1])[0]
                 for n in range(len(where))]
 
