@@ -500,9 +500,9 @@ def content_gait(engine: Engine, content: Motion | None, joints: list[str | None
     return gait_of(engine, content, [joints[f] for f in foot_indices(engine.bundle.joint_names)])
 
 
-def gait_of(engine: Engine, clip: Motion, feet: list[str | None]) -> Gait:
+def gait_of(engine: Engine, clip: Motion, feet: list[str | None], grounded: bool = True) -> Gait:
     """What a clip's feet do (`Gait`), read on its joints named `feet` (those it has): a content clip's, and a
-    written output's on the rig it is written on, by one measure."""
+    written output's on the rig it is written on, by one measure (`grounded=False`: its slide alone)."""
     from dlord.formats.body.contacts import grounded_share, support_speed
 
     names = {name: j for j, name in enumerate(clip.joint_names)}
@@ -510,19 +510,18 @@ def gait_of(engine: Engine, clip: Motion, feet: list[str | None]) -> Gait:
     if not rig or clip.n_frames < 2:
         return Gait()
     window = max(2, int(round(GAIT_WINDOW * clip.fps)))
-    starts = np.unique(np.linspace(0, max(clip.n_frames - window, 0), GAIT_WINDOWS).astype(np.int64))
-    rows = np.unique(np.concatenate([np.arange(a, min(a + window, clip.n_frames)) for a in starts]))
-    if len(rows) < clip.n_frames:  # (a long take: windows spread over it, its feet read a window at a time)
-        lengths = np.diff(np.r_[0, np.flatnonzero(np.diff(rows) > 1) + 1, len(rows)]).tolist()
-    else:
-        lengths = None
-    points, scale = clip.positions[rows][:, rig], metres_per_unit(clip.units, engine.bundle.norm) or 1.0
+    lengths, points = None, clip.positions[:, rig]
+    if clip.n_frames > GAIT_WINDOWS * window:  # (a long take: windows spread over it, its feet read a window at a
+        # time)
+        starts = np.linspace(0, clip.n_frames - window, GAIT_WINDOWS).astype(np.int64)
+        points = points[(starts[:, None] + np.arange(window)).ravel()]
+        lengths = [window] * len(starts)
+    scale = metres_per_unit(clip.units, engine.bundle.norm) or 1.0
     slide = np.median(support_speed(points, range(len(rig)), clip.fps, clip.up_axis, metres_per_unit=scale,
                                     lengths=lengths))
-    grounded = np.mean(grounded_share(points, range(len(rig)), clip.up_axis, metres_per_unit=scale,
-                                      lengths=lengths))
-    return Gait(float(slide) if np.isfinite(slide) else None,
-                float(grounded) if np.isfinite(grounded) else 0.0)
+    share = np.mean(grounded_share(points, range(len(rig)), clip.up_axis, metres_per_unit=scale,
+                                   lengths=lengths)) if grounded else 0.0
+    return Gait(float(slide) if np.isfinite(slide) else None, float(share) if np.isfinite(share) else 0.0)
 
 
 def skeleton_from_dict(d: dict) -> BvhSkeleton:
@@ -666,7 +665,7 @@ def _written(engine: Engine, out: OutputFile, motion: Motion, task: IKTask | Non
     # (read on the file: the inverse kinematics and the floor move feet after they are locked; a marker file's
     # markers are no feet, and its model joints' figure stands)
     slide = gait_of(engine, motion, task.feet if task is not None else
-                    [engine.bundle.joint_names[f] for f in foot_indices(engine.bundle.joint_names)]).slide
+                    [engine.bundle.joint_names[f] for f in foot_indices(engine.bundle.joint_names)], grounded=False).slide
     if slide is not None:
         info["stance_slide"] = slide
     return info, motion

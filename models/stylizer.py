@@ -341,17 +341,25 @@ class Stylizer:
 
         joints, norm = foot_indices(self.engine.bundle.joint_names), self.engine.bundle.norm
 
-        def slide(k: int, clip) -> float:
-            (units, up), (_, fps) = spaces[k], timings[k]
-            return float(support_speed(clip, joints, fps, up, metres_per_unit=metres_per_unit(units, norm) or 1.0)[0])
+        def slides(outputs: list[int], clips: list) -> np.ndarray:  # (the clips of one up axis at once, end to end)
+            out = np.zeros(len(outputs))
+            for up in dict.fromkeys(spaces[k][1] for k in outputs):
+                members = [n for n, k in enumerate(outputs) if spaces[k][1] == up]
+                out[members] = support_speed(
+                    np.concatenate([clips[n] for n in members]), joints, [timings[outputs[n]][1] for n in members],
+                    up, metres_per_unit=[metres_per_unit(spaces[outputs[n]][0], norm) or 1.0 for n in members],
+                    lengths=[len(clips[n]) for n in members])
+            return out
 
-        sliding = [k for k, clip in enumerate(positions) if slide(k, clip) > gaits[k].allowed]
+        before = slides(list(range(len(positions))), positions)
+        sliding = [k for k in range(len(positions)) if before[k] > gaits[k].allowed]
         if not sliding:
             return positions, feet
         again = fix_feet(self.engine, [positions[k] for k in sliding], [timings[k][1] for k in sliding],
                          [spaces[k][0] for k in sliding], [spaces[k][1] for k in sliding], [gaits[k] for k in sliding])
-        for k, clip, (_, info) in zip(sliding, floored(sliding, [p for p, _ in again]), again):
-            if slide(k, clip) < slide(k, positions[k]):
+        relocked = floored(sliding, [p for p, _ in again])
+        for k, clip, after, (_, info) in zip(sliding, relocked, slides(sliding, relocked), again):
+            if after < before[k]:
                 positions[k], feet[k] = clip, info
         return positions, feet
 
