@@ -385,7 +385,8 @@ class Stylizer:
         like the content clip (one encoder pass and batched decoding for all jobs)."""
         if not jobs:
             return []
-        pieces = [self.engine.pieces(content) for _, _, content in jobs]  # (a long take: in pieces, `pieces`)
+        # a long take in pieces (`Engine.pieces`); --frames N asks for N frames of the whole: it stays whole
+        pieces = [self.engine.pieces(content) if self.frames is None else [content] for _, _, content in jobs]
         parts = [(styles, weights, piece) for (styles, weights, _), clips in zip(jobs, pieces) for piece in clips]
         codes, own = self.encode_jobs(parts)
         sources = (np.repeat(np.stack([piece.normalized for _, _, piece in parts]), samples, 0),

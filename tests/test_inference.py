@@ -1051,6 +1051,9 @@ def test_a_take_longer_than_the_models_clips_is_restyled_in_pieces(tmp_path):
     near = np.zeros(len(speed), bool)
     near[seam - around:seam + around] = True
     assert speed[near].max() < 1.5 * np.percentile(speed[~near], 99), (speed[near].max(), speed[~near].max())
+    given = run("stylize", "--style", "elderly", "--content", tmp_path / "long.csv", "-o", out, "--frames", "300",
+                "--force")
+    assert given.exit_code == 0 and formats.read(out).n_frames == 300, given.output  # (--frames: of the whole)
 
 
 def test_sample_k_of_a_seed_is_the_same_whatever_the_count(tmp_path):
