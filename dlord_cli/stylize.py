@@ -149,9 +149,11 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
     warned = set()
 
     def posed(path: str, role: str, guess: str):
-        """The clip of `path`, with a warning (once per file and role) where it is a pose, not a motion."""
+        """The clip of `path`, with a warning (once per file and role) where it is a pose, not a motion, or a
+        content take too long to restyle in pieces (`Engine.whole`)."""
         prepared = clip(path)
-        if (path, role) not in warned and (warning := too_short_to_label(prepared.motion, guess)):
+        if (path, role) not in warned and (warning := too_short_to_label(prepared.motion, guess) or (
+                engine.whole(prepared.motion) if role == "content" else None)):
             warn(warning)
             warned.add((path, role))
         return prepared

@@ -32,6 +32,10 @@ AU_MODES = ("sample", "content", "zero")
 # at most the percentile's length (`Engine.pieces`; the built-in model's: 12.7 s, so 15.9: its own 15.5-s elderly
 # walk restyled whole keeps 9.6 of its 10.1 m, a 22.9-s CMU take 9.6 of 13.6, an 18.6-s walk 6 of 20)
 LONG_TAKE = (99, 1.25)
+# Content frames a long take is restyled in pieces up to: its output is held whole through the inverse kinematics
+# (a 10-min take at 120 fps, 71,720 frames, peaked at 1.4 GB; issue #14's 212,880-frame BVH at 2.4 GB, against
+# 217 MB restyled whole); a longer one is restyled whole, and warned of (`Engine.whole`)
+PIECES_UP_TO = 30_000
 TYPICAL, UNLIKE = 1.5, 3.0  # a content clip this many times longer than the model's duration for its own class and
 # content is a take of the usual length / one whose own length sets the output's, up to UNLIKE x the model's
 # duration (`output_seconds`)
@@ -207,15 +211,26 @@ class Engine:
         percentile, times = LONG_TAKE
         return times * float(np.percentile(lengths, percentile))
 
+    def whole(self, motion: Motion) -> str | None:
+        """Why a content take is restyled whole though longer than the model's clips (over `PIECES_UP_TO` frames),
+        else None."""
+        longest = self.longest_motion()
+        if longest is None or motion.duration <= longest or motion.n_frames <= PIECES_UP_TO:
+            return None
+        return (f"{motion.source or 'content clip'}: a {motion.duration / 60:.0f}-min take of {motion.n_frames} "
+                f"frames, restyled whole as one motion of the model's kind (its clips are up to "
+                f"{longest / LONG_TAKE[1]:.0f} s; takes of up to {PIECES_UP_TO} frames are restyled in pieces of "
+                f"that length): cut it to restyle it along its length")
+
     def pieces(self, clip: Clip) -> list[Clip]:
         """A content clip as the model restyles it: itself, or a take longer than the model's clips
         (`longest_motion`) in equal pieces of at most their length, one after another, each prepared as the clip
         was (its rig's mapping): the model reads a clip as one motion in its frames (256), so a long take's steps
         came out as the model's few, slowed over its length (a Bandai-Namco walk laid end to end twice, 18.6 s
-        and 20 m: restyled elderly, 19.5 s covering 6 m)."""
+        and 20 m: restyled elderly, 19.5 s covering 6 m). A take of more than `PIECES_UP_TO` frames stays whole."""
         longest = self.longest_motion()
         motion = clip.motion
-        if longest is None or motion.duration <= longest or motion.n_frames < 4:
+        if longest is None or motion.duration <= longest or not 4 <= motion.n_frames <= PIECES_UP_TO:
             return [clip]
         count = int(np.ceil(motion.duration / (longest / LONG_TAKE[1])))
         bounds = np.linspace(0, motion.n_frames, count + 1).round().astype(np.int64)

@@ -510,12 +510,13 @@ def gait_of(engine: Engine, clip: Motion, feet: list[str | None], grounded: bool
     if not rig or clip.n_frames < 2:
         return Gait()
     window = max(2, int(round(GAIT_WINDOW * clip.fps)))
-    lengths, points = None, clip.positions[:, rig]
     if clip.n_frames > GAIT_WINDOWS * window:  # (a long take: windows spread over it, its feet read a window at a
-        # time)
+        # time, those frames alone taken)
         starts = np.linspace(0, clip.n_frames - window, GAIT_WINDOWS).astype(np.int64)
-        points = points[(starts[:, None] + np.arange(window)).ravel()]
+        points = clip.positions[np.ix_((starts[:, None] + np.arange(window)).ravel(), rig)]
         lengths = [window] * len(starts)
+    else:
+        points, lengths = clip.positions[:, rig], None
     scale = metres_per_unit(clip.units, engine.bundle.norm) or 1.0
     slide = np.median(support_speed(points, range(len(rig)), clip.fps, clip.up_axis, metres_per_unit=scale,
                                     lengths=lengths))

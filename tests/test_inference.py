@@ -1018,7 +1018,7 @@ def _travel(motion) -> float:
     return float(np.linalg.norm(np.diff(floor, axis=0), axis=1).sum())
 
 
-def test_a_take_longer_than_the_models_clips_is_restyled_in_pieces(tmp_path):
+def test_a_take_longer_than_the_models_clips_is_restyled_in_pieces(tmp_path, monkeypatch):
     """The model reads a clip as one motion in its 256 frames: a walk twice the length of its training clips came
     out as a few slow steps over its length (18.6 s and 20 m restyled elderly: 6 m). A take longer than the model's
     clips is restyled in pieces (`Engine.pieces`), one after another (`stitched`): it goes on walking, and no joint
@@ -1044,7 +1044,7 @@ def test_a_take_longer_than_the_models_clips_is_restyled_in_pieces(tmp_path):
     result = run("stylize", "--style", "elderly", "--content", tmp_path / "long.csv", "-o", out)
     assert result.exit_code == 0, result.output
     written = formats.read(out)
-    assert _travel(written) > 0.6 * _travel(taken), (_travel(written), _travel(taken))  # (whole: 0.3)
+    assert _travel(written) > 0.9 * _travel(taken), (_travel(written), _travel(taken))  # (restyled whole: 0.6)
     ((first,),) = Stylizer(engine).stylize([(["elderly"], None, pieces[0])])
     seam, around = len(first.positions), int(0.25 * written.fps)  # (where the second piece starts)
     speed = np.linalg.norm(np.diff(written.positions, axis=0), axis=-1).max(axis=1)
@@ -1054,6 +1054,14 @@ def test_a_take_longer_than_the_models_clips_is_restyled_in_pieces(tmp_path):
     given = run("stylize", "--style", "elderly", "--content", tmp_path / "long.csv", "-o", out, "--frames", "300",
                 "--force")
     assert given.exit_code == 0 and formats.read(out).n_frames == 300, given.output  # (--frames: of the whole)
+    from dlord.models import engine as engines
+
+    monkeypatch.setattr(engines, "PIECES_UP_TO", taken.n_frames - 1)  # (a take too long for its output to be held
+    # through the IK: whole, warned of)
+    assert engine.pieces(engine.prepare(taken))[0].motion is taken
+    whole = run("stylize", "--style", "elderly", "--content", tmp_path / "long.csv", "-o", out, "--force")
+    assert whole.exit_code == 0 and "restyled whole" in whole.output and "long.csv" in whole.output, whole.output
+    assert _travel(formats.read(out)) < 0.75 * _travel(taken)  # (what the pieces are for)
 
 
 def test_sample_k_of_a_seed_is_the_same_whatever_the_count(tmp_path):
