@@ -34,7 +34,7 @@ AU_MODES = ("sample", "content", "zero")
 LONG_TAKE = (99, 1.25)
 # Content frames a long take is restyled in pieces up to: its output is held whole through the inverse kinematics
 # (a 10-min take at 120 fps, 71,720 frames, peaked at 1.4 GB; issue #14's 212,880-frame BVH at 2.4 GB, against
-# 217 MB restyled whole); a longer one is restyled whole, and warned of (`Engine.whole`)
+# 235 MiB restyled whole); a longer one is restyled whole, and warned of (`Engine.whole`)
 PIECES_UP_TO = 30_000
 TYPICAL, UNLIKE = 1.5, 3.0  # a content clip this many times longer than the model's duration for its own class and
 # content is a take of the usual length / one whose own length sets the output's, up to UNLIKE x the model's
