@@ -11,7 +11,7 @@ import numpy as np
 from dlord.formats.body.contacts import floor_height, out_of_the_floor
 from dlord.formats.body.geometry import (body_lengths, convert_space, gaussian_kernel, leg_ratio, root_joint,
                                          vector_lengths)
-from dlord.formats.body.joints import FOOT_JOINTS, ankle_indices, foot_indices
+from dlord.formats.body.joints import FOOT_JOINTS, HIP_CANDIDATES, ankle_indices, foot_indices
 from dlord.formats.body.markersets import MarkerAttachment
 from dlord.formats.body.normalize import ClipTransform
 from dlord.formats.errors import FormatError
@@ -288,10 +288,12 @@ class Stylizer:
         if self.cuts:  # (`cuts`: the clip's own length, from the start of the style's longer one)
             positions = [p[:w.transform.timing(None, self.fps)[0]] for p, w in zip(positions, where)]
         if joined is not None and any(len(clips) > 1 for clips in joined[0]):  # (a long take's pieces, as one)
-            groups, root = joined[0], root_joint(self.engine.bundle.parents)
+            groups, root, names = joined[0], root_joint(self.engine.bundle.parents), self.engine.bundle.joint_names
+            hips = next(((names.index(left), names.index(right)) for left, right in HIP_CANDIDATES
+                         if left in names and right in names), None)
             positions = [positions[ks[0]] if len(ks) == 1 else
                          stitched([positions[k] for k in ks], root, where[ks[0]].space(self.engine)[1],
-                                  timings[ks[0]][1]) for ks in groups]
+                                  timings[ks[0]][1], hips) for ks in groups]
             timings = [(len(p), timings[ks[0]][1]) for p, ks in zip(positions, groups)]
             body, style, where = [body[ks[0]] for ks in groups], [style[ks[0]] for ks in groups], joined[1]
         spaces = [w.space(self.engine) for w in where]
@@ -536,11 +538,14 @@ def on_floor_of(positions: np.ndarray, where: Placement, joint_names: list[str],
 TRANSITION = 0.25  # seconds over which a long take's piece eases from where the one before it ended (`stitched`)
 
 
-def stitched(clips: list[np.ndarray], root: int, up: str, fps: float) -> np.ndarray:
-    """A long take's outputs, piece after piece [T_k, J, 3], as one clip: each piece moved along the floor to go on
-    one step from where the piece before it ended (each was placed where its piece of the take starts, but goes as
-    far as its own steps carry it), and its first `TRANSITION` seconds eased from the pose the one before would have
-    reached (the difference between them decaying to nothing, an inertialized transition), so no joint jumps."""
+def stitched(clips: list[np.ndarray], root: int, up: str, fps: float,
+             hips: tuple[int, int] | None = None) -> np.ndarray:
+    """A long take's outputs, piece after piece [T_k, J, 3], as one clip: each piece turned about the vertical to
+    face as the one before it ended (by the `hips` joints' line; each was placed in its piece of the take's heading,
+    and turns as its own steps take it: a CMU climb's second piece started half a turn from where the first ended,
+    its joints at 16 m/s through the seam) and moved along the floor to go on one step from where that one ended,
+    and its first `TRANSITION` seconds eased from the pose the one before would have reached (the difference
+    between them decaying to nothing, an inertialized transition), so no joint jumps."""
     axis = "xyz".index(up.lower())
     floor = [k for k in range(3) if k != axis]
     out = [np.asarray(clips[0], np.float32)]
@@ -548,6 +553,13 @@ def stitched(clips: list[np.ndarray], root: int, up: str, fps: float) -> np.ndar
     for clip in clips[1:]:
         before, clip = out[-1], np.array(clip, np.float32)
         velocity = before[-1] - before[-2] if len(before) > 1 else np.zeros_like(before[-1])
+        if hips is not None:
+            turn = np.subtract(*(np.arctan2(*(pose[hips[1]] - pose[hips[0]])[floor][::-1]) for pose in (
+                before[-1], clip[0])))
+            cos, sin = np.cos(turn), np.sin(turn)
+            x, y = (clip[..., k] - clip[0, root, k] for k in floor)
+            clip[..., floor[0]], clip[..., floor[1]] = (clip[0, root, floor[0]] + cos * x - sin * y,
+                                                        clip[0, root, floor[1]] + sin * x + cos * y)
         clip[..., floor] += (before[-1, root] + velocity[root] - clip[0, root])[floor]
         n = min(ease, len(clip))
         weight = 0.5 * (1.0 + np.cos(np.pi * np.arange(n) / n))  # (1 at the seam, 0 after it)

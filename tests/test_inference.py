@@ -1018,6 +1018,24 @@ def _travel(motion) -> float:
     return float(np.linalg.norm(np.diff(floor, axis=0), axis=1).sum())
 
 
+def test_pieces_are_stitched_facing_and_going_on_as_the_one_before_ended():
+    """Each piece of a long take is placed in its piece's heading, but turns as its own steps take it: a CMU
+    climb's second piece started half a turn from where the first ended (joints at 16 m/s through the seam). The
+    next piece is turned to face as the one before ended, moved on from where it ended and eased from its pose."""
+    from dlord.models.stylizer import stitched
+
+    body = np.array([[0, 0, 1.0], [0, 0.1, 0.9], [0, -0.1, 0.9], [0.3, 0.4, 1.2]], np.float32)  # root, hips, a hand
+    steps = np.arange(60, dtype=np.float32)[:, None, None] * np.array([0.02, 0, 0], np.float32)
+    first = body[None] + steps  # (walks along +x, its hips across it)
+    quarter = np.array([[0, -1, 0], [1, 0, 0], [0, 0, 1]], np.float32)  # (a quarter turn about z)
+    second = (body @ quarter.T)[None] + steps @ quarter.T + np.array([5, 5, 0], np.float32)  # (elsewhere, along +y)
+    joined = stitched([first, second], 0, "z", 30.0, hips=(1, 2))
+    assert joined.shape == (120, 4, 3)
+    np.testing.assert_allclose(joined[60], first[-1] + (first[-1] - first[-2]), atol=1e-5)  # (one step on)
+    np.testing.assert_allclose(joined[61:] - joined[60:-1], np.broadcast_to(first[1] - first[0], (59, 4, 3)),
+                               atol=1e-5)  # (along +x, facing as the first piece)
+
+
 def test_a_take_longer_than_the_models_clips_is_restyled_in_pieces(tmp_path, monkeypatch):
     """The model reads a clip as one motion in its 256 frames: a walk twice the length of its training clips came
     out as a few slow steps over its length (18.6 s and 20 m restyled elderly: 6 m). A take longer than the model's
