@@ -13,7 +13,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from dlord.formats.body.contacts import CONTACT_SPEED, SUPPORT_SMOOTH, floor_height
+from dlord.formats.body.contacts import CONTACT_SPEED, SUPPORT_SMOOTH, floor_axes, floor_height
 from dlord.formats.body.geometry import (body_lengths, clip_slices, convert_space, leg_ratio, root_joint,
                                         scale_root_path, with_bone_lengths)
 from dlord.formats.body.ik import IKClip, joint_major, solve_ik_clips
@@ -218,11 +218,11 @@ def root_with_the_hips(prior_t: np.ndarray, target: BvhSkeleton, content: Motion
     away from the content's: it kept the content clip's path (4 of the 174 Bandai-Namco dataset-1 takes: the
     output's hips ended 1.2 m from a root a game engine takes the root motion from). Otherwise as they are."""
     names = content.joint_names
-    root = int(np.flatnonzero(np.asarray(target.parents) < 0)[0])
+    root = root_joint(target.parents)
     if target.names[root] == hips or not target.channels[root] or not any(
             c.lower().endswith("position") for c in target.channels[root]) or hips not in names:
         return prior_t
-    floor = [k for k in range(3) if k != "xyz".index(up.lower())]
+    _, floor = floor_axes(up)
     ends = content.positions[[0, -1]][:, [names.index(target.names[root]), names.index(hips)]][..., floor]
     root_way, hips_way = (float(np.linalg.norm(ends[1, k] - ends[0, k])) for k in (0, 1))
     if not hips_way or root_way < ROOT_MOTION * hips_way:

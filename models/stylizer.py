@@ -8,7 +8,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from dlord.formats.body.contacts import floor_height, out_of_the_floor
+from dlord.formats.body.contacts import floor_axes, floor_height, out_of_the_floor
 from dlord.formats.body.geometry import (body_lengths, convert_space, gaussian_kernel, leg_ratio, root_joint,
                                          vector_lengths)
 from dlord.formats.body.joints import FOOT_JOINTS, HIP_CANDIDATES, ankle_indices, foot_indices
@@ -301,11 +301,11 @@ class Stylizer:
         if positions:  # on B's body first (the floor is B's on its own bones), feet locked or not
             ups = [up for _, up in spaces]
             positions = shape_body(self.engine, positions, body, ups)
-            gait_of: dict = {}  # (once per content clip)
+            gaits_of: dict = {}  # (once per content clip)
             for w in where:
-                if id(w.motion) not in gait_of:
-                    gait_of[id(w.motion)] = content_gait(self.engine, w.motion, w.joints)
-            gaits = [gait_of[id(w.motion)] for w in where]
+                if id(w.motion) not in gaits_of:
+                    gaits_of[id(w.motion)] = content_gait(self.engine, w.motion, w.joints)
+            gaits = [gaits_of[id(w.motion)] for w in where]
             if self.fix_feet:
                 positions, feet = zip(*fix_feet(self.engine, positions, [fps for _, fps in timings],
                                                 [units for units, _ in spaces], ups, gaits))
@@ -398,12 +398,14 @@ class Stylizer:
         timings = self.timings(where, codes.class_[rows], codes.content[rows], own.class_[rows])
         generated = self.generate(self.with_au(codes, au, samples, seed), sources=sources,
                                   seconds=seconds_of(timings))
-        # per output (job j, sample k, in that order): its generated clips, the pieces of its take in order
-        job_of = np.repeat(np.arange(len(jobs)), [len(clips) for clips in pieces])
-        outputs = [[int(n) for n in np.flatnonzero((job_of[rows] == j) & (np.arange(len(rows)) % samples == k))]
+        # per output (job j, sample k, in that order): its generated clips, the pieces of its take in order (job j's
+        # parts are parts[starts[j]:starts[j + 1]], part p's sample k generated clip p * samples + k)
+        starts = np.cumsum([0] + [len(clips) for clips in pieces])
+        job_of = np.repeat(np.arange(len(jobs)), np.diff(starts))
+        outputs = [[p * samples + k for p in range(starts[j], starts[j + 1])]
                    for j in range(len(jobs)) for k in range(samples)]
-        bodies = [self.body(codes.class_[np.flatnonzero(job_of == j)[0]], content.motion.units, styles, content,
-                            weights) for j, (styles, weights, content) in enumerate(jobs)]
+        bodies = [self.body(codes.class_[starts[j]], content.motion.units, styles, content, weights)
+                  for j, (styles, weights, content) in enumerate(jobs)]
         firsts = [next((c for c in styles if isinstance(c, Clip)), None) for styles, _, _ in jobs]
         placed = self.place(generated, where, timings, [bodies[job_of[p]] for p in rows],
                             [firsts[job_of[p]] for p in rows],
@@ -546,8 +548,7 @@ def stitched(clips: list[np.ndarray], root: int, up: str, fps: float,
     its joints at 16 m/s through the seam) and moved along the floor to go on one step from where that one ended,
     and its first `TRANSITION` seconds eased from the pose the one before would have reached (the difference
     between them decaying to nothing, an inertialized transition), so no joint jumps."""
-    axis = "xyz".index(up.lower())
-    floor = [k for k in range(3) if k != axis]
+    _, floor = floor_axes(up)
     out = [np.asarray(clips[0], np.float32)]
     ease = max(1, int(round(TRANSITION * fps)))
     for clip in clips[1:]:

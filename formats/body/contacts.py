@@ -21,7 +21,8 @@ _TINY = 1e-9
 _SLACK = 1e-3
 
 
-def _up(up_axis: str) -> tuple[int, list[int]]:
+def floor_axes(up_axis: str) -> tuple[int, list[int]]:
+    """(the up axis's index, the two axes along the floor)."""
     try:
         up = _AXES[up_axis.lower()]
     except KeyError:
@@ -119,7 +120,7 @@ def detect_contacts(positions: np.ndarray, foot_indices, fps, up_axis: str = "z"
     rate, scale = (np.broadcast_to(np.asarray(v, np.float64), first.shape) for v in (fps, metres_per_unit))
     if (rate <= 0).any() or (scale <= 0).any():
         raise ValueError(f"fps and metres_per_unit must be positive, got {fps} and {metres_per_unit}")
-    up, _ = _up(up_axis)
+    up, _ = floor_axes(up_axis)
     clip = np.repeat(np.arange(len(first)), end - first)
     foot = positions[:, feet] * scale[clip, None, None]
     height = _above_floors(foot[..., up].copy(), first, end)
@@ -143,7 +144,7 @@ def _support(positions: np.ndarray, foot_indices, fps, up_axis: str, metres_per_
     positions, feet = _check(positions, foot_indices)
     first, end = clip_bounds(len(positions), lengths)
     rate, scale = (np.broadcast_to(np.asarray(v, np.float64), first.shape) for v in (fps, metres_per_unit))
-    up, horizontal = _up(up_axis)
+    up, horizontal = floor_axes(up_axis)
     clip = np.repeat(np.arange(len(first)), end - first)
     foot = positions[:, feet] * scale[clip, None, None]
     height = _above_floors(foot[..., up].copy(), first, end)
@@ -206,7 +207,7 @@ def _heights(positions: np.ndarray, foot_indices, up_axis: str, metres_per_unit,
     positions, feet = _check(positions, foot_indices)
     first, end = clip_bounds(len(positions), lengths)
     scale = np.broadcast_to(np.asarray(metres_per_unit, np.float64), first.shape)
-    up, _ = _up(up_axis)
+    up, _ = floor_axes(up_axis)
     height = _above_floors(positions[:, feet, up].copy(), first, end)
     clip = np.repeat(np.arange(len(first)), end - first)
     return height.min(axis=1) * scale[clip], first, end, scale, up
@@ -274,7 +275,7 @@ def out_of_the_floor(positions: np.ndarray, foot_indices, parents, floor: float,
     toes dip a centimetre, and are left as they are.)"""
     positions, feet = _check(positions, foot_indices)
     parents = np.asarray(parents, dtype=np.int64).reshape(-1)
-    up, _ = _up(up_axis)
+    up, _ = floor_axes(up_axis)
     out = positions.copy()
     for ankle, knee, hip, toes in _legs(parents, feet):
         foot = [ankle, *toes]
@@ -303,7 +304,7 @@ def skate_per_contact_frame(positions: np.ndarray, contacts: np.ndarray, foot_in
     Multiply by the frame rate for a sliding speed. 0 when no two consecutive frames are in contact.
     """
     positions, feet = _check(positions, foot_indices)
-    _, horizontal = _up(up_axis)
+    _, horizontal = floor_axes(up_axis)
     first, end = clip_bounds(len(positions), lengths)
     contacts = np.asarray(contacts, dtype=bool)
     both = contacts[1:] & contacts[:-1]
