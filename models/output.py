@@ -430,7 +430,7 @@ def fix_feet(engine: Engine, clips: list[np.ndarray], fps: list[float], units: l
         scales = [metres_per_unit(units[k], engine.bundle.norm) or 1.0 for k in members]
         rates = [fps[k] for k in members]
         contacts = detect_contacts(positions, feet, rates, up, metres_per_unit=scales, lengths=lengths)
-        fixed = fix_foot_skate(positions, contacts, feet, parents, lengths=lengths)
+        fixed = fix_foot_skate(positions, contacts, feet, parents, lengths=lengths, fps=rates)
         stance = support_speed(fixed, feet, rates, up, metres_per_unit=scales, lengths=lengths)
         if gaits is not None:
             slide = np.array([gaits[k].allowed for k in members])
@@ -487,7 +487,7 @@ def _carried_and_locked(clips: np.ndarray, lower: np.ndarray, feet: list[int], p
     carried = on_its_support(np.where(np.repeat(lower, part["lengths"])[:, None, None], lowered, clips), feet,
                              part["rates"], up, smooth=smooth, **measure)
     contacts = detect_contacts(carried, feet, part["rates"], up, velocity_thresh=contact_speed, **measure)
-    locked = fix_foot_skate(carried, contacts, feet, parents, lengths=part["lengths"])
+    locked = fix_foot_skate(carried, contacts, feet, parents, lengths=part["lengths"], fps=part["rates"])
     return (carried, contacts, locked, support_speed(locked, feet, part["rates"], up, **measure),
             grounded_share(locked, feet, up, **measure))
 

@@ -90,6 +90,31 @@ def test_fixing_synthetic_sliding_removes_it_and_keeps_the_legs(shared_data, wal
     assert speed(fixed) < 1.5 * speed(sliding)
 
 
+@pytest.mark.parametrize("walk", WALKS[:2], ids=["xia_neutral", "xia_old"])
+def test_at_120_fps_a_locked_foot_eases_into_its_lock_and_stands_still_in_it(shared_data, walk):
+    relative, feet, metres = walk
+    motion, index = load_walk(shared_data, relative, feet)
+    assert motion.fps > 100  # (the Xia takes are 120 fps)
+    positions = motion.positions.astype(np.float64)
+    truth = detect_contacts(positions, index, motion.fps, up_axis="y", metres_per_unit=metres)
+    sliding = slide_feet(positions, motion.parents, index, truth, 0.3 / metres / motion.fps)
+    contacts = detect_contacts(sliding, index, motion.fps, up_axis="y", metres_per_unit=metres)
+    in_frames = fix_foot_skate(sliding, contacts, index, motion.parents)  # blended over frames alone
+    eased = fix_foot_skate(sliding, contacts, index, motion.parents, fps=motion.fps)
+    ankle = index[0]
+    jolt = lambda p: np.percentile(np.linalg.norm(p[2:, ankle] - 2 * p[1:-1, ankle] + p[:-2, ankle],  # noqa: E731
+                                                  axis=-1), 99)
+    assert jolt(in_frames) > 1.5 * jolt(sliding)  # a lock's corners, four frames long at 120 fps ...
+    assert jolt(eased) < 1.2 * jolt(sliding)  # ... eased over LOCK_EASE seconds
+    _, weight = contact_locks(sliding[:, ankle], contacts[:, 0], 4)
+    starts, stops = runs(weight >= 1.0)
+    still = np.concatenate([np.arange(a + 8, b - 8) for a, b in zip(starts, stops) if b - a > 17])
+    speed = np.linalg.norm(eased[still + 1, ankle] - eased[still, ankle], axis=-1) * metres * motion.fps
+    assert len(still) > 50 and speed.max() < 0.005  # m/s: held still inside each lock, a few frames from its ends
+    assert skate_per_contact_frame(eased, contacts, index, up_axis="y") < \
+        skate_per_contact_frame(sliding, contacts, index, up_axis="y") / 10
+
+
 def test_units_scale_the_thresholds():
     rng = np.random.default_rng(0)
     fps = 30.0

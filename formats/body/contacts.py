@@ -19,6 +19,11 @@ FLOOR_PERCENTILE = 2.0
 _TINY = 1e-9
 # A locked ankle is kept this fraction of the leg's length inside its reach, so the knee never snaps straight.
 _SLACK = 1e-3
+# Seconds a locked foot's shift is eased over (`fix_foot_skate` given fps; `_eased_shift`). The Xia row of
+# `benchmarks/bench_rigs.py` (120-fps runs and walks restyled), joint acceleration against the content clips: 1.68x
+# not eased, 1.51x at 0.015 s, 1.49x at 0.02, 1.47x at 0.025; the median stance-foot slide of bench_slide's 190 runs
+# and jumps 0.000 -> 0.041 m/s at 0.02 and 0.051 at 0.025 (their content clips' 0.03-0.31).
+LOCK_EASE = 0.02
 
 
 def floor_axes(up_axis: str) -> tuple[int, list[int]]:
@@ -414,6 +419,23 @@ def two_bone_ik(hip: np.ndarray, knee: np.ndarray, ankle_target: np.ndarray, thi
     return hip + along[:, None] * direction + out[:, None] * bend, hip + distance[:, None] * direction
 
 
+def _eased_shift(shift: np.ndarray, held: np.ndarray, fps, lengths) -> np.ndarray:
+    """A foot's lock shift [T, 3] smoothed over `LOCK_EASE` seconds, each clip of `lengths` alone, and exact again
+    within its `held` frames [T] (the ankle fully locked), from one ease inside their ends: the shift rises and
+    falls linearly over a few frames at each end of a contact, and at 120 fps those corners, and the knee swinging
+    through a near-straight leg to follow them, were most of a locked clip's added acceleration (the Xia row of
+    `benchmarks/bench_rigs.py`: joint acceleration 1.68x the content clips' -> 1.49x; docs/RESULTS.md (z))."""
+    first, end = clip_bounds(len(shift), lengths)
+    rates = np.broadcast_to(np.asarray(fps, np.float64), first.shape)
+    eased, inside = shift.copy(), held.astype(np.float64)
+    for a, b, rate in zip(first, end, rates):
+        if b - a > 2 and LOCK_EASE * rate > 0.5:
+            eased[a:b] = _smoothed(shift[a:b], LOCK_EASE * rate)
+            inside[a:b] = _smoothed(inside[a:b], LOCK_EASE * rate)
+    exact = np.where(held, np.clip(2.0 * inside - 1.0, 0.0, 1.0), 0.0)[:, None]
+    return eased + exact * (shift - eased)
+
+
 def _subtree(parents: np.ndarray, joint: int) -> list[int]:
     inside = {joint}
     for j, p in enumerate(parents):
@@ -423,7 +445,7 @@ def _subtree(parents: np.ndarray, joint: int) -> list[int]:
 
 
 def fix_foot_skate(positions: np.ndarray, contacts: np.ndarray, foot_indices, parents,
-                   blend_frames: int = 4, lengths=None) -> np.ndarray:
+                   blend_frames: int = 4, lengths=None, fps=None) -> np.ndarray:
     """Positions [T, J, 3] with each foot joint held still during its contacts; only the legs move.
 
     foot_indices: ankle joints (their parent is the knee, its parent the hip) and optionally toe joints below
@@ -431,7 +453,8 @@ def fix_foot_skate(positions: np.ndarray, contacts: np.ndarray, foot_indices, pa
     mean position (a toe: where it is while the ankle is locked, if the two overlap), blended in and out over
     `blend_frames`; the leg follows by two-bone IK (hip fixed, thigh and
     shin keep their per-frame lengths, the knee bends in its old plane); a toe keeps its distance to the ankle;
-    everything below the ankle moves with it. The rest of the body is untouched.
+    everything below the ankle moves with it. The rest of the body is untouched. Given `fps` (one value or one per
+    clip of `lengths`), each foot's shift is eased over `LOCK_EASE` seconds (`_eased_shift`).
     """
     positions, feet = _check(positions, foot_indices)
     contacts = np.asarray(contacts, dtype=bool)
@@ -456,6 +479,8 @@ def fix_foot_skate(positions: np.ndarray, contacts: np.ndarray, foot_indices, pa
                                       reach=reach, anchored=weight >= 1.0, lengths=lengths) for t in toes}
         for t, (toe_lock, toe_weight) in toe_locks.items():  # a toe on the ground carries the foot with it
             shift += (1.0 - weight)[:, None] * toe_weight[:, None] * (toe_lock - positions[:, t])
+        if fps is not None:
+            shift = _eased_shift(shift, weight >= 1.0, fps, lengths)
         moving = vector_lengths(shift) > 0
         if not moving.any():
             continue
