@@ -190,6 +190,21 @@ class Bundle:
             log_seconds = np.clip(log_seconds, self.duration["low"], self.duration["high"])
         return np.exp(log_seconds)
 
+    def duration_in_class(self, content_codes) -> tuple[np.ndarray, np.ndarray] | None:
+        """The duration model at fixed content codes, as the affine function of the class code it is: (slope
+        [N, D_c], offset [N]) with log seconds = class code . slope + offset (before `predict_seconds`' clamp), so
+        every class label's length for each content code is one product with the class table; None without a
+        duration model."""
+        if not self.duration:
+            return None
+        e = np.asarray(content_codes, np.float64)
+        weights = np.asarray(self.duration["weights"], np.float64)
+        dc, de = self.table("class").shape[1], e.shape[1]
+        slope = np.broadcast_to(weights[:dc], (len(e), dc))
+        if self.duration.get("interactions", False):  # products class_i x content_j, row-major
+            slope = slope + e @ weights[dc + de:].reshape(dc, de).T
+        return slope, e @ weights[dc:dc + de] + float(self.duration["bias"])
+
     def train_timing(self, content: str | None = None) -> tuple[int, float]:
         """(frames, fps): the median original length and rate of the training clips with this content label
         (all training clips when it is None or unknown)."""

@@ -8,6 +8,7 @@ import os
 import re
 import warnings
 from dataclasses import dataclass, replace
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
@@ -36,6 +37,8 @@ LONG_TAKE = (99, 1.25)
 # (a 10-min take at 120 fps, 71,720 frames, peaked at 1.4 GB; issue #14's 212,880-frame BVH at 2.4 GB, against
 # 235 MiB restyled whole); a longer one is restyled whole, and warned of (`Engine.whole`)
 PIECES_UP_TO = 30_000
+SAME_LENGTH = 1e-12  # log seconds within which two read-outs of the duration model are one length (`predict_seconds`
+# and `duration_in_class` agree to 2e-15 on the built-in model's cells): `grounded_seconds` leaves such a length as is
 TYPICAL, UNLIKE = 1.5, 3.0  # a content clip this many times longer than the model's duration for its own class and
 # content is a take of the usual length / one whose own length sets the output's, up to UNLIKE x the model's
 # duration (`output_seconds`)
@@ -315,8 +318,78 @@ class Engine:
         return np.concatenate([self.backend.sample_au(1, s) for s in seeds])
 
     def predict_duration(self, class_codes: np.ndarray, content_codes: np.ndarray) -> np.ndarray | None:
-        """[N] seconds an output of these codes should last (the bundle's duration model), or None without one."""
-        return self.bundle.predict_seconds(class_codes, content_codes)
+        """[N] seconds an output of these codes should last: the bundle's duration model, held to what its training
+        cells ground (`grounded_seconds`), or None without one."""
+        seconds = self.bundle.predict_seconds(class_codes, content_codes)
+        if seconds is None or self.class_tempo is None:
+            return seconds
+        return self.grounded_seconds(seconds, np.asarray(class_codes, np.float64), content_codes)
+
+    @cached_property
+    def seen_cells(self) -> np.ndarray:
+        """[N_e, N_c] whether any training clip had content label e and class label c."""
+        seen = np.zeros((len(self.bundle.content_names), len(self.bundle.class_names)), bool)
+        seen[self.bundle.train_content_labels, self.bundle.train_class_labels] = True
+        return seen
+
+    def class_table_log_seconds(self, content_codes: np.ndarray) -> np.ndarray:
+        """[N, N_c] the duration model's log seconds of every class label's table code with each content code."""
+        slope, offset = self.bundle.duration_in_class(content_codes)
+        log_seconds = slope @ self.bundle.table("class").astype(np.float64).T + offset[:, None]
+        return np.clip(log_seconds, self.bundle.duration.get("low", -np.inf), self.bundle.duration.get("high", np.inf))
+
+    @cached_property
+    def class_tempo(self) -> np.ndarray | None:
+        """[D_c] a class code's own tempo, log seconds per unit of code: the class part of a duration model without
+        the products (log seconds = class term + content term), fitted by least squares to the bundle's lengths of
+        the cells its training clips had (`seen_cells`; the minimum-norm solution, which the class table's codes
+        span). None without a duration model or training labels, or in LORD mode (no content labels)."""
+        if not self.bundle.duration or self.bundle.mode == "lord" or not self.seen_cells.any():
+            return None
+        contents, classes = np.nonzero(self.seen_cells)
+        class_table = self.bundle.table("class").astype(np.float64)
+        content_table = self.bundle.table("content").astype(np.float64)
+        cells = self.class_table_log_seconds(content_table)[contents, classes]
+        x = np.concatenate([class_table[classes] - class_table.mean(0),
+                            content_table[contents] - content_table.mean(0)], 1)
+        solution = np.linalg.lstsq(x, cells - cells.mean(), rcond=None)[0]
+        return solution[:class_table.shape[1]]
+
+    def grounded_seconds(self, seconds: np.ndarray, class_codes: np.ndarray, content_codes: np.ndarray) -> np.ndarray:
+        """[N] the duration model's `seconds` for these codes, held to what its training cells ground.
+
+        The model's products of class and content codes (`bundle.duration_features`) are fitted only on the
+        (style, action) cells the training clips had, and extrapolate on the others: the built-in model gave a dash
+        restyled strutting 20.4 s where its 15 seen styles of dash last 0.84-4.62 s, a punch restyled happy 27.3 s
+        (seen 1.97-5.82), an action seen with one style (respond, 4.07 s) up to 24.6 s. So each length is read
+        against the content code's nearest content label and the styles seen with it, at this content code:
+
+        - the style's additive fill, the seen styles' mean log length moved by the style's tempo (`class_tempo`,
+          measured on every action it was seen with) against theirs: what a model without the products says;
+        - the log length is held off that fill by no more than the products move the seen styles off theirs, and
+          within the seen styles' lengths, widened to the fill (a style slower than any seen with the action is
+          slower by its own tempo, not the products'); and within the model's clamp.
+
+        A seen style's table code is one of the seen cells, so its length is unchanged, as are mixes of seen styles
+        (the model and the fill are affine in the class code); an action seen with one style gets each other style's
+        fill. The built-in model's unseen cells: dash 3.00-3.74 s (strutting 3.74), punch 1.97-5.82, respond
+        3.20-7.33."""
+        table = self.class_table_log_seconds(content_codes)
+        nearest = np.array([distances.argmin() for _, _, distances in self.nearest(content_codes, "content")])
+        seen = self.seen_cells[nearest]
+        table_tempo = self.bundle.table("class").astype(np.float64) @ self.class_tempo
+        base = np.where(seen, table - table_tempo, 0.0).sum(1) / np.maximum(seen.sum(1), 1)
+        fill = base + class_codes @ self.class_tempo
+        residual = table - table_tempo - base[:, None]
+        low = np.maximum(fill + np.where(seen, residual, np.inf).min(1),
+                         np.minimum(np.where(seen, table, np.inf).min(1), fill))
+        high = np.minimum(fill + np.where(seen, residual, -np.inf).max(1),
+                          np.maximum(np.where(seen, table, -np.inf).max(1), fill))
+        log_seconds = np.log(seconds)
+        held = np.clip(np.clip(log_seconds, low, high), self.bundle.duration.get("low", -np.inf),
+                       self.bundle.duration.get("high", np.inf))
+        moved = (np.abs(held - log_seconds) > SAME_LENGTH) & seen.any(1)  # (a label no clip had: as it is)
+        return np.where(moved, np.exp(held), seconds)
 
     def output_seconds(self, class_codes: np.ndarray, content_codes: np.ndarray, own_class_codes: np.ndarray,
                        content_seconds: np.ndarray) -> np.ndarray | None:
