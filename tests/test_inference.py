@@ -373,6 +373,82 @@ def test_a_style_only_xia_has_walks_at_a_walking_pace(engine):
     assert (len(out.positions) - 1) / out.fps > 4.0
 
 
+def grounding_model(engine) -> Engine:
+    """The built-in engine with a duration model of three styles and three actions (one-hot codes): log seconds =
+    style tempo (1, 2, 0.5) + action (2, 4, 3 s) + products, where the training clips had every style of action 0,
+    styles 0 and 1 of action 1 (style 1 slowing it a further 1.2x) and style 0 of action 2; the products give the
+    cells no clip had 10x (style 2, action 1) and 5x (styles 1 and 2, action 2)."""
+    products = np.zeros((3, 3))
+    products[1, 1], products[2, 1], products[1:, 2] = np.log(1.2), np.log(10.0), np.log(5.0)
+    weights = np.concatenate([np.log([1.0, 2.0, 0.5]), np.log([2.0, 4.0, 3.0]), products.ravel()])
+    seen = [(0, 0), (1, 0), (2, 0), (0, 1), (1, 1), (0, 2)]  # (style, action) of each training clip
+    bundle = replace(engine.bundle, class_names=["s0", "s1", "s2"], content_names=["a0", "a1", "a2"],
+                     weights={**engine.bundle.weights, "tables.class_codes": np.eye(3, dtype=np.float32),
+                              "tables.content_codes": np.eye(3, dtype=np.float32)},
+                     train_class_labels=np.array([c for c, _ in seen]), train_content_labels=np.array([a for _, a in seen]),
+                     duration={"weights": weights, "bias": 0.0, "interactions": True,
+                               "low": float(np.log(0.5)), "high": float(np.log(60.0))})
+    return Engine(bundle)
+
+
+def test_a_style_gives_an_action_no_length_its_training_cells_do_not_ground(engine):
+    """`Engine.predict_duration` on cells no training clip had: the products' 10x and 5x are ungrounded, so style 2
+    lasts about half as long as style 0 on action 1 too (as on action 0, give or take the 1.2x the seen styles of
+    action 1 differ by), and on action 2, seen with style 0 alone, styles 1 and 2 keep their own tempo (2x, 0.5x)."""
+    model = grounding_model(engine)
+    codes = np.eye(3)
+    classes, contents = np.repeat(codes, 3, 0), np.tile(codes, (3, 1))
+    raw = model.bundle.predict_seconds(classes, contents).reshape(3, 3)
+    held = model.predict_duration(classes, contents).reshape(3, 3)
+    assert raw[2, 1] / raw[0, 1] == pytest.approx(5.0) and raw[1, 2] / raw[0, 2] == pytest.approx(10.0)
+    assert 0.5 / 1.2 < held[2, 1] / held[0, 1] < 0.5 * 1.2, held
+    assert held[2, 1] <= held[:2, 1].max()  # within the lengths the action's seen styles have
+    assert 2.0 / 1.2 < held[1, 2] / held[0, 2] < 2.0 * 1.2, held
+    assert 0.5 / 1.2 < held[2, 2] / held[0, 2] < 0.5 * 1.2, held
+    half = model.predict_duration(np.array([[0.5, 0.0, 0.5]]), codes[1:2])  # a mix of a seen and an unseen style
+    assert held[2, 1] < half[0] < held[0, 1]
+
+
+def test_a_seen_style_and_action_keep_the_duration_model_s_length(engine):
+    """The cells training clips had, and mixes of their styles, keep the duration model's own length exactly."""
+    model = grounding_model(engine)
+    seen = np.array([[1, 0, 0], [0, 1, 0], [0, 0, 1], [1, 0, 0], [0, 1, 0], [1, 0, 0], [0.3, 0.7, 0]])
+    actions = np.eye(3)[[0, 0, 0, 1, 1, 2, 1]]
+    np.testing.assert_array_equal(model.predict_duration(seen, actions), model.bundle.predict_seconds(seen, actions))
+
+
+def dash_lengths(engine, styles: list) -> tuple[np.ndarray, float]:
+    """(the built-in model's lengths of the fixture's dash restyled by each class code of `styles`, the longest
+    length of the styles training clips had dashing), checking that the latter are the duration model's own."""
+    dash = engine.encode([engine.prepare(formats.read(FIXTURES / "bvh" / "dataset-1_dash_normal_001.bvh"))]).content
+    b = engine.bundle
+    seen = engine.seen_cells[b.content_names.index("dash")]
+    table, content = b.table("class"), np.repeat(dash, len(b.class_names), 0)
+    lengths = engine.predict_duration(table, content)
+    np.testing.assert_array_equal(lengths[seen], b.predict_seconds(table, content)[seen])
+    return engine.predict_duration(np.stack(styles), np.repeat(dash, len(styles), 0)), float(lengths[seen].max())
+
+
+def test_a_dash_restyled_in_a_style_never_seen_dashing_lasts_as_dashes_do(engine):
+    """The built-in model never saw strutting (a Xia style) dash (a Bandai-Namco action): its products gave the
+    fixture's 0.6-s dash 20 s restyled strutting. Now the style, and its mix with one seen dashing, last no longer
+    than the styles seen dashing do, whose lengths are the model's own."""
+    b = engine.bundle
+    strutting, elderly = (engine.label_code(name, "class") for name in ("strutting", "elderly"))
+    dash = engine.encode([engine.prepare(formats.read(FIXTURES / "bvh" / "dataset-1_dash_normal_001.bvh"))]).content
+    assert b.predict_seconds(strutting[None], dash)[0] > 15.0  # (the products' length)
+    held, longest = dash_lengths(engine, [strutting, 0.5 * strutting + 0.5 * elderly])
+    assert (held <= longest).all(), (held, longest)
+
+
+def test_a_strutting_clip_restyles_a_dash_at_a_dash_s_length(engine, shared_data):
+    """As `test_a_dash_restyled_in_a_style_never_seen_dashing_lasts_as_dashes_do`, the class code a Xia strutting
+    walk encodes to."""
+    clip = engine.prepare(formats.read(shared_data / "xia_subset" / "strutting_01_000.bvh"))
+    held, longest = dash_lengths(engine, list(engine.encode([clip]).class_))
+    assert held[0] <= longest, (held, longest)
+
+
 def test_a_kneeling_take_is_restyled_on_its_floor(tmp_path):
     """The floor an output is put on is where the content touches it, whatever joint does: MotionBuilder's
     kneeling take rests on its knee with its ankles off the floor, and with the feet alone the output floated 7 cm
