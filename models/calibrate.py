@@ -101,7 +101,9 @@ def fit_duration(trainer: "Trainer", cache: Cache, codes: Codes) -> dict:
     style's own for each action. Bandai-2 test pairs (style and action of other clips, 2000): mean error against
     the target cell's real takes 0.21 with the two codes alone, 0.087 with their products (the training cells'
     own mean lengths would give 0.071; a real take is 0.028 from its cell's mean). A cache of several datasets
-    (`Cache.datasets`) cuts its takes to lengths of its own, so each dataset gets a term too (`duration_regression`)."""
+    (`Cache.datasets`) cuts its takes to lengths of its own, so each dataset gets a term too (`duration_regression`).
+    The products are fitted only on the (style, action) cells the training clips had: `Engine.grounded_seconds`
+    holds the lengths they give the others."""
     from .bundle import duration_features
 
     x = torch.from_numpy(duration_features(codes.class_, codes.content))
