@@ -467,11 +467,13 @@ TOE_DIP = 0.01  # metres a foot may dip into the floor, as a toe rolling at push
 
 
 class Floors(NamedTuple):
-    """Where an output's clip stands (`clip_floors`): the model's joints its rig has (`shared`), their floor, and
-    its ankles' floor (NaN where not asked for or not known)."""
+    """Where an output's clip stands (`clip_floors`): the model's joints its rig has (`shared`), their floor, its
+    feet's floor (those of them that are foot joints; NaN without any), and its ankles' floor (NaN where not asked
+    for or not known)."""
 
     shared: list[int]
     floor: float
+    feet: float
     ankles: float
 
 
@@ -481,11 +483,13 @@ def clip_floors(where: Placement, joint_names: list[str], units: str | None = No
     read along its own up axis, in `units` (the output's; None: the clip's own), with its ankles' floor when `ankles`
     (a lab marker file's, where no marker is an ankle, as its mapping makes them)."""
     if where.motion is None:
-        return Floors(list(range(len(joint_names))), 0.0, float("nan"))
+        return Floors(list(range(len(joint_names))), 0.0, 0.0, float("nan"))
     axis = "xyz".index(where.motion.up_axis.lower())
     index = {name: j for j, name in enumerate(where.motion.joint_names)}
     shared = [i for i in range(len(joint_names)) if where.joints is not None and where.joints[i] in index]
     floor = floor_height(where.motion.positions, [index[where.joints[i]] for i in shared], axis) if shared else 0.0
+    feet = [index[where.joints[i]] for i in foot_indices(joint_names) if i in shared]
+    feet_floor = floor_height(where.motion.positions, feet, axis) if feet else float("nan")
     ankle_floor, own = float("nan"), ankle_indices(joint_names)
     if ankles and own and all(i in shared for i in own):
         ankle_floor = floor_height(where.motion.positions, [index[where.joints[i]] for i in own], axis)
@@ -495,7 +499,7 @@ def clip_floors(where: Placement, joint_names: list[str], units: str | None = No
     units = units or where.motion.units
     src, dst = metres_per_unit(where.motion.units, norm), metres_per_unit(units, norm)
     scale = src / dst if src and dst and where.motion.units != units else 1.0  # (another up axis keeps heights)
-    return Floors(shared, floor * scale, ankle_floor * scale)
+    return Floors(shared, floor * scale, feet_floor * scale, ankle_floor * scale)
 
 
 def on_floor_of(positions: np.ndarray, where: Placement, joint_names: list[str], up: str, *,
@@ -518,8 +522,9 @@ def on_floor_of(positions: np.ndarray, where: Placement, joint_names: list[str],
     if not len(positions) or (where.motion is not None and where.joints is None):
         return positions
     axis = "xyz".index(up.lower())
-    shared, floor, ankle_floor = floors or clip_floors(where, joint_names, ankles=feet_out_of_it)
-    if not any(i in shared for i in foot_indices(joint_names)):
+    shared, floor, feet_floor, ankle_floor = floors or clip_floors(where, joint_names, ankles=feet_out_of_it)
+    feet = [i for i in foot_indices(joint_names) if i in shared]
+    if not feet:
         return positions
     lift = floor - floor_height(positions, shared, axis)
     ankles = ankle_indices(joint_names)
@@ -533,8 +538,11 @@ def on_floor_of(positions: np.ndarray, where: Placement, joint_names: list[str],
         return out
     if parents is None or fps is None:
         raise ValueError("feet kept out of the floor need the model's parents and the output's fps")
-    feet = [i for i in foot_indices(joint_names) if i in shared]
-    return out_of_the_floor(out, feet, parents, floor, fps, up, metres, tolerance=TOE_DIP).astype(np.float32)
+    # (its feet's floor: a kneel's floor is its knee's, and on a rig without toes the ankles stand 10 cm over it; an
+    # output's ankle that went 8 cm under its others' stand was kept above the knee's, MotionBuilder's toe tips 16 cm
+    # into the floor)
+    return out_of_the_floor(out, feet, parents, np.fmax(floor, feet_floor), fps, up, metres,
+                            tolerance=TOE_DIP).astype(np.float32)
 
 
 TRANSITION = 0.25  # seconds over which a long take's piece eases from where the one before it ended (`stitched`)
