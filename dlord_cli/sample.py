@@ -80,6 +80,8 @@ def command(class_, content, count, out_dir, ext, seed, smooth, skeleton, model,
     class_code, content_code = _code(engine, class_name, class_clip, "class"), \
         _code(engine, content_name, content_clip, "content")
     stylizer = Stylizer(engine, smooth=smooth, skeleton=skeleton)
+    if content_clip is None:  # a label's sample's feet do what that label's takes do (a walk stands on them)
+        where.gait = stylizer.label_gait(content_name)
     outputs = stylizer.sample(class_code, content_code, where, count, seed, class_clip, content_clip)
     files = stylizer.write_many(outputs, paths, [f"dlord sample: class {class_name}, content {content_name}, "
                                                  f"sample {k}" for k in range(count)])  # one IK walk for all

@@ -393,7 +393,8 @@ GAIT_WINDOWS, GAIT_WINDOW = 16, 2.0
 class Gait(NamedTuple):
     """What a content clip's feet do, which its output's may do too: how fast the weight-bearing foot slides (m/s,
     the median over frames; None where no clip says) and the share of frames some foot is on the floor (0 where no
-    clip says: a label sample of a jump must keep its flight)."""
+    clip says: a label sample's is its label's takes', `Stylizer.label_gait`, 0 for a jump, which keeps its
+    flight)."""
 
     slide: float | None = None
     grounded: float = 0.0

@@ -8,7 +8,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from dlord.formats.body.contacts import floor_axes, floor_height, out_of_the_floor
+from dlord.formats.body.contacts import floor_axes, floor_height, grounded_share, out_of_the_floor
 from dlord.formats.body.geometry import (body_lengths, convert_space, gaussian_kernel, leg_ratio, root_joint,
                                          vector_lengths)
 from dlord.formats.body.joints import FOOT_JOINTS, HIP_CANDIDATES, ankle_indices, foot_indices
@@ -22,7 +22,7 @@ from .codes import Codes
 from dlord.formats.body.humanoid import CanonicalFrame, JointMapping, canonical_body, from_canonical
 
 from .engine import Clip, Engine
-from .output import (SKELETONS, OutputFile, PriorCache, body_parents, fix_feet, output_body, shape_body,
+from .output import (SKELETONS, Gait, OutputFile, PriorCache, body_parents, fix_feet, output_body, shape_body,
                      content_gait, write_outputs)
 from .timewarp import timing_of, warp
 
@@ -39,7 +39,7 @@ Job = tuple["list[Clip | str]", "list[float] | None", Clip]
 class Placement:
     """Where an output goes: the place, heading, length and rate to undo into (`transform`, in the clip's units:
     `unit_scale` model units per clip unit), and the clip whose rig, units and axes the file takes (None for
-    label-only samples: the model's own)."""
+    label-only samples: the model's own; what their feet may do is then `gait`, `Stylizer.label_gait`)."""
 
     transform: ClipTransform
     unit_scale: float = 1.0
@@ -48,6 +48,7 @@ class Placement:
     joints: list[str | None] | None = None  # the rig's name of each model joint (`Clip.joints`)
     markers: MarkerAttachment | None = None  # a lab marker clip's markers on the body (`Clip.markers`)
     mapping: JointMapping | None = None  # how the clip's joints or markers make the canonical body (`Clip.mapping`)
+    gait: Gait | None = None  # a label-only sample's content label's (`Stylizer.label_gait`); None: `motion`'s own
 
     @classmethod
     def of(cls, clip: Clip) -> "Placement":
@@ -303,9 +304,9 @@ class Stylizer:
             positions = shape_body(self.engine, positions, body, ups)
             gaits_of: dict = {}  # (once per content clip)
             for w in where:
-                if id(w.motion) not in gaits_of:
+                if id(w.motion) not in gaits_of and w.gait is None:
                     gaits_of[id(w.motion)] = content_gait(self.engine, w.motion, w.joints)
-            gaits = [gaits_of[id(w.motion)] for w in where]
+            gaits = [w.gait if w.gait is not None else gaits_of[id(w.motion)] for w in where]
             if self.fix_feet:
                 positions, feet = zip(*fix_feet(self.engine, positions, [fps for _, fps in timings],
                                                 [units for units, _ in spaces], ups, gaits))
@@ -412,6 +413,33 @@ class Stylizer:
                             joined=(outputs, [Placement.of(jobs[n // samples][2]) for n in range(len(outputs))]))
         return [placed[j * samples:(j + 1) * samples] for j in range(len(jobs))]
 
+    def label_gait(self, content: str) -> Gait:
+        """What the feet of a content label's takes do (`Gait`: the share of frames a foot is on the floor), which
+        a label-only sample has no content clip to read from: read from the model's own reconstructions of its
+        training takes of that label (their stage-1 codes, at their own lengths, at the origin), at most
+        `LABEL_TAKES` of them spread over the training set. With none (`Gait()`) no sample was put on its feet:
+        the styles learnt from a few short takes floated (a proud walk had a foot within 3 cm of the floor on 39 %
+        of frames, real walks on 100 %)."""
+        bundle = self.engine.bundle
+        if content not in bundle.content_names or not len(bundle.train_n_frames) or bundle.mode == "lord":
+            return Gait()  # (a LORD model's content codes are its training clips', one each: no takes of a label)
+        takes = np.flatnonzero(bundle.train_content_labels == bundle.content_names.index(content))
+        if not len(takes):
+            return Gait()
+        takes = takes[np.unique(np.linspace(0, len(takes) - 1, min(len(takes), LABEL_TAKES)).round().astype(int))]
+        codes = Codes(bundle.table("class")[bundle.train_class_labels[takes]],
+                      bundle.table("content")[bundle.train_content_labels[takes]], bundle.table("au")[takes])
+        timings = [(int(bundle.train_n_frames[k]), float(bundle.train_fps[k])) for k in takes]
+        transform, frame = self.engine.default_transform(content), self.engine.sample_frame()
+        positions = self.engine.to_source(self.generate(codes, seconds=seconds_of(timings)), [transform] * len(takes),
+                                          [1.0] * len(takes), timings, [frame] * len(takes))
+        units, up = Placement(transform, frame=frame).space(self.engine)
+        share = grounded_share(np.concatenate(positions), foot_indices(bundle.joint_names), up,
+                               metres_per_unit=metres_per_unit(units, bundle.norm) or 1.0,
+                               lengths=[len(p) for p in positions])
+        share = float(np.mean(share))
+        return Gait(grounded=share) if share > STANDING else Gait()
+
     def sample(self, class_code: np.ndarray, content_code: np.ndarray, where: Placement, count: int, seed: int = 0,
                style_clip: Clip | None = None, content_clip: Clip | None = None) -> list[Stylized]:
         """`count` clips of one class code and one content code with distinct AU samples (`dlord sample`)."""
@@ -462,6 +490,13 @@ class Stylizer:
 CUT_BEYOND = 1.5  # --duration content: a style's length this many times the clip's is cut to it, not squeezed
 TRAVELLING = 0.3  # m/s of a content clip's root, first frame to last: it goes somewhere (the Xia subset's walks
 # 0.9-1.4, runs 1.4-2.3, forward jumps 0.6-0.9; its punches and kicks 0.02-0.10)
+
+LABEL_TAKES = 32  # training takes of a content label its label samples' gait is read from (`Stylizer.label_gait`)
+# ... and the share of their frames with a foot on the floor above which its samples are held to it: a walk's, a
+# kick's, a bow's (the built-in model's takes 0.64-0.99); not a take that leaves the floor, whose flight putting
+# the sample on its feet pulls down (`on_the_ground`: jumps 0.42, runs 0.50, dashes 0.38; its jumps' 15-76 cm
+# flights fell to 3-65 cm with the jump's gait)
+STANDING = 0.5
 
 TOE_DIP = 0.01  # metres a foot may dip into the floor, as a toe rolling at push-off does, before its leg bends
 

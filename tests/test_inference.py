@@ -1421,9 +1421,33 @@ def test_label_samples_stand_on_the_ground_plane(tmp_path):
     assert 0.6 < np.median(motion.positions[:, motion.joint_names.index("pelvis"), 2]) < 1.2
 
 
+def test_a_label_sample_of_a_walk_stands_on_its_feet(tmp_path):
+    """A label sample has no content clip to say how often its feet touch the floor: without it (`Gait()`) none was
+    put on its feet, and the styles learnt from a few short Xia takes floated (a proud walk had a foot within 3 cm
+    of the floor on 29-53 % of frames, real walks on all). Its content label's takes, as the model reconstructs
+    them, say it (`Stylizer.label_gait`), and the sample goes through stylize's floor and feet as an output of a
+    real walk does."""
+    from dlord.formats.body.contacts import floor_height
+    from dlord.models.output import Gait
+    from dlord.models.stylizer import STANDING, Stylizer
+
+    stylizer = Stylizer(Engine.load(None), skeleton="generated")
+    assert stylizer.label_gait("walk").grounded > STANDING and stylizer.label_gait("jump") == Gait()
+    result = run("sample", "--class", "proud", "--content", "walk", "-n", "3", "-o", tmp_path, "--format", "npz")
+    assert result.exit_code == 0, result.output
+    shares = []
+    for k in range(3):
+        motion = formats.read(tmp_path / f"proud_walk_{k:03d}.npz")
+        feet = [motion.joint_names.index(n) for n in ("left_ankle", "right_ankle", "left_toe", "right_toe")]
+        lowest = motion.positions[:, feet, 2].min(axis=1) - floor_height(motion.positions,
+                                                                         list(range(len(motion.joint_names))), 2)
+        shares.append(float((lowest <= 0.03).mean()))
+    assert min(shares) > 0.6 and np.mean(shares) > 0.7, shares
+
+
 def test_a_label_sample_of_a_jump_keeps_its_flight(tmp_path, monkeypatch):
-    """No content clip says how often a sample's feet touch the floor (`Gait()`): a jump sampled from labels is not
-    put on its feet (`on_the_ground` would pull its flight down); its heights are the generated ones."""
+    """A jump's takes leave the floor (`Stylizer.label_gait`: under `STANDING`, `Gait()`): a jump sampled from labels
+    is not put on its feet (`on_the_ground` would pull its flight down); its heights are the generated ones."""
     import dlord.models.output as output
 
     heights = []
