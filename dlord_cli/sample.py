@@ -8,7 +8,7 @@ import click
 
 from .jobs import written_line
 from .ui import (MAX_SAMPLES, SMOOTH, UserError, check_outputs, engine_options, force_option, reading_options,
-                 user_errors)
+                 user_errors, warn)
 
 
 @click.command()
@@ -51,7 +51,7 @@ def command(class_, content, count, out_dir, ext, seed, smooth, skeleton, model,
     """
     from dlord.formats.errors import FormatError
     from dlord.models.engine import Engine
-    from dlord.models.stylizer import Placement, Stylizer
+    from dlord.models.stylizer import Stylizer
 
     engine = Engine.load(model, device, runtime, threads)
     bundle = engine.bundle
@@ -70,19 +70,17 @@ def command(class_, content, count, out_dir, ext, seed, smooth, skeleton, model,
     if skeleton != "generated" and chosen is None:
         raise UserError(f"--skeleton {skeleton}: give the --{'class' if skeleton == 'style' else 'content'} "
                         "as an example file to take its body")
-    # placed and timed like the example content clip, else at the origin with the label's training timing
-    where = Placement.of(content_clip) if content_clip else Placement(engine.default_transform(content_name),
-                                                                      frame=engine.sample_frame())
-    ext = ext or ("bvh" if bundle.bvh_template or (where.motion is not None and where.motion.skeleton) else "csv")
+    ext = ext or ("bvh" if bundle.bvh_template or (content_clip and content_clip.motion.skeleton) else "csv")
     paths = [str(Path(out_dir) / f"{_slug(class_name)}_{_slug(content_name)}_{k:03d}.{ext}") for k in range(count)]
     check_outputs([value for value, clip in ((class_, class_clip), (content, content_clip)) if clip], paths,
                   force=force)
-    class_code, content_code = _code(engine, class_name, class_clip, "class"), \
-        _code(engine, content_name, content_clip, "content")
     stylizer = Stylizer(engine, smooth=smooth, skeleton=skeleton)
-    if content_clip is None:  # a label's sample's feet do what that label's takes do (a walk stands on them)
-        where.gait = stylizer.label_gait(content_name)
-    outputs = stylizer.sample(class_code, content_code, where, count, seed, class_clip, content_clip)
+    if content_clip is None:  # at the origin, with the label's training timing
+        outputs = stylizer.sample(_class_code(engine, class_name, class_clip), content_name, count, seed, class_clip)
+    else:  # placed and timed like the example content clip, as stylize restyles it (a long take in pieces)
+        if warning := engine.whole(content_clip.motion):
+            warn(warning)
+        (outputs,) = stylizer.stylize([([class_clip or class_name], None, content_clip)], "sample", count, seed)
     files = stylizer.write_many(outputs, paths, [f"dlord sample: class {class_name}, content {content_name}, "
                                                  f"sample {k}" for k in range(count)])  # one IK walk for all
     failed = next((file for file in files if isinstance(file, FormatError)), None)
@@ -109,9 +107,9 @@ def _label_or_clip(engine, value: str, kind: str, read_options):
                     f"({engine.label_choices(value, kind)})")
 
 
-def _code(engine, name: str, clip, kind: str):
-    """The class or content code of a label (its table's row) or of a clip (encoded)."""
-    return engine.label_code(name, kind) if clip is None else engine.encode([clip]).of(kind)[0]
+def _class_code(engine, name: str, clip):
+    """The class code of a label (its table's row) or of a clip (encoded)."""
+    return engine.label_code(name, "class") if clip is None else engine.encode([clip]).class_[0]
 
 
 def _slug(text: str) -> str:

@@ -440,21 +440,21 @@ class Stylizer:
         share = float(np.mean(share))
         return Gait(grounded=share) if share > STANDING else Gait()
 
-    def sample(self, class_code: np.ndarray, content_code: np.ndarray, where: Placement, count: int, seed: int = 0,
-               style_clip: Clip | None = None, content_clip: Clip | None = None) -> list[Stylized]:
-        """`count` clips of one class code and one content code with distinct AU samples (`dlord sample`)."""
+    def sample(self, class_code: np.ndarray, content: str, count: int, seed: int = 0,
+               style_clip: Clip | None = None) -> list[Stylized]:
+        """`count` clips of one class code and the model's `content` label with distinct AU samples (`dlord sample`):
+        at the origin, at the label's training timing, their feet doing what the label's takes do (`label_gait`).
+        A content clip is restyled by `stylize`, a long take in pieces."""
+        content_code = self.engine.label_code(content, "content")
         codes = self.with_au(Codes(class_code[None], content_code[None], np.zeros((1, 0))), "sample", count, seed)
+        where = Placement(self.engine.default_transform(content), frame=self.engine.sample_frame(),
+                          gait=self.label_gait(content))
         units, _ = where.space(self.engine)
-        body = self.body(class_code, units, [style_clip] if style_clip else [], content_clip, frame=where.frame)
-        sources = own = None
-        if content_clip is not None:  # a content clip's own take is what the residual transfer starts from
-            own = self.engine.encode([content_clip])
-            sources = (np.repeat(content_clip.normalized[None], count, 0), own.repeat(count))
+        body = self.body(class_code, units, [style_clip] if style_clip else [], frame=where.frame)
         timings = self.timings([where] * count, np.repeat(class_code[None], count, 0),
-                               np.repeat(content_code[None], count, 0),
-                               own.class_.repeat(count, 0) if own is not None else None)
-        return self.place(self.generate(codes, sources=sources, seconds=seconds_of(timings)), [where] * count,
-                          timings, [body] * count, [style_clip] * count)
+                               np.repeat(content_code[None], count, 0))
+        return self.place(self.generate(codes, seconds=seconds_of(timings)), [where] * count, timings,
+                          [body] * count, [style_clip] * count)
 
     def write(self, out: Stylized, path: str, source: str = "") -> tuple[dict, Motion]:
         """Write an output by the extension of `path` ('-' = CSV on stdout): BVH on a real rig by inverse

@@ -1112,6 +1112,40 @@ def test_pieces_are_stitched_facing_and_going_on_as_the_one_before_ended():
                                atol=1e-5)  # (along +x, facing as the first piece)
 
 
+def _long_walk(engine, path):
+    """The example walk laid end to end, each lap on from where the last one ended, just longer than the longest
+    take `engine` restyles whole, written to `path` and read back."""
+    walk = formats.read(CONTENT)
+    copies = int(np.ceil(engine.longest_motion() / walk.duration)) + 1
+    root, up = walk.joint_names.index("Hips"), "xyz".index(walk.up_axis)
+    laps = [walk.positions]
+    for _ in range(copies - 1):
+        lap = walk.positions.copy()
+        shift = laps[-1][-1, root] - lap[0, root] + (laps[-1][-1, root] - laps[-1][-2, root])
+        shift[up] = 0.0
+        laps.append(lap + shift)
+    formats.write(replace(walk, positions=np.concatenate(laps), skeleton=None, rotations=None), path)
+    return formats.read(path)
+
+
+def test_a_long_content_file_is_sampled_in_pieces_as_stylize_restyles_it(tmp_path):
+    """`sample --content FILE` generated one clip for the whole take, so a take longer than the model's clips came
+    out as a few slowed steps (a 74.6-s Bandai walk sampled elderly: 13.5 m of its 81.2, stylize's 59.1). It is
+    restyled as stylize restyles it (`Stylizer.stylize`: in pieces, one after another): sample 0 of a seed is
+    stylize's output of that seed."""
+    taken = _long_walk(Engine.load(None), tmp_path / "long.csv")
+    sampled = run("sample", "--class", "elderly", "--content", tmp_path / "long.csv", "-n", "2", "-o", tmp_path,
+                  "--format", "csv")
+    assert sampled.exit_code == 0, sampled.output
+    stylized = run("stylize", "--style", "elderly", "--content", tmp_path / "long.csv", "-o", tmp_path / "out.csv")
+    assert stylized.exit_code == 0, stylized.output
+    first, second, reference = (formats.read(tmp_path / name) for name in
+                                ("elderly_long_000.csv", "elderly_long_001.csv", "out.csv"))
+    assert _travel(first) > 0.9 * _travel(taken) and _travel(second) > 0.75 * _travel(taken), \
+        (_travel(first), _travel(second), _travel(taken))
+    assert first.n_frames == reference.n_frames and abs(_travel(first) - _travel(reference)) < 0.01 * _travel(taken)
+
+
 def test_a_take_longer_than_the_models_clips_is_restyled_in_pieces(tmp_path, monkeypatch):
     """The model reads a clip as one motion in its 256 frames: a walk twice the length of its training clips came
     out as a few slow steps over its length (18.6 s and 20 m restyled elderly: 6 m). A take longer than the model's
@@ -1119,19 +1153,8 @@ def test_a_take_longer_than_the_models_clips_is_restyled_in_pieces(tmp_path, mon
     jumps where one piece meets the next."""
     from dlord.models.stylizer import Stylizer
 
-    walk = formats.read(CONTENT)
     engine = Engine.load(None)
-    copies = int(np.ceil(engine.longest_motion() / walk.duration)) + 1
-    root, up = walk.joint_names.index("Hips"), "xyz".index(walk.up_axis)
-    laps = [walk.positions]
-    for _ in range(copies - 1):  # (each lap on from where the last one ended)
-        lap = walk.positions.copy()
-        shift = laps[-1][-1, root] - lap[0, root] + (laps[-1][-1, root] - laps[-1][-2, root])
-        shift[up] = 0.0
-        laps.append(lap + shift)
-    long = replace(walk, positions=np.concatenate(laps), skeleton=None, rotations=None)
-    formats.write(long, tmp_path / "long.csv")
-    taken = formats.read(tmp_path / "long.csv")
+    taken = _long_walk(engine, tmp_path / "long.csv")
     pieces = engine.pieces(engine.prepare(taken))
     assert len(pieces) == int(np.ceil(taken.duration * 1.25 / engine.longest_motion())) == 2
     out = tmp_path / "out.csv"
