@@ -214,11 +214,17 @@ class Engine:
         percentile, times = LONG_TAKE
         return times * float(np.percentile(lengths, percentile))
 
+    def _too_long(self, motion: Motion) -> float | None:
+        """`longest_motion` where a take is longer (restyled in pieces, `pieces`, or past `PIECES_UP_TO` frames
+        whole, `whole`), else None."""
+        longest = self.longest_motion()
+        return longest if longest is not None and motion.duration > longest else None
+
     def whole(self, motion: Motion) -> str | None:
         """Why a content take is restyled whole though longer than the model's clips (over `PIECES_UP_TO` frames),
         else None."""
-        longest = self.longest_motion()
-        if longest is None or motion.duration <= longest or motion.n_frames <= PIECES_UP_TO:
+        longest = self._too_long(motion)
+        if longest is None or motion.n_frames <= PIECES_UP_TO:
             return None
         return (f"{motion.source or 'content clip'}: a {motion.duration / 60:.0f}-min take of {motion.n_frames} "
                 f"frames, restyled whole as one motion of the model's kind (its clips are up to "
@@ -231,9 +237,9 @@ class Engine:
         was (its rig's mapping): the model reads a clip as one motion in its frames (256), so a long take's steps
         came out as the model's few, slowed over its length (a Bandai-Namco walk laid end to end twice, 18.6 s
         and 20 m: restyled elderly, 19.5 s covering 6 m). A take of more than `PIECES_UP_TO` frames stays whole."""
-        longest = self.longest_motion()
         motion = clip.motion
-        if longest is None or motion.duration <= longest or not 4 <= motion.n_frames <= PIECES_UP_TO:
+        longest = self._too_long(motion)
+        if longest is None or not 4 <= motion.n_frames <= PIECES_UP_TO:
             return [clip]
         count = int(np.ceil(motion.duration / (longest / LONG_TAKE[1])))
         bounds = np.linspace(0, motion.n_frames, count + 1).round().astype(np.int64)
