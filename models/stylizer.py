@@ -493,10 +493,11 @@ TRAVELLING = 0.3  # m/s of a content clip's root, first frame to last: it goes s
 
 LABEL_TAKES = 32  # training takes of a content label its label samples' gait is read from (`Stylizer.label_gait`)
 # ... and the share of their frames with a foot on the floor above which its samples are held to it: a walk's, a
-# kick's, a bow's (the built-in model's takes 0.64-0.99); not a take that leaves the floor, whose flight putting
-# the sample on its feet pulls down (`on_the_ground`: jumps 0.42, runs 0.50, dashes 0.38; its jumps' 15-76 cm
-# flights fell to 3-65 cm with the jump's gait)
-STANDING = 0.5
+# kick's, a bow's (the built-in model's takes 0.64-1.00); not a take that leaves the floor, whose flight putting
+# the sample on its feet pulls down (`on_the_ground`: runs 0.495, jumps 0.42, dashes 0.38; its jumps' 15-76 cm
+# flights fell to 3-65 cm with the jump's gait). Midway between its runs and its kicks, so a retrained model's runs
+# do not land on the other side of it.
+STANDING = 0.57
 
 TOE_DIP = 0.01  # metres a foot may dip into the floor, as a toe rolling at push-off does, before its leg bends
 
