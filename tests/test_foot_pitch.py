@@ -202,27 +202,6 @@ def test_a_rig_without_toes_is_read_with_its_guessed_toes_as_they_are():
     assert not np.array_equal(pitched.prepare(motion).normalized, plain.prepare(motion).normalized)  # (toes: turned)
 
 
-def test_a_kneel_on_a_rig_without_toes_keeps_the_outputs_feet_over_its_ankles_floor(tmp_path):
-    """MotionBuilder's mocapbank take kneels (a knee on the floor) on a rig without toes, whose ankles stand 10 cm
-    over it: an output's ankle that goes under where its others stand is kept over the ankles' floor, not over the
-    knee's (it went down to 2 cm, the foot's end 16 cm into the floor)."""
-    from dlord.models.engine import DEFAULT_MODEL
-
-    if not DEFAULT_MODEL.exists():
-        pytest.skip("the default model file is not built")
-    content = FIXTURES / "rigs" / "bvhpython_test_mocapbank.bvh"
-    out = tmp_path / "kneel_elderly.bvh"
-    result = CliRunner().invoke(cli, ["stylize", "--style", "elderly", "--content", str(content), "-o", str(out),
-                                      "-q"])
-    assert result.exit_code == 0, result.output
-    source, written = read(content), read(out)
-    ankles = [source.joint_names.index(n) for n in ("LeftAnkle", "RightAnkle")]
-    knee = source.joint_names.index("RightKnee")
-    heights = lambda m, joints: np.percentile(m.positions[:, joints, 1].min(axis=1), 2)  # noqa: E731 (cm, y up)
-    assert heights(source, [knee]) < 5 < 9 < heights(source, ankles)  # (the take: kneeling, its ankles at 10 cm)
-    assert heights(written, ankles) > heights(source, ankles) - 2.0
-
-
 def _ancestors(parents: np.ndarray, joint: int) -> list[int]:
     chain = []
     while parents[joint] >= 0:

@@ -452,15 +452,21 @@ def test_a_strutting_clip_restyles_a_dash_at_a_dash_s_length(engine, shared_data
 def test_a_kneeling_take_is_restyled_on_its_floor(tmp_path):
     """The floor an output is put on is where the content touches it, whatever joint does: MotionBuilder's
     kneeling take rests on its knee with its ankles off the floor, and with the feet alone the output floated 7 cm
-    (its lowest joint's 10th percentile 9.99 cm against the content's 2.94)."""
+    (its ankles at 17 cm, the content's at 10-11). Its feet are then kept out of their own floor, not the knee's: on
+    this rig without toes an ankle that dipped to 2 cm put the foot's end 16 cm into the floor."""
     from dlord.formats.body.contacts import CLIP_FLOOR_PERCENTILE
 
     content = FIXTURES / "rigs" / "bvhpython_test_mocapbank.bvh"
     out = tmp_path / "kneel.bvh"
     assert run("stylize", "--style", "elderly", "--content", content, "-o", out, "--duration", "content").exit_code == 0
-    lowest = [np.percentile(m.positions[..., "xyz".index(m.up_axis)].min(axis=1), CLIP_FLOOR_PERCENTILE)
-              for m in (formats.read(content), formats.read(out))]
-    assert abs(lowest[1] - lowest[0]) < 1.0, lowest  # cm
+    source, written = formats.read(content), formats.read(out)
+    ankles = [source.joint_names.index(n) for n in ("LeftAnkle", "RightAnkle")]
+    floor = lambda m, joints: np.percentile(m.positions[:, joints, 1].min(axis=1), CLIP_FLOOR_PERCENTILE)  # noqa: E731
+    everything = list(range(source.n_joints))
+    assert floor(source, everything) < 5 < 9 < floor(source, ankles)  # cm: (the take kneels, its ankles at 10)
+    assert abs(floor(written, ankles) - floor(source, ankles)) < 1.0
+    standing = np.median(written.positions[:, ankles, 1].min(axis=1))  # (the output does not kneel: it stands)
+    assert abs(standing - np.median(source.positions[:, ankles, 1].min(axis=1))) < 1.5
 
 
 def test_stdout_streams_csv():
@@ -945,20 +951,39 @@ def test_the_residual_transfer_keeps_the_stance_foot_planted(tmp_path):
     for feet, info in printed.items():
         assert info["stance_slide"] == pytest.approx(speeds[feet][0], abs=0.005), (feet, info)  # (the file rounds)
         assert info["content_stance_slide"] == pytest.approx(0.03, abs=0.005)
-    assert "stance foot slides 0.00 m/s (content 0.03)" in written_line(printed["--fix-feet"])
+    assert f"stance foot slides {printed['--fix-feet']['stance_slide']:.2f} m/s (content 0.03)" in \
+        written_line(printed["--fix-feet"])
 
 
 def test_a_strong_style_that_floats_and_slides_is_put_on_its_feet(shared_data, tmp_path):
     """`--strength 2` on a CMU walk (pybvh's 12_01) floated and slid: a foot on the floor on 23 % of the frames
     (the content's 53 %), the stance foot at 0.67 m/s, where the support had no foot to stand on and the lowering
     waits for 50 % fewer grounded frames than the content's (`HOVERING`). A clip that still slides once carried
-    by its steps is now put on its feet first: the stance foot stays put."""
+    by its steps is now put on its feet first: the stance foot stays put, no faster than the content's allows (the
+    locks' ease, `contacts.LOCK_EASE`, leaves it 0.08 m/s of frame-to-frame jitter at 120 fps, the content's own
+    0.06), and within a contact it drifts less than the content's feet do (0.5 cm, the take's 3.4)."""
+    from dlord.formats.body.contacts import detect_contacts, runs
+    from dlord.formats.body.humanoid import map_joints
+    from dlord.formats.motion import metres_per_unit
+    from dlord.models import output
+
     content = shared_data / "external_bvh" / "pybvh_cmu_12_01_walk.bvh"
     out = tmp_path / "strong.bvh"
     result = run("stylize", "--style", "elderly", "--content", content, "--strength", "2", "-o", out)
     assert result.exit_code == 0, result.output
     slide, grounded = _stance_slide(out)
-    assert slide < 0.05 and grounded > 0.8, (slide, grounded)
+    assert slide < max(output.STILL_SLIDING, _stance_slide(content)[0]) and grounded > 0.8, (slide, grounded)
+
+    def drift(path) -> float:  # cm: the median distance a foot joint moves from a contact's first frame to its last
+        motion = formats.read(path)
+        indices = map_joints(motion).indices
+        feet = [indices[j] for j in ("left_ankle", "left_toe", "right_ankle", "right_toe")]
+        scale = metres_per_unit(motion.units)
+        contacts = detect_contacts(motion.positions, feet, motion.fps, motion.up_axis, metres_per_unit=scale)
+        return 100 * scale * float(np.median([np.linalg.norm(motion.positions[b - 1, j] - motion.positions[a, j])
+                                              for k, j in enumerate(feet) for a, b in zip(*runs(contacts[:, k]))
+                                              if b - a >= 6]))
+    assert drift(out) < 1.0 < drift(content)
 
 
 def test_a_strong_style_on_a_run_or_a_jump_keeps_its_stance_foot_planted(tmp_path):
