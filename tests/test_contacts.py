@@ -362,3 +362,26 @@ def test_on_floor_of_keeps_the_feet_out_of_the_floor_when_asked_not_when_given_t
     assert raised[:, 3, 2].min() >= -1e-6 and placed[:, 3, 2].min() < -0.14
     with pytest.raises(ValueError, match="parents"):
         on_floor_of(body, sample, names, "z", feet_out_of_it=True)
+
+
+def test_a_nearly_straight_legs_knee_bends_the_way_the_frames_about_it_bend():
+    """A foot under the floor is raised with its leg bent (`out_of_the_floor`), the knee in the plane the leg bends
+    in: a nearly straight generated leg's knee lies millimetres off its line and crossed it for a frame, and bent in
+    that frame's plane the knee went through the leg (a CMU climb restyled: 20-30 m/s); it now bends the way the
+    frames about it do (`leg_bends`)."""
+    from dlord.formats.body.contacts import out_of_the_floor
+
+    fps, frames = 120.0, 60
+    parents = np.array([-1, 0, 1, 2])  # hip (at the root), knee, ankle, toe
+    leg = np.zeros((frames, 4, 3))
+    leg[:, 0] = [0.0, 0.0, 0.9]
+    leg[:, 1] = [0.004, 0.0, 0.48]  # the knee 4 mm ahead of a leg nearly straight ...
+    leg[28:31, 1, 0] = -0.001  # ... and behind its line for three frames
+    leg[:, 2] = [0.0, 0.0, 0.06]
+    leg[:, 3] = [0.12, 0.0, 0.0]
+    leg[:, 2:, 2] -= 0.08  # the foot 8 cm under the floor
+    raised = out_of_the_floor(leg, [2, 3], parents, floor=0.0, fps=fps)
+    assert raised[:, 3, 2].min() > -0.035  # (raised out of it)
+    assert (raised[:, 1, 0] > 0.02).all()  # the knee bent forward in every frame, those three too
+    speed = np.linalg.norm(np.diff(raised[:, 1], axis=0), axis=-1) * fps
+    assert speed.max() < 1.0  # m/s

@@ -24,6 +24,10 @@ _SLACK = 1e-3
 # not eased, 1.51x at 0.015 s, 1.49x at 0.02, 1.47x at 0.025; the median stance-foot slide of bench_slide's 190 runs
 # and jumps 0.000 -> 0.041 m/s at 0.02 and 0.051 at 0.025 (their content clips' 0.03-0.31).
 LOCK_EASE = 0.02
+BEND_SMOOTH = 0.1  # seconds over which the way a knee bends is read (`leg_bends`)
+# The share of the leg's length an ankle is moved by, or its old knee lies within off the hip-ankle line, from which
+# the knee bends the way given (`two_bone_ik`'s `bend`), not its old knee's: an ankle left where it was keeps it.
+_BEND_MOVE = 0.02
 
 
 def floor_axes(up_axis: str) -> tuple[int, list[int]]:
@@ -294,7 +298,8 @@ def out_of_the_floor(positions: np.ndarray, foot_indices, parents, floor: float,
         target[:, up] += lift[frames]
         thigh = vector_lengths(old[:, knee] - old[:, hip])
         shin = vector_lengths(old[:, ankle] - old[:, knee])
-        new_knee, new_ankle = two_bone_ik(old[:, hip], old[:, knee], target, thigh, shin)
+        new_knee, new_ankle = two_bone_ik(old[:, hip], old[:, knee], target, thigh, shin,
+                                          leg_bends(out, hip, knee, ankle, fps)[frames], old[:, ankle])
         old[:, knee] = new_knee
         old[:, _subtree(parents, ankle)] += (new_ankle - old[:, ankle])[:, None]
         out[frames] = old
@@ -398,17 +403,31 @@ def _reachable(points: np.ndarray, centres: np.ndarray, radii: np.ndarray, run: 
 
 
 def two_bone_ik(hip: np.ndarray, knee: np.ndarray, ankle_target: np.ndarray, thigh: np.ndarray,
-                shin: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+                shin: np.ndarray, bend: np.ndarray | None = None, ankle: np.ndarray | None = None
+                ) -> tuple[np.ndarray, np.ndarray]:
     """New knee and ankle [T, 3] with |hip-knee| = thigh, |knee-ankle| = shin and the ankle as close to the
-    target as the leg reaches; the knee stays in the plane of hip, target and the old knee (same bend)."""
+    target as the leg reaches; the knee stays in the plane of hip, target and the old knee (same bend), or, given
+    `bend` [T, 3] (the way the leg bends, `leg_bends`) and the old `ankle`, of `bend` where the ankle moves or the
+    old knee is on the line (by `_BEND_MOVE` of the leg's length; the old knee's where it stays, bent)."""
     reach = ankle_target - hip
     distance = vector_lengths(reach)
     direction = reach / np.maximum(distance, _TINY)[:, None]
     distance = np.clip(distance, np.abs(thigh - shin) + 1e-6 * (thigh + shin), (1.0 - 1e-6) * (thigh + shin))
     along = (thigh ** 2 - shin ** 2 + distance ** 2) / (2.0 * distance)
     out = np.sqrt(np.maximum(thigh ** 2 - along ** 2, 0.0))
-    bend = knee - hip
-    bend = bend - np.sum(bend * direction, axis=-1, keepdims=True) * direction
+
+    def off_the_line(v: np.ndarray) -> np.ndarray:
+        return v - np.sum(v * direction, axis=-1, keepdims=True) * direction
+
+    bend_of_knee = off_the_line(knee - hip)
+    if bend is not None and ankle is not None:  # `bend`'s way where the ankle moves or the old knee is nearly
+        # on the line (its own way is then millimetres and may flip from frame to frame), the old knee's elsewhere
+        scale = _BEND_MOVE * (thigh + shin)
+        given = np.maximum(vector_lengths(ankle_target - ankle) / scale, 1.0 - vector_lengths(bend_of_knee) / scale)
+        given = np.clip(given, 0.0, 1.0)[:, None]
+        unit = lambda v: v / np.maximum(vector_lengths(v), _TINY)[:, None]  # noqa: E731
+        bend_of_knee = (1.0 - given) * unit(bend_of_knee) + given * unit(off_the_line(bend))
+    bend = bend_of_knee
     bend_length = vector_lengths(bend)
     straight = bend_length < _TINY  # a straight leg gives no bend plane: bend along any perpendicular
     if np.any(straight):
@@ -417,6 +436,24 @@ def two_bone_ik(hip: np.ndarray, knee: np.ndarray, ankle_target: np.ndarray, thi
         bend_length = vector_lengths(bend)
     bend = bend / bend_length[:, None]
     return hip + along[:, None] * direction + out[:, None] * bend, hip + distance[:, None] * direction
+
+
+def leg_bends(positions: np.ndarray, hip: int, knee: int, ankle: int, fps, lengths=None) -> np.ndarray:
+    """[T, 3] the way a leg's knee bends, off its hip-ankle line, smoothed over `BEND_SMOOTH` seconds (each clip of
+    `lengths` alone, at its `fps`): a nearly straight leg's knee lies a few millimetres off the line, on either side
+    from frame to frame, and a knee bent in that plane flipped through the leg in a frame (a CMU climb restyled:
+    the knee 7-16 cm in a frame, 20-30 m/s); the frames about it, bent, say which way it goes."""
+    line = positions[:, ankle] - positions[:, hip]
+    line = line / np.maximum(vector_lengths(line), _TINY)[:, None]
+    bend = positions[:, knee] - positions[:, hip]
+    bend = bend - np.sum(bend * line, axis=-1, keepdims=True) * line
+    first, end = clip_bounds(len(bend), lengths)
+    rates = np.broadcast_to(np.asarray(fps, np.float64), first.shape)
+    around = bend.copy()
+    for a, b, rate in zip(first, end, rates):
+        if b - a > 2 and BEND_SMOOTH * rate > 0.5:
+            around[a:b] = _smoothed(bend[a:b], BEND_SMOOTH * rate)
+    return around
 
 
 def _eased_shift(shift: np.ndarray, held: np.ndarray, fps, lengths) -> np.ndarray:
@@ -486,8 +523,9 @@ def fix_foot_skate(positions: np.ndarray, contacts: np.ndarray, foot_indices, pa
             continue
         frames = np.flatnonzero(moving)
         old = out[frames]  # earlier legs already fixed: this one changes only its own joints
+        bends = None if fps is None else leg_bends(out, hip, knee, ankle, fps, lengths)[frames]
         new_knee, new_ankle = two_bone_ik(old[:, hip], old[:, knee], old[:, ankle] + shift[frames],
-                                          thigh[frames], shin[frames])
+                                          thigh[frames], shin[frames], bends, old[:, ankle])
         moved = old.copy()
         moved[:, knee] = new_knee
         foot_joints = _subtree(parents, ankle)
