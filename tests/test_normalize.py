@@ -8,7 +8,7 @@ from dlord import formats
 from dlord.formats.errors import FormatError
 from dlord.formats.body.joints import XIA_JOINTS
 from dlord.formats.motion import Motion
-from dlord.formats.body.normalize import Normalizer, NormStats, resample, up_rotation, yaw_matrix
+from dlord.formats.body.normalize import Normalizer, NormStats, resample, up_rotation, upsample_smooth, yaw_matrix
 
 
 def walker(up: str = "y", heading: float = 0.7, frames: int = 90, fps: float = 30.0) -> Motion:
@@ -138,3 +138,19 @@ def test_real_clips_invert_and_walk_plus_x(shared_data):
 def test_yaw_matrix_rotates_about_z():
     assert np.allclose(yaw_matrix(np.pi / 2) @ [1, 0, 0], [0, 1, 0])
     assert np.allclose(yaw_matrix(0.3) @ [0, 0, 1], [0, 0, 1])
+
+
+def test_a_clip_is_upsampled_through_its_frames_without_corners():
+    """A generated clip's frames stretched over more output frames (its 256 over a 10-s output at 120 fps) are
+    joined by a spline, not straight lines: lines held every joint at one speed for five frames, then turned, the
+    head's acceleration zero on two thirds of the frames (`upsample_smooth`)."""
+    t = np.linspace(0.0, 2 * np.pi, 40)
+    coarse = np.stack([np.sin(t), np.cos(t), t], axis=1)[:, None, :]
+    fine_t = np.linspace(0.0, 2 * np.pi, 196)  # (every 5th frame is one of the coarse ones)
+    truth = np.stack([np.sin(fine_t), np.cos(fine_t), fine_t], axis=1)[:, None, :]
+    lines, spline = resample(coarse, 196), upsample_smooth(coarse, 196)
+    np.testing.assert_allclose(spline[::5], coarse, atol=1e-12)  # through the frames
+    assert np.abs(spline - truth).max() < np.abs(lines - truth).max()
+    turn = lambda p: np.linalg.norm(np.diff(p[:, 0, :2], 2, axis=0), axis=-1)  # noqa: E731
+    assert (turn(lines) < 1e-9).mean() > 0.6 and (turn(spline) < 1e-9).mean() == 0.0
+    np.testing.assert_array_equal(upsample_smooth(coarse, 30), resample(coarse, 30))  # (fewer frames: as before)

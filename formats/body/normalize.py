@@ -65,6 +65,22 @@ def resample(positions: np.ndarray, frames: int) -> np.ndarray:
     return (1.0 - w) * positions[lo] + w * positions[lo + 1]
 
 
+def upsample_smooth(positions: np.ndarray, frames: int) -> np.ndarray:
+    """`resample` to more frames by a Catmull-Rom spline through the frames, not by straight lines:
+    a generated clip's 256 frames over a 10-s output at 120 fps are 25 a second, and lines between them moved every
+    joint at one speed for five frames, then turned (a corner in every curve of a curve editor, a judder; the head's
+    acceleration zero on 66 % of frames, its 99th percentile 3x real takes'). To as many frames or fewer: `resample`."""
+    n = positions.shape[0]
+    if frames <= n or n < 3:
+        return resample(positions, frames)
+    lo, w = _resample_rows(n, frames, positions.ndim)
+    ends = np.concatenate([2.0 * positions[:1] - positions[1:2], positions, 2.0 * positions[-1:] - positions[-2:-1]])
+    before, p0, p1, after = (ends[lo + k] for k in range(4))  # (the frames beyond either end: lines on from it)
+    w2, w3 = w * w, w * w * w
+    return (p0 + 0.5 * w * (p1 - before) + w2 * (before - 2.5 * p0 + 2.0 * p1 - 0.5 * after)
+            + w3 * (1.5 * (p0 - p1) + 0.5 * (after - before)))
+
+
 def _resample_rows(n: int, frames: int, ndim: int) -> tuple[np.ndarray, np.ndarray]:
     """(lo, w) of `resample` from n > 1 frames: frame t of the result is (1 - w[t]) x[lo[t]] + w[t] x[lo[t] + 1]."""
     t = np.linspace(0.0, n - 1, frames)
@@ -285,6 +301,6 @@ class Normalizer:
         p = rotated(p, yaw_matrix(transform.yaw))  # row vectors: p R^T undone by p R
         p = p + transform.root_offset
         out_frames, _ = transform.timing(frames, fps)
-        p = resample(p, out_frames)
+        p = upsample_smooth(p, out_frames)
         return rotated(p, up_rotation(transform.up_axis)).astype(np.float32)
 
