@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import NamedTuple
 
 from dlord.formats.errors import unreadable
+from dlord.formats.motion import MIN_SECONDS_TO_LABEL
 
 from .ui import UserError, finite_floats
 
@@ -146,14 +147,13 @@ def parse_weights(text: str, n: int) -> list[float]:
     return values
 
 
-MOTION_SECONDS = 0.25  # a content clip shorter is a pose (`too_short_to_label`), whose length says nothing
 
 
 def written_line(info: dict) -> str:
     """'wrote OUT: frames, rate, joints[, IK fit error][, the stance foot's slide]' for one written output."""
     line = f"wrote {info['path']}: {info['frames']} frames at {info['fps']:g} fps, {info['joints']} joints"
     seconds, content = info.get("seconds"), info.get("content_seconds")
-    if info.get("duration") == "predicted" and content and content >= MOTION_SECONDS and \
+    if info.get("duration") == "predicted" and content and content >= MIN_SECONDS_TO_LABEL and \
             not 2 / 3 <= seconds / content <= 3 / 2:  # (a pose has no length to compare with: it was warned of)
         line += f" ({seconds:.1f} s from a {content:.1f}-s content clip: the style's duration for the action)"
     if "ik_error_mean_cm" in info:

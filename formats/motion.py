@@ -190,13 +190,18 @@ def in_lab_units(motion: Motion) -> Motion:
 MIN_FPS, MAX_FPS = 0.001, 10000
 
 MIN_FRAMES_TO_LABEL = 3  # one or two frames hold a pose (a T-pose), not a motion: no style or action to see
+MIN_SECONDS_TO_LABEL = 0.25  # ... nor does less of a motion than a quarter of a second, half a walk's step (a
+# 5-frame cut of a 120-fps Xia walk, 0.03 s, was restyled as a 12-s walk without a word)
 
 
 def too_short_to_label(motion: Motion, guess: str = "its class and content labels are a guess") -> str | None:
-    """Why style / action labels of `motion` would be a guess (a 1-2 frame clip, e.g. a T-pose), else None;
-    `guess` says what is guessed (stylize: the style a style clip gives, the action a content clip gives)."""
-    if motion.n_frames >= MIN_FRAMES_TO_LABEL:
-        return None
+    """Why style / action labels of `motion` would be a guess (a 1-2 frame clip, e.g. a T-pose, or a clip of less
+    than `MIN_SECONDS_TO_LABEL`), else None; `guess` says what is guessed (stylize: the style a style clip gives,
+    the action a content clip gives)."""
     name = motion.source or "clip"
-    return (f"{name}: only {motion.n_frames} frame{'s' if motion.n_frames != 1 else ''} (a pose such as a T-pose, "
-            f"not a motion): {guess}")
+    if motion.n_frames < MIN_FRAMES_TO_LABEL:
+        return (f"{name}: only {motion.n_frames} frame{'s' if motion.n_frames != 1 else ''} (a pose such as a "
+                f"T-pose, not a motion): {guess}")
+    if motion.duration < MIN_SECONDS_TO_LABEL:
+        return f"{name}: only {motion.duration:.2f} s of motion ({motion.n_frames} frames), less than a step: {guess}"
+    return None

@@ -73,7 +73,7 @@ def test_info_of_a_folder_is_one_error_line(tmp_path):
     assert result.exit_code == 1 and result.output.startswith(f"dlord: error: {tmp_path}: is a folder")
 
 
-def test_one_or_two_frames_are_too_short_to_label():
+def test_one_or_two_frames_or_under_a_quarter_second_are_too_short_to_label():
     motion = formats.read(XIA)
     assert too_short_to_label(motion) is None
     for n in (1, 2):
@@ -81,9 +81,12 @@ def test_one_or_two_frames_are_too_short_to_label():
         pose.positions = pose.positions[:n]
         warning = too_short_to_label(pose)
         assert warning and f"only {n} frame" in warning and str(XIA) in warning
-    three = motion.subset(motion.joint_names)
-    three.positions = three.positions[:3]
-    assert too_short_to_label(three) is None
+    for n, short in ((4, True), (20, True), (40, False)):  # (at 120 fps, 0.16 and 0.33 s)
+        cut = motion.subset(motion.joint_names)
+        cut.positions = cut.positions[:n]
+        warning = too_short_to_label(cut, "the action it gives is a guess")
+        assert (warning is not None) == short, (n, warning)
+        assert not short or ("less than a step: the action it gives is a guess" in warning and str(XIA) in warning)
 
 
 @pytest.mark.parametrize("ext", ["h5", "npz"])
