@@ -1049,7 +1049,7 @@ def test_skeleton_style_writes_the_output_on_the_style_rigs_shape(tmp_path):
     out = tmp_path / "on_style.bvh"
     result = run("stylize", "--style", style, "--content", CONTENT, "--skeleton", "style", "-o", out, "--json")
     assert result.exit_code == 0, result.output
-    info = json.loads(result.output)[0]
+    info = json.loads(result.stdout)[0]
     assert info["skeleton"] == "style" and info["ik_error_mean_cm"] < 0.5 and info["ik_error_max_cm"] < 2.0, info
     assert formats.read(out).skeleton.names == formats.read(style).skeleton.names
 
