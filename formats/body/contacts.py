@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dlord.formats.body.geometry import clip_bounds, gaussian_kernel, percentile, vector_lengths
+from dlord.formats.body.geometry import clip_bounds, gaussian_kernel, percentile, smoothed_clips, vector_lengths
 
 _AXES = {"x": 0, "y": 1, "z": 2}
 # The floor under each foot joint is its lowest level in the clip, read as a low percentile so that a
@@ -98,31 +98,6 @@ def _above_floors(heights: np.ndarray, first: np.ndarray, end: np.ndarray) -> np
         if b > a:
             heights[a:b] -= percentile(heights[a:b], FLOOR_PERCENTILE, axis=0)
     return heights
-
-
-def _smoothed_clips(values: np.ndarray, seconds: float, fps, lengths) -> np.ndarray:
-    """`_smoothed` of each clip of `lengths` of values [T, k] alone, over `seconds` at its rate (`fps`: one or one
-    per clip); a clip of at most two frames, or whose sigma is under half a frame, as it is. The clips of one sigma
-    at once: each edge-padded, laid end to end and convolved once per column (a batch of 400 pairs' locks had called
-    `np.convolve` 9,000 times, 2.6 ms a pair)."""
-    first, end = clip_bounds(len(values), lengths)
-    sigmas = seconds * np.broadcast_to(np.asarray(fps, np.float64), first.shape)
-    out = values.copy()
-    for sigma in np.unique(sigmas[(end - first > 2) & (sigmas > 0.5)]):
-        clips = np.flatnonzero((sigmas == sigma) & (end - first > 2))
-        kernel = gaussian_kernel(float(sigma))
-        r = len(kernel) // 2
-        a, b = first[clips], end[clips]
-        padded_owner = np.repeat(np.arange(len(clips)), b - a + 2 * r)  # (each clip's frames, r more each side)
-        starts = np.cumsum(b - a + 2 * r) - (b - a + 2 * r)
-        step = np.arange(len(padded_owner)) - starts[padded_owner] - r
-        padded = np.clip(a[padded_owner] + step, a[padded_owner], b[padded_owner] - 1)
-        owner = np.repeat(np.arange(len(clips)), b - a)
-        frame = np.arange(len(owner)) - (np.cumsum(b - a) - (b - a))[owner]
-        rows, at = a[owner] + frame, starts[owner] + frame
-        for c in range(values.shape[1]):
-            out[rows, c] = np.convolve(values[padded, c], kernel, mode="valid")[at]
-    return out
 
 
 def _smoothed(values: np.ndarray, sigma: float) -> np.ndarray:
@@ -471,7 +446,8 @@ def leg_bends(positions: np.ndarray, hip: int, knee: int, ankle: int, fps, lengt
     line = positions[:, ankle] - positions[:, hip]
     line = line / np.maximum(vector_lengths(line), _TINY)[:, None]
     bend = positions[:, knee] - positions[:, hip]
-    return _smoothed_clips(bend - np.sum(bend * line, axis=-1, keepdims=True) * line, BEND_SMOOTH, fps, lengths)
+    return smoothed_clips(bend - np.sum(bend * line, axis=-1, keepdims=True) * line, BEND_SMOOTH * np.asarray(fps),
+                          lengths)
 
 
 def _eased_shift(shift: np.ndarray, held: np.ndarray, fps, lengths) -> np.ndarray:
@@ -480,8 +456,8 @@ def _eased_shift(shift: np.ndarray, held: np.ndarray, fps, lengths) -> np.ndarra
     falls linearly over a few frames at each end of a contact, and at 120 fps those corners, and the knee swinging
     through a near-straight leg to follow them, were most of a locked clip's added acceleration (the Xia row of
     `benchmarks/bench_rigs.py`: joint acceleration 1.68x the content clips' -> 1.49x; docs/RESULTS.md (z))."""
-    smoothed = _smoothed_clips(np.concatenate([shift, held[:, None].astype(np.float64)], axis=1), LOCK_EASE, fps,
-                               lengths)
+    smoothed = smoothed_clips(np.concatenate([shift, held[:, None].astype(np.float64)], axis=1),
+                              LOCK_EASE * np.asarray(fps), lengths)
     eased, inside = smoothed[:, :3], smoothed[:, 3]
     exact = np.where(held, np.clip(2.0 * inside - 1.0, 0.0, 1.0), 0.0)[:, None]
     return eased + exact * (shift - eased)

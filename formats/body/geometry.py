@@ -20,6 +20,31 @@ def gaussian_kernel(sigma: float, radius: int | None = None) -> np.ndarray:
     return kernel / kernel.sum()
 
 
+def smoothed_clips(values: np.ndarray, sigmas, lengths=None) -> np.ndarray:
+    """A Gaussian along the first axis of values [T, k], each clip of `lengths` (`clip_bounds`) alone, of its sigma
+    in frames (`sigmas`: one, or one per clip), its ends held; a clip of at most two frames, or whose sigma is under
+    half a frame, as it is. The clips of one sigma at once: each edge-padded, laid end to end and convolved once per
+    column (a batch of 400 pairs' foot locks had called `np.convolve` 9,000 times, 2.6 ms a pair)."""
+    first, end = clip_bounds(len(values), lengths)
+    sigmas = np.broadcast_to(np.asarray(sigmas, np.float64), first.shape)
+    out = values.copy()
+    for sigma in np.unique(sigmas[(end - first > 2) & (sigmas > 0.5)]):
+        clips = np.flatnonzero((sigmas == sigma) & (end - first > 2))
+        kernel = gaussian_kernel(float(sigma))
+        r = len(kernel) // 2
+        a, b = first[clips], end[clips]
+        padded_owner = np.repeat(np.arange(len(clips)), b - a + 2 * r)  # (each clip's frames, r more each side)
+        starts = np.cumsum(b - a + 2 * r) - (b - a + 2 * r)
+        step = np.arange(len(padded_owner)) - starts[padded_owner] - r
+        padded = np.clip(a[padded_owner] + step, a[padded_owner], b[padded_owner] - 1)
+        owner = np.repeat(np.arange(len(clips)), b - a)
+        frame = np.arange(len(owner)) - (np.cumsum(b - a) - (b - a))[owner]
+        rows, at = a[owner] + frame, starts[owner] + frame
+        for c in range(values.shape[1]):
+            out[rows, c] = np.convolve(values[padded, c], kernel, mode="valid")[at]
+    return out
+
+
 def median(a, axis=None):
     """np.median, value for value (the same partition and mean), without its NaN check, which imports numpy.ma
     (~30 ms of a one-pair `stylize`); NaN anywhere along the axis still gives NaN."""
