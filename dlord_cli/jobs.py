@@ -147,8 +147,6 @@ def parse_weights(text: str, n: int) -> list[float]:
     return values
 
 
-
-
 def written_line(info: dict) -> str:
     """'wrote OUT: frames, rate, joints[, IK fit error][, the stance foot's slide]' for one written output."""
     line = f"wrote {info['path']}: {info['frames']} frames at {info['fps']:g} fps, {info['joints']} joints"
