@@ -504,26 +504,44 @@ def content_gait(engine: Engine, content: Motion | None, joints: list[str | None
 def gait_of(engine: Engine, clip: Motion, feet: list[str | None], grounded: bool = True) -> Gait:
     """What a clip's feet do (`Gait`), read on its joints named `feet` (those it has): a content clip's, and a
     written output's on the rig it is written on, by one measure (`grounded=False`: its slide alone)."""
+    return gaits_of(engine, [clip], [feet], grounded)[0]
+
+
+def gaits_of(engine: Engine, clips: list[Motion], feet: list[list[str | None]], grounded: bool = True) -> list[Gait]:
+    """`gait_of` of each clip (its joints named `feet[k]`), the clips of one up axis read end to end at once: a
+    batch's written outputs cost a few numpy calls, not a few per output."""
     from dlord.formats.body.contacts import grounded_share, support_speed
 
-    names = {name: j for j, name in enumerate(clip.joint_names)}
-    rig = [names[name] for name in feet if name in names]
-    if not rig or clip.n_frames < 2:
-        return Gait()
-    window = max(2, int(round(GAIT_WINDOW * clip.fps)))
-    if clip.n_frames > GAIT_WINDOWS * window:  # (a long take: windows spread over it, its feet read a window at a
-        # time, those frames alone taken)
-        starts = np.linspace(0, clip.n_frames - window, GAIT_WINDOWS).astype(np.int64)
-        points = clip.positions[np.ix_((starts[:, None] + np.arange(window)).ravel(), rig)]
-        lengths = [window] * len(starts)
-    else:
-        points, lengths = clip.positions[:, rig], None
-    scale = metres_per_unit(clip.units, engine.bundle.norm) or 1.0
-    slide = np.median(support_speed(points, range(len(rig)), clip.fps, clip.up_axis, metres_per_unit=scale,
-                                    lengths=lengths))
-    share = np.mean(grounded_share(points, range(len(rig)), clip.up_axis, metres_per_unit=scale,
-                                   lengths=lengths)) if grounded else 0.0
-    return Gait(float(slide) if np.isfinite(slide) else None, float(share) if np.isfinite(share) else 0.0)
+    out = [Gait()] * len(clips)
+    pieces: dict = {}  # up axis -> (clip, its points [n, F, 3] and windows' lengths, rate, scale) per clip
+    for k, (clip, names) in enumerate(zip(clips, feet)):
+        index = {name: j for j, name in enumerate(clip.joint_names)}
+        rig = [index[name] for name in names if name in index]
+        if not rig or clip.n_frames < 2:
+            continue
+        window = max(2, int(round(GAIT_WINDOW * clip.fps)))
+        if clip.n_frames > GAIT_WINDOWS * window:  # (a long take: windows spread over it, its feet read a window
+            # at a time, those frames alone taken)
+            starts = np.linspace(0, clip.n_frames - window, GAIT_WINDOWS).astype(np.int64)
+            points = clip.positions[np.ix_((starts[:, None] + np.arange(window)).ravel(), rig)]
+            lengths = [window] * len(starts)
+        else:
+            points, lengths = clip.positions[:, rig], [clip.n_frames]
+        scale = metres_per_unit(clip.units, engine.bundle.norm) or 1.0
+        pieces.setdefault((clip.up_axis, len(rig)), []).append((k, points, lengths, clip.fps, scale))
+    for (up, n_feet), group in pieces.items():
+        lengths = [n for _, _, windows, _, _ in group for n in windows]
+        per_window = [(fps, scale) for _, _, windows, fps, scale in group for _ in windows]
+        points = np.concatenate([np.asarray(p, np.float64) for _, p, _, _, _ in group])
+        rates, scales = (np.array(v, np.float64) for v in zip(*per_window))
+        slides = support_speed(points, range(n_feet), rates, up, metres_per_unit=scales, lengths=lengths)
+        shares = (grounded_share(points, range(n_feet), up, metres_per_unit=scales, lengths=lengths) if grounded
+                  else np.zeros(len(lengths)))
+        bounds = np.cumsum([0] + [len(windows) for _, _, windows, _, _ in group])
+        for (k, *_), a, b in zip(group, bounds[:-1], bounds[1:]):
+            slide, share = np.median(slides[a:b]), np.mean(shares[a:b])
+            out[k] = Gait(float(slide) if np.isfinite(slide) else None, float(share) if np.isfinite(share) else 0.0)
+    return out
 
 
 def skeleton_from_dict(d: dict) -> BvhSkeleton:
@@ -639,6 +657,7 @@ def write_outputs(engine: Engine, outputs: list[OutputFile], skeleton: str = "ge
         if pool is None:  # one file, or CSV on stdout among them: one after another, in order
             writing = {k: _write_file(results[k][1], outputs[k].path) for k in range(len(outputs))
                        if not isinstance(results[k], FormatError)}
+        _with_stance_slides(engine, results, [tasks[k].feet if k in tasks else None for k in range(len(outputs))])
         for k, error in writing.items():
             error = error.result() if pool is not None else error
             if error is not None:
@@ -664,13 +683,20 @@ def _written(engine: Engine, out: OutputFile, motion: Motion, task: IKTask | Non
             motion = Motion(motion.positions, list(motion.joint_names), np.asarray(motion.parents), out.fps,
                             motion.units, motion.up_axis, out.source)
     info["joints"] = motion.n_joints
-    # (read on the file: the inverse kinematics and the floor move feet after they are locked; a marker file's
-    # markers are no feet, and its model joints' figure stands)
-    slide = gait_of(engine, motion, task.feet if task is not None else
-                    [engine.bundle.joint_names[f] for f in foot_indices(engine.bundle.joint_names)], grounded=False).slide
-    if slide is not None:
-        info["stance_slide"] = slide
     return info, motion
+
+
+def _with_stance_slides(engine: Engine, results: list, feet: list[list[str] | None]) -> None:
+    """Each written output's `stance_slide` in its info, read on the file (the inverse kinematics and the floor
+    move feet after they are locked; a marker file's markers are no feet, and its model joints' figure stands),
+    all at once (`gaits_of`); `feet`: per output its rig's foot joints, None for the model's own."""
+    model_feet = [engine.bundle.joint_names[f] for f in foot_indices(engine.bundle.joint_names)]
+    written = [k for k, r in enumerate(results) if not isinstance(r, FormatError)]
+    gaits = gaits_of(engine, [results[k][1] for k in written], [model_feet if feet[k] is None else feet[k] for k in written],
+                     grounded=False)
+    for k, gait in zip(written, gaits):
+        if gait.slide is not None:
+            results[k][0]["stance_slide"] = gait.slide
 
 
 def _write_file(motion: Motion, path: str) -> FormatError | None:
