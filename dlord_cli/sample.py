@@ -75,11 +75,12 @@ def command(class_, content, count, out_dir, ext, seed, smooth, skeleton, model,
     check_outputs([value for value, clip in ((class_, class_clip), (content, content_clip)) if clip], paths,
                   force=force)
     stylizer = Stylizer(engine, smooth=smooth, skeleton=skeleton)
+    for role, example in (("style", class_clip), ("content", content_clip)):  # (as stylize warns of them)
+        if example is not None and (warning := engine.input_warning(example.motion, role)):
+            warn(warning)
     if content_clip is None:  # at the origin, with the label's training timing
         outputs = stylizer.sample(_class_code(engine, class_name, class_clip), content_name, count, seed, class_clip)
     else:  # placed and timed like the example content clip, as stylize restyles it (a long take in pieces)
-        if warning := engine.whole(content_clip.motion):
-            warn(warning)
         (outputs,) = stylizer.stylize([([class_clip or class_name], None, content_clip)], "sample", count, seed)
     files = stylizer.write_many(outputs, paths, [f"dlord sample: class {class_name}, content {content_name}, "
                                                  f"sample {k}" for k in range(count)])  # one IK walk for all

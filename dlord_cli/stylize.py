@@ -125,7 +125,6 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
                   force=force)
 
     from dlord.formats.errors import FormatError
-    from dlord.formats.motion import too_short_to_label
     from dlord.models.batch import PairJobs, pair_workers, write_pairs
     from dlord.models.engine import Engine
     from dlord.models.stylizer import Stylizer, resolve_au
@@ -148,12 +147,11 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
 
     warned = set()
 
-    def posed(path: str, role: str, guess: str):
+    def posed(path: str, role: str):
         """The clip of `path`, with a warning (once per file and role) where it is a pose, not a motion, or a
-        content take too long to restyle in pieces (`Engine.whole`)."""
+        content take too long to restyle in pieces (`Engine.input_warning`)."""
         prepared = clip(path)
-        if (path, role) not in warned and (warning := too_short_to_label(prepared.motion, guess) or (
-                engine.whole(prepared.motion) if role == "content" else None)):
+        if (path, role) not in warned and (warning := engine.input_warning(prepared.motion, role)):
             warn(warning)
             warned.add((path, role))
         return prepared
@@ -162,7 +160,7 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
         """A style clip, or a style the model knows by name (its class code)."""
         if Path(value).exists() and not Path(value).is_dir():  # (a folder of a style's name, e.g. an earlier -o,
             # is no style clip; a pipe is refused by the reader)
-            return posed(value, "style", "the style it gives is a guess")
+            return posed(value, "style")
         known = engine.label(value, "class")  # (any case; spaces, hyphens, underscores alike; a synonym)
         if known is not None:
             return known
@@ -173,7 +171,7 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
         try:
             ready.append((style_paths, content_path, out,
                           ([style(s) for s in style_paths], weight_list,
-                           posed(content_path, "content", "the action it gives is a guess"))))
+                           posed(content_path, "content"))))
         except FormatError as exc:
             if len(jobs) == 1:
                 raise UserError(f"{where[0]}: {exc}") if pairs else exc from None

@@ -21,7 +21,7 @@ from dlord.formats.body.markersets import MarkerAttachment, attach_markers, atta
 from dlord.formats.body.joints import find_joint
 from dlord.formats.body.normalize import ClipTransform, Normalizer, NormStats
 from dlord.formats.errors import FormatError
-from dlord.formats.motion import Motion, metres_per_unit
+from dlord.formats.motion import Motion, metres_per_unit, too_short_to_label
 
 from .bundle import Bundle, load_bundle
 from .codes import Codes
@@ -230,6 +230,13 @@ class Engine:
                 f"frames, restyled whole as one motion of the model's kind (its clips are up to "
                 f"{longest / LONG_TAKE[1]:.0f} s; takes of up to {PIECES_UP_TO} frames are restyled in pieces of "
                 f"that length): cut it to restyle it along its length")
+
+    def input_warning(self, motion: Motion, role: str) -> str | None:
+        """What a user is warned of for a style or content clip (`role`): a pose or a cut too short to label
+        (`too_short_to_label`: the style, or the action, it gives is a guess), or a content take too long to
+        restyle in pieces (`whole`); else None."""
+        guess = "the style it gives is a guess" if role == "style" else "the action it gives is a guess"
+        return too_short_to_label(motion, guess) or (self.whole(motion) if role == "content" else None)
 
     def pieces(self, clip: Clip) -> list[Clip]:
         """A content clip as the model restyles it: itself, or a take longer than the model's clips

@@ -125,6 +125,26 @@ def test_stylize_warns_of_a_pose_given_as_style_or_content(tmp_path):
     assert plain.exit_code == 0 and "only" not in plain.stderr
 
 
+def test_sample_warns_of_a_pose_or_a_cut_given_as_its_class_or_content(tmp_path):
+    """`sample --class FILE --content FILE` reads its example clips as stylize reads them, and warns as it does:
+    a 2-frame pose as the class example, a 0.03-s cut as the content example."""
+    lines = XIA.read_text().splitlines()
+    at = next(i for i, line in enumerate(lines) if line.startswith("Frames:"))
+    pose, cut = tmp_path / "tpose.bvh", tmp_path / "cut.bvh"
+    pose.write_text("\n".join(lines[:at] + ["Frames: 2"] + lines[at + 1:at + 4]) + "\n")
+    cut.write_text("\n".join(lines[:at] + ["Frames: 5"] + lines[at + 1:at + 7]) + "\n")
+    result = CliRunner().invoke(cli, ["sample", "--class", str(pose), "--content", str(cut), "-n", "1", "-o",
+                                      str(tmp_path / "out"), "-q"])
+    assert result.exit_code == 0, result.output
+    assert f"{pose}: only 2 frames (a pose such as a T-pose, not a motion): the style it gives is a guess" in \
+        result.stderr, result.stderr
+    assert f"{cut}: only 0.03 s of motion (5 frames), less than a step: the action it gives is a guess" in \
+        result.stderr, result.stderr
+    plain = CliRunner().invoke(cli, ["sample", "--class", str(XIA), "--content", str(XIA), "-n", "1", "-o",
+                                     str(tmp_path / "plain"), "-q"])
+    assert plain.exit_code == 0 and "only" not in plain.stderr
+
+
 @pytest.mark.parametrize("name", ["preprocess", "train", "encode", "stylize", "evaluate", "render", "convert"])
 def test_every_command_with_progress_has_quiet(name):
     result = CliRunner().invoke(cli, [name, "--help"])
