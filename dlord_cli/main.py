@@ -41,6 +41,15 @@ class LazyGroup(click.Group):
             os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
         return importlib.import_module(COMMANDS[name][0]).command
 
+    def invoke(self, ctx):
+        """The subcommand, imported, parsed and run; a Ctrl-C before its own handler (`ui.user_errors`) takes
+        over (while its modules import) exits 130 with the same one line, not click's "Aborted!" and 1."""
+        try:
+            return super().invoke(ctx)
+        except KeyboardInterrupt:
+            click.echo("dlord: interrupted", err=True)
+            sys.exit(130)
+
     def format_commands(self, ctx, formatter):
         rows = [(name, help_) for name, (_, help_) in COMMANDS.items()]
         with formatter.section("Commands"):
@@ -69,8 +78,21 @@ def main():
                     stream.flush()
                 except (OSError, ValueError):
                     pass
+            _release_worker_semaphores()
             os._exit(done.code)
         raise
+
+
+def _release_worker_semaphores() -> None:
+    """The named semaphores of a stopped worker pool's queues unlinked, as a normal exit unlinks them (their
+    finalizers; `os._exit` runs none): else multiprocessing's resource tracker, a process of its own, warned of
+    "leaked semaphore objects" after the command's one line."""
+    util = sys.modules.get("multiprocessing.util")
+    if util is not None:
+        try:
+            util._run_finalizers(0)  # (finalizers of priority >= 0: the semaphores' unlinking, no thread joins)
+        except Exception:  # noqa: BLE001 - leaving at once matters more
+            pass
 
 
 if __name__ == "__main__":

@@ -55,6 +55,22 @@ def die_with(pid: int) -> None:
     os._exit(1)
 
 
+@contextlib.contextmanager
+def started_without_ctrl_c():
+    """Processes started within (a forkserver, a spawned interpreter) start with SIGINT blocked: a Ctrl-C, which
+    the terminal sends to every process of the command, is the main process's alone. (A forkserver interrupted
+    while it imported its modules printed its own traceback under the main process's one line.) A Ctrl-C meanwhile
+    reaches the main process as the block ends."""
+    if not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    before = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, before)
+
+
 def worker_start(main_pid: int) -> None:
     """A worker leaves Ctrl-C to the main process, and dies with it, even when that one is killed with SIGKILL.
     (A forkserver's worker: the forkserver itself waits for every worker, which hold its pipe.)"""

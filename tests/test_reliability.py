@@ -400,6 +400,25 @@ def test_killed_preprocess_leaves_no_process_and_no_temp_file(case, signum, code
     assert not (case / "c.h5").exists() and not list(case.glob(".c.h5*"))
 
 
+@pytest.mark.skipif(not Path("/proc").is_dir(), reason="needs /proc to see the worker processes start")
+def test_ctrl_c_as_the_worker_processes_start_says_one_line(case):
+    """A Ctrl-C goes to every process of the command (the terminal signals its process group): one that came as
+    preprocess's forkserver was importing its modules printed the forkserver's traceback, and one after the workers
+    ran left multiprocessing's resource tracker warning of leaked semaphores, under the one line."""
+    for delay in (0.0, 0.3):  # (as the first helper process appears; as the workers read)
+        child = _run_dlord("preprocess", str(case / "src"), "-o", str(case / "c.h5"), "--workers", "2", "-q",
+                           stderr=subprocess.PIPE, start_new_session=True, preexec_fn=_as_terminal_job)
+        deadline = time.monotonic() + 60
+        while not _descendants(child.pid) and time.monotonic() < deadline and child.poll() is None:
+            time.sleep(0.002)
+        time.sleep(delay)
+        assert child.poll() is None, "preprocess ended before it was interrupted"
+        os.killpg(child.pid, signal.SIGINT)
+        _, err = child.communicate(timeout=30)  # (until every process holding its stderr is gone)
+        assert child.returncode == 130 and err == b"dlord: interrupted\n", (delay, err.decode()[-600:])
+        assert not (case / "c.h5").exists()
+
+
 def test_leftover_temp_file_of_a_killed_run_is_removed_by_the_next(case):
     gone = subprocess.Popen([sys.executable, "-c", "pass"])
     gone.wait()
