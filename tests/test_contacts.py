@@ -385,3 +385,30 @@ def test_a_nearly_straight_legs_knee_bends_the_way_the_frames_about_it_bend():
     assert (raised[:, 1, 0] > 0.02).all()  # the knee bent forward in every frame, those three too
     speed = np.linalg.norm(np.diff(raised[:, 1], axis=0), axis=-1) * fps
     assert speed.max() < 1.0  # m/s
+
+
+def test_an_eased_correction_is_its_window_maximum_smoothed_in_memory_of_its_length():
+    """`eased` widens a correction to its largest value within `EASING` each side, then smooths it: the same
+    numbers as the windows stacked, without holding them (at 10,000 fps, `stylize --fps 10000`'s 12-s output,
+    2,001 rows of 119,144 frames: 1.9 GB, and a Ctrl-C waited 5 s for them)."""
+    import tracemalloc
+
+    from dlord.formats.body.contacts import EASING, _smoothed, eased
+
+    rng = np.random.default_rng(0)
+    for frames, fps in ((1, 30), (5, 30), (200, 30), (1000, 120)):
+        correction = np.maximum(rng.normal(size=frames), 0.0)
+        reach = max(1, int(round(EASING * fps)))
+        padded = np.pad(correction, reach, mode="edge")
+        windows = np.max(np.stack([padded[k:k + frames] for k in range(2 * reach + 1)]), axis=0)
+        assert np.array_equal(eased(correction, fps), np.maximum(_smoothed(windows, reach / 2), correction))
+    long = np.zeros(119_144)
+    long[50_000:50_010] = 0.02  # (a foot 2 cm under the floor for 1 ms)
+    tracemalloc.start()
+    try:
+        lifted = eased(long, 10_000.0)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert peak < 40e6, peak
+    assert lifted[50_000] > 0 and lifted[50_000 - 1000] > 0 and lifted[0] == 0.0

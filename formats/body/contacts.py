@@ -270,9 +270,19 @@ def eased(correction: np.ndarray, fps: float) -> np.ndarray:
     and out: widened by `EASING` each side and smoothed, never less than itself, so the body part moves into it and
     back instead of snapping."""
     reach = max(1, int(round(EASING * fps)))
-    padded = np.pad(correction, reach, mode="edge")
-    widened = np.max(np.stack([padded[k:k + len(correction)] for k in range(2 * reach + 1)]), axis=0)
-    return np.maximum(_smoothed(widened, reach / 2), correction)
+    return np.maximum(_smoothed(_widened(correction, reach), reach / 2), correction)
+
+
+def _widened(values: np.ndarray, reach: int) -> np.ndarray:
+    """[T] each frame's largest value within `reach` frames of it (the ends held), in O(T): the window's maxima
+    from the running maxima of blocks of its width, forwards and backwards (van Herk / Gil-Werman). (The windows
+    stacked, at 10,000 fps a 12-s output's 2,001 rows of 119,144 frames, held 1.9 GB for 6 s.)"""
+    width = 2 * reach + 1
+    padded = np.pad(np.asarray(values, np.float64), reach, mode="edge")
+    blocks = np.pad(padded, (0, -len(padded) % width), constant_values=-np.inf).reshape(-1, width)
+    forwards = np.maximum.accumulate(blocks, axis=1).ravel()
+    backwards = np.maximum.accumulate(blocks[:, ::-1], axis=1)[:, ::-1].ravel()
+    return np.maximum(backwards[:len(values)], forwards[width - 1:width - 1 + len(values)])
 
 
 def out_of_the_floor(positions: np.ndarray, foot_indices, parents, floor: float, fps: float, up_axis: str = "z",
