@@ -238,18 +238,19 @@ class Engine:
         guess = "the style it gives is a guess" if role == "style" else "the action it gives is a guess"
         return too_short_to_label(motion, guess) or (self.whole(motion) if role == "content" else None)
 
-    def pieces(self, clip: Clip) -> list[Clip]:
+    def pieces(self, clip: Clip, count: int | None = None) -> list[Clip]:
         """A content clip as the model restyles it: itself, or a take longer than the model's clips
         (`longest_motion`) in equal pieces of at most their length, one after another, each prepared as the clip
         was (its rig's mapping): the model reads a clip as one motion in its frames (256), so a long take's steps
         came out as the model's few, slowed over its length (a Bandai-Namco walk laid end to end twice, 18.6 s
-        and 20 m: restyled elderly, 19.5 s covering 6 m). A take of more than `PIECES_UP_TO` frames stays whole."""
+        and 20 m: restyled elderly, 19.5 s covering 6 m). A take of more than `PIECES_UP_TO` frames stays whole.
+        `count`: at least that many pieces (`Stylizer.take_pieces`: pieces of the model's duration for the take)."""
         motion = clip.motion
         longest = self._too_long(motion)
         if longest is None or not 4 <= motion.n_frames <= PIECES_UP_TO:
             return [clip]
-        count = int(np.ceil(motion.duration / (longest / LONG_TAKE[1])))
-        bounds = np.linspace(0, motion.n_frames, count + 1).round().astype(np.int64)
+        count = max(count or 0, int(np.ceil(motion.duration / (longest / LONG_TAKE[1]))))
+        bounds = piece_bounds(motion.n_frames, count)
         joint_map = None  # (a rig's joints as the whole clip's were mapped, a joint map's too; markers by their rules)
         if self.canonical and clip.mapping is not None and clip.mapping.markers is None:
             joint_map = {name: rig for name, rig in zip(self.bundle.joint_names, clip.joints) if rig is not None}
@@ -511,6 +512,11 @@ def body_parents(engine: Engine) -> np.ndarray:
     outputs."""
     b = engine.bundle
     return body_hierarchy(b.joint_names, b.parents, b.bones)
+
+
+def piece_bounds(frames: int, count: int) -> np.ndarray:
+    """[count + 1] the first frame of each of `count` equal pieces of a take of `frames` frames, and its end."""
+    return np.linspace(0, frames, count + 1).round().astype(np.int64)
 
 
 def _frames_of(motion: Motion, start: int, end: int) -> Motion:

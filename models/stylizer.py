@@ -21,7 +21,7 @@ from dlord.formats.motion import MAX_FPS, MIN_FPS, Motion, metres_per_unit  # (M
 from .codes import Codes
 from dlord.formats.body.humanoid import CanonicalFrame, JointMapping, canonical_body, from_canonical
 
-from .engine import Clip, Engine
+from .engine import Clip, Engine, piece_bounds
 from .output import (SKELETONS, Gait, OutputFile, PriorCache, body_parents, fix_feet, output_body, shape_body,
                      content_gait, write_outputs)
 from .timewarp import timing_of, warp
@@ -293,8 +293,8 @@ class Stylizer:
             hips = next(((names.index(left), names.index(right)) for left, right in HIP_CANDIDATES
                          if left in names and right in names), None)
             positions = [positions[ks[0]] if len(ks) == 1 else
-                         stitched([positions[k] for k in ks], root, where[ks[0]].space(self.engine)[1],
-                                  timings[ks[0]][1], hips) for ks in groups]
+                         self.along_the_take([positions[k] for k in ks], joined[1][n], timings[ks[0]][1], hips)
+                         for n, ks in enumerate(groups)]
             timings = [(len(p), timings[ks[0]][1]) for p, ks in zip(positions, groups)]
             body, style, where = [body[ks[0]] for ks in groups], [style[ks[0]] for ks in groups], joined[1]
         spaces = [w.space(self.engine) for w in where]
@@ -333,6 +333,25 @@ class Stylizer:
         return [Stylized(p, fps, units, up, w.motion, s.motion if s is not None else None, b, f, w.joints,
                          s.joints if s is not None else None, shaped=True, markers=w.markers)
                 for p, (_, fps), (units, up), w, b, s, f in zip(positions, timings, spaces, where, body, style, feet)]
+
+    def along_the_take(self, pieces: list[np.ndarray], take: Placement, fps: float,
+                       hips: tuple[int, int] | None) -> np.ndarray:
+        """A long take's outputs, piece after piece, as one clip (`stitched`) that goes the take's way at each seam
+        (`on_the_route`: the take's root, the model's root joint on its rig, over the seconds before each piece
+        of it, `Engine.pieces`)."""
+        units, up = take.space(self.engine)
+        root = root_joint(self.engine.bundle.parents)
+        out = stitched(pieces, root, up, fps, hips)
+        name = take.joints[root] if take.joints is not None else None
+        if take.motion is None or name not in take.motion.joint_names:  # (a marker file's pelvis is no joint)
+            return out
+        _, floor = floor_axes(up)
+        path = take.motion.positions[:, take.motion.joint_names.index(name)][:, list(floor)].astype(np.float64)
+        window = max(1, int(round(HEADING_WINDOW * take.motion.fps)))
+        bounds = piece_bounds(take.motion.n_frames, len(pieces))[1:-1]
+        ways = [path[b] - path[max(0, b - window)] for b in bounds]
+        seams = np.cumsum([len(p) for p in pieces])[:-1].tolist()
+        return on_the_route(out, seams, ways, root, floor, fps, metres_per_unit(units, self.engine.bundle.norm) or 1.0)
 
     def locked_on_the_floor(self, positions: list, feet: list, gaits: list, timings: list, spaces: list,
                             floored) -> tuple[list, list]:
@@ -389,7 +408,7 @@ class Stylizer:
         if not jobs:
             return []
         # a long take in pieces (`Engine.pieces`); --frames N asks for N frames of the whole: it stays whole
-        pieces = [self.engine.pieces(content) if self.frames is None else [content] for _, _, content in jobs]
+        pieces = self.take_pieces([content for _, _, content in jobs])
         parts = [(styles, weights, piece) for (styles, weights, _), clips in zip(jobs, pieces) for piece in clips]
         codes, own = self.encode_jobs(parts)
         sources = (np.repeat(np.stack([piece.normalized for _, _, piece in parts]), samples, 0),
@@ -412,6 +431,24 @@ class Stylizer:
                             [firsts[job_of[p]] for p in rows],
                             joined=(outputs, [Placement.of(jobs[n // samples][2]) for n in range(len(outputs))]))
         return [placed[j * samples:(j + 1) * samples] for j in range(len(jobs))]
+
+    def take_pieces(self, contents: list[Clip]) -> list[list[Clip]]:
+        """Each content clip as it is restyled (--frames N: whole): a take longer than the model's clips in pieces
+        (`Engine.pieces`) of about the model's duration for it (its pieces' own class and content codes, the
+        median), so that each piece holds as many steps as a generated clip makes."""
+        if self.frames is not None:
+            return [[content] for content in contents]
+        pieces = [self.engine.pieces(content) for content in contents]
+        long = [k for k, clips in enumerate(pieces) if len(clips) > 1]
+        if long:
+            codes = self.engine.encode([piece for k in long for piece in pieces[k]])
+            seconds = self.engine.predict_duration(codes.class_, codes.content)
+            starts = np.cumsum([0] + [len(pieces[k]) for k in long])
+            for k, a, b in zip(long, starts[:-1], starts[1:]) if seconds is not None else ():
+                count = int(round(contents[k].motion.duration / float(np.median(seconds[a:b]))))
+                if count > len(pieces[k]):
+                    pieces[k] = self.engine.pieces(contents[k], count)
+        return pieces
 
     def label_gait(self, content: str) -> Gait:
         """What the feet of a content label's takes do (`Gait`: the share of frames a foot is on the floor), which
@@ -599,18 +636,62 @@ def stitched(clips: list[np.ndarray], root: int, up: str, fps: float,
         before, clip = out[-1], np.array(clip, np.float32)
         velocity = before[-1] - before[-2] if len(before) > 1 else np.zeros_like(before[-1])
         if hips is not None:
-            turn = np.subtract(*(np.arctan2(*(pose[hips[1]] - pose[hips[0]])[floor][::-1]) for pose in (
-                before[-1], clip[0])))
-            cos, sin = np.cos(turn), np.sin(turn)
-            x, y = (clip[..., k] - clip[0, root, k] for k in floor)
-            clip[..., floor[0]], clip[..., floor[1]] = (clip[0, root, floor[0]] + cos * x - sin * y,
-                                                        clip[0, root, floor[1]] + sin * x + cos * y)
+            turn = facing(before[-1], hips, floor) - facing(clip[0], hips, floor)
+            clip = _turned(clip, np.full(len(clip), turn), root, floor)
         clip[..., floor] += (before[-1, root] + velocity[root] - clip[0, root])[floor]
         n = min(ease, len(clip))
         weight = 0.5 * (1.0 + np.cos(np.pi * np.arange(n) / n))  # (1 at the seam, 0 after it)
         clip[:n] += weight[:, None, None] * (before[-1] + velocity - clip[0])[None]
         out.append(clip)
     return np.concatenate(out)
+
+
+HEADING_WINDOW, HEADING_TRAVEL = 1.0, 0.2  # the seconds before a long take's seam over which `on_the_route` reads
+# the way the take and its output go; the metres the root must go in them for it to have a way
+
+
+def facing(pose: np.ndarray, hips: tuple[int, int], floor) -> float:
+    """The angle (radians, about the vertical) of a pose's [J, 3] hip line in the floor plane."""
+    line = (pose[hips[1]] - pose[hips[0]])[list(floor)]
+    return float(np.arctan2(line[1], line[0]))
+
+
+def on_the_route(clip: np.ndarray, seams: list[int], ways: list[np.ndarray], root: int, floor, fps: float,
+                 metres_per_unit: float) -> np.ndarray:
+    """A long take's output [T, J, 3] (its pieces `stitched`; piece k + 1 from frame `seams[k]`) turned about the
+    vertical, little by little, so that it goes the way the take went (`ways[k]`: its root's step over the
+    `HEADING_WINDOW` seconds before piece k + 1, in the output's floor plane) over those seconds before each seam:
+    its route turns as the take's, where each piece's own drift of a few degrees, carried on from piece to piece,
+    took a 73-s straight walk restyled proud 40 m off to one side. The angle grows linearly from 0 at the first
+    frame from seam to seam, and stays after the last; a seam where the output or the take goes nowhere in those
+    seconds (less than `HEADING_TRAVEL`) sets none."""
+    window = max(1, int(round(HEADING_WINDOW * fps)))
+    knots, angles = [0], [0.0]
+    for seam, way in zip(seams, ways):
+        went = (clip[seam, root] - clip[max(0, seam - window), root])[list(floor)].astype(np.float64)
+        if min(np.linalg.norm(went), np.linalg.norm(way)) * metres_per_unit >= HEADING_TRAVEL:
+            knots.append(seam)
+            angles.append(float(np.arctan2(way[1], way[0]) - np.arctan2(went[1], went[0])))
+    if len(knots) == 1:
+        return clip
+    angles = np.unwrap(np.asarray(angles))
+    return _turned(np.asarray(clip, np.float32), np.interp(np.arange(len(clip)), knots, angles), root, floor)
+
+
+def _turned(clip: np.ndarray, angles: np.ndarray, root: int, floor) -> np.ndarray:
+    """A clip [T, J, 3] turned about the vertical by `angles` [T] (radians) at each frame: every pose about its
+    root, and the root's steps from frame to frame by the angle of the frame they go to (its first frame stays)."""
+    a, b = floor
+    cos, sin = np.cos(angles)[:, None], np.sin(angles)[:, None]
+    x, y = clip[..., a] - clip[:, root, None, a], clip[..., b] - clip[:, root, None, b]
+    steps = np.diff(clip[:, root][:, [a, b]].astype(np.float64), axis=0)
+    c, s = cos[1:, 0], sin[1:, 0]
+    path = np.concatenate([clip[:1, root][:, [a, b]], clip[0, root, [a, b]] + np.cumsum(
+        np.stack([c * steps[:, 0] - s * steps[:, 1], s * steps[:, 0] + c * steps[:, 1]], axis=1), axis=0)])
+    out = clip.copy()
+    out[..., a] = path[:, None, 0] + cos * x - sin * y
+    out[..., b] = path[:, None, 1] + sin * x + cos * y
+    return out
 
 
 def grounded(clips: np.ndarray, on: np.ndarray) -> np.ndarray:

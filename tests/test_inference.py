@@ -18,7 +18,7 @@ from dlord import formats
 from dlord.formats import Motion
 from dlord.cli.main import cli
 from dlord.formats.body.geometry import bone_lengths
-from tests.conftest import FIXTURES, ROOT
+from tests.conftest import FIXTURES, ROOT, SHARED_DATA
 
 pytest.importorskip("torch")
 from dlord.models.engine import DEFAULT_MODEL, Engine
@@ -342,7 +342,7 @@ def test_an_unusually_long_take_keeps_its_own_length_at_the_styles_tempo():
 def test_a_long_take_is_not_squeezed_into_the_models_usual_duration(tmp_path):
     """The plain command on a take ten times as long as the example walk (its frames ten times over: 27 s, where
     the duration model gives it 10 s for its own class) writes more than the model's duration for the target
-    style, towards the take's own length at that style's tempo."""
+    style, and less than twice the take's own length (Bandai-2's elderly walks are 1.5x its normal ones)."""
     walk = formats.read(CONTENT)
     long = replace(walk, positions=np.concatenate([walk.positions] * 10),
                    rotations=np.concatenate([walk.rotations] * 10),
@@ -355,8 +355,53 @@ def test_a_long_take_is_not_squeezed_into_the_models_usual_duration(tmp_path):
     assert run("stylize", "--style", "elderly", "--content", tmp_path / "long_walk.bvh", "-o",
                tmp_path / "out.npz").exit_code == 0
     frames = formats.read(tmp_path / "out.npz").n_frames
-    tempo = engine.predict_duration(elderly[None], own.content) / engine.predict_duration(own.class_, own.content)
-    assert 1.2 * usual < frames < long.n_frames * float(tempo[0]), (frames, usual, long.n_frames)
+    assert 1.2 * usual < frames < 2 * long.n_frames, (frames, usual, long.n_frames)
+
+
+BANDAI_WALK = SHARED_DATA / "bandai_namco" / "Bandai-Namco-Research-Motiondataset-2" / "data" / "dataset-2_walk_normal_003.bvh"
+
+
+@pytest.mark.skipif(not BANDAI_WALK.exists(), reason="needs ../shared/data (a Bandai-Namco test walk)")
+def test_a_long_walk_keeps_its_length_steps_and_route_in_its_own_style(tmp_path):
+    """A 75-s walk (a Bandai-2 test take eight times over, each time turned 20 degrees more: a 140-degree arc)
+    restyled in its own style: its pieces are of the model's duration for it (`Stylizer.take_pieces`), so it keeps
+    its length and its steps (its 12-s pieces each came out as one 6-s clip: 47.6 s, 72 of 143 steps), and its route
+    turns as the take's does (`on_the_route`: the pieces, each turned to go on as the one before ended, went
+    straight on, 0 degrees)."""
+    walk = formats.read(BANDAI_WALK)
+    root, pieces = walk.joint_names.index("Hips"), []
+    for k in range(8):
+        turn = np.deg2rad(20 * k)
+        lap = walk.positions.astype(np.float64) - walk.positions[0, root] * [1, 0, 1]
+        x, z = lap[..., 0].copy(), lap[..., 2].copy()
+        lap[..., 0], lap[..., 2] = np.cos(turn) * x - np.sin(turn) * z, np.sin(turn) * x + np.cos(turn) * z
+        if pieces:
+            lap[..., [0, 2]] += pieces[-1][-1, root, [0, 2]] - lap[0, root, [0, 2]]
+        pieces.append(lap)
+    take = Motion(np.concatenate(pieces).astype(np.float32), list(walk.joint_names), walk.parents, walk.fps,
+                  walk.units, walk.up_axis, "a long walk")
+    formats.write(take, tmp_path / "long.npz")
+    assert run("stylize", "--style", "normal", "--content", tmp_path / "long.npz", "-o",
+               tmp_path / "out.npz").exit_code == 0
+    out = formats.read(tmp_path / "out.npz")
+
+    def steps_and_turn(motion: Motion) -> tuple[int, float]:
+        feet = motion.positions[:, [motion.joint_names.index("Foot_L"), motion.joint_names.index("Foot_R")]]
+        path = motion.positions[:, root][:, [0, 2]].astype(np.float64)
+        ahead = np.gradient(path, axis=0)
+        ahead = np.stack([np.convolve(ahead[:, k], np.ones(61) / 61, mode="same") for k in range(2)], axis=1)
+        ahead /= np.maximum(np.linalg.norm(ahead, axis=1, keepdims=True), 1e-9)
+        apart = np.sum((feet[:, 0] - feet[:, 1])[:, [0, 2]] * ahead, axis=1)
+        side = np.sign(apart[np.abs(apart) > 8.0])  # (8 cm: a tenth of the leg)
+        window = int(3 * motion.fps)
+        first, last = path[window] - path[0], path[-1] - path[-1 - window]
+        turn = np.degrees(np.arctan2(last[1], last[0]) - np.arctan2(first[1], first[0]))
+        return int(np.sum(side[1:] != side[:-1])), (turn + 180) % 360 - 180
+
+    (steps, turn), (own_steps, own_turn) = steps_and_turn(out), steps_and_turn(take)
+    assert abs(out.duration / take.duration - 1) < 0.15, (out.duration, take.duration)
+    assert abs(steps / own_steps - 1) < 0.25, (steps, own_steps)
+    assert abs(turn - own_turn) < 20, (turn, own_turn)
 
 
 def test_a_style_only_xia_has_walks_at_a_walking_pace(engine):
