@@ -348,9 +348,9 @@ class Stylizer:
         _, floor = floor_axes(up)
         path = take.motion.positions[:, take.motion.joint_names.index(name)][:, list(floor)].astype(np.float64)
         window = max(1, int(round(HEADING_WINDOW * take.motion.fps)))
-        bounds = piece_bounds(take.motion.n_frames, len(pieces))[1:-1]
+        bounds = piece_bounds(take.motion.n_frames, len(pieces))[1:] - 1  # (each piece's last frame)
         ways = [path[b] - path[max(0, b - window)] for b in bounds]
-        seams = np.cumsum([len(p) for p in pieces])[:-1].tolist()
+        seams = (np.cumsum([len(p) for p in pieces]) - 1).tolist()
         return on_the_route(out, seams, ways, root, floor, fps, metres_per_unit(units, self.engine.bundle.norm) or 1.0)
 
     def locked_on_the_floor(self, positions: list, feet: list, gaits: list, timings: list, spaces: list,
@@ -658,13 +658,13 @@ def facing(pose: np.ndarray, hips: tuple[int, int], floor) -> float:
 
 def on_the_route(clip: np.ndarray, seams: list[int], ways: list[np.ndarray], root: int, floor, fps: float,
                  metres_per_unit: float) -> np.ndarray:
-    """A long take's output [T, J, 3] (its pieces `stitched`; piece k + 1 from frame `seams[k]`) turned about the
+    """A long take's output [T, J, 3] (its pieces `stitched`, piece k ending at frame `seams[k]`) turned about the
     vertical, little by little, so that it goes the way the take went (`ways[k]`: its root's step over the
-    `HEADING_WINDOW` seconds before piece k + 1, in the output's floor plane) over those seconds before each seam:
-    its route turns as the take's, where each piece's own drift of a few degrees, carried on from piece to piece,
-    took a 73-s straight walk restyled proud 40 m off to one side. The angle grows linearly from 0 at the first
-    frame from seam to seam, and stays after the last; a seam where the output or the take goes nowhere in those
-    seconds (less than `HEADING_TRAVEL`) sets none."""
+    `HEADING_WINDOW` seconds to the end of piece k, in the output's floor plane) over those seconds to the end of
+    each piece: its route turns as the take's, where each piece's own drift of a few degrees, carried on from piece
+    to piece, took a 73-s straight walk restyled proud 40 m off to one side. The angle grows linearly from 0 at the
+    first frame from piece end to piece end; one where the output or the take goes nowhere in those seconds (less
+    than `HEADING_TRAVEL`) sets none."""
     window = max(1, int(round(HEADING_WINDOW * fps)))
     knots, angles = [0], [0.0]
     for seam, way in zip(seams, ways):
