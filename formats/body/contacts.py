@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from dlord.formats.body.geometry import clip_bounds, gaussian_kernel, percentile, smoothed_clips, vector_lengths
+from dlord.formats.body.geometry import (clip_bounds, clip_percentiles, gaussian_kernel, smoothed_clips,
+                                        vector_lengths)
 
 _AXES = {"x": 0, "y": 1, "z": 2}
 # The floor under each foot joint is its lowest level in the clip, read as a low percentile so that a
@@ -94,9 +95,9 @@ def _gradient(x: np.ndarray, first: np.ndarray, end: np.ndarray) -> np.ndarray:
 def _above_floors(heights: np.ndarray, first: np.ndarray, end: np.ndarray) -> np.ndarray:
     """Foot joints' heights [T, F] above each joint's floor in its clip (`FLOOR_PERCENTILE` of its frames), in
     place."""
-    for a, b in zip(first, end):
-        if b > a:
-            heights[a:b] -= percentile(heights[a:b], FLOOR_PERCENTILE, axis=0)
+    kept = end > first
+    floors = clip_percentiles(heights, FLOOR_PERCENTILE, first[kept], end[kept])
+    heights -= np.repeat(floors, (end - first)[kept], axis=0)
     return heights
 
 

@@ -83,6 +83,27 @@ def percentile(a, q: float, axis: int = 0):
     return out[()] if out.ndim == 0 else out
 
 
+def clip_percentiles(values: np.ndarray, q: float, first: np.ndarray, end: np.ndarray) -> np.ndarray:
+    """`percentile(values[a:b], q)` of each clip [a, b) (none empty; `clip_bounds`) of values [T, k]: [clips, k],
+    the same numbers: each clip's columns partitioned as `percentile` does, on contiguous runs of frames, the rest
+    for all clips at once (a batch's clips had taken 30-60 us each through `percentile`)."""
+    n = end - first
+    virtual = (n - 1) * float(np.true_divide(q, 100))
+    lo = np.where(virtual >= n - 1, n - 1, np.where(virtual < 0, 0, np.floor(virtual))).astype(np.int64)
+    hi = np.where((virtual >= 0) & (virtual < n - 1), lo + 1, lo)
+    columns = np.ascontiguousarray(values.T)  # [k, T]
+    below, above = (np.empty((len(n), len(columns)), values.dtype) for _ in range(2))
+    for c, (a, b, low, high) in enumerate(zip(first.tolist(), end.tolist(), lo.tolist(), hi.tolist())):
+        part = np.partition(columns[:, a:b], sorted({0, b - a - 1, low, high}), axis=-1)  # (`percentile`'s)
+        below[c], above[c] = part[:, low], part[:, high]
+    gamma = (virtual - lo)[:, None]
+    diff = above - below
+    weights = (gamma.astype(values.dtype), (1 - gamma).astype(values.dtype))  # (`percentile`'s Python floats)
+    out = np.where(gamma >= 0.5, above - diff * weights[1], below + diff * weights[0])
+    nan = np.logical_or.reduceat(np.isnan(values), first, axis=0) if np.isnan(values).any() else None
+    return out if nan is None else np.where(nan, np.nan, out)
+
+
 def nanmedian(a, axis=None):
     """np.nanmedian, through `median` where nothing is NaN (the same values; np.nanmedian imports numpy.ma and
     goes row by row for 600 or more rows). A slice of NaN only is NaN, without numpy's warning (a marker or a
