@@ -269,7 +269,7 @@ class Engine:
         as ~e^4 more likely, so the number reads as "how much closer than the other labels"."""
         table = self.bundle.table(kind)
         names = self.bundle.label_names(kind)
-        d2 = ((codes[:, None, :] - table[None]) ** 2).sum(-1)
+        d2 = self.squared_distances(codes, kind)
         spread = ((table[:, None] - table[None]) ** 2).sum(-1)
         temperature = float(median(spread[np.triu_indices(len(table), 1)])) if len(table) > 1 else 1.0
         logits = -d2 / max(temperature, 1e-12) * 4.0
@@ -277,6 +277,10 @@ class Engine:
         prob /= prob.sum(1, keepdims=True)
         best = d2.argmin(1)
         return [(names[b], float(prob[i, b]), np.sqrt(d2[i])) for i, b in enumerate(best)]
+
+    def squared_distances(self, codes: np.ndarray, kind: str) -> np.ndarray:
+        """[N, labels] each code's squared distance to every `kind` label's table code."""
+        return ((codes[:, None, :] - self.bundle.table(kind)[None]) ** 2).sum(-1)
 
     def label(self, name: str, kind: str) -> str | None:
         """The model's `kind` ("class" / "content") label that a user's `name` means, or None: the label itself,
@@ -389,7 +393,8 @@ class Engine:
         fill. The built-in model's unseen cells: dash 3.00-3.74 s (strutting 3.74), punch 1.97-5.82, respond
         3.20-7.33."""
         table = self.class_table_log_seconds(content_codes)
-        nearest = np.array([distances.argmin() for _, _, distances in self.nearest(content_codes, "content")])
+        nearest = np.sqrt(self.squared_distances(content_codes, "content")).argmin(1)  # (`nearest`'s labels: its
+        # confidences, which read the table's spread, were 60 % of the time an output's duration took)
         seen = self.seen_cells[nearest]
         table_tempo = self.bundle.table("class").astype(np.float64) @ self.class_tempo
         base = np.where(seen, table - table_tempo, 0.0).sum(1) / np.maximum(seen.sum(1), 1)
