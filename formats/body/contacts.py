@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from dlord.formats.body.geometry import (clip_bounds, clip_percentiles, gaussian_kernel, smoothed_clips,
-                                        vector_lengths)
+from dlord.formats.body.geometry import (clip_bounds, clip_percentiles, gaussian_kernel, percentile,
+                                        smoothed_clips, vector_lengths)
 
 _AXES = {"x": 0, "y": 1, "z": 2}
 # The floor under each foot joint is its lowest level in the clip, read as a low percentile so that a
@@ -260,7 +260,7 @@ def floor_height(positions: np.ndarray, joints: list[int], axis: int) -> float:
     seen = np.isfinite(heights).any(axis=1)  # (a marker file's foot marker may be missing for a while)
     if not seen.any():
         return float("nan")
-    return float(np.percentile(np.nanmin(heights[seen], axis=1), CLIP_FLOOR_PERCENTILE))
+    return float(percentile(np.nanmin(heights[seen], axis=1), CLIP_FLOOR_PERCENTILE))
 
 
 EASING = 0.1  # seconds each side over which a correction of a body part out of the floor comes and goes

@@ -85,7 +85,7 @@ def foot_indices(joint_names: Sequence[str]) -> list[int]:
 
 def toe_indices(joint_names: Sequence[str]) -> list[int]:
     """Indices of the known toe joints (the second of each `FOOT_JOINTS` pair) present in `joint_names`."""
-    return list(dict.fromkeys(i for _, toe in FOOT_JOINTS if (i := find_joint(joint_names, toe)) is not None))
+    return list(_toe_indices(tuple(joint_names)))
 
 
 def ankle_indices(joint_names: Sequence[str]) -> list[int]:
@@ -97,3 +97,8 @@ def ankle_indices(joint_names: Sequence[str]) -> list[int]:
 @functools.lru_cache(maxsize=64)  # asked for a model's joints for every output it writes
 def _foot_indices(joint_names: tuple[str, ...]) -> tuple[int, ...]:
     return tuple(i for pair in FOOT_JOINTS for n in pair if (i := find_joint(joint_names, n)) is not None)
+
+
+@functools.lru_cache(maxsize=64)  # (as `_foot_indices`)
+def _toe_indices(joint_names: tuple[str, ...]) -> tuple[int, ...]:
+    return tuple(dict.fromkeys(i for _, toe in FOOT_JOINTS if (i := find_joint(joint_names, toe)) is not None))
