@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dlord.formats.body.geometry import (clip_bounds, clip_percentiles, gaussian_kernel, percentile,
+from dlord.formats.body.geometry import (clip_bounds, clip_percentiles, gaussian_kernel, median, percentile,
                                         smoothed_clips, vector_lengths)
 
 _AXES = {"x": 0, "y": 1, "z": 2}
@@ -179,11 +179,12 @@ def support_speed(positions: np.ndarray, foot_indices, fps, up_axis: str = "z", 
     is near its floor (below `GROUNDED_NONE`) of the support's speed (`on_its_support`'s)."""
     support, grounded, first, end, rate, _, _ = _support(positions, foot_indices, fps, up_axis, metres_per_unit,
                                                          lengths)
+    speed, down = vector_lengths(support), grounded > 0
     out = np.zeros(len(first))
-    for k, (a, b) in enumerate(zip(first, end)):
-        down = grounded[a:b - 1] > 0
-        if down.any():
-            out[k] = float(np.median(vector_lengths(support[a:b - 1][down]))) * rate[k]
+    for k, (a, b) in enumerate(zip(first.tolist(), end.tolist())):
+        grounded_speeds = speed[a:b - 1][down[a:b - 1]]
+        if len(grounded_speeds):
+            out[k] = float(median(grounded_speeds)) * rate[k]
     return out
 
 
@@ -228,7 +229,9 @@ def grounded_share(positions: np.ndarray, foot_indices, up_axis: str = "z", metr
     """[clips] The share of frames with some foot joint on its floor (within `GROUNDED_FULL`): about 1 for a walk,
     less for a run or a jump."""
     lowest, first, end, _, _ = _heights(positions, foot_indices, up_axis, metres_per_unit, lengths)
-    return np.array([float((lowest[a:b] <= GROUNDED_FULL).mean()) if b > a else 1.0 for a, b in zip(first, end)])
+    frames = end - first
+    grounded = np.bincount(np.repeat(np.arange(len(first)), frames), lowest <= GROUNDED_FULL, minlength=len(first))
+    return np.where(frames > 0, grounded / np.maximum(frames, 1), 1.0)  # (each clip's mean, to the bit)
 
 
 def on_the_ground(positions: np.ndarray, foot_indices, fps, up_axis: str = "z", metres_per_unit=1.0,
