@@ -427,7 +427,7 @@ def fix_feet(engine: Engine, clips: list[np.ndarray], fps: list[float], units: l
     for up in dict.fromkeys(up_axes):
         members = [k for k, axis in enumerate(up_axes) if axis == up]
         lengths = [len(clips[k]) for k in members]
-        generated = positions = np.concatenate([clips[k] for k in members])
+        positions = np.concatenate([clips[k] for k in members])
         scales = [metres_per_unit(units[k], engine.bundle.norm) or 1.0 for k in members]
         rates = [fps[k] for k in members]
         contacts = detect_contacts(positions, feet, rates, up, metres_per_unit=scales, lengths=lengths)
@@ -456,9 +456,8 @@ def fix_feet(engine: Engine, clips: list[np.ndarray], fps: list[float], units: l
                         held[again_rows], held_contacts[again_rows], locked[again_rows], stance[picked[still]], \
                             down[still] = _carried_and_locked(held[again_rows], np.full(len(sub["lengths"]), lower),
                                                               feet, parents, up, sub, *steps)
-                positions, contacts, fixed = positions.copy(), contacts.copy(), fixed.copy()
-                positions[rows], contacts[rows], fixed[rows] = held, held_contacts, locked
-        before, after = (skate_per_contact_frame(p, contacts, feet, up, lengths) for p in (generated, fixed))
+                contacts[rows], fixed[rows] = held_contacts, locked  # (both this call's own arrays)
+        before, after = (skate_per_contact_frame(p, contacts, feet, up, lengths) for p in (positions, fixed))
         for n, (k, rows) in enumerate(zip(members, clip_slices(len(fixed), lengths))):
             results[k] = fixed[rows], {"skate_before": float(before[n]), "skate_after": float(after[n]),
                                        "contact_frames": int(contacts[rows].sum()), "stance_slide": float(stance[n])}
@@ -484,9 +483,13 @@ def _carried_and_locked(clips: np.ndarray, lower: np.ndarray, feet: list[int], p
                                              on_the_ground, support_speed)
 
     measure = {"metres_per_unit": part["scales"], "lengths": part["lengths"]}
-    lowered = on_the_ground(clips, feet, part["rates"], up, **measure)
-    carried = on_its_support(np.where(np.repeat(lower, part["lengths"])[:, None, None], lowered, clips), feet,
-                             part["rates"], up, smooth=smooth, **measure)
+    if lower.any():  # (those clips alone)
+        rows = np.repeat(lower, part["lengths"])
+        low = _clips_of(part["lengths"], part["rates"], part["scales"], np.flatnonzero(lower))
+        clips = np.array(clips, np.float64)
+        clips[rows] = on_the_ground(clips[rows], feet, low["rates"], up, metres_per_unit=low["scales"],
+                                    lengths=low["lengths"])
+    carried = on_its_support(clips, feet, part["rates"], up, smooth=smooth, **measure)
     contacts = detect_contacts(carried, feet, part["rates"], up, velocity_thresh=contact_speed, **measure)
     locked = fix_foot_skate(carried, contacts, feet, parents, lengths=part["lengths"], fps=part["rates"])
     return (carried, contacts, locked, support_speed(locked, feet, part["rates"], up, **measure),
