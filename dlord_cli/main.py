@@ -78,21 +78,8 @@ def main():
                     stream.flush()
                 except (OSError, ValueError):
                     pass
-            _release_worker_semaphores()
             os._exit(done.code)
         raise
-
-
-def _release_worker_semaphores() -> None:
-    """The named semaphores of a stopped worker pool's queues unlinked, as a normal exit unlinks them (their
-    finalizers; `os._exit` runs none): else multiprocessing's resource tracker, a process of its own, warned of
-    "leaked semaphore objects" after the command's one line."""
-    util = sys.modules.get("multiprocessing.util")
-    if util is not None:
-        try:
-            util._run_finalizers(0)  # (finalizers of priority >= 0: the semaphores' unlinking, no thread joins)
-        except Exception:  # noqa: BLE001 - leaving at once matters more
-            pass
 
 
 if __name__ == "__main__":

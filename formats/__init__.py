@@ -45,9 +45,9 @@ def read(path: str | os.PathLike, format: str | None = None, **opts) -> Motion:
 
 
 def _check_read(path: Path, motion: Motion) -> None:
-    """What every reader's clip must be, whatever its format: a joint tree with no cycle (a CSV's '# parents:'
-    line of 3 0 1 2 ... hung every command that walks the tree), a positive frame rate, no infinite position (a
-    text cell of 1e300 is inf in float32)."""
+    """What every reader's clip must be, whatever its format: a frame at least, a joint tree with no cycle (a CSV's
+    '# parents:' line of 3 0 1 2 ... hung every command that walks the tree), a positive frame rate, no infinite
+    position (a text cell of 1e300 is inf in float32)."""
     from dlord.formats.motion import in_a_cycle
 
     parents = motion.parents
@@ -57,6 +57,8 @@ def _check_read(path: Path, motion: Motion) -> None:
         joint = in_a_cycle(parents)
         if joint is not None:
             raise FormatError(path, f"joint tree: '{motion.joint_names[joint]}' is its own ancestor (a cycle)")
+    if not motion.n_frames:  # (a zero-frame NPZ or CSV failed in a traceback wherever a body was read from it)
+        raise FormatError(path, "the file has 0 frames")
     if not (np.isfinite(motion.fps) and motion.fps > 0):
         raise FormatError(path, f"frame rate {motion.fps:g} is not positive")
     values = motion.positions.reshape(-1)
@@ -71,4 +73,6 @@ def write(motion: Motion, path: str | os.PathLike, format: str | None = None, **
     from dlord.formats import registry
 
     spec = registry.for_path(path if str(path) != "-" else "stdout.csv", want="writer", format=format)
+    if not motion.n_frames:  # (every format's file holds a frame at least; the C3D and CSV writers failed)
+        raise FormatError(path, "nothing to write: the motion has 0 frames")
     spec.writer(motion, path, **opts)

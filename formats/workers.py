@@ -6,6 +6,7 @@ import contextlib
 import os
 import select
 import signal
+import sys
 import threading
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -55,20 +56,30 @@ def die_with(pid: int) -> None:
     os._exit(1)
 
 
-@contextlib.contextmanager
-def started_without_ctrl_c():
-    """Processes started within (a forkserver, a spawned interpreter) start with SIGINT blocked: a Ctrl-C, which
-    the terminal sends to every process of the command, is the main process's alone. (A forkserver interrupted
-    while it imported its modules printed its own traceback under the main process's one line.) A Ctrl-C meanwhile
-    reaches the main process as the block ends."""
-    if not hasattr(signal, "pthread_sigmask"):
-        yield
-        return
-    before = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+def start_helpers(context) -> None:
+    """multiprocessing's helper processes started before a pool of `context` needs them, ignoring Ctrl-C from
+    their first instruction (a disposition an exec keeps; a blocked mask it did not): a Ctrl-C goes to every
+    process of the command, and a forkserver importing its modules printed its own traceback under the main
+    process's one line. The resource tracker (it unlinks the semaphores a pool left behind) writes to the null
+    device: an interrupted command leaves at once (`os._exit`), its pool's semaphores with it, and the tracker
+    warned of "leaked semaphore objects". The main process ignores Ctrl-C only while the two start (ms)."""
+    from multiprocessing import forkserver, resource_tracker
+
+    handler = signal.signal(signal.SIGINT, signal.SIG_IGN)
     try:
-        yield
+        sys.stderr.flush()
+        kept, null = os.dup(2), os.open(os.devnull, os.O_WRONLY)
+        try:
+            os.dup2(null, 2)
+            resource_tracker.ensure_running()
+        finally:
+            os.dup2(kept, 2)
+            os.close(kept)
+            os.close(null)
+        if context.get_start_method() == "forkserver":
+            forkserver.ensure_running()
     finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, before)
+        signal.signal(signal.SIGINT, handler)
 
 
 def worker_start(main_pid: int) -> None:

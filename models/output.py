@@ -194,6 +194,10 @@ def ik_task(engine: Engine, positions: np.ndarray, fps: float, content: Motion |
         joints = [target.names[find_joint(target.names, n)] for n in engine.bundle.joint_names]
     kept = [k for k, name in enumerate(joints) if name is not None]
     names, positions = [joints[k] for k in kept], positions[:, kept]
+    twice = next((name for name in names if target.names.count(name) > 1), None)
+    if twice is not None:  # (the solver targets the rig's joints by name: it failed in a traceback)
+        raise FormatError(rig.source if rig is not None else None,
+                          f"two joints of the rig are named '{twice}': rename one to write an output onto this rig")
     floors = None
     if rig is not None:
         toes = [joints[k] for k in toe_indices(engine.bundle.joint_names) if joints[k] is not None]

@@ -53,6 +53,28 @@ def scale_c3d(path: Path, scale: float) -> Path:
     return path
 
 
+def joint_position_files(folder: Path) -> dict[str, Path]:
+    """A clip of joint positions (NPZ) whose head is missing in every frame, one of no frames (an archive a writer
+    could not make), and a lab's C3D of its header and parameters only (its data cut off)."""
+    from dlord import formats
+
+    clip = formats.read(XIA[0])
+    headless = clip.positions.copy()
+    headless[:, clip.joint_names.index("Head")] = np.nan
+    formats.write(clip.subset(clip.joint_names), folder / "no_head.npz")  # (written, then its positions replaced)
+    out = {}
+    for name, positions in (("no_head.npz", headless), ("no_frames.npz", clip.positions[:0])):
+        arrays = dict(np.load(folder / "no_head.npz"))
+        arrays["positions"] = positions
+        np.savez(folder / name, **arrays)
+        out[name] = folder / name
+    raw = (FIXTURES / "markers" / "pc_real.c3d").read_bytes()  # (a lab's C3D, Intel words)
+    data_start = struct.unpack("<H", raw[16:18])[0]
+    (folder / "no_frames.c3d").write_bytes(raw[:512 * (data_start - 1)])
+    out["no_frames.c3d"] = folder / "no_frames.c3d"
+    return out
+
+
 def make_corpus(folder: Path) -> dict[str, Path]:
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
@@ -82,6 +104,8 @@ def make_corpus(folder: Path) -> dict[str, Path]:
     files["scale_inf.c3d"] = scale_c3d(folder / "scale_inf.c3d", float("inf"))
     files["scale_nan.c3d"] = scale_c3d(folder / "scale_nan.c3d", float("nan"))
     put("file_not_folder", "a file where a folder is expected\n")
+    put("duplicate_leg.bvh", XIA[0].read_text().replace("JOINT RightUpLeg", "JOINT LeftUpLeg"))
+    files.update(joint_position_files(folder))
     return files
 
 

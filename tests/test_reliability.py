@@ -190,6 +190,13 @@ REFUSED = [
      r"noext: give an output file name with its format's extension \(\.bvh"),
     ("BVH channel 1e30", ["info", "huge_value.bvh"], 1, r"1e\+30 value on line \d+ \(frame values must be finite, "
                                                           r"at most 1e\+15"),
+    # found by the twenty-second session's QA pass: tracebacks (All-NaN slice, cannot reshape)
+    ("a joint never seen: stylize", ["stylize", "--style", "elderly", "--content", "no_head.npz", "-o", "o.csv"], 1,
+     r"no_head\.npz: Head \(head\) has no position in any frame$"),
+    ("no frames: NPZ", ["info", "no_frames.npz"], 1, r"no_frames\.npz: the file has 0 frames$"),
+    ("no frames: convert", ["convert", "no_frames.npz", "-o", "o.csv"], 1, r"no_frames\.npz: the file has 0 frames$"),
+    ("no frames: C3D", ["convert", "no_frames.c3d", "--allow-truncated", "-o", "o.csv"], 1,
+     r"no_frames\.c3d: truncated: header promises \d+ frames, file holds none$"),
 ]
 
 
@@ -299,6 +306,44 @@ def test_duplicate_joint_names_warn_in_one_line(case):
     assert len(result.stderr.strip().splitlines()) == 1
 
 
+def test_a_rig_with_two_joints_of_one_name_is_refused_where_an_output_goes_onto_it(case):
+    """Two joints named LeftUpLeg: `info` reads the rig (warned), but an output cannot be solved onto it by name
+    (a traceback, 'target joint names repeat'): one line naming the rig and the name; in a batch the other pairs
+    are written."""
+    result = invoke(case, ["stylize", "--style", "elderly", "--content", "duplicate_leg.bvh", "-o", "o.bvh"])
+    assert result.exit_code == 1, result.output
+    assert result.stderr.splitlines()[-1] == ("dlord: error: duplicate_leg.bvh: two joints of the rig are named "
+                                              "'LeftUpLeg': rename one to write an output onto this rig")
+    (case / "pairs.txt").write_text("a/x.bvh,duplicate_leg.bvh,p1.bvh\na/x.bvh,b/x.bvh,p2.bvh\n"
+                                    "a/x.bvh,no_head.npz,p3.csv\n")
+    batch = invoke(case, ["stylize", "--pairs", "pairs.txt", "-q"], allowed_changes=("pairs.txt",))
+    assert batch.exit_code == 1 and (case / "p2.bvh").exists(), batch.output
+    assert not (case / "p1.bvh").exists() and not (case / "p3.csv").exists()
+    assert "two joints of the rig are named 'LeftUpLeg'" in batch.stderr
+    assert "no_head.npz: Head (head) has no position in any frame" in batch.stderr
+    described = invoke(case, ["info", "no_head.npz"])  # (info describes the file: what keeps it from the body)
+    assert described.exit_code == 0 and "humanoid: Head (head) has no position in any frame" in described.stdout
+
+
+def test_a_c3d_the_disk_could_not_hold_is_one_line_and_no_file(case, monkeypatch):
+    """ezc3d's writer reports no failed write: on a full disk (a 100 kB tmpfs) `convert` said it wrote a C3D of
+    half its bytes, exit 0. The written file is checked against its header."""
+    import ezc3d
+
+    write = ezc3d.c3d.write
+
+    def on_a_full_disk(self, path, *args, **kwargs):
+        write(self, path, *args, **kwargs)
+        os.truncate(path, 4096)  # (what the disk took; ezc3d says nothing)
+
+    monkeypatch.setattr(ezc3d.c3d, "write", on_a_full_disk)
+    result = invoke(case, ["convert", "a/x.bvh", "-o", "o.c3d"])
+    assert result.exit_code == 1, result.output
+    assert re.fullmatch(r"dlord: error: o\.c3d: cannot write the file: 4096 of its \d+ bytes written \(is the disk "
+                        r"full\?\)\n", result.stderr), result.stderr
+    assert not (case / "o.c3d").exists()
+
+
 def test_joint_mismatch_names_the_joints():
     assert joint_mismatch(["Hips", "Spine"], ["Hips", "Chest"]) == (
         "the model's joints (2) do not match the cache's (2): missing from the cache: Spine; only in the cache: Chest")
@@ -405,11 +450,14 @@ def test_ctrl_c_as_the_worker_processes_start_says_one_line(case):
     """A Ctrl-C goes to every process of the command (the terminal signals its process group): one that came as
     preprocess's forkserver was importing its modules printed the forkserver's traceback, and one after the workers
     ran left multiprocessing's resource tracker warning of leaked semaphores, under the one line."""
-    for delay in (0.0, 0.3):  # (as the first helper process appears; as the workers read)
+    def forkserver_of(pid: int) -> bool:
+        return any(b"forkserver" in _cmdline(p) for p in _descendants(pid))
+
+    for delay in (0.05, 0.3):  # (as the forkserver imports its modules; as the workers read)
         child = _run_dlord("preprocess", str(case / "src"), "-o", str(case / "c.h5"), "--workers", "2", "-q",
                            stderr=subprocess.PIPE, start_new_session=True, preexec_fn=_as_terminal_job)
         deadline = time.monotonic() + 60
-        while not _descendants(child.pid) and time.monotonic() < deadline and child.poll() is None:
+        while not forkserver_of(child.pid) and time.monotonic() < deadline and child.poll() is None:
             time.sleep(0.002)
         time.sleep(delay)
         assert child.poll() is None, "preprocess ended before it was interrupted"
@@ -417,6 +465,13 @@ def test_ctrl_c_as_the_worker_processes_start_says_one_line(case):
         _, err = child.communicate(timeout=30)  # (until every process holding its stderr is gone)
         assert child.returncode == 130 and err == b"dlord: interrupted\n", (delay, err.decode()[-600:])
         assert not (case / "c.h5").exists()
+
+
+def _cmdline(pid: int) -> bytes:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return b""
 
 
 def test_leftover_temp_file_of_a_killed_run_is_removed_by_the_next(case):

@@ -654,7 +654,20 @@ def map_joints(motion: Motion, joint_map: dict[str, str] | str | os.PathLike | N
         _past_placeholders(motion, found, how, parents, lengths)
     order = {c: found[c] for c in CANONICAL_NAMES if c in found}
     _one_joint_each(motion, order, how, origin)
+    _each_seen(motion, order)
     return JointMapping(order, {c: how[c] for c in order}, list(motion.joint_names), convention)
+
+
+def _each_seen(motion: Motion, order: dict) -> None:
+    """A joint-position file (a CSV, an NPZ) whose joint a required canonical one maps onto has no position in any
+    frame is refused in one line naming it: its up axis, units and body cannot be read (it failed in a traceback,
+    `All-NaN slice`)."""
+    required = [(c, order[c]) for c in REQUIRED if c in order]
+    seen = np.isfinite(motion.positions[:, [i for _, i in required]]).all(axis=-1).any(axis=0)
+    never = [(c, i) for (c, i), ok in zip(required, seen) if not ok]
+    if never and motion.n_frames:
+        canonical, i = never[0]
+        raise FormatError(motion.source or None, f"{motion.joint_names[i]} ({canonical}) has no position in any frame")
 
 
 def _one_joint_each(motion: Motion, order: dict, how: dict, origin) -> None:

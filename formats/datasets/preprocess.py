@@ -28,7 +28,7 @@ from dlord.formats.body.normalize import ClipTransform, Normalizer, NormStats
 from dlord.formats.body.humanoid import PITCH, median_shape, onto_body, without_pitch
 from dlord.formats.files.read_options import ReadOptions
 from dlord.formats.motion import metres_per_unit
-from dlord.formats.workers import started_without_ctrl_c, stop, usable_cores, worker_start
+from dlord.formats.workers import start_helpers, stop, usable_cores, worker_start
 
 
 @dataclass
@@ -192,11 +192,11 @@ def _run_pool(paths: list[str], workers: int, chunk: int, task: Callable,
     else:
         context = multiprocessing.get_context("spawn")
     unfinished = set(paths)
+    start_helpers(context)
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=worker_start,
                                initargs=(os.getpid(),))
     try:
-        with started_without_ctrl_c():  # (the forkserver and the workers start as the tasks are submitted)
-            futures = [pool.submit(task, paths[i:i + chunk]) for i in range(0, len(paths), chunk)]
+        futures = [pool.submit(task, paths[i:i + chunk]) for i in range(0, len(paths), chunk)]
         for future in as_completed(futures):
             for result in future.result():
                 unfinished.discard(result.path)

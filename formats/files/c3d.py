@@ -261,7 +261,7 @@ def read_c3d(path: Path, *, markers: str | list[str] | None = None, up_axis: str
         xyz = xyz[:parsed["promised"]]  # its end, the zeros that pad its last block too: frames at the origin
     found = _frames_held(path, parsed, len(xyz))
     if found < parsed["promised"]:
-        if not allow_truncated:
+        if not allow_truncated or not found:
             raise FormatError(path, truncated(parsed["promised"], found))
         meta["truncated"] = (parsed["promised"], found)
         xyz = xyz[:found]
@@ -353,6 +353,20 @@ def write_c3d(motion: Motion, path) -> None:
         c3d.add_parameter("POINT", "LONG_FRAMES", [float(n_frames)])
     with atomic_path(path, suffix=".c3d") as tmp:
         c3d.write(str(tmp))
+        _check_written(tmp, path, n_frames, n_points)
+
+
+def _check_written(tmp: Path, path, n_frames: int, n_points: int) -> None:
+    """ezc3d's writer reports no failed write: on a full disk it left a truncated file, said to be written. The
+    file must hold its header's parameter blocks and every frame's points (float storage: four 4-byte words each;
+    no analog), else FormatError naming the target (the temp file is then removed, `atomic_path`)."""
+    size = tmp.stat().st_size
+    with open(tmp, "rb") as handle:
+        header = handle.read(512)
+    data_start = struct.unpack("<H", header[16:18])[0] if len(header) == 512 else 0
+    needed = 512 * max(data_start - 1, 1) + 16 * n_points * n_frames
+    if not data_start or size < needed:
+        raise FormatError(path, f"cannot write the file: {size} of its {needed} bytes written (is the disk full?)")
 
 
 FORMATS = [FormatSpec("c3d", ("c3d",), reader=read_c3d, writer=write_c3d,

@@ -17,6 +17,8 @@ from dlord.formats.motion import Motion
 def truncated(promised: int, found: int) -> str:
     """The reason a C3D / TRC file holding fewer frames than its header promises is refused, saying what a user
     can do (the library's keyword is `allow_truncated=True`)."""
+    if not found:  # (nothing --allow-truncated could read)
+        return f"truncated: header promises {promised} frames, file holds none"
     return (f"truncated: header promises {promised} frames, file holds {found} (pass --allow-truncated to read the "
             f"{found} it holds)")
 

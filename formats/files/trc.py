@@ -86,7 +86,7 @@ def read_trc(path: Path, *, allow_truncated: bool = False, up_axis: str | None =
     data = numeric_block(path, body, first, width, delimiter, pad_short=True, drop_long=True)
     meta = {"undeclared_rows": undeclared} if undeclared else {}
     if len(data) < promised:
-        if not allow_truncated:
+        if not allow_truncated or not len(data):
             raise FormatError(path, truncated(promised, len(data)))
         meta["truncated"] = (promised, len(data))
     if not len(data):
