@@ -1,12 +1,14 @@
 """Write files so that a reader never sees half of one: temp file in the same folder, fsync, rename.
 
 The temp file is named `.NAME.PID.RANDOM.part`, so that a later run can tell (by the process id) a leftover of a
-killed run, which it removes, from the temp file of a run still going, which it leaves alone. A write error
-(permission denied, disk full) becomes a FormatError naming the target, not the temp file.
+killed run, which it removes, from the temp file of a run still going, which it leaves alone. NAME is the target's
+name, its stem cut where the temp name would pass the folder's name limit (a target named near the limit is written
+too). A write error (permission denied, disk full) becomes a FormatError naming the target, not the temp file.
 """
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import re
 import signal
@@ -84,6 +86,25 @@ def remove_stale_parts(path: Path, again: bool = False) -> list[Path]:
     return removed
 
 
+def _temp_prefix(path: Path, suffix: str) -> str:
+    """mkstemp's prefix `.NAME.PID.`, NAME cut to fit the folder's name limit with the rest of the temp name;
+    NAME keeps the target's suffix, by which `remove_stale_parts` knows the file as ours."""
+    try:
+        limit = os.pathconf(path.parent, "PC_NAME_MAX")
+    except (OSError, ValueError):
+        limit = 255
+    if len(os.fsencode(path.name)) > limit:  # (the rename would fail, after the whole write)
+        raise OSError(errno.ENAMETOOLONG, os.strerror(errno.ENAMETOOLONG))
+    pid = f".{os.getpid()}."
+    room = limit - len(os.fsencode(f".{pid}{suffix}")) - 8  # 8: mkstemp's random part
+    stem, ext = path.name[:len(path.name) - len(path.suffix)], path.suffix
+    while len(os.fsencode(stem + ext)) > room and len(stem) > 1:
+        stem = stem[:-1]
+    if len(os.fsencode(stem + ext)) > room:  # an extension of some 100 bytes: no room for the temp name
+        raise OSError(errno.ENAMETOOLONG, os.strerror(errno.ENAMETOOLONG))
+    return f".{stem}{ext}{pid}"
+
+
 class _Interrupts:
     """While a write is in progress: Ctrl-C / SIGTERM raise as usual, and one that a library swallowed
     (h5py and friends print "Exception ignored" for exceptions raised inside their destructors) is still seen."""
@@ -144,8 +165,8 @@ def atomic_path(path: str | os.PathLike, suffix: str | None = None):
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         remove_stale_parts(path)
-        fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}.",
-                                   suffix=suffix if suffix is not None else path.suffix + ".part", dir=path.parent)
+        suffix = suffix if suffix is not None else path.suffix + ".part"
+        fd, tmp = tempfile.mkstemp(prefix=_temp_prefix(path, suffix), suffix=suffix, dir=path.parent)
     except OSError as exc:
         raise _write_error(path, "", exc) from None
     _WRITING.add(tmp)

@@ -18,7 +18,7 @@ import pytest
 from click.testing import CliRunner
 
 from dlord.cli.main import cli
-from dlord.formats.atomic import atomic_path
+from dlord.formats.atomic import atomic_path, remove_stale_parts
 from dlord.formats.errors import joint_mismatch
 from tests.conftest import ROOT
 from tests.corpus import DAMAGES, damage_cache, make_corpus
@@ -484,6 +484,25 @@ def test_leftover_temp_file_of_a_killed_run_is_removed_by_the_next(case):
     result = CliRunner().invoke(cli, ["preprocess", "src", "-o", "c.h5", "-q", "--workers", "1", "--frames", "32"])
     assert result.exit_code == 0, result.output
     assert not stale.exists() and running.exists()
+
+
+def test_an_output_name_near_the_folders_limit_is_written_and_its_leftovers_are_known(case):
+    """A name the filesystem takes is written: its temp name `.NAME.PID.RANDOM.csv.part`, 25 bytes longer, was not."""
+    limit = os.pathconf(case, "PC_NAME_MAX")
+    near = "b" * (limit - 4) + ".csv"
+    result = invoke(case, ["convert", "a/x.bvh", "-o", near], allowed_changes=(near,))
+    assert result.exit_code == 0, result.output
+    gone = subprocess.Popen([sys.executable, "-c", "pass"])
+    gone.wait()
+    with atomic_path(case / near) as tmp:
+        assert len(tmp.name) <= limit and tmp.name.endswith(".csv.part")
+        stale = case / tmp.name.replace(f".{os.getpid()}.", f".{gone.pid}.")
+        stale.write_bytes(b"half a killed run's file")
+        assert remove_stale_parts(case / near, again=True) == [stale]
+    too_long = "b" * (limit - 3) + ".csv"
+    result = invoke(case, ["convert", "a/x.bvh", "-o", too_long])
+    assert result.exit_code == 1 and result.output == f"dlord: error: {too_long}: cannot write the file: File name " \
+                                                      "too long\n"
 
 
 @pytest.mark.parametrize("swallowed", [False, True], ids=["raised", "swallowed by a library"])
