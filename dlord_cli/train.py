@@ -25,9 +25,10 @@ def _parse_epochs(text: str | None, stages: list[str]) -> dict:
         return {}
     try:
         if "=" not in text:
-            return {s: int(text) for s in stages}
-        pairs = (item.split("=") for item in text.split(","))
-        out = {k.strip(): int(v) for k, v in pairs}
+            out = {s: int(text) for s in stages}
+        else:
+            pairs = (item.split("=") for item in text.split(","))
+            out = {k.strip(): int(v) for k, v in pairs}
     except ValueError:
         raise UserError(f"--epochs {text!r}: give N or STAGE=N,... (e.g. 1=500,2a=300)") from None
     if set(out) - {"1", "2a", "2b"} or any(v < 0 for v in out.values()):

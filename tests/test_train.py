@@ -281,6 +281,15 @@ def test_cli_errors_are_one_line(bandai_cache, tmp_path):
     assert epochs.exit_code == 1 and "--epochs" in epochs.output
 
 
+@pytest.mark.parametrize("epochs", ["-1", "1=-5"])
+def test_negative_epochs_are_refused_before_any_work(bandai_cache, tmp_path, epochs):
+    """`--epochs -1` (every stage) wrote an untrained model, where `--epochs 1=-5` was refused."""
+    refused = run_cli("train", bandai_cache, "-o", tmp_path / "r", "--preset", "quick", "--epochs", epochs)
+    assert refused.exit_code == 1 and refused.output == (f"dlord: error: --epochs '{epochs}': stages are 1, 2a, 2b "
+                                                         "and epochs are >= 0\n")
+    assert not (tmp_path / "r").exists()
+
+
 def test_resume_on_another_cache_is_refused(bandai_cache, xia_cache, tmp_path, no_loss_plot):
     """A run resumed with another cache stops in one line naming it (it was a size-mismatch traceback)."""
     first = run_cli("train", bandai_cache, "-o", tmp_path / "r", "--preset", "quick", "--stages", "1", "--epochs", 1,
