@@ -9,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from click.testing import CliRunner
 
@@ -242,6 +243,21 @@ def test_an_npz_is_named_as_itself_and_its_recorded_source_as_extra(tmp_path):
         assert not [line for line in result.output.splitlines() if "pc_real.c3d" in line
                     and not line.startswith("written from: ")] and "Traceback" not in result.output
     assert result.exit_code == 1 and not (tmp_path / "o.csv").exists()
+
+
+@pytest.mark.parametrize("version,shown", [(np.array(["zz"]), "['zz']"), (np.array([]), "[]"),
+                                           (np.float64("nan"), "nan")])
+def test_an_npz_with_a_damaged_version_is_one_line(tmp_path, version, shown):
+    """int() of the stored npz_version raised a TypeError's traceback for an array of text or of no value."""
+    out = tmp_path / "walk.npz"
+    assert CliRunner().invoke(cli, ["convert", str(ROOT / "examples" / "data" / "proud_walk.bvh"), "-o",
+                                    str(out)]).exit_code == 0
+    with np.load(out) as archive:
+        arrays = dict(archive)
+    np.savez(out, **{**arrays, "npz_version": version})
+    result = CliRunner().invoke(cli, ["info", str(out)])
+    assert result.exit_code == 1 and result.output == (f"dlord: error: {out}: inconsistent motion archive "
+                                                       f"(npz_version is {shown}, not one integer)\n")
 
 
 @pytest.mark.parametrize("command", ["convert", "encode", "preprocess"])

@@ -36,7 +36,11 @@ def read_npz(path: Path) -> Motion:
     absent = [key for key in _REQUIRED if key not in arrays]
     if absent:
         raise FormatError(path, f"not a dlord motion archive: missing array(s) {', '.join(absent)}")
-    version = int(arrays.get("npz_version", NPZ_VERSION))
+    stored = arrays.get("npz_version", np.int64(NPZ_VERSION))
+    if stored.ndim or not np.issubdtype(stored.dtype, np.integer):  # (as written: one int64)
+        raise FormatError(path, f"inconsistent motion archive (npz_version is {np.array2string(stored, threshold=4)}, "
+                                "not one integer)")
+    version = int(stored)
     if version > NPZ_VERSION:
         raise FormatError(path, f"npz_version {version} is newer than this dlord reads ({NPZ_VERSION})")
 
