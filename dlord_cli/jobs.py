@@ -138,13 +138,15 @@ def csv_cells(line: str) -> list[str]:
 
 
 def parse_weights(text: str, n: int) -> list[float]:
-    """--weights 'W1,W2,..': one finite, non-negative number per --style clip, with a positive sum."""
+    """--weights 'W1,W2,..': one finite, non-negative number per --style clip, with a positive sum; returned as the
+    shares of that sum (weights are relative: 1e308,1e308 is 1,1, whose sum of the given values overflows)."""
     values = finite_floats(text, "--weights")
     if len(values) != n:
         raise UserError(f"--weights: {len(values)} weights for {n} --style clips")
-    if any(v < 0 for v in values) or sum(values) <= 0:
+    if any(v < 0 for v in values) or max(values) == 0:
         raise UserError("--weights: weights must be non-negative with a positive sum")
-    return values
+    relative = [v / max(values) for v in values]
+    return [r / sum(relative) for r in relative]
 
 
 def written_line(info: dict) -> str:

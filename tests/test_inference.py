@@ -230,6 +230,19 @@ def test_mixing_from_the_cli(tmp_path):
     assert bad.exit_code != 0 and "2 weights for 1" in bad.output
 
 
+def test_weights_are_relative_however_large(tmp_path):
+    """1e308,1e308 is 1,1: their sum overflowed to inf (numpy's overflow warning, and another mix)."""
+    outputs = []
+    for weights in ("1,1", "1e308,1e308"):
+        outputs.append(tmp_path / f"{weights}.bvh")
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", RuntimeWarning)
+            result = run("stylize", "--style", STYLE, "--style", EXAMPLES / "old_kick.bvh", "--weights", weights,
+                         "--content", CONTENT, "-o", outputs[-1])
+        assert result.exit_code == 0, result.output
+    assert outputs[0].read_bytes() == outputs[1].read_bytes()
+
+
 @pytest.mark.parametrize("ext", ["csv", "c3d", "npz"])
 def test_position_outputs_keep_the_content_timing(tmp_path, ext):
     out = tmp_path / f"o.{ext}"

@@ -148,6 +148,9 @@ REFUSED = [
                          "o.csv", "--weights", "1,nan"], 1, "--weights: expected finite numbers"),
     ("--weights inf,1", ["stylize", "--style", "a/x.bvh", "--style", "b/x.bvh", "--content", "b/x.bvh", "-o",
                          "o.csv", "--weights", "inf,1"], 1, "--weights: expected finite numbers"),
+    *[(f"--weights {weights}", ["stylize", "--style", "a/x.bvh", "--style", "b/x.bvh", "--content", "b/x.bvh", "-o",
+                                "o.csv", "--weights", weights], 1,
+       r"^dlord: error: --weights: weights must be non-negative with a positive sum$") for weights in ("0,0", "-1,2")],
     *[(f"train on a cache: {damage}", ["train", f"{damage}.h5", "-o", "run"], 1, f"{damage}.h5: damaged dlord cache")
       for damage in DAMAGES],
     ("train on a cache of damaged values", ["train", "scrambled.h5", "-o", "run"], 1,
