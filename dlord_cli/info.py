@@ -7,6 +7,8 @@ from pathlib import Path
 
 import click
 
+from dlord.formats.errors import refuse_unless_regular
+
 from .ui import UserError, reading_options, user_errors
 
 
@@ -145,8 +147,7 @@ def command(path, as_json, joint_map, read_options):
     path = Path(path)
     if path.is_dir():
         raise UserError(f"{path}: is a folder; give a cache, a model or a motion file")
-    if path.exists() and not path.is_file():  # (a named pipe: reading its magic bytes waited for ever)
-        raise UserError(f"{path}: not a regular file (a pipe or a device); give a cache, a model or a motion file")
+    refuse_unless_regular(path, "a cache, a model or a motion file")
     magic = _magic(path)
     hdf5 = magic == b"\x89HDF\r\n\x1a\n" or path.suffix.lower() in (".h5", ".hdf5")
     # bundles are torch zip archives; an .npz (dlord's own motion archive, or encode's codes) is a zip too

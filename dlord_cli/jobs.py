@@ -2,12 +2,14 @@
 line it prints for each file it wrote."""
 from __future__ import annotations
 
+import os
 import re
+import stat
 import sys
 from pathlib import Path
 from typing import NamedTuple
 
-from dlord.formats.errors import unreadable
+from dlord.formats.errors import refuse_unless_regular, unreadable
 from dlord.formats.motion import MIN_SECONDS_TO_LABEL
 
 from .ui import UserError, finite_floats
@@ -52,14 +54,18 @@ def read_pairs(source: str) -> list[Pair]:
     byte-order mark (a spreadsheet's export), a first line that names the columns ('style,content,out', in any
     order: the lines below are read in it) and an
     empty output cell (the default output name, in the working folder) are taken as they are. A relative path in a
-    file is relative to that file's folder, as in a dataset manifest (stdin's: to the working folder)."""
+    file is relative to that file's folder, as in a dataset manifest (stdin's and a pipe's, `--pairs <(...)`: to
+    the working folder, as the shell that wrote them)."""
     base, name = Path("."), "stdin" if source == "-" else source  # (as the pairs' own messages name it)
+    pipe = source != "-" and os.path.exists(source) and stat.S_ISFIFO(os.stat(source).st_mode)
     if source == "-":
         text = sys.stdin.read()
     else:
-        base = Path(source).parent
+        if not pipe:
+            refuse_unless_regular(source, "a pairs file")  # (a device)
+            base = Path(source).parent
         try:
-            text = Path(source).read_text()
+            text = _read_pipe(source) if pipe else Path(source).read_text()
         except (OSError, UnicodeDecodeError) as exc:
             raise UserError(f"{source}: cannot read the pairs file: {unreadable(exc)}") from None
     pairs, columns = [], None  # (the columns' order: the first line's names, else `_COLUMNS`)
@@ -87,8 +93,17 @@ def read_pairs(source: str) -> list[Pair]:
         pairs.append(Pair(_style_beside(base, named["style"]), _beside(base, named["content"]),
                           _beside(base, out) if out else None, number))
     if not pairs:
-        raise UserError(f"{name}: no pairs")
+        raise UserError(f"{name}: no pairs{' (a pipe that nothing was writing to)' if pipe else ''}")
     return pairs
+
+
+def _read_pipe(path: str) -> str:
+    """A pipe's text to its end, opened without waiting for a writer: a named pipe that nothing writes to reads as
+    empty (its open() waited for ever), a pipe being written (`<(printf ...)`) as all that is written."""
+    fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
+    os.set_blocking(fd, True)  # (a read waits for the writer's lines, and ends when no writer is left)
+    with open(fd) as pipe:
+        return pipe.read()
 
 
 _COLUMNS = ("style", "content", "out")  # a pairs file's, unless its first line names them in another order

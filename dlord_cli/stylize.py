@@ -73,7 +73,7 @@ from .ui import (MAX_FRAMES, MAX_SAMPLES, SMOOTH, WORKERS, FiniteFloatRange, Joi
               help="Also write style | content | output as an interactive page (`dlord view`; one pair only).")
 @click.option("--pairs", metavar="FILE",
               help="Batch: lines 'style,content[,out]' from FILE (paths relative to FILE's folder) or '-' (stdin; "
-                   "relative to the working folder).")
+                   "relative to the working folder, as a pipe's: `--pairs <(...)`).")
 @click.option("--workers", type=WORKERS, default="auto", show_default=True,
               help="Processes writing --pairs: auto = the cores the load average leaves free (1 on the torch "
                    "runtime).")

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dlord.formats.errors import FormatError, warn_duplicate_names
+from dlord.formats.errors import FormatError, refuse_unless_regular, warn_duplicate_names
 from dlord.formats.motion import BvhSkeleton, Motion
 from dlord.formats.registry import FormatSpec, register
 
@@ -28,8 +28,7 @@ def read(path: str | os.PathLike, format: str | None = None, **opts) -> Motion:
         raise FormatError(path, "no such file")
     if path.is_dir():
         raise FormatError(path, "is a folder, not a motion file")
-    if not path.is_file():  # (a named pipe blocked its reader for ever)
-        raise FormatError(path, "not a regular file (a pipe or a device); give a motion file")
+    refuse_unless_regular(path, "a motion file")
     spec = registry.for_path(path, want="reader", format=format)
     try:
         motion = spec.reader(path, **opts)

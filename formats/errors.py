@@ -34,6 +34,13 @@ def unreadable(exc: OSError | UnicodeDecodeError) -> str:
     return (exc.strerror or str(exc)).lower()
 
 
+def refuse_unless_regular(path: str | os.PathLike, give: str) -> None:
+    """Refuse an input that is there but is no file nor folder: a named pipe kept its reader waiting for ever while
+    nothing wrote to it, a device (/dev/zero) never ends. `give`: what to give instead ('a model file')."""
+    if os.path.exists(path) and not os.path.isfile(path) and not os.path.isdir(path):
+        raise FormatError(path, f"not a regular file (a pipe or a device); give {give}")
+
+
 class FormatWarning(UserWarning):
     """Something odd in a file that is still read (the CLI prints it as one line 'dlord: warning: PATH: ...')."""
 

@@ -25,7 +25,7 @@ import numpy as np
 
 from dlord.formats.atomic import atomic_path
 from dlord.formats.body.geometry import root_joint
-from dlord.formats.errors import FormatError
+from dlord.formats.errors import FormatError, refuse_unless_regular
 
 from .bundle_file import is_torch_zip, read_torch_zip, refused
 from .config import IDENTITY_LAYOUTS, ModelConfig, TrainConfig, from_dict, to_dict
@@ -350,6 +350,7 @@ def load_bundle(path) -> Bundle:
     path = Path(path)
     if not path.exists():
         raise FormatError(path, "no such file")
+    refuse_unless_regular(path, "a model file (.dlord)")
     zipped = is_torch_zip(path)
     not_a_bundle = _not_a_bundle_archive(path, zipped)
     if not_a_bundle:

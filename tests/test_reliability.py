@@ -477,6 +477,47 @@ def _cmdline(pid: int) -> bytes:
         return b""
 
 
+IDLE_PIPE_INPUTS = [  # (arguments, what the one line asks for instead)
+    (["stylize", "--model", "idle", "--style", "a/x.bvh", "--content", "b/x.bvh", "-o", "o.csv"],
+     "a model file (.dlord)"),
+    (["stylize", "--joint-map", "idle", "--style", "a/x.bvh", "--content", "b/x.bvh", "-o", "o.csv"],
+     "a joint map file"),
+    (["info", "a/x.bvh", "--joint-map", "idle"], "a joint map file"),
+    (["evaluate", "idle"], "a cache file (.h5)"),
+    (["train", "idle", "-o", "run"], "a cache file (.h5)"),
+    (["preprocess", "src", "--layout", "folder", "--manifest", "idle", "-o", "c.h5", "-q"], "a manifest file (.csv)"),
+]
+
+
+def test_an_idle_named_pipe_as_an_input_is_one_line_not_a_hang(case):
+    """A FIFO that nothing writes to, given where a file is read, kept the command waiting for ever; a --pairs
+    pipe is read (`<(...)`), and an idle one has no pairs."""
+    os.mkfifo(case / "idle")
+    runs = [(_run_dlord(*args, stderr=subprocess.PIPE, text=True), f"dlord: error: idle: not a regular file (a pipe "
+             f"or a device); give {give}\n") for args, give in IDLE_PIPE_INPUTS]
+    runs.append((_run_dlord("stylize", "--pairs", "idle", stderr=subprocess.PIPE, text=True),
+                 "dlord: error: idle: no pairs (a pipe that nothing was writing to)\n"))
+    for child, said in runs:
+        try:
+            _, err = child.communicate(timeout=120)
+        except subprocess.TimeoutExpired:
+            child.kill()
+            _, err = child.communicate()
+        assert (child.returncode, err) == (1, said), child.args
+
+
+@needs_model
+def test_a_pairs_pipe_is_read_relative_to_the_working_folder(case):
+    """`--pairs <(printf ...)`: its paths were taken as /dev/fd's."""
+    read_end, write_end = os.pipe()
+    os.write(write_end, b"a/x.bvh,b/x.bvh,o.csv\n")
+    os.close(write_end)
+    child = _run_dlord("stylize", "--pairs", f"/dev/fd/{read_end}", "-q", pass_fds=(read_end,), stderr=subprocess.PIPE)
+    os.close(read_end)
+    _, err = child.communicate(timeout=300)
+    assert child.returncode == 0 and (case / "o.csv").is_file(), err.decode()
+
+
 def test_leftover_temp_file_of_a_killed_run_is_removed_by_the_next(case):
     gone = subprocess.Popen([sys.executable, "-c", "pass"])
     gone.wait()

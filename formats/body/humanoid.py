@@ -41,7 +41,7 @@ from dlord.formats.body.markersets import MarkerRules, match_markers
 from dlord.formats.body.normalize import facing_yaw, rotated, up_rotation, yaw_matrix
 from dlord.formats.body.rotations import axis_angle
 from dlord.formats.body.units import guess_units
-from dlord.formats.errors import FormatError, unreadable
+from dlord.formats.errors import FormatError, refuse_unless_regular, unreadable
 from dlord.formats.motion import Motion
 
 _LIMBS = (("hip", "pelvis"), ("knee", "hip"), ("ankle", "knee"), ("toe", "ankle"),
@@ -330,6 +330,7 @@ class JointMap(dict):
 def read_joint_map(path: str | os.PathLike) -> JointMap:
     """canonical -> source joint name from a JSON object or 2-column CSV file; FormatError naming the file."""
     path = Path(path)
+    refuse_unless_regular(path, "a joint map file")
     try:
         text = path.read_text(encoding="utf-8-sig")
     except (OSError, UnicodeDecodeError) as exc:

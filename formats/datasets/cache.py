@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from dlord.formats.atomic import atomic_path
-from dlord.formats.errors import FormatError
+from dlord.formats.errors import FormatError, refuse_unless_regular
 
 SCHEMA_VERSION = 1
 
@@ -144,6 +144,7 @@ def load_cache(path: str | os.PathLike) -> Cache:
 
     if not os.path.exists(path):
         raise FormatError(path, "no such cache file")
+    refuse_unless_regular(path, "a cache file (.h5)")
     try:
         f = h5py.File(path, "r")
     except OSError as exc:

@@ -18,7 +18,7 @@ from typing import Iterable, Sequence
 import numpy as np
 
 from dlord.formats.body.joints import XIA_JOINTS
-from dlord.formats.errors import FormatError
+from dlord.formats.errors import FormatError, refuse_unless_regular
 
 # DESIGN.md §8: the 28 Xia content names, 1-based NN in file names; the coarse action is the prefix before '_'.
 XIA_CONTENT_NAMES = [
@@ -426,6 +426,7 @@ class FolderLayout(Layout):
 
     @staticmethod
     def _read_manifest(path: Path) -> dict[Path, ClipLabels]:
+        refuse_unless_regular(path, "a manifest file (.csv)")
         try:
             with open(path, newline="", encoding="utf-8") as f:
                 rows = list(csv.reader(f))
