@@ -228,6 +228,18 @@ def test_unsupported_output_extension(tmp_path):
         render([formats.read(XIA_SHORT)], tmp_path / "x.avi")
 
 
+@pytest.mark.parametrize("output, reason", [
+    ("-", "a picture cannot be written to stdout; give a .gif, .mp4 or .png file name"),
+    ("r14", "no extension to tell the picture's kind: give a .gif, .mp4 or .png file name"),
+])
+def test_an_output_without_a_pictures_extension_says_what_is_wrong(tmp_path, monkeypatch, output, reason):
+    """Both said `cannot render to '.'`."""
+    monkeypatch.chdir(tmp_path)
+    result = CliRunner().invoke(cli, ["render", str(XIA_SHORT), "-o", output])
+    assert result.exit_code == 1 and result.output == f"dlord: error: {output}: {reason}\n"
+    assert not list(tmp_path.iterdir())
+
+
 @pytest.mark.parametrize("name, side", [
     ("LeftFoot", "left"), ("LHipJoint", "left"), ("LThumb", "left"), ("lShoulder", "left"), ("Hand_L", "left"),
     ("hip_l", "left"), ("LASI", "left"), ("Subject:LFHD", "left"), ("RightArm", "right"), ("RHipJoint", "right"),

@@ -289,8 +289,12 @@ def picture_output(path: Path) -> tuple[str, str | None]:
     others); FormatError for another kind, or for an MP4 without ffmpeg (checked before anything is drawn, or a
     command that renders last would fail after its other outputs). ffmpeg is looked up once: a command that checked
     its pictures before its work gives it to `render`."""
+    if str(path) == "-":
+        raise FormatError(path, "a picture cannot be written to stdout; give a .gif, .mp4 or .png file name")
     path = Path(path)
     kind = path.suffix.lower().lstrip(".")
+    if not kind:
+        raise FormatError(path, "no extension to tell the picture's kind: give a .gif, .mp4 or .png file name")
     if kind not in OUTPUT_KINDS:
         raise FormatError(path, f"cannot render to '.{kind}' (use .gif, .mp4 or .png)")
     ffmpeg = find_ffmpeg() if kind == "mp4" else None
