@@ -672,6 +672,16 @@ def test_a_joint_map_that_names_no_joint_of_any_clip_is_said(tmp_path):
     assert refused.exit_code == 1 and "not a motion file" in refused.output and "Traceback" not in refused.output
 
 
+def test_an_empty_joint_map_is_said_to_list_nothing(tmp_path):
+    """An empty map was said to list `(it lists ; ...)`."""
+    empty = tmp_path / "empty.csv"
+    empty.write_text("")
+    result = run("stylize", "--style", STYLE, "--content", CONTENT, "-o", tmp_path / "o.bvh", "--joint-map", empty)
+    assert result.exit_code == 0, result.output
+    assert [line for line in result.stderr.splitlines() if "--joint-map" in line] == [
+        f"dlord: --joint-map {empty} names no joint of any of the 2 clips (it lists none: an empty file?): not used"]
+
+
 def test_encode_takes_a_joint_map_for_a_rig_the_mapping_cannot_place(tmp_path):
     """A rig's joint positions under names nothing goes by (j0, j1, ...) and without a tree map only by a
     --joint-map: encode takes one as stylize does (it had no such option), and the clip encodes as the named rig

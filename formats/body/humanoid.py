@@ -367,6 +367,8 @@ def names_a_joint(motion: Motion, joint_map: dict[str, str] | str | os.PathLike)
 def names_no_joint(joint_map: dict[str, str], of: str) -> str:
     """What is wrong with a joint map that names no joint of `of`, with the first names it lists."""
     names = list(joint_map.values())
+    if not names:
+        return f"names no joint of {of} (it lists none: an empty file?)"
     listed = ", ".join(f"'{name}'" for name in names[:3]) + (", ..." if len(names) > 3 else "")
     return f"names no joint of {of} (it lists {listed}; a map of another rig, or the wrong file?)"
 
