@@ -494,6 +494,8 @@ def check_values(motion: Motion) -> None:
     p = np.asarray(motion.positions)
     if p.size == 0:
         return
+    if np.isnan(p[::max(1, len(p) // 2000)]).all() and np.isnan(p).all():  # (nothing to map a body from)
+        raise FormatError(motion.source or None, "every position is missing (NaN): no joint is seen in any frame")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # (all-NaN frames of a marker clip)
         highest, lowest = np.nanmax(p, axis=(0, 1)), np.nanmin(p, axis=(0, 1))

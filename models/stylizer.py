@@ -19,7 +19,8 @@ from dlord.formats.motion import MAX_FPS, MIN_FPS, Motion, metres_per_unit  # (M
 # as --fps takes it)
 
 from .codes import Codes
-from dlord.formats.body.humanoid import CanonicalFrame, JointMapping, canonical_body, from_canonical
+from dlord.formats.body.humanoid import (CANONICAL_NAMES, CanonicalFrame, JointMapping, canonical_body,
+                                         from_canonical)
 
 from .engine import Clip, Engine, piece_bounds
 from .output import (SKELETONS, Gait, OutputFile, PriorCache, body_parents, fix_feet, output_body, shape_body,
@@ -342,16 +343,30 @@ class Stylizer:
         units, up = take.space(self.engine)
         root = root_joint(self.engine.bundle.parents)
         out = stitched(pieces, root, up, fps, hips)
-        name = take.joints[root] if take.joints is not None else None
-        if take.motion is None or name not in take.motion.joint_names:  # (a marker file's pelvis is no joint)
+        path = self.root_path(take)
+        if path is None:
             return out
         _, floor = floor_axes(up)
-        path = take.motion.positions[:, take.motion.joint_names.index(name)][:, list(floor)].astype(np.float64)
+        path = path[:, list(floor)]
         window = max(1, int(round(HEADING_WINDOW * take.motion.fps)))
         bounds = piece_bounds(take.motion.n_frames, len(pieces))[1:] - 1  # (each piece's last frame)
         ways = [path[b] - path[max(0, b - window)] for b in bounds]
         seams = (np.cumsum([len(p) for p in pieces]) - 1).tolist()
         return on_the_route(out, seams, ways, root, floor, fps, metres_per_unit(units, self.engine.bundle.norm) or 1.0)
+
+    def root_path(self, take: Placement) -> np.ndarray | None:
+        """[T, 3] (float64) the path of a content take's joint that is the model's root (a lab marker file's: its
+        pelvis centre, `MarkerRules.centres`), in its units and axes; None where it has none."""
+        motion, root = take.motion, root_joint(self.engine.bundle.parents)
+        if motion is None:
+            return None
+        if take.mapping is not None and take.mapping.markers is not None:
+            return take.mapping.markers.centres(motion.positions)[:, CANONICAL_NAMES.index(
+                self.engine.bundle.joint_names[root])]
+        name = take.joints[root] if take.joints is not None else None
+        if name not in motion.joint_names:
+            return None
+        return motion.positions[:, motion.joint_names.index(name)].astype(np.float64)
 
     def locked_on_the_floor(self, positions: list, feet: list, gaits: list, timings: list, spaces: list,
                             floored) -> tuple[list, list]:

@@ -55,7 +55,7 @@ def scale_c3d(path: Path, scale: float) -> Path:
 
 def joint_position_files(folder: Path) -> dict[str, Path]:
     """A clip of joint positions (NPZ) whose head is missing in every frame, one of no frames (an archive a writer
-    could not make), and a lab's C3D of its header and parameters only (its data cut off)."""
+    could not make), one missing everywhere, and a lab's C3D of its header and parameters only (its data cut off)."""
     from dlord import formats
 
     clip = formats.read(XIA[0])
@@ -63,7 +63,8 @@ def joint_position_files(folder: Path) -> dict[str, Path]:
     headless[:, clip.joint_names.index("Head")] = np.nan
     formats.write(clip.subset(clip.joint_names), folder / "no_head.npz")  # (written, then its positions replaced)
     out = {}
-    for name, positions in (("no_head.npz", headless), ("no_frames.npz", clip.positions[:0])):
+    for name, positions in (("no_head.npz", headless), ("no_frames.npz", clip.positions[:0]),
+                            ("all_missing.npz", np.full_like(clip.positions, np.nan))):
         arrays = dict(np.load(folder / "no_head.npz"))
         arrays["positions"] = positions
         np.savez(folder / name, **arrays)

@@ -417,6 +417,49 @@ def test_a_long_walk_keeps_its_length_steps_and_route_in_its_own_style(tmp_path)
     assert abs(turn - own_turn) < 20, (turn, own_turn)
 
 
+GAIT_C3D = SHARED_DATA / "c3d_marker_samples" / "BTKData" / "C3DSamples" / "others" / "Gait.c3d"
+
+
+@pytest.mark.skipif(not GAIT_C3D.exists(), reason="needs ../shared/data (BTK's Gait.c3d, a lab walk of markers)")
+def test_a_long_marker_take_goes_the_takes_way(tmp_path):
+    """A lab's marker walk (2 s of Gait.c3d's markers) laid end to end 14 times, each lap turned 10 degrees more:
+    its output turns as the take does, the route read on the markers' pelvis centre (the rig has no pelvis joint;
+    before, each piece went on straight: 2 degrees of the take's 129)."""
+    walk = formats.read(GAIT_C3D)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # (frames of no marker)
+        centre = np.nanmean(walk.positions.astype(np.float64), axis=1)
+    seen = np.flatnonzero(np.isfinite(centre).all(axis=1))
+    markers, centre = walk.positions[seen[0]:seen[-1] + 1].astype(np.float64), centre[seen[0]:seen[-1] + 1]
+    laps = []
+    for k in range(14):
+        turn, lap = np.deg2rad(10 * k), markers.copy()
+        lap[..., :2] -= centre[0, :2]  # (Z up)
+        x, y = lap[..., 0].copy(), lap[..., 1].copy()
+        lap[..., 0], lap[..., 1] = np.cos(turn) * x - np.sin(turn) * y, np.sin(turn) * x + np.cos(turn) * y
+        if laps:
+            lap[..., :2] += np.nanmean(laps[-1][-1], axis=0)[:2] - np.nanmean(lap[0], axis=0)[:2]
+        laps.append(lap)
+    take = Motion(np.concatenate(laps).astype(np.float32), list(walk.joint_names), walk.parents, walk.fps, walk.units,
+                  walk.up_axis, "laps")
+    formats.write(take, tmp_path / "laps.c3d")
+    assert run("stylize", "--style", "normal", "--content", tmp_path / "laps.c3d", "-o",
+               tmp_path / "out.c3d").exit_code == 0
+
+    def heading_change(motion: Motion) -> float:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # (frames of missing markers)
+            path = np.nanmean(motion.positions.astype(np.float64), axis=1)[:, :2]
+        edge = int(1.5 * motion.fps)
+        first, last = path[edge] - path[0], path[-1] - path[-1 - edge]
+        turn = np.degrees(np.arctan2(last[1], last[0]) - np.arctan2(first[1], first[0]))
+        return (turn + 180) % 360 - 180
+
+    assert walk.up_axis == "z"
+    own, got = heading_change(take), heading_change(formats.read(tmp_path / "out.c3d"))
+    assert own > 100 and abs(got - own) < 30, (got, own)
+
+
 def test_a_style_only_xia_has_walks_at_a_walking_pace(engine):
     """The built-in model's duration model has a term per dataset and is read at Bandai-2's (the generator makes
     that dataset's step counts): the example walk restyled sexy, a style only the Xia subset's 2-s takes have,

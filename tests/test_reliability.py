@@ -196,6 +196,8 @@ REFUSED = [
     # found by the twenty-second session's QA pass: tracebacks (All-NaN slice, cannot reshape)
     ("a joint never seen: stylize", ["stylize", "--style", "elderly", "--content", "no_head.npz", "-o", "o.csv"], 1,
      r"no_head\.npz: Head \(head\) has no position in any frame$"),
+    ("every position missing", ["stylize", "--style", "elderly", "--content", "all_missing.npz", "-o", "o.csv"], 1,
+     r"all_missing\.npz: every position is missing \(NaN\): no joint is seen in any frame$"),
     ("no frames: NPZ", ["info", "no_frames.npz"], 1, r"no_frames\.npz: the file has 0 frames$"),
     ("no frames: convert", ["convert", "no_frames.npz", "-o", "o.csv"], 1, r"no_frames\.npz: the file has 0 frames$"),
     ("no frames: C3D", ["convert", "no_frames.c3d", "--allow-truncated", "-o", "o.csv"], 1,
