@@ -290,7 +290,7 @@ class Stylizer:
         if self.cuts:  # (`cuts`: the clip's own length, from the start of the style's longer one)
             positions = [p[:w.transform.timing(None, self.fps)[0]] for p, w in zip(positions, where)]
         if joined is not None and any(len(clips) > 1 for clips in joined[0]):  # (a long take's pieces, as one)
-            groups, root, names = joined[0], root_joint(self.engine.bundle.parents), self.engine.bundle.joint_names
+            groups, names = joined[0], self.engine.bundle.joint_names
             hips = next(((names.index(left), names.index(right)) for left, right in HIP_CANDIDATES
                          if left in names and right in names), None)
             positions = [positions[ks[0]] if len(ks) == 1 else
