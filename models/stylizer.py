@@ -460,7 +460,8 @@ class Stylizer:
             seconds = self.engine.predict_duration(codes.class_, codes.content)
             starts = np.cumsum([0] + [len(pieces[k]) for k in long])
             for k, a, b in zip(long, starts[:-1], starts[1:]) if seconds is not None else ():
-                count = int(round(contents[k].motion.duration / float(np.median(seconds[a:b]))))
+                usual = max(float(np.median(seconds[a:b])), SHORTEST_PIECE)
+                count = int(round(contents[k].motion.duration / usual))
                 if count > len(pieces[k]):
                     pieces[k] = self.engine.pieces(contents[k], count)
         return pieces
@@ -661,6 +662,7 @@ def stitched(clips: list[np.ndarray], root: int, up: str, fps: float,
     return np.concatenate(out)
 
 
+SHORTEST_PIECE = 2.0  # seconds: a long take's pieces are no shorter, whatever the duration model says (`take_pieces`)
 HEADING_WINDOW, HEADING_TRAVEL = 1.0, 0.2  # the seconds before a long take's seam over which `on_the_route` reads
 # the way the take and its output go; the metres the root must go in them for it to have a way
 
