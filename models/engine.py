@@ -411,7 +411,7 @@ class Engine:
         return np.where(moved, np.exp(held), seconds)
 
     def output_seconds(self, class_codes: np.ndarray, content_codes: np.ndarray, own_class_codes: np.ndarray,
-                       content_seconds: np.ndarray) -> np.ndarray | None:
+                       content_seconds: np.ndarray, pieces: np.ndarray | bool = False) -> np.ndarray | None:
         """[N] seconds an output lasts with --duration predicted, or None without a duration model: the model's
         duration for these codes, moved towards the content clip's own length times the style's change of tempo
         (the model's duration for the codes over that for the clip's own class) as far as the clip is longer than
@@ -424,7 +424,10 @@ class Engine:
         built-in model: acceleration 5.5x the content clip's, 1.8x at the linear duration model's duration, 1.95x at
         that of the model with the codes' products, `bundle.duration_features`). Bandai-2 test pairs
         (2000), the built-in model: error against the target cell's real takes 0.091 (the model's duration alone
-        0.091, the content's length times the tempo ratio 0.117, the content's length 0.327)."""
+        0.091, the content's length times the tempo ratio 0.117, the content's length 0.327). A piece of a longer
+        take (`pieces`, `Stylizer.take_pieces`: cut about the model's duration for it) lasts its own length times
+        the tempo ratio: each piece at the model's duration added a piece's worth of walking where its count was
+        rounded up (an 18.6-s walk in three pieces restyled in its own style: 21.9 s, 27 m of its 20)."""
         predicted = self.predict_duration(class_codes, content_codes)
         if predicted is None:
             return None
@@ -432,17 +435,19 @@ class Engine:
         seconds = np.asarray(content_seconds, np.float64)
         ratio = np.where(seconds > own, seconds / own, 1.0)
         unlike = np.clip((np.log(ratio) - np.log(TYPICAL)) / np.log(UNLIKE / TYPICAL), 0.0, 1.0)  # ratio >= 1
-        return predicted * np.minimum(ratio, UNLIKE) ** unlike
+        return np.where(pieces, predicted * seconds / own, predicted * np.minimum(ratio, UNLIKE) ** unlike)
 
     def predicted_frames(self, class_code: np.ndarray, content_code: np.ndarray, fps: float,
-                         own_class_code: np.ndarray | None = None, content_seconds: float = 0.0) -> int | None:
+                         own_class_code: np.ndarray | None = None, content_seconds: float = 0.0,
+                         piece: bool = False) -> int | None:
         """Frames at `fps` of one output of these codes by the duration model (`output_seconds` given the content
-        clip's own class code and length; the model's duration alone without), or None without one."""
+        clip's own class code and length, and whether it is a piece of a longer take; the model's duration alone
+        without), or None without one."""
         if own_class_code is None:
             seconds = self.predict_duration(class_code[None], content_code[None])
         else:
             seconds = self.output_seconds(class_code[None], content_code[None], own_class_code[None],
-                                          np.array([content_seconds]))
+                                          np.array([content_seconds]), piece)
         return max(2, int(round(float(seconds[0]) * fps)) + 1) if seconds is not None else None
 
     def decode(self, class_codes: np.ndarray, content_codes: np.ndarray, au_codes: np.ndarray) -> np.ndarray:

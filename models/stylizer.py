@@ -235,7 +235,7 @@ class Stylizer:
 
     # ------------------------------------------------------------------------------------------ placing
     def timing(self, transform: ClipTransform, class_code: np.ndarray, content_code: np.ndarray,
-               own_class: np.ndarray | None = None, travels: bool = False) -> tuple[int, float]:
+               own_class: np.ndarray | None = None, travels: bool = False, piece: bool = False) -> tuple[int, float]:
         """(frames, fps) of an output: --frames wins (at --fps, else the content clip's rate); else with --duration
         predicted the model's duration for these codes (when it has a duration model; given the content clip's own
         class code, as far as the clip is unusually long its length at the style's tempo, `Engine.output_seconds`)
@@ -245,7 +245,7 @@ class Stylizer:
         if self.frames is None and (self.duration == "predicted" or self.cuts and travels):
             rate = float(self.fps) if self.fps is not None else transform.fps
             seconds = (transform.n_frames - 1) / transform.fps if transform.n_frames > 1 else 0.0
-            predicted = self.engine.predicted_frames(class_code, content_code, rate, own_class, seconds)
+            predicted = self.engine.predicted_frames(class_code, content_code, rate, own_class, seconds, piece)
             if predicted is not None and (self.duration == "predicted"
                                           or predicted > CUT_BEYOND * transform.timing(None, self.fps)[0]):
                 frames, fps = predicted, rate
@@ -264,15 +264,16 @@ class Stylizer:
         return output_body(self.engine, self.skeleton, class_code, units, styles, content_clip, weights, frame)
 
     def timings(self, where: list[Placement], class_code: np.ndarray, content_code: np.ndarray,
-                own_class: np.ndarray | None = None) -> list[tuple[int, float]]:
-        """(frames, fps) of each output (`timing`): per output its place, class and content codes (rows of [N, C])
-        and content clip's own class code (`own_class`)."""
+                own_class: np.ndarray | None = None, pieces: np.ndarray | None = None) -> list[tuple[int, float]]:
+        """(frames, fps) of each output (`timing`): per output its place, class and content codes (rows of [N, C]),
+        content clip's own class code (`own_class`) and whether that clip is a piece of a longer take (`pieces`)."""
         travels: dict = {}  # (once per content clip)
         for w in where:
             if self.cuts and id(w.motion) not in travels:
                 travels[id(w.motion)] = w.travels(self.engine)
         return [self.timing(w.transform, class_code[n], content_code[n], own_class[n] if own_class is not None
-                            else None, travels.get(id(w.motion), False)) for n, w in enumerate(where)]
+                            else None, travels.get(id(w.motion), False), bool(pieces is not None and pieces[n]))
+                for n, w in enumerate(where)]
 
     def place(self, normalized: np.ndarray, where: list[Placement], timings: list[tuple[int, float]], body: list,
               style: list, joined: tuple[list[list[int]], list[Placement]] | None = None) -> list[Stylized]:
@@ -430,7 +431,8 @@ class Stylizer:
                    own.repeat(samples))
         rows = np.repeat(np.arange(len(parts)), samples)  # each generated clip's part
         where = [Placement.of(parts[p][2]) for p in rows]
-        timings = self.timings(where, codes.class_[rows], codes.content[rows], own.class_[rows])
+        in_pieces = np.array([len(clips) > 1 for clips in pieces for _ in clips], bool)  # (per part)
+        timings = self.timings(where, codes.class_[rows], codes.content[rows], own.class_[rows], in_pieces[rows])
         generated = self.generate(self.with_au(codes, au, samples, seed), sources=sources,
                                   seconds=seconds_of(timings))
         # per output (job j, sample k, in that order): its generated clips, the pieces of its take in order (job j's
@@ -634,7 +636,7 @@ def on_floor_of(positions: np.ndarray, where: Placement, joint_names: list[str],
                             tolerance=TOE_DIP).astype(np.float32)
 
 
-TRANSITION = 0.25  # seconds over which a long take's piece eases from where the one before it ended (`stitched`)
+TRANSITION = 0.5  # seconds over which a long take's piece eases from where the one before it ended (`stitched`)
 
 
 def stitched(clips: list[np.ndarray], root: int, up: str, fps: float,

@@ -415,6 +415,13 @@ def test_a_long_walk_keeps_its_length_steps_and_route_in_its_own_style(tmp_path)
     assert abs(out.duration / take.duration - 1) < 0.15, (out.duration, take.duration)
     assert abs(steps / own_steps - 1) < 0.25, (steps, own_steps)
     assert abs(turn - own_turn) < 20, (turn, own_turn)
+    # two laps (18.6 s), cut into three pieces (a count rounded up): each at its own length at the style's tempo,
+    # not at the model's whole duration for a take (21.9 s)
+    formats.write(replace(take, positions=take.positions[:2 * walk.n_frames]), tmp_path / "two.npz")
+    assert run("stylize", "--style", "normal", "--content", tmp_path / "two.npz", "-o",
+               tmp_path / "out_two.npz").exit_code == 0
+    two = formats.read(tmp_path / "out_two.npz")
+    assert abs(two.duration / (2 * walk.duration) - 1) < 0.08, two.duration
 
 
 GAIT_C3D = SHARED_DATA / "c3d_marker_samples" / "BTKData" / "C3DSamples" / "others" / "Gait.c3d"
@@ -1246,6 +1253,21 @@ def test_pieces_are_stitched_facing_and_going_on_as_the_one_before_ended():
     np.testing.assert_allclose(joined[60], first[-1] + (first[-1] - first[-2]), atol=1e-5)  # (one step on)
     np.testing.assert_allclose(joined[61:] - joined[60:-1], np.broadcast_to(first[1] - first[0], (59, 4, 3)),
                                atol=1e-5)  # (along +x, facing as the first piece)
+
+
+def test_a_pieces_pose_eases_in_over_half_a_second():
+    """The pose a piece starts in is eased from where the one before would have been (an inertialized transition):
+    over a quarter of a second a hand whipped through every seam of a long take restyled proud (6.1 m/s against its
+    3.8 elsewhere); over `TRANSITION`, half a second, a 0.6-m jump in a hand's place moves it at under 2 m/s."""
+    from dlord.models.stylizer import TRANSITION, stitched
+
+    body = np.array([[0, 0, 1.0], [0, 0.1, 0.9], [0, -0.1, 0.9], [0.3, 0.4, 1.2]], np.float32)  # root, hips, a hand
+    first, second = np.repeat(body[None], 30, axis=0), np.repeat(body[None], 60, axis=0)
+    second[:, 3, 2] -= 0.6  # (the second piece's hand starts 0.6 m lower)
+    joined = stitched([first, second], 0, "z", 30.0, hips=(1, 2))
+    speed = np.linalg.norm(np.diff(joined[:, 3], axis=0), axis=1) * 30.0
+    assert TRANSITION == 0.5 and speed.max() < 2.0, speed.max()
+    np.testing.assert_allclose(joined[-1], second[-1], atol=1e-6)  # (eased in, then the piece as it is)
 
 
 def _long_walk(engine, path):
