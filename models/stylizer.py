@@ -338,9 +338,9 @@ class Stylizer:
 
     def along_the_take(self, pieces: list[np.ndarray], take: Placement, fps: float,
                        hips: tuple[int, int] | None) -> np.ndarray:
-        """A long take's outputs, piece after piece, as one clip (`stitched`) that goes the take's way at each seam
-        (`on_the_route`: the take's root, the model's root joint on its rig, over the seconds before each piece
-        of it, `Engine.pieces`)."""
+        """A long take's outputs, piece after piece, as one clip (`stitched`) that goes the take's way at each
+        piece's end (`on_the_route`: the take's root, `root_path`, over the second to the end of each of its pieces,
+        `Engine.pieces`)."""
         units, up = take.space(self.engine)
         root = root_joint(self.engine.bundle.parents)
         out = stitched(pieces, root, up, fps, hips)
@@ -665,8 +665,8 @@ def stitched(clips: list[np.ndarray], root: int, up: str, fps: float,
 
 
 SHORTEST_PIECE = 2.0  # seconds: a long take's pieces are no shorter, whatever the duration model says (`take_pieces`)
-HEADING_WINDOW, HEADING_TRAVEL = 1.0, 0.2  # the seconds before a long take's seam over which `on_the_route` reads
-# the way the take and its output go; the metres the root must go in them for it to have a way
+HEADING_WINDOW, HEADING_TRAVEL = 1.0, 0.2  # the seconds to a long take's piece's end over which `on_the_route`
+# reads the way the take and its output go; the metres the root must go in them for it to have a way
 
 
 def facing(pose: np.ndarray, hips: tuple[int, int], floor) -> float:
