@@ -350,10 +350,13 @@ class Stylizer:
         _, floor = floor_axes(up)
         path = path[:, list(floor)]
         window = max(1, int(round(HEADING_WINDOW * take.motion.fps)))
-        bounds = piece_bounds(take.motion.n_frames, len(pieces))[1:] - 1  # (each piece's last frame)
-        ways = [path[b] - path[max(0, b - window)] for b in bounds]
+        ends = piece_bounds(take.motion.n_frames, len(pieces))[1:] - 1  # (each piece's last frame)
+        start = min(int(round(START_WINDOW * take.motion.fps)), ends[0])  # (and the way it sets off)
+        ways = [path[start] - path[0]] + [path[b] - path[max(0, b - window)] for b in ends]
         seams = (np.cumsum([len(p) for p in pieces]) - 1).tolist()
-        return on_the_route(out, seams, ways, root, floor, fps, metres_per_unit(units, self.engine.bundle.norm) or 1.0)
+        seams = [min(int(round(START_WINDOW * fps)), seams[0])] + seams
+        return on_the_route(out, seams, ways, root, floor, fps, metres_per_unit(units, self.engine.bundle.norm) or 1.0,
+                            first_window=seams[0])
 
     def root_path(self, take: Placement) -> np.ndarray | None:
         """[T, 3] (float64) the path of a content take's joint that is the model's root (a lab marker file's: its
@@ -664,6 +667,7 @@ def stitched(clips: list[np.ndarray], root: int, up: str, fps: float,
     return np.concatenate(out)
 
 
+START_WINDOW = 2.0  # seconds from a long take's first frame over which `along_the_take` reads the way it sets off
 SHORTEST_PIECE = 2.0  # seconds: a long take's pieces are no shorter, whatever the duration model says (`take_pieces`)
 HEADING_WINDOW, HEADING_TRAVEL = 1.0, 0.2  # the seconds to a long take's piece's end over which `on_the_route`
 # reads the way the take and its output go; the metres the root must go in them for it to have a way
@@ -676,7 +680,7 @@ def facing(pose: np.ndarray, hips: tuple[int, int], floor) -> float:
 
 
 def on_the_route(clip: np.ndarray, seams: list[int], ways: list[np.ndarray], root: int, floor, fps: float,
-                 metres_per_unit: float) -> np.ndarray:
+                 metres_per_unit: float, first_window: int | None = None) -> np.ndarray:
     """A long take's output [T, J, 3] (its pieces `stitched`, piece k ending at frame `seams[k]`) turned about the
     vertical, little by little, so that it goes the way the take went (`ways[k]`: its root's step over the
     `HEADING_WINDOW` seconds to the end of piece k, in the output's floor plane) over those seconds to the end of
@@ -686,8 +690,9 @@ def on_the_route(clip: np.ndarray, seams: list[int], ways: list[np.ndarray], roo
     than `HEADING_TRAVEL`) sets none."""
     window = max(1, int(round(HEADING_WINDOW * fps)))
     knots, angles = [0], [0.0]
-    for seam, way in zip(seams, ways):
-        went = (clip[seam, root] - clip[max(0, seam - window), root])[list(floor)].astype(np.float64)
+    for k, (seam, way) in enumerate(zip(seams, ways)):
+        back = first_window if k == 0 and first_window is not None else window
+        went = (clip[seam, root] - clip[max(0, seam - back), root])[list(floor)].astype(np.float64)
         if min(np.linalg.norm(went), np.linalg.norm(way)) * metres_per_unit >= HEADING_TRAVEL:
             knots.append(seam)
             angles.append(float(np.arctan2(way[1], way[0]) - np.arctan2(went[1], went[0])))
