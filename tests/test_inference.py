@@ -414,7 +414,7 @@ def test_a_long_walk_keeps_its_length_steps_and_route_in_its_own_style(tmp_path)
     (steps, turn), (own_steps, own_turn) = steps_and_turn(out), steps_and_turn(take)
     assert abs(out.duration / take.duration - 1) < 0.15, (out.duration, take.duration)
     assert abs(steps / own_steps - 1) < 0.25, (steps, own_steps)
-    assert abs(turn - own_turn) < 20, (turn, own_turn)
+    assert abs(turn - own_turn) < 9, (turn, own_turn)  # (12 degrees off before the way it sets off was read too)
     # two laps (18.6 s), cut into three pieces (a count rounded up): each at its own length at the style's tempo,
     # not at the model's whole duration for a take (21.9 s)
     formats.write(replace(take, positions=take.positions[:2 * walk.n_frames]), tmp_path / "two.npz")
