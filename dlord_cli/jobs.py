@@ -170,7 +170,9 @@ def written_line(info: dict) -> str:
     seconds, content = info.get("seconds"), info.get("content_seconds")
     if info.get("duration") == "predicted" and content and content >= MIN_SECONDS_TO_LABEL and \
             not 2 / 3 <= seconds / content <= 3 / 2:  # (a pose has no length to compare with: it was warned of)
-        line += f" ({seconds:.1f} s from a {content:.1f}-s content clip: the style's duration for the action)"
+        line += f" ({seconds:.1f} s from a {content:.1f}-s content clip: " + (
+            f"restyled in {info['pieces']} pieces, at the style's tempo)" if info.get("pieces", 1) > 1 else
+            "the style's duration for the action)")
     if "ik_error_mean_cm" in info:
         line += f", IK fit error mean {info['ik_error_mean_cm']:.2g} cm, max {info['ik_error_max_cm']:.2g} cm"
     elif "ik_error_mean" in info:

@@ -95,6 +95,7 @@ class Stylized:
     style_joints: list[str | None] | None = None  # the style rig's
     shaped: bool = False  # positions already on `body` (locking the feet keeps every bone): not shaped again
     markers: MarkerAttachment | None = None  # the content's lab markers, which a position file carries
+    pieces: int = 1  # the long take's pieces it was restyled in (`Stylizer.take_pieces`)
 
 
 class Stylizer:
@@ -332,9 +333,11 @@ class Stylizer:
             if self.fix_feet:
                 positions, feet = self.locked_on_the_floor(list(positions), list(feet), gaits, timings, spaces,
                                                            floored)
+        counts = [len(ks) for ks in joined[0]] if joined is not None else [1] * len(positions)
         return [Stylized(p, fps, units, up, w.motion, s.motion if s is not None else None, b, f, w.joints,
-                         s.joints if s is not None else None, shaped=True, markers=w.markers)
-                for p, (_, fps), (units, up), w, b, s, f in zip(positions, timings, spaces, where, body, style, feet)]
+                         s.joints if s is not None else None, shaped=True, markers=w.markers, pieces=n)
+                for p, (_, fps), (units, up), w, b, s, f, n in zip(positions, timings, spaces, where, body, style,
+                                                                   feet, counts)]
 
     def along_the_take(self, pieces: list[np.ndarray], take: Placement, fps: float,
                        hips: tuple[int, int] | None) -> np.ndarray:
@@ -540,6 +543,7 @@ class Stylizer:
                 info["seconds"] = result[1].duration
                 info["content_seconds"] = out.content.duration
                 info["duration"] = "predicted" if self.frames is None and self.duration == "predicted" else "given"
+                info["pieces"] = out.pieces
             if out.feet:  # (what the file says, `_written`'s, where it was read there)
                 info.update({key: value for key, value in out.feet.items() if key not in info})
         return results

@@ -365,10 +365,11 @@ def test_a_long_take_is_not_squeezed_into_the_models_usual_duration(tmp_path):
     clip = engine.prepare(formats.read(tmp_path / "long_walk.bvh"))
     own, elderly = engine.encode([clip]), engine.label_code("elderly", "class")
     usual = engine.predicted_frames(elderly, own.content[0], clip.transform.fps)
-    assert run("stylize", "--style", "elderly", "--content", tmp_path / "long_walk.bvh", "-o",
-               tmp_path / "out.npz").exit_code == 0
+    result = run("stylize", "--style", "elderly", "--content", tmp_path / "long_walk.bvh", "-o", tmp_path / "out.npz")
+    assert result.exit_code == 0
     frames = formats.read(tmp_path / "out.npz").n_frames
     assert 1.2 * usual < frames < 2 * long.n_frames, (frames, usual, long.n_frames)
+    assert re.search(r"s from a 27\.2-s content clip: restyled in \d+ pieces, at the style's tempo\)", result.output)
 
 
 BANDAI_WALK = SHARED_DATA / "bandai_namco" / "Bandai-Namco-Research-Motiondataset-2" / "data" / "dataset-2_walk_normal_003.bvh"
