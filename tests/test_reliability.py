@@ -458,8 +458,13 @@ def test_ctrl_c_as_the_worker_processes_start_says_one_line(case):
     def forkserver_of(pid: int) -> bool:
         return any(b"forkserver" in _cmdline(p) for p in _descendants(pid))
 
+    source = case / "many"  # (enough clips that the workers are still reading: a run that had ended and was
+    source.mkdir()  # leaving, its handlers already Python's defaults, died of the signal, no line at all)
+    for i in range(40):
+        for clip in (case / "src").iterdir():
+            shutil.copy(clip, source / clip.name.replace("_18_", f"_{i:02d}_"))
     for delay in (0.05, 0.3):  # (as the forkserver imports its modules; as the workers read)
-        child = _run_dlord("preprocess", str(case / "src"), "-o", str(case / "c.h5"), "--workers", "2", "-q",
+        child = _run_dlord("preprocess", str(source), "-o", str(case / "c.h5"), "--workers", "2", "-q",
                            stderr=subprocess.PIPE, start_new_session=True, preexec_fn=_as_terminal_job)
         deadline = time.monotonic() + 60
         while not forkserver_of(child.pid) and time.monotonic() < deadline and child.poll() is None:
