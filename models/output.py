@@ -503,24 +503,29 @@ def _carried_and_locked(clips: np.ndarray, lower: np.ndarray, feet: list[int], p
 def content_gait(engine: Engine, content: Motion | None, joints: list[str | None] | None) -> Gait:
     """What an output's feet may do (`Gait`): what its content clip's own do (a run lands on a rolling foot and
     leaves the floor), `joints` the content rig's name of each model joint; without a clip, `Gait()`."""
-    if content is None or joints is None:
-        return Gait()
-    return gait_of(engine, content, [joints[f] for f in foot_indices(engine.bundle.joint_names)])
+    return content_gaits(engine, [content], [joints])[0]
 
 
-def gait_of(engine: Engine, clip: Motion, feet: list[str | None], grounded: bool = True) -> Gait:
-    """What a clip's feet do (`Gait`), read on its joints named `feet` (those it has): a content clip's, and a
-    written output's on the rig it is written on, by one measure (`grounded=False`: its slide alone)."""
-    return gaits_of(engine, [clip], [feet], grounded)[0]
+def content_gaits(engine: Engine, contents: list[Motion | None], joints: list) -> list[Gait]:
+    """`content_gait` of each content clip (its rig's names of the model joints, `joints[k]`), a batch's at once
+    (`gaits_of`)."""
+    feet = foot_indices(engine.bundle.joint_names)
+    known = [k for k, (content, names) in enumerate(zip(contents, joints)) if content is not None and names is not None]
+    read = gaits_of(engine, [contents[k] for k in known], [[joints[k][f] for f in feet] for k in known])
+    out = [Gait()] * len(contents)
+    for k, gait in zip(known, read):
+        out[k] = gait
+    return out
 
 
 def gaits_of(engine: Engine, clips: list[Motion], feet: list[list[str | None]], grounded: bool = True) -> list[Gait]:
-    """`gait_of` of each clip (its joints named `feet[k]`), the clips of one up axis read end to end at once: a
-    batch's written outputs cost a few numpy calls, not a few per output."""
+    """What each clip's feet do (`Gait`), read on its joints named `feet[k]` (those it has): a content clip's, and a
+    written output's on the rig it is written on, by one measure (`grounded=False`: its slide alone). The clips of
+    one up axis and number of feet are read end to end at once: a batch costs a few numpy calls, not a few per clip."""
     from dlord.formats.body.contacts import grounded_share, support_speed
 
     out = [Gait()] * len(clips)
-    pieces: dict = {}  # up axis -> (clip, its points [n, F, 3] and windows' lengths, rate, scale) per clip
+    groups: dict = {}  # (up axis, feet) -> per clip: (its index, its points [n, F, 3], windows' lengths, rate, scale)
     for k, (clip, names) in enumerate(zip(clips, feet)):
         index = {name: j for j, name in enumerate(clip.joint_names)}
         rig = [index[name] for name in names if name in index]
@@ -535,8 +540,8 @@ def gaits_of(engine: Engine, clips: list[Motion], feet: list[list[str | None]], 
         else:
             points, lengths = clip.positions[:, rig], [clip.n_frames]
         scale = metres_per_unit(clip.units, engine.bundle.norm) or 1.0
-        pieces.setdefault((clip.up_axis, len(rig)), []).append((k, points, lengths, clip.fps, scale))
-    for (up, n_feet), group in pieces.items():
+        groups.setdefault((clip.up_axis, len(rig)), []).append((k, points, lengths, clip.fps, scale))
+    for (up, n_feet), group in groups.items():
         lengths = [n for _, _, windows, _, _ in group for n in windows]
         per_window = [(fps, scale) for _, _, windows, fps, scale in group for _ in windows]
         points = np.concatenate([np.asarray(p, np.float64) for _, p, _, _, _ in group])
@@ -699,8 +704,8 @@ def _with_stance_slides(engine: Engine, results: list, feet: list[list[str] | No
     all at once (`gaits_of`); `feet`: per output its rig's foot joints, None for the model's own."""
     model_feet = [engine.bundle.joint_names[f] for f in foot_indices(engine.bundle.joint_names)]
     written = [k for k, r in enumerate(results) if not isinstance(r, FormatError)]
-    gaits = gaits_of(engine, [results[k][1] for k in written], [model_feet if feet[k] is None else feet[k] for k in written],
-                     grounded=False)
+    gaits = gaits_of(engine, [results[k][1] for k in written],
+                     [model_feet if feet[k] is None else feet[k] for k in written], grounded=False)
     for k, gait in zip(written, gaits):
         if gait.slide is not None:
             results[k][0]["stance_slide"] = gait.slide

@@ -24,7 +24,7 @@ from dlord.formats.body.humanoid import (CANONICAL_NAMES, CanonicalFrame, JointM
 
 from .engine import Clip, Engine, piece_bounds
 from .output import (SKELETONS, Gait, OutputFile, PriorCache, body_parents, fix_feet, output_body, shape_body,
-                     content_gait, write_outputs)
+                     content_gaits, write_outputs)
 from .timewarp import timing_of, warp
 
 DURATIONS = ("predicted", "content")
@@ -305,11 +305,10 @@ class Stylizer:
         if positions:  # on B's body first (the floor is B's on its own bones), feet locked or not
             ups = [up for _, up in spaces]
             positions = shape_body(self.engine, positions, body, ups)
-            gaits_of: dict = {}  # (once per content clip)
-            for w in where:
-                if id(w.motion) not in gaits_of and w.gait is None:
-                    gaits_of[id(w.motion)] = content_gait(self.engine, w.motion, w.joints)
-            gaits = [w.gait if w.gait is not None else gaits_of[id(w.motion)] for w in where]
+            contents = {id(w.motion): w for w in where if w.gait is None}  # (once per content clip)
+            read = dict(zip(contents, content_gaits(self.engine, [w.motion for w in contents.values()],
+                                                    [w.joints for w in contents.values()])))
+            gaits = [w.gait if w.gait is not None else read[id(w.motion)] for w in where]
             if self.fix_feet:
                 positions, feet = zip(*fix_feet(self.engine, positions, [fps for _, fps in timings],
                                                 [units for units, _ in spaces], ups, gaits))
