@@ -351,14 +351,15 @@ class Stylizer:
             return out
         _, floor = floor_axes(up)
         path = path[:, list(floor)]
-        window = max(1, int(round(HEADING_WINDOW * take.motion.fps)))
-        ends = piece_bounds(take.motion.n_frames, len(pieces))[1:] - 1  # (each piece's last frame)
-        start = min(int(round(START_WINDOW * take.motion.fps)), ends[0])  # (and the way it sets off)
-        ways = [path[start] - path[0]] + [path[b] - path[max(0, b - window)] for b in ends]
-        seams = (np.cumsum([len(p) for p in pieces]) - 1).tolist()
-        seams = [min(int(round(START_WINDOW * fps)), seams[0])] + seams
-        return on_the_route(out, seams, ways, root, floor, fps, metres_per_unit(units, self.engine.bundle.norm) or 1.0,
-                            first_window=seams[0])
+
+        def spans(ends: np.ndarray, rate: float) -> list[tuple[int, int]]:  # (the way it sets off, each piece's end)
+            window = max(1, int(round(HEADING_WINDOW * rate)))
+            return [(0, min(int(round(START_WINDOW * rate)), int(ends[0])))] + [(max(0, b - window), b) for b in ends]
+
+        ways = [path[b] - path[a] for a, b in spans(piece_bounds(take.motion.n_frames, len(pieces))[1:] - 1,
+                                                      take.motion.fps)]
+        return on_the_route(out, spans(np.cumsum([len(p) for p in pieces]) - 1, fps), ways, root, floor,
+                            metres_per_unit(units, self.engine.bundle.norm) or 1.0)
 
     def root_path(self, take: Placement) -> np.ndarray | None:
         """[T, 3] (float64) the path of a content take's joint that is the model's root (a lab marker file's: its
@@ -682,22 +683,20 @@ def facing(pose: np.ndarray, hips: tuple[int, int], floor) -> float:
     return float(np.arctan2(line[1], line[0]))
 
 
-def on_the_route(clip: np.ndarray, seams: list[int], ways: list[np.ndarray], root: int, floor, fps: float,
-                 metres_per_unit: float, first_window: int | None = None) -> np.ndarray:
-    """A long take's output [T, J, 3] (its pieces `stitched`, piece k ending at frame `seams[k]`) turned about the
-    vertical, little by little, so that it goes the way the take went (`ways[k]`: its root's step over the
-    `HEADING_WINDOW` seconds to the end of piece k, in the output's floor plane) over those seconds to the end of
-    each piece: its route turns as the take's, where each piece's own drift of a few degrees, carried on from piece
-    to piece, took a 73-s straight walk restyled proud 40 m off to one side. The angle grows linearly from 0 at the
-    first frame from piece end to piece end; one where the output or the take goes nowhere in those seconds (less
-    than `HEADING_TRAVEL`) sets none."""
-    window = max(1, int(round(HEADING_WINDOW * fps)))
+def on_the_route(clip: np.ndarray, spans: list[tuple[int, int]], ways: list[np.ndarray], root: int, floor,
+                 metres_per_unit: float) -> np.ndarray:
+    """A long take's output [T, J, 3] (its pieces `stitched`) turned about the vertical, little by little, so that
+    over each of its `spans` (frames a to b: the first seconds, and the `HEADING_WINDOW` seconds to each piece's
+    end) it goes the way the take went over its own (`ways`: its root's step, in the output's floor plane): its
+    route turns as the take's, where each piece's own drift of a few degrees, carried on from piece to piece, took
+    a 73-s straight walk restyled proud 40 m off to one side. The angle grows linearly from 0 at the first frame
+    from span end to span end; a span where the output or the take goes nowhere (less than `HEADING_TRAVEL`) sets
+    none."""
     knots, angles = [0], [0.0]
-    for k, (seam, way) in enumerate(zip(seams, ways)):
-        back = first_window if k == 0 and first_window is not None else window
-        went = (clip[seam, root] - clip[max(0, seam - back), root])[list(floor)].astype(np.float64)
+    for (a, b), way in zip(spans, ways):
+        went = (clip[b, root] - clip[a, root])[list(floor)].astype(np.float64)
         if min(np.linalg.norm(went), np.linalg.norm(way)) * metres_per_unit >= HEADING_TRAVEL:
-            knots.append(seam)
+            knots.append(b)
             angles.append(float(np.arctan2(way[1], way[0]) - np.arctan2(went[1], went[0])))
     if len(knots) == 1:
         return clip
