@@ -171,6 +171,8 @@ def written_line(info: dict) -> str:
     if info.get("duration") == "predicted" and content and content >= MIN_SECONDS_TO_LABEL and \
             not 2 / 3 <= seconds / content <= 3 / 2:  # (a pose has no length to compare with: it was warned of)
         line += f" ({seconds:.1f} s from a {content:.1f}-s content clip: " + (
+            f"its {info['repetitions']} repetitions, each at the style's duration for the action)"
+            if "repetitions" in info else
             f"restyled in {info['pieces']} pieces, at the style's tempo)" if info.get("pieces", 1) > 1 else
             "the style's duration for the action)")
     if "ik_error_mean_cm" in info:

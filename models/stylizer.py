@@ -9,8 +9,8 @@ from typing import NamedTuple
 import numpy as np
 
 from dlord.formats.body.contacts import floor_axes, floor_height, grounded_share, out_of_the_floor
-from dlord.formats.body.geometry import (body_lengths, convert_space, gaussian_kernel, leg_ratio, root_joint,
-                                         vector_lengths)
+from dlord.formats.body.geometry import (body_lengths, convert_space, gaussian_kernel, leg_ratio, period,
+                                         root_joint, vector_lengths)
 from dlord.formats.body.joints import FOOT_JOINTS, HIP_CANDIDATES, ankle_indices, foot_indices
 from dlord.formats.body.markersets import MarkerAttachment
 from dlord.formats.body.normalize import ClipTransform
@@ -96,6 +96,7 @@ class Stylized:
     shaped: bool = False  # positions already on `body` (locking the feet keeps every bone): not shaped again
     markers: MarkerAttachment | None = None  # the content's lab markers, which a position file carries
     pieces: int = 1  # the long take's pieces it was restyled in (`Stylizer.take_pieces`)
+    repeated: bool = False  # those pieces are its take's repetitions, each restyled as a take (`repeated_takes`)
 
 
 class Stylizer:
@@ -429,15 +430,23 @@ class Stylizer:
         like the content clip (one encoder pass and batched decoding for all jobs)."""
         if not jobs:
             return []
-        # a long take in pieces (`Engine.pieces`); --frames N asks for N frames of the whole: it stays whole
+        # a long take in pieces (`Engine.pieces`), a repeated action one repetition a piece (`repeated_takes`);
+        # --frames N asks for N frames of the whole: it stays whole
         pieces = self.take_pieces([content for _, _, content in jobs])
         parts = [(styles, weights, piece) for (styles, weights, _), clips in zip(jobs, pieces) for piece in clips]
         codes, own = self.encode_jobs(parts)
+        repeated = self.repeated_takes(jobs, pieces, codes, own)
+        if repeated:
+            for j, count in repeated.items():
+                pieces[j] = [jobs[j][2]] * count
+            parts = [(styles, weights, piece) for (styles, weights, _), clips in zip(jobs, pieces) for piece in clips]
+            codes, own = self.encode_jobs(parts)
         sources = (np.repeat(np.stack([piece.normalized for _, _, piece in parts]), samples, 0),
                    own.repeat(samples))
         rows = np.repeat(np.arange(len(parts)), samples)  # each generated clip's part
         where = [Placement.of(parts[p][2]) for p in rows]
-        in_pieces = np.array([len(clips) > 1 for clips in pieces for _ in clips], bool)  # (per part)
+        in_pieces = np.array([len(clips) > 1 and j not in repeated for j, clips in enumerate(pieces) for _ in clips],
+                             bool)  # (per part: a long take's piece, at the style's tempo; a repetition is a take)
         timings = self.timings(where, codes.class_[rows], codes.content[rows], own.class_[rows], in_pieces[rows])
         generated = self.generate(self.with_au(codes, au, samples, seed), sources=sources,
                                   seconds=seconds_of(timings))
@@ -453,7 +462,63 @@ class Stylizer:
         placed = self.place(generated, where, timings, [bodies[job_of[p]] for p in rows],
                             [firsts[job_of[p]] for p in rows],
                             joined=(outputs, [Placement.of(jobs[n // samples][2]) for n in range(len(outputs))]))
+        for j in repeated:
+            for out in placed[j * samples:(j + 1) * samples]:
+                out.repeated = True
         return [placed[j * samples:(j + 1) * samples] for j in range(len(jobs))]
+
+    def repeated_takes(self, jobs: list[Job], pieces: list[list[Clip]], codes: Codes, own: Codes) -> dict[int, int]:
+        """{job: repetitions} for the content takes whose output is the style's clip of the action played once a
+        repetition: an action repeated on the spot (`repetitions`) whose output as one clip (the duration model's,
+        `Engine.output_seconds`) would last less than one of the take's repetitions. One generated clip is one
+        take of the style, and the style's takes may hold fewer repetitions than the user's: Bandai-Namco's take of
+        three kicks restyled childish, a style learnt from Xia's single kicks, was one kick in 1.9 s; now three.
+        (Each repetition cut from the take and restyled on its own read as another action: its 4-s kicks as runs.
+        A style whose one clip lasts longer is left whole: the generator's clips of punches hold 1-4 punches, which
+        a take of punches played once a punch multiplied up to 3x.) Not with --frames (the whole take at N frames)
+        or without a duration model."""
+        if self.frames is not None or not self.engine.bundle.duration:
+            return {}
+        counts: dict[int, int] = {}  # (once per content clip)
+        rows, whole = np.cumsum([0] + [len(clips) for clips in pieces])[:-1], []
+        for j, clips in enumerate(pieces):
+            if len(clips) == 1:
+                if id(clips[0]) not in counts:
+                    counts[id(clips[0])] = self.repetitions(clips[0])
+                if counts[id(clips[0])] > 1:
+                    whole.append(j)
+        if not whole:
+            return {}
+        at = rows[whole]
+        seconds = np.array([jobs[j][2].motion.duration for j in whole])
+        lasting = self.engine.output_seconds(codes.class_[at], codes.content[at], own.class_[at], seconds)
+        if lasting is None:
+            return {}
+        count = [counts[id(jobs[j][2])] for j in whole]
+        return {j: n for j, n, length, output in zip(whole, count, seconds, lasting) if output * n < length}
+
+    def repetitions(self, clip: Clip) -> int:
+        """How many times a content clip repeats its action on the spot, 1 where it does not: its pose (the root's
+        place on the floor taken out) repeats (`period`: a correlation of at least `REPEATS`) and the root comes back
+        (it goes less than `TRAVELLING` m/s over a repetition; a walk's strides repeat but go on)."""
+        x = clip.normalized  # (the model's frames: Z-up; its scale does not change a correlation)
+        root = root_joint(self.engine.bundle.parents)
+        poses = x.astype(np.float64)
+        poses[..., :2] -= poses[:, root:root + 1, :2]
+        lag, r = period(poses)
+        count = int(round(len(x) / lag)) if lag else 1
+        if r < REPEATS or count < 2:
+            return 1
+        path = self.root_path(Placement.of(clip))
+        if path is None:
+            return 1
+        motion = clip.motion
+        step = max(1, int(round(motion.n_frames * lag / len(x))))
+        metres = convert_space(path, motion.units, motion.up_axis, "m", "z", self.engine.bundle.norm)
+        if len(metres) <= step:
+            return 1
+        away = vector_lengths((metres[step:] - metres[:-step])[:, :2])
+        return count if float(np.median(away)) < TRAVELLING * step / motion.fps else 1
 
     def take_pieces(self, contents: list[Clip]) -> list[list[Clip]]:
         """Each content clip as it is restyled (--frames N: whole): a take longer than the model's clips in pieces
@@ -544,12 +609,16 @@ class Stylizer:
                 info["content_seconds"] = out.content.duration
                 info["duration"] = "predicted" if self.frames is None and self.duration == "predicted" else "given"
                 info["pieces"] = out.pieces
+                if out.repeated:
+                    info["repetitions"] = out.pieces
             if out.feet:  # (what the file says, `_written`'s, where it was read there)
                 info.update({key: value for key, value in out.feet.items() if key not in info})
         return results
 
 
 CUT_BEYOND = 1.5  # --duration content: a style's length this many times the clip's is cut to it, not squeezed
+REPEATS = 0.8  # the correlation of a take's pose with itself one repetition later above which it repeats an action
+# (`repetitions`: Bandai-Namco's takes of kicks 0.90, of punches 0.90; its waves 0.12-0.52, a bow none)
 TRAVELLING = 0.3  # m/s of a content clip's root, first frame to last: it goes somewhere (the Xia subset's walks
 # 0.9-1.4, runs 1.4-2.3, forward jumps 0.6-0.9; its punches and kicks 0.02-0.10)
 

@@ -1340,6 +1340,84 @@ def test_a_take_longer_than_the_models_clips_is_restyled_in_pieces(tmp_path, mon
     assert _travel(formats.read(out)) < 0.75 * _travel(taken)  # (what the pieces are for)
 
 
+KICKS = FIXTURES / "bvh" / "dataset-1_kick_normal_001.bvh"  # (three kicks on the spot, 4.4 s apart)
+
+
+def _kicks(motion) -> int:
+    """How many times a foot is raised high: peaks of the higher ankle's height, at least half its largest rise
+    above its usual, 0.4 s apart."""
+    from scipy.signal import find_peaks
+
+    names, up = motion.joint_names, "xyz".index(motion.up_axis)
+    height = motion.positions[:, [names.index("Foot_L"), names.index("Foot_R")], up].max(axis=1)
+    height = height - np.percentile(height, 5)
+    peaks, _ = find_peaks(height, height=0.5 * height.max(), prominence=0.3 * height.max(),
+                          distance=int(0.4 * motion.fps))
+    return len(peaks)
+
+
+def test_a_take_of_a_repeated_action_keeps_its_repetitions(tmp_path, monkeypatch):
+    """One generated clip is one take of the style: Bandai-Namco's take of three kicks restyled proud (a style
+    learnt from Xia's single kicks) came out as one proud kick in 2.5 s. A repeated action on the spot whose
+    output as one clip would be shorter than one of its repetitions is played once a repetition
+    (`repeated_takes`)."""
+    from dlord.models.stylizer import Stylizer
+
+    assert _kicks(formats.read(KICKS)) == 3
+    out = tmp_path / "proud.bvh"
+    result = run("stylize", "--style", "proud", "--content", KICKS, "-o", out, "--json")
+    assert result.exit_code == 0, result.output
+    (info,) = json.loads(result.stdout)
+    written = formats.read(out)
+    assert info["repetitions"] == 3 and written.n_frames % 3 == 0, info
+    assert _kicks(written) == 3
+    line = run("stylize", "--style", "proud", "--content", KICKS, "-o", tmp_path / "line.bvh")
+    assert "its 3 repetitions, each at the style's duration for the action" in line.output, line.output
+    monkeypatch.setattr(Stylizer, "repeated_takes", lambda *args: {})  # (as one clip, as before)
+    once = run("stylize", "--style", "proud", "--content", KICKS, "-o", tmp_path / "once.bvh", "--json")
+    assert once.exit_code == 0 and "repetitions" not in json.loads(once.stdout)[0], once.output
+    single = formats.read(tmp_path / "once.bvh")
+    assert written.n_frames == 3 * single.n_frames and _kicks(single) == 1
+
+
+def test_only_an_action_repeated_on_the_spot_is_played_once_a_repetition(tmp_path):
+    """A walk's strides repeat too, but each goes on (`repetitions`: 1; a long walk is cut in pieces instead); a
+    still pose repeats nothing; a style whose one clip of the kicks lasts longer than a kick (the take's own,
+    normal: 14 s) keeps them in one clip."""
+    from dlord.models.stylizer import Stylizer
+
+    engine = Engine.load(None)
+    stylizer = Stylizer(engine)
+    kicks = engine.prepare(formats.read(KICKS))
+    assert stylizer.repetitions(kicks) == 3
+    walk = formats.read(CONTENT)
+    root = walk.joint_names.index("Hips")
+    lap = walk.positions.copy()
+    lap[..., [0, 2]] += (walk.positions[-1, root] - walk.positions[0, root] + walk.positions[-1, root]
+                         - walk.positions[-2, root])[[0, 2]]  # (the second lap goes on from where the first ended)
+    assert stylizer.repetitions(engine.prepare(replace(walk, positions=np.concatenate([walk.positions, lap]),
+                                                       skeleton=None, rotations=None))) == 1
+    pose = formats.read(KICKS)
+    still = replace(pose, positions=np.repeat(pose.positions[:1], pose.n_frames, axis=0), skeleton=None,
+                    rotations=None)
+    assert stylizer.repetitions(engine.prepare(still)) == 1
+    ((normal,), (proud,)) = stylizer.stylize([(["normal"], None, kicks), (["proud"], None, kicks)])
+    assert (normal.pieces, normal.repeated) == (1, False) and (proud.pieces, proud.repeated) == (3, True)
+
+
+def test_period_finds_the_lag_a_motion_repeats_at():
+    from dlord.formats.body.geometry import period
+
+    t = np.arange(200)
+    repeated = np.stack([np.sin(2 * np.pi * t / 40), np.cos(2 * np.pi * t / 40) ** 3], axis=1)
+    lag, r = period(repeated)
+    assert lag == 40 and r > 0.99
+    assert period(np.stack([t, t ** 2], axis=1).astype(float))[1] < 0.0  # (a motion that goes on, never back)
+    assert period(np.ones((50, 3))) == (0, 0.0)  # (nothing moves)
+    noisy = repeated + np.random.default_rng(0).normal(0, 1.0, repeated.shape)
+    assert period(noisy)[1] < 0.8
+
+
 def test_sample_k_of_a_seed_is_the_same_whatever_the_count(tmp_path):
     """AU samples were drawn from one stream (every z, then every noise), so `sample -n 1` and `-n 3` wrote
     different first clips and `stylize --samples 2`'s first output was not the plain command's: sample k of a seed

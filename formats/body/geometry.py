@@ -116,6 +116,23 @@ def nanmedian(a, axis=None):
     return median(a, axis=axis)
 
 
+def period(features: np.ndarray) -> tuple[int, float]:
+    """(lag, r): the lag in frames at which a motion's per-frame features [T, F] repeat best once they have turned
+    away from themselves (the highest autocorrelation after it first falls below zero: a stride, a kick of a take of
+    kicks), and that correlation (the cosine of the mean-removed frames a lag apart, 1 = repeated exactly); (0, 0.0)
+    for a motion that never turns away within half its length."""
+    x = np.asarray(features, np.float64).reshape(len(features), -1)
+    x = x - x.mean(0)
+    lags = np.arange(1, len(x) // 2 + 1)
+    r = np.array([(x[:-lag] * x[lag:]).sum() / max(np.sqrt((x[:-lag] ** 2).sum() * (x[lag:] ** 2).sum()), 1e-300)
+                  for lag in lags])
+    away = np.flatnonzero(r < 0.0)
+    if not len(away):
+        return 0, 0.0
+    best = away[0] + int(np.argmax(r[away[0]:]))
+    return int(lags[best]), float(r[best])
+
+
 def vector_lengths(vectors: np.ndarray) -> np.ndarray:
     """|v| of vectors [..., 2 or 3], in their precision: np.linalg.norm's sum (the same bits) without its reduction
     over so short an axis, which costs ~10x as much on a clip's joints."""
