@@ -237,14 +237,15 @@ class Stylizer:
 
     # ------------------------------------------------------------------------------------------ placing
     def timing(self, transform: ClipTransform, class_code: np.ndarray, content_code: np.ndarray,
-               own_class: np.ndarray | None = None, travels: bool = False, piece: bool = False) -> tuple[int, float]:
-        """(frames, fps) of an output: --frames wins (at --fps, else the content clip's rate); else with --duration
+               own_class: np.ndarray | None = None, travels: bool = False, piece: bool = False,
+               asked: int | None = None) -> tuple[int, float]:
+        """(frames, fps) of an output: --frames (`asked`) wins (at --fps, else the content clip's rate); else with --duration
         predicted the model's duration for these codes (when it has a duration model; given the content clip's own
         class code, as far as the clip is unusually long its length at the style's tempo, `Engine.output_seconds`)
         at the content clip's rate (or --fps); else the clip's timing, and with --duration content a clip that
         `travels`, which the style makes much longer, at the style's length, to be cut to the clip's (`cuts`)."""
         frames, fps = None, None
-        if self.frames is None and (self.duration == "predicted" or self.cuts and travels):
+        if asked is None and (self.duration == "predicted" or self.cuts and travels):
             rate = float(self.fps) if self.fps is not None else transform.fps
             seconds = (transform.n_frames - 1) / transform.fps if transform.n_frames > 1 else 0.0
             predicted = self.engine.predicted_frames(class_code, content_code, rate, own_class, seconds, piece)
@@ -252,7 +253,7 @@ class Stylizer:
                                           or predicted > CUT_BEYOND * transform.timing(None, self.fps)[0]):
                 frames, fps = predicted, rate
         if frames is None:
-            frames, fps = transform.timing(self.frames, self.fps)
+            frames, fps = transform.timing(asked, self.fps)
         if self.max_frames is not None and frames > self.max_frames:
             raise FormatError(None, f"{frames} output frames asked for (at {fps:g} fps); at most {self.max_frames}")
         if not MIN_FPS <= fps <= MAX_FPS:  # (a content clip's own rate: a BVH Frame Time may be up to an hour)
@@ -266,16 +267,29 @@ class Stylizer:
         return output_body(self.engine, self.skeleton, class_code, units, styles, content_clip, weights, frame)
 
     def timings(self, where: list[Placement], class_code: np.ndarray, content_code: np.ndarray,
-                own_class: np.ndarray | None = None, pieces: np.ndarray | None = None) -> list[tuple[int, float]]:
+                own_class: np.ndarray | None = None, pieces: np.ndarray | None = None,
+                joined: list[list[int]] = ()) -> list[tuple[int, float]]:
         """(frames, fps) of each output (`timing`): per output its place, class and content codes (rows of [N, C]),
-        content clip's own class code (`own_class`) and whether that clip is a piece of a longer take (`pieces`)."""
+        content clip's own class code (`own_class`) and whether that clip is a piece of a longer take (`pieces`).
+        `joined`: the outputs played one after another as one (a long take's pieces, a take's repetitions), over
+        which --frames N is shared as their lengths without it are (`shared_frames`)."""
         travels: dict = {}  # (once per content clip)
         for w in where:
             if self.cuts and id(w.motion) not in travels:
                 travels[id(w.motion)] = w.travels(self.engine)
-        return [self.timing(w.transform, class_code[n], content_code[n], own_class[n] if own_class is not None
-                            else None, travels.get(id(w.motion), False), bool(pieces is not None and pieces[n]))
-                for n, w in enumerate(where)]
+
+        def of(n: int, asked: int | None) -> tuple[int, float]:
+            return self.timing(where[n].transform, class_code[n], content_code[n],
+                               own_class[n] if own_class is not None else None,
+                               travels.get(id(where[n].motion), False), bool(pieces is not None and pieces[n]), asked)
+
+        timings = [of(n, self.frames) for n in range(len(where))]
+        for group in joined if self.frames is not None else ():
+            if len(group) > 1:
+                natural = [of(n, None) for n in group]
+                for n, frames in zip(group, shared_frames(self.frames, [f for f, _ in natural])):
+                    timings[n] = (frames, natural[0][1])
+        return timings
 
     def place(self, normalized: np.ndarray, where: list[Placement], timings: list[tuple[int, float]], body: list,
               style: list, joined: tuple[list[list[int]], list[Placement]] | None = None) -> list[Stylized]:
@@ -430,32 +444,23 @@ class Stylizer:
         like the content clip (one encoder pass and batched decoding for all jobs)."""
         if not jobs:
             return []
-        # a long take in pieces (`Engine.pieces`), a repeated action one repetition a piece (`repeated_takes`);
-        # --frames N asks for N frames of the whole: it stays whole
-        pieces = self.take_pieces([content for _, _, content in jobs])
-        parts = [(styles, weights, piece) for (styles, weights, _), clips in zip(jobs, pieces) for piece in clips]
-        codes, own = self.encode_jobs(parts)
-        repeated = self.repeated_takes(jobs, pieces, codes, own)
-        if repeated:
-            for j, count in repeated.items():
-                pieces[j] = [jobs[j][2]] * count
-            parts = [(styles, weights, piece) for (styles, weights, _), clips in zip(jobs, pieces) for piece in clips]
-            codes, own = self.encode_jobs(parts)
+        pieces, repeated, parts, codes, own = self.parts_of(jobs)
         sources = (np.repeat(np.stack([piece.normalized for _, _, piece in parts]), samples, 0),
                    own.repeat(samples))
         rows = np.repeat(np.arange(len(parts)), samples)  # each generated clip's part
         where = [Placement.of(parts[p][2]) for p in rows]
         in_pieces = np.array([len(clips) > 1 and j not in repeated for j, clips in enumerate(pieces) for _ in clips],
                              bool)  # (per part: a long take's piece, at the style's tempo; a repetition is a take)
-        timings = self.timings(where, codes.class_[rows], codes.content[rows], own.class_[rows], in_pieces[rows])
-        generated = self.generate(self.with_au(codes, au, samples, seed), sources=sources,
-                                  seconds=seconds_of(timings))
         # per output (job j, sample k, in that order): its generated clips, the pieces of its take in order (job j's
         # parts are parts[starts[j]:starts[j + 1]], part p's sample k generated clip p * samples + k)
         starts = np.cumsum([0] + [len(clips) for clips in pieces])
-        job_of = np.repeat(np.arange(len(jobs)), np.diff(starts))
         outputs = [[p * samples + k for p in range(starts[j], starts[j + 1])]
                    for j in range(len(jobs)) for k in range(samples)]
+        timings = self.timings(where, codes.class_[rows], codes.content[rows], own.class_[rows], in_pieces[rows],
+                               outputs)
+        generated = self.generate(self.with_au(codes, au, samples, seed), sources=sources,
+                                  seconds=seconds_of(timings))
+        job_of = np.repeat(np.arange(len(jobs)), np.diff(starts))
         bodies = [self.body(codes.class_[starts[j]], content.motion.units, styles, content, weights)
                   for j, (styles, weights, content) in enumerate(jobs)]
         firsts = [next((c for c in styles if isinstance(c, Clip)), None) for styles, _, _ in jobs]
@@ -467,6 +472,29 @@ class Stylizer:
                 out.repeated = True
         return [placed[j * samples:(j + 1) * samples] for j in range(len(jobs))]
 
+    def parts_of(self, jobs: list[Job]) -> tuple[list[list[Clip]], dict[int, int], list[Job], Codes, Codes]:
+        """How each job's content take is restyled: (per job its content's parts in order: a long take's pieces,
+        `take_pieces`, a repeated action's take once a repetition, `repeated_takes`, else the take; the jobs
+        repeated, {job: repetitions}; the parts as jobs of their own, in order; their codes and own codes,
+        `encode_jobs`). --frames N asks for N frames of the whole, shared over its parts (`timings`), and a take
+        with too few for 2 a part stays whole."""
+        def encoded(pieces: list[list[Clip]]) -> tuple[list[Job], Codes, Codes]:
+            parts = [(styles, weights, piece) for (styles, weights, _), clips in zip(jobs, pieces) for piece in clips]
+            return (parts, *self.encode_jobs(parts))
+
+        pieces = self.take_pieces([content for _, _, content in jobs])
+        parts, codes, own = encoded(pieces)
+        repeated = self.repeated_takes(jobs, pieces, codes, own)
+        for j, count in repeated.items():
+            pieces[j] = [jobs[j][2]] * count
+        whole = [j for j, clips in enumerate(pieces) if self.frames is not None and 2 * len(clips) > self.frames]
+        for j in whole:
+            pieces[j] = [jobs[j][2]]
+            repeated.pop(j, None)
+        if repeated or whole:
+            parts, codes, own = encoded(pieces)
+        return pieces, repeated, parts, codes, own
+
     def repeated_takes(self, jobs: list[Job], pieces: list[list[Clip]], codes: Codes, own: Codes) -> dict[int, int]:
         """{job: repetitions} for the content takes whose output is the style's clip of the action played once a
         repetition: an action repeated on the spot (`repetitions`) whose output as one clip (the duration model's,
@@ -475,9 +503,8 @@ class Stylizer:
         three kicks restyled childish, a style learnt from Xia's single kicks, was one kick in 1.9 s; now three.
         (Each repetition cut from the take and restyled on its own read as another action: its 4-s kicks as runs.
         A style whose one clip lasts longer is left whole: the generator's clips of punches hold 1-4 punches, which
-        a take of punches played once a punch multiplied up to 3x.) Not with --frames (the whole take at N frames)
-        or without a duration model."""
-        if self.frames is not None or not self.engine.bundle.duration:
+        a take of punches played once a punch multiplied up to 3x.) Not without a duration model."""
+        if not self.engine.bundle.duration:
             return {}
         counts: dict[int, int] = {}  # (once per content clip)
         rows, whole = np.cumsum([0] + [len(clips) for clips in pieces])[:-1], []
@@ -521,11 +548,9 @@ class Stylizer:
         return count if float(np.median(away)) < TRAVELLING * step / motion.fps else 1
 
     def take_pieces(self, contents: list[Clip]) -> list[list[Clip]]:
-        """Each content clip as it is restyled (--frames N: whole): a take longer than the model's clips in pieces
-        (`Engine.pieces`) of about the model's duration for it (its pieces' own class and content codes, the
-        median), so that each piece holds as many steps as a generated clip makes."""
-        if self.frames is not None:
-            return [[content] for content in contents]
+        """Each content clip as it is restyled: a take longer than the model's clips in pieces (`Engine.pieces`) of
+        about the model's duration for it (its pieces' own class and content codes, the median), so that each piece
+        holds as many steps as a generated clip makes."""
         pieces = [self.engine.pieces(content) for content in contents]
         long = [k for k, clips in enumerate(pieces) if len(clips) > 1]
         if long:
@@ -713,6 +738,20 @@ def on_floor_of(positions: np.ndarray, where: Placement, joint_names: list[str],
 
 
 TRANSITION = 0.5  # seconds over which a long take's piece eases from where the one before it ended (`stitched`)
+
+
+def shared_frames(total: int, lengths: list[int]) -> list[int]:
+    """`total` frames shared over clips played one after another in proportion to their `lengths` (largest
+    remainders; 2 at least each, so that a clip has a length): --frames N of a long take restyled in pieces, which
+    held the take whole, one generated clip slowed over its length."""
+    lengths = np.maximum(np.asarray(lengths, np.float64), 1.0)
+    share = total * lengths / lengths.sum()
+    frames = np.maximum(np.floor(share).astype(np.int64), 2)
+    for k in np.argsort(frames - share)[:max(0, total - int(frames.sum()))]:
+        frames[k] += 1
+    while frames.sum() > total and (frames > 2).any():
+        frames[np.argmax(frames)] -= 1
+    return [int(f) for f in frames]
 
 
 def stitched(clips: list[np.ndarray], root: int, up: str, fps: float,

@@ -1327,9 +1327,11 @@ def test_a_take_longer_than_the_models_clips_is_restyled_in_pieces(tmp_path, mon
     near = np.zeros(len(speed), bool)
     near[seam - around:seam + around] = True
     assert speed[near].max() < 1.5 * np.percentile(speed[~near], 99), (speed[near].max(), speed[~near].max())
-    given = run("stylize", "--style", "elderly", "--content", tmp_path / "long.csv", "-o", out, "--frames", "300",
-                "--force")
-    assert given.exit_code == 0 and formats.read(out).n_frames == 300, given.output  # (--frames: of the whole)
+    given = run("stylize", "--style", "elderly", "--content", tmp_path / "long.csv", "-o", out, "--frames",
+                taken.n_frames, "--force")
+    assert given.exit_code == 0 and formats.read(out).n_frames == taken.n_frames, given.output  # (--frames: of
+    # the whole, shared over the pieces: the take's walking kept, not one clip slowed over its length)
+    assert _travel(formats.read(out)) > 0.75 * _travel(taken), (_travel(formats.read(out)), _travel(taken))
     from dlord.models import engine as engines
 
     monkeypatch.setattr(engines, "PIECES_UP_TO", taken.n_frames - 1)  # (a take too long for its output to be held
