@@ -16,7 +16,7 @@ import numpy as np
 from dlord.formats.body.contacts import CONTACT_SPEED, SUPPORT_SMOOTH, floor_axes, floor_height
 from dlord.formats.body.geometry import (body_lengths, clip_slices, convert_space, leg_ratio, root_joint,
                                         scale_root_path, with_bone_lengths)
-from dlord.formats.body.ik import IKClip, joint_major, solve_ik_clips
+from dlord.formats.body.ik import WINDOW, IKClip, joint_major, solve_ik_clips
 from dlord.formats.body.rotations import local_rotation_matrices
 from dlord.formats.body.joints import FOOT_JOINTS, find_joint, foot_indices, toe_indices
 from dlord.formats.body.markersets import MarkerAttachment, place_markers
@@ -64,18 +64,18 @@ class PriorCache:
             self._entries.move_to_end(key)
             return entry[1:]
         arrays = make()
-        size = sum(a.nbytes for a in arrays)
-        if size <= self.max_bytes:
+        if _bytes(arrays) <= self.max_bytes:
             for a in arrays:
-                a.setflags(write=False)
+                if a is not None:
+                    a.setflags(write=False)
             self._entries[key] = (content, *arrays)
-            while sum(a.nbytes for e in self._entries.values() for a in e[1:]) > self.max_bytes:
+            while sum(_bytes(e[1:]) for e in self._entries.values()) > self.max_bytes:
                 self._entries.popitem(last=False)
         return arrays
 
-    def prior(self, content: Motion, frames: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(angles [T, J, 3], translations [T, J, 3], joint-major rotation matrices [J, T, 3, 3]) of `content`
-        resampled to `frames`, on its own skeleton."""
+    def prior(self, content: Motion, frames: int) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """(angles [T, J, 3], translations [T, J, 3], joint-major rotation matrices [J, 3, 3, T]: None past the
+        inverse kinematics' `WINDOW`) of `content` resampled to `frames`, on its own skeleton."""
         def make():
             if 2 * content.positions.size * 8 > self.max_bytes:  # too long to keep unwrapped: read in blocks
                 angles, translations = prior_channels(content, frames)
@@ -83,7 +83,9 @@ class PriorCache:
                 whole = self._get((id(content), "unwrapped"), content,
                                   lambda: tuple(map(np.concatenate, zip(*unwrapped_channels(content)))))
                 angles, translations = resample_blocks([whole], content.n_frames, frames)
-            return angles, translations, joint_major(local_rotation_matrices(content.skeleton, angles))
+            # (an output longer than the inverse kinematics' window has them made a window at a time)
+            matrices = joint_major(local_rotation_matrices(content.skeleton, angles)) if frames <= WINDOW else None
+            return angles, translations, matrices
 
         return self._get((id(content), frames), content, make)
 
@@ -91,6 +93,10 @@ class PriorCache:
         """`content_depths` of a rig's clip, read once for all the outputs onto it."""
         return self._get((id(rig), "depths", tuple(names), tuple(points), axis), rig,
                          lambda: (content_depths(rig, names, points, axis),))[0]
+
+
+def _bytes(arrays) -> int:
+    return sum(a.nbytes for a in arrays if a is not None)
 
 
 @dataclass

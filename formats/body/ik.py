@@ -39,8 +39,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from dlord.formats.body.contacts import eased
-from dlord.formats.body.geometry import median, vector_lengths
+from dlord.formats.body.contacts import EASING, eased
+from dlord.formats.body.geometry import gaussian_kernel, median, vector_lengths
 from dlord.formats.body.rotations import (POSITION_CHANNELS, ROTATION_CHANNELS, axis_angle, best_fit_rotation,
                                          cross, full_rotation_order, local_rotation_matrices, matrix_to_euler,
                                          swing, unit_vectors)
@@ -88,14 +88,16 @@ class IKClip:
 
 def solve_ik_clips(clips: list[IKClip], target_names: list[str], skeleton: BvhSkeleton,
                    bone_lengths: str = "skeleton", *, units: str = "unknown", up_axis: str = "y",
-                   angles: bool = True, report_mismatch: bool = True) -> list[Motion]:
+                   angles: bool = True, report_mismatch: bool = True, window: int | None = None) -> list[Motion]:
     """`solve_ik` for several clips onto one skeleton, in one walk over their frames one after another (the walk's
     numpy calls then cost once for all of them); each clip's own steps (its bone lengths, its prior, its
     continuous angles, its fit error) stay its own, so a clip gives the same motion alone or among others.
     Every clip must have a prior or none must. angles=False leaves out the Euler angles (the motions' rotations are
     None) and walks in float32: a position file of the rig's joints needs only their positions.
     report_mismatch=False leaves out meta["bone_length_mismatch"] (its time-medians of every bone of every clip
-    were 8 % of a `stylize --pairs` batch that never read them)."""
+    were 8 % of a `stylize --pairs` batch that never read them).
+    One clip with a prior longer than `window` frames (default `WINDOW`) is walked a window at a time
+    (`_solve_in_windows`): the same motion, in working memory that does not grow with it."""
     if bone_lengths not in BONE_LENGTH_MODES:
         raise ValueError(f"bone_lengths must be one of {', '.join(BONE_LENGTH_MODES)}, got '{bone_lengths}'")
     if not clips:
@@ -107,11 +109,8 @@ def solve_ik_clips(clips: list[IKClip], target_names: list[str], skeleton: BvhSk
     # faster on the built-in model's outputs); the bone medians and offsets are in float64 whatever the walk's type.
     real = np.float64 if angles else np.float32
     need_medians = bone_lengths == "targets" or report_mismatch
-    targets = [np.asarray(c.target_positions, dtype=np.float64 if need_medians else real) for c in clips]
-    lengths = [_check_inputs(t, target_names, skeleton, c.prior_rotations, c.prior_translations)[0]
-               for t, c in zip(targets, clips)]
-    n_joints, n_frames = len(skeleton.names), sum(lengths)
-    starts = np.cumsum([0] + lengths[:-1])
+    lengths = [_check_inputs(np.asarray(c.target_positions), target_names, skeleton, c.prior_rotations,
+                             c.prior_translations)[0] for c in clips]
     parents = skeleton.parents
     target_of = {skeleton.names.index(n): k for k, n in enumerate(target_names)}
     free = _free_joints(skeleton, target_of)
@@ -122,77 +121,41 @@ def solve_ik_clips(clips: list[IKClip], target_names: list[str], skeleton: BvhSk
                          "position channels and no targeted ancestor (target the root or give prior_translations)")
     aims = _aims(parents, target_of, free)
     bones = [(a, path) for a in target_of for path in aims[a]]  # (targeted joint, path to a targeted child)
-    goals = np.concatenate([t.transpose(1, 2, 0) for t in targets], axis=-1)  # [K, 3, T]
     skeletons, mismatches = [skeleton] * len(clips), [None] * len(clips)
     if need_medians:
-        bone_medians = _median_lengths(goals, target_of, bones, starts, lengths)
+        bone_medians = [_median_lengths(c.target_positions, target_of, bones) for c in clips]
         if report_mismatch:
             mismatches = _bone_mismatches(skeleton, bone_medians, bones)
         if bone_lengths == "targets":
             skeletons = [_rescaled(skeleton, m, bones, free) for m in bone_medians]
+    walk = _Walk(skeleton, target_of, free, aims, use_prior, real, up_axis)
+    # (the targets' precision as the fit error compares them: that of the bone medians where they are taken)
+    compared = np.float64 if need_medians else real
+    if len(clips) == 1 and use_prior and lengths[0] > (window or WINDOW):
+        return [_solve_in_windows(walk, clips[0], skeletons[0], compared, window or WINDOW, angles, units,
+                                  up_axis, bone_lengths, mismatches[0] if report_mismatch else None)]
 
-    # Joint-major, element-major arrays ([J, 3, 3, T], [J, 3, T]): each step below is a few numpy calls on
-    # contiguous runs of frames, the clips' frames one after another.
-    goals = goals.astype(real, copy=False)
+    starts = np.cumsum([0] + lengths[:-1])
+    targets = [np.asarray(c.target_positions, dtype=compared) for c in clips]
+    goals = np.concatenate([t.transpose(1, 2, 0) for t in targets], axis=-1, dtype=real)  # [K, 3, T]
     if not use_prior:
-        local = np.broadcast_to(np.eye(3, dtype=real)[:, :, None], (n_joints, 3, 3, n_frames)).copy()
+        local = np.broadcast_to(np.eye(3, dtype=real)[:, :, None], (len(skeleton.names), 3, 3, sum(lengths))).copy()
     else:
         local = np.concatenate([_prior_matrices(skeleton, c, n) for c, n in zip(clips, lengths)], axis=-1,
                                dtype=real)
-    translations = np.concatenate([np.broadcast_to(s.offsets[:, :, None], (n_joints, 3, n))
-                                   for s, n in zip(skeletons, lengths)], axis=-1, dtype=real)
-    untargeted_free = [j for j in free if j not in target_of]
-    if untargeted_free and clips[0].prior_translations is not None:
-        translations[untargeted_free] = np.concatenate(
-            [np.asarray(c.prior_translations, dtype=np.float64)[:, untargeted_free].transpose(1, 2, 0)
-             for c in clips], axis=-1)
-    rotatable = [sum(c in ROTATION_CHANNELS for c in ch) == 3 for ch in skeleton.channels]
-    grounded = _grounded(skeleton, skeletons, clips, lengths, target_of, aims, rotatable, real)
-    up = "xyz".index(up_axis.lower()) if grounded else None
-    spans = [(slice(start, start + n), c.fps) for c, start, n in zip(clips, starts, lengths)]
-
-    world_pos = np.empty((n_joints, 3, n_frames), real)
-    world_rot = np.empty((n_joints, 3, 3, n_frames), real)
-    identity = np.broadcast_to(np.eye(3, dtype=real)[:, :, None], (3, 3, n_frames))
-    for j, p in enumerate(parents.tolist()):
-        parent_rot = world_rot[p] if p >= 0 else identity
-        if p < 0:
-            if j in target_of:  # a free root stands on its target
-                translations[j] = goals[target_of[j]]
-            world_pos[j] = translations[j]
-        else:
-            if j in free and j in target_of:
-                translations[j] = _unrotate(parent_rot, goals[target_of[j]] - world_pos[p])
-            world_pos[j] = world_pos[p] + _rotate(parent_rot, translations[j])
-        if aims[j] and rotatable[j]:
-            rest = np.stack([_chain_vector(path, local, translations) for path in aims[j]])
-            goal = np.stack([goals[target_of[path[-1]]] for path in aims[j]]) - world_pos[j]
-            world = _aim(parent_rot, local[j], rest, goal, use_prior, starts)
-            local[j] = world if p < 0 else _compose(parent_rot, world, transpose_first=True)
-        world_rot[j] = local[j] if p < 0 else _compose(parent_rot, local[j])
-        if j in grounded:
-            knee = world_pos[parents[p]] if parents[p] >= 0 else world_pos[p]
-            world_rot[j] = _above_floors(world_rot[j], world_pos[j], world_pos[j] - world_pos[p], knee - world_pos[p],
-                                         grounded[j], local, translations, up, spans)
-            local[j] = world_rot[j] if p < 0 else _compose(parent_rot, world_rot[j], transpose_first=True)
-
+    translations = walk.translations(clips, skeletons, lengths, [slice(None)] * len(clips))
+    world_pos = walk(goals, local, translations, clips, skeletons, lengths, starts)
     if angles:
         first_priors = (np.stack([np.asarray(c.prior_rotations, dtype=np.float64)[0] for c in clips]) if use_prior
                         else None)
-        rotations = _continuous_euler(local, skeleton, first_priors, starts)
-    # The walk above is forward kinematics of (translations, local): the written angles are those rotations
-    # (Euler round trip, ~1e-15), so its positions are the FK of the result.
-    unsolved = [j for j, ok in enumerate(rotatable) if not ok]
+        rotations, _ = _continuous_euler(local, skeleton, first_priors, starts)
+    # The walk is forward kinematics of (translations, local): the written angles are those rotations (Euler round
+    # trip, ~1e-15), so its positions are the FK of the result.
     motions = []
     for k, (clip, start, n) in enumerate(zip(clips, starts, lengths)):
         frames = slice(start, start + n)
         positions = np.ascontiguousarray(world_pos[..., frames].transpose(2, 0, 1))
-        clip_angles = None
-        if angles:
-            clip_angles = rotations[frames].copy()
-            # Joints with fewer than three rotation channels are never solved: they keep the prior's angles exactly.
-            clip_angles[:, unsolved] = (np.asarray(clip.prior_rotations, dtype=np.float64)[:, unsolved] if use_prior
-                                        else 0.0)
+        clip_angles = walk.kept_unsolved(rotations[frames].copy(), clip, slice(None)) if angles else None
         meta = {"ik_error": _fit_error(positions, targets[k], target_of, skeleton.names), "bone_lengths": bone_lengths}
         if report_mismatch:
             meta["bone_length_mismatch"] = mismatches[k]
@@ -201,6 +164,134 @@ def solve_ik_clips(clips: list[IKClip], target_names: list[str], skeleton: BvhSk
                               translations=np.ascontiguousarray(translations[..., frames].transpose(2, 0, 1)),
                               meta=meta))
     return motions
+
+
+WINDOW = 8192  # frames of one clip walked at once (`_solve_in_windows`): its working arrays, [J, 3, 3, WINDOW] float64,
+# ~18 MB each on a 31-joint rig, whatever its length (a 220,000-frame output walked whole held 2.4 GB)
+
+
+class _Walk:
+    """The walk over a skeleton's joints, parents before children, of frames one after another (several clips', or a
+    window of one clip's), each step vectorized over the frames: all that is per frame, so a window of a clip's
+    frames walks as they do in the whole but for the floors' easing (`_Walk.halo` frames each side)."""
+
+    def __init__(self, skeleton: BvhSkeleton, target_of: dict[int, int], free: set[int], aims, use_prior: bool,
+                 real, up_axis: str):
+        self.skeleton, self.target_of, self.free, self.aims = skeleton, target_of, free, aims
+        self.use_prior, self.real, self.up_axis = use_prior, real, up_axis
+        self.rotatable = [sum(c in ROTATION_CHANNELS for c in ch) == 3 for ch in skeleton.channels]
+        self.untargeted_free = [j for j in free if j not in target_of]
+
+    def translations(self, clips: list[IKClip], skeletons: list[BvhSkeleton], lengths: list[int],
+                     frames: list[slice]) -> np.ndarray:
+        """[J, 3, T]: each clip's skeleton's offsets, and its prior's translations of the free joints no target
+        places, over its `frames` (`lengths` of them)."""
+        n_joints = len(self.skeleton.names)
+        out = np.concatenate([np.broadcast_to(s.offsets[:, :, None], (n_joints, 3, n))
+                              for s, n in zip(skeletons, lengths)], axis=-1, dtype=self.real)
+        if self.untargeted_free and clips[0].prior_translations is not None:
+            out[self.untargeted_free] = np.concatenate(
+                [np.asarray(c.prior_translations[rows], dtype=np.float64)[:, self.untargeted_free].transpose(1, 2, 0)
+                 for c, rows in zip(clips, frames)], axis=-1)
+        return out
+
+    def halo(self, clip: IKClip) -> int:
+        """Frames each side of a window its floors' easing (`contacts.eased`) reads: its widening and smoothing."""
+        if not clip.floors:
+            return 0
+        reach = max(1, int(round(EASING * clip.fps)))
+        return reach + len(gaussian_kernel(reach / 2)) // 2
+
+    def kept_unsolved(self, angles: np.ndarray, clip: IKClip, frames: slice) -> np.ndarray:
+        """Euler degrees [T, J, 3] whose joints with fewer than three rotation channels, never solved, keep the
+        prior's angles exactly (over its `frames`), or 0 without one."""
+        unsolved = [j for j, ok in enumerate(self.rotatable) if not ok]
+        angles[:, unsolved] = (np.asarray(clip.prior_rotations[frames], dtype=np.float64)[:, unsolved]
+                               if self.use_prior else 0.0)
+        return angles
+
+    def __call__(self, goals: np.ndarray, local: np.ndarray, translations: np.ndarray, clips: list[IKClip],
+                 skeletons: list[BvhSkeleton], lengths: list[int], starts: np.ndarray) -> np.ndarray:
+        """World positions [J, 3, T] of the skeleton posed on `goals` [K, 3, T]; `local` [J, 3, 3, T] (the prior,
+        or identities) and `translations` [J, 3, T] are solved in place. The clips' frames one after another
+        (`lengths` from `starts`)."""
+        skeleton, target_of, aims, real, rotatable = self.skeleton, self.target_of, self.aims, self.real, self.rotatable
+        parents, free = skeleton.parents, self.free
+        grounded = _grounded(skeleton, skeletons, clips, lengths, target_of, aims, rotatable, real)
+        up = "xyz".index(self.up_axis.lower()) if grounded else None
+        spans = [(slice(start, start + n), c.fps) for c, start, n in zip(clips, starts, lengths)]
+        n_joints, n_frames = len(skeleton.names), sum(lengths)
+        world_pos = np.empty((n_joints, 3, n_frames), real)
+        world_rot = np.empty((n_joints, 3, 3, n_frames), real)
+        identity = np.broadcast_to(np.eye(3, dtype=real)[:, :, None], (3, 3, n_frames))
+        for j, p in enumerate(parents.tolist()):
+            parent_rot = world_rot[p] if p >= 0 else identity
+            if p < 0:
+                if j in target_of:  # a free root stands on its target
+                    translations[j] = goals[target_of[j]]
+                world_pos[j] = translations[j]
+            else:
+                if j in free and j in target_of:
+                    translations[j] = _unrotate(parent_rot, goals[target_of[j]] - world_pos[p])
+                world_pos[j] = world_pos[p] + _rotate(parent_rot, translations[j])
+            if aims[j] and rotatable[j]:
+                rest = np.stack([_chain_vector(path, local, translations) for path in aims[j]])
+                goal = np.stack([goals[target_of[path[-1]]] for path in aims[j]]) - world_pos[j]
+                world = _aim(parent_rot, local[j], rest, goal, self.use_prior, starts)
+                local[j] = world if p < 0 else _compose(parent_rot, world, transpose_first=True)
+            world_rot[j] = local[j] if p < 0 else _compose(parent_rot, local[j])
+            if j in grounded:
+                knee = world_pos[parents[p]] if parents[p] >= 0 else world_pos[p]
+                world_rot[j] = _above_floors(world_rot[j], world_pos[j], world_pos[j] - world_pos[p],
+                                             knee - world_pos[p], grounded[j], local, translations, up, spans)
+                local[j] = world_rot[j] if p < 0 else _compose(parent_rot, world_rot[j], transpose_first=True)
+        return world_pos
+
+
+def _solve_in_windows(walk: _Walk, clip: IKClip, skeleton: BvhSkeleton, compared, window: int, angles: bool,
+                      units: str, up_axis: str, bone_lengths: str, mismatch: dict | None) -> Motion:
+    """`solve_ik_clips` of one clip with a prior, `window` frames at a time: each window walked with `_Walk.halo`
+    frames of its neighbours each side (the floors' easing reads them; at least the frame before, which its Euler
+    angles go on from: `_continuous_euler`'s carry), so each frame is solved as in the whole clip. Only the result
+    ([T, J, 3] positions, angles and translations) is of the clip's length. The fit error is summed window by
+    window (its mean then rounds otherwise than the whole clip's)."""
+    n, names = len(clip.target_positions), walk.skeleton.names
+    halo, real, n_joints = walk.halo(clip), walk.real, len(names)
+    positions = np.empty((n, n_joints, 3), real)
+    translations = np.empty((n, n_joints, 3), real)
+    rotations = np.empty((n, n_joints, 3)) if angles else None
+    joints = sorted(walk.target_of)
+    total, worst, per_joint, carry = 0.0, 0.0, np.zeros(len(joints)), None
+    for a in range(0, n, window):
+        b = min(n, a + window)
+        lo, hi = max(0, a - max(halo, 1 if a else 0)), min(n, b + halo)
+        rows = slice(lo, hi)
+        goals = np.ascontiguousarray(np.asarray(clip.target_positions[rows], dtype=compared).transpose(1, 2, 0),
+                                     dtype=real)
+        local = (np.array(clip.prior_matrices[..., rows], dtype=real) if clip.prior_matrices is not None else
+                 joint_major(local_rotation_matrices(skeleton, np.asarray(clip.prior_rotations[rows], np.float64)))
+                 .astype(real, copy=False))
+        moved = walk.translations([clip], [skeleton], [hi - lo], [rows])
+        world_pos = walk(goals, local, moved, [clip], [skeleton], [hi - lo], np.zeros(1, np.int64))
+        kept = slice(a - lo, b - lo)
+        positions[a:b] = world_pos[..., kept].transpose(2, 0, 1)
+        translations[a:b] = moved[..., kept].transpose(2, 0, 1)
+        if angles:
+            first = np.asarray(clip.prior_rotations[0], np.float64)[None] if a == 0 else None
+            euler, carry = _continuous_euler(local[..., a - lo - (1 if a else 0):b - lo], walk.skeleton, first,
+                                             np.zeros(1, np.int64), carry)
+            rotations[a:b] = walk.kept_unsolved(euler[1 if a else 0:], clip, slice(a, b))
+        goal_rows = np.asarray(clip.target_positions[a:b], dtype=compared)
+        distance = vector_lengths(positions[a:b][:, joints] - goal_rows[:, [walk.target_of[j] for j in joints]])
+        total, worst, per_joint = total + distance.sum(), max(worst, float(distance.max())), per_joint + distance.sum(0)
+    error = {"mean": float(total / (n * len(joints))), "max": worst,
+             "per_joint": dict(zip([names[j] for j in joints], (per_joint / n).tolist()))}
+    meta = {"ik_error": error, "bone_lengths": bone_lengths}
+    if mismatch is not None:
+        meta["bone_length_mismatch"] = mismatch
+    return Motion(positions=positions, joint_names=list(names), parents=walk.skeleton.parents, fps=clip.fps,
+                  units=units, up_axis=up_axis, skeleton=skeleton, rotations=rotations, translations=translations,
+                  meta=meta)
 
 
 def joint_major(matrices: np.ndarray) -> np.ndarray:
@@ -302,14 +393,12 @@ def _rest_vector(skeleton: BvhSkeleton, path: list[int]) -> np.ndarray:
     return skeleton.offsets[path].sum(axis=0)
 
 
-def _median_lengths(goals, target_of, bones, starts, lengths) -> list[np.ndarray]:
-    """Per clip [B]: the time-median target length of each bone (targeted joint, path to a targeted child), of
-    goals [K, 3, T] (the clips' frames one after another, clip k's `lengths[k]` from `starts[k]`)."""
-    if not bones:
-        return [np.zeros(0) for _ in lengths]
-    heads, ends = [target_of[a] for a, _ in bones], [target_of[path[-1]] for _, path in bones]
-    measured = vector_lengths(np.moveaxis(goals[ends] - goals[heads], 1, -1))  # [B, T]
-    return [median(measured[:, start:start + n], axis=-1) for start, n in zip(starts, lengths)]
+def _median_lengths(targets: np.ndarray, target_of, bones) -> np.ndarray:
+    """[B]: the time-median length of each bone (targeted joint, path to a targeted child) of one clip's targets
+    [T, K, 3], in float64, a bone at a time (a long clip's [B, T] lengths are never whole)."""
+    lengths = [vector_lengths(np.asarray(targets[:, target_of[path[-1]]], np.float64)
+                              - np.asarray(targets[:, target_of[a]], np.float64)) for a, path in bones]
+    return np.array([median(length) for length in lengths]) if bones else np.zeros(0)
 
 
 def _bone_name(skeleton: BvhSkeleton, a: int, e: int) -> str:
@@ -462,9 +551,11 @@ def _aim(parent_rot, prior_local, rest, goal, use_prior: bool, starts: np.ndarra
 
 
 def _continuous_euler(local: np.ndarray, skeleton: BvhSkeleton, first_priors: np.ndarray | None,
-                      starts: np.ndarray) -> np.ndarray:
+                      starts: np.ndarray, carry: tuple | None = None) -> tuple[np.ndarray, tuple]:
     """Euler degrees [T, J, 3] in each joint's channel order, continuous over each clip's frames; local: [J, 3,
-    3, T] (element-major) of clips one after another, clip k's frames from starts[k].
+    3, T] (element-major) of clips one after another, clip k's frames from starts[k]. With the carry (of one
+    clip) that the call on the frames before returned, the first frame is the last of those, as it was chosen
+    there (a window of a clip, `_solve_in_windows`: the angles it gives after it are the whole clip's).
 
     Each rotation has two Euler triples (a, b, c) and (a + 180, 180 - b, c + 180), each up to turns of 360;
     frame by frame the one nearest the previous frame is kept (a clip's first frame: nearest its prior's first
@@ -496,6 +587,8 @@ def _continuous_euler(local: np.ndarray, skeleton: BvhSkeleton, first_priors: np
     flips = np.concatenate([np.zeros((1, n_joints), np.int64), after_principal & ~after_dual])
     constant[starts] = True
     value[starts] = np.abs(_wrap(dual[starts] - previous)).sum(-1) < np.abs(_wrap(principal[starts] - previous)).sum(-1)
+    if carry is not None:
+        value[0] = carry[0]
     flips[starts] = 0
     switches = flips.cumsum(0)
     last = np.maximum.accumulate(np.where(constant, np.arange(n_frames)[:, None], 0), axis=0)
@@ -507,11 +600,14 @@ def _continuous_euler(local: np.ndarray, skeleton: BvhSkeleton, first_priors: np
     steps = np.empty((n_frames, n_joints, 3))
     steps[1:] = -np.floor((chosen[1:] - chosen[:-1] + 180.0) / 360.0)
     steps[starts] = np.round((first - chosen[starts]) / 360.0)
+    if carry is not None:
+        steps[0] = carry[1]
     turns = steps.cumsum(0)  # whole numbers: exact; each clip's count starts at its first frame
     turns -= np.repeat(turns[starts] - steps[starts], np.diff(np.append(starts, n_frames)), axis=0)
     out = chosen + 360.0 * turns
-    out[starts] = first
-    return out
+    if carry is None:
+        out[starts] = first
+    return out, (use_dual[-1], turns[-1])
 
 
 def _wrap(degrees: np.ndarray) -> np.ndarray:
