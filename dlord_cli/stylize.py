@@ -148,8 +148,8 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
     warned = set()
 
     def posed(path: str, role: str):
-        """The clip of `path`, with a warning (once per file and role) where it is a pose, not a motion, or a
-        content take too long to restyle in pieces (`Engine.input_warning`)."""
+        """The clip of `path`, with a warning (once per file and role) where it is a pose, not a motion
+        (`Engine.input_warning`)."""
         prepared = clip(path)
         if (path, role) not in warned and (warning := engine.input_warning(prepared.motion, role)):
             warn(warning)

@@ -33,10 +33,6 @@ AU_MODES = ("sample", "content", "zero")
 # at most the percentile's length (`Engine.pieces`; the built-in model's: 12.7 s, so 15.9: its own 15.5-s elderly
 # walk restyled whole keeps 9.6 of its 10.1 m, a 22.9-s CMU take 9.6 of 13.6, an 18.6-s walk 6 of 20)
 LONG_TAKE = (99, 1.25)
-# Content frames a long take is restyled in pieces up to: its output is held whole through the inverse kinematics
-# (a 10-min take at 120 fps, 71,720 frames, peaked at 1.4 GB; issue #14's 212,880-frame BVH at 2.4 GB, against
-# 235 MiB restyled whole); a longer one is restyled whole, and warned of (`Engine.whole`)
-PIECES_UP_TO = 30_000
 SAME_LENGTH = 1e-12  # log seconds within which two read-outs of the duration model are one length (`predict_seconds`
 # and `duration_in_class` agree to 2e-15 on the built-in model's cells): `grounded_seconds` leaves such a length as is
 TYPICAL, UNLIKE = 1.5, 3.0  # a content clip this many times longer than the model's duration for its own class and
@@ -215,39 +211,27 @@ class Engine:
         return times * float(np.percentile(lengths, percentile))
 
     def _too_long(self, motion: Motion) -> float | None:
-        """`longest_motion` where a take is longer (restyled in pieces, `pieces`, or past `PIECES_UP_TO` frames
-        whole, `whole`), else None."""
+        """`longest_motion` where a take is longer (restyled in pieces, `pieces`), else None."""
         longest = self.longest_motion()
         return longest if longest is not None and motion.duration > longest else None
 
-    def whole(self, motion: Motion) -> str | None:
-        """Why a content take is restyled whole though longer than the model's clips (over `PIECES_UP_TO` frames),
-        else None."""
-        longest = self._too_long(motion)
-        if longest is None or motion.n_frames <= PIECES_UP_TO:
-            return None
-        return (f"{motion.source or 'content clip'}: a {motion.duration / 60:.0f}-min take of {motion.n_frames} "
-                f"frames, restyled whole as one motion of the model's kind (its clips are up to "
-                f"{longest / LONG_TAKE[1]:.0f} s; takes of up to {PIECES_UP_TO} frames are restyled in pieces of "
-                f"that length): cut it to restyle it along its length")
-
     def input_warning(self, motion: Motion, role: str) -> str | None:
         """What a user is warned of for a style or content clip (`role`): a pose or a cut too short to label
-        (`too_short_to_label`: the style, or the action, it gives is a guess), or a content take too long to
-        restyle in pieces (`whole`); else None."""
+        (`too_short_to_label`: the style, or the action, it gives is a guess); else None."""
         guess = "the style it gives is a guess" if role == "style" else "the action it gives is a guess"
-        return too_short_to_label(motion, guess) or (self.whole(motion) if role == "content" else None)
+        return too_short_to_label(motion, guess)
 
     def pieces(self, clip: Clip, count: int | None = None) -> list[Clip]:
         """A content clip as the model restyles it: itself, or a take longer than the model's clips
         (`longest_motion`) in equal pieces of at most their length, one after another, each prepared as the clip
         was (its rig's mapping): the model reads a clip as one motion in its frames (256), so a long take's steps
         came out as the model's few, slowed over its length (a Bandai-Namco walk laid end to end twice, 18.6 s
-        and 20 m: restyled elderly, 19.5 s covering 6 m). A take of more than `PIECES_UP_TO` frames stays whole.
+        and 20 m: restyled elderly, 19.5 s covering 6 m). Any length: the output's inverse kinematics is walked a
+        window of frames at a time (`ik.WINDOW`).
         `count`: at least that many pieces (`Stylizer.take_pieces`: pieces of the model's duration for the take)."""
         motion = clip.motion
         longest = self._too_long(motion)
-        if longest is None or not 4 <= motion.n_frames <= PIECES_UP_TO:
+        if longest is None or motion.n_frames < 4:
             return [clip]
         count = max(count or 0, int(np.ceil(motion.duration / (longest / LONG_TAKE[1]))))
         bounds = piece_bounds(motion.n_frames, count)

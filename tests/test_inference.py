@@ -1305,7 +1305,7 @@ def test_a_long_content_file_is_sampled_in_pieces_as_stylize_restyles_it(tmp_pat
     assert first.n_frames == reference.n_frames and abs(_travel(first) - _travel(reference)) < 0.01 * _travel(taken)
 
 
-def test_a_take_longer_than_the_models_clips_is_restyled_in_pieces(tmp_path, monkeypatch):
+def test_a_take_longer_than_the_models_clips_is_restyled_in_pieces(tmp_path):
     """The model reads a clip as one motion in its 256 frames: a walk twice the length of its training clips came
     out as a few slow steps over its length (18.6 s and 20 m restyled elderly: 6 m). A take longer than the model's
     clips is restyled in pieces (`Engine.pieces`), one after another (`stitched`): it goes on walking, and no joint
@@ -1332,14 +1332,6 @@ def test_a_take_longer_than_the_models_clips_is_restyled_in_pieces(tmp_path, mon
     assert given.exit_code == 0 and formats.read(out).n_frames == taken.n_frames, given.output  # (--frames: of
     # the whole, shared over the pieces: the take's walking kept, not one clip slowed over its length)
     assert _travel(formats.read(out)) > 0.75 * _travel(taken), (_travel(formats.read(out)), _travel(taken))
-    from dlord.models import engine as engines
-
-    monkeypatch.setattr(engines, "PIECES_UP_TO", taken.n_frames - 1)  # (a take too long for its output to be held
-    # through the IK: whole, warned of)
-    assert engine.pieces(engine.prepare(taken))[0].motion is taken
-    whole = run("stylize", "--style", "elderly", "--content", tmp_path / "long.csv", "-o", out, "--force")
-    assert whole.exit_code == 0 and "restyled whole" in whole.output and "long.csv" in whole.output, whole.output
-    assert _travel(formats.read(out)) < 0.75 * _travel(taken)  # (what the pieces are for)
 
 
 KICKS = FIXTURES / "bvh" / "dataset-1_kick_normal_001.bvh"  # (three kicks on the spot, 4.4 s apart)

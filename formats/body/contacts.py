@@ -526,22 +526,24 @@ def fix_foot_skate(positions: np.ndarray, contacts: np.ndarray, foot_indices, pa
         if not moving.any():
             continue
         frames = np.flatnonzero(moving)
-        old = out[frames]  # earlier legs already fixed: this one changes only its own joints
+        # earlier legs already fixed: this one changes only its own joints (the hip, knee and foot, `at` in `old`)
+        leg = [hip, knee, *_subtree(parents, ankle)]
+        at = {joint: k for k, joint in enumerate(leg)}
+        old = out[frames[:, None], leg]
         bends = None if fps is None else leg_bends(out, hip, knee, ankle, fps, lengths)[frames]
-        new_knee, new_ankle = two_bone_ik(old[:, hip], old[:, knee], old[:, ankle] + shift[frames],
-                                          thigh[frames], shin[frames], bends, old[:, ankle])
+        new_knee, new_ankle = two_bone_ik(old[:, 0], old[:, 1], old[:, at[ankle]] + shift[frames],
+                                          thigh[frames], shin[frames], bends, old[:, at[ankle]])
         moved = old.copy()
-        moved[:, knee] = new_knee
-        foot_joints = _subtree(parents, ankle)
-        moved[:, foot_joints] += (new_ankle - old[:, ankle])[:, None]
+        moved[:, 1] = new_knee
+        moved[:, 2:] += (new_ankle - old[:, at[ankle]])[:, None]
         for t, (toe_lock, toe_weight) in toe_locks.items():
-            length = vector_lengths(old[:, t] - old[:, parents[t]])
-            base = moved[:, parents[t]]
-            aim = moved[:, t] + toe_weight[frames, None] * (toe_lock[frames] - moved[:, t])
+            length = vector_lengths(old[:, at[t]] - old[:, at[parents[t]]])
+            base = moved[:, at[parents[t]]]
+            aim = moved[:, at[t]] + toe_weight[frames, None] * (toe_lock[frames] - moved[:, at[t]])
             reach = aim - base
             toe = base + length[:, None] * reach / np.maximum(vector_lengths(reach), _TINY)[:, None]
-            moved[:, _subtree(parents, t)] += (toe - moved[:, t])[:, None]
-        out[frames] = moved
+            moved[:, [at[j] for j in _subtree(parents, t)]] += (toe - moved[:, at[t]])[:, None]
+        out[frames[:, None], leg] = moved
     return out
 
 

@@ -253,11 +253,12 @@ def _solve_in_windows(walk: _Walk, clip: IKClip, skeleton: BvhSkeleton, compared
     """`solve_ik_clips` of one clip with a prior, `window` frames at a time: each window walked with `_Walk.halo`
     frames of its neighbours each side (the floors' easing reads them; at least the frame before, which its Euler
     angles go on from: `_continuous_euler`'s carry), so each frame is solved as in the whole clip. Only the result
-    ([T, J, 3] positions, angles and translations) is of the clip's length. The fit error is summed window by
-    window (its mean then rounds otherwise than the whole clip's)."""
+    is of the clip's length: [T, J, 3] angles and translations as written, and the positions in float32, what a
+    Motion holds (no file of angles writes them). The fit error is summed window by window (its mean then rounds
+    otherwise than the whole clip's)."""
     n, names = len(clip.target_positions), walk.skeleton.names
     halo, real, n_joints = walk.halo(clip), walk.real, len(names)
-    positions = np.empty((n, n_joints, 3), real)
+    positions = np.empty((n, n_joints, 3), np.float32)
     translations = np.empty((n, n_joints, 3), real)
     rotations = np.empty((n, n_joints, 3)) if angles else None
     joints = sorted(walk.target_of)
@@ -274,7 +275,8 @@ def _solve_in_windows(walk: _Walk, clip: IKClip, skeleton: BvhSkeleton, compared
         moved = walk.translations([clip], [skeleton], [hi - lo], [rows])
         world_pos = walk(goals, local, moved, [clip], [skeleton], [hi - lo], np.zeros(1, np.int64))
         kept = slice(a - lo, b - lo)
-        positions[a:b] = world_pos[..., kept].transpose(2, 0, 1)
+        posed = world_pos[..., kept].transpose(2, 0, 1)
+        positions[a:b] = posed
         translations[a:b] = moved[..., kept].transpose(2, 0, 1)
         if angles:
             first = np.asarray(clip.prior_rotations[0], np.float64)[None] if a == 0 else None
@@ -282,7 +284,7 @@ def _solve_in_windows(walk: _Walk, clip: IKClip, skeleton: BvhSkeleton, compared
                                              np.zeros(1, np.int64), carry)
             rotations[a:b] = walk.kept_unsolved(euler[1 if a else 0:], clip, slice(a, b))
         goal_rows = np.asarray(clip.target_positions[a:b], dtype=compared)
-        distance = vector_lengths(positions[a:b][:, joints] - goal_rows[:, [walk.target_of[j] for j in joints]])
+        distance = vector_lengths(posed[:, joints] - goal_rows[:, [walk.target_of[j] for j in joints]])
         total, worst, per_joint = total + distance.sum(), max(worst, float(distance.max())), per_joint + distance.sum(0)
     error = {"mean": float(total / (n * len(joints))), "max": worst,
              "per_joint": dict(zip([names[j] for j in joints], (per_joint / n).tolist()))}

@@ -98,10 +98,22 @@ def resample_blocks(blocks, n: int, frames: int) -> list[np.ndarray]:
     lo, w = _resample_rows(n, frames, 1)
     gathered = _gather(blocks, n, [lo, lo + 1])
     out = []
-    for below, above in zip(gathered[::2], gathered[1::2]):
+    for k in range(0, len(gathered), 2):
+        below, above = gathered[k], gathered[k + 1]
+        gathered[k] = gathered[k + 1] = None  # (each array's rows let go of once blended)
         weight = w.reshape(-1, *([1] * (below.ndim - 1)))
-        out.append((1.0 - weight) * below + weight * above)
+        kind = np.result_type(below, weight)
+        blended = below if below.dtype == kind else np.empty(below.shape, kind)
+        for start in range(0, frames, BLEND_FRAMES):  # (a block at a time, into the rows below where it can: no
+            # whole-length temporaries)
+            rows = slice(start, start + BLEND_FRAMES)
+            blended[rows] = (1.0 - weight[rows]) * below[rows] + weight[rows] * above[rows]
+        out.append(blended)
+        del below, above
     return out
+
+
+BLEND_FRAMES = 8192  # output frames `resample_blocks` blends at once
 
 
 def _gather(blocks, n: int, indices: list[np.ndarray]) -> list[np.ndarray]:
