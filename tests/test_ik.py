@@ -358,3 +358,28 @@ def test_a_toes_end_site_kept_above_its_floor_bends_the_toe_forwards_and_up_smoo
     assert geodesic_steps(skeleton, bent.rotations)[:, 3].max() < 15.0  # (the prior's own sway: 6-7 deg a frame)
     with pytest.raises(ValueError, match="not in the skeleton"):
         solve_ik_clips([IKClip(targets, prior, translations, floors={"Knee_End": 0.0})], names, skeleton)
+
+
+def test_a_long_clip_walked_in_windows_is_solved_as_it_is_whole():
+    """A clip with a prior longer than the window (`ik.WINDOW`: a long take's output) is walked a window at a time,
+    its floors' easing reading past each window and its Euler angles going on from the window before: the angles
+    and translations it writes are the whole walk's to the bit, its positions those in float32 (a Bandai rig, six
+    channels on every joint; a Xia clip whose toes keep above a floor they bend on, bone lengths of the targets)."""
+    bandai, xia = formats.read(BANDAI_CLIP), formats.read(XIA_CLIP)
+    rng = np.random.default_rng(3)
+    for motion, floors, mode in ((bandai, None, "skeleton"), (xia, {"LeftToeBase": 1.0, "RightToeBase": 1.0}, "targets")):
+        names = [n for n in motion.joint_names if "Hand" not in n and "Thumb" not in n and "Toe" not in n]
+        targets = motion.positions[:, [motion.joint_names.index(n) for n in names]]
+        targets = targets + rng.normal(0, 0.5, targets.shape).astype(np.float32)  # (not the prior's own pose)
+        prior = motion.rotations + rng.normal(0, 20.0, motion.rotations.shape)  # (Euler turns to follow)
+        clip = IKClip(targets, prior, motion.translations, fps=motion.fps, floors=floors)
+        whole = solve_ik_clips([clip], names, motion.skeleton, mode, up_axis=motion.up_axis)[0]
+        for window in (7, 50):
+            walked = solve_ik_clips([clip], names, motion.skeleton, mode, up_axis=motion.up_axis, window=window)[0]
+            np.testing.assert_array_equal(walked.rotations, whole.rotations)
+            np.testing.assert_array_equal(walked.translations, whole.translations)
+            np.testing.assert_array_equal(walked.positions, whole.positions.astype(np.float32))
+            assert walked.positions.dtype == np.float32
+            np.testing.assert_allclose(walked.meta["ik_error"]["mean"], whole.meta["ik_error"]["mean"], rtol=1e-12)
+            assert walked.meta["ik_error"]["max"] == whole.meta["ik_error"]["max"]
+            assert walked.meta["bone_length_mismatch"] == whole.meta["bone_length_mismatch"]

@@ -1879,3 +1879,26 @@ def test_encode_json_lists_skipped_files_and_warns_on_poses(tmp_path):
     by_file = {Path(c["file"]).name: c for c in report["clips"]}
     assert "warning" in by_file["tpose.bvh"] and "1 frame" in by_file["tpose.bvh"]["warning"]
     assert "warning" not in by_file[STYLE.name]
+
+
+def test_a_take_of_any_length_is_restyled_in_pieces(tmp_path):
+    """A take of more than 30,000 frames was restyled whole, as one ~12-s clip (its output was held whole through the
+    inverse kinematics: a 212,880-frame BVH peaked at 2.4 GB in pieces), with a warning: a 248-s take at 120 fps kept
+    its length, a 253-s one lost 95 % of its route. Every long take is restyled in pieces now, its output's inverse
+    kinematics onto its rig walked a window of frames at a time (`ik.WINDOW`)."""
+    from dlord.formats.body.ik import WINDOW
+    from dlord.models.stylizer import Stylizer
+
+    head, body = (FIXTURES / "bvh" / "angry_18_000.bvh").read_text().split("MOTION", 1)
+    lines = [line for line in body.splitlines()[3:] if line.strip()]
+    repeats = 30_001 // len(lines) + 1
+    path = tmp_path / "long.bvh"
+    path.write_text(f"{head}MOTION\nFrames: {repeats * len(lines)}\nFrame Time: 0.008333\n"
+                    + "\n".join(lines * repeats) + "\n")
+    engine = Engine.load(None)
+    clip = engine.prepare(formats.read(path))
+    assert clip.motion.n_frames > 30_000 and engine.input_warning(clip.motion, "content") is None
+    (out,), = Stylizer(engine).stylize([(["elderly"], None, clip)])
+    info, written = Stylizer(engine).write(out, str(tmp_path / "out.bvh"))
+    assert info["pieces"] > 1 and written.n_frames > max(WINDOW, clip.motion.n_frames // 2), (info, written.n_frames)
+    assert formats.read(tmp_path / "out.bvh").n_frames == written.n_frames
