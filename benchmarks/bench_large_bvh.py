@@ -8,9 +8,11 @@ The goal is a peak of at most 3x the decoded world positions (frames x joints x 
 whatever the text's size; the ratio printed is peak / decoded positions, measured in this run. Each command also
 runs on the 80-frame clip the file is made of: that peak is the process's fixed cost (Python, numpy, for stylize
 the model), and "growth" = (peak - that) / positions is what the data costs. `convert` writes NPZ (positions);
-`convert-bvh` writes BVH, streamed block by block from the reader to the writer; `stylize` writes BVH onto the
-content rig at the model's duration (the content's channels read again from the file as the IK prior).
-Results: docs/RESULTS.md, section (e).
+`convert-bvh` writes BVH, streamed block by block from the reader to the writer; `stylize` restyles the take in
+pieces (the 200 MB file: 212,880 frames, ~140 pieces) and writes BVH onto the content rig as long as the take at the
+style's tempo (the content's channels read again from the file as the IK prior, the IK walked a window of frames at
+a time); `stylize-whole` writes one clip at the model's duration (`--frames 445`), what a take past 30,000 frames
+used to be restyled as. Results: docs/RESULTS.md, section (e).
 """
 from __future__ import annotations
 
@@ -76,6 +78,7 @@ def main() -> None:
         if not opts.skip_stylize:
             commands["stylize"] = ["stylize", "--style", str(STYLE), "--content", str(clip), "-o",
                                    str(out / "s.bvh"), "--quiet", "--force"]
+            commands["stylize-whole"] = commands["stylize"] + ["--frames", "445"]
         return commands
 
     small = {name: measure(args)[1] for name, args in runs(SOURCE).items()}
