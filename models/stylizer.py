@@ -503,8 +503,9 @@ class Stylizer:
         three kicks restyled childish, a style learnt from Xia's single kicks, was one kick in 1.9 s; now three.
         (Each repetition cut from the take and restyled on its own read as another action: its 4-s kicks as runs.
         A style whose one clip lasts longer is left whole: the generator's clips of punches hold 1-4 punches, which
-        a take of punches played once a punch multiplied up to 3x.) Not without a duration model."""
-        if not self.engine.bundle.duration:
+        a take of punches played once a punch multiplied up to 3x.) Only with --duration predicted (with
+        `content` the output keeps the take's length) and a duration model."""
+        if self.duration != "predicted" or not self.engine.bundle.duration:
             return {}
         counts: dict[int, int] = {}  # (once per content clip)
         rows, whole = np.cumsum([0] + [len(clips) for clips in pieces])[:-1], []

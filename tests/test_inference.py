@@ -1367,6 +1367,10 @@ def test_a_take_of_a_repeated_action_keeps_its_repetitions(tmp_path, monkeypatch
     assert _kicks(written) == 3
     line = run("stylize", "--style", "proud", "--content", KICKS, "-o", tmp_path / "line.bvh")
     assert "its 3 repetitions, each at the style's duration for the action" in line.output, line.output
+    kept = run("stylize", "--style", "proud", "--content", KICKS, "-o", tmp_path / "kept.bvh", "--json",
+               "--duration", "content")  # (the take's own length: one clip over it, not three takes' worth)
+    assert kept.exit_code == 0 and "repetitions" not in json.loads(kept.stdout)[0], kept.output
+    assert formats.read(tmp_path / "kept.bvh").n_frames == formats.read(KICKS).n_frames
     monkeypatch.setattr(Stylizer, "repeated_takes", lambda *args: {})  # (as one clip, as before)
     once = run("stylize", "--style", "proud", "--content", KICKS, "-o", tmp_path / "once.bvh", "--json")
     assert once.exit_code == 0 and "repetitions" not in json.loads(once.stdout)[0], once.output
