@@ -165,13 +165,19 @@ class Stylizer:
         rows = codes[content_rows]
         return Codes(np.stack(class_rows), rows.content, rows.au), rows
 
-    def with_au(self, codes: Codes, au: str = "sample", samples: int = 1, seed: int = 0) -> Codes:
+    def with_au(self, codes: Codes, au: str = "sample", samples: int = 1, seed: int = 0,
+                repetition: np.ndarray | None = None) -> Codes:
         """Each row `samples` times with its AU codes: the same K draws for every row (so a pair gives the same
-        output alone or in a batch), the content clip's own ("content"), or zeros."""
+        output alone or in a batch), the content clip's own ("content"), or zeros. `repetition`: each row's
+        repetition of its take (`repeated_takes`; 0 for the rest), which draws r K + k give, so that a take's
+        kicks vary as a real take's do rather than play one clip again."""
         repeated = codes.repeat(samples)
         if au == "content":
             return repeated
-        return repeated.with_au(np.tile(self.engine.au_codes(au, samples, seed), (len(codes), 1)))
+        rounds = 1 + (int(np.max(repetition)) if repetition is not None and len(repetition) else 0)
+        draws = self.engine.au_codes(au, samples * rounds, seed)
+        offsets = np.zeros(len(codes), np.int64) if repetition is None else np.asarray(repetition, np.int64)
+        return repeated.with_au(draws[(offsets[:, None] * samples + np.arange(samples)[None]).ravel()])
 
     # -------------------------------------------------------------------------------------- generation
     def generate(self, codes: Codes, chunk: int = 256, sources: Sources | None = None,
@@ -458,7 +464,9 @@ class Stylizer:
                    for j in range(len(jobs)) for k in range(samples)]
         timings = self.timings(where, codes.class_[rows], codes.content[rows], own.class_[rows], in_pieces[rows],
                                outputs)
-        generated = self.generate(self.with_au(codes, au, samples, seed), sources=sources,
+        repetition = np.concatenate([np.arange(len(clips)) if j in repeated else np.zeros(len(clips), np.int64)
+                                     for j, clips in enumerate(pieces)])  # (per part)
+        generated = self.generate(self.with_au(codes, au, samples, seed, repetition), sources=sources,
                                   seconds=seconds_of(timings))
         job_of = np.repeat(np.arange(len(jobs)), np.diff(starts))
         bodies = [self.body(codes.class_[starts[j]], content.motion.units, styles, content, weights)

@@ -1365,6 +1365,11 @@ def test_a_take_of_a_repeated_action_keeps_its_repetitions(tmp_path, monkeypatch
     written = formats.read(out)
     assert info["repetitions"] == 3 and written.n_frames % 3 == 0, info
     assert _kicks(written) == 3
+    stylizer = Stylizer(Engine.load(None))  # each kick its own AU draw, not one clip played three times; the
+    # first the plain output's
+    codes, _ = stylizer.encode_jobs([(["proud"], None, stylizer.engine.prepare(formats.read(KICKS)))] * 3)
+    plain, drawn = stylizer.with_au(codes, samples=2), stylizer.with_au(codes, samples=2, repetition=np.arange(3))
+    assert np.array_equal(drawn.au[:2], plain.au[:2]) and len(np.unique(drawn.au, axis=0)) == 6
     line = run("stylize", "--style", "proud", "--content", KICKS, "-o", tmp_path / "line.bvh")
     assert "its 3 repetitions, each at the style's duration for the action" in line.output, line.output
     kept = run("stylize", "--style", "proud", "--content", KICKS, "-o", tmp_path / "kept.bvh", "--json",
