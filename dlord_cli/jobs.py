@@ -164,6 +164,15 @@ def parse_weights(text: str, n: int) -> list[float]:
     return [r / sum(relative) for r in relative]
 
 
+def spot_warning(info: dict, content: str) -> str | None:
+    """The line a user is warned with where an output leaves its content's spot (`leaves_the_spot`), else None."""
+    if not info.get("leaves_the_spot"):
+        return None
+    return (f"{info['path']}: its content stays on the spot ({info['content_travel_m']:.1f} m), the output goes "
+            f"{info['travel_m']:.1f} m: an action the model does not know reads as one that travels "
+            f"('dlord encode {content}' shows the action it reads)")
+
+
 def written_line(info: dict) -> str:
     """'wrote OUT: frames, rate, joints[, IK fit error][, the stance foot's slide]' for one written output."""
     line = f"wrote {info['path']}: {info['frames']} frames at {info['fps']:g} fps, {info['joints']} joints"

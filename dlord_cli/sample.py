@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from .jobs import written_line
+from .jobs import spot_warning, written_line
 from .ui import (MAX_SAMPLES, SMOOTH, UserError, check_outputs, engine_options, force_option, reading_options,
                  user_errors, warn)
 
@@ -89,6 +89,9 @@ def command(class_, content, count, out_dir, ext, seed, smooth, skeleton, model,
         raise failed
     written = [{**info, "class": class_name, "content": content_name, "sample": k, "seed": seed}
                for k, (info, _) in enumerate(files)]
+    for info in written:
+        if spot := spot_warning(info, content):
+            warn(spot)
     if as_json:
         click.echo(json.dumps(written, indent=1))
     else:

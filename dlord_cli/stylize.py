@@ -8,7 +8,7 @@ import click
 
 from dlord.formats.motion import MAX_FPS, MIN_FPS
 
-from .jobs import default_output, parse_weights, read_pairs, sample_path, written_line
+from .jobs import default_output, parse_weights, read_pairs, sample_path, spot_warning, written_line
 from .ui import (MAX_FRAMES, MAX_SAMPLES, SMOOTH, WORKERS, FiniteFloatRange, JointMapUse, UserError, check_outputs,
                  engine_options, force_option, joint_map_option, progress, reading_options, user_errors, warn)
 
@@ -200,6 +200,8 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
                 rendered.append(motion)
                 written.append({**info, "style": style_paths, "content": content_path, "sample": k, "au": au,
                                 "au_why": au_why, "seed": seed})
+                if spot := spot_warning(info, content_path):
+                    warn(spot)
             done += count
             bar.update(task, advance=count, info=Path(ready[done - 1][2]).name)
     for line in [json.dumps(written, indent=1)] if as_json else [written_line(i) for i in written if i["path"] != "-"]:

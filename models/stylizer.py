@@ -59,16 +59,13 @@ class Placement:
         """Whether the content clip goes somewhere (its root at least `TRAVELLING` m/s over the floor, first frame
         to last: `retarget.root_travel`): a walk, a run or a forward jump, which a cut at the style's tempo keeps,
         not a punch or a kick on the spot, whose action a cut would lose."""
-        from .retarget import root_travel
-
         if self.motion is None or self.joints is None or self.motion.n_frames < 2:
             return False
         name = self.joints[root_joint(engine.bundle.parents)]
         if name not in self.motion.joint_names:
             return False
-        ends = self.motion.positions[[0, -1]][:, [self.motion.joint_names.index(name)]].astype(np.float64)
-        metres = convert_space(ends, self.motion.units, self.motion.up_axis, "m", "z", engine.bundle.norm)
-        return bool(root_travel(metres)[0] / self.motion.duration >= TRAVELLING)
+        return net_travel(self.motion.positions, self.motion.joint_names.index(name), self.motion.units,
+                          self.motion.up_axis, engine.bundle.norm) / self.motion.duration >= TRAVELLING
 
     def space(self, engine: Engine) -> tuple[str, str]:
         """(units, up axis) the output is in: the clip's, a label sample's frame, else the model's own."""
@@ -97,6 +94,7 @@ class Stylized:
     markers: MarkerAttachment | None = None  # the content's lab markers, which a position file carries
     pieces: int = 1  # the long take's pieces it was restyled in (`Stylizer.take_pieces`)
     repeated: bool = False  # those pieces are its take's repetitions, each restyled as a take (`repeated_takes`)
+    content_travel: float | None = None  # metres its content clip's root goes, first frame to last (`root_path`)
 
 
 class Stylizer:
@@ -354,10 +352,20 @@ class Stylizer:
                 positions, feet = self.locked_on_the_floor(list(positions), list(feet), gaits, timings, spaces,
                                                            floored)
         counts = [len(ks) for ks in joined[0]] if joined is not None else [1] * len(positions)
+        travels = {id(w.motion): self.content_travel(w) for w in where}  # (once per content clip)
         return [Stylized(p, fps, units, up, w.motion, s.motion if s is not None else None, b, f, w.joints,
-                         s.joints if s is not None else None, shaped=True, markers=w.markers, pieces=n)
+                         s.joints if s is not None else None, shaped=True, markers=w.markers, pieces=n,
+                         content_travel=travels[id(w.motion)])
                 for p, (_, fps), (units, up), w, b, s, f, n in zip(positions, timings, spaces, where, body, style,
                                                                    feet, counts)]
+
+    def content_travel(self, where: Placement) -> float | None:
+        """Metres a content clip's root (a marker file's pelvis centre) goes over the floor, first frame to last;
+        None without a clip or a root."""
+        path = self.root_path(where)
+        if path is None or len(path) < 2:
+            return None
+        return net_travel(path[:, None], 0, where.motion.units, where.motion.up_axis, self.engine.bundle.norm)
 
     def along_the_take(self, pieces: list[np.ndarray], take: Placement, fps: float,
                        hips: tuple[int, int] | None) -> np.ndarray:
@@ -645,6 +653,13 @@ class Stylizer:
                 info["pieces"] = out.pieces
                 if out.repeated:
                     info["repetitions"] = out.pieces
+                info["travel_m"] = net_travel(out.positions, root_joint(self.engine.bundle.parents), out.units,
+                                              out.up_axis, self.engine.bundle.norm)
+                if out.content_travel is not None:
+                    info["content_travel_m"] = out.content_travel
+                    info["leaves_the_spot"] = (out.content_travel < TRAVELLING * out.content.duration
+                                               and info["travel_m"] >= LEAVES_THE_SPOT
+                                               and info["travel_m"] >= TRAVELLING * info["seconds"])
             if out.feet:  # (what the file says, `_written`'s, where it was read there)
                 info.update({key: value for key, value in out.feet.items() if key not in info})
         return results
@@ -653,6 +668,9 @@ class Stylizer:
 CUT_BEYOND = 1.5  # --duration content: a style's length this many times the clip's is cut to it, not squeezed
 REPEATS = 0.8  # the correlation of a take's pose with itself one repetition later above which it repeats an action
 # (`repetitions`: Bandai-Namco's takes of kicks 0.90, of punches 0.90; its waves 0.12-0.52, a bow none)
+LEAVES_THE_SPOT = 1.0  # metres an output of a content clip on the spot goes, at least `TRAVELLING` m/s, for it to be
+# said to leave the spot: an action the model does not know read as one that travels (a Mixamo turn on the spot as
+# walk-turn-left, its outputs 3.3-7.5 m; Bandai-Namco's bows 0.2-1.1 m, 0.03-0.19 m/s)
 TRAVELLING = 0.3  # m/s of a content clip's root, first frame to last: it goes somewhere (the Xia subset's walks
 # 0.9-1.4, runs 1.4-2.3, forward jumps 0.6-0.9; its punches and kicks 0.02-0.10)
 
@@ -747,6 +765,14 @@ def on_floor_of(positions: np.ndarray, where: Placement, joint_names: list[str],
 
 
 TRANSITION = 0.5  # seconds over which a long take's piece eases from where the one before it ended (`stitched`)
+
+
+def net_travel(positions: np.ndarray, root: int, units: str, up_axis: str, norm: dict | None = None) -> float:
+    """Metres a clip's [T, J, 3] `root` joint goes over the floor, first frame to last."""
+    from .retarget import root_travel
+
+    ends = np.asarray(positions)[[0, -1]][:, [root]].astype(np.float64)
+    return float(root_travel(convert_space(ends, units, up_axis, "m", "z", norm))[0])
 
 
 def shared_frames(total: int, lengths: list[int]) -> list[int]:

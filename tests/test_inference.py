@@ -1408,6 +1408,24 @@ def test_only_an_action_repeated_on_the_spot_is_played_once_a_repetition(tmp_pat
     assert (normal.pieces, normal.repeated) == (1, False) and (proud.pieces, proud.repeated) == (3, True)
 
 
+def test_an_output_that_leaves_a_content_on_the_spot_is_warned_of(tmp_path):
+    """An action the model does not know reads as one it knows: Mixamo's turn on the spot (its root 0.01 m from
+    where it starts) reads as walk-turn-left, and restyled proud its output walks 7.5 m. Nothing said so; the
+    written line is now followed by a one-line warning, and --json has both travels. A walk, and Bandai-Namco's
+    kicks on the spot, are not warned of."""
+    turn = FIXTURES / "rigs" / "bvhpython_test_freebvh.bvh"
+    result = run("stylize", "--style", "proud", "--content", turn, "-o", tmp_path / "turn.bvh", "--json")
+    assert result.exit_code == 0, result.output
+    (info,) = json.loads(result.stdout)
+    assert info["leaves_the_spot"] and info["content_travel_m"] < 0.1 and info["travel_m"] > 1.0, info
+    assert "its content stays on the spot" in result.stderr and "dlord encode" in result.stderr, result.stderr
+    for content in (CONTENT, KICKS):
+        quiet = run("stylize", "--style", "proud", "--content", content, "-o", tmp_path / "other.bvh", "--json",
+                    "--force")
+        assert quiet.exit_code == 0 and not json.loads(quiet.stdout)[0]["leaves_the_spot"], quiet.output
+        assert "stays on the spot" not in quiet.stderr
+
+
 def test_period_finds_the_lag_a_motion_repeats_at():
     from dlord.formats.body.geometry import period
 
