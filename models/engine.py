@@ -235,10 +235,15 @@ class Engine:
             return [clip]
         count = max(count or 0, int(np.ceil(motion.duration / (longest / LONG_TAKE[1]))))
         bounds = piece_bounds(motion.n_frames, count)
-        joint_map = None  # (a rig's joints as the whole clip's were mapped, a joint map's too; markers by their rules)
+        return [self.frames_of(clip, a, b) for a, b in zip(bounds[:-1], bounds[1:])]
+
+    def frames_of(self, clip: Clip, start: int, end: int) -> Clip:
+        """Frames [start, end) of a content clip, prepared as the clip was (a rig's joints as the whole clip's were
+        mapped, a joint map's too; a marker file's by their rules)."""
+        joint_map = None
         if self.canonical and clip.mapping is not None and clip.mapping.markers is None:
             joint_map = {name: rig for name, rig in zip(self.bundle.joint_names, clip.joints) if rig is not None}
-        return [self.prepare(_frames_of(motion, a, b), joint_map) for a, b in zip(bounds[:-1], bounds[1:])]
+        return self.prepare(_frames_of(clip.motion, start, end), joint_map)
 
     # ---------------------------------------------------------------- codes
     def encode(self, clips: list[Clip]) -> Codes:

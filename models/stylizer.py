@@ -22,7 +22,7 @@ from .codes import Codes
 from dlord.formats.body.humanoid import (CANONICAL_NAMES, CanonicalFrame, JointMapping, canonical_body,
                                          from_canonical)
 
-from .engine import Clip, Engine, piece_bounds
+from .engine import LONG_TAKE, Clip, Engine, piece_bounds
 from .output import (SKELETONS, Gait, OutputFile, PriorCache, body_parents, fix_feet, output_body, shape_body,
                      content_gaits, write_outputs)
 from .timewarp import timing_of, warp
@@ -500,9 +500,10 @@ class Stylizer:
 
         pieces = self.take_pieces([content for _, _, content in jobs])
         parts, codes, own = encoded(pieces)
-        repeated = self.repeated_takes(jobs, pieces, codes, own)
-        for j, count in repeated.items():
-            pieces[j] = [jobs[j][2]] * count
+        found = self.repeated_takes(jobs, pieces, codes, own)
+        repeated = {j: count for j, (_, count) in found.items()}
+        for j, (clip, count) in found.items():
+            pieces[j] = [clip] * count
         whole = [j for j, clips in enumerate(pieces) if self.frames is not None and 2 * len(clips) > self.frames]
         for j in whole:
             pieces[j] = [jobs[j][2]]
@@ -511,58 +512,103 @@ class Stylizer:
             parts, codes, own = encoded(pieces)
         return pieces, repeated, parts, codes, own
 
-    def repeated_takes(self, jobs: list[Job], pieces: list[list[Clip]], codes: Codes, own: Codes) -> dict[int, int]:
-        """{job: repetitions} for the content takes whose output is the style's clip of the action played once a
-        repetition: an action repeated on the spot (`repetitions`) whose output as one clip (the duration model's,
-        `Engine.output_seconds`) would last less than one of the take's repetitions. One generated clip is one
-        take of the style, and the style's takes may hold fewer repetitions than the user's: Bandai-Namco's take of
-        three kicks restyled childish, a style learnt from Xia's single kicks, was one kick in 1.9 s; now three.
-        (Each repetition cut from the take and restyled on its own read as another action: its 4-s kicks as runs.
-        A style whose one clip lasts longer is left whole: the generator's clips of punches hold 1-4 punches, which
-        a take of punches played once a punch multiplied up to 3x.) Only with --duration predicted (with
-        `content` the output keeps the take's length) and a duration model."""
+    def repeated_takes(self, jobs: list[Job], pieces: list[list[Clip]], codes: Codes,
+                       own: Codes) -> dict[int, tuple[Clip, int]]:
+        """{job: (the clip of its take restyled, repetitions)} for the content takes whose output is the style's
+        clip of the action played once a repetition: an action repeated on the spot (`repetitions`) whose output as
+        one clip (the duration model's, `Engine.output_seconds`) would last less than one of its repetitions. One
+        generated clip is one take of the style, and the style's takes may hold fewer repetitions than the user's:
+        Bandai-Namco's take of three kicks restyled childish, a style learnt from Xia's single kicks, was one kick
+        in 1.9 s; now three. A take longer than the model's clips is read by its first repetitions as long as the
+        model's clips (`section`): cut in pieces, a take of 60 kicks came out with 8. (Each repetition cut from the
+        take and restyled on its own read as another action: its 4-s kicks as runs. A style whose one clip lasts
+        longer is left alone: the generator's clips of punches hold 1-4 punches, which a take of punches played
+        once a punch multiplied up to 3x.) Only with --duration predicted (with `content` the output keeps the
+        take's length) and a duration model."""
         if self.duration != "predicted" or not self.engine.bundle.duration:
             return {}
-        counts: dict[int, int] = {}  # (once per content clip)
-        rows, whole = np.cumsum([0] + [len(clips) for clips in pieces])[:-1], []
-        for j, clips in enumerate(pieces):
-            if len(clips) == 1:
-                if id(clips[0]) not in counts:
-                    counts[id(clips[0])] = self.repetitions(clips[0])
-                if counts[id(clips[0])] > 1:
-                    whole.append(j)
-        if not whole:
+        found: dict[int, tuple[Clip, int, float]] = {}  # (once per content clip)
+        firsts, candidates = np.cumsum([0] + [len(clips) for clips in pieces])[:-1], []
+        for j, (_, _, content) in enumerate(jobs):
+            if id(content) not in found:
+                found[id(content)] = self.repeats_of(content)
+            if found[id(content)][1] > 1:
+                candidates.append(j)
+        if not candidates:
             return {}
-        at = rows[whole]
-        seconds = np.array([jobs[j][2].motion.duration for j in whole])
-        lasting = self.engine.output_seconds(codes.class_[at], codes.content[at], own.class_[at], seconds)
+        sections = [found[id(jobs[j][2])][0] for j in candidates]
+        own_sections = self.engine.encode(list({id(c): c for c in sections}.values()))
+        row = {id_: k for k, id_ in enumerate(dict.fromkeys(id(c) for c in sections))}
+        at = np.array([row[id(c)] for c in sections])
+        lasting = self.engine.output_seconds(codes.class_[firsts[candidates]], own_sections.content[at],
+                                             own_sections.class_[at], np.array([c.motion.duration for c in sections]))
         if lasting is None:
             return {}
-        count = [counts[id(jobs[j][2])] for j in whole]
-        return {j: n for j, n, length, output in zip(whole, count, seconds, lasting) if output * n < length}
+        return {j: found[id(jobs[j][2])][:2] for j, output in zip(candidates, lasting)
+                if output < found[id(jobs[j][2])][2]}
 
-    def repetitions(self, clip: Clip) -> int:
-        """How many times a content clip repeats its action on the spot, 1 where it does not: its pose (the root's
-        place on the floor taken out) repeats (`period`: a correlation of at least `REPEATS`) and the root comes back
-        (it goes less than `TRAVELLING` m/s over a repetition; a walk's strides repeat but go on)."""
-        x = clip.normalized  # (the model's frames: Z-up; its scale does not change a correlation)
-        root = root_joint(self.engine.bundle.parents)
-        poses = x.astype(np.float64)
-        poses[..., :2] -= poses[:, root:root + 1, :2]
-        lag, r = period(poses)
-        count = int(round(len(x) / lag)) if lag else 1
+    def repeats_of(self, clip: Clip) -> tuple[Clip, int, float]:
+        """(the clip of a take the model reads its action from, `section`; its repetitions, `repetitions`; the
+        seconds of one). A section holding repetitions of its own counts them too: a take laid end to end repeats
+        as a whole most exactly, each lap of it three kicks."""
+        count, seconds = self.repetitions(clip)
+        section = self.section(clip, count, seconds) if count > 1 else clip
+        if section is not clip:
+            count *= self.repetitions(section)[0]
+        return section, count, clip.motion.duration / count
+
+    def section(self, clip: Clip, count: int, seconds: float) -> Clip:
+        """What of a take of `count` repetitions of `seconds` the model reads its action from: the take, or for a
+        take longer than the model's clips (`Engine.pieces` would cut it) its first repetitions, as many as fit in
+        the model's usual longest clip (`LONG_TAKE`'s percentile), one at least."""
+        longest = self.engine.longest_motion()
+        if longest is None or clip.motion.duration <= longest:
+            return clip
+        usual = longest / LONG_TAKE[1]
+        frames = int(round(max(1, int(usual // seconds)) * seconds * clip.motion.fps))
+        return self.engine.frames_of(clip, 0, min(max(frames, 4), clip.motion.n_frames))
+
+    def repetitions(self, clip: Clip) -> tuple[int, float]:
+        """(how many times a content clip repeats its action on the spot, the seconds of one repetition); (1, its
+        length) where it does not. Its joints (metres, Z up, at most `REPEAT_RATE` frames a second; the root's
+        place on the floor taken out) repeat (`period`: a correlation of at least `REPEATS`) and the root comes back
+        (it goes less than `TRAVELLING` m/s over a repetition; a walk's strides repeat but go on), a repetition no
+        longer than the model's usual longest clip."""
+        motion, where = clip.motion, Placement.of(clip)
+        once = (1, motion.duration)
+        path = self.root_path(where)
+        joints = self.joint_paths(where)
+        if path is None or joints is None or motion.n_frames < 4:
+            return once
+        step = max(1, int(np.ceil(motion.fps / REPEAT_RATE)))
+        norm = self.engine.bundle.norm
+        poses = convert_space(joints[::step], motion.units, motion.up_axis, "m", "z", norm)
+        root = convert_space(path[::step, None], motion.units, motion.up_axis, "m", "z", norm)[:, 0]
+        poses[..., :2] -= root[:, None, :2]
+        lag, r = period(np.nan_to_num(poses - np.nanmean(poses, axis=0)))
+        count = int(round(len(poses) / lag)) if lag else 1
         if r < REPEATS or count < 2:
-            return 1
-        path = self.root_path(Placement.of(clip))
-        if path is None:
-            return 1
-        motion = clip.motion
-        step = max(1, int(round(motion.n_frames * lag / len(x))))
-        metres = convert_space(path, motion.units, motion.up_axis, "m", "z", self.engine.bundle.norm)
-        if len(metres) <= step:
-            return 1
-        away = vector_lengths((metres[step:] - metres[:-step])[:, :2])
-        return count if float(np.median(away)) < TRAVELLING * step / motion.fps else 1
+            return once
+        away = vector_lengths(root[lag:, :2] - root[:-lag, :2])
+        seconds = lag * step / motion.fps
+        longest = self.engine.longest_motion()  # (a repetition longer than the model's clips is no one action)
+        if longest is not None and seconds > longest / LONG_TAKE[1]:
+            return once
+        return (count, motion.duration / count) if float(np.median(away)) < TRAVELLING * seconds else once
+
+    def joint_paths(self, where: Placement) -> np.ndarray | None:
+        """[T, J', 3] (float64) the content clip's joints the model reads, those it has (a lab marker file's: their
+        centres), in its units and axes; None where it has none."""
+        motion = where.motion
+        if motion is None:
+            return None
+        if where.mapping is not None and where.mapping.markers is not None:
+            centres = where.mapping.markers.centres(motion.positions)
+            return centres[:, np.isfinite(centres).all(axis=(0, 2))]
+        if where.joints is None:
+            return None
+        index = [motion.joint_names.index(n) for n in where.joints if n is not None and n in motion.joint_names]
+        return motion.positions[:, index].astype(np.float64) if index else None
 
     def take_pieces(self, contents: list[Clip]) -> list[list[Clip]]:
         """Each content clip as it is restyled: a take longer than the model's clips in pieces (`Engine.pieces`) of
@@ -666,6 +712,7 @@ class Stylizer:
 
 
 CUT_BEYOND = 1.5  # --duration content: a style's length this many times the clip's is cut to it, not squeezed
+REPEAT_RATE = 30.0  # frames a second at most that `repetitions` reads a take at (a 4-min take: 7,200)
 REPEATS = 0.8  # the correlation of a take's pose with itself one repetition later above which it repeats an action
 # (`repetitions`: Bandai-Namco's takes of kicks 0.90, of punches 0.90; its waves 0.12-0.52, a bow none)
 LEAVES_THE_SPOT = 1.0  # metres an output of a content clip on the spot goes, at least `TRAVELLING` m/s, for it to be

@@ -1383,6 +1383,21 @@ def test_a_take_of_a_repeated_action_keeps_its_repetitions(tmp_path, monkeypatch
     assert written.n_frames == 3 * single.n_frames and _kicks(single) == 1
 
 
+def test_a_long_take_of_a_repeated_action_keeps_its_repetitions(tmp_path):
+    """A take longer than the model's clips was cut in pieces before its repetitions were read: the take of kicks
+    laid end to end twice (23.8 s, six kicks) restyled proud came out 4.2 s with two. Its action is read from its
+    first round (`section`), whose own kicks count too (`repeats_of`): six kicks."""
+    taken = formats.read(KICKS)
+    twice = replace(taken, positions=np.concatenate([taken.positions] * 2), skeleton=None, rotations=None)
+    formats.write(twice, tmp_path / "kicks2.csv")
+    result = run("stylize", "--style", "proud", "--content", tmp_path / "kicks2.csv", "-o", tmp_path / "out.csv",
+                 "--json")
+    assert result.exit_code == 0, result.output
+    (info,) = json.loads(result.stdout)
+    written = formats.read(tmp_path / "out.csv")
+    assert info["repetitions"] == 6 and _kicks(written) == 6, (info, _kicks(written))
+
+
 def test_only_an_action_repeated_on_the_spot_is_played_once_a_repetition(tmp_path):
     """A walk's strides repeat too, but each goes on (`repetitions`: 1; a long walk is cut in pieces instead); a
     still pose repeats nothing; a style whose one clip of the kicks lasts longer than a kick (the take's own,
@@ -1392,18 +1407,18 @@ def test_only_an_action_repeated_on_the_spot_is_played_once_a_repetition(tmp_pat
     engine = Engine.load(None)
     stylizer = Stylizer(engine)
     kicks = engine.prepare(formats.read(KICKS))
-    assert stylizer.repetitions(kicks) == 3
+    assert stylizer.repetitions(kicks)[0] == 3
     walk = formats.read(CONTENT)
     root = walk.joint_names.index("Hips")
     lap = walk.positions.copy()
     lap[..., [0, 2]] += (walk.positions[-1, root] - walk.positions[0, root] + walk.positions[-1, root]
                          - walk.positions[-2, root])[[0, 2]]  # (the second lap goes on from where the first ended)
     assert stylizer.repetitions(engine.prepare(replace(walk, positions=np.concatenate([walk.positions, lap]),
-                                                       skeleton=None, rotations=None))) == 1
+                                                       skeleton=None, rotations=None)))[0] == 1
     pose = formats.read(KICKS)
     still = replace(pose, positions=np.repeat(pose.positions[:1], pose.n_frames, axis=0), skeleton=None,
                     rotations=None)
-    assert stylizer.repetitions(engine.prepare(still)) == 1
+    assert stylizer.repetitions(engine.prepare(still))[0] == 1
     ((normal,), (proud,)) = stylizer.stylize([(["normal"], None, kicks), (["proud"], None, kicks)])
     assert (normal.pieces, normal.repeated) == (1, False) and (proud.pieces, proud.repeated) == (3, True)
 

@@ -116,21 +116,35 @@ def nanmedian(a, axis=None):
     return median(a, axis=axis)
 
 
-def period(features: np.ndarray) -> tuple[int, float]:
-    """(lag, r): the lag in frames at which a motion's per-frame features [T, F] repeat best once they have turned
-    away from themselves (the highest autocorrelation after it first falls below zero: a stride, a kick of a take of
-    kicks), and that correlation (the cosine of the mean-removed frames a lag apart, 1 = repeated exactly); (0, 0.0)
-    for a motion that never turns away within half its length."""
+def period(features: np.ndarray, longest: int | None = None) -> tuple[int, float]:
+    """(lag, r): the lag in frames at which a motion's per-frame features [T, F] repeat once they have turned away
+    from themselves (after the autocorrelation first falls below zero, its first peak within `HARMONIC` of the
+    highest: a stride, one kick of a take of kicks, not the take's whole round of kicks that repeats a little
+    better), up to `longest` frames and half the motion, and that correlation (the cosine of the mean-removed
+    frames a lag apart, 1 = repeated exactly); (0, 0.0) for a motion that never turns away. By FFT: a take of
+    thousands of frames in one pass."""
     x = np.asarray(features, np.float64).reshape(len(features), -1)
     x = x - x.mean(0)
-    lags = np.arange(1, len(x) // 2 + 1)
-    r = np.array([(x[:-lag] * x[lag:]).sum() / max(np.sqrt((x[:-lag] ** 2).sum() * (x[lag:] ** 2).sum()), 1e-300)
-                  for lag in lags])
+    t = len(x)
+    last = min(t // 2, longest or t)
+    if last < 1:
+        return 0, 0.0
+    spectrum = np.fft.rfft(x, n=2 * t, axis=0)
+    products = np.fft.irfft((spectrum * spectrum.conj()).real.sum(axis=1), n=2 * t)[1:last + 1]
+    energy = np.concatenate([[0.0], np.cumsum((x ** 2).sum(axis=1))])
+    lags = np.arange(1, last + 1)
+    r = products / np.maximum(np.sqrt(energy[t - lags] * (energy[t] - energy[lags])), 1e-300)
     away = np.flatnonzero(r < 0.0)
     if not len(away):
         return 0, 0.0
-    best = away[0] + int(np.argmax(r[away[0]:]))
+    after = r[away[0]:]
+    peaks = np.flatnonzero((after >= np.maximum(np.roll(after, 1), np.roll(after, -1))) & (after >= after.max()
+                                                                                         - HARMONIC))
+    best = away[0] + (int(peaks[0]) if len(peaks) else int(np.argmax(after)))
     return int(lags[best]), float(r[best])
+
+
+HARMONIC = 0.1  # correlation: a lag's peak this close to the highest is the motion's period, not a multiple of it
 
 
 def vector_lengths(vectors: np.ndarray) -> np.ndarray:
