@@ -168,8 +168,8 @@ def spot_warning(info: dict, content: str) -> str | None:
     """The line a user is warned with where an output leaves its content's spot (`leaves_the_spot`), else None."""
     if not info.get("leaves_the_spot"):
         return None
-    return (f"{info['path']}: its content stays on the spot ({info['content_travel_m']:.1f} m), the output goes "
-            f"{info['travel_m']:.1f} m: an action the model does not know reads as one that travels "
+    return (f"{info['path']}: its content stays within {info['content_reach_m']:.1f} m of where it starts, the "
+            f"output goes {info['reach_m']:.1f} m from it: an action the model does not know reads as one that travels "
             f"('dlord encode {content}' shows the action it reads)")
 
 

@@ -22,7 +22,7 @@ from .codes import Codes
 from dlord.formats.body.humanoid import (CANONICAL_NAMES, CanonicalFrame, JointMapping, canonical_body,
                                          from_canonical)
 
-from .engine import LONG_TAKE, Clip, Engine, piece_bounds
+from .engine import LONG_TAKE, UNLIKE, Clip, Engine, piece_bounds
 from .output import (SKELETONS, Gait, OutputFile, PriorCache, body_parents, fix_feet, output_body, shape_body,
                      content_gaits, write_outputs)
 from .timewarp import timing_of, warp
@@ -94,7 +94,7 @@ class Stylized:
     markers: MarkerAttachment | None = None  # the content's lab markers, which a position file carries
     pieces: int = 1  # the long take's pieces it was restyled in (`Stylizer.take_pieces`)
     repeated: bool = False  # those pieces are its take's repetitions, each restyled as a take (`repeated_takes`)
-    content_travel: float | None = None  # metres its content clip's root goes, first frame to last (`root_path`)
+    content_reach: float | None = None  # metres its content clip's root goes from where it starts (`root_path`)
 
 
 class Stylizer:
@@ -293,6 +293,11 @@ class Stylizer:
                 natural = [of(n, None) for n in group]
                 for n, frames in zip(group, shared_frames(self.frames, [f for f, _ in natural])):
                     timings[n] = (frames, natural[0][1])
+        for group in joined:  # (a take's parts played one after another: a frame count of the whole)
+            frames = sum(timings[n][0] for n in group)
+            if self.max_frames is not None and frames > self.max_frames:
+                raise FormatError(None, f"{frames} output frames asked for (at {timings[group[0]][1]:g} fps); at "
+                                        f"most {self.max_frames}")
         return timings
 
     def place(self, normalized: np.ndarray, where: list[Placement], timings: list[tuple[int, float]], body: list,
@@ -352,20 +357,20 @@ class Stylizer:
                 positions, feet = self.locked_on_the_floor(list(positions), list(feet), gaits, timings, spaces,
                                                            floored)
         counts = [len(ks) for ks in joined[0]] if joined is not None else [1] * len(positions)
-        travels = {id(w.motion): self.content_travel(w) for w in where}  # (once per content clip)
+        reaches = {id(w.motion): self.content_reach(w) for w in where}  # (once per content clip)
         return [Stylized(p, fps, units, up, w.motion, s.motion if s is not None else None, b, f, w.joints,
                          s.joints if s is not None else None, shaped=True, markers=w.markers, pieces=n,
-                         content_travel=travels[id(w.motion)])
+                         content_reach=reaches[id(w.motion)])
                 for p, (_, fps), (units, up), w, b, s, f, n in zip(positions, timings, spaces, where, body, style,
                                                                    feet, counts)]
 
-    def content_travel(self, where: Placement) -> float | None:
-        """Metres a content clip's root (a marker file's pelvis centre) goes over the floor, first frame to last;
-        None without a clip or a root."""
+    def content_reach(self, where: Placement) -> float | None:
+        """The farthest a content clip's root (a marker file's pelvis centre) goes over the floor from where it
+        starts (`reach`), metres; None without a clip or a root."""
         path = self.root_path(where)
         if path is None or len(path) < 2:
             return None
-        return net_travel(path[:, None], 0, where.motion.units, where.motion.up_axis, self.engine.bundle.norm)
+        return reach(path[:, None], 0, where.motion.units, where.motion.up_axis, self.engine.bundle.norm)
 
     def along_the_take(self, pieces: list[np.ndarray], take: Placement, fps: float,
                        hips: tuple[int, int] | None) -> np.ndarray:
@@ -492,8 +497,8 @@ class Stylizer:
         """How each job's content take is restyled: (per job its content's parts in order: a long take's pieces,
         `take_pieces`, a repeated action's take once a repetition, `repeated_takes`, else the take; the jobs
         repeated, {job: repetitions}; the parts as jobs of their own, in order; their codes and own codes,
-        `encode_jobs`). --frames N asks for N frames of the whole, shared over its parts (`timings`), and a take
-        with too few for 2 a part stays whole."""
+        `encode_jobs`). --frames N asks for N frames of the whole, shared over its parts (`timings`), and a take it
+        squeezes stays whole (`squeezed`)."""
         def encoded(pieces: list[list[Clip]]) -> tuple[list[Job], Codes, Codes]:
             parts = [(styles, weights, piece) for (styles, weights, _), clips in zip(jobs, pieces) for piece in clips]
             return (parts, *self.encode_jobs(parts))
@@ -504,13 +509,21 @@ class Stylizer:
         repeated = {j: count for j, (_, count) in found.items()}
         for j, (clip, count) in found.items():
             pieces[j] = [clip] * count
-        whole = [j for j, clips in enumerate(pieces) if self.frames is not None and 2 * len(clips) > self.frames]
+        whole = [j for j, clips in enumerate(pieces) if len(clips) > 1 and self.squeezed(jobs[j][2])]
         for j in whole:
             pieces[j] = [jobs[j][2]]
             repeated.pop(j, None)
         if repeated or whole:
             parts, codes, own = encoded(pieces)
         return pieces, repeated, parts, codes, own
+
+    def squeezed(self, take: Clip) -> bool:
+        """Whether --frames N asks for a take's output much faster than the take plays (N under 1/`UNLIKE` of its
+        frames at the output's rate): one clip of the model's kind in N frames, not its pieces each a few frames
+        long (a 650-s walk in 176 frames, 2 a piece: 194 m in 5.9 s; whole, a 5.8-s walk)."""
+        if self.frames is None:
+            return False
+        return self.frames * UNLIKE < take.transform.timing(None, self.fps)[0]
 
     def repeated_takes(self, jobs: list[Job], pieces: list[list[Clip]], codes: Codes,
                        own: Codes) -> dict[int, tuple[Clip, int]]:
@@ -699,13 +712,12 @@ class Stylizer:
                 info["pieces"] = out.pieces
                 if out.repeated:
                     info["repetitions"] = out.pieces
-                info["travel_m"] = net_travel(out.positions, root_joint(self.engine.bundle.parents), out.units,
-                                              out.up_axis, self.engine.bundle.norm)
-                if out.content_travel is not None:
-                    info["content_travel_m"] = out.content_travel
-                    info["leaves_the_spot"] = (out.content_travel < TRAVELLING * out.content.duration
-                                               and info["travel_m"] >= LEAVES_THE_SPOT
-                                               and info["travel_m"] >= TRAVELLING * info["seconds"])
+                info["reach_m"] = reach(out.positions, root_joint(self.engine.bundle.parents), out.units,
+                                        out.up_axis, self.engine.bundle.norm)
+                if out.content_reach is not None:
+                    info["content_reach_m"] = out.content_reach
+                    info["leaves_the_spot"] = (out.content_reach < ON_THE_SPOT <= info["reach_m"] / 2
+                                               and info["reach_m"] >= TRAVELLING * info["seconds"])
             if out.feet:  # (what the file says, `_written`'s, where it was read there)
                 info.update({key: value for key, value in out.feet.items() if key not in info})
         return results
@@ -715,9 +727,10 @@ CUT_BEYOND = 1.5  # --duration content: a style's length this many times the cli
 REPEAT_RATE = 30.0  # frames a second at most that `repetitions` reads a take at (a 4-min take: 7,200)
 REPEATS = 0.8  # the correlation of a take's pose with itself one repetition later above which it repeats an action
 # (`repetitions`: Bandai-Namco's takes of kicks 0.90, of punches 0.90; its waves 0.12-0.52, a bow none)
-LEAVES_THE_SPOT = 1.0  # metres an output of a content clip on the spot goes, at least `TRAVELLING` m/s, for it to be
-# said to leave the spot: an action the model does not know read as one that travels (a Mixamo turn on the spot as
-# walk-turn-left, its outputs 3.3-7.5 m; Bandai-Namco's bows 0.2-1.1 m, 0.03-0.19 m/s)
+ON_THE_SPOT = 1.0  # metres: a content clip whose root never goes this far from where it starts is on the spot, and
+# an output of it that goes twice as far, at `TRAVELLING` m/s at least, leaves it (`reach`): an action the model
+# does not know read as one that travels (a Mixamo turn on the spot, its root 0.9 m from its start at most, read as
+# walk-turn-left: outputs 3.3-7.5 m; Bandai-Namco's bows restyled 0.2-1.1 m; a walk there and back is no spot)
 TRAVELLING = 0.3  # m/s of a content clip's root, first frame to last: it goes somewhere (the Xia subset's walks
 # 0.9-1.4, runs 1.4-2.3, forward jumps 0.6-0.9; its punches and kicks 0.02-0.10)
 
@@ -820,6 +833,12 @@ def net_travel(positions: np.ndarray, root: int, units: str, up_axis: str, norm:
 
     ends = np.asarray(positions)[[0, -1]][:, [root]].astype(np.float64)
     return float(root_travel(convert_space(ends, units, up_axis, "m", "z", norm))[0])
+
+
+def reach(positions: np.ndarray, root: int, units: str, up_axis: str, norm: dict | None = None) -> float:
+    """The farthest a clip's [T, J, 3] `root` joint goes over the floor from where it starts, metres."""
+    metres = convert_space(np.asarray(positions)[:, [root]].astype(np.float64), units, up_axis, "m", "z", norm)
+    return float(vector_lengths(metres[:, 0, :2] - metres[:1, 0, :2]).max())
 
 
 def shared_frames(total: int, lengths: list[int]) -> list[int]:

@@ -1334,6 +1334,26 @@ def test_a_take_longer_than_the_models_clips_is_restyled_in_pieces(tmp_path):
     assert _travel(formats.read(out)) > 0.75 * _travel(taken), (_travel(formats.read(out)), _travel(taken))
 
 
+def test_frames_that_squeeze_a_long_take_give_one_clip_and_its_pieces_are_bounded_together(tmp_path):
+    """--frames N far under a long take's own frames gave each piece a few frames (a 650-s walk in 176 frames, 2 a
+    piece: 194 m in 5.9 s): under a third it is one clip of the model's kind (`squeezed`). And the 250,000-frame
+    bound was checked per piece: --fps 2000 on a 239-s take wrote 493,678 frames. Its pieces' frames are bounded
+    together."""
+    from dlord.formats.errors import FormatError
+    from dlord.models.stylizer import Stylizer
+
+    engine = Engine.load(None)
+    taken = _long_walk(engine, tmp_path / "long.csv")
+    clip = engine.prepare(taken)
+    ((kept,),) = Stylizer(engine, frames=taken.n_frames).stylize([(["elderly"], None, clip)])
+    ((squeezed,),) = Stylizer(engine, frames=taken.n_frames // 4).stylize([(["elderly"], None, clip)])
+    assert kept.pieces > 1 and squeezed.pieces == 1 and len(squeezed.positions) == taken.n_frames // 4
+    ((plain,),) = Stylizer(engine).stylize([(["elderly"], None, clip)])
+    bound = Stylizer(engine, max_frames=len(plain.positions) - 1)  # (each piece under it, the whole over it)
+    with pytest.raises(FormatError, match="at most"):
+        bound.stylize([(["elderly"], None, clip)])
+
+
 KICKS = FIXTURES / "bvh" / "dataset-1_kick_normal_001.bvh"  # (three kicks on the spot, 4.4 s apart)
 
 
@@ -1425,20 +1445,24 @@ def test_only_an_action_repeated_on_the_spot_is_played_once_a_repetition(tmp_pat
 
 def test_an_output_that_leaves_a_content_on_the_spot_is_warned_of(tmp_path):
     """An action the model does not know reads as one it knows: Mixamo's turn on the spot (its root 0.01 m from
-    where it starts) reads as walk-turn-left, and restyled proud its output walks 7.5 m. Nothing said so; the
-    written line is now followed by a one-line warning, and --json has both travels. A walk, and Bandai-Namco's
-    kicks on the spot, are not warned of."""
+    where it starts, 0.9 m at most) reads as walk-turn-left, and restyled proud its output walks 7.5 m. Nothing
+    said so; a one-line warning does now, and --json has how far each goes. A walk, one there and back, and
+    Bandai-Namco's kicks on the spot are not warned of."""
     turn = FIXTURES / "rigs" / "bvhpython_test_freebvh.bvh"
     result = run("stylize", "--style", "proud", "--content", turn, "-o", tmp_path / "turn.bvh", "--json")
     assert result.exit_code == 0, result.output
     (info,) = json.loads(result.stdout)
-    assert info["leaves_the_spot"] and info["content_travel_m"] < 0.1 and info["travel_m"] > 1.0, info
-    assert "its content stays on the spot" in result.stderr and "dlord encode" in result.stderr, result.stderr
-    for content in (CONTENT, KICKS):
+    assert info["leaves_the_spot"] and info["content_reach_m"] < 1.0 and info["reach_m"] > 2.0, info
+    assert "its content stays within" in result.stderr and "dlord encode" in result.stderr, result.stderr
+    walk = formats.read(CONTENT)  # (a walk there and back ends where it started, but goes somewhere)
+    there_and_back = replace(walk, positions=np.concatenate([walk.positions, walk.positions[::-1]]), skeleton=None,
+                             rotations=None)
+    formats.write(there_and_back, tmp_path / "back.csv")
+    for content in (CONTENT, KICKS, tmp_path / "back.csv"):
         quiet = run("stylize", "--style", "proud", "--content", content, "-o", tmp_path / "other.bvh", "--json",
                     "--force")
         assert quiet.exit_code == 0 and not json.loads(quiet.stdout)[0]["leaves_the_spot"], quiet.output
-        assert "stays on the spot" not in quiet.stderr
+        assert "stays within" not in quiet.stderr
 
 
 def test_period_finds_the_lag_a_motion_repeats_at():
