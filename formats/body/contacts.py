@@ -41,7 +41,20 @@ def floor_axes(up_axis: str) -> tuple[int, list[int]]:
 
 
 def _check(positions: np.ndarray, foot_indices) -> tuple[np.ndarray, list[int]]:
-    positions = np.asarray(positions, dtype=np.float64)
+    positions, feet = _checked_feet(positions, foot_indices)
+    return np.asarray(positions, dtype=np.float64), feet
+
+
+def _foot_joints(positions: np.ndarray, foot_indices) -> tuple[np.ndarray, list[int]]:
+    """(the foot joints' positions [T, F, 3] in float64, their indices), the clip's other joints left as they are:
+    what the measures of the feet read (a batch's float32 clips had been copied whole for them, ~5 ms each time
+    for 50 outputs)."""
+    positions, feet = _checked_feet(positions, foot_indices)
+    return np.asarray(positions[:, feet], dtype=np.float64), feet
+
+
+def _checked_feet(positions: np.ndarray, foot_indices) -> tuple[np.ndarray, list[int]]:
+    positions = np.asarray(positions)
     if positions.ndim != 3 or positions.shape[2] != 3:
         raise ValueError(f"positions must be [T, J, 3], got {list(positions.shape)}")
     feet = [int(f) for f in foot_indices]
@@ -111,6 +124,14 @@ def _smoothed(values: np.ndarray, sigma: float) -> np.ndarray:
     return np.stack([np.convolve(padded[:, c], kernel, mode="valid") for c in range(values.shape[1])], axis=1)
 
 
+def _in_metres(foot: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """The foot joints' positions [T, F, 3] (`_foot_joints`) in metres (`scale` [T]: metres per unit of each
+    frame), scaled in place, in the layout their indexing gave (joint-major): into a new frame-major array it took
+    4x as long."""
+    foot *= scale[:, None, None]
+    return foot
+
+
 CONTACT_SPEED = 0.5  # metres per second: a foot joint near its floor that moves slower is on it
 
 
@@ -125,14 +146,14 @@ def detect_contacts(positions: np.ndarray, foot_indices, fps, up_axis: str = "z"
     `velocity_thresh` metres per second (central differences). Gaps and contacts shorter than `min_duration`
     seconds are removed (gaps first, so that one noisy frame does not split a stance).
     """
-    positions, feet = _check(positions, foot_indices)
-    first, end = clip_bounds(len(positions), lengths)
+    foot, feet = _foot_joints(positions, foot_indices)
+    first, end = clip_bounds(len(foot), lengths)
     rate, scale = (np.broadcast_to(np.asarray(v, np.float64), first.shape) for v in (fps, metres_per_unit))
     if (rate <= 0).any() or (scale <= 0).any():
         raise ValueError(f"fps and metres_per_unit must be positive, got {fps} and {metres_per_unit}")
     up, _ = floor_axes(up_axis)
     clip = np.repeat(np.arange(len(first)), end - first)
-    foot = positions[:, feet] * scale[clip, None, None]
+    foot = _in_metres(foot, scale[clip])
     height = _above_floors(foot[..., up].copy(), first, end)
     speed = vector_lengths(_gradient(foot, first, end)) * rate[clip, None]
     contacts = (height < height_thresh) & (speed < velocity_thresh)
@@ -151,14 +172,14 @@ GROUNDED_FULL, GROUNDED_NONE, SUPPORT_SPEED, SUPPORT_SMOOTH = 0.02, 0.06, 0.05, 
 def _support(positions: np.ndarray, foot_indices, fps, up_axis: str, metres_per_unit, lengths):
     """What `on_its_support` reads: (the support's horizontal step [T, 2] in metres from each frame to the next,
     how grounded the support is [T] (0-1), clip starts, ends, rates, metres per unit, horizontal axes)."""
-    positions, feet = _check(positions, foot_indices)
-    first, end = clip_bounds(len(positions), lengths)
+    foot, feet = _foot_joints(positions, foot_indices)
+    first, end = clip_bounds(len(foot), lengths)
     rate, scale = (np.broadcast_to(np.asarray(v, np.float64), first.shape) for v in (fps, metres_per_unit))
     up, horizontal = floor_axes(up_axis)
     clip = np.repeat(np.arange(len(first)), end - first)
-    foot = positions[:, feet] * scale[clip, None, None]
+    foot = _in_metres(foot, scale[clip])
     height = _above_floors(foot[..., up].copy(), first, end)
-    step = np.zeros((len(positions), len(feet), 2))  # frame t -> t + 1, within a clip
+    step = np.zeros((len(foot), len(feet), 2))  # frame t -> t + 1, within a clip
     step[:-1] = np.diff(foot[..., horizontal], axis=0)
     step[end[end > first] - 1] = 0.0
     middle = height.copy()
@@ -169,7 +190,11 @@ def _support(positions: np.ndarray, foot_indices, fps, up_axis: str, metres_per_
     slowest = np.where(on, speed, np.inf).min(axis=1, keepdims=True)
     behind = np.where(on, speed - np.where(np.isfinite(slowest), slowest, 0.0), 0.0)  # (>= 0 where grounded)
     share = grounded * np.exp(-behind / SUPPORT_SPEED)
-    support = (share[..., None] * step).sum(axis=1) / np.maximum(share.sum(axis=1), _TINY)[:, None]
+    weighted = share[..., None] * step  # [T, F, 2], summed over the feet in order, as numpy's sum(axis=1) adds
+    support = 0.0 + weighted[:, 0]  # them (from 0, one foot after another), ~2x faster on so short an axis
+    for f in range(1, len(feet)):
+        support += weighted[:, f]
+    support /= np.maximum(share.sum(axis=1), _TINY)[:, None]
     return support, grounded.max(axis=1), first, end, rate, scale, horizontal
 
 
@@ -215,11 +240,11 @@ def on_its_support(positions: np.ndarray, foot_indices, fps, up_axis: str = "z",
 def _heights(positions: np.ndarray, foot_indices, up_axis: str, metres_per_unit, lengths):
     """(each frame's lowest foot joint above that joint's floor, metres [T]; clip starts, ends, metres per unit,
     the up axis)."""
-    positions, feet = _check(positions, foot_indices)
-    first, end = clip_bounds(len(positions), lengths)
+    foot, _ = _foot_joints(positions, foot_indices)
+    first, end = clip_bounds(len(foot), lengths)
     scale = np.broadcast_to(np.asarray(metres_per_unit, np.float64), first.shape)
     up, _ = floor_axes(up_axis)
-    height = _above_floors(positions[:, feet, up].copy(), first, end)
+    height = _above_floors(foot[..., up].copy(), first, end)
     clip = np.repeat(np.arange(len(first)), end - first)
     return height.min(axis=1) * scale[clip], first, end, scale, up
 
@@ -327,12 +352,12 @@ def skate_per_contact_frame(positions: np.ndarray, contacts: np.ndarray, foot_in
 
     Multiply by the frame rate for a sliding speed. 0 when no two consecutive frames are in contact.
     """
-    positions, feet = _check(positions, foot_indices)
+    foot, _ = _foot_joints(positions, foot_indices)
     _, horizontal = floor_axes(up_axis)
-    first, end = clip_bounds(len(positions), lengths)
+    first, end = clip_bounds(len(foot), lengths)
     contacts = np.asarray(contacts, dtype=bool)
     both = contacts[1:] & contacts[:-1]
-    step = vector_lengths(np.diff(positions[:, feet][..., horizontal], axis=0))
+    step = vector_lengths(np.diff(foot[..., horizontal], axis=0))
     skate = np.zeros(len(first))
     for k, (a, b) in enumerate(zip(first, end)):
         held = both[a:max(a, b - 1)]
