@@ -343,9 +343,11 @@ def output_body(engine: Engine, skeleton: str, class_code: np.ndarray, units: st
         return body_of(engine, content_clip, units)
     if skeleton == "style":
         if any(not isinstance(c, Clip) for c in styles):
-            raise FormatError(None, "--skeleton style (a person model's auto) takes the style clip's body, and a "
-                                    "style name has none: give a clip of that person, or --skeleton generated (the "
-                                    "body the name's class code stands for) or --skeleton content")
+            option, who = (("--skeleton style (a person model's auto)", "that person") if engine.class_is_identity
+                           else ("--skeleton style", "that style"))
+            raise FormatError(None, f"{option} takes the style clip's body, and a style name has none: give a clip of "
+                                    f"{who}, or --skeleton generated (the body the name's class code stands for) or "
+                                    "--skeleton content")
         w = np.asarray(weights if weights else [1.0] * len(styles), float)
         bodies = np.stack([body_of(engine, c, units) for c in styles])
         return (w[:, None] * bodies).sum(0) / w.sum()

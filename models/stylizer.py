@@ -9,8 +9,8 @@ from typing import NamedTuple
 import numpy as np
 
 from dlord.formats.body.contacts import floor_axes, floor_height, grounded_share, out_of_the_floor
-from dlord.formats.body.geometry import (body_lengths, convert_space, gaussian_kernel, leg_ratio, period,
-                                         root_joint, vector_lengths)
+from dlord.formats.body.geometry import (body_lengths, convert_space, gaussian_kernel, leg_ratio, occurrences,
+                                         period, root_joint, vector_lengths)
 from dlord.formats.body.joints import FOOT_JOINTS, HIP_CANDIDATES, ankle_indices, foot_indices
 from dlord.formats.body.markersets import MarkerAttachment
 from dlord.formats.body.normalize import ClipTransform
@@ -537,12 +537,17 @@ class Stylizer:
         take and restyled on its own read as another action: its 4-s kicks as runs. A style whose one clip lasts
         longer is left alone: the generator's clips of punches hold 1-4 punches, which a take of punches played
         once a punch multiplied up to 3x.) Only with --duration predicted (with `content` the output keeps the
-        take's length) and a duration model."""
-        if self.duration != "predicted" or not self.engine.bundle.duration:
+        take's length), the decode transfer (the residual keeps the take's own repetitions, its base the take: each
+        copy carried the whole take's path, three kicks on the spot went 1.9 m) and a duration model."""
+        if self.duration != "predicted" or self.transfer != "decode" or not self.engine.bundle.duration:
             return {}
         found: dict[int, tuple[Clip, int, float]] = {}  # (once per content clip)
         firsts, candidates = np.cumsum([0] + [len(clips) for clips in pieces])[:-1], []
+        lengths = np.array([content.motion.duration for _, _, content in jobs])
+        whole = self.engine.output_seconds(codes.class_[firsts], codes.content[firsts], own.class_[firsts], lengths)
         for j, (_, _, content) in enumerate(jobs):
+            if len(pieces[j]) == 1 and (whole is None or whole[j] * (1 + LAST_PART) >= lengths[j]):
+                continue  # (no repetition of it can be longer than its output: its first two are the take)
             if id(content) not in found:
                 found[id(content)] = self.repeats_of(content)
             if found[id(content)][1] > 1:
@@ -565,15 +570,18 @@ class Stylizer:
         seconds of one). A section holding repetitions of its own counts them too: a take laid end to end repeats
         as a whole most exactly, each lap of it three kicks."""
         count, seconds = self.repetitions(clip)
-        section = self.section(clip, count, seconds) if count > 1 else clip
-        if section is not clip:
-            count *= self.repetitions(section)[0]
-        return section, count, clip.motion.duration / count
+        section = self.section(clip, seconds) if count > 1 else clip
+        if section is not clip and section.motion.duration < 2 * seconds:  # (one repetition: a lap of its own)
+            within, each = self.repetitions(section)
+            if within > 1:
+                count, seconds = count * within, each
+        return section, count, seconds
 
-    def section(self, clip: Clip, count: int, seconds: float) -> Clip:
-        """What of a take of `count` repetitions of `seconds` the model reads its action from: the take, or for a
-        take longer than the model's clips (`Engine.pieces` would cut it) its first repetitions, as many as fit in
-        the model's usual longest clip (`LONG_TAKE`'s percentile), one at least."""
+    def section(self, clip: Clip, seconds: float) -> Clip:
+        """What of a take of repetitions of `seconds` the model reads its action from: the take, or for a take
+        longer than the model's clips (`Engine.pieces` would cut it) its first repetitions from its first frame, as
+        many as fit in the model's usual longest clip (`LONG_TAKE`'s percentile), one at least. (From the first
+        move instead, the kick take's laps read as runs: the content encoder reads takes that start standing.)"""
         longest = self.engine.longest_motion()
         if longest is None or clip.motion.duration <= longest:
             return clip
@@ -584,30 +592,47 @@ class Stylizer:
     def repetitions(self, clip: Clip) -> tuple[int, float]:
         """(how many times a content clip repeats its action on the spot, the seconds of one repetition); (1, its
         length) where it does not. Its joints (metres, Z up, at most `REPEAT_RATE` frames a second; the root's
-        place on the floor taken out) repeat (`period`: a correlation of at least `REPEATS`) and the root comes back
+        place on the floor taken out) repeat (`period`: a correlation of at least `REPEATS`; as many times as the first
+        repetition recurs, `occurrences`) and the root comes back
         (it goes less than `TRAVELLING` m/s over a repetition; a walk's strides repeat but go on), a repetition no
-        longer than the model's usual longest clip."""
+        longer than the model's usual longest clip; read from the take's first move to its last (`STILL`)."""
         motion, where = clip.motion, Placement.of(clip)
         once = (1, motion.duration)
         path = self.root_path(where)
         joints = self.joint_paths(where)
         if path is None or joints is None or motion.n_frames < 4:
             return once
-        step = max(1, int(np.ceil(motion.fps / REPEAT_RATE)))
+        step = max(1, int(motion.fps // REPEAT_RATE))
         norm = self.engine.bundle.norm
         poses = convert_space(joints[::step], motion.units, motion.up_axis, "m", "z", norm)
         root = convert_space(path[::step, None], motion.units, motion.up_axis, "m", "z", norm)[:, 0]
         poses[..., :2] -= root[:, None, :2]
-        lag, r = period(np.nan_to_num(poses - np.nanmean(poses, axis=0)))
-        count = int(round(len(poses) / lag)) if lag else 1
-        if r < REPEATS or count < 2:
+        poses = np.nan_to_num(poses - np.nanmean(poses, axis=0))
+        speed = vector_lengths(np.diff(poses, axis=0)).mean(axis=1)
+        moving = np.flatnonzero(speed > STILL * np.percentile(speed, 90)) if len(speed) else np.zeros(0, int)
+        if len(moving) < 4:
+            return once
+        active = poses[moving[0]:moving[-1] + 2]  # (the take from its first move to its last: an actor standing
+        # still before and after does not repeat)
+        lag, r = period(active)
+        if r < REPEATS:  # (or the whole take: two kicks need a lag past two thirds of their moves)
+            active = poses
+            lag, r = period(active)
+        if r < REPEATS:
+            return once
+        count = max(occurrences(active, 0, lag, REPEATS),  # (its first repetition's matches: pauses too)
+                    int(np.ceil(len(active) / lag - LAST_PART)))  # (the last needs no pause after it)
+        if count < 2:
             return once
         away = vector_lengths(root[lag:, :2] - root[:-lag, :2])
         seconds = lag * step / motion.fps
         longest = self.engine.longest_motion()  # (a repetition longer than the model's clips is no one action)
         if longest is not None and seconds > longest / LONG_TAKE[1]:
             return once
-        return (count, motion.duration / count) if float(np.median(away)) < TRAVELLING * seconds else once
+        if float(np.median(away)) >= TRAVELLING * seconds:
+            return once
+        return count, min(seconds, motion.duration / count)  # (the shorter: a style's clip of two kicks in 4.3 s
+        # is no clip of one kick of the take's 4.4)
 
     def joint_paths(self, where: Placement) -> np.ndarray | None:
         """[T, J', 3] (float64) the content clip's joints the model reads, those it has (a lab marker file's: their
@@ -724,7 +749,10 @@ class Stylizer:
 
 
 CUT_BEYOND = 1.5  # --duration content: a style's length this many times the clip's is cut to it, not squeezed
-REPEAT_RATE = 30.0  # frames a second at most that `repetitions` reads a take at (a 4-min take: 7,200)
+REPEAT_RATE = 30.0  # frames a second about which `repetitions` reads a take at (every k-th frame of a faster one)
+LAST_PART = 0.25  # of a repetition: a take's last one that ends sooner, with no pause after it, still counts
+STILL = 0.2  # of a take's 90th-percentile pose speed: below it the actor stands still (`repetitions` reads a take
+# from its first move to its last)
 REPEATS = 0.8  # the correlation of a take's pose with itself one repetition later above which it repeats an action
 # (`repetitions`: Bandai-Namco's takes of kicks 0.90, of punches 0.90; its waves 0.12-0.52, a bow none)
 ON_THE_SPOT = 1.0  # metres: a content clip whose root never goes this far from where it starts is on the spot, and

@@ -1396,6 +1396,9 @@ def test_a_take_of_a_repeated_action_keeps_its_repetitions(tmp_path, monkeypatch
                "--duration", "content")  # (the take's own length: one clip over it, not three takes' worth)
     assert kept.exit_code == 0 and "repetitions" not in json.loads(kept.stdout)[0], kept.output
     assert formats.read(tmp_path / "kept.bvh").n_frames == formats.read(KICKS).n_frames
+    residual = run("stylize", "--style", "proud", "--content", KICKS, "-o", tmp_path / "residual.bvh", "--json",
+                   "--transfer", "residual")  # (the take is its base: its own kicks, not three copies of it)
+    assert residual.exit_code == 0 and "repetitions" not in json.loads(residual.stdout)[0], residual.output
     monkeypatch.setattr(Stylizer, "repeated_takes", lambda *args: {})  # (as one clip, as before)
     once = run("stylize", "--style", "proud", "--content", KICKS, "-o", tmp_path / "once.bvh", "--json")
     assert once.exit_code == 0 and "repetitions" not in json.loads(once.stdout)[0], once.output

@@ -120,13 +120,13 @@ def period(features: np.ndarray, longest: int | None = None) -> tuple[int, float
     """(lag, r): the lag in frames at which a motion's per-frame features [T, F] repeat once they have turned away
     from themselves (after the autocorrelation first falls below zero, its first peak within `HARMONIC` of the
     highest: a stride, one kick of a take of kicks, not the take's whole round of kicks that repeats a little
-    better), up to `longest` frames and half the motion, and that correlation (the cosine of the mean-removed
+    better), up to `longest` frames and two thirds of the motion (two repetitions and a pause), and that correlation (the cosine of the mean-removed
     frames a lag apart, 1 = repeated exactly); (0, 0.0) for a motion that never turns away. By FFT: a take of
     thousands of frames in one pass."""
     x = np.asarray(features, np.float64).reshape(len(features), -1)
     x = x - x.mean(0)
     t = len(x)
-    last = min(t // 2, longest or t)
+    last = min(2 * t // 3, longest or t)
     if last < 1:
         return 0, 0.0
     spectrum = np.fft.rfft(x, n=2 * t, axis=0)
@@ -145,6 +145,42 @@ def period(features: np.ndarray, longest: int | None = None) -> tuple[int, float
 
 
 HARMONIC = 0.1  # correlation: a lag's peak this close to the highest is the motion's period, not a multiple of it
+
+
+def occurrences(features: np.ndarray, start: int, length: int, least: float) -> int:
+    """How many times the motion's [T, F] window of `length` frames from `start` occurs in it, that one included:
+    the peaks, at least half a window apart, of its correlation (Pearson's, over all features, by FFT) with every
+    window as long, that reach `least`; a window the motion ends in is compared over the part it holds, half a
+    window at least (a take's last kick, which no pause follows); a window that hardly moves (under 1e-6 of the
+    first's spread: an actor standing) matches none. A take of kicks with pauses between them holds as many kicks
+    as windows match the first, whatever the pauses."""
+    x = np.asarray(features, np.float64).reshape(len(features), -1)
+    x = x - x.mean(0)
+    t = len(x)
+    if length < 2 or start < 0 or start + length > t:
+        return 0
+    template = x[start:start + length]
+    n = 1 << int(np.ceil(np.log2(t + length)))
+    spectrum = (np.fft.rfft(x, n=n, axis=0) * np.fft.rfft(template, n=n, axis=0).conj()).sum(axis=1)
+    starts = np.arange(t - (length + 1) // 2 + 1)
+    held = np.minimum(length, t - starts)  # (the frames each window holds)
+    products = np.fft.irfft(spectrum, n=n)[starts]
+    sums, energy = (np.concatenate([np.zeros((1,) + v.shape[1:]), np.cumsum(v, axis=0)]) for v in (x, (x ** 2).sum(1)))
+    own_sums = np.concatenate([np.zeros((1, x.shape[1])), np.cumsum(template, axis=0)])[held]
+    own_energy = np.concatenate([[0.0], np.cumsum((template ** 2).sum(axis=1))])[held]
+    window_sums = sums[starts + held] - sums[starts]
+    covariance = products - (window_sums * own_sums).sum(axis=1) / held
+    spread = energy[starts + held] - energy[starts] - (window_sums ** 2).sum(axis=1) / held
+    own_spread = own_energy - (own_sums ** 2).sum(axis=1) / held
+    moving = spread > 1e-6 * own_spread[0 if len(own_spread) == 0 else np.argmax(held)]
+    r = np.where(moving, covariance / np.sqrt(np.maximum(spread, 1e-300) * np.maximum(own_spread, 1e-300)), 0.0)
+    peaks: list[int] = []
+    for k in np.argsort(-r):
+        if r[k] < least:
+            break
+        if all(abs(int(k) - p) >= length / 2 for p in peaks):
+            peaks.append(int(k))
+    return len(peaks)
 
 
 def vector_lengths(vectors: np.ndarray) -> np.ndarray:
