@@ -546,8 +546,8 @@ class Stylizer:
         lengths = np.array([content.motion.duration for _, _, content in jobs])
         whole = self.engine.output_seconds(codes.class_[firsts], codes.content[firsts], own.class_[firsts], lengths)
         for j, (_, _, content) in enumerate(jobs):
-            if len(pieces[j]) == 1 and (whole is None or whole[j] * (1 + LAST_PART) >= lengths[j]):
-                continue  # (no repetition of it can be longer than its output: its first two are the take)
+            if len(pieces[j]) == 1 and (whole is None or whole[j] * (2 - LAST_PART) >= lengths[j]):
+                continue  # (its output outlasts any repetition: a take of two is 2 - LAST_PART of one at least)
             if id(content) not in found:
                 found[id(content)] = self.repeats_of(content)
             if found[id(content)][1] > 1:
@@ -591,11 +591,11 @@ class Stylizer:
 
     def repetitions(self, clip: Clip) -> tuple[int, float]:
         """(how many times a content clip repeats its action on the spot, the seconds of one repetition); (1, its
-        length) where it does not. Its joints (metres, Z up, at most `REPEAT_RATE` frames a second; the root's
-        place on the floor taken out) repeat (`period`: a correlation of at least `REPEATS`; as many times as the first
-        repetition recurs, `occurrences`) and the root comes back
-        (it goes less than `TRAVELLING` m/s over a repetition; a walk's strides repeat but go on), a repetition no
-        longer than the model's usual longest clip; read from the take's first move to its last (`STILL`)."""
+        length) where it does not. Its joints (metres, Z up, about `REPEAT_RATE` frames a second; the root's place
+        on the floor taken out), from its first move to its last (`STILL`), repeat (`period`: a correlation of at
+        least `REPEATS`; as many times as the first repetition recurs, `occurrences`), the root comes back (it goes
+        less than `TRAVELLING` m/s over a repetition; a walk's strides repeat but go on), and a repetition is no
+        longer than the model's usual longest clip."""
         motion, where = clip.motion, Placement.of(clip)
         once = (1, motion.duration)
         path = self.root_path(where)
