@@ -422,7 +422,7 @@ def fix_feet(engine: Engine, clips: list[np.ndarray], fps: list[float], units: l
     """Feet locked during detected contacts (dlord.formats.body.contacts) on each clip [T, J, 3] (with its fps,
     units and up axis; the clips of one up axis at once, end to end): per clip its positions and skate before /
     after (position units per contact frame), how fast its weight-bearing foot slides (`stance_slide`, m/s; its
-    content clip's: `content_stance_slide`). `gaits` (per clip, its content clip's `content_gait`; None: locking
+    content clip's: `content_stance_slide`). `gaits` (per clip, its content clip's, `content_gaits`; None: locking
     only): where the foot bearing the weight still slides faster once locked, the clip goes as far as its steps
     carry the body instead (`on_its_support`), where its feet float (or it still slides with fewer feet down than
     its content's) it is first put on them (`on_the_ground`), and it is locked again; one that slides yet is
@@ -508,15 +508,10 @@ def _carried_and_locked(clips: np.ndarray, lower: np.ndarray, feet: list[int], p
             grounded_share(locked, feet, up, **measure))
 
 
-def content_gait(engine: Engine, content: Motion | None, joints: list[str | None] | None) -> Gait:
-    """What an output's feet may do (`Gait`): what its content clip's own do (a run lands on a rolling foot and
-    leaves the floor), `joints` the content rig's name of each model joint; without a clip, `Gait()`."""
-    return content_gaits(engine, [content], [joints])[0]
-
-
 def content_gaits(engine: Engine, contents: list[Motion | None], joints: list) -> list[Gait]:
-    """`content_gait` of each content clip (its rig's names of the model joints, `joints[k]`), a batch's at once
-    (`gaits_of`)."""
+    """What each output's feet may do (`Gait`): what its content clip's own do (a run lands on a rolling foot and
+    leaves the floor), `joints[k]` the content rig's name of each model joint; without a clip, `Gait()`. A batch's
+    at once (`gaits_of`)."""
     feet = foot_indices(engine.bundle.joint_names)
     known = [k for k, (content, names) in enumerate(zip(contents, joints)) if content is not None and names is not None]
     read = gaits_of(engine, [contents[k] for k in known], [[joints[k][f] for f in feet] for k in known])

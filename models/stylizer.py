@@ -243,11 +243,12 @@ class Stylizer:
     def timing(self, transform: ClipTransform, class_code: np.ndarray, content_code: np.ndarray,
                own_class: np.ndarray | None = None, travels: bool = False, piece: bool = False,
                asked: int | None = None) -> tuple[int, float]:
-        """(frames, fps) of an output: --frames (`asked`) wins (at --fps, else the content clip's rate); else with --duration
-        predicted the model's duration for these codes (when it has a duration model; given the content clip's own
-        class code, as far as the clip is unusually long its length at the style's tempo, `Engine.output_seconds`)
-        at the content clip's rate (or --fps); else the clip's timing, and with --duration content a clip that
-        `travels`, which the style makes much longer, at the style's length, to be cut to the clip's (`cuts`)."""
+        """(frames, fps) of an output: --frames (`asked`) wins (at --fps, else the content clip's rate); else with
+        --duration predicted the model's duration for these codes (when it has a duration model; given the content
+        clip's own class code, as far as the clip is unusually long its length at the style's tempo,
+        `Engine.output_seconds`) at the content clip's rate (or --fps); else the clip's timing, and with --duration
+        content a clip that `travels`, which the style makes much longer, at the style's length, to be cut to the
+        clip's (`cuts`)."""
         frames, fps = None, None
         if asked is None and (self.duration == "predicted" or self.cuts and travels):
             rate = float(self.fps) if self.fps is not None else transform.fps
@@ -258,8 +259,7 @@ class Stylizer:
                 frames, fps = predicted, rate
         if frames is None:
             frames, fps = transform.timing(asked, self.fps)
-        if self.max_frames is not None and frames > self.max_frames:
-            raise FormatError(None, f"{frames} output frames asked for (at {fps:g} fps); at most {self.max_frames}")
+        self.check_length(frames, fps)
         if not MIN_FPS <= fps <= MAX_FPS:  # (a content clip's own rate: a BVH Frame Time may be up to an hour)
             raise FormatError(None, f"{frames} output frames at {fps:.6g} fps: a file plays {MIN_FPS:g} to "
                                     f"{MAX_FPS:g} fps (give --fps)")
@@ -294,11 +294,13 @@ class Stylizer:
                 for n, frames in zip(group, shared_frames(self.frames, [f for f, _ in natural])):
                     timings[n] = (frames, natural[0][1])
         for group in joined:  # (a take's parts played one after another: a frame count of the whole)
-            frames = sum(timings[n][0] for n in group)
-            if self.max_frames is not None and frames > self.max_frames:
-                raise FormatError(None, f"{frames} output frames asked for (at {timings[group[0]][1]:g} fps); at "
-                                        f"most {self.max_frames}")
+            self.check_length(sum(timings[n][0] for n in group), timings[group[0]][1])
         return timings
+
+    def check_length(self, frames: int, fps: float) -> None:
+        """An output of more frames than `max_frames` refused in one line."""
+        if self.max_frames is not None and frames > self.max_frames:
+            raise FormatError(None, f"{frames} output frames asked for (at {fps:g} fps); at most {self.max_frames}")
 
     def place(self, normalized: np.ndarray, where: list[Placement], timings: list[tuple[int, float]], body: list,
               style: list, joined: tuple[list[list[int]], list[Placement]] | None = None) -> list[Stylized]:
@@ -545,25 +547,24 @@ class Stylizer:
         firsts, candidates = np.cumsum([0] + [len(clips) for clips in pieces])[:-1], []
         lengths = np.array([content.motion.duration for _, _, content in jobs])
         whole = self.engine.output_seconds(codes.class_[firsts], codes.content[firsts], own.class_[firsts], lengths)
-        for j, (_, _, content) in enumerate(jobs):
-            if len(pieces[j]) == 1 and (whole is None or whole[j] * (2 - LAST_PART) >= lengths[j]):
+        for j, (_, _, content) in enumerate(jobs):  # (`whole`: a duration model's, which the check above ensures)
+            if len(pieces[j]) == 1 and whole[j] * (2 - LAST_PART) >= lengths[j]:
                 continue  # (its output outlasts any repetition: a take of two is 2 - LAST_PART of one at least)
             if id(content) not in found:
                 found[id(content)] = self.repeats_of(content)
             if found[id(content)][1] > 1:
                 candidates.append(j)
-        if not candidates:
-            return {}
-        sections = [found[id(jobs[j][2])][0] for j in candidates]
-        own_sections = self.engine.encode(list({id(c): c for c in sections}.values()))
-        row = {id_: k for k, id_ in enumerate(dict.fromkeys(id(c) for c in sections))}
-        at = np.array([row[id(c)] for c in sections])
-        lasting = self.engine.output_seconds(codes.class_[firsts[candidates]], own_sections.content[at],
-                                             own_sections.class_[at], np.array([c.motion.duration for c in sections]))
-        if lasting is None:
-            return {}
-        return {j: found[id(jobs[j][2])][:2] for j, output in zip(candidates, lasting)
-                if output < found[id(jobs[j][2])][2]}
+        lasting = {j: whole[j] for j in candidates if found[id(jobs[j][2])][0] is jobs[j][2]}  # (the take itself)
+        cut = [j for j in candidates if j not in lasting]  # (a long take's section: its own codes)
+        if cut:
+            sections = [found[id(jobs[j][2])][0] for j in cut]
+            own_sections = self.engine.encode(list({id(c): c for c in sections}.values()))
+            row = {id_: k for k, id_ in enumerate(dict.fromkeys(id(c) for c in sections))}
+            at = np.array([row[id(c)] for c in sections])
+            lasting.update(zip(cut, self.engine.output_seconds(
+                codes.class_[firsts[cut]], own_sections.content[at], own_sections.class_[at],
+                np.array([c.motion.duration for c in sections]))))
+        return {j: found[id(jobs[j][2])][:2] for j in candidates if lasting[j] < found[id(jobs[j][2])][2]}
 
     def repeats_of(self, clip: Clip) -> tuple[Clip, int, float]:
         """(the clip of a take the model reads its action from, `section`; its repetitions, `repetitions`; the

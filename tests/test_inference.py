@@ -1013,7 +1013,7 @@ def test_a_turn_in_place_restyled_keeps_its_feet_planted(tmp_path):
 def test_only_outputs_whose_locked_feet_still_slide_leave_the_generated_path(monkeypatch):
     """The path is the generator's wherever the locking holds the feet (a Xia walk restyled elderly or exhausted: its
     clip and the same with the second pass switched off are one), and moves only where the weight-bearing foot
-    still slides faster than the content's own does (`content_gait`: a run's landing foot rolls 0.3 m/s)."""
+    still slides faster than the content's own does (`content_gaits`: a run's landing foot rolls 0.3 m/s)."""
     import dlord.models.output as output
     from dlord.models.stylizer import Stylizer
 
@@ -1021,11 +1021,11 @@ def test_only_outputs_whose_locked_feet_still_slide_leave_the_generated_path(mon
     walk = engine.prepare(formats.read(CONTENT))
     turn = engine.prepare(formats.read(FIXTURES / "rigs" / "bvhpython_test_freebvh.bvh"))
     run_clip = engine.prepare(formats.read(EXAMPLES / "childlike_run.bvh"))
-    walk_gait = output.content_gait(engine, walk.motion, walk.joints)
+    walk_gait, run_gait, no_clip = output.content_gaits(engine, [walk.motion, run_clip.motion, None],
+                                                         [walk.joints, run_clip.joints, None])
     assert walk_gait.slide < 0.05 and walk_gait.allowed == output.STILL_SLIDING and walk_gait.grounded == 1.0
-    run_gait = output.content_gait(engine, run_clip.motion, run_clip.joints)
     assert run_gait.slide > 2 * output.STILL_SLIDING and run_gait.grounded < 0.7  # (it leaves the floor)
-    assert output.content_gait(engine, None, None) == output.Gait()  # (a label sample: no content clip)
+    assert no_clip == output.Gait()  # (a label sample: no content clip)
     jobs = [(["elderly"], None, walk), (["exhausted"], None, walk), (["exhausted"], None, turn)]
     moved = [out[0].positions for out in Stylizer(engine).stylize(jobs)]
     monkeypatch.setattr(output, "STILL_SLIDING", np.inf)

@@ -116,22 +116,27 @@ def nanmedian(a, axis=None):
     return median(a, axis=axis)
 
 
-def period(features: np.ndarray, longest: int | None = None) -> tuple[int, float]:
+def _prefix_sums(values: np.ndarray) -> np.ndarray:
+    """[T + 1, ...] the sums of values [T, ...] over their first 0, 1, ..., T frames (a window's sum: two reads)."""
+    return np.concatenate([np.zeros((1,) + values.shape[1:]), np.cumsum(values, axis=0)])
+
+
+def period(features: np.ndarray) -> tuple[int, float]:
     """(lag, r): the lag in frames at which a motion's per-frame features [T, F] repeat once they have turned away
     from themselves (after the autocorrelation first falls below zero, its first peak within `HARMONIC` of the
     highest: a stride, one kick of a take of kicks, not the take's whole round of kicks that repeats a little
-    better), up to `longest` frames and two thirds of the motion (two repetitions and a pause), and that correlation (the cosine of the mean-removed
-    frames a lag apart, 1 = repeated exactly); (0, 0.0) for a motion that never turns away. By FFT: a take of
-    thousands of frames in one pass."""
+    better), up to two thirds of the motion (two repetitions and a pause), and that correlation (the cosine of the
+    mean-removed frames a lag apart, 1 = repeated exactly); (0, 0.0) for a motion that never turns away. By FFT: a
+    take of thousands of frames in one pass."""
     x = np.asarray(features, np.float64).reshape(len(features), -1)
     x = x - x.mean(0)
     t = len(x)
-    last = min(2 * t // 3, longest or t)
+    last = 2 * t // 3
     if last < 1:
         return 0, 0.0
     spectrum = np.fft.rfft(x, n=2 * t, axis=0)
     products = np.fft.irfft((spectrum * spectrum.conj()).real.sum(axis=1), n=2 * t)[1:last + 1]
-    energy = np.concatenate([[0.0], np.cumsum((x ** 2).sum(axis=1))])
+    energy = _prefix_sums((x ** 2).sum(axis=1))
     lags = np.arange(1, last + 1)
     r = products / np.maximum(np.sqrt(energy[t - lags] * (energy[t] - energy[lags])), 1e-300)
     away = np.flatnonzero(r < 0.0)
@@ -165,14 +170,13 @@ def occurrences(features: np.ndarray, start: int, length: int, least: float) -> 
     starts = np.arange(t - (length + 1) // 2 + 1)
     held = np.minimum(length, t - starts)  # (the frames each window holds)
     products = np.fft.irfft(spectrum, n=n)[starts]
-    sums, energy = (np.concatenate([np.zeros((1,) + v.shape[1:]), np.cumsum(v, axis=0)]) for v in (x, (x ** 2).sum(1)))
-    own_sums = np.concatenate([np.zeros((1, x.shape[1])), np.cumsum(template, axis=0)])[held]
-    own_energy = np.concatenate([[0.0], np.cumsum((template ** 2).sum(axis=1))])[held]
+    sums, energy = _prefix_sums(x), _prefix_sums((x ** 2).sum(axis=1))
+    own_sums, own_energy = _prefix_sums(template)[held], _prefix_sums((template ** 2).sum(axis=1))[held]
     window_sums = sums[starts + held] - sums[starts]
     covariance = products - (window_sums * own_sums).sum(axis=1) / held
     spread = energy[starts + held] - energy[starts] - (window_sums ** 2).sum(axis=1) / held
     own_spread = own_energy - (own_sums ** 2).sum(axis=1) / held
-    moving = spread > 1e-6 * own_spread[0 if len(own_spread) == 0 else np.argmax(held)]
+    moving = spread > 1e-6 * own_spread[0]  # (the first window holds the whole template)
     r = np.where(moving, covariance / np.sqrt(np.maximum(spread, 1e-300) * np.maximum(own_spread, 1e-300)), 0.0)
     peaks: list[int] = []
     for k in np.argsort(-r):
