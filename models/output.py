@@ -7,7 +7,7 @@ import itertools
 from collections import OrderedDict
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import NamedTuple
 
@@ -17,7 +17,8 @@ from dlord.formats.body.contacts import CONTACT_SPEED, SUPPORT_SMOOTH, floor_axe
 from dlord.formats.body.geometry import (body_lengths, clip_slices, convert_space, leg_ratio, root_joint,
                                         scale_root_path, with_bone_lengths)
 from dlord.formats.body.ik import WINDOW, IKClip, joint_major, solve_ik_clips
-from dlord.formats.body.rotations import local_rotation_matrices
+from dlord.formats.body.rotations import (continuous, local_euler, local_rotation_matrices, matrix_to_quaternion,
+                                         quaternion_to_matrix, three_channel_joints)
 from dlord.formats.body.joints import FOOT_JOINTS, find_joint, foot_indices, toe_indices
 from dlord.formats.body.markersets import MarkerAttachment, place_markers
 from dlord.formats.body.normalize import resample_blocks
@@ -78,13 +79,13 @@ class PriorCache:
         inverse kinematics' `WINDOW`) of `content` resampled to `frames`, on its own skeleton."""
         def make():
             if 2 * content.positions.size * 8 > self.max_bytes:  # too long to keep unwrapped: read in blocks
-                angles, translations = prior_channels(content, frames)
+                blocks = unwrapped_channels(content)
             else:
-                whole = self._get((id(content), "unwrapped"), content,
-                                  lambda: tuple(map(np.concatenate, zip(*unwrapped_channels(content)))))
-                angles, translations = resample_blocks([whole], content.n_frames, frames)
+                blocks = [self._get((id(content), "unwrapped"), content,
+                                    lambda: tuple(map(np.concatenate, zip(*unwrapped_channels(content)))))]
+            angles, translations, turned = resampled_prior(content, blocks, frames)
             # (an output longer than the inverse kinematics' window has them made a window at a time)
-            matrices = joint_major(local_rotation_matrices(content.skeleton, angles)) if frames <= WINDOW else None
+            matrices = _joint_major_prior(content.skeleton, angles, turned) if frames <= WINDOW else None
             return angles, translations, matrices
 
         return self._get((id(content), frames), content, make)
@@ -566,22 +567,61 @@ def skeleton_from_dict(d: dict) -> BvhSkeleton:
 
 
 def prior_channels(content: Motion, frames: int) -> tuple[np.ndarray, np.ndarray]:
-    """The inverse kinematics prior of a content rig for an output of `frames` frames: its angles unwrapped over
-    time (`unwrapped_channels`), so no interpolation crosses a 360 jump, and its translations, both resampled
-    ([frames, J, 3]) a block of frames at a time: a long clip's channels are never whole in memory (only the rows
-    the resampling reads)."""
-    return tuple(resample_blocks(unwrapped_channels(content), content.n_frames, frames))
+    """The inverse kinematics prior of a content rig for an output of `frames` frames, its angles and translations
+    [frames, J, 3] resampled a block of frames at a time (`unwrapped_channels`; a long clip's channels are never
+    whole in memory, only the rows the resampling reads): `resampled_prior`."""
+    return resampled_prior(content, unwrapped_channels(content), frames)[:2]
+
+
+def resampled_prior(content: Motion, blocks, frames: int) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """`unwrapped_channels` blocks of a content rig resampled to `frames`: a joint of three rotation channels
+    between two of the content's frames turns from one of its rotations to the next (its quaternions blended,
+    each frame's Euler angles read off the rotation), the other channels are blended as numbers (unwrapped: no
+    blend crosses a 360 jump). Blending a three-channel joint's angles spun it where a file's angles jump from
+    one Euler triple of a pose to the other (a Xia forearm passing its middle angle's 90 degrees: Z and X each
+    turn 180 in a frame, the pose hardly moves), a whole turn about the bone in the frames in between.
+    Returns (angles, translations, the three-channel joints' rotation matrices [frames, joints, 3, 3] where they
+    were blended, else None)."""
+    angles, translations, quaternions = resample_blocks(blocks, content.n_frames, frames)
+    if frames == content.n_frames or frames == 1 or content.n_frames == 1:
+        return angles, translations, None
+    joints = three_channel_joints(content.skeleton)
+    turned = quaternion_to_matrix(quaternions)
+    angles[1:, joints] = local_euler(content.skeleton, turned[1:], joints)  # (frame 0: the content's own angles)
+    return angles, translations, turned
+
+
+def _joint_major_prior(skeleton: BvhSkeleton, angles: np.ndarray, turned: np.ndarray | None) -> np.ndarray:
+    """The prior's rotation matrices, joint-major [J, 3, 3, T] (`joint_major`): the three-channel joints' blended
+    rotations where `resampled_prior` gave them, the other joints' from their angles."""
+    if turned is None:
+        return joint_major(local_rotation_matrices(skeleton, angles))
+    joints = three_channel_joints(skeleton)
+    others = [j for j in range(len(skeleton.names)) if j not in set(joints)]
+    out = np.empty((len(skeleton.names), 3, 3, len(angles)))
+    out[joints] = turned.transpose(1, 2, 3, 0)
+    out[joints, ..., 0] = local_rotation_matrices(skeleton, angles[:1])[0, joints]  # frame 0 as its angles give it
+    if others:
+        out[others] = local_rotation_matrices(replace(skeleton, channels=[skeleton.channels[j] for j in others]),
+                                              angles[:, others]).transpose(1, 2, 3, 0)
+    return out
 
 
 def unwrapped_channels(content: Motion):
-    """A content rig's Euler angles unwrapped over time (float64 degrees) and its translations (float32), [n, J, 3]
-    each, a block of frames at a time. The channels are taken in float32, what `dlord stylize` used to keep them in
-    (a prior needs no more). A clip read without them (`read_bvh(channels=False)`: `dlord stylize` holds a content
-    clip's positions only) has them read again from its file."""
-    state = None
+    """A content rig's Euler angles unwrapped over time (float64 degrees), its translations (float32), [n, J, 3]
+    each, and its three-channel joints' rotations as quaternions [n, joints, 4], each frame's on the side of the
+    frame before's, a block of frames at a time. The channels are taken in float32, what `dlord stylize` used to
+    keep them in (a prior needs no more). A clip read without them (`read_bvh(channels=False)`: `dlord stylize`
+    holds a content clip's positions only) has them read again from its file."""
+    state = last = None
+    joints = three_channel_joints(content.skeleton)
     for translations, rotations in channel_blocks(content):
-        radians, state = _unwrap(np.deg2rad(np.asarray(rotations, np.float32).astype(np.float64)), state)
-        yield np.rad2deg(radians), np.asarray(translations, np.float32)
+        degrees = np.asarray(rotations, np.float32).astype(np.float64)
+        radians, state = _unwrap(np.deg2rad(degrees), state)
+        matrices = local_rotation_matrices(content.skeleton, degrees)[:, joints]
+        quaternions = continuous(matrix_to_quaternion(matrices), last)
+        last = quaternions[-1] if len(quaternions) else last
+        yield np.rad2deg(radians), np.asarray(translations, np.float32), quaternions
 
 
 def _unwrap(radians: np.ndarray, state: tuple | None) -> tuple[np.ndarray, tuple]:

@@ -17,9 +17,8 @@ from dlord.cli.main import cli
 from dlord.formats.motion import UNIT_TO_METRES, Motion
 from dlord.formats.errors import FormatError
 from dlord.formats.files.gltf import Y_UP_FROM_Z_UP, write_glb
-from dlord.formats.body.rotations import continuous, matrix_to_quaternion
 from dlord.formats.body.normalize import up_rotation
-from dlord.formats.body.rotations import euler_to_matrix
+from dlord.formats.body.rotations import continuous, euler_to_matrix, matrix_to_quaternion, quaternion_to_matrix
 
 ROOT = Path(__file__).resolve().parents[1]
 XIA = ROOT / "tests" / "fixtures" / "bvh" / "neutral_18_000.bvh"  # ZYX, unknown units, Y up
@@ -261,9 +260,13 @@ def test_quaternions_round_trip_and_stay_continuous():
     q = matrix_to_quaternion(matrices)
     np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-12)
     np.testing.assert_allclose(np.array([quaternion_matrix(v) for v in q]), matrices, atol=1e-9)
+    np.testing.assert_allclose(quaternion_to_matrix(-2.5 * q), matrices, atol=1e-12)  # any sign, any length
     spin = euler_to_matrix(np.stack([np.linspace(0, 720, 200), np.zeros(200), np.zeros(200)], 1), "ZXY")
     smooth = continuous(matrix_to_quaternion(spin))
     assert np.all(np.sum(smooth[1:] * smooth[:-1], axis=1) > 0.99)
+    blocks = [continuous(matrix_to_quaternion(spin[:77]))]  # in blocks, each on the side of the one before
+    blocks.append(continuous(matrix_to_quaternion(spin[77:]), blocks[0][-1]))
+    np.testing.assert_array_equal(np.concatenate(blocks), smooth)
 
 
 def test_bad_exports(tmp_path):

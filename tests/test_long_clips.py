@@ -61,11 +61,20 @@ def test_the_canonical_body_in_place_equals_a_copy(engine):
 
 
 def old_prior(motion, frames: int) -> tuple[np.ndarray, np.ndarray]:
-    """The prior as computed before it was read in blocks: the whole clip's float32 channels, np.unwrap, resample."""
+    """The prior computed on the whole clip at once: its float32 channels, np.unwrap, resample; the three-channel
+    joints' angles (but frame 0's) read off their resampled quaternions."""
     from dlord.formats.body.normalize import resample
+    from dlord.formats.body.rotations import (continuous, local_euler, local_rotation_matrices, matrix_to_quaternion,
+                                             quaternion_to_matrix, three_channel_joints)
 
-    degrees = np.rad2deg(np.unwrap(np.deg2rad(motion.rotations.astype(np.float32).astype(np.float64)), axis=0))
-    return resample(degrees, frames), resample(motion.translations.astype(np.float32), frames)
+    channels = motion.rotations.astype(np.float32).astype(np.float64)
+    angles = resample(np.rad2deg(np.unwrap(np.deg2rad(channels), axis=0)), frames)
+    if frames not in (1, motion.n_frames):
+        joints = three_channel_joints(motion.skeleton)
+        quaternions = continuous(matrix_to_quaternion(local_rotation_matrices(motion.skeleton, channels)[:, joints]))
+        angles[1:, joints] = local_euler(motion.skeleton, quaternion_to_matrix(resample(quaternions, frames)[1:]),
+                                         joints)
+    return angles, resample(motion.translations.astype(np.float32), frames)
 
 
 @pytest.mark.parametrize("path", [XIA, RIG], ids=lambda p: p.name)
@@ -85,6 +94,31 @@ def test_the_prior_read_again_from_the_file_in_blocks_is_the_whole_clips(monkeyp
                 assert got_angles.dtype == angles.dtype and got_translations.dtype == translations.dtype
                 np.testing.assert_array_equal(got_angles, angles)
                 np.testing.assert_array_equal(got_translations, translations)
+
+
+def test_a_slowed_prior_turns_a_joint_the_short_way_where_its_angles_change_euler_triple():
+    """A file's angles may jump from one Euler triple of a pose to the other (a Xia forearm passing its middle
+    angle's 90 degrees: the first and third angles each turn 180 in a frame while the pose hardly moves). The prior
+    of a slower output turns between those frames as the rotations do; blending the angles spun the joint a whole
+    turn about its bone in the frames between."""
+    from dlord.formats.body.rotations import euler_to_matrix, full_rotation_order
+    from dlord.models.output import prior_channels
+
+    motion = read_bvh(XIA)
+    j = motion.joint_names.index("RightForeArm")
+    order = full_rotation_order(motion.skeleton.channels[j])
+    t = np.arange(motion.n_frames, dtype=np.float64)
+    triple = np.stack([10 + 0.5 * t, 87 + 2.5 * np.sin(t / 3), -20 + 0.3 * t], axis=-1)  # near the lock at 90
+    dual = triple + [180.0, 0.0, 180.0]
+    dual[:, 1] = 180.0 - triple[:, 1]
+    jumping = np.where((t % 10 < 5)[:, None], triple, dual)  # the other triple of the same poses every 5 frames
+    np.testing.assert_allclose(euler_to_matrix(jumping, order), euler_to_matrix(triple, order), atol=1e-9)
+    motion.rotations[:, j] = jumping
+    turn = lambda r: np.degrees(np.arccos(np.clip((np.einsum("tij,tij->t", r[1:], r[:-1]) - 1) / 2, -1, 1)))
+    own = turn(euler_to_matrix(triple.astype(np.float32).astype(np.float64), order)).max()
+    angles, _ = prior_channels(motion, 4 * motion.n_frames)
+    assert turn(euler_to_matrix(angles[:, j], order)).max() < own  # a quarter of the content's step each frame
+    np.testing.assert_allclose(angles[0], motion.rotations[0].astype(np.float32), atol=1e-9)  # frame 0: its own
 
 
 def test_unwrapping_in_blocks_is_numpys_whole_clip():

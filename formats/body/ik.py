@@ -41,9 +41,9 @@ import numpy as np
 
 from dlord.formats.body.contacts import EASING, eased
 from dlord.formats.body.geometry import gaussian_kernel, median, vector_lengths
-from dlord.formats.body.rotations import (POSITION_CHANNELS, ROTATION_CHANNELS, axis_angle, best_fit_rotation,
-                                         cross, full_rotation_order, local_rotation_matrices, matrix_to_euler,
-                                         swing, unit_vectors)
+from dlord.formats.body.rotations import (POSITION_CHANNELS, axis_angle, best_fit_rotation, cross,
+                                         full_rotation_order, local_rotation_matrices, matrix_to_euler, swing,
+                                         three_channel_joints, unit_vectors)
 from dlord.formats.motion import BvhSkeleton, Motion
 
 BONE_LENGTH_MODES = ("skeleton", "targets")
@@ -179,7 +179,8 @@ class _Walk:
                  real, up_axis: str):
         self.skeleton, self.target_of, self.free, self.aims = skeleton, target_of, free, aims
         self.use_prior, self.real, self.up_axis = use_prior, real, up_axis
-        self.rotatable = [sum(c in ROTATION_CHANNELS for c in ch) == 3 for ch in skeleton.channels]
+        free_turning = set(three_channel_joints(skeleton))
+        self.rotatable = [j in free_turning for j in range(len(skeleton.names))]
         self.untargeted_free = [j for j in free if j not in target_of]
 
     def translations(self, clips: list[IKClip], skeletons: list[BvhSkeleton], lengths: list[int],

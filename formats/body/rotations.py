@@ -96,6 +96,22 @@ def local_rotation_matrices(skeleton: BvhSkeleton, rotations: np.ndarray) -> np.
     return matrices
 
 
+def three_channel_joints(skeleton: BvhSkeleton) -> list[int]:
+    """The joints that turn freely (three rotation channels): those the inverse kinematics solves."""
+    return [j for j, channels in enumerate(skeleton.channels) if sum(c in ROTATION_CHANNELS for c in channels) == 3]
+
+
+def local_euler(skeleton: BvhSkeleton, matrices: np.ndarray, joints: list[int]) -> np.ndarray:
+    """The inverse of `local_rotation_matrices` for some `joints`: matrices [T, len(joints), 3, 3] to Euler angles
+    [T, len(joints), 3] in each joint's channel order (the middle angle in [-90, 90])."""
+    orders = [full_rotation_order(skeleton.channels[j]) for j in joints]
+    angles = np.empty(matrices.shape[:-1])
+    for order in set(orders):
+        which = [k for k, o in enumerate(orders) if o == order]
+        angles[:, which] = matrix_to_euler(matrices[:, which], order)
+    return angles
+
+
 def unit_vectors(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Directions of the vectors [..., 3] (zero vectors stay ~0) and their lengths [...]."""
     norm = vector_lengths(v)
@@ -283,10 +299,24 @@ def matrix_to_quaternion(matrices: np.ndarray) -> np.ndarray:
     return np.where(q[..., 3:] < 0, -q, q)
 
 
-def continuous(quaternions: np.ndarray) -> np.ndarray:
+def continuous(quaternions: np.ndarray, before: np.ndarray | None = None) -> np.ndarray:
     """Flip signs along axis 0 so neighbours are on the same side (q and -q are one rotation): glTF interpolates
-    the stored components linearly, and a sign jump would spin the joint the long way round."""
+    the stored components linearly, and a sign jump would spin the joint the long way round. `before`: the row
+    that comes before these (a block of frames continuing the one before it), whose sign the first row follows."""
     q = quaternions.copy()
+    if before is not None:
+        q = np.concatenate([before[None], q])
     dots = np.sum(q[1:] * q[:-1], axis=-1)
     q[1:] *= np.cumprod(np.where(dots < 0, -1.0, 1.0), axis=0)[..., None]
-    return q
+    return q if before is None else q[1:]
+
+
+def quaternion_to_matrix(quaternions: np.ndarray) -> np.ndarray:
+    """[..., 4] quaternions (x, y, z, w), of any length (normalized here), to [..., 3, 3] rotations."""
+    q = np.asarray(quaternions, dtype=np.float64)
+    x, y, z, w = np.moveaxis(q / np.linalg.norm(q, axis=-1, keepdims=True), -1, 0)
+    m = np.empty(q.shape[:-1] + (3, 3))
+    m[..., 0, 0], m[..., 0, 1], m[..., 0, 2] = 1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)
+    m[..., 1, 0], m[..., 1, 1], m[..., 1, 2] = 2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)
+    m[..., 2, 0], m[..., 2, 1], m[..., 2, 2] = 2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)
+    return m
