@@ -19,7 +19,7 @@ from dlord.formats.body.geometry import (body_lengths, clip_slices, convert_spac
 from dlord.formats.body.ik import WINDOW, IKClip, joint_major, solve_ik_clips
 from dlord.formats.body.rotations import (continuous, local_euler, local_rotation_matrices, matrix_to_quaternion,
                                          quaternion_to_matrix, three_channel_joints)
-from dlord.formats.body.joints import FOOT_JOINTS, find_joint, foot_indices, toe_indices
+from dlord.formats.body.joints import FOOT_JOINTS, find_joint, foot_indices, hinge_indices, toe_indices
 from dlord.formats.body.markersets import MarkerAttachment, place_markers
 from dlord.formats.body.normalize import resample_blocks
 from dlord.formats.body.skeleton import skeleton_from_pose
@@ -113,11 +113,12 @@ class IKTask:
     up_axis: str
     angles: bool = True  # False: positions only (`solve_ik_clips`), for a position file of the rig's joints
     feet: tuple[str, ...] = ()  # the rig's names of the model's foot joints, where the written stance is read
+    hinges: tuple[str, ...] = ()  # the rig's names of the model's elbows and knees (`solve_ik_clips`)
 
     def rig(self) -> tuple:
         """What tasks solved in one `solve_ik_clips` call must share."""
         return (id(self.target), tuple(self.names), self.bone_lengths, self.units, self.up_axis, self.angles,
-                self.clip.prior_rotations is not None, self.clip.prior_translations is not None)
+                self.hinges, self.clip.prior_rotations is not None, self.clip.prior_translations is not None)
 
 
 IK_BLOCK = 8192  # frames solved in one `solve_ik_clips` call: enough clips to share its numpy calls (measured on
@@ -144,7 +145,8 @@ def solve_tasks(tasks: list[IKTask]) -> Iterator[tuple[int, Motion]]:
             first = tasks[block[0]]
             yield from zip(block, solve_ik_clips([tasks[m].clip for m in block], first.names, first.target,
                                                  first.bone_lengths, units=first.units, up_axis=first.up_axis,
-                                                 angles=first.angles, report_mismatch=False))
+                                                 angles=first.angles, report_mismatch=False,
+                                                 hinges=first.hinges))
 
 
 def ik_task(engine: Engine, positions: np.ndarray, fps: float, content: Motion | None,
@@ -213,8 +215,9 @@ def ik_task(engine: Engine, positions: np.ndarray, fps: float, content: Motion |
         if prior_t is not None and rig is content and hips in names:
             prior_t = root_with_the_hips(prior_t, target, content, hips, positions[:, names.index(hips)], to_up)
     feet = tuple(joints[f] for f in foot_indices(engine.bundle.joint_names) if joints[f] is not None)
+    hinges = tuple(joints[h] for h in hinge_indices(engine.bundle.joint_names) if joints[h] is not None)
     return IKTask(IKClip(positions, prior, prior_t, prior_m, fps, floors), names, target,
-                  "targets" if skeleton == "generated" else "skeleton", to_units, to_up, angles, feet)
+                  "targets" if skeleton == "generated" else "skeleton", to_units, to_up, angles, feet, hinges)
 
 
 # A rig root outside the model (Bandai-Namco's joint_Root, an Unreal mannequin's root) that goes at least this share of
@@ -304,7 +307,8 @@ def _bvh_from_pose(engine: Engine, positions, fps, content, skeleton, style, uni
         pose = positions[0]
     target = skeleton_from_pose(names, engine.bundle.parents, pose)
     return IKTask(IKClip(positions, fps=fps), names, target, "targets" if skeleton == "generated" else "skeleton",
-                  units, up, angles, tuple(names[f] for f in foot_indices(names)))
+                  units, up, angles, tuple(names[f] for f in foot_indices(names)),
+                  tuple(names[h] for h in hinge_indices(names)))
 
 
 def shape_body(engine: Engine, clips: list[np.ndarray], bodies: list, up_axes: list[str]) -> list[np.ndarray]:

@@ -383,3 +383,89 @@ def test_a_long_clip_walked_in_windows_is_solved_as_it_is_whole():
             np.testing.assert_allclose(walked.meta["ik_error"]["mean"], whole.meta["ik_error"]["mean"], rtol=1e-12)
             assert walked.meta["ik_error"]["max"] == whole.meta["ik_error"]["max"]
             assert walked.meta["bone_length_mismatch"] == whole.meta["bone_length_mismatch"]
+
+
+def hinged_bandai_arm_targets(twist_degrees: float):
+    """The Bandai fixture with its elbows made pure hinges (LowerArm rotations about Y alone: its Z and X set to 0),
+    and its targets those poses' joints with each elbow's forearm and hand turned `twist_degrees` about the upper
+    arm: the targets' elbows bend in another plane than the prior's."""
+    from dlord.formats.body.skeleton import forward_kinematics
+
+    motion = formats.read(BANDAI_CLIP)
+    prior = motion.rotations.copy()
+    names = motion.skeleton.names
+    for side in "LR":
+        prior[:, names.index(f"LowerArm_{side}"), :2] = 0.0  # (channels Z X Y)
+    positions, _ = forward_kinematics(motion.skeleton.parents, motion.translations,
+                                      local_rotation_matrices(motion.skeleton, prior))
+    targets = positions.copy()
+    for side in "LR":
+        shoulder, elbow, hand = (names.index(f"{part}_{side}") for part in ("UpperArm", "LowerArm", "Hand"))
+        axis = positions[:, elbow] - positions[:, shoulder]
+        axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+        turn = axis_angle(axis, np.full(len(axis), np.radians(twist_degrees)))
+        targets[:, hand] = positions[:, elbow] + np.einsum("tab,tb->ta", turn, positions[:, hand] - positions[:, elbow])
+    return motion, prior, names[1:], targets[:, 1:]
+
+
+def test_an_elbow_bending_in_another_plane_than_the_priors_turns_the_upper_arm_and_only_bends():
+    """An elbow (`hinges`) whose targets bend it in another plane than its prior's: the upper arm turns about its
+    bone to that plane and the forearm only bends about the prior's hinge axis (a pure Y turn here). Without it the
+    prior's upper arm twist is kept and the forearm turned about a far axis, where near a half turn it flipped."""
+    motion, prior, names, targets = hinged_bandai_arm_targets(100.0)
+    hinges = ("LowerArm_L", "LowerArm_R")
+    hinged = solve_ik(targets, names, motion.skeleton, prior, fps=motion.fps, hinges=hinges)
+    plain = solve_ik(targets, names, motion.skeleton, prior, fps=motion.fps)
+    for result in (hinged, plain):
+        assert relative_error(result, motion) < 1e-5  # the targets are reached either way
+    for side in "LR":
+        j = names.index(f"LowerArm_{side}") + 1
+        shoulder, elbow, hand = (names.index(f"{part}_{side}") for part in ("UpperArm", "LowerArm", "Hand"))
+        upper, lower = targets[:, elbow] - targets[:, shoulder], targets[:, hand] - targets[:, elbow]
+        bend = np.degrees(np.arccos(np.sum(upper * lower, 1) / np.linalg.norm(upper, axis=1)
+                                    / np.linalg.norm(lower, axis=1)))
+        bent = bend > 35
+        assert bent.sum() > 10
+        assert np.abs(hinged.rotations[bent, j, :2]).max() < 1.0  # Z and X: the hinge only bends
+        assert np.abs(plain.rotations[bent, j, :2]).max() > 30.0
+    # An elbow bending in the prior's own plane is solved as without the rule (the prior's twist was right)
+    motion, prior, names, targets = hinged_bandai_arm_targets(0.0)
+    hinged, plain = (solve_ik(targets, names, motion.skeleton, prior, fps=motion.fps, hinges=h) for h in (hinges, ()))
+    a, b = (local_rotation_matrices(motion.skeleton, r.rotations) for r in (hinged, plain))
+    assert np.degrees(np.arccos(np.clip((np.einsum("tjab,tjab->tj", a, b) - 1) / 2, -1, 1))).max() < 0.01
+
+
+def test_a_long_clip_with_hinges_walked_in_windows_is_solved_as_it_is_whole():
+    """The elbows' turn carried over the frames an arm is straight reads `HINGE_GAP` seconds each side, within the
+    window's halo: windows give the whole walk's angles to the bit."""
+    motion, prior, names, targets = hinged_bandai_arm_targets(100.0)
+    rng = np.random.default_rng(5)
+    targets = (targets + rng.normal(0, 0.5, targets.shape)).astype(np.float32)
+    clip = IKClip(np.repeat(targets, 4, axis=0), np.repeat(prior, 4, axis=0), np.repeat(motion.translations, 4, axis=0),
+                  fps=motion.fps / 4)
+    hinges = ("LowerArm_L", "LowerArm_R")
+    whole = solve_ik_clips([clip], names, motion.skeleton, hinges=hinges)[0]
+    walked = solve_ik_clips([clip], names, motion.skeleton, hinges=hinges, window=9)[0]
+    np.testing.assert_array_equal(walked.rotations, whole.rotations)
+    plain = solve_ik_clips([clip], names, motion.skeleton)[0]
+    assert np.abs(plain.rotations - whole.rotations).max() > 10  # (the rule is on)
+
+
+def test_an_elbows_turn_is_carried_over_the_frames_its_arm_is_straight():
+    """`_carried_over`: between frames that show the arm's plane the turn goes in a line, the short way, from one
+    to the other; a side counts less from half `HINGE_GAP` seconds away, nothing from `HINGE_GAP` on."""
+    from dlord.formats.body.ik import HINGE_GAP, _carried_over
+
+    fps = 10.0 / HINGE_GAP  # the gap's reach: 10 frames
+    turn, known = np.zeros(40), np.zeros(40, bool)
+    turn[[2, 6]], known[[2, 6]] = (3.0, -3.0), True  # across the half turn: the short way is through pi
+    out = _carried_over(turn, known, [(slice(0, 40), fps)])
+    np.testing.assert_allclose(np.unwrap(out[2:7]), np.linspace(3.0, 2 * np.pi - 3.0, 5))
+    np.testing.assert_allclose(out[:3], 3.0)  # held where the other side is far, then fading:
+    np.testing.assert_allclose(out[6:12], -3.0)
+    np.testing.assert_allclose(out[[13, 14, 15]], [-3.0 * 0.6, -3.0 * 0.4, -3.0 * 0.2])
+    assert not out[16:].any()
+    short = _carried_over(turn[:8], known[:8], [(slice(0, 8), fps)])  # a clip shorter than the reach
+    np.testing.assert_array_equal(short, out[:8])
+    windowed = _carried_over(turn[3:], known[3:], [(slice(0, 37), fps)])  # frames 10 and more from the cut
+    np.testing.assert_array_equal(windowed[10:], out[13:])

@@ -16,6 +16,10 @@ targets:
   180-degree flip where a rig's rest pose points a bone away from where it goes, e.g. Bandai-Namco's legs);
 * several aims (hips: both legs + spine; chest: neck + both shoulders): the best-fit rotation of the unit
   directions (Kabsch / Wahba, `best_fit_rotation`), falling back to swing alignment where they are collinear;
+* the parent of a hinge (`hinges`, the elbows: an upper arm), after its swing, is turned about its bone so that the
+  hinge bends about the axis it bends about in the prior (the clip's mean) across the targets' limb: the forearm
+  then only bends, as the content's does, where the swing kept the prior's twist and an elbow bending another way
+  than the content's turned, and flipped, about its bone (`_keep_the_hinge`);
 * untargeted intermediate joints are solved by the same rule after their parent, so their swing corrects what
   the parent's best fit could not (with the clip's own prior that correction is the identity: they keep the
   prior's rotation); joints with no targeted descendant (fingers, thumbs, leaves) keep the prior rotation;
@@ -41,7 +45,7 @@ import numpy as np
 
 from dlord.formats.body.contacts import EASING, eased
 from dlord.formats.body.geometry import gaussian_kernel, median, vector_lengths
-from dlord.formats.body.rotations import (POSITION_CHANNELS, axis_angle, best_fit_rotation, cross,
+from dlord.formats.body.rotations import (POSITION_CHANNELS, axis_angle, best_fit_rotation, cross, euler_to_matrix,
                                          full_rotation_order, local_rotation_matrices, matrix_to_euler, swing,
                                          three_channel_joints, unit_vectors)
 from dlord.formats.motion import BvhSkeleton, Motion
@@ -53,14 +57,15 @@ _TINY = 1e-9
 def solve_ik(target_positions: np.ndarray, target_names: list[str], skeleton: BvhSkeleton,
              prior_rotations: np.ndarray | None = None, bone_lengths: str = "skeleton", *,
              prior_translations: np.ndarray | None = None, fps: float = 30.0, units: str = "unknown",
-             up_axis: str = "y", prior_matrices: np.ndarray | None = None) -> Motion:
+             up_axis: str = "y", prior_matrices: np.ndarray | None = None, hinges: tuple[str, ...] = ()) -> Motion:
     """Fit local rotations of `skeleton` so that its forward kinematics lands on `target_positions`.
 
     target_positions: [T, K, 3] world positions of the joints `target_names` (a subset of skeleton.names), in the
     skeleton's units and axes. prior_rotations: [T, J, 3] Euler degrees (each joint's channel order) whose twist
     is kept and which untargeted joints keep; prior_translations: [T, J, 3], used only for untargeted free joints;
     prior_matrices: `joint_major(local_rotation_matrices(skeleton, prior_rotations))` [J, 3, 3, T] when the caller
-    has it already (several solves onto one rig with one prior); it is not modified.
+    has it already (several solves onto one rig with one prior); it is not modified. hinges: the joints that bend
+    as hinges, the elbows (`joints.HINGE_JOINTS`; see `_Walk.hinge_parents`).
     bone_lengths: "skeleton" keeps the offsets; "targets" rescales each bone along its rest direction to the
     time-median target bone length (the returned motion's skeleton then has the new offsets).
     Returns a Motion on the (possibly rescaled) skeleton with rotations, translations and the FK positions of all
@@ -69,7 +74,8 @@ def solve_ik(target_positions: np.ndarray, target_names: list[str], skeleton: Bv
     before any rescaling).
     """
     clip = IKClip(target_positions, prior_rotations, prior_translations, prior_matrices, fps)
-    return solve_ik_clips([clip], target_names, skeleton, bone_lengths, units=units, up_axis=up_axis)[0]
+    return solve_ik_clips([clip], target_names, skeleton, bone_lengths, units=units, up_axis=up_axis,
+                          hinges=hinges)[0]
 
 
 @dataclass
@@ -88,7 +94,8 @@ class IKClip:
 
 def solve_ik_clips(clips: list[IKClip], target_names: list[str], skeleton: BvhSkeleton,
                    bone_lengths: str = "skeleton", *, units: str = "unknown", up_axis: str = "y",
-                   angles: bool = True, report_mismatch: bool = True, window: int | None = None) -> list[Motion]:
+                   angles: bool = True, report_mismatch: bool = True, window: int | None = None,
+                   hinges: tuple[str, ...] = ()) -> list[Motion]:
     """`solve_ik` for several clips onto one skeleton, in one walk over their frames one after another (the walk's
     numpy calls then cost once for all of them); each clip's own steps (its bone lengths, its prior, its
     continuous angles, its fit error) stay its own, so a clip gives the same motion alone or among others.
@@ -128,7 +135,7 @@ def solve_ik_clips(clips: list[IKClip], target_names: list[str], skeleton: BvhSk
             mismatches = _bone_mismatches(skeleton, bone_medians, bones)
         if bone_lengths == "targets":
             skeletons = [_rescaled(skeleton, m, bones, free) for m in bone_medians]
-    walk = _Walk(skeleton, target_of, free, aims, use_prior, real, up_axis)
+    walk = _Walk(skeleton, target_of, free, aims, use_prior, real, up_axis, hinges)
     # (the targets' precision as the fit error compares them: that of the bone medians where they are taken)
     compared = np.float64 if need_medians else real
     if len(clips) == 1 and use_prior and lengths[0] > (window or WINDOW):
@@ -144,7 +151,7 @@ def solve_ik_clips(clips: list[IKClip], target_names: list[str], skeleton: BvhSk
         local = np.concatenate([_prior_matrices(skeleton, c, n) for c, n in zip(clips, lengths)], axis=-1,
                                dtype=real)
     translations = walk.translations(clips, skeletons, lengths, [slice(None)] * len(clips))
-    world_pos = walk(goals, local, translations, clips, skeletons, lengths, starts)
+    world_pos = walk(goals, local, translations, clips, skeletons, lengths, starts, walk.hinge_axes(clips, skeletons))
     if angles:
         first_priors = (np.stack([np.asarray(c.prior_rotations, dtype=np.float64)[0] for c in clips]) if use_prior
                         else None)
@@ -176,12 +183,29 @@ class _Walk:
     frames walks as they do in the whole but for the floors' easing (`_Walk.halo` frames each side)."""
 
     def __init__(self, skeleton: BvhSkeleton, target_of: dict[int, int], free: set[int], aims, use_prior: bool,
-                 real, up_axis: str):
+                 real, up_axis: str, hinges: tuple[str, ...] = ()):
         self.skeleton, self.target_of, self.free, self.aims = skeleton, target_of, free, aims
         self.use_prior, self.real, self.up_axis = use_prior, real, up_axis
         free_turning = set(three_channel_joints(skeleton))
         self.rotatable = [j in free_turning for j in range(len(skeleton.names))]
         self.untargeted_free = [j for j in free if j not in target_of]
+        self.hinge_parents = self._hinge_parents(hinges)
+
+    def _hinge_parents(self, hinges: tuple[str, ...]) -> dict[int, tuple[list[int], list[int]]]:
+        """{a targeted joint whose one aim is a hinge (an upper arm: `joints.HINGE_JOINTS`): (its path to the hinge,
+        the hinge's one path on)}. Such a joint is turned about its bone so the hinge bends in the plane it bends in
+        on the targets (`_keep_the_hinge`): the swing alone kept the prior's twist, so an elbow that bends another
+        way than the content's was turned about a far axis, and near a half turn from the prior it flipped (a
+        Bandai forearm, a pure hinge in the file, turned 60-116 degrees a frame about its bone)."""
+        out = {}
+        for name in hinges:
+            hinge = self.skeleton.names.index(name) if name in self.skeleton.names else None
+            if hinge is None or hinge not in self.target_of or len(self.aims[hinge]) != 1 or not self.rotatable[hinge]:
+                continue
+            for j, paths in enumerate(self.aims):
+                if len(paths) == 1 and paths[0][-1] == hinge and self.rotatable[j]:
+                    out[j] = (paths[0], self.aims[hinge][0])
+        return out
 
     def translations(self, clips: list[IKClip], skeletons: list[BvhSkeleton], lengths: list[int],
                      frames: list[slice]) -> np.ndarray:
@@ -198,10 +222,11 @@ class _Walk:
 
     def halo(self, clip: IKClip) -> int:
         """Frames each side of a window its floors' easing (`contacts.eased`) reads: its widening and smoothing."""
+        hinges = int(np.ceil(HINGE_GAP * clip.fps)) if self.hinge_parents and self.use_prior else 0
         if not clip.floors:
-            return 0
+            return hinges
         reach = max(1, int(round(EASING * clip.fps)))
-        return reach + len(gaussian_kernel(reach / 2)) // 2
+        return max(hinges, reach + len(gaussian_kernel(reach / 2)) // 2)
 
     def kept_unsolved(self, angles: np.ndarray, clip: IKClip, frames: slice) -> np.ndarray:
         """Euler degrees [T, J, 3] whose joints with fewer than three rotation channels, never solved, keep the
@@ -211,11 +236,35 @@ class _Walk:
                                if self.use_prior else 0.0)
         return angles
 
+    def hinge_axes(self, clips: list[IKClip], skeletons: list[BvhSkeleton]) -> dict[int, np.ndarray]:
+        """{hinge parent (`hinge_parents`): [clips, 3]}: each clip's mean axis its hinge bends about in the prior,
+        in the parent's frame (the mean over the clip's frames of the cross product of the directions to the hinge
+        and on from it; its length the mean sine of the bend), read a `WINDOW` of frames at a time; none without a
+        prior (the rest pose's limbs are straight)."""
+        if not self.use_prior or not self.hinge_parents:
+            return {}
+        out = {j: np.zeros((len(clips), 3)) for j in self.hinge_parents}
+        for k, (clip, skeleton) in enumerate(zip(clips, skeletons)):
+            n = len(clip.target_positions)
+            for a in range(0, n, WINDOW):
+                rows = slice(a, min(n, a + WINDOW))
+                for j, (to_hinge, onward) in self.hinge_parents.items():
+                    turning = to_hinge + onward[:-1]
+                    local = dict(zip(turning, _prior_rows(skeleton, clip, turning, rows)))
+                    offsets = {m: np.broadcast_to(skeleton.offsets[m][:, None], (3, rows.stop - a))
+                               for m in to_hinge + onward}
+                    rest, bend = _chain_vector(to_hinge, local, offsets), _bend_vector(to_hinge, onward, local, offsets)
+                    out[j][k] += cross(unit_vectors(rest.T)[0], unit_vectors(bend.T)[0]).sum(0)
+            for axes in out.values():
+                axes[k] /= max(n, 1)
+        return out
+
     def __call__(self, goals: np.ndarray, local: np.ndarray, translations: np.ndarray, clips: list[IKClip],
-                 skeletons: list[BvhSkeleton], lengths: list[int], starts: np.ndarray) -> np.ndarray:
+                 skeletons: list[BvhSkeleton], lengths: list[int], starts: np.ndarray,
+                 hinge_axes: dict[int, np.ndarray]) -> np.ndarray:
         """World positions [J, 3, T] of the skeleton posed on `goals` [K, 3, T]; `local` [J, 3, 3, T] (the prior,
         or identities) and `translations` [J, 3, T] are solved in place. The clips' frames one after another
-        (`lengths` from `starts`)."""
+        (`lengths` from `starts`); `hinge_axes`: theirs (`hinge_axes`)."""
         skeleton, target_of, aims, real, rotatable = self.skeleton, self.target_of, self.aims, self.real, self.rotatable
         parents, free = skeleton.parents, self.free
         grounded = _grounded(skeleton, skeletons, clips, lengths, target_of, aims, rotatable, real)
@@ -239,6 +288,10 @@ class _Walk:
                 rest = np.stack([_chain_vector(path, local, translations) for path in aims[j]])
                 goal = np.stack([goals[target_of[path[-1]]] for path in aims[j]]) - world_pos[j]
                 world = _aim(parent_rot, local[j], rest, goal, self.use_prior, starts)
+                if j in hinge_axes:
+                    to_hinge, onward = self.hinge_parents[j]
+                    world = _keep_the_hinge(world, np.repeat(hinge_axes[j], lengths, axis=0), goal[0],
+                                            goals[target_of[onward[-1]]] - goals[target_of[to_hinge[-1]]], spans)
                 local[j] = world if p < 0 else _compose(parent_rot, world, transpose_first=True)
             world_rot[j] = local[j] if p < 0 else _compose(parent_rot, local[j])
             if j in grounded:
@@ -264,6 +317,7 @@ def _solve_in_windows(walk: _Walk, clip: IKClip, skeleton: BvhSkeleton, compared
     rotations = np.empty((n, n_joints, 3)) if angles else None
     joints = sorted(walk.target_of)
     total, worst, per_joint, carry = 0.0, 0.0, np.zeros(len(joints)), None
+    hinge_axes = walk.hinge_axes([clip], [skeleton])
     for a in range(0, n, window):
         b = min(n, a + window)
         lo, hi = max(0, a - max(halo, 1 if a else 0)), min(n, b + halo)
@@ -274,7 +328,7 @@ def _solve_in_windows(walk: _Walk, clip: IKClip, skeleton: BvhSkeleton, compared
                  joint_major(local_rotation_matrices(skeleton, np.asarray(clip.prior_rotations[rows], np.float64)))
                  .astype(real, copy=False))
         moved = walk.translations([clip], [skeleton], [hi - lo], [rows])
-        world_pos = walk(goals, local, moved, [clip], [skeleton], [hi - lo], np.zeros(1, np.int64))
+        world_pos = walk(goals, local, moved, [clip], [skeleton], [hi - lo], np.zeros(1, np.int64), hinge_axes)
         kept = slice(a - lo, b - lo)
         posed = world_pos[..., kept].transpose(2, 0, 1)
         positions[a:b] = posed
@@ -301,6 +355,15 @@ def joint_major(matrices: np.ndarray) -> np.ndarray:
     """[T, J, 3, 3] -> a contiguous [J, 3, 3, T], each matrix element a run of frames (what `solve_ik` walks; give
     it as prior_matrices to reuse)."""
     return np.ascontiguousarray(np.asarray(matrices, np.float64).transpose(1, 2, 3, 0))
+
+
+def _prior_rows(skeleton: BvhSkeleton, clip: IKClip, joints: list[int], rows: slice) -> list[np.ndarray]:
+    """The prior's local rotations of some joints over some frames, each [3, 3, t] (element-major)."""
+    if clip.prior_matrices is not None:
+        return [np.asarray(clip.prior_matrices[j][..., rows], np.float64) for j in joints]
+    angles = np.asarray(clip.prior_rotations[rows], np.float64)
+    return [np.moveaxis(euler_to_matrix(angles[:, j], full_rotation_order(skeleton.channels[j])), 0, -1)
+            for j in joints]
 
 
 def _prior_matrices(skeleton: BvhSkeleton, clip: IKClip, n_frames: int) -> np.ndarray:
@@ -521,6 +584,73 @@ def _chain_vector(path: list[int], local: np.ndarray, translations: np.ndarray,
     for m in reversed(through):
         vector = translations[m] + _rotate(local[m], vector)
     return vector
+
+
+def _bend_vector(to_hinge: list[int], onward: list[int], local: np.ndarray, translations: np.ndarray) -> np.ndarray:
+    """[3, T]: from a hinge to its aim, in the frame of the joint above `to_hinge` (its path to the hinge), the
+    hinge and the joints between at their current rotations (the prior's, not yet solved)."""
+    vector = _rotate(local[to_hinge[-1]], _chain_vector(onward, local, translations))
+    for m in reversed(to_hinge[:-1]):
+        vector = _rotate(local[m], vector)
+    return vector
+
+
+HINGE_BENT = np.sin(np.radians(30.0))  # a limb bent less than this (the sine of its bend) shows no plane of its own
+# (turns of more than 90 degrees a frame at 30 fps, 266 outputs on 14 rigs: from 20 degrees 86 frames, 30: 72, 35: 74,
+# 45: 79; the knees' plane kept too: 82, their feet flipping)
+PRIOR_BENT = np.sin(np.radians(5.0))  # a prior whose hinge bends less than this on average shows no axis
+HINGE_GAP = 1.0  # seconds over which a limb's turn is carried into the frames it is straight (0.5: 77 frames as above)
+
+
+def _keep_the_hinge(world: np.ndarray, hinge_axis: np.ndarray, upper: np.ndarray, lower: np.ndarray,
+                    spans: list[tuple[slice, float]]) -> np.ndarray:
+    """A joint's world rotation [3, 3, T] whose bone already points along `upper` [3, T] (to its hinge), turned
+    about that bone so that the hinge's axis `hinge_axis` [T, 3] (in the joint's frame: `_Walk.hinge_axes`) lies
+    across the targets' limb (upper, and `lower` [3, T]: the hinge to its aim), bending it the same way: the hinge
+    then only bends. A limb nearly straight (`HINGE_BENT`) shows no plane: its turn is carried over from the nearest
+    frames each side that show one (`_carried_over`)."""
+    axis, _ = unit_vectors(upper.T)  # [T, 3]
+    hinge = _rotate(world, hinge_axis.T).T
+    hinge -= (hinge * axis).sum(1, keepdims=True) * axis
+    across = cross(axis, lower.T)  # the targets' bend axis (upper x lower), its length the sine of the bend
+    bent = vector_lengths(across) / np.maximum(vector_lengths(lower.T), _TINY)
+    planar = (bent >= HINGE_BENT) & (vector_lengths(hinge_axis) >= PRIOR_BENT)
+    if not planar.any():
+        return world
+    turn = _carried_over(np.arctan2((cross(hinge, across) * axis).sum(1), (hinge * across).sum(1)), planar, spans)
+    return _compose(np.moveaxis(axis_angle(axis, turn), (-2, -1), (0, 1)), world)
+
+
+def _carried_over(turn: np.ndarray, known: np.ndarray, spans: list[tuple[slice, float]]) -> np.ndarray:
+    """Angles [T] (radians) where `known` [T], and between: from the nearest known frame each side, of each clip
+    (`spans`) alone, as a line from one to the other (the short way round); a side more than half `HINGE_GAP`
+    seconds away counts less, nothing from `HINGE_GAP` on (a frame that far from both is 0). Every frame reads only
+    known frames that near (its distances are capped there), so a window of frames with that many more each side
+    gives the same angles as the whole clip."""
+    out = np.where(known, turn, 0.0)
+    for frames, fps in spans:
+        have = known[frames]
+        if have.all() or not have.any():
+            continue
+        at, n = np.arange(len(have)), len(have)
+        before = np.maximum.accumulate(np.where(have, at, -1))
+        after = np.minimum.accumulate(np.where(have, at, n)[::-1])[::-1]
+        reach = max(HINGE_GAP * fps, 1.0)  # (no known frame that side: as far as it reads)
+        left = np.where(before >= 0, np.minimum(at - before, reach), reach)
+        right = np.where(after < n, np.minimum(after - at, reach), reach)
+        weight_left, weight_right = (np.clip(2.0 * (1.0 - d / reach), 0.0, 1.0) for d in (left, right))
+        own = turn[frames]
+        from_left = own[np.clip(before, 0, n - 1)]
+        from_right = own[np.clip(after, 0, n - 1)]
+        from_right = np.where(left < reach, from_left + _wrap_radians(from_right - from_left), from_right)
+        along = right * weight_left + left * weight_right  # (a line between them where both count whole)
+        line = (right * weight_left * from_left + left * weight_right * from_right) / np.maximum(along, _TINY)
+        out[frames] = np.where(have, own, line * np.maximum(weight_left, weight_right))
+    return out
+
+
+def _wrap_radians(angles: np.ndarray) -> np.ndarray:
+    return (angles + np.pi) % (2 * np.pi) - np.pi
 
 
 def _aim(parent_rot, prior_local, rest, goal, use_prior: bool, starts: np.ndarray) -> np.ndarray:

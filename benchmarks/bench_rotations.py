@@ -1,0 +1,118 @@
+"""The rotations a written BVH carries, against its content clip's: what an animator's curve editor and a skinned
+character show, which the joint positions (and every judge) do not.
+
+    python benchmarks/bench_rotations.py [--model M] [--styles proud,angry,...] [--keep DIR]
+
+Content takes: every BVH of ../shared/data/external_bvh (Mixamo, LAFAN1, CMU, MotionBuilder, HumanIK, ... rigs),
+two Xia takes (CMU rig, forearms near their Euler lock) and two Bandai-Namco dataset-1 takes (a punch, a dance:
+arms that move fast), each restyled by every style of the model, by name, through `dlord stylize --pairs` (the
+plain command: --skeleton auto, the content's own rig). Per output and joint, a "flip" is a frame where the
+joint's local rotation turns more than FLIP degrees in one frame at 30 fps (a whole turn in a third of a second)
+and more than the content clip's own largest turn of that joint; it is a twist where the bone's own direction turns
+less than half of that (the joint spins about its bone). Printed per content take and per joint: outputs with a
+flip, flip frames (of all frames), how many are twists, and the outputs with an Euler channel past 360 degrees
+(a curve that winds), with the largest |angle|.
+"""
+from __future__ import annotations
+
+import argparse
+import collections
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from dlord import formats
+from dlord.formats.body.rotations import euler_to_matrix, full_rotation_order
+
+DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
+BANDAI_1 = DATA / "bandai_namco" / "Bandai-Namco-Research-Motiondataset-1" / "data"
+TAKES = [*sorted((DATA / "external_bvh").glob("*.bvh")), DATA / "xia_subset" / "angry_13_000.bvh",
+         DATA / "xia_subset" / "childlike_01_000.bvh", BANDAI_1 / "dataset-1_punch_normal_001.bvh",
+         BANDAI_1 / "dataset-1_dance-short_normal_001.bvh"]
+FLIP = 90.0  # degrees in one frame at 30 fps
+
+
+def turns(motion) -> dict[str, tuple[np.ndarray, np.ndarray | None]]:
+    """Per rotating joint but the root: (degrees its local rotation turns each frame, and its bone's direction),
+    both per frame at 30 fps."""
+    skeleton, out = motion.skeleton, {}
+    per_30 = motion.fps / 30.0
+    for j, channels in enumerate(skeleton.channels):
+        if skeleton.parents[j] < 0 or not any(c.endswith("rotation") for c in channels):
+            continue
+        local = euler_to_matrix(motion.rotations[:, j].astype(np.float64), full_rotation_order(channels))
+        step = np.degrees(np.arccos(np.clip((np.einsum("tij,tij->t", local[1:], local[:-1]) - 1) / 2, -1, 1)))
+        children = [k for k in range(len(skeleton.parents))
+                    if skeleton.parents[k] == j and np.linalg.norm(skeleton.offsets[k]) > 1e-6]
+        bone = None
+        if children:
+            rest = skeleton.offsets[children[0]] / np.linalg.norm(skeleton.offsets[children[0]])
+            way = local @ rest
+            bone = np.degrees(np.arccos(np.clip((way[1:] * way[:-1]).sum(-1), -1, 1))) * per_30
+        out[motion.joint_names[j]] = (step * per_30, bone)
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--model", default=None)
+    parser.add_argument("--styles", default=None, help="comma-separated style names (default: all of the model's)")
+    parser.add_argument("--keep", type=Path, default=None, help="write the outputs here (default: a temp folder)")
+    args = parser.parse_args()
+    takes = [t for t in TAKES if t.exists()]
+    if not takes:
+        sys.exit(f"no content takes under {DATA}")
+    model = ["--model", args.model] if args.model else []
+    if args.styles:
+        styles = args.styles.split(",")
+    else:
+        listing = subprocess.run([sys.executable, "-m", "dlord.cli.main", "sample", "--list-labels", *model],
+                                 capture_output=True, text=True, check=True).stdout
+        styles = [s.strip() for s in listing.splitlines()[0].split(":", 1)[1].split(",")]
+    with tempfile.TemporaryDirectory() as scratch:
+        folder = args.keep or Path(scratch)
+        folder.mkdir(parents=True, exist_ok=True)
+        manifest = Path(scratch) / "pairs.csv"
+        manifest.write_text("".join(f"{s},{t},{folder / f'{t.stem}__{s}.bvh'}\n" for t in takes for s in styles))
+        subprocess.run([sys.executable, "-m", "dlord.cli.main", "stylize", "--quiet", "--force", "--pairs",
+                        str(manifest), *model], capture_output=True, text=True)
+        by_take, by_joint = collections.defaultdict(list), collections.Counter()
+        for take in takes:
+            content = formats.read(take)
+            own = turns(content)
+            own_range = float(np.abs(content.rotations[:, 1:]).max())
+            for style in styles:
+                path = folder / f"{take.stem}__{style}.bvh"
+                if not path.exists():
+                    continue
+                output = formats.read(path)
+                flipped = np.zeros(max(output.n_frames - 1, 0), bool)
+                twists = 0
+                for name, (step, bone) in turns(output).items():
+                    flip = (step > FLIP) & (step > own[name][0].max())
+                    flipped |= flip
+                    by_joint[name] += int(flip.sum())
+                    if bone is not None:
+                        twists += int((flip & (bone < 0.5 * step)).sum())
+                widest = float(np.abs(output.rotations[:, 1:]).max())
+                by_take[take.stem].append((int(flipped.sum()), twists, len(flipped), widest, own_range))
+    print(f"{'content take':38s} {'outputs':>7s} {'w/ flip':>7s} {'flip frames':>15s} {'twists':>6s} "
+          f"{'past 360':>8s} {'max |angle| (content)':>22s}")
+    total = np.zeros(5, np.int64)
+    for stem, rows in by_take.items():
+        flips, twists, frames = (sum(r[k] for r in rows) for k in range(3))
+        flipped = sum(r[0] > 0 for r in rows)
+        winding = sum(r[3] > 360 for r in rows)
+        total += [len(rows), flipped, flips, twists, winding]
+        print(f"{stem[:38]:38s} {len(rows):7d} {flipped:7d} {flips:6d} / {frames:6d} {twists:6d} {winding:8d} "
+              f"{max(r[3] for r in rows):12.0f} ({rows[0][4]:4.0f})")
+    print(f"all: {total[0]} outputs, {total[1]} with a flip, {total[2]} flip frames ({total[3]} twists), "
+          f"{total[4]} with a channel past 360")
+    print("flip frames by joint:", ", ".join(f"{n} {c}" for n, c in by_joint.most_common(12) if c))
+
+
+if __name__ == "__main__":
+    main()
