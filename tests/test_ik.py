@@ -469,3 +469,37 @@ def test_an_elbows_turn_is_carried_over_the_frames_its_arm_is_straight():
     np.testing.assert_array_equal(short, out[:8])
     windowed = _carried_over(turn[3:], known[3:], [(slice(0, 37), fps)])  # frames 10 and more from the cut
     np.testing.assert_array_equal(windowed[10:], out[13:])
+
+
+def test_an_elbow_with_no_prior_bends_about_one_axis_of_its_upper_arm():
+    """With no prior (a label sample on the model's template rig) an elbow is kept on the axis the targets' arm bends
+    about, its clip's mean in the upper arm's frame: the forearm stays in one plane of the upper arm while the arm's
+    plane swings about it (without the rule the forearm turned about its bone: 105-171 degrees a frame in samples)."""
+    motion, prior, names, targets = hinged_bandai_arm_targets(0.0)
+    names_all = motion.skeleton.names
+    shoulder, elbow, hand = (names.index(f"{part}_L") for part in ("UpperArm", "LowerArm", "Hand"))
+    axis = targets[:, elbow] - targets[:, shoulder]
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    swing = 70.0 * np.sin(np.linspace(0.0, 4 * np.pi, len(axis)))  # the arm's plane swings about it
+    spin = axis_angle(axis, np.radians(swing))
+    targets[:, hand] = targets[:, elbow] + np.einsum("tab,tb->ta", spin, targets[:, hand] - targets[:, elbow])
+
+    def spread_off_one_plane(result) -> float:
+        from dlord.formats.body.skeleton import forward_kinematics
+
+        _, world = forward_kinematics(result.skeleton.parents, result.translations,
+                                      local_rotation_matrices(result.skeleton, result.rotations))
+        forearm = result.positions[:, names_all.index("Hand_L")] - result.positions[:, names_all.index("LowerArm_L")]
+        local = np.einsum("tba,tb->ta", world[:, names_all.index("UpperArm_L")], forearm)
+        local /= np.linalg.norm(local, axis=1, keepdims=True)
+        local = local[bend > 35]  # (an arm nearly straight shows no plane: its turn is carried over)
+        return float(np.linalg.svd(local, compute_uv=False)[-1] / np.sqrt(len(local)))
+
+    upper, lower = targets[:, elbow] - targets[:, shoulder], targets[:, hand] - targets[:, elbow]
+    bend = np.degrees(np.arccos(np.sum(upper * lower, 1) / np.linalg.norm(upper, axis=1)
+                                / np.linalg.norm(lower, axis=1)))
+
+    hinged = solve_ik(targets, names, motion.skeleton, fps=motion.fps, hinges=("LowerArm_L",))
+    plain = solve_ik(targets, names, motion.skeleton, fps=motion.fps)
+    assert relative_error(hinged, motion) < 1e-4
+    assert spread_off_one_plane(hinged) < 0.02 < 0.2 < spread_off_one_plane(plain)

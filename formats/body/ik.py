@@ -17,7 +17,8 @@ targets:
 * several aims (hips: both legs + spine; chest: neck + both shoulders): the best-fit rotation of the unit
   directions (Kabsch / Wahba, `best_fit_rotation`), falling back to swing alignment where they are collinear;
 * the parent of a hinge (`hinges`, the elbows: an upper arm), after its swing, is turned about its bone so that the
-  hinge bends about the axis it bends about in the prior (the clip's mean) across the targets' limb: the forearm
+  hinge bends about the axis it bends about in the prior (the clip's mean; with no prior, the axis the targets'
+  limb bends about, its clip's mean in the parent's frame) across the targets' limb: the forearm
   then only bends, as the content's does, where the swing kept the prior's twist and an elbow bending another way
   than the content's turned, and flipped, about its bone (`_keep_the_hinge`);
 * untargeted intermediate joints are solved by the same rule after their parent, so their swing corrects what
@@ -240,7 +241,7 @@ class _Walk:
         """{hinge parent (`hinge_parents`): [clips, 3]}: each clip's mean axis its hinge bends about in the prior,
         in the parent's frame (the mean over the clip's frames of the cross product of the directions to the hinge
         and on from it; its length the mean sine of the bend), read a `WINDOW` of frames at a time; none without a
-        prior (the rest pose's limbs are straight)."""
+        prior (`_targets_hinge_axes` then reads the targets')."""
         if not self.use_prior or not self.hinge_parents:
             return {}
         out = {j: np.zeros((len(clips), 3)) for j in self.hinge_parents}
@@ -288,10 +289,11 @@ class _Walk:
                 rest = np.stack([_chain_vector(path, local, translations) for path in aims[j]])
                 goal = np.stack([goals[target_of[path[-1]]] for path in aims[j]]) - world_pos[j]
                 world = _aim(parent_rot, local[j], rest, goal, self.use_prior, starts)
-                if j in hinge_axes:
+                if j in self.hinge_parents:
                     to_hinge, onward = self.hinge_parents[j]
-                    world = _keep_the_hinge(world, np.repeat(hinge_axes[j], lengths, axis=0), goal[0],
-                                            goals[target_of[onward[-1]]] - goals[target_of[to_hinge[-1]]], spans)
+                    lower = goals[target_of[onward[-1]]] - goals[target_of[to_hinge[-1]]]
+                    axes = hinge_axes[j] if self.use_prior else _targets_hinge_axes(world, goal[0], lower, starts)
+                    world = _keep_the_hinge(world, np.repeat(axes, lengths, axis=0), goal[0], lower, spans)
                 local[j] = world if p < 0 else _compose(parent_rot, world, transpose_first=True)
             world_rot[j] = local[j] if p < 0 else _compose(parent_rot, local[j])
             if j in grounded:
@@ -600,6 +602,15 @@ HINGE_BENT = np.sin(np.radians(30.0))  # a limb bent less than this (the sine of
 # 45: 79; the knees' plane kept too: 82, their feet flipping)
 PRIOR_BENT = np.sin(np.radians(5.0))  # a prior whose hinge bends less than this on average shows no axis
 HINGE_GAP = 1.0  # seconds over which a limb's turn is carried into the frames it is straight (0.5: 77 frames as above)
+
+
+def _targets_hinge_axes(world: np.ndarray, upper: np.ndarray, lower: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """[clips, 3]: each clip's mean axis the targets' limb (`upper`, `lower` [3, T]) bends about, in the frame of
+    the joint's world rotation `world` [3, 3, T] (its length the mean sine of the bend): the axis a hinge with no
+    prior is kept on (`_keep_the_hinge`), so that it bends about one axis of its parent whatever the arm does."""
+    across = cross(unit_vectors(upper.T)[0], lower.T) / np.maximum(vector_lengths(lower.T), _TINY)[:, None]
+    counts = np.diff(np.append(starts, upper.shape[-1]))
+    return np.add.reduceat(_unrotate(world, across.T).T, starts, axis=0) / counts[:, None]
 
 
 def _keep_the_hinge(world: np.ndarray, hinge_axis: np.ndarray, upper: np.ndarray, lower: np.ndarray,
