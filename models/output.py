@@ -19,7 +19,8 @@ from dlord.formats.body.geometry import (body_lengths, clip_slices, convert_spac
 from dlord.formats.body.ik import WINDOW, IKClip, joint_major, solve_ik_clips
 from dlord.formats.body.rotations import (continuous, local_euler, local_rotation_matrices, matrix_to_quaternion,
                                          quaternion_to_matrix, three_channel_joints)
-from dlord.formats.body.joints import FOOT_JOINTS, find_joint, foot_indices, hinge_indices, toe_indices
+from dlord.formats.body.joints import (FOOT_JOINTS, HINGE_JOINTS, KNEE_JOINTS, find_joint, foot_indices,
+                                     hinge_indices, toe_indices)
 from dlord.formats.body.markersets import MarkerAttachment, place_markers
 from dlord.formats.body.normalize import resample_blocks
 from dlord.formats.body.skeleton import skeleton_from_pose
@@ -113,12 +114,14 @@ class IKTask:
     up_axis: str
     angles: bool = True  # False: positions only (`solve_ik_clips`), for a position file of the rig's joints
     feet: tuple[str, ...] = ()  # the rig's names of the model's foot joints, where the written stance is read
-    hinges: tuple[str, ...] = ()  # the rig's names of the model's elbows and knees (`solve_ik_clips`)
+    hinges: tuple[str, ...] = ()  # the rig's names of the model's elbows (`solve_ik_clips`)
+    knees: tuple[str, ...] = ()  # and of its knees
 
     def rig(self) -> tuple:
         """What tasks solved in one `solve_ik_clips` call must share."""
         return (id(self.target), tuple(self.names), self.bone_lengths, self.units, self.up_axis, self.angles,
-                self.hinges, self.clip.prior_rotations is not None, self.clip.prior_translations is not None)
+                self.hinges, self.knees, self.clip.prior_rotations is not None,
+                self.clip.prior_translations is not None)
 
 
 IK_BLOCK = 8192  # frames solved in one `solve_ik_clips` call: enough clips to share its numpy calls (measured on
@@ -146,7 +149,7 @@ def solve_tasks(tasks: list[IKTask]) -> Iterator[tuple[int, Motion]]:
             yield from zip(block, solve_ik_clips([tasks[m].clip for m in block], first.names, first.target,
                                                  first.bone_lengths, units=first.units, up_axis=first.up_axis,
                                                  angles=first.angles, report_mismatch=False,
-                                                 hinges=first.hinges))
+                                                 hinges=first.hinges, knees=first.knees))
 
 
 def ik_task(engine: Engine, positions: np.ndarray, fps: float, content: Motion | None,
@@ -215,9 +218,10 @@ def ik_task(engine: Engine, positions: np.ndarray, fps: float, content: Motion |
         if prior_t is not None and rig is content and hips in names:
             prior_t = root_with_the_hips(prior_t, target, content, hips, positions[:, names.index(hips)], to_up)
     feet = tuple(joints[f] for f in foot_indices(engine.bundle.joint_names) if joints[f] is not None)
-    hinges = tuple(joints[h] for h in hinge_indices(engine.bundle.joint_names) if joints[h] is not None)
+    hinges, knees = (tuple(joints[h] for h in hinge_indices(engine.bundle.joint_names, kind) if joints[h] is not None)
+                     for kind in (HINGE_JOINTS, KNEE_JOINTS))
     return IKTask(IKClip(positions, prior, prior_t, prior_m, fps, floors), names, target,
-                  "targets" if skeleton == "generated" else "skeleton", to_units, to_up, angles, feet, hinges)
+                  "targets" if skeleton == "generated" else "skeleton", to_units, to_up, angles, feet, hinges, knees)
 
 
 # A rig root outside the model (Bandai-Namco's joint_Root, an Unreal mannequin's root) that goes at least this share of
@@ -308,7 +312,7 @@ def _bvh_from_pose(engine: Engine, positions, fps, content, skeleton, style, uni
     target = skeleton_from_pose(names, engine.bundle.parents, pose)
     return IKTask(IKClip(positions, fps=fps), names, target, "targets" if skeleton == "generated" else "skeleton",
                   units, up, angles, tuple(names[f] for f in foot_indices(names)),
-                  tuple(names[h] for h in hinge_indices(names)))
+                  *(tuple(names[h] for h in hinge_indices(names, kind)) for kind in (HINGE_JOINTS, KNEE_JOINTS)))
 
 
 def shape_body(engine: Engine, clips: list[np.ndarray], bodies: list, up_axes: list[str]) -> list[np.ndarray]:

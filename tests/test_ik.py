@@ -503,3 +503,40 @@ def test_an_elbow_with_no_prior_bends_about_one_axis_of_its_upper_arm():
     plain = solve_ik(targets, names, motion.skeleton, fps=motion.fps)
     assert relative_error(hinged, motion) < 1e-4
     assert spread_off_one_plane(hinged) < 0.02 < 0.2 < spread_off_one_plane(plain)
+
+
+def test_a_knee_bending_in_another_plane_turns_the_thigh_as_far_as_its_bound():
+    """Knees (`knees`) are kept on their plane as elbows are, the thigh's turn whole up to `KNEE_TURN` and less
+    beyond, none at a half turn (a knee the targets bend backwards bends backwards: a thigh turned further turned
+    the foot with it, which flipped). A Bandai dash (its knees bent), its shins and feet turned about the thighs."""
+    from dlord.formats.body.ik import KNEE_TURN
+    from dlord.formats.body.skeleton import forward_kinematics
+
+    motion = formats.read(BVH_FIXTURES / "dataset-1_dash_normal_001.bvh")
+    names_all = motion.skeleton.names
+    names = names_all[1:]
+    positions, _ = forward_kinematics(motion.skeleton.parents, motion.translations,
+                                      local_rotation_matrices(motion.skeleton, motion.rotations))
+    hip, knee, ankle = (names_all.index(n) for n in ("UpperLeg_L", "LowerLeg_L", "Foot_L"))
+    thigh, shin = positions[:, knee] - positions[:, hip], positions[:, ankle] - positions[:, knee]
+    bent = np.degrees(np.arccos(np.sum(thigh * shin, 1) / np.linalg.norm(thigh, axis=1)
+                                / np.linalg.norm(shin, axis=1))) > 35
+    assert bent.sum() >= 10
+    thigh /= np.linalg.norm(thigh, axis=1, keepdims=True)
+    local = lambda r, j: local_rotation_matrices(motion.skeleton, r.rotations)[:, j]
+    beyond = np.degrees(KNEE_TURN) * 10 / (180 - np.degrees(KNEE_TURN))  # the turn for 170 degrees: 5
+    for degrees, expected in ((40.0, 40.0), (170.0, beyond)):
+        targets = positions.copy()
+        turn = axis_angle(thigh, np.full(len(thigh), np.radians(degrees)))
+        for j in (ankle, names_all.index("Toes_L")):
+            targets[:, j] = positions[:, knee] + np.einsum("tab,tb->ta", turn, positions[:, j] - positions[:, knee])
+        kept = solve_ik(targets[:, 1:], names, motion.skeleton, motion.rotations, fps=motion.fps,
+                        knees=("LowerLeg_L",))
+        plain = solve_ik(targets[:, 1:], names, motion.skeleton, motion.rotations, fps=motion.fps)
+        assert relative_error(kept, motion) < 1e-5
+        between = np.einsum("tba,tbc->tac", local(plain, hip), local(kept, hip))  # the thigh's turn against plain
+        angle = np.degrees(np.arccos(np.clip((np.trace(between, axis1=1, axis2=2) - 1) / 2, -1, 1)))
+        if degrees == 40.0:  # its plane kept: the knee bends as the prior's, the thigh turned all the way
+            np.testing.assert_allclose(local(kept, knee)[bent], local_rotation_matrices(
+                motion.skeleton, motion.rotations)[bent, knee], atol=1e-6)
+        np.testing.assert_allclose(angle[bent], expected, atol=2.0)

@@ -20,7 +20,8 @@ targets:
   hinge bends about the axis it bends about in the prior (the clip's mean; with no prior, the axis the targets'
   limb bends about, its clip's mean in the parent's frame) across the targets' limb: the forearm
   then only bends, as the content's does, where the swing kept the prior's twist and an elbow bending another way
-  than the content's turned, and flipped, about its bone (`_keep_the_hinge`);
+  than the content's turned, and flipped, about its bone (`_keep_the_hinge`); a knee (`knees`) likewise, its thigh's
+  turn bounded (`KNEE_TURN`);
 * untargeted intermediate joints are solved by the same rule after their parent, so their swing corrects what
   the parent's best fit could not (with the clip's own prior that correction is the identity: they keep the
   prior's rotation); joints with no targeted descendant (fingers, thumbs, leaves) keep the prior rotation;
@@ -58,15 +59,16 @@ _TINY = 1e-9
 def solve_ik(target_positions: np.ndarray, target_names: list[str], skeleton: BvhSkeleton,
              prior_rotations: np.ndarray | None = None, bone_lengths: str = "skeleton", *,
              prior_translations: np.ndarray | None = None, fps: float = 30.0, units: str = "unknown",
-             up_axis: str = "y", prior_matrices: np.ndarray | None = None, hinges: tuple[str, ...] = ()) -> Motion:
+             up_axis: str = "y", prior_matrices: np.ndarray | None = None, hinges: tuple[str, ...] = (),
+             knees: tuple[str, ...] = ()) -> Motion:
     """Fit local rotations of `skeleton` so that its forward kinematics lands on `target_positions`.
 
     target_positions: [T, K, 3] world positions of the joints `target_names` (a subset of skeleton.names), in the
     skeleton's units and axes. prior_rotations: [T, J, 3] Euler degrees (each joint's channel order) whose twist
     is kept and which untargeted joints keep; prior_translations: [T, J, 3], used only for untargeted free joints;
     prior_matrices: `joint_major(local_rotation_matrices(skeleton, prior_rotations))` [J, 3, 3, T] when the caller
-    has it already (several solves onto one rig with one prior); it is not modified. hinges: the joints that bend
-    as hinges, the elbows (`joints.HINGE_JOINTS`; see `_Walk.hinge_parents`).
+    has it already (several solves onto one rig with one prior); it is not modified. hinges, knees: the joints that
+    bend as hinges, the elbows and the knees (`joints.HINGE_JOINTS`, `KNEE_JOINTS`; see `_Walk.hinge_parents`).
     bone_lengths: "skeleton" keeps the offsets; "targets" rescales each bone along its rest direction to the
     time-median target bone length (the returned motion's skeleton then has the new offsets).
     Returns a Motion on the (possibly rescaled) skeleton with rotations, translations and the FK positions of all
@@ -76,7 +78,7 @@ def solve_ik(target_positions: np.ndarray, target_names: list[str], skeleton: Bv
     """
     clip = IKClip(target_positions, prior_rotations, prior_translations, prior_matrices, fps)
     return solve_ik_clips([clip], target_names, skeleton, bone_lengths, units=units, up_axis=up_axis,
-                          hinges=hinges)[0]
+                          hinges=hinges, knees=knees)[0]
 
 
 @dataclass
@@ -96,7 +98,7 @@ class IKClip:
 def solve_ik_clips(clips: list[IKClip], target_names: list[str], skeleton: BvhSkeleton,
                    bone_lengths: str = "skeleton", *, units: str = "unknown", up_axis: str = "y",
                    angles: bool = True, report_mismatch: bool = True, window: int | None = None,
-                   hinges: tuple[str, ...] = ()) -> list[Motion]:
+                   hinges: tuple[str, ...] = (), knees: tuple[str, ...] = ()) -> list[Motion]:
     """`solve_ik` for several clips onto one skeleton, in one walk over their frames one after another (the walk's
     numpy calls then cost once for all of them); each clip's own steps (its bone lengths, its prior, its
     continuous angles, its fit error) stay its own, so a clip gives the same motion alone or among others.
@@ -136,7 +138,7 @@ def solve_ik_clips(clips: list[IKClip], target_names: list[str], skeleton: BvhSk
             mismatches = _bone_mismatches(skeleton, bone_medians, bones)
         if bone_lengths == "targets":
             skeletons = [_rescaled(skeleton, m, bones, free) for m in bone_medians]
-    walk = _Walk(skeleton, target_of, free, aims, use_prior, real, up_axis, hinges)
+    walk = _Walk(skeleton, target_of, free, aims, use_prior, real, up_axis, hinges, knees)
     # (the targets' precision as the fit error compares them: that of the bone medians where they are taken)
     compared = np.float64 if need_medians else real
     if len(clips) == 1 and use_prior and lengths[0] > (window or WINDOW):
@@ -184,28 +186,30 @@ class _Walk:
     frames walks as they do in the whole but for the floors' easing (`_Walk.halo` frames each side)."""
 
     def __init__(self, skeleton: BvhSkeleton, target_of: dict[int, int], free: set[int], aims, use_prior: bool,
-                 real, up_axis: str, hinges: tuple[str, ...] = ()):
+                 real, up_axis: str, hinges: tuple[str, ...] = (), knees: tuple[str, ...] = ()):
         self.skeleton, self.target_of, self.free, self.aims = skeleton, target_of, free, aims
         self.use_prior, self.real, self.up_axis = use_prior, real, up_axis
         free_turning = set(three_channel_joints(skeleton))
         self.rotatable = [j in free_turning for j in range(len(skeleton.names))]
         self.untargeted_free = [j for j in free if j not in target_of]
-        self.hinge_parents = self._hinge_parents(hinges)
+        self.hinge_parents = self._hinge_parents(hinges, knees)
 
-    def _hinge_parents(self, hinges: tuple[str, ...]) -> dict[int, tuple[list[int], list[int]]]:
-        """{a targeted joint whose one aim is a hinge (an upper arm: `joints.HINGE_JOINTS`): (its path to the hinge,
-        the hinge's one path on)}. Such a joint is turned about its bone so the hinge bends in the plane it bends in
-        on the targets (`_keep_the_hinge`): the swing alone kept the prior's twist, so an elbow that bends another
-        way than the content's was turned about a far axis, and near a half turn from the prior it flipped (a
-        Bandai forearm, a pure hinge in the file, turned 60-116 degrees a frame about its bone)."""
+    def _hinge_parents(self, hinges: tuple[str, ...], knees: tuple[str, ...] = ()) -> dict[int, tuple]:
+        """{a targeted joint whose one aim is a hinge (an upper arm, a thigh: `joints.HINGE_JOINTS`, `KNEE_JOINTS`):
+        (its path to the hinge, the hinge's one path on, whether its turn is bounded)}. Such a joint is turned about
+        its bone so the hinge bends in the plane it bends in on the targets (`_keep_the_hinge`): the swing alone
+        kept the prior's twist, so an elbow that bends another way than the content's was turned about a far axis,
+        and near a half turn from the prior it flipped (a Bandai forearm, a pure hinge in the file, turned 60-116
+        degrees a frame about its bone). `knees`: hinges whose turn is bounded (`KNEE_TURN`)."""
         out = {}
-        for name in hinges:
-            hinge = self.skeleton.names.index(name) if name in self.skeleton.names else None
+        names = self.skeleton.names
+        for name in hinges + knees:
+            hinge = names.index(name) if name in names else None
             if hinge is None or hinge not in self.target_of or len(self.aims[hinge]) != 1 or not self.rotatable[hinge]:
                 continue
             for j, paths in enumerate(self.aims):
                 if len(paths) == 1 and paths[0][-1] == hinge and self.rotatable[j]:
-                    out[j] = (paths[0], self.aims[hinge][0])
+                    out[j] = (paths[0], self.aims[hinge][0], name in knees)
         return out
 
     def translations(self, clips: list[IKClip], skeletons: list[BvhSkeleton], lengths: list[int],
@@ -249,12 +253,13 @@ class _Walk:
             n = len(clip.target_positions)
             for a in range(0, n, WINDOW):
                 rows = slice(a, min(n, a + WINDOW))
-                for j, (to_hinge, onward) in self.hinge_parents.items():
+                for j, (to_hinge, onward, _) in self.hinge_parents.items():
                     turning = to_hinge + onward[:-1]
                     local = dict(zip(turning, _prior_rows(skeleton, clip, turning, rows)))
                     offsets = {m: np.broadcast_to(skeleton.offsets[m][:, None], (3, rows.stop - a))
                                for m in to_hinge + onward}
-                    rest, bend = _chain_vector(to_hinge, local, offsets), _bend_vector(to_hinge, onward, local, offsets)
+                    rest = _chain_vector(to_hinge, local, offsets)
+                    bend = _plane_vector(to_hinge, onward, local, offsets)
                     out[j][k] += cross(unit_vectors(rest.T)[0], unit_vectors(bend.T)[0]).sum(0)
             for axes in out.values():
                 axes[k] /= max(n, 1)
@@ -290,10 +295,11 @@ class _Walk:
                 goal = np.stack([goals[target_of[path[-1]]] for path in aims[j]]) - world_pos[j]
                 world = _aim(parent_rot, local[j], rest, goal, self.use_prior, starts)
                 if j in self.hinge_parents:
-                    to_hinge, onward = self.hinge_parents[j]
+                    to_hinge, onward, bounded = self.hinge_parents[j]
                     lower = goals[target_of[onward[-1]]] - goals[target_of[to_hinge[-1]]]
                     axes = hinge_axes[j] if self.use_prior else _targets_hinge_axes(world, goal[0], lower, starts)
-                    world = _keep_the_hinge(world, np.repeat(axes, lengths, axis=0), goal[0], lower, spans)
+                    world = _keep_the_hinge(world, np.repeat(axes, lengths, axis=0), goal[0], lower, spans,
+                                            bounded)
                 local[j] = world if p < 0 else _compose(parent_rot, world, transpose_first=True)
             world_rot[j] = local[j] if p < 0 else _compose(parent_rot, local[j])
             if j in grounded:
@@ -588,11 +594,11 @@ def _chain_vector(path: list[int], local: np.ndarray, translations: np.ndarray,
     return vector
 
 
-def _bend_vector(to_hinge: list[int], onward: list[int], local: np.ndarray, translations: np.ndarray) -> np.ndarray:
-    """[3, T]: from a hinge to its aim, in the frame of the joint above `to_hinge` (its path to the hinge), the
-    hinge and the joints between at their current rotations (the prior's, not yet solved)."""
-    vector = _rotate(local[to_hinge[-1]], _chain_vector(onward, local, translations))
-    for m in reversed(to_hinge[:-1]):
+def _plane_vector(to_hinge: list[int], onward: list[int], local: np.ndarray, translations: np.ndarray) -> np.ndarray:
+    """[3, T]: from a hinge to its aim (`onward`), in the frame of the joint above `to_hinge` (its path to the
+    hinge), the hinge and the joints between at their current rotations (the prior's, not yet solved)."""
+    vector = _chain_vector(onward, local, translations)
+    for m in reversed(to_hinge):
         vector = _rotate(local[m], vector)
     return vector
 
@@ -614,7 +620,7 @@ def _targets_hinge_axes(world: np.ndarray, upper: np.ndarray, lower: np.ndarray,
 
 
 def _keep_the_hinge(world: np.ndarray, hinge_axis: np.ndarray, upper: np.ndarray, lower: np.ndarray,
-                    spans: list[tuple[slice, float]]) -> np.ndarray:
+                    spans: list[tuple[slice, float]], bounded: bool = False) -> np.ndarray:
     """A joint's world rotation [3, 3, T] whose bone already points along `upper` [3, T] (to its hinge), turned
     about that bone so that the hinge's axis `hinge_axis` [T, 3] (in the joint's frame: `_Walk.hinge_axes`) lies
     across the targets' limb (upper, and `lower` [3, T]: the hinge to its aim), bending it the same way: the hinge
@@ -629,6 +635,8 @@ def _keep_the_hinge(world: np.ndarray, hinge_axis: np.ndarray, upper: np.ndarray
     if not planar.any():
         return world
     turn = _carried_over(np.arctan2((cross(hinge, across) * axis).sum(1), (hinge * across).sum(1)), planar, spans)
+    if bounded:
+        turn = _bounded(_wrap_radians(turn))
     return _compose(np.moveaxis(axis_angle(axis, turn), (-2, -1), (0, 1)), world)
 
 
@@ -658,6 +666,20 @@ def _carried_over(turn: np.ndarray, known: np.ndarray, spans: list[tuple[slice, 
         line = (right * weight_left * from_left + left * weight_right * from_right) / np.maximum(along, _TINY)
         out[frames] = np.where(have, own, line * np.maximum(weight_left, weight_right))
     return out
+
+
+KNEE_TURN = np.radians(60.0)  # a knee's plane is kept up to this turn, less beyond (none at a half turn): a thigh
+# turned to a plane further off turned the foot with it, 178 degrees where the targets' knee bent backwards, and the
+# foot flipped (266 outputs, turns of more than 90 degrees a frame: the knees' turn whole 95 frames, up to 90 degrees
+# 81, 60: 75, 40: 73, none 71; their knees more than 20 degrees out of the content's plane in 0.1, 0.1, 0.2, 0.4
+# and 4.7 % of the frames of 48 outputs)
+
+
+def _bounded(turn: np.ndarray) -> np.ndarray:
+    """A knee's turn [T] (radians, within a half turn): whole up to `KNEE_TURN`, then less, down to none at a half
+    turn (a knee bent backwards bends backwards), as fast as the turn changes at most."""
+    size = np.abs(turn)
+    return np.where(size <= KNEE_TURN, turn, np.sign(turn) * KNEE_TURN * (np.pi - size) / (np.pi - KNEE_TURN))
 
 
 def _wrap_radians(angles: np.ndarray) -> np.ndarray:

@@ -20,10 +20,10 @@ ROOT_CANDIDATES = ("Hips", "Pelvis", "pelvis", "hips", "Root")
 FOOT_JOINTS = (("LeftFoot", "LeftToeBase"), ("RightFoot", "RightToeBase"), ("Foot_L", "Toes_L"),
                ("Foot_R", "Toes_R"), ("left_ankle", "left_toe"), ("right_ankle", "right_toe"))
 # The joints that bend as hinges, whose parent the inverse kinematics turns about its bone to keep the hinge's plane
-# (`ik._keep_the_hinge`): the elbows, of the canonical body and of the Xia / CMU set. Not the knees: a thigh turned
-# to its knee's plane turned the foot with it, up to 178 degrees, and the foot then flipped where its toe was not
-# that way (feet turning more than 90 degrees a frame at 30 fps: 28 frames of 266 outputs on 14 rigs, against 12).
+# (`ik._keep_the_hinge`), of the canonical body and of the Xia / CMU set: the elbows, and the knees (their turn
+# bounded: `ik.KNEE_TURN`).
 HINGE_JOINTS = ("left_elbow", "right_elbow", "LeftForeArm", "RightForeArm")
+KNEE_JOINTS = ("left_knee", "right_knee", "LeftLeg", "RightLeg")
 # One left-foot joint or marker, in order of preference, for gait figures.
 LEFT_FOOT = ("LeftFoot", "LeftAnkle", "LANK", "LHEE", "Foot_L", "LeftToeBase", "LTOE")
 # DESIGN.md §2: the paper's (and Aberman et al.'s) 21 of the CMU skeleton's 31 joints.
@@ -99,14 +99,14 @@ def ankle_indices(joint_names: Sequence[str]) -> list[int]:
     return [i for i in foot_indices(joint_names) if i not in toes]
 
 
-def hinge_indices(joint_names: Sequence[str]) -> list[int]:
-    """Indices of the known hinge joints (`HINGE_JOINTS`) present in `joint_names`."""
-    return list(_hinge_indices(tuple(joint_names)))
+def hinge_indices(joint_names: Sequence[str], names: tuple[str, ...] = HINGE_JOINTS) -> list[int]:
+    """Indices of the known elbows (`HINGE_JOINTS`; or knees: `KNEE_JOINTS`) present in `joint_names`."""
+    return list(_hinge_indices(tuple(joint_names), names))
 
 
 @functools.lru_cache(maxsize=64)  # (as `_foot_indices`)
-def _hinge_indices(joint_names: tuple[str, ...]) -> tuple[int, ...]:
-    return tuple(i for n in HINGE_JOINTS if (i := find_joint(joint_names, n)) is not None)
+def _hinge_indices(joint_names: tuple[str, ...], names: tuple[str, ...]) -> tuple[int, ...]:
+    return tuple(i for n in names if (i := find_joint(joint_names, n)) is not None)
 
 
 @functools.lru_cache(maxsize=64)  # asked for a model's joints for every output it writes
