@@ -11,7 +11,10 @@ joint's local rotation turns more than FLIP degrees in one frame at 30 fps (a wh
 and more than the content clip's own largest turn of that joint; it is a twist where the bone's own direction turns
 less than half of that (the joint spins about its bone). Printed per content take and per joint: outputs with a
 flip, flip frames (of all frames), how many are twists, and the outputs with an Euler channel past 360 degrees
-(a curve that winds), with the largest |angle|.
+(a curve that winds), with the largest |angle|. And the elbows and knees (the rig's joints the canonical ones map
+onto): the frames each bends more than OFF_PLANE degrees out of the plane its content bends in (the content's mean
+axis in the parent's frame: sideways, on a skinned character), and bent backwards more than BACKWARDS degrees past
+the content's least bend.
 """
 from __future__ import annotations
 
@@ -25,6 +28,8 @@ from pathlib import Path
 import numpy as np
 
 from dlord import formats
+from dlord.formats.body.humanoid import map_joints
+from dlord.formats.errors import FormatError
 from dlord.formats.body.rotations import euler_to_matrix, full_rotation_order
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
@@ -33,6 +38,7 @@ TAKES = [*sorted((DATA / "external_bvh").glob("*.bvh")), DATA / "xia_subset" / "
          DATA / "xia_subset" / "childlike_01_000.bvh", BANDAI_1 / "dataset-1_punch_normal_001.bvh",
          BANDAI_1 / "dataset-1_dance-short_normal_001.bvh"]
 FLIP = 90.0  # degrees in one frame at 30 fps
+OFF_PLANE, BACKWARDS = 20.0, 10.0  # degrees: a hinge bent out of the content's mean plane, and backwards past it
 
 
 def turns(motion) -> dict[str, tuple[np.ndarray, np.ndarray | None]]:
@@ -54,6 +60,32 @@ def turns(motion) -> dict[str, tuple[np.ndarray, np.ndarray | None]]:
             bone = np.degrees(np.arccos(np.clip((way[1:] * way[:-1]).sum(-1), -1, 1))) * per_30
         out[motion.joint_names[j]] = (step * per_30, bone)
     return out
+
+
+def hinges_of(motion) -> dict[str, int]:
+    """{canonical elbow or knee: the rig's joint it maps onto (`map_joints`)}; none for a rig that is no humanoid."""
+    try:
+        mapping = map_joints(motion).indices
+    except FormatError:
+        return {}
+    return {c: mapping[c] for c in ("left_elbow", "right_elbow", "left_knee", "right_knee") if c in mapping}
+
+
+def hinge_bends(motion, joint: int, axis: np.ndarray | None = None):
+    """(the axis a hinge bends about in its parent's frame, the clip's mean; per frame its bend in the plane across
+    that axis and how far out of it, degrees): the bone from the hinge to its child, as the QA reads it."""
+    skeleton = motion.skeleton
+    children = [k for k in range(len(skeleton.parents)) if skeleton.parents[k] == joint]
+    rest = skeleton.offsets[children[0]] / np.linalg.norm(skeleton.offsets[children[0]])
+    local = euler_to_matrix(motion.rotations[:, joint].astype(np.float64),
+                            full_rotation_order(skeleton.channels[joint]))
+    way = local @ rest
+    if axis is None:
+        axis = np.cross(rest, way).sum(0)
+        axis /= max(np.linalg.norm(axis), 1e-12)
+    across = np.cross(axis, rest)
+    bend = np.degrees(np.arctan2(way @ across, way @ rest))
+    return axis, bend, np.degrees(np.arcsin(np.clip(way @ axis, -1, 1)))
 
 
 def main() -> None:
@@ -80,10 +112,12 @@ def main() -> None:
         subprocess.run([sys.executable, "-m", "dlord.cli.main", "stylize", "--quiet", "--force", "--pairs",
                         str(manifest), *model], capture_output=True, text=True)
         by_take, by_joint = collections.defaultdict(list), collections.Counter()
+        bends = collections.defaultdict(lambda: np.zeros(4, np.int64))  # kind: outputs, off-plane, backwards, frames
         for take in takes:
             content = formats.read(take)
             own = turns(content)
             own_range = float(np.abs(content.rotations[:, 1:]).max())
+            hinges = {name: (joint, *hinge_bends(content, joint)) for name, joint in hinges_of(content).items()}
             for style in styles:
                 path = folder / f"{take.stem}__{style}.bvh"
                 if not path.exists():
@@ -97,6 +131,10 @@ def main() -> None:
                     by_joint[name] += int(flip.sum())
                     if bone is not None:
                         twists += int((flip & (bone < 0.5 * step)).sum())
+                for name, (joint, axis, own_bend, _) in hinges.items():
+                    _, bend, off = hinge_bends(output, joint, axis)
+                    bends[name.split("_")[1]] += [1, (np.abs(off) > OFF_PLANE).sum(),
+                                                  (bend < min(own_bend.min(), 0.0) - BACKWARDS).sum(), len(bend)]
                 widest = float(np.abs(output.rotations[:, 1:]).max())
                 by_take[take.stem].append((int(flipped.sum()), twists, len(flipped), widest, own_range))
     print(f"{'content take':38s} {'outputs':>7s} {'w/ flip':>7s} {'flip frames':>15s} {'twists':>6s} "
@@ -112,6 +150,10 @@ def main() -> None:
     print(f"all: {total[0]} outputs, {total[1]} with a flip, {total[2]} flip frames ({total[3]} twists), "
           f"{total[4]} with a channel past 360")
     print("flip frames by joint:", ", ".join(f"{n} {c}" for n, c in by_joint.most_common(12) if c))
+    for kind, (outputs, off, back, frames) in bends.items():
+        print(f"{kind}s ({outputs} in all outputs): out of the content's plane by more than {OFF_PLANE:.0f} degrees "
+              f"{off} frames ({100 * off / max(frames, 1):.2f} %), bent backwards {BACKWARDS:.0f} degrees past the "
+              f"content's least bend {back} ({100 * back / max(frames, 1):.2f} %)")
 
 
 if __name__ == "__main__":
