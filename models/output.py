@@ -22,7 +22,7 @@ from dlord.formats.body.rotations import (continuous, local_euler, local_rotatio
 from dlord.formats.body.joints import (FOOT_JOINTS, HINGE_JOINTS, KNEE_JOINTS, find_joint, foot_indices,
                                      hinge_indices, toe_indices)
 from dlord.formats.body.markersets import MarkerAttachment, place_markers
-from dlord.formats.body.normalize import resample_blocks
+from dlord.formats.body.normalize import BLEND_FRAMES, resample_blocks
 from dlord.formats.body.skeleton import skeleton_from_pose
 from dlord.formats.errors import FormatError
 from dlord.formats.files.bvh import channel_blocks, end_site_points
@@ -79,7 +79,7 @@ class PriorCache:
         """(angles [T, J, 3], translations [T, J, 3], joint-major rotation matrices [J, 3, 3, T]: None past the
         inverse kinematics' `WINDOW`) of `content` resampled to `frames`, on its own skeleton."""
         def make():
-            if 2 * content.positions.size * 8 > self.max_bytes:  # too long to keep unwrapped: read in blocks
+            if 3 * content.positions.size * 8 > self.max_bytes:  # too long to keep unwrapped: read in blocks
                 blocks = unwrapped_channels(content)
             else:
                 blocks = [self._get((id(content), "unwrapped"), content,
@@ -594,9 +594,14 @@ def resampled_prior(content: Motion, blocks, frames: int) -> tuple[np.ndarray, n
     if frames == content.n_frames or frames == 1 or content.n_frames == 1:
         return angles, translations, None
     joints = three_channel_joints(content.skeleton)
-    turned = quaternion_to_matrix(quaternions)
-    angles[1:, joints] = local_euler(content.skeleton, turned[1:], joints)  # (frame 0: the content's own angles)
-    return angles, translations, turned
+    if frames <= WINDOW:  # (an output the inverse kinematics walks whole: its matrices are made once, here)
+        turned = quaternion_to_matrix(quaternions)
+        angles[1:, joints] = local_euler(content.skeleton, turned[1:], joints)  # (frame 0: the content's angles)
+        return angles, translations, turned
+    for start in range(1, frames, BLEND_FRAMES):  # (a block at a time: no whole-length matrices)
+        rows = slice(start, min(frames, start + BLEND_FRAMES))
+        angles[rows, joints] = local_euler(content.skeleton, quaternion_to_matrix(quaternions[rows]), joints)
+    return angles, translations, None
 
 
 def _joint_major_prior(skeleton: BvhSkeleton, angles: np.ndarray, turned: np.ndarray | None) -> np.ndarray:
