@@ -17,12 +17,12 @@ from dlord.formats.body.contacts import CONTACT_SPEED, SUPPORT_SMOOTH, floor_axe
 from dlord.formats.body.geometry import (body_lengths, clip_slices, convert_space, leg_ratio, root_joint,
                                         scale_root_path, with_bone_lengths)
 from dlord.formats.body.ik import WINDOW, IKClip, joint_major, solve_ik_clips
-from dlord.formats.body.rotations import (continuous, local_euler, local_rotation_matrices, matrix_to_quaternion,
+from dlord.formats.body.rotations import (local_euler, local_rotation_matrices, matrix_to_quaternion,
                                          quaternion_to_matrix, three_channel_joints)
 from dlord.formats.body.joints import (FOOT_JOINTS, HINGE_JOINTS, KNEE_JOINTS, find_joint, foot_indices,
                                      hinge_indices, toe_indices)
 from dlord.formats.body.markersets import MarkerAttachment, place_markers
-from dlord.formats.body.normalize import BLEND_FRAMES, resample_blocks
+from dlord.formats.body.normalize import BLEND_FRAMES, blend_rows, resample_blocks, resample_pairs
 from dlord.formats.body.skeleton import skeleton_from_pose
 from dlord.formats.errors import FormatError
 from dlord.formats.files.bvh import channel_blocks, end_site_points
@@ -79,7 +79,7 @@ class PriorCache:
         """(angles [T, J, 3], translations [T, J, 3], joint-major rotation matrices [J, 3, 3, T]: None past the
         inverse kinematics' `WINDOW`) of `content` resampled to `frames`, on its own skeleton."""
         def make():
-            if 3 * content.positions.size * 8 > self.max_bytes:  # too long to keep unwrapped: read in blocks
+            if 2 * content.positions.size * 8 > self.max_bytes:  # too long to keep unwrapped: read in blocks
                 blocks = unwrapped_channels(content)
             else:
                 blocks = [self._get((id(content), "unwrapped"), content,
@@ -583,25 +583,37 @@ def prior_channels(content: Motion, frames: int) -> tuple[np.ndarray, np.ndarray
 
 def resampled_prior(content: Motion, blocks, frames: int) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """`unwrapped_channels` blocks of a content rig resampled to `frames`: a joint of three rotation channels
-    between two of the content's frames turns from one of its rotations to the next (its quaternions blended,
+    between two of the content's frames turns from one of its rotations to the next (their quaternions blended,
     each frame's Euler angles read off the rotation), the other channels are blended as numbers (unwrapped: no
     blend crosses a 360 jump). Blending a three-channel joint's angles spun it where a file's angles jump from
     one Euler triple of a pose to the other (a Xia forearm passing its middle angle's 90 degrees: Z and X each
     turn 180 in a frame, the pose hardly moves), a whole turn about the bone in the frames in between.
     Returns (angles, translations, the three-channel joints' rotation matrices [frames, joints, 3, 3] where they
-    were blended, else None)."""
-    angles, translations, quaternions = resample_blocks(blocks, content.n_frames, frames)
-    if frames == content.n_frames or frames == 1 or content.n_frames == 1:
+    were blended and the output is walked whole, `WINDOW`, else None). Frame 0 is the content's own."""
+    n = content.n_frames
+    if frames in (1, n) or n == 1:
+        angles, translations = resample_blocks(blocks, n, frames)
         return angles, translations, None
+    weight, (angles, after, moved, moved_after) = resample_pairs(blocks, n, frames)
+    translations = blend_rows(moved, moved_after, weight)
+    del moved, moved_after  # (let go of before the angles' blocks)
     joints = three_channel_joints(content.skeleton)
-    if frames <= WINDOW:  # (an output the inverse kinematics walks whole: its matrices are made once, here)
-        turned = quaternion_to_matrix(quaternions)
-        angles[1:, joints] = local_euler(content.skeleton, turned[1:], joints)  # (frame 0: the content's angles)
-        return angles, translations, turned
-    for start in range(1, frames, BLEND_FRAMES):  # (a block at a time: no whole-length matrices)
-        rows = slice(start, min(frames, start + BLEND_FRAMES))
-        angles[rows, joints] = local_euler(content.skeleton, quaternion_to_matrix(quaternions[rows]), joints)
-    return angles, translations, None
+    turning = replace(content.skeleton, channels=[content.skeleton.channels[j] for j in joints])
+    turned = np.empty((frames, len(joints), 3, 3)) if frames <= WINDOW else None
+    for start in range(0, frames, BLEND_FRAMES):  # (a block of output frames at a time)
+        rows = slice(start, start + BLEND_FRAMES)
+        ends = [matrix_to_quaternion(local_rotation_matrices(turning, a[rows][:, joints])) for a in (angles, after)]
+        ends[1] *= np.where(np.sum(ends[0] * ends[1], axis=-1, keepdims=True) < 0, -1.0, 1.0)  # (the short way)
+        w = weight[rows, None, None]
+        matrices = quaternion_to_matrix((1.0 - w) * ends[0] + w * ends[1])
+        own = angles[rows][:, joints]  # (the content's own angles: frame 0's are kept)
+        angles[rows] = blend_rows(angles[rows], after[rows], weight[rows])
+        angles[rows, joints] = local_euler(content.skeleton, matrices, joints)
+        if start == 0:
+            angles[0, joints] = own[0]
+        if turned is not None:
+            turned[rows] = matrices
+    return angles, translations, turned
 
 
 def _joint_major_prior(skeleton: BvhSkeleton, angles: np.ndarray, turned: np.ndarray | None) -> np.ndarray:
@@ -621,20 +633,14 @@ def _joint_major_prior(skeleton: BvhSkeleton, angles: np.ndarray, turned: np.nda
 
 
 def unwrapped_channels(content: Motion):
-    """A content rig's Euler angles unwrapped over time (float64 degrees), its translations (float32), [n, J, 3]
-    each, and its three-channel joints' rotations as quaternions [n, joints, 4], each frame's on the side of the
-    frame before's, a block of frames at a time. The channels are taken in float32, what `dlord stylize` used to
-    keep them in (a prior needs no more). A clip read without them (`read_bvh(channels=False)`: `dlord stylize`
-    holds a content clip's positions only) has them read again from its file."""
-    state = last = None
-    joints = three_channel_joints(content.skeleton)
+    """A content rig's Euler angles unwrapped over time (float64 degrees) and its translations (float32), [n, J, 3]
+    each, a block of frames at a time. The channels are taken in float32, what `dlord stylize` used to keep them in
+    (a prior needs no more). A clip read without them (`read_bvh(channels=False)`: `dlord stylize` holds a content
+    clip's positions only) has them read again from its file."""
+    state = None
     for translations, rotations in channel_blocks(content):
-        degrees = np.asarray(rotations, np.float32).astype(np.float64)
-        radians, state = _unwrap(np.deg2rad(degrees), state)
-        matrices = local_rotation_matrices(content.skeleton, degrees)[:, joints]
-        quaternions = continuous(matrix_to_quaternion(matrices), last)
-        last = quaternions[-1] if len(quaternions) else last
-        yield np.rad2deg(radians), np.asarray(translations, np.float32), quaternions
+        radians, state = _unwrap(np.deg2rad(np.asarray(rotations, np.float32).astype(np.float64)), state)
+        yield np.rad2deg(radians), np.asarray(translations, np.float32)
 
 
 def _unwrap(radians: np.ndarray, state: tuple | None) -> tuple[np.ndarray, tuple]:

@@ -62,16 +62,16 @@ def test_the_canonical_body_in_place_equals_a_copy(engine):
 
 def old_prior(motion, frames: int) -> tuple[np.ndarray, np.ndarray]:
     """The prior computed on the whole clip at once: its float32 channels, np.unwrap, resample; the three-channel
-    joints' angles (but frame 0's) read off their resampled quaternions."""
+    joints' angles (but frame 0's) read off their quaternions, on one side from frame to frame, resampled."""
     from dlord.formats.body.normalize import resample
     from dlord.formats.body.rotations import (continuous, local_euler, local_rotation_matrices, matrix_to_quaternion,
                                              quaternion_to_matrix, three_channel_joints)
 
-    channels = motion.rotations.astype(np.float32).astype(np.float64)
-    angles = resample(np.rad2deg(np.unwrap(np.deg2rad(channels), axis=0)), frames)
+    unwrapped = np.rad2deg(np.unwrap(np.deg2rad(motion.rotations.astype(np.float32).astype(np.float64)), axis=0))
+    angles = resample(unwrapped, frames)
     if frames not in (1, motion.n_frames):
         joints = three_channel_joints(motion.skeleton)
-        quaternions = continuous(matrix_to_quaternion(local_rotation_matrices(motion.skeleton, channels)[:, joints]))
+        quaternions = continuous(matrix_to_quaternion(local_rotation_matrices(motion.skeleton, unwrapped)[:, joints]))
         angles[1:, joints] = local_euler(motion.skeleton, quaternion_to_matrix(resample(quaternions, frames)[1:]),
                                          joints)
     return angles, resample(motion.translations.astype(np.float32), frames)

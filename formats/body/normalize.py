@@ -95,22 +95,33 @@ def resample_blocks(blocks, n: int, frames: int) -> list[np.ndarray]:
     if n in (1, frames):
         return [rows if n == frames else np.repeat(rows, frames, axis=0)
                 for rows in _gather(blocks, n, [np.arange(n)])]
-    lo, w = _resample_rows(n, frames, 1)
-    gathered = _gather(blocks, n, [lo, lo + 1])
+    weight, gathered = resample_pairs(blocks, n, frames)
     out = []
     for k in range(0, len(gathered), 2):
         below, above = gathered[k], gathered[k + 1]
         gathered[k] = gathered[k + 1] = None  # (each array's rows let go of once blended)
-        weight = w.reshape(-1, *([1] * (below.ndim - 1)))
-        kind = np.result_type(below, weight)
-        blended = below if below.dtype == kind else np.empty(below.shape, kind)
-        for start in range(0, frames, BLEND_FRAMES):  # (a block at a time, into the rows below where it can: no
-            # whole-length temporaries)
-            rows = slice(start, start + BLEND_FRAMES)
-            blended[rows] = (1.0 - weight[rows]) * below[rows] + weight[rows] * above[rows]
-        out.append(blended)
+        out.append(blend_rows(below, above, weight))
         del below, above
     return out
+
+
+def resample_pairs(blocks, n: int, frames: int) -> tuple[np.ndarray, list[np.ndarray]]:
+    """What `resample_blocks` blends, from n > 1 frames: (the weight [frames] of the frame after, and for each array
+    its frames before and after each output frame: [array 0 before, array 0 after, array 1 before, ...])."""
+    lo, weight = _resample_rows(n, frames, 1)
+    return weight, _gather(blocks, n, [lo, lo + 1])
+
+
+def blend_rows(below: np.ndarray, above: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """(1 - weight) below + weight above along the first axis, a block of rows at a time (into `below` where its
+    type holds the result: no whole-length temporaries)."""
+    weight = weight.reshape(-1, *([1] * (below.ndim - 1)))
+    kind = np.result_type(below, weight)
+    blended = below if below.dtype == kind else np.empty(below.shape, kind)
+    for start in range(0, len(below), BLEND_FRAMES):
+        rows = slice(start, start + BLEND_FRAMES)
+        blended[rows] = (1.0 - weight[rows]) * below[rows] + weight[rows] * above[rows]
+    return blended
 
 
 BLEND_FRAMES = 8192  # output frames `resample_blocks` blends at once

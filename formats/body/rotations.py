@@ -299,16 +299,13 @@ def matrix_to_quaternion(matrices: np.ndarray) -> np.ndarray:
     return np.where(q[..., 3:] < 0, -q, q)
 
 
-def continuous(quaternions: np.ndarray, before: np.ndarray | None = None) -> np.ndarray:
+def continuous(quaternions: np.ndarray) -> np.ndarray:
     """Flip signs along axis 0 so neighbours are on the same side (q and -q are one rotation): glTF interpolates
-    the stored components linearly, and a sign jump would spin the joint the long way round. `before`: the row
-    that comes before these (a block of frames continuing the one before it), whose sign the first row follows."""
+    the stored components linearly, and a sign jump would spin the joint the long way round."""
     q = quaternions.copy()
-    if before is not None:
-        q = np.concatenate([before[None], q])
     dots = np.sum(q[1:] * q[:-1], axis=-1)
     q[1:] *= np.cumprod(np.where(dots < 0, -1.0, 1.0), axis=0)[..., None]
-    return q if before is None else q[1:]
+    return q
 
 
 def quaternion_to_matrix(quaternions: np.ndarray) -> np.ndarray:
