@@ -166,7 +166,7 @@ class Stylizer:
     def with_au(self, codes: Codes, au: str = "sample", samples: int = 1, seed: int = 0,
                 repetition: np.ndarray | None = None) -> Codes:
         """Each row `samples` times with its AU codes: the same K draws for every row (so a pair draws the same
-        codes alone or in a batch; its output differs from alone by the batch's float sums, ~1e-4 of the body's
+        codes alone or in a batch; its output differs from alone by the batch's float sums, ~1e-5 of the body's
         size), the content clip's own ("content"), or zeros. `repetition`: each row's
         repetition of its take (`repeated_takes`; 0 for the rest), which draws r K + k give, so that a take's
         kicks vary as a real take's do rather than play one clip again."""
