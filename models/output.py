@@ -600,19 +600,18 @@ def resampled_prior(content: Motion, blocks, frames: int) -> tuple[np.ndarray, n
     joints = three_channel_joints(content.skeleton)
     turning = replace(content.skeleton, channels=[content.skeleton.channels[j] for j in joints])
     turned = np.empty((frames, len(joints), 3, 3)) if frames <= WINDOW else None
+    first = angles[0, joints]  # (frame 0: the content's own angles, kept)
     for start in range(0, frames, BLEND_FRAMES):  # (a block of output frames at a time)
         rows = slice(start, start + BLEND_FRAMES)
         ends = [matrix_to_quaternion(local_rotation_matrices(turning, a[rows][:, joints])) for a in (angles, after)]
         ends[1] *= np.where(np.sum(ends[0] * ends[1], axis=-1, keepdims=True) < 0, -1.0, 1.0)  # (the short way)
         w = weight[rows, None, None]
         matrices = quaternion_to_matrix((1.0 - w) * ends[0] + w * ends[1])
-        own = angles[rows][:, joints]  # (the content's own angles: frame 0's are kept)
         angles[rows] = blend_rows(angles[rows], after[rows], weight[rows])
         angles[rows, joints] = local_euler(content.skeleton, matrices, joints)
-        if start == 0:
-            angles[0, joints] = own[0]
         if turned is not None:
             turned[rows] = matrices
+    angles[0, joints] = first
     return angles, translations, turned
 
 
