@@ -188,13 +188,18 @@ def occurrences(features: np.ndarray, start: int, length: int, least: float) -> 
 
 
 def vector_lengths(vectors: np.ndarray) -> np.ndarray:
-    """|v| of vectors [..., 2 or 3], in their precision: np.linalg.norm's sum (the same bits) without its reduction
-    over so short an axis, which costs ~10x as much on a clip's joints."""
+    """|v| of vectors [..., 2 or 3], in their precision: np.linalg.norm's sum (the same bits, `dot_products`)."""
     v = np.asarray(vectors)
-    squares = v[..., 0] * v[..., 0]
-    for k in range(1, v.shape[-1]):
-        squares += v[..., k] * v[..., k]
-    return np.sqrt(squares)
+    return np.sqrt(dot_products(v, v))
+
+
+def dot_products(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a . b of vectors [..., 2 or 3] (broadcast): np.sum(a * b, axis=-1), the same bits (its components added
+    left to right), without its reduction over so short an axis, which costs ~10x as much on a clip's joints."""
+    out = a[..., 0] * b[..., 0]
+    for k in range(1, a.shape[-1]):
+        out += a[..., k] * b[..., k]
+    return out
 
 
 def segment_lengths(positions: np.ndarray, pairs: np.ndarray) -> np.ndarray:

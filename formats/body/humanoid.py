@@ -34,8 +34,8 @@ import numpy as np
 
 from dlord.formats.body.conventions import match_convention
 from dlord.formats.body.gaps import fill_gaps
-from dlord.formats.body.geometry import (FRAME_BLOCK, body_hierarchy, bone_lengths, clip_bounds, frame_blocks,
-                                         median, nanmedian, vector_lengths)
+from dlord.formats.body.geometry import (FRAME_BLOCK, body_hierarchy, bone_lengths, clip_bounds, dot_products,
+                                         frame_blocks, median, nanmedian, vector_lengths)
 from dlord.formats.body.joints import bare_name, body_side, find_joint
 from dlord.formats.body.markersets import MarkerRules, match_markers
 from dlord.formats.body.normalize import facing_yaw, rotated, up_rotation, yaw_matrix
@@ -125,7 +125,7 @@ def _frame(middle, left, right, up):
     half = 0.5 * vector_lengths(across)
     across = across / np.maximum(2 * half, 1e-9)[:, None]
     upward = up - middle
-    upward = upward - across * np.sum(upward * across, axis=-1, keepdims=True)
+    upward = upward - across * dot_products(upward, across)[:, None]
     upward = upward / np.maximum(vector_lengths(upward), 1e-9)[:, None]
     return np.stack([across, np.cross(upward, across), upward], axis=-1), half
 
@@ -145,7 +145,7 @@ def _forward(hip_across: np.ndarray) -> np.ndarray:
 def _pitch(directions: np.ndarray, forward: np.ndarray) -> np.ndarray:
     """Radians below the horizontal of unit directions [..., n, 3] (Z-up), in the vertical plane the hips face
     (`forward` [n, 3], `_forward`): the angle the feet are turned by (`_pitched`)."""
-    return np.arctan2(-directions[..., 2], np.sum(directions * forward, axis=-1))
+    return np.arctan2(-directions[..., 2], dot_products(directions, forward))
 
 
 def _pitched(directions: np.ndarray, turn: np.ndarray, forward: np.ndarray) -> np.ndarray:
