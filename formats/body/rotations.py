@@ -197,27 +197,33 @@ def best_fit_rotation(local_dirs: np.ndarray, world_dirs: np.ndarray) -> tuple[n
     m = np.einsum("...ni,...nj->ij...", world_dirs, local_dirs, dtype=np.float64)
     m = m / np.maximum(np.sqrt((m * m).sum((0, 1))), _TINY)  # at unit (Frobenius) size: the fit does not change
     (xx, yx, zx), (xy, yy, zy), (xz, yz, zz) = m  # s_ab = sum of local_a world_b = m[b, a]
-    k = np.array([[xx + yy + zz, yz - zy, zx - xz, xy - yx],
-                  [yz - zy, xx - yy - zz, xy + yx, zx + xz],
-                  [zx - xz, xy + yx, yy - xx - zz, yz + zy],
-                  [xy - yx, zx + xz, yz + zy, zz - xx - yy]])
+    k = np.empty((4, 4) + xx.shape)  # Horn's symmetric matrix, filled in place (np.array of its 16 rows: 2x slower)
+    k[0, 0], k[1, 1], k[2, 2], k[3, 3] = xx + yy + zz, xx - yy - zz, yy - xx - zz, zz - xx - yy
+    k[0, 1] = k[1, 0] = yz - zy
+    k[0, 2] = k[2, 0] = zx - xz
+    k[0, 3] = k[3, 0] = xy - yx
+    k[1, 2] = k[2, 1] = xy + yx
+    k[1, 3] = k[3, 1] = zx + xz
+    k[2, 3] = k[3, 2] = yz + zy
     # det(K - x I) = x^4 + c2 x^2 + c1 x + c0 (K is traceless)
     c2 = -2.0 * (m * m).sum((0, 1))
     c1 = -8.0 * _det3(m)
     c0 = _det4(k)
     value = np.full(c0.shape, np.sqrt(3.0))  # above the largest eigenvalue: the sum of m's singular values
-    todo = np.arange(value.size)
+    todo, x = np.arange(value.size), value.copy()  # the frames still stepping, their values and coefficients
     for _ in range(_NEWTON_STEPS):  # monotone from above; quadratic once near
-        x = value[todo]
-        slope = (4.0 * x * x + 2.0 * c2[todo]) * x + c1[todo]
-        step = np.divide(((x * x + c2[todo]) * x + c1[todo]) * x + c0[todo], slope, out=np.zeros_like(x),
-                         where=slope > _TINY)
-        value[todo] = x - step
-        todo = todo[np.abs(step) > 1e-13 * np.maximum(x, 1.0)]
+        slope = (4.0 * x * x + 2.0 * c2) * x + c1
+        step = np.divide(((x * x + c2) * x + c1) * x + c0, slope, out=np.zeros_like(x), where=slope > _TINY)
+        going = np.abs(step) > 1e-13 * np.maximum(x, 1.0)
+        x = x - step
+        value[todo] = x
+        if not going.all():  # (the rest kept together: each step then reads contiguous coefficients)
+            todo, x, c0, c1, c2 = todo[going], x[going], c0[going], c1[going], c2[going]
         if not len(todo):
             break
-    shifted = k - value * np.eye(4)[:, :, None]
-    rows = _adjugate_rows(shifted)  # [4, 4, T]: each row parallel to the quaternion (where it is not ~0)
+    for i in range(4):  # K - value I, in place (off the diagonal K - 0 is K)
+        k[i, i] -= value
+    rows = _adjugate_rows(k)  # [4, 4, T]: each row parallel to the quaternion (where it is not ~0)
     best = np.argmax((rows * rows).sum(1), axis=0)
     w, x, y, z = np.take_along_axis(rows, best[None, None], axis=0)[0]
     norm = np.sqrt(w * w + x * x + y * y + z * z)
@@ -271,8 +277,9 @@ def _top_singular_values(m: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     mean = (c[0, 0] + c[1, 1] + c[2, 2]) / 3.0
     off = c[0, 1] ** 2 + c[0, 2] ** 2 + c[1, 2] ** 2
     spread = np.sqrt(((c[0, 0] - mean) ** 2 + (c[1, 1] - mean) ** 2 + (c[2, 2] - mean) ** 2 + 2.0 * off) / 6.0)
-    scaled = (c - mean * np.eye(3)[:, :, None] if c.ndim == 3 else c - mean * np.eye(3)) / np.maximum(spread, _TINY)
-    angle = np.arccos(np.clip(_det3(scaled) / 2.0, -1.0, 1.0)) / 3.0
+    for i in range(3):  # c - mean I, in place (off the diagonal c - 0 is c)
+        c[i, i] -= mean
+    angle = np.arccos(np.clip(_det3(c / np.maximum(spread, _TINY)) / 2.0, -1.0, 1.0)) / 3.0
     largest = mean + 2.0 * spread * np.cos(angle)
     smallest = mean + 2.0 * spread * np.cos(angle + 2.0 * np.pi / 3.0)
     middle = 3.0 * mean - largest - smallest
