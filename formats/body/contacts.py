@@ -187,15 +187,26 @@ def _support(positions: np.ndarray, foot_indices, fps, up_axis: str, metres_per_
     grounded = np.clip((GROUNDED_NONE - middle) / (GROUNDED_NONE - GROUNDED_FULL), 0.0, 1.0)
     speed = vector_lengths(step) * rate[clip, None]
     on = grounded > 0
-    slowest = np.where(on, speed, np.inf).min(axis=1, keepdims=True)
+    slowest = _over_feet(np.minimum, np.where(on, speed, np.inf))[:, None]
     behind = np.where(on, speed - np.where(np.isfinite(slowest), slowest, 0.0), 0.0)  # (>= 0 where grounded)
     share = grounded * np.exp(-behind / SUPPORT_SPEED)
     weighted = share[..., None] * step  # [T, F, 2], summed over the feet in order, as numpy's sum(axis=1) adds
     support = 0.0 + weighted[:, 0]  # them (from 0, one foot after another), ~2x faster on so short an axis
     for f in range(1, len(feet)):
         support += weighted[:, f]
-    support /= np.maximum(share.sum(axis=1), _TINY)[:, None]
-    return support, grounded.max(axis=1), first, end, rate, scale, horizontal
+    support /= np.maximum(_over_feet(np.add, share), _TINY)[:, None]
+    return support, _over_feet(np.maximum, grounded), first, end, rate, scale, horizontal
+
+
+def _over_feet(ufunc: np.ufunc, values: np.ndarray) -> np.ndarray:
+    """ufunc.reduce(values [T, F], axis=1), the same numbers: the feet taken left to right, as numpy's reduction
+    takes so short an axis (~3x faster; from 8 columns on its sum is pairwise, and it is called)."""
+    if values.shape[1] >= 8:
+        return ufunc.reduce(values, axis=1)
+    out = values[:, 0].copy()
+    for f in range(1, values.shape[1]):
+        ufunc(out, values[:, f], out=out)
+    return out
 
 
 def support_speed(positions: np.ndarray, foot_indices, fps, up_axis: str = "z", metres_per_unit=1.0,
