@@ -244,7 +244,8 @@ def on_its_support(positions: np.ndarray, foot_indices, fps, up_axis: str = "z",
         if b - a > 1:  # (its last frame steps nowhere)
             back[a + 1:b] = -np.cumsum(_smoothed(support[a:b - 1], smooth * rate[k]), axis=0) / scale[k]
     out = np.asarray(positions, np.float64).copy()
-    out[..., horizontal] += back[:, None, :]
+    for k, axis in enumerate(horizontal):  # (an axis at a time: in place, no copy of the clip's two axes)
+        out[..., axis] += back[:, None, k]
     return out
 
 
