@@ -439,17 +439,19 @@ def _reachable(points: np.ndarray, centres: np.ndarray, radii: np.ndarray, run: 
     [N]: the point of each, ascending), by averaged projections."""
     points = points.copy()
     going = np.ones(len(points), bool)
-    for _ in range(iterations):
-        rows = np.flatnonzero(going[run])
-        offset = points[run[rows]] - centres[rows]
+    for _ in range(iterations):  # (the balls of the points still moving kept together, in order)
+        offset = points[run] - centres
         distance = vector_lengths(offset)
-        over = distance > radii[rows]
-        counts = np.bincount(run[rows][over], minlength=len(points))
+        over = distance > radii
+        counts = np.bincount(run[over], minlength=len(points))
         going &= counts > 0
         if not going.any():
             break
-        pull = (distance[over] - radii[rows][over])[:, None] * offset[over] / distance[over, None]
+        pull = (distance[over] - radii[over])[:, None] * offset[over] / distance[over, None]
         points[going] = points[going] - _group_means(pull, counts[going])
+        kept = going[run]
+        if not kept.all():
+            run, centres, radii = run[kept], centres[kept], radii[kept]
     return points
 
 
