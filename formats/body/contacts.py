@@ -200,7 +200,7 @@ def _support(positions: np.ndarray, foot_indices, fps, up_axis: str, metres_per_
 
 def _over_feet(ufunc: np.ufunc, values: np.ndarray) -> np.ndarray:
     """ufunc.reduce(values [T, F], axis=1), the same numbers: the feet taken left to right, as numpy's reduction
-    takes so short an axis (~3x faster; from 8 columns on its sum is pairwise, and it is called)."""
+    takes so short an axis, ~3x faster (from 8 columns on numpy's sum is pairwise: numpy's own then)."""
     if values.shape[1] >= 8:
         return ufunc.reduce(values, axis=1)
     out = values[:, 0].copy()

@@ -75,8 +75,9 @@ def upsample_smooth(positions: np.ndarray, frames: int) -> np.ndarray:
         return resample(positions, frames)
     lo, w = _resample_rows(n, frames, positions.ndim)
     ends = np.concatenate([2.0 * positions[:1] - positions[1:2], positions, 2.0 * positions[-1:] - positions[-2:-1]])
-    before, p0, p1, after = (ends[k:n - 1 + k] for k in range(4))  # each span's (the frames beyond either end:
-    # lines on from it), its curve's terms once a span, not once an output frame
+    # each span's four frames (the frames beyond either end: lines on from it) and its curve's terms, once a span
+    # rather than once an output frame (the same operations on the same values)
+    before, p0, p1, after = (ends[k:n - 1 + k] for k in range(4))
     slope, bend = p1 - before, before - 2.5 * p0 + 2.0 * p1 - 0.5 * after
     turn = 1.5 * (p0 - p1) + 0.5 * (after - before)
     w2, w3 = w * w, w * w * w

@@ -197,7 +197,7 @@ def best_fit_rotation(local_dirs: np.ndarray, world_dirs: np.ndarray) -> tuple[n
     m = np.einsum("...ni,...nj->ij...", world_dirs, local_dirs, dtype=np.float64)
     m = m / np.maximum(np.sqrt((m * m).sum((0, 1))), _TINY)  # at unit (Frobenius) size: the fit does not change
     (xx, yx, zx), (xy, yy, zy), (xz, yz, zz) = m  # s_ab = sum of local_a world_b = m[b, a]
-    k = np.empty((4, 4) + xx.shape)  # Horn's symmetric matrix, filled in place (np.array of its 16 rows: 2x slower)
+    k = np.empty((4, 4) + xx.shape)  # Horn's symmetric matrix, filled in place (np.array of its 16 entries: 2x slower)
     k[0, 0], k[1, 1], k[2, 2], k[3, 3] = xx + yy + zz, xx - yy - zz, yy - xx - zz, zz - xx - yy
     k[0, 1] = k[1, 0] = yz - zy
     k[0, 2] = k[2, 0] = zx - xz
