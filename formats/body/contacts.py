@@ -243,7 +243,7 @@ def on_its_support(positions: np.ndarray, foot_indices, fps, up_axis: str = "z",
     for k, (a, b) in enumerate(zip(first, end)):
         if b - a > 1:  # (its last frame steps nowhere)
             back[a + 1:b] = -np.cumsum(_smoothed(support[a:b - 1], smooth * rate[k]), axis=0) / scale[k]
-    out = np.asarray(positions, np.float64).copy()
+    out = np.array(positions, np.float64)  # (a copy: one, of float32 positions too)
     for k, axis in enumerate(horizontal):  # (an axis at a time: in place, no copy of the clip's two axes)
         out[..., axis] += back[:, None, k]
     return out
@@ -284,7 +284,7 @@ def on_the_ground(positions: np.ndarray, foot_indices, fps, up_axis: str = "z", 
         if b > a:
             above = np.maximum(lowest[a:b], 0.0)
             down[a:b] = np.minimum(_smoothed(above, SUPPORT_SMOOTH * rate[k]), above) / scale[k]
-    out = np.asarray(positions, np.float64).copy()
+    out = np.array(positions, np.float64)  # (a copy: one, of float32 positions too)
     out[..., up] -= down[:, None]
     return out
 
