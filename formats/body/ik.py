@@ -154,7 +154,8 @@ def solve_ik_clips(clips: list[IKClip], target_names: list[str], skeleton: BvhSk
         local = np.concatenate([_prior_matrices(skeleton, c, n) for c, n in zip(clips, lengths)], axis=-1,
                                dtype=real)
     translations = walk.translations(clips, skeletons, lengths, [slice(None)] * len(clips))
-    world_pos = walk(goals, local, translations, clips, skeletons, lengths, starts, walk.hinge_axes(clips, skeletons))
+    world_pos = walk(goals, local, translations, clips, skeletons, lengths, starts,
+                     walk.hinge_axes(local, translations, starts, sum(lengths)))
     if angles:
         first_priors = (np.stack([np.asarray(c.prior_rotations, dtype=np.float64)[0] for c in clips]) if use_prior
                         else None)
@@ -241,28 +242,37 @@ class _Walk:
                                if self.use_prior else 0.0)
         return angles
 
-    def hinge_axes(self, clips: list[IKClip], skeletons: list[BvhSkeleton]) -> dict[int, np.ndarray]:
+    def hinge_axes(self, local, translations, starts: np.ndarray, n_frames: int) -> dict[int, np.ndarray]:
         """{hinge parent (`hinge_parents`): [clips, 3]}: each clip's mean axis its hinge bends about in the prior,
-        in the parent's frame (the mean over the clip's frames of the cross product of the directions to the hinge
-        and on from it; its length the mean sine of the bend), read a `WINDOW` of frames at a time; none without a
-        prior (`_targets_hinge_axes` then reads the targets')."""
+        in the parent's frame (the mean over the clip's frames, from `starts` of `n_frames`, of the cross product of
+        the directions to the hinge and on from it; its length the mean sine of the bend), from the prior's `local`
+        [J, 3, 3, T] and `translations` [J, 3, T] (or their rows of the joints on the way, by joint); none without
+        a prior (`_targets_hinge_axes` then reads the targets')."""
         if not self.use_prior or not self.hinge_parents:
             return {}
-        out = {j: np.zeros((len(clips), 3)) for j in self.hinge_parents}
-        for k, (clip, skeleton) in enumerate(zip(clips, skeletons)):
-            n = len(clip.target_positions)
-            for a in range(0, n, WINDOW):
-                rows = slice(a, min(n, a + WINDOW))
-                for j, (to_hinge, onward, _) in self.hinge_parents.items():
-                    turning = to_hinge + onward[:-1]
-                    local = dict(zip(turning, _prior_rows(skeleton, clip, turning, rows)))
-                    offsets = {m: np.broadcast_to(skeleton.offsets[m][:, None], (3, rows.stop - a))
-                               for m in to_hinge + onward}
-                    rest = _chain_vector(to_hinge, local, offsets)
-                    bend = _plane_vector(to_hinge, onward, local, offsets)
-                    out[j][k] += cross(unit_vectors(rest.T)[0], unit_vectors(bend.T)[0]).sum(0)
-            for axes in out.values():
-                axes[k] /= max(n, 1)
+        counts = np.diff(np.append(starts, n_frames))
+        out = {}
+        for j, (to_hinge, onward, _) in self.hinge_parents.items():
+            rest = _chain_vector(to_hinge, local, translations)
+            bend = _plane_vector(to_hinge, onward, local, translations)
+            crossed = cross(unit_vectors(rest.T)[0], unit_vectors(bend.T)[0])
+            out[j] = np.add.reduceat(crossed, starts, axis=0) / np.maximum(counts, 1)[:, None]
+        return out
+
+    def long_hinge_axes(self, clip: IKClip, skeleton: BvhSkeleton) -> dict[int, np.ndarray]:
+        """`hinge_axes` of one long clip (`_solve_in_windows`), read a `WINDOW` of frames at a time: its whole
+        clip's means, from only the joints on the way."""
+        if not self.use_prior or not self.hinge_parents:
+            return {}
+        n = len(clip.target_positions)
+        joints = sorted({m for to_hinge, onward, _ in self.hinge_parents.values() for m in to_hinge + onward})
+        out = {j: np.zeros((1, 3)) for j in self.hinge_parents}
+        for a in range(0, n, WINDOW):
+            rows = slice(a, min(n, a + WINDOW))
+            local = dict(zip(joints, _prior_rows(skeleton, clip, joints, rows)))
+            offsets = {m: np.broadcast_to(skeleton.offsets[m][:, None], (3, rows.stop - a)) for m in joints}
+            for j, axes in self.hinge_axes(local, offsets, np.zeros(1, np.int64), rows.stop - a).items():
+                out[j] += axes * (rows.stop - a) / n
         return out
 
     def __call__(self, goals: np.ndarray, local: np.ndarray, translations: np.ndarray, clips: list[IKClip],
@@ -325,7 +335,7 @@ def _solve_in_windows(walk: _Walk, clip: IKClip, skeleton: BvhSkeleton, compared
     rotations = np.empty((n, n_joints, 3)) if angles else None
     joints = sorted(walk.target_of)
     total, worst, per_joint, carry = 0.0, 0.0, np.zeros(len(joints)), None
-    hinge_axes = walk.hinge_axes([clip], [skeleton])
+    hinge_axes = walk.long_hinge_axes(clip, skeleton)
     for a in range(0, n, window):
         b = min(n, a + window)
         lo, hi = max(0, a - max(halo, 1 if a else 0)), min(n, b + halo)
@@ -645,27 +655,24 @@ def _carried_over(turn: np.ndarray, known: np.ndarray, spans: list[tuple[slice, 
     (`spans`) alone, as a line from one to the other (the short way round); a side more than half `HINGE_GAP`
     seconds away counts less, nothing from `HINGE_GAP` on (a frame that far from both is 0). Every frame reads only
     known frames that near (its distances are capped there), so a window of frames with that many more each side
-    gives the same angles as the whole clip."""
-    out = np.where(known, turn, 0.0)
-    for frames, fps in spans:
-        have = known[frames]
-        if have.all() or not have.any():
-            continue
-        at, n = np.arange(len(have)), len(have)
-        before = np.maximum.accumulate(np.where(have, at, -1))
-        after = np.minimum.accumulate(np.where(have, at, n)[::-1])[::-1]
-        reach = max(HINGE_GAP * fps, 1.0)  # (no known frame that side: as far as it reads)
-        left = np.where(before >= 0, np.minimum(at - before, reach), reach)
-        right = np.where(after < n, np.minimum(after - at, reach), reach)
-        weight_left, weight_right = (np.clip(2.0 * (1.0 - d / reach), 0.0, 1.0) for d in (left, right))
-        own = turn[frames]
-        from_left = own[np.clip(before, 0, n - 1)]
-        from_right = own[np.clip(after, 0, n - 1)]
-        from_right = np.where(left < reach, from_left + _wrap_radians(from_right - from_left), from_right)
-        along = right * weight_left + left * weight_right  # (a line between them where both count whole)
-        line = (right * weight_left * from_left + left * weight_right * from_right) / np.maximum(along, _TINY)
-        out[frames] = np.where(have, own, line * np.maximum(weight_left, weight_right))
-    return out
+    gives the same angles as the whole clip. All clips at once."""
+    n = len(turn)
+    at = np.arange(n)
+    first = np.concatenate([np.full(f.stop - f.start, f.start) for f, _ in spans])  # each frame's clip's
+    end = np.concatenate([np.full(f.stop - f.start, f.stop) for f, _ in spans])
+    reach = np.concatenate([np.full(f.stop - f.start, max(HINGE_GAP * fps, 1.0)) for f, fps in spans])
+    before = np.maximum.accumulate(np.where(known, at, -1))
+    after = np.minimum.accumulate(np.where(known, at, n)[::-1])[::-1]
+    has_left, has_right = before >= first, after < end  # (no known frame that side: as far as it reads)
+    left = np.where(has_left, np.minimum(at - before, reach), reach)
+    right = np.where(has_right, np.minimum(after - at, reach), reach)
+    weight_left, weight_right = (np.clip(2.0 * (1.0 - d / reach), 0.0, 1.0) for d in (left, right))
+    from_left = turn[np.clip(before, 0, n - 1)]
+    from_right = turn[np.clip(after, 0, n - 1)]
+    from_right = np.where(left < reach, from_left + _wrap_radians(from_right - from_left), from_right)
+    along = right * weight_left + left * weight_right  # (a line between them where both count whole)
+    line = (right * weight_left * from_left + left * weight_right * from_right) / np.maximum(along, _TINY)
+    return np.where(known, turn, line * np.maximum(weight_left, weight_right))
 
 
 KNEE_TURN = np.radians(60.0)  # a knee's plane is kept up to this turn, less beyond (none at a half turn): a thigh
