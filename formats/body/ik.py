@@ -614,8 +614,8 @@ def _plane_vector(to_hinge: list[int], onward: list[int], local: np.ndarray, tra
 
 
 HINGE_BENT = np.sin(np.radians(30.0))  # a limb bent less than this (the sine of its bend) shows no plane of its own
-# (turns of more than 90 degrees a frame at 30 fps, 266 outputs on 14 rigs: from 20 degrees 86 frames, 30: 72, 35: 74,
-# 45: 79; the knees' plane kept too: 82, their feet flipping)
+# (the elbows alone, turns of more than 90 degrees a frame at 30 fps over 266 outputs on 14 rigs: from 20 degrees 86
+# frames, 30: 72, 35: 74, 45: 79)
 PRIOR_BENT = np.sin(np.radians(5.0))  # a prior whose hinge bends less than this on average shows no axis
 HINGE_GAP = 1.0  # seconds over which a limb's turn is carried into the frames it is straight (0.5: 77 frames as above)
 
@@ -635,7 +635,7 @@ def _keep_the_hinge(world: np.ndarray, hinge_axis: np.ndarray, upper: np.ndarray
     about that bone so that the hinge's axis `hinge_axis` [T, 3] (in the joint's frame: `_Walk.hinge_axes`) lies
     across the targets' limb (upper, and `lower` [3, T]: the hinge to its aim), bending it the same way: the hinge
     then only bends. A limb nearly straight (`HINGE_BENT`) shows no plane: its turn is carried over from the nearest
-    frames each side that show one (`_carried_over`)."""
+    frames each side that show one (`_carried_over`). `bounded`: a knee's turn, taken only so far (`_bounded`)."""
     axis, _ = unit_vectors(upper.T)  # [T, 3]
     hinge = _rotate(world, hinge_axis.T).T
     hinge -= (hinge * axis).sum(1, keepdims=True) * axis
