@@ -1971,3 +1971,23 @@ def test_a_take_of_any_length_is_restyled_in_pieces(tmp_path):
     info, written = Stylizer(engine).write(out, str(tmp_path / "out.bvh"))
     assert info["pieces"] > 1 and written.n_frames > max(WINDOW, clip.motion.n_frames // 2), (info, written.n_frames)
     assert formats.read(tmp_path / "out.bvh").n_frames == written.n_frames
+
+
+def test_a_xia_takes_arms_do_not_spin_on_its_own_rig(tmp_path):
+    """The built-in model restyling a Xia take onto its CMU rig (120 fps; its forearms pass their Euler lock, where
+    the file's angles jump from one triple of a pose to the other): the written arms turn, frame to frame, about as
+    fast as the content's own (with the prior's Euler angles blended a forearm spun 103 degrees in one frame)."""
+    from dlord.formats.body.rotations import local_rotation_matrices
+
+    content, out = FIXTURES / "bvh" / "angry_18_000.bvh", tmp_path / "out.bvh"
+    run("stylize", "--style", "proud", "--content", content, "-o", out, "--quiet")
+
+    def fastest_arm_turn(path) -> float:
+        motion = formats.read(path)
+        local = local_rotation_matrices(motion.skeleton, motion.rotations)
+        step = np.degrees(np.arccos(np.clip((np.einsum("tjab,tjab->tj", local[1:], local[:-1]) - 1) / 2, -1, 1)))
+        return max(step[:, motion.joint_names.index(name)].max()
+                   for name in ("LeftArm", "LeftForeArm", "RightArm", "RightForeArm"))
+
+    assert formats.read(out).n_frames > 2 * formats.read(content).n_frames  # (slowed: the prior resampled)
+    assert fastest_arm_turn(out) < 2 * fastest_arm_turn(content)
