@@ -7,7 +7,7 @@ import itertools
 from collections import OrderedDict
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import NamedTuple
 
@@ -598,12 +598,12 @@ def resampled_prior(content: Motion, blocks, frames: int) -> tuple[np.ndarray, n
     translations = blend_rows(moved, moved_after, weight)
     del moved, moved_after  # (let go of before the angles' blocks)
     joints = three_channel_joints(content.skeleton)
-    turning = replace(content.skeleton, channels=[content.skeleton.channels[j] for j in joints])
     turned = np.empty((frames, len(joints), 3, 3)) if frames <= WINDOW else None
     first = angles[0, joints]  # (frame 0: the content's own angles, kept)
     for start in range(0, frames, BLEND_FRAMES):  # (a block of output frames at a time)
         rows = slice(start, start + BLEND_FRAMES)
-        ends = [matrix_to_quaternion(local_rotation_matrices(turning, a[rows][:, joints])) for a in (angles, after)]
+        ends = [matrix_to_quaternion(local_rotation_matrices(content.skeleton, a[rows][:, joints], joints))
+                for a in (angles, after)]
         ends[1] *= np.where(np.sum(ends[0] * ends[1], axis=-1, keepdims=True) < 0, -1.0, 1.0)  # (the short way)
         w = weight[rows, None, None]
         matrices = quaternion_to_matrix((1.0 - w) * ends[0] + w * ends[1])
@@ -621,13 +621,12 @@ def _joint_major_prior(skeleton: BvhSkeleton, angles: np.ndarray, turned: np.nda
     if turned is None:
         return joint_major(local_rotation_matrices(skeleton, angles))
     joints = three_channel_joints(skeleton)
-    others = [j for j in range(len(skeleton.names)) if j not in set(joints)]
+    others = sorted(set(range(len(skeleton.names))) - set(joints))
     out = np.empty((len(skeleton.names), 3, 3, len(angles)))
     out[joints] = turned.transpose(1, 2, 3, 0)
-    out[joints, ..., 0] = local_rotation_matrices(skeleton, angles[:1])[0, joints]  # frame 0 as its angles give it
+    out[joints, ..., 0] = local_rotation_matrices(skeleton, angles[:1, joints], joints)[0]  # frame 0: its angles
     if others:
-        out[others] = local_rotation_matrices(replace(skeleton, channels=[skeleton.channels[j] for j in others]),
-                                              angles[:, others]).transpose(1, 2, 3, 0)
+        out[others] = local_rotation_matrices(skeleton, angles[:, others], others).transpose(1, 2, 3, 0)
     return out
 
 

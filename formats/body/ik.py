@@ -47,7 +47,7 @@ import numpy as np
 
 from dlord.formats.body.contacts import EASING, eased
 from dlord.formats.body.geometry import gaussian_kernel, median, vector_lengths
-from dlord.formats.body.rotations import (POSITION_CHANNELS, axis_angle, best_fit_rotation, cross, euler_to_matrix,
+from dlord.formats.body.rotations import (POSITION_CHANNELS, axis_angle, best_fit_rotation, cross,
                                          full_rotation_order, local_rotation_matrices, matrix_to_euler, swing,
                                          three_channel_joints, unit_vectors)
 from dlord.formats.motion import BvhSkeleton, Motion
@@ -155,7 +155,7 @@ def solve_ik_clips(clips: list[IKClip], target_names: list[str], skeleton: BvhSk
                                dtype=real)
     translations = walk.translations(clips, skeletons, lengths, [slice(None)] * len(clips))
     world_pos = walk(goals, local, translations, clips, skeletons, lengths, starts,
-                     walk.hinge_axes(local, translations, starts, sum(lengths)))
+                     walk.hinge_axes(local, translations, starts))
     if angles:
         first_priors = (np.stack([np.asarray(c.prior_rotations, dtype=np.float64)[0] for c in clips]) if use_prior
                         else None)
@@ -242,21 +242,19 @@ class _Walk:
                                if self.use_prior else 0.0)
         return angles
 
-    def hinge_axes(self, local, translations, starts: np.ndarray, n_frames: int) -> dict[int, np.ndarray]:
+    def hinge_axes(self, local, translations, starts: np.ndarray) -> dict[int, np.ndarray]:
         """{hinge parent (`hinge_parents`): [clips, 3]}: each clip's mean axis its hinge bends about in the prior,
-        in the parent's frame (the mean over the clip's frames, from `starts` of `n_frames`, of the cross product of
-        the directions to the hinge and on from it; its length the mean sine of the bend), from the prior's `local`
+        in the parent's frame (the mean over the clip's frames, from `starts`, of the cross product of the
+        directions to the hinge and on from it; its length the mean sine of the bend), from the prior's `local`
         [J, 3, 3, T] and `translations` [J, 3, T] (or their rows of the joints on the way, by joint); none without
         a prior (`_targets_hinge_axes` then reads the targets')."""
         if not self.use_prior or not self.hinge_parents:
             return {}
-        counts = np.diff(np.append(starts, n_frames))
         out = {}
         for j, (to_hinge, onward, _) in self.hinge_parents.items():
             rest = _chain_vector(to_hinge, local, translations)
             bend = _plane_vector(to_hinge, onward, local, translations)
-            crossed = cross(unit_vectors(rest.T)[0], unit_vectors(bend.T)[0])
-            out[j] = np.add.reduceat(crossed, starts, axis=0) / np.maximum(counts, 1)[:, None]
+            out[j] = _clip_means(cross(unit_vectors(rest.T)[0], unit_vectors(bend.T)[0]), starts)
         return out
 
     def long_hinge_axes(self, clip: IKClip, skeleton: BvhSkeleton) -> dict[int, np.ndarray]:
@@ -271,7 +269,7 @@ class _Walk:
             rows = slice(a, min(n, a + WINDOW))
             local = dict(zip(joints, _prior_rows(skeleton, clip, joints, rows)))
             offsets = {m: np.broadcast_to(skeleton.offsets[m][:, None], (3, rows.stop - a)) for m in joints}
-            for j, axes in self.hinge_axes(local, offsets, np.zeros(1, np.int64), rows.stop - a).items():
+            for j, axes in self.hinge_axes(local, offsets, np.zeros(1, np.int64)).items():
                 out[j] += axes * (rows.stop - a) / n
         return out
 
@@ -379,9 +377,8 @@ def _prior_rows(skeleton: BvhSkeleton, clip: IKClip, joints: list[int], rows: sl
     """The prior's local rotations of some joints over some frames, each [3, 3, t] (element-major)."""
     if clip.prior_matrices is not None:
         return [np.asarray(clip.prior_matrices[j][..., rows], np.float64) for j in joints]
-    angles = np.asarray(clip.prior_rotations[rows], np.float64)
-    return [np.moveaxis(euler_to_matrix(angles[:, j], full_rotation_order(skeleton.channels[j])), 0, -1)
-            for j in joints]
+    matrices = local_rotation_matrices(skeleton, np.asarray(clip.prior_rotations[rows], np.float64)[:, joints], joints)
+    return list(np.moveaxis(matrices, (0, 1), (-1, 0)))
 
 
 def _prior_matrices(skeleton: BvhSkeleton, clip: IKClip, n_frames: int) -> np.ndarray:
@@ -625,8 +622,13 @@ def _targets_hinge_axes(world: np.ndarray, upper: np.ndarray, lower: np.ndarray,
     the joint's world rotation `world` [3, 3, T] (its length the mean sine of the bend): the axis a hinge with no
     prior is kept on (`_keep_the_hinge`), so that it bends about one axis of its parent whatever the arm does."""
     across = cross(unit_vectors(upper.T)[0], lower.T) / np.maximum(vector_lengths(lower.T), _TINY)[:, None]
-    counts = np.diff(np.append(starts, upper.shape[-1]))
-    return np.add.reduceat(_unrotate(world, across.T).T, starts, axis=0) / counts[:, None]
+    return _clip_means(_unrotate(world, across.T).T, starts)
+
+
+def _clip_means(values: np.ndarray, starts: np.ndarray) -> np.ndarray:
+    """[clips, k]: the mean of values [T, k] over each clip's frames (clips one after another, from `starts`)."""
+    counts = np.diff(np.append(starts, len(values)))
+    return np.add.reduceat(values, starts, axis=0) / counts[:, None]
 
 
 def _keep_the_hinge(world: np.ndarray, hinge_axis: np.ndarray, upper: np.ndarray, lower: np.ndarray,

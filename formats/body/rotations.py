@@ -84,15 +84,18 @@ def full_rotation_order(channels: list[str]) -> str:
     return order + "".join(a for a in "XYZ" if a not in order)
 
 
-def local_rotation_matrices(skeleton: BvhSkeleton, rotations: np.ndarray) -> np.ndarray:
-    """Euler angles [T, J, 3] (each joint in its channel order) to local rotation matrices [T, J, 3, 3]."""
-    orders = [full_rotation_order(c) for c in skeleton.channels]
+def local_rotation_matrices(skeleton: BvhSkeleton, rotations: np.ndarray, joints: list[int] | None = None
+                            ) -> np.ndarray:
+    """Euler angles [T, J, 3] (each joint in its channel order) to local rotation matrices [T, J, 3, 3]; with
+    `joints`, the angles and matrices of those joints only ([T, len(joints), ...])."""
+    orders = [full_rotation_order(skeleton.channels[j]) for j in (range(len(skeleton.channels)) if joints is None
+                                                                    else joints)]
     if len(set(orders)) == 1:
         return euler_to_matrix(rotations, orders[0])
     matrices = np.empty(rotations.shape + (3,))
     for order in set(orders):
-        joints = [j for j, o in enumerate(orders) if o == order]
-        matrices[:, joints] = euler_to_matrix(rotations[:, joints], order)
+        which = [k for k, o in enumerate(orders) if o == order]
+        matrices[:, which] = euler_to_matrix(rotations[:, which], order)
     return matrices
 
 

@@ -543,12 +543,11 @@ def end_site_points(motion: Motion, owners: list[int]) -> np.ndarray:
     chain = sorted(chain)  # (file order: a parent before its children)
     at = {j: k for k, j in enumerate(chain)}
     above = [at.get(int(skeleton.parents[j]), -1) for j in chain]
-    turned_by = replace(skeleton, channels=[skeleton.channels[j] for j in chain])  # (their rotation orders)
     sites = np.array([skeleton.end_sites[j] for j in owners], np.float64).reshape(-1, 3)
     out = np.empty((motion.n_frames, len(owners), 3), np.float32)
     start = 0
     for _, rotations in channel_blocks(motion):
-        local = local_rotation_matrices(turned_by, np.asarray(rotations, np.float64)[:, chain])
+        local = local_rotation_matrices(skeleton, np.asarray(rotations, np.float64)[:, chain], chain)
         world = np.empty_like(local)
         for k, p in enumerate(above):
             world[:, k] = local[:, k] if p < 0 else world[:, p] @ local[:, k]
