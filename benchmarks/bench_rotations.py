@@ -30,7 +30,7 @@ import numpy as np
 from dlord import formats
 from dlord.formats.body.humanoid import map_joints
 from dlord.formats.errors import FormatError
-from dlord.formats.body.rotations import euler_to_matrix, full_rotation_order
+from dlord.formats.body.rotations import local_rotation_matrices
 
 DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 BANDAI_1 = DATA / "bandai_namco" / "Bandai-Namco-Research-Motiondataset-1" / "data"
@@ -49,7 +49,7 @@ def turns(motion) -> dict[str, tuple[np.ndarray, np.ndarray | None]]:
     for j, channels in enumerate(skeleton.channels):
         if skeleton.parents[j] < 0 or not any(c.endswith("rotation") for c in channels):
             continue
-        local = euler_to_matrix(motion.rotations[:, j].astype(np.float64), full_rotation_order(channels))
+        local = local_rotation_matrices(skeleton, motion.rotations[:, [j]].astype(np.float64), [j])[:, 0]
         step = np.degrees(np.arccos(np.clip((np.einsum("tij,tij->t", local[1:], local[:-1]) - 1) / 2, -1, 1)))
         children = [k for k in range(len(skeleton.parents))
                     if skeleton.parents[k] == j and np.linalg.norm(skeleton.offsets[k]) > 1e-6]
@@ -77,8 +77,7 @@ def hinge_bends(motion, joint: int, axis: np.ndarray | None = None):
     skeleton = motion.skeleton
     children = [k for k in range(len(skeleton.parents)) if skeleton.parents[k] == joint]
     rest = skeleton.offsets[children[0]] / np.linalg.norm(skeleton.offsets[children[0]])
-    local = euler_to_matrix(motion.rotations[:, joint].astype(np.float64),
-                            full_rotation_order(skeleton.channels[joint]))
+    local = local_rotation_matrices(skeleton, motion.rotations[:, [joint]].astype(np.float64), [joint])[:, 0]
     way = local @ rest
     if axis is None:
         axis = np.cross(rest, way).sum(0)
