@@ -8,10 +8,11 @@ from typing import NamedTuple
 
 import numpy as np
 
-from dlord.formats.body.contacts import floor_axes, floor_height, grounded_share, out_of_the_floor
+from dlord.formats.body.contacts import (floor_axes, floor_height, grounded_share, knees_forward,
+                                         out_of_the_floor)
 from dlord.formats.body.geometry import (body_lengths, convert_space, gaussian_kernel, leg_ratio, occurrences,
                                          period, root_joint, vector_lengths)
-from dlord.formats.body.joints import FOOT_JOINTS, HIP_CANDIDATES, ankle_indices, foot_indices
+from dlord.formats.body.joints import FOOT_JOINTS, ankle_indices, foot_indices, hip_pair
 from dlord.formats.body.markersets import MarkerAttachment
 from dlord.formats.body.normalize import ClipTransform
 from dlord.formats.errors import FormatError
@@ -319,9 +320,7 @@ class Stylizer:
         if self.cuts:  # (`cuts`: the clip's own length, from the start of the style's longer one)
             positions = [p[:w.transform.timing(None, self.fps)[0]] for p, w in zip(positions, where)]
         if joined is not None and any(len(clips) > 1 for clips in joined[0]):  # (a long take's pieces, as one)
-            groups, names = joined[0], self.engine.bundle.joint_names
-            hips = next(((names.index(left), names.index(right)) for left, right in HIP_CANDIDATES
-                         if left in names and right in names), None)
+            groups, hips = joined[0], hip_pair(self.engine.bundle.joint_names)
             positions = [positions[ks[0]] if len(ks) == 1 else
                          self.along_the_take([positions[k] for k in ks], joined[1][n], timings[ks[0]][1], hips)
                          for n, ks in enumerate(groups)]
@@ -359,6 +358,9 @@ class Stylizer:
             if self.fix_feet:
                 positions, feet = self.locked_on_the_floor(list(positions), list(feet), gaits, timings, spaces,
                                                            floored)
+            hips = hip_pair(names)
+            if hips is not None:
+                positions = [knees_forward(p, foot_indices(names), parents, hips) for p in positions]
         counts = [len(ks) for ks in joined[0]] if joined is not None else [1] * len(positions)
         reaches = {id(w.motion): self.content_reach(w) for w in where}  # (once per content clip)
         return [Stylized(p, fps, units, up, w.motion, s.motion if s is not None else None, b, f, w.joints,

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from dlord import formats
-from dlord.formats.body.contacts import (contact_locks, detect_contacts, fix_foot_skate, runs, skate_per_contact_frame,
+from dlord.formats.body.geometry import vector_lengths
+from dlord.formats.body.contacts import (contact_locks, detect_contacts, fix_foot_skate, knees_forward, runs, skate_per_contact_frame,
                               two_bone_ik)
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples" / "data"
@@ -412,3 +413,42 @@ def test_an_eased_correction_is_its_window_maximum_smoothed_in_memory_of_its_len
         tracemalloc.stop()
     assert peak < 40e6, peak
     assert lifted[50_000] > 0 and lifted[50_000 - 1000] > 0 and lifted[0] == 0.0
+
+
+def test_a_knee_bent_backwards_is_mirrored_forwards_with_its_bones_and_a_real_takes_knees_are_left_as_they_are():
+    """`knees_forward`: a knee behind its hip-ankle line (its bend axis against the pelvis's left-right axis, as no
+    real take's is) goes to the front, the bone lengths, hips and feet as they were; a knee in front, or on a leg
+    along the pelvis's axis (a side kick), is left to the bit; and real takes' knees bent more than 10 degrees (CMU,
+    Bandai-Namco rigs) do not move (a Xia stance's knee locked 2-6 degrees backwards is bent as far forwards)."""
+    # pelvis, left hip, knee, ankle, right hip, knee, ankle; x forwards, y to the left, z up
+    parents = np.array([-1, 0, 1, 2, 0, 4, 5])
+    hips, ankles = (1, 4), [3, 6]
+    pose = np.array([[0, 0, 1], [0, .1, 1], [.08, .1, .55], [0, .1, .1], [0, -.1, 1], [-.08, -.1, .55], [0, -.1, .1]])
+    sideways = pose.copy()
+    sideways[[2, 3]] = [[0, .55, 1.03], [0, 1.0, 1.0]]  # (a side kick: the left leg along the pelvis's axis, bent)
+    positions = np.stack([pose, sideways])
+    out = knees_forward(positions, ankles, parents, hips)
+    np.testing.assert_array_equal(out[:, [0, 1, 3, 4, 6]], positions[:, [0, 1, 3, 4, 6]])
+    np.testing.assert_array_equal(out[:, 2], positions[:, 2])  # (in front, and along the axis: as it was)
+    np.testing.assert_allclose(out[0, 5], [0.08, -0.1, 0.55])  # the right knee, behind: mirrored to the front
+    for knee, hip, ankle in ((2, 1, 3), (5, 4, 6)):
+        for a, b in ((knee, hip), (knee, ankle)):
+            np.testing.assert_allclose(np.linalg.norm(out[:, a] - out[:, b], axis=-1),
+                                       np.linalg.norm(positions[:, a] - positions[:, b], axis=-1))
+    bent_frames = 0
+    for name, feet in (("angry_18_000.bvh", XIA_FEET), ("neutral_13_000.bvh", XIA_FEET),
+                       ("dataset-1_kick_normal_001.bvh", BANDAI_FEET)):
+        motion = formats.read(Path(__file__).parent / "fixtures" / "bvh" / name)
+        names = motion.joint_names
+        legs = [names.index(f) for f in feet[::2]]
+        hip_pair = tuple(motion.parents[motion.parents[j]] for j in legs)
+        moved = vector_lengths(knees_forward(motion.positions, legs, motion.parents, hip_pair) - motion.positions)
+        p = motion.positions
+        for ankle in legs:
+            knee, hip = motion.parents[ankle], motion.parents[motion.parents[ankle]]
+            thigh, shin = p[:, knee] - p[:, hip], p[:, ankle] - p[:, knee]
+            bend = np.degrees(np.arccos(np.sum(thigh * shin, 1) / vector_lengths(thigh) / vector_lengths(shin)))
+            bent_frames += (bend > 10).sum()
+            assert moved[bend > 10, knee].max(initial=0.0) < 1e-4 * vector_lengths(thigh).mean(), name
+            assert moved[:, knee].max() < 0.2 * vector_lengths(thigh).mean(), name
+    assert bent_frames > 500

@@ -435,6 +435,35 @@ def test_an_elbow_bending_in_another_plane_than_the_priors_turns_the_upper_arm_a
     assert np.degrees(np.arccos(np.clip((np.einsum("tjab,tjab->tj", a, b) - 1) / 2, -1, 1))).max() < 0.01
 
 
+def test_an_arm_the_targets_bend_a_little_backwards_is_straightened_not_broken():
+    """Frames whose targets bend an elbow 15 degrees backwards (the generator's arm a few degrees from straight
+    bends either way): the turn carried over from the frames about them keeps the prior's hinge, which would bend
+    backwards; the upper arm is swung onto the line to the hand instead, so the elbow is straight there and the hand
+    within a few per cent of the arm's length of its target (`_straightened`)."""
+    motion, prior, names, targets = hinged_bandai_arm_targets(0.0)
+    frames = np.arange(12, 20)
+    arms = {}
+    for side in "LR":
+        shoulder, elbow, hand = (names.index(f"{part}_{side}") for part in ("UpperArm", "LowerArm", "Hand"))
+        upper, lower = targets[frames, elbow] - targets[frames, shoulder], targets[frames, hand] - targets[frames, elbow]
+        bend = np.arccos(np.sum(upper * lower, 1) / np.linalg.norm(upper, axis=1) / np.linalg.norm(lower, axis=1))
+        across = np.cross(upper, lower)
+        across /= np.linalg.norm(across, axis=1, keepdims=True)
+        turn = axis_angle(across, -(bend + np.radians(15.0)))  # (the forearm on the upper arm's line, 15 degrees past)
+        targets[frames, hand] = targets[frames, elbow] + np.einsum("tab,tb->ta", turn, lower)
+        arms[side] = (shoulder, elbow, hand, np.linalg.norm(upper, axis=1) + np.linalg.norm(lower, axis=1))
+    solved = solve_ik(targets, names, motion.skeleton, prior, fps=motion.fps, hinges=("LowerArm_L", "LowerArm_R"))
+    for side, (shoulder, elbow, hand, arm) in arms.items():
+        j = names.index(f"LowerArm_{side}") + 1
+        forwards = np.sign(np.median(prior[:, j, 2]))  # (channels Z X Y: the hinge's bend is Y)
+        assert (forwards * solved.rotations[frames, j, 2]).min() > -1.0  # not bent backwards
+        reached = np.linalg.norm(solved.positions[frames, hand + 1] - targets[frames, hand], axis=1)
+        assert (reached / arm).max() < 0.03
+        others = np.setdiff1d(np.arange(len(targets)), frames)
+        assert np.abs(solved.positions[others][:, [shoulder + 1, elbow + 1, hand + 1]]
+                      - targets[others][:, [shoulder, elbow, hand]]).max() < 1e-3 * arm.mean()
+
+
 def test_a_long_clip_with_hinges_walked_in_windows_is_solved_as_it_is_whole():
     """The elbows' turn carried over the frames an arm is straight reads `HINGE_GAP` seconds each side, within the
     window's halo: windows give the whole walk's angles to the bit."""

@@ -1991,3 +1991,43 @@ def test_a_xia_takes_arms_do_not_spin_on_its_own_rig(tmp_path):
 
     assert formats.read(out).n_frames > 2 * formats.read(content).n_frames  # (slowed: the prior resampled)
     assert fastest_arm_turn(out) < 2 * fastest_arm_turn(content)
+
+
+def test_a_mocapbank_takes_knees_and_elbows_do_not_bend_backwards_on_its_own_rig(tmp_path):
+    """The built-in model restyling MotionBuilder's mocapbank take onto its rig (strutting: the generated knees a
+    few degrees behind their hip-ankle line, which the feet's locks bent further, up to 50 degrees; youthful: a
+    nearly straight elbow the IK's carried turn bent 20 degrees backwards): every knee bent more than 15 degrees
+    bends forwards (its axis along the pelvis's left-right axis, as every real take's), and no elbow bends more
+    than 10 degrees backwards past the content's least bend about the content's own axis."""
+    from dlord.formats.body.humanoid import map_joints
+    from dlord.formats.body.rotations import local_rotation_matrices
+
+    content = FIXTURES / "rigs" / "bvhpython_test_mocapbank.bvh"
+    source = formats.read(content)
+    joints = map_joints(source).indices
+
+    def elbow_bends(motion, elbow, axis=None):
+        child = int(np.flatnonzero(motion.skeleton.parents == elbow)[0])
+        rest = motion.skeleton.offsets[child] / np.linalg.norm(motion.skeleton.offsets[child])
+        way = local_rotation_matrices(motion.skeleton, motion.rotations)[:, elbow] @ rest
+        if axis is None:
+            axis = np.cross(rest, way).sum(0)
+            axis /= np.linalg.norm(axis)
+        return axis, np.degrees(np.arctan2(way @ np.cross(axis, rest), way @ rest))
+
+    for style in ("strutting", "youthful"):
+        out = tmp_path / f"{style}.bvh"
+        run("stylize", "--style", style, "--content", content, "-o", out, "--quiet")
+        motion = formats.read(out)
+        p = motion.positions
+        across = p[:, joints["left_hip"]] - p[:, joints["right_hip"]]
+        for side in ("left", "right"):
+            hip, knee, ankle = (p[:, joints[f"{side}_{part}"]] for part in ("hip", "knee", "ankle"))
+            axis = np.cross(knee - hip, ankle - knee)
+            sine = np.linalg.norm(axis, axis=1) / np.linalg.norm(knee - hip, axis=1) / np.linalg.norm(ankle - knee, axis=1)
+            bent = sine > np.sin(np.radians(15))
+            assert bent.sum() > 50
+            assert (np.sum(axis * across, 1)[bent] > 0).all(), (style, side)
+            elbow = joints[f"{side}_elbow"]
+            hinge, own = elbow_bends(source, elbow)
+            assert elbow_bends(motion, elbow, hinge)[1].min() > min(own.min(), 0.0) - 10.0, (style, side)

@@ -503,6 +503,41 @@ def leg_bends(positions: np.ndarray, hip: int, knee: int, ankle: int, fps, lengt
                           lengths)
 
 
+KNEE_ACROSS = np.sin(np.radians(30.0))  # a leg nearer the pelvis's left-right axis than this (the sine) is mended
+# less, none along it: there the side a knee lies on is no longer forward or back (a side kick, a split)
+
+
+def knees_forward(positions: np.ndarray, foot_indices, parents, hips: tuple[int, int]) -> np.ndarray:
+    """Positions [T, J, 3] whose knees bend forwards. A knee lies off its hip-ankle line on the side every real
+    clip's does: its bend axis (thigh x shin) along the pelvis's left-right axis (`hips`: the left and right hip
+    joints), in 107,264 of 107,268 frames bent more than 15 degrees of the Xia, Bandai-Namco and external_bvh
+    takes. A generated leg nearly straight has its knee a few degrees the other way at times, and the feet's locks
+    bend it further that way (a CMU jump restyled: 1,762 such frames in 266 outputs, up to 50 degrees), which a
+    skinned character shows as a knee bent backwards. Such a knee is mirrored across the plane of its hip-ankle line
+    and the pelvis's axis: the bone lengths, the hip and the foot stay (a standing knee locked a few degrees
+    backwards, as a Xia stance's 2-6 degrees, is bent as far forwards)."""
+    feet = [f for f in foot_indices if f is not None]
+    if not feet or hips[0] == hips[1]:
+        return positions
+    out = np.array(positions, dtype=np.float64)
+    across = out[:, hips[0]] - out[:, hips[1]]
+    across /= np.maximum(vector_lengths(across), _TINY)[:, None]
+    for ankle, knee, hip, _ in _legs(np.asarray(parents), feet):
+        line = out[:, ankle] - out[:, hip]
+        line /= np.maximum(vector_lengths(line), _TINY)[:, None]
+        front = np.cross(line, across)  # (its length: how far the leg is from the pelvis's axis)
+        size = vector_lengths(front)
+        front /= np.maximum(size, _TINY)[:, None]
+        offset = out[:, knee] - out[:, hip]
+        along = dot_products(offset, line)[:, None] * line
+        off = offset - along
+        behind = np.minimum(dot_products(off, front), 0.0) * np.clip(size / KNEE_ACROSS, 0.0, 1.0)
+        mended = off - 2.0 * behind[:, None] * front
+        mended *= (vector_lengths(off) / np.maximum(vector_lengths(mended), _TINY))[:, None]
+        out[:, knee] = out[:, hip] + along + mended
+    return out.astype(np.asarray(positions).dtype, copy=False)
+
+
 def _eased_shift(shift: np.ndarray, held: np.ndarray, fps, lengths) -> np.ndarray:
     """A foot's lock shift [T, 3] smoothed over `LOCK_EASE` seconds, each clip of `lengths` alone, and exact again
     within its `held` frames [T] (the ankle fully locked), from one ease inside their ends: the shift rises and

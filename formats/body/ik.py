@@ -20,8 +20,9 @@ targets:
   hinge bends about the axis it bends about in the prior (the clip's mean; with no prior, the axis the targets'
   limb bends about, its clip's mean in the parent's frame) across the targets' limb: the forearm
   then only bends, as the content's does, where the swing kept the prior's twist and an elbow bending another way
-  than the content's turned, and flipped, about its bone (`_keep_the_hinge`); a knee (`knees`) likewise, its thigh's
-  turn bounded (`KNEE_TURN`);
+  than the content's turned, and flipped, about its bone (`_keep_the_hinge`); an arm nearly straight that the
+  turn carried over from its bent frames would bend backwards is straightened (`_straightened`); a knee (`knees`)
+  likewise, its thigh's turn bounded (`KNEE_TURN`);
 * untargeted intermediate joints are solved by the same rule after their parent, so their swing corrects what
   the parent's best fit could not (with the clip's own prior that correction is the identity: they keep the
   prior's rotation); joints with no targeted descendant (fingers, thumbs, leaves) keep the prior rotation;
@@ -637,19 +638,47 @@ def _keep_the_hinge(world: np.ndarray, hinge_axis: np.ndarray, upper: np.ndarray
     about that bone so that the hinge's axis `hinge_axis` [T, 3] (in the joint's frame: `_Walk.hinge_axes`) lies
     across the targets' limb (upper, and `lower` [3, T]: the hinge to its aim), bending it the same way: the hinge
     then only bends. A limb nearly straight (`HINGE_BENT`) shows no plane: its turn is carried over from the nearest
-    frames each side that show one (`_carried_over`). `bounded`: a knee's turn, taken only so far (`_bounded`)."""
+    frames each side that show one (`_carried_over`), and where that bends it backwards it is straightened
+    (`_straightened`). `bounded`: a knee's turn, taken only so far (`_bounded`)."""
     axis, _ = unit_vectors(upper.T)  # [T, 3]
     hinge = _rotate(world, hinge_axis.T).T
     hinge -= (hinge * axis).sum(1, keepdims=True) * axis
     across = cross(axis, lower.T)  # the targets' bend axis (upper x lower), its length the sine of the bend
     bent = vector_lengths(across) / np.maximum(vector_lengths(lower.T), _TINY)
-    planar = (bent >= HINGE_BENT) & (vector_lengths(hinge_axis) >= PRIOR_BENT)
-    if not planar.any():
+    known = vector_lengths(hinge_axis) >= PRIOR_BENT
+    planar = (bent >= HINGE_BENT) & known
+    turned = world
+    if planar.any():
+        turn = _carried_over(np.arctan2((cross(hinge, across) * axis).sum(1), (hinge * across).sum(1)), planar,
+                             spans)
+        turn = _bounded(_wrap_radians(turn)) if bounded else turn
+        turned = _compose(np.moveaxis(axis_angle(axis, turn), (-2, -1), (0, 1)), world)
+    if bounded:  # (a knee's targets bend forwards already: `contacts.knees_forward`)
+        return turned
+    return _straightened(turned, hinge_axis, axis, upper, lower, known & ~planar)
+
+
+def _straightened(world: np.ndarray, hinge_axis: np.ndarray, axis: np.ndarray, upper: np.ndarray,
+                  lower: np.ndarray, carried: np.ndarray) -> np.ndarray:
+    """A hinge's parent's world rotation [3, 3, T] (`_keep_the_hinge`, its bone along unit `axis` [T, 3]) swung,
+    where the limb shows no plane (`carried` [T]) and its carried turn leaves the hinge bending backwards (against
+    `hinge_axis`), towards the line from the joint to the limb's end (`upper` + `lower`), wholly where it bends straight back, less
+    as it bends sideways: the limb is then straight there, its end where the targets' is but for the few per cent a
+    bent limb is shorter, its hinge off the targets' by up to a quarter of the upper bone. A limb a few degrees from
+    straight bends either way on the targets from frame to frame, and the carried turn bent such an elbow backwards
+    by up to 26 degrees (an animator's skinned arm broken backwards; 1,646 frames of 266 outputs)."""
+    hinge = unit_vectors(_rotate(world, hinge_axis.T).T)[0]
+    across = unit_vectors(cross(axis, lower.T))[0]
+    onward = (axis * lower.T).sum(1) > 0  # (nearly straight, not folded: the sine of a fold is small too)
+    back = np.where(carried & onward, np.clip(-(hinge * across).sum(1), 0.0, 1.0), 0.0)
+    rows = np.flatnonzero(back)  # (the other frames as they are, to the bit)
+    if not len(rows):
         return world
-    turn = _carried_over(np.arctan2((cross(hinge, across) * axis).sum(1), (hinge * across).sum(1)), planar, spans)
-    if bounded:
-        turn = _bounded(_wrap_radians(turn))
-    return _compose(np.moveaxis(axis_angle(axis, turn), (-2, -1), (0, 1)), world)
+    whole = unit_vectors((upper[:, rows] + lower[:, rows]).T)[0]
+    way = unit_vectors(axis[rows] + back[rows, None] * (whole - axis[rows]))[0]
+    out = world.copy()
+    out[..., rows] = _compose(np.moveaxis(swing(axis[rows], way), (-2, -1), (0, 1)), world[..., rows])
+    return out
 
 
 def _carried_over(turn: np.ndarray, known: np.ndarray, spans: list[tuple[slice, float]]) -> np.ndarray:

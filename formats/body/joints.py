@@ -99,6 +99,12 @@ def ankle_indices(joint_names: Sequence[str]) -> list[int]:
     return [i for i in foot_indices(joint_names) if i not in toes]
 
 
+def hip_pair(joint_names: Sequence[str]) -> tuple[int, int] | None:
+    """Indices of the first known (left, right) hip joints (`HIP_CANDIDATES`) both present by exact name, or None."""
+    return next(((joint_names.index(left), joint_names.index(right)) for left, right in HIP_CANDIDATES
+                 if left in joint_names and right in joint_names), None)
+
+
 def hinge_indices(joint_names: Sequence[str], names: tuple[str, ...] = HINGE_JOINTS) -> list[int]:
     """Indices of the known elbows (`HINGE_JOINTS`; or knees: `KNEE_JOINTS`) present in `joint_names`."""
     return list(_hinge_indices(tuple(joint_names), names))
