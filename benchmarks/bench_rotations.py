@@ -14,7 +14,8 @@ flip, flip frames (of all frames), how many are twists, and the outputs with an 
 (a curve that winds), with the largest |angle|. And the elbows and knees (the rig's joints the canonical ones map
 onto): the frames each bends more than OFF_PLANE degrees out of the plane its content bends in (the content's mean
 axis in the parent's frame: sideways, on a skinned character), and bent backwards more than BACKWARDS degrees past
-the content's least bend.
+the content's least bend; and the knees bent more than 15 degrees that lie behind their hip-ankle line, in the
+outputs and in the content takes (`knees_behind`: a rule every real take keeps).
 """
 from __future__ import annotations
 
@@ -87,6 +88,30 @@ def hinge_bends(motion, joint: int, axis: np.ndarray | None = None):
     return axis, bend, np.degrees(np.arcsin(np.clip(way @ axis, -1, 1)))
 
 
+def knees_behind(motion) -> tuple[int, int]:
+    """(frames x knees bent more than 15 degrees whose knee lies behind its hip-ankle line: its bend axis, thigh x
+    shin, against the pelvis's left-right axis, as no real take's is; all such bent frames x knees)."""
+    try:
+        mapping = map_joints(motion).indices
+    except FormatError:
+        return 0, 0
+    if not {"left_hip", "right_hip"} <= set(mapping):
+        return 0, 0
+    p = motion.positions
+    across = p[:, mapping["left_hip"]] - p[:, mapping["right_hip"]]
+    behind = bent = 0
+    for side in ("left", "right"):
+        if not {f"{side}_knee", f"{side}_ankle"} <= set(mapping):
+            continue
+        hip, knee, ankle = (p[:, mapping[f"{side}_{part}"]] for part in ("hip", "knee", "ankle"))
+        axis = np.cross(knee - hip, ankle - knee)
+        sine = np.linalg.norm(axis, axis=1) / np.linalg.norm(knee - hip, axis=1) / np.linalg.norm(ankle - knee, axis=1)
+        folded = sine > np.sin(np.radians(15.0))
+        behind += int((folded & (np.sum(axis * across, 1) < 0)).sum())
+        bent += int(folded.sum())
+    return behind, bent
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--model", default=None)
@@ -112,11 +137,13 @@ def main() -> None:
                         str(manifest), *model], capture_output=True, text=True)
         by_take, by_joint = collections.defaultdict(list), collections.Counter()
         bends = collections.defaultdict(lambda: np.zeros(4, np.int64))  # kind: outputs, off-plane, backwards, frames
+        behind = np.zeros(4, np.int64)  # knees behind their hip-ankle line: outputs', of their bent; contents
         for take in takes:
             content = formats.read(take)
             own = turns(content)
             own_range = float(np.abs(content.rotations[:, 1:]).max())
             hinges = {name: (joint, *hinge_bends(content, joint)) for name, joint in hinges_of(content).items()}
+            behind[2:] += knees_behind(content)
             for style in styles:
                 path = folder / f"{take.stem}__{style}.bvh"
                 if not path.exists():
@@ -134,6 +161,7 @@ def main() -> None:
                     _, bend, off = hinge_bends(output, joint, axis)
                     bends[name.split("_")[1]] += [1, (np.abs(off) > OFF_PLANE).sum(),
                                                   (bend < min(own_bend.min(), 0.0) - BACKWARDS).sum(), len(bend)]
+                behind[:2] += knees_behind(output)
                 widest = float(np.abs(output.rotations[:, 1:]).max())
                 by_take[take.stem].append((int(flipped.sum()), twists, len(flipped), widest, own_range))
     print(f"{'content take':38s} {'outputs':>7s} {'w/ flip':>7s} {'flip frames':>15s} {'twists':>6s} "
@@ -153,6 +181,8 @@ def main() -> None:
         print(f"{kind}s ({outputs} in all outputs): out of the content's plane by more than {OFF_PLANE:.0f} degrees "
               f"{off} frames ({100 * off / max(frames, 1):.2f} %), bent backwards {BACKWARDS:.0f} degrees past the "
               f"content's least bend {back} ({100 * back / max(frames, 1):.2f} %)")
+    print(f"knees bent over 15 degrees behind their hip-ankle line (against the pelvis's left-right axis): "
+          f"{behind[0]} of {behind[1]} in the outputs, {behind[2]} of {behind[3]} in the content takes")
 
 
 if __name__ == "__main__":
