@@ -111,6 +111,7 @@ def main() -> None:
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--rigs", default=",".join(["bandai", *RIGS, "xia"]), help="comma-separated rows to run")
     ap.add_argument("--transfer", default="auto", choices=["auto", "decode", "residual"], help="as stylize's")
+    ap.add_argument("--guidance", type=float, default=1.0, help="as stylize's")
     ap.add_argument("--smooth", default="auto", help="as stylize's: a sigma in generator frames, or auto")
     ap.add_argument("--au", default="sample", choices=["sample", "content", "zero"], help="as stylize's --au")
     ap.add_argument("--reader", default=None, help="the model whose input reading (Engine.prepare) the judges read "
@@ -122,7 +123,7 @@ def main() -> None:
     cache = load_cache(args.cache)
     engine = Engine.load(args.model)
     reader = Engine.load(args.reader) if args.reader else engine
-    stylizer = Stylizer(engine, transfer=args.transfer, smooth=args.smooth)
+    stylizer = Stylizer(engine, transfer=args.transfer, smooth=args.smooth, guidance=args.guidance)
     canon = canonical(cache.positions, cache.norm)
     train, test = cache.indices("train"), cache.indices("test")
     parents, feet = body_hierarchy(cache.joint_names, cache.parents, cache.bones), foot_indices(cache.joint_names)

@@ -54,6 +54,8 @@ def parse_compare(values: tuple[str, ...], resolve) -> dict:
               help="How the outputs are made, as `dlord stylize --transfer` (every model of the run).")
 @click.option("--strength", type=FiniteFloatRange(0, 10), default=1.0, show_default=True,
               help="Style strength, as `dlord stylize --strength` (every model of the run).")
+@click.option("--guidance", type=FiniteFloatRange(0, 10), default=1.0, show_default=True,
+              help="Class guidance, as `dlord stylize --guidance` (every model of the run).")
 @click.option("--au", type=click.Choice(["sample", "content", "zero"]), default="sample", show_default=True,
               help="AU code of the transfer pairs' outputs, as `dlord stylize --au`: sampled (a new take, one per "
                    "--samples draw), the content clip's own, or zero (every model of the run).")
@@ -63,8 +65,8 @@ def parse_compare(values: tuple[str, ...], resolve) -> dict:
 @click.option("--json", "as_json", is_flag=True, help="Print report.json on stdout instead of the headline table.")
 @click.option("-q", "--quiet", is_flag=True, help="No progress messages.")
 @user_errors
-def command(cache, model, split, report_dir, pairs, samples, compare, smooth, transfer, strength, au, seed, device,
-            threads, as_json, quiet):
+def command(cache, model, split, report_dir, pairs, samples, compare, smooth, transfer, strength, guidance, au, seed,
+            device, threads, as_json, quiet):
     """Reconstruction, disentanglement and transfer quality of MODEL on CACHE.
 
     \b
@@ -80,7 +82,7 @@ def command(cache, model, split, report_dir, pairs, samples, compare, smooth, tr
     report = evaluate(cache, resolve_model(model), report_dir, split=split, pairs=asked, seed=seed,
                       compare=parse_compare(compare, resolve_model), samples=samples,
                       smooth=None if smooth == "auto" else smooth, transfer=transfer, strength=strength, au=au,
-                      device=str(torch_device),
+                      guidance=guidance, device=str(torch_device),
                       log=(lambda text: None) if quiet else (lambda text: warn(text)))
     if asked is not None and report["pairs"] < asked:  # (a small split: every pair it has, said)
         warn(f"--pairs {asked}: the {split} split has {report['pairs_total']} pairs; all {report['pairs']} are scored")

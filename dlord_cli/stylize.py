@@ -62,6 +62,12 @@ from .ui import (MAX_FRAMES, MAX_SAMPLES, SMOOTH, WORKERS, FiniteFloatRange, Joi
 @click.option("--strength", type=FiniteFloatRange(0, 10), default=1.0, show_default=True,
               help="Style strength: the output is the content plus STRENGTH x what the style changes (0 = the "
                    "content as the transfer makes it, 1 = the model's transfer, above 1 = exaggerated).")
+@click.option("--guidance", type=FiniteFloatRange(0, 10), default=1.0, show_default=True,
+              help="Class guidance: the generator is given the content clip's own class code plus GUIDANCE x (the "
+                   "style's - its own): 1 = the style's code as it is (the paper's), 0 = the content's own, above 1 "
+                   "a step past the style, away from the content's (1.2-1.3: outputs nearer real takes and a little "
+                   "more style on Bandai-Namco's test pairs, less of a walk's content by one judge on other rigs; "
+                   "docs/RESULTS.md (ad)).")
 @joint_map_option
 @click.option("--fix-feet/--no-fix-feet", default=None,
               help="Detect foot contacts and lock the feet so they do not skate, and where a generated path runs "
@@ -84,7 +90,7 @@ from .ui import (MAX_FRAMES, MAX_SAMPLES, SMOOTH, WORKERS, FiniteFloatRange, Joi
 @reading_options
 @user_errors
 def command(styles, content, output, model, samples, seed, au, weights, duration, frames, fps, smooth, skeleton,
-            transfer, strength, joint_map, fix_feet, render_path, view_path, pairs, workers, device, threads, runtime,
+            transfer, strength, guidance, joint_map, fix_feet, render_path, view_path, pairs, workers, device, threads, runtime,
             as_json, quiet, force, read_options):
     """Take the class from --style and the content from --content and write the result.
 
@@ -133,7 +139,7 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
     engine = Engine.load(model, device, runtime, threads)
     stylizer = Stylizer(engine, smooth=smooth, skeleton=skeleton, duration=duration, frames=frames, fps=fps,
                         fix_feet=fix_feet, max_frames=MAX_FRAMES, transfer=transfer,
-                        strength=strength)
+                        strength=strength, guidance=guidance)
     au, au_why = resolve_au(engine, au, samples)
     joint_map_use.for_model(engine)
     clips: dict[str, object] = {}

@@ -106,7 +106,7 @@ class Stylizer:
     def __init__(self, engine: Engine, *, smooth: float | str = "auto", skeleton: str = "auto",
                  duration: str = "auto", frames: int | None = None, fps: float | None = None,
                  fix_feet: bool | None = None, max_frames: int | None = None, transfer: str = "auto",
-                 strength: float = 1.0):
+                 strength: float = 1.0, guidance: float = 1.0):
         if skeleton not in (*SKELETONS, "auto"):
             raise ValueError(f"unknown skeleton choice '{skeleton}' (choose from {', '.join(SKELETONS)})")
         if duration not in (*DURATIONS, "auto"):
@@ -123,6 +123,9 @@ class Stylizer:
         if not np.isfinite(strength) or strength < 0:
             raise ValueError(f"style strength must be a finite number >= 0, not {strength}")
         self.strength = float(strength)
+        if not np.isfinite(guidance) or guidance < 0:
+            raise ValueError(f"class guidance must be a finite number >= 0, not {guidance}")
+        self.guidance = float(guidance)
         self.skeleton_asked = skeleton
         self.frames, self.fps, self.fix_feet, self.max_frames = frames, fps, fix_feet, max_frames
         self.smooth_asked, self.sigma = smooth, smoothing_sigma(engine, smooth)
@@ -189,8 +192,9 @@ class Stylizer:
         and path the generator does not reproduce exactly, stay B's; for a model whose class is a person its steps
         follow its legs), G(B's own codes) for decode (strength 1: the generator's output as it is). Where the style
         sets the tempo (`style_timing`) B is first put on the generated clip's steps, so that B's detail and the
-        difference line up. Either way the output stands on B's floor (`grounded`)."""
-        out = self._decode(codes, chunk)
+        difference line up. Either way the output stands on B's floor (`grounded`). The generator is given the
+        class code guided away from B's own (`guided`, --guidance)."""
+        out = self._decode(codes if sources is None else guided(codes, sources[1], self.guidance), chunk)
         sigma = self.sigmas(seconds, len(out))
         if sources is None:
             return smooth(out, sigma)
@@ -735,6 +739,7 @@ class Stylizer:
             info["skeleton_why"] = skeleton_reason(self.engine, self.skeleton_asked, self.skeleton)
             if out.content is not None:  # label-only samples have no content clip to transfer onto
                 info["transfer"], info["transfer_why"] = self.transfer, self.transfer_why
+                info["guidance"] = self.guidance
                 info["seconds"] = result[1].duration
                 info["content_seconds"] = out.content.duration
                 info["duration"] = "predicted" if self.frames is None and self.duration == "predicted" else "given"
@@ -1014,6 +1019,18 @@ def resolve_transfer(engine: Engine, transfer: str) -> tuple[str, str]:
     if engine.class_is_identity:
         return "residual", "auto: the model's class is a person, so the output is B plus what A's class changes"
     return "decode", "auto: a style model decodes the codes"
+
+
+def guided(codes: Codes, own: Codes, guidance: float) -> Codes:
+    """`codes` with their class codes moved to own + guidance x (class - own), row for row (`own`: each row's
+    content clip's own codes; --guidance): 1 leaves them as they are, 0 is the content clip's own class, above 1 a
+    step past the style, away from the content's own, as classifier-free guidance steps (the generator keeps traces
+    of B's style in B's content code). Measured in docs/RESULTS.md (ad): at 1.2-1.3 the Bandai-Namco test pairs'
+    content FID 40 -> 31 and style +0.01 by every judge, but the rig rows' walks and runs lose content by the 1D-conv
+    judge (0.98-1.00 -> 0.86-0.96), so 1 is the default."""
+    if guidance == 1.0:
+        return codes
+    return Codes(own.class_ + np.float32(guidance) * (codes.class_ - own.class_), codes.content, codes.au)
 
 
 def skeleton_reason(engine: Engine, asked: str, chosen: str) -> str:

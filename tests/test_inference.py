@@ -221,6 +221,34 @@ def test_transfer_choice_is_printed_and_in_json(tmp_path):
     assert "transfer: decode (auto)" in line
 
 
+def test_class_guidance_steps_past_the_style_and_is_in_json(tmp_path):
+    """--guidance G gives the generator B's own class code + G x (the style's - B's own), said in --json: 1 (the
+    default) is the style's code as it is, 0 B's own style whichever style is asked (at one length: the duration
+    still reads the style's code), and above 1 a step past the style."""
+    from dlord.models.codes import Codes
+    from dlord.models.stylizer import guided
+
+    out = json.loads(run("stylize", "--style", STYLE, "--content", CONTENT, "-o", tmp_path / "a.bvh", "--json",
+                         "--guidance", "1.3").output)
+    assert out[0]["guidance"] == 1.3
+
+    def positions(name, style, *options):
+        run("stylize", "--style", style, "--content", CONTENT, "-o", tmp_path / name, "--frames", "90",
+            "--au", "zero", *options)
+        return formats.read(tmp_path / name).positions
+
+    own = positions("own.bvh", CONTENT)
+    np.testing.assert_allclose(positions("zero.bvh", STYLE, "--guidance", "0"), own, atol=1e-3)
+    plain, past = positions("plain.bvh", STYLE), positions("past.bvh", STYLE, "--guidance", "1.3")
+    assert np.abs(plain - own).max() > 1.0 and np.abs(past - plain).max() > 0.1
+    np.testing.assert_array_equal(positions("one.bvh", STYLE, "--guidance", "1"), plain)
+    rng = np.random.default_rng(0)
+    codes, b = (Codes(*(rng.normal(size=(3, 4)).astype(np.float32) for _ in range(3))) for _ in range(2))
+    assert guided(codes, b, 1.0) is codes
+    np.testing.assert_allclose(guided(codes, b, 1.5).class_, b.class_ + 1.5 * (codes.class_ - b.class_), rtol=1e-6)
+    np.testing.assert_array_equal(guided(codes, b, 1.5).content, codes.content)
+
+
 def test_mixing_from_the_cli(tmp_path):
     result = run("stylize", "--style", STYLE, "--style", EXAMPLES / "old_kick.bvh", "--weights", "0.7,0.3",
                  "--content", CONTENT, "-o", tmp_path / "mix.csv")

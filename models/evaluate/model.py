@@ -45,7 +45,7 @@ class ModelUnderTest:
 
     @classmethod
     def load(cls, path, cache: Cache, smooth: float | None = None, device: str = "cpu",
-             transfer: str = "auto", strength: float = 1.0) -> "ModelUnderTest":
+             transfer: str = "auto", strength: float = 1.0, guidance: float = 1.0) -> "ModelUnderTest":
         engine = Engine.load(path, device, runtime="torch")  # evaluate runs torch anyway (the judges): one backend
         b = engine.bundle
         if problem := joint_mismatch(b.joint_names, cache.joint_names):
@@ -58,12 +58,13 @@ class ModelUnderTest:
         if not b.has_encoders:
             raise FormatError(path, "the model has no trained encoders (stage 2a); train it with --stages 1,2a,2b")
         return cls(engine, Path(path), Stylizer(engine, smooth="auto" if smooth is None else smooth,
-                                                transfer=transfer, strength=strength))
+                                                transfer=transfer, strength=strength, guidance=guidance))
 
     def with_transfer(self, transfer: str) -> "ModelUnderTest":
         """The same model, its outputs made by `stylize --transfer TRANSFER`."""
         return ModelUnderTest(self.engine, self.path, Stylizer(self.engine, smooth=self.stylizer.smooth_asked,
-                                                               transfer=transfer, strength=self.stylizer.strength))
+                                                               transfer=transfer, strength=self.stylizer.strength,
+                                                               guidance=self.stylizer.guidance))
 
     @property
     def bundle(self):

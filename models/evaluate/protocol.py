@@ -308,7 +308,7 @@ def real_spread(cache: Cache, canon: np.ndarray) -> dict:
 def evaluate(cache_path, model_path, report_dir, *, split: str = "test", pairs: int | None = None, seed: int = 0,
              compare: dict | None = None, samples: int = 4, classifier_cfg: ClassifierConfig = ClassifierConfig(),
              smooth: float | None = None, transfer: str = "auto", strength: float = 1.0, au: str = "sample",
-             device: str = "cpu",
+             guidance: float = 1.0, device: str = "cpu",
              log: Callable[[str], None] = lambda text: None) -> dict:
     """Run every measurement; write report.json, report.md and the PNGs to `report_dir`; return the report."""
     from dlord.models.evaluate import plots
@@ -327,8 +327,8 @@ def evaluate(cache_path, model_path, report_dir, *, split: str = "test", pairs: 
         raise FormatError(cache_path, f"no transfer pair in the '{split}' split: none of its {len(idx)} clips differs "
                                       "from another in class (and content); evaluate another --split")
     canon = canonical(cache.positions, cache.norm)
-    model = ModelUnderTest.load(model_path, cache, smooth, device, transfer, strength)
-    compared = {name: ModelUnderTest.load(path, cache, smooth, device, transfer, strength)
+    model = ModelUnderTest.load(model_path, cache, smooth, device, transfer, strength, guidance)
+    compared = {name: ModelUnderTest.load(path, cache, smooth, device, transfer, strength, guidance)
                 for name, path in (compare or {}).items()}
     clash = set(compared) & {*METHODS, "real"}
     if clash:
@@ -337,7 +337,7 @@ def evaluate(cache_path, model_path, report_dir, *, split: str = "test", pairs: 
     report: dict = {"model": str(model_path), "cache": str(cache_path), "split": split, "seed": int(seed),
                     "smooth": model.smooth, "smooth_seconds": model.stylizer.sigma_seconds,
                     "transfer": model.stylizer.transfer,
-                    "strength": model.stylizer.strength, "au": au,
+                    "strength": model.stylizer.strength, "guidance": model.stylizer.guidance, "au": au,
                     "units": cache.units, "layout": cache.layout,
                     "class_names": list(cache.class_names), "content_names": list(cache.content_names)}
 
