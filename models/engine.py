@@ -124,8 +124,13 @@ class Engine:
     # ------------------------------------------------------------------ input
     def prepare(self, motion: Motion, joint_map=None) -> Clip:
         """Map `motion` onto the model's joints, convert units, normalize as in training. `joint_map`
-        (canonical -> rig name, or a file; canonical-body models only) wins over the automatic mapping."""
+        (canonical -> rig name, or a file; canonical-body models only) wins over the automatic mapping. The frames
+        before and after any point is seen are no part of the clip (`in_view`)."""
         check_values(motion)
+        return self._prepare_in_view(in_view(motion), joint_map)
+
+    def _prepare_in_view(self, motion: Motion, joint_map=None) -> Clip:
+        """`prepare` of a checked clip as it is (a take's piece, `frames_of`: the frames its bounds cut)."""
         if self.canonical:
             return self._prepare_canonical(motion, joint_map)
         missing = [n for n in self.bundle.joint_names if find_joint(motion.joint_names, n) is None]
@@ -243,7 +248,7 @@ class Engine:
         joint_map = None
         if self.canonical and clip.mapping is not None and clip.mapping.markers is None:
             joint_map = {name: rig for name, rig in zip(self.bundle.joint_names, clip.joints) if rig is not None}
-        return self.prepare(_frames_of(clip.motion, start, end), joint_map)
+        return self._prepare_in_view(_frames_of(clip.motion, start, end), joint_map)
 
     # ---------------------------------------------------------------- codes
     def encode(self, clips: list[Clip]) -> Codes:
@@ -518,6 +523,19 @@ def body_parents(engine: Engine) -> np.ndarray:
 def piece_bounds(frames: int, count: int) -> np.ndarray:
     """[count + 1] the first frame of each of `count` equal pieces of a take of `frames` frames, and its end."""
     return np.linspace(0, frames, count + 1).round().astype(np.int64)
+
+
+def in_view(motion: Motion) -> Motion:
+    """`motion` from the first to the last frame in which any of its points is seen. A lab trial often starts before
+    its subject walks into the capture volume and ends after they leave it; those frames, of no position, were held
+    at the first and last pose seen (`fill_gaps`), a standing still no one did: BTK's Gait.c3d, a walk with 133 and
+    160 of its 487 frames empty, read as a bow and was restyled proud as 7.1 s over 2.4 m (its 194 frames in view:
+    a walk, 10.1 s over 8.6 m). The clip itself (no copy) when its first and last frames see something."""
+    p = motion.positions
+    if not len(p) or (~np.isnan(p[0])).any() and (~np.isnan(p[-1])).any():
+        return motion
+    seen = np.flatnonzero(~np.isnan(p).all(axis=(1, 2)))
+    return _frames_of(motion, int(seen[0]), int(seen[-1]) + 1)
 
 
 def _frames_of(motion: Motion, start: int, end: int) -> Motion:

@@ -214,3 +214,19 @@ def test_dlord_stylize_writes_the_content_markers(tmp_path, shared_data):
     # a body the same rules read again; its legs keep the generated directions from the content's hip centres (a
     # wider body's than the training one's), so they stand farther apart
     check_body(back, 2, ("LASI", "RASI"), knees_apart=1.4)
+
+
+@needs_model
+def test_the_frames_before_and_after_the_subject_is_seen_are_no_part_of_the_clip():
+    """A lab trial that starts before its subject walks into the capture volume and ends after they leave it (BTK's
+    Gait.c3d: 133 and 160 of its 487 frames with no marker) is the frames it sees: those of no position were held
+    at the first and last pose, a standing still that made that walk a bow (restyled: 7.1 s over 2.4 m)."""
+    engine = Engine.load()
+    walk = formats.read(OSIM)
+    empty = lambda n: np.full((n, walk.n_joints, 3), np.nan, np.float32)  # noqa: E731
+    trial = formats.Motion(np.concatenate([empty(30), walk.positions, empty(20)]), walk.joint_names, walk.parents,
+                           fps=walk.fps, units=walk.units, up_axis=walk.up_axis, source="trial.trc")
+    clip, seen = engine.prepare(trial), engine.prepare(walk)
+    assert clip.motion.n_frames == walk.n_frames
+    np.testing.assert_array_equal(clip.normalized, seen.normalized)
+    np.testing.assert_allclose(engine.encode([clip]).content, engine.encode([seen]).content, atol=1e-6)
