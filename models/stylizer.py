@@ -25,7 +25,7 @@ from dlord.formats.body.humanoid import (CANONICAL_NAMES, CanonicalFrame, JointM
 
 from .engine import LONG_TAKE, UNLIKE, Clip, Engine, piece_bounds
 from .output import (SKELETONS, Gait, OutputFile, PriorCache, body_parents, fix_feet, output_body, shape_body,
-                     content_gaits, write_outputs)
+                     content_gaits, gaits_of, write_outputs)
 from .timewarp import timing_of, warp
 
 DURATIONS = ("predicted", "content")
@@ -365,8 +365,10 @@ class Stylizer:
             hips = hip_pair(names)
             if hips is not None:
                 positions = [knees_forward(p, foot_indices(names), parents, hips) for p in positions]
-        counts = [len(ks) for ks in joined[0]] if joined is not None else [1] * len(positions)
         reaches = {id(w.motion): self.content_reach(w) for w in where}  # (once per content clip)
+        if positions:
+            positions, feet = self.in_place(list(positions), list(feet), where, gaits, reaches, timings, spaces)
+        counts = [len(ks) for ks in joined[0]] if joined is not None else [1] * len(positions)
         return [Stylized(p, fps, units, up, w.motion, s.motion if s is not None else None, b, f, w.joints,
                          s.joints if s is not None else None, shaped=True, markers=w.markers, pieces=n,
                          content_reach=reaches[id(w.motion)])
@@ -417,6 +419,25 @@ class Stylizer:
         if name not in motion.joint_names:
             return None
         return motion.positions[:, motion.joint_names.index(name)].astype(np.float64)
+
+    def in_place(self, positions: list, feet: list, where: list[Placement], gaits: list[Gait], reaches: dict,
+                 timings: list, spaces: list) -> tuple[list, list]:
+        """Outputs whose content walks in place (`walks_in_place`) held where they start (`held_in_place`), their
+        stance foot's slide read again on the model's joints (what a marker file's line says; a rig's is read on
+        the written file)."""
+        held = [k for k, (w, g) in enumerate(zip(where, gaits)) if walks_in_place(reaches[id(w.motion)], g)]
+        if not held:
+            return positions, feet
+        root, names = root_joint(self.engine.bundle.parents), self.engine.bundle.joint_names
+        for k in held:
+            positions[k] = held_in_place(positions[k], root, spaces[k][1])
+        slides = gaits_of(self.engine, [Motion(positions[k], list(names), self.engine.bundle.parents, timings[k][1],
+                                               *spaces[k]) for k in held],
+                          [[names[f] for f in foot_indices(names)]] * len(held), grounded=False)
+        for k, gait in zip(held, slides):
+            if feet[k] is not None and gait.slide is not None:
+                feet[k] = {**feet[k], "stance_slide": gait.slide}
+        return positions, feet
 
     def locked_on_the_floor(self, positions: list, feet: list, gaits: list, timings: list, spaces: list,
                             floored) -> tuple[list, list]:
@@ -755,6 +776,23 @@ class Stylizer:
             if out.feet:  # (what the file says, `_written`'s, where it was read there)
                 info.update({key: value for key, value in out.feet.items() if key not in info})
         return results
+
+
+def walks_in_place(content_reach: float | None, gait: Gait) -> bool:
+    """Whether a content clip walks (or runs) in place, as a game's locomotion clip is exported (Mixamo's "In
+    Place") or a treadmill trial is captured: its root stays on the spot (`ON_THE_SPOT`) while the foot bearing its
+    weight slides back at a travelling speed (`TRAVELLING`). Its output stays where it starts too (`held_in_place`):
+    it walked away, 10 m from an in-place CMU walk, warned of as an action the model does not know."""
+    return (content_reach is not None and content_reach < ON_THE_SPOT and gait.slide is not None
+            and gait.slide >= TRAVELLING)
+
+
+def held_in_place(positions: np.ndarray, root: int, up_axis: str) -> np.ndarray:
+    """An output [T, J, 3] with its `root` joint's way over the floor from its first frame taken off every joint:
+    it steps where it starts, its stance foot sliding back as its in-place content's does (`walks_in_place`)."""
+    away = positions[:, root] - positions[:1, root]
+    away[:, "xyz".index(up_axis.lower())] = 0
+    return positions - away[:, None]
 
 
 CUT_BEYOND = 1.5  # --duration content: a style's length this many times the clip's is cut to it, not squeezed

@@ -2059,3 +2059,26 @@ def test_a_mocapbank_takes_knees_and_elbows_do_not_bend_backwards_on_its_own_rig
             elbow = joints[f"{side}_elbow"]
             hinge, own = elbow_bends(source, elbow)
             assert elbow_bends(motion, elbow, hinge)[1].min() > min(own.min(), 0.0) - 10.0, (style, side)
+
+
+def test_a_walk_in_place_is_restyled_in_place(tmp_path):
+    """A game's locomotion clip exported in place (Mixamo's "In Place": the hips never leave the spot, the feet
+    slide back under them), or a treadmill trial: its output walked away, 10 m from the Xia walk made in place,
+    warned of as an action the model does not know. It steps where it starts, as its content does."""
+    lines = CONTENT.read_text().splitlines()
+    first = next(i for i, line in enumerate(lines) if line.startswith("Frame Time")) + 1
+    start = lines[first].split()
+    for i in range(first, len(lines)):  # the root's X and Z position channels held at the first frame's
+        values = lines[i].split()
+        lines[i] = " ".join([start[0], values[1], start[2], *values[3:]])
+    in_place = tmp_path / "in_place.bvh"
+    in_place.write_text("\n".join(lines) + "\n")
+    result = run("stylize", "--style", "elderly", "--content", in_place, "-o", tmp_path / "out.bvh", "--json")
+    assert result.exit_code == 0, result.output
+    (info,) = json.loads(result.stdout)
+    assert info["content_stance_slide"] > 0.5 and info["reach_m"] < 0.01 and not info["leaves_the_spot"], info
+    assert info["stance_slide"] > 0.3, info  # (its feet slide back under it, as the content's do)
+    assert "stays within" not in result.stderr
+    content, out = formats.read(in_place), formats.read(tmp_path / "out.bvh")
+    away = np.abs(out.positions[:, 0, [0, 2]] - content.positions[:1, 0, [0, 2]]).max()
+    assert away < 1.0, away  # Xia units (7 cm): its hips where the content's are, every frame
