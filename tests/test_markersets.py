@@ -91,6 +91,17 @@ def test_markers_that_are_no_lab_set_or_no_whole_body_are_refused_in_one_line(fi
             map_joints(motion)
         assert "\n" not in str(caught.value) and "--joint-map" in str(caught.value)
     assert "lab marker rules" in str(caught.value)  # pyomeca's arm: ASIS / PSIS only, no legs
+    assert "lower-body" not in str(caught.value)
+
+
+def test_a_lower_body_marker_set_is_said_to_be_one(fixtures):
+    """A clinical gait lab's lower-body set (Plug-in Gait's 16 markers: pelvis and legs) was told to pass a joint map,
+    which cannot give it the chest, head and arms the model reads; the line says why it does not map."""
+    motion = formats.read(fixtures / "external" / "pyc3dtools_Walking01_head40.trc", allow_truncated=True)
+    with pytest.raises(FormatError) as caught:
+        map_joints(motion)
+    message = str(caught.value)
+    assert "\n" not in message and "no chest, head, left_shoulder" in message and "lower-body marker set" in message
 
 
 def test_markers_ride_their_segments_on_the_content_clip():

@@ -54,6 +54,8 @@ CANONICAL_NAMES = tuple(name for name, _ in CANONICAL_JOINTS)
 CANONICAL_PARENTS = np.array([CANONICAL_NAMES.index(p) if p else -1 for _, p in CANONICAL_JOINTS], np.int64)
 OPTIONAL = ("spine", "neck", "left_toe", "right_toe")
 REQUIRED = tuple(n for n in CANONICAL_NAMES if n not in OPTIONAL)
+# The pelvis and legs: a clinical gait lab's lower-body marker set (Plug-in Gait's) finds these and none above them.
+LOWER_BODY = ("pelvis", *(f"{side}_{joint}" for side in ("left", "right") for joint in ("hip", "knee", "ankle", "toe")))
 JOINT_MAP_HINT = "pass --joint-map FILE (CSV lines 'canonical,source', e.g. 'left_knee,MyKnee_L')"
 
 
@@ -650,6 +652,9 @@ def map_joints(motion: Motion, joint_map: dict[str, str] | str | os.PathLike | N
                                 "lab markers", rules)
         if rules is not None:
             missing, why = missing_rules, "the lab marker rules find no markers for them"
+            if not set(missing) & set(LOWER_BODY):
+                why += ("; a lower-body marker set? The model reads a whole body, so a map helps only where the file "
+                        "has those markers under other names")
     if missing:
         raise FormatError(motion.source or None, f"not a humanoid rig this can map: no {', '.join(missing)} "
                                                  f"({why or 'names unknown'}); {JOINT_MAP_HINT}")
