@@ -316,9 +316,11 @@ class Stylizer:
         per output, the whole take's place)."""
         frames = [w.frame for w in where]
         if self.skeleton == "style":  # onto the style rig's shape, the rig it is written on (IK onto a LAFAN1 style
-            # clip's rig from a CMU content clip's shape: 5.7 cm mean fit error; on its own shape 0.2)
-            frames = [f if f is None or s is None or s.frame is None else replace(f, body_shape=s.frame.body_shape)
-                      for f, s in zip(frames, style)]
+            # clip's rig from a CMU content clip's shape: 5.7 cm mean fit error; on its own shape 0.2); a style clip
+            # of markers or joint positions has no rig to write on: the content's carries its bones, on its own shape
+            # (on the style's, a Xia CSV's bones onto a HumanIK rig: 6.2 cm mean fit error, 19.6 at most)
+            frames = [f if f is None or s is None or s.frame is None or s.motion.skeleton is None
+                      else replace(f, body_shape=s.frame.body_shape) for f, s in zip(frames, style)]
         positions = self.engine.to_source(normalized, [w.transform for w in where], [w.unit_scale for w in where],
                                           timings, frames)
         if self.cuts:  # (`cuts`: the clip's own length, from the start of the style's longer one)

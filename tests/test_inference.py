@@ -1893,6 +1893,28 @@ def test_skeleton_style_of_a_marker_clip_is_the_content_rig_on_its_bones(tmp_pat
                                body_lengths(from_bvh.positions, from_bvh.parents), rtol=0.02, atol=0.02)
 
 
+def test_skeleton_style_of_joint_positions_fits_another_rig(tmp_path):
+    """A style clip of joint positions (a Xia BVH written as CSV) has no rig: the content's HumanIK rig carries its
+    bones, on the content rig's own shape (where it puts its chest and neck). On the style's shape it was solved
+    6.2 cm off on average, 19.6 cm at most (0.2 / 2.5 cm on its own shape)."""
+    from dlord.formats.body.humanoid import map_joints
+
+    style, rig, out = tmp_path / "punch.csv", FIXTURES / "rigs" / "pybvh_test1.bvh", tmp_path / "out.bvh"
+    formats.write(formats.read(EXAMPLES / "angry_punch.bvh"), style)
+    result = run("stylize", "--style", style, "--content", rig, "-o", out, "--skeleton", "style", "--json")
+    assert result.exit_code == 0, result.output
+    (info,) = json.loads(result.stdout)
+    assert info["ik_error_mean_cm"] < 0.5 and info["ik_error_max_cm"] < 4, info
+
+    def limbs(path):
+        motion = formats.read(path)
+        at, p = map_joints(motion).indices, motion.positions * motion.metres_per_unit()
+        return np.array([np.median(np.linalg.norm(p[:, at[a]] - p[:, at[b]], axis=-1)) for a, b in (
+            ("left_hip", "left_knee"), ("left_knee", "left_ankle"), ("right_shoulder", "right_elbow"))])
+
+    np.testing.assert_allclose(limbs(out), limbs(style), rtol=0.02)  # the style's bones
+
+
 def test_marker_model_writes_bvh_on_a_skeleton_built_from_the_pose(tmp_path):
     """A model trained on joint positions with bones but no BVH (MHAD skeletal CSV) still writes BVH: the rest
     pose comes from the body --skeleton names, and the file re-reads with the model's joints and timing."""
