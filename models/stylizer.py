@@ -317,10 +317,10 @@ class Stylizer:
         frames = [w.frame for w in where]
         if self.skeleton == "style":  # onto the style rig's shape, the rig it is written on (IK onto a LAFAN1 style
             # clip's rig from a CMU content clip's shape: 5.7 cm mean fit error; on its own shape 0.2); a style clip
-            # of markers or joint positions has no rig to write on: the content's carries its bones, on its own shape
-            # (on the style's, a Xia CSV's bones onto a HumanIK rig: 6.2 cm mean fit error, 19.6 at most)
-            frames = [f if f is None or s is None or s.frame is None or s.motion.skeleton is None
-                      else replace(f, body_shape=s.frame.body_shape) for f, s in zip(frames, style)]
+            # of markers or joint positions has no rig: a content rig carries its bones, on its own shape (on the
+            # style's, a Xia CSV's bones onto a HumanIK rig: 6.2 cm mean fit error, 19.6 at most)
+            frames = [f if f is None or s is None or s.frame is None or on_the_content_rig(s, w)
+                      else replace(f, body_shape=s.frame.body_shape) for f, s, w in zip(frames, style, where)]
         positions = self.engine.to_source(normalized, [w.transform for w in where], [w.unit_scale for w in where],
                                           timings, frames)
         if self.cuts:  # (`cuts`: the clip's own length, from the start of the style's longer one)
@@ -778,6 +778,12 @@ class Stylizer:
             if out.feet:  # (what the file says, `_written`'s, where it was read there)
                 info.update({key: value for key, value in out.feet.items() if key not in info})
         return results
+
+
+def on_the_content_rig(style: Clip, where: Placement) -> bool:
+    """Whether --skeleton style writes the style's body on the content clip's rig: a style clip of markers or joint
+    positions (no rig of its own) and a content clip with one (a BVH, an FBX)."""
+    return style.motion.skeleton is None and where.motion is not None and where.motion.skeleton is not None
 
 
 def walks_in_place(content_reach: float | None, gait: Gait) -> bool:
