@@ -346,7 +346,9 @@ def output_body(engine: Engine, skeleton: str, class_code: np.ndarray, units: st
     """The bone lengths [J] (in `units`) an output is written with. skeleton "generated": the body the class code
     stands for (the bundle's body read-out, `Bundle.predict_body`; None for bundles without one, which keep the
     generated bones' time-median lengths); "content": the content clip's; "style": the style clips' (weighted
-    like their class codes; a style given by its label has no body, so it is refused). `frame`: the canonical
+    like their class codes; a style given by its label has no body, so it is refused), but the first one's alone
+    where it has a rig, which the output is written on at its offsets (`ik_task`: on a mix of a Xia and a
+    Bandai-Namco clip's bodies the Xia rig was solved 5 cm off on average, 15 cm at most). `frame`: the canonical
     frame of a label-only sample (a canonical-body read-out is in leg lengths)."""
     if skeleton == "content":
         return body_of(engine, content_clip, units)
@@ -357,6 +359,8 @@ def output_body(engine: Engine, skeleton: str, class_code: np.ndarray, units: st
             raise FormatError(None, f"{option} takes the style clip's body, and a style name has none: give a clip of "
                                     f"{who}, or --skeleton generated (the body the name's class code stands for) or "
                                     "--skeleton content")
+        if styles[0].motion.skeleton is not None:
+            return body_of(engine, styles[0], units)
         w = np.asarray(weights if weights else [1.0] * len(styles), float)
         bodies = np.stack([body_of(engine, c, units) for c in styles])
         return (w[:, None] * bodies).sum(0) / w.sum()

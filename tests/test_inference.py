@@ -1915,6 +1915,21 @@ def test_skeleton_style_of_joint_positions_fits_another_rig(tmp_path):
     np.testing.assert_allclose(limbs(out), limbs(style), rtol=0.02)  # the style's bones
 
 
+def test_skeleton_style_of_several_style_clips_is_the_first_ones_rig_and_body(tmp_path):
+    """--skeleton style with a Xia and a Bandai-Namco style clip: the output is written on the first clip's rig at
+    its offsets, and so on its body; the two bodies' weighted mean had been solved onto that rig 5 cm off on average,
+    15 cm at most."""
+    first, out = EXAMPLES / "neutral_jump.bvh", tmp_path / "out.bvh"
+    result = run("stylize", "--style", first, "--style", EXAMPLES / "elderly_walk.bvh", "--content", CONTENT,
+                 "-o", out, "--skeleton", "style", "--json")
+    assert result.exit_code == 0, result.output
+    (info,) = json.loads(result.stdout)
+    assert info["ik_error_mean_cm"] < 0.1 and info["ik_error_max_cm"] < 0.5, info
+    written, rig = formats.read(out), formats.read(first)
+    assert written.joint_names == rig.joint_names
+    np.testing.assert_allclose(written.skeleton.offsets, rig.skeleton.offsets, atol=1e-5)
+
+
 def test_marker_model_writes_bvh_on_a_skeleton_built_from_the_pose(tmp_path):
     """A model trained on joint positions with bones but no BVH (MHAD skeletal CSV) still writes BVH: the rest
     pose comes from the body --skeleton names, and the file re-reads with the model's joints and timing."""
