@@ -52,8 +52,9 @@ from .ui import (MAX_FRAMES, MAX_SAMPLES, SMOOTH, WORKERS, FiniteFloatRange, Joi
               show_default=True,
               help="Body the output carries: content = the content clip's rig exactly (BVH: its HIERARCHY, joints "
                    "outside the model keep their rotations); style = the style clip's (its file skeleton for BVH, "
-                   "the first --style clip's of several; a person the model never saw); generated = the body the class code stands for (the model's "
-                   "body read-out); auto = style for a model whose class is a person (MHAD / RRIS), else content. "
+                   "the first --style clip's of several; a person the model never saw); generated = the body the "
+                   "class code stands for (the model's body read-out); auto = style for a model whose class is a "
+                   "person (MHAD / RRIS), else content. "
                    "The root steps in proportion to the legs.")
 @click.option("--transfer", type=click.Choice(["auto", "decode", "residual"]), default="auto", show_default=True,
               help="residual = the content clip plus what the style changes, B + G(A's class, B) - G(B's own codes): "
