@@ -102,6 +102,10 @@ def test_a_lower_body_marker_set_is_said_to_be_one(fixtures):
         map_joints(motion)
     message = str(caught.value)
     assert "\n" not in message and "no chest, head, left_shoulder" in message and "lower-body marker set" in message
+    walk = formats.read(OSIM)
+    with pytest.raises(FormatError) as caught:  # (a whole body but for its shoulders' markers is none)
+        map_joints(walk.subset([name for name in walk.joint_names if "Acromium" not in name]))
+    assert "no left_shoulder, right_shoulder" in str(caught.value) and "lower-body" not in str(caught.value)
 
 
 def test_markers_ride_their_segments_on_the_content_clip():

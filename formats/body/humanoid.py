@@ -652,7 +652,7 @@ def map_joints(motion: Motion, joint_map: dict[str, str] | str | os.PathLike | N
                                 "lab markers", rules)
         if rules is not None:
             missing, why = missing_rules, "the lab marker rules find no markers for them"
-            if not set(missing) & set(LOWER_BODY):
+            if set(missing) == set(REQUIRED) - set(LOWER_BODY):  # (none above the pelvis)
                 why += ("; a lower-body marker set? The model reads a whole body, so a map helps only where the file "
                         "has those markers under other names")
     if missing:
