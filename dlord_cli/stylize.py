@@ -171,7 +171,8 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
         known = engine.label(value, "class")  # (any case; spaces, hyphens, underscores alike; a synonym)
         if known is not None:
             return known
-        raise FormatError(value, f"no such file, and not a style of the model ({engine.label_choices(value, 'class')})")
+        what = "is a folder, not a motion file" if Path(value).is_dir() else "no such file"
+        raise FormatError(value, f"{what}, and not a style of the model ({engine.label_choices(value, 'class')})")
 
     ready, failed = [], 0  # (style paths, content path, out, (style clips, weights, content clip))
     for number, (style_paths, content_path, out) in enumerate(jobs, 1):

@@ -74,6 +74,13 @@ def test_info_of_a_folder_is_one_error_line(tmp_path):
     assert result.exit_code == 1 and result.output.startswith(f"dlord: error: {tmp_path}: is a folder")
 
 
+def test_a_folder_given_as_style_is_said_to_be_one(tmp_path):
+    """`--style clips/` (a folder, no style's name) was 'no such file, and not a style of the model'."""
+    result = CliRunner().invoke(cli, ["stylize", "--style", str(tmp_path), "--content", str(XIA), "-o",
+                                      str(tmp_path / "out.bvh")])
+    assert result.exit_code == 1 and f"{tmp_path}: is a folder, not a motion file, and not a style" in result.output
+
+
 def test_one_or_two_frames_or_under_a_quarter_second_are_too_short_to_label():
     motion = formats.read(XIA)
     assert too_short_to_label(motion) is None
