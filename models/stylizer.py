@@ -367,6 +367,9 @@ class Stylizer:
             hips = hip_pair(names)
             if hips is not None:
                 positions = [knees_forward(p, foot_indices(names), parents, hips) for p in positions]
+            pieces = [len(ks) for ks in joined[0]] if joined is not None else [1] * len(positions)
+            positions = [p if n > 1 else self.on_its_way(p, w, fps)  # (a long take's: `along_the_take`)
+                         for p, w, n, (_, fps) in zip(positions, where, pieces, timings)]
         reaches = {id(w.motion): self.content_reach(w) for w in where}  # (once per content clip)
         if positions:
             positions, feet = self.in_place(list(positions), list(feet), where, gaits, reaches, timings, spaces)
@@ -407,6 +410,34 @@ class Stylizer:
                                                       take.motion.fps)]
         return on_the_route(out, spans(np.cumsum([len(p) for p in pieces]) - 1, fps), ways, root, floor,
                             metres_per_unit(units, self.engine.bundle.norm) or 1.0)
+
+    def on_its_way(self, output: np.ndarray, take: Placement, fps: float) -> np.ndarray:
+        """An output [T, J, 3] of one piece, its feet locked, turned about the vertical little by little so that it
+        sets off the way its content take does (over `START_WINDOW` seconds, where it goes at `WAY_SPEED` of the
+        take's speed or more there: a slow style's first shuffle has no way) and goes the take's way over the last
+        half of each (`on_the_route`). The generated walk drifts off its content's way:
+        the 266 outputs of `bench_rotations.py`, straight walks, 2-9 degrees at the median (Xia's, up to 18)."""
+        path = self.root_path(take)
+        if path is None:
+            return output
+        units, up = take.space(self.engine)
+        _, floor = floor_axes(up)
+        root = root_joint(self.engine.bundle.parents)
+
+        def spans(frames: int, rate: float) -> list[tuple[int, int]]:
+            last = frames - 1
+            return [(0, min(int(round(START_WINDOW * rate)), last)),
+                    (max(0, last - max(int(round(HEADING_WINDOW * rate)), last // 2)), last)]
+
+        kept, ways = [], []
+        for start, (a, b), (c, d) in zip((True, False), spans(len(output), fps), spans(len(path), take.motion.fps)):
+            way = (path[d] - path[c])[list(floor)]
+            went = np.linalg.norm((output[b, root] - output[a, root])[list(floor)]) * fps / max(b - a, 1)
+            if not start or went >= WAY_SPEED * np.linalg.norm(way) * take.motion.fps / max(d - c, 1):
+                kept.append((a, b))
+                ways.append(way)
+        return on_the_route(output, kept, ways, root, floor, metres_per_unit(units, self.engine.bundle.norm) or 1.0,
+                            np.radians(ROUTE_TURNS) / fps)
 
     def root_path(self, take: Placement) -> np.ndarray | None:
         """[T, 3] (float64) the path of a content take's joint that is the model's root (a lab marker file's: its
@@ -964,6 +995,11 @@ def stitched(clips: list[np.ndarray], root: int, up: str, fps: float,
 
 
 START_WINDOW = 2.0  # seconds from a long take's first frame over which `along_the_take` reads the way it sets off
+ROUTE_TURNS = 3.0  # degrees a second an output of one piece is turned at most (`on_its_way`): its feet are locked,
+# and a turn slides a planted foot about the root (a Bandai walk-turn restyled, turned 66 degrees: its stance foot
+# 0.00 -> 0.05 m/s)
+WAY_SPEED = 0.4  # of its take's speed as it sets off: an output of one piece slower there has no way there
+# (`on_its_way`: a CMU walk restyled sexy shuffled its first 2 s a step back and to the side, and was turned 60 degrees)
 SHORTEST_PIECE = 2.0  # seconds: a long take's pieces are no shorter, whatever the duration model says (`take_pieces`)
 HEADING_WINDOW, HEADING_TRAVEL = 1.0, 0.2  # the seconds to a long take's piece's end over which `on_the_route`
 # reads the way the take and its output go; the metres the root must go in them for it to have a way
@@ -976,14 +1012,15 @@ def facing(pose: np.ndarray, hips: tuple[int, int], floor) -> float:
 
 
 def on_the_route(clip: np.ndarray, spans: list[tuple[int, int]], ways: list[np.ndarray], root: int, floor,
-                 metres_per_unit: float) -> np.ndarray:
-    """A long take's output [T, J, 3] (its pieces `stitched`) turned about the vertical, little by little, so that
-    over each of its `spans` (frames a to b: the first seconds, and the `HEADING_WINDOW` seconds to each piece's
-    end) it goes the way the take went over its own (`ways`: its root's step, in the output's floor plane): its
-    route turns as the take's, where each piece's own drift of a few degrees, carried on from piece to piece, took
-    a 73-s straight walk restyled proud 40 m off to one side. The angle grows linearly from 0 at the first frame
-    from span end to span end; a span where the output or the take goes nowhere (less than `HEADING_TRAVEL`) sets
-    none."""
+                 metres_per_unit: float, fastest: float | None = None) -> np.ndarray:
+    """An output [T, J, 3] (a long take's pieces `stitched`, or one clip: `Stylizer.on_its_way`) turned about the
+    vertical, little by little, so that over each of its `spans` (frames a to b: the first seconds, and the
+    `HEADING_WINDOW` seconds to each piece's end) it goes the way the take went over its own (`ways`: its root's
+    step, in the output's floor plane): its route turns as the take's, where each piece's own drift of a few
+    degrees, carried on from piece to piece, took a 73-s straight walk restyled proud 40 m off to one side. The
+    angle grows linearly from 0 at the first frame from span end to span end; a span where the output or the take
+    goes nowhere (less than `HEADING_TRAVEL`) sets none. `fastest`: the radians a frame the angle may change at most
+    (a clip whose feet are locked: the turn slides a planted foot about the root)."""
     knots, angles = [0], [0.0]
     for (a, b), way in zip(spans, ways):
         went = (clip[b, root] - clip[a, root])[list(floor)].astype(np.float64)
@@ -993,6 +1030,10 @@ def on_the_route(clip: np.ndarray, spans: list[tuple[int, int]], ways: list[np.n
     if len(knots) == 1:
         return clip
     angles = np.unwrap(np.asarray(angles))
+    if fastest is not None:
+        for k in range(1, len(angles)):
+            reach = fastest * (knots[k] - knots[k - 1])
+            angles[k] = np.clip(angles[k], angles[k - 1] - reach, angles[k - 1] + reach)
     return _turned(np.asarray(clip, np.float32), np.interp(np.arange(len(clip)), knots, angles), root, floor)
 
 

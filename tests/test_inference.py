@@ -2119,3 +2119,21 @@ def test_a_walk_in_place_is_restyled_in_place(tmp_path):
     content, out = formats.read(in_place), formats.read(tmp_path / "out.bvh")
     away = np.abs(out.positions[:, 0, [0, 2]] - content.positions[:1, 0, [0, 2]]).max()
     assert away < 1.0, away  # Xia units (7 cm): its hips where the content's are, every frame
+
+
+def test_a_straight_walk_restyled_goes_the_way_its_content_goes(tmp_path):
+    """The generated walk drifts off its content's way (the Xia proud walk restyled normal went 6.4 degrees off,
+    elderly 4.8): an output of one piece is turned little by little, after its feet are locked, to set off and end
+    the way its content does (`Stylizer.on_its_way`), slowly enough that its planted feet stay planted."""
+    content = formats.read(CONTENT)
+
+    def heading(motion) -> float:
+        travel = motion.positions[-1, 0, [0, 2]] - motion.positions[0, 0, [0, 2]]
+        return float(np.degrees(np.arctan2(travel[1], travel[0])))
+
+    for style in ("normal", "elderly"):
+        out = tmp_path / f"{style}.bvh"
+        (info,) = json.loads(run("stylize", "--style", style, "--content", CONTENT, "-o", out, "--json").stdout)
+        off = (heading(formats.read(out)) - heading(content) + 180) % 360 - 180
+        assert abs(off) < 2.5, (style, off)
+        assert info["stance_slide"] < 0.05, info
