@@ -330,8 +330,8 @@ def reading_options(func):
                                                              "as points too; or the labels to keep, in order."),
         click.option("--units", type=click.Choice(sorted(UNIT_TO_METRES)), help="Units of the input, overriding "
                                                                                 "what the file says or dlord guesses."),
-        click.option("--up", type=click.Choice(["x", "y", "z"]), help="Up axis of the input, overriding the file's "
-                                                                       "(e.g. y for OpenSim TRC files)."),
+        click.option("--up", type=click.Choice(["x", "y", "z"]), help="Up axis of the input, overriding what the "
+                                                                       "file says or dlord reads off its body."),
     ]
     for option in reversed(options):
         wrapper = option(wrapper)

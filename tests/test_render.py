@@ -355,3 +355,10 @@ def test_inputs_of_different_rates_share_one_time_axis():
             np.testing.assert_allclose(clip.positions[k], source, atol=0.002 * np.ptp(source[:, 2]))
     for k in range(8, 13):  # past its end the shorter clip holds its last frame
         np.testing.assert_array_equal(clips[1].positions[k], clips[1].source_positions[-1])
+
+
+def test_a_frame_rate_for_a_png_sheet_is_refused(tmp_path):
+    """--fps was silently ignored for a .png key-frame sheet (it draws poses evenly over time, at no rate)."""
+    with pytest.raises(FormatError, match="frame rate is a video's"):
+        render([formats.read(XIA_SHORT)], tmp_path / "sheet.png", fps=10)
+    assert not list(tmp_path.iterdir())

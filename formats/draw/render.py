@@ -333,6 +333,8 @@ def render(motions: Sequence[Motion], path, labels: Sequence[str] | None = None,
         raise FormatError(path, f"{len(labels)} labels for {len(motions)} inputs")
     if keyframes is not None and kind != "png":
         raise FormatError(path, "key frames are drawn into a .png contact sheet, not a video")
+    if fps is not None and kind == "png":
+        raise FormatError(path, "a frame rate is a video's: a .png sheet draws --keyframes poses, evenly over time")
     if fps is not None and not fps > 0:
         raise FormatError(path, f"fps must be positive, got {fps}")
     keyframes = keyframes if keyframes is not None else DEFAULT_KEYFRAMES
