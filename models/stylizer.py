@@ -283,10 +283,11 @@ class Stylizer:
         content clip's own class code (`own_class`) and whether that clip is a piece of a longer take (`pieces`).
         `joined`: the outputs played one after another as one (a long take's pieces, a take's repetitions), over
         which --frames N is shared as their lengths without it are (`shared_frames`)."""
-        travels: dict = {}  # (once per content clip)
+        travels: dict = {}  # (once per content clip; a walk in place goes as far as its steps: `walks_in_place`)
         for w in where:
             if self.cuts and id(w.motion) not in travels:
-                travels[id(w.motion)] = w.travels(self.engine)
+                travels[id(w.motion)] = w.travels(self.engine) or walks_in_place(
+                    self.content_reach(w), content_gaits(self.engine, [w.motion], [w.joints])[0])
 
         def of(n: int, asked: int | None) -> tuple[int, float]:
             return self.timing(where[n].transform, class_code[n], content_code[n],

@@ -2119,6 +2119,13 @@ def test_a_walk_in_place_is_restyled_in_place(tmp_path):
     content, out = formats.read(in_place), formats.read(tmp_path / "out.bvh")
     away = np.abs(out.positions[:, 0, [0, 2]] - content.positions[:1, 0, [0, 2]]).max()
     assert away < 1.0, away  # Xia units (7 cm): its hips where the content's are, every frame
+    # --duration content: the style's steps at their tempo, cut to the clip's length, as a walk that travels (played
+    # in the clip's length its feet slid back 1.9 m/s, its content's 1.0)
+    result = run("stylize", "--style", "elderly", "--content", in_place, "-o", tmp_path / "cut.bvh", "--json",
+                 "--duration", "content")
+    (info,) = json.loads(result.stdout)
+    assert info["seconds"] == pytest.approx(info["content_seconds"])
+    assert info["stance_slide"] < info["content_stance_slide"], info
 
 
 def test_a_straight_walk_restyled_goes_the_way_its_content_goes(tmp_path):
