@@ -366,8 +366,9 @@ class Stylizer:
                 positions, feet = self.locked_on_the_floor(list(positions), list(feet), gaits, timings, spaces,
                                                            floored)
             hips = hip_pair(names)
-            if hips is not None:
-                positions = [knees_forward(p, foot_indices(names), parents, hips) for p in positions]
+            if hips is not None:  # (frame by frame: the clips end to end, in one call)
+                mended = knees_forward(np.concatenate(positions), foot_indices(names), parents, hips)
+                positions = np.split(mended, np.cumsum([len(p) for p in positions])[:-1])
             pieces = [len(ks) for ks in joined[0]] if joined is not None else [1] * len(positions)
             positions = [p if n > 1 else self.on_its_way(p, w, fps)  # (a long take's: `along_the_take`)
                          for p, w, n, (_, fps) in zip(positions, where, pieces, timings)]
