@@ -41,12 +41,15 @@ def positions_motion(engine: Engine, positions: np.ndarray, fps: float, units: s
 
 
 def markers_motion(positions: np.ndarray, markers: MarkerAttachment, fps: float, units: str, up_axis: str,
-                   source: str = "") -> Motion:
+                   source: str = "", content: Motion | None = None) -> Motion:
     """A lab marker content clip's markers on generated canonical joints [T, 19, 3] (`place_markers`): the file
-    a lab opens in its own tools (its marker names, units, axes), not joint centres it never measured; for a rig
-    stored as positions (`attach_points`) every point of the rig, with its tree."""
+    a lab opens in its own tools (its marker names, units, axes, and the layout of a `content` read from a Vicon
+    Nexus CSV: its `variant`), not joint centres it never measured; for a rig stored as positions
+    (`attach_points`) every point of the rig, with its tree."""
     parents = markers.parents if markers.parents is not None else np.zeros(0, np.int64)
-    return Motion(place_markers(markers, positions), list(markers.names), parents, fps, units, up_axis, source)
+    variant = content.meta.get("variant") if content is not None else None
+    return Motion(place_markers(markers, positions), list(markers.names), parents, fps, units, up_axis, source,
+                  meta={"variant": variant} if variant == "vicon" else {})
 
 
 class PriorCache:
@@ -712,7 +715,8 @@ def write_outputs(engine: Engine, outputs: list[OutputFile], skeleton: str = "ge
                                    out.style_joints, cache, angles=ext == "bvh", space=(out.units, out.up_axis))
             else:
                 shaped = positions if out.shaped else shape_body(engine, [positions], [out.body], [out.up_axis])[0]
-                results[k] = (markers_motion(shaped, out.markers, out.fps, out.units, out.up_axis, out.source)
+                results[k] = (markers_motion(shaped, out.markers, out.fps, out.units, out.up_axis, out.source,
+                                             out.content)
                               if out.markers is not None else
                               positions_motion(engine, shaped, out.fps, out.units, out.up_axis, out.source))
         except FormatError as exc:

@@ -232,6 +232,39 @@ def test_csv_vicon_equals_paired_c3d(shared_data):
     assert np.nanmax(np.abs(vicon.positions - c3d.positions)) < 0.01
 
 
+def test_a_clip_read_from_a_vicon_csv_is_written_back_in_nexus_layout(fixtures, tmp_path):
+    """A Nexus CSV's clip (meta variant "vicon") is written as a Nexus "Trajectories" section (rate, Subject:Marker
+    names, Frame / Sub Frame from 1, units), which Nexus and Mokka read back; dlord reads it as it was. Restyling a
+    lab's Nexus CSV gives that layout back too: it was dlord's own CSV, which those tools cannot open."""
+    from dataclasses import replace
+
+    from click.testing import CliRunner
+
+    from dlord.cli.main import cli
+
+    trial = formats.read(fixtures / "external" / "osim_subject01_walk1_head40.trc", allow_truncated=True)
+    names = [f"Subject:{name}" for name in trial.joint_names]
+    positions = trial.positions.copy()
+    positions[3, 2] = np.nan  # (a gap: an empty cell)
+    nexus = replace(trial, joint_names=names, positions=positions, meta={"variant": "vicon"})
+    formats.write(nexus, tmp_path / "trial.csv")
+    lines = (tmp_path / "trial.csv").read_text().splitlines()
+    assert lines[:2] == ["Trajectories", f"{trial.fps:g}"]
+    assert lines[2].split(",")[2:6] == [names[0], "", "", names[1]]
+    assert lines[3].startswith("Frame,Sub Frame,X,Y,Z,X") and lines[4].split(",")[2:5] == [trial.units] * 3
+    assert lines[5].startswith("1,0,") and lines[5 + 3].split(",")[2 + 3 * 2] == ""
+    back = formats.read(tmp_path / "trial.csv")
+    assert back.meta["variant"] == "vicon" and back.joint_names == names and back.fps == trial.fps
+    assert back.units == trial.units and same(back.positions, positions)
+    result = CliRunner().invoke(cli, ["stylize", "--style", "proud", "--content", str(tmp_path / "trial.csv"),
+                                      "-o", str(tmp_path / "out.csv"), "-q", "--up", "y"])
+    assert result.exit_code == 0, result.output
+    out = formats.read(tmp_path / "out.csv")
+    assert (tmp_path / "out.csv").read_text().startswith("Trajectories\n")
+    assert out.meta["variant"] == "vicon" and out.joint_names == names and out.units == trial.units
+    assert out.n_frames > 40 and np.isfinite(out.positions).all()
+
+
 def test_csv_vicon_trajectories_after_a_devices_section(shared_data, tmp_path):
     original = (shared_data / PYOMECA / "markers.csv").read_text()
     path = tmp_path / "full_export.csv"

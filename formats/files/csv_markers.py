@@ -241,39 +241,57 @@ def _header_lines(motion: Motion) -> str:
 STDOUT_PIECE = 8192  # characters written to stdout at a time (see `_write_rows`)
 
 
-def _write_rows(motion: Motion, handle, chunk: int = 4096, piece: int | None = None) -> None:
+def _write_rows(motion: Motion, handle, chunk: int = 4096, piece: int | None = None, vicon: bool = False) -> None:
     """Rows as '%.9g' (float32 round-trips exactly); NaN becomes an empty cell. `piece`: write the text at most
     this many characters at a time. On a pipe whose reader leaves (`| head`), one write larger than the pipe holds
     is cut short without an error by Python's buffered writer (measured: 44 of 300 runs exited 0 having written
-    part), while writes of 8 KB each get the broken pipe every time."""
+    part), while writes of 8 KB each get the broken pipe every time. `vicon`: Nexus's frame (from 1) and sub frame
+    (0) columns, not dlord's frame (from 0)."""
     flat = np.asarray(motion.positions, np.float32).reshape(motion.n_frames, -1)
+    counters = 2 if vicon else 1
     for begin in range(0, motion.n_frames, chunk):
         block = flat[begin:begin + chunk]
-        frames = np.arange(begin, begin + len(block))[:, None]
+        frames = np.arange(begin, begin + len(block))[:, None] + (1 if vicon else 0)
+        columns = [frames, np.zeros_like(frames)][:counters]
         buffer = io.StringIO()
-        np.savetxt(buffer, np.hstack([frames, block.astype(np.float64)]), fmt=["%d"] + ["%.9g"] * flat.shape[1],
-                   delimiter=",")
+        np.savetxt(buffer, np.hstack([*columns, block.astype(np.float64)]),
+                   fmt=["%d"] * counters + ["%.9g"] * flat.shape[1], delimiter=",")
         text = buffer.getvalue().replace("nan", "")
         step = piece or len(text) or 1
         for start in range(0, len(text), step):
             handle.write(text[start:start + step])
 
 
+def _vicon_header(motion: Motion) -> str:
+    """A Vicon Nexus "Trajectories" section's five header lines (rate, names, axes, units): what Nexus and Mokka
+    read back, and `_read_vicon` too."""
+    for name in motion.joint_names:
+        if any(c in name for c in ",\n\r") or not name.strip():
+            raise FormatError(None, f"marker name {name!r} cannot be a Vicon CSV column name")
+    rows = [["Trajectories"], [f"{motion.fps:.10g}"],
+            ["", ""] + [cell for name in motion.joint_names for cell in (name, "", "")],
+            ["Frame", "Sub Frame"] + ["X", "Y", "Z"] * motion.n_joints,
+            ["", ""] + [motion.units] * (3 * motion.n_joints)]
+    return "".join(",".join(row) + "\n" for row in rows)
+
+
 def write_csv_markers(motion: Motion, path) -> None:
-    """The dlord variant; path '-' streams to stdout (for pipelines), any other path is written atomically.
-    BVH End Sites are written as points "<joint>_End"."""
+    """The dlord variant, or a Vicon Nexus export's layout for a clip read from one (meta["variant"] "vicon":
+    restyling a lab's Nexus CSV gives a file its own tools open); path '-' streams to stdout (for pipelines), any
+    other path is written atomically. BVH End Sites are written as points "<joint>_End"."""
     from dlord.formats.files.bvh import with_end_sites
 
     motion = with_end_sites(motion)
-    header = _header_lines(motion)
+    vicon = motion.meta.get("variant") == "vicon"
+    header = _vicon_header(motion) if vicon else _header_lines(motion)
     if str(path) == "-":
         sys.stdout.write(header)
-        _write_rows(motion, sys.stdout, piece=STDOUT_PIECE)
+        _write_rows(motion, sys.stdout, piece=STDOUT_PIECE, vicon=vicon)
         sys.stdout.flush()
         return
     with atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8", newline="\n") as handle:
         handle.write(header)
-        _write_rows(motion, handle)
+        _write_rows(motion, handle, vicon=vicon)
 
 
 FORMATS = [FormatSpec("csv", ("csv",), reader=read_csv_markers, writer=write_csv_markers, sniff=sniff_csv_markers,
