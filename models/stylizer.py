@@ -8,8 +8,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from dlord.formats.body.contacts import (floor_axes, floor_height, grounded_share, knees_forward,
-                                         out_of_the_floor)
+from dlord.formats.body.contacts import (FLOOR_PERCENTILE, GROUNDED_NONE, floor_axes, floor_height, grounded_share,
+                                         knees_forward, out_of_the_floor)
 from dlord.formats.body.geometry import (body_lengths, convert_space, gaussian_kernel, leg_ratio, occurrences,
                                          period, root_joint, vector_lengths)
 from dlord.formats.body.joints import FOOT_JOINTS, ankle_indices, foot_indices, hip_pair
@@ -417,8 +417,8 @@ class Stylizer:
         """An output [T, J, 3] of one piece, its feet locked, turned about the vertical little by little so that it
         sets off the way its content take does (over `START_WINDOW` seconds, where it goes at `WAY_SPEED` of the
         take's speed or more there: a slow style's first shuffle has no way) and goes the take's way over the last
-        half of each (`on_the_route`). The generated walk drifts off its content's way:
-        the 266 outputs of `bench_rotations.py`, straight walks, 2-9 degrees at the median (Xia's, up to 18)."""
+        half of each (`on_the_route`), turning on its planted feet. The generated walk drifts off its content's
+        way: the 266 outputs of `bench_rotations.py`, straight walks, 2-9 degrees at the median (Xia's, up to 18)."""
         path = self.root_path(take)
         if path is None:
             return output
@@ -438,8 +438,9 @@ class Stylizer:
             if not start or went >= WAY_SPEED * np.linalg.norm(way) * take.motion.fps / max(d - c, 1):
                 kept.append((a, b))
                 ways.append(way)
-        return on_the_route(output, kept, ways, root, floor, metres_per_unit(units, self.engine.bundle.norm) or 1.0,
-                            np.radians(ROUTE_TURNS) / fps)
+        metres = metres_per_unit(units, self.engine.bundle.norm) or 1.0
+        return on_the_route(output, kept, ways, root, floor, metres, np.radians(ROUTE_TURNS) / fps,
+                            support_joints(output, foot_indices(self.engine.bundle.joint_names), root, up, metres))
 
     def root_path(self, take: Placement) -> np.ndarray | None:
         """[T, 3] (float64) the path of a content take's joint that is the model's root (a lab marker file's: its
@@ -997,9 +998,10 @@ def stitched(clips: list[np.ndarray], root: int, up: str, fps: float,
 
 
 START_WINDOW = 2.0  # seconds from a long take's first frame over which `along_the_take` reads the way it sets off
-ROUTE_TURNS = 3.0  # degrees a second an output of one piece is turned at most (`on_its_way`): its feet are locked,
-# and a turn slides a planted foot about the root (a Bandai walk-turn restyled, turned 66 degrees: its stance foot
-# 0.00 -> 0.05 m/s)
+ROUTE_TURNS = 3.0  # degrees a second an output of one piece is turned at most (`on_its_way`), on its planted feet
+# (`support_joints`): at 45 a Bandai walk-turn restyled proud turns as its content (47 and 75 degrees, against 4
+# and 25 here and 96 in the content), but the stance feet of a turn on the spot and of a HumanIK take slid 0.02-0.03
+# m/s at the median and up to 0.17 (bench_slide: 0.013-0.014, up to 0.09 here)
 WAY_SPEED = 0.4  # of its take's speed as it sets off: an output of one piece slower there has no way there
 # (`on_its_way`: a CMU walk restyled sexy shuffled its first 2 s a step back and to the side, and was turned 60 degrees)
 SHORTEST_PIECE = 2.0  # seconds: a long take's pieces are no shorter, whatever the duration model says (`take_pieces`)
@@ -1014,7 +1016,8 @@ def facing(pose: np.ndarray, hips: tuple[int, int], floor) -> float:
 
 
 def on_the_route(clip: np.ndarray, spans: list[tuple[int, int]], ways: list[np.ndarray], root: int, floor,
-                 metres_per_unit: float, fastest: float | None = None) -> np.ndarray:
+                 metres_per_unit: float, fastest: float | None = None, pivots: np.ndarray | None = None
+                 ) -> np.ndarray:
     """An output [T, J, 3] (a long take's pieces `stitched`, or one clip: `Stylizer.on_its_way`) turned about the
     vertical, little by little, so that over each of its `spans` (frames a to b: the first seconds, and the
     `HEADING_WINDOW` seconds to each piece's end) it goes the way the take went over its own (`ways`: its root's
@@ -1036,19 +1039,41 @@ def on_the_route(clip: np.ndarray, spans: list[tuple[int, int]], ways: list[np.n
         for k in range(1, len(angles)):
             reach = fastest * (knots[k] - knots[k - 1])
             angles[k] = np.clip(angles[k], angles[k - 1] - reach, angles[k - 1] + reach)
-    return _turned(np.asarray(clip, np.float32), np.interp(np.arange(len(clip)), knots, angles), root, floor)
+    return _turned(np.asarray(clip, np.float32), np.interp(np.arange(len(clip)), knots, angles), root, floor,
+                   pivots)
 
 
-def _turned(clip: np.ndarray, angles: np.ndarray, root: int, floor) -> np.ndarray:
+def support_joints(clip: np.ndarray, feet: list[int], root: int, up: str, metres: float) -> np.ndarray:
+    """[T - 1] the joint a clip [T, J, 3] stands on at each frame but its last: its foot joint (`feet`) lowest
+    over that joint's floor (its `FLOOR_PERCENTILE` level), where it is within `GROUNDED_NONE` metres of it, else the
+    root (a run's flight): what a turn of the clip keeps planted (`_turned`)."""
+    if not feet:
+        return np.full(max(len(clip) - 1, 0), root)
+    heights = clip[:-1, feet, "xyz".index(up.lower())].astype(np.float64)
+    above = (heights - np.percentile(heights, FLOOR_PERCENTILE, axis=0)) * metres
+    lowest = np.argmin(above, axis=1)
+    return np.where(above[np.arange(len(above)), lowest] <= GROUNDED_NONE, np.asarray(feet)[lowest], root)
+
+
+def _turned(clip: np.ndarray, angles: np.ndarray, root: int, floor, pivots: np.ndarray | None = None) -> np.ndarray:
     """A clip [T, J, 3] turned about the vertical by `angles` [T] (radians) at each frame: every pose about its
-    root, and the root's steps from frame to frame by the angle of the frame they go to (its first frame stays)."""
+    root, and the root's steps from frame to frame by the angle of the frame they go to (its first frame stays).
+    `pivots` [T - 1]: the joint each step turns about (a planted foot, which then stays where it is; the root where
+    none), so that a body whose feet are locked turns on them."""
     a, b = floor
     cos, sin = np.cos(angles)[:, None], np.sin(angles)[:, None]
     x, y = clip[..., a] - clip[:, root, None, a], clip[..., b] - clip[:, root, None, b]
-    steps = np.diff(clip[:, root][:, [a, b]].astype(np.float64), axis=0)
-    c, s = cos[1:, 0], sin[1:, 0]
-    path = np.concatenate([clip[:1, root][:, [a, b]], clip[0, root, [a, b]] + np.cumsum(
-        np.stack([c * steps[:, 0] - s * steps[:, 1], s * steps[:, 0] + c * steps[:, 1]], axis=1), axis=0)])
+    ground = clip[..., [a, b]].astype(np.float64)
+    frames = np.arange(len(clip) - 1)
+    pivot = ground[frames, root if pivots is None else pivots]  # [T - 1, 2]: each step's pivot, at its first frame
+
+    def rotated(k: slice, v: np.ndarray) -> np.ndarray:
+        return np.stack([cos[k, 0] * v[:, 0] - sin[k, 0] * v[:, 1], sin[k, 0] * v[:, 0] + cos[k, 0] * v[:, 1]], 1)
+
+    # the pivot stays: its offset from the root at the step's first frame turned by that frame's angle, less its
+    # offset from the root at the next frame turned by the next's (about the root: the root's step turned)
+    steps = rotated(slice(0, -1), pivot - ground[:-1, root]) - rotated(slice(1, None), pivot - ground[1:, root])
+    path = np.concatenate([ground[:1, root], ground[0, root] + np.cumsum(steps, axis=0)])
     out = clip.copy()
     out[..., a] = path[:, None, 0] + cos * x - sin * y
     out[..., b] = path[:, None, 1] + sin * x + cos * y

@@ -189,3 +189,24 @@ def test_feet_turned_in_frame_blocks_equal_one_block(monkeypatch):
             small_blocks(patch, size)
             np.testing.assert_array_equal(humanoid.onto_body(body.positions, shape), whole)
             np.testing.assert_array_equal(humanoid.onto_body(body.positions.copy(), shape, in_place=True), whole)
+
+
+def test_a_clip_turned_on_its_planted_foot_keeps_it_planted():
+    """`_turned` with `pivots`: each step turns about the joint the body stands on, which stays where it is (a
+    locked foot), where a turn about the root slid it by its distance from the root times the angle's step."""
+    from dlord.models.stylizer import _turned
+
+    frames = 50
+    clip = np.zeros((frames, 3, 3), np.float32)  # root, a planted foot, a hand; x, y the floor, z up
+    clip[:, 0] = np.stack([np.linspace(0, 1, frames), np.zeros(frames), np.ones(frames)], 1)
+    clip[:, 1] = [0.5, 0.1, 0.0]
+    clip[:, 2] = clip[:, 0] + [0.2, 0.3, 0.4]
+    angles = np.linspace(0, np.radians(20), frames)
+    on_root = _turned(clip, angles, 0, (0, 1))
+    on_foot = _turned(clip, angles, 0, (0, 1), pivots=np.ones(frames - 1, np.int64))
+    assert np.abs(on_foot[:, 1] - clip[:, 1]).max() < 1e-5  # planted
+    assert np.abs(on_root[:, 1] - clip[:, 1]).max() > 0.02
+    for out in (on_root, on_foot):  # each pose turned about its root by its frame's angle, heights kept
+        offset = out[:, 2, :2] - out[:, 0, :2]
+        np.testing.assert_allclose(np.arctan2(offset[:, 1], offset[:, 0]) - np.arctan2(0.3, 0.2), angles, atol=1e-5)
+        np.testing.assert_array_equal(out[..., 2], clip[..., 2])
