@@ -335,6 +335,7 @@ class Stylizer:
             body, style, where = [body[ks[0]] for ks in groups], [style[ks[0]] for ks in groups], joined[1]
         spaces = [w.space(self.engine) for w in where]
         feet = [None] * len(positions)
+        counts = [len(ks) for ks in joined[0]] if joined is not None else [1] * len(positions)
         if positions:  # on B's body first (the floor is B's on its own bones), feet locked or not
             ups = [up for _, up in spaces]
             positions = shape_body(self.engine, positions, body, ups)
@@ -369,13 +370,11 @@ class Stylizer:
             if hips is not None:  # (frame by frame: the clips end to end, in one call)
                 mended = knees_forward(np.concatenate(positions), foot_indices(names), parents, hips)
                 positions = np.split(mended, np.cumsum([len(p) for p in positions])[:-1])
-            pieces = [len(ks) for ks in joined[0]] if joined is not None else [1] * len(positions)
             positions = [p if n > 1 else self.on_its_way(p, w, fps)  # (a long take's: `along_the_take`)
-                         for p, w, n, (_, fps) in zip(positions, where, pieces, timings)]
+                         for p, w, n, (_, fps) in zip(positions, where, counts, timings)]
         reaches = {id(w.motion): self.content_reach(w) for w in where}  # (once per content clip)
         if positions:
             positions, feet = self.in_place(list(positions), list(feet), where, gaits, reaches, timings, spaces)
-        counts = [len(ks) for ks in joined[0]] if joined is not None else [1] * len(positions)
         return [Stylized(p, fps, units, up, w.motion, s.motion if s is not None else None, b, f, w.joints,
                          s.joints if s is not None else None, shaped=True, markers=w.markers, pieces=n,
                          content_reach=reaches[id(w.motion)])
@@ -1063,17 +1062,16 @@ def _turned(clip: np.ndarray, angles: np.ndarray, root: int, floor, pivots: np.n
     a, b = floor
     cos, sin = np.cos(angles)[:, None], np.sin(angles)[:, None]
     x, y = clip[..., a] - clip[:, root, None, a], clip[..., b] - clip[:, root, None, b]
-    ground = clip[..., [a, b]].astype(np.float64)
-    frames = np.arange(len(clip) - 1)
-    pivot = ground[frames, root if pivots is None else pivots]  # [T - 1, 2]: each step's pivot, at its first frame
+    ground = clip[:, root][:, [a, b]].astype(np.float64)  # the root's way
+    pivot = ground[:-1] if pivots is None else clip[np.arange(len(clip) - 1), pivots][:, [a, b]].astype(np.float64)
 
     def rotated(k: slice, v: np.ndarray) -> np.ndarray:
         return np.stack([cos[k, 0] * v[:, 0] - sin[k, 0] * v[:, 1], sin[k, 0] * v[:, 0] + cos[k, 0] * v[:, 1]], 1)
 
     # the pivot stays: its offset from the root at the step's first frame turned by that frame's angle, less its
     # offset from the root at the next frame turned by the next's (about the root: the root's step turned)
-    steps = rotated(slice(0, -1), pivot - ground[:-1, root]) - rotated(slice(1, None), pivot - ground[1:, root])
-    path = np.concatenate([ground[:1, root], ground[0, root] + np.cumsum(steps, axis=0)])
+    steps = rotated(slice(0, -1), pivot - ground[:-1]) - rotated(slice(1, None), pivot - ground[1:])
+    path = np.concatenate([ground[:1], ground[0] + np.cumsum(steps, axis=0)])
     out = clip.copy()
     out[..., a] = path[:, None, 0] + cos * x - sin * y
     out[..., b] = path[:, None, 1] + sin * x + cos * y
