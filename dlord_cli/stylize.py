@@ -91,8 +91,8 @@ from .ui import (MAX_FRAMES, MAX_SAMPLES, SMOOTH, WORKERS, FiniteFloatRange, Joi
 @reading_options
 @user_errors
 def command(styles, content, output, model, samples, seed, au, weights, duration, frames, fps, smooth, skeleton,
-            transfer, strength, guidance, joint_map, fix_feet, render_path, view_path, pairs, workers, device, threads, runtime,
-            as_json, quiet, force, read_options):
+            transfer, strength, guidance, joint_map, fix_feet, render_path, view_path, pairs, workers, device, threads,
+            runtime, as_json, quiet, force, read_options):
     """Take the class from --style and the content from --content and write the result.
 
     \b

@@ -445,7 +445,8 @@ def test_an_arm_the_targets_bend_a_little_backwards_is_straightened_not_broken()
     arms = {}
     for side in "LR":
         shoulder, elbow, hand = (names.index(f"{part}_{side}") for part in ("UpperArm", "LowerArm", "Hand"))
-        upper, lower = targets[frames, elbow] - targets[frames, shoulder], targets[frames, hand] - targets[frames, elbow]
+        upper = targets[frames, elbow] - targets[frames, shoulder]
+        lower = targets[frames, hand] - targets[frames, elbow]
         bend = np.arccos(np.sum(upper * lower, 1) / np.linalg.norm(upper, axis=1) / np.linalg.norm(lower, axis=1))
         across = np.cross(upper, lower)
         across /= np.linalg.norm(across, axis=1, keepdims=True)

@@ -2089,7 +2089,8 @@ def test_a_mocapbank_takes_knees_and_elbows_do_not_bend_backwards_on_its_own_rig
         for side in ("left", "right"):
             hip, knee, ankle = (p[:, joints[f"{side}_{part}"]] for part in ("hip", "knee", "ankle"))
             axis = np.cross(knee - hip, ankle - knee)
-            sine = np.linalg.norm(axis, axis=1) / np.linalg.norm(knee - hip, axis=1) / np.linalg.norm(ankle - knee, axis=1)
+            sine = (np.linalg.norm(axis, axis=1) / np.linalg.norm(knee - hip, axis=1)
+                    / np.linalg.norm(ankle - knee, axis=1))
             bent = sine > np.sin(np.radians(15))
             assert bent.sum() > 50
             assert (np.sum(axis * across, 1)[bent] > 0).all(), (style, side)

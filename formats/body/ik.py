@@ -662,11 +662,12 @@ def _straightened(world: np.ndarray, hinge_axis: np.ndarray, axis: np.ndarray, u
                   lower: np.ndarray, carried: np.ndarray) -> np.ndarray:
     """A hinge's parent's world rotation [3, 3, T] (`_keep_the_hinge`, its bone along unit `axis` [T, 3]) swung,
     where the limb shows no plane (`carried` [T]) and its carried turn leaves the hinge bending backwards (against
-    `hinge_axis`), towards the line from the joint to the limb's end (`upper` + `lower`), wholly where it bends straight back, less
-    as it bends sideways: the limb is then straight there, its end where the targets' is but for the few per cent a
-    bent limb is shorter, its hinge off the targets' by up to a quarter of the upper bone. A limb a few degrees from
-    straight bends either way on the targets from frame to frame, and the carried turn bent such an elbow backwards
-    by up to 26 degrees (an animator's skinned arm broken backwards; 1,646 frames of 266 outputs)."""
+    `hinge_axis`), towards the line from the joint to the limb's end (`upper` + `lower`), wholly where it bends
+    straight back, less as it bends sideways: the limb is then straight there, its end where the targets' is but for
+    the few per cent a bent limb is shorter, its hinge off the targets' by up to a quarter of the upper bone. A limb
+    a few degrees from straight bends either way on the targets from frame to frame, and the carried turn bent such
+    an elbow backwards by up to 26 degrees (an animator's skinned arm broken backwards; 1,646 frames of 266
+    outputs)."""
     hinge = unit_vectors(_rotate(world, hinge_axis.T).T)[0]
     across = unit_vectors(cross(axis, lower.T))[0]
     onward = (axis * lower.T).sum(1) > 0  # (nearly straight, not folded: the sine of a fold is small too)
