@@ -8,8 +8,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from dlord.formats.body.contacts import (FLOOR_PERCENTILE, GROUNDED_NONE, floor_axes, floor_height, grounded_share,
-                                         knees_forward, out_of_the_floor)
+from dlord.formats.body.contacts import (floor_axes, floor_height, grounded_share, knees_forward, out_of_the_floor,
+                                         support_joints)
 from dlord.formats.body.geometry import (body_lengths, convert_space, gaussian_kernel, leg_ratio, occurrences,
                                          period, root_joint, vector_lengths)
 from dlord.formats.body.joints import FOOT_JOINTS, ankle_indices, foot_indices, hip_pair
@@ -326,8 +326,9 @@ class Stylizer:
                                           timings, frames)
         if self.cuts:  # (`cuts`: the clip's own length, from the start of the style's longer one)
             positions = [p[:w.transform.timing(None, self.fps)[0]] for p, w in zip(positions, where)]
+        hips = hip_pair(self.engine.bundle.joint_names)
         if joined is not None and any(len(clips) > 1 for clips in joined[0]):  # (a long take's pieces, as one)
-            groups, hips = joined[0], hip_pair(self.engine.bundle.joint_names)
+            groups = joined[0]
             positions = [positions[ks[0]] if len(ks) == 1 else
                          self.along_the_take([positions[k] for k in ks], joined[1][n], timings[ks[0]][1], hips)
                          for n, ks in enumerate(groups)]
@@ -366,7 +367,6 @@ class Stylizer:
             if self.fix_feet:
                 positions, feet = self.locked_on_the_floor(list(positions), list(feet), gaits, timings, spaces,
                                                            floored)
-            hips = hip_pair(names)
             if hips is not None:  # (frame by frame: the clips end to end, in one call)
                 mended = knees_forward(np.concatenate(positions), foot_indices(names), parents, hips)
                 positions = np.split(mended, np.cumsum([len(p) for p in positions])[:-1])
@@ -1040,18 +1040,6 @@ def on_the_route(clip: np.ndarray, spans: list[tuple[int, int]], ways: list[np.n
             angles[k] = np.clip(angles[k], angles[k - 1] - reach, angles[k - 1] + reach)
     return _turned(np.asarray(clip, np.float32), np.interp(np.arange(len(clip)), knots, angles), root, floor,
                    pivots)
-
-
-def support_joints(clip: np.ndarray, feet: list[int], root: int, up: str, metres: float) -> np.ndarray:
-    """[T - 1] the joint a clip [T, J, 3] stands on at each frame but its last: its foot joint (`feet`) lowest
-    over that joint's floor (its `FLOOR_PERCENTILE` level), where it is within `GROUNDED_NONE` metres of it, else the
-    root (a run's flight): what a turn of the clip keeps planted (`_turned`)."""
-    if not feet:
-        return np.full(max(len(clip) - 1, 0), root)
-    heights = clip[:-1, feet, "xyz".index(up.lower())].astype(np.float64)
-    above = (heights - np.percentile(heights, FLOOR_PERCENTILE, axis=0)) * metres
-    lowest = np.argmin(above, axis=1)
-    return np.where(above[np.arange(len(above)), lowest] <= GROUNDED_NONE, np.asarray(feet)[lowest], root)
 
 
 def _turned(clip: np.ndarray, angles: np.ndarray, root: int, floor, pivots: np.ndarray | None = None) -> np.ndarray:

@@ -261,6 +261,21 @@ def _heights(positions: np.ndarray, foot_indices, up_axis: str, metres_per_unit,
     return height.min(axis=1) * scale[clip], first, end, scale, up
 
 
+def support_joints(positions: np.ndarray, foot_indices, root: int, up_axis: str = "z",
+                   metres_per_unit: float = 1.0) -> np.ndarray:
+    """[T - 1] the joint a clip [T, J, 3] stands on at each frame but its last: its foot joint lowest over that
+    joint's floor (`_above_floors`, of those frames), where it is within `GROUNDED_NONE` metres of it, else `root`
+    (a run's flight): what a turn of the clip keeps planted (`stylizer._turned`)."""
+    feet = list(foot_indices)
+    if not feet:
+        return np.full(max(len(positions) - 1, 0), root)
+    foot, feet = _foot_joints(positions[:-1], feet)
+    up, _ = floor_axes(up_axis)
+    above = _above_floors(foot[..., up].copy(), *clip_bounds(len(foot), None)) * metres_per_unit
+    lowest = np.argmin(above, axis=1)
+    return np.where(above[np.arange(len(above)), lowest] <= GROUNDED_NONE, np.asarray(feet)[lowest], root)
+
+
 def grounded_share(positions: np.ndarray, foot_indices, up_axis: str = "z", metres_per_unit=1.0,
                    lengths=None) -> np.ndarray:
     """[clips] The share of frames with some foot joint on its floor (within `GROUNDED_FULL`): about 1 for a walk,
