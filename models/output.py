@@ -221,8 +221,7 @@ def ik_task(engine: Engine, positions: np.ndarray, fps: float, content: Motion |
         if prior_t is not None and rig is content and hips in names:
             prior_t = root_with_the_hips(prior_t, target, content, hips, positions[:, names.index(hips)], to_up)
     feet = tuple(joints[f] for f in foot_indices(engine.bundle.joint_names) if joints[f] is not None)
-    hinges, knees = (tuple(joints[h] for h in hinge_indices(engine.bundle.joint_names, kind) if joints[h] is not None)
-                     for kind in (HINGE_JOINTS, KNEE_JOINTS))
+    hinges, knees = rig_hinges(engine.bundle.joint_names, joints)
     return IKTask(IKClip(positions, prior, prior_t, prior_m, fps, floors), names, target,
                   "targets" if skeleton == "generated" else "skeleton", to_units, to_up, angles, feet, hinges, knees)
 
@@ -315,7 +314,14 @@ def _bvh_from_pose(engine: Engine, positions, fps, content, skeleton, style, uni
     target = skeleton_from_pose(names, engine.bundle.parents, pose)
     return IKTask(IKClip(positions, fps=fps), names, target, "targets" if skeleton == "generated" else "skeleton",
                   units, up, angles, tuple(names[f] for f in foot_indices(names)),
-                  *(tuple(names[h] for h in hinge_indices(names, kind)) for kind in (HINGE_JOINTS, KNEE_JOINTS)))
+                  *rig_hinges(names, names))
+
+
+def rig_hinges(model_names: list[str], rig_names: list) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """(the rig's names of the model's elbows, of its knees: `IKTask.hinges`, `knees`), by the rig's name of each
+    model joint (`rig_names`, None where the rig has none)."""
+    return tuple(tuple(rig_names[h] for h in hinge_indices(model_names, kind) if rig_names[h] is not None)
+                 for kind in (HINGE_JOINTS, KNEE_JOINTS))
 
 
 def shape_body(engine: Engine, clips: list[np.ndarray], bodies: list, up_axes: list[str]) -> list[np.ndarray]:
