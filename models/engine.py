@@ -125,9 +125,10 @@ class Engine:
     def prepare(self, motion: Motion, joint_map=None) -> Clip:
         """Map `motion` onto the model's joints, convert units, normalize as in training. `joint_map`
         (canonical -> rig name, or a file; canonical-body models only) wins over the automatic mapping. The frames
-        before and after any point is seen are no part of the clip (`in_view`)."""
+        before and after any point is seen are no part of the clip (`in_view`), a bind pose it opens with is held at
+        its first pose (`past_the_bind_pose`)."""
         check_values(motion)
-        return self._prepare_in_view(in_view(motion), joint_map)
+        return self._prepare_in_view(past_the_bind_pose(in_view(motion)), joint_map)
 
     def _prepare_in_view(self, motion: Motion, joint_map=None) -> Clip:
         """`prepare` of a checked clip as it is (a take's piece, `frames_of`: the frames its bounds cut)."""
@@ -536,6 +537,38 @@ def in_view(motion: Motion) -> Motion:
         return motion
     seen = np.flatnonzero(~np.isnan(p).all(axis=(1, 2)))
     return _frames_of(motion, int(seen[0]), int(seen[-1]) + 1)
+
+
+# A take opens with a bind pose where its first step is at least BIND_JUMP[0] body sizes and BIND_JUMP[1] times any
+# step of the BIND_JUMP[2] seconds after it
+BIND_JUMP = (0.1, 3.0, 10.0)
+
+
+def past_the_bind_pose(motion: Motion) -> Motion:
+    """`motion` with the bind pose it opens with held at the take's first pose. CMU's BVH conversions (cgspeed's)
+    and MotionBuilder exports begin with a frame of T-pose at the take's place, facing the rig's rest way, which the
+    take jumps from: read as its start, it set the output's heading and timing (a CMU walk along +x behind such a
+    frame facing +z, restyled elderly: along +z, in half the frames). The leading frames of one pose before a step
+    that is `BIND_JUMP`; the clip itself (no copy) where it opens with none. Channels are held with the positions
+    where they are kept (a clip read for its positions only reads them again from its file, frame for frame)."""
+    p = motion.positions
+    window = p[:min(len(p), int(BIND_JUMP[2] * motion.fps) + 2)]
+    if len(window) < 4:
+        return motion
+    steps = np.fmax.reduce(np.linalg.norm(np.diff(window, axis=0), axis=-1), axis=1)  # (NaN: a frame unseen)
+    extent = np.fmax.reduce(window, axis=(0, 1)) - np.fmin.reduce(window, axis=(0, 1))
+    moved = np.flatnonzero(~(steps <= 1e-6 * np.nanmax(extent)))
+    if not len(moved) or moved[0] + 3 > len(steps):
+        return motion
+    k = int(moved[0])
+    first = p[k + 1]
+    size = float(np.nanmax(np.fmax.reduce(first, axis=0) - np.fmin.reduce(first, axis=0)))
+    after = np.fmax.reduce(steps[k + 1:])
+    if not (steps[k] >= BIND_JUMP[0] * size and steps[k] > BIND_JUMP[1] * after):
+        return motion
+    held = lambda a: None if a is None else np.concatenate([np.repeat(a[k + 1:k + 2], k + 1, axis=0), a[k + 1:]])  # noqa: E731
+    return replace(motion, positions=held(p), rotations=held(motion.rotations),
+                   translations=held(motion.translations))
 
 
 def _frames_of(motion: Motion, start: int, end: int) -> Motion:

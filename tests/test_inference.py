@@ -2145,3 +2145,27 @@ def test_a_straight_walk_restyled_goes_the_way_its_content_goes(tmp_path):
         off = (heading(formats.read(out)) - heading(content) + 180) % 360 - 180
         assert abs(off) < 2.5, (style, off)
         assert info["stance_slide"] < 0.05, info
+
+
+def test_a_bind_pose_the_take_opens_with_is_held_at_its_first_pose(engine):
+    """CMU's BVH conversions and MotionBuilder exports open with a frame of the rig's rest pose (a T-pose facing the
+    rig's rest way) at the take's place, which the take jumps from: read as the take's start it set the output's
+    heading (90 degrees off for a take that walks another way) and timing; it is held at the take's first pose."""
+    from dlord.formats.body.rotations import local_rotation_matrices
+    from dlord.formats.body.skeleton import forward_kinematics
+    walk = formats.read(CONTENT)
+    rest = np.zeros((1, walk.n_joints, 3))
+    rest_pose = forward_kinematics(walk.parents, walk.skeleton.offsets, local_rotation_matrices(walk.skeleton, rest))[0]
+    rest_pose += walk.positions[0, 0] - rest_pose[0, 0]
+    take = replace(walk, positions=np.concatenate([rest_pose.astype(np.float32), walk.positions]),
+                   rotations=np.concatenate([rest, walk.rotations]),
+                   translations=np.concatenate([walk.translations[:1], walk.translations]))
+    held = replace(walk, positions=np.concatenate([walk.positions[:1], walk.positions]),
+                   rotations=np.concatenate([walk.rotations[:1], walk.rotations]),
+                   translations=np.concatenate([walk.translations[:1], walk.translations]))
+    clip, first = engine.prepare(take), engine.prepare(held)
+    np.testing.assert_array_equal(clip.motion.positions, held.positions)
+    np.testing.assert_array_equal(clip.motion.rotations, held.rotations)
+    np.testing.assert_allclose(clip.normalized, first.normalized, atol=1e-6)
+    assert clip.transform.yaw == pytest.approx(first.transform.yaw, abs=1e-6)
+    assert engine.prepare(walk).motion is walk  # a take that opens with its own motion is as it was read
