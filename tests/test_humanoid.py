@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import replace
 
 import numpy as np
@@ -164,6 +165,23 @@ def test_up_axis_is_where_the_head_is(up, rotation):
     turned = replace(y_up, positions=y_up.positions @ np.array(rotation, np.float32).T)
     assert detect_up_axis(turned, map_joints(turned)) == up
     assert_a_body(to_canonical(turned)[0])
+
+
+@pytest.mark.parametrize("path", list(FIXTURE_RIGS), ids=lambda p: p.name)
+def test_a_rig_whose_names_swap_its_sides_maps_as_its_toes_point(path):
+    """A rig whose Left and Right names are on the other side of the body (named from the viewer's place, a take
+    mirrored with its names kept) faced backwards as named: its sides are those the toes say; a user's map stays."""
+    motion = formats.read(path)
+    swap = {"left": "right", "right": "left", "Left": "Right", "Right": "Left", "LEFT": "RIGHT", "RIGHT": "LEFT",
+            "_L": "_R", "_R": "_L", "_l": "_r", "_r": "_l", "L_": "R_", "R_": "L_"}
+    pattern = re.compile("|".join(sorted(map(re.escape, swap), key=len, reverse=True)))
+    swapped = replace(motion, joint_names=[pattern.sub(lambda m: swap[m.group()], n) for n in motion.joint_names])
+    as_named, as_swapped = map_joints(motion), map_joints(swapped)
+    assert as_swapped.indices == as_named.indices
+    assert all("toes point" in h for c, h in as_swapped.how.items() if c.startswith(("left_", "right_")))
+    assert not any("toes point" in h for h in as_named.how.values())
+    user = {"left_hip": swapped.joint_names[as_named.indices["right_hip"]]}
+    assert map_joints(swapped, user).indices["left_hip"] == as_named.indices["right_hip"]
 
 
 @pytest.mark.parametrize("path", list(FIXTURE_RIGS), ids=lambda p: p.name)

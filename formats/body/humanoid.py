@@ -660,6 +660,7 @@ def map_joints(motion: Motion, joint_map: dict[str, str] | str | os.PathLike | N
                                                  f"({why or 'names unknown'}); {JOINT_MAP_HINT}")
     if parents is not None:
         _past_placeholders(motion, found, how, parents, lengths)
+    _sides_as_the_toes_point(motion, found, how)
     order = {c: found[c] for c in CANONICAL_NAMES if c in found}
     _one_joint_each(motion, order, how, origin)
     _each_seen(motion, order)
@@ -709,6 +710,38 @@ def _past_placeholders(motion: Motion, found: dict, how: dict, parents: np.ndarr
             del found[joint], how[joint]
         else:
             found[joint], how[joint] = bone, f"{how[joint]}, past a placeholder"
+
+
+SIDES_SWAPPED = 0.8  # of frames in which a rig's named left hip is on the body's right: its names' sides are swapped
+
+
+def _sides_as_the_toes_point(motion: Motion, found: dict, how: dict) -> None:
+    """Left and right as the toes say where a rig's names say the other way (sides named from the viewer's place,
+    a take mirrored with its names kept): read as named, the body faced backwards and its walk was restyled going
+    the other way (a CMU walk with its Left and Right names swapped, restyled elderly: 18 units towards -63
+    degrees, the take 68 towards +90). In each frame the body's left is up (ankles -> head) x forward (ankles ->
+    toes); where the named left hip is on the right in `SIDES_SWAPPED` of the frames (at most ~500 read), every
+    left / right pair is swapped. A user's map is left as it is."""
+    need = ("head", "left_hip", "right_hip", "left_ankle", "right_ankle", "left_toe", "right_toe")
+    pairs = [(c, "right" + c[4:]) for c in CANONICAL_NAMES if c.startswith("left_")]
+    if any(c not in found for c in need) or any(how.get(c) == "user map" for pair in pairs for c in pair):
+        return
+    p = motion.positions[::max(1, motion.n_frames // 500)].astype(np.float64)
+    at = {c: p[:, found[c]] for c in need}
+    ankles = (at["left_ankle"] + at["right_ankle"]) / 2
+    left = np.cross(at["head"] - ankles, (at["left_toe"] + at["right_toe"]) / 2 - ankles)
+    side = np.einsum("ta,ta->t", at["left_hip"] - at["right_hip"], left)
+    side = side[np.isfinite(side)]
+    if not len(side) or np.mean(side < 0) < SIDES_SWAPPED:
+        return
+    for a, b in pairs:
+        for c in (a, b):
+            if c in how:
+                how[c] = f"{how[c]}, sides as the toes point"
+        fa, fb, ha, hb = found.pop(a, None), found.pop(b, None), how.pop(a, None), how.pop(b, None)
+        for c, j, h in ((b, fa, ha), (a, fb, hb)):
+            if j is not None:
+                found[c], how[c] = j, h
 
 
 _LEGS = tuple(f"{side}_{j}" for side in ("left", "right") for j in ("hip", "knee", "ankle"))
