@@ -167,6 +167,20 @@ def test_up_axis_is_where_the_head_is(up, rotation):
     assert_a_body(to_canonical(turned)[0])
 
 
+@pytest.mark.parametrize("up", ["y", "z"])
+def test_a_body_standing_head_down_along_its_axis_is_refused_in_one_line(up):
+    """A file whose up axis points down (a camera's Y-down frame) stands along no axis dlord reads: read along
+    another (x), a Y-down CMU walk was restyled as a 0.6-s clip lying down. Refused, naming the axis; an up axis the
+    user gives is read as given."""
+    y_up = formats.read(RIGS / "lafan1_gmr_walk1_subject1_cut8.bvh")
+    turn = {"y": [[1, 0, 0], [0, -1, 0], [0, 0, -1]], "z": [[1, 0, 0], [0, 0, 1], [0, -1, 0]]}[up]
+    down = replace(y_up, positions=y_up.positions @ np.array(turn, np.float32).T, meta={})
+    assert detect_up_axis(down, map_joints(down)) == up
+    with pytest.raises(FormatError, match=f"head down along {up}"):
+        to_canonical(down)
+    to_canonical(replace(down, meta={"up_declared": up}))
+
+
 @pytest.mark.parametrize("path", list(FIXTURE_RIGS), ids=lambda p: p.name)
 def test_a_rig_whose_names_swap_its_sides_maps_as_its_toes_point(path):
     """A rig whose Left and Right names are on the other side of the body (named from the viewer's place, a take

@@ -766,9 +766,15 @@ def _legs(p: np.ndarray) -> float:
 
 
 def detect_up_axis(motion: Motion, mapping: JointMapping) -> str:
-    """The axis the head stands above the ankles along (time median), 'x', 'y' or 'z'."""
+    """The axis the head stands above the ankles along (time median), 'x', 'y' or 'z'; of a body head down (a
+    file whose up axis points down), the axis it stands along upside down, which `to_canonical` refuses."""
+    return "xyz"[int(np.nanargmax(np.abs(_head_above_ankles(motion, mapping))))]
+
+
+def _head_above_ankles(motion: Motion, mapping: JointMapping) -> np.ndarray:
+    """[3] the head less the ankles' middle, time median."""
     p = _tracks(motion, mapping, ("left_ankle", "right_ankle", "head"))
-    return "xyz"[int(np.nanargmax(nanmedian(p[:, 2] - p[:, :2].mean(axis=1), axis=0)))]
+    return nanmedian(p[:, 2] - p[:, :2].mean(axis=1), axis=0)
 
 
 def _tracks(motion: Motion, mapping: JointMapping, joints) -> np.ndarray:
@@ -820,10 +826,16 @@ def to_canonical(motion: Motion, mapping: JointMapping | None = None, units: str
                  up: str | None = None) -> tuple[Motion, CanonicalFrame]:
     """The canonical joints of `motion` in the canonical frame (module docstring), and what undoes it.
     units / up override the motion's (a reader's guess); the up axis is otherwise the one the user gave
-    (motion.meta["up_declared"], `--up`), else the one the body stands along (`detect_up_axis`); optional joints
-    the rig lacks are NaN."""
+    (motion.meta["up_declared"], `--up`), else the one the body stands along (`detect_up_axis`; refused, in one
+    line, where it stands head down along it); optional joints the rig lacks are NaN."""
     mapping = mapping or map_joints(motion)
+    given = up or motion.meta.get("up_declared")
     up = (up or mapping_up_axis(motion, mapping)).lower()
+    if not given and _head_above_ankles(motion, mapping)["xyz".index(up)] < 0:
+        # (read along another axis, a camera's Y-down walk was restyled as a 0.6-s clip lying along x)
+        raise FormatError(motion.source or None, f"the body stands head down along {up} (its head below its feet): "
+                                                 f"an up axis of -{up}, such as a camera's Y-down frame, which dlord "
+                                                 f"does not read: turn the clip over")
     units = units or motion.units
     index = [mapping.indices.get(c, -1) for c in CANONICAL_NAMES]
     absent = np.array(index) < 0
