@@ -566,7 +566,8 @@ def past_the_bind_pose(motion: Motion) -> Motion:
     after = np.fmax.reduce(steps[k + 1:])
     if not (steps[k] >= BIND_JUMP[0] * size and steps[k] > BIND_JUMP[1] * after):
         return motion
-    held = lambda a: None if a is None else np.concatenate([np.repeat(a[k + 1:k + 2], k + 1, axis=0), a[k + 1:]])  # noqa: E731
+    def held(a):
+        return None if a is None else np.concatenate([np.repeat(a[k + 1:k + 2], k + 1, axis=0), a[k + 1:]])
     return replace(motion, positions=held(p), rotations=held(motion.rotations),
                    translations=held(motion.translations))
 
