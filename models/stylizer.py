@@ -11,7 +11,7 @@ import numpy as np
 from dlord.formats.body.contacts import (floor_axes, floor_height, grounded_share, knees_forward, out_of_the_floor,
                                          support_joints)
 from dlord.formats.body.geometry import (body_lengths, convert_space, gaussian_kernel, leg_ratio, occurrences,
-                                         period, root_joint, vector_lengths)
+                                         period, root_joint, smoothed_clips, vector_lengths)
 from dlord.formats.body.joints import FOOT_JOINTS, ankle_indices, foot_indices, hip_pair
 from dlord.formats.body.markersets import MarkerAttachment
 from dlord.formats.body.normalize import ClipTransform
@@ -424,6 +424,8 @@ class Stylizer:
         units, up = take.space(self.engine)
         _, floor = floor_axes(up)
         root = root_joint(self.engine.bundle.parents)
+        metres = metres_per_unit(units, self.engine.bundle.norm) or 1.0
+        follow = self.its_turns(output, path[:, list(floor)], take.motion.fps, fps, floor, metres)
 
         def spans(frames: int, rate: float) -> list[tuple[int, int]]:
             last = frames - 1
@@ -434,12 +436,41 @@ class Stylizer:
         for start, (a, b), (c, d) in zip((True, False), spans(len(output), fps), spans(len(path), take.motion.fps)):
             way = (path[d] - path[c])[list(floor)]
             went = np.linalg.norm((output[b, root] - output[a, root])[list(floor)]) * fps / max(b - a, 1)
-            if not start or went >= WAY_SPEED * np.linalg.norm(way) * take.motion.fps / max(d - c, 1):
+            if (start and went >= WAY_SPEED * np.linalg.norm(way) * take.motion.fps / max(d - c, 1)
+                    or not start and follow is None):  # (a take that turns: its turns, not its last way)
                 kept.append((a, b))
                 ways.append(way)
-        metres = metres_per_unit(units, self.engine.bundle.norm) or 1.0
         return on_the_route(output, kept, ways, root, floor, metres, np.radians(ROUTE_TURNS) / fps,
-                            support_joints(output, foot_indices(self.engine.bundle.joint_names), root, up, metres))
+                            support_joints(output, foot_indices(self.engine.bundle.joint_names), root, up, metres),
+                            follow)
+
+    def its_turns(self, output: np.ndarray, path: np.ndarray, take_fps: float, fps: float, floor,
+                  metres: float) -> np.ndarray | None:
+        """[T] radians an output [T, J, 3] of a content take that turns (`TAKE_TURNS` or more from its middle to its
+        end; its root `path` [T', 2] on the floor plane) is turned by at each frame beyond what `on_the_route`'s
+        knots give, after `START_WINDOW` seconds: the take's turn since then less the output's own (its hips'
+        facing, which a slowed walk keeps where its way is lost), as fast as the take turns and `ROUTE_TURNS` more.
+        Styles whose walks the model learnt straight drop a walk-turn's turn (96 degrees in a Bandai take, 2-22
+        restyled proud, sexy, angry, childlike or depressed). None for a take that does not turn so, or stands."""
+        hips = hip_pair(self.engine.bundle.joint_names)
+        travel = travel_headings(path, take_fps, metres)
+        if hips is None or travel is None or len(output) < 3:
+            return None
+        headings, going = travel
+        if abs(headings[-1] - headings[len(path) // 2]) < np.radians(TAKE_TURNS) or going.mean() < TAKE_GOES:
+            return None  # (a punch's step: its way is any way)
+        frames = np.arange(len(output))
+        take = np.interp(np.linspace(0, len(path) - 1, len(output)), np.arange(len(path)), headings)
+        line = output[:, hips[1]] - output[:, hips[0]]
+        own = smoothed_clips(np.unwrap(np.arctan2(line[:, floor[1]], line[:, floor[0]]).astype(np.float64))[:, None],
+                             HEADING_WINDOW * fps / 4)[:, 0]
+        start = min(int(round(START_WINDOW * fps)), len(output) - 1)
+        wanted = np.where(frames > start, (take - take[start]) - (own - own[start]), 0.0)
+        reach = np.radians(ROUTE_TURNS) / fps + np.abs(np.diff(take, prepend=take[0]))
+        follow = np.zeros(len(output))
+        for t in range(start + 1, len(output)):
+            follow[t] = np.clip(wanted[t], follow[t - 1] - reach[t], follow[t - 1] + reach[t])
+        return follow
 
     def root_path(self, take: Placement) -> np.ndarray | None:
         """[T, 3] (float64) the path of a content take's joint that is the model's root (a lab marker file's: its
@@ -1004,6 +1035,8 @@ ROUTE_TURNS = 3.0  # degrees a second an output of one piece is turned at most (
 WAY_SPEED = 0.4  # of its take's speed as it sets off: an output of one piece slower there has no way there
 # (`on_its_way`: a CMU walk restyled sexy shuffled its first 2 s a step back and to the side, and was turned 60 degrees)
 SHORTEST_PIECE = 2.0  # seconds: a long take's pieces are no shorter, whatever the duration model says (`take_pieces`)
+TAKE_TURNS = 30.0  # degrees a content take turns from its middle to its end for its output to turn as it turns,
+TAKE_GOES = 0.8  # where it goes `HEADING_TRAVEL` a `HEADING_WINDOW` in this share of its frames (`Stylizer.its_turns`)
 HEADING_WINDOW, HEADING_TRAVEL = 1.0, 0.2  # the seconds to a long take's piece's end over which `on_the_route`
 # reads the way the take and its output go; the metres the root must go in them for it to have a way
 
@@ -1014,9 +1047,24 @@ def facing(pose: np.ndarray, hips: tuple[int, int], floor) -> float:
     return float(np.arctan2(line[1], line[0]))
 
 
+def travel_headings(path: np.ndarray, fps: float, metres_per_unit: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """([T] the unwrapped angle (radians) of the way a root path [T, 2] (floor plane) goes over the `HEADING_WINDOW`
+    about each frame, held over the frames where it goes less than `HEADING_TRAVEL` there; [T] whether it goes that
+    far), or None where it never does."""
+    half = max(1, int(round(HEADING_WINDOW * fps / 2)))
+    frames = np.arange(len(path))
+    went = (path[np.minimum(frames + half, len(path) - 1)] - path[np.maximum(frames - half, 0)]).astype(np.float64)
+    going = np.linalg.norm(went, axis=1) * metres_per_unit >= HEADING_TRAVEL
+    moving = np.flatnonzero(going)
+    if not len(moving):
+        return None
+    angles = np.unwrap(np.arctan2(went[moving, 1], went[moving, 0]))
+    return angles[np.clip(np.searchsorted(moving, frames), 0, len(moving) - 1)], going
+
+
 def on_the_route(clip: np.ndarray, spans: list[tuple[int, int]], ways: list[np.ndarray], root: int, floor,
-                 metres_per_unit: float, fastest: float | None = None, pivots: np.ndarray | None = None
-                 ) -> np.ndarray:
+                 metres_per_unit: float, fastest: float | None = None, pivots: np.ndarray | None = None,
+                 follow: np.ndarray | None = None) -> np.ndarray:
     """An output [T, J, 3] (a long take's pieces `stitched`, or one clip: `Stylizer.on_its_way`) turned about the
     vertical, little by little, so that over each of its `spans` (frames a to b: the first seconds, and the
     `HEADING_WINDOW` seconds to each piece's end) it goes the way the take went over its own (`ways`: its root's
@@ -1024,22 +1072,23 @@ def on_the_route(clip: np.ndarray, spans: list[tuple[int, int]], ways: list[np.n
     degrees, carried on from piece to piece, took a 73-s straight walk restyled proud 40 m off to one side. The
     angle grows linearly from 0 at the first frame from span end to span end; a span where the output or the take
     goes nowhere (less than `HEADING_TRAVEL`) sets none. `fastest`: the radians a frame the angle may change at most
-    (a clip whose feet are locked: the turn slides a planted foot about the root)."""
+    (a clip whose feet are locked: the turn slides a planted foot about the root). `follow` [T]: radians each frame
+    is turned by beyond that (`Stylizer.its_turns`)."""
     knots, angles = [0], [0.0]
     for (a, b), way in zip(spans, ways):
         went = (clip[b, root] - clip[a, root])[list(floor)].astype(np.float64)
         if min(np.linalg.norm(went), np.linalg.norm(way)) * metres_per_unit >= HEADING_TRAVEL:
             knots.append(b)
             angles.append(float(np.arctan2(way[1], way[0]) - np.arctan2(went[1], went[0])))
-    if len(knots) == 1:
+    if len(knots) == 1 and follow is None:
         return clip
     angles = np.unwrap(np.asarray(angles))
     if fastest is not None:
         for k in range(1, len(angles)):
             reach = fastest * (knots[k] - knots[k - 1])
             angles[k] = np.clip(angles[k], angles[k - 1] - reach, angles[k - 1] + reach)
-    return _turned(np.asarray(clip, np.float32), np.interp(np.arange(len(clip)), knots, angles), root, floor,
-                   pivots)
+    turned = np.interp(np.arange(len(clip)), knots, angles) + (0.0 if follow is None else follow)
+    return _turned(np.asarray(clip, np.float32), turned, root, floor, pivots)
 
 
 def _turned(clip: np.ndarray, angles: np.ndarray, root: int, floor, pivots: np.ndarray | None = None) -> np.ndarray:

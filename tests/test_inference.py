@@ -18,6 +18,7 @@ from dlord import formats
 from dlord.formats import Motion
 from dlord.cli.main import cli
 from dlord.formats.body.geometry import bone_lengths
+from dlord.formats.body.humanoid import map_joints
 from tests.conftest import FIXTURES, ROOT, SHARED_DATA
 
 pytest.importorskip("torch")
@@ -765,7 +766,6 @@ def test_encode_takes_a_joint_map_for_a_rig_the_mapping_cannot_place(tmp_path):
     """A rig's joint positions under names nothing goes by (j0, j1, ...) and without a tree map only by a
     --joint-map: encode takes one as stylize does (it had no such option), and the clip encodes as the named rig
     it was written from; a map naming no joint of any clip is said in one line, as stylize says it."""
-    from dlord.formats.body.humanoid import map_joints
 
     lafan = FIXTURES / "rigs" / "lafan1_gmr_walk1_subject1_cut8.bvh"
     named = formats.read(lafan, channels=False)
@@ -2169,3 +2169,25 @@ def test_a_bind_pose_the_take_opens_with_is_held_at_its_first_pose(engine):
     np.testing.assert_allclose(clip.normalized, first.normalized, atol=1e-6)
     assert clip.transform.yaw == pytest.approx(first.transform.yaw, abs=1e-6)
     assert engine.prepare(walk).motion is walk  # a take that opens with its own motion is as it was read
+
+
+BANDAI_TURN = BANDAI_WALK.with_name("dataset-2_walk-turn-right_normal_003.bvh")
+
+
+@pytest.mark.skipif(not BANDAI_TURN.exists(), reason="needs ../shared/data (a Bandai-Namco test walk-turn)")
+def test_a_walk_turn_restyled_by_a_style_learnt_on_straight_walks_turns_as_its_content(tmp_path):
+    """Styles the model learnt only on straight walks (Xia's) dropped a walk-turn's turn: the Bandai take turns its
+    hips 100 degrees, restyled proud 12. An output of a take that turns is turned as its take turns
+    (`Stylizer.its_turns`), on its planted feet."""
+    def turn(motion) -> float:  # the hips' facing over the last second less over the first, degrees
+        mapping = map_joints(motion).indices
+        line = motion.positions[:, mapping["left_hip"]] - motion.positions[:, mapping["right_hip"]]
+        angle = np.degrees(np.unwrap(np.arctan2(line[:, 0], line[:, 2])))
+        second = int(motion.fps)
+        return float(angle[-second:].mean() - angle[:second].mean())
+
+    content = turn(formats.read(BANDAI_TURN))
+    out = tmp_path / "proud.bvh"
+    (info,) = json.loads(run("stylize", "--style", "proud", "--content", BANDAI_TURN, "-o", out, "--json").stdout)
+    assert abs(turn(formats.read(out)) - content) < 15, (turn(formats.read(out)), content)
+    assert info["stance_slide"] < 0.05, info
