@@ -624,3 +624,20 @@ def test_trc_keeps_the_rate_and_up_axis_it_was_written_with(fixtures, tmp_path):
         rate = float(dict(zip(lines[1].split("\t"), lines[2].split("\t")))["DataRate"])
         rows = np.array([[float(cell) for cell in line.split("\t")[:2]] for line in lines[6:]])
         np.testing.assert_allclose(rows[:, 1], (rows[:, 0] - 1) / rate, atol=1e-6)
+
+
+def test_a_c3d_without_y_screen_stands_along_its_markers_up_axis(markers, tmp_path):
+    """A C3D that records no POINT:Y_SCREEN is read along the axis its markers stand along, as a TRC is (a Y-up
+    OpenSim walk saved as such a C3D was read Z-up: drawn lying, restyled 1.4 m off its start)."""
+    motion = formats.read(markers / "osim_subject01_walk1.trc")
+    c3d = ezc3d.c3d()
+    c3d["parameters"]["POINT"]["RATE"]["value"] = [motion.fps]
+    c3d["parameters"]["POINT"]["LABELS"]["value"] = list(motion.joint_names)
+    c3d["parameters"]["POINT"]["UNITS"]["value"] = ["mm"]
+    points = np.ones((4, motion.n_joints, motion.n_frames))
+    points[:3] = np.nan_to_num(motion.positions).transpose(2, 1, 0)
+    c3d["data"]["points"] = points
+    c3d.write(str(tmp_path / "y_up.c3d"))
+    again = formats.read(tmp_path / "y_up.c3d")
+    assert (again.up_axis, again.meta["up_guessed"]) == ("y", "y")
+    assert formats.read(tmp_path / "y_up.c3d", up_axis="z").up_axis == "z"  # (the user's word)

@@ -14,7 +14,8 @@ What the reader returns:
   ANGLES, FORCES, MOMENTS, POWERS, ...; the standard group names when TYPE_GROUPS is absent) are dropped and
   listed in meta["excluded_points"]. `markers="all"` keeps every point, a list of labels keeps those, in order.
 - fps from POINT:RATE, units from POINT:UNITS, up axis from POINT:Y_SCREEN where the file has it (what
-  `write_c3d` writes), else "z" (the C3D lab convention), unless `up_axis=` is given.
+  `write_c3d` writes), else the one its markers stand along where they map (`body_space`, as the TRC reader;
+  meta["up_guessed"]), else "z" (the C3D lab convention), unless `up_axis=` is given.
 - the joint tree from POINT:DLORD_PARENTS (DLORD_PARENTS2, ... past 255 points, as LABELS2), which `write_c3d`
   records for a rig (a BVH's joints and End Sites): each point's parent index, -1 for a root. A file without a
   valid one holds unconnected markers (parents = []).
@@ -225,10 +226,10 @@ def _units(strings: dict) -> str:
         raw, raw or "unknown")
 
 
-def _screen_up(strings: dict) -> str:
-    """The up axis POINT:Y_SCREEN names ("+Y" -> "y"), else "z" (the C3D lab convention)."""
+def _screen_up(strings: dict) -> str | None:
+    """The up axis POINT:Y_SCREEN names ("+Y" -> "y"), None where it names none."""
     axis = (strings.get("Y_SCREEN") or [""])[0].strip().lstrip("+-").lower()
-    return axis if axis in ("x", "y", "z") else "z"
+    return axis if axis in ("x", "y", "z") else None
 
 
 def read_c3d(path: Path, *, markers: str | list[str] | None = None, up_axis: str | None = None,
@@ -285,15 +286,21 @@ def read_c3d(path: Path, *, markers: str | list[str] | None = None, up_axis: str
         raise FormatError(path, "no marker points left after excluding model outputs (pass --markers all to keep "
                                 "them)")
     tree = recorded_tree(_continued(parsed.get("tree", {}), "DLORD_PARENTS", used), used)
+    up_axis = up_axis or _screen_up(parsed["strings"])
     motion = Motion(
         positions=xyz, joint_names=labels, parents=tree if tree is not None else np.zeros(0, np.int64),
-        fps=parsed["rate"], units=_units(parsed["strings"]), up_axis=up_axis or _screen_up(parsed["strings"]),
-        source=str(path), meta=meta,
+        fps=parsed["rate"], units=_units(parsed["strings"]), up_axis=up_axis or "z", source=str(path), meta=meta,
     )
     if keep != list(range(used)):  # the points kept (a recorded tree: each hung from its nearest kept ancestor)
         motion = replace(motion.subset([labels[i] for i in keep]), meta=meta)
         if not (motion.parents >= 0).any():
             motion.parents = np.zeros(0, np.int64)
+    if up_axis is None:  # (a Y-up file without Y_SCREEN was read Z-up: drawn lying, restyled off its start)
+        from dlord.formats.body.humanoid import body_space
+
+        space = body_space(motion)
+        if space is not None:
+            motion.up_axis = meta["up_guessed"] = space[1]
     return motion
 
 
