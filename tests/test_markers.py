@@ -641,3 +641,19 @@ def test_a_c3d_without_y_screen_stands_along_its_markers_up_axis(markers, tmp_pa
     again = formats.read(tmp_path / "y_up.c3d")
     assert (again.up_axis, again.meta["up_guessed"]) == ("y", "y")
     assert formats.read(tmp_path / "y_up.c3d", up_axis="z").up_axis == "z"  # (the user's word)
+
+
+def test_a_plain_csv_table_takes_the_units_and_up_axis_its_body_shows(markers, tmp_path):
+    """A table of x, y, z columns says neither units nor up axis: a lab's Z-up markers in mm were read 'unknown'
+    and Y-up (drawn lying; restyled, metres to foot locking); now what its body shows, as a BVH's or a TRC's."""
+    motion = formats.read(markers / "osim_subject01_walk1.trc")
+    z_up = motion.positions[..., [0, 2, 1]] * np.array([1, -1, 1])  # (x, y, z) Y-up -> (x, -z, y) Z-up
+    header = "time," + ",".join(f"{n}.x,{n}.y,{n}.z" for n in motion.joint_names)
+    rows = [f"{t / motion.fps:.5f}," + ",".join("" if np.isnan(v) else f"{v:.3f}" for v in frame.ravel())
+            for t, frame in enumerate(z_up)]
+    (tmp_path / "plain.csv").write_text("\n".join([header, *rows]) + "\n")
+    again = formats.read(tmp_path / "plain.csv")
+    assert (again.units, again.up_axis) == ("mm", "z")
+    assert (again.meta["units_guessed"], again.meta["up_guessed"]) == ("mm", "z")
+    given = formats.read(tmp_path / "plain.csv", units="cm", up_axis="y")  # (the user's word)
+    assert (given.units, given.up_axis) == ("cm", "y") and "up_guessed" not in given.meta

@@ -7,7 +7,9 @@ Variants, told apart by the first lines:
           (Vicon lab convention) unless `up_axis=` is given.
   table   a header row of optional index columns (time, frame, sub frame) followed by coordinate columns named
           NAME<sep>x, NAME<sep>y, NAME<sep>z with <sep> one of . _ : or a space - e.g. the Berkeley MHAD skeletal
-          CSV "time,Hips.x,Hips.y,Hips.z,...". fps comes from the time column ((n-1) / duration).
+          CSV "time,Hips.x,Hips.y,Hips.z,...". fps comes from the time column ((n-1) / duration); units and up
+          axis, which the table does not say, from the body where it maps (`body_space`; meta["units_guessed"],
+          ["up_guessed"]), else unknown and "y".
   dlord   what `write_csv_markers` writes: the table variant ("frame,NAME_x,NAME_y,NAME_z,...") after comment
           lines "# key: value" holding fps, units, up_axis and parents, so a written file re-reads the same.
 Options (all variants): fps=, units=, up_axis= override what the file says.
@@ -145,10 +147,19 @@ def _read_table(path: Path, lines: list[str], fps, units, up_axis) -> Motion:
         fps = _fps_from_time(path, data[:, lowered.index("time" if "time" in lowered else "t")])
     if fps is None:
         raise FormatError(path, "no frame rate: add a '# fps: N' line or a time column, or give fps=")
-    units = units or comments.get("units", "unknown")
-    up_axis = _axis(path, up_axis or comments.get("up_axis", "y"))
-    return Motion(positions=positions, joint_names=names, parents=parents, fps=fps, units=units, up_axis=up_axis,
-                  source=str(path), meta=meta)
+    units = units or comments.get("units")
+    up_axis = up_axis or comments.get("up_axis")
+    motion = Motion(positions=positions, joint_names=names, parents=parents, fps=fps, units=units or "unknown",
+                    up_axis=_axis(path, up_axis or "y"), source=str(path), meta=meta)
+    if units is None or up_axis is None:  # a plain table: what its body says (a Z-up lab's was read Y-up, lying)
+        from dlord.formats.body.humanoid import body_space
+
+        space = body_space(motion)
+        if space is not None and units is None and space[0] != "unknown":
+            motion.units = meta["units_guessed"] = space[0]
+        if space is not None and up_axis is None:
+            motion.up_axis = meta["up_guessed"] = space[1]
+    return motion
 
 
 def _read_vicon(path: Path, lines: list[str], fps, units, up_axis) -> Motion:
