@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 
 from dlord.formats.body.humanoid import (CANONICAL_NAMES, PITCH, SHAPE_SIZE, CanonicalFrame, JointMapping,
-                                        canonical_body, from_canonical, map_joints, names_a_joint, onto_body,
-                                        without_pitch)
+                                        canonical_body, from_canonical, in_body_space, map_joints, names_a_joint,
+                                        onto_body, without_pitch)
 from dlord.formats.body.geometry import body_hierarchy, body_lengths, clip_slices, median
 from dlord.formats.body.markersets import MarkerAttachment, attach_markers, attach_points
 from dlord.formats.body.joints import find_joint
@@ -172,6 +172,7 @@ class Engine:
             except FormatError:
                 raise exc from None
         body, frame = canonical_body(motion, mapping)
+        motion = in_body_space(motion, frame)
         # the rig's own body (its canonical joints back in its frame), before the positions are reshaped in place
         # below: a long clip is held once
         lengths = body_lengths(body.positions, body_parents(self), lambda block: from_canonical(block, frame))

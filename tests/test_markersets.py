@@ -245,3 +245,24 @@ def test_the_frames_before_and_after_the_subject_is_seen_are_no_part_of_the_clip
     assert clip.motion.n_frames == walk.n_frames
     np.testing.assert_array_equal(clip.normalized, seen.normalized)
     np.testing.assert_allclose(engine.encode([clip]).content, engine.encode([seen]).content, atol=1e-6)
+
+
+@needs_model
+def test_a_clip_labelled_in_another_space_than_its_body_is_written_in_its_bodys(tmp_path):
+    """A file whose label says another up axis than its body stands along (a C3D's Y_SCREEN of +Z on a Y-up take,
+    a plain CSV's y on a Z-up lab's), and no units, is restyled and written in the space its body was read in:
+    the output is the one of the file labelled right (it was put 0.3-1.4 m off its start, labelled as the file,
+    and its feet, in 'unknown' units taken as metres, were never locked)."""
+    from dataclasses import replace
+
+    engine = Engine.load()
+    right = formats.read(OSIM)
+    wrong = replace(right, up_axis="z", units="unknown")
+    outs = []
+    for k, content in enumerate((right, wrong)):
+        clip = engine.prepare(content)
+        stylizer = Stylizer(engine)
+        out = stylizer.stylize([(["elderly"], None, clip)], seed=0)[0][0]
+        outs.append(stylizer.write(out, str(tmp_path / f"out{k}.trc"))[1])
+    assert (outs[1].up_axis, outs[1].units) == ("y", "mm")
+    np.testing.assert_allclose(outs[1].positions, outs[0].positions, atol=0.01)

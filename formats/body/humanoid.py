@@ -880,6 +880,19 @@ def to_canonical(motion: Motion, mapping: JointMapping | None = None, units: str
                   fps=motion.fps, units="leg", up_axis="z", source=motion.source), frame
 
 
+def in_body_space(motion: Motion, frame: CanonicalFrame) -> Motion:
+    """`motion` labelled with the space `to_canonical` read its body in, what its outputs are written in: the up
+    axis it stands along where the file's label says another (a C3D's Y_SCREEN of +Z on a Y-up take, a plain CSV's
+    y on a Z-up lab's: restyled, it was put 0.3-1.4 m off its start, its Y_SCREEN the label's), and where the file
+    names no units those its leg's length suggests (`frame` too; unknown units are metres to foot locking, which
+    then found no contact)."""
+    if frame.units == "unknown":
+        frame.units = guess_units(frame.leg_length, "leg")
+    if (motion.units, motion.up_axis) == (frame.units, frame.up_axis):
+        return motion
+    return replace(motion, units=frame.units, up_axis=frame.up_axis)
+
+
 def _filled_joints(motion: Motion, index: list[int], absent: np.ndarray, blocks) -> np.ndarray | None:
     """The mapped joints [T, 19, 3] (float64) with their missing samples interpolated (held at the ends), as a
     marker file's joint centres are, where a rig stored as positions (a CSV of joints) has gaps; None where it has
