@@ -60,13 +60,25 @@ class Placement:
         """Whether the content clip goes somewhere (its root at least `TRAVELLING` m/s over the floor, first frame
         to last: `retarget.root_travel`): a walk, a run or a forward jump, which a cut at the style's tempo keeps,
         not a punch or a kick on the spot, whose action a cut would lose."""
-        if self.motion is None or self.joints is None or self.motion.n_frames < 2:
+        path = self.root_path(engine)
+        if path is None or len(path) < 2:  # (a marker file's pelvis centre, which is no marker, counts: `root_path`)
             return False
-        name = self.joints[root_joint(engine.bundle.parents)]
-        if name not in self.motion.joint_names:
-            return False
-        return net_travel(self.motion.positions, self.motion.joint_names.index(name), self.motion.units,
-                          self.motion.up_axis, engine.bundle.norm) / self.motion.duration >= TRAVELLING
+        return net_travel(path[:, None], 0, self.motion.units, self.motion.up_axis,
+                          engine.bundle.norm) / self.motion.duration >= TRAVELLING
+
+    def root_path(self, engine: Engine) -> np.ndarray | None:
+        """[T, 3] (float64) the path of the content take's joint that is the model's root (a lab marker file's: its
+        pelvis centre, `MarkerRules.centres`), in its units and axes; None where it has none."""
+        motion, root = self.motion, root_joint(engine.bundle.parents)
+        if motion is None:
+            return None
+        if self.mapping is not None and self.mapping.markers is not None:
+            return self.mapping.markers.centres(motion.positions)[:, CANONICAL_NAMES.index(
+                engine.bundle.joint_names[root])]
+        name = self.joints[root] if self.joints is not None else None
+        if name not in motion.joint_names:
+            return None
+        return motion.positions[:, motion.joint_names.index(name)].astype(np.float64)
 
     def space(self, engine: Engine) -> tuple[str, str]:
         """(units, up axis) the output is in: the clip's, a label sample's frame, else the model's own."""
@@ -384,7 +396,7 @@ class Stylizer:
     def content_reach(self, where: Placement) -> float | None:
         """The farthest a content clip's root (a marker file's pelvis centre) goes over the floor from where it
         starts (`reach`), metres; None without a clip or a root."""
-        path = self.root_path(where)
+        path = where.root_path(self.engine)
         if path is None or len(path) < 2:
             return None
         return reach(path[:, None], 0, where.motion.units, where.motion.up_axis, self.engine.bundle.norm)
@@ -397,7 +409,7 @@ class Stylizer:
         units, up = take.space(self.engine)
         root = root_joint(self.engine.bundle.parents)
         out = stitched(pieces, root, up, fps, hips)
-        path = self.root_path(take)
+        path = take.root_path(self.engine)
         if path is None:
             return out
         _, floor = floor_axes(up)
@@ -418,7 +430,7 @@ class Stylizer:
         take's speed or more there: a slow style's first shuffle has no way) and goes the take's way over the last
         half of each (`on_the_route`), turning on its planted feet. The generated walk drifts off its content's
         way: the 266 outputs of `bench_rotations.py`, straight walks, 2-9 degrees at the median (Xia's, up to 18)."""
-        path = self.root_path(take)
+        path = take.root_path(self.engine)
         if path is None:
             return output
         units, up = take.space(self.engine)
@@ -471,20 +483,6 @@ class Stylizer:
         for t in range(start + 1, len(output)):
             follow[t] = np.clip(wanted[t], follow[t - 1] - reach[t], follow[t - 1] + reach[t])
         return follow
-
-    def root_path(self, take: Placement) -> np.ndarray | None:
-        """[T, 3] (float64) the path of a content take's joint that is the model's root (a lab marker file's: its
-        pelvis centre, `MarkerRules.centres`), in its units and axes; None where it has none."""
-        motion, root = take.motion, root_joint(self.engine.bundle.parents)
-        if motion is None:
-            return None
-        if take.mapping is not None and take.mapping.markers is not None:
-            return take.mapping.markers.centres(motion.positions)[:, CANONICAL_NAMES.index(
-                self.engine.bundle.joint_names[root])]
-        name = take.joints[root] if take.joints is not None else None
-        if name not in motion.joint_names:
-            return None
-        return motion.positions[:, motion.joint_names.index(name)].astype(np.float64)
 
     def in_place(self, positions: list, feet: list, where: list[Placement], gaits: list[Gait], reaches: dict,
                  timings: list, spaces: list) -> tuple[list, list]:
@@ -693,7 +691,7 @@ class Stylizer:
         longer than the model's usual longest clip."""
         motion, where = clip.motion, Placement.of(clip)
         once = (1, motion.duration)
-        path = self.root_path(where)
+        path = where.root_path(self.engine)
         joints = self.joint_paths(where)
         if path is None or joints is None or motion.n_frames < 4:
             return once

@@ -266,3 +266,18 @@ def test_a_clip_labelled_in_another_space_than_its_body_is_written_in_its_bodys(
         outs.append(stylizer.write(out, str(tmp_path / f"out{k}.trc"))[1])
     assert (outs[1].up_axis, outs[1].units) == ("y", "mm")
     np.testing.assert_allclose(outs[1].positions, outs[0].positions, atol=0.01)
+
+
+@needs_model
+def test_a_marker_walk_travels_as_a_rig_s_walk_does(shared_data):
+    """A lab marker walk goes somewhere (its pelvis centre, which is no marker, goes), so --duration content cuts
+    the style's walk to its length at the style's tempo: a marker file's never travelled, and its steps were played
+    faster (the Plug-in Gait walk restyled elderly: 11 left heel strikes in 3.15 s at 2 m/s, the content's 3)."""
+    from dlord.models.stylizer import Placement
+
+    path = shared_data / PIG
+    if not path.exists():
+        pytest.skip(f"{path} is absent")
+    engine = Engine.load()
+    walk = Placement.of(engine.prepare(formats.read(path)))
+    assert walk.mapping.markers is not None and walk.travels(engine)
