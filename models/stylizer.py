@@ -108,6 +108,7 @@ class Stylized:
     pieces: int = 1  # the long take's pieces it was restyled in (`Stylizer.take_pieces`)
     repeated: bool = False  # those pieces are its take's repetitions, each restyled as a take (`repeated_takes`)
     content_reach: float | None = None  # metres its content clip's root goes from where it starts (`root_path`)
+    content_travels: bool = False  # its content clip goes somewhere (`Placement.travels`): a short walk's reach
 
 
 class Stylizer:
@@ -389,7 +390,7 @@ class Stylizer:
             positions, feet = self.in_place(list(positions), list(feet), where, gaits, reaches, timings, spaces)
         return [Stylized(p, fps, units, up, w.motion, s.motion if s is not None else None, b, f, w.joints,
                          s.joints if s is not None else None, shaped=True, markers=w.markers, pieces=n,
-                         content_reach=reaches[id(w.motion)])
+                         content_reach=reaches[id(w.motion)], content_travels=w.travels(self.engine))
                 for p, (_, fps), (units, up), w, b, s, f, n in zip(positions, timings, spaces, where, body, style,
                                                                    feet, counts)]
 
@@ -836,7 +837,8 @@ class Stylizer:
                 if out.content_reach is not None:
                     info["content_reach_m"] = out.content_reach
                     info["leaves_the_spot"] = (out.content_reach < ON_THE_SPOT <= info["reach_m"] / 2
-                                               and info["reach_m"] >= TRAVELLING * info["seconds"])
+                                               and info["reach_m"] >= TRAVELLING * info["seconds"]
+                                               and not out.content_travels)
             if out.feet:  # (what the file says, `_written`'s, where it was read there)
                 info.update({key: value for key, value in out.feet.items() if key not in info})
         return results
@@ -875,7 +877,8 @@ REPEATS = 0.8  # the correlation of a take's pose with itself one repetition lat
 ON_THE_SPOT = 1.0  # metres: a content clip whose root never goes this far from where it starts is on the spot, and
 # an output of it that goes twice as far, at `TRAVELLING` m/s at least, leaves it (`reach`): an action the model
 # does not know read as one that travels (a Mixamo turn on the spot, its root 0.9 m from its start at most, read as
-# walk-turn-left: outputs 3.3-7.5 m; Bandai-Namco's bows restyled 0.2-1.1 m; a walk there and back is no spot)
+# walk-turn-left: outputs 3.3-7.5 m; Bandai-Namco's bows restyled 0.2-1.1 m; a walk there and back is no spot, nor
+# a walk under a second long, which goes less far, but at a walk's speed: `Placement.travels`)
 TRAVELLING = 0.3  # m/s of a content clip's root, first frame to last: it goes somewhere (the Xia subset's walks
 # 0.9-1.4, runs 1.4-2.3, forward jumps 0.6-0.9; its punches and kicks 0.02-0.10)
 

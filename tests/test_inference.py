@@ -2191,3 +2191,17 @@ def test_a_walk_turn_restyled_by_a_style_learnt_on_straight_walks_turns_as_its_c
     (info,) = json.loads(run("stylize", "--style", "proud", "--content", BANDAI_TURN, "-o", out, "--json").stdout)
     assert abs(turn(formats.read(out)) - content) < 15, (turn(formats.read(out)), content)
     assert info["stance_slide"] < 0.05, info
+
+
+def test_a_walk_under_a_second_is_no_content_on_the_spot(tmp_path):
+    """A trial of a walk under a second goes less than a metre, at a walk's speed: restyled, its output walks on
+    and was warned of as an action the model does not know that travels (a 0.8-s Plug-in Gait walk: 0.9 m)."""
+    walk = formats.read(CONTENT)
+    short = replace(walk, positions=walk.positions[:int(0.8 * walk.fps)], skeleton=None, rotations=None)
+    formats.write(short, tmp_path / "short.csv")
+    result = run("stylize", "--style", "proud", "--content", tmp_path / "short.csv", "-o", tmp_path / "out.csv",
+                 "--json")
+    assert result.exit_code == 0, result.output
+    (info,) = json.loads(result.stdout)
+    assert info["content_reach_m"] < 1.0 and info["reach_m"] > 2.0 and not info["leaves_the_spot"], info
+    assert "stays within" not in result.stderr
