@@ -281,3 +281,18 @@ def test_a_marker_walk_travels_as_a_rig_s_walk_does(shared_data):
     engine = Engine.load()
     walk = Placement.of(engine.prepare(formats.read(path)))
     assert walk.mapping.markers is not None and walk.travels(engine)
+
+
+def test_two_subjects_in_one_file_map_the_first_one_s_body():
+    """A Vicon trial of two people ('Anna:LASI', 'Bob:LASI') maps the first one's markers: the rules read every
+    marker of a name and made one body of both (a chest between them; restyled, a head 2.9 m up)."""
+    from dlord.formats import Motion
+
+    one = formats.read(OSIM)
+    other = one.positions + np.array([0.0, 0.0, 2000.0], np.float32)  # (Y-up: 2 m aside)
+    two = Motion(np.concatenate([one.positions, other], axis=1), [f"Anna:{n}" for n in one.joint_names]
+                 + [f"Bob:{n}" for n in one.joint_names], np.zeros(0, np.int64), one.fps, one.units, one.up_axis)
+    rules = map_joints(two).markers
+    assert all(two.joint_names[i].startswith("Anna:") for rule in rules.rules.values() for i in rule.markers)
+    np.testing.assert_allclose(rules.centres(two.positions), map_joints(one).markers.centres(one.positions),
+                               atol=1e-3)

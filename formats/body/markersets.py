@@ -190,6 +190,18 @@ def _landmarks(names: list[str], present: np.ndarray) -> dict[str, list[int]]:
     return found
 
 
+def _one_subject(names: list[str], present: np.ndarray) -> np.ndarray:
+    """`present` kept to one subject's markers where a file holds several ('Anna:LASI', 'Bob:LASI': two people in
+    one Vicon trial), the first whose markers are lab landmarks: the rules read every marker of a name, and made
+    one body of both (a chest between them, a head 2.9 m up)."""
+    subjects = [n.rsplit(":", 1)[0] if ":" in n else "" for n in names]
+    landmarks = [i for i, k in enumerate(_landmarks(names, present).values()) for i in k]
+    if len({subjects[i] for i in landmarks}) < 2:
+        return present
+    first = subjects[min(landmarks)]
+    return present & (np.array(subjects) == first)
+
+
 def _file_metres(motion, width: float) -> float:
     """Metres per file unit: the reader's units, else the one that makes the ASIS width a pelvis's (0.15-0.45 m)."""
     known = metres_per_unit(motion.units)
@@ -205,7 +217,7 @@ def match_markers(motion, given: dict[str, int] | None = None) -> tuple[MarkerRu
 
     names = list(motion.joint_names)
     p = motion.positions.astype(np.float64)
-    marks = _landmarks(names, np.isfinite(p).all(axis=-1).any(axis=0))
+    marks = _landmarks(names, _one_subject(names, np.isfinite(p).all(axis=-1).any(axis=0)))
     if not any(k.endswith(("asis", "knee_lat", "ankle_lat", "shoulder")) for k in marks):
         return None, []
     rules = {c: Rule("mean", (i,), "user map") for c, i in (given or {}).items()}
