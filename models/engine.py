@@ -17,7 +17,7 @@ from dlord.formats.body.humanoid import (CANONICAL_NAMES, PITCH, SHAPE_SIZE, Can
                                         canonical_body, from_canonical, in_body_space, map_joints, names_a_joint,
                                         onto_body, without_pitch)
 from dlord.formats.body.geometry import body_hierarchy, body_lengths, clip_slices, median
-from dlord.formats.body.markersets import MarkerAttachment, attach_markers, attach_points
+from dlord.formats.body.markersets import MarkerAttachment, attach_markers, attach_points, first_subject
 from dlord.formats.body.joints import find_joint
 from dlord.formats.body.normalize import ClipTransform, Normalizer, NormStats
 from dlord.formats.errors import FormatError
@@ -128,7 +128,7 @@ class Engine:
         before and after any point is seen are no part of the clip (`in_view`), a bind pose it opens with is held at
         its first pose (`past_the_bind_pose`)."""
         check_values(motion)
-        return self._prepare_in_view(past_the_bind_pose(in_view(motion)), joint_map)
+        return self._prepare_in_view(past_the_bind_pose(in_view(first_subject(motion))), joint_map)
 
     def _prepare_in_view(self, motion: Motion, joint_map=None) -> Clip:
         """`prepare` of a checked clip as it is (a take's piece, `frames_of`: the frames its bounds cut)."""
@@ -224,7 +224,10 @@ class Engine:
 
     def input_warning(self, motion: Motion, role: str) -> str | None:
         """What a user is warned of for a style or content clip (`role`): a pose or a cut too short to label
-        (`too_short_to_label`: the style, or the action, it gives is a guess); else None."""
+        (`too_short_to_label`: the style, or the action, it gives is a guess), a file of several subjects (the first
+        one's markers are read: `first_subject`); else None."""
+        if subjects := motion.meta.get("subjects"):
+            return f"it holds {len(subjects)} subjects ({', '.join(subjects)}): {subjects[0]}'s markers are read"
         guess = "the style it gives is a guess" if role == "style" else "the action it gives is a guess"
         return too_short_to_label(motion, guess)
 

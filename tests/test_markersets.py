@@ -296,3 +296,21 @@ def test_two_subjects_in_one_file_map_the_first_one_s_body():
     assert all(two.joint_names[i].startswith("Anna:") for rule in rules.rules.values() for i in rule.markers)
     np.testing.assert_allclose(rules.centres(two.positions), map_joints(one).markers.centres(one.positions),
                                atol=1e-3)
+
+
+@needs_model
+def test_two_subjects_in_one_file_restyle_the_first_one_alone(tmp_path):
+    """Restyled, a two-person trial's second subject rode the first one's segments 2 m aside (some of its markers
+    under the floor): the output carries the first subject's markers, and the user is told which was read."""
+    from dlord.formats import Motion
+
+    one = formats.read(OSIM)
+    other = one.positions + np.array([0.0, 0.0, 2000.0], np.float32)
+    two = Motion(np.concatenate([one.positions, other], axis=1), [f"Anna:{n}" for n in one.joint_names]
+                 + [f"Bob:{n}" for n in one.joint_names], np.zeros(0, np.int64), one.fps, one.units, one.up_axis)
+    formats.write(two, tmp_path / "two.trc")
+    result = CliRunner().invoke(cli, ["stylize", "--style", "elderly", "--content", str(tmp_path / "two.trc"),
+                                      "-o", str(tmp_path / "out.trc"), "--seed", "1"])
+    assert result.exit_code == 0, result.output
+    assert "2 subjects (Anna, Bob): Anna's markers are read" in result.stderr
+    assert formats.read(tmp_path / "out.trc").joint_names == [f"Anna:{n}" for n in one.joint_names]

@@ -190,16 +190,34 @@ def _landmarks(names: list[str], present: np.ndarray) -> dict[str, list[int]]:
     return found
 
 
+def _subjects(names: list[str], present: np.ndarray) -> tuple[list[str], list[str]]:
+    """(each marker's subject, its prefix: 'Anna' of 'Anna:LASI'; the subjects whose markers are lab landmarks,
+    in the order of their first landmark)."""
+    subjects = [n.rsplit(":", 1)[0] if ":" in n else "" for n in names]
+    landmarks = sorted(i for k in _landmarks(names, present).values() for i in k)
+    return subjects, list(dict.fromkeys(subjects[i] for i in landmarks))
+
+
 def _one_subject(names: list[str], present: np.ndarray) -> np.ndarray:
     """`present` kept to one subject's markers where a file holds several ('Anna:LASI', 'Bob:LASI': two people in
     one Vicon trial), the first whose markers are lab landmarks: the rules read every marker of a name, and made
     one body of both (a chest between them, a head 2.9 m up)."""
-    subjects = [n.rsplit(":", 1)[0] if ":" in n else "" for n in names]
-    landmarks = [i for i, k in enumerate(_landmarks(names, present).values()) for i in k]
-    if len({subjects[i] for i in landmarks}) < 2:
-        return present
-    first = subjects[min(landmarks)]
-    return present & (np.array(subjects) == first)
+    subjects, bodies = _subjects(names, present)
+    return present if len(bodies) < 2 else present & (np.array(subjects) == bodies[0])
+
+
+def first_subject(motion):
+    """`motion` with the first subject's markers only where a file holds several (`_one_subject`), the subjects
+    named in meta["subjects"]: the others rode the first one's segments in its outputs (2 m aside, some under the
+    floor)."""
+    names = list(motion.joint_names)
+    if not any(":" in n for n in names):
+        return motion
+    subjects, bodies = _subjects(names, np.isfinite(motion.positions).all(axis=-1).any(axis=0))
+    if len(bodies) < 2:
+        return motion
+    kept = motion.subset([n for n, s in zip(names, subjects) if s == bodies[0]])
+    return replace(kept, meta={**motion.meta, "subjects": bodies})
 
 
 def _file_metres(motion, width: float) -> float:
