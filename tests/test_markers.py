@@ -146,6 +146,8 @@ def test_c3d_model_outputs_excluded_by_default(shared_data):
     assert "LKneeAngles" in everything.joint_names and "LKneeAngles" not in default.joint_names
     assert "LKneeAngles" in default.meta["excluded_points"] and "LAnklePower" in default.meta["excluded_points"]
     assert default.n_joints + len(default.meta["excluded_points"]) == 193 and "LASI" in default.joint_names
+    # (in no group: restyled, the centre of mass rode a segment and its floor projection left the floor)
+    assert {"CentreOfMass", "CentreOfMassFloor"} <= set(default.meta["excluded_points"])
     chosen = formats.read(path, markers=["RASI", "LASI"])
     assert chosen.joint_names == ["RASI", "LASI"]
     assert same(chosen.positions[:, 1], everything.positions[:, everything.joint_index("LASI")])

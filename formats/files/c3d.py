@@ -11,7 +11,8 @@ What the reader returns:
 - labels from POINT:LABELS, LABELS2, ... (the first POINT:USED of them); blank labels become "point<N>" and
   repeated labels get "_2", "_3" so names stay unique.
 - by default only markers: points named in the model-output groups that POINT:TYPE_GROUPS lists (Plug-in-Gait
-  ANGLES, FORCES, MOMENTS, POWERS, ...; the standard group names when TYPE_GROUPS is absent) are dropped and
+  ANGLES, FORCES, MOMENTS, POWERS, ...; the standard group names when TYPE_GROUPS is absent; Plug-in Gait's
+  CentreOfMass and CentreOfMassFloor, in none) are dropped and
   listed in meta["excluded_points"]. `markers="all"` keeps every point, a list of labels keeps those, in order.
 - fps from POINT:RATE, units from POINT:UNITS, up axis from POINT:Y_SCREEN where the file has it (what
   `write_c3d` writes), else the one its markers stand along where they map (`body_space`, as the TRC reader;
@@ -48,6 +49,9 @@ EZC3D_TIMEOUT_S = 5.0  # then py-c3d tries (BKINtechnologies.c3d: ~25 s in ezc3d
 _PROCESSORS = {84: "Intel", 85: "DEC", 86: "MIPS"}
 # Parameter names under POINT that list model outputs stored as points (used when TYPE_GROUPS is absent).
 _STANDARD_TYPE_GROUPS = ("ANGLES", "FORCES", "MOMENTS", "POWERS", "SCALARS", "REACTIONS")
+# model outputs a file lists in no group: Plug-in Gait's centre of mass and its floor projection, which a restyled
+# body's markers carried on a segment (the floor point off the floor)
+_UNGROUPED_OUTPUTS = ("centreofmass", "centreofmassfloor", "centerofmass", "centerofmassfloor")
 
 
 # ---------------------------------------------------------------------------------------------- the child's work
@@ -270,7 +274,8 @@ def read_c3d(path: Path, *, markers: str | list[str] | None = None, up_axis: str
     labels = unique_labels([str(v).strip() for v in _continued(parsed["strings"], "LABELS", used)])
     labels += [f"point{i + 1}" for i in range(len(labels), used)]
     groups = _type_groups(parsed["strings"])
-    model_outputs = {label for names in groups.values() for label in names}
+    model_outputs = {label for names in groups.values() for label in names} | {
+        label for label in labels if label.rsplit(":", 1)[-1].lower() in _UNGROUPED_OUTPUTS}
     if markers is None:
         keep = [i for i, label in enumerate(labels) if label not in model_outputs]
         meta["excluded_points"] = [labels[i] for i in range(used) if labels[i] in model_outputs]
