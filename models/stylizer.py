@@ -459,8 +459,8 @@ class Stylizer:
 
     def its_turns(self, output: np.ndarray, path: np.ndarray, take_fps: float, fps: float, floor,
                   metres: float) -> np.ndarray | None:
-        """[T] radians an output [T, J, 3] of a content take that turns (`TAKE_TURNS` or more from its middle to its
-        end; its root `path` [T', 2] on the floor plane) is turned by at each frame beyond what `on_the_route`'s
+        """[T] radians an output [T, J, 3] of a content take that turns (`TAKE_TURNS` or more from `START_WINDOW`
+        seconds to its end; its root `path` [T', 2] on the floor plane) is turned by at each frame beyond what `on_the_route`'s
         knots give, after `START_WINDOW` seconds: the take's turn since then less the output's own (its hips'
         facing, which a slowed walk keeps where its way is lost), as fast as the take turns and `ROUTE_TURNS` more.
         Styles whose walks the model learnt straight drop a walk-turn's turn (96 degrees in a Bandai take, 2-22
@@ -470,7 +470,8 @@ class Stylizer:
         if hips is None or travel is None or len(output) < 3:
             return None
         headings, going = travel
-        if abs(headings[-1] - headings[len(path) // 2]) < np.radians(TAKE_TURNS) or going.mean() < TAKE_GOES:
+        began = headings[min(int(round(START_WINDOW * take_fps)), len(path) - 1)]
+        if abs(headings[-1] - began) < np.radians(TAKE_TURNS) or going.mean() < TAKE_GOES:
             return None  # (a punch's step: its way is any way)
         frames = np.arange(len(output))
         take = np.interp(np.linspace(0, len(path) - 1, len(output)), np.arange(len(path)), headings)
@@ -1036,7 +1037,7 @@ ROUTE_TURNS = 3.0  # degrees a second an output of one piece is turned at most (
 WAY_SPEED = 0.4  # of its take's speed as it sets off: an output of one piece slower there has no way there
 # (`on_its_way`: a CMU walk restyled sexy shuffled its first 2 s a step back and to the side, and was turned 60 degrees)
 SHORTEST_PIECE = 2.0  # seconds: a long take's pieces are no shorter, whatever the duration model says (`take_pieces`)
-TAKE_TURNS = 30.0  # degrees a content take turns from its middle to its end for its output to turn as it turns,
+TAKE_TURNS = 30.0  # degrees a content take turns after its first seconds for its output to turn as it turns,
 TAKE_GOES = 0.8  # where it goes `HEADING_TRAVEL` a `HEADING_WINDOW` in this share of its frames (`Stylizer.its_turns`)
 HEADING_WINDOW, HEADING_TRAVEL = 1.0, 0.2  # the seconds to a long take's piece's end over which `on_the_route`
 # reads the way the take and its output go; the metres the root must go in them for it to have a way
