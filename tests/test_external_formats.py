@@ -15,6 +15,8 @@ from dlord.formats.files.bvh import read_bvh
 from dlord.formats.files.c3d import _parse
 from dlord.formats.files.read_options import ReadOptions
 
+from tests.fbx_ascii import write_fbx
+
 READING_COMMANDS = ["info", "convert", "preprocess", "render", "export", "view", "stylize", "encode", "sample"]
 
 
@@ -208,6 +210,20 @@ def test_geno_fbx_matches_its_bvh(shared_data, tmp_path):
     out = tmp_path / "geno.bvh"
     assert run("convert", folder / "lafan1resolved_Geno_bind.fbx", "-o", out).exit_code == 0
     assert np.abs(_by_name(read_bvh(out), fbx.joint_names) - fbx.positions).max() < 1e-4 * height
+
+
+def test_an_animated_mixamo_fbx_reads_every_time_on_its_rig(fixtures, tmp_path):
+    """The binding crashed where an evaluated scene went before its node wrappers: `dlord convert` of this 69-frame
+    take failed about one run in two ("FBX parser crashed (signal 11, SIGSEGV): the file is corrupt")."""
+    pytest.importorskip("ufbx", reason="FBX needs the ufbx package (pip install 'dlord[fbx]')")
+    bvh = read_bvh(fixtures / "rigs" / "bvhpython_test_freebvh.bvh")
+    path = write_fbx(bvh, tmp_path / "mixamo_take.fbx")
+    for k in range(16):  # (it fell with the address layout: one run is not enough to see it)
+        result = run("convert", path, "-o", tmp_path / f"take{k}.bvh")
+        assert result.exit_code == 0, result.output
+    fbx = formats.read(path)
+    assert (fbx.n_frames, fbx.fps, fbx.units, fbx.up_axis) == (69, 30.0, "cm", "y")
+    assert np.abs(_by_name(bvh, fbx.joint_names) - fbx.positions).max() < 1e-5 * bvh.meta["height"]
 
 
 def test_fbx_errors_are_one_line(fixtures, tmp_path, monkeypatch):

@@ -17,7 +17,8 @@ What the reader returns:
   (largest change / body height).
 
 Why a child process: the binding (0.0.x) crashes when a node's wrapper is created twice; this module creates each
-once and keeps it alive, and parses in a forked child like C3D (`parse_isolated`), so a crash fails one file.
+once and keeps it alive, lets every wrapper of a scene go before the scene (`_world_matrices`), and parses in a
+forked child like C3D (`parse_isolated`), so a crash fails one file.
 """
 from __future__ import annotations
 
@@ -50,6 +51,11 @@ def _parse(path: Path) -> dict:
     import ufbx
 
     scene = ufbx.load_file(str(path), ignore_embedded=True)
+    return _read_scene(scene, path)  # its wrappers go before `scene` does (`_world_matrices`)
+
+
+def _read_scene(scene, path: Path) -> dict:
+    """`_parse`'s answer from a loaded scene, whose wrappers (nodes, settings, takes) all go when this returns."""
     nodes = list(scene.nodes)  # one wrapper per node, kept alive: a second wrapper of a node crashes the binding
     bones = [i for i, node in enumerate(nodes) if int(node.attrib_type) == _BONE_TYPE]
     if not bones:
@@ -64,16 +70,21 @@ def _parse(path: Path) -> dict:
     if stacks:
         begin, end = float(stacks[0].time_begin), float(stacks[0].time_end)
         times = [begin + k / fps for k in range(max(int(round((end - begin) * fps)), 0) + 1)]
-    frames = []
-    for time in times:
-        evaluated = scene.evaluate(stacks[0].anim, time) if stacks else scene
-        evaluated_nodes = list(evaluated.nodes)
-        frames.append([_matrix(evaluated_nodes[i].node_to_world) for i in bones])
+    world = [_world_matrices(scene.evaluate(stacks[0].anim, time) if stacks else scene, bones) for time in times]
     up = int(settings.axes.up)
     return dict(names=[nodes[i].name or "root" for i in bones], bones=bones, node_parent=node_parent,
                 unit_meters=float(settings.unit_meters), up_axis="xyz"[up // 2], up_sign=-1 if up % 2 else 1,
                 fps=fps, takes=[stack.name for stack in stacks],
-                world=np.asarray(frames, np.float64).reshape(len(times), len(bones), 3, 4))
+                world=np.asarray(world, np.float64).reshape(len(times), len(bones), 3, 4))
+
+
+def _world_matrices(scene, bones: list[int]) -> list[list[float]]:
+    """The node-to-world matrices of `bones` in one (evaluated) scene. Its node wrappers go here, before the scene:
+    where a node wrapper holds a scene's last reference, the binding frees the scene inside that wrapper's
+    deallocation and crashes (an evaluated scene let go of before the list of its nodes: `dlord convert` of a
+    69-frame Mixamo-like take crashed one run in two)."""
+    nodes = list(scene.nodes)
+    return [_matrix(nodes[i].node_to_world) for i in bones]
 
 
 def _single_root(bones: list[int], node_parent: list[int]) -> list[int]:
