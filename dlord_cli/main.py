@@ -41,6 +41,12 @@ class LazyGroup(click.Group):
             os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
         return importlib.import_module(COMMANDS[name][0]).command
 
+    def resolve_command(self, ctx, args):
+        name, command, rest = super().resolve_command(ctx, args)
+        if command is not None and not ctx.resilient_parsing:
+            _refuse_repeated_options(command, name, rest, ctx)
+        return name, command, rest
+
     def invoke(self, ctx):
         """The subcommand, imported, parsed and run; a Ctrl-C before its own handler (`ui.user_errors`) takes
         over (while its modules import) exits 130 with the same one line, not click's "Aborted!" and 1."""
@@ -54,6 +60,19 @@ class LazyGroup(click.Group):
         rows = [(name, help_) for name, (_, help_) in COMMANDS.items()]
         with formatter.section("Commands"):
             formatter.write_dl(rows)
+
+
+def _refuse_repeated_options(command: click.Command, name: str, args: list[str], parent: click.Context) -> None:
+    """An option of one value given twice is a usage error: click keeps the last one without a word, so `stylize
+    --content a.bvh --content b.bvh` restyled b alone and `convert -o a.csv -o b.csv` wrote b.csv only."""
+    ctx = click.Context(command, info_name=name, parent=parent, resilient_parsing=True)
+    _, _, order = command.make_parser(ctx).parse_args(list(args))  # (every occurrence, in order)
+    for option in dict.fromkeys(order):
+        count = order.count(option)
+        if isinstance(option, click.Option) and count > 1 and not (option.multiple or option.count
+                                                                   or option.is_flag):
+            raise click.UsageError(f"{' / '.join(option.opts)} given {count} times: it takes one value",
+                                   ctx=click.Context(command, info_name=name, parent=parent))
 
 
 @click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"]})

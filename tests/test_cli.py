@@ -38,6 +38,19 @@ def test_help_and_format_commands_do_not_import_torch(tmp_path):
     assert proc.stdout.strip().splitlines()[-1] == "False False"
 
 
+def test_an_option_of_one_value_given_twice_is_refused(tmp_path):
+    """click kept the last of two --content / -o without a word: the first clip was never restyled."""
+    clip = ROOT / "tests" / "fixtures" / "bvh" / "neutral_13_000.bvh"
+    runner = CliRunner()
+    result = runner.invoke(cli, ["convert", str(clip), "-o", str(tmp_path / "a.csv"), "-o", str(tmp_path / "b.csv")])
+    assert result.exit_code == 2 and "-o / --output given 2 times: it takes one value" in result.output
+    assert not list(tmp_path.iterdir())
+    result = runner.invoke(cli, ["stylize", "--style", "angry", "--content", str(clip), "--content", str(clip)])
+    assert result.exit_code == 2 and "--content given 2 times" in result.output
+    result = runner.invoke(cli, ["convert", str(clip), "-q", "-q", "-o", str(tmp_path / "a.csv")])  # flags may repeat
+    assert result.exit_code == 0, result.output
+
+
 def test_the_output_rate_bounds_are_defined_once():
     """stylize --fps takes the rates the stylizer accepts for a computed output rate: one pair of bounds, in
     formats/ (the command line reads it without importing the models)."""
