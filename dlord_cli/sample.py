@@ -27,10 +27,11 @@ from .ui import (MAX_SAMPLES, SMOOTH, UserError, check_outputs, engine_options, 
               help="Gaussian smoothing over time, sigma in generator frames (of 256); auto = the model's own "
                    "measured sigma, as a width in seconds (at its training clips' typical length); 0 = raw network "
                    "output.")
-@click.option("--skeleton", type=click.Choice(["generated", "style", "content"]), default="generated",
+@click.option("--skeleton", type=click.Choice(["auto", "generated", "style", "content"]), default="auto",
               show_default=True, help="Bone lengths written: the body the class code stands for (the model's "
                                       "body read-out), or those of the --class / --content example file "
-                                      "(style = the --class file).")
+                                      "(style = the --class file); auto = stylize's: a --content file's rig "
+                                      "for a style model, else generated.")
 @click.option("--model", metavar="FILE", help="Model bundle (.dlord). Default: $DLORD_MODEL or the built-in model.")
 @click.option("--list-labels", is_flag=True, help="Print the model's class and content vocabularies and exit.")
 @engine_options
@@ -67,14 +68,15 @@ def command(class_, content, count, out_dir, ext, seed, smooth, skeleton, model,
     class_name, class_clip = _label_or_clip(engine, class_, "class", read_options)
     content_name, content_clip = _label_or_clip(engine, content, "content", read_options)
     chosen = {"style": class_clip, "content": content_clip}.get(skeleton)
-    if skeleton != "generated" and chosen is None:
+    if skeleton in ("style", "content") and chosen is None:
         raise UserError(f"--skeleton {skeleton}: give the --{'class' if skeleton == 'style' else 'content'} "
                         "as an example file to take its body")
     ext = ext or ("bvh" if bundle.bvh_template or (content_clip and content_clip.motion.skeleton) else "csv")
     paths = [str(Path(out_dir) / f"{_slug(class_name)}_{_slug(content_name)}_{k:03d}.{ext}") for k in range(count)]
     check_outputs([value for value, clip in ((class_, class_clip), (content, content_clip)) if clip], paths,
                   force=force)
-    stylizer = Stylizer(engine, smooth=smooth, skeleton=skeleton)
+    stylizer = Stylizer(engine, smooth=smooth, skeleton=skeleton,
+                        examples=tuple(role for role, clip in (("style", class_clip), ("content", content_clip)) if clip))
     for role, example in (("style", class_clip), ("content", content_clip)):  # (as stylize warns of them)
         if example is not None and (warning := engine.input_warning(example.motion, role)):
             warn(warning)

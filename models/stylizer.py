@@ -119,7 +119,7 @@ class Stylizer:
     def __init__(self, engine: Engine, *, smooth: float | str = "auto", skeleton: str = "auto",
                  duration: str = "auto", frames: int | None = None, fps: float | None = None,
                  fix_feet: bool | None = None, max_frames: int | None = None, transfer: str = "auto",
-                 strength: float = 1.0, guidance: float = 1.0):
+                 strength: float = 1.0, guidance: float = 1.0, examples: tuple[str, ...] = ("style", "content")):
         if skeleton not in (*SKELETONS, "auto"):
             raise ValueError(f"unknown skeleton choice '{skeleton}' (choose from {', '.join(SKELETONS)})")
         if duration not in (*DURATIONS, "auto"):
@@ -131,7 +131,7 @@ class Stylizer:
         if fix_feet and not foot_indices(engine.bundle.joint_names):
             raise FormatError(None, "--fix-feet: the model's skeleton has no known foot joints "
                                     f"(looked for {', '.join(n for pair in FOOT_JOINTS for n in pair)})")
-        self.engine, self.skeleton, self.duration = engine, resolve_skeleton(engine, skeleton), duration
+        self.engine, self.skeleton, self.duration = engine, resolve_skeleton(engine, skeleton, examples), duration
         self.transfer, self.transfer_why = resolve_transfer(engine, transfer)
         if not np.isfinite(strength) or strength < 0:
             raise ValueError(f"style strength must be a finite number >= 0, not {strength}")
@@ -1141,12 +1141,14 @@ def steps_follow_legs(clips: np.ndarray, sources: np.ndarray, parents: np.ndarra
     return out
 
 
-def resolve_skeleton(engine: Engine, skeleton: str) -> str:
+def resolve_skeleton(engine: Engine, skeleton: str, examples: tuple[str, ...] = ("style", "content")) -> str:
     """--skeleton auto: the style clip's body for a model whose class is a person (retargeting), the content
-    clip's rig for a style model (a user's own character keeps its skeleton); other choices as given."""
+    clip's rig for a style model (a user's own character keeps its skeleton); the generated body where that role
+    is a label, not a file (`examples`: the roles given as files; a label sample); other choices as given."""
     if skeleton != "auto":
         return skeleton
-    return "style" if engine.class_is_identity else "content"
+    chosen = "style" if engine.class_is_identity else "content"
+    return chosen if chosen in examples else "generated"
 
 
 def resolve_au(engine: Engine, au: str, samples: int = 1) -> tuple[str, str]:
@@ -1190,6 +1192,8 @@ def skeleton_reason(engine: Engine, asked: str, chosen: str) -> str:
         return f"--skeleton {asked}"
     if chosen == "style":
         return "auto: the model's class is a person, so the output takes the style clip's body"
+    if chosen == "generated":
+        return "auto: no example file gives the body, so the class code's"
     return "auto: a style model keeps the content clip's rig"
 
 
