@@ -429,8 +429,9 @@ class Stylizer:
         """An output [T, J, 3] of one piece, its feet locked, turned about the vertical little by little so that it
         sets off the way its content take does (over `START_WINDOW` seconds, where it goes at `WAY_SPEED` of the
         take's speed or more there: a slow style's first shuffle has no way) and goes the take's way over the last
-        half of each (`on_the_route`), turning on its planted feet. The generated walk drifts off its content's
-        way: the 266 outputs of `bench_rotations.py`, straight walks, 2-9 degrees at the median (Xia's, up to 18)."""
+        half of each (`on_the_route`), turning on its planted feet; a take that turns, as it turns (`its_turns`),
+        not to its last way. The generated walk drifts off its content's way: the 266 outputs of
+        `bench_rotations.py`, straight walks, 2-9 degrees at the median (Xia's, up to 18)."""
         path = take.root_path(self.engine)
         if path is None:
             return output
@@ -460,11 +461,11 @@ class Stylizer:
     def its_turns(self, output: np.ndarray, path: np.ndarray, take_fps: float, fps: float, floor,
                   metres: float) -> np.ndarray | None:
         """[T] radians an output [T, J, 3] of a content take that turns (`TAKE_TURNS` or more from `START_WINDOW`
-        seconds to its end; its root `path` [T', 2] on the floor plane) is turned by at each frame beyond what `on_the_route`'s
-        knots give, after `START_WINDOW` seconds: the take's turn since then less the output's own (its hips'
-        facing, which a slowed walk keeps where its way is lost), as fast as the take turns and `ROUTE_TURNS` more.
-        Styles whose walks the model learnt straight drop a walk-turn's turn (96 degrees in a Bandai take, 2-22
-        restyled proud, sexy, angry, childlike or depressed). None for a take that does not turn so, or stands."""
+        seconds to its end; its root `path` [T', 2] on the floor plane) is turned by at each frame beyond what
+        `on_the_route`'s knots give, after `START_WINDOW` seconds: the take's turn since then less the output's own
+        (its hips' facing, which a slowed walk keeps where its way is lost), as fast as the take turns and
+        `ROUTE_TURNS` more. Styles whose walks the model learnt straight drop a walk-turn's turn (a Bandai take's
+        100 degrees restyled proud: 12). None for a take that does not turn so, or stands."""
         hips = hip_pair(self.engine.bundle.joint_names)
         travel = travel_headings(path, take_fps, metres)
         if hips is None or travel is None or len(output) < 3:
