@@ -75,8 +75,8 @@ def command(class_, content, count, out_dir, ext, seed, smooth, skeleton, model,
     paths = [str(Path(out_dir) / f"{_slug(class_name)}_{_slug(content_name)}_{k:03d}.{ext}") for k in range(count)]
     check_outputs([value for value, clip in ((class_, class_clip), (content, content_clip)) if clip], paths,
                   force=force)
-    stylizer = Stylizer(engine, smooth=smooth, skeleton=skeleton,
-                        examples=tuple(role for role, clip in (("style", class_clip), ("content", content_clip)) if clip))
+    given = tuple(role for role, clip in (("style", class_clip), ("content", content_clip)) if clip)
+    stylizer = Stylizer(engine, smooth=smooth, skeleton=skeleton, examples=given)
     for role, example in (("style", class_clip), ("content", content_clip)):  # (as stylize warns of them)
         if example is not None and (warning := engine.input_warning(example.motion, role)):
             warn(warning)
