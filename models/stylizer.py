@@ -385,12 +385,14 @@ class Stylizer:
                 positions = np.split(mended, np.cumsum([len(p) for p in positions])[:-1])
             positions = [p if n > 1 else self.on_its_way(p, w, fps)  # (a long take's: `along_the_take`)
                          for p, w, n, (_, fps) in zip(positions, where, counts, timings)]
-        reaches = {id(w.motion): self.content_reach(w) for w in where}  # (once per content clip)
+        contents = {id(w.motion): w for w in where}  # (each content clip once, however many outputs it has)
+        reaches = {key: self.content_reach(w) for key, w in contents.items()}
+        travels = {key: w.travels(self.engine) for key, w in contents.items()}
         if positions:
             positions, feet = self.in_place(list(positions), list(feet), where, gaits, reaches, timings, spaces)
         return [Stylized(p, fps, units, up, w.motion, s.motion if s is not None else None, b, f, w.joints,
                          s.joints if s is not None else None, shaped=True, markers=w.markers, pieces=n,
-                         content_reach=reaches[id(w.motion)], content_travels=w.travels(self.engine))
+                         content_reach=reaches[id(w.motion)], content_travels=travels[id(w.motion)])
                 for p, (_, fps), (units, up), w, b, s, f, n in zip(positions, timings, spaces, where, body, style,
                                                                    feet, counts)]
 
@@ -476,8 +478,7 @@ class Stylizer:
             return None  # (a punch's step: its way is any way)
         frames = np.arange(len(output))
         take = np.interp(np.linspace(0, len(path) - 1, len(output)), np.arange(len(path)), headings)
-        line = output[:, hips[1]] - output[:, hips[0]]
-        own = smoothed_clips(np.unwrap(np.arctan2(line[:, floor[1]], line[:, floor[0]]).astype(np.float64))[:, None],
+        own = smoothed_clips(np.unwrap(facing(output, hips, floor).astype(np.float64))[:, None],
                              HEADING_WINDOW * fps / 4)[:, 0]
         start = min(int(round(START_WINDOW * fps)), len(output) - 1)
         wanted = np.where(frames > start, (take - take[start]) - (own - own[start]), 0.0)
@@ -1044,10 +1045,12 @@ HEADING_WINDOW, HEADING_TRAVEL = 1.0, 0.2  # the seconds to a long take's piece'
 # reads the way the take and its output go; the metres the root must go in them for it to have a way
 
 
-def facing(pose: np.ndarray, hips: tuple[int, int], floor) -> float:
-    """The angle (radians, about the vertical) of a pose's [J, 3] hip line in the floor plane."""
-    line = (pose[hips[1]] - pose[hips[0]])[list(floor)]
-    return float(np.arctan2(line[1], line[0]))
+def facing(poses: np.ndarray, hips: tuple[int, int], floor) -> float | np.ndarray:
+    """The angle (radians, about the vertical) of the hip line in the floor plane: of a pose [J, 3] (a float), or
+    of each of poses [..., J, 3]."""
+    line = poses[..., hips[1], :] - poses[..., hips[0], :]
+    angle = np.arctan2(line[..., floor[1]], line[..., floor[0]])
+    return float(angle) if angle.ndim == 0 else angle
 
 
 def travel_headings(path: np.ndarray, fps: float, metres_per_unit: float) -> tuple[np.ndarray, np.ndarray] | None:
