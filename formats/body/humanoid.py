@@ -802,6 +802,17 @@ def body_space(motion: Motion) -> tuple[str, str] | None:
     return guess_units(leg_length(sample, mapping), "leg"), detect_up_axis(sample, mapping)
 
 
+def read_body_space(motion: Motion, units: bool, up: bool) -> None:
+    """A reader's guesses from the body (`body_space`) where its file does not say: `motion`'s units (where the
+    legs tell them) and up axis, each asked for set in place and noted in meta["units_guessed"] / ["up_guessed"];
+    where no body maps, as the reader read it."""
+    space = body_space(motion)
+    if space is not None and units and space[0] != "unknown":
+        motion.units = motion.meta["units_guessed"] = space[0]
+    if space is not None and up:
+        motion.up_axis = motion.meta["up_guessed"] = space[1]
+
+
 def _legs_space(motion: Motion) -> tuple[str, str] | None:
     """`body_space` of lab markers whose rules find the pelvis and both legs (an OpenSim lower-body TRC, Y-up, was
     read Z-up: lying down); None for other files."""

@@ -301,11 +301,9 @@ def read_c3d(path: Path, *, markers: str | list[str] | None = None, up_axis: str
         if not (motion.parents >= 0).any():
             motion.parents = np.zeros(0, np.int64)
     if up_axis is None:  # (a Y-up file without Y_SCREEN was read Z-up: drawn lying, restyled off its start)
-        from dlord.formats.body.humanoid import body_space
+        from dlord.formats.body.humanoid import read_body_space
 
-        space = body_space(motion)
-        if space is not None:
-            motion.up_axis = meta["up_guessed"] = space[1]
+        read_body_space(motion, units=False, up=True)
     return motion
 
 

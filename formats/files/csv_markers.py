@@ -152,13 +152,9 @@ def _read_table(path: Path, lines: list[str], fps, units, up_axis) -> Motion:
     motion = Motion(positions=positions, joint_names=names, parents=parents, fps=fps, units=units or "unknown",
                     up_axis=_axis(path, up_axis or "y"), source=str(path), meta=meta)
     if units is None or up_axis is None:  # a plain table: what its body says (a Z-up lab's was read Y-up, lying)
-        from dlord.formats.body.humanoid import body_space
+        from dlord.formats.body.humanoid import read_body_space
 
-        space = body_space(motion)
-        if space is not None and units is None and space[0] != "unknown":
-            motion.units = meta["units_guessed"] = space[0]
-        if space is not None and up_axis is None:
-            motion.up_axis = meta["up_guessed"] = space[1]
+        read_body_space(motion, units=units is None, up=up_axis is None)
     return motion
 
 

@@ -101,11 +101,9 @@ def read_trc(path: Path, *, allow_truncated: bool = False, up_axis: str | None =
                     units=units or header.get("Units", "unknown") or "unknown",
                     up_axis=up_axis or "z", source=str(path), meta=meta)
     if up_axis is None:
-        from dlord.formats.body.humanoid import body_space
+        from dlord.formats.body.humanoid import read_body_space
 
-        space = body_space(motion)
-        if space is not None:
-            motion.up_axis = meta["up_guessed"] = space[1]
+        read_body_space(motion, units=False, up=True)
     return motion
 
 
