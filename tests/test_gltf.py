@@ -1,5 +1,6 @@
 """`dlord.formats.files.gltf` and `dlord export`: the GLB is re-read by a small parser here and its node TRS hierarchy, played
-at given frames, must give back the source joint positions (BVH rotations, derived rotations, markers)."""
+at given frames, must give back the source joint positions (BVH rotations, derived rotations, markers); its skin, put
+through glTF's skinning equation, must move the bone mesh as rigid bones on those nodes."""
 from __future__ import annotations
 
 import json
@@ -16,7 +17,7 @@ from dlord import formats
 from dlord.cli.main import cli
 from dlord.formats.motion import UNIT_TO_METRES, Motion
 from dlord.formats.errors import FormatError
-from dlord.formats.files.gltf import Y_UP_FROM_Z_UP, write_glb
+from dlord.formats.files.gltf import Y_UP_FROM_Z_UP, _bone_meshes, rig, write_glb
 from dlord.formats.body.normalize import up_rotation
 from dlord.formats.body.rotations import continuous, euler_to_matrix, matrix_to_quaternion, quaternion_to_matrix
 
@@ -25,9 +26,10 @@ XIA = ROOT / "tests" / "fixtures" / "bvh" / "neutral_18_000.bvh"  # ZYX, unknown
 BANDAI = ROOT / "tests" / "fixtures" / "bvh" / "dataset-2_raise-up-left-hand_active_003.bvh"  # ZXY, cm, 6 channels
 MHAD_SKELETON = ROOT / "tests" / "fixtures" / "markers" / "skl_s01_a01_r01_pos_head150.csv"  # positions + parents
 MARKERS = ROOT / "tests" / "fixtures" / "markers" / "pc_real.c3d"  # markers, no bones, gaps
+DASH = ROOT / "tests" / "fixtures" / "bvh" / "dataset-1_dash_normal_001.bvh"  # a root bone to hips off their offset
 
-COMPONENTS = {5126: np.float32, 5125: np.uint32, 5123: np.uint16}
-WIDTH = {"SCALAR": 1, "VEC3": 3, "VEC4": 4}
+COMPONENTS = {5126: np.float32, 5125: np.uint32, 5123: np.uint16, 5121: np.uint8}
+WIDTH = {"SCALAR": 1, "VEC3": 3, "VEC4": 4, "MAT4": 16}
 
 
 # ------------------------------------------------------------------------------ a small independent GLB reader
@@ -85,6 +87,27 @@ class Glb:
             visit(root, np.zeros(3), np.eye(3))
         return positions, rotations
 
+    def skinned(self, frame: int) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """material name -> (vertices [V, 3] at key `frame` by glTF's skinning equation: sum over a vertex's
+        influences of weight x (joint node's world matrix x its inverse bind matrix) x bind-pose vertex; the
+        joint of each vertex's first influence [V])."""
+        (node,) = [n for n in self.doc["nodes"] if "skin" in n]
+        skin = self.doc["skins"][node["skin"]]
+        positions, rotations = self.world(frame)
+        world = np.zeros((len(positions), 4, 4))
+        world[:, :3, :3], world[:, :3, 3], world[:, 3, 3] = rotations, positions, 1.0
+        inverse_bind = self.accessor(skin["inverseBindMatrices"]).reshape(-1, 4, 4).transpose(0, 2, 1)  # by column
+        joint_matrices = world[skin["joints"]] @ inverse_bind.astype(np.float64)
+        out = {}
+        for primitive in self.doc["meshes"][node["mesh"]]["primitives"]:
+            attributes = primitive["attributes"]
+            vertices = self.accessor(attributes["POSITION"]).astype(np.float64)
+            joints, weights = self.accessor(attributes["JOINTS_0"]), self.accessor(attributes["WEIGHTS_0"])
+            moved = np.einsum("vk,vkab,vb->va", weights, joint_matrices[joints],
+                              np.concatenate([vertices, np.ones((len(vertices), 1))], axis=1))
+            out[self.doc["materials"][primitive["material"]]["name"]] = moved[:, :3], joints[:, 0]
+        return out
+
 
 def quaternion_matrix(q: np.ndarray) -> np.ndarray:
     x, y, z, w = q / np.linalg.norm(q)
@@ -96,6 +119,22 @@ def quaternion_matrix(q: np.ndarray) -> np.ndarray:
 def expected_positions(motion, scale: float) -> np.ndarray:
     """The source positions in glTF's frame: Z up as the cache does it, then Y up; metres."""
     return scale * motion.positions.astype(np.float64) @ (Y_UP_FROM_Z_UP @ up_rotation(motion.up_axis)).T
+
+
+def rest_positions(motion) -> np.ndarray:
+    """A BVH's rest pose (its offsets, no rotation) in glTF's frame, metres: the pose its skin is bound in."""
+    offsets = motion.skeleton.offsets
+    rest = np.zeros_like(offsets)
+    for j, p in enumerate(motion.parents):
+        rest[j] = offsets[j] + (rest[p] if p >= 0 else 0.0)
+    return expected_positions(replace(motion, positions=rest[None]), motion.metres_per_unit())[0]
+
+
+def chain(n_joints: int = 300) -> Motion:
+    """A made-up chain of more joints than an unsigned byte can index, two frames, in metres."""
+    steps = np.random.default_rng(5).normal(scale=0.05, size=(2, n_joints, 3))
+    return Motion(np.cumsum(steps, axis=1), [f"j{i}" for i in range(n_joints)], np.arange(n_joints) - 1, 30.0, "m",
+                  "z")
 
 
 def export(motion, tmp_path: Path, **opts) -> Glb:
@@ -110,8 +149,8 @@ def test_bvh_export_plays_back_the_source_positions(tmp_path, path, scale):
     motion = formats.read(path)
     glb = export(motion, tmp_path)
     doc = glb.doc
-    assert [n["name"] for n in doc["nodes"]] == motion.joint_names  # one node per joint, in order
-    assert doc["scenes"][0]["nodes"] == [0]
+    assert [n["name"] for n in doc["nodes"][:motion.n_joints]] == motion.joint_names  # one node per joint, in order
+    assert doc["scenes"][0]["nodes"] == [0, motion.n_joints]  # the root joint and the skinned mesh
     times = {tuple(t) for t, _ in glb.channels().values()}
     assert len(times) == 1
     (time_axis,) = times
@@ -125,7 +164,7 @@ def test_bvh_export_plays_back_the_source_positions(tmp_path, path, scale):
     height = np.ptp(expected[..., 1])
     for frame in (0, motion.n_frames // 2, motion.n_frames - 1):
         positions, _ = glb.world(frame)
-        np.testing.assert_allclose(positions, expected[frame], atol=1e-5 * height + 1e-6)
+        np.testing.assert_allclose(positions[:motion.n_joints], expected[frame], atol=1e-5 * height + 1e-6)
 
 
 def test_bvh_rotations_are_the_channels(tmp_path):
@@ -143,13 +182,13 @@ def test_positions_with_bones_get_rotations_that_follow_the_bones(tmp_path):
     motion = formats.read(MHAD_SKELETON)
     assert motion.skeleton is None and len(motion.parents) == motion.n_joints
     glb = export(motion, tmp_path)
-    assert [n["name"] for n in glb.doc["nodes"]] == motion.joint_names
+    assert [n["name"] for n in glb.doc["nodes"][:motion.n_joints]] == motion.joint_names
     assert motion.units == "cm"
     expected = expected_positions(motion, 0.01)
     first, _ = glb.world(0)
     for frame in (0, 75, motion.n_frames - 1):
         positions, rotations = glb.world(frame)
-        np.testing.assert_allclose(positions, expected[frame], atol=1e-6)  # float32 in the file: ~1e-7 of 1 m
+        np.testing.assert_allclose(positions[:motion.n_joints], expected[frame], atol=1e-6)  # float32: ~1e-7 of 1 m
         for j in range(motion.n_joints):  # a joint with one bone turns that bone from rest onto its direction now
             children = np.flatnonzero(motion.parents == j)
             if len(children) == 1:
@@ -160,7 +199,8 @@ def test_positions_with_bones_get_rotations_that_follow_the_bones(tmp_path):
                     cosine = turned @ now / (np.linalg.norm(turned) * np.linalg.norm(now))
                     assert cosine > 1 - 1e-6
     assert any(kind == "rotation" for _, kind in glb.channels())
-    assert "meshes" in glb.doc and all("mesh" in glb.doc["nodes"][int(p)] for p in set(motion.parents[1:]))
+    bound = np.concatenate([joints for _, joints in glb.skinned(0).values()])
+    assert set(bound) == set(motion.parents[1:])  # every joint with a bone carries it, and no other
 
 
 @pytest.mark.parametrize("ext", ["csv", "trc", "c3d"])
@@ -180,8 +220,9 @@ def test_a_tree_listed_child_before_parent_plays_back_every_joint(tmp_path, ext)
     result = CliRunner().invoke(cli, ["export", str(reversed_path), "-o", str(tmp_path / "out.glb")])
     assert result.exit_code == 0, result.output
     glb = Glb(tmp_path / "out.glb")
-    names = [node["name"] for node in glb.doc["nodes"]]
-    assert sorted(names) == sorted(read.joint_names) and glb.doc["scenes"][0]["nodes"] == [names.index("Hips")]
+    names = [node["name"] for node in glb.doc["nodes"][:read.n_joints]]
+    assert sorted(names) == sorted(read.joint_names)
+    assert glb.doc["scenes"][0]["nodes"] == [names.index("Hips"), read.n_joints]
     node_of = [names.index(name) for name in read.joint_names]
     expected = expected_positions(read, read.metres_per_unit())
     for frame in (0, read.n_frames - 1):
@@ -211,6 +252,43 @@ def test_a_tree_with_a_cycle_is_refused_in_one_line(tmp_path):
         write_glb(looped, tmp_path / "out.glb")
 
 
+@pytest.mark.parametrize("case", ["xia", "bandai", "dash", "positions", "300 joints"])
+def test_the_skin_moves_the_mesh_as_rigid_bones_on_the_joint_nodes(tmp_path, case):
+    """The joint nodes are the skin (the root its skeleton), bound in the BVH rest pose or a position motion's first
+    frame; the one skinned mesh sits at the scene root, and glTF's skinning equation puts every capsule where a rigid
+    copy of its bone geometry on its joint's node is (within 1e-5 m), at the first and the last frame."""
+    motion = {"xia": lambda: formats.read(XIA), "bandai": lambda: formats.read(BANDAI),
+              "dash": lambda: formats.read(DASH), "positions": lambda: formats.read(MHAD_SKELETON), "300 joints": chain}[case]()
+    n_joints = motion.n_joints
+    glb = export(motion, tmp_path)
+    doc = glb.doc
+    (skin,) = doc["skins"]
+    assert skin["joints"] == list(range(n_joints)) and skin["skeleton"] == 0
+    assert [i for i, node in enumerate(doc["nodes"]) if "mesh" in node or "skin" in node] == [n_joints]
+    assert doc["scenes"][0]["nodes"] == [0, n_joints]  # the mesh node under no joint: its transform is ignored
+    inverse_bind = glb.accessor(skin["inverseBindMatrices"]).reshape(-1, 4, 4).transpose(0, 2, 1).astype(np.float64)
+    assert len(inverse_bind) == n_joints and np.array_equal(inverse_bind[:, 3], np.tile([0.0, 0, 0, 1], (n_joints, 1)))
+    bind = (rest_positions(motion) if motion.skeleton is not None
+            else expected_positions(motion, motion.metres_per_unit())[0])
+    np.testing.assert_allclose(np.linalg.inv(inverse_bind)[:, :3, 3], bind, atol=1e-5)
+
+    for primitive in doc["meshes"][0]["primitives"]:
+        joints, weights = (primitive["attributes"][key] for key in ("JOINTS_0", "WEIGHTS_0"))
+        assert doc["accessors"][joints]["componentType"] == (5121 if n_joints <= 256 else 5123)
+        assert glb.accessor(joints).max() < n_joints
+        np.testing.assert_allclose(glb.accessor(weights).sum(axis=1), 1.0, atol=1e-6)
+    bones = _bone_meshes(rig(motion))  # joint -> {side: its capsules in its own frame}
+    for frame in (0, motion.n_frames - 1):
+        positions, rotations = glb.world(frame)
+        skinned = glb.skinned(frame)
+        assert {(int(j), side) for side, (_, joints) in skinned.items() for j in joints} == {
+            (j, side) for j, by_side in bones.items() for side in by_side}
+        for side, (vertices, joints) in skinned.items():
+            for j in np.unique(joints):
+                rigid = bones[j][side].vertices @ rotations[j].T + positions[j]
+                np.testing.assert_allclose(vertices[joints == j], rigid, rtol=0, atol=1e-5)
+
+
 def test_markers_without_bones_animate_translations_only(tmp_path):
     motion = formats.read(MARKERS)
     assert len(motion.parents) == 0 and np.isnan(motion.positions).any()
@@ -218,6 +296,7 @@ def test_markers_without_bones_animate_translations_only(tmp_path):
     assert len(glb.doc["nodes"]) == motion.n_joints
     assert sorted(glb.doc["scenes"][0]["nodes"]) == list(range(motion.n_joints))
     assert {kind for _, kind in glb.channels()} == {"translation"}
+    assert "skins" not in glb.doc and all("mesh" in node for node in glb.doc["nodes"])  # no tree to skin: spheres
     scale = motion.metres_per_unit()
     expected = expected_positions(motion, scale)
     for frame in (0, motion.n_frames - 1):
@@ -247,8 +326,8 @@ def test_mesh_geometry_is_valid_and_trimesh_reads_it(tmp_path):
     logging.getLogger("trimesh").setLevel(logging.CRITICAL)  # it logs about missing scipy while loading
     scene = trimesh.load(tmp_path / "out.glb", force="scene")
     assert len(scene.geometry) == sum(len(m["primitives"]) for m in glb.doc["meshes"])
-    # trimesh places the geometry at frame 0: it must lie around the skeleton's joints.
-    expected = expected_positions(motion, UNIT_TO_METRES["xia"])[0]  # in metres: Xia units are known
+    # trimesh ignores the skin: it places the mesh as bound, around the joints of the BVH's rest pose.
+    expected = rest_positions(motion)
     bounds = scene.bounds
     assert np.all(bounds[0] <= expected.min(0) + 1e-3) and np.all(bounds[1] >= expected.max(0) - 1e-3)
     assert np.all(bounds[1] - bounds[0] < 1.2 * np.ptp(expected, axis=0) + 0.2 * np.ptp(expected))
@@ -285,7 +364,7 @@ def test_cli_export(tmp_path):
     assert result.exit_code == 0, result.output
     assert result.stdout.strip() == str(out)
     assert "22 joints, 37 frames" in result.stderr and "rotations from the BVH" in result.stderr
-    assert len(Glb(out).doc["nodes"]) == 22
+    assert len(Glb(out).doc["skins"][0]["joints"]) == 22
     wrong = runner.invoke(cli, ["export", str(BANDAI), "-o", str(tmp_path / "walk.gltf")])
     assert wrong.exit_code == 1 and ".glb" in wrong.output
     bad = tmp_path / "broken.bvh"

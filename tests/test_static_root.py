@@ -60,17 +60,12 @@ def test_render_draws_no_bone_to_the_origin(tmp_path):
 
 
 def test_glb_keeps_the_root_node_but_draws_no_bone_from_it(tmp_path):
-    import json
-    import struct
+    from tests.test_gltf import Glb
 
-    bandai = formats.read(BANDAI)
-    write_glb(bandai, tmp_path / "b.glb")
-    data = (tmp_path / "b.glb").read_bytes()
-    (length,) = struct.unpack_from("<I", data, 12)
-    doc = json.loads(data[20:20 + length])
-    assert doc["nodes"][0]["name"] == "joint_Root" and "mesh" not in doc["nodes"][0]
-    assert all("mesh" in doc["nodes"][j] for j in (1, 2, 3))  # hips, spine, chest still carry their bones
-    write_glb(formats.read(MHAD), tmp_path / "m.glb")
-    data = (tmp_path / "m.glb").read_bytes()
-    (length,) = struct.unpack_from("<I", data, 12)
-    assert "mesh" in json.loads(data[20:20 + length])["nodes"][0]  # an ordinary root keeps its bones
+    def bound(path) -> set[int]:  # the joints the skinned mesh has vertices on
+        write_glb(formats.read(path), tmp_path / "out.glb")
+        return {int(j) for _, joints in Glb(tmp_path / "out.glb").skinned(0).values() for j in joints}
+
+    assert formats.read(BANDAI).joint_names[0] == "joint_Root"
+    assert 0 not in bound(BANDAI) and {1, 2, 3} <= bound(BANDAI)  # hips, spine, chest still carry their bones
+    assert 0 in bound(MHAD)  # an ordinary root keeps its bones

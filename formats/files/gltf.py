@@ -1,14 +1,18 @@
-"""Animated glTF 2.0 binary (.glb): a motion that plays in any glTF viewer and imports into Blender.
+"""Animated glTF 2.0 binary (.glb): a motion that plays in any glTF viewer and imports into Blender, Maya, Unity
+or three.js as an armature (skeleton) with a skinned mesh.
 
 One node per joint (named like the joint, parented like the skeleton, parents first) with translation / rotation
-animation channels, and capsule bone geometry (trimesh) riding on each parent joint, coloured by body side. glTF is
-Y-up and in metres: axes go through the cache's Z-up (`normalize.up_rotation`) and then to Y-up; units are
-converted where known (else 1 unit is written as 1 m, or give `units=`).
+animation channels; the joints are the glTF skin's joints, bound in a bind pose (`Rig.bind`). The capsule bone
+geometry (trimesh), coloured by body side, is one skinned mesh at the scene root: each capsule weighted 1 to the
+joint it rides on (rigid, so the file stays small and the mesh plays exactly as rigid bones would). glTF is Y-up and
+in metres: axes go through the cache's Z-up (`normalize.up_rotation`) and then to Y-up; units are converted where
+known (else 1 unit is written as 1 m, or give `units=`).
 
 Rotations come from the BVH channels when the motion has them. For joint positions with bones (CSV, NPZ, model
 outputs) each joint's rotation is the one aligning its bones with their first-frame directions (swing for one
 child, a best fit for several); the per-frame local translations then reproduce the positions exactly, stretch
-included. Markers without bones are animated by translation only, each drawn as a small sphere.
+included. Markers without bones are animated by translation only, each drawn as a small sphere on its node: with
+no hierarchy there is nothing to skin.
 The GLB container (12-byte header, JSON chunk, BIN chunk) is written here: it is small and needs no dependency.
 """
 from __future__ import annotations
@@ -33,7 +37,7 @@ from dlord.formats.body.skeleton import longest_chain, static_root_markers
 
 GLB_MAGIC, GLB_VERSION = b"glTF", 2
 CHUNK_JSON, CHUNK_BIN = 0x4E4F534A, 0x004E4942
-FLOAT, UINT32 = 5126, 5125
+FLOAT, UINT32, UINT16, UINT8 = 5126, 5125, 5123, 5121
 ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER = 34962, 34963
 Y_UP_FROM_Z_UP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])  # (x, y, z) -> (x, z, -y)
 BONE_RADIUS = 0.012  # of the skeleton's longest bone chain
@@ -45,7 +49,8 @@ _TINY = 1e-9
 @dataclass
 class Rig:
     """What the file animates: local TRS per joint per frame, Y-up metres. rotations [T, J, 3, 3] (None for
-    markers), translations [T, J, 3]; tips[j]: extra bone ends in joint j's frame (BVH End Sites)."""
+    markers), translations [T, J, 3]; tips[j]: extra bone ends in joint j's frame (BVH End Sites); bind: the local
+    (translations [J, 3], rotations [J, 3, 3]) of the pose the skin is bound in (None for markers)."""
 
     names: list[str]
     parents: np.ndarray
@@ -54,16 +59,20 @@ class Rig:
     tips: list[list[np.ndarray]]
     fps: float
     mode: str
+    bind: tuple[np.ndarray, np.ndarray] | None
     hidden: np.ndarray | None = None  # [J] bool: static root markers, kept as nodes but drawn without a bone
 
 
 def _bvh_rig(motion: Motion, basis: np.ndarray, scale: float) -> Rig:
+    """Bound in the BVH rest pose (the offsets, no rotation): what a DCC's BVH import takes as the armature's rest,
+    so the skin's rest is the file's own, whatever pose the first frame holds."""
     skeleton = motion.skeleton
     rotations = basis @ local_rotation_matrices(skeleton, motion.rotations) @ basis.T
     translations = scale * np.asarray(motion.translations, np.float64) @ basis.T
     tips = [[] if site is None else [scale * basis @ np.asarray(site, np.float64)] for site in skeleton.end_sites]
+    rest = scale * np.asarray(skeleton.offsets, np.float64) @ basis.T
     return Rig(list(motion.joint_names), motion.parents, translations, rotations, tips, float(motion.fps),
-               "rotations from the BVH channels")
+               "rotations from the BVH channels", (rest, np.broadcast_to(np.eye(3), rotations.shape[1:])))
 
 
 def _filled(motion: Motion) -> np.ndarray:
@@ -99,11 +108,14 @@ def _world_rotations(positions: np.ndarray, parents: np.ndarray) -> np.ndarray:
 
 
 def _position_rig(motion: Motion, basis: np.ndarray, scale: float) -> Rig:
+    """Bound in the first frame: positions have no rest pose of their own, and the rotations are measured from that
+    frame (`_world_rotations`)."""
     positions = scale * _filled(motion).astype(np.float64) @ basis.T
     parents = motion.parents
     if len(parents) == 0:
         return Rig(list(motion.joint_names), np.full(motion.n_joints, -1), positions, None,
-                   [[] for _ in motion.joint_names], float(motion.fps), "translations only (markers without bones)")
+                   [[] for _ in motion.joint_names], float(motion.fps), "translations only (markers without bones)",
+                   None)
     world = _world_rotations(positions, parents)
     rotations = np.empty_like(world)
     translations = np.empty_like(positions)
@@ -115,7 +127,8 @@ def _position_rig(motion: Motion, basis: np.ndarray, scale: float) -> Rig:
             rotations[:, j] = parent_t @ world[:, j]
             translations[:, j] = np.einsum("tab,tb->ta", parent_t, positions[:, j] - positions[:, p])
     return Rig(list(motion.joint_names), parents, translations, rotations, [[] for _ in motion.joint_names],
-               float(motion.fps), "rotations from bone directions (first frame = rest pose)")
+               float(motion.fps), "rotations from bone directions (first frame = rest pose)",
+               (translations[0], rotations[0]))
 
 
 def _parents_first(motion: Motion) -> Motion:
@@ -158,17 +171,26 @@ def rig(motion: Motion, units: str | None = None) -> Rig:
 # ------------------------------------------------------------------------------------------------- geometry
 @dataclass
 class _Geometry:
-    """Triangles with their normals (computed here, exactly, rather than by trimesh, which wants scipy)."""
+    """Triangles with their normals (computed here, exactly, rather than by trimesh, which wants scipy); `joints`
+    [V], the skin joint of each vertex, once placed in the bind pose (`placed`)."""
 
     vertices: np.ndarray  # [V, 3]
     normals: np.ndarray  # [V, 3]
     faces: np.ndarray  # [F, 3]
+    joints: np.ndarray | None = None
 
     @staticmethod
     def join(parts: list["_Geometry"]) -> "_Geometry":
         offsets = np.cumsum([0] + [len(p.vertices) for p in parts[:-1]])
+        joints = None if parts[0].joints is None else np.concatenate([p.joints for p in parts])
         return _Geometry(np.concatenate([p.vertices for p in parts]), np.concatenate([p.normals for p in parts]),
-                         np.concatenate([p.faces + o for p, o in zip(parts, offsets)]))
+                         np.concatenate([p.faces + o for p, o in zip(parts, offsets)]), joints)
+
+    def placed(self, world: np.ndarray, joint: int) -> "_Geometry":
+        """This geometry, given in `joint`'s frame, moved by that joint's world matrix [4, 4] and bound to it."""
+        turn, shift = world[:3, :3], world[:3, 3]
+        return _Geometry(self.vertices @ turn.T + shift, self.normals @ turn.T, self.faces,
+                         np.full(len(self.vertices), joint))
 
 
 def _unit_rows(v: np.ndarray) -> np.ndarray:
@@ -219,6 +241,29 @@ def _bone_meshes(r: Rig) -> dict[int, dict[str, _Geometry]]:
     return {j: {side: _Geometry.join(meshes) for side, meshes in by_side.items()} for j, by_side in parts.items()}
 
 
+def _bind_matrices(r: Rig) -> np.ndarray:
+    """[J, 4, 4] world matrices of the joints in the bind pose (their inverses are the skin's inverse bind
+    matrices)."""
+    translations, rotations = r.bind
+    local = np.zeros((len(r.names), 4, 4))
+    local[:, :3, :3], local[:, :3, 3], local[:, 3, 3] = rotations, translations, 1.0
+    world = local.copy()
+    for j, p in enumerate(r.parents):  # parents first
+        if p >= 0:
+            world[j] = world[p] @ local[j]
+    return world
+
+
+def _skinned_bones(r: Rig, world: np.ndarray) -> dict[str, _Geometry]:
+    """side -> the bones of every joint in bind-pose world coordinates (`world`: `_bind_matrices`), each vertex bound
+    to the joint it rides on."""
+    by_side: dict[str, list[_Geometry]] = {}
+    for joint, meshes in sorted(_bone_meshes(r).items()):
+        for side, mesh in meshes.items():
+            by_side.setdefault(side, []).append(mesh.placed(world[joint], joint))
+    return {side: _Geometry.join(parts) for side, parts in by_side.items()}
+
+
 class _Buffer:
     """The BIN chunk under construction: every view 4-byte aligned, accessors listed as they are added."""
 
@@ -228,15 +273,18 @@ class _Buffer:
         self.accessors: list[dict] = []
 
     def add(self, array: np.ndarray, kind: str, target: int | None = None, bounds: bool = False) -> int:
-        component = UINT32 if array.dtype.kind in "ui" else FLOAT
-        array = np.ascontiguousarray(array, dtype=np.uint32 if component == UINT32 else np.float32)
+        """8- and 16-bit unsigned arrays keep their width (skin joints), other integers are written as 32-bit."""
+        if array.dtype not in (np.uint8, np.uint16):
+            array = array.astype(np.uint32 if array.dtype.kind in "ui" else np.float32)
+        array = np.ascontiguousarray(array)
+        component = {np.uint8: UINT8, np.uint16: UINT16, np.uint32: UINT32, np.float32: FLOAT}[array.dtype.type]
         self.data += b"\0" * (-len(self.data) % 4)
         view = {"buffer": 0, "byteOffset": len(self.data), "byteLength": array.nbytes}
         if target is not None:
             view["target"] = target
         self.data += array.tobytes()
         self.views.append(view)
-        width = {"SCALAR": 1, "VEC3": 3, "VEC4": 4}[kind]
+        width = {"SCALAR": 1, "VEC3": 3, "VEC4": 4, "MAT4": 16}[kind]
         accessor = {"bufferView": len(self.views) - 1, "componentType": component,
                     "count": int(array.size // width), "type": kind}
         if bounds:
@@ -246,16 +294,40 @@ class _Buffer:
         return len(self.accessors) - 1
 
 
-def _mesh(buffer: _Buffer, by_side: dict, materials: dict[str, int]) -> dict:
+def _mesh(buffer: _Buffer, by_side: dict[str, _Geometry], materials: dict[str, int], n_joints: int = 0) -> dict:
+    """One primitive per side; skinned (JOINTS_0 / WEIGHTS_0, rigid) where the geometry is bound to joints."""
     primitives = []
     for side, mesh in sorted(by_side.items()):
+        attributes = {"POSITION": buffer.add(mesh.vertices, "VEC3", ARRAY_BUFFER, bounds=True),
+                      "NORMAL": buffer.add(mesh.normals, "VEC3", ARRAY_BUFFER)}
+        if mesh.joints is not None:
+            joints = np.zeros((len(mesh.joints), 4), np.uint8 if n_joints <= 256 else np.uint16)
+            joints[:, 0] = mesh.joints
+            weights = np.zeros((len(mesh.joints), 4))
+            weights[:, 0] = 1.0
+            attributes["JOINTS_0"] = buffer.add(joints, "VEC4", ARRAY_BUFFER)
+            attributes["WEIGHTS_0"] = buffer.add(weights, "VEC4", ARRAY_BUFFER)
         primitives.append({
-            "attributes": {"POSITION": buffer.add(mesh.vertices, "VEC3", ARRAY_BUFFER, bounds=True),
-                           "NORMAL": buffer.add(mesh.normals, "VEC3", ARRAY_BUFFER)},
+            "attributes": attributes,
             "indices": buffer.add(mesh.faces.astype(np.uint32).reshape(-1), "SCALAR", ELEMENT_ARRAY_BUFFER),
             "material": materials[side],
         })
     return {"primitives": primitives}
+
+
+def _skin(buffer: _Buffer, world: np.ndarray, parents: np.ndarray, name: str) -> dict:
+    """The skin of every joint node, with the inverses of the bind-pose world matrices `world` [J, 4, 4]: rigid,
+    so inverted exactly (R^T, -R^T t), the last row exactly (0, 0, 0, 1) as the glTF validator wants it."""
+    inverse = np.zeros_like(world)
+    inverse[:, :3, :3] = np.swapaxes(world[:, :3, :3], -1, -2)
+    inverse[:, :3, 3] = -np.einsum("jab,jb->ja", inverse[:, :3, :3], world[:, :3, 3])
+    inverse[:, 3, 3] = 1.0
+    skin = {"name": name, "joints": list(range(len(parents))),
+            "inverseBindMatrices": buffer.add(np.swapaxes(inverse, -1, -2), "MAT4")}  # glTF matrices: column-major
+    roots = np.flatnonzero(parents < 0)
+    if len(roots) == 1:  # several roots have no common root joint to name
+        skin["skeleton"] = int(roots[0])
+    return skin
 
 
 def _moves(values: np.ndarray) -> bool:
@@ -273,11 +345,15 @@ def gltf_document(r: Rig, name: str) -> tuple[dict, bytes]:
     n_frames = r.translations.shape[0]
     quaternions = continuous(matrix_to_quaternion(r.rotations)) if r.rotations is not None else None
 
-    meshes, mesh_of = [], {}
+    meshes, mesh_of, skins, skinned = [], {}, [], []
+    n_joints = len(r.names)
     if r.rotations is not None:
-        for joint, by_side in sorted(_bone_meshes(r).items()):
-            mesh_of[joint] = len(meshes)
-            meshes.append(_mesh(buffer, by_side, material_of))
+        world = _bind_matrices(r)
+        bones = _skinned_bones(r, world)
+        if bones:  # one skinned mesh on a node of its own at the scene root (glTF ignores that node's transform)
+            meshes.append(_mesh(buffer, bones, material_of, n_joints))
+            skinned = [{"name": f"{name}_bones", "mesh": 0, "skin": 0}]
+            skins.append(_skin(buffer, world, r.parents, name))
     else:  # markers: one sphere per side, shared by the nodes
         height = float(np.ptp(r.translations[0, :, 1])) or 1.0
         sphere = _sphere(MARKER_RADIUS * height)
@@ -303,13 +379,16 @@ def gltf_document(r: Rig, name: str) -> tuple[dict, bytes]:
     document = {
         "asset": {"version": "2.0", "generator": "dlord"},
         "scene": 0,
-        "scenes": [{"name": name, "nodes": np.flatnonzero(r.parents < 0).tolist()}],
-        "nodes": nodes,
+        "scenes": [{"name": name, "nodes": np.flatnonzero(r.parents < 0).tolist()
+                    + list(range(n_joints, n_joints + len(skinned)))}],
+        "nodes": nodes + skinned,
         "materials": materials,
         "extras": {"fps": r.fps, "frames": n_frames, "mode": r.mode},
     }
     if meshes:
         document["meshes"] = meshes
+    if skins:
+        document["skins"] = skins
     if n_frames > 1:
         times = buffer.add(np.arange(n_frames) / r.fps, "SCALAR", bounds=True)
         samplers, channels = [], []
@@ -352,4 +431,5 @@ def write_glb(motion: Motion, path, units: str | None = None) -> dict:
 
 
 FORMATS = [FormatSpec("glb", ("glb",), writer=write_glb,
-                      description="animated glTF 2.0 binary (one node per joint, capsule bones); write only")]
+                      description="animated glTF 2.0 binary (the joints as a skin, capsule bones skinned to "
+                                  "them); write only")]
