@@ -18,7 +18,7 @@ from .ui import (MAX_SAMPLES, SMOOTH, UserError, check_outputs, engine_options, 
               help=f"Clips (AU samples), at most {MAX_SAMPLES}.")
 @click.option("-o", "--out-dir", type=click.Path(file_okay=False), default="samples", show_default=True,
               help="Folder of the clips, named CLASS_CONTENT_000.EXT, CLASS_CONTENT_001.EXT, ... (made if missing).")
-@click.option("--format", "ext", type=click.Choice(["bvh", "csv", "c3d", "npz", "trc"]), default=None,
+@click.option("--format", "ext", type=click.Choice(["bvh", "csv", "c3d", "glb", "npz", "trc"]), default=None,
               help="Output format (default: bvh when the model has a BVH template or the --content file is a BVH, "
                    "else csv).")
 @click.option("--seed", type=int, default=0, show_default=True,

@@ -30,7 +30,8 @@ from dlord.formats.motion import BvhSkeleton, Motion, metres_per_unit
 
 from .engine import Clip, Engine, body_parents
 SKELETONS = ("generated", "style", "content")  # which body an output carries: see `output_body`
-WRITABLE = ("bvh", "c3d", "csv", "npz", "trc")
+WRITABLE = ("bvh", "c3d", "csv", "glb", "npz", "trc")
+WITH_ROTATIONS = ("bvh", "glb")  # written as the rig's joint rotations (solved onto it), the others as positions
 
 
 def positions_motion(engine: Engine, positions: np.ndarray, fps: float, units: str, up_axis: str,
@@ -713,12 +714,12 @@ def write_outputs(engine: Engine, outputs: list[OutputFile], skeleton: str = "ge
         try:
             ext = _extension(out.path)  # (checked before anything is solved)
             positions = np.asarray(out.positions, np.float32) if out.shaped else out.positions  # what shaping returns
-            if ext == "bvh" or (engine.canonical and out.content is not None and out.content.skeleton is not None):
+            if ext in WITH_ROTATIONS or (engine.canonical and out.content is not None and out.content.skeleton is not None):
                 if out.body is not None and not out.shaped:  # IK onto targets on the chosen body (the skeleton of
                     # "generated" is their bones)
                     positions = shape_body(engine, [positions], [out.body], [out.up_axis])[0]
                 tasks[k] = ik_task(engine, positions, out.fps, out.content, skeleton, out.style, out.content_joints,
-                                   out.style_joints, cache, angles=ext == "bvh", space=(out.units, out.up_axis))
+                                   out.style_joints, cache, angles=ext in WITH_ROTATIONS, space=(out.units, out.up_axis))
             else:
                 shaped = positions if out.shaped else shape_body(engine, [positions], [out.body], [out.up_axis])[0]
                 results[k] = (markers_motion(shaped, out.markers, out.fps, out.units, out.up_axis, out.source,

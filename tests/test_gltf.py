@@ -372,3 +372,26 @@ def test_cli_export(tmp_path):
     broken = runner.invoke(cli, ["export", str(bad), "-o", str(tmp_path / "b.glb")])
     assert broken.exit_code == 1 and "broken.bvh" in broken.output and "Traceback" not in broken.output
     assert not (tmp_path / "b.glb").exists()
+
+
+def test_stylize_writes_a_skinned_glb_of_the_bvh_it_would_write(tmp_path):
+    """`stylize -o out.glb` solves onto the content rig as for a BVH: the armature a DCC imports is the content
+    file's, playing the restyled motion (the same as exporting the written BVH, to its text's precision)."""
+    runner = CliRunner()
+    common = ["stylize", "--style", "proud", "--content", str(XIA), "--quiet"]
+    glb, bvh = tmp_path / "out.glb", tmp_path / "out.bvh"
+    for out in (glb, bvh):
+        result = runner.invoke(cli, common + ["-o", str(out)])
+        assert result.exit_code == 0, result.output
+    exported = tmp_path / "exported.glb"
+    assert runner.invoke(cli, ["export", str(bvh), "-o", str(exported)]).exit_code == 0
+    direct, via_bvh = Glb(glb), Glb(exported)
+    content = formats.read(XIA)
+    assert [n["name"] for n in direct.doc["nodes"][:content.n_joints]] == content.joint_names
+    assert direct.doc["skins"][0]["joints"] == list(range(content.n_joints))
+    frames = direct.doc["extras"]["frames"]
+    assert frames == via_bvh.doc["extras"]["frames"] > content.n_frames // 2
+    for frame in (0, frames // 2, frames - 1):
+        np.testing.assert_allclose(direct.world(frame)[0], via_bvh.world(frame)[0], atol=1e-5)
+    for side, (vertices, _) in direct.skinned(frames - 1).items():
+        np.testing.assert_allclose(vertices, via_bvh.skinned(frames - 1)[side][0], atol=1e-5)
