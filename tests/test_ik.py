@@ -202,6 +202,29 @@ def test_euler_angles_are_continuous_through_full_turns():
     assert np.abs(np.diff(result.rotations, axis=0)).max() < 120  # ... the written angles do not
 
 
+def test_a_joint_kept_through_gimbal_lock_is_written_on_channels_that_step_with_it():
+    """A thumb that keeps its prior (no target below it) whose ZYX angles pass Y = 90 (gimbal lock) for a frame,
+    then hold it while Z and X turn: written on the same rotations, no channel stepping more than twice as far as
+    the thumb turns (at the lock Z and X share the turn, `continuous_euler`), whole or a window at a time (the
+    same angles but for rounding, ~1e-14: a run of locked frames adds up its halves from where a window starts)."""
+    motion, names, targets = clip_and_targets(XIA_CLIP)
+    t = np.arange(motion.n_frames, dtype=np.float64)
+    thumb = motion.skeleton.names.index("LThumb")
+    prior = motion.rotations.astype(np.float64)
+    prior[:, thumb] = np.stack([np.interp(t, [0, 60, 64, 78], [20, 60, 66, 80]),
+                                np.interp(t, [0, 30, 45, 60, 64, 78], [40, 90, 115, 90, 90, 50]),
+                                np.interp(t, [0, 60, 64, 78], [-35, 5, -1, 20])], 1)
+    clip = IKClip(targets, prior, fps=motion.fps)
+    whole = solve_ik_clips([clip], names, motion.skeleton)[0]
+    kept = euler_to_matrix(prior[:, thumb], "ZYX")
+    np.testing.assert_allclose(euler_to_matrix(whole.rotations[:, thumb], "ZYX"), kept, atol=1e-9)
+    turns = np.degrees(np.arccos(np.clip((np.einsum("tab,tab->t", kept[1:], kept[:-1]) - 1) / 2, -1, 1)))
+    assert np.all(np.abs(np.diff(whole.rotations[:, thumb], axis=0)).max(1) <= 2 * turns + 1e-6)
+    for window in (7, 30):
+        walked = solve_ik_clips([clip], names, motion.skeleton, window=window)[0]
+        np.testing.assert_allclose(walked.rotations, whole.rotations, rtol=0, atol=1e-9)
+
+
 @pytest.mark.parametrize("path", [XIA_CLIP, BANDAI_CLIP], ids=["xia_zyx", "bandai_zxy"])
 def test_noisy_targets_with_wrong_bone_lengths_give_smooth_finite_angles(path):
     motion, names, targets = clip_and_targets(path)

@@ -48,9 +48,9 @@ import numpy as np
 
 from dlord.formats.body.contacts import EASING, eased
 from dlord.formats.body.geometry import gaussian_kernel, median, vector_lengths
-from dlord.formats.body.rotations import (POSITION_CHANNELS, axis_angle, best_fit_rotation, cross,
-                                         full_rotation_order, local_rotation_matrices, matrix_to_euler, swing,
-                                         three_channel_joints, unit_vectors)
+from dlord.formats.body.rotations import (POSITION_CHANNELS, axis_angle, best_fit_rotation, continuous_euler, cross,
+                                         full_rotation_order, local_rotation_matrices, swing, three_channel_joints,
+                                         unit_vectors)
 from dlord.formats.motion import BvhSkeleton, Motion
 
 BONE_LENGTH_MODES = ("skeleton", "targets")
@@ -159,8 +159,8 @@ def solve_ik_clips(clips: list[IKClip], target_names: list[str], skeleton: BvhSk
                      walk.hinge_axes(local, translations, starts))
     if angles:
         first_priors = (np.stack([np.asarray(c.prior_rotations, dtype=np.float64)[0] for c in clips]) if use_prior
-                        else None)
-        rotations, _ = _continuous_euler(local, skeleton, first_priors, starts)
+                        else np.zeros((len(clips), len(skeleton.names), 3)))
+        rotations = _continuous_euler(local, skeleton, first_priors, starts)
     # The walk is forward kinematics of (translations, local): the written angles are those rotations (Euler round
     # trip, ~1e-15), so its positions are the FK of the result.
     motions = []
@@ -322,9 +322,9 @@ class _Walk:
 def _solve_in_windows(walk: _Walk, clip: IKClip, skeleton: BvhSkeleton, compared, window: int, angles: bool,
                       units: str, up_axis: str, bone_lengths: str, mismatch: dict | None) -> Motion:
     """`solve_ik_clips` of one clip with a prior, `window` frames at a time: each window walked with `_Walk.halo`
-    frames of its neighbours each side (the floors' easing reads them; at least the frame before, which its Euler
-    angles go on from: `_continuous_euler`'s carry), so each frame is solved as in the whole clip. Only the result
-    is of the clip's length: [T, J, 3] angles and translations as written, and the positions in float32, what a
+    frames of its neighbours each side (the floors' easing reads them), its Euler angles going on from those of the
+    frame before (`_continuous_euler`), so each frame is solved as in the whole clip. Only the result is of the
+    clip's length: [T, J, 3] angles and translations as written, and the positions in float32, what a
     Motion holds (no file of angles writes them). The fit error is summed window by window (its mean then rounds
     otherwise than the whole clip's)."""
     n, names = len(clip.target_positions), walk.skeleton.names
@@ -333,11 +333,11 @@ def _solve_in_windows(walk: _Walk, clip: IKClip, skeleton: BvhSkeleton, compared
     translations = np.empty((n, n_joints, 3), real)
     rotations = np.empty((n, n_joints, 3)) if angles else None
     joints = sorted(walk.target_of)
-    total, worst, per_joint, carry = 0.0, 0.0, np.zeros(len(joints)), None
+    total, worst, per_joint, euler = 0.0, 0.0, np.zeros(len(joints)), None
     hinge_axes = walk.long_hinge_axes(clip, skeleton)
     for a in range(0, n, window):
         b = min(n, a + window)
-        lo, hi = max(0, a - max(halo, 1 if a else 0)), min(n, b + halo)
+        lo, hi = max(0, a - halo), min(n, b + halo)
         rows = slice(lo, hi)
         goals = np.ascontiguousarray(np.asarray(clip.target_positions[rows], dtype=compared).transpose(1, 2, 0),
                                      dtype=real)
@@ -351,10 +351,9 @@ def _solve_in_windows(walk: _Walk, clip: IKClip, skeleton: BvhSkeleton, compared
         positions[a:b] = posed
         translations[a:b] = moved[..., kept].transpose(2, 0, 1)
         if angles:
-            first = np.asarray(clip.prior_rotations[0], np.float64)[None] if a == 0 else None
-            euler, carry = _continuous_euler(local[..., a - lo - (1 if a else 0):b - lo], walk.skeleton, first,
-                                             np.zeros(1, np.int64), carry)
-            rotations[a:b] = walk.kept_unsolved(euler[1 if a else 0:], clip, slice(a, b))
+            before = np.asarray(clip.prior_rotations[0], np.float64) if a == 0 else euler[-1]
+            euler = _continuous_euler(local[..., kept], walk.skeleton, before[None], np.zeros(1, np.int64))
+            rotations[a:b] = walk.kept_unsolved(euler.copy(), clip, slice(a, b))
         goal_rows = np.asarray(clip.target_positions[a:b], dtype=compared)
         distance = vector_lengths(posed[:, joints] - goal_rows[:, [walk.target_of[j] for j in joints]])
         total, worst, per_joint = total + distance.sum(), max(worst, float(distance.max())), per_joint + distance.sum(0)
@@ -755,73 +754,13 @@ def _aim(parent_rot, prior_local, rest, goal, use_prior: bool, starts: np.ndarra
     return world if fitted is None else np.where(collinear, world, fitted)
 
 
-def _continuous_euler(local: np.ndarray, skeleton: BvhSkeleton, first_priors: np.ndarray | None,
-                      starts: np.ndarray, carry: tuple | None = None) -> tuple[np.ndarray, tuple]:
-    """Euler degrees [T, J, 3] in each joint's channel order, continuous over each clip's frames; local: [J, 3,
-    3, T] (element-major) of clips one after another, clip k's frames from starts[k]. With the carry (of one
-    clip) that the call on the frames before returned, the first frame is the last of those, as it was chosen
-    there (a window of a clip, `_solve_in_windows`: the angles it gives after it are the whole clip's).
-
-    Each rotation has two Euler triples (a, b, c) and (a + 180, 180 - b, c + 180), each up to turns of 360;
-    frame by frame the one nearest the previous frame is kept (a clip's first frame: nearest its prior's first
-    frame `first_priors` [clips, J, 3], else 0). Vectorized over frames: which triple is nearest depends on the
-    previous frame's choice only (not on its turns), so each frame's choice is a map of the previous one (keep,
-    flip or a constant), solved for all frames at once by a scan; the turns then follow from wrapped differences
-    between consecutive choices.
-    """
-    n_joints, n_frames = local.shape[0], local.shape[-1]
-    principal = np.empty((n_frames, n_joints, 3))
-    orders = [full_rotation_order(c) for c in skeleton.channels]
-    for order in set(orders):
-        joints = [j for j, o in enumerate(orders) if o == order]
-        matrices = local if len(joints) == n_joints else local[joints]
-        principal[:, joints] = matrix_to_euler(np.moveaxis(matrices, -1, 1), order).transpose(1, 0, 2)
-    dual = principal + np.array([180.0, 0.0, 180.0])
-    dual[..., 1] = 180.0 - principal[..., 1]
-    previous = first_priors if first_priors is not None else np.zeros((len(starts), n_joints, 3))
-    # The cost of a step is the sum of its wrapped angle changes. From p[t-1] to p[t] it equals d[t-1] to d[t]
-    # (the 180s cancel, the middle angle changes sign), and from p[t-1] to d[t] equals d[t-1] to p[t]: so a frame
-    # keeps the previous frame's choice where staying is cheaper and switches where crossing is (ties: principal).
-    same = np.abs(_turns_off(principal[1:] - principal[:-1])).sum(-1)  # [T-1, J]
-    cross = np.abs(_turns_off(dual[1:] - principal[:-1])).sum(-1)
-    after_principal, after_dual = cross < same, same < cross  # the choice at t when t-1 chose principal / dual
-    # choice[t] = map_t(choice[t-1]), each map keep, switch or a constant (a clip's first frame: its own choice):
-    # scanned for all frames at once
-    constant = np.concatenate([np.ones((1, n_joints), bool), after_principal == after_dual])
-    value = np.concatenate([np.zeros((1, n_joints), bool), after_principal])  # the choice where the map is constant
-    flips = np.concatenate([np.zeros((1, n_joints), np.int64), after_principal & ~after_dual])
-    constant[starts] = True
-    value[starts] = np.abs(_wrap(dual[starts] - previous)).sum(-1) < np.abs(_wrap(principal[starts] - previous)).sum(-1)
-    if carry is not None:
-        value[0] = carry[0]
-    flips[starts] = 0
-    switches = flips.cumsum(0)
-    last = np.maximum.accumulate(np.where(constant, np.arange(n_frames)[:, None], 0), axis=0)
-    columns = np.arange(n_joints)
-    use_dual = value[last, columns] ^ ((switches - switches[last, columns]) % 2 == 1)
-    chosen = np.where(use_dual[..., None], dual, principal)
-    # out[t] = out[t-1] + wrap(chosen[t] - out[t-1]) = chosen[t] + 360 turns[t]; wrap(x) = x - 360 floor((x+180)/360)
-    first = previous + _wrap(chosen[starts] - previous)
-    steps = np.empty((n_frames, n_joints, 3))
-    steps[1:] = -np.floor((chosen[1:] - chosen[:-1] + 180.0) / 360.0)
-    steps[starts] = np.round((first - chosen[starts]) / 360.0)
-    if carry is not None:
-        steps[0] = carry[1]
-    turns = steps.cumsum(0)  # whole numbers: exact; each clip's count starts at its first frame
-    turns -= np.repeat(turns[starts] - steps[starts], np.diff(np.append(starts, n_frames)), axis=0)
-    out = chosen + 360.0 * turns
-    if carry is None:
-        out[starts] = first
-    return out, (use_dual[-1], turns[-1])
-
-
-def _wrap(degrees: np.ndarray) -> np.ndarray:
-    return (degrees + 180.0) % 360.0 - 180.0
-
-
-def _turns_off(degrees: np.ndarray) -> np.ndarray:
-    """`_wrap` by floor (faster than %, the same up to rounding): for costs that are compared."""
-    return degrees - 360.0 * np.floor((degrees + 180.0) / 360.0)
+def _continuous_euler(local: np.ndarray, skeleton: BvhSkeleton, previous: np.ndarray, starts: np.ndarray
+                      ) -> np.ndarray:
+    """`continuous_euler` of element-major local rotations [J, 3, 3, T] of clips one after another (from
+    `starts`), each clip's first frame nearest `previous` [clips, J, 3] (its prior's first frame, else 0; or for a
+    window of a clip, `_solve_in_windows`, the angles of the frame before it: those after are the whole clip's)."""
+    return continuous_euler(np.moveaxis(local, -1, 0), [full_rotation_order(c) for c in skeleton.channels],
+                            previous, starts)
 
 
 def _fit_error(positions, targets, target_of, names) -> dict:

@@ -59,8 +59,14 @@ def euler_to_matrix(angles_deg: np.ndarray, order: str) -> np.ndarray:
 def matrix_to_euler(matrices: np.ndarray, order: str) -> np.ndarray:
     """The inverse of `euler_to_matrix`: [..., 3, 3] rotations to [..., 3] degrees in `order`.
 
-    The middle angle lies in [-90, 90]; at gimbal lock the third angle is 0 and the first takes the whole turn.
+    The middle angle lies in [-90, 90]; at gimbal lock the third angle is 0 and the first takes the whole turn
+    (`continuous_euler` shares it out where angles go on from a frame before).
     """
+    return _euler_and_lock(matrices, order)[0]
+
+
+def _euler_and_lock(matrices: np.ndarray, order: str) -> tuple[np.ndarray, np.ndarray]:
+    """(`matrix_to_euler`, where its rotations are at gimbal lock [...])."""
     i, j, k = _check_order(order)
     R = np.asarray(matrices, dtype=np.float64)
     if R.shape[-2:] != (3, 3):
@@ -75,13 +81,133 @@ def matrix_to_euler(matrices: np.ndarray, order: str) -> np.ndarray:
     if np.any(locked):
         first = np.where(locked, np.arctan2(sign * R[..., k, j], R[..., j, j]), first)
         third = np.where(locked, 0.0, third)
-    return np.rad2deg(np.stack([first, middle, third], axis=-1))
+    return np.rad2deg(np.stack([first, middle, third], axis=-1)), locked
 
 
 def full_rotation_order(channels: list[str]) -> str:
     """A joint's Euler order from its rotation channels, completed with the axes it lacks (their angle is 0)."""
     order = "".join(c[0] for c in channels if c in ROTATION_CHANNELS)
     return order + "".join(a for a in "XYZ" if a not in order)
+
+
+def continuous_euler(matrices: np.ndarray, orders: list[str], previous: np.ndarray | None = None,
+                     starts: np.ndarray | None = None) -> np.ndarray:
+    """Euler degrees [T, J, 3] of rotations [T, J, 3, 3] (joint j's in orders[j]) whose channels step as little as
+    these rotations allow, for every writer of Euler channels: a curve editor shows each channel as a curve, and
+    `matrix_to_euler` frame by frame jumps where its middle angle would pass 90 degrees or a channel 180. (Near the
+    lock, not at it, no triple helps: a rotation passing a small angle from it swings a and c up to ~90 degrees
+    while it barely turns, the channel order's own singularity.)
+
+    Each rotation has two Euler triples (a, b, c) and (a + 180, 180 - b, c + 180), each up to turns of 360 on any
+    channel; frame by frame the one nearest the frame before is kept (the sum of the channels' steps). Clips lie
+    one after another from `starts` (default: one clip); a clip's first frame is `matrix_to_euler`'s, or with
+    `previous` [clips, J, 3] (the angles it goes on from: the clip's prior, or the frames before it) the triple
+    nearest those. At gimbal lock a rotation fixes only a + c or a - c (`_share_locked_turns`). Vectorized over
+    frames and joints (`_nearest_triples`) but for joints at gimbal lock, a few numpy calls per run of such frames.
+    """
+    n_frames, n_joints = np.shape(matrices)[:2]
+    starts = np.zeros(1, np.int64) if starts is None else np.asarray(starts, np.int64)
+    principal = np.empty((n_frames, n_joints, 3))
+    locked = np.empty((n_frames, n_joints), bool)
+    for order in set(orders):
+        joints = [j for j, o in enumerate(orders) if o == order]
+        principal[:, joints], locked[:, joints] = _euler_and_lock(
+            matrices if len(joints) == n_joints else matrices[:, joints], order)
+    dual = _dual(principal)
+    out = _nearest_triples(principal, dual, previous, starts)
+    if locked.any():
+        _share_locked_turns(out, principal, dual, locked, orders, previous, starts)
+    return out
+
+
+def _dual(principal: np.ndarray) -> np.ndarray:
+    """The other Euler triple of each rotation [..., 3]: (a + 180, 180 - b, c + 180)."""
+    dual = principal + np.array([180.0, 0.0, 180.0])
+    dual[..., 1] = 180.0 - principal[..., 1]
+    return dual
+
+
+def _nearest_triples(principal: np.ndarray, dual: np.ndarray, previous: np.ndarray | None,
+                     starts: np.ndarray) -> np.ndarray:
+    """`continuous_euler` of the triples [T, J, 3], the gimbal lock aside. Which triple is nearest depends on the
+    previous frame's choice only (not on its turns), so each frame's choice is a map of the previous one (keep,
+    flip or a constant), solved for all frames at once by a scan; the turns then follow from wrapped differences
+    between consecutive choices."""
+    n_frames, n_joints = principal.shape[:2]
+    # The cost of a step is the sum of its wrapped angle changes. From p[t-1] to p[t] it equals d[t-1] to d[t]
+    # (the 180s cancel, the middle angle changes sign), and from p[t-1] to d[t] equals d[t-1] to p[t]: so a frame
+    # keeps the previous frame's choice where staying is cheaper and switches where crossing is (ties: principal).
+    same = np.abs(_turns_off(principal[1:] - principal[:-1])).sum(-1)  # [T-1, J]
+    cross = np.abs(_turns_off(dual[1:] - principal[:-1])).sum(-1)
+    after_principal, after_dual = cross < same, same < cross  # the choice at t when t-1 chose principal / dual
+    # choice[t] = map_t(choice[t-1]), each map keep, switch or a constant (a clip's first frame: its own choice):
+    # scanned for all frames at once
+    constant = np.concatenate([np.ones((1, n_joints), bool), after_principal == after_dual])
+    value = np.concatenate([np.zeros((1, n_joints), bool), after_principal])  # the choice where the map is constant
+    flips = np.concatenate([np.zeros((1, n_joints), np.int64), after_principal & ~after_dual])
+    constant[starts] = True
+    value[starts] = (False if previous is None else
+                     np.abs(_wrap(dual[starts] - previous)).sum(-1) < np.abs(_wrap(principal[starts] - previous)).sum(-1))
+    flips[starts] = 0
+    switches = flips.cumsum(0)
+    last = np.maximum.accumulate(np.where(constant, np.arange(n_frames)[:, None], 0), axis=0)
+    columns = np.arange(n_joints)
+    use_dual = value[last, columns] ^ ((switches - switches[last, columns]) % 2 == 1)
+    chosen = np.where(use_dual[..., None], dual, principal)
+    # out[t] = out[t-1] + wrap(chosen[t] - out[t-1]) = chosen[t] + 360 turns[t]; wrap(x) = x - 360 floor((x+180)/360)
+    steps = np.empty((n_frames, n_joints, 3))
+    steps[1:] = -np.floor((chosen[1:] - chosen[:-1] + 180.0) / 360.0)
+    steps[starts] = 0.0 if previous is None else np.round((previous - chosen[starts]) / 360.0)
+    turns = steps.cumsum(0)  # whole numbers: exact; each clip's count starts at its first frame
+    turns -= np.repeat(turns[starts] - steps[starts], np.diff(np.append(starts, n_frames)), axis=0)
+    return chosen + 360.0 * turns
+
+
+def _share_locked_turns(out: np.ndarray, principal: np.ndarray, dual: np.ndarray, locked: np.ndarray,
+                        orders: list[str], previous: np.ndarray | None, starts: np.ndarray) -> None:
+    """`continuous_euler` at gimbal lock, in place: there a rotation fixes only a + s c (s = +1 where the middle
+    angle is +90 in a cyclic order, XYZ, YZX, ZXY, or -90 in another; else -1), and `matrix_to_euler` puts it all
+    on a. Each locked frame takes the (a, c) nearest the frame before: the change of a + s c since then shared
+    equally between the two (frames in a run of locks go on turning both by halves); the frames after a run are
+    chosen again from its last. A clip's first frame without `previous` stays `matrix_to_euler`'s."""
+    n_frames = len(out)
+    first = np.zeros(n_frames, bool)
+    first[starts] = True
+    clip = np.cumsum(first) - 1
+    cyclic = np.array([1.0 if ("XYZ".index(o[1]) - "XYZ".index(o[0])) % 3 == 1 else -1.0 for o in orders])
+    for j in np.nonzero(locked.any(0))[0]:
+        lock, sign = locked[:, j], cyclic[j] * np.sign(principal[:, j, 1])
+        begins = lock & (first | ~np.roll(lock, 1) | (sign != np.roll(sign, 1)))  # (a run of s's sign, in a clip)
+        ends = np.append(np.nonzero(~lock | begins | first)[0], n_frames)  # (where a run stops)
+        stops = np.append(np.nonzero(begins | first)[0], n_frames)  # (where the frames after a run stop)
+        for r0 in np.nonzero(begins)[0].tolist():
+            r1 = int(ends[np.searchsorted(ends, r0, "right")])
+            theta, s = principal[r0:r1, j, 0], sign[r0]
+            halves = np.empty(r1 - r0)
+            halves[1:] = _wrap(np.diff(theta)) / 2
+            if first[r0] and previous is None:
+                before = np.array([theta[0], principal[r0, j, 1], 0.0])
+                halves[0] = 0.0
+            else:
+                before = previous[clip[r0], j] if first[r0] else out[r0 - 1, j]
+                halves[0] = _wrap(theta[0] - before[0] - s * before[2]) / 2
+            shared = np.cumsum(halves)
+            out[r0:r1, j, 0] = before[0] + shared
+            out[r0:r1, j, 1] = principal[r0:r1, j, 1] + 360.0 * np.round((before[1] - principal[r0:r1, j, 1]) / 360.0)
+            out[r0:r1, j, 2] = before[2] + s * shared
+            if r1 < n_frames and not first[r1] and not lock[r1]:
+                rows = slice(r1, int(stops[np.searchsorted(stops, r1)]))
+                out[rows, j] = _nearest_triples(principal[rows, j:j + 1], dual[rows, j:j + 1],
+                                                out[r1 - 1, j][None, None], np.zeros(1, np.int64))[:, 0]
+
+
+def _wrap(degrees: np.ndarray) -> np.ndarray:
+    return (degrees + 180.0) % 360.0 - 180.0
+
+
+def _turns_off(degrees: np.ndarray) -> np.ndarray:
+    """`_wrap` by floor (faster than %, the same up to rounding): for costs that are compared."""
+    return degrees - 360.0 * np.floor((degrees + 180.0) / 360.0)
 
 
 def local_rotation_matrices(skeleton: BvhSkeleton, rotations: np.ndarray, joints: list[int] | None = None
