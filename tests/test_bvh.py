@@ -17,8 +17,8 @@ from dlord.formats.body.rotations import local_rotation_matrices
 from dlord.formats.files import bvh_writer
 from dlord.formats.files.bvh import read_bvh, write_bvh
 from dlord.formats.errors import FormatError, FormatWarning
-from dlord.formats.motion import Motion
-from dlord.formats.body.rotations import EULER_ORDERS, euler_to_matrix, matrix_to_euler
+from dlord.formats.motion import BvhSkeleton, Motion
+from dlord.formats.body.rotations import EULER_ORDERS, axis_angle, euler_to_matrix, matrix_to_euler
 from dlord.formats.body.geometry import bone_lengths
 from dlord.formats.body.skeleton import forward_kinematics, longest_chain
 
@@ -88,6 +88,53 @@ def test_matrix_to_euler_inverts_including_gimbal_lock(order):
     locked[:100, 1], locked[100:, 1] = 90.0, -90.0
     matrices = euler_to_matrix(locked, order)
     np.testing.assert_allclose(euler_to_matrix(matrix_to_euler(matrices, order), order), matrices, atol=1e-9)
+
+
+def geodesic_degrees(matrices: np.ndarray) -> np.ndarray:
+    """[T - 1]: the angle each frame's rotation [T, 3, 3] turns from the frame before."""
+    cosine = (np.einsum("tab,tab->t", matrices[1:], matrices[:-1]) - 1) / 2
+    return np.degrees(np.arccos(np.clip(cosine, -1, 1)))
+
+
+def through_gimbal_lock(order: str) -> list[np.ndarray]:
+    """Rotation paths [49, 3, 3] of `order` through its gimbal lock (middle angle +-90 exactly at frame 24) and
+    near it: the middle angle crossing +90 and -90 with the other two turning, held at +90 while the first and
+    third turn together, peaking 1 degree short of 90, and geodesics (one axis, a constant speed) through a
+    locked rotation about random axes."""
+    t = np.arange(49.0)
+    i, j = "XYZ".index(order[0]), "XYZ".index(order[1])
+    cyclic = 1.0 if (j - i) % 3 == 1 else -1.0  # at +90 the first and third add for XYZ, YZX, ZXY
+    held = 90.0 - 2.5 * np.maximum(np.abs(t - 24) - 4, 0)
+    paths = [np.stack([-40 + 1.5 * t, 90 + 2.5 * (t - 24), 70 - t], 1),
+             np.stack([120 - 2 * t, -90 - 2.5 * (t - 24), -30 + 0.5 * t], 1),
+             np.stack([10 + 2 * t, held, -50 + 2 * cyclic * t], 1),
+             np.stack([25 + t, 89 - 0.02 * (t - 24) ** 2, 5 + cyclic * t], 1)]
+    out = [euler_to_matrix(p, order) for p in paths]
+    rng = np.random.default_rng(7)
+    for _ in range(6):
+        locked = euler_to_matrix(np.array([rng.uniform(-180, 180), rng.choice([-90.0, 90.0]),
+                                           rng.uniform(-180, 180)]), order)
+        axis = rng.normal(size=3)
+        out.append(locked @ axis_angle(axis / np.linalg.norm(axis), np.radians(3.0) * (t - 24)))
+    return out
+
+
+@pytest.mark.parametrize("order", EULER_ORDERS)
+def test_written_euler_channels_step_with_the_rotation_through_gimbal_lock(tmp_path, order):
+    """A rotation passing through (or near) its Euler order's gimbal lock, written from matrices: the channels
+    give back the rotations, and no channel steps more than twice as far as the rotation turns (the middle angle
+    taken past 90 and back rather than flipped to the other solution; at the lock the first and third angles share
+    the turn, neither jumps to carry it all)."""
+    skeleton = BvhSkeleton(names=["joint"], parents=np.array([-1]), offsets=np.zeros((1, 3)),
+                           channels=[[f"{axis}rotation" for axis in order]], end_sites=[np.array([0.0, 1.0, 0.0])])
+    for k, matrices in enumerate(through_gimbal_lock(order)):
+        motion = Motion(np.zeros((len(matrices), 1, 3)), ["joint"], np.array([-1]), 30.0, skeleton=skeleton,
+                        rotations=matrices[:, None])
+        write_bvh(motion, tmp_path / f"{k}.bvh", precision=12)
+        angles = read_bvh(tmp_path / f"{k}.bvh").rotations[:, 0].astype(np.float64)
+        np.testing.assert_allclose(euler_to_matrix(angles, order), matrices, atol=1e-9)
+        steps = np.abs(np.diff(angles, axis=0)).max(1)
+        assert np.all(steps <= 2 * geodesic_degrees(matrices) + 1e-6), (k, (steps / geodesic_degrees(matrices)).max())
 
 
 def test_forward_kinematics_and_bone_lengths_on_a_known_chain():

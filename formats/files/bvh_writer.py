@@ -3,11 +3,12 @@ from __future__ import annotations
 
 import os
 import sys
+from dataclasses import replace
 
 import numpy as np
 
 from dlord.formats.atomic import atomic_path
-from dlord.formats.body.rotations import POSITION_CHANNELS, ROTATION_CHANNELS, full_rotation_order, matrix_to_euler
+from dlord.formats.body.rotations import POSITION_CHANNELS, ROTATION_CHANNELS, continuous_euler, full_rotation_order
 from dlord.formats.body.skeleton import check_parents
 from dlord.formats.errors import FormatError
 from dlord.formats.files.bvh_frames import channel_columns
@@ -22,8 +23,8 @@ def write_bvh(motion: Motion, path: str | os.PathLike, precision: int = 6) -> No
     """Write `motion` on its own skeleton: same joints, offsets, channel layout and End Sites.
 
     Needs motion.skeleton and motion.rotations ([T, J, 3] Euler degrees in each joint's channel order, or
-    [T, J, 3, 3] rotation matrices), plus motion.translations where the skeleton has position channels.
-    `path` "-" writes to stdout.
+    [T, J, 3, 3] rotation matrices, written as `continuous_euler` angles), plus motion.translations where the
+    skeleton has position channels. `path` "-" writes to stdout.
     """
     skeleton = motion.skeleton
     if skeleton is None or motion.rotations is None:
@@ -36,6 +37,8 @@ def write_bvh(motion: Motion, path: str | os.PathLike, precision: int = 6) -> No
     unknown = {c for names in skeleton.channels for c in names} - set(POSITION_CHANNELS + ROTATION_CHANNELS)
     if unknown:
         raise FormatError(path, f"bad skeleton: unknown channel {', '.join(sorted(unknown))}")
+    if np.ndim(motion.rotations) == 4 and np.shape(motion.rotations)[1:] == (len(skeleton.names), 3, 3):
+        motion = replace(motion, rotations=_euler_channels(np.asarray(motion.rotations), skeleton))
     n_frames, first_block = _check_frames(path, motion, skeleton)  # every frame checked before a byte is written
     # a block at a time: a long clip needs no [T, C] copy of its channels
     blocks = (first_block if start == 0 else
@@ -114,6 +117,17 @@ def _digits(numbers: np.ndarray, count: int) -> np.ndarray:
     return out
 
 
+def _euler_channels(matrices: np.ndarray, skeleton: BvhSkeleton) -> np.ndarray:
+    """`continuous_euler` degrees [T, J, 3] of local rotations [T, J, 3, 3], a block of frames at a time (each
+    going on from the block before: the whole clip's angles, in working arrays of a block)."""
+    orders = [full_rotation_order(c) for c in skeleton.channels]
+    out = np.empty(matrices.shape[:3])
+    for start in range(0, len(matrices), _WRITE_FRAMES):
+        rows = slice(start, start + _WRITE_FRAMES)
+        out[rows] = continuous_euler(matrices[rows].astype(np.float64), orders, out[start - 1][None] if start else None)
+    return out
+
+
 def _check_frames(path, motion: Motion, skeleton: BvhSkeleton) -> tuple[int, np.ndarray]:
     """The number of frames and the first block's channel values, once every block of channel values is known to
     be writable (else FormatError)."""
@@ -132,9 +146,6 @@ def _frame_values(path, motion: Motion, skeleton: BvhSkeleton, frames: slice = s
     if rotations.ndim >= 3:
         rotations = rotations[frames]
     rotations = np.asarray(rotations, dtype=np.float64)
-    if rotations.ndim == 4 and rotations.shape[1:] == (n_joints, 3, 3):
-        rotations = np.stack([matrix_to_euler(rotations[:, j], full_rotation_order(skeleton.channels[j]))
-                              for j in range(n_joints)], axis=1)
     if rotations.ndim != 3 or rotations.shape[1:] != (n_joints, 3) or len(rotations) == 0:
         shape = [len(motion.rotations), *rotations.shape[1:]] if rotations.ndim else []  # the clip's, not a block's
         raise FormatError(path, f"rotations must be [T, {n_joints}, 3] for this {n_joints}-joint skeleton, "

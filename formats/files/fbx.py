@@ -12,7 +12,8 @@ What the reader returns:
 - positions: world positions in the file's units (UnitScaleFactor: cm for Mixamo and Geno, m, mm, in; others
   "unknown" with meta["unit_meters"]) and its up axis (UpAxis; meta["up_sign"] is -1 for a negative one).
 - a BVH skeleton: the root gets 6 channels, every other joint 3 rotations (ZXY); offsets are the bones at the
-  first frame, rotations the local rotations (scale removed), so `dlord convert take.fbx -o take.bvh` works.
+  first frame, rotations the local rotations (scale removed; `continuous_euler`: channels that do not jump where
+  the rotation barely turns), so `dlord convert take.fbx -o take.bvh` works.
   Bones that change length during the take (FBX allows it, BVH does not) are measured in meta["bone_stretch"]
   (largest change / body height).
 
@@ -29,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from dlord.formats.body.skeleton import longest_chain
-from dlord.formats.body.rotations import matrix_to_euler
+from dlord.formats.body.rotations import continuous_euler
 from dlord.formats.errors import FormatError
 from dlord.formats.files.c3d import unique_labels
 from dlord.formats.files.isolated import parse_isolated
@@ -150,7 +151,8 @@ def read_fbx(path: Path, *, timeout: float = DEFAULT_TIMEOUT_S) -> Motion:
             "height": height, "bone_stretch": float(stretch.max() / height) if len(stretch) and height else 0.0}
     return Motion(positions=positions, joint_names=names, parents=parents, fps=parsed["fps"],
                   units=_units(parsed["unit_meters"]), up_axis=parsed["up_axis"], source=str(path), skeleton=skeleton,
-                  rotations=matrix_to_euler(local_rot, ROTATION_ORDER), translations=local_pos, meta=meta)
+                  rotations=continuous_euler(local_rot, [ROTATION_ORDER] * len(names)),
+                  translations=local_pos, meta=meta)
 
 
 FORMATS = [FormatSpec("fbx", ("fbx",), reader=read_fbx,
