@@ -9,9 +9,13 @@ arms that move fast), each restyled by every style of the model, by name, throug
 plain command: --skeleton auto, the content's own rig). Per output and joint, a "flip" is a frame where the
 joint's local rotation turns more than FLIP degrees in one frame at 30 fps (a whole turn in a third of a second)
 and more than the content clip's own largest turn of that joint; it is a twist where the bone's own direction turns
-less than half of that (the joint spins about its bone). Printed per content take and per joint: outputs with a
-flip, flip frames (of all frames), how many are twists, and the outputs with an Euler channel past 360 degrees
-(a curve that winds), with the largest |angle|. And the elbows and knees (the rig's joints the canonical ones map
+less than half of that (the joint spins about its bone). A "pop" is a frame where an Euler channel of such a joint
+steps more than POP degrees and more than twice as far as the joint turns (a jump in the curve editor), "avoidable"
+where the other Euler triple or a channel a whole turn away stepped less (the writer's fault; the others are the
+channel order's: near its gimbal lock a rotation swings its first and third angles as it barely turns). Printed per
+content take and per joint: outputs with a flip, flip frames (of all frames), how many are twists, pop frames (of
+them avoidable), and the outputs with an Euler channel past 360 degrees (a curve that winds), with the largest
+|angle|. And the elbows and knees (the rig's joints the canonical ones map
 onto): the frames each bends more than OFF_PLANE degrees out of the plane its content bends in (the content's mean
 axis in the parent's frame: sideways, on a skinned character), and bent backwards more than BACKWARDS degrees past
 the content's least bend; and the knees bent more than 15 degrees that lie behind their hip-ankle line, in the
@@ -39,6 +43,7 @@ TAKES = [*sorted((DATA / "external_bvh").glob("*.bvh")), DATA / "xia_subset" / "
          DATA / "xia_subset" / "childlike_01_000.bvh", BANDAI_1 / "dataset-1_punch_normal_001.bvh",
          BANDAI_1 / "dataset-1_dance-short_normal_001.bvh"]
 FLIP = 90.0  # degrees in one frame at 30 fps
+POP = 30.0  # degrees an Euler channel steps in one frame
 OFF_PLANE, BACKWARDS = 20.0, 10.0  # degrees: a hinge bent out of the content's mean plane, and backwards past it
 
 
@@ -61,6 +66,24 @@ def turns(motion) -> dict[str, tuple[np.ndarray, np.ndarray | None]]:
             bone = np.degrees(np.arccos(np.clip((way[1:] * way[:-1]).sum(-1), -1, 1))) * per_30
         out[motion.joint_names[j]] = (step * per_30, bone)
     return out
+
+
+def pops(motion) -> tuple[int, int]:
+    """(pop frames, of them avoidable: see the module docstring), over the joints but the root with three rotation
+    channels."""
+    skeleton = motion.skeleton
+    joints = [j for j, channels in enumerate(skeleton.channels)
+              if skeleton.parents[j] >= 0 and sum(c.endswith("rotation") for c in channels) == 3]
+    angles = motion.rotations[:, joints].astype(np.float64)
+    local = local_rotation_matrices(skeleton, angles, joints)
+    turn = np.degrees(np.arccos(np.clip((np.einsum("tjab,tjab->tj", local[1:], local[:-1]) - 1) / 2, -1, 1)))
+    step = np.abs(np.diff(angles, axis=0))
+    popped = (step.max(-1) > POP) & (step.max(-1) > 2 * turn)
+    other = angles + np.array([180.0, 0.0, 180.0])
+    other[..., 1] = 180.0 - angles[..., 1]
+    nearest = np.minimum(*(np.abs(np.mod(a[1:] - angles[:-1] + 180.0, 360.0) - 180.0).sum(-1) for a in (angles, other)))
+    avoidable = popped & (step.sum(-1) > nearest + 1e-6)
+    return int(popped.any(1).sum()), int(avoidable.any(1).sum())
 
 
 def hinges_of(motion) -> dict[str, int]:
@@ -163,19 +186,21 @@ def main() -> None:
                                                   (bend < min(own_bend.min(), 0.0) - BACKWARDS).sum(), len(bend)]
                 behind[:2] += knees_behind(output)
                 widest = float(np.abs(output.rotations[:, 1:]).max())
-                by_take[take.stem].append((int(flipped.sum()), twists, len(flipped), widest, own_range))
+                by_take[take.stem].append((int(flipped.sum()), twists, len(flipped), widest, own_range,
+                                           *pops(output)))
     print(f"{'content take':38s} {'outputs':>7s} {'w/ flip':>7s} {'flip frames':>15s} {'twists':>6s} "
-          f"{'past 360':>8s} {'max |angle| (content)':>22s}")
-    total = np.zeros(5, np.int64)
+          f"{'pops (avoid.)':>13s} {'past 360':>8s} {'max |angle| (content)':>22s}")
+    total = np.zeros(7, np.int64)
     for stem, rows in by_take.items():
         flips, twists, frames = (sum(r[k] for r in rows) for k in range(3))
+        popped, avoidable = (sum(r[k] for r in rows) for k in (5, 6))
         flipped = sum(r[0] > 0 for r in rows)
         winding = sum(r[3] > 360 for r in rows)
-        total += [len(rows), flipped, flips, twists, winding]
-        print(f"{stem[:38]:38s} {len(rows):7d} {flipped:7d} {flips:6d} / {frames:6d} {twists:6d} {winding:8d} "
-              f"{max(r[3] for r in rows):12.0f} ({rows[0][4]:4.0f})")
+        total += [len(rows), flipped, flips, twists, winding, popped, avoidable]
+        print(f"{stem[:38]:38s} {len(rows):7d} {flipped:7d} {flips:6d} / {frames:6d} {twists:6d} "
+              f"{popped:6d} ({avoidable:4d}) {winding:8d} {max(r[3] for r in rows):12.0f} ({rows[0][4]:4.0f})")
     print(f"all: {total[0]} outputs, {total[1]} with a flip, {total[2]} flip frames ({total[3]} twists), "
-          f"{total[4]} with a channel past 360")
+          f"{total[5]} pop frames ({total[6]} avoidable), {total[4]} with a channel past 360")
     print("flip frames by joint:", ", ".join(f"{n} {c}" for n, c in by_joint.most_common(12) if c))
     for kind, (outputs, off, back, frames) in bends.items():
         print(f"{kind}s ({outputs} in all outputs): out of the content's plane by more than {OFF_PLANE:.0f} degrees "
