@@ -146,8 +146,11 @@ def _nearest_triples(principal: np.ndarray, dual: np.ndarray, previous: np.ndarr
     value = np.concatenate([np.zeros((1, n_joints), bool), after_principal])  # the choice where the map is constant
     flips = np.concatenate([np.zeros((1, n_joints), np.int64), after_principal & ~after_dual])
     constant[starts] = True
-    value[starts] = (False if previous is None else
-                     np.abs(_wrap(dual[starts] - previous)).sum(-1) < np.abs(_wrap(principal[starts] - previous)).sum(-1))
+    if previous is not None:
+        value[starts] = (np.abs(_wrap(dual[starts] - previous)).sum(-1)
+                         < np.abs(_wrap(principal[starts] - previous)).sum(-1))
+    else:
+        value[starts] = False
     flips[starts] = 0
     switches = flips.cumsum(0)
     last = np.maximum.accumulate(np.where(constant, np.arange(n_frames)[:, None], 0), axis=0)
