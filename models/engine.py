@@ -17,9 +17,10 @@ from dlord.formats.body.humanoid import (CANONICAL_NAMES, PITCH, SHAPE_SIZE, Can
                                         canonical_body, from_canonical, in_body_space, map_joints, names_a_joint,
                                         onto_body, without_pitch)
 from dlord.formats.body.geometry import body_hierarchy, body_lengths, clip_slices, median
-from dlord.formats.body.markersets import MarkerAttachment, attach_markers, attach_points, first_subject
+from dlord.formats.body.markersets import MarkerAttachment, attach_markers, attach_points
 from dlord.formats.body.joints import find_joint
 from dlord.formats.body.normalize import ClipTransform, Normalizer, NormStats
+from dlord.formats.body.take import frames_of, the_take
 from dlord.formats.errors import FormatError
 from dlord.formats.motion import Motion, metres_per_unit, too_short_to_label
 
@@ -128,7 +129,7 @@ class Engine:
         before and after any point is seen are no part of the clip (`in_view`), a bind pose it opens with is held at
         its first pose (`past_the_bind_pose`)."""
         check_values(motion)
-        return self._prepare_in_view(past_the_bind_pose(in_view(first_subject(motion))), joint_map)
+        return self._prepare_in_view(the_take(motion), joint_map)
 
     def _prepare_in_view(self, motion: Motion, joint_map=None) -> Clip:
         """`prepare` of a checked clip as it is (a take's piece, `frames_of`: the frames its bounds cut)."""
@@ -253,7 +254,7 @@ class Engine:
         joint_map = None
         if self.canonical and clip.mapping is not None and clip.mapping.markers is None:
             joint_map = {name: rig for name, rig in zip(self.bundle.joint_names, clip.joints) if rig is not None}
-        return self._prepare_in_view(_frames_of(clip.motion, start, end), joint_map)
+        return self._prepare_in_view(frames_of(clip.motion, start, end), joint_map)
 
     # ---------------------------------------------------------------- codes
     def encode(self, clips: list[Clip]) -> Codes:
@@ -528,56 +529,3 @@ def body_parents(engine: Engine) -> np.ndarray:
 def piece_bounds(frames: int, count: int) -> np.ndarray:
     """[count + 1] the first frame of each of `count` equal pieces of a take of `frames` frames, and its end."""
     return np.linspace(0, frames, count + 1).round().astype(np.int64)
-
-
-def in_view(motion: Motion) -> Motion:
-    """`motion` from the first to the last frame in which any of its points is seen. A lab trial often starts before
-    its subject walks into the capture volume and ends after they leave it; those frames, of no position, were held
-    at the first and last pose seen (`fill_gaps`), a standing still no one did: BTK's Gait.c3d, a walk with 133 and
-    160 of its 487 frames empty, read as a bow and was restyled proud as 7.1 s over 2.4 m (its 194 frames in view:
-    a walk, 10.1 s over 8.6 m). The clip itself (no copy) when its first and last frames see something."""
-    p = motion.positions
-    if not len(p) or (~np.isnan(p[0])).any() and (~np.isnan(p[-1])).any():
-        return motion
-    seen = np.flatnonzero(~np.isnan(p).all(axis=(1, 2)))
-    return _frames_of(motion, int(seen[0]), int(seen[-1]) + 1)
-
-
-# A take opens with a bind pose where its first step is at least BIND_JUMP[0] body sizes and BIND_JUMP[1] times any
-# step of the BIND_JUMP[2] seconds after it
-BIND_JUMP = (0.1, 3.0, 10.0)
-
-
-def past_the_bind_pose(motion: Motion) -> Motion:
-    """`motion` with the bind pose it opens with held at the take's first pose. CMU's BVH conversions (cgspeed's)
-    and MotionBuilder exports begin with a frame of T-pose at the take's place, facing the rig's rest way, which the
-    take jumps from: read as its start, it set the output's heading and timing (a CMU walk along +x behind such a
-    frame facing +z, restyled elderly: along +z, in half the frames). The leading frames of one pose before a step
-    that is `BIND_JUMP`; the clip itself (no copy) where it opens with none. Channels are held with the positions
-    where they are kept (a clip read for its positions only reads them again from its file, frame for frame)."""
-    p = motion.positions
-    window = p[:min(len(p), int(BIND_JUMP[2] * motion.fps) + 2)]
-    if len(window) < 4:
-        return motion
-    steps = np.fmax.reduce(np.linalg.norm(np.diff(window, axis=0), axis=-1), axis=1)  # (NaN: a frame unseen)
-    extent = np.fmax.reduce(window, axis=(0, 1)) - np.fmin.reduce(window, axis=(0, 1))
-    moved = np.flatnonzero(~(steps <= 1e-6 * np.nanmax(extent)))
-    if not len(moved) or moved[0] + 3 > len(steps):
-        return motion
-    k = int(moved[0])
-    first = p[k + 1]
-    size = float(np.nanmax(np.fmax.reduce(first, axis=0) - np.fmin.reduce(first, axis=0)))
-    after = np.fmax.reduce(steps[k + 1:])
-    if not (steps[k] >= BIND_JUMP[0] * size and steps[k] > BIND_JUMP[1] * after):
-        return motion
-    def held(a):
-        return None if a is None else np.concatenate([np.repeat(a[k + 1:k + 2], k + 1, axis=0), a[k + 1:]])
-    return replace(motion, positions=held(p), rotations=held(motion.rotations),
-                   translations=held(motion.translations))
-
-
-def _frames_of(motion: Motion, start: int, end: int) -> Motion:
-    """Frames [start, end) of a clip, its channels with them."""
-    cut = (lambda a: None if a is None else a[start:end])
-    return replace(motion, positions=motion.positions[start:end], rotations=cut(motion.rotations),
-                   translations=cut(motion.translations))

@@ -421,3 +421,40 @@ def test_info_of_a_canonical_cache_reads_as_a_table(tmp_path):
     shown = " ".join(run("info", tmp_path / "c.h5").output.replace("│", " ").split())  # (the table wraps)
     assert "(25 values)]" in shown and "body=canonical" in shown
     assert len(info_json(tmp_path / "c.h5")["norm"]["body_shape"]) == 25
+
+
+def test_preprocess_reads_a_take_as_stylize_does(fixtures, tmp_path):
+    """A training clip is the take `Engine.prepare` reads (`take.the_take`): a bind pose a CMU conversion opens
+    with is held at the take's first pose (it was the clip's first frame, a jump of 14 median steps, its place and
+    heading), and a lab trial's frames before anything is seen are no part of it (BTK's Gait.c3d: skipped for a
+    160-frame gap of frames no marker is in)."""
+    from dataclasses import replace
+
+    from dlord.formats.body.rotations import local_rotation_matrices
+    from dlord.formats.body.skeleton import forward_kinematics
+
+    walk = formats.read(fixtures / "bvh" / "neutral_13_000.bvh")
+    rest = np.zeros((1, walk.n_joints, 3))
+    pose = forward_kinematics(walk.parents, walk.skeleton.offsets, local_rotation_matrices(walk.skeleton, rest))[0]
+    pose += walk.positions[0, 0] - pose[0, 0]
+    first = walk.translations[:1]
+    tree = {ext: tmp_path / ext / "neutral" / "run" for ext in ("bvh", "csv")}
+    for folder in tree.values():
+        folder.mkdir(parents=True)
+    formats.write(replace(walk, positions=np.concatenate([pose.astype(np.float32), walk.positions]),
+                          rotations=np.concatenate([rest, walk.rotations]),
+                          translations=np.concatenate([first, walk.translations])), tree["bvh"] / "bind.bvh")
+    formats.write(replace(walk, positions=np.concatenate([walk.positions[:1], walk.positions]),
+                          rotations=np.concatenate([walk.rotations[:1], walk.rotations]),
+                          translations=np.concatenate([first, walk.translations])), tree["bvh"] / "held.bvh")
+    unseen = np.full((20, walk.n_joints, 3), np.nan, np.float32)  # the trial before its subject walks in
+    points = replace(walk, skeleton=None, rotations=None, translations=None)
+    formats.write(replace(points, positions=np.concatenate([unseen, walk.positions])), tree["csv"] / "late.csv")
+    formats.write(points, tree["csv"] / "seen.csv")
+    for ext in tree:
+        summary, _ = preprocess_json(tmp_path / ext, "-o", tmp_path / f"{ext}.h5", "--layout", "folder",
+                                     "--frames", 64, "--max-gap", 5)
+        cache = load_cache(tmp_path / f"{ext}.h5")
+        assert summary["clips"] == 2 and summary["skipped"] == [], summary
+        np.testing.assert_allclose(cache.positions[0], cache.positions[1], atol=1e-6)
+        np.testing.assert_allclose(cache.yaw[0], cache.yaw[1], atol=1e-9)

@@ -26,6 +26,7 @@ from dlord.formats.errors import FormatError, FormatWarning, duplicate_names
 from dlord.formats.datasets.layouts import ClipLabels, FolderLayout, Layout, MixedLayout, detect_layout, make_layout
 from dlord.formats.body.normalize import ClipTransform, Normalizer, NormStats
 from dlord.formats.body.humanoid import PITCH, median_shape, onto_body, without_pitch
+from dlord.formats.body.take import the_take
 from dlord.formats.files.read_options import ReadOptions
 from dlord.formats.motion import metres_per_unit
 from dlord.formats.workers import start_helpers, stop, usable_cores, worker_start
@@ -145,7 +146,7 @@ def process_file(path: str, normalizer: Normalizer, max_gap: int, units: str | d
     try:
         with warnings.catch_warnings():  # what a warning says is a skip reason here
             warnings.simplefilter("ignore", FormatWarning)
-            motion = read_options.read(path)
+            motion = the_take(read_options.read(path))  # (as `Engine.prepare` reads a clip)
         repeated = duplicate_names(motion.joint_names)
         if repeated:
             raise FormatError(path, f"joint names occur twice or more ({', '.join(repeated[:5])}); the joint "
