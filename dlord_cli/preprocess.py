@@ -26,7 +26,8 @@ def _names(text: str | None) -> list[str] | None:
                    "datasets in one cache); rig: the files' own joints; auto: canonical when the SRC folders are "
                    "different datasets (Xia + Bandai-Namco ...), else rig.")
 @click.option("--frames", default=256, show_default=True, type=click.IntRange(2), help="Frames per clip (T).")
-@click.option("--joints", help="Comma-separated joint / marker subset, or 'all' (default: the layout's, e.g. Xia's 21).")
+@click.option("--joints", help="Comma-separated joint / marker subset, or 'all' (default: the layout's, e.g. Xia's 21; "
+                               "folder: every joint but a root that marks a place, Bandai-Namco's joint_Root).")
 @click.option("--hips", help="LEFT,RIGHT hip joint / marker names for the facing direction.")
 @click.option("--root", help="Joint whose frame-0 position becomes the origin (default Hips / skeleton root).")
 @click.option("--source", default="skeletal", show_default=True, type=click.Choice(["skeletal", "optical"]),

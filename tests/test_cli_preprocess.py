@@ -458,3 +458,21 @@ def test_preprocess_reads_a_take_as_stylize_does(fixtures, tmp_path):
         assert summary["clips"] == 2 and summary["skipped"] == [], summary
         np.testing.assert_allclose(cache.positions[0], cache.positions[1], atol=1e-6)
         np.testing.assert_allclose(cache.yaw[0], cache.yaw[1], atol=1e-9)
+
+
+def test_a_folder_of_bandai_takes_leaves_the_static_root_out(fixtures, tmp_path):
+    """The folder layout names no joints: it took Bandai-Namco's joint_Root, a point at the origin, as the model's
+    root, so stylize read every walk as one that stays within 0.0 m of its start (and warned that the output
+    leaves the spot). Left out as the bandai layout leaves it; `--joints all` keeps it."""
+    tree = tmp_path / "studio" / "active" / "raise-hands"
+    tree.mkdir(parents=True)
+    for name in ("dataset-2_raise-up-both-hands_active_001.bvh", "dataset-2_raise-up-left-hand_active_003.bvh"):
+        shutil.copy(fixtures / "bvh" / name, tree / name.replace("dataset-2_", "Take "))
+    for joints, expected in ((), 21), (("--joints", "all"), 22):
+        summary, _ = preprocess_json(tmp_path / "studio", "-o", tmp_path / f"{expected}.h5", "--frames", 32,
+                                     *joints)
+        cache = load_cache(tmp_path / f"{expected}.h5")
+        assert summary["layout"] == "folder" and len(cache.joint_names) == expected, summary
+        root = cache.joint_names[int(np.nonzero(cache.parents < 0)[0][0])]
+        assert root == ("Hips" if expected == 21 else "joint_Root")
+        assert cache.bvh_template is not None and cache.bvh_template["names"][0] == "joint_Root"

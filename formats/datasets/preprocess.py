@@ -26,6 +26,7 @@ from dlord.formats.errors import FormatError, FormatWarning, duplicate_names
 from dlord.formats.datasets.layouts import ClipLabels, FolderLayout, Layout, MixedLayout, detect_layout, make_layout
 from dlord.formats.body.normalize import ClipTransform, Normalizer, NormStats
 from dlord.formats.body.humanoid import PITCH, median_shape, onto_body, without_pitch
+from dlord.formats.body.skeleton import drop_static_roots
 from dlord.formats.body.take import the_take
 from dlord.formats.files.read_options import ReadOptions
 from dlord.formats.motion import metres_per_unit
@@ -133,10 +134,12 @@ def _sha256(path: Path) -> str:
 
 
 def process_file(path: str, normalizer: Normalizer, max_gap: int, units: str | dict | None,
-                 read_options: ReadOptions = ReadOptions(), body: str = "rig") -> ClipResult:
+                 read_options: ReadOptions = ReadOptions(), body: str = "rig", static_roots: bool = True
+                 ) -> ClipResult:
     """Read, gap-fill and canonicalize one file; every failure becomes a one-line reason. `units`: the files'
     units when the dataset knows them (one for all, or per path); body "canonical" maps the rig onto the humanoid
-    body first (formats/body/humanoid.py)."""
+    body first (formats/body/humanoid.py). static_roots False: a root that marks a place (`static_root_markers`:
+    Bandai-Namco's joint_Root) is left out, or a model's root would be a point that never moves."""
     from dlord.formats.body.gaps import GapError, fill_gaps
     from dlord.formats.body.humanoid import canonical_body
 
@@ -152,7 +155,7 @@ def process_file(path: str, normalizer: Normalizer, max_gap: int, units: str | d
             raise FormatError(path, f"joint names occur twice or more ({', '.join(repeated[:5])}); the joint "
                                     "subset and the facing joints are chosen by name")
         template = bvh_template(motion.skeleton) if motion.skeleton is not None else None  # before the subset
-        motion = normalizer.select(motion)
+        motion = normalizer.select(motion) if static_roots else drop_static_roots(normalizer.select(motion))
         gaps = 0
         if np.isnan(motion.positions).any():
             filled, report = fill_gaps(motion.positions, max_gap, motion.joint_names)
@@ -373,8 +376,10 @@ def preprocess(files: list[tuple[Path, Path | None, bool]], options: PreprocessO
     if on_start:
         on_start(len(labelled))
     units = {str(p): options.read_options.units or layout.units_of(r) for p, r, _ in files}
+    # a layout that names no joints (the folder layout) keeps every joint that is a body part
+    keep_roots = body == "canonical" or options.joints is not None or layout.joints is not None
     reader = functools.partial(process_file, normalizer=normalizer, max_gap=options.max_gap, units=units,
-                               read_options=options.read_options, body=body)
+                               read_options=options.read_options, body=body, static_roots=keep_roots)
     run_isolated([p for p, _ in labelled], reader, workers, done)
     label_of = dict(labelled)
     good = [results[p] for p, _ in labelled if results[p].ok]
