@@ -261,7 +261,7 @@ def test_skeleton_mismatch_is_skipped(fixtures, tmp_path):
     summary, _ = preprocess_json(tree, "-o", tmp_path / "x.h5", "--layout", "folder")
     assert summary["clips"] == 2 and len(summary["skipped"]) == 2
     why = {Path(s["path"]).parts[-3]: s["reason"] for s in summary["skipped"]}
-    assert "joint set differs" in why["cat"] and "22 joints vs 31" in why["cat"] and "--body canonical" in why["cat"]
+    assert "joint set differs" in why["cat"] and "21 joints vs 31" in why["cat"] and "--body canonical" in why["cat"]
     assert "joint 'LeftKnee' where they have 'LeftLeg'" in why["dan"]  # not '31 joints vs 31'
 
 
@@ -476,3 +476,21 @@ def test_a_folder_of_bandai_takes_leaves_the_static_root_out(fixtures, tmp_path)
         root = cache.joint_names[int(np.nonzero(cache.parents < 0)[0][0])]
         assert root == ("Hips" if expected == 21 else "joint_Root")
         assert cache.bvh_template is not None and cache.bvh_template["names"][0] == "joint_Root"
+
+
+def test_a_clip_a_manifest_leaves_out_is_named_and_the_manifest_is_no_clip(fixtures, tmp_path):
+    """A studio's labels.csv beside its clips (a .csv, a motion extension) was counted as '1 ignored', and so was a
+    clip the manifest forgot: a count, no name, on stdout only. The manifest is no clip; a file left out is named
+    on stderr with its reason and listed in --json's ignored_files."""
+    studio = tmp_path / "studio"
+    studio.mkdir()
+    for name in ("angry_18_000.bvh", "neutral_18_000.bvh"):
+        shutil.copy(fixtures / "bvh" / name, studio / name.replace("_18_000", "-punch"))
+    (studio / "labels.csv").write_text("path,class,content\nangry-punch.bvh,angry,punch\n")
+    summary, result = preprocess_json(studio, "-o", tmp_path / "s.h5", "--layout", "folder", "--frames", 32,
+                                      "--manifest", studio / "labels.csv")
+    assert summary["clips"] == 1 and summary["ignored"] == 1, summary
+    forgotten = str(studio / "neutral-punch.bvh")
+    assert summary["ignored_files"] == [{"path": forgotten, "reason": "not listed in the labels manifest"}]
+    assert f"ignored 1 file(s) the folder layout does not label: {forgotten} (not listed" in result.stderr
+    assert "labels.csv" not in result.stderr
