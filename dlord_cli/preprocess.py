@@ -109,6 +109,10 @@ def command(sources, output, layout, body, frames, joints, hips, root, source, m
              + ", ".join(f"{name} -> {to}" for name, to in sorted(result.styles_merged.items())))
     for path, reason in cache.skipped:
         warn(f"skipped {path}: {reason}")
+    if result.ignored:  # (a file left out of a manifest is no clip of the cache: named, not only counted)
+        named = "; ".join(f"{path} ({reason})" for path, reason in result.ignored[:3])
+        more = f"; +{len(result.ignored) - 3} more (--json: ignored_files)" if len(result.ignored) > 3 else ""
+        warn(f"ignored {len(result.ignored)} file(s) the {result.layout.name} layout does not label: {named}{more}")
     if strict and cache.skipped:
         raise UserError(f"{len(cache.skipped)} bad file(s) and --strict: no cache written")
     write_cache(output, cache)
@@ -119,7 +123,8 @@ def command(sources, output, layout, body, frames, joints, hips, root, source, m
         "contents": dict(Counter(cache.content_names[i] for i in cache.content_labels)),
         "splits": dict(Counter(cache.split)), "units": cache.units,
         "skipped": [{"path": p, "reason": r} for p, r in cache.skipped],
-        "ignored": len(result.ignored), "gaps_filled": result.gaps_filled, "styles_merged": result.styles_merged,
+        "ignored": len(result.ignored), "ignored_files": [{"path": p, "reason": r} for p, r in result.ignored],
+        "gaps_filled": result.gaps_filled, "styles_merged": result.styles_merged,
     }
     if as_json:
         click.echo(json.dumps(summary))

@@ -423,6 +423,7 @@ class FolderLayout(Layout):
         if self.pattern is not None and not {"class", "content"} <= set(self.pattern.groupindex):
             raise FormatError(None, "the file-name regex needs named groups (?P<class>...) and (?P<content>...)")
         self.manifest = self._read_manifest(Path(manifest)) if manifest else None
+        self.manifest_path = Path(manifest).resolve() if manifest else None  # a labels file, no clip to label
 
     @staticmethod
     def _read_manifest(path: Path) -> dict[Path, ClipLabels]:

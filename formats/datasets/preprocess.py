@@ -350,6 +350,8 @@ def preprocess(files: list[tuple[Path, Path | None, bool]], options: PreprocessO
     if not files:
         raise FormatError(None, "no motion files found")
     layout, reason, files = _choose_layout(files, options)
+    if isinstance(layout, FolderLayout) and layout.manifest_path is not None:  # (a .csv beside the clips)
+        files = [f for f in files if f[0].resolve() != layout.manifest_path]
     labelled, skipped, ignored = _label_files(layout, files)
     renamed = layout.style_names({labels.cls for _, labels in labelled})
     labelled = [(path, replace(labels, cls=renamed.get(labels.cls, labels.cls))) for path, labels in labelled]
