@@ -43,7 +43,9 @@ def _names(text: str | None) -> list[str] | None:
                                     "unseen trials); SUBJECT:TRIAL holds out one subject's trial only, e.g. "
                                     "S01:01,S01:02,S02:03,S02:04 (each motion stays in training on other bodies).")
 @click.option("--test-takes", help="Bandai-Namco: comma-separated test takes, e.g. 003,004 (default: 80/20 per cell).")
-@click.option("--pattern", help="folder layout: file-name regex with (?P<class>..)(?P<content>..)[(?P<take>..)].")
+@click.option("--pattern", help="folder layout: file-name regex with (?P<class>..)(?P<content>..)[(?P<take>..)]; "
+                               "one with a '/' is matched against the path below SRC, e.g. "
+                               "'(?P<class>[^/]+)/(?P<content>[a-z]+)_\\d+'.")
 @click.option("--manifest", type=click.Path(dir_okay=False),
               help="folder layout: CSV path,class,content[,take,split].")
 @click.option("--class-level", default=0, show_default=True, type=click.IntRange(0),

@@ -157,3 +157,15 @@ def test_auto_detect_falls_back_to_folders_and_refuses_nonsense(tmp_path):
     assert layout.name == "folder" and "fallback" in reason
     with pytest.raises(FormatError, match="--layout"):
         detect_layout([(tmp_path / "x.bvh", tmp_path)])
+
+
+def test_a_pattern_with_a_slash_reads_the_folders_below_the_root(tmp_path):
+    """A studio's class folders of files named by action (angry/walk_01.bvh) could be labelled by no option but a
+    manifest: --pattern saw the file name only. A pattern with a '/' is matched against the path below the root;
+    one without still reads the name alone (its '^' anchors there)."""
+    studio = tmp_path / "studio"
+    below = FolderLayout(pattern=r"(?P<class>[^/]+)/(?P<content>[a-z]+)_(?P<take>\d+)")
+    assert below.labels(studio / "angry" / "walk_01.bvh", studio) == ClipLabels("angry", "walk", "01")
+    assert "path does not match" in below.labels(studio / "walk_01.bvh", studio)
+    named = FolderLayout(pattern=r"^(?P<content>[a-z]+)_(?P<take>\d+)(?P<class>)")
+    assert named.labels(studio / "angry" / "walk_01.bvh", studio) == ClipLabels("", "walk", "01")

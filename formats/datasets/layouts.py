@@ -405,7 +405,8 @@ class BandaiLayout(Layout):
 
 class FolderLayout(Layout):
     """Any tree. Labels from (in order of precedence) a CSV manifest `path,class,content[,take,split]` (paths
-    relative to the manifest), a filename regex with named groups (?P<class>)(?P<content>)(?P<take>), or folder
+    relative to the manifest), a filename regex with named groups (?P<class>)(?P<content>)(?P<take>) (one with a
+    '/' is matched against the path below the root: a class folder of files named by action), or folder
     levels below the root (class = level `class_level`, content = level `content_level`, take = file stem).
     Split: the manifest's split column when present, else 80/20 per (class, content) cell, seeded."""
 
@@ -455,10 +456,12 @@ class FolderLayout(Layout):
     def labels(self, path, root=None):
         if self.manifest is not None:
             return self.manifest.get(Path(path).resolve()) or "not listed in the labels manifest"
-        if self.pattern is not None:
-            m = self.pattern.search(path.name)
+        if self.pattern is not None:  # a pattern with a '/' reads the folders below the root too (angry/walk_01.bvh)
+            below = Path(os.path.relpath(path, root) if root is not None else path).as_posix()
+            m = self.pattern.search(below if "/" in self.pattern.pattern else path.name)
             if not m:
-                return f"name does not match the pattern {self.pattern.pattern!r}"
+                return f"{'path' if '/' in self.pattern.pattern else 'name'} does not match the pattern " \
+                       f"{self.pattern.pattern!r}"
             groups = m.groupdict()
             return ClipLabels(cls=groups["class"], content=groups["content"], take=groups.get("take") or "")
         rel = Path(os.path.relpath(path, root) if root is not None else path).parts[:-1]
