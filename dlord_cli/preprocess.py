@@ -7,8 +7,8 @@ from pathlib import Path
 
 import click
 
-from .ui import (UserError, check_outputs, force_option, progress, reading_options, stdin_paths, user_errors,
-                 warn)
+from .ui import (UserError, check_outputs, force_option, joint_map_option, progress, reading_options, stdin_paths,
+                 user_errors, warn)
 
 
 def _names(text: str | None) -> list[str] | None:
@@ -55,16 +55,18 @@ def _names(text: str | None) -> list[str] | None:
 @click.option("--strict", is_flag=True, help="Any bad file is fatal: exit non-zero and write nothing.")
 @click.option("--quiet", "-q", is_flag=True, help="No progress bar.")
 @click.option("--json", "as_json", is_flag=True, help="Print a JSON summary on stdout.")
+@joint_map_option
 @force_option
 @reading_options
 @user_errors
 def command(sources, output, layout, body, frames, joints, hips, root, source, max_gap, workers, seed, test_subjects,
             test_trials, test_takes, pattern, manifest, class_level, content_level, strict, quiet, as_json,
-            force, read_options):
+            joint_map, force, read_options):
     """Read SRC (folders, files, or '-' for a list of paths on stdin) and write the normalized cache.
 
     Bad files are skipped and named on stderr with a reason; they are also recorded in the cache.
     """
+    from dlord.formats.body.humanoid import read_joint_map
     from dlord.formats.datasets.cache import write_cache
     from dlord.formats.datasets.preprocess import PreprocessOptions, collect_paths, preprocess
 
@@ -77,10 +79,11 @@ def command(sources, output, layout, body, frames, joints, hips, root, source, m
     options = PreprocessOptions(layout=layout, frames=frames, joints=[] if joints == "all" else _names(joints),
                                 hips=tuple(hip_pair) if hip_pair else None, root=root, source=source,
                                 max_gap=max_gap, workers=workers, seed=seed, read_options=read_options, body=body,
+                                joint_map=read_joint_map(joint_map) if joint_map else None,
                                 layout_options={k: v for k, v in layout_options.items() if v is not None})
     stdin_lines = stdin_paths() if "-" in sources else None
     files = collect_paths(sources, stdin_lines)
-    check_outputs([path for path, _, _ in files] + ([manifest] if manifest else []), [output], force=force)
+    check_outputs([path for path, _, _ in files] + [m for m in (manifest, joint_map) if m], [output], force=force)
     if Path(output).suffix.lower() not in (".h5", ".hdf5"):  # (an HDF5 file was written as x.csv when asked)
         raise UserError(f"{output}: a cache is an HDF5 file; name it .h5")
     with progress(quiet=quiet, transient=True) as bar:

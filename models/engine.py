@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from dlord.formats.body.humanoid import (CANONICAL_NAMES, PITCH, SHAPE_SIZE, CanonicalFrame, JointMapping,
-                                        canonical_body, from_canonical, in_body_space, map_joints, names_a_joint,
+                                        canonical_body, from_canonical, in_body_space, map_joints_of_run,
                                         onto_body, without_pitch)
 from dlord.formats.body.geometry import body_hierarchy, body_lengths, clip_slices, median
 from dlord.formats.body.markersets import MarkerAttachment, attach_markers, attach_points
@@ -158,20 +158,9 @@ class Engine:
                     body_lengths(motion.positions, body_parents(self), lambda block: block[:, index]))
 
     def _prepare_canonical(self, motion: Motion, joint_map=None) -> Clip:
-        """Any humanoid rig: its joints mapped onto the canonical body, in leg lengths (formats/body/humanoid.py).
-        A joint map naming none of this rig's joints is for another clip's rig: this one maps without it when it
-        can (`dlord stylize` says when it names no joint of any clip it reads). One naming some of them is this
-        rig's, and a name it gets wrong is refused (it was dropped whole, the joints it named right with it,
-        without a word)."""
-        try:
-            mapping = map_joints(motion, joint_map)
-        except FormatError as exc:
-            if joint_map is None or names_a_joint(motion, joint_map):
-                raise
-            try:
-                mapping = map_joints(motion)
-            except FormatError:
-                raise exc from None
+        """Any humanoid rig: its joints mapped onto the canonical body, in leg lengths (formats/body/humanoid.py),
+        by `map_joints_of_run` (`dlord stylize` says when the map names no joint of any clip it reads)."""
+        mapping = map_joints_of_run(motion, joint_map)
         body, frame = canonical_body(motion, mapping)
         motion = in_body_space(motion, frame)
         # the rig's own body (its canonical joints back in its frame), before the positions are reshaped in place

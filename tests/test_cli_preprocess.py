@@ -494,3 +494,33 @@ def test_a_clip_a_manifest_leaves_out_is_named_and_the_manifest_is_no_clip(fixtu
     assert summary["ignored_files"] == [{"path": forgotten, "reason": "not listed in the labels manifest"}]
     assert f"ignored 1 file(s) the folder layout does not label: {forgotten} (not listed" in result.stderr
     assert "labels.csv" not in result.stderr
+
+
+def test_a_joint_map_puts_a_rig_the_mapping_cannot_place_in_a_canonical_cache(fixtures, tmp_path):
+    """A clip the humanoid mapping cannot place was skipped with 'pass --joint-map FILE', an option preprocess did
+    not have. It has it now, as stylize's: the map is used for each clip that has its joints (a Xia BVH beside
+    the anonymous rig maps as before), it makes --body auto canonical, and --body rig refuses it."""
+    from dataclasses import replace
+
+    xia = formats.read(fixtures / "bvh" / "neutral_13_000.bvh")
+    folder = tmp_path / "studio" / "neutral" / "run"
+    folder.mkdir(parents=True)
+    formats.write(replace(xia, joint_names=[f"J{i}" for i in range(xia.n_joints)], parents=np.array([], np.int64),
+                          skeleton=None, rotations=None, translations=None), folder / "anonymous.csv")
+    shutil.copy(fixtures / "bvh" / "neutral_13_000.bvh", folder / "xia.bvh")
+    at = {"pelvis": 0, "spine": 12, "chest": 13, "neck": 15, "head": 16, "left_hip": 2, "left_knee": 3,
+          "left_ankle": 4, "left_toe": 5, "left_shoulder": 18, "left_elbow": 19, "left_wrist": 20, "right_hip": 7,
+          "right_knee": 8, "right_ankle": 9, "right_toe": 10, "right_shoulder": 25, "right_elbow": 26,
+          "right_wrist": 27}
+    joint_map = tmp_path / "map.csv"
+    joint_map.write_text("".join(f"{canonical},J{i}\n" for canonical, i in at.items()))
+    summary, _ = preprocess_json(tmp_path / "studio", "-o", tmp_path / "plain.h5", "--body", "canonical")
+    assert summary["clips"] == 1 and "--joint-map" in summary["skipped"][0]["reason"], summary
+    summary, _ = preprocess_json(tmp_path / "studio", "-o", tmp_path / "mapped.h5", "--joint-map", joint_map)
+    assert summary["clips"] == 2 and summary["skipped"] == [] and summary["joints"] == 19, summary
+    cache = load_cache(tmp_path / "mapped.h5")
+    np.testing.assert_allclose(cache.positions[0], cache.positions[1], atol=1e-6)  # the same take, both rigs
+    refused = run("preprocess", tmp_path / "studio", "-o", tmp_path / "rig.h5", "--body", "rig", "--joint-map",
+                  joint_map)
+    assert refused.exit_code == 1 and "give --body canonical" in refused.stderr
+    assert not (tmp_path / "rig.h5").exists()

@@ -366,6 +366,21 @@ def names_a_joint(motion: Motion, joint_map: dict[str, str] | str | os.PathLike)
     return any(find_joint(motion.joint_names, name) is not None for name in names)
 
 
+def map_joints_of_run(motion: Motion, joint_map: dict[str, str] | None) -> JointMapping:
+    """`map_joints` of one clip of a run given one joint map: a map naming none of this rig's joints is for another
+    clip's rig, and this one maps without it when it can; one naming some of them is this rig's, and a name it gets
+    wrong is refused (it was dropped whole, the joints it named right with it, without a word)."""
+    try:
+        return map_joints(motion, joint_map)
+    except FormatError as exc:
+        if joint_map is None or names_a_joint(motion, joint_map):
+            raise
+        try:
+            return map_joints(motion)
+        except FormatError:
+            raise exc from None
+
+
 def names_no_joint(joint_map: dict[str, str], of: str) -> str:
     """What is wrong with a joint map that names no joint of `of`, with the first names it lists."""
     names = list(joint_map.values())

@@ -25,7 +25,7 @@ from dlord.formats.datasets.cache import Cache
 from dlord.formats.errors import FormatError, FormatWarning, duplicate_names
 from dlord.formats.datasets.layouts import ClipLabels, FolderLayout, Layout, MixedLayout, detect_layout, make_layout
 from dlord.formats.body.normalize import ClipTransform, Normalizer, NormStats
-from dlord.formats.body.humanoid import PITCH, median_shape, onto_body, without_pitch
+from dlord.formats.body.humanoid import PITCH, map_joints_of_run, median_shape, onto_body, without_pitch
 from dlord.formats.body.skeleton import drop_static_roots
 from dlord.formats.body.take import the_take
 from dlord.formats.files.read_options import ReadOptions
@@ -48,6 +48,7 @@ class PreprocessOptions:
     layout_options: dict = field(default_factory=dict)  # e.g. test_subjects, test_takes, pattern, manifest
     read_options: ReadOptions = ReadOptions()  # --allow-truncated, --markers, --units, --up
     body: str = "auto"  # "rig": the files' own joints; "canonical": the humanoid body; auto = canonical for mixed
+    joint_map: dict | None = None  # canonical -> rig joint name (`read_joint_map`), for rigs the mapping cannot place
 
 
 @dataclass
@@ -134,11 +135,11 @@ def _sha256(path: Path) -> str:
 
 
 def process_file(path: str, normalizer: Normalizer, max_gap: int, units: str | dict | None,
-                 read_options: ReadOptions = ReadOptions(), body: str = "rig", static_roots: bool = True
-                 ) -> ClipResult:
+                 read_options: ReadOptions = ReadOptions(), body: str = "rig", static_roots: bool = True,
+                 joint_map: dict | None = None) -> ClipResult:
     """Read, gap-fill and canonicalize one file; every failure becomes a one-line reason. `units`: the files'
     units when the dataset knows them (one for all, or per path); body "canonical" maps the rig onto the humanoid
-    body first (formats/body/humanoid.py). static_roots False: a root that marks a place (`static_root_markers`:
+    body first (formats/body/humanoid.py; `joint_map` as `map_joints_of_run` takes it). static_roots False: a root that marks a place (`static_root_markers`:
     Bandai-Namco's joint_Root) is left out, or a model's root would be a point that never moves."""
     from dlord.formats.body.gaps import GapError, fill_gaps
     from dlord.formats.body.humanoid import canonical_body
@@ -164,7 +165,7 @@ def process_file(path: str, normalizer: Normalizer, max_gap: int, units: str | d
             motion.units = units
         leg_metres = shape = None
         if body == "canonical":
-            motion, frame = canonical_body(motion)
+            motion, frame = canonical_body(motion, map_joints_of_run(motion, joint_map))
             template, shape = None, frame.body_shape
             leg_metres = frame.leg_length * metres_per_unit(frame.units) if metres_per_unit(frame.units) else None
         array, transform = normalizer.canonicalize(motion)
@@ -361,7 +362,11 @@ def preprocess(files: list[tuple[Path, Path | None, bool]], options: PreprocessO
     if not labelled:
         why = (skipped or ignored)[0][1] if (skipped or ignored) else "no files"
         raise FormatError(None, f"no file fits the {layout.name} layout (e.g. {why})")
-    body = options.body if options.body != "auto" else "canonical" if isinstance(layout, MixedLayout) else "rig"
+    body = options.body if options.body != "auto" else \
+        "canonical" if isinstance(layout, MixedLayout) or options.joint_map else "rig"
+    if body == "rig" and options.joint_map:
+        raise FormatError(getattr(options.joint_map, "path", None), "a joint map puts a rig on the canonical body, "
+                                                                    "which --body rig does not: give --body canonical")
     if body == "canonical":  # the humanoid body's own joints, hips and root
         normalizer = Normalizer(options.frames, hips=("left_hip", "right_hip"), root="pelvis", method=options.method)
     else:
@@ -381,7 +386,8 @@ def preprocess(files: list[tuple[Path, Path | None, bool]], options: PreprocessO
     # a layout that names no joints (the folder layout) keeps every joint that is a body part
     keep_roots = body == "canonical" or options.joints is not None or layout.joints is not None
     reader = functools.partial(process_file, normalizer=normalizer, max_gap=options.max_gap, units=units,
-                               read_options=options.read_options, body=body, static_roots=keep_roots)
+                               read_options=options.read_options, body=body, static_roots=keep_roots,
+                               joint_map=options.joint_map)
     run_isolated([p for p, _ in labelled], reader, workers, done)
     label_of = dict(labelled)
     good = [results[p] for p, _ in labelled if results[p].ok]
