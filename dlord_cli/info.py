@@ -145,8 +145,13 @@ def command(path, as_json, joint_map, read_options):
     """Summarise a cache written by `dlord preprocess`, a model (`.dlord`: its card), or a motion file (with how
     its rig maps onto the canonical humanoid body)."""
     path = Path(path)
-    if path.is_dir():
-        raise UserError(f"{path}: is a folder; give a cache, a model or a motion file")
+    if path.is_dir():  # a run folder of `dlord train` stands for its model, as --model takes it
+        from dlord.models.bundle import BUNDLE
+
+        if not (path / BUNDLE).is_file():
+            raise UserError(f"{path}: is a folder without a {BUNDLE}; give a cache, a model, a run folder or a "
+                            "motion file")
+        path = path / BUNDLE
     refuse_unless_regular(path, "a cache, a model or a motion file")
     magic = _magic(path)
     hdf5 = magic == b"\x89HDF\r\n\x1a\n" or path.suffix.lower() in (".h5", ".hdf5")

@@ -39,6 +39,7 @@ if TYPE_CHECKING:  # torch and the modules are imported where they are used: CPU
     from .networks import DLordModel
 
 FORMAT = "dlord-bundle"
+BUNDLE = "model.dlord"  # the file a run folder of `dlord train` writes its model to
 VERSION = 1
 
 

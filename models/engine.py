@@ -24,7 +24,7 @@ from dlord.formats.body.take import frames_of, the_take
 from dlord.formats.errors import FormatError
 from dlord.formats.motion import Motion, metres_per_unit, too_short_to_label
 
-from .bundle import Bundle, load_bundle
+from .bundle import BUNDLE, Bundle, load_bundle
 from .codes import Codes
 from .runtime import make_backend
 
@@ -53,10 +53,10 @@ def resolve_model(path: str | os.PathLike | None = None) -> Path:
     chosen = Path(chosen)
     where = "--model" if path else ("DLORD_MODEL" if os.environ.get("DLORD_MODEL") else "the default model")
     if chosen.is_dir():
-        if not (chosen / "model.dlord").is_file():
-            raise FormatError(chosen, f"a folder without a model.dlord (from {where}): give the model file, or a "
+        if not (chosen / BUNDLE).is_file():
+            raise FormatError(chosen, f"a folder without a {BUNDLE} (from {where}): give the model file, or a "
                                       "run folder whose training has finished")
-        return chosen / "model.dlord"
+        return chosen / BUNDLE
     if not chosen.exists():
         raise FormatError(chosen, f"model file not found (from {where})")
     return chosen

@@ -34,6 +34,7 @@ from dlord.formats.datasets.cache import Cache
 from dlord.formats.errors import FormatError
 
 from . import losses
+from .bundle import BUNDLE
 from .config import (CLASS_KINDS, IDENTITY_LAYOUTS, STAGES, ModelConfig, TrainConfig, from_dict, preset as get_preset,
                      to_dict, with_overrides)
 from .data import TrainingData, training_data
@@ -44,7 +45,6 @@ from dlord.formats.body.geometry import root_joint
 CHECKPOINT = "checkpoint.pt"
 LOG = "log.jsonl"
 PLOT = "loss.png"
-BUNDLE = "model.dlord"
 MODES = ("dlord", "lord")
 CLASS_INPUTS = ("clip", "tpose")
 

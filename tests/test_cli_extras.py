@@ -69,9 +69,16 @@ def test_a_missing_input_is_one_error_line(tmp_path, args):
     assert "Traceback" not in result.output and "Usage:" not in result.output
 
 
-def test_info_of_a_folder_is_one_error_line(tmp_path):
+def test_info_of_a_folder_is_one_error_line_and_of_a_run_folder_its_model_card(tmp_path):
+    """`dlord info RUN` of a `dlord train -o RUN` folder was 'is a folder', where --model RUN takes it."""
     result = CliRunner().invoke(cli, ["info", str(tmp_path)])
     assert result.exit_code == 1 and result.output.startswith(f"dlord: error: {tmp_path}: is a folder")
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "model.dlord").symlink_to(MODEL)
+    card = CliRunner().invoke(cli, ["info", str(run), "--json"])
+    assert card.exit_code == 0, card.output
+    assert json.loads(card.stdout)["sha256"] == hashlib.sha256(MODEL.read_bytes()).hexdigest()
 
 
 def test_a_folder_given_as_style_is_said_to_be_one(tmp_path):
