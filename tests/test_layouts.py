@@ -169,3 +169,11 @@ def test_a_pattern_with_a_slash_reads_the_folders_below_the_root(tmp_path):
     assert "path does not match" in below.labels(studio / "walk_01.bvh", studio)
     named = FolderLayout(pattern=r"^(?P<content>[a-z]+)_(?P<take>\d+)(?P<class>)")
     assert named.labels(studio / "angry" / "walk_01.bvh", studio) == ClipLabels("", "walk", "01")
+
+
+def test_class_and_content_of_one_folder_level_are_refused():
+    """--class-level 0 --content-level 0 made a cache whose every clip's content was its class name (angry/walk_01
+    -> class angry, content angry): refused in one line; a pattern or manifest labels without the levels."""
+    with pytest.raises(FormatError, match="both folder level 0: class and content would be one label"):
+        FolderLayout(class_level=0, content_level=0)
+    assert FolderLayout(class_level=0, content_level=0, pattern=r"(?P<class>[a-z]+)_(?P<content>[a-z]+)").pattern

@@ -417,6 +417,9 @@ class FolderLayout(Layout):
                  manifest: str | Path | None = None, test_fraction: float = 0.2):
         self.class_level, self.content_level = class_level, content_level
         self.test_fraction = test_fraction
+        if class_level == content_level and not (pattern or manifest):  # (every clip's content was its class)
+            raise FormatError(None, f"--class-level and --content-level are both folder level {class_level}: "
+                                    "class and content would be one label (give --pattern for labels in file names)")
         try:
             self.pattern = re.compile(pattern) if pattern else None
         except re.error as exc:
