@@ -5,6 +5,7 @@ torch and models/ are imported inside the command, so `dlord --help` stays light
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import click
 
@@ -137,7 +138,7 @@ def command(cache, run_dir, stages, epochs, preset, mode, class_input, class_kin
     """
     from dlord.formats.datasets.cache import load_cache
     from dlord.models.device import resolve_device, set_threads, thread_governor
-    from dlord.models.train import train
+    from dlord.models.train import CHECKPOINT, train
 
     device = resolve_device(device).type  # a bad --device / --threads fails before the cache loads
     set_threads(threads)
@@ -147,17 +148,22 @@ def command(cache, run_dir, stages, epochs, preset, mode, class_input, class_kin
     data = load_cache(cache)  # checked (labels, joints, parents, bones)
 
     started = time.perf_counter()
-    with RichReporter(quiet=quiet, on_epoch=governor.update if governor else None) as reporter:
-        bundle = train(
-            data, run_dir, preset=preset, stages=stage_list, mode=mode, epochs=epoch_map,
-            model_overrides={"representation": representation},
-            train_overrides={"class_input": class_input, "class_kind": class_kind, "batch_size": batch_size, "lr": lr,
-                             "latent_lr_mult": latent_lr_mult, "checkpoint_every": checkpoint_every,
-                             "au_noise_std": au_noise, "au_l2": au_l2, "adversarial": adversarial,
-                             "dataset_codes": dataset_codes, "dataset_contents": dataset_contents,
-                             "tune_generator": False if freeze_generator else None,
-                             "per_element": None if representation is None else representation == "trajectory"},
-            seed=seed, device=device, resume=resume, reporter=reporter, cache_path=cache, half=half,
-        )
+    try:
+        with RichReporter(quiet=quiet, on_epoch=governor.update if governor else None) as reporter:
+            bundle = train(
+                data, run_dir, preset=preset, stages=stage_list, mode=mode, epochs=epoch_map,
+                model_overrides={"representation": representation},
+                train_overrides={"class_input": class_input, "class_kind": class_kind, "batch_size": batch_size,
+                                 "lr": lr, "latent_lr_mult": latent_lr_mult, "checkpoint_every": checkpoint_every,
+                                 "au_noise_std": au_noise, "au_l2": au_l2, "adversarial": adversarial,
+                                 "dataset_codes": dataset_codes, "dataset_contents": dataset_contents,
+                                 "tune_generator": False if freeze_generator else None,
+                                 "per_element": None if representation is None else representation == "trajectory"},
+                seed=seed, device=device, resume=resume, reporter=reporter, cache_path=cache, half=half,
+            )
+    except KeyboardInterrupt:  # (Ctrl-C said only 'interrupted': the run it leaves is one to go on with)
+        if (Path(run_dir) / CHECKPOINT).is_file():
+            warn(f"{run_dir}: stopped; `dlord train {cache} -o {run_dir} --resume` goes on from its last checkpoint")
+        raise
     if bundle is not None and not quiet:
         warn(f"wrote {bundle} in {time.perf_counter() - started:.0f} s")

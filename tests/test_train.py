@@ -230,6 +230,28 @@ def test_kill_during_stage1_then_resume(bandai_cache, tmp_path, no_loss_plot):
     assert [r["loss"] for r in log] == [r["loss"] for r in straight]
 
 
+def test_ctrl_c_says_how_to_go_on(bandai_cache, tmp_path):
+    """Ctrl-C of a training said 'dlord: interrupted' and no more: the run it leaves, checkpointed, is one to go on
+    with, so it says the command that does (exit 130 as ever)."""
+    run = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "dlord.cli.main", "train", bandai_cache, "-o", str(run),
+                             "--preset", "quick", "--epochs", "1=400,2a=2,2b=2", "--checkpoint-every", "1",
+                             "--device", "cpu", "--threads", "1", "--quiet"], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    deadline = time.monotonic() + 120
+    try:
+        while time.monotonic() < deadline and not (run / "checkpoint.pt").exists():
+            assert proc.poll() is None, proc.communicate()[1].decode()
+            time.sleep(0.01)
+        time.sleep(0.2)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, err.decode()
+    assert f"`dlord train {bandai_cache} -o {run} --resume` goes on from its last checkpoint" in err.decode()
+
+
 def _ddp_worker(rank, world, port, cache_path, out_dir, adversarial=0.0):
     os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank), WORLD_SIZE=str(world),
                       LOCAL_RANK=str(rank))
