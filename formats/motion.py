@@ -198,10 +198,16 @@ def too_short_to_label(motion: Motion, guess: str = "its class and content label
     """Why style / action labels of `motion` would be a guess (a 1-2 frame clip, e.g. a T-pose, or a clip of less
     than `MIN_SECONDS_TO_LABEL`), else None; `guess` says what is guessed (stylize: the style a style clip gives,
     the action a content clip gives)."""
-    name = motion.source or "clip"
+    short = too_short(motion)
+    return f"{motion.source or 'clip'}: {short}: {guess}" if short else None
+
+
+def too_short(motion: Motion) -> str | None:
+    """What makes `motion` too short to hold a style or an action (`too_short_to_label`), else None: also why
+    preprocess keeps no such file as a training clip (a studio's T-pose calibration take, labelled as its folder)."""
     if motion.n_frames < MIN_FRAMES_TO_LABEL:
-        return (f"{name}: only {motion.n_frames} frame{'s' if motion.n_frames != 1 else ''} (a pose such as a "
-                f"T-pose, not a motion): {guess}")
+        frames = f"{motion.n_frames} frame{'s' if motion.n_frames != 1 else ''}"
+        return f"only {frames} (a pose such as a T-pose, not a motion)"
     if motion.duration < MIN_SECONDS_TO_LABEL:
-        return f"{name}: only {motion.duration:.2f} s of motion ({motion.n_frames} frames), less than a step: {guess}"
+        return f"only {motion.duration:.2f} s of motion ({motion.n_frames} frames), less than a step"
     return None

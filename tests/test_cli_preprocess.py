@@ -524,3 +524,23 @@ def test_a_joint_map_puts_a_rig_the_mapping_cannot_place_in_a_canonical_cache(fi
                   joint_map)
     assert refused.exit_code == 1 and "give --body canonical" in refused.stderr
     assert not (tmp_path / "rig.h5").exists()
+
+
+def test_a_pose_or_a_clip_shorter_than_a_step_is_no_training_clip(fixtures, tmp_path):
+    """A studio folder's T-pose (bvhio's 2-frame example, LAFAN1's 8 frames cut) became a training clip labelled
+    as its folder, where stylize and encode say such a clip holds no style or action: skipped with that reason."""
+    studio = tmp_path / "studio" / "normal" / "walk"
+    studio.mkdir(parents=True)
+    shutil.copy(fixtures / "rigs" / "lafan1_gmr_walk1_subject1_cut8.bvh", studio / "cut.bvh")
+    shutil.copy(fixtures / "bvh" / "neutral_13_000.bvh", studio / "take.bvh")
+    from dataclasses import replace
+
+    walk = formats.read(fixtures / "bvh" / "neutral_13_000.bvh")
+    formats.write(replace(walk, positions=walk.positions[:2], skeleton=None, rotations=None, translations=None),
+                  studio / "pose.csv")
+    summary, result = preprocess_json(tmp_path / "studio", "-o", tmp_path / "s.h5", "--body", "canonical",
+                                      "--frames", 32)
+    why = {Path(s["path"]).name: s["reason"] for s in summary["skipped"]}
+    assert summary["clips"] == 1 and set(why) == {"cut.bvh", "pose.csv"}, summary
+    assert why["pose.csv"] == "only 2 frames (a pose such as a T-pose, not a motion): no style or action to learn"
+    assert why["cut.bvh"].startswith("only 0.23 s of motion (8 frames), less than a step")

@@ -29,7 +29,7 @@ from dlord.formats.body.humanoid import PITCH, map_joints_of_run, median_shape, 
 from dlord.formats.body.skeleton import drop_static_roots
 from dlord.formats.body.take import the_take
 from dlord.formats.files.read_options import ReadOptions
-from dlord.formats.motion import metres_per_unit
+from dlord.formats.motion import metres_per_unit, too_short
 from dlord.formats.workers import start_helpers, stop, usable_cores, worker_start
 
 
@@ -137,9 +137,10 @@ def _sha256(path: Path) -> str:
 def process_file(path: str, normalizer: Normalizer, max_gap: int, units: str | dict | None,
                  read_options: ReadOptions = ReadOptions(), body: str = "rig", static_roots: bool = True,
                  joint_map: dict | None = None) -> ClipResult:
-    """Read, gap-fill and canonicalize one file; every failure becomes a one-line reason. `units`: the files'
-    units when the dataset knows them (one for all, or per path); body "canonical" maps the rig onto the humanoid
-    body first (formats/body/humanoid.py; `joint_map` as `map_joints_of_run` takes it). static_roots False: a root that marks a place (`static_root_markers`:
+    """Read, gap-fill and canonicalize one file; every failure (a pose of a frame or two, `too_short`, too) becomes
+    a one-line reason. `units`: the files' units when the dataset knows them (one for all, or per path); body
+    "canonical" maps the rig onto the humanoid body first (formats/body/humanoid.py; `joint_map` as
+    `map_joints_of_run` takes it). static_roots False: a root that marks a place (`static_root_markers`:
     Bandai-Namco's joint_Root) is left out, or a model's root would be a point that never moves."""
     from dlord.formats.body.gaps import GapError, fill_gaps
     from dlord.formats.body.humanoid import canonical_body
@@ -151,6 +152,8 @@ def process_file(path: str, normalizer: Normalizer, max_gap: int, units: str | d
         with warnings.catch_warnings():  # what a warning says is a skip reason here
             warnings.simplefilter("ignore", FormatWarning)
             motion = the_take(read_options.read(path))  # (as `Engine.prepare` reads a clip)
+        if short := too_short(motion):
+            raise FormatError(path, f"{short}: no style or action to learn")
         repeated = duplicate_names(motion.joint_names)
         if repeated:
             raise FormatError(path, f"joint names occur twice or more ({', '.join(repeated[:5])}); the joint "
