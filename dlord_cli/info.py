@@ -30,6 +30,23 @@ def cache_summary(cache) -> dict:
     }
 
 
+CLIP_COLUMNS = ("source", "class", "content", "take", "split", "frames", "fps")
+
+
+def cache_clips(cache) -> list[dict]:
+    """Each clip of a cache as preprocess labelled it: the file, its labels and split, its frames and rate as read
+    (a user checks a layout's labels file by file; `datasets` adds the SRC folder in a cache of several)."""
+    rows = []
+    for i in range(cache.n_clips):
+        row = dict(zip(CLIP_COLUMNS, (cache.sources[i], cache.class_names[cache.class_labels[i]],
+                                      cache.content_names[cache.content_labels[i]], cache.takes[i], cache.split[i],
+                                      int(cache.n_frames[i]), round(float(cache.fps[i]), 3))))
+        if cache.datasets:
+            row["dataset"] = cache.datasets[i]
+        rows.append(row)
+    return rows
+
+
 def motion_summary(motion) -> dict:
     import numpy as np
 
@@ -137,11 +154,14 @@ def _print_cache(s: dict) -> None:
 @click.command()
 @click.argument("path")
 @click.option("--json", "as_json", is_flag=True, help="Print one JSON object.")
+@click.option("--clips", "list_clips", is_flag=True,
+              help="A cache: one tab-separated line per clip (source, class, content, take, split, frames, fps[, "
+                   "dataset]) after a header line; with --json a 'clip_list' of objects.")
 @click.option("--joint-map", metavar="FILE",
               help="JSON or CSV 'canonical,source' naming the rig's joints the mapping cannot find.")
 @reading_options
 @user_errors
-def command(path, as_json, joint_map, read_options):
+def command(path, as_json, list_clips, joint_map, read_options):
     """Summarise a cache written by `dlord preprocess`, a model (`.dlord`: its card), or a motion file (with how
     its rig maps onto the canonical humanoid body)."""
     path = Path(path)
@@ -163,7 +183,10 @@ def command(path, as_json, joint_map, read_options):
     elif hdf5:
         from dlord.formats.datasets.cache import load_cache
 
-        summary = cache_summary(load_cache(path))
+        cache = load_cache(path)
+        summary = cache_summary(cache)
+        if list_clips:
+            summary["clip_list"] = cache_clips(cache)
     else:
         from dlord.formats.body.humanoid import mapping_summary
 
@@ -173,8 +196,16 @@ def command(path, as_json, joint_map, read_options):
     if joint_map and summary["kind"] != "motion":  # (it was ignored without a word)
         raise UserError(f"--joint-map {joint_map}: {path} is a {summary['kind']} file, not a motion file whose rig "
                         "a joint map names")
+    if list_clips and summary["kind"] != "cache":
+        raise UserError(f"--clips: {path} is a {summary['kind']} file; a cache written by `dlord preprocess` lists "
+                        "its clips")
     if as_json:
         click.echo(json.dumps(summary))
+    elif list_clips:  # (data on stdout, for a pipeline: grep, cut, a spreadsheet)
+        columns = list(summary["clip_list"][0]) if summary["clip_list"] else list(CLIP_COLUMNS)
+        click.echo("\t".join(columns))
+        for row in summary["clip_list"]:
+            click.echo("\t".join(str(row[c]) for c in columns))
     elif summary["kind"] == "cache":
         _print_cache(summary)
     elif summary["kind"] == "model":

@@ -544,3 +544,26 @@ def test_a_pose_or_a_clip_shorter_than_a_step_is_no_training_clip(fixtures, tmp_
     assert summary["clips"] == 1 and set(why) == {"cut.bvh", "pose.csv"}, summary
     assert why["pose.csv"] == "only 2 frames (a pose such as a T-pose, not a motion): no style or action to learn"
     assert why["cut.bvh"].startswith("only 0.23 s of motion (8 frames), less than a step")
+
+
+def test_info_clips_lists_each_clip_with_the_labels_preprocess_gave_it(fixtures, tmp_path):
+    """`info CACHE --clips`: a line per clip (file, labels, split, frames, rate as read), what a user checks a
+    layout's labelling by, file by file; refused for a file that is no cache."""
+    manifest = tmp_path / "labels.csv"
+    for who, name in (("ann", "angry_18_000.bvh"), ("bob", "neutral_18_000.bvh")):
+        shutil.copy(fixtures / "bvh" / name, tmp_path / f"{who}.bvh")
+    manifest.write_text("path,class,content,take,split\nann.bvh,angry,punch,7,train\nbob.bvh,neutral,kick,2,test\n")
+    preprocess_json(tmp_path, "-o", tmp_path / "c.h5", "--layout", "folder", "--manifest", manifest)
+    result = run("info", tmp_path / "c.h5", "--clips")
+    assert result.exit_code == 0, result.output
+    header, *lines = result.stdout.splitlines()
+    assert header.split("\t") == ["source", "class", "content", "take", "split", "frames", "fps"]
+    rows = {Path(cells[0]).name: cells[1:] for cells in (line.split("\t") for line in lines)}
+    ann = formats.read(tmp_path / "ann.bvh")
+    assert rows["ann.bvh"] == ["angry", "punch", "7", "train", str(ann.n_frames), f"{round(ann.fps, 3)}"]
+    assert rows["bob.bvh"][:4] == ["neutral", "kick", "2", "test"] and len(rows) == 2
+    listed = json.loads(run("info", tmp_path / "c.h5", "--clips", "--json").stdout)["clip_list"]
+    assert [(Path(c["source"]).name, c["class"], c["split"]) for c in listed] == [("ann.bvh", "angry", "train"),
+                                                                                  ("bob.bvh", "neutral", "test")]
+    refused = run("info", tmp_path / "ann.bvh", "--clips")
+    assert refused.exit_code == 1 and "ann.bvh is a motion file" in refused.output
