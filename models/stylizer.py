@@ -8,8 +8,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from dlord.formats.body.contacts import (floor_axes, floor_height, grounded_share, knees_forward, out_of_the_floor,
-                                         support_joints)
+from dlord.formats.body.contacts import (both_feet_down, floor_axes, floor_height, grounded_share, knees_forward,
+                                         out_of_the_floor, support_joints)
 from dlord.formats.body.geometry import (body_lengths, convert_space, gaussian_kernel, leg_ratio, occurrences,
                                          period, root_joint, smoothed_clips, vector_lengths)
 from dlord.formats.body.joints import FOOT_JOINTS, ankle_indices, foot_indices, hip_pair
@@ -383,8 +383,8 @@ class Stylizer:
             if hips is not None:  # (frame by frame: the clips end to end, in one call)
                 mended = knees_forward(np.concatenate(positions), foot_indices(names), parents, hips)
                 positions = np.split(mended, np.cumsum([len(p) for p in positions])[:-1])
-            positions = [p if n > 1 else self.on_its_way(p, w, fps)  # (a long take's: `along_the_take`)
-                         for p, w, n, (_, fps) in zip(positions, where, counts, timings)]
+            positions = [self.on_its_way(p, w, fps, pieces=n) for p, w, n, (_, fps) in zip(positions, where, counts,
+                                                                                             timings)]
         contents = {id(w.motion): w for w in where}  # (each content clip once, however many outputs it has)
         reaches = {key: self.content_reach(w) for key, w in contents.items()}
         travels = {key: w.travels(self.engine) for key, w in contents.items()}
@@ -427,13 +427,15 @@ class Stylizer:
         return on_the_route(out, spans(np.cumsum([len(p) for p in pieces]) - 1, fps), ways, root, floor,
                             metres_per_unit(units, self.engine.bundle.norm) or 1.0)
 
-    def on_its_way(self, output: np.ndarray, take: Placement, fps: float) -> np.ndarray:
+    def on_its_way(self, output: np.ndarray, take: Placement, fps: float, pieces: int = 1) -> np.ndarray:
         """An output [T, J, 3] of one piece, its feet locked, turned about the vertical little by little so that it
         sets off the way its content take does (over `START_WINDOW` seconds, where it goes at `WAY_SPEED` of the
         take's speed or more there: a slow style's first shuffle has no way) and goes the take's way over the last
         half of each (`on_the_route`), turning on its planted feet; a take that turns, as it turns (`its_turns`),
         not to its last way. The generated walk drifts off its content's way: the 266 outputs of
-        `bench_rotations.py`, straight walks, 2-9 degrees at the median (Xia's, up to 18)."""
+        `bench_rotations.py`, straight walks, 2-9 degrees at the median (Xia's, up to 18). An output of a long
+        take's `pieces` (more than one) went the take's way at each piece's end before its feet were locked
+        (`along_the_take`): it is turned only as the take turns in between."""
         path = take.root_path(self.engine)
         if path is None:
             return output
@@ -441,7 +443,7 @@ class Stylizer:
         _, floor = floor_axes(up)
         root = root_joint(self.engine.bundle.parents)
         metres = metres_per_unit(units, self.engine.bundle.norm) or 1.0
-        follow = self.its_turns(output, path[:, list(floor)], take.motion.fps, fps, floor, metres)
+        follow = self.its_turns(output, path[:, list(floor)], take.motion.fps, fps, up, metres)
 
         def spans(frames: int, rate: float) -> list[tuple[int, int]]:
             last = frames - 1
@@ -449,7 +451,8 @@ class Stylizer:
                     (max(0, last - max(int(round(HEADING_WINDOW * rate)), last // 2)), last)]
 
         kept, ways = [], []
-        for start, (a, b), (c, d) in zip((True, False), spans(len(output), fps), spans(len(path), take.motion.fps)):
+        for start, (a, b), (c, d) in zip((True, False) if pieces == 1 else (), spans(len(output), fps),
+                                         spans(len(path), take.motion.fps)):
             way = (path[d] - path[c])[list(floor)]
             went = np.linalg.norm((output[b, root] - output[a, root])[list(floor)]) * fps / max(b - a, 1)
             if (start and went >= WAY_SPEED * np.linalg.norm(way) * take.motion.fps / max(d - c, 1)
@@ -460,21 +463,23 @@ class Stylizer:
                             support_joints(output, foot_indices(self.engine.bundle.joint_names), root, up, metres),
                             follow)
 
-    def its_turns(self, output: np.ndarray, path: np.ndarray, take_fps: float, fps: float, floor,
+    def its_turns(self, output: np.ndarray, path: np.ndarray, take_fps: float, fps: float, up: str,
                   metres: float) -> np.ndarray | None:
-        """[T] radians an output [T, J, 3] of a content take that turns (`TAKE_TURNS` or more from `START_WINDOW`
-        seconds to its end; its root `path` [T', 2] on the floor plane) is turned by at each frame beyond what
+        """[T] radians an output [T, J, 3] of a content take that turns (`TAKE_TURNS` or more after `START_WINDOW`
+        seconds, at its end or on the way: a walk there and back; its root `path` [T', 2] on the floor plane) is
+        turned by at each frame beyond what
         `on_the_route`'s knots give, after `START_WINDOW` seconds: the take's turn since then less the output's own
         (its hips' facing, which a slowed walk keeps where its way is lost), as fast as the take turns and
         `ROUTE_TURNS` more. Styles whose walks the model learnt straight drop a walk-turn's turn (a Bandai take's
         100 degrees restyled proud: 12). None for a take that does not turn so, or stands."""
         hips = hip_pair(self.engine.bundle.joint_names)
+        _, floor = floor_axes(up)
         travel = travel_headings(path, take_fps, metres)
         if hips is None or travel is None or len(output) < 3:
             return None
         headings, going = travel
-        began = headings[min(int(round(START_WINDOW * take_fps)), len(path) - 1)]
-        if abs(headings[-1] - began) < np.radians(TAKE_TURNS) or going.mean() < TAKE_GOES:
+        began = min(int(round(START_WINDOW * take_fps)), len(path) - 1)
+        if np.abs(headings[began:] - headings[began]).max() < np.radians(TAKE_TURNS) or going.mean() < TAKE_GOES:
             return None  # (a punch's step: its way is any way)
         frames = np.arange(len(output))
         take = np.interp(np.linspace(0, len(path) - 1, len(output)), np.arange(len(path)), headings)
@@ -482,10 +487,22 @@ class Stylizer:
                              HEADING_WINDOW * fps / 4)[:, 0]
         start = min(int(round(START_WINDOW * fps)), len(output) - 1)
         wanted = np.where(frames > start, (take - take[start]) - (own - own[start]), 0.0)
-        reach = np.radians(ROUTE_TURNS) / fps + np.abs(np.diff(take, prepend=take[0]))
-        follow = np.zeros(len(output))
-        for t in range(start + 1, len(output)):
-            follow[t] = np.clip(wanted[t], follow[t - 1] - reach[t], follow[t - 1] + reach[t])
+        # its facing (own + follow) turns at most `reach` a frame, and only where a foot is free to turn (in double
+        # support the turn slid a foot: a walk there and back restyled, 0.13 m/s), the faster there
+        names = self.engine.bundle.joint_names
+        sides = [[j for j in foot_indices(names) if names[j].startswith(side)] for side in ("left", "right")]
+        free = ~both_feet_down(output, *sides, up, metres)
+        reach = (np.radians(ROUTE_TURNS) / fps + np.abs(np.diff(take, prepend=take[0])) +
+                 np.abs(np.diff(own, prepend=own[0])))
+        follow, held = np.zeros(len(output)), 0.0  # (held: the reach of the frames in double support since the last)
+        for t in range(start + 1, len(output)):  # (the nearer way round: an output that turned back the other
+            # way faces where the take does, and a walk there and back again needs no full turn more)
+            held += reach[t]
+            if free[t]:
+                off = (wanted[t] - follow[t - 1] + np.pi) % (2 * np.pi) - np.pi
+                follow[t], held = follow[t - 1] + np.clip(off, -held, held), 0.0
+            else:
+                follow[t] = follow[t - 1]
         return follow
 
     def in_place(self, positions: list, feet: list, where: list[Placement], gaits: list[Gait], reaches: dict,
@@ -1040,7 +1057,7 @@ WAY_SPEED = 0.4  # of its take's speed as it sets off: an output of one piece sl
 # (`on_its_way`: a CMU walk restyled sexy shuffled its first 2 s a step back and to the side, and was turned 60 degrees)
 SHORTEST_PIECE = 2.0  # seconds: a long take's pieces are no shorter, whatever the duration model says (`take_pieces`)
 TAKE_TURNS = 30.0  # degrees a content take turns after its first seconds for its output to turn as it turns,
-TAKE_GOES = 0.8  # where it goes `HEADING_TRAVEL` a `HEADING_WINDOW` in this share of its frames (`Stylizer.its_turns`)
+TAKE_GOES = 0.7  # where it goes `HEADING_TRAVEL` a `HEADING_WINDOW` in this share of its frames (`Stylizer.its_turns`)
 HEADING_WINDOW, HEADING_TRAVEL = 1.0, 0.2  # the seconds to a long take's piece's end over which `on_the_route`
 # reads the way the take and its output go; the metres the root must go in them for it to have a way
 

@@ -444,7 +444,8 @@ def test_a_long_walk_keeps_its_length_steps_and_route_in_its_own_style(tmp_path)
     (steps, turn), (own_steps, own_turn) = steps_and_turn(out), steps_and_turn(take)
     assert abs(out.duration / take.duration - 1) < 0.15, (out.duration, take.duration)
     assert abs(steps / own_steps - 1) < 0.25, (steps, own_steps)
-    assert abs(turn - own_turn) < 9, (turn, own_turn)  # (12 degrees off before the way it sets off was read too)
+    assert abs(turn - own_turn) < 12, (turn, own_turn)  # (140 degrees off before the route; 6 with its knots
+    # alone, 9.4 since the take's turns are followed between them too, which brings a take there and back home)
     # two laps (18.6 s), cut into three pieces (a count rounded up): each at its own length at the style's tempo,
     # not at the model's whole duration for a take (21.9 s)
     formats.write(replace(take, positions=take.positions[:2 * walk.n_frames]), tmp_path / "two.npz")
@@ -2204,6 +2205,28 @@ def test_a_walk_turn_restyled_by_a_style_learnt_on_straight_walks_turns_as_its_c
     (info,) = json.loads(run("stylize", "--style", "proud", "--content", BANDAI_TURN, "-o", out, "--json").stdout)
     assert abs(turn(formats.read(out)) - content) < 15, (turn(formats.read(out)), content)
     assert info["stance_slide"] < 0.05, info
+
+
+CMU_THERE_AND_BACK = SHARED_DATA / "external_bvh" / "assimp_01_01.bvh"
+
+
+@pytest.mark.skipif(not CMU_THERE_AND_BACK.exists(), reason="needs ../shared/data (assimp's CMU 01_01 take)")
+def test_a_take_there_and_back_is_restyled_there_and_back(tmp_path):
+    """CMU 01_01 goes 4.5 m along a line, turns round, comes back and turns round again (23 s: a long take, in
+    pieces). Its turns come back to its first heading, and the output went off the line (1.6-2.2 m across it,
+    restyled proud or elderly): a long take's output is turned as the take turns too, the nearer way round."""
+    def across(motion) -> float:  # rms distance of the pelvis path from its own main line, metres
+        path = motion.positions[:, map_joints(motion).indices["pelvis"]][:, [0, 2]].astype(np.float64)
+        path = (path - path.mean(0)) * motion.metres_per_unit()
+        return float(np.linalg.svd(path, compute_uv=False)[1] / np.sqrt(len(path)))
+
+    assert across(formats.read(CMU_THERE_AND_BACK)) < 0.05
+    for style in ("proud", "elderly"):
+        out = tmp_path / f"{style}.bvh"
+        (info,) = json.loads(run("stylize", "--style", style, "--content", CMU_THERE_AND_BACK, "-o", out,
+                                 "--json").stdout)
+        assert across(formats.read(out)) < 0.5, style
+        assert info["stance_slide"] <= info["content_stance_slide"], info
 
 
 def test_a_walk_under_a_second_is_no_content_on_the_spot(tmp_path):

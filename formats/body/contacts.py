@@ -276,6 +276,18 @@ def support_joints(positions: np.ndarray, foot_indices, root: int, up_axis: str 
     return np.where(above[np.arange(len(above)), lowest] <= GROUNDED_NONE, np.asarray(feet)[lowest], root)
 
 
+def both_feet_down(positions: np.ndarray, left, right, up_axis: str = "z", metres_per_unit: float = 1.0
+                   ) -> np.ndarray:
+    """[T] whether both feet of a clip [T, J, 3] are on the floor (each some joint of `left` / `right` within
+    `GROUNDED_FULL` of its floor): a frame the body cannot turn in without a foot sliding."""
+    up, _ = floor_axes(up_axis)
+    down = []
+    for side in (left, right):
+        foot = np.asarray(positions[:, list(side), up], np.float64)
+        down.append((_above_floors(foot, *clip_bounds(len(foot), None)) * metres_per_unit <= GROUNDED_FULL).any(1))
+    return down[0] & down[1]
+
+
 def grounded_share(positions: np.ndarray, foot_indices, up_axis: str = "z", metres_per_unit=1.0,
                    lengths=None) -> np.ndarray:
     """[clips] The share of frames with some foot joint on its floor (within `GROUNDED_FULL`): about 1 for a walk,
