@@ -24,7 +24,8 @@ def _names(text: str | None) -> list[str] | None:
 @click.option("--body", default="auto", show_default=True, type=click.Choice(["auto", "rig", "canonical"]),
               help="canonical: every clip on dlord's humanoid body (19 joints in leg lengths; any rig, several "
                    "datasets in one cache); rig: the files' own joints; auto: canonical when the SRC folders are "
-                   "different datasets (Xia + Bandai-Namco ...), else rig.")
+                   "different datasets (Xia + Bandai-Namco ...) or the clips are of several rigs (a Mixamo BVH "
+                   "beside CMU ones; said on stderr), else rig.")
 @click.option("--frames", default=256, show_default=True, type=click.IntRange(2), help="Frames per clip (T).")
 @click.option("--joints", help="Comma-separated joint / marker subset, or 'all' (default: the layout's, e.g. Xia's 21; "
                                "folder: every joint but a root that marks a place, Bandai-Namco's joint_Root).")
@@ -89,8 +90,8 @@ def command(sources, output, layout, body, frames, joints, hips, root, source, m
     with progress(quiet=quiet, transient=True) as bar:
         task = bar.add_task("reading", total=None, info="")
 
-        def started(total):
-            bar.update(task, total=total)
+        def started(total):  # (again for a second read, --body auto's onto the canonical body)
+            bar.update(task, total=total, completed=0)
 
         def advanced(result):
             bar.update(task, advance=1, info=result.path.rsplit("/", 1)[-1])
@@ -112,6 +113,8 @@ def command(sources, output, layout, body, frames, joints, hips, root, source, m
     if result.styles_merged:  # (a user looking for the old clips finds them under elderly)
         warn("style synonyms are one label (STYLE_SYNONYMS): "
              + ", ".join(f"{name} -> {to}" for name, to in sorted(result.styles_merged.items())))
+    if result.body_note:
+        warn(result.body_note)
     for path, reason in cache.skipped:
         warn(f"skipped {path}: {reason}")
     if result.ignored:  # (a file left out of a manifest is no clip of the cache: named, not only counted)
@@ -126,7 +129,7 @@ def command(sources, output, layout, body, frames, joints, hips, root, source, m
         "frames": int(cache.positions.shape[1]), "joints": len(cache.joint_names),
         "classes": dict(Counter(cache.class_names[i] for i in cache.class_labels)),
         "contents": dict(Counter(cache.content_names[i] for i in cache.content_labels)),
-        "splits": dict(Counter(cache.split)), "units": cache.units,
+        "splits": dict(Counter(cache.split)), "units": cache.units, "body": cache.norm.get("body", "rig"),
         "skipped": [{"path": p, "reason": r} for p, r in cache.skipped],
         "ignored": len(result.ignored), "ignored_files": [{"path": p, "reason": r} for p, r in result.ignored],
         "gaps_filled": result.gaps_filled, "styles_merged": result.styles_merged,

@@ -258,11 +258,61 @@ def test_skeleton_mismatch_is_skipped(fixtures, tmp_path):
     (tree / "dan" / "act").mkdir(parents=True)  # the Xia rig with one joint named otherwise: as many joints
     renamed = (fixtures / "bvh" / "neutral_13_000.bvh").read_text().replace("LeftLeg", "LeftKnee")
     (tree / "dan" / "act" / "neutral_13_000.bvh").write_text(renamed)
-    summary, _ = preprocess_json(tree, "-o", tmp_path / "x.h5", "--layout", "folder")
-    assert summary["clips"] == 2 and len(summary["skipped"]) == 2
+    summary, _ = preprocess_json(tree, "-o", tmp_path / "x.h5", "--layout", "folder", "--body", "rig")
+    assert summary["clips"] == 2 and len(summary["skipped"]) == 2 and summary["body"] == "rig"
     why = {Path(s["path"]).parts[-3]: s["reason"] for s in summary["skipped"]}
     assert "joint set differs" in why["cat"] and "21 joints vs 31" in why["cat"] and "--body canonical" in why["cat"]
     assert "joint 'LeftKnee' where they have 'LeftLeg'" in why["dan"]  # not '31 joints vs 31'
+
+
+def test_one_folder_of_several_rigs_is_put_on_the_canonical_body(fixtures, tmp_path):
+    """--body auto meant canonical only for SRC folders of different datasets: one studio folder holding Xia, Bandai-
+    Namco and Mixamo BVHs kept the most common rig's clips and skipped the rest. The clips' own joint sets tell the
+    mix; the note says why, and --body rig is as it was."""
+    studio = tmp_path / "studio"
+    for style, folder, name in (("angry", "bvh", "angry_18_000.bvh"), ("neutral", "bvh", "neutral_18_000.bvh"),
+                                ("active", "bvh", "dataset-2_raise-up-both-hands_active_001.bvh"),
+                                ("active", "bvh", "dataset-2_raise-up-left-hand_active_003.bvh"),
+                                ("angry", "rigs", "bvhpython_test_freebvh.bvh")):
+        (studio / style / "act").mkdir(parents=True, exist_ok=True)
+        shutil.copy(fixtures / folder / name, studio / style / "act" / name)
+    options = ("--frames", 32)
+    summary, result = preprocess_json(studio, "-o", tmp_path / "auto.h5", *options)
+    assert summary["clips"] == 5 and summary["skipped"] == [] and summary["body"] == "canonical", summary
+    assert summary["joints"] == 19 and load_cache(tmp_path / "auto.h5").norm["body"] == "canonical"
+    assert ("dlord: --body auto: the clips are of 3 rigs: 2 clips of 21 joints, 2 of 31, 1 of 55; each is put on "
+            "the canonical humanoid body (--body rig keeps one rig's clips)\n") in result.stderr
+    canonical, _ = preprocess_json(studio, "-o", tmp_path / "canonical.h5", *options, "--body", "canonical")
+    np.testing.assert_array_equal(load_cache(tmp_path / "auto.h5").positions,
+                                  load_cache(tmp_path / "canonical.h5").positions)
+    rig, result = preprocess_json(studio, "-o", tmp_path / "rig.h5", *options, "--body", "rig")
+    assert rig["clips"] == 2 and len(rig["skipped"]) == 3 and rig["body"] == "rig"
+    assert "--body auto" not in result.stderr and "joint set differs" in rig["skipped"][0]["reason"]
+    shutil.rmtree(studio / "active")  # one rig: its own joints, no note
+    (studio / "angry" / "act" / "bvhpython_test_freebvh.bvh").unlink()
+    alone, result = preprocess_json(studio, "-o", tmp_path / "xia.h5", *options)
+    assert alone["body"] == "rig" and alone["joints"] == 21 and "--body auto" not in result.stderr
+
+
+def test_several_rigs_stay_on_one_rig_where_the_canonical_body_holds_fewer(fixtures, tmp_path):
+    """--body auto puts a folder of several rigs on the canonical body only where that keeps as many clips: two takes
+    of a rig the mapping cannot place (no hierarchy, joints J0.. but the hips) beside one Xia BVH stay a cache of
+    their rig."""
+    from dataclasses import replace
+
+    xia = formats.read(fixtures / "bvh" / "neutral_13_000.bvh")
+    names = [{2: "LeftUpLeg", 7: "RightUpLeg"}.get(i, f"J{i}") for i in range(xia.n_joints)]  # (hips: a facing)
+    anonymous = replace(xia, joint_names=names, parents=np.array([], np.int64), skeleton=None, rotations=None,
+                        translations=None)
+    for style in ("angry", "neutral"):
+        (tmp_path / "studio" / style / "run").mkdir(parents=True)
+        formats.write(anonymous, tmp_path / "studio" / style / "run" / "anonymous.csv")
+    shutil.copy(fixtures / "bvh" / "neutral_13_000.bvh", tmp_path / "studio" / "neutral" / "run" / "xia.bvh")
+    summary, result = preprocess_json(tmp_path / "studio", "-o", tmp_path / "s.h5", "--frames", 32)
+    assert summary["body"] == "rig" and summary["clips"] == 2 and summary["joints"] == 31, summary
+    assert [Path(s["path"]).name for s in summary["skipped"]] == ["xia.bvh"]
+    assert ("--body auto: the clips are of 2 rigs: 2 clips of 31 joints, 1 of 31; the canonical humanoid body holds "
+            "fewer of them (1 vs 2), so one rig's clips are kept") in result.stderr
 
 
 def test_user_mistakes_are_one_line_errors(tmp_path):

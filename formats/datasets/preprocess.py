@@ -1,9 +1,10 @@
 """Files -> Motion -> normalized clips -> Cache, reading in worker processes.
 
 Each file is read, labelled by the layout, gap-filled and canonicalized in a worker (one bad file is a skip
-reason, never the end of the batch; a worker that dies is retried alone to find the culprit). The main process
-then keeps one skeleton (the most common joint set, units and up axis), splits, fits the scaling on the train
-clips, applies it and assembles the `Cache`.
+reason, never the end of the batch; a worker that dies is retried alone to find the culprit). Clips of several
+rigs read on their own joints are read again onto the canonical body (--body auto). The main process then keeps one
+skeleton (the most common joint set, units and up axis), splits, fits the scaling on the train clips, applies it and
+assembles the `Cache`.
 """
 from __future__ import annotations
 
@@ -47,7 +48,8 @@ class PreprocessOptions:
     method: str = "paper"
     layout_options: dict = field(default_factory=dict)  # e.g. test_subjects, test_takes, pattern, manifest
     read_options: ReadOptions = ReadOptions()  # --allow-truncated, --markers, --units, --up
-    body: str = "auto"  # "rig": the files' own joints; "canonical": the humanoid body; auto = canonical for mixed
+    body: str = "auto"  # "rig": the files' own joints; "canonical": the humanoid body; auto: canonical for several
+    # datasets (a mixed layout), a joint map or clips of several rigs, else rig
     joint_map: dict | None = None  # canonical -> rig joint name (`read_joint_map`), for rigs the mapping cannot place
 
 
@@ -78,6 +80,7 @@ class PreprocessResult:
     ignored: list[tuple[str, str]]  # files found in folders whose names are not part of the layout
     gaps_filled: dict[str, int]  # source -> filled gap count, for clips that had gaps
     styles_merged: dict[str, str]  # a class name -> the synonym it was given (`Layout.style_names`)
+    body_note: str = ""  # why --body auto put the clips of one layout on the canonical body (or did not), for stderr
 
 
 def motion_extensions() -> set[str]:
@@ -347,6 +350,35 @@ def _keep_one_skeleton(results: list[ClipResult]) -> tuple[list[ClipResult], lis
     return kept, skipped
 
 
+def _read_clips(labelled: list[tuple[str, ClipLabels]], layout: Layout, options: PreprocessOptions, units: dict,
+                on_progress: Callable[[ClipResult], None] | None, on_start: Callable[[int], None] | None, body: str
+                ) -> tuple[Normalizer, list[ClipResult], list[tuple[str, str]]]:
+    """Read every labelled file onto `body` ("rig" or "canonical"): the normalizer, the clips read (in order) and
+    the files that failed with their reasons. `on_start` is told the count again for a second read."""
+    if body == "canonical":  # the humanoid body's own joints, hips and root
+        normalizer = Normalizer(options.frames, hips=("left_hip", "right_hip"), root="pelvis", method=options.method)
+    else:
+        normalizer = Normalizer(options.frames, joints=layout.joints if options.joints is None else options.joints,
+                                hips=options.hips or layout.hips, root=options.root, method=options.method)
+    results: dict[str, ClipResult] = {}
+
+    def done(result: ClipResult) -> None:
+        results[result.path] = result
+        if on_progress:
+            on_progress(result)
+
+    if on_start:
+        on_start(len(labelled))
+    # a layout that names no joints (the folder layout) keeps every joint that is a body part
+    keep_roots = body == "canonical" or options.joints is not None or layout.joints is not None
+    reader = functools.partial(process_file, normalizer=normalizer, max_gap=options.max_gap, units=units,
+                               read_options=options.read_options, body=body, static_roots=keep_roots,
+                               joint_map=options.joint_map)
+    run_isolated([p for p, _ in labelled], reader, options.workers or usable_cores(), done)
+    return (normalizer, [results[p] for p, _ in labelled if results[p].ok],
+            [(p, results[p].reason) for p, _ in labelled if not results[p].ok])
+
+
 def preprocess(files: list[tuple[Path, Path | None, bool]], options: PreprocessOptions,
                on_progress: Callable[[ClipResult], None] | None = None,
                on_start: Callable[[int], None] | None = None) -> PreprocessResult:
@@ -370,34 +402,31 @@ def preprocess(files: list[tuple[Path, Path | None, bool]], options: PreprocessO
     if body == "rig" and options.joint_map:
         raise FormatError(getattr(options.joint_map, "path", None), "a joint map puts a rig on the canonical body, "
                                                                     "which --body rig does not: give --body canonical")
-    if body == "canonical":  # the humanoid body's own joints, hips and root
-        normalizer = Normalizer(options.frames, hips=("left_hip", "right_hip"), root="pelvis", method=options.method)
-    else:
-        normalizer = Normalizer(options.frames, joints=layout.joints if options.joints is None else options.joints,
-                                hips=options.hips or layout.hips, root=options.root, method=options.method)
-    workers = options.workers or usable_cores()
-    results: dict[str, ClipResult] = {}
-
-    def done(result: ClipResult) -> None:
-        results[result.path] = result
-        if on_progress:
-            on_progress(result)
-
-    if on_start:
-        on_start(len(labelled))
     units = {str(p): options.read_options.units or layout.units_of(r) for p, r, _ in files}
-    # a layout that names no joints (the folder layout) keeps every joint that is a body part
-    keep_roots = body == "canonical" or options.joints is not None or layout.joints is not None
-    reader = functools.partial(process_file, normalizer=normalizer, max_gap=options.max_gap, units=units,
-                               read_options=options.read_options, body=body, static_roots=keep_roots,
-                               joint_map=options.joint_map)
-    run_isolated([p for p, _ in labelled], reader, workers, done)
-    label_of = dict(labelled)
-    good = [results[p] for p, _ in labelled if results[p].ok]
-    skipped += [(p, results[p].reason) for p, _ in labelled if not results[p].ok]
+    read = functools.partial(_read_clips, labelled, layout, options, units, on_progress, on_start)
+    normalizer, good, failed = read(body)
+    body_note = ""
+    rigs = Counter(tuple(r.joint_names) for r in good)
+    # Several rigs in one layout's folder: one body holds them all. Told by the joint sets the rig read keeps (its
+    # subset, its roots), for every format; what it costs is a second read, of such a folder only.
+    if options.body == "auto" and body == "rig" and len(rigs) > 1:
+        (first, n), *others = rigs.most_common()
+        mixed = f"{len(rigs)} rigs: {n} clips of {len(first)} joints, " + ", ".join(f"{count} of {len(names)}"
+                                                                                  for names, count in others)
+        canonical = read("canonical")
+        on_body, on_rig = (len(_keep_one_skeleton(clips)[0]) if clips else 0 for clips in (canonical[1], good))
+        if on_body >= on_rig:
+            body, (normalizer, good, failed) = "canonical", canonical
+            body_note = (f"--body auto: the clips are of {mixed}; each is put on the canonical humanoid body "
+                         "(--body rig keeps one rig's clips)")
+        else:  # (rigs the mapping cannot place: give --joint-map)
+            body_note = (f"--body auto: the clips are of {mixed}; the canonical humanoid body holds fewer of them "
+                         f"({on_body} vs {on_rig}), so one rig's clips are kept")
+    skipped += failed
     if not good:
         raise FormatError(None, f"none of the {len(labelled)} files could be read (e.g. {skipped[0][0]}: "
                                 f"{skipped[0][1]})")
+    label_of = dict(labelled)
     good, mismatched = _keep_one_skeleton(good)
     skipped += mismatched
     labels = [label_of[r.path] for r in good]
@@ -456,7 +485,7 @@ def preprocess(files: list[tuple[Path, Path | None, bool]], options: PreprocessO
         datasets=[lab.dataset for lab in labels] if any(lab.dataset for lab in labels) else [],
     )
     gaps = {r.path: r.gaps_filled for r in good if r.gaps_filled}
-    return PreprocessResult(cache, reason, layout, ignored, gaps, renamed)
+    return PreprocessResult(cache, reason, layout, ignored, gaps, renamed, body_note)
 
 
 def transforms(cache: Cache) -> list[ClipTransform]:
