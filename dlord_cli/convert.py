@@ -69,7 +69,7 @@ def command(inputs, output, fmt, out_dir, quiet, force, read_options):
     check_outputs(paths, outputs, made_from=paths, force=force)
     failed = 0
     with progress(quiet or len(paths) < 8) as bar:
-        task = bar.add_task("convert", total=len(paths), info="")
+        task = bar.add_task("convert", total=len(paths), info="", unit="files")
         for src, dst in zip(paths, outputs):
             bar.update(task, advance=1, info=src.name)
             error = _convert_reporting(src, dst, fmt, read_options)

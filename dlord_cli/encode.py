@@ -44,7 +44,7 @@ def command(files, model, output, as_json, joint_map, device, threads, runtime, 
     joint_map_use.for_model(engine)
     clips, skipped = [], []
     with progress(quiet or len(paths) < 8) as bar:
-        task = bar.add_task("read", total=len(paths), info="")
+        task = bar.add_task("read", total=len(paths), info="", unit="files")
         for path in paths:
             try:
                 clips.append(joint_map_use.prepare(engine, read_options.read(path, channels=False)))  # positions only

@@ -88,7 +88,7 @@ def command(sources, output, layout, body, frames, joints, hips, root, source, m
     if Path(output).suffix.lower() not in (".h5", ".hdf5"):  # (an HDF5 file was written as x.csv when asked)
         raise UserError(f"{output}: a cache is an HDF5 file; name it .h5")
     with progress(quiet=quiet, transient=True) as bar:
-        task = bar.add_task("reading", total=None, info="")
+        task = bar.add_task("reading", total=None, info="", unit="files")
 
         def started(total):  # (again for a second read, --body auto's onto the canonical body)
             bar.update(task, total=total, completed=0)

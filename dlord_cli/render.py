@@ -59,7 +59,7 @@ def command(inputs, output, labels, fps, size, trail, keyframes, quiet, force, r
         nonlocal task
         if task is None:  # started on the first frame: inputs and options are checked by then
             bar.start()
-            task = bar.add_task("render", total=total, info=output)
+            task = bar.add_task("render", total=total, info=output, unit="frames")
         bar.update(task, completed=done)
 
     try:

@@ -193,7 +193,7 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
     batches = write_pairs(stylizer, work, pair_workers(workers, stylizer, len(ready)))  # forks before the bar
     written, rendered, done = [], [], 0
     with progress(quiet or len(jobs) == 1) as bar:
-        task = bar.add_task("stylize", total=len(ready), info="")
+        task = bar.add_task("stylize", total=len(ready), info="", unit="pairs")
         for count, files in batches:
             outputs = [(style_paths, content_path, k) for style_paths, content_path, _, _ in ready[done:done + count]
                        for k in range(samples)]
@@ -248,7 +248,7 @@ def _draw(render_path, view_path, styles, content, outputs, quiet: bool, streami
         from dlord.formats.draw.render import render
 
         with progress(quiet) as bar:
-            task = bar.add_task("render", total=None, info=Path(render_path).name)
+            task = bar.add_task("render", total=None, info=Path(render_path).name, unit="frames")
             render(motions, render_path, labels=labels, trail=None, ffmpeg=ffmpeg,
                    on_frame=lambda done, total: bar.update(task, completed=done, total=total))
         click.echo(f"rendered {render_path}", err=streaming)  # keep a CSV stream on stdout clean

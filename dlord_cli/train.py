@@ -38,7 +38,9 @@ def _parse_epochs(text: str | None, stages: list[str]) -> dict:
 
 
 class RichReporter:
-    """Progress on stderr: one bar per stage with every loss term and samples/s (duck-types dlord.models.train.Reporter)."""
+    """Progress on stderr: one bar per stage with every loss term and samples/s; on a redirected stderr a line at
+    each stage's start and then every `PLAIN_EVERY` s with the loss (`ui.progress`; duck-types
+    dlord.models.train.Reporter)."""
 
     _SKIP = {"stage", "epoch", "lr", "latent_lr", "seconds", "samples_per_s", "rolled_back_to"}
 
@@ -46,7 +48,7 @@ class RichReporter:
         from .ui import progress
 
         self.quiet, self.on_epoch = quiet, on_epoch
-        self.bar = progress(quiet=quiet)
+        self.bar = progress(quiet=quiet, say_start=True)
         self.task = None
 
     def __enter__(self):
@@ -57,14 +59,15 @@ class RichReporter:
         return self.bar.__exit__(*exc)
 
     def stage_start(self, stage, epochs, first_epoch):
-        self.task = self.bar.add_task(f"stage {stage}", total=epochs, completed=first_epoch, info="")
+        self.task = self.bar.add_task(f"stage {stage}", total=epochs, completed=first_epoch, info="", unit="epochs")
 
     def epoch_end(self, record):
         if self.on_epoch is not None:
             self.on_epoch()
         terms = " ".join(f"{k} {v:.4g}" for k, v in record.items() if k not in self._SKIP)
-        self.bar.update(self.task, completed=record["epoch"],
-                        info=f"{terms}  {record['samples_per_s']:.0f} clips/s")
+        speed = f"{record['samples_per_s']:.0f} clips/s"
+        self.bar.update(self.task, completed=record["epoch"], info=f"{terms}  {speed}",
+                        brief=f"loss {record['loss']:.4g}, {speed}")
 
     def stage_end(self, stage):
         pass

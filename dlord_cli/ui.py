@@ -8,6 +8,7 @@ import math
 import os
 import signal
 import sys
+import time
 import warnings
 
 import click
@@ -186,9 +187,10 @@ def engine_options(func):
     return compute_options(func)
 
 
-def progress(quiet: bool = False, transient: bool = False):
-    """A rich progress bar on stderr, shown only on a terminal (a redirected stderr, e.g. a pipeline's log, gets
-    errors and warnings, never bars); --quiet silences it (without importing rich: ~50 ms of a one-pair run)."""
+def progress(quiet: bool = False, transient: bool = False, say_start: bool = False):
+    """Progress on stderr: a rich bar on a terminal; on a redirected stderr (a log, nohup, a batch job), where a bar
+    is not drawn, plain lines (`_PlainProgress`: a long task's heartbeat; a short run's log gets errors and warnings
+    only); --quiet silences it (without importing rich: ~50 ms of a one-pair run)."""
     if quiet:
         return _Silent()
     from rich.console import Console
@@ -196,10 +198,11 @@ def progress(quiet: bool = False, transient: bool = False):
                                TimeRemainingColumn)
 
     console = Console(stderr=True)
+    if not console.is_terminal:
+        return _PlainProgress(say_start)
     return Progress(
         TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(), TextColumn("{task.fields[info]}"),
-        TimeElapsedColumn(), TimeRemainingColumn(),
-        console=console, disable=quiet or not console.is_terminal, transient=transient,
+        TimeElapsedColumn(), TimeRemainingColumn(), console=console, transient=transient,
     )
 
 
@@ -233,6 +236,72 @@ class _Silent:
         from rich.console import Console
 
         return Console(stderr=True)
+
+
+PLAIN_EVERY = 30.0  # seconds between the plain progress lines of one task on a redirected stderr
+
+
+class _PlainProgress(_Silent):
+    """Progress as plain lines on stderr, for a log: a task says where it is at most every PLAIN_EVERY s, the first
+    time once it has run that long (a quick run says nothing); with `say_start`, also when it starts (a training
+    stage). A line: 'dlord: stage 1: 12/150 epochs, loss 0.0123; 6m02s elapsed, ~1h05m left', from the task's
+    description, counts, `unit` field and `brief` field (else its `info`)."""
+
+    def __init__(self, say_start: bool = False):
+        self.say_start = say_start
+        self.tasks: list[dict] = []
+
+    def add_task(self, description: str, total=None, completed=0, **fields) -> int:
+        now = time.monotonic()
+        self.tasks.append({**fields, "description": description, "total": total, "completed": completed,
+                           "first": completed, "started": now, "said": now})
+        if self.say_start:
+            warn(_plain_line(self.tasks[-1], now))
+        return len(self.tasks) - 1
+
+    def update(self, task_id: int, total=None, completed=None, advance=None, **fields) -> None:
+        task, now = self.tasks[task_id], time.monotonic()
+        if completed is not None and completed < task["completed"]:  # counted again (a second pass): a new rate
+            task["first"], task["started"] = completed, now
+        task.update(fields, completed=task["completed"] if completed is None else completed)
+        task["completed"] += advance or 0
+        if total is not None:
+            task["total"] = total
+        if now - task["said"] >= PLAIN_EVERY:
+            task["said"] = now
+            warn(_plain_line(task, now))
+
+    @functools.cached_property
+    def console(self):
+        """Messages printed as the lines are: whole (rich wraps a file's lines at 80 columns), no markup."""
+        from rich.console import Console
+
+        return Console(stderr=True, soft_wrap=True, markup=False, highlight=False)
+
+
+def _plain_line(task: dict, now: float) -> str:
+    """'DESCRIPTION: DONE/TOTAL UNIT, INFO; ELAPSED elapsed, ~LEFT left', the time left at the rate since the task
+    (re)started: a resumed stage's earlier epochs took no time of this run."""
+    done, total, elapsed = task["completed"], task["total"], now - task["started"]
+    line = f"{task['description']}: {done:g}" + (f"/{total:g}" if total else "")
+    line += f" {task['unit']}" if task.get("unit") else ""
+    said = task.get("brief") or task.get("info")
+    line += f", {said}" if said else ""
+    if elapsed > 0:
+        line += f"; {_clock(elapsed)} elapsed"
+    if total and done > task["first"] and done < total:
+        line += f", ~{_clock(elapsed / (done - task['first']) * (total - done))} left"
+    return line
+
+
+def _clock(seconds: float) -> str:
+    """45 s, 6m02s, 1h05m."""
+    seconds = round(seconds)
+    if seconds < 60:
+        return f"{seconds} s"
+    if seconds < 3600:
+        return f"{seconds // 60}m{seconds % 60:02d}s"
+    return f"{seconds // 3600}h{seconds % 3600 // 60:02d}m"
 
 
 def warn(message: str) -> None:

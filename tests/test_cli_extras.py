@@ -226,6 +226,33 @@ def test_a_batch_convert_writes_no_progress_to_a_redirected_stderr(tmp_path):
     assert proc.stdout.split() == [str(p.with_suffix(".csv")) for p in inputs] and proc.stderr == ""
 
 
+def test_a_long_task_says_where_it_is_on_a_redirected_stderr(monkeypatch, capsys):
+    """A redirected stderr gets no bar: a task that runs long says where it is in a line every PLAIN_EVERY s (a
+    quick one says nothing, as above); a second pass over the files (preprocess's second read) is timed anew."""
+    from types import SimpleNamespace
+
+    from dlord.cli import ui
+
+    clock = SimpleNamespace(now=0.0)
+    monkeypatch.setattr(ui, "time", SimpleNamespace(monotonic=lambda: clock.now))
+    bar = ui.progress()
+    assert isinstance(bar, ui._PlainProgress)  # (capsys: stderr is no terminal)
+    task = bar.add_task("reading", total=None, info="", unit="files")
+    bar.update(task, total=100, completed=0)
+    for k in range(100):
+        clock.now += 1.0
+        bar.update(task, advance=1, info=f"clip{k}.bvh")
+    clock.now += 10.0
+    bar.update(task, total=100, completed=0)
+    clock.now += 30.0
+    bar.update(task, advance=50, info="again.bvh")
+    assert capsys.readouterr().err.splitlines() == [
+        "dlord: reading: 30/100 files, clip29.bvh; 30 s elapsed, ~1m10s left",
+        "dlord: reading: 60/100 files, clip59.bvh; 1m00s elapsed, ~40 s left",
+        "dlord: reading: 90/100 files, clip89.bvh; 1m30s elapsed, ~10 s left",
+        "dlord: reading: 50/100 files, again.bvh; 30 s elapsed, ~30 s left"]
+
+
 def test_info_reads_dlords_own_npz_motion_files(tmp_path):
     """An .npz is a zip archive like a model bundle: info must read it as the motion it is."""
     out = tmp_path / "walk.npz"

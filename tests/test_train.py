@@ -303,6 +303,27 @@ def test_cli_errors_are_one_line(bandai_cache, tmp_path):
     assert epochs.exit_code == 1 and "--epochs" in epochs.output
 
 
+def test_a_redirected_stderr_gets_a_plain_progress_line(bandai_cache, tmp_path, no_loss_plot, monkeypatch):
+    """`dlord train ... 2> train.log` (nohup, a batch job) said nothing until its 'wrote' line: rich draws its bars
+    on a terminal only. CliRunner's stderr is no terminal: a line at each stage's start, then one every PLAIN_EVERY
+    s (0 here: each epoch) with the loss; --quiet none."""
+    import re
+
+    from dlord.cli import ui
+
+    monkeypatch.setattr(ui, "PLAIN_EVERY", 0.0)
+    args = ("--preset", "quick", "--stages", "1,2a", "--epochs", "1=2,2a=1", "--threads", 1)
+    said = run_cli("train", bandai_cache, "-o", tmp_path / "said", *args)
+    assert said.exit_code == 0, said.output
+    lines = [line for line in said.stderr.splitlines() if line.startswith("dlord: stage")]
+    assert [line.split(",")[0] for line in lines] == [
+        "dlord: stage 1: 0/2 epochs", "dlord: stage 1: 1/2 epochs", "dlord: stage 1: 2/2 epochs",
+        "dlord: stage 2a: 0/1 epochs", "dlord: stage 2a: 1/1 epochs"], said.stderr
+    assert re.fullmatch(r"dlord: stage 1: 1/2 epochs, loss \S+, \d+ clips/s; \d+ s elapsed, ~\d+ s left", lines[1])
+    quiet = run_cli("train", bandai_cache, "-o", tmp_path / "quiet", *args, "--quiet")
+    assert quiet.exit_code == 0 and quiet.stderr == "", quiet.output
+
+
 @pytest.mark.parametrize("epochs", ["-1", "1=-5"])
 def test_negative_epochs_are_refused_before_any_work(bandai_cache, tmp_path, epochs):
     """`--epochs -1` (every stage) wrote an untrained model, where `--epochs 1=-5` was refused."""
