@@ -13,6 +13,7 @@ from dlord.formats.body.ik import IKClip, solve_ik, solve_ik_clips
 from dlord.formats.body.rotations import euler_to_matrix, matrix_to_euler
 
 BVH_FIXTURES = Path(__file__).resolve().parent / "fixtures" / "bvh"
+RIGS = BVH_FIXTURES.parent / "rigs"
 XIA_CLIP = BVH_FIXTURES / "neutral_18_000.bvh"  # CMU 31 joints, ZYX, 120 fps
 BANDAI_CLIP = BVH_FIXTURES / "dataset-2_raise-up-both-hands_active_001.bvh"  # 22 joints, 6 channels each, ZXY
 XIA_21 = ["Hips", "LeftUpLeg", "LeftLeg", "LeftFoot", "LeftToeBase", "RightUpLeg", "RightLeg", "RightFoot",
@@ -273,6 +274,29 @@ def test_bone_lengths_from_the_targets_rebuild_a_scaled_body(path):
         assert new == pytest.approx(1.1 * old, rel=1e-4)
         assert mismatch[f"{names[p]}->{names[j]}"] == pytest.approx(-0.1 * old, abs=1e-4 * height)
     np.testing.assert_array_equal(motion.skeleton.offsets, offsets)  # the input skeleton is not touched
+
+
+def test_a_blender_export_with_position_channels_below_the_hips_is_solved_as_its_source_is():
+    """Blender's BVH exporter writes Z up and position channels on every joint whose bone is not connected to its
+    parent's (LAFAN1's legs and spine, below the hips). They hold the offsets: joints below the targeted hips are
+    no free joints. Taken as free, they slid on the pelvis (their local translations moved 14-18 cm on Blender's
+    export of the mocapbank and Mixamo files, so a skinned character's thighs would come off its hips) and left
+    the hips' fit, so the same targets solved otherwise than on the source file."""
+    from dlord.formats.body.normalize import up_rotation
+
+    source = formats.read(RIGS / "lafan1_gmr_walk1_subject1_cut8.bvh")
+    blender = formats.read(RIGS / "blender_lafan1_gmr_walk1_subject1_cut8.bvh")
+    below_hips = np.flatnonzero(blender.parents == 0)
+    assert blender.up_axis == "z" and all(len(blender.skeleton.channels[j]) == 6 for j in below_hips)
+    targets = source.positions.astype(np.float64)
+    root = targets[:, :1]
+    bigger = root + 1.1 * (targets - root)  # a body the skeleton cannot reach exactly
+    to_blender = up_rotation("y")  # Blender's BVH import: (x, y, z) -> (x, -z, y)
+    alone = solve_ik(bigger, source.joint_names, source.skeleton)
+    exported = solve_ik(bigger @ to_blender.T, source.joint_names, blender.skeleton)
+    np.testing.assert_allclose(exported.translations[:, 1:], np.broadcast_to(
+        blender.skeleton.offsets[1:], exported.translations[:, 1:].shape), atol=1e-9)
+    assert np.abs(exported.positions - alone.positions @ to_blender.T).max() < 1e-4 * source.meta["height"]
 
 
 def test_bad_arguments_are_refused_with_a_reason():

@@ -34,8 +34,8 @@ targets:
   of a Mixamo toe 7.5 cm, of a CMU toe 9 cm; so a toe bends on the floor.
 
 Local translations are the skeleton's offsets (fixed bone lengths) except where a joint moves freely: the
-skeleton root, a child of the root that has position channels (Bandai-Namco's Hips below its ground joint
-`joint_Root`), and the topmost targeted joint if it has position channels; a targeted free joint is placed
+skeleton root, a child of an untargeted root that has position channels (Bandai-Namco's Hips below its ground
+joint `joint_Root`), and the topmost targeted joint if it has position channels; a targeted free joint is placed
 exactly on its target. Every other position channel (Bandai-Namco puts six on every joint) is written as the
 offset. So the remaining error is the difference between the targets' and the skeleton's bone lengths, which
 `bone_lengths="targets"` removes by rescaling the offsets to the targets' time-median bone lengths.
@@ -432,8 +432,8 @@ def _free_joints(skeleton: BvhSkeleton, target_of: dict[int, int]) -> set[int]:
     """Joints whose translation follows the motion rather than a fixed offset (see the module docstring)."""
     parents = skeleton.parents
     free = {j for j, p in enumerate(parents) if p < 0}
-    free |= {j for j, p in enumerate(parents)
-             if p >= 0 and parents[p] < 0 and _has_position_channels(skeleton.channels[j])}
+    free |= {j for j, p in enumerate(parents)  # below a root no target places (a ground marker)
+             if p >= 0 and parents[p] < 0 and p not in target_of and _has_position_channels(skeleton.channels[j])}
     for j in target_of:
         if not _has_targeted_ancestor(parents, j, target_of) and _has_position_channels(skeleton.channels[j]):
             free.add(j)
