@@ -167,15 +167,55 @@ def test_bvh_export_plays_back_the_source_positions(tmp_path, path, scale):
         np.testing.assert_allclose(positions[:motion.n_joints], expected[frame], atol=1e-5 * height + 1e-6)
 
 
+def bind_pose(glb: Glb) -> np.ndarray:
+    """[J, 4, 4] the joint nodes' world matrices in the bind pose (the inverses of the inverse bind matrices)."""
+    inverse_bind = glb.accessor(glb.doc["skins"][0]["inverseBindMatrices"]).reshape(-1, 4, 4).transpose(0, 2, 1)
+    return np.linalg.inv(inverse_bind.astype(np.float64))
+
+
+def turns_from_bind(glb: Glb, frame: int) -> np.ndarray:
+    """[J, 3, 3] each joint node's world rotation at `frame` relative to its bind pose."""
+    _, rotations = glb.world(frame)
+    n_joints = len(glb.doc["skins"][0]["joints"])
+    return rotations[:n_joints] @ np.swapaxes(bind_pose(glb)[:, :3, :3], -1, -2)
+
+
 def test_bvh_rotations_are_the_channels(tmp_path):
-    """Not only positions: the rotation channel of a joint is its BVH local rotation (up to the axis change)."""
+    """Not only positions: a joint turns from its bind pose as its BVH local rotation turns it from the rest pose
+    (up to the axis change)."""
     motion = formats.read(XIA)
     glb = export(motion, tmp_path)
     j = motion.joint_index("LeftForeArm")
+    p = motion.parents[j]
     order = motion.skeleton.rotation_orders[j]
     frame = 40
-    stored = quaternion_matrix(glb.channels()[j, "rotation"][1][frame].astype(np.float64))
-    np.testing.assert_allclose(stored, euler_to_matrix(motion.rotations[frame, j], order), atol=1e-6)
+    turns = turns_from_bind(glb, frame)
+    np.testing.assert_allclose(turns[p].T @ turns[j], euler_to_matrix(motion.rotations[frame, j], order), atol=1e-6)
+
+
+@pytest.mark.parametrize("path", [XIA, BANDAI, MHAD_SKELETON])
+def test_each_node_points_its_y_axis_along_its_bone(tmp_path, path):
+    """glTF importers take a node's +Y as its bone (Blender's default "Bone Dir": a bone's tip is on its node's +Y):
+    in the bind pose each joint's +Y runs to its one child, the mean of its children or its End Site, and a joint
+    whose bone has no length (CMU's LHipJoint at the hips) goes on as its parent's. Blender showed every bone of
+    dlord's GLB pointing straight up, the legs through the body, when the nodes kept the BVH's axes."""
+    motion = formats.read(path)
+    bind = bind_pose(export(motion, tmp_path))
+    heads, axes = bind[:, :3, 3], bind[:, :3, :3]
+    sites = motion.skeleton.end_sites if motion.skeleton is not None else [None] * motion.n_joints
+    checked = 0
+    for j in range(motion.n_joints):
+        children = np.flatnonzero(motion.parents == j)
+        if sites[j] is not None:
+            bone = axes[j] @ (Y_UP_FROM_Z_UP @ up_rotation(motion.up_axis) @ sites[j])  # rest axes are the world's
+        else:
+            bone = heads[children].mean(0) - heads[j] if len(children) else np.zeros(3)
+        if np.linalg.norm(bone) > 1e-6:
+            np.testing.assert_allclose(axes[j][:, 1], bone / np.linalg.norm(bone), atol=2e-5)  # float32 file
+            checked += 1
+        elif motion.parents[j] >= 0:
+            np.testing.assert_allclose(axes[j][:, 1], axes[motion.parents[j]][:, 1], atol=1e-6)
+    assert checked > motion.n_joints // 2
 
 
 def test_positions_with_bones_get_rotations_that_follow_the_bones(tmp_path):
@@ -187,7 +227,8 @@ def test_positions_with_bones_get_rotations_that_follow_the_bones(tmp_path):
     expected = expected_positions(motion, 0.01)
     first, _ = glb.world(0)
     for frame in (0, 75, motion.n_frames - 1):
-        positions, rotations = glb.world(frame)
+        positions, _ = glb.world(frame)
+        rotations = turns_from_bind(glb, frame)
         np.testing.assert_allclose(positions[:motion.n_joints], expected[frame], atol=1e-6)  # float32: ~1e-7 of 1 m
         for j in range(motion.n_joints):  # a joint with one bone turns that bone from rest onto its direction now
             children = np.flatnonzero(motion.parents == j)

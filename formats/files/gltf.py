@@ -2,7 +2,8 @@
 or three.js as an armature (skeleton) with a skinned mesh.
 
 One node per joint (named like the joint, parented like the skeleton, parents first) with translation / rotation
-animation channels; the joints are the glTF skin's joints, bound in a bind pose (`Rig.bind`). The capsule bone
+animation channels, its +Y along its bone (`_along_bones`: what glTF importers take as the bone); the joints are
+the glTF skin's joints, bound in a bind pose (`Rig.bind`). The capsule bone
 geometry (trimesh), coloured by body side, is one skinned mesh at the scene root: each capsule weighted 1 to the
 joint it rides on (rigid, so the file stays small and the mesh plays exactly as rigid bones would). glTF is Y-up and
 in metres: axes go through the cache's Z-up (`normalize.up_rotation`) and then to Y-up; units are converted where
@@ -19,7 +20,7 @@ from __future__ import annotations
 
 import json
 import struct
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -131,6 +132,31 @@ def _position_rig(motion: Motion, basis: np.ndarray, scale: float) -> Rig:
                (translations[0], rotations[0]))
 
 
+def _along_bones(r: Rig) -> Rig:
+    """`r` with each joint node turned, by a constant turn in its own frame that its animation and bind pose take on,
+    so that its +Y runs along its bone, by the smallest turn from +Y (the bone frame Blender's BVH import makes).
+    glTF importers take a node's +Y as its bone (Blender's default "Bone Dir"): nodes left in the BVH's
+    world-aligned axes came into Blender with every bone pointing up, legs through the body. A bone ends where
+    Blender's BVH import ends it: at the End Site, the one child or the children's mean; a leaf or a bone of no
+    length goes on as its parent's (a root's: up). Positions and skinning are unchanged."""
+    bind_t, bind_r = r.bind
+    world = _bind_matrices(r)[:, :3, :3]
+    turns = np.empty((len(r.names), 3, 3))  # per joint: its frame -> its node's frame
+    for j, p in enumerate(r.parents):  # parents first
+        children = np.flatnonzero(r.parents == j)
+        end = r.tips[j][0] if r.tips[j] else bind_t[children].mean(0) if len(children) else np.zeros(3)
+        along = world[j] @ end
+        if np.linalg.norm(along) <= _TINY:
+            along = world[p] @ turns[p][:, 1] if p >= 0 else np.array([0.0, 1.0, 0.0])
+        turns[j] = world[j].T @ swing(np.array([0.0, 1.0, 0.0]), along)
+    outer = np.stack([turns[p] if p >= 0 else np.eye(3) for p in r.parents])  # the parent's turn, per joint
+    inverse = np.swapaxes(outer, -1, -2)
+    return replace(r, rotations=inverse @ r.rotations @ turns, translations=np.einsum("jab,tjb->tja", inverse,
+                                                                                      r.translations),
+                   tips=[[turns[j].T @ tip for tip in tips] for j, tips in enumerate(r.tips)],
+                   bind=(np.einsum("jab,jb->ja", inverse, bind_t), inverse @ bind_r @ turns))
+
+
 def _parents_first(motion: Motion) -> Motion:
     """`motion` with its joints reordered parents first, as the joint loops here and `longest_chain` walk them: a
     CSV, C3D, TRC or NPZ may list a valid tree in any order (a BVH or FBX lists it so already). A cycle (joints
@@ -163,6 +189,8 @@ def rig(motion: Motion, units: str | None = None) -> Rig:
         r = _bvh_rig(motion, basis, scale)
     else:
         r = _position_rig(motion, basis, scale)
+    if r.rotations is not None:
+        r = _along_bones(r)
     if len(motion.parents):
         r.hidden = static_root_markers(motion.positions, motion.parents)
     return r
