@@ -14,7 +14,7 @@ and tail at each whole frame. `--fps` sets the scene fps first (glTF keys land a
 The second reads REF with dlord and prints the joints, frames and fps either side and the largest joint position
 error in cm: REF is the BVH Blender imported (its defaults' axes: (x, y, z) -> (x, -z, y), times --scale), or for
 a .glb the BVH of the same stylize call (metres, Z up by dlord's up axis; times resampled at the scene fps), or a
-file Blender exported (--export-*: Blender's world as it is).
+file Blender exported (--export-*: a BVH holds Blender's world as it is, an FBX the scene's metres, Y up).
 """
 import sys
 from pathlib import Path
@@ -70,7 +70,7 @@ def seen_by_blender(argv: list[str]) -> None:
              rest_tails=np.array([list(mw @ b.tail_local) for b in bones]),
              rest_axes=np.array([[list(r) for r in mw.to_3x3() @ b.matrix_local.to_3x3()] for b in bones]),
              fps=scene.render.fps / scene.render.fps_base, frame_range=np.array([start, end]), frames=frames,
-             positions=heads, tails=tails, source=src)
+             positions=heads, tails=tails, source=str(Path(src).resolve()))
     print(f"{src}: {len(bones)} bones, frames {start:g}-{end:g} at scene fps {float(np.load(out)['fps']):g}")
     bpy.ops.object.select_all(action="DESELECT")
     arm.select_set(True)
@@ -97,9 +97,11 @@ def compare(argv: list[str]) -> None:
         low = np.floor(at).astype(int)
         high, w = np.minimum(low + 1, motion.n_frames - 1), (at - low)[:, None, None]
         points, cm = points[low] * (1 - w) + points[high] * w, 100.0
-    elif Path(source).resolve() != Path(ref).resolve():  # a file Blender exported: its world, in its units
-        points = (motion.metres_per_unit() or 1.0) * points @ up_rotation(motion.up_axis).T
-        cm = 100.0
+    elif Path(source) != Path(ref).resolve():  # a file Blender exported
+        if ref.endswith(".fbx"):  # Y up, the scene's metres in the file's unit
+            points, cm = (motion.metres_per_unit() or 1.0) * points @ up_rotation(motion.up_axis).T, 100.0
+        else:  # BVH: Blender's world as it is, in the units dlord finds
+            cm = 100.0 * (motion.metres_per_unit() or 0.01)
     else:  # the BVH Blender imported, with its defaults
         points, cm = scale * points @ up_rotation("y").T, 100.0 * (motion.metres_per_unit() or 0.01) / scale
     names = list(seen["names"])
