@@ -1,18 +1,18 @@
 """What Blender sees of a file dlord wrote, against dlord's own reading: run by hand, in two steps, since bpy is no
 dependency of dlord.
 
-    BPY_PYTHON benchmarks/blender_check.py IN.(bvh|glb|fbx) SEEN.npz [--fps N] [--scale S] [--keep-fps]
+    BPY_PYTHON benchmarks/blender_check.py IN.(bvh|glb|fbx) SEEN.npz [--fps N] [--scale S] [--keep-fps] [--up Z]
         [--export-bvh X.bvh] [--export-fbx X.fbx]                      # with a Python that has `bpy` (Blender 4.2)
     python benchmarks/blender_check.py --compare SEEN.npz REF.(bvh|fbx) [--scale S]        # in dlord's venv
 
 The first imports IN into an empty scene with Blender's import defaults (BVH: Forward -Z, Up Y, Scale --scale, one
 BVH frame per scene frame from frame 1, the scene left at 24 fps unless --keep-fps ticks "Update Scene FPS" and
-"Update Scene Duration"; glTF / FBX: as Blender places them) and saves what an animator looks at: the bones (names,
+"Update Scene Duration"; `--up Z`: Up Z, Forward Y, for a Z-up file; glTF / FBX: as Blender places them) and saves what an animator looks at: the bones (names,
 parents, rest heads, tails and axes, world space), the scene fps, the action's frame range, each bone's world head
 and tail at each whole frame. `--fps` sets the scene fps first (glTF keys land at seconds x scene fps).
 `--export-*` then writes the imported armature with Blender's exporters (defaults), an animator's round trip.
 The second reads REF with dlord and prints the joints, frames and fps either side and the largest joint position
-error in cm: REF is the BVH Blender imported (its defaults' axes: (x, y, z) -> (x, -z, y), times --scale), or for
+error in cm: REF is the BVH Blender imported (its default axes: (x, y, z) -> (x, -z, y), times --scale), or for
 a .glb the BVH of the same stylize call (metres, Z up by dlord's up axis; times resampled at the scene fps), or a
 file Blender exported (--export-*: a BVH holds Blender's world as it is, an FBX the scene's metres, Y up).
 """
@@ -35,7 +35,7 @@ def _options(argv: list[str], flags: dict) -> tuple[list[str], dict]:
 def seen_by_blender(argv: list[str]) -> None:
     import bpy
 
-    (src, out), opts = _options(argv, {"fps": None, "scale": 1.0, "keep-fps": False, "export-bvh": None,
+    (src, out), opts = _options(argv, {"fps": None, "scale": 1.0, "keep-fps": False, "up": "Y", "export-bvh": None,
                                        "export-fbx": None})
     bpy.ops.wm.read_factory_settings(use_empty=True)
     scene = bpy.context.scene
@@ -44,7 +44,8 @@ def seen_by_blender(argv: list[str]) -> None:
     ext = src.rsplit(".", 1)[-1].lower()
     if ext == "bvh":
         bpy.ops.import_anim.bvh(filepath=src, global_scale=float(opts["scale"]), update_scene_fps=opts["keep-fps"],
-                                update_scene_duration=opts["keep-fps"])
+                                update_scene_duration=opts["keep-fps"], axis_up=opts["up"],
+                                axis_forward="Y" if opts["up"] == "Z" else "-Z")
     elif ext == "glb":
         bpy.ops.import_scene.gltf(filepath=src)
     elif ext == "fbx":
@@ -70,7 +71,7 @@ def seen_by_blender(argv: list[str]) -> None:
              rest_tails=np.array([list(mw @ b.tail_local) for b in bones]),
              rest_axes=np.array([[list(r) for r in mw.to_3x3() @ b.matrix_local.to_3x3()] for b in bones]),
              fps=scene.render.fps / scene.render.fps_base, frame_range=np.array([start, end]), frames=frames,
-             positions=heads, tails=tails, source=str(Path(src).resolve()))
+             positions=heads, tails=tails, source=str(Path(src).resolve()), up=opts["up"])
     print(f"{src}: {len(bones)} bones, frames {start:g}-{end:g} at scene fps {float(np.load(out)['fps']):g}")
     bpy.ops.object.select_all(action="DESELECT")
     arm.select_set(True)
@@ -103,7 +104,8 @@ def compare(argv: list[str]) -> None:
         else:  # BVH: Blender's world as it is, in the units dlord finds
             cm = 100.0 * (motion.metres_per_unit() or 0.01)
     else:  # the BVH Blender imported, with its defaults
-        points, cm = scale * points @ up_rotation("y").T, 100.0 * (motion.metres_per_unit() or 0.01) / scale
+        points = scale * points @ up_rotation(str(seen["up"]).lower()).T  # Up Z, Forward Y: as it is
+        cm = 100.0 * (motion.metres_per_unit() or 0.01) / scale
     names = list(seen["names"])
     common = [n for n in motion.joint_names if n in names]
     n = min(len(points), len(seen["positions"]))
