@@ -467,10 +467,9 @@ class Stylizer:
                   metres: float) -> np.ndarray | None:
         """[T] radians an output [T, J, 3] of a content take that turns (`TAKE_TURNS` or more after `START_WINDOW`
         seconds, at its end or on the way: a walk there and back; its root `path` [T', 2] on the floor plane) is
-        turned by at each frame beyond what
-        `on_the_route`'s knots give, after `START_WINDOW` seconds: the take's turn since then less the output's own
-        (its hips' facing, which a slowed walk keeps where its way is lost), as fast as the take turns and
-        `ROUTE_TURNS` more. Styles whose walks the model learnt straight drop a walk-turn's turn (a Bandai take's
+        turned by at each frame beyond what `on_the_route`'s knots give, after `START_WINDOW` seconds: the take's
+        turn since then less the output's own (its hips' facing, which a slowed walk keeps where its way is lost),
+        the nearer way round. Styles whose walks the model learnt straight drop a walk-turn's turn (a Bandai take's
         100 degrees restyled proud: 12). None for a take that does not turn so, or stands."""
         hips = hip_pair(self.engine.bundle.joint_names)
         _, floor = floor_axes(up)
@@ -487,14 +486,15 @@ class Stylizer:
                              HEADING_WINDOW * fps / 4)[:, 0]
         start = min(int(round(START_WINDOW * fps)), len(output) - 1)
         wanted = np.where(frames > start, (take - take[start]) - (own - own[start]), 0.0)
-        # its facing (own + follow) turns at most `reach` a frame, and only where a foot is free to turn (in double
-        # support the turn slid a foot: a walk there and back restyled, 0.13 m/s), the faster there
+        # a frame's turn is at most what the take and the output's own facing turn in it and `ROUTE_TURNS` more, and
+        # it comes where a foot is free to turn (the reach of frames in double support held for the next free one:
+        # turned there too, a walk there and back restyled slid 0.13 m/s)
         names = self.engine.bundle.joint_names
         sides = [[j for j in foot_indices(names) if names[j].startswith(side)] for side in ("left", "right")]
         free = ~both_feet_down(output, *sides, up, metres)
         reach = (np.radians(ROUTE_TURNS) / fps + np.abs(np.diff(take, prepend=take[0])) +
                  np.abs(np.diff(own, prepend=own[0])))
-        follow, held = np.zeros(len(output)), 0.0  # (held: the reach of the frames in double support since the last)
+        follow, held = np.zeros(len(output)), 0.0
         for t in range(start + 1, len(output)):  # (the nearer way round: an output that turned back the other
             # way faces where the take does, and a walk there and back again needs no full turn more)
             held += reach[t]
