@@ -24,8 +24,8 @@ def _names(text: str | None) -> list[str] | None:
 @click.option("--body", default="auto", show_default=True, type=click.Choice(["auto", "rig", "canonical"]),
               help="canonical: every clip on dlord's humanoid body (19 joints in leg lengths; any rig, several "
                    "datasets in one cache); rig: the files' own joints; auto: canonical when the SRC folders are "
-                   "different datasets (Xia + Bandai-Namco ...) or the clips are of several rigs (a Mixamo BVH "
-                   "beside CMU ones; said on stderr), else rig.")
+                   "different datasets (Xia + Bandai-Namco ...) or the clips are of several rigs, units or up axes "
+                   "(a Mixamo BVH beside CMU ones, a take in m beside cm ones; said on stderr), else rig.")
 @click.option("--frames", default=256, show_default=True, type=click.IntRange(2), help="Frames per clip (T).")
 @click.option("--joints", help="Comma-separated joint / marker subset, or 'all' (default: the layout's, e.g. Xia's 21; "
                                "folder: every joint but a root that marks a place, Bandai-Namco's joint_Root).")

@@ -24,6 +24,11 @@ class FormatError(Exception):
         return type(self), (self.path, self.reason)
 
 
+class JointMismatch(FormatError):
+    """A file lacks a joint asked for by name (the joint subset, the hips, the root): a clip of another rig, which
+    preprocess --body auto reads onto the canonical body with the others rather than skip."""
+
+
 def unreadable(exc: OSError | UnicodeDecodeError) -> str:
     """Why a text file (a pairs file, a joint map) could not be read, in words: 'no such file or directory', 'is a
     folder', 'not UTF-8 text (byte 0xb7 at offset 13)', not the exception's repr."""

@@ -315,6 +315,77 @@ def test_several_rigs_stay_on_one_rig_where_the_canonical_body_holds_fewer(fixtu
             "fewer of them (1 vs 2), so one rig's clips are kept") in result.stderr
 
 
+def test_a_xia_named_folder_holding_a_foreign_rig_is_put_on_the_canonical_body(fixtures, tmp_path):
+    """A Bandai-Namco BVH named as a Xia take in a Xia folder was skipped under --body auto ('joints not in this
+    file'): the rig read's joint subset never read it, so no second rig was seen. A file lacking a joint the rig read
+    asks for is a clip of another rig; one rig alone is read once."""
+    from dlord.formats.datasets.preprocess import PreprocessOptions, collect_paths, preprocess
+
+    xia = tmp_path / "xia"
+    xia.mkdir()
+    for name in ("angry_18_000.bvh", "neutral_18_000.bvh", "neutral_13_000.bvh"):
+        shutil.copy(fixtures / "bvh" / name, xia / name)
+    options = PreprocessOptions(frames=32, workers=2)
+    reads = []
+    alone = preprocess(collect_paths([xia]), options, on_start=reads.append)
+    assert reads == [3] and alone.body_note == "" and len(alone.cache.joint_names) == 21
+    shutil.copy(fixtures / "bvh" / "dataset-2_raise-up-left-hand_active_003.bvh", xia / "angry_13_000.bvh")
+    summary, result = preprocess_json(xia, "-o", tmp_path / "auto.h5", "--frames", 32)
+    assert summary["layout"] == "xia" and summary["body"] == "canonical", summary
+    assert summary["clips"] == 4 and summary["skipped"] == [] and summary["joints"] == 19
+    assert ("dlord: --body auto: the clips are of 2 rigs: 3 clips of 21 joints, 1 of 22; each is put on the "
+            "canonical humanoid body (--body rig keeps one rig's clips)\n") in result.stderr
+    rig, result = preprocess_json(xia, "-o", tmp_path / "rig.h5", "--frames", 32, "--body", "rig")
+    assert rig["clips"] == 3 and rig["body"] == "rig" and "--body auto" not in result.stderr
+    assert [Path(s["path"]).name for s in rig["skipped"]] == ["angry_13_000.bvh"]
+    assert rig["skipped"][0]["reason"].startswith("joints not in this file: LeftUpLeg, LeftLeg")
+
+
+def _rewritten(source: Path, target: Path, scale: float = 1.0, z_up: bool = False) -> None:
+    """`source` written again by dlord with every length `scale` times (cm -> m: 0.01), or turned to stand along Z
+    (X kept, Y -> Z): the same take of the same rig in other units or another up axis."""
+    from dataclasses import replace
+
+    from dlord.formats.body.rotations import local_rotation_matrices
+
+    motion = formats.read(source)
+    turn = np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]]) if z_up else np.eye(3)
+    skeleton = motion.skeleton
+    moved = replace(skeleton, offsets=scale * skeleton.offsets @ turn.T,
+                    end_sites=[None if e is None else scale * np.asarray(e) @ turn.T for e in skeleton.end_sites])
+    formats.write(replace(motion, skeleton=moved, translations=scale * motion.translations @ turn.T,
+                          rotations=turn @ local_rotation_matrices(skeleton, motion.rotations) @ turn.T), target)
+
+
+def test_one_rig_in_other_units_or_up_axes_is_put_on_the_canonical_body(fixtures, tmp_path):
+    """A Bandai-Namco folder holding a take in m beside the cm ones, and one standing along Z, lost both under
+    --body auto ('units/up axis differ'), though a canonical cache measures in leg lengths: auto reads such a mix
+    onto the canonical body, where each copy is its original; --body rig keeps the skips, saying why."""
+    bandai = tmp_path / "bandai"
+    bandai.mkdir()
+    both, left = "dataset-2_raise-up-both-hands_active_001.bvh", "dataset-2_raise-up-left-hand_active_003.bvh"
+    for name in (both, left):
+        shutil.copy(fixtures / "bvh" / name, bandai / name)
+    _rewritten(bandai / both, bandai / both.replace("001", "002"), scale=0.01)
+    _rewritten(bandai / left, bandai / left.replace("003", "004"), z_up=True)
+    assert (formats.read(bandai / both.replace("001", "002")).units,
+            formats.read(bandai / left.replace("003", "004")).up_axis) == ("m", "z")
+    summary, result = preprocess_json(bandai, "-o", tmp_path / "auto.h5", "--frames", 32)
+    assert summary["body"] == "canonical" and summary["clips"] == 4 and summary["skipped"] == [], summary
+    assert ("dlord: --body auto: the clips are of one rig in 3 units/up axes: 2 clips in cm, Y up, 1 in m, Y up, "
+            "1 in cm, Z up; each is put on the canonical humanoid body") in result.stderr
+    cache = load_cache(tmp_path / "auto.h5")
+    clip = {Path(s).name: i for i, s in enumerate(cache.sources)}
+    for original, copy in ((both, both.replace("001", "002")), (left, left.replace("003", "004"))):
+        np.testing.assert_allclose(cache.positions[clip[copy]], cache.positions[clip[original]], atol=1e-4)
+    rig, result = preprocess_json(bandai, "-o", tmp_path / "rig.h5", "--frames", 32, "--body", "rig")
+    assert rig["body"] == "rig" and rig["clips"] == 2 and "--body auto" not in result.stderr
+    why = {Path(s["path"]).name: s["reason"] for s in rig["skipped"]}
+    assert why == {name: f"units/up axis {space} differ from the other clips' cm/y (one cache never mixes them: "
+                         "--body canonical measures every clip in leg lengths)"
+                   for name, space in ((both.replace("001", "002"), "m/y"), (left.replace("003", "004"), "cm/z"))}
+
+
 def test_user_mistakes_are_one_line_errors(tmp_path):
     missing = run("preprocess", tmp_path / "nowhere", "-o", tmp_path / "x.h5")
     assert missing.exit_code == 1 and missing.stderr.startswith("dlord: error:") and "Traceback" not in missing.output

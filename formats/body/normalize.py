@@ -14,7 +14,7 @@ from typing import Callable, Sequence
 import numpy as np
 
 from dlord.formats.body.joints import HIP_CANDIDATES, ROOT_CANDIDATES, find_joint
-from dlord.formats.errors import FormatError
+from dlord.formats.errors import FormatError, JointMismatch
 from dlord.formats.motion import Motion
 
 
@@ -251,9 +251,9 @@ class Normalizer:
             i = find_joint(motion.joint_names, want)
             if i is None:
                 missing = [j for j in self.joints if find_joint(motion.joint_names, j) is None]
-                raise FormatError(motion.source or None,
-                                  f"joints not in this file: {', '.join(missing[:8])}"
-                                  + (f" (+{len(missing) - 8} more)" if len(missing) > 8 else ""))
+                raise JointMismatch(motion.source or None,
+                                    f"joints not in this file: {', '.join(missing[:8])}"
+                                    + (f" (+{len(missing) - 8} more)" if len(missing) > 8 else ""))
             names.append(motion.joint_names[i])
         return motion.subset(names)
 
@@ -264,14 +264,14 @@ class Normalizer:
             if li is not None and ri is not None:
                 return li, ri
         tried = ", ".join(f"{l}/{r}" for l, r in pairs)
-        raise FormatError(motion.source or None,
-                          f"no hip joints found to set the facing direction (tried {tried}); give --hips LEFT,RIGHT")
+        raise JointMismatch(motion.source or None,
+                            f"no hip joints found to set the facing direction (tried {tried}); give --hips LEFT,RIGHT")
 
     def _root_position(self, motion: Motion, positions: np.ndarray, hips: tuple[int, int]) -> np.ndarray:
         if self.root is not None:
             i = find_joint(motion.joint_names, self.root)
             if i is None:
-                raise FormatError(motion.source or None, f"root joint '{self.root}' is not in this file")
+                raise JointMismatch(motion.source or None, f"root joint '{self.root}' is not in this file")
             return positions[0, i]
         for name in ROOT_CANDIDATES:
             if (i := find_joint(motion.joint_names, name)) is not None:

@@ -2,9 +2,9 @@
 
 Each file is read, labelled by the layout, gap-filled and canonicalized in a worker (one bad file is a skip
 reason, never the end of the batch; a worker that dies is retried alone to find the culprit). Clips of several
-rigs read on their own joints are read again onto the canonical body (--body auto). The main process then keeps one
-skeleton (the most common joint set, units and up axis), splits, fits the scaling on the train clips, applies it and
-assembles the `Cache`.
+skeletons (rigs, units, up axes) read on their own joints are read again onto the canonical body (--body auto). The
+main process then keeps one skeleton (`_skeleton`: joint set, units and up axis), splits, fits the scaling on the
+train clips, applies it and assembles the `Cache`.
 """
 from __future__ import annotations
 
@@ -23,7 +23,7 @@ from typing import Callable, Iterable, Sequence
 import numpy as np
 
 from dlord.formats.datasets.cache import Cache
-from dlord.formats.errors import FormatError, FormatWarning, duplicate_names
+from dlord.formats.errors import FormatError, FormatWarning, JointMismatch, duplicate_names
 from dlord.formats.datasets.layouts import ClipLabels, FolderLayout, Layout, MixedLayout, detect_layout, make_layout
 from dlord.formats.body.normalize import ClipTransform, Normalizer, NormStats
 from dlord.formats.body.humanoid import PITCH, map_joints_of_run, median_shape, onto_body, without_pitch
@@ -49,7 +49,7 @@ class PreprocessOptions:
     layout_options: dict = field(default_factory=dict)  # e.g. test_subjects, test_takes, pattern, manifest
     read_options: ReadOptions = ReadOptions()  # --allow-truncated, --markers, --units, --up
     body: str = "auto"  # "rig": the files' own joints; "canonical": the humanoid body; auto: canonical for several
-    # datasets (a mixed layout), a joint map or clips of several rigs, else rig
+    # datasets (a mixed layout), a joint map or clips of several rigs, units or up axes, else rig
     joint_map: dict | None = None  # canonical -> rig joint name (`read_joint_map`), for rigs the mapping cannot place
 
 
@@ -62,7 +62,7 @@ class ClipResult:
     reason: str = ""
     array: np.ndarray | None = None
     transform: ClipTransform | None = None
-    joint_names: list[str] | None = None
+    joint_names: list[str] | None = None  # a skip for a joint the file lacks (`JointMismatch`): the file's own
     parents: np.ndarray | None = None
     bvh_template: dict | None = None
     size: int = 0
@@ -155,6 +155,7 @@ def process_file(path: str, normalizer: Normalizer, max_gap: int, units: str | d
         with warnings.catch_warnings():  # what a warning says is a skip reason here
             warnings.simplefilter("ignore", FormatWarning)
             motion = the_take(read_options.read(path))  # (as `Engine.prepare` reads a clip)
+        rig = motion.joint_names
         if short := too_short(motion):
             raise FormatError(path, f"{short}: no style or action to learn")
         repeated = duplicate_names(motion.joint_names)
@@ -179,6 +180,8 @@ def process_file(path: str, normalizer: Normalizer, max_gap: int, units: str | d
                           parents=motion.parents, bvh_template=template, size=os.path.getsize(path),
                           sha256=_sha256(Path(path)), gaps_filled=gaps, leg_metres=leg_metres,
                           body_shape=shape)
+    except JointMismatch as exc:  # (another rig's clip: --body auto reads it onto the canonical body)
+        return ClipResult(path, False, reason=exc.reason, joint_names=rig)
     except FormatError as exc:
         return ClipResult(path, False, reason=exc.reason)
     except GapError as exc:
@@ -327,15 +330,38 @@ def _choose_layout(files: list[tuple[Path, Path | None, bool]], options: Preproc
     return layout, f"auto: {layout.name} ({reason})", rooted
 
 
-def _keep_one_skeleton(results: list[ClipResult]) -> tuple[list[ClipResult], list[tuple[str, str]]]:
-    """One cache = one skeleton: keep the most common (joint names, units, up axis); skip the others."""
-    def key(r):
-        return tuple(r.joint_names), r.transform.units, r.transform.up_axis
+def _skeleton(r: ClipResult) -> tuple[tuple[str, ...], str | None, str | None]:
+    """(joint names, units, up axis): what one cache holds one of. A clip skipped for a joint its file lacks
+    (`JointMismatch`) is its file's joints, in no units: another rig."""
+    return tuple(r.joint_names), *((r.transform.units, r.transform.up_axis) if r.ok else (None, None))
 
-    common = Counter(key(r) for r in results).most_common(1)[0][0]
+
+def _mix(skeletons: Counter) -> str:
+    """The skeletons of a mix, the most clips first: '3 rigs: 2 clips of 21 joints, 2 of 31, 1 of 55', 'one rig in 2
+    units/up axes: 3 clips in cm, Y up, 1 in m, Y up' (units and up axes said where a rig is read in several)."""
+    rigs = len({names for names, _, _ in skeletons})
+    read = [skeleton for skeleton in skeletons if skeleton[1] is not None]
+    several = len(read) > len({names for names, _, _ in read})  # (a rig in several units / up axes)
+
+    def group(k: int, skeleton: tuple, count: int) -> str:
+        names, units, up = skeleton
+        said = [f"{count}" + (f" clip{'s' * (count != 1)}" if k == 0 else "")]
+        if rigs > 1:
+            said.append(f"of {len(names)}" + (" joints" if k == 0 else ""))
+        if several and units is not None:
+            said.append(f"in {units}, {up.upper()} up")
+        return " ".join(said)
+
+    head = f"{rigs} rigs" if rigs > 1 else f"one rig in {len(read)} units/up axes"
+    return f"{head}: " + ", ".join(group(k, *item) for k, item in enumerate(skeletons.most_common()))
+
+
+def _keep_one_skeleton(results: list[ClipResult]) -> tuple[list[ClipResult], list[tuple[str, str]]]:
+    """One cache = one skeleton: keep the most common (`_skeleton`); skip the others."""
+    common = Counter(_skeleton(r) for r in results).most_common(1)[0][0]
     kept, skipped = [], []
     for r in results:
-        k = key(r)
+        k = _skeleton(r)
         if k == common:
             kept.append(r)
         elif k[0] != common[0]:
@@ -346,15 +372,16 @@ def _keep_one_skeleton(results: list[ClipResult]) -> tuple[list[ClipResult], lis
                                     "--body canonical puts every rig on one body)"))
         else:
             skipped.append((r.path, f"units/up axis {k[1]}/{k[2]} differ from the other clips' {common[1]}/"
-                                    f"{common[2]} (one cache never mixes them)"))
+                                    f"{common[2]} (one cache never mixes them: --body canonical measures every clip "
+                                    "in leg lengths)"))
     return kept, skipped
 
 
 def _read_clips(labelled: list[tuple[str, ClipLabels]], layout: Layout, options: PreprocessOptions, units: dict,
                 on_progress: Callable[[ClipResult], None] | None, on_start: Callable[[int], None] | None, body: str
-                ) -> tuple[Normalizer, list[ClipResult], list[tuple[str, str]]]:
-    """Read every labelled file onto `body` ("rig" or "canonical"): the normalizer, the clips read (in order) and
-    the files that failed with their reasons. `on_start` is told the count again for a second read."""
+                ) -> tuple[Normalizer, list[ClipResult], list[ClipResult]]:
+    """Read every labelled file onto `body` ("rig" or "canonical"): the normalizer, the clips read and the files
+    that failed (in order). `on_start` is told the count again for a second read."""
     if body == "canonical":  # the humanoid body's own joints, hips and root
         normalizer = Normalizer(options.frames, hips=("left_hip", "right_hip"), root="pelvis", method=options.method)
     else:
@@ -376,7 +403,7 @@ def _read_clips(labelled: list[tuple[str, ClipLabels]], layout: Layout, options:
                                joint_map=options.joint_map)
     run_isolated([p for p, _ in labelled], reader, options.workers or usable_cores(), done)
     return (normalizer, [results[p] for p, _ in labelled if results[p].ok],
-            [(p, results[p].reason) for p, _ in labelled if not results[p].ok])
+            [results[p] for p, _ in labelled if not results[p].ok])
 
 
 def preprocess(files: list[tuple[Path, Path | None, bool]], options: PreprocessOptions,
@@ -406,23 +433,21 @@ def preprocess(files: list[tuple[Path, Path | None, bool]], options: PreprocessO
     read = functools.partial(_read_clips, labelled, layout, options, units, on_progress, on_start)
     normalizer, good, failed = read(body)
     body_note = ""
-    rigs = Counter(tuple(r.joint_names) for r in good)
-    # Several rigs in one layout's folder: one body holds them all. Told by the joint sets the rig read keeps (its
-    # subset, its roots), for every format; what it costs is a second read, of such a folder only.
-    if options.body == "auto" and body == "rig" and len(rigs) > 1:
-        (first, n), *others = rigs.most_common()
-        mixed = f"{len(rigs)} rigs: {n} clips of {len(first)} joints, " + ", ".join(f"{count} of {len(names)}"
-                                                                                  for names, count in others)
+    skeletons = Counter(_skeleton(r) for r in good + failed if r.joint_names)
+    # Several skeletons in one layout's folder (rigs, a file lacking a joint the rig read asks for, units, up axes):
+    # one body in leg lengths holds them all. Told by what the rig read found, for every format; what it costs is a
+    # second read, of such a folder only.
+    if options.body == "auto" and body == "rig" and len(skeletons) > 1:
         canonical = read("canonical")
         on_body, on_rig = (len(_keep_one_skeleton(clips)[0]) if clips else 0 for clips in (canonical[1], good))
-        if on_body >= on_rig:
+        if on_body >= max(on_rig, 1):
             body, (normalizer, good, failed) = "canonical", canonical
-            body_note = (f"--body auto: the clips are of {mixed}; each is put on the canonical humanoid body "
-                         "(--body rig keeps one rig's clips)")
-        else:  # (rigs the mapping cannot place: give --joint-map)
-            body_note = (f"--body auto: the clips are of {mixed}; the canonical humanoid body holds fewer of them "
-                         f"({on_body} vs {on_rig}), so one rig's clips are kept")
-    skipped += failed
+            body_note = (f"--body auto: the clips are of {_mix(skeletons)}; each is put on the canonical humanoid "
+                         "body (--body rig keeps one rig's clips)")
+        elif on_rig:  # (rigs the mapping cannot place: give --joint-map)
+            body_note = (f"--body auto: the clips are of {_mix(skeletons)}; the canonical humanoid body holds fewer "
+                         f"of them ({on_body} vs {on_rig}), so one rig's clips are kept")
+    skipped += [(r.path, r.reason) for r in failed]
     if not good:
         raise FormatError(None, f"none of the {len(labelled)} files could be read (e.g. {skipped[0][0]}: "
                                 f"{skipped[0][1]})")
