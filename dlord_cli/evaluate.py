@@ -5,7 +5,7 @@ import json
 
 import click
 
-from .ui import SMOOTH, FiniteFloatRange, UserError, compute_options, user_errors, warn
+from .ui import SMOOTH, FiniteFloatRange, UserError, compute_options, progress, user_errors, warn
 
 
 def parse_pairs(value: str) -> int | None:
@@ -79,11 +79,19 @@ def command(cache, model, split, report_dir, pairs, samples, compare, smooth, tr
     torch_device = resolve_device(device)
     set_threads(threads)
     asked = parse_pairs(pairs)
-    report = evaluate(cache, resolve_model(model), report_dir, split=split, pairs=asked, seed=seed,
-                      compare=parse_compare(compare, resolve_model), samples=samples,
-                      smooth=None if smooth == "auto" else smooth, transfer=transfer, strength=strength, au=au,
-                      guidance=guidance, device=str(torch_device),
-                      log=(lambda text: None) if quiet else (lambda text: warn(text)))
+    with progress(quiet=quiet, transient=True) as bar:  # (the judges' training, the transfer: minutes each)
+        tasks = {}
+
+        def advanced(step, done, total):
+            if step not in tasks:
+                tasks[step] = bar.add_task(step, total=total, info="")
+            bar.update(tasks[step], completed=done)
+
+        report = evaluate(cache, resolve_model(model), report_dir, split=split, pairs=asked, seed=seed,
+                          compare=parse_compare(compare, resolve_model), samples=samples,
+                          smooth=None if smooth == "auto" else smooth, transfer=transfer, strength=strength, au=au,
+                          guidance=guidance, device=str(torch_device),
+                          log=(lambda text: None) if quiet else (lambda text: warn(text)), progress=advanced)
     if asked is not None and report["pairs"] < asked:  # (a small split: every pair it has, said)
         warn(f"--pairs {asked}: the {split} split has {report['pairs_total']} pairs; all {report['pairs']} are scored")
     for name, how in report["disentanglement"]["probes"].items():  # (a probe not measured: why)

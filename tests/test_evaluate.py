@@ -470,6 +470,37 @@ def test_more_pairs_asked_than_the_split_has_is_said(tiny_run, tmp_path):
         in result.stderr
 
 
+def test_a_long_step_says_where_it_is_on_a_redirected_stderr(tiny_run, tmp_path, monkeypatch):
+    """evaluate said nothing between 'judges on real train clips' and the report (minutes of judge training, of
+    transfer on every pair): its long steps go through `ui.progress`, a line every PLAIN_EVERY s on a redirected
+    stderr (0 here: a line per epoch and per chunk of outputs), none with --quiet; the report is the same."""
+    import re
+
+    from dlord.cli import ui
+    from dlord.models.evaluate.judges import KINDS, TASKS
+
+    root, model = tiny_run
+    monkeypatch.setattr(ui, "PLAIN_EVERY", 0.0)
+    said, reports = {}, {}
+    for run in ("shown", "quiet"):
+        result = CliRunner().invoke(cli, ["evaluate", str(root / "c.h5"), "--model", str(model), "--report",
+                                          str(tmp_path / run), "--pairs", "20", "--json"]
+                                    + (["--quiet"] if run == "quiet" else []))
+        assert result.exit_code == 0, result.output
+        reports[run] = {k: v for k, v in json.loads(result.stdout).items() if k != "seconds"}
+        said[run] = [re.match(r"dlord: (judge epochs|transfer outputs): (\d+)/(\d+)(;|$)", line)
+                     for line in result.stderr.splitlines()]
+    counts = {}
+    for line in filter(None, said["shown"]):
+        counts.setdefault(line[1], []).append((int(line[2]), int(line[3])))
+    epochs = ClassifierConfig().members * len(KINDS) * len(TASKS) * ClassifierConfig().epochs
+    assert [done for done, _ in counts["judge epochs"]] == list(range(epochs + 1))
+    assert {total for _, total in counts["judge epochs"]} == {epochs}
+    outputs = reports["shown"]["pairs"] * reports["shown"]["samples"]  # one per pair and AU draw
+    assert counts["transfer outputs"][0] == (0, outputs) and counts["transfer outputs"][-1] == (outputs, outputs)
+    assert not any(said["quiet"]) and reports["shown"] == reports["quiet"]
+
+
 def test_evaluate_writes_the_documented_report(tiny_run):
     root, model = tiny_run
     report_dir = root / "report"

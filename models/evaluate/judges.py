@@ -23,6 +23,7 @@ import hashlib
 import json
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 import torch
@@ -207,10 +208,12 @@ def training_bodies(clips: np.ndarray, parents: np.ndarray, feet: list[int], cfg
 
 # ------------------------------------------------------------------------------------- training
 def train_judges(clips: np.ndarray, labels: dict[str, np.ndarray], names: dict[str, list[str]], parents: np.ndarray,
-                 feet: list[int], cfg: ClassifierConfig) -> dict[str, dict[str, Judge]]:
+                 feet: list[int], cfg: ClassifierConfig,
+                 tick: Callable[[int, int], None] = lambda done, total: None) -> dict[str, dict[str, Judge]]:
     """{kind: {task: Judge}} for every kind and task (`labels` / `names` per task), fitted on canonical clips
     [N, T, J, 3] put on `training_bodies`: `cfg.members` nets each, member m with seed cfg.seed + m for its
-    bodies, initialization and order (seeded, CPU-deterministic).
+    bodies, initialization and order (seeded, CPU-deterministic). `tick(done, total)`: the epochs of every net, at
+    the start and after each (the longest step of an evaluate run: a caller shows where it is).
 
     Runs on one thread: these nets are small enough that intra-op threading costs more than it gives (measured
     2x slower with 2 threads on a loaded 2-core machine)."""
@@ -218,6 +221,14 @@ def train_judges(clips: np.ndarray, labels: dict[str, np.ndarray], names: dict[s
     torch.set_num_threads(1)
     try:
         members = {kind: {task: [] for task in TASKS} for kind in KINDS}
+        total, done = max(cfg.members, 1) * len(KINDS) * len(TASKS) * cfg.epochs, 0
+        tick(done, total)
+
+        def epoch() -> None:
+            nonlocal done
+            done += 1
+            tick(done, total)
+
         for m in range(max(cfg.members, 1)):
             member = replace(cfg, seed=cfg.seed + m)
             pool = training_bodies(clips, parents, feet, member)
@@ -226,7 +237,8 @@ def train_judges(clips: np.ndarray, labels: dict[str, np.ndarray], names: dict[s
                 mean, std = channel_stats(x[0])
                 x = standardized(x.reshape(-1, *x.shape[2:]), mean, std).reshape(*x.shape)
                 for task in TASKS:
-                    members[kind][task].append((_fit(kind, x, labels[task], len(names[task]), member), mean, std))
+                    members[kind][task].append((_fit(kind, x, labels[task], len(names[task]), member, epoch),
+                                                mean, std))
         return {kind: {task: Judge([n for n, _, _ in fitted], [m for _, m, _ in fitted], [s for _, _, s in fitted],
                                    list(names[task]), kind) for task, fitted in tasks.items()}
                 for kind, tasks in members.items()}
@@ -234,9 +246,10 @@ def train_judges(clips: np.ndarray, labels: dict[str, np.ndarray], names: dict[s
         torch.set_num_threads(threads)
 
 
-def _fit(kind: str, x: torch.Tensor, labels: np.ndarray, n_labels: int, cfg: ClassifierConfig) -> nn.Module:
+def _fit(kind: str, x: torch.Tensor, labels: np.ndarray, n_labels: int, cfg: ClassifierConfig,
+         epoch: Callable[[], None]) -> nn.Module:
     """One net on x, the standardized inputs of every training body [K, N, ...]; each epoch takes each clip on one
-    of them."""
+    of them, then calls `epoch`."""
     torch.manual_seed(cfg.seed)
     gen = torch.Generator().manual_seed(cfg.seed)
     net = NETS[kind](x.shape[2], n_labels, cfg)
@@ -253,6 +266,7 @@ def _fit(kind: str, x: torch.Tensor, labels: np.ndarray, n_labels: int, cfg: Cla
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
+        epoch()
     net.eval()
     return net
 
@@ -320,16 +334,17 @@ def load_judges(path: Path, key: str) -> dict[str, dict[str, Judge]] | None:
 
 
 def get_judges(folder: Path, clips: np.ndarray, content: np.ndarray, classes: np.ndarray, content_names,
-               class_names, parents: np.ndarray, feet: list[int], cfg: ClassifierConfig = ClassifierConfig()
-               ) -> tuple[dict[str, dict[str, Judge]], bool]:
+               class_names, parents: np.ndarray, feet: list[int], cfg: ClassifierConfig = ClassifierConfig(),
+               tick: Callable[[int, int], None] = lambda done, total: None) -> tuple[dict[str, dict[str, Judge]], bool]:
     """({kind: {"content": Judge, "class": Judge}}, reused?) trained on `clips` or read from
-    folder/classifiers.pt; `parents` / `feet` are the hierarchy and foot joints the training bodies are made on."""
+    folder/classifiers.pt; `parents` / `feet` are the hierarchy and foot joints the training bodies are made on;
+    `tick` as `train_judges` takes it."""
     path = Path(folder) / "classifiers.pt"
     key = training_key(clips, content, classes, content_names, class_names, cfg, parents, feet)
     cached = load_judges(path, key)
     if cached is not None:
         return cached, True
     judges = train_judges(clips, {"content": content, "class": classes},
-                          {"content": list(content_names), "class": list(class_names)}, parents, feet, cfg)
+                          {"content": list(content_names), "class": list(class_names)}, parents, feet, cfg, tick)
     save_judges(path, key, judges, cfg)
     return judges, False

@@ -195,7 +195,8 @@ def generate(model: ModelUnderTest, codes: Codes, pairs: np.ndarray, samples: in
     """Sample `draw` (0 unless asked) of every pair (canonical clips [P, T, J, 3], on the body `stylize` would
     write) and the mean pairwise distance between the K samples of the first DIVERSITY_PAIRS pairs (draw 0 only;
     0 for an AU code that is not sampled). `seconds`: every clip's length (`clip_seconds`), which gives each output
-    the length `stylize` writes it at (its smoothing is in seconds); `au`: the AU code, as `stylize --au`."""
+    the length `stylize` writes it at (its smoothing is in seconds); `au`: the AU code, as `stylize --au`; `tick(n)`:
+    after each chunk of n outputs."""
     engine = model.engine
     bodies = model.bodies_for(canon, pairs)
     lengths = model.output_seconds(codes, pairs, seconds)
@@ -249,18 +250,23 @@ def fids(content_feat: np.ndarray, class_feat: np.ndarray, real: dict) -> dict:
 
 
 def au_draws(first: dict, model: ModelUnderTest, codes: Codes, pairs: np.ndarray, samples: int, seed: int,
-             canon: np.ndarray, seconds: np.ndarray, cache: Cache, judges: Judges, real: dict, au: str = "sample"
-             ) -> dict:
+             canon: np.ndarray, seconds: np.ndarray, cache: Cache, judges: Judges, real: dict, au: str = "sample",
+             tick: Callable[[int], None] = lambda n: None) -> dict:
     """How far one method's headline figures move with the AU draw: the DRAWN figures of each of the K sampled
     AU codes per pair (`first`: draw 0's scores, the headline), and their mean, min and max. The built-in model's
     content FID on Bandai-Namco's test pairs is 39-51 over four draws, as much as many changes to a model move it;
     a difference smaller than the range is not a difference. One draw where the AU code is not sampled (`au`:
-    content, zero)."""
+    content, zero). `tick` as `generate` takes it."""
     rows = [{k: first[k] for k in DRAWN}]
-    for draw in range(1, samples if len(pairs) and au == "sample" else 1):
-        rows.append(conv_scores(generate(model, codes, pairs, samples, seed, canon, seconds, draw=draw, au=au)[0],
+    for draw in range(1, draw_count(pairs, samples, au)):
+        rows.append(conv_scores(generate(model, codes, pairs, samples, seed, canon, seconds, tick, draw, au)[0],
                                 pairs, cache, judges, real)[0])
     return {"draws": len(rows), **spread(rows, DRAWN)}
+
+
+def draw_count(pairs: np.ndarray, samples: int, au: str) -> int:
+    """The AU draws each method's outputs are scored on (`au_draws`): `samples` where the AU code is sampled."""
+    return samples if len(pairs) and au == "sample" else 1
 
 
 def quality_scores(cache: Cache, idx: np.ndarray, canon: np.ndarray, pairs: np.ndarray, generated: dict) -> dict:
@@ -309,8 +315,11 @@ def evaluate(cache_path, model_path, report_dir, *, split: str = "test", pairs: 
              compare: dict | None = None, samples: int = 4, classifier_cfg: ClassifierConfig = ClassifierConfig(),
              smooth: float | None = None, transfer: str = "auto", strength: float = 1.0, au: str = "sample",
              guidance: float = 1.0, device: str = "cpu",
-             log: Callable[[str], None] = lambda text: None) -> dict:
-    """Run every measurement; write report.json, report.md and the PNGs to `report_dir`; return the report."""
+             log: Callable[[str], None] = lambda text: None,
+             progress: Callable[[str, int, int], None] = lambda step, done, total: None) -> dict:
+    """Run every measurement; write report.json, report.md and the PNGs to `report_dir`; return the report. `log`:
+    each step's start; `progress(step, done, total)`: where the long ones are (the judges' epochs, the transfer's
+    outputs), from 0 done, for a caller to show."""
     from dlord.models.evaluate import plots
 
     started = time.time()
@@ -361,7 +370,7 @@ def evaluate(cache_path, model_path, report_dir, *, split: str = "test", pairs: 
     parents, feet = body_hierarchy(cache.joint_names, cache.parents, cache.bones), foot_indices(cache.joint_names)
     judges, reused = get_judges(report_dir, canon[train_idx], cache.content_labels[train_idx],
                                 cache.class_labels[train_idx], cache.content_names, cache.class_names, parents, feet,
-                                classifier_cfg)
+                                classifier_cfg, lambda done, total: progress("judge epochs", done, total))
     real = real_reference(cache, idx, canon, judges)
     reference = np.union1d(train_idx, idx)  # the split alone often has one take per cell; train holds the others
     nearest = NearestJudge.fit(canon[reference], cache.class_labels[reference], cache.content_labels[reference],
@@ -383,11 +392,20 @@ def evaluate(cache_path, model_path, report_dir, *, split: str = "test", pairs: 
     log(f"transfer on {len(pair_list)} pairs")
     scored, generated = {}, {}
     seconds = clip_seconds(cache)
-    for name, m, m_codes in [("dlord", model, codes)] + [(n, o, compare_codes[n]) for n, o in compared.items()]:
-        outputs, diversity = generate(m, m_codes, pair_list, samples, seed, canon, seconds, au=au)
+    methods = [("dlord", model, codes)] + [(n, o, compare_codes[n]) for n, o in compared.items()]
+    made, total = 0, len(methods) * draw_count(pair_list, samples, au) * len(pair_list)  # an output per pair and draw
+    progress("transfer outputs", made, total)
+
+    def tick(n: int) -> None:
+        nonlocal made
+        made += n
+        progress("transfer outputs", made, total)
+
+    for name, m, m_codes in methods:
+        outputs, diversity = generate(m, m_codes, pair_list, samples, seed, canon, seconds, tick, au=au)
         scored[name] = transfer_scores(outputs, pair_list, cache, judges, real, diversity, nearest)
         scored[name]["au_draws"] = au_draws(scored[name], m, m_codes, pair_list, samples, seed, canon, seconds,
-                                            cache, judges, real, au)
+                                            cache, judges, real, au, tick)
         generated[name] = (outputs, m, m_codes)
     transfer = {"dlord": scored.pop("dlord"),  # then the copies, then the --compare models (the report's order)
                 "copy_content": transfer_scores(canon[pair_list[:, 1]], pair_list, cache, judges, real, 0.0, nearest),
