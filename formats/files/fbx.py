@@ -9,8 +9,8 @@ What the reader returns:
 - joints: the skeleton nodes (LimbNode / Root / Limb, "bones"), in the file's order (parents first), each
   hanging off its nearest bone ancestor; meshes, cameras, lights and empty helper nodes are left out, except the
   one that joins several bone trees (Blender's "Armature"), which becomes the root.
-- positions: world positions in the file's units (UnitScaleFactor: cm for Mixamo and Geno, m, mm, in; others
-  "unknown" with meta["unit_meters"]) and its up axis (UpAxis; meta["up_sign"] is -1 for a negative one).
+- positions: world positions in the file's units (UnitScaleFactor: cm for Mixamo and Geno, m, mm, in, and "xia"
+  for dlord's own FBX of a CMU / Xia take; others "unknown" with meta["unit_meters"]) and its up axis (UpAxis; meta["up_sign"] is -1 for a negative one).
 - a BVH skeleton: the root gets 6 channels, every other joint 3 rotations (ZXY); offsets are the bones at the
   first frame, rotations the local rotations (scale removed; `continuous_euler`: channels that do not jump where
   the rotation barely turns), so `dlord convert take.fbx -o take.bvh` works.
@@ -33,6 +33,7 @@ from dlord.formats.body.skeleton import longest_chain
 from dlord.formats.body.rotations import continuous_euler
 from dlord.formats.errors import FormatError
 from dlord.formats.files.c3d import unique_labels
+from dlord.formats.files.fbx_writer import write_fbx
 from dlord.formats.files.isolated import parse_isolated
 from dlord.formats.motion import UNIT_TO_METRES, BvhSkeleton, Motion
 from dlord.formats.registry import FormatSpec
@@ -121,7 +122,7 @@ def _joint_parents(bones: list[int], node_parent: list[int]) -> np.ndarray:
 
 def _units(unit_meters: float) -> str:
     for name, metres in UNIT_TO_METRES.items():
-        if name != "xia" and math.isclose(unit_meters, metres, rel_tol=1e-6):
+        if math.isclose(unit_meters, metres, rel_tol=1e-6):
             return name
     return "unknown"
 
@@ -155,5 +156,6 @@ def read_fbx(path: Path, *, timeout: float = DEFAULT_TIMEOUT_S) -> Motion:
                   translations=local_pos, meta=meta)
 
 
-FORMATS = [FormatSpec("fbx", ("fbx",), reader=read_fbx,
-                      description="FBX skeletal animation (ufbx: pip install 'dlord[fbx]'), read only")]
+FORMATS = [FormatSpec("fbx", ("fbx",), reader=read_fbx, writer=write_fbx,
+                      description="FBX skeletal animation: read with ufbx (pip install 'dlord[fbx]'), written as "
+                                  "binary FBX 7.4 on the motion's rig (no dependency)")]
