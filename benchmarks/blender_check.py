@@ -13,7 +13,8 @@ and tail at each whole frame. `--fps` sets the scene fps first (glTF keys land a
 `--export-*` then writes the imported armature with Blender's exporters (defaults), an animator's round trip.
 The second reads REF with dlord and prints the joints, frames and fps either side and the largest joint position
 error in cm: REF is the BVH Blender imported (its default axes: (x, y, z) -> (x, -z, y), times --scale), or for
-a .glb the BVH of the same stylize call (metres, Z up by dlord's up axis; times resampled at the scene fps), or a
+a .glb the BVH of the same stylize call (metres, Z up by dlord's up axis; times resampled at the scene fps), or
+the .fbx Blender imported itself (read by dlord with ufbx; Blender places it in metres, Z up by its UpAxis), or a
 file Blender exported (--export-*: a BVH holds Blender's world as it is, an FBX the scene's metres, Y up).
 """
 import sys
@@ -92,9 +93,11 @@ def compare(argv: list[str]) -> None:
     scale, fps = float(opts["scale"]), float(seen["fps"])
     name = Path(ref).name
     source = str(seen["source"])
-    if source.endswith(".glb"):  # metres, Z up by dlord's up axis
+    fbx_itself = source.endswith(".fbx") and Path(source) == Path(ref).resolve()
+    if source.endswith(".glb") or fbx_itself:  # metres, Z up by dlord's up axis (FBX: by its UpAxis)
         points = (motion.metres_per_unit() or 1.0) * points @ up_rotation(motion.up_axis).T
-        at = np.clip(seen["frames"] / fps * motion.fps, 0, motion.n_frames - 1)  # keys at seconds x scene fps
+        first = seen["frame_range"][0] if fbx_itself else 0.0  # (FBX: its take's first key at the action's start)
+        at = np.clip((seen["frames"] - first) / fps * motion.fps, 0, motion.n_frames - 1)  # keys at seconds x fps
         low = np.floor(at).astype(int)
         high, w = np.minimum(low + 1, motion.n_frames - 1), (at - low)[:, None, None]
         points, cm = points[low] * (1 - w) + points[high] * w, 100.0
