@@ -6,9 +6,11 @@ frame rate and each joint's node-to-world matrix is read. That keeps everything 
 world (pre-rotations, pivots, a scaled "Armature" above the root) exactly as the FBX SDK composes it.
 
 What the reader returns:
-- joints: the skeleton nodes (LimbNode / Root / Limb, "bones"), in the file's order (parents first), each
-  hanging off its nearest bone ancestor; meshes, cameras, lights and empty helper nodes are left out, except the
-  one that joins several bone trees (Blender's "Armature"), which becomes the root.
+- joints: the skeleton nodes (LimbNode / Root / Limb, "bones"), each hanging off its nearest bone ancestor,
+  depth first with siblings in the file's order: the order a BVH lists them (ufbx lists nodes by depth, so a BVH
+  written as FBX read back in another order, the Geno FBX unlike its BVH); meshes, cameras, lights and empty
+  helper nodes are left out, except the one that joins several bone trees (Blender's "Armature"), which becomes
+  the root.
 - positions: world positions in the file's units (UnitScaleFactor: cm for Mixamo and Geno, m, mm, in, and "xia"
   for dlord's own FBX of a CMU / Xia take; others "unknown" with meta["unit_meters"]) and its up axis (UpAxis; meta["up_sign"] is -1 for a negative one).
 - a BVH skeleton: the root gets 6 channels, every other joint 3 rotations (ZXY); offsets are the bones at the
@@ -120,6 +122,20 @@ def _joint_parents(bones: list[int], node_parent: list[int]) -> np.ndarray:
     return np.array(parents, np.int64)
 
 
+def _depth_first(parents: np.ndarray) -> list[int]:
+    """The joints in depth-first order (each joint's children in their order in `parents`, parents first)."""
+    children = [[] for _ in parents]
+    for j, parent in enumerate(parents):
+        if parent >= 0:
+            children[parent].append(j)
+    order, stack = [], [j for j in reversed(range(len(parents))) if parents[j] < 0]
+    while stack:
+        j = stack.pop()
+        order.append(j)
+        stack += reversed(children[j])
+    return order
+
+
 def _units(unit_meters: float) -> str:
     for name, metres in UNIT_TO_METRES.items():
         if math.isclose(unit_meters, metres, rel_tol=1e-6):
@@ -133,7 +149,9 @@ def read_fbx(path: Path, *, timeout: float = DEFAULT_TIMEOUT_S) -> Motion:
     if importlib.util.find_spec("ufbx") is None:
         raise FormatError(path, "reading FBX needs the ufbx package: pip install 'dlord[fbx]'")
     parsed = parse_isolated(_parse, path, timeout, what="FBX")
-    world, parents = parsed["world"], _joint_parents(parsed["bones"], parsed["node_parent"])
+    order = _depth_first(_joint_parents(parsed["bones"], parsed["node_parent"]))
+    bones = [parsed["bones"][j] for j in order]
+    world, parents = parsed["world"][:, order], _joint_parents(bones, parsed["node_parent"])
     positions = world[..., 3]
     rotations = world[..., :3] / np.linalg.norm(world[..., :3], axis=-2, keepdims=True)  # scale removed
     parent_rot = np.where((parents >= 0)[None, :, None, None], rotations[:, np.maximum(parents, 0)], np.eye(3))
@@ -142,7 +160,7 @@ def read_fbx(path: Path, *, timeout: float = DEFAULT_TIMEOUT_S) -> Motion:
     local_pos = np.einsum("tjba,tjb->tja", parent_rot, positions - parent_pos)
     offsets = local_pos[0].copy()
     height = longest_chain(parents, np.linalg.norm(offsets, axis=1))
-    names = unique_labels(parsed["names"])
+    names = unique_labels([parsed["names"][j] for j in order])
     rotation_channels = [f"{axis}rotation" for axis in ROTATION_ORDER]
     channels = [(["Xposition", "Yposition", "Zposition"] if p < 0 else []) + rotation_channels for p in parents]
     skeleton = BvhSkeleton(names=names, parents=parents, offsets=offsets, channels=channels,
