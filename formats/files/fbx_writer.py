@@ -60,6 +60,10 @@ _AXES = {"y": (1, 2, 1, 0), "z": (2, 1, -1, 0), "x": (0, 1, 1, 2)}
 _LINEAR_KEYS = 1 << 2 | 1 << 8 | 1 << 13 | 1 << 14  # KeyAttrFlags: linear interpolation (tangents unused)
 _KEY_DATA = np.array([0, 0, 255790911, 0], np.int32).view(np.float32)  # KeyAttrDataFloat that goes with it
 _COMPRESS_LEVEL = 1  # zlib: most of the gain of a higher level, at a fraction of its time
+# A joint whose translations stay within this share of the rig's longest bone of its offset (its rotations within
+# this many degrees of none) gets no curves for them: an FBX read back gives them with float noise (1e-14), and
+# curves on every joint made a file written from an FBX 1.6x the size.
+_STILL, _STILL_DEGREES = 1e-6, 1e-6
 _EULER_FRAMES = 8192  # frames whose rotations are converted at a time (working arrays of a block)
 
 
@@ -237,6 +241,7 @@ def fbx_nodes(motion: Motion, take: str, path=None) -> list[_Node]:
     links = [("OO", layer, stack)]
     models = []
     offsets = np.asarray(skeleton.offsets, np.float64)
+    still = _STILL * float(np.linalg.norm(offsets, axis=1).max(initial=0.0))
     for j, name in enumerate(skeleton.names):
         attribute, model = next(ids), next(ids)
         models.append(model)
@@ -249,9 +254,9 @@ def fbx_nodes(motion: Motion, take: str, path=None) -> list[_Node]:
             _leaf("Shading", b"C\x01"), _leaf("Culling", _string("CullingOff"))]))
         parent = int(skeleton.parents[j])
         links += [("OO", attribute, model), ("OO", model, models[parent] if parent >= 0 else 0)]
-        for prop, values, rest in (("Lcl Translation", translations[:, j], offsets[j]),
-                                   ("Lcl Rotation", rotations[:, j], np.zeros(3))):
-            if not (values != rest).any():
+        for prop, values, rest, within in (("Lcl Translation", translations[:, j], offsets[j], still),
+                                           ("Lcl Rotation", rotations[:, j], np.zeros(3), _STILL_DEGREES)):
+            if np.abs(values - rest).max() <= within:
                 continue  # the rest value all along: the Model's own property holds it
             node = next(ids)
             objects.append(_block("AnimationCurveNode", [_long(node), _object_name(prop[4], "AnimCurveNode"),
