@@ -29,18 +29,18 @@ def _convert_one(src: Path, dst: str | Path, fmt: str | None, read_options) -> N
 
         if convert_bvh(src, dst):  # BVH to BVH: the same text as reading and writing, streamed block by block
             return
-    # NPZ holds positions only; the other writers use a BVH's channels (BVH, glTF) or its End Sites (point files)
+    # NPZ holds positions only; the other writers use a BVH's channels (BVH, FBX, glTF) or its End Sites (point files)
     motion = read_options.read(src, channels=spec.name != "npz")
-    if spec.name == "bvh" and motion.skeleton is None:
-        raise formats.FormatError(src, "cannot write BVH from a marker / joint-position file: it holds no joint "
-                                       "rotations (convert writes BVH from BVH or FBX)")
+    if spec.name in ("bvh", "fbx") and motion.skeleton is None:
+        raise formats.FormatError(src, f"cannot write {spec.name.upper()} from a marker / joint-position file: it "
+                                       "holds no joint rotations (convert writes BVH and FBX from BVH or FBX)")
     formats.write(motion, dst, format=fmt if str(dst) != "-" else (fmt or "csv"))
 
 
 @click.command()
 @click.argument("inputs", nargs=-1, required=True)
 @click.option("-o", "--output", help="Output file (one input only); '-' streams CSV to stdout.")
-@click.option("--to", "fmt", help="Output format name (bvh, csv, c3d, npz, trc ...), for batches.")
+@click.option("--to", "fmt", help="Output format name (bvh, c3d, csv, fbx, glb, npz, trc), for batches.")
 @click.option("--out-dir", type=click.Path(file_okay=False), help="Folder for --to outputs (default: beside each input).")
 @click.option("-q", "--quiet", is_flag=True, help="No progress bar (shown on a terminal for 8 files or more).")
 @force_option

@@ -14,19 +14,17 @@ from dlord.formats.motion import MIN_SECONDS_TO_LABEL
 
 from .ui import UserError, finite_floats
 
-OUTPUT_EXTENSIONS = ("bvh", "c3d", "csv", "npz", "trc")
-# Content formats dlord reads but cannot write whose reader gives the rig itself (a skeleton with its rotations):
-# their default output is a BVH on that rig, what an animator opens in the same tools (an FBX's 75-joint Geno rig
-# comes back as its 75 joints, fingers included); points-only formats (MHAD text, HumanML3D .npy) default to CSV.
-RIG_EXTENSIONS = ("fbx",)
+# Content formats whose output keeps the content's format (a BVH or FBX: on the content's own rig, every joint,
+# fingers included); points-only formats dlord reads but does not write (MHAD text, HumanML3D .npy) default to CSV.
+OUTPUT_EXTENSIONS = ("bvh", "c3d", "csv", "fbx", "npz", "trc")
 
 
 def default_output(styles: list[str], content: str) -> str:
     """'<content>_as_<style>[+<style>...].<ext>': B's action performed in A's class (a mix names every style, so
-    that it does not take the file of its first style alone); the extension follows B's format (`RIG_EXTENSIONS`:
-    .bvh, else .csv where dlord does not write it)."""
+    that it does not take the file of its first style alone); the extension follows B's format (.csv where dlord
+    does not write it)."""
     content_ext = Path(content).suffix.lower().lstrip(".")
-    ext = content_ext if content_ext in OUTPUT_EXTENSIONS else "bvh" if content_ext in RIG_EXTENSIONS else "csv"
+    ext = content_ext if content_ext in OUTPUT_EXTENSIONS else "csv"
     return f"{Path(content).stem}_as_{'+'.join(Path(style).stem for style in styles)}.{ext}"
 
 

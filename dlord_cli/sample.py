@@ -18,9 +18,9 @@ from .ui import (MAX_SAMPLES, SMOOTH, UserError, check_outputs, engine_options, 
               help=f"Clips (AU samples), at most {MAX_SAMPLES}.")
 @click.option("-o", "--out-dir", type=click.Path(file_okay=False), default="samples", show_default=True,
               help="Folder of the clips, named CLASS_CONTENT_000.EXT, CLASS_CONTENT_001.EXT, ... (made if missing).")
-@click.option("--format", "ext", type=click.Choice(["bvh", "csv", "c3d", "glb", "npz", "trc"]), default=None,
-              help="Output format (default: bvh when the model has a BVH template or the --content file is a BVH, "
-                   "else csv).")
+@click.option("--format", "ext", type=click.Choice(["bvh", "csv", "c3d", "fbx", "glb", "npz", "trc"]), default=None,
+              help="Output format (default: fbx for an FBX --content file, on its rig; bvh when the model has a "
+                   "BVH template or the --content file is a BVH; else csv).")
 @click.option("--seed", type=int, default=0, show_default=True,
               help="Seed of the AU samples (sample k of a seed is the same whatever their count).")
 @click.option("--smooth", type=SMOOTH, default="auto", show_default=True,
@@ -71,7 +71,9 @@ def command(class_, content, count, out_dir, ext, seed, smooth, skeleton, model,
     if skeleton in ("style", "content") and chosen is None:
         raise UserError(f"--skeleton {skeleton}: give the --{'class' if skeleton == 'style' else 'content'} "
                         "as an example file to take its body")
-    ext = ext or ("bvh" if bundle.bvh_template or (content_clip and content_clip.motion.skeleton) else "csv")
+    rig = content_clip is not None and content_clip.motion.skeleton is not None
+    ext = ext or ("fbx" if rig and Path(content).suffix.lower() == ".fbx" else
+                  "bvh" if bundle.bvh_template or rig else "csv")  # (stylize's default: the content's own format)
     paths = [str(Path(out_dir) / f"{_slug(class_name)}_{_slug(content_name)}_{k:03d}.{ext}") for k in range(count)]
     check_outputs([value for value, clip in ((class_, class_clip), (content, content_clip)) if clip], paths,
                   force=force)

@@ -19,9 +19,9 @@ from .ui import (MAX_FRAMES, MAX_SAMPLES, SMOOTH, WORKERS, FiniteFloatRange, Joi
                    "sample --list-labels`). Repeat with --weights to mix styles.")
 @click.option("--content", metavar="FILE", help="Clip giving the content (action), place, heading and timing.")
 @click.option("-o", "--output", metavar="OUT",
-              help="Output file (.bvh .c3d .csv .npz .trc); '-' streams CSV to stdout. "
-                   "Default: <content>_as_<style>.<content's extension>; for FBX content .bvh (FBX is not "
-                   "written; the BVH carries the content's rig), for other formats dlord does not write .csv.")
+              help="Output file (.bvh .c3d .csv .fbx .glb .npz .trc); '-' streams CSV to stdout. "
+                   "Default: <content>_as_<style>.<content's extension> (a BVH or FBX on the content's rig), "
+                   ".csv for formats dlord does not write.")
 @click.option("--model", metavar="FILE", help="Model bundle (.dlord). Default: $DLORD_MODEL or the built-in model.")
 @click.option("--samples", type=click.IntRange(1, MAX_SAMPLES), default=1, show_default=True,
               help=f"Write K (at most {MAX_SAMPLES}) diverse outputs (distinct AU samples), named OUT_s0, OUT_s1, ...")

@@ -1,6 +1,7 @@
-"""Generated positions as files a user opens: the body an output carries (`--skeleton`), foot locking, BVH by
-inverse kinematics onto a real skeleton (the content clip's own rig where it is a BVH), or positions for C3D / CSV /
-NPZ / TRC (a lab marker content clip's own markers, moved with the body's segments: `markers_motion`)."""
+"""Generated positions as files a user opens: the body an output carries (`--skeleton`), foot locking, BVH / FBX /
+GLB by inverse kinematics onto a real skeleton (the content clip's own rig where it is a BVH or FBX), or positions
+for C3D / CSV / NPZ / TRC (a lab marker content clip's own markers, moved with the body's segments:
+`markers_motion`)."""
 from __future__ import annotations
 
 import itertools
@@ -30,8 +31,8 @@ from dlord.formats.motion import BvhSkeleton, Motion, metres_per_unit
 
 from .engine import Clip, Engine, body_parents
 SKELETONS = ("generated", "style", "content")  # which body an output carries: see `output_body`
-WRITABLE = ("bvh", "c3d", "csv", "glb", "npz", "trc")
-WITH_ROTATIONS = ("bvh", "glb")  # written as the rig's joint rotations (solved onto it), the others as positions
+WRITABLE = ("bvh", "c3d", "csv", "fbx", "glb", "npz", "trc")
+WITH_ROTATIONS = ("bvh", "fbx", "glb")  # written as the rig's joint rotations (solved onto it), the others as positions
 
 
 def positions_motion(engine: Engine, positions: np.ndarray, fps: float, units: str, up_axis: str,
@@ -187,7 +188,7 @@ def ik_task(engine: Engine, positions: np.ndarray, fps: float, content: Motion |
     if skeleton == "style":
         if style is None or style.skeleton is None:
             raise FormatError(style.source if style is not None else None,
-                              "--skeleton style needs a BVH style clip (its file skeleton is written)")
+                              "--skeleton style needs a BVH or FBX style clip (its file skeleton is written)")
         target, to_units, to_up, rig = style.skeleton, style.units, style.up_axis, style
         joints = style_joints
         if content is not None and content.skeleton is not None and content.skeleton.names == target.names:
@@ -203,8 +204,8 @@ def ik_task(engine: Engine, positions: np.ndarray, fps: float, content: Motion |
         target, to_units, to_up = skeleton_from_dict(engine.bundle.bvh_template), engine.bundle.units, "y"
         joints = None
     else:
-        raise FormatError(None, "cannot write BVH: the model's joints are unconnected markers (no bones); "
-                                "write .csv, .c3d or .npz instead")
+        raise FormatError(None, "cannot write a rig (BVH, FBX, GLB): the model's joints are unconnected markers "
+                                "(no bones); write .csv, .c3d or .npz instead")
     positions = convert_space(positions, units, up, to_units, to_up, engine.bundle.norm)
     if joints is None:
         joints = [target.names[find_joint(target.names, n)] for n in engine.bundle.joint_names]

@@ -635,7 +635,7 @@ def test_default_output_extension_is_one_dlord_writes():
     from dlord.cli.jobs import default_output
 
     assert default_output(["a.bvh"], "clips/walk.c3d") == "walk_as_a.c3d"
-    assert default_output(["elderly"], "take.FBX") == "take_as_elderly.bvh"  # its rig (FBX is read only)
+    assert default_output(["elderly"], "take.FBX") == "take_as_elderly.fbx"  # on its rig
     assert default_output(["elderly"], "moc_s01.txt") == "moc_s01_as_elderly.csv"  # MHAD text: points only
 
 
@@ -679,17 +679,18 @@ def test_the_printed_line_says_when_the_style_sets_a_much_other_length(tmp_path)
     assert kept.exit_code == 0 and json.loads(kept.output)[0]["duration"] == "given"
     assert abs(json.loads(kept.output)[0]["seconds"] - formats.read(CONTENT).duration) < 0.01
 
-def test_fbx_content_is_written_as_a_bvh_on_its_rig_by_default(tmp_path, monkeypatch, shared_data):
-    """FBX is read, not written: with no -o an FBX content clip's output is a BVH of its own rig (every joint, its
-    bones, units and up axis) that an animator opens where the FBX opened, not a CSV of points."""
+def test_fbx_content_is_written_as_an_fbx_on_its_rig_by_default(tmp_path, monkeypatch, shared_data):
+    """With no -o an FBX content clip's output is an FBX of its own rig (every joint, in its order, its bones, units
+    and up axis) that an animator opens where the content opened, not a CSV of points."""
     pytest.importorskip("ufbx")
     fbx = shared_data / "external_fbx" / "lafan1resolved_Geno_stance.fbx"
     monkeypatch.chdir(tmp_path)
     result = run("stylize", "--style", "elderly", "--content", fbx, "-q")
     assert result.exit_code == 0, result.output
-    assert [p.name for p in tmp_path.iterdir()] == ["lafan1resolved_Geno_stance_as_elderly.bvh"]
-    content, written = formats.read(fbx), formats.read(tmp_path / "lafan1resolved_Geno_stance_as_elderly.bvh")
-    assert sorted(written.joint_names) == sorted(content.joint_names) and len(written.joint_names) == 75
+    assert [p.name for p in tmp_path.iterdir()] == ["lafan1resolved_Geno_stance_as_elderly.fbx"]
+    content, written = formats.read(fbx), formats.read(tmp_path / "lafan1resolved_Geno_stance_as_elderly.fbx")
+    assert written.joint_names == content.joint_names and len(written.joint_names) == 75
+    assert np.array_equal(written.parents, content.parents)
     assert (written.units, written.up_axis) == (content.units, content.up_axis)
     bones = lambda m: dict(zip(m.joint_names, bone_lengths(m.positions[0], m.parents)))  # noqa: E731
     mine, rig = bones(written), bones(content)

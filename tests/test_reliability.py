@@ -101,7 +101,9 @@ REFUSED = [
     ("stylize --content -", ["stylize", "--style", "a/x.bvh", "--content", "-", "-o", "o.bvh"], 1,
      r"-: a clip is read from a file, not from stdin; give its file name$"),
     ("convert points to BVH", ["convert", "points.csv", "-o", "o.bvh"], 1, r"points\.csv: cannot write BVH from a "
-     r"marker / joint-position file: it holds no joint rotations \(convert writes BVH from BVH or FBX\)$"),
+     r"marker / joint-position file: it holds no joint rotations \(convert writes BVH and FBX from BVH or FBX\)$"),
+    ("convert points to FBX", ["convert", "points.csv", "-o", "o.fbx"], 1, r"points\.csv: cannot write FBX from a "
+     r"marker / joint-position file: it holds no joint rotations \(convert writes BVH and FBX from BVH or FBX\)$"),
     ("stylize --pairs over the pairs file --force", ["stylize", "--pairs", "pairs_self.csv", "--force"], 1,
      r"pairs_self\.csv: the output would overwrite the input"),
     ("stylize -o the --joint-map --force", ["stylize", "--style", "a/x.bvh", "--content", "b/x.bvh", "--joint-map",
