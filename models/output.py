@@ -27,6 +27,7 @@ from dlord.formats.body.normalize import BLEND_FRAMES, blend_rows, resample_bloc
 from dlord.formats.body.skeleton import skeleton_from_pose
 from dlord.formats.errors import FormatError
 from dlord.formats.files.bvh import channel_blocks, end_site_points
+from dlord.formats.files.fbx_writer import frame_rate
 from dlord.formats.motion import BvhSkeleton, Motion, metres_per_unit
 
 from .engine import Clip, Engine, body_parents
@@ -763,7 +764,9 @@ WRITERS = 4  # files written at once: each waits ~1 ms for its fsync (atomic_pat
 def _written(engine: Engine, out: OutputFile, motion: Motion, task: IKTask | None, skeleton: str) -> tuple:
     """(what is written: path, frames, fps, on a rig the IK fit error; the Motion to write) of an output whose
     Motion is final (`task`: its inverse kinematics, None for positions as generated)."""
-    info = {"path": out.path, "frames": int(len(out.positions)), "fps": float(out.fps), "skeleton": skeleton}
+    fps = frame_rate(out.fps) if _extension(out.path) == "fbx" else out.fps  # (an FBX's: a BVH's rounded Frame
+    # Time as the whole rate it stands for, 120 for 120.0048)
+    info = {"path": out.path, "frames": int(len(out.positions)), "fps": float(fps), "skeleton": skeleton}
     if task is not None:
         motion.source = out.source
         info.update(_ik_error(engine, motion))

@@ -3,6 +3,7 @@ dlord's own FBX reader (ufbx), on the same rig (joint names, order, tree), frame
 same joint world positions. Blender 4.2's import of such files is checked by hand (benchmarks/blender_check.py)."""
 from __future__ import annotations
 
+import json
 import shutil
 
 import numpy as np
@@ -66,7 +67,8 @@ def test_a_real_fbx_converted_to_fbx_reads_back_the_same(fixtures, tmp_path, nam
 
 def test_stylize_writes_fbx_content_as_an_fbx_on_its_rig_and_fbx_as_it_writes_bvh(fixtures, tmp_path, monkeypatch):
     """With no -o an FBX content clip's output is an .fbx on its own rig (all 55 joints of this Mixamo rig,
-    fingers included, its bones); `-o out.fbx` of a BVH content clip is the motion `-o out.bvh` writes."""
+    fingers included, its bones); `-o out.fbx` of a BVH content clip is the motion `-o out.bvh` writes, at the rate
+    its line says."""
     pytest.importorskip("torch")
     bvh = read_bvh(fixtures / "rigs" / "bvhpython_test_freebvh.bvh")
     monkeypatch.chdir(tmp_path)
@@ -81,11 +83,12 @@ def test_stylize_writes_fbx_content_as_an_fbx_on_its_rig_and_fbx_as_it_writes_bv
     assert (written.units, written.up_axis) == (content.units, content.up_axis)
     assert np.abs(written.skeleton.offsets - content.skeleton.offsets)[1:].max() < 1e-4 * content.meta["height"]
     for ext in ("bvh", "fbx"):
-        result = run("stylize", "--style", "elderly", "--content", fixtures / "rigs" / "bvhpython_test_freebvh.bvh",
-                     "-o", f"out.{ext}", "-q")
+        result = run("stylize", "--style", "elderly", "--content", fixtures / "bvh" / "angry_18_000.bvh",
+                     "-o", f"out.{ext}", "--json")
         assert result.exit_code == 0, result.output
     as_bvh, as_fbx = read_bvh("out.bvh"), formats.read("out.fbx")
-    _same_rig(as_fbx, as_bvh, bvh.meta["height"])
+    _same_rig(as_fbx, as_bvh, as_bvh.meta["height"])
+    assert json.loads(result.output)[0]["fps"] == as_fbx.fps == 120.0  # what the file holds (the BVH: 120.0048)
 
 
 def test_sample_format_fbx_is_the_motion_of_format_bvh(tmp_path):
