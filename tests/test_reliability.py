@@ -549,7 +549,8 @@ def test_an_output_name_near_the_folders_limit_is_written_and_its_leftovers_are_
     gone.wait()
     with atomic_path(case / near) as tmp:
         assert len(tmp.name) <= limit and tmp.name.endswith(".csv.part")
-        stale = case / tmp.name.replace(f".{os.getpid()}.", f".{gone.pid}.")
+        stale_name = tmp.name.replace(f".{os.getpid()}.", f".{gone.pid}.")  # (a longer pid cuts more of NAME)
+        stale = case / ("." + stale_name[1 + max(0, len(stale_name) - limit):])
         stale.write_bytes(b"half a killed run's file")
         assert remove_stale_parts(case / near, again=True) == [stale]
     too_long = "b" * (limit - 3) + ".csv"
