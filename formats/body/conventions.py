@@ -65,6 +65,34 @@ CONVENTIONS: dict[str, tuple[tuple[str, ...], dict[str, tuple[str, ...]]]] = {
     "biovision": (("LeftUpArm", "LeftLowArm"), {
         "hip": ("{Side}UpLeg",), "knee": ("{Side}LowLeg",), "ankle": ("{Side}Foot",), "toe": ("{Side}Toe",),
         "shoulder": ("{Side}UpArm",), "elbow": ("{Side}LowArm",), "wrist": ("{Side}Hand",)}),
+    # Poser, Second Life and DAZ Studio (Genesis: the bend bones carry the limb; cgspeed's "Daz-friendly" CMU BVH)
+    "daz_poser": (("lShin", "lCollar"), {
+        "pelvis": ("hip",), "neck": ("neck", "neckLower"), "head": ("head",),
+        "hip": ("{s}Thigh", "{s}ThighBend"), "knee": ("{s}Shin",), "ankle": ("{s}Foot",), "toe": ("{s}Toe",),
+        "shoulder": ("{s}Shldr", "{s}ShldrBend"), "elbow": ("{s}ForeArm", "{s}ForearmBend"), "wrist": ("{s}Hand",)}),
+    # Blender's Rigify: its metarig, and the deform bones of a generated rig (beside its ORG- / MCH- bones)
+    "rigify": (("thigh.L", "shin.L"), {
+        "pelvis": ("spine",), "neck": ("spine.004", "neck"), "head": ("spine.006", "head"),
+        "hip": ("thigh.{S}",), "knee": ("shin.{S}",), "ankle": ("foot.{S}",), "toe": ("toe.{S}",),
+        "shoulder": ("upper_arm.{S}",), "elbow": ("forearm.{S}",), "wrist": ("hand.{S}",)}),
+    "rigify_deform": (("DEF-thigh.L", "DEF-shin.L"), {
+        "pelvis": ("DEF-spine",), "neck": ("DEF-spine.004", "DEF-neck"), "head": ("DEF-spine.006", "DEF-head"),
+        "hip": ("DEF-thigh.{S}",), "knee": ("DEF-shin.{S}",), "ankle": ("DEF-foot.{S}",), "toe": ("DEF-toe.{S}",),
+        "shoulder": ("DEF-upper_arm.{S}",), "elbow": ("DEF-forearm.{S}",), "wrist": ("DEF-hand.{S}",)}),
+    # Xsens MVN (segments Pelvis, L5, L3, T12, T8, Neck, Head; UpperLeg / LowerLeg / ForeArm / Toe)
+    "xsens_mvn": (("LeftUpperLeg", "T8"), {
+        "pelvis": ("Pelvis",),
+        "hip": ("{Side}UpperLeg",), "knee": ("{Side}LowerLeg",), "ankle": ("{Side}Foot",), "toe": ("{Side}Toe",),
+        "shoulder": ("{Side}UpperArm",), "elbow": ("{Side}ForeArm",), "wrist": ("{Side}Hand",)}),
+    # Microsoft Kinect v1 / v2 (HipCenter or SpineBase) and Azure Kinect (PELVIS, HIP_LEFT), whose foot is the toe
+    "kinect": (("HipLeft", "KneeLeft"), {
+        "pelvis": ("SpineBase", "HipCenter"), "neck": ("Neck", "ShoulderCenter"),
+        "hip": ("Hip{Side}",), "knee": ("Knee{Side}",), "ankle": ("Ankle{Side}",), "toe": ("Foot{Side}",),
+        "shoulder": ("Shoulder{Side}",), "elbow": ("Elbow{Side}",), "wrist": ("Wrist{Side}",)}),
+    "azure_kinect": (("HIP_LEFT", "KNEE_LEFT"), {
+        "pelvis": ("PELVIS",), "neck": ("NECK",), "head": ("HEAD",),
+        "hip": ("HIP_{Side}",), "knee": ("KNEE_{Side}",), "ankle": ("ANKLE_{Side}",), "toe": ("FOOT_{Side}",),
+        "shoulder": ("SHOULDER_{Side}",), "elbow": ("ELBOW_{Side}",), "wrist": ("WRIST_{Side}",)}),
     # HumanIK / MotionBuilder characters and the rigs that copy them (Geno, Shogun, many BVH exporters).
     "humanik": (("LeftUpLeg",), {
         "hip": ("{Side}UpLeg",), "knee": ("{Side}Leg",), "ankle": ("{Side}Foot",), "toe": ("{Side}ToeBase",),
