@@ -171,8 +171,10 @@ def spot_warning(info: dict, content: str) -> str | None:
             f"('dlord encode {content}' shows the action it reads)")
 
 
-def written_line(info: dict) -> str:
-    """'wrote OUT: frames, rate, joints[, IK fit error][, the stance foot's slide]' for one written output."""
+def written_line(info: dict, duration_option: bool = False) -> str:
+    """'wrote OUT: frames, rate, joints[, IK fit error][, the stance foot's slide]' for one written output;
+    `duration_option`: the command takes --duration, which an output far longer or shorter than its content clip
+    is pointed to (a 2.4-s lab walk restyled elderly lasts the style's 11.1 s)."""
     line = f"wrote {info['path']}: {info['frames']} frames at {info['fps']:g} fps, {info['joints']} joints"
     seconds, content = info.get("seconds"), info.get("content_seconds")
     if info.get("duration") == "predicted" and content and content >= MIN_SECONDS_TO_LABEL and \
@@ -181,7 +183,8 @@ def written_line(info: dict) -> str:
             f"its {info['repetitions']} repetitions, each at the style's duration for the action)"
             if "repetitions" in info else
             f"restyled in {info['pieces']} pieces, at the style's tempo)" if info.get("pieces", 1) > 1 else
-            "the style's duration for the action)")
+            "the style's duration for the action" +
+            (f"; --duration content keeps its {content:.1f} s)" if duration_option else ")"))
     if "ik_error_mean_cm" in info:
         line += f", IK fit error mean {info['ik_error_mean_cm']:.2g} cm, max {info['ik_error_max_cm']:.2g} cm"
     elif "ik_error_mean" in info:

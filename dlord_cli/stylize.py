@@ -212,12 +212,14 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
                     warn(spot)
             done += count
             bar.update(task, advance=count, info=Path(ready[done - 1][2]).name)
-    for line in [json.dumps(written, indent=1)] if as_json else [written_line(i) for i in written if i["path"] != "-"]:
+    lines = [json.dumps(written, indent=1)] if as_json else \
+        [written_line(i, duration_option=True) for i in written if i["path"] != "-"]
+    for line in lines:
         click.echo(line)
     if not quiet and not as_json:  # a clip streamed to stdout: what was written goes to stderr (its length, feet)
         for info in written:
             if info["path"] == "-":
-                warn(written_line({**info, "path": "stdout"}))
+                warn(written_line({**info, "path": "stdout"}, duration_option=True))
     if render_path or view_path:
         _draw(render_path, view_path, [clips[s].motion for s in jobs[0][0] if s in clips], clips[jobs[0][1]].motion,
               rendered, quiet, streaming=jobs[0][2] == "-", ffmpeg=ffmpeg)

@@ -660,7 +660,8 @@ def test_the_printed_line_says_when_no_foot_contact_was_found():
 
 def test_the_printed_line_says_when_the_style_sets_a_much_other_length(tmp_path):
     """The Xia proud walk (2.7 s) restyled elderly lasts 12 s, the model's elderly walk, without a word; a length
-    within 1.5x either way of the content's, or one asked for (--duration content, --frames), goes unsaid."""
+    within 1.5x either way of the content's, or one asked for (--duration content, --frames), goes unsaid. stylize
+    names the option that keeps the clip's length."""
     from dlord.cli.jobs import written_line
 
     info = {"path": "out.bvh", "frames": 63, "fps": 30.0, "joints": 22, "content_seconds": 2.7}
@@ -673,11 +674,13 @@ def test_the_printed_line_says_when_the_style_sets_a_much_other_length(tmp_path)
     assert "content clip" not in written_line({**info, "seconds": 12.25, "duration": "given"})
     out = tmp_path / "o.bvh"
     default = run("stylize", "--style", "elderly", "--content", CONTENT, "-o", out)
-    assert default.exit_code == 0 and re.search(r"\(\d+\.\d s from a 2\.7-s content clip: ", default.output)
+    assert default.exit_code == 0 and re.search(r"\(\d+\.\d s from a 2\.7-s content clip: the style's duration "
+                                                r"for the action; --duration content keeps its 2\.7 s\)", default.output)
     kept = run("stylize", "--style", "elderly", "--content", CONTENT, "-o", out, "--force", "--duration", "content",
                "--json")
     assert kept.exit_code == 0 and json.loads(kept.output)[0]["duration"] == "given"
     assert abs(json.loads(kept.output)[0]["seconds"] - formats.read(CONTENT).duration) < 0.01
+
 
 def test_fbx_content_is_written_as_an_fbx_on_its_rig_by_default(tmp_path, monkeypatch, shared_data):
     """With no -o an FBX content clip's output is an FBX of its own rig (every joint, in its order, its bones, units
