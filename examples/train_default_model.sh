@@ -7,9 +7,8 @@
 # thread, deterministic on CPU; stage 2a with its realism term) and a float16 bundle; preprocess puts every clip on
 # the cache's median body (`onto_body`). 49 min on 2 CPU cores next to a second training. Runs of this recipe differ a
 # lot (FID 24 and 71 for caches 0.001 apart); the shipped file is the best measured run (docs/RESULTS.md (m)), its
-# duration model refitted from its checkpoint with a term per dataset (q), again without the takes cut short (ag:
-# benchmarks/refit_duration.py), and its training body given the feet's pitch (r), all of which this script's
-# preprocess and train now do themselves.
+# duration model refitted from its checkpoint with a term per dataset (q) and its training body given the feet's
+# pitch (r), both of which this script's preprocess and train now do themselves.
 #   $1: ../shared/data (default)
 set -euo pipefail
 cd "$(dirname "$0")/.."
