@@ -25,7 +25,6 @@ if TYPE_CHECKING:
 
 SMOOTH_GRID = (0.0, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0)  # sigmas tried, generator frames
 SMOOTH_TARGET = 1.2   # outputs may jitter up to this x the real clips' frame-to-frame acceleration
-CUT_TAKE = 1 / 3  # of its action's median length in its dataset: a training take shorter was cut short (`cut_takes`)
 DURATION_RIDGE = 0.1  # ridge penalty per training clip, on standardized features (`bundle.duration_features`):
 # Bandai-2 test pairs' error 0.087 / 0.091 at 0.03-0.1 for the Bandai-only / built-in model (0.094 / 0.113 at
 # 0.003, 0.099 / 0.097 at 1; docs/RESULTS.md (h))
@@ -107,33 +106,11 @@ def fit_duration(trainer: "Trainer", cache: Cache, codes: Codes) -> dict:
     holds the lengths they give the others."""
     from .bundle import duration_features
 
-    return duration_of_clips(duration_features(codes.class_, codes.content), cache, trainer.data.clip_index)
-
-
-def duration_of_clips(features: np.ndarray, cache: Cache, index: np.ndarray) -> dict:
-    """`duration_regression` of the cache's clips `index` (their `features`), the takes cut short left out
-    (`cut_takes`)."""
+    x = torch.from_numpy(duration_features(codes.class_, codes.content))
+    index = trainer.data.clip_index
     seconds = (torch.as_tensor(cache.n_frames[index], dtype=torch.float64) - 1).clamp_min(1) / \
         torch.as_tensor(cache.fps[index], dtype=torch.float64)
-    datasets = [cache.datasets[i] for i in index] if cache.datasets else [""] * len(index)
-    keep = ~cut_takes(seconds.numpy(), cache.content_labels[index], datasets)
-    x = torch.from_numpy(np.asarray(features, np.float64)[keep])
-    fit = duration_regression(x, seconds[torch.from_numpy(keep)], [d for d, k in zip(datasets, keep) if k]
-                              if cache.datasets else [])
-    return {**fit, "cut_takes": int((~keep).sum())}
-
-
-def cut_takes(seconds: np.ndarray, contents: np.ndarray, datasets: list[str]) -> np.ndarray:
-    """[N] the clips lasting less than `CUT_TAKE` of their action's median in their dataset: a take cut short (of
-    Bandai-Namco dataset-1's walk-back, normal's lasts 1.0 s, the other 14 styles' 6.1-13.0). Fitted with the
-    others, its one clip set its (style, action) cell's length: a 9-s walk back read as normal had 1.6 s for its
-    own style, so every other style's tempo was 3x (its limit, `UNLIKE`) its length: 47.7 s restyled proud."""
-    cut = np.zeros(len(seconds), bool)
-    keys = list(zip(datasets, np.asarray(contents).tolist()))
-    for key in set(keys):
-        rows = np.flatnonzero([k == key for k in keys])
-        cut[rows] = seconds[rows] < CUT_TAKE * np.median(seconds[rows])
-    return cut
+    return duration_regression(x, seconds, [cache.datasets[i] for i in index] if cache.datasets else [])
 
 
 def duration_regression(x: torch.Tensor, seconds: torch.Tensor, datasets: list[str]) -> dict:

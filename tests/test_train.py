@@ -484,40 +484,6 @@ def test_duration_model_reads_a_style_of_one_dataset_at_the_largest_dataset_s_le
     assert np.exp(query[1] @ np.array(without["weights"]) + without["bias"]) < 2.5
 
 
-def test_duration_model_leaves_out_a_take_cut_short(monkeypatch):
-    """One (style, action) cell whose only take was cut short (1 s, its action's other takes 9 s; dataset-1's
-    normal walk-back): fitted with it, that style's length for the action was the cut take's; left out
-    (`cut_takes`), the style's own tempo on the action (the same as the others' on the other action). A dataset
-    whose takes of the action are all that short keeps them: the rule is per dataset."""
-    from types import SimpleNamespace
-
-    from dlord.models import calibrate
-    from dlord.models.bundle import Bundle, duration_features
-
-    rng = np.random.default_rng(0)
-    cells = [(0, 0, 1.0)] + [(0, 1, 6.0)] * 5 + [(s, a, (9.0, 6.0)[a]) for s in (1, 2) for a in (0, 1)] * 5
-    styles = np.eye(3)[[s for s, _, _ in cells]] + 0.01 * rng.normal(size=(len(cells), 3))
-    actions = np.eye(2)[[a for _, a, _ in cells]] + 0.01 * rng.normal(size=(len(cells), 2))
-    fps = 30.0
-    cache = SimpleNamespace(n_frames=np.array([round(s * fps) + 1 for _, _, s in cells]),
-                            fps=np.full(len(cells), fps), datasets=["A"] * len(cells),
-                            content_labels=np.array([a for _, a, _ in cells]))
-    features, index = duration_features(styles, actions), np.arange(len(cells))
-
-    def seconds_of_style_0_action_0(fit: dict) -> float:
-        return float(Bundle.predict_seconds(SimpleNamespace(duration=fit), np.eye(3)[:1], np.eye(2)[:1])[0])
-
-    fit = calibrate.duration_of_clips(features, cache, index)
-    assert fit["cut_takes"] == 1
-    assert seconds_of_style_0_action_0(fit) > 6.0
-    monkeypatch.setattr(calibrate, "CUT_TAKE", 0.0)  # (none left out: the cut take sets its cell's length)
-    assert seconds_of_style_0_action_0(calibrate.duration_of_clips(features, cache, index)) < 2.0
-    monkeypatch.undo()
-    seconds = np.array([1.0, 9.0, 9.5, 1.0, 1.1, 0.9])
-    cut = calibrate.cut_takes(seconds, np.zeros(6, int), ["A", "A", "A", "B", "B", "B"])
-    assert cut.tolist() == [True, False, False, False, False, False]
-
-
 def test_bundle_measures_the_smoothing_its_outputs_need(xia_run):
     """The least sigma of the grid whose smoothed training reconstructions are within 1.2x real acceleration;
     `--smooth auto` reads it back."""
