@@ -487,20 +487,24 @@ class Stylizer:
         start = min(int(round(START_WINDOW * fps)), len(output) - 1)
         wanted = np.where(frames > start, (take - take[start]) - (own - own[start]), 0.0)
         # a frame's turn is at most what the take and the output's own facing turn in it and `ROUTE_TURNS` more, and
-        # it comes where a foot is free to turn (the reach of frames in double support held for the next free one:
-        # turned there too, a walk there and back restyled slid 0.13 m/s)
+        # it comes where a foot is free to turn (the reach of frames in double support held for the next free ones:
+        # turned there too, a walk there and back restyled slid 0.13 m/s), never faster than `FASTEST_TURN`, and on
+        # both feet too where the output is `BEHIND` (an elderly walk in double support 85 % of its frames walked
+        # 2 m off its take's way back before it had turned)
         names = self.engine.bundle.joint_names
         sides = [[j for j in foot_indices(names) if names[j].startswith(side)] for side in ("left", "right")]
         free = ~both_feet_down(output, *sides, up, metres)
         reach = (np.radians(ROUTE_TURNS) / fps + np.abs(np.diff(take, prepend=take[0])) +
                  np.abs(np.diff(own, prepend=own[0])))
+        fastest = np.radians(FASTEST_TURN) / fps
         follow, held = np.zeros(len(output)), 0.0
         for t in range(start + 1, len(output)):  # (the nearer way round: an output that turned back the other
             # way faces where the take does, and a walk there and back again needs no full turn more)
             held += reach[t]
-            if free[t]:
-                off = (wanted[t] - follow[t - 1] + np.pi) % (2 * np.pi) - np.pi
-                follow[t], held = follow[t - 1] + np.clip(off, -held, held), 0.0
+            off = (wanted[t] - follow[t - 1] + np.pi) % (2 * np.pi) - np.pi
+            if free[t] or abs(off) > np.radians(BEHIND):
+                turn = np.clip(off, -min(held, fastest), min(held, fastest))
+                follow[t], held = follow[t - 1] + turn, held - abs(turn) if abs(off) > abs(turn) else 0.0
             else:
                 follow[t] = follow[t - 1]
         return follow
@@ -1056,6 +1060,10 @@ ROUTE_TURNS = 3.0  # degrees a second an output of one piece is turned at most (
 WAY_SPEED = 0.4  # of its take's speed as it sets off: an output of one piece slower there has no way there
 # (`on_its_way`: a CMU walk restyled sexy shuffled its first 2 s a step back and to the side, and was turned 60 degrees)
 SHORTEST_PIECE = 2.0  # seconds: a long take's pieces are no shorter, whatever the duration model says (`take_pieces`)
+FASTEST_TURN = 360.0  # degrees a second `its_turns` turns an output at most, a reach held over double support
+# spent at this rate: spent in one free frame after a stand, CMU 01_01's jumps restyled turned 101 degrees in one
+# frame, the pelvis 0.3-0.75 m (every style)
+BEHIND = 45.0  # degrees an output facing this far from where its take goes turns on both feet too (`its_turns`)
 TAKE_TURNS = 30.0  # degrees a content take turns after its first seconds for its output to turn as it turns,
 TAKE_GOES = 0.7  # where it goes `HEADING_TRAVEL` a `HEADING_WINDOW` in this share of its frames (`Stylizer.its_turns`)
 HEADING_WINDOW, HEADING_TRAVEL = 1.0, 0.2  # the seconds to a long take's piece's end over which `on_the_route`

@@ -2218,10 +2218,14 @@ CMU_THERE_AND_BACK = SHARED_DATA / "external_bvh" / "assimp_01_01.bvh"
 def test_a_take_there_and_back_is_restyled_there_and_back(tmp_path):
     """CMU 01_01 goes 4.5 m along a line, turns round, comes back and turns round again (23 s: a long take, in
     pieces). Its turns come back to its first heading, and the output went off the line (1.6-2.2 m across it,
-    restyled proud or elderly): a long take's output is turned as the take turns too, the nearer way round."""
+    restyled proud or elderly): a long take's output is turned as the take turns too, the nearer way round, and
+    never in one frame (a turn held over a stand was: 101 degrees, the pelvis 0.3-0.75 m in a frame)."""
+    def pelvis(motion) -> np.ndarray:  # its path on the floor, metres
+        return motion.positions[:, map_joints(motion).indices["pelvis"]][:, [0, 2]] * motion.metres_per_unit()
+
     def across(motion) -> float:  # rms distance of the pelvis path from its own main line, metres
-        path = motion.positions[:, map_joints(motion).indices["pelvis"]][:, [0, 2]].astype(np.float64)
-        path = (path - path.mean(0)) * motion.metres_per_unit()
+        path = pelvis(motion).astype(np.float64)
+        path = path - path.mean(0)
         return float(np.linalg.svd(path, compute_uv=False)[1] / np.sqrt(len(path)))
 
     assert across(formats.read(CMU_THERE_AND_BACK)) < 0.05
@@ -2229,7 +2233,9 @@ def test_a_take_there_and_back_is_restyled_there_and_back(tmp_path):
         out = tmp_path / f"{style}.bvh"
         (info,) = json.loads(run("stylize", "--style", style, "--content", CMU_THERE_AND_BACK, "-o", out,
                                  "--json").stdout)
-        assert across(formats.read(out)) < 0.5, style
+        written = formats.read(out)
+        assert across(written) < 0.5, style
+        assert np.linalg.norm(np.diff(pelvis(written), axis=0), axis=-1).max() < 0.05, style  # (4 cm: 3 deg a frame)
         assert info["stance_slide"] <= info["content_stance_slide"], info
 
 
