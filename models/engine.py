@@ -36,6 +36,8 @@ AU_MODES = ("sample", "content", "zero")
 LONG_TAKE = (99, 1.25)
 SAME_LENGTH = 1e-12  # log seconds within which two read-outs of the duration model are one length (`predict_seconds`
 # and `duration_in_class` agree to 2e-15 on the built-in model's cells): `grounded_seconds` leaves such a length as is
+SHORT_CELL = 1 / 3  # of an action's median length over the class table: a cell shorter is read as that median
+# where it measures a content clip's own length (`output_seconds`)
 TYPICAL, UNLIKE = 1.5, 3.0  # a content clip this many times longer than the model's duration for its own class and
 # content is a take of the usual length / one whose own length sets the output's, up to UNLIKE x the model's
 # duration (`output_seconds`)
@@ -416,11 +418,16 @@ class Engine:
         0.091, the content's length times the tempo ratio 0.117, the content's length 0.327). A piece of a longer
         take (`pieces`, `Stylizer.take_pieces`: cut about the model's duration for it) lasts its own length times
         the tempo ratio: each piece at the model's duration added a piece's worth of walking where its count was
-        rounded up (an 18.6-s walk in three pieces restyled in its own style: 21.9 s, 27 m of its 20)."""
+        rounded up (an 18.6-s walk in three pieces restyled in its own style: 21.9 s, 27 m of its 20). The clip's
+        own class's length, where it is under `SHORT_CELL` of the action's median over the class table, is that
+        median: a cell learnt from a take cut short (Bandai-Namco dataset-1's normal walk-back, 1.0 s; its other
+        14 styles' 6.1-13.0 s) made a 9-s walk back in that style six takes long, restyled proud 47.7 s."""
         predicted = self.predict_duration(class_codes, content_codes)
         if predicted is None:
             return None
         own = self.predict_duration(own_class_codes, content_codes)
+        usual = np.exp(np.median(self.class_table_log_seconds(content_codes), axis=1))
+        own = np.where(own < SHORT_CELL * usual, usual, own)
         seconds = np.asarray(content_seconds, np.float64)
         ratio = np.where(seconds > own, seconds / own, 1.0)
         unlike = np.clip((np.log(ratio) - np.log(TYPICAL)) / np.log(UNLIKE / TYPICAL), 0.0, 1.0)  # ratio >= 1

@@ -368,6 +368,9 @@ def test_an_unusually_long_take_keeps_its_own_length_at_the_styles_tempo():
         def predict_duration(self, class_codes, content_codes):
             return np.where(class_codes[:, 0] > 0.5, 3.0, 2.0)
 
+        def class_table_log_seconds(self, content_codes):  # (the class table's lengths: 2, 3 and 2.5 s)
+            return np.log(np.tile([2.0, 3.0, 2.5], (len(content_codes), 1)))
+
     target, own, content = np.ones((4, 1)), np.zeros((4, 1)), np.zeros((4, 1))
     seconds = np.array([2.0, 2.0 * TYPICAL, 2.0 * UNLIKE, 20.0])
     out = Engine.output_seconds(Model(), target, content, own, seconds)
@@ -379,6 +382,43 @@ def test_an_unusually_long_take_keeps_its_own_length_at_the_styles_tempo():
     assert Engine.output_seconds(Model(), target[:1], content[:1], own[:1], np.zeros(1)) == pytest.approx([3.0])
     short = Engine.output_seconds(Model(), target[:2], content[:2], own[:2], np.array([2.0 / TYPICAL, 2.0 / UNLIKE]))
     assert short == pytest.approx([3.0, 3.0])  # a short take: the model's duration, its steps at the model's pace
+
+
+def test_a_cell_learnt_from_a_take_cut_short_does_not_make_a_take_long():
+    """The clip's own class's length for its action far under the action's usual one (Bandai-Namco dataset-1's
+    normal walk-back: one 1.0-s take, its other styles' 6-13 s) made a 9-s walk back six takes long: restyled proud
+    it lasted 3x the style's length (47.7 s). Read as the action's median length, it is a take of the usual length."""
+    from dlord.models.engine import SHORT_CELL, UNLIKE
+
+    class Model:  # 1 s for the clip's own class (code 0), 15 s for the target's; the table's median 9 s
+        def predict_duration(self, class_codes, content_codes):
+            return np.where(class_codes[:, 0] > 0.5, 15.0, 1.0)
+
+        def class_table_log_seconds(self, content_codes):
+            return np.log(np.tile([1.0, 6.0, 9.0, 13.0, 15.0], (len(content_codes), 1)))
+
+    assert 1.0 < SHORT_CELL * 9.0
+    out = Engine.output_seconds(Model(), np.ones((1, 1)), np.zeros((1, 1)), np.zeros((1, 1)), np.array([9.3]))
+    assert out[0] == pytest.approx(15.0, rel=0.05) and out[0] < UNLIKE * 15.0 / 2
+
+
+BANDAI_WALK = SHARED_DATA / "bandai_namco" / "Bandai-Namco-Research-Motiondataset-2" / "data" / \
+    "dataset-2_walk_normal_003.bvh"
+
+
+@pytest.mark.skipif(not BANDAI_WALK.exists(), reason="needs ../shared/data (a Bandai-Namco dataset-2 walk)")
+def test_a_walk_played_backwards_restyled_lasts_about_the_style_s_take():
+    """A 9.3-s normal walk played backwards, read as the built-in model's normal walk back (the cell learnt from a
+    1.0-s take), restyled proud lasted 47.7 s; the style's walk back is 15.9 s."""
+    from dlord.models.stylizer import Stylizer
+
+    walk = formats.read(BANDAI_WALK)
+    engine = Engine.load(None, runtime="numpy")
+    backwards = engine.prepare(replace(walk, positions=walk.positions[::-1], rotations=walk.rotations[::-1]))
+    assert engine.bundle.content_names[int(np.sqrt(engine.squared_distances(
+        engine.backend.encode(backwards.normalized[None].astype(np.float32))[1], "content")).argmin())] == "walk-back"
+    (written,), = Stylizer(engine).stylize([(["proud"], None, backwards)])
+    assert len(written.positions) / written.fps < 2 * walk.duration
 
 
 def test_a_long_take_is_not_squeezed_into_the_models_usual_duration(tmp_path):
@@ -401,7 +441,8 @@ def test_a_long_take_is_not_squeezed_into_the_models_usual_duration(tmp_path):
     assert re.search(r"s from a 27\.2-s content clip: restyled in \d+ pieces, at the style's tempo\)", result.output)
 
 
-BANDAI_WALK = SHARED_DATA / "bandai_namco" / "Bandai-Namco-Research-Motiondataset-2" / "data" / "dataset-2_walk_normal_003.bvh"
+BANDAI_WALK = SHARED_DATA / "bandai_namco" / "Bandai-Namco-Research-Motiondataset-2" / "data"
+BANDAI_WALK = BANDAI_WALK / "dataset-2_walk_normal_003.bvh"
 
 
 @pytest.mark.skipif(not BANDAI_WALK.exists(), reason="needs ../shared/data (a Bandai-Namco test walk)")
@@ -675,7 +716,8 @@ def test_the_printed_line_says_when_the_style_sets_a_much_other_length(tmp_path)
     out = tmp_path / "o.bvh"
     default = run("stylize", "--style", "elderly", "--content", CONTENT, "-o", out)
     assert default.exit_code == 0 and re.search(r"\(\d+\.\d s from a 2\.7-s content clip: the style's duration "
-                                                r"for the action; --duration content keeps its 2\.7 s\)", default.output)
+                                                r"for the action; --duration content keeps its 2\.7 s\)",
+                                                default.output)
     kept = run("stylize", "--style", "elderly", "--content", CONTENT, "-o", out, "--force", "--duration", "content",
                "--json")
     assert kept.exit_code == 0 and json.loads(kept.output)[0]["duration"] == "given"
