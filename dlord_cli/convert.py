@@ -8,8 +8,8 @@ from pathlib import Path
 
 import click
 
-from .ui import (UserError, check_outputs, force_option, os_error_message, progress, reading_options, stdin_paths,
-                 user_errors, warn)
+from .ui import (UserError, check_outputs, folder_not_stdout, force_option, os_error_message, progress, reading_options,
+                 stdin_paths, user_errors, warn)
 
 
 def _output_for(path: Path, fmt: str, out_dir: Path | None) -> Path:
@@ -41,7 +41,8 @@ def _convert_one(src: Path, dst: str | Path, fmt: str | None, read_options) -> N
 @click.argument("inputs", nargs=-1, required=True)
 @click.option("-o", "--output", help="Output file (one input only); '-' streams CSV to stdout.")
 @click.option("--to", "fmt", help="Output format name (bvh, c3d, csv, fbx, glb, npz, trc), for batches.")
-@click.option("--out-dir", type=click.Path(file_okay=False), help="Folder for --to outputs (default: beside each input).")
+@click.option("--out-dir", type=click.Path(file_okay=False), callback=folder_not_stdout,
+              help="Folder for --to outputs (default: beside each input).")
 @click.option("-q", "--quiet", is_flag=True, help="No progress bar (shown on a terminal for 8 files or more).")
 @force_option
 @reading_options

@@ -5,7 +5,7 @@ import json
 
 import click
 
-from .ui import SMOOTH, FiniteFloatRange, UserError, compute_options, progress, user_errors, warn
+from .ui import SMOOTH, FiniteFloatRange, UserError, compute_options, folder_not_stdout, progress, user_errors, warn
 
 
 def parse_pairs(value: str) -> int | None:
@@ -38,7 +38,7 @@ def parse_compare(values: tuple[str, ...], resolve) -> dict:
 @click.argument("cache", type=click.Path(dir_okay=False))
 @click.option("--model", metavar="FILE", help="Model bundle (.dlord). Default: $DLORD_MODEL or the built-in model.")
 @click.option("--split", default="test", show_default=True, help="Split whose clips are reconstructed and paired.")
-@click.option("--report", "report_dir", metavar="DIR", default="report", show_default=True,
+@click.option("--report", "report_dir", metavar="DIR", default="report", show_default=True, callback=folder_not_stdout,
               help="Folder for report.json, report.md, the PNGs and the cached classifiers.")
 @click.option("--pairs", default="all", show_default=True, metavar="all|N",
               help="Transfer pairs (style A, content B, different classes): all, or N drawn with --seed.")

@@ -7,8 +7,8 @@ from pathlib import Path
 import click
 
 from .jobs import spot_warning, written_line
-from .ui import (MAX_SAMPLES, SMOOTH, UserError, check_outputs, engine_options, force_option, reading_options,
-                 user_errors, warn)
+from .ui import (MAX_SAMPLES, SMOOTH, UserError, check_outputs, engine_options, folder_not_stdout, force_option,
+                 reading_options, user_errors, warn)
 
 
 @click.command()
@@ -17,6 +17,7 @@ from .ui import (MAX_SAMPLES, SMOOTH, UserError, check_outputs, engine_options, 
 @click.option("-n", "count", type=click.IntRange(1, MAX_SAMPLES), default=4, show_default=True,
               help=f"Clips (AU samples), at most {MAX_SAMPLES}.")
 @click.option("-o", "--out-dir", type=click.Path(file_okay=False), default="samples", show_default=True,
+              callback=folder_not_stdout,
               help="Folder of the clips, named CLASS_CONTENT_000.EXT, CLASS_CONTENT_001.EXT, ... (made if missing).")
 @click.option("--format", "ext", type=click.Choice(["bvh", "csv", "c3d", "fbx", "glb", "npz", "trc"]), default=None,
               help="Output format (default: fbx for an FBX --content file, on its rig; bvh when the model has a "

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import click
 
-from .ui import FiniteFloatRange, UserError, compute_options, user_errors, warn
+from .ui import FiniteFloatRange, UserError, compute_options, folder_not_stdout, user_errors, warn
 
 
 def _parse_stages(text: str) -> list[str]:
@@ -79,7 +79,7 @@ class RichReporter:
 
 @click.command()
 @click.argument("cache", type=click.Path(dir_okay=False))
-@click.option("-o", "--output", "run_dir", required=True, type=click.Path(file_okay=False),
+@click.option("-o", "--output", "run_dir", required=True, type=click.Path(file_okay=False), callback=folder_not_stdout,
               help="Run folder: checkpoint.pt, log.jsonl, loss.png and the bundle model.dlord.")
 @click.option("--stages", default="1,2a,2b", show_default=True, help="Stages to run, in order.")
 @click.option("--epochs", default=None,

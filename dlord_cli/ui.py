@@ -152,6 +152,15 @@ def check_outputs(inputs, outputs, made_from=None, force: bool = False) -> None:
         raise UserError(f"{existing[0]} exists ({count}pass --force to overwrite)")
 
 
+def folder_not_stdout(ctx, param, value):
+    """Click callback of an option that names a folder: '-', which is stdout for a file output, made a folder named
+    '-' there (`sample -o -`, `convert --out-dir -`); refused in one line instead."""
+    if value == "-":
+        option = max(param.opts, key=len)
+        raise UserError(f"-: {option} names a folder (of files), not stdout; give a folder name")
+    return value
+
+
 def force_option(func):
     """-f / --force of every command that writes output files (`check_outputs`)."""
     return click.option("-f", "--force", is_flag=True,

@@ -319,3 +319,17 @@ def test_a_motion_file_piped_into_a_file_list_is_one_line_not_a_name_per_line(tm
     if command == "convert":  # a list of names still works
         result = CliRunner().invoke(cli, args, input=f"{walk}\n\n", catch_exceptions=False)
         assert result.exit_code == 0 and result.stdout.strip() == str(tmp_path / "proud_walk.csv")
+
+
+def test_a_folder_option_given_dash_is_refused_and_makes_no_folder_named_dash(tmp_path, monkeypatch):
+    """`-o -` is stdout for a file output; `sample -o -`, `convert --out-dir -`, `train -o -` and `evaluate --report
+    -` made a folder named '-' in the working folder and wrote their files into it."""
+    monkeypatch.chdir(tmp_path)
+    for args in (["sample", "--class", "old", "--content", "walk", "-n", "1", "-o", "-"],
+                 ["convert", str(XIA), "--to", "csv", "--out-dir", "-"],
+                 ["train", str(tmp_path / "x.h5"), "-o", "-"],
+                 ["evaluate", str(tmp_path / "x.h5"), "--report", "-"]):
+        result = CliRunner().invoke(cli, args)
+        assert result.exit_code == 1, (args, result.output)
+        assert result.output.startswith("dlord: error: -: ") and result.output.count("\n") == 1, args
+        assert "folder" in result.output and not (tmp_path / "-").exists(), args
