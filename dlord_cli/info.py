@@ -9,7 +9,7 @@ import click
 
 from dlord.formats.errors import refuse_unless_regular
 
-from .ui import UserError, reading_options, user_errors
+from .ui import UserError, reading_options, split_counts, user_errors
 
 
 def cache_summary(cache) -> dict:
@@ -20,7 +20,7 @@ def cache_summary(cache) -> dict:
         "frames": int(cache.positions.shape[1]), "joints": list(cache.joint_names), "bones": len(cache.bones),
         "classes": dict(Counter(cache.class_names[i] for i in cache.class_labels)),
         "contents": dict(Counter(cache.content_names[i] for i in cache.content_labels)),
-        "splits": dict(Counter(cache.split)),
+        "splits": split_counts(cache.split),
         "value_range": [float(values.min()), float(values.max())] if values.size else None,
         "norm": cache.norm, "units": cache.units, "up_axis": cache.up_axis,
         "source_frames": [int(cache.n_frames.min()), int(cache.n_frames.max())] if cache.n_clips else None,

@@ -7,8 +7,8 @@ from pathlib import Path
 
 import click
 
-from .ui import (UserError, check_outputs, force_option, joint_map_option, progress, reading_options, stdin_paths,
-                 user_errors, warn)
+from .ui import (UserError, check_outputs, force_option, joint_map_option, progress, reading_options, split_counts,
+                 stdin_paths, user_errors, warn)
 
 
 def _names(text: str | None) -> list[str] | None:
@@ -129,7 +129,7 @@ def command(sources, output, layout, body, frames, joints, hips, root, source, m
         "frames": int(cache.positions.shape[1]), "joints": len(cache.joint_names),
         "classes": dict(Counter(cache.class_names[i] for i in cache.class_labels)),
         "contents": dict(Counter(cache.content_names[i] for i in cache.content_labels)),
-        "splits": dict(Counter(cache.split)), "units": cache.units, "body": cache.norm.get("body", "rig"),
+        "splits": split_counts(cache.split), "units": cache.units, "body": cache.norm.get("body", "rig"),
         "skipped": [{"path": p, "reason": r} for p, r in cache.skipped],
         "ignored": len(result.ignored), "ignored_files": [{"path": p, "reason": r} for p, r in result.ignored],
         "gaps_filled": result.gaps_filled, "styles_merged": result.styles_merged,

@@ -152,6 +152,15 @@ def check_outputs(inputs, outputs, made_from=None, force: bool = False) -> None:
         raise UserError(f"{existing[0]} exists ({count}pass --force to overwrite)")
 
 
+def split_counts(split) -> dict:
+    """Clips per split, train first and test next (then any other), whichever split the cache's first clip is in:
+    one order in every summary line and table."""
+    from collections import Counter
+
+    order = {"train": 0, "test": 1}
+    return dict(sorted(Counter(split).items(), key=lambda item: order.get(item[0], 2)))
+
+
 def folder_not_stdout(ctx, param, value):
     """Click callback of an option that names a folder: '-', which is stdout for a file output, made a folder named
     '-' there (`sample -o -`, `convert --out-dir -`); refused in one line instead."""

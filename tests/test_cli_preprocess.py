@@ -688,3 +688,20 @@ def test_info_clips_lists_each_clip_with_the_labels_preprocess_gave_it(fixtures,
                                                                                   ("bob.bvh", "neutral", "test")]
     refused = run("info", tmp_path / "ann.bvh", "--clips")
     assert refused.exit_code == 1 and "ann.bvh is a motion file" in refused.output
+
+
+def test_the_summary_line_and_info_count_train_before_test(fixtures, tmp_path):
+    """The splits were counted in the order the clips came: a cache whose first clip is a test clip (an RRIS
+    `--test-trials S01:01,...`) printed `(40 test, 120 train)` where every other says `(120 train, 40 test)`."""
+    tree = tmp_path / "tree"
+    for who, name in (("ann", "angry_18_000.bvh"), ("bob", "neutral_18_000.bvh")):
+        (tree / who / "punch").mkdir(parents=True)
+        shutil.copy(fixtures / "bvh" / name, tree / who / "punch" / f"{who}-punch-1.bvh")
+    manifest = tmp_path / "labels.csv"
+    manifest.write_text("path,class,content,take,split\ntree/ann/punch/ann-punch-1.bvh,angry,punch,1,test\n"
+                        "tree/bob/punch/bob-punch-1.bvh,neutral,punch,1,train\n")
+    result = run("preprocess", tree, "-o", tmp_path / "m.h5", "--manifest", manifest, "--workers", 2, "--quiet")
+    assert result.exit_code == 0, result.output
+    assert "2 clips (1 train, 1 test)" in result.stdout
+    assert list(info_json(tmp_path / "m.h5")["splits"]) == ["train", "test"]
+    assert "(train 1, test 1)" in run("info", tmp_path / "m.h5").stdout
