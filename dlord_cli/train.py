@@ -4,6 +4,7 @@ torch and models/ are imported inside the command, so `dlord --help` stays light
 """
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 
@@ -149,6 +150,9 @@ def command(cache, run_dir, stages, epochs, preset, mode, class_input, class_kin
     stage_list = _parse_stages(stages)
     epoch_map = _parse_epochs(epochs, stage_list)
     data = load_cache(cache)  # checked (labels, joints, parents, bones)
+    # torchrun (WORLD_SIZE > 1): rank 0 alone writes the run's files, and alone says how it goes
+    other_rank = os.environ.get("WORLD_SIZE", "1") not in ("", "1") and os.environ.get("RANK", "0") not in ("", "0")
+    quiet = quiet or other_rank
 
     started = time.perf_counter()
     try:
@@ -165,7 +169,7 @@ def command(cache, run_dir, stages, epochs, preset, mode, class_input, class_kin
                 seed=seed, device=device, resume=resume, reporter=reporter, cache_path=cache, half=half,
             )
     except KeyboardInterrupt:  # (Ctrl-C said only 'interrupted': the run it leaves is one to go on with)
-        if (Path(run_dir) / CHECKPOINT).is_file():
+        if (Path(run_dir) / CHECKPOINT).is_file() and not other_rank:
             warn(f"{run_dir}: stopped; `dlord train {cache} -o {run_dir} --resume` goes on from its last checkpoint")
         raise
     if bundle is not None and not quiet:

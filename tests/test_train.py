@@ -292,6 +292,26 @@ def test_ddp_two_cpu_processes_stay_in_sync(bandai_cache, two_style_cache, tmp_p
     assert not (tmp_path / "run" / "model.dlord").exists()          # fit() alone writes no bundle
 
 
+def test_torchrun_progress_is_said_once_by_rank_0(bandai_cache, tmp_path):
+    """Under torchrun each rank said every stage's start (two ranks: each line twice, two rich bars on a terminal);
+    rank 0 alone writes the run's files, and alone says how it goes."""
+    import torch.distributed as dist
+
+    if not dist.is_available() or not dist.is_gloo_available():
+        pytest.skip("torch.distributed with gloo is not available in this torch build")
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    done = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--nproc-per-node", "2", "--master-port",
+                           str(port), "-m", "dlord.cli.main", "train", str(bandai_cache), "-o", str(tmp_path / "ddp"),
+                           "--preset", "quick", "--epochs", "1", "--threads", "1"], cwd=ROOT, capture_output=True,
+                          text=True, timeout=240)
+    assert done.returncode == 0, done.stderr
+    said = [line for line in done.stderr.splitlines() if line.startswith("dlord: ")]
+    assert said == ["dlord: stage 1: 0/1 epochs", "dlord: stage 2a: 0/1 epochs", "dlord: stage 2b: 0/1 epochs",
+                    said[-1]] and said[-1].startswith(f"dlord: wrote {tmp_path / 'ddp' / 'model.dlord'} in "), said
+
+
 def test_cli_errors_are_one_line(bandai_cache, tmp_path):
     bad = run_cli("train", bandai_cache, "-o", tmp_path / "r", "--stages", "1,3")
     assert bad.exit_code == 1 and "--stages" in bad.output and "Traceback" not in bad.output
