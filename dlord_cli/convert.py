@@ -19,6 +19,18 @@ def _output_for(path: Path, fmt: str, out_dir: Path | None) -> Path:
     return (out_dir or path.parent) / f"{path.stem}.{ext}"
 
 
+def _check_writable(fmt: str) -> None:
+    """--to of an unknown format or of one dlord only reads (mhad-txt, npy-joints) is refused before any file, naming
+    the formats it writes (it failed once a file, and offered formats it cannot write)."""
+    from dlord.formats.registry import formats
+
+    spec = formats().get(fmt.lower())
+    if spec is None or spec.writer is None:
+        writable = ", ".join(sorted(name for name, known in formats().items() if known.writer is not None))
+        what = "unknown format" if spec is None else "a format dlord reads but does not write"
+        raise UserError(f"--to {fmt}: {what} (--to takes {writable})")
+
+
 def _convert_one(src: Path, dst: str | Path, fmt: str | None, read_options) -> None:
     from dlord import formats
     from dlord.formats.registry import for_path
@@ -63,6 +75,8 @@ def command(inputs, output, fmt, out_dir, quiet, force, read_options):
         raise UserError("--out-dir goes with --to, not with -o")
     if fmt and output:  # (-o z.csv --to c3d wrote C3D data into z.csv)
         raise UserError("--to goes with batches; -o OUT takes its format from its extension ('-': CSV)")
+    if fmt:
+        _check_writable(fmt)
     if not paths:
         raise UserError("no input files")
     outputs = [output if output is not None else _output_for(src, fmt, Path(out_dir) if out_dir else None)

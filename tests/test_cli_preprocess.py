@@ -705,3 +705,14 @@ def test_the_summary_line_and_info_count_train_before_test(fixtures, tmp_path):
     assert "2 clips (1 train, 1 test)" in result.stdout
     assert list(info_json(tmp_path / "m.h5")["splits"]) == ["train", "test"]
     assert "(train 1, test 1)" in run("info", tmp_path / "m.h5").stdout
+
+
+def test_convert_to_a_format_it_cannot_write_is_refused_before_any_file(fixtures, tmp_path):
+    """`--to npy-joints` (a reader only) failed once a file ('has no writer'), and `--to xyz` listed mhad-txt and
+    npy-joints among the formats to choose: one line, before any file, naming the formats --to writes."""
+    takes = [fixtures / "bvh" / "neutral_18_000.bvh", fixtures / "bvh" / "angry_18_000.bvh"]
+    for fmt, what in (("npy-joints", "a format dlord reads but does not write"), ("xyz", "unknown format")):
+        result = run("convert", *takes, "--to", fmt, "--out-dir", tmp_path / "out")
+        assert result.exit_code == 1 and result.stdout == "", result.output
+        assert result.stderr == f"dlord: error: --to {fmt}: {what} (--to takes bvh, c3d, csv, fbx, glb, npz, trc)\n"
+        assert not (tmp_path / "out").exists()
