@@ -6,6 +6,7 @@ import io
 import os
 import pickle
 import re
+import signal
 import sys
 import time
 
@@ -659,3 +660,24 @@ def test_a_plain_csv_table_takes_the_units_and_up_axis_its_body_shows(markers, t
     assert (again.meta["units_guessed"], again.meta["up_guessed"]) == ("mm", "z")
     given = formats.read(tmp_path / "plain.csv", units="cm", up_axis="y")  # (the user's word)
     assert (given.units, given.up_axis) == ("cm", "y") and "up_guessed" not in given.meta
+
+
+def test_a_parser_that_crashes_once_is_run_again(tmp_path):
+    """A child that dies once (a fork of a threaded parent, a parser's rare crash: a dlord-written FBX once in ~250
+    reads) is run once more before its file is called corrupt; one that crashes every time is reported."""
+    def crashes_first(path):
+        marker = tmp_path / "crashed"
+        if not marker.exists():
+            marker.write_text("once")
+            os.kill(os.getpid(), signal.SIGSEGV)
+        return {"read": path.name}
+
+    def crashes(path):
+        os.kill(os.getpid(), signal.SIGSEGV)
+
+    path = tmp_path / "take.c3d"
+    path.write_bytes(b"")
+    assert parse_isolated(crashes_first, path, timeout=30) == {"read": "take.c3d"}
+    assert (tmp_path / "crashed").exists()
+    with pytest.raises(FormatError, match=r"C3D parser crashed \(signal 11, SIGSEGV\): the file is corrupt"):
+        parse_isolated(crashes, path, timeout=30)

@@ -4,7 +4,8 @@ FBX access patterns) or a stall fails one file with a one-line error instead of 
     parse_isolated(func, path, timeout, what="C3D")   # func(path) in a forked child (a spawned one without fork)
 
 The child sends back ("ok", result), ("format", reason) or ("error", text), pickled; the parent kills it after
-`timeout` seconds, or when it is interrupted itself.
+`timeout` seconds, or when it is interrupted itself. A child that crashes is run once more before the file is
+called corrupt: a corrupt file crashes every time, and a dlord-written FBX crashed ufbx's child once in ~250 reads.
 """
 from __future__ import annotations
 
@@ -17,6 +18,10 @@ import time
 from pathlib import Path
 
 from dlord.formats.errors import FormatError
+
+
+class _Crashed(FormatError):
+    """The parser's child process died of a signal (or without an answer)."""
 
 
 # ------------------------------------------------------------------------------------------------ the isolation
@@ -61,7 +66,7 @@ def _run_forked(func, path: Path, timeout: float, what: str = "C3D") -> bytes:
     _, status = os.waitpid(pid, 0)
     if os.WIFSIGNALED(status):
         description = _exit_description(-os.WTERMSIG(status))
-        raise FormatError(path, f"{what} parser crashed ({description}): the file is corrupt")
+        raise _Crashed(path, f"{what} parser crashed ({description}): the file is corrupt")
     return b"".join(chunks)
 
 
@@ -91,7 +96,7 @@ def _run_spawned(func, path: Path, timeout: float, what: str = "C3D") -> bytes:
         raise FormatError(path, f"{what} parser timed out after {timeout:g} s")
     child.join(5)
     if data is None:
-        raise FormatError(path, f"{what} parser crashed ({_exit_description(child.exitcode)}): the file is corrupt")
+        raise _Crashed(path, f"{what} parser crashed ({_exit_description(child.exitcode)}): the file is corrupt")
     return data
 
 
@@ -106,7 +111,10 @@ def _exit_description(exitcode: int | None) -> str:
 def parse_isolated(func, path: Path, timeout: float, what: str = "C3D"):
     """func(path) run in a child process (see the module docstring); `what` names the format in messages."""
     run = _run_forked if hasattr(os, "fork") else _run_spawned
-    data = run(func, path, timeout, what)
+    try:
+        data = run(func, path, timeout, what)
+    except _Crashed:  # (once more: see the module docstring)
+        data = run(func, path, timeout, what)
     if not data:
         raise FormatError(path, f"{what} parser exited without a result")
     kind, value = pickle.loads(data)
