@@ -7,8 +7,8 @@ from pathlib import Path
 import click
 
 from .jobs import spot_warning, written_line
-from .ui import (MAX_SAMPLES, SMOOTH, UserError, check_outputs, engine_options, folder_not_stdout, force_option,
-                 reading_options, user_errors, warn)
+from .ui import (MAX_SAMPLES, SMOOTH, JointMapUse, UserError, check_outputs, engine_options, folder_not_stdout,
+                 force_option, joint_map_option, reading_options, user_errors, warn)
 
 
 @click.command()
@@ -35,6 +35,7 @@ from .ui import (MAX_SAMPLES, SMOOTH, UserError, check_outputs, engine_options, 
                                       "for a style model, else generated.")
 @click.option("--model", metavar="FILE", help="Model bundle (.dlord). Default: $DLORD_MODEL or the built-in model.")
 @click.option("--list-labels", is_flag=True, help="Print the model's class and content vocabularies and exit.")
+@joint_map_option
 @engine_options
 @click.option("--json", "as_json", is_flag=True, help="Print what was written (or the labels) as JSON.")
 @click.option("-q", "--quiet", is_flag=True, help="No progress bar (sample draws none: taken, as every command "
@@ -42,8 +43,8 @@ from .ui import (MAX_SAMPLES, SMOOTH, UserError, check_outputs, engine_options, 
 @force_option
 @reading_options
 @user_errors
-def command(class_, content, count, out_dir, ext, seed, smooth, skeleton, model, list_labels, device, threads,
-            runtime, as_json, quiet, force, read_options):
+def command(class_, content, count, out_dir, ext, seed, smooth, skeleton, model, list_labels, joint_map, device,
+            threads, runtime, as_json, quiet, force, read_options):
     """Generate N clips of one class and one content with distinct AU samples.
 
     \b
@@ -55,7 +56,9 @@ def command(class_, content, count, out_dir, ext, seed, smooth, skeleton, model,
     from dlord.models.engine import Engine
     from dlord.models.stylizer import Stylizer
 
+    joint_map_use = JointMapUse(joint_map)  # a bad map stops the run before the model loads
     engine = Engine.load(model, device, runtime, threads)
+    joint_map_use.for_model(engine)
     bundle = engine.bundle
     if list_labels:
         if as_json:
@@ -66,8 +69,9 @@ def command(class_, content, count, out_dir, ext, seed, smooth, skeleton, model,
         return
     if not class_ or not content:
         raise UserError("give --class and --content (labels from --list-labels, or clip files)")
-    class_name, class_clip = _label_or_clip(engine, class_, "class", read_options)
-    content_name, content_clip = _label_or_clip(engine, content, "content", read_options)
+    class_name, class_clip = _label_or_clip(engine, class_, "class", read_options, joint_map_use)
+    content_name, content_clip = _label_or_clip(engine, content, "content", read_options, joint_map_use)
+    joint_map_use.say_if_unused()
     chosen = {"style": class_clip, "content": content_clip}.get(skeleton)
     if skeleton in ("style", "content") and chosen is None:
         raise UserError(f"--skeleton {skeleton}: give the --{'class' if skeleton == 'style' else 'content'} "
@@ -76,8 +80,8 @@ def command(class_, content, count, out_dir, ext, seed, smooth, skeleton, model,
     ext = ext or ("fbx" if rig and Path(content).suffix.lower() == ".fbx" else
                   "bvh" if bundle.bvh_template or rig else "csv")  # (stylize's default: the content's own format)
     paths = [str(Path(out_dir) / f"{_slug(class_name)}_{_slug(content_name)}_{k:03d}.{ext}") for k in range(count)]
-    check_outputs([value for value, clip in ((class_, class_clip), (content, content_clip)) if clip], paths,
-                  force=force)
+    check_outputs([value for value, clip in ((class_, class_clip), (content, content_clip)) if clip] +
+                  ([joint_map] if joint_map else []), paths, force=force)  # (the map too: never overwritten)
     given = tuple(role for role, clip in (("style", class_clip), ("content", content_clip)) if clip)
     stylizer = Stylizer(engine, smooth=smooth, skeleton=skeleton, examples=given)
     for role, example in (("style", class_clip), ("content", content_clip)):  # (as stylize warns of them)
@@ -104,11 +108,12 @@ def command(class_, content, count, out_dir, ext, seed, smooth, skeleton, model,
             click.echo(written_line(info))
 
 
-def _label_or_clip(engine, value: str, kind: str, read_options):
-    """(display name, prepared clip or None) for a label or a clip file."""
+def _label_or_clip(engine, value: str, kind: str, read_options, joint_map_use: JointMapUse):
+    """(display name, prepared clip or None) for a label or a clip file (read with --joint-map)."""
     if Path(value).exists() and not Path(value).is_dir():  # (a folder of a label's name, e.g. an earlier -o,
         # is no clip; a pipe is refused by the reader)
-        return Path(value).stem, engine.prepare(read_options.read(value, channels=False))  # (channels: the IK prior)
+        return Path(value).stem, joint_map_use.prepare(engine, read_options.read(value, channels=False))  # (channels:
+        # the IK prior)
     known = engine.label(value, kind)  # (any case; spaces, hyphens, underscores alike; a style's synonym)
     if known is not None:
         return known, None

@@ -427,7 +427,7 @@ def reading_options(func):
 
 # ------------------------------------------------------------- --joint-map (the commands that read clips for a model)
 def joint_map_option(func):
-    """--joint-map FILE of `stylize` and `encode`, one option with one meaning (`JointMapUse`)."""
+    """--joint-map FILE of `stylize`, `encode` and `sample`, one option with one meaning (`JointMapUse`)."""
     return click.option("--joint-map", metavar="FILE",
                         help="CSV 'canonical,source' (or JSON) naming your rig's joints, for rigs the automatic "
                              "mapping does not find (models of the canonical humanoid body; used for each clip that "

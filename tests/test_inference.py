@@ -836,6 +836,29 @@ def test_encode_takes_a_joint_map_for_a_rig_the_mapping_cannot_place(tmp_path):
     assert f"{wrong} names no joint of any of the 2 clips (it lists 'NoSuchKnee'" in said[0] and "not used" in said[0]
 
 
+def test_sample_takes_a_joint_map_for_its_example_clips(tmp_path):
+    """`sample --class FILE --content FILE` of a rig only a --joint-map places (j0, j1, ... without a tree) was
+    refused: sample had no such option (the README QA pass). It takes one as stylize and encode do; the map is an
+    input, never overwritten."""
+    lafan = FIXTURES / "rigs" / "lafan1_gmr_walk1_subject1_cut8.bvh"
+    named = formats.read(lafan, channels=False)
+    anonymous = tmp_path / "anonymous.csv"
+    formats.write(replace(named, joint_names=[f"j{i}" for i in range(named.n_joints)], parents=np.array([], int),
+                          skeleton=None), anonymous)
+    joint_map = tmp_path / "rig.json"
+    joint_map.write_text(json.dumps({c: f"j{i}" for c, i in map_joints(named).indices.items()}))
+    refused = run("sample", "--class", "elderly", "--content", anonymous, "-n", "1", "-o", tmp_path / "no")
+    assert refused.exit_code == 1 and "anonymous.csv: not a humanoid rig" in refused.stderr
+    out = tmp_path / "out"
+    result = run("sample", "--class", "elderly", "--content", anonymous, "-n", "1", "-o", out, "--json",
+                 "--joint-map", joint_map)
+    assert result.exit_code == 0, result.output
+    (info,) = json.loads(result.stdout)
+    written = formats.read(info["path"])
+    assert written.joint_names == [f"j{i}" for i in range(named.n_joints)]  # (on the example's own points)
+    assert written.n_frames > 10
+
+
 def test_a_joint_map_is_read_once_for_a_run_of_many_clips(tmp_path, monkeypatch):
     """stylize and encode read the --joint-map file once, not again for every clip; a name it gets wrong still
     names the file, after the clip it made encode skip."""
