@@ -809,11 +809,9 @@ def test_an_empty_joint_map_is_said_to_list_nothing(tmp_path):
         f"dlord: --joint-map {empty} names no joint of any of the 2 clips (it lists none: an empty file?): not used"]
 
 
-def test_encode_takes_a_joint_map_for_a_rig_the_mapping_cannot_place(tmp_path):
-    """A rig's joint positions under names nothing goes by (j0, j1, ...) and without a tree map only by a
-    --joint-map: encode takes one as stylize does (it had no such option), and the clip encodes as the named rig
-    it was written from; a map naming no joint of any clip is said in one line, as stylize says it."""
-
+def _anonymous_rig(tmp_path: Path) -> tuple[Path, Motion, Path, Path]:
+    """A LAFAN1 rig's joint positions as a CSV of names nothing goes by (j0, j1, ...) and no tree, which only a
+    --joint-map places: (the rig's BVH, its motion, the CSV, the map)."""
     lafan = FIXTURES / "rigs" / "lafan1_gmr_walk1_subject1_cut8.bvh"
     named = formats.read(lafan, channels=False)
     anonymous = tmp_path / "anonymous.csv"
@@ -821,6 +819,15 @@ def test_encode_takes_a_joint_map_for_a_rig_the_mapping_cannot_place(tmp_path):
                           skeleton=None), anonymous)
     joint_map = tmp_path / "rig.json"
     joint_map.write_text(json.dumps({c: f"j{i}" for c, i in map_joints(named).indices.items()}))
+    return lafan, named, anonymous, joint_map
+
+
+def test_encode_takes_a_joint_map_for_a_rig_the_mapping_cannot_place(tmp_path):
+    """A rig's joint positions under names nothing goes by (j0, j1, ...) and without a tree map only by a
+    --joint-map: encode takes one as stylize does (it had no such option), and the clip encodes as the named rig
+    it was written from; a map naming no joint of any clip is said in one line, as stylize says it."""
+
+    lafan, named, anonymous, joint_map = _anonymous_rig(tmp_path)
     refused = run("encode", anonymous)
     assert refused.exit_code == 1 and "anonymous.csv: not a humanoid rig" in refused.stderr
     result = run("encode", anonymous, lafan, "--json", "--joint-map", joint_map)
@@ -840,13 +847,7 @@ def test_sample_takes_a_joint_map_for_its_example_clips(tmp_path):
     """`sample --class FILE --content FILE` of a rig only a --joint-map places (j0, j1, ... without a tree) was
     refused: sample had no such option (the README QA pass). It takes one as stylize and encode do; the map is an
     input, never overwritten."""
-    lafan = FIXTURES / "rigs" / "lafan1_gmr_walk1_subject1_cut8.bvh"
-    named = formats.read(lafan, channels=False)
-    anonymous = tmp_path / "anonymous.csv"
-    formats.write(replace(named, joint_names=[f"j{i}" for i in range(named.n_joints)], parents=np.array([], int),
-                          skeleton=None), anonymous)
-    joint_map = tmp_path / "rig.json"
-    joint_map.write_text(json.dumps({c: f"j{i}" for c, i in map_joints(named).indices.items()}))
+    _, named, anonymous, joint_map = _anonymous_rig(tmp_path)
     refused = run("sample", "--class", "elderly", "--content", anonymous, "-n", "1", "-o", tmp_path / "no")
     assert refused.exit_code == 1 and "anonymous.csv: not a humanoid rig" in refused.stderr
     out = tmp_path / "out"

@@ -128,3 +128,19 @@ def split_channels(skeleton: BvhSkeleton, values: np.ndarray) -> tuple[np.ndarra
         column, joint, slot = np.array(rotation_slots).T
         rotations[:, joint, slot] = values[:, column]
     return translations, rotations
+
+
+def rig_to_write(path, motion, what: str) -> BvhSkeleton:
+    """The skeleton of a motion written as joint rotations (`what`: "a BVH", "an FBX"), checked: a one-line
+    FormatError for a motion of positions only or a tree whose parents do not come first."""
+    from dlord.formats.body.skeleton import check_parents
+
+    skeleton = motion.skeleton
+    if skeleton is None or motion.rotations is None:
+        raise FormatError(path, f"{what} needs a skeleton with joint rotations (this motion has positions only; "
+                                "read it from a BVH or FBX or fit it to a skeleton first)")
+    try:
+        check_parents(skeleton.parents)
+    except ValueError as exc:
+        raise FormatError(path, f"bad skeleton: {exc}") from None
+    return skeleton

@@ -9,9 +9,8 @@ import numpy as np
 
 from dlord.formats.atomic import atomic_path
 from dlord.formats.body.rotations import POSITION_CHANNELS, ROTATION_CHANNELS, continuous_euler, full_rotation_order
-from dlord.formats.body.skeleton import check_parents
 from dlord.formats.errors import FormatError
-from dlord.formats.files.bvh_frames import channel_columns
+from dlord.formats.files.bvh_frames import channel_columns, rig_to_write
 from dlord.formats.motion import BvhSkeleton, Motion
 
 
@@ -26,14 +25,7 @@ def write_bvh(motion: Motion, path: str | os.PathLike, precision: int = 6) -> No
     [T, J, 3, 3] rotation matrices, written as `continuous_euler` angles), plus motion.translations where the
     skeleton has position channels. `path` "-" writes to stdout.
     """
-    skeleton = motion.skeleton
-    if skeleton is None or motion.rotations is None:
-        raise FormatError(path, "a BVH needs a skeleton with joint rotations (this motion has positions only; "
-                                "read it from a BVH or fit it to a skeleton first)")
-    try:
-        check_parents(skeleton.parents)
-    except ValueError as exc:
-        raise FormatError(path, f"bad skeleton: {exc}") from None
+    skeleton = rig_to_write(path, motion, "a BVH")
     unknown = {c for names in skeleton.channels for c in names} - set(POSITION_CHANNELS + ROTATION_CHANNELS)
     if unknown:
         raise FormatError(path, f"bad skeleton: unknown channel {', '.join(sorted(unknown))}")

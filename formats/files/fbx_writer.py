@@ -35,9 +35,8 @@ import numpy as np
 
 from dlord.formats.atomic import atomic_path
 from dlord.formats.body.rotations import continuous_euler, local_rotation_matrices
-from dlord.formats.body.skeleton import check_parents
 from dlord.formats.errors import FormatError
-from dlord.formats.files.bvh_frames import channel_columns
+from dlord.formats.files.bvh_frames import channel_columns, rig_to_write
 from dlord.formats.motion import UNIT_TO_METRES, Motion
 
 TICKS_PER_SECOND = 46186158000  # FBX time unit (KTime)
@@ -164,14 +163,7 @@ def _fbx_rotations(motion: Motion) -> np.ndarray:
 def _checked(path, motion: Motion) -> tuple[np.ndarray, np.ndarray]:
     """(Lcl Rotation [T, J, 3] float32 degrees, Lcl Translation [T, J, 3] float64) of a motion that an FBX can hold
     (else a one-line FormatError)."""
-    skeleton = motion.skeleton
-    if skeleton is None or motion.rotations is None:
-        raise FormatError(path, "an FBX needs a skeleton with joint rotations (this motion has positions only; "
-                                "read it from a BVH or FBX or fit it to a skeleton first)")
-    try:
-        check_parents(skeleton.parents)
-    except ValueError as exc:
-        raise FormatError(path, f"bad skeleton: {exc}") from None
+    skeleton = rig_to_write(path, motion, "an FBX")
     n_joints, shape = len(skeleton.names), np.shape(motion.rotations)
     if not (len(shape) == 3 and shape[1:] == (n_joints, 3) or len(shape) == 4 and shape[1:] == (n_joints, 3, 3)) \
             or not shape[0]:
