@@ -8,6 +8,7 @@ from pathlib import Path
 
 import click
 
+from .jobs import mesh_warning
 from .ui import (UserError, check_outputs, folder_not_stdout, force_option, os_error_message, progress, reading_options,
                  stdin_paths, user_errors, warn)
 
@@ -47,6 +48,8 @@ def _convert_one(src: Path, dst: str | Path, fmt: str | None, read_options) -> N
         raise formats.FormatError(src, f"cannot write {spec.name.upper()} from a marker / joint-position file: it "
                                        "holds no joint rotations (convert writes BVH and FBX from BVH or FBX)")
     formats.write(motion, dst, format=fmt if str(dst) != "-" else (fmt or "csv"))
+    if spec.name == "fbx" and (skin := mesh_warning(dst, motion)):
+        warn(skin)
 
 
 @click.command()

@@ -162,6 +162,17 @@ def parse_weights(text: str, n: int) -> list[float]:
     return [r / sum(relative) for r in relative]
 
 
+def mesh_warning(out: str, content) -> str | None:
+    """The line a user is warned with where an FBX is written from an FBX holding meshes (a character's skin), which
+    dlord's FBX does not carry, else None."""
+    meshes = (content.meta or {}).get("meshes", 0)
+    if not meshes or Path(str(out)).suffix.lower() != ".fbx":
+        return None
+    return (f"{out}: the skeleton and its animation only: " + ("the mesh" if meshes == 1 else f"the {meshes} meshes")
+            + f" of {content.source} (its skin) {'is' if meshes == 1 else 'are'} not written; import the take onto "
+            "your character")
+
+
 def spot_warning(info: dict, content: str) -> str | None:
     """The line a user is warned with where an output leaves its content's spot (`leaves_the_spot`), else None."""
     if not info.get("leaves_the_spot"):

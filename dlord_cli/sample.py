@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from .jobs import spot_warning, written_line
+from .jobs import mesh_warning, spot_warning, written_line
 from .ui import (MAX_SAMPLES, SMOOTH, JointMapUse, UserError, check_outputs, engine_options, folder_not_stdout,
                  force_option, joint_map_option, reading_options, user_errors, warn)
 
@@ -87,6 +87,8 @@ def command(class_, content, count, out_dir, ext, seed, smooth, skeleton, model,
     for role, example in (("style", class_clip), ("content", content_clip)):  # (as stylize warns of them)
         if example is not None and (warning := engine.input_warning(example.motion, role)):
             warn(warning)
+    if content_clip is not None and (skin := mesh_warning(paths[0], content_clip.motion)):
+        warn(skin)
     if content_clip is None:  # at the origin, with the label's training timing
         outputs = stylizer.sample(_class_code(engine, class_name, class_clip), content_name, count, seed, class_clip)
     else:  # placed and timed like the example content clip, as stylize restyles it (a long take in pieces)

@@ -8,7 +8,8 @@ import click
 
 from dlord.formats.motion import MAX_FPS, MIN_FPS
 
-from .jobs import default_output, parse_weights, read_pairs, sample_path, spot_warning, written_line
+from .jobs import (default_output, mesh_warning, parse_weights, read_pairs, sample_path, spot_warning,
+                   written_line)
 from .ui import (MAX_FRAMES, MAX_SAMPLES, SMOOTH, WORKERS, FiniteFloatRange, JointMapUse, UserError, check_outputs,
                  engine_options, force_option, joint_map_option, progress, reading_options, user_errors, warn)
 
@@ -174,12 +175,15 @@ def command(styles, content, output, model, samples, seed, au, weights, duration
         what = "is a folder, not a motion file" if Path(value).is_dir() else "no such file"
         raise FormatError(value, f"{what}, and not a style of the model ({engine.label_choices(value, 'class')})")
 
-    ready, failed = [], 0  # (style paths, content path, out, (style clips, weights, content clip))
+    ready, failed, skins = [], 0, set()  # (style paths, content path, out, (style clips, weights, content clip))
     for number, (style_paths, content_path, out) in enumerate(jobs, 1):
         try:
             ready.append((style_paths, content_path, out,
                           ([style(s) for s in style_paths], weight_list,
                            posed(content_path, "content"))))
+            if content_path not in skins and (skin := mesh_warning(out, ready[-1][3][2].motion)):
+                warn(skin)
+                skins.add(content_path)
         except FormatError as exc:
             if len(jobs) == 1:
                 raise UserError(f"{where[0]}: {exc}") if pairs else exc from None

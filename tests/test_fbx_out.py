@@ -99,3 +99,19 @@ def test_sample_format_fbx_is_the_motion_of_format_bvh(tmp_path):
         assert result.exit_code == 0, result.output
     as_bvh = read_bvh(tmp_path / "bvh" / "elderly_walk_000.bvh")
     _same_rig(formats.read(tmp_path / "fbx" / "elderly_walk_000.fbx"), as_bvh, as_bvh.meta["height"])
+
+
+def test_an_fbx_written_from_a_skinned_fbx_says_its_meshes_are_not_carried(fixtures, tmp_path):
+    """A user's FBX character (its skin a mesh) converted or restyled comes back as the skeleton and its animation:
+    said in one line on stderr, for convert and stylize alike, not for an FBX from a BVH (which had no mesh)."""
+    source = tmp_path / "huesitos.fbx"
+    shutil.copyfile(fixtures / "fbx" / "assimp_huesitos.fbx", source)
+    assert formats.read(source).meta["meshes"] == 1
+    converted = run("convert", source, "-o", tmp_path / "again.fbx")
+    assert converted.exit_code == 0 and converted.stderr == (
+        f"dlord: {tmp_path / 'again.fbx'}: the skeleton and its animation only: the mesh of {source} (its skin) "
+        "is not written; import the take onto your character\n")
+    assert formats.read(tmp_path / "again.fbx").meta["meshes"] == 0
+    assert run("convert", source, "-o", tmp_path / "again.bvh").stderr == ""  # (a BVH holds no mesh: nothing lost)
+    from_bvh = run("convert", fixtures / "rigs" / "bvhpython_test_freebvh.bvh", "-o", tmp_path / "rig.fbx")
+    assert from_bvh.exit_code == 0 and from_bvh.stderr == ""

@@ -726,12 +726,15 @@ def test_the_printed_line_says_when_the_style_sets_a_much_other_length(tmp_path)
 
 def test_fbx_content_is_written_as_an_fbx_on_its_rig_by_default(tmp_path, monkeypatch, shared_data):
     """With no -o an FBX content clip's output is an FBX of its own rig (every joint, in its order, its bones, units
-    and up axis) that an animator opens where the content opened, not a CSV of points."""
+    and up axis) that an animator opens where the content opened, not a CSV of points; that the character's skin
+    (the file's mesh) is not in it is said in one line."""
     pytest.importorskip("ufbx")
     fbx = shared_data / "external_fbx" / "lafan1resolved_Geno_stance.fbx"
     monkeypatch.chdir(tmp_path)
     result = run("stylize", "--style", "elderly", "--content", fbx, "-q")
     assert result.exit_code == 0, result.output
+    assert (f"dlord: lafan1resolved_Geno_stance_as_elderly.fbx: the skeleton and its animation only: the mesh of "
+            f"{fbx} (its skin) is not written; import the take onto your character\n") in result.stderr
     assert [p.name for p in tmp_path.iterdir()] == ["lafan1resolved_Geno_stance_as_elderly.fbx"]
     content, written = formats.read(fbx), formats.read(tmp_path / "lafan1resolved_Geno_stance_as_elderly.fbx")
     assert written.joint_names == content.joint_names and len(written.joint_names) == 75

@@ -17,7 +17,7 @@ What the reader returns:
   first frame, rotations the local rotations (scale removed; `continuous_euler`: channels that do not jump where
   the rotation barely turns), so `dlord convert take.fbx -o take.bvh` works.
   Bones that change length during the take (FBX allows it, BVH does not) are measured in meta["bone_stretch"]
-  (largest change / body height).
+  (largest change / body height); meta["meshes"] counts the meshes (a character's skin), which no output carries.
 
 Why a child process: the binding (0.0.x) crashes when a node's wrapper is created twice; this module creates each
 once and keeps it alive, lets every wrapper of a scene go before the scene (`_world_matrices`), and parses in a
@@ -78,7 +78,7 @@ def _read_scene(scene, path: Path) -> dict:
     up = int(settings.axes.up)
     return dict(names=[nodes[i].name or "root" for i in bones], bones=bones, node_parent=node_parent,
                 unit_meters=float(settings.unit_meters), up_axis="xyz"[up // 2], up_sign=-1 if up % 2 else 1,
-                fps=fps, takes=[stack.name for stack in stacks],
+                fps=fps, takes=[stack.name for stack in stacks], meshes=len(scene.meshes),
                 world=np.asarray(world, np.float64).reshape(len(times), len(bones), 3, 4))
 
 
@@ -167,7 +167,8 @@ def read_fbx(path: Path, *, timeout: float = DEFAULT_TIMEOUT_S) -> Motion:
                            end_sites=[None] * len(names))
     stretch = np.abs(local_pos - offsets).max(axis=(0, 2))[parents >= 0]
     meta = {"takes": parsed["takes"], "unit_meters": parsed["unit_meters"], "up_sign": parsed["up_sign"],
-            "height": height, "bone_stretch": float(stretch.max() / height) if len(stretch) and height else 0.0}
+            "height": height, "bone_stretch": float(stretch.max() / height) if len(stretch) and height else 0.0,
+            "meshes": parsed["meshes"]}
     return Motion(positions=positions, joint_names=names, parents=parents, fps=parsed["fps"],
                   units=_units(parsed["unit_meters"]), up_axis=parsed["up_axis"], source=str(path), skeleton=skeleton,
                   rotations=continuous_euler(local_rot, [ROTATION_ORDER] * len(names)),
