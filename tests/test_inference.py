@@ -2280,6 +2280,28 @@ def test_a_walk_turn_restyled_by_a_style_learnt_on_straight_walks_turns_as_its_c
     assert info["stance_slide"] < 0.05, info
 
 
+def test_an_output_standing_while_its_take_turns_round_turns_gradually():
+    """An output in double support on every frame (a stand) whose take walks 3 s, turns round and walks back:
+    the turn it was held for was made in its first free frame, all at once (CMU 01_01's jumps restyled: up to 177
+    degrees in one frame, the pelvis 0.3-1.2 m); now it turns at most `FASTEST_TURN` a second, on both feet while
+    it is more than `BEHIND` from its take's way (the rest waits for a foot that is free to pivot)."""
+    from dlord.formats.body.humanoid import to_canonical
+    from dlord.models import stylizer as S
+
+    stylizer = S.Stylizer(Engine.load(None, runtime="numpy"))
+    standing, _ = to_canonical(formats.read(FIXTURES / "bvh" / "dataset-1_dash_normal_001.bvh"))
+    fps, metres = 30.0, 1.0
+    output = np.repeat(standing.positions[:1].astype(np.float64), int(9 * fps), axis=0)
+    t = np.arange(len(output)) / fps
+    way = np.where(t < 3, t, np.where(t < 4, 3 + 0.5 * np.sin(np.pi * (t - 3)) / np.pi, 3 - (t - 4)))
+    path = np.stack([1.2 * way, 0.3 * np.clip(t - 3, 0, 1)], 1)  # (a walk out, round in a second, and back)
+    follow = stylizer.its_turns(output, path, fps, fps, "z", metres)
+    assert follow is not None
+    steps = np.degrees(np.abs(np.diff(follow)))
+    assert steps.max() <= S.FASTEST_TURN / fps + 1e-6, steps.max()
+    assert 180 - S.BEHIND - 5 < abs(np.degrees(follow[-1])) <= 180, np.degrees(follow[-1])
+
+
 CMU_THERE_AND_BACK = SHARED_DATA / "external_bvh" / "assimp_01_01.bvh"
 
 
