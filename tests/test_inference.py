@@ -2297,9 +2297,19 @@ def test_an_output_standing_while_its_take_turns_round_turns_gradually():
     path = np.stack([1.2 * way, 0.3 * np.clip(t - 3, 0, 1)], 1)  # (a walk out, round in a second, and back)
     follow = stylizer.its_turns(output, path, fps, fps, "z", metres)
     assert follow is not None
-    steps = np.degrees(np.abs(np.diff(follow)))
-    assert steps.max() <= S.FASTEST_TURN / fps + 1e-6, steps.max()
+    fastest = 360 / fps  # degrees a frame: a whole turn a second at most
+    assert np.degrees(np.abs(np.diff(follow))).max() <= fastest + 1e-6
     assert 180 - S.BEHIND - 5 < abs(np.degrees(follow[-1])) <= 180, np.degrees(follow[-1])
+    # a 40-degree bend of the take's way while the output stands, then a foot free from 6 s: turned at the bound
+    bend = np.radians(40) * np.clip(t - 3, 0, 1)
+    path = np.cumsum(1.2 / fps * np.stack([np.cos(bend), np.sin(bend)], 1), axis=0)
+    names = stylizer.engine.bundle.joint_names
+    lifted = [names.index(j) for j in ("left_ankle", "left_toe")]
+    output[int(6 * fps):, lifted, 2] += 0.3
+    follow = stylizer.its_turns(output, path, fps, fps, "z", metres)
+    steps = np.degrees(np.abs(np.diff(follow)))
+    assert steps[:int(6 * fps) - 1].max() < 1e-9 and steps.max() <= fastest + 1e-6, steps.max()
+    assert 35 < abs(np.degrees(follow[-1])) <= 40.5, np.degrees(follow[-1])
 
 
 CMU_THERE_AND_BACK = SHARED_DATA / "external_bvh" / "assimp_01_01.bvh"
