@@ -12,7 +12,7 @@ from dlord.formats.body.contacts import (both_feet_down, floor_axes, floor_heigh
                                          out_of_the_floor, support_joints)
 from dlord.formats.body.geometry import (body_lengths, convert_space, gaussian_kernel, leg_ratio, occurrences,
                                          period, root_joint, smoothed_clips, vector_lengths)
-from dlord.formats.body.joints import FOOT_JOINTS, ankle_indices, foot_indices, hip_pair
+from dlord.formats.body.joints import FOOT_JOINTS, ankle_indices, body_side, foot_indices, hip_pair
 from dlord.formats.body.markersets import MarkerAttachment
 from dlord.formats.body.normalize import ClipTransform
 from dlord.formats.errors import FormatError
@@ -492,7 +492,7 @@ class Stylizer:
         # both feet too where the output is `BEHIND` (an elderly walk in double support 85 % of its frames walked
         # 2 m off its take's way back before it had turned)
         names = self.engine.bundle.joint_names
-        sides = [[j for j in foot_indices(names) if names[j].startswith(side)] for side in ("left", "right")]
+        sides = [[j for j in foot_indices(names) if body_side(names[j]) == side] for side in ("left", "right")]
         free = ~both_feet_down(output, *sides, up, metres)
         reach = (np.radians(ROUTE_TURNS) / fps + np.abs(np.diff(take, prepend=take[0])) +
                  np.abs(np.diff(own, prepend=own[0])))
