@@ -120,6 +120,17 @@ def continuous_euler(matrices: np.ndarray, orders: list[str], previous: np.ndarr
     return out
 
 
+def continuous_euler_in_blocks(n_frames: int, matrices_of, orders: list[str], block: int) -> np.ndarray:
+    """`continuous_euler` [T, J, 3] of a long clip's rotations, `block` frames at a time, each block going on from
+    the one before (the whole clip's angles, in working arrays of a block): `matrices_of(rows)` gives the
+    rotations [n, J, 3, 3] of a slice of frames."""
+    out = np.empty((n_frames, len(orders), 3))
+    for start in range(0, n_frames, block):
+        rows = slice(start, start + block)
+        out[rows] = continuous_euler(matrices_of(rows), orders, out[start - 1][None] if start else None)
+    return out
+
+
 def _dual(principal: np.ndarray) -> np.ndarray:
     """The other Euler triple of each rotation [..., 3]: (a + 180, 180 - b, c + 180)."""
     dual = principal + np.array([180.0, 0.0, 180.0])

@@ -1,5 +1,5 @@
-"""Kinematics of joint trees, vectorized over frames (numpy only): parent checks, forward kinematics, the longest
-bone chain, rest skeletons from a pose. Rotation maths is in dlord.formats.body.rotations."""
+"""Kinematics of joint trees, vectorized over frames (numpy only): parent checks, the BVH order, forward kinematics,
+the longest bone chain, rest skeletons from a pose. Rotation maths is in dlord.formats.body.rotations."""
 from __future__ import annotations
 
 import numpy as np
@@ -12,6 +12,20 @@ def check_parents(parents: np.ndarray) -> np.ndarray:
     if len(bad):
         raise ValueError(f"joint {bad[0]} has parent {parents[bad[0]]}: parents must precede their children")
     return parents
+
+
+def depth_first(parents: np.ndarray) -> list[int]:
+    """The joints in the order a BVH hierarchy lists them: depth first, each joint's children (and the roots) in
+    index order."""
+    children: dict[int, list[int]] = {}
+    for j, p in enumerate(parents):
+        children.setdefault(int(p), []).append(j)
+    order, todo = [], list(reversed(children.get(-1, [])))
+    while todo:
+        j = todo.pop()
+        order.append(j)
+        todo.extend(reversed(children.get(j, [])))
+    return order
 
 
 def forward_kinematics(parents: np.ndarray, translations: np.ndarray,

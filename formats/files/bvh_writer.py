@@ -8,7 +8,9 @@ from dataclasses import replace
 import numpy as np
 
 from dlord.formats.atomic import atomic_path
-from dlord.formats.body.rotations import POSITION_CHANNELS, ROTATION_CHANNELS, continuous_euler, full_rotation_order
+from dlord.formats.body.rotations import (POSITION_CHANNELS, ROTATION_CHANNELS, continuous_euler_in_blocks,
+                                         full_rotation_order)
+from dlord.formats.body.skeleton import depth_first
 from dlord.formats.errors import FormatError
 from dlord.formats.files.bvh_frames import channel_columns, rig_to_write
 from dlord.formats.motion import BvhSkeleton, Motion
@@ -44,7 +46,7 @@ def write_frames(path: str | os.PathLike, skeleton: BvhSkeleton, frame_time: flo
     """The BVH text of `skeleton` and its `n_frames` frames, given as blocks of channel values [n, C] in the
     skeleton's column order (finite; an iterable, formatted as it comes), to `path` atomically ("-": stdout).
     An exception from `blocks` leaves no file (and an existing `path` as it was)."""
-    order = _depth_first(skeleton.parents)
+    order = depth_first(skeleton.parents)
     columns = _column_order(skeleton, order)
     text_head = (_hierarchy_text(skeleton, order, precision)
                  + f"MOTION\nFrames: {n_frames}\nFrame Time: {frame_time:.10g}\n")
@@ -110,14 +112,10 @@ def _digits(numbers: np.ndarray, count: int) -> np.ndarray:
 
 
 def _euler_channels(matrices: np.ndarray, skeleton: BvhSkeleton) -> np.ndarray:
-    """`continuous_euler` degrees [T, J, 3] of local rotations [T, J, 3, 3], a block of frames at a time (each
-    going on from the block before: the whole clip's angles, in working arrays of a block)."""
-    orders = [full_rotation_order(c) for c in skeleton.channels]
-    out = np.empty(matrices.shape[:3])
-    for start in range(0, len(matrices), _WRITE_FRAMES):
-        rows = slice(start, start + _WRITE_FRAMES)
-        out[rows] = continuous_euler(matrices[rows].astype(np.float64), orders, out[start - 1][None] if start else None)
-    return out
+    """`continuous_euler` degrees [T, J, 3] of local rotations [T, J, 3, 3] in each joint's channel order, a block
+    of frames at a time (`continuous_euler_in_blocks`)."""
+    return continuous_euler_in_blocks(len(matrices), lambda rows: matrices[rows].astype(np.float64),
+                                      [full_rotation_order(c) for c in skeleton.channels], _WRITE_FRAMES)
 
 
 def _check_frames(path, motion: Motion, skeleton: BvhSkeleton) -> tuple[int, np.ndarray]:
@@ -160,19 +158,6 @@ def _frame_values(path, motion: Motion, skeleton: BvhSkeleton, frames: slice = s
     if not np.isfinite(values).all():
         raise FormatError(path, "the channel values contain NaN or inf")
     return values
-
-
-def _depth_first(parents: np.ndarray) -> list[int]:
-    """Joints in the order a BVH hierarchy lists them (children in index order)."""
-    children: dict[int, list[int]] = {}
-    for j, p in enumerate(parents):
-        children.setdefault(int(p), []).append(j)
-    order, todo = [], list(reversed(children.get(-1, [])))
-    while todo:
-        j = todo.pop()
-        order.append(j)
-        todo.extend(reversed(children.get(j, [])))
-    return order
 
 
 def _column_order(skeleton: BvhSkeleton, order: list[int]) -> np.ndarray:

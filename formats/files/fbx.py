@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dlord.formats.body.skeleton import longest_chain
+from dlord.formats.body.skeleton import depth_first, longest_chain
 from dlord.formats.body.rotations import continuous_euler
 from dlord.formats.errors import FormatError
 from dlord.formats.files.c3d import unique_labels
@@ -122,20 +122,6 @@ def _joint_parents(bones: list[int], node_parent: list[int]) -> np.ndarray:
     return np.array(parents, np.int64)
 
 
-def _depth_first(parents: np.ndarray) -> list[int]:
-    """The joints in depth-first order (each joint's children in their order in `parents`, parents first)."""
-    children = [[] for _ in parents]
-    for j, parent in enumerate(parents):
-        if parent >= 0:
-            children[parent].append(j)
-    order, stack = [], [j for j in reversed(range(len(parents))) if parents[j] < 0]
-    while stack:
-        j = stack.pop()
-        order.append(j)
-        stack += reversed(children[j])
-    return order
-
-
 def _units(unit_meters: float) -> str:
     for name, metres in UNIT_TO_METRES.items():
         if math.isclose(unit_meters, metres, rel_tol=1e-6):
@@ -149,7 +135,7 @@ def read_fbx(path: Path, *, timeout: float = DEFAULT_TIMEOUT_S) -> Motion:
     if importlib.util.find_spec("ufbx") is None:
         raise FormatError(path, "reading FBX needs the ufbx package: pip install 'dlord[fbx]'")
     parsed = parse_isolated(_parse, path, timeout, what="FBX")
-    order = _depth_first(_joint_parents(parsed["bones"], parsed["node_parent"]))
+    order = depth_first(_joint_parents(parsed["bones"], parsed["node_parent"]))
     bones = [parsed["bones"][j] for j in order]
     world, parents = parsed["world"][:, order], _joint_parents(bones, parsed["node_parent"])
     positions = world[..., 3]

@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from dlord.formats.atomic import atomic_path
-from dlord.formats.body.rotations import continuous_euler, local_rotation_matrices
+from dlord.formats.body.rotations import continuous_euler_in_blocks, local_rotation_matrices
 from dlord.formats.errors import FormatError
 from dlord.formats.files.bvh_frames import channel_columns, rig_to_write
 from dlord.formats.motion import UNIT_TO_METRES, Motion
@@ -150,14 +150,13 @@ def _fbx_rotations(motion: Motion) -> np.ndarray:
     motion's local rotations, `continuous_euler` over the whole take, a block of frames at a time."""
     skeleton, rotations = motion.skeleton, np.asarray(motion.rotations)
     n_frames, n_joints = rotations.shape[:2]
-    out = np.empty((n_frames, n_joints, 3), np.float32)
-    previous = None
-    for start in range(0, n_frames, _EULER_FRAMES):
-        block = rotations[start:start + _EULER_FRAMES].astype(np.float64)
-        matrices = block if block.ndim == 4 else local_rotation_matrices(skeleton, block)
-        previous = continuous_euler(matrices, ["ZYX"] * n_joints, previous[-1:] if previous is not None else None)
-        out[start:start + len(block)] = previous[..., ::-1]
-    return out
+
+    def matrices_of(rows: slice) -> np.ndarray:
+        block = rotations[rows].astype(np.float64)
+        return block if block.ndim == 4 else local_rotation_matrices(skeleton, block)
+
+    euler = continuous_euler_in_blocks(n_frames, matrices_of, ["ZYX"] * n_joints, _EULER_FRAMES)
+    return euler[..., ::-1].astype(np.float32)
 
 
 def _checked(path, motion: Motion) -> tuple[np.ndarray, np.ndarray]:
